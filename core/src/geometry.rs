@@ -1,0 +1,298 @@
+//! Geometry of the 3-cable robot: cable vectors, the paper's angles α_i, β_i
+//! (eq. 6-7), the input matrix `D(x)` (eq. 31), inverse and direct kinematics,
+//! the cable forces that produce a wanted force at the connection point, and the
+//! wrench-feasible workspace test.
+//!
+//! Conventions: world frame, z up. Cable `i` runs from the connection point
+//! `X_T = r1` to its detachment point (pulley) `X_D,i`. The unit vector
+//! `u_i = (X_D,i - X_T) / |X_D,i - X_T|` is the direction a positive (pulling)
+//! cable force acts on the connection point.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// Smallest |det| of the matrix of cable unit vectors `[u_1 u_2 u_3]` that the
+/// controller accepts (eq. 38 asks for `det D ≠ 0`; this is its margin).
+pub const MIN_UNIT_DET: f64 = 1e-3;
+
+/// The three cable detachment points (pulleys), fixed in the world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CableGeometry {
+    /// Detachment points `X_D,i`, one per cable.
+    pub pulleys: [Vector3<f64>; 3],
+}
+
+/// Why a pose is not in the wrench-feasible workspace.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WorkspaceError {
+    /// The cable unit vectors are (nearly) linearly dependent: `D(x)` is
+    /// singular (eq. 38) and no force can be produced in some direction.
+    #[error("cables nearly coplanar at {pose:?}: |det[u1 u2 u3]| = {det:.2e} (< {min:.0e}), D(x) is singular (eq. 38)")]
+    Singular {
+        /// The connection point.
+        pose: [f64; 3],
+        /// |det| of the unit-vector matrix.
+        det: f64,
+        /// The margin required.
+        min: f64,
+    },
+    /// The point is at or above the pulley plane, or otherwise not below all
+    /// three pulleys, so the cables cannot hold it against gravity.
+    #[error("connection point {pose:?} is outside the pulleys' convex cone: cable {cable} would need force {force:.3} N, outside [{min:.3}, {max:.3}] N")]
+    ForceOutOfRange {
+        /// The connection point.
+        pose: [f64; 3],
+        /// The cable index (1-based, as in the paper).
+        cable: usize,
+        /// The force that cable would need.
+        force: f64,
+        /// Lower cable force limit.
+        min: f64,
+        /// Upper cable force limit.
+        max: f64,
+    },
+}
+
+impl CableGeometry {
+    /// Builds the geometry from three pulley positions.
+    pub fn new(pulleys: [Vector3<f64>; 3]) -> Self {
+        Self { pulleys }
+    }
+
+    /// Vector `d_i = X_D,i - X_T` of eq. 7, for each cable.
+    pub fn cable_vectors(&self, p: &Vector3<f64>) -> [Vector3<f64>; 3] {
+        self.pulleys.map(|d| d - p)
+    }
+
+    /// Cable lengths `|X_D,i - X_T|` (inverse kinematics of the cable robot).
+    pub fn cable_lengths(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        let d = self.cable_vectors(p);
+        Vector3::new(d[0].norm(), d[1].norm(), d[2].norm())
+    }
+
+    /// Unit vectors `u_i = d_i / |d_i|` as the columns of a 3×3 matrix `U`.
+    ///
+    /// With the angles of eq. 6, `u_i = [cα_i cβ_i, cα_i sβ_i, sα_i]`, so the
+    /// paper's `D(x)` (eq. 31) is `U / m`.
+    pub fn unit_matrix(&self, p: &Vector3<f64>) -> Matrix3<f64> {
+        let d = self.cable_vectors(p);
+        Matrix3::from_columns(&[d[0].normalize(), d[1].normalize(), d[2].normalize()])
+    }
+
+    /// Elevation α_i and azimuth β_i of each cable, eq. 6:
+    /// `α_i = atan2(d_z, √(d_x² + d_y²))`, `β_i = atan2(d_y, d_x)`.
+    pub fn angles(&self, p: &Vector3<f64>) -> [(f64, f64); 3] {
+        self.cable_vectors(p)
+            .map(|d| (d.z.atan2(d.x.hypot(d.y)), d.y.atan2(d.x)))
+    }
+
+    /// `D(x)` of eq. 31 for a point mass `m`: column `i` is `u_i / m`, built
+    /// from the angles of eq. 6 exactly as printed.
+    pub fn d_matrix(&self, p: &Vector3<f64>, m: f64) -> Matrix3<f64> {
+        let a = self.angles(p);
+        Matrix3::from_fn(|row, col| {
+            let (al, be) = a[col];
+            let v = match row {
+                0 => al.cos() * be.cos(),
+                1 => al.cos() * be.sin(),
+                _ => al.sin(),
+            };
+            v / m
+        })
+    }
+
+    /// Condition number (2-norm) of `U = m D(x)`: 1 for three orthogonal
+    /// cables, growing without bound toward the singular poses of eq. 38.
+    pub fn condition_number(&self, p: &Vector3<f64>) -> f64 {
+        let sv = self.unit_matrix(p).singular_values();
+        let (max, min) = (sv.max(), sv.min());
+        if min <= 0.0 {
+            f64::INFINITY
+        } else {
+            max / min
+        }
+    }
+
+    /// Cable forces `F` (tensions, N) with `U F = f`: the three forces that
+    /// produce the wanted force `f` at the connection point. `None` where `U`
+    /// is singular (|det U| below [`MIN_UNIT_DET`]).
+    pub fn forces_for(&self, p: &Vector3<f64>, f: &Vector3<f64>) -> Option<Vector3<f64>> {
+        let u = self.unit_matrix(p);
+        if u.determinant().abs() < MIN_UNIT_DET {
+            return None;
+        }
+        u.lu().solve(f)
+    }
+
+    /// The resultant force at the connection point of cable tensions `t`.
+    pub fn resultant(&self, p: &Vector3<f64>, t: &Vector3<f64>) -> Vector3<f64> {
+        self.unit_matrix(p) * t
+    }
+
+    /// Wrench feasibility: are the cable forces that give a total mass `m`
+    /// at `p` the acceleration `acc` (against gravity `g` along -z) all
+    /// inside `[fmin, fmax]`? Returns those forces, or why not.
+    pub fn feasible_forces(
+        &self,
+        p: &Vector3<f64>,
+        m: f64,
+        g: f64,
+        acc: &Vector3<f64>,
+        fmin: f64,
+        fmax: f64,
+    ) -> Result<Vector3<f64>, WorkspaceError> {
+        let u = self.unit_matrix(p);
+        let det = u.determinant().abs();
+        let pose = [p.x, p.y, p.z];
+        if det < MIN_UNIT_DET {
+            return Err(WorkspaceError::Singular {
+                pose,
+                det,
+                min: MIN_UNIT_DET,
+            });
+        }
+        let want = m * (acc + Vector3::new(0.0, 0.0, g));
+        let f = u.lu().solve(&want).ok_or(WorkspaceError::Singular {
+            pose,
+            det,
+            min: MIN_UNIT_DET,
+        })?;
+        for (i, &fi) in f.iter().enumerate() {
+            if !(fmin..=fmax).contains(&fi) {
+                return Err(WorkspaceError::ForceOutOfRange {
+                    pose,
+                    cable: i + 1,
+                    force: fi,
+                    min: fmin,
+                    max: fmax,
+                });
+            }
+        }
+        Ok(f)
+    }
+
+    /// Direct kinematics of the cable robot by Gauss-Newton from an initial
+    /// guess: the point whose distances to the pulleys are `lengths`. Used to
+    /// check the inverse kinematics and to initialise the estimators; the
+    /// running estimate comes from [`crate::estimator`]. Returns `None` when
+    /// it does not converge.
+    pub fn direct_kinematics(
+        &self,
+        lengths: &Vector3<f64>,
+        guess: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
+        let mut p = *guess;
+        for _ in 0..50 {
+            let d = self.cable_vectors(&p);
+            let mut r = Vector3::zeros();
+            let mut j = Matrix3::zeros();
+            for i in 0..3 {
+                let n = d[i].norm();
+                r[i] = n - lengths[i];
+                // ∂|X_D - p|/∂p = -(X_D - p)/|X_D - p|
+                j.set_row(i, &(-d[i] / n).transpose());
+            }
+            let step = j.lu().solve(&r)?;
+            p -= step;
+            if step.norm() < 1e-13 {
+                return Some(p);
+            }
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The built-in robot's pulleys: z = 2 m, radius 1.2 m, azimuths 90°, 210°, 330°.
+    fn default_geometry() -> CableGeometry {
+        let p = |az: f64| {
+            let a = az.to_radians();
+            Vector3::new(1.2 * a.cos(), 1.2 * a.sin(), 2.0)
+        };
+        CableGeometry::new([p(90.0), p(210.0), p(330.0)])
+    }
+
+    #[test]
+    fn d_from_angles_equals_unit_vectors_over_mass() {
+        let g = default_geometry();
+        let p = Vector3::new(0.1, -0.2, 0.9);
+        let d = g.d_matrix(&p, 0.7);
+        let u = g.unit_matrix(&p) / 0.7;
+        assert!((d - u).abs().max() < 1e-14, "{d} vs {u}");
+    }
+
+    #[test]
+    fn static_forces_at_start_are_positive_and_balance_gravity() {
+        let g = default_geometry();
+        let p = Vector3::new(0.0, 0.0, 1.0);
+        let m = 0.7;
+        let f = g
+            .feasible_forces(&p, m, 9.81, &Vector3::zeros(), 0.5, 50.0)
+            .unwrap();
+        // Symmetric robot: three equal tensions, each carrying a third of m g
+        // through sin α = 1 / √(1.2² + 1²).
+        let sin_a = 1.0 / (1.2f64.powi(2) + 1.0).sqrt();
+        for fi in f.iter() {
+            assert!((fi - m * 9.81 / (3.0 * sin_a)).abs() < 1e-12, "{f}");
+        }
+        let res = g.resultant(&p, &f);
+        assert!((res - Vector3::new(0.0, 0.0, m * 9.81)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn pulley_plane_is_singular_and_refused() {
+        let g = default_geometry();
+        let p = Vector3::new(0.0, 0.0, 2.0);
+        assert!(g.condition_number(&p) > 1e12);
+        let err = g
+            .feasible_forces(&p, 0.7, 9.81, &Vector3::zeros(), 0.5, 50.0)
+            .unwrap_err();
+        assert!(matches!(err, WorkspaceError::Singular { .. }), "{err}");
+        assert!(g.forces_for(&p, &Vector3::z()).is_none());
+    }
+
+    #[test]
+    fn point_outside_the_triangle_needs_a_pushing_cable() {
+        let g = default_geometry();
+        // Far outside the pulley triangle on -y: cable 1 (at +y) alone cannot
+        // hold it; some cable would have to push.
+        let p = Vector3::new(0.0, -1.5, 1.0);
+        let err = g
+            .feasible_forces(&p, 0.7, 9.81, &Vector3::zeros(), 0.5, 50.0)
+            .unwrap_err();
+        assert!(matches!(err, WorkspaceError::ForceOutOfRange { .. }), "{err}");
+    }
+
+    #[test]
+    fn condition_number_is_moderate_at_start() {
+        let c = default_geometry().condition_number(&Vector3::new(0.0, 0.0, 1.0));
+        assert!(c > 1.0 && c < 5.0, "cond = {c}");
+    }
+
+    proptest! {
+        /// Inverse kinematics then direct kinematics returns the pose.
+        #[test]
+        fn ik_then_dk_returns_the_pose(x in -0.5..0.5f64, y in -0.5..0.5f64, z in 0.3..1.6f64,
+                                       dx in -0.05..0.05f64, dy in -0.05..0.05f64, dz in -0.05..0.05f64) {
+            let g = default_geometry();
+            let p = Vector3::new(x, y, z);
+            let l = g.cable_lengths(&p);
+            let back = g.direct_kinematics(&l, &(p + Vector3::new(dx, dy, dz))).unwrap();
+            prop_assert!((back - p).norm() < 1e-9, "{} vs {}", back, p);
+        }
+
+        /// The forces for a wanted force reproduce it.
+        #[test]
+        fn forces_for_reproduce_the_wanted_force(x in -0.4..0.4f64, y in -0.4..0.4f64, z in 0.3..1.6f64,
+                                                fx in -5.0..5.0f64, fy in -5.0..5.0f64, fz in 0.0..20.0f64) {
+            let g = default_geometry();
+            let p = Vector3::new(x, y, z);
+            let f = Vector3::new(fx, fy, fz);
+            let t = g.forces_for(&p, &f).unwrap();
+            prop_assert!((g.resultant(&p, &t) - f).norm() < 1e-9);
+        }
+    }
+}
