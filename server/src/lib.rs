@@ -1,0 +1,68 @@
+//! # cabletwin (server)
+//!
+//! The `cabletwin` binary's library: a digital twin and control server for a
+//! 3-cable robot carrying a pendulum with a laser-tracked reflector. The
+//! controller of `cabletwin-core` runs on a dedicated OS thread at the control
+//! rate against a [`plant::Plant`] (the in-process simulation or hardware over
+//! UDP); an axum server exposes the REST/WebSocket API of `shared/api.md` and
+//! the web UI; a Rerun logger streams the scene on the simulated time line.
+//!
+//! ## Layout
+//!
+//! | module | what it holds |
+//! | --- | --- |
+//! | [`twin`] | [`twin::Twin`]: starts and stops the control thread, the collector and the Rerun thread; hands out the [`AppState`] |
+//! | [`control_loop`] | the real-time loop: deadline-based ticks, read → update → write, commands in, snapshots out, never blocks |
+//! | [`ticker`] | absolute-deadline waits (sleep, then spin), deadline misses, the jitter histogram |
+//! | [`plant`] | the `Plant` trait (ros2_control style lifecycle) and the in-process simulated plant |
+//! | [`udp_plant`] | the hardware adapter: the UDP protocol with its watchdog |
+//! | [`protocol`] | the versioned binary UDP frames (spec in its module doc) |
+//! | [`emulate`] | `cabletwin emulate`: the simulated plant behind the UDP protocol |
+//! | [`snapshot`] | the state snapshot the loop publishes (the JSON of `GET /api/state`) |
+//! | [`goals`] | the goal book: lifecycle queued → active → (canceling) → succeeded/canceled/aborted |
+//! | [`telemetry`] | the collector thread and the telemetry ring buffer |
+//! | [`rerun_log`] | the Rerun logger thread: 3D scene and time series on `sim_time` |
+//! | [`api`] | the HTTP/WebSocket API, one file per resource, errors, auth, OpenAPI |
+//! | [`control`] | the controller glue: the one place that talks to `cabletwin-core`'s controller and planner |
+//! | [`experiments`] | `cabletwin experiment NAME`: the dispatch point |
+//!
+//! [`run`] serves an [`AppState`] on a listener until a shutdown future
+//! resolves; `main` and the end-to-end tests share it.
+
+pub mod api;
+pub mod control;
+pub mod control_loop;
+pub mod emulate;
+pub mod experiments;
+pub mod goals;
+pub mod plant;
+pub mod protocol;
+pub mod rerun_log;
+pub mod snapshot;
+pub mod telemetry;
+pub mod ticker;
+pub mod twin;
+pub mod udp_plant;
+
+use std::future::Future;
+
+pub use api::AppState;
+use tokio::net::TcpListener;
+
+/// Serves the API and the web UI of `app` on `listener` until `shutdown`
+/// resolves, then closes WebSocket streams and finishes open requests.
+pub async fn run(
+    listener: TcpListener,
+    app: AppState,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    let router = api::router(app.clone());
+    let closing = app.closing.clone();
+    axum::serve(listener, router)
+        .with_graceful_shutdown(async move {
+            shutdown.await;
+            // WebSocket tasks watch this and close their streams.
+            let _ = closing.send(true);
+        })
+        .await
+}

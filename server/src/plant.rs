@@ -1,0 +1,139 @@
+//! The plant interface of the control loop (after ros2_control's hardware
+//! components): the loop calls [`Plant::read`], runs the controller, then
+//! [`Plant::write`], once per control period. A plant has an explicit
+//! lifecycle [`PlantState`] with a fault path.
+//!
+//! Two plants: [`SimPlantAdapter`] (the simulated robot of `cabletwin-core`,
+//! in process; `write` also advances it one control period of simulated time)
+//! and [`crate::udp_plant::UdpPlant`] (hardware, or `cabletwin emulate`, over
+//! the protocol of [`crate::protocol`]).
+
+use crate::control::{Config, Measurement, SimPlant};
+use nalgebra::Vector3;
+use thiserror::Error;
+
+/// Lifecycle state of a plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlantState {
+    /// Configured, but no measurement has arrived yet.
+    Inactive,
+    /// Measurements arrive; commands are applied.
+    Active,
+    /// The plant went silent or sent bad data; see the last [`PlantError`].
+    Fault,
+    /// Shut down; no more reads or writes.
+    Finalized,
+}
+
+/// Which kind of plant (the `plant` field of `GET /api/health`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantKind {
+    /// In-process simulation.
+    Sim,
+    /// Hardware (or the emulator) over UDP.
+    Udp,
+}
+
+/// Why a read gave no measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum PlantError {
+    /// No measurement has arrived yet (and the watchdog has not run out).
+    #[error("no measurement yet")]
+    NotReady,
+    /// No valid sensor frame for `periods` control periods.
+    #[error("no valid sensor frame for {periods} control periods")]
+    Silent {
+        /// Periods without a valid frame.
+        periods: u32,
+    },
+    /// A frame decoded but holds an impossible value.
+    #[error("impossible measurement in {field}")]
+    BadData {
+        /// Which field.
+        field: &'static str,
+    },
+}
+
+/// Ground truth of a simulated plant (absent on hardware).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// True connection point, m.
+    pub connection_point: [f64; 3],
+    /// True reflector, m.
+    pub reflector: [f64; 3],
+}
+
+/// A plant the control loop drives. Implementations do not block and do not
+/// allocate in `read` or `write`.
+pub trait Plant: Send {
+    /// Sim or UDP.
+    fn kind(&self) -> PlantKind;
+    /// Current lifecycle state.
+    fn state(&self) -> PlantState;
+    /// The newest measurement (called once per control period).
+    fn read(&mut self) -> Result<Measurement, PlantError>;
+    /// Commands cable forces, N (called once per control period, after `read`).
+    fn write(&mut self, forces: [f64; 3]);
+    /// Ground truth, where the plant knows it.
+    fn truth(&self) -> Option<Truth> {
+        None
+    }
+    /// Whether the plant answers again after a fault (for `POST /api/recover`).
+    fn answering(&self) -> bool {
+        self.state() == PlantState::Active
+    }
+    /// Leaves `Fault` for `Active` when the plant answers again.
+    fn reset_fault(&mut self) -> bool;
+    /// Shuts down.
+    fn finalize(&mut self) {}
+}
+
+/// The in-process simulated robot. `write` applies the forces and advances one
+/// control period of simulated time.
+pub struct SimPlantAdapter {
+    sim: SimPlant,
+    state: PlantState,
+}
+
+impl SimPlantAdapter {
+    /// A simulated robot at the configured start pose.
+    pub fn new(config: &Config) -> Self {
+        Self {
+            sim: SimPlant::new(config),
+            state: PlantState::Active,
+        }
+    }
+}
+
+impl Plant for SimPlantAdapter {
+    fn kind(&self) -> PlantKind {
+        PlantKind::Sim
+    }
+    fn state(&self) -> PlantState {
+        self.state
+    }
+    fn read(&mut self) -> Result<Measurement, PlantError> {
+        Ok(self.sim.measure())
+    }
+    fn write(&mut self, forces: [f64; 3]) {
+        if self.state == PlantState::Active {
+            self.sim.apply(&Vector3::from(forces));
+            self.sim.step();
+        }
+    }
+    fn truth(&self) -> Option<Truth> {
+        let t = self.sim.truth();
+        Some(Truth {
+            connection_point: t.connection_point.into(),
+            reflector: t.reflector.into(),
+        })
+    }
+    fn reset_fault(&mut self) -> bool {
+        self.state = PlantState::Active;
+        true
+    }
+    fn finalize(&mut self) {
+        self.state = PlantState::Finalized;
+    }
+}

@@ -1,0 +1,412 @@
+//! The hardware protocol: small, versioned, little-endian UDP frames between
+//! the control server and a plant (the real robot's drive computer, or
+//! `cabletwin emulate`).
+//!
+//! # Wire format, version 1
+//!
+//! One frame per UDP datagram. All integers and floats are little-endian;
+//! floats are IEEE 754 binary64. Every frame starts with the same 16-byte
+//! header:
+//!
+//! | offset | size | field | value |
+//! | --- | --- | --- | --- |
+//! | 0 | 4 | magic | ASCII `CTWN` (`0x43 0x54 0x57 0x4e`) |
+//! | 4 | 1 | version | `1` |
+//! | 5 | 1 | kind | `1` = sensor frame, `2` = command frame |
+//! | 6 | 2 | reserved | `0` (a receiver ignores it; a sender writes 0) |
+//! | 8 | 8 | sequence | `u64`, incremented by one per frame by its sender |
+//!
+//! **Sensor frame** (`kind = 1`, plant → server, 80 bytes):
+//!
+//! | offset | size | field |
+//! | --- | --- | --- |
+//! | 16 | 8 | timestamp: the plant's clock, seconds (`f64`) |
+//! | 24 | 24 | cable lengths `l_1, l_2, l_3`, metres (3 × `f64`) |
+//! | 48 | 32 | laser tracker beam path lengths `d_1 .. d_4`, metres (4 × `f64`) |
+//!
+//! **Command frame** (`kind = 2`, server → plant, 40 bytes):
+//!
+//! | offset | size | field |
+//! | --- | --- | --- |
+//! | 16 | 24 | cable forces `F_1, F_2, F_3`, newtons (3 × `f64`) |
+//!
+//! # Rules
+//!
+//! - A datagram whose length is not exactly the size of its kind, whose magic,
+//!   version or kind is unknown, or that carries a NaN or an infinity is
+//!   rejected whole ([`DecodeError`]); a receiver never acts on part of a frame.
+//! - The server sends one command frame per control period. The plant sends one
+//!   sensor frame per control period to the address the latest valid command
+//!   frame came from (or to a fixed peer it was configured with), so the first
+//!   command frame is also the "hello".
+//! - A receiver keeps the frame with the highest sequence number it has seen and
+//!   drops older ones (UDP may reorder). A sequence number lower than the last
+//!   one by more than [`SEQUENCE_RESTART_WINDOW`] is taken as a restarted sender.
+//! - A plant that receives no command for a while holds its last forces (the
+//!   emulator freezes its simulation until commands come back); the server's
+//!   watchdog puts it in `fault` when no valid sensor frame arrives for
+//!   `watchdog_periods` control periods.
+//!
+//! Encoding writes into fixed-size arrays and decoding reads from a borrowed
+//! slice: neither allocates, so both run on the control thread.
+
+use thiserror::Error;
+
+/// The four magic bytes at the start of every frame.
+pub const MAGIC: [u8; 4] = *b"CTWN";
+/// The protocol version this module speaks.
+pub const VERSION: u8 = 1;
+/// Size of the common header.
+pub const HEADER_LEN: usize = 16;
+/// Size of a sensor frame.
+pub const SENSOR_LEN: usize = HEADER_LEN + 8 + 3 * 8 + 4 * 8;
+/// Size of a command frame.
+pub const COMMAND_LEN: usize = HEADER_LEN + 3 * 8;
+/// The largest frame of this version (a receive buffer of this size suffices;
+/// receivers use a larger one to detect oversized datagrams).
+pub const MAX_FRAME_LEN: usize = SENSOR_LEN;
+/// A sequence number this much below the last one means the sender restarted.
+pub const SEQUENCE_RESTART_WINDOW: u64 = 1000;
+
+/// Frame kind byte of a sensor frame.
+pub const KIND_SENSOR: u8 = 1;
+/// Frame kind byte of a command frame.
+pub const KIND_COMMAND: u8 = 2;
+
+/// Plant → server: what the robot measured at `timestamp`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFrame {
+    /// Sender's sequence number.
+    pub sequence: u64,
+    /// Plant clock, seconds.
+    pub timestamp: f64,
+    /// Cable lengths, metres.
+    pub cable_lengths: [f64; 3],
+    /// Laser tracker beam path lengths, metres.
+    pub tracker_paths: [f64; 4],
+}
+
+/// Server → plant: the cable forces to apply from now on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandFrame {
+    /// Sender's sequence number.
+    pub sequence: u64,
+    /// Cable forces, newtons.
+    pub forces: [f64; 3],
+}
+
+/// A decoded frame of either kind.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Frame {
+    /// A sensor frame.
+    Sensor(SensorFrame),
+    /// A command frame.
+    Command(CommandFrame),
+}
+
+/// Why a datagram is not a valid frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum DecodeError {
+    /// Shorter than the header.
+    #[error("datagram of {len} bytes is shorter than the {HEADER_LEN}-byte header")]
+    TooShort {
+        /// Bytes received.
+        len: usize,
+    },
+    /// The first four bytes are not [`MAGIC`].
+    #[error("bad magic {found:02x?} (expected \"CTWN\")")]
+    BadMagic {
+        /// The bytes found.
+        found: [u8; 4],
+    },
+    /// A protocol version this build does not speak.
+    #[error("unsupported protocol version {found} (this build speaks {VERSION})")]
+    UnsupportedVersion {
+        /// The version byte found.
+        found: u8,
+    },
+    /// A kind byte that is neither sensor nor command.
+    #[error("unknown frame kind {found}")]
+    UnknownKind {
+        /// The kind byte found.
+        found: u8,
+    },
+    /// The length does not match the frame kind.
+    #[error("{kind} frame of {len} bytes (expected {expected})")]
+    WrongLength {
+        /// `"sensor"` or `"command"`.
+        kind: &'static str,
+        /// Bytes received.
+        len: usize,
+        /// Bytes expected for that kind.
+        expected: usize,
+    },
+    /// A field holds NaN or an infinity.
+    #[error("non-finite value in field {field}")]
+    NonFinite {
+        /// The field's name.
+        field: &'static str,
+    },
+}
+
+fn header(kind: u8, sequence: u64, out: &mut [u8]) {
+    out[0..4].copy_from_slice(&MAGIC);
+    out[4] = VERSION;
+    out[5] = kind;
+    out[6] = 0;
+    out[7] = 0;
+    out[8..16].copy_from_slice(&sequence.to_le_bytes());
+}
+
+fn put_f64s(values: &[f64], out: &mut [u8]) {
+    for (v, chunk) in values.iter().zip(out.chunks_exact_mut(8)) {
+        chunk.copy_from_slice(&v.to_le_bytes());
+    }
+}
+
+fn get_f64(bytes: &[u8], offset: usize, field: &'static str) -> Result<f64, DecodeError> {
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&bytes[offset..offset + 8]);
+    let v = f64::from_le_bytes(b);
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(DecodeError::NonFinite { field })
+    }
+}
+
+impl SensorFrame {
+    /// Encodes the frame. Non-finite values are encoded as they are (the
+    /// receiver rejects them); a well-behaved plant never sends them.
+    pub fn encode(&self) -> [u8; SENSOR_LEN] {
+        let mut out = [0u8; SENSOR_LEN];
+        header(KIND_SENSOR, self.sequence, &mut out);
+        put_f64s(&[self.timestamp], &mut out[16..24]);
+        put_f64s(&self.cable_lengths, &mut out[24..48]);
+        put_f64s(&self.tracker_paths, &mut out[48..80]);
+        out
+    }
+}
+
+impl CommandFrame {
+    /// Encodes the frame.
+    pub fn encode(&self) -> [u8; COMMAND_LEN] {
+        let mut out = [0u8; COMMAND_LEN];
+        header(KIND_COMMAND, self.sequence, &mut out);
+        put_f64s(&self.forces, &mut out[16..40]);
+        out
+    }
+}
+
+/// Decodes one datagram: checks length, magic, version, kind and that every
+/// number is finite. Never panics, never allocates.
+pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
+    if bytes.len() < HEADER_LEN {
+        return Err(DecodeError::TooShort { len: bytes.len() });
+    }
+    let mut magic = [0u8; 4];
+    magic.copy_from_slice(&bytes[0..4]);
+    if magic != MAGIC {
+        return Err(DecodeError::BadMagic { found: magic });
+    }
+    if bytes[4] != VERSION {
+        return Err(DecodeError::UnsupportedVersion { found: bytes[4] });
+    }
+    let mut seq = [0u8; 8];
+    seq.copy_from_slice(&bytes[8..16]);
+    let sequence = u64::from_le_bytes(seq);
+    match bytes[5] {
+        KIND_SENSOR => {
+            if bytes.len() != SENSOR_LEN {
+                return Err(DecodeError::WrongLength {
+                    kind: "sensor",
+                    len: bytes.len(),
+                    expected: SENSOR_LEN,
+                });
+            }
+            const LENGTHS: [&str; 3] = ["cable_lengths[0]", "cable_lengths[1]", "cable_lengths[2]"];
+            const PATHS: [&str; 4] = [
+                "tracker_paths[0]",
+                "tracker_paths[1]",
+                "tracker_paths[2]",
+                "tracker_paths[3]",
+            ];
+            let timestamp = get_f64(bytes, 16, "timestamp")?;
+            let mut cable_lengths = [0.0; 3];
+            for (i, l) in cable_lengths.iter_mut().enumerate() {
+                *l = get_f64(bytes, 24 + 8 * i, LENGTHS[i])?;
+            }
+            let mut tracker_paths = [0.0; 4];
+            for (i, d) in tracker_paths.iter_mut().enumerate() {
+                *d = get_f64(bytes, 48 + 8 * i, PATHS[i])?;
+            }
+            Ok(Frame::Sensor(SensorFrame {
+                sequence,
+                timestamp,
+                cable_lengths,
+                tracker_paths,
+            }))
+        }
+        KIND_COMMAND => {
+            if bytes.len() != COMMAND_LEN {
+                return Err(DecodeError::WrongLength {
+                    kind: "command",
+                    len: bytes.len(),
+                    expected: COMMAND_LEN,
+                });
+            }
+            const FORCES: [&str; 3] = ["forces[0]", "forces[1]", "forces[2]"];
+            let mut forces = [0.0; 3];
+            for (i, f) in forces.iter_mut().enumerate() {
+                *f = get_f64(bytes, 16 + 8 * i, FORCES[i])?;
+            }
+            Ok(Frame::Command(CommandFrame { sequence, forces }))
+        }
+        other => Err(DecodeError::UnknownKind { found: other }),
+    }
+}
+
+/// Whether a frame with sequence `new` should replace the last accepted one
+/// `last` (newer, or a sender that restarted from a low number).
+pub fn is_newer(last: Option<u64>, new: u64) -> bool {
+    match last {
+        None => true,
+        Some(last) => new > last || last - new > SEQUENCE_RESTART_WINDOW,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn sensor() -> SensorFrame {
+        SensorFrame {
+            sequence: 0x0102_0304_0506_0708,
+            timestamp: 1.5,
+            cable_lengths: [1.0, 1.25, -0.5],
+            tracker_paths: [2.0, 2.5, 3.0, 3.5],
+        }
+    }
+
+    #[test]
+    fn sensor_frame_layout_is_little_endian_and_round_trips() {
+        let bytes = sensor().encode();
+        assert_eq!(bytes.len(), 80);
+        assert_eq!(&bytes[0..4], b"CTWN");
+        assert_eq!(bytes[4], 1);
+        assert_eq!(bytes[5], 1);
+        assert_eq!(&bytes[8..16], &[8, 7, 6, 5, 4, 3, 2, 1]);
+        // 1.5 = 0x3FF8_0000_0000_0000
+        assert_eq!(&bytes[16..24], &[0, 0, 0, 0, 0, 0, 0xf8, 0x3f]);
+        assert_eq!(decode(&bytes), Ok(Frame::Sensor(sensor())));
+    }
+
+    #[test]
+    fn command_frame_round_trips() {
+        let c = CommandFrame {
+            sequence: 7,
+            forces: [1.0, 2.0, 50.0],
+        };
+        let bytes = c.encode();
+        assert_eq!(bytes.len(), 40);
+        assert_eq!(bytes[5], 2);
+        // 2.0 = 0x4000_0000_0000_0000, the second force at offset 24
+        assert_eq!(&bytes[24..32], &[0, 0, 0, 0, 0, 0, 0, 0x40]);
+        assert_eq!(decode(&bytes), Ok(Frame::Command(c)));
+    }
+
+    #[test]
+    fn decoder_names_each_fault() {
+        let good = sensor().encode();
+        assert_eq!(decode(&good[..10]), Err(DecodeError::TooShort { len: 10 }));
+        let mut b = good;
+        b[0] = b'X';
+        assert!(matches!(decode(&b), Err(DecodeError::BadMagic { .. })));
+        let mut b = good;
+        b[4] = 2;
+        assert_eq!(decode(&b), Err(DecodeError::UnsupportedVersion { found: 2 }));
+        let mut b = good;
+        b[5] = 9;
+        assert_eq!(decode(&b), Err(DecodeError::UnknownKind { found: 9 }));
+        assert_eq!(
+            decode(&good[..79]),
+            Err(DecodeError::WrongLength {
+                kind: "sensor",
+                len: 79,
+                expected: 80
+            })
+        );
+        let mut f = sensor();
+        f.tracker_paths[2] = f64::NAN;
+        assert_eq!(
+            decode(&f.encode()),
+            Err(DecodeError::NonFinite {
+                field: "tracker_paths[2]"
+            })
+        );
+        let c = CommandFrame {
+            sequence: 1,
+            forces: [1.0, f64::INFINITY, 1.0],
+        };
+        assert_eq!(
+            decode(&c.encode()),
+            Err(DecodeError::NonFinite { field: "forces[1]" })
+        );
+    }
+
+    #[test]
+    fn sequence_ordering() {
+        assert!(is_newer(None, 0));
+        assert!(is_newer(Some(5), 6));
+        assert!(!is_newer(Some(6), 6));
+        assert!(!is_newer(Some(6), 5));
+        assert!(is_newer(Some(5000), 3), "restarted sender");
+    }
+
+    fn assert_finite(frame: &Frame) {
+        match frame {
+            Frame::Sensor(s) => {
+                assert!(s.timestamp.is_finite());
+                assert!(s.cable_lengths.iter().all(|v| v.is_finite()));
+                assert!(s.tracker_paths.iter().all(|v| v.is_finite()));
+            }
+            Frame::Command(c) => assert!(c.forces.iter().all(|v| v.is_finite())),
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        /// Random bytes never panic and never decode into a non-finite value.
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..128)) {
+            if let Ok(frame) = decode(&bytes) {
+                assert_finite(&frame);
+            }
+        }
+
+        /// A valid header followed by random payload bytes of the right length:
+        /// decodes only into finite values (this reaches the float checks that
+        /// pure random bytes rarely do).
+        #[test]
+        fn random_payloads_decode_finite(kind in 1u8..=2, payload in proptest::collection::vec(any::<u8>(), 64)) {
+            let len = if kind == KIND_SENSOR { SENSOR_LEN } else { COMMAND_LEN };
+            let mut bytes = vec![0u8; len];
+            header(kind, 42, &mut bytes);
+            bytes[HEADER_LEN..].copy_from_slice(&payload[..len - HEADER_LEN]);
+            match decode(&bytes) {
+                Ok(frame) => assert_finite(&frame),
+                Err(e) => prop_assert!(matches!(e, DecodeError::NonFinite { .. })),
+            }
+        }
+
+        /// Every finite sensor frame round-trips bit for bit.
+        #[test]
+        fn finite_sensor_frames_round_trip(seq in any::<u64>(), t in -1e9f64..1e9,
+            l in proptest::array::uniform3(-1e3f64..1e3), d in proptest::array::uniform4(-1e3f64..1e3)) {
+            let f = SensorFrame { sequence: seq, timestamp: t, cable_lengths: l, tracker_paths: d };
+            prop_assert_eq!(decode(&f.encode()), Ok(Frame::Sensor(f)));
+        }
+    }
+}

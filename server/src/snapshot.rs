@@ -1,0 +1,179 @@
+//! The state snapshot the control loop publishes once per wall-clock tick:
+//! the JSON of `GET /api/state`, of each WebSocket frame and of each telemetry
+//! row. `Copy`, fixed size: building and sending one does not allocate.
+
+use serde::Serialize;
+use utoipa::ToSchema;
+
+/// The controller's mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// At rest on a set point.
+    Holding,
+    /// A goal is active (or being canceled).
+    Moving,
+    /// The plant went silent or sent bad data; forces at a safe hold.
+    Fault,
+}
+
+/// Why the server is in `fault`. Displayed as the state's `fault_reason`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FaultReason {
+    /// No valid sensor frame for this many control periods.
+    Watchdog {
+        /// The configured watchdog, periods.
+        periods: u32,
+    },
+    /// The plant sent a value that cannot be a measurement.
+    BadData {
+        /// Which field.
+        field: &'static str,
+    },
+    /// The controller could not produce finite forces.
+    Controller,
+}
+
+impl std::fmt::Display for FaultReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FaultReason::Watchdog { periods } => write!(
+                f,
+                "watchdog: no valid sensor frame from the plant for {periods} control periods"
+            ),
+            FaultReason::BadData { field } => {
+                write!(f, "plant sent an impossible measurement ({field})")
+            }
+            FaultReason::Controller => write!(f, "controller produced non-finite forces"),
+        }
+    }
+}
+
+fn fault_reason_ser<S: serde::Serializer>(
+    r: &Option<FaultReason>,
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    match r {
+        None => s.serialize_none(),
+        Some(r) => s.collect_str(r),
+    }
+}
+
+/// The pendulum's estimated angles and rates (the paper's θ, φ, eq. 8).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, ToSchema)]
+pub struct Pendulum {
+    /// rad
+    pub theta: f64,
+    /// rad
+    pub phi: f64,
+    /// rad/s
+    pub theta_dot: f64,
+    /// rad/s
+    pub phi_dot: f64,
+}
+
+/// One state sample (api.md, "State fields").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+pub struct Snapshot {
+    /// Simulated (or plant) time, s.
+    pub time: f64,
+    /// `holding`, `moving` or `fault`.
+    pub mode: Mode,
+    /// Null unless in fault.
+    #[serde(serialize_with = "fault_reason_ser")]
+    #[schema(value_type = Option<String>)]
+    pub fault_reason: Option<FaultReason>,
+    /// Id of the active goal, or null.
+    pub active_goal: Option<u64>,
+    /// Estimated connection point, m.
+    pub connection_point: [f64; 3],
+    /// Estimated connection point velocity, m/s.
+    pub connection_point_velocity: [f64; 3],
+    /// Estimated reflector (what the controller uses), m.
+    pub reflector: [f64; 3],
+    /// Ground-truth reflector of the simulated plant; null on hardware.
+    pub reflector_true: Option<[f64; 3]>,
+    /// Ground-truth connection point of the simulated plant; null on hardware.
+    pub connection_point_true: Option<[f64; 3]>,
+    /// Reflector set point now, m.
+    pub reference: [f64; 3],
+    /// `reference - reflector`, m.
+    pub tracking_error: [f64; 3],
+    /// Pendulum angles and rates.
+    pub pendulum: Pendulum,
+    /// Commanded cable forces, N.
+    pub cable_forces: [f64; 3],
+    /// Measured cable lengths, m.
+    pub cable_lengths: [f64; 3],
+    /// A force hit a limit this tick.
+    pub saturated: bool,
+    /// Deadline misses of the control loop since start.
+    pub deadline_misses: u64,
+}
+
+impl Snapshot {
+    /// A snapshot at rest at `reflector` below `connection_point` before the
+    /// first tick.
+    pub fn initial(connection_point: [f64; 3], reflector: [f64; 3]) -> Self {
+        Self {
+            time: 0.0,
+            mode: Mode::Holding,
+            fault_reason: None,
+            active_goal: None,
+            connection_point,
+            connection_point_velocity: [0.0; 3],
+            reflector,
+            reflector_true: None,
+            connection_point_true: None,
+            reference: reflector,
+            tracking_error: [0.0; 3],
+            pendulum: Pendulum::default(),
+            cable_forces: [0.0; 3],
+            cable_lengths: [0.0; 3],
+            saturated: false,
+            deadline_misses: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn serializes_with_api_field_names() {
+        let mut s = Snapshot::initial([0.0, 0.0, 1.0], [0.0, 0.0, 0.7]);
+        s.mode = Mode::Fault;
+        s.fault_reason = Some(FaultReason::Watchdog { periods: 50 });
+        let v = serde_json::to_value(s).unwrap();
+        let mut keys: Vec<_> = v.as_object().unwrap().keys().cloned().collect();
+        keys.sort();
+        let mut want = vec![
+            "time",
+            "mode",
+            "fault_reason",
+            "active_goal",
+            "connection_point",
+            "connection_point_velocity",
+            "reflector",
+            "reflector_true",
+            "connection_point_true",
+            "reference",
+            "tracking_error",
+            "pendulum",
+            "cable_forces",
+            "cable_lengths",
+            "saturated",
+            "deadline_misses",
+        ];
+        want.sort();
+        assert_eq!(keys, want);
+        assert_eq!(v["mode"], "fault");
+        assert!(v["fault_reason"].as_str().unwrap().contains("50 control periods"));
+        assert!(v["reflector_true"].is_null());
+        assert_eq!(v["reflector"][2], 0.7);
+        let p = v["pendulum"].as_object().unwrap();
+        assert_eq!(p.len(), 4);
+        assert!(p.contains_key("theta_dot"));
+    }
+}

@@ -1,0 +1,295 @@
+//! The hardware adapter: a [`Plant`] over the UDP protocol of
+//! [`crate::protocol`], with the watchdog.
+//!
+//! The socket is non-blocking and connected to the plant's address, so it
+//! only hears that address. `read` drains every datagram that arrived since
+//! the last period, keeps the valid sensor frame with the newest sequence
+//! number and returns it; when no new frame came it returns the last one
+//! again until the watchdog runs out (`watchdog_periods` periods with no
+//! valid frame), then [`PlantError::Silent`] and the state `Fault`. Invalid
+//! datagrams are counted and otherwise ignored (they do not feed the
+//! watchdog). `write` sends one command frame per period; the first one is
+//! also the plant's "hello".
+
+use std::io::ErrorKind;
+use std::net::{SocketAddr, UdpSocket};
+
+use crate::control::Measurement;
+use crate::plant::{Plant, PlantError, PlantKind, PlantState};
+use crate::protocol::{self, CommandFrame, Frame, SensorFrame};
+use nalgebra::Vector3;
+
+/// Counters of the UDP link.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    /// Valid sensor frames accepted.
+    pub frames_ok: u64,
+    /// Datagrams that failed to decode, or were not sensor frames.
+    pub frames_bad: u64,
+    /// Valid sensor frames dropped as older than one already accepted.
+    pub frames_stale: u64,
+    /// Command frames sent.
+    pub commands_sent: u64,
+    /// Send errors (e.g. nobody listening).
+    pub send_errors: u64,
+}
+
+/// Hardware over UDP.
+pub struct UdpPlant {
+    socket: UdpSocket,
+    watchdog_periods: u32,
+    state: PlantState,
+    last: Option<SensorFrame>,
+    last_seq: Option<u64>,
+    periods_silent: u32,
+    tx_seq: u64,
+    buf: [u8; 256],
+    /// Link counters.
+    pub stats: LinkStats,
+}
+
+impl UdpPlant {
+    /// Binds an ephemeral local port and connects it to the plant at `peer`.
+    pub fn connect(peer: SocketAddr, watchdog_periods: u32) -> std::io::Result<Self> {
+        let local: SocketAddr = if peer.is_ipv4() {
+            "0.0.0.0:0".parse().unwrap_or_else(|_| unreachable!())
+        } else {
+            "[::]:0".parse().unwrap_or_else(|_| unreachable!())
+        };
+        let socket = UdpSocket::bind(local)?;
+        socket.connect(peer)?;
+        socket.set_nonblocking(true)?;
+        Ok(Self {
+            socket,
+            watchdog_periods: watchdog_periods.max(1),
+            state: PlantState::Inactive,
+            last: None,
+            last_seq: None,
+            periods_silent: 0,
+            tx_seq: 0,
+            buf: [0; 256],
+            stats: LinkStats::default(),
+        })
+    }
+
+    /// Drains the socket; returns whether a new valid sensor frame arrived.
+    fn drain(&mut self) -> bool {
+        let mut fresh = false;
+        loop {
+            match self.socket.recv(&mut self.buf) {
+                Ok(n) => match protocol::decode(&self.buf[..n]) {
+                    Ok(Frame::Sensor(f)) => {
+                        if protocol::is_newer(self.last_seq, f.sequence) {
+                            self.last_seq = Some(f.sequence);
+                            self.last = Some(f);
+                            self.stats.frames_ok += 1;
+                            fresh = true;
+                        } else {
+                            self.stats.frames_stale += 1;
+                        }
+                    }
+                    Ok(Frame::Command(_)) | Err(_) => self.stats.frames_bad += 1,
+                },
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                // ICMP port unreachable from an earlier send, and the like:
+                // nothing to read this time.
+                Err(_) => break,
+            }
+        }
+        fresh
+    }
+}
+
+fn check(f: &SensorFrame) -> Result<Measurement, PlantError> {
+    const L: [&str; 3] = ["cable_lengths[0]", "cable_lengths[1]", "cable_lengths[2]"];
+    const D: [&str; 4] = [
+        "tracker_paths[0]",
+        "tracker_paths[1]",
+        "tracker_paths[2]",
+        "tracker_paths[3]",
+    ];
+    for (i, l) in f.cable_lengths.iter().enumerate() {
+        if *l <= 0.0 {
+            return Err(PlantError::BadData { field: L[i] });
+        }
+    }
+    for (i, d) in f.tracker_paths.iter().enumerate() {
+        if *d <= 0.0 {
+            return Err(PlantError::BadData { field: D[i] });
+        }
+    }
+    Ok(Measurement {
+        cable_lengths: Vector3::from(f.cable_lengths),
+        tracker_paths: f.tracker_paths,
+    })
+}
+
+impl Plant for UdpPlant {
+    fn kind(&self) -> PlantKind {
+        PlantKind::Udp
+    }
+
+    fn state(&self) -> PlantState {
+        self.state
+    }
+
+    fn read(&mut self) -> Result<Measurement, PlantError> {
+        if self.drain() {
+            self.periods_silent = 0;
+        } else {
+            self.periods_silent = self.periods_silent.saturating_add(1);
+        }
+        if self.periods_silent >= self.watchdog_periods {
+            if self.state != PlantState::Finalized {
+                self.state = PlantState::Fault;
+            }
+            return Err(PlantError::Silent {
+                periods: self.periods_silent,
+            });
+        }
+        let Some(frame) = self.last else {
+            return Err(PlantError::NotReady);
+        };
+        match check(&frame) {
+            Ok(m) => {
+                if self.state == PlantState::Inactive {
+                    self.state = PlantState::Active;
+                }
+                Ok(m)
+            }
+            Err(e) => {
+                self.state = PlantState::Fault;
+                Err(e)
+            }
+        }
+    }
+
+    fn write(&mut self, forces: [f64; 3]) {
+        if self.state == PlantState::Finalized || forces.iter().any(|f| !f.is_finite()) {
+            return;
+        }
+        self.tx_seq += 1;
+        let frame = CommandFrame {
+            sequence: self.tx_seq,
+            forces,
+        }
+        .encode();
+        match self.socket.send(&frame) {
+            Ok(_) => self.stats.commands_sent += 1,
+            Err(_) => self.stats.send_errors += 1,
+        }
+    }
+
+    fn answering(&self) -> bool {
+        self.periods_silent < self.watchdog_periods
+            && self.last.as_ref().is_some_and(|f| check(f).is_ok())
+    }
+
+    fn reset_fault(&mut self) -> bool {
+        if self.answering() {
+            self.state = PlantState::Active;
+            true
+        } else {
+            false
+        }
+    }
+
+    fn finalize(&mut self) {
+        self.state = PlantState::Finalized;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(seq: u64, l0: f64) -> [u8; protocol::SENSOR_LEN] {
+        SensorFrame {
+            sequence: seq,
+            timestamp: seq as f64 * 1e-3,
+            cable_lengths: [l0, 1.2, 1.3],
+            tracker_paths: [2.0, 2.1, 2.2, 2.3],
+        }
+        .encode()
+    }
+
+    /// A fake plant socket and a UdpPlant connected to it. Reads happen after
+    /// the sends return; loopback delivery is synchronous on Linux, and each
+    /// test drains with a bounded retry so it does not depend on timing.
+    fn pair(watchdog: u32) -> (UdpSocket, UdpPlant) {
+        let fake = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let plant = UdpPlant::connect(fake.local_addr().unwrap(), watchdog).unwrap();
+        (fake, plant)
+    }
+
+    fn read_until_fresh(p: &mut UdpPlant) -> Result<Measurement, PlantError> {
+        let before = p.stats.frames_ok + p.stats.frames_bad + p.stats.frames_stale;
+        for _ in 0..1000 {
+            let r = p.read();
+            if p.stats.frames_ok + p.stats.frames_bad + p.stats.frames_stale > before {
+                return r;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        panic!("no datagram arrived");
+    }
+
+    #[test]
+    fn newest_frame_wins_and_bad_frames_are_counted() {
+        let (fake, mut p) = pair(10_000);
+        assert_eq!(p.read(), Err(PlantError::NotReady));
+        assert_eq!(p.state(), PlantState::Inactive);
+        // Say hello so the fake knows our address.
+        p.write([1.0, 2.0, 3.0]);
+        let mut buf = [0u8; 64];
+        let (n, from) = fake.recv_from(&mut buf).unwrap();
+        assert_eq!(
+            protocol::decode(&buf[..n]),
+            Ok(Frame::Command(CommandFrame {
+                sequence: 1,
+                forces: [1.0, 2.0, 3.0]
+            }))
+        );
+        fake.send_to(&frame(5, 1.5), from).unwrap();
+        let m = read_until_fresh(&mut p).unwrap();
+        assert_eq!(m.cable_lengths[0], 1.5);
+        assert_eq!(p.state(), PlantState::Active);
+        // An older frame is dropped; garbage is counted as bad.
+        fake.send_to(&frame(4, 9.0), from).unwrap();
+        let m = read_until_fresh(&mut p).unwrap();
+        assert_eq!(m.cable_lengths[0], 1.5);
+        assert_eq!(p.stats.frames_stale, 1);
+        fake.send_to(b"garbage", from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert_eq!(p.stats.frames_bad, 1);
+        // A negative length is an impossible measurement: fault, named field.
+        fake.send_to(&frame(6, -1.0), from).unwrap();
+        assert_eq!(
+            read_until_fresh(&mut p),
+            Err(PlantError::BadData {
+                field: "cable_lengths[0]"
+            })
+        );
+        assert_eq!(p.state(), PlantState::Fault);
+    }
+
+    #[test]
+    fn watchdog_trips_after_n_silent_periods_and_recovers_only_with_frames() {
+        let (fake, mut p) = pair(3);
+        p.write([1.0, 1.0, 1.0]);
+        let mut buf = [0u8; 64];
+        let (_, from) = fake.recv_from(&mut buf).unwrap();
+        fake.send_to(&frame(1, 1.0), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert_eq!(p.read().map(|m| m.cable_lengths[0]), Ok(1.0));
+        assert!(p.read().is_ok());
+        assert_eq!(p.read(), Err(PlantError::Silent { periods: 3 }));
+        assert_eq!(p.state(), PlantState::Fault);
+        assert!(!p.reset_fault());
+        fake.send_to(&frame(2, 1.0), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert!(p.answering());
+        assert!(p.reset_fault());
+        assert_eq!(p.state(), PlantState::Active);
+    }
+}
