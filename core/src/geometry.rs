@@ -263,7 +263,10 @@ mod tests {
         let err = g
             .feasible_forces(&p, 0.7, 9.81, &Vector3::zeros(), 0.5, 50.0)
             .unwrap_err();
-        assert!(matches!(err, WorkspaceError::ForceOutOfRange { .. }), "{err}");
+        assert!(
+            matches!(err, WorkspaceError::ForceOutOfRange { .. }),
+            "{err}"
+        );
     }
 
     #[test]

@@ -15,7 +15,12 @@
 //! | --- | --- | --- |
 //! | [`config`] | robot, controller and disturbance parameters | scenarios.md |
 //! | [`geometry`] | cable vectors, angles, `D(x)`, kinematics, wrench feasibility | eq. 5-7, 31, 38 |
+//! | [`plant`] | 3-DoF point-mass and 5-DoF pendulum models, linearization | eq. 1-21, 42-44 |
 #![warn(missing_docs)]
 
-
+pub mod config;
 pub mod geometry;
+pub mod plant;
+
+/// The controllers a config or the API may select.
+pub const CONTROLLERS: &[&str] = &["el", "el_lqr"];

@@ -1,0 +1,566 @@
+//! The robot, disturbance and controller configuration.
+//!
+//! One type, [`Config`], is the TOML file of `cabletwin --config` and the JSON of
+//! `GET /api/config`, with the same field names. Every field left out takes the
+//! built-in default of `scenarios.md`, so a file that sets only `l = 0.5` is
+//! valid. Loading refuses unknown fields and wrong types (serde), and
+//! [`Config::validate`] refuses physically impossible robots with a
+//! [`ConfigError`] that names the field.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::CableGeometry;
+
+/// The disturbance profile of `scenarios.md`: which of the configured
+/// measurement, drive and friction effects the simulated plant applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Disturbance {
+    /// No noise, no friction, no lag.
+    Ideal,
+    /// Sensor noise, first-order force lag and one period of measurement delay.
+    Sensors,
+    /// `sensors` plus winch stick-slip friction.
+    #[default]
+    Realistic,
+}
+
+impl Disturbance {
+    /// The profile's name as written in the config.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ideal => "ideal",
+            Self::Sensors => "sensors",
+            Self::Realistic => "realistic",
+        }
+    }
+}
+
+/// Measurement and drive effects of the `sensors` profile (also part of `realistic`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorNoise {
+    /// Standard deviation of each laser tracker's path length, m.
+    pub tracker_sigma_m: f64,
+    /// Standard deviation of each cable length (winch encoder), m.
+    pub cable_sigma_m: f64,
+    /// Time constant of the first-order lag between commanded and actual cable force, s.
+    pub force_lag_s: f64,
+    /// Measurement delay in control periods.
+    pub delay_periods: u32,
+}
+
+impl Default for SensorNoise {
+    fn default() -> Self {
+        Self {
+            tracker_sigma_m: 5e-6,
+            cable_sigma_m: 10e-6,
+            force_lag_s: 0.005,
+            delay_periods: 1,
+        }
+    }
+}
+
+/// Winch stick-slip friction of the `realistic` profile, acting on each cable.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Friction {
+    /// Static (breakaway) friction force, N.
+    pub static_n: f64,
+    /// Coulomb (sliding) friction force, N.
+    pub coulomb_n: f64,
+    /// Viscous friction on cable speed, N·s/m.
+    pub viscous_ns_per_m: f64,
+    /// Pre-sliding stiffness of a stuck winch, N/m; 0 picks the stiffest
+    /// value the plant integrator resolves (see [`crate::winch`]).
+    pub stiffness_n_per_m: f64,
+}
+
+impl Default for Friction {
+    fn default() -> Self {
+        Self {
+            static_n: 0.03,
+            coulomb_n: 0.02,
+            viscous_ns_per_m: 0.05,
+            stiffness_n_per_m: 0.0,
+        }
+    }
+}
+
+/// Kinematic limits the trajectory planner keeps to when a goal has no duration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Limits {
+    /// Largest reference speed, m/s.
+    pub v_max: f64,
+    /// Largest reference acceleration, m/s².
+    pub a_max: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            v_max: 0.25,
+            a_max: 0.5,
+        }
+    }
+}
+
+/// The whole configuration: robot, sensors, disturbances, limits, controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Cable detachment points `X_D,i` (pulleys), m.
+    pub pulleys: [[f64; 3]; 3],
+    /// Mass of the connection point and platform, kg.
+    pub m1: f64,
+    /// Mass of the reflector at the end of the rod, kg.
+    pub m2: f64,
+    /// Rod length `l = |r2 - r1|`, m.
+    pub l: f64,
+    /// Gravitational acceleration (along -z), m/s².
+    pub g: f64,
+    /// Smallest cable force the drives may command, N.
+    pub force_min: f64,
+    /// Largest cable force the drives may command, N.
+    pub force_max: f64,
+    /// Control rate, Hz.
+    pub control_rate_hz: f64,
+    /// Plant integration steps per control period (RK4), at least 1.
+    pub plant_substeps: u32,
+    /// Connection point at the start, at rest with the reflector hanging below, m.
+    pub start: [f64; 3],
+    /// Laser tracker positions, m.
+    pub trackers: [[f64; 3]; 4],
+    /// The disturbance profile.
+    pub disturbance: Disturbance,
+    /// Sensor noise, force lag and delay (applied in `sensors` and `realistic`).
+    pub sensors: SensorNoise,
+    /// Winch friction (applied in `realistic`).
+    pub friction: Friction,
+    /// Planner limits.
+    pub limits: Limits,
+    /// The controller: `el_lqr` (the paper's scheme) by default.
+    pub controller: String,
+    /// Seed of the simulated sensor noise: the same seed gives the same run.
+    pub seed: u64,
+    /// Control periods without a valid sensor frame before the server faults.
+    pub watchdog_periods: u32,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        // Radius 1.2 m at azimuths 90°, 210°, 330°, height 2 m; 1.2 cos 30° written out.
+        const C30: f64 = 1.039_230_484_541_326_3;
+        Self {
+            pulleys: [[0.0, 1.2, 2.0], [-C30, -0.6, 2.0], [C30, -0.6, 2.0]],
+            m1: 0.5,
+            m2: 0.2,
+            l: 0.3,
+            g: 9.81,
+            force_min: 0.5,
+            force_max: 50.0,
+            control_rate_hz: 1000.0,
+            plant_substeps: 1,
+            start: [0.0, 0.0, 1.0],
+            trackers: [
+                [1.5, 1.5, 0.0],
+                [-1.5, 1.5, 0.0],
+                [-1.5, -1.5, 0.0],
+                [1.5, -1.5, 0.0],
+            ],
+            disturbance: Disturbance::default(),
+            sensors: SensorNoise::default(),
+            friction: Friction::default(),
+            limits: Limits::default(),
+            controller: "el_lqr".to_string(),
+            seed: 1,
+            watchdog_periods: 50,
+        }
+    }
+}
+
+/// A configuration that cannot be used, naming the field and what is wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// The TOML or JSON could not be read into a [`Config`]: syntax, an unknown
+    /// field or a wrong type. The message names the key.
+    #[error("config: {0}")]
+    Parse(String),
+    /// A field holds a value the robot cannot have.
+    #[error("config field `{field}`: {message}")]
+    Invalid {
+        /// The field, as written in the config (`pulleys`, `friction.static_n`, ...).
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+}
+
+impl ConfigError {
+    fn invalid(field: &str, message: impl Into<String>) -> Self {
+        Self::Invalid {
+            field: field.to_string(),
+            message: message.into(),
+        }
+    }
+
+    /// The offending field, where the error names one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            Self::Invalid { field, .. } => Some(field),
+            Self::Parse(_) => None,
+        }
+    }
+}
+
+fn v3(a: &[f64; 3]) -> Vector3<f64> {
+    Vector3::new(a[0], a[1], a[2])
+}
+
+impl Config {
+    /// Reads a TOML document; absent fields take their defaults. The result is validated.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The pulleys as vectors.
+    pub fn pulley_vectors(&self) -> [Vector3<f64>; 3] {
+        self.pulleys.map(|p| v3(&p))
+    }
+
+    /// The trackers as vectors.
+    pub fn tracker_vectors(&self) -> [Vector3<f64>; 4] {
+        self.trackers.map(|p| v3(&p))
+    }
+
+    /// The cable geometry.
+    pub fn geometry(&self) -> CableGeometry {
+        CableGeometry::new(self.pulley_vectors())
+    }
+
+    /// The connection point at the start.
+    pub fn start_connection_point(&self) -> Vector3<f64> {
+        v3(&self.start)
+    }
+
+    /// The reflector at the start, hanging `l` below the connection point.
+    pub fn start_reflector(&self) -> Vector3<f64> {
+        self.start_connection_point() - Vector3::new(0.0, 0.0, self.l)
+    }
+
+    /// Control period, s.
+    pub fn dt(&self) -> f64 {
+        1.0 / self.control_rate_hz
+    }
+
+    /// Total mass carried by the cables, kg.
+    pub fn total_mass(&self) -> f64 {
+        self.m1 + self.m2
+    }
+
+    /// Sensor effects in force for the profile (all zero in `ideal`).
+    pub fn effective_sensors(&self) -> SensorNoise {
+        match self.disturbance {
+            Disturbance::Ideal => SensorNoise {
+                tracker_sigma_m: 0.0,
+                cable_sigma_m: 0.0,
+                force_lag_s: 0.0,
+                delay_periods: 0,
+            },
+            _ => self.sensors,
+        }
+    }
+
+    /// Friction in force for the profile (zero unless `realistic`).
+    pub fn effective_friction(&self) -> Friction {
+        match self.disturbance {
+            Disturbance::Realistic => self.friction,
+            _ => Friction {
+                static_n: 0.0,
+                coulomb_n: 0.0,
+                viscous_ns_per_m: 0.0,
+                stiffness_n_per_m: self.friction.stiffness_n_per_m,
+            },
+        }
+    }
+
+    /// Checks that the robot is physically possible; the error names the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::invalid(
+                    field,
+                    format!("must be a positive finite number, got {v}"),
+                ))
+            }
+        };
+        let non_negative = |field: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::invalid(
+                    field,
+                    format!("must be a finite number >= 0, got {v}"),
+                ))
+            }
+        };
+        positive("m1", self.m1)?;
+        positive("m2", self.m2)?;
+        positive("l", self.l)?;
+        positive("g", self.g)?;
+        positive("force_min", self.force_min)?;
+        positive("force_max", self.force_max)?;
+        positive("control_rate_hz", self.control_rate_hz)?;
+        if self.force_min >= self.force_max {
+            return Err(ConfigError::invalid(
+                "force_min",
+                format!(
+                    "must be below force_max ({} >= {})",
+                    self.force_min, self.force_max
+                ),
+            ));
+        }
+        if !(1..=100).contains(&self.plant_substeps) {
+            return Err(ConfigError::invalid(
+                "plant_substeps",
+                format!("must be 1 to 100, got {}", self.plant_substeps),
+            ));
+        }
+        if self.watchdog_periods == 0 {
+            return Err(ConfigError::invalid(
+                "watchdog_periods",
+                "must be at least 1",
+            ));
+        }
+        for (name, pts) in [
+            ("pulleys", &self.pulleys[..]),
+            ("trackers", &self.trackers[..]),
+        ] {
+            for (i, p) in pts.iter().enumerate() {
+                if p.iter().any(|c| !c.is_finite()) {
+                    return Err(ConfigError::invalid(
+                        &format!("{name}[{i}]"),
+                        format!("non-finite coordinate in {p:?}"),
+                    ));
+                }
+            }
+        }
+        if self.start.iter().any(|c| !c.is_finite()) {
+            return Err(ConfigError::invalid("start", "non-finite coordinate"));
+        }
+        let p = self.pulley_vectors();
+        for i in 0..3 {
+            for j in i + 1..3 {
+                if (p[i] - p[j]).norm() < 1e-3 {
+                    return Err(ConfigError::invalid(
+                        "pulleys",
+                        format!("pulleys {} and {} coincide", i + 1, j + 1),
+                    ));
+                }
+            }
+        }
+        let span = (p[1] - p[0]).cross(&(p[2] - p[0])).norm()
+            / ((p[1] - p[0]).norm() * (p[2] - p[0]).norm());
+        if span < 1e-3 {
+            return Err(ConfigError::invalid(
+                "pulleys",
+                "the three pulleys are collinear: the cables cannot span 3-D forces",
+            ));
+        }
+        let t = self.tracker_vectors();
+        for i in 0..4 {
+            for j in i + 1..4 {
+                if (t[i] - t[j]).norm() < 1e-3 {
+                    return Err(ConfigError::invalid(
+                        "trackers",
+                        format!("trackers {} and {} coincide", i + 1, j + 1),
+                    ));
+                }
+            }
+        }
+        let s = &self.sensors;
+        non_negative("sensors.tracker_sigma_m", s.tracker_sigma_m)?;
+        non_negative("sensors.cable_sigma_m", s.cable_sigma_m)?;
+        non_negative("sensors.force_lag_s", s.force_lag_s)?;
+        if s.delay_periods > 100 {
+            return Err(ConfigError::invalid(
+                "sensors.delay_periods",
+                format!("must be at most 100, got {}", s.delay_periods),
+            ));
+        }
+        let f = &self.friction;
+        non_negative("friction.static_n", f.static_n)?;
+        non_negative("friction.coulomb_n", f.coulomb_n)?;
+        non_negative("friction.viscous_ns_per_m", f.viscous_ns_per_m)?;
+        non_negative("friction.stiffness_n_per_m", f.stiffness_n_per_m)?;
+        if f.coulomb_n > f.static_n {
+            return Err(ConfigError::invalid(
+                "friction.coulomb_n",
+                format!(
+                    "must not exceed friction.static_n ({} > {})",
+                    f.coulomb_n, f.static_n
+                ),
+            ));
+        }
+        positive("limits.v_max", self.limits.v_max)?;
+        positive("limits.a_max", self.limits.a_max)?;
+        if !crate::CONTROLLERS.contains(&self.controller.as_str()) {
+            return Err(ConfigError::invalid(
+                "controller",
+                format!(
+                    "unknown controller {:?}; one of {:?}",
+                    self.controller,
+                    crate::CONTROLLERS
+                ),
+            ));
+        }
+        // The start pose: the whole robot at rest there needs cable forces
+        // inside the limits, and the reflector must hang clear of the pulleys.
+        let geo = self.geometry();
+        let start = self.start_connection_point();
+        if let Some(top) = p.iter().map(|q| q.z).reduce(f64::min) {
+            if start.z >= top {
+                return Err(ConfigError::invalid(
+                    "start",
+                    format!(
+                        "connection point z = {} is not below the lowest pulley (z = {top})",
+                        start.z
+                    ),
+                ));
+            }
+        }
+        geo.feasible_forces(
+            &start,
+            self.total_mass(),
+            self.g,
+            &Vector3::zeros(),
+            self.force_min,
+            self.force_max,
+        )
+        .map_err(|e| {
+            ConfigError::invalid(
+                "start",
+                format!("outside the wrench-feasible workspace: {e}"),
+            )
+        })?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_the_reference_robot_and_valid() {
+        let c = Config::default();
+        c.validate().unwrap();
+        for (p, az) in c.pulleys.iter().zip([90.0f64, 210.0, 330.0]) {
+            let a = az.to_radians();
+            assert!((p[0] - 1.2 * a.cos()).abs() < 1e-15, "{p:?}");
+            assert!((p[1] - 1.2 * a.sin()).abs() < 1e-15, "{p:?}");
+            assert_eq!(p[2], 2.0);
+        }
+        assert_eq!(c.start_reflector(), Vector3::new(0.0, 0.0, 0.7));
+        assert_eq!(c.disturbance, Disturbance::Realistic);
+    }
+
+    #[test]
+    fn a_file_with_one_field_is_valid() {
+        let c = Config::from_toml_str("l = 0.5").unwrap();
+        assert_eq!(c.l, 0.5);
+        assert_eq!(c.m1, 0.5);
+    }
+
+    #[test]
+    fn toml_and_json_round_trip() {
+        let c = Config::default();
+        let t = toml::to_string(&c).unwrap();
+        let mut back = Config::from_toml_str(&t).unwrap();
+        // The TOML reader may round the last digit of a float: compare those
+        // to 1e-15, everything else exactly.
+        for (a, b) in back
+            .pulleys
+            .iter()
+            .flatten()
+            .zip(c.pulleys.iter().flatten())
+        {
+            assert!((a - b).abs() <= 1e-15 * b.abs().max(1.0), "{a} vs {b}");
+        }
+        back.pulleys = c.pulleys;
+        assert_eq!(back, c);
+        let j = serde_json::to_string(&c).unwrap();
+        let back: Config = serde_json::from_str(&j).unwrap();
+        assert_eq!(back, c);
+    }
+
+    fn refused(toml: &str) -> String {
+        Config::from_toml_str(toml).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn unknown_field_is_named() {
+        let e = refused("mass = 1.0");
+        assert!(e.contains("mass"), "{e}");
+        let e = refused("[friction]\nstatic = 1.0");
+        assert!(e.contains("static"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let e = refused("m1 = \"heavy\"");
+        assert!(e.contains("m1") && e.contains("invalid type"), "{e}");
+        let e = refused("pulleys = [[0, 0], [1, 1, 1], [2, 2, 2]]");
+        assert!(e.contains("pulleys"), "{e}");
+    }
+
+    #[test]
+    fn each_physical_error_names_its_field() {
+        for (toml, field) in [
+            ("m1 = 0.0", "m1"),
+            ("m2 = -1.0", "m2"),
+            ("l = 0.0", "l"),
+            ("g = -9.81", "g"),
+            ("control_rate_hz = 0.0", "control_rate_hz"),
+            ("force_min = 60.0", "force_min"),
+            ("force_min = 5.0\nforce_max = 5.0", "force_min"),
+            ("plant_substeps = 0", "plant_substeps"),
+            ("pulleys = [[0, 0, 2], [1, 0, 2], [2, 0, 2]]", "pulleys"),
+            ("pulleys = [[0, 0, 2], [0, 0, 2], [1, 1, 2]]", "pulleys"),
+            ("start = [0.0, 0.0, 2.5]", "start"),
+            ("start = [3.0, 0.0, 1.0]", "start"),
+            ("[friction]\ncoulomb_n = 0.5", "friction.coulomb_n"),
+            (
+                "[sensors]\ntracker_sigma_m = -1e-6",
+                "sensors.tracker_sigma_m",
+            ),
+            ("controller = \"pid\"", "controller"),
+            ("[limits]\nv_max = 0.0", "limits.v_max"),
+            ("watchdog_periods = 0", "watchdog_periods"),
+        ] {
+            let err = Config::from_toml_str(toml).unwrap_err();
+            assert_eq!(err.field(), Some(field), "{toml}: {err}");
+        }
+    }
+
+    #[test]
+    fn profiles_switch_effects() {
+        let mut c = Config {
+            disturbance: Disturbance::Ideal,
+            ..Config::default()
+        };
+        assert_eq!(c.effective_sensors().tracker_sigma_m, 0.0);
+        assert_eq!(c.effective_friction().static_n, 0.0);
+        c.disturbance = Disturbance::Sensors;
+        assert_eq!(c.effective_sensors().tracker_sigma_m, 5e-6);
+        assert_eq!(c.effective_friction().static_n, 0.0);
+        c.disturbance = Disturbance::Realistic;
+        assert_eq!(c.effective_friction().static_n, 0.03);
+    }
+}
