@@ -16,11 +16,15 @@
 //! | [`config`] | robot, controller and disturbance parameters | scenarios.md |
 //! | [`geometry`] | cable vectors, angles, `D(x)`, kinematics, wrench feasibility | eq. 5-7, 31, 38 |
 //! | [`plant`] | 3-DoF point-mass and 5-DoF pendulum models, linearization | eq. 1-21, 42-44 |
+//! | [`winch`] | drive force lag and stick-slip friction of each cable | scenarios.md |
+//! | [`sim`] | the simulated robot: plant, drives and friction under RK4 | fig. 5 "dynamics" |
 #![warn(missing_docs)]
 
 pub mod config;
 pub mod geometry;
 pub mod plant;
+pub mod sim;
+pub mod winch;
 
 /// The controllers a config or the API may select.
 pub const CONTROLLERS: &[&str] = &["el", "el_lqr"];

@@ -1,0 +1,275 @@
+//! The simulated robot: the 5-DoF plant of [`crate::plant`] driven through the
+//! [`crate::winch`] drives by three cables, integrated with fixed-step RK4 at
+//! `plant_substeps` steps per control period.
+//!
+//! [`CableRobot`] is the physics alone (input: commanded cable forces; state:
+//! pendulum, drives, friction; output: the true poses). The measuring side
+//! (sensors with noise and delay) is composed on top of it in [`SimPlant`].
+
+use nalgebra::{SVector, Vector3};
+
+use crate::config::Config;
+use crate::geometry::CableGeometry;
+use crate::plant::{rk4, PendulumParams, PendulumState};
+use crate::winch::{FrictionParams, Winches};
+
+/// Ground truth of the simulated robot at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// Simulated time, s.
+    pub time: f64,
+    /// The 5-DoF state `[x y z θ φ ẋ ẏ ż θ̇ φ̇]`.
+    pub state: PendulumState,
+    /// Connection point `r1`, m.
+    pub connection_point: Vector3<f64>,
+    /// Its velocity, m/s.
+    pub connection_point_velocity: Vector3<f64>,
+    /// Reflector centre `r2`, m.
+    pub reflector: Vector3<f64>,
+    /// Its velocity, m/s.
+    pub reflector_velocity: Vector3<f64>,
+    /// Cable lengths, m.
+    pub cable_lengths: Vector3<f64>,
+    /// Cable tensions acting on the connection point, N.
+    pub tensions: Vector3<f64>,
+    /// Number of winches held by static friction.
+    pub stuck_winches: usize,
+}
+
+/// The physics of the cable robot with its pendulum and drives.
+#[derive(Debug, Clone)]
+pub struct CableRobot {
+    /// Pendulum parameters of the plant (the truth, not the controller's model).
+    pub params: PendulumParams,
+    /// Pulleys.
+    pub geometry: CableGeometry,
+    /// Drives and friction.
+    pub winches: Winches,
+    state: PendulumState,
+    time: f64,
+    h: f64,
+    substeps: u32,
+}
+
+type Full = SVector<f64, 13>;
+
+impl CableRobot {
+    /// The robot of `cfg` at rest at its start pose, its drives holding the
+    /// static cable forces.
+    pub fn new(cfg: &Config) -> Self {
+        let params = PendulumParams {
+            m1: cfg.m1,
+            m2: cfg.m2,
+            l: cfg.l,
+            g: cfg.g,
+        };
+        let geometry = cfg.geometry();
+        let start = cfg.start_connection_point();
+        let hold = geometry
+            .forces_for(&start, &Vector3::new(0.0, 0.0, cfg.total_mass() * cfg.g))
+            .unwrap_or_else(|| Vector3::repeat(cfg.force_min));
+        let h = cfg.dt() / f64::from(cfg.plant_substeps);
+        let friction = FrictionParams::resolve(&cfg.effective_friction(), h, cfg.m1);
+        Self {
+            params,
+            geometry,
+            winches: Winches::new(friction, cfg.effective_sensors().force_lag_s, hold),
+            state: PendulumParams::rest_at(&start),
+            time: 0.0,
+            h,
+            substeps: cfg.plant_substeps,
+        }
+    }
+
+    /// The 5-DoF state.
+    pub fn state(&self) -> &PendulumState {
+        &self.state
+    }
+
+    /// Overwrites the 5-DoF state (tests, experiments that start perturbed).
+    pub fn set_state(&mut self, s: PendulumState) {
+        self.state = s;
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Holds `forces` as the drives' command over the next period.
+    pub fn command(&mut self, forces: &Vector3<f64>) {
+        self.winches.command = *forces;
+    }
+
+    /// Cable speeds `ℓ̇_i = −u_i · ṙ1` (positive: paying out) and the unit matrix.
+    #[inline]
+    fn cable_rates(
+        &self,
+        r1: &Vector3<f64>,
+        v1: &Vector3<f64>,
+    ) -> (nalgebra::Matrix3<f64>, Vector3<f64>) {
+        let u = self.geometry.unit_matrix(r1);
+        (u, -(u.transpose() * v1))
+    }
+
+    #[inline]
+    fn derivatives(&self, y: &Full, tau: f64) -> Full {
+        let s = y.fixed_rows::<10>(0).into_owned();
+        let z = Vector3::new(y[10], y[11], y[12]);
+        let r1 = Vector3::new(s[0], s[1], s[2]);
+        let v1 = Vector3::new(s[5], s[6], s[7]);
+        let (u, ldot) = self.cable_rates(&r1, &v1);
+        let (ff, zdot) = self.winches.friction(&z, &ldot);
+        // A cable can pull but not push: a slack cable carries nothing.
+        let t = (self.winches.motor_at(tau) + ff).map(|x| x.max(0.0));
+        let d = self.params.derivatives(&s, &(u * t));
+        let mut out = Full::zeros();
+        out.fixed_rows_mut::<10>(0).copy_from(&d);
+        out[10] = zdot.x;
+        out[11] = zdot.y;
+        out[12] = zdot.z;
+        out
+    }
+
+    /// Advances one control period (`plant_substeps` RK4 steps).
+    pub fn step(&mut self) {
+        for _ in 0..self.substeps {
+            let mut y = Full::zeros();
+            y.fixed_rows_mut::<10>(0).copy_from(&self.state);
+            y[10] = self.winches.deflection.x;
+            y[11] = self.winches.deflection.y;
+            y[12] = self.winches.deflection.z;
+            // The stage's time offset within the step follows the RK4 nodes.
+            let h = self.h;
+            let mut node = 0usize;
+            let nodes = [0.0, 0.5 * h, 0.5 * h, h];
+            let y1 = rk4(&y, h, |x| {
+                let d = self.derivatives(x, nodes[node]);
+                node += 1;
+                d
+            });
+            self.state = y1.fixed_rows::<10>(0).into_owned();
+            let r1 = Vector3::new(y1[0], y1[1], y1[2]);
+            let v1 = Vector3::new(y1[5], y1[6], y1[7]);
+            let (_, ldot) = self.cable_rates(&r1, &v1);
+            self.winches
+                .end_step(h, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
+            self.time += h;
+        }
+    }
+
+    /// The ground truth now.
+    pub fn truth(&self) -> Truth {
+        let s = self.state;
+        let r1 = PendulumParams::connection_point(&s);
+        let v1 = Vector3::new(s[5], s[6], s[7]);
+        let (u, ldot) = self.cable_rates(&r1, &v1);
+        let _ = u;
+        let (ff, _) = self.winches.friction(&self.winches.deflection, &ldot);
+        Truth {
+            time: self.time,
+            state: s,
+            connection_point: r1,
+            connection_point_velocity: v1,
+            reflector: self.params.reflector(&s),
+            reflector_velocity: self.params.reflector_velocity(&s),
+            cable_lengths: self.geometry.cable_lengths(&r1),
+            tensions: (self.winches.motor + ff).map(|x| x.max(0.0)),
+            stuck_winches: self.winches.stuck_count(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Disturbance;
+
+    fn robot(d: Disturbance) -> CableRobot {
+        CableRobot::new(&Config {
+            disturbance: d,
+            ..Config::default()
+        })
+    }
+
+    #[test]
+    fn rests_on_its_static_forces() {
+        for d in [Disturbance::Ideal, Disturbance::Realistic] {
+            let mut r = robot(d);
+            let start = r.truth();
+            for _ in 0..2000 {
+                r.step();
+            }
+            let t = r.truth();
+            assert!(
+                (t.connection_point - start.connection_point).norm() < 1e-9,
+                "{d:?}: drifted {}",
+                (t.connection_point - start.connection_point).norm()
+            );
+            assert!((t.time - 2.0).abs() < 1e-9);
+        }
+    }
+
+    /// Scales all three commands by `1 + eps` from the static forces and
+    /// returns how far the connection point rose in 2 s and how many winches
+    /// were stuck at the end.
+    fn rise_after_scaling(eps: f64) -> (f64, usize) {
+        let mut r = robot(Disturbance::Realistic);
+        let z0 = r.truth().connection_point.z;
+        let f = r.winches.command * (1.0 + eps);
+        r.command(&f);
+        for _ in 0..2000 {
+            r.step();
+        }
+        let t = r.truth();
+        (t.connection_point.z - z0, t.stuck_winches)
+    }
+
+    #[test]
+    fn a_stuck_winch_holds_until_the_force_difference_exceeds_static_friction() {
+        let cfg = Config::default();
+        let f_static = cfg.friction.static_n;
+        let hold = CableRobot::new(&cfg).winches.command[0];
+        // The force difference each winch must hold is eps * hold.
+        let eps_break = f_static / hold;
+        let (rise, stuck) = rise_after_scaling(0.7 * eps_break);
+        assert_eq!(stuck, 3);
+        // Held to the pre-sliding deflection, F_s / σ0 (well below a micrometre).
+        assert!(rise.abs() < 1e-6, "moved {rise} m while stuck");
+        let (rise, _) = rise_after_scaling(1.3 * eps_break);
+        assert!(rise > 1e-3, "only rose {rise} m after breakaway");
+        // Without friction the same small imbalance moves it at once.
+        let mut r = robot(Disturbance::Sensors);
+        let f = r.winches.command * (1.0 + 0.7 * eps_break);
+        r.command(&f);
+        for _ in 0..2000 {
+            r.step();
+        }
+        assert!(r.truth().connection_point.z - 1.0 > 1e-3);
+    }
+
+    #[test]
+    fn force_lag_is_first_order_with_the_configured_time_constant() {
+        let mut r = robot(Disturbance::Sensors);
+        let f0 = r.winches.motor;
+        let f1 = f0 * 1.1;
+        r.command(&f1);
+        // 5 periods of 1 ms = one time constant of 5 ms.
+        for _ in 0..5 {
+            r.step();
+        }
+        let expect = f1 + (f0 - f1) * (-1.0f64).exp();
+        assert!((r.winches.motor - expect).norm() < 1e-12);
+    }
+
+    #[test]
+    fn slack_cable_pushes_nothing() {
+        let mut r = robot(Disturbance::Ideal);
+        r.command(&Vector3::new(-10.0, -10.0, -10.0));
+        r.step();
+        // Free fall: the connection point (and the rod, which stays vertical) accelerates at -g.
+        let t = r.truth();
+        assert!((t.connection_point_velocity.z + 9.81 * 1e-3).abs() < 1e-9);
+        assert_eq!(t.tensions, Vector3::zeros());
+    }
+}
