@@ -1,1 +1,276 @@
-//! Helpers for the end-to-end tests.
+//! Helpers for the end-to-end tests: start the real `cabletwin` binary (a
+//! server on port 0, an emulator on UDP port 0), find the port it printed,
+//! talk to it over HTTP, stop it.
+//!
+//! The tests themselves live in `server/tests/` (the `e2e_*.rs` files): Cargo
+//! gives the path of a crate's binary (`CARGO_BIN_EXE_cabletwin`) only to that
+//! crate's own integration tests, so each test passes `env!(...)` to
+//! [`start_server`]; this crate holds what they share. They use nothing but
+//! the binary's command line, HTTP, WebSocket and UDP.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// A running child process of the binary.
+pub struct Proc {
+    child: Child,
+    /// What the process printed as its address (`127.0.0.1:PORT`).
+    pub addr: String,
+}
+
+impl Proc {
+    fn spawn(bin: &str, args: &[&str], marker: &str) -> Proc {
+        let mut child = Command::new(bin)
+            .args(args)
+            .env(
+                "RUST_LOG",
+                std::env::var("CABLETWIN_TEST_LOG").unwrap_or_else(|_| "warn".into()),
+            )
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {bin}: {e}"));
+        let stdout = child.stdout.take().expect("stdout piped");
+        let (tx, rx) = mpsc::channel();
+        let want = marker.to_string();
+        std::thread::spawn(move || {
+            let mut sent = false;
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if !sent {
+                    if let Some(rest) = line.split(&want).nth(1) {
+                        let _ = tx.send(rest.trim().to_string());
+                        sent = true;
+                    }
+                }
+            }
+        });
+        let addr = match rx.recv_timeout(Duration::from_secs(60)) {
+            Ok(a) => a,
+            Err(_) => {
+                let _ = child.kill();
+                panic!("{bin} {args:?} did not print `{marker}` within 60 s");
+            }
+        };
+        Proc { child, addr }
+    }
+
+    /// The OS process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Sends SIGTERM (graceful shutdown) and waits for the exit; returns
+    /// whether the process exited with status 0.
+    pub fn terminate(&mut self) -> bool {
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) => return status.success(),
+                Ok(None) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
+                _ => {
+                    let _ = self.child.kill();
+                    let _ = self.child.wait();
+                    return false;
+                }
+            }
+        }
+    }
+
+    /// Kills the process at once (SIGKILL), as a crash would.
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// A running server and an HTTP client for it.
+pub struct Server {
+    /// The process.
+    pub proc: Proc,
+    /// `http://127.0.0.1:PORT`.
+    pub base: String,
+    /// HTTP client.
+    pub http: reqwest::Client,
+    /// Token sent with [`Server::post`] and friends, if any.
+    pub token: Option<String>,
+}
+
+/// Starts `bin serve --listen 127.0.0.1:0 --no-spin ARGS` and waits until it
+/// prints its address and answers `GET /api/health`.
+pub async fn start_server(bin: &str, args: &[&str]) -> Server {
+    let mut all: Vec<String> = ["serve", "--listen", "127.0.0.1:0", "--no-spin"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    all.extend(args.iter().map(|s| s.to_string()));
+    let bin = bin.to_string();
+    let proc = tokio::task::spawn_blocking(move || {
+        let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+        Proc::spawn(&bin, &refs, "cabletwin listening on http://")
+    })
+    .await
+    .expect("spawn");
+    let base = format!("http://{}", proc.addr);
+    let http = reqwest::Client::builder()
+        .timeout(Duration::from_secs(20))
+        .build()
+        .expect("client");
+    let server = Server {
+        proc,
+        base,
+        http,
+        token: None,
+    };
+    let (status, body) = server.get("/api/health").await;
+    assert_eq!(status, 200, "health: {body}");
+    server
+}
+
+/// Starts `bin emulate --listen ADDR ARGS` and returns it with its UDP address.
+pub fn start_emulator(bin: &str, listen: &str, args: &[&str]) -> Proc {
+    let mut all = vec!["emulate", "--listen", listen];
+    all.extend_from_slice(args);
+    Proc::spawn(bin, &all, "cabletwin emulate listening on udp://")
+}
+
+async fn answer(r: reqwest::Result<reqwest::Response>) -> (u16, Value) {
+    let r = r.expect("request");
+    let status = r.status().as_u16();
+    let text = r.text().await.expect("body");
+    let v = serde_json::from_str(&text).unwrap_or(Value::String(text));
+    (status, v)
+}
+
+impl Server {
+    fn url(&self, path: &str) -> String {
+        format!("{}{}", self.base, path)
+    }
+
+    fn auth(&self, b: reqwest::RequestBuilder) -> reqwest::RequestBuilder {
+        match &self.token {
+            Some(t) => b.bearer_auth(t),
+            None => b,
+        }
+    }
+
+    /// GET, returning status and JSON body (a string if not JSON).
+    pub async fn get(&self, path: &str) -> (u16, Value) {
+        answer(self.http.get(self.url(path)).send().await).await
+    }
+
+    /// POST a JSON body (with the token, if set).
+    pub async fn post(&self, path: &str, body: &Value) -> (u16, Value) {
+        answer(
+            self.auth(self.http.post(self.url(path)).json(body))
+                .send()
+                .await,
+        )
+        .await
+    }
+
+    /// POST raw bytes as `application/json` (with the token, if set).
+    pub async fn post_raw(&self, path: &str, body: Vec<u8>) -> (u16, Value) {
+        answer(
+            self.auth(
+                self.http
+                    .post(self.url(path))
+                    .header("content-type", "application/json")
+                    .body(body),
+            )
+            .send()
+            .await,
+        )
+        .await
+    }
+
+    /// PATCH a JSON body.
+    pub async fn patch(&self, path: &str, body: &Value) -> (u16, Value) {
+        answer(
+            self.auth(self.http.patch(self.url(path)).json(body))
+                .send()
+                .await,
+        )
+        .await
+    }
+
+    /// DELETE.
+    pub async fn delete(&self, path: &str) -> (u16, Value) {
+        answer(self.auth(self.http.delete(self.url(path))).send().await).await
+    }
+
+    /// Any request, no token.
+    pub async fn request(&self, method: reqwest::Method, path: &str) -> (u16, Value) {
+        answer(self.http.request(method, self.url(path)).send().await).await
+    }
+
+    /// The state snapshot.
+    pub async fn state(&self) -> Value {
+        let (s, v) = self.get("/api/state").await;
+        assert_eq!(s, 200, "state: {v}");
+        v
+    }
+
+    /// Polls `GET path` until `done(body)` holds or `timeout` passes; returns
+    /// the last body.
+    pub async fn wait_for(
+        &self,
+        path: &str,
+        timeout: Duration,
+        done: impl Fn(&Value) -> bool,
+    ) -> Value {
+        let until = Instant::now() + timeout;
+        loop {
+            let (_, v) = self.get(path).await;
+            if done(&v) || Instant::now() > until {
+                return v;
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+    }
+
+    /// The WebSocket URL with a query string.
+    pub fn ws_url(&self, query: &str) -> String {
+        format!("ws://{}/api/ws{query}", self.proc.addr)
+    }
+}
+
+/// Reads a JSON `[x, y, z]`.
+pub fn vec3(v: &Value) -> [f64; 3] {
+    let a = v.as_array().unwrap_or_else(|| panic!("not an array: {v}"));
+    [
+        a[0].as_f64().expect("x"),
+        a[1].as_f64().expect("y"),
+        a[2].as_f64().expect("z"),
+    ]
+}
+
+/// Euclidean distance.
+pub fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// A fresh empty folder under the system's temp dir.
+pub fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("cabletwin-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}

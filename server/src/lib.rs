@@ -35,6 +35,7 @@ pub mod control_loop;
 pub mod emulate;
 pub mod experiments;
 pub mod goals;
+mod placeholder;
 pub mod plant;
 pub mod protocol;
 pub mod rerun_log;

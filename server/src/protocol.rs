@@ -325,7 +325,10 @@ mod tests {
         assert!(matches!(decode(&b), Err(DecodeError::BadMagic { .. })));
         let mut b = good;
         b[4] = 2;
-        assert_eq!(decode(&b), Err(DecodeError::UnsupportedVersion { found: 2 }));
+        assert_eq!(
+            decode(&b),
+            Err(DecodeError::UnsupportedVersion { found: 2 })
+        );
         let mut b = good;
         b[5] = 9;
         assert_eq!(decode(&b), Err(DecodeError::UnknownKind { found: 9 }));
@@ -397,7 +400,7 @@ mod tests {
             bytes[HEADER_LEN..].copy_from_slice(&payload[..len - HEADER_LEN]);
             match decode(&bytes) {
                 Ok(frame) => assert_finite(&frame),
-                Err(e) => prop_assert!(matches!(e, DecodeError::NonFinite { .. })),
+                Err(e) => assert!(matches!(e, DecodeError::NonFinite { .. }), "{e}"),
             }
         }
 

@@ -169,7 +169,10 @@ mod tests {
         want.sort();
         assert_eq!(keys, want);
         assert_eq!(v["mode"], "fault");
-        assert!(v["fault_reason"].as_str().unwrap().contains("50 control periods"));
+        assert!(v["fault_reason"]
+            .as_str()
+            .unwrap()
+            .contains("50 control periods"));
         assert!(v["reflector_true"].is_null());
         assert_eq!(v["reflector"][2], 0.7);
         let p = v["pendulum"].as_object().unwrap();

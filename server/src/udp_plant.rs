@@ -75,6 +75,10 @@ impl UdpPlant {
     /// Drains the socket; returns whether a new valid sensor frame arrived.
     fn drain(&mut self) -> bool {
         let mut fresh = false;
+        // After a silence the plant may have restarted its sequence numbers.
+        if self.periods_silent >= self.watchdog_periods {
+            self.last_seq = None;
+        }
         loop {
             match self.socket.recv(&mut self.buf) {
                 Ok(n) => match protocol::decode(&self.buf[..n]) {

@@ -1,0 +1,61 @@
+//! `POST /api/stop` and `POST /api/recover`.
+
+use axum::extract::State;
+use axum::Json;
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use super::error::{ApiError, ErrorBody};
+use super::AppState;
+use crate::control_loop::{Command, CommandError};
+use crate::snapshot::Mode;
+
+/// Answer of stop and recover.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ModeAnswer {
+    /// The mode after the command.
+    pub mode: Mode,
+}
+
+/// Cancels every goal and comes to rest (shared with the WebSocket `stop`).
+pub async fn do_stop(app: &AppState) -> Result<ModeAnswer, ApiError> {
+    app.ask(|reply| Command::Stop { reply }).await?;
+    Ok(ModeAnswer {
+        mode: app.snapshot().mode,
+    })
+}
+
+/// Leaves fault once the plant answers again (shared with the WebSocket `recover`).
+pub async fn do_recover(app: &AppState) -> Result<ModeAnswer, ApiError> {
+    match app.ask(|reply| Command::Recover { reply }).await? {
+        Ok(()) => Ok(ModeAnswer {
+            mode: if app.snapshot().mode == Mode::Fault {
+                Mode::Holding
+            } else {
+                app.snapshot().mode
+            },
+        }),
+        Err(CommandError::PlantSilent) => Err(ApiError::conflict(
+            "plant_silent",
+            "the plant still sends no valid sensor frames; the fault stays",
+        )),
+        Err(e) => Err(ApiError::conflict("recover_refused", e.to_string())),
+    }
+}
+
+/// Cancel every goal and hold the reflector where it comes to rest.
+#[utoipa::path(post, path = "/api/stop", tag = "goals", security(("bearer" = [])),
+    responses((status = 200, description = "every goal canceled", body = ModeAnswer),
+              (status = 401, description = "missing or wrong token", body = ErrorBody)))]
+pub async fn stop(State(app): State<AppState>) -> Result<Json<ModeAnswer>, ApiError> {
+    do_stop(&app).await.map(Json)
+}
+
+/// Leave `fault` once the plant answers again; a fault never clears by itself.
+#[utoipa::path(post, path = "/api/recover", tag = "server", security(("bearer" = [])),
+    responses((status = 200, description = "not (or no longer) in fault", body = ModeAnswer),
+              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 409, description = "the plant is still silent", body = ErrorBody)))]
+pub async fn recover(State(app): State<AppState>) -> Result<Json<ModeAnswer>, ApiError> {
+    do_recover(&app).await.map(Json)
+}

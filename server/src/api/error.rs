@@ -1,0 +1,146 @@
+//! The error body of every 4xx/5xx answer, `{"error": "<machine_code>",
+//! "message": "<what a person reads>"}`, and the middleware that gives it to
+//! answers the handlers did not write (unknown routes, wrong methods, path and
+//! query rejections, the body limit layer).
+
+use axum::body::Body;
+use axum::http::{header, HeaderValue, Request, StatusCode};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// The body of every error answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ErrorBody {
+    /// Machine-readable code, e.g. `invalid_json`, `unauthorized`,
+    /// `goal_not_found`, `goal_infeasible`, `invalid_gains`, `in_fault`.
+    pub error: String,
+    /// What a person reads.
+    pub message: String,
+}
+
+/// An error answer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ApiError {
+    /// HTTP status.
+    pub status: StatusCode,
+    /// Machine code.
+    pub code: &'static str,
+    /// Message.
+    pub message: String,
+}
+
+impl ApiError {
+    /// Any status.
+    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
+        Self {
+            status,
+            code,
+            message: message.into(),
+        }
+    }
+    /// 400: the body is not JSON or has wrong types.
+    pub fn bad_request(code: &'static str, message: impl Into<String>) -> Self {
+        Self::new(StatusCode::BAD_REQUEST, code, message)
+    }
+    /// 401.
+    pub fn unauthorized() -> Self {
+        Self::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "missing or wrong token: send `Authorization: Bearer <token>`",
+        )
+    }
+    /// 404.
+    pub fn not_found(code: &'static str, message: impl Into<String>) -> Self {
+        Self::new(StatusCode::NOT_FOUND, code, message)
+    }
+    /// 409.
+    pub fn conflict(code: &'static str, message: impl Into<String>) -> Self {
+        Self::new(StatusCode::CONFLICT, code, message)
+    }
+    /// 422.
+    pub fn unprocessable(code: &'static str, message: impl Into<String>) -> Self {
+        Self::new(StatusCode::UNPROCESSABLE_ENTITY, code, message)
+    }
+    /// 503: the control loop did not answer.
+    pub fn loop_unavailable() -> Self {
+        Self::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "control_loop_unavailable",
+            "the control loop did not answer",
+        )
+    }
+    /// The body.
+    pub fn body(&self) -> ErrorBody {
+        ErrorBody {
+            error: self.code.to_string(),
+            message: self.message.clone(),
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (self.status, axum::Json(self.body())).into_response()
+    }
+}
+
+/// The machine code and message for an error status nobody described.
+pub fn default_for(status: StatusCode) -> (&'static str, &'static str) {
+    match status.as_u16() {
+        400 => ("bad_request", "the request is malformed"),
+        401 => ("unauthorized", "missing or wrong token"),
+        404 => ("not_found", "no such resource"),
+        405 => ("method_not_allowed", "method not allowed on this path"),
+        408 => ("timeout", "the request took too long"),
+        413 => (
+            "payload_too_large",
+            "the request body is over the size limit",
+        ),
+        415 => ("unsupported_media_type", "the body must be JSON"),
+        422 => ("unprocessable", "the request cannot be carried out"),
+        429 => ("too_many_requests", "too many requests"),
+        500 => ("internal", "internal server error"),
+        503 => ("unavailable", "service unavailable"),
+        _ if status.is_client_error() => ("client_error", "the request was refused"),
+        _ => ("server_error", "the server failed"),
+    }
+}
+
+/// Middleware: any 4xx/5xx answer that is not already JSON gets the error body.
+/// The original text (axum's rejection message) becomes the message.
+pub async fn normalize_errors(req: Request<Body>, next: Next) -> Response {
+    let res = next.run(req).await;
+    let status = res.status();
+    if !(status.is_client_error() || status.is_server_error()) {
+        return res;
+    }
+    let is_json = res
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    if is_json {
+        return res;
+    }
+    let (mut parts, body) = res.into_parts();
+    let text = axum::body::to_bytes(body, 16 * 1024)
+        .await
+        .ok()
+        .and_then(|b| String::from_utf8(b.to_vec()).ok())
+        .filter(|s| !s.trim().is_empty());
+    let (code, default) = default_for(status);
+    let body = ErrorBody {
+        error: code.to_string(),
+        message: text.unwrap_or_else(|| default.to_string()),
+    };
+    let bytes = serde_json::to_vec(&body).unwrap_or_default();
+    parts.headers.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
+    parts.headers.remove(header::CONTENT_LENGTH);
+    Response::from_parts(parts, Body::from(bytes))
+}

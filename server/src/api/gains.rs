@@ -1,0 +1,119 @@
+//! `GET /api/gains`, `PATCH /api/gains`, `GET /api/gains/lqr`.
+//!
+//! A PATCH body is any subset of the gains object: it is merged into the
+//! gains in use (objects field by field, arrays and numbers replaced whole),
+//! the result is parsed (400 for wrong types or unknown fields) and validated
+//! (422 for unstable poles, non-finite numbers or negative weights), and only
+//! then handed to the control loop, which applies it at the start of a tick.
+//! A refused PATCH leaves the gains in use as they were.
+
+use axum::extract::State;
+use axum::Json;
+use serde_json::Value;
+
+use super::error::{ApiError, ErrorBody};
+use super::json::{from_value, JsonBody};
+use super::AppState;
+use crate::control::{lqr_report, Gains};
+use crate::control_loop::Command;
+
+fn merge(into: &mut Value, patch: Value) {
+    match (into, patch) {
+        (Value::Object(a), Value::Object(b)) => {
+            for (k, v) in b {
+                match a.get_mut(&k) {
+                    Some(slot) if slot.is_object() && v.is_object() => merge(slot, v),
+                    _ => {
+                        a.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+fn current(app: &AppState) -> Gains {
+    app.inner
+        .gains
+        .lock()
+        .map(|g| g.clone())
+        .unwrap_or_else(|e| e.into_inner().clone())
+}
+
+/// Merges, validates and applies a gains patch (shared by REST and the
+/// WebSocket `gains` command). Returns the full new gains.
+pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
+    if !patch.is_object() {
+        return Err(ApiError::bad_request(
+            "invalid_body",
+            "a gains patch is a JSON object with any subset of the gains fields",
+        ));
+    }
+    let _serial = app.inner.gains_lock.lock().await;
+    let old = current(app);
+    let mut v = serde_json::to_value(&old).unwrap_or_default();
+    merge(&mut v, patch);
+    let new: Gains = from_value(v)?;
+    new.validate()
+        .map_err(|e| ApiError::unprocessable("invalid_gains", e.to_string()))?;
+    let g = Box::new(new.clone());
+    app.ask(|reply| Command::SetGains { gains: g, reply })
+        .await?;
+    if let Ok(mut slot) = app.inner.gains.lock() {
+        *slot = new.clone();
+    }
+    Ok(new)
+}
+
+/// The controller gains in use.
+#[utoipa::path(get, path = "/api/gains", tag = "gains",
+    responses((status = 200, description = "the gains in use", body = Object)))]
+pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
+    Json(current(&app))
+}
+
+/// Change any subset of the gains; applied at a control tick without a step
+/// in the cable forces.
+#[utoipa::path(patch, path = "/api/gains", tag = "gains", request_body = Object,
+    security(("bearer" = [])),
+    responses((status = 200, description = "the full new gains", body = Object),
+              (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
+              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 422, description = "unstable, non-finite or negative: the gains in use stay", body = ErrorBody)))]
+pub async fn patch_gains(
+    State(app): State<AppState>,
+    JsonBody(body): JsonBody<Value>,
+) -> Result<Json<Gains>, ApiError> {
+    patch(&app, body).await.map(Json)
+}
+
+/// The pendulum damping's LQR design: `A`, `B` (linearized at the hanging
+/// equilibrium, eq. 42-44), `design_A`, `design_B`, `Q`, `R`, `K`
+/// (`u_p = -K x_p`; state `[x y z theta phi xd yd zd thetad phid]`, input
+/// `[Fx Fy Fz]`).
+#[utoipa::path(get, path = "/api/gains/lqr", tag = "gains",
+    responses((status = 200, description = "A 10x10, B 10x3, design_A, design_B, Q 10x10, R 3x3, K 3x10", body = Object)))]
+pub async fn lqr(State(app): State<AppState>) -> Json<Value> {
+    let report = lqr_report(&app.inner.config, &current(&app));
+    Json(serde_json::to_value(report).unwrap_or_default())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn merge_is_deep_for_objects_and_whole_for_arrays() {
+        let mut v = json!({"position": {"poles": [-1, -2]}, "damping": {"enabled": true, "q": [1, 2]}, "integral": 0});
+        merge(
+            &mut v,
+            json!({"damping": {"q": [5]}, "integral": 3, "position": {"poles": [-4, -4]}}),
+        );
+        assert_eq!(
+            v,
+            json!({"position": {"poles": [-4, -4]}, "damping": {"enabled": true, "q": [5]}, "integral": 3})
+        );
+    }
+}

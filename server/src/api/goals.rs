@@ -1,0 +1,244 @@
+//! `POST /api/goals`, `GET /api/goals`, `GET /api/goals/{id}`,
+//! `DELETE /api/goals/{id}`.
+//!
+//! A goal is planned here, before anything is queued: from the end of the
+//! last unfinished goal, or from the reference now. The whole path is checked
+//! for workspace and cable-force feasibility (422 otherwise, and nothing is
+//! queued). The control loop re-plans at activation only when an earlier goal
+//! was canceled and the reference stands elsewhere.
+
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::Json;
+use nalgebra::Vector3;
+
+use super::error::{ApiError, ErrorBody};
+use super::json::JsonBody;
+use super::AppState;
+use crate::control::{plan, GoalFrame, PlanError};
+use crate::control_loop::{Command, CommandError};
+use crate::goals::{GoalEvent, GoalRequest, GoalStatus, GoalView, TargetFrame};
+use crate::rerun_log::RerunMsg;
+
+/// Plans and queues a goal (shared by REST and the WebSocket `goal` command).
+pub async fn create_goal(
+    app: &AppState,
+    req: GoalRequest,
+) -> Result<(StatusCode, GoalView), ApiError> {
+    let legs = req
+        .legs()
+        .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+    let frame = req.frame.unwrap_or_default();
+    let core_frame = match frame {
+        TargetFrame::Reflector => GoalFrame::Reflector,
+        TargetFrame::ConnectionPoint => GoalFrame::ConnectionPoint,
+    };
+    let snap = app.snapshot();
+    if snap.mode == crate::snapshot::Mode::Fault {
+        return Err(in_fault());
+    }
+    let _serial = app.inner.goals_lock.lock().await;
+    let start = app
+        .inner
+        .goals
+        .lock()
+        .ok()
+        .and_then(|b| b.last_open_end())
+        .unwrap_or(snap.reference);
+    let core_legs: Vec<(Vector3<f64>, Option<f64>)> = legs
+        .iter()
+        .map(|w| (Vector3::from(w.target), w.duration))
+        .collect();
+    let path = plan(
+        &app.inner.config,
+        Vector3::from(start),
+        &core_legs,
+        core_frame,
+    )
+    .map_err(|e| match e {
+        PlanError::Invalid(m) => ApiError::unprocessable("invalid_goal", m),
+        PlanError::Infeasible(m) => ApiError::unprocessable("goal_infeasible", m),
+    })?;
+    let view = {
+        let mut book = app.inner.goals.lock().map_err(|_| poisoned())?;
+        let id = book.next_id();
+        let view = GoalView {
+            id,
+            status: GoalStatus::Queued,
+            target: legs.last().map(|w| w.target).unwrap_or_default(),
+            frame,
+            waypoints: legs.clone(),
+            planned_duration: path.duration(),
+            created: snap.time,
+            started: None,
+            finished: None,
+            final_error: None,
+            reason: None,
+            end: path.end().into(),
+        };
+        book.insert(view.clone());
+        view
+    };
+    let id = view.id;
+    if let Some(tx) = &app.inner.rerun {
+        let total = path.duration();
+        let points = (0..=100)
+            .map(|k| path.sample(total * k as f64 / 100.0).0.into())
+            .collect();
+        let _ = tx.try_send(RerunMsg::Path { id, points });
+    }
+    let answer = app
+        .ask(|reply| Command::Goal {
+            id,
+            plan: Box::new(path),
+            legs: core_legs,
+            frame: core_frame,
+            reply,
+        })
+        .await;
+    let mut book = app.inner.goals.lock().map_err(|_| poisoned())?;
+    match answer {
+        Ok(Ok(status)) => {
+            if status == GoalStatus::Active {
+                book.apply(&GoalEvent {
+                    id,
+                    status,
+                    time: app.snapshot().time,
+                    final_error: None,
+                    reason: None,
+                });
+            }
+            let view = book.get(id).cloned().unwrap_or(view);
+            Ok((StatusCode::CREATED, view))
+        }
+        Ok(Err(e)) => {
+            book.remove(id);
+            Err(match e {
+                CommandError::InFault => in_fault(),
+                other => ApiError::conflict("queue_full", other.to_string()),
+            })
+        }
+        Err(e) => {
+            book.remove(id);
+            Err(e)
+        }
+    }
+}
+
+fn in_fault() -> ApiError {
+    ApiError::conflict(
+        "in_fault",
+        "the server is in fault (see the state's fault_reason); POST /api/recover first",
+    )
+}
+
+fn poisoned() -> ApiError {
+    ApiError::new(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        "internal",
+        "goal book poisoned",
+    )
+}
+
+fn unknown(id: &str) -> ApiError {
+    ApiError::not_found("goal_not_found", format!("no goal with id {id}"))
+}
+
+/// Cancels a goal (shared by REST and the WebSocket `cancel` command).
+pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> {
+    let current = app
+        .inner
+        .goals
+        .lock()
+        .map_err(|_| poisoned())?
+        .get(id)
+        .cloned()
+        .ok_or_else(|| unknown(&id.to_string()))?;
+    if current.status.is_terminal() {
+        return Err(ApiError::conflict(
+            "goal_finished",
+            format!("goal {id} is already {:?}", current.status).to_lowercase(),
+        ));
+    }
+    let answer = app.ask(|reply| Command::Cancel { id, reply }).await?;
+    let mut book = app.inner.goals.lock().map_err(|_| poisoned())?;
+    match answer {
+        Ok(status) => {
+            book.apply(&GoalEvent {
+                id,
+                status,
+                time: app.snapshot().time,
+                final_error: None,
+                reason: Some("canceled"),
+            });
+            Ok(book.get(id).cloned().unwrap_or(current))
+        }
+        // It finished between our look and the loop's.
+        Err(_) => Err(ApiError::conflict(
+            "goal_finished",
+            format!("goal {id} is no longer queued or active"),
+        )),
+    }
+}
+
+/// Submit a goal: one target, or waypoints run one after another. The whole
+/// path is checked before anything is queued.
+#[utoipa::path(post, path = "/api/goals", tag = "goals", request_body = GoalRequest,
+    security(("bearer" = [])),
+    responses(
+        (status = 201, description = "queued (or already active)", body = GoalView),
+        (status = 400, description = "not JSON, or wrong types", body = ErrorBody),
+        (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 409, description = "the server is in fault", body = ErrorBody),
+        (status = 413, description = "body over the size limit", body = ErrorBody),
+        (status = 422, description = "outside the workspace, infeasible forces, non-finite numbers, negative duration, empty waypoints", body = ErrorBody)))]
+pub async fn create(
+    State(app): State<AppState>,
+    JsonBody(req): JsonBody<GoalRequest>,
+) -> Result<(StatusCode, Json<GoalView>), ApiError> {
+    create_goal(&app, req).await.map(|(s, v)| (s, Json(v)))
+}
+
+/// All goals, newest last.
+#[utoipa::path(get, path = "/api/goals", tag = "goals",
+    responses((status = 200, description = "all goals, newest last", body = Vec<GoalView>)))]
+pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<GoalView>>, ApiError> {
+    Ok(Json(app.inner.goals.lock().map_err(|_| poisoned())?.all()))
+}
+
+/// One goal.
+#[utoipa::path(get, path = "/api/goals/{id}", tag = "goals",
+    params(("id" = u64, Path, description = "goal id")),
+    responses((status = 200, description = "the goal", body = GoalView),
+              (status = 404, description = "unknown goal id", body = ErrorBody)))]
+pub async fn get_one(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<GoalView>, ApiError> {
+    let n: u64 = id.parse().map_err(|_| unknown(&id))?;
+    app.inner
+        .goals
+        .lock()
+        .map_err(|_| poisoned())?
+        .get(n)
+        .cloned()
+        .map(Json)
+        .ok_or_else(|| unknown(&id))
+}
+
+/// Cancel a queued goal (it becomes `canceled`) or an active one (`canceling`
+/// while it comes to rest smoothly, then `canceled`).
+#[utoipa::path(delete, path = "/api/goals/{id}", tag = "goals",
+    params(("id" = u64, Path, description = "goal id")),
+    security(("bearer" = [])),
+    responses((status = 200, description = "the goal, canceled or canceling", body = GoalView),
+              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 404, description = "unknown goal id", body = ErrorBody),
+              (status = 409, description = "the goal has already finished", body = ErrorBody)))]
+pub async fn cancel(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<GoalView>, ApiError> {
+    let n: u64 = id.parse().map_err(|_| unknown(&id))?;
+    cancel_goal(&app, n).await.map(Json)
+}

@@ -1,0 +1,31 @@
+//! `GET /api/health`.
+
+use axum::extract::State;
+use axum::Json;
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use super::AppState;
+use crate::plant::PlantKind;
+
+/// Health answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Health {
+    /// Always `ok` when the server answers.
+    pub status: &'static str,
+    /// `sim` or `udp`.
+    pub plant: PlantKind,
+    /// Simulated (plant) time, s.
+    pub time: f64,
+}
+
+/// The server accepts requests.
+#[utoipa::path(get, path = "/api/health", tag = "server",
+    responses((status = 200, description = "the server is up", body = Health)))]
+pub async fn health(State(app): State<AppState>) -> Json<Health> {
+    Json(Health {
+        status: "ok",
+        plant: app.inner.plant,
+        time: app.snapshot().time,
+    })
+}

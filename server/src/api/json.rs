@@ -1,0 +1,72 @@
+//! The JSON body extractor: the same parsing (and the same 400/413 answers)
+//! for REST bodies and WebSocket commands.
+
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Request};
+use axum::http::StatusCode;
+use serde::de::DeserializeOwned;
+
+use super::error::ApiError;
+
+/// Largest request body accepted, bytes (413 above).
+pub const BODY_LIMIT: usize = 64 * 1024;
+
+/// A JSON body parsed into `T`; anything that is not JSON of that shape is a
+/// 400 with the parser's message, a body over [`BODY_LIMIT`] a 413.
+pub struct JsonBody<T>(pub T);
+
+/// Parses a JSON document into `T` (400 with the reason otherwise).
+pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    if bytes.iter().all(|b| b.is_ascii_whitespace()) {
+        return Err(ApiError::bad_request(
+            "invalid_json",
+            "the body is empty; send a JSON object",
+        ));
+    }
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let v = serde_path_to_error(&mut de)?;
+    de.end()
+        .map_err(|e| ApiError::bad_request("invalid_json", format!("trailing data: {e}")))?;
+    Ok(v)
+}
+
+fn serde_path_to_error<'de, T: DeserializeOwned>(
+    de: &mut serde_json::Deserializer<serde_json::de::SliceRead<'de>>,
+) -> Result<T, ApiError> {
+    T::deserialize(de).map_err(|e| {
+        use serde_json::error::Category;
+        let code = match e.classify() {
+            Category::Data => "invalid_body",
+            _ => "invalid_json",
+        };
+        ApiError::bad_request(code, e.to_string())
+    })
+}
+
+/// Converts a JSON value (a WebSocket command's fields) into `T`, as [`parse`].
+pub fn from_value<T: DeserializeOwned>(v: serde_json::Value) -> Result<T, ApiError> {
+    serde_json::from_value(v).map_err(|e| ApiError::bad_request("invalid_body", e.to_string()))
+}
+
+impl<S, T> FromRequest<S> for JsonBody<T>
+where
+    S: Send + Sync,
+    T: DeserializeOwned,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::new(
+                    StatusCode::PAYLOAD_TOO_LARGE,
+                    "payload_too_large",
+                    format!("the request body is over the limit of {BODY_LIMIT} bytes"),
+                )
+            } else {
+                ApiError::bad_request("invalid_body", e.body_text())
+            }
+        })?;
+        parse(&bytes).map(JsonBody)
+    }
+}

@@ -1,0 +1,157 @@
+//! The HTTP/WebSocket API of `shared/api.md`, one file per resource.
+//!
+//! | file | paths |
+//! | --- | --- |
+//! | [`health`] | `GET /api/health` |
+//! | [`config`] | `GET /api/config` |
+//! | [`state`] | `GET /api/state`, `GET /api/timing` (loop timing figures) |
+//! | [`telemetry`] | `GET /api/telemetry?seconds=N` |
+//! | [`goals`] | `POST/GET /api/goals`, `GET/DELETE /api/goals/{id}` |
+//! | [`gains`] | `GET/PATCH /api/gains`, `GET /api/gains/lqr` |
+//! | [`control`] | `POST /api/stop`, `POST /api/recover` |
+//! | [`ws`] | `GET /api/ws` (stream and commands) |
+//! | [`openapi`] | `GET /api/openapi.json` (generated from these handlers by utoipa) |
+//! | [`error`], [`json`], [`auth`] | the error body, the JSON extractor and body limit, token auth |
+//!
+//! Layers, outermost first: trace, error-body normalizer, body limit
+//! ([`json::BODY_LIMIT`], 413), token auth. No CORS layer: browsers get the
+//! same-origin web UI from `/`; cross-origin calls are refused by default.
+
+pub mod auth;
+pub mod config;
+pub mod control;
+pub mod error;
+pub mod gains;
+pub mod goals;
+pub mod health;
+pub mod json;
+pub mod openapi;
+pub mod state;
+pub mod telemetry;
+pub mod ws;
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use axum::extract::DefaultBodyLimit;
+use axum::routing::get;
+use axum::Router;
+use tokio::sync::{broadcast, oneshot, watch};
+use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::services::ServeDir;
+use tower_http::trace::TraceLayer;
+
+use crate::control::{Config, Gains};
+use crate::control_loop::{Command, LoopShared};
+use crate::goals::GoalBook;
+use crate::plant::PlantKind;
+use crate::rerun_log::RerunMsg;
+use crate::snapshot::Snapshot;
+use crate::telemetry::Ring;
+use error::ApiError;
+
+/// Everything the handlers share. Cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    /// The shared parts.
+    pub inner: Arc<Inner>,
+    /// Set to `true` when the server shuts down; WebSocket tasks close.
+    pub closing: Arc<watch::Sender<bool>>,
+}
+
+/// The shared parts of [`AppState`].
+pub struct Inner {
+    /// The configuration in use.
+    pub config: Config,
+    /// Sim or UDP.
+    pub plant: PlantKind,
+    /// Required bearer token, if any.
+    pub token: Option<String>,
+    /// Commands to the control loop.
+    pub commands: crossbeam_channel::Sender<Command>,
+    /// Latest state.
+    pub state: watch::Receiver<Snapshot>,
+    /// WebSocket frames.
+    pub frames: broadcast::Sender<Snapshot>,
+    /// Telemetry ring.
+    pub ring: Arc<Mutex<Ring>>,
+    /// Every goal.
+    pub goals: Arc<Mutex<GoalBook>>,
+    /// The gains in use.
+    pub gains: Mutex<Gains>,
+    /// Serializes gain changes (read-merge-validate-apply).
+    pub gains_lock: tokio::sync::Mutex<()>,
+    /// Serializes goal submissions (so each plans from where the one before ends).
+    pub goals_lock: tokio::sync::Mutex<()>,
+    /// Loop timing.
+    pub shared: Arc<LoopShared>,
+    /// Planned paths to the Rerun logger.
+    pub rerun: Option<crossbeam_channel::Sender<RerunMsg>>,
+}
+
+impl AppState {
+    /// The latest snapshot.
+    pub fn snapshot(&self) -> Snapshot {
+        *self.inner.state.borrow()
+    }
+
+    /// Sends a command built around a reply channel and waits (at most 2 s)
+    /// for the loop's answer.
+    pub async fn ask<T>(
+        &self,
+        make: impl FnOnce(oneshot::Sender<T>) -> Command,
+    ) -> Result<T, ApiError> {
+        let (tx, rx) = oneshot::channel();
+        self.inner
+            .commands
+            .try_send(make(tx))
+            .map_err(|_| ApiError::loop_unavailable())?;
+        tokio::time::timeout(Duration::from_secs(2), rx)
+            .await
+            .map_err(|_| ApiError::loop_unavailable())?
+            .map_err(|_| ApiError::loop_unavailable())
+    }
+}
+
+/// The folder of the web UI: `CABLETWIN_WEB_DIR`, else `web/` beside this crate.
+pub fn web_dir() -> PathBuf {
+    std::env::var_os("CABLETWIN_WEB_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../web")))
+}
+
+async fn api_not_found() -> ApiError {
+    ApiError::not_found("not_found", "no such API path")
+}
+
+/// The whole router.
+pub fn router(app: AppState) -> Router {
+    let api = Router::new()
+        .route("/health", get(health::health))
+        .route("/config", get(config::config))
+        .route("/state", get(state::state))
+        .route("/timing", get(state::timing))
+        .route("/telemetry", get(telemetry::telemetry))
+        .route("/goals", get(goals::list).post(goals::create))
+        .route("/goals/{id}", get(goals::get_one).delete(goals::cancel))
+        .route("/gains", get(gains::get_gains).patch(gains::patch_gains))
+        .route("/gains/lqr", get(gains::lqr))
+        .route("/stop", axum::routing::post(control::stop))
+        .route("/recover", axum::routing::post(control::recover))
+        .route("/ws", get(ws::ws))
+        .route("/openapi.json", get(openapi::openapi_json))
+        .fallback(api_not_found)
+        .layer(axum::middleware::from_fn_with_state(
+            app.clone(),
+            auth::require_token,
+        ));
+    Router::new()
+        .nest("/api", api)
+        .fallback_service(ServeDir::new(web_dir()))
+        .layer(DefaultBodyLimit::max(json::BODY_LIMIT))
+        .layer(RequestBodyLimitLayer::new(json::BODY_LIMIT))
+        .layer(axum::middleware::from_fn(error::normalize_errors))
+        .layer(TraceLayer::new_for_http())
+        .with_state(app)
+}

@@ -1,0 +1,78 @@
+//! `GET /api/state` and `GET /api/timing`.
+
+use axum::extract::State;
+use axum::Json;
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use super::AppState;
+use crate::snapshot::Snapshot;
+
+/// The latest state snapshot.
+#[utoipa::path(get, path = "/api/state", tag = "robot",
+    responses((status = 200, description = "state snapshot", body = Snapshot)))]
+pub async fn state(State(app): State<AppState>) -> Json<Snapshot> {
+    Json(app.snapshot())
+}
+
+/// Control loop timing figures.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Timing {
+    /// Deadline misses since start.
+    pub deadline_misses: u64,
+    /// Wall-clock periods run (as of the last hand-over, about once a second).
+    pub wall_ticks: u64,
+    /// Control ticks run (simulated periods).
+    pub control_ticks: u64,
+    /// Telemetry samples dropped because the collector was behind.
+    pub telemetry_dropped: u64,
+    /// Wake-up lateness (jitter) of the loop, µs.
+    pub jitter_us: Percentiles,
+}
+
+/// Percentiles of a histogram.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Percentiles {
+    /// Samples.
+    pub count: u64,
+    /// Median.
+    pub p50: u64,
+    /// 99th percentile.
+    pub p99: u64,
+    /// 99.9th percentile.
+    pub p999: u64,
+    /// Largest.
+    pub max: u64,
+}
+
+/// Loop timing: deadline misses and the jitter histogram's percentiles. Not
+/// part of api.md: for the benchmark and for operators.
+#[utoipa::path(get, path = "/api/timing", tag = "server",
+    responses((status = 200, description = "control loop timing", body = Timing)))]
+pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
+    let t = app
+        .inner
+        .shared
+        .timing
+        .lock()
+        .map(|t| t.clone())
+        .unwrap_or_else(|e| e.into_inner().clone());
+    let h = &t.jitter_us;
+    Json(Timing {
+        deadline_misses: app
+            .inner
+            .shared
+            .deadline_misses
+            .load(std::sync::atomic::Ordering::Relaxed),
+        wall_ticks: t.wall_ticks,
+        control_ticks: t.control_ticks,
+        telemetry_dropped: t.telemetry_dropped,
+        jitter_us: Percentiles {
+            count: h.len(),
+            p50: h.value_at_quantile(0.5),
+            p99: h.value_at_quantile(0.99),
+            p999: h.value_at_quantile(0.999),
+            max: h.max(),
+        },
+    })
+}

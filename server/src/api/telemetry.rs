@@ -1,0 +1,48 @@
+//! `GET /api/telemetry?seconds=N`.
+
+use axum::extract::{Query, State};
+use axum::Json;
+use serde::Deserialize;
+use utoipa::IntoParams;
+
+use super::error::ApiError;
+use super::AppState;
+use crate::telemetry::{TELEMETRY_HZ, TELEMETRY_SPAN_S};
+
+/// Query of `GET /api/telemetry`.
+#[derive(Debug, Deserialize, IntoParams)]
+pub struct TelemetryQuery {
+    /// Seconds of simulated time back from the newest sample (default 10,
+    /// at most the ring's span of 120 s).
+    pub seconds: Option<f64>,
+}
+
+/// Recent history, one array per numeric state field, sampled at 100 Hz of
+/// simulated time (`sample_rate_hz`); vectors as arrays of `[x, y, z]`.
+#[utoipa::path(get, path = "/api/telemetry", tag = "robot", params(TelemetryQuery),
+    responses((status = 200, description = "columns of recent samples", body = Object),
+              (status = 400, description = "seconds is not a number", body = super::error::ErrorBody),
+              (status = 422, description = "seconds out of range", body = super::error::ErrorBody)))]
+pub async fn telemetry(
+    State(app): State<AppState>,
+    q: Result<Query<TelemetryQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::bad_request("invalid_query", e.body_text()))?;
+    let seconds = q.seconds.unwrap_or(10.0);
+    if !seconds.is_finite() || seconds <= 0.0 || seconds > TELEMETRY_SPAN_S {
+        return Err(ApiError::unprocessable(
+            "invalid_seconds",
+            format!(
+                "seconds must be in (0, {TELEMETRY_SPAN_S}] (the ring's span at {TELEMETRY_HZ} Hz)"
+            ),
+        ));
+    }
+    let ring = app.inner.ring.lock().map_err(|_| {
+        ApiError::new(
+            axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            "telemetry ring poisoned",
+        )
+    })?;
+    Ok(Json(ring.columns(seconds)))
+}

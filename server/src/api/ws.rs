@@ -1,0 +1,246 @@
+//! `GET /api/ws`: the state stream and the command channel on one WebSocket.
+//!
+//! **Stream.** The control loop broadcasts a snapshot every wall-clock
+//! period; each connection forwards one per `1 / rate` wall seconds (`?rate=HZ`,
+//! default 30, at most the control rate) as a JSON text frame with the state
+//! fields. A connection that cannot keep up lags behind the broadcast and
+//! loses frames; the loop never waits for it.
+//!
+//! **Commands.** A client text frame `{"op": "goal" | "cancel" | "stop" |
+//! "gains" | "recover", "seq": n, ...}` carries the REST body in its other
+//! fields (`"id"` for cancel). It is answered by `{"reply_to": n, "status":
+//! <HTTP status>, "body": <the REST answer or error body>}` with the same
+//! validation as REST. Every command changes something, so where the server
+//! has a token it needs the token on the upgrade (`Authorization: Bearer` or
+//! `?token=`); without it each command is answered 401 (the stream still
+//! flows). A wrong token refuses the upgrade with 401.
+
+use std::time::Duration;
+
+use axum::extract::rejection::QueryRejection;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Query, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use futures_util::{SinkExt, StreamExt};
+use serde::Deserialize;
+use serde_json::{json, Map, Value};
+use tokio::sync::{broadcast, mpsc};
+use tokio::time::Instant;
+use utoipa::IntoParams;
+
+use super::auth::{authorized, bearer};
+use super::error::ApiError;
+use super::json::{from_value, parse};
+use super::AppState;
+use crate::goals::GoalRequest;
+
+/// Default frames per wall second.
+pub const DEFAULT_RATE_HZ: f64 = 30.0;
+
+/// Query of `GET /api/ws`.
+#[derive(Debug, Deserialize, IntoParams)]
+pub struct WsQuery {
+    /// Frames per wall-clock second (default 30, at most the control rate).
+    pub rate: Option<f64>,
+    /// The token, for clients that cannot set headers.
+    pub token: Option<String>,
+}
+
+/// Opens the WebSocket (state frames and commands).
+#[utoipa::path(get, path = "/api/ws", tag = "stream", params(WsQuery),
+    responses((status = 101, description = "switching to the WebSocket protocol"),
+              (status = 400, description = "bad query, or not a WebSocket upgrade", body = super::error::ErrorBody),
+              (status = 401, description = "wrong token", body = super::error::ErrorBody),
+              (status = 422, description = "rate out of range", body = super::error::ErrorBody)))]
+pub async fn ws(
+    State(app): State<AppState>,
+    q: Result<Query<WsQuery>, QueryRejection>,
+    headers: HeaderMap,
+    upgrade: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Response {
+    let Query(q) = match q {
+        Ok(q) => q,
+        Err(e) => return ApiError::bad_request("invalid_query", e.body_text()).into_response(),
+    };
+    let max = app.inner.config.control_rate_hz;
+    let rate = q.rate.unwrap_or(DEFAULT_RATE_HZ);
+    if !rate.is_finite() || rate <= 0.0 || rate > max {
+        return ApiError::unprocessable("invalid_rate", format!("rate must be in (0, {max}] Hz"))
+            .into_response();
+    }
+    let given = bearer(&headers).or(q.token.as_deref());
+    let authed = authorized(&app, given);
+    if given.is_some() && !authed {
+        return ApiError::unauthorized().into_response();
+    }
+    let upgrade = match upgrade {
+        Ok(u) => u,
+        Err(e) => {
+            return ApiError::bad_request("not_websocket", e.body_text()).into_response();
+        }
+    };
+    upgrade.on_upgrade(move |socket| session(app, socket, rate, authed))
+}
+
+async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
+    let (mut sink, mut stream) = socket.split();
+    let mut frames = app.inner.frames.subscribe();
+    let mut closing = app.closing.subscribe();
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let mut due = Instant::now();
+    let (reply_tx, mut reply_rx) = mpsc::channel::<String>(64);
+    loop {
+        tokio::select! {
+            r = frames.recv() => match r {
+                Ok(s) => {
+                    let now = Instant::now();
+                    if now >= due {
+                        due += period;
+                        if due < now {
+                            due = now + period;
+                        }
+                        let text = serde_json::to_string(&s).unwrap_or_default();
+                        if sink.send(Message::Text(text.into())).await.is_err() {
+                            break;
+                        }
+                    }
+                }
+                // This client was too slow: the frames in between are lost.
+                Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                Err(broadcast::error::RecvError::Closed) => break,
+            },
+            Some(reply) = reply_rx.recv() => {
+                if sink.send(Message::Text(reply.into())).await.is_err() {
+                    break;
+                }
+            }
+            msg = stream.next() => match msg {
+                Some(Ok(Message::Text(t))) => {
+                    let app = app.clone();
+                    let tx = reply_tx.clone();
+                    tokio::spawn(async move {
+                        let reply = command(&app, t.as_bytes(), authed).await;
+                        let _ = tx.send(reply.to_string()).await;
+                    });
+                }
+                Some(Ok(Message::Binary(_))) => {
+                    let e = ApiError::bad_request("invalid_json", "commands are JSON text frames");
+                    let _ = reply_tx.try_send(reply(Value::Null, e.status, json!(e.body())).to_string());
+                }
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(_)) => {}
+            },
+            _ = closing.changed() => {
+                let _ = sink.send(Message::Close(None)).await;
+                break;
+            }
+        }
+    }
+}
+
+fn reply(seq: Value, status: StatusCode, body: Value) -> Value {
+    json!({"reply_to": seq, "status": status.as_u16(), "body": body})
+}
+
+fn err(seq: Value, e: ApiError) -> Value {
+    reply(seq, e.status, json!(e.body()))
+}
+
+/// Runs one command frame; returns the reply frame. Never panics on any input.
+pub async fn command(app: &AppState, text: &[u8], authed: bool) -> Value {
+    let v: Value = match parse(text) {
+        Ok(v) => v,
+        Err(e) => return err(Value::Null, e),
+    };
+    let Value::Object(mut obj) = v else {
+        return err(
+            Value::Null,
+            ApiError::bad_request(
+                "invalid_body",
+                "a command is a JSON object with `op` and `seq`",
+            ),
+        );
+    };
+    let seq = obj.remove("seq").unwrap_or(Value::Null);
+    let op = match obj.remove("op") {
+        Some(Value::String(op)) => op,
+        _ => {
+            return err(
+                seq,
+                ApiError::bad_request(
+                    "invalid_body",
+                    "missing `op` (goal, cancel, stop, gains or recover)",
+                ),
+            )
+        }
+    };
+    if !authed && app.inner.token.is_some() {
+        return err(seq, ApiError::unauthorized());
+    }
+    let fields = Value::Object(obj);
+    let result: Result<(StatusCode, Value), ApiError> = match op.as_str() {
+        "goal" => match from_value::<GoalRequest>(fields) {
+            Ok(req) => super::goals::create_goal(app, req)
+                .await
+                .map(|(s, g)| (s, json!(g))),
+            Err(e) => Err(e),
+        },
+        "cancel" => match cancel_id(&fields) {
+            Ok(id) => super::goals::cancel_goal(app, id)
+                .await
+                .map(|g| (StatusCode::OK, json!(g))),
+            Err(e) => Err(e),
+        },
+        "stop" => match no_fields(&fields, "stop") {
+            Ok(()) => super::control::do_stop(app)
+                .await
+                .map(|m| (StatusCode::OK, json!(m))),
+            Err(e) => Err(e),
+        },
+        "recover" => match no_fields(&fields, "recover") {
+            Ok(()) => super::control::do_recover(app)
+                .await
+                .map(|m| (StatusCode::OK, json!(m))),
+            Err(e) => Err(e),
+        },
+        "gains" => super::gains::patch(app, fields)
+            .await
+            .map(|g| (StatusCode::OK, json!(g))),
+        other => Err(ApiError::bad_request(
+            "unknown_op",
+            format!("unknown op `{other}` (goal, cancel, stop, gains or recover)"),
+        )),
+    };
+    match result {
+        Ok((status, body)) => reply(seq, status, body),
+        Err(e) => err(seq, e),
+    }
+}
+
+fn cancel_id(fields: &Value) -> Result<u64, ApiError> {
+    let obj = fields.as_object().cloned().unwrap_or_else(Map::new);
+    if obj.keys().any(|k| k != "id") {
+        return Err(ApiError::bad_request(
+            "invalid_body",
+            "cancel takes only `id`",
+        ));
+    }
+    match obj.get("id") {
+        Some(v) => v
+            .as_u64()
+            .ok_or_else(|| ApiError::not_found("goal_not_found", format!("no goal with id {v}"))),
+        None => Err(ApiError::bad_request("invalid_body", "cancel needs `id`")),
+    }
+}
+
+fn no_fields(fields: &Value, op: &str) -> Result<(), ApiError> {
+    if fields.as_object().is_some_and(|o| !o.is_empty()) {
+        Err(ApiError::bad_request(
+            "invalid_body",
+            format!("{op} takes no fields besides op and seq"),
+        ))
+    } else {
+        Ok(())
+    }
+}

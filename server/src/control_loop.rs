@@ -1,0 +1,587 @@
+//! The real-time control loop, on its own OS thread (never on tokio).
+//!
+//! Each wall-clock period (`1 / control_rate_hz`, absolute deadlines, see
+//! [`crate::ticker`]):
+//!
+//! 1. drain the command channel (`try_recv`, never blocks);
+//! 2. run `n` control ticks, each `plant.read()` → [`Pilot::tick`] →
+//!    `plant.write()`, then the goal bookkeeping. For the simulated plant `n`
+//!    follows `--speed F`: each wall period advances `F` control periods of
+//!    simulated time (an accumulator handles fractional `F`; at `F = 20` and
+//!    1 kHz that is 20 simulated ticks per wall millisecond). The UDP plant
+//!    runs exactly one tick per period;
+//! 3. publish: the latest [`Snapshot`] into a `tokio::sync::watch`, the same
+//!    into a `tokio::sync::broadcast` for the WebSocket streams (only when a
+//!    stream listens; slow receivers lag and lose frames), and every
+//!    `telemetry_every` simulated ticks a sample to the collector thread
+//!    (`try_send`: dropped and counted when the collector is behind). Goal
+//!    status changes go to the collector on their own channel;
+//! 4. record the wake-up jitter and count a deadline miss when the work ran
+//!    past the next deadline.
+//!
+//! Nothing here allocates per tick, takes a lock that someone else may hold
+//! (`try_lock` only), or waits on anything but the clock. Allocation happens
+//! only on events: a goal that starts, a reply.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, Sender};
+use hdrhistogram::Histogram;
+use nalgebra::Vector3;
+use tokio::sync::{broadcast, oneshot, watch};
+
+use crate::control::{plan, Config, Gains, GoalFrame, Pilot, Plan};
+use crate::goals::{GoalEvent, GoalStatus};
+use crate::plant::{Plant, PlantError};
+use crate::snapshot::{FaultReason, Mode, Pendulum, Snapshot};
+use crate::ticker::{jitter_histogram, Ticker};
+
+/// A goal is done when, after its path ends, the estimated reflector is this
+/// close to the target, m.
+pub const GOAL_TOLERANCE_M: f64 = 1e-3;
+/// Simulated time allowed after a path ends to come within the tolerance, s.
+pub const SETTLE_TIMEOUT_S: f64 = 5.0;
+/// Goals the loop holds in its queue at most.
+pub const QUEUE_CAPACITY: usize = 256;
+
+/// Why the loop refused a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum CommandError {
+    /// The server is in fault.
+    #[error("the server is in fault; POST /api/recover first")]
+    InFault,
+    /// The plant still does not answer (recover refused).
+    #[error("the plant still sends no valid sensor frames")]
+    PlantSilent,
+    /// No such goal in the loop (finished, or never queued).
+    #[error("goal is not queued or active")]
+    NotCancelable,
+    /// The loop's goal queue is full.
+    #[error("goal queue is full ({QUEUE_CAPACITY})")]
+    QueueFull,
+}
+
+/// A request to the control loop, with its reply channel.
+pub enum Command {
+    /// Queue a planned goal.
+    Goal {
+        /// Goal id.
+        id: u64,
+        /// Its path (from the expected start; re-planned at activation if the
+        /// reference is elsewhere by then).
+        plan: Box<Plan>,
+        /// The legs again, for re-planning.
+        legs: Vec<(Vector3<f64>, Option<f64>)>,
+        /// Frame of the legs.
+        frame: GoalFrame,
+        /// `queued` or `active`.
+        reply: oneshot::Sender<Result<GoalStatus, CommandError>>,
+    },
+    /// Cancel a goal; replies its new status.
+    Cancel {
+        /// Goal id.
+        id: u64,
+        /// `canceled` (was queued) or `canceling` (was active).
+        reply: oneshot::Sender<Result<GoalStatus, CommandError>>,
+    },
+    /// Cancel every goal and come to rest.
+    Stop {
+        /// Replies once done.
+        reply: oneshot::Sender<()>,
+    },
+    /// Apply validated gains.
+    SetGains {
+        /// The new gains.
+        gains: Box<Gains>,
+        /// Replies once applied.
+        reply: oneshot::Sender<()>,
+    },
+    /// Leave fault.
+    Recover {
+        /// Ok, or why not.
+        reply: oneshot::Sender<Result<(), CommandError>>,
+    },
+}
+
+/// Timing figures of the loop, shared with the API (`GET /api/timing`).
+#[derive(Debug, Clone)]
+pub struct TimingStats {
+    /// Wake-up lateness histogram, µs (merged from the loop about once a second).
+    pub jitter_us: Histogram<u64>,
+    /// Deadline misses.
+    pub deadline_misses: u64,
+    /// Wall-clock periods run.
+    pub wall_ticks: u64,
+    /// Control ticks run (simulated periods).
+    pub control_ticks: u64,
+    /// Telemetry samples dropped because the collector was behind.
+    pub telemetry_dropped: u64,
+}
+
+/// What the loop shares with the rest of the server.
+pub struct LoopShared {
+    /// Set to stop the loop.
+    pub stop: AtomicBool,
+    /// Timing figures.
+    pub timing: Mutex<TimingStats>,
+    /// Deadline misses, updated every period.
+    pub deadline_misses: AtomicU64,
+}
+
+impl LoopShared {
+    /// Fresh counters.
+    pub fn new() -> Self {
+        Self {
+            stop: AtomicBool::new(false),
+            timing: Mutex::new(TimingStats {
+                jitter_us: jitter_histogram(),
+                deadline_misses: 0,
+                wall_ticks: 0,
+                control_ticks: 0,
+                telemetry_dropped: 0,
+            }),
+            deadline_misses: AtomicU64::new(0),
+        }
+    }
+}
+
+impl Default for LoopShared {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Outputs of the loop.
+pub struct LoopOutputs {
+    /// Latest state.
+    pub state: watch::Sender<Snapshot>,
+    /// WebSocket stream.
+    pub frames: broadcast::Sender<Snapshot>,
+    /// Telemetry samples to the collector.
+    pub samples: Sender<Snapshot>,
+    /// Goal status changes to the collector.
+    pub goal_events: Sender<GoalEvent>,
+}
+
+/// Options of the loop.
+pub struct LoopOptions {
+    /// Simulated periods per wall period (sim plant only).
+    pub speed: f64,
+    /// Send a telemetry sample every this many control ticks.
+    pub telemetry_every: u64,
+    /// Spin before deadlines (low jitter; costs CPU).
+    pub spin: bool,
+}
+
+struct ActiveGoal {
+    id: u64,
+    target: Vector3<f64>,
+    canceling: bool,
+    path_done_at: Option<f64>,
+}
+
+struct Queued {
+    id: u64,
+    plan: Box<Plan>,
+    legs: Vec<(Vector3<f64>, Option<f64>)>,
+    frame: GoalFrame,
+}
+
+/// The loop's state.
+pub struct ControlLoop {
+    cfg: Config,
+    plant: Box<dyn Plant>,
+    pilot: Pilot,
+    commands: Receiver<Command>,
+    out: LoopOutputs,
+    shared: Arc<LoopShared>,
+    opts: LoopOptions,
+    queue: VecDeque<Queued>,
+    active: Option<ActiveGoal>,
+    fault: Option<FaultReason>,
+    forces: [f64; 3],
+    lengths: [f64; 3],
+    saturated: bool,
+    hold: [f64; 3],
+    last_measurement: Option<crate::control::Measurement>,
+    ticks: u64,
+    telemetry_dropped: u64,
+    event_dropped: u64,
+}
+
+impl ControlLoop {
+    /// A loop over `plant` with the controller of `cfg` and `gains`.
+    pub fn new(
+        cfg: Config,
+        gains: &Gains,
+        plant: Box<dyn Plant>,
+        commands: Receiver<Command>,
+        out: LoopOutputs,
+        shared: Arc<LoopShared>,
+        opts: LoopOptions,
+    ) -> Self {
+        let pilot = Pilot::new(&cfg, gains);
+        let hold = pilot.hold_forces();
+        Self {
+            cfg,
+            plant,
+            pilot,
+            commands,
+            out,
+            shared,
+            opts,
+            queue: VecDeque::with_capacity(QUEUE_CAPACITY),
+            active: None,
+            fault: None,
+            forces: hold,
+            lengths: [0.0; 3],
+            saturated: false,
+            hold,
+            last_measurement: None,
+            ticks: 0,
+            telemetry_dropped: 0,
+            event_dropped: 0,
+        }
+    }
+
+    /// Runs on the current thread until `shared.stop` is set.
+    pub fn run(mut self) {
+        let period = Duration::from_secs_f64(1.0 / self.cfg.control_rate_hz);
+        let mut ticker = Ticker::new(period, self.opts.spin);
+        let sim = self.plant.kind() == crate::plant::PlantKind::Sim;
+        let mut due = 0.0f64;
+        let mut wall_ticks = 0u64;
+        let mut local = jitter_histogram();
+        let mut merged_misses = 0u64;
+        while !self.shared.stop.load(Ordering::Relaxed) {
+            ticker.wait();
+            wall_ticks += 1;
+            self.drain_commands();
+            let n = if sim {
+                due += self.opts.speed;
+                let n = due.floor();
+                due -= n;
+                n as u64
+            } else {
+                1
+            };
+            for _ in 0..n {
+                self.tick();
+            }
+            self.publish(ticker.misses);
+            ticker.finish();
+            self.shared
+                .deadline_misses
+                .store(ticker.misses, Ordering::Relaxed);
+            // About once a second, hand the jitter figures over (try_lock only).
+            if wall_ticks.is_multiple_of(1000) || merged_misses != ticker.misses {
+                if let Ok(mut t) = self.shared.timing.try_lock() {
+                    let _ = local.add(&ticker.jitter);
+                    ticker.jitter.reset();
+                    let _ = t.jitter_us.add(&local);
+                    local.reset();
+                    t.deadline_misses = ticker.misses;
+                    t.wall_ticks = wall_ticks;
+                    t.control_ticks = self.ticks;
+                    t.telemetry_dropped = self.telemetry_dropped;
+                    merged_misses = ticker.misses;
+                }
+            }
+        }
+        self.plant.finalize();
+    }
+
+    fn emit(
+        &mut self,
+        id: u64,
+        status: GoalStatus,
+        final_error: Option<f64>,
+        reason: Option<&'static str>,
+    ) {
+        let ev = GoalEvent {
+            id,
+            status,
+            time: self.pilot.time(),
+            final_error,
+            reason,
+        };
+        if self.out.goal_events.try_send(ev).is_err() {
+            self.event_dropped += 1;
+        }
+    }
+
+    fn drain_commands(&mut self) {
+        while let Ok(cmd) = self.commands.try_recv() {
+            self.handle(cmd);
+        }
+    }
+
+    fn handle(&mut self, cmd: Command) {
+        match cmd {
+            Command::Goal {
+                id,
+                plan,
+                legs,
+                frame,
+                reply,
+            } => {
+                let r = if self.fault.is_some() {
+                    Err(CommandError::InFault)
+                } else if self.queue.len() >= QUEUE_CAPACITY {
+                    Err(CommandError::QueueFull)
+                } else {
+                    self.queue.push_back(Queued {
+                        id,
+                        plan,
+                        legs,
+                        frame,
+                    });
+                    if self.active.is_none() {
+                        self.start_next();
+                    }
+                    Ok(if self.active.as_ref().is_some_and(|a| a.id == id) {
+                        GoalStatus::Active
+                    } else {
+                        GoalStatus::Queued
+                    })
+                };
+                let _ = reply.send(r);
+            }
+            Command::Cancel { id, reply } => {
+                let r = if let Some(pos) = self.queue.iter().position(|q| q.id == id) {
+                    self.queue.remove(pos);
+                    self.emit(
+                        id,
+                        GoalStatus::Canceled,
+                        None,
+                        Some("canceled while queued"),
+                    );
+                    Ok(GoalStatus::Canceled)
+                } else if self.active.as_ref().is_some_and(|a| a.id == id) {
+                    self.cancel_active();
+                    Ok(GoalStatus::Canceling)
+                } else {
+                    Err(CommandError::NotCancelable)
+                };
+                let _ = reply.send(r);
+            }
+            Command::Stop { reply } => {
+                while let Some(q) = self.queue.pop_front() {
+                    self.emit(q.id, GoalStatus::Canceled, None, Some("stopped"));
+                }
+                if self.active.is_some() {
+                    self.cancel_active();
+                } else if self.fault.is_none() {
+                    self.pilot.stop();
+                }
+                let _ = reply.send(());
+            }
+            Command::SetGains { gains, reply } => {
+                self.pilot.set_gains(&gains);
+                let _ = reply.send(());
+            }
+            Command::Recover { reply } => {
+                let r = if self.fault.is_none() {
+                    Ok(())
+                } else if self.plant.reset_fault() {
+                    if let Some(m) = self.last_measurement {
+                        self.pilot.reset(&m);
+                    }
+                    self.fault = None;
+                    Ok(())
+                } else {
+                    Err(CommandError::PlantSilent)
+                };
+                let _ = reply.send(r);
+            }
+        }
+    }
+
+    fn cancel_active(&mut self) {
+        if let Some(a) = self.active.as_mut() {
+            if !a.canceling {
+                a.canceling = true;
+                let id = a.id;
+                self.pilot.stop();
+                self.emit(id, GoalStatus::Canceling, None, None);
+            }
+        }
+    }
+
+    /// Activates the next queued goal (re-planning from the current reference
+    /// when the queued path starts elsewhere).
+    fn start_next(&mut self) {
+        while let Some(q) = self.queue.pop_front() {
+            let here = self.pilot.reference();
+            let plan = if (q.plan.start() - here).norm() < 1e-9 {
+                Ok(*q.plan)
+            } else {
+                plan(&self.cfg, here, &q.legs, q.frame)
+            };
+            match plan {
+                Ok(p) => {
+                    let target = p.end();
+                    self.pilot.follow(p);
+                    self.active = Some(ActiveGoal {
+                        id: q.id,
+                        target,
+                        canceling: false,
+                        path_done_at: None,
+                    });
+                    self.emit(q.id, GoalStatus::Active, None, None);
+                    return;
+                }
+                Err(_) => self.emit(
+                    q.id,
+                    GoalStatus::Aborted,
+                    None,
+                    Some("infeasible from where the previous goal ended"),
+                ),
+            }
+        }
+    }
+
+    fn enter_fault(&mut self, reason: FaultReason) {
+        if self.fault.is_some() {
+            return;
+        }
+        self.fault = Some(reason);
+        self.hold = self.pilot.hold_forces();
+        while let Some(q) = self.queue.pop_front() {
+            self.emit(q.id, GoalStatus::Aborted, None, Some("fault"));
+        }
+        if let Some(a) = self.active.take() {
+            self.emit(a.id, GoalStatus::Aborted, None, Some("fault"));
+        }
+        self.pilot.hold();
+    }
+
+    fn tick(&mut self) {
+        let read = self.plant.read();
+        match read {
+            Ok(m) => {
+                self.lengths = m.cable_lengths.into();
+                self.last_measurement = Some(m);
+                if self.fault.is_none() {
+                    let out = self.pilot.tick(&m);
+                    if out.forces.iter().all(|f| f.is_finite()) {
+                        self.forces = out.forces.into();
+                        self.saturated = out.saturated;
+                    } else {
+                        self.enter_fault(FaultReason::Controller);
+                    }
+                } else {
+                    self.pilot.idle();
+                }
+            }
+            Err(PlantError::NotReady) => {
+                self.pilot.idle();
+            }
+            Err(PlantError::Silent { .. }) => {
+                self.pilot.idle();
+                self.enter_fault(FaultReason::Watchdog {
+                    periods: self.cfg.watchdog_periods,
+                });
+            }
+            Err(PlantError::BadData { field }) => {
+                self.pilot.idle();
+                self.enter_fault(FaultReason::BadData { field });
+            }
+        }
+        if self.fault.is_some() || self.last_measurement.is_none() {
+            self.forces = self.hold;
+            self.saturated = false;
+        }
+        self.plant.write(self.forces);
+        self.ticks += 1;
+        self.goal_progress();
+        if self.opts.telemetry_every > 0 && self.ticks.is_multiple_of(self.opts.telemetry_every) {
+            let s = self.snapshot(self.shared.deadline_misses.load(Ordering::Relaxed));
+            if self.out.samples.try_send(s).is_err() {
+                self.telemetry_dropped += 1;
+            }
+        }
+    }
+
+    fn goal_progress(&mut self) {
+        let Some(a) = self.active.as_mut() else {
+            return;
+        };
+        if !self.pilot.motion_done() {
+            return;
+        }
+        let now = self.pilot.time();
+        let id = a.id;
+        if a.canceling {
+            let err = (a.target - self.pilot.estimate().reflector).norm();
+            self.active = None;
+            self.pilot.hold();
+            self.emit(id, GoalStatus::Canceled, Some(err), Some("canceled"));
+            self.start_next();
+            return;
+        }
+        let done_at = *a.path_done_at.get_or_insert(now);
+        let err = (a.target - self.pilot.estimate().reflector).norm();
+        if err < GOAL_TOLERANCE_M {
+            self.active = None;
+            self.emit(id, GoalStatus::Succeeded, Some(err), None);
+            self.start_next();
+        } else if now - done_at > SETTLE_TIMEOUT_S {
+            self.active = None;
+            self.emit(
+                id,
+                GoalStatus::Aborted,
+                Some(err),
+                Some("did not come within the goal tolerance in time"),
+            );
+            self.start_next();
+        }
+    }
+
+    fn snapshot(&self, misses: u64) -> Snapshot {
+        let e = self.pilot.estimate();
+        let r = self.pilot.reference();
+        let truth = self.plant.truth();
+        let mode = if self.fault.is_some() {
+            Mode::Fault
+        } else if self.active.is_some() || !self.pilot.motion_done() {
+            Mode::Moving
+        } else {
+            Mode::Holding
+        };
+        Snapshot {
+            time: self.pilot.time(),
+            mode,
+            fault_reason: self.fault,
+            active_goal: self.active.as_ref().map(|a| a.id),
+            connection_point: e.connection_point.into(),
+            connection_point_velocity: e.connection_point_velocity.into(),
+            reflector: e.reflector.into(),
+            reflector_true: truth.map(|t| t.reflector),
+            connection_point_true: truth.map(|t| t.connection_point),
+            reference: r.into(),
+            tracking_error: (r - e.reflector).into(),
+            pendulum: Pendulum {
+                theta: e.pendulum[0],
+                phi: e.pendulum[1],
+                theta_dot: e.pendulum[2],
+                phi_dot: e.pendulum[3],
+            },
+            cable_forces: self.forces,
+            cable_lengths: self.lengths,
+            saturated: self.saturated,
+            deadline_misses: misses,
+        }
+    }
+
+    fn publish(&mut self, misses: u64) {
+        let s = self.snapshot(misses);
+        self.out.state.send_replace(s);
+        if self.out.frames.receiver_count() > 0 {
+            let _ = self.out.frames.send(s);
+        }
+    }
+}

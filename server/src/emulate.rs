@@ -1,0 +1,136 @@
+//! `cabletwin emulate`: the simulated plant behind the UDP protocol of
+//! [`crate::protocol`], so the hardware path runs without hardware.
+//!
+//! Once per control period (absolute deadlines, [`crate::ticker`]): drain the
+//! socket and keep the newest valid command frame; while commands arrive
+//! (one within the last `watchdog_periods` periods) apply its forces and
+//! advance the simulation one period; then send a sensor frame (cable
+//! lengths, tracker path lengths, the simulated time as timestamp) to the
+//! peer: the fixed `--peer`, or the address the latest command came from.
+//! Without commands the simulation stands still (the drives' brakes hold)
+//! and sensor frames keep going to the last peer, so a server can recover.
+
+use std::io::ErrorKind;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use nalgebra::Vector3;
+
+use crate::control::{Config, SimPlant};
+use crate::protocol::{self, Frame, SensorFrame};
+use crate::ticker::Ticker;
+
+/// Counters of an emulator run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EmulatorStats {
+    /// Periods run.
+    pub periods: u64,
+    /// Periods the simulation advanced.
+    pub stepped: u64,
+    /// Valid command frames.
+    pub commands: u64,
+    /// Datagrams that were not valid command frames.
+    pub bad: u64,
+    /// Sensor frames sent.
+    pub sent: u64,
+}
+
+/// Options of `cabletwin emulate`.
+#[derive(Debug, Clone)]
+pub struct EmulateOptions {
+    /// Address to listen on.
+    pub listen: SocketAddr,
+    /// Fixed peer to send sensor frames to (else: who sent the last command).
+    pub peer: Option<SocketAddr>,
+    /// The robot.
+    pub config: Config,
+}
+
+/// A bound emulator.
+pub struct Emulator {
+    socket: UdpSocket,
+    opts: EmulateOptions,
+}
+
+impl Emulator {
+    /// Binds the socket.
+    pub fn bind(opts: EmulateOptions) -> std::io::Result<Self> {
+        let socket = UdpSocket::bind(opts.listen)?;
+        socket.set_nonblocking(true)?;
+        Ok(Self { socket, opts })
+    }
+
+    /// The bound address.
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.socket.local_addr()
+    }
+
+    /// Runs until `stop` is set.
+    pub fn run(self, stop: Arc<AtomicBool>) -> EmulatorStats {
+        let cfg = &self.opts.config;
+        let mut sim = SimPlant::new(cfg);
+        let dt = cfg.dt();
+        let watchdog = u64::from(cfg.watchdog_periods.max(1));
+        let mut ticker = Ticker::new(Duration::from_secs_f64(dt), true);
+        let mut peer = self.opts.peer;
+        let mut last_seq: Option<u64> = None;
+        let mut last_cmd_period: Option<u64> = None;
+        let mut forces = [0.0; 3];
+        let mut seq = 0u64;
+        let mut time = 0.0;
+        let mut stats = EmulatorStats::default();
+        let mut buf = [0u8; 256];
+        while !stop.load(Ordering::Relaxed) {
+            ticker.wait();
+            stats.periods += 1;
+            loop {
+                match self.socket.recv_from(&mut buf) {
+                    Ok((n, from)) => match protocol::decode(&buf[..n]) {
+                        Ok(Frame::Command(c)) => {
+                            let new_client = self.opts.peer.is_none() && peer != Some(from);
+                            if new_client || protocol::is_newer(last_seq, c.sequence) {
+                                last_seq = Some(c.sequence);
+                                forces = c.forces;
+                                last_cmd_period = Some(stats.periods);
+                                stats.commands += 1;
+                                if self.opts.peer.is_none() {
+                                    peer = Some(from);
+                                }
+                            }
+                        }
+                        _ => stats.bad += 1,
+                    },
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                    Err(_) => break,
+                }
+            }
+            let armed = last_cmd_period.is_some_and(|p| stats.periods - p < watchdog);
+            if armed {
+                sim.apply(&Vector3::from(forces));
+                sim.step();
+                time += dt;
+                stats.stepped += 1;
+            }
+            if let Some(to) = peer {
+                let m = sim.measure();
+                seq += 1;
+                let frame = SensorFrame {
+                    sequence: seq,
+                    timestamp: time,
+                    cable_lengths: m.cable_lengths.into(),
+                    tracker_paths: m.tracker_paths,
+                }
+                .encode();
+                if self.socket.send_to(&frame, to).is_ok() {
+                    stats.sent += 1;
+                }
+            }
+            if stats.periods.is_multiple_of(5000) {
+                tracing::debug!(?stats, "emulator");
+            }
+        }
+        stats
+    }
+}

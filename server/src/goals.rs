@@ -1,0 +1,284 @@
+//! Goals: the request body, the lifecycle status and the goal book (every
+//! goal ever submitted, newest last).
+//!
+//! Lifecycle (ROS 2 action GoalStatus): `queued → active → succeeded`, with
+//! `canceling` between `active` and `canceled` while an active goal is brought
+//! to rest, `queued → canceled`, and `aborted` from `queued` or `active` (a
+//! fault, or a goal that did not reach its target). Status only moves forward
+//! ([`GoalStatus::rank`]): the HTTP handlers and the control loop's events
+//! may arrive in either order and the book keeps the later state.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// Lifecycle status of a goal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalStatus {
+    /// Waiting for the goals before it.
+    Queued,
+    /// Being executed.
+    Active,
+    /// Canceled while active: coming to rest.
+    Canceling,
+    /// Reached its target.
+    Succeeded,
+    /// Canceled.
+    Canceled,
+    /// Given up (fault, or target not reached).
+    Aborted,
+}
+
+impl GoalStatus {
+    /// Order of the lifecycle: a status never goes back to a lower rank.
+    pub fn rank(self) -> u8 {
+        match self {
+            GoalStatus::Queued => 0,
+            GoalStatus::Active => 1,
+            GoalStatus::Canceling => 2,
+            GoalStatus::Succeeded | GoalStatus::Canceled | GoalStatus::Aborted => 3,
+        }
+    }
+    /// Finished (succeeded, canceled or aborted).
+    pub fn is_terminal(self) -> bool {
+        self.rank() == 3
+    }
+}
+
+/// Which point a goal's target is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetFrame {
+    /// The reflector centre (default).
+    #[default]
+    Reflector,
+    /// The connection point; the reflector hangs `l` below it at rest.
+    ConnectionPoint,
+}
+
+/// One waypoint of a multi-leg goal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Waypoint {
+    /// Target `[x, y, z]`, m.
+    pub target: [f64; 3],
+    /// Duration of the leg, s; absent: the shortest within the limits.
+    #[serde(default)]
+    pub duration: Option<f64>,
+}
+
+/// Body of `POST /api/goals` (and of the WebSocket `goal` command): either
+/// `target` (with optional `duration`) or `waypoints`, not both.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct GoalRequest {
+    /// Single target `[x, y, z]`, m.
+    #[serde(default)]
+    pub target: Option<[f64; 3]>,
+    /// Duration of the move, s.
+    #[serde(default)]
+    pub duration: Option<f64>,
+    /// Several legs, run one after another.
+    #[serde(default)]
+    pub waypoints: Option<Vec<Waypoint>>,
+    /// `reflector` (default) or `connection_point`.
+    #[serde(default)]
+    pub frame: Option<TargetFrame>,
+}
+
+impl GoalRequest {
+    /// The legs as (target, duration), or why the body is not a goal.
+    pub fn legs(&self) -> Result<Vec<Waypoint>, String> {
+        match (&self.target, &self.waypoints) {
+            (Some(_), Some(_)) => Err("give either `target` or `waypoints`, not both".into()),
+            (None, None) => Err("missing `target` (or `waypoints`)".into()),
+            (Some(t), None) => Ok(vec![Waypoint {
+                target: *t,
+                duration: self.duration,
+            }]),
+            (None, Some(w)) => {
+                if self.duration.is_some() {
+                    return Err("`duration` goes into each waypoint".into());
+                }
+                if w.is_empty() {
+                    return Err("`waypoints` is empty".into());
+                }
+                Ok(w.clone())
+            }
+        }
+    }
+}
+
+/// A goal as `GET /api/goals/{id}` shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct GoalView {
+    /// Id, increasing from 1.
+    pub id: u64,
+    /// Lifecycle status.
+    pub status: GoalStatus,
+    /// Final target `[x, y, z]` in `frame`, m.
+    pub target: [f64; 3],
+    /// Frame of the target.
+    pub frame: TargetFrame,
+    /// Every leg as submitted.
+    pub waypoints: Vec<Waypoint>,
+    /// Planned duration of the whole path, s.
+    pub planned_duration: f64,
+    /// Simulated time it was submitted, s.
+    pub created: f64,
+    /// Simulated time it became active, s.
+    pub started: Option<f64>,
+    /// Simulated time it finished, s.
+    pub finished: Option<f64>,
+    /// |target − reflector| when it finished (estimated reflector), m.
+    pub final_error: Option<f64>,
+    /// Why it was aborted or canceled, when it was.
+    pub reason: Option<String>,
+    /// Reflector at the end of the planned path (where the next goal starts).
+    #[serde(skip)]
+    pub end: [f64; 3],
+}
+
+/// A status change reported by the control loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalEvent {
+    /// The goal.
+    pub id: u64,
+    /// Its new status.
+    pub status: GoalStatus,
+    /// Simulated time, s.
+    pub time: f64,
+    /// |target − reflector| at the end, m.
+    pub final_error: Option<f64>,
+    /// Why (aborted/canceled).
+    pub reason: Option<&'static str>,
+}
+
+/// Every goal, by id.
+#[derive(Debug, Default)]
+pub struct GoalBook {
+    goals: BTreeMap<u64, GoalView>,
+    next_id: u64,
+}
+
+impl GoalBook {
+    /// Reserves the next id.
+    pub fn next_id(&mut self) -> u64 {
+        self.next_id += 1;
+        self.next_id
+    }
+    /// Adds a goal.
+    pub fn insert(&mut self, goal: GoalView) {
+        self.goals.insert(goal.id, goal);
+    }
+    /// Removes a goal that was never queued.
+    pub fn remove(&mut self, id: u64) {
+        self.goals.remove(&id);
+    }
+    /// One goal.
+    pub fn get(&self, id: u64) -> Option<&GoalView> {
+        self.goals.get(&id)
+    }
+    /// Where the last goal that is not finished ends, if any.
+    pub fn last_open_end(&self) -> Option<[f64; 3]> {
+        self.goals
+            .values()
+            .rev()
+            .find(|g| !g.status.is_terminal())
+            .map(|g| g.end)
+    }
+    /// All goals, oldest first.
+    pub fn all(&self) -> Vec<GoalView> {
+        self.goals.values().cloned().collect()
+    }
+    /// Moves a goal forward in its lifecycle; ignores moves backwards.
+    pub fn apply(&mut self, ev: &GoalEvent) {
+        let Some(g) = self.goals.get_mut(&ev.id) else {
+            return;
+        };
+        if ev.status.rank() < g.status.rank() || g.status.is_terminal() {
+            return;
+        }
+        if ev.status == GoalStatus::Active && g.started.is_none() {
+            g.started = Some(ev.time);
+        }
+        if ev.status.is_terminal() {
+            g.finished = Some(ev.time);
+            g.final_error = ev.final_error;
+        }
+        if let Some(r) = ev.reason {
+            g.reason = Some(r.to_string());
+        }
+        g.status = ev.status;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn goal(id: u64) -> GoalView {
+        GoalView {
+            id,
+            status: GoalStatus::Queued,
+            target: [0.1, 0.0, 0.7],
+            frame: TargetFrame::Reflector,
+            waypoints: vec![],
+            planned_duration: 1.0,
+            created: 0.0,
+            started: None,
+            finished: None,
+            final_error: None,
+            reason: None,
+            end: [0.1, 0.0, 0.7],
+        }
+    }
+
+    fn ev(id: u64, status: GoalStatus, time: f64) -> GoalEvent {
+        GoalEvent {
+            id,
+            status,
+            time,
+            final_error: None,
+            reason: None,
+        }
+    }
+
+    #[test]
+    fn lifecycle_only_moves_forward() {
+        let mut b = GoalBook::default();
+        let id = b.next_id();
+        assert_eq!(id, 1);
+        b.insert(goal(id));
+        b.apply(&ev(id, GoalStatus::Active, 1.0));
+        b.apply(&ev(id, GoalStatus::Canceled, 2.0));
+        // A late "canceling" (from the DELETE handler) does not undo "canceled".
+        b.apply(&ev(id, GoalStatus::Canceling, 1.5));
+        let g = b.get(id).unwrap();
+        assert_eq!(g.status, GoalStatus::Canceled);
+        assert_eq!(g.started, Some(1.0));
+        assert_eq!(g.finished, Some(2.0));
+        // Unknown ids are ignored.
+        b.apply(&ev(99, GoalStatus::Active, 1.0));
+        assert_eq!(b.all().len(), 1);
+    }
+
+    #[test]
+    fn request_shapes() {
+        let r: GoalRequest = serde_json::from_str(r#"{"target":[0.1,0,0.7]}"#).unwrap();
+        assert_eq!(r.legs().unwrap().len(), 1);
+        let r: GoalRequest =
+            serde_json::from_str(r#"{"waypoints":[{"target":[0.1,0,0.7]},{"target":[0,0,0.7],"duration":2}],"frame":"connection_point"}"#)
+                .unwrap();
+        assert_eq!(r.legs().unwrap()[1].duration, Some(2.0));
+        assert_eq!(r.frame, Some(TargetFrame::ConnectionPoint));
+        let r: GoalRequest = serde_json::from_str(r#"{"waypoints":[]}"#).unwrap();
+        assert!(r.legs().unwrap_err().contains("empty"));
+        let r: GoalRequest = serde_json::from_str(r#"{}"#).unwrap();
+        assert!(r.legs().is_err());
+        assert!(serde_json::from_str::<GoalRequest>(r#"{"target":[1,2]}"#).is_err());
+        assert!(serde_json::from_str::<GoalRequest>(r#"{"target":[1,2,3],"x":1}"#).is_err());
+    }
+}

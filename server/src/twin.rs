@@ -1,0 +1,198 @@
+//! [`Twin`]: the running digital twin without its HTTP front: the control
+//! thread, the collector thread and the Rerun logger, and the [`AppState`]
+//! the API serves. `main` starts one, serves it with [`crate::run`], then
+//! calls [`Twin::shutdown`], which stops the loop and finishes the recording.
+
+use std::net::SocketAddr;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use tokio::sync::{broadcast, watch};
+
+use crate::api::{AppState, Inner};
+use crate::control::{Config, Gains};
+use crate::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
+use crate::goals::GoalBook;
+use crate::plant::{Plant, PlantKind, SimPlantAdapter};
+use crate::rerun_log::{RerunLogger, RerunSinks};
+use crate::snapshot::Snapshot;
+use crate::telemetry::{spawn_collector, Ring, TELEMETRY_HZ, TELEMETRY_SPAN_S};
+use crate::udp_plant::UdpPlant;
+
+/// Which plant to drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlantChoice {
+    /// In-process simulation.
+    Sim,
+    /// Hardware or `cabletwin emulate` at this address.
+    Udp(SocketAddr),
+}
+
+/// Everything `cabletwin serve` is started with, besides the listen address.
+#[derive(Debug, Clone)]
+pub struct TwinOptions {
+    /// The configuration (validated).
+    pub config: Config,
+    /// The plant.
+    pub plant: PlantChoice,
+    /// Simulated seconds per wall second (sim only).
+    pub speed: f64,
+    /// Required bearer token.
+    pub token: Option<String>,
+    /// Rerun sinks.
+    pub rerun: RerunSinks,
+    /// Spin before deadlines (low jitter). Off saves a core in tests.
+    pub spin: bool,
+}
+
+/// Why the twin did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// `--speed` is not a positive finite number, or given with a UDP plant.
+    #[error("--speed {0}: {1}")]
+    Speed(f64, &'static str),
+    /// The UDP socket could not be opened.
+    #[error("--plant udp://{0}: {1}")]
+    Udp(SocketAddr, std::io::Error),
+    /// Rerun sink error.
+    #[error("{0}")]
+    Rerun(String),
+    /// A thread could not be spawned.
+    #[error("cannot start a thread: {0}")]
+    Thread(#[from] std::io::Error),
+}
+
+/// The running twin.
+pub struct Twin {
+    app: AppState,
+    control: Option<JoinHandle<()>>,
+    collector: Option<JoinHandle<()>>,
+    rerun: Option<RerunLogger>,
+    shared: Arc<LoopShared>,
+}
+
+impl Twin {
+    /// Starts the control thread, the collector and the Rerun logger.
+    pub fn start(opts: TwinOptions) -> Result<Self, StartError> {
+        let cfg = opts.config;
+        if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 1000.0) {
+            return Err(StartError::Speed(
+                opts.speed,
+                "must be a number in (0, 1000]",
+            ));
+        }
+        let (plant, kind): (Box<dyn Plant>, PlantKind) = match opts.plant {
+            PlantChoice::Sim => (Box::new(SimPlantAdapter::new(&cfg)), PlantKind::Sim),
+            PlantChoice::Udp(addr) => {
+                if opts.speed != 1.0 {
+                    return Err(StartError::Speed(
+                        opts.speed,
+                        "only the simulated plant runs faster than real time",
+                    ));
+                }
+                let p = UdpPlant::connect(addr, cfg.watchdog_periods)
+                    .map_err(|e| StartError::Udp(addr, e))?;
+                (Box::new(p), PlantKind::Udp)
+            }
+        };
+        let rerun = if opts.rerun.is_off() {
+            None
+        } else {
+            Some(
+                crate::rerun_log::spawn(&opts.rerun, &cfg)
+                    .map_err(|e| StartError::Rerun(e.to_string()))?,
+            )
+        };
+        let gains = Gains::default();
+        let start = Snapshot::initial(
+            cfg.start_connection_point().into(),
+            cfg.start_reflector().into(),
+        );
+        let (state_tx, state_rx) = watch::channel(start);
+        let (frames_tx, _) = broadcast::channel(1024);
+        let (samples_tx, samples_rx) = crossbeam_channel::bounded(4096);
+        let (events_tx, events_rx) = crossbeam_channel::bounded(4096);
+        let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(256);
+        let ring = Arc::new(Mutex::new(Ring::new(
+            (TELEMETRY_HZ * TELEMETRY_SPAN_S) as usize,
+        )));
+        let book = Arc::new(Mutex::new(GoalBook::default()));
+        let shared = Arc::new(LoopShared::new());
+        let collector = spawn_collector(
+            samples_rx,
+            events_rx,
+            ring.clone(),
+            book.clone(),
+            rerun.as_ref().map(|r| r.tx.clone()),
+        )?;
+        let telemetry_every = (cfg.control_rate_hz / TELEMETRY_HZ).round().max(1.0) as u64;
+        let control_loop = ControlLoop::new(
+            cfg.clone(),
+            &gains,
+            plant,
+            cmd_rx,
+            LoopOutputs {
+                state: state_tx,
+                frames: frames_tx.clone(),
+                samples: samples_tx,
+                goal_events: events_tx,
+            },
+            shared.clone(),
+            LoopOptions {
+                speed: opts.speed,
+                telemetry_every,
+                spin: opts.spin,
+            },
+        );
+        let control = std::thread::Builder::new()
+            .name("control".into())
+            .spawn(move || control_loop.run())?;
+        let (closing, _) = watch::channel(false);
+        let app = AppState {
+            inner: Arc::new(Inner {
+                config: cfg,
+                plant: kind,
+                token: opts.token.filter(|t| !t.is_empty()),
+                commands: cmd_tx,
+                state: state_rx,
+                frames: frames_tx,
+                ring,
+                goals: book,
+                gains: Mutex::new(gains),
+                gains_lock: tokio::sync::Mutex::new(()),
+                goals_lock: tokio::sync::Mutex::new(()),
+                shared: shared.clone(),
+                rerun: rerun.as_ref().map(|r| r.tx.clone()),
+            }),
+            closing: Arc::new(closing),
+        };
+        Ok(Self {
+            app,
+            control: Some(control),
+            collector: Some(collector),
+            rerun,
+            shared,
+        })
+    }
+
+    /// The state the API serves.
+    pub fn app(&self) -> AppState {
+        self.app.clone()
+    }
+
+    /// Stops the control loop, drains the collector and finishes the Rerun
+    /// recording (the `.rrd` file is complete when this returns).
+    pub fn shutdown(mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.control.take() {
+            let _ = h.join();
+        }
+        if let Some(h) = self.collector.take() {
+            let _ = h.join();
+        }
+        if let Some(r) = self.rerun.take() {
+            r.finish();
+        }
+    }
+}

@@ -1,0 +1,471 @@
+//! End-to-end: the real binary over HTTP (simulated plant, `--speed` 20).
+
+use std::time::Duration;
+
+use cabletwin_e2e::{dist, start_server, vec3, Server};
+use serde_json::{json, Value};
+
+const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+
+async fn sim() -> Server {
+    start_server(BIN, &["--speed", "20"]).await
+}
+
+async fn wait_goal(s: &Server, id: u64, wall: Duration, done: &[&str]) -> Value {
+    s.wait_for(&format!("/api/goals/{id}"), wall, |g| {
+        done.iter().any(|d| g["status"] == *d)
+    })
+    .await
+}
+
+#[tokio::test]
+async fn health_answers() {
+    let s = sim().await;
+    let (status, v) = s.get("/api/health").await;
+    assert_eq!(status, 200);
+    assert_eq!(v["status"], "ok");
+    assert_eq!(v["plant"], "sim");
+    assert!(v["time"].as_f64().unwrap() >= 0.0);
+    let (status, cfg) = s.get("/api/config").await;
+    assert_eq!(status, 200);
+    for f in [
+        "pulleys",
+        "m1",
+        "m2",
+        "l",
+        "g",
+        "force_min",
+        "force_max",
+        "control_rate_hz",
+        "disturbance",
+        "controller",
+    ] {
+        assert!(cfg.get(f).is_some(), "config lacks {f}: {cfg}");
+    }
+    let st = s.state().await;
+    for f in [
+        "time",
+        "mode",
+        "fault_reason",
+        "active_goal",
+        "connection_point",
+        "connection_point_velocity",
+        "reflector",
+        "reflector_true",
+        "connection_point_true",
+        "reference",
+        "tracking_error",
+        "pendulum",
+        "cable_forces",
+        "cable_lengths",
+        "saturated",
+        "deadline_misses",
+    ] {
+        assert!(st.get(f).is_some(), "state lacks {f}: {st}");
+    }
+    assert_eq!(st["mode"], "holding");
+    assert!(st["fault_reason"].is_null());
+}
+
+/// A goal of 0.1 m along +x in 1.5 s: succeeded, and the true reflector is
+/// within 2 mm of the target 1 s (simulated) after it reported success.
+#[tokio::test]
+async fn goal_reaches_target_and_succeeds() {
+    let s = sim().await;
+    let start = vec3(&s.state().await["reflector_true"]);
+    let target = [start[0] + 0.1, start[1], start[2]];
+    let (status, g) = s
+        .post("/api/goals", &json!({"target": target, "duration": 1.5}))
+        .await;
+    assert_eq!(status, 201, "{g}");
+    assert!(g["status"] == "queued" || g["status"] == "active", "{g}");
+    let id = g["id"].as_u64().unwrap();
+    let g = wait_goal(
+        &s,
+        id,
+        Duration::from_secs(60),
+        &["succeeded", "aborted", "canceled"],
+    )
+    .await;
+    assert_eq!(g["status"], "succeeded", "{g}");
+    assert!(g["final_error"].as_f64().unwrap() < 1e-3, "{g}");
+    assert!(g["started"].as_f64().unwrap() >= g["created"].as_f64().unwrap());
+    assert!(g["finished"].as_f64().unwrap() >= g["started"].as_f64().unwrap() + 1.5 - 1e-9);
+    let t_done = g["finished"].as_f64().unwrap();
+    let st = s
+        .wait_for("/api/state", Duration::from_secs(30), |v| {
+            v["time"].as_f64().unwrap() > t_done + 1.0
+        })
+        .await;
+    let err = dist(vec3(&st["reflector_true"]), target);
+    assert!(err < 2e-3, "true reflector {err} m from the target: {st}");
+    assert_eq!(st["mode"], "holding");
+    assert!(st["active_goal"].is_null());
+    let (_, all) = s.get("/api/goals").await;
+    assert_eq!(all.as_array().unwrap().len(), 1);
+}
+
+/// Goals run one after another in order.
+#[tokio::test]
+async fn goals_run_in_order() {
+    let s = sim().await;
+    let a = s
+        .post(
+            "/api/goals",
+            &json!({"target": [0.05, 0.0, 0.7], "duration": 0.5}),
+        )
+        .await
+        .1;
+    let b = s.post("/api/goals", &json!({"waypoints": [{"target": [0.05, 0.05, 0.7], "duration": 0.5}, {"target": [0.0, 0.0, 0.7]}]})).await.1;
+    assert_eq!(b["status"], "queued", "{b}");
+    let (ia, ib) = (a["id"].as_u64().unwrap(), b["id"].as_u64().unwrap());
+    assert!(ib > ia);
+    let gb = wait_goal(
+        &s,
+        ib,
+        Duration::from_secs(60),
+        &["succeeded", "aborted", "canceled"],
+    )
+    .await;
+    assert_eq!(gb["status"], "succeeded", "{gb}");
+    let ga = s.get(&format!("/api/goals/{ia}")).await.1;
+    assert_eq!(ga["status"], "succeeded");
+    assert!(gb["started"].as_f64().unwrap() >= ga["finished"].as_f64().unwrap());
+}
+
+/// Canceling an active goal brings it to rest short of its target.
+#[tokio::test]
+async fn canceled_goal_comes_to_rest() {
+    let s = sim().await;
+    let (status, g) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [0.3, 0.0, 0.7], "duration": 6.0}),
+        )
+        .await;
+    assert_eq!(status, 201, "{g}");
+    let id = g["id"].as_u64().unwrap();
+    // Let it get going: 2 simulated seconds into the move.
+    let active = wait_goal(&s, id, Duration::from_secs(30), &["active"]).await;
+    let t0 = active["started"].as_f64().unwrap();
+    s.wait_for("/api/state", Duration::from_secs(30), |v| {
+        v["time"].as_f64().unwrap() > t0 + 2.0
+    })
+    .await;
+    let (status, c) = s.delete(&format!("/api/goals/{id}")).await;
+    assert_eq!(status, 200, "{c}");
+    assert!(
+        c["status"] == "canceling" || c["status"] == "canceled",
+        "{c}"
+    );
+    let g = wait_goal(
+        &s,
+        id,
+        Duration::from_secs(30),
+        &["canceled", "succeeded", "aborted"],
+    )
+    .await;
+    assert_eq!(g["status"], "canceled", "{g}");
+    let t1 = g["finished"].as_f64().unwrap();
+    let a = s
+        .wait_for("/api/state", Duration::from_secs(30), |v| {
+            v["time"].as_f64().unwrap() > t1 + 2.0
+        })
+        .await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let b = s.state().await;
+    assert_eq!(b["mode"], "holding", "{b}");
+    assert_eq!(
+        vec3(&a["reference"]),
+        vec3(&b["reference"]),
+        "the reference stands still"
+    );
+    let x = vec3(&b["reflector_true"])[0];
+    assert!(
+        x > 0.02 && x < 0.28,
+        "stopped part way, not at the start or the target: x = {x}"
+    );
+    let v = vec3(&b["connection_point_velocity"]);
+    assert!(dist(v, [0.0; 3]) < 5e-3, "at rest: {v:?}");
+    // A second cancel of a finished goal is refused.
+    let (status, e) = s.delete(&format!("/api/goals/{id}")).await;
+    assert_eq!(status, 409, "{e}");
+    assert_eq!(e["error"], "goal_finished");
+}
+
+/// A goal outside the workspace is 422, nothing is queued and the robot holds.
+#[tokio::test]
+async fn out_of_workspace_goal_is_refused_and_robot_holds() {
+    let s = sim().await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let before = s.state().await;
+    for body in [
+        json!({"target": [3.0, 0.0, 0.7]}),
+        json!({"target": [0.0, 0.0, 2.5]}),
+        json!({"target": [0.1, 0.0, 0.7], "duration": 0.01}),
+        json!({"target": [0.1, 0.0, 0.7], "duration": -1.0}),
+        json!({"waypoints": []}),
+        json!({"waypoints": [{"target": [0.1, 0.0, 0.7]}, {"target": [5.0, 0.0, 0.7]}]}),
+    ] {
+        let (status, e) = s.post("/api/goals", &body).await;
+        assert_eq!(status, 422, "{body} → {e}");
+        assert!(e["error"].is_string() && e["message"].is_string(), "{e}");
+    }
+    let (_, goals) = s.get("/api/goals").await;
+    assert_eq!(goals, json!([]));
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let after = s.state().await;
+    assert!(after["time"].as_f64() > before["time"].as_f64());
+    assert_eq!(after["mode"], "holding");
+    assert_eq!(vec3(&after["reference"]), vec3(&before["reference"]));
+    let moved = dist(
+        vec3(&after["reflector_true"]),
+        vec3(&before["reflector_true"]),
+    );
+    assert!(moved < 1e-4, "the robot moved {moved} m");
+}
+
+#[tokio::test]
+async fn bad_gains_are_refused_and_unchanged() {
+    let s = sim().await;
+    let (status, before) = s.get("/api/gains").await;
+    assert_eq!(status, 200);
+    for (body, code) in [
+        (json!({"position": {"poles": [1.0, -10.0]}}), 422),
+        (json!({"damping": {"r": [0.0, 1.0, 1.0]}}), 422),
+        (
+            json!({"damping": {"q": [-1, 1, 1, 1, 1, 1, 1, 1, 1, 1]}}),
+            422,
+        ),
+        (json!({"integral": -1.0}), 422),
+        (json!({"integral": "much"}), 400),
+        (json!({"position": {"poles": [-1.0]}}), 400),
+        (json!({"no_such_gain": 1}), 400),
+        (json!([1, 2]), 400),
+    ] {
+        let (status, e) = s.patch("/api/gains", &body).await;
+        assert_eq!(status, code, "{body} → {e}");
+        assert!(e["error"].is_string(), "{e}");
+        assert_eq!(
+            s.get("/api/gains").await.1,
+            before,
+            "gains changed by {body}"
+        );
+    }
+    // A good partial patch merges.
+    let (status, after) = s
+        .patch("/api/gains", &json!({"position": {"poles": [-8.0, -9.0]}}))
+        .await;
+    assert_eq!(status, 200, "{after}");
+    assert_eq!(after["position"]["poles"], json!([-8.0, -9.0]));
+    assert_eq!(after["damping"], before["damping"]);
+    assert_eq!(s.get("/api/gains").await.1, after);
+    let (status, lqr) = s.get("/api/gains/lqr").await;
+    assert_eq!(status, 200);
+    for (k, r, c) in [
+        ("A", 10, 10),
+        ("B", 10, 3),
+        ("design_A", 10, 10),
+        ("design_B", 10, 3),
+        ("Q", 10, 10),
+        ("R", 3, 3),
+        ("K", 3, 10),
+    ] {
+        let m = lqr[k].as_array().unwrap_or_else(|| panic!("{k}"));
+        assert_eq!(m.len(), r, "{k} rows");
+        assert!(
+            m.iter().all(|row| row.as_array().unwrap().len() == c),
+            "{k} cols"
+        );
+    }
+}
+
+#[tokio::test]
+async fn writes_need_the_token() {
+    let mut s = start_server(BIN, &["--speed", "20", "--token", "s3cret"]).await;
+    let goal = json!({"target": [0.05, 0.0, 0.7]});
+    for (status, e) in [
+        s.post("/api/goals", &goal).await,
+        s.patch("/api/gains", &json!({"integral": 0.0})).await,
+        s.delete("/api/goals/1").await,
+        s.post("/api/stop", &json!({})).await,
+        s.post("/api/recover", &json!({})).await,
+    ] {
+        assert_eq!(status, 401, "{e}");
+        assert_eq!(e["error"], "unauthorized");
+    }
+    s.token = Some("wrong".into());
+    assert_eq!(s.post("/api/goals", &goal).await.0, 401);
+    assert_eq!(s.get("/api/goals").await.1, json!([]), "nothing queued");
+    // Reads need no token.
+    assert_eq!(s.get("/api/state").await.0, 200);
+    s.token = Some("s3cret".into());
+    let (status, g) = s.post("/api/goals", &goal).await;
+    assert_eq!(status, 201, "{g}");
+    assert_eq!(s.post("/api/stop", &json!({})).await.0, 200);
+}
+
+#[tokio::test]
+async fn error_bodies_everywhere() {
+    let s = sim().await;
+    let check = |status: u16, v: &Value, want: u16| {
+        assert_eq!(status, want, "{v}");
+        assert!(
+            v["error"].is_string() && v["message"].is_string(),
+            "not an error body: {v}"
+        );
+    };
+    let (st, v) = s.get("/api/nope").await;
+    check(st, &v, 404);
+    let (st, v) = s.request(reqwest::Method::PUT, "/api/state").await;
+    check(st, &v, 405);
+    let (st, v) = s.post_raw("/api/goals", b"{not json".to_vec()).await;
+    check(st, &v, 400);
+    assert_eq!(v["error"], "invalid_json");
+    let (st, v) = s
+        .post_raw("/api/goals", br#"{"target": "here"}"#.to_vec())
+        .await;
+    check(st, &v, 400);
+    let (st, v) = s.post_raw("/api/goals", vec![b' '; 200_000]).await;
+    check(st, &v, 413);
+    let (st, v) = s.get("/api/goals/12345").await;
+    check(st, &v, 404);
+    let (st, v) = s.get("/api/goals/abc").await;
+    check(st, &v, 404);
+    let (st, v) = s.delete("/api/goals/777").await;
+    check(st, &v, 404);
+    let (st, v) = s.get("/api/telemetry?seconds=abc").await;
+    check(st, &v, 400);
+    let (st, v) = s.get("/api/telemetry?seconds=100000").await;
+    check(st, &v, 422);
+    let (st, v) = s.post("/api/recover", &json!({})).await;
+    assert_eq!(st, 200, "recover when not in fault is a no-op: {v}");
+}
+
+#[tokio::test]
+async fn telemetry_has_every_numeric_state_field() {
+    let s = sim().await;
+    s.wait_for("/api/state", Duration::from_secs(30), |v| {
+        v["time"].as_f64().unwrap() > 1.0
+    })
+    .await;
+    let (status, t) = s.get("/api/telemetry?seconds=1").await;
+    assert_eq!(status, 200);
+    let n = t["time"].as_array().unwrap().len();
+    // 100 Hz of simulated time over 1 s.
+    assert!((95..=102).contains(&n), "{n} samples");
+    for f in [
+        "connection_point",
+        "connection_point_velocity",
+        "reflector",
+        "reflector_true",
+        "connection_point_true",
+        "reference",
+        "tracking_error",
+        "cable_forces",
+        "cable_lengths",
+        "saturated",
+        "deadline_misses",
+    ] {
+        assert_eq!(t[f].as_array().map(|a| a.len()), Some(n), "{f}");
+    }
+    for f in ["theta", "phi", "theta_dot", "phi_dot"] {
+        assert_eq!(
+            t["pendulum"][f].as_array().map(|a| a.len()),
+            Some(n),
+            "pendulum.{f}"
+        );
+    }
+    let times: Vec<f64> = t["time"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(times.windows(2).all(|w| w[1] > w[0]), "time increases");
+}
+
+#[tokio::test]
+async fn openapi_lists_every_path() {
+    let s = sim().await;
+    let (status, doc) = s.get("/api/openapi.json").await;
+    assert_eq!(status, 200);
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = doc["paths"].as_object().unwrap();
+    for (p, methods) in [
+        ("/api/health", &["get"][..]),
+        ("/api/config", &["get"]),
+        ("/api/state", &["get"]),
+        ("/api/telemetry", &["get"]),
+        ("/api/goals", &["get", "post"]),
+        ("/api/goals/{id}", &["get", "delete"]),
+        ("/api/stop", &["post"]),
+        ("/api/recover", &["post"]),
+        ("/api/gains", &["get", "patch"]),
+        ("/api/gains/lqr", &["get"]),
+        ("/api/ws", &["get"]),
+        ("/api/openapi.json", &["get"]),
+    ] {
+        let entry = paths
+            .get(p)
+            .unwrap_or_else(|| panic!("{p} missing from the spec"));
+        for m in methods {
+            assert!(entry.get(*m).is_some(), "{m} {p} missing");
+        }
+    }
+    assert!(doc["components"]["schemas"]["Snapshot"].is_object());
+}
+
+#[tokio::test]
+async fn web_ui_is_served_at_root() {
+    let s = sim().await;
+    let r = s.http.get(format!("{}/", s.base)).send().await.unwrap();
+    // The web/ folder may still be empty on this branch: either the page or a JSON 404.
+    let status = r.status().as_u16();
+    let ct = r
+        .headers()
+        .get("content-type")
+        .map(|v| v.to_str().unwrap().to_string())
+        .unwrap_or_default();
+    assert!(
+        status == 200 && ct.starts_with("text/html")
+            || status == 404 && ct.starts_with("application/json"),
+        "{status} {ct}"
+    );
+}
+
+#[test]
+fn bad_config_is_refused_naming_the_field() {
+    let dir = cabletwin_e2e::temp_dir("badcfg");
+    for (text, field) in [
+        ("l = -0.5\n", "l"),
+        ("m1 = \"heavy\"\n", "m1"),
+        ("wheels = 4\n", "wheels"),
+    ] {
+        let path = dir.join("bad.toml");
+        std::fs::write(&path, text).unwrap();
+        let out = std::process::Command::new(BIN)
+            .args(["serve", "--listen", "127.0.0.1:0", "--config"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{text} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(field),
+            "message for {text:?} does not name `{field}`: {err}"
+        );
+    }
+    let out = std::process::Command::new(BIN)
+        .args(["serve", "--plant", "tcp://x"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("udp://"));
+    let out = std::process::Command::new(BIN)
+        .args(["experiment", "nonesuch"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown experiment"));
+}

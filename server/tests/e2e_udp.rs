@@ -1,0 +1,80 @@
+//! End-to-end: the hardware path over UDP with `cabletwin emulate` in a
+//! second process, and the watchdog.
+
+use std::time::Duration;
+
+use cabletwin_e2e::{dist, start_emulator, start_server, vec3};
+use serde_json::json;
+
+const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+
+#[tokio::test]
+async fn udp_plant_moves_the_robot_and_the_watchdog_trips() {
+    let mut emu = start_emulator(BIN, "127.0.0.1:0", &[]);
+    let udp = emu.addr.clone();
+    let s = start_server(BIN, &["--plant", &format!("udp://{udp}")]).await;
+    let (_, h) = s.get("/api/health").await;
+    assert_eq!(h["plant"], "udp");
+
+    // The robot moves over UDP as it does in process.
+    let st = s
+        .wait_for("/api/state", Duration::from_secs(10), |v| {
+            v["time"].as_f64().unwrap() > 0.2
+        })
+        .await;
+    assert_eq!(st["mode"], "holding", "{st}");
+    assert!(
+        st["reflector_true"].is_null(),
+        "no ground truth on hardware"
+    );
+    let start = vec3(&st["reflector"]);
+    let target = [start[0] + 0.05, start[1], start[2]];
+    let (status, g) = s
+        .post("/api/goals", &json!({"target": target, "duration": 1.0}))
+        .await;
+    assert_eq!(status, 201, "{g}");
+    let id = g["id"].as_u64().unwrap();
+    let g = s
+        .wait_for(&format!("/api/goals/{id}"), Duration::from_secs(30), |g| {
+            g["status"] != "queued" && g["status"] != "active"
+        })
+        .await;
+    assert_eq!(g["status"], "succeeded", "{g}");
+    let st = s.state().await;
+    assert!(dist(vec3(&st["reflector"]), target) < 2e-3, "{st}");
+
+    // Kill the emulator: the watchdog trips, goals are refused, recover is 409.
+    emu.kill();
+    let st = s
+        .wait_for("/api/state", Duration::from_secs(10), |v| {
+            v["mode"] == "fault"
+        })
+        .await;
+    assert_eq!(st["mode"], "fault", "{st}");
+    let reason = st["fault_reason"].as_str().unwrap();
+    assert!(reason.contains("watchdog"), "{reason}");
+    let (status, e) = s.post("/api/goals", &json!({"target": start})).await;
+    assert_eq!(status, 409, "{e}");
+    let (status, e) = s.post("/api/recover", &json!({})).await;
+    assert_eq!(status, 409, "{e}");
+    assert_eq!(e["error"], "plant_silent");
+    // It stays in fault by itself.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(s.state().await["mode"], "fault");
+
+    // The emulator is back on the same port: recover succeeds.
+    let _emu2 = start_emulator(BIN, &udp, &[]);
+    let mut ok = false;
+    for _ in 0..100 {
+        let (status, _) = s.post("/api/recover", &json!({})).await;
+        if status == 200 {
+            ok = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(ok, "recover did not succeed after the emulator came back");
+    let st = s.state().await;
+    assert_ne!(st["mode"], "fault", "{st}");
+    assert!(st["fault_reason"].is_null());
+}
