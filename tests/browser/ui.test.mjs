@@ -1,0 +1,232 @@
+// Browser test of the operator page (web/) against a running cabletwin server.
+//
+//   npm ci --prefix tests/browser
+//   CABLETWIN_URL=http://127.0.0.1:8080 node --test tests/browser/
+//
+// The test does not start the server: the runner starts `cabletwin serve --speed 5`
+// and sets CABLETWIN_URL (the base URL, e.g. http://127.0.0.1:8080). Without it the
+// tests are skipped. Chromium comes from env CHROMIUM or /usr/bin/chromium.
+// Screenshots go to tests/browser/artifacts/ (gitignored).
+//
+// Stable selectors used (ids in web/index.html; each also has data-testid = id):
+//   #conn-status[data-state]            'connecting' | 'open' | 'stalled' | 'closed'
+//   #sim-time                           simulated time from the state frames [s]
+//   #mode[data-mode]                    holding | moving | fault
+//   #goal-x, #goal-y, #goal-z           goal target [m]
+//   #goal-frame                         <select> reflector | connection_point
+//   #goal-duration                      [s], empty = the planner picks
+//   #goal-submit                        send the goal (over the WebSocket)
+//   #goal-form[data-last-goal]          id of the last goal the server accepted
+//   #goal-error[data-status]            the server's message for a refused goal, HTTP status
+//   #goals-body tr[data-goal-id][data-status]   one row per goal, refreshed every second
+//   #gain-reflector_integral            gains form field (ids are gain-<path joined by ->)
+//   #gains-submit                       apply the edited gains
+//   #gains-status[data-status]          HTTP status of the last gains command
+//   #gains-error[data-status]           the server's validation message
+//   #damping-toggle[aria-checked]       pendulum damping switch (role=switch)
+//   #command-log                        aria-live log of command results
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+const BASE = (process.env.CABLETWIN_URL || '').replace(/\/+$/, '');
+const skip = BASE ? false : 'CABLETWIN_URL is not set (start `cabletwin serve` and point it there)';
+const HERE = path.dirname(fileURLToPath(import.meta.url));
+const ARTIFACTS = path.join(HERE, 'artifacts');
+const T = 60_000; // generous: the CI machine is slow
+const TEST_TIMEOUT = 180_000;
+
+let browser;
+let page;
+const pageErrors = [];
+
+async function api(method, p, body) {
+  const res = await fetch(BASE + p, {
+    method,
+    headers: body === undefined ? {} : { 'Content-Type': 'application/json' },
+    body: body === undefined ? undefined : JSON.stringify(body),
+  });
+  const text = await res.text();
+  let json = null;
+  try {
+    json = text ? JSON.parse(text) : null;
+  } catch {
+    /* keep null */
+  }
+  return { status: res.status, body: json, text };
+}
+
+/** Polls `fn` until it returns a truthy value; the condition is checked, not slept on. */
+async function until(fn, what, timeout = T) {
+  const end = Date.now() + timeout;
+  let last;
+  for (;;) {
+    try {
+      last = await fn();
+      if (last) return last;
+    } catch (e) {
+      last = e;
+    }
+    if (Date.now() > end) throw new Error(`timed out after ${timeout} ms waiting for ${what} (last: ${last})`);
+    await new Promise((r) => setTimeout(r, 200));
+  }
+}
+
+async function shot(name) {
+  await page.screenshot({ path: path.join(ARTIFACTS, `${name}.png`), fullPage: true });
+}
+
+before(async () => {
+  if (skip) return;
+  fs.mkdirSync(ARTIFACTS, { recursive: true });
+  browser = await chromium.launch({
+    executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
+    args: [
+      '--headless',
+      '--no-sandbox',
+      '--disable-gpu',
+      '--disable-quic',
+      '--no-first-run',
+      '--disable-background-networking',
+      '--disable-component-update',
+      '--disable-sync',
+    ],
+  });
+  page = await browser.newPage({ viewport: { width: 1366, height: 900 } });
+  page.setDefaultTimeout(T);
+  page.on('pageerror', (e) => pageErrors.push(e.message));
+  await page.goto(BASE + '/');
+});
+
+after(async () => {
+  if (browser) await browser.close();
+});
+
+test('the page connects and the live numbers change', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await page.waitForSelector('#conn-status[data-state="open"]');
+  await page.waitForFunction(() => /^\d/.test(document.getElementById('sim-time').textContent));
+  const t0 = Number(await page.textContent('#sim-time'));
+  await page.waitForFunction((t) => Number(document.getElementById('sim-time').textContent) > t, t0);
+  const mode = await page.getAttribute('#mode', 'data-mode');
+  assert.ok(['holding', 'moving', 'fault'].includes(mode), `mode shown: ${mode}`);
+  // the gains form is built from GET /api/gains
+  await page.waitForSelector('#gain-reflector_integral');
+  // every form control has an accessible name
+  const unlabelled = await page.evaluate(() =>
+    [...document.querySelectorAll('input, select, textarea, button')]
+      .filter((e) => !(e.labels && e.labels.length) && !e.getAttribute('aria-label') && !e.getAttribute('aria-labelledby') && !(e.tagName === 'BUTTON' && e.textContent.trim()))
+      .map((e) => e.id || e.outerHTML.slice(0, 60)),
+  );
+  assert.deepEqual(unlabelled, [], 'controls without a label');
+  await shot('01-live-1366');
+  assert.deepEqual(pageErrors, [], 'no script errors on the page');
+});
+
+test('a reachable goal is sent and reaches succeeded', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await page.fill('#goal-x', '0.05');
+  await page.fill('#goal-y', '0');
+  await page.fill('#goal-z', '0.7');
+  await page.selectOption('#goal-frame', 'reflector');
+  await page.fill('#goal-duration', '1');
+  const before = await page.getAttribute('#goal-form', 'data-last-goal');
+  await page.click('#goal-submit');
+  await page.waitForFunction((b) => {
+    const v = document.getElementById('goal-form').dataset.lastGoal;
+    return v !== undefined && v !== b;
+  }, before);
+  const id = await page.getAttribute('#goal-form', 'data-last-goal');
+  assert.ok(id && id !== '?', `the server answered with a goal id (${id})`);
+  assert.equal(await page.isHidden('#goal-error'), true, 'no error shown for an accepted goal');
+  // wait for a terminal status in the goals table, then check it is the right one
+  const row = `#goals-body tr[data-goal-id="${id}"]`;
+  await page.waitForSelector(row);
+  const handle = await page.waitForFunction(
+    (sel) => {
+      const tr = document.querySelector(sel);
+      const s = tr && tr.dataset.status;
+      return ['succeeded', 'canceled', 'aborted'].includes(s) ? s : false;
+    },
+    row,
+    { timeout: 120_000 },
+  );
+  const status = await handle.jsonValue();
+  assert.equal(status, 'succeeded', `goal ${id} ended as ${status}`);
+  const rest = await api('GET', `/api/goals/${encodeURIComponent(id)}`);
+  assert.equal(rest.status, 200);
+  assert.equal(rest.body.status, 'succeeded');
+  await shot('02-goal-succeeded');
+});
+
+test('a goal outside the workspace shows the server message', { skip, timeout: TEST_TIMEOUT }, async () => {
+  const body = { target: [5, 0, 0.7], frame: 'reflector', duration: 1 };
+  await page.fill('#goal-x', '5');
+  await page.fill('#goal-y', '0');
+  await page.fill('#goal-z', '0.7');
+  await page.fill('#goal-duration', '1');
+  await page.click('#goal-submit');
+  await page.waitForSelector('#goal-error[data-status="422"]:not([hidden])');
+  const shown = (await page.textContent('#goal-error')).trim();
+  // the same request over REST gives the message the page must show (422 queues nothing)
+  const rest = await api('POST', '/api/goals', body);
+  assert.equal(rest.status, 422, `REST answer: ${rest.text}`);
+  assert.equal(typeof rest.body.message, 'string');
+  assert.equal(shown, rest.body.message);
+  await page.waitForFunction((m) => document.getElementById('command-log').textContent.includes(m), rest.body.message);
+  await shot('03-goal-refused');
+});
+
+let originalGains = null;
+
+test('a gain edited in the form is applied', { skip, timeout: TEST_TIMEOUT }, async () => {
+  const g0 = await api('GET', '/api/gains');
+  assert.equal(g0.status, 200);
+  originalGains = g0.body;
+  const cur = originalGains.reflector_integral;
+  assert.equal(typeof cur, 'number', 'reflector_integral is a number');
+  const next = Number((cur > 0 ? cur * 1.25 : 0.05).toPrecision(6));
+  await page.fill('#gain-reflector_integral', String(next));
+  await page.click('#gains-submit');
+  await page.waitForSelector('#gains-status[data-status="200"]');
+  assert.equal(await page.isHidden('#gains-error'), true, await page.textContent('#gains-error'));
+  const g1 = await api('GET', '/api/gains');
+  assert.ok(Math.abs(g1.body.reflector_integral - next) <= 1e-9 * Math.max(1, Math.abs(next)), `server has ${g1.body.reflector_integral}, want ${next}`);
+  const shownValue = Number(await page.inputValue('#gain-reflector_integral'));
+  assert.ok(Math.abs(shownValue - g1.body.reflector_integral) <= 1e-9 * Math.max(1, Math.abs(next)), `form shows ${shownValue}`);
+  await shot('04-gains-applied');
+});
+
+test('the damping switch turns damping off and on', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await page.waitForSelector('#damping-toggle:not([disabled])');
+  const g0 = await api('GET', '/api/gains');
+  const was = g0.body.damping.enabled;
+  assert.equal(await page.getAttribute('#damping-toggle', 'aria-checked'), String(was));
+  for (const want of [!was, was]) {
+    await page.click('#damping-toggle');
+    await page.waitForSelector(`#damping-toggle[aria-checked="${want}"]:not([disabled])`);
+    await until(async () => (await api('GET', '/api/gains')).body.damping.enabled === want, `damping.enabled = ${want} on the server`);
+    if (want !== was) await shot('05-damping-toggled');
+  }
+});
+
+test('the layout fits laptop and tablet widths', { skip, timeout: TEST_TIMEOUT }, async () => {
+  for (const [w, h] of [
+    [1366, 768],
+    [768, 1024],
+  ]) {
+    await page.setViewportSize({ width: w, height: h });
+    await page.waitForFunction((width) => window.innerWidth === width, w);
+    const sw = await page.evaluate(() => document.scrollingElement.scrollWidth);
+    assert.ok(sw <= w, `no horizontal scrolling at ${w} px (scrollWidth ${sw})`);
+    await shot(`06-layout-${w}`);
+  }
+  assert.deepEqual(pageErrors, [], 'no script errors on the page');
+});
+
+after(async () => {
+  if (skip || !originalGains) return;
+  // leave the server's gains as they were
+  await api('PATCH', '/api/gains', { reflector_integral: originalGains.reflector_integral });
+});

@@ -1,0 +1,538 @@
+// cabletwin operator page: wires the live link, the views, the plots and the forms.
+import { Link, rest, errorMessage, getToken, setToken } from './link.js';
+import { RobotView } from './robotview.js';
+import { ScrollPlot } from './plot.js';
+import { GainsForm } from './gains.js';
+import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
+
+const $ = (id) => document.getElementById(id);
+const C = { blue: '#1d4ed8', orange: '#c2410c', green: '#15803d', violet: '#7c3aed' };
+
+let config = null;
+let latest = null;
+let frameDirty = false;
+let goals = [];
+let lastSaturation = null; // {t: sim time, wall: ms}
+
+// ---------- views and plots ----------
+const views = [new RobotView($('view-top'), 'xy'), new RobotView($('view-side'), 'xz')];
+$('side-plane').addEventListener('change', (e) => {
+  views[1].setPlane(e.target.value);
+  $('view-side').setAttribute('aria-label', `Side view (${e.target.value === 'xz' ? 'x–z' : 'y–z'}) of the robot`);
+});
+const plots = {
+  angles: new ScrollPlot($('plot-angles'), { series: [{ label: 'θ', color: C.blue }, { label: 'φ', color: C.orange }], minSpan: 1 }),
+  forces: new ScrollPlot($('plot-forces'), {
+    series: [
+      { label: 'F1', color: C.blue },
+      { label: 'F2', color: C.orange },
+      { label: 'F3', color: C.green },
+    ],
+    minSpan: 0.5,
+  }),
+  error: new ScrollPlot($('plot-error'), { series: [{ label: '|e|', color: C.violet }], minSpan: 0.01, zeroBased: true }),
+  errorXyz: new ScrollPlot($('plot-error-xyz'), {
+    series: [
+      { label: 'x', color: C.blue },
+      { label: 'y', color: C.orange },
+      { label: 'z', color: C.green },
+    ],
+    minSpan: 0.01,
+  }),
+};
+
+function onState(s) {
+  if (!s || typeof s !== 'object' || num(s.time) === null) return;
+  latest = s;
+  frameDirty = true;
+  const p = s.pendulum || {};
+  const e = Array.isArray(s.tracking_error) ? s.tracking_error : [];
+  const f = Array.isArray(s.cable_forces) ? s.cable_forces : [];
+  const en = norm(e);
+  plots.angles.push(s.time, [num(p.theta) !== null ? p.theta * 1e3 : null, num(p.phi) !== null ? p.phi * 1e3 : null]);
+  plots.forces.push(s.time, [f[0], f[1], f[2]]);
+  plots.error.push(s.time, [en === null ? null : en * 1e3]);
+  plots.errorXyz.push(s.time, e.length === 3 ? e.map((v) => (num(v) === null ? null : v * 1e3)) : [null, null, null]);
+  if (s.saturated === true) lastSaturation = { t: s.time, wall: performance.now() };
+}
+
+function setText(id, text) {
+  const e = $(id);
+  if (e && e.textContent !== text) e.textContent = text;
+}
+
+function renderState() {
+  const s = latest;
+  if (!s) return;
+  setText('sim-time', fixed(s.time, 3));
+  const mode = typeof s.mode === 'string' ? s.mode : '—';
+  setText('mode', mode);
+  $('mode').dataset.mode = mode;
+  const fault = mode === 'fault';
+  $('fault-banner').hidden = !fault;
+  setText('fault-reason', fault ? s.fault_reason || 'no reason given' : '');
+  $('btn-recover').classList.toggle('primary', fault);
+
+  // saturation: lit now, or recently (a tick-level flag is easy to miss at 30 frames/s)
+  const sat = $('saturation');
+  const recent = lastSaturation && performance.now() - lastSaturation.wall < 5000;
+  sat.dataset.saturated = s.saturated === true ? 'true' : recent ? 'recent' : 'false';
+  setText('saturation-text', s.saturated === true ? 'SATURATED' : recent ? `saturated at t = ${lastSaturation.t.toFixed(2)} s` : 'no saturation');
+
+  setText('deadline-misses', s.deadline_misses == null ? '—' : String(s.deadline_misses));
+  const e = Array.isArray(s.tracking_error) ? s.tracking_error : null;
+  setText('err-norm', smallLength(norm(e)));
+  for (let i = 0; i < 3; i++) {
+    setText(`r-refl-${i}`, mm(s.reflector?.[i]));
+    setText(`r-ref-${i}`, mm(s.reference?.[i]));
+    setText(`r-err-${i}`, mm(e?.[i]));
+    setText(`r-cp-${i}`, mm(s.connection_point?.[i]));
+    setText(`r-f-${i}`, fixed(s.cable_forces?.[i], 2));
+    setText(`r-len-${i}`, mm(s.cable_lengths?.[i], 2));
+    setText(`leg-f${i}`, `${fixed(s.cable_forces?.[i], 2)} N`);
+  }
+  const p = s.pendulum || {};
+  setText('r-theta', mrad(p.theta));
+  setText('r-phi', mrad(p.phi));
+  setText('leg-theta', `${mrad(p.theta)} mrad`);
+  setText('leg-phi', `${mrad(p.phi)} mrad`);
+  setText('leg-err', smallLength(norm(e)));
+  ['x', 'y', 'z'].forEach((a, i) => setText(`leg-e${a}`, `${mm(e?.[i])} mm`));
+  renderActiveGoal();
+  for (const v of views) v.setState(s);
+}
+
+function renderActiveGoal() {
+  const id = latest ? latest.active_goal : null;
+  const badge = $('active-goal-status');
+  $('btn-cancel-active').disabled = id == null;
+  if (id == null) {
+    setText('active-goal', 'none');
+    badge.hidden = true;
+    return;
+  }
+  const g = goals.find((x) => String(x.id) === String(id));
+  setText('active-goal', `#${id}${g && g.target ? ` → ${vecM(g.target)}` : ''}`);
+  const status = g ? g.status : 'active';
+  badge.hidden = false;
+  setText('active-goal-status', status);
+  badge.dataset.status = status;
+}
+
+function frame() {
+  if (frameDirty) {
+    frameDirty = false;
+    renderState();
+  }
+  for (const v of views) v.draw();
+  for (const p of Object.values(plots)) p.draw();
+  requestAnimationFrame(frame);
+}
+requestAnimationFrame(frame);
+
+// ---------- config, health ----------
+async function loadConfig() {
+  try {
+    const r = await rest('GET', '/api/config');
+    if (r.status !== 200 || !r.body || typeof r.body !== 'object') return;
+    config = r.body;
+    for (const v of views) v.setConfig(config);
+    const fmin = num(config.force_min);
+    const fmax = num(config.force_max);
+    setText('force-min', fixed(fmin, 1));
+    setText('force-max', fixed(fmax, 1));
+    plots.forces.setLimits([
+      ...(fmin !== null ? [{ value: fmin, label: `min ${fmin} N` }] : []),
+      ...(fmax !== null ? [{ value: fmax, label: `max ${fmax} N` }] : []),
+    ]);
+    const info = [];
+    if (config.controller) info.push(`controller ${config.controller}`);
+    if (config.disturbance) info.push(`disturbance ${config.disturbance}`);
+    if (num(config.control_rate_hz) !== null) info.push(`control ${config.control_rate_hz} Hz`);
+    if (num(config.l) !== null) info.push(`rod ${config.l} m`);
+    setServerInfo('config', info.join(' · '));
+    setRerun(config.rerun_web_url, 'config');
+  } catch {
+    /* server not reachable: retried on the next connection */
+  }
+}
+
+async function loadHealth() {
+  try {
+    const r = await rest('GET', '/api/health');
+    if (r.status === 200 && r.body && typeof r.body === 'object') {
+      setServerInfo('health', r.body.plant ? `plant ${r.body.plant}` : '');
+      setRerun(r.body.rerun_web_url, 'health');
+    }
+    return r.status;
+  } catch {
+    return null;
+  }
+}
+
+const rerunUrls = {};
+function setRerun(url, from) {
+  rerunUrls[from] = typeof url === 'string' && url ? url : null;
+  const u = rerunUrls.config || rerunUrls.health;
+  const a = $('rerun-link');
+  a.hidden = !u;
+  if (u) a.href = u;
+}
+
+const serverInfo = {};
+function setServerInfo(from, text) {
+  serverInfo[from] = text;
+  setText('server-info', [serverInfo.health, serverInfo.config].filter(Boolean).join(' · '));
+}
+
+// ---------- connection status ----------
+function onStatus({ state, retryInMs, detail }) {
+  const el = $('conn-status');
+  el.dataset.state = state;
+  const text = {
+    connecting: 'connecting…',
+    open: 'live',
+    stalled: 'connected, no data for 3 s',
+    closed: `disconnected, retry in ${((retryInMs || 0) / 1000).toFixed(1)} s`,
+  }[state];
+  setText('conn-text', text);
+  const down = state === 'closed' || (state === 'connecting' && link && link.attempt > 0);
+  $('banner').hidden = !down;
+  document.body.classList.toggle('stale', state !== 'open');
+  if (state === 'closed') {
+    // tell apart "server down" from "server up but the socket refused (token?)"
+    loadHealth().then((st) => {
+      if (link.state === 'open') return;
+      setText(
+        'banner-detail',
+        st === 200
+          ? 'The server answers but refused the live connection; if it was started with --token, check the bearer token below.'
+          : `Server not reachable (${detail || 'no answer'}).`,
+      );
+    });
+  }
+  if (state === 'open') setText('banner-detail', '');
+}
+
+function onOpen() {
+  loadConfig();
+  loadHealth();
+  if (!gainsForm.dirty) loadGains();
+  refreshGoals();
+}
+
+const link = new Link({ rate: 30, onState, onStatus, onOpen });
+
+// ---------- command log ----------
+function log(text, kind = 'info') {
+  const li = document.createElement('li');
+  li.className = kind;
+  const t = latest ? `t=${latest.time.toFixed(2)} s` : new Date().toLocaleTimeString();
+  const time = document.createElement('span');
+  time.className = 'muted';
+  time.textContent = `${t} `;
+  li.append(time, document.createTextNode(text));
+  const ol = $('command-log');
+  ol.prepend(li);
+  while (ol.children.length > 6) ol.lastChild.remove();
+}
+
+async function run(op, body, what) {
+  try {
+    const r = await link.command(op, body);
+    if (r.status >= 200 && r.status < 300) return r;
+    log(`${what} refused (${r.status}): ${errorMessage(r)}`, 'error');
+    return r;
+  } catch (e) {
+    log(`${what} failed: ${e.message}`, 'error');
+    return null;
+  }
+}
+
+// ---------- goals ----------
+function parseGoals(body) {
+  if (Array.isArray(body)) return body;
+  if (body && Array.isArray(body.goals)) return body.goals;
+  return null;
+}
+
+let goalsInFlight = false;
+async function refreshGoals() {
+  if (goalsInFlight) return;
+  goalsInFlight = true;
+  try {
+    const r = await rest('GET', '/api/goals');
+    const list = r.status === 200 ? parseGoals(r.body) : null;
+    if (list) {
+      goals = list;
+      renderGoals();
+      renderActiveGoal();
+    }
+  } catch {
+    /* disconnected: the banner says so */
+  } finally {
+    goalsInFlight = false;
+  }
+}
+setInterval(refreshGoals, 1000);
+
+const OPEN_STATUSES = new Set(['queued', 'active']);
+
+function goalTargets(g) {
+  if (Array.isArray(g.waypoints) && g.waypoints.length) return g.waypoints.map((w) => w && w.target).filter(Array.isArray);
+  return Array.isArray(g.target) ? [g.target] : [];
+}
+
+function renderGoals() {
+  const body = $('goals-body');
+  const shown = goals.slice(-20).reverse();
+  const rows = new Map([...body.querySelectorAll('tr[data-goal-id]')].map((tr) => [tr.dataset.goalId, tr]));
+  body.querySelector('tr.empty')?.remove();
+  let prev = null;
+  for (const g of shown) {
+    const key = String(g.id);
+    let tr = rows.get(key);
+    if (!tr) {
+      tr = document.createElement('tr');
+      tr.dataset.goalId = key;
+      tr.dataset.testid = `goal-row-${key}`;
+      tr.innerHTML = '<td class="num"></td><td><span class="badge small"></span></td><td class="num"></td><td></td><td class="num"></td><td></td>';
+      const btn = document.createElement('button');
+      btn.type = 'button';
+      btn.className = 'btn small';
+      btn.textContent = 'Cancel';
+      btn.setAttribute('aria-label', `Cancel goal ${key}`);
+      btn.dataset.testid = `goal-cancel-${key}`;
+      btn.addEventListener('click', () => cancelGoal(g.id));
+      tr.cells[5].append(btn);
+    }
+    rows.delete(key);
+    tr.dataset.status = g.status;
+    const cells = tr.cells;
+    const set = (c, t) => {
+      if (c.textContent !== t) c.textContent = t;
+    };
+    set(cells[0], `#${key}`);
+    const badge = cells[1].firstChild;
+    set(badge, String(g.status));
+    badge.dataset.status = g.status;
+    const tg = goalTargets(g);
+    set(cells[2], tg.length > 1 ? `${tg.length} waypoints → ${vecM(tg[tg.length - 1])}` : tg.length ? vecM(tg[0]) : '—');
+    set(cells[3], g.frame === 'connection_point' ? 'conn. point' : g.frame || 'reflector');
+    set(cells[4], num(g.final_error) !== null ? smallLength(g.final_error) : Array.isArray(g.final_error) ? smallLength(norm(g.final_error)) : '—');
+    cells[5].firstChild.hidden = !OPEN_STATUSES.has(g.status);
+    const want = prev ? prev.nextSibling : body.firstChild;
+    if (want !== tr) body.insertBefore(tr, want);
+    prev = tr;
+  }
+  for (const tr of rows.values()) tr.remove();
+  if (!shown.length) body.innerHTML = '<tr class="empty"><td colspan="6">no goals yet</td></tr>';
+
+  // planned path: active then queued goals, in the order they will run
+  const l = config && num(config.l) !== null ? config.l : 0;
+  const path = [];
+  for (const g of goals) {
+    if (!OPEN_STATUSES.has(g.status)) continue;
+    for (const t of goalTargets(g)) {
+      const cp = g.frame === 'connection_point';
+      path.push({ point: cp ? [t[0], t[1], t[2] - l] : t, label: `#${g.id}${cp ? ' (cp)' : ''}`, active: g.status === 'active' });
+    }
+  }
+  for (const v of views) v.setPath(path);
+}
+
+async function cancelGoal(id) {
+  const r = await run('cancel', { id }, `Cancel of goal #${id}`);
+  if (r && r.status < 300) log(`Goal #${id}: cancel requested (${r.body && r.body.status ? r.body.status : 'ok'}).`, 'ok');
+  refreshGoals();
+}
+
+function showGoalError(text, status) {
+  const e = $('goal-error');
+  e.hidden = !text;
+  e.textContent = text || '';
+  e.dataset.status = status == null ? '' : String(status);
+}
+
+$('goal-form').addEventListener('submit', async (ev) => {
+  ev.preventDefault();
+  const read = (id, name) => {
+    const v = $(id).value.trim();
+    if (v === '') throw new Error(`${name} is empty`);
+    const x = Number(v);
+    if (!Number.isFinite(x)) throw new Error(`${name} is not a number`);
+    return x;
+  };
+  let body;
+  try {
+    body = { target: [read('goal-x', 'x'), read('goal-y', 'y'), read('goal-z', 'z')], frame: $('goal-frame').value };
+    const d = $('goal-duration').value.trim();
+    if (d !== '') body.duration = read('goal-duration', 'duration');
+  } catch (e) {
+    showGoalError(e.message, null);
+    return;
+  }
+  const btn = $('goal-submit');
+  btn.disabled = true;
+  try {
+    const r = await link.command('goal', body);
+    if (r.status >= 200 && r.status < 300) {
+      showGoalError('', r.status);
+      const id = r.body && r.body.id != null ? r.body.id : '?';
+      $('goal-form').dataset.lastGoal = String(id);
+      log(`Goal #${id} to ${vecM(body.target)} (${body.frame}) accepted: ${r.body && r.body.status ? r.body.status : 'ok'}.`, 'ok');
+      refreshGoals();
+    } else {
+      const msg = errorMessage(r);
+      showGoalError(msg, r.status);
+      log(`Goal refused (${r.status}): ${msg}`, 'error');
+    }
+  } catch (e) {
+    showGoalError(`Not sent: ${e.message}`, null);
+    log(`Goal not sent: ${e.message}`, 'error');
+  } finally {
+    btn.disabled = false;
+  }
+});
+
+$('goal-fill').addEventListener('click', () => {
+  if (!latest) return;
+  const cpFrame = $('goal-frame').value === 'connection_point';
+  const p = cpFrame ? latest.connection_point : latest.reflector;
+  if (!Array.isArray(p)) return;
+  ['goal-x', 'goal-y', 'goal-z'].forEach((id, i) => ($(id).value = p[i].toFixed(4)));
+});
+
+$('btn-cancel-active').addEventListener('click', () => {
+  if (latest && latest.active_goal != null) cancelGoal(latest.active_goal);
+});
+
+$('btn-stop').addEventListener('click', async () => {
+  const r = await run('stop', {}, 'Stop');
+  if (r && r.status < 300) log('Stop: every goal canceled, holding where the reflector comes to rest.', 'ok');
+  refreshGoals();
+});
+
+$('btn-recover').addEventListener('click', async () => {
+  const r = await run('recover', {}, 'Recover');
+  if (r && r.status < 300) log('Recover accepted.', 'ok');
+});
+
+// ---------- gains ----------
+const gainsForm = new GainsForm($('gains-fields'), {
+  onDirty: (n) => {
+    $('gains-submit').disabled = n === 0;
+    $('gains-revert').disabled = n === 0;
+    if (n) setGainsStatus(`${n} field${n > 1 ? 's' : ''} edited, not applied`, '');
+  },
+});
+let gainsInUse = null;
+
+function setGainsStatus(text, status) {
+  setText('gains-status', text);
+  $('gains-status').dataset.status = status == null ? '' : String(status);
+}
+function showGainsError(text, status) {
+  const e = $('gains-error');
+  e.hidden = !text;
+  e.textContent = text || '';
+  e.dataset.status = status == null ? '' : String(status);
+}
+
+function applyGainsInUse(g, { keepEdits = false } = {}) {
+  gainsInUse = g;
+  if (keepEdits && gainsForm.dirty) {
+    gainsForm.gains = g;
+    gainsForm.refreshDirty();
+  } else {
+    gainsForm.setGains(g);
+  }
+  const enabled = g && g.damping && typeof g.damping.enabled === 'boolean' ? g.damping.enabled : null;
+  const t = $('damping-toggle');
+  t.disabled = enabled === null;
+  t.setAttribute('aria-checked', enabled ? 'true' : 'false');
+  setText('damping-state', enabled === null ? '(not reported)' : enabled ? 'on' : 'off');
+}
+
+async function loadGains() {
+  try {
+    const r = await rest('GET', '/api/gains');
+    if (r.status === 200 && r.body && typeof r.body === 'object') {
+      applyGainsInUse(r.body);
+      showGainsError('', null);
+      setGainsStatus('gains in use loaded', '');
+    }
+  } catch {
+    /* retried on the next connection */
+  }
+}
+
+async function patchGains(patch, what, opts = {}) {
+  showGainsError('', null);
+  try {
+    const r = await link.command('gains', patch);
+    if (r.status >= 200 && r.status < 300) {
+      if (r.body && typeof r.body === 'object' && !Array.isArray(r.body)) applyGainsInUse(r.body, opts);
+      else await loadGains();
+      setGainsStatus(`${what} applied${latest ? ` at t = ${latest.time.toFixed(2)} s` : ''}`, r.status);
+      log(`${what} applied.`, 'ok');
+    } else {
+      const msg = errorMessage(r);
+      showGainsError(msg, r.status);
+      setGainsStatus(`${what} refused, gains unchanged`, r.status);
+      log(`${what} refused (${r.status}): ${msg}`, 'error');
+    }
+    return r;
+  } catch (e) {
+    showGainsError(`Not sent: ${e.message}`, null);
+    log(`${what} not sent: ${e.message}`, 'error');
+    return null;
+  }
+}
+
+$('gains-form').addEventListener('submit', async (ev) => {
+  ev.preventDefault();
+  let patch;
+  try {
+    patch = gainsForm.patch();
+  } catch (e) {
+    showGainsError(e.message, null);
+    return;
+  }
+  if (!Object.keys(patch).length) {
+    setGainsStatus('nothing changed', '');
+    return;
+  }
+  const btn = $('gains-submit');
+  btn.disabled = true;
+  await patchGains(patch, 'Gains');
+  btn.disabled = gainsForm.refreshDirty() === 0;
+});
+
+$('gains-revert').addEventListener('click', () => {
+  if (gainsInUse) gainsForm.setGains(gainsInUse);
+  showGainsError('', null);
+  setGainsStatus('edits reverted', '');
+});
+$('gains-reload').addEventListener('click', () => loadGains());
+
+$('damping-toggle').addEventListener('click', async () => {
+  const t = $('damping-toggle');
+  const next = t.getAttribute('aria-checked') !== 'true';
+  t.disabled = true;
+  await patchGains({ damping: { enabled: next } }, `Damping ${next ? 'on' : 'off'}`, { keepEdits: true });
+  t.disabled = false;
+});
+
+// ---------- token ----------
+$('token').value = getToken();
+$('token-form').addEventListener('submit', (ev) => {
+  ev.preventDefault();
+  setToken($('token').value.trim());
+  log(getToken() ? 'Token saved for this tab; reconnecting.' : 'Token cleared; reconnecting.', 'info');
+  link.reconnect();
+});
+
+// ---------- start ----------
+loadConfig();
+link.connect();

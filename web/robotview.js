@@ -1,0 +1,266 @@
+// The robot drawn in one plane (top view x-y, side views x-z or y-z) on a canvas.
+
+/** Colour of a cable force against the limits: blue (low) through violet to red (high). */
+export function forceColor(f, fmin, fmax) {
+  if (typeof f !== 'number' || !Number.isFinite(f)) return '#6b7280';
+  const t = Math.max(0, Math.min(1, (f - fmin) / (fmax - fmin || 1)));
+  // hue 220 (blue) -> 300 (violet) -> 360 (red); lightness kept dark for contrast on white
+  const hue = (220 + 140 * t) % 360;
+  return `hsl(${hue.toFixed(0)} 75% ${(42 - 6 * t).toFixed(0)}%)`;
+}
+
+const AXES = { xy: [0, 1], xz: [0, 2], yz: [1, 2] };
+const NAMES = ['x', 'y', 'z'];
+
+export class RobotView {
+  /** @param {HTMLCanvasElement} canvas  @param {'xy'|'xz'|'yz'} plane */
+  constructor(canvas, plane) {
+    this.canvas = canvas;
+    this.setPlane(plane);
+    this.config = null;
+    this.state = null;
+    this.path = [];
+    this.dirty = true;
+    new ResizeObserver(() => {
+      this.dirty = true;
+    }).observe(canvas);
+  }
+
+  setPlane(plane) {
+    this.plane = plane;
+    this.axes = AXES[plane];
+    this.dirty = true;
+  }
+
+  setConfig(config) {
+    this.config = config;
+    this.dirty = true;
+  }
+
+  setState(state) {
+    this.state = state;
+    this.dirty = true;
+  }
+
+  /** Planned targets, in order: [{point: [x,y,z], label: string, active: bool}]. */
+  setPath(path) {
+    this.path = path;
+    this.dirty = true;
+  }
+
+  bounds() {
+    const [a, b] = this.axes;
+    const pts = [];
+    const p = this.config && Array.isArray(this.config.pulleys) ? this.config.pulleys : [];
+    for (const q of p) if (Array.isArray(q)) pts.push(q);
+    if (this.plane !== 'xy') pts.push([0, 0, 0]);
+    if (!pts.length) pts.push([-1, -1, 0], [1, 1, 2]);
+    let minA = Math.min(...pts.map((q) => q[a]));
+    let maxA = Math.max(...pts.map((q) => q[a]));
+    let minB = Math.min(...pts.map((q) => q[b]));
+    let maxB = Math.max(...pts.map((q) => q[b]));
+    const m = 0.12 * Math.max(maxA - minA, maxB - minB, 0.5);
+    return { minA: minA - m, maxA: maxA + m, minB: minB - m, maxB: maxB + m };
+  }
+
+  draw() {
+    if (!this.dirty) return;
+    this.dirty = false;
+    const c = this.canvas;
+    const dpr = window.devicePixelRatio || 1;
+    const w = c.clientWidth;
+    const h = c.clientHeight;
+    if (!w || !h) return;
+    if (c.width !== Math.round(w * dpr) || c.height !== Math.round(h * dpr)) {
+      c.width = Math.round(w * dpr);
+      c.height = Math.round(h * dpr);
+    }
+    const g = c.getContext('2d');
+    g.setTransform(dpr, 0, 0, dpr, 0, 0);
+    g.clearRect(0, 0, w, h);
+    const [ia, ib] = this.axes;
+    const bb = this.bounds();
+    const padL = 34;
+    const padB = 24;
+    const padT = 8;
+    const padR = 8;
+    const s = Math.min((w - padL - padR) / (bb.maxA - bb.minA), (h - padT - padB) / (bb.maxB - bb.minB));
+    const cx = padL + (w - padL - padR - s * (bb.maxA - bb.minA)) / 2;
+    const cy = padT + (h - padT - padB - s * (bb.maxB - bb.minB)) / 2;
+    const P = (v) => [cx + (v[ia] - bb.minA) * s, cy + (bb.maxB - v[ib]) * s];
+
+    // grid every 0.5 m
+    g.font = '11px system-ui, sans-serif';
+    g.strokeStyle = '#e1e4ea';
+    g.fillStyle = '#4a5260';
+    g.lineWidth = 1;
+    const x0 = cx;
+    const x1 = cx + (bb.maxA - bb.minA) * s;
+    const y0 = cy;
+    const y1 = cy + (bb.maxB - bb.minB) * s;
+    g.textAlign = 'center';
+    g.textBaseline = 'top';
+    for (let v = Math.ceil(bb.minA * 2) / 2; v <= bb.maxA; v += 0.5) {
+      const x = Math.round(cx + (v - bb.minA) * s) + 0.5;
+      g.beginPath();
+      g.moveTo(x, y0);
+      g.lineTo(x, y1);
+      g.stroke();
+      g.fillText(v.toFixed(1), x, y1 + 3);
+    }
+    g.textAlign = 'right';
+    g.textBaseline = 'middle';
+    for (let v = Math.ceil(bb.minB * 2) / 2; v <= bb.maxB; v += 0.5) {
+      const y = Math.round(cy + (bb.maxB - v) * s) + 0.5;
+      g.beginPath();
+      g.moveTo(x0, y);
+      g.lineTo(x1, y);
+      g.stroke();
+      g.fillText(v.toFixed(1), x0 - 3, y);
+    }
+    g.fillStyle = '#1f2937';
+    g.font = '600 11px system-ui, sans-serif';
+    g.textAlign = 'right';
+    g.textBaseline = 'bottom';
+    g.fillText(`${NAMES[ia]} [m] →`, x1, y1 - 2);
+    g.textAlign = 'left';
+    g.textBaseline = 'top';
+    g.fillText(`↑ ${NAMES[ib]} [m]`, x0 + 3, y0 + 2);
+    if (this.plane !== 'xy') {
+      // floor
+      const [, fy] = P([0, 0, 0]);
+      g.strokeStyle = '#6b7280';
+      g.lineWidth = 2;
+      g.beginPath();
+      g.moveTo(x0, fy);
+      g.lineTo(x1, fy);
+      g.stroke();
+    }
+
+    const cfg = this.config || {};
+    const pulleys = Array.isArray(cfg.pulleys) ? cfg.pulleys : [];
+    const st = this.state;
+    const fmin = typeof cfg.force_min === 'number' ? cfg.force_min : 0;
+    const fmax = typeof cfg.force_max === 'number' ? cfg.force_max : 50;
+    const cp = st && Array.isArray(st.connection_point) ? st.connection_point : null;
+
+    // cables, coloured by commanded force
+    if (cp) {
+      pulleys.forEach((p, i) => {
+        const f = st.cable_forces ? st.cable_forces[i] : null;
+        const [ax, ay] = P(p);
+        const [bx, by] = P(cp);
+        g.strokeStyle = forceColor(f, fmin, fmax);
+        g.lineWidth = 3;
+        g.beginPath();
+        g.moveTo(ax, ay);
+        g.lineTo(bx, by);
+        g.stroke();
+        if (typeof f === 'number') {
+          const mx = ax + (bx - ax) * 0.45;
+          const my = ay + (by - ay) * 0.45;
+          const label = `${f.toFixed(2)} N`;
+          g.font = '600 11px system-ui, sans-serif';
+          const tw = g.measureText(label).width;
+          g.fillStyle = 'rgba(255,255,255,0.9)';
+          g.fillRect(mx - tw / 2 - 3, my - 8, tw + 6, 16);
+          g.fillStyle = forceColor(f, fmin, fmax);
+          g.textAlign = 'center';
+          g.textBaseline = 'middle';
+          g.fillText(label, mx, my);
+        }
+      });
+    }
+
+    // planned path: reference -> active target -> queued targets
+    if (this.path.length && st && Array.isArray(st.reference)) {
+      g.save();
+      g.strokeStyle = '#0f766e';
+      g.lineWidth = 1.5;
+      g.setLineDash([6, 4]);
+      g.beginPath();
+      const [rx, ry] = P(st.reference);
+      g.moveTo(rx, ry);
+      for (const q of this.path) {
+        const [qx, qy] = P(q.point);
+        g.lineTo(qx, qy);
+      }
+      g.stroke();
+      g.restore();
+      for (const q of this.path) {
+        const [qx, qy] = P(q.point);
+        g.fillStyle = q.active ? '#0f766e' : '#ffffff';
+        g.strokeStyle = '#0f766e';
+        g.lineWidth = 2;
+        g.beginPath();
+        g.moveTo(qx, qy - 6);
+        g.lineTo(qx + 6, qy);
+        g.lineTo(qx, qy + 6);
+        g.lineTo(qx - 6, qy);
+        g.closePath();
+        g.fill();
+        g.stroke();
+        g.fillStyle = '#0f5f58';
+        g.font = '600 11px system-ui, sans-serif';
+        g.textAlign = 'left';
+        g.textBaseline = 'bottom';
+        g.fillText(q.label, qx + 7, qy - 3);
+      }
+    }
+
+    // pulleys
+    pulleys.forEach((p, i) => {
+      const [x, y] = P(p);
+      g.fillStyle = '#1f2937';
+      g.fillRect(x - 5, y - 5, 10, 10);
+      g.font = '600 11px system-ui, sans-serif';
+      g.textAlign = 'left';
+      g.textBaseline = 'bottom';
+      g.fillText(`P${i + 1}`, x + 7, y - 2);
+    });
+
+    if (!st) return;
+    const refl = Array.isArray(st.reflector) ? st.reflector : null;
+    // rod
+    if (cp && refl) {
+      const [ax, ay] = P(cp);
+      const [bx, by] = P(refl);
+      g.strokeStyle = '#374151';
+      g.lineWidth = 2.5;
+      g.beginPath();
+      g.moveTo(ax, ay);
+      g.lineTo(bx, by);
+      g.stroke();
+    }
+    // reference (target now): crosshair
+    if (Array.isArray(st.reference)) {
+      const [x, y] = P(st.reference);
+      g.strokeStyle = '#0f766e';
+      g.lineWidth = 2;
+      g.beginPath();
+      g.arc(x, y, 9, 0, 2 * Math.PI);
+      g.moveTo(x - 13, y);
+      g.lineTo(x + 13, y);
+      g.moveTo(x, y - 13);
+      g.lineTo(x, y + 13);
+      g.stroke();
+    }
+    if (cp) {
+      const [x, y] = P(cp);
+      g.fillStyle = '#1f2937';
+      g.beginPath();
+      g.arc(x, y, 5, 0, 2 * Math.PI);
+      g.fill();
+    }
+    if (refl) {
+      const [x, y] = P(refl);
+      g.fillStyle = '#c2410c';
+      g.strokeStyle = '#ffffff';
+      g.lineWidth = 1.5;
+      g.beginPath();
+      g.arc(x, y, 5.5, 0, 2 * Math.PI);
+      g.fill();
+      g.stroke();
+    }
+  }
+}
