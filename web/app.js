@@ -4,8 +4,10 @@ import { RobotView } from './robotview.js';
 import { ScrollPlot } from './plot.js';
 import { GainsForm } from './gains.js';
 import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
+import { telemetrySeries } from './telemetry.js';
 
 const $ = (id) => document.getElementById(id);
+const PLOT_WINDOW_S = 20;
 const C = { blue: '#1d4ed8', orange: '#c2410c', green: '#15803d', violet: '#7c3aed' };
 
 let config = null;
@@ -49,11 +51,31 @@ function onState(s) {
   const e = Array.isArray(s.tracking_error) ? s.tracking_error : [];
   const f = Array.isArray(s.cable_forces) ? s.cable_forces : [];
   const en = norm(e);
-  plots.angles.push(s.time, [num(p.theta) !== null ? p.theta * 1e3 : null, num(p.phi) !== null ? p.phi * 1e3 : null]);
+  plots.angles.push(s.time, [scaled(p.theta, 1e3), scaled(p.phi, 1e3)]);
   plots.forces.push(s.time, [f[0], f[1], f[2]]);
-  plots.error.push(s.time, [en === null ? null : en * 1e3]);
-  plots.errorXyz.push(s.time, e.length === 3 ? e.map((v) => (num(v) === null ? null : v * 1e3)) : [null, null, null]);
+  plots.error.push(s.time, [scaled(en, 1e3)]);
+  plots.errorXyz.push(s.time, [0, 1, 2].map((i) => scaled(e[i], 1e3)));
   if (s.saturated === true) lastSaturation = { t: s.time, wall: performance.now() };
+}
+
+const scaled = (v, k) => (num(v) === null ? null : v * k);
+
+/** Fills the plots with the last 20 s from `GET /api/telemetry` (silently skipped if unavailable). */
+async function prefillPlots() {
+  try {
+    const r = await rest('GET', `/api/telemetry?seconds=${PLOT_WINDOW_S}`);
+    const s = r.status === 200 ? telemetrySeries(r.body) : null;
+    if (!s) return;
+    const mul = (a, k) => (a ? a.map((v) => scaled(v, k)) : []);
+    const cols = (v, k) => (v ? v.map((c) => mul(c, k)) : [[], [], []]);
+    const errNorm = s.error ? s.time.map((_, i) => norm(s.error.map((c) => c[i]))) : [];
+    plots.angles.prefill(s.time, [mul(s.theta, 1e3), mul(s.phi, 1e3)]);
+    plots.forces.prefill(s.time, cols(s.forces, 1));
+    plots.error.prefill(s.time, [mul(errNorm, 1e3)]);
+    plots.errorXyz.prefill(s.time, cols(s.error, 1e3));
+  } catch {
+    /* history is a convenience: live frames fill the plots anyway */
+  }
 }
 
 function setText(id, text) {
@@ -66,8 +88,7 @@ function renderState() {
   if (!s) return;
   setText('sim-time', fixed(s.time, 3));
   const mode = typeof s.mode === 'string' ? s.mode : '—';
-  setText('mode', mode);
-  $('mode').dataset.mode = mode;
+  renderMode();
   const fault = mode === 'fault';
   $('fault-banner').hidden = !fault;
   setText('fault-reason', fault ? s.fault_reason || 'no reason given' : '');
@@ -100,6 +121,14 @@ function renderState() {
   ['x', 'y', 'z'].forEach((a, i) => setText(`leg-e${a}`, `${mm(e?.[i])} mm`));
   renderActiveGoal();
   for (const v of views) v.setState(s);
+}
+
+/** The mode badge; while no live data arrives it says the mode is the last one seen. */
+function renderMode() {
+  const mode = latest && typeof latest.mode === 'string' ? latest.mode : '—';
+  const live = link && link.state === 'open';
+  setText('mode', live || !latest ? mode : `${mode}? (stale)`);
+  $('mode').dataset.mode = live ? mode : '';
 }
 
 function renderActiveGoal() {
@@ -199,6 +228,7 @@ function onStatus({ state, retryInMs, detail }) {
   const down = state === 'closed' || (state === 'connecting' && link && link.attempt > 0);
   $('banner').hidden = !down;
   document.body.classList.toggle('stale', state !== 'open');
+  renderMode();
   if (state === 'closed') {
     // tell apart "server down" from "server up but the socket refused (token?)"
     loadHealth().then((st) => {
@@ -216,6 +246,7 @@ function onStatus({ state, retryInMs, detail }) {
 
 function onOpen() {
   loadConfig();
+  prefillPlots();
   loadHealth();
   if (!gainsForm.dirty) loadGains();
   refreshGoals();
@@ -423,7 +454,7 @@ const gainsForm = new GainsForm($('gains-fields'), {
   onDirty: (n) => {
     $('gains-submit').disabled = n === 0;
     $('gains-revert').disabled = n === 0;
-    if (n) setGainsStatus(`${n} field${n > 1 ? 's' : ''} edited, not applied`, '');
+    setText('gains-dirty', n ? `${n} field${n > 1 ? 's' : ''} edited, not applied` : '');
   },
 });
 let gainsInUse = null;

@@ -160,7 +160,8 @@ export class GainsForm {
       });
     } else if (Array.isArray(v) && v.length && v.every(isNum)) {
       const fs = el('fieldset', { class: 'field array', 'aria-describedby': hintId }, el('legend', { text: labelText + unit }));
-      const cells = el('div', { class: 'cells' });
+      const cols = v.length % 5 === 0 ? 5 : v.length % 3 === 0 ? 3 : Math.min(v.length, 5);
+      const cells = el('div', { class: 'cells', style: `--cols: ${cols}` });
       const inputs = v.map((_, i) => {
         const cid = `${id}-${i}`;
         const input = el('input', { id: cid, type: 'number', step: 'any', inputmode: 'decimal', 'data-testid': cid });

@@ -52,10 +52,27 @@ export class ScrollPlot {
     this.dirty = true;
   }
 
+  /**
+   * Puts history in front of the live samples: `times` ascending, `columns[k]`
+   * the values of series k (plotted units). Live samples after the history stay.
+   */
+  prefill(times, columns) {
+    if (!times.length) return;
+    const end = times[times.length - 1];
+    const keep = this.t.findIndex((t) => t > end);
+    const liveT = keep < 0 ? [] : this.t.slice(keep);
+    const liveY = this.y.map((s) => (keep < 0 ? [] : s.slice(keep)));
+    const clean = (v) => (typeof v === 'number' && Number.isFinite(v) ? v : null);
+    this.t = [...times, ...liveT];
+    this.y = this.y.map((_, k) => [...times.map((_, i) => clean(columns[k] ? columns[k][i] : null)), ...liveY[k]]);
+    this.dirty = true;
+  }
+
   /** Appends a sample; values in plotted units (null for a gap). */
   push(t, values) {
     const n = this.t.length;
-    if (n && t < this.t[n - 1]) this.clear(); // time went back: the server restarted
+    if (n && t < this.t[n - 1] - 0.5) this.clear(); // time went back: the server restarted
+    else if (n && t <= this.t[n - 1]) return; // already have it
     this.t.push(t);
     values.forEach((v, i) => this.y[i].push(typeof v === 'number' && Number.isFinite(v) ? v : null));
     const cut = t - this.window * 1.05;

@@ -1,0 +1,132 @@
+// Unit tests of the page's DOM-free modules (no browser, no server):
+//   node --test tests/browser/
+import { test } from 'node:test';
+import assert from 'node:assert/strict';
+import { mm, smallLength, mrad, deg, fixed, norm, vecM } from '../../web/format.js';
+import { telemetrySeries } from '../../web/telemetry.js';
+import { niceTicks } from '../../web/plot.js';
+import { forceColor } from '../../web/robotview.js';
+
+test('lengths are shown in mm with µm resolution', () => {
+  assert.equal(mm(0.05), '50.000');
+  assert.equal(mm(-0.0000004), '0.000'); // no "-0.000"
+  assert.equal(mm(1.5623456, 2), '1562.35');
+  assert.equal(mm(null), '—');
+  assert.equal(mm(NaN), '—');
+});
+
+test('small lengths pick µm, mm or m', () => {
+  assert.equal(smallLength(15e-6), '15.0 µm');
+  assert.equal(smallLength(0.0049), '4.900 mm');
+  assert.equal(smallLength(1.25), '1.2500 m');
+  assert.equal(smallLength(0), '0.0 µm');
+  assert.equal(smallLength(undefined), '—');
+});
+
+test('angles in mrad and degrees', () => {
+  assert.equal(mrad(0.0123), '12.30');
+  assert.equal(deg(Math.PI / 2), '90.00');
+  assert.equal(mrad(-1e-7), '0.00');
+});
+
+test('norm and vectors', () => {
+  assert.equal(norm([3, 4, 0]), 5);
+  assert.ok(Math.abs(norm([3e-6, 0, 4e-6]) - 5e-6) < 1e-18);
+  assert.equal(norm([1, null, 2]), null);
+  assert.equal(norm([]), null);
+  assert.equal(vecM([0.05, 0, 0.7]), '[0.050, 0.000, 0.700] m');
+  assert.equal(fixed(2.345, 1), '2.3');
+});
+
+test('nice ticks are 1, 2 or 5 times a power of ten', () => {
+  assert.deepEqual(niceTicks(0, 10, 5), { step: 2, ticks: [0, 2, 4, 6, 8, 10] });
+  const t = niceTicks(-0.013, 0.021, 4);
+  assert.equal(t.step, 0.01);
+  const close = (a, b) => a.length === b.length && a.every((v, i) => Math.abs(v - b[i]) < 1e-12);
+  assert.ok(close(t.ticks, [-0.01, 0, 0.01, 0.02]), `ticks ${t.ticks}`);
+  assert.equal(t.ticks[1], 0); // exactly zero, not 1.7e-18
+});
+
+test('cable colour runs blue at force_min to red at force_max, clamped', () => {
+  assert.equal(forceColor(0.5, 0.5, 50), 'hsl(220 75% 42%)');
+  assert.equal(forceColor(50, 0.5, 50), 'hsl(0 75% 36%)');
+  assert.equal(forceColor(80, 0.5, 50), forceColor(50, 0.5, 50));
+  assert.equal(forceColor(-3, 0.5, 50), forceColor(0.5, 0.5, 50));
+  assert.equal(forceColor(null, 0.5, 50), '#6b7280');
+});
+
+const rows = [
+  { time: 1, pendulum: { theta: 0.01, phi: -0.02 }, cable_forces: [3, 4, 5], tracking_error: [1e-3, 0, 0] },
+  { time: 2, pendulum: { theta: 0.02, phi: -0.01 }, cable_forces: [3.5, 4.5, 5.5], tracking_error: [0, 2e-3, 0] },
+];
+const want = {
+  time: [1, 2],
+  theta: [0.01, 0.02],
+  phi: [-0.02, -0.01],
+  forces: [
+    [3, 3.5],
+    [4, 4.5],
+    [5, 5.5],
+  ],
+  error: [
+    [1e-3, 0],
+    [0, 2e-3],
+    [0, 0],
+  ],
+};
+
+test('telemetry: columns with vector rows and dotted names', () => {
+  const body = {
+    time: [1, 2],
+    'pendulum.theta': [0.01, 0.02],
+    'pendulum.phi': [-0.02, -0.01],
+    cable_forces: [
+      [3, 4, 5],
+      [3.5, 4.5, 5.5],
+    ],
+    tracking_error: [
+      [1e-3, 0, 0],
+      [0, 2e-3, 0],
+    ],
+  };
+  assert.deepEqual(telemetrySeries(body), want);
+});
+
+test('telemetry: nested objects and flat indexed keys', () => {
+  const body = {
+    time: [1, 2],
+    pendulum: { theta: [0.01, 0.02], phi: [-0.02, -0.01] },
+    cable_forces_0: [3, 3.5],
+    cable_forces_1: [4, 4.5],
+    cable_forces_2: [5, 5.5],
+    tracking_error: { x: [1e-3, 0], y: [0, 2e-3], z: [0, 0] },
+  };
+  assert.deepEqual(telemetrySeries(body), want);
+});
+
+test('telemetry: an array of state rows', () => {
+  assert.deepEqual(telemetrySeries(rows), want);
+  assert.deepEqual(telemetrySeries({ samples: rows }), want);
+});
+
+test('telemetry: missing columns are null, no time is no answer', () => {
+  const s = telemetrySeries({ time: [1, 2, 3], theta: [0, 0, 0] });
+  assert.deepEqual(s.theta, [0, 0, 0]);
+  assert.equal(s.phi, null);
+  assert.equal(s.forces, null);
+  assert.equal(telemetrySeries({ theta: [1] }), null);
+  assert.equal(telemetrySeries({ time: [] }), null);
+  assert.equal(telemetrySeries('nope'), null);
+  // a column of the wrong length is not used
+  assert.equal(telemetrySeries({ time: [1, 2], theta: [0] }).theta, null);
+});
+
+test('telemetry: long answers are decimated, keeping the last sample', () => {
+  const n = 10001;
+  const time = Array.from({ length: n }, (_, i) => i * 1e-3);
+  const s = telemetrySeries({ time, theta: time.map((t) => 2 * t) }, 2000);
+  assert.ok(s.time.length <= 2001, `kept ${s.time.length}`);
+  assert.equal(s.time[s.time.length - 1], time[n - 1]);
+  assert.equal(s.theta[s.theta.length - 1], 2 * time[n - 1]);
+  assert.equal(s.time.length, s.theta.length);
+});
