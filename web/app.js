@@ -256,7 +256,7 @@ const link = new Link({ rate: 30, onState, onStatus, onOpen });
 
 // ---------- command log ----------
 function log(text, kind = 'info') {
-  const li = document.createElement('li');
+  const li = document.createElement('div');
   li.className = kind;
   const t = latest ? `t=${latest.time.toFixed(2)} s` : new Date().toLocaleTimeString();
   const time = document.createElement('span');
@@ -351,7 +351,10 @@ function renderGoals() {
     set(cells[2], tg.length > 1 ? `${tg.length} waypoints → ${vecM(tg[tg.length - 1])}` : tg.length ? vecM(tg[0]) : '—');
     set(cells[3], g.frame === 'connection_point' ? 'conn. point' : g.frame || 'reflector');
     set(cells[4], num(g.final_error) !== null ? smallLength(g.final_error) : Array.isArray(g.final_error) ? smallLength(norm(g.final_error)) : '—');
-    cells[5].firstChild.hidden = !OPEN_STATUSES.has(g.status);
+    const btn = cells[5].firstChild;
+    const hide = !OPEN_STATUSES.has(g.status);
+    if (hide && document.activeElement === btn) $('goals-table').focus(); // keep keyboard focus in the table
+    btn.hidden = hide;
     const want = prev ? prev.nextSibling : body.firstChild;
     if (want !== tr) body.insertBefore(tr, want);
     prev = tr;
