@@ -76,6 +76,7 @@ async function until(fn, what, timeout = T) {
 }
 
 async function shot(name) {
+  await page.evaluate(() => window.scrollTo(0, 0)); // the top bar is sticky: shoot from the top
   await page.screenshot({ path: path.join(ARTIFACTS, `${name}.png`), fullPage: true });
 }
 
