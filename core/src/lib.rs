@@ -15,7 +15,8 @@
 //! | --- | --- | --- |
 //! | [`config`] | robot, controller and disturbance parameters | scenarios.md |
 //! | [`geometry`] | cable vectors, angles, `D(x)`, kinematics, wrench feasibility | eq. 5-7, 31, 38 |
+//! | [`lqr`] | LQR design: Riccati and Lyapunov solvers, eigenvalues, controllability, weights | eq. 42-46 |
 #![warn(missing_docs)]
 
-
 pub mod geometry;
+pub mod lqr;
