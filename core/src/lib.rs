@@ -15,7 +15,9 @@
 //! | --- | --- | --- |
 //! | [`config`] | robot, controller and disturbance parameters | scenarios.md |
 //! | [`geometry`] | cable vectors, angles, `D(x)`, kinematics, wrench feasibility | eq. 5-7, 31, 38 |
+//! | [`trajectory`] | reference generators: Spong's cubic and smoother profiles, paths, sinusoid, input shaping, duration planning | sec. 3.1 |
 #![warn(missing_docs)]
 
 
 pub mod geometry;
+pub mod trajectory;

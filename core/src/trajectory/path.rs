@@ -1,0 +1,583 @@
+//! A path through waypoints: one polynomial segment of the chosen
+//! [`Profile`] per leg, velocity continuous at the waypoints, at rest at the
+//! start and the end.
+//!
+//! Via-point velocities ([`ViaVelocity::Spong`]): for each axis, the average
+//! of the adjacent legs' slopes `k = Δp/T`, zero where the slope changes sign
+//! (or is zero on either side) — Spong's heuristic for the paper's cubic
+//! trajectories — limited to `c · min(|k_i|, |k_i+1|)` with `c` the largest
+//! value that keeps every segment monotone (Fritsch and Carlson's `c = 3` for
+//! the cubic; 15/7, 35/19 and 315/187 for degrees 5, 7, 9). The limit only
+//! acts when adjacent slopes differ by more than a factor `2c − 1`, and it
+//! guarantees that no axis overshoots its waypoints, so the path stays inside
+//! the axis-aligned box of each leg's end points: a waypoint check
+//! cannot be fooled by a bulge between them. Why not a C²-spline through the
+//! waypoints: its accelerations are continuous, but it couples every leg to
+//! every waypoint (one edited waypoint moves the whole path) and it
+//! overshoots; the paper's controller only needs a continuous velocity.
+//!
+//! Each segment is the Hermite polynomial of the profile's degree `2m + 1`
+//! with the given position and velocity at both ends and derivatives `2..m`
+//! zero there. So at a waypoint the velocity is continuous and, for the
+//! smoother profiles, acceleration (quintic), acceleration and jerk (septic),
+//! acceleration, jerk and snap (nonic) are zero on both sides, hence
+//! continuous too: a quintic path is C², a septic C³, a nonic C⁴. The cubic's
+//! acceleration generally steps at a waypoint (as it does at the start and
+//! end of a rest-to-rest move). With [`ViaVelocity::Rest`] every leg is a
+//! rest-to-rest move instead.
+//!
+//! Scaling every duration by `λ` gives exactly `p(t/λ)` (the via velocities
+//! scale by `1/λ`), so velocity, acceleration and jerk peaks scale by `1/λ`,
+//! `1/λ²`, `1/λ³`. With via velocities the peaks are not those of
+//! [`Profile::peaks`] (the cubic's acceleration at a waypoint can reach twice
+//! the rest-to-rest value): check paths with [`super::sampled_peaks`] or
+//! [`super::check_path`].
+
+use super::profile::poly_derivatives;
+use super::{finite_vec, positive_duration, PlanError, Profile, RefSample, Reference};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// One leg of a path: go to `target` (m) in `duration` (s).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Waypoint {
+    /// Where the leg ends.
+    pub target: Vector3<f64>,
+    /// How long the leg takes (s, > 0).
+    pub duration: f64,
+}
+
+/// How a path passes its intermediate waypoints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ViaVelocity {
+    /// Spong's heuristic with a monotonicity limit (see the module doc).
+    #[default]
+    Spong,
+    /// At rest at every waypoint (each leg a rest-to-rest move).
+    Rest,
+}
+
+/// A waypoint of a built path: when the path passes it, and with which velocity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Knot {
+    /// Time since the path's start (s).
+    pub time: f64,
+    /// The waypoint (m).
+    pub pos: Vector3<f64>,
+    /// The path's velocity there (m/s).
+    pub vel: Vector3<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Segment {
+    /// Start time since the path's start (s).
+    t0: f64,
+    /// 1 / duration (1/s).
+    inv_t: f64,
+    /// Coefficients of the segment's polynomial in τ = (t − t0)/T.
+    c: [Vector3<f64>; 10],
+}
+
+/// Waypoints with durations, sampled allocation-free (see the module doc for
+/// the shape between waypoints).
+///
+/// Inputs: the start pose, waypoints (target, leg duration), a [`Profile`],
+/// a [`ViaVelocity`]. Output: [`Reference::sample`]. No mutable state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Path {
+    start: Vector3<f64>,
+    waypoints: Vec<Waypoint>,
+    profile: Profile,
+    via: ViaVelocity,
+    segments: Vec<Segment>,
+    knots: Vec<Knot>,
+    total: f64,
+}
+
+impl Path {
+    /// A path from `start` through `waypoints` (each with its leg duration).
+    ///
+    /// Errors: empty `waypoints`, non-finite `start` or
+    /// `waypoints[i].target`, non-finite or non-positive
+    /// `waypoints[i].duration`; the message names the field.
+    pub fn new(
+        start: Vector3<f64>,
+        waypoints: &[Waypoint],
+        profile: Profile,
+        via: ViaVelocity,
+    ) -> Result<Self, PlanError> {
+        finite_vec(|| "start".into(), &start)?;
+        if waypoints.is_empty() {
+            return Err(PlanError::EmptyWaypoints);
+        }
+        for (i, w) in waypoints.iter().enumerate() {
+            finite_vec(|| format!("waypoints[{i}].target"), &w.target)?;
+            positive_duration(|| format!("waypoints[{i}].duration"), w.duration)?;
+        }
+
+        let n = waypoints.len();
+        let pos = |i: usize| {
+            if i == 0 {
+                start
+            } else {
+                waypoints[i - 1].target
+            }
+        };
+        let slope = |i: usize| (pos(i + 1) - pos(i)) / waypoints[i].duration; // leg i
+        let limit = profile.via_limit();
+        let mut vel = vec![Vector3::zeros(); n + 1];
+        if via == ViaVelocity::Spong {
+            for (j, v) in vel.iter_mut().enumerate().take(n).skip(1) {
+                let (a, b) = (slope(j - 1), slope(j));
+                *v = Vector3::from_fn(|r, _| via_velocity(a[r], b[r], limit));
+            }
+        }
+
+        let (s, h0, h1) = profile.basis();
+        let mut segments = Vec::with_capacity(n);
+        let mut knots = Vec::with_capacity(n + 1);
+        let mut t0 = 0.0;
+        knots.push(Knot {
+            time: 0.0,
+            pos: start,
+            vel: Vector3::zeros(),
+        });
+        for (i, w) in waypoints.iter().enumerate() {
+            let (p0, p1, tt) = (pos(i), w.target, w.duration);
+            let d = p1 - p0;
+            let mut c = [Vector3::zeros(); 10];
+            for (k, ck) in c.iter_mut().enumerate().take(s.len()) {
+                *ck = d * s[k] + (vel[i] * h0[k] + vel[i + 1] * h1[k]) * tt;
+            }
+            c[0] += p0;
+            segments.push(Segment {
+                t0,
+                inv_t: 1.0 / tt,
+                c,
+            });
+            t0 += tt;
+            knots.push(Knot {
+                time: t0,
+                pos: p1,
+                vel: vel[i + 1],
+            });
+        }
+        Ok(Self {
+            start,
+            waypoints: waypoints.to_vec(),
+            profile,
+            via,
+            segments,
+            knots,
+            total: t0,
+        })
+    }
+
+    /// A rest-to-rest move from `p0` to `p1` in `duration` s:
+    /// `p(t) = p0 + (p1 − p0) s(t/T)`.
+    pub fn rest_to_rest(
+        p0: Vector3<f64>,
+        p1: Vector3<f64>,
+        duration: f64,
+        profile: Profile,
+    ) -> Result<Self, PlanError> {
+        Self::new(
+            p0,
+            &[Waypoint {
+                target: p1,
+                duration,
+            }],
+            profile,
+            ViaVelocity::Rest,
+        )
+        .map_err(|e| match e {
+            PlanError::NonFinite { field } if field == "start" => {
+                PlanError::NonFinite { field: "p0".into() }
+            }
+            PlanError::NonFinite { .. } => PlanError::NonFinite { field: "p1".into() },
+            PlanError::Duration { value, .. } => PlanError::Duration {
+                field: "duration".into(),
+                value,
+            },
+            other => other,
+        })
+    }
+
+    /// The same path with every leg duration multiplied by `factor` (> 0):
+    /// sampled at `factor · t` it equals this path at `t`.
+    pub fn time_scaled(&self, factor: f64) -> Result<Self, PlanError> {
+        positive_duration(|| "factor".into(), factor)?;
+        let w: Vec<Waypoint> = self
+            .waypoints
+            .iter()
+            .map(|w| Waypoint {
+                target: w.target,
+                duration: w.duration * factor,
+            })
+            .collect();
+        Self::new(self.start, &w, self.profile, self.via)
+    }
+
+    /// The start pose.
+    pub fn start(&self) -> Vector3<f64> {
+        self.start
+    }
+
+    /// The last waypoint.
+    pub fn end(&self) -> Vector3<f64> {
+        self.knots[self.knots.len() - 1].pos
+    }
+
+    /// The profile of the segments.
+    pub fn profile(&self) -> Profile {
+        self.profile
+    }
+
+    /// The waypoints the path was built from.
+    pub fn waypoints(&self) -> &[Waypoint] {
+        &self.waypoints
+    }
+
+    /// Start, waypoints and end with the times the path passes them and its
+    /// velocity there (zero at the start and end).
+    pub fn knots(&self) -> &[Knot] {
+        &self.knots
+    }
+}
+
+/// Spong's via-point velocity of one axis between slopes `a` and `b`, limited
+/// to `limit · min(|a|, |b|)` so neither segment overshoots.
+fn via_velocity(a: f64, b: f64, limit: f64) -> f64 {
+    if a * b <= 0.0 {
+        0.0
+    } else {
+        let m = (0.5 * (a.abs() + b.abs())).min(limit * a.abs().min(b.abs()));
+        m.copysign(a)
+    }
+}
+
+impl Reference for Path {
+    fn sample(&self, t: f64) -> RefSample {
+        if t.is_nan() || t < 0.0 {
+            return RefSample::rest(self.start);
+        }
+        if t > self.total {
+            return RefSample::rest(self.end());
+        }
+        let i = self.segments.partition_point(|s| s.t0 <= t).max(1) - 1;
+        let seg = &self.segments[i];
+        let tau = ((t - seg.t0) * seg.inv_t).clamp(0.0, 1.0);
+        let mut d = poly_derivatives(&seg.c[..=self.profile.degree()], tau);
+        let mut scale = 1.0;
+        for dk in d.iter_mut().skip(1) {
+            scale *= seg.inv_t;
+            *dk *= scale;
+        }
+        RefSample::from_derivatives(d)
+    }
+
+    fn duration(&self) -> f64 {
+        self.total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::testutil::assert_fd_consistent;
+    use proptest::prelude::*;
+
+    fn wp(x: f64, y: f64, z: f64, duration: f64) -> Waypoint {
+        Waypoint {
+            target: Vector3::new(x, y, z),
+            duration,
+        }
+    }
+
+    /// The `robustness` path of scenarios.md, 1.5 s a leg.
+    fn square(profile: Profile) -> Path {
+        Path::new(
+            Vector3::new(0.0, 0.0, 0.7),
+            &[
+                wp(0.3, 0.0, 0.7, 1.5),
+                wp(0.3, 0.3, 0.8, 1.5),
+                wp(0.0, 0.3, 0.7, 1.5),
+                wp(0.0, 0.0, 0.7, 1.5),
+            ],
+            profile,
+            ViaVelocity::Spong,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn spong_via_velocities_hand_computed() {
+        // x: 0 → 1 → 3 → 2, 1 s each: slopes 1, 2, −1 → via velocities
+        // (1 + 2)/2 = 1.5 and 0 (sign change). y: slopes 1, 10 → average
+        // 5.5, limited to 3·1 for the cubic, 315/187 for the nonic.
+        let start = Vector3::new(0.0, 0.0, 0.0);
+        let w = [
+            wp(1.0, 1.0, 0.0, 1.0),
+            wp(3.0, 11.0, 0.0, 1.0),
+            wp(2.0, 11.0, 0.0, 1.0),
+        ];
+        let c = Path::new(start, &w, Profile::Cubic, ViaVelocity::Spong).unwrap();
+        let k = c.knots();
+        assert_eq!(k.len(), 4);
+        assert_eq!(k[1].vel, Vector3::new(1.5, 3.0, 0.0));
+        assert_eq!(k[2].vel, Vector3::new(0.0, 0.0, 0.0));
+        assert_eq!(k[3].vel, Vector3::zeros());
+        assert_eq!(c.sample(1.0).vel, Vector3::new(1.5, 3.0, 0.0));
+        assert!((c.sample(1.0).pos - Vector3::new(1.0, 1.0, 0.0)).norm() < 1e-15);
+        let n = Path::new(start, &w, Profile::Nonic, ViaVelocity::Spong).unwrap();
+        assert!((n.knots()[1].vel.y - 315.0 / 187.0).abs() < 1e-15);
+        assert_eq!(n.knots()[1].vel.x, 1.5); // ratio 2 < 2c − 1: not limited
+                                             // Cubic segment 1 (x: 0 → 1 in 1 s, v0 = 0, v1 = 1.5): Hermite
+                                             // p = 3τ² − 2τ³ + 1.5(τ³ − τ²) = 1.5τ² − 0.5τ³: at τ = ½ p = 0.3125,
+                                             // p' = 3τ − 1.5τ² = 1.125, p'' = 3 − 3τ = 1.5.
+        let s = c.sample(0.5);
+        assert!((s.pos.x - 0.3125).abs() < 1e-15);
+        assert!((s.vel.x - 1.125).abs() < 1e-15);
+        assert!((s.acc.x - 1.5).abs() < 1e-15);
+        assert!((s.jerk.x + 3.0).abs() < 1e-15);
+        // Rest at every waypoint on request.
+        let r = Path::new(start, &w, Profile::Cubic, ViaVelocity::Rest).unwrap();
+        assert!(r.knots().iter().all(|k| k.vel == Vector3::zeros()));
+        assert_eq!(r.sample(1.0).vel, Vector3::zeros());
+    }
+
+    #[test]
+    fn collinear_equal_legs_give_a_straight_constant_speed_middle() {
+        // 0 → 1 → 2 → 3 along x, 1 s each: via velocities 1, so the middle
+        // cubic leg is p = 1 + τ exactly (zero acceleration).
+        let w = [
+            wp(1.0, 0.0, 0.0, 1.0),
+            wp(2.0, 0.0, 0.0, 1.0),
+            wp(3.0, 0.0, 0.0, 1.0),
+        ];
+        let p = Path::new(Vector3::zeros(), &w, Profile::Cubic, ViaVelocity::Spong).unwrap();
+        for t in [1.0, 1.25, 1.5, 1.9] {
+            let s = p.sample(t);
+            assert!((s.pos.x - t).abs() < 1e-14 && (s.vel.x - 1.0).abs() < 1e-14);
+            assert!(s.acc.norm() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn rest_at_start_and_end_and_held_outside() {
+        for profile in Profile::ALL {
+            let p = square(profile);
+            assert_eq!(p.duration(), 6.0);
+            let a = p.sample(0.0);
+            assert_eq!(a.pos, Vector3::new(0.0, 0.0, 0.7));
+            assert_eq!(a.vel, Vector3::zeros());
+            let b = p.sample(6.0);
+            assert!(
+                (b.pos - Vector3::new(0.0, 0.0, 0.7)).norm() < 1e-14,
+                "{:?}",
+                b.pos
+            );
+            assert!(b.vel.norm() < 1e-13);
+            assert_eq!(p.sample(-1.0), RefSample::rest(Vector3::new(0.0, 0.0, 0.7)));
+            assert_eq!(p.sample(7.0), RefSample::rest(Vector3::new(0.0, 0.0, 0.7)));
+            assert_eq!(p.sample(f64::NAN), RefSample::rest(p.start()));
+        }
+    }
+
+    #[test]
+    fn continuity_at_waypoints_of_the_robustness_square() {
+        // Just before and after each waypoint (ε = 1e-9 s): position and
+        // velocity continuous for all profiles; acceleration for the quintic
+        // and up, jerk for the septic and up, snap for the nonic.
+        let eps = 1e-9;
+        for profile in Profile::ALL {
+            let p = square(profile);
+            let smooth = (profile.degree() - 1) / 2; // derivatives zero at knots: 1..=m
+            for knot in &p.knots()[1..4] {
+                let a = p.sample(knot.time - eps).derivatives();
+                let b = p.sample(knot.time + eps).derivatives();
+                // A derivative continuous there changes by at most ~ its rate · 2ε.
+                for (k, (x, y)) in a.iter().zip(b.iter()).enumerate().take(smooth + 1) {
+                    assert!(
+                        (x - y).norm() < 1e-5,
+                        "{profile:?} t={} k={k}: {x:?} vs {y:?}",
+                        knot.time
+                    );
+                }
+                assert!((a[0] - knot.pos).norm() < 1e-8);
+            }
+        }
+        // The cubic's acceleration does step at the second waypoint
+        // (x slope 0.2 → 0: via velocity 0, rest-to-rest-like in x).
+        let p = square(Profile::Cubic);
+        let (a, b) = (p.sample(1.5 - eps).acc, p.sample(1.5 + eps).acc);
+        assert!((a - b).norm() > 0.1, "{a:?} {b:?}");
+    }
+
+    #[test]
+    fn time_scaling_is_exact() {
+        let p = square(Profile::Septic);
+        let q = p.time_scaled(2.0).unwrap();
+        assert_eq!(q.duration(), 12.0);
+        for t in [0.3, 1.5, 2.2, 4.4, 5.9] {
+            let (a, b) = (p.sample(t), q.sample(2.0 * t));
+            assert!((a.pos - b.pos).norm() < 1e-14);
+            assert!((a.vel - 2.0 * b.vel).norm() < 1e-13);
+            assert!((a.acc - 4.0 * b.acc).norm() < 1e-12);
+            assert!((a.jerk - 8.0 * b.jerk).norm() < 1e-11);
+            assert!((a.snap - 16.0 * b.snap).norm() < 1e-10);
+        }
+        assert!(matches!(
+            p.time_scaled(0.0),
+            Err(PlanError::Duration { .. })
+        ));
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let s = Vector3::zeros();
+        assert_eq!(
+            Path::new(s, &[], Profile::Cubic, ViaVelocity::Spong).unwrap_err(),
+            PlanError::EmptyWaypoints
+        );
+        let e = Path::new(
+            s,
+            &[wp(1.0, 0.0, 0.0, 1.0), wp(2.0, 0.0, 0.0, 0.0)],
+            Profile::Cubic,
+            ViaVelocity::Spong,
+        )
+        .unwrap_err();
+        assert_eq!(
+            e,
+            PlanError::Duration {
+                field: "waypoints[1].duration".into(),
+                value: 0.0
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "waypoints[1].duration must be a positive duration in seconds, got 0"
+        );
+        let e = Path::new(
+            s,
+            &[wp(1.0, 0.0, 0.0, -2.0)],
+            Profile::Cubic,
+            ViaVelocity::Spong,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("waypoints[0].duration"));
+        let e = Path::new(
+            s,
+            &[wp(1.0, f64::NAN, 0.0, 1.0)],
+            Profile::Cubic,
+            ViaVelocity::Spong,
+        )
+        .unwrap_err();
+        assert_eq!(e.to_string(), "waypoints[0].target is not finite");
+        let e = Path::new(
+            s,
+            &[wp(1.0, 0.0, 0.0, f64::INFINITY)],
+            Profile::Cubic,
+            ViaVelocity::Spong,
+        )
+        .unwrap_err();
+        assert_eq!(e.to_string(), "waypoints[0].duration is not finite");
+        let e = Path::new(
+            Vector3::new(f64::NAN, 0.0, 0.0),
+            &[wp(1.0, 0.0, 0.0, 1.0)],
+            Profile::Cubic,
+            ViaVelocity::Spong,
+        )
+        .unwrap_err();
+        assert_eq!(e.to_string(), "start is not finite");
+        let e = Path::rest_to_rest(s, Vector3::new(f64::NAN, 0.0, 0.0), 1.0, Profile::Cubic)
+            .unwrap_err();
+        assert_eq!(e.to_string(), "p1 is not finite");
+        let e = Path::rest_to_rest(s, s, -1.0, Profile::Cubic).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "duration must be a positive duration in seconds, got -1"
+        );
+    }
+
+    #[test]
+    fn zero_length_leg_holds() {
+        let p = Path::new(
+            Vector3::new(0.1, 0.2, 0.7),
+            &[wp(0.1, 0.2, 0.7, 2.0)],
+            Profile::Nonic,
+            ViaVelocity::Spong,
+        )
+        .unwrap();
+        assert_eq!(p.sample(1.0), RefSample::rest(Vector3::new(0.1, 0.2, 0.7)));
+    }
+
+    fn arb_path() -> impl Strategy<Value = (Path, Vec<f64>)> {
+        let leg = (-0.5f64..0.5, -0.5f64..0.5, 0.3f64..1.2, 0.2f64..3.0);
+        (
+            prop::collection::vec(leg, 1..6),
+            0usize..4,
+            any::<bool>(),
+            prop::collection::vec(0.0f64..1.0, 8),
+        )
+            .prop_map(|(legs, prof, rest, fractions)| {
+                let w: Vec<Waypoint> = legs.iter().map(|&(x, y, z, d)| wp(x, y, z, d)).collect();
+                let via = if rest {
+                    ViaVelocity::Rest
+                } else {
+                    ViaVelocity::Spong
+                };
+                let p =
+                    Path::new(Vector3::new(0.0, 0.0, 0.7), &w, Profile::ALL[prof], via).unwrap();
+                (p, fractions)
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        #[test]
+        fn derivatives_match_finite_differences((p, fractions) in arb_path()) {
+            // Sample inside segments (away from knots by more than h), and
+            // compare each derivative with the central difference of the one
+            // below. Scales: a leg of ≤ 1.6 m in ≥ 0.2 s has derivative k of
+            // order ≤ 1.6·900·5^k (snap peak ≈ 840·D/T⁴, via terms included).
+            let h = 1e-6;
+            for f in fractions {
+                let knots = p.knots();
+                let x = f * (knots.len() - 1) as f64;
+                let i = (x as usize).min(knots.len() - 2);
+                let (ta, tb) = (knots[i].time, knots[i + 1].time);
+                let t = ta + (tb - ta) * (0.01 + 0.98 * x.fract());
+                let tt = tb - ta;
+                let scale = [10.0 / tt, 100.0 / tt.powi(2), 1000.0 / tt.powi(3), 10000.0 / tt.powi(4)];
+                assert_fd_consistent(&p, t, h, scale, 1e-6);
+            }
+        }
+
+        #[test]
+        fn no_axis_overshoots_its_waypoints_and_velocity_is_continuous((p, _f) in arb_path()) {
+            let knots = p.knots().to_vec();
+            for w in knots.windows(2) {
+                let (a, b) = (&w[0], &w[1]);
+                let lo = a.pos.inf(&b.pos);
+                let hi = a.pos.sup(&b.pos);
+                for j in 0..=200 {
+                    let t = a.time + (b.time - a.time) * j as f64 / 200.0;
+                    let x = p.sample(t).pos;
+                    for r in 0..3 {
+                        prop_assert!(x[r] >= lo[r] - 1e-12 && x[r] <= hi[r] + 1e-12,
+                            "axis {} at t={} is {} outside [{}, {}]", r, t, x[r], lo[r], hi[r]);
+                    }
+                }
+                // Continuity of position and velocity across the knot b.
+                let (m, n) = (p.sample(b.time - 1e-10), p.sample(b.time + 1e-10));
+                prop_assert!((m.pos - n.pos).norm() < 1e-8);
+                prop_assert!((m.vel - n.vel).norm() < 1e-6);
+                // (At τ = 1 the polynomial's terms cancel: ~1e-13 rounding.)
+                prop_assert!((p.sample(b.time).vel - b.vel).norm() < 1e-10);
+            }
+        }
+    }
+}
