@@ -176,13 +176,37 @@ pub(crate) fn poly_derivatives<T>(c: &[T], x: f64) -> [T; 5]
 where
     T: Copy + std::ops::Mul<f64, Output = T> + std::ops::Add<Output = T>,
 {
+    // A fixed length lets the compiler unroll the loops (Path::sample
+    // spends most of its time here).
+    match c.len() {
+        4 => horner::<T, 4>(c.first_chunk().expect("length checked"), x),
+        6 => horner::<T, 6>(c.first_chunk().expect("length checked"), x),
+        8 => horner::<T, 8>(c.first_chunk().expect("length checked"), x),
+        10 => horner::<T, 10>(c.first_chunk().expect("length checked"), x),
+        _ => horner_dyn(c, x),
+    }
+}
+
+fn horner<T, const N: usize>(c: &[T; N], x: f64) -> [T; 5]
+where
+    T: Copy + std::ops::Mul<f64, Output = T> + std::ops::Add<Output = T>,
+{
+    horner_dyn(c, x)
+}
+
+#[inline(always)]
+fn horner_dyn<T>(c: &[T], x: f64) -> [T; 5]
+where
+    T: Copy + std::ops::Mul<f64, Output = T> + std::ops::Add<Output = T>,
+{
     let n = c.len() - 1;
     let zero = c[0] * 0.0;
     let mut d = [zero; 5];
     d[0] = c[n];
     for i in (0..n).rev() {
-        let top = 4.min(n - i);
-        for j in (1..=top).rev() {
+        // With d[1..] starting at zero, updating all four higher terms
+        // every step gives the same result as ddpoly's min(4, n − i) bound.
+        for j in (1..5).rev() {
             d[j] = d[j] * x + d[j - 1];
         }
         d[0] = d[0] * x + c[i];
