@@ -15,7 +15,10 @@
 //! | --- | --- | --- |
 //! | [`config`] | robot, controller and disturbance parameters | scenarios.md |
 //! | [`geometry`] | cable vectors, angles, `D(x)`, kinematics, wrench feasibility | eq. 5-7, 31, 38 |
+//! | [`sensors`] | cable lengths and laser-tracker path lengths, seeded noise | sec. 3.3 |
+//! | [`estimator`] | EKF direct kinematics of cables and trackers, pendulum angles | sec. 3.3, eq. 11 |
 #![warn(missing_docs)]
 
-
+pub mod estimator;
 pub mod geometry;
+pub mod sensors;
