@@ -10,6 +10,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use crate::control::gains::Gains;
 use crate::geometry::CableGeometry;
 
 /// The disturbance profile of `scenarios.md`: which of the configured
@@ -147,6 +148,9 @@ pub struct Config {
     pub seed: u64,
     /// Control periods without a valid sensor frame before the server faults.
     pub watchdog_periods: u32,
+    /// The controller's gains at start (`GET /api/gains`); its `controller`
+    /// field follows the top-level `controller`.
+    pub gains: Gains,
 }
 
 impl Default for Config {
@@ -177,6 +181,7 @@ impl Default for Config {
             controller: "el_lqr".to_string(),
             seed: 1,
             watchdog_periods: 50,
+            gains: Gains::default(),
         }
     }
 }
@@ -420,6 +425,9 @@ impl Config {
                 ),
             ));
         }
+        self.gains
+            .validate()
+            .map_err(|e| ConfigError::invalid(&format!("gains.{}", e.field), e.message))?;
         // The start pose: the whole robot at rest there needs cable forces
         // inside the limits, and the reflector must hang clear of the pulleys.
         let geo = self.geometry();
@@ -543,6 +551,10 @@ mod tests {
             ("controller = \"pid\"", "controller"),
             ("[limits]\nv_max = 0.0", "limits.v_max"),
             ("watchdog_periods = 0", "watchdog_periods"),
+            (
+                "[gains.position]\npoles = [-1.0, 2.0]",
+                "gains.position.poles[1]",
+            ),
         ] {
             let err = Config::from_toml_str(toml).unwrap_err();
             assert_eq!(err.field(), Some(field), "{toml}: {err}");

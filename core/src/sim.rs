@@ -11,7 +11,93 @@ use nalgebra::{SVector, Vector3};
 use crate::config::Config;
 use crate::geometry::CableGeometry;
 use crate::plant::{rk4, PendulumParams, PendulumState};
+use crate::sensors::{Measurement, SensorModel};
 use crate::winch::{FrictionParams, Winches};
+
+/// Longest measurement delay the simulation holds, in periods.
+pub const MAX_DELAY: usize = 101;
+
+/// The simulated robot as a controller sees it: [`CableRobot`] plus the
+/// sensors of the disturbance profile, with their noise and measurement delay.
+///
+/// Inputs: commanded cable forces ([`SimPlant::apply`]). State: the robot,
+/// the sensors' RNG, the delay line. Output: the [`Measurement`] of each
+/// period ([`SimPlant::measure`]) and the ground truth ([`SimPlant::truth`]).
+/// Each period: `measure`, control, `apply`, `step`.
+#[derive(Debug, Clone)]
+pub struct SimPlant {
+    robot: CableRobot,
+    sensors: SensorModel,
+    delay: usize,
+    line: [Measurement; MAX_DELAY],
+    head: usize,
+    force_min: f64,
+    force_max: f64,
+}
+
+impl SimPlant {
+    /// The robot of `cfg` at rest at its start, sensors seeded with `cfg.seed`.
+    pub fn new(cfg: &Config) -> Self {
+        let robot = CableRobot::new(cfg);
+        let s = cfg.effective_sensors();
+        let mut sensors = SensorModel::new(
+            cfg.pulley_vectors(),
+            cfg.tracker_vectors(),
+            s.cable_sigma_m,
+            s.tracker_sigma_m,
+            cfg.seed,
+        )
+        .expect("a validated config has finite positions and noise levels");
+        let t = robot.truth();
+        let first = sensors.measure(&t.connection_point, &t.reflector);
+        Self {
+            robot,
+            sensors,
+            delay: (s.delay_periods as usize).min(MAX_DELAY - 1),
+            line: [first; MAX_DELAY],
+            head: 0,
+            force_min: cfg.force_min,
+            force_max: cfg.force_max,
+        }
+    }
+
+    /// The measurement the controller receives this period: the one taken
+    /// `delay_periods` periods ago.
+    pub fn measure(&self) -> Measurement {
+        self.line[(self.head + MAX_DELAY - self.delay) % MAX_DELAY]
+    }
+
+    /// Commands cable forces for the next period; the drives clamp them to
+    /// their limits.
+    pub fn apply(&mut self, forces: &Vector3<f64>) {
+        let f = forces.map(|x| {
+            if x.is_finite() {
+                x.clamp(self.force_min, self.force_max)
+            } else {
+                self.force_min
+            }
+        });
+        self.robot.command(&f);
+    }
+
+    /// Advances one control period and samples the sensors at its end.
+    pub fn step(&mut self) {
+        self.robot.step();
+        let t = self.robot.truth();
+        self.head = (self.head + 1) % MAX_DELAY;
+        self.line[self.head] = self.sensors.measure(&t.connection_point, &t.reflector);
+    }
+
+    /// The ground truth.
+    pub fn truth(&self) -> Truth {
+        self.robot.truth()
+    }
+
+    /// The physics, for experiments that perturb it.
+    pub fn robot_mut(&mut self) -> &mut CableRobot {
+        &mut self.robot
+    }
+}
 
 /// Ground truth of the simulated robot at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,0 +1,526 @@
+//! The controllers, block by block as in the paper's figures 4 and 5.
+//!
+//! | module | block | paper |
+//! | --- | --- | --- |
+//! | [`position`] | exact linearization, pole placement, tracking, output-feedback integrator | eq. 22-41, fig. 4 |
+//! | [`damping`] | high-pass angles, control signal selection, LQR, low-pass "integrator", superposition; geometric feed-forward with `k_i,p` | sec. 3.2-3.3, fig. 5 |
+//! | [`filters`] | the first-order filters of the coupling | sec. 3.3 |
+//! | [`design`] | linearization, LQR design, coupled stability check | eq. 42-46 |
+//! | [`gains`] | the gains object of the API, validated | api.md |
+//! | [`planner`] | goals to reference paths, refused outside the workspace | sec. 3.1 |
+//!
+//! [`Controller`] composes them with the estimator ([`crate::estimator`]) and
+//! the reflector's reference into one periodic discrete block: input the
+//! [`Measurement`] of one period, output the cable forces.
+
+pub mod damping;
+pub mod design;
+pub mod filters;
+pub mod gains;
+pub mod planner;
+pub mod position;
+
+use nalgebra::Vector3;
+
+use crate::config::Config;
+use crate::estimator::{Estimate, EstimatorError, EstimatorParams, StateEstimator};
+use crate::geometry::CableGeometry;
+use crate::sensors::Measurement;
+use crate::trajectory::{RefSample, Reference};
+
+use damping::{DampingOutput, GeometricFeedForward, PendulumDamping};
+use design::{Design, ModelParams};
+use gains::{Gains, GainsError};
+use position::{AxisReference, PositionLoop};
+
+/// After this long at rest the integrators run whatever the error, s.
+pub const INTEGRAL_DELAY: f64 = 1.0;
+
+/// Time constant of the bumpless transfer after a gains change, s.
+pub const BUMPLESS_TAU: f64 = 0.2;
+
+/// Which control law runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    /// Exact linearization of the connection point alone, with the geometric
+    /// feed-forward: the pendulum swings freely.
+    El,
+    /// The paper's full scheme: exact linearization plus LQR pendulum damping.
+    ElLqr,
+}
+
+impl ControllerKind {
+    /// Parses a controller name of [`crate::CONTROLLERS`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "el" => Some(Self::El),
+            "el_lqr" => Some(Self::ElLqr),
+            _ => None,
+        }
+    }
+}
+
+/// Output of one control period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    /// Cable forces to command, N.
+    pub forces: Vector3<f64>,
+    /// A force hit a limit.
+    pub saturated: bool,
+    /// `D(x)` was near singular and the forces were held.
+    pub singular: bool,
+    /// The reflector's reference this period.
+    pub reference: RefSample,
+    /// The connection point's reference this period (after feed-forward and damping).
+    pub connection_point_reference: Vector3<f64>,
+    /// The estimate the law used.
+    pub estimate: Estimate,
+    /// The damping's contribution.
+    pub damping: DampingOutput,
+}
+
+/// Why a control period failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// The measurement was refused by the estimator.
+    #[error("bad measurement: {0}")]
+    Measurement(#[from] EstimatorError),
+    /// The gains cannot be used.
+    #[error(transparent)]
+    Gains(#[from] GainsError),
+}
+
+/// The control law without the estimator: feed-forward, damping and position
+/// loop, with the bumpless-transfer offset. Cloned at a gains change so the old
+/// and the new law can both be evaluated once.
+#[derive(Debug, Clone)]
+struct Law {
+    ff: GeometricFeedForward,
+    damping: PendulumDamping,
+    position: PositionLoop,
+    damping_on: bool,
+    friction_ff: f64,
+    integral_band: f64,
+    dither: (f64, f64),
+    ticks: u64,
+    rest_time: f64,
+    geometry: CableGeometry,
+}
+
+impl Law {
+    fn step(
+        &mut self,
+        est: &Estimate,
+        w: &RefSample,
+        bump: &Vector3<f64>,
+        dt: f64,
+    ) -> (position::PositionOutput, AxisReference, DampingOutput) {
+        // Integrator gate: the reference at rest and the reflector settled near
+        // it, or at rest for a second already (a stuck winch may hold the
+        // error outside the band: that is what the integrators are for).
+        let at_rest = w.vel.norm() < 1e-9 && w.acc.norm() < 1e-9;
+        self.rest_time = if at_rest { self.rest_time + dt } else { 0.0 };
+        let gate = at_rest
+            && ((w.pos - est.reflector).norm() < self.integral_band
+                || self.rest_time > INTEGRAL_DELAY);
+        let cp = self.ff.step(w, &est.reflector, gate, dt);
+        let d = self.damping.step(
+            est.theta,
+            est.phi,
+            est.theta_dot,
+            est.phi_dot,
+            &(est.connection_point - cp.pos),
+            &(est.connection_point_velocity - cp.vel),
+            at_rest,
+            dt,
+        );
+        let d = if self.damping_on {
+            d
+        } else {
+            DampingOutput::default()
+        };
+        let axis = AxisReference {
+            pos: cp.pos,
+            vel: cp.vel + d.vel,
+            acc: cp.acc + d.acc,
+        };
+        // Coulomb friction feed-forward on the planned cable speed: paying out
+        // (ℓ̇ > 0) the friction adds to the tension, so command less.
+        let mut offset = *bump;
+        if self.friction_ff > 0.0 {
+            let u = self.geometry.unit_matrix(&est.connection_point);
+            let ldot = -(u.transpose() * cp.vel);
+            offset -= ldot.map(|v| self.friction_ff * (v / 1e-4).tanh());
+        }
+        let (amp, hz) = self.dither;
+        if amp > 0.0 {
+            let phase = 2.0 * std::f64::consts::PI * hz * dt * self.ticks as f64;
+            for i in 0..3 {
+                offset[i] += amp * (phase + i as f64 * 2.0 * std::f64::consts::FRAC_PI_3).sin();
+            }
+        }
+        self.ticks += 1;
+        let out = self.position.step(
+            &est.connection_point,
+            &est.connection_point_velocity,
+            &axis,
+            &Vector3::zeros(),
+            &offset,
+            gate,
+            dt,
+        );
+        (out, axis, d)
+    }
+}
+
+struct Motion {
+    reference: Box<dyn Reference + Send>,
+    start: f64,
+}
+
+/// The whole controller: estimator, reference, control law.
+///
+/// Inputs per period: the [`Measurement`]. State: the estimator, the active
+/// reference and its start time, the law's integrators and filters, the
+/// bumpless-transfer offset. Output: [`ControlOutput`]. Time advances by the
+/// control period at each [`Controller::update`]: the controller has no clock.
+pub struct Controller {
+    kind: ControllerKind,
+    dt: f64,
+    model: ModelParams,
+    gains: Gains,
+    design: Design,
+    estimator: StateEstimator,
+    law: Law,
+    pending_old: Option<Law>,
+    bump: Vector3<f64>,
+    motion: Option<Motion>,
+    hold: Vector3<f64>,
+    time: f64,
+    last_accel: Vector3<f64>,
+    coulomb: f64,
+    static_friction: f64,
+    l: f64,
+}
+
+impl std::fmt::Debug for Controller {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Controller")
+            .field("kind", &self.kind)
+            .field("time", &self.time)
+            .field("gains", &self.gains)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Controller {
+    /// The controller of `cfg` (its `controller` and `gains`), nominal model.
+    pub fn new(cfg: &Config) -> Result<Self, ControlError> {
+        let mut gains = cfg.gains.clone();
+        gains.controller = cfg.controller.clone();
+        Self::with_model(cfg, gains, ModelParams::nominal(cfg))
+    }
+
+    /// A controller with explicit gains and model masses (the robustness
+    /// experiment varies them).
+    pub fn with_model(
+        cfg: &Config,
+        gains: Gains,
+        model: ModelParams,
+    ) -> Result<Self, ControlError> {
+        let kind = ControllerKind::from_name(&gains.controller).ok_or_else(|| {
+            GainsError::new(
+                "controller",
+                format!("unknown controller {:?}", gains.controller),
+            )
+        })?;
+        let design = Design::new(&gains, &model)?;
+        let sensors = cfg.effective_sensors();
+        let est_params = EstimatorParams::new(
+            cfg.pulley_vectors(),
+            cfg.tracker_vectors(),
+            cfg.l,
+            cfg.g,
+            sensors.cable_sigma_m,
+            sensors.tracker_sigma_m,
+        );
+        let estimator = StateEstimator::new(
+            est_params,
+            cfg.start_connection_point(),
+            cfg.start_reflector(),
+        )?;
+        let geometry = cfg.geometry();
+        let start = cfg.start_connection_point();
+        let hold_forces = geometry
+            .forces_for(&start, &Vector3::new(0.0, 0.0, model.position_mass * cfg.g))
+            .unwrap_or_else(|| Vector3::repeat(cfg.force_min));
+        let d = &gains.damping;
+        let law = Law {
+            ff: GeometricFeedForward::new(
+                model.l,
+                cfg.g,
+                gains.reflector_integral,
+                gains.feedforward_tilt,
+            ),
+            damping: PendulumDamping::new(
+                design.k_applied,
+                design.velocity_path,
+                d.highpass_hz,
+                d.lowpass_hz,
+                model.position_mass,
+                d.enabled,
+            ),
+            position: PositionLoop::new(
+                geometry,
+                model.position_mass,
+                cfg.g,
+                gains.position_coefficients(),
+                gains.integral,
+                cfg.force_min,
+                cfg.force_max,
+                hold_forces,
+            ),
+            damping_on: kind == ControllerKind::ElLqr && d.enabled,
+            friction_ff: gains.friction_compensation * cfg.effective_friction().coulomb_n,
+            integral_band: gains.integral_band,
+            dither: (
+                gains.dither * cfg.effective_friction().static_n,
+                gains.dither_hz,
+            ),
+            ticks: 0,
+            rest_time: 0.0,
+            geometry,
+        };
+        Ok(Self {
+            kind,
+            dt: cfg.dt(),
+            model,
+            gains,
+            design,
+            estimator,
+            law,
+            pending_old: None,
+            bump: Vector3::zeros(),
+            motion: None,
+            hold: cfg.start_reflector(),
+            time: 0.0,
+            last_accel: Vector3::zeros(),
+            coulomb: cfg.effective_friction().coulomb_n,
+            static_friction: cfg.effective_friction().static_n,
+            l: cfg.l,
+        })
+    }
+
+    /// The gains in use.
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
+    /// The design of the gains in use.
+    pub fn design(&self) -> &Design {
+        &self.design
+    }
+
+    /// The controller's model.
+    pub fn model(&self) -> &ModelParams {
+        &self.model
+    }
+
+    /// Which law runs.
+    pub fn kind(&self) -> ControllerKind {
+        self.kind
+    }
+
+    /// Controller time: periods done times the period, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The control period, s.
+    pub fn period(&self) -> f64 {
+        self.dt
+    }
+
+    /// Rod length of the model, m.
+    pub fn rod_length(&self) -> f64 {
+        self.l
+    }
+
+    /// Validates and designs `gains` without applying them (for callers that
+    /// design off the control thread).
+    pub fn prepare_gains(&self, gains: &Gains) -> Result<Design, GainsError> {
+        Design::new(gains, &self.model)
+    }
+
+    /// Applies new gains at the next period, without a step in the cable
+    /// forces: the old and the new law are both evaluated once and their
+    /// difference fades out with [`BUMPLESS_TAU`].
+    pub fn set_gains(&mut self, gains: Gains) -> Result<(), GainsError> {
+        let design = Design::new(&gains, &self.model)?;
+        self.apply_design(gains, design)
+    }
+
+    /// Applies gains already designed by [`Controller::prepare_gains`].
+    pub fn apply_design(&mut self, gains: Gains, design: Design) -> Result<(), GainsError> {
+        let kind = ControllerKind::from_name(&gains.controller)
+            .ok_or_else(|| GainsError::new("controller", "unknown controller"))?;
+        if kind != self.kind && self.motion.is_some() {
+            return Err(GainsError::new(
+                "controller",
+                "the controller can be switched only at rest (no active goal)",
+            ));
+        }
+        if self.pending_old.is_none() {
+            self.pending_old = Some(self.law.clone());
+        }
+        let d = &gains.damping;
+        self.law
+            .position
+            .set_gains(gains.position_coefficients(), gains.integral);
+        self.law.ff.set_gain(gains.reflector_integral);
+        self.law.ff.tilt = gains.feedforward_tilt;
+        self.law.damping.retune(
+            design.k_applied,
+            design.velocity_path,
+            d.highpass_hz,
+            d.lowpass_hz,
+            d.enabled,
+        );
+        self.law.damping_on = kind == ControllerKind::ElLqr && d.enabled;
+        self.law.friction_ff = gains.friction_compensation * self.coulomb;
+        self.law.integral_band = gains.integral_band;
+        self.law.dither = (gains.dither * self.static_friction, gains.dither_hz);
+        self.kind = kind;
+        self.gains = gains;
+        self.design = design;
+        Ok(())
+    }
+
+    /// Starts following `reference` (of the reflector) now. A reference
+    /// already running is replaced; the caller plans the new one from
+    /// [`Controller::reference_now`] so the switch is continuous.
+    pub fn start_motion(&mut self, reference: Box<dyn Reference + Send>) {
+        self.motion = Some(Motion {
+            reference,
+            start: self.time,
+        });
+    }
+
+    /// The reflector's reference at the controller's current time.
+    pub fn reference_now(&self) -> RefSample {
+        match &self.motion {
+            Some(m) => m.reference.sample(self.time - m.start),
+            None => RefSample::rest(self.hold),
+        }
+    }
+
+    /// Whether a motion is running (its reference not yet at its end).
+    pub fn is_moving(&self) -> bool {
+        self.motion.is_some()
+    }
+
+    /// Brings the reference to rest smoothly from where it is now (cancel, stop).
+    pub fn brake(&mut self, a_max: f64) {
+        let now = self.reference_now();
+        if now.vel.norm() < 1e-12 && now.acc.norm() < 1e-12 {
+            self.hold = now.pos;
+            self.motion = None;
+            return;
+        }
+        let brake = Brake::new(&now, a_max);
+        self.start_motion(Box::new(brake));
+    }
+
+    /// Holds the reflector at `pos` (e.g. where it came to rest).
+    pub fn hold_at(&mut self, pos: Vector3<f64>) {
+        self.motion = None;
+        self.hold = pos;
+    }
+
+    /// One control period.
+    pub fn update(&mut self, m: &Measurement) -> Result<ControlOutput, ControlError> {
+        let dt = self.dt;
+        let est = self.estimator.update(m, &self.last_accel, dt)?;
+        let w = self.reference_now();
+        if let Some(old) = self.pending_old.as_mut() {
+            let (o, _, _) = old.step(&est, &w, &self.bump, dt);
+            let mut probe = self.law.clone();
+            let (n, _, _) = probe.step(&est, &w, &self.bump, dt);
+            // Difference before clamping is what the new law must carry over.
+            self.bump += o.forces - n.forces;
+            self.pending_old = None;
+        }
+        let (out, axis, d) = self.law.step(&est, &w, &self.bump, dt);
+        self.bump *= (-dt / BUMPLESS_TAU).exp();
+        self.last_accel = out.accel;
+        self.time += dt;
+        if let Some(mo) = &self.motion {
+            if self.time - mo.start >= mo.reference.duration() {
+                let end = mo.reference.sample(mo.reference.duration() + 1.0);
+                self.hold = end.pos;
+                self.motion = None;
+            }
+        }
+        Ok(ControlOutput {
+            forces: out.forces,
+            saturated: out.saturated,
+            singular: out.singular,
+            reference: w,
+            connection_point_reference: axis.pos,
+            estimate: est,
+            damping: d,
+        })
+    }
+}
+
+/// A smooth stop: a quintic from the reference's current position, velocity
+/// and acceleration to rest, with the stopping distance of a constant
+/// deceleration, over `T = max(0.2 s, 2 |v| / a_max)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Brake {
+    c: [Vector3<f64>; 6],
+    t: f64,
+}
+
+impl Brake {
+    /// Plans the stop from `now`.
+    pub fn new(now: &RefSample, a_max: f64) -> Self {
+        let v0 = now.vel;
+        let a0 = now.acc;
+        let t = (2.0 * v0.norm() / a_max.max(1e-6)).max(0.2);
+        let h = v0 * (t / 2.0) + a0 * (t * t / 12.0);
+        let c3 = (h * 20.0 - v0 * (12.0 * t) - a0 * (3.0 * t * t)) / (2.0 * t.powi(3));
+        let c4 = (h * -30.0 + v0 * (16.0 * t) + a0 * (3.0 * t * t)) / (2.0 * t.powi(4));
+        let c5 = (h * 12.0 - v0 * (6.0 * t) - a0 * (t * t)) / (2.0 * t.powi(5));
+        Self {
+            c: [now.pos, v0, a0 / 2.0, c3, c4, c5],
+            t,
+        }
+    }
+}
+
+impl Reference for Brake {
+    fn sample(&self, t: f64) -> RefSample {
+        let t = t.clamp(0.0, self.t);
+        let c = &self.c;
+        let pos = c[0] + (c[1] + (c[2] + (c[3] + (c[4] + c[5] * t) * t) * t) * t) * t;
+        let vel = c[1] + (c[2] * 2.0 + (c[3] * 3.0 + (c[4] * 4.0 + c[5] * (5.0 * t)) * t) * t) * t;
+        let acc = c[2] * 2.0 + (c[3] * 6.0 + (c[4] * 12.0 + c[5] * (20.0 * t)) * t) * t;
+        let jerk = c[3] * 6.0 + (c[4] * 24.0 + c[5] * (60.0 * t)) * t;
+        let snap = c[4] * 24.0 + c[5] * (120.0 * t);
+        if t >= self.t {
+            return RefSample::rest(pos);
+        }
+        RefSample {
+            pos,
+            vel,
+            acc,
+            jerk,
+            snap,
+        }
+    }
+
+    fn duration(&self) -> f64 {
+        self.t
+    }
+}

@@ -1,0 +1,330 @@
+//! Goal planning: from a goal of the API (a target or waypoints, optional
+//! durations, a frame) to the reflector's reference path, refused with a
+//! reason when any part of it leaves the wrench-feasible workspace.
+//!
+//! The check runs on the path of the *connection point* that the geometric
+//! feed-forward will command (the reflector's reference lifted by the rod,
+//! tilted by the reference's acceleration), and asks, at every control period
+//! of the path, for the three cable forces that give the whole endeffector
+//! the reference's acceleration: all must lie inside
+//! `[force_min + margin, force_max − margin]`, the margin leaving room for the
+//! feedback and the pendulum damping.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::geometry::WorkspaceError;
+use crate::trajectory::{
+    check_path, plan_path, CheckError, Leg, Limits, Path, PlanError, Profile, RefSample,
+    SearchOptions, ViaVelocity,
+};
+
+/// Which point a goal's targets are of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Frame {
+    /// The reflector centre (the default).
+    #[default]
+    Reflector,
+    /// The connection point of the cables.
+    ConnectionPoint,
+}
+
+/// Why a goal cannot be planned.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GoalError {
+    /// The path itself is malformed (non-finite, negative duration, empty...).
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// A waypoint, or the path between, leaves the wrench-feasible workspace.
+    #[error("{what} leaves the workspace: {reason}")]
+    Workspace {
+        /// Which part: `waypoints[1].target`, `the path at t = 0.812 s`, ...
+        what: String,
+        /// Why (which cable needs which force, or a singular pose).
+        reason: WorkspaceError,
+    },
+}
+
+/// Force margin kept free for feedback and damping: 1 % of the force range.
+pub fn force_margin(cfg: &Config) -> f64 {
+    0.01 * (cfg.force_max - cfg.force_min)
+}
+
+/// The connection point the feed-forward commands for a reflector reference
+/// sample: the rod hanging along the steady-acceleration direction.
+pub fn connection_point_of(cfg: &Config, s: &RefSample) -> Vector3<f64> {
+    let down = Vector3::new(-s.acc.x, -s.acc.y, -cfg.g - s.acc.z);
+    s.pos - down.normalize() * cfg.l
+}
+
+/// Checks one reference sample of the reflector against the workspace.
+pub fn check_sample(cfg: &Config, s: &RefSample) -> Result<Vector3<f64>, WorkspaceError> {
+    let margin = force_margin(cfg);
+    let cp = connection_point_of(cfg, s);
+    let top = cfg
+        .pulleys
+        .iter()
+        .map(|p| p[2])
+        .fold(f64::INFINITY, f64::min);
+    if cp.z >= top - 0.05 {
+        return Err(WorkspaceError::Singular {
+            pose: [cp.x, cp.y, cp.z],
+            det: 0.0,
+            min: crate::geometry::MIN_UNIT_DET,
+        });
+    }
+    cfg.geometry().feasible_forces(
+        &cp,
+        cfg.total_mass(),
+        cfg.g,
+        &s.acc,
+        cfg.force_min + margin,
+        cfg.force_max - margin,
+    )
+}
+
+/// Plans a goal from the reflector at rest at `start` through `legs` (in
+/// `frame`), with the reference `profile`. Legs without a duration get the
+/// shortest one within the config's `limits` and the cable force limits;
+/// given durations are kept and only checked against the forces.
+pub fn plan_goal(
+    cfg: &Config,
+    start: Vector3<f64>,
+    legs: &[Leg],
+    frame: Frame,
+    profile: Profile,
+) -> Result<Path, GoalError> {
+    let lift = match frame {
+        Frame::Reflector => Vector3::zeros(),
+        Frame::ConnectionPoint => Vector3::new(0.0, 0.0, -cfg.l),
+    };
+    let legs: Vec<Leg> = legs
+        .iter()
+        .map(|l| Leg {
+            target: l.target + lift,
+            duration: l.duration,
+        })
+        .collect();
+    if legs.is_empty() {
+        return Err(PlanError::EmptyWaypoints.into());
+    }
+    for (i, l) in legs.iter().enumerate() {
+        if !l.target.iter().all(|x| x.is_finite()) {
+            return Err(PlanError::NonFinite {
+                field: format!("waypoints[{i}].target"),
+            }
+            .into());
+        }
+        if let Some(d) = l.duration {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(PlanError::Duration {
+                    field: format!("waypoints[{i}].duration"),
+                    value: d,
+                }
+                .into());
+            }
+        }
+        check_sample(cfg, &RefSample::rest(l.target)).map_err(|reason| GoalError::Workspace {
+            what: format!("waypoints[{i}].target"),
+            reason,
+        })?;
+    }
+    let all_timed = legs.iter().all(|l| l.duration.is_some());
+    let limits = if all_timed {
+        Limits {
+            v_max: f64::INFINITY,
+            a_max: f64::INFINITY,
+            j_max: None,
+        }
+    } else {
+        Limits {
+            v_max: cfg.limits.v_max,
+            a_max: cfg.limits.a_max,
+            j_max: None,
+        }
+    };
+    let opts = SearchOptions {
+        step: cfg.dt().max(1e-3),
+        ..SearchOptions::default()
+    };
+    let path = plan_path(
+        start,
+        &legs,
+        profile,
+        ViaVelocity::Spong,
+        &limits,
+        |s| check_sample(cfg, s).is_ok(),
+        &opts,
+    );
+    match path {
+        Ok(p) => Ok(p),
+        Err(PlanError::Infeasible { .. }) | Err(PlanError::NoFeasibleDuration { .. }) => {
+            // Name the first failing sample of the path as given (or at its
+            // slowest tried pace) and why.
+            let slow = crate::trajectory::Path::new(
+                start,
+                &legs
+                    .iter()
+                    .map(|l| crate::trajectory::Waypoint {
+                        target: l.target,
+                        duration: l.duration.unwrap_or(60.0),
+                    })
+                    .collect::<Vec<_>>(),
+                profile,
+                ViaVelocity::Spong,
+            )?;
+            match check_path(&slow, opts.step, |_, s| check_sample(cfg, s).map(|_| ())) {
+                Err(CheckError::Failed { time, reason }) => Err(GoalError::Workspace {
+                    what: format!("the path at t = {time:.3} s"),
+                    reason,
+                }),
+                Err(CheckError::Step(e)) => Err(e.into()),
+                Ok(()) => Err(PlanError::Infeasible { time: 0.0 }.into()),
+            }
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::Reference;
+
+    fn leg(x: f64, y: f64, z: f64, d: Option<f64>) -> Leg {
+        Leg {
+            target: Vector3::new(x, y, z),
+            duration: d,
+        }
+    }
+
+    #[test]
+    fn a_reachable_goal_is_planned_and_ends_at_its_target() {
+        let cfg = Config::default();
+        let p = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(0.1, 0.05, 0.7, Some(2.0))],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap();
+        assert!((p.duration() - 2.0).abs() < 1e-12);
+        assert!((p.sample(3.0).pos - Vector3::new(0.1, 0.05, 0.7)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn no_duration_gets_the_shortest_within_limits() {
+        let cfg = Config::default();
+        let p = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(0.4, 0.0, 0.7, None)],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap();
+        // Cubic: v peak 1.5 D/T <= 0.25, a peak 6 D/T² <= 0.5 → T >= max(2.4, 2.19) s.
+        assert!(
+            p.duration() >= 2.4 - 1e-3 && p.duration() < 2.4 * 1.01,
+            "{}",
+            p.duration()
+        );
+    }
+
+    #[test]
+    fn a_goal_outside_the_workspace_is_refused_with_a_reason() {
+        let cfg = Config::default();
+        let e = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(5.0, 0.0, 0.7, None)],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("waypoints[0].target") && msg.contains("cable"),
+            "{msg}"
+        );
+        // Too close to the pulley plane.
+        let e = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(0.0, 0.0, 1.8, Some(3.0))],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap_err();
+        assert!(matches!(e, GoalError::Workspace { .. }), "{e}");
+    }
+
+    #[test]
+    fn a_path_too_fast_for_the_cables_is_refused_between_waypoints() {
+        let cfg = Config::default();
+        // 0.3 m in 0.15 s needs 80 m/s²: the cables cannot pull that hard.
+        let e = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(0.3, 0.0, 0.7, Some(0.15))],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap_err();
+        match e {
+            GoalError::Workspace { what, .. } => {
+                assert!(what.starts_with("the path at t ="), "{what}")
+            }
+            other => panic!("{other}"),
+        }
+    }
+
+    #[test]
+    fn connection_point_frame_lowers_by_the_rod() {
+        let cfg = Config::default();
+        let p = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(0.0, 0.0, 1.1, Some(1.0))],
+            Frame::ConnectionPoint,
+            Profile::Cubic,
+        )
+        .unwrap();
+        assert!((p.sample(2.0).pos - Vector3::new(0.0, 0.0, 0.8)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn bad_numbers_are_refused_by_field() {
+        let cfg = Config::default();
+        let e = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(f64::NAN, 0.0, 0.7, None)],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("waypoints[0].target"), "{e}");
+        let e = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(0.1, 0.0, 0.7, Some(-1.0))],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("waypoints[0].duration"), "{e}");
+        let e = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("empty"), "{e}");
+    }
+}

@@ -1,0 +1,458 @@
+//! The closed loop in simulated time and the experiments of `scenarios.md`
+//! as pure functions: plant, sensors, estimator and controller stepped as fast
+//! as the CPU allows, with the figures that count computed on the plant's
+//! ground truth. The `cabletwin experiment` command prints and plots them.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::control::design::ModelParams;
+use crate::control::{ControlError, Controller};
+use crate::plant::angles_of;
+use crate::sim::SimPlant;
+use crate::trajectory::{Path, PlanError, Profile, Reference, Sinusoid, Waypoint};
+
+/// Why an experiment could not run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    /// The controller refused its gains or a measurement.
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    /// The reference could not be planned.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// The closed loop left the physically meaningful range (NaN, or the
+    /// connection point far outside the robot).
+    #[error("the closed loop diverged at t = {time:.3} s")]
+    Diverged {
+        /// Simulated time of divergence, s.
+        time: f64,
+    },
+}
+
+/// The plant and the controller, stepped together one control period at a time.
+pub struct ClosedLoop {
+    /// The simulated robot.
+    pub plant: SimPlant,
+    /// The controller.
+    pub controller: Controller,
+}
+
+/// One period of a closed-loop run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Tick {
+    /// Simulated time at the start of the period, s.
+    pub time: f64,
+    /// Reflector reference, m.
+    pub reference: [f64; 3],
+    /// True reflector centre, m.
+    pub reflector: [f64; 3],
+    /// Reflector as the laser trackers see it (the estimate), m.
+    pub reflector_measured: [f64; 3],
+    /// True connection point, m.
+    pub connection_point: [f64; 3],
+    /// True pendulum angles θ, φ, rad.
+    pub angles: [f64; 2],
+    /// Commanded cable forces, N.
+    pub forces: [f64; 3],
+    /// A force hit a limit.
+    pub saturated: bool,
+}
+
+fn arr(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+impl ClosedLoop {
+    /// The built-in controller of `cfg` on the simulated robot of `cfg`.
+    pub fn new(cfg: &Config) -> Result<Self, ScenarioError> {
+        Ok(Self {
+            plant: SimPlant::new(cfg),
+            controller: Controller::new(cfg)?,
+        })
+    }
+
+    /// A given controller on the simulated robot of `cfg`.
+    pub fn with_controller(cfg: &Config, controller: Controller) -> Self {
+        Self {
+            plant: SimPlant::new(cfg),
+            controller,
+        }
+    }
+
+    /// One control period: measure, control, command, integrate.
+    #[inline]
+    pub fn step(&mut self) -> Result<Tick, ScenarioError> {
+        let truth = self.plant.truth();
+        let m = self.plant.measure();
+        let out = self.controller.update(&m)?;
+        self.plant.apply(&out.forces);
+        self.plant.step();
+        let (theta, phi) = angles_of(&(truth.reflector - truth.connection_point));
+        if !truth.reflector.iter().all(|x| x.is_finite()) || truth.connection_point.norm() > 1e3 {
+            return Err(ScenarioError::Diverged { time: truth.time });
+        }
+        Ok(Tick {
+            time: truth.time,
+            reference: arr(&out.reference.pos),
+            reflector: arr(&truth.reflector),
+            reflector_measured: arr(&out.estimate.reflector),
+            connection_point: arr(&truth.connection_point),
+            angles: [theta, phi],
+            forces: arr(&out.forces),
+            saturated: out.saturated,
+        })
+    }
+
+    /// Runs until simulated time `until`, handing each tick to `f`.
+    pub fn run_until(&mut self, until: f64, mut f: impl FnMut(&Tick)) -> Result<(), ScenarioError> {
+        let dt = self.controller_dt();
+        while self.plant.truth().time < until - 0.5 * dt {
+            let t = self.step()?;
+            f(&t);
+        }
+        Ok(())
+    }
+
+    fn controller_dt(&self) -> f64 {
+        // The controller advances by its period each update.
+        self.controller.period()
+    }
+}
+
+fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// The figures of the `headline` and `fast` experiments (scenarios.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MoveMetrics {
+    /// max |reference − reflector| from the move's start to 1 s after its end, m.
+    pub max_tracking_error_m: f64,
+    /// RMSE of |reference − reflector| over the last 3 s, m.
+    pub static_rmse_m: f64,
+    /// The same as the laser trackers see it, m.
+    pub static_rmse_measured_m: f64,
+    /// Max pendulum angle magnitude √(θ² + φ²) over the last 3 s, rad.
+    pub residual_swing_rad: f64,
+    /// Time from the move's end until the error stays below 50 µm, s (null if it never does).
+    pub settling_time_s: Option<f64>,
+    /// Smallest commanded cable force, N.
+    pub min_cable_force_n: f64,
+    /// Largest commanded cable force, N.
+    pub max_cable_force_n: f64,
+    /// Control periods with a force at a limit.
+    pub saturated_ticks: u64,
+}
+
+/// A point-to-point move of the reflector: hold, move, hold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MoveScenario {
+    /// Hold before the move, s.
+    pub hold_before: f64,
+    /// Displacement of the reflector, m.
+    pub displacement: Vector3<f64>,
+    /// Duration of the move, s.
+    pub duration: f64,
+    /// Hold after the move, s.
+    pub hold_after: f64,
+}
+
+impl MoveScenario {
+    /// `headline`: 0.4 m along +x in 5 s.
+    pub fn headline() -> Self {
+        Self {
+            hold_before: 2.0,
+            displacement: Vector3::new(0.4, 0.0, 0.0),
+            duration: 5.0,
+            hold_after: 5.0,
+        }
+    }
+
+    /// `fast`: the same move in 2 s.
+    pub fn fast() -> Self {
+        Self {
+            duration: 2.0,
+            ..Self::headline()
+        }
+    }
+}
+
+/// Settling threshold of [`MoveMetrics::settling_time_s`], m.
+pub const SETTLE_BAND: f64 = 50e-6;
+
+/// Runs a move scenario with `controller` on the robot of `cfg`; `record`
+/// receives every tick (for plots).
+pub fn run_move(
+    cfg: &Config,
+    controller: Controller,
+    sc: &MoveScenario,
+    profile: Profile,
+    mut record: impl FnMut(&Tick),
+) -> Result<MoveMetrics, ScenarioError> {
+    let mut cl = ClosedLoop::with_controller(cfg, controller);
+    let start = cfg.start_reflector();
+    let path = Path::rest_to_rest(start, start + sc.displacement, sc.duration, profile)?;
+    let t_move = sc.hold_before;
+    let t_end = t_move + sc.duration;
+    let total = t_end + sc.hold_after;
+    let mut started = false;
+    let mut m = MoveMetrics {
+        max_tracking_error_m: 0.0,
+        static_rmse_m: 0.0,
+        static_rmse_measured_m: 0.0,
+        residual_swing_rad: 0.0,
+        settling_time_s: None,
+        min_cable_force_n: f64::INFINITY,
+        max_cable_force_n: f64::NEG_INFINITY,
+        saturated_ticks: 0,
+    };
+    let (mut sq, mut sq_meas, mut n_static) = (0.0, 0.0, 0u64);
+    let mut last_outside: Option<f64> = None;
+    let dt = cfg.dt();
+    let mut path = Some(path);
+    while cl.plant.truth().time < total - 0.5 * dt {
+        if !started && cl.plant.truth().time >= t_move - 0.5 * dt {
+            cl.controller
+                .start_motion(Box::new(path.take().expect("started once")));
+            started = true;
+        }
+        let t = cl.step()?;
+        record(&t);
+        let e = dist(&t.reference, &t.reflector);
+        if t.time >= t_move - 0.5 * dt && t.time <= t_end + 1.0 {
+            m.max_tracking_error_m = m.max_tracking_error_m.max(e);
+        }
+        if t.time >= total - 3.0 - 0.5 * dt {
+            sq += e * e;
+            sq_meas += dist(&t.reference, &t.reflector_measured).powi(2);
+            n_static += 1;
+            m.residual_swing_rad = m.residual_swing_rad.max(t.angles[0].hypot(t.angles[1]));
+        }
+        if t.time >= t_end && e >= SETTLE_BAND {
+            last_outside = Some(t.time);
+        }
+        for f in t.forces {
+            m.min_cable_force_n = m.min_cable_force_n.min(f);
+            m.max_cable_force_n = m.max_cable_force_n.max(f);
+        }
+        m.saturated_ticks += u64::from(t.saturated);
+    }
+    m.static_rmse_m = (sq / n_static.max(1) as f64).sqrt();
+    m.static_rmse_measured_m = (sq_meas / n_static.max(1) as f64).sqrt();
+    m.settling_time_s = match last_outside {
+        None => Some(0.0),
+        Some(t) if t < total - 1.0 => Some(t + dt - t_end),
+        Some(_) => None,
+    };
+    Ok(m)
+}
+
+/// RMSE of each axis of the reflector against its reference.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AxisRmse {
+    /// The varied factor (mass factor or fraction of f0).
+    pub factor: f64,
+    /// RMSE of x, m.
+    pub rmse_x_m: f64,
+    /// RMSE of y, m.
+    pub rmse_y_m: f64,
+    /// RMSE of z, m.
+    pub rmse_z_m: f64,
+}
+
+/// The path of the robustness tables 1-3: (0,0,0.7) → (0.3,0,0.7) →
+/// (0.3,0.3,0.8) → (0,0.3,0.7) → (0,0,0.7) relative to the start reflector
+/// (0, 0, 0.7) on the built-in robot, 1.5 s a leg.
+pub fn robustness_path(cfg: &Config, profile: Profile) -> Result<Path, PlanError> {
+    let s = cfg.start_reflector();
+    let legs = [
+        Vector3::new(0.3, 0.0, 0.0),
+        Vector3::new(0.3, 0.3, 0.1),
+        Vector3::new(0.0, 0.3, 0.0),
+        Vector3::new(0.0, 0.0, 0.0),
+    ];
+    let wps: Vec<Waypoint> = legs
+        .iter()
+        .map(|d| Waypoint {
+            target: s + d,
+            duration: 1.5,
+        })
+        .collect();
+    Path::new(s, &wps, profile, crate::trajectory::ViaVelocity::Spong)
+}
+
+/// Follows `reference` from t = 0 and returns the per-axis RMSE over
+/// `[from, until]` (simulated time, s).
+pub fn run_reference(
+    cfg: &Config,
+    controller: Controller,
+    reference: Box<dyn Reference + Send>,
+    from: f64,
+    until: f64,
+    factor: f64,
+) -> Result<AxisRmse, ScenarioError> {
+    let mut cl = ClosedLoop::with_controller(cfg, controller);
+    cl.controller.start_motion(reference);
+    let mut sq = [0.0f64; 3];
+    let mut n = 0u64;
+    cl.run_until(until, |t| {
+        if t.time >= from {
+            for (s, (r, y)) in sq
+                .iter_mut()
+                .zip(t.reference.iter().zip(t.reflector.iter()))
+            {
+                *s += (r - y).powi(2);
+            }
+            n += 1;
+        }
+    })?;
+    let k = n.max(1) as f64;
+    Ok(AxisRmse {
+        factor,
+        rmse_x_m: (sq[0] / k).sqrt(),
+        rmse_y_m: (sq[1] / k).sqrt(),
+        rmse_z_m: (sq[2] / k).sqrt(),
+    })
+}
+
+/// Which model mass a robustness row varies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MassVariation {
+    /// m1 in `D(x)` (Table 1).
+    M1InD,
+    /// m1 in the damping design (Table 2).
+    M1InDamping,
+    /// m2 in the damping design (Table 3).
+    M2InDamping,
+}
+
+/// The factors of the paper's tables 1-3.
+pub const MASS_FACTORS: [f64; 7] = [0.1, 0.5, 0.9, 1.0, 1.1, 1.5, 1.9];
+/// The fractions of f0 of the paper's table 4.
+pub const EXCITATION_FACTORS: [f64; 4] = [0.1, 0.5, 0.9, 1.0];
+
+/// The controller's model with one mass scaled.
+pub fn varied_model(cfg: &Config, which: MassVariation, factor: f64) -> ModelParams {
+    let mut m = ModelParams::nominal(cfg);
+    match which {
+        MassVariation::M1InD => m.position_mass = factor * cfg.m1 + cfg.m2,
+        MassVariation::M1InDamping => m.damping_m1 = factor * cfg.m1,
+        MassVariation::M2InDamping => m.damping_m2 = factor * cfg.m2,
+    }
+    m
+}
+
+/// One row of tables 1-3.
+pub fn mass_row(
+    cfg: &Config,
+    which: MassVariation,
+    factor: f64,
+    profile: Profile,
+) -> Result<AxisRmse, ScenarioError> {
+    let mut gains = cfg.gains.clone();
+    gains.controller = cfg.controller.clone();
+    let ctrl = Controller::with_model(cfg, gains, varied_model(cfg, which, factor))?;
+    let path = robustness_path(cfg, profile)?;
+    let until = path.duration() + 1.0;
+    run_reference(cfg, ctrl, Box::new(path), 0.0, until, factor)
+}
+
+/// The pendulum's resonance frequency under a held connection point, f0 = √(g/l) / 2π, Hz.
+pub fn pendulum_f0(cfg: &Config) -> f64 {
+    (cfg.g / cfg.l).sqrt() / (2.0 * std::f64::consts::PI)
+}
+
+/// One row of table 4: a sinusoid along y about the start at `fraction` of
+/// f0, amplitude 0.1 m reached over 2 s by a smoothstep, 10 s, RMSE over the
+/// last 8 s.
+pub fn excitation_row(cfg: &Config, fraction: f64) -> Result<AxisRmse, ScenarioError> {
+    let f = fraction * pendulum_f0(cfg);
+    let s = Sinusoid::new(cfg.start_reflector(), Vector3::y(), 0.1, f, 2.0, 10.0)?;
+    let ctrl = Controller::new(cfg)?;
+    run_reference(cfg, ctrl, Box::new(s), 2.0, 10.0, fraction)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Disturbance;
+
+    fn cfg(d: Disturbance) -> Config {
+        Config {
+            disturbance: d,
+            ..Config::default()
+        }
+    }
+
+    fn headline(c: &Config) -> MoveMetrics {
+        run_move(
+            c,
+            Controller::new(c).unwrap(),
+            &MoveScenario::headline(),
+            Profile::Cubic,
+            |_| {},
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn ideal_closed_loop_settles_within_a_micrometre() {
+        let m = headline(&cfg(Disturbance::Ideal));
+        assert!(m.static_rmse_m < 1e-6, "{m:?}");
+        assert!(m.residual_swing_rad < 1e-5, "{m:?}");
+        assert_eq!(m.saturated_ticks, 0);
+    }
+
+    #[test]
+    fn sensors_headline_keeps_the_papers_figures() {
+        let m = headline(&cfg(Disturbance::Sensors));
+        assert!(m.max_tracking_error_m < 5e-3, "{m:?}");
+        assert!(m.static_rmse_m < 15e-6, "{m:?}");
+        assert!(m.residual_swing_rad < 1e-3, "{m:?}");
+        assert_eq!(m.saturated_ticks, 0, "{m:?}");
+    }
+
+    fn record(c: &Config, seconds: f64) -> Vec<Tick> {
+        let mut cl = ClosedLoop::new(c).unwrap();
+        let start = c.start_reflector();
+        let path = Path::rest_to_rest(
+            start,
+            start + Vector3::new(0.1, 0.05, 0.0),
+            1.0,
+            Profile::Cubic,
+        )
+        .unwrap();
+        cl.controller.start_motion(Box::new(path));
+        let mut out = Vec::new();
+        cl.run_until(seconds, |t| out.push(*t)).unwrap();
+        out
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_run_bit_for_bit() {
+        let c = cfg(Disturbance::Realistic);
+        let a = record(&c, 2.0);
+        let b = record(&c, 2.0);
+        assert_eq!(a.len(), 2000);
+        assert!(
+            a.iter().zip(&b).all(|(x, y)| x == y),
+            "runs with one seed differ"
+        );
+        let other = Config { seed: 2, ..c };
+        let d = record(&other, 2.0);
+        assert!(a
+            .iter()
+            .zip(&d)
+            .any(|(x, y)| x.reflector_measured != y.reflector_measured));
+    }
+
+    #[test]
+    fn excitation_reference_starts_at_rest_and_is_followed() {
+        let c = cfg(Disturbance::Ideal);
+        let r = excitation_row(&c, 0.1).unwrap();
+        // Far below resonance the reflector follows the 0.1 m sinusoid closely.
+        assert!(r.rmse_y_m < 2e-3 && r.rmse_x_m < 1e-4, "{r:?}");
+    }
+}
