@@ -146,6 +146,20 @@ impl GainsError {
 }
 
 impl Gains {
+    /// The default gains of a controller. `el` has no pendulum damping, and
+    /// the reflector integral, which acts through the pendulum, would make
+    /// its loop unstable (the coupled check refuses it), so it runs without.
+    pub fn default_for(controller: &str) -> Self {
+        let mut g = Self {
+            controller: controller.to_string(),
+            ..Self::default()
+        };
+        if controller == "el" {
+            g.reflector_integral = 0.0;
+        }
+        g
+    }
+
     /// Field-by-field checks; the coupled stability check is in
     /// [`super::design::Design::new`].
     pub fn validate(&self) -> Result<(), GainsError> {
@@ -266,6 +280,15 @@ mod tests {
         assert_eq!(j["damping"]["q"].as_array().unwrap().len(), 10);
         assert_eq!(j["damping"]["r"].as_array().unwrap().len(), 3);
         assert_eq!(g.position_coefficients(), (20.0, 100.0));
+    }
+
+    #[test]
+    fn every_controller_has_valid_defaults() {
+        for c in crate::CONTROLLERS {
+            let g = Gains::default_for(c);
+            assert_eq!(g.controller, *c);
+            g.validate().unwrap();
+        }
     }
 
     #[test]

@@ -1,0 +1,507 @@
+//! `cabletwin experiment NAME`: the experiments of `scenarios.md`, run in
+//! simulated time as fast as the CPU allows.
+//!
+//! The closed loop and the figures are computed in
+//! [`cabletwin_core::scenario`]; this module picks the runs, spreads
+//! independent ones over all cores (rayon) with a progress bar on a terminal
+//! (indicatif hides it when stderr is piped), prints a table or one JSON
+//! object, and writes plots and recordings under `--out`.
+//!
+//! | experiment | what it measures |
+//! | --- | --- |
+//! | `headline` | 0.4 m along +x in 5 s: tracking, static error, residual swing |
+//! | `fast` | the same move in 2 s |
+//! | `robustness` | the paper's tables 1-4: model masses varied, excitation near resonance |
+//! | `compare` | `headline` (or `--scenario fast`) for every controller, side by side |
+//! | `throughput` | closed-loop ticks per second on one thread |
+
+mod plots;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use cabletwin_core::config::Config;
+use cabletwin_core::control::Controller;
+use cabletwin_core::scenario::{
+    self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, Tick, EXCITATION_FACTORS,
+    MASS_FACTORS,
+};
+use cabletwin_core::trajectory::Profile;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+
+/// Options of `cabletwin experiment`.
+#[derive(Debug, Clone)]
+pub struct ExperimentOptions {
+    /// The robot.
+    pub config: Config,
+    /// Controller override (`--controller`).
+    pub controller: Option<String>,
+    /// Where plots and recordings go (`--out`).
+    pub out: Option<PathBuf>,
+    /// Extra arguments after the name (e.g. `--scenario fast` for `compare`).
+    pub args: Vec<String>,
+}
+
+/// What an experiment produced.
+#[derive(Debug, Clone)]
+pub struct ExperimentReport {
+    /// The printed table.
+    pub table: String,
+    /// The `--json` object.
+    pub json: serde_json::Value,
+}
+
+/// Why an experiment did not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// No experiment of that name.
+    #[error("unknown experiment `{name}`; known: {}", known.join(", "))]
+    Unknown {
+        /// The name given.
+        name: String,
+        /// The names there are.
+        known: Vec<&'static str>,
+    },
+    /// A bad option or argument.
+    #[error("experiment `{name}`: {message}")]
+    BadArgument {
+        /// The experiment.
+        name: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The experiment failed.
+    #[error("experiment `{name}`: {message}")]
+    Failed {
+        /// The experiment.
+        name: String,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// The experiments of scenarios.md.
+pub const KNOWN: [&str; 5] = ["headline", "fast", "robustness", "compare", "throughput"];
+
+fn failed(name: &str, e: impl std::fmt::Display) -> ExperimentError {
+    ExperimentError::Failed {
+        name: name.to_string(),
+        message: e.to_string(),
+    }
+}
+
+fn bad(name: &str, message: impl Into<String>) -> ExperimentError {
+    ExperimentError::BadArgument {
+        name: name.to_string(),
+        message: message.into(),
+    }
+}
+
+/// Runs experiment `name`.
+pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, ExperimentError> {
+    if !KNOWN.contains(&name) {
+        return Err(ExperimentError::Unknown {
+            name: name.to_string(),
+            known: KNOWN.to_vec(),
+        });
+    }
+    let mut cfg = opts.config.clone();
+    if let Some(c) = &opts.controller {
+        if !cabletwin_core::CONTROLLERS.contains(&c.as_str()) {
+            return Err(bad(
+                name,
+                format!(
+                    "--controller {c:?} is not one of {:?}",
+                    cabletwin_core::CONTROLLERS
+                ),
+            ));
+        }
+        if *c != cfg.controller {
+            cfg.gains = cabletwin_core::control::gains::Gains::default_for(c);
+        }
+        cfg.controller = c.clone();
+    }
+    let extra_ok = name == "compare";
+    if !opts.args.is_empty() && !extra_ok {
+        return Err(bad(name, format!("unexpected arguments {:?}", opts.args)));
+    }
+    if let Some(dir) = &opts.out {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| failed(name, format!("--out {}: {e}", dir.display())))?;
+    }
+    match name {
+        "headline" => single_move(name, &cfg, &MoveScenario::headline(), opts.out.as_deref()),
+        "fast" => single_move(name, &cfg, &MoveScenario::fast(), opts.out.as_deref()),
+        "robustness" => robustness(&cfg, opts.out.as_deref()),
+        "compare" => compare(&cfg, &opts.args, opts.out.as_deref()),
+        "throughput" => throughput(&cfg),
+        _ => unreachable!("checked against KNOWN"),
+    }
+}
+
+/// The reference profile a controller plans its moves with (the paper's
+/// cubic for the paper's schemes).
+pub fn profile_for(_controller: &str) -> Profile {
+    Profile::Cubic
+}
+
+/// One recorded move: metrics and the ticks, decimated for plots.
+struct MoveRun {
+    metrics: MoveMetrics,
+    ticks: Vec<Tick>,
+}
+
+fn run_one_move(cfg: &Config, sc: &MoveScenario, keep_every: usize) -> Result<MoveRun, String> {
+    let ctrl = Controller::new(cfg).map_err(|e| e.to_string())?;
+    let mut ticks = Vec::new();
+    let mut k = 0usize;
+    let metrics = scenario::run_move(cfg, ctrl, sc, profile_for(&cfg.controller), |t| {
+        if k.is_multiple_of(keep_every) {
+            ticks.push(*t);
+        }
+        k += 1;
+    })
+    .map_err(|e| e.to_string())?;
+    Ok(MoveRun { metrics, ticks })
+}
+
+fn fmt_opt(v: Option<f64>, scale: f64, unit: &str) -> String {
+    v.map_or_else(
+        || "never".to_string(),
+        |x| format!("{:.3} {unit}", x * scale),
+    )
+}
+
+fn metric_rows(m: &MoveMetrics) -> Vec<(&'static str, String)> {
+    vec![
+        (
+            "max_tracking_error_m",
+            format!("{:.3} mm", m.max_tracking_error_m * 1e3),
+        ),
+        ("static_rmse_m", format!("{:.2} µm", m.static_rmse_m * 1e6)),
+        (
+            "static_rmse_measured_m",
+            format!("{:.2} µm", m.static_rmse_measured_m * 1e6),
+        ),
+        (
+            "residual_swing_rad",
+            format!("{:.3} mrad", m.residual_swing_rad * 1e3),
+        ),
+        ("settling_time_s", fmt_opt(m.settling_time_s, 1.0, "s")),
+        ("min_cable_force_n", format!("{:.3} N", m.min_cable_force_n)),
+        ("max_cable_force_n", format!("{:.3} N", m.max_cable_force_n)),
+        ("saturated_ticks", m.saturated_ticks.to_string()),
+    ]
+}
+
+fn header(name: &str, cfg: &Config) -> String {
+    format!(
+        "experiment {name}: controller {}, disturbance {}, m1 {} kg, m2 {} kg, l {} m, {} Hz\n",
+        cfg.controller,
+        cfg.disturbance.name(),
+        cfg.m1,
+        cfg.m2,
+        cfg.l,
+        cfg.control_rate_hz
+    )
+}
+
+fn single_move(
+    name: &str,
+    cfg: &Config,
+    sc: &MoveScenario,
+    out: Option<&Path>,
+) -> Result<ExperimentReport, ExperimentError> {
+    let run = run_one_move(cfg, sc, 5).map_err(|e| failed(name, e))?;
+    let mut table = header(name, cfg);
+    for (k, v) in metric_rows(&run.metrics) {
+        table += &format!("  {k:<24} {v:>14}\n");
+    }
+    if let Some(dir) = out {
+        let files = write_move_outputs(dir, name, &run.ticks).map_err(|e| failed(name, e))?;
+        table += &format!("  wrote {}\n", files.join(", "));
+    }
+    let mut json = serde_json::to_value(run.metrics).map_err(|e| failed(name, e))?;
+    json["controller"] = json!(cfg.controller);
+    json["disturbance"] = json!(cfg.disturbance.name());
+    Ok(ExperimentReport { table, json })
+}
+
+fn write_move_outputs(dir: &Path, name: &str, ticks: &[Tick]) -> Result<Vec<String>, String> {
+    let svg = dir.join(format!("{name}.svg"));
+    plots::move_figure(&svg, name, ticks)?;
+    let csv = dir.join(format!("{name}.csv"));
+    let mut text = String::from("time,ref_x,ref_y,ref_z,refl_x,refl_y,refl_z,meas_x,meas_y,meas_z,cp_x,cp_y,cp_z,theta,phi,f1,f2,f3,saturated\n");
+    for t in ticks {
+        let v: Vec<String> = [t.time]
+            .iter()
+            .chain(&t.reference)
+            .chain(&t.reflector)
+            .chain(&t.reflector_measured)
+            .chain(&t.connection_point)
+            .chain(&t.angles)
+            .chain(&t.forces)
+            .map(|x| format!("{x:.9}"))
+            .collect();
+        text += &v.join(",");
+        text += &format!(",{}\n", u8::from(t.saturated));
+    }
+    std::fs::write(&csv, text).map_err(|e| format!("{}: {e}", csv.display()))?;
+    Ok(vec![svg.display().to_string(), csv.display().to_string()])
+}
+
+fn progress(n: usize, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(n as u64);
+    pb.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} runs, {elapsed}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// The paper's tables 1-4 (RMSE x, y, z in mm), for the side-by-side print.
+const PAPER_T1: [[f64; 3]; 7] = [
+    [1.34, 1.84, 1.48],
+    [1.05, 1.43, 1.16],
+    [1.07, 1.39, 1.23],
+    [1.05, 1.32, 0.31],
+    [1.00, 1.31, 1.24],
+    [1.04, 1.39, 1.28],
+    [1.01, 1.25, 1.23],
+];
+const PAPER_T2: [[f64; 3]; 7] = [
+    [1.12, 1.37, 0.44],
+    [1.11, 1.36, 1.44],
+    [1.23, 1.35, 0.43],
+    [1.05, 1.32, 0.31],
+    [1.12, 1.34, 0.43],
+    [1.12, 1.36, 1.44],
+    [1.12, 1.37, 0.45],
+];
+const PAPER_T3: [[f64; 3]; 7] = [
+    [1.12, 1.25, 0.41],
+    [0.93, 1.41, 1.18],
+    [0.94, 1.41, 1.19],
+    [1.05, 1.32, 0.31],
+    [0.95, 1.34, 1.19],
+    [0.95, 1.42, 1.19],
+    [0.95, 1.42, 1.18],
+];
+const PAPER_T4: [[f64; 3]; 4] = [
+    [0.31, 0.65, 0.60],
+    [2.32, 41.60, 1.07],
+    [2.09, 67.82, 2.94],
+    [1.50, 65.54, 3.10],
+];
+
+#[derive(Clone, Copy)]
+enum Job {
+    Mass(MassVariation, f64),
+    Excitation(f64),
+}
+
+fn robustness(cfg: &Config, out: Option<&Path>) -> Result<ExperimentReport, ExperimentError> {
+    let name = "robustness";
+    let mut jobs = Vec::new();
+    for which in [
+        MassVariation::M1InD,
+        MassVariation::M1InDamping,
+        MassVariation::M2InDamping,
+    ] {
+        for f in MASS_FACTORS {
+            jobs.push(Job::Mass(which, f));
+        }
+    }
+    for f in EXCITATION_FACTORS {
+        jobs.push(Job::Excitation(f));
+    }
+    let pb = progress(jobs.len(), "robustness");
+    let profile = profile_for(&cfg.controller);
+    let results: Vec<Result<AxisRmse, String>> = jobs
+        .par_iter()
+        .map(|job| {
+            let r = match *job {
+                Job::Mass(which, f) => scenario::mass_row(cfg, which, f, profile),
+                Job::Excitation(f) => scenario::excitation_row(cfg, f),
+            };
+            pb.inc(1);
+            r.map_err(|e| e.to_string())
+        })
+        .collect();
+    pb.finish_and_clear();
+    let rows: Vec<AxisRmse> = results
+        .into_iter()
+        .collect::<Result<_, _>>()
+        .map_err(|e| failed(name, e))?;
+    let (t1, rest) = rows.split_at(7);
+    let (t2, rest) = rest.split_at(7);
+    let (t3, t4) = rest.split_at(7);
+    let mut table = header(name, cfg);
+    for (title, ours, paper, label) in [
+        ("Table 1: m1 in D(x)", t1, &PAPER_T1[..], "m1"),
+        ("Table 2: m1 in the damping design", t2, &PAPER_T2[..], "m1"),
+        ("Table 3: m2 in the damping design", t3, &PAPER_T3[..], "m2"),
+        ("Table 4: sinusoid along y at f/f0", t4, &PAPER_T4[..], "f0"),
+    ] {
+        table += &format!("\n{title} (RMSE, mm; the paper's beside)\n");
+        table += &format!(
+            "  {:>8} {:>9} {:>9} {:>9}   {:>7} {:>7} {:>7}\n",
+            "factor", "x", "y", "z", "paper x", "y", "z"
+        );
+        for (r, p) in ours.iter().zip(paper) {
+            table += &format!(
+                "  {:>5.1}·{label} {:>9.3} {:>9.3} {:>9.3}   {:>7.2} {:>7.2} {:>7.2}\n",
+                r.factor,
+                r.rmse_x_m * 1e3,
+                r.rmse_y_m * 1e3,
+                r.rmse_z_m * 1e3,
+                p[0],
+                p[1],
+                p[2]
+            );
+        }
+    }
+    if let Some(dir) = out {
+        let svg = dir.join("robustness.svg");
+        plots::robustness_figure(&svg, [t1, t2, t3, t4]).map_err(|e| failed(name, e))?;
+        table += &format!("\n  wrote {}\n", svg.display());
+    }
+    let json = json!({
+        "controller": cfg.controller,
+        "disturbance": cfg.disturbance.name(),
+        "tables": {
+            "m1_in_D": t1,
+            "m1_in_damping": t2,
+            "m2_in_damping": t3,
+            "excitation": t4,
+        }
+    });
+    Ok(ExperimentReport { table, json })
+}
+
+fn compare(
+    cfg: &Config,
+    args: &[String],
+    out: Option<&Path>,
+) -> Result<ExperimentReport, ExperimentError> {
+    let name = "compare";
+    let scenario_name = match args {
+        [] => "headline".to_string(),
+        [flag, v] if flag == "--scenario" => v.clone(),
+        _ => {
+            return Err(bad(
+                name,
+                format!("expected `--scenario headline|fast`, got {args:?}"),
+            ))
+        }
+    };
+    let sc = match scenario_name.as_str() {
+        "headline" => MoveScenario::headline(),
+        "fast" => MoveScenario::fast(),
+        other => {
+            return Err(bad(
+                name,
+                format!("--scenario must be headline or fast, got {other:?}"),
+            ))
+        }
+    };
+    let controllers = cabletwin_core::CONTROLLERS;
+    let pb = progress(controllers.len(), "compare");
+    let runs: Vec<Result<MoveRun, String>> = controllers
+        .par_iter()
+        .map(|c| {
+            // The config's gains for its own controller, each other one at its defaults.
+            let gains = if *c == cfg.controller {
+                cfg.gains.clone()
+            } else {
+                cabletwin_core::control::gains::Gains::default_for(c)
+            };
+            let cfg = Config {
+                controller: c.to_string(),
+                gains,
+                ..cfg.clone()
+            };
+            let r = run_one_move(&cfg, &sc, 5);
+            pb.inc(1);
+            r
+        })
+        .collect();
+    pb.finish_and_clear();
+    let runs: Vec<MoveRun> = runs
+        .into_iter()
+        .collect::<Result<_, _>>()
+        .map_err(|e| failed(name, e))?;
+    let mut table = header(name, cfg).replace(&format!("controller {}, ", cfg.controller), "");
+    table += &format!("  scenario {scenario_name}\n");
+    table += &format!("  {:<24}", "");
+    for c in controllers {
+        table += &format!(" {c:>14}");
+    }
+    table += "\n";
+    let rows: Vec<Vec<(&str, String)>> = runs.iter().map(|r| metric_rows(&r.metrics)).collect();
+    for i in 0..rows[0].len() {
+        table += &format!("  {:<24}", rows[0][i].0);
+        for r in &rows {
+            table += &format!(" {:>14}", r[i].1);
+        }
+        table += "\n";
+    }
+    let mut map = serde_json::Map::new();
+    for (c, r) in controllers.iter().zip(&runs) {
+        map.insert(
+            c.to_string(),
+            serde_json::to_value(r.metrics).map_err(|e| failed(name, e))?,
+        );
+    }
+    if let Some(dir) = out {
+        let svg = dir.join(format!("compare_{scenario_name}.svg"));
+        let series: Vec<(&str, &[Tick])> = controllers
+            .iter()
+            .zip(&runs)
+            .map(|(c, r)| (*c, &r.ticks[..]))
+            .collect();
+        plots::compare_figure(&svg, &series).map_err(|e| failed(name, e))?;
+        table += &format!("  wrote {}\n", svg.display());
+    }
+    let json = json!({
+        "scenario": scenario_name,
+        "disturbance": cfg.disturbance.name(),
+        "controllers": map,
+    });
+    Ok(ExperimentReport { table, json })
+}
+
+fn throughput(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
+    let name = "throughput";
+    // 60 simulated seconds of the headline scenario: its move, then a hold.
+    let base = MoveScenario::headline();
+    let sc = MoveScenario {
+        hold_after: 60.0 - base.hold_before - base.duration,
+        ..base
+    };
+    let ctrl = Controller::new(cfg).map_err(|e| failed(name, e))?;
+    let mut ticks = 0u64;
+    let start = Instant::now();
+    scenario::run_move(cfg, ctrl, &sc, profile_for(&cfg.controller), |_| ticks += 1)
+        .map_err(|e| failed(name, e))?;
+    let wall = start.elapsed().as_secs_f64();
+    let tps = ticks as f64 / wall;
+    let rtf = 60.0 / wall;
+    let table = header(name, cfg)
+        + &format!(
+            "  simulated 60 s = {ticks} closed-loop ticks in {wall:.3} s wall on one thread\n  ticks_per_second {tps:>14.0}\n  realtime_factor  {rtf:>14.1}\n"
+        );
+    let json = json!({
+        "ticks": ticks,
+        "wall_seconds": wall,
+        "ticks_per_second": tps,
+        "realtime_factor": rtf,
+        "controller": cfg.controller,
+        "disturbance": cfg.disturbance.name(),
+    });
+    Ok(ExperimentReport { table, json })
+}

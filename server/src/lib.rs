@@ -1,0 +1,2 @@
+//! The cabletwin server (being assembled).
+pub mod experiments;
