@@ -39,4 +39,4 @@ pub mod trajectory;
 pub mod winch;
 
 /// The controllers a config or the API may select.
-pub const CONTROLLERS: &[&str] = &["el", "el_lqr"];
+pub const CONTROLLERS: &[&str] = &["el", "el_lqr", "el_lqr_zv", "el_lqr_zvd", "flat"];

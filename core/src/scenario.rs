@@ -182,18 +182,24 @@ impl MoveScenario {
 /// Settling threshold of [`MoveMetrics::settling_time_s`], m.
 pub const SETTLE_BAND: f64 = 50e-6;
 
-/// Runs a move scenario with `controller` on the robot of `cfg`; `record`
-/// receives every tick (for plots).
+/// Runs a move scenario with `controller` on the robot of `cfg`, the move
+/// planned with the controller's own profile and shaping; `record` receives
+/// every tick (for plots).
 pub fn run_move(
     cfg: &Config,
     controller: Controller,
     sc: &MoveScenario,
-    profile: Profile,
     mut record: impl FnMut(&Tick),
 ) -> Result<MoveMetrics, ScenarioError> {
+    let profile = controller.kind().profile();
     let mut cl = ClosedLoop::with_controller(cfg, controller);
     let start = cfg.start_reflector();
-    let path = Path::rest_to_rest(start, start + sc.displacement, sc.duration, profile)?;
+    let path = cl.controller.shape(Path::rest_to_rest(
+        start,
+        start + sc.displacement,
+        sc.duration,
+        profile,
+    )?);
     let t_move = sc.hold_before;
     let t_end = t_move + sc.duration;
     let total = t_end + sc.hold_after;
@@ -344,19 +350,18 @@ pub fn varied_model(cfg: &Config, which: MassVariation, factor: f64) -> ModelPar
     m
 }
 
-/// One row of tables 1-3.
+/// One row of tables 1-3, the path planned with the controller's profile and shaping.
 pub fn mass_row(
     cfg: &Config,
     which: MassVariation,
     factor: f64,
-    profile: Profile,
 ) -> Result<AxisRmse, ScenarioError> {
     let mut gains = cfg.gains.clone();
     gains.controller = cfg.controller.clone();
     let ctrl = Controller::with_model(cfg, gains, varied_model(cfg, which, factor))?;
-    let path = robustness_path(cfg, profile)?;
+    let path = ctrl.shape(robustness_path(cfg, ctrl.kind().profile())?);
     let until = path.duration() + 1.0;
-    run_reference(cfg, ctrl, Box::new(path), 0.0, until, factor)
+    run_reference(cfg, ctrl, path, 0.0, until, factor)
 }
 
 /// The pendulum's resonance frequency under a held connection point, f0 = √(g/l) / 2π, Hz.
@@ -391,7 +396,6 @@ mod tests {
             c,
             Controller::new(c).unwrap(),
             &MoveScenario::headline(),
-            Profile::Cubic,
             |_| {},
         )
         .unwrap()
@@ -454,5 +458,60 @@ mod tests {
         let r = excitation_row(&c, 0.1).unwrap();
         // Far below resonance the reflector follows the 0.1 m sinusoid closely.
         assert!(r.rmse_y_m < 2e-3 && r.rmse_x_m < 1e-4, "{r:?}");
+    }
+}
+
+#[cfg(test)]
+mod controller_tests {
+    use super::*;
+    use crate::config::Disturbance;
+
+    fn fast(controller: &str, d: Disturbance) -> MoveMetrics {
+        let c = Config {
+            disturbance: d,
+            controller: controller.to_string(),
+            gains: crate::control::gains::Gains::default_for(controller),
+            ..Config::default()
+        };
+        run_move(
+            &c,
+            Controller::new(&c).unwrap(),
+            &MoveScenario::fast(),
+            |_| {},
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn flat_moves_and_damps_at_once_where_the_papers_scheme_lags() {
+        let flat = fast("flat", Disturbance::Sensors);
+        let paper = fast("el_lqr", Disturbance::Sensors);
+        assert!(flat.max_tracking_error_m < 1e-3, "{flat:?}");
+        assert!(flat.residual_swing_rad < 2e-4, "{flat:?}");
+        assert_eq!(flat.saturated_ticks, 0);
+        assert!(
+            paper.max_tracking_error_m > 5.0 * flat.max_tracking_error_m,
+            "{paper:?}"
+        );
+    }
+
+    #[test]
+    fn shaped_controllers_follow_a_longer_reference() {
+        let c = Config {
+            controller: "el_lqr_zvd".into(),
+            ..Config::default()
+        };
+        let ctrl = Controller::new(&c).unwrap();
+        let s = c.start_reflector();
+        let path =
+            Path::rest_to_rest(s, s + Vector3::new(0.1, 0.0, 0.0), 1.0, Profile::Cubic).unwrap();
+        let shaped = ctrl.shape(path.clone());
+        // ZVD adds one damped period of the pendulum mode (about 1 s here).
+        assert!(
+            shaped.duration() > path.duration() + 0.5,
+            "{}",
+            shaped.duration()
+        );
+        assert!((shaped.sample(10.0).pos - path.sample(10.0).pos).norm() < 1e-12);
     }
 }

@@ -122,7 +122,21 @@ impl Design {
         // The robot in use, and the controller's model of it for the damping design.
         let (a, b) = linear(model.plant_m1, model.plant_m2);
         let (a_m, b_m) = linear(model.damping_m1, model.damping_m2);
-        let m = model.position_mass;
+        let flat = gains.controller == "flat";
+        // The flat controller compensates the pendulum's reaction and inverts
+        // the connection point's mass alone.
+        let m = if flat {
+            model.position_mass - model.damping_m2
+        } else {
+            model.position_mass
+        };
+        let comp = |b: &DMatrix<f64>, m2: f64| {
+            // B times the compensating force −S e ≈ −m2 g [θ, φ, ·].
+            let mut c = DMatrix::<f64>::zeros(3, 10);
+            c[(0, 3)] = -m2 * model.g;
+            c[(1, 4)] = -m2 * model.g;
+            b * c
+        };
         let (design_a, design_b) = match gains.damping.design {
             DampingDesign::FreePlant => (a_m, b_m),
             DampingDesign::PositionLoop => {
@@ -133,7 +147,11 @@ impl Design {
                     f[(i, i)] = -m * a0;
                     f[(i, i + 5)] = -m * a1;
                 }
-                (&a_m + &b_m * f, b_m)
+                let mut ad = &a_m + &b_m * f;
+                if flat {
+                    ad += comp(&b_m, model.damping_m2);
+                }
+                (ad, b_m)
             }
         };
         let mut q = lqr::diag_weights(&gains.damping.q, 10)
@@ -170,7 +188,13 @@ impl Design {
         } else {
             (DMatrix::zeros(3, 10), SMatrix::zeros())
         };
-        let cl = coupled_matrix(gains, model, &a, &b, &k_applied, damping_on, velocity_path);
+        let loop_ = LoopShape {
+            damping_on,
+            velocity_path,
+            mass: m,
+            compensate: flat,
+        };
+        let cl = coupled_matrix(gains, model, &a, &b, &k_applied, &loop_);
         let mut coupled_eigenvalues = lqr::eigenvalues(&cl);
         coupled_eigenvalues.sort_by(|x, y| y.re.total_cmp(&x.re).then(x.im.total_cmp(&y.im)));
         let margin = |c: &Complex<f64>| {
@@ -210,6 +234,19 @@ impl Design {
     }
 }
 
+/// Which parts the coupled loop has.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopShape {
+    /// The damping acts.
+    pub damping_on: bool,
+    /// The damping's low-pass integral feeds the velocity reference.
+    pub velocity_path: bool,
+    /// The mass the exact linearization inverts, kg.
+    pub mass: f64,
+    /// The pendulum's reaction `−m2 g [θ, φ, 0]` is compensated (flat).
+    pub compensate: bool,
+}
+
 /// The coupled closed-loop matrix of the module doc.
 pub fn coupled_matrix(
     gains: &Gains,
@@ -217,11 +254,12 @@ pub fn coupled_matrix(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     k_applied: &SMatrix<f64, 3, 10>,
-    damping_on: bool,
-    velocity_path: bool,
+    shape: &LoopShape,
 ) -> DMatrix<f64> {
     let (a1, a0) = gains.position_coefficients();
-    let m = model.position_mass;
+    let m = shape.mass;
+    let damping_on = shape.damping_on;
+    let velocity_path = shape.velocity_path;
     let ki = gains.integral;
     let kip = gains.reflector_integral;
     let damp = damping_on;
@@ -275,7 +313,11 @@ pub fn coupled_matrix(
         }
         v += &ustar / m;
     }
-    let f_cmd = &v * m;
+    let mut f_cmd = &v * m;
+    if shape.compensate {
+        f_cmd[(0, 3)] -= model.damping_m2 * model.g;
+        f_cmd[(1, 4)] -= model.damping_m2 * model.g;
+    }
     // Plant rows.
     cl.view_mut((0, 0), (10, 10)).copy_from(a);
     match force {

@@ -6,6 +6,7 @@
 //! | [`damping`] | high-pass angles, control signal selection, LQR, low-pass "integrator", superposition; geometric feed-forward with `k_i,p` | sec. 3.2-3.3, fig. 5 |
 //! | [`filters`] | the first-order filters of the coupling | sec. 3.3 |
 //! | [`design`] | linearization, LQR design, coupled stability check | eq. 42-46 |
+//! | [`flat`] | the reflector as a flat output: the full pendulum model inverted | beyond the paper |
 //! | [`gains`] | the gains object of the API, validated | api.md |
 //! | [`planner`] | goals to reference paths, refused outside the workspace | sec. 3.1 |
 //!
@@ -16,6 +17,7 @@
 pub mod damping;
 pub mod design;
 pub mod filters;
+pub mod flat;
 pub mod gains;
 pub mod planner;
 pub mod position;
@@ -30,6 +32,7 @@ use crate::trajectory::{RefSample, Reference};
 
 use damping::{DampingOutput, GeometricFeedForward, PendulumDamping};
 use design::{Design, ModelParams};
+use flat::FlatFeedForward;
 use gains::{Gains, GainsError};
 use position::{AxisReference, PositionLoop};
 
@@ -47,6 +50,14 @@ pub enum ControllerKind {
     El,
     /// The paper's full scheme: exact linearization plus LQR pendulum damping.
     ElLqr,
+    /// `el_lqr` with its references shaped by a zero-vibration (ZV) shaper
+    /// tuned to the least damped pendulum mode of the coupled loop.
+    ElLqrZv,
+    /// The same with a zero-vibration-derivative (ZVD) shaper.
+    ElLqrZvd,
+    /// The full pendulum model inverted through the reflector's flat output
+    /// ([`flat`]): moves and damps at once.
+    Flat,
 }
 
 impl ControllerKind {
@@ -55,7 +66,25 @@ impl ControllerKind {
         match name {
             "el" => Some(Self::El),
             "el_lqr" => Some(Self::ElLqr),
+            "el_lqr_zv" => Some(Self::ElLqrZv),
+            "el_lqr_zvd" => Some(Self::ElLqrZvd),
+            "flat" => Some(Self::Flat),
             _ => None,
+        }
+    }
+
+    /// Whether the pendulum damping acts.
+    pub fn damps(self) -> bool {
+        self != Self::El
+    }
+
+    /// The reference profile the controller plans its moves with: the
+    /// paper's cubic, or the degree-9 polynomial whose snap the flat
+    /// controller feeds forward.
+    pub fn profile(self) -> crate::trajectory::Profile {
+        match self {
+            Self::Flat => crate::trajectory::Profile::Nonic,
+            _ => crate::trajectory::Profile::Cubic,
         }
     }
 }
@@ -96,6 +125,7 @@ pub enum ControlError {
 #[derive(Debug, Clone)]
 struct Law {
     ff: GeometricFeedForward,
+    flat: Option<FlatFeedForward>,
     damping: PendulumDamping,
     position: PositionLoop,
     damping_on: bool,
@@ -123,12 +153,26 @@ impl Law {
         let gate = at_rest
             && ((w.pos - est.reflector).norm() < self.integral_band
                 || self.rest_time > INTEGRAL_DELAY);
-        let cp = self.ff.step(w, &est.reflector, gate, dt);
+        let geometric = self.ff.step(w, &est.reflector, gate, dt);
+        // The flat controller: the connection point's reference and the
+        // planned pendulum from the flatness map, the pendulum's reaction
+        // compensated; where the map is singular, the geometric one holds.
+        let (cp, planned, reaction) = match self.flat.map(|f| f.eval(w)) {
+            Some(Ok(r)) => {
+                let (e, _, _) = crate::plant::rod_direction(est.theta, est.phi);
+                let cp = AxisReference {
+                    pos: r.connection_point.pos + self.ff.correction(),
+                    ..r.connection_point
+                };
+                (cp, r.angles, -e * r.rod_force)
+            }
+            _ => (geometric, (0.0, 0.0, 0.0, 0.0), Vector3::zeros()),
+        };
         let d = self.damping.step(
-            est.theta,
-            est.phi,
-            est.theta_dot,
-            est.phi_dot,
+            est.theta - planned.0,
+            est.phi - planned.1,
+            est.theta_dot - planned.2,
+            est.phi_dot - planned.3,
             &(est.connection_point - cp.pos),
             &(est.connection_point_velocity - cp.vel),
             at_rest,
@@ -164,7 +208,7 @@ impl Law {
             &est.connection_point,
             &est.connection_point_velocity,
             &axis,
-            &Vector3::zeros(),
+            &reaction,
             &offset,
             gate,
             dt,
@@ -262,17 +306,18 @@ impl Controller {
                 gains.reflector_integral,
                 gains.feedforward_tilt,
             ),
+            flat: flat_for(kind, &model),
             damping: PendulumDamping::new(
                 design.k_applied,
                 design.velocity_path,
                 d.highpass_hz,
                 d.lowpass_hz,
-                model.position_mass,
+                position_mass_for(kind, &model),
                 d.enabled,
             ),
             position: PositionLoop::new(
                 geometry,
-                model.position_mass,
+                position_mass_for(kind, &model),
                 cfg.g,
                 gains.position_coefficients(),
                 gains.integral,
@@ -280,7 +325,7 @@ impl Controller {
                 cfg.force_max,
                 hold_forces,
             ),
-            damping_on: kind == ControllerKind::ElLqr && d.enabled,
+            damping_on: kind.damps() && d.enabled,
             friction_ff: gains.friction_compensation * cfg.effective_friction().coulomb_n,
             integral_band: gains.integral_band,
             dither: (
@@ -386,7 +431,10 @@ impl Controller {
             d.lowpass_hz,
             d.enabled,
         );
-        self.law.damping_on = kind == ControllerKind::ElLqr && d.enabled;
+        self.law.damping_on = kind.damps() && d.enabled;
+        self.law.flat = flat_for(kind, &self.model);
+        self.law.position.mass = position_mass_for(kind, &self.model);
+        self.law.damping.mass = self.law.position.mass;
         self.law.friction_ff = gains.friction_compensation * self.coulomb;
         self.law.integral_band = gains.integral_band;
         self.law.dither = (gains.dither * self.static_friction, gains.dither_hz);
@@ -394,6 +442,30 @@ impl Controller {
         self.gains = gains;
         self.design = design;
         Ok(())
+    }
+
+    /// The reference the controller follows for a planned path: the path
+    /// itself, or for `el_lqr_zv`/`el_lqr_zvd` the path convolved with a
+    /// ZV/ZVD shaper tuned to the least damped oscillatory mode of the
+    /// coupled loop (frequency and damping ratio from its eigenvalue).
+    pub fn shape(&self, path: crate::trajectory::Path) -> Box<dyn Reference + Send> {
+        use crate::trajectory::{Shaped, Shaper};
+        let mode = self
+            .design
+            .coupled_eigenvalues
+            .iter()
+            .filter(|c| c.im > 1.0)
+            .max_by(|a, b| (a.re / a.norm()).total_cmp(&(b.re / b.norm())))
+            .copied();
+        let shaper = match (self.kind, mode) {
+            (ControllerKind::ElLqrZv, Some(c)) => Shaper::zv(c.norm(), -c.re / c.norm()).ok(),
+            (ControllerKind::ElLqrZvd, Some(c)) => Shaper::zvd(c.norm(), -c.re / c.norm()).ok(),
+            _ => None,
+        };
+        match shaper {
+            Some(s) => Box::new(Shaped::new(path, s)),
+            None => Box::new(path),
+        }
     }
 
     /// Starts following `reference` (of the reflector) now. A reference
@@ -470,6 +542,24 @@ impl Controller {
             estimate: est,
             damping: d,
         })
+    }
+}
+
+/// The flatness map of a controller kind, if it uses one.
+fn flat_for(kind: ControllerKind, model: &ModelParams) -> Option<FlatFeedForward> {
+    (kind == ControllerKind::Flat).then_some(FlatFeedForward {
+        l: model.l,
+        g: model.g,
+        m2: model.damping_m2,
+    })
+}
+
+/// The mass the exact linearization inverts: the whole endeffector, or the
+/// connection point alone where the pendulum's reaction is compensated.
+pub fn position_mass_for(kind: ControllerKind, model: &ModelParams) -> f64 {
+    match kind {
+        ControllerKind::Flat => model.position_mass - model.damping_m2,
+        _ => model.position_mass,
     }
 }
 

@@ -120,19 +120,27 @@ impl PositionLoop {
     }
 
     /// `u = D⁻¹(x) (v − c̊(x))` (eq. 32, 36-37): cable forces for acceleration
-    /// `v` at `y`, before clamping; `None` where `D(x)` is singular (eq. 38).
+    /// `v` at `y`, plus a Cartesian force `extra` at the connection point
+    /// (the pendulum's reaction, where a controller compensates it), before
+    /// clamping; `None` where `D(x)` is singular (eq. 38).
     #[inline]
-    pub fn forces_for(&self, y: &Vector3<f64>, v: &Vector3<f64>) -> Option<Vector3<f64>> {
+    pub fn forces_for(
+        &self,
+        y: &Vector3<f64>,
+        v: &Vector3<f64>,
+        extra: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
         let u: Matrix3<f64> = self.geometry.unit_matrix(y);
         if u.determinant().abs() < MIN_UNIT_DET {
             return None;
         }
         u.lu()
-            .solve(&((v + Vector3::new(0.0, 0.0, self.g)) * self.mass))
+            .solve(&((v + Vector3::new(0.0, 0.0, self.g)) * self.mass + extra))
     }
 
-    /// One control period of length `dt`; `extra` is added to `v` and
-    /// `force_offset` to the forces before clamping (friction feed-forward).
+    /// One control period of length `dt`; `extra` is a Cartesian force added
+    /// at the connection point and `force_offset` is added to the cable
+    /// forces before clamping (friction feed-forward, dither).
     /// The integrator runs only when `integrate` is set (the caller's gate)
     /// and no force is at a limit.
     #[allow(clippy::too_many_arguments)]
@@ -146,8 +154,8 @@ impl PositionLoop {
         integrate: bool,
         dt: f64,
     ) -> PositionOutput {
-        let v = self.accel(y, yd, w) + extra;
-        let (forces, saturated, singular) = match self.forces_for(y, &v) {
+        let v = self.accel(y, yd, w);
+        let (forces, saturated, singular) = match self.forces_for(y, &v, extra) {
             Some(f) => {
                 let f = f + force_offset;
                 let c = f.map(|x| x.clamp(self.force_min, self.force_max));
@@ -202,7 +210,7 @@ mod tests {
         let model = PointMassModel { m: 0.7, g: 9.81 };
         for p in [Vector3::new(0.1, -0.2, 0.9), Vector3::new(-0.3, 0.2, 1.3)] {
             let v = Vector3::new(0.3, -0.1, 0.2);
-            let f = pl.forces_for(&p, &v).unwrap();
+            let f = pl.forces_for(&p, &v, &Vector3::zeros()).unwrap();
             let s = nalgebra::SVector::<f64, 6>::new(p.x, p.y, p.z, 0.0, 0.0, 0.0);
             let d = model.derivatives(&s, &cfg.geometry().unit_matrix(&p), &f);
             assert!((Vector3::new(d[3], d[4], d[5]) - v).norm() < 1e-12);

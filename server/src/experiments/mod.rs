@@ -26,7 +26,6 @@ use cabletwin_core::scenario::{
     self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, Tick, EXCITATION_FACTORS,
     MASS_FACTORS,
 };
-use cabletwin_core::trajectory::Profile;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
@@ -141,12 +140,6 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
     }
 }
 
-/// The reference profile a controller plans its moves with (the paper's
-/// cubic for the paper's schemes).
-pub fn profile_for(_controller: &str) -> Profile {
-    Profile::Cubic
-}
-
 /// One recorded move: metrics and the ticks, decimated for plots.
 struct MoveRun {
     metrics: MoveMetrics,
@@ -157,7 +150,7 @@ fn run_one_move(cfg: &Config, sc: &MoveScenario, keep_every: usize) -> Result<Mo
     let ctrl = Controller::new(cfg).map_err(|e| e.to_string())?;
     let mut ticks = Vec::new();
     let mut k = 0usize;
-    let metrics = scenario::run_move(cfg, ctrl, sc, profile_for(&cfg.controller), |t| {
+    let metrics = scenario::run_move(cfg, ctrl, sc, |t| {
         if k.is_multiple_of(keep_every) {
             ticks.push(*t);
         }
@@ -320,12 +313,11 @@ fn robustness(cfg: &Config, out: Option<&Path>) -> Result<ExperimentReport, Expe
         jobs.push(Job::Excitation(f));
     }
     let pb = progress(jobs.len(), "robustness");
-    let profile = profile_for(&cfg.controller);
     let results: Vec<Result<AxisRmse, String>> = jobs
         .par_iter()
         .map(|job| {
             let r = match *job {
-                Job::Mass(which, f) => scenario::mass_row(cfg, which, f, profile),
+                Job::Mass(which, f) => scenario::mass_row(cfg, which, f),
                 Job::Excitation(f) => scenario::excitation_row(cfg, f),
             };
             pb.inc(1);
@@ -486,8 +478,7 @@ fn throughput(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
     let ctrl = Controller::new(cfg).map_err(|e| failed(name, e))?;
     let mut ticks = 0u64;
     let start = Instant::now();
-    scenario::run_move(cfg, ctrl, &sc, profile_for(&cfg.controller), |_| ticks += 1)
-        .map_err(|e| failed(name, e))?;
+    scenario::run_move(cfg, ctrl, &sc, |_| ticks += 1).map_err(|e| failed(name, e))?;
     let wall = start.elapsed().as_secs_f64();
     let tps = ticks as f64 / wall;
     let rtf = 60.0 / wall;
