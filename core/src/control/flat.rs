@@ -83,7 +83,7 @@ impl FlatFeedForward {
         let ndd = -w.snap;
         let s = n.norm();
         let min = MIN_ROD_ACCEL_FRACTION * self.g;
-        if !(s >= min) {
+        if s.is_nan() || s < min {
             return Err(SlackRod { value: s, min });
         }
         let e = n / s;
