@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The project's whole test suite: unit, property and end-to-end tests of the
+# workspace (cargo), then the web UI in headless Chromium against a running
+# server. One build profile (dev) serves all of it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+cargo build --workspace --all-targets --locked
+cargo test --workspace --locked
+# Browser test: a real server on a free port, sped up 5x.
+port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+log=$(mktemp)
+./target/debug/cabletwin serve --listen "127.0.0.1:$port" --speed 5 >"$log" 2>&1 &
+server=$!
+trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true' EXIT
+for _ in $(seq 1 100); do
+  curl -fs "http://127.0.0.1:$port/api/health" >/dev/null 2>&1 && break
+  sleep 0.2
+done
+curl -fs "http://127.0.0.1:$port/api/health" >/dev/null || { echo "server did not start:"; cat "$log"; exit 1; }
+CABLETWIN_URL="http://127.0.0.1:$port" node --test tests/browser/
