@@ -165,8 +165,11 @@ impl Design {
             }
             q += &c * c.transpose() * *w;
         }
+        // `r` weighs the acceleration F/m the force gives the endeffector, so
+        // one set of weights suits any robot: R = diag(r) / m².
         let r = lqr::diag_weights_positive(&gains.damping.r, 3)
-            .map_err(|e| GainsError::new("damping.r", e.to_string()))?;
+            .map_err(|e| GainsError::new("damping.r", e.to_string()))?
+            / (model.position_mass * model.position_mass);
         let damping_on = gains.damping.enabled && gains.controller != "el";
         let velocity_path = damping_on && gains.damping.design == DampingDesign::FreePlant;
         let (k, k_applied) = if damping_on {
@@ -424,7 +427,7 @@ mod tests {
         g.reflector_integral = 1.0;
         g.damping.q = [10.0, 10.0, 10.0, 1000.0, 1000.0, 1.0, 1.0, 1.0, 1.0, 1.0];
         g.damping.q_reflector = [0.0; 3];
-        g.damping.r = [1.0; 3];
+        g.damping.r = [0.49; 3];
         g.damping.design = DampingDesign::FreePlant;
         let err = Design::new(&g, &nominal()).unwrap_err();
         assert!(err.message.contains("unstable"), "{err}");
@@ -444,7 +447,7 @@ mod tests {
         let mut g = Gains::default();
         g.damping.q = [10.0, 10.0, 10.0, 50.0, 50.0, 1.0, 1.0, 1.0, 1.0, 1.0];
         g.damping.q_reflector = [0.0; 3];
-        g.damping.r = [1.0; 3];
+        g.damping.r = [0.49; 3];
         g.damping.design = DampingDesign::FreePlant;
         let d = Design::new(&g, &nominal()).unwrap();
         assert_eq!(d.design_a, d.a);

@@ -50,7 +50,10 @@ pub struct DampingGains {
     /// the pendulum, so weighting it lets the LQR be fast without the slow
     /// mode an angle-only weight leaves (the transmission zeros of θ).
     pub q_reflector: [f64; 3],
-    /// Diagonal of the LQR input weight `R`, order `[Fx Fy Fz]`, > 0.
+    /// Diagonal of the LQR input weight, order `[Fx Fy Fz]`, > 0, on the
+    /// acceleration `F/m` a force gives the whole endeffector (`m = m1 + m2`):
+    /// the matrix `R` of the design is `diag(r) / m²`, so one set of weights
+    /// suits robots of any mass.
     pub r: [f64; 3],
     /// Corner of the high-pass on the measured angles, Hz (> 0).
     pub highpass_hz: f64,
@@ -66,7 +69,7 @@ impl Default for DampingGains {
             enabled: true,
             q: [1.0, 1.0, 1.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0],
             q_reflector: [1e4, 1e4, 1e4],
-            r: [0.1, 0.1, 0.1],
+            r: [0.049, 0.049, 0.049],
             highpass_hz: 0.05,
             lowpass_hz: 0.02,
             design: DampingDesign::PositionLoop,
