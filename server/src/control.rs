@@ -1,159 +1,214 @@
-//! The controller glue: the one module that names `cabletwin-core`'s
-//! controller, planner, gains and simulated plant (today partly the stand-ins
-//! of `placeholder.rs`, see there), and the reference sequencing the control
-//! loop drives: hold a set point, follow a planned path, or come to rest
-//! smoothly from wherever the reference is.
+//! The controller glue: the one module of the server that names
+//! `cabletwin-core`'s controller, planner, gains and simulated plant.
 //!
-//! [`Pilot`] is one block: input the measurement of a period; state the
-//! controller and the reference motion; output the cable forces. No
-//! allocation per tick.
+//! [`Pilot`] is one block for the control loop: input the measurement of a
+//! period; state core's [`Controller`] (estimator, reference, law) and the
+//! last estimate; output the cable forces. It also answers what the loop's
+//! goal bookkeeping needs (is the reference still moving, where is it, where
+//! is the reflector). No allocation per tick; starting a goal allocates once
+//! (core's `shape` boxes the reference).
 
-pub use crate::placeholder::{
-    lqr_report, plan, ControlOutput, Estimate, Gains, GainsError, GoalFrame, LqrReport,
-    Measurement, Plan, PlanError, SimPlant,
-};
 pub use cabletwin_core::config::{Config, ConfigError};
+pub use cabletwin_core::control::design::{Design, ModelParams};
+pub use cabletwin_core::control::gains::{Gains, GainsError};
+pub use cabletwin_core::control::planner::{plan_goal, Frame as GoalFrame, GoalError};
+pub use cabletwin_core::control::{ControlError, ControlOutput, Controller, ControllerKind};
+pub use cabletwin_core::estimator::Estimate;
+pub use cabletwin_core::sensors::Measurement;
+pub use cabletwin_core::sim::SimPlant;
+pub use cabletwin_core::trajectory::{Leg, Path, Reference};
 
-use crate::placeholder::Controller;
-use nalgebra::Vector3;
+use nalgebra::{DMatrix, Vector3};
+use serde::Serialize;
 
-/// What the reference does.
-#[derive(Debug, Clone, PartialEq)]
-enum Motion {
-    /// Hold the current reference.
-    Hold,
-    /// Follow `plan`, started at time `t0`.
-    Follow { plan: Plan, t0: f64 },
-    /// Decelerate from `p0`, `v0` at constant rate to rest over `span`, from `t0`.
-    Stop {
-        p0: Vector3<f64>,
-        v0: Vector3<f64>,
-        t0: f64,
-        span: f64,
-    },
+/// The reference profile of the controller a set of gains selects.
+pub fn profile_of(gains: &Gains) -> cabletwin_core::trajectory::Profile {
+    ControllerKind::from_name(&gains.controller)
+        .unwrap_or(ControllerKind::ElLqr)
+        .profile()
 }
 
-/// The controller with its reference motion.
+/// Plans a goal from the reflector at rest at `start` for the controller of
+/// `gains` (core's planner: the whole path checked for workspace and cable
+/// force feasibility).
+pub fn plan(
+    cfg: &Config,
+    gains: &Gains,
+    start: Vector3<f64>,
+    legs: &[Leg],
+    frame: GoalFrame,
+) -> Result<Path, GoalError> {
+    plan_goal(cfg, start, legs, frame, profile_of(gains))
+}
+
+/// Validates and designs gains for the robot of `cfg` (off the control thread).
+pub fn design(cfg: &Config, gains: &Gains) -> Result<Design, GainsError> {
+    Design::new(gains, &ModelParams::nominal(cfg))
+}
+
+/// The matrices of `GET /api/gains/lqr`.
+#[derive(Debug, Clone, Serialize)]
+#[allow(non_snake_case)]
+pub struct LqrReport {
+    /// Plant linearized at the hanging equilibrium (eq. 42-44), 10×10.
+    pub A: Vec<Vec<f64>>,
+    /// Its input matrix, 10×3.
+    pub B: Vec<Vec<f64>>,
+    /// The model the LQR is solved on, 10×10.
+    pub design_A: Vec<Vec<f64>>,
+    /// Its input matrix, 10×3.
+    pub design_B: Vec<Vec<f64>>,
+    /// State weights, 10×10.
+    pub Q: Vec<Vec<f64>>,
+    /// Input weights, 3×3.
+    pub R: Vec<Vec<f64>>,
+    /// The Riccati solution's gain, 3×10 (`u_p = -K x_p`).
+    pub K: Vec<Vec<f64>>,
+}
+
+fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+        .collect()
+}
+
+/// The LQR report of a design.
+pub fn lqr_report(d: &Design) -> LqrReport {
+    LqrReport {
+        A: rows(&d.a),
+        B: rows(&d.b),
+        design_A: rows(&d.design_a),
+        design_B: rows(&d.design_b),
+        Q: rows(&d.q),
+        R: rows(&d.r),
+        K: rows(&d.k),
+    }
+}
+
+/// Core's controller with what the control loop keeps beside it.
 pub struct Pilot {
+    cfg: Config,
     controller: Controller,
-    motion: Motion,
+    estimate: Estimate,
     time: f64,
-    dt: f64,
-    a_max: f64,
+    /// After a restart: hold where the first estimate finds the reflector.
+    rehold: bool,
 }
+
+/// Why the pilot could not be built.
+pub type PilotError = ControlError;
 
 impl Pilot {
-    /// At rest at the configured start, with `gains`.
-    pub fn new(cfg: &Config, gains: &Gains) -> Self {
-        Self {
-            controller: Controller::new(cfg, gains),
-            motion: Motion::Hold,
+    /// The controller of `cfg` with `gains`, at rest at the configured start.
+    pub fn new(cfg: &Config, gains: &Gains) -> Result<Self, PilotError> {
+        let controller = Controller::with_model(cfg, gains.clone(), ModelParams::nominal(cfg))?;
+        let estimate = Estimate {
+            connection_point: cfg.start_connection_point(),
+            connection_point_velocity: Vector3::zeros(),
+            reflector: cfg.start_reflector(),
+            reflector_velocity: Vector3::zeros(),
+            theta: 0.0,
+            phi: 0.0,
+            theta_dot: 0.0,
+            phi_dot: 0.0,
+        };
+        Ok(Self {
+            cfg: cfg.clone(),
+            controller,
+            estimate,
             time: 0.0,
-            dt: cfg.dt(),
-            a_max: cfg.limits.a_max,
-        }
+            rehold: false,
+        })
     }
 
-    /// Time of the next tick, s (ticks × period).
+    /// Time of the next tick, s (ticks × period; runs on in fault, unlike
+    /// the controller's own clock).
     pub fn time(&self) -> f64 {
         self.time
     }
 
-    /// One control period: advance the reference, run the controller.
-    pub fn tick(&mut self, m: &Measurement) -> ControlOutput {
-        let r = match &self.motion {
-            Motion::Hold => {
-                let (p, _, _) = self.controller.reference();
-                (p, Vector3::zeros(), Vector3::zeros())
-            }
-            Motion::Follow { plan, t0 } => plan.sample(self.time - t0),
-            Motion::Stop { p0, v0, t0, span } => {
-                let t = (self.time - t0).clamp(0.0, *span);
-                let s = t / span;
-                (
-                    p0 + v0 * (*span) * (s - 0.5 * s * s),
-                    v0 * (1.0 - s),
-                    if s < 1.0 {
-                        -v0 / *span
-                    } else {
-                        Vector3::zeros()
-                    },
-                )
-            }
-        };
-        self.controller.set_reference(r);
-        let out = self.controller.update(m);
-        self.time += self.dt;
-        out
+    /// One control period. `Ok(None)`: the controller was just restarted and
+    /// holds this period (the caller sends the safe hold forces).
+    pub fn tick(&mut self, m: &Measurement) -> Result<Option<ControlOutput>, ControlError> {
+        self.time += self.cfg.dt();
+        let out = self.controller.update(m)?;
+        self.estimate = out.estimate;
+        if self.rehold {
+            self.rehold = false;
+            self.controller.hold_at(out.estimate.reflector);
+            return Ok(None);
+        }
+        Ok(Some(out))
     }
 
     /// Advances time without running the controller (no measurement this period).
     pub fn idle(&mut self) {
-        self.time += self.dt;
+        self.time += self.cfg.dt();
     }
 
-    /// Starts following `plan` now.
-    pub fn follow(&mut self, plan: Plan) {
-        self.motion = Motion::Follow {
-            plan,
-            t0: self.time,
-        };
+    /// Starts following `path` now (shaped as the controller wants it).
+    pub fn follow(&mut self, path: Path) {
+        let r = self.controller.shape(path);
+        self.controller.start_motion(r);
     }
 
-    /// Brings the reference to rest smoothly from its current position and velocity.
+    /// Brings the reference to rest smoothly from where it is now.
     pub fn stop(&mut self) {
-        let (p0, v0, _) = self.controller.reference();
-        let speed = v0.norm();
-        // Constant deceleration at half the planner's acceleration limit.
-        let span = (2.0 * speed / self.a_max.max(1e-6)).max(self.dt);
-        self.motion = Motion::Stop {
-            p0,
-            v0,
-            t0: self.time,
-            span,
-        };
+        self.controller.brake(self.cfg.limits.a_max);
     }
 
     /// Holds the reference where it is now.
     pub fn hold(&mut self) {
-        let (p, _, _) = self.controller.reference();
-        self.controller
-            .set_reference((p, Vector3::zeros(), Vector3::zeros()));
-        self.motion = Motion::Hold;
+        let p = self.controller.reference_now().pos;
+        self.controller.hold_at(p);
     }
 
-    /// Whether the reference has reached the end of its motion (at rest).
+    /// Whether the reference has reached the end of its motion.
     pub fn motion_done(&self) -> bool {
-        match &self.motion {
-            Motion::Hold => true,
-            Motion::Follow { plan, t0 } => self.time - t0 >= plan.duration(),
-            Motion::Stop { t0, span, .. } => self.time - t0 >= *span,
-        }
+        !self.controller.is_moving()
     }
 
-    /// The reflector reference now (position).
+    /// The reflector reference now.
     pub fn reference(&self) -> Vector3<f64> {
-        self.controller.reference().0
+        self.controller.reference_now().pos
     }
 
     /// The estimate of the last tick.
     pub fn estimate(&self) -> Estimate {
-        self.controller.estimate()
+        self.estimate
     }
 
-    /// Re-initializes from a measurement and holds there (after a fault).
-    pub fn reset(&mut self, m: &Measurement) {
-        self.controller.reset(m);
-        self.motion = Motion::Hold;
+    /// The gains in use.
+    pub fn gains(&self) -> &Gains {
+        self.controller.gains()
     }
 
-    /// Static forces that hold the estimated pose: the safe hold.
+    /// A fresh controller with the gains in use (after a fault): its
+    /// estimator starts again from the next measurement and it holds there.
+    pub fn restart(&mut self) -> Result<(), ControlError> {
+        let gains = self.controller.gains().clone();
+        self.controller =
+            Controller::with_model(&self.cfg, gains, ModelParams::nominal(&self.cfg))?;
+        self.rehold = true;
+        Ok(())
+    }
+
+    /// Static forces that hold the estimated pose, clamped to the limits: the
+    /// safe hold.
     pub fn hold_forces(&self) -> [f64; 3] {
-        self.controller.hold_forces().into()
+        let cfg = &self.cfg;
+        cfg.geometry()
+            .forces_for(
+                &self.estimate.connection_point,
+                &Vector3::new(0.0, 0.0, cfg.total_mass() * cfg.g),
+            )
+            .unwrap_or(Vector3::repeat(cfg.force_min))
+            .map(|f| f.clamp(cfg.force_min, cfg.force_max))
+            .into()
     }
 
-    /// Applies validated gains at the next tick.
-    pub fn set_gains(&mut self, gains: &Gains) {
-        self.controller.set_gains(gains);
+    /// Applies gains designed off the control thread, without a step in the forces.
+    pub fn set_gains(&mut self, gains: Gains, design: Design) -> Result<(), GainsError> {
+        self.controller.apply_design(gains, design)
     }
 }

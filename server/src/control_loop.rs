@@ -33,7 +33,7 @@ use hdrhistogram::Histogram;
 use nalgebra::Vector3;
 use tokio::sync::{broadcast, oneshot, watch};
 
-use crate::control::{plan, Config, Gains, GoalFrame, Pilot, Plan};
+use crate::control::{plan, Config, Design, Gains, GainsError, GoalFrame, Leg, Path, Pilot};
 use crate::goals::{GoalEvent, GoalStatus};
 use crate::plant::{Plant, PlantError};
 use crate::snapshot::{FaultReason, Mode, Pendulum, Snapshot};
@@ -72,9 +72,9 @@ pub enum Command {
         id: u64,
         /// Its path (from the expected start; re-planned at activation if the
         /// reference is elsewhere by then).
-        plan: Box<Plan>,
+        plan: Box<Path>,
         /// The legs again, for re-planning.
-        legs: Vec<(Vector3<f64>, Option<f64>)>,
+        legs: Vec<Leg>,
         /// Frame of the legs.
         frame: GoalFrame,
         /// `queued` or `active`.
@@ -92,12 +92,14 @@ pub enum Command {
         /// Replies once done.
         reply: oneshot::Sender<()>,
     },
-    /// Apply validated gains.
+    /// Apply validated gains with their design (made off the control thread).
     SetGains {
         /// The new gains.
         gains: Box<Gains>,
-        /// Replies once applied.
-        reply: oneshot::Sender<()>,
+        /// Their design.
+        design: Box<Design>,
+        /// Ok once applied, or why the controller refused them.
+        reply: oneshot::Sender<Result<(), GainsError>>,
     },
     /// Leave fault.
     Recover {
@@ -185,8 +187,8 @@ struct ActiveGoal {
 
 struct Queued {
     id: u64,
-    plan: Box<Plan>,
-    legs: Vec<(Vector3<f64>, Option<f64>)>,
+    plan: Box<Path>,
+    legs: Vec<Leg>,
     frame: GoalFrame,
 }
 
@@ -213,17 +215,16 @@ pub struct ControlLoop {
 }
 
 impl ControlLoop {
-    /// A loop over `plant` with the controller of `cfg` and `gains`.
+    /// A loop over `plant` with `pilot` (the controller of `cfg`).
     pub fn new(
         cfg: Config,
-        gains: &Gains,
+        pilot: Pilot,
         plant: Box<dyn Plant>,
         commands: Receiver<Command>,
         out: LoopOutputs,
         shared: Arc<LoopShared>,
         opts: LoopOptions,
     ) -> Self {
-        let pilot = Pilot::new(&cfg, gains);
         let hold = pilot.hold_forces();
         Self {
             cfg,
@@ -256,6 +257,7 @@ impl ControlLoop {
         let mut wall_ticks = 0u64;
         let mut local = jitter_histogram();
         let mut merged_misses = 0u64;
+        self.publish(0);
         while !self.shared.stop.load(Ordering::Relaxed) {
             ticker.wait();
             wall_ticks += 1;
@@ -379,17 +381,17 @@ impl ControlLoop {
                 }
                 let _ = reply.send(());
             }
-            Command::SetGains { gains, reply } => {
-                self.pilot.set_gains(&gains);
-                let _ = reply.send(());
+            Command::SetGains {
+                gains,
+                design,
+                reply,
+            } => {
+                let _ = reply.send(self.pilot.set_gains(*gains, *design));
             }
             Command::Recover { reply } => {
                 let r = if self.fault.is_none() {
                     Ok(())
-                } else if self.plant.reset_fault() {
-                    if let Some(m) = self.last_measurement {
-                        self.pilot.reset(&m);
-                    }
+                } else if self.plant.reset_fault() && self.pilot.restart().is_ok() {
                     self.fault = None;
                     Ok(())
                 } else {
@@ -419,7 +421,7 @@ impl ControlLoop {
             let plan = if (q.plan.start() - here).norm() < 1e-9 {
                 Ok(*q.plan)
             } else {
-                plan(&self.cfg, here, &q.legs, q.frame)
+                plan(&self.cfg, self.pilot.gains(), here, &q.legs, q.frame)
             };
             match plan {
                 Ok(p) => {
@@ -466,12 +468,21 @@ impl ControlLoop {
                 self.lengths = m.cable_lengths.into();
                 self.last_measurement = Some(m);
                 if self.fault.is_none() {
-                    let out = self.pilot.tick(&m);
-                    if out.forces.iter().all(|f| f.is_finite()) {
-                        self.forces = out.forces.into();
-                        self.saturated = out.saturated;
-                    } else {
-                        self.enter_fault(FaultReason::Controller);
+                    match self.pilot.tick(&m) {
+                        Ok(Some(out)) if out.forces.iter().all(|f| f.is_finite()) => {
+                            self.forces = out.forces.into();
+                            self.saturated = out.saturated;
+                        }
+                        // Just restarted: hold this period.
+                        Ok(None) => {
+                            self.hold = self.pilot.hold_forces();
+                            self.forces = self.hold;
+                            self.saturated = false;
+                        }
+                        Ok(Some(_)) => self.enter_fault(FaultReason::Controller),
+                        Err(_) => self.enter_fault(FaultReason::BadData {
+                            field: "measurement (refused by the estimator)",
+                        }),
                     }
                 } else {
                     self.pilot.idle();
@@ -565,10 +576,10 @@ impl ControlLoop {
             reference: r.into(),
             tracking_error: (r - e.reflector).into(),
             pendulum: Pendulum {
-                theta: e.pendulum[0],
-                phi: e.pendulum[1],
-                theta_dot: e.pendulum[2],
-                phi_dot: e.pendulum[3],
+                theta: e.theta,
+                phi: e.phi,
+                theta_dot: e.theta_dot,
+                phi_dot: e.phi_dot,
             },
             cable_forces: self.forces,
             cable_lengths: self.lengths,

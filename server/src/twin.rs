@@ -11,7 +11,7 @@ use std::thread::JoinHandle;
 use tokio::sync::{broadcast, watch};
 
 use crate::api::{AppState, Inner};
-use crate::control::{Config, Gains};
+use crate::control::{Config, Pilot};
 use crate::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
 use crate::goals::GoalBook;
 use crate::plant::{Plant, PlantKind, SimPlantAdapter};
@@ -58,6 +58,9 @@ pub enum StartError {
     /// Rerun sink error.
     #[error("{0}")]
     Rerun(String),
+    /// The controller of the config cannot be built.
+    #[error("controller: {0}")]
+    Controller(String),
     /// A thread could not be spawned.
     #[error("cannot start a thread: {0}")]
     Thread(#[from] std::io::Error),
@@ -104,7 +107,9 @@ impl Twin {
                     .map_err(|e| StartError::Rerun(e.to_string()))?,
             )
         };
-        let gains = Gains::default();
+        let mut gains = cfg.gains.clone();
+        gains.controller = cfg.controller.clone();
+        let pilot = Pilot::new(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
         let start = Snapshot::initial(
             cfg.start_connection_point().into(),
             cfg.start_reflector().into(),
@@ -129,7 +134,7 @@ impl Twin {
         let telemetry_every = (cfg.control_rate_hz / TELEMETRY_HZ).round().max(1.0) as u64;
         let control_loop = ControlLoop::new(
             cfg.clone(),
-            &gains,
+            pilot,
             plant,
             cmd_rx,
             LoopOutputs {

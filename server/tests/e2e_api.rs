@@ -70,7 +70,6 @@ async fn health_answers() {
 /// A goal of 0.1 m along +x in 1.5 s: succeeded, and the true reflector is
 /// within 2 mm of the target 1 s (simulated) after it reported success.
 #[tokio::test]
-#[ignore = "needs core's controller: the placeholder does not damp the pendulum (true reflector swings ~4 mm)"]
 async fn goal_reaches_target_and_succeeds() {
     let s = sim().await;
     let start = vec3(&s.state().await["reflector_true"]);
@@ -117,7 +116,7 @@ async fn goals_run_in_order() {
         )
         .await
         .1;
-    let b = s.post("/api/goals", &json!({"waypoints": [{"target": [0.05, 0.05, 0.7], "duration": 0.5}, {"target": [0.0, 0.0, 0.7]}]})).await.1;
+    let b = s.post("/api/goals", &json!({"waypoints": [{"target": [0.05, 0.05, 0.7], "duration": 0.5}, {"target": [0.0, 0.0, 0.7], "duration": 0.5}]})).await.1;
     assert_eq!(b["status"], "queued", "{b}");
     let (ia, ib) = (a["id"].as_u64().unwrap(), b["id"].as_u64().unwrap());
     assert!(ib > ia);

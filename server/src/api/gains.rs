@@ -14,7 +14,7 @@ use serde_json::Value;
 use super::error::{ApiError, ErrorBody};
 use super::json::{from_value, JsonBody};
 use super::AppState;
-use crate::control::{lqr_report, Gains};
+use crate::control::{design, lqr_report, Gains};
 use crate::control_loop::Command;
 
 fn merge(into: &mut Value, patch: Value) {
@@ -55,11 +55,18 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     let mut v = serde_json::to_value(&old).unwrap_or_default();
     merge(&mut v, patch);
     let new: Gains = from_value(v)?;
-    new.validate()
+    // Validation and the LQR design (with the coupled stability check) run
+    // here, off the control thread.
+    let d = design(&app.inner.config, &new)
         .map_err(|e| ApiError::unprocessable("invalid_gains", e.to_string()))?;
     let g = Box::new(new.clone());
-    app.ask(|reply| Command::SetGains { gains: g, reply })
-        .await?;
+    app.ask(|reply| Command::SetGains {
+        gains: g,
+        design: Box::new(d),
+        reply,
+    })
+    .await?
+    .map_err(|e| ApiError::conflict("gains_refused", e.to_string()))?;
     if let Ok(mut slot) = app.inner.gains.lock() {
         *slot = new.clone();
     }
@@ -80,6 +87,7 @@ pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
     responses((status = 200, description = "the full new gains", body = Object),
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 409, description = "the controller refused them now (e.g. a controller switch during a goal)", body = ErrorBody),
               (status = 422, description = "unstable, non-finite or negative: the gains in use stay", body = ErrorBody)))]
 pub async fn patch_gains(
     State(app): State<AppState>,
@@ -94,9 +102,17 @@ pub async fn patch_gains(
 /// `[Fx Fy Fz]`).
 #[utoipa::path(get, path = "/api/gains/lqr", tag = "gains",
     responses((status = 200, description = "A 10x10, B 10x3, design_A, design_B, Q 10x10, R 3x3, K 3x10", body = Object)))]
-pub async fn lqr(State(app): State<AppState>) -> Json<Value> {
-    let report = lqr_report(&app.inner.config, &current(&app));
-    Json(serde_json::to_value(report).unwrap_or_default())
+pub async fn lqr(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    let d = design(&app.inner.config, &current(&app)).map_err(|e| {
+        ApiError::new(
+            axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+            "design_failed",
+            e.to_string(),
+        )
+    })?;
+    Ok(Json(
+        serde_json::to_value(lqr_report(&d)).unwrap_or_default(),
+    ))
 }
 
 #[cfg(test)]

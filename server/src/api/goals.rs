@@ -15,7 +15,8 @@ use nalgebra::Vector3;
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
-use crate::control::{plan, GoalFrame, PlanError};
+use crate::control::Reference as _;
+use crate::control::{plan, GoalError, GoalFrame, Leg};
 use crate::control_loop::{Command, CommandError};
 use crate::goals::{GoalEvent, GoalRequest, GoalStatus, GoalView, TargetFrame};
 use crate::rerun_log::RerunMsg;
@@ -45,19 +46,29 @@ pub async fn create_goal(
         .ok()
         .and_then(|b| b.last_open_end())
         .unwrap_or(snap.reference);
-    let core_legs: Vec<(Vector3<f64>, Option<f64>)> = legs
+    let core_legs: Vec<Leg> = legs
         .iter()
-        .map(|w| (Vector3::from(w.target), w.duration))
+        .map(|w| Leg {
+            target: Vector3::from(w.target),
+            duration: w.duration,
+        })
         .collect();
+    let gains = app
+        .inner
+        .gains
+        .lock()
+        .map(|g| g.clone())
+        .map_err(|_| poisoned())?;
     let path = plan(
         &app.inner.config,
+        &gains,
         Vector3::from(start),
         &core_legs,
         core_frame,
     )
     .map_err(|e| match e {
-        PlanError::Invalid(m) => ApiError::unprocessable("invalid_goal", m),
-        PlanError::Infeasible(m) => ApiError::unprocessable("goal_infeasible", m),
+        GoalError::Plan(_) => ApiError::unprocessable("invalid_goal", e.to_string()),
+        GoalError::Workspace { .. } => ApiError::unprocessable("goal_infeasible", e.to_string()),
     })?;
     let view = {
         let mut book = app.inner.goals.lock().map_err(|_| poisoned())?;
@@ -83,7 +94,7 @@ pub async fn create_goal(
     if let Some(tx) = &app.inner.rerun {
         let total = path.duration();
         let points = (0..=100)
-            .map(|k| path.sample(total * k as f64 / 100.0).0.into())
+            .map(|k| path.sample(total * k as f64 / 100.0).pos.into())
             .collect();
         let _ = tx.try_send(RerunMsg::Path { id, points });
     }
