@@ -47,6 +47,32 @@ pub const SETTLE_TIMEOUT_S: f64 = 5.0;
 /// Goals the loop holds in its queue at most.
 pub const QUEUE_CAPACITY: usize = 256;
 
+/// SCHED_FIFO priority the control thread asks for when it spins (1-99).
+pub const RT_PRIORITY: u8 = 50;
+
+/// Puts the calling thread under SCHED_FIFO at [`RT_PRIORITY`] (needs root or
+/// CAP_SYS_NICE; the loop runs at normal priority otherwise). The thread
+/// sleeps most of each period, so it cannot starve the others.
+#[cfg(unix)]
+fn elevate() -> Result<(), String> {
+    use thread_priority::{
+        set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy,
+        ThreadPriority, ThreadSchedulePolicy,
+    };
+    let p = ThreadPriority::Crossplatform(RT_PRIORITY.try_into().map_err(|e: String| e)?);
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        p,
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| format!("{e:?}"))
+}
+
+#[cfg(not(unix))]
+fn elevate() -> Result<(), String> {
+    Err("real-time priority only on unix".into())
+}
+
 /// Why the loop refused a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum CommandError {
@@ -257,6 +283,12 @@ impl ControlLoop {
         let mut wall_ticks = 0u64;
         let mut local = jitter_histogram();
         let mut merged_misses = 0u64;
+        if self.opts.spin {
+            match elevate() {
+                Ok(()) => tracing::info!("control thread: SCHED_FIFO priority {RT_PRIORITY}"),
+                Err(e) => tracing::info!("control thread: normal priority ({e})"),
+            }
+        }
         self.publish(0);
         while !self.shared.stop.load(Ordering::Relaxed) {
             ticker.wait();
