@@ -1,12 +1,12 @@
 //! Load benchmark for the README figures of issue 4 (not a test):
 //!
 //! ```text
-//! cargo run --release -p cabletwin --example loop_load -- [SECONDS] [CONNECTIONS]
+//! cargo run --release -p cabletwin --example loop_load -- [SECONDS] [CONNECTIONS] [WS_CLIENTS]
 //! ```
 //!
 //! In one process, on loopback only:
 //! 1. starts the twin (simulated plant, 1 kHz, spinning waits) and its API;
-//! 2. for SECONDS (default 60) runs 50 WebSocket clients at 50 Hz and
+//! 2. for SECONDS (default 60) runs WS_CLIENTS (default 50) WebSocket clients at 50 Hz and
 //!    CONNECTIONS (default 8) keep-alive clients hitting `GET /api/state` as
 //!    fast as they can; reports the loop's deadline misses and jitter
 //!    (p50/p99/max, from the loop's own histogram over that window) and the
@@ -85,6 +85,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let secs: f64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(60.0);
     let conns: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(8);
+    let ws_n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(50);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -115,14 +116,14 @@ fn main() {
         tokio::time::sleep(Duration::from_millis(500)).await;
 
         let t_before = timing(&app);
-        let ws = tokio::spawn(ws_clients(addr.clone(), 50, 50, secs));
+        let ws = tokio::spawn(ws_clients(addr.clone(), ws_n, 50, secs));
         let (n, rps) = hammer(format!("http://{addr}/api/state"), conns, secs).await;
         let frames = ws.await.unwrap();
         let t_after = timing(&app);
         let (bn, brps) = hammer(format!("http://{bare_addr}/api/state"), conns, secs / 4.0).await;
         let (qn, qrps) = hammer(format!("http://{addr}/api/state"), conns, secs / 4.0).await;
         let h = &t_after.0;
-        println!("window: {secs} s at 1 kHz, {conns} GET connections, 50 WebSocket clients at 50 Hz");
+        println!("window: {secs} s at 1 kHz, {conns} GET connections, {ws_n} WebSocket clients at 50 Hz");
         println!("deadline misses: {}", t_after.1 - t_before.1);
         println!(
             "loop jitter (wake-up lateness, µs, whole run incl. warm-up): p50 {} p99 {} p99.9 {} max {} (n = {})",
@@ -133,7 +134,7 @@ fn main() {
             h.len()
         );
         println!("GET /api/state: {n} requests, {rps:.0} req/s");
-        println!("WebSocket frames received: {frames} ({:.1} per client per s)", frames as f64 / 50.0 / secs);
+        println!("WebSocket frames received: {frames} ({:.1} per client per s)", frames as f64 / ws_n.max(1) as f64 / secs);
         println!("bare axum handler, same JSON: {bn} requests, {brps:.0} req/s");
         println!("GET /api/state without the WebSocket load: {qn} requests, {qrps:.0} req/s");
         println!("ratio under load / bare: {:.2}; without WebSocket load / bare: {:.2}", rps / brps, qrps / brps);

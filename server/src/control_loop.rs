@@ -10,9 +10,9 @@
 //!    simulated time (an accumulator handles fractional `F`; at `F = 20` and
 //!    1 kHz that is 20 simulated ticks per wall millisecond). The UDP plant
 //!    runs exactly one tick per period;
-//! 3. publish: the latest [`Snapshot`] into a `tokio::sync::watch`, the same
-//!    into a `tokio::sync::broadcast` for the WebSocket streams (only when a
-//!    stream listens; slow receivers lag and lose frames), and every
+//! 3. publish: the latest [`Snapshot`] into a [`Latest`] cell (the writer
+//!    only `try_lock`s; HTTP handlers and each WebSocket stream read it at
+//!    their own pace, see [`crate::latest`] for why not `watch`/`broadcast`), and every
 //!    `telemetry_every` simulated ticks a sample to the collector thread
 //!    (`try_send`: dropped and counted when the collector is behind). Goal
 //!    status changes go to the collector on their own channel;
@@ -31,10 +31,11 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, Sender};
 use hdrhistogram::Histogram;
 use nalgebra::Vector3;
-use tokio::sync::{broadcast, oneshot, watch};
+use tokio::sync::oneshot;
 
 use crate::control::{plan, Config, Design, Gains, GainsError, GoalFrame, Leg, Path, Pilot};
 use crate::goals::{GoalEvent, GoalStatus};
+use crate::latest::Latest;
 use crate::plant::{Plant, PlantError};
 use crate::snapshot::{FaultReason, Mode, Pendulum, Snapshot};
 use crate::ticker::{jitter_histogram, Ticker};
@@ -184,10 +185,8 @@ impl Default for LoopShared {
 
 /// Outputs of the loop.
 pub struct LoopOutputs {
-    /// Latest state.
-    pub state: watch::Sender<Snapshot>,
-    /// WebSocket stream.
-    pub frames: broadcast::Sender<Snapshot>,
+    /// Latest state (HTTP and WebSocket read it; the loop never waits).
+    pub state: Arc<Latest<Snapshot>>,
     /// Telemetry samples to the collector.
     pub samples: Sender<Snapshot>,
     /// Goal status changes to the collector.
@@ -621,10 +620,6 @@ impl ControlLoop {
     }
 
     fn publish(&mut self, misses: u64) {
-        let s = self.snapshot(misses);
-        self.out.state.send_replace(s);
-        if self.out.frames.receiver_count() > 0 {
-            let _ = self.out.frames.send(s);
-        }
+        self.out.state.publish(self.snapshot(misses));
     }
 }

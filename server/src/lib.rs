@@ -19,6 +19,7 @@
 //! | [`protocol`] | the versioned binary UDP frames (spec in its module doc) |
 //! | [`emulate`] | `cabletwin emulate`: the simulated plant behind the UDP protocol |
 //! | [`snapshot`] | the state snapshot the loop publishes (the JSON of `GET /api/state`) |
+//! | [`latest`] | the single-writer cell the loop publishes it into without ever waiting |
 //! | [`goals`] | the goal book: lifecycle queued → active → (canceling) → succeeded/canceled/aborted |
 //! | [`telemetry`] | the collector thread and the telemetry ring buffer |
 //! | [`rerun_log`] | the Rerun logger thread: 3D scene and time series on `sim_time` |
@@ -35,6 +36,7 @@ pub mod control_loop;
 pub mod emulate;
 pub mod experiments;
 pub mod goals;
+pub mod latest;
 pub mod plant;
 pub mod protocol;
 pub mod rerun_log;

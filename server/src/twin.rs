@@ -8,7 +8,9 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use tokio::sync::{broadcast, watch};
+use tokio::sync::watch;
+
+use crate::latest::Latest;
 
 use crate::api::{AppState, Inner};
 use crate::control::{Config, Pilot};
@@ -114,8 +116,7 @@ impl Twin {
             cfg.start_connection_point().into(),
             cfg.start_reflector().into(),
         );
-        let (state_tx, state_rx) = watch::channel(start);
-        let (frames_tx, _) = broadcast::channel(1024);
+        let state = Arc::new(Latest::new(start));
         let (samples_tx, samples_rx) = crossbeam_channel::bounded(4096);
         let (events_tx, events_rx) = crossbeam_channel::bounded(4096);
         let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(256);
@@ -138,8 +139,7 @@ impl Twin {
             plant,
             cmd_rx,
             LoopOutputs {
-                state: state_tx,
-                frames: frames_tx.clone(),
+                state: state.clone(),
                 samples: samples_tx,
                 goal_events: events_tx,
             },
@@ -160,8 +160,7 @@ impl Twin {
                 plant: kind,
                 token: opts.token.filter(|t| !t.is_empty()),
                 commands: cmd_tx,
-                state: state_rx,
-                frames: frames_tx,
+                state,
                 ring,
                 goals: book,
                 gains: Mutex::new(gains),

@@ -37,7 +37,7 @@ use std::time::Duration;
 use axum::extract::DefaultBodyLimit;
 use axum::routing::get;
 use axum::Router;
-use tokio::sync::{broadcast, oneshot, watch};
+use tokio::sync::{oneshot, watch};
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
@@ -70,10 +70,8 @@ pub struct Inner {
     pub token: Option<String>,
     /// Commands to the control loop.
     pub commands: crossbeam_channel::Sender<Command>,
-    /// Latest state.
-    pub state: watch::Receiver<Snapshot>,
-    /// WebSocket frames.
-    pub frames: broadcast::Sender<Snapshot>,
+    /// Latest state, published by the control loop.
+    pub state: Arc<crate::latest::Latest<Snapshot>>,
     /// Telemetry ring.
     pub ring: Arc<Mutex<Ring>>,
     /// Every goal.
@@ -93,7 +91,7 @@ pub struct Inner {
 impl AppState {
     /// The latest snapshot.
     pub fn snapshot(&self) -> Snapshot {
-        *self.inner.state.borrow()
+        self.inner.state.get()
     }
 
     /// Sends a command built around a reply channel and waits (at most 2 s)

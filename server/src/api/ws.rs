@@ -1,10 +1,10 @@
 //! `GET /api/ws`: the state stream and the command channel on one WebSocket.
 //!
-//! **Stream.** The control loop broadcasts a snapshot every wall-clock
-//! period; each connection forwards one per `1 / rate` wall seconds (`?rate=HZ`,
-//! default 30, at most the control rate) as a JSON text frame with the state
-//! fields. A connection that cannot keep up lags behind the broadcast and
-//! loses frames; the loop never waits for it.
+//! **Stream.** Each connection sends the newest snapshot the control loop
+//! published every `1 / rate` wall seconds (`?rate=HZ`, default 30, at most
+//! the control rate) as a JSON text frame with the state fields, on its own
+//! timer. A connection that cannot keep up skips ticks and loses frames; the
+//! loop never waits for it nor wakes it ([`crate::latest`]).
 //!
 //! **Commands.** A client text frame `{"op": "goal" | "cancel" | "stop" |
 //! "gains" | "recover", "seq": n, ...}` carries the REST body in its other
@@ -25,8 +25,8 @@ use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
 use serde_json::{json, Map, Value};
-use tokio::sync::{broadcast, mpsc};
-use tokio::time::Instant;
+use tokio::sync::mpsc;
+use tokio::time::MissedTickBehavior;
 use utoipa::IntoParams;
 
 use super::auth::{authorized, bearer};
@@ -85,31 +85,19 @@ pub async fn ws(
 
 async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
     let (mut sink, mut stream) = socket.split();
-    let mut frames = app.inner.frames.subscribe();
     let mut closing = app.closing.subscribe();
-    let period = Duration::from_secs_f64(1.0 / rate);
-    let mut due = Instant::now();
+    let mut ticks = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+    ticks.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let (reply_tx, mut reply_rx) = mpsc::channel::<String>(64);
     loop {
         tokio::select! {
-            r = frames.recv() => match r {
-                Ok(s) => {
-                    let now = Instant::now();
-                    if now >= due {
-                        due += period;
-                        if due < now {
-                            due = now + period;
-                        }
-                        let text = serde_json::to_string(&s).unwrap_or_default();
-                        if sink.send(Message::Text(text.into())).await.is_err() {
-                            break;
-                        }
-                    }
+            _ = ticks.tick() => {
+                let text = serde_json::to_string(&app.snapshot()).unwrap_or_default();
+                // A slow client makes this await; the ticks it misses are skipped.
+                if sink.send(Message::Text(text.into())).await.is_err() {
+                    break;
                 }
-                // This client was too slow: the frames in between are lost.
-                Err(broadcast::error::RecvError::Lagged(_)) => continue,
-                Err(broadcast::error::RecvError::Closed) => break,
-            },
+            }
             Some(reply) = reply_rx.recv() => {
                 if sink.send(Message::Text(reply.into())).await.is_err() {
                     break;

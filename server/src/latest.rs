@@ -1,0 +1,140 @@
+//! [`Latest`]: the newest value of a single writer, for many readers, where
+//! the writer never waits.
+//!
+//! The control loop publishes its snapshot here once per period; HTTP
+//! handlers and WebSocket streams read it at their own pace. The value lives
+//! in a few slots, each behind its own mutex; the writer only `try_lock`s,
+//! taking the next slot that no reader holds, and then points the index at
+//! it. A reader locks the slot the index names and copies the value out. So
+//! the writer never blocks on a reader (no priority inversion on the
+//! real-time thread), never wakes a task and never allocates; a reader sees
+//! a whole value, at worst one period old.
+//!
+//! Why not `tokio::sync::watch` and `broadcast`: measured with the load
+//! benchmark (`examples/loop_load.rs`), `broadcast` to 50 WebSocket streams
+//! made the SCHED_FIFO loop wake 50 tasks per period under the channel's
+//! lock, with 127 deadline misses in 15 s and stalls up to 61 ms; a reader
+//! of `watch` holding its read lock can make the loop's write wait.
+
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// Slots: with this many, the writer finds a free one unless this many
+/// readers copy at the same instant (then it skips one publish).
+const SLOTS: usize = 4;
+
+/// The newest value of one writer.
+pub struct Latest<T: Copy> {
+    slots: [Mutex<T>; SLOTS],
+    current: AtomicUsize,
+    version: AtomicU64,
+    skipped: AtomicU64,
+}
+
+impl<T: Copy> Latest<T> {
+    /// Holds `initial`.
+    pub fn new(initial: T) -> Self {
+        Self {
+            slots: std::array::from_fn(|_| Mutex::new(initial)),
+            current: AtomicUsize::new(0),
+            version: AtomicU64::new(0),
+            skipped: AtomicU64::new(0),
+        }
+    }
+
+    /// Publishes `v` without waiting. Returns false when every other slot
+    /// was busy and the value was dropped (the previous one stays).
+    pub fn publish(&self, v: T) -> bool {
+        let cur = self.current.load(Ordering::Acquire);
+        for k in 1..SLOTS {
+            let i = (cur + k) % SLOTS;
+            if let Ok(mut slot) = self.slots[i].try_lock() {
+                *slot = v;
+                drop(slot);
+                self.current.store(i, Ordering::Release);
+                self.version.fetch_add(1, Ordering::Release);
+                return true;
+            }
+        }
+        self.skipped.fetch_add(1, Ordering::Relaxed);
+        false
+    }
+
+    /// The newest value.
+    pub fn get(&self) -> T {
+        let i = self.current.load(Ordering::Acquire);
+        match self.slots[i].lock() {
+            Ok(v) => *v,
+            Err(poisoned) => *poisoned.into_inner(),
+        }
+    }
+
+    /// How many values were published so far.
+    pub fn version(&self) -> u64 {
+        self.version.load(Ordering::Acquire)
+    }
+
+    /// Publishes dropped because every slot was busy.
+    pub fn skipped(&self) -> u64 {
+        self.skipped.load(Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn newest_value_wins() {
+        let l = Latest::new(0u64);
+        assert_eq!(l.get(), 0);
+        for v in 1..=10 {
+            assert!(l.publish(v));
+            assert_eq!(l.get(), v);
+        }
+        assert_eq!(l.version(), 10);
+    }
+
+    #[test]
+    fn writer_never_waits_for_readers() {
+        let l = Latest::new([0u64; 8]);
+        l.publish([1; 8]);
+        // Readers hold every slot but one: the writer still publishes.
+        let held: Vec<_> = (0..SLOTS)
+            .filter(|&i| i != (l.current.load(Ordering::Acquire) + 1) % SLOTS)
+            .map(|i| l.slots[i].lock().unwrap())
+            .collect();
+        assert!(l.publish([2; 8]));
+        drop(held);
+        assert_eq!(l.get(), [2; 8]);
+        // Every slot but the current one held: the publish is skipped, not waited for.
+        let cur = l.current.load(Ordering::Acquire);
+        let held: Vec<_> = (0..SLOTS)
+            .filter(|&i| i != cur)
+            .map(|i| l.slots[i].lock().unwrap())
+            .collect();
+        assert!(!l.publish([3; 8]));
+        drop(held);
+        assert_eq!(l.skipped(), 1);
+        assert_eq!(l.get(), [2; 8]);
+    }
+
+    #[test]
+    fn readers_see_whole_values_under_concurrent_writes() {
+        let l = std::sync::Arc::new(Latest::new([0u64; 16]));
+        let w = l.clone();
+        let writer = std::thread::spawn(move || {
+            for v in 1..=20_000u64 {
+                w.publish([v; 16]);
+            }
+        });
+        let mut last = 0;
+        while !writer.is_finished() {
+            let v = l.get();
+            assert!(v.iter().all(|x| *x == v[0]), "torn read {v:?}");
+            assert!(v[0] >= last, "went back from {last} to {}", v[0]);
+            last = v[0];
+        }
+        writer.join().unwrap();
+    }
+}
