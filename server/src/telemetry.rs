@@ -12,7 +12,7 @@
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use crossbeam_channel::{select, Receiver, Sender};
+use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use serde_json::{json, Map, Value};
 
 use crate::goals::{GoalBook, GoalEvent};
@@ -20,6 +20,8 @@ use crate::snapshot::Snapshot;
 
 /// Telemetry samples per simulated second.
 pub const TELEMETRY_HZ: f64 = 100.0;
+/// How often the collector drains its channels.
+pub const POLL: std::time::Duration = std::time::Duration::from_millis(2);
 /// Span of the ring buffer, simulated seconds.
 pub const TELEMETRY_SPAN_S: f64 = 120.0;
 
@@ -132,7 +134,8 @@ impl Ring {
     }
 }
 
-/// Starts the collector thread. It ends when both input channels are closed.
+/// Starts the collector thread. It ends when both input channels are closed
+/// (the control loop has ended).
 pub fn spawn_collector(
     samples: Receiver<Snapshot>,
     goal_events: Receiver<GoalEvent>,
@@ -143,30 +146,48 @@ pub fn spawn_collector(
     std::thread::Builder::new()
         .name("collector".into())
         .spawn(move || {
-            let mut samples_open = true;
-            let mut events_open = true;
-            while samples_open || events_open {
-                select! {
-                    recv(samples) -> s => match s {
-                        Ok(s) => {
-                            if let Ok(mut r) = ring.lock() {
-                                r.push(s);
-                            }
-                            if let Some(tx) = &rerun {
-                                let _ = tx.try_send(crate::rerun_log::RerunMsg::Sample(Box::new(s)));
-                            }
-                        }
-                        Err(_) => samples_open = false,
-                    },
-                    recv(goal_events) -> e => match e {
+            // Poll instead of blocking in `recv`: a receiver that never
+            // waits never registers with the channel, so the control loop's
+            // `try_send` never has a waker lock to take (no priority
+            // inversion on the real-time thread).
+            loop {
+                let mut open = false;
+                loop {
+                    match goal_events.try_recv() {
                         Ok(e) => {
                             if let Ok(mut b) = book.lock() {
                                 b.apply(&e);
                             }
                         }
-                        Err(_) => events_open = false,
-                    },
+                        Err(TryRecvError::Empty) => {
+                            open = true;
+                            break;
+                        }
+                        Err(TryRecvError::Disconnected) => break,
+                    }
                 }
+                loop {
+                    match samples.try_recv() {
+                        Ok(s) => {
+                            if let Ok(mut r) = ring.lock() {
+                                r.push(s);
+                            }
+                            if let Some(tx) = &rerun {
+                                let _ =
+                                    tx.try_send(crate::rerun_log::RerunMsg::Sample(Box::new(s)));
+                            }
+                        }
+                        Err(TryRecvError::Empty) => {
+                            open = true;
+                            break;
+                        }
+                        Err(TryRecvError::Disconnected) => break,
+                    }
+                }
+                if !open {
+                    break;
+                }
+                std::thread::sleep(POLL);
             }
         })
 }
