@@ -171,7 +171,7 @@ impl PendulumDamping {
 /// acceleration references.
 ///
 /// Inputs: the reflector's reference and its estimate, and the integrator
-/// gate. State: the integral. Output: the connection point's reference. The
+/// gate of each axis (1 runs, 0 holds). State: the integral. Output: the connection point's reference. The
 /// caller opens the gate only while the reference is at rest and the
 /// reflector has settled: during a move and its transient the error is the
 /// pendulum's lag and swing, which would wind the integral up.
@@ -220,11 +220,11 @@ impl GeometricFeedForward {
         &mut self,
         w: &RefSample,
         reflector: &Vector3<f64>,
-        integrate: bool,
+        integrate: &Vector3<f64>,
         dt: f64,
     ) -> super::position::AxisReference {
-        if integrate && self.k_ip > 0.0 {
-            self.integral += (w.pos - reflector) * dt;
+        if self.k_ip > 0.0 {
+            self.integral += (w.pos - reflector).component_mul(integrate) * dt;
         }
         if !self.tilt {
             return super::position::AxisReference {
@@ -297,10 +297,10 @@ mod tests {
         let mut ff = GeometricFeedForward::new(0.3, 9.81, 2.0, false);
         let w = RefSample::rest(Vector3::new(0.1, 0.0, 0.7));
         let r2 = Vector3::new(0.1 - 1e-4, 0.0, 0.7);
-        let out = ff.step(&w, &r2, true, 0.5);
+        let out = ff.step(&w, &r2, &Vector3::repeat(1.0), 0.5);
         assert!((out.pos - Vector3::new(0.1 + 2.0 * 1e-4 * 0.5, 0.0, 1.0)).norm() < 1e-12);
         let before = ff.correction();
-        ff.step(&w, &r2, false, 0.5);
+        ff.step(&w, &r2, &Vector3::zeros(), 0.5);
         assert_eq!(ff.correction(), before);
     }
 
@@ -309,7 +309,7 @@ mod tests {
         let mut ff = GeometricFeedForward::new(0.3, 9.81, 0.0, true);
         let mut w = RefSample::rest(Vector3::new(0.0, 0.0, 0.7));
         w.acc.x = 0.981; // tan α = 0.1
-        let out = ff.step(&w, &w.pos, true, 1e-3);
+        let out = ff.step(&w, &w.pos, &Vector3::repeat(1.0), 1e-3);
         let alpha = 0.1f64.atan();
         assert!((out.pos.x - 0.3 * alpha.sin()).abs() < 1e-12);
         assert!((out.pos.z - (0.7 + 0.3 * alpha.cos())).abs() < 1e-12);

@@ -165,11 +165,12 @@ impl Design {
             }
             q += &c * c.transpose() * *w;
         }
-        // `r` weighs the acceleration F/m the force gives the endeffector, so
-        // one set of weights suits any robot: R = diag(r) / m².
+        // `r` weighs the acceleration F/m the force gives the endeffector
+        // (the damping model's m1 + m2), so one set of weights suits any
+        // robot: R = diag(r) / m².
         let r = lqr::diag_weights_positive(&gains.damping.r, 3)
             .map_err(|e| GainsError::new("damping.r", e.to_string()))?
-            / (model.position_mass * model.position_mass);
+            / (model.damping_m1 + model.damping_m2).powi(2);
         let damping_on = gains.damping.enabled && gains.controller != "el";
         let velocity_path = damping_on && gains.damping.design == DampingDesign::FreePlant;
         let (k, k_applied) = if damping_on {

@@ -51,7 +51,8 @@ pub struct DampingGains {
     /// mode an angle-only weight leaves (the transmission zeros of θ).
     pub q_reflector: [f64; 3],
     /// Diagonal of the LQR input weight, order `[Fx Fy Fz]`, > 0, on the
-    /// acceleration `F/m` a force gives the whole endeffector (`m = m1 + m2`):
+    /// acceleration `F/m` a force gives the whole endeffector (`m = m1 + m2`
+    /// of the damping design's model):
     /// the matrix `R` of the design is `diag(r) / m²`, so one set of weights
     /// suits robots of any mass.
     pub r: [f64; 3],

@@ -153,7 +153,11 @@ impl Law {
         let gate = at_rest
             && ((w.pos - est.reflector).norm() < self.integral_band
                 || self.rest_time > INTEGRAL_DELAY);
-        let geometric = self.ff.step(w, &est.reflector, gate, dt);
+        // The vertical axis has no pendulum mode (the rod is rigid along
+        // it), so its integrators always run: they carry a wrong model mass.
+        let open = if gate { 1.0 } else { 0.0 };
+        let mask = Vector3::new(open, open, 1.0);
+        let geometric = self.ff.step(w, &est.reflector, &mask, dt);
         // The flat controller: the connection point's reference and the
         // planned pendulum from the flatness map, the pendulum's reaction
         // compensated; where the map is singular, the geometric one holds.
@@ -210,7 +214,7 @@ impl Law {
             &axis,
             &reaction,
             &offset,
-            gate,
+            &mask,
             dt,
         );
         (out, axis, d)

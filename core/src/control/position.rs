@@ -141,8 +141,8 @@ impl PositionLoop {
     /// One control period of length `dt`; `extra` is a Cartesian force added
     /// at the connection point and `force_offset` is added to the cable
     /// forces before clamping (friction feed-forward, dither).
-    /// The integrator runs only when `integrate` is set (the caller's gate)
-    /// and no force is at a limit.
+    /// The integrator of each axis runs where `integrate` is 1 (the caller's
+    /// gate; 0 stops it) and no force is at a limit.
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
@@ -151,7 +151,7 @@ impl PositionLoop {
         w: &AxisReference,
         extra: &Vector3<f64>,
         force_offset: &Vector3<f64>,
-        integrate: bool,
+        integrate: &Vector3<f64>,
         dt: f64,
     ) -> PositionOutput {
         let v = self.accel(y, yd, w);
@@ -164,8 +164,8 @@ impl PositionLoop {
             None => (self.last_forces, false, true),
         };
         // Conditional integration: no windup while the drives cannot follow.
-        if integrate && self.ki > 0.0 && !saturated && !singular {
-            self.integral += (w.pos - y) * dt;
+        if self.ki > 0.0 && !saturated && !singular {
+            self.integral += (w.pos - y).component_mul(integrate) * dt;
             let lim = self.integral_limit / self.ki;
             self.integral = self.integral.map(|x| x.clamp(-lim, lim));
         }
