@@ -246,7 +246,7 @@ mod tests {
                 &reference(target),
                 &Vector3::zeros(),
                 &Vector3::zeros(),
-                true,
+                &Vector3::repeat(1.0),
                 dt,
             );
             let u = cfg.geometry().unit_matrix(&p);
@@ -283,7 +283,7 @@ mod tests {
             &reference(p + Vector3::new(1.0, 0.0, 0.0)),
             &Vector3::zeros(),
             &Vector3::zeros(),
-            true,
+            &Vector3::repeat(1.0),
             1e-3,
         );
         assert!(out.saturated);
@@ -313,7 +313,7 @@ mod tests {
             &reference(p),
             &Vector3::zeros(),
             &Vector3::zeros(),
-            true,
+            &Vector3::repeat(1.0),
             1e-3,
         );
         assert!(out.singular);
