@@ -618,3 +618,92 @@ impl Reference for Brake {
         self.t
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Disturbance;
+    use crate::scenario::ClosedLoop;
+    use crate::trajectory::{Path, Profile};
+
+    fn ideal() -> Config {
+        Config {
+            disturbance: Disturbance::Ideal,
+            ..Config::default()
+        }
+    }
+
+    #[test]
+    fn brake_continues_the_reference_smoothly_and_ends_at_rest() {
+        let mut now = RefSample::rest(Vector3::new(0.1, 0.0, 0.7));
+        now.vel = Vector3::new(0.2, -0.1, 0.0);
+        now.acc = Vector3::new(0.3, 0.0, 0.05);
+        let b = Brake::new(&now, 0.5);
+        let s0 = b.sample(0.0);
+        assert!((s0.pos - now.pos).norm() < 1e-15);
+        assert!((s0.vel - now.vel).norm() < 1e-12);
+        assert!((s0.acc - now.acc).norm() < 1e-12);
+        let end = b.sample(b.duration() - 1e-9);
+        assert!(end.vel.norm() < 1e-6 && end.acc.norm() < 1e-5, "{end:?}");
+        assert_eq!(b.sample(b.duration() + 1.0).vel, Vector3::zeros());
+        // It keeps going the way it went: no reversal along the velocity.
+        let d = b.sample(b.duration()).pos - now.pos;
+        assert!(d.dot(&now.vel) > 0.0);
+    }
+
+    /// The largest change of a cable force from one period to the next
+    /// around a gains change in the middle of a move.
+    fn force_step_at_gains_change() -> f64 {
+        let cfg = ideal();
+        let mut cl = ClosedLoop::new(&cfg).unwrap();
+        let s = cfg.start_reflector();
+        let path =
+            Path::rest_to_rest(s, s + Vector3::new(0.3, 0.0, 0.0), 1.5, Profile::Cubic).unwrap();
+        cl.controller.start_motion(Box::new(path));
+        let mut last = Vector3::zeros();
+        for _ in 0..700 {
+            last = Vector3::from(cl.step().unwrap().forces);
+        }
+        let mut g = cl.controller.gains().clone();
+        g.position.poles = [-20.0, -16.0];
+        g.damping.q_reflector = [2e3; 3];
+        cl.controller.set_gains(g.clone()).unwrap();
+        let next = Vector3::from(cl.step().unwrap().forces);
+        assert_eq!(cl.controller.gains(), &g);
+        (next - last).amax()
+    }
+
+    #[test]
+    fn a_gains_change_does_not_step_the_cable_forces() {
+        let step = force_step_at_gains_change();
+        // One period's change along the move (a few mN), not a jump.
+        assert!(step < 0.01, "step of {step} N");
+    }
+
+    #[test]
+    fn the_controller_switches_only_at_rest() {
+        let cfg = ideal();
+        let mut c = Controller::new(&cfg).unwrap();
+        let s = cfg.start_reflector();
+        let path =
+            Path::rest_to_rest(s, s + Vector3::new(0.1, 0.0, 0.0), 1.0, Profile::Cubic).unwrap();
+        c.start_motion(Box::new(path));
+        let flat = Gains::default_for("flat");
+        let err = c.set_gains(flat.clone()).unwrap_err();
+        assert_eq!(err.field, "controller");
+        assert_eq!(c.kind(), ControllerKind::ElLqr);
+        c.hold_at(s);
+        c.set_gains(flat).unwrap();
+        assert_eq!(c.kind(), ControllerKind::Flat);
+    }
+
+    #[test]
+    fn unstable_gains_are_refused_and_the_old_ones_stay() {
+        let mut c = Controller::new(&ideal()).unwrap();
+        let before = c.gains().clone();
+        let mut g = before.clone();
+        g.integral = 1e5; // beyond a1·a0: the position loop itself is unstable
+        assert!(c.set_gains(g).is_err());
+        assert_eq!(c.gains(), &before);
+    }
+}
