@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Re-runs every experiment whose figures the README quotes, writing the
+# tables, JSON and plots under out/figures/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release -p cabletwin
+bin=./target/release/cabletwin
+out=out/figures
+mkdir -p "$out"
+run() { local name=$1; shift; echo "== cabletwin experiment $*"; "$bin" experiment "$@" | tee "$out/$name.txt"; }
+run compare_headline_sensors compare --config configs/sensors.toml --out "$out/compare_headline_sensors"
+run compare_headline_realistic compare --out "$out/compare_headline_realistic"
+run compare_fast_sensors compare --scenario fast --config configs/sensors.toml
+run compare_fast_realistic compare --scenario fast
+run headline_ideal headline --config configs/ideal.toml --out "$out/headline_ideal"
+run compare_headline_heavy compare --config configs/heavy.toml
+run robustness_el_lqr robustness --out "$out/robustness_el_lqr"
+run robustness_flat robustness --controller flat
+run throughput throughput
