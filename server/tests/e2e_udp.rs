@@ -27,6 +27,27 @@ async fn udp_plant_moves_the_robot_and_the_watchdog_trips() {
         st["reflector_true"].is_null(),
         "no ground truth on hardware"
     );
+    // At rest it measures and commands what the in-process plant does.
+    let sim = start_server(BIN, &[]).await;
+    let ss = sim
+        .wait_for("/api/state", Duration::from_secs(10), |v| {
+            v["time"].as_f64().unwrap() > 0.2
+        })
+        .await;
+    assert!(
+        dist(vec3(&st["cable_lengths"]), vec3(&ss["cable_lengths"])) < 1e-4,
+        "{st}\n{ss}"
+    );
+    // Forces carry the controller's dither (about 0.1 N at 20 Hz): compare loosely.
+    assert!(
+        dist(vec3(&st["cable_forces"]), vec3(&ss["cable_forces"])) < 0.5,
+        "{st}\n{ss}"
+    );
+    assert!(
+        dist(vec3(&st["reflector"]), vec3(&ss["reflector"])) < 1e-4,
+        "{st}\n{ss}"
+    );
+    drop(sim);
     let start = vec3(&st["reflector"]);
     let target = [start[0] + 0.05, start[1], start[2]];
     let (status, g) = s
