@@ -227,7 +227,30 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
     Ok(())
 }
 
-fn experiment(a: ExperimentArgs) -> Result<()> {
+/// Options written after the experiment's own arguments (`compare --scenario
+/// fast --json`) land in the trailing arguments: take them out again.
+fn lift_trailing(a: &mut ExperimentArgs) -> Result<()> {
+    let mut rest = Vec::new();
+    let mut it = std::mem::take(&mut a.args).into_iter();
+    while let Some(arg) = it.next() {
+        let mut value = |flag: &str| {
+            it.next()
+                .with_context(|| format!("experiment: {flag} needs a value"))
+        };
+        match arg.as_str() {
+            "--json" => a.json = true,
+            "--out" => a.out = Some(value("--out")?.into()),
+            "--config" => a.config = Some(value("--config")?.into()),
+            "--controller" => a.controller = Some(value("--controller")?),
+            _ => rest.push(arg),
+        }
+    }
+    a.args = rest;
+    Ok(())
+}
+
+fn experiment(mut a: ExperimentArgs) -> Result<()> {
+    lift_trailing(&mut a)?;
     let config = load_config(a.config.as_deref())?;
     let report = experiments::run(
         &a.name,
