@@ -16,7 +16,7 @@
 //! | `η` (3) | output-feedback integrator, `η̇ = w − y` (if `k_I > 0`) |
 //! | `ξ` (3) | low-pass "integrator" of the damping (free-plant design) |
 //! | `θ_lp, φ_lp` | high-pass filter states (if enabled) |
-//! | `ζ` (3) | reflector integral, `ζ̇ = −r2` (if `k_i,p > 0`) |
+//! | `ζ` (3, or 1 for z without damping) | reflector integral, `ζ̇ = −r2` (if `k_i,p > 0`) |
 //! | `F` (3) | force lag of the drives (if `τ > 0`) |
 //!
 //! with `u* = −K [y − w, θ − θ_lp, φ − φ_lp, ẏ, θ̇, φ̇]` (connection-point
@@ -281,7 +281,14 @@ pub fn coupled_matrix(
     let eta = take(ki > 0.0, 3);
     let xi = take(damp && velocity_path, 3);
     let hp = take(damp, 2);
-    let zeta = take(kip > 0.0, 3);
+    // Without damping the horizontal reflector integrals are frozen (an
+    // integral through an undamped pendulum is unstable): only z runs.
+    let z_axes: &[usize] = if damp { &[0, 1, 2] } else { &[2] };
+    let zeta = take(kip > 0.0, z_axes.len());
+    let zi = |axis: usize| -> Option<usize> {
+        let z = zeta?;
+        z_axes.iter().position(|a| *a == axis).map(|k| z + k)
+    };
     let force = take(lag > 0.0, 3);
     let mut cl = DMatrix::<f64>::zeros(n, n);
     // v as a 3×n row block.
@@ -295,8 +302,8 @@ pub fn coupled_matrix(
         if let Some(x) = xi {
             v[(i, x + i)] += a1;
         }
-        if let Some(z) = zeta {
-            v[(i, z + i)] += a0 * kip;
+        if let Some(z) = zi(i) {
+            v[(i, z)] += a0 * kip;
         }
     }
     // u* = −K [y − w, θ − θ_lp, φ − φ_lp, ẏ, θ̇, φ̇], w = k_i,p ζ
@@ -309,9 +316,9 @@ pub fn coupled_matrix(
             ustar[(i, h)] += k_applied[(i, 3)];
             ustar[(i, h + 1)] += k_applied[(i, 4)];
             // The connection-point columns act on the error y − w, w = k_i,p ζ.
-            if let Some(z) = zeta {
-                for j in 0..3 {
-                    ustar[(i, z + j)] += k_applied[(i, j)] * kip;
+            for j in 0..3 {
+                if let Some(z) = zi(j) {
+                    ustar[(i, z)] += k_applied[(i, j)] * kip;
                 }
             }
         }
@@ -343,8 +350,8 @@ pub fn coupled_matrix(
     if let Some(e) = eta {
         for i in 0..3 {
             cl[(e + i, i)] -= 1.0;
-            if let Some(z) = zeta {
-                cl[(e + i, z + i)] += kip;
+            if let Some(z) = zi(i) {
+                cl[(e + i, z)] += kip;
             }
         }
     }
@@ -364,13 +371,17 @@ pub fn coupled_matrix(
         cl[(h + 1, 4)] += w_hp;
         cl[(h + 1, h + 1)] -= w_hp;
     }
-    if let Some(z) = zeta {
-        // ζ̇ = w_R − r2 with w_R = 0: r2 ≈ [x + l θ, y + l φ, z].
+    // ζ̇ = w_R − r2 with w_R = 0: r2 ≈ [x + l θ, y + l φ, z].
+    if let Some(z) = zi(0) {
         cl[(z, 0)] -= 1.0;
         cl[(z, 3)] -= model.l;
-        cl[(z + 1, 1)] -= 1.0;
-        cl[(z + 1, 4)] -= model.l;
-        cl[(z + 2, 2)] -= 1.0;
+    }
+    if let Some(z) = zi(1) {
+        cl[(z, 1)] -= 1.0;
+        cl[(z, 4)] -= model.l;
+    }
+    if let Some(z) = zi(2) {
+        cl[(z, 2)] -= 1.0;
     }
     cl
 }
@@ -441,6 +452,19 @@ mod tests {
             "{:?}",
             d.coupled_eigenvalues[0]
         );
+    }
+
+    #[test]
+    fn damping_can_be_switched_off_with_the_integrators_on() {
+        let mut g = Gains::default();
+        assert!(g.reflector_integral > 0.0 && g.integral > 0.0);
+        g.damping.enabled = false;
+        let d = Design::new(&g, &nominal()).unwrap();
+        // The pendulum is nearly undamped then (damping ratio below 5 %),
+        // and nothing is unstable.
+        let pendulum = d.coupled_eigenvalues.iter().find(|c| c.im > 4.0).unwrap();
+        assert!(-pendulum.re / pendulum.norm() < 0.05, "{pendulum}");
+        assert!(d.coupled_eigenvalues.iter().all(|c| c.re < 0.0));
     }
 
     #[test]

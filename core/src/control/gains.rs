@@ -150,18 +150,14 @@ impl GainsError {
 }
 
 impl Gains {
-    /// The default gains of a controller. `el` has no pendulum damping, and
-    /// the reflector integral, which acts through the pendulum, would make
-    /// its loop unstable (the coupled check refuses it), so it runs without.
+    /// The default gains of a controller (the same for all of them; without
+    /// damping, as in `el`, the horizontal reflector integrals are frozen, an
+    /// integral through an undamped pendulum being unstable).
     pub fn default_for(controller: &str) -> Self {
-        let mut g = Self {
+        Self {
             controller: controller.to_string(),
             ..Self::default()
-        };
-        if controller == "el" {
-            g.reflector_integral = 0.0;
         }
-        g
     }
 
     /// Field-by-field checks; the coupled stability check is in

@@ -157,7 +157,14 @@ impl Law {
         // it), so its integrators always run: they carry a wrong model mass.
         let open = if gate { 1.0 } else { 0.0 };
         let mask = Vector3::new(open, open, 1.0);
-        let geometric = self.ff.step(w, &est.reflector, &mask, dt);
+        // Without damping the horizontal reflector integrals hold their value:
+        // an integral through an undamped pendulum is unstable.
+        let ff_mask = if self.damping_on {
+            mask
+        } else {
+            Vector3::new(0.0, 0.0, 1.0)
+        };
+        let geometric = self.ff.step(w, &est.reflector, &ff_mask, dt);
         // The flat controller: the connection point's reference and the
         // planned pendulum from the flatness map, the pendulum's reaction
         // compensated; where the map is singular, the geometric one holds.
