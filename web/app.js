@@ -101,6 +101,8 @@ function renderState() {
   setText('saturation-text', s.saturated === true ? 'SATURATED' : recent ? `saturated at t = ${lastSaturation.t.toFixed(2)} s` : 'no saturation');
 
   setText('deadline-misses', s.deadline_misses == null ? '—' : String(s.deadline_misses));
+  const m = s.estimated_mass;
+  setText('estimated-mass', m ? `${fixed(m.end_effector_kg, 3)} kg (${fixed(m.reflector_kg, 3)})` : 'off');
   const e = Array.isArray(s.tracking_error) ? s.tracking_error : null;
   setText('err-norm', smallLength(norm(e)));
   for (let i = 0; i < 3; i++) {
@@ -191,6 +193,7 @@ async function loadHealth() {
     const r = await rest('GET', '/api/health');
     if (r.status === 200 && r.body && typeof r.body === 'object') {
       setServerInfo('health', r.body.plant ? `plant ${r.body.plant}` : '');
+      if (Array.isArray(r.body.controllers)) gainsForm.setChoices('controller', r.body.controllers);
       setRerun(r.body.rerun_web_url, 'health');
     }
     return r.status;

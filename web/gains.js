@@ -1,9 +1,19 @@
 // The gains form, built from whatever `GET /api/gains` returns: known fields get
 // labels and units, unknown numbers/booleans/number arrays are editable under
-// their own names, anything else is shown read-only. `damping.enabled` is the
-// separate on/off switch, not part of this form.
+// their own names, strings with known choices (the controller, from
+// `GET /api/health`) are a select, anything else is shown read-only.
+// `damping.enabled` is the separate on/off switch, not part of this form.
+// Numbers are shown to 12 significant digits; an untouched field keeps the
+// exact value in use.
 
 const META = {
+  controller: { label: 'Controller', hint: 'switching only at rest (no active goal)' },
+  mass_adaptation_s: { label: 'Mass estimate time constant', unit: 's', hint: '0 keeps the model mass; else at least 0.05' },
+  integral_band: { label: 'Integrator band', unit: 'm' },
+  dither: { label: 'Dither amplitude', unit: '× static friction' },
+  dither_hz: { label: 'Dither frequency', unit: 'Hz' },
+  friction_compensation: { label: 'Coulomb friction feed-forward', unit: 'fraction', hint: '0 to 1' },
+  feedforward_tilt: { label: 'Tilted geometric feed-forward' },
   position: { title: 'Position control' },
   'position.poles': { label: 'Closed-loop poles of each axis', unit: '1/s', hint: 'real parts must be < 0' },
   integral: { label: 'Output-feedback integrator gain', unit: '' },
@@ -14,14 +24,18 @@ const META = {
     items: ['x', 'y', 'z', 'θ', 'φ', 'ẋ', 'ẏ', 'ż', 'θ̇', 'φ̇'],
     hint: 'non-negative',
   },
+  'damping.q_reflector': { label: 'Reflector deviation weights', items: ['x', 'y', 'z'], hint: 'non-negative' },
+  'damping.design': { label: 'Model the LQR is solved on' },
   'damping.r': { label: 'R diagonal (input weights)', items: ['Fx', 'Fy', 'Fz'], hint: 'positive' },
   'damping.highpass_hz': { label: 'High-pass cut-off', unit: 'Hz' },
   'damping.lowpass_hz': { label: 'Low-pass cut-off', unit: 'Hz' },
 };
 const SKIP = new Set(['damping.enabled']);
-const ORDER = ['position', 'integral', 'reflector_integral', 'damping'];
+const ORDER = ['controller', 'position', 'integral', 'reflector_integral', 'damping'];
 
 const isNum = (v) => typeof v === 'number' && Number.isFinite(v);
+/** A number as shown: 12 significant digits, no trailing noise (3.33333333333, not 3.3333333333333335). */
+const pretty = (x) => String(Number(x.toPrecision(12)));
 const idFor = (path) => `gain-${path.join('-')}`;
 
 function el(tag, attrs = {}, ...children) {
@@ -57,12 +71,20 @@ function setIn(obj, path, value) {
 
 export class GainsForm {
   /** @param {HTMLElement} container the element the fields go into */
-  constructor(container, { onDirty } = {}) {
+  constructor(container, { onDirty, choices = {} } = {}) {
     this.container = container;
     this.onDirty = onDirty;
+    this.choices = choices;
     this.fields = [];
     this.shape = null;
     this.gains = null;
+  }
+
+  /** The allowed values of a string field (e.g. `controller`); rebuilds the form. */
+  setChoices(key, values) {
+    this.choices = { ...this.choices, [key]: values };
+    this.shape = null;
+    if (this.gains) this.setGains(this.gains);
   }
 
   /** Shows `gains` as the values in use (clears any edits). */
@@ -125,18 +147,39 @@ export class GainsForm {
     const hintId = meta.hint ? `${id}-hint` : null;
     const hint = meta.hint ? el('span', { class: 'hint', id: hintId, text: meta.hint }) : null;
 
-    if (isNum(v)) {
-      const input = el('input', { id, type: 'number', step: 'any', inputmode: 'decimal', 'aria-describedby': hintId, 'data-testid': id });
-      const row = el('div', { class: 'field' }, el('label', { for: id, text: labelText + unit }), input, hint);
+    const choices = this.choices[key];
+    if (typeof v === 'string' && Array.isArray(choices) && choices.includes(v)) {
+      const select = el('select', { id, 'aria-describedby': hintId, 'data-testid': id });
+      for (const c of choices) select.append(el('option', { value: c, text: c }));
+      const row = el('div', { class: 'field' }, el('label', { for: id, text: labelText }), select, hint);
       parent.append(row);
-      input.addEventListener('input', () => this.refreshDirty());
+      select.addEventListener('change', () => this.refreshDirty());
       this.fields.push({
         path,
         row,
         set: (x) => {
-          input.value = String(x);
+          select.value = x;
+        },
+        read: () => select.value,
+        same: (x) => x === this.valueAt(path),
+      });
+    } else if (isNum(v)) {
+      const input = el('input', { id, type: 'number', step: 'any', inputmode: 'decimal', 'aria-describedby': hintId, 'data-testid': id });
+      const row = el('div', { class: 'field' }, el('label', { for: id, text: labelText + unit }), input, hint);
+      parent.append(row);
+      input.addEventListener('input', () => this.refreshDirty());
+      let shown = null;
+      let exact = null;
+      this.fields.push({
+        path,
+        row,
+        set: (x) => {
+          exact = x;
+          shown = isNum(x) ? pretty(x) : String(x);
+          input.value = shown;
         },
         read: () => {
+          if (input.value === shown) return exact;
           if (input.value.trim() === '') throw new Error(`${labelText} is empty`);
           const x = Number(input.value);
           if (!Number.isFinite(x)) throw new Error(`${labelText} is not a number`);
@@ -172,12 +215,19 @@ export class GainsForm {
       fs.append(cells);
       if (hint) fs.append(hint);
       parent.append(fs);
+      let shown = [];
+      let exact = [];
       this.fields.push({
         path,
         row: fs,
-        set: (x) => inputs.forEach((inp, i) => (inp.value = String(x[i]))),
+        set: (x) => {
+          exact = [...x];
+          shown = x.map((y) => (isNum(y) ? pretty(y) : String(y)));
+          inputs.forEach((inp, i) => (inp.value = shown[i]));
+        },
         read: () =>
           inputs.map((inp, i) => {
+            if (inp.value === shown[i]) return exact[i];
             const name = `${labelText} ${meta.items?.[i] ?? i + 1}`;
             if (inp.value.trim() === '') throw new Error(`${name} is empty`);
             const x = Number(inp.value);

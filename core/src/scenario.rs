@@ -289,18 +289,24 @@ pub fn robustness_path(cfg: &Config, profile: Profile) -> Result<Path, PlanError
     Path::new(s, &wps, profile, crate::trajectory::ViaVelocity::Spong)
 }
 
-/// Follows `reference` from t = 0 and returns the per-axis RMSE over
-/// `[from, until]` (simulated time, s).
+/// Holds the start for `hold` seconds (simulated), then follows `reference`
+/// and returns the per-axis RMSE over `[from, until]`, times counted from
+/// the reference's start (s).
+#[allow(clippy::too_many_arguments)]
 pub fn run_reference(
     cfg: &Config,
     controller: Controller,
     reference: Box<dyn Reference + Send>,
+    hold: f64,
     from: f64,
     until: f64,
     factor: f64,
 ) -> Result<AxisRmse, ScenarioError> {
     let mut cl = ClosedLoop::with_controller(cfg, controller);
+    cl.run_until(hold, |_| {})?;
     cl.controller.start_motion(reference);
+    let start = cl.plant.truth().time;
+    let (from, until) = (from + start, until + start);
     let mut sq = [0.0f64; 3];
     let mut n = 0u64;
     cl.run_until(until, |t| {
@@ -350,7 +356,14 @@ pub fn varied_model(cfg: &Config, which: MassVariation, factor: f64) -> ModelPar
     m
 }
 
-/// One row of tables 1-3, the path planned with the controller's profile and shaping.
+/// How long the controller holds the start before the path of tables 1-3,
+/// s: on the real robot the controller runs before a trajectory starts, so a
+/// wrong model mass shows in the tracking, not in a start from open loop.
+pub const MASS_ROW_HOLD_S: f64 = 2.0;
+
+/// One row of tables 1-3, the path planned with the controller's profile and
+/// shaping, after [`MASS_ROW_HOLD_S`] at the start; the RMSE over the path
+/// and 1 s after it.
 pub fn mass_row(
     cfg: &Config,
     which: MassVariation,
@@ -361,7 +374,7 @@ pub fn mass_row(
     let ctrl = Controller::with_model(cfg, gains, varied_model(cfg, which, factor))?;
     let path = ctrl.shape(robustness_path(cfg, ctrl.kind().profile())?);
     let until = path.duration() + 1.0;
-    run_reference(cfg, ctrl, path, 0.0, until, factor)
+    run_reference(cfg, ctrl, path, MASS_ROW_HOLD_S, 0.0, until, factor)
 }
 
 /// The pendulum's resonance frequency under a held connection point, f0 = √(g/l) / 2π, Hz.
@@ -376,7 +389,7 @@ pub fn excitation_row(cfg: &Config, fraction: f64) -> Result<AxisRmse, ScenarioE
     let f = fraction * pendulum_f0(cfg);
     let s = Sinusoid::new(cfg.start_reflector(), Vector3::y(), 0.1, f, 2.0, 10.0)?;
     let ctrl = Controller::new(cfg)?;
-    run_reference(cfg, ctrl, Box::new(s), 2.0, 10.0, fraction)
+    run_reference(cfg, ctrl, Box::new(s), 0.0, 2.0, 10.0, fraction)
 }
 
 #[cfg(test)]
@@ -513,5 +526,69 @@ mod controller_tests {
             shaped.duration()
         );
         assert!((shaped.sample(10.0).pos - path.sample(10.0).pos).norm() < 1e-12);
+    }
+
+    fn flat(d: Disturbance, adaptation: f64) -> Config {
+        let mut c = Config {
+            controller: "flat".into(),
+            disturbance: d,
+            gains: crate::control::gains::Gains::default_for("flat"),
+            ..Config::default()
+        };
+        c.gains.mass_adaptation_s = adaptation;
+        c
+    }
+
+    fn worst_ratio(a: &AxisRmse, b: &AxisRmse) -> f64 {
+        (a.rmse_x_m / b.rmse_x_m)
+            .max(a.rmse_y_m / b.rmse_y_m)
+            .max(a.rmse_z_m / b.rmse_z_m)
+    }
+
+    /// Table 1 of the paper for the flat law: with the mass estimate on, a
+    /// model of m1 wrong by 10x or 1.9x tracks within 1.5x of the right
+    /// model on every axis; with it off, the same rows are far off.
+    #[test]
+    fn a_wrong_mass_in_d_is_learned_and_the_tracking_stays_nominal() {
+        let on = flat(Disturbance::Realistic, 0.5);
+        let nominal = mass_row(&on, MassVariation::M1InD, 1.0).unwrap();
+        for f in [0.1, 1.9] {
+            let row = mass_row(&on, MassVariation::M1InD, f).unwrap();
+            assert!(
+                worst_ratio(&row, &nominal) < 1.5,
+                "{f}: {row:?} vs {nominal:?}"
+            );
+        }
+        let off = flat(Disturbance::Realistic, 0.0);
+        let nominal_off = mass_row(&off, MassVariation::M1InD, 1.0).unwrap();
+        let row = mass_row(&off, MassVariation::M1InD, 0.1).unwrap();
+        assert!(
+            worst_ratio(&row, &nominal_off) > 3.0,
+            "{row:?} vs {nominal_off:?}"
+        );
+    }
+
+    /// Table 3 for the flat law: a model of m2 wrong by 10x splits the force
+    /// between the connection point and the reflector wrongly until the
+    /// swing of the path tells m2 apart; the estimate then finds it.
+    #[test]
+    fn the_reflector_mass_is_told_apart_by_the_swing() {
+        let c = flat(Disturbance::Sensors, 0.5);
+        let model = varied_model(&c, MassVariation::M2InDamping, 0.1);
+        let ctrl = Controller::with_model(&c, c.gains.clone(), model).unwrap();
+        let path = ctrl.shape(robustness_path(&c, ctrl.kind().profile()).unwrap());
+        let mut cl = ClosedLoop::with_controller(&c, ctrl);
+        cl.run_until(1.0, |_| {}).unwrap();
+        // At rest nothing tells m2 apart: it is still the model's.
+        let (whole, m2) = cl.controller.mass_estimate().unwrap();
+        assert!(
+            (whole - 0.7).abs() < 0.01 && (m2 - 0.02).abs() < 1e-3,
+            "{whole} {m2}"
+        );
+        cl.controller.start_motion(path);
+        cl.run_until(8.0, |_| {}).unwrap();
+        let (whole, m2) = cl.controller.mass_estimate().unwrap();
+        assert!((whole - 0.7).abs() < 0.01, "M = {whole}");
+        assert!((m2 - 0.2).abs() < 0.02, "m2 = {m2}");
     }
 }

@@ -178,6 +178,12 @@ impl Pilot {
         self.estimate
     }
 
+    /// The online estimate of the end effector's and the reflector's mass
+    /// (kg), where the gains switch it on.
+    pub fn mass_estimate(&self) -> Option<(f64, f64)> {
+        self.controller.mass_estimate()
+    }
+
     /// The gains in use.
     pub fn gains(&self) -> &Gains {
         self.controller.gains()

@@ -37,7 +37,7 @@ use crate::control::{plan, Config, Design, Gains, GainsError, GoalFrame, Leg, Pa
 use crate::goals::{GoalEvent, GoalStatus};
 use crate::latest::Latest;
 use crate::plant::{Plant, PlantError};
-use crate::snapshot::{FaultReason, Mode, Pendulum, Snapshot};
+use crate::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
 use crate::ticker::{jitter_histogram, Ticker};
 
 /// A goal is done when, after its path ends, the estimated reflector is this
@@ -616,6 +616,13 @@ impl ControlLoop {
             cable_lengths: self.lengths,
             saturated: self.saturated,
             deadline_misses: misses,
+            estimated_mass: self
+                .pilot
+                .mass_estimate()
+                .map(|(end_effector_kg, reflector_kg)| EstimatedMass {
+                    end_effector_kg,
+                    reflector_kg,
+                }),
         }
     }
 

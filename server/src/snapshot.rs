@@ -72,6 +72,17 @@ pub struct Pendulum {
     pub phi_dot: f64,
 }
 
+/// The controller's online estimate of the end effector's masses
+/// (`gains.mass_adaptation_s`; see `cabletwin_core::control::adaptation`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+pub struct EstimatedMass {
+    /// The whole end effector, connection point and reflector, kg.
+    pub end_effector_kg: f64,
+    /// The reflector, kg: told apart while a planned swing runs (`flat`),
+    /// else the model's.
+    pub reflector_kg: f64,
+}
+
 /// One state sample (api.md, "State fields").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
 pub struct Snapshot {
@@ -109,6 +120,8 @@ pub struct Snapshot {
     pub saturated: bool,
     /// Deadline misses of the control loop since start.
     pub deadline_misses: u64,
+    /// The online mass estimate; null while `gains.mass_adaptation_s` is 0.
+    pub estimated_mass: Option<EstimatedMass>,
 }
 
 impl Snapshot {
@@ -132,6 +145,7 @@ impl Snapshot {
             cable_lengths: [0.0; 3],
             saturated: false,
             deadline_misses: 0,
+            estimated_mass: None,
         }
     }
 }
@@ -165,6 +179,7 @@ mod tests {
             "cable_lengths",
             "saturated",
             "deadline_misses",
+            "estimated_mass",
         ];
         want.sort();
         assert_eq!(keys, want);

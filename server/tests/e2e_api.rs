@@ -65,6 +65,19 @@ async fn health_answers() {
     }
     assert_eq!(st["mode"], "holding");
     assert!(st["fault_reason"].is_null());
+    // Beyond api.md: the online mass estimate finds the built-in robot's
+    // 0.5 + 0.2 kg from the cable forces at rest.
+    let m = &st["estimated_mass"];
+    let whole = m["end_effector_kg"].as_f64().unwrap_or(f64::NAN);
+    assert!((whole - 0.7).abs() < 0.02, "estimated mass {m}");
+    assert_eq!(m["reflector_kg"].as_f64(), Some(0.2), "{m}");
+    let h = s.get("/api/health").await.1;
+    assert!(
+        h["controllers"]
+            .as_array()
+            .is_some_and(|c| c.iter().any(|x| x == "flat")),
+        "{h}"
+    );
 }
 
 /// A goal of 0.1 m along +x in 1.5 s: succeeded, and the true reflector is

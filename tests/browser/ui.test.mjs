@@ -199,6 +199,31 @@ test('a gain edited in the form is applied', { skip, timeout: TEST_TIMEOUT }, as
   await shot('04-gains-applied');
 });
 
+test('the controller is switched from the form at rest, and numbers read cleanly', { skip, timeout: TEST_TIMEOUT }, async () => {
+  // the choices come from GET /api/health
+  const health = await api('GET', '/api/health');
+  assert.ok(Array.isArray(health.body.controllers) && health.body.controllers.includes('flat'), JSON.stringify(health.body));
+  await page.waitForSelector('#gain-controller option[value="flat"]', { state: 'attached' });
+  const options = await page.$$eval('#gain-controller option', (os) => os.map((o) => o.value));
+  assert.deepEqual(options, health.body.controllers);
+  // an untouched form is not dirty, and no number shows float noise
+  assert.equal(await page.isDisabled('#gains-submit'), true, 'nothing edited yet');
+  const dither = await page.inputValue('#gain-dither');
+  assert.ok(dither.replace(/[-.]/g, '').length <= 12, `dither shown as ${dither}`);
+  await until(async () => (await api('GET', '/api/state')).body.mode === 'holding', 'the robot at rest');
+  const was = (await api('GET', '/api/gains')).body.controller;
+  for (const want of ['flat', was]) {
+    await page.selectOption('#gain-controller', want);
+    await page.click('#gains-submit');
+    await page.waitForFunction((w) => document.getElementById('gain-controller').value === w && document.getElementById('gains-submit').disabled, want);
+    await until(async () => (await api('GET', '/api/gains')).body.controller === want, `controller ${want} on the server`);
+    assert.equal(await page.isHidden('#gains-error'), true, await page.textContent('#gains-error'));
+    if (want === 'flat') await shot('05-controller-flat');
+  }
+  // the online mass estimate is on by default and shown in kg
+  await page.waitForFunction(() => / kg /.test(document.getElementById('estimated-mass').textContent));
+});
+
 test('the damping switch turns damping off and on', { skip, timeout: TEST_TIMEOUT }, async () => {
   await page.waitForSelector('#damping-toggle:not([disabled])');
   const g0 = await api('GET', '/api/gains');
@@ -208,7 +233,7 @@ test('the damping switch turns damping off and on', { skip, timeout: TEST_TIMEOU
     await page.click('#damping-toggle');
     await page.waitForSelector(`#damping-toggle[aria-checked="${want}"]:not([disabled])`);
     await until(async () => (await api('GET', '/api/gains')).body.damping.enabled === want, `damping.enabled = ${want} on the server`);
-    if (want !== was) await shot('05-damping-toggled');
+    if (want !== was) await shot('06-damping-toggled');
   }
 });
 
@@ -221,7 +246,7 @@ test('the layout fits laptop and tablet widths', { skip, timeout: TEST_TIMEOUT }
     await page.waitForFunction((width) => window.innerWidth === width, w);
     const sw = await page.evaluate(() => document.scrollingElement.scrollWidth);
     assert.ok(sw <= w, `no horizontal scrolling at ${w} px (scrollWidth ${sw})`);
-    await shot(`06-layout-${w}`);
+    await shot(`07-layout-${w}`);
   }
   assert.deepEqual(pageErrors, [], 'no script errors on the page');
 });

@@ -78,6 +78,10 @@ impl Default for DampingGains {
     }
 }
 
+/// Shortest time constant of the mass estimate, s: faster, it would follow
+/// the winch friction and the sensor noise.
+pub const MIN_MASS_ADAPTATION_S: f64 = 0.05;
+
 /// All gains of the controller in use (`GET /api/gains`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -110,6 +114,11 @@ pub struct Gains {
     /// Fraction (0 to 1) of the configured Coulomb winch friction the
     /// controller feeds forward on the planned cable speed.
     pub friction_compensation: f64,
+    /// Time constant of the online estimate of the mass in `D(x)` (eq. 31)
+    /// from Newton's law of the connection point, s (see
+    /// [`super::adaptation`]); 0 keeps the model's mass as configured. At
+    /// least 0.05 s where on.
+    pub mass_adaptation_s: f64,
 }
 
 impl Default for Gains {
@@ -125,6 +134,7 @@ impl Default for Gains {
             dither: 10.0 / 3.0,
             dither_hz: 20.0,
             friction_compensation: 0.0,
+            mass_adaptation_s: 0.5,
         }
     }
 }
@@ -211,6 +221,16 @@ impl Gains {
             return Err(GainsError::new(
                 "integral_band",
                 format!("must be a finite number > 0, got {}", self.integral_band),
+            ));
+        }
+        finite_nonneg("mass_adaptation_s", self.mass_adaptation_s)?;
+        if self.mass_adaptation_s > 0.0 && self.mass_adaptation_s < MIN_MASS_ADAPTATION_S {
+            return Err(GainsError::new(
+                "mass_adaptation_s",
+                format!(
+                    "must be 0 (off) or at least {MIN_MASS_ADAPTATION_S} s, got {}",
+                    self.mass_adaptation_s
+                ),
             ));
         }
         if self.friction_compensation > 1.0 {
@@ -316,6 +336,14 @@ mod tests {
             (
                 Box::new(|g| g.friction_compensation = 2.0),
                 "friction_compensation",
+            ),
+            (
+                Box::new(|g| g.mass_adaptation_s = 0.01),
+                "mass_adaptation_s",
+            ),
+            (
+                Box::new(|g| g.mass_adaptation_s = f64::NAN),
+                "mass_adaptation_s",
             ),
         ];
         for (mutate, field) in cases {

@@ -7,6 +7,7 @@
 //! | [`filters`] | the first-order filters of the coupling | sec. 3.3 |
 //! | [`design`] | linearization, LQR design, coupled stability check | eq. 42-46 |
 //! | [`flat`] | the reflector as a flat output: the full pendulum model inverted | beyond the paper |
+//! | [`adaptation`] | online estimate of the mass in `D(x)` | beyond the paper (eq. 31) |
 //! | [`gains`] | the gains object of the API, validated | api.md |
 //! | [`planner`] | goals to reference paths, refused outside the workspace | sec. 3.1 |
 //!
@@ -14,6 +15,7 @@
 //! the reflector's reference into one periodic discrete block: input the
 //! [`Measurement`] of one period, output the cable forces.
 
+pub mod adaptation;
 pub mod damping;
 pub mod design;
 pub mod filters;
@@ -30,6 +32,7 @@ use crate::geometry::CableGeometry;
 use crate::sensors::Measurement;
 use crate::trajectory::{RefSample, Reference};
 
+use adaptation::MassEstimator;
 use damping::{DampingOutput, GeometricFeedForward, PendulumDamping};
 use design::{Design, ModelParams};
 use flat::FlatFeedForward;
@@ -128,6 +131,8 @@ struct Law {
     flat: Option<FlatFeedForward>,
     damping: PendulumDamping,
     position: PositionLoop,
+    /// Online estimate of the end effector's masses, where on.
+    mass: Option<MassEstimator>,
     damping_on: bool,
     friction_ff: f64,
     integral_band: f64,
@@ -164,6 +169,19 @@ impl Law {
         } else {
             Vector3::new(0.0, 0.0, 1.0)
         };
+        if let Some(m) = &self.mass {
+            // The estimate is of the whole end effector; the flat law
+            // compensates the pendulum's reaction and inverts m1 alone.
+            let law_mass = match self.flat.as_mut() {
+                Some(f) => {
+                    f.m2 = m.reflector_mass();
+                    m.mass() - m.reflector_mass()
+                }
+                None => m.mass(),
+            };
+            self.position.mass = law_mass;
+            self.damping.mass = law_mass;
+        }
         let geometric = self.ff.step(w, &est.reflector, &ff_mask, dt);
         // The flat controller: the connection point's reference and the
         // planned pendulum from the flatness map, the pendulum's reaction
@@ -224,6 +242,22 @@ impl Law {
             &mask,
             dt,
         );
+        if let Some(m) = self.mass.as_mut() {
+            // Held at rest and settled (the integrators' turn) and while the
+            // applied force is not the commanded one.
+            let update = !gate && !out.saturated && !out.singular;
+            let u = self.geometry.unit_matrix(&est.connection_point);
+            // The flat plan's relative acceleration of the reflector.
+            let relative = self.flat.is_some().then(|| w.acc - cp.acc);
+            m.step(
+                &est.connection_point_velocity,
+                &u,
+                &out.forces,
+                relative.as_ref(),
+                update,
+                dt,
+            );
+        }
         (out, axis, d)
     }
 }
@@ -256,6 +290,8 @@ pub struct Controller {
     coulomb: f64,
     static_friction: f64,
     l: f64,
+    /// Measurement delay of the sensors, periods (the mass estimate lines up with it).
+    delay: usize,
 }
 
 impl std::fmt::Debug for Controller {
@@ -336,6 +372,11 @@ impl Controller {
                 cfg.force_max,
                 hold_forces,
             ),
+            mass: mass_estimator_for(
+                &model,
+                &gains,
+                cfg.effective_sensors().delay_periods as usize,
+            ),
             damping_on: kind.damps() && d.enabled,
             friction_ff: gains.friction_compensation * cfg.effective_friction().coulomb_n,
             integral_band: gains.integral_band,
@@ -364,6 +405,7 @@ impl Controller {
             coulomb: cfg.effective_friction().coulomb_n,
             static_friction: cfg.effective_friction().static_n,
             l: cfg.l,
+            delay: cfg.effective_sensors().delay_periods as usize,
         })
     }
 
@@ -380,6 +422,21 @@ impl Controller {
     /// The controller's model.
     pub fn model(&self) -> &ModelParams {
         &self.model
+    }
+
+    /// The mass the exact linearization inverts now (eq. 31): the model's,
+    /// or its online estimate where `mass_adaptation_s` is on, kg.
+    pub fn position_mass(&self) -> f64 {
+        self.law.position.mass
+    }
+
+    /// The online estimate of the end effector's whole mass and of the
+    /// reflector's mass (kg), where `mass_adaptation_s` is on.
+    pub fn mass_estimate(&self) -> Option<(f64, f64)> {
+        self.law
+            .mass
+            .as_ref()
+            .map(|m| (m.mass(), m.reflector_mass()))
     }
 
     /// Which law runs.
@@ -444,8 +501,16 @@ impl Controller {
         );
         self.law.damping_on = kind.damps() && d.enabled;
         self.law.flat = flat_for(kind, &self.model);
-        self.law.position.mass = position_mass_for(kind, &self.model);
-        self.law.damping.mass = self.law.position.mass;
+        // The mass estimate carries over while it estimates the same mass
+        // (same law) and stays on; otherwise the law starts from the model.
+        match (self.law.mass.as_mut(), gains.mass_adaptation_s > 0.0) {
+            (Some(m), true) if kind == self.kind => m.set_forgetting(gains.mass_adaptation_s),
+            _ => {
+                self.law.mass = mass_estimator_for(&self.model, &gains, self.delay);
+                self.law.position.mass = position_mass_for(kind, &self.model);
+                self.law.damping.mass = self.law.position.mass;
+            }
+        }
         self.law.friction_ff = gains.friction_compensation * self.coulomb;
         self.law.integral_band = gains.integral_band;
         self.law.dither = (gains.dither * self.static_friction, gains.dither_hz);
@@ -562,6 +627,20 @@ fn flat_for(kind: ControllerKind, model: &ModelParams) -> Option<FlatFeedForward
         l: model.l,
         g: model.g,
         m2: model.damping_m2,
+    })
+}
+
+/// The online estimate of the end effector's mass, where the gains switch it on.
+fn mass_estimator_for(model: &ModelParams, gains: &Gains, delay: usize) -> Option<MassEstimator> {
+    (gains.mass_adaptation_s > 0.0).then(|| {
+        MassEstimator::new(
+            model.position_mass,
+            model.damping_m2,
+            model.g,
+            gains.mass_adaptation_s,
+            model.force_lag,
+            delay,
+        )
     })
 }
 
@@ -712,5 +791,33 @@ mod tests {
         g.integral = 1e5; // beyond a1·a0: the position loop itself is unstable
         assert!(c.set_gains(g).is_err());
         assert_eq!(c.gains(), &before);
+    }
+
+    /// The paper's lumped `D(x)` mass, wrong by 10x in the model, is found
+    /// at rest from the cable forces within a second, and a gains change
+    /// keeps the estimate.
+    #[test]
+    fn the_whole_mass_is_found_at_rest_and_kept_across_a_gains_change() {
+        let cfg = Config {
+            disturbance: Disturbance::Sensors,
+            ..Config::default()
+        };
+        let model = crate::scenario::varied_model(&cfg, crate::scenario::MassVariation::M1InD, 0.1);
+        let ctrl = Controller::with_model(&cfg, cfg.gains.clone(), model).unwrap();
+        assert_eq!(ctrl.position_mass(), 0.25);
+        let mut cl = ClosedLoop::with_controller(&cfg, ctrl);
+        cl.run_until(1.0, |_| {}).unwrap();
+        let (whole, _) = cl.controller.mass_estimate().unwrap();
+        assert!((whole - 0.7).abs() < 0.01, "{whole}");
+        assert_eq!(cl.controller.position_mass(), whole);
+        let mut g = cl.controller.gains().clone();
+        g.position.poles = [-12.0, -12.0];
+        cl.controller.set_gains(g.clone()).unwrap();
+        assert_eq!(cl.controller.mass_estimate().unwrap().0, whole);
+        // Off: back to the model's mass.
+        g.mass_adaptation_s = 0.0;
+        cl.controller.set_gains(g).unwrap();
+        assert_eq!(cl.controller.mass_estimate(), None);
+        assert_eq!(cl.controller.position_mass(), 0.25);
     }
 }

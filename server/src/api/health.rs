@@ -17,6 +17,8 @@ pub struct Health {
     pub plant: PlantKind,
     /// Simulated (plant) time, s.
     pub time: f64,
+    /// The controllers this server offers (values of `gains.controller`).
+    pub controllers: &'static [&'static str],
 }
 
 /// The server accepts requests.
@@ -27,5 +29,6 @@ pub async fn health(State(app): State<AppState>) -> Json<Health> {
         status: "ok",
         plant: app.inner.plant,
         time: app.snapshot().time,
+        controllers: cabletwin_core::CONTROLLERS,
     })
 }

@@ -45,6 +45,7 @@ impl Modify for BearerAuth {
         crate::snapshot::Snapshot,
         crate::snapshot::Mode,
         crate::snapshot::Pendulum,
+        crate::snapshot::EstimatedMass,
         crate::goals::GoalRequest,
         crate::goals::GoalView,
         crate::goals::GoalStatus,
