@@ -14,6 +14,8 @@ run compare_fast_sensors compare --scenario fast --config configs/sensors.toml
 run compare_fast_realistic compare --scenario fast
 run headline_ideal headline --config configs/ideal.toml --out "$out/headline_ideal"
 run compare_headline_heavy compare --config configs/heavy.toml
+for r in heavy short-rod long-rod; do run "compare_fast_$r" compare --scenario fast --config "configs/$r.toml"; done
 run robustness_el_lqr robustness --out "$out/robustness_el_lqr"
-run robustness_flat robustness --controller flat
+for c in el el_lqr_zv el_lqr_zvd flat; do run "robustness_$c" robustness --controller "$c"; done
+run robustness_flat_fixed_mass robustness --controller flat --config configs/fixed-mass.toml
 run throughput throughput

@@ -575,4 +575,24 @@ mod tests {
         c.disturbance = Disturbance::Realistic;
         assert_eq!(c.effective_friction().static_n, 0.03);
     }
+
+    /// The configs the README's figures use all load, and each designs a
+    /// controller (a refused gain or robot would break `scripts/figures.sh`).
+    #[test]
+    fn every_shipped_config_loads_and_designs() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let cfg = Config::from_toml_str(&text)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                crate::control::Controller::new(&cfg)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 6, "{n} configs in {}", dir.display());
+    }
 }

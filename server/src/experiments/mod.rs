@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use cabletwin_core::config::Config;
+use cabletwin_core::control::gains::Gains;
 use cabletwin_core::control::Controller;
 use cabletwin_core::scenario::{
     self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, Tick, EXCITATION_FACTORS,
@@ -117,10 +118,11 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
                 ),
             ));
         }
-        if *c != cfg.controller {
-            cfg.gains = cabletwin_core::control::gains::Gains::default_for(c);
-        }
+        // The config's gains drive the chosen controller (they are one set
+        // for all controllers; `mass_adaptation_s = 0` in the config holds
+        // for `--controller flat` too).
         cfg.controller = c.clone();
+        cfg.gains.controller = c.clone();
     }
     let extra_ok = name == "compare";
     if !opts.args.is_empty() && !extra_ok {
@@ -406,11 +408,10 @@ fn compare(
     let runs: Vec<Result<MoveRun, String>> = controllers
         .par_iter()
         .map(|c| {
-            // The config's gains for its own controller, each other one at its defaults.
-            let gains = if *c == cfg.controller {
-                cfg.gains.clone()
-            } else {
-                cabletwin_core::control::gains::Gains::default_for(c)
+            // The config's gains for every controller (one set serves all).
+            let gains = Gains {
+                controller: c.to_string(),
+                ..cfg.gains.clone()
             };
             let cfg = Config {
                 controller: c.to_string(),
