@@ -177,7 +177,6 @@ async function loadConfig() {
       ...(fmax !== null ? [{ value: fmax, label: `max ${fmax} N` }] : []),
     ]);
     const info = [];
-    if (config.controller) info.push(`controller ${config.controller}`);
     if (config.disturbance) info.push(`disturbance ${config.disturbance}`);
     if (num(config.control_rate_hz) !== null) info.push(`control ${config.control_rate_hz} Hz`);
     if (num(config.l) !== null) info.push(`rod ${config.l} m`);
@@ -214,7 +213,7 @@ function setRerun(url, from) {
 const serverInfo = {};
 function setServerInfo(from, text) {
   serverInfo[from] = text;
-  setText('server-info', [serverInfo.health, serverInfo.config].filter(Boolean).join(' · '));
+  setText('server-info', [serverInfo.health, serverInfo.gains, serverInfo.config].filter(Boolean).join(' · '));
 }
 
 // ---------- connection status ----------
@@ -478,6 +477,8 @@ function showGainsError(text, status) {
 
 function applyGainsInUse(g, { keepEdits = false } = {}) {
   gainsInUse = g;
+  // the controller in use (switchable at rest), not the one the server started with
+  setServerInfo('gains', g && typeof g.controller === 'string' ? `controller ${g.controller}` : '');
   if (keepEdits && gainsForm.dirty) {
     gainsForm.gains = g;
     gainsForm.refreshDirty();

@@ -218,6 +218,7 @@ test('the controller is switched from the form at rest, and numbers read cleanly
     await page.waitForFunction((w) => document.getElementById('gain-controller').value === w && document.getElementById('gains-submit').disabled, want);
     await until(async () => (await api('GET', '/api/gains')).body.controller === want, `controller ${want} on the server`);
     assert.equal(await page.isHidden('#gains-error'), true, await page.textContent('#gains-error'));
+    await page.waitForFunction((w) => document.getElementById('server-info').textContent.includes(`controller ${w}`), want);
     if (want === 'flat') await shot('05-controller-flat');
   }
   // the online mass estimate is on by default and shown in kg
