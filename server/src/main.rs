@@ -65,7 +65,8 @@ struct ServeArgs {
     /// Stream to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy).
     #[arg(long, value_name = "URL")]
     rerun_connect: Option<String>,
-    /// Host a Rerun gRPC server on 127.0.0.1:9876 that viewers connect to.
+    /// Host a Rerun gRPC server on 127.0.0.1:9876 that viewers connect to,
+    /// and the Rerun web viewer (built in) on http://127.0.0.1:9090.
     #[arg(long)]
     rerun_serve: bool,
     /// Sleep-only waits in the control loop (less CPU, more jitter).

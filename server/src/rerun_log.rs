@@ -67,11 +67,19 @@ impl RerunSinks {
 /// Port of the gRPC server of `--rerun-serve`.
 pub const SERVE_PORT: u16 = 9876;
 
+/// Port of the web viewer of `--rerun-serve` (the viewer is built into the
+/// binary: no network needed).
+pub const WEB_VIEWER_PORT: u16 = 9090;
+
 /// A running logger.
 pub struct RerunLogger {
     /// Feed it here.
     pub tx: Sender<RerunMsg>,
+    /// The web viewer's page, connected to the gRPC server (`--rerun-serve`).
+    pub web_url: Option<String>,
     handle: JoinHandle<()>,
+    /// Serves the web viewer until dropped.
+    _web: Option<re_web_viewer_server::WebViewerServer>,
 }
 
 impl RerunLogger {
@@ -91,13 +99,62 @@ pub struct RerunError(pub String);
 /// the logger thread.
 pub fn spawn(sinks: &RerunSinks, cfg: &Config) -> Result<RerunLogger, RerunError> {
     let rec = open(sinks)?;
+    let (web, web_url) = if sinks.serve {
+        let (w, url) = web_viewer()?;
+        (Some(w), Some(url))
+    } else {
+        (None, None)
+    };
     let (tx, rx) = crossbeam_channel::bounded::<RerunMsg>(4096);
     let cfg = cfg.clone();
     let handle = std::thread::Builder::new()
         .name("rerun".into())
         .spawn(move || logger(rec, rx, &cfg))
         .map_err(|e| RerunError(format!("cannot start the rerun thread: {e}")))?;
-    Ok(RerunLogger { tx, handle })
+    Ok(RerunLogger {
+        tx,
+        web_url,
+        handle,
+        _web: web,
+    })
+}
+
+/// Hosts the web viewer on 127.0.0.1:[`WEB_VIEWER_PORT`], pointed at the
+/// gRPC server; returns it and the page's URL.
+fn web_viewer() -> Result<(re_web_viewer_server::WebViewerServer, String), RerunError> {
+    let proxy = format!("rerun+http://127.0.0.1:{SERVE_PORT}/proxy");
+    let server = rerun::web_viewer::WebViewerConfig {
+        bind_ip: "127.0.0.1".into(),
+        web_port: re_web_viewer_server::WebViewerServerPort(WEB_VIEWER_PORT),
+        connect_to: vec![proxy.clone()],
+        open_browser: false,
+        ..Default::default()
+    }
+    .host_web_viewer()
+    .map_err(|e| {
+        RerunError(format!(
+            "--rerun-serve: cannot host the web viewer on port {WEB_VIEWER_PORT}: {e}"
+        ))
+    })?;
+    let url = format!(
+        "http://127.0.0.1:{WEB_VIEWER_PORT}/?url={}",
+        percent_encode(&proxy)
+    );
+    tracing::info!("rerun: web viewer at {url}");
+    Ok((server, url))
+}
+
+/// Percent-encodes everything but ASCII letters and digits (the viewer's `url` argument).
+fn percent_encode(s: &str) -> String {
+    s.bytes()
+        .map(|b| {
+            if b.is_ascii_alphanumeric() {
+                (b as char).to_string()
+            } else {
+                format!("%{b:02X}")
+            }
+        })
+        .collect()
 }
 
 fn open(sinks: &RerunSinks) -> Result<RecordingStream, RerunError> {

@@ -168,6 +168,7 @@ impl Twin {
                 goals_lock: tokio::sync::Mutex::new(()),
                 shared: shared.clone(),
                 rerun: rerun.as_ref().map(|r| r.tx.clone()),
+                rerun_web_url: rerun.as_ref().and_then(|r| r.web_url.clone()),
             }),
             closing: Arc::new(closing),
         };

@@ -67,3 +67,33 @@ async fn rrd_file_is_written_and_readable() {
     // 100 samples per simulated second for > 1.5 s.
     assert!(rows["/plots/forces/f1"] >= 150, "{rows:?}");
 }
+
+/// `--rerun-serve` hosts the built-in web viewer next to the gRPC server;
+/// `/api/health` links it (the web UI shows the link) and the page loads
+/// without any network.
+#[tokio::test]
+async fn rerun_serve_hosts_the_web_viewer() {
+    let s = start_server(BIN, &["--speed", "10", "--rerun-serve"]).await;
+    let (status, h) = s.get("/api/health").await;
+    assert_eq!(status, 200);
+    let url = h["rerun_web_url"]
+        .as_str()
+        .expect("rerun_web_url")
+        .to_string();
+    assert!(
+        url.starts_with(
+            "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127%2E0%2E0%2E1%3A9876%2Fproxy"
+        ),
+        "{url}"
+    );
+    let page = s.http.get(&url).send().await.expect("the viewer answers");
+    assert_eq!(page.status().as_u16(), 200);
+    let html = page.text().await.unwrap();
+    assert!(
+        html.contains("re_viewer"),
+        "not the viewer's page: {html:.200}"
+    );
+    // Without --rerun-serve there is no viewer to link.
+    let plain = start_server(BIN, &["--speed", "10"]).await;
+    assert!(plain.get("/api/health").await.1["rerun_web_url"].is_null());
+}

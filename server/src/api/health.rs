@@ -19,6 +19,9 @@ pub struct Health {
     pub time: f64,
     /// The controllers this server offers (values of `gains.controller`).
     pub controllers: &'static [&'static str],
+    /// The Rerun web viewer's page, live on this server's stream
+    /// (`--rerun-serve`), or null.
+    pub rerun_web_url: Option<String>,
 }
 
 /// The server accepts requests.
@@ -30,5 +33,6 @@ pub async fn health(State(app): State<AppState>) -> Json<Health> {
         plant: app.inner.plant,
         time: app.snapshot().time,
         controllers: cabletwin_core::CONTROLLERS,
+        rerun_web_url: app.inner.rerun_web_url.clone(),
     })
 }

@@ -86,6 +86,8 @@ pub struct Inner {
     pub shared: Arc<LoopShared>,
     /// Planned paths to the Rerun logger.
     pub rerun: Option<crossbeam_channel::Sender<RerunMsg>>,
+    /// The Rerun web viewer's page (`--rerun-serve`).
+    pub rerun_web_url: Option<String>,
 }
 
 impl AppState {
