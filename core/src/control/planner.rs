@@ -88,7 +88,8 @@ pub fn check_sample(cfg: &Config, s: &RefSample) -> Result<Vector3<f64>, Workspa
 /// Plans a goal from the reflector at rest at `start` through `legs` (in
 /// `frame`), with the reference `profile`. Legs without a duration get the
 /// shortest one within the config's `limits` and the cable force limits;
-/// given durations are kept and only checked against the forces.
+/// given durations are kept and only checked against the workspace and the
+/// forces (also when the goal mixes timed and untimed legs).
 pub fn plan_goal(
     cfg: &Config,
     start: Vector3<f64>,
@@ -131,19 +132,11 @@ pub fn plan_goal(
             reason,
         })?;
     }
-    let all_timed = legs.iter().all(|l| l.duration.is_some());
-    let limits = if all_timed {
-        Limits {
-            v_max: f64::INFINITY,
-            a_max: f64::INFINITY,
-            j_max: None,
-        }
-    } else {
-        Limits {
-            v_max: cfg.limits.v_max,
-            a_max: cfg.limits.a_max,
-            j_max: None,
-        }
+    // The limits bind only the legs the planner times (see `plan_path`).
+    let limits = Limits {
+        v_max: cfg.limits.v_max,
+        a_max: cfg.limits.a_max,
+        j_max: None,
     };
     let opts = SearchOptions {
         step: cfg.dt().max(1e-3),
@@ -326,5 +319,35 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("empty"), "{e}");
+    }
+
+    /// A goal mixing a leg timed faster than `limits.v_max` with an untimed
+    /// one: the timed leg keeps its pace (only the forces bind it), the
+    /// untimed one is planned within the limits.
+    #[test]
+    fn a_timed_leg_faster_than_the_limits_keeps_its_pace_beside_an_untimed_one() {
+        let cfg = Config::default();
+        let s = cfg.start_reflector();
+        // 0.2 m in 0.6 s: a cubic peaks at 1.5 · 0.2 / 0.6 = 0.5 m/s > v_max 0.25.
+        let legs = [
+            leg(s.x + 0.2, s.y, s.z, Some(0.6)),
+            leg(s.x + 0.2, s.y + 0.1, s.z, None),
+        ];
+        let p = plan_goal(&cfg, s, &legs, Frame::Reflector, Profile::Cubic).unwrap();
+        assert!(p.duration() > 0.6);
+        let peak = |a: f64, b: f64| {
+            let mut v: f64 = 0.0;
+            let mut t = a;
+            while t <= b {
+                v = v.max(p.sample(t).vel.norm());
+                t += 1e-3;
+            }
+            v
+        };
+        assert!(peak(0.0, 0.3) > 0.4, "the timed leg is as fast as asked");
+        assert!(
+            peak(0.7, p.duration()) <= cfg.limits.v_max * (1.0 + 1e-6),
+            "the untimed leg keeps to v_max"
+        );
     }
 }

@@ -183,7 +183,8 @@ pub struct Leg {
 /// A path through `legs` (api.md's `waypoints`, durations optional) that
 /// keeps within `limits` and passes `feasible` at every sample.
 ///
-/// Legs with a duration keep it. The others get `λ · T_i`, with `T_i` the
+/// Legs with a duration keep it, and only `feasible` binds them (the caller
+/// chose that pace); `limits` bind the others, which get `λ · T_i`, with `T_i` the
 /// rest-to-rest [`min_duration`] of the leg (a zero-length leg counts
 /// `opts.tol`) and one common factor `λ` searched by [`search_duration`]
 /// over the free legs' total. With via-point velocities a leg's peaks differ
@@ -233,24 +234,47 @@ pub fn plan_path(
         base.push(t);
         prev = leg.target;
     }
-    let build = |lambda: f64| -> Result<Path, PlanError> {
-        let w: Vec<Waypoint> = legs
-            .iter()
+    let durations = |lambda: f64| -> Vec<f64> {
+        legs.iter()
             .zip(&base)
-            .map(|(leg, &t)| Waypoint {
-                target: leg.target,
-                duration: if leg.duration.is_some() {
+            .map(|(leg, &t)| {
+                if leg.duration.is_some() {
                     t
                 } else {
                     lambda * t
-                },
+                }
+            })
+            .collect()
+    };
+    let build = |lambda: f64| -> Result<Path, PlanError> {
+        let w: Vec<Waypoint> = legs
+            .iter()
+            .zip(durations(lambda))
+            .map(|(leg, duration)| Waypoint {
+                target: leg.target,
+                duration,
             })
             .collect();
         Path::new(start, &w, profile, via)
     };
-    let mut check = |path: &Path| {
-        check_path(path, opts.step_for(path.duration()), |_, s| {
-            if limits.admits(s).is_ok() && feasible(s) {
+    // The kinematic limits bind the legs the planner times; a leg with a
+    // given duration is the caller's pace and passes `feasible` only.
+    let free_windows = |lambda: f64| -> Vec<(f64, f64)> {
+        let mut t0 = 0.0;
+        let mut out = Vec::new();
+        for (leg, d) in legs.iter().zip(durations(lambda)) {
+            if leg.duration.is_none() {
+                out.push((t0, t0 + d));
+            }
+            t0 += d;
+        }
+        out
+    };
+    let mut check = |path: &Path, lambda: f64| {
+        let windows = free_windows(lambda);
+        check_path(path, opts.step_for(path.duration()), |t, s| {
+            let limited = windows.iter().any(|&(a, b)| t >= a && t <= b);
+            if (!limited || limits.admits(s).is_ok()) && feasible(s) {
                 Ok(())
             } else {
                 Err(())
@@ -259,7 +283,7 @@ pub fn plan_path(
     };
     if free_total == 0.0 {
         let path = build(1.0)?;
-        return match check(&path) {
+        return match check(&path, 1.0) {
             Ok(()) => Ok(path),
             Err(CheckError::Failed { time, .. }) => Err(PlanError::Infeasible { time }),
             Err(CheckError::Step(e)) => Err(e),
@@ -274,7 +298,7 @@ pub fn plan_path(
     };
     let total = search_duration(lambda_lo * free_total, opts, |f| {
         match build(f / free_total) {
-            Ok(path) => check(&path).is_ok(),
+            Ok(path) => check(&path, f / free_total).is_ok(),
             Err(_) => false,
         }
     })?;
@@ -484,7 +508,9 @@ mod tests {
             .collect();
         let q = Path::new(x(0.0), &w, Profile::Cubic, ViaVelocity::Spong).unwrap();
         assert!(check_path(&q, 1e-3, |_, s| lim.admits(s)).is_err());
-        // All durations given and too fast: refused with the failing time.
+        // All durations given and faster than the limits: the caller's pace,
+        // kept while `feasible` holds; refused with the failing time when
+        // `feasible` fails (here: a test that enforces the same limits).
         let fixed: Vec<Leg> = legs
             .iter()
             .map(|l| Leg {
@@ -492,13 +518,24 @@ mod tests {
                 ..*l
             })
             .collect();
-        let e = plan_path(
+        let kept = plan_path(
             x(0.0),
             &fixed,
             Profile::Cubic,
             ViaVelocity::Spong,
             &lim,
             |_| true,
+            &opts,
+        )
+        .unwrap();
+        assert!(check_path(&kept, 1e-3, |_, s| lim.admits(s)).is_err());
+        let e = plan_path(
+            x(0.0),
+            &fixed,
+            Profile::Cubic,
+            ViaVelocity::Spong,
+            &lim,
+            |s| lim.admits(s).is_ok(),
             &opts,
         )
         .unwrap_err();
