@@ -200,13 +200,19 @@ impl Pilot {
     }
 
     /// Static forces that hold the estimated pose, clamped to the limits: the
-    /// safe hold.
+    /// safe hold. The weight is the online mass estimate's where it runs (a
+    /// payload heavier than configured is held, not dropped), else the
+    /// configured one.
     pub fn hold_forces(&self) -> [f64; 3] {
         let cfg = &self.cfg;
+        let mass = self
+            .controller
+            .mass_estimate()
+            .map_or(cfg.total_mass(), |(whole, _)| whole);
         cfg.geometry()
             .forces_for(
                 &self.estimate.connection_point,
-                &Vector3::new(0.0, 0.0, cfg.total_mass() * cfg.g),
+                &Vector3::new(0.0, 0.0, mass * cfg.g),
             )
             .unwrap_or(Vector3::repeat(cfg.force_min))
             .map(|f| f.clamp(cfg.force_min, cfg.force_max))
@@ -216,5 +222,43 @@ impl Pilot {
     /// Applies gains designed off the control thread, without a step in the forces.
     pub fn set_gains(&mut self, gains: Gains, design: Design) -> Result<(), GainsError> {
         self.controller.apply_design(gains, design)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cabletwin_core::config::Disturbance;
+    use cabletwin_core::sim::SimPlant;
+
+    /// The robot carries 0.5 kg more than its config says: after a second
+    /// under control the safe hold carries the real weight.
+    #[test]
+    fn the_safe_hold_carries_the_estimated_weight() {
+        let cfg = Config {
+            disturbance: Disturbance::Sensors,
+            ..Config::default()
+        };
+        let heavier = Config {
+            m1: cfg.m1 + 0.5,
+            ..cfg.clone()
+        };
+        let mut plant = SimPlant::new(&heavier);
+        let mut pilot = Pilot::new(&cfg, &cfg.gains).unwrap();
+        let weight = |p: &Pilot| {
+            let f = Vector3::from(p.hold_forces());
+            let u = cfg.geometry().unit_matrix(&p.estimate().connection_point);
+            (u * f).z / cfg.g
+        };
+        assert!((weight(&pilot) - cfg.total_mass()).abs() < 1e-6);
+        for _ in 0..1000 {
+            let m = plant.measure();
+            if let Some(out) = pilot.tick(&m).unwrap() {
+                plant.apply(&out.forces);
+            }
+            plant.step();
+        }
+        let w = weight(&pilot);
+        assert!((w - heavier.total_mass()).abs() < 0.02, "holds {w} kg");
     }
 }
