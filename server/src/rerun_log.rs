@@ -119,6 +119,32 @@ pub fn spawn(sinks: &RerunSinks, cfg: &Config) -> Result<RerunLogger, RerunError
     })
 }
 
+/// The viewer's layout, made active when a viewer opens the stream or the
+/// recording: the 3-D scene large on the left, the pendulum angles, cable
+/// forces and tracking errors stacked on the right. (Sent only as the
+/// default, the web viewer kept its automatic grid: it had laid that out
+/// from the first data before the blueprint arrived.)
+fn blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        Blueprint, ContainerLike, Horizontal, Spatial3DView, TimeSeriesView, Vertical,
+    };
+    let plots: Vec<ContainerLike> = [
+        ("pendulum angles [rad]", "/plots/pendulum"),
+        ("cable forces [N]", "/plots/forces"),
+        ("tracking error [m]", "/plots/tracking_error"),
+    ]
+    .into_iter()
+    .map(|(name, origin)| TimeSeriesView::new(name).with_origin(origin).into())
+    .collect();
+    Blueprint::new(
+        Horizontal::new([
+            Spatial3DView::new("robot").with_origin("/world").into(),
+            Vertical::new(plots).into(),
+        ])
+        .with_column_shares([0.6, 0.4]),
+    )
+}
+
 /// Hosts the web viewer on 127.0.0.1:[`WEB_VIEWER_PORT`], pointed at the
 /// gRPC server; returns it and the page's URL.
 fn web_viewer() -> Result<(re_web_viewer_server::WebViewerServer, String), RerunError> {
@@ -197,6 +223,7 @@ fn open(sinks: &RerunSinks) -> Result<RecordingStream, RerunError> {
         );
     }
     rerun::RecordingStreamBuilder::new("cabletwin")
+        .with_blueprint(blueprint())
         .set_sinks(list)
         .map_err(|e| RerunError(format!("rerun: {e}")))
 }

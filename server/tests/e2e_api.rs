@@ -339,7 +339,18 @@ async fn error_bodies_everywhere() {
         .post_raw("/api/goals", br#"{"target": "here"}"#.to_vec())
         .await;
     check(st, &v, 400);
-    let (st, v) = s.post_raw("/api/goals", vec![b' '; 200_000]).await;
+    // The server answers 413 before reading the whole body and closes the
+    // connection: send it on a client of its own, so the shared client's
+    // pool does not hand that dead connection to the next request.
+    let r = reqwest::Client::new()
+        .post(format!("{}/api/goals", s.base))
+        .header("content-type", "application/json")
+        .body(vec![b' '; 200_000])
+        .send()
+        .await
+        .expect("the 413 answer");
+    let st = r.status().as_u16();
+    let v: Value = r.json().await.expect("a JSON error body");
     check(st, &v, 413);
     let (st, v) = s.get("/api/goals/12345").await;
     check(st, &v, 404);

@@ -40,13 +40,20 @@ async fn rrd_file_is_written_and_readable() {
     let decoder =
         rerun::external::re_log_encoding::DecoderApp::decode_eager(file).expect("rrd header");
     let mut rows: BTreeMap<String, usize> = BTreeMap::new();
+    let mut blueprint_chunks = 0;
     for msg in decoder {
         let msg = msg.expect("valid message");
-        if let rerun::log::LogMsg::ArrowMsg(_, arrow) = msg {
+        if let rerun::log::LogMsg::ArrowMsg(store, arrow) = msg {
+            if store.kind() == rerun::StoreKind::Blueprint {
+                blueprint_chunks += 1;
+                continue;
+            }
             let chunk = rerun::log::Chunk::from_arrow_msg(&arrow).expect("chunk");
             *rows.entry(chunk.entity_path().to_string()).or_default() += chunk.num_rows();
         }
     }
+    // The layout travels with the recording.
+    assert!(blueprint_chunks > 0, "no blueprint in the recording");
     for e in [
         "/world/pulleys",
         "/world/cables",
