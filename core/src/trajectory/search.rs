@@ -234,44 +234,32 @@ pub fn plan_path(
         base.push(t);
         prev = leg.target;
     }
-    let durations = |lambda: f64| -> Vec<f64> {
-        legs.iter()
-            .zip(&base)
-            .map(|(leg, &t)| {
-                if leg.duration.is_some() {
-                    t
-                } else {
-                    lambda * t
-                }
-            })
-            .collect()
-    };
     let build = |lambda: f64| -> Result<Path, PlanError> {
         let w: Vec<Waypoint> = legs
             .iter()
-            .zip(durations(lambda))
-            .map(|(leg, duration)| Waypoint {
+            .zip(&base)
+            .map(|(leg, &t)| Waypoint {
                 target: leg.target,
-                duration,
+                duration: if leg.duration.is_some() {
+                    t
+                } else {
+                    lambda * t
+                },
             })
             .collect();
         Path::new(start, &w, profile, via)
     };
-    // The kinematic limits bind the legs the planner times; a leg with a
-    // given duration is the caller's pace and passes `feasible` only.
-    let free_windows = |lambda: f64| -> Vec<(f64, f64)> {
-        let mut t0 = 0.0;
-        let mut out = Vec::new();
-        for (leg, d) in legs.iter().zip(durations(lambda)) {
-            if leg.duration.is_none() {
-                out.push((t0, t0 + d));
-            }
-            t0 += d;
-        }
-        out
-    };
-    let mut check = |path: &Path, lambda: f64| {
-        let windows = free_windows(lambda);
+    // The kinematic limits bind the legs the planner times (between their
+    // knots); a leg with a given duration is the caller's pace and passes
+    // `feasible` only.
+    let mut check = |path: &Path| {
+        let knots = path.knots();
+        let windows: Vec<(f64, f64)> = legs
+            .iter()
+            .zip(knots.iter().zip(knots.iter().skip(1)))
+            .filter(|(leg, _)| leg.duration.is_none())
+            .map(|(_, (a, b))| (a.time, b.time))
+            .collect();
         check_path(path, opts.step_for(path.duration()), |t, s| {
             let limited = windows.iter().any(|&(a, b)| t >= a && t <= b);
             if (!limited || limits.admits(s).is_ok()) && feasible(s) {
@@ -283,7 +271,7 @@ pub fn plan_path(
     };
     if free_total == 0.0 {
         let path = build(1.0)?;
-        return match check(&path, 1.0) {
+        return match check(&path) {
             Ok(()) => Ok(path),
             Err(CheckError::Failed { time, .. }) => Err(PlanError::Infeasible { time }),
             Err(CheckError::Step(e)) => Err(e),
@@ -298,7 +286,7 @@ pub fn plan_path(
     };
     let total = search_duration(lambda_lo * free_total, opts, |f| {
         match build(f / free_total) {
-            Ok(path) => check(&path, f / free_total).is_ok(),
+            Ok(path) => check(&path).is_ok(),
             Err(_) => false,
         }
     })?;
