@@ -114,10 +114,10 @@ pub struct Gains {
     /// Fraction (0 to 1) of the configured Coulomb winch friction the
     /// controller feeds forward on the planned cable speed.
     pub friction_compensation: f64,
-    /// Time constant of the online estimate of the mass in `D(x)` (eq. 31)
-    /// from Newton's law of the connection point, s (see
-    /// [`super::adaptation`]); 0 keeps the model's mass as configured. At
-    /// least 0.05 s where on.
+    /// Time constant of the online estimate of the masses in `D(x)` (eq. 31)
+    /// from Newton's law of the end effector, s (see [`super::adaptation`]);
+    /// 0 keeps the model's masses as configured. At least
+    /// [`MIN_MASS_ADAPTATION_S`] where on.
     pub mass_adaptation_s: f64,
 }
 

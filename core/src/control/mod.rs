@@ -246,12 +246,11 @@ impl Law {
             // Held at rest and settled (the integrators' turn) and while the
             // applied force is not the commanded one.
             let update = !gate && !out.saturated && !out.singular;
-            let u = self.geometry.unit_matrix(&est.connection_point);
             // The flat plan's relative acceleration of the reflector.
             let relative = self.flat.is_some().then(|| w.acc - cp.acc);
             m.step(
                 &est.connection_point_velocity,
-                &u,
+                &out.unit,
                 &out.forces,
                 relative.as_ref(),
                 update,

@@ -41,6 +41,9 @@ pub struct PositionOutput {
     pub saturated: bool,
     /// `D(x)` was too close to singular (eq. 38): the forces were held.
     pub singular: bool,
+    /// The unit matrix `U(x)` at the estimate this period (the cable
+    /// directions), for blocks that need the Cartesian force `U f`.
+    pub unit: Matrix3<f64>,
 }
 
 /// Exact linearization with tracking and integral control.
@@ -130,7 +133,17 @@ impl PositionLoop {
         v: &Vector3<f64>,
         extra: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
-        let u: Matrix3<f64> = self.geometry.unit_matrix(y);
+        self.solve(&self.geometry.unit_matrix(y), v, extra)
+    }
+
+    /// [`PositionLoop::forces_for`] with `U(x)` already evaluated.
+    #[inline]
+    fn solve(
+        &self,
+        u: &Matrix3<f64>,
+        v: &Vector3<f64>,
+        extra: &Vector3<f64>,
+    ) -> Option<Vector3<f64>> {
         if u.determinant().abs() < MIN_UNIT_DET {
             return None;
         }
@@ -155,7 +168,8 @@ impl PositionLoop {
         dt: f64,
     ) -> PositionOutput {
         let v = self.accel(y, yd, w);
-        let (forces, saturated, singular) = match self.forces_for(y, &v, extra) {
+        let unit = self.geometry.unit_matrix(y);
+        let (forces, saturated, singular) = match self.solve(&unit, &v, extra) {
             Some(f) => {
                 let f = f + force_offset;
                 let c = f.map(|x| x.clamp(self.force_min, self.force_max));
@@ -175,6 +189,7 @@ impl PositionLoop {
             accel: v,
             saturated,
             singular,
+            unit,
         }
     }
 }
