@@ -162,25 +162,14 @@ fn web_viewer() -> Result<(re_web_viewer_server::WebViewerServer, String), Rerun
             "--rerun-serve: cannot host the web viewer on port {WEB_VIEWER_PORT}: {e}"
         ))
     })?;
+    // The viewer's own encoding of its `url` argument (re_sdk's web_viewer).
     let url = format!(
-        "http://127.0.0.1:{WEB_VIEWER_PORT}/?url={}",
-        percent_encode(&proxy)
+        "{}/?url={}",
+        server.server_url(),
+        percent_encoding::utf8_percent_encode(&proxy, percent_encoding::NON_ALPHANUMERIC)
     );
     tracing::info!("rerun: web viewer at {url}");
     Ok((server, url))
-}
-
-/// Percent-encodes everything but ASCII letters and digits (the viewer's `url` argument).
-fn percent_encode(s: &str) -> String {
-    s.bytes()
-        .map(|b| {
-            if b.is_ascii_alphanumeric() {
-                (b as char).to_string()
-            } else {
-                format!("%{b:02X}")
-            }
-        })
-        .collect()
 }
 
 fn open(sinks: &RerunSinks) -> Result<RecordingStream, RerunError> {
