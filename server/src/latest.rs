@@ -60,12 +60,26 @@ impl<T: Copy> Latest<T> {
         false
     }
 
-    /// The newest value.
+    /// The newest value, never older than one this thread got before.
+    ///
+    /// The slot is checked to be still the current one once its lock is
+    /// held: a reader that loaded the index and was then lapped by the writer
+    /// (four publishes) would otherwise read a value the writer has put in
+    /// that slot but not yet published, and the next `get` an older one.
     pub fn get(&self) -> T {
-        let i = self.current.load(Ordering::Acquire);
-        match self.slots[i].lock() {
-            Ok(v) => *v,
-            Err(poisoned) => *poisoned.into_inner(),
+        // The writer publishes once a control period; a retry takes a lock
+        // and two loads, so a reader retries at most a few times.
+        loop {
+            let i = self.current.load(Ordering::Acquire);
+            let slot = match self.slots[i].lock() {
+                Ok(v) => v,
+                Err(poisoned) => poisoned.into_inner(),
+            };
+            // While the lock is held the writer cannot change this slot; if
+            // it is still current, its value is the published one.
+            if self.current.load(Ordering::Acquire) == i {
+                return *slot;
+            }
         }
     }
 
