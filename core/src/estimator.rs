@@ -718,7 +718,7 @@ impl EstimatorParams {
 }
 
 impl Default for EstimatorParams {
-    /// The built-in robot of scenarios.md (pulleys at z = 2 m on a 1.2 m
+    /// The built-in robot of docs/experiments.md (pulleys at z = 2 m on a 1.2 m
     /// circle at 90°, 210°, 330°; trackers at (±1.5, ±1.5, 0); l = 0.3 m;
     /// g = 9.81) with the `sensors` noise (σ_cable = 10 µm, σ_tracker = 5 µm).
     fn default() -> Self {

@@ -1,4 +1,4 @@
-//! The closed loop in simulated time and the experiments of `scenarios.md`
+//! The closed loop in simulated time and the experiments of `docs/experiments.md`
 //! as pure functions: plant, sensors, estimator and controller stepped as fast
 //! as the CPU allows, with the figures that count computed on the plant's
 //! ground truth. The `cabletwin experiment` command prints and plots them.
@@ -125,7 +125,7 @@ fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
-/// The figures of the `headline` and `fast` experiments (scenarios.md).
+/// The figures of the `headline` and `fast` experiments (docs/experiments.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MoveMetrics {
     /// max |reference − reflector| from the move's start to 1 s after its end, m.

@@ -11,7 +11,7 @@
 //!
 //! [`SensorModel::measure`] adds independent zero-mean Gaussian noise of the
 //! configured σ to each reading (the `sensors` disturbance profile of
-//! scenarios.md: σ = 10 µm per cable, σ = 5 µm per tracker; σ = 0 gives the
+//! docs/experiments.md: σ = 10 µm per cable, σ = 5 µm per tracker; σ = 0 gives the
 //! `ideal` profile). The noise comes from a ChaCha8 generator seeded by the
 //! caller, so one seed gives the same sequence bit for bit on every machine.
 //! Seven standard normal numbers are drawn per call whatever the σ's are, so
@@ -27,7 +27,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-/// The built-in laser tracker positions (m): (±1.5, ±1.5, 0.0), scenarios.md.
+/// The built-in laser tracker positions (m): (±1.5, ±1.5, 0.0), docs/experiments.md.
 pub const DEFAULT_TRACKERS: [[f64; 3]; 4] = [
     [1.5, 1.5, 0.0],
     [-1.5, 1.5, 0.0],

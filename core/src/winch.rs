@@ -1,6 +1,6 @@
 //! The winch drives between the commanded cable forces and the cable tensions
 //! that act on the connection point: a first-order force lag and stick-slip
-//! friction on the cable (`scenarios.md`, profiles `sensors` and `realistic`).
+//! friction on the cable (`docs/experiments.md`, profiles `sensors` and `realistic`).
 //!
 //! # Friction model
 //!

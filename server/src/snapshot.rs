@@ -83,7 +83,7 @@ pub struct EstimatedMass {
     pub reflector_kg: f64,
 }
 
-/// One state sample (api.md, "State fields").
+/// One state sample (docs/api.md, "State fields").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
 pub struct Snapshot {
     /// Simulated (or plant) time, s.

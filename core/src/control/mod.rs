@@ -8,7 +8,7 @@
 //! | [`design`] | linearization, LQR design, coupled stability check | eq. 42-46 |
 //! | [`flat`] | the reflector as a flat output: the full pendulum model inverted | beyond the paper |
 //! | [`adaptation`] | online estimate of the mass in `D(x)` | beyond the paper (eq. 31) |
-//! | [`gains`] | the gains object of the API, validated | api.md |
+//! | [`gains`] | the gains object of the API, validated | docs/api.md |
 //! | [`planner`] | goals to reference paths, refused outside the workspace | sec. 3.1 |
 //!
 //! [`Controller`] composes them with the estimator ([`crate::estimator`]) and

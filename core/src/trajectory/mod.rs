@@ -17,7 +17,7 @@
 //! | --- | --- |
 //! | [`Profile`], [`Peaks`], [`Limits`], [`min_duration`] | the normalized rest-to-rest polynomials, their exact peaks, the shortest duration within kinematic limits |
 //! | [`Path`], [`Waypoint`], [`ViaVelocity`] | waypoints with durations, velocity continuous through them (Spong's heuristic) |
-//! | [`Sinusoid`] | the excitation of the `robustness` experiment (scenarios.md, Table 4) with a smoothstep amplitude ramp |
+//! | [`Sinusoid`] | the excitation of the `robustness` experiment (docs/experiments.md, Table 4) with a smoothstep amplitude ramp |
 //! | [`Hold`] | a fixed point |
 //! | [`Shaper`], [`Shaped`] | ZV / ZVD input shaping (Singer & Seering) of any reference |
 //! | [`check_path`], [`sampled_peaks`] | dense checks of a reference (workspace, cable forces, limits) |

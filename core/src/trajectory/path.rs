@@ -295,7 +295,7 @@ mod tests {
         }
     }
 
-    /// The `robustness` path of scenarios.md, 1.5 s a leg.
+    /// The `robustness` path of docs/experiments.md, 1.5 s a leg.
     fn square(profile: Profile) -> Path {
         Path::new(
             Vector3::new(0.0, 0.0, 0.7),

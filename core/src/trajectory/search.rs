@@ -1,7 +1,7 @@
 //! The shortest duration that passes a caller's feasibility test (cable
 //! forces within limits, the wrench-feasible workspace, …) on a dense
 //! sampling of the path: what the planner uses when a goal leaves its
-//! `duration` out (api.md, `POST /api/goals`).
+//! `duration` out (docs/api.md, `POST /api/goals`).
 //!
 //! Feasibility need not be monotone in the duration (a slower move is
 //! usually easier, but a constraint on, say, a resonance need not be), so
@@ -180,7 +180,7 @@ pub struct Leg {
     pub duration: Option<f64>,
 }
 
-/// A path through `legs` (api.md's `waypoints`, durations optional) that
+/// A path through `legs` (docs/api.md's `waypoints`, durations optional) that
 /// keeps within `limits` and passes `feasible` at every sample.
 ///
 /// Legs with a duration keep it, and only `feasible` binds them (the caller

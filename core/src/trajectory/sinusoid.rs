@@ -1,5 +1,5 @@
 //! Sinusoidal excitation with a smooth amplitude ramp: the reference of the
-//! `robustness` experiment's Table 4 (scenarios.md; the paper's Table 4).
+//! `robustness` experiment's Table 4 (docs/experiments.md; the paper's Table 4).
 
 use super::{finite, finite_vec, positive_duration, PlanError, RefSample, Reference};
 use nalgebra::Vector3;
@@ -8,7 +8,7 @@ use std::f64::consts::TAU;
 /// `p(t) = center + axis · A(t) · sin(2π f t)` for `0 ≤ t ≤ duration`.
 ///
 /// The envelope `A(t) = A · r(t/T_r)` rises over the ramp time `T_r` with the
-/// smoothstep `r(τ) = 3τ² − 2τ³` (as scenarios.md specifies), then stays at
+/// smoothstep `r(τ) = 3τ² − 2τ³` (as docs/experiments.md specifies), then stays at
 /// `A`. At `t = 0` position, velocity and acceleration are zero (the
 /// reference starts at rest; the jerk starts at `18 A ω / T_r²`, ω = 2πf).
 /// The smoothstep's second derivative steps from `−6/T_r²` to 0 at `T_r`, so

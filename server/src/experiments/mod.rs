@@ -1,4 +1,4 @@
-//! `cabletwin experiment NAME`: the experiments of `scenarios.md`, run in
+//! `cabletwin experiment NAME`: the experiments of `docs/experiments.md`, run in
 //! simulated time as fast as the CPU allows.
 //!
 //! The closed loop and the figures are computed in
@@ -82,7 +82,7 @@ pub enum ExperimentError {
     },
 }
 
-/// The experiments of scenarios.md.
+/// The experiments of docs/experiments.md.
 pub const KNOWN: [&str; 5] = ["headline", "fast", "robustness", "compare", "throughput"];
 
 fn failed(name: &str, e: impl std::fmt::Display) -> ExperimentError {
