@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # Installs what the tests need beyond the Rust toolchain, once: Debian's
 # Chromium and ChromeDriver (browser test of the web UI), a TrueType font
-# (experiment plots) and the browser test's npm packages. Idempotent.
+# (experiment plots), the browser test's npm packages and, for the REST
+# fuzzing, a Python venv (scripts/fuzz-api.sh installs schemathesis in it).
+# Idempotent.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 need_apt=()
 command -v chromium >/dev/null 2>&1 || need_apt+=(chromium chromium-driver)
 [ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || need_apt+=(fonts-dejavu-core)
 command -v node >/dev/null 2>&1 || need_apt+=(nodejs npm)
+python3 -m venv --help >/dev/null 2>&1 || need_apt+=(python3-venv)
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing ${need_apt[*]}"
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
