@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # The project's whole test suite: unit, property and end-to-end tests of the
-# workspace (cargo), then the web UI in headless Chromium against a running
-# server. One build profile (dev) serves all of it.
+# workspace's default members (cargo), the REST contract fuzzed from the
+# server's own OpenAPI spec (schemathesis), then the web UI in headless
+# Chromium against a running server. One build profile (dev) serves all of it,
+# with the same feature set as `cargo run -p cabletwin` (README, "Build
+# times"). The benchmarks (cargo bench -p cabletwin-bench) are not built here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
-cargo build --workspace --all-targets --locked
-cargo test --workspace --locked
+cargo build --all-targets --locked
+cargo test --locked
+scripts/fuzz-api.sh target/debug/cabletwin
 # Browser test: a real server on a free port, sped up 5x.
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
 log=$(mktemp)

@@ -2,7 +2,7 @@
 //!
 //! One type, [`Config`], is the TOML file of `cabletwin --config` and the JSON of
 //! `GET /api/config`, with the same field names. Every field left out takes the
-//! built-in default of `scenarios.md`, so a file that sets only `l = 0.5` is
+//! built-in default of `docs/experiments.md`, so a file that sets only `l = 0.5` is
 //! valid. Loading refuses unknown fields and wrong types (serde), and
 //! [`Config::validate`] refuses physically impossible robots with a
 //! [`ConfigError`] that names the field.
@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::control::gains::Gains;
 use crate::geometry::CableGeometry;
 
-/// The disturbance profile of `scenarios.md`: which of the configured
+/// The disturbance profile of `docs/experiments.md`: which of the configured
 /// measurement, drive and friction effects the simulated plant applies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -148,6 +148,9 @@ pub struct Config {
     pub seed: u64,
     /// Control periods without a valid sensor frame before the server faults.
     pub watchdog_periods: u32,
+    /// The CPU the server's control thread is pinned to in real-time mode
+    /// (absent: the last one). Checked against the machine at start.
+    pub control_cpu: Option<usize>,
     /// The controller's gains at start (`GET /api/gains`); its `controller`
     /// field follows the top-level `controller`.
     pub gains: Gains,
@@ -181,6 +184,7 @@ impl Default for Config {
             controller: "el_lqr".to_string(),
             seed: 1,
             watchdog_periods: 50,
+            control_cpu: None,
             gains: Gains::default(),
         }
     }

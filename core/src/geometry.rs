@@ -50,6 +50,70 @@ pub enum WorkspaceError {
         /// Upper cable force limit.
         max: f64,
     },
+    /// The laser trackers see the reflector from too flat an angle to
+    /// measure where it is (their lines of sight nearly in one plane: with
+    /// trackers on the floor, a reflector near the floor's height), or from
+    /// both sides of their plane, where a position and its mirror image give
+    /// the same path lengths.
+    #[error("the laser trackers cannot measure the reflector at {pose:?}: their lines of sight are too nearly coplanar (conditioning {sigma:.3}, at least {min} needed){side}")]
+    Unobservable {
+        /// The reflector.
+        pose: [f64; 3],
+        /// Smallest singular value of the stacked unit lines of sight.
+        sigma: f64,
+        /// The margin required.
+        min: f64,
+        /// Set when the pose is on the other side of the trackers' plane
+        /// than the start.
+        side: &'static str,
+    },
+}
+
+/// Smallest singular value a reflector pose's lines of sight from the laser
+/// trackers must have (see [`tracker_conditioning`]): at 0.1, a tracker's
+/// 5 µm of noise becomes at most ~50 µm of position error.
+pub const MIN_TRACKER_CONDITIONING: f64 = 0.1;
+
+/// How well the trackers at `trackers` fix a reflector at `p`: the smallest
+/// singular value of the matrix of unit lines of sight `(p − t_i)/|p − t_i|`
+/// (the Jacobian of the path lengths, sec. 3.3). 0 where they cannot tell
+/// some direction at all.
+pub fn tracker_conditioning(trackers: &[Vector3<f64>], p: &Vector3<f64>) -> f64 {
+    let mut m = nalgebra::Matrix3::zeros();
+    for t in trackers {
+        let d = p - t;
+        let n = d.norm();
+        if n < 1e-9 {
+            return 0.0;
+        }
+        let u = d / n;
+        m += u * u.transpose();
+    }
+    m.symmetric_eigenvalues().min().max(0.0).sqrt()
+}
+
+/// The plane all `trackers` lie in (within 1 mm), as a unit normal `n` and
+/// offset `d` (`n·x = d`), or `None` when they do not share one.
+pub fn tracker_plane(trackers: &[Vector3<f64>]) -> Option<(Vector3<f64>, f64)> {
+    let [a, rest @ ..] = trackers else {
+        return None;
+    };
+    // The widest triangle from the first tracker gives the best-conditioned normal.
+    let mut best: Option<Vector3<f64>> = None;
+    for (i, b) in rest.iter().enumerate() {
+        for c in &rest[i + 1..] {
+            let n = (b - a).cross(&(c - a));
+            if best.is_none_or(|m| n.norm() > m.norm()) {
+                best = Some(n);
+            }
+        }
+    }
+    let n = best?.try_normalize(1e-9)?;
+    let d = n.dot(a);
+    trackers
+        .iter()
+        .all(|t| (n.dot(t) - d).abs() < 1e-3)
+        .then_some((n, d))
 }
 
 impl CableGeometry {
@@ -203,7 +267,40 @@ impl CableGeometry {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn tracker_conditioning_falls_to_zero_in_the_trackers_plane() {
+        let floor = Config::default().tracker_vectors();
+        let at = |z: f64| tracker_conditioning(&floor, &Vector3::new(0.0, 0.0, z));
+        // Built-in start: well conditioned; the floor's plane: height unseen.
+        assert!(at(0.7) > 0.5, "{}", at(0.7));
+        assert!(at(0.0) < 1e-6, "{}", at(0.0));
+        assert!(at(0.05) < MIN_TRACKER_CONDITIONING && at(0.2) > MIN_TRACKER_CONDITIONING);
+        // Known value: at height h above the centre of a square of trackers at
+        // horizontal distance r, the vertical singular value is 2 h / √(r² + h²).
+        let (r, h) = (1.5f64 * 2f64.sqrt(), 0.7);
+        let vertical = 2.0 * h / (r * r + h * h).sqrt();
+        assert!((at(h) - vertical.min(at(h))).abs() < 1e-12);
+        let m = floor.iter().map(|t| {
+            let u = (Vector3::new(0.0, 0.0, h) - t).normalize();
+            u * u.transpose()
+        });
+        let zz: f64 = m.map(|m| m[(2, 2)]).sum();
+        assert!((zz.sqrt() - vertical).abs() < 1e-12);
+    }
+
+    #[test]
+    fn tracker_plane_of_coplanar_trackers_only() {
+        let floor = Config::default().tracker_vectors();
+        let (n, d) = tracker_plane(&floor).expect("the built-in trackers stand on the floor");
+        assert!((n.z.abs() - 1.0).abs() < 1e-12 && d.abs() < 1e-12);
+        let mut raised = floor;
+        raised[2].z = 0.5;
+        assert!(tracker_plane(&raised).is_none());
+    }
+
     use super::*;
+    use crate::config::Config;
     use proptest::prelude::*;
 
     /// The built-in robot's pulleys: z = 2 m, radius 1.2 m, azimuths 90°, 210°, 330°.

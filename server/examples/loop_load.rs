@@ -95,8 +95,10 @@ fn main() {
         plant: PlantChoice::Sim,
         speed: 1.0,
         token: None,
+        access: Default::default(),
         rerun: RerunSinks::default(),
         spin: true,
+        rt_strict: false,
     })
     .unwrap();
     let app = twin.app();

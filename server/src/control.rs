@@ -189,14 +189,18 @@ impl Pilot {
         self.controller.gains()
     }
 
-    /// A fresh controller with the gains in use (after a fault): its
-    /// estimator starts again from the next measurement and it holds there.
-    pub fn restart(&mut self) -> Result<(), ControlError> {
-        let gains = self.controller.gains().clone();
-        self.controller =
-            Controller::with_model(&self.cfg, gains, ModelParams::nominal(&self.cfg))?;
+    /// A fresh controller for [`Pilot::restart`], built (and its LQR solved)
+    /// off the control thread with the gains in use.
+    pub fn fresh_controller(cfg: &Config, gains: &Gains) -> Result<Controller, ControlError> {
+        Controller::with_model(cfg, gains.clone(), ModelParams::nominal(cfg))
+    }
+
+    /// Swaps in `fresh` (after a fault): its estimator starts again from the
+    /// next measurement and it holds there. Returns the old controller, to
+    /// be dropped off the control thread.
+    pub fn restart(&mut self, fresh: Controller) -> Controller {
         self.rehold = true;
-        Ok(())
+        std::mem::replace(&mut self.controller, fresh)
     }
 
     /// Static forces that hold the estimated pose, clamped to the limits: the

@@ -16,8 +16,10 @@
 //!    `telemetry_every` simulated ticks a sample to the collector thread
 //!    (`try_send`: dropped and counted when the collector is behind). Goal
 //!    status changes go to the collector on their own channel;
-//! 4. record the wake-up jitter and count a deadline miss when the work ran
-//!    past the next deadline.
+//! 4. record the wake-up jitter and the period's own work (`tick_us`: plant
+//!    exchange, estimator, controller, publishing), and count a deadline miss
+//!    when the work ran past the next deadline. Misses are logged at most
+//!    once a second.
 //!
 //! Nothing here allocates per tick, takes a lock that someone else may hold
 //! (`try_lock` only), or waits on anything but the clock. Allocation happens
@@ -33,12 +35,16 @@ use hdrhistogram::Histogram;
 use nalgebra::Vector3;
 use tokio::sync::oneshot;
 
-use crate::control::{plan, Config, Design, Gains, GainsError, GoalFrame, Leg, Path, Pilot};
+use crate::control::{
+    plan_goal, profile_of, Config, Controller, Design, Gains, GainsError, GoalError, GoalFrame,
+    Leg, Path, Pilot,
+};
 use crate::goals::{GoalEvent, GoalStatus};
 use crate::latest::Latest;
 use crate::plant::{Plant, PlantError};
 use crate::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
-use crate::ticker::{jitter_histogram, Ticker};
+use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
+use cabletwin_core::trajectory::Profile;
 
 /// A goal is done when, after its path ends, the estimated reflector is this
 /// close to the target, m.
@@ -47,32 +53,6 @@ pub const GOAL_TOLERANCE_M: f64 = 1e-3;
 pub const SETTLE_TIMEOUT_S: f64 = 5.0;
 /// Goals the loop holds in its queue at most.
 pub const QUEUE_CAPACITY: usize = 256;
-
-/// SCHED_FIFO priority the control thread asks for when it spins (1-99).
-pub const RT_PRIORITY: u8 = 50;
-
-/// Puts the calling thread under SCHED_FIFO at [`RT_PRIORITY`] (needs root or
-/// CAP_SYS_NICE; the loop runs at normal priority otherwise). The thread
-/// sleeps most of each period, so it cannot starve the others.
-#[cfg(unix)]
-fn elevate() -> Result<(), String> {
-    use thread_priority::{
-        set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy,
-        ThreadPriority, ThreadSchedulePolicy,
-    };
-    let p = ThreadPriority::Crossplatform(RT_PRIORITY.try_into().map_err(|e: String| e)?);
-    set_thread_priority_and_policy(
-        thread_native_id(),
-        p,
-        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-    )
-    .map_err(|e| format!("{e:?}"))
-}
-
-#[cfg(not(unix))]
-fn elevate() -> Result<(), String> {
-    Err("real-time priority only on unix".into())
-}
 
 /// Why the loop refused a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -128,11 +108,48 @@ pub enum Command {
         /// Ok once applied, or why the controller refused them.
         reply: oneshot::Sender<Result<(), GainsError>>,
     },
-    /// Leave fault.
+    /// Leave fault with a fresh controller (built off the control thread).
     Recover {
-        /// Ok, or why not.
-        reply: oneshot::Sender<Result<(), CommandError>>,
+        /// The controller to restart with.
+        fresh: Box<Controller>,
+        /// Ok with the controller it replaced (dropped by the caller), or why not.
+        reply: oneshot::Sender<Result<Box<Controller>, CommandError>>,
     },
+    /// A queued goal's path, re-planned off the loop from where the robot
+    /// came to rest ([`ReplanRequest`]), or why it cannot be.
+    Replanned {
+        /// Goal id.
+        id: u64,
+        /// The path, or the planner's reason.
+        plan: Result<Box<Path>, GoalError>,
+    },
+}
+
+/// A queued goal whose planned start is not where the robot stands when its
+/// turn comes (an earlier goal was canceled on the way): the loop holds and
+/// asks the planner thread for its path from here.
+pub struct ReplanRequest {
+    /// Goal id.
+    pub id: u64,
+    /// Where the reflector's reference stands.
+    pub from: Vector3<f64>,
+    /// The goal's legs.
+    pub legs: Vec<Leg>,
+    /// Their frame.
+    pub frame: GoalFrame,
+    /// The reference profile of the controller in use.
+    pub profile: Profile,
+}
+
+/// The planner thread: answers each [`ReplanRequest`] with a
+/// [`Command::Replanned`] to the loop, until the loop is gone.
+pub fn run_planner(cfg: Config, requests: Receiver<ReplanRequest>, loop_tx: Sender<Command>) {
+    for r in requests.iter() {
+        let plan = plan_goal(&cfg, r.from, &r.legs, r.frame, r.profile).map(Box::new);
+        if loop_tx.send(Command::Replanned { id: r.id, plan }).is_err() {
+            break;
+        }
+    }
 }
 
 /// Timing figures of the loop, shared with the API (`GET /api/timing`).
@@ -140,6 +157,8 @@ pub enum Command {
 pub struct TimingStats {
     /// Wake-up lateness histogram, µs (merged from the loop about once a second).
     pub jitter_us: Histogram<u64>,
+    /// The loop's own work per wall period, µs (merged likewise).
+    pub tick_us: Histogram<u64>,
     /// Deadline misses.
     pub deadline_misses: u64,
     /// Wall-clock periods run.
@@ -167,6 +186,7 @@ impl LoopShared {
             stop: AtomicBool::new(false),
             timing: Mutex::new(TimingStats {
                 jitter_us: jitter_histogram(),
+                tick_us: jitter_histogram(),
                 deadline_misses: 0,
                 wall_ticks: 0,
                 control_ticks: 0,
@@ -191,6 +211,8 @@ pub struct LoopOutputs {
     pub samples: Sender<Snapshot>,
     /// Goal status changes to the collector.
     pub goal_events: Sender<GoalEvent>,
+    /// Re-planning requests to the planner thread ([`run_planner`]).
+    pub replan: Sender<ReplanRequest>,
 }
 
 /// Options of the loop.
@@ -228,6 +250,8 @@ pub struct ControlLoop {
     opts: LoopOptions,
     queue: VecDeque<Queued>,
     active: Option<ActiveGoal>,
+    /// The next goal, held while the planner thread re-plans it.
+    replanning: Option<u64>,
     fault: Option<FaultReason>,
     forces: [f64; 3],
     lengths: [f64; 3],
@@ -261,6 +285,7 @@ impl ControlLoop {
             opts,
             queue: VecDeque::with_capacity(QUEUE_CAPACITY),
             active: None,
+            replanning: None,
             fault: None,
             forces: hold,
             lengths: [0.0; 3],
@@ -281,18 +306,14 @@ impl ControlLoop {
         let mut due = 0.0f64;
         let mut wall_ticks = 0u64;
         let mut local = jitter_histogram();
+        let mut work = jitter_histogram();
         let mut merged_misses = 0u64;
-        if self.opts.spin {
-            match elevate() {
-                Ok(()) => tracing::info!("control thread: SCHED_FIFO priority {RT_PRIORITY}"),
-                Err(e) => tracing::info!("control thread: normal priority ({e})"),
-            }
-        }
+        let mut logged = (std::time::Instant::now(), 0u64);
         self.publish(0);
         while !self.shared.stop.load(Ordering::Relaxed) {
             ticker.wait();
+            let started = std::time::Instant::now();
             wall_ticks += 1;
-            self.drain_commands();
             let n = if sim {
                 due += self.opts.speed;
                 let n = due.floor();
@@ -301,11 +322,19 @@ impl ControlLoop {
             } else {
                 1
             };
-            for _ in 0..n {
-                self.tick();
-            }
-            self.publish(ticker.misses);
+            self.period(n, ticker.misses);
+            work.saturating_record((started.elapsed().as_micros() as u64).clamp(1, JITTER_MAX_US));
             ticker.finish();
+            // Missed cycles, at most one log line a second (ros2_control's habit).
+            if ticker.misses > logged.1 && logged.0.elapsed() >= Duration::from_secs(1) {
+                tracing::warn!(
+                    "control loop: {} deadline misses in the last {:.1} s ({} since start)",
+                    ticker.misses - logged.1,
+                    logged.0.elapsed().as_secs_f64(),
+                    ticker.misses
+                );
+                logged = (std::time::Instant::now(), ticker.misses);
+            }
             self.shared
                 .deadline_misses
                 .store(ticker.misses, Ordering::Relaxed);
@@ -316,6 +345,8 @@ impl ControlLoop {
                     ticker.jitter.reset();
                     let _ = t.jitter_us.add(&local);
                     local.reset();
+                    let _ = t.tick_us.add(&work);
+                    work.reset();
                     t.deadline_misses = ticker.misses;
                     t.wall_ticks = wall_ticks;
                     t.control_ticks = self.ticks;
@@ -325,6 +356,18 @@ impl ControlLoop {
             }
         }
         self.plant.finalize();
+    }
+
+    /// One wall period's work, without the wait: the commands that came in,
+    /// `n` control ticks (plant exchange, estimator, controller, goal
+    /// bookkeeping), the published snapshot. In steady state it allocates
+    /// nothing (test `alloc` in `server/tests`).
+    pub fn period(&mut self, n: u64, misses: u64) {
+        self.drain_commands();
+        for _ in 0..n {
+            self.tick();
+        }
+        self.publish(misses);
     }
 
     fn emit(
@@ -372,7 +415,7 @@ impl ControlLoop {
                         legs,
                         frame,
                     });
-                    if self.active.is_none() {
+                    if self.active.is_none() && self.replanning.is_none() {
                         self.start_next();
                     }
                     Ok(if self.active.as_ref().is_some_and(|a| a.id == id) {
@@ -384,7 +427,17 @@ impl ControlLoop {
                 let _ = reply.send(r);
             }
             Command::Cancel { id, reply } => {
-                let r = if let Some(pos) = self.queue.iter().position(|q| q.id == id) {
+                let r = if self.replanning == Some(id) {
+                    self.replanning = None;
+                    self.emit(
+                        id,
+                        GoalStatus::Canceled,
+                        None,
+                        Some("canceled while queued"),
+                    );
+                    self.start_next();
+                    Ok(GoalStatus::Canceled)
+                } else if let Some(pos) = self.queue.iter().position(|q| q.id == id) {
                     self.queue.remove(pos);
                     self.emit(
                         id,
@@ -402,6 +455,9 @@ impl ControlLoop {
                 let _ = reply.send(r);
             }
             Command::Stop { reply } => {
+                if let Some(id) = self.replanning.take() {
+                    self.emit(id, GoalStatus::Canceled, None, Some("stopped"));
+                }
                 while let Some(q) = self.queue.pop_front() {
                     self.emit(q.id, GoalStatus::Canceled, None, Some("stopped"));
                 }
@@ -419,16 +475,34 @@ impl ControlLoop {
             } => {
                 let _ = reply.send(self.pilot.set_gains(*gains, *design));
             }
-            Command::Recover { reply } => {
+            Command::Recover { fresh, reply } => {
                 let r = if self.fault.is_none() {
-                    Ok(())
-                } else if self.plant.reset_fault() && self.pilot.restart().is_ok() {
+                    Ok(fresh)
+                } else if self.plant.reset_fault() {
                     self.fault = None;
-                    Ok(())
+                    Ok(Box::new(self.pilot.restart(*fresh)))
                 } else {
                     Err(CommandError::PlantSilent)
                 };
                 let _ = reply.send(r);
+            }
+            Command::Replanned { id, plan } => {
+                if self.replanning != Some(id) {
+                    return; // canceled, stopped or faulted meanwhile
+                }
+                self.replanning = None;
+                match plan {
+                    Ok(p) => self.activate(id, *p),
+                    Err(_) => {
+                        self.emit(
+                            id,
+                            GoalStatus::Aborted,
+                            None,
+                            Some("infeasible from where the previous goal ended"),
+                        );
+                        self.start_next();
+                    }
+                }
             }
         }
     }
@@ -444,37 +518,49 @@ impl ControlLoop {
         }
     }
 
-    /// Activates the next queued goal (re-planning from the current reference
-    /// when the queued path starts elsewhere).
+    /// Activates the next queued goal. A goal planned from where the one
+    /// before was to end, while the robot stands elsewhere (that one was
+    /// canceled on its way), is re-planned by the planner thread, never here:
+    /// the loop holds until the path comes back.
     fn start_next(&mut self) {
-        while let Some(q) = self.queue.pop_front() {
-            let here = self.pilot.reference();
-            let plan = if (q.plan.start() - here).norm() < 1e-9 {
-                Ok(*q.plan)
-            } else {
-                plan(&self.cfg, self.pilot.gains(), here, &q.legs, q.frame)
-            };
-            match plan {
-                Ok(p) => {
-                    let target = p.end();
-                    self.pilot.follow(p);
-                    self.active = Some(ActiveGoal {
-                        id: q.id,
-                        target,
-                        canceling: false,
-                        path_done_at: None,
-                    });
-                    self.emit(q.id, GoalStatus::Active, None, None);
-                    return;
-                }
-                Err(_) => self.emit(
-                    q.id,
-                    GoalStatus::Aborted,
-                    None,
-                    Some("infeasible from where the previous goal ended"),
-                ),
-            }
+        let Some(q) = self.queue.pop_front() else {
+            return;
+        };
+        let here = self.pilot.reference();
+        if (q.plan.start() - here).norm() < 1e-9 {
+            self.activate(q.id, *q.plan);
+            return;
         }
+        let request = ReplanRequest {
+            id: q.id,
+            from: here,
+            legs: q.legs,
+            frame: q.frame,
+            profile: profile_of(self.pilot.gains()),
+        };
+        if self.out.replan.try_send(request).is_ok() {
+            self.replanning = Some(q.id);
+        } else {
+            self.emit(
+                q.id,
+                GoalStatus::Aborted,
+                None,
+                Some("the planner is busy; submit the goal again"),
+            );
+            self.start_next();
+        }
+    }
+
+    fn activate(&mut self, id: u64, path: Path) {
+        let target = path.end();
+        self.pilot.follow(path);
+        self.active = Some(ActiveGoal {
+            id,
+            target,
+            canceling: false,
+            path_done_at: None,
+        });
+        self.emit(id, GoalStatus::Active, None, None);
     }
 
     fn enter_fault(&mut self, reason: FaultReason) {
@@ -483,6 +569,9 @@ impl ControlLoop {
         }
         self.fault = Some(reason);
         self.hold = self.pilot.hold_forces();
+        if let Some(id) = self.replanning.take() {
+            self.emit(id, GoalStatus::Aborted, None, Some("fault"));
+        }
         while let Some(q) = self.queue.pop_front() {
             self.emit(q.id, GoalStatus::Aborted, None, Some("fault"));
         }

@@ -63,10 +63,52 @@ pub enum TargetFrame {
 #[serde(deny_unknown_fields)]
 pub struct Waypoint {
     /// Target `[x, y, z]`, m.
+    #[schema(min_items = 3, max_items = 3)]
     pub target: [f64; 3],
-    /// Duration of the leg, s; absent: the shortest within the limits.
+    /// Duration of the leg, s (at least one control period, at most 600 s);
+    /// absent: the shortest within the limits.
     #[serde(default)]
+    #[schema(exclusive_minimum = 0.0, maximum = 600.0)]
     pub duration: Option<f64>,
+}
+
+/// The body of `POST /api/goals` as the OpenAPI spec describes it: one of
+/// two forms. Only the spec uses it; bodies are read as [`GoalRequest`],
+/// which names what is wrong in a body that fits neither form.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(untagged)]
+#[schema(example = json!({"target": [0.1, 0.0, 0.7], "duration": 2.0}))]
+pub enum GoalBody {
+    /// One target.
+    Target(TargetGoal),
+    /// Legs run one after another.
+    Waypoints(WaypointsGoal),
+}
+
+/// A goal with one target.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TargetGoal {
+    /// Target `[x, y, z]`, m.
+    #[schema(min_items = 3, max_items = 3)]
+    pub target: [f64; 3],
+    /// Duration of the move, s (at least one control period, at most 600 s);
+    /// absent: the shortest within the limits.
+    #[schema(exclusive_minimum = 0.0, maximum = 600.0)]
+    pub duration: Option<f64>,
+    /// `reflector` (default) or `connection_point`.
+    pub frame: Option<TargetFrame>,
+}
+
+/// A goal through waypoints.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WaypointsGoal {
+    /// The legs, 1 to 100.
+    #[schema(min_items = 1, max_items = 100)]
+    pub waypoints: Vec<Waypoint>,
+    /// `reflector` (default) or `connection_point`.
+    pub frame: Option<TargetFrame>,
 }
 
 /// Body of `POST /api/goals` (and of the WebSocket `goal` command): either

@@ -1,5 +1,5 @@
 //! `cabletwin`: serve the digital twin, run an experiment, or emulate the
-//! hardware (see `shared/api.md`, "Binary and command line").
+//! hardware (see `docs/api.md`, "Binary and command line").
 
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::{Path, PathBuf};
@@ -8,10 +8,13 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+use cabletwin::api::auth::Token;
+use cabletwin::api::guard::Guard;
+use cabletwin::api::Access;
 use cabletwin::control::Config;
 use cabletwin::emulate::{EmulateOptions, Emulator};
 use cabletwin::experiments::{self, ExperimentOptions};
-use cabletwin::rerun_log::RerunSinks;
+use cabletwin::rerun_log::{self, RerunSinks, ServePorts};
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
 use clap::{Args, Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
@@ -59,19 +62,46 @@ struct ServeArgs {
     /// When set, every request that changes something needs `Authorization: Bearer T`.
     #[arg(long, env = "CABLETWIN_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// Run without a token on a non-loopback address (anyone who reaches the
+    /// port can drive the robot).
+    #[arg(long)]
+    no_auth: bool,
+    /// Also accept requests that change something from this browser origin
+    /// (`scheme://host[:port]`; repeatable).
+    #[arg(long, value_name = "ORIGIN")]
+    allow_origin: Vec<String>,
+    /// While listening on loopback, also answer requests for this host name
+    /// (any port; repeatable).
+    #[arg(long, value_name = "NAME")]
+    allow_host: Vec<String>,
+    /// Concurrent WebSocket clients at most (503 beyond).
+    #[arg(long, value_name = "N", default_value_t = cabletwin::api::MAX_WS_CLIENTS)]
+    max_ws_clients: usize,
     /// Stream to a Rerun recording file.
     #[arg(long, value_name = "FILE.rrd")]
     rerun_save: Option<PathBuf>,
     /// Stream to a running Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy).
     #[arg(long, value_name = "URL")]
     rerun_connect: Option<String>,
-    /// Host a Rerun gRPC server on 127.0.0.1:9876 that viewers connect to,
-    /// and the Rerun web viewer (built in) on http://127.0.0.1:9090.
+    /// Host a Rerun gRPC server on 127.0.0.1 that viewers connect to, and the
+    /// Rerun web viewer (built in); the bound addresses are printed and in
+    /// `GET /api/health`.
     #[arg(long)]
     rerun_serve: bool,
-    /// Sleep-only waits in the control loop (less CPU, more jitter).
+    /// Port of the `--rerun-serve` gRPC server (0: any free port).
+    #[arg(long, value_name = "PORT", default_value_t = rerun_log::GRPC_PORT, requires = "rerun_serve")]
+    rerun_grpc_port: u16,
+    /// Port of the `--rerun-serve` web viewer (0: any free port).
+    #[arg(long, value_name = "PORT", default_value_t = rerun_log::WEB_VIEWER_PORT, requires = "rerun_serve")]
+    rerun_web_port: u16,
+    /// Sleep-only waits in the control loop (less CPU, more jitter), and no
+    /// real-time mode (memory locking, CPU pinning, SCHED_FIFO).
     #[arg(long)]
     no_spin: bool,
+    /// Refuse to run when the OS refuses any step of real-time mode, instead
+    /// of warning and running without it.
+    #[arg(long, conflicts_with = "no_spin")]
+    rt_strict: bool,
 }
 
 #[derive(Debug, Args)]
@@ -158,26 +188,43 @@ async fn shutdown_signal() {
 
 async fn serve(a: ServeArgs) -> Result<()> {
     let config = load_config(a.config.as_deref())?;
+    let listener = tokio::net::TcpListener::bind(&a.listen)
+        .await
+        .with_context(|| format!("--listen {}", a.listen))?;
+    let addr = listener.local_addr()?;
+    let token = a.token.and_then(Token::new);
+    let loopback = addr.ip().is_loopback();
+    if !loopback && token.is_none() && !a.no_auth {
+        bail!(
+            "--listen {addr}: not a loopback address, and no --token: anyone who reaches \
+             this port could drive the robot. Give --token T (or CABLETWIN_TOKEN), \
+             or --no-auth to run open anyway"
+        );
+    }
+    if a.max_ws_clients == 0 {
+        bail!("--max-ws-clients 0: must be at least 1");
+    }
+    let guard = Guard::new(loopback, &a.allow_host, &a.allow_origin)?;
     let twin = Twin::start(TwinOptions {
         config,
         plant: a.plant,
         speed: a.speed,
-        token: a.token,
+        token,
+        access: Access {
+            guard,
+            max_ws_clients: a.max_ws_clients,
+        },
         rerun: RerunSinks {
             save: a.rerun_save,
             connect: a.rerun_connect,
-            serve: a.rerun_serve,
+            serve: a.rerun_serve.then_some(ServePorts {
+                grpc: a.rerun_grpc_port,
+                web: a.rerun_web_port,
+            }),
         },
         spin: !a.no_spin,
+        rt_strict: a.rt_strict,
     })?;
-    let listener = match tokio::net::TcpListener::bind(&a.listen).await {
-        Ok(l) => l,
-        Err(e) => {
-            twin.shutdown();
-            bail!("--listen {}: {e}", a.listen);
-        }
-    };
-    let addr = listener.local_addr()?;
     tracing::info!(%addr, "listening");
     println!("cabletwin listening on http://{addr}");
     let signalled = Arc::new(tokio::sync::Notify::new());

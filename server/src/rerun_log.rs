@@ -53,22 +53,42 @@ pub struct RerunSinks {
     pub save: Option<PathBuf>,
     /// `--rerun-connect URL` (a viewer's gRPC proxy URL).
     pub connect: Option<String>,
-    /// `--rerun-serve`: host a gRPC server viewers connect to.
-    pub serve: bool,
+    /// `--rerun-serve`: host a gRPC server viewers connect to, and the web
+    /// viewer, on these ports.
+    pub serve: Option<ServePorts>,
+}
+
+/// The ports of `--rerun-serve` (0: any free port; the bound ones are
+/// printed and reported in `GET /api/health`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServePorts {
+    /// The gRPC server viewers connect to (`--rerun-grpc-port`).
+    pub grpc: u16,
+    /// The built-in web viewer (`--rerun-web-port`).
+    pub web: u16,
+}
+
+impl Default for ServePorts {
+    fn default() -> Self {
+        Self {
+            grpc: GRPC_PORT,
+            web: WEB_VIEWER_PORT,
+        }
+    }
 }
 
 impl RerunSinks {
     /// No sink at all.
     pub fn is_off(&self) -> bool {
-        self.save.is_none() && self.connect.is_none() && !self.serve
+        self.save.is_none() && self.connect.is_none() && self.serve.is_none()
     }
 }
 
-/// Port of the gRPC server of `--rerun-serve`.
-pub const SERVE_PORT: u16 = 9876;
+/// Default port of the gRPC server of `--rerun-serve` (Rerun's own default).
+pub const GRPC_PORT: u16 = 9876;
 
-/// Port of the web viewer of `--rerun-serve` (the viewer is built into the
-/// binary: no network needed).
+/// Default port of the web viewer of `--rerun-serve` (the viewer is built
+/// into the binary: no network needed).
 pub const WEB_VIEWER_PORT: u16 = 9090;
 
 /// A running logger.
@@ -77,6 +97,8 @@ pub struct RerunLogger {
     pub tx: Sender<RerunMsg>,
     /// The web viewer's page, connected to the gRPC server (`--rerun-serve`).
     pub web_url: Option<String>,
+    /// The gRPC server's proxy URL viewers connect to (`--rerun-serve`).
+    pub grpc_url: Option<String>,
     handle: JoinHandle<()>,
     /// Serves the web viewer until dropped.
     _web: Option<re_web_viewer_server::WebViewerServer>,
@@ -98,12 +120,13 @@ pub struct RerunError(pub String);
 /// Opens the sinks (errors here: bad path, bad URL, busy port) and starts
 /// the logger thread.
 pub fn spawn(sinks: &RerunSinks, cfg: &Config) -> Result<RerunLogger, RerunError> {
-    let rec = open(sinks)?;
-    let (web, web_url) = if sinks.serve {
-        let (w, url) = web_viewer()?;
-        (Some(w), Some(url))
-    } else {
-        (None, None)
+    let (rec, grpc_url) = open(sinks, cfg)?;
+    let (web, web_url) = match (sinks.serve, &grpc_url) {
+        (Some(ports), Some(proxy)) => {
+            let (w, url) = web_viewer(ports.web, proxy)?;
+            (Some(w), Some(url))
+        }
+        _ => (None, None),
     };
     let (tx, rx) = crossbeam_channel::bounded::<RerunMsg>(4096);
     let cfg = cfg.clone();
@@ -114,65 +137,207 @@ pub fn spawn(sinks: &RerunSinks, cfg: &Config) -> Result<RerunLogger, RerunError
     Ok(RerunLogger {
         tx,
         web_url,
+        grpc_url,
         handle,
         _web: web,
     })
 }
 
 /// The viewer's layout, made active when a viewer opens the stream or the
-/// recording: the 3-D scene large on the left, the pendulum angles, cable
-/// forces and tracking errors stacked on the right. (Sent only as the
-/// default, the web viewer kept its automatic grid: it had laid that out
-/// from the first data before the blueprint arrived.)
-fn blueprint() -> rerun::blueprint::Blueprint {
-    use rerun::blueprint::{
-        Blueprint, ContainerLike, Horizontal, Spatial3DView, TimeSeriesView, Vertical,
+/// recording: the 3-D scene large on the left, with an orbit camera that
+/// frames the cell ([`cell_camera`]), and the pendulum angles, cable forces
+/// and tracking errors stacked on the right.
+///
+/// Written out as the blueprint archetypes themselves: the SDK's `Blueprint`
+/// builder (0.36) has no setter for a 3-D view's eye, and without one the
+/// viewer opens far out with the robot small in the middle.
+fn send_blueprint(rec: &RecordingStream, cfg: &Config) -> rerun::RecordingStreamResult<()> {
+    use rerun::external::re_log_types::{BlueprintActivationCommand, LogMsg, RecordingId};
+    use rerun::external::re_sdk_types::blueprint::archetypes::{
+        ContainerBlueprint, EyeControls3D, ViewBlueprint, ViewContents, ViewportBlueprint,
     };
-    let plots: Vec<ContainerLike> = [
-        ("pendulum angles [rad]", "/plots/pendulum"),
-        ("cable forces [N]", "/plots/forces"),
-        ("tracking error [m]", "/plots/tracking_error"),
-    ]
-    .into_iter()
-    .map(|(name, origin)| TimeSeriesView::new(name).with_origin(origin).into())
-    .collect();
-    Blueprint::new(
-        Horizontal::new([
-            Spatial3DView::new("robot").with_origin("/world").into(),
-            Vertical::new(plots).into(),
-        ])
-        .with_column_shares([0.6, 0.4]),
-    )
+    use rerun::external::re_sdk_types::blueprint::components::{
+        ColumnShare, ContainerKind, IncludedContent, QueryExpression, RootContainer, ViewClass,
+    };
+    use rerun::external::uuid::Uuid;
+
+    let (bp, storage) = rerun::RecordingStreamBuilder::new("cabletwin")
+        .recording_id(RecordingId::random())
+        .blueprint()
+        .memory()?;
+    bp.set_time_sequence("blueprint", 0);
+    // Fixed ids: one layout, the same in every recording.
+    let id = |n: u128| Uuid::from_u128(0xc0ab_1e00_0000_0000_0000_0000_0000_0000 | n);
+    let view =
+        |n: u128, class: &str, name: &str, origin: &str| -> rerun::RecordingStreamResult<String> {
+            let path = format!("view/{}", id(n));
+            bp.log(
+                format!("{path}/ViewContents"),
+                &ViewContents::new([QueryExpression("$origin/**".into())]),
+            )?;
+            bp.log(
+                path.as_str(),
+                &ViewBlueprint::new(ViewClass(class.into()))
+                    .with_display_name(rerun::components::Name(name.into()))
+                    .with_space_origin(origin.to_string()),
+            )?;
+            Ok(path)
+        };
+    let scene = view(1, "3D", "robot", "/world")?;
+    let (eye, target) = cell_camera(cfg);
+    bp.log(
+        format!("{scene}/EyeControls3D"),
+        &EyeControls3D::new()
+            .with_position(eye)
+            .with_look_target(target)
+            .with_eye_up([0.0, 0.0, 1.0]),
+    )?;
+    let plots = [
+        view(2, "TimeSeries", "pendulum angles [rad]", "/plots/pendulum")?,
+        view(3, "TimeSeries", "cable forces [N]", "/plots/forces")?,
+        view(
+            4,
+            "TimeSeries",
+            "tracking error [m]",
+            "/plots/tracking_error",
+        )?,
+    ];
+    let (column, root) = (id(10), id(11));
+    bp.log(
+        format!("container/{column}"),
+        &ContainerBlueprint::new(ContainerKind::Vertical)
+            .with_contents(plots.iter().map(|p| IncludedContent(p.as_str().into()))),
+    )?;
+    bp.log(
+        format!("container/{root}"),
+        &ContainerBlueprint::new(ContainerKind::Horizontal)
+            .with_contents([
+                IncludedContent(scene.as_str().into()),
+                IncludedContent(format!("container/{column}").into()),
+            ])
+            .with_col_shares([ColumnShare(0.6.into()), ColumnShare(0.4.into())]),
+    )?;
+    bp.log(
+        "viewport",
+        &ViewportBlueprint::new().with_root_container(RootContainer(root.into())),
+    )?;
+    let msgs = storage.take();
+    let Some(LogMsg::SetStoreInfo(info)) = msgs.first() else {
+        return Ok(());
+    };
+    let blueprint_id = info.info.store_id.clone();
+    rec.send_blueprint(
+        msgs,
+        BlueprintActivationCommand {
+            blueprint_id,
+            make_active: true,
+            make_default: true,
+        },
+    );
+    Ok(())
 }
 
-/// Hosts the web viewer on 127.0.0.1:[`WEB_VIEWER_PORT`], pointed at the
-/// gRPC server; returns it and the page's URL.
-fn web_viewer() -> Result<(re_web_viewer_server::WebViewerServer, String), RerunError> {
-    let proxy = format!("rerun+http://127.0.0.1:{SERVE_PORT}/proxy");
+/// The eye and look target of the 3-D view: looking at the middle of the
+/// cell (pulleys, trackers and the start pose) from the front, a little
+/// above, far enough out that the whole cell fits the view.
+pub fn cell_camera(cfg: &Config) -> ([f32; 3], [f32; 3]) {
+    let points: Vec<[f64; 3]> = cfg
+        .pulleys
+        .iter()
+        .chain(cfg.trackers.iter())
+        .copied()
+        .chain([cfg.start, cfg.start_reflector().into()])
+        .collect();
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in &points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let center = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    let radius = points
+        .iter()
+        .map(|p| {
+            (0..3)
+                .map(|k| (p[k] - center[k]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .fold(0.0, f64::max)
+        .max(0.1);
+    // From the front (-y), a little to the side and above; 2.2 radii out
+    // fits the cell in the viewer's default field of view.
+    let dir: [f64; 3] = [0.45, -0.8, 0.4];
+    let norm = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+    let eye = [0, 1, 2].map(|k| center[k] + 2.2 * radius * dir[k] / norm);
+    (v(eye), v(center))
+}
+
+/// The plots' series: entity path, legend name and colour. Distinct colours
+/// within each plot.
+const SERIES: [(&str, &str, [u8; 3]); 10] = [
+    ("plots/pendulum/theta", "θ", [31, 119, 180]),
+    ("plots/pendulum/phi", "φ", [255, 127, 14]),
+    ("plots/forces/f1", "F1", [214, 39, 40]),
+    ("plots/forces/f2", "F2", [44, 160, 44]),
+    ("plots/forces/f3", "F3", [31, 119, 180]),
+    ("plots/tracking_error/x", "e_x", [214, 39, 40]),
+    ("plots/tracking_error/y", "e_y", [44, 160, 44]),
+    ("plots/tracking_error/z", "e_z", [31, 119, 180]),
+    ("plots/tracking_error/norm", "|e|", [127, 127, 127]),
+    ("plots/saturated", "saturated", [148, 103, 189]),
+];
+
+/// Hosts the web viewer on 127.0.0.1:`port` (0: any free port), pointed at
+/// the gRPC server's `proxy` URL; returns it and the page's URL.
+fn web_viewer(
+    port: u16,
+    proxy: &str,
+) -> Result<(re_web_viewer_server::WebViewerServer, String), RerunError> {
     let server = rerun::web_viewer::WebViewerConfig {
         bind_ip: "127.0.0.1".into(),
-        web_port: re_web_viewer_server::WebViewerServerPort(WEB_VIEWER_PORT),
-        connect_to: vec![proxy.clone()],
+        web_port: re_web_viewer_server::WebViewerServerPort(port),
+        connect_to: vec![proxy.to_string()],
         open_browser: false,
         ..Default::default()
     }
     .host_web_viewer()
     .map_err(|e| {
         RerunError(format!(
-            "--rerun-serve: cannot host the web viewer on port {WEB_VIEWER_PORT}: {e}"
+            "--rerun-web-port {port}: cannot host the Rerun web viewer: {e}"
         ))
     })?;
     // The viewer's own encoding of its `url` argument (re_sdk's web_viewer).
     let url = format!(
         "{}/?url={}",
         server.server_url(),
-        percent_encoding::utf8_percent_encode(&proxy, percent_encoding::NON_ALPHANUMERIC)
+        percent_encoding::utf8_percent_encode(proxy, percent_encoding::NON_ALPHANUMERIC)
     );
+    println!("rerun web viewer at {url}");
     tracing::info!("rerun: web viewer at {url}");
     Ok((server, url))
 }
 
-fn open(sinks: &RerunSinks) -> Result<RecordingStream, RerunError> {
+/// A port for the gRPC server: `port` if it is free, any free one for 0.
+/// The gRPC sink binds on its own thread and reports a busy port only in a
+/// log line, so the port is tried here first (and named in the error).
+fn grpc_port(port: u16) -> Result<u16, RerunError> {
+    let probe = std::net::TcpListener::bind(("127.0.0.1", port)).map_err(|e| {
+        RerunError(format!(
+            "--rerun-grpc-port {port}: the port is busy ({e}); pick another, or 0 for any free one"
+        ))
+    })?;
+    probe
+        .local_addr()
+        .map(|a| a.port())
+        .map_err(|e| RerunError(format!("--rerun-grpc-port {port}: {e}")))
+}
+
+/// Opens the recording on its sinks; returns it and, with `--rerun-serve`,
+/// the bound gRPC server's proxy URL.
+fn open(sinks: &RerunSinks, cfg: &Config) -> Result<(RecordingStream, Option<String>), RerunError> {
     let mut list: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
     if let Some(path) = &sinks.save {
         let sink = rerun::sink::FileSink::new(path).map_err(|e| {
@@ -194,27 +359,26 @@ fn open(sinks: &RerunSinks) -> Result<RecordingStream, RerunError> {
         };
         list.push(Box::new(rerun::sink::GrpcSink::new(uri)));
     }
-    if sinks.serve {
-        // A busy port shows only in a background log line: check it here.
-        drop(
-            std::net::TcpListener::bind(("127.0.0.1", SERVE_PORT)).map_err(|e| {
-                RerunError(format!("--rerun-serve: port {SERVE_PORT} is busy: {e}"))
-            })?,
-        );
-        let sink =
-            rerun::grpc_server::GrpcServerSink::new("127.0.0.1", SERVE_PORT, Default::default())
-                .map_err(|e| {
-                    RerunError(format!("--rerun-serve: cannot start the gRPC server: {e}"))
-                })?;
+    let mut grpc_url = None;
+    if let Some(ports) = sinks.serve {
+        let port = grpc_port(ports.grpc)?;
+        let sink = rerun::grpc_server::GrpcServerSink::new("127.0.0.1", port, Default::default())
+            .map_err(|e| {
+            RerunError(format!(
+                "--rerun-serve: cannot start the gRPC server on port {port}: {e}"
+            ))
+        })?;
         list.push(Box::new(sink));
-        tracing::info!(
-            "rerun: serving gRPC at rerun+http://127.0.0.1:{SERVE_PORT}/proxy (rerun --connect)"
-        );
+        let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+        println!("rerun gRPC at {url}");
+        tracing::info!("rerun: serving gRPC at {url} (rerun --connect {url})");
+        grpc_url = Some(url);
     }
-    rerun::RecordingStreamBuilder::new("cabletwin")
-        .with_blueprint(blueprint())
+    let rec = rerun::RecordingStreamBuilder::new("cabletwin")
         .set_sinks(list)
-        .map_err(|e| RerunError(format!("rerun: {e}")))
+        .map_err(|e| RerunError(format!("rerun: {e}")))?;
+    send_blueprint(&rec, cfg).map_err(|e| RerunError(format!("rerun: the layout: {e}")))?;
+    Ok((rec, grpc_url))
 }
 
 fn v(p: [f64; 3]) -> [f32; 3] {
@@ -270,19 +434,13 @@ fn log_static(rec: &RecordingStream, cfg: &Config) -> rerun::RecordingStreamResu
             .with_radii([0.03])
             .with_colors([Color::from_rgb(255, 200, 0)]),
     )?;
-    for (path, names) in [
-        ("plots/pendulum/theta", "θ"),
-        ("plots/pendulum/phi", "φ"),
-        ("plots/forces/f1", "F1"),
-        ("plots/forces/f2", "F2"),
-        ("plots/forces/f3", "F3"),
-        ("plots/tracking_error/x", "e_x"),
-        ("plots/tracking_error/y", "e_y"),
-        ("plots/tracking_error/z", "e_z"),
-        ("plots/tracking_error/norm", "|e|"),
-        ("plots/saturated", "saturated"),
-    ] {
-        rec.log_static(path, &SeriesLines::new().with_names([names]))?;
+    for (path, name, [r, g, b]) in SERIES {
+        rec.log_static(
+            path,
+            &SeriesLines::new()
+                .with_names([name])
+                .with_colors([Color::from_rgb(r, g, b)]),
+        )?;
     }
     Ok(())
 }
@@ -354,4 +512,54 @@ fn log_sample(
         &Scalars::single(if s.saturated { 1.0 } else { 0.0 }),
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn series_in_one_plot_have_distinct_colours() {
+        for (i, (a, _, ca)) in SERIES.iter().enumerate() {
+            for (b, _, cb) in &SERIES[i + 1..] {
+                let same_plot = a.rsplit_once('/').map(|p| p.0) == b.rsplit_once('/').map(|p| p.0);
+                assert!(!(same_plot && ca == cb), "{a} and {b} share a colour");
+            }
+        }
+    }
+
+    #[test]
+    fn camera_sees_the_whole_cell_from_outside_it() {
+        let wide = Config {
+            pulleys: [[0.0, 3.0, 4.0], [-2.6, -1.5, 4.0], [2.6, -1.5, 4.0]],
+            ..Config::default()
+        };
+        for cfg in [Config::default(), wide] {
+            let (eye, target) = cell_camera(&cfg);
+            let d =
+                |p: [f64; 3]| ((0..3).map(|k| (p[k] - eye[k] as f64).powi(2)).sum::<f64>()).sqrt();
+            let to_target = d(target.map(f64::from));
+            // Every pulley and tracker lies in front of the eye, inside a
+            // cone of 30° half-angle about the view direction.
+            let fwd = [0, 1, 2].map(|k| (target[k] - eye[k]) as f64 / to_target);
+            for p in cfg.pulleys.iter().chain(cfg.trackers.iter()) {
+                let rel = [0, 1, 2].map(|k| p[k] - eye[k] as f64);
+                let along: f64 = (0..3).map(|k| rel[k] * fwd[k]).sum();
+                let angle = (along / d(*p)).acos().to_degrees();
+                assert!(along > 0.0 && angle < 30.0, "{p:?} at {angle:.1}°");
+            }
+            // And the robot is not tiny: the eye is within 4 cell radii.
+            let radius = cfg
+                .pulleys
+                .iter()
+                .map(|p| {
+                    ((0..3)
+                        .map(|k| (p[k] - target[k] as f64).powi(2))
+                        .sum::<f64>())
+                    .sqrt()
+                })
+                .fold(0.0, f64::max);
+            assert!(to_target < 4.0 * radius, "{to_target} vs {radius}");
+        }
+    }
 }

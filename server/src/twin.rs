@@ -12,7 +12,8 @@ use tokio::sync::watch;
 
 use crate::latest::Latest;
 
-use crate::api::{AppState, Inner};
+use crate::api::auth::Token;
+use crate::api::{Access, AppState, Inner};
 use crate::control::{Config, Pilot};
 use crate::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
 use crate::goals::GoalBook;
@@ -41,11 +42,16 @@ pub struct TwinOptions {
     /// Simulated seconds per wall second (sim only).
     pub speed: f64,
     /// Required bearer token.
-    pub token: Option<String>,
+    pub token: Option<Token>,
+    /// Origin and host checks, WebSocket limits.
+    pub access: Access,
     /// Rerun sinks.
     pub rerun: RerunSinks,
-    /// Spin before deadlines (low jitter). Off saves a core in tests.
+    /// Spin before deadlines (low jitter) and ask for real-time mode
+    /// ([`crate::realtime`]). Off saves a core in tests.
     pub spin: bool,
+    /// Refuse to start when the OS refuses a step of real-time mode.
+    pub rt_strict: bool,
 }
 
 /// Why the twin did not start.
@@ -60,6 +66,10 @@ pub enum StartError {
     /// Rerun sink error.
     #[error("{0}")]
     Rerun(String),
+    /// `--rt-strict`, and the OS refused a step of real-time mode (or the
+    /// config names a CPU that does not exist).
+    #[error("{0}")]
+    Realtime(String),
     /// The controller of the config cannot be built.
     #[error("controller: {0}")]
     Controller(String),
@@ -73,6 +83,7 @@ pub struct Twin {
     app: AppState,
     control: Option<JoinHandle<()>>,
     collector: Option<JoinHandle<()>>,
+    planner: Option<JoinHandle<()>>,
     rerun: Option<RerunLogger>,
     shared: Arc<LoopShared>,
 }
@@ -81,6 +92,12 @@ impl Twin {
     /// Starts the control thread, the collector and the Rerun logger.
     pub fn start(opts: TwinOptions) -> Result<Self, StartError> {
         let cfg = opts.config;
+        let cpu = crate::realtime::control_cpu(cfg.control_cpu).map_err(StartError::Realtime)?;
+        if opts.rt_strict && !opts.spin {
+            return Err(StartError::Realtime(
+                "--rt-strict asks for real-time mode, which --no-spin turns off".into(),
+            ));
+        }
         if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 1000.0) {
             return Err(StartError::Speed(
                 opts.speed,
@@ -101,6 +118,24 @@ impl Twin {
                 (Box::new(p), PlantKind::Udp)
             }
         };
+        // Real-time mode, step 1: the whole process's memory, before the
+        // control thread and the rest start.
+        let mut refused = Vec::new();
+        if opts.spin {
+            if let Err(e) = crate::realtime::lock_memory() {
+                refused.push(e);
+            }
+        }
+        let strict_refusal = |refused: &[crate::realtime::RtRefused]| {
+            let list: Vec<String> = refused.iter().map(ToString::to_string).collect();
+            StartError::Realtime(format!(
+                "--rt-strict: the OS refused real-time mode: {}",
+                list.join("; ")
+            ))
+        };
+        if opts.rt_strict && !refused.is_empty() {
+            return Err(strict_refusal(&refused));
+        }
         let rerun = if opts.rerun.is_off() {
             None
         } else {
@@ -120,6 +155,15 @@ impl Twin {
         let (samples_tx, samples_rx) = crossbeam_channel::bounded(4096);
         let (events_tx, events_rx) = crossbeam_channel::bounded(4096);
         let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(256);
+        // The planner thread re-plans a queued goal when the robot stands
+        // elsewhere than planned at its turn (never the control thread).
+        let (replan_tx, replan_rx) = crossbeam_channel::bounded(4);
+        let planner = {
+            let (cfg, loop_tx) = (cfg.clone(), cmd_tx.clone());
+            std::thread::Builder::new()
+                .name("planner".into())
+                .spawn(move || crate::control_loop::run_planner(cfg, replan_rx, loop_tx))?
+        };
         let ring = Arc::new(Mutex::new(Ring::new(
             (TELEMETRY_HZ * TELEMETRY_SPAN_S) as usize,
         )));
@@ -142,6 +186,7 @@ impl Twin {
                 state: state.clone(),
                 samples: samples_tx,
                 goal_events: events_tx,
+                replan: replan_tx,
             },
             shared.clone(),
             LoopOptions {
@@ -150,25 +195,60 @@ impl Twin {
                 spin: opts.spin,
             },
         );
+        // Steps 2 and 3 on the control thread itself, reported before it
+        // runs: with --rt-strict a refusal stops it there.
+        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
+        let (spin, strict) = (opts.spin, opts.rt_strict);
         let control = std::thread::Builder::new()
             .name("control".into())
-            .spawn(move || control_loop.run())?;
+            .spawn(move || {
+                let refused = if spin {
+                    crate::realtime::setup_control_thread(cpu)
+                } else {
+                    Vec::new()
+                };
+                let run = !strict || refused.is_empty();
+                let _ = ready_tx.send(refused);
+                if run {
+                    control_loop.run();
+                }
+            })?;
+        refused.extend(ready_rx.recv().unwrap_or_default());
+        if opts.rt_strict && !refused.is_empty() {
+            let _ = control.join();
+            return Err(strict_refusal(&refused));
+        }
+        if opts.spin {
+            for r in &refused {
+                tracing::warn!("real-time mode: {r}; running without it");
+            }
+            if refused.is_empty() {
+                tracing::info!(
+                    "real-time mode: memory locked, control thread on CPU {cpu} under SCHED_FIFO {}",
+                    crate::realtime::RT_PRIORITY
+                );
+            }
+        }
         let (closing, _) = watch::channel(false);
         let app = AppState {
             inner: Arc::new(Inner {
                 config: cfg,
                 plant: kind,
-                token: opts.token.filter(|t| !t.is_empty()),
+                token: opts.token,
+                guard: opts.access.guard,
+                ws_clients: Arc::new(tokio::sync::Semaphore::new(opts.access.max_ws_clients)),
                 commands: cmd_tx,
                 state,
                 ring,
                 goals: book,
                 gains: Mutex::new(gains),
+                lqr: Mutex::new(None),
                 gains_lock: tokio::sync::Mutex::new(()),
                 goals_lock: tokio::sync::Mutex::new(()),
                 shared: shared.clone(),
                 rerun: rerun.as_ref().map(|r| r.tx.clone()),
                 rerun_web_url: rerun.as_ref().and_then(|r| r.web_url.clone()),
+                rerun_grpc_url: rerun.as_ref().and_then(|r| r.grpc_url.clone()),
             }),
             closing: Arc::new(closing),
         };
@@ -176,6 +256,7 @@ impl Twin {
             app,
             control: Some(control),
             collector: Some(collector),
+            planner: Some(planner),
             rerun,
             shared,
         })
@@ -194,6 +275,10 @@ impl Twin {
             let _ = h.join();
         }
         if let Some(h) = self.collector.take() {
+            let _ = h.join();
+        }
+        // Ends once the loop (and with it the request channel) is gone.
+        if let Some(h) = self.planner.take() {
             let _ = h.join();
         }
         if let Some(r) = self.rerun.take() {

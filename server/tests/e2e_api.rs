@@ -65,7 +65,7 @@ async fn health_answers() {
     }
     assert_eq!(st["mode"], "holding");
     assert!(st["fault_reason"].is_null());
-    // Beyond api.md: the online mass estimate finds the built-in robot's
+    // Beyond the v1 state fields: the online mass estimate finds the built-in robot's
     // 0.5 + 0.2 kg from the cable forces at rest.
     let m = &st["estimated_mass"];
     let whole = m["end_effector_kg"].as_f64().unwrap_or(f64::NAN);
@@ -492,4 +492,55 @@ fn bad_config_is_refused_naming_the_field() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown experiment"));
+}
+
+/// A goal queued behind one that is canceled on its way was planned from
+/// where that one would have ended; at its turn the planner thread (not the
+/// control loop) plans it again from where the robot came to rest, and it
+/// reaches its target.
+#[tokio::test]
+async fn a_goal_behind_a_canceled_one_is_replanned_and_reaches_its_target() {
+    let s = sim().await;
+    let (status, a) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [0.3, 0.0, 0.7], "duration": 6.0}),
+        )
+        .await;
+    assert_eq!(status, 201, "{a}");
+    let (status, b) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [0.0, 0.1, 0.7], "duration": 2.0}),
+        )
+        .await;
+    assert_eq!((status, b["status"].as_str()), (201, Some("queued")), "{b}");
+    let (a, b) = (a["id"].as_u64().unwrap(), b["id"].as_u64().unwrap());
+    let active = wait_goal(&s, a, Duration::from_secs(30), &["active"]).await;
+    let t0 = active["started"].as_f64().unwrap();
+    s.wait_for("/api/state", Duration::from_secs(30), |v| {
+        v["time"].as_f64().unwrap() > t0 + 2.0
+    })
+    .await;
+    assert_eq!(s.delete(&format!("/api/goals/{a}")).await.0, 200);
+    let done = wait_goal(
+        &s,
+        b,
+        Duration::from_secs(60),
+        &["succeeded", "aborted", "canceled"],
+    )
+    .await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    let st = s.state().await;
+    assert!(
+        dist(vec3(&st["reflector_true"]), [0.0, 0.1, 0.7]) < 2e-3,
+        "{st}"
+    );
+    // The loop's own work per period is measured beside its wake-up jitter.
+    let (status, t) = s.get("/api/timing").await;
+    assert_eq!(status, 200);
+    for h in ["tick_us", "jitter_us"] {
+        assert!(t[h]["count"].as_u64().unwrap() > 100, "{t}");
+        assert!(t[h]["p50"].as_u64().unwrap() <= t[h]["max"].as_u64().unwrap());
+    }
 }

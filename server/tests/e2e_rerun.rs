@@ -40,20 +40,27 @@ async fn rrd_file_is_written_and_readable() {
     let decoder =
         rerun::external::re_log_encoding::DecoderApp::decode_eager(file).expect("rrd header");
     let mut rows: BTreeMap<String, usize> = BTreeMap::new();
-    let mut blueprint_chunks = 0;
+    let mut blueprint: Vec<String> = Vec::new();
     for msg in decoder {
         let msg = msg.expect("valid message");
         if let rerun::log::LogMsg::ArrowMsg(store, arrow) = msg {
+            let chunk = rerun::log::Chunk::from_arrow_msg(&arrow).expect("chunk");
             if store.kind() == rerun::StoreKind::Blueprint {
-                blueprint_chunks += 1;
+                blueprint.push(chunk.entity_path().to_string());
                 continue;
             }
-            let chunk = rerun::log::Chunk::from_arrow_msg(&arrow).expect("chunk");
             *rows.entry(chunk.entity_path().to_string()).or_default() += chunk.num_rows();
         }
     }
-    // The layout travels with the recording.
-    assert!(blueprint_chunks > 0, "no blueprint in the recording");
+    // The layout travels with the recording, with a camera on the cell.
+    assert!(
+        blueprint.iter().any(|e| e == "/viewport"),
+        "no viewport in the blueprint: {blueprint:?}"
+    );
+    assert!(
+        blueprint.iter().any(|e| e.ends_with("/EyeControls3D")),
+        "no 3-D eye in the blueprint: {blueprint:?}"
+    );
     for e in [
         "/world/pulleys",
         "/world/cables",
@@ -75,24 +82,44 @@ async fn rrd_file_is_written_and_readable() {
     assert!(rows["/plots/forces/f1"] >= 150, "{rows:?}");
 }
 
-/// `--rerun-serve` hosts the built-in web viewer next to the gRPC server;
-/// `/api/health` links it (the web UI shows the link) and the page loads
-/// without any network.
+/// `--rerun-serve` hosts the built-in web viewer next to the gRPC server,
+/// both on ports of their own (0: any free one, so a Rerun viewer on the
+/// default ports of this machine cannot fail the test); `/api/health` links
+/// them (the web UI shows the link) and the page loads without any network.
 #[tokio::test]
 async fn rerun_serve_hosts_the_web_viewer() {
-    let s = start_server(BIN, &["--speed", "10", "--rerun-serve"]).await;
+    let s = start_server(
+        BIN,
+        &[
+            "--speed",
+            "10",
+            "--rerun-serve",
+            "--rerun-grpc-port",
+            "0",
+            "--rerun-web-port",
+            "0",
+        ],
+    )
+    .await;
     let (status, h) = s.get("/api/health").await;
     assert_eq!(status, 200);
+    let grpc = h["rerun_grpc_url"].as_str().expect("rerun_grpc_url");
+    let port: u16 = grpc
+        .strip_prefix("rerun+http://127.0.0.1:")
+        .and_then(|r| r.strip_suffix("/proxy"))
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("not a proxy URL: {grpc}"));
+    assert_ne!(port, 0, "the bound port, not the asked-for 0");
     let url = h["rerun_web_url"]
         .as_str()
         .expect("rerun_web_url")
         .to_string();
+    let query = format!("/?url=rerun%2Bhttp%3A%2F%2F127%2E0%2E0%2E1%3A{port}%2Fproxy");
     assert!(
-        url.starts_with(
-            "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127%2E0%2E0%2E1%3A9876%2Fproxy"
-        ),
+        url.starts_with("http://127.0.0.1:") && url.ends_with(&query),
         "{url}"
     );
+    assert!(!url.starts_with("http://127.0.0.1:0/"), "{url}");
     let page = s.http.get(&url).send().await.expect("the viewer answers");
     assert_eq!(page.status().as_u16(), 200);
     let html = page.text().await.unwrap();
@@ -102,5 +129,33 @@ async fn rerun_serve_hosts_the_web_viewer() {
     );
     // Without --rerun-serve there is no viewer to link.
     let plain = start_server(BIN, &["--speed", "10"]).await;
-    assert!(plain.get("/api/health").await.1["rerun_web_url"].is_null());
+    let h = plain.get("/api/health").await.1;
+    assert!(h["rerun_web_url"].is_null() && h["rerun_grpc_url"].is_null());
+}
+
+/// A busy `--rerun-grpc-port` stops the start with a message naming the flag
+/// (the gRPC server itself would only log it in the background).
+#[test]
+fn busy_rerun_port_is_refused_naming_the_flag() {
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = busy.local_addr().unwrap().port().to_string();
+    let out = std::process::Command::new(BIN)
+        .args([
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--rerun-serve",
+            "--rerun-grpc-port",
+            &port,
+            "--rerun-web-port",
+            "0",
+        ])
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--rerun-grpc-port") && err.contains("busy"),
+        "{err}"
+    );
 }

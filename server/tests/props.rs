@@ -18,8 +18,10 @@ fn twin() -> Twin {
         plant: PlantChoice::Sim,
         speed: 5.0,
         token: None,
+        access: Default::default(),
         rerun: RerunSinks::default(),
         spin: false,
+        rt_strict: false,
     })
     .expect("twin starts")
 }

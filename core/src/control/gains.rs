@@ -1,4 +1,4 @@
-//! The controller gains as one validated type: the gains object of `api.md`.
+//! The controller gains as one validated type: the gains object of `docs/api.md`.
 //!
 //! Validation here checks each field on its own (finite, signs, ranges);
 //! [`super::design::Design::new`] then checks the gains together: it solves
@@ -8,9 +8,11 @@ use serde::{Deserialize, Serialize};
 
 /// Poles of the exact-linearization position loop, per axis (eq. 33-34, 39).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct PositionGains {
     /// The two closed-loop poles of each axis, real, < 0 (1/s).
+    #[cfg_attr(feature = "openapi", schema(min_items = 2, max_items = 2))]
     pub poles: [f64; 2],
 }
 
@@ -24,6 +26,7 @@ impl Default for PositionGains {
 
 /// Which linear model the pendulum-damping LQR is solved on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum DampingDesign {
     /// The free plant linearized at the hanging equilibrium (eq. 42-44), as
@@ -38,23 +41,27 @@ pub enum DampingDesign {
 
 /// The pendulum damping of section 3.2-3.3.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct DampingGains {
     /// Whether the damping acts at all.
     pub enabled: bool,
     /// Diagonal of the LQR state weight `Q`, order `[x y z θ φ ẋ ẏ ż θ̇ φ̇]`, ≥ 0.
+    #[cfg_attr(feature = "openapi", schema(min_items = 10, max_items = 10))]
     pub q: [f64; 10],
     /// Weight of the reflector's deviation `[x + l θ, y + l φ, z]` in the LQR
     /// cost, added to `Q` as `Σ q_r,i c_iᵀ c_i` (off-diagonal terms between the
     /// connection point and the angles), ≥ 0. The reflector is a flat output of
     /// the pendulum, so weighting it lets the LQR be fast without the slow
     /// mode an angle-only weight leaves (the transmission zeros of θ).
+    #[cfg_attr(feature = "openapi", schema(min_items = 3, max_items = 3))]
     pub q_reflector: [f64; 3],
     /// Diagonal of the LQR input weight, order `[Fx Fy Fz]`, > 0, on the
     /// acceleration `F/m` a force gives the whole endeffector (`m = m1 + m2`
     /// of the damping design's model):
     /// the matrix `R` of the design is `diag(r) / m²`, so one set of weights
     /// suits robots of any mass.
+    #[cfg_attr(feature = "openapi", schema(min_items = 3, max_items = 3))]
     pub r: [f64; 3],
     /// Corner of the high-pass on the measured angles, Hz (> 0).
     pub highpass_hz: f64,
@@ -84,6 +91,7 @@ pub const MIN_MASS_ADAPTATION_S: f64 = 0.05;
 
 /// All gains of the controller in use (`GET /api/gains`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Gains {
     /// The controller these gains drive (see [`crate::CONTROLLERS`]).

@@ -59,7 +59,16 @@ pub fn connection_point_of(cfg: &Config, s: &RefSample) -> Vector3<f64> {
     s.pos - down.normalize() * cfg.l
 }
 
-/// Checks one reference sample of the reflector against the workspace.
+/// Longest leg a goal may ask for, s: long enough for any move of a cell,
+/// short enough that planning it stays well under a second.
+pub const MAX_LEG_DURATION_S: f64 = 600.0;
+
+/// Most waypoints one goal may have (each untimed one costs a duration search).
+pub const MAX_WAYPOINTS: usize = 100;
+
+/// Checks one reference sample of the reflector against the workspace: the
+/// laser trackers can measure it ([`tracker_conditioning`]), on the side of
+/// their plane the robot starts on, and the cables can carry it.
 pub fn check_sample(cfg: &Config, s: &RefSample) -> Result<Vector3<f64>, WorkspaceError> {
     let margin = force_margin(cfg);
     let cp = connection_point_of(cfg, s);
@@ -75,14 +84,33 @@ pub fn check_sample(cfg: &Config, s: &RefSample) -> Result<Vector3<f64>, Workspa
             min: crate::geometry::MIN_UNIT_DET,
         });
     }
-    cfg.geometry().feasible_forces(
+    let forces = cfg.geometry().feasible_forces(
         &cp,
         cfg.total_mass(),
         cfg.g,
         &s.acc,
         cfg.force_min + margin,
         cfg.force_max - margin,
-    )
+    )?;
+    let trackers = cfg.tracker_vectors();
+    let sigma = crate::geometry::tracker_conditioning(&trackers, &s.pos);
+    // Trackers in one plane (the built-in ones stand on the floor) cannot
+    // tell a pose from its mirror image: stay on the start's side.
+    let across = crate::geometry::tracker_plane(&trackers)
+        .is_some_and(|(n, d)| (n.dot(&s.pos) - d) * (n.dot(&cfg.start_reflector()) - d) <= 0.0);
+    if sigma < crate::geometry::MIN_TRACKER_CONDITIONING || across {
+        return Err(WorkspaceError::Unobservable {
+            pose: [s.pos.x, s.pos.y, s.pos.z],
+            sigma,
+            min: crate::geometry::MIN_TRACKER_CONDITIONING,
+            side: if across {
+                "; it is across the trackers' plane from the start"
+            } else {
+                ""
+            },
+        });
+    }
+    Ok(forces)
 }
 
 /// Plans a goal from the reflector at rest at `start` through `legs` (in
@@ -111,6 +139,14 @@ pub fn plan_goal(
     if legs.is_empty() {
         return Err(PlanError::EmptyWaypoints.into());
     }
+    if legs.len() > MAX_WAYPOINTS {
+        return Err(PlanError::OutOfRange {
+            field: "waypoints".into(),
+            value: legs.len() as f64,
+            expected: "at most 100 waypoints a goal",
+        }
+        .into());
+    }
     for (i, l) in legs.iter().enumerate() {
         if !l.target.iter().all(|x| x.is_finite()) {
             return Err(PlanError::NonFinite {
@@ -123,6 +159,14 @@ pub fn plan_goal(
                 return Err(PlanError::Duration {
                     field: format!("waypoints[{i}].duration"),
                     value: d,
+                }
+                .into());
+            }
+            if d < cfg.dt() || d > MAX_LEG_DURATION_S {
+                return Err(PlanError::OutOfRange {
+                    field: format!("waypoints[{i}].duration"),
+                    value: d,
+                    expected: "a leg lasts at least one control period and at most 600 s",
                 }
                 .into());
             }
@@ -191,6 +235,74 @@ mod tests {
             target: Vector3::new(x, y, z),
             duration: d,
         }
+    }
+
+    #[test]
+    fn a_goal_the_trackers_cannot_measure_is_refused() {
+        let cfg = Config::default();
+        let start = cfg.start_reflector();
+        // In the floor's plane (the trackers' plane) and across it.
+        for z in [0.0, 0.05, -0.3] {
+            let e = plan_goal(
+                &cfg,
+                start,
+                &[leg(0.0, 0.0, z, Some(2.0))],
+                Frame::Reflector,
+                Profile::Cubic,
+            )
+            .unwrap_err();
+            let GoalError::Workspace { what, reason } = &e else {
+                panic!("{e}");
+            };
+            assert_eq!(what, "waypoints[0].target");
+            assert!(matches!(reason, WorkspaceError::Unobservable { .. }), "{e}");
+            assert!(e.to_string().contains("laser trackers"), "{e}");
+        }
+        // And a path that dips there on its way is refused as well.
+        let e = plan_goal(
+            &cfg,
+            start,
+            &[leg(0.0, 0.0, 0.05, None), leg(0.0, 0.0, 0.7, None)],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("laser trackers"), "{e}");
+    }
+
+    #[test]
+    fn durations_and_waypoints_are_bounded() {
+        let cfg = Config::default();
+        let start = cfg.start_reflector();
+        for d in [5e-324, 1e-4, 600.5, 1e9] {
+            let e = plan_goal(
+                &cfg,
+                start,
+                &[leg(0.1, 0.0, 0.7, Some(d))],
+                Frame::Reflector,
+                Profile::Cubic,
+            )
+            .unwrap_err();
+            assert!(
+                matches!(e, GoalError::Plan(PlanError::OutOfRange { .. })),
+                "{d}: {e}"
+            );
+            assert!(e.to_string().contains("waypoints[0].duration"), "{e}");
+        }
+        let many: Vec<Leg> = (0..=MAX_WAYPOINTS)
+            .map(|_| leg(0.0, 0.0, 0.7, Some(1.0)))
+            .collect();
+        let e = plan_goal(&cfg, start, &many, Frame::Reflector, Profile::Cubic).unwrap_err();
+        assert!(e.to_string().contains("at most 100 waypoints"), "{e}");
+        // The bounds themselves are fine.
+        plan_goal(
+            &cfg,
+            start,
+            &[leg(0.1, 0.0, 0.7, Some(600.0))],
+            Frame::Reflector,
+            Profile::Cubic,
+        )
+        .expect("a slow leg");
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //! PATCH and DELETE need `Authorization: Bearer <token>` when the server has a
 //! token (`--token` or `CABLETWIN_TOKEN`). GET and HEAD never do. WebSocket
 //! commands check the same token (header on the upgrade or `?token=`), see
-//! [`super::ws`].
+//! [`super::ws`]. The token is compared in constant time and never printed
+//! ([`Token`]'s `Debug` hides it; the request log leaves out query strings).
 
 use axum::body::Body;
 use axum::extract::State;
@@ -13,14 +14,31 @@ use axum::response::{IntoResponse, Response};
 use super::error::ApiError;
 use super::AppState;
 
-/// Compares in time independent of where the strings differ.
-pub fn token_matches(expected: &str, given: &str) -> bool {
-    let (a, b) = (expected.as_bytes(), given.as_bytes());
-    let mut diff = (a.len() ^ b.len()) as u8 | u8::from(a.len() != b.len());
-    for i in 0..a.len().max(b.len()) {
-        diff |= a.get(i).copied().unwrap_or(0) ^ b.get(i).copied().unwrap_or(0);
+/// The server's bearer token. Its `Debug` does not show it, so no log line
+/// or panic message can.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Token(String);
+
+impl Token {
+    /// A token; `None` for an empty string (an empty `CABLETWIN_TOKEN` means
+    /// no token, not the empty one).
+    pub fn new(token: impl Into<String>) -> Option<Self> {
+        let t = token.into();
+        (!t.is_empty()).then_some(Self(t))
     }
-    diff == 0
+
+    /// Whether `given` is this token, in time independent of where they
+    /// differ (`subtle`; only the length can show).
+    pub fn matches(&self, given: &str) -> bool {
+        use subtle::ConstantTimeEq;
+        self.0.as_bytes().ct_eq(given.as_bytes()).into()
+    }
+}
+
+impl std::fmt::Debug for Token {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Token(<hidden>)")
+    }
 }
 
 /// The bearer token of a request's headers, if any.
@@ -37,7 +55,7 @@ pub fn bearer(headers: &HeaderMap) -> Option<&str> {
 pub fn authorized(app: &AppState, given: Option<&str>) -> bool {
     match &app.inner.token {
         None => true,
-        Some(t) => given.is_some_and(|g| token_matches(t, g)),
+        Some(t) => given.is_some_and(|g| t.matches(g)),
     }
 }
 
@@ -63,10 +81,18 @@ mod tests {
 
     #[test]
     fn token_comparison() {
-        assert!(token_matches("secret", "secret"));
-        assert!(!token_matches("secret", "secreT"));
-        assert!(!token_matches("secret", "secret2"));
-        assert!(!token_matches("secret", ""));
-        assert!(token_matches("", ""));
+        let t = Token::new("secret").unwrap();
+        assert!(t.matches("secret"));
+        assert!(!t.matches("secreT"));
+        assert!(!t.matches("secret2"));
+        assert!(!t.matches("secre"));
+        assert!(!t.matches(""));
+        assert!(Token::new("").is_none());
+    }
+
+    #[test]
+    fn token_is_never_printed() {
+        let t = Token::new("hunter2").unwrap();
+        assert!(!format!("{t:?} {:?}", Some(&t)).contains("hunter2"));
     }
 }

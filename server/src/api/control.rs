@@ -1,12 +1,14 @@
 //! `POST /api/stop` and `POST /api/recover`.
 
 use axum::extract::State;
+use axum::http::StatusCode;
 use axum::Json;
 use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::error::{ApiError, ErrorBody};
 use super::AppState;
+use crate::control::Pilot;
 use crate::control_loop::{Command, CommandError};
 use crate::snapshot::Mode;
 
@@ -27,8 +29,39 @@ pub async fn do_stop(app: &AppState) -> Result<ModeAnswer, ApiError> {
 
 /// Leaves fault once the plant answers again (shared with the WebSocket `recover`).
 pub async fn do_recover(app: &AppState) -> Result<ModeAnswer, ApiError> {
-    match app.ask(|reply| Command::Recover { reply }).await? {
-        Ok(()) => Ok(ModeAnswer {
+    if app.snapshot().mode != Mode::Fault {
+        return Ok(ModeAnswer {
+            mode: app.snapshot().mode,
+        });
+    }
+    // The fresh controller (its LQR solved) is built here, on the blocking
+    // pool, never on the control thread; gain changes wait meanwhile.
+    let _serial = app.inner.gains_lock.lock().await;
+    let gains = app
+        .inner
+        .gains
+        .lock()
+        .map(|g| g.clone())
+        .unwrap_or_else(|e| e.into_inner().clone());
+    let cfg = app.inner.config.clone();
+    let fresh = tokio::task::spawn_blocking(move || Pilot::fresh_controller(&cfg, &gains))
+        .await
+        .map_err(|_| {
+            ApiError::new(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                "internal",
+                "recover failed",
+            )
+        })?
+        .map_err(|e| ApiError::conflict("recover_refused", e.to_string()))?;
+    match app
+        .ask(|reply| Command::Recover {
+            fresh: Box::new(fresh),
+            reply,
+        })
+        .await?
+    {
+        Ok(_replaced) => Ok(ModeAnswer {
             mode: if app.snapshot().mode == Mode::Fault {
                 Mode::Holding
             } else {

@@ -52,6 +52,10 @@ impl ApiError {
             "missing or wrong token: send `Authorization: Bearer <token>`",
         )
     }
+    /// 403: a foreign origin or host (see [`super::guard`]).
+    pub fn forbidden(code: &'static str, message: impl Into<String>) -> Self {
+        Self::new(StatusCode::FORBIDDEN, code, message)
+    }
     /// 404.
     pub fn not_found(code: &'static str, message: impl Into<String>) -> Self {
         Self::new(StatusCode::NOT_FOUND, code, message)
@@ -92,6 +96,7 @@ pub fn default_for(status: StatusCode) -> (&'static str, &'static str) {
     match status.as_u16() {
         400 => ("bad_request", "the request is malformed"),
         401 => ("unauthorized", "missing or wrong token"),
+        403 => ("forbidden", "the request is not allowed"),
         404 => ("not_found", "no such resource"),
         405 => ("method_not_allowed", "method not allowed on this path"),
         408 => ("timeout", "the request took too long"),

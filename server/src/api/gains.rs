@@ -7,6 +7,8 @@
 //! then handed to the control loop, which applies it at the start of a tick.
 //! A refused PATCH leaves the gains in use as they were.
 
+use std::sync::Arc;
+
 use axum::extract::State;
 use axum::Json;
 use serde_json::Value;
@@ -56,9 +58,15 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     merge(&mut v, patch);
     let new: Gains = from_value(v)?;
     // Validation and the LQR design (with the coupled stability check) run
-    // here, off the control thread.
-    let d = design(&app.inner.config, &new)
-        .map_err(|e| ApiError::unprocessable("invalid_gains", e.to_string()))?;
+    // on the blocking pool: off the control thread and the async workers.
+    let d = {
+        let (cfg, gains) = (app.inner.config.clone(), new.clone());
+        tokio::task::spawn_blocking(move || design(&cfg, &gains))
+            .await
+            .map_err(|_| design_failed("the design task failed"))?
+            .map_err(|e| ApiError::unprocessable("invalid_gains", e.to_string()))?
+    };
+    let report = Arc::new(serde_json::to_value(lqr_report(&d)).unwrap_or_default());
     let g = Box::new(new.clone());
     app.ask(|reply| Command::SetGains {
         gains: g,
@@ -70,21 +78,32 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     if let Ok(mut slot) = app.inner.gains.lock() {
         *slot = new.clone();
     }
+    if let Ok(mut slot) = app.inner.lqr.lock() {
+        *slot = Some(report);
+    }
     Ok(new)
+}
+
+fn design_failed(message: impl Into<String>) -> ApiError {
+    ApiError::new(
+        axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+        "design_failed",
+        message,
+    )
 }
 
 /// The controller gains in use.
 #[utoipa::path(get, path = "/api/gains", tag = "gains",
-    responses((status = 200, description = "the gains in use", body = Object)))]
+    responses((status = 200, description = "the gains in use", body = crate::control::Gains)))]
 pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
     Json(current(&app))
 }
 
 /// Change any subset of the gains; applied at a control tick without a step
 /// in the cable forces.
-#[utoipa::path(patch, path = "/api/gains", tag = "gains", request_body = Object,
+#[utoipa::path(patch, path = "/api/gains", tag = "gains", request_body = crate::control::Gains,
     security(("bearer" = [])),
-    responses((status = 200, description = "the full new gains", body = Object),
+    responses((status = 200, description = "the full new gains", body = crate::control::Gains),
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
               (status = 409, description = "the controller refused them now (e.g. a controller switch during a goal)", body = ErrorBody),
@@ -103,16 +122,23 @@ pub async fn patch_gains(
 #[utoipa::path(get, path = "/api/gains/lqr", tag = "gains",
     responses((status = 200, description = "A 10x10, B 10x3, design_A, design_B, Q 10x10, R 3x3, K 3x10", body = Object)))]
 pub async fn lqr(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    let d = design(&app.inner.config, &current(&app)).map_err(|e| {
-        ApiError::new(
-            axum::http::StatusCode::INTERNAL_SERVER_ERROR,
-            "design_failed",
-            e.to_string(),
-        )
-    })?;
-    Ok(Json(
-        serde_json::to_value(lqr_report(&d)).unwrap_or_default(),
-    ))
+    // The design in use, kept since the last change (made once, at the first
+    // request after start).
+    let cached = app.inner.lqr.lock().ok().and_then(|c| c.clone());
+    if let Some(report) = cached {
+        return Ok(Json((*report).clone()));
+    }
+    let _serial = app.inner.gains_lock.lock().await;
+    let (cfg, gains) = (app.inner.config.clone(), current(&app));
+    let d = tokio::task::spawn_blocking(move || design(&cfg, &gains))
+        .await
+        .map_err(|_| design_failed("the design task failed"))?
+        .map_err(|e| design_failed(e.to_string()))?;
+    let report = Arc::new(serde_json::to_value(lqr_report(&d)).unwrap_or_default());
+    if let Ok(mut slot) = app.inner.lqr.lock() {
+        *slot = Some(report.clone());
+    }
+    Ok(Json((*report).clone()))
 }
 
 #[cfg(test)]

@@ -59,14 +59,23 @@ pub async fn create_goal(
         .lock()
         .map(|g| g.clone())
         .map_err(|_| poisoned())?;
-    let path = plan(
-        &app.inner.config,
-        &gains,
-        Vector3::from(start),
-        &core_legs,
-        core_frame,
-    )
-    .map_err(|e| match e {
+    // Planning checks every control period of the path: off the async
+    // workers, on the blocking pool.
+    let planned = {
+        let (cfg, legs) = (app.inner.config.clone(), core_legs.clone());
+        tokio::task::spawn_blocking(move || {
+            plan(&cfg, &gains, Vector3::from(start), &legs, core_frame)
+        })
+        .await
+        .map_err(|_| {
+            ApiError::new(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                "internal",
+                "the planner failed",
+            )
+        })?
+    };
+    let path = planned.map_err(|e| match e {
         GoalError::Plan(_) => ApiError::unprocessable("invalid_goal", e.to_string()),
         GoalError::Workspace { .. } => ApiError::unprocessable("goal_infeasible", e.to_string()),
     })?;
@@ -194,7 +203,7 @@ pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> 
 
 /// Submit a goal: one target, or waypoints run one after another. The whole
 /// path is checked before anything is queued.
-#[utoipa::path(post, path = "/api/goals", tag = "goals", request_body = GoalRequest,
+#[utoipa::path(post, path = "/api/goals", tag = "goals", request_body = crate::goals::GoalBody,
     security(("bearer" = [])),
     responses(
         (status = 201, description = "queued (or already active)", body = GoalView),
@@ -202,7 +211,7 @@ pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> 
         (status = 401, description = "missing or wrong token", body = ErrorBody),
         (status = 409, description = "the server is in fault", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
-        (status = 422, description = "outside the workspace, infeasible forces, non-finite numbers, negative duration, empty waypoints", body = ErrorBody)))]
+        (status = 422, description = "neither or both of target and waypoints, a duration out of range, over 100 waypoints, outside the workspace, infeasible forces, where the laser trackers cannot measure the reflector", body = ErrorBody)))]
 pub async fn create(
     State(app): State<AppState>,
     JsonBody(req): JsonBody<GoalRequest>,

@@ -22,6 +22,9 @@ pub struct Health {
     /// The Rerun web viewer's page, live on this server's stream
     /// (`--rerun-serve`), or null.
     pub rerun_web_url: Option<String>,
+    /// The Rerun gRPC server's proxy URL (`--rerun-serve`; `rerun --connect
+    /// URL` opens a native viewer on it), or null.
+    pub rerun_grpc_url: Option<String>,
 }
 
 /// The server accepts requests.
@@ -34,5 +37,6 @@ pub async fn health(State(app): State<AppState>) -> Json<Health> {
         time: app.snapshot().time,
         controllers: cabletwin_core::CONTROLLERS,
         rerun_web_url: app.inner.rerun_web_url.clone(),
+        rerun_grpc_url: app.inner.rerun_grpc_url.clone(),
     })
 }

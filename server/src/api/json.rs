@@ -11,6 +11,11 @@ use super::error::ApiError;
 /// Largest request body accepted, bytes (413 above).
 pub const BODY_LIMIT: usize = 64 * 1024;
 
+/// Time a client has to send its whole body (408 `timeout` after), so a
+/// client that sends a byte a second holds nothing for long. The headers
+/// have [`crate::HEADER_TIMEOUT`].
+pub const BODY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// A JSON body parsed into `T`; anything that is not JSON of that shape is a
 /// 400 with the parser's message, a body over [`BODY_LIMIT`] a 413.
 pub struct JsonBody<T>(pub T);
@@ -56,7 +61,18 @@ where
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
+        let read = tokio::time::timeout(BODY_TIMEOUT, Bytes::from_request(req, state));
+        let bytes = read.await.map_err(|_| {
+            ApiError::new(
+                StatusCode::REQUEST_TIMEOUT,
+                "timeout",
+                format!(
+                    "the request body did not arrive within {} s",
+                    BODY_TIMEOUT.as_secs()
+                ),
+            )
+        })?;
+        let bytes = bytes.map_err(|e| {
             if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
                 ApiError::new(
                     StatusCode::PAYLOAD_TOO_LARGE,

@@ -1,4 +1,4 @@
-//! The HTTP/WebSocket API of `shared/api.md`, one file per resource.
+//! The HTTP/WebSocket API of `docs/api.md`, one file per resource.
 //!
 //! | file | paths |
 //! | --- | --- |
@@ -11,11 +11,13 @@
 //! | [`control`] | `POST /api/stop`, `POST /api/recover` |
 //! | [`ws`] | `GET /api/ws` (stream and commands) |
 //! | [`openapi`] | `GET /api/openapi.json` (generated from these handlers by utoipa) |
-//! | [`error`], [`json`], [`auth`] | the error body, the JSON extractor and body limit, token auth |
+//! | [`error`], [`json`], [`auth`], [`guard`] | the error body, the JSON extractor with its body limit and read timeout, token auth, origin and host checks |
 //!
-//! Layers, outermost first: trace, error-body normalizer, body limit
-//! ([`json::BODY_LIMIT`], 413), token auth. No CORS layer: browsers get the
-//! same-origin web UI from `/`; cross-origin calls are refused by default.
+//! Layers, outermost first: trace (paths without query strings, so a
+//! `?token=` is never logged), error-body normalizer, body limit
+//! ([`json::BODY_LIMIT`], 413), origin and host checks ([`guard`], 403), token
+//! auth (401). No CORS layer: browsers get the same-origin web UI from `/`;
+//! cross-origin requests that change anything are refused.
 
 pub mod auth;
 pub mod config;
@@ -23,6 +25,7 @@ pub mod control;
 pub mod error;
 pub mod gains;
 pub mod goals;
+pub mod guard;
 pub mod health;
 pub mod json;
 pub mod openapi;
@@ -35,7 +38,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use axum::extract::DefaultBodyLimit;
-use axum::routing::get;
+use axum::routing::{get, post};
 use axum::Router;
 use tokio::sync::{oneshot, watch};
 use tower_http::limit::RequestBodyLimitLayer;
@@ -50,6 +53,32 @@ use crate::rerun_log::RerunMsg;
 use crate::snapshot::Snapshot;
 use crate::telemetry::Ring;
 use error::ApiError;
+
+/// Who may reach the server and how much of it: the origin and host checks
+/// and the WebSocket limits.
+#[derive(Debug, Clone)]
+pub struct Access {
+    /// Origin and host checks.
+    pub guard: guard::Guard,
+    /// Concurrent WebSocket clients at most (503 `too_many_clients` beyond).
+    pub max_ws_clients: usize,
+}
+
+/// Default [`Access::max_ws_clients`].
+pub const MAX_WS_CLIENTS: usize = 64;
+
+impl Default for Access {
+    /// A server on loopback with no extra names or origins.
+    fn default() -> Self {
+        Self {
+            guard: guard::Guard {
+                check_host: true,
+                ..Default::default()
+            },
+            max_ws_clients: MAX_WS_CLIENTS,
+        }
+    }
+}
 
 /// Everything the handlers share. Cheap to clone.
 #[derive(Clone)]
@@ -67,7 +96,11 @@ pub struct Inner {
     /// Sim or UDP.
     pub plant: PlantKind,
     /// Required bearer token, if any.
-    pub token: Option<String>,
+    pub token: Option<auth::Token>,
+    /// Origin and host checks.
+    pub guard: guard::Guard,
+    /// One permit per open WebSocket ([`Access::max_ws_clients`]).
+    pub ws_clients: Arc<tokio::sync::Semaphore>,
     /// Commands to the control loop.
     pub commands: crossbeam_channel::Sender<Command>,
     /// Latest state, published by the control loop.
@@ -78,6 +111,8 @@ pub struct Inner {
     pub goals: Arc<Mutex<GoalBook>>,
     /// The gains in use.
     pub gains: Mutex<Gains>,
+    /// `GET /api/gains/lqr` of the gains in use, kept from their design.
+    pub lqr: Mutex<Option<Arc<serde_json::Value>>>,
     /// Serializes gain changes (read-merge-validate-apply).
     pub gains_lock: tokio::sync::Mutex<()>,
     /// Serializes goal submissions (so each plans from where the one before ends).
@@ -88,6 +123,8 @@ pub struct Inner {
     pub rerun: Option<crossbeam_channel::Sender<RerunMsg>>,
     /// The Rerun web viewer's page (`--rerun-serve`).
     pub rerun_web_url: Option<String>,
+    /// The Rerun gRPC server's proxy URL (`--rerun-serve`).
+    pub rerun_grpc_url: Option<String>,
 }
 
 impl AppState {
@@ -121,37 +158,62 @@ pub fn web_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../web")))
 }
 
+/// The request log's span: method and path, never the query string (a
+/// WebSocket client may carry its token there) nor the headers.
+fn request_span(req: &axum::http::Request<axum::body::Body>) -> tracing::Span {
+    tracing::debug_span!("request", method = %req.method(), path = %req.uri().path())
+}
+
 async fn api_not_found() -> ApiError {
     ApiError::not_found("not_found", "no such API path")
 }
 
 /// The whole router.
 pub fn router(app: AppState) -> Router {
+    // The token check wraps each route's handlers, not its 405 answer: a
+    // method a path does not have is a 405 with or without the token, an
+    // unknown path a 404.
+    let auth = axum::middleware::from_fn_with_state(app.clone(), auth::require_token);
     let api = Router::new()
         .route("/health", get(health::health))
         .route("/config", get(config::config))
         .route("/state", get(state::state))
         .route("/timing", get(state::timing))
         .route("/telemetry", get(telemetry::telemetry))
-        .route("/goals", get(goals::list).post(goals::create))
-        .route("/goals/{id}", get(goals::get_one).delete(goals::cancel))
-        .route("/gains", get(gains::get_gains).patch(gains::patch_gains))
+        .route(
+            "/goals",
+            get(goals::list)
+                .post(goals::create)
+                .route_layer(auth.clone()),
+        )
+        .route(
+            "/goals/{id}",
+            get(goals::get_one)
+                .delete(goals::cancel)
+                .route_layer(auth.clone()),
+        )
+        .route(
+            "/gains",
+            get(gains::get_gains)
+                .patch(gains::patch_gains)
+                .route_layer(auth.clone()),
+        )
         .route("/gains/lqr", get(gains::lqr))
-        .route("/stop", axum::routing::post(control::stop))
-        .route("/recover", axum::routing::post(control::recover))
+        .route("/stop", post(control::stop).route_layer(auth.clone()))
+        .route("/recover", post(control::recover).route_layer(auth))
         .route("/ws", get(ws::ws))
         .route("/openapi.json", get(openapi::openapi_json))
-        .fallback(api_not_found)
-        .layer(axum::middleware::from_fn_with_state(
-            app.clone(),
-            auth::require_token,
-        ));
+        .fallback(api_not_found);
     Router::new()
         .nest("/api", api)
         .fallback_service(ServeDir::new(web_dir()))
+        .layer(axum::middleware::from_fn_with_state(
+            app.clone(),
+            guard::check_origin_and_host,
+        ))
         .layer(DefaultBodyLimit::max(json::BODY_LIMIT))
         .layer(RequestBodyLimitLayer::new(json::BODY_LIMIT))
         .layer(axum::middleware::from_fn(error::normalize_errors))
-        .layer(TraceLayer::new_for_http())
+        .layer(TraceLayer::new_for_http().make_span_with(request_span))
         .with_state(app)
 }

@@ -22,7 +22,7 @@ impl Modify for BearerAuth {
 /// The API description.
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "cabletwin", description = "Digital twin and control server of a 3-cable robot carrying a pendulum with a laser-tracked reflector (shared/api.md, v1). Units SI; vectors [x, y, z], z up. Every 4xx/5xx answer has the body {\"error\", \"message\"}. Requests that change something need `Authorization: Bearer <token>` when the server has a token."),
+    info(title = "cabletwin", description = "Digital twin and control server of a 3-cable robot carrying a pendulum with a laser-tracked reflector (reference: docs/api.md). Units SI; vectors [x, y, z], z up. Every 4xx/5xx answer has the body {\"error\", \"message\"}. Requests that change something need `Authorization: Bearer <token>` when the server has a token."),
     paths(
         health::health,
         config::config,
@@ -46,7 +46,7 @@ impl Modify for BearerAuth {
         crate::snapshot::Mode,
         crate::snapshot::Pendulum,
         crate::snapshot::EstimatedMass,
-        crate::goals::GoalRequest,
+        crate::goals::GoalBody,
         crate::goals::GoalView,
         crate::goals::GoalStatus,
         crate::goals::TargetFrame,

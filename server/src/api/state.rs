@@ -28,6 +28,10 @@ pub struct Timing {
     pub telemetry_dropped: u64,
     /// Wake-up lateness (jitter) of the loop, µs.
     pub jitter_us: Percentiles,
+    /// The loop's own work per period (plant exchange, estimator,
+    /// controller, publishing), µs: a slow tick shows here, a late wake-up in
+    /// `jitter_us`.
+    pub tick_us: Percentiles,
 }
 
 /// Percentiles of a histogram.
@@ -45,8 +49,8 @@ pub struct Percentiles {
     pub max: u64,
 }
 
-/// Loop timing: deadline misses and the jitter histogram's percentiles. Not
-/// part of api.md: for the benchmark and for operators.
+/// Loop timing: deadline misses, the wake-up jitter's and the loop's own
+/// work's percentiles (merged from the loop about once a second).
 #[utoipa::path(get, path = "/api/timing", tag = "server",
     responses((status = 200, description = "control loop timing", body = Timing)))]
 pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
@@ -57,7 +61,13 @@ pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
         .lock()
         .map(|t| t.clone())
         .unwrap_or_else(|e| e.into_inner().clone());
-    let h = &t.jitter_us;
+    let pct = |h: &hdrhistogram::Histogram<u64>| Percentiles {
+        count: h.len(),
+        p50: h.value_at_quantile(0.5),
+        p99: h.value_at_quantile(0.99),
+        p999: h.value_at_quantile(0.999),
+        max: h.max(),
+    };
     Json(Timing {
         deadline_misses: app
             .inner
@@ -67,12 +77,7 @@ pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
         wall_ticks: t.wall_ticks,
         control_ticks: t.control_ticks,
         telemetry_dropped: t.telemetry_dropped,
-        jitter_us: Percentiles {
-            count: h.len(),
-            p50: h.value_at_quantile(0.5),
-            p99: h.value_at_quantile(0.99),
-            p999: h.value_at_quantile(0.999),
-            max: h.max(),
-        },
+        jitter_us: pct(&t.jitter_us),
+        tick_us: pct(&t.tick_us),
     })
 }

@@ -11,9 +11,11 @@ use crate::telemetry::{TELEMETRY_HZ, TELEMETRY_SPAN_S};
 
 /// Query of `GET /api/telemetry`.
 #[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct TelemetryQuery {
     /// Seconds of simulated time back from the newest sample (default 10,
     /// at most the ring's span of 120 s).
+    #[param(exclusive_minimum = 0.0, maximum = 120.0)]
     pub seconds: Option<f64>,
 }
 

@@ -14,8 +14,15 @@
 //! has a token it needs the token on the upgrade (`Authorization: Bearer` or
 //! `?token=`); without it each command is answered 401 (the stream still
 //! flows). A wrong token refuses the upgrade with 401.
+//!
+//! **Limits.** At most [`Access::max_ws_clients`](super::Access) connections
+//! at once (the upgrade beyond is answered 503 `too_many_clients`), and each
+//! connection's commands are rate limited ([`COMMANDS_PER_S`] on average,
+//! bursts of [`COMMAND_BURST`]); a command over the limit is answered with
+//! status 429 `too_many_requests` and not carried out. Upgrades from a
+//! foreign `Origin` are refused before they get here ([`super::guard`]).
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use axum::extract::rejection::QueryRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -38,10 +45,57 @@ use crate::goals::GoalRequest;
 /// Default frames per wall second.
 pub const DEFAULT_RATE_HZ: f64 = 30.0;
 
+/// Fewest frames per wall second a stream may ask for.
+pub const MIN_RATE_HZ: f64 = 0.1;
+
+/// A connection's sustained command rate, commands per wall second.
+pub const COMMANDS_PER_S: f64 = 20.0;
+
+/// A connection's command burst.
+pub const COMMAND_BURST: f64 = 40.0;
+
+/// A token bucket: `take` succeeds while tokens are left; they refill at
+/// `rate` per second up to `burst`.
+#[derive(Debug, Clone)]
+pub struct Bucket {
+    tokens: f64,
+    burst: f64,
+    rate: f64,
+    last: Instant,
+}
+
+impl Bucket {
+    /// A full bucket.
+    pub fn new(burst: f64, rate: f64, now: Instant) -> Self {
+        Self {
+            tokens: burst,
+            burst,
+            rate,
+            last: now,
+        }
+    }
+
+    /// Takes one token, if there is one.
+    pub fn take(&mut self, now: Instant) -> bool {
+        let dt = now.saturating_duration_since(self.last).as_secs_f64();
+        self.last = now;
+        self.tokens = (self.tokens + dt * self.rate).min(self.burst);
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
 /// Query of `GET /api/ws`.
 #[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct WsQuery {
-    /// Frames per wall-clock second (default 30, at most the control rate).
+    /// Frames per wall-clock second (default 30, at least 0.1, at most the
+    /// control rate).
+    #[param(minimum = 0.1)]
     pub rate: Option<f64>,
     /// The token, for clients that cannot set headers.
     pub token: Option<String>,
@@ -52,7 +106,9 @@ pub struct WsQuery {
     responses((status = 101, description = "switching to the WebSocket protocol"),
               (status = 400, description = "bad query, or not a WebSocket upgrade", body = super::error::ErrorBody),
               (status = 401, description = "wrong token", body = super::error::ErrorBody),
-              (status = 422, description = "rate out of range", body = super::error::ErrorBody)))]
+              (status = 403, description = "foreign Origin or Host", body = super::error::ErrorBody),
+              (status = 422, description = "rate out of range", body = super::error::ErrorBody),
+              (status = 503, description = "too many WebSocket clients", body = super::error::ErrorBody)))]
 pub async fn ws(
     State(app): State<AppState>,
     q: Result<Query<WsQuery>, QueryRejection>,
@@ -65,9 +121,12 @@ pub async fn ws(
     };
     let max = app.inner.config.control_rate_hz;
     let rate = q.rate.unwrap_or(DEFAULT_RATE_HZ);
-    if !rate.is_finite() || rate <= 0.0 || rate > max {
-        return ApiError::unprocessable("invalid_rate", format!("rate must be in (0, {max}] Hz"))
-            .into_response();
+    if !rate.is_finite() || !(MIN_RATE_HZ..=max).contains(&rate) {
+        return ApiError::unprocessable(
+            "invalid_rate",
+            format!("rate must be in [{MIN_RATE_HZ}, {max}] Hz"),
+        )
+        .into_response();
     }
     let given = bearer(&headers).or(q.token.as_deref());
     let authed = authorized(&app, given);
@@ -80,10 +139,22 @@ pub async fn ws(
             return ApiError::bad_request("not_websocket", e.body_text()).into_response();
         }
     };
-    upgrade.on_upgrade(move |socket| session(app, socket, rate, authed))
+    let Ok(permit) = app.inner.ws_clients.clone().try_acquire_owned() else {
+        return ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too_many_clients",
+            "too many WebSocket clients are connected; try again later",
+        )
+        .into_response();
+    };
+    upgrade.on_upgrade(move |socket| async move {
+        session(app, socket, rate, authed).await;
+        drop(permit);
+    })
 }
 
 async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
+    let mut bucket = Bucket::new(COMMAND_BURST, COMMANDS_PER_S, Instant::now());
     let (mut sink, mut stream) = socket.split();
     let mut closing = app.closing.subscribe();
     let mut ticks = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
@@ -104,6 +175,21 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
                 }
             }
             msg = stream.next() => match msg {
+                Some(Ok(Message::Text(t))) if !bucket.take(Instant::now()) => {
+                    let seq = serde_json::from_str::<Value>(t.as_str())
+                        .ok()
+                        .and_then(|mut v| v.get_mut("seq").map(Value::take))
+                        .unwrap_or(Value::Null);
+                    let e = ApiError::new(
+                        StatusCode::TOO_MANY_REQUESTS,
+                        "too_many_requests",
+                        format!(
+                            "more than {COMMANDS_PER_S} commands a second (bursts of \
+                             {COMMAND_BURST}); this one was not carried out"
+                        ),
+                    );
+                    let _ = reply_tx.try_send(err(seq, e).to_string());
+                }
                 Some(Ok(Message::Text(t))) => {
                     let app = app.clone();
                     let tx = reply_tx.clone();
@@ -230,5 +316,25 @@ fn no_fields(fields: &Value, op: &str) -> Result<(), ApiError> {
         ))
     } else {
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bucket_allows_a_burst_then_the_rate() {
+        let t0 = Instant::now();
+        let mut b = Bucket::new(3.0, 10.0, t0);
+        assert!((0..3).all(|_| b.take(t0)));
+        assert!(!b.take(t0));
+        // 0.1 s later one more token, not two.
+        let t1 = t0 + Duration::from_millis(100);
+        assert!(b.take(t1));
+        assert!(!b.take(t1));
+        // A long pause refills to the burst, no further.
+        let t2 = t1 + Duration::from_secs(60);
+        assert_eq!((0..10).filter(|_| b.take(t2)).count(), 3);
     }
 }

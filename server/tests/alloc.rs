@@ -1,0 +1,170 @@
+//! The control loop allocates nothing in a steady-state period: a counting
+//! global allocator watches the loop's thread over thousands of periods of
+//! the simulated plant, at rest and following a goal, with every controller.
+//!
+//! What may allocate is named: starting a goal (its path is boxed) and the
+//! first periods after a start (the estimator's and the controller's warm-up).
+//! The count starts after those.
+
+// A global allocator is an `unsafe impl`; it only forwards to the system's.
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use cabletwin::control::{plan, Config, GoalFrame, Leg, Pilot};
+use cabletwin::control_loop::{Command, ControlLoop, LoopOptions, LoopOutputs, LoopShared};
+use cabletwin::latest::Latest;
+use cabletwin::plant::SimPlantAdapter;
+use cabletwin::snapshot::Snapshot;
+use nalgebra::Vector3;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    /// Count this thread's allocations.
+    static WATCHED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note() {
+    if WATCHED.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn allocations(f: impl FnOnce()) -> u64 {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    WATCHED.with(|w| w.set(true));
+    f();
+    WATCHED.with(|w| w.set(false));
+    ALLOCATIONS.load(Ordering::Relaxed) - before
+}
+
+#[test]
+fn counting_allocator_sees_allocations() {
+    // The watch itself works: a Vec on this thread is counted.
+    let n = allocations(|| drop(std::hint::black_box(vec![1u8; 64])));
+    assert!(n >= 1, "{n}");
+}
+
+#[test]
+fn a_steady_state_period_allocates_nothing() {
+    for controller in cabletwin_core::CONTROLLERS {
+        let cfg = Config {
+            controller: controller.to_string(),
+            ..Config::default()
+        };
+        let mut gains = cfg.gains.clone();
+        gains.controller = cfg.controller.clone();
+        let pilot = Pilot::new(&cfg, &gains).expect("controller");
+        let plant = Box::new(SimPlantAdapter::new(&cfg));
+        let state = Arc::new(Latest::new(Snapshot::initial(
+            cfg.start_connection_point().into(),
+            cfg.start_reflector().into(),
+        )));
+        let (samples, samples_rx) = crossbeam_channel::bounded(4096);
+        let (goal_events, events_rx) = crossbeam_channel::bounded(4096);
+        let (commands, commands_rx) = crossbeam_channel::bounded(16);
+        let (replan, _replan_rx) = crossbeam_channel::bounded(4);
+        // The collector's part: drain on a thread of its own (not counted).
+        let drain = std::thread::spawn(move || {
+            let mut n = 0u64;
+            loop {
+                crossbeam_channel::select! {
+                    recv(samples_rx) -> s => match s { Ok(_) => n += 1, Err(_) => break },
+                    recv(events_rx) -> e => if e.is_err() { break },
+                }
+            }
+            n
+        });
+        let mut lp = ControlLoop::new(
+            cfg.clone(),
+            pilot,
+            plant,
+            commands_rx,
+            LoopOutputs {
+                state: state.clone(),
+                samples,
+                goal_events,
+                replan,
+            },
+            Arc::new(LoopShared::new()),
+            LoopOptions {
+                speed: 1.0,
+                telemetry_every: 10,
+                spin: false,
+            },
+        );
+        // Warm up at rest.
+        for _ in 0..1000 {
+            lp.period(1, 0);
+        }
+        let at_rest = allocations(|| {
+            for _ in 0..3000 {
+                lp.period(1, 0);
+            }
+        });
+        assert_eq!(at_rest, 0, "{controller}: allocations while holding");
+
+        // A goal: planned off the loop, as the API does, then followed.
+        let start = cfg.start_reflector();
+        let legs = [Leg {
+            target: start + Vector3::new(0.1, 0.05, 0.0),
+            duration: Some(2.0),
+        }];
+        let path = plan(&cfg, &gains, start, &legs, GoalFrame::Reflector).expect("plan");
+        let (reply, _answer) = tokio::sync::oneshot::channel();
+        commands
+            .send(Command::Goal {
+                id: 1,
+                plan: Box::new(path),
+                legs: legs.to_vec(),
+                frame: GoalFrame::Reflector,
+                reply,
+            })
+            .unwrap();
+        for _ in 0..20 {
+            lp.period(1, 0);
+        }
+        let moving = allocations(|| {
+            for _ in 0..3000 {
+                lp.period(1, 0);
+            }
+        });
+        assert_eq!(
+            moving, 0,
+            "{controller}: allocations while following a goal"
+        );
+        let s = state.get();
+        assert!(s.time > 7.0, "the loop ran: t = {}", s.time);
+        drop(lp);
+        drop(commands);
+        assert!(drain.join().unwrap() > 500, "telemetry samples went out");
+    }
+}
