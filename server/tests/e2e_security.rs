@@ -59,6 +59,19 @@ async fn raw(
     (status, json)
 }
 
+/// What a child started with piped stdout printed first (its address line).
+async fn first_output(child: &mut std::process::Child) -> String {
+    let mut out = child.stdout.take().expect("stdout piped");
+    tokio::task::spawn_blocking(move || {
+        use std::io::Read;
+        let mut buf = [0u8; 256];
+        let n = out.read(&mut buf).unwrap_or(0);
+        String::from_utf8_lossy(&buf[..n]).to_string()
+    })
+    .await
+    .expect("reader")
+}
+
 async fn goal_count(s: &Server) -> usize {
     let (status, goals) = s.get("/api/goals").await;
     assert_eq!(status, 200);
@@ -272,15 +285,7 @@ async fn an_open_lan_server_starts_with_no_auth_or_a_token() {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        let mut out = child.stdout.take().unwrap();
-        let line = tokio::task::spawn_blocking(move || {
-            use std::io::Read;
-            let mut buf = [0u8; 256];
-            let n = out.read(&mut buf).unwrap_or(0);
-            String::from_utf8_lossy(&buf[..n]).to_string()
-        })
-        .await
-        .unwrap();
+        let line = first_output(&mut child).await;
         let port = line
             .trim()
             .rsplit(':')
@@ -424,15 +429,7 @@ async fn the_token_is_never_logged() {
         .stderr(std::fs::File::create(&log).unwrap())
         .spawn()
         .unwrap();
-    let mut out = child.stdout.take().unwrap();
-    let line = tokio::task::spawn_blocking(move || {
-        use std::io::Read;
-        let mut buf = [0u8; 256];
-        let n = out.read(&mut buf).unwrap_or(0);
-        String::from_utf8_lossy(&buf[..n]).to_string()
-    })
-    .await
-    .unwrap();
+    let line = first_output(&mut child).await;
     let addr = line.trim().rsplit("http://").next().unwrap().to_string();
     let http = reqwest::Client::new();
     let r = http
