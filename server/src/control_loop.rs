@@ -46,11 +46,38 @@ use crate::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
 use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::trajectory::Profile;
 
-/// A goal is done when, after its path ends, the estimated reflector is this
-/// close to the target, m.
-pub const GOAL_TOLERANCE_M: f64 = 1e-3;
-/// Simulated time allowed after a path ends to come within the tolerance, s.
-pub const SETTLE_TIMEOUT_S: f64 = 5.0;
+/// When a goal counts as reached, after its path has ended: at every tick
+/// of half a pendulum period (`π √(l/g)`, at least [`MIN_DWELL_S`]) without
+/// a break, the estimated reflector within `position_m` of the target and
+/// the pendulum's angle `√(θ² + φ²)` below `swing_rad`. A swing reaches its
+/// amplitude within any half period, so this bounds the swing, not only the
+/// angle of the moment, and a reflector that stays within the tolerance that
+/// long is at rest; no noisy rate estimate is needed. A goal that has not
+/// settled `timeout_s` after its path ended is aborted with the reason. The
+/// defaults suit pick-and-place: an orchestrator that grips or releases on
+/// `succeeded` finds the payload at rest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settle {
+    /// Reflector to target, m (the goal's `tolerance`).
+    pub position_m: f64,
+    /// Pendulum angle, rad (the goal's `swing_tolerance`).
+    pub swing_rad: f64,
+    /// Time allowed after the path ends, s.
+    pub timeout_s: f64,
+}
+
+/// The shortest settle dwell, s (robots with a very short rod).
+pub const MIN_DWELL_S: f64 = 0.1;
+
+impl Default for Settle {
+    fn default() -> Self {
+        Self {
+            position_m: 1e-4,
+            swing_rad: 2e-4,
+            timeout_s: 5.0,
+        }
+    }
+}
 /// Goals the loop holds in its queue at most.
 pub const QUEUE_CAPACITY: usize = 256;
 
@@ -84,6 +111,8 @@ pub enum Command {
         legs: Vec<Leg>,
         /// Frame of the legs.
         frame: GoalFrame,
+        /// When it counts as reached.
+        settle: Settle,
         /// `queued` or `active`.
         reply: oneshot::Sender<Result<GoalStatus, CommandError>>,
     },
@@ -120,6 +149,8 @@ pub enum Command {
     Replanned {
         /// Goal id.
         id: u64,
+        /// When it counts as reached.
+        settle: Settle,
         /// The path, or the planner's reason.
         plan: Result<Box<Path>, GoalError>,
     },
@@ -131,6 +162,8 @@ pub enum Command {
 pub struct ReplanRequest {
     /// Goal id.
     pub id: u64,
+    /// When it counts as reached.
+    pub settle: Settle,
     /// Where the reflector's reference stands.
     pub from: Vector3<f64>,
     /// The goal's legs.
@@ -146,7 +179,12 @@ pub struct ReplanRequest {
 pub fn run_planner(cfg: Config, requests: Receiver<ReplanRequest>, loop_tx: Sender<Command>) {
     for r in requests.iter() {
         let plan = plan_goal(&cfg, r.from, &r.legs, r.frame, r.profile).map(Box::new);
-        if loop_tx.send(Command::Replanned { id: r.id, plan }).is_err() {
+        let answer = Command::Replanned {
+            id: r.id,
+            settle: r.settle,
+            plan,
+        };
+        if loop_tx.send(answer).is_err() {
             break;
         }
     }
@@ -228,8 +266,11 @@ pub struct LoopOptions {
 struct ActiveGoal {
     id: u64,
     target: Vector3<f64>,
+    settle: Settle,
     canceling: bool,
     path_done_at: Option<f64>,
+    /// Since when the settle conditions hold without a break.
+    settled_since: Option<f64>,
 }
 
 struct Queued {
@@ -237,6 +278,7 @@ struct Queued {
     plan: Box<Path>,
     legs: Vec<Leg>,
     frame: GoalFrame,
+    settle: Settle,
 }
 
 /// The loop's state.
@@ -402,6 +444,7 @@ impl ControlLoop {
                 plan,
                 legs,
                 frame,
+                settle,
                 reply,
             } => {
                 let r = if self.fault.is_some() {
@@ -414,6 +457,7 @@ impl ControlLoop {
                         plan,
                         legs,
                         frame,
+                        settle,
                     });
                     if self.active.is_none() && self.replanning.is_none() {
                         self.start_next();
@@ -486,13 +530,13 @@ impl ControlLoop {
                 };
                 let _ = reply.send(r);
             }
-            Command::Replanned { id, plan } => {
+            Command::Replanned { id, settle, plan } => {
                 if self.replanning != Some(id) {
                     return; // canceled, stopped or faulted meanwhile
                 }
                 self.replanning = None;
                 match plan {
-                    Ok(p) => self.activate(id, *p),
+                    Ok(p) => self.activate(id, *p, settle),
                     Err(_) => {
                         self.emit(
                             id,
@@ -528,11 +572,12 @@ impl ControlLoop {
         };
         let here = self.pilot.reference();
         if (q.plan.start() - here).norm() < 1e-9 {
-            self.activate(q.id, *q.plan);
+            self.activate(q.id, *q.plan, q.settle);
             return;
         }
         let request = ReplanRequest {
             id: q.id,
+            settle: q.settle,
             from: here,
             legs: q.legs,
             frame: q.frame,
@@ -551,14 +596,16 @@ impl ControlLoop {
         }
     }
 
-    fn activate(&mut self, id: u64, path: Path) {
+    fn activate(&mut self, id: u64, path: Path, settle: Settle) {
         let target = path.end();
         self.pilot.follow(path);
         self.active = Some(ActiveGoal {
             id,
             target,
+            settle,
             canceling: false,
             path_done_at: None,
+            settled_since: None,
         });
         self.emit(id, GoalStatus::Active, None, None);
     }
@@ -655,19 +702,37 @@ impl ControlLoop {
             return;
         }
         let done_at = *a.path_done_at.get_or_insert(now);
-        let err = (a.target - self.pilot.estimate().reflector).norm();
-        if err < GOAL_TOLERANCE_M {
+        let e = self.pilot.estimate();
+        let s = a.settle;
+        let err = (a.target - e.reflector).norm();
+        let (near, calm) = (err < s.position_m, e.theta.hypot(e.phi) < s.swing_rad);
+        let dwell = (std::f64::consts::PI * (self.cfg.l / self.cfg.g).sqrt()).max(MIN_DWELL_S);
+        if near && calm {
+            let since = *a.settled_since.get_or_insert(now);
+            if now - since >= dwell - 1e-9 {
+                self.active = None;
+                self.emit(id, GoalStatus::Succeeded, Some(err), None);
+                self.start_next();
+            }
+            return;
+        }
+        a.settled_since = None;
+        if now - done_at > s.timeout_s {
             self.active = None;
-            self.emit(id, GoalStatus::Succeeded, Some(err), None);
-            self.start_next();
-        } else if now - done_at > SETTLE_TIMEOUT_S {
-            self.active = None;
-            self.emit(
-                id,
-                GoalStatus::Aborted,
-                Some(err),
-                Some("did not come within the goal tolerance in time"),
-            );
+            let reason = match (near, calm) {
+                (false, false) => {
+                    "did not settle in time: the pendulum kept swinging above the goal's \
+                     swing_tolerance, and the reflector outside its tolerance"
+                }
+                (false, true) => {
+                    "did not settle in time: the reflector stayed outside the goal's tolerance"
+                }
+                _ => {
+                    "did not settle in time: the pendulum kept swinging above the goal's \
+                     swing_tolerance"
+                }
+            };
+            self.emit(id, GoalStatus::Aborted, Some(err), Some(reason));
             self.start_next();
         }
     }

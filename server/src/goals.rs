@@ -11,6 +11,8 @@
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
+
+use crate::control_loop::Settle;
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.
@@ -98,6 +100,14 @@ pub struct TargetGoal {
     pub duration: Option<f64>,
     /// `reflector` (default) or `connection_point`.
     pub frame: Option<TargetFrame>,
+    /// Reflector to target when it counts as reached, m (default 0.0001,
+    /// at most 0.1).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
+    pub tolerance: Option<f64>,
+    /// Pendulum swing amplitude when it counts as reached, rad (default
+    /// 0.0002, at most 0.5).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.5)]
+    pub swing_tolerance: Option<f64>,
 }
 
 /// A goal through waypoints.
@@ -109,6 +119,14 @@ pub struct WaypointsGoal {
     pub waypoints: Vec<Waypoint>,
     /// `reflector` (default) or `connection_point`.
     pub frame: Option<TargetFrame>,
+    /// Reflector to target when it counts as reached, m (default 0.0001,
+    /// at most 0.1).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
+    pub tolerance: Option<f64>,
+    /// Pendulum swing amplitude when it counts as reached, rad (default
+    /// 0.0002, at most 0.5).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.5)]
+    pub swing_tolerance: Option<f64>,
 }
 
 /// Body of `POST /api/goals` (and of the WebSocket `goal` command): either
@@ -128,9 +146,37 @@ pub struct GoalRequest {
     /// `reflector` (default) or `connection_point`.
     #[serde(default)]
     pub frame: Option<TargetFrame>,
+    /// Reflector to target when it counts as reached, m.
+    #[serde(default)]
+    pub tolerance: Option<f64>,
+    /// Pendulum swing amplitude when it counts as reached, rad.
+    #[serde(default)]
+    pub swing_tolerance: Option<f64>,
 }
 
 impl GoalRequest {
+    /// When the goal counts as reached: the defaults of [`Settle`] with the
+    /// goal's `tolerance` and `swing_tolerance`, or which of them is wrong.
+    pub fn settle(&self) -> Result<Settle, String> {
+        let mut s = Settle::default();
+        for (field, given, max, slot) in [
+            ("tolerance", self.tolerance, 0.1, &mut s.position_m),
+            (
+                "swing_tolerance",
+                self.swing_tolerance,
+                0.5,
+                &mut s.swing_rad,
+            ),
+        ] {
+            if let Some(v) = given {
+                if !(v.is_finite() && v > 0.0 && v <= max) {
+                    return Err(format!("`{field}` must be in (0, {max}], got {v:e}"));
+                }
+                *slot = v;
+            }
+        }
+        Ok(s)
+    }
     /// The legs as (target, duration), or why the body is not a goal.
     pub fn legs(&self) -> Result<Vec<Waypoint>, String> {
         match (&self.target, &self.waypoints) {
@@ -168,6 +214,10 @@ pub struct GoalView {
     pub waypoints: Vec<Waypoint>,
     /// Planned duration of the whole path, s.
     pub planned_duration: f64,
+    /// Reflector to target when it counts as reached, m.
+    pub tolerance: f64,
+    /// Pendulum swing amplitude when it counts as reached, rad.
+    pub swing_tolerance: f64,
     /// Simulated time it was submitted, s.
     pub created: f64,
     /// Simulated time it became active, s.
@@ -261,6 +311,31 @@ impl GoalBook {
 mod tests {
     use super::*;
 
+    #[test]
+    fn settle_takes_the_goal_tolerances_or_names_the_bad_one() {
+        let req = |t: Option<f64>, s: Option<f64>| GoalRequest {
+            target: Some([0.1, 0.0, 0.7]),
+            duration: None,
+            waypoints: None,
+            frame: None,
+            tolerance: t,
+            swing_tolerance: s,
+        };
+        assert_eq!(req(None, None).settle(), Ok(Settle::default()));
+        let s = req(Some(1e-3), Some(1e-2)).settle().unwrap();
+        assert_eq!((s.position_m, s.swing_rad), (1e-3, 1e-2));
+        for (t, sw, field) in [
+            (Some(0.0), None, "tolerance"),
+            (Some(-1e-4), None, "tolerance"),
+            (Some(0.2), None, "tolerance"),
+            (None, Some(f64::NAN), "swing_tolerance"),
+            (None, Some(1.0), "swing_tolerance"),
+        ] {
+            let e = req(t, sw).settle().unwrap_err();
+            assert!(e.starts_with(&format!("`{field}`")), "{e}");
+        }
+    }
+
     fn goal(id: u64) -> GoalView {
         GoalView {
             id,
@@ -269,6 +344,8 @@ mod tests {
             frame: TargetFrame::Reflector,
             waypoints: vec![],
             planned_duration: 1.0,
+            tolerance: 1e-4,
+            swing_tolerance: 2e-4,
             created: 0.0,
             started: None,
             finished: None,

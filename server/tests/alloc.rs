@@ -146,6 +146,7 @@ fn a_steady_state_period_allocates_nothing() {
                 plan: Box::new(path),
                 legs: legs.to_vec(),
                 frame: GoalFrame::Reflector,
+                settle: Default::default(),
                 reply,
             })
             .unwrap();

@@ -544,3 +544,80 @@ async fn a_goal_behind_a_canceled_one_is_replanned_and_reaches_its_target() {
         assert!(t[h]["p50"].as_u64().unwrap() <= t[h]["max"].as_u64().unwrap());
     }
 }
+
+/// A goal succeeds only once the robot has settled: reflector within the
+/// goal's `tolerance` and the pendulum's angle below its `swing_tolerance`
+/// for half a pendulum period. The paper's scheme damps the swing of a fast
+/// move and succeeds at rest; the controller without damping (`el`) leaves
+/// the pendulum swinging, and the same goal is aborted with the reason,
+/// unless the goal allows that swing.
+#[tokio::test]
+async fn a_goal_succeeds_only_when_the_pendulum_has_settled() {
+    let s = sim().await;
+    let fast = |x: f64, extra: Value| {
+        let mut g = json!({"target": [x, 0.0, 0.7], "duration": 1.0});
+        if let (Some(g), Some(e)) = (g.as_object_mut(), extra.as_object()) {
+            g.extend(e.clone());
+        }
+        g
+    };
+    // el_lqr (default): succeeds, and then the robot is at rest.
+    let (status, g) = s.post("/api/goals", &fast(0.1, json!({}))).await;
+    assert_eq!(status, 201, "{g}");
+    assert_eq!(
+        (g["tolerance"].as_f64(), g["swing_tolerance"].as_f64()),
+        (Some(1e-4), Some(2e-4))
+    );
+    let id = g["id"].as_u64().unwrap();
+    let done = wait_goal(&s, id, Duration::from_secs(60), &["succeeded", "aborted"]).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    let st = s.state().await;
+    let p = &st["pendulum"];
+    let swing = p["theta"]
+        .as_f64()
+        .unwrap()
+        .hypot(p["phi"].as_f64().unwrap());
+    assert!(swing < 5e-4, "swinging at success: {swing} rad");
+    assert!(
+        dist(vec3(&st["reflector_true"]), [0.1, 0.0, 0.7]) < 2e-4,
+        "{st}"
+    );
+
+    // Without damping the same kind of move leaves the pendulum swinging.
+    let (status, g) = s.patch("/api/gains", &json!({"controller": "el"})).await;
+    assert_eq!(status, 200, "{g}");
+    let (_, g) = s.post("/api/goals", &fast(0.0, json!({}))).await;
+    let id = g["id"].as_u64().unwrap();
+    let done = wait_goal(&s, id, Duration::from_secs(60), &["succeeded", "aborted"]).await;
+    assert_eq!(done["status"], "aborted", "{done}");
+    assert!(
+        done["reason"].as_str().unwrap().contains("swing_tolerance"),
+        "{done}"
+    );
+    // A goal that allows the swing (el's grows from move to move) and the
+    // offset it causes is reached: the goal's own tolerances are the ones used.
+    let loose = json!({"tolerance": 0.1, "swing_tolerance": 0.5});
+    let (status, g) = s.post("/api/goals", &fast(0.1, loose)).await;
+    assert_eq!(status, 201, "{g}");
+    let id = g["id"].as_u64().unwrap();
+    let done = wait_goal(&s, id, Duration::from_secs(60), &["succeeded", "aborted"]).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    // Tolerances out of range are refused, naming the field, nothing queued.
+    let before = s.get("/api/goals").await.1.as_array().unwrap().len();
+    for (bad, field) in [
+        (json!({"tolerance": 0.0}), "tolerance"),
+        (json!({"swing_tolerance": 2.0}), "swing_tolerance"),
+    ] {
+        let (status, e) = s.post("/api/goals", &fast(0.0, bad)).await;
+        assert_eq!(
+            (status, e["error"].as_str()),
+            (422, Some("invalid_goal")),
+            "{e}"
+        );
+        assert!(e["message"].as_str().unwrap().contains(field), "{e}");
+    }
+    assert_eq!(
+        s.get("/api/goals").await.1.as_array().unwrap().len(),
+        before
+    );
+}

@@ -29,6 +29,9 @@ pub async fn create_goal(
     let legs = req
         .legs()
         .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+    let settle = req
+        .settle()
+        .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
     let frame = req.frame.unwrap_or_default();
     let core_frame = match frame {
         TargetFrame::Reflector => GoalFrame::Reflector,
@@ -89,6 +92,8 @@ pub async fn create_goal(
             frame,
             waypoints: legs.clone(),
             planned_duration: path.duration(),
+            tolerance: settle.position_m,
+            swing_tolerance: settle.swing_rad,
             created: snap.time,
             started: None,
             finished: None,
@@ -113,6 +118,7 @@ pub async fn create_goal(
             plan: Box::new(path),
             legs: core_legs,
             frame: core_frame,
+            settle,
             reply,
         })
         .await;
