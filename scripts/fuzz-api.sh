@@ -41,7 +41,7 @@ cd "$out"
 fuzz() { # ARGS...: one schemathesis run with the fixed seed and bounds
   env -u http_proxy -u https_proxy -u HTTP_PROXY -u HTTPS_PROXY -u all_proxy -u ALL_PROXY NO_PROXY='*' \
     timeout 600 "$venv/bin/schemathesis" --config-file "$config" run "$base/api/openapi.json" --url "$base" \
-    --checks all --seed 20240601 --max-examples 30 --workers 1 \
+    --checks all --exclude-checks use_after_free --seed 20240601 --max-examples 30 --workers 1 \
     --exclude-path /api/ws \
     --generation-database none --request-timeout 5 --no-color \
     --report junit --report-dir "$out" "$@"

@@ -141,6 +141,7 @@ pub fn spawn_collector(
     goal_events: Receiver<GoalEvent>,
     ring: Arc<Mutex<Ring>>,
     book: Arc<Mutex<GoalBook>>,
+    book_changed: Arc<tokio::sync::Notify>,
     rerun: Option<Sender<crate::rerun_log::RerunMsg>>,
 ) -> std::io::Result<JoinHandle<()>> {
     std::thread::Builder::new()
@@ -158,6 +159,8 @@ pub fn spawn_collector(
                             if let Ok(mut b) = book.lock() {
                                 b.apply(&e);
                             }
+                            // Long polls (`GET /api/goals/{id}?wait=S`) look again.
+                            book_changed.notify_waiters();
                         }
                         Err(TryRecvError::Empty) => {
                             open = true;

@@ -168,12 +168,14 @@ impl Twin {
             (TELEMETRY_HZ * TELEMETRY_SPAN_S) as usize,
         )));
         let book = Arc::new(Mutex::new(GoalBook::default()));
+        let goals_changed = Arc::new(tokio::sync::Notify::new());
         let shared = Arc::new(LoopShared::new());
         let collector = spawn_collector(
             samples_rx,
             events_rx,
             ring.clone(),
             book.clone(),
+            goals_changed.clone(),
             rerun.as_ref().map(|r| r.tx.clone()),
         )?;
         let telemetry_every = (cfg.control_rate_hz / TELEMETRY_HZ).round().max(1.0) as u64;
@@ -241,6 +243,8 @@ impl Twin {
                 state,
                 ring,
                 goals: book,
+                goals_changed,
+                idempotency: Default::default(),
                 gains: Mutex::new(gains),
                 lqr: Mutex::new(None),
                 gains_lock: tokio::sync::Mutex::new(()),

@@ -621,3 +621,69 @@ async fn a_goal_succeeds_only_when_the_pendulum_has_settled() {
         before
     );
 }
+
+/// An orchestrator's calls: a POST retried with the same `Idempotency-Key`
+/// queues nothing and answers the first goal; `GET /api/goals/{id}?wait=S`
+/// answers as soon as the goal has finished.
+#[tokio::test]
+async fn an_orchestrator_retries_a_post_safely_and_long_polls_the_goal() {
+    let s = sim().await;
+    let post = |key: &str| {
+        s.http
+            .post(format!("{}/api/goals", s.base))
+            .header("Idempotency-Key", key)
+            .json(&json!({"target": [0.05, 0.0, 0.7], "duration": 1.0}))
+            .send()
+    };
+    let first = post("job-17/pick").await.unwrap();
+    assert_eq!(first.status().as_u16(), 201);
+    let first: Value = first.json().await.unwrap();
+    let again = post("job-17/pick").await.unwrap();
+    assert_eq!(again.status().as_u16(), 200, "a replay answers 200");
+    let again: Value = again.json().await.unwrap();
+    assert_eq!(again["id"], first["id"]);
+    assert_eq!(s.get("/api/goals").await.1.as_array().unwrap().len(), 1);
+    let bad = post("no spaces allowed").await.unwrap();
+    assert_eq!(bad.status().as_u16(), 400);
+    assert_eq!(s.get("/api/goals").await.1.as_array().unwrap().len(), 1);
+
+    let id = first["id"].as_u64().unwrap();
+    let t0 = std::time::Instant::now();
+    let (status, done) = s.get(&format!("/api/goals/{id}?wait=30")).await;
+    assert_eq!(status, 200, "{done}");
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(25),
+        "answered at the finish, not the timeout"
+    );
+    // A finished goal answers at once; a wait out of range is refused.
+    let (status, _) = s.get(&format!("/api/goals/{id}?wait=60")).await;
+    assert_eq!(status, 200);
+    let (status, e) = s.get(&format!("/api/goals/{id}?wait=61")).await;
+    assert_eq!(
+        (status, e["error"].as_str()),
+        (422, Some("invalid_wait")),
+        "{e}"
+    );
+    let (status, _) = s.get(&format!("/api/goals/{id}?wait=soon")).await;
+    assert_eq!(status, 400);
+    // A long poll of a goal still queued answers after the wait, as it is.
+    let (_, g) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [0.0, 0.0, 0.7], "duration": 30.0}),
+        )
+        .await;
+    let (_, q) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [0.05, 0.0, 0.7], "duration": 1.0}),
+        )
+        .await;
+    let (status, q) = s.get(&format!("/api/goals/{}?wait=0.2", q["id"])).await;
+    assert_eq!(
+        (status, q["status"].as_str()),
+        (200, Some("queued")),
+        "{q} behind {g}"
+    );
+}

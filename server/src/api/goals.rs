@@ -7,10 +7,15 @@
 //! queued). The control loop re-plans at activation only when an earlier goal
 //! was canceled and the reference stands elsewhere.
 
-use axum::extract::{Path, State};
-use axum::http::StatusCode;
+use std::time::{Duration, Instant};
+
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode};
 use axum::Json;
 use nalgebra::Vector3;
+use serde::Deserialize;
+use utoipa::IntoParams;
 
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
@@ -135,6 +140,7 @@ pub async fn create_goal(
                 });
             }
             let view = book.get(id).cloned().unwrap_or(view);
+            app.inner.goals_changed.notify_waiters();
             Ok((StatusCode::CREATED, view))
         }
         Ok(Err(e)) => {
@@ -197,6 +203,7 @@ pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> 
                 final_error: None,
                 reason: Some("canceled"),
             });
+            app.inner.goals_changed.notify_waiters();
             Ok(book.get(id).cloned().unwrap_or(current))
         }
         // It finished between our look and the loop's.
@@ -207,22 +214,75 @@ pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> 
     }
 }
 
+/// How long a replayed `Idempotency-Key` is remembered.
+pub const IDEMPOTENCY_WINDOW: Duration = Duration::from_secs(600);
+
+/// Keys remembered at most (the oldest are forgotten first beyond).
+pub const IDEMPOTENCY_KEYS: usize = 10_000;
+
 /// Submit a goal: one target, or waypoints run one after another. The whole
-/// path is checked before anything is queued.
+/// path is checked before anything is queued. With an `Idempotency-Key`, a
+/// second POST with the same key within 10 minutes answers the first goal
+/// (same id, `200`) and queues nothing, so an orchestrator may retry safely.
 #[utoipa::path(post, path = "/api/goals", tag = "goals", request_body = crate::goals::GoalBody,
     security(("bearer" = [])),
+    params(("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 255,
+        pattern = r"^[!-~]+$",
+        description = "1 to 255 printable ASCII characters; a repeat within 10 minutes answers the first goal")),
     responses(
+        (status = 200, description = "the goal an earlier POST with this Idempotency-Key created", body = GoalView),
         (status = 201, description = "queued (or already active)", body = GoalView),
-        (status = 400, description = "not JSON, or wrong types", body = ErrorBody),
+        (status = 400, description = "not JSON, wrong types, or a malformed Idempotency-Key", body = ErrorBody),
         (status = 401, description = "missing or wrong token", body = ErrorBody),
         (status = 409, description = "the server is in fault", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
-        (status = 422, description = "neither or both of target and waypoints, a duration out of range, over 100 waypoints, outside the workspace, infeasible forces, where the laser trackers cannot measure the reflector", body = ErrorBody)))]
+        (status = 422, description = "neither or both of target and waypoints, a duration or tolerance out of range, over 100 waypoints, outside the workspace, infeasible forces, where the laser trackers cannot measure the reflector", body = ErrorBody)))]
 pub async fn create(
     State(app): State<AppState>,
+    headers: HeaderMap,
     JsonBody(req): JsonBody<GoalRequest>,
 ) -> Result<(StatusCode, Json<GoalView>), ApiError> {
-    create_goal(&app, req).await.map(|(s, v)| (s, Json(v)))
+    let Some(key) = headers.get("idempotency-key") else {
+        return create_goal(&app, req).await.map(|(s, v)| (s, Json(v)));
+    };
+    let key = key
+        .to_str()
+        .ok()
+        .filter(|k| !k.is_empty() && k.len() <= 255 && k.bytes().all(|b| b.is_ascii_graphic()))
+        .ok_or_else(|| {
+            ApiError::bad_request(
+                "invalid_idempotency_key",
+                "Idempotency-Key must be 1 to 255 printable ASCII characters",
+            )
+        })?
+        .to_string();
+    // Held across the creation: two POSTs with one key cannot both create.
+    let mut keys = app.inner.idempotency.lock().await;
+    keys.retain(|_, (_, at)| at.elapsed() < IDEMPOTENCY_WINDOW);
+    if let Some((id, _)) = keys.get(&key) {
+        let goal = app
+            .inner
+            .goals
+            .lock()
+            .map_err(|_| poisoned())?
+            .get(*id)
+            .cloned();
+        if let Some(goal) = goal {
+            return Ok((StatusCode::OK, Json(goal)));
+        }
+    }
+    let (status, view) = create_goal(&app, req).await?;
+    if keys.len() >= IDEMPOTENCY_KEYS {
+        if let Some(oldest) = keys
+            .iter()
+            .min_by_key(|(_, (_, at))| *at)
+            .map(|(k, _)| k.clone())
+        {
+            keys.remove(&oldest);
+        }
+    }
+    keys.insert(key, (view.id, Instant::now()));
+    Ok((status, Json(view)))
 }
 
 /// All goals, newest last.
@@ -232,24 +292,60 @@ pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<GoalView>>, Ap
     Ok(Json(app.inner.goals.lock().map_err(|_| poisoned())?.all()))
 }
 
-/// One goal.
+/// Query of `GET /api/goals/{id}`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct WaitQuery {
+    /// Seconds to wait for the goal to finish (`succeeded`, `canceled` or
+    /// `aborted`) before answering with it as it is then; 0 to 60, default 0.
+    #[param(minimum = 0.0, maximum = 60.0)]
+    pub wait: Option<f64>,
+}
+
+/// Longest long poll, s.
+pub const MAX_WAIT_S: f64 = 60.0;
+
+/// One goal; with `?wait=S` a long poll: answers as soon as the goal has
+/// finished, or after S seconds with the goal as it is then.
 #[utoipa::path(get, path = "/api/goals/{id}", tag = "goals",
-    params(("id" = u64, Path, description = "goal id")),
+    params(("id" = u64, Path, description = "goal id"), WaitQuery),
     responses((status = 200, description = "the goal", body = GoalView),
-              (status = 404, description = "unknown goal id", body = ErrorBody)))]
+              (status = 400, description = "wait is not a number", body = ErrorBody),
+              (status = 404, description = "unknown goal id", body = ErrorBody),
+              (status = 422, description = "wait outside [0, 60] s", body = ErrorBody)))]
 pub async fn get_one(
     State(app): State<AppState>,
     Path(id): Path<String>,
+    q: Result<Query<WaitQuery>, QueryRejection>,
 ) -> Result<Json<GoalView>, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::bad_request("invalid_query", e.body_text()))?;
+    let wait = q.wait.unwrap_or(0.0);
+    if !(wait.is_finite() && (0.0..=MAX_WAIT_S).contains(&wait)) {
+        return Err(ApiError::unprocessable(
+            "invalid_wait",
+            format!("wait must be in [0, {MAX_WAIT_S}] s"),
+        ));
+    }
     let n: u64 = id.parse().map_err(|_| unknown(&id))?;
-    app.inner
-        .goals
-        .lock()
-        .map_err(|_| poisoned())?
-        .get(n)
-        .cloned()
-        .map(Json)
-        .ok_or_else(|| unknown(&id))
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
+    loop {
+        // Registered before the look, so a change right after it is not missed.
+        let changed = app.inner.goals_changed.notified();
+        tokio::pin!(changed);
+        changed.as_mut().enable();
+        let goal = app
+            .inner
+            .goals
+            .lock()
+            .map_err(|_| poisoned())?
+            .get(n)
+            .cloned()
+            .ok_or_else(|| unknown(&id))?;
+        if goal.status.is_terminal() || tokio::time::Instant::now() >= deadline {
+            return Ok(Json(goal));
+        }
+        let _ = tokio::time::timeout_at(deadline, changed).await;
+    }
 }
 
 /// Cancel a queued goal (it becomes `canceled`) or an active one (`canceling`

@@ -109,6 +109,11 @@ pub struct Inner {
     pub ring: Arc<Mutex<Ring>>,
     /// Every goal.
     pub goals: Arc<Mutex<GoalBook>>,
+    /// Notified whenever a goal's entry changes (long polls wait on it).
+    pub goals_changed: Arc<tokio::sync::Notify>,
+    /// `Idempotency-Key` of `POST /api/goals` → the goal it created, and when.
+    pub idempotency:
+        tokio::sync::Mutex<std::collections::HashMap<String, (u64, std::time::Instant)>>,
     /// The gains in use.
     pub gains: Mutex<Gains>,
     /// `GET /api/gains/lqr` of the gains in use, kept from their design.
