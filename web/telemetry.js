@@ -1,6 +1,6 @@
 // Reads the plotted signals out of a `GET /api/telemetry` answer, so the plots
 // show the last seconds at once instead of filling up from the first frame.
-// api.md fixes `{"time": [...], "<field>": [...]}` but not how vector and nested
+// docs/api.md fixes `{"time": [...], "<field>": [...]}` but not how vector and nested
 // fields are named, so several spellings are accepted; anything else gives null.
 
 const AXES = ['x', 'y', 'z'];

@@ -30,15 +30,24 @@ pub struct Ring {
     buf: Vec<Snapshot>,
     head: usize,
     len: usize,
+    /// Samples per simulated second (the control rate over the decimation).
+    rate_hz: f64,
 }
 
 impl Ring {
     /// An empty ring of `capacity` rows (allocated now, once).
     pub fn new(capacity: usize) -> Self {
+        Self::with_rate(capacity, TELEMETRY_HZ)
+    }
+
+    /// A ring of `capacity` rows sampled at `rate_hz` (reported as
+    /// `sample_rate_hz`).
+    pub fn with_rate(capacity: usize, rate_hz: f64) -> Self {
         Self {
             buf: Vec::with_capacity(capacity.max(1)),
             head: 0,
             len: 0,
+            rate_hz,
         }
     }
 
@@ -92,7 +101,7 @@ impl Ring {
             Value::Array(rows.iter().map(|s| json!(f(s))).collect())
         };
         let mut m = Map::new();
-        m.insert("sample_rate_hz".into(), json!(TELEMETRY_HZ));
+        m.insert("sample_rate_hz".into(), json!(self.rate_hz));
         m.insert("time".into(), num(&|s| s.time));
         m.insert("connection_point".into(), vec3(&|s| s.connection_point));
         m.insert(
@@ -125,6 +134,20 @@ impl Ring {
         m.insert(
             "deadline_misses".into(),
             Value::Array(rows.iter().map(|s| json!(s.deadline_misses)).collect()),
+        );
+        let mass = |f: &dyn Fn(&crate::snapshot::EstimatedMass) -> f64| -> Value {
+            Value::Array(
+                rows.iter()
+                    .map(|s| json!(s.estimated_mass.as_ref().map(f)))
+                    .collect(),
+            )
+        };
+        m.insert(
+            "estimated_mass".into(),
+            json!({
+                "end_effector_kg": mass(&|e| e.end_effector_kg),
+                "reflector_kg": mass(&|e| e.reflector_kg),
+            }),
         );
         m.insert(
             "active_goal".into(),
@@ -203,6 +226,24 @@ mod tests {
         let mut s = Snapshot::initial([0.0, 0.0, 1.0], [0.0, 0.0, 0.7]);
         s.time = t;
         s
+    }
+
+    #[test]
+    fn columns_state_their_rate_and_carry_the_mass_estimate() {
+        let mut r = Ring::with_rate(10, 125.0);
+        let mut s = at(0.0);
+        r.push(s);
+        s.time = 0.008;
+        s.estimated_mass = Some(crate::snapshot::EstimatedMass {
+            end_effector_kg: 0.7,
+            reflector_kg: 0.2,
+        });
+        r.push(s);
+        let c = r.columns(1.0);
+        assert_eq!(c["sample_rate_hz"], 125.0);
+        assert_eq!(c["time"].as_array().unwrap().len(), 2);
+        assert_eq!(c["estimated_mass"]["end_effector_kg"], json!([null, 0.7]));
+        assert_eq!(c["estimated_mass"]["reflector_kg"], json!([null, 0.2]));
     }
 
     #[test]

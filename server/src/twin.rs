@@ -164,8 +164,13 @@ impl Twin {
                 .name("planner".into())
                 .spawn(move || crate::control_loop::run_planner(cfg, replan_rx, loop_tx))?
         };
-        let ring = Arc::new(Mutex::new(Ring::new(
-            (TELEMETRY_HZ * TELEMETRY_SPAN_S) as usize,
+        // One sample every `telemetry_every` control ticks: the ring's rate
+        // is what that gives (100 Hz at 1 kHz), its span TELEMETRY_SPAN_S.
+        let telemetry_every = (cfg.control_rate_hz / TELEMETRY_HZ).round().max(1.0) as u64;
+        let telemetry_hz = cfg.control_rate_hz / telemetry_every as f64;
+        let ring = Arc::new(Mutex::new(Ring::with_rate(
+            (telemetry_hz * TELEMETRY_SPAN_S).ceil() as usize,
+            telemetry_hz,
         )));
         let book = Arc::new(Mutex::new(GoalBook::default()));
         let goals_changed = Arc::new(tokio::sync::Notify::new());
@@ -178,7 +183,6 @@ impl Twin {
             goals_changed.clone(),
             rerun.as_ref().map(|r| r.tx.clone()),
         )?;
-        let telemetry_every = (cfg.control_rate_hz / TELEMETRY_HZ).round().max(1.0) as u64;
         let control_loop = ControlLoop::new(
             cfg.clone(),
             pilot,

@@ -406,7 +406,10 @@ async fn slow_clients_are_cut_off_and_hold_nothing() {
     assert!(answer.contains(r#""error":"timeout""#), "{answer}");
     // Neither was cut off at once: both had their time (10 s).
     assert!(t0.elapsed() >= Duration::from_secs(5), "{:?}", t0.elapsed());
-    assert_eq!(goal_count(&s).await, 0);
+    // On a connection of its own: the shared client's pooled one has idled
+    // those same 10 s, and the server closes idle keep-alive connections then.
+    let (status, goals) = raw(&s, "GET", "/api/goals", &[("Host", "127.0.0.1")], "").await;
+    assert_eq!((status, goals.as_array().map(Vec::len)), (200, Some(0)));
 }
 
 #[tokio::test]

@@ -7,7 +7,7 @@ use utoipa::IntoParams;
 
 use super::error::ApiError;
 use super::AppState;
-use crate::telemetry::{TELEMETRY_HZ, TELEMETRY_SPAN_S};
+use crate::telemetry::TELEMETRY_SPAN_S;
 
 /// Query of `GET /api/telemetry`.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -34,9 +34,7 @@ pub async fn telemetry(
     if !seconds.is_finite() || seconds <= 0.0 || seconds > TELEMETRY_SPAN_S {
         return Err(ApiError::unprocessable(
             "invalid_seconds",
-            format!(
-                "seconds must be in (0, {TELEMETRY_SPAN_S}] (the ring's span at {TELEMETRY_HZ} Hz)"
-            ),
+            format!("seconds must be in (0, {TELEMETRY_SPAN_S}] (the ring's span)"),
         ));
     }
     let ring = app.inner.ring.lock().map_err(|_| {

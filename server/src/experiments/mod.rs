@@ -124,6 +124,13 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
         cfg.controller = c.clone();
         cfg.gains.controller = c.clone();
     }
+    if name == "compare" && opts.controller.is_some() {
+        return Err(bad(
+            name,
+            "compare runs every controller; --controller picks one for the other experiments"
+                .to_string(),
+        ));
+    }
     let extra_ok = name == "compare";
     if !opts.args.is_empty() && !extra_ok {
         return Err(bad(name, format!("unexpected arguments {:?}", opts.args)));
