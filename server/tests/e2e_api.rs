@@ -536,9 +536,13 @@ async fn a_goal_behind_a_canceled_one_is_replanned_and_reaches_its_target() {
         dist(vec3(&st["reflector_true"]), [0.0, 0.1, 0.7]) < 2e-3,
         "{st}"
     );
-    // The loop's own work per period is measured beside its wake-up jitter.
-    let (status, t) = s.get("/api/timing").await;
-    assert_eq!(status, 200);
+    // The loop's own work per period is measured beside its wake-up jitter
+    // (handed over to the API about once a second).
+    let t = s
+        .wait_for("/api/timing", Duration::from_secs(20), |t| {
+            t["tick_us"]["count"].as_u64().unwrap_or(0) > 100
+        })
+        .await;
     for h in ["tick_us", "jitter_us"] {
         assert!(t[h]["count"].as_u64().unwrap() > 100, "{t}");
         assert!(t[h]["p50"].as_u64().unwrap() <= t[h]["max"].as_u64().unwrap());
