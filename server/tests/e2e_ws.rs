@@ -159,3 +159,36 @@ async fn commands_answer_like_rest() {
     );
     assert_eq!(s.get("/api/gains").await.1["integral"], 0.5);
 }
+
+/// The WebSocket `goal` command takes the REST call's Idempotency-Key as
+/// `idempotency_key`: a repeat answers the first goal (200) and queues
+/// nothing; the same key over REST is the same key.
+#[tokio::test]
+async fn a_repeated_goal_command_with_one_idempotency_key_queues_once() {
+    let s = start_server(BIN, &["--speed", "5"]).await;
+    let mut ws = connect(&s.ws_url("?rate=1")).await;
+    let goal = |seq: u64, key: Value| {
+        json!({"op": "goal", "seq": seq, "idempotency_key": key,
+               "target": [0.05, 0.0, 0.7], "duration": 1.0})
+    };
+    let first = call(&mut ws, goal(1, json!("orchestrator-7"))).await;
+    assert_eq!(first["status"], 201, "{first}");
+    let again = call(&mut ws, goal(2, json!("orchestrator-7"))).await;
+    assert_eq!(again["status"], 200, "{again}");
+    assert_eq!(again["body"]["id"], first["body"]["id"]);
+    let bad = call(&mut ws, goal(3, json!(17))).await;
+    assert_eq!(bad["status"], 400, "{bad}");
+    assert_eq!(bad["body"]["error"], "invalid_idempotency_key");
+    // One key space for REST and the WebSocket.
+    let rest = s
+        .http
+        .post(format!("{}/api/goals", s.base))
+        .header("Idempotency-Key", "orchestrator-7")
+        .json(&json!({"target": [0.05, 0.0, 0.7], "duration": 1.0}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(rest.status().as_u16(), 200);
+    let (_, goals) = s.get("/api/goals").await;
+    assert_eq!(goals.as_array().unwrap().len(), 1, "{goals}");
+}

@@ -242,24 +242,34 @@ pub async fn create(
     headers: HeaderMap,
     JsonBody(req): JsonBody<GoalRequest>,
 ) -> Result<(StatusCode, Json<GoalView>), ApiError> {
-    let Some(key) = headers.get("idempotency-key") else {
-        return create_goal(&app, req).await.map(|(s, v)| (s, Json(v)));
+    let key = match headers.get("idempotency-key") {
+        None => None,
+        Some(k) => Some(k.to_str().unwrap_or("\u{fffd}")),
     };
-    let key = key
-        .to_str()
-        .ok()
-        .filter(|k| !k.is_empty() && k.len() <= 255 && k.bytes().all(|b| b.is_ascii_graphic()))
-        .ok_or_else(|| {
-            ApiError::bad_request(
-                "invalid_idempotency_key",
-                "Idempotency-Key must be 1 to 255 printable ASCII characters",
-            )
-        })?
-        .to_string();
-    // Held across the creation: two POSTs with one key cannot both create.
+    create_once(&app, key, req).await.map(|(s, v)| (s, Json(v)))
+}
+
+/// Plans and queues a goal once per `key` (REST's `Idempotency-Key`, the
+/// WebSocket's `idempotency_key`): a repeat within [`IDEMPOTENCY_WINDOW`]
+/// answers the first goal with `200` and queues nothing.
+pub async fn create_once(
+    app: &AppState,
+    key: Option<&str>,
+    req: GoalRequest,
+) -> Result<(StatusCode, GoalView), ApiError> {
+    let Some(key) = key else {
+        return create_goal(app, req).await;
+    };
+    if key.is_empty() || key.len() > 255 || !key.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(ApiError::bad_request(
+            "invalid_idempotency_key",
+            "an idempotency key is 1 to 255 printable ASCII characters",
+        ));
+    }
+    // Held across the creation: two requests with one key cannot both create.
     let mut keys = app.inner.idempotency.lock().await;
     keys.retain(|_, (_, at)| at.elapsed() < IDEMPOTENCY_WINDOW);
-    if let Some((id, _)) = keys.get(&key) {
+    if let Some((id, _)) = keys.get(key) {
         let goal = app
             .inner
             .goals
@@ -268,10 +278,10 @@ pub async fn create(
             .get(*id)
             .cloned();
         if let Some(goal) = goal {
-            return Ok((StatusCode::OK, Json(goal)));
+            return Ok((StatusCode::OK, goal));
         }
     }
-    let (status, view) = create_goal(&app, req).await?;
+    let (status, view) = create_goal(app, req).await?;
     if keys.len() >= IDEMPOTENCY_KEYS {
         if let Some(oldest) = keys
             .iter()
@@ -281,8 +291,8 @@ pub async fn create(
             keys.remove(&oldest);
         }
     }
-    keys.insert(key, (view.id, Instant::now()));
-    Ok((status, Json(view)))
+    keys.insert(key.to_string(), (view.id, Instant::now()));
+    Ok((status, view))
 }
 
 /// All goals, newest last.

@@ -254,12 +254,27 @@ pub async fn command(app: &AppState, text: &[u8], authed: bool) -> Value {
     }
     let fields = Value::Object(obj);
     let result: Result<(StatusCode, Value), ApiError> = match op.as_str() {
-        "goal" => match from_value::<GoalRequest>(fields) {
-            Ok(req) => super::goals::create_goal(app, req)
-                .await
-                .map(|(s, g)| (s, json!(g))),
-            Err(e) => Err(e),
-        },
+        "goal" => {
+            // The WebSocket's Idempotency-Key is a field of the command.
+            let mut fields = fields;
+            let key = match fields
+                .as_object_mut()
+                .and_then(|o| o.remove("idempotency_key"))
+            {
+                None => Ok(None),
+                Some(Value::String(k)) => Ok(Some(k)),
+                Some(_) => Err(ApiError::bad_request(
+                    "invalid_idempotency_key",
+                    "idempotency_key is a string",
+                )),
+            };
+            match (key, from_value::<GoalRequest>(fields)) {
+                (Ok(key), Ok(req)) => super::goals::create_once(app, key.as_deref(), req)
+                    .await
+                    .map(|(s, g)| (s, json!(g))),
+                (Err(e), _) | (_, Err(e)) => Err(e),
+            }
+        }
         "cancel" => match cancel_id(&fields) {
             Ok(id) => super::goals::cancel_goal(app, id)
                 .await
