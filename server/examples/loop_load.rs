@@ -99,6 +99,7 @@ fn main() {
         rerun: RerunSinks::default(),
         spin: true,
         rt_strict: false,
+        web_dir: None,
     })
     .unwrap();
     let app = twin.app();

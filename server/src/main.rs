@@ -74,6 +74,9 @@ struct ServeArgs {
     /// (any port; repeatable).
     #[arg(long, value_name = "NAME")]
     allow_host: Vec<String>,
+    /// The web UI's folder (default: the source tree's `web/`, where it exists).
+    #[arg(long, value_name = "DIR", env = "CABLETWIN_WEB_DIR")]
+    web_dir: Option<PathBuf>,
     /// Concurrent WebSocket clients at most (503 beyond).
     #[arg(long, value_name = "N", default_value_t = cabletwin::api::MAX_WS_CLIENTS)]
     max_ws_clients: usize,
@@ -224,6 +227,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
         },
         spin: !a.no_spin,
         rt_strict: a.rt_strict,
+        web_dir: a.web_dir,
     })?;
     tracing::info!(%addr, "listening");
     println!("cabletwin listening on http://{addr}");

@@ -52,6 +52,8 @@ pub struct TwinOptions {
     pub spin: bool,
     /// Refuse to start when the OS refuses a step of real-time mode.
     pub rt_strict: bool,
+    /// The web UI's folder (`--web-dir`); none: the source tree's, if there.
+    pub web_dir: Option<std::path::PathBuf>,
 }
 
 /// Why the twin did not start.
@@ -70,6 +72,9 @@ pub enum StartError {
     /// config names a CPU that does not exist).
     #[error("{0}")]
     Realtime(String),
+    /// `--web-dir` names a folder without the web UI.
+    #[error("{0}")]
+    WebDir(String),
     /// The controller of the config cannot be built.
     #[error("controller: {0}")]
     Controller(String),
@@ -93,6 +98,12 @@ impl Twin {
     pub fn start(opts: TwinOptions) -> Result<Self, StartError> {
         let cfg = opts.config;
         let cpu = crate::realtime::control_cpu(cfg.control_cpu).map_err(StartError::Realtime)?;
+        let web_dir = crate::api::web_dir(opts.web_dir).map_err(StartError::WebDir)?;
+        if web_dir.is_none() {
+            tracing::warn!(
+                "no web UI folder (the source tree's web/ is not here): the API runs, `/` says so; give --web-dir DIR"
+            );
+        }
         if opts.rt_strict && !opts.spin {
             return Err(StartError::Realtime(
                 "--rt-strict asks for real-time mode, which --no-spin turns off".into(),
@@ -257,6 +268,7 @@ impl Twin {
                 rerun: rerun.as_ref().map(|r| r.tx.clone()),
                 rerun_web_url: rerun.as_ref().and_then(|r| r.web_url.clone()),
                 rerun_grpc_url: rerun.as_ref().and_then(|r| r.grpc_url.clone()),
+                web_dir,
             }),
             closing: Arc::new(closing),
         };

@@ -442,20 +442,32 @@ async fn openapi_lists_every_path() {
 
 #[tokio::test]
 async fn web_ui_is_served_at_root() {
+    // From the source tree by default (cargo run, the tests).
     let s = sim().await;
     let r = s.http.get(format!("{}/", s.base)).send().await.unwrap();
-    // The web/ folder may still be empty on this branch: either the page or a JSON 404.
-    let status = r.status().as_u16();
-    let ct = r
-        .headers()
-        .get("content-type")
-        .map(|v| v.to_str().unwrap().to_string())
-        .unwrap_or_default();
-    assert!(
-        status == 200 && ct.starts_with("text/html")
-            || status == 404 && ct.starts_with("application/json"),
-        "{status} {ct}"
-    );
+    assert_eq!(r.status().as_u16(), 200);
+    let ct = r.headers()["content-type"].to_str().unwrap().to_string();
+    assert!(ct.starts_with("text/html"), "{ct}");
+    assert!(r.text().await.unwrap().contains("cabletwin"));
+    // From the folder --web-dir names (an installed binary).
+    let dir = cabletwin_e2e::temp_dir("webdir");
+    std::fs::write(dir.join("index.html"), "<title>a copied UI</title>").unwrap();
+    let s = start_server(BIN, &["--speed", "5", "--web-dir", dir.to_str().unwrap()]).await;
+    let page = s.http.get(format!("{}/", s.base)).send().await.unwrap();
+    assert!(page.text().await.unwrap().contains("a copied UI"));
+    // A folder without the UI is refused at start, naming the flag.
+    let out = std::process::Command::new(BIN)
+        .args([
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--web-dir",
+            "/nonexistent/web",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--web-dir /nonexistent/web"));
 }
 
 #[test]

@@ -22,6 +22,7 @@ fn twin() -> Twin {
         rerun: RerunSinks::default(),
         spin: false,
         rt_strict: false,
+        web_dir: None,
     })
     .expect("twin starts")
 }

@@ -38,6 +38,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use axum::extract::DefaultBodyLimit;
+use axum::response::IntoResponse;
 use axum::routing::{get, post};
 use axum::Router;
 use tokio::sync::{oneshot, watch};
@@ -130,6 +131,8 @@ pub struct Inner {
     pub rerun_web_url: Option<String>,
     /// The Rerun gRPC server's proxy URL (`--rerun-serve`).
     pub rerun_grpc_url: Option<String>,
+    /// The web UI's folder, served at `/` (none: `/` answers 404 saying so).
+    pub web_dir: Option<PathBuf>,
 }
 
 impl AppState {
@@ -156,11 +159,32 @@ impl AppState {
     }
 }
 
-/// The folder of the web UI: `CABLETWIN_WEB_DIR`, else `web/` beside this crate.
-pub fn web_dir() -> PathBuf {
-    std::env::var_os("CABLETWIN_WEB_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../web")))
+/// The web UI's folder in the source tree this binary was built from.
+pub const SOURCE_WEB_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../web");
+
+/// The folder of the web UI: `given` (`--web-dir`, or `CABLETWIN_WEB_DIR`),
+/// else the source tree's `web/` where it still exists (`cargo run`), else
+/// none (an installed or copied binary: the API runs, `/` says where the UI
+/// is missing). A given folder without `index.html` is refused.
+pub fn web_dir(given: Option<PathBuf>) -> Result<Option<PathBuf>, String> {
+    match given {
+        Some(dir) if dir.join("index.html").is_file() => Ok(Some(dir)),
+        Some(dir) => Err(format!(
+            "--web-dir {}: no index.html there (the web UI's files are the `web/` folder of the source tree)",
+            dir.display()
+        )),
+        None => {
+            let source = PathBuf::from(SOURCE_WEB_DIR);
+            Ok(source.join("index.html").is_file().then_some(source))
+        }
+    }
+}
+
+async fn web_ui_missing() -> ApiError {
+    ApiError::not_found(
+        "web_ui_not_found",
+        "this server has no web UI folder: start it with --web-dir DIR (the `web/` folder of the source tree)",
+    )
 }
 
 /// The request log's span: method and path, never the query string (a
@@ -211,7 +235,12 @@ pub fn router(app: AppState) -> Router {
         .fallback(api_not_found);
     Router::new()
         .nest("/api", api)
-        .fallback_service(ServeDir::new(web_dir()))
+        .fallback_service(match &app.inner.web_dir {
+            Some(dir) => axum::routing::get_service(ServeDir::new(dir)),
+            None => axum::routing::get_service(tower::service_fn(|_req| async {
+                Ok::<_, std::convert::Infallible>(web_ui_missing().await.into_response())
+            })),
+        })
         .layer(axum::middleware::from_fn_with_state(
             app.clone(),
             guard::check_origin_and_host,
