@@ -79,17 +79,39 @@ pub const MIN_TRACKER_CONDITIONING: f64 = 0.1;
 /// (the Jacobian of the path lengths, sec. 3.3). 0 where they cannot tell
 /// some direction at all.
 pub fn tracker_conditioning(trackers: &[Vector3<f64>], p: &Vector3<f64>) -> f64 {
+    sight_matrix(trackers, p).map_or(0.0, |m| m.symmetric_eigenvalues().min().max(0.0).sqrt())
+}
+
+/// Whether [`tracker_conditioning`] at `p` is at least `min`, the same answer
+/// without the eigen decomposition where Gershgorin's bound decides it: the
+/// planner asks this at every control period of a path, and in the middle of
+/// a cell the bound alone suffices.
+pub fn trackers_see(trackers: &[Vector3<f64>], p: &Vector3<f64>, min: f64) -> bool {
+    let Some(m) = sight_matrix(trackers, p) else {
+        return min <= 0.0;
+    };
+    // Every eigenvalue lies in a disc around a diagonal entry of this radius.
+    let lower = (0..3)
+        .map(|i| {
+            m[(i, i)]
+                - (0..3)
+                    .filter(|&j| j != i)
+                    .map(|j| m[(i, j)].abs())
+                    .sum::<f64>()
+        })
+        .fold(f64::INFINITY, f64::min);
+    lower >= min * min || m.symmetric_eigenvalues().min().max(0.0).sqrt() >= min
+}
+
+/// `Σ u_i u_iᵀ` of the unit lines of sight from the trackers to `p`, or
+/// `None` when `p` is at a tracker.
+fn sight_matrix(trackers: &[Vector3<f64>], p: &Vector3<f64>) -> Option<nalgebra::Matrix3<f64>> {
     let mut m = nalgebra::Matrix3::zeros();
     for t in trackers {
-        let d = p - t;
-        let n = d.norm();
-        if n < 1e-9 {
-            return 0.0;
-        }
-        let u = d / n;
+        let u = (p - t).try_normalize(1e-9)?;
         m += u * u.transpose();
     }
-    m.symmetric_eigenvalues().min().max(0.0).sqrt()
+    Some(m)
 }
 
 /// The plane all `trackers` lie in (within 1 mm), as a unit normal `n` and
@@ -287,6 +309,32 @@ mod tests {
         });
         let zz: f64 = m.map(|m| m[(2, 2)]).sum();
         assert!((zz.sqrt() - vertical).abs() < 1e-12);
+    }
+
+    proptest! {
+        /// The shortcut answers as the eigen decomposition does, in the cell
+        /// and far out, near the floor and across it.
+        #[test]
+        fn trackers_see_agrees_with_the_conditioning(
+            x in -3.0..3.0f64, y in -3.0..3.0f64, z in -1.0..2.5f64, min in 0.0..0.6f64,
+        ) {
+            let trackers = Config::default().tracker_vectors();
+            let p = Vector3::new(x, y, z);
+            prop_assert_eq!(
+                trackers_see(&trackers, &p, min),
+                tracker_conditioning(&trackers, &p) >= min
+            );
+        }
+    }
+
+    #[test]
+    fn trackers_see_the_start_and_not_the_floor() {
+        let floor = Config::default().tracker_vectors();
+        let see =
+            |z: f64| trackers_see(&floor, &Vector3::new(0.0, 0.0, z), MIN_TRACKER_CONDITIONING);
+        assert!(see(0.7) && see(0.2) && !see(0.05) && !see(0.0));
+        // At a tracker nothing is seen.
+        assert!(!trackers_see(&floor, &floor[0], MIN_TRACKER_CONDITIONING));
     }
 
     #[test]

@@ -66,51 +66,83 @@ pub const MAX_LEG_DURATION_S: f64 = 600.0;
 /// Most waypoints one goal may have (each untimed one costs a duration search).
 pub const MAX_WAYPOINTS: usize = 100;
 
-/// Checks one reference sample of the reflector against the workspace: the
-/// laser trackers can measure it ([`tracker_conditioning`]), on the side of
-/// their plane the robot starts on, and the cables can carry it.
-pub fn check_sample(cfg: &Config, s: &RefSample) -> Result<Vector3<f64>, WorkspaceError> {
-    let margin = force_margin(cfg);
-    let cp = connection_point_of(cfg, s);
-    let top = cfg
-        .pulleys
-        .iter()
-        .map(|p| p[2])
-        .fold(f64::INFINITY, f64::min);
-    if cp.z >= top - 0.05 {
-        return Err(WorkspaceError::Singular {
-            pose: [cp.x, cp.y, cp.z],
-            det: 0.0,
-            min: crate::geometry::MIN_UNIT_DET,
-        });
+/// The workspace check of one reference sample of the reflector: the cables
+/// can carry it, the laser trackers can measure it
+/// ([`crate::geometry::tracker_conditioning`]), on the side of their plane
+/// the robot starts on. What depends on the config alone is worked out once,
+/// in [`SampleCheck::new`]: the planner runs the check at every control
+/// period of every path it tries.
+pub struct SampleCheck<'a> {
+    cfg: &'a Config,
+    geometry: crate::geometry::CableGeometry,
+    /// Height of the lowest pulley, m.
+    top: f64,
+    margin: f64,
+    trackers: [Vector3<f64>; 4],
+    /// The trackers' plane (`n·x = d`) and the start's signed distance from
+    /// it, where the trackers share one.
+    mirror: Option<(Vector3<f64>, f64, f64)>,
+}
+
+impl<'a> SampleCheck<'a> {
+    /// The check for the robot of `cfg`.
+    pub fn new(cfg: &'a Config) -> Self {
+        let trackers = cfg.tracker_vectors();
+        let mirror = crate::geometry::tracker_plane(&trackers)
+            .map(|(n, d)| (n, d, n.dot(&cfg.start_reflector()) - d));
+        Self {
+            cfg,
+            geometry: cfg.geometry(),
+            top: cfg
+                .pulleys
+                .iter()
+                .map(|p| p[2])
+                .fold(f64::INFINITY, f64::min),
+            margin: force_margin(cfg),
+            trackers,
+            mirror,
+        }
     }
-    let forces = cfg.geometry().feasible_forces(
-        &cp,
-        cfg.total_mass(),
-        cfg.g,
-        &s.acc,
-        cfg.force_min + margin,
-        cfg.force_max - margin,
-    )?;
-    let trackers = cfg.tracker_vectors();
-    let sigma = crate::geometry::tracker_conditioning(&trackers, &s.pos);
-    // Trackers in one plane (the built-in ones stand on the floor) cannot
-    // tell a pose from its mirror image: stay on the start's side.
-    let across = crate::geometry::tracker_plane(&trackers)
-        .is_some_and(|(n, d)| (n.dot(&s.pos) - d) * (n.dot(&cfg.start_reflector()) - d) <= 0.0);
-    if sigma < crate::geometry::MIN_TRACKER_CONDITIONING || across {
-        return Err(WorkspaceError::Unobservable {
-            pose: [s.pos.x, s.pos.y, s.pos.z],
-            sigma,
-            min: crate::geometry::MIN_TRACKER_CONDITIONING,
-            side: if across {
-                "; it is across the trackers' plane from the start"
-            } else {
-                ""
-            },
-        });
+
+    /// The cable forces that carry sample `s`, or why it leaves the workspace.
+    pub fn check(&self, s: &RefSample) -> Result<Vector3<f64>, WorkspaceError> {
+        let cfg = self.cfg;
+        let cp = connection_point_of(cfg, s);
+        if cp.z >= self.top - 0.05 {
+            return Err(WorkspaceError::Singular {
+                pose: [cp.x, cp.y, cp.z],
+                det: 0.0,
+                min: crate::geometry::MIN_UNIT_DET,
+            });
+        }
+        let forces = self.geometry.feasible_forces(
+            &cp,
+            cfg.total_mass(),
+            cfg.g,
+            &s.acc,
+            cfg.force_min + self.margin,
+            cfg.force_max - self.margin,
+        )?;
+        // Trackers in one plane (the built-in ones stand on the floor) cannot
+        // tell a pose from its mirror image: stay on the start's side.
+        let across = self
+            .mirror
+            .is_some_and(|(n, d, start)| (n.dot(&s.pos) - d) * start <= 0.0);
+        let min = crate::geometry::MIN_TRACKER_CONDITIONING;
+        if across || !crate::geometry::trackers_see(&self.trackers, &s.pos, min) {
+            return Err(WorkspaceError::Unobservable {
+                pose: [s.pos.x, s.pos.y, s.pos.z],
+                sigma: crate::geometry::tracker_conditioning(&self.trackers, &s.pos),
+                min,
+                side: if across {
+                    "; it is across the trackers' plane from the start"
+                } else {
+                    ""
+                },
+            });
+        }
+        Ok(forces)
     }
-    Ok(forces)
 }
 
 /// Plans a goal from the reflector at rest at `start` through `legs` (in
@@ -147,6 +179,7 @@ pub fn plan_goal(
         }
         .into());
     }
+    let check = SampleCheck::new(cfg);
     for (i, l) in legs.iter().enumerate() {
         if !l.target.iter().all(|x| x.is_finite()) {
             return Err(PlanError::NonFinite {
@@ -171,10 +204,12 @@ pub fn plan_goal(
                 .into());
             }
         }
-        check_sample(cfg, &RefSample::rest(l.target)).map_err(|reason| GoalError::Workspace {
-            what: format!("waypoints[{i}].target"),
-            reason,
-        })?;
+        check
+            .check(&RefSample::rest(l.target))
+            .map_err(|reason| GoalError::Workspace {
+                what: format!("waypoints[{i}].target"),
+                reason,
+            })?;
     }
     // The limits bind only the legs the planner times (see `plan_path`).
     let limits = Limits {
@@ -192,7 +227,7 @@ pub fn plan_goal(
         profile,
         ViaVelocity::Spong,
         &limits,
-        |s| check_sample(cfg, s).is_ok(),
+        |s| check.check(s).is_ok(),
         &opts,
     );
     match path {
@@ -212,7 +247,7 @@ pub fn plan_goal(
                 profile,
                 ViaVelocity::Spong,
             )?;
-            match check_path(&slow, opts.step, |_, s| check_sample(cfg, s).map(|_| ())) {
+            match check_path(&slow, opts.step, |_, s| check.check(s).map(|_| ())) {
                 Err(CheckError::Failed { time, reason }) => Err(GoalError::Workspace {
                     what: format!("the path at t = {time:.3} s"),
                     reason,
