@@ -184,6 +184,11 @@ impl Pilot {
         self.controller.mass_estimate()
     }
 
+    /// The design in use (the LQR of the pendulum damping).
+    pub fn design(&self) -> &Design {
+        self.controller.design()
+    }
+
     /// The gains in use.
     pub fn gains(&self) -> &Gains {
         self.controller.gains()

@@ -158,6 +158,10 @@ impl Twin {
         let mut gains = cfg.gains.clone();
         gains.controller = cfg.controller.clone();
         let pilot = Pilot::new(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
+        // GET /api/gains/lqr of the design the controller starts with.
+        let lqr = Arc::new(
+            serde_json::to_value(crate::control::lqr_report(pilot.design())).unwrap_or_default(),
+        );
         let start = Snapshot::initial(
             cfg.start_connection_point().into(),
             cfg.start_reflector().into(),
@@ -261,7 +265,7 @@ impl Twin {
                 goals_changed,
                 idempotency: Default::default(),
                 gains: Mutex::new(gains),
-                lqr: Mutex::new(None),
+                lqr: Mutex::new(lqr),
                 gains_lock: tokio::sync::Mutex::new(()),
                 goals_lock: tokio::sync::Mutex::new(()),
                 shared: shared.clone(),

@@ -1,7 +1,6 @@
 //! `POST /api/stop` and `POST /api/recover`.
 
 use axum::extract::State;
-use axum::http::StatusCode;
 use axum::Json;
 use serde::Serialize;
 use utoipa::ToSchema;
@@ -37,23 +36,12 @@ pub async fn do_recover(app: &AppState) -> Result<ModeAnswer, ApiError> {
     // The fresh controller (its LQR solved) is built here, on the blocking
     // pool, never on the control thread; gain changes wait meanwhile.
     let _serial = app.inner.gains_lock.lock().await;
-    let gains = app
-        .inner
-        .gains
-        .lock()
-        .map(|g| g.clone())
-        .unwrap_or_else(|e| e.into_inner().clone());
-    let cfg = app.inner.config.clone();
-    let fresh = tokio::task::spawn_blocking(move || Pilot::fresh_controller(&cfg, &gains))
-        .await
-        .map_err(|_| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "internal",
-                "recover failed",
-            )
-        })?
-        .map_err(|e| ApiError::conflict("recover_refused", e.to_string()))?;
+    let (cfg, gains) = (app.inner.config.clone(), super::gains::current(app));
+    let fresh = super::off_the_workers("building the controller", move || {
+        Pilot::fresh_controller(&cfg, &gains)
+    })
+    .await?
+    .map_err(|e| ApiError::conflict("recover_refused", e.to_string()))?;
     match app
         .ask(|reply| Command::Recover {
             fresh: Box::new(fresh),

@@ -35,7 +35,8 @@ fn merge(into: &mut Value, patch: Value) {
     }
 }
 
-fn current(app: &AppState) -> Gains {
+/// The gains in use (also after a panic elsewhere poisoned their lock).
+pub fn current(app: &AppState) -> Gains {
     app.inner
         .gains
         .lock()
@@ -61,9 +62,8 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     // on the blocking pool: off the control thread and the async workers.
     let d = {
         let (cfg, gains) = (app.inner.config.clone(), new.clone());
-        tokio::task::spawn_blocking(move || design(&cfg, &gains))
-            .await
-            .map_err(|_| design_failed("the design task failed"))?
+        super::off_the_workers("the gains design", move || design(&cfg, &gains))
+            .await?
             .map_err(|e| ApiError::unprocessable("invalid_gains", e.to_string()))?
     };
     let report = Arc::new(serde_json::to_value(lqr_report(&d)).unwrap_or_default());
@@ -79,17 +79,9 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
         *slot = new.clone();
     }
     if let Ok(mut slot) = app.inner.lqr.lock() {
-        *slot = Some(report);
+        *slot = report;
     }
     Ok(new)
-}
-
-fn design_failed(message: impl Into<String>) -> ApiError {
-    ApiError::new(
-        axum::http::StatusCode::INTERNAL_SERVER_ERROR,
-        "design_failed",
-        message,
-    )
 }
 
 /// The controller gains in use.
@@ -121,24 +113,15 @@ pub async fn patch_gains(
 /// `[Fx Fy Fz]`).
 #[utoipa::path(get, path = "/api/gains/lqr", tag = "gains",
     responses((status = 200, description = "A 10x10, B 10x3, design_A, design_B, Q 10x10, R 3x3, K 3x10", body = Object)))]
-pub async fn lqr(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    // The design in use, kept since the last change (made once, at the first
-    // request after start).
-    let cached = app.inner.lqr.lock().ok().and_then(|c| c.clone());
-    if let Some(report) = cached {
-        return Ok(Json((*report).clone()));
-    }
-    let _serial = app.inner.gains_lock.lock().await;
-    let (cfg, gains) = (app.inner.config.clone(), current(&app));
-    let d = tokio::task::spawn_blocking(move || design(&cfg, &gains))
-        .await
-        .map_err(|_| design_failed("the design task failed"))?
-        .map_err(|e| design_failed(e.to_string()))?;
-    let report = Arc::new(serde_json::to_value(lqr_report(&d)).unwrap_or_default());
-    if let Ok(mut slot) = app.inner.lqr.lock() {
-        *slot = Some(report.clone());
-    }
-    Ok(Json((*report).clone()))
+pub async fn lqr(State(app): State<AppState>) -> Json<Value> {
+    // The design in use, kept since start or the last change.
+    let report = app
+        .inner
+        .lqr
+        .lock()
+        .map(|r| r.clone())
+        .unwrap_or_else(|e| e.into_inner().clone());
+    Json((*report).clone())
 }
 
 #[cfg(test)]

@@ -71,17 +71,10 @@ pub async fn create_goal(
     // workers, on the blocking pool.
     let planned = {
         let (cfg, legs) = (app.inner.config.clone(), core_legs.clone());
-        tokio::task::spawn_blocking(move || {
+        super::off_the_workers("the planner", move || {
             plan(&cfg, &gains, Vector3::from(start), &legs, core_frame)
         })
-        .await
-        .map_err(|_| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "internal",
-                "the planner failed",
-            )
-        })?
+        .await?
     };
     let path = planned.map_err(|e| match e {
         GoalError::Plan(_) => ApiError::unprocessable("invalid_goal", e.to_string()),
@@ -164,6 +157,13 @@ fn in_fault() -> ApiError {
     )
 }
 
+fn invalid_idempotency_key() -> ApiError {
+    ApiError::bad_request(
+        "invalid_idempotency_key",
+        "an idempotency key is 1 to 255 printable ASCII characters",
+    )
+}
+
 fn poisoned() -> ApiError {
     ApiError::new(
         StatusCode::INTERNAL_SERVER_ERROR,
@@ -242,10 +242,10 @@ pub async fn create(
     headers: HeaderMap,
     JsonBody(req): JsonBody<GoalRequest>,
 ) -> Result<(StatusCode, Json<GoalView>), ApiError> {
-    let key = match headers.get("idempotency-key") {
-        None => None,
-        Some(k) => Some(k.to_str().unwrap_or("\u{fffd}")),
-    };
+    let key = headers
+        .get("idempotency-key")
+        .map(|k| k.to_str().map_err(|_| invalid_idempotency_key()))
+        .transpose()?;
     create_once(&app, key, req).await.map(|(s, v)| (s, Json(v)))
 }
 
@@ -261,10 +261,7 @@ pub async fn create_once(
         return create_goal(app, req).await;
     };
     if key.is_empty() || key.len() > 255 || !key.bytes().all(|b| b.is_ascii_graphic()) {
-        return Err(ApiError::bad_request(
-            "invalid_idempotency_key",
-            "an idempotency key is 1 to 255 printable ASCII characters",
-        ));
+        return Err(invalid_idempotency_key());
     }
     // Held across the creation: two requests with one key cannot both create.
     let mut keys = app.inner.idempotency.lock().await;

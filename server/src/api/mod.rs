@@ -117,8 +117,9 @@ pub struct Inner {
         tokio::sync::Mutex<std::collections::HashMap<String, (u64, std::time::Instant)>>,
     /// The gains in use.
     pub gains: Mutex<Gains>,
-    /// `GET /api/gains/lqr` of the gains in use, kept from their design.
-    pub lqr: Mutex<Option<Arc<serde_json::Value>>>,
+    /// `GET /api/gains/lqr` of the gains in use, kept from their design (at
+    /// start, and at every accepted change).
+    pub lqr: Mutex<Arc<serde_json::Value>>,
     /// Serializes gain changes (read-merge-validate-apply).
     pub gains_lock: tokio::sync::Mutex<()>,
     /// Serializes goal submissions (so each plans from where the one before ends).
@@ -157,6 +158,22 @@ impl AppState {
             .map_err(|_| ApiError::loop_unavailable())?
             .map_err(|_| ApiError::loop_unavailable())
     }
+}
+
+/// Runs `work` on the blocking pool, off the async workers and the control
+/// thread: planning, gains design, building a controller. A panic there is
+/// a 500 naming `what`.
+pub async fn off_the_workers<T: Send + 'static>(
+    what: &'static str,
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(work).await.map_err(|_| {
+        ApiError::new(
+            axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            format!("{what} failed"),
+        )
+    })
 }
 
 /// The web UI's folder in the source tree this binary was built from.
