@@ -149,8 +149,6 @@ pub enum Command {
     Replanned {
         /// Goal id.
         id: u64,
-        /// When it counts as reached.
-        settle: Settle,
         /// The path, or the planner's reason.
         plan: Result<Box<Path>, GoalError>,
     },
@@ -162,8 +160,6 @@ pub enum Command {
 pub struct ReplanRequest {
     /// Goal id.
     pub id: u64,
-    /// When it counts as reached.
-    pub settle: Settle,
     /// Where the reflector's reference stands.
     pub from: Vector3<f64>,
     /// The goal's legs.
@@ -179,12 +175,7 @@ pub struct ReplanRequest {
 pub fn run_planner(cfg: Config, requests: Receiver<ReplanRequest>, loop_tx: Sender<Command>) {
     for r in requests.iter() {
         let plan = plan_goal(&cfg, r.from, &r.legs, r.frame, r.profile).map(Box::new);
-        let answer = Command::Replanned {
-            id: r.id,
-            settle: r.settle,
-            plan,
-        };
-        if loop_tx.send(answer).is_err() {
+        if loop_tx.send(Command::Replanned { id: r.id, plan }).is_err() {
             break;
         }
     }
@@ -292,8 +283,12 @@ pub struct ControlLoop {
     opts: LoopOptions,
     queue: VecDeque<Queued>,
     active: Option<ActiveGoal>,
-    /// The next goal, held while the planner thread re-plans it.
-    replanning: Option<u64>,
+    /// The next goal (its id and when it counts as reached), held while the
+    /// planner thread re-plans it.
+    replanning: Option<(u64, Settle)>,
+    /// How long a goal's settle conditions must hold: half a pendulum
+    /// period, at least [`MIN_DWELL_S`].
+    settle_dwell_s: f64,
     fault: Option<FaultReason>,
     forces: [f64; 3],
     lengths: [f64; 3],
@@ -317,6 +312,7 @@ impl ControlLoop {
         opts: LoopOptions,
     ) -> Self {
         let hold = pilot.hold_forces();
+        let settle_dwell_s = (std::f64::consts::PI * (cfg.l / cfg.g).sqrt()).max(MIN_DWELL_S);
         Self {
             cfg,
             plant,
@@ -328,6 +324,7 @@ impl ControlLoop {
             queue: VecDeque::with_capacity(QUEUE_CAPACITY),
             active: None,
             replanning: None,
+            settle_dwell_s,
             fault: None,
             forces: hold,
             lengths: [0.0; 3],
@@ -471,7 +468,7 @@ impl ControlLoop {
                 let _ = reply.send(r);
             }
             Command::Cancel { id, reply } => {
-                let r = if self.replanning == Some(id) {
+                let r = if self.replanning.is_some_and(|(r, _)| r == id) {
                     self.replanning = None;
                     self.emit(
                         id,
@@ -499,7 +496,7 @@ impl ControlLoop {
                 let _ = reply.send(r);
             }
             Command::Stop { reply } => {
-                if let Some(id) = self.replanning.take() {
+                if let Some((id, _)) = self.replanning.take() {
                     self.emit(id, GoalStatus::Canceled, None, Some("stopped"));
                 }
                 while let Some(q) = self.queue.pop_front() {
@@ -530,10 +527,10 @@ impl ControlLoop {
                 };
                 let _ = reply.send(r);
             }
-            Command::Replanned { id, settle, plan } => {
-                if self.replanning != Some(id) {
+            Command::Replanned { id, plan } => {
+                let Some((_, settle)) = self.replanning.filter(|(r, _)| *r == id) else {
                     return; // canceled, stopped or faulted meanwhile
-                }
+                };
                 self.replanning = None;
                 match plan {
                     Ok(p) => self.activate(id, *p, settle),
@@ -577,14 +574,13 @@ impl ControlLoop {
         }
         let request = ReplanRequest {
             id: q.id,
-            settle: q.settle,
             from: here,
             legs: q.legs,
             frame: q.frame,
             profile: profile_of(self.pilot.gains()),
         };
         if self.out.replan.try_send(request).is_ok() {
-            self.replanning = Some(q.id);
+            self.replanning = Some((q.id, q.settle));
         } else {
             self.emit(
                 q.id,
@@ -616,7 +612,7 @@ impl ControlLoop {
         }
         self.fault = Some(reason);
         self.hold = self.pilot.hold_forces();
-        if let Some(id) = self.replanning.take() {
+        if let Some((id, _)) = self.replanning.take() {
             self.emit(id, GoalStatus::Aborted, None, Some("fault"));
         }
         while let Some(q) = self.queue.pop_front() {
@@ -706,10 +702,9 @@ impl ControlLoop {
         let s = a.settle;
         let err = (a.target - e.reflector).norm();
         let (near, calm) = (err < s.position_m, e.theta.hypot(e.phi) < s.swing_rad);
-        let dwell = (std::f64::consts::PI * (self.cfg.l / self.cfg.g).sqrt()).max(MIN_DWELL_S);
         if near && calm {
             let since = *a.settled_since.get_or_insert(now);
-            if now - since >= dwell - 1e-9 {
+            if now - since >= self.settle_dwell_s - 1e-9 {
                 self.active = None;
                 self.emit(id, GoalStatus::Succeeded, Some(err), None);
                 self.start_next();

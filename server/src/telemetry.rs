@@ -35,13 +35,8 @@ pub struct Ring {
 }
 
 impl Ring {
-    /// An empty ring of `capacity` rows (allocated now, once).
-    pub fn new(capacity: usize) -> Self {
-        Self::with_rate(capacity, TELEMETRY_HZ)
-    }
-
-    /// A ring of `capacity` rows sampled at `rate_hz` (reported as
-    /// `sample_rate_hz`).
+    /// An empty ring of `capacity` rows (allocated now, once) sampled at
+    /// `rate_hz` (reported as `sample_rate_hz`).
     pub fn with_rate(capacity: usize, rate_hz: f64) -> Self {
         Self {
             buf: Vec::with_capacity(capacity.max(1)),
@@ -248,7 +243,7 @@ mod tests {
 
     #[test]
     fn ring_overwrites_oldest_and_selects_by_time() {
-        let mut r = Ring::new(5);
+        let mut r = Ring::with_rate(5, TELEMETRY_HZ);
         for k in 0..8 {
             r.push(at(k as f64));
         }
