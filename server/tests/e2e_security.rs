@@ -72,6 +72,24 @@ async fn first_output(child: &mut std::process::Child) -> String {
     .expect("reader")
 }
 
+/// The status and error body of a WebSocket upgrade the server refuses;
+/// panics naming `what` if it is accepted.
+async fn refused_upgrade<R>(req: R, what: &str) -> (u16, Value)
+where
+    R: IntoClientRequest + Unpin,
+{
+    match tokio_tungstenite::connect_async(req).await {
+        Err(tungstenite::Error::Http(resp)) => {
+            let body = resp.body().as_deref().unwrap_or(b"{}");
+            (
+                resp.status().as_u16(),
+                serde_json::from_slice(body).unwrap(),
+            )
+        }
+        other => panic!("{what} was not refused: {:?}", other.map(|c| c.1.status())),
+    }
+}
+
 async fn goal_count(s: &Server) -> usize {
     let (status, goals) = s.get("/api/goals").await;
     assert_eq!(status, 200);
@@ -181,18 +199,12 @@ async fn a_websocket_from_a_foreign_origin_is_refused() {
     let mut req = url.as_str().into_client_request().unwrap();
     req.headers_mut()
         .insert("origin", "http://evil.example".parse().unwrap());
-    match tokio_tungstenite::connect_async(req).await {
-        Err(tungstenite::Error::Http(resp)) => {
-            assert_eq!(resp.status().as_u16(), 403);
-            let body: Value =
-                serde_json::from_slice(resp.body().as_deref().unwrap_or(b"{}")).unwrap();
-            assert_eq!(body["error"], "forbidden_origin", "{body}");
-        }
-        other => panic!(
-            "foreign WebSocket not refused: {:?}",
-            other.map(|c| c.1.status())
-        ),
-    }
+    let (status, body) = refused_upgrade(req, "a foreign WebSocket").await;
+    assert_eq!(
+        (status, body["error"].as_str()),
+        (403, Some("forbidden_origin")),
+        "{body}"
+    );
     // From the server's own origin (the web UI) the socket opens and drives.
     let mut req = url.as_str().into_client_request().unwrap();
     req.headers_mut()
@@ -311,18 +323,12 @@ async fn websocket_clients_are_capped_and_their_commands_rate_limited() {
     let (b, _) = tokio_tungstenite::connect_async(&url)
         .await
         .expect("second");
-    match tokio_tungstenite::connect_async(&url).await {
-        Err(tungstenite::Error::Http(resp)) => {
-            assert_eq!(resp.status().as_u16(), 503);
-            let body: Value =
-                serde_json::from_slice(resp.body().as_deref().unwrap_or(b"{}")).unwrap();
-            assert_eq!(body["error"], "too_many_clients", "{body}");
-        }
-        other => panic!(
-            "third client not refused: {:?}",
-            other.map(|c| c.1.status())
-        ),
-    }
+    let (status, body) = refused_upgrade(&url, "a third client").await;
+    assert_eq!(
+        (status, body["error"].as_str()),
+        (503, Some("too_many_clients")),
+        "{body}"
+    );
     // A closed client gives its place back.
     drop(b);
     let mut third = None;
