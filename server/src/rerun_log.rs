@@ -68,15 +68,6 @@ pub struct ServePorts {
     pub web: u16,
 }
 
-impl Default for ServePorts {
-    fn default() -> Self {
-        Self {
-            grpc: GRPC_PORT,
-            web: WEB_VIEWER_PORT,
-        }
-    }
-}
-
 impl RerunSinks {
     /// No sink at all.
     pub fn is_off(&self) -> bool {
