@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::gains::Gains;
 use crate::geometry::CableGeometry;
+use crate::payload::{PayloadSpec, MAX_PAYLOADS};
 
 /// The disturbance profile of `docs/experiments.md`: which of the configured
 /// measurement, drive and friction effects the simulated plant applies.
@@ -154,6 +155,11 @@ pub struct Config {
     /// The controller's gains at start (`GET /api/gains`); its `controller`
     /// field follows the top-level `controller`.
     pub gains: Gains,
+    /// How close the reflector must be to a resting payload to grip it, m.
+    pub grip_radius: f64,
+    /// The cell's payloads (`[[payloads]]`); none given: the built-in cell
+    /// ([`crate::payload::builtin_cell`]).
+    pub payloads: Vec<PayloadSpec>,
 }
 
 impl Default for Config {
@@ -186,6 +192,8 @@ impl Default for Config {
             watchdog_periods: 50,
             control_cpu: None,
             gains: Gains::default(),
+            grip_radius: crate::payload::DEFAULT_GRIP_RADIUS,
+            payloads: Vec::new(),
         }
     }
 }
@@ -269,6 +277,15 @@ impl Config {
     /// Total mass carried by the cables, kg.
     pub fn total_mass(&self) -> f64 {
         self.m1 + self.m2
+    }
+
+    /// The cell's payloads: the config's, or the built-in cell where it gives none.
+    pub fn effective_payloads(&self) -> Vec<PayloadSpec> {
+        if self.payloads.is_empty() {
+            crate::payload::builtin_cell(self.m2)
+        } else {
+            self.payloads.clone()
+        }
     }
 
     /// Sensor effects in force for the profile (all zero in `ideal`).
@@ -461,6 +478,83 @@ impl Config {
                 format!("outside the wrench-feasible workspace: {e}"),
             )
         })?;
+        self.validate_payloads()
+    }
+
+    /// The cell: a grip radius in (0, 0.1] m; at most [`MAX_PAYLOADS`]
+    /// payloads with unique names, positive masses, and resting places the
+    /// robot can reach carrying them (cable forces and trackers, as the
+    /// planner checks a goal's target). The built-in cell is checked alike,
+    /// and named as such.
+    fn validate_payloads(&self) -> Result<(), ConfigError> {
+        let r = self.grip_radius;
+        if !(r.is_finite() && r > 0.0 && r <= 0.1) {
+            return Err(ConfigError::invalid(
+                "grip_radius",
+                format!("must be in (0, 0.1] m, got {r}"),
+            ));
+        }
+        if self.payloads.len() > MAX_PAYLOADS {
+            return Err(ConfigError::invalid(
+                "payloads",
+                format!(
+                    "at most {MAX_PAYLOADS} payloads, got {}",
+                    self.payloads.len()
+                ),
+            ));
+        }
+        let builtin = self.payloads.is_empty();
+        let cell = self.effective_payloads();
+        let field = |i: usize, what: &str| {
+            if builtin {
+                format!(
+                    "payloads (the built-in cell's `{}`: give [[payloads]] for this robot).{what}",
+                    cell[i].name
+                )
+            } else {
+                format!("payloads[{i}].{what}")
+            }
+        };
+        for (i, p) in cell.iter().enumerate() {
+            if p.name.trim().is_empty() || p.name.len() > 64 {
+                return Err(ConfigError::invalid(
+                    &field(i, "name"),
+                    "must be 1 to 64 characters, not blank",
+                ));
+            }
+            if let Some(j) = cell[..i].iter().position(|q| q.name == p.name) {
+                return Err(ConfigError::invalid(
+                    &field(i, "name"),
+                    format!("{:?} is also the name of payloads[{j}]", p.name),
+                ));
+            }
+            if !(p.mass.is_finite() && p.mass > 0.0) {
+                return Err(ConfigError::invalid(
+                    &field(i, "mass"),
+                    format!("must be a positive finite number, got {}", p.mass),
+                ));
+            }
+            if p.position.iter().any(|c| !c.is_finite()) {
+                return Err(ConfigError::invalid(
+                    &field(i, "position"),
+                    format!("non-finite coordinate in {:?}", p.position),
+                ));
+            }
+            let check = crate::control::planner::SampleCheck::carrying(self, p.mass, p.mass);
+            check
+                .check(&crate::trajectory::RefSample::rest(Vector3::from(
+                    p.position,
+                )))
+                .map_err(|e| {
+                    ConfigError::invalid(
+                        &field(i, "position"),
+                        format!(
+                            "the robot cannot hold the reflector there carrying {} kg: {e}",
+                            p.mass
+                        ),
+                    )
+                })?;
+        }
         Ok(())
     }
 }
@@ -530,6 +624,51 @@ mod tests {
         assert!(e.contains("m1") && e.contains("invalid type"), "{e}");
         let e = refused("pulleys = [[0, 0], [1, 1, 1], [2, 2, 2]]");
         assert!(e.contains("pulleys"), "{e}");
+    }
+
+    #[test]
+    fn a_cell_is_checked_payload_by_payload_and_the_field_named() {
+        let one = |body: &str| format!("[[payloads]]\n{body}\n");
+        let ok = "name = \"a\"\nmass = 0.2\nposition = [0.3, 0.0, 0.55]";
+        let c = Config::from_toml_str(&one(ok)).unwrap();
+        assert_eq!(c.effective_payloads().len(), 1);
+        assert_eq!(Config::default().effective_payloads().len(), 3);
+        for (toml, field) in [
+            (
+                one("name = \"\"\nmass = 0.2\nposition = [0.3, 0.0, 0.55]"),
+                "payloads[0].name",
+            ),
+            (
+                one(ok) + &one("name = \"a\"\nmass = 0.1\nposition = [0.0, 0.3, 0.55]"),
+                "payloads[1].name",
+            ),
+            (
+                one("name = \"a\"\nmass = 0.0\nposition = [0.3, 0.0, 0.55]"),
+                "payloads[0].mass",
+            ),
+            (
+                one("name = \"a\"\nmass = -1.0\nposition = [0.3, 0.0, 0.55]"),
+                "payloads[0].mass",
+            ),
+            // Out of the cables' reach, and too heavy to hold anywhere.
+            (
+                one("name = \"a\"\nmass = 0.2\nposition = [3.0, 0.0, 0.55]"),
+                "payloads[0].position",
+            ),
+            (
+                one("name = \"a\"\nmass = 50.0\nposition = [0.3, 0.0, 0.55]"),
+                "payloads[0].position",
+            ),
+            ("grip_radius = 0.0".to_string(), "grip_radius"),
+        ] {
+            let err = Config::from_toml_str(&toml).unwrap_err();
+            assert_eq!(err.field(), Some(field), "{toml}: {err}");
+        }
+        let err = Config::from_toml_str(&one("name = \"a\"\nmass = 0.2")).unwrap_err();
+        assert!(err.to_string().contains("position"), "{err}");
+        // The built-in cell is checked too, and named as such.
+        let err = Config::from_toml_str("force_max = 6.0").unwrap_err();
+        assert!(err.field().unwrap().contains("built-in cell"), "{err}");
     }
 
     #[test]

@@ -17,12 +17,14 @@
 //! | [`geometry`] | cable vectors, angles, `D(x)`, kinematics, wrench feasibility | eq. 5-7, 31, 38 |
 //! | [`plant`] | 3-DoF point-mass and 5-DoF pendulum models, linearization | eq. 1-21, 42-44 |
 //! | [`winch`] | drive force lag and stick-slip friction of each cable | docs/experiments.md |
+//! | [`payload`] | payloads of a pick-and-place cell, gripped and released | beyond the paper (`m2` of eq. 9-21 changes) |
 //! | [`sim`] | the simulated robot: plant, drives, friction and sensors | fig. 5 "dynamics" |
 //! | [`sensors`] | cable encoders and laser trackers with seeded noise | sec. 3.3 |
 //! | [`estimator`] | EKFs for the connection point and the reflector, pendulum angles | sec. 3.3 "Measuring angles" |
 //! | [`trajectory`] | cubic and smoother profiles, paths, sinusoid, input shaping | sec. 3.1 |
 //! | [`lqr`] | Riccati and Lyapunov solvers, eigenvalues, controllability | eq. 45-46 |
 //! | [`control`] | exact linearization, damping, coupling, gains, design | eq. 22-46, fig. 4-5 |
+//! | [`pickplace`] | the pick-and-place job of the `pickplace` experiment | docs/experiments.md |
 //! | [`scenario`] | the closed loop in simulated time and the experiments | docs/experiments.md |
 #![warn(missing_docs)]
 
@@ -31,6 +33,8 @@ pub mod control;
 pub mod estimator;
 pub mod geometry;
 pub mod lqr;
+pub mod payload;
+pub mod pickplace;
 pub mod plant;
 pub mod scenario;
 pub mod sensors;

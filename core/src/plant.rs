@@ -131,6 +131,21 @@ impl PendulumParams {
     /// at the connection point (closed form derived in the module doc; eq. 21).
     #[inline]
     pub fn accelerations(&self, s: &PendulumState, f: &Vector3<f64>) -> (Vector3<f64>, f64, f64) {
+        self.accelerations_loaded(s, f, &Vector3::zeros())
+    }
+
+    /// [`PendulumParams::accelerations`] with a force `f2` acting on the
+    /// reflector besides gravity (a surface that still carries part of a
+    /// gripped payload). Its generalised forces `f2·∂r2/∂q` enter exactly
+    /// as a change of the reflector's gravity, `g → g + f2/m2`, in every
+    /// row of the derivation above.
+    #[inline]
+    pub fn accelerations_loaded(
+        &self,
+        s: &PendulumState,
+        f: &Vector3<f64>,
+        f2: &Vector3<f64>,
+    ) -> (Vector3<f64>, f64, f64) {
         let (theta, phi) = (s[3], s[4]);
         let (td, pd) = (s[8], s[9]);
         let (st, ct) = theta.sin_cos();
@@ -145,10 +160,11 @@ impl PendulumParams {
         let omega2 = cp * cp * td * td + pd * pd;
         let gv = Vector3::new(0.0, 0.0, -self.g);
         let (m1, m2, l) = (self.m1, self.m2, self.l);
+        let g2 = gv + f2 / m2;
         let mu = m2 / (m1 + m2);
-        let rhs = f + gv * m1 + e * (m2 * (e.dot(&gv) + l * omega2));
+        let rhs = f + gv * m1 + e * (m2 * (e.dot(&g2) + l * omega2));
         let acc1 = (rhs - e * (mu * e.dot(&rhs))) / m1;
-        let w = gv - acc1 - a_c * l;
+        let w = g2 - acc1 - a_c * l;
         let thdd = e_t.dot(&w) / (l * cp * cp);
         let phdd = e_p.dot(&w) / l;
         (acc1, thdd, phdd)
@@ -157,7 +173,19 @@ impl PendulumParams {
     /// `ẋ = f(x, F)` of the 5-DoF model, with the resultant cable force `f` at `r1`.
     #[inline]
     pub fn derivatives(&self, s: &PendulumState, f: &Vector3<f64>) -> PendulumState {
-        let (a, thdd, phdd) = self.accelerations(s, f);
+        self.derivatives_loaded(s, f, &Vector3::zeros())
+    }
+
+    /// [`PendulumParams::derivatives`] with a force `f2` on the reflector
+    /// ([`PendulumParams::accelerations_loaded`]).
+    #[inline]
+    pub fn derivatives_loaded(
+        &self,
+        s: &PendulumState,
+        f: &Vector3<f64>,
+        f2: &Vector3<f64>,
+    ) -> PendulumState {
+        let (a, thdd, phdd) = self.accelerations_loaded(s, f, f2);
         let mut d = PendulumState::zeros();
         d[0] = s[5];
         d[1] = s[6];
@@ -319,6 +347,39 @@ mod tests {
             let closed = SVector::<f64, 5>::new(a.x, a.y, a.z, td, pd);
             assert!((qdd - closed).abs().max() < 1e-10, "{qdd} vs {closed}");
         }
+    }
+
+    /// A force on the reflector enters as the generalised forces
+    /// `J2ᵀ f2`, `J2 = ∂r2/∂q = [I, l e_θ, l e_φ]`, of the mass-matrix form.
+    #[test]
+    fn a_force_on_the_reflector_enters_through_its_jacobian() {
+        for v in [
+            [0.1, -0.2, 1.0, 0.3, -0.4, 0.2, 0.1, -0.3, 1.5, -0.7],
+            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.4, 0.1, 0.5, 2.0, -1.2, -1.0, 0.5, 0.2, -0.5, 0.1],
+        ] {
+            let s = state(v);
+            let f = Vector3::new(0.3, -1.2, 7.5);
+            let f2 = Vector3::new(-0.4, 0.25, 1.7);
+            let (a, td, pd) = P.accelerations_loaded(&s, &f, &f2);
+            let q = SVector::<f64, 5>::from_column_slice(&v[..5]);
+            let (_, et, ep) = rod_direction(q[3], q[4]);
+            let mut rhs = bias_forces(&P, &s, &f);
+            for i in 0..3 {
+                rhs[i] += f2[i];
+            }
+            rhs[3] += P.l * et.dot(&f2);
+            rhs[4] += P.l * ep.dot(&f2);
+            let qdd = mass_matrix(&P, &q).lu().solve(&rhs).unwrap();
+            let closed = SVector::<f64, 5>::new(a.x, a.y, a.z, td, pd);
+            assert!((qdd - closed).abs().max() < 1e-10, "{qdd} vs {closed}");
+        }
+        // The reflector's weight carried by a support: the robot at rest
+        // needs no cable force for it.
+        let s = PendulumParams::rest_at(&Vector3::new(0.0, 0.0, 1.0));
+        let f = Vector3::new(0.0, 0.0, P.m1 * P.g);
+        let (a, td, pd) = P.accelerations_loaded(&s, &f, &Vector3::new(0.0, 0.0, P.m2 * P.g));
+        assert!(a.norm() < 1e-12 && td.abs() < 1e-12 && pd.abs() < 1e-12);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::control::design::ModelParams;
-use crate::control::{ControlError, Controller};
+use crate::control::{ControlError, ControlOutput, Controller};
 use crate::plant::angles_of;
 use crate::sim::SimPlant;
 use crate::trajectory::{Path, PlanError, Profile, Reference, Sinusoid, Waypoint};
@@ -28,6 +28,22 @@ pub enum ScenarioError {
     Diverged {
         /// Simulated time of divergence, s.
         time: f64,
+    },
+    /// A goal of the experiment could not be planned.
+    #[error("cycle {cycle}: {message}")]
+    Goal {
+        /// Which cycle (from 0).
+        cycle: usize,
+        /// The planner's reason.
+        message: String,
+    },
+    /// A goal of the experiment was aborted (did not settle, nothing to grip...).
+    #[error("cycle {cycle} aborted: {reason}")]
+    Aborted {
+        /// Which cycle (from 0).
+        cycle: usize,
+        /// Why.
+        reason: String,
     },
 }
 
@@ -84,6 +100,12 @@ impl ClosedLoop {
     /// One control period: measure, control, command, integrate.
     #[inline]
     pub fn step(&mut self) -> Result<Tick, ScenarioError> {
+        self.step_with_output().map(|(t, _)| t)
+    }
+
+    /// [`ClosedLoop::step`], with the controller's output of the period.
+    #[inline]
+    pub fn step_with_output(&mut self) -> Result<(Tick, ControlOutput), ScenarioError> {
         let truth = self.plant.truth();
         let m = self.plant.measure();
         let out = self.controller.update(&m)?;
@@ -93,7 +115,7 @@ impl ClosedLoop {
         if !truth.reflector.iter().all(|x| x.is_finite()) || truth.connection_point.norm() > 1e3 {
             return Err(ScenarioError::Diverged { time: truth.time });
         }
-        Ok(Tick {
+        let tick = Tick {
             time: truth.time,
             reference: arr(&out.reference.pos),
             reflector: arr(&truth.reflector),
@@ -102,7 +124,8 @@ impl ClosedLoop {
             angles: [theta, phi],
             forces: arr(&out.forces),
             saturated: out.saturated,
-        })
+        };
+        Ok((tick, out))
     }
 
     /// Runs until simulated time `until`, handing each tick to `f`.

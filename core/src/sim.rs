@@ -10,6 +10,7 @@ use nalgebra::{SVector, Vector3};
 
 use crate::config::Config;
 use crate::geometry::CableGeometry;
+use crate::payload::{ActionError, Layout};
 use crate::plant::{rk4, PendulumParams, PendulumState};
 use crate::sensors::{Measurement, SensorModel};
 use crate::winch::{FrictionParams, Winches};
@@ -97,7 +98,39 @@ impl SimPlant {
     pub fn robot_mut(&mut self) -> &mut CableRobot {
         &mut self.robot
     }
+
+    /// The gripper closes ([`CableRobot::grip`]); returns the payload's index.
+    pub fn grip(&mut self, radius: f64, prefer: Option<usize>) -> Result<usize, ActionError> {
+        self.robot.grip(radius, prefer)
+    }
+
+    /// The gripper opens ([`CableRobot::release`]); returns the payload's index.
+    pub fn release(&mut self) -> Result<usize, ActionError> {
+        self.robot.release()
+    }
+
+    /// Where the payloads are.
+    pub fn payloads(&self) -> &Layout {
+        self.robot.payloads()
+    }
 }
+
+/// Stiffness of the surface a payload rests on, N/m: a 0.4 kg payload
+/// presses it 0.2 mm.
+pub const SURFACE_STIFFNESS: f64 = 2e4;
+
+/// Damping of that surface, N·s/m.
+pub const SURFACE_DAMPING: f64 = 100.0;
+
+/// A gripped payload counts as lifted (its surface no longer touches it)
+/// once the reflector is this far above where the surface lets go, m.
+pub const LIFT_OFF_M: f64 = 1e-3;
+
+/// Radius of the pad a payload rests on, m: dragged sideways, it slides
+/// off the pad's rounded edge, its weight passing to the rod smoothly over
+/// the outer half of the radius (a payload is not carried across the cell
+/// on a table).
+pub const PAD_RADIUS_M: f64 = 0.02;
 
 /// Ground truth of the simulated robot at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,6 +168,12 @@ pub struct CableRobot {
     time: f64,
     h: f64,
     substeps: u32,
+    /// The reflector's own mass, kg (`params.m2` adds the held payload's).
+    reflector_m2: f64,
+    payloads: Layout,
+    /// The pad under a gripped, not yet lifted payload: its centre (where
+    /// the payload rested) and the height at which it carries nothing, m.
+    support: Option<(Vector3<f64>, f64)>,
 }
 
 type Full = SVector<f64, 13>;
@@ -164,7 +203,63 @@ impl CableRobot {
             time: 0.0,
             h,
             substeps: cfg.plant_substeps,
+            reflector_m2: cfg.m2,
+            payloads: Layout::new(&cfg.effective_payloads()),
+            support: None,
         }
+    }
+
+    /// Where the payloads are.
+    pub fn payloads(&self) -> &Layout {
+        &self.payloads
+    }
+
+    /// The gripper closes on the payload resting nearest the reflector
+    /// within `radius` (or on `prefer`, see [`Layout::grip`]): from now on it hangs at the reflector as a point
+    /// mass (`m2` grows by its mass). It still rests on its surface, which
+    /// carries its whole weight at this instant and less as the reflector
+    /// rises (a spring of [`SURFACE_STIFFNESS`]): the weight passes to the
+    /// rod as the robot lifts it, with no jump in the forces. The reflector
+    /// is taken to be at rest (a goal grips only once settled), so no
+    /// momentum is exchanged.
+    pub fn grip(&mut self, radius: f64, prefer: Option<usize>) -> Result<usize, ActionError> {
+        let r2 = self.params.reflector(&self.state);
+        let i = self.payloads.grip(&r2, radius, prefer)?;
+        let m = self.payloads.mass(i);
+        self.params.m2 = self.reflector_m2 + m;
+        self.support = Some((
+            self.payloads.rest(i),
+            r2.z + m * self.params.g / SURFACE_STIFFNESS,
+        ));
+        Ok(i)
+    }
+
+    /// The gripper opens: the held payload stays where the reflector is.
+    pub fn release(&mut self) -> Result<usize, ActionError> {
+        let r2 = self.params.reflector(&self.state);
+        let i = self.payloads.release(&r2)?;
+        self.params.m2 = self.reflector_m2;
+        self.support = None;
+        Ok(i)
+    }
+
+    /// The upward force of the surface under a gripped payload on the
+    /// reflector (zero once lifted, or pulled up off it).
+    #[inline]
+    fn support_force(&self, s: &PendulumState) -> Option<Vector3<f64>> {
+        let (centre, top) = self.support?;
+        let r2 = self.params.reflector(s);
+        let vz2 = self.params.reflector_velocity(s).z;
+        let n = if r2.z < top {
+            (SURFACE_STIFFNESS * (top - r2.z) - SURFACE_DAMPING * vz2).max(0.0)
+        } else {
+            0.0
+        };
+        // Over the pad's rounded edge (smoothstep from half its radius out).
+        let d = (r2.xy() - centre.xy()).norm() / PAD_RADIUS_M;
+        let k = ((d - 0.5) / 0.5).clamp(0.0, 1.0);
+        let on_pad = 1.0 - k * k * (3.0 - 2.0 * k);
+        Some(Vector3::new(0.0, 0.0, n * on_pad))
     }
 
     /// The 5-DoF state.
@@ -208,7 +303,10 @@ impl CableRobot {
         let (ff, zdot) = self.winches.friction(&z, &ldot);
         // A cable can pull but not push: a slack cable carries nothing.
         let t = (self.winches.motor_at(tau) + ff).map(|x| x.max(0.0));
-        let d = self.params.derivatives(&s, &(u * t));
+        let d = match self.support_force(&s) {
+            Some(f2) => self.params.derivatives_loaded(&s, &(u * t), &f2),
+            None => self.params.derivatives(&s, &(u * t)),
+        };
         let mut out = Full::zeros();
         out.fixed_rows_mut::<10>(0).copy_from(&d);
         out[10] = zdot.x;
@@ -241,6 +339,12 @@ impl CableRobot {
             self.winches
                 .end_step(h, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
             self.time += h;
+            if let Some((centre, top)) = self.support {
+                let r2 = self.params.reflector(&self.state);
+                if r2.z > top + LIFT_OFF_M || (r2.xy() - centre.xy()).norm() > PAD_RADIUS_M {
+                    self.support = None;
+                }
+            }
         }
     }
 
@@ -346,6 +450,57 @@ mod tests {
         }
         let expect = f1 + (f0 - f1) * (-1.0f64).exp();
         assert!((r.winches.motor - expect).norm() < 1e-12);
+    }
+
+    /// A gripped payload still rests on its pad: held with the bare
+    /// robot's forces nothing moves; with forces for the heavier robot the
+    /// pad lets go as the reflector rises, and the cables carry it all.
+    #[test]
+    fn a_gripped_payload_passes_its_weight_to_the_rod_as_it_is_lifted() {
+        let cfg = Config {
+            disturbance: Disturbance::Ideal,
+            payloads: vec![crate::payload::PayloadSpec {
+                name: "p".into(),
+                mass: 0.4,
+                position: [0.0, 0.0, 0.7],
+            }],
+            ..Config::default()
+        };
+        let mut r = CableRobot::new(&cfg);
+        let z0 = r.truth().reflector.z;
+        assert_eq!(r.grip(0.005, None), Ok(0));
+        assert_eq!(r.params.m2, cfg.m2 + 0.4);
+        assert_eq!(r.grip(0.005, None), Err(ActionError::AlreadyHolding));
+        for _ in 0..500 {
+            r.step();
+        }
+        assert!(
+            (r.truth().reflector.z - z0).abs() < 1e-9,
+            "moved on its pad"
+        );
+        assert!(r.support.is_some());
+        let heavy = r
+            .geometry
+            .forces_for(
+                &r.truth().connection_point,
+                &Vector3::new(0.0, 0.0, (cfg.total_mass() + 0.4) * cfg.g * 1.01),
+            )
+            .unwrap();
+        r.command(&heavy);
+        let mut lowest = f64::INFINITY;
+        for _ in 0..1000 {
+            r.step();
+            lowest = lowest.min(r.truth().reflector.z);
+        }
+        assert!(r.support.is_none(), "still on its pad");
+        assert!(lowest > z0 - 1e-9, "sank {} m", z0 - lowest);
+        assert!(r.truth().reflector.z > z0 + LIFT_OFF_M);
+        // Set down up there: it stays where it was released.
+        let at = r.truth().reflector;
+        assert_eq!(r.release(), Ok(0));
+        assert_eq!(r.payloads().rest(0), at);
+        assert_eq!(r.params.m2, cfg.m2);
+        assert_eq!(r.release(), Err(ActionError::NothingHeld));
     }
 
     #[test]

@@ -11,9 +11,13 @@
 pub use cabletwin_core::config::{Config, ConfigError};
 pub use cabletwin_core::control::design::{Design, ModelParams};
 pub use cabletwin_core::control::gains::{Gains, GainsError};
-pub use cabletwin_core::control::planner::{plan_goal, Frame as GoalFrame, GoalError};
+pub use cabletwin_core::control::planner::{
+    plan_goal, plan_goal_carrying, plan_stages, Frame as GoalFrame, GoalError, Stage,
+};
+pub use cabletwin_core::control::settle::{dwell_s, Settle, SettleWatch, Verdict, MIN_DWELL_S};
 pub use cabletwin_core::control::{ControlError, ControlOutput, Controller, ControllerKind};
 pub use cabletwin_core::estimator::Estimate;
+pub use cabletwin_core::payload::{Action, ActionError, Layout};
 pub use cabletwin_core::sensors::Measurement;
 pub use cabletwin_core::sim::SimPlant;
 pub use cabletwin_core::trajectory::{Leg, Path, Reference};
@@ -29,21 +33,33 @@ pub fn profile_of(gains: &Gains) -> cabletwin_core::trajectory::Profile {
 }
 
 /// Plans a goal from the reflector at rest at `start` for the controller of
-/// `gains` (core's planner: the whole path checked for workspace and cable
-/// force feasibility).
+/// `gains`, cut into stages at its gripper `actions`, with the payloads
+/// where `layout` has them (core's planner: every stage checked for
+/// workspace and cable force feasibility with the mass it carries).
 pub fn plan(
     cfg: &Config,
     gains: &Gains,
     start: Vector3<f64>,
     legs: &[Leg],
+    actions: &[Option<Action>],
     frame: GoalFrame,
-) -> Result<Path, GoalError> {
-    plan_goal(cfg, start, legs, frame, profile_of(gains))
+    layout: &Layout,
+) -> Result<Vec<Stage>, GoalError> {
+    plan_stages(cfg, start, legs, actions, frame, profile_of(gains), layout)
 }
 
-/// Validates and designs gains for the robot of `cfg` (off the control thread).
+/// Validates and designs gains for the robot of `cfg` (off the control
+/// thread), and checks the coupled loop with them carrying each payload of
+/// the cell (a payload is gripped without a new design).
 pub fn design(cfg: &Config, gains: &Gains) -> Result<Design, GainsError> {
-    Design::new(gains, &ModelParams::nominal(cfg))
+    let model = ModelParams::nominal(cfg);
+    let d = Design::new(gains, &model)?;
+    for p in cfg.effective_payloads() {
+        d.check_carrying(gains, &model, p.mass).map_err(|e| {
+            GainsError::new(&e.field, format!("payload {:?}: {}", p.name, e.message))
+        })?;
+    }
+    Ok(d)
 }
 
 /// The matrices of `GET /api/gains/lqr`.
@@ -214,10 +230,10 @@ impl Pilot {
     /// configured one.
     pub fn hold_forces(&self) -> [f64; 3] {
         let cfg = &self.cfg;
-        let mass = self
-            .controller
-            .mass_estimate()
-            .map_or(cfg.total_mass(), |(whole, _)| whole);
+        let mass = self.controller.mass_estimate().map_or(
+            cfg.total_mass() + self.controller.carried(),
+            |(whole, _)| whole,
+        );
         cfg.geometry()
             .forces_for(
                 &self.estimate.connection_point,
@@ -226,6 +242,12 @@ impl Pilot {
             .unwrap_or(Vector3::repeat(cfg.force_min))
             .map(|f| f.clamp(cfg.force_min, cfg.force_max))
             .into()
+    }
+
+    /// The reflector now carries `kg` (0: nothing), gripped or released
+    /// this period: the controller's model changes at once.
+    pub fn carry(&mut self, kg: f64) {
+        self.controller.carry(kg);
     }
 
     /// Applies gains designed off the control thread, without a step in the forces.

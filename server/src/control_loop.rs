@@ -36,48 +36,18 @@ use nalgebra::Vector3;
 use tokio::sync::oneshot;
 
 use crate::control::{
-    plan_goal, profile_of, Config, Controller, Design, Gains, GainsError, GoalError, GoalFrame,
-    Leg, Path, Pilot,
+    dwell_s, plan_goal_carrying, profile_of, Action, Config, Controller, Design, Gains, GainsError,
+    GoalError, GoalFrame, Leg, Path, Pilot, SettleWatch, Stage, Verdict,
 };
-use crate::goals::{GoalEvent, GoalStatus};
+use crate::goals::{ActionDone, GoalEvent, GoalStatus};
 use crate::latest::Latest;
 use crate::plant::{Plant, PlantError};
 use crate::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
 use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::trajectory::Profile;
 
-/// When a goal counts as reached, after its path has ended: at every tick
-/// of half a pendulum period (`π √(l/g)`, at least [`MIN_DWELL_S`]) without
-/// a break, the estimated reflector within `position_m` of the target and
-/// the pendulum's angle `√(θ² + φ²)` below `swing_rad`. A swing reaches its
-/// amplitude within any half period, so this bounds the swing, not only the
-/// angle of the moment, and a reflector that stays within the tolerance that
-/// long is at rest; no noisy rate estimate is needed. A goal that has not
-/// settled `timeout_s` after its path ended is aborted with the reason. The
-/// defaults suit pick-and-place: an orchestrator that grips or releases on
-/// `succeeded` finds the payload at rest.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Settle {
-    /// Reflector to target, m (the goal's `tolerance`).
-    pub position_m: f64,
-    /// Pendulum angle, rad (the goal's `swing_tolerance`).
-    pub swing_rad: f64,
-    /// Time allowed after the path ends, s.
-    pub timeout_s: f64,
-}
+pub use crate::control::{Settle, MIN_DWELL_S};
 
-/// The shortest settle dwell, s (robots with a very short rod).
-pub const MIN_DWELL_S: f64 = 0.1;
-
-impl Default for Settle {
-    fn default() -> Self {
-        Self {
-            position_m: 1e-4,
-            swing_rad: 2e-4,
-            timeout_s: 5.0,
-        }
-    }
-}
 /// Goals the loop holds in its queue at most.
 pub const QUEUE_CAPACITY: usize = 256;
 
@@ -104,10 +74,12 @@ pub enum Command {
     Goal {
         /// Goal id.
         id: u64,
-        /// Its path (from the expected start; re-planned at activation if the
-        /// reference is elsewhere by then).
-        plan: Box<Path>,
-        /// The legs again, for re-planning.
+        /// Its first stage (from the expected start; its path is re-planned
+        /// at activation if the reference is elsewhere by then).
+        first: Box<Stage>,
+        /// The stages after it, each planned from the end of the one before.
+        rest: Vec<Stage>,
+        /// The first stage's legs again, for re-planning.
         legs: Vec<Leg>,
         /// Frame of the legs.
         frame: GoalFrame,
@@ -168,13 +140,16 @@ pub struct ReplanRequest {
     pub frame: GoalFrame,
     /// The reference profile of the controller in use.
     pub profile: Profile,
+    /// The payload mass the path carries, kg (`(lo, hi)`).
+    pub carried: (f64, f64),
 }
 
 /// The planner thread: answers each [`ReplanRequest`] with a
 /// [`Command::Replanned`] to the loop, until the loop is gone.
 pub fn run_planner(cfg: Config, requests: Receiver<ReplanRequest>, loop_tx: Sender<Command>) {
     for r in requests.iter() {
-        let plan = plan_goal(&cfg, r.from, &r.legs, r.frame, r.profile).map(Box::new);
+        let plan =
+            plan_goal_carrying(&cfg, r.from, &r.legs, r.frame, r.profile, r.carried).map(Box::new);
         if loop_tx.send(Command::Replanned { id: r.id, plan }).is_err() {
             break;
         }
@@ -256,17 +231,20 @@ pub struct LoopOptions {
 
 struct ActiveGoal {
     id: u64,
+    /// The end of the stage running now.
     target: Vector3<f64>,
-    settle: Settle,
+    /// Its action once settled there, and the payload the plan expects.
+    action: Option<(Action, Option<usize>)>,
+    /// The stages after it.
+    rest: VecDeque<Stage>,
+    watch: SettleWatch,
     canceling: bool,
-    path_done_at: Option<f64>,
-    /// Since when the settle conditions hold without a break.
-    settled_since: Option<f64>,
 }
 
 struct Queued {
     id: u64,
-    plan: Box<Path>,
+    first: Box<Stage>,
+    rest: Vec<Stage>,
     legs: Vec<Leg>,
     frame: GoalFrame,
     settle: Settle,
@@ -283,12 +261,13 @@ pub struct ControlLoop {
     opts: LoopOptions,
     queue: VecDeque<Queued>,
     active: Option<ActiveGoal>,
-    /// The next goal (its id and when it counts as reached), held while the
-    /// planner thread re-plans it.
-    replanning: Option<(u64, Settle)>,
+    /// The next goal, held while the planner thread re-plans its first stage.
+    replanning: Option<Queued>,
     /// How long a goal's settle conditions must hold: half a pendulum
     /// period, at least [`MIN_DWELL_S`].
     settle_dwell_s: f64,
+    /// The cell's payload names (the state's `payload`).
+    payload_names: Vec<crate::snapshot::PayloadName>,
     fault: Option<FaultReason>,
     forces: [f64; 3],
     lengths: [f64; 3],
@@ -298,6 +277,8 @@ pub struct ControlLoop {
     ticks: u64,
     telemetry_dropped: u64,
     event_dropped: u64,
+    /// The payload the gripper holds.
+    held: Option<usize>,
 }
 
 impl ControlLoop {
@@ -312,7 +293,12 @@ impl ControlLoop {
         opts: LoopOptions,
     ) -> Self {
         let hold = pilot.hold_forces();
-        let settle_dwell_s = (std::f64::consts::PI * (cfg.l / cfg.g).sqrt()).max(MIN_DWELL_S);
+        let settle_dwell_s = dwell_s(cfg.l, cfg.g);
+        let payload_names = cfg
+            .effective_payloads()
+            .iter()
+            .map(|p| crate::snapshot::PayloadName::new(&p.name))
+            .collect();
         Self {
             cfg,
             plant,
@@ -325,6 +311,7 @@ impl ControlLoop {
             active: None,
             replanning: None,
             settle_dwell_s,
+            payload_names,
             fault: None,
             forces: hold,
             lengths: [0.0; 3],
@@ -334,6 +321,7 @@ impl ControlLoop {
             ticks: 0,
             telemetry_dropped: 0,
             event_dropped: 0,
+            held: None,
         }
     }
 
@@ -422,6 +410,7 @@ impl ControlLoop {
             time: self.pilot.time(),
             final_error,
             reason,
+            action: None,
         };
         if self.out.goal_events.try_send(ev).is_err() {
             self.event_dropped += 1;
@@ -438,7 +427,8 @@ impl ControlLoop {
         match cmd {
             Command::Goal {
                 id,
-                plan,
+                first,
+                rest,
                 legs,
                 frame,
                 settle,
@@ -451,7 +441,8 @@ impl ControlLoop {
                 } else {
                     self.queue.push_back(Queued {
                         id,
-                        plan,
+                        first,
+                        rest,
                         legs,
                         frame,
                         settle,
@@ -468,7 +459,7 @@ impl ControlLoop {
                 let _ = reply.send(r);
             }
             Command::Cancel { id, reply } => {
-                let r = if self.replanning.is_some_and(|(r, _)| r == id) {
+                let r = if self.replanning.as_ref().is_some_and(|q| q.id == id) {
                     self.replanning = None;
                     self.emit(
                         id,
@@ -496,8 +487,8 @@ impl ControlLoop {
                 let _ = reply.send(r);
             }
             Command::Stop { reply } => {
-                if let Some((id, _)) = self.replanning.take() {
-                    self.emit(id, GoalStatus::Canceled, None, Some("stopped"));
+                if let Some(q) = self.replanning.take() {
+                    self.emit(q.id, GoalStatus::Canceled, None, Some("stopped"));
                 }
                 while let Some(q) = self.queue.pop_front() {
                     self.emit(q.id, GoalStatus::Canceled, None, Some("stopped"));
@@ -528,12 +519,17 @@ impl ControlLoop {
                 let _ = reply.send(r);
             }
             Command::Replanned { id, plan } => {
-                let Some((_, settle)) = self.replanning.filter(|(r, _)| *r == id) else {
+                if self.replanning.as_ref().is_none_or(|q| q.id != id) {
                     return; // canceled, stopped or faulted meanwhile
+                }
+                let Some(mut q) = self.replanning.take() else {
+                    return;
                 };
-                self.replanning = None;
                 match plan {
-                    Ok(p) => self.activate(id, *p, settle),
+                    Ok(p) => {
+                        q.first.path = *p;
+                        self.activate(q);
+                    }
                     Err(_) => {
                         self.emit(
                             id,
@@ -568,19 +564,20 @@ impl ControlLoop {
             return;
         };
         let here = self.pilot.reference();
-        if (q.plan.start() - here).norm() < 1e-9 {
-            self.activate(q.id, *q.plan, q.settle);
+        if (q.first.path.start() - here).norm() < 1e-9 {
+            self.activate(q);
             return;
         }
         let request = ReplanRequest {
             id: q.id,
             from: here,
-            legs: q.legs,
+            legs: q.legs.clone(),
             frame: q.frame,
             profile: profile_of(self.pilot.gains()),
+            carried: q.first.carried,
         };
         if self.out.replan.try_send(request).is_ok() {
-            self.replanning = Some((q.id, q.settle));
+            self.replanning = Some(q);
         } else {
             self.emit(
                 q.id,
@@ -592,16 +589,29 @@ impl ControlLoop {
         }
     }
 
-    fn activate(&mut self, id: u64, path: Path, settle: Settle) {
+    fn activate(&mut self, q: Queued) {
+        let Queued {
+            id,
+            first,
+            rest,
+            settle,
+            ..
+        } = q;
+        let Stage {
+            path,
+            action,
+            payload,
+            ..
+        } = *first;
         let target = path.end();
         self.pilot.follow(path);
         self.active = Some(ActiveGoal {
             id,
             target,
-            settle,
+            action: action.map(|a| (a, payload)),
+            rest: VecDeque::from(rest),
+            watch: SettleWatch::new(settle, self.settle_dwell_s),
             canceling: false,
-            path_done_at: None,
-            settled_since: None,
         });
         self.emit(id, GoalStatus::Active, None, None);
     }
@@ -612,8 +622,8 @@ impl ControlLoop {
         }
         self.fault = Some(reason);
         self.hold = self.pilot.hold_forces();
-        if let Some((id, _)) = self.replanning.take() {
-            self.emit(id, GoalStatus::Aborted, None, Some("fault"));
+        if let Some(q) = self.replanning.take() {
+            self.emit(q.id, GoalStatus::Aborted, None, Some("fault"));
         }
         while let Some(q) = self.queue.pop_front() {
             self.emit(q.id, GoalStatus::Aborted, None, Some("fault"));
@@ -689,47 +699,90 @@ impl ControlLoop {
         }
         let now = self.pilot.time();
         let id = a.id;
+        let e = self.pilot.estimate();
+        let err = (a.target - e.reflector).norm();
         if a.canceling {
-            let err = (a.target - self.pilot.estimate().reflector).norm();
             self.active = None;
             self.pilot.hold();
             self.emit(id, GoalStatus::Canceled, Some(err), Some("canceled"));
             self.start_next();
             return;
         }
-        let done_at = *a.path_done_at.get_or_insert(now);
-        let e = self.pilot.estimate();
-        let s = a.settle;
-        let err = (a.target - e.reflector).norm();
-        let (near, calm) = (err < s.position_m, e.theta.hypot(e.phi) < s.swing_rad);
-        if near && calm {
-            let since = *a.settled_since.get_or_insert(now);
-            if now - since >= self.settle_dwell_s - 1e-9 {
+        match a.watch.update(now, err, e.theta.hypot(e.phi)) {
+            Verdict::Waiting => {}
+            Verdict::TimedOut(reason) => {
                 self.active = None;
-                self.emit(id, GoalStatus::Succeeded, Some(err), None);
+                self.emit(id, GoalStatus::Aborted, Some(err), Some(reason));
                 self.start_next();
             }
-            return;
+            Verdict::Settled => {
+                if let Some((action, payload)) = a.action.take() {
+                    let target = a.target;
+                    if let Err(reason) = self.act(id, action, payload, target) {
+                        // The robot holds where it is.
+                        self.active = None;
+                        self.emit(id, GoalStatus::Aborted, Some(err), Some(reason));
+                        self.start_next();
+                        return;
+                    }
+                }
+                let Some(a) = self.active.as_mut() else {
+                    return;
+                };
+                match a.rest.pop_front() {
+                    Some(next) => {
+                        a.target = next.path.end();
+                        a.action = next.action.map(|x| (x, next.payload));
+                        a.watch.restart();
+                        self.pilot.follow(next.path);
+                    }
+                    None => {
+                        self.active = None;
+                        self.emit(id, GoalStatus::Succeeded, Some(err), None);
+                        self.start_next();
+                    }
+                }
+            }
         }
-        a.settled_since = None;
-        if now - done_at > s.timeout_s {
-            self.active = None;
-            let reason = match (near, calm) {
-                (false, false) => {
-                    "did not settle in time: the pendulum kept swinging above the goal's \
-                     swing_tolerance, and the reflector outside its tolerance"
-                }
-                (false, true) => {
-                    "did not settle in time: the reflector stayed outside the goal's tolerance"
-                }
-                _ => {
-                    "did not settle in time: the pendulum kept swinging above the goal's \
-                     swing_tolerance"
-                }
-            };
-            self.emit(id, GoalStatus::Aborted, Some(err), Some(reason));
-            self.start_next();
+    }
+
+    /// Closes or opens the gripper (the reflector has settled at `target`):
+    /// the plant does it, the controller's model takes the new mass at once,
+    /// and the collector hears of it. Err: the goal's abort reason.
+    fn act(
+        &mut self,
+        id: u64,
+        action: Action,
+        prefer: Option<usize>,
+        target: Vector3<f64>,
+    ) -> Result<(), &'static str> {
+        let done = match action {
+            Action::Grip => self.plant.grip(self.cfg.grip_radius, prefer),
+            Action::Release => self.plant.release(),
         }
+        .map_err(|e| e.reason())?;
+        self.pilot.carry(done.carried_kg);
+        let ev = GoalEvent {
+            id,
+            status: GoalStatus::Active,
+            time: self.pilot.time(),
+            final_error: None,
+            reason: None,
+            action: Some(ActionDone {
+                action,
+                payload: done.payload,
+                position: done.position,
+                target: target.into(),
+            }),
+        };
+        if self.out.goal_events.try_send(ev).is_err() {
+            self.event_dropped += 1;
+        }
+        self.held = match action {
+            Action::Grip => Some(done.payload),
+            Action::Release => None,
+        };
+        Ok(())
     }
 
     fn snapshot(&self, misses: u64) -> Snapshot {
@@ -765,6 +818,7 @@ impl ControlLoop {
             cable_lengths: self.lengths,
             saturated: self.saturated,
             deadline_misses: misses,
+            payload: self.held.and_then(|i| self.payload_names.get(i).copied()),
             estimated_mass: self
                 .pilot
                 .mass_estimate()

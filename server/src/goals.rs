@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::control_loop::Settle;
+use crate::control::{Action, Layout, Settle};
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.
@@ -72,6 +72,10 @@ pub struct Waypoint {
     #[serde(default)]
     #[schema(exclusive_minimum = 0.0, maximum = 600.0)]
     pub duration: Option<f64>,
+    /// `grip` or `release`, done at the end of this leg once the reflector
+    /// has settled there (the goal's `tolerance` and `swing_tolerance`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action: Option<Action>,
 }
 
 /// The body of `POST /api/goals` as the OpenAPI spec describes it: one of
@@ -185,6 +189,7 @@ impl GoalRequest {
             (Some(t), None) => Ok(vec![Waypoint {
                 target: *t,
                 duration: self.duration,
+                action: None,
             }]),
             (None, Some(w)) => {
                 if self.duration.is_some() {
@@ -228,9 +233,58 @@ pub struct GoalView {
     pub final_error: Option<f64>,
     /// Why it was aborted or canceled, when it was.
     pub reason: Option<String>,
+    /// One per release done so far.
+    pub placements: Vec<Placement>,
     /// Reflector at the end of the planned path (where the next goal starts).
     #[serde(skip)]
     pub end: [f64; 3],
+    /// The goal's gripper actions with their legs' reflector targets, in order.
+    #[serde(skip)]
+    pub actions: Vec<(Action, [f64; 3])>,
+    /// How many of them are done.
+    #[serde(skip)]
+    pub actions_done: usize,
+}
+
+/// A payload set down by a goal.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct Placement {
+    /// The payload.
+    pub name: String,
+    /// Where it was set down (the reflector at the release), m.
+    pub position: [f64; 3],
+    /// The release leg's target (reflector), m.
+    pub target: [f64; 3],
+    /// `|position − target|`, m.
+    pub error: f64,
+}
+
+/// A grip or release the control loop did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActionDone {
+    /// Which.
+    pub action: Action,
+    /// The payload's index in the cell.
+    pub payload: usize,
+    /// Where the reflector was (the payload's position at a release), m.
+    pub position: [f64; 3],
+    /// The leg's target (reflector), m.
+    pub target: [f64; 3],
+}
+
+/// The cell's payloads as the server knows them: their names and where
+/// each rests, or which one is held. Kept by the goal book from the
+/// control loop's [`ActionDone`] events.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cell {
+    /// Names, by index.
+    pub names: Vec<String>,
+    /// Masses, kg.
+    pub masses: Vec<f64>,
+    /// Where they are.
+    pub layout: Layout,
+    /// Grip radius, m.
+    pub grip_radius: f64,
 }
 
 /// A status change reported by the control loop.
@@ -246,13 +300,20 @@ pub struct GoalEvent {
     pub final_error: Option<f64>,
     /// Why (aborted/canceled).
     pub reason: Option<&'static str>,
+    /// A grip or release done (with status `active`).
+    pub action: Option<ActionDone>,
 }
 
-/// Every goal, by id.
+/// Goals kept in the book at most: the oldest finished ones are dropped
+/// beyond it.
+pub const BOOK_CAPACITY: usize = 1000;
+
+/// Every goal, by id (the last [`BOOK_CAPACITY`]), and the cell's payloads.
 #[derive(Debug, Default)]
 pub struct GoalBook {
     goals: BTreeMap<u64, GoalView>,
     next_id: u64,
+    cell: Option<Cell>,
 }
 
 impl GoalBook {
@@ -261,9 +322,52 @@ impl GoalBook {
         self.next_id += 1;
         self.next_id
     }
-    /// Adds a goal.
+    /// Adds a goal, dropping the oldest finished one beyond [`BOOK_CAPACITY`].
     pub fn insert(&mut self, goal: GoalView) {
         self.goals.insert(goal.id, goal);
+        while self.goals.len() > BOOK_CAPACITY {
+            let Some(old) = self
+                .goals
+                .values()
+                .find(|g| g.status.is_terminal())
+                .map(|g| g.id)
+            else {
+                break;
+            };
+            self.goals.remove(&old);
+        }
+    }
+
+    /// The book of a cell with these payloads.
+    pub fn with_cell(cell: Cell) -> Self {
+        Self {
+            cell: Some(cell),
+            ..Self::default()
+        }
+    }
+
+    /// The cell, as the loop's events have left it.
+    pub fn cell(&self) -> Option<&Cell> {
+        self.cell.as_ref()
+    }
+
+    /// Where the payloads will be once the open goals' remaining actions
+    /// are done (a new goal is planned against it).
+    pub fn projected_layout(&self) -> Layout {
+        let Some(cell) = &self.cell else {
+            return Layout::new(&[]);
+        };
+        let mut l = cell.layout.clone();
+        for g in self.goals.values().filter(|g| !g.status.is_terminal()) {
+            for (a, at) in g.actions.iter().skip(g.actions_done) {
+                let at = nalgebra::Vector3::from(*at);
+                let _ = match a {
+                    Action::Grip => l.grip(&at, cell.grip_radius, None),
+                    Action::Release => l.release(&at),
+                };
+            }
+        }
+        l
     }
     /// Removes a goal that was never queued.
     pub fn remove(&mut self, id: u64) {
@@ -304,6 +408,26 @@ impl GoalBook {
             g.reason = Some(r.to_string());
         }
         g.status = ev.status;
+        if let Some(a) = ev.action {
+            g.actions_done += 1;
+            if let Some(cell) = self.cell.as_mut() {
+                let at = nalgebra::Vector3::from(a.position);
+                match a.action {
+                    Action::Grip => {
+                        let _ = cell.layout.grip(&at, f64::INFINITY, Some(a.payload));
+                    }
+                    Action::Release => {
+                        let _ = cell.layout.release(&at);
+                        g.placements.push(Placement {
+                            name: cell.names.get(a.payload).cloned().unwrap_or_default(),
+                            position: a.position,
+                            target: a.target,
+                            error: (at - nalgebra::Vector3::from(a.target)).norm(),
+                        });
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -351,7 +475,10 @@ mod tests {
             finished: None,
             final_error: None,
             reason: None,
+            placements: vec![],
             end: [0.1, 0.0, 0.7],
+            actions: vec![],
+            actions_done: 0,
         }
     }
 
@@ -362,6 +489,7 @@ mod tests {
             time,
             final_error: None,
             reason: None,
+            action: None,
         }
     }
 

@@ -109,7 +109,7 @@ struct ServeArgs {
 
 #[derive(Debug, Args)]
 struct ExperimentArgs {
-    /// headline, fast, robustness, compare or throughput.
+    /// headline, fast, robustness, pickplace, compare or throughput.
     name: String,
     /// Robot/controller/disturbance config (TOML).
     #[arg(long, value_name = "FILE")]

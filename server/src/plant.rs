@@ -8,7 +8,7 @@
 //! and [`crate::udp_plant::UdpPlant`] (hardware, or `cabletwin emulate`, over
 //! the protocol of [`crate::protocol`]).
 
-use crate::control::{Config, Measurement, SimPlant};
+use crate::control::{ActionError, Config, Measurement, SimPlant};
 use nalgebra::Vector3;
 use thiserror::Error;
 
@@ -64,6 +64,17 @@ pub struct Truth {
     pub reflector: [f64; 3],
 }
 
+/// What the gripper did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gripped {
+    /// The payload's index in the cell.
+    pub payload: usize,
+    /// The mass the reflector carries from now on, kg.
+    pub carried_kg: f64,
+    /// Where the reflector (and so the payload) is, m.
+    pub position: [f64; 3],
+}
+
 /// A plant the control loop drives. Implementations do not block and do not
 /// allocate in `read` or `write`.
 pub trait Plant: Send {
@@ -87,6 +98,17 @@ pub trait Plant: Send {
     fn reset_fault(&mut self) -> bool;
     /// Shuts down.
     fn finalize(&mut self) {}
+    /// Closes the gripper on the payload resting within `radius` of the
+    /// reflector (`prefer`: the one the goal was planned for, if in reach).
+    /// Called on an event (a settled goal stage), never per tick.
+    fn grip(&mut self, radius: f64, prefer: Option<usize>) -> Result<Gripped, ActionError> {
+        let _ = (radius, prefer);
+        Err(ActionError::NoGripper)
+    }
+    /// Opens the gripper: the held payload stays where the reflector is.
+    fn release(&mut self) -> Result<Gripped, ActionError> {
+        Err(ActionError::NoGripper)
+    }
 }
 
 /// The in-process simulated robot. `write` applies the forces and advances one
@@ -135,5 +157,21 @@ impl Plant for SimPlantAdapter {
     }
     fn finalize(&mut self) {
         self.state = PlantState::Finalized;
+    }
+    fn grip(&mut self, radius: f64, prefer: Option<usize>) -> Result<Gripped, ActionError> {
+        let payload = self.sim.grip(radius, prefer)?;
+        Ok(Gripped {
+            payload,
+            carried_kg: self.sim.payloads().mass(payload),
+            position: self.sim.truth().reflector.into(),
+        })
+    }
+    fn release(&mut self) -> Result<Gripped, ActionError> {
+        let payload = self.sim.release()?;
+        Ok(Gripped {
+            payload,
+            carried_kg: 0.0,
+            position: self.sim.payloads().rest(payload).into(),
+        })
     }
 }

@@ -83,6 +83,47 @@ pub struct EstimatedMass {
     pub reflector_kg: f64,
 }
 
+/// A payload's name in a fixed-size buffer (names are at most 64 bytes),
+/// so a snapshot stays `Copy`; serialized as the string.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct PayloadName {
+    bytes: [u8; 64],
+    len: u8,
+}
+
+impl PayloadName {
+    /// The name (cut at 64 bytes, on a character boundary).
+    pub fn new(name: &str) -> Self {
+        let mut end = name.len().min(64);
+        while !name.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut bytes = [0u8; 64];
+        bytes[..end].copy_from_slice(&name.as_bytes()[..end]);
+        Self {
+            bytes,
+            len: end as u8,
+        }
+    }
+
+    /// The name.
+    pub fn as_str(&self) -> &str {
+        std::str::from_utf8(&self.bytes[..self.len as usize]).unwrap_or("")
+    }
+}
+
+impl std::fmt::Debug for PayloadName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.as_str())
+    }
+}
+
+impl Serialize for PayloadName {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
 /// One state sample (docs/api.md, "State fields").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
 pub struct Snapshot {
@@ -122,6 +163,9 @@ pub struct Snapshot {
     pub deadline_misses: u64,
     /// The online mass estimate; null while `gains.mass_adaptation_s` is 0.
     pub estimated_mass: Option<EstimatedMass>,
+    /// The payload the gripper holds, or null.
+    #[schema(value_type = Option<String>)]
+    pub payload: Option<PayloadName>,
 }
 
 impl Snapshot {
@@ -146,6 +190,7 @@ impl Snapshot {
             saturated: false,
             deadline_misses: 0,
             estimated_mass: None,
+            payload: None,
         }
     }
 }
@@ -180,6 +225,7 @@ mod tests {
             "saturated",
             "deadline_misses",
             "estimated_mass",
+            "payload",
         ];
         want.sort();
         assert_eq!(keys, want);

@@ -158,6 +158,8 @@ impl Twin {
         let mut gains = cfg.gains.clone();
         gains.controller = cfg.controller.clone();
         let pilot = Pilot::new(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
+        // The gains must hold the coupled loop stable with every payload of the cell.
+        crate::control::design(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
         // GET /api/gains/lqr of the design the controller starts with.
         let lqr = Arc::new(
             serde_json::to_value(crate::control::lqr_report(pilot.design())).unwrap_or_default(),
@@ -187,7 +189,13 @@ impl Twin {
             (telemetry_hz * TELEMETRY_SPAN_S).ceil() as usize,
             telemetry_hz,
         )));
-        let book = Arc::new(Mutex::new(GoalBook::default()));
+        let cell = cfg.effective_payloads();
+        let book = Arc::new(Mutex::new(GoalBook::with_cell(crate::goals::Cell {
+            names: cell.iter().map(|p| p.name.clone()).collect(),
+            masses: cell.iter().map(|p| p.mass).collect(),
+            layout: crate::control::Layout::new(&cell),
+            grip_radius: cfg.grip_radius,
+        })));
         let goals_changed = Arc::new(tokio::sync::Notify::new());
         let shared = Arc::new(LoopShared::new());
         let collector = spawn_collector(

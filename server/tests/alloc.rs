@@ -138,12 +138,22 @@ fn a_steady_state_period_allocates_nothing() {
             target: start + Vector3::new(0.1, 0.05, 0.0),
             duration: Some(2.0),
         }];
-        let path = plan(&cfg, &gains, start, &legs, GoalFrame::Reflector).expect("plan");
+        let mut stages = plan(
+            &cfg,
+            &gains,
+            start,
+            &legs,
+            &[None],
+            GoalFrame::Reflector,
+            &cabletwin::control::Layout::new(&[]),
+        )
+        .expect("plan");
         let (reply, _answer) = tokio::sync::oneshot::channel();
         commands
             .send(Command::Goal {
                 id: 1,
-                plan: Box::new(path),
+                first: Box::new(stages.remove(0)),
+                rest: stages,
                 legs: legs.to_vec(),
                 frame: GoalFrame::Reflector,
                 settle: Default::default(),

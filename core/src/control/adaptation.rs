@@ -141,6 +141,18 @@ impl MassEstimator {
         self.estimate.y
     }
 
+    /// The end effector gained `delta` kg at its reflector (a payload
+    /// gripped, or released with `delta < 0`): the whole mass and `m2`, the
+    /// model's and the estimate's, move by `delta` at once. The sums are
+    /// moved with them (`moment += info · δ`), so the estimate goes on from
+    /// there instead of unlearning the old mass at the forgetting rate.
+    pub fn shift(&mut self, delta: f64) {
+        let d = Vector2::new(delta, delta);
+        self.model += d;
+        self.estimate += d;
+        self.moment += self.info * d;
+    }
+
     /// Changes the forgetting time constant, keeping the estimate: the sums
     /// are rescaled to the new horizon.
     pub fn set_forgetting(&mut self, forget_s: f64) {

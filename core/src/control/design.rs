@@ -238,6 +238,68 @@ impl Design {
     }
 }
 
+impl Design {
+    /// The coupled loop of this design (the damping gain `K` in use) on the
+    /// robot carrying `kg` more at its reflector, with the law's masses
+    /// moved as [`super::Controller::carry`] moves them: its eigenvalues
+    /// sorted as in [`Design::coupled_eigenvalues`], or the one that leaves
+    /// the margin. A payload is gripped without a new design, so each
+    /// payload of a cell is checked this way before the robot may carry it.
+    pub fn check_carrying(
+        &self,
+        gains: &Gains,
+        model: &ModelParams,
+        kg: f64,
+    ) -> Result<Vec<Complex<f64>>, GainsError> {
+        let carrying = ModelParams {
+            plant_m2: model.plant_m2 + kg,
+            position_mass: model.position_mass + kg,
+            damping_m2: model.damping_m2 + kg,
+            ..*model
+        };
+        let (a, b) = PendulumParams {
+            m1: carrying.plant_m1,
+            m2: carrying.plant_m2,
+            l: model.l,
+            g: model.g,
+        }
+        .linearize_hanging();
+        let a = DMatrix::from_column_slice(10, 10, a.as_slice());
+        let b = DMatrix::from_column_slice(10, 3, b.as_slice());
+        let flat = gains.controller == "flat";
+        let damping_on = gains.damping.enabled && gains.controller != "el";
+        let shape = LoopShape {
+            damping_on,
+            velocity_path: damping_on && gains.damping.design == DampingDesign::FreePlant,
+            mass: if flat {
+                carrying.position_mass - carrying.damping_m2
+            } else {
+                carrying.position_mass
+            },
+            compensate: flat,
+        };
+        let cl = coupled_matrix(gains, &carrying, &a, &b, &self.k_applied, &shape);
+        let mut eig = lqr::eigenvalues(&cl);
+        eig.sort_by(|x, y| y.re.total_cmp(&x.re).then(x.im.total_cmp(&y.im)));
+        let ok = |c: &Complex<f64>| {
+            c.re < -COUPLED_MARGIN || (!damping_on && c.re.abs() <= 1e-6 && c.im.abs() > 1e-3)
+        };
+        match eig.iter().find(|c| !ok(c)) {
+            None => Ok(eig),
+            Some(bad) => Err(GainsError::new(
+                "damping",
+                format!(
+                    "carrying a {kg} kg payload the coupled loop of position control and \
+                     pendulum damping is unstable: eigenvalue {:.4}{:+.4}i has real part >= \
+                     -{COUPLED_MARGIN} (the damping designed for the bare reflector fights \
+                     the heavier pendulum)",
+                    bad.re, bad.im
+                ),
+            )),
+        }
+    }
+}
+
 /// Which parts the coupled loop has.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopShape {
@@ -389,6 +451,36 @@ pub fn coupled_matrix(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Carrying nothing, the check is the design's own coupled loop; the
+    /// default gains hold every controller stable with each payload of the
+    /// built-in cell.
+    #[test]
+    fn the_coupled_loop_is_checked_with_each_payload() {
+        let cfg = crate::config::Config::default();
+        let model = ModelParams::nominal(&cfg);
+        for c in crate::CONTROLLERS {
+            let gains = Gains {
+                controller: c.to_string(),
+                ..Gains::default()
+            };
+            let d = Design::new(&gains, &model).unwrap();
+            let same = d.check_carrying(&gains, &model, 0.0).unwrap();
+            assert_eq!(same.len(), d.coupled_eigenvalues.len(), "{c}");
+            for (a, b) in same.iter().zip(&d.coupled_eigenvalues) {
+                assert!((a - b).norm() < 1e-9 * (1.0 + b.norm()), "{c}: {a} vs {b}");
+            }
+            for p in cfg.effective_payloads() {
+                let e = d.check_carrying(&gains, &model, p.mass).unwrap();
+                assert!(
+                    e[0].re < -COUPLED_MARGIN || *c == "el",
+                    "{c} {}: {}",
+                    p.name,
+                    e[0]
+                );
+            }
+        }
+    }
     use crate::config::Config;
 
     fn nominal() -> ModelParams {

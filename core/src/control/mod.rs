@@ -9,7 +9,8 @@
 //! | [`flat`] | the reflector as a flat output: the full pendulum model inverted | beyond the paper |
 //! | [`adaptation`] | online estimate of the mass in `D(x)` | beyond the paper (eq. 31) |
 //! | [`gains`] | the gains object of the API, validated | docs/api.md |
-//! | [`planner`] | goals to reference paths, refused outside the workspace | sec. 3.1 |
+//! | [`planner`] | goals to reference paths (cut at gripper actions), refused outside the workspace | sec. 3.1 |
+//! | [`settle`] | when a goal counts as reached: reflector on target, pendulum at rest | beyond the paper |
 //!
 //! [`Controller`] composes them with the estimator ([`crate::estimator`]) and
 //! the reflector's reference into one periodic discrete block: input the
@@ -23,6 +24,7 @@ pub mod flat;
 pub mod gains;
 pub mod planner;
 pub mod position;
+pub mod settle;
 
 use nalgebra::Vector3;
 
@@ -261,6 +263,24 @@ impl Law {
     }
 }
 
+impl Law {
+    /// The reflector carries `delta` kg more (see [`Controller::carry`]).
+    fn carry(&mut self, delta: f64) {
+        match self.flat.as_mut() {
+            // The flat law inverts `m1` alone and compensates the pendulum's
+            // reaction, which grows with `m2`.
+            Some(f) => f.m2 += delta,
+            None => {
+                self.position.mass += delta;
+                self.damping.mass += delta;
+            }
+        }
+        if let Some(m) = self.mass.as_mut() {
+            m.shift(delta);
+        }
+    }
+}
+
 struct Motion {
     reference: Box<dyn Reference + Send>,
     start: f64,
@@ -291,6 +311,8 @@ pub struct Controller {
     l: f64,
     /// Measurement delay of the sensors, periods (the mass estimate lines up with it).
     delay: usize,
+    /// The payload the reflector carries, kg.
+    carried: f64,
 }
 
 impl std::fmt::Debug for Controller {
@@ -405,7 +427,36 @@ impl Controller {
             static_friction: cfg.effective_friction().static_n,
             l: cfg.l,
             delay: cfg.effective_sensors().delay_periods as usize,
+            carried: 0.0,
         })
+    }
+
+    /// The reflector now carries a payload of `kg` (0: nothing), gripped
+    /// or released this period: the model's `m2` and whole mass change at
+    /// once, in every block that uses them (the position loop's `D(x)` mass
+    /// of eq. 31, the damping's, the flat law's `m2`, the online mass
+    /// estimate, which refines it from there), and designs made from now on
+    /// ([`Controller::prepare_gains`]) are made for it. The damping gains in
+    /// use stay; the config check verifies the coupled loop with them for
+    /// every payload of the cell.
+    pub fn carry(&mut self, kg: f64) {
+        let delta = kg - self.carried;
+        if delta == 0.0 {
+            return;
+        }
+        self.carried = kg;
+        self.model.plant_m2 += delta;
+        self.model.position_mass += delta;
+        self.model.damping_m2 += delta;
+        self.law.carry(delta);
+        if let Some(old) = self.pending_old.as_mut() {
+            old.carry(delta);
+        }
+    }
+
+    /// The payload the reflector carries, kg.
+    pub fn carried(&self) -> f64 {
+        self.carried
     }
 
     /// The gains in use.

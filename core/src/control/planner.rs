@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::geometry::WorkspaceError;
+use crate::payload::{Action, Layout};
 use crate::trajectory::{
     check_path, plan_path, CheckError, Leg, Limits, Path, PlanError, Profile, RefSample,
     SearchOptions, ViaVelocity,
@@ -79,14 +80,23 @@ pub struct SampleCheck<'a> {
     top: f64,
     margin: f64,
     trackers: [Vector3<f64>; 4],
+    /// The whole mass the cables carry: the lightest and the heaviest it
+    /// may be (equal where it is known), kg. The cable forces of a sample
+    /// are linear in it, so a sample feasible at both is feasible between.
+    mass: (f64, f64),
     /// The trackers' plane (`n·x = d`) and the start's signed distance from
     /// it, where the trackers share one.
     mirror: Option<(Vector3<f64>, f64, f64)>,
 }
 
 impl<'a> SampleCheck<'a> {
-    /// The check for the robot of `cfg`.
+    /// The check for the robot of `cfg`, carrying nothing.
     pub fn new(cfg: &'a Config) -> Self {
+        Self::carrying(cfg, 0.0, 0.0)
+    }
+
+    /// The check for the robot of `cfg` carrying a payload of `lo` to `hi` kg.
+    pub fn carrying(cfg: &'a Config, lo: f64, hi: f64) -> Self {
         let trackers = cfg.tracker_vectors();
         let mirror = crate::geometry::tracker_plane(&trackers)
             .map(|(n, d)| (n, d, n.dot(&cfg.start_reflector()) - d));
@@ -100,6 +110,7 @@ impl<'a> SampleCheck<'a> {
                 .fold(f64::INFINITY, f64::min),
             margin: force_margin(cfg),
             trackers,
+            mass: (cfg.total_mass() + lo, cfg.total_mass() + hi),
             mirror,
         }
     }
@@ -115,14 +126,21 @@ impl<'a> SampleCheck<'a> {
                 min: crate::geometry::MIN_UNIT_DET,
             });
         }
-        let forces = self.geometry.feasible_forces(
-            &cp,
-            cfg.total_mass(),
-            cfg.g,
-            &s.acc,
-            cfg.force_min + self.margin,
-            cfg.force_max - self.margin,
-        )?;
+        let at = |mass| {
+            self.geometry.feasible_forces(
+                &cp,
+                mass,
+                cfg.g,
+                &s.acc,
+                cfg.force_min + self.margin,
+                cfg.force_max - self.margin,
+            )
+        };
+        let (lo, hi) = self.mass;
+        let forces = at(hi)?;
+        if lo != hi {
+            at(lo)?;
+        }
         // Trackers in one plane (the built-in ones stand on the floor) cannot
         // tell a pose from its mirror image: stay on the start's side.
         let across = self
@@ -157,17 +175,29 @@ pub fn plan_goal(
     frame: Frame,
     profile: Profile,
 ) -> Result<Path, GoalError> {
+    plan_goal_carrying(cfg, start, legs, frame, profile, (0.0, 0.0))
+}
+
+/// [`plan_goal`] with a payload of `carried` kg (`(lo, hi)`: checked for
+/// both, and so for every mass between).
+pub fn plan_goal_carrying(
+    cfg: &Config,
+    start: Vector3<f64>,
+    legs: &[Leg],
+    frame: Frame,
+    profile: Profile,
+    carried: (f64, f64),
+) -> Result<Path, GoalError> {
+    let legs = lifted(cfg, legs, frame)?;
+    plan_carrying(cfg, start, &legs, 0, profile, carried)
+}
+
+/// The legs in the reflector's frame, bounded in number.
+fn lifted(cfg: &Config, legs: &[Leg], frame: Frame) -> Result<Vec<Leg>, GoalError> {
     let lift = match frame {
         Frame::Reflector => Vector3::zeros(),
         Frame::ConnectionPoint => Vector3::new(0.0, 0.0, -cfg.l),
     };
-    let legs: Vec<Leg> = legs
-        .iter()
-        .map(|l| Leg {
-            target: l.target + lift,
-            duration: l.duration,
-        })
-        .collect();
     if legs.is_empty() {
         return Err(PlanError::EmptyWaypoints.into());
     }
@@ -179,8 +209,113 @@ pub fn plan_goal(
         }
         .into());
     }
-    let check = SampleCheck::new(cfg);
-    for (i, l) in legs.iter().enumerate() {
+    Ok(legs
+        .iter()
+        .map(|l| Leg {
+            target: l.target + lift,
+            duration: l.duration,
+        })
+        .collect())
+}
+
+/// One part of a goal with gripper actions: the path to a leg that ends in
+/// an action (or to the goal's last leg), the action, and the payload mass
+/// the path was checked with (the lightest and the heaviest it may be).
+#[derive(Debug, Clone)]
+pub struct Stage {
+    /// The reflector's path.
+    pub path: Path,
+    /// What the gripper does once the reflector has settled at its end.
+    pub action: Option<Action>,
+    /// Payload carried along the path, kg: `(lo, hi)`, equal where known.
+    pub carried: (f64, f64),
+    /// For a grip: the payload the plan expects to find there.
+    pub payload: Option<usize>,
+}
+
+/// Plans a goal whose legs may end in gripper actions (`actions[i]` at the
+/// end of leg `i`), from the reflector at rest at `start`, with the payloads
+/// where `layout` has them when the goal starts. The goal is cut after each
+/// action into [`Stage`]s, each planned from the end of the one before and
+/// checked for the workspace and the cable forces with the mass it carries:
+/// after a grip, the payload resting within `cfg.grip_radius` of that leg's
+/// target (where none rests there now, it may be one an earlier goal puts
+/// there: the stage is checked for every payload of the cell); after a
+/// release, nothing. Whether a grip finds a payload is decided when it is
+/// done, not here (`nothing_to_grip` aborts the goal then).
+pub fn plan_stages(
+    cfg: &Config,
+    start: Vector3<f64>,
+    legs: &[Leg],
+    actions: &[Option<Action>],
+    frame: Frame,
+    profile: Profile,
+    layout: &Layout,
+) -> Result<Vec<Stage>, GoalError> {
+    let legs = lifted(cfg, legs, frame)?;
+    let mut layout = layout.clone();
+    let mut carried = (layout.carried_mass(), layout.carried_mass());
+    // Where the projection no longer knows which payload is held.
+    let mut unknown = false;
+    let mut stages = Vec::new();
+    let (mut from, mut first) = (start, 0usize);
+    for i in 0..legs.len() {
+        let action = actions.get(i).copied().flatten();
+        if action.is_none() && i + 1 < legs.len() {
+            continue;
+        }
+        let path = plan_carrying(cfg, from, &legs[first..=i], first, profile, carried)?;
+        from = path.end();
+        first = i + 1;
+        stages.push(Stage {
+            path,
+            action,
+            carried,
+            payload: None,
+        });
+        match action {
+            Some(Action::Grip) => match layout.grip(&from, cfg.grip_radius, None) {
+                Ok(p) if !unknown => {
+                    carried = (layout.mass(p), layout.mass(p));
+                    if let Some(s) = stages.last_mut() {
+                        s.payload = Some(p);
+                    }
+                }
+                _ => {
+                    unknown = true;
+                    carried = layout.mass_range();
+                }
+            },
+            Some(Action::Release) => {
+                if !unknown {
+                    let _ = layout.release(&from);
+                }
+                carried = (0.0, 0.0);
+            }
+            None => {}
+        }
+    }
+    Ok(stages)
+}
+
+/// [`plan_goal`] for legs already in the reflector's frame, named from
+/// `waypoints[offset]` on, with a payload of `carried` kg (`(lo, hi)`).
+fn plan_carrying(
+    cfg: &Config,
+    start: Vector3<f64>,
+    legs: &[Leg],
+    offset: usize,
+    profile: Profile,
+    carried: (f64, f64),
+) -> Result<Path, GoalError> {
+    let check = SampleCheck::carrying(cfg, carried.0, carried.1);
+    let carrying = if carried.1 > 0.0 {
+        format!(" carrying {} kg", carried.1)
+    } else {
+        String::new()
+    };
+    for (k, l) in legs.iter().enumerate() {
+        let i = k + offset;
         if !l.target.iter().all(|x| x.is_finite()) {
             return Err(PlanError::NonFinite {
                 field: format!("waypoints[{i}].target"),
@@ -207,7 +342,7 @@ pub fn plan_goal(
         check
             .check(&RefSample::rest(l.target))
             .map_err(|reason| GoalError::Workspace {
-                what: format!("waypoints[{i}].target"),
+                what: format!("waypoints[{i}].target{carrying}"),
                 reason,
             })?;
     }
@@ -223,7 +358,7 @@ pub fn plan_goal(
     };
     let path = plan_path(
         start,
-        &legs,
+        legs,
         profile,
         ViaVelocity::Spong,
         &limits,
@@ -249,7 +384,14 @@ pub fn plan_goal(
             )?;
             match check_path(&slow, opts.step, |_, s| check.check(s).map(|_| ())) {
                 Err(CheckError::Failed { time, reason }) => Err(GoalError::Workspace {
-                    what: format!("the path at t = {time:.3} s"),
+                    what: if offset > 0 || !carrying.is_empty() {
+                        format!(
+                            "the path from waypoints[{}] on{carrying}, at t = {time:.3} s,",
+                            offset
+                        )
+                    } else {
+                        format!("the path at t = {time:.3} s")
+                    },
                     reason,
                 }),
                 Err(CheckError::Step(e)) => Err(e.into()),
@@ -270,6 +412,94 @@ mod tests {
             target: Vector3::new(x, y, z),
             duration: d,
         }
+    }
+
+    /// A goal with a grip and a release is cut after each action, each
+    /// stage planned with the mass it carries: a leg fast enough for the
+    /// bare reflector but not for it with a heavy payload is refused, naming
+    /// the stage and the mass.
+    #[test]
+    fn stages_are_cut_at_actions_and_checked_with_the_mass_they_carry() {
+        let cfg = Config::default();
+        let layout = Layout::new(&cfg.effective_payloads());
+        let c = layout.rest(2); // 0.4 kg
+        let start = cfg.start_reflector();
+        let legs = [
+            Leg {
+                target: c,
+                duration: None,
+            },
+            leg(0.0, 0.0, 0.9, None),
+            leg(0.1, 0.0, 0.9, None),
+        ];
+        let actions = [Some(Action::Grip), None, Some(Action::Release)];
+        let stages = plan_stages(
+            &cfg,
+            start,
+            &legs,
+            &actions,
+            Frame::Reflector,
+            Profile::Cubic,
+            &layout,
+        )
+        .unwrap();
+        assert_eq!(stages.len(), 2);
+        assert_eq!(stages[0].action, Some(Action::Grip));
+        assert_eq!(
+            (stages[0].carried, stages[0].payload),
+            ((0.0, 0.0), Some(2))
+        );
+        assert_eq!(stages[1].carried, (0.4, 0.4));
+        assert_eq!(stages[1].path.start(), c);
+        assert_eq!(stages[1].path.end(), Vector3::new(0.1, 0.0, 0.9));
+        // The carrying stage is slower than the same legs bare (the cable
+        // forces bind, not only the limits).
+        let bare = plan_goal(&cfg, c, &legs[1..], Frame::Reflector, Profile::Cubic).unwrap();
+        assert!(stages[1].path.duration() >= bare.duration());
+        // Straight up 0.2 m in 0.5 s on drives of at most 10 N: feasible
+        // bare, not with 0.4 kg more.
+        let weak = Config {
+            force_max: 10.0,
+            ..cfg.clone()
+        };
+        let lift = Leg {
+            target: c + Vector3::new(0.0, 0.0, 0.2),
+            duration: Some(0.5),
+        };
+        let fast = plan_goal(&weak, c, &[lift], Frame::Reflector, Profile::Cubic);
+        assert!(fast.is_ok(), "{fast:?}");
+        let up = [
+            Leg {
+                target: c,
+                duration: None,
+            },
+            lift,
+        ];
+        let e = plan_stages(
+            &weak,
+            start,
+            &up,
+            &[Some(Action::Grip), None],
+            Frame::Reflector,
+            Profile::Cubic,
+            &layout,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("carrying 0.4 kg"), "{e}");
+        // A grip where nothing rests now is checked for every payload of the cell.
+        let empty = [leg(0.05, 0.0, 0.65, None), leg(0.0, 0.0, 0.7, None)];
+        let s = plan_stages(
+            &cfg,
+            start,
+            &empty,
+            &[Some(Action::Grip), None],
+            Frame::Reflector,
+            Profile::Cubic,
+            &layout,
+        )
+        .unwrap();
+        assert_eq!(s[1].carried, (0.1, 0.4));
+        assert_eq!(s[0].payload, None);
     }
 
     #[test]

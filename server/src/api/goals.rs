@@ -47,13 +47,21 @@ pub async fn create_goal(
         return Err(in_fault());
     }
     let _serial = app.inner.goals_lock.lock().await;
-    let start = app
-        .inner
-        .goals
-        .lock()
-        .ok()
-        .and_then(|b| b.last_open_end())
-        .unwrap_or(snap.reference);
+    // From where the last open goal ends, with the payloads where the open
+    // goals will have left them.
+    let (start, layout) = {
+        let book = app.inner.goals.lock().map_err(|_| poisoned())?;
+        (
+            book.last_open_end().unwrap_or(snap.reference),
+            book.projected_layout(),
+        )
+    };
+    let actions: Vec<_> = legs.iter().map(|w| w.action).collect();
+    // The first stage's legs, for a re-plan from elsewhere at activation.
+    let first_legs = actions
+        .iter()
+        .position(|a| a.is_some())
+        .map_or(legs.len(), |i| i + 1);
     let core_legs: Vec<Leg> = legs
         .iter()
         .map(|w| Leg {
@@ -72,14 +80,24 @@ pub async fn create_goal(
     let planned = {
         let (cfg, legs) = (app.inner.config.clone(), core_legs.clone());
         super::off_the_workers("the planner", move || {
-            plan(&cfg, &gains, Vector3::from(start), &legs, core_frame)
+            plan(
+                &cfg,
+                &gains,
+                Vector3::from(start),
+                &legs,
+                &actions,
+                core_frame,
+                &layout,
+            )
         })
         .await?
     };
-    let path = planned.map_err(|e| match e {
+    let mut stages = planned.map_err(|e| match e {
         GoalError::Plan(_) => ApiError::unprocessable("invalid_goal", e.to_string()),
         GoalError::Workspace { .. } => ApiError::unprocessable("goal_infeasible", e.to_string()),
     })?;
+    let duration: f64 = stages.iter().map(|s| s.path.duration()).sum();
+    let end = stages.last().map_or(Vector3::from(start), |s| s.path.end());
     let view = {
         let mut book = app.inner.goals.lock().map_err(|_| poisoned())?;
         let id = book.next_id();
@@ -89,7 +107,7 @@ pub async fn create_goal(
             target: legs.last().map(|w| w.target).unwrap_or_default(),
             frame,
             waypoints: legs.clone(),
-            planned_duration: path.duration(),
+            planned_duration: duration,
             tolerance: settle.position_m,
             swing_tolerance: settle.swing_rad,
             created: snap.time,
@@ -97,24 +115,43 @@ pub async fn create_goal(
             finished: None,
             final_error: None,
             reason: None,
-            end: path.end().into(),
+            placements: Vec::new(),
+            end: end.into(),
+            actions: stages
+                .iter()
+                .filter_map(|s| s.action.map(|a| (a, s.path.end().into())))
+                .collect(),
+            actions_done: 0,
         };
         book.insert(view.clone());
         view
     };
     let id = view.id;
     if let Some(tx) = &app.inner.rerun {
-        let total = path.duration();
-        let points = (0..=100)
-            .map(|k| path.sample(total * k as f64 / 100.0).pos.into())
+        let points = stages
+            .iter()
+            .flat_map(|s| {
+                let total = s.path.duration();
+                (0..=100).map(move |k| s.path.sample(total * k as f64 / 100.0).pos.into())
+            })
             .collect();
         let _ = tx.try_send(RerunMsg::Path { id, points });
     }
+    if stages.is_empty() {
+        return Err(ApiError::unprocessable(
+            "invalid_goal",
+            "`waypoints` is empty",
+        ));
+    }
+    let first = Box::new(stages.remove(0));
+    let mut legs_first = core_legs;
+    legs_first.truncate(first_legs);
     let answer = app
         .ask(|reply| Command::Goal {
             id,
-            plan: Box::new(path),
-            legs: core_legs,
+            first,
+            rest: stages,
+            legs: legs_first,
             frame: core_frame,
             settle,
             reply,
@@ -130,6 +167,7 @@ pub async fn create_goal(
                     time: app.snapshot().time,
                     final_error: None,
                     reason: None,
+                    action: None,
                 });
             }
             let view = book.get(id).cloned().unwrap_or(view);
@@ -202,6 +240,7 @@ pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> 
                 time: app.snapshot().time,
                 final_error: None,
                 reason: Some("canceled"),
+                action: None,
             });
             app.inner.goals_changed.notify_waiters();
             Ok(book.get(id).cloned().unwrap_or(current))

@@ -29,6 +29,7 @@ pub mod guard;
 pub mod health;
 pub mod json;
 pub mod openapi;
+pub mod payloads;
 pub mod state;
 pub mod telemetry;
 pub mod ws;
@@ -225,6 +226,7 @@ pub fn router(app: AppState) -> Router {
         .route("/config", get(config::config))
         .route("/state", get(state::state))
         .route("/timing", get(state::timing))
+        .route("/payloads", get(payloads::payloads))
         .route("/telemetry", get(telemetry::telemetry))
         .route(
             "/goals",

@@ -5,7 +5,7 @@ use axum::Json;
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
-use super::{config, control, gains, goals, health, state, telemetry, ws};
+use super::{config, control, gains, goals, health, payloads, state, telemetry, ws};
 
 struct BearerAuth;
 
@@ -29,6 +29,7 @@ impl Modify for BearerAuth {
         state::state,
         state::timing,
         telemetry::telemetry,
+        payloads::payloads,
         goals::create,
         goals::list,
         goals::get_one,
@@ -51,6 +52,9 @@ impl Modify for BearerAuth {
         crate::goals::GoalStatus,
         crate::goals::TargetFrame,
         crate::goals::Waypoint,
+        crate::goals::Placement,
+        crate::control::Action,
+        payloads::PayloadView,
         super::error::ErrorBody,
         health::Health,
         state::Timing,

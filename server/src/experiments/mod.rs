@@ -12,7 +12,8 @@
 //! | `headline` | 0.4 m along +x in 5 s: tracking, static error, residual swing |
 //! | `fast` | the same move in 2 s |
 //! | `robustness` | the paper's tables 1-4: model masses varied, excitation near resonance |
-//! | `compare` | `headline` (or `--scenario fast`) for every controller, side by side |
+//! | `pickplace` | every payload of the cell picked, set down 120° round and back |
+//! | `compare` | `headline` (or `--scenario fast|pickplace`) for every controller, side by side |
 //! | `throughput` | closed-loop ticks per second on one thread |
 
 mod plots;
@@ -23,6 +24,7 @@ use std::time::Instant;
 use cabletwin_core::config::Config;
 use cabletwin_core::control::gains::Gains;
 use cabletwin_core::control::Controller;
+use cabletwin_core::pickplace::PickPlaceReport;
 use cabletwin_core::scenario::{
     self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, Tick, EXCITATION_FACTORS,
     MASS_FACTORS,
@@ -83,7 +85,14 @@ pub enum ExperimentError {
 }
 
 /// The experiments of docs/experiments.md.
-pub const KNOWN: [&str; 5] = ["headline", "fast", "robustness", "compare", "throughput"];
+pub const KNOWN: [&str; 6] = [
+    "headline",
+    "fast",
+    "robustness",
+    "pickplace",
+    "compare",
+    "throughput",
+];
 
 fn failed(name: &str, e: impl std::fmt::Display) -> ExperimentError {
     ExperimentError::Failed {
@@ -143,6 +152,7 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
         "headline" => single_move(name, &cfg, &MoveScenario::headline(), opts.out.as_deref()),
         "fast" => single_move(name, &cfg, &MoveScenario::fast(), opts.out.as_deref()),
         "robustness" => robustness(&cfg, opts.out.as_deref()),
+        "pickplace" => pickplace(&cfg),
         "compare" => compare(&cfg, &opts.args, opts.out.as_deref()),
         "throughput" => throughput(&cfg),
         _ => unreachable!("checked against KNOWN"),
@@ -403,10 +413,11 @@ fn compare(
     let sc = match scenario_name.as_str() {
         "headline" => MoveScenario::headline(),
         "fast" => MoveScenario::fast(),
+        "pickplace" => return compare_pickplace(cfg),
         other => {
             return Err(bad(
                 name,
-                format!("--scenario must be headline or fast, got {other:?}"),
+                format!("--scenario must be headline, fast or pickplace, got {other:?}"),
             ))
         }
     };
@@ -469,6 +480,130 @@ fn compare(
     }
     let json = json!({
         "scenario": scenario_name,
+        "disturbance": cfg.disturbance.name(),
+        "controllers": map,
+    });
+    Ok(ExperimentReport { table, json })
+}
+
+fn pickplace_rows(r: &PickPlaceReport) -> Vec<(&'static str, String)> {
+    vec![
+        ("cycles", r.cycles.to_string()),
+        ("cycle_time_s", format!("{:.3} s", r.cycle_time_s)),
+        ("picks_per_minute", format!("{:.2}", r.picks_per_minute)),
+        (
+            "max_place_error_m",
+            format!("{:.3} mm", r.max_place_error_m * 1e3),
+        ),
+        (
+            "max_release_swing_rad",
+            format!("{:.3} mrad", r.max_release_swing_rad * 1e3),
+        ),
+        (
+            "max_tracking_error_m",
+            format!("{:.3} mm", r.max_tracking_error_m * 1e3),
+        ),
+        ("max_cable_force_n", format!("{:.3} N", r.max_cable_force_n)),
+        ("saturated_ticks", r.saturated_ticks.to_string()),
+    ]
+}
+
+fn run_pickplace(cfg: &Config) -> Result<PickPlaceReport, String> {
+    let ctrl = Controller::new(cfg).map_err(|e| e.to_string())?;
+    cabletwin_core::pickplace::run_pickplace(cfg, ctrl).map_err(|e| e.to_string())
+}
+
+fn pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
+    let name = "pickplace";
+    let r = run_pickplace(cfg).map_err(|e| failed(name, e))?;
+    let mut table = header(name, cfg);
+    for (k, v) in pickplace_rows(&r) {
+        table += &format!(
+            "  {k:<24} {v:>14}
+"
+        );
+    }
+    table += "  placements (name, error, swing at release):\n";
+    for p in &r.placements {
+        table += &format!(
+            "    {:<8} {:>9.1} µm {:>9.4} mrad\n",
+            p.name,
+            p.error * 1e6,
+            p.release_swing_rad * 1e3
+        );
+    }
+    let mut json = serde_json::to_value(&r).map_err(|e| failed(name, e))?;
+    json["disturbance"] = json!(cfg.disturbance.name());
+    Ok(ExperimentReport { table, json })
+}
+
+fn compare_pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
+    let name = "compare";
+    let controllers = cabletwin_core::CONTROLLERS;
+    let pb = progress(controllers.len(), "compare pickplace");
+    let runs: Vec<Result<PickPlaceReport, String>> = controllers
+        .par_iter()
+        .map(|c| {
+            let cfg = Config {
+                controller: c.to_string(),
+                gains: Gains {
+                    controller: c.to_string(),
+                    ..cfg.gains.clone()
+                },
+                ..cfg.clone()
+            };
+            let r = run_pickplace(&cfg);
+            pb.inc(1);
+            r
+        })
+        .collect();
+    pb.finish_and_clear();
+    let mut table = header(name, cfg).replace(&format!("controller {}, ", cfg.controller), "");
+    table += "  scenario pickplace\n";
+    table += &format!("  {:<24}", "");
+    for c in controllers {
+        table += &format!(" {c:>14}");
+    }
+    table += "\n";
+    let rows: Vec<Option<Vec<(&str, String)>>> = runs
+        .iter()
+        .map(|r| r.as_ref().ok().map(pickplace_rows))
+        .collect();
+    let template = pickplace_rows(&PickPlaceReport {
+        controller: String::new(),
+        cycles: 0,
+        cycle_time_s: 0.0,
+        picks_per_minute: 0.0,
+        max_place_error_m: 0.0,
+        max_release_swing_rad: 0.0,
+        max_tracking_error_m: 0.0,
+        max_cable_force_n: 0.0,
+        saturated_ticks: 0,
+        placements: vec![],
+    });
+    for (i, (label, _)) in template.iter().enumerate() {
+        table += &format!("  {label:<24}");
+        for r in &rows {
+            let cell = r.as_ref().map_or("failed", |r| r[i].1.as_str());
+            table += &format!(" {cell:>14}");
+        }
+        table += "\n";
+    }
+    let mut map = serde_json::Map::new();
+    for (c, r) in controllers.iter().zip(&runs) {
+        let v = match r {
+            Ok(r) => serde_json::to_value(r).map_err(|e| failed(name, e))?,
+            Err(e) => json!({ "error": e }),
+        };
+        map.insert(c.to_string(), v);
+    }
+    for (c, r) in controllers.iter().zip(&runs) {
+        if let Err(e) = r {
+            table += &format!("  {c}: {e}\n");
+        }
+    }
+    let json = json!({
+        "scenario": "pickplace",
         "disturbance": cfg.disturbance.name(),
         "controllers": map,
     });

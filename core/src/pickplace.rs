@@ -1,0 +1,251 @@
+//! The `pickplace` experiment (docs/experiments.md): every payload of the
+//! cell picked, carried 120° further round the cell's axis at the same
+//! height, set down, and the robot back at its start between payloads; then
+//! all go back. Each cycle is one goal of three legs (grip at the payload,
+//! release at its place spot, the start), planned by [`plan_stages`] with
+//! the shortest durations within the limits, each stage ended only once
+//! settled ([`SettleWatch`], the goal defaults), as the server runs goals.
+//! The figures come from the plant's ground truth.
+
+use nalgebra::{Rotation3, Vector3};
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::control::planner::{plan_stages, Frame, GoalError};
+use crate::control::settle::{dwell_s, Settle, SettleWatch, Verdict};
+use crate::control::Controller;
+use crate::payload::Action;
+use crate::scenario::{ClosedLoop, ScenarioError};
+use crate::trajectory::Leg;
+
+/// One set-down payload.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Placement {
+    /// The payload.
+    pub name: String,
+    /// Where it was set down (the true reflector at the release), m.
+    pub position: [f64; 3],
+    /// The release leg's target, m.
+    pub target: [f64; 3],
+    /// `|position − target|`, m.
+    pub error: f64,
+    /// Pendulum swing `√(θ² + φ²)` when the gripper opened (truth), rad.
+    pub release_swing_rad: f64,
+}
+
+/// The figures of `pickplace` (fields of docs/api.md).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PickPlaceReport {
+    /// The controller.
+    pub controller: String,
+    /// Cycles run (two per payload: there and back).
+    pub cycles: usize,
+    /// Mean time of a cycle, start to start, settled, s.
+    pub cycle_time_s: f64,
+    /// `60 / cycle_time_s`.
+    pub picks_per_minute: f64,
+    /// Largest placement error, m.
+    pub max_place_error_m: f64,
+    /// Largest pendulum swing at a release, rad.
+    pub max_release_swing_rad: f64,
+    /// Largest |reference − reflector| while a path runs, m.
+    pub max_tracking_error_m: f64,
+    /// Largest commanded cable force, N.
+    pub max_cable_force_n: f64,
+    /// Control periods with a force at a limit.
+    pub saturated_ticks: u64,
+    /// Every release, in order.
+    pub placements: Vec<Placement>,
+}
+
+/// Where payload `p` of the cell goes: its position turned 120° about the
+/// vertical axis through the start.
+pub fn place_spot(cfg: &Config, p: [f64; 3]) -> Vector3<f64> {
+    let axis = cfg.start_reflector();
+    let turn = Rotation3::from_axis_angle(&Vector3::z_axis(), 120f64.to_radians());
+    let r = Vector3::from(p) - axis;
+    axis + turn * Vector3::new(r.x, r.y, 0.0) + Vector3::new(0.0, 0.0, r.z)
+}
+
+fn arr(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// Runs the job with `controller` on the robot and cell of `cfg`.
+pub fn run_pickplace(
+    cfg: &Config,
+    controller: Controller,
+) -> Result<PickPlaceReport, ScenarioError> {
+    let profile = controller.kind().profile();
+    let name = controller.gains().controller.clone();
+    let cell = cfg.effective_payloads();
+    let mut cl = ClosedLoop::with_controller(cfg, controller);
+    let start = cfg.start_reflector();
+    let settle = Settle::default();
+    let mut watch = SettleWatch::new(settle, dwell_s(cfg.l, cfg.g));
+    let mut report = PickPlaceReport {
+        controller: name,
+        cycles: 0,
+        cycle_time_s: 0.0,
+        picks_per_minute: 0.0,
+        max_place_error_m: 0.0,
+        max_release_swing_rad: 0.0,
+        max_tracking_error_m: 0.0,
+        max_cable_force_n: 0.0,
+        saturated_ticks: 0,
+        placements: Vec::new(),
+    };
+    // There: each payload to its spot; back: to where it rested. Each is
+    // picked where it rests now (as an orchestrator reads it from
+    // `GET /api/payloads`): set down beside another, it is still the one.
+    let there = cell
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (i, place_spot(cfg, p.position)));
+    let back = cell
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (i, Vector3::from(p.position)));
+    let jobs: Vec<(usize, Vector3<f64>)> = there.chain(back).collect();
+    let t0 = cl.plant.truth().time;
+    for (cycle, (payload, place)) in jobs.into_iter().enumerate() {
+        let pick = cl.plant.payloads().rest(payload);
+        let legs = [pick, place, start].map(|target| Leg {
+            target,
+            duration: None,
+        });
+        let actions = [Some(Action::Grip), Some(Action::Release), None];
+        let from = cl.controller.reference_now().pos;
+        let stages = plan_stages(
+            cfg,
+            from,
+            &legs,
+            &actions,
+            Frame::Reflector,
+            profile,
+            cl.plant.payloads(),
+        )
+        .map_err(|e: GoalError| ScenarioError::Goal {
+            cycle,
+            message: e.to_string(),
+        })?;
+        for stage in stages {
+            let target = stage.path.end();
+            let r = cl.controller.shape(stage.path);
+            cl.controller.start_motion(r);
+            watch.restart();
+            loop {
+                let (t, out) = cl.step_with_output()?;
+                let moving = cl.controller.is_moving();
+                if moving {
+                    let e = (Vector3::from(t.reference) - Vector3::from(t.reflector)).norm();
+                    report.max_tracking_error_m = report.max_tracking_error_m.max(e);
+                }
+                for f in t.forces {
+                    report.max_cable_force_n = report.max_cable_force_n.max(f);
+                }
+                report.saturated_ticks += u64::from(t.saturated);
+                if moving {
+                    continue;
+                }
+                let est = out.estimate;
+                let error = (target - est.reflector).norm();
+                match watch.update(t.time, error, est.theta.hypot(est.phi)) {
+                    Verdict::Waiting => {}
+                    Verdict::Settled => break,
+                    Verdict::TimedOut(reason) => {
+                        return Err(ScenarioError::Aborted {
+                            cycle,
+                            reason: reason.to_string(),
+                        })
+                    }
+                }
+            }
+            let aborted = |e: crate::payload::ActionError| ScenarioError::Aborted {
+                cycle,
+                reason: e.reason().to_string(),
+            };
+            match stage.action {
+                Some(Action::Grip) => {
+                    let i = cl
+                        .plant
+                        .grip(cfg.grip_radius, stage.payload)
+                        .map_err(aborted)?;
+                    cl.controller.carry(cl.plant.payloads().mass(i));
+                }
+                Some(Action::Release) => {
+                    let truth = cl.plant.truth();
+                    let (theta, phi) =
+                        crate::plant::angles_of(&(truth.reflector - truth.connection_point));
+                    let i = cl.plant.release().map_err(aborted)?;
+                    cl.controller.carry(0.0);
+                    let position = cl.plant.payloads().rest(i);
+                    let p = Placement {
+                        name: cell[i].name.clone(),
+                        position: arr(&position),
+                        target: arr(&target),
+                        error: (position - target).norm(),
+                        release_swing_rad: theta.hypot(phi),
+                    };
+                    report.max_place_error_m = report.max_place_error_m.max(p.error);
+                    report.max_release_swing_rad =
+                        report.max_release_swing_rad.max(p.release_swing_rad);
+                    report.placements.push(p);
+                }
+                None => {}
+            }
+        }
+        report.cycles += 1;
+    }
+    let total = cl.plant.truth().time - t0;
+    report.cycle_time_s = total / report.cycles.max(1) as f64;
+    report.picks_per_minute = if total > 0.0 {
+        60.0 / report.cycle_time_s
+    } else {
+        0.0
+    };
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Disturbance;
+
+    #[test]
+    fn the_place_spot_is_the_next_payload_round() {
+        let cfg = Config::default();
+        let cell = cfg.effective_payloads();
+        for i in 0..3 {
+            let spot = place_spot(&cfg, cell[i].position);
+            let next = Vector3::from(cell[(i + 1) % 3].position);
+            assert!((spot - next).norm() < 1e-12, "{spot} vs {next}");
+        }
+    }
+
+    /// The job on the `sensors` profile with the flat controller: every
+    /// payload set down within a millimetre of its spot, the pendulum calm
+    /// at each release, and the layout at the end where it began.
+    #[test]
+    fn every_payload_is_set_down_on_its_spot_and_back() {
+        let cfg = Config {
+            disturbance: Disturbance::Sensors,
+            controller: "flat".into(),
+            ..Config::default()
+        };
+        let r = run_pickplace(&cfg, Controller::new(&cfg).unwrap()).unwrap();
+        assert_eq!(r.cycles, 6);
+        assert_eq!(r.placements.len(), 6);
+        let names: Vec<_> = r.placements.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["a", "b", "c", "a", "b", "c"]);
+        assert!(r.max_place_error_m < 1e-3, "{r:#?}");
+        assert!(r.max_release_swing_rad < 5e-4, "{r:#?}");
+        assert_eq!(r.saturated_ticks, 0);
+        let cell = cfg.effective_payloads();
+        for p in &r.placements[3..] {
+            let home = cell.iter().find(|c| c.name == p.name).unwrap();
+            assert!((Vector3::from(p.position) - Vector3::from(home.position)).norm() < 1e-3);
+        }
+        assert!(r.picks_per_minute > 0.0 && r.cycle_time_s > 1.0);
+    }
+}

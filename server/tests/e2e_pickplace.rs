@@ -1,0 +1,116 @@
+//! End-to-end pick-and-place over REST: the built-in cell of the real
+//! binary (simulated plant, `--speed` 20).
+
+use std::time::Duration;
+
+use cabletwin_e2e::{dist, start_server, vec3, Server};
+use serde_json::{json, Value};
+
+const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+
+fn payload<'a>(list: &'a Value, name: &str) -> &'a Value {
+    list.as_array()
+        .expect("a list")
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap_or_else(|| panic!("no payload {name} in {list}"))
+}
+
+async fn long_poll(s: &Server, id: u64) -> Value {
+    for _ in 0..6 {
+        let (status, g) = s.get(&format!("/api/goals/{id}?wait=20")).await;
+        assert_eq!(status, 200, "{g}");
+        if ["succeeded", "aborted", "canceled"].contains(&g["status"].as_str().unwrap_or("")) {
+            return g;
+        }
+    }
+    panic!("goal {id} did not finish");
+}
+
+#[tokio::test]
+async fn a_payload_is_gripped_carried_and_set_down_where_the_goal_put_it() {
+    let s = start_server(BIN, &["--speed", "20"]).await;
+    let (status, cell) = s.get("/api/payloads").await;
+    assert_eq!(status, 200, "{cell}");
+    assert_eq!(cell.as_array().map(Vec::len), Some(3), "{cell}");
+    let a = payload(&cell, "a");
+    assert_eq!(a["held"], false);
+    let (from, mass) = (vec3(&a["position"]), a["mass"].as_f64().unwrap());
+    assert!(mass > 0.0);
+    let to = [0.1, 0.25, 0.55];
+    let (status, g) = s
+        .post(
+            "/api/goals",
+            &json!({"waypoints": [
+                {"target": from, "action": "grip"},
+                {"target": to, "action": "release"},
+                {"target": [0.0, 0.0, 0.7]},
+            ]}),
+        )
+        .await;
+    assert_eq!(status, 201, "{g}");
+    assert_eq!(g["placements"], json!([]));
+    let id = g["id"].as_u64().unwrap();
+    // While carried: the state names it, and it is where the reflector is.
+    let held = s
+        .wait_for("/api/state", Duration::from_secs(60), |st| {
+            st["payload"] == "a"
+        })
+        .await;
+    assert_eq!(held["payload"], "a", "never held: {held}");
+    let (_, cell) = s.get("/api/payloads").await;
+    let a = payload(&cell, "a");
+    assert_eq!(a["held"], true, "{cell}");
+    assert!(dist(vec3(&a["position"]), from) < 0.05, "{cell}");
+    let done = long_poll(&s, id).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    let placements = done["placements"].as_array().expect("placements");
+    assert_eq!(placements.len(), 1, "{done}");
+    let p = &placements[0];
+    assert_eq!(p["name"], "a");
+    assert_eq!(vec3(&p["target"]), to);
+    let err = p["error"].as_f64().unwrap();
+    assert!(err < 1e-3, "set down {err} m off: {p}");
+    assert!((dist(vec3(&p["position"]), to) - err).abs() < 1e-12);
+    // It rests there now; nothing is held.
+    let (_, cell) = s.get("/api/payloads").await;
+    let a = payload(&cell, "a");
+    assert_eq!(a["held"], false);
+    assert_eq!(vec3(&a["position"]), vec3(&p["position"]));
+    assert!(s.state().await["payload"].is_null());
+}
+
+#[tokio::test]
+async fn a_grip_with_nothing_in_reach_and_a_release_with_nothing_held_abort_with_the_reason() {
+    let s = start_server(BIN, &["--speed", "20"]).await;
+    for (action, reason) in [("grip", "nothing_to_grip"), ("release", "nothing_held")] {
+        let (status, g) = s
+            .post(
+                "/api/goals",
+                &json!({"waypoints": [{"target": [0.05, 0.0, 0.65], "action": action}]}),
+            )
+            .await;
+        assert_eq!(status, 201, "{g}");
+        let done = long_poll(&s, g["id"].as_u64().unwrap()).await;
+        assert_eq!(done["status"], "aborted", "{done}");
+        assert_eq!(done["reason"], reason, "{done}");
+        // The robot holds where it is: at the leg's end.
+        let st = s.state().await;
+        assert_eq!(st["mode"], "holding", "{st}");
+        assert!(
+            dist(vec3(&st["reference"]), [0.05, 0.0, 0.65]) < 1e-6,
+            "{st}"
+        );
+    }
+    // An unknown action is a 400 naming it, and nothing is queued.
+    let (status, e) = s
+        .post(
+            "/api/goals",
+            &json!({"waypoints": [{"target": [0.05, 0.0, 0.65], "action": "throw"}]}),
+        )
+        .await;
+    assert_eq!(status, 400, "{e}");
+    assert!(e["message"].as_str().unwrap().contains("throw"), "{e}");
+    let (_, all) = s.get("/api/goals").await;
+    assert_eq!(all.as_array().map(Vec::len), Some(2), "{all}");
+}
