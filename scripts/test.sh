@@ -11,15 +11,24 @@ scripts/setup.sh
 cargo build --all-targets --locked
 cargo test --locked
 scripts/fuzz-api.sh target/debug/cabletwin
+# A server on a free port at `--speed $1`; sets $port and $server.
+serve() {
+  port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+  log=$(mktemp)
+  ./target/debug/cabletwin serve --listen "127.0.0.1:$port" --speed "$1" >"$log" 2>&1 &
+  server=$!
+  trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true' EXIT
+  for _ in $(seq 1 100); do
+    curl -fs "http://127.0.0.1:$port/api/health" >/dev/null 2>&1 && break
+    sleep 0.2
+  done
+  curl -fs "http://127.0.0.1:$port/api/health" >/dev/null || { echo "server did not start:"; cat "$log"; exit 1; }
+}
+# The orchestrator example runs the built-in cell's job (sped up 20x) and
+# fails if a goal does not succeed or a placement misses by over 1 mm.
+serve 20
+python3 examples/pick_and_place.py --url "http://127.0.0.1:$port"
+kill $server; wait $server 2>/dev/null || true
 # Browser test: a real server on a free port, sped up 5x.
-port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
-log=$(mktemp)
-./target/debug/cabletwin serve --listen "127.0.0.1:$port" --speed 5 >"$log" 2>&1 &
-server=$!
-trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true' EXIT
-for _ in $(seq 1 100); do
-  curl -fs "http://127.0.0.1:$port/api/health" >/dev/null 2>&1 && break
-  sleep 0.2
-done
-curl -fs "http://127.0.0.1:$port/api/health" >/dev/null || { echo "server did not start:"; cat "$log"; exit 1; }
+serve 5
 CABLETWIN_URL="http://127.0.0.1:$port" node --test tests/browser/

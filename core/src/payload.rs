@@ -78,6 +78,9 @@ pub enum ActionError {
     /// The plant has no gripper (hardware without one).
     #[error("the plant has no gripper")]
     NoGripper,
+    /// The plant reports holding a payload the cell does not have.
+    #[error("the plant holds a payload the cell does not have")]
+    UnknownPayload,
 }
 
 impl ActionError {
@@ -88,6 +91,7 @@ impl ActionError {
             Self::AlreadyHolding => "already_holding",
             Self::NothingHeld => "nothing_held",
             Self::NoGripper => "no_gripper",
+            Self::UnknownPayload => "unknown_payload",
         }
     }
 }

@@ -48,6 +48,10 @@ use cabletwin_core::trajectory::Profile;
 
 pub use crate::control::{Settle, MIN_DWELL_S};
 
+/// How long the gripper may take to answer a request, s (simulated time);
+/// longer aborts the goal with `gripper_timeout`.
+pub const GRIPPER_TIMEOUT_S: f64 = 2.0;
+
 /// Goals the loop holds in its queue at most.
 pub const QUEUE_CAPACITY: usize = 256;
 
@@ -235,6 +239,8 @@ struct ActiveGoal {
     target: Vector3<f64>,
     /// Its action once settled there, and the payload the plan expects.
     action: Option<(Action, Option<usize>)>,
+    /// A gripper request standing, and since when.
+    gripping: Option<(Action, f64)>,
     /// The stages after it.
     rest: VecDeque<Stage>,
     watch: SettleWatch,
@@ -268,6 +274,8 @@ pub struct ControlLoop {
     settle_dwell_s: f64,
     /// The cell's payload names (the state's `payload`).
     payload_names: Vec<crate::snapshot::PayloadName>,
+    /// Their masses, kg.
+    payload_masses: Vec<f64>,
     fault: Option<FaultReason>,
     forces: [f64; 3],
     lengths: [f64; 3],
@@ -294,11 +302,12 @@ impl ControlLoop {
     ) -> Self {
         let hold = pilot.hold_forces();
         let settle_dwell_s = dwell_s(cfg.l, cfg.g);
-        let payload_names = cfg
-            .effective_payloads()
+        let cell = cfg.effective_payloads();
+        let payload_names = cell
             .iter()
             .map(|p| crate::snapshot::PayloadName::new(&p.name))
             .collect();
+        let payload_masses = cell.iter().map(|p| p.mass).collect();
         Self {
             cfg,
             plant,
@@ -312,6 +321,7 @@ impl ControlLoop {
             replanning: None,
             settle_dwell_s,
             payload_names,
+            payload_masses,
             fault: None,
             forces: hold,
             lengths: [0.0; 3],
@@ -512,7 +522,13 @@ impl ControlLoop {
                     Ok(fresh)
                 } else if self.plant.reset_fault() {
                     self.fault = None;
-                    Ok(Box::new(self.pilot.restart(*fresh)))
+                    let old = self.pilot.restart(*fresh);
+                    // The fresh controller starts bare: it carries what the
+                    // gripper still holds.
+                    if let Some(kg) = self.held.and_then(|i| self.payload_masses.get(i)) {
+                        self.pilot.carry(*kg);
+                    }
+                    Ok(Box::new(old))
                 } else {
                     Err(CommandError::PlantSilent)
                 };
@@ -609,6 +625,7 @@ impl ControlLoop {
             id,
             target,
             action: action.map(|a| (a, payload)),
+            gripping: None,
             rest: VecDeque::from(rest),
             watch: SettleWatch::new(settle, self.settle_dwell_s),
             canceling: false,
@@ -701,67 +718,100 @@ impl ControlLoop {
         let id = a.id;
         let e = self.pilot.estimate();
         let err = (a.target - e.reflector).norm();
-        if a.canceling {
+        if a.canceling && a.gripping.is_none() {
             self.active = None;
             self.pilot.hold();
             self.emit(id, GoalStatus::Canceled, Some(err), Some("canceled"));
             self.start_next();
             return;
         }
+        if let Some((action, since)) = a.gripping {
+            let target = a.target;
+            match self.plant.gripper_done() {
+                None if now - since > GRIPPER_TIMEOUT_S => {
+                    self.abort(id, err, "gripper_timeout");
+                }
+                None => {}
+                Some(Err(e)) => self.abort(id, err, e.reason()),
+                Some(Ok(done)) => {
+                    self.gripped(id, action, done, target);
+                    self.next_stage(id, err);
+                }
+            }
+            return;
+        }
         match a.watch.update(now, err, e.theta.hypot(e.phi)) {
             Verdict::Waiting => {}
-            Verdict::TimedOut(reason) => {
+            Verdict::TimedOut(reason) => self.abort(id, err, reason),
+            Verdict::Settled => match a.action.take() {
+                None => self.next_stage(id, err),
+                Some((action, prefer)) => {
+                    match self
+                        .plant
+                        .gripper_request(action, self.cfg.grip_radius, prefer)
+                    {
+                        Ok(()) => {
+                            if let Some(a) = self.active.as_mut() {
+                                a.gripping = Some((action, now));
+                            }
+                            // The simulated gripper answers at once.
+                            self.goal_progress();
+                        }
+                        Err(e) => self.abort(id, err, e.reason()),
+                    }
+                }
+            },
+        }
+    }
+
+    /// Aborts the active goal; the robot holds where it is.
+    fn abort(&mut self, id: u64, err: f64, reason: &'static str) {
+        self.active = None;
+        self.emit(id, GoalStatus::Aborted, Some(err), Some(reason));
+        self.start_next();
+    }
+
+    /// The active goal's next stage, or its success after the last.
+    fn next_stage(&mut self, id: u64, err: f64) {
+        let Some(a) = self.active.as_mut() else {
+            return;
+        };
+        match a.rest.pop_front() {
+            Some(next) if !a.canceling => {
+                a.target = next.path.end();
+                a.action = next.action.map(|x| (x, next.payload));
+                a.gripping = None;
+                a.watch.restart();
+                self.pilot.follow(next.path);
+            }
+            // Canceled while the gripper worked: at rest, canceled.
+            Some(_) => {
                 self.active = None;
-                self.emit(id, GoalStatus::Aborted, Some(err), Some(reason));
+                self.emit(id, GoalStatus::Canceled, Some(err), Some("canceled"));
                 self.start_next();
             }
-            Verdict::Settled => {
-                if let Some((action, payload)) = a.action.take() {
-                    let target = a.target;
-                    if let Err(reason) = self.act(id, action, payload, target) {
-                        // The robot holds where it is.
-                        self.active = None;
-                        self.emit(id, GoalStatus::Aborted, Some(err), Some(reason));
-                        self.start_next();
-                        return;
-                    }
-                }
-                let Some(a) = self.active.as_mut() else {
-                    return;
-                };
-                match a.rest.pop_front() {
-                    Some(next) => {
-                        a.target = next.path.end();
-                        a.action = next.action.map(|x| (x, next.payload));
-                        a.watch.restart();
-                        self.pilot.follow(next.path);
-                    }
-                    None => {
-                        self.active = None;
-                        self.emit(id, GoalStatus::Succeeded, Some(err), None);
-                        self.start_next();
-                    }
-                }
+            None => {
+                self.active = None;
+                self.emit(id, GoalStatus::Succeeded, Some(err), None);
+                self.start_next();
             }
         }
     }
 
-    /// Closes or opens the gripper (the reflector has settled at `target`):
-    /// the plant does it, the controller's model takes the new mass at once,
-    /// and the collector hears of it. Err: the goal's abort reason.
-    fn act(
+    /// The gripper closed or opened (the reflector settled at `target`):
+    /// the controller's model takes the new mass at once, and the collector
+    /// hears of it.
+    fn gripped(
         &mut self,
         id: u64,
         action: Action,
-        prefer: Option<usize>,
+        done: crate::plant::Gripped,
         target: Vector3<f64>,
-    ) -> Result<(), &'static str> {
-        let done = match action {
-            Action::Grip => self.plant.grip(self.cfg.grip_radius, prefer),
-            Action::Release => self.plant.release(),
-        }
-        .map_err(|e| e.reason())?;
+    ) {
         self.pilot.carry(done.carried_kg);
+        let position = done
+            .position
+            .unwrap_or_else(|| self.pilot.estimate().reflector.into());
         let ev = GoalEvent {
             id,
             status: GoalStatus::Active,
@@ -771,7 +821,7 @@ impl ControlLoop {
             action: Some(ActionDone {
                 action,
                 payload: done.payload,
-                position: done.position,
+                position,
                 target: target.into(),
             }),
         };
@@ -782,7 +832,9 @@ impl ControlLoop {
             Action::Grip => Some(done.payload),
             Action::Release => None,
         };
-        Ok(())
+        if let Some(a) = self.active.as_mut() {
+            a.gripping = None;
+        }
     }
 
     fn snapshot(&self, misses: u64) -> Snapshot {

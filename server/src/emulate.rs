@@ -4,8 +4,10 @@
 //! Once per control period (absolute deadlines, [`crate::ticker`]): drain the
 //! socket and keep the newest valid command frame; while commands arrive
 //! (one within the last `watchdog_periods` periods) apply its forces and
-//! advance the simulation one period; then send a sensor frame (cable
-//! lengths, tracker path lengths, the simulated time as timestamp) to the
+//! advance the simulation one period, and carry out a new gripper request
+//! (each request id once) on the simulated payloads; then send a sensor frame
+//! (cable lengths, tracker path lengths, the simulated time as timestamp, the
+//! gripper's state) to the
 //! peer: the fixed `--peer`, or the address the latest command came from.
 //! Without commands the simulation stands still (the drives' brakes hold)
 //! and sensor frames keep going to the last peer, so a server can recover.
@@ -18,8 +20,9 @@ use std::time::Duration;
 
 use nalgebra::Vector3;
 
+use crate::control::Action;
 use crate::control::{Config, SimPlant};
-use crate::protocol::{self, Frame, SensorFrame};
+use crate::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
 use crate::ticker::Ticker;
 
 /// Counters of an emulator run.
@@ -78,6 +81,7 @@ impl Emulator {
         let mut last_seq: Option<u64> = None;
         let mut last_cmd_period: Option<u64> = None;
         let mut forces = [0.0; 3];
+        let mut gripper = GripperState::default();
         let mut seq = 0u64;
         let mut time = 0.0;
         let mut stats = EmulatorStats::default();
@@ -93,6 +97,29 @@ impl Emulator {
                             if new_client || protocol::is_newer(last_seq, c.sequence) {
                                 last_seq = Some(c.sequence);
                                 forces = c.forces;
+                                // Each gripper request id is carried out once.
+                                if let Some(action) =
+                                    c.gripper.action.filter(|_| c.gripper.id != gripper.ack)
+                                {
+                                    gripper.ack = c.gripper.id;
+                                    let prefer = c.gripper.prefer.map(usize::from);
+                                    let done = match action {
+                                        Action::Grip => sim.grip(cfg.grip_radius, prefer),
+                                        Action::Release => sim.release(),
+                                    };
+                                    gripper.outcome = match done {
+                                        Ok(_) => GripOutcome::Done,
+                                        Err(crate::control::ActionError::NothingToGrip) => {
+                                            GripOutcome::NothingToGrip
+                                        }
+                                        Err(crate::control::ActionError::AlreadyHolding) => {
+                                            GripOutcome::AlreadyHolding
+                                        }
+                                        Err(_) => GripOutcome::NothingHeld,
+                                    };
+                                    gripper.held =
+                                        sim.payloads().held().and_then(|i| u8::try_from(i).ok());
+                                }
                                 last_cmd_period = Some(stats.periods);
                                 stats.commands += 1;
                                 if self.opts.peer.is_none() {
@@ -121,6 +148,7 @@ impl Emulator {
                     timestamp: time,
                     cable_lengths: m.cable_lengths.into(),
                     tracker_paths: m.tracker_paths,
+                    gripper,
                 }
                 .encode();
                 if self.socket.send_to(&frame, to).is_ok() {

@@ -8,7 +8,7 @@
 //! and [`crate::udp_plant::UdpPlant`] (hardware, or `cabletwin emulate`, over
 //! the protocol of [`crate::protocol`]).
 
-use crate::control::{ActionError, Config, Measurement, SimPlant};
+use crate::control::{Action, ActionError, Config, Measurement, SimPlant};
 use nalgebra::Vector3;
 use thiserror::Error;
 
@@ -71,8 +71,9 @@ pub struct Gripped {
     pub payload: usize,
     /// The mass the reflector carries from now on, kg.
     pub carried_kg: f64,
-    /// Where the reflector (and so the payload) is, m.
-    pub position: [f64; 3],
+    /// Where the payload is (the true reflector of a simulated plant; none
+    /// on hardware, where the estimate is the best there is), m.
+    pub position: Option<[f64; 3]>,
 }
 
 /// A plant the control loop drives. Implementations do not block and do not
@@ -98,16 +99,23 @@ pub trait Plant: Send {
     fn reset_fault(&mut self) -> bool;
     /// Shuts down.
     fn finalize(&mut self) {}
-    /// Closes the gripper on the payload resting within `radius` of the
-    /// reflector (`prefer`: the one the goal was planned for, if in reach).
-    /// Called on an event (a settled goal stage), never per tick.
-    fn grip(&mut self, radius: f64, prefer: Option<usize>) -> Result<Gripped, ActionError> {
-        let _ = (radius, prefer);
+    /// Asks the gripper to grip (the payload resting within `radius` of the
+    /// reflector; `prefer`: the one the goal was planned for, if in reach)
+    /// or release. The answer comes from [`Plant::gripper_done`], at once
+    /// on the simulated plant, some periods later over the link. Called on
+    /// an event (a settled goal stage), never in a steady tick.
+    fn gripper_request(
+        &mut self,
+        action: Action,
+        radius: f64,
+        prefer: Option<usize>,
+    ) -> Result<(), ActionError> {
+        let _ = (action, radius, prefer);
         Err(ActionError::NoGripper)
     }
-    /// Opens the gripper: the held payload stays where the reflector is.
-    fn release(&mut self) -> Result<Gripped, ActionError> {
-        Err(ActionError::NoGripper)
+    /// The outcome of the standing gripper request, once there is one.
+    fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
+        None
     }
 }
 
@@ -116,6 +124,8 @@ pub trait Plant: Send {
 pub struct SimPlantAdapter {
     sim: SimPlant,
     state: PlantState,
+    /// The outcome of the last gripper request, until collected.
+    gripper: Option<Result<Gripped, ActionError>>,
 }
 
 impl SimPlantAdapter {
@@ -124,6 +134,7 @@ impl SimPlantAdapter {
         Self {
             sim: SimPlant::new(config),
             state: PlantState::Active,
+            gripper: None,
         }
     }
 }
@@ -158,20 +169,28 @@ impl Plant for SimPlantAdapter {
     fn finalize(&mut self) {
         self.state = PlantState::Finalized;
     }
-    fn grip(&mut self, radius: f64, prefer: Option<usize>) -> Result<Gripped, ActionError> {
-        let payload = self.sim.grip(radius, prefer)?;
-        Ok(Gripped {
-            payload,
-            carried_kg: self.sim.payloads().mass(payload),
-            position: self.sim.truth().reflector.into(),
-        })
+    fn gripper_request(
+        &mut self,
+        action: Action,
+        radius: f64,
+        prefer: Option<usize>,
+    ) -> Result<(), ActionError> {
+        let sim = &mut self.sim;
+        self.gripper = Some(match action {
+            Action::Grip => sim.grip(radius, prefer).map(|payload| Gripped {
+                payload,
+                carried_kg: sim.payloads().mass(payload),
+                position: Some(sim.truth().reflector.into()),
+            }),
+            Action::Release => sim.release().map(|payload| Gripped {
+                payload,
+                carried_kg: 0.0,
+                position: Some(sim.payloads().rest(payload).into()),
+            }),
+        });
+        Ok(())
     }
-    fn release(&mut self) -> Result<Gripped, ActionError> {
-        let payload = self.sim.release()?;
-        Ok(Gripped {
-            payload,
-            carried_kg: 0.0,
-            position: self.sim.payloads().rest(payload).into(),
-        })
+    fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
+        self.gripper.take()
     }
 }

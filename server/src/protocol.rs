@@ -2,7 +2,10 @@
 //! the control server and a plant (the real robot's drive computer, or
 //! `cabletwin emulate`).
 //!
-//! # Wire format, version 1
+//! # Wire format, version 2
+//!
+//! Version 2 adds the gripper to version 1's frames (8 bytes at the end of
+//! each); a version 1 frame is refused with the version named.
 //!
 //! One frame per UDP datagram. All integers and floats are little-endian;
 //! floats are IEEE 754 binary64. Every frame starts with the same 16-byte
@@ -11,24 +14,38 @@
 //! | offset | size | field | value |
 //! | --- | --- | --- | --- |
 //! | 0 | 4 | magic | ASCII `CTWN` (`0x43 0x54 0x57 0x4e`) |
-//! | 4 | 1 | version | `1` |
+//! | 4 | 1 | version | `2` |
 //! | 5 | 1 | kind | `1` = sensor frame, `2` = command frame |
 //! | 6 | 2 | reserved | `0` (a receiver ignores it; a sender writes 0) |
 //! | 8 | 8 | sequence | `u64`, incremented by one per frame by its sender |
 //!
-//! **Sensor frame** (`kind = 1`, plant → server, 80 bytes):
+//! **Sensor frame** (`kind = 1`, plant → server, 88 bytes):
 //!
 //! | offset | size | field |
 //! | --- | --- | --- |
 //! | 16 | 8 | timestamp: the plant's clock, seconds (`f64`) |
 //! | 24 | 24 | cable lengths `l_1, l_2, l_3`, metres (3 × `f64`) |
 //! | 48 | 32 | laser tracker beam path lengths `d_1 .. d_4`, metres (4 × `f64`) |
+//! | 80 | 4 | gripper ack: the id of the last gripper request carried out (`u32`, 0: none yet) |
+//! | 84 | 1 | its outcome: `0` done, `1` nothing to grip, `2` already holding, `3` nothing held |
+//! | 85 | 1 | held: index of the payload the gripper holds in the cell's list, `255` none |
+//! | 86 | 2 | reserved, `0` |
 //!
-//! **Command frame** (`kind = 2`, server → plant, 40 bytes):
+//! **Command frame** (`kind = 2`, server → plant, 48 bytes):
 //!
 //! | offset | size | field |
 //! | --- | --- | --- |
 //! | 16 | 24 | cable forces `F_1, F_2, F_3`, newtons (3 × `f64`) |
+//! | 40 | 4 | gripper request id (`u32`, 0: none ever); one more for each new request |
+//! | 44 | 1 | its action: `0` none, `1` grip, `2` release |
+//! | 45 | 1 | for a grip, the payload the server expects (index, `255`: the nearest in reach) |
+//! | 46 | 2 | reserved, `0` |
+//!
+//! The server repeats a request in every command frame until a sensor
+//! frame acknowledges its id (a lost frame loses nothing); the plant carries
+//! out each id once, and reports what the gripper holds in every frame. The
+//! payload indices are those of the cell the server and the plant are
+//! configured with (the same `[[payloads]]`).
 //!
 //! # Rules
 //!
@@ -55,13 +72,13 @@ use thiserror::Error;
 /// The four magic bytes at the start of every frame.
 pub const MAGIC: [u8; 4] = *b"CTWN";
 /// The protocol version this module speaks.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Size of the common header.
 pub const HEADER_LEN: usize = 16;
 /// Size of a sensor frame.
-pub const SENSOR_LEN: usize = HEADER_LEN + 8 + 3 * 8 + 4 * 8;
+pub const SENSOR_LEN: usize = HEADER_LEN + 8 + 3 * 8 + 4 * 8 + 8;
 /// Size of a command frame.
-pub const COMMAND_LEN: usize = HEADER_LEN + 3 * 8;
+pub const COMMAND_LEN: usize = HEADER_LEN + 3 * 8 + 8;
 /// The largest frame of this version (a receive buffer of this size suffices;
 /// receivers use a larger one to detect oversized datagrams).
 pub const MAX_FRAME_LEN: usize = SENSOR_LEN;
@@ -72,6 +89,42 @@ pub const SEQUENCE_RESTART_WINDOW: u64 = 1000;
 pub const KIND_SENSOR: u8 = 1;
 /// Frame kind byte of a command frame.
 pub const KIND_COMMAND: u8 = 2;
+
+/// What became of a gripper request (sensor frame byte 84).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GripOutcome {
+    /// Carried out.
+    #[default]
+    Done,
+    /// A grip found no payload in reach.
+    NothingToGrip,
+    /// A grip while holding one.
+    AlreadyHolding,
+    /// A release while holding nothing.
+    NothingHeld,
+}
+
+/// The gripper as the plant reports it in each sensor frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GripperState {
+    /// Id of the last request carried out (0: none yet).
+    pub ack: u32,
+    /// Its outcome.
+    pub outcome: GripOutcome,
+    /// Index of the held payload.
+    pub held: Option<u8>,
+}
+
+/// A gripper request in a command frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GripRequest {
+    /// Request id (0: none ever).
+    pub id: u32,
+    /// `None`: no request.
+    pub action: Option<crate::control::Action>,
+    /// For a grip, the payload the server expects.
+    pub prefer: Option<u8>,
+}
 
 /// Plant → server: what the robot measured at `timestamp`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -84,6 +137,8 @@ pub struct SensorFrame {
     pub cable_lengths: [f64; 3],
     /// Laser tracker beam path lengths, metres.
     pub tracker_paths: [f64; 4],
+    /// The gripper.
+    pub gripper: GripperState,
 }
 
 /// Server → plant: the cable forces to apply from now on.
@@ -93,6 +148,8 @@ pub struct CommandFrame {
     pub sequence: u64,
     /// Cable forces, newtons.
     pub forces: [f64; 3],
+    /// The gripper request standing.
+    pub gripper: GripRequest,
 }
 
 /// A decoded frame of either kind.
@@ -147,6 +204,14 @@ pub enum DecodeError {
         /// The field's name.
         field: &'static str,
     },
+    /// A byte field holds a value it cannot have.
+    #[error("field {field} holds {value}, not one of its values")]
+    BadValue {
+        /// The field's name.
+        field: &'static str,
+        /// The byte found.
+        value: u8,
+    },
 }
 
 fn header(kind: u8, sequence: u64, out: &mut [u8]) {
@@ -184,9 +249,21 @@ impl SensorFrame {
         put_f64s(&[self.timestamp], &mut out[16..24]);
         put_f64s(&self.cable_lengths, &mut out[24..48]);
         put_f64s(&self.tracker_paths, &mut out[48..80]);
+        let g = &self.gripper;
+        out[80..84].copy_from_slice(&g.ack.to_le_bytes());
+        out[84] = match g.outcome {
+            GripOutcome::Done => 0,
+            GripOutcome::NothingToGrip => 1,
+            GripOutcome::AlreadyHolding => 2,
+            GripOutcome::NothingHeld => 3,
+        };
+        out[85] = g.held.unwrap_or(NONE);
         out
     }
 }
+
+/// The byte for "no payload".
+pub const NONE: u8 = 255;
 
 impl CommandFrame {
     /// Encodes the frame.
@@ -194,8 +271,26 @@ impl CommandFrame {
         let mut out = [0u8; COMMAND_LEN];
         header(KIND_COMMAND, self.sequence, &mut out);
         put_f64s(&self.forces, &mut out[16..40]);
+        let g = &self.gripper;
+        out[40..44].copy_from_slice(&g.id.to_le_bytes());
+        out[44] = match g.action {
+            None => 0,
+            Some(crate::control::Action::Grip) => 1,
+            Some(crate::control::Action::Release) => 2,
+        };
+        out[45] = g.prefer.unwrap_or(NONE);
         out
     }
+}
+
+fn get_u32(bytes: &[u8], offset: usize) -> u32 {
+    let mut b = [0u8; 4];
+    b.copy_from_slice(&bytes[offset..offset + 4]);
+    u32::from_le_bytes(b)
+}
+
+fn index(byte: u8) -> Option<u8> {
+    (byte != NONE).then_some(byte)
 }
 
 /// Decodes one datagram: checks length, magic, version, kind and that every
@@ -240,11 +335,28 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
             for (i, d) in tracker_paths.iter_mut().enumerate() {
                 *d = get_f64(bytes, 48 + 8 * i, PATHS[i])?;
             }
+            let outcome = match bytes[84] {
+                0 => GripOutcome::Done,
+                1 => GripOutcome::NothingToGrip,
+                2 => GripOutcome::AlreadyHolding,
+                3 => GripOutcome::NothingHeld,
+                value => {
+                    return Err(DecodeError::BadValue {
+                        field: "gripper outcome",
+                        value,
+                    })
+                }
+            };
             Ok(Frame::Sensor(SensorFrame {
                 sequence,
                 timestamp,
                 cable_lengths,
                 tracker_paths,
+                gripper: GripperState {
+                    ack: get_u32(bytes, 80),
+                    outcome,
+                    held: index(bytes[85]),
+                },
             }))
         }
         KIND_COMMAND => {
@@ -260,7 +372,26 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
             for (i, f) in forces.iter_mut().enumerate() {
                 *f = get_f64(bytes, 16 + 8 * i, FORCES[i])?;
             }
-            Ok(Frame::Command(CommandFrame { sequence, forces }))
+            let action = match bytes[44] {
+                0 => None,
+                1 => Some(crate::control::Action::Grip),
+                2 => Some(crate::control::Action::Release),
+                value => {
+                    return Err(DecodeError::BadValue {
+                        field: "gripper action",
+                        value,
+                    })
+                }
+            };
+            Ok(Frame::Command(CommandFrame {
+                sequence,
+                forces,
+                gripper: GripRequest {
+                    id: get_u32(bytes, 40),
+                    action,
+                    prefer: index(bytes[45]),
+                },
+            }))
         }
         other => Err(DecodeError::UnknownKind { found: other }),
     }
@@ -286,15 +417,21 @@ mod tests {
             timestamp: 1.5,
             cable_lengths: [1.0, 1.25, -0.5],
             tracker_paths: [2.0, 2.5, 3.0, 3.5],
+            gripper: GripperState {
+                ack: 0x0a0b_0c0d,
+                outcome: GripOutcome::NothingHeld,
+                held: Some(2),
+            },
         }
     }
 
     #[test]
     fn sensor_frame_layout_is_little_endian_and_round_trips() {
         let bytes = sensor().encode();
-        assert_eq!(bytes.len(), 80);
+        assert_eq!(bytes.len(), 88);
         assert_eq!(&bytes[0..4], b"CTWN");
-        assert_eq!(bytes[4], 1);
+        assert_eq!(bytes[4], 2);
+        assert_eq!(&bytes[80..88], &[0x0d, 0x0c, 0x0b, 0x0a, 3, 2, 0, 0]);
         assert_eq!(bytes[5], 1);
         assert_eq!(&bytes[8..16], &[8, 7, 6, 5, 4, 3, 2, 1]);
         // 1.5 = 0x3FF8_0000_0000_0000
@@ -307,10 +444,16 @@ mod tests {
         let c = CommandFrame {
             sequence: 7,
             forces: [1.0, 2.0, 50.0],
+            gripper: GripRequest {
+                id: 3,
+                action: Some(crate::control::Action::Grip),
+                prefer: None,
+            },
         };
         let bytes = c.encode();
-        assert_eq!(bytes.len(), 40);
+        assert_eq!(bytes.len(), 48);
         assert_eq!(bytes[5], 2);
+        assert_eq!(&bytes[40..48], &[3, 0, 0, 0, 1, 255, 0, 0]);
         // 2.0 = 0x4000_0000_0000_0000, the second force at offset 24
         assert_eq!(&bytes[24..32], &[0, 0, 0, 0, 0, 0, 0, 0x40]);
         assert_eq!(decode(&bytes), Ok(Frame::Command(c)));
@@ -324,20 +467,29 @@ mod tests {
         b[0] = b'X';
         assert!(matches!(decode(&b), Err(DecodeError::BadMagic { .. })));
         let mut b = good;
-        b[4] = 2;
+        b[4] = 1;
         assert_eq!(
             decode(&b),
-            Err(DecodeError::UnsupportedVersion { found: 2 })
+            Err(DecodeError::UnsupportedVersion { found: 1 })
+        );
+        let mut b = good;
+        b[84] = 7;
+        assert_eq!(
+            decode(&b),
+            Err(DecodeError::BadValue {
+                field: "gripper outcome",
+                value: 7
+            })
         );
         let mut b = good;
         b[5] = 9;
         assert_eq!(decode(&b), Err(DecodeError::UnknownKind { found: 9 }));
         assert_eq!(
-            decode(&good[..79]),
+            decode(&good[..87]),
             Err(DecodeError::WrongLength {
                 kind: "sensor",
-                len: 79,
-                expected: 80
+                len: 87,
+                expected: 88
             })
         );
         let mut f = sensor();
@@ -351,10 +503,24 @@ mod tests {
         let c = CommandFrame {
             sequence: 1,
             forces: [1.0, f64::INFINITY, 1.0],
+            gripper: GripRequest::default(),
         };
         assert_eq!(
             decode(&c.encode()),
             Err(DecodeError::NonFinite { field: "forces[1]" })
+        );
+        let mut b = CommandFrame {
+            forces: [1.0; 3],
+            ..c
+        }
+        .encode();
+        b[44] = 3;
+        assert_eq!(
+            decode(&b),
+            Err(DecodeError::BadValue {
+                field: "gripper action",
+                value: 3
+            })
         );
     }
 
@@ -393,14 +559,14 @@ mod tests {
         /// decodes only into finite values (this reaches the float checks that
         /// pure random bytes rarely do).
         #[test]
-        fn random_payloads_decode_finite(kind in 1u8..=2, payload in proptest::collection::vec(any::<u8>(), 64)) {
+        fn random_payloads_decode_finite(kind in 1u8..=2, payload in proptest::collection::vec(any::<u8>(), 80)) {
             let len = if kind == KIND_SENSOR { SENSOR_LEN } else { COMMAND_LEN };
             let mut bytes = vec![0u8; len];
             header(kind, 42, &mut bytes);
             bytes[HEADER_LEN..].copy_from_slice(&payload[..len - HEADER_LEN]);
             match decode(&bytes) {
                 Ok(frame) => assert_finite(&frame),
-                Err(e) => assert!(matches!(e, DecodeError::NonFinite { .. }), "{e}"),
+                Err(e) => assert!(matches!(e, DecodeError::NonFinite { .. } | DecodeError::BadValue { .. }), "{e}"),
             }
         }
 
@@ -408,7 +574,8 @@ mod tests {
         #[test]
         fn finite_sensor_frames_round_trip(seq in any::<u64>(), t in -1e9f64..1e9,
             l in proptest::array::uniform3(-1e3f64..1e3), d in proptest::array::uniform4(-1e3f64..1e3)) {
-            let f = SensorFrame { sequence: seq, timestamp: t, cable_lengths: l, tracker_paths: d };
+            let gripper = GripperState { ack: seq as u32, outcome: GripOutcome::AlreadyHolding, held: (seq % 3 == 0).then_some((seq % 200) as u8) };
+            let f = SensorFrame { sequence: seq, timestamp: t, cable_lengths: l, tracker_paths: d, gripper };
             prop_assert_eq!(decode(&f.encode()), Ok(Frame::Sensor(f)));
         }
     }

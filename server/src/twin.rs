@@ -124,7 +124,8 @@ impl Twin {
                         "only the simulated plant runs faster than real time",
                     ));
                 }
-                let p = UdpPlant::connect(addr, cfg.watchdog_periods)
+                let masses = cfg.effective_payloads().iter().map(|p| p.mass).collect();
+                let p = UdpPlant::connect(addr, cfg.watchdog_periods, masses)
                     .map_err(|e| StartError::Udp(addr, e))?;
                 (Box::new(p), PlantKind::Udp)
             }

@@ -14,9 +14,9 @@
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
 
-use crate::control::Measurement;
-use crate::plant::{Plant, PlantError, PlantKind, PlantState};
-use crate::protocol::{self, CommandFrame, Frame, SensorFrame};
+use crate::control::{Action, ActionError, Measurement};
+use crate::plant::{Gripped, Plant, PlantError, PlantKind, PlantState};
+use crate::protocol::{self, CommandFrame, Frame, GripOutcome, GripRequest, SensorFrame};
 use nalgebra::Vector3;
 
 /// Counters of the UDP link.
@@ -44,13 +44,24 @@ pub struct UdpPlant {
     periods_silent: u32,
     tx_seq: u64,
     buf: [u8; 256],
+    /// The cell's payload masses, kg (the plant reports payloads by index).
+    masses: Vec<f64>,
+    /// The gripper request sent in every command frame until acknowledged.
+    request: GripRequest,
+    /// What the gripper held when the standing request was made.
+    held_at_request: Option<u8>,
     /// Link counters.
     pub stats: LinkStats,
 }
 
 impl UdpPlant {
-    /// Binds an ephemeral local port and connects it to the plant at `peer`.
-    pub fn connect(peer: SocketAddr, watchdog_periods: u32) -> std::io::Result<Self> {
+    /// Binds an ephemeral local port and connects it to the plant at `peer`,
+    /// whose cell has payloads of `masses` (kg, by index).
+    pub fn connect(
+        peer: SocketAddr,
+        watchdog_periods: u32,
+        masses: Vec<f64>,
+    ) -> std::io::Result<Self> {
         let local: SocketAddr = if peer.is_ipv4() {
             "0.0.0.0:0".parse().unwrap_or_else(|_| unreachable!())
         } else {
@@ -68,6 +79,9 @@ impl UdpPlant {
             periods_silent: 0,
             tx_seq: 0,
             buf: [0; 256],
+            masses,
+            request: GripRequest::default(),
+            held_at_request: None,
             stats: LinkStats::default(),
         })
     }
@@ -176,6 +190,7 @@ impl Plant for UdpPlant {
         let frame = CommandFrame {
             sequence: self.tx_seq,
             forces,
+            gripper: self.request,
         }
         .encode();
         match self.socket.send(&frame) {
@@ -201,6 +216,56 @@ impl Plant for UdpPlant {
     fn finalize(&mut self) {
         self.state = PlantState::Finalized;
     }
+
+    fn gripper_request(
+        &mut self,
+        action: Action,
+        _radius: f64,
+        prefer: Option<usize>,
+    ) -> Result<(), ActionError> {
+        self.held_at_request = self.last.and_then(|f| f.gripper.held);
+        // A fresh id, also past what the plant last acknowledged (it may
+        // have served an earlier server run).
+        let acked = self.last.map_or(0, |f| f.gripper.ack);
+        self.request = GripRequest {
+            id: self.request.id.max(acked).wrapping_add(1).max(1),
+            action: Some(action),
+            prefer: prefer.and_then(|i| u8::try_from(i).ok()),
+        };
+        Ok(())
+    }
+
+    fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
+        let action = self.request.action?;
+        let g = self.last?.gripper;
+        if g.ack != self.request.id {
+            return None;
+        }
+        // Carried out: stop asking (the plant does each id once anyway).
+        self.request.action = None;
+        let mass = |i: u8| self.masses.get(usize::from(i)).copied();
+        Some(match (g.outcome, action) {
+            (GripOutcome::Done, Action::Grip) => match g.held.and_then(|i| Some((i, mass(i)?))) {
+                Some((i, kg)) => Ok(Gripped {
+                    payload: usize::from(i),
+                    carried_kg: kg,
+                    position: None,
+                }),
+                None => Err(ActionError::UnknownPayload),
+            },
+            (GripOutcome::Done, Action::Release) => match self.held_at_request {
+                Some(i) if mass(i).is_some() => Ok(Gripped {
+                    payload: usize::from(i),
+                    carried_kg: 0.0,
+                    position: None,
+                }),
+                _ => Err(ActionError::UnknownPayload),
+            },
+            (GripOutcome::NothingToGrip, _) => Err(ActionError::NothingToGrip),
+            (GripOutcome::AlreadyHolding, _) => Err(ActionError::AlreadyHolding),
+            (GripOutcome::NothingHeld, _) => Err(ActionError::NothingHeld),
+        })
+    }
 }
 
 #[cfg(test)]
@@ -213,6 +278,7 @@ mod tests {
             timestamp: seq as f64 * 1e-3,
             cable_lengths: [l0, 1.2, 1.3],
             tracker_paths: [2.0, 2.1, 2.2, 2.3],
+            gripper: protocol::GripperState::default(),
         }
         .encode()
     }
@@ -222,7 +288,7 @@ mod tests {
     /// test drains with a bounded retry so it does not depend on timing.
     fn pair(watchdog: u32) -> (UdpSocket, UdpPlant) {
         let fake = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let plant = UdpPlant::connect(fake.local_addr().unwrap(), watchdog).unwrap();
+        let plant = UdpPlant::connect(fake.local_addr().unwrap(), watchdog, vec![0.1]).unwrap();
         (fake, plant)
     }
 
@@ -238,6 +304,67 @@ mod tests {
         panic!("no datagram arrived");
     }
 
+    /// The gripper request rides on every command frame until a sensor
+    /// frame acknowledges its id; the outcome then names the payload.
+    #[test]
+    fn a_gripper_request_is_repeated_until_acknowledged() {
+        let (fake, mut p) = pair(10_000);
+        p.write([1.0; 3]);
+        let mut buf = [0u8; 64];
+        let (_, from) = fake.recv_from(&mut buf).unwrap();
+        let reply = |ack: u32, outcome, held| {
+            SensorFrame {
+                sequence: u64::from(ack) + 10,
+                timestamp: 0.0,
+                cable_lengths: [1.0, 1.2, 1.3],
+                tracker_paths: [2.0, 2.1, 2.2, 2.3],
+                gripper: protocol::GripperState { ack, outcome, held },
+            }
+            .encode()
+        };
+        fake.send_to(&reply(0, GripOutcome::Done, None), from)
+            .unwrap();
+        read_until_fresh(&mut p).unwrap();
+        p.gripper_request(Action::Grip, 0.005, Some(0)).unwrap();
+        let sent = |fake: &UdpSocket, p: &mut UdpPlant| {
+            p.write([1.0; 3]);
+            let mut buf = [0u8; 64];
+            let (n, _) = fake.recv_from(&mut buf).unwrap();
+            match protocol::decode(&buf[..n]) {
+                Ok(Frame::Command(c)) => c.gripper,
+                other => panic!("{other:?}"),
+            }
+        };
+        for _ in 0..3 {
+            let g = sent(&fake, &mut p);
+            assert_eq!((g.id, g.action, g.prefer), (1, Some(Action::Grip), Some(0)));
+            assert_eq!(p.gripper_done(), None);
+        }
+        fake.send_to(&reply(1, GripOutcome::Done, Some(0)), from)
+            .unwrap();
+        read_until_fresh(&mut p).unwrap();
+        let done = p.gripper_done().unwrap().unwrap();
+        assert_eq!((done.payload, done.carried_kg), (0, 0.1));
+        assert_eq!(
+            sent(&fake, &mut p).action,
+            None,
+            "still asking after the ack"
+        );
+        // A release the plant refuses, with its reason.
+        p.gripper_request(Action::Release, 0.005, None).unwrap();
+        assert_eq!(sent(&fake, &mut p).id, 2);
+        fake.send_to(&reply(2, GripOutcome::NothingHeld, None), from)
+            .unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert_eq!(p.gripper_done(), Some(Err(ActionError::NothingHeld)));
+        // Holding a payload the cell does not have is refused.
+        p.gripper_request(Action::Grip, 0.005, None).unwrap();
+        fake.send_to(&reply(3, GripOutcome::Done, Some(7)), from)
+            .unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert_eq!(p.gripper_done(), Some(Err(ActionError::UnknownPayload)));
+    }
+
     #[test]
     fn newest_frame_wins_and_bad_frames_are_counted() {
         let (fake, mut p) = pair(10_000);
@@ -251,7 +378,8 @@ mod tests {
             protocol::decode(&buf[..n]),
             Ok(Frame::Command(CommandFrame {
                 sequence: 1,
-                forces: [1.0, 2.0, 3.0]
+                forces: [1.0, 2.0, 3.0],
+                gripper: GripRequest::default(),
             }))
         );
         fake.send_to(&frame(5, 1.5), from).unwrap();

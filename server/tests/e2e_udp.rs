@@ -99,3 +99,52 @@ async fn udp_plant_moves_the_robot_and_the_watchdog_trips() {
     assert_ne!(st["mode"], "fault", "{st}");
     assert!(st["fault_reason"].is_null());
 }
+
+/// Pick-and-place over the link: the gripper request rides on the command
+/// frames and the emulator's gripper answers in its sensor frames.
+#[tokio::test]
+async fn a_payload_is_picked_and_placed_over_udp() {
+    let _emu = start_emulator(BIN, "127.0.0.1:0", &[]);
+    let udp = _emu.addr.clone();
+    let s = start_server(BIN, &["--plant", &format!("udp://{udp}")]).await;
+    let (_, cell) = s.get("/api/payloads").await;
+    let a = cell
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "a")
+        .cloned()
+        .unwrap();
+    let from = vec3(&a["position"]);
+    let to = [from[0] - 0.02, from[1], from[2]];
+    let (status, g) = s
+        .post(
+            "/api/goals",
+            &json!({"waypoints": [
+                {"target": from, "action": "grip"},
+                {"target": to, "action": "release"},
+            ]}),
+        )
+        .await;
+    assert_eq!(status, 201, "{g}");
+    let id = g["id"].as_u64().unwrap();
+    let held = s
+        .wait_for("/api/state", Duration::from_secs(30), |st| {
+            st["payload"] == "a"
+        })
+        .await;
+    assert_eq!(held["payload"], "a", "never held over the link: {held}");
+    let g = s
+        .wait_for(&format!("/api/goals/{id}"), Duration::from_secs(30), |g| {
+            g["status"] != "queued" && g["status"] != "active"
+        })
+        .await;
+    assert_eq!(g["status"], "succeeded", "{g}");
+    let p = &g["placements"][0];
+    assert_eq!(p["name"], "a", "{g}");
+    assert!(p["error"].as_f64().unwrap() < 1e-3, "{g}");
+    let (_, cell) = s.get("/api/payloads").await;
+    let a = &cell[0];
+    assert_eq!(a["held"], false, "{cell}");
+    assert!(dist(vec3(&a["position"]), to) < 1e-3, "{cell}");
+}
