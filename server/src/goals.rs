@@ -351,6 +351,24 @@ impl GoalBook {
         self.cell.as_ref()
     }
 
+    /// Every payload as the Rerun scene shows it: name, where it rests (or
+    /// was picked up), held.
+    pub fn payload_marks(&self) -> Vec<(String, [f64; 3], bool)> {
+        self.cell.as_ref().map_or_else(Vec::new, |c| {
+            c.names
+                .iter()
+                .enumerate()
+                .map(|(i, n)| {
+                    (
+                        n.clone(),
+                        c.layout.rest(i).into(),
+                        c.layout.held() == Some(i),
+                    )
+                })
+                .collect()
+        })
+    }
+
     /// Where the payloads will be once the open goals' remaining actions
     /// are done (a new goal is planned against it).
     pub fn projected_layout(&self) -> Layout {

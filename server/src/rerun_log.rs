@@ -16,6 +16,8 @@
 //! | `world/reference` | Points3D | the reflector set point |
 //! | `world/planned_path` | LineStrips3D | the path of the goal last submitted |
 //! | `world/beams` | LineStrips3D | tracker → reflector beams |
+//! | `world/payloads` | Boxes3D | the resting payloads, named (updated at each grip and release) |
+//! | `world/payload_held` | Boxes3D | the held payload, at the reflector (cleared when none) |
 //! | `plots/pendulum/{theta,phi}` | Scalars | pendulum angles, rad |
 //! | `plots/forces/{f1,f2,f3}` | Scalars | commanded cable forces, N |
 //! | `plots/tracking_error/{x,y,z,norm}` | Scalars | reference − reflector, m |
@@ -42,9 +44,15 @@ pub enum RerunMsg {
         /// Points along the path.
         points: Vec<[f64; 3]>,
     },
+    /// The cell's payloads changed (and at start): `(name, position, held)`.
+    Payloads(Vec<(String, [f64; 3], bool)>),
     /// Finish the recording and end the thread.
     Finish,
 }
+
+/// Half the edge of a payload's box in the scene, m.
+const PAYLOAD_HALF: f32 = 0.015;
+const PAYLOAD_COLOR: (u8, u8, u8) = (190, 120, 60);
 
 /// Where the recording goes (any combination).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -386,9 +394,30 @@ fn logger(rec: RecordingStream, rx: Receiver<RerunMsg>, cfg: &Config) {
         tracing::warn!("rerun: {e}");
     }
     let mut failures = 0u64;
+    // The held payload's name, drawn at the reflector with each sample.
+    let mut held: Option<String> = None;
     for msg in rx.iter() {
         let r = match msg {
-            RerunMsg::Sample(s) => log_sample(&rec, cfg, &s),
+            RerunMsg::Sample(s) => log_sample(&rec, cfg, &s).and_then(|()| match &held {
+                Some(name) => rec.log(
+                    "world/payload_held",
+                    &payload_boxes([(name.as_str(), s.reflector)]),
+                ),
+                None => Ok(()),
+            }),
+            RerunMsg::Payloads(marks) => {
+                let was_held = held.is_some();
+                held = marks.iter().find(|m| m.2).map(|m| m.0.clone());
+                let resting = marks.iter().filter(|m| !m.2).map(|m| (m.0.as_str(), m.1));
+                rec.log("world/payloads", &payload_boxes(resting))
+                    .and_then(|()| {
+                        if was_held && held.is_none() {
+                            rec.log("world/payload_held", &rerun::Clear::flat())
+                        } else {
+                            Ok(())
+                        }
+                    })
+            }
             RerunMsg::Path { id, points } => rec.log(
                 "world/planned_path",
                 &LineStrips3D::new([points.iter().map(|p| v(*p)).collect::<Vec<_>>()])
@@ -409,6 +438,18 @@ fn logger(rec: RecordingStream, rx: Receiver<RerunMsg>, cfg: &Config) {
     }
     drop(rec);
     tracing::info!("rerun: recording finished");
+}
+
+/// Payloads as small named boxes around the point where they are gripped.
+fn payload_boxes<'a>(items: impl IntoIterator<Item = (&'a str, [f64; 3])>) -> rerun::Boxes3D {
+    let (names, centres): (Vec<&str>, Vec<[f32; 3]>) =
+        items.into_iter().map(|(n, p)| (n, v(p))).unzip();
+    let n = centres.len();
+    let (r, g, b) = PAYLOAD_COLOR;
+    rerun::Boxes3D::from_centers_and_half_sizes(centres, vec![[PAYLOAD_HALF; 3]; n])
+        .with_labels(names)
+        .with_colors([Color::from_rgb(r, g, b)])
+        .with_fill_mode(rerun::FillMode::Solid)
 }
 
 fn log_static(rec: &RecordingStream, cfg: &Config) -> rerun::RecordingStreamResult<()> {

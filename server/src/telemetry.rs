@@ -169,6 +169,10 @@ pub fn spawn_collector(
             // waits never registers with the channel, so the control loop's
             // `try_send` never has a waker lock to take (no priority
             // inversion on the real-time thread).
+            let payloads = |b: &GoalBook| crate::rerun_log::RerunMsg::Payloads(b.payload_marks());
+            if let (Some(tx), Ok(b)) = (&rerun, book.lock()) {
+                let _ = tx.try_send(payloads(&b));
+            }
             loop {
                 let mut open = false;
                 loop {
@@ -176,6 +180,9 @@ pub fn spawn_collector(
                         Ok(e) => {
                             if let Ok(mut b) = book.lock() {
                                 b.apply(&e);
+                                if let (Some(tx), Some(_)) = (&rerun, e.action) {
+                                    let _ = tx.try_send(payloads(&b));
+                                }
                             }
                             // Long polls (`GET /api/goals/{id}?wait=S`) look again.
                             book_changed.notify_waiters();

@@ -18,15 +18,26 @@ async fn rrd_file_is_written_and_readable() {
         &["--speed", "10", "--rerun-save", path.to_str().unwrap()],
     )
     .await;
-    let (status, _) = s
+    // A pick: the payloads are boxes in the scene, the held one at the reflector.
+    let (status, g) = s
         .post(
             "/api/goals",
-            &json!({"target": [0.05, 0.0, 0.7], "duration": 0.5}),
+            &json!({"waypoints": [
+                {"target": [0.35, 0.0, 0.55], "action": "grip"},
+                {"target": [0.35, 0.0, 0.6], "duration": 0.5},
+            ]}),
         )
         .await;
-    assert_eq!(status, 201);
+    assert_eq!(status, 201, "{g}");
+    let held = s
+        .wait_for("/api/state", Duration::from_secs(30), |v| {
+            v["payload"] == "a"
+        })
+        .await;
+    assert_eq!(held["payload"], "a", "{held}");
+    let t = held["time"].as_f64().unwrap();
     s.wait_for("/api/state", Duration::from_secs(30), |v| {
-        v["time"].as_f64().unwrap() > 1.5
+        v["time"].as_f64().unwrap() > t + 0.5
     })
     .await;
     assert!(
@@ -67,6 +78,8 @@ async fn rrd_file_is_written_and_readable() {
         "/world/reflector",
         "/world/reference",
         "/world/planned_path",
+        "/world/payloads",
+        "/world/payload_held",
         "/plots/pendulum/theta",
         "/plots/forces/f1",
         "/plots/tracking_error/norm",
