@@ -14,6 +14,8 @@ let config = null;
 let latest = null;
 let frameDirty = false;
 let goals = [];
+let payloads = []; // GET /api/payloads: [{name, mass, position, held}]
+let lastHeld; // the state's `payload` last seen (undefined before the first frame)
 let lastSaturation = null; // {t: sim time, wall: ms}
 
 // ---------- views and plots ----------
@@ -56,6 +58,12 @@ function onState(s) {
   plots.error.push(s.time, [scaled(en, 1e3)]);
   plots.errorXyz.push(s.time, [0, 1, 2].map((i) => scaled(e[i], 1e3)));
   if (s.saturated === true) lastSaturation = { t: s.time, wall: performance.now() };
+  // a grip or a release: the polled list is stale at once
+  const held = typeof s.payload === 'string' ? s.payload : null;
+  if (held !== lastHeld) {
+    lastHeld = held;
+    refreshPayloads();
+  }
 }
 
 const scaled = (v, k) => (num(v) === null ? null : v * k);
@@ -89,6 +97,9 @@ function renderState() {
   setText('sim-time', fixed(s.time, 3));
   const mode = typeof s.mode === 'string' ? s.mode : '—';
   renderMode();
+  const held = typeof s.payload === 'string' && s.payload ? s.payload : '';
+  setText('payload', held || 'none');
+  $('payload').dataset.payload = held;
   const fault = mode === 'fault';
   $('fault-banner').hidden = !fault;
   setText('fault-reason', fault ? s.fault_reason || 'no reason given' : '');
@@ -122,6 +133,7 @@ function renderState() {
   setText('leg-err', smallLength(norm(e)));
   ['x', 'y', 'z'].forEach((a, i) => setText(`leg-e${a}`, `${mm(e?.[i])} mm`));
   renderActiveGoal();
+  renderPayloadRows();
   for (const v of views) v.setState(s);
 }
 
@@ -168,6 +180,7 @@ async function loadConfig() {
     if (r.status !== 200 || !r.body || typeof r.body !== 'object') return;
     config = r.body;
     for (const v of views) v.setConfig(config);
+    if (!ppFilled) fillPlace();
     const fmin = num(config.force_min);
     const fmax = num(config.force_max);
     setText('force-min', fixed(fmin, 1));
@@ -252,6 +265,7 @@ function onOpen() {
   loadHealth();
   if (!gainsForm.dirty) loadGains();
   refreshGoals();
+  refreshPayloads();
 }
 
 const link = new Link({ rate: 30, onState, onStatus, onOpen });
@@ -311,9 +325,69 @@ setInterval(refreshGoals, 1000);
 
 const OPEN_STATUSES = new Set(['queued', 'active']);
 
-function goalTargets(g) {
-  if (Array.isArray(g.waypoints) && g.waypoints.length) return g.waypoints.map((w) => w && w.target).filter(Array.isArray);
-  return Array.isArray(g.target) ? [g.target] : [];
+/** The legs of a goal, in order: [{target, action}] (action 'grip', 'release' or null). */
+function goalLegs(g) {
+  if (Array.isArray(g.waypoints) && g.waypoints.length) {
+    return g.waypoints
+      .filter((w) => w && Array.isArray(w.target))
+      .map((w) => ({ target: w.target, action: typeof w.action === 'string' && w.action ? w.action : null }));
+  }
+  return Array.isArray(g.target) ? [{ target: g.target, action: null }] : [];
+}
+
+/** The target cell: one target; waypoints as "N waypoints → last"; legs with actions one per line, marked. */
+function renderTargetCell(td, g) {
+  const legs = goalLegs(g);
+  const key = JSON.stringify(legs);
+  if (td.dataset.key === key) return;
+  td.dataset.key = key;
+  td.replaceChildren();
+  if (!legs.length) {
+    td.textContent = '—';
+  } else if (!legs.some((l) => l.action)) {
+    td.textContent = legs.length > 1 ? `${legs.length} waypoints → ${vecM(legs[legs.length - 1].target)}` : vecM(legs[0].target);
+  } else {
+    const ol = document.createElement('ol');
+    ol.className = 'legs';
+    for (const l of legs) {
+      const li = document.createElement('li');
+      li.append(document.createTextNode(vecM(l.target)));
+      if (l.action) {
+        const a = document.createElement('span');
+        a.className = 'act';
+        a.dataset.action = l.action;
+        a.textContent = l.action;
+        li.append(' ', a);
+      }
+      ol.append(li);
+    }
+    td.append(ol);
+  }
+}
+
+/** The placements cell: "a 12.3 µm" per release done. */
+function renderPlacementsCell(td, g) {
+  const list = Array.isArray(g.placements) ? g.placements.filter((p) => p && typeof p.name === 'string') : [];
+  const key = JSON.stringify(list.map((p) => [p.name, p.error]));
+  if (td.dataset.key === key) return;
+  td.dataset.key = key;
+  td.replaceChildren();
+  if (!list.length) {
+    td.textContent = '—';
+    return;
+  }
+  list.forEach((p, i) => {
+    const span = document.createElement('span');
+    span.className = 'placement';
+    span.dataset.payload = p.name;
+    span.dataset.testid = `placement-${g.id}-${p.name}`;
+    span.title = `set down at ${vecM(p.position)}, target ${vecM(p.target)}`;
+    const b = document.createElement('b');
+    b.textContent = p.name;
+    span.append(b, ` ${smallLength(p.error)}`);
+    if (i) td.append(document.createElement('br'));
+    td.append(span);
+  });
 }
 
 function renderGoals() {
@@ -329,7 +403,7 @@ function renderGoals() {
       tr = document.createElement('tr');
       tr.dataset.goalId = key;
       tr.dataset.testid = `goal-row-${key}`;
-      tr.innerHTML = '<td class="num"></td><td><span class="badge small"></span></td><td class="num"></td><td></td><td class="num"></td><td></td>';
+      tr.innerHTML = '<td class="num"></td><td><span class="badge small"></span></td><td class="num"></td><td></td><td class="num"></td><td class="num"></td><td></td>';
       const btn = document.createElement('button');
       btn.type = 'button';
       btn.className = 'btn small';
@@ -337,7 +411,7 @@ function renderGoals() {
       btn.setAttribute('aria-label', `Cancel goal ${key}`);
       btn.dataset.testid = `goal-cancel-${key}`;
       btn.addEventListener('click', () => cancelGoal(g.id));
-      tr.cells[5].append(btn);
+      tr.cells[6].append(btn);
     }
     rows.delete(key);
     tr.dataset.status = g.status;
@@ -349,11 +423,11 @@ function renderGoals() {
     const badge = cells[1].firstChild;
     set(badge, String(g.status));
     badge.dataset.status = g.status;
-    const tg = goalTargets(g);
-    set(cells[2], tg.length > 1 ? `${tg.length} waypoints → ${vecM(tg[tg.length - 1])}` : tg.length ? vecM(tg[0]) : '—');
+    renderTargetCell(cells[2], g);
     set(cells[3], g.frame === 'connection_point' ? 'conn. point' : g.frame || 'reflector');
     set(cells[4], num(g.final_error) !== null ? smallLength(g.final_error) : Array.isArray(g.final_error) ? smallLength(norm(g.final_error)) : '—');
-    const btn = cells[5].firstChild;
+    renderPlacementsCell(cells[5], g);
+    const btn = cells[6].firstChild;
     const hide = !OPEN_STATUSES.has(g.status);
     if (hide && document.activeElement === btn) $('goals-table').focus(); // keep keyboard focus in the table
     btn.hidden = hide;
@@ -362,16 +436,17 @@ function renderGoals() {
     prev = tr;
   }
   for (const tr of rows.values()) tr.remove();
-  if (!shown.length) body.innerHTML = '<tr class="empty"><td colspan="6">no goals yet</td></tr>';
+  if (!shown.length) body.innerHTML = '<tr class="empty"><td colspan="7">no goals yet</td></tr>';
 
   // planned path: active then queued goals, in the order they will run
   const l = config && num(config.l) !== null ? config.l : 0;
   const path = [];
   for (const g of goals) {
     if (!OPEN_STATUSES.has(g.status)) continue;
-    for (const t of goalTargets(g)) {
+    for (const { target: t, action } of goalLegs(g)) {
       const cp = g.frame === 'connection_point';
-      path.push({ point: cp ? [t[0], t[1], t[2] - l] : t, label: `#${g.id}${cp ? ' (cp)' : ''}`, active: g.status === 'active' });
+      const label = `#${g.id}${cp ? ' (cp)' : ''}${action ? ` ${action}` : ''}`;
+      path.push({ point: cp ? [t[0], t[1], t[2] - l] : t, label, active: g.status === 'active' });
     }
   }
   for (const v of views) v.setPath(path);
@@ -452,6 +527,196 @@ $('btn-stop').addEventListener('click', async () => {
 $('btn-recover').addEventListener('click', async () => {
   const r = await run('recover', {}, 'Recover');
   if (r && r.status < 300) log('Recover accepted.', 'ok');
+});
+
+// ---------- payloads, pick and place ----------
+let payloadsInFlight = false;
+let payloadsAgain = false;
+async function refreshPayloads() {
+  if (payloadsInFlight) {
+    payloadsAgain = true; // a grip or release while a poll was out: ask once more after it
+    return;
+  }
+  payloadsInFlight = true;
+  try {
+    const r = await rest('GET', '/api/payloads');
+    if (r.status === 200 && Array.isArray(r.body)) {
+      payloads = r.body.filter((p) => p && typeof p.name === 'string');
+      for (const v of views) v.setPayloads(payloads);
+      renderPayloadRows();
+      renderPayloadChoices();
+    }
+  } catch {
+    /* disconnected: the banner says so */
+  } finally {
+    payloadsInFlight = false;
+    if (payloadsAgain) {
+      payloadsAgain = false;
+      refreshPayloads();
+    }
+  }
+}
+setInterval(refreshPayloads, 1000);
+
+/** Held by the state's `payload` when frames carry it, else by the polled `held`. */
+function isHeld(p) {
+  return latest && 'payload' in latest ? latest.payload === p.name : p.held === true;
+}
+
+/** The payloads table in the state panel: mass, and where each rests (the held one: at the reflector). */
+function renderPayloadRows() {
+  const body = $('payloads-body');
+  if (!payloads.length) {
+    if (!body.querySelector('tr.empty')) body.innerHTML = '<tr class="empty"><td colspan="5">the cell has no payloads</td></tr>';
+    return;
+  }
+  body.querySelector('tr.empty')?.remove();
+  const rows = new Map([...body.querySelectorAll('tr[data-payload]')].map((tr) => [tr.dataset.payload, tr]));
+  let prev = null;
+  for (const p of payloads) {
+    let tr = rows.get(p.name);
+    if (!tr) {
+      tr = document.createElement('tr');
+      tr.dataset.payload = p.name;
+      tr.dataset.testid = `payload-${p.name}`;
+      tr.innerHTML = '<th scope="row"></th><td class="num"></td><td class="num"></td><td class="num"></td><td class="num"></td>';
+    }
+    rows.delete(p.name);
+    const held = isHeld(p);
+    const pos = held && latest && Array.isArray(latest.reflector) ? latest.reflector : p.position;
+    tr.dataset.held = String(held);
+    setCell(tr.cells[0], held ? `${p.name} (held)` : p.name);
+    setCell(tr.cells[1], fixed(p.mass, 3));
+    for (let i = 0; i < 3; i++) setCell(tr.cells[2 + i], mm(Array.isArray(pos) ? pos[i] : null));
+    const want = prev ? prev.nextSibling : body.firstChild;
+    if (want !== tr) body.insertBefore(tr, want);
+    prev = tr;
+  }
+  for (const tr of rows.values()) tr.remove();
+}
+
+function setCell(c, t) {
+  if (c.textContent !== t) c.textContent = t;
+}
+
+/** Where the reflector rests at the start: the config's start (a connection point) less the rod. */
+function home() {
+  const st = config && Array.isArray(config.start) ? config.start : null;
+  const l = config ? num(config.l) : null;
+  if (!st || st.length !== 3 || !st.every((x) => num(x) !== null) || l === null) return null;
+  return [st[0], st[1], st[2] - l];
+}
+
+/** `p` turned by 120° about the vertical through `axis` (the next pad round the cell). */
+function nextSpot(p, axis) {
+  const a = (2 * Math.PI) / 3;
+  const x = p[0] - axis[0];
+  const y = p[1] - axis[1];
+  return [axis[0] + x * Math.cos(a) - y * Math.sin(a), axis[1] + x * Math.sin(a) + y * Math.cos(a), p[2]];
+}
+
+/** The payload select; keeps the choice. Fills the place target the first time a payload is chosen. */
+function renderPayloadChoices() {
+  const sel = $('pp-payload');
+  const want = payloads.map((p) => `${p.name}${isHeld(p) ? ' (held)' : ''}`);
+  const have = [...sel.options].map((o) => o.textContent);
+  if (JSON.stringify(want) !== JSON.stringify(have)) {
+    const keep = sel.value;
+    sel.replaceChildren(
+      ...payloads.map((p, i) => {
+        const o = document.createElement('option');
+        o.value = p.name;
+        o.textContent = want[i];
+        return o;
+      }),
+    );
+    if (!payloads.length) sel.append(new Option('no payloads', ''));
+    if (payloads.some((p) => p.name === keep)) sel.value = keep;
+  }
+  $('pp-submit').disabled = !payloads.length;
+  renderPickFrom();
+  if (!ppFilled && payloads.length) fillPlace();
+}
+
+let ppFilled = false;
+function selectedPayload() {
+  return payloads.find((p) => p.name === $('pp-payload').value) || null;
+}
+function renderPickFrom() {
+  const p = selectedPayload();
+  setText('pp-from', !p || !Array.isArray(p.position) ? '' : isHeld(p) ? `${p.name} is held now: release it first` : `picked where it rests, at ${vecM(p.position)}`);
+}
+/** Suggests the place target: the spot 120° further round the start, as examples/pick_and_place.py does. */
+function fillPlace() {
+  const p = selectedPayload();
+  const h = home();
+  if (!p || !Array.isArray(p.position) || !h) return; // retried once the config is in
+  const spot = nextSpot(p.position, h);
+  ['pp-x', 'pp-y', 'pp-z'].forEach((id, i) => ($(id).value = spot[i].toFixed(4)));
+  ppFilled = true;
+}
+$('pp-payload').addEventListener('change', () => {
+  renderPickFrom();
+  fillPlace();
+});
+
+function showPpError(text, status) {
+  const e = $('pp-error');
+  e.hidden = !text;
+  e.textContent = text || '';
+  e.dataset.status = status == null ? '' : String(status);
+}
+
+$('pp-form').addEventListener('submit', async (ev) => {
+  ev.preventDefault();
+  let body;
+  let name;
+  try {
+    const p = selectedPayload();
+    if (!p || !Array.isArray(p.position)) throw new Error('choose a payload');
+    const h = home();
+    if (!h) throw new Error('the start is not known yet (GET /api/config has not answered)');
+    const place = ['pp-x', 'pp-y', 'pp-z'].map((id, i) => {
+      const v = $(id).value.trim();
+      const axis = 'xyz'[i];
+      if (v === '') throw new Error(`place ${axis} is empty`);
+      const x = Number(v);
+      if (!Number.isFinite(x)) throw new Error(`place ${axis} is not a number`);
+      return x;
+    });
+    name = p.name;
+    body = {
+      waypoints: [
+        { target: p.position, action: 'grip' },
+        { target: place, action: 'release' },
+        { target: h },
+      ],
+    };
+  } catch (e) {
+    showPpError(e.message, null);
+    return;
+  }
+  const btn = $('pp-submit');
+  btn.disabled = true;
+  try {
+    const r = await link.command('goal', body);
+    if (r.status >= 200 && r.status < 300) {
+      showPpError('', r.status);
+      const id = r.body && r.body.id != null ? r.body.id : '?';
+      $('pp-form').dataset.lastGoal = String(id);
+      log(`Goal #${id}: pick ${name} at ${vecM(body.waypoints[0].target)}, place at ${vecM(body.waypoints[1].target)}, return: ${r.body && r.body.status ? r.body.status : 'ok'}.`, 'ok');
+      refreshGoals();
+    } else {
+      const msg = errorMessage(r);
+      showPpError(msg, r.status);
+      log(`Pick & place refused (${r.status}): ${msg}`, 'error');
+    }
+  } catch (e) {
+    showPpError(`Not sent: ${e.message}`, null);
+    log(`Pick & place not sent: ${e.message}`, 'error');
+  } finally {
+    btn.disabled = !payloads.length;
+  }
 });
 
 // ---------- gains ----------
@@ -573,4 +838,5 @@ $('token-form').addEventListener('submit', (ev) => {
 
 // ---------- start ----------
 loadConfig();
+refreshPayloads();
 link.connect();

@@ -9,6 +9,9 @@ export function forceColor(f, fmin, fmax) {
   return `hsl(${hue.toFixed(0)} 75% ${(42 - 6 * t).toFixed(0)}%)`;
 }
 
+/** Payload marker colours: amber squares; the held one filled brighter and larger. Text 7:1 on white. */
+const PAYLOAD = { fill: '#fef3c7', heldFill: '#fbbf24', stroke: '#92400e', text: '#78350f' };
+
 const AXES = { xy: [0, 1], xz: [0, 2], yz: [1, 2] };
 const NAMES = ['x', 'y', 'z'];
 
@@ -20,6 +23,7 @@ export class RobotView {
     this.config = null;
     this.state = null;
     this.path = [];
+    this.payloads = [];
     this.dirty = true;
     new ResizeObserver(() => {
       this.dirty = true;
@@ -46,6 +50,32 @@ export class RobotView {
   setPath(path) {
     this.path = path;
     this.dirty = true;
+  }
+
+  /** The cell's payloads, as `GET /api/payloads` lists them: [{name, position: [x,y,z], held}]. */
+  setPayloads(payloads) {
+    this.payloads = Array.isArray(payloads) ? payloads : [];
+    this.dirty = true;
+  }
+
+  /**
+   * Where each payload is drawn: the held one at the reflector of the latest
+   * state (the state's `payload` is fresher than the polled list), the others
+   * where they rest. [{name, point, held}]
+   */
+  payloadMarks() {
+    const st = this.state;
+    const refl = st && Array.isArray(st.reflector) ? st.reflector : null;
+    const live = st && 'payload' in st; // the state says what is held; trust it over the poll
+    const out = [];
+    for (const p of this.payloads) {
+      if (!p || typeof p.name !== 'string') continue;
+      const held = live ? st.payload === p.name : p.held === true;
+      const point = held && refl ? refl : p.position;
+      if (!Array.isArray(point) || point.length < 3 || !point.every(Number.isFinite)) continue;
+      out.push({ name: p.name, point, held });
+    }
+    return out;
   }
 
   bounds() {
@@ -143,6 +173,9 @@ export class RobotView {
     const fmin = typeof cfg.force_min === 'number' ? cfg.force_min : 0;
     const fmax = typeof cfg.force_max === 'number' ? cfg.force_max : 50;
     const cp = st && Array.isArray(st.connection_point) ? st.connection_point : null;
+    const refl = st && Array.isArray(st.reflector) ? st.reflector : null;
+    // Labels are placed last, each beside its marker where it covers no marker and no other label.
+    const labels = new LabelPlacer(g, w, h);
 
     // cables, coloured by commanded force
     if (cp) {
@@ -164,6 +197,7 @@ export class RobotView {
           const tw = g.measureText(label).width;
           g.fillStyle = 'rgba(255,255,255,0.9)';
           g.fillRect(mx - tw / 2 - 3, my - 8, tw + 6, 16);
+          labels.block(mx - tw / 2 - 3, my - 8, mx + tw / 2 + 3, my + 8);
           g.fillStyle = forceColor(f, fmin, fmax);
           g.textAlign = 'center';
           g.textBaseline = 'middle';
@@ -173,7 +207,8 @@ export class RobotView {
     }
 
     // planned path: reference -> active target -> queued targets
-    if (this.path.length && st && Array.isArray(st.reference)) {
+    const showPath = this.path.length && st && Array.isArray(st.reference);
+    if (showPath) {
       g.save();
       g.strokeStyle = '#0f766e';
       g.lineWidth = 1.5;
@@ -200,67 +235,171 @@ export class RobotView {
         g.closePath();
         g.fill();
         g.stroke();
-        g.fillStyle = '#0f5f58';
-        g.font = '600 11px system-ui, sans-serif';
-        g.textAlign = 'left';
-        g.textBaseline = 'bottom';
-        g.fillText(q.label, qx + 7, qy - 3);
+        labels.block(qx - 6, qy - 6, qx + 6, qy + 6);
       }
     }
 
     // pulleys
-    pulleys.forEach((p, i) => {
+    pulleys.forEach((p) => {
       const [x, y] = P(p);
       g.fillStyle = '#1f2937';
       g.fillRect(x - 5, y - 5, 10, 10);
-      g.font = '600 11px system-ui, sans-serif';
-      g.textAlign = 'left';
-      g.textBaseline = 'bottom';
-      g.fillText(`P${i + 1}`, x + 7, y - 2);
+      labels.block(x - 5, y - 5, x + 5, y + 5);
     });
 
-    if (!st) return;
-    const refl = Array.isArray(st.reflector) ? st.reflector : null;
-    // rod
-    if (cp && refl) {
-      const [ax, ay] = P(cp);
-      const [bx, by] = P(refl);
-      g.strokeStyle = '#374151';
-      g.lineWidth = 2.5;
-      g.beginPath();
-      g.moveTo(ax, ay);
-      g.lineTo(bx, by);
-      g.stroke();
+    // payloads: resting ones where they rest, the held one at the reflector (drawn under it)
+    const marks = this.payloadMarks();
+    const ds = this.canvas.dataset;
+    const names = marks.map((m) => m.name).join(' ');
+    const held = marks.filter((m) => m.held).map((m) => m.name).join(' ');
+    if (ds.payloads !== names) ds.payloads = names; // for the browser test: what this view shows
+    if (ds.held !== held) ds.held = held;
+    // payloads that fall on one spot in this plane (b and c in x-z, or one set down on another) share a label
+    const groups = [];
+    for (const m of marks) {
+      const [x, y] = P(m.point);
+      const near = groups.find((q) => Math.hypot(q.x - x, q.y - y) < 8);
+      if (near) near.marks.push(m);
+      else groups.push({ x, y, marks: [m] });
     }
-    // reference (target now): crosshair
-    if (Array.isArray(st.reference)) {
-      const [x, y] = P(st.reference);
-      g.strokeStyle = '#0f766e';
-      g.lineWidth = 2;
-      g.beginPath();
-      g.arc(x, y, 9, 0, 2 * Math.PI);
-      g.moveTo(x - 13, y);
-      g.lineTo(x + 13, y);
-      g.moveTo(x, y - 13);
-      g.lineTo(x, y + 13);
-      g.stroke();
+    for (const q of groups) {
+      const anyHeld = q.marks.some((m) => m.held);
+      for (const m of [...q.marks].sort((a, b) => a.held - b.held)) {
+        const [x, y] = P(m.point);
+        const r = m.held ? 8 : 5;
+        g.lineWidth = 2;
+        g.fillStyle = m.held ? PAYLOAD.heldFill : PAYLOAD.fill;
+        g.strokeStyle = PAYLOAD.stroke;
+        g.fillRect(x - r, y - r, 2 * r, 2 * r);
+        g.strokeRect(x - r, y - r, 2 * r, 2 * r);
+        labels.block(x - r - 1, y - r - 1, x + r + 1, y + r + 1);
+      }
+      q.r = anyHeld ? 9 : 6;
+      q.text = q.marks.map((m) => (m.held ? `${m.name} held` : m.name)).join(', ');
+      q.bold = anyHeld;
     }
-    if (cp) {
-      const [x, y] = P(cp);
-      g.fillStyle = '#1f2937';
-      g.beginPath();
-      g.arc(x, y, 5, 0, 2 * Math.PI);
-      g.fill();
+
+    if (st) {
+      // rod
+      if (cp && refl) {
+        const [ax, ay] = P(cp);
+        const [bx, by] = P(refl);
+        g.strokeStyle = '#374151';
+        g.lineWidth = 2.5;
+        g.beginPath();
+        g.moveTo(ax, ay);
+        g.lineTo(bx, by);
+        g.stroke();
+      }
+      // reference (target now): crosshair
+      if (Array.isArray(st.reference)) {
+        const [x, y] = P(st.reference);
+        g.strokeStyle = '#0f766e';
+        g.lineWidth = 2;
+        g.beginPath();
+        g.arc(x, y, 9, 0, 2 * Math.PI);
+        g.moveTo(x - 13, y);
+        g.lineTo(x + 13, y);
+        g.moveTo(x, y - 13);
+        g.lineTo(x, y + 13);
+        g.stroke();
+        labels.block(x - 10, y - 10, x + 10, y + 10);
+      }
+      if (cp) {
+        const [x, y] = P(cp);
+        g.fillStyle = '#1f2937';
+        g.beginPath();
+        g.arc(x, y, 5, 0, 2 * Math.PI);
+        g.fill();
+        labels.block(x - 5, y - 5, x + 5, y + 5);
+      }
+      if (refl) {
+        const [x, y] = P(refl);
+        g.fillStyle = '#c2410c';
+        g.strokeStyle = '#ffffff';
+        g.lineWidth = 1.5;
+        g.beginPath();
+        g.arc(x, y, 5.5, 0, 2 * Math.PI);
+        g.fill();
+        g.stroke();
+        labels.block(x - 6, y - 6, x + 6, y + 6);
+      }
     }
-    if (refl) {
-      const [x, y] = P(refl);
-      g.fillStyle = '#c2410c';
-      g.strokeStyle = '#ffffff';
-      g.lineWidth = 1.5;
-      g.beginPath();
-      g.arc(x, y, 5.5, 0, 2 * Math.PI);
-      g.fill();
-      g.stroke();
+
+    // labels, most important first: pulleys, payloads, goal targets
+    pulleys.forEach((p, i) => {
+      const [x, y] = P(p);
+      labels.place(`P${i + 1}`, x, y, 5, { color: '#1f2937' });
+    });
+    for (const q of groups) labels.place(q.text, q.x, q.y, q.r, { color: PAYLOAD.text, bold: q.bold });
+    if (showPath) {
+      for (const q of this.path) {
+        const [qx, qy] = P(q.point);
+        labels.place(q.label, qx, qy, 6, { color: '#0f5f58' });
+      }
     }
+  }
+}
+
+/**
+ * Puts short labels beside their markers: tries the four corners and the two
+ * sides of the marker and takes the first spot that overlaps no marker and no
+ * label already placed (or the least overlapping one), on a white backing.
+ */
+class LabelPlacer {
+  constructor(g, w, h) {
+    this.g = g;
+    this.w = w;
+    this.h = h;
+    this.taken = [];
+  }
+
+  block(x0, y0, x1, y1) {
+    this.taken.push({ x0, y0, x1, y1 });
+  }
+
+  overlap(b) {
+    let a = 0;
+    for (const t of this.taken) {
+      const dx = Math.min(b.x1, t.x1) - Math.max(b.x0, t.x0);
+      const dy = Math.min(b.y1, t.y1) - Math.max(b.y0, t.y0);
+      if (dx > 0 && dy > 0) a += dx * dy;
+    }
+    // leaving the canvas counts as overlap too
+    const out = Math.max(0, -b.x0) + Math.max(0, b.x1 - this.w) + Math.max(0, -b.y0) + Math.max(0, b.y1 - this.h);
+    return a + out * 20;
+  }
+
+  place(text, x, y, r, { color, bold = false }) {
+    const g = this.g;
+    g.font = `${bold ? 700 : 600} 11px system-ui, sans-serif`;
+    const tw = g.measureText(text).width + 2;
+    const th = 13;
+    const gap = 2;
+    const spots = [
+      [x + r + gap, y - r - th + 3], // upper right
+      [x + r + gap, y + r - 3], // lower right
+      [x - r - gap - tw, y - r - th + 3], // upper left
+      [x - r - gap - tw, y + r - 3], // lower left
+      [x + r + gap, y - th / 2], // right
+      [x - r - gap - tw, y - th / 2], // left
+      [x - tw / 2, y - r - gap - th], // above
+      [x - tw / 2, y + r + gap], // below
+    ];
+    let best = null;
+    for (const [lx, ly] of spots) {
+      const b = { x0: lx, y0: ly, x1: lx + tw, y1: ly + th };
+      const o = this.overlap(b);
+      if (!best || o < best.o) best = { b, o };
+      if (o === 0) break;
+    }
+    const b = best.b;
+    this.taken.push(b);
+    g.fillStyle = 'rgba(255,255,255,0.85)';
+    g.fillRect(b.x0, b.y0, tw, th);
+    g.fillStyle = color;
+    g.textAlign = 'left';
+    g.textBaseline = 'middle';
+    g.fillText(text, b.x0 + 1, b.y0 + th / 2 + 0.5);
   }
 }

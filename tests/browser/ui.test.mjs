@@ -25,6 +25,13 @@
 //   #gains-error[data-status]           the server's validation message
 //   #damping-toggle[aria-checked]       pendulum damping switch (role=switch)
 //   #command-log                        aria-live log of command results
+//   #payload[data-payload]              name of the held payload ('' when none), in the top bar
+//   #view-top, #view-side [data-payloads][data-held]   payload names the view draws, the held one(s)
+//   [data-testid="payload-NAME"][data-held]            the payload's row in the state panel
+//   #pp-payload, #pp-x, #pp-y, #pp-z    pick & place: payload select, place target [m]
+//   #pp-submit, #pp-form[data-last-goal]   send it (grip, release, return to the start); last goal id
+//   #goals-body tr .act[data-action]    grip / release marks on a goal's legs
+//   #goals-body tr .placement[data-payload]   a placement: "name error"
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
@@ -236,6 +243,125 @@ test('the damping switch turns damping off and on', { skip, timeout: TEST_TIMEOU
     await until(async () => (await api('GET', '/api/gains')).body.damping.enabled === want, `damping.enabled = ${want} on the server`);
     if (want !== was) await shot('06-damping-toggled');
   }
+});
+
+test('a pick and place sent from the form succeeds and the page shows the payloads', { skip, timeout: TEST_TIMEOUT }, async () => {
+  const cfg = (await api('GET', '/api/config')).body;
+  const home = [cfg.start[0], cfg.start[1], cfg.start[2] - cfg.l];
+  const p0 = await api('GET', '/api/payloads');
+  assert.equal(p0.status, 200);
+  const names = p0.body.map((p) => p.name);
+  assert.ok(names.includes('a'), `the built-in cell has payload a: ${p0.text}`);
+  const a0 = p0.body.find((p) => p.name === 'a');
+  assert.equal(a0.held, false, 'a rests before the test');
+  const place = [-0.175, 0.3031, 0.55];
+
+  // every payload is listed and drawn in both views, none held
+  for (const n of names) await page.waitForSelector(`[data-testid="payload-${n}"][data-held="false"]`, { state: 'attached' });
+  for (const v of ['#view-top', '#view-side']) {
+    await page.waitForFunction(([sel, want]) => (document.querySelector(sel).dataset.payloads || '').split(' ').sort().join(' ') === want, [v, [...names].sort().join(' ')]);
+    assert.equal(await page.getAttribute(v, 'data-held'), '');
+  }
+  assert.equal(await page.textContent('#payload'), 'none');
+  await until(async () => (await api('GET', '/api/state')).body.mode === 'holding', 'the robot at rest');
+
+  // watch the held payload in the top bar and the views (held for about a second of wall time)
+  await page.evaluate(() => {
+    window.__held = new Set();
+    const note = () => {
+      const p = document.getElementById('payload').dataset.payload;
+      if (p) window.__held.add(`bar:${p}`);
+      for (const v of ['view-top', 'view-side']) {
+        const h = document.getElementById(v).dataset.held;
+        if (h) window.__held.add(`${v}:${h}`);
+      }
+    };
+    window.__heldObserver = new MutationObserver(note);
+    for (const id of ['payload', 'view-top', 'view-side']) window.__heldObserver.observe(document.getElementById(id), { attributes: true });
+  });
+
+  await page.selectOption('#pp-payload', 'a');
+  await page.fill('#pp-x', String(place[0]));
+  await page.fill('#pp-y', String(place[1]));
+  await page.fill('#pp-z', String(place[2]));
+  const before = await page.getAttribute('#pp-form', 'data-last-goal');
+  await page.click('#pp-submit');
+  await page.waitForFunction((b) => {
+    const v = document.getElementById('pp-form').dataset.lastGoal;
+    return v !== undefined && v !== b;
+  }, before);
+  const id = await page.getAttribute('#pp-form', 'data-last-goal');
+  assert.ok(id && id !== '?', `the server answered with a goal id (${id})`);
+  assert.equal(await page.isHidden('#pp-error'), true, await page.textContent('#pp-error'));
+
+  // the goal the form sent: grip where a rests, release at the place target, back to the start
+  const sent = (await api('GET', `/api/goals/${id}`)).body;
+  assert.deepEqual(
+    sent.waypoints.map((w) => w.action || null),
+    ['grip', 'release', null],
+    JSON.stringify(sent.waypoints),
+  );
+  const close = (u, v, tol) => u.every((x, i) => Math.abs(x - v[i]) <= tol);
+  assert.ok(close(sent.waypoints[0].target, a0.position, 1e-9), `grip at ${sent.waypoints[0].target}`);
+  assert.ok(close(sent.waypoints[1].target, place, 1e-9), `release at ${sent.waypoints[1].target}`);
+  assert.ok(close(sent.waypoints[2].target, home, 1e-9), `return to ${sent.waypoints[2].target}`);
+
+  const row = `#goals-body tr[data-goal-id="${id}"]`;
+  await page.waitForSelector(`${row} .act[data-action="grip"]`);
+  await page.waitForSelector(`${row} .act[data-action="release"]`);
+  const handle = await page.waitForFunction(
+    (sel) => {
+      const s = document.querySelector(sel)?.dataset.status;
+      return ['succeeded', 'canceled', 'aborted'].includes(s) ? s : false;
+    },
+    row,
+    { timeout: 60_000 },
+  );
+  const done = (await api('GET', `/api/goals/${id}`)).body;
+  assert.equal(await handle.jsonValue(), 'succeeded', `goal ${id}: ${done.status} ${done.reason}`);
+
+  // the placement: in the goals table as "a <error>", the error the server reports
+  assert.equal(done.placements.length, 1, JSON.stringify(done.placements));
+  assert.equal(done.placements[0].name, 'a');
+  const cell = await page.waitForSelector(`${row} .placement[data-payload="a"]`);
+  const text = (await cell.textContent()).trim();
+  const m = /^a ([0-9.]+) µm$/.exec(text);
+  assert.ok(m, `placement shown as "${text}"`);
+  assert.ok(Math.abs(Number(m[1]) - done.placements[0].error * 1e6) <= 0.051, `${text} vs ${done.placements[0].error} m`);
+
+  // it was shown held while carried, and rests at the place now
+  const held = await page.evaluate(() => {
+    window.__heldObserver.disconnect();
+    return [...window.__held].sort();
+  });
+  assert.deepEqual(held, ['bar:a', 'view-side:a', 'view-top:a'], 'a shown held in the top bar and both views');
+  await page.waitForFunction(() => document.getElementById('payload').textContent === 'none');
+  await page.waitForSelector('[data-testid="payload-a"][data-held="false"]');
+  await page.waitForFunction(
+    (want) => {
+      const tr = document.querySelector('[data-testid="payload-a"]');
+      return [2, 3, 4].every((c, i) => Math.abs(Number(tr.cells[c].textContent) - want[i] * 1000) < 1);
+    },
+    place,
+  );
+  assert.equal(await page.getAttribute('#view-top', 'data-held'), '');
+  assert.match(await page.getAttribute('#view-top', 'data-payloads'), /(^| )a( |$)/);
+  await shot('08-pick-and-place');
+
+  // put a back where it was, over REST, so the test can run again on this server
+  const now = (await api('GET', '/api/payloads')).body.find((p) => p.name === 'a');
+  const back = await api('POST', '/api/goals', {
+    waypoints: [
+      { target: now.position, action: 'grip' },
+      { target: a0.position, action: 'release' },
+      { target: home },
+    ],
+  });
+  assert.equal(back.status, 201, back.text);
+  let g = back.body;
+  while (!['succeeded', 'canceled', 'aborted'].includes(g.status)) g = (await api('GET', `/api/goals/${g.id}?wait=30`)).body;
+  assert.equal(g.status, 'succeeded', `putting a back: ${g.reason}`);
+  assert.deepEqual(pageErrors, [], 'no script errors on the page');
 });
 
 test('the layout fits laptop and tablet widths', { skip, timeout: TEST_TIMEOUT }, async () => {
