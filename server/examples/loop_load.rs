@@ -1,16 +1,21 @@
-//! Load benchmark for the README figures of issue 4 (not a test):
+//! Load benchmark for the README's loop figures (not a test):
 //!
 //! ```text
-//! cargo run --release -p cabletwin --example loop_load -- [SECONDS] [CONNECTIONS] [WS_CLIENTS]
+//! cargo run --release -p cabletwin --example loop_load -- [SECONDS] [CONNECTIONS] [WS_CLIENTS] [hog]
 //! ```
 //!
 //! In one process, on loopback only:
-//! 1. starts the twin (simulated plant, 1 kHz, spinning waits) and its API;
-//! 2. for SECONDS (default 60) runs WS_CLIENTS (default 50) WebSocket clients at 50 Hz and
+//! 1. starts the twin (simulated plant, 1 kHz, real-time mode: spinning
+//!    waits, memory locked, the control thread pinned and SCHED_FIFO where
+//!    permitted) and its API;
+//! 2. for SECONDS (default 60) runs WS_CLIENTS (default 50) WebSocket clients at 50 Hz,
 //!    CONNECTIONS (default 8) keep-alive clients hitting `GET /api/state` as
-//!    fast as they can; reports the loop's deadline misses and jitter
-//!    (p50/p99/max, from the loop's own histogram over that window) and the
-//!    requests/s;
+//!    fast as they can, and an orchestrator: a goal and a gains change every
+//!    second, a stop and a recover every minute; with `hog`, also one thread
+//!    per CPU spinning at normal priority for the whole run. Reports the
+//!    loop's deadline misses, its own work per period (`tick_us`) and its
+//!    wake-up jitter (from the loop's own histograms over the window), the
+//!    commands' answers and the requests/s;
 //! 3. then, with the twin still running, the same GET load for SECONDS/4
 //!    against a bare axum handler that returns the same JSON (one snapshot
 //!    serialized per request), and its requests/s; then SECONDS/4 of the
@@ -81,11 +86,66 @@ async fn ws_clients(addr: String, clients: usize, rate: u32, secs: f64) -> u64 {
     frames.load(Ordering::Relaxed)
 }
 
+/// A goal and a gains change every second, a stop and a recover every
+/// minute, for `secs`; returns (requests, answers that were not 2xx).
+async fn orchestrator(addr: String, secs: f64) -> (u64, u64) {
+    let c = reqwest::Client::new();
+    let base = format!("http://{addr}/api");
+    let (mut sent, mut refused) = (0u64, 0u64);
+    let t0 = Instant::now();
+    let mut k = 0u64;
+    while t0.elapsed().as_secs_f64() < secs {
+        let x = if k.is_multiple_of(2) { 0.02 } else { -0.02 };
+        let goal = serde_json::json!({"target": [x, 0.0, 0.7], "duration": 0.4,
+            "tolerance": 1e-3, "swing_tolerance": 5e-3});
+        let gains = serde_json::json!({"integral": if k.is_multiple_of(2) { 45.0 } else { 50.0 }});
+        let mut calls = vec![
+            c.post(format!("{base}/goals")).json(&goal),
+            c.patch(format!("{base}/gains")).json(&gains),
+        ];
+        if k % 60 == 59 {
+            calls.push(c.post(format!("{base}/stop")));
+            calls.push(c.post(format!("{base}/recover")));
+        }
+        for call in calls {
+            sent += 1;
+            match call.send().await {
+                Ok(r) if r.status().is_success() => {}
+                _ => refused += 1,
+            }
+        }
+        k += 1;
+        let next = Duration::from_secs(k);
+        if let Some(wait) = next.checked_sub(t0.elapsed()) {
+            tokio::time::sleep(wait).await;
+        }
+    }
+    (sent, refused)
+}
+
+/// One busy thread per CPU at normal priority until `stop`.
+fn hog(stop: Arc<AtomicBool>) -> Vec<std::thread::JoinHandle<()>> {
+    let n = std::thread::available_parallelism().map_or(2, |n| n.get());
+    (0..n)
+        .map(|_| {
+            let s = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while !s.load(Ordering::Relaxed) {
+                    x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+                    std::hint::black_box(x);
+                }
+            })
+        })
+        .collect()
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let secs: f64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(60.0);
     let conns: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(8);
     let ws_n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(50);
+    let with_hog = args.iter().any(|a| a == "hog");
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -118,24 +178,48 @@ fn main() {
         tokio::spawn(async move { axum::serve(bare_listener, bare).await });
         tokio::time::sleep(Duration::from_millis(500)).await;
 
+        // The window's own figures: the histograms start empty here.
+        {
+            let mut t = app.inner.shared.timing.lock().unwrap();
+            t.jitter_us.reset();
+            t.tick_us.reset();
+        }
         let t_before = timing(&app);
+        let hog_stop = Arc::new(AtomicBool::new(false));
+        let hogs = if with_hog { hog(hog_stop.clone()) } else { Vec::new() };
         let ws = tokio::spawn(ws_clients(addr.clone(), ws_n, 50, secs));
+        let orch = tokio::spawn(orchestrator(addr.clone(), secs));
         let (n, rps) = hammer(format!("http://{addr}/api/state"), conns, secs).await;
         let frames = ws.await.unwrap();
+        let (sent, refused) = orch.await.unwrap();
+        // The loop hands its histograms over about once a second.
+        tokio::time::sleep(Duration::from_millis(1100)).await;
         let t_after = timing(&app);
+        hog_stop.store(true, Ordering::Relaxed);
+        for h in hogs {
+            let _ = h.join();
+        }
         let (bn, brps) = hammer(format!("http://{bare_addr}/api/state"), conns, secs / 4.0).await;
         let (qn, qrps) = hammer(format!("http://{addr}/api/state"), conns, secs / 4.0).await;
         let h = &t_after.0;
-        println!("window: {secs} s at 1 kHz, {conns} GET connections, {ws_n} WebSocket clients at 50 Hz");
-        println!("deadline misses: {}", t_after.1 - t_before.1);
+        let w = &t_after.2;
         println!(
-            "loop jitter (wake-up lateness, µs, whole run incl. warm-up): p50 {} p99 {} p99.9 {} max {} (n = {})",
-            h.value_at_quantile(0.5),
-            h.value_at_quantile(0.99),
-            h.value_at_quantile(0.999),
-            h.max(),
-            h.len()
+            "window: {secs} s at 1 kHz, {conns} GET connections, {ws_n} WebSocket clients at 50 Hz, \
+             a goal and a gains change a second, a stop and recover a minute{}",
+            if with_hog { ", a normal-priority busy thread per CPU" } else { "" }
         );
+        println!("deadline misses: {}", t_after.1 - t_before.1);
+        for (name, h) in [("tick_us (the loop's own work)", w), ("jitter_us (wake-up lateness)", h)] {
+            println!(
+                "{name}: p50 {} p99 {} p99.9 {} max {} (n = {})",
+                h.value_at_quantile(0.5),
+                h.value_at_quantile(0.99),
+                h.value_at_quantile(0.999),
+                h.max(),
+                h.len()
+            );
+        }
+        println!("orchestrator: {sent} requests, {refused} not answered 2xx");
         println!("GET /api/state: {n} requests, {rps:.0} req/s");
         println!("WebSocket frames received: {frames} ({:.1} per client per s)", frames as f64 / ws_n.max(1) as f64 / secs);
         println!("bare axum handler, same JSON: {bn} requests, {brps:.0} req/s");
@@ -147,10 +231,17 @@ fn main() {
     twin.shutdown();
 }
 
-fn timing(app: &cabletwin::AppState) -> (hdrhistogram::Histogram<u64>, u64) {
+fn timing(
+    app: &cabletwin::AppState,
+) -> (
+    hdrhistogram::Histogram<u64>,
+    u64,
+    hdrhistogram::Histogram<u64>,
+) {
     let t = app.inner.shared.timing.lock().unwrap().clone();
     (
         t.jitter_us,
         app.inner.shared.deadline_misses.load(Ordering::Relaxed),
+        t.tick_us,
     )
 }

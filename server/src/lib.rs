@@ -12,7 +12,7 @@
 //! | module | what it holds |
 //! | --- | --- |
 //! | [`twin`] | [`twin::Twin`]: starts and stops the control thread, the collector and the Rerun thread; hands out the [`AppState`] |
-//! | [`control_loop`] | the real-time loop: deadline-based ticks, read → update → write, commands in, snapshots out, never blocks |
+//! | [`control_loop`] | the real-time loop: deadline-based ticks, read → update → write, commands in, snapshots out, never blocks; its goal side (stages, settle, gripper) in `control_loop/goals.rs` |
 //! | [`realtime`] | real-time mode: memory locked, the control thread pinned and under SCHED_FIFO |
 //! | [`ticker`] | absolute-deadline waits (sleep, then spin), deadline misses, the jitter histogram |
 //! | [`plant`] | the `Plant` trait (ros2_control style lifecycle) and the in-process simulated plant |
@@ -21,7 +21,7 @@
 //! | [`emulate`] | `cabletwin emulate`: the simulated plant behind the UDP protocol |
 //! | [`snapshot`] | the state snapshot the loop publishes (the JSON of `GET /api/state`) |
 //! | [`latest`] | the single-writer cell the loop publishes it into without ever waiting |
-//! | [`goals`] | the goal book: lifecycle queued → active → (canceling) → succeeded/canceled/aborted |
+//! | [`goals`] | the goal book: lifecycle queued → active → (canceling) → succeeded/canceled/aborted, placements, the cell's payloads |
 //! | [`telemetry`] | the collector thread and the telemetry ring buffer |
 //! | [`rerun_log`] | the Rerun logger thread: 3D scene and time series on `sim_time` |
 //! | [`api`] | the HTTP/WebSocket API, one file per resource, errors, auth, OpenAPI |

@@ -870,4 +870,32 @@ mod tests {
         assert_eq!(cl.controller.mass_estimate(), None);
         assert_eq!(cl.controller.position_mass(), 0.25);
     }
+
+    /// A grip moves the model's mass at once in the law and in the online
+    /// estimate; the release moves it back; with the estimate off, the law's
+    /// D(x) mass moves alike.
+    #[test]
+    fn a_carried_payload_changes_the_model_mass_at_once() {
+        let cfg = Config {
+            disturbance: Disturbance::Sensors,
+            ..Config::default()
+        };
+        let mut cl = ClosedLoop::new(&cfg).unwrap();
+        cl.run_until(0.5, |_| {}).unwrap();
+        let (whole, m2) = cl.controller.mass_estimate().unwrap();
+        cl.controller.carry(0.4);
+        assert_eq!(cl.controller.carried(), 0.4);
+        let (w, r) = cl.controller.mass_estimate().unwrap();
+        assert!((w - whole - 0.4).abs() < 1e-12 && (r - m2 - 0.4).abs() < 1e-12);
+        cl.controller.carry(0.0);
+        let (w, r) = cl.controller.mass_estimate().unwrap();
+        assert!((w - whole).abs() < 1e-12 && (r - m2).abs() < 1e-12);
+        let mut g = cfg.gains.clone();
+        g.mass_adaptation_s = 0.0;
+        let mut ctrl = Controller::with_model(&cfg, g, ModelParams::nominal(&cfg)).unwrap();
+        let before = ctrl.position_mass();
+        ctrl.carry(0.25);
+        assert!((ctrl.position_mass() - before - 0.25).abs() < 1e-12);
+        assert_eq!(ctrl.model().damping_m2, cfg.m2 + 0.25);
+    }
 }
