@@ -13,6 +13,7 @@ run compare_headline_realistic compare --out "$out/compare_headline_realistic"
 run compare_fast_sensors compare --scenario fast --config configs/sensors.toml
 run compare_fast_realistic compare --scenario fast
 run compare_pickplace_realistic compare --scenario pickplace
+run compare_pickplace_sweep compare --scenario pickplace --config configs/payload-sweep.toml
 run headline_ideal headline --config configs/ideal.toml --out "$out/headline_ideal"
 run compare_headline_heavy compare --config configs/heavy.toml
 for r in heavy short-rod long-rod; do run "compare_fast_$r" compare --scenario fast --config "configs/$r.toml"; done
