@@ -1,0 +1,513 @@
+//! State estimation: the connection point `r1`, the reflector centre `r2`,
+//! their velocities and the pendulum angles and rates, from the cable lengths
+//! and the laser trackers' path lengths (the paper's section 3.3, "Measuring
+//! angles": "the direct kinematics are realized by an Extended Kalman
+//! Filter").
+//!
+//! ## Blocks
+//!
+//! | type | input | state | output |
+//! | --- | --- | --- | --- |
+//! | [`CableEkf`] | 3 cable lengths, acceleration hint | `[r1, ṙ1]`, 6×6 `P` | `r1`, `ṙ1` |
+//! | [`TrackerEkf`] | 4 tracker paths, predicted `r̈2` | `[r2, ṙ2]`, 6×6 `P` | `r2`, `ṙ2` |
+//! | [`pendulum_state`] | `r1`, `ṙ1`, `r2`, `ṙ2` | none | θ, φ, θ̇, φ̇ (eq. 11) |
+//! | [`StateEstimator`] | [`Measurement`], hint, `dt` | both filters | [`Estimate`] |
+//!
+//! Each tick the facade predicts both filters over `dt` (the connection
+//! point with the caller's acceleration hint, e.g. the controller's commanded
+//! acceleration; the reflector with the pendulum model's acceleration
+//! [`pendulum_reflector_acceleration`], which needs no extra state), updates
+//! them with the measurement and evaluates the observer. The first
+//! measurement after `new`/`reset` instead runs Gauss-Newton direct
+//! kinematics (the cable robot's [`CableGeometry::direct_kinematics`], the
+//! trackers' [`range_direct_kinematics`]) so the filters start converged.
+//! The paper's high-pass filter on the angles belongs to its "dynamics of
+//! the pendulum" block on the controller side, not here.
+//!
+//! ## Why two 6-state EKFs, and what else was considered
+//!
+//! The paper does exactly this: one direct kinematics per sensor, each an
+//! EKF. The range equations are nonlinear but, at µm errors and metre
+//! ranges, the EKF's linearisation error (~`|δp|²/range` ≈ 1e-10 m) is far
+//! below the noise, so a UKF (13 sigma points per filter) would cost more for
+//! nothing. The alternatives:
+//!
+//! - Gauss-Newton direct kinematics every tick with finite differences: no
+//!   filtering, so the raw fix noise (17.5 µm RMS for `r1`, 9.6 µm for `r2`
+//!   on the built-in robot) and differenced velocities of σ√2/dt ≈ 10 mm/s
+//!   per axis: rates of ~50 mrad/s of noise, unusable for the damping.
+//! - One joint 10-state EKF on the pendulum model (`[r1, θ, φ, ṙ1, θ̇, φ̇]`,
+//!   all seven ranges): the rod constraint would let the accurate trackers
+//!   sharpen `r1` too, so better in theory, but a 10×10 covariance costs
+//!   about 5× per tick, and the estimate would then rest on the model masses
+//!   and rod length that the robustness experiments vary on purpose.
+//! - Constant-acceleration (9-state) filters: not needed, since the hint
+//!   gives `r̈1` and the pendulum model gives `r̈2`; they would cost ~2× and
+//!   lag less only where those are wrong.
+//! - A fixed-gain (steady-state, α-β) filter: cheapest, but its gain
+//!   depends on the pose through the cable and tracker geometry.
+//!
+//! ## Tuning ([`EstimatorParams`])
+//!
+//! The measurement variances are the sensor σ's (`sensors` profile: 10 µm
+//! per cable, 5 µm per tracker), floored at `sigma_floor` = 1 nm so the
+//! `ideal` profile (σ = 0) stays well posed. The process noise is not a
+//! sensor property but the size of what the prediction model misses: for
+//! `r1` the error of the hint (rod reaction on m1, force lag, friction: up to
+//! a few 0.1 m/s² in the `fast` move), for `r2` the pendulum model's error.
+//! The defaults `q1` = 1e-3 m²/s³ and `q2` = 1e-5 m²/s³ give, at 1 kHz on the
+//! built-in robot at its start pose, filter bandwidths `(q λ / σ² dt)^¼` of
+//! 310-330 rad/s for `r1` and 110-160 rad/s for `r2` (λ: eigenvalues of
+//! `Σ n_j n_jᵀ`, 0.89/0.89/1.23 for the cables, 1.80/1.80/0.39 for the
+//! trackers, whose z is least well seen). What that buys (discrete
+//! steady state, true error with the filter's gain at rest, checked by the
+//! tests):
+//!
+//! | quantity | raw fix | filtered |
+//! | --- | --- | --- |
+//! | `r1` RMS (3-D) | 17.5 µm | 9.4 µm |
+//! | `r2` RMS (3-D) | 9.6 µm | 3.4 µm |
+//! | θ, φ σ each | | 19.5 µrad |
+//! | θ̇, φ̇ σ each | | 3.6 mrad/s |
+//! | lag per m/s² of unmodelled acceleration (x) | | `r1` 8.6 µm, `r2` 33 µm |
+//!
+//! A constant velocity gives no lag at all (the model is exact for it). With
+//! an exact hint `q1` = 1e-4 would give 7.3 µm and 1.5 mrad/s instead, but
+//! 30 µm of lag per m/s² of hint error; 1e-3 was chosen to be robust to a
+//! poor or absent hint: in a simulated `fast` move (0.4 m in 2 s, pivot
+//! prescribed, pendulum swinging freely) setting the hint to zero costs
+//! 0.15 µm RMS in `r1` with 1e-3 (9.54 → 9.69 µm) and 2.3 µm with 1e-4.
+//! Without the pendulum prediction the reflector, swinging, would lag by
+//! 23 µm RMS (74 µrad in θ) in that move with `q2` = 1e-5, and still by
+//! 6.5 µm (21 µrad) with `q2` = 1e-4; with it (and the exact hint) by
+//! 0.07 µm.
+//!
+//! ## Cost
+//!
+//! Static sizes only, no allocation. The `N` range rows are reduced,
+//! losslessly, to one 3-D position fix, so each update is 3×3 algebra (five
+//! products, two symmetric inverses); `P` is kept as three 3×3 blocks. The
+//! covariance update is the Joseph form's value for the optimal gain,
+//! written so that no large terms cancel and `P` stays exactly symmetric
+//! (see [`RangeEkf`]); the literal Joseph congruence, even block-wise, needs
+//! nine more 3×3 products and doubles the cost of a filter update (+20 % on
+//! the whole step) for no change in the result here: a test checks the
+//! filter against a literal `N`-row, 6×6 Joseph-form EKF. Measured with
+//! callgrind: ~2,900 instructions per [`StateEstimator::update`], of which
+//! ~850 per filter update, ~200 per prediction and ~250 for the observer
+//! (two `atan2`); see `benches/estimator.rs` for the time.
+
+use nalgebra::Vector3;
+
+use crate::geometry::CableGeometry;
+use crate::sensors::{default_trackers, Measurement};
+
+/// Smallest determinant of `M = Σ n_j n_jᵀ` (the Gram matrix of the unit
+/// range directions) for which a filter accepts a fix: below it the anchors
+/// are (nearly) coplanar with the point and one direction is unobserved.
+pub const MIN_FIX_DET: f64 = 1e-9;
+
+/// Why an estimator step or set-up failed. The estimator state is untouched
+/// whenever one of these is returned.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimatorError {
+    /// A reading of the measurement is NaN or infinite.
+    #[error("non-finite measurement: {which} {index} = {value}")]
+    NonFiniteMeasurement {
+        /// `"cable length"`, `"tracker path"` or `"range"`.
+        which: &'static str,
+        /// Index (0-based) of the reading.
+        index: usize,
+        /// The reading.
+        value: f64,
+    },
+    /// The acceleration hint is not finite.
+    #[error("non-finite acceleration hint {0:?}")]
+    NonFiniteAcceleration([f64; 3]),
+    /// The time step is not a finite positive number.
+    #[error("time step must be finite and > 0, got {0}")]
+    InvalidTimeStep(f64),
+    /// A parameter is out of its valid range.
+    #[error("estimator parameter {name} = {value} is invalid: {why}")]
+    InvalidParameter {
+        /// Field name in [`EstimatorParams`].
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+        /// What it must satisfy.
+        why: &'static str,
+    },
+    /// Direct kinematics (Gauss-Newton) from the initial guess did not
+    /// converge, or converged to a pose inconsistent with the rod length.
+    #[error("direct kinematics of the {sensor} failed from guess {guess:?}: {why}")]
+    DirectKinematics {
+        /// `"cable robot"` or `"laser trackers"`.
+        sensor: &'static str,
+        /// The initial guess used.
+        guess: [f64; 3],
+        /// What went wrong.
+        why: String,
+    },
+    /// The estimate reached a degenerate geometry: a point on a pulley or
+    /// tracker, a singular innovation covariance, or the rod along ±y where
+    /// θ of eq. 11 is undefined.
+    #[error("degenerate geometry: {0}")]
+    Degenerate(&'static str),
+}
+
+mod pendulum;
+mod range;
+
+pub use pendulum::{pendulum_reflector_acceleration, pendulum_state, PendulumState};
+pub use range::{range_direct_kinematics, CableEkf, RangeEkf, TrackerEkf};
+
+/// Tuning and geometry of the [`StateEstimator`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EstimatorParams {
+    /// Cable detachment points (pulleys) `X_D,i`.
+    pub pulleys: [Vector3<f64>; 3],
+    /// Laser tracker positions.
+    pub trackers: [Vector3<f64>; 4],
+    /// Nominal rod length `l` (m): used to check the initial fix (the
+    /// running estimate uses the measured `|r2 - r1|`, see
+    /// [`pendulum_state`]).
+    pub rod_length: f64,
+    /// How far (m) the initial `|r2 - r1|` may differ from `rod_length`;
+    /// default 0.02 m. Catches, among others, the trackers' mirror solution.
+    pub rod_length_tolerance: f64,
+    /// Gravity g (m/s², along -z) for the pendulum prediction.
+    pub gravity: f64,
+    /// Cable length noise σ assumed by the filter (m); 0 allowed.
+    pub sigma_cable: f64,
+    /// Tracker path noise σ assumed by the filter (m); 0 allowed.
+    pub sigma_tracker: f64,
+    /// Lower bound on both σ's (m), so an `ideal` setting keeps the filters
+    /// well posed; default 1e-9 (the filters then follow the measurement to
+    /// ~1 nm).
+    pub sigma_floor: f64,
+    /// White-acceleration spectral density `q1` (m²/s³) of the connection
+    /// point about the acceleration hint; default 1e-3 (see the module doc).
+    pub accel_psd_connection: f64,
+    /// White-acceleration spectral density `q2` (m²/s³) of the reflector
+    /// about its predicted acceleration; default 1e-5 (see the module doc).
+    pub accel_psd_reflector: f64,
+    /// σ (m/s) of the initial velocity, which the first fix sets to 0;
+    /// default 0.05 m/s.
+    pub initial_velocity_sigma: f64,
+    /// Predict the reflector with the pendulum model
+    /// ([`pendulum_reflector_acceleration`]); if false it gets the same
+    /// acceleration hint as the connection point.
+    pub pendulum_prediction: bool,
+}
+
+impl EstimatorParams {
+    /// Default tuning for the given robot and sensor noise σ's (m): the
+    /// filters assume the sensors' σ's, the other fields get the defaults
+    /// documented on each field.
+    pub fn new(
+        pulleys: [Vector3<f64>; 3],
+        trackers: [Vector3<f64>; 4],
+        rod_length: f64,
+        gravity: f64,
+        sigma_cable: f64,
+        sigma_tracker: f64,
+    ) -> Self {
+        Self {
+            pulleys,
+            trackers,
+            rod_length,
+            rod_length_tolerance: 0.02,
+            gravity,
+            sigma_cable,
+            sigma_tracker,
+            sigma_floor: 1e-9,
+            accel_psd_connection: 1e-3,
+            accel_psd_reflector: 1e-5,
+            initial_velocity_sigma: 0.05,
+            pendulum_prediction: true,
+        }
+    }
+
+    /// Checks every field; the first bad one is named in the error.
+    pub fn validate(&self) -> Result<(), EstimatorError> {
+        let bad =
+            |name, value: f64, why| Err(EstimatorError::InvalidParameter { name, value, why });
+        for p in self.pulleys.iter().chain(&self.trackers) {
+            for &v in p.iter() {
+                if !v.is_finite() {
+                    return bad("pulleys/trackers", v, "positions must be finite");
+                }
+            }
+        }
+        let positive = [
+            ("rod_length", self.rod_length),
+            ("rod_length_tolerance", self.rod_length_tolerance),
+            ("gravity", self.gravity),
+            ("sigma_floor", self.sigma_floor),
+            ("accel_psd_connection", self.accel_psd_connection),
+            ("accel_psd_reflector", self.accel_psd_reflector),
+            ("initial_velocity_sigma", self.initial_velocity_sigma),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(name, v, "must be finite and > 0");
+            }
+        }
+        for (name, v) in [
+            ("sigma_cable", self.sigma_cable),
+            ("sigma_tracker", self.sigma_tracker),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, v, "must be finite and >= 0");
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Default for EstimatorParams {
+    /// The built-in robot of docs/experiments.md (pulleys at z = 2 m on a 1.2 m
+    /// circle at 90°, 210°, 330°; trackers at (±1.5, ±1.5, 0); l = 0.3 m;
+    /// g = 9.81) with the `sensors` noise (σ_cable = 10 µm, σ_tracker = 5 µm).
+    fn default() -> Self {
+        let pulleys = [90.0f64, 210.0, 330.0].map(|az| {
+            let a = az.to_radians();
+            Vector3::new(1.2 * a.cos(), 1.2 * a.sin(), 2.0)
+        });
+        Self::new(pulleys, default_trackers(), 0.3, 9.81, 10e-6, 5e-6)
+    }
+}
+
+/// Everything the controller needs from the sensors, one control period.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Estimate {
+    /// Connection point `r1 = X_T` (m).
+    pub connection_point: Vector3<f64>,
+    /// `ṙ1` (m/s).
+    pub connection_point_velocity: Vector3<f64>,
+    /// Reflector centre `r2` (m).
+    pub reflector: Vector3<f64>,
+    /// `ṙ2` (m/s).
+    pub reflector_velocity: Vector3<f64>,
+    /// Pendulum angle θ (rad, about y).
+    pub theta: f64,
+    /// Pendulum angle φ (rad, about x).
+    pub phi: f64,
+    /// θ̇ (rad/s).
+    pub theta_dot: f64,
+    /// φ̇ (rad/s).
+    pub phi_dot: f64,
+}
+
+/// The estimator block: a [`CableEkf`] for `r1`, a [`TrackerEkf`] for `r2`
+/// and the pendulum observer ([`pendulum_state`]).
+///
+/// Inputs per period: [`Measurement`], the acceleration hint for `r1`, `dt`.
+/// State: both filters, the initial guesses. Output: [`Estimate`].
+#[derive(Debug, Clone)]
+pub struct StateEstimator {
+    params: EstimatorParams,
+    geometry: CableGeometry,
+    cable: CableEkf,
+    tracker: TrackerEkf,
+    guess_r1: Vector3<f64>,
+    guess_r2: Vector3<f64>,
+    last: Option<Estimate>,
+}
+
+impl StateEstimator {
+    /// An estimator for `params`; `r1`, `r2` are the initial guesses for the
+    /// direct kinematics run on the first measurement (they pick, among
+    /// others, the side of the tracker plane the reflector is on).
+    pub fn new(
+        params: EstimatorParams,
+        r1: Vector3<f64>,
+        r2: Vector3<f64>,
+    ) -> Result<Self, EstimatorError> {
+        params.validate()?;
+        let sc = params.sigma_cable.max(params.sigma_floor);
+        let st = params.sigma_tracker.max(params.sigma_floor);
+        Ok(Self {
+            params,
+            geometry: CableGeometry::new(params.pulleys),
+            cable: CableEkf::new(params.pulleys, sc, params.accel_psd_connection),
+            tracker: TrackerEkf::new(params.trackers, st, params.accel_psd_reflector),
+            guess_r1: r1,
+            guess_r2: r2,
+            last: None,
+        })
+    }
+
+    /// Forgets the filters' state: the next [`StateEstimator::update`]
+    /// re-initialises from its measurement, with `r1`, `r2` as guesses.
+    pub fn reset(&mut self, r1: Vector3<f64>, r2: Vector3<f64>) {
+        self.guess_r1 = r1;
+        self.guess_r2 = r2;
+        self.last = None;
+    }
+
+    /// One control period: predict both filters over `dt` and update them
+    /// with `m`. `acc_hint` is the caller's best prediction of `r̈1` over the
+    /// period (e.g. the controller's commanded acceleration), zero if none.
+    /// With the one-period measurement delay of the `sensors` profile the
+    /// period in question is the one between the two measurement instants,
+    /// so pass the command that acted then (the previous tick's).
+    /// The first call after [`StateEstimator::new`] or
+    /// [`StateEstimator::reset`] instead solves the direct kinematics of `m`
+    /// and starts both filters there at rest.
+    ///
+    /// A non-finite measurement, hint or `dt` is refused and the state is
+    /// left untouched, as on every error.
+    pub fn update(
+        &mut self,
+        m: &Measurement,
+        acc_hint: &Vector3<f64>,
+        dt: f64,
+    ) -> Result<Estimate, EstimatorError> {
+        check_measurement(m)?;
+        check_step(acc_hint, dt)?;
+        let (cable, tracker) = if self.last.is_none() {
+            self.initial_fix(m)?
+        } else {
+            let mut cable = self.cable;
+            let mut tracker = self.tracker;
+            let a2 = if self.params.pendulum_prediction {
+                pendulum_reflector_acceleration(
+                    &cable.position(),
+                    &cable.velocity(),
+                    &tracker.position(),
+                    &tracker.velocity(),
+                    acc_hint,
+                    self.params.gravity,
+                )
+            } else {
+                *acc_hint
+            };
+            // Both checked above (a2 is finite for a finite state and hint).
+            cable.predict_checked(acc_hint, dt);
+            tracker.predict_checked(&a2, dt);
+            cable.update(&m.cable_lengths.into())?;
+            tracker.update(&m.tracker_paths)?;
+            (cable, tracker)
+        };
+        let (r1, v1, r2, v2) = (
+            cable.position(),
+            cable.velocity(),
+            tracker.position(),
+            tracker.velocity(),
+        );
+        let pend = pendulum_state(&r1, &v1, &r2, &v2)?;
+        let est = Estimate {
+            connection_point: r1,
+            connection_point_velocity: v1,
+            reflector: r2,
+            reflector_velocity: v2,
+            theta: pend.theta,
+            phi: pend.phi,
+            theta_dot: pend.theta_dot,
+            phi_dot: pend.phi_dot,
+        };
+        self.cable = cable;
+        self.tracker = tracker;
+        self.last = Some(est);
+        Ok(est)
+    }
+
+    /// Direct kinematics of both sensors from the guesses; both filters
+    /// started there at rest. Does not modify `self`.
+    fn initial_fix(&self, m: &Measurement) -> Result<(CableEkf, TrackerEkf), EstimatorError> {
+        let g1 = self.guess_r1;
+        let g2 = self.guess_r2;
+        let fail = |sensor, g: Vector3<f64>, why: String| EstimatorError::DirectKinematics {
+            sensor,
+            guess: [g.x, g.y, g.z],
+            why,
+        };
+        let r1 = self
+            .geometry
+            .direct_kinematics(&m.cable_lengths, &g1)
+            .ok_or_else(|| fail("cable robot", g1, "Gauss-Newton did not converge".into()))?;
+        let r2 = range_direct_kinematics(&self.params.trackers, &m.tracker_paths, &g2)
+            .ok_or_else(|| fail("laser trackers", g2, "Gauss-Newton did not converge".into()))?;
+        let len = (r2 - r1).norm();
+        if (len - self.params.rod_length).abs() > self.params.rod_length_tolerance {
+            return Err(fail(
+                "laser trackers",
+                g2,
+                format!(
+                    "|r2 - r1| = {len:.4} m at r1 = {:?}, r2 = {:?}, rod length is {} m",
+                    [r1.x, r1.y, r1.z],
+                    [r2.x, r2.y, r2.z],
+                    self.params.rod_length
+                ),
+            ));
+        }
+        let mut cable = self.cable;
+        let mut tracker = self.tracker;
+        let sv = self.params.initial_velocity_sigma;
+        cable.initialize(&r1, &Vector3::zeros(), sv)?;
+        tracker.initialize(&r2, &Vector3::zeros(), sv)?;
+        Ok((cable, tracker))
+    }
+
+    /// The last estimate, `None` before the first fix (or after a reset).
+    pub fn last(&self) -> Option<&Estimate> {
+        self.last.as_ref()
+    }
+
+    /// The connection point filter.
+    pub fn cable_filter(&self) -> &CableEkf {
+        &self.cable
+    }
+
+    /// The reflector filter.
+    pub fn tracker_filter(&self) -> &TrackerEkf {
+        &self.tracker
+    }
+
+    /// The parameters in use.
+    pub fn params(&self) -> &EstimatorParams {
+        &self.params
+    }
+}
+
+fn check_measurement(m: &Measurement) -> Result<(), EstimatorError> {
+    if let Some((index, &value)) = m
+        .cable_lengths
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite())
+    {
+        return Err(EstimatorError::NonFiniteMeasurement {
+            which: "cable length",
+            index,
+            value,
+        });
+    }
+    if let Some((index, &value)) = m
+        .tracker_paths
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite())
+    {
+        return Err(EstimatorError::NonFiniteMeasurement {
+            which: "tracker path",
+            index,
+            value,
+        });
+    }
+    Ok(())
+}
+
+fn check_step(acc: &Vector3<f64>, dt: f64) -> Result<(), EstimatorError> {
+    if !acc.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFiniteAcceleration([acc.x, acc.y, acc.z]));
+    }
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(EstimatorError::InvalidTimeStep(dt));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,382 @@
+//! Range measurements to a point: direct kinematics by Gauss–Newton and the
+//! 6-state EKF of the point (the laser trackers' reflector, the cables'
+//! connection point).
+
+use nalgebra::{Matrix3, Matrix6, Vector3};
+
+use super::*;
+
+/// Gauss-Newton least-squares multilateration: the point whose distances to
+/// the `anchors` best match `ranges` (sum of squared range residuals), from
+/// `guess`. This is the direct kinematics of the laser trackers; with `N = 3`
+/// it is the cable robot's (see [`CableGeometry::direct_kinematics`]).
+///
+/// With all anchors in one plane (the built-in trackers all have z = 0) the
+/// problem has a mirror solution on the other side of that plane: the guess
+/// picks the side. Returns `None` if it does not converge in 50 steps.
+pub fn range_direct_kinematics<const N: usize>(
+    anchors: &[Vector3<f64>; N],
+    ranges: &[f64; N],
+    guess: &Vector3<f64>,
+) -> Option<Vector3<f64>> {
+    let mut p = *guess;
+    for _ in 0..50 {
+        // Normal equations Jᵀ J δ = -Jᵀ ρ, row j of J = (p - a_j)ᵀ / |p - a_j|.
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        for (a, &range) in anchors.iter().zip(ranges) {
+            let d = p - a;
+            let n = d.norm();
+            if n < 1e-12 {
+                return None;
+            }
+            let row = d / n;
+            jtj += row * row.transpose();
+            jtr += row * (n - range);
+        }
+        let step = jtj.cholesky()?.solve(&jtr);
+        p -= step;
+        if !p.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        if step.norm() < 1e-13 {
+            return Some(p);
+        }
+    }
+    None
+}
+
+/// Extended Kalman filter of one point from its distances to `N ≥ 3` fixed
+/// anchors: the shared core of [`CableEkf`] (anchors = pulleys, `N = 3`) and
+/// [`TrackerEkf`] (anchors = laser trackers, `N = 4`).
+///
+/// State `x = [p, v]` (position, velocity; 6), covariance `P` (6×6, kept as
+/// three 3×3 blocks `P_pp`, `P_pv`, `P_vv`).
+///
+/// Prediction: constant velocity plus a known acceleration input `a` (zero
+/// allowed) with white-acceleration process noise of spectral density `q`
+/// (m²/s³): `p' = p + v dt + a dt²/2`, `v' = v + a dt`, `P' = F P Fᵀ + Q`
+/// with `F = [[I, dt I], [0, I]]`, `Q = q [[dt³/3 I, dt²/2 I], [dt²/2 I, dt I]]`.
+///
+/// Measurement: `h_j(x) = |p - a_j|`, independent noise of variance `σ²`
+/// each; Jacobian row `j` is `[n_jᵀ, 0]` with `n_j = (p - a_j)/|p - a_j|`
+/// (for the cables this is `-u_jᵀ`, `u_j` the unit vector from `r1` to
+/// pulley `j`). The update is computed in an equivalent 3-dimensional form:
+/// the `N` linearised rows `y = H_p δp + w` are reduced to their
+/// least-squares (Gauss-Newton) position fix `z = M⁻¹ H_pᵀ y`, `M = H_pᵀ H_p`,
+/// with covariance `R_p = σ² M⁻¹`. Since `H_p` has full column rank this
+/// reduction loses no information: the gain, state and covariance are those
+/// of the `N`-row EKF update to rounding (a test checks it against a direct
+/// `N`-row implementation), at the cost of 3×3 instead of `N`×`N` and 6×6
+/// algebra.
+///
+/// Covariance update: with `H = [I 0]`, `S = P_pp + R_p`, `G = S⁻¹` and the
+/// optimal gain `K = [P_pp; P_vp] G`, the Joseph form
+/// `(I - K H) P (I - K H)ᵀ + K R_p Kᵀ` equals `(I - K H) P`, and since
+/// `I - P_pp G = R_p G` it is written as `P_pp' = P_pp G R_p`,
+/// `P_pv' = R_p G P_pv`, `P_vv' = P_vv - P_vp G P_pv`: no two large terms
+/// cancel, and the two diagonal blocks are computed as exactly symmetric
+/// products. This matters with an ideal sensor (σ at `sigma_floor`), where
+/// `P` spans 12 decades: there a plain `a P aᵀ` product, not being
+/// bit-symmetric, let an antisymmetric rounding residue grow ~2.6× per
+/// tick until `P` was indefinite after 60 ticks. A test runs such a case
+/// for 10 s and checks `P` stays symmetric positive definite.
+///
+/// Inputs: ranges, acceleration, `dt`. State: `x`, `P`. Outputs: position,
+/// velocity, covariance. No allocation: all sizes are static.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeEkf<const N: usize> {
+    anchors: [Vector3<f64>; N],
+    pos: Vector3<f64>,
+    vel: Vector3<f64>,
+    /// `P_pp`, position block.
+    ppp: Matrix3<f64>,
+    /// `P_pv`, position-velocity block (`P_vp = P_pvᵀ`).
+    ppv: Matrix3<f64>,
+    /// `P_vv`, velocity block.
+    pvv: Matrix3<f64>,
+    r: f64,
+    q: f64,
+    nis: f64,
+}
+
+/// Cable-robot EKF: state `[r1, ṙ1]`, measurement the three cable lengths.
+pub type CableEkf = RangeEkf<3>;
+
+/// Laser-tracker EKF: state `[r2, ṙ2]`, measurement the four path lengths.
+pub type TrackerEkf = RangeEkf<4>;
+
+impl<const N: usize> RangeEkf<N> {
+    /// A filter for the given anchors, measurement noise σ (m, > 0) and
+    /// process noise spectral density `accel_psd` (m²/s³, > 0). The state
+    /// starts at the origin with unit covariance: call
+    /// [`RangeEkf::initialize`] before use.
+    pub fn new(anchors: [Vector3<f64>; N], sigma: f64, accel_psd: f64) -> Self {
+        Self {
+            anchors,
+            pos: Vector3::zeros(),
+            vel: Vector3::zeros(),
+            ppp: Matrix3::identity(),
+            ppv: Matrix3::zeros(),
+            pvv: Matrix3::identity(),
+            r: sigma * sigma,
+            q: accel_psd,
+            nis: 0.0,
+        }
+    }
+
+    /// Sets the state to `position` with velocity `velocity`, and the
+    /// covariance to what one measurement at `position` gives,
+    /// `σ² (H_pᵀ H_p)⁻¹`, for the position, and `velocity_sigma² I` for the
+    /// velocity (uncorrelated). The filter then starts converged in position.
+    pub fn initialize(
+        &mut self,
+        position: &Vector3<f64>,
+        velocity: &Vector3<f64>,
+        velocity_sigma: f64,
+    ) -> Result<(), EstimatorError> {
+        if !(position
+            .iter()
+            .chain(velocity.iter())
+            .all(|v| v.is_finite())
+            && velocity_sigma.is_finite())
+        {
+            return Err(EstimatorError::Degenerate("non-finite initial state"));
+        }
+        let mut m = Matrix3::zeros();
+        for a in &self.anchors {
+            let d = position - a;
+            let n2 = d.norm_squared();
+            if n2.is_nan() || n2 <= 1e-18 {
+                return Err(EstimatorError::Degenerate("position on an anchor"));
+            }
+            m += d * d.transpose() / n2;
+        }
+        let m_inv = match m3::inv_sym(&m) {
+            Some((inv, det)) if det >= MIN_FIX_DET => inv,
+            _ => return Err(EstimatorError::Degenerate("anchors give no 3-D fix here")),
+        };
+        self.ppp = m_inv * self.r;
+        self.ppv = Matrix3::zeros();
+        self.pvv = Matrix3::from_diagonal_element(velocity_sigma * velocity_sigma);
+        self.pos = *position;
+        self.vel = *velocity;
+        self.nis = 0.0;
+        Ok(())
+    }
+
+    /// Prediction over `dt` with the known acceleration `acc` (see the type's
+    /// doc), `F P Fᵀ + Q` formed block-wise. Refuses a non-finite `acc` or a
+    /// `dt` that is not finite and > 0, leaving the filter unchanged.
+    pub fn predict(&mut self, acc: &Vector3<f64>, dt: f64) -> Result<(), EstimatorError> {
+        check_step(acc, dt)?;
+        self.predict_checked(acc, dt);
+        Ok(())
+    }
+
+    /// [`RangeEkf::predict`] for inputs the caller has already checked.
+    pub(super) fn predict_checked(&mut self, acc: &Vector3<f64>, dt: f64) {
+        let dt2 = dt * dt;
+        self.pos += self.vel * dt + acc * (0.5 * dt2);
+        self.vel += acc * dt;
+        let q = self.q;
+        let (a, b, d) = (self.ppp, self.ppv, self.pvv);
+        self.ppp = m3::add_diag(a + (b + b.transpose()) * dt + d * dt2, q * dt2 * dt / 3.0);
+        self.ppv = m3::add_diag(b + d * dt, q * dt2 / 2.0);
+        self.pvv = m3::add_diag(d, q * dt);
+    }
+
+    /// Measurement update with the `N` ranges. Returns the normalised
+    /// innovation squared `yᵀ S⁻¹ y` of the `N` ranges (χ² with `N` degrees
+    /// of freedom for a consistent filter). On error the filter is unchanged.
+    pub fn update(&mut self, ranges: &[f64; N]) -> Result<f64, EstimatorError> {
+        if let Some((index, &value)) = ranges.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(EstimatorError::NonFiniteMeasurement {
+                which: "range",
+                index,
+                value,
+            });
+        }
+        // Linearised rows n_jᵀ and residuals y_j, reduced to M = Σ n nᵀ and
+        // g = Σ n y (the Gauss-Newton normal equations; M: upper triangle).
+        let mut m = Matrix3::zeros();
+        let mut g = Vector3::zeros();
+        let mut yy = 0.0;
+        for (a, &range) in self.anchors.iter().zip(ranges) {
+            let d = self.pos - a;
+            let len = d.norm();
+            if len.is_nan() || len <= 1e-9 {
+                return Err(EstimatorError::Degenerate("estimate on an anchor"));
+            }
+            let n = d / len;
+            let y = range - len;
+            for c in 0..3 {
+                for r in 0..=c {
+                    m[(r, c)] += n[r] * n[c];
+                }
+            }
+            g += n * y;
+            yy += y * y;
+        }
+        let m_inv = match m3::inv_sym(&m) {
+            Some((inv, det)) if det >= MIN_FIX_DET => inv,
+            _ => return Err(EstimatorError::Degenerate("anchors give no 3-D fix here")),
+        };
+        // Position fix z (innovation of the position) with covariance R_p.
+        let z = m3::mv(&m_inv, &g);
+        let rp = m_inv * self.r;
+        let (a, b, d) = (self.ppp, self.ppv, self.pvv);
+        // G = S⁻¹ with S = P_pp + R_p; K = [P_pp; P_vp] G.
+        let (gs, _) = m3::inv_sym(&(a + rp)).ok_or(EstimatorError::Degenerate(
+            "innovation covariance not positive definite",
+        ))?;
+        let gz = m3::mv(&gs, &z);
+        // Covariance: the Joseph form (I-KH)P(I-KH)ᵀ + K R_p Kᵀ for this
+        // optimal K, written without cancellation: I - K1 = R_p G, so
+        // P_pp' = P_pp G R_p, P_pv' = R_p G P_pv, P_vv' = P_vv - P_vp G P_pv.
+        let gb = m3::mul(&gs, &b);
+        let ppp = m3::mul_sym(&m3::mul(&a, &gs), &rp);
+        let ppv = m3::mul(&rp, &gb);
+        let pvv = d - m3::tmul_sym(&b, &gb);
+        // NIS of the N rows: zᵀ G z plus the part of y the position cannot
+        // explain, (|y|² - gᵀ M⁻¹ g) / σ².
+        let nis = z.dot(&gz) + (yy - g.dot(&z)).max(0.0) / self.r;
+
+        self.pos += m3::mv(&a, &gz);
+        self.vel += m3::tmv(&b, &gz);
+        self.ppp = ppp;
+        self.ppv = ppv;
+        self.pvv = pvv;
+        self.nis = nis;
+        Ok(nis)
+    }
+
+    /// Estimated position.
+    pub fn position(&self) -> Vector3<f64> {
+        self.pos
+    }
+
+    /// Estimated velocity.
+    pub fn velocity(&self) -> Vector3<f64> {
+        self.vel
+    }
+
+    /// State covariance `P` (6×6, order `[p, v]`).
+    pub fn covariance(&self) -> Matrix6<f64> {
+        let mut p = Matrix6::zeros();
+        p.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.ppp);
+        p.fixed_view_mut::<3, 3>(0, 3).copy_from(&self.ppv);
+        p.fixed_view_mut::<3, 3>(3, 0)
+            .copy_from(&self.ppv.transpose());
+        p.fixed_view_mut::<3, 3>(3, 3).copy_from(&self.pvv);
+        p
+    }
+
+    /// Normalised innovation squared of the last update (0 before any).
+    pub fn last_nis(&self) -> f64 {
+        self.nis
+    }
+
+    /// The anchors (pulleys or trackers).
+    pub fn anchors(&self) -> &[Vector3<f64>; N] {
+        &self.anchors
+    }
+}
+
+/// Small fixed-size kernels for the filters' hot path. nalgebra's generic
+/// product of two `Matrix3` goes through its `gemm` loop; these are fully
+/// unrolled and cost a third as many instructions (measured with callgrind).
+mod m3 {
+    use nalgebra::{Matrix3, Vector3};
+
+    /// `a b`.
+    #[inline(always)]
+    pub fn mul(a: &Matrix3<f64>, b: &Matrix3<f64>) -> Matrix3<f64> {
+        let (a, b) = (&a.data.0, &b.data.0);
+        let mut c = [[0.0; 3]; 3];
+        for (cj, bj) in c.iter_mut().zip(b) {
+            for (i, cij) in cj.iter_mut().enumerate() {
+                *cij = a[0][i] * bj[0] + a[1][i] * bj[1] + a[2][i] * bj[2];
+            }
+        }
+        Matrix3::from(c)
+    }
+
+    /// `a v`.
+    #[inline(always)]
+    pub fn mv(a: &Matrix3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+        let a = &a.data.0;
+        Vector3::new(
+            a[0][0] * v.x + a[1][0] * v.y + a[2][0] * v.z,
+            a[0][1] * v.x + a[1][1] * v.y + a[2][1] * v.z,
+            a[0][2] * v.x + a[1][2] * v.y + a[2][2] * v.z,
+        )
+    }
+
+    /// `aᵀ v`.
+    #[inline(always)]
+    pub fn tmv(a: &Matrix3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+        let a = &a.data.0;
+        Vector3::new(
+            a[0][0] * v.x + a[0][1] * v.y + a[0][2] * v.z,
+            a[1][0] * v.x + a[1][1] * v.y + a[1][2] * v.z,
+            a[2][0] * v.x + a[2][1] * v.y + a[2][2] * v.z,
+        )
+    }
+
+    /// Inverse of a symmetric matrix (upper triangle read) by cofactors,
+    /// with its determinant; `None` unless `det > 0` and the result is
+    /// finite (the matrices inverted here are positive definite).
+    #[inline(always)]
+    pub fn inv_sym(m: &Matrix3<f64>) -> Option<(Matrix3<f64>, f64)> {
+        let (a, b, c) = (m[(0, 0)], m[(0, 1)], m[(0, 2)]);
+        let (d, e, f) = (m[(1, 1)], m[(1, 2)], m[(2, 2)]);
+        let c11 = d * f - e * e;
+        let c12 = c * e - b * f;
+        let c13 = b * e - c * d;
+        let det = a * c11 + b * c12 + c * c13;
+        if det.is_nan() || det <= 0.0 {
+            return None;
+        }
+        let k = 1.0 / det;
+        let c22 = (a * f - c * c) * k;
+        let c23 = (b * c - a * e) * k;
+        let c33 = (a * d - b * b) * k;
+        let (c11, c12, c13) = (c11 * k, c12 * k, c13 * k);
+        // Finite inputs and a finite 1/det give finite cofactors.
+        k.is_finite().then(|| {
+            (
+                Matrix3::new(c11, c12, c13, c12, c22, c23, c13, c23, c33),
+                det,
+            )
+        })
+    }
+
+    /// `a b` for a product known to be symmetric: the upper triangle is
+    /// computed and mirrored, so the result is exactly symmetric.
+    #[inline(always)]
+    pub fn mul_sym(a: &Matrix3<f64>, b: &Matrix3<f64>) -> Matrix3<f64> {
+        let (a, b) = (&a.data.0, &b.data.0);
+        let e = |i: usize, j: usize| a[0][i] * b[j][0] + a[1][i] * b[j][1] + a[2][i] * b[j][2];
+        let (c00, c01, c02, c11, c12, c22) = (e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2));
+        Matrix3::new(c00, c01, c02, c01, c11, c12, c02, c12, c22)
+    }
+
+    /// `aᵀ b` for a product known to be symmetric (see [`mul_sym`]).
+    #[inline(always)]
+    pub fn tmul_sym(a: &Matrix3<f64>, b: &Matrix3<f64>) -> Matrix3<f64> {
+        let (a, b) = (&a.data.0, &b.data.0);
+        let e = |i: usize, j: usize| a[i][0] * b[j][0] + a[i][1] * b[j][1] + a[i][2] * b[j][2];
+        let (c00, c01, c02, c11, c12, c22) = (e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2));
+        Matrix3::new(c00, c01, c02, c01, c11, c12, c02, c12, c22)
+    }
+
+    /// `s I` added to `a`.
+    #[inline(always)]
+    pub fn add_diag(mut a: Matrix3<f64>, s: f64) -> Matrix3<f64> {
+        a[(0, 0)] += s;
+        a[(1, 1)] += s;
+        a[(2, 2)] += s;
+        a
+    }
+}
