@@ -1,0 +1,163 @@
+//! The control law of the paper's figure 5 without the estimator: the
+//! geometric (or flat) feed-forward, the pendulum damping and the position
+//! loop superposed, with the integrator gate, the friction feed-forward and
+//! the dither.
+
+use super::*;
+
+/// The control law without the estimator: feed-forward, damping and position
+/// loop, with the bumpless-transfer offset. Cloned at a gains change so the old
+/// and the new law can both be evaluated once.
+#[derive(Debug, Clone)]
+pub(super) struct Law {
+    pub(super) ff: GeometricFeedForward,
+    pub(super) flat: Option<FlatFeedForward>,
+    pub(super) damping: PendulumDamping,
+    pub(super) position: PositionLoop,
+    /// Online estimate of the end effector's masses, where on.
+    pub(super) mass: Option<MassEstimator>,
+    pub(super) damping_on: bool,
+    pub(super) friction_ff: f64,
+    pub(super) integral_band: f64,
+    pub(super) dither: (f64, f64),
+    pub(super) ticks: u64,
+    pub(super) rest_time: f64,
+    pub(super) geometry: CableGeometry,
+}
+
+impl Law {
+    pub(super) fn step(
+        &mut self,
+        est: &Estimate,
+        w: &RefSample,
+        bump: &Vector3<f64>,
+        dt: f64,
+    ) -> (position::PositionOutput, AxisReference, DampingOutput) {
+        // Integrator gate: the reference at rest and the reflector settled near
+        // it, or at rest for a second already (a stuck winch may hold the
+        // error outside the band: that is what the integrators are for).
+        let at_rest = w.vel.norm() < 1e-9 && w.acc.norm() < 1e-9;
+        self.rest_time = if at_rest { self.rest_time + dt } else { 0.0 };
+        let gate = at_rest
+            && ((w.pos - est.reflector).norm() < self.integral_band
+                || self.rest_time > INTEGRAL_DELAY);
+        // The vertical axis has no pendulum mode (the rod is rigid along
+        // it), so its integrators always run: they carry a wrong model mass.
+        let open = if gate { 1.0 } else { 0.0 };
+        let mask = Vector3::new(open, open, 1.0);
+        // Without damping the horizontal reflector integrals hold their value:
+        // an integral through an undamped pendulum is unstable.
+        let ff_mask = if self.damping_on {
+            mask
+        } else {
+            Vector3::new(0.0, 0.0, 1.0)
+        };
+        if let Some(m) = &self.mass {
+            // The estimate is of the whole end effector; the flat law
+            // compensates the pendulum's reaction and inverts m1 alone.
+            let law_mass = match self.flat.as_mut() {
+                Some(f) => {
+                    f.m2 = m.reflector_mass();
+                    m.mass() - m.reflector_mass()
+                }
+                None => m.mass(),
+            };
+            self.position.mass = law_mass;
+            self.damping.mass = law_mass;
+        }
+        let geometric = self.ff.step(w, &est.reflector, &ff_mask, dt);
+        // The flat controller: the connection point's reference and the
+        // planned pendulum from the flatness map, the pendulum's reaction
+        // compensated; where the map is singular, the geometric one holds.
+        let (cp, planned, reaction) = match self.flat.map(|f| f.eval(w)) {
+            Some(Ok(r)) => {
+                let (e, _, _) = crate::plant::rod_direction(est.theta, est.phi);
+                let cp = AxisReference {
+                    pos: r.connection_point.pos + self.ff.correction(),
+                    ..r.connection_point
+                };
+                (cp, r.angles, -e * r.rod_force)
+            }
+            _ => (geometric, (0.0, 0.0, 0.0, 0.0), Vector3::zeros()),
+        };
+        let d = self.damping.step(
+            est.theta - planned.0,
+            est.phi - planned.1,
+            est.theta_dot - planned.2,
+            est.phi_dot - planned.3,
+            &(est.connection_point - cp.pos),
+            &(est.connection_point_velocity - cp.vel),
+            at_rest,
+            dt,
+        );
+        let d = if self.damping_on {
+            d
+        } else {
+            DampingOutput::default()
+        };
+        let axis = AxisReference {
+            pos: cp.pos,
+            vel: cp.vel + d.vel,
+            acc: cp.acc + d.acc,
+        };
+        // Coulomb friction feed-forward on the planned cable speed: paying out
+        // (ℓ̇ > 0) the friction adds to the tension, so command less.
+        let mut offset = *bump;
+        if self.friction_ff > 0.0 {
+            let u = self.geometry.unit_matrix(&est.connection_point);
+            let ldot = -(u.transpose() * cp.vel);
+            offset -= ldot.map(|v| self.friction_ff * (v / 1e-4).tanh());
+        }
+        let (amp, hz) = self.dither;
+        if amp > 0.0 {
+            let phase = 2.0 * std::f64::consts::PI * hz * dt * self.ticks as f64;
+            for i in 0..3 {
+                offset[i] += amp * (phase + i as f64 * 2.0 * std::f64::consts::FRAC_PI_3).sin();
+            }
+        }
+        self.ticks += 1;
+        let out = self.position.step(
+            &est.connection_point,
+            &est.connection_point_velocity,
+            &axis,
+            &reaction,
+            &offset,
+            &mask,
+            dt,
+        );
+        if let Some(m) = self.mass.as_mut() {
+            // Held at rest and settled (the integrators' turn) and while the
+            // applied force is not the commanded one.
+            let update = !gate && !out.saturated && !out.singular;
+            // The flat plan's relative acceleration of the reflector.
+            let relative = self.flat.is_some().then(|| w.acc - cp.acc);
+            m.step(
+                &est.connection_point_velocity,
+                &out.unit,
+                &out.forces,
+                relative.as_ref(),
+                update,
+                dt,
+            );
+        }
+        (out, axis, d)
+    }
+}
+
+impl Law {
+    /// The reflector carries `delta` kg more (see [`Controller::carry`]).
+    pub(super) fn carry(&mut self, delta: f64) {
+        match self.flat.as_mut() {
+            // The flat law inverts `m1` alone and compensates the pendulum's
+            // reaction, which grows with `m2`.
+            Some(f) => f.m2 += delta,
+            None => {
+                self.position.mass += delta;
+                self.damping.mass += delta;
+            }
+        }
+        if let Some(m) = self.mass.as_mut() {
+            m.shift(delta);
+        }
+    }
+}
