@@ -315,7 +315,6 @@ pub fn robustness_path(cfg: &Config, profile: Profile) -> Result<Path, PlanError
 /// Holds the start for `hold` seconds (simulated), then follows `reference`
 /// and returns the per-axis RMSE over `[from, until]`, times counted from
 /// the reference's start (s).
-#[allow(clippy::too_many_arguments)]
 pub fn run_reference(
     cfg: &Config,
     controller: Controller,

@@ -65,6 +65,27 @@ pub struct PendulumDamping {
     lp: LeakyIntegrator,
 }
 
+/// Inputs of [`PendulumDamping::step`] for one period: the pendulum's
+/// measured angles and rates (less the planned swing, for the flat law) and
+/// the position loop's tracking errors `y − w`, `ẏ − ẇ` (eq. 43's state).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DampingInput {
+    /// θ, rad.
+    pub theta: f64,
+    /// φ, rad.
+    pub phi: f64,
+    /// θ̇, rad/s.
+    pub theta_dot: f64,
+    /// φ̇, rad/s.
+    pub phi_dot: f64,
+    /// Connection point minus its reference, m.
+    pub pos_error: Vector3<f64>,
+    /// Its velocity minus the reference's, m/s.
+    pub vel_error: Vector3<f64>,
+    /// The reference is at rest: the high-pass may learn the angles' offset.
+    pub track_offset: bool,
+}
+
 impl PendulumDamping {
     /// A damping with the selected gain, corner frequencies and model mass.
     pub fn new(
@@ -117,24 +138,21 @@ impl PendulumDamping {
         self.hp_phi = HighPass::new(self.highpass_hz, phi);
     }
 
-    /// One period `dt`: measured angles and rates of the pendulum, and the
-    /// position loop's tracking errors `y − w`, `ẏ − ẇ`. The high-pass
-    /// removes a constant offset of the measured angles (a calibration
-    /// error); its estimate of that offset is updated only while
-    /// `track_offset` is set (the reference at rest), because the angles of a
-    /// move are no offset and would otherwise linger in it for seconds.
-    #[allow(clippy::too_many_arguments)]
-    pub fn step(
-        &mut self,
-        theta: f64,
-        phi: f64,
-        theta_dot: f64,
-        phi_dot: f64,
-        pos_error: &Vector3<f64>,
-        vel_error: &Vector3<f64>,
-        track_offset: bool,
-        dt: f64,
-    ) -> DampingOutput {
+    /// One period `dt` of [`DampingInput`]. The high-pass removes a
+    /// constant offset of the measured angles (a calibration error); its
+    /// estimate of that offset is updated only while `track_offset` is set
+    /// (the reference at rest), because the angles of a move are no offset
+    /// and would otherwise linger in it for seconds.
+    pub fn step(&mut self, input: &DampingInput, dt: f64) -> DampingOutput {
+        let DampingInput {
+            theta,
+            phi,
+            theta_dot,
+            phi_dot,
+            pos_error,
+            vel_error,
+            track_offset,
+        } = *input;
         let (th, ph) = if track_offset {
             (self.hp_theta.step(theta, dt), self.hp_phi.step(phi, dt))
         } else {
@@ -143,7 +161,7 @@ impl PendulumDamping {
         if !self.enabled {
             return DampingOutput::default();
         }
-        let (e, ed) = (pos_error, vel_error);
+        let (e, ed) = (&pos_error, &vel_error);
         let x = nalgebra::SVector::<f64, 10>::from_column_slice(&[
             e.x, e.y, e.z, th, ph, ed.x, ed.y, ed.z, theta_dot, phi_dot,
         ]);
@@ -255,7 +273,18 @@ mod tests {
         k[(0, 8)] = -0.5; // F_x = +0.5 θ̇: push the platform toward the swing
         let mut d = PendulumDamping::new(k, true, 0.05, 0.02, 0.7, true);
         let z = Vector3::zeros();
-        let out = d.step(0.0, 0.0, 0.2, 0.0, &z, &z, true, 1e-3);
+        let out = d.step(
+            &DampingInput {
+                theta: 0.0,
+                phi: 0.0,
+                theta_dot: 0.2,
+                phi_dot: 0.0,
+                pos_error: z,
+                vel_error: z,
+                track_offset: true,
+            },
+            1e-3,
+        );
         assert!((out.force.x - 0.1).abs() < 1e-12);
         assert!((out.acc.x - 0.1 / 0.7).abs() < 1e-12);
         assert!(out.vel.x > 0.0 && out.vel.x < out.acc.x * 1e-3 * 1.0001);
@@ -268,7 +297,18 @@ mod tests {
         k[(0, 5)] = 0.5;
         let mut d = PendulumDamping::new(k, false, 0.05, 0.02, 0.7, true);
         let (e, ed) = (Vector3::new(0.01, 0.0, 0.0), Vector3::new(0.02, 0.0, 0.0));
-        let out = d.step(0.0, 0.0, 0.0, 0.0, &e, &ed, true, 1e-3);
+        let out = d.step(
+            &DampingInput {
+                theta: 0.0,
+                phi: 0.0,
+                theta_dot: 0.0,
+                phi_dot: 0.0,
+                pos_error: e,
+                vel_error: ed,
+                track_offset: true,
+            },
+            1e-3,
+        );
         assert!((out.force.x + 2.0 * 0.01 + 0.5 * 0.02).abs() < 1e-15);
         assert_eq!(out.vel, Vector3::zeros());
     }
@@ -279,7 +319,18 @@ mod tests {
         let mut d = PendulumDamping::new(k, true, 0.05, 0.02, 0.7, false);
         let z = Vector3::new(0.1, 0.1, 0.1);
         assert_eq!(
-            d.step(0.1, 0.1, 0.1, 0.1, &z, &z, true, 1e-3),
+            d.step(
+                &DampingInput {
+                    theta: 0.1,
+                    phi: 0.1,
+                    theta_dot: 0.1,
+                    phi_dot: 0.1,
+                    pos_error: z,
+                    vel_error: z,
+                    track_offset: true
+                },
+                1e-3
+            ),
             DampingOutput::default()
         );
     }

@@ -81,13 +81,15 @@ impl Law {
             _ => (geometric, (0.0, 0.0, 0.0, 0.0), Vector3::zeros()),
         };
         let d = self.damping.step(
-            est.theta - planned.0,
-            est.phi - planned.1,
-            est.theta_dot - planned.2,
-            est.phi_dot - planned.3,
-            &(est.connection_point - cp.pos),
-            &(est.connection_point_velocity - cp.vel),
-            at_rest,
+            &DampingInput {
+                theta: est.theta - planned.0,
+                phi: est.phi - planned.1,
+                theta_dot: est.theta_dot - planned.2,
+                phi_dot: est.phi_dot - planned.3,
+                pos_error: est.connection_point - cp.pos,
+                vel_error: est.connection_point_velocity - cp.vel,
+                track_offset: at_rest,
+            },
             dt,
         );
         let d = if self.damping_on {
@@ -117,12 +119,14 @@ impl Law {
         }
         self.ticks += 1;
         let out = self.position.step(
-            &est.connection_point,
-            &est.connection_point_velocity,
-            &axis,
-            &reaction,
-            &offset,
-            &mask,
+            &PositionInput {
+                position: est.connection_point,
+                velocity: est.connection_point_velocity,
+                reference: axis,
+                extra: reaction,
+                force_offset: offset,
+                integrate: mask,
+            },
             dt,
         );
         if let Some(m) = self.mass.as_mut() {

@@ -39,11 +39,11 @@ use crate::sensors::Measurement;
 use crate::trajectory::{RefSample, Reference};
 
 use adaptation::MassEstimator;
-use damping::{DampingOutput, GeometricFeedForward, PendulumDamping};
+use damping::{DampingInput, DampingOutput, GeometricFeedForward, PendulumDamping};
 use design::{Design, ModelParams};
 use flat::FlatFeedForward;
 use gains::{Gains, GainsError};
-use position::{AxisReference, PositionLoop};
+use position::{AxisReference, PositionInput, PositionLoop};
 
 /// After this long at rest the integrators run whatever the error, s.
 pub const INTEGRAL_DELAY: f64 = 1.0;
@@ -236,8 +236,7 @@ impl Controller {
                 cfg.g,
                 gains.position_coefficients(),
                 gains.integral,
-                cfg.force_min,
-                cfg.force_max,
+                (cfg.force_min, cfg.force_max),
                 hold_forces,
             ),
             mass: mass_estimator_for(

@@ -68,18 +68,36 @@ pub struct PositionLoop {
     last_forces: Vector3<f64>,
 }
 
+/// Inputs of [`PositionLoop::step`] for one period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionInput {
+    /// The connection point `y` (estimated), m.
+    pub position: Vector3<f64>,
+    /// Its velocity `ẏ`, m/s.
+    pub velocity: Vector3<f64>,
+    /// Its reference `w`, `ẇ`, `ẅ` (after feed-forward and damping).
+    pub reference: AxisReference,
+    /// A Cartesian force added at the connection point (the flat law's
+    /// compensation of the pendulum's reaction), N.
+    pub extra: Vector3<f64>,
+    /// Added to the cable forces before clamping (friction feed-forward,
+    /// dither, bumpless offset), N.
+    pub force_offset: Vector3<f64>,
+    /// Per axis, 1 lets the integrator run, 0 holds it (the caller's gate).
+    pub integrate: Vector3<f64>,
+}
+
 impl PositionLoop {
     /// A loop for the pulleys of `geometry`, model mass `mass`, gravity `g`,
-    /// coefficients `(a1, a0)`, integral gain `ki` and force limits.
-    #[allow(clippy::too_many_arguments)]
+    /// coefficients `(a1, a0)`, integral gain `ki` and force limits
+    /// `(force_min, force_max)`.
     pub fn new(
         geometry: CableGeometry,
         mass: f64,
         g: f64,
         (a1, a0): (f64, f64),
         ki: f64,
-        force_min: f64,
-        force_max: f64,
+        (force_min, force_max): (f64, f64),
         initial_forces: Vector3<f64>,
     ) -> Self {
         Self {
@@ -151,22 +169,18 @@ impl PositionLoop {
             .solve(&((v + Vector3::new(0.0, 0.0, self.g)) * self.mass + extra))
     }
 
-    /// One control period of length `dt`; `extra` is a Cartesian force added
-    /// at the connection point and `force_offset` is added to the cable
-    /// forces before clamping (friction feed-forward, dither).
-    /// The integrator of each axis runs where `integrate` is 1 (the caller's
+    /// One control period of length `dt` of [`PositionInput`]. The
+    /// integrator of each axis runs where `integrate` is 1 (the caller's
     /// gate; 0 stops it) and no force is at a limit.
-    #[allow(clippy::too_many_arguments)]
-    pub fn step(
-        &mut self,
-        y: &Vector3<f64>,
-        yd: &Vector3<f64>,
-        w: &AxisReference,
-        extra: &Vector3<f64>,
-        force_offset: &Vector3<f64>,
-        integrate: &Vector3<f64>,
-        dt: f64,
-    ) -> PositionOutput {
+    pub fn step(&mut self, input: &PositionInput, dt: f64) -> PositionOutput {
+        let PositionInput {
+            position: y,
+            velocity: yd,
+            reference: w,
+            extra,
+            force_offset,
+            integrate,
+        } = input;
         let v = self.accel(y, yd, w);
         let unit = self.geometry.unit_matrix(y);
         let (forces, saturated, singular) = match self.solve(&unit, &v, extra) {
@@ -218,8 +232,7 @@ mod tests {
             9.81,
             (20.0, 100.0),
             0.0,
-            0.5,
-            50.0,
+            (0.5, 50.0),
             Vector3::zeros(),
         );
         let model = PointMassModel { m: 0.7, g: 9.81 };
@@ -243,8 +256,7 @@ mod tests {
             9.81,
             (20.0, 100.0),
             0.0,
-            0.0,
-            1e9,
+            (0.0, 1e9),
             Vector3::zeros(),
         );
         let model = PointMassModel { m: 0.7, g: 9.81 };
@@ -256,12 +268,14 @@ mod tests {
             let p = Vector3::new(s[0], s[1], s[2]);
             let v = Vector3::new(s[3], s[4], s[5]);
             let out = pl.step(
-                &p,
-                &v,
-                &reference(target),
-                &Vector3::zeros(),
-                &Vector3::zeros(),
-                &Vector3::repeat(1.0),
+                &PositionInput {
+                    position: p,
+                    velocity: v,
+                    reference: reference(target),
+                    extra: Vector3::zeros(),
+                    force_offset: Vector3::zeros(),
+                    integrate: Vector3::repeat(1.0),
+                },
                 dt,
             );
             let u = cfg.geometry().unit_matrix(&p);
@@ -287,18 +301,19 @@ mod tests {
             9.81,
             (20.0, 100.0),
             5.0,
-            0.5,
-            50.0,
+            (0.5, 50.0),
             Vector3::zeros(),
         );
         let p = Vector3::new(0.0, 0.0, 1.0);
         let out = pl.step(
-            &p,
-            &Vector3::zeros(),
-            &reference(p + Vector3::new(1.0, 0.0, 0.0)),
-            &Vector3::zeros(),
-            &Vector3::zeros(),
-            &Vector3::repeat(1.0),
+            &PositionInput {
+                position: p,
+                velocity: Vector3::zeros(),
+                reference: reference(p + Vector3::new(1.0, 0.0, 0.0)),
+                extra: Vector3::zeros(),
+                force_offset: Vector3::zeros(),
+                integrate: Vector3::repeat(1.0),
+            },
             1e-3,
         );
         assert!(out.saturated);
@@ -317,18 +332,19 @@ mod tests {
             9.81,
             (20.0, 100.0),
             0.0,
-            0.5,
-            50.0,
+            (0.5, 50.0),
             hold,
         );
         let p = Vector3::new(0.0, 0.0, 2.0);
         let out = pl.step(
-            &p,
-            &Vector3::zeros(),
-            &reference(p),
-            &Vector3::zeros(),
-            &Vector3::zeros(),
-            &Vector3::repeat(1.0),
+            &PositionInput {
+                position: p,
+                velocity: Vector3::zeros(),
+                reference: reference(p),
+                extra: Vector3::zeros(),
+                force_offset: Vector3::zeros(),
+                integrate: Vector3::repeat(1.0),
+            },
             1e-3,
         );
         assert!(out.singular);
