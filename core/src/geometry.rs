@@ -256,35 +256,58 @@ impl CableGeometry {
         Ok(f)
     }
 
-    /// Direct kinematics of the cable robot by Gauss-Newton from an initial
-    /// guess: the point whose distances to the pulleys are `lengths`. Used to
-    /// check the inverse kinematics and to initialise the estimators; the
-    /// running estimate comes from [`crate::estimator`]. Returns `None` when
-    /// it does not converge.
+    /// Direct kinematics of the cable robot from an initial guess: the point
+    /// whose distances to the pulleys are `lengths` ([`range_direct_kinematics`]
+    /// with the pulleys as anchors). Used to check the inverse kinematics and
+    /// to initialise the estimators; the running estimate comes from
+    /// [`crate::estimator`]. Returns `None` when it does not converge.
     pub fn direct_kinematics(
         &self,
         lengths: &Vector3<f64>,
         guess: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
-        let mut p = *guess;
-        for _ in 0..50 {
-            let d = self.cable_vectors(&p);
-            let mut r = Vector3::zeros();
-            let mut j = Matrix3::zeros();
-            for i in 0..3 {
-                let n = d[i].norm();
-                r[i] = n - lengths[i];
-                // ∂|X_D - p|/∂p = -(X_D - p)/|X_D - p|
-                j.set_row(i, &(-d[i] / n).transpose());
-            }
-            let step = j.lu().solve(&r)?;
-            p -= step;
-            if step.norm() < 1e-13 {
-                return Some(p);
-            }
-        }
-        None
+        range_direct_kinematics(&self.pulleys, &[lengths.x, lengths.y, lengths.z], guess)
     }
+}
+
+/// Gauss-Newton least-squares multilateration: the point whose distances to
+/// the `anchors` best match `ranges` (sum of squared range residuals), from
+/// `guess`. This is the direct kinematics of the laser trackers; with `N = 3`
+/// it is the cable robot's ([`CableGeometry::direct_kinematics`] calls it).
+///
+/// With all anchors in one plane (the built-in trackers all have z = 0) the
+/// problem has a mirror solution on the other side of that plane: the guess
+/// picks the side. Returns `None` if it does not converge in 50 steps.
+pub fn range_direct_kinematics<const N: usize>(
+    anchors: &[Vector3<f64>; N],
+    ranges: &[f64; N],
+    guess: &Vector3<f64>,
+) -> Option<Vector3<f64>> {
+    let mut p = *guess;
+    for _ in 0..50 {
+        // Normal equations Jᵀ J δ = -Jᵀ ρ, row j of J = (p - a_j)ᵀ / |p - a_j|.
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        for (a, &range) in anchors.iter().zip(ranges) {
+            let d = p - a;
+            let n = d.norm();
+            if n < 1e-12 {
+                return None;
+            }
+            let row = d / n;
+            jtj += row * row.transpose();
+            jtr += row * (n - range);
+        }
+        let step = jtj.cholesky()?.solve(&jtr);
+        p -= step;
+        if !p.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        if step.norm() < 1e-13 {
+            return Some(p);
+        }
+    }
+    None
 }
 
 #[cfg(test)]

@@ -6,45 +6,8 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 
 use super::*;
 
-/// Gauss-Newton least-squares multilateration: the point whose distances to
-/// the `anchors` best match `ranges` (sum of squared range residuals), from
-/// `guess`. This is the direct kinematics of the laser trackers; with `N = 3`
-/// it is the cable robot's (see [`CableGeometry::direct_kinematics`]).
-///
-/// With all anchors in one plane (the built-in trackers all have z = 0) the
-/// problem has a mirror solution on the other side of that plane: the guess
-/// picks the side. Returns `None` if it does not converge in 50 steps.
-pub fn range_direct_kinematics<const N: usize>(
-    anchors: &[Vector3<f64>; N],
-    ranges: &[f64; N],
-    guess: &Vector3<f64>,
-) -> Option<Vector3<f64>> {
-    let mut p = *guess;
-    for _ in 0..50 {
-        // Normal equations Jᵀ J δ = -Jᵀ ρ, row j of J = (p - a_j)ᵀ / |p - a_j|.
-        let mut jtj = Matrix3::zeros();
-        let mut jtr = Vector3::zeros();
-        for (a, &range) in anchors.iter().zip(ranges) {
-            let d = p - a;
-            let n = d.norm();
-            if n < 1e-12 {
-                return None;
-            }
-            let row = d / n;
-            jtj += row * row.transpose();
-            jtr += row * (n - range);
-        }
-        let step = jtj.cholesky()?.solve(&jtr);
-        p -= step;
-        if !p.iter().all(|v| v.is_finite()) {
-            return None;
-        }
-        if step.norm() < 1e-13 {
-            return Some(p);
-        }
-    }
-    None
-}
+/// Re-exported: the Gauss-Newton lives with the geometry it solves.
+pub use crate::geometry::range_direct_kinematics;
 
 /// Extended Kalman filter of one point from its distances to `N ≥ 3` fixed
 /// anchors: the shared core of [`CableEkf`] (anchors = pulleys, `N = 3`) and
