@@ -106,30 +106,11 @@ impl Design {
     /// Designs the controller for `gains` on `model`, or says why not.
     pub fn new(gains: &Gains, model: &ModelParams) -> Result<Self, GainsError> {
         gains.validate()?;
-        let linear = |m1: f64, m2: f64| {
-            let (a, b) = PendulumParams {
-                m1,
-                m2,
-                l: model.l,
-                g: model.g,
-            }
-            .linearize_hanging();
-            (
-                DMatrix::from_column_slice(10, 10, a.as_slice()),
-                DMatrix::from_column_slice(10, 3, b.as_slice()),
-            )
-        };
         // The robot in use, and the controller's model of it for the damping design.
-        let (a, b) = linear(model.plant_m1, model.plant_m2);
-        let (a_m, b_m) = linear(model.damping_m1, model.damping_m2);
-        let flat = gains.controller == "flat";
-        // The flat controller compensates the pendulum's reaction and inverts
-        // the connection point's mass alone.
-        let m = if flat {
-            model.position_mass - model.damping_m2
-        } else {
-            model.position_mass
-        };
+        let (a, b) = linearized(model.plant_m1, model.plant_m2, model);
+        let (a_m, b_m) = linearized(model.damping_m1, model.damping_m2, model);
+        let loop_ = LoopShape::of(gains, model);
+        let (flat, m) = (loop_.compensate, loop_.mass);
         let comp = |b: &DMatrix<f64>, m2: f64| {
             // B times the compensating force −S e ≈ −m2 g [θ, φ, ·].
             let mut c = DMatrix::<f64>::zeros(3, 10);
@@ -171,8 +152,7 @@ impl Design {
         let r = lqr::diag_weights_positive(&gains.damping.r, 3)
             .map_err(|e| GainsError::new("damping.r", e.to_string()))?
             / (model.damping_m1 + model.damping_m2).powi(2);
-        let damping_on = gains.damping.enabled && gains.controller != "el";
-        let velocity_path = damping_on && gains.damping.design == DampingDesign::FreePlant;
+        let (damping_on, velocity_path) = (loop_.damping_on, loop_.velocity_path);
         let (k, k_applied) = if damping_on {
             let sol = lqr::lqr(&design_a, &design_b, &q, &r).map_err(|e| {
                 GainsError::new("damping", format!("no LQR for these weights: {e}"))
@@ -192,28 +172,9 @@ impl Design {
         } else {
             (DMatrix::zeros(3, 10), SMatrix::zeros())
         };
-        let loop_ = LoopShape {
-            damping_on,
-            velocity_path,
-            mass: m,
-            compensate: flat,
-        };
-        let cl = coupled_matrix(gains, model, &a, &b, &k_applied, &loop_);
-        let mut coupled_eigenvalues = lqr::eigenvalues(&cl);
-        coupled_eigenvalues.sort_by(|x, y| y.re.total_cmp(&x.re).then(x.im.total_cmp(&y.im)));
-        let margin = |c: &Complex<f64>| {
-            if damping_on {
-                c.re < -COUPLED_MARGIN
-            } else {
-                c.re < -COUPLED_MARGIN || (c.re.abs() <= 1e-6 && c.im.abs() > 1e-3)
-            }
-        };
-        if !coupled_eigenvalues.iter().all(margin) {
-            let bad = coupled_eigenvalues
-                .iter()
-                .find(|c| !margin(c))
-                .copied()
-                .unwrap_or_default();
+        let (coupled_eigenvalues, bad) =
+            coupled_eigenvalues(gains, model, &a, &b, &k_applied, &loop_);
+        if let Some(bad) = bad {
             return Err(GainsError::new(
                 "damping",
                 format!(
@@ -257,36 +218,11 @@ impl Design {
             damping_m2: model.damping_m2 + kg,
             ..*model
         };
-        let (a, b) = PendulumParams {
-            m1: carrying.plant_m1,
-            m2: carrying.plant_m2,
-            l: model.l,
-            g: model.g,
-        }
-        .linearize_hanging();
-        let a = DMatrix::from_column_slice(10, 10, a.as_slice());
-        let b = DMatrix::from_column_slice(10, 3, b.as_slice());
-        let flat = gains.controller == "flat";
-        let damping_on = gains.damping.enabled && gains.controller != "el";
-        let shape = LoopShape {
-            damping_on,
-            velocity_path: damping_on && gains.damping.design == DampingDesign::FreePlant,
-            mass: if flat {
-                carrying.position_mass - carrying.damping_m2
-            } else {
-                carrying.position_mass
-            },
-            compensate: flat,
-        };
-        let cl = coupled_matrix(gains, &carrying, &a, &b, &self.k_applied, &shape);
-        let mut eig = lqr::eigenvalues(&cl);
-        eig.sort_by(|x, y| y.re.total_cmp(&x.re).then(x.im.total_cmp(&y.im)));
-        let ok = |c: &Complex<f64>| {
-            c.re < -COUPLED_MARGIN || (!damping_on && c.re.abs() <= 1e-6 && c.im.abs() > 1e-3)
-        };
-        match eig.iter().find(|c| !ok(c)) {
-            None => Ok(eig),
-            Some(bad) => Err(GainsError::new(
+        let (a, b) = linearized(carrying.plant_m1, carrying.plant_m2, &carrying);
+        let shape = LoopShape::of(gains, &carrying);
+        match coupled_eigenvalues(gains, &carrying, &a, &b, &self.k_applied, &shape) {
+            (eig, None) => Ok(eig),
+            (_, Some(bad)) => Err(GainsError::new(
                 "damping",
                 format!(
                     "carrying a {kg} kg payload the coupled loop of position control and \
@@ -300,6 +236,43 @@ impl Design {
     }
 }
 
+/// The plant of masses `m1`, `m2` (rod and gravity of `model`) linearized
+/// at the hanging equilibrium (eq. 42-44), as `(A, B)`.
+fn linearized(m1: f64, m2: f64, model: &ModelParams) -> (DMatrix<f64>, DMatrix<f64>) {
+    let (a, b) = PendulumParams {
+        m1,
+        m2,
+        l: model.l,
+        g: model.g,
+    }
+    .linearize_hanging();
+    (
+        DMatrix::from_column_slice(10, 10, a.as_slice()),
+        DMatrix::from_column_slice(10, 3, b.as_slice()),
+    )
+}
+
+/// The coupled loop's eigenvalues, least stable first, and the first one
+/// outside the margin ([`COUPLED_MARGIN`]; without damping, an undamped
+/// pendulum mode on the imaginary axis is accepted), if any.
+fn coupled_eigenvalues(
+    gains: &Gains,
+    model: &ModelParams,
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    k_applied: &SMatrix<f64, 3, 10>,
+    shape: &LoopShape,
+) -> (Vec<Complex<f64>>, Option<Complex<f64>>) {
+    let cl = coupled_matrix(gains, model, a, b, k_applied, shape);
+    let mut eig = lqr::eigenvalues(&cl);
+    eig.sort_by(|x, y| y.re.total_cmp(&x.re).then(x.im.total_cmp(&y.im)));
+    let margin = |c: &Complex<f64>| {
+        c.re < -COUPLED_MARGIN || (!shape.damping_on && c.re.abs() <= 1e-6 && c.im.abs() > 1e-3)
+    };
+    let bad = eig.iter().find(|c| !margin(c)).copied();
+    (eig, bad)
+}
+
 /// Which parts the coupled loop has.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopShape {
@@ -311,6 +284,26 @@ pub struct LoopShape {
     pub mass: f64,
     /// The pendulum's reaction `−m2 g [θ, φ, 0]` is compensated (flat).
     pub compensate: bool,
+}
+
+impl LoopShape {
+    /// The loop `gains` close on `model`: damping on unless disabled or `el`;
+    /// the flat controller compensates the pendulum's reaction and inverts
+    /// the connection point's mass alone.
+    pub fn of(gains: &Gains, model: &ModelParams) -> Self {
+        let flat = gains.controller == "flat";
+        let damping_on = gains.damping.enabled && gains.controller != "el";
+        Self {
+            damping_on,
+            velocity_path: damping_on && gains.damping.design == DampingDesign::FreePlant,
+            mass: if flat {
+                model.position_mass - model.damping_m2
+            } else {
+                model.position_mass
+            },
+            compensate: flat,
+        }
+    }
 }
 
 /// The coupled closed-loop matrix of the module doc.
