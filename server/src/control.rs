@@ -52,14 +52,21 @@ pub fn plan(
 /// thread), and checks the coupled loop with them carrying each payload of
 /// the cell (a payload is gripped without a new design).
 pub fn design(cfg: &Config, gains: &Gains) -> Result<Design, GainsError> {
+    let d = Design::new(gains, &ModelParams::nominal(cfg))?;
+    check_cell(cfg, gains, &d)?;
+    Ok(d)
+}
+
+/// Checks the coupled loop of design `d` (of `gains`) carrying each payload
+/// of the cell of `cfg`; the error names the payload.
+pub fn check_cell(cfg: &Config, gains: &Gains, d: &Design) -> Result<(), GainsError> {
     let model = ModelParams::nominal(cfg);
-    let d = Design::new(gains, &model)?;
     for p in cfg.effective_payloads() {
         d.check_carrying(gains, &model, p.mass).map_err(|e| {
             GainsError::new(&e.field, format!("payload {:?}: {}", p.name, e.message))
         })?;
     }
-    Ok(d)
+    Ok(())
 }
 
 /// The matrices of `GET /api/gains/lqr`.

@@ -160,7 +160,8 @@ impl Twin {
         gains.controller = cfg.controller.clone();
         let pilot = Pilot::new(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
         // The gains must hold the coupled loop stable with every payload of the cell.
-        crate::control::design(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
+        crate::control::check_cell(&cfg, &gains, pilot.design())
+            .map_err(|e| StartError::Controller(e.to_string()))?;
         // GET /api/gains/lqr of the design the controller starts with.
         let lqr = Arc::new(
             serde_json::to_value(crate::control::lqr_report(pilot.design())).unwrap_or_default(),
