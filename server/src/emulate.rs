@@ -107,16 +107,10 @@ impl Emulator {
                                         Action::Grip => sim.grip(cfg.grip_radius, prefer),
                                         Action::Release => sim.release(),
                                     };
-                                    gripper.outcome = match done {
-                                        Ok(_) => GripOutcome::Done,
-                                        Err(crate::control::ActionError::NothingToGrip) => {
-                                            GripOutcome::NothingToGrip
-                                        }
-                                        Err(crate::control::ActionError::AlreadyHolding) => {
-                                            GripOutcome::AlreadyHolding
-                                        }
-                                        Err(_) => GripOutcome::NothingHeld,
-                                    };
+                                    // A simulated gripper answers only with the
+                                    // outcomes the protocol has codes for.
+                                    gripper.outcome = GripOutcome::of(done.map(|_| ()))
+                                        .unwrap_or(GripOutcome::NothingHeld);
                                     gripper.held =
                                         sim.payloads().held().and_then(|i| u8::try_from(i).ok());
                                 }

@@ -69,6 +69,8 @@
 
 use thiserror::Error;
 
+use crate::control::ActionError;
+
 /// The four magic bytes at the start of every frame.
 pub const MAGIC: [u8; 4] = *b"CTWN";
 /// The protocol version this module speaks.
@@ -102,6 +104,31 @@ pub enum GripOutcome {
     AlreadyHolding,
     /// A release while holding nothing.
     NothingHeld,
+}
+
+impl GripOutcome {
+    /// The code of a gripper action's result; `None` for the errors the
+    /// protocol has no code for (no gripper, an unknown payload: the
+    /// server's own findings, never a plant's answer).
+    pub fn of(result: Result<(), ActionError>) -> Option<Self> {
+        match result {
+            Ok(()) => Some(Self::Done),
+            Err(ActionError::NothingToGrip) => Some(Self::NothingToGrip),
+            Err(ActionError::AlreadyHolding) => Some(Self::AlreadyHolding),
+            Err(ActionError::NothingHeld) => Some(Self::NothingHeld),
+            Err(ActionError::NoGripper | ActionError::UnknownPayload) => None,
+        }
+    }
+
+    /// The error a refused request stands for (`None`: done).
+    pub fn error(self) -> Option<ActionError> {
+        match self {
+            Self::Done => None,
+            Self::NothingToGrip => Some(ActionError::NothingToGrip),
+            Self::AlreadyHolding => Some(ActionError::AlreadyHolding),
+            Self::NothingHeld => Some(ActionError::NothingHeld),
+        }
+    }
 }
 
 /// The gripper as the plant reports it in each sensor frame.

@@ -16,7 +16,7 @@ use std::net::{SocketAddr, UdpSocket};
 
 use crate::control::{Action, ActionError, Measurement};
 use crate::plant::{Gripped, Plant, PlantError, PlantKind, PlantState};
-use crate::protocol::{self, CommandFrame, Frame, GripOutcome, GripRequest, SensorFrame};
+use crate::protocol::{self, CommandFrame, Frame, GripRequest, SensorFrame};
 use nalgebra::Vector3;
 
 /// Counters of the UDP link.
@@ -244,8 +244,11 @@ impl Plant for UdpPlant {
         // Carried out: stop asking (the plant does each id once anyway).
         self.request.action = None;
         let mass = |i: u8| self.masses.get(usize::from(i)).copied();
-        Some(match (g.outcome, action) {
-            (GripOutcome::Done, Action::Grip) => match g.held.and_then(|i| Some((i, mass(i)?))) {
+        if let Some(e) = g.outcome.error() {
+            return Some(Err(e));
+        }
+        Some(match action {
+            Action::Grip => match g.held.and_then(|i| Some((i, mass(i)?))) {
                 Some((i, kg)) => Ok(Gripped {
                     payload: usize::from(i),
                     carried_kg: kg,
@@ -253,7 +256,7 @@ impl Plant for UdpPlant {
                 }),
                 None => Err(ActionError::UnknownPayload),
             },
-            (GripOutcome::Done, Action::Release) => match self.held_at_request {
+            Action::Release => match self.held_at_request {
                 Some(i) if mass(i).is_some() => Ok(Gripped {
                     payload: usize::from(i),
                     carried_kg: 0.0,
@@ -261,9 +264,6 @@ impl Plant for UdpPlant {
                 }),
                 _ => Err(ActionError::UnknownPayload),
             },
-            (GripOutcome::NothingToGrip, _) => Err(ActionError::NothingToGrip),
-            (GripOutcome::AlreadyHolding, _) => Err(ActionError::AlreadyHolding),
-            (GripOutcome::NothingHeld, _) => Err(ActionError::NothingHeld),
         })
     }
 }
@@ -271,6 +271,7 @@ impl Plant for UdpPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::protocol::GripOutcome;
 
     fn frame(seq: u64, l0: f64) -> [u8; protocol::SENSOR_LEN] {
         SensorFrame {
