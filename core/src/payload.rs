@@ -171,6 +171,18 @@ impl Layout {
             .filter(|&i| i < self.len() && (self.rest[i] - at).norm() <= radius)
             .or_else(|| self.within(at, radius))
             .ok_or(ActionError::NothingToGrip)?;
+        self.hold(i)
+    }
+
+    /// Payload `i` is held from now on, wherever it rests (a gripper that
+    /// reported gripping it); returns `i`.
+    pub fn hold(&mut self, i: usize) -> Result<usize, ActionError> {
+        if self.held.is_some() {
+            return Err(ActionError::AlreadyHolding);
+        }
+        if i >= self.len() {
+            return Err(ActionError::UnknownPayload);
+        }
         self.held = Some(i);
         Ok(i)
     }
@@ -249,6 +261,11 @@ mod tests {
             Ok(1)
         );
         assert_eq!(l.mass_range(), (0.1, 0.4));
+        // Held as reported, wherever it rests.
+        let mut m = l.clone();
+        assert_eq!(m.hold(9), Err(ActionError::UnknownPayload));
+        assert_eq!(m.hold(2), Ok(2));
+        assert_eq!(m.hold(1), Err(ActionError::AlreadyHolding));
         assert_eq!(Layout::new(&[]).mass_range(), (0.0, 0.0));
     }
 }

@@ -432,7 +432,7 @@ impl GoalBook {
                 let at = nalgebra::Vector3::from(a.position);
                 match a.action {
                     Action::Grip => {
-                        let _ = cell.layout.grip(&at, f64::INFINITY, Some(a.payload));
+                        let _ = cell.layout.hold(a.payload);
                     }
                     Action::Release => {
                         let _ = cell.layout.release(&at);
