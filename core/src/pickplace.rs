@@ -58,6 +58,24 @@ pub struct PickPlaceReport {
     pub placements: Vec<Placement>,
 }
 
+impl PickPlaceReport {
+    /// A report of `controller` with nothing run yet.
+    pub fn new(controller: String) -> Self {
+        Self {
+            controller,
+            cycles: 0,
+            cycle_time_s: 0.0,
+            picks_per_minute: 0.0,
+            max_place_error_m: 0.0,
+            max_release_swing_rad: 0.0,
+            max_tracking_error_m: 0.0,
+            max_cable_force_n: 0.0,
+            saturated_ticks: 0,
+            placements: Vec::new(),
+        }
+    }
+}
+
 /// Where payload `p` of the cell goes: its position turned 120° about the
 /// vertical axis through the start.
 pub fn place_spot(cfg: &Config, p: [f64; 3]) -> Vector3<f64> {
@@ -83,18 +101,7 @@ pub fn run_pickplace(
     let start = cfg.start_reflector();
     let settle = Settle::default();
     let mut watch = SettleWatch::new(settle, dwell_s(cfg.l, cfg.g));
-    let mut report = PickPlaceReport {
-        controller: name,
-        cycles: 0,
-        cycle_time_s: 0.0,
-        picks_per_minute: 0.0,
-        max_place_error_m: 0.0,
-        max_release_swing_rad: 0.0,
-        max_tracking_error_m: 0.0,
-        max_cable_force_n: 0.0,
-        saturated_ticks: 0,
-        placements: Vec::new(),
-    };
+    let mut report = PickPlaceReport::new(name);
     // There: each payload to its spot; back: to where it rested. Each is
     // picked where it rests now (as an orchestrator reads it from
     // `GET /api/payloads`): set down beside another, it is still the one.

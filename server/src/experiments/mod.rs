@@ -569,18 +569,8 @@ fn compare_pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> 
         .iter()
         .map(|r| r.as_ref().ok().map(pickplace_rows))
         .collect();
-    let template = pickplace_rows(&PickPlaceReport {
-        controller: String::new(),
-        cycles: 0,
-        cycle_time_s: 0.0,
-        picks_per_minute: 0.0,
-        max_place_error_m: 0.0,
-        max_release_swing_rad: 0.0,
-        max_tracking_error_m: 0.0,
-        max_cable_force_n: 0.0,
-        saturated_ticks: 0,
-        placements: vec![],
-    });
+    // The row labels (a failed run has none of its own).
+    let template = pickplace_rows(&PickPlaceReport::new(String::new()));
     for (i, (label, _)) in template.iter().enumerate() {
         table += &format!("  {label:<24}");
         for r in &rows {
