@@ -202,7 +202,8 @@ fn invalid_idempotency_key() -> ApiError {
     )
 }
 
-fn poisoned() -> ApiError {
+/// The goal book's lock was poisoned by a panic elsewhere.
+pub(super) fn poisoned() -> ApiError {
     ApiError::new(
         StatusCode::INTERNAL_SERVER_ERROR,
         "internal",

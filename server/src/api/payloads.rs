@@ -27,13 +27,11 @@ pub struct PayloadView {
     responses((status = 200, description = "every payload of the cell", body = [PayloadView])))]
 pub async fn payloads(State(app): State<AppState>) -> Result<Json<Vec<PayloadView>>, ApiError> {
     let reflector = app.snapshot().reflector;
-    let book = app.inner.goals.lock().map_err(|_| {
-        ApiError::new(
-            axum::http::StatusCode::INTERNAL_SERVER_ERROR,
-            "internal",
-            "goal book poisoned",
-        )
-    })?;
+    let book = app
+        .inner
+        .goals
+        .lock()
+        .map_err(|_| super::goals::poisoned())?;
     let Some(cell) = book.cell() else {
         return Ok(Json(Vec::new()));
     };
