@@ -252,6 +252,15 @@ impl Server {
     }
 }
 
+/// The payload named `name` in a `GET /api/payloads` answer.
+pub fn payload<'a>(list: &'a Value, name: &str) -> &'a Value {
+    list.as_array()
+        .expect("a list")
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap_or_else(|| panic!("no payload {name} in {list}"))
+}
+
 /// Reads a JSON `[x, y, z]`.
 pub fn vec3(v: &Value) -> [f64; 3] {
     let a = v.as_array().unwrap_or_else(|| panic!("not an array: {v}"));

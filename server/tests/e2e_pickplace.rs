@@ -3,18 +3,10 @@
 
 use std::time::Duration;
 
-use cabletwin_e2e::{dist, start_server, vec3, Server};
+use cabletwin_e2e::{dist, payload, start_server, vec3, Server};
 use serde_json::{json, Value};
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
-
-fn payload<'a>(list: &'a Value, name: &str) -> &'a Value {
-    list.as_array()
-        .expect("a list")
-        .iter()
-        .find(|p| p["name"] == name)
-        .unwrap_or_else(|| panic!("no payload {name} in {list}"))
-}
 
 async fn long_poll(s: &Server, id: u64) -> Value {
     for _ in 0..6 {

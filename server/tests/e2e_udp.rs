@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use cabletwin_e2e::{dist, start_emulator, start_server, vec3};
+use cabletwin_e2e::{dist, payload, start_emulator, start_server, vec3};
 use serde_json::json;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
@@ -108,14 +108,7 @@ async fn a_payload_is_picked_and_placed_over_udp() {
     let udp = _emu.addr.clone();
     let s = start_server(BIN, &["--plant", &format!("udp://{udp}")]).await;
     let (_, cell) = s.get("/api/payloads").await;
-    let a = cell
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["name"] == "a")
-        .cloned()
-        .unwrap();
-    let from = vec3(&a["position"]);
+    let from = vec3(&payload(&cell, "a")["position"]);
     let to = [from[0] - 0.02, from[1], from[2]];
     let (status, g) = s
         .post(
@@ -144,7 +137,7 @@ async fn a_payload_is_picked_and_placed_over_udp() {
     assert_eq!(p["name"], "a", "{g}");
     assert!(p["error"].as_f64().unwrap() < 1e-3, "{g}");
     let (_, cell) = s.get("/api/payloads").await;
-    let a = &cell[0];
+    let a = payload(&cell, "a");
     assert_eq!(a["held"], false, "{cell}");
     assert!(dist(vec3(&a["position"]), to) < 1e-3, "{cell}");
 }
