@@ -15,7 +15,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use cabletwin::control::{plan, Config, GoalFrame, Leg, Pilot};
-use cabletwin::control_loop::{Command, ControlLoop, LoopOptions, LoopOutputs, LoopShared};
+use cabletwin::control_loop::{
+    Command, ControlLoop, GoalOrder, LoopOptions, LoopOutputs, LoopShared,
+};
 use cabletwin::latest::Latest;
 use cabletwin::plant::SimPlantAdapter;
 use cabletwin::snapshot::Snapshot;
@@ -151,12 +153,14 @@ fn a_steady_state_period_allocates_nothing() {
         let (reply, _answer) = tokio::sync::oneshot::channel();
         commands
             .send(Command::Goal {
-                id: 1,
-                first: Box::new(stages.remove(0)),
-                rest: stages,
-                legs: legs.to_vec(),
-                frame: GoalFrame::Reflector,
-                settle: Default::default(),
+                order: GoalOrder {
+                    id: 1,
+                    first: Box::new(stages.remove(0)),
+                    rest: stages,
+                    legs: legs.to_vec(),
+                    frame: GoalFrame::Reflector,
+                    settle: Default::default(),
+                },
                 reply,
             })
             .unwrap();

@@ -22,7 +22,7 @@ use super::json::JsonBody;
 use super::AppState;
 use crate::control::Reference as _;
 use crate::control::{plan, GoalError, GoalFrame, Leg};
-use crate::control_loop::{Command, CommandError};
+use crate::control_loop::{Command, CommandError, GoalOrder};
 use crate::goals::{GoalEvent, GoalRequest, GoalStatus, GoalView, TargetFrame};
 use crate::rerun_log::RerunMsg;
 
@@ -148,12 +148,14 @@ pub async fn create_goal(
     legs_first.truncate(first_legs);
     let answer = app
         .ask(|reply| Command::Goal {
-            id,
-            first,
-            rest: stages,
-            legs: legs_first,
-            frame: core_frame,
-            settle,
+            order: GoalOrder {
+                id,
+                first,
+                rest: stages,
+                legs: legs_first,
+                frame: core_frame,
+                settle,
+            },
             reply,
         })
         .await;

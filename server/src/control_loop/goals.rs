@@ -8,8 +8,8 @@ use std::collections::VecDeque;
 
 use nalgebra::Vector3;
 
-use super::{ControlLoop, ReplanRequest, GRIPPER_TIMEOUT_S};
-use crate::control::{profile_of, Action, GoalFrame, Leg, Settle, SettleWatch, Stage, Verdict};
+use super::{ControlLoop, GoalOrder, ReplanRequest, GRIPPER_TIMEOUT_S};
+use crate::control::{profile_of, Action, SettleWatch, Stage, Verdict};
 use crate::goals::{ActionDone, GoalEvent, GoalStatus};
 
 /// The goal being executed.
@@ -25,16 +25,6 @@ pub(super) struct ActiveGoal {
     pub(super) rest: VecDeque<Stage>,
     pub(super) watch: SettleWatch,
     pub(super) canceling: bool,
-}
-
-/// A goal waiting for its turn (or being re-planned at it).
-pub(super) struct Queued {
-    pub(super) id: u64,
-    pub(super) first: Box<Stage>,
-    pub(super) rest: Vec<Stage>,
-    pub(super) legs: Vec<Leg>,
-    pub(super) frame: GoalFrame,
-    pub(super) settle: Settle,
 }
 
 impl ControlLoop {
@@ -83,8 +73,8 @@ impl ControlLoop {
         }
     }
 
-    pub(super) fn activate(&mut self, q: Queued) {
-        let Queued {
+    pub(super) fn activate(&mut self, q: GoalOrder) {
+        let GoalOrder {
             id,
             first,
             rest,

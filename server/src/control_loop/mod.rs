@@ -49,7 +49,7 @@ use cabletwin_core::trajectory::Profile;
 mod goals;
 
 pub use crate::control::{Settle, MIN_DWELL_S};
-use goals::{ActiveGoal, Queued};
+use goals::ActiveGoal;
 
 /// How long the gripper may take to answer a request, s (simulated time);
 /// longer aborts the goal with `gripper_timeout`.
@@ -75,23 +75,29 @@ pub enum CommandError {
     QueueFull,
 }
 
+/// A planned goal for the loop's queue.
+pub struct GoalOrder {
+    /// Goal id.
+    pub id: u64,
+    /// Its first stage (from the expected start; its path is re-planned at
+    /// activation if the reference is elsewhere by then).
+    pub first: Box<Stage>,
+    /// The stages after it, each planned from the end of the one before.
+    pub rest: Vec<Stage>,
+    /// The first stage's legs again, for re-planning.
+    pub legs: Vec<Leg>,
+    /// Frame of the legs.
+    pub frame: GoalFrame,
+    /// When it counts as reached.
+    pub settle: Settle,
+}
+
 /// A request to the control loop, with its reply channel.
 pub enum Command {
     /// Queue a planned goal.
     Goal {
-        /// Goal id.
-        id: u64,
-        /// Its first stage (from the expected start; its path is re-planned
-        /// at activation if the reference is elsewhere by then).
-        first: Box<Stage>,
-        /// The stages after it, each planned from the end of the one before.
-        rest: Vec<Stage>,
-        /// The first stage's legs again, for re-planning.
-        legs: Vec<Leg>,
-        /// Frame of the legs.
-        frame: GoalFrame,
-        /// When it counts as reached.
-        settle: Settle,
+        /// The goal.
+        order: GoalOrder,
         /// `queued` or `active`.
         reply: oneshot::Sender<Result<GoalStatus, CommandError>>,
     },
@@ -245,10 +251,10 @@ pub struct ControlLoop {
     out: LoopOutputs,
     shared: Arc<LoopShared>,
     opts: LoopOptions,
-    queue: VecDeque<Queued>,
+    queue: VecDeque<GoalOrder>,
     active: Option<ActiveGoal>,
     /// The next goal, held while the planner thread re-plans its first stage.
-    replanning: Option<Queued>,
+    replanning: Option<GoalOrder>,
     /// How long a goal's settle conditions must hold: half a pendulum
     /// period, at least [`MIN_DWELL_S`].
     settle_dwell_s: f64,
@@ -415,28 +421,14 @@ impl ControlLoop {
 
     fn handle(&mut self, cmd: Command) {
         match cmd {
-            Command::Goal {
-                id,
-                first,
-                rest,
-                legs,
-                frame,
-                settle,
-                reply,
-            } => {
+            Command::Goal { order, reply } => {
+                let id = order.id;
                 let r = if self.fault.is_some() {
                     Err(CommandError::InFault)
                 } else if self.queue.len() >= QUEUE_CAPACITY {
                     Err(CommandError::QueueFull)
                 } else {
-                    self.queue.push_back(Queued {
-                        id,
-                        first,
-                        rest,
-                        legs,
-                        frame,
-                        settle,
-                    });
+                    self.queue.push_back(order);
                     if self.active.is_none() && self.replanning.is_none() {
                         self.start_next();
                     }
