@@ -88,7 +88,25 @@ async function prefillPlots() {
 
 function setText(id, text) {
   const e = $(id);
-  if (e && e.textContent !== text) e.textContent = text;
+  if (e) setCell(e, text);
+}
+
+/** Sets an element's text only when it changes (no layout work otherwise). */
+/** Shows (or with no text clears) a form's error box, with the status for the tests. */
+function showFormError(id, text, status) {
+  const e = $(id);
+  e.hidden = !text;
+  e.textContent = text || '';
+  e.dataset.status = status == null ? '' : String(status);
+}
+
+/** The number in input `id`, or an error naming the field as `name`. */
+function readNumber(id, name) {
+  const v = $(id).value.trim();
+  if (v === '') throw new Error(`${name} is empty`);
+  const x = Number(v);
+  if (!Number.isFinite(x)) throw new Error(`${name} is not a number`);
+  return x;
 }
 
 function renderState() {
@@ -458,49 +476,47 @@ async function cancelGoal(id) {
   refreshGoals();
 }
 
-function showGoalError(text, status) {
-  const e = $('goal-error');
-  e.hidden = !text;
-  e.textContent = text || '';
-  e.dataset.status = status == null ? '' : String(status);
+/**
+ * Sends a goal over the link for form `form` (ids `${form}-form`,
+ * `${form}-error`): the answer goes to the form's error box and the log
+ * (`what` names it there, `accepted(id, status)` says what was accepted).
+ */
+async function sendGoal(form, body, what, accepted) {
+  const err = `${form}-error`;
+  try {
+    const r = await link.command('goal', body);
+    if (r.status >= 200 && r.status < 300) {
+      showFormError(err, '', r.status);
+      const id = r.body && r.body.id != null ? r.body.id : '?';
+      $(`${form}-form`).dataset.lastGoal = String(id);
+      log(accepted(id, r.body && r.body.status ? r.body.status : 'ok'), 'ok');
+      refreshGoals();
+    } else {
+      const msg = errorMessage(r);
+      showFormError(err, msg, r.status);
+      log(`${what} refused (${r.status}): ${msg}`, 'error');
+    }
+  } catch (e) {
+    showFormError(err, `Not sent: ${e.message}`, null);
+    log(`${what} not sent: ${e.message}`, 'error');
+  }
 }
 
 $('goal-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
-  const read = (id, name) => {
-    const v = $(id).value.trim();
-    if (v === '') throw new Error(`${name} is empty`);
-    const x = Number(v);
-    if (!Number.isFinite(x)) throw new Error(`${name} is not a number`);
-    return x;
-  };
   let body;
   try {
-    body = { target: [read('goal-x', 'x'), read('goal-y', 'y'), read('goal-z', 'z')], frame: $('goal-frame').value };
+    body = { target: [readNumber('goal-x', 'x'), readNumber('goal-y', 'y'), readNumber('goal-z', 'z')], frame: $('goal-frame').value };
     const d = $('goal-duration').value.trim();
-    if (d !== '') body.duration = read('goal-duration', 'duration');
+    if (d !== '') body.duration = readNumber('goal-duration', 'duration');
   } catch (e) {
-    showGoalError(e.message, null);
+    showFormError('goal-error', e.message, null);
     return;
   }
   const btn = $('goal-submit');
   btn.disabled = true;
   try {
-    const r = await link.command('goal', body);
-    if (r.status >= 200 && r.status < 300) {
-      showGoalError('', r.status);
-      const id = r.body && r.body.id != null ? r.body.id : '?';
-      $('goal-form').dataset.lastGoal = String(id);
-      log(`Goal #${id} to ${vecM(body.target)} (${body.frame}) accepted: ${r.body && r.body.status ? r.body.status : 'ok'}.`, 'ok');
-      refreshGoals();
-    } else {
-      const msg = errorMessage(r);
-      showGoalError(msg, r.status);
-      log(`Goal refused (${r.status}): ${msg}`, 'error');
-    }
-  } catch (e) {
-    showGoalError(`Not sent: ${e.message}`, null);
-    log(`Goal not sent: ${e.message}`, 'error');
+    await sendGoal('goal', body, 'Goal', (id, st) => `Goal #${id} to ${vecM(body.target)} (${body.frame}) accepted: ${st}.`);
   } finally {
     btn.disabled = false;
   }
@@ -660,13 +676,6 @@ $('pp-payload').addEventListener('change', () => {
   fillPlace();
 });
 
-function showPpError(text, status) {
-  const e = $('pp-error');
-  e.hidden = !text;
-  e.textContent = text || '';
-  e.dataset.status = status == null ? '' : String(status);
-}
-
 $('pp-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
   let body;
@@ -676,14 +685,7 @@ $('pp-form').addEventListener('submit', async (ev) => {
     if (!p || !Array.isArray(p.position)) throw new Error('choose a payload');
     const h = home();
     if (!h) throw new Error('the start is not known yet (GET /api/config has not answered)');
-    const place = ['pp-x', 'pp-y', 'pp-z'].map((id, i) => {
-      const v = $(id).value.trim();
-      const axis = 'xyz'[i];
-      if (v === '') throw new Error(`place ${axis} is empty`);
-      const x = Number(v);
-      if (!Number.isFinite(x)) throw new Error(`place ${axis} is not a number`);
-      return x;
-    });
+    const place = ['pp-x', 'pp-y', 'pp-z'].map((id, i) => readNumber(id, `place ${'xyz'[i]}`));
     name = p.name;
     body = {
       waypoints: [
@@ -693,27 +695,14 @@ $('pp-form').addEventListener('submit', async (ev) => {
       ],
     };
   } catch (e) {
-    showPpError(e.message, null);
+    showFormError('pp-error', e.message, null);
     return;
   }
   const btn = $('pp-submit');
   btn.disabled = true;
   try {
-    const r = await link.command('goal', body);
-    if (r.status >= 200 && r.status < 300) {
-      showPpError('', r.status);
-      const id = r.body && r.body.id != null ? r.body.id : '?';
-      $('pp-form').dataset.lastGoal = String(id);
-      log(`Goal #${id}: pick ${name} at ${vecM(body.waypoints[0].target)}, place at ${vecM(body.waypoints[1].target)}, return: ${r.body && r.body.status ? r.body.status : 'ok'}.`, 'ok');
-      refreshGoals();
-    } else {
-      const msg = errorMessage(r);
-      showPpError(msg, r.status);
-      log(`Pick & place refused (${r.status}): ${msg}`, 'error');
-    }
-  } catch (e) {
-    showPpError(`Not sent: ${e.message}`, null);
-    log(`Pick & place not sent: ${e.message}`, 'error');
+    const [pick, place] = body.waypoints;
+    await sendGoal('pp', body, 'Pick & place', (id, st) => `Goal #${id}: pick ${name} at ${vecM(pick.target)}, place at ${vecM(place.target)}, return: ${st}.`);
   } finally {
     btn.disabled = !payloads.length;
   }
@@ -732,12 +721,6 @@ let gainsInUse = null;
 function setGainsStatus(text, status) {
   setText('gains-status', text);
   $('gains-status').dataset.status = status == null ? '' : String(status);
-}
-function showGainsError(text, status) {
-  const e = $('gains-error');
-  e.hidden = !text;
-  e.textContent = text || '';
-  e.dataset.status = status == null ? '' : String(status);
 }
 
 function applyGainsInUse(g, { keepEdits = false } = {}) {
@@ -762,7 +745,7 @@ async function loadGains() {
     const r = await rest('GET', '/api/gains');
     if (r.status === 200 && r.body && typeof r.body === 'object') {
       applyGainsInUse(r.body);
-      showGainsError('', null);
+      showFormError('gains-error', '', null);
       setGainsStatus('gains in use loaded', '');
     }
   } catch {
@@ -771,7 +754,7 @@ async function loadGains() {
 }
 
 async function patchGains(patch, what, opts = {}) {
-  showGainsError('', null);
+  showFormError('gains-error', '', null);
   try {
     const r = await link.command('gains', patch);
     if (r.status >= 200 && r.status < 300) {
@@ -781,13 +764,13 @@ async function patchGains(patch, what, opts = {}) {
       log(`${what} applied.`, 'ok');
     } else {
       const msg = errorMessage(r);
-      showGainsError(msg, r.status);
+      showFormError('gains-error', msg, r.status);
       setGainsStatus(`${what} refused, gains unchanged`, r.status);
       log(`${what} refused (${r.status}): ${msg}`, 'error');
     }
     return r;
   } catch (e) {
-    showGainsError(`Not sent: ${e.message}`, null);
+    showFormError('gains-error', `Not sent: ${e.message}`, null);
     log(`${what} not sent: ${e.message}`, 'error');
     return null;
   }
@@ -799,7 +782,7 @@ $('gains-form').addEventListener('submit', async (ev) => {
   try {
     patch = gainsForm.patch();
   } catch (e) {
-    showGainsError(e.message, null);
+    showFormError('gains-error', e.message, null);
     return;
   }
   if (!Object.keys(patch).length) {
@@ -814,7 +797,7 @@ $('gains-form').addEventListener('submit', async (ev) => {
 
 $('gains-revert').addEventListener('click', () => {
   if (gainsInUse) gainsForm.setGains(gainsInUse);
-  showGainsError('', null);
+  showFormError('gains-error', '', null);
   setGainsStatus('edits reverted', '');
 });
 $('gains-reload').addEventListener('click', () => loadGains());
