@@ -36,9 +36,11 @@ pub mod lqr;
 pub mod payload;
 pub mod pickplace;
 pub mod plant;
+pub mod preview;
 pub mod scenario;
 pub mod sensors;
 pub mod sim;
+pub mod stages;
 pub mod trajectory;
 pub mod winch;
 

@@ -115,6 +115,21 @@ impl Layout {
         }
     }
 
+    /// This layout with one more payload, of `kg` and held, at `at`: a
+    /// mass hung at the reflector that is not one of the cell's (a
+    /// preview's `mass`). Its index is this layout's [`Layout::len`].
+    /// `AlreadyHolding` where a payload is held.
+    pub fn carrying(&self, kg: f64, at: Vector3<f64>) -> Result<Self, ActionError> {
+        if self.held.is_some() {
+            return Err(ActionError::AlreadyHolding);
+        }
+        let mut l = self.clone();
+        l.masses.push(kg);
+        l.rest.push(at);
+        l.held = Some(self.len());
+        Ok(l)
+    }
+
     /// Number of payloads.
     pub fn len(&self) -> usize {
         self.masses.len()

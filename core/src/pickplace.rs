@@ -12,10 +12,11 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::control::planner::{plan_stages, Frame, GoalError};
-use crate::control::settle::{dwell_s, Settle, SettleWatch, Verdict};
-use crate::control::Controller;
+use crate::control::settle::{dwell_s, Settle, SettleWatch};
+use crate::control::{ControlOutput, Controller};
 use crate::payload::Action;
 use crate::scenario::{ClosedLoop, ScenarioError};
+use crate::stages::{run_stages, Release, StageObserver, StagesOutcome};
 use crate::trajectory::Leg;
 
 /// One set-down payload.
@@ -89,6 +90,40 @@ fn arr(v: &Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
+/// The job's figures, gathered from the stages as they run.
+struct Job<'a> {
+    report: &'a mut PickPlaceReport,
+    cell: &'a [crate::payload::PayloadSpec],
+}
+
+impl StageObserver for Job<'_> {
+    fn tick(&mut self, t: &crate::scenario::Tick, _out: &ControlOutput, moving: bool) {
+        let report = &mut *self.report;
+        if moving {
+            let e = (Vector3::from(t.reference) - Vector3::from(t.reflector)).norm();
+            report.max_tracking_error_m = report.max_tracking_error_m.max(e);
+        }
+        for f in t.forces {
+            report.max_cable_force_n = report.max_cable_force_n.max(f);
+        }
+        report.saturated_ticks += u64::from(t.saturated);
+    }
+
+    fn released(&mut self, r: &Release) {
+        let p = Placement {
+            name: self.cell[r.payload].name.clone(),
+            position: arr(&r.position),
+            target: arr(&r.target),
+            error: (r.position - r.target).norm(),
+            release_swing_rad: r.swing_rad,
+        };
+        let report = &mut *self.report;
+        report.max_place_error_m = report.max_place_error_m.max(p.error);
+        report.max_release_swing_rad = report.max_release_swing_rad.max(p.release_swing_rad);
+        report.placements.push(p);
+    }
+}
+
 /// Runs the job with `controller` on the robot and cell of `cfg`.
 pub fn run_pickplace(
     cfg: &Config,
@@ -136,70 +171,17 @@ pub fn run_pickplace(
             cycle,
             message: e.to_string(),
         })?;
-        for stage in stages {
-            let target = stage.path.end();
-            let r = cl.controller.shape(stage.path);
-            cl.controller.start_motion(r);
-            watch.restart();
-            loop {
-                let (t, out) = cl.step_with_output()?;
-                let moving = cl.controller.is_moving();
-                if moving {
-                    let e = (Vector3::from(t.reference) - Vector3::from(t.reflector)).norm();
-                    report.max_tracking_error_m = report.max_tracking_error_m.max(e);
-                }
-                for f in t.forces {
-                    report.max_cable_force_n = report.max_cable_force_n.max(f);
-                }
-                report.saturated_ticks += u64::from(t.saturated);
-                if moving {
-                    continue;
-                }
-                let est = out.estimate;
-                let error = (target - est.reflector).norm();
-                match watch.update(t.time, error, est.theta.hypot(est.phi)) {
-                    Verdict::Waiting => {}
-                    Verdict::Settled => break,
-                    Verdict::TimedOut(reason) => {
-                        return Err(ScenarioError::Aborted {
-                            cycle,
-                            reason: reason.to_string(),
-                        })
-                    }
-                }
-            }
-            let aborted = |e: crate::payload::ActionError| ScenarioError::Aborted {
-                cycle,
-                reason: e.reason().to_string(),
-            };
-            match stage.action {
-                Some(Action::Grip) => {
-                    let i = cl
-                        .plant
-                        .grip(cfg.grip_radius, stage.payload)
-                        .map_err(aborted)?;
-                    cl.controller.carry(cl.plant.payloads().mass(i));
-                }
-                Some(Action::Release) => {
-                    let truth = cl.plant.truth();
-                    let (theta, phi) =
-                        crate::plant::angles_of(&(truth.reflector - truth.connection_point));
-                    let i = cl.plant.release().map_err(aborted)?;
-                    cl.controller.carry(0.0);
-                    let position = cl.plant.payloads().rest(i);
-                    let p = Placement {
-                        name: cell[i].name.clone(),
-                        position: arr(&position),
-                        target: arr(&target),
-                        error: (position - target).norm(),
-                        release_swing_rad: theta.hypot(phi),
-                    };
-                    report.max_place_error_m = report.max_place_error_m.max(p.error);
-                    report.max_release_swing_rad =
-                        report.max_release_swing_rad.max(p.release_swing_rad);
-                    report.placements.push(p);
-                }
-                None => {}
+        let mut job = Job {
+            report: &mut report,
+            cell: &cell,
+        };
+        match run_stages(&mut cl, cfg, stages, &mut watch, &mut job)? {
+            StagesOutcome::Succeeded => {}
+            StagesOutcome::Aborted { reason, .. } => {
+                return Err(ScenarioError::Aborted {
+                    cycle,
+                    reason: reason.to_string(),
+                })
             }
         }
         report.cycles += 1;

@@ -39,7 +39,12 @@ pub struct SimPlant {
 impl SimPlant {
     /// The robot of `cfg` at rest at its start, sensors seeded with `cfg.seed`.
     pub fn new(cfg: &Config) -> Self {
-        let robot = CableRobot::new(cfg);
+        Self::with_robot(cfg, CableRobot::new(cfg))
+    }
+
+    /// `robot` measured by the sensors of `cfg` (seeded with `cfg.seed`),
+    /// the delay line filled with what they see of it now.
+    pub fn with_robot(cfg: &Config, robot: CableRobot) -> Self {
         let s = cfg.effective_sensors();
         let mut sensors = SensorModel::new(
             cfg.pulley_vectors(),
@@ -182,16 +187,26 @@ impl CableRobot {
     /// The robot of `cfg` at rest at its start pose, its drives holding the
     /// static cable forces.
     pub fn new(cfg: &Config) -> Self {
+        let start = PendulumParams::rest_at(&cfg.start_connection_point());
+        Self::starting_from(cfg, start, Layout::new(&cfg.effective_payloads()))
+    }
+
+    /// The robot of `cfg` in `state` with the payloads where `layout` has
+    /// them (the one it holds already lifted), its drives holding the
+    /// static cable forces of the whole mass there: the copy of the twin a
+    /// preview runs.
+    pub fn starting_from(cfg: &Config, state: PendulumState, layout: Layout) -> Self {
         let params = PendulumParams {
             m1: cfg.m1,
-            m2: cfg.m2,
+            m2: cfg.m2 + layout.carried_mass(),
             l: cfg.l,
             g: cfg.g,
         };
         let geometry = cfg.geometry();
-        let start = cfg.start_connection_point();
+        let at = Vector3::new(state[0], state[1], state[2]);
+        let weight = (params.m1 + params.m2) * cfg.g;
         let hold = geometry
-            .forces_for(&start, &Vector3::new(0.0, 0.0, cfg.total_mass() * cfg.g))
+            .forces_for(&at, &Vector3::new(0.0, 0.0, weight))
             .unwrap_or_else(|| Vector3::repeat(cfg.force_min));
         let h = cfg.dt() / f64::from(cfg.plant_substeps);
         let friction = FrictionParams::resolve(&cfg.effective_friction(), h, cfg.m1);
@@ -199,12 +214,12 @@ impl CableRobot {
             params,
             geometry,
             winches: Winches::new(friction, cfg.effective_sensors().force_lag_s, hold),
-            state: PendulumParams::rest_at(&start),
+            state,
             time: 0.0,
             h,
             substeps: cfg.plant_substeps,
             reflector_m2: cfg.m2,
-            payloads: Layout::new(&cfg.effective_payloads()),
+            payloads: layout,
             support: None,
         }
     }

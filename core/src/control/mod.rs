@@ -187,13 +187,25 @@ impl Controller {
         gains: Gains,
         model: ModelParams,
     ) -> Result<Self, ControlError> {
+        let design = Design::new(&gains, &model)?;
+        Self::with_design(cfg, gains, model, design)
+    }
+
+    /// [`Controller::with_model`] with the design of `gains` already made
+    /// ([`Design::new`] for `model`, e.g. off the control thread), at rest
+    /// at the start of `cfg`.
+    pub fn with_design(
+        cfg: &Config,
+        gains: Gains,
+        model: ModelParams,
+        design: Design,
+    ) -> Result<Self, ControlError> {
         let kind = ControllerKind::from_name(&gains.controller).ok_or_else(|| {
             GainsError::new(
                 "controller",
                 format!("unknown controller {:?}", gains.controller),
             )
         })?;
-        let design = Design::new(&gains, &model)?;
         let sensors = cfg.effective_sensors();
         let est_params = EstimatorParams::new(
             cfg.pulley_vectors(),
@@ -275,6 +287,16 @@ impl Controller {
             delay: cfg.effective_sensors().delay_periods as usize,
             carried: 0.0,
         })
+    }
+
+    /// Starts again at connection point `r1`, reflector `r2` (a controller
+    /// that takes over a robot standing elsewhere than the start, as the
+    /// preview's copy of the twin does): the estimator re-initialises from
+    /// the next measurement with these as its guesses and the reference
+    /// holds at `r2`.
+    pub fn start_at(&mut self, r1: Vector3<f64>, r2: Vector3<f64>) {
+        self.estimator.reset(r1, r2);
+        self.hold_at(r2);
     }
 
     /// The reflector now carries a payload of `kg` (0: nothing), gripped
