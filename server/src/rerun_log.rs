@@ -44,6 +44,12 @@ pub enum RerunMsg {
         /// Points along the path.
         points: Vec<[f64; 3]>,
     },
+    /// A preview's predicted reflector path (`POST /api/goals/preview`),
+    /// drawn as a ghost beside the planned one.
+    Preview {
+        /// Points of the predicted (true, simulated) reflector path.
+        points: Vec<[f64; 3]>,
+    },
     /// The cell's payloads changed (and at start): `(name, position, held)`.
     Payloads(Vec<(String, [f64; 3], bool)>),
     /// Finish the recording and end the thread.
@@ -423,6 +429,12 @@ fn logger(rec: RecordingStream, rx: Receiver<RerunMsg>, cfg: &Config) {
                 &LineStrips3D::new([points.iter().map(|p| v(*p)).collect::<Vec<_>>()])
                     .with_labels([format!("goal {id}")])
                     .with_colors([Color::from_rgb(0, 200, 0)]),
+            ),
+            RerunMsg::Preview { points } => rec.log(
+                "world/preview_path",
+                &LineStrips3D::new([points.iter().map(|p| v(*p)).collect::<Vec<_>>()])
+                    .with_labels(["preview"])
+                    .with_colors([Color::from_unmultiplied_rgba(170, 120, 255, 140)]),
             ),
             RerunMsg::Finish => break,
         };

@@ -13,7 +13,7 @@ use tokio::sync::watch;
 use crate::latest::Latest;
 
 use crate::api::auth::Token;
-use crate::api::{Access, AppState, Inner};
+use crate::api::{Access, AppState, GainsInUse, Inner};
 use crate::control::{Config, Pilot};
 use crate::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
 use crate::goals::GoalBook;
@@ -162,10 +162,10 @@ impl Twin {
         // The gains must hold the coupled loop stable with every payload of the cell.
         crate::control::check_cell(&cfg, &gains, pilot.design())
             .map_err(|e| StartError::Controller(e.to_string()))?;
-        // GET /api/gains/lqr of the design the controller starts with.
-        let lqr = Arc::new(
-            serde_json::to_value(crate::control::lqr_report(pilot.design())).unwrap_or_default(),
-        );
+        let in_use = Arc::new(GainsInUse {
+            gains: gains.clone(),
+            design: pilot.design().clone(),
+        });
         let start = Snapshot::initial(
             cfg.start_connection_point().into(),
             cfg.start_reflector().into(),
@@ -274,8 +274,7 @@ impl Twin {
                 goals: book,
                 goals_changed,
                 idempotency: Default::default(),
-                gains: Mutex::new(gains),
-                lqr: Mutex::new(lqr),
+                gains: Mutex::new(in_use),
                 gains_lock: tokio::sync::Mutex::new(()),
                 goals_lock: tokio::sync::Mutex::new(()),
                 shared: shared.clone(),

@@ -111,7 +111,7 @@ struct Probe {
 fn probe(app: &AppState) -> Probe {
     Probe {
         goals: app.inner.goals.lock().unwrap().all().len(),
-        gains: serde_json::to_value(&*app.inner.gains.lock().unwrap()).unwrap(),
+        gains: serde_json::to_value(&app.inner.gains.lock().unwrap().gains).unwrap(),
     }
 }
 

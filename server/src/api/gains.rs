@@ -15,7 +15,7 @@ use serde_json::Value;
 
 use super::error::{ApiError, ErrorBody};
 use super::json::{from_value, JsonBody};
-use super::AppState;
+use super::{AppState, GainsInUse};
 use crate::control::{design, lqr_report, Gains};
 use crate::control_loop::Command;
 
@@ -35,8 +35,9 @@ fn merge(into: &mut Value, patch: Value) {
     }
 }
 
-/// The gains in use (also after a panic elsewhere poisoned their lock).
-pub fn current(app: &AppState) -> Gains {
+/// The gains in use and their design (also after a panic elsewhere
+/// poisoned their lock).
+pub fn in_use(app: &AppState) -> Arc<GainsInUse> {
     app.inner
         .gains
         .lock()
@@ -44,20 +45,31 @@ pub fn current(app: &AppState) -> Gains {
         .unwrap_or_else(|e| e.into_inner().clone())
 }
 
-/// Merges, validates and applies a gains patch (shared by REST and the
-/// WebSocket `gains` command). Returns the full new gains.
-pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
+/// The gains in use.
+pub fn current(app: &AppState) -> Gains {
+    in_use(app).gains.clone()
+}
+
+/// `patch` (any subset of the gains object) merged into `gains` and parsed:
+/// 400 for a patch that is not an object, wrong types or unknown fields.
+/// Not validated (the design does that).
+pub fn merged(gains: &Gains, patch: Value) -> Result<Gains, ApiError> {
     if !patch.is_object() {
         return Err(ApiError::bad_request(
             "invalid_body",
             "a gains patch is a JSON object with any subset of the gains fields",
         ));
     }
-    let _serial = app.inner.gains_lock.lock().await;
-    let old = current(app);
-    let mut v = serde_json::to_value(&old).unwrap_or_default();
+    let mut v = serde_json::to_value(gains).unwrap_or_default();
     merge(&mut v, patch);
-    let new: Gains = from_value(v)?;
+    from_value(v)
+}
+
+/// Merges, validates and applies a gains patch (shared by REST and the
+/// WebSocket `gains` command). Returns the full new gains.
+pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
+    let _serial = app.inner.gains_lock.lock().await;
+    let new = merged(&current(app), patch)?;
     // Validation and the LQR design (with the coupled stability check) run
     // on the blocking pool: off the control thread and the async workers.
     let d = {
@@ -66,20 +78,19 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
             .await?
             .map_err(|e| ApiError::unprocessable("invalid_gains", e.to_string()))?
     };
-    let report = Arc::new(serde_json::to_value(lqr_report(&d)).unwrap_or_default());
-    let g = Box::new(new.clone());
+    let taken = Arc::new(GainsInUse {
+        gains: new.clone(),
+        design: d.clone(),
+    });
     app.ask(|reply| Command::SetGains {
-        gains: g,
+        gains: Box::new(new.clone()),
         design: Box::new(d),
         reply,
     })
     .await?
     .map_err(|e| ApiError::conflict("gains_refused", e.to_string()))?;
     if let Ok(mut slot) = app.inner.gains.lock() {
-        *slot = new.clone();
-    }
-    if let Ok(mut slot) = app.inner.lqr.lock() {
-        *slot = report;
+        *slot = taken;
     }
     Ok(new)
 }
@@ -115,13 +126,7 @@ pub async fn patch_gains(
     responses((status = 200, description = "A 10x10, B 10x3, design_A, design_B, Q 10x10, R 3x3, K 3x10", body = Object)))]
 pub async fn lqr(State(app): State<AppState>) -> Json<Value> {
     // The design in use, kept since start or the last change.
-    let report = app
-        .inner
-        .lqr
-        .lock()
-        .map(|r| r.clone())
-        .unwrap_or_else(|e| e.into_inner().clone());
-    Json((*report).clone())
+    Json(serde_json::to_value(lqr_report(&in_use(&app).design)).unwrap_or_default())
 }
 
 #[cfg(test)]

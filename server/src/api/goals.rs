@@ -69,12 +69,7 @@ pub async fn create_goal(
             duration: w.duration,
         })
         .collect();
-    let gains = app
-        .inner
-        .gains
-        .lock()
-        .map(|g| g.clone())
-        .map_err(|_| poisoned())?;
+    let gains = super::gains::current(app);
     // Planning checks every control period of the path: off the async
     // workers, on the blocking pool.
     let planned = {

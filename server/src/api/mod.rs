@@ -7,6 +7,7 @@
 //! | [`state`] | `GET /api/state`, `GET /api/timing` (loop timing figures) |
 //! | [`telemetry`] | `GET /api/telemetry?seconds=N` |
 //! | [`goals`] | `POST/GET /api/goals`, `GET/DELETE /api/goals/{id}` |
+//! | [`preview`] | `POST /api/goals/preview` |
 //! | [`gains`] | `GET/PATCH /api/gains`, `GET /api/gains/lqr` |
 //! | [`control`] | `POST /api/stop`, `POST /api/recover` |
 //! | [`ws`] | `GET /api/ws` (stream and commands) |
@@ -30,6 +31,7 @@ pub mod health;
 pub mod json;
 pub mod openapi;
 pub mod payloads;
+pub mod preview;
 pub mod state;
 pub mod telemetry;
 pub mod ws;
@@ -116,11 +118,9 @@ pub struct Inner {
     /// `Idempotency-Key` of `POST /api/goals` → the goal it created, and when.
     pub idempotency:
         tokio::sync::Mutex<std::collections::HashMap<String, (u64, std::time::Instant)>>,
-    /// The gains in use.
-    pub gains: Mutex<Gains>,
-    /// `GET /api/gains/lqr` of the gains in use, kept from their design (at
-    /// start, and at every accepted change).
-    pub lqr: Mutex<Arc<serde_json::Value>>,
+    /// The gains in use and their design, replaced whole when the loop has
+    /// taken a change.
+    pub gains: Mutex<Arc<GainsInUse>>,
     /// Serializes gain changes (read-merge-validate-apply).
     pub gains_lock: tokio::sync::Mutex<()>,
     /// Serializes goal submissions (so each plans from where the one before ends).
@@ -135,6 +135,18 @@ pub struct Inner {
     pub rerun_grpc_url: Option<String>,
     /// The web UI's folder, served at `/` (none: `/` answers 404 saying so).
     pub web_dir: Option<PathBuf>,
+}
+
+/// The gains the controller uses and their design (the LQR of the pendulum
+/// damping, checked for coupled stability with every payload of the cell):
+/// what `GET /api/gains` and `GET /api/gains/lqr` answer and a preview
+/// starts from without redesigning.
+#[derive(Debug, Clone)]
+pub struct GainsInUse {
+    /// The gains.
+    pub gains: Gains,
+    /// Their design.
+    pub design: crate::control::Design,
 }
 
 impl AppState {
@@ -233,6 +245,10 @@ pub fn router(app: AppState) -> Router {
             get(goals::list)
                 .post(goals::create)
                 .route_layer(auth.clone()),
+        )
+        .route(
+            "/goals/preview",
+            post(preview::create).route_layer(auth.clone()),
         )
         .route(
             "/goals/{id}",

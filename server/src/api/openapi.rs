@@ -5,7 +5,7 @@ use axum::Json;
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
-use super::{config, control, gains, goals, health, payloads, state, telemetry, ws};
+use super::{config, control, gains, goals, health, payloads, preview, state, telemetry, ws};
 
 struct BearerAuth;
 
@@ -34,6 +34,7 @@ impl Modify for BearerAuth {
         goals::list,
         goals::get_one,
         goals::cancel,
+        preview::create,
         gains::get_gains,
         gains::patch_gains,
         gains::lqr,
@@ -53,6 +54,9 @@ impl Modify for BearerAuth {
         crate::goals::TargetFrame,
         crate::goals::Waypoint,
         crate::goals::Placement,
+        preview::PreviewBody,
+        preview::PreviewView,
+        preview::PreviewFrom,
         crate::control::Action,
         payloads::PayloadView,
         super::error::ErrorBody,

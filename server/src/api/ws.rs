@@ -244,7 +244,7 @@ pub async fn command(app: &AppState, text: &[u8], authed: bool) -> Value {
                 seq,
                 ApiError::bad_request(
                     "invalid_body",
-                    "missing `op` (goal, cancel, stop, gains or recover)",
+                    "missing `op` (goal, preview, cancel, stop, gains or recover)",
                 ),
             )
         }
@@ -296,9 +296,12 @@ pub async fn command(app: &AppState, text: &[u8], authed: bool) -> Value {
         "gains" => super::gains::patch(app, fields)
             .await
             .map(|g| (StatusCode::OK, json!(g))),
+        "preview" => super::preview::preview_goal(app, fields)
+            .await
+            .map(|p| (StatusCode::OK, json!(p))),
         other => Err(ApiError::bad_request(
             "unknown_op",
-            format!("unknown op `{other}` (goal, cancel, stop, gains or recover)"),
+            format!("unknown op `{other}` (goal, preview, cancel, stop, gains or recover)"),
         )),
     };
     match result {

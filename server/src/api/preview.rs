@@ -1,0 +1,560 @@
+//! `POST /api/goals/preview`: what a goal would do, before the robot does it.
+//!
+//! The body is a goal's (`POST /api/goals`), optionally with candidate
+//! `gains` (a partial gains object merged as `PATCH /api/gains` merges it),
+//! and `payload` (a payload of the cell) or `mass` (kg) for what the
+//! reflector would carry. It is planned as the real call plans it and run
+//! on a copy of the twin (core's [`preview`]): the config's simulated plant
+//! in the state the estimator has now (or, with goals still open, at rest
+//! where the last one ends, the payloads where they will have left them),
+//! a fresh controller of those gains, the goal's stages settled and their
+//! grips and releases done as the control loop does them, in simulated
+//! time. All of it runs on the blocking pool: never on the control loop,
+//! never on an async worker. Nothing is queued, applied or moved.
+//!
+//! Bodies are answered as the real calls answer them (400 for wrong types,
+//! 422 `invalid_goal` for a malformed goal); what the planner or the gains
+//! design would refuse is `200` with `feasible: false` and the `reason`.
+
+use std::time::Instant;
+
+use axum::extract::State;
+use axum::Json;
+use nalgebra::Vector3;
+use serde::Serialize;
+use serde_json::Value;
+use utoipa::ToSchema;
+
+use super::error::{ApiError, ErrorBody};
+use super::json::{from_value, JsonBody};
+use super::AppState;
+use crate::control::{
+    design, plan, Config, Controller, Design, GainsError, GoalError, GoalFrame, Layout, Leg,
+    ModelParams, Settle, Stage,
+};
+use crate::goals::{GoalRequest, Placement, TargetFrame};
+use crate::rerun_log::RerunMsg;
+use cabletwin_core::preview::{preview, GoalReport, PreviewSamples, PreviewStart, SEED_OFFSET};
+
+/// Largest `mass` a preview accepts, kg.
+pub const MAX_MASS_KG: f64 = 100.0;
+
+/// Where the copy of the twin started.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PreviewFrom {
+    /// The state the estimator has now (no goal open).
+    Now,
+    /// At rest where the last open goal ends (the goal would run after it).
+    QueueEnd,
+}
+
+/// The answer of `POST /api/goals/preview`. With `feasible: false` only
+/// `reason` (and `field`, for refused gains), `from`, `controller` and
+/// `compute_ms` are there.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct PreviewView {
+    /// The planner and the gains design accept the goal.
+    pub feasible: bool,
+    /// Why not (`feasible: false`), or why the goal would be aborted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// The gains field the design refused.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+    /// Where the copy of the twin started.
+    pub from: PreviewFrom,
+    /// The controller of the preview (the gains in use, or the candidate ones).
+    pub controller: String,
+    /// Mass the reflector carries at the start, kg.
+    pub carried_kg: f64,
+    /// The copy's sensor seed.
+    pub seed: u64,
+    /// `succeeded`, `aborted` (the goal would be aborted: did not settle in
+    /// time, nothing to grip, ...) or `fault` (the server would go to
+    /// fault); `reason` says why.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub outcome: Option<&'static str>,
+    /// Planned duration of the goal's paths, s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub planned_duration: Option<f64>,
+    /// Largest |reference − reflector| until the goal ended, m.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_tracking_error_m: Option<f64>,
+    /// Largest pendulum swing √(θ² + φ²), rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_swing_rad: Option<f64>,
+    /// Largest swing in the second after the goal ended, rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub residual_swing_rad: Option<f64>,
+    /// |target − reflector| a second after the goal ended, m.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_error_m: Option<f64>,
+    /// From the end of the path until settled, s (null: it would not settle).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub settling_time_s: Option<Option<f64>>,
+    /// Smallest commanded cable force, N.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_cable_force_n: Option<f64>,
+    /// Largest commanded cable force, N.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_cable_force_n: Option<f64>,
+    /// Control periods with a force at a limit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub saturated_ticks: Option<u64>,
+    /// The payloads the goal would set down, where.
+    pub placements: Vec<Placement>,
+    /// Wall time of the preview on the server (design, plan, run), ms.
+    pub compute_ms: f64,
+    /// The predicted trajectories at 50 Hz.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub samples: Option<PreviewSamples>,
+}
+
+/// What the request asks, checked; the copy's start and the gains.
+struct Asked {
+    legs: Vec<Leg>,
+    actions: Vec<Option<crate::control::Action>>,
+    frame: GoalFrame,
+    settle: Settle,
+    gains: crate::control::Gains,
+    /// The design of `gains` where they are the gains in use.
+    design: Option<Design>,
+    load: Load,
+}
+
+/// What the reflector would carry.
+enum Load {
+    /// What it carries now.
+    AsNow,
+    /// This payload of the cell.
+    Payload(usize),
+    /// An anonymous mass, kg.
+    Mass(f64),
+}
+
+fn invalid(field: &str, message: impl std::fmt::Display) -> ApiError {
+    ApiError::unprocessable("invalid_preview", format!("`{field}`: {message}"))
+}
+
+/// Reads the body: the goal's fields as `POST /api/goals` reads them, and
+/// `gains`, `payload`, `mass`.
+fn read(app: &AppState, body: Value) -> Result<Asked, ApiError> {
+    let Value::Object(mut obj) = body else {
+        return Err(ApiError::bad_request(
+            "invalid_body",
+            "a preview is a JSON object: a goal's body with optional `gains`, `payload` or `mass`",
+        ));
+    };
+    let gains_patch = obj.remove("gains");
+    let payload = obj.remove("payload");
+    let mass = obj.remove("mass");
+    let req: GoalRequest = from_value(Value::Object(obj))?;
+    let legs = req
+        .legs()
+        .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+    let settle = req
+        .settle()
+        .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+    let frame = match req.frame.unwrap_or_default() {
+        TargetFrame::Reflector => GoalFrame::Reflector,
+        TargetFrame::ConnectionPoint => GoalFrame::ConnectionPoint,
+    };
+    let actions: Vec<_> = legs.iter().map(|w| w.action).collect();
+    let load = match (payload, mass) {
+        (Some(_), Some(_)) => {
+            return Err(invalid("payload", "give `payload` or `mass`, not both"));
+        }
+        (Some(Value::String(name)), None) => {
+            let book = app
+                .inner
+                .goals
+                .lock()
+                .map_err(|_| super::goals::poisoned())?;
+            let names = book.cell().map(|c| c.names.clone()).unwrap_or_default();
+            match names.iter().position(|n| *n == name) {
+                Some(i) => Load::Payload(i),
+                None => {
+                    return Err(ApiError::unprocessable(
+                        "unknown_payload",
+                        format!("`payload`: no payload {name:?} in the cell ({names:?})"),
+                    ))
+                }
+            }
+        }
+        (Some(_), None) => {
+            return Err(ApiError::bad_request(
+                "invalid_body",
+                "`payload` is a payload's name (a string)",
+            ))
+        }
+        (None, Some(m)) => match m.as_f64() {
+            Some(kg) if kg.is_finite() && (0.0..=MAX_MASS_KG).contains(&kg) => {
+                if actions.iter().any(Option::is_some) {
+                    return Err(invalid(
+                        "mass",
+                        "a goal that grips or releases carries the cell's payloads: \
+                         give `payload` (or nothing) instead",
+                    ));
+                }
+                Load::Mass(kg)
+            }
+            Some(kg) => {
+                return Err(invalid(
+                    "mass",
+                    format!("must be in [0, {MAX_MASS_KG}] kg, got {kg}"),
+                ))
+            }
+            None => {
+                return Err(ApiError::bad_request(
+                    "invalid_body",
+                    "`mass` is a number of kilograms",
+                ))
+            }
+        },
+        (None, None) => Load::AsNow,
+    };
+    let in_use = super::gains::in_use(app);
+    let (gains, design) = match gains_patch {
+        None => (in_use.gains.clone(), Some(in_use.design.clone())),
+        Some(p) => (super::gains::merged(&in_use.gains, p)?, None),
+    };
+    Ok(Asked {
+        legs: legs
+            .iter()
+            .map(|w| Leg {
+                target: Vector3::from(w.target),
+                duration: w.duration,
+            })
+            .collect(),
+        actions,
+        frame,
+        settle,
+        gains,
+        design,
+        load,
+    })
+}
+
+/// What the blocking job found.
+enum Outcome {
+    Refused {
+        reason: String,
+        field: Option<String>,
+    },
+    Ran(Box<GoalReport>),
+}
+
+/// Designs, plans and runs the preview (on the blocking pool).
+fn run(
+    cfg: &Config,
+    asked: &Asked,
+    start: &PreviewStart,
+    from: Vector3<f64>,
+) -> Result<Outcome, ApiError> {
+    let refused = |e: GainsError| Outcome::Refused {
+        reason: format!("gains: {}", e.message),
+        field: Some(e.field),
+    };
+    let d = match asked
+        .design
+        .clone()
+        .map_or_else(|| design(cfg, &asked.gains), Ok)
+    {
+        Ok(d) => d,
+        Err(e) => return Ok(refused(e)),
+    };
+    // A mass that is not one of the cell's: the coupled loop carrying it
+    // was never checked.
+    if let Load::Mass(kg) = asked.load {
+        if let Err(e) = d.check_carrying(&asked.gains, &ModelParams::nominal(cfg), kg) {
+            return Ok(refused(GainsError::new(
+                &e.field,
+                format!("carrying {kg} kg: {}", e.message),
+            )));
+        }
+    }
+    let stages: Vec<Stage> = match plan(
+        cfg,
+        &asked.gains,
+        from,
+        &asked.legs,
+        &asked.actions,
+        asked.frame,
+        &start.layout,
+    ) {
+        Ok(s) => s,
+        Err(e @ GoalError::Plan(_)) => {
+            return Err(ApiError::unprocessable("invalid_goal", e.to_string()))
+        }
+        Err(e @ GoalError::Workspace { .. }) => {
+            return Ok(Outcome::Refused {
+                reason: e.to_string(),
+                field: None,
+            })
+        }
+    };
+    let controller =
+        match Controller::with_design(cfg, asked.gains.clone(), ModelParams::nominal(cfg), d) {
+            Ok(c) => c,
+            Err(e) => {
+                return Ok(Outcome::Refused {
+                    reason: e.to_string(),
+                    field: None,
+                })
+            }
+        };
+    Ok(Outcome::Ran(Box::new(preview(
+        cfg,
+        controller,
+        start,
+        stages,
+        asked.settle,
+    ))))
+}
+
+/// The copy's start: the estimate now, or at rest where the open goals
+/// end; with the payloads where the book has (or will have) them, and the
+/// load of the request.
+fn start_of(app: &AppState, load: &Load) -> Result<(PreviewStart, PreviewFrom), ApiError> {
+    let cfg = &app.inner.config;
+    let snap = app.snapshot();
+    let book = app
+        .inner
+        .goals
+        .lock()
+        .map_err(|_| super::goals::poisoned())?;
+    let (mut start, from) = match book.last_open_end() {
+        Some(end) => (
+            PreviewStart::at_rest(cfg, Vector3::from(end), book.projected_layout()),
+            PreviewFrom::QueueEnd,
+        ),
+        None => {
+            let layout = book
+                .cell()
+                .map_or_else(|| Layout::new(&[]), |c| c.layout.clone());
+            let est = cabletwin_core::estimator::Estimate {
+                connection_point: Vector3::from(snap.connection_point),
+                connection_point_velocity: Vector3::from(snap.connection_point_velocity),
+                reflector: Vector3::from(snap.reflector),
+                reflector_velocity: Vector3::zeros(),
+                theta: snap.pendulum.theta,
+                phi: snap.pendulum.phi,
+                theta_dot: snap.pendulum.theta_dot,
+                phi_dot: snap.pendulum.phi_dot,
+            };
+            (
+                PreviewStart::from_estimate(&est, Vector3::from(snap.reference), layout),
+                PreviewFrom::Now,
+            )
+        }
+    };
+    drop(book);
+    let reflector = start.reference;
+    let unload = |l: &mut Layout| {
+        if let Some(j) = l.held() {
+            let at = l.rest(j);
+            let _ = l.release(&at);
+        }
+    };
+    match *load {
+        Load::AsNow => {}
+        Load::Payload(i) if start.layout.held() == Some(i) => {}
+        Load::Payload(i) => {
+            unload(&mut start.layout);
+            start
+                .layout
+                .hold(i)
+                .map_err(|e| ApiError::unprocessable(e.reason(), e.to_string()))?;
+        }
+        Load::Mass(kg) => {
+            unload(&mut start.layout);
+            if kg > 0.0 {
+                start.layout = start
+                    .layout
+                    .carrying(kg, reflector)
+                    .map_err(|e| ApiError::unprocessable(e.reason(), e.to_string()))?;
+            }
+        }
+    }
+    Ok((start, from))
+}
+
+/// Previews a goal (shared by REST and the WebSocket `preview` command).
+pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, ApiError> {
+    let asked = read(app, body)?;
+    if app.snapshot().mode == crate::snapshot::Mode::Fault {
+        return Err(ApiError::conflict(
+            "in_fault",
+            "the server is in fault (see the state's fault_reason): the estimate a preview \
+             starts from is not to be trusted; POST /api/recover first",
+        ));
+    }
+    let (start, from) = start_of(app, &asked.load)?;
+    let names: Vec<String> = {
+        let book = app
+            .inner
+            .goals
+            .lock()
+            .map_err(|_| super::goals::poisoned())?;
+        book.cell().map(|c| c.names.clone()).unwrap_or_default()
+    };
+    let cfg = app.inner.config.clone();
+    let began = Instant::now();
+    let controller = asked.gains.controller.clone();
+    let carried_kg = start.layout.carried_mass();
+    let (outcome, compute_ms) = super::off_the_workers("the preview", move || {
+        let r = run(&cfg, &asked, &start, start.reference);
+        (r, began.elapsed().as_secs_f64() * 1e3)
+    })
+    .await?;
+    let mut view = PreviewView {
+        feasible: false,
+        reason: None,
+        field: None,
+        from,
+        controller,
+        carried_kg,
+        seed: app.inner.config.seed.wrapping_add(SEED_OFFSET),
+        outcome: None,
+        planned_duration: None,
+        max_tracking_error_m: None,
+        max_swing_rad: None,
+        residual_swing_rad: None,
+        final_error_m: None,
+        settling_time_s: None,
+        min_cable_force_n: None,
+        max_cable_force_n: None,
+        saturated_ticks: None,
+        placements: Vec::new(),
+        compute_ms,
+        samples: None,
+    };
+    match outcome? {
+        Outcome::Refused { reason, field } => {
+            view.reason = Some(reason);
+            view.field = field;
+        }
+        Outcome::Ran(r) => {
+            let r = *r;
+            if let Some(tx) = &app.inner.rerun {
+                let _ = tx.try_send(RerunMsg::Preview {
+                    points: r.samples.reflector.clone(),
+                });
+            }
+            view.feasible = true;
+            view.reason = r.reason;
+            view.outcome = Some(r.outcome);
+            view.planned_duration = Some(r.planned_duration);
+            view.max_tracking_error_m = Some(r.max_tracking_error_m);
+            view.max_swing_rad = Some(r.max_swing_rad);
+            view.residual_swing_rad = Some(r.residual_swing_rad);
+            view.final_error_m = Some(r.final_error_m);
+            view.settling_time_s = Some(r.settling_time_s);
+            view.min_cable_force_n = Some(r.min_cable_force_n);
+            view.max_cable_force_n = Some(r.max_cable_force_n);
+            view.saturated_ticks = Some(r.saturated_ticks);
+            view.placements = r
+                .releases
+                .iter()
+                .map(|p| Placement {
+                    name: names
+                        .get(p.payload)
+                        .cloned()
+                        .unwrap_or_else(|| "mass".into()),
+                    position: p.position.into(),
+                    target: p.target.into(),
+                    error: (p.position - p.target).norm(),
+                })
+                .collect();
+            view.samples = Some(r.samples);
+        }
+    }
+    Ok(view)
+}
+
+/// Run a goal on a copy of the twin before sending it: the body of
+/// `POST /api/goals`, optionally with candidate `gains` (merged as
+/// `PATCH /api/gains` merges them) and `payload` or `mass` (what the
+/// reflector would carry). Nothing is queued, applied or moved.
+#[utoipa::path(post, path = "/api/goals/preview", tag = "goals",
+    request_body = PreviewBody,
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "the prediction, or `feasible: false` with the reason", body = PreviewView),
+        (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
+        (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 409, description = "the server is in fault", body = ErrorBody),
+        (status = 413, description = "body over the size limit", body = ErrorBody),
+        (status = 422, description = "a malformed goal (as POST /api/goals), an unknown payload, `mass` out of range or with gripper actions, both `payload` and `mass`", body = ErrorBody)))]
+pub async fn create(
+    State(app): State<AppState>,
+    JsonBody(body): JsonBody<Value>,
+) -> Result<Json<PreviewView>, ApiError> {
+    preview_goal(&app, body).await.map(Json)
+}
+
+/// The body of `POST /api/goals/preview` as the OpenAPI spec describes it:
+/// a goal's body (either form) with the preview's own fields. Only the spec
+/// uses it.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(untagged)]
+#[schema(example = json!({"target": [0.1, 0.0, 0.7], "duration": 2.0, "gains": {"damping": {"enabled": true}}}))]
+pub enum PreviewBody {
+    /// One target.
+    Target(PreviewTarget),
+    /// Legs run one after another.
+    Waypoints(PreviewWaypoints),
+}
+
+/// A preview of a goal with one target.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PreviewTarget {
+    /// Target `[x, y, z]`, m.
+    #[schema(min_items = 3, max_items = 3)]
+    target: [f64; 3],
+    /// Duration of the move, s (at least one control period, at most 600 s);
+    /// absent: the shortest within the limits.
+    #[schema(exclusive_minimum = 0.0, maximum = 600.0)]
+    duration: Option<f64>,
+    /// `reflector` (default) or `connection_point`.
+    frame: Option<TargetFrame>,
+    /// Reflector to target when it counts as reached, m (default 0.0001).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
+    tolerance: Option<f64>,
+    /// Pendulum swing amplitude when it counts as reached, rad (default 0.0002).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.5)]
+    swing_tolerance: Option<f64>,
+    /// Candidate gains: any subset of the gains object.
+    #[schema(value_type = Option<crate::control::Gains>)]
+    gains: Option<Value>,
+    /// The reflector carries this payload of the cell.
+    payload: Option<String>,
+    /// The reflector carries this mass, kg (not with `payload`).
+    #[schema(minimum = 0.0, maximum = 100.0)]
+    mass: Option<f64>,
+}
+
+/// A preview of a goal through waypoints.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PreviewWaypoints {
+    /// The legs, 1 to 100.
+    #[schema(min_items = 1, max_items = 100)]
+    waypoints: Vec<crate::goals::Waypoint>,
+    /// `reflector` (default) or `connection_point`.
+    frame: Option<TargetFrame>,
+    /// Reflector to target when it counts as reached, m (default 0.0001).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
+    tolerance: Option<f64>,
+    /// Pendulum swing amplitude when it counts as reached, rad (default 0.0002).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.5)]
+    swing_tolerance: Option<f64>,
+    /// Candidate gains: any subset of the gains object.
+    #[schema(value_type = Option<crate::control::Gains>)]
+    gains: Option<Value>,
+    /// The reflector carries this payload of the cell (not with `mass`).
+    payload: Option<String>,
+}
