@@ -147,9 +147,9 @@ fn read(app: &AppState, body: Value) -> Result<Asked, ApiError> {
             "a preview is a JSON object: a goal's body with optional `gains`, `payload` or `mass`",
         ));
     };
-    let gains_patch = obj.remove("gains");
-    let payload = obj.remove("payload");
-    let mass = obj.remove("mass");
+    // `null` is absent, as for the goal's own optional fields.
+    let mut take = |k: &str| obj.remove(k).filter(|v| !v.is_null());
+    let (gains_patch, payload, mass) = (take("gains"), take("payload"), take("mass"));
     let req: GoalRequest = from_value(Value::Object(obj))?;
     let legs = req
         .legs()

@@ -15,8 +15,10 @@
 //! | `pickplace` | every payload of the cell picked, set down 120° round and back |
 //! | `compare` | `headline` (or `--scenario fast|pickplace`) for every controller, side by side |
 //! | `throughput` | closed-loop ticks per second on one thread |
+//! | `preview` | the preview of a move beside the run that follows, per controller |
 
 mod plots;
+mod preview;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -85,13 +87,14 @@ pub enum ExperimentError {
 }
 
 /// The experiments of docs/experiments.md.
-pub const KNOWN: [&str; 6] = [
+pub const KNOWN: [&str; 7] = [
     "headline",
     "fast",
     "robustness",
     "pickplace",
     "compare",
     "throughput",
+    "preview",
 ];
 
 fn failed(name: &str, e: impl std::fmt::Display) -> ExperimentError {
@@ -155,6 +158,13 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
         "pickplace" => pickplace(&cfg),
         "compare" => compare(&cfg, &opts.args, opts.out.as_deref()),
         "throughput" => throughput(&cfg),
+        "preview" => {
+            let controllers: Vec<String> = match &opts.controller {
+                Some(c) => vec![c.clone()],
+                None => preview::CONTROLLERS.map(String::from).to_vec(),
+            };
+            preview::preview(&cfg, &controllers)
+        }
         _ => unreachable!("checked against KNOWN"),
     }
 }
