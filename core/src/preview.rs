@@ -284,18 +284,21 @@ pub fn preview(
 pub const HOLD_BEFORE_S: f64 = 1.0;
 
 /// The `preview` experiment for one goal (docs/experiments.md): the robot
-/// of `cfg` under its controller holds [`HOLD_BEFORE_S`] at the start; the
-/// goal (`legs`, `actions`) is planned from there and previewed from the
-/// controller's estimate then, on a copy with a fresh controller, as the
-/// server previews it; then the same stages run on the robot itself.
-/// Returns the preview's figures and the run's.
+/// `plant` under the controller of `cfg` holds [`HOLD_BEFORE_S`] at the
+/// start; the goal (`legs`, `actions`) is planned from there and previewed
+/// from the controller's estimate then, on a copy of `cfg` with a fresh
+/// controller, as the server previews it; then the same stages run on the
+/// robot itself. `plant` is `cfg` itself, or a robot the config describes
+/// wrongly (the preview on hardware is as good as its model). Returns the
+/// preview's figures and the run's.
 pub fn preview_then_run(
     cfg: &Config,
+    plant: &Config,
     legs: &[crate::trajectory::Leg],
     actions: &[Option<crate::payload::Action>],
     settle: Settle,
 ) -> Result<(GoalReport, GoalReport), crate::scenario::ScenarioError> {
-    let mut cl = ClosedLoop::new(cfg)?;
+    let mut cl = ClosedLoop::with_controller(plant, Controller::new(cfg)?);
     let mut last = None;
     while cl.plant.truth().time < HOLD_BEFORE_S - 0.5 * cfg.dt() {
         last = Some(cl.step_with_output()?.1.estimate);
@@ -490,7 +493,7 @@ mod tests {
             Some(crate::payload::Action::Grip),
             Some(crate::payload::Action::Release),
         ];
-        let (p, r) = preview_then_run(&cfg, &legs, &actions, Settle::default()).unwrap();
+        let (p, r) = preview_then_run(&cfg, &cfg, &legs, &actions, Settle::default()).unwrap();
         let agree = Agreement::of(&p, &r);
         assert!(agree.all(), "{agree:?}\npreview {p:#?}\nrun {r:#?}");
         assert_eq!(p.outcome, "succeeded");

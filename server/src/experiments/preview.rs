@@ -30,7 +30,13 @@ struct Move {
     name: String,
     legs: Vec<Leg>,
     actions: Vec<Option<Action>>,
+    /// The reflector of the robot is this much heavier than the config says.
+    heavier: f64,
 }
+
+/// The model error of the last rows: the reflector 50 % heavier than the
+/// config says (a payload the server does not know of).
+pub const HEAVIER: f64 = 0.5;
 
 /// The headline displacement at `scale` × the planner's shortest duration
 /// (`None`: the shortest itself).
@@ -44,6 +50,7 @@ fn headline_move(cfg: &Config, shortest: Option<f64>, scale: f64) -> Move {
         name,
         legs: vec![Leg { target, duration }],
         actions: vec![None],
+        heavier: 0.0,
     }
 }
 
@@ -60,6 +67,7 @@ fn pick_move(cfg: &Config) -> Option<Move> {
         name: format!("pick {} and place", p.name),
         legs,
         actions: vec![Some(Action::Grip), Some(Action::Release)],
+        heavier: 0.0,
     })
 }
 
@@ -70,6 +78,7 @@ struct Row {
     predicted: GoalReport,
     actual: GoalReport,
     agree: Agreement,
+    heavier: f64,
     wall_ms: f64,
 }
 
@@ -86,12 +95,17 @@ fn with_controller(cfg: &Config, c: &str) -> Config {
 
 fn run_row(cfg: &Config, m: &Move) -> Result<Row, String> {
     let began = Instant::now();
-    let (predicted, actual) =
-        preview_then_run(cfg, &m.legs, &m.actions, Settle::default()).map_err(|e| e.to_string())?;
+    let plant = Config {
+        m2: cfg.m2 * (1.0 + m.heavier),
+        ..cfg.clone()
+    };
+    let (predicted, actual) = preview_then_run(cfg, &plant, &m.legs, &m.actions, Settle::default())
+        .map_err(|e| e.to_string())?;
     Ok(Row {
         controller: cfg.controller.clone(),
         name: m.name.clone(),
         agree: Agreement::of(&predicted, &actual),
+        heavier: m.heavier,
         predicted,
         actual,
         wall_ms: began.elapsed().as_secs_f64() * 1e3,
@@ -118,6 +132,16 @@ pub fn preview(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport,
             }
         }
         if let Some(m) = pick_move(cfg) {
+            jobs.push((ccfg.clone(), m));
+        }
+        if let Ok(r) = first {
+            let mut m = headline_move(cfg, Some(r.predicted.planned_duration), 1.5);
+            m.name = format!(
+                "{}, m2 +{:.0} %",
+                m.name.replace(" x shortest", "x"),
+                HEAVIER * 100.0
+            );
+            m.heavier = HEAVIER;
             jobs.push((ccfg, m));
         }
     }
@@ -178,7 +202,11 @@ fn report(cfg: &Config, rows: &[Row]) -> ExperimentReport {
         }
     }
     let agreed = rows.iter().filter(|r| r.agree.all()).count();
-    table += &format!("  {agreed} of {} moves agree in every figure\n", rows.len());
+    table += &format!(
+        "  {agreed} of {} moves agree in every figure (the m2 rows: a robot \
+        whose reflector is heavier than the config, and so the preview, says)\n",
+        rows.len()
+    );
     let json_rows: Vec<_> = rows
         .iter()
         .map(|r| {
@@ -200,6 +228,7 @@ fn report(cfg: &Config, rows: &[Row]) -> ExperimentReport {
             json!({
                 "controller": r.controller,
                 "move": r.name,
+                "plant_m2_error": r.heavier,
                 "preview": figures(&r.predicted),
                 "run": figures(&r.actual),
                 "agree": r.agree,
