@@ -187,6 +187,7 @@ function frame() {
   }
   for (const v of views) v.draw();
   for (const p of Object.values(plots)) p.draw();
+  for (const p of Object.values(previewPlots)) p.draw();
   requestAnimationFrame(frame);
 }
 requestAnimationFrame(frame);
@@ -203,10 +204,12 @@ async function loadConfig() {
     const fmax = num(config.force_max);
     setText('force-min', fixed(fmin, 1));
     setText('force-max', fixed(fmax, 1));
-    plots.forces.setLimits([
+    const limits = [
       ...(fmin !== null ? [{ value: fmin, label: `min ${fmin} N` }] : []),
       ...(fmax !== null ? [{ value: fmax, label: `max ${fmax} N` }] : []),
-    ]);
+    ];
+    plots.forces.setLimits(limits);
+    previewPlots.forces.setLimits(limits);
     const info = [];
     if (config.disturbance) info.push(`disturbance ${config.disturbance}`);
     if (num(config.control_rate_hz) !== null) info.push(`control ${config.control_rate_hz} Hz`);
@@ -490,6 +493,7 @@ async function sendGoal(form, body, what, accepted) {
       const id = r.body && r.body.id != null ? r.body.id : '?';
       $(`${form}-form`).dataset.lastGoal = String(id);
       log(accepted(id, r.body && r.body.status ? r.body.status : 'ok'), 'ok');
+      previewOutdated(null, `Goal #${id} was sent since this preview.`);
       refreshGoals();
     } else {
       const msg = errorMessage(r);
@@ -502,13 +506,19 @@ async function sendGoal(form, body, what, accepted) {
   }
 }
 
+/** The goal form's body (throws naming a field that is empty or not a number). */
+function goalFormBody() {
+  const body = { target: [readNumber('goal-x', 'x'), readNumber('goal-y', 'y'), readNumber('goal-z', 'z')], frame: $('goal-frame').value };
+  const d = $('goal-duration').value.trim();
+  if (d !== '') body.duration = readNumber('goal-duration', 'duration');
+  return body;
+}
+
 $('goal-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
   let body;
   try {
-    body = { target: [readNumber('goal-x', 'x'), readNumber('goal-y', 'y'), readNumber('goal-z', 'z')], frame: $('goal-frame').value };
-    const d = $('goal-duration').value.trim();
-    if (d !== '') body.duration = readNumber('goal-duration', 'duration');
+    body = goalFormBody();
   } catch (e) {
     showFormError('goal-error', e.message, null);
     return;
@@ -522,12 +532,26 @@ $('goal-form').addEventListener('submit', async (ev) => {
   }
 });
 
+$('goal-preview').addEventListener('click', () => {
+  let body;
+  try {
+    body = goalFormBody();
+  } catch (e) {
+    showFormError('goal-error', e.message, null);
+    return;
+  }
+  showFormError('goal-error', '', null);
+  previewGoal('goal', body, `goal to ${vecM(body.target)}${body.frame === 'connection_point' ? ' (conn. point)' : ''}`);
+});
+$('goal-form').addEventListener('input', () => previewOutdated('goal', 'The goal form changed since this preview: press Preview again.'));
+
 $('goal-fill').addEventListener('click', () => {
   if (!latest) return;
   const cpFrame = $('goal-frame').value === 'connection_point';
   const p = cpFrame ? latest.connection_point : latest.reflector;
   if (!Array.isArray(p)) return;
   ['goal-x', 'goal-y', 'goal-z'].forEach((id, i) => ($(id).value = p[i].toFixed(4)));
+  previewOutdated('goal', 'The goal form changed since this preview: press Preview again.');
 });
 
 $('btn-cancel-active').addEventListener('click', () => {
@@ -650,6 +674,7 @@ function renderPayloadChoices() {
     if (payloads.some((p) => p.name === keep)) sel.value = keep;
   }
   $('pp-submit').disabled = !payloads.length;
+  $('pp-preview').disabled = !payloads.length;
   renderPickFrom();
   if (!ppFilled && payloads.length) fillPlace();
 }
@@ -676,24 +701,34 @@ $('pp-payload').addEventListener('change', () => {
   fillPlace();
 });
 
-$('pp-form').addEventListener('submit', async (ev) => {
-  ev.preventDefault();
-  let body;
-  let name;
-  try {
-    const p = selectedPayload();
-    if (!p || !Array.isArray(p.position)) throw new Error('choose a payload');
-    const h = home();
-    if (!h) throw new Error('the start is not known yet (GET /api/config has not answered)');
-    const place = ['pp-x', 'pp-y', 'pp-z'].map((id, i) => readNumber(id, `place ${'xyz'[i]}`));
-    name = p.name;
-    body = {
+/**
+ * The pick-and-place form's goal: grip where the chosen payload rests, release
+ * at the place target, return to the start. {name, body}; throws saying what is missing.
+ */
+function ppFormBody() {
+  const p = selectedPayload();
+  if (!p || !Array.isArray(p.position)) throw new Error('choose a payload');
+  const h = home();
+  if (!h) throw new Error('the start is not known yet (GET /api/config has not answered)');
+  const place = ['pp-x', 'pp-y', 'pp-z'].map((id, i) => readNumber(id, `place ${'xyz'[i]}`));
+  return {
+    name: p.name,
+    body: {
       waypoints: [
         { target: p.position, action: 'grip' },
         { target: place, action: 'release' },
         { target: h },
       ],
-    };
+    },
+  };
+}
+
+$('pp-form').addEventListener('submit', async (ev) => {
+  ev.preventDefault();
+  let body;
+  let name;
+  try {
+    ({ name, body } = ppFormBody());
   } catch (e) {
     showFormError('pp-error', e.message, null);
     return;
@@ -708,12 +743,243 @@ $('pp-form').addEventListener('submit', async (ev) => {
   }
 });
 
+$('pp-preview').addEventListener('click', () => {
+  let pp;
+  try {
+    pp = ppFormBody();
+  } catch (e) {
+    showFormError('pp-error', e.message, null);
+    return;
+  }
+  showFormError('pp-error', '', null);
+  previewGoal('pp', pp.body, `pick ${pp.name}, place at ${vecM(pp.body.waypoints[1].target)}`);
+});
+$('pp-form').addEventListener('input', () => previewOutdated('pp', 'The pick & place form changed since this preview: press Preview again.'));
+
+// ---------- preview ----------
+// A goal planned and run on a copy of the twin (op `preview`): nothing is sent
+// or moved. One card, placed under the form that asked; the predicted
+// reflector path is drawn in both views as a ghost until a goal is sent or
+// the form changes.
+const previewPlots = {
+  forces: new ScrollPlot($('preview-plot-forces'), {
+    series: [
+      { label: 'F1', color: C.blue },
+      { label: 'F2', color: C.orange },
+      { label: 'F3', color: C.green },
+    ],
+    minSpan: 0.5,
+    elapsed: true,
+  }),
+  swing: new ScrollPlot($('preview-plot-swing'), { series: [{ label: 'swing', color: C.violet }], minSpan: 1, zeroBased: true, elapsed: true }),
+};
+
+/** Figures of a preview answer, as the card and the gains comparison show them. `better`: lower is better. */
+const PREVIEW_FIGURES = [
+  { key: 'outcome', label: 'Outcome', text: (b) => outcomeText(b), compareOnly: true },
+  { key: 'duration', label: 'Planned duration', text: (b) => seconds(b.planned_duration) },
+  { key: 'track', label: 'Max tracking error', text: (b) => `${mm(b.max_tracking_error_m)} mm`, value: (b) => b.max_tracking_error_m, better: 'lower' },
+  { key: 'swing', label: 'Max swing', text: (b) => `${mrad(b.max_swing_rad)} mrad`, value: (b) => b.max_swing_rad, better: 'lower' },
+  { key: 'residual', label: 'Residual swing', text: (b) => `${mrad(b.residual_swing_rad, 3)} mrad`, value: (b) => b.residual_swing_rad, better: 'lower' },
+  { key: 'settle', label: 'Settling time', text: (b) => (num(b.settling_time_s) === null ? 'does not settle' : seconds(b.settling_time_s)), value: (b) => b.settling_time_s, better: 'lower' },
+  { key: 'final', label: 'Final error', text: (b) => smallLength(b.final_error_m) },
+  { key: 'forces', label: 'Cable forces', text: (b) => forceEnvelope(b) },
+];
+
+const seconds = (v) => (num(v) === null ? '—' : `${fixed(v, 2)} s`);
+
+/** "0.50–8.62 N, 36 saturated ticks" (ticks: control periods at a force limit). */
+function forceEnvelope(b) {
+  const n = num(b.saturated_ticks);
+  const sat = n === null ? '' : n === 0 ? ', never saturated' : `, ${n} saturated tick${n === 1 ? '' : 's'}`;
+  return `${fixed(b.min_cable_force_n, 2)}–${fixed(b.max_cable_force_n, 2)} N${sat}`;
+}
+
+/** 'infeasible', or the outcome: 'succeeded', 'aborted', 'fault'. */
+function outcomeOf(b) {
+  if (!b || b.feasible !== true) return 'infeasible';
+  return typeof b.outcome === 'string' ? b.outcome : 'unknown';
+}
+function outcomeText(b) {
+  const o = outcomeOf(b);
+  return o === 'infeasible' ? 'infeasible' : o === 'succeeded' ? 'succeeds' : o === 'aborted' ? 'would be aborted' : o === 'fault' ? 'would fault' : o;
+}
+
+/** Where the run starts, the controller and the load: "from now · el_lqr · 11.5 ms". */
+function previewMeta(b) {
+  const parts = [b.from === 'queue_end' ? 'from where the queued goals end' : 'from now'];
+  if (typeof b.controller === 'string') parts.push(`controller ${b.controller}`);
+  if (num(b.carried_kg)) parts.push(`carrying ${fixed(b.carried_kg, 3)} kg`);
+  if (num(b.seed) !== null) parts.push(`noise seed ${b.seed}`);
+  if (num(b.compute_ms) !== null) parts.push(`computed in ${fixed(b.compute_ms, 1)} ms`);
+  return parts.join(' · ');
+}
+
+let previewSeq = 0; // answers to an older preview are dropped
+
+/** Asks for a preview of `body` for form `form` ('goal' or 'pp'); `what` names it in the card and the log. */
+async function previewGoal(form, body, what) {
+  const seq = ++previewSeq;
+  const card = $('preview');
+  $(`${form}-form`).after(card);
+  card.hidden = false;
+  card.dataset.for = form;
+  card.dataset.state = 'pending';
+  card.dataset.feasible = '';
+  card.dataset.outcome = '';
+  setPreviewStale('');
+  setText('preview-what', `of the ${what}`);
+  setVerdict('computing…', '');
+  showFormError('preview-reason', '', null);
+  setText('preview-meta', '');
+  renderPreviewFigures(null);
+  renderPreviewPlacements([]);
+  $('preview-plots').hidden = true;
+  setGhost([]);
+  const btn = $(`${form}-preview`);
+  btn.disabled = true;
+  try {
+    const r = await link.command('preview', body);
+    if (seq !== previewSeq) return;
+    if (r.status === 200 && r.body && typeof r.body === 'object') showPreview(r.body, what);
+    else previewFailed(errorMessage(r), r.status, what);
+  } catch (e) {
+    if (seq === previewSeq) previewFailed(`Not sent: ${e.message}`, null, what);
+  } finally {
+    btn.disabled = form === 'pp' && !payloads.length;
+  }
+}
+
+function setVerdict(text, status) {
+  setText('preview-verdict', text);
+  $('preview-verdict').dataset.status = status;
+}
+
+function setGhost(points) {
+  for (const v of views) v.setGhost(points);
+}
+
+/** The card for an answer of status 200: feasible or not. */
+function showPreview(b, what) {
+  const card = $('preview');
+  const outcome = outcomeOf(b);
+  card.dataset.state = 'done';
+  card.dataset.feasible = String(b.feasible === true);
+  card.dataset.outcome = outcome;
+  setVerdict(b.feasible === true ? `feasible · ${outcomeText(b)}` : 'infeasible', outcome);
+  const reason = typeof b.reason === 'string' && b.reason ? b.reason : '';
+  const lead = { infeasible: 'Infeasible', aborted: 'Would be aborted', fault: 'Would fault' }[outcome];
+  showFormError('preview-reason', lead ? `${lead}: ${reason || 'no reason given'}` : reason, 200);
+  setText('preview-meta', previewMeta(b));
+  const feasible = b.feasible === true;
+  renderPreviewFigures(feasible ? b : null);
+  renderPreviewPlacements(b.placements);
+  $('preview-plots').hidden = !feasible;
+  const s = feasible && b.samples && typeof b.samples === 'object' ? b.samples : {};
+  const time = Array.isArray(s.time) ? s.time : [];
+  const f = Array.isArray(s.cable_forces) ? s.cable_forces : [];
+  const p = Array.isArray(s.pendulum) ? s.pendulum : [];
+  const col = (rows, k) => time.map((_, i) => (Array.isArray(rows[i]) ? num(rows[i][k]) : null));
+  const swing = time.map((_, i) => (Array.isArray(p[i]) ? scaled(norm(p[i]), 1e3) : null));
+  previewPlots.forces.show(time, [col(f, 0), col(f, 1), col(f, 2)]);
+  previewPlots.swing.show(time, [swing]);
+  setGhost(feasible && Array.isArray(s.reflector) ? s.reflector : []);
+  const track = feasible ? `, max tracking error ${mm(b.max_tracking_error_m)} mm` : `: ${reason}`;
+  log(`Preview of the ${what}: ${outcomeText(b)}${track}.`, feasible && outcome === 'succeeded' ? 'info' : 'error');
+}
+
+/** The card for a refused preview (400, 409, 422) or one not sent. */
+function previewFailed(msg, status, what) {
+  const card = $('preview');
+  card.dataset.state = 'error';
+  card.dataset.feasible = '';
+  card.dataset.outcome = '';
+  setVerdict(status ? `refused (${status})` : 'not sent', 'infeasible');
+  showFormError('preview-reason', msg, status);
+  setText('preview-meta', '');
+  renderPreviewFigures(null);
+  renderPreviewPlacements([]);
+  $('preview-plots').hidden = true;
+  setGhost([]);
+  log(`Preview of the ${what} refused${status ? ` (${status})` : ''}: ${msg}`, 'error');
+}
+
+function renderPreviewFigures(b) {
+  const dl = $('preview-figures');
+  dl.replaceChildren();
+  dl.hidden = !b;
+  if (!b) return;
+  for (const f of PREVIEW_FIGURES) {
+    if (f.compareOnly) continue;
+    const dt = document.createElement('dt');
+    dt.textContent = f.label;
+    const dd = document.createElement('dd');
+    dd.className = 'num';
+    dd.id = `preview-${f.key}`;
+    dd.dataset.testid = dd.id;
+    dd.textContent = f.text(b);
+    dl.append(dt, dd);
+  }
+}
+
+/** The releases it would do: "a set down 3.6 µm from the target, at [..] m". */
+function renderPreviewPlacements(list) {
+  const ul = $('preview-placements');
+  const items = Array.isArray(list) ? list.filter((p) => p && typeof p.name === 'string') : [];
+  ul.hidden = !items.length;
+  ul.replaceChildren(
+    ...items.map((p) => {
+      const li = document.createElement('li');
+      li.dataset.payload = p.name;
+      const b = document.createElement('b');
+      b.textContent = p.name;
+      li.append(b, ` set down ${smallLength(p.error)} from its target, at ${vecM(p.position)}`);
+      return li;
+    }),
+  );
+}
+
+function setPreviewStale(note) {
+  const card = $('preview');
+  card.dataset.stale = String(!!note);
+  const p = $('preview-stale');
+  p.hidden = !note;
+  p.textContent = note;
+}
+
+/**
+ * The preview no longer says what the form (`form`; null: any) would do: its
+ * ghost path goes, the card says so (one still being computed is dropped).
+ */
+function previewOutdated(form, note) {
+  const card = $('preview');
+  if (card.hidden || (form && card.dataset.for !== form)) return;
+  setGhost([]);
+  if (card.dataset.state === 'pending') {
+    previewSeq++;
+    card.hidden = true;
+    return;
+  }
+  if (card.dataset.stale !== 'true') setPreviewStale(note);
+}
+
+$('preview-clear').addEventListener('click', () => {
+  const card = $('preview');
+  previewSeq++;
+  card.hidden = true;
+  card.dataset.state = '';
+  setGhost([]);
+  $(`${card.dataset.for || 'goal'}-preview`).focus(); // the card is gone: focus back where it was asked for
+});
+
 // ---------- gains ----------
 const gainsForm = new GainsForm($('gains-fields'), {
   onDirty: (n) => {
     $('gains-submit').disabled = n === 0;
     $('gains-revert').disabled = n === 0;
+    $('gains-preview').disabled = n === 0 || gainsPreviewing;
     setText('gains-dirty', n ? `${n} field${n > 1 ? 's' : ''} edited, not applied` : '');
+    if (comparedPatch !== null && candidatePatchKey() !== comparedPatch) gainsCompareOutdated('The gains were edited since this preview: press Preview change again.');
   },
 });
 let gainsInUse = null;
@@ -758,6 +1024,7 @@ async function patchGains(patch, what, opts = {}) {
   try {
     const r = await link.command('gains', patch);
     if (r.status >= 200 && r.status < 300) {
+      gainsCompareOutdated('Gains were applied since this preview: its column "in use" is outdated.');
       if (r.body && typeof r.body === 'object' && !Array.isArray(r.body)) applyGainsInUse(r.body, opts);
       else await loadGains();
       setGainsStatus(`${what} applied${latest ? ` at t = ${latest.time.toFixed(2)} s` : ''}`, r.status);
@@ -794,6 +1061,152 @@ $('gains-form').addEventListener('submit', async (ev) => {
   await patchGains(patch, 'Gains');
   btn.disabled = gainsForm.refreshDirty() === 0;
 });
+
+// ---------- gains preview ----------
+// "Preview change": a standard move run twice on a copy of the twin, with the
+// gains in use and with the candidate patch (the one Apply would send);
+// nothing is applied.
+let gainsPreviewing = false;
+let comparedPatch = null; // JSON of the patch the comparison shows (null: none shown)
+let compareSeq = 0;
+
+/** The patch Apply would send, as a key; null when the form cannot give one. */
+function candidatePatchKey() {
+  try {
+    return JSON.stringify(gainsForm.patch());
+  } catch {
+    return null;
+  }
+}
+
+/**
+ * The standard move: from the reference now, 0.2 m along +x (−x when +x would
+ * end beyond x = 0.3 m), the planner's shortest duration. null before a state.
+ */
+function standardMove() {
+  const r = latest && Array.isArray(latest.reference) && latest.reference.length === 3 && latest.reference.every((x) => num(x) !== null) ? latest.reference : null;
+  if (!r) return null;
+  const dx = r[0] + 0.2 > 0.3 ? -0.2 : 0.2;
+  return { from: r, body: { target: [r[0] + dx, r[1], r[2]], frame: 'reflector' } };
+}
+
+$('gains-preview').addEventListener('click', async () => {
+  let patch;
+  try {
+    patch = gainsForm.patch();
+  } catch (e) {
+    showFormError('gains-error', e.message, null);
+    return;
+  }
+  const move = standardMove();
+  if (!move) {
+    showFormError('gains-error', 'No state from the server yet: the move starts at the reference.', null);
+    return;
+  }
+  showFormError('gains-error', '', null);
+  const seq = ++compareSeq;
+  comparedPatch = JSON.stringify(patch);
+  const box = $('gains-compare');
+  box.hidden = false;
+  box.dataset.state = 'pending';
+  setGainsCompareStale('');
+  showFormError('gains-compare-error', '', null);
+  setText('gains-compare-move', `— ${vecM(move.from)} → ${vecM(move.body.target)}, shortest duration: computing…`);
+  gainsPreviewing = true;
+  $('gains-preview').disabled = true;
+  const ask = (body) => link.command('preview', body).catch((e) => ({ status: null, body: { message: `Not sent: ${e.message}` } }));
+  try {
+    const [inUse, candidate] = await Promise.all([ask(move.body), ask({ ...move.body, gains: patch })]);
+    if (seq !== compareSeq) return;
+    setText('gains-compare-move', `— ${vecM(move.from)} → ${vecM(move.body.target)}, shortest duration`);
+    renderGainsCompare(inUse, candidate);
+  } finally {
+    gainsPreviewing = false;
+    $('gains-preview').disabled = gainsForm.refreshDirty() === 0;
+  }
+});
+
+/** One column's answer: the figures, or why there are none. */
+function compareColumn(r) {
+  if (!r || r.status !== 200 || !r.body || typeof r.body !== 'object') return { error: errorMessage(r), status: r ? r.status : null };
+  if (r.body.feasible !== true) return { body: r.body, error: r.body.reason || 'infeasible', field: r.body.field };
+  return { body: r.body };
+}
+
+function renderGainsCompare(inUseReply, candidateReply) {
+  const box = $('gains-compare');
+  const a = compareColumn(inUseReply);
+  const b = compareColumn(candidateReply);
+  box.dataset.state = a.error || b.error ? 'error' : 'done';
+  box.dataset.candidate = b.field ? 'refused' : b.error ? 'infeasible' : outcomeOf(b.body);
+  const errors = [];
+  if (b.field) errors.push(`Candidate gains refused, field ${b.field}: ${String(b.error).replace(/^gains: /, '')}`);
+  else if (b.error) errors.push(`Candidate: ${b.error}`);
+  if (a.error) errors.push(`Gains in use: ${a.error}`);
+  showFormError('gains-compare-error', errors.join('\n'), b.field || b.error ? candidateReply?.status : inUseReply?.status);
+  const tbody = $('gains-compare-body');
+  tbody.replaceChildren(
+    ...PREVIEW_FIGURES.filter((f) => f.key !== 'duration').map((f) => {
+      const tr = document.createElement('tr');
+      tr.dataset.row = f.key;
+      const th = document.createElement('th');
+      th.scope = 'row';
+      th.textContent = f.label;
+      tr.append(th, compareCell(f, a, null, 'in_use'), compareCell(f, b, a, 'candidate'));
+      return tr;
+    }),
+  );
+  const what = b.field ? `candidate refused (${b.field})` : b.error ? 'candidate infeasible' : `candidate ${outcomeText(b.body)}`;
+  log(`Gains preview: ${what}; nothing applied.`, b.error ? 'error' : 'info');
+}
+
+/** A cell of the comparison; the candidate's lower-is-better figures carry the change against the gains in use. */
+function compareCell(f, col, base, name) {
+  const td = document.createElement('td');
+  td.className = 'num';
+  td.dataset.col = name;
+  const feasible = col.body && col.body.feasible === true;
+  if (!feasible) {
+    td.textContent = f.key === 'outcome' ? (col.field ? 'refused' : col.body ? 'infeasible' : 'error') : '—';
+    return td;
+  }
+  td.textContent = f.text(col.body);
+  if (!f.better || !base || !base.body || base.body.feasible !== true) return td;
+  const x = num(f.value(col.body));
+  const y = num(f.value(base.body));
+  if (x === null || y === null || y === 0) return td;
+  const rel = (x - y) / Math.abs(y);
+  if (Math.abs(rel) < 0.005) {
+    td.dataset.change = 'same';
+    return td;
+  }
+  td.dataset.change = rel < 0 ? 'better' : 'worse';
+  const span = document.createElement('span');
+  span.className = 'change';
+  span.textContent = ` (${rel > 0 ? '+' : '−'}${fixed(Math.abs(rel) * 100, 0)} %)`;
+  td.append(span);
+  return td;
+}
+
+function setGainsCompareStale(note) {
+  $('gains-compare').dataset.stale = String(!!note);
+  const p = $('gains-compare-stale');
+  p.hidden = !note;
+  p.textContent = note;
+}
+
+/** The comparison no longer describes the form or the gains in use: it says so (a pending one is dropped). */
+function gainsCompareOutdated(note) {
+  const box = $('gains-compare');
+  if (box.hidden) return;
+  if (box.dataset.state === 'pending') {
+    compareSeq++;
+    box.hidden = true;
+    comparedPatch = null;
+    return;
+  }
+  if (box.dataset.stale !== 'true') setGainsCompareStale(note);
+}
 
 $('gains-revert').addEventListener('click', () => {
   if (gainsInUse) gainsForm.setGains(gainsInUse);

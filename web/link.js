@@ -61,6 +61,8 @@ function restFor(op, body) {
       return ['PATCH', '/api/gains', body];
     case 'recover':
       return ['POST', '/api/recover', undefined];
+    case 'preview':
+      return ['POST', '/api/goals/preview', body];
     default:
       throw new Error(`unknown command ${op}`);
   }

@@ -1,5 +1,7 @@
 // A small scrolling time plot on a canvas: the last `window` seconds of a few
-// series, autoscaled, with optional horizontal limit lines.
+// series, autoscaled, with optional horizontal limit lines. With `elapsed` it
+// shows a fixed record instead (a preview's prediction): all of it, the time
+// axis in seconds from its first sample.
 
 /** Ticks at 1, 2 or 5 times a power of ten covering [lo, hi]. */
 export function niceTicks(lo, hi, target = 4) {
@@ -21,8 +23,9 @@ export class ScrollPlot {
   /**
    * @param {HTMLCanvasElement} canvas
    * @param {{series: {label: string, color: string, dash?: number[]}[], window?: number,
-   *          minSpan?: number, zeroBased?: boolean}} opts
+   *          minSpan?: number, zeroBased?: boolean, elapsed?: boolean}} opts
    *  minSpan: the smallest y range shown (in plotted units), so noise is not blown up.
+   *  elapsed: show every sample, time counted from the first (set them with `show`).
    */
   constructor(canvas, opts) {
     this.canvas = canvas;
@@ -30,6 +33,7 @@ export class ScrollPlot {
     this.window = opts.window ?? 20;
     this.minSpan = opts.minSpan ?? 1e-9;
     this.zeroBased = opts.zeroBased ?? false;
+    this.elapsed = opts.elapsed ?? false;
     this.limits = [];
     this.t = [];
     this.y = this.series.map(() => []);
@@ -68,6 +72,12 @@ export class ScrollPlot {
     this.dirty = true;
   }
 
+  /** Replaces the samples with `times` and `columns` (as `prefill` takes them). */
+  show(times, columns) {
+    this.clear();
+    this.prefill(times, columns);
+  }
+
   /** Appends a sample; values in plotted units (null for a gap). */
   push(t, values) {
     const n = this.t.length;
@@ -83,6 +93,22 @@ export class ScrollPlot {
       this.y.forEach((s) => s.splice(0, k));
     }
     this.dirty = true;
+  }
+
+  /** Time grid lines, `at` seconds after the plot's start: every 5 s to "now", or from 0 s for a record. */
+  timeTicks(span, pw) {
+    const out = [];
+    if (!this.elapsed) {
+      for (let s = 0; s <= this.window; s += 5) {
+        const now = s === this.window;
+        out.push({ at: s, label: now ? 'now' : `${s - this.window} s`, align: now ? 'right' : 'center' });
+      }
+      return out;
+    }
+    const { step, ticks } = niceTicks(0, span, Math.max(2, Math.floor(pw / 60)));
+    const dec = decimalsFor(step);
+    for (const v of ticks) out.push({ at: v, label: `${v.toFixed(dec)} s`, align: v === 0 ? 'left' : v > span - step * 0.3 ? 'right' : 'center' });
+    return out;
   }
 
   draw() {
@@ -108,7 +134,8 @@ export class ScrollPlot {
     const ph = h - top - bottom;
 
     const tEnd = this.t.length ? this.t[this.t.length - 1] : 0;
-    const tStart = tEnd - this.window;
+    const tStart = this.elapsed ? (this.t.length ? this.t[0] : 0) : tEnd - this.window;
+    const span = this.elapsed ? Math.max(tEnd - tStart, 1e-6) : this.window;
     let lo = Infinity;
     let hi = -Infinity;
     for (const s of this.y) {
@@ -137,7 +164,7 @@ export class ScrollPlot {
     const pad = (hi - lo) * 0.08;
     if (!(this.zeroBased && lo === 0)) lo -= pad;
     hi += pad;
-    const X = (t) => left + ((t - tStart) / this.window) * pw;
+    const X = (t) => left + ((t - tStart) / span) * pw;
     const Y = (v) => top + (1 - (v - lo) / (hi - lo)) * ph;
 
     // grid and labels
@@ -157,16 +184,15 @@ export class ScrollPlot {
       g.stroke();
       g.fillText(v.toFixed(dec).replace(/^-(0\.?0*)$/, '$1'), left - 4, y);
     }
-    g.textAlign = 'center';
     g.textBaseline = 'top';
-    for (let s = 0; s <= this.window; s += 5) {
-      const x = Math.round(X(tStart + s)) + 0.5;
+    for (const { at, label, align } of this.timeTicks(span, pw)) {
+      const x = Math.round(X(tStart + at)) + 0.5;
       g.beginPath();
       g.moveTo(x, top);
       g.lineTo(x, top + ph);
       g.stroke();
-      g.textAlign = s === this.window ? 'right' : 'center';
-      g.fillText(s === this.window ? 'now' : `${s - this.window} s`, s === this.window ? left + pw : x, top + ph + 4);
+      g.textAlign = align;
+      g.fillText(label, x, top + ph + 4);
     }
     g.strokeStyle = '#9aa1ad';
     g.strokeRect(left + 0.5, top + 0.5, pw, ph);

@@ -12,6 +12,9 @@ export function forceColor(f, fmin, fmax) {
 /** Payload marker colours: amber squares; the held one filled brighter and larger. Text 7:1 on white. */
 const PAYLOAD = { fill: '#fef3c7', heldFill: '#fbbf24', stroke: '#92400e', text: '#78350f' };
 
+/** The preview's predicted path (violet, 6:1 on white). */
+export const GHOST = '#7c3aed';
+
 const AXES = { xy: [0, 1], xz: [0, 2], yz: [1, 2] };
 const NAMES = ['x', 'y', 'z'];
 
@@ -23,6 +26,7 @@ export class RobotView {
     this.config = null;
     this.state = null;
     this.path = [];
+    this.setGhost([]);
     this.payloads = [];
     this.dirty = true;
     new ResizeObserver(() => {
@@ -49,6 +53,20 @@ export class RobotView {
   /** Planned targets, in order: [{point: [x,y,z], label: string, active: bool}]. */
   setPath(path) {
     this.path = path;
+    this.dirty = true;
+  }
+
+  /**
+   * A preview's predicted reflector path, [[x,y,z], ...] (empty: none). Drawn
+   * dashed in violet apart from the planned path; the canvas carries
+   * `data-ghost` (its number of points) and `data-ghost-end` (its end, mm).
+   */
+  setGhost(points) {
+    this.ghost = Array.isArray(points) ? points.filter((q) => Array.isArray(q) && q.length >= 3 && q.every(Number.isFinite)) : [];
+    const ds = this.canvas.dataset;
+    const end = this.ghost[this.ghost.length - 1];
+    ds.ghost = String(this.ghost.length);
+    ds.ghostEnd = end ? end.map((x) => (x * 1000).toFixed(3)).join(',') : '';
     this.dirty = true;
   }
 
@@ -279,6 +297,7 @@ export class RobotView {
       q.bold = anyHeld;
     }
 
+    if (!st && this.ghost.length) this.drawGhost(g, P, labels);
     if (st) {
       // rod
       if (cp && refl) {
@@ -305,6 +324,8 @@ export class RobotView {
         g.stroke();
         labels.block(x - 10, y - 10, x + 10, y + 10);
       }
+      // the preview's path over the reference (it starts there), under the connection point and reflector
+      if (this.ghost.length) this.drawGhost(g, P, labels);
       if (cp) {
         const [x, y] = P(cp);
         g.fillStyle = '#1f2937';
@@ -338,6 +359,38 @@ export class RobotView {
         labels.place(q.label, qx, qy, 6, { color: '#0f5f58' });
       }
     }
+    if (this.ghost.length) {
+      const [ex, ey] = P(this.ghost[this.ghost.length - 1]);
+      labels.place('preview', ex, ey, 6, { color: '#5b21b6' });
+    }
+  }
+
+  /** A preview's predicted path: violet, short dashes on a white halo, a ring at its end. */
+  drawGhost(g, P, labels) {
+    const pts = this.ghost.map(P);
+    g.save();
+    g.lineJoin = 'round';
+    g.lineCap = 'round';
+    for (const [style, width, dash] of [
+      ['rgba(255,255,255,0.85)', 4.5, []],
+      [GHOST, 2.5, [4, 3]],
+    ]) {
+      g.strokeStyle = style;
+      g.lineWidth = width;
+      g.setLineDash(dash);
+      g.beginPath();
+      pts.forEach(([x, y], i) => (i ? g.lineTo(x, y) : g.moveTo(x, y)));
+      g.stroke();
+    }
+    const [ex, ey] = pts[pts.length - 1];
+    g.setLineDash([]);
+    g.lineWidth = 2;
+    g.strokeStyle = GHOST;
+    g.beginPath();
+    g.arc(ex, ey, 5, 0, 2 * Math.PI);
+    g.stroke();
+    g.restore();
+    labels.block(ex - 6, ey - 6, ex + 6, ey + 6);
   }
 }
 

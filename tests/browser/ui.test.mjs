@@ -32,6 +32,19 @@
 //   #pp-submit, #pp-form[data-last-goal]   send it (grip, release, return to the start); last goal id
 //   #goals-body tr .act[data-action]    grip / release marks on a goal's legs
 //   #goals-body tr .placement[data-payload]   a placement: "name error"
+//   #goal-preview, #pp-preview          preview the form's goal (op `preview`): nothing is sent
+//   #preview[data-for][data-state][data-feasible][data-outcome][data-stale]
+//                                       the preview card: for 'goal' | 'pp'; 'pending' | 'done' | 'error';
+//                                       'true' | 'false'; succeeded | aborted | fault | infeasible
+//   #preview-verdict, #preview-reason   "feasible · succeeds" / "infeasible"; the reason (error style)
+//   #preview-duration, #preview-track, #preview-swing, #preview-residual, #preview-settle,
+//   #preview-final, #preview-forces, #preview-meta   the figures of the card
+//   #preview-placements li[data-payload]   predicted placements of a pick & place preview
+//   #view-top, #view-side [data-ghost][data-ghost-end]   points of the preview path drawn, its end [mm]
+//   #gains-preview                      "Preview change": the standard move with the gains in use and the edited ones
+//   #gains-compare[data-state][data-candidate][data-stale]   the comparison ('done' | 'error')
+//   #gains-compare-body tr[data-row=KEY] td[data-col="in_use"|"candidate"]   its cells
+//   #gains-compare-error                refused candidate gains, naming the field
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
@@ -361,6 +374,201 @@ test('a pick and place sent from the form succeeds and the page shows the payloa
   let g = back.body;
   while (!['succeeded', 'canceled', 'aborted'].includes(g.status)) g = (await api('GET', `/api/goals/${g.id}?wait=30`)).body;
   assert.equal(g.status, 'succeeded', `putting a back: ${g.reason}`);
+  assert.deepEqual(pageErrors, [], 'no script errors on the page');
+});
+
+async function goalCount() {
+  const r = await api('GET', '/api/goals');
+  assert.equal(r.status, 200);
+  return (Array.isArray(r.body) ? r.body : r.body.goals).length;
+}
+
+/** Waits for `seconds` of simulated time to pass (a goal sent by mistake would have started by then). */
+async function simWait(seconds) {
+  const t0 = (await api('GET', '/api/state')).body.time;
+  await until(async () => (await api('GET', '/api/state')).body.time > t0 + seconds, `${seconds} s of simulated time`);
+}
+
+const NUM = (text, unit) => {
+  const m = new RegExp(`^(-?[0-9.]+) ${unit}`).exec(text.trim());
+  assert.ok(m, `"${text}" is a number in ${unit}`);
+  return Number(m[1]);
+};
+
+test('a goal previewed from the goal form shows its figures and ghost path, and nothing is sent', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await until(async () => (await api('GET', '/api/state')).body.mode === 'holding', 'the robot at rest');
+  const n0 = await goalCount();
+  const s0 = (await api('GET', '/api/state')).body;
+  assert.equal(s0.active_goal, null);
+  const target = [s0.reference[0] + 0.15, s0.reference[1] + 0.1, s0.reference[2]];
+  await page.fill('#goal-x', String(target[0]));
+  await page.fill('#goal-y', String(target[1]));
+  await page.fill('#goal-z', String(target[2]));
+  await page.selectOption('#goal-frame', 'reflector');
+  await page.fill('#goal-duration', '');
+  await page.click('#goal-preview');
+  await page.waitForSelector('#preview[data-for="goal"][data-state="done"]:not([hidden])');
+  assert.equal(await page.getAttribute('#preview', 'data-feasible'), 'true');
+  assert.equal(await page.getAttribute('#preview', 'data-outcome'), 'succeeded');
+  assert.match(await page.textContent('#preview-verdict'), /^feasible/);
+  assert.equal(await page.isHidden('#preview-reason'), true, await page.textContent('#preview-reason'));
+
+  // the figures agree with the same preview over REST (the copy's noise seed is fixed; only the start differs, by noise)
+  const rest = await api('POST', '/api/goals/preview', { target, frame: 'reflector' });
+  assert.equal(rest.status, 200, rest.text);
+  assert.equal(rest.body.feasible, true, rest.text);
+  const track = NUM(await page.textContent('#preview-track'), 'mm');
+  const want = rest.body.max_tracking_error_m * 1e3;
+  assert.ok(track > 0 && Math.abs(track - want) <= 0.15 * want + 0.02, `tracking error shown ${track} mm, REST ${want} mm`);
+  assert.equal(NUM(await page.textContent('#preview-duration'), 's'), Number(rest.body.planned_duration.toFixed(2)));
+  const swing = NUM(await page.textContent('#preview-swing'), 'mrad');
+  assert.ok(Math.abs(swing - rest.body.max_swing_rad * 1e3) <= 0.15 * rest.body.max_swing_rad * 1e3 + 0.05, `swing ${swing} mrad`);
+  assert.match(await page.textContent('#preview-forces'), /^[0-9.]+–[0-9.]+ N/);
+  assert.match(await page.textContent('#preview-meta'), /computed in [0-9.]+ ms/);
+
+  // the predicted path is drawn in both views, ending at the target
+  for (const v of ['#view-top', '#view-side']) {
+    const pts = Number(await page.getAttribute(v, 'data-ghost'));
+    assert.ok(pts > 10, `${v} draws a preview path of ${pts} points`);
+    const end = (await page.getAttribute(v, 'data-ghost-end')).split(',').map(Number);
+    assert.ok(end.every((x, i) => Math.abs(x - target[i] * 1e3) < 1), `${v}: the path ends at ${end} mm, target ${target}`);
+  }
+
+  // nothing was queued, and the robot did not move
+  await simWait(2);
+  assert.equal(await goalCount(), n0, 'no goal created by the preview');
+  const s1 = (await api('GET', '/api/state')).body;
+  assert.equal(s1.active_goal, null);
+  assert.equal(s1.mode, 'holding');
+  assert.deepEqual(s1.reference, s0.reference, 'the reference stayed');
+  assert.ok(Math.hypot(...s1.reflector.map((x, i) => x - s0.reflector[i])) < 2e-4, `the reflector stayed: ${s0.reflector} -> ${s1.reflector}`);
+  await shot('09-preview-goal');
+  await page.locator('.views').screenshot({ path: path.join(ARTIFACTS, '09-preview-views.png') });
+
+  // the form changes: the ghost goes and the card says it is outdated
+  await page.fill('#goal-x', String(target[0] - 0.05));
+  await page.waitForSelector('#preview[data-stale="true"] #preview-stale:not([hidden])');
+  for (const v of ['#view-top', '#view-side']) assert.equal(await page.getAttribute(v, 'data-ghost'), '0');
+  assert.deepEqual(pageErrors, [], 'no script errors on the page');
+});
+
+test('an infeasible target previews with its reason, no ghost path, and nothing queued', { skip, timeout: TEST_TIMEOUT }, async () => {
+  const n0 = await goalCount();
+  const body = { target: [2, 0, 0.7], frame: 'reflector' };
+  await page.fill('#goal-x', '2');
+  await page.fill('#goal-y', '0');
+  await page.fill('#goal-z', '0.7');
+  await page.fill('#goal-duration', '');
+  await page.click('#goal-preview');
+  await page.waitForSelector('#preview[data-state="done"][data-feasible="false"]');
+  assert.equal(await page.getAttribute('#preview', 'data-outcome'), 'infeasible');
+  assert.equal((await page.textContent('#preview-verdict')).trim(), 'infeasible');
+  const rest = await api('POST', '/api/goals/preview', body);
+  assert.equal(rest.status, 200, rest.text);
+  assert.equal(rest.body.feasible, false);
+  assert.ok(rest.body.reason, rest.text);
+  assert.equal(await page.isVisible('#preview-reason'), true, 'the reason is shown');
+  assert.equal((await page.textContent('#preview-reason')).trim(), `Infeasible: ${rest.body.reason}`);
+  assert.equal(await page.$eval('#preview-reason', (e) => e.classList.contains('error')), true, 'in the error style');
+  assert.equal(await page.isHidden('#preview-figures'), true, 'no figures for an infeasible goal');
+  assert.equal(await page.isHidden('#preview-plots'), true, 'no plots for an infeasible goal');
+  for (const v of ['#view-top', '#view-side']) assert.equal(await page.getAttribute(v, 'data-ghost'), '0', `${v}: no ghost path`);
+  assert.equal(await page.isHidden('#goal-error'), true, 'the goal form shows no refusal: nothing was sent');
+  await simWait(1);
+  assert.equal(await goalCount(), n0, 'nothing queued');
+  assert.equal((await api('GET', '/api/state')).body.active_goal, null);
+  await shot('10-preview-infeasible');
+});
+
+test('a pick and place previewed from its form lists the predicted placement and moves nothing', { skip, timeout: TEST_TIMEOUT }, async () => {
+  const n0 = await goalCount();
+  const a0 = (await api('GET', '/api/payloads')).body.find((p) => p.name === 'a');
+  assert.equal(a0.held, false);
+  const place = [-0.175, 0.3031, 0.55];
+  await page.selectOption('#pp-payload', 'a');
+  await page.fill('#pp-x', String(place[0]));
+  await page.fill('#pp-y', String(place[1]));
+  await page.fill('#pp-z', String(place[2]));
+  await page.click('#pp-preview');
+  await page.waitForSelector('#preview[data-for="pp"][data-state="done"]');
+  assert.equal(await page.getAttribute('#preview', 'data-feasible'), 'true', await page.textContent('#preview'));
+  assert.equal(await page.getAttribute('#preview', 'data-outcome'), 'succeeded', await page.textContent('#preview'));
+  // the card sits under the pick & place form now
+  assert.equal(await page.$eval('#preview', (e) => e.previousElementSibling.id), 'pp-form');
+  const li = await page.waitForSelector('#preview-placements li[data-payload="a"]');
+  const text = (await li.textContent()).trim();
+  const m = /^a set down ([0-9.]+) µm from its target/.exec(text);
+  assert.ok(m, `placement shown as "${text}"`);
+  assert.ok(Number(m[1]) < 1000, text);
+  assert.ok(Number(await page.getAttribute('#view-top', 'data-ghost')) > 10, 'the pick and place path is drawn');
+  await simWait(1);
+  assert.equal(await goalCount(), n0, 'nothing queued');
+  const a1 = (await api('GET', '/api/payloads')).body.find((p) => p.name === 'a');
+  assert.equal(a1.held, false);
+  assert.deepEqual(a1.position, a0.position, 'a rests where it was');
+  await shot('11-preview-pick-and-place');
+  await page.locator('.views').screenshot({ path: path.join(ARTIFACTS, '11-preview-pick-and-place-views.png') });
+  await page.click('#preview-clear');
+  assert.equal(await page.isHidden('#preview'), true);
+  assert.equal(await page.getAttribute('#view-top', 'data-ghost'), '0');
+});
+
+test('the gains preview compares the gains in use with the candidate and applies nothing', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await until(async () => (await api('GET', '/api/state')).body.mode === 'holding', 'the robot at rest');
+  const g0 = (await api('GET', '/api/gains')).body;
+  const ref = (await api('GET', '/api/state')).body.reference;
+  const r = [0.02, 0.02, 0.02];
+  assert.notDeepEqual(g0.damping.r, r, 'the candidate differs from the gains in use');
+  for (let i = 0; i < 3; i++) await page.fill(`#gain-damping-r-${i}`, String(r[i]));
+  await page.click('#gains-preview');
+  await page.waitForSelector('#gains-compare[data-state="done"]:not([hidden])');
+  assert.equal(await page.getAttribute('#gains-compare', 'data-candidate'), 'succeeded');
+
+  // the standard move: 0.2 m along x from the reference, the planner's shortest duration
+  const dx = ref[0] + 0.2 > 0.3 ? -0.2 : 0.2;
+  const move = { target: [ref[0] + dx, ref[1], ref[2]], frame: 'reflector' };
+  assert.match(await page.textContent('#gains-compare-move'), new RegExp(`→ \\[${move.target[0].toFixed(3)}, ${move.target[1].toFixed(3)}, ${move.target[2].toFixed(3)}\\] m`));
+  const [inUse, cand] = await Promise.all([api('POST', '/api/goals/preview', move), api('POST', '/api/goals/preview', { ...move, gains: { damping: { r } } })]);
+  assert.equal(inUse.status, 200, inUse.text);
+  assert.equal(cand.status, 200, cand.text);
+  const cell = (row, col) => page.textContent(`#gains-compare-body tr[data-row="${row}"] td[data-col="${col}"]`);
+  for (const [col, ans] of [
+    ['in_use', inUse.body],
+    ['candidate', cand.body],
+  ]) {
+    const track = NUM(await cell('track', col), 'mm');
+    const want = ans.max_tracking_error_m * 1e3;
+    assert.ok(Math.abs(track - want) <= 0.15 * want + 0.02, `${col}: tracking error ${track} mm, REST ${want} mm`);
+    NUM(await cell('swing', col), 'mrad');
+    NUM(await cell('residual', col), 'mrad');
+    assert.match(await cell('settle', col), /^([0-9.]+ s|does not settle)/);
+    const f = /^([0-9.]+)–([0-9.]+) N/.exec((await cell('forces', col)).trim());
+    assert.ok(f, `${col}: force envelope ${await cell('forces', col)}`);
+    assert.ok(Math.abs(Number(f[2]) - ans.max_cable_force_n) < 0.5, `${col}: max force ${f[2]} N, REST ${ans.max_cable_force_n} N`);
+  }
+  // nothing applied: the server's gains are as they were, the edits still pending in the form
+  assert.deepEqual((await api('GET', '/api/gains')).body, g0, 'GET /api/gains unchanged');
+  assert.equal(await page.isEnabled('#gains-submit'), true, 'the edit is still to apply');
+  assert.equal(await page.inputValue('#gain-damping-r-0'), '0.02');
+  await page.locator('section.gains').scrollIntoViewIfNeeded();
+  await page.locator('section.gains').screenshot({ path: path.join(ARTIFACTS, '12-gains-preview.png') });
+
+  // refused candidate gains: an error naming the field, the gains in use still compared
+  await page.fill('#gain-position-poles-0', '1');
+  await page.waitForSelector('#gains-compare[data-stale="true"]');
+  await page.click('#gains-preview');
+  await page.waitForSelector('#gains-compare[data-state="error"][data-candidate="refused"]');
+  const err = await page.textContent('#gains-compare-error');
+  assert.equal(await page.isVisible('#gains-compare-error'), true);
+  assert.match(err, /field position\.poles\[0\]/, err);
+  assert.equal((await cell('outcome', 'candidate')).trim(), 'refused');
+  NUM(await cell('track', 'in_use'), 'mm');
+  assert.deepEqual((await api('GET', '/api/gains')).body, g0, 'GET /api/gains unchanged');
+
+  await page.click('#gains-revert');
+  await page.waitForSelector('#gains-submit:disabled');
+  assert.equal(await page.getAttribute('#gains-compare', 'data-stale'), 'true', 'reverted: the comparison is outdated');
+  assert.deepEqual((await api('GET', '/api/gains')).body, g0);
   assert.deepEqual(pageErrors, [], 'no script errors on the page');
 });
 

@@ -4,7 +4,7 @@ import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { mm, smallLength, mrad, deg, fixed, norm, vecM } from '../../web/format.js';
 import { telemetrySeries } from '../../web/telemetry.js';
-import { niceTicks } from '../../web/plot.js';
+import { niceTicks, ScrollPlot } from '../../web/plot.js';
 import { forceColor } from '../../web/robotview.js';
 
 test('lengths are shown in mm with µm resolution', () => {
@@ -129,4 +129,21 @@ test('telemetry: long answers are decimated, keeping the last sample', () => {
   assert.equal(s.time[s.time.length - 1], time[n - 1]);
   assert.equal(s.theta[s.theta.length - 1], 2 * time[n - 1]);
   assert.equal(s.time.length, s.theta.length);
+});
+
+test('a preview plot labels its time axis in seconds from the start of the record', () => {
+  const scrolling = ScrollPlot.prototype.timeTicks.call({ elapsed: false, window: 20 }, 20, 300);
+  assert.deepEqual(
+    scrolling.map((t) => t.label),
+    ['-20 s', '-15 s', '-10 s', '-5 s', 'now'],
+  );
+  const record = ScrollPlot.prototype.timeTicks.call({ elapsed: true }, 5.1, 300);
+  assert.equal(record[0].at, 0);
+  assert.equal(record[0].label, '0 s');
+  assert.ok(record.every((t) => t.at >= 0 && t.at <= 5.1), JSON.stringify(record));
+  assert.deepEqual(
+    record.map((t) => t.label),
+    ['0 s', '1 s', '2 s', '3 s', '4 s', '5 s'],
+  );
+  assert.equal(record[record.length - 1].align, 'right'); // 5 s sits at the right edge: its label ends there
 });
