@@ -49,14 +49,60 @@ pub struct Measurement {
     /// Beam path lengths `|r2 - t_j|` (m) of the four laser trackers, in the
     /// order of the tracker positions.
     pub tracker_paths: [f64; 4],
+    /// Which readings are there this period (a tracker without its beam, an
+    /// encoder that did not answer); the others' values mean nothing.
+    #[serde(default)]
+    pub valid: Validity,
+}
+
+/// Which readings of a [`Measurement`] are there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Validity {
+    /// Per winch encoder.
+    pub cables: [bool; 3],
+    /// Per laser tracker (false: no beam).
+    pub trackers: [bool; 4],
+}
+
+impl Validity {
+    /// Every reading there.
+    pub const ALL: Self = Self {
+        cables: [true; 3],
+        trackers: [true; 4],
+    };
+
+    /// No reading (a sensor frame lost on the link).
+    pub const NONE: Self = Self {
+        cables: [false; 3],
+        trackers: [false; 4],
+    };
+
+    /// Every reading is there.
+    pub fn all(&self) -> bool {
+        *self == Self::ALL
+    }
+}
+
+impl Default for Validity {
+    fn default() -> Self {
+        Self::ALL
+    }
 }
 
 impl Measurement {
-    /// True when every reading is a finite number (no NaN, no infinity). The
-    /// estimators refuse a measurement for which this is false.
+    /// True when every reading that is there is a finite number (no NaN, no
+    /// infinity). The estimators refuse a measurement for which this is false.
     pub fn is_finite(&self) -> bool {
-        self.cable_lengths.iter().all(|v| v.is_finite())
-            && self.tracker_paths.iter().all(|v| v.is_finite())
+        let v = self.valid;
+        self.cable_lengths
+            .iter()
+            .zip(v.cables)
+            .all(|(x, ok)| !ok || x.is_finite())
+            && self
+                .tracker_paths
+                .iter()
+                .zip(v.trackers)
+                .all(|(x, ok)| !ok || x.is_finite())
     }
 }
 
@@ -176,6 +222,7 @@ impl SensorModel {
         Measurement {
             cable_lengths: Vector3::from_fn(|i, _| (self.pulleys[i] - r1).norm()),
             tracker_paths: self.trackers.map(|t| (r2 - t).norm()),
+            valid: Validity::ALL,
         }
     }
 

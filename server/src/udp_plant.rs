@@ -139,6 +139,7 @@ fn check(f: &SensorFrame) -> Result<Measurement, PlantError> {
     Ok(Measurement {
         cable_lengths: Vector3::from(f.cable_lengths),
         tracker_paths: f.tracker_paths,
+        valid: cabletwin_core::sensors::Validity::ALL,
     })
 }
 

@@ -327,6 +327,11 @@ impl Controller {
         self.carried
     }
 
+    /// Which sensors the last estimate rests on.
+    pub fn sensor_health(&self) -> crate::estimator::SensorHealth {
+        self.estimator.health()
+    }
+
     /// The gains in use.
     pub fn gains(&self) -> &Gains {
         &self.gains

@@ -161,6 +161,54 @@ mod range;
 pub use pendulum::{pendulum_reflector_acceleration, pendulum_state, PendulumState};
 pub use range::{range_direct_kinematics, CableEkf, RangeEkf, TrackerEkf};
 
+/// A reading is refused as an outlier when its innovation `y` exceeds
+/// both `√OUTLIER_NIS` standard deviations of its prediction
+/// (`y² > OUTLIER_NIS · s`, χ² with one degree of freedom: 5σ, a chance of
+/// 6·10⁻⁷ for a consistent filter) and [`OUTLIER_FLOOR_M`] (so a filter
+/// tuned to ideal sensors does not refuse its model's own errors).
+pub const OUTLIER_NIS: f64 = 25.0;
+
+/// The smallest innovation refused as an outlier, m (see [`OUTLIER_NIS`]):
+/// far above any sensor's noise and a period's prediction error, far below
+/// the millimetres of a grazing reflection or a stuck encoder in motion.
+pub const OUTLIER_FLOOR_M: f64 = 1e-3;
+
+/// What the estimator made of one sensor's reading this period.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorState {
+    /// Used.
+    Ok,
+    /// A laser tracker without its beam (no reading).
+    NoBeam,
+    /// An encoder reading that did not arrive.
+    Missing,
+    /// Refused as an outlier (innovation test; a stuck encoder in motion).
+    Rejected,
+}
+
+/// Which sensors the estimate of a period rests on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SensorHealth {
+    /// The four laser trackers.
+    pub trackers: [SensorState; 4],
+    /// The three winch encoders.
+    pub encoders: [SensorState; 3],
+    /// The estimate runs on fewer sensors than the full set. With fewer
+    /// than three trackers the reflector comes from the pendulum model,
+    /// held on the rod's sphere about the connection point.
+    pub degraded: bool,
+}
+
+impl SensorHealth {
+    /// Every sensor used.
+    pub const ALL_OK: Self = Self {
+        trackers: [SensorState::Ok; 4],
+        encoders: [SensorState::Ok; 3],
+        degraded: false,
+    };
+}
+
 /// Tuning and geometry of the [`StateEstimator`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EstimatorParams {
@@ -313,7 +361,34 @@ pub struct StateEstimator {
     guess_r1: Vector3<f64>,
     guess_r2: Vector3<f64>,
     last: Option<Estimate>,
+    health: SensorHealth,
+    /// The reflector's velocity of the last period with a tracker fix, and
+    /// its acceleration low-passed over [`ACCEL_TAU_S`].
+    reflector_accel: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// The last readings, and for how many periods each has not changed.
+    last_readings: Option<Measurement>,
+    repeats_c: [u32; 3],
+    repeats_t: [u32; 4],
+    /// Readings refused as stuck, until they change.
+    stuck_c: [bool; 3],
+    stuck_t: [bool; 4],
 }
+
+/// A reading that has not changed by a single bit for this many periods
+/// while its filter sees it move faster than [`STUCK_RATE`] is refused as
+/// stuck (and stays refused until it changes): noisy sensors in motion
+/// never repeat themselves.
+pub const STUCK_PERIODS: u32 = 3;
+
+/// The range rate (m/s) above which a repeating reading counts as stuck.
+pub const STUCK_RATE: f64 = 1e-3;
+
+/// Time constant of the reflector acceleration a missing encoder's
+/// stand-in is made from, s.
+pub const ACCEL_TAU_S: f64 = 0.02;
+
+/// σ of that stand-in for the connection point, m.
+pub const ROD_FIX_SIGMA_M: f64 = 1e-3;
 
 impl StateEstimator {
     /// An estimator for `params`; `r1`, `r2` are the initial guesses for the
@@ -335,6 +410,13 @@ impl StateEstimator {
             guess_r1: r1,
             guess_r2: r2,
             last: None,
+            health: SensorHealth::ALL_OK,
+            reflector_accel: None,
+            last_readings: None,
+            repeats_c: [0; 3],
+            repeats_t: [0; 4],
+            stuck_c: [false; 3],
+            stuck_t: [false; 4],
         })
     }
 
@@ -366,7 +448,13 @@ impl StateEstimator {
     ) -> Result<Estimate, EstimatorError> {
         check_measurement(m)?;
         check_step(acc_hint, dt)?;
+        let mut health = SensorHealth::ALL_OK;
         let (cable, tracker) = if self.last.is_none() {
+            if !m.valid.all() {
+                return Err(EstimatorError::Degenerate(
+                    "the first fix needs every sensor's reading",
+                ));
+            }
             self.initial_fix(m)?
         } else {
             let mut cable = self.cable;
@@ -386,8 +474,44 @@ impl StateEstimator {
             // Both checked above (a2 is finite for a finite state and hint).
             cable.predict_checked(acc_hint, dt);
             tracker.predict_checked(&a2, dt);
-            cable.update(&m.cable_lengths.into())?;
-            tracker.update(&m.tracker_paths)?;
+            let lengths: [f64; 3] = m.cable_lengths.into();
+            let (repeats_c, repeats_t) = self.count_repeats(m);
+            stuck(&cable, &repeats_c, &mut self.stuck_c);
+            stuck(&tracker, &repeats_t, &mut self.stuck_t);
+            let (cables, used_c) = screen(
+                &cable,
+                &lengths,
+                m.valid.cables,
+                &self.stuck_c,
+                SensorState::Missing,
+            );
+            let (trackers, used_t) = screen(
+                &tracker,
+                &m.tracker_paths,
+                m.valid.trackers,
+                &self.stuck_t,
+                SensorState::NoBeam,
+            );
+            cable.update_rows(&lengths, &used_c)?;
+            let n_t = used_t.iter().filter(|&&u| u).count();
+            if n_t >= 3 {
+                tracker.update_rows(&m.tracker_paths, &used_t)?;
+                self.track_reflector_acceleration(&tracker.velocity(), dt);
+                if used_c.iter().filter(|&&u| u).count() < 3 {
+                    self.connection_point_from_rod(&mut cable, &used_c, &tracker.position())?;
+                }
+            } else {
+                // Fewer than three trackers cannot fix the reflector (those
+                // left are set aside): it stays on the rod's sphere about
+                // the connection point, the pendulum model's prediction
+                // moving it across.
+                tracker.hold_on_rod(&cable.position(), &cable.velocity(), self.params.rod_length);
+            }
+            health = SensorHealth {
+                trackers,
+                encoders: cables,
+                degraded: !(used_c.iter().all(|&u| u) && used_t.iter().all(|&u| u)),
+            };
             (cable, tracker)
         };
         let (r1, v1, r2, v2) = (
@@ -410,7 +534,84 @@ impl StateEstimator {
         self.cable = cable;
         self.tracker = tracker;
         self.last = Some(est);
+        self.health = health;
+        self.last_readings = Some(*m);
         Ok(est)
+    }
+
+    /// Updates and returns for how many periods each reading has repeated
+    /// itself bit for bit.
+    fn count_repeats(&mut self, m: &Measurement) -> ([u32; 3], [u32; 4]) {
+        if let Some(prev) = self.last_readings {
+            for j in 0..3 {
+                let same = m.valid.cables[j]
+                    && prev.valid.cables[j]
+                    && m.cable_lengths[j].to_bits() == prev.cable_lengths[j].to_bits();
+                self.repeats_c[j] = if same { self.repeats_c[j] + 1 } else { 0 };
+            }
+            for j in 0..4 {
+                let same = m.valid.trackers[j]
+                    && prev.valid.trackers[j]
+                    && m.tracker_paths[j].to_bits() == prev.tracker_paths[j].to_bits();
+                self.repeats_t[j] = if same { self.repeats_t[j] + 1 } else { 0 };
+            }
+        }
+        (self.repeats_c, self.repeats_t)
+    }
+
+    /// Low-passes the reflector's acceleration from its filter's velocity.
+    fn track_reflector_acceleration(&mut self, v2: &Vector3<f64>, dt: f64) {
+        self.reflector_accel = Some(match self.reflector_accel {
+            None => (*v2, Vector3::zeros()),
+            Some((last, a)) => {
+                let raw = (v2 - last) / dt;
+                (*v2, a + (raw - a) * (dt / ACCEL_TAU_S).min(1.0))
+            }
+        });
+    }
+
+    /// With an encoder missing or refused, the connection point is not
+    /// fixed across the two cables left. The rod supplies it: the rod pulls
+    /// the reflector along itself only, so `m2 r̈2 = m2 g − T e` and the rod
+    /// direction is `e = (g − r̈2)/|g − r̈2|`, from the reflector the
+    /// trackers see; the connection point is `r2 − l e`, used along the
+    /// direction the cables left leave open (σ [`ROD_FIX_SIGMA_M`]).
+    fn connection_point_from_rod(
+        &self,
+        cable: &mut CableEkf,
+        used: &[bool; 3],
+        r2: &Vector3<f64>,
+    ) -> Result<(), EstimatorError> {
+        let Some((_, a2)) = self.reflector_accel else {
+            return Ok(());
+        };
+        let g = Vector3::new(0.0, 0.0, -self.params.gravity);
+        let e = (g - a2).normalize();
+        let r1 = r2 - e * self.params.rod_length;
+        let here = cable.position();
+        let dirs: Vec<Vector3<f64>> = (0..3)
+            .filter(|&j| used[j])
+            .map(|j| (self.params.pulleys[j] - here).normalize())
+            .collect();
+        let open: Vec<Vector3<f64>> = match dirs.as_slice() {
+            [a, b] => vec![a.cross(b).normalize()],
+            [a] => {
+                let t = a.cross(&Vector3::z()).normalize();
+                vec![t, a.cross(&t).normalize()]
+            }
+            _ => vec![Vector3::x(), Vector3::y(), Vector3::z()],
+        };
+        for u in open {
+            if u.iter().all(|x| x.is_finite()) {
+                cable.update_along(&u, u.dot(&r1), ROD_FIX_SIGMA_M * ROD_FIX_SIGMA_M)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Which sensors the last estimate rests on.
+    pub fn health(&self) -> SensorHealth {
+        self.health
     }
 
     /// Direct kinematics of both sensors from the guesses; both filters
@@ -471,12 +672,68 @@ impl StateEstimator {
     }
 }
 
+/// Latches `stuck[j]` for a reading that has repeated itself for
+/// [`STUCK_PERIODS`] while the filter (its prediction for this period) sees
+/// its range change faster than [`STUCK_RATE`]; releases it once the
+/// reading changes.
+fn stuck<const N: usize>(f: &RangeEkf<N>, repeats: &[u32; N], stuck: &mut [bool; N]) {
+    for j in 0..N {
+        if repeats[j] == 0 {
+            stuck[j] = false;
+        } else if repeats[j] >= STUCK_PERIODS {
+            let d = f.position() - f.anchors()[j];
+            let rate = d.dot(&f.velocity()) / d.norm();
+            stuck[j] |= rate.abs() > STUCK_RATE;
+        }
+    }
+}
+
+/// Which of a filter's `N` readings to use: those that are there and pass
+/// the innovation test ([`OUTLIER_NIS`], [`OUTLIER_FLOOR_M`]), each one's
+/// state for [`SensorHealth`]. When every reading there fails it (three or
+/// more), the prediction, not the sensors, has gone astray (after a long
+/// outage): all of them are used.
+fn screen<const N: usize>(
+    f: &RangeEkf<N>,
+    ranges: &[f64; N],
+    valid: [bool; N],
+    stuck: &[bool; N],
+    absent: SensorState,
+) -> ([SensorState; N], [bool; N]) {
+    let mut state = [SensorState::Ok; N];
+    let mut used = valid;
+    let outlier = |j: usize| {
+        let y = ranges[j] - (f.position() - f.anchors()[j]).norm();
+        f.row_nis(j, ranges[j]) > OUTLIER_NIS && y.abs() > OUTLIER_FLOOR_M
+    };
+    for j in 0..N {
+        if !valid[j] {
+            state[j] = absent;
+        } else if stuck[j] || outlier(j) {
+            state[j] = SensorState::Rejected;
+            used[j] = false;
+        }
+    }
+    let there = valid.iter().filter(|&&v| v).count();
+    if there >= 3 && !used.iter().any(|&u| u) {
+        for (s, v) in state.iter_mut().zip(valid) {
+            if v {
+                *s = SensorState::Ok;
+            }
+        }
+        return (state, valid);
+    }
+    (state, used)
+}
+
 fn check_measurement(m: &Measurement) -> Result<(), EstimatorError> {
     if let Some((index, &value)) = m
         .cable_lengths
         .iter()
+        .zip(m.valid.cables)
         .enumerate()
-        .find(|(_, v)| !v.is_finite())
+        .find(|(_, (v, ok))| *ok && !v.is_finite())
+        .map(|(i, (v, _))| (i, v))
     {
         return Err(EstimatorError::NonFiniteMeasurement {
             which: "cable length",
@@ -487,8 +744,10 @@ fn check_measurement(m: &Measurement) -> Result<(), EstimatorError> {
     if let Some((index, &value)) = m
         .tracker_paths
         .iter()
+        .zip(m.valid.trackers)
         .enumerate()
-        .find(|(_, v)| !v.is_finite())
+        .find(|(_, (v, ok))| *ok && !v.is_finite())
+        .map(|(i, (v, _))| (i, v))
     {
         return Err(EstimatorError::NonFiniteMeasurement {
             which: "tracker path",

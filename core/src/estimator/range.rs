@@ -153,19 +153,66 @@ impl<const N: usize> RangeEkf<N> {
     /// innovation squared `yᵀ S⁻¹ y` of the `N` ranges (χ² with `N` degrees
     /// of freedom for a consistent filter). On error the filter is unchanged.
     pub fn update(&mut self, ranges: &[f64; N]) -> Result<f64, EstimatorError> {
-        if let Some((index, &value)) = ranges.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        self.update_rows(ranges, &[true; N])
+    }
+
+    /// The normalised innovation squared of range `j` alone before an
+    /// update, `y_j² / (n_jᵀ P_pp n_j + σ²)`: χ² with one degree of freedom
+    /// for a consistent filter, the test an outlier fails.
+    pub fn row_nis(&self, j: usize, range: f64) -> f64 {
+        let d = self.pos - self.anchors[j];
+        let len = d.norm();
+        let n = d / len;
+        let y = range - len;
+        y * y / (n.dot(&m3::mv(&self.ppp, &n)) + self.r)
+    }
+
+    /// Measurement update with the ranges whose `rows` are true (the others
+    /// are not there, or refused). All `N`: [`RangeEkf::update`]. Three or
+    /// more that fix the point in 3-D: the same reduced update over them.
+    /// Fewer: one scalar update per range ([`RangeEkf::update_range_to`]);
+    /// none: nothing (the prediction stands). Returns the normalised
+    /// innovation squared of the rows used. On error the filter is unchanged.
+    pub fn update_rows(
+        &mut self,
+        ranges: &[f64; N],
+        rows: &[bool; N],
+    ) -> Result<f64, EstimatorError> {
+        if let Some((index, &value)) = ranges
+            .iter()
+            .zip(rows)
+            .enumerate()
+            .find(|(_, (v, &used))| used && !v.is_finite())
+            .map(|(i, (v, _))| (i, v))
+        {
             return Err(EstimatorError::NonFiniteMeasurement {
                 which: "range",
                 index,
                 value,
             });
         }
+        let used = rows.iter().filter(|&&u| u).count();
+        if used < 3 {
+            let mut next = *self;
+            let mut nis = 0.0;
+            for (j, &range) in ranges.iter().enumerate().filter(|&(j, _)| rows[j]) {
+                nis += next.update_range_to(&self.anchors[j], range, self.r)?;
+            }
+            *self = next;
+            return Ok(nis);
+        }
         // Linearised rows n_jᵀ and residuals y_j, reduced to M = Σ n nᵀ and
         // g = Σ n y (the Gauss-Newton normal equations; M: upper triangle).
         let mut m = Matrix3::zeros();
         let mut g = Vector3::zeros();
         let mut yy = 0.0;
-        for (a, &range) in self.anchors.iter().zip(ranges) {
+        for ((a, &range), _) in self
+            .anchors
+            .iter()
+            .zip(ranges)
+            .zip(rows)
+            .filter(|(_, &u)| u)
+        {
             let d = self.pos - a;
             let len = d.norm();
             if len.is_nan() || len <= 1e-9 {
@@ -212,6 +259,90 @@ impl<const N: usize> RangeEkf<N> {
         self.pvv = pvv;
         self.nis = nis;
         Ok(nis)
+    }
+
+    /// One scalar update with the distance `range` (variance `var`) of the
+    /// point from `anchor` (one of the anchors, or another point such as the
+    /// connection point the rod hangs from): gain `K = P Hᵀ / s`,
+    /// `s = nᵀ P_pp n + var`, covariance `P − K s Kᵀ` block by block. Returns
+    /// the innovation's `y² / s`. On error the filter is unchanged.
+    pub fn update_range_to(
+        &mut self,
+        anchor: &Vector3<f64>,
+        range: f64,
+        var: f64,
+    ) -> Result<f64, EstimatorError> {
+        if !(range.is_finite() && var.is_finite() && var > 0.0) {
+            return Err(EstimatorError::NonFiniteMeasurement {
+                which: "range",
+                index: 0,
+                value: range,
+            });
+        }
+        let d = self.pos - anchor;
+        let len = d.norm();
+        if len.is_nan() || len <= 1e-9 {
+            return Err(EstimatorError::Degenerate("estimate on an anchor"));
+        }
+        let n = d / len;
+        let y = range - len;
+        let pn = m3::mv(&self.ppp, &n);
+        let vn = m3::tmv(&self.ppv, &n);
+        let s = n.dot(&pn) + var;
+        if !(s.is_finite() && s > 0.0) {
+            return Err(EstimatorError::Degenerate(
+                "innovation covariance not positive definite",
+            ));
+        }
+        self.pos += pn * (y / s);
+        self.vel += vn * (y / s);
+        self.ppp -= pn * pn.transpose() / s;
+        self.ppv -= pn * vn.transpose() / s;
+        self.pvv -= vn * vn.transpose() / s;
+        // Exactly symmetric diagonal blocks.
+        self.ppp = (self.ppp + self.ppp.transpose()) * 0.5;
+        self.pvv = (self.pvv + self.pvv.transpose()) * 0.5;
+        self.nis = y * y / s;
+        Ok(self.nis)
+    }
+
+    /// One linear scalar update: the point's position along the unit
+    /// vector `u` is `value` (variance `var`). Returns `y² / s`. On error
+    /// the filter is unchanged.
+    pub fn update_along(
+        &mut self,
+        u: &Vector3<f64>,
+        value: f64,
+        var: f64,
+    ) -> Result<f64, EstimatorError> {
+        let far = self.pos - u * 1e6;
+        // A range from an anchor a megametre away along −u is, to first
+        // order, the position along u.
+        let range = value - u.dot(&far);
+        self.update_range_to(&far, range, var)
+    }
+
+    /// Puts the point back on the sphere of `radius` about `centre` (moving
+    /// with `centre_velocity`): the position projected onto it, the
+    /// velocity relative to the centre stripped of its radial part. The
+    /// reflector at the end of its rod when no tracker fixes it: the
+    /// pendulum model moves it across the rod, the connection point
+    /// carries it. The covariance is left as the prediction made it.
+    pub fn hold_on_rod(
+        &mut self,
+        centre: &Vector3<f64>,
+        centre_velocity: &Vector3<f64>,
+        radius: f64,
+    ) {
+        let d = self.pos - centre;
+        let n = d.norm();
+        if !(n.is_finite() && n > 1e-9) {
+            return;
+        }
+        let e = d / n;
+        self.pos = centre + e * radius;
+        let rel = self.vel - centre_velocity;
+        self.vel = centre_velocity + rel - e * e.dot(&rel);
     }
 
     /// Estimated position.

@@ -708,3 +708,167 @@ fn invalid_parameters_are_named() {
     assert!(StateEstimator::new(p, R1, R2).is_err());
     assert!(EstimatorParams::default().validate().is_ok());
 }
+
+/// A filter near `truth` with a spread covariance, as after some periods.
+fn primed<const N: usize>(anchors: [Vector3<f64>; N], truth: Vector3<f64>) -> RangeEkf<N> {
+    let mut f = RangeEkf::new(anchors, 1e-5, 1e-3);
+    f.initialize(
+        &(truth + Vector3::new(2e-5, -1e-5, 3e-5)),
+        &Vector3::new(0.01, 0.0, -0.02),
+        0.05,
+    )
+    .unwrap();
+    f.predict(&Vector3::zeros(), 0.01).unwrap();
+    f
+}
+
+fn state_of<const N: usize>(f: &RangeEkf<N>) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
+    let mut x = SVector::<f64, 6>::zeros();
+    x.fixed_rows_mut::<3>(0).copy_from(&f.position());
+    x.fixed_rows_mut::<3>(3).copy_from(&f.velocity());
+    (x, f.covariance())
+}
+
+/// Three of four trackers (the reduced update) and two of four (one
+/// scalar update after the other) give the literal EKF of those rows.
+#[test]
+fn a_subset_of_rows_is_the_literal_ekf_of_those_rows() {
+    let anchors = crate::sensors::default_trackers();
+    let truth = Vector3::new(0.12, -0.07, 0.74);
+    let ranges = anchors.map(|a| (truth - a).norm());
+    for rows in [[true, false, true, true], [false, true, false, true]] {
+        let mut f = primed(anchors, truth);
+        let (mut x, mut p) = state_of(&f);
+        f.update_rows(&ranges, &rows).unwrap();
+        let idx: Vec<usize> = (0..4).filter(|&j| rows[j]).collect();
+        match idx.as_slice() {
+            [a, b, c] => reference_update(
+                &[anchors[*a], anchors[*b], anchors[*c]],
+                &mut x,
+                &mut p,
+                &[ranges[*a], ranges[*b], ranges[*c]],
+                1e-10,
+            ),
+            [a, b] => {
+                // One row after the other, as the filter does them.
+                reference_update(&[anchors[*a]], &mut x, &mut p, &[ranges[*a]], 1e-10);
+                reference_update(&[anchors[*b]], &mut x, &mut p, &[ranges[*b]], 1e-10);
+            }
+            _ => unreachable!(),
+        }
+        let (fx, fp) = state_of(&f);
+        assert!((fx - x).norm() < 1e-12, "{rows:?}: state {fx} vs {x}");
+        assert!((fp - p).norm() < 1e-12 * p.norm(), "{rows:?}: covariance");
+    }
+}
+
+/// A 5 mm jump on one tracker for one sample is refused (and said so);
+/// the estimate moves by less than 50 µm from the one the clean sample
+/// gives, and the next sample is used again.
+#[test]
+fn an_outlier_is_refused_and_barely_moves_the_estimate() {
+    let params = EstimatorParams::default();
+    let mut noisy = sensors(&params, 10e-6, 5e-6, 11);
+    let mut est = StateEstimator::new(params, R1, R2).unwrap();
+    for _ in 0..500 {
+        est.update(&noisy.measure(&R1, &R2), &Vector3::zeros(), DT)
+            .unwrap();
+    }
+    assert_eq!(est.health(), SensorHealth::ALL_OK);
+    let clean = noisy.measure(&R1, &R2);
+    let mut bad = clean;
+    bad.tracker_paths[1] += 5e-3;
+    let mut twin = est.clone();
+    let a = est.update(&bad, &Vector3::zeros(), DT).unwrap();
+    let b = twin.update(&clean, &Vector3::zeros(), DT).unwrap();
+    assert_eq!(est.health().trackers[1], SensorState::Rejected);
+    assert!(est.health().degraded);
+    let shift = (a.reflector - b.reflector).norm();
+    assert!(shift < 50e-6, "moved {shift:e} m");
+    est.update(&noisy.measure(&R1, &R2), &Vector3::zeros(), DT)
+        .unwrap();
+    assert_eq!(est.health(), SensorHealth::ALL_OK);
+}
+
+/// One tracker without its beam during a move: set aside, said so, and
+/// the three others keep the reflector within 0.3 mm (here within 20 µm).
+/// All four without beam and no encoder either (a lost frame) for 0.1 s:
+/// the reflector rides on the prediction, within 0.5 mm.
+#[test]
+fn missing_readings_are_set_aside_and_the_estimate_rides_through() {
+    let params = EstimatorParams::default();
+    let mut noisy = sensors(&params, 10e-6, 5e-6, 3);
+    let mut est = StateEstimator::new(params, R1, R2).unwrap();
+    let mut worst: f64 = 0.0;
+    for k in 0..3000 {
+        let (r1, r2, _) = cv_pose(k as f64 * DT);
+        let mut m = noisy.measure(&r1, &r2);
+        if (1000..2000).contains(&k) {
+            m.valid.trackers[2] = false;
+            m.tracker_paths[2] = f64::NAN;
+        }
+        if (2500..2600).contains(&k) {
+            m.valid = crate::sensors::Validity::NONE;
+        }
+        let out = est.update(&m, &Vector3::zeros(), DT).unwrap();
+        if k == 1500 {
+            let h = est.health();
+            assert_eq!(h.trackers[2], SensorState::NoBeam);
+            assert!(h.degraded && h.encoders == [SensorState::Ok; 3]);
+        }
+        if k == 2550 {
+            let h = est.health();
+            assert_eq!(h.trackers, [SensorState::NoBeam; 4]);
+            assert_eq!(h.encoders, [SensorState::Missing; 3]);
+        }
+        if k >= 500 {
+            let bound = if (2500..2700).contains(&k) {
+                5e-4
+            } else {
+                2e-5
+            };
+            let e = (out.reflector - r2).norm();
+            assert!(e < bound, "tick {k}: reflector off by {e:e} m");
+            worst = worst.max(e);
+        }
+    }
+    assert_eq!(est.health(), SensorHealth::ALL_OK);
+    assert!(worst > 0.0);
+}
+
+/// An encoder that sticks while the robot moves is refused within a few
+/// periods; the rod (from the reflector the trackers fix) stands in for
+/// it and keeps the connection point within 0.5 mm; once it reads again
+/// it is used again.
+#[test]
+fn a_stuck_encoder_in_motion_is_refused_and_the_rod_stands_in() {
+    let params = EstimatorParams::default();
+    let mut noisy = sensors(&params, 10e-6, 5e-6, 8);
+    let mut est = StateEstimator::new(params, R1, R2).unwrap();
+    let mut held = None;
+    let mut refused_at = None;
+    for k in 0..2500 {
+        let (r1, r2, _) = cv_pose(k as f64 * DT);
+        let mut m = noisy.measure(&r1, &r2);
+        if (1000..2000).contains(&k) {
+            m.cable_lengths[0] = *held.get_or_insert(m.cable_lengths[0]);
+        }
+        let out = est.update(&m, &Vector3::zeros(), DT).unwrap();
+        if est.health().encoders[0] == SensorState::Rejected && refused_at.is_none() {
+            refused_at = Some(k);
+        }
+        if k >= 500 {
+            let e = (out.connection_point - r1).norm();
+            assert!(e < 5e-4, "tick {k}: connection point off by {e:e} m");
+        }
+        if (1010..2000).contains(&k) {
+            assert_eq!(est.health().encoders[0], SensorState::Rejected, "tick {k}");
+        }
+    }
+    let at = refused_at.expect("refused");
+    assert!(
+        (1000..=1000 + STUCK_PERIODS as usize + 1).contains(&at),
+        "at {at}"
+    );
+    assert_eq!(est.health(), SensorHealth::ALL_OK);
+}
