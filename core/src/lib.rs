@@ -31,6 +31,7 @@
 pub mod config;
 pub mod control;
 pub mod estimator;
+pub mod faults;
 pub mod geometry;
 pub mod lqr;
 pub mod payload;

@@ -74,6 +74,8 @@ pub struct Tick {
     pub forces: [f64; 3],
     /// A force hit a limit.
     pub saturated: bool,
+    /// The estimate ran on fewer sensors than the full set.
+    pub degraded: bool,
 }
 
 fn arr(v: &Vector3<f64>) -> [f64; 3] {
@@ -106,10 +108,27 @@ impl ClosedLoop {
     /// [`ClosedLoop::step`], with the controller's output of the period.
     #[inline]
     pub fn step_with_output(&mut self) -> Result<(Tick, ControlOutput), ScenarioError> {
+        self.step_over_link(false, false)
+    }
+
+    /// One period over a lossy link: with `sensor_lost` the controller gets
+    /// no reading this period (it runs on its prediction), with
+    /// `command_lost` the drives keep the last command.
+    #[inline]
+    pub fn step_over_link(
+        &mut self,
+        sensor_lost: bool,
+        command_lost: bool,
+    ) -> Result<(Tick, ControlOutput), ScenarioError> {
         let truth = self.plant.truth();
-        let m = self.plant.measure();
+        let mut m = self.plant.measure();
+        if sensor_lost {
+            m.valid = crate::sensors::Validity::NONE;
+        }
         let out = self.controller.update(&m)?;
-        self.plant.apply(&out.forces);
+        if !command_lost {
+            self.plant.apply(&out.forces);
+        }
         self.plant.step();
         let (theta, phi) = angles_of(&(truth.reflector - truth.connection_point));
         if !truth.reflector.iter().all(|x| x.is_finite()) || truth.connection_point.norm() > 1e3 {
@@ -124,6 +143,7 @@ impl ClosedLoop {
             angles: [theta, phi],
             forces: arr(&out.forces),
             saturated: out.saturated,
+            degraded: self.controller.sensor_health().degraded,
         };
         Ok((tick, out))
     }
@@ -212,10 +232,44 @@ pub fn run_move(
     cfg: &Config,
     controller: Controller,
     sc: &MoveScenario,
+    record: impl FnMut(&Tick),
+) -> Result<MoveMetrics, ScenarioError> {
+    run_move_perturbed(cfg, controller, sc, &Perturbation::default(), record)
+}
+
+/// What goes wrong during a [`run_move_perturbed`]: sensor faults injected
+/// into the plant, and frames lost at random on the link, each direction
+/// with probability `frame_loss` per period (drawn from `seed`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Perturbation {
+    /// Injected into the simulated plant before the run.
+    pub faults: Vec<crate::faults::SensorFault>,
+    /// Probability that a period's sensor frame, and independently its
+    /// command frame, is lost.
+    pub frame_loss: f64,
+    /// Seed of the losses.
+    pub seed: u64,
+}
+
+/// [`run_move`] with sensor faults and a lossy link ([`Perturbation`]).
+pub fn run_move_perturbed(
+    cfg: &Config,
+    controller: Controller,
+    sc: &MoveScenario,
+    perturbation: &Perturbation,
     mut record: impl FnMut(&Tick),
 ) -> Result<MoveMetrics, ScenarioError> {
+    use rand::{Rng, SeedableRng};
     let profile = controller.kind().profile();
     let mut cl = ClosedLoop::with_controller(cfg, controller);
+    for f in &perturbation.faults {
+        cl.plant.inject(*f).map_err(|e| ScenarioError::Goal {
+            cycle: 0,
+            message: e.to_string(),
+        })?;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(perturbation.seed);
+    let loss = perturbation.frame_loss;
     let start = cfg.start_reflector();
     let path = cl.controller.shape(Path::rest_to_rest(
         start,
@@ -247,7 +301,12 @@ pub fn run_move(
                 .start_motion(Box::new(path.take().expect("started once")));
             started = true;
         }
-        let t = cl.step()?;
+        let t = if loss > 0.0 {
+            let (s, c) = (rng.random_bool(loss), rng.random_bool(loss));
+            cl.step_over_link(s, c)?.0
+        } else {
+            cl.step()?
+        };
         record(&t);
         let e = dist(&t.reference, &t.reflector);
         if t.time >= t_move - 0.5 * dt && t.time <= t_end + 1.0 {

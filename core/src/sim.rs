@@ -9,6 +9,7 @@
 use nalgebra::{SVector, Vector3};
 
 use crate::config::Config;
+use crate::faults::{FaultError, FaultSchedule, SensorFault};
 use crate::geometry::CableGeometry;
 use crate::payload::{ActionError, Layout};
 use crate::plant::{rk4, PendulumParams, PendulumState};
@@ -34,6 +35,8 @@ pub struct SimPlant {
     head: usize,
     force_min: f64,
     force_max: f64,
+    dt: f64,
+    faults: FaultSchedule,
 }
 
 impl SimPlant {
@@ -64,7 +67,20 @@ impl SimPlant {
             head: 0,
             force_min: cfg.force_min,
             force_max: cfg.force_max,
+            dt: cfg.dt(),
+            faults: FaultSchedule::default(),
         }
+    }
+
+    /// Injects a sensor fault ([`crate::faults`]), acting on the samples
+    /// from its start on; returns its index. An invalid one changes nothing.
+    pub fn inject(&mut self, fault: SensorFault) -> Result<usize, FaultError> {
+        self.faults.inject(fault)
+    }
+
+    /// The faults injected.
+    pub fn faults(&self) -> &FaultSchedule {
+        &self.faults
     }
 
     /// The measurement the controller receives this period: the one taken
@@ -91,7 +107,9 @@ impl SimPlant {
         self.robot.step();
         let t = self.robot.truth();
         self.head = (self.head + 1) % MAX_DELAY;
-        self.line[self.head] = self.sensors.measure(&t.connection_point, &t.reflector);
+        let mut m = self.sensors.measure(&t.connection_point, &t.reflector);
+        self.faults.apply(t.time, self.dt, &mut m);
+        self.line[self.head] = m;
     }
 
     /// The ground truth.

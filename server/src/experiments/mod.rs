@@ -15,8 +15,10 @@
 //! | `pickplace` | every payload of the cell picked, set down 120° round and back |
 //! | `compare` | `headline` (or `--scenario fast|pickplace`) for every controller, side by side |
 //! | `throughput` | closed-loop ticks per second on one thread |
+//! | `faults` | the headline move under lost beams, an outlier, a stuck encoder, lost frames |
 //! | `preview` | the preview of a move beside the run that follows, per controller |
 
+mod faults;
 mod plots;
 mod preview;
 
@@ -87,7 +89,7 @@ pub enum ExperimentError {
 }
 
 /// The experiments of docs/experiments.md.
-pub const KNOWN: [&str; 7] = [
+pub const KNOWN: [&str; 8] = [
     "headline",
     "fast",
     "robustness",
@@ -95,6 +97,7 @@ pub const KNOWN: [&str; 7] = [
     "compare",
     "throughput",
     "preview",
+    "faults",
 ];
 
 fn failed(name: &str, e: impl std::fmt::Display) -> ExperimentError {
@@ -158,14 +161,17 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
         "pickplace" => pickplace(&cfg),
         "compare" => compare(&cfg, &opts.args, opts.out.as_deref()),
         "throughput" => throughput(&cfg),
-        "preview" => {
-            let controllers: Vec<String> = match &opts.controller {
-                Some(c) => vec![c.clone()],
-                None => preview::CONTROLLERS.map(String::from).to_vec(),
-            };
-            preview::preview(&cfg, &controllers)
-        }
+        "preview" => preview::preview(&cfg, &chosen(opts, preview::CONTROLLERS)),
+        "faults" => faults::faults(&cfg, &chosen(opts, faults::CONTROLLERS)),
         _ => unreachable!("checked against KNOWN"),
+    }
+}
+
+/// The controller of `--controller`, or the experiment's own set.
+fn chosen(opts: &ExperimentOptions, default: [&str; 2]) -> Vec<String> {
+    match &opts.controller {
+        Some(c) => vec![c.clone()],
+        None => default.map(String::from).to_vec(),
     }
 }
 

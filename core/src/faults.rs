@@ -1,0 +1,525 @@
+//! Sensor faults injected into the simulated plant: a laser tracker that
+//! loses its beam, a reading that jumps (a grazing reflection), an encoder
+//! that sticks. Beyond the paper, which assumes every sensor delivers every
+//! period.
+//!
+//! A [`FaultSchedule`] holds up to [`MAX_FAULTS`] faults in a fixed array
+//! (injecting and applying them does not allocate) and applies those
+//! active at a sampling instant to the readings of that instant
+//! ([`FaultSchedule::apply`]), which [`crate::sim::SimPlant`] does as it
+//! samples its sensors.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::control::Controller;
+use crate::scenario::{run_move_perturbed, MoveMetrics, MoveScenario, Perturbation};
+use crate::sensors::Measurement;
+
+/// Faults a schedule holds at most.
+pub const MAX_FAULTS: usize = 64;
+
+/// Which kind of sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultSensor {
+    /// A laser tracker (index 0-3).
+    Tracker,
+    /// A winch encoder (index 0-2).
+    Encoder,
+}
+
+impl FaultSensor {
+    /// How many there are.
+    pub fn count(self) -> usize {
+        match self {
+            FaultSensor::Tracker => 4,
+            FaultSensor::Encoder => 3,
+        }
+    }
+}
+
+/// What goes wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// No reading (a tracker's beam is interrupted; an encoder that does
+    /// not answer).
+    BeamLoss,
+    /// The reading is off by `magnitude` metres.
+    Outlier,
+    /// The reading stays at its value when the fault began, plus
+    /// `magnitude` metres.
+    Stuck,
+}
+
+/// One fault: from `start_s` (simulated time) for `duration_s` (0: the one
+/// sample taken at `start_s`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SensorFault {
+    /// Which kind of sensor.
+    pub sensor: FaultSensor,
+    /// Which one, from 0.
+    pub index: usize,
+    /// What goes wrong.
+    pub kind: FaultKind,
+    /// When it begins, s.
+    pub start_s: f64,
+    /// How long it lasts, s (0: one sample).
+    pub duration_s: f64,
+    /// Metres, for `outlier` and `stuck`.
+    pub magnitude_m: f64,
+}
+
+/// A fault that cannot be injected: the field and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct FaultError {
+    /// The field (`index`, `duration`, `magnitude`, ...).
+    pub field: &'static str,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// Longest fault, s.
+pub const MAX_DURATION_S: f64 = 3600.0;
+
+/// Largest magnitude, m.
+pub const MAX_MAGNITUDE_M: f64 = 1.0;
+
+impl SensorFault {
+    /// Checks the fault; the error names the field.
+    pub fn validate(&self) -> Result<(), FaultError> {
+        let bad = |field, message: String| Err(FaultError { field, message });
+        if self.index >= self.sensor.count() {
+            return bad(
+                "index",
+                format!(
+                    "there are {} {}s (0 to {}), got {}",
+                    self.sensor.count(),
+                    match self.sensor {
+                        FaultSensor::Tracker => "tracker",
+                        FaultSensor::Encoder => "encoder",
+                    },
+                    self.sensor.count() - 1,
+                    self.index
+                ),
+            );
+        }
+        if !(self.start_s.is_finite() && self.start_s >= 0.0) {
+            return bad(
+                "start",
+                format!("must be a time >= 0 s, got {}", self.start_s),
+            );
+        }
+        if !(self.duration_s.is_finite() && (0.0..=MAX_DURATION_S).contains(&self.duration_s)) {
+            return bad(
+                "duration",
+                format!(
+                    "must be in [0, {MAX_DURATION_S}] s, got {}",
+                    self.duration_s
+                ),
+            );
+        }
+        if !(self.magnitude_m.is_finite() && self.magnitude_m.abs() <= MAX_MAGNITUDE_M) {
+            return bad(
+                "magnitude",
+                format!(
+                    "must be a finite number of metres within ±{MAX_MAGNITUDE_M}, got {}",
+                    self.magnitude_m
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    /// Whether the fault acts on the sample taken at `t` (control period `dt`).
+    pub fn active(&self, t: f64, dt: f64) -> bool {
+        let end = self.start_s + self.duration_s.max(dt * 0.5);
+        t >= self.start_s - 1e-9 && t < end - 1e-9
+    }
+}
+
+/// The faults of a plant, applied to each sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaultSchedule {
+    faults: [Option<SensorFault>; MAX_FAULTS],
+    /// For a stuck sensor: the reading it sticks at.
+    held: [Option<f64>; MAX_FAULTS],
+    len: usize,
+}
+
+impl Default for FaultSchedule {
+    fn default() -> Self {
+        Self {
+            faults: [None; MAX_FAULTS],
+            held: [None; MAX_FAULTS],
+            len: 0,
+        }
+    }
+}
+
+impl FaultSchedule {
+    /// Adds a fault; returns its index in [`FaultSchedule::iter`]. Refuses
+    /// an invalid one, or one beyond [`MAX_FAULTS`], and changes nothing.
+    pub fn inject(&mut self, f: SensorFault) -> Result<usize, FaultError> {
+        f.validate()?;
+        if self.len == MAX_FAULTS {
+            return Err(FaultError {
+                field: "sensor",
+                message: format!("{MAX_FAULTS} faults injected already: the schedule is full"),
+            });
+        }
+        self.faults[self.len] = Some(f);
+        self.len += 1;
+        Ok(self.len - 1)
+    }
+
+    /// The faults injected, in order.
+    pub fn iter(&self) -> impl Iterator<Item = &SensorFault> {
+        self.faults[..self.len].iter().flatten()
+    }
+
+    /// Applies the faults active at `t` to the sample `m` taken then.
+    pub fn apply(&mut self, t: f64, dt: f64, m: &mut Measurement) {
+        for k in 0..self.len {
+            let Some(f) = self.faults[k] else { continue };
+            if !f.active(t, dt) {
+                continue;
+            }
+            let (value, valid) = match f.sensor {
+                FaultSensor::Tracker => (
+                    &mut m.tracker_paths[f.index],
+                    &mut m.valid.trackers[f.index],
+                ),
+                FaultSensor::Encoder => {
+                    (&mut m.cable_lengths[f.index], &mut m.valid.cables[f.index])
+                }
+            };
+            match f.kind {
+                FaultKind::BeamLoss => *valid = false,
+                FaultKind::Outlier => *value += f.magnitude_m,
+                FaultKind::Stuck => {
+                    let held = *self.held[k].get_or_insert(*value + f.magnitude_m);
+                    *value = held;
+                }
+            }
+        }
+    }
+}
+
+/// The rows of the `faults` experiment (docs/experiments.md): the
+/// `headline` move under each fault, the fault beginning 1 s into the move.
+pub fn experiment_rows(cfg: &Config) -> Vec<(&'static str, Perturbation)> {
+    let sc = MoveScenario::headline();
+    let start_s = sc.hold_before + 1.0;
+    let beam = |index: usize, duration_s: f64| SensorFault {
+        sensor: FaultSensor::Tracker,
+        index,
+        kind: FaultKind::BeamLoss,
+        start_s,
+        duration_s,
+        magnitude_m: 0.0,
+    };
+    let faults = |f: Vec<SensorFault>| Perturbation {
+        faults: f,
+        ..Perturbation::default()
+    };
+    vec![
+        ("no fault", Perturbation::default()),
+        ("one beam lost 2 s", faults(vec![beam(0, 2.0)])),
+        (
+            "two beams lost 2 s",
+            faults(vec![beam(0, 2.0), beam(2, 2.0)]),
+        ),
+        (
+            "all beams lost 2 s",
+            faults((0..4).map(|i| beam(i, 2.0)).collect()),
+        ),
+        (
+            "outlier 5 mm, one sample",
+            faults(vec![SensorFault {
+                kind: FaultKind::Outlier,
+                duration_s: 0.0,
+                magnitude_m: 0.005,
+                ..beam(1, 0.0)
+            }]),
+        ),
+        (
+            "encoder stuck 1 s",
+            faults(vec![SensorFault {
+                sensor: FaultSensor::Encoder,
+                kind: FaultKind::Stuck,
+                ..beam(0, 1.0)
+            }]),
+        ),
+        (
+            "5 % of frames lost",
+            Perturbation {
+                frame_loss: 0.05,
+                seed: cfg.seed ^ 0x105e,
+                ..Perturbation::default()
+            },
+        ),
+    ]
+}
+
+/// One row of the `faults` experiment.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultRow {
+    /// The fault.
+    pub name: String,
+    /// The `headline` fields (absent when the run failed).
+    #[serde(flatten)]
+    pub metrics: Option<MoveMetrics>,
+    /// |estimated − true reflector|, max over the run, m.
+    pub max_estimate_error_m: f64,
+    /// Largest difference of the estimate from the fault-free run's at the
+    /// same instant, m: what the fault did to the estimate.
+    pub max_estimate_shift_m: f64,
+    /// From the fault's end until the estimate error is back within 2× the
+    /// fault-free run's at the same instant (plus 10 µm) for good, s;
+    /// `None` for a fault without an end (lost frames).
+    pub recovery_s: Option<f64>,
+    /// The server would have gone to `fault` (the controller refused the
+    /// measurements, or the loop diverged).
+    pub mode_fault: bool,
+    /// Why, where it would have.
+    pub reason: Option<String>,
+    /// Control periods the estimator reported itself degraded.
+    pub degraded_ticks: u64,
+}
+
+/// A run's figures (or why it failed), its estimate and estimate error
+/// tick by tick, and its degraded periods.
+type Estimates = (Result<MoveMetrics, String>, Vec<([f64; 3], f64)>, u64);
+
+/// The estimate and its error, tick by tick.
+fn estimates(cfg: &Config, p: &Perturbation) -> Result<Estimates, String> {
+    let controller = Controller::new(cfg).map_err(|e| e.to_string())?;
+    let mut ticks = Vec::with_capacity(12_000);
+    let mut degraded = 0u64;
+    let run = run_move_perturbed(cfg, controller, &MoveScenario::headline(), p, |t| {
+        let e = (0..3)
+            .map(|i| (t.reflector_measured[i] - t.reflector[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        ticks.push((t.reflector_measured, e));
+        degraded += u64::from(t.degraded);
+    })
+    .map_err(|e| e.to_string());
+    Ok((run, ticks, degraded))
+}
+
+/// Runs one row: the `headline` move with the controller of `cfg` under
+/// `p`, beside the same run without faults.
+pub fn run_row(cfg: &Config, name: &str, p: &Perturbation) -> Result<FaultRow, String> {
+    let (_, free, _) = estimates(cfg, &Perturbation::default())?;
+    let (run, ticks, degraded_ticks) = estimates(cfg, p)?;
+    let dt = cfg.dt();
+    let end = p
+        .faults
+        .iter()
+        .map(|f| f.start_s + f.duration_s.max(dt))
+        .reduce(f64::max);
+    let mut max_err = 0f64;
+    let mut shift = 0f64;
+    let mut last_above: Option<f64> = None;
+    for (k, ((est, e), (est0, e0))) in ticks.iter().zip(&free).enumerate() {
+        let t = k as f64 * dt;
+        max_err = max_err.max(*e);
+        let d = (0..3)
+            .map(|i| (est[i] - est0[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        shift = shift.max(d);
+        if end.is_some_and(|end| t >= end - 1e-9) && *e > 2.0 * e0 + 1e-5 {
+            last_above = Some(t);
+        }
+    }
+    let recovery_s = end.map(|end| last_above.map_or(0.0, |t| t + dt - end));
+    let (metrics, reason) = match run {
+        Ok(m) => (Some(m), None),
+        Err(e) => (None, Some(e)),
+    };
+    let mode_fault = metrics.is_none();
+    Ok(FaultRow {
+        name: name.to_string(),
+        metrics,
+        max_estimate_error_m: max_err,
+        max_estimate_shift_m: shift,
+        recovery_s: if mode_fault { None } else { recovery_s },
+        mode_fault,
+        reason,
+        degraded_ticks,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensors::Validity;
+    use nalgebra::Vector3;
+
+    fn m() -> Measurement {
+        Measurement {
+            cable_lengths: Vector3::new(1.0, 2.0, 3.0),
+            tracker_paths: [4.0, 5.0, 6.0, 7.0],
+            valid: Validity::ALL,
+        }
+    }
+
+    fn fault(sensor: FaultSensor, index: usize, kind: FaultKind) -> SensorFault {
+        SensorFault {
+            sensor,
+            index,
+            kind,
+            start_s: 1.0,
+            duration_s: 0.5,
+            magnitude_m: 0.005,
+        }
+    }
+
+    #[test]
+    fn each_kind_acts_on_its_sensor_while_active_only() {
+        let mut s = FaultSchedule::default();
+        s.inject(fault(FaultSensor::Tracker, 2, FaultKind::BeamLoss))
+            .unwrap();
+        s.inject(fault(FaultSensor::Tracker, 0, FaultKind::Outlier))
+            .unwrap();
+        s.inject(fault(FaultSensor::Encoder, 1, FaultKind::Stuck))
+            .unwrap();
+        let mut before = m();
+        s.apply(0.999, 0.001, &mut before);
+        assert_eq!(before, m());
+        let mut during = m();
+        s.apply(1.0, 0.001, &mut during);
+        assert!(!during.valid.trackers[2] && during.valid.trackers[0]);
+        assert_eq!(during.tracker_paths[0], 4.005);
+        assert_eq!(during.cable_lengths[1], 2.005);
+        // Stuck: the value of its first sample, whatever the sensor reads now.
+        let mut later = m();
+        later.cable_lengths[1] = 2.5;
+        s.apply(1.2, 0.001, &mut later);
+        assert_eq!(later.cable_lengths[1], 2.005);
+        let mut after = m();
+        s.apply(1.5, 0.001, &mut after);
+        assert_eq!(after, m());
+    }
+
+    #[test]
+    fn a_zero_duration_is_one_sample() {
+        let mut s = FaultSchedule::default();
+        let f = SensorFault {
+            duration_s: 0.0,
+            ..fault(FaultSensor::Tracker, 1, FaultKind::Outlier)
+        };
+        s.inject(f).unwrap();
+        let hits = (0..3000)
+            .filter(|k| {
+                let mut x = m();
+                s.apply(*k as f64 * 0.001, 0.001, &mut x);
+                x != m()
+            })
+            .count();
+        assert_eq!(hits, 1);
+    }
+
+    #[test]
+    fn bad_faults_name_the_field_and_change_nothing() {
+        let mut s = FaultSchedule::default();
+        let ok = fault(FaultSensor::Encoder, 0, FaultKind::Stuck);
+        for (f, field) in [
+            (SensorFault { index: 3, ..ok }, "index"),
+            (
+                SensorFault {
+                    duration_s: -1.0,
+                    ..ok
+                },
+                "duration",
+            ),
+            (
+                SensorFault {
+                    duration_s: f64::NAN,
+                    ..ok
+                },
+                "duration",
+            ),
+            (
+                SensorFault {
+                    magnitude_m: f64::INFINITY,
+                    ..ok
+                },
+                "magnitude",
+            ),
+            (
+                SensorFault {
+                    magnitude_m: 2.0,
+                    ..ok
+                },
+                "magnitude",
+            ),
+        ] {
+            assert_eq!(s.inject(f).unwrap_err().field, field);
+        }
+        assert_eq!(s.iter().count(), 0);
+        for _ in 0..MAX_FAULTS {
+            s.inject(ok).unwrap();
+        }
+        assert!(s.inject(ok).is_err());
+    }
+
+    /// The `faults` experiment's rows with the paper's scheme and the flat
+    /// controller on the built-in robot, `realistic`: nothing puts the
+    /// server in fault; lost beams cost the estimate little (one or two:
+    /// within 0.3 mm; all four: within 2 mm, back within a second); an
+    /// outlier moves it by less than 50 µm; a stuck encoder and lost frames
+    /// leave the static error within 1.5× the fault-free run's.
+    #[test]
+    fn the_cell_rides_through_every_fault_of_the_experiment() {
+        for controller in ["el_lqr", "flat"] {
+            let cfg = Config {
+                controller: controller.into(),
+                gains: crate::control::gains::Gains {
+                    controller: controller.into(),
+                    ..Config::default().gains
+                },
+                ..Config::default()
+            };
+            let rows: Vec<FaultRow> = experiment_rows(&cfg)
+                .iter()
+                .map(|(name, p)| run_row(&cfg, name, p).unwrap())
+                .collect();
+            let free = rows[0].metrics.unwrap();
+            for r in &rows {
+                let m = r
+                    .metrics
+                    .unwrap_or_else(|| panic!("{controller} {}: {:?}", r.name, r.reason));
+                assert!(!r.mode_fault && m.max_cable_force_n.is_finite());
+                let est = r.max_estimate_error_m;
+                match r.name.as_str() {
+                    "one beam lost 2 s" | "two beams lost 2 s" => {
+                        assert!(est < 3e-4, "{controller} {}: {est}", r.name);
+                        assert!(m.max_tracking_error_m <= 1.2 * free.max_tracking_error_m);
+                    }
+                    "all beams lost 2 s" => {
+                        assert!(est < 2e-3, "{controller} {}: {est}", r.name);
+                        assert!(r.recovery_s.unwrap() <= 1.0);
+                    }
+                    "outlier 5 mm, one sample" => {
+                        assert!(r.max_estimate_shift_m < 50e-6, "{controller}: {r:?}");
+                        assert_eq!(r.degraded_ticks, 1);
+                    }
+                    "encoder stuck 1 s" | "5 % of frames lost" => {
+                        assert!(
+                            m.static_rmse_m <= 1.5 * free.static_rmse_m,
+                            "{controller} {r:?}"
+                        );
+                        assert!(r.degraded_ticks > 0);
+                    }
+                    _ => assert_eq!(r.degraded_ticks, 0),
+                }
+            }
+        }
+    }
+}

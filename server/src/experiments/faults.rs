@@ -1,0 +1,94 @@
+//! `cabletwin experiment faults`: the `headline` move under each fault a
+//! real cell meets (docs/experiments.md), per controller: beams lost, an
+//! outlier, a stuck encoder, lost frames. The rows and the figures are
+//! core's ([`cabletwin_core::faults`]); this module runs them in parallel
+//! and prints the table.
+
+use cabletwin_core::config::Config;
+use cabletwin_core::control::gains::Gains;
+use cabletwin_core::faults::{experiment_rows, run_row, FaultRow};
+use rayon::prelude::*;
+use serde_json::json;
+
+use super::{failed, header, progress, ExperimentError, ExperimentReport};
+
+/// The controllers of the experiment without `--controller`.
+pub const CONTROLLERS: [&str; 2] = ["el_lqr", "flat"];
+
+fn with_controller(cfg: &Config, c: &str) -> Config {
+    Config {
+        controller: c.to_string(),
+        gains: Gains {
+            controller: c.to_string(),
+            ..cfg.gains.clone()
+        },
+        ..cfg.clone()
+    }
+}
+
+/// Runs the experiment for `controllers` on the robot of `cfg`.
+pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, ExperimentError> {
+    let name = "faults";
+    let rows = experiment_rows(cfg);
+    let jobs: Vec<(Config, usize)> = controllers
+        .iter()
+        .flat_map(|c| (0..rows.len()).map(move |i| (with_controller(cfg, c), i)))
+        .collect();
+    let pb = progress(jobs.len(), "faults");
+    let done: Vec<Result<(String, FaultRow), String>> = jobs
+        .par_iter()
+        .map(|(c, i)| {
+            let (label, p) = &rows[*i];
+            let r = run_row(c, label, p).map(|row| (c.controller.clone(), row));
+            pb.inc(1);
+            r
+        })
+        .collect();
+    pb.finish_and_clear();
+    let mut table = header(name, cfg).replace(&format!("controller {}, ", cfg.controller), "");
+    table += &format!(
+        "  {:<8} {:<26} {:>11} {:>10} {:>11} {:>10} {:>10} {:>9} {:>5} {:>5}\n",
+        "",
+        "fault",
+        "tracking mm",
+        "static µm",
+        "estimate mm",
+        "shift µm",
+        "recovery s",
+        "degraded",
+        "sat",
+        "fault"
+    );
+    let mut json_rows = Vec::new();
+    for r in done {
+        let (controller, row) = r.map_err(|e| failed(name, e))?;
+        let m = row.metrics.as_ref();
+        let num = |v: Option<f64>, k: f64, p: usize| {
+            v.map_or("-".to_string(), |v| format!("{:.*}", p, v * k))
+        };
+        table += &format!(
+            "  {:<8} {:<26} {:>11} {:>10} {:>11.3} {:>10.1} {:>10} {:>9} {:>5} {:>5}\n",
+            controller,
+            row.name,
+            num(m.map(|m| m.max_tracking_error_m), 1e3, 3),
+            num(m.map(|m| m.static_rmse_m), 1e6, 2),
+            row.max_estimate_error_m * 1e3,
+            row.max_estimate_shift_m * 1e6,
+            num(row.recovery_s, 1.0, 3),
+            row.degraded_ticks,
+            m.map_or("-".into(), |m| m.saturated_ticks.to_string()),
+            if row.mode_fault { "YES" } else { "no" },
+        );
+        if let Some(why) = &row.reason {
+            table += &format!("           {why}\n");
+        }
+        let mut v = serde_json::to_value(&row).map_err(|e| failed(name, e))?;
+        v["controller"] = json!(controller);
+        json_rows.push(v);
+    }
+    let json = json!({
+        "disturbance": cfg.disturbance.name(),
+        "rows": json_rows,
+    });
+    Ok(ExperimentReport { table, json })
+}
