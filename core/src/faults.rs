@@ -160,14 +160,26 @@ impl Default for FaultSchedule {
 }
 
 impl FaultSchedule {
-    /// Adds a fault; returns its index in [`FaultSchedule::iter`]. Refuses
-    /// an invalid one, or one beyond [`MAX_FAULTS`], and changes nothing.
+    /// Adds a fault; returns its slot. With every slot taken, one whose
+    /// fault ended before this one starts is used again. Refuses an invalid
+    /// fault, or one beyond [`MAX_FAULTS`] still to come, and changes
+    /// nothing.
     pub fn inject(&mut self, f: SensorFault) -> Result<usize, FaultError> {
         f.validate()?;
         if self.len == MAX_FAULTS {
+            let over = (0..MAX_FAULTS).find(|&k| {
+                self.faults[k].is_some_and(|g| g.start_s + g.duration_s < f.start_s - 1.0)
+            });
+            if let Some(k) = over {
+                self.faults[k] = Some(f);
+                self.held[k] = None;
+                return Ok(k);
+            }
             return Err(FaultError {
                 field: "sensor",
-                message: format!("{MAX_FAULTS} faults injected already: the schedule is full"),
+                message: format!(
+                    "{MAX_FAULTS} faults are active or still to come: the schedule is full"
+                ),
             });
         }
         self.faults[self.len] = Some(f);
@@ -467,6 +479,13 @@ mod tests {
             s.inject(ok).unwrap();
         }
         assert!(s.inject(ok).is_err());
+        // Full, but a fault long over gives its slot to a later one.
+        let later = SensorFault {
+            start_s: 100.0,
+            ..ok
+        };
+        assert_eq!(s.inject(later), Ok(0));
+        assert_eq!(s.iter().next(), Some(&later));
     }
 
     /// The `faults` experiment's rows with the paper's scheme and the flat

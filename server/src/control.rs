@@ -154,6 +154,11 @@ impl Pilot {
     /// holds this period (the caller sends the safe hold forces).
     pub fn tick(&mut self, m: &Measurement) -> Result<Option<ControlOutput>, ControlError> {
         self.time += self.cfg.dt();
+        if !self.controller.has_fix() && !m.valid.all() {
+            // The first fix needs every reading: hold until a period has them.
+            self.rehold = true;
+            return Ok(None);
+        }
         let out = self.controller.update(m)?;
         self.estimate = out.estimate;
         if self.rehold {
@@ -199,6 +204,11 @@ impl Pilot {
     /// The estimate of the last tick.
     pub fn estimate(&self) -> Estimate {
         self.estimate
+    }
+
+    /// Which sensors the last estimate rests on.
+    pub fn sensor_health(&self) -> cabletwin_core::estimator::SensorHealth {
+        self.controller.sensor_health()
     }
 
     /// The online estimate of the end effector's and the reflector's mass

@@ -9,6 +9,7 @@
 //! the protocol of [`crate::protocol`]).
 
 use crate::control::{Action, ActionError, Config, Measurement, SimPlant};
+use cabletwin_core::faults::{FaultError, SensorFault};
 use nalgebra::Vector3;
 use thiserror::Error;
 
@@ -117,6 +118,16 @@ pub trait Plant: Send {
     fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
         None
     }
+    /// Injects a sensor fault starting `fault.start_s` seconds from now
+    /// (simulated plant only); returns its start in the plant's time.
+    /// Called on an event (`POST /api/sim/faults`), never in a steady tick.
+    fn inject_fault(&mut self, fault: SensorFault) -> Result<f64, FaultError> {
+        let _ = fault;
+        Err(FaultError {
+            field: "sensor",
+            message: "faults are injected into the simulated plant only".into(),
+        })
+    }
 }
 
 /// The in-process simulated robot. `write` applies the forces and advances one
@@ -192,5 +203,11 @@ impl Plant for SimPlantAdapter {
     }
     fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
         self.gripper.take()
+    }
+    fn inject_fault(&mut self, fault: SensorFault) -> Result<f64, FaultError> {
+        let start_s = self.sim.truth().time + fault.start_s;
+        self.sim
+            .inject(SensorFault { start_s, ..fault })
+            .map(|_| start_s)
     }
 }

@@ -15,17 +15,20 @@
 //! | `world/reflector_true` | Points3D | ground truth (simulation only) |
 //! | `world/reference` | Points3D | the reflector set point |
 //! | `world/planned_path` | LineStrips3D | the path of the goal last submitted |
-//! | `world/beams` | LineStrips3D | tracker → reflector beams |
+//! | `world/beams` | LineStrips3D | tracker → reflector beams: only trackers with a beam, red when refused as an outlier |
 //! | `world/payloads` | Boxes3D | the resting payloads, named (updated at each grip and release) |
 //! | `world/payload_held` | Boxes3D | the held payload, at the reflector (cleared when none) |
 //! | `plots/pendulum/{theta,phi}` | Scalars | pendulum angles, rad |
 //! | `plots/forces/{f1,f2,f3}` | Scalars | commanded cable forces, N |
 //! | `plots/tracking_error/{x,y,z,norm}` | Scalars | reference − reflector, m |
 //! | `plots/saturated` | Scalars | 1 when a force hit a limit |
+//! | `plots/sensors/degraded` | Scalars | 1 when the estimate runs on fewer sensors than all |
+//! | `world/preview_path` | LineStrips3D | the predicted reflector path of the last preview (a ghost) |
 
 use std::path::PathBuf;
 use std::thread::JoinHandle;
 
+use cabletwin_core::estimator::SensorState;
 use crossbeam_channel::{Receiver, Sender};
 use rerun::{Color, LineStrips3D, Points3D, RecordingStream, Scalars, SeriesLines};
 
@@ -532,11 +535,31 @@ fn log_sample(
             .with_radii([0.01])
             .with_colors([Color::from_rgb(0, 255, 0)]),
     )?;
+    // A beam per tracker that has one: yellow when used, red when its
+    // reading was refused; none while it has no beam.
+    let (beams, colors): (Vec<Vec<[f32; 3]>>, Vec<Color>) = cfg
+        .trackers
+        .iter()
+        .zip(s.sensors.trackers)
+        .filter(|(_, st)| *st != SensorState::NoBeam)
+        .map(|(p, st)| {
+            let c = if st == SensorState::Rejected {
+                Color::from_rgb(230, 40, 40)
+            } else {
+                Color::from_rgb(255, 200, 0)
+            };
+            (vec![v(*p), v(s.reflector)], c)
+        })
+        .unzip();
     rec.log(
         "world/beams",
-        &LineStrips3D::new(cfg.trackers.iter().map(|p| vec![v(*p), v(s.reflector)]))
-            .with_colors([Color::from_rgb(255, 200, 0)])
+        &LineStrips3D::new(beams)
+            .with_colors(colors)
             .with_radii([0.001]),
+    )?;
+    rec.log(
+        "plots/sensors/degraded",
+        &Scalars::single(if s.sensors.degraded { 1.0 } else { 0.0 }),
     )?;
     rec.log("plots/pendulum/theta", &Scalars::single(s.pendulum.theta))?;
     rec.log("plots/pendulum/phi", &Scalars::single(s.pendulum.phi))?;

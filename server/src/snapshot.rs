@@ -166,6 +166,10 @@ pub struct Snapshot {
     /// The payload the gripper holds, or null.
     #[schema(value_type = Option<String>)]
     pub payload: Option<PayloadName>,
+    /// Which sensors the estimate rests on: per laser tracker `ok`,
+    /// `no_beam` or `rejected`, per encoder `ok`, `missing` or `rejected`,
+    /// and `degraded` when it runs on fewer than all of them.
+    pub sensors: cabletwin_core::estimator::SensorHealth,
 }
 
 impl Snapshot {
@@ -191,6 +195,7 @@ impl Snapshot {
             deadline_misses: 0,
             estimated_mass: None,
             payload: None,
+            sensors: cabletwin_core::estimator::SensorHealth::ALL_OK,
         }
     }
 }
@@ -226,6 +231,7 @@ mod tests {
             "deadline_misses",
             "estimated_mass",
             "payload",
+            "sensors",
         ];
         want.sort();
         assert_eq!(keys, want);

@@ -275,6 +275,7 @@ impl Twin {
                 goals_changed,
                 idempotency: Default::default(),
                 gains: Mutex::new(in_use),
+                faults: Mutex::new(Vec::new()),
                 gains_lock: tokio::sync::Mutex::new(()),
                 goals_lock: tokio::sync::Mutex::new(()),
                 shared: shared.clone(),

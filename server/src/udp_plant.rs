@@ -153,7 +153,8 @@ impl Plant for UdpPlant {
     }
 
     fn read(&mut self) -> Result<Measurement, PlantError> {
-        if self.drain() {
+        let fresh = self.drain();
+        if fresh {
             self.periods_silent = 0;
         } else {
             self.periods_silent = self.periods_silent.saturating_add(1);
@@ -170,6 +171,13 @@ impl Plant for UdpPlant {
             return Err(PlantError::NotReady);
         };
         match check(&frame) {
+            // No new frame this period (lost or late on the link): the
+            // estimator runs on its prediction rather than on the old
+            // readings again.
+            Ok(m) if !fresh && self.state == PlantState::Active => Ok(Measurement {
+                valid: cabletwin_core::sensors::Validity::NONE,
+                ..m
+            }),
             Ok(m) => {
                 if self.state == PlantState::Inactive {
                     self.state = PlantState::Active;

@@ -176,8 +176,89 @@ fn a_steady_state_period_allocates_nothing() {
             moving, 0,
             "{controller}: allocations while following a goal"
         );
+
+        // The first goal over (its end and the next one's start allocate).
+        for _ in 0..10_000 {
+            if state.get().active_goal.is_none() {
+                break;
+            }
+            lp.period(1, 0);
+        }
+        // Back, riding through faults: all four beams lost, a stuck
+        // encoder, an outlier (injected before the count, acting in it).
+        let back = [Leg {
+            target: start,
+            duration: Some(2.0),
+        }];
+        let mut stages = plan(
+            &cfg,
+            &gains,
+            legs[0].target,
+            &back,
+            &[None],
+            GoalFrame::Reflector,
+            &cabletwin::control::Layout::new(&[]),
+        )
+        .expect("plan");
+        let (reply, _answer) = tokio::sync::oneshot::channel();
+        commands
+            .send(Command::Goal {
+                order: GoalOrder {
+                    id: 2,
+                    first: Box::new(stages.remove(0)),
+                    rest: stages,
+                    legs: back.to_vec(),
+                    frame: GoalFrame::Reflector,
+                    settle: Default::default(),
+                },
+                reply,
+            })
+            .unwrap();
+        use cabletwin_core::faults::{FaultKind, FaultSensor, SensorFault};
+        let fault = |sensor, index, kind, start_s| SensorFault {
+            sensor,
+            index,
+            kind,
+            start_s,
+            duration_s: 0.5,
+            magnitude_m: 0.005,
+        };
+        let mut faults: Vec<SensorFault> = (0..4)
+            .map(|i| fault(FaultSensor::Tracker, i, FaultKind::BeamLoss, 0.3))
+            .collect();
+        faults.push(fault(FaultSensor::Encoder, 1, FaultKind::Stuck, 1.0));
+        faults.push(fault(FaultSensor::Tracker, 2, FaultKind::Outlier, 1.6));
+        let mut answers = Vec::new();
+        for fault in faults {
+            let (reply, answer) = tokio::sync::oneshot::channel();
+            commands
+                .send(Command::InjectFault { fault, reply })
+                .unwrap();
+            answers.push(answer);
+        }
+        for _ in 0..20 {
+            lp.period(1, 0);
+        }
+        for mut a in answers {
+            assert!(a.try_recv().unwrap().is_ok(), "{controller}: injected");
+        }
+        let mut degraded = 0;
+        let faulty = allocations(|| {
+            for _ in 0..2500 {
+                lp.period(1, 0);
+                degraded += usize::from(state.get().sensors.degraded);
+            }
+        });
+        assert_eq!(
+            faulty, 0,
+            "{controller}: allocations while riding through faults"
+        );
+        assert!(
+            degraded > 500,
+            "{controller}: the faults acted ({degraded} periods)"
+        );
         let s = state.get();
-        assert!(s.time > 7.0, "the loop ran: t = {}", s.time);
+        assert!(s.time > 9.0, "the loop ran: t = {}", s.time);
         drop(lp);
         drop(commands);
         assert!(drain.join().unwrap() > 500, "telemetry samples went out");

@@ -327,6 +327,12 @@ impl Controller {
         self.carried
     }
 
+    /// Whether the estimator has made its first fix (which needs every
+    /// sensor's reading) since it was built or restarted.
+    pub fn has_fix(&self) -> bool {
+        self.estimator.last().is_some()
+    }
+
     /// Which sensors the last estimate rests on.
     pub fn sensor_health(&self) -> crate::estimator::SensorHealth {
         self.estimator.health()

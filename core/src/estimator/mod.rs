@@ -175,6 +175,7 @@ pub const OUTLIER_FLOOR_M: f64 = 1e-3;
 
 /// What the estimator made of one sensor's reading this period.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum SensorState {
     /// Used.
@@ -189,6 +190,7 @@ pub enum SensorState {
 
 /// Which sensors the estimate of a period rests on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SensorHealth {
     /// The four laser trackers.
     pub trackers: [SensorState; 4],
@@ -589,21 +591,31 @@ impl StateEstimator {
         let e = (g - a2).normalize();
         let r1 = r2 - e * self.params.rod_length;
         let here = cable.position();
-        let dirs: Vec<Vector3<f64>> = (0..3)
-            .filter(|&j| used[j])
-            .map(|j| (self.params.pulleys[j] - here).normalize())
-            .collect();
-        let open: Vec<Vector3<f64>> = match dirs.as_slice() {
-            [a, b] => vec![a.cross(b).normalize()],
-            [a] => {
-                let t = a.cross(&Vector3::z()).normalize();
-                vec![t, a.cross(&t).normalize()]
+        // The unit directions of the cables left (no allocation: the loop
+        // thread runs this).
+        let mut dirs = [Vector3::zeros(); 3];
+        let mut n = 0;
+        for j in (0..3).filter(|&j| used[j]) {
+            dirs[n] = (self.params.pulleys[j] - here).normalize();
+            n += 1;
+        }
+        let mut open = [Vector3::x(), Vector3::y(), Vector3::z()];
+        let k = match n {
+            2 => {
+                open[0] = dirs[0].cross(&dirs[1]).normalize();
+                1
             }
-            _ => vec![Vector3::x(), Vector3::y(), Vector3::z()],
+            1 => {
+                let t = dirs[0].cross(&Vector3::z()).normalize();
+                open[0] = t;
+                open[1] = dirs[0].cross(&t).normalize();
+                2
+            }
+            _ => 3,
         };
-        for u in open {
+        for u in &open[..k] {
             if u.iter().all(|x| x.is_finite()) {
-                cable.update_along(&u, u.dot(&r1), ROD_FIX_SIGMA_M * ROD_FIX_SIGMA_M)?;
+                cable.update_along(u, u.dot(&r1), ROD_FIX_SIGMA_M * ROD_FIX_SIGMA_M)?;
             }
         }
         Ok(())

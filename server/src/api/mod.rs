@@ -8,6 +8,7 @@
 //! | [`telemetry`] | `GET /api/telemetry?seconds=N` |
 //! | [`goals`] | `POST/GET /api/goals`, `GET/DELETE /api/goals/{id}` |
 //! | [`preview`] | `POST /api/goals/preview` |
+//! | [`faults`] | `POST/GET /api/sim/faults` |
 //! | [`gains`] | `GET/PATCH /api/gains`, `GET /api/gains/lqr` |
 //! | [`control`] | `POST /api/stop`, `POST /api/recover` |
 //! | [`ws`] | `GET /api/ws` (stream and commands) |
@@ -24,6 +25,7 @@ pub mod auth;
 pub mod config;
 pub mod control;
 pub mod error;
+pub mod faults;
 pub mod gains;
 pub mod goals;
 pub mod guard;
@@ -118,6 +120,8 @@ pub struct Inner {
     /// `Idempotency-Key` of `POST /api/goals` → the goal it created, and when.
     pub idempotency:
         tokio::sync::Mutex<std::collections::HashMap<String, (u64, std::time::Instant)>>,
+    /// The sensor faults injected (`/api/sim/faults`), oldest first.
+    pub faults: Mutex<Vec<faults::FaultView>>,
     /// The gains in use and their design, replaced whole when the loop has
     /// taken a change.
     pub gains: Mutex<Arc<GainsInUse>>,
@@ -263,6 +267,12 @@ pub fn router(app: AppState) -> Router {
                 .route_layer(auth.clone()),
         )
         .route("/gains/lqr", get(gains::lqr))
+        .route(
+            "/sim/faults",
+            get(faults::list)
+                .post(faults::inject)
+                .route_layer(auth.clone()),
+        )
         .route("/stop", post(control::stop).route_layer(auth.clone()))
         .route("/recover", post(control::recover).route_layer(auth))
         .route("/ws", get(ws::ws))

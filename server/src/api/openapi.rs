@@ -5,7 +5,9 @@ use axum::Json;
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
-use super::{config, control, gains, goals, health, payloads, preview, state, telemetry, ws};
+use super::{
+    config, control, faults, gains, goals, health, payloads, preview, state, telemetry, ws,
+};
 
 struct BearerAuth;
 
@@ -35,6 +37,8 @@ impl Modify for BearerAuth {
         goals::get_one,
         goals::cancel,
         preview::create,
+        faults::inject,
+        faults::list,
         gains::get_gains,
         gains::patch_gains,
         gains::lqr,
@@ -57,6 +61,10 @@ impl Modify for BearerAuth {
         preview::PreviewBody,
         preview::PreviewView,
         preview::PreviewFrom,
+        faults::FaultBody,
+        faults::FaultView,
+        cabletwin_core::estimator::SensorHealth,
+        cabletwin_core::estimator::SensorState,
         crate::control::Action,
         payloads::PayloadView,
         super::error::ErrorBody,

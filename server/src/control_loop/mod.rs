@@ -129,6 +129,13 @@ pub enum Command {
         /// Ok with the controller it replaced (dropped by the caller), or why not.
         reply: oneshot::Sender<Result<Box<Controller>, CommandError>>,
     },
+    /// Inject a sensor fault into the plant (simulated only), starting now.
+    InjectFault {
+        /// The fault; `start_s` is its delay from now.
+        fault: cabletwin_core::faults::SensorFault,
+        /// Its start in the plant's simulated time, or why not.
+        reply: oneshot::Sender<Result<f64, cabletwin_core::faults::FaultError>>,
+    },
     /// A queued goal's path, re-planned off the loop from where the robot
     /// came to rest ([`ReplanRequest`]), or why it cannot be.
     Replanned {
@@ -506,6 +513,9 @@ impl ControlLoop {
                 };
                 let _ = reply.send(r);
             }
+            Command::InjectFault { fault, reply } => {
+                let _ = reply.send(self.plant.inject_fault(fault));
+            }
             Command::Replanned { id, plan } => {
                 if self.replanning.as_ref().is_none_or(|q| q.id != id) {
                     return; // canceled, stopped or faulted meanwhile
@@ -640,6 +650,7 @@ impl ControlLoop {
             saturated: self.saturated,
             deadline_misses: misses,
             payload: self.held.and_then(|i| self.payload_names.get(i).copied()),
+            sensors: self.pilot.sensor_health(),
             estimated_mass: self
                 .pilot
                 .mass_estimate()

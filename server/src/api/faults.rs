@@ -1,0 +1,242 @@
+//! `POST /api/sim/faults`, `GET /api/sim/faults`: sensor faults injected
+//! into the simulated plant, to see the estimator and the controller ride
+//! through them (core's [`cabletwin_core::faults`]). A fault starts when
+//! the control loop takes it; its end is in simulated time.
+
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::Json;
+use serde::Serialize;
+use serde_json::Value;
+use utoipa::ToSchema;
+
+use super::error::{ApiError, ErrorBody};
+use super::json::JsonBody;
+use super::AppState;
+use crate::control_loop::Command;
+use crate::plant::PlantKind;
+use cabletwin_core::faults::{
+    FaultKind, FaultSensor, SensorFault, MAX_DURATION_S, MAX_MAGNITUDE_M,
+};
+
+/// Faults the list keeps at most (the oldest are forgotten beyond).
+pub const FAULT_LIST: usize = 1000;
+
+/// One injected fault as the API shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct FaultView {
+    /// Id, increasing from 1.
+    pub id: u64,
+    /// `tracker` or `encoder`.
+    #[schema(value_type = String)]
+    pub sensor: FaultSensor,
+    /// Which one, from 0.
+    pub index: usize,
+    /// `beam_loss`, `outlier` or `stuck`.
+    #[schema(value_type = String)]
+    pub kind: FaultKind,
+    /// How long, s (0: one sample).
+    pub duration: f64,
+    /// Metres (`outlier`, `stuck`).
+    pub magnitude: f64,
+    /// Simulated time it began, s.
+    pub start: f64,
+    /// Simulated time it ends, s.
+    pub end: f64,
+    /// It acts now.
+    pub active: bool,
+}
+
+/// The body of `POST /api/sim/faults` as the OpenAPI spec describes it.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FaultBody {
+    /// `tracker` or `encoder`.
+    #[schema(pattern = "^(tracker|encoder)$")]
+    sensor: String,
+    /// Which one, from 0 (trackers 0-3, encoders 0-2).
+    #[schema(minimum = 0, maximum = 3)]
+    index: usize,
+    /// `beam_loss`, `outlier` or `stuck`.
+    #[schema(pattern = "^(beam_loss|outlier|stuck)$")]
+    kind: String,
+    /// How long, s (0: one sample; at most 3600).
+    #[schema(minimum = 0.0, maximum = 3600.0)]
+    duration: f64,
+    /// Metres, for `outlier` (the offset) and `stuck` (added to the value it
+    /// sticks at); at most 1 m either way; default 0.
+    #[schema(minimum = -1.0, maximum = 1.0)]
+    magnitude: Option<f64>,
+}
+
+fn invalid(field: &str, message: impl std::fmt::Display) -> ApiError {
+    ApiError::unprocessable("invalid_fault", format!("`{field}`: {message}"))
+}
+
+/// Reads a fault body; every wrong field is a 422 that names it.
+fn read(body: Value) -> Result<SensorFault, ApiError> {
+    let Value::Object(obj) = body else {
+        return Err(ApiError::bad_request(
+            "invalid_body",
+            "a fault is a JSON object: {\"sensor\", \"index\", \"kind\", \"duration\", \"magnitude\"}",
+        ));
+    };
+    if let Some(k) = obj
+        .keys()
+        .find(|k| !["sensor", "index", "kind", "duration", "magnitude"].contains(&k.as_str()))
+    {
+        return Err(ApiError::bad_request(
+            "invalid_body",
+            format!("unknown field `{k}` (sensor, index, kind, duration, magnitude)"),
+        ));
+    }
+    let sensor = match obj.get("sensor").and_then(Value::as_str) {
+        Some("tracker") => FaultSensor::Tracker,
+        Some("encoder") => FaultSensor::Encoder,
+        _ => {
+            return Err(invalid(
+                "sensor",
+                format!(
+                    "must be \"tracker\" or \"encoder\", got {}",
+                    show(obj.get("sensor"))
+                ),
+            ))
+        }
+    };
+    let count = sensor.count();
+    let index = match obj.get("index").and_then(Value::as_u64) {
+        Some(i) if (i as usize) < count => i as usize,
+        _ => {
+            return Err(invalid(
+                "index",
+                format!(
+                    "must be an integer 0 to {}, got {}",
+                    count - 1,
+                    show(obj.get("index"))
+                ),
+            ))
+        }
+    };
+    let kind = match obj.get("kind").and_then(Value::as_str) {
+        Some("beam_loss") => FaultKind::BeamLoss,
+        Some("outlier") => FaultKind::Outlier,
+        Some("stuck") => FaultKind::Stuck,
+        _ => {
+            return Err(invalid(
+                "kind",
+                format!(
+                    "must be \"beam_loss\", \"outlier\" or \"stuck\", got {}",
+                    show(obj.get("kind"))
+                ),
+            ))
+        }
+    };
+    let duration = match obj.get("duration").and_then(Value::as_f64) {
+        Some(d) if d.is_finite() && (0.0..=MAX_DURATION_S).contains(&d) => d,
+        _ => {
+            return Err(invalid(
+                "duration",
+                format!(
+                    "must be a number of seconds in [0, {MAX_DURATION_S}] (0: one sample), got {}",
+                    show(obj.get("duration"))
+                ),
+            ))
+        }
+    };
+    let magnitude = match obj.get("magnitude") {
+        None | Some(Value::Null) => 0.0,
+        Some(v) => match v.as_f64() {
+            Some(m) if m.is_finite() && m.abs() <= MAX_MAGNITUDE_M => m,
+            _ => {
+                return Err(invalid(
+                    "magnitude",
+                    format!("must be a number of metres within ±{MAX_MAGNITUDE_M}, got {v}"),
+                ))
+            }
+        },
+    };
+    Ok(SensorFault {
+        sensor,
+        index,
+        kind,
+        start_s: 0.0,
+        duration_s: duration,
+        magnitude_m: magnitude,
+    })
+}
+
+fn show(v: Option<&Value>) -> String {
+    v.map_or("nothing".into(), Value::to_string)
+}
+
+/// Injects a fault into the simulated plant, starting now.
+#[utoipa::path(post, path = "/api/sim/faults", tag = "robot", request_body = FaultBody,
+    security(("bearer" = [])),
+    responses(
+        (status = 201, description = "injected; it acts from now", body = FaultView),
+        (status = 400, description = "not a JSON object, or an unknown field", body = ErrorBody),
+        (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 409, description = "the plant is hardware, or 64 faults are active or still to come", body = ErrorBody),
+        (status = 413, description = "body over the size limit", body = ErrorBody),
+        (status = 422, description = "an unknown sensor, index or kind, or a duration or magnitude out of range (nothing injected)", body = ErrorBody),
+        (status = 503, description = "the control loop did not answer", body = ErrorBody)))]
+pub async fn inject(
+    State(app): State<AppState>,
+    JsonBody(body): JsonBody<Value>,
+) -> Result<(StatusCode, Json<FaultView>), ApiError> {
+    let fault = read(body)?;
+    if app.inner.plant != PlantKind::Sim {
+        return Err(ApiError::conflict(
+            "not_simulated",
+            "faults are injected into the simulated plant only; this server drives hardware",
+        ));
+    }
+    let start = app
+        .ask(|reply| Command::InjectFault { fault, reply })
+        .await?
+        .map_err(|e| ApiError::conflict("faults_full", e.to_string()))?;
+    let dt = app.inner.config.dt();
+    let mut list = app.inner.faults.lock().map_err(|_| poisoned())?;
+    let id = list.last().map_or(1, |f| f.id + 1);
+    let view = FaultView {
+        id,
+        sensor: fault.sensor,
+        index: fault.index,
+        kind: fault.kind,
+        duration: fault.duration_s,
+        magnitude: fault.magnitude_m,
+        start,
+        end: start + fault.duration_s.max(dt),
+        active: true,
+    };
+    list.push(view.clone());
+    if list.len() > FAULT_LIST {
+        list.remove(0);
+    }
+    Ok((StatusCode::CREATED, Json(view)))
+}
+
+fn poisoned() -> ApiError {
+    ApiError::new(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        "internal",
+        "fault list poisoned",
+    )
+}
+
+/// The faults injected since start (the last 1,000), oldest first, each
+/// with whether it acts now.
+#[utoipa::path(get, path = "/api/sim/faults", tag = "robot",
+    responses((status = 200, description = "every fault injected", body = [FaultView])))]
+pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<FaultView>>, ApiError> {
+    let now = app.snapshot().time;
+    let list = app.inner.faults.lock().map_err(|_| poisoned())?;
+    Ok(Json(
+        list.iter()
+            .map(|f| FaultView {
+                active: now + 1e-9 >= f.start && now < f.end - 1e-9,
+                ..f.clone()
+            })
+            .collect(),
+    ))
+}
