@@ -11,6 +11,13 @@
 //! peer: the fixed `--peer`, or the address the latest command came from.
 //! Without commands the simulation stands still (the drives' brakes hold)
 //! and sensor frames keep going to the last peer, so a server can recover.
+//!
+//! A bad link can be put in between ([`LinkFaults`]: `--loss`, `--reorder`,
+//! `--duplicate`, each a probability per frame and direction): a lost
+//! command leaves the drives on the last forces, a lost sensor frame leaves
+//! the server without a reading that period; a reordered frame is held back
+//! one period and sent (or taken) after the next; a duplicated one is sent
+//! twice.
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
@@ -19,11 +26,40 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
 
 use crate::control::Action;
 use crate::control::{Config, SimPlant};
 use crate::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
 use crate::ticker::Ticker;
+
+/// What the emulated link does to frames, each a probability per frame in
+/// each direction.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LinkFaults {
+    /// The frame is lost.
+    pub loss: f64,
+    /// The frame arrives one period late, after the next.
+    pub reorder: f64,
+    /// The frame arrives twice.
+    pub duplicate: f64,
+}
+
+impl LinkFaults {
+    /// Checks each probability; the error names the flag.
+    pub fn validate(&self) -> Result<(), String> {
+        for (flag, p) in [
+            ("--loss", self.loss),
+            ("--reorder", self.reorder),
+            ("--duplicate", self.duplicate),
+        ] {
+            if !(p.is_finite() && (0.0..=1.0).contains(&p)) {
+                return Err(format!("{flag} {p}: a probability is a number in [0, 1]"));
+            }
+        }
+        Ok(())
+    }
+}
 
 /// Counters of an emulator run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -38,6 +74,12 @@ pub struct EmulatorStats {
     pub bad: u64,
     /// Sensor frames sent.
     pub sent: u64,
+    /// Frames the emulated link lost, held back or sent twice (both ways).
+    pub lost: u64,
+    /// Frames held back one period.
+    pub reordered: u64,
+    /// Frames sent twice.
+    pub duplicated: u64,
 }
 
 /// Options of `cabletwin emulate`.
@@ -49,6 +91,8 @@ pub struct EmulateOptions {
     pub peer: Option<SocketAddr>,
     /// The robot.
     pub config: Config,
+    /// What the link does to the frames.
+    pub link: LinkFaults,
 }
 
 /// A bound emulator.
@@ -86,11 +130,37 @@ impl Emulator {
         let mut time = 0.0;
         let mut stats = EmulatorStats::default();
         let mut buf = [0u8; 256];
+        let link = self.opts.link;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x11_4e);
+        // A command held back by the link, taken next period; a sensor
+        // frame held back, sent after the next.
+        let mut late_command: Option<(usize, SocketAddr, [u8; 256])> = None;
+        let mut late_sensor: Option<[u8; protocol::SENSOR_LEN]> = None;
         while !stop.load(Ordering::Relaxed) {
             ticker.wait();
             stats.periods += 1;
+            let mut held_over = late_command.take();
             loop {
-                match self.socket.recv_from(&mut buf) {
+                let got = match held_over.take() {
+                    Some((n, from, b)) => {
+                        buf = b;
+                        Ok((n, from))
+                    }
+                    None => self.socket.recv_from(&mut buf),
+                };
+                if let Ok((n, from)) = got {
+                    if link.loss > 0.0 && rng.random_bool(link.loss) {
+                        stats.lost += 1;
+                        continue;
+                    }
+                    if late_command.is_none() && link.reorder > 0.0 && rng.random_bool(link.reorder)
+                    {
+                        stats.reordered += 1;
+                        late_command = Some((n, from, buf));
+                        continue;
+                    }
+                }
+                match got {
                     Ok((n, from)) => match protocol::decode(&buf[..n]) {
                         Ok(Frame::Command(c)) => {
                             let new_client = self.opts.peer.is_none() && peer != Some(from);
@@ -142,11 +212,33 @@ impl Emulator {
                     timestamp: time,
                     cable_lengths: m.cable_lengths.into(),
                     tracker_paths: m.tracker_paths,
+                    valid: m.valid,
                     gripper,
                 }
                 .encode();
-                if self.socket.send_to(&frame, to).is_ok() {
-                    stats.sent += 1;
+                let lost = link.loss > 0.0 && rng.random_bool(link.loss);
+                let late = !lost
+                    && late_sensor.is_none()
+                    && link.reorder > 0.0
+                    && rng.random_bool(link.reorder);
+                let twice = link.duplicate > 0.0 && rng.random_bool(link.duplicate);
+                stats.lost += u64::from(lost);
+                if late {
+                    stats.reordered += 1;
+                    late_sensor = Some(frame);
+                } else if !lost {
+                    for _ in 0..(1 + usize::from(twice)) {
+                        if self.socket.send_to(&frame, to).is_ok() {
+                            stats.sent += 1;
+                        }
+                    }
+                    stats.duplicated += u64::from(twice);
+                    // The one held back arrives after this one.
+                    if let Some(old) = late_sensor.take() {
+                        if self.socket.send_to(&old, to).is_ok() {
+                            stats.sent += 1;
+                        }
+                    }
                 }
             }
             if stats.periods.is_multiple_of(5000) {

@@ -12,7 +12,7 @@ use cabletwin::api::auth::Token;
 use cabletwin::api::guard::Guard;
 use cabletwin::api::Access;
 use cabletwin::control::Config;
-use cabletwin::emulate::{EmulateOptions, Emulator};
+use cabletwin::emulate::{EmulateOptions, Emulator, LinkFaults};
 use cabletwin::experiments::{self, ExperimentOptions};
 use cabletwin::rerun_log::{self, RerunSinks, ServePorts};
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
@@ -139,6 +139,15 @@ struct EmulateArgs {
     /// Send sensor frames to this address instead of to the last command's sender.
     #[arg(long, value_name = "ADDR")]
     peer: Option<String>,
+    /// Probability that the link loses a frame, each direction.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    loss: f64,
+    /// Probability that a frame arrives one period late (after the next), each direction.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    reorder: f64,
+    /// Probability that a frame arrives twice, each direction.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    duplicate: f64,
 }
 
 fn resolve(what: &str, addr: &str) -> Result<SocketAddr, String> {
@@ -256,10 +265,17 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         .map(|p| resolve("--peer", p))
         .transpose()
         .map_err(anyhow::Error::msg)?;
+    let link = LinkFaults {
+        loss: a.loss,
+        reorder: a.reorder,
+        duplicate: a.duplicate,
+    };
+    link.validate().map_err(anyhow::Error::msg)?;
     let emu = Emulator::bind(EmulateOptions {
         listen,
         peer,
         config,
+        link,
     })
     .with_context(|| format!("--listen {listen}"))?;
     let addr = emu.local_addr()?;

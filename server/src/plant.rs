@@ -118,6 +118,10 @@ pub trait Plant: Send {
     fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
         None
     }
+    /// The link's counters, for a plant behind one.
+    fn link_stats(&self) -> Option<crate::udp_plant::LinkStats> {
+        None
+    }
     /// Injects a sensor fault starting `fault.start_s` seconds from now
     /// (simulated plant only); returns its start in the plant's time.
     /// Called on an event (`POST /api/sim/faults`), never in a steady tick.

@@ -2,10 +2,12 @@
 //! the control server and a plant (the real robot's drive computer, or
 //! `cabletwin emulate`).
 //!
-//! # Wire format, version 2
+//! # Wire format, version 3
 //!
-//! Version 2 adds the gripper to version 1's frames (8 bytes at the end of
-//! each); a version 1 frame is refused with the version named.
+//! Version 2 added the gripper to version 1's frames (8 bytes at the end of
+//! each); version 3 says in the sensor frame which readings are there (a
+//! byte that was reserved): frames keep their sizes. A frame of another
+//! version is refused with the version named.
 //!
 //! One frame per UDP datagram. All integers and floats are little-endian;
 //! floats are IEEE 754 binary64. Every frame starts with the same 16-byte
@@ -14,7 +16,7 @@
 //! | offset | size | field | value |
 //! | --- | --- | --- | --- |
 //! | 0 | 4 | magic | ASCII `CTWN` (`0x43 0x54 0x57 0x4e`) |
-//! | 4 | 1 | version | `2` |
+//! | 4 | 1 | version | `3` |
 //! | 5 | 1 | kind | `1` = sensor frame, `2` = command frame |
 //! | 6 | 2 | reserved | `0` (a receiver ignores it; a sender writes 0) |
 //! | 8 | 8 | sequence | `u64`, incremented by one per frame by its sender |
@@ -29,7 +31,11 @@
 //! | 80 | 4 | gripper ack: the id of the last gripper request carried out (`u32`, 0: none yet) |
 //! | 84 | 1 | its outcome: `0` done, `1` nothing to grip, `2` already holding, `3` nothing held |
 //! | 85 | 1 | held: index of the payload the gripper holds in the cell's list, `255` none |
-//! | 86 | 2 | reserved, `0` |
+//! | 86 | 1 | valid: bit `i` (0-2) set when encoder `i`'s length is there, bit `3 + j` (3-6) when tracker `j` has its beam; bit 7 `0` |
+//! | 87 | 1 | reserved, `0` |
+//!
+//! A reading whose bit is clear means nothing (it may hold anything, NaN
+//! included); the server's estimator leaves it out (`no_beam` / `missing`).
 //!
 //! **Command frame** (`kind = 2`, server → plant, 48 bytes):
 //!
@@ -50,8 +56,9 @@
 //! # Rules
 //!
 //! - A datagram whose length is not exactly the size of its kind, whose magic,
-//!   version or kind is unknown, or that carries a NaN or an infinity is
-//!   rejected whole ([`DecodeError`]); a receiver never acts on part of a frame.
+//!   version or kind is unknown, or that carries a NaN or an infinity (in a
+//!   reading its valid bit says is there) is rejected whole ([`DecodeError`]);
+//!   a receiver never acts on part of a frame.
 //! - The server sends one command frame per control period. The plant sends one
 //!   sensor frame per control period to the address the latest valid command
 //!   frame came from (or to a fixed peer it was configured with), so the first
@@ -70,11 +77,12 @@
 use thiserror::Error;
 
 use crate::control::ActionError;
+use cabletwin_core::sensors::Validity;
 
 /// The four magic bytes at the start of every frame.
 pub const MAGIC: [u8; 4] = *b"CTWN";
 /// The protocol version this module speaks.
-pub const VERSION: u8 = 2;
+pub const VERSION: u8 = 3;
 /// Size of the common header.
 pub const HEADER_LEN: usize = 16;
 /// Size of a sensor frame.
@@ -164,8 +172,30 @@ pub struct SensorFrame {
     pub cable_lengths: [f64; 3],
     /// Laser tracker beam path lengths, metres.
     pub tracker_paths: [f64; 4],
+    /// Which readings are there.
+    pub valid: Validity,
     /// The gripper.
     pub gripper: GripperState,
+}
+
+/// The valid byte of a sensor frame.
+pub fn valid_bits(v: &Validity) -> u8 {
+    let mut b = 0u8;
+    for (i, ok) in v.cables.iter().enumerate() {
+        b |= u8::from(*ok) << i;
+    }
+    for (j, ok) in v.trackers.iter().enumerate() {
+        b |= u8::from(*ok) << (3 + j);
+    }
+    b
+}
+
+/// The readings a valid byte says are there.
+pub fn validity(b: u8) -> Validity {
+    Validity {
+        cables: [0, 1, 2].map(|i| b & (1 << i) != 0),
+        trackers: [0, 1, 2, 3].map(|j| b & (1 << (3 + j)) != 0),
+    }
 }
 
 /// Server → plant: the cable forces to apply from now on.
@@ -285,6 +315,7 @@ impl SensorFrame {
             GripOutcome::NothingHeld => 3,
         };
         out[85] = g.held.unwrap_or(NONE);
+        out[86] = valid_bits(&self.valid);
         out
     }
 }
@@ -353,14 +384,29 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
                 "tracker_paths[2]",
                 "tracker_paths[3]",
             ];
+            if bytes[86] & 0x80 != 0 {
+                return Err(DecodeError::BadValue {
+                    field: "valid",
+                    value: bytes[86],
+                });
+            }
+            let valid = validity(bytes[86]);
             let timestamp = get_f64(bytes, 16, "timestamp")?;
+            // A reading that is not there may hold anything: read as 0.
+            let reading = |offset: usize, field, there: bool| {
+                if there {
+                    get_f64(bytes, offset, field)
+                } else {
+                    Ok(0.0)
+                }
+            };
             let mut cable_lengths = [0.0; 3];
             for (i, l) in cable_lengths.iter_mut().enumerate() {
-                *l = get_f64(bytes, 24 + 8 * i, LENGTHS[i])?;
+                *l = reading(24 + 8 * i, LENGTHS[i], valid.cables[i])?;
             }
             let mut tracker_paths = [0.0; 4];
             for (i, d) in tracker_paths.iter_mut().enumerate() {
-                *d = get_f64(bytes, 48 + 8 * i, PATHS[i])?;
+                *d = reading(48 + 8 * i, PATHS[i], valid.trackers[i])?;
             }
             let outcome = match bytes[84] {
                 0 => GripOutcome::Done,
@@ -379,6 +425,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
                 timestamp,
                 cable_lengths,
                 tracker_paths,
+                valid,
                 gripper: GripperState {
                     ack: get_u32(bytes, 80),
                     outcome,
@@ -444,6 +491,7 @@ mod tests {
             timestamp: 1.5,
             cable_lengths: [1.0, 1.25, -0.5],
             tracker_paths: [2.0, 2.5, 3.0, 3.5],
+            valid: Validity::ALL,
             gripper: GripperState {
                 ack: 0x0a0b_0c0d,
                 outcome: GripOutcome::NothingHeld,
@@ -457,8 +505,8 @@ mod tests {
         let bytes = sensor().encode();
         assert_eq!(bytes.len(), 88);
         assert_eq!(&bytes[0..4], b"CTWN");
-        assert_eq!(bytes[4], 2);
-        assert_eq!(&bytes[80..88], &[0x0d, 0x0c, 0x0b, 0x0a, 3, 2, 0, 0]);
+        assert_eq!(bytes[4], 3);
+        assert_eq!(&bytes[80..88], &[0x0d, 0x0c, 0x0b, 0x0a, 3, 2, 0x7f, 0]);
         assert_eq!(bytes[5], 1);
         assert_eq!(&bytes[8..16], &[8, 7, 6, 5, 4, 3, 2, 1]);
         // 1.5 = 0x3FF8_0000_0000_0000
@@ -493,11 +541,22 @@ mod tests {
         let mut b = good;
         b[0] = b'X';
         assert!(matches!(decode(&b), Err(DecodeError::BadMagic { .. })));
+        for old in [1, 2] {
+            let mut b = good;
+            b[4] = old;
+            assert_eq!(
+                decode(&b),
+                Err(DecodeError::UnsupportedVersion { found: old })
+            );
+        }
         let mut b = good;
-        b[4] = 1;
+        b[86] = 0x80;
         assert_eq!(
             decode(&b),
-            Err(DecodeError::UnsupportedVersion { found: 1 })
+            Err(DecodeError::BadValue {
+                field: "valid",
+                value: 0x80
+            })
         );
         let mut b = good;
         b[84] = 7;
@@ -602,8 +661,28 @@ mod tests {
         fn finite_sensor_frames_round_trip(seq in any::<u64>(), t in -1e9f64..1e9,
             l in proptest::array::uniform3(-1e3f64..1e3), d in proptest::array::uniform4(-1e3f64..1e3)) {
             let gripper = GripperState { ack: seq as u32, outcome: GripOutcome::AlreadyHolding, held: (seq % 3 == 0).then_some((seq % 200) as u8) };
-            let f = SensorFrame { sequence: seq, timestamp: t, cable_lengths: l, tracker_paths: d, gripper };
+            let f = SensorFrame { sequence: seq, timestamp: t, cable_lengths: l, tracker_paths: d, valid: Validity::ALL, gripper };
             prop_assert_eq!(decode(&f.encode()), Ok(Frame::Sensor(f)));
+        }
+
+        /// A reading its valid bit says is missing may hold anything, NaN
+        /// included: the frame is taken, the reading read as 0, the bits kept.
+        #[test]
+        fn missing_readings_may_hold_anything(bits in 0u8..0x80, junk in any::<u64>()) {
+            let mut f = sensor();
+            f.valid = validity(bits);
+            let mut b = f.encode();
+            for (i, there) in f.valid.cables.iter().enumerate() {
+                if !there { b[24 + 8 * i..32 + 8 * i].copy_from_slice(&f64::NAN.to_le_bytes()); }
+            }
+            for (j, there) in f.valid.trackers.iter().enumerate() {
+                if !there { b[48 + 8 * j..56 + 8 * j].copy_from_slice(&junk.to_le_bytes()); }
+            }
+            let Ok(Frame::Sensor(g)) = decode(&b) else { panic!("refused {bits:#x}") };
+            prop_assert_eq!(g.valid, f.valid);
+            prop_assert_eq!(valid_bits(&g.valid), bits);
+            for i in 0..3 { if !f.valid.cables[i] { prop_assert_eq!(g.cable_lengths[i], 0.0); } else { prop_assert_eq!(g.cable_lengths[i], f.cable_lengths[i]); } }
+            for j in 0..4 { if !f.valid.trackers[j] { prop_assert_eq!(g.tracker_paths[j], 0.0); } }
         }
     }
 }

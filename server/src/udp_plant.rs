@@ -19,15 +19,21 @@ use crate::plant::{Gripped, Plant, PlantError, PlantKind, PlantState};
 use crate::protocol::{self, CommandFrame, Frame, GripRequest, SensorFrame};
 use nalgebra::Vector3;
 
-/// Counters of the UDP link.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// Counters of the UDP link (`GET /api/timing`'s `link`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 pub struct LinkStats {
     /// Valid sensor frames accepted.
     pub frames_ok: u64,
     /// Datagrams that failed to decode, or were not sensor frames.
     pub frames_bad: u64,
-    /// Valid sensor frames dropped as older than one already accepted.
+    /// Valid sensor frames dropped as not newer than one already accepted
+    /// (late, reordered or repeated).
     pub frames_stale: u64,
+    /// Sensor frames never seen: the gaps in the accepted sequence numbers.
+    pub frames_missed: u64,
+    /// Control periods without a new sensor frame (the estimator ran on
+    /// its prediction).
+    pub periods_without_frame: u64,
     /// Command frames sent.
     pub commands_sent: u64,
     /// Send errors (e.g. nobody listening).
@@ -98,6 +104,9 @@ impl UdpPlant {
                 Ok(n) => match protocol::decode(&self.buf[..n]) {
                     Ok(Frame::Sensor(f)) => {
                         if protocol::is_newer(self.last_seq, f.sequence) {
+                            if let Some(last) = self.last_seq.filter(|&l| f.sequence > l) {
+                                self.stats.frames_missed += f.sequence - last - 1;
+                            }
                             self.last_seq = Some(f.sequence);
                             self.last = Some(f);
                             self.stats.frames_ok += 1;
@@ -127,25 +136,28 @@ fn check(f: &SensorFrame) -> Result<Measurement, PlantError> {
         "tracker_paths[3]",
     ];
     for (i, l) in f.cable_lengths.iter().enumerate() {
-        if *l <= 0.0 {
+        if f.valid.cables[i] && *l <= 0.0 {
             return Err(PlantError::BadData { field: L[i] });
         }
     }
     for (i, d) in f.tracker_paths.iter().enumerate() {
-        if *d <= 0.0 {
+        if f.valid.trackers[i] && *d <= 0.0 {
             return Err(PlantError::BadData { field: D[i] });
         }
     }
     Ok(Measurement {
         cable_lengths: Vector3::from(f.cable_lengths),
         tracker_paths: f.tracker_paths,
-        valid: cabletwin_core::sensors::Validity::ALL,
+        valid: f.valid,
     })
 }
 
 impl Plant for UdpPlant {
     fn kind(&self) -> PlantKind {
         PlantKind::Udp
+    }
+    fn link_stats(&self) -> Option<LinkStats> {
+        Some(self.stats)
     }
 
     fn state(&self) -> PlantState {
@@ -174,10 +186,13 @@ impl Plant for UdpPlant {
             // No new frame this period (lost or late on the link): the
             // estimator runs on its prediction rather than on the old
             // readings again.
-            Ok(m) if !fresh && self.state == PlantState::Active => Ok(Measurement {
-                valid: cabletwin_core::sensors::Validity::NONE,
-                ..m
-            }),
+            Ok(m) if !fresh && self.state == PlantState::Active => {
+                self.stats.periods_without_frame += 1;
+                Ok(Measurement {
+                    valid: cabletwin_core::sensors::Validity::NONE,
+                    ..m
+                })
+            }
             Ok(m) => {
                 if self.state == PlantState::Inactive {
                     self.state = PlantState::Active;
@@ -288,6 +303,7 @@ mod tests {
             timestamp: seq as f64 * 1e-3,
             cable_lengths: [l0, 1.2, 1.3],
             tracker_paths: [2.0, 2.1, 2.2, 2.3],
+            valid: cabletwin_core::sensors::Validity::ALL,
             gripper: protocol::GripperState::default(),
         }
         .encode()
@@ -328,6 +344,7 @@ mod tests {
                 timestamp: 0.0,
                 cable_lengths: [1.0, 1.2, 1.3],
                 tracker_paths: [2.0, 2.1, 2.2, 2.3],
+                valid: cabletwin_core::sensors::Validity::ALL,
                 gripper: protocol::GripperState { ack, outcome, held },
             }
             .encode()

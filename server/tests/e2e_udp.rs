@@ -141,3 +141,60 @@ async fn a_payload_is_picked_and_placed_over_udp() {
     assert_eq!(a["held"], false, "{cell}");
     assert!(dist(vec3(&a["position"]), to) < 1e-3, "{cell}");
 }
+
+/// Over a link that loses, reorders and repeats frames (5 %, 2 %, 2 % each
+/// way), a goal still succeeds, the server never faults, and the counters
+/// say what the link did.
+#[tokio::test]
+async fn a_lossy_link_is_ridden_through_and_counted() {
+    let emu = start_emulator(
+        BIN,
+        "127.0.0.1:0",
+        &["--loss", "0.05", "--reorder", "0.02", "--duplicate", "0.02"],
+    );
+    let s = start_server(BIN, &["--plant", &format!("udp://{}", emu.addr)]).await;
+    let st = s
+        .wait_for("/api/state", Duration::from_secs(10), |v| {
+            v["time"].as_f64().unwrap() > 0.3
+        })
+        .await;
+    assert_eq!(st["mode"], "holding", "{st}");
+    let here = vec3(&st["reference"]);
+    let (code, g) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [here[0] + 0.05, here[1], here[2]], "duration": 1.0, "tolerance": 5e-4}),
+        )
+        .await;
+    assert_eq!(code, 201, "{g}");
+    let id = g["id"].as_u64().unwrap();
+    let (_, done) = s.get(&format!("/api/goals/{id}?wait=30")).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_ne!(s.state().await["mode"], "fault");
+    let t = s
+        .wait_for("/api/timing", Duration::from_secs(5), |t| {
+            t["link"]["periods_without_frame"].as_u64().unwrap_or(0) > 0
+        })
+        .await;
+    let link = &t["link"];
+    for k in [
+        "frames_ok",
+        "frames_stale",
+        "frames_missed",
+        "periods_without_frame",
+    ] {
+        assert!(link[k].as_u64().unwrap() > 0, "{k}: {link}");
+    }
+}
+
+/// Bad link probabilities are refused with the flag named.
+#[test]
+fn emulate_refuses_a_probability_out_of_range() {
+    let out = std::process::Command::new(BIN)
+        .args(["emulate", "--listen", "127.0.0.1:0", "--loss", "1.5"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--loss 1.5"), "{err}");
+}

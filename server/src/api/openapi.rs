@@ -63,6 +63,7 @@ impl Modify for BearerAuth {
         preview::PreviewFrom,
         faults::FaultBody,
         faults::FaultView,
+        crate::udp_plant::LinkStats,
         cabletwin_core::estimator::SensorHealth,
         cabletwin_core::estimator::SensorState,
         crate::control::Action,

@@ -32,6 +32,10 @@ pub struct Timing {
     /// controller, publishing), µs: a slow tick shows here, a late wake-up in
     /// `jitter_us`.
     pub tick_us: Percentiles,
+    /// The UDP link's counters (null on the simulated plant): frames
+    /// accepted, bad, stale (late, reordered, repeated), missed (sequence
+    /// gaps), periods without a new frame, commands sent, send errors.
+    pub link: Option<crate::udp_plant::LinkStats>,
 }
 
 /// Percentiles of a histogram.
@@ -79,5 +83,6 @@ pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
         telemetry_dropped: t.telemetry_dropped,
         jitter_us: pct(&t.jitter_us),
         tick_us: pct(&t.tick_us),
+        link: t.link,
     })
 }

@@ -191,6 +191,8 @@ pub struct TimingStats {
     pub control_ticks: u64,
     /// Telemetry samples dropped because the collector was behind.
     pub telemetry_dropped: u64,
+    /// The UDP link's counters (hardware plant only).
+    pub link: Option<crate::udp_plant::LinkStats>,
 }
 
 /// What the loop shares with the rest of the server.
@@ -215,6 +217,7 @@ impl LoopShared {
                 wall_ticks: 0,
                 control_ticks: 0,
                 telemetry_dropped: 0,
+                link: None,
             }),
             deadline_misses: AtomicU64::new(0),
         }
@@ -381,6 +384,7 @@ impl ControlLoop {
                     t.wall_ticks = wall_ticks;
                     t.control_ticks = self.ticks;
                     t.telemetry_dropped = self.telemetry_dropped;
+                    t.link = self.plant.link_stats();
                     merged_misses = ticker.misses;
                 }
             }
