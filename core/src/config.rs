@@ -51,6 +51,11 @@ pub struct SensorNoise {
     pub force_lag_s: f64,
     /// Measurement delay in control periods.
     pub delay_periods: u32,
+    /// The laser trackers measure with interferometers, which lose their
+    /// count when the beam is interrupted: a tracker whose beam returns is
+    /// re-referenced by the estimator. False (the default): absolute
+    /// distance meters, whose readings are good as soon as the beam is back.
+    pub tracker_interferometer: bool,
 }
 
 impl Default for SensorNoise {
@@ -60,6 +65,7 @@ impl Default for SensorNoise {
             cable_sigma_m: 10e-6,
             force_lag_s: 0.005,
             delay_periods: 1,
+            tracker_interferometer: false,
         }
     }
 }
@@ -296,6 +302,7 @@ impl Config {
                 cable_sigma_m: 0.0,
                 force_lag_s: 0.0,
                 delay_periods: 0,
+                tracker_interferometer: self.sensors.tracker_interferometer,
             },
             _ => self.sensors,
         }

@@ -44,7 +44,9 @@ impl FaultSensor {
 #[serde(rename_all = "snake_case")]
 pub enum FaultKind {
     /// No reading (a tracker's beam is interrupted; an encoder that does
-    /// not answer).
+    /// not answer); with a `magnitude`, the sensor comes back off by it for
+    /// good (an interferometer that lost its count and must be
+    /// re-referenced).
     BeamLoss,
     /// The reading is off by `magnitude` metres.
     Outlier,
@@ -197,6 +199,14 @@ impl FaultSchedule {
         for k in 0..self.len {
             let Some(f) = self.faults[k] else { continue };
             if !f.active(t, dt) {
+                // An interferometer that lost its count comes back off by
+                // the beam loss's magnitude, for good.
+                if f.kind == FaultKind::BeamLoss && f.magnitude_m != 0.0 && t >= f.start_s {
+                    match f.sensor {
+                        FaultSensor::Tracker => m.tracker_paths[f.index] += f.magnitude_m,
+                        FaultSensor::Encoder => m.cable_lengths[f.index] += f.magnitude_m,
+                    }
+                }
                 continue;
             }
             let (value, valid) = match f.sensor {
@@ -222,6 +232,8 @@ impl FaultSchedule {
 
 /// The rows of the `faults` experiment (docs/experiments.md): the
 /// `headline` move under each fault, the fault beginning 1 s into the move.
+/// The rows named `IFM: ...` run with interferometer trackers
+/// ([`crate::config::SensorNoise::tracker_interferometer`], [`for_row`]).
 pub fn experiment_rows(cfg: &Config) -> Vec<(&'static str, Perturbation)> {
     let sc = MoveScenario::headline();
     let start_s = sc.hold_before + 1.0;
@@ -249,6 +261,24 @@ pub fn experiment_rows(cfg: &Config) -> Vec<(&'static str, Perturbation)> {
             faults((0..4).map(|i| beam(i, 2.0)).collect()),
         ),
         (
+            "IFM: one beam lost 2 s",
+            faults(vec![SensorFault {
+                magnitude_m: 0.003,
+                ..beam(0, 2.0)
+            }]),
+        ),
+        (
+            "IFM: all beams lost 2 s",
+            faults(
+                (0..4)
+                    .map(|i| SensorFault {
+                        magnitude_m: 0.001 * (i as f64 + 1.0) * if i % 2 == 0 { 1.0 } else { -1.0 },
+                        ..beam(i, 2.0)
+                    })
+                    .collect(),
+            ),
+        ),
+        (
             "outlier 5 mm, one sample",
             faults(vec![SensorFault {
                 kind: FaultKind::Outlier,
@@ -274,6 +304,14 @@ pub fn experiment_rows(cfg: &Config) -> Vec<(&'static str, Perturbation)> {
             },
         ),
     ]
+}
+
+/// The robot of a row: `cfg`, with interferometer trackers for the
+/// `IFM: ...` rows (each beam comes back off by its fault's magnitude).
+pub fn for_row(cfg: &Config, name: &str) -> Config {
+    let mut c = cfg.clone();
+    c.sensors.tracker_interferometer = name.starts_with("IFM:");
+    c
 }
 
 /// One row of the `faults` experiment.
@@ -326,6 +364,7 @@ fn estimates(cfg: &Config, p: &Perturbation) -> Result<Estimates, String> {
 /// Runs one row: the `headline` move with the controller of `cfg` under
 /// `p`, beside the same run without faults.
 pub fn run_row(cfg: &Config, name: &str, p: &Perturbation) -> Result<FaultRow, String> {
+    let cfg = &for_row(cfg, name);
     let (_, free, _) = estimates(cfg, &Perturbation::default())?;
     let (run, ticks, degraded_ticks) = estimates(cfg, p)?;
     let dt = cfg.dt();
@@ -414,9 +453,15 @@ mod tests {
         later.cable_lengths[1] = 2.5;
         s.apply(1.2, 0.001, &mut later);
         assert_eq!(later.cable_lengths[1], 2.005);
-        let mut after = m();
-        s.apply(1.5, 0.001, &mut after);
-        assert_eq!(after, m());
+        // After: only the tracker whose beam was lost is off, by its
+        // magnitude (an interferometer that lost its count), for good.
+        for t in [1.5, 100.0] {
+            let mut after = m();
+            s.apply(t, 0.001, &mut after);
+            let mut want = m();
+            want.tracker_paths[2] += 0.005;
+            assert_eq!(after, want);
+        }
     }
 
     #[test]
@@ -524,6 +569,29 @@ mod tests {
                     "all beams lost 2 s" => {
                         assert!(est < 2e-3, "{controller} {}: {est}", r.name);
                         assert!(r.recovery_s.unwrap() <= 1.0);
+                    }
+                    // Interferometers come back off by millimetres: re-referenced
+                    // without a jump; after all four, the reference comes from
+                    // the model and is refined at rest within seconds.
+                    "IFM: one beam lost 2 s" => {
+                        assert!(
+                            est < 3e-4 && r.recovery_s.unwrap() <= 1.0,
+                            "{controller} {r:?}"
+                        );
+                        assert!(
+                            m.static_rmse_m <= 1.2 * free.static_rmse_m,
+                            "{controller} {r:?}"
+                        );
+                    }
+                    "IFM: all beams lost 2 s" => {
+                        assert!(
+                            est < 2e-3 && r.recovery_s.unwrap() <= 5.0,
+                            "{controller} {r:?}"
+                        );
+                        assert!(
+                            m.static_rmse_m <= 3.0 * free.static_rmse_m,
+                            "{controller} {r:?}"
+                        );
                     }
                     "outlier 5 mm, one sample" => {
                         assert!(r.max_estimate_shift_m < 50e-6, "{controller}: {r:?}");

@@ -207,14 +207,17 @@ impl Controller {
             )
         })?;
         let sensors = cfg.effective_sensors();
-        let est_params = EstimatorParams::new(
-            cfg.pulley_vectors(),
-            cfg.tracker_vectors(),
-            cfg.l,
-            cfg.g,
-            sensors.cable_sigma_m,
-            sensors.tracker_sigma_m,
-        );
+        let est_params = EstimatorParams {
+            rereference_trackers: sensors.tracker_interferometer,
+            ..EstimatorParams::new(
+                cfg.pulley_vectors(),
+                cfg.tracker_vectors(),
+                cfg.l,
+                cfg.g,
+                sensors.cable_sigma_m,
+                sensors.tracker_sigma_m,
+            )
+        };
         let estimator = StateEstimator::new(
             est_params,
             cfg.start_connection_point(),

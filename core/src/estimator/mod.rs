@@ -100,7 +100,7 @@
 use nalgebra::Vector3;
 
 use crate::geometry::CableGeometry;
-use crate::sensors::{default_trackers, Measurement};
+use crate::sensors::{default_trackers, Measurement, Validity};
 
 /// Smallest determinant of `M = Σ n_j n_jᵀ` (the Gram matrix of the unit
 /// range directions) for which a filter accepts a fix: below it the anchors
@@ -186,6 +186,9 @@ pub enum SensorState {
     Missing,
     /// Refused as an outlier (innovation test; a stuck encoder in motion).
     Rejected,
+    /// A tracker whose beam is back, its path length being re-referenced
+    /// before it is used again (interferometers only).
+    Rejoining,
 }
 
 /// Which sensors the estimate of a period rests on.
@@ -248,6 +251,9 @@ pub struct EstimatorParams {
     /// ([`pendulum_reflector_acceleration`]); if false it gets the same
     /// acceleration hint as the connection point.
     pub pendulum_prediction: bool,
+    /// Re-reference a tracker whose beam returns (interferometers, which
+    /// count from wherever they re-acquire the reflector); default false.
+    pub rereference_trackers: bool,
 }
 
 impl EstimatorParams {
@@ -275,6 +281,7 @@ impl EstimatorParams {
             accel_psd_reflector: 1e-5,
             initial_velocity_sigma: 0.05,
             pendulum_prediction: true,
+            rereference_trackers: false,
         }
     }
 
@@ -367,6 +374,19 @@ pub struct StateEstimator {
     /// The reflector's velocity of the last period with a tracker fix, and
     /// its acceleration low-passed over [`ACCEL_TAU_S`].
     reflector_accel: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// Each tracker's path-length reference: subtracted from its readings,
+    /// set when its beam returns (an interferometer counts from wherever
+    /// it re-acquires the reflector).
+    tracker_offset: [f64; 4],
+    /// Each tracker had its beam last period.
+    tracker_had_beam: [bool; 4],
+    /// Periods each returning tracker still averages its reference.
+    rejoin_left: [u32; 4],
+    /// Trackers referenced to the prediction alone (more than one beam was
+    /// lost), refined at rest.
+    blind: [bool; 4],
+    /// How long each blind reference has been refined at rest, s.
+    blind_rest_s: [f64; 4],
     /// The last readings, and for how many periods each has not changed.
     last_readings: Option<Measurement>,
     repeats_c: [u32; 3],
@@ -384,6 +404,14 @@ pub const STUCK_PERIODS: u32 = 3;
 
 /// The range rate (m/s) above which a repeating reading counts as stuck.
 pub const STUCK_RATE: f64 = 1e-3;
+
+/// Readings a returning interferometer's reference is averaged over while
+/// three other trackers fix the reflector.
+pub const REJOIN_PERIODS: u32 = 500;
+
+/// Time constant with which a blind tracker reference (see
+/// `StateEstimator::rejoin`) converges at rest, s.
+pub const REREF_TAU_S: f64 = 1.0;
 
 /// Time constant of the reflector acceleration a missing encoder's
 /// stand-in is made from, s.
@@ -414,6 +442,11 @@ impl StateEstimator {
             last: None,
             health: SensorHealth::ALL_OK,
             reflector_accel: None,
+            tracker_offset: [0.0; 4],
+            tracker_had_beam: [true; 4],
+            rejoin_left: [0; 4],
+            blind: [false; 4],
+            blind_rest_s: [0.0; 4],
             last_readings: None,
             repeats_c: [0; 3],
             repeats_t: [0; 4],
@@ -451,6 +484,7 @@ impl StateEstimator {
         check_measurement(m)?;
         check_step(acc_hint, dt)?;
         let mut health = SensorHealth::ALL_OK;
+        let mut offsets = self.tracker_offset;
         let (cable, tracker) = if self.last.is_none() {
             if !m.valid.all() {
                 return Err(EstimatorError::Degenerate(
@@ -477,6 +511,13 @@ impl StateEstimator {
             cable.predict_checked(acc_hint, dt);
             tracker.predict_checked(&a2, dt);
             let lengths: [f64; 3] = m.cable_lengths.into();
+            // An interferometer whose beam returns counts from wherever it
+            // re-acquired the reflector: it is re-referenced (`rejoin`).
+            let mut paths = m.tracker_paths;
+            let mut rejoining = [false; 4];
+            if self.params.rereference_trackers {
+                rejoining = self.rejoin(&tracker, &cable, m, dt, &mut offsets, &mut paths);
+            }
             let (repeats_c, repeats_t) = self.count_repeats(m);
             stuck(&cable, &repeats_c, &mut self.stuck_c);
             stuck(&tracker, &repeats_t, &mut self.stuck_t);
@@ -487,17 +528,21 @@ impl StateEstimator {
                 &self.stuck_c,
                 SensorState::Missing,
             );
-            let (trackers, used_t) = screen(
+            let (mut trackers, mut used_t) = screen(
                 &tracker,
-                &m.tracker_paths,
+                &paths,
                 m.valid.trackers,
                 &self.stuck_t,
                 SensorState::NoBeam,
             );
+            for j in (0..4).filter(|&j| rejoining[j]) {
+                trackers[j] = SensorState::Rejoining;
+                used_t[j] = false;
+            }
             cable.update_rows(&lengths, &used_c)?;
             let n_t = used_t.iter().filter(|&&u| u).count();
             if n_t >= 3 {
-                tracker.update_rows(&m.tracker_paths, &used_t)?;
+                tracker.update_rows(&paths, &used_t)?;
                 self.track_reflector_acceleration(&tracker.velocity(), dt);
                 if used_c.iter().filter(|&&u| u).count() < 3 {
                     self.connection_point_from_rod(&mut cable, &used_c, &tracker.position())?;
@@ -537,6 +582,12 @@ impl StateEstimator {
         self.tracker = tracker;
         self.last = Some(est);
         self.health = health;
+        self.tracker_offset = offsets;
+        // A period without any reading is a frame lost on the link, not
+        // every beam broken at once: the counts are intact.
+        if m.valid != Validity::NONE {
+            self.tracker_had_beam = m.valid.trackers;
+        }
         self.last_readings = Some(*m);
         Ok(est)
     }
@@ -559,6 +610,77 @@ impl StateEstimator {
             }
         }
         (self.repeats_c, self.repeats_t)
+    }
+
+    /// Re-references the trackers whose beam is back: the first reading
+    /// sets the path length's reference where the prediction puts the
+    /// reflector; while three other trackers fix it, the reference is the
+    /// mean of [`REJOIN_PERIODS`] readings against the estimate and the
+    /// tracker is not used (`Rejoining`), so no jump and no bias comes in.
+    /// Without three others (more than one beam was lost) the trackers are
+    /// used at once, referenced to the prediction ("blind"), and their
+    /// references are refined whenever the robot is at rest against the
+    /// only absolute reference left: the connection point the cables fix,
+    /// with the rod hanging straight down ([`REREF_TAU_S`]). Returns which
+    /// are rejoining; `offsets` and `paths` (the readings less their
+    /// reference) are updated.
+    fn rejoin(
+        &mut self,
+        tracker: &TrackerEkf,
+        cable: &CableEkf,
+        m: &Measurement,
+        dt: f64,
+        offsets: &mut [f64; 4],
+        paths: &mut [f64; 4],
+    ) -> [bool; 4] {
+        let back: [bool; 4] =
+            [0, 1, 2, 3].map(|j| m.valid.trackers[j] && !self.tracker_had_beam[j]);
+        for j in (0..4).filter(|&j| back[j]) {
+            offsets[j] = paths[j] - (tracker.position() - self.params.trackers[j]).norm();
+            self.rejoin_left[j] = REJOIN_PERIODS;
+        }
+        let good = |k: usize, left: &[u32; 4]| m.valid.trackers[k] && left[k] == 0;
+        let left = self.rejoin_left;
+        let mut rejoining = [false; 4];
+        for j in (0..4).filter(|&j| m.valid.trackers[j]) {
+            let predicted = (tracker.position() - self.params.trackers[j]).norm();
+            if left[j] > 0 {
+                let others = (0..4).filter(|&k| k != j && good(k, &left)).count();
+                if others >= 3 {
+                    let n = f64::from(REJOIN_PERIODS - left[j] + 1);
+                    offsets[j] += (paths[j] - predicted - offsets[j]) / n;
+                    rejoining[j] = true;
+                    self.rejoin_left[j] -= 1;
+                } else {
+                    self.rejoin_left[j] = 0;
+                    self.blind[j] = true;
+                }
+            }
+        }
+        // Blind references, refined at rest against the cables and the rod.
+        let (r1, r2, v2) = (cable.position(), tracker.position(), tracker.velocity());
+        // At rest: the reflector still (its filter's velocity; the cable
+        // filter's is noisier) and hanging within 0.2 mm of plumb.
+        let at_rest = v2.norm() < 2e-3 && (r2 - r1).xy().norm() < 2e-4;
+        if at_rest {
+            let hanging = r1 - Vector3::z() * self.params.rod_length;
+            let k = (dt / REREF_TAU_S).min(1.0);
+            let blind = self.blind;
+            for j in (0..4).filter(|&j| blind[j] && m.valid.trackers[j]) {
+                let expected = (hanging - self.params.trackers[j]).norm();
+                offsets[j] += (paths[j] - offsets[j] - expected) * k;
+                // Converged after five time constants at rest.
+                self.blind_rest_s[j] += dt;
+                if self.blind_rest_s[j] >= 5.0 * REREF_TAU_S {
+                    self.blind[j] = false;
+                    self.blind_rest_s[j] = 0.0;
+                }
+            }
+        }
+        for j in (0..4).filter(|&j| m.valid.trackers[j]) {
+            paths[j] -= offsets[j];
+        }
+        rejoining
     }
 
     /// Low-passes the reflector's acceleration from its filter's velocity.
