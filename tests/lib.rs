@@ -283,3 +283,40 @@ pub fn temp_dir(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&d).expect("temp dir");
     d
 }
+
+/// A WebSocket client of the server.
+pub type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// Opens a WebSocket to `url`.
+pub async fn connect(url: &str) -> Ws {
+    tokio_tungstenite::connect_async(url)
+        .await
+        .expect("connect")
+        .0
+}
+
+/// Sends a command frame and waits (20 s at most) for the reply with its
+/// `seq`, skipping the state frames in between.
+pub async fn call(ws: &mut Ws, cmd: Value) -> Value {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let seq = cmd["seq"].clone();
+    ws.send(Message::Text(cmd.to_string().into()))
+        .await
+        .unwrap();
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        let msg = tokio::time::timeout_at(until.into(), ws.next())
+            .await
+            .expect("reply in time")
+            .unwrap()
+            .unwrap();
+        if let Message::Text(t) = msg {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v.get("reply_to") == Some(&seq) {
+                return v;
+            }
+        }
+    }
+}

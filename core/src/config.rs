@@ -280,6 +280,16 @@ impl Config {
         1.0 / self.control_rate_hz
     }
 
+    /// This config running controller `name` with its gains (one set of
+    /// gains serves every controller; the config's `controller` and the
+    /// gains' name it together).
+    pub fn with_controller(&self, name: &str) -> Self {
+        let mut c = self.clone();
+        c.controller = name.to_string();
+        c.gains.controller = name.to_string();
+        c
+    }
+
     /// Total mass carried by the cables, kg.
     pub fn total_mass(&self) -> f64 {
         self.m1 + self.m2

@@ -542,14 +542,7 @@ mod tests {
     #[test]
     fn the_cell_rides_through_every_fault_of_the_experiment() {
         for controller in ["el_lqr", "flat"] {
-            let cfg = Config {
-                controller: controller.into(),
-                gains: crate::control::gains::Gains {
-                    controller: controller.into(),
-                    ..Config::default().gains
-                },
-                ..Config::default()
-            };
+            let cfg = Config::default().with_controller(controller);
             let rows: Vec<FaultRow> = experiment_rows(&cfg)
                 .iter()
                 .map(|(name, p)| run_row(&cfg, name, p).unwrap())

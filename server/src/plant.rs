@@ -138,6 +138,8 @@ pub trait Plant: Send {
 /// control period of simulated time.
 pub struct SimPlantAdapter {
     sim: SimPlant,
+    /// To put a simulation that diverged back at its start on recovery.
+    config: Config,
     state: PlantState,
     /// The outcome of the last gripper request, until collected.
     gripper: Option<Result<Gripped, ActionError>>,
@@ -148,6 +150,7 @@ impl SimPlantAdapter {
     pub fn new(config: &Config) -> Self {
         Self {
             sim: SimPlant::new(config),
+            config: config.clone(),
             state: PlantState::Active,
             gripper: None,
         }
@@ -178,6 +181,14 @@ impl Plant for SimPlantAdapter {
         })
     }
     fn reset_fault(&mut self) -> bool {
+        // A simulated robot that flew off (the loop diverged before the
+        // fault) is put back at rest at its start, without its faults.
+        let t = self.sim.truth();
+        let sane = |p: &Vector3<f64>| p.iter().all(|x| x.is_finite()) && p.norm() < 100.0;
+        if !(sane(&t.connection_point) && sane(&t.reflector)) {
+            self.sim = SimPlant::new(&self.config);
+            tracing::warn!("the simulated robot had diverged: put back at rest at its start");
+        }
         self.state = PlantState::Active;
         true
     }

@@ -32,6 +32,11 @@ pub enum FaultReason {
     },
     /// The controller could not produce finite forces.
     Controller,
+    /// Too few sensors left to observe the robot (see the state's `sensors`).
+    Sensors {
+        /// What is missing.
+        what: &'static str,
+    },
 }
 
 impl std::fmt::Display for FaultReason {
@@ -45,6 +50,7 @@ impl std::fmt::Display for FaultReason {
                 write!(f, "plant sent an impossible measurement ({field})")
             }
             FaultReason::Controller => write!(f, "controller produced non-finite forces"),
+            FaultReason::Sensors { what } => write!(f, "too few sensors: {what}"),
         }
     }
 }

@@ -68,6 +68,43 @@ fn allocations(f: impl FnOnce()) -> u64 {
     ALLOCATIONS.load(Ordering::Relaxed) - before
 }
 
+/// Plans `legs` from `from` off the loop, as the API does, and queues the
+/// goal (its answer is not awaited).
+fn send_goal(
+    commands: &crossbeam_channel::Sender<Command>,
+    id: u64,
+    cfg: &Config,
+    gains: &cabletwin::control::Gains,
+    from: Vector3<f64>,
+    legs: &[Leg],
+) {
+    let none = vec![None; legs.len()];
+    let mut stages = plan(
+        cfg,
+        gains,
+        from,
+        legs,
+        &none,
+        GoalFrame::Reflector,
+        &cabletwin::control::Layout::new(&[]),
+    )
+    .expect("plan");
+    let (reply, _answer) = tokio::sync::oneshot::channel();
+    commands
+        .send(Command::Goal {
+            order: GoalOrder {
+                id,
+                first: Box::new(stages.remove(0)),
+                rest: stages,
+                legs: legs.to_vec(),
+                frame: GoalFrame::Reflector,
+                settle: Default::default(),
+            },
+            reply,
+        })
+        .unwrap();
+}
+
 #[test]
 fn counting_allocator_sees_allocations() {
     // The watch itself works: a Vec on this thread is counted.
@@ -140,30 +177,7 @@ fn a_steady_state_period_allocates_nothing() {
             target: start + Vector3::new(0.1, 0.05, 0.0),
             duration: Some(2.0),
         }];
-        let mut stages = plan(
-            &cfg,
-            &gains,
-            start,
-            &legs,
-            &[None],
-            GoalFrame::Reflector,
-            &cabletwin::control::Layout::new(&[]),
-        )
-        .expect("plan");
-        let (reply, _answer) = tokio::sync::oneshot::channel();
-        commands
-            .send(Command::Goal {
-                order: GoalOrder {
-                    id: 1,
-                    first: Box::new(stages.remove(0)),
-                    rest: stages,
-                    legs: legs.to_vec(),
-                    frame: GoalFrame::Reflector,
-                    settle: Default::default(),
-                },
-                reply,
-            })
-            .unwrap();
+        send_goal(&commands, 1, &cfg, &gains, start, &legs);
         for _ in 0..20 {
             lp.period(1, 0);
         }
@@ -190,30 +204,7 @@ fn a_steady_state_period_allocates_nothing() {
             target: start,
             duration: Some(2.0),
         }];
-        let mut stages = plan(
-            &cfg,
-            &gains,
-            legs[0].target,
-            &back,
-            &[None],
-            GoalFrame::Reflector,
-            &cabletwin::control::Layout::new(&[]),
-        )
-        .expect("plan");
-        let (reply, _answer) = tokio::sync::oneshot::channel();
-        commands
-            .send(Command::Goal {
-                order: GoalOrder {
-                    id: 2,
-                    first: Box::new(stages.remove(0)),
-                    rest: stages,
-                    legs: back.to_vec(),
-                    frame: GoalFrame::Reflector,
-                    settle: Default::default(),
-                },
-                reply,
-            })
-            .unwrap();
+        send_goal(&commands, 2, &cfg, &gains, legs[0].target, &back);
         use cabletwin_core::faults::{FaultKind, FaultSensor, SensorFault};
         let fault = |sensor, index, kind, start_s| SensorFault {
             sensor,

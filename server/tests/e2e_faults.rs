@@ -144,3 +144,49 @@ async fn faults_are_refused_on_hardware() {
         .await;
     assert_eq!(st, 422);
 }
+
+/// Two trackers and an encoder lost at once leave neither the connection
+/// point nor the reflector observable: the server holds the robot in fault
+/// and says why, instead of steering on a drifting estimate; once the
+/// sensors are back, recovery works and goals run again.
+#[tokio::test]
+async fn too_few_sensors_hold_the_robot_in_fault_until_recovered() {
+    let s = start_server(BIN, &["--speed", "5"]).await;
+    let start = vec3(&s.state().await["reflector_true"]);
+    for (sensor, index) in [("tracker", 1), ("tracker", 2), ("encoder", 2)] {
+        let (st, v) = s
+            .post(
+                "/api/sim/faults",
+                &json!({"sensor": sensor, "index": index, "kind": "beam_loss", "duration": 1.0}),
+            )
+            .await;
+        assert_eq!(st, 201, "{v}");
+    }
+    let f = s
+        .wait_for("/api/state", Duration::from_secs(10), |v| v["mode"] == "fault")
+        .await;
+    let why = f["fault_reason"].as_str().unwrap();
+    assert!(why.starts_with("too few sensors"), "{why}");
+    let held = vec3(&f["reflector_true"]);
+    assert!(cabletwin_e2e::dist(held, start) < 2e-3, "{held:?} vs {start:?}");
+    // The faults over, recovery brings the robot back under control.
+    let end = faults(&s).await.iter().map(|f| f["end"].as_f64().unwrap()).fold(0.0, f64::max);
+    s.wait_for("/api/state", Duration::from_secs(10), |v| {
+        v["time"].as_f64().unwrap() > end + 0.1
+    })
+    .await;
+    let (st, v) = s.post("/api/recover", &json!({})).await;
+    assert_eq!(st, 200, "{v}");
+    let ok = s
+        .wait_for("/api/state", Duration::from_secs(10), |v| v["mode"] == "holding")
+        .await;
+    assert_eq!(ok["sensors"]["degraded"], false, "{ok}");
+    let here = vec3(&ok["reference"]);
+    let (st, g) = s
+        .post("/api/goals", &json!({"target": [here[0] + 0.05, here[1], here[2]]}))
+        .await;
+    assert_eq!(st, 201, "{g}");
+    let id = g["id"].as_u64().unwrap();
+    let (_, done) = s.get(&format!("/api/goals/{id}?wait=30")).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+}

@@ -2,12 +2,8 @@
 //! predicts the run that follows, moves and queues nothing, answers bad
 //! bodies as the real calls do, and works over the WebSocket.
 
-use std::time::Duration;
-
-use cabletwin_e2e::{dist, start_server, vec3, Server};
-use futures_util::{SinkExt, StreamExt};
+use cabletwin_e2e::{call, connect, dist, start_server, vec3, Server};
 use serde_json::{json, Value};
-use tokio_tungstenite::tungstenite::Message;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
 
@@ -241,28 +237,11 @@ async fn a_preview_behind_an_open_goal_starts_where_it_ends_and_the_websocket_pr
     assert!(dist(first, there) < 1e-9, "starts at {first:?}");
     assert_eq!(goal_count(&s).await, 1);
 
-    let (mut ws, _) = tokio_tungstenite::connect_async(s.ws_url(""))
-        .await
-        .expect("connect");
+    let mut ws = connect(&s.ws_url("")).await;
     let mut cmd = back.clone();
     cmd["op"] = json!("preview");
     cmd["seq"] = json!(7);
-    ws.send(Message::Text(cmd.to_string().into()))
-        .await
-        .unwrap();
-    let reply = loop {
-        let msg = tokio::time::timeout(Duration::from_secs(20), ws.next())
-            .await
-            .expect("reply in time")
-            .unwrap()
-            .unwrap();
-        if let Message::Text(t) = msg {
-            let v: Value = serde_json::from_str(&t).unwrap();
-            if v["reply_to"] == 7 {
-                break v;
-            }
-        }
-    };
+    let reply = call(&mut ws, cmd).await;
     assert_eq!(reply["status"], 200, "{reply}");
     assert_eq!(reply["body"]["feasible"], true);
     assert_eq!(reply["body"]["from"], "queue_end");

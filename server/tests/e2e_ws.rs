@@ -2,22 +2,12 @@
 
 use std::time::{Duration, Instant};
 
-use cabletwin_e2e::start_server;
+use cabletwin_e2e::{call, connect, start_server, Ws};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
-
-type Ws =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-async fn connect(url: &str) -> Ws {
-    tokio_tungstenite::connect_async(url)
-        .await
-        .expect("connect")
-        .0
-}
 
 /// Counts state frames (not replies) over `wall` of wall-clock time.
 async fn count_frames(ws: &mut Ws, wall: Duration) -> (usize, Option<Value>) {
@@ -34,28 +24,6 @@ async fn count_frames(ws: &mut Ws, wall: Duration) -> (usize, Option<Value>) {
         }
     }
     (n, last)
-}
-
-/// Sends a command and waits for the reply with its seq (skipping frames).
-async fn call(ws: &mut Ws, cmd: Value) -> Value {
-    let seq = cmd["seq"].clone();
-    ws.send(Message::Text(cmd.to_string().into()))
-        .await
-        .unwrap();
-    let until = Instant::now() + Duration::from_secs(20);
-    loop {
-        let msg = tokio::time::timeout_at(until.into(), ws.next())
-            .await
-            .expect("reply in time")
-            .unwrap()
-            .unwrap();
-        if let Message::Text(t) = msg {
-            let v: Value = serde_json::from_str(&t).unwrap();
-            if v.get("reply_to") == Some(&seq) {
-                return v;
-            }
-        }
-    }
 }
 
 /// Frames arrive near the requested rate. Loose bounds (±40 %): this checks

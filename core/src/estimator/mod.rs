@@ -148,6 +148,16 @@ pub enum EstimatorError {
         /// What went wrong.
         why: String,
     },
+    /// Neither the cables nor the trackers have fixed their point for too
+    /// long ([`BLIND_LIMIT_PERIODS`]): the estimate would drift where no
+    /// sensor sees it, and the robot with it.
+    #[error("too few sensors for {periods} periods: {what}")]
+    TooFewSensors {
+        /// Periods without a fix.
+        periods: u32,
+        /// What is missing.
+        what: &'static str,
+    },
     /// The estimate reached a degenerate geometry: a point on a pulley or
     /// tracker, a singular innovation covariance, or the rod along ±y where
     /// θ of eq. 11 is undefined.
@@ -391,10 +401,18 @@ pub struct StateEstimator {
     last_readings: Option<Measurement>,
     repeats_c: [u32; 3],
     repeats_t: [u32; 4],
+    /// Consecutive periods with neither a cable nor a tracker fix.
+    blind_periods: u32,
     /// Readings refused as stuck, until they change.
     stuck_c: [bool; 3],
     stuck_t: [bool; 4],
 }
+
+/// Periods the estimator rides on its prediction with neither three
+/// encoders nor three trackers (lost frames, or sensors lost on both sides)
+/// before it gives up ([`EstimatorError::TooFewSensors`]; the server then
+/// holds the robot in `fault`).
+pub const BLIND_LIMIT_PERIODS: u32 = 200;
 
 /// A reading that has not changed by a single bit for this many periods
 /// while its filter sees it move faster than [`STUCK_RATE`] is refused as
@@ -452,6 +470,7 @@ impl StateEstimator {
             repeats_t: [0; 4],
             stuck_c: [false; 3],
             stuck_t: [false; 4],
+            blind_periods: 0,
         })
     }
 
@@ -485,6 +504,7 @@ impl StateEstimator {
         check_step(acc_hint, dt)?;
         let mut health = SensorHealth::ALL_OK;
         let mut offsets = self.tracker_offset;
+        let mut blind = 0;
         let (cable, tracker) = if self.last.is_none() {
             if !m.valid.all() {
                 return Err(EstimatorError::Degenerate(
@@ -541,6 +561,19 @@ impl StateEstimator {
             }
             cable.update_rows(&lengths, &used_c)?;
             let n_t = used_t.iter().filter(|&&u| u).count();
+            let n_c = used_c.iter().filter(|&&u| u).count();
+            blind = if n_c < 3 && n_t < 3 {
+                self.blind_periods + 1
+            } else {
+                0
+            };
+            if blind > BLIND_LIMIT_PERIODS {
+                return Err(EstimatorError::TooFewSensors {
+                    periods: blind,
+                    what: "fewer than three encoders and fewer than three laser trackers: \
+                           the connection point and the reflector are not observable",
+                });
+            }
             if n_t >= 3 {
                 tracker.update_rows(&paths, &used_t)?;
                 self.track_reflector_acceleration(&tracker.velocity(), dt);
@@ -583,6 +616,7 @@ impl StateEstimator {
         self.last = Some(est);
         self.health = health;
         self.tracker_offset = offsets;
+        self.blind_periods = blind;
         // A period without any reading is a frame lost on the link, not
         // every beam broken at once: the counts are intact.
         if m.valid != Validity::NONE {

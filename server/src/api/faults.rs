@@ -39,7 +39,7 @@ pub struct FaultView {
     pub duration: f64,
     /// Metres (`outlier`, `stuck`).
     pub magnitude: f64,
-    /// Simulated time it began, s.
+    /// Simulated time it began (the state's `time`), s.
     pub start: f64,
     /// Simulated time it ends, s.
     pub end: f64,
@@ -191,10 +191,12 @@ pub async fn inject(
             "faults are injected into the simulated plant only; this server drives hardware",
         ));
     }
-    let start = app
-        .ask(|reply| Command::InjectFault { fault, reply })
+    app.ask(|reply| Command::InjectFault { fault, reply })
         .await?
         .map_err(|e| ApiError::conflict("faults_full", e.to_string()))?;
+    // The server's time (the state's), which the list compares with; the
+    // plant keeps its own.
+    let start = app.snapshot().time;
     let dt = app.inner.config.dt();
     let mut list = app.inner.faults.lock().map_err(|_| poisoned())?;
     let id = list.last().map_or(1, |f| f.id + 1);

@@ -44,6 +44,7 @@ use crate::latest::Latest;
 use crate::plant::{Plant, PlantError};
 use crate::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
 use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
+use cabletwin_core::estimator::EstimatorError;
 use cabletwin_core::trajectory::Profile;
 
 mod goals;
@@ -583,6 +584,9 @@ impl ControlLoop {
                             self.saturated = false;
                         }
                         Ok(Some(_)) => self.enter_fault(FaultReason::Controller),
+                        Err(crate::control::ControlError::Measurement(
+                            EstimatorError::TooFewSensors { what, .. },
+                        )) => self.enter_fault(FaultReason::Sensors { what }),
                         Err(_) => self.enter_fault(FaultReason::BadData {
                             field: "measurement (refused by the estimator)",
                         }),

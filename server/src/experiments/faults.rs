@@ -5,7 +5,6 @@
 //! and prints the table.
 
 use cabletwin_core::config::Config;
-use cabletwin_core::control::gains::Gains;
 use cabletwin_core::faults::{experiment_rows, run_row, FaultRow};
 use rayon::prelude::*;
 use serde_json::json;
@@ -15,24 +14,13 @@ use super::{failed, header, progress, ExperimentError, ExperimentReport};
 /// The controllers of the experiment without `--controller`.
 pub const CONTROLLERS: [&str; 2] = ["el_lqr", "flat"];
 
-fn with_controller(cfg: &Config, c: &str) -> Config {
-    Config {
-        controller: c.to_string(),
-        gains: Gains {
-            controller: c.to_string(),
-            ..cfg.gains.clone()
-        },
-        ..cfg.clone()
-    }
-}
-
 /// Runs the experiment for `controllers` on the robot of `cfg`.
 pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, ExperimentError> {
     let name = "faults";
     let rows = experiment_rows(cfg);
     let jobs: Vec<(Config, usize)> = controllers
         .iter()
-        .flat_map(|c| (0..rows.len()).map(move |i| (with_controller(cfg, c), i)))
+        .flat_map(|c| (0..rows.len()).map(move |i| (cfg.with_controller(c), i)))
         .collect();
     let pb = progress(jobs.len(), "faults");
     let done: Vec<Result<(String, FaultRow), String>> = jobs

@@ -26,7 +26,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use cabletwin_core::config::Config;
-use cabletwin_core::control::gains::Gains;
 use cabletwin_core::control::Controller;
 use cabletwin_core::pickplace::PickPlaceReport;
 use cabletwin_core::scenario::{
@@ -136,8 +135,7 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
         // The config's gains drive the chosen controller (they are one set
         // for all controllers; `mass_adaptation_s = 0` in the config holds
         // for `--controller flat` too).
-        cfg.controller = c.clone();
-        cfg.gains.controller = c.clone();
+        cfg = cfg.with_controller(c);
     }
     if name == "compare" && opts.controller.is_some() {
         return Err(bad(
@@ -442,17 +440,7 @@ fn compare(
     let runs: Vec<Result<MoveRun, String>> = controllers
         .par_iter()
         .map(|c| {
-            // The config's gains for every controller (one set serves all).
-            let gains = Gains {
-                controller: c.to_string(),
-                ..cfg.gains.clone()
-            };
-            let cfg = Config {
-                controller: c.to_string(),
-                gains,
-                ..cfg.clone()
-            };
-            let r = run_one_move(&cfg, &sc, 5);
+            let r = run_one_move(&cfg.with_controller(c), &sc, 5);
             pb.inc(1);
             r
         })
@@ -560,15 +548,7 @@ fn compare_pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> 
     let runs: Vec<Result<PickPlaceReport, String>> = controllers
         .par_iter()
         .map(|c| {
-            let cfg = Config {
-                controller: c.to_string(),
-                gains: Gains {
-                    controller: c.to_string(),
-                    ..cfg.gains.clone()
-                },
-                ..cfg.clone()
-            };
-            let r = run_pickplace(&cfg);
+            let r = run_pickplace(&cfg.with_controller(c));
             pb.inc(1);
             r
         })

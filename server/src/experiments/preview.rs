@@ -8,7 +8,6 @@
 use std::time::Instant;
 
 use cabletwin_core::config::Config;
-use cabletwin_core::control::gains::Gains;
 use cabletwin_core::control::settle::Settle;
 use cabletwin_core::payload::Action;
 use cabletwin_core::pickplace::place_spot;
@@ -82,17 +81,6 @@ struct Row {
     wall_ms: f64,
 }
 
-fn with_controller(cfg: &Config, c: &str) -> Config {
-    Config {
-        controller: c.to_string(),
-        gains: Gains {
-            controller: c.to_string(),
-            ..cfg.gains.clone()
-        },
-        ..cfg.clone()
-    }
-}
-
 fn run_row(cfg: &Config, m: &Move) -> Result<Row, String> {
     let began = Instant::now();
     let plant = Config {
@@ -118,11 +106,11 @@ pub fn preview(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport,
     // The shortest move first: its planned duration times the others.
     let shortest: Vec<Result<Row, String>> = controllers
         .par_iter()
-        .map(|c| run_row(&with_controller(cfg, c), &headline_move(cfg, None, 1.0)))
+        .map(|c| run_row(&cfg.with_controller(c), &headline_move(cfg, None, 1.0)))
         .collect();
     let mut jobs = Vec::new();
     for (c, first) in controllers.iter().zip(&shortest) {
-        let ccfg = with_controller(cfg, c);
+        let ccfg = cfg.with_controller(c);
         if let Ok(r) = first {
             for scale in [1.5, 3.0] {
                 jobs.push((
