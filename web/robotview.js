@@ -15,6 +15,19 @@ const PAYLOAD = { fill: '#fef3c7', heldFill: '#fbbf24', stroke: '#92400e', text:
 /** The preview's predicted path (violet, 6:1 on white). */
 export const GHOST = '#7c3aed';
 
+/**
+ * Laser trackers: sky blue with their beam to the reflector (5.9:1 on white);
+ * without beam hollow grey with a cross and no beam; a rejected reading in
+ * amber (5:1), its beam dashed. Labels 7:1 or better.
+ */
+export const TRACKER = { ok: '#0369a1', beam: 'rgba(3, 105, 161, 0.5)', off: '#4b5563', warn: '#b45309', warnText: '#92400e', label: '#075985' };
+
+/** The state of tracker `i` in a state frame ('' when not reported). */
+function trackerState(st, i) {
+  const t = st && st.sensors && Array.isArray(st.sensors.trackers) ? st.sensors.trackers[i] : null;
+  return typeof t === 'string' ? t : '';
+}
+
 const AXES = { xy: [0, 1], xz: [0, 2], yz: [1, 2] };
 const NAMES = ['x', 'y', 'z'];
 
@@ -96,11 +109,42 @@ export class RobotView {
     return out;
   }
 
+  /** Tracker positions from the config, [[x,y,z], ...] (valid ones only). */
+  trackers() {
+    const t = this.config && Array.isArray(this.config.trackers) ? this.config.trackers : [];
+    return t.filter((q) => Array.isArray(q) && q.length >= 3 && q.every(Number.isFinite));
+  }
+
+  /**
+   * Where each tracker is drawn, in canvas pixels, with its state:
+   * [{name, x, y, state, group}]. Trackers that fall on one spot in this
+   * plane are set side by side, 12 px apart, so each keeps its own look and beam.
+   */
+  trackerMarks(P) {
+    const marks = this.trackers().map((q, i) => {
+      const [x, y] = P(q);
+      return { name: `T${i + 1}`, x, y, state: trackerState(this.state, i), group: i };
+    });
+    for (const m of marks) {
+      const first = marks.find((o) => Math.hypot(o.x - m.x, o.y - m.y) < 8);
+      m.group = first.group;
+    }
+    const byGroup = new Map();
+    for (const m of marks) byGroup.set(m.group, [...(byGroup.get(m.group) || []), m]);
+    for (const group of byGroup.values()) {
+      group.forEach((m, k) => {
+        m.x += (k - (group.length - 1) / 2) * 12;
+      });
+    }
+    return marks;
+  }
+
   bounds() {
     const [a, b] = this.axes;
     const pts = [];
     const p = this.config && Array.isArray(this.config.pulleys) ? this.config.pulleys : [];
     for (const q of p) if (Array.isArray(q)) pts.push(q);
+    for (const q of this.trackers()) pts.push(q);
     if (this.plane !== 'xy') pts.push([0, 0, 0]);
     if (!pts.length) pts.push([-1, -1, 0], [1, 1, 2]);
     let minA = Math.min(...pts.map((q) => q[a]));
@@ -170,10 +214,14 @@ export class RobotView {
     g.font = '600 11px system-ui, sans-serif';
     g.textAlign = 'right';
     g.textBaseline = 'bottom';
-    g.fillText(`${NAMES[ia]} [m] →`, x1, y1 - 2);
+    const axisA = `${NAMES[ia]} [m] →`;
+    const axisB = `↑ ${NAMES[ib]} [m]`;
+    const axisAw = g.measureText(axisA).width;
+    const axisBw = g.measureText(axisB).width;
+    g.fillText(axisA, x1, y1 - 2);
     g.textAlign = 'left';
     g.textBaseline = 'top';
-    g.fillText(`↑ ${NAMES[ib]} [m]`, x0 + 3, y0 + 2);
+    g.fillText(axisB, x0 + 3, y0 + 2);
     if (this.plane !== 'xy') {
       // floor
       const [, fy] = P([0, 0, 0]);
@@ -194,6 +242,33 @@ export class RobotView {
     const refl = st && Array.isArray(st.reflector) ? st.reflector : null;
     // Labels are placed last, each beside its marker where it covers no marker and no other label.
     const labels = new LabelPlacer(g, w, h);
+    labels.block(x1 - axisAw, y1 - 15, x1, y1 - 2); // the axis names: no label over them
+    labels.block(x0 + 3, y0 + 2, x0 + 3 + axisBw, y0 + 15);
+
+    // tracker beams to the reflector, under everything else (none for a tracker without beam)
+    const trackers = this.trackerMarks(P);
+    const beams = [];
+    if (refl) {
+      const [rx, ry] = P(refl);
+      trackers.forEach(({ x, y, state }, i) => {
+        if (state === 'no_beam') return;
+        const warn = state === 'rejected';
+        g.save();
+        g.strokeStyle = warn ? TRACKER.warn : TRACKER.beam;
+        g.lineWidth = warn ? 1.5 : 1;
+        g.setLineDash(warn ? [5, 4] : []);
+        g.beginPath();
+        g.moveTo(x, y);
+        g.lineTo(rx, ry);
+        g.stroke();
+        g.restore();
+        beams.push(`T${i + 1}`);
+      });
+    }
+    const ts = trackers.map((t) => t.state).join(',');
+    if (this.canvas.dataset.trackers !== ts) this.canvas.dataset.trackers = ts; // for the browser test
+    const bs = beams.join(' ');
+    if (this.canvas.dataset.beams !== bs) this.canvas.dataset.beams = bs;
 
     // cables, coloured by commanded force
     if (cp) {
@@ -264,6 +339,12 @@ export class RobotView {
       g.fillRect(x - 5, y - 5, 10, 10);
       labels.block(x - 5, y - 5, x + 5, y + 5);
     });
+
+    // trackers: a triangle (the head); hollow and crossed out without beam, amber when rejected
+    for (const { x, y, state } of trackers) {
+      drawTracker(g, x, y, state);
+      labels.block(x - 7, y - 7, x + 7, y + 6);
+    }
 
     // payloads: resting ones where they rest, the held one at the reflector (drawn under it)
     const marks = this.payloadMarks();
@@ -352,6 +433,17 @@ export class RobotView {
       const [x, y] = P(p);
       labels.place(`P${i + 1}`, x, y, 5, { color: '#1f2937' });
     });
+    // trackers on one spot in this plane (T2 and T3 in x-z) share a label, coloured by the worst of them
+    const tGroups = new Map();
+    for (const t of trackers) tGroups.set(t.group, [...(tGroups.get(t.group) || []), t]);
+    for (const group of tGroups.values()) {
+      const text = group.map((t) => (t.state === 'no_beam' ? `${t.name} no beam` : t.state === 'rejected' ? `${t.name} rejected` : t.name)).join(', ');
+      const has = (k) => group.some((t) => t.state === k);
+      const color = has('no_beam') ? TRACKER.off : has('rejected') ? TRACKER.warnText : TRACKER.label;
+      const x = group.reduce((a, t) => a + t.x, 0) / group.length;
+      const r = 7 + 6 * (group.length - 1);
+      labels.place(text, x, group[0].y, r, { color, bold: has('no_beam') || has('rejected') });
+    }
     for (const q of groups) labels.place(q.text, q.x, q.y, q.r, { color: PAYLOAD.text, bold: q.bold });
     if (showPath) {
       for (const q of this.path) {
@@ -392,6 +484,37 @@ export class RobotView {
     g.restore();
     labels.block(ex - 6, ey - 6, ex + 6, ey + 6);
   }
+}
+
+/** One tracker at (x, y): 'ok' (or not reported) filled blue, 'no_beam' hollow grey crossed out, 'rejected' amber. */
+function drawTracker(g, x, y, state) {
+  const r = 7;
+  g.save();
+  g.beginPath();
+  g.moveTo(x, y - r);
+  g.lineTo(x + r * 0.9, y + r * 0.6);
+  g.lineTo(x - r * 0.9, y + r * 0.6);
+  g.closePath();
+  g.lineWidth = 1.5;
+  if (state === 'no_beam') {
+    g.fillStyle = '#ffffff';
+    g.strokeStyle = TRACKER.off;
+    g.fill();
+    g.stroke();
+    g.lineWidth = 2;
+    g.beginPath();
+    g.moveTo(x - r, y - r);
+    g.lineTo(x + r, y + r);
+    g.moveTo(x + r, y - r);
+    g.lineTo(x - r, y + r);
+    g.stroke();
+  } else {
+    g.fillStyle = state === 'rejected' ? TRACKER.warn : TRACKER.ok;
+    g.strokeStyle = '#ffffff';
+    g.fill();
+    g.stroke();
+  }
+  g.restore();
 }
 
 /**

@@ -45,6 +45,15 @@
 //   #gains-compare[data-state][data-candidate][data-stale]   the comparison ('done' | 'error')
 //   #gains-compare-body tr[data-row=KEY] td[data-col="in_use"|"candidate"]   its cells
 //   #gains-compare-error                refused candidate gains, naming the field
+//   #sensor-T1..T4, #sensor-E1..E3 [data-state]   sensor badges: ok | no_beam | missing | rejected
+//   #degraded-item[hidden], #degraded   the top bar's "degraded" badge (shown while the state says degraded)
+//   #view-top, #view-side [data-trackers][data-beams]   tracker states the view draws ("ok,no_beam,ok,ok"), the beams ("T1 T3 T4")
+//   #fault-fieldset[disabled], #fault-form[data-plant][data-last-fault]   the fault form (usable on plant sim), last id injected
+//   #fault-sensor, #fault-index, #fault-kind, #fault-duration, #fault-magnitude, #fault-submit
+//                                       sensor, index (0-based; shown T1–T4 / E1–E3), kind, duration [s], magnitude [mm]
+//   #fault-preset-t1, #fault-preset-t12 presets: block the beam of T1 (and T2) for 2 s
+//   #fault-error[data-status]           the server's message for a refused fault
+//   #faults-body tr[data-fault-id][data-active]   one row per injected fault (GET /api/sim/faults), newest first
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
@@ -569,6 +578,165 @@ test('the gains preview compares the gains in use with the candidate and applies
   await page.waitForSelector('#gains-submit:disabled');
   assert.equal(await page.getAttribute('#gains-compare', 'data-stale'), 'true', 'reverted: the comparison is outdated');
   assert.deepEqual((await api('GET', '/api/gains')).body, g0);
+  assert.deepEqual(pageErrors, [], 'no script errors on the page');
+});
+
+/** Waits until no fault is active and every sensor is ok again (the next test starts clean). */
+async function sensorsClear() {
+  await until(async () => {
+    const [f, s] = await Promise.all([api('GET', '/api/sim/faults'), api('GET', '/api/state')]);
+    return f.body.every((x) => !x.active) && s.body.sensors.degraded === false && s.body.mode === 'holding';
+  }, 'no fault active and all sensors ok');
+}
+
+test('a beam loss injected from the fault form shows T2 without beam and degraded, then both clear', { skip, timeout: TEST_TIMEOUT }, async () => {
+  const health = await api('GET', '/api/health');
+  assert.equal(health.body.plant, 'sim', 'the test server runs the simulated plant');
+  await page.waitForSelector('#fault-fieldset:not([disabled])');
+  assert.equal(await page.getAttribute('#fault-form', 'data-plant'), 'sim');
+  await sensorsClear();
+  for (const n of ['T1', 'T2', 'T3', 'T4', 'E1', 'E2', 'E3']) await page.waitForSelector(`#sensor-${n}[data-state="ok"]`);
+  assert.equal(await page.isHidden('#degraded-item'), true, 'not degraded before the fault');
+  const n0 = (await api('GET', '/api/sim/faults')).body.length;
+
+  // 20 simulated seconds (4 s of wall time at --speed 5): long enough to see it, and to shoot it
+  const duration = 20;
+  await page.selectOption('#fault-sensor', 'tracker');
+  await page.selectOption('#fault-index', '1');
+  assert.equal((await page.textContent('#fault-index option:checked')).trim(), 'T2', 'index 1 is shown as T2');
+  await page.selectOption('#fault-kind', 'beam_loss');
+  assert.equal(await page.isDisabled('#fault-magnitude'), true, 'no magnitude for a beam loss');
+  await page.fill('#fault-duration', String(duration));
+  const last = await page.getAttribute('#fault-form', 'data-last-fault');
+  await page.click('#fault-submit');
+  await page.waitForFunction((b) => {
+    const v = document.getElementById('fault-form').dataset.lastFault;
+    return v !== undefined && v !== b;
+  }, last);
+  const id = Number(await page.getAttribute('#fault-form', 'data-last-fault'));
+  assert.equal(await page.isHidden('#fault-error'), true, await page.textContent('#fault-error'));
+
+  // the server has it as the form said: tracker index 1, beam loss, 20 s
+  const list = (await api('GET', '/api/sim/faults')).body;
+  assert.equal(list.length, n0 + 1, 'one fault injected');
+  const f = list.find((x) => x.id === id);
+  assert.ok(f, `fault ${id} listed: ${JSON.stringify(list)}`);
+  assert.deepEqual([f.sensor, f.index, f.kind, f.duration], ['tracker', 1, 'beam_loss', duration]);
+  assert.ok(Math.abs(f.end - f.start - duration) < 1e-6, `it acts from ${f.start} to ${f.end}`);
+
+  // T2 without beam, the others ok, degraded in the top bar; the views draw T2 without its beam
+  const t2 = await page.waitForSelector('#sensor-T2[data-state="no_beam"]');
+  assert.match(await t2.textContent(), /no beam/);
+  for (const n of ['T1', 'T3', 'T4', 'E1', 'E2', 'E3']) assert.equal(await page.getAttribute(`#sensor-${n}`, 'data-state'), 'ok', `${n} ok`);
+  await page.waitForSelector('#degraded-item:not([hidden])');
+  assert.match(await page.textContent('#degraded'), /degraded: T2$/);
+  assert.match(await page.textContent('#sensors-note'), /3 of 4 trackers and 3 of 3 encoders in use/);
+  for (const v of ['#view-top', '#view-side']) {
+    await page.waitForFunction((sel) => document.querySelector(sel).dataset.trackers === 'ok,no_beam,ok,ok', v);
+    assert.equal(await page.getAttribute(v, 'data-beams'), 'T1 T3 T4', `${v}: no beam from T2`);
+  }
+  // the faults table lists it as active
+  const row = `#faults-body tr[data-fault-id="${id}"]`;
+  await page.waitForSelector(`${row}[data-active="true"]`);
+  assert.equal((await page.textContent(`${row} td:nth-child(2)`)).trim(), 'T2');
+  assert.match(await page.textContent(`${row} td:nth-child(3)`), /^beam loss, 20 s$/);
+  await shot('13-fault-active');
+  await page.locator('.views').screenshot({ path: path.join(ARTIFACTS, '13-fault-active-views.png') });
+
+  // the fault ends: T2 ok again, degraded gone, not before the fault's end in simulated time
+  const handle = await page.waitForFunction(() => {
+    const ok = document.getElementById('sensor-T2').dataset.state === 'ok' && document.getElementById('degraded-item').hidden;
+    return ok ? Number(document.getElementById('sim-time').textContent) : false;
+  });
+  const tClear = await handle.jsonValue();
+  assert.ok(tClear >= f.end - 0.05, `cleared at t = ${tClear} s, the fault ends at ${f.end} s`);
+  for (const v of ['#view-top', '#view-side']) await page.waitForFunction((sel) => document.querySelector(sel).dataset.beams === 'T1 T2 T3 T4', v);
+  await page.waitForSelector(`${row}[data-active="false"]`);
+  assert.equal((await page.textContent(`${row} .badge`)).trim(), 'ended');
+  assert.equal((await api('GET', '/api/sim/faults')).body.find((x) => x.id === id).active, false);
+  assert.deepEqual(pageErrors, [], 'no script errors on the page');
+});
+
+test('an invalid fault shows the server message naming the field, and nothing is injected', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await sensorsClear();
+  const n0 = (await api('GET', '/api/sim/faults')).body.length;
+  const rows0 = await page.$$eval('#faults-body tr[data-fault-id]', (trs) => trs.length);
+  const last = await page.getAttribute('#fault-form', 'data-last-fault');
+  await page.selectOption('#fault-sensor', 'tracker');
+  await page.selectOption('#fault-index', '1');
+  await page.selectOption('#fault-kind', 'outlier');
+  assert.equal(await page.isEnabled('#fault-magnitude'), true, 'an outlier takes a magnitude');
+  await page.fill('#fault-duration', '1');
+  await page.fill('#fault-magnitude', '5000'); // 5 m: beyond the ±1 m the server takes
+  await page.click('#fault-submit');
+  await page.waitForSelector('#fault-error[data-status="422"]:not([hidden])');
+  const shown = (await page.textContent('#fault-error')).trim();
+  // the same body over REST (the form sends mm as metres): refused with the message the page shows
+  const rest = await api('POST', '/api/sim/faults', { sensor: 'tracker', index: 1, kind: 'outlier', duration: 1, magnitude: 5 });
+  assert.equal(rest.status, 422, rest.text);
+  assert.equal(rest.body.error, 'invalid_fault');
+  assert.equal(shown, rest.body.message);
+  assert.match(shown, /`magnitude`/, `the message names the field: ${shown}`);
+  await page.waitForFunction((m) => document.getElementById('command-log').textContent.includes(m), rest.body.message);
+  await simWait(1);
+  assert.equal((await api('GET', '/api/sim/faults')).body.length, n0, 'GET /api/sim/faults lists nothing new');
+  assert.equal(await page.$$eval('#faults-body tr[data-fault-id]', (trs) => trs.length), rows0, 'no row added');
+  assert.equal(await page.getAttribute('#fault-form', 'data-last-fault'), last);
+  assert.equal((await api('GET', '/api/state')).body.sensors.degraded, false);
+  await page.locator('#fault-form').scrollIntoViewIfNeeded();
+  await page.locator('#fault-form').screenshot({ path: path.join(ARTIFACTS, '14-fault-refused.png') });
+  // editing the form clears the message
+  await page.fill('#fault-magnitude', '10');
+  assert.equal(await page.isHidden('#fault-error'), true);
+});
+
+test('an outlier shows its tracker rejected, and the preset blocks the beam of T1', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await sensorsClear();
+  const n0 = (await api('GET', '/api/sim/faults')).body.length;
+  // every state the T1 badge takes (the preset's 2 simulated s are 0.4 s of wall time at --speed 5)
+  await page.evaluate(() => {
+    const el = document.getElementById('sensor-T1');
+    window.__t1 = new Set([el.dataset.state]);
+    window.__t1Observer = new MutationObserver(() => window.__t1.add(el.dataset.state));
+    window.__t1Observer.observe(el, { attributes: true, attributeFilter: ['data-state'] });
+  });
+  await page.selectOption('#fault-sensor', 'tracker');
+  await page.selectOption('#fault-index', '2');
+  await page.selectOption('#fault-kind', 'outlier');
+  await page.fill('#fault-duration', '30');
+  await page.fill('#fault-magnitude', '10');
+  await page.click('#fault-submit');
+  await page.waitForSelector('#sensor-T3[data-state="rejected"]');
+  assert.match(await page.textContent('#sensor-T3'), /rejected/);
+  // the views draw T3 in the warning style, its beam still drawn (dashed) while it is rejected
+  await page.waitForFunction(() => document.getElementById('view-top').dataset.trackers === 'ok,ok,rejected,ok');
+  assert.equal(await page.getAttribute('#view-top', 'data-beams'), 'T1 T2 T3 T4');
+  await page.locator('.views').screenshot({ path: path.join(ARTIFACTS, '15-fault-rejected-views.png') });
+
+  await page.click('#fault-preset-t1');
+  await until(async () => (await api('GET', '/api/sim/faults')).body.length === n0 + 2, 'two faults listed');
+  const list = (await api('GET', '/api/sim/faults')).body.slice(-2);
+  assert.deepEqual(
+    list.map((f) => [f.sensor, f.index, f.kind, f.duration, f.magnitude]),
+    [
+      ['tracker', 2, 'outlier', 30, 0.01],
+      ['tracker', 0, 'beam_loss', 2, 0],
+    ],
+    'magnitude sent in metres; the preset as labelled',
+  );
+  await page.waitForSelector(`#faults-body tr[data-fault-id="${list[1].id}"]`);
+  await until(async () => !(await api('GET', '/api/sim/faults')).body.find((f) => f.id === list[1].id).active, 'the preset fault over');
+  await page.waitForSelector('#sensor-T1[data-state="ok"]');
+  const seen = await page.evaluate(() => {
+    window.__t1Observer.disconnect();
+    return [...window.__t1].sort();
+  });
+  // (its first readings back may be refused, 'rejected', while the estimate catches up)
+  assert.ok(seen.includes('no_beam'), `T1 was shown without beam: ${seen}`);
+  assert.ok(seen.every((x) => ['ok', 'no_beam', 'rejected'].includes(x)), `T1 states: ${seen}`);
+  await sensorsClear();
+  await page.waitForSelector('#degraded-item[hidden]', { state: 'attached' });
+  await page.waitForSelector(`#faults-body tr[data-fault-id="${list[0].id}"][data-active="false"]`);
   assert.deepEqual(pageErrors, [], 'no script errors on the page');
 });
 

@@ -6,6 +6,7 @@ import { mm, smallLength, mrad, deg, fixed, norm, vecM } from '../../web/format.
 import { telemetrySeries } from '../../web/telemetry.js';
 import { niceTicks, ScrollPlot } from '../../web/plot.js';
 import { forceColor } from '../../web/robotview.js';
+import { sensorHealth, sensorBadgeText, degradedNote, degradedBadgeText, faultBody, faultText, faultSpan, sensorName } from '../../web/sensors.js';
 
 test('lengths are shown in mm with µm resolution', () => {
   assert.equal(mm(0.05), '50.000');
@@ -146,4 +147,39 @@ test('a preview plot labels its time axis in seconds from the start of the recor
     ['0 s', '1 s', '2 s', '3 s', '4 s', '5 s'],
   );
   assert.equal(record[record.length - 1].align, 'right'); // 5 s sits at the right edge: its label ends there
+});
+
+test('sensor health: badges carry a symbol and a word, degraded names the sensors out', () => {
+  assert.equal(sensorName('tracker', 1), 'T2');
+  assert.equal(sensorName('encoder', 0), 'E1');
+  assert.equal(sensorBadgeText('T1', 'ok'), 'T1 ✓');
+  assert.equal(sensorBadgeText('T2', 'no_beam'), 'T2 ✕ no beam');
+  assert.equal(sensorBadgeText('E3', 'missing'), 'E3 ✕ missing');
+  assert.equal(sensorBadgeText('T3', 'rejected'), 'T3 ! rejected');
+  assert.equal(sensorBadgeText('T4', undefined), 'T4 —');
+  const h = sensorHealth({ trackers: ['ok', 'no_beam', 'rejected', 'ok'], encoders: ['ok', 'missing', 'ok'], degraded: true });
+  assert.deepEqual(h.bad, ['T2', 'T3', 'E2']);
+  assert.equal(h.trackersOk, 2);
+  assert.equal(h.pendulumModel, true, 'two trackers in use: the reflector comes from the pendulum model');
+  assert.equal(degradedBadgeText(h), '⚠ degraded: T2, T3, E2');
+  assert.match(degradedNote(h), /^Degraded: 2 of 4 trackers and 2 of 3 encoders in use\. With fewer than three trackers/);
+  const one = sensorHealth({ trackers: ['ok', 'no_beam', 'ok', 'ok'], encoders: ['ok', 'ok', 'ok'], degraded: true });
+  assert.equal(one.pendulumModel, false);
+  assert.equal(degradedNote(one), 'Degraded: 3 of 4 trackers and 3 of 3 encoders in use.');
+  assert.equal(degradedNote(sensorHealth({ trackers: ['ok', 'ok', 'ok', 'ok'], encoders: ['ok', 'ok', 'ok'], degraded: false })), '');
+  assert.equal(sensorHealth(undefined), null);
+  assert.deepEqual(sensorHealth({}).trackers, ['', '', '', '']);
+});
+
+test('fault bodies: index a number, magnitude from mm to m and only where it applies', () => {
+  assert.deepEqual(faultBody({ sensor: 'tracker', index: '1', kind: 'beam_loss', duration: '5', magnitudeMm: '10' }), { sensor: 'tracker', index: 1, kind: 'beam_loss', duration: 5 });
+  assert.deepEqual(faultBody({ sensor: 'encoder', index: '2', kind: 'outlier', duration: '0', magnitudeMm: '5000' }), { sensor: 'encoder', index: 2, kind: 'outlier', duration: 0, magnitude: 5 });
+  assert.deepEqual(faultBody({ sensor: 'tracker', index: '0', kind: 'stuck', duration: '1', magnitudeMm: '-2.5' }), { sensor: 'tracker', index: 0, kind: 'stuck', duration: 1, magnitude: -0.0025 });
+  assert.equal('magnitude' in faultBody({ sensor: 'tracker', index: '0', kind: 'stuck', duration: '1', magnitudeMm: ' ' }), false, 'empty: the server takes 0');
+  assert.throws(() => faultBody({ sensor: 'tracker', index: '0', kind: 'stuck', duration: '', magnitudeMm: '1' }), /duration is empty/);
+  assert.throws(() => faultBody({ sensor: 'tracker', index: '0', kind: 'outlier', duration: '1', magnitudeMm: 'abc' }), /magnitude is not a number/);
+  assert.equal(faultText({ kind: 'beam_loss', duration: 5, magnitude: 0 }), 'beam loss, 5 s');
+  assert.equal(faultText({ kind: 'outlier', duration: 0, magnitude: 0.01 }), 'outlier +10.0 mm, one sample');
+  assert.equal(faultText({ kind: 'stuck', duration: 2.5, magnitude: -0.002 }), 'stuck −2.0 mm, 2.5 s');
+  assert.equal(faultSpan({ start: 55.725, end: 60.725 }), '55.7–60.7');
 });
