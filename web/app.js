@@ -549,15 +549,22 @@ function goalFormBody() {
   return body;
 }
 
+/** A form's body from `read()`, or null with the reason shown in `errId`. */
+function formBody(errId, read) {
+  try {
+    const body = read();
+    showFormError(errId, '', null);
+    return body;
+  } catch (e) {
+    showFormError(errId, e.message, null);
+    return null;
+  }
+}
+
 $('goal-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
-  let body;
-  try {
-    body = goalFormBody();
-  } catch (e) {
-    showFormError('goal-error', e.message, null);
-    return;
-  }
+  const body = formBody('goal-error', goalFormBody);
+  if (!body) return;
   const btn = $('goal-submit');
   btn.disabled = true;
   try {
@@ -568,14 +575,8 @@ $('goal-form').addEventListener('submit', async (ev) => {
 });
 
 $('goal-preview').addEventListener('click', () => {
-  let body;
-  try {
-    body = goalFormBody();
-  } catch (e) {
-    showFormError('goal-error', e.message, null);
-    return;
-  }
-  showFormError('goal-error', '', null);
+  const body = formBody('goal-error', goalFormBody);
+  if (!body) return;
   previewGoal('goal', body, `goal to ${vecM(body.target)}${body.frame === 'connection_point' ? ' (conn. point)' : ''}`);
 });
 $('goal-form').addEventListener('input', () => previewOutdated('goal', 'The goal form changed since this preview: press Preview again.'));
@@ -760,14 +761,9 @@ function ppFormBody() {
 
 $('pp-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
-  let body;
-  let name;
-  try {
-    ({ name, body } = ppFormBody());
-  } catch (e) {
-    showFormError('pp-error', e.message, null);
-    return;
-  }
+  const pp = formBody('pp-error', ppFormBody);
+  if (!pp) return;
+  const { name, body } = pp;
   const btn = $('pp-submit');
   btn.disabled = true;
   try {
@@ -779,14 +775,8 @@ $('pp-form').addEventListener('submit', async (ev) => {
 });
 
 $('pp-preview').addEventListener('click', () => {
-  let pp;
-  try {
-    pp = ppFormBody();
-  } catch (e) {
-    showFormError('pp-error', e.message, null);
-    return;
-  }
-  showFormError('pp-error', '', null);
+  const pp = formBody('pp-error', ppFormBody);
+  if (!pp) return;
   previewGoal('pp', pp.body, `pick ${pp.name}, place at ${vecM(pp.body.waypoints[1].target)}`);
 });
 $('pp-form').addEventListener('input', () => previewOutdated('pp', 'The pick & place form changed since this preview: press Preview again.'));

@@ -163,14 +163,23 @@ async fn too_few_sensors_hold_the_robot_in_fault_until_recovered() {
         assert_eq!(st, 201, "{v}");
     }
     let f = s
-        .wait_for("/api/state", Duration::from_secs(10), |v| v["mode"] == "fault")
+        .wait_for("/api/state", Duration::from_secs(10), |v| {
+            v["mode"] == "fault"
+        })
         .await;
     let why = f["fault_reason"].as_str().unwrap();
     assert!(why.starts_with("too few sensors"), "{why}");
     let held = vec3(&f["reflector_true"]);
-    assert!(cabletwin_e2e::dist(held, start) < 2e-3, "{held:?} vs {start:?}");
+    assert!(
+        cabletwin_e2e::dist(held, start) < 2e-3,
+        "{held:?} vs {start:?}"
+    );
     // The faults over, recovery brings the robot back under control.
-    let end = faults(&s).await.iter().map(|f| f["end"].as_f64().unwrap()).fold(0.0, f64::max);
+    let end = faults(&s)
+        .await
+        .iter()
+        .map(|f| f["end"].as_f64().unwrap())
+        .fold(0.0, f64::max);
     s.wait_for("/api/state", Duration::from_secs(10), |v| {
         v["time"].as_f64().unwrap() > end + 0.1
     })
@@ -178,12 +187,17 @@ async fn too_few_sensors_hold_the_robot_in_fault_until_recovered() {
     let (st, v) = s.post("/api/recover", &json!({})).await;
     assert_eq!(st, 200, "{v}");
     let ok = s
-        .wait_for("/api/state", Duration::from_secs(10), |v| v["mode"] == "holding")
+        .wait_for("/api/state", Duration::from_secs(10), |v| {
+            v["mode"] == "holding"
+        })
         .await;
     assert_eq!(ok["sensors"]["degraded"], false, "{ok}");
     let here = vec3(&ok["reference"]);
     let (st, g) = s
-        .post("/api/goals", &json!({"target": [here[0] + 0.05, here[1], here[2]]}))
+        .post(
+            "/api/goals",
+            &json!({"target": [here[0] + 0.05, here[1], here[2]]}),
+        )
         .await;
     assert_eq!(st, 201, "{g}");
     let id = g["id"].as_u64().unwrap();

@@ -496,65 +496,67 @@ pub async fn create(
 }
 
 /// The body of `POST /api/goals/preview` as the OpenAPI spec describes it:
-/// a goal's body (either form) with the preview's own fields. Only the spec
-/// uses it.
-#[derive(Debug, Clone, Serialize, ToSchema)]
-#[serde(untagged)]
-#[schema(example = json!({"target": [0.1, 0.0, 0.7], "duration": 2.0, "gains": {"damping": {"enabled": true}}}))]
-pub enum PreviewBody {
-    /// One target.
-    Target(PreviewTarget),
-    /// Legs run one after another.
-    Waypoints(PreviewWaypoints),
+/// a goal's body (either form of [`crate::goals::GoalBody`]) with the
+/// preview's own fields added (`gains`, `payload`, and for one target
+/// `mass`). Only the spec uses it; the schema is built from the goal's, so
+/// the two cannot drift apart.
+pub struct PreviewBody;
+
+impl utoipa::PartialSchema for PreviewBody {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{ObjectBuilder, OneOfBuilder, Schema, SchemaType, Type};
+        use utoipa::openapi::{Ref, RefOr};
+        // Like the goal's own optional fields, each may be null (absent).
+        let or_null = |t: Type| SchemaType::from_iter([t, Type::Null]);
+        let with = |goal: RefOr<Schema>, mass: bool| -> RefOr<Schema> {
+            let RefOr::T(Schema::Object(mut o)) = goal else {
+                return goal;
+            };
+            o.properties.insert("gains".into(), {
+                let mut r = Ref::from_schema_name("Gains");
+                r.description = "Candidate gains: any subset of the gains object, merged as \
+                                     PATCH /api/gains merges it"
+                    .into();
+                OneOfBuilder::new()
+                    .item(ObjectBuilder::new().schema_type(Type::Null))
+                    .item(RefOr::Ref(r))
+                    .into()
+            });
+            o.properties.insert(
+                "payload".into(),
+                ObjectBuilder::new()
+                    .schema_type(or_null(Type::String))
+                    .description(Some(
+                        "The reflector carries this payload of the cell (not with `mass`)",
+                    ))
+                    .into(),
+            );
+            if mass {
+                o.properties.insert(
+                    "mass".into(),
+                    ObjectBuilder::new()
+                        .schema_type(or_null(Type::Number))
+                        .minimum(Some(0.0))
+                        .maximum(Some(MAX_MASS_KG))
+                        .description(Some(
+                            "The reflector carries this mass, kg (not with `payload`)",
+                        ))
+                        .into(),
+                );
+            }
+            RefOr::T(Schema::Object(o))
+        };
+        OneOfBuilder::new()
+            .item(with(
+                <crate::goals::TargetGoal as utoipa::PartialSchema>::schema(),
+                true,
+            ))
+            .item(with(
+                <crate::goals::WaypointsGoal as utoipa::PartialSchema>::schema(),
+                false,
+            ))
+            .into()
+    }
 }
 
-/// A preview of a goal with one target.
-#[derive(Debug, Clone, Serialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct PreviewTarget {
-    /// Target `[x, y, z]`, m.
-    #[schema(min_items = 3, max_items = 3)]
-    target: [f64; 3],
-    /// Duration of the move, s (at least one control period, at most 600 s);
-    /// absent: the shortest within the limits.
-    #[schema(exclusive_minimum = 0.0, maximum = 600.0)]
-    duration: Option<f64>,
-    /// `reflector` (default) or `connection_point`.
-    frame: Option<TargetFrame>,
-    /// Reflector to target when it counts as reached, m (default 0.0001).
-    #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
-    tolerance: Option<f64>,
-    /// Pendulum swing amplitude when it counts as reached, rad (default 0.0002).
-    #[schema(exclusive_minimum = 0.0, maximum = 0.5)]
-    swing_tolerance: Option<f64>,
-    /// Candidate gains: any subset of the gains object.
-    #[schema(value_type = Option<crate::control::Gains>)]
-    gains: Option<Value>,
-    /// The reflector carries this payload of the cell.
-    payload: Option<String>,
-    /// The reflector carries this mass, kg (not with `payload`).
-    #[schema(minimum = 0.0, maximum = 100.0)]
-    mass: Option<f64>,
-}
-
-/// A preview of a goal through waypoints.
-#[derive(Debug, Clone, Serialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct PreviewWaypoints {
-    /// The legs, 1 to 100.
-    #[schema(min_items = 1, max_items = 100)]
-    waypoints: Vec<crate::goals::Waypoint>,
-    /// `reflector` (default) or `connection_point`.
-    frame: Option<TargetFrame>,
-    /// Reflector to target when it counts as reached, m (default 0.0001).
-    #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
-    tolerance: Option<f64>,
-    /// Pendulum swing amplitude when it counts as reached, rad (default 0.0002).
-    #[schema(exclusive_minimum = 0.0, maximum = 0.5)]
-    swing_tolerance: Option<f64>,
-    /// Candidate gains: any subset of the gains object.
-    #[schema(value_type = Option<crate::control::Gains>)]
-    gains: Option<Value>,
-    /// The reflector carries this payload of the cell (not with `mass`).
-    payload: Option<String>,
-}
+impl utoipa::ToSchema for PreviewBody {}
