@@ -872,3 +872,45 @@ fn a_stuck_encoder_in_motion_is_refused_and_the_rod_stands_in() {
     );
     assert_eq!(est.health(), SensorHealth::ALL_OK);
 }
+
+/// Interferometer trackers: one whose beam returns 3 mm off (its count
+/// lost) is re-referenced while the three others fix the reflector: it
+/// rejoins after REJOIN_PERIODS without a jump in the estimate, and is used
+/// again with its new reference. With absolute trackers the same return is
+/// refused as an outlier instead.
+#[test]
+fn a_returning_interferometer_is_re_referenced_without_a_jump() {
+    for interferometer in [true, false] {
+        let params = EstimatorParams {
+            rereference_trackers: interferometer,
+            ..EstimatorParams::default()
+        };
+        let mut noisy = sensors(&params, 10e-6, 5e-6, 21);
+        let mut est = StateEstimator::new(params, R1, R2).unwrap();
+        let mut worst: f64 = 0.0;
+        for k in 0..3000 {
+            let (r1, r2, _) = cv_pose(k as f64 * DT);
+            let mut m = noisy.measure(&r1, &r2);
+            if (1000..1500).contains(&k) {
+                m.valid.trackers[3] = false;
+            } else if k >= 1500 {
+                m.tracker_paths[3] += 3e-3;
+            }
+            let out = est.update(&m, &Vector3::zeros(), DT).unwrap();
+            if k >= 500 {
+                worst = worst.max((out.reflector - r2).norm());
+            }
+            let state = est.health().trackers[3];
+            match (interferometer, k) {
+                (true, 1500..=1998) => assert_eq!(state, SensorState::Rejoining, "tick {k}"),
+                (true, 2100..) => assert_eq!(state, SensorState::Ok, "tick {k}"),
+                (false, 1500..) => assert_eq!(state, SensorState::Rejected, "tick {k}"),
+                _ => {}
+            }
+        }
+        assert!(
+            worst < 2e-5,
+            "interferometer {interferometer}: off by {worst:e} m"
+        );
+    }
+}
