@@ -446,52 +446,65 @@ function renderPlacementsCell(td, g) {
   });
 }
 
-function renderGoals() {
-  const body = $('goals-body');
-  const shown = goals.slice(-20).reverse();
-  const rows = new Map([...body.querySelectorAll('tr[data-goal-id]')].map((tr) => [tr.dataset.goalId, tr]));
+/**
+ * Keeps the rows of table `body` in step with `items` (in display order),
+ * one row per item keyed by its id in `data-{kind}-id`: rows are made by
+ * `make(tr, item, key)` once, filled by `fill(tr, item, key)` each time,
+ * moved into order, and the rows of items gone are removed. Rows are
+ * reused, so focus and selection survive a refresh.
+ */
+function syncRows(body, kind, items, make, fill) {
+  const attr = `${kind}Id`;
+  const rows = new Map([...body.querySelectorAll(`tr[data-${kind}-id]`)].map((tr) => [tr.dataset[attr], tr]));
   body.querySelector('tr.empty')?.remove();
   let prev = null;
-  for (const g of shown) {
-    const key = String(g.id);
+  for (const item of items) {
+    const key = String(item.id);
     let tr = rows.get(key);
     if (!tr) {
       tr = document.createElement('tr');
-      tr.dataset.goalId = key;
-      tr.dataset.testid = `goal-row-${key}`;
-      tr.innerHTML = '<td class="num"></td><td><span class="badge small"></span></td><td class="num"></td><td></td><td class="num"></td><td class="num"></td><td></td>';
-      const btn = document.createElement('button');
-      btn.type = 'button';
-      btn.className = 'btn small';
-      btn.textContent = 'Cancel';
-      btn.setAttribute('aria-label', `Cancel goal ${key}`);
-      btn.dataset.testid = `goal-cancel-${key}`;
-      btn.addEventListener('click', () => cancelGoal(g.id));
-      tr.cells[6].append(btn);
+      tr.dataset[attr] = key;
+      tr.dataset.testid = `${kind}-row-${key}`;
+      make(tr, item, key);
     }
     rows.delete(key);
-    tr.dataset.status = g.status;
-    const cells = tr.cells;
-    const set = (c, t) => {
-      if (c.textContent !== t) c.textContent = t;
-    };
-    set(cells[0], `#${key}`);
-    const badge = cells[1].firstChild;
-    set(badge, String(g.status));
-    badge.dataset.status = g.status;
-    renderTargetCell(cells[2], g);
-    set(cells[3], g.frame === 'connection_point' ? 'conn. point' : g.frame || 'reflector');
-    set(cells[4], num(g.final_error) !== null ? smallLength(g.final_error) : Array.isArray(g.final_error) ? smallLength(norm(g.final_error)) : '—');
-    renderPlacementsCell(cells[5], g);
-    const btn = cells[6].firstChild;
-    const hide = !OPEN_STATUSES.has(g.status);
-    if (hide && document.activeElement === btn) $('goals-table').focus(); // keep keyboard focus in the table
-    btn.hidden = hide;
+    fill(tr, item, key);
     const want = prev ? prev.nextSibling : body.firstChild;
     if (want !== tr) body.insertBefore(tr, want);
     prev = tr;
   }
   for (const tr of rows.values()) tr.remove();
+}
+
+function renderGoals() {
+  const body = $('goals-body');
+  const shown = goals.slice(-20).reverse();
+  syncRows(body, 'goal', shown, (tr, g, key) => {
+    tr.innerHTML = '<td class="num"></td><td><span class="badge small"></span></td><td class="num"></td><td></td><td class="num"></td><td class="num"></td><td></td>';
+    const btn = document.createElement('button');
+    btn.type = 'button';
+    btn.className = 'btn small';
+    btn.textContent = 'Cancel';
+    btn.setAttribute('aria-label', `Cancel goal ${key}`);
+    btn.dataset.testid = `goal-cancel-${key}`;
+    btn.addEventListener('click', () => cancelGoal(g.id));
+    tr.cells[6].append(btn);
+  }, (tr, g, key) => {
+    tr.dataset.status = g.status;
+    const cells = tr.cells;
+    setCell(cells[0], `#${key}`);
+    const badge = cells[1].firstChild;
+    setCell(badge, String(g.status));
+    badge.dataset.status = g.status;
+    renderTargetCell(cells[2], g);
+    setCell(cells[3], g.frame === 'connection_point' ? 'conn. point' : g.frame || 'reflector');
+    setCell(cells[4], num(g.final_error) !== null ? smallLength(g.final_error) : Array.isArray(g.final_error) ? smallLength(norm(g.final_error)) : '—');
+    renderPlacementsCell(cells[5], g);
+    const btn = cells[6].firstChild;
+    const hide = !OPEN_STATUSES.has(g.status);
+    if (hide && document.activeElement === btn) $('goals-table').focus(); // keep keyboard focus in the table
+    btn.hidden = hide;
+  });
   if (!shown.length) body.innerHTML = '<tr class="empty"><td colspan="7">no goals yet</td></tr>';
 
   // planned path: active then queued goals, in the order they will run
@@ -1403,19 +1416,9 @@ function renderFaults() {
     if (!body.querySelector('tr.empty')) body.innerHTML = '<tr class="empty"><td colspan="5">none injected</td></tr>';
     return;
   }
-  body.querySelector('tr.empty')?.remove();
-  const rows = new Map([...body.querySelectorAll('tr[data-fault-id]')].map((tr) => [tr.dataset.faultId, tr]));
-  let prev = null;
-  for (const f of shown) {
-    const key = String(f.id);
-    let tr = rows.get(key);
-    if (!tr) {
-      tr = document.createElement('tr');
-      tr.dataset.faultId = key;
-      tr.dataset.testid = `fault-row-${key}`;
-      tr.innerHTML = '<td class="num"></td><td></td><td></td><td class="num"></td><td><span class="badge small"></span></td>';
-    }
-    rows.delete(key);
+  syncRows(body, 'fault', shown, (tr) => {
+    tr.innerHTML = '<td class="num"></td><td></td><td></td><td class="num"></td><td><span class="badge small"></span></td>';
+  }, (tr, f, key) => {
     const active = f.active === true;
     tr.dataset.active = String(active);
     setCell(tr.cells[0], `#${key}`);
@@ -1425,11 +1428,7 @@ function renderFaults() {
     const badge = tr.cells[4].firstChild;
     setCell(badge, active ? 'active' : 'ended');
     badge.dataset.status = active ? 'fault-active' : 'fault-ended';
-    const want = prev ? prev.nextSibling : body.firstChild;
-    if (want !== tr) body.insertBefore(tr, want);
-    prev = tr;
-  }
-  for (const tr of rows.values()) tr.remove();
+  });
 }
 
 renderFaultIndexChoices();
