@@ -26,14 +26,17 @@ $('side-plane').addEventListener('change', (e) => {
   views[1].setPlane(e.target.value);
   $('view-side').setAttribute('aria-label', `Side view (${e.target.value === 'xz' ? 'x–z' : 'y–z'}) of the robot`);
 });
+/** The three cable forces' series, in the live and the preview plots alike. */
+const FORCE_SERIES = [
+  { label: 'F1', color: C.blue },
+  { label: 'F2', color: C.orange },
+  { label: 'F3', color: C.green },
+];
+
 const plots = {
   angles: new ScrollPlot($('plot-angles'), { series: [{ label: 'θ', color: C.blue }, { label: 'φ', color: C.orange }], minSpan: 1 }),
   forces: new ScrollPlot($('plot-forces'), {
-    series: [
-      { label: 'F1', color: C.blue },
-      { label: 'F2', color: C.orange },
-      { label: 'F3', color: C.green },
-    ],
+    series: FORCE_SERIES,
     minSpan: 0.5,
   }),
   error: new ScrollPlot($('plot-error'), { series: [{ label: '|e|', color: C.violet }], minSpan: 0.01, zeroBased: true }),
@@ -801,11 +804,7 @@ $('pp-form').addEventListener('input', () => previewOutdated('pp', 'The pick & p
 // the form changes.
 const previewPlots = {
   forces: new ScrollPlot($('preview-plot-forces'), {
-    series: [
-      { label: 'F1', color: C.blue },
-      { label: 'F2', color: C.orange },
-      { label: 'F3', color: C.green },
-    ],
+    series: FORCE_SERIES,
     minSpan: 0.5,
     elapsed: true,
   }),
