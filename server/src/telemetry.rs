@@ -13,7 +13,8 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use crossbeam_channel::{Receiver, Sender, TryRecvError};
-use serde_json::{json, Map, Value};
+use serde::Serialize;
+use utoipa::ToSchema;
 
 use crate::goals::{GoalBook, GoalEvent};
 use crate::snapshot::Snapshot;
@@ -79,77 +80,108 @@ impl Ring {
         b.iter().chain(a.iter())
     }
 
-    /// The rows of the last `seconds` of simulated time, as columns: one array
-    /// per numeric field of the state (vectors as arrays of `[x, y, z]`, the
-    /// pendulum as four arrays), plus `sample_rate_hz`.
-    pub fn columns(&self, seconds: f64) -> Value {
+    /// The rows of the last `seconds` of simulated time, as columns
+    /// ([`Columns`]).
+    pub fn columns(&self, seconds: f64) -> Columns {
         let newest = self.iter().last().map(|s| s.time).unwrap_or(0.0);
         let from = newest - seconds;
         let rows: Vec<&Snapshot> = self.iter().filter(|s| s.time > from - 1e-9).collect();
-        let vec3 = |f: &dyn Fn(&Snapshot) -> [f64; 3]| -> Value {
-            Value::Array(rows.iter().map(|s| json!(f(s))).collect())
-        };
-        let opt3 = |f: &dyn Fn(&Snapshot) -> Option<[f64; 3]>| -> Value {
-            Value::Array(rows.iter().map(|s| json!(f(s))).collect())
-        };
-        let num = |f: &dyn Fn(&Snapshot) -> f64| -> Value {
-            Value::Array(rows.iter().map(|s| json!(f(s))).collect())
-        };
-        let mut m = Map::new();
-        m.insert("sample_rate_hz".into(), json!(self.rate_hz));
-        m.insert("time".into(), num(&|s| s.time));
-        m.insert("connection_point".into(), vec3(&|s| s.connection_point));
-        m.insert(
-            "connection_point_velocity".into(),
-            vec3(&|s| s.connection_point_velocity),
-        );
-        m.insert("reflector".into(), vec3(&|s| s.reflector));
-        m.insert("reflector_true".into(), opt3(&|s| s.reflector_true));
-        m.insert(
-            "connection_point_true".into(),
-            opt3(&|s| s.connection_point_true),
-        );
-        m.insert("reference".into(), vec3(&|s| s.reference));
-        m.insert("tracking_error".into(), vec3(&|s| s.tracking_error));
-        m.insert(
-            "pendulum".into(),
-            json!({
-                "theta": num(&|s| s.pendulum.theta),
-                "phi": num(&|s| s.pendulum.phi),
-                "theta_dot": num(&|s| s.pendulum.theta_dot),
-                "phi_dot": num(&|s| s.pendulum.phi_dot),
-            }),
-        );
-        m.insert("cable_forces".into(), vec3(&|s| s.cable_forces));
-        m.insert("cable_lengths".into(), vec3(&|s| s.cable_lengths));
-        m.insert(
-            "saturated".into(),
-            Value::Array(rows.iter().map(|s| json!(s.saturated)).collect()),
-        );
-        m.insert(
-            "deadline_misses".into(),
-            Value::Array(rows.iter().map(|s| json!(s.deadline_misses)).collect()),
-        );
-        let mass = |f: &dyn Fn(&crate::snapshot::EstimatedMass) -> f64| -> Value {
-            Value::Array(
-                rows.iter()
-                    .map(|s| json!(s.estimated_mass.as_ref().map(f)))
-                    .collect(),
-            )
-        };
-        m.insert(
-            "estimated_mass".into(),
-            json!({
-                "end_effector_kg": mass(&|e| e.end_effector_kg),
-                "reflector_kg": mass(&|e| e.reflector_kg),
-            }),
-        );
-        m.insert(
-            "active_goal".into(),
-            Value::Array(rows.iter().map(|s| json!(s.active_goal)).collect()),
-        );
-        Value::Object(m)
+        fn col<T>(rows: &[&Snapshot], f: impl Fn(&Snapshot) -> T) -> Vec<T> {
+            rows.iter().map(|s| f(s)).collect()
+        }
+        Columns {
+            sample_rate_hz: self.rate_hz,
+            time: col(&rows, |s| s.time),
+            connection_point: col(&rows, |s| s.connection_point),
+            connection_point_velocity: col(&rows, |s| s.connection_point_velocity),
+            reflector: col(&rows, |s| s.reflector),
+            reflector_true: col(&rows, |s| s.reflector_true),
+            connection_point_true: col(&rows, |s| s.connection_point_true),
+            reference: col(&rows, |s| s.reference),
+            tracking_error: col(&rows, |s| s.tracking_error),
+            pendulum: PendulumColumns {
+                theta: col(&rows, |s| s.pendulum.theta),
+                phi: col(&rows, |s| s.pendulum.phi),
+                theta_dot: col(&rows, |s| s.pendulum.theta_dot),
+                phi_dot: col(&rows, |s| s.pendulum.phi_dot),
+            },
+            cable_forces: col(&rows, |s| s.cable_forces),
+            cable_lengths: col(&rows, |s| s.cable_lengths),
+            saturated: col(&rows, |s| s.saturated),
+            deadline_misses: col(&rows, |s| s.deadline_misses),
+            estimated_mass: MassColumns {
+                end_effector_kg: col(&rows, |s| {
+                    s.estimated_mass.as_ref().map(|m| m.end_effector_kg)
+                }),
+                reflector_kg: col(&rows, |s| s.estimated_mass.as_ref().map(|m| m.reflector_kg)),
+            },
+            active_goal: col(&rows, |s| s.active_goal),
+            degraded: col(&rows, |s| s.sensors.degraded),
+        }
     }
+}
+
+/// `GET /api/telemetry`: the state's numeric fields over the last seconds,
+/// one array per field, every array as long as `time` (vectors as rows of
+/// `[x, y, z]`). The one shape the web UI reads.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct Columns {
+    /// Rows per simulated second.
+    pub sample_rate_hz: f64,
+    /// Simulated time, s.
+    pub time: Vec<f64>,
+    /// Estimated connection point, m.
+    pub connection_point: Vec<[f64; 3]>,
+    /// Its velocity, m/s.
+    pub connection_point_velocity: Vec<[f64; 3]>,
+    /// Estimated reflector, m.
+    pub reflector: Vec<[f64; 3]>,
+    /// Ground truth (null on hardware), m.
+    pub reflector_true: Vec<Option<[f64; 3]>>,
+    /// Ground truth (null on hardware), m.
+    pub connection_point_true: Vec<Option<[f64; 3]>>,
+    /// The reflector's reference, m.
+    pub reference: Vec<[f64; 3]>,
+    /// `reference − reflector`, m.
+    pub tracking_error: Vec<[f64; 3]>,
+    /// Pendulum angles and rates.
+    pub pendulum: PendulumColumns,
+    /// Commanded cable forces, N.
+    pub cable_forces: Vec<[f64; 3]>,
+    /// Measured cable lengths, m.
+    pub cable_lengths: Vec<[f64; 3]>,
+    /// A force at a limit.
+    pub saturated: Vec<bool>,
+    /// Deadline misses since start.
+    pub deadline_misses: Vec<u64>,
+    /// The online mass estimate (null while off).
+    pub estimated_mass: MassColumns,
+    /// The goal being executed.
+    pub active_goal: Vec<Option<u64>>,
+    /// The estimate ran on fewer than all sensors.
+    pub degraded: Vec<bool>,
+}
+
+/// The pendulum's columns.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct PendulumColumns {
+    /// θ, rad.
+    pub theta: Vec<f64>,
+    /// φ, rad.
+    pub phi: Vec<f64>,
+    /// θ̇, rad/s.
+    pub theta_dot: Vec<f64>,
+    /// φ̇, rad/s.
+    pub phi_dot: Vec<f64>,
+}
+
+/// The mass estimate's columns.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct MassColumns {
+    /// End effector (connection point and reflector), kg.
+    pub end_effector_kg: Vec<Option<f64>>,
+    /// Reflector, kg.
+    pub reflector_kg: Vec<Option<f64>>,
 }
 
 /// Starts the collector thread. It ends when both input channels are closed
@@ -223,6 +255,7 @@ pub fn spawn_collector(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
 
     fn at(t: f64) -> Snapshot {
         let mut s = Snapshot::initial([0.0, 0.0, 1.0], [0.0, 0.0, 0.7]);
@@ -241,7 +274,7 @@ mod tests {
             reflector_kg: 0.2,
         });
         r.push(s);
-        let c = r.columns(1.0);
+        let c = serde_json::to_value(r.columns(1.0)).unwrap();
         assert_eq!(c["sample_rate_hz"], 125.0);
         assert_eq!(c["time"].as_array().unwrap().len(), 2);
         assert_eq!(c["estimated_mass"]["end_effector_kg"], json!([null, 0.7]));
@@ -257,7 +290,7 @@ mod tests {
         assert_eq!(r.len(), 5);
         let times: Vec<f64> = r.iter().map(|s| s.time).collect();
         assert_eq!(times, vec![3.0, 4.0, 5.0, 6.0, 7.0]);
-        let c = r.columns(2.0);
+        let c = serde_json::to_value(r.columns(2.0)).unwrap();
         assert_eq!(c["time"], json!([5.0, 6.0, 7.0]));
         assert_eq!(c["reflector"][0], json!([0.0, 0.0, 0.7]));
         assert_eq!(c["pendulum"]["theta"].as_array().unwrap().len(), 3);

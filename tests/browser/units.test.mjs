@@ -56,10 +56,6 @@ test('cable colour runs blue at force_min to red at force_max, clamped', () => {
   assert.equal(forceColor(null, 0.5, 50), '#6b7280');
 });
 
-const rows = [
-  { time: 1, pendulum: { theta: 0.01, phi: -0.02 }, cable_forces: [3, 4, 5], tracking_error: [1e-3, 0, 0] },
-  { time: 2, pendulum: { theta: 0.02, phi: -0.01 }, cable_forces: [3.5, 4.5, 5.5], tracking_error: [0, 2e-3, 0] },
-];
 const want = {
   time: [1, 2],
   theta: [0.01, 0.02],
@@ -76,56 +72,41 @@ const want = {
   ],
 };
 
-test('telemetry: columns with vector rows and dotted names', () => {
-  const body = {
-    time: [1, 2],
-    'pendulum.theta': [0.01, 0.02],
-    'pendulum.phi': [-0.02, -0.01],
-    cable_forces: [
-      [3, 4, 5],
-      [3.5, 4.5, 5.5],
-    ],
-    tracking_error: [
-      [1e-3, 0, 0],
-      [0, 2e-3, 0],
-    ],
-  };
-  assert.deepEqual(telemetrySeries(body), want);
+const answer = {
+  sample_rate_hz: 100,
+  time: [1, 2],
+  pendulum: { theta: [0.01, 0.02], phi: [-0.02, -0.01], theta_dot: [0, 0], phi_dot: [0, 0] },
+  cable_forces: [
+    [3, 4, 5],
+    [3.5, 4.5, 5.5],
+  ],
+  tracking_error: [
+    [1e-3, 0, 0],
+    [0, 2e-3, 0],
+  ],
+};
+
+test('telemetry: the columns of the answer become the plotted series', () => {
+  assert.deepEqual(telemetrySeries(answer), want);
 });
 
-test('telemetry: nested objects and flat indexed keys', () => {
-  const body = {
-    time: [1, 2],
-    pendulum: { theta: [0.01, 0.02], phi: [-0.02, -0.01] },
-    cable_forces_0: [3, 3.5],
-    cable_forces_1: [4, 4.5],
-    cable_forces_2: [5, 5.5],
-    tracking_error: { x: [1e-3, 0], y: [0, 2e-3], z: [0, 0] },
-  };
-  assert.deepEqual(telemetrySeries(body), want);
-});
-
-test('telemetry: an array of state rows', () => {
-  assert.deepEqual(telemetrySeries(rows), want);
-  assert.deepEqual(telemetrySeries({ samples: rows }), want);
-});
-
-test('telemetry: missing columns are null, no time is no answer', () => {
-  const s = telemetrySeries({ time: [1, 2, 3], theta: [0, 0, 0] });
+test('telemetry: missing or malformed columns are null, no time is no answer', () => {
+  const s = telemetrySeries({ time: [1, 2, 3], pendulum: { theta: [0, 0, 0] } });
   assert.deepEqual(s.theta, [0, 0, 0]);
   assert.equal(s.phi, null);
   assert.equal(s.forces, null);
-  assert.equal(telemetrySeries({ theta: [1] }), null);
+  assert.equal(telemetrySeries({ pendulum: { theta: [1] } }), null);
   assert.equal(telemetrySeries({ time: [] }), null);
   assert.equal(telemetrySeries('nope'), null);
-  // a column of the wrong length is not used
-  assert.equal(telemetrySeries({ time: [1, 2], theta: [0] }).theta, null);
+  // a column of the wrong length, or rows that are not [x, y, z], are not used
+  assert.equal(telemetrySeries({ time: [1, 2], pendulum: { theta: [0] } }).theta, null);
+  assert.equal(telemetrySeries({ ...answer, cable_forces: [[3, 4], [3, 4]] }).forces, null);
 });
 
 test('telemetry: long answers are decimated, keeping the last sample', () => {
   const n = 10001;
   const time = Array.from({ length: n }, (_, i) => i * 1e-3);
-  const s = telemetrySeries({ time, theta: time.map((t) => 2 * t) }, 2000);
+  const s = telemetrySeries({ time, pendulum: { theta: time.map((t) => 2 * t) } }, 2000);
   assert.ok(s.time.length <= 2001, `kept ${s.time.length}`);
   assert.equal(s.time[s.time.length - 1], time[n - 1]);
   assert.equal(s.theta[s.theta.length - 1], 2 * time[n - 1]);
