@@ -1082,13 +1082,8 @@ async function patchGains(patch, what, opts = {}) {
 
 $('gains-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
-  let patch;
-  try {
-    patch = gainsForm.patch();
-  } catch (e) {
-    showFormError('gains-error', e.message, null);
-    return;
-  }
+  const patch = formBody('gains-error', () => gainsForm.patch());
+  if (!patch) return;
   if (!Object.keys(patch).length) {
     setGainsStatus('nothing changed', '');
     return;
@@ -1128,19 +1123,13 @@ function standardMove() {
 }
 
 $('gains-preview').addEventListener('click', async () => {
-  let patch;
-  try {
-    patch = gainsForm.patch();
-  } catch (e) {
-    showFormError('gains-error', e.message, null);
-    return;
-  }
+  const patch = formBody('gains-error', () => gainsForm.patch());
+  if (!patch) return;
   const move = standardMove();
   if (!move) {
     showFormError('gains-error', 'No state from the server yet: the move starts at the reference.', null);
     return;
   }
-  showFormError('gains-error', '', null);
   const seq = ++compareSeq;
   comparedPatch = JSON.stringify(patch);
   const box = $('gains-compare');

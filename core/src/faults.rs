@@ -342,7 +342,10 @@ pub struct FaultRow {
 
 /// A run's figures (or why it failed), its estimate and estimate error
 /// tick by tick, and its degraded periods.
-type Estimates = (Result<MoveMetrics, String>, Vec<([f64; 3], f64)>, u64);
+type Estimates = (Result<MoveMetrics, String>, Trace, u64);
+
+/// The reflector estimate and its error (m), tick by tick.
+type Trace = Vec<([f64; 3], f64)>;
 
 /// The estimate and its error, tick by tick.
 fn estimates(cfg: &Config, p: &Perturbation) -> Result<Estimates, String> {
@@ -361,11 +364,35 @@ fn estimates(cfg: &Config, p: &Perturbation) -> Result<Estimates, String> {
     Ok((run, ticks, degraded))
 }
 
-/// Runs one row: the `headline` move with the controller of `cfg` under
-/// `p`, beside the same run without faults.
-pub fn run_row(cfg: &Config, name: &str, p: &Perturbation) -> Result<FaultRow, String> {
-    let cfg = &for_row(cfg, name);
-    let (_, free, _) = estimates(cfg, &Perturbation::default())?;
+/// Runs `rows` (e.g. [`experiment_rows`]): the `headline` move with the
+/// controller of `cfg` under each, beside the same robot's run without
+/// faults (made once per robot of [`for_row`]).
+pub fn run_rows(cfg: &Config, rows: &[(&str, Perturbation)]) -> Result<Vec<FaultRow>, String> {
+    let mut free: Vec<(Config, Trace)> = Vec::new();
+    rows.iter()
+        .map(|(name, p)| {
+            let robot = for_row(cfg, name);
+            let i = match free.iter().position(|(c, _)| *c == robot) {
+                Some(i) => i,
+                None => {
+                    let (_, ticks, _) = estimates(&robot, &Perturbation::default())?;
+                    free.push((robot.clone(), ticks));
+                    free.len() - 1
+                }
+            };
+            run_row(&robot, name, p, &free[i].1)
+        })
+        .collect()
+}
+
+/// One row on `cfg` (already the row's robot) under `p`; `free`: the
+/// estimate and its error tick by tick in the same robot's fault-free run.
+fn run_row(
+    cfg: &Config,
+    name: &str,
+    p: &Perturbation,
+    free: &[([f64; 3], f64)],
+) -> Result<FaultRow, String> {
     let (run, ticks, degraded_ticks) = estimates(cfg, p)?;
     let dt = cfg.dt();
     let end = p
@@ -376,7 +403,7 @@ pub fn run_row(cfg: &Config, name: &str, p: &Perturbation) -> Result<FaultRow, S
     let mut max_err = 0f64;
     let mut shift = 0f64;
     let mut last_above: Option<f64> = None;
-    for (k, ((est, e), (est0, e0))) in ticks.iter().zip(&free).enumerate() {
+    for (k, ((est, e), (est0, e0))) in ticks.iter().zip(free).enumerate() {
         let t = k as f64 * dt;
         max_err = max_err.max(*e);
         let d = (0..3)
@@ -543,10 +570,7 @@ mod tests {
     fn the_cell_rides_through_every_fault_of_the_experiment() {
         for controller in ["el_lqr", "flat"] {
             let cfg = Config::default().with_controller(controller);
-            let rows: Vec<FaultRow> = experiment_rows(&cfg)
-                .iter()
-                .map(|(name, p)| run_row(&cfg, name, p).unwrap())
-                .collect();
+            let rows = run_rows(&cfg, &experiment_rows(&cfg)).unwrap();
             let free = rows[0].metrics.unwrap();
             for r in &rows {
                 let m = r

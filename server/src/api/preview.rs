@@ -140,7 +140,7 @@ fn invalid(field: &str, message: impl std::fmt::Display) -> ApiError {
 
 /// Reads the body: the goal's fields as `POST /api/goals` reads them, and
 /// `gains`, `payload`, `mass`.
-fn read(app: &AppState, body: Value) -> Result<Asked, ApiError> {
+fn read(app: &AppState, body: Value, names: &[String]) -> Result<Asked, ApiError> {
     let Value::Object(mut obj) = body else {
         return Err(ApiError::bad_request(
             "invalid_body",
@@ -166,23 +166,15 @@ fn read(app: &AppState, body: Value) -> Result<Asked, ApiError> {
         (Some(_), Some(_)) => {
             return Err(invalid("payload", "give `payload` or `mass`, not both"));
         }
-        (Some(Value::String(name)), None) => {
-            let book = app
-                .inner
-                .goals
-                .lock()
-                .map_err(|_| super::goals::poisoned())?;
-            let names = book.cell().map(|c| c.names.clone()).unwrap_or_default();
-            match names.iter().position(|n| *n == name) {
-                Some(i) => Load::Payload(i),
-                None => {
-                    return Err(ApiError::unprocessable(
-                        "unknown_payload",
-                        format!("`payload`: no payload {name:?} in the cell ({names:?})"),
-                    ))
-                }
+        (Some(Value::String(name)), None) => match names.iter().position(|n| *n == name) {
+            Some(i) => Load::Payload(i),
+            None => {
+                return Err(ApiError::unprocessable(
+                    "unknown_payload",
+                    format!("`payload`: no payload {name:?} in the cell ({names:?})"),
+                ))
             }
-        }
+        },
         (Some(_), None) => {
             return Err(ApiError::bad_request(
                 "invalid_body",
@@ -247,12 +239,7 @@ enum Outcome {
 }
 
 /// Designs, plans and runs the preview (on the blocking pool).
-fn run(
-    cfg: &Config,
-    asked: &Asked,
-    start: &PreviewStart,
-    from: Vector3<f64>,
-) -> Result<Outcome, ApiError> {
+fn run(cfg: &Config, asked: &Asked, start: &PreviewStart) -> Result<Outcome, ApiError> {
     let refused = |e: GainsError| Outcome::Refused {
         reason: format!("gains: {}", e.message),
         field: Some(e.field),
@@ -278,7 +265,7 @@ fn run(
     let stages: Vec<Stage> = match plan(
         cfg,
         &asked.gains,
-        from,
+        start.reference,
         &asked.legs,
         &asked.actions,
         asked.frame,
@@ -383,15 +370,7 @@ fn start_of(app: &AppState, load: &Load) -> Result<(PreviewStart, PreviewFrom), 
 
 /// Previews a goal (shared by REST and the WebSocket `preview` command).
 pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, ApiError> {
-    let asked = read(app, body)?;
-    if app.snapshot().mode == crate::snapshot::Mode::Fault {
-        return Err(ApiError::conflict(
-            "in_fault",
-            "the server is in fault (see the state's fault_reason): the estimate a preview \
-             starts from is not to be trusted; POST /api/recover first",
-        ));
-    }
-    let (start, from) = start_of(app, &asked.load)?;
+    // The cell's payload names: the body may name one, the placements do.
     let names: Vec<String> = {
         let book = app
             .inner
@@ -400,12 +379,21 @@ pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, Ap
             .map_err(|_| super::goals::poisoned())?;
         book.cell().map(|c| c.names.clone()).unwrap_or_default()
     };
+    let asked = read(app, body, &names)?;
+    if app.snapshot().mode == crate::snapshot::Mode::Fault {
+        return Err(ApiError::conflict(
+            "in_fault",
+            "the server is in fault (see the state's fault_reason): the estimate a preview \
+             starts from is not to be trusted; POST /api/recover first",
+        ));
+    }
+    let (start, from) = start_of(app, &asked.load)?;
     let cfg = app.inner.config.clone();
     let began = Instant::now();
     let controller = asked.gains.controller.clone();
     let carried_kg = start.layout.carried_mass();
     let (outcome, compute_ms) = super::off_the_workers("the preview", move || {
-        let r = run(&cfg, &asked, &start, start.reference);
+        let r = run(&cfg, &asked, &start);
         (r, began.elapsed().as_secs_f64() * 1e3)
     })
     .await?;

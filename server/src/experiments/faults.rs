@@ -1,11 +1,11 @@
 //! `cabletwin experiment faults`: the `headline` move under each fault a
 //! real cell meets (docs/experiments.md), per controller: beams lost, an
 //! outlier, a stuck encoder, lost frames. The rows and the figures are
-//! core's ([`cabletwin_core::faults`]); this module runs them in parallel
-//! and prints the table.
+//! core's ([`cabletwin_core::faults`]); this module runs the controllers in
+//! parallel and prints the table.
 
 use cabletwin_core::config::Config;
-use cabletwin_core::faults::{experiment_rows, run_row, FaultRow};
+use cabletwin_core::faults::{experiment_rows, run_rows, FaultRow};
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -18,21 +18,24 @@ pub const CONTROLLERS: [&str; 2] = ["el_lqr", "flat"];
 pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, ExperimentError> {
     let name = "faults";
     let rows = experiment_rows(cfg);
-    let jobs: Vec<(Config, usize)> = controllers
-        .iter()
-        .flat_map(|c| (0..rows.len()).map(move |i| (cfg.with_controller(c), i)))
-        .collect();
-    let pb = progress(jobs.len(), "faults");
-    let done: Vec<Result<(String, FaultRow), String>> = jobs
+    let pb = progress(controllers.len(), "faults");
+    let runs: Vec<Result<Vec<FaultRow>, String>> = controllers
         .par_iter()
-        .map(|(c, i)| {
-            let (label, p) = &rows[*i];
-            let r = run_row(c, label, p).map(|row| (c.controller.clone(), row));
+        .map(|c| {
+            let r = run_rows(&cfg.with_controller(c), &rows);
             pb.inc(1);
             r
         })
         .collect();
     pb.finish_and_clear();
+    let mut done = Vec::new();
+    for (c, r) in controllers.iter().zip(runs) {
+        done.extend(
+            r.map_err(|e| failed(name, e))?
+                .into_iter()
+                .map(|row| (c.clone(), row)),
+        );
+    }
     let mut table = header(name, cfg).replace(&format!("controller {}, ", cfg.controller), "");
     table += &format!(
         "  {:<8} {:<26} {:>11} {:>10} {:>11} {:>10} {:>10} {:>9} {:>5} {:>5}\n",
@@ -48,8 +51,7 @@ pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, 
         "fault"
     );
     let mut json_rows = Vec::new();
-    for r in done {
-        let (controller, row) = r.map_err(|e| failed(name, e))?;
+    for (controller, row) in done {
         let m = row.metrics.as_ref();
         let num = |v: Option<f64>, k: f64, p: usize| {
             v.map_or("-".to_string(), |v| format!("{:.*}", p, v * k))
