@@ -327,10 +327,16 @@ pub struct FaultRow {
     /// Largest difference of the estimate from the fault-free run's at the
     /// same instant, m: what the fault did to the estimate.
     pub max_estimate_shift_m: f64,
+    /// From the fault's end until the estimate error is back within 2× its
+    /// value before the fault (its largest in the second before) for good,
+    /// s; `None` for a fault without an end (lost frames). During a move the
+    /// error grows by itself, so this can be long without any fault of the
+    /// estimator: see [`FaultRow::recovery_vs_fault_free_s`].
+    pub recovery_s: Option<f64>,
     /// From the fault's end until the estimate error is back within 2× the
     /// fault-free run's at the same instant (plus 10 µm) for good, s;
-    /// `None` for a fault without an end (lost frames).
-    pub recovery_s: Option<f64>,
+    /// `None` for a fault without an end.
+    pub recovery_vs_fault_free_s: Option<f64>,
     /// The server would have gone to `fault` (the controller refused the
     /// measurements, or the loop diverged).
     pub mode_fault: bool,
@@ -395,27 +401,42 @@ fn run_row(
 ) -> Result<FaultRow, String> {
     let (run, ticks, degraded_ticks) = estimates(cfg, p)?;
     let dt = cfg.dt();
+    let start = p.faults.iter().map(|f| f.start_s).reduce(f64::min);
     let end = p
         .faults
         .iter()
         .map(|f| f.start_s + f.duration_s.max(dt))
         .reduce(f64::max);
+    let time = |k: usize| k as f64 * dt;
+    // The error's largest value in the second before the fault.
+    let before = start.map_or(0.0, |s| {
+        (0..ticks.len())
+            .filter(|&k| time(k) >= s - 1.0 && time(k) < s - 1e-9)
+            .map(|k| ticks[k].1)
+            .fold(0.0, f64::max)
+    });
     let mut max_err = 0f64;
     let mut shift = 0f64;
-    let mut last_above: Option<f64> = None;
+    let (mut above_before, mut above_free): (Option<f64>, Option<f64>) = (None, None);
     for (k, ((est, e), (est0, e0))) in ticks.iter().zip(free).enumerate() {
-        let t = k as f64 * dt;
+        let t = time(k);
         max_err = max_err.max(*e);
         let d = (0..3)
             .map(|i| (est[i] - est0[i]).powi(2))
             .sum::<f64>()
             .sqrt();
         shift = shift.max(d);
-        if end.is_some_and(|end| t >= end - 1e-9) && *e > 2.0 * e0 + 1e-5 {
-            last_above = Some(t);
+        if end.is_some_and(|end| t >= end - 1e-9) {
+            if *e > 2.0 * before {
+                above_before = Some(t);
+            }
+            if *e > 2.0 * e0 + 1e-5 {
+                above_free = Some(t);
+            }
         }
     }
-    let recovery_s = end.map(|end| last_above.map_or(0.0, |t| t + dt - end));
+    let since_end = |last: Option<f64>| end.map(|end| last.map_or(0.0, |t| t + dt - end));
+    let (recovery_s, recovery_vs_fault_free_s) = (since_end(above_before), since_end(above_free));
     let (metrics, reason) = match run {
         Ok(m) => (Some(m), None),
         Err(e) => (None, Some(e)),
@@ -427,6 +448,11 @@ fn run_row(
         max_estimate_error_m: max_err,
         max_estimate_shift_m: shift,
         recovery_s: if mode_fault { None } else { recovery_s },
+        recovery_vs_fault_free_s: if mode_fault {
+            None
+        } else {
+            recovery_vs_fault_free_s
+        },
         mode_fault,
         reason,
         degraded_ticks,
@@ -577,6 +603,8 @@ mod tests {
                     .metrics
                     .unwrap_or_else(|| panic!("{controller} {}: {:?}", r.name, r.reason));
                 assert!(!r.mode_fault && m.max_cable_force_n.is_finite());
+                let ends = !r.name.contains("frames") && r.name != "no fault";
+                assert_eq!(r.recovery_s.is_some(), ends, "{controller} {r:?}");
                 let est = r.max_estimate_error_m;
                 match r.name.as_str() {
                     "one beam lost 2 s" | "two beams lost 2 s" => {
@@ -585,14 +613,14 @@ mod tests {
                     }
                     "all beams lost 2 s" => {
                         assert!(est < 2e-3, "{controller} {}: {est}", r.name);
-                        assert!(r.recovery_s.unwrap() <= 1.0);
+                        assert!(r.recovery_vs_fault_free_s.unwrap() <= 1.0);
                     }
                     // Interferometers come back off by millimetres: re-referenced
                     // without a jump; after all four, the reference comes from
                     // the model and is refined at rest within seconds.
                     "IFM: one beam lost 2 s" => {
                         assert!(
-                            est < 3e-4 && r.recovery_s.unwrap() <= 1.0,
+                            est < 3e-4 && r.recovery_vs_fault_free_s.unwrap() <= 1.0,
                             "{controller} {r:?}"
                         );
                         assert!(
@@ -602,7 +630,7 @@ mod tests {
                     }
                     "IFM: all beams lost 2 s" => {
                         assert!(
-                            est < 2e-3 && r.recovery_s.unwrap() <= 5.0,
+                            est < 2e-3 && r.recovery_vs_fault_free_s.unwrap() <= 5.0,
                             "{controller} {r:?}"
                         );
                         assert!(

@@ -38,7 +38,7 @@ pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, 
     }
     let mut table = header(name, cfg).replace(&format!("controller {}, ", cfg.controller), "");
     table += &format!(
-        "  {:<8} {:<26} {:>11} {:>10} {:>11} {:>10} {:>10} {:>9} {:>5} {:>5}\n",
+        "  {:<8} {:<26} {:>11} {:>10} {:>11} {:>10} {:>10} {:>11} {:>9} {:>5} {:>5}\n",
         "",
         "fault",
         "tracking mm",
@@ -46,6 +46,7 @@ pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, 
         "estimate mm",
         "shift µm",
         "recovery s",
+        "vs free s",
         "degraded",
         "sat",
         "fault"
@@ -57,7 +58,7 @@ pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, 
             v.map_or("-".to_string(), |v| format!("{:.*}", p, v * k))
         };
         table += &format!(
-            "  {:<8} {:<26} {:>11} {:>10} {:>11.3} {:>10.1} {:>10} {:>9} {:>5} {:>5}\n",
+            "  {:<8} {:<26} {:>11} {:>10} {:>11.3} {:>10.1} {:>10} {:>11} {:>9} {:>5} {:>5}\n",
             controller,
             row.name,
             num(m.map(|m| m.max_tracking_error_m), 1e3, 3),
@@ -65,6 +66,7 @@ pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, 
             row.max_estimate_error_m * 1e3,
             row.max_estimate_shift_m * 1e6,
             num(row.recovery_s, 1.0, 3),
+            num(row.recovery_vs_fault_free_s, 1.0, 3),
             row.degraded_ticks,
             m.map_or("-".into(), |m| m.saturated_ticks.to_string()),
             if row.mode_fault { "YES" } else { "no" },
