@@ -113,12 +113,14 @@ async fn a_move_rides_through_all_beams_lost() {
             .await;
         assert_eq!(st, 201, "{v}");
     }
-    let st = s.state().await;
-    assert_eq!(
-        st["sensors"]["trackers"],
-        json!(["no_beam", "no_beam", "no_beam", "no_beam"]),
-        "{st}"
-    );
+    // The last fault acts from the next sample, seen a measurement delay later.
+    let all_lost = json!(["no_beam", "no_beam", "no_beam", "no_beam"]);
+    let st = s
+        .wait_for("/api/state", Duration::from_secs(10), |v| {
+            v["sensors"]["trackers"] == all_lost
+        })
+        .await;
+    assert_eq!(st["sensors"]["trackers"], all_lost, "{st}");
     let id = g["id"].as_u64().unwrap();
     let (_, done) = s.get(&format!("/api/goals/{id}?wait=30")).await;
     assert_eq!(done["status"], "succeeded", "{done}");
