@@ -104,6 +104,9 @@ pub struct Limits {
     pub v_max: f64,
     /// Largest reference acceleration, m/s².
     pub a_max: f64,
+    /// Largest reference jerk, m/s³: it sets how fast the acceleration of a
+    /// move may build up (the ramps of [`crate::trajectory::cruise_duration`]).
+    pub j_max: f64,
 }
 
 impl Default for Limits {
@@ -111,6 +114,7 @@ impl Default for Limits {
         Self {
             v_max: 0.25,
             a_max: 0.5,
+            j_max: 4.0,
         }
     }
 }
@@ -453,6 +457,7 @@ impl Config {
         }
         positive("limits.v_max", self.limits.v_max)?;
         positive("limits.a_max", self.limits.a_max)?;
+        positive("limits.j_max", self.limits.j_max)?;
         if !crate::CONTROLLERS.contains(&self.controller.as_str()) {
             return Err(ConfigError::invalid(
                 "controller",
@@ -710,6 +715,7 @@ mod tests {
             ),
             ("controller = \"pid\"", "controller"),
             ("[limits]\nv_max = 0.0", "limits.v_max"),
+            ("[limits]\nj_max = -1.0", "limits.j_max"),
             ("watchdog_periods = 0", "watchdog_periods"),
             (
                 "[gains.position]\npoles = [-1.0, 2.0]",

@@ -50,10 +50,23 @@ async fn a_payload_is_gripped_carried_and_set_down_where_the_goal_put_it() {
         })
         .await;
     assert_eq!(held["payload"], "a", "never held: {held}");
+    // Read between two states: the held payload is where the (estimated)
+    // reflector was in between, on its path from the pad to `to`.
+    let (_, before) = s.get("/api/state").await;
     let (_, cell) = s.get("/api/payloads").await;
+    let (_, after) = s.get("/api/state").await;
     let a = payload(&cell, "a");
     assert_eq!(a["held"], true, "{cell}");
-    assert!(dist(vec3(&a["position"]), from) < 0.05, "{cell}");
+    let (r0, r1, at) = (
+        vec3(&before["reflector"]),
+        vec3(&after["reflector"]),
+        vec3(&a["position"]),
+    );
+    let gap = dist(at, r0).min(dist(at, r1));
+    assert!(
+        gap < 1e-3 || dist(at, r0) + dist(at, r1) < dist(r0, r1) + 1e-3,
+        "payload at {at:?}, reflector from {r0:?} to {r1:?}"
+    );
     let done = long_poll(&s, id).await;
     assert_eq!(done["status"], "succeeded", "{done}");
     let placements = done["placements"].as_array().expect("placements");

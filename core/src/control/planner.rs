@@ -60,6 +60,21 @@ pub fn connection_point_of(cfg: &Config, s: &RefSample) -> Vector3<f64> {
     s.pos - down.normalize() * cfg.l
 }
 
+/// The connection point's acceleration where the reflector follows `s`
+/// exactly (the pendulum as the flat system of sec. 2: the rod, of length
+/// `l`, points along `n = w/|w|`, `w = ÿ + g e_z`, so `c = y + l n` and
+/// `c̈ = ÿ + l n̈`), from the reference's jerk `ẇ` and snap `ẅ`:
+/// `ṅ = P ẇ/|w|`, `n̈ = (P ẅ − n (ṅ·ẇ) − 2 ṅ (n·ẇ))/|w|`, `P = I − n nᵀ`.
+pub fn connection_point_acc(cfg: &Config, s: &RefSample) -> Vector3<f64> {
+    let w = s.acc + Vector3::new(0.0, 0.0, cfg.g);
+    let r = w.norm();
+    let n = w / r;
+    let (wd, wdd) = (s.jerk, s.snap);
+    let nd = (wd - n * n.dot(&wd)) / r;
+    let ndd = (wdd - n * n.dot(&wdd) - n * nd.dot(&wd) - nd * (2.0 * n.dot(&wd))) / r;
+    s.acc + ndd * cfg.l
+}
+
 /// Longest leg a goal may ask for, s: long enough for any move of a cell,
 /// short enough that planning it stays well under a second.
 pub const MAX_LEG_DURATION_S: f64 = 600.0;
@@ -126,12 +141,17 @@ impl<'a> SampleCheck<'a> {
                 min: crate::geometry::MIN_UNIT_DET,
             });
         }
-        let at = |mass| {
+        // The cables carry m1 at the connection point's acceleration and the
+        // rest (reflector and payload) at the reference's: one mass at their
+        // mass-weighted mean.
+        let cp_acc = connection_point_acc(cfg, s);
+        let at = |mass: f64| {
+            let acc = (cp_acc * cfg.m1 + s.acc * (mass - cfg.m1)) / mass;
             self.geometry.feasible_forces(
                 &cp,
                 mass,
                 cfg.g,
-                &s.acc,
+                &acc,
                 cfg.force_min + self.margin,
                 cfg.force_max - self.margin,
             )
@@ -350,7 +370,7 @@ fn plan_carrying(
     let limits = Limits {
         v_max: cfg.limits.v_max,
         a_max: cfg.limits.a_max,
-        j_max: None,
+        j_max: Some(cfg.limits.j_max),
     };
     let opts = SearchOptions {
         step: cfg.dt().max(1e-3),
@@ -596,12 +616,71 @@ mod tests {
             Profile::Cubic,
         )
         .unwrap();
-        // Cubic: v peak 1.5 D/T <= 0.25, a peak 6 D/T² <= 0.5 → T >= max(2.4, 2.19) s.
+        // A leg between rests cruises: the cubic's ramp is constant
+        // acceleration, v/a = 0.5 s, so T = D/v + v/a = 2.1 s (the cubic
+        // polynomial alone needs max(1.5 D/v, √(6 D/a)) = 2.4 s).
         assert!(
-            p.duration() >= 2.4 - 1e-3 && p.duration() < 2.4 * 1.01,
+            p.duration() >= 2.1 && p.duration() < 2.1 + 1e-3,
             "{}",
             p.duration()
         );
+    }
+
+    /// A leg the reference alone would pass but whose connection point
+    /// the cables cannot swing: 1 mm in 50 ms (the nonic's snap asks the
+    /// connection point for ~10⁴ m/s²; the cubic's jerk for ~10² m/s²) is
+    /// refused, naming the cable; 1 mm in 1 s passes.
+    #[test]
+    fn a_leg_that_swings_the_connection_point_too_hard_is_refused() {
+        let cfg = Config::default();
+        for profile in [Profile::Cubic, Profile::Nonic] {
+            let plan = |d| {
+                plan_goal(
+                    &cfg,
+                    cfg.start_reflector(),
+                    &[leg(0.001, 0.0, 0.7, Some(d))],
+                    Frame::Reflector,
+                    profile,
+                )
+            };
+            let e = plan(0.05).unwrap_err().to_string();
+            assert!(
+                e.contains("cable") && e.contains("would need force"),
+                "{profile:?}: {e}"
+            );
+            assert!(plan(1.0).is_ok(), "{profile:?}");
+        }
+    }
+
+    /// The connection point's acceleration of the exact pendulum is the
+    /// second time derivative of [`connection_point_of`] along a smooth
+    /// move (central differences, h = 1 ms), here a jerk-limited nonic move
+    /// whose snap moves the connection point by several m/s².
+    #[test]
+    fn connection_point_acc_is_the_second_derivative_of_the_connection_point() {
+        let cfg = Config::default();
+        let p = plan_goal(
+            &cfg,
+            cfg.start_reflector(),
+            &[leg(0.3, 0.1, 0.6, None)],
+            Frame::Reflector,
+            Profile::Nonic,
+        )
+        .unwrap();
+        let h = 1e-3;
+        let cp = |t: f64| connection_point_of(&cfg, &p.sample(t));
+        let mut largest: f64 = 0.0;
+        for i in 1..200 {
+            let t = p.duration() * i as f64 / 200.0;
+            let fd = (cp(t + h) - cp(t) * 2.0 + cp(t - h)) / (h * h);
+            let got = connection_point_acc(&cfg, &p.sample(t));
+            assert!(
+                (fd - got).norm() < 1e-3 * (1.0 + got.norm()),
+                "t={t}: {fd:?} vs {got:?}"
+            );
+            largest = largest.max((got - p.sample(t).acc).norm());
+        }
+        assert!(largest > 0.1, "the snap term matters: {largest}");
     }
 
     #[test]

@@ -34,7 +34,7 @@
 //! [`super::check_path`].
 
 use super::profile::poly_derivatives;
-use super::{finite_vec, positive_duration, PlanError, Profile, RefSample, Reference};
+use super::{finite_vec, positive_duration, Cruise, PlanError, Profile, RefSample, Reference};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
@@ -90,6 +90,9 @@ pub struct Path {
     waypoints: Vec<Waypoint>,
     profile: Profile,
     via: ViaVelocity,
+    /// Per leg, how it speeds up, cruises and slows down; `None`: one
+    /// polynomial.
+    cruise: Vec<Option<Cruise>>,
     segments: Vec<Segment>,
     knots: Vec<Knot>,
     total: f64,
@@ -106,6 +109,31 @@ impl Path {
         waypoints: &[Waypoint],
         profile: Profile,
         via: ViaVelocity,
+    ) -> Result<Self, PlanError> {
+        Self::with_cruise(start, waypoints, profile, via, &[])
+    }
+
+    /// [`Path::new`] where leg `i` with `cruise[i] = Some(c)` (legs past
+    /// the end of `cruise` count `None`) speeds up for `c.ramp · T_i`,
+    /// cruises at `V = D_i/((1 − c.ramp) T_i)` along the straight line, and
+    /// slows down the same way. A ramp is either the profile's Hermite
+    /// segment from rest to `V` over `V T_a/2` (its velocity the profile's
+    /// smoothstep ramp, [`Profile::ramp_peaks`]), or, with `c.rise`, a
+    /// jerk-limited S-curve: the acceleration rises along
+    /// [`Profile::transition`] to `A = V/(T_a − T_r)`, holds, and falls. The
+    /// joins keep the profile's smoothness. Only a leg that starts and ends
+    /// at rest can cruise ([`Path::rests`]); [`super::cruise_duration`] gives
+    /// the shortest within limits.
+    ///
+    /// Errors: those of [`Path::new`], and `cruise[i]` with a ramp outside
+    /// `(0, ½]`, a rise outside `[0, ramp/2]`, or on a leg that passes a
+    /// waypoint in motion.
+    pub fn with_cruise(
+        start: Vector3<f64>,
+        waypoints: &[Waypoint],
+        profile: Profile,
+        via: ViaVelocity,
+        cruise: &[Option<Cruise>],
     ) -> Result<Self, PlanError> {
         finite_vec(|| "start".into(), &start)?;
         if waypoints.is_empty() {
@@ -134,7 +162,26 @@ impl Path {
             }
         }
 
-        let (s, h0, h1) = profile.basis();
+        let shape = |i: usize| cruise.get(i).copied().flatten();
+        for i in 0..cruise.len().min(n) {
+            let Some(c) = shape(i) else { continue };
+            let bad = |expected| PlanError::OutOfRange {
+                field: format!("cruise[{i}]"),
+                value: c.ramp,
+                expected,
+            };
+            if !(c.ramp > 0.0 && c.ramp <= 0.5) {
+                return Err(bad("a ramp of a fraction of the leg in (0, 0.5]"));
+            }
+            if c.rise.is_some_and(|r| !(r >= 0.0 && 2.0 * r <= c.ramp)) {
+                return Err(bad("a rise between 0 and half the ramp"));
+            }
+            if vel[i] != Vector3::zeros() || vel[i + 1] != Vector3::zeros() {
+                return Err(bad("no cruise on a leg that passes a waypoint in motion"));
+            }
+        }
+
+        let basis = profile.basis();
         let mut segments = Vec::with_capacity(n);
         let mut knots = Vec::with_capacity(n + 1);
         let mut t0 = 0.0;
@@ -145,17 +192,11 @@ impl Path {
         });
         for (i, w) in waypoints.iter().enumerate() {
             let (p0, p1, tt) = (pos(i), w.target, w.duration);
-            let d = p1 - p0;
-            let mut c = [Vector3::zeros(); 10];
-            for (k, ck) in c.iter_mut().enumerate().take(s.len()) {
-                *ck = d * s[k] + (vel[i] * h0[k] + vel[i + 1] * h1[k]) * tt;
+            if let Some(c) = shape(i) {
+                cruise_segments(&mut segments, basis, profile, t0, tt, [p0, p1], c);
+            } else {
+                segments.push(hermite(basis, t0, tt, [p0, p1], [vel[i], vel[i + 1]]));
             }
-            c[0] += p0;
-            segments.push(Segment {
-                t0,
-                inv_t: 1.0 / tt,
-                c,
-            });
             t0 += tt;
             knots.push(Knot {
                 time: t0,
@@ -168,10 +209,33 @@ impl Path {
             waypoints: waypoints.to_vec(),
             profile,
             via,
+            cruise: (0..n).map(shape).collect(),
             segments,
             knots,
             total: t0,
         })
+    }
+
+    /// Which knots of a path from `start` through `targets` the path passes
+    /// at rest (the start and the end always; with [`ViaVelocity::Spong`] a
+    /// waypoint where every axis's slope changes sign or is zero on a side,
+    /// whatever the durations): a leg between two can cruise.
+    pub fn rests(
+        start: Vector3<f64>,
+        targets: impl IntoIterator<Item = Vector3<f64>>,
+        via: ViaVelocity,
+    ) -> Vec<bool> {
+        let pts: Vec<Vector3<f64>> = std::iter::once(start).chain(targets).collect();
+        let n = pts.len();
+        (0..n)
+            .map(|j| {
+                j == 0
+                    || j + 1 == n
+                    || via == ViaVelocity::Rest
+                    || (0..3)
+                        .all(|r| (pts[j][r] - pts[j - 1][r]) * (pts[j + 1][r] - pts[j][r]) <= 0.0)
+            })
+            .collect()
     }
 
     /// A rest-to-rest move from `p0` to `p1` in `duration` s:
@@ -216,7 +280,7 @@ impl Path {
                 duration: w.duration * factor,
             })
             .collect();
-        Self::new(self.start, &w, self.profile, self.via)
+        Self::with_cruise(self.start, &w, self.profile, self.via, &self.cruise)
     }
 
     /// The start pose.
@@ -243,6 +307,117 @@ impl Path {
     /// velocity there (zero at the start and end).
     pub fn knots(&self) -> &[Knot] {
         &self.knots
+    }
+}
+
+/// The Hermite segment of `basis` from `t0` for `tt` s between positions
+/// `p` and velocities `v`, derivatives 2..m zero at both ends.
+fn hermite(
+    (s, h0, h1): (&[f64], &[f64], &[f64]),
+    t0: f64,
+    tt: f64,
+    p: [Vector3<f64>; 2],
+    v: [Vector3<f64>; 2],
+) -> Segment {
+    let d = p[1] - p[0];
+    let mut c = [Vector3::zeros(); 10];
+    for (k, ck) in c.iter_mut().enumerate().take(s.len()) {
+        *ck = d * s[k] + (v[0] * h0[k] + v[1] * h1[k]) * tt;
+    }
+    c[0] += p[0];
+    Segment {
+        t0,
+        inv_t: 1.0 / tt,
+        c,
+    }
+}
+
+/// The segments of a leg from rest at `p[0]` to rest at `p[1]` in `tt` s
+/// with a cruise phase (see [`Path::with_cruise`]).
+fn cruise_segments(
+    out: &mut Vec<Segment>,
+    basis: (&[f64], &[f64], &[f64]),
+    profile: Profile,
+    t0: f64,
+    tt: f64,
+    p: [Vector3<f64>; 2],
+    c: Cruise,
+) {
+    let (ta, tc) = (c.ramp * tt, tt - 2.0 * c.ramp * tt);
+    let v = (p[1] - p[0]) / (tt - ta);
+    let (pa, pb) = (p[0] + v * (0.5 * ta), p[1] - v * (0.5 * ta));
+    let zero = Vector3::zeros();
+    let cruise = |t0| Segment {
+        t0,
+        inv_t: 1.0 / tc,
+        c: std::array::from_fn(|k| match k {
+            0 => pa,
+            1 => v * tc,
+            _ => zero,
+        }),
+    };
+    match (c.rise, profile.transition()) {
+        (Some(rise), Some((_, sigma))) => {
+            let tr = rise * tt;
+            let acc = v / (ta - tr);
+            s_curve(out, sigma, t0, [ta, tr], p[0], zero, acc);
+            if tc > 0.0 {
+                out.push(cruise(t0 + ta));
+            }
+            s_curve(out, sigma, t0 + tt - ta, [ta, tr], pb, v, -acc);
+        }
+        _ => {
+            out.push(hermite(basis, t0, ta, [p[0], pa], [zero, v]));
+            if tc > 0.0 {
+                out.push(cruise(t0 + ta));
+            }
+            out.push(hermite(basis, t0 + tt - ta, ta, [pb, p[1]], [v, zero]));
+        }
+    }
+}
+
+/// A jerk-limited ramp from `p0` at `v0` over `ta` s: the acceleration rises
+/// from 0 to `acc` along the transition `sigma` (ascending coefficients)
+/// for `tr` s, holds for `ta − 2 tr`, falls back along `1 − sigma`.
+fn s_curve(
+    out: &mut Vec<Segment>,
+    sigma: &[f64],
+    t0: f64,
+    [ta, tr]: [f64; 2],
+    p0: Vector3<f64>,
+    v0: Vector3<f64>,
+    acc: Vector3<f64>,
+) {
+    // Φ: the double integral of the acceleration shape over a phase.
+    let mut rise = [0.0; 10];
+    for (i, &ci) in sigma.iter().enumerate() {
+        rise[i + 2] = ci / ((i + 1) * (i + 2)) as f64;
+    }
+    let mut hold = [0.0; 10];
+    hold[2] = 0.5;
+    let fall: [f64; 10] = std::array::from_fn(|k| hold[k] - rise[k]);
+    let (mut t, mut p, mut v) = (t0, p0, v0);
+    for (phi, dur) in [(rise, tr), (hold, ta - 2.0 * tr), (fall, tr)] {
+        if dur <= 1e-12 * ta {
+            continue;
+        }
+        let c = std::array::from_fn(|k| {
+            let a = acc * (phi[k] * dur * dur);
+            match k {
+                0 => p + a,
+                1 => v * dur + a,
+                _ => a,
+            }
+        });
+        let seg = Segment {
+            t0: t,
+            inv_t: 1.0 / dur,
+            c,
+        };
+        let end = poly_derivatives(&seg.c, 1.0);
+        (p, v) = (end[0], end[1] / dur);
+        out.push(seg);
+        t += dur;
     }
 }
 
@@ -413,6 +588,221 @@ mod tests {
         let p = square(Profile::Cubic);
         let (a, b) = (p.sample(1.5 - eps).acc, p.sample(1.5 + eps).acc);
         assert!((a - b).norm() > 0.1, "{a:?} {b:?}");
+    }
+
+    /// A 0.6 m leg (the pick-and-place cell's chord) at the default limits
+    /// `v_max` 0.25 m/s, `a_max` 0.5 m/s²: the shortest cruise move of every
+    /// profile ends where it should, at rest, reaches `v_max` and `a_max`
+    /// exactly and no more, keeps the profile's smoothness at the joins of
+    /// its phases, and is shorter than the profile's polynomial.
+    #[test]
+    fn a_cruise_leg_meets_its_limits_exactly_and_beats_the_polynomial() {
+        use crate::trajectory::{cruise_duration, min_duration, sampled_peaks, Limits};
+        let lim = Limits {
+            v_max: 0.25,
+            a_max: 0.5,
+            j_max: None,
+        };
+        let (p0, p1) = (
+            Vector3::new(0.35, 0.0, 0.55),
+            Vector3::new(-0.175, 0.303, 0.55),
+        );
+        let d = (p1 - p0).norm();
+        for profile in Profile::ALL {
+            let (t, shape) = cruise_duration(d, profile, &lim).unwrap();
+            // Hand-derived: ramp T_a = c_a v_max / a_max, T = D/v_max + T_a.
+            let ta = profile.ramp_peaks().0 * 0.25 / 0.5;
+            assert!((t - (d / 0.25 + ta)).abs() < 1e-12 && (shape.ramp * t - ta).abs() < 1e-12);
+            assert_eq!(shape.rise, None);
+            assert!(t < min_duration(d, profile, &lim).unwrap(), "{profile:?}");
+            let w = [Waypoint {
+                target: p1,
+                duration: t,
+            }];
+            let p = Path::with_cruise(p0, &w, profile, ViaVelocity::Rest, &[Some(shape)]).unwrap();
+            assert_eq!(p.duration(), t);
+            assert!((p.sample(t).pos - p1).norm() < 1e-12);
+            assert!(p.sample(t).vel.norm() < 1e-13);
+            let pk = sampled_peaks(&p, 1e-4).unwrap();
+            assert!((pk.vel - 0.25).abs() < 1e-12, "{profile:?} {}", pk.vel);
+            assert!(
+                pk.acc <= 0.5 * (1.0 + 1e-9) && pk.acc > 0.5 * (1.0 - 1e-6),
+                "{}",
+                pk.acc
+            );
+            // Mid-cruise: straight at v_max, no acceleration.
+            let mid = p.sample(t / 2.0);
+            assert!((mid.vel - (p1 - p0) / d * 0.25).norm() < 1e-13);
+            assert!(mid.acc.norm() < 1e-12 && mid.snap.norm() < 1e-9);
+            // Joins at T_a and T − T_a: derivatives 0..=m continuous.
+            let m = (profile.degree() - 1) / 2;
+            for tj in [ta, t - ta] {
+                let (a, b) = (
+                    p.sample(tj - 1e-9).derivatives(),
+                    p.sample(tj + 1e-9).derivatives(),
+                );
+                for k in 0..=m.min(4) {
+                    assert!((a[k] - b[k]).norm() < 1e-5, "{profile:?} t={tj} k={k}");
+                }
+            }
+            // A time-scaled copy keeps the cruise.
+            let q = p.time_scaled(2.0).unwrap();
+            assert!((q.sample(t).vel - 0.5 * mid.vel).norm() < 1e-13);
+        }
+    }
+
+    /// Short legs never reach `v_max` (α = ½), and a jerk limit lengthens
+    /// the ramps until the jerk peaks at it.
+    #[test]
+    fn short_and_jerk_limited_cruise_legs() {
+        use crate::trajectory::{cruise_duration, sampled_peaks, Limits};
+        let (p0, p1) = (Vector3::zeros(), Vector3::new(0.05, 0.0, 0.0));
+        let free = Limits {
+            v_max: 0.25,
+            a_max: 0.5,
+            j_max: None,
+        };
+        let jerky = Limits {
+            j_max: Some(2.0),
+            ..free
+        };
+        for (lim, binds) in [(free, "acc"), (jerky, "jerk")] {
+            let (t, shape) = cruise_duration(0.05, Profile::Nonic, &lim).unwrap();
+            assert_eq!(shape.ramp, 0.5);
+            let w = [Waypoint {
+                target: p1,
+                duration: t,
+            }];
+            let p = Path::with_cruise(p0, &w, Profile::Nonic, ViaVelocity::Rest, &[Some(shape)])
+                .unwrap();
+            let pk = sampled_peaks(&p, 1e-5).unwrap();
+            assert!(pk.vel < 0.25 && lim.admits(&p.sample(t / 4.0)).is_ok());
+            let (got, want) = match binds {
+                "acc" => (pk.acc, 0.5),
+                _ => (pk.jerk, 2.0),
+            };
+            assert!(
+                got <= want * (1.0 + 1e-9) && got > want * (1.0 - 1e-4),
+                "{binds} {got}"
+            );
+            assert!((p.sample(t).pos - p1).norm() < 1e-12);
+        }
+        // Nonic triangle: √(8.75 D/a_max), below the polynomial's √(9.37 D/a_max).
+        let (t, _) = cruise_duration(0.05, Profile::Nonic, &free).unwrap();
+        assert!((t - (8.75f64 * 0.05 / 0.5).sqrt()).abs() < 1e-12);
+    }
+
+    /// With a jerk limit the S-curve ramp (acceleration held at `a_max`
+    /// between transitions) beats the Hermite ramp where the jerk limit
+    /// leaves room: 0.6 m at 0.25 m/s, 0.5 m/s², 2.5 m/s³ for the nonic:
+    /// `T_a = v/a + c a/j = 0.5 + 1.875 · 0.2 = 0.875 s` (the Hermite's
+    /// 1.09 s). The move meets every limit to the sampling, keeps C⁴ at each
+    /// of its joins, and ends at rest where it should; short moves too.
+    #[test]
+    fn jerk_limited_s_curve_ramps() {
+        use crate::trajectory::{cruise_duration, sampled_peaks, Limits};
+        let lim = Limits {
+            v_max: 0.25,
+            a_max: 0.5,
+            j_max: Some(2.5),
+        };
+        let p0 = Vector3::new(0.35, 0.0, 0.55);
+        for (d, profile) in [
+            (0.6, Profile::Nonic),
+            (0.6, Profile::Septic),
+            (0.6, Profile::Quintic),
+            (0.18, Profile::Nonic),
+            (0.1, Profile::Nonic),
+            (0.01, Profile::Nonic),
+        ] {
+            let p1 = p0 + Vector3::new(-0.6, 0.8, 0.0) * d;
+            let (t, shape) = cruise_duration(d, profile, &lim).unwrap();
+            let rise = shape.rise.expect("the S-curve is shorter");
+            let c = profile.transition().unwrap().0;
+            if d == 0.6 {
+                let ta = 0.5 + c * 0.5 / 2.5;
+                assert!((t - (d / 0.25 + ta)).abs() < 1e-12, "{profile:?} {t}");
+                assert!((rise * t - c * 0.2).abs() < 1e-12);
+            }
+            let w = [Waypoint {
+                target: p1,
+                duration: t,
+            }];
+            let p = Path::with_cruise(p0, &w, profile, ViaVelocity::Rest, &[Some(shape)]).unwrap();
+            assert!((p.sample(t).pos - p1).norm() < 1e-12 && p.sample(t).vel.norm() < 1e-12);
+            let pk = sampled_peaks(&p, 1e-5).unwrap();
+            // The binding limits are met (0.18 m never reaches v_max, 0.1 m
+            // not a_max either), none exceeded.
+            for (got, lim, binds) in [
+                (pk.vel, 0.25, d == 0.6),
+                (pk.acc, 0.5, d >= 0.18),
+                (pk.jerk, 2.5, true),
+            ] {
+                assert!(got <= lim * (1.0 + 1e-9), "{profile:?} {d}: {got} > {lim}");
+                assert!(
+                    !binds || got > lim * (1.0 - 1e-4),
+                    "{profile:?} {d}: {got} < {lim}"
+                );
+            }
+            let m = (profile.degree() - 1) / 2;
+            let ta = shape.ramp * t;
+            let tr = rise * t;
+            for tj in [tr, ta - tr, ta, t - ta, t - ta + tr, t - tr] {
+                let (a, b) = (
+                    p.sample(tj - 1e-9).derivatives(),
+                    p.sample(tj + 1e-9).derivatives(),
+                );
+                for k in 0..=m.min(4) {
+                    assert!((a[k] - b[k]).norm() < 1e-5, "{profile:?} {d} t={tj} k={k}");
+                }
+            }
+            let scale = [pk.vel, pk.acc, pk.jerk, pk.snap];
+            for tj in [0.5 * tr, 0.5 * ta, t - 0.5 * tr] {
+                crate::trajectory::testutil::assert_fd_consistent(&p, tj, 1e-6, scale, 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn only_legs_between_rests_cruise() {
+        // x: 0 → 1 → 3 → 2: slopes +, +, −; the first via is in motion,
+        // the second (x turns back, y and z still) at rest.
+        let start = Vector3::zeros();
+        let w = [
+            wp(1.0, 0.0, 0.0, 1.0),
+            wp(3.0, 0.0, 0.0, 1.0),
+            wp(2.0, 0.0, 0.0, 1.0),
+        ];
+        let rests = Path::rests(start, w.iter().map(|w| w.target), ViaVelocity::Spong);
+        assert_eq!(rests, [true, false, true, true]);
+        assert!(
+            Path::rests(start, w.iter().map(|w| w.target), ViaVelocity::Rest)
+                .iter()
+                .all(|&r| r)
+        );
+        let err = |c: &[Option<Cruise>]| {
+            Path::with_cruise(start, &w, Profile::Nonic, ViaVelocity::Spong, c)
+        };
+        let c = |ramp, rise| Some(Cruise { ramp, rise });
+        assert!(err(&[None, None, c(0.3, None)]).is_ok());
+        for (cr, field) in [
+            (&[c(0.3, None)][..], "cruise[0]"),
+            (&[None, None, c(0.6, None)][..], "cruise[2]"),
+            (&[None, None, c(0.0, None)][..], "cruise[2]"),
+            (&[None, None, c(0.3, Some(0.2))][..], "cruise[2]"),
+        ] {
+            match err(cr).unwrap_err() {
+                PlanError::OutOfRange { field: f, .. } => assert_eq!(f, field),
+                e => panic!("{e:?}"),
+            }
+        }
+        // Path::new is the path without cruise.
+        assert_eq!(
+            err(&[]).unwrap().sample(2.7),
+            Path::new(start, &w, Profile::Nonic, ViaVelocity::Spong)
+                .unwrap()
+                .sample(2.7)
+        );
     }
 
     #[test]

@@ -154,6 +154,39 @@ impl Profile {
         }
     }
 
+    /// Peaks of `|σ'|` and `|σ''|` of the velocity ramp `σ` of this
+    /// profile's accelerating phase ([`cruise_duration`]): the Hermite
+    /// segment of degree `2m + 1` from rest to a speed `V` over `V T/2` has
+    /// the velocity `V σ(τ)`, with `σ` the smoothstep of degree `2m − 1`
+    /// (`σ = τ`, `3τ² − 2τ³`, `10τ³ − 15τ⁴ + 6τ⁵`, `35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷`),
+    /// whose slope peaks are the previous profile's velocity peaks (1, 3/2,
+    /// 15/8, 35/16) and whose curvature peaks its acceleration peaks (the
+    /// cubic's ramp has none: its acceleration steps, the jerk is an impulse).
+    pub(crate) fn ramp_peaks(self) -> (f64, f64) {
+        match self {
+            Profile::Cubic => (1.0, 0.0),
+            Profile::Quintic => (Profile::Cubic.peaks().vel, Profile::Cubic.peaks().acc),
+            Profile::Septic => (Profile::Quintic.peaks().vel, Profile::Quintic.peaks().acc),
+            Profile::Nonic => (Profile::Septic.peaks().vel, Profile::Septic.peaks().acc),
+        }
+    }
+
+    /// The transition of the acceleration in a jerk-limited ramp
+    /// ([`Cruise::rise`]) and the peak of its slope: the smoothstep `τ_s`
+    /// whose derivatives `1..m−2` vanish at both ends, so that the move keeps
+    /// the profile's smoothness (`τ` for the quintic, `3τ² − 2τ³` for the
+    /// septic, `10τ³ − 15τ⁴ + 6τ⁵` for the nonic: slope peaks 1, 3/2, 15/8);
+    /// `None` for the cubic, whose acceleration steps anyway.
+    pub fn transition(self) -> Option<(f64, &'static [f64])> {
+        const LINEAR: [f64; 2] = [0.0, 1.0];
+        match self {
+            Profile::Cubic => None,
+            Profile::Quintic => Some((1.0, &LINEAR)),
+            Profile::Septic => Some((Profile::Cubic.peaks().vel, &CUBIC_S)),
+            Profile::Nonic => Some((Profile::Quintic.peaks().vel, &QUINTIC_S)),
+        }
+    }
+
     /// Largest `c` such that a segment of this profile with slope `k > 0`
     /// and end velocities `v0, v1 ∈ [0, c·k]` is monotone (never overshoots
     /// its end points). For the cubic this is Fritsch and Carlson's 3; for the
@@ -309,6 +342,125 @@ pub fn min_duration(distance: f64, profile: Profile, limits: &Limits) -> Result<
         t = t.max((pk.jerk * d / j).cbrt());
     }
     Ok(t)
+}
+
+/// How a leg between rests speeds up to its cruise speed and slows down
+/// again, in fractions of the leg's duration (so a time-scaled leg keeps its
+/// shape): built by [`super::Path::with_cruise`], chosen by
+/// [`cruise_duration`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cruise {
+    /// Fraction of the leg spent speeding up (and again slowing down), in
+    /// `(0, ½]` (½: the leg never cruises).
+    pub ramp: f64,
+    /// `None`: each ramp is one Hermite segment of the profile (its velocity
+    /// the profile's smoothstep ramp, [`Profile::ramp_peaks`]). `Some(ρ)`:
+    /// a jerk-limited ramp (an S-curve), the acceleration rising along the
+    /// profile's transition ([`Profile::transition`]) for `ρ T`, holding,
+    /// and falling for `ρ T` (`0 ≤ 2ρ ≤ ramp`).
+    pub rise: Option<f64>,
+}
+
+/// The shortest rest-to-rest move over `distance` (m; sign ignored) with a
+/// cruise phase, within `limits`: its duration `T` and shape ([`Cruise`]).
+///
+/// The move speeds up in `T_a` to a speed `V`, cruises, and slows down the
+/// same way; a ramp covers `V T_a / 2`. Two ramps are weighed and the
+/// shorter move is taken:
+///
+/// - the profile's Hermite segment from rest to `V`, velocity `V σ(t/T_a)`
+///   ([`Profile::ramp_peaks`] `c_a`, `c_j`): acceleration peak `c_a V/T_a`,
+///   jerk peak `c_j V/T_a²`, so `T_a(V) = max(c_a V/a_max, √(c_j V/j_max))`;
+/// - with a jerk limit (and a profile above the cubic), the S-curve: the
+///   acceleration rises along the profile's transition `τ_s`
+///   ([`Profile::transition`], slope peak `c`) to `A` in `T_r = c A/j_max`,
+///   holds, and falls back: `T_a = V/a_max + c a_max/j_max` where
+///   `V ≥ c a_max²/j_max`, else (never reaching `a_max`) `T_a = 2√(c V/j_max)`.
+///
+/// Where the distance allows a ramp to `v_max` and back
+/// (`D ≥ v_max T_a(v_max)`), `V = v_max` and `T = D/V + T_a`; otherwise the
+/// move never cruises (`ramp = ½`) and `V` solves `V T_a(V) = D`,
+/// `T = 2D/V`. Never longer than the polynomial's [`min_duration`]: the
+/// nonic needs `√(9.37 D/a_max)` or `2.46 D/v_max`, its Hermite cruise
+/// `√(8.75 D/a_max)` or `D/v_max + 2.19 v_max/a_max`. Zero distance gives
+/// `(0, ramp ½)`.
+///
+/// Errors: non-finite `distance`, or a limit that is not positive.
+pub fn cruise_duration(
+    distance: f64,
+    profile: Profile,
+    limits: &Limits,
+) -> Result<(f64, Cruise), PlanError> {
+    let d = finite(|| "distance".into(), distance)?.abs();
+    limits.validate()?;
+    let (vm, am) = (limits.v_max, limits.a_max);
+    if d == 0.0 {
+        let rise = None;
+        return Ok((0.0, Cruise { ramp: 0.5, rise }));
+    }
+    // (T, ramp time, rise time) of a move whose ramp takes `ta(V)`, with
+    // `v_short` the speed a move too short to cruise peaks at.
+    let mv = |ta: &dyn Fn(f64) -> f64, v_short: f64| {
+        let full = ta(vm);
+        if d >= vm * full {
+            let t = d / vm + full;
+            (t, full / t)
+        } else {
+            (2.0 * d / v_short, 0.5)
+        }
+    };
+    let (ca, cj) = profile.ramp_peaks();
+    let jerk = limits.j_max.filter(|_| cj > 0.0);
+    let hermite_ta = |v: f64| {
+        let ta = ca * v / am;
+        jerk.map_or(ta, |j| ta.max((cj * v / j).sqrt()))
+    };
+    let mut v_h = (d * am / ca).sqrt();
+    if let Some(j) = jerk {
+        v_h = v_h.min((d * d * j / cj).cbrt());
+    }
+    let (t_h, ramp_h) = mv(&hermite_ta, v_h);
+    let hermite = (
+        t_h,
+        Cruise {
+            ramp: ramp_h,
+            rise: None,
+        },
+    );
+    let Some(((c, _), j)) = profile.transition().zip(jerk) else {
+        return Ok(hermite);
+    };
+    // S-curve: A = a_max with a hold where V ≥ c a²/j.
+    let tr_full = c * am / j;
+    let s_ta = |v: f64| {
+        if v >= am * tr_full {
+            v / am + tr_full
+        } else {
+            2.0 * (c * v / j).sqrt()
+        }
+    };
+    let s_tr = |v: f64, ta: f64| if v >= am * tr_full { tr_full } else { ta / 2.0 };
+    let b = tr_full;
+    let v_hold = 0.5 * am * (-b + (b * b + 4.0 * d / am).sqrt());
+    let v_s = if v_hold >= am * tr_full {
+        v_hold
+    } else {
+        (d * d * j / (4.0 * c)).cbrt()
+    };
+    let (t_s, ramp_s) = mv(&s_ta, v_s);
+    let v = if ramp_s < 0.5 { vm } else { v_s };
+    let rise = s_tr(v, ramp_s * t_s) / t_s;
+    if t_s < t_h {
+        Ok((
+            t_s,
+            Cruise {
+                ramp: ramp_s,
+                rise: Some(rise),
+            },
+        ))
+    } else {
+        Ok(hermite)
+    }
 }
 
 #[cfg(test)]

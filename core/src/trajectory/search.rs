@@ -13,8 +13,8 @@
 //! below the answer can be missed, never an infeasible answer returned.
 
 use super::{
-    check_path, finite_vec, min_duration, CheckError, Limits, Path, PlanError, Profile, RefSample,
-    Reference, ViaVelocity, Waypoint,
+    check_path, cruise_duration, finite_vec, min_duration, CheckError, Limits, Path, PlanError,
+    Profile, RefSample, Reference, ViaVelocity, Waypoint,
 };
 use nalgebra::Vector3;
 
@@ -184,9 +184,12 @@ pub struct Leg {
 /// keeps within `limits` and passes `feasible` at every sample.
 ///
 /// Legs with a duration keep it, and only `feasible` binds them (the caller
-/// chose that pace); `limits` bind the others, which get `λ · T_i`, with `T_i` the
-/// rest-to-rest [`min_duration`] of the leg (a zero-length leg counts
-/// `opts.tol`) and one common factor `λ` searched by [`search_duration`]
+/// chose that pace); `limits` bind the others, which get `λ · T_i`, with `T_i`
+/// the shortest duration of the leg alone: where it starts and ends at rest
+/// ([`Path::rests`]) the [`cruise_duration`] (it speeds up, cruises at
+/// `v_max` where the distance allows, and slows down; its fraction `α` kept
+/// as `λ` scales it), elsewhere the polynomial's [`min_duration`] (a
+/// zero-length leg counts `opts.tol`), and one common factor `λ` searched by [`search_duration`]
 /// over the free legs' total. With via-point velocities a leg's peaks differ
 /// from the rest-to-rest ones (lower on a straight run, higher at a sharp
 /// change of slope), so the search starts below `λ = 1`, at the bound
@@ -215,17 +218,28 @@ pub fn plan_path(
         return Err(PlanError::EmptyWaypoints);
     }
     // Base durations: given ones as they are, free ones at their kinematic minimum.
+    for (i, leg) in legs.iter().enumerate() {
+        finite_vec(|| format!("waypoints[{i}].target"), &leg.target)?;
+    }
+    let rests = Path::rests(start, legs.iter().map(|l| l.target), via);
     let mut base = Vec::with_capacity(legs.len());
+    let mut cruise = vec![None; legs.len()];
     let mut free_total = 0.0;
     let mut lambda_lo: f64 = 0.0;
     let mut prev = start;
     for (i, leg) in legs.iter().enumerate() {
-        finite_vec(|| format!("waypoints[{i}].target"), &leg.target)?;
         let t = match leg.duration {
             Some(d) => d,
             None => {
                 let d = (leg.target - prev).norm();
-                let t = min_duration(d, profile, limits)?.max(opts.tol);
+                let t = if rests[i] && rests[i + 1] && d > 0.0 {
+                    let (t, shape) = cruise_duration(d, profile, limits)?;
+                    cruise[i] = Some(shape);
+                    t
+                } else {
+                    min_duration(d, profile, limits)?
+                }
+                .max(opts.tol);
                 free_total += t;
                 lambda_lo = lambda_lo.max(d / limits.v_max / t);
                 t
@@ -247,7 +261,7 @@ pub fn plan_path(
                 },
             })
             .collect();
-        Path::new(start, &w, profile, via)
+        Path::with_cruise(start, &w, profile, via, &cruise)
     };
     // The kinematic limits bind the legs the planner times (between their
     // knots); a leg with a given duration is the caller's pace and passes
@@ -426,6 +440,52 @@ mod tests {
         };
         let e = search_duration(1.0, &bad, |_| true).unwrap_err();
         assert!(e.to_string().starts_with("growth = 1"), "{e}");
+    }
+
+    /// A free leg between rests (a pick-and-place stage) gets the cruise
+    /// move: its kinematic minimum (to the search's tolerance), 2.69 s for
+    /// 0.4 m at v_max = 0.25, a_max = 0.5 (1.6 s cruising and the nonic ramp
+    /// 35/16 · 0.25/0.5 s), not the nonic polynomial's 3.94 s;
+    /// a force test that caps the acceleration at 0.25 m/s² slows it down
+    /// until it passes, to the search's tolerance.
+    #[test]
+    fn plan_path_gives_a_leg_between_rests_a_cruise_phase() {
+        let lim = Limits {
+            v_max: 0.25,
+            a_max: 0.5,
+            j_max: None,
+        };
+        let leg = [Leg {
+            target: x(0.4),
+            duration: None,
+        }];
+        let opts = SearchOptions::default();
+        let plan = |ok: &dyn Fn(&RefSample) -> bool| {
+            plan_path(
+                x(0.0),
+                &leg,
+                Profile::Nonic,
+                ViaVelocity::Spong,
+                &lim,
+                ok,
+                &opts,
+            )
+            .unwrap()
+        };
+        let p = plan(&|_| true);
+        let want = 0.4 / 0.25 + 35.0 / 16.0 * 0.25 / 0.5;
+        assert!(
+            p.duration() >= want && p.duration() <= want + opts.tol,
+            "{}",
+            p.duration()
+        );
+        assert!(p.duration() < min_duration(0.4, Profile::Nonic, &lim).unwrap() - 1.2);
+        assert!((p.sample(1.2).vel.x - 0.25).abs() < 1e-3);
+        let q = plan(&|s| s.acc.norm() <= 0.25);
+        let pk = crate::trajectory::sampled_peaks(&q, 1e-3).unwrap();
+        assert!(pk.acc <= 0.25 && q.duration() > want, "{pk:?}");
+        let faster = q.time_scaled(1.0 - 2e-3 / q.duration()).unwrap();
+        assert!(crate::trajectory::sampled_peaks(&faster, 1e-3).unwrap().acc > 0.25);
     }
 
     #[test]
