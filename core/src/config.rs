@@ -11,6 +11,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::control::gains::Gains;
+use crate::control::ControllerKind;
 use crate::geometry::CableGeometry;
 use crate::payload::{PayloadSpec, MAX_PAYLOADS};
 
@@ -154,7 +155,7 @@ pub struct Config {
     /// Planner limits.
     pub limits: Limits,
     /// The controller: `el_lqr` (the paper's scheme) by default.
-    pub controller: String,
+    pub controller: ControllerKind,
     /// Seed of the simulated sensor noise: the same seed gives the same run.
     pub seed: u64,
     /// Control periods without a valid sensor frame before the server faults.
@@ -197,7 +198,7 @@ impl Default for Config {
             sensors: SensorNoise::default(),
             friction: Friction::default(),
             limits: Limits::default(),
-            controller: "el_lqr".to_string(),
+            controller: ControllerKind::ElLqr,
             seed: 1,
             watchdog_periods: 50,
             control_cpu: None,
@@ -284,13 +285,22 @@ impl Config {
         1.0 / self.control_rate_hz
     }
 
-    /// This config running controller `name` with its gains (one set of
+    /// The gains the controller starts with: `gains`, driving `controller`
+    /// (the config names the controller once, at the top level).
+    pub fn start_gains(&self) -> Gains {
+        Gains {
+            controller: self.controller,
+            ..self.gains.clone()
+        }
+    }
+
+    /// This config running controller `kind` with its gains (one set of
     /// gains serves every controller; the config's `controller` and the
     /// gains' name it together).
-    pub fn with_controller(&self, name: &str) -> Self {
+    pub fn with_controller(&self, kind: ControllerKind) -> Self {
         let mut c = self.clone();
-        c.controller = name.to_string();
-        c.gains.controller = name.to_string();
+        c.controller = kind;
+        c.gains.controller = kind;
         c
     }
 
@@ -458,16 +468,6 @@ impl Config {
         positive("limits.v_max", self.limits.v_max)?;
         positive("limits.a_max", self.limits.a_max)?;
         positive("limits.j_max", self.limits.j_max)?;
-        if !crate::CONTROLLERS.contains(&self.controller.as_str()) {
-            return Err(ConfigError::invalid(
-                "controller",
-                format!(
-                    "unknown controller {:?}; one of {:?}",
-                    self.controller,
-                    crate::CONTROLLERS
-                ),
-            ));
-        }
         self.gains
             .validate()
             .map_err(|e| ConfigError::invalid(&format!("gains.{}", e.field), e.message))?;
@@ -713,7 +713,6 @@ mod tests {
                 "[sensors]\ntracker_sigma_m = -1e-6",
                 "sensors.tracker_sigma_m",
             ),
-            ("controller = \"pid\"", "controller"),
             ("[limits]\nv_max = 0.0", "limits.v_max"),
             ("[limits]\nj_max = -1.0", "limits.j_max"),
             ("watchdog_periods = 0", "watchdog_periods"),
@@ -725,6 +724,15 @@ mod tests {
             let err = Config::from_toml_str(toml).unwrap_err();
             assert_eq!(err.field(), Some(field), "{toml}: {err}");
         }
+        // A controller is a name of the enum: the parser's message shows
+        // the line and the names there are.
+        let err = Config::from_toml_str("controller = \"pid\"")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("controller = \"pid\"") && err.contains("expected one of `el`"),
+            "{err}"
+        );
     }
 
     #[test]

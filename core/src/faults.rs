@@ -463,6 +463,7 @@ fn run_row(
 mod tests {
     use super::*;
     use crate::sensors::Validity;
+    use crate::ControllerKind;
     use nalgebra::Vector3;
 
     fn m() -> Measurement {
@@ -594,7 +595,7 @@ mod tests {
     /// leave the static error within 1.5× the fault-free run's.
     #[test]
     fn the_cell_rides_through_every_fault_of_the_experiment() {
-        for controller in ["el_lqr", "flat"] {
+        for controller in [ControllerKind::ElLqr, ControllerKind::Flat] {
             let cfg = Config::default().with_controller(controller);
             let rows = run_rows(&cfg, &experiment_rows(&cfg)).unwrap();
             let free = rows[0].metrics.unwrap();

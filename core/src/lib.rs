@@ -45,5 +45,4 @@ pub mod stages;
 pub mod trajectory;
 pub mod winch;
 
-/// The controllers a config or the API may select.
-pub const CONTROLLERS: &[&str] = &["el", "el_lqr", "el_lqr_zv", "el_lqr_zvd", "flat"];
+pub use control::ControllerKind;

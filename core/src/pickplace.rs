@@ -13,7 +13,7 @@ use serde::Serialize;
 use crate::config::Config;
 use crate::control::planner::{plan_stages, Frame, GoalError};
 use crate::control::settle::{dwell_s, Settle, SettleWatch};
-use crate::control::{ControlOutput, Controller};
+use crate::control::{ControlOutput, Controller, ControllerKind};
 use crate::payload::Action;
 use crate::scenario::{ClosedLoop, ScenarioError};
 use crate::stages::{run_stages, Release, StageObserver, StagesOutcome};
@@ -38,7 +38,7 @@ pub struct Placement {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PickPlaceReport {
     /// The controller.
-    pub controller: String,
+    pub controller: ControllerKind,
     /// Cycles run (two per payload: there and back).
     pub cycles: usize,
     /// Mean time of a cycle, start to start, settled, s.
@@ -61,7 +61,7 @@ pub struct PickPlaceReport {
 
 impl PickPlaceReport {
     /// A report of `controller` with nothing run yet.
-    pub fn new(controller: String) -> Self {
+    pub fn new(controller: ControllerKind) -> Self {
         Self {
             controller,
             cycles: 0,
@@ -130,7 +130,7 @@ pub fn run_pickplace(
     controller: Controller,
 ) -> Result<PickPlaceReport, ScenarioError> {
     let profile = controller.kind().profile();
-    let name = controller.gains().controller.clone();
+    let name = controller.kind();
     let cell = cfg.effective_payloads();
     let mut cl = ClosedLoop::with_controller(cfg, controller);
     let start = cfg.start_reflector();
@@ -219,7 +219,7 @@ mod tests {
     fn every_payload_is_set_down_on_its_spot_and_back() {
         let cfg = Config {
             disturbance: Disturbance::Sensors,
-            controller: "flat".into(),
+            controller: ControllerKind::Flat,
             ..Config::default()
         };
         let r = run_pickplace(&cfg, Controller::new(&cfg).unwrap()).unwrap();

@@ -450,9 +450,7 @@ pub fn mass_row(
     which: MassVariation,
     factor: f64,
 ) -> Result<AxisRmse, ScenarioError> {
-    let mut gains = cfg.gains.clone();
-    gains.controller = cfg.controller.clone();
-    let ctrl = Controller::with_model(cfg, gains, varied_model(cfg, which, factor))?;
+    let ctrl = Controller::with_model(cfg, cfg.start_gains(), varied_model(cfg, which, factor))?;
     let path = ctrl.shape(robustness_path(cfg, ctrl.kind().profile())?);
     let until = path.duration() + 1.0;
     run_reference(cfg, ctrl, path, MASS_ROW_HOLD_S, 0.0, until, factor)
@@ -559,11 +557,12 @@ mod tests {
 mod controller_tests {
     use super::*;
     use crate::config::Disturbance;
+    use crate::ControllerKind;
 
-    fn fast(controller: &str, d: Disturbance) -> MoveMetrics {
+    fn fast(controller: ControllerKind, d: Disturbance) -> MoveMetrics {
         let c = Config {
             disturbance: d,
-            controller: controller.to_string(),
+            controller,
             gains: crate::control::gains::Gains::default_for(controller),
             ..Config::default()
         };
@@ -578,8 +577,8 @@ mod controller_tests {
 
     #[test]
     fn flat_moves_and_damps_at_once_where_the_papers_scheme_lags() {
-        let flat = fast("flat", Disturbance::Sensors);
-        let paper = fast("el_lqr", Disturbance::Sensors);
+        let flat = fast(ControllerKind::Flat, Disturbance::Sensors);
+        let paper = fast(ControllerKind::ElLqr, Disturbance::Sensors);
         assert!(flat.max_tracking_error_m < 1e-3, "{flat:?}");
         assert!(flat.residual_swing_rad < 2e-4, "{flat:?}");
         assert_eq!(flat.saturated_ticks, 0);
@@ -592,7 +591,7 @@ mod controller_tests {
     #[test]
     fn shaped_controllers_follow_a_longer_reference() {
         let c = Config {
-            controller: "el_lqr_zvd".into(),
+            controller: ControllerKind::ElLqrZvd,
             ..Config::default()
         };
         let ctrl = Controller::new(&c).unwrap();
@@ -611,9 +610,9 @@ mod controller_tests {
 
     fn flat(d: Disturbance, adaptation: f64) -> Config {
         let mut c = Config {
-            controller: "flat".into(),
+            controller: ControllerKind::Flat,
             disturbance: d,
-            gains: crate::control::gains::Gains::default_for("flat"),
+            gains: crate::control::gains::Gains::default_for(ControllerKind::Flat),
             ..Config::default()
         };
         c.gains.mass_adaptation_s = adaptation;

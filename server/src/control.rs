@@ -27,9 +27,7 @@ use serde::Serialize;
 
 /// The reference profile of the controller a set of gains selects.
 pub fn profile_of(gains: &Gains) -> cabletwin_core::trajectory::Profile {
-    ControllerKind::from_name(&gains.controller)
-        .unwrap_or(ControllerKind::ElLqr)
-        .profile()
+    gains.controller.profile()
 }
 
 /// Plans a goal from the reflector at rest at `start` for the controller of

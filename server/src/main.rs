@@ -116,7 +116,7 @@ struct ExperimentArgs {
     config: Option<PathBuf>,
     /// The controller to run, where the experiment runs one.
     #[arg(long)]
-    controller: Option<String>,
+    controller: Option<cabletwin_core::ControllerKind>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -309,7 +309,10 @@ fn lift_trailing(a: &mut ExperimentArgs) -> Result<()> {
             "--json" => a.json = true,
             "--out" => a.out = Some(value("--out")?.into()),
             "--config" => a.config = Some(value("--config")?.into()),
-            "--controller" => a.controller = Some(value("--controller")?),
+            "--controller" => {
+                let name = value("--controller")?;
+                a.controller = Some(name.parse().with_context(|| "experiment: --controller")?)
+            }
             _ => rest.push(arg),
         }
     }

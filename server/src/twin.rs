@@ -156,8 +156,7 @@ impl Twin {
                     .map_err(|e| StartError::Rerun(e.to_string()))?,
             )
         };
-        let mut gains = cfg.gains.clone();
-        gains.controller = cfg.controller.clone();
+        let gains = cfg.start_gains();
         let pilot = Pilot::new(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
         // The gains must hold the coupled loop stable with every payload of the cell.
         crate::control::check_cell(&cfg, &gains, pilot.design())

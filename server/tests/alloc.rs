@@ -114,13 +114,9 @@ fn counting_allocator_sees_allocations() {
 
 #[test]
 fn a_steady_state_period_allocates_nothing() {
-    for controller in cabletwin_core::CONTROLLERS {
-        let cfg = Config {
-            controller: controller.to_string(),
-            ..Config::default()
-        };
-        let mut gains = cfg.gains.clone();
-        gains.controller = cfg.controller.clone();
+    for controller in cabletwin_core::ControllerKind::ALL {
+        let cfg = Config::default().with_controller(controller);
+        let gains = cfg.gains.clone();
         let pilot = Pilot::new(&cfg, &gains).expect("controller");
         let plant = Box::new(SimPlantAdapter::new(&cfg));
         let state = Arc::new(Latest::new(Snapshot::initial(

@@ -599,6 +599,17 @@ async fn a_goal_succeeds_only_when_the_pendulum_has_settled() {
         "{st}"
     );
 
+    // An unknown controller is refused naming the field and the names
+    // there are; the gains in use stay.
+    let (_, before) = s.get("/api/gains").await;
+    let (status, e) = s.patch("/api/gains", &json!({"controller": "pid"})).await;
+    assert_eq!(status, 422, "{e}");
+    let msg = e["message"].as_str().unwrap();
+    assert!(
+        msg.contains("`controller`") && msg.contains("\"pid\"") && msg.contains("flat"),
+        "{msg}"
+    );
+    assert_eq!(s.get("/api/gains").await.1, before);
     // Without damping the same kind of move leaves the pendulum swinging.
     let (status, g) = s.patch("/api/gains", &json!({"controller": "el"})).await;
     assert_eq!(status, 200, "{g}");

@@ -30,6 +30,7 @@
 use nalgebra::{Complex, DMatrix, SMatrix};
 
 use super::gains::{DampingDesign, Gains, GainsError};
+use super::ControllerKind;
 use crate::lqr;
 use crate::plant::PendulumParams;
 
@@ -291,16 +292,14 @@ impl LoopShape {
     /// the flat controller compensates the pendulum's reaction and inverts
     /// the connection point's mass alone.
     pub fn of(gains: &Gains, model: &ModelParams) -> Self {
-        let flat = gains.controller == "flat";
-        let damping_on = gains.damping.enabled && gains.controller != "el";
+        let flat = gains.controller == ControllerKind::Flat;
+        let damping_on = gains.damping.enabled && gains.controller.damps();
         Self {
             damping_on,
             velocity_path: damping_on && gains.damping.design == DampingDesign::FreePlant,
-            mass: if flat {
-                model.position_mass - model.damping_m2
-            } else {
-                model.position_mass
-            },
+            mass: gains
+                .controller
+                .position_mass(model.position_mass, model.damping_m2),
             compensate: flat,
         }
     }
@@ -452,9 +451,9 @@ mod tests {
     fn the_coupled_loop_is_checked_with_each_payload() {
         let cfg = crate::config::Config::default();
         let model = ModelParams::nominal(&cfg);
-        for c in crate::CONTROLLERS {
+        for c in ControllerKind::ALL {
             let gains = Gains {
-                controller: c.to_string(),
+                controller: c,
                 ..Gains::default()
             };
             let d = Design::new(&gains, &model).unwrap();
@@ -466,7 +465,7 @@ mod tests {
             for p in cfg.effective_payloads() {
                 let e = d.check_carrying(&gains, &model, p.mass).unwrap();
                 assert!(
-                    e[0].re < -COUPLED_MARGIN || *c == "el",
+                    e[0].re < -COUPLED_MARGIN || c == ControllerKind::El,
                     "{c} {}: {}",
                     p.name,
                     e[0]
@@ -493,7 +492,7 @@ mod tests {
     #[test]
     fn position_loop_alone_has_the_chosen_poles() {
         let g = Gains {
-            controller: "el".into(),
+            controller: ControllerKind::El,
             integral: 0.0,
             reflector_integral: 0.0,
             ..Gains::default()

@@ -6,6 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ControllerKind;
+
 /// Poles of the exact-linearization position loop, per axis (eq. 33-34, 39).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -94,8 +96,8 @@ pub const MIN_MASS_ADAPTATION_S: f64 = 0.05;
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Gains {
-    /// The controller these gains drive (see [`crate::CONTROLLERS`]).
-    pub controller: String,
+    /// The controller these gains drive.
+    pub controller: ControllerKind,
     /// Position loop poles.
     pub position: PositionGains,
     /// Gain of the output-feedback integrator on the connection point error (1/s³).
@@ -132,7 +134,7 @@ pub struct Gains {
 impl Default for Gains {
     fn default() -> Self {
         Self {
-            controller: "el_lqr".to_string(),
+            controller: ControllerKind::ElLqr,
             position: PositionGains::default(),
             integral: 50.0,
             damping: DampingGains::default(),
@@ -171,9 +173,9 @@ impl Gains {
     /// The default gains of a controller (the same for all of them; without
     /// damping, as in `el`, the horizontal reflector integrals are frozen, an
     /// integral through an undamped pendulum being unstable).
-    pub fn default_for(controller: &str) -> Self {
+    pub fn default_for(controller: ControllerKind) -> Self {
         Self {
-            controller: controller.to_string(),
+            controller,
             ..Self::default()
         }
     }
@@ -181,16 +183,6 @@ impl Gains {
     /// Field-by-field checks; the coupled stability check is in
     /// [`super::design::Design::new`].
     pub fn validate(&self) -> Result<(), GainsError> {
-        if !crate::CONTROLLERS.contains(&self.controller.as_str()) {
-            return Err(GainsError::new(
-                "controller",
-                format!(
-                    "unknown controller {:?}; one of {:?}",
-                    self.controller,
-                    crate::CONTROLLERS
-                ),
-            ));
-        }
         for (i, p) in self.position.poles.iter().enumerate() {
             if !p.is_finite() || *p >= 0.0 {
                 return Err(GainsError::new(
@@ -312,11 +304,26 @@ mod tests {
 
     #[test]
     fn every_controller_has_valid_defaults() {
-        for c in crate::CONTROLLERS {
+        for c in ControllerKind::ALL {
             let g = Gains::default_for(c);
-            assert_eq!(g.controller, *c);
+            assert_eq!(g.controller, c);
             g.validate().unwrap();
         }
+    }
+
+    /// One name per controller: serde, `FromStr` and `name` agree, and an
+    /// unknown name is refused with the names there are.
+    #[test]
+    fn controller_names_round_trip_and_unknown_ones_are_refused() {
+        for c in ControllerKind::ALL {
+            assert_eq!(serde_json::to_value(c).unwrap(), c.name());
+            assert_eq!(c.name().parse::<ControllerKind>(), Ok(c));
+            assert_eq!(c.to_string(), c.name());
+        }
+        let e = "magic".parse::<ControllerKind>().unwrap_err().to_string();
+        assert!(e.contains("\"magic\"") && e.contains("el_lqr_zvd"), "{e}");
+        let e = serde_json::from_str::<Gains>(r#"{"controller": "magic"}"#).unwrap_err();
+        assert!(e.to_string().contains("unknown variant `magic`"), "{e}");
     }
 
     #[test]
@@ -340,7 +347,6 @@ mod tests {
                 Box::new(|g| g.reflector_integral = f64::INFINITY),
                 "reflector_integral",
             ),
-            (Box::new(|g| g.controller = "magic".into()), "controller"),
             (
                 Box::new(|g| g.friction_compensation = 2.0),
                 "friction_compensation",

@@ -31,6 +31,7 @@ mod law;
 use law::Law;
 
 use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::estimator::{Estimate, EstimatorError, EstimatorParams, StateEstimator};
@@ -51,13 +52,21 @@ pub const INTEGRAL_DELAY: f64 = 1.0;
 /// Time constant of the bumpless transfer after a gains change, s.
 pub const BUMPLESS_TAU: f64 = 0.2;
 
-/// Which control law runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Which control law runs: the one name of a controller, in the config
+/// (`controller`), the gains (`controller`), the API and the CLI
+/// (`--controller`), written as in [`ControllerKind::name`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "openapi", schema(rename_all = "snake_case"))]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[cfg_attr(feature = "cli", value(rename_all = "snake_case"))]
 pub enum ControllerKind {
     /// Exact linearization of the connection point alone, with the geometric
     /// feed-forward: the pendulum swings freely.
     El,
     /// The paper's full scheme: exact linearization plus LQR pendulum damping.
+    #[default]
     ElLqr,
     /// `el_lqr` with its references shaped by a zero-vibration (ZV) shaper
     /// tuned to the least damped pendulum mode of the coupled loop.
@@ -69,16 +78,57 @@ pub enum ControllerKind {
     Flat,
 }
 
+/// A controller name that is none of [`ControllerKind::ALL`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown controller {0:?}; one of el, el_lqr, el_lqr_zv, el_lqr_zvd, flat")]
+pub struct UnknownController(pub String);
+
+impl std::str::FromStr for ControllerKind {
+    type Err = UnknownController;
+
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == name)
+            .ok_or_else(|| UnknownController(name.to_string()))
+    }
+}
+
+impl std::fmt::Display for ControllerKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl ControllerKind {
-    /// Parses a controller name of [`crate::CONTROLLERS`].
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "el" => Some(Self::El),
-            "el_lqr" => Some(Self::ElLqr),
-            "el_lqr_zv" => Some(Self::ElLqrZv),
-            "el_lqr_zvd" => Some(Self::ElLqrZvd),
-            "flat" => Some(Self::Flat),
-            _ => None,
+    /// Every controller, the paper's schemes first.
+    pub const ALL: [ControllerKind; 5] = [
+        Self::El,
+        Self::ElLqr,
+        Self::ElLqrZv,
+        Self::ElLqrZvd,
+        Self::Flat,
+    ];
+
+    /// The controller's name in configs, the API and the CLI.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::El => "el",
+            Self::ElLqr => "el_lqr",
+            Self::ElLqrZv => "el_lqr_zv",
+            Self::ElLqrZvd => "el_lqr_zvd",
+            Self::Flat => "flat",
+        }
+    }
+
+    /// The mass the position loop inverts, out of the whole endeffector's
+    /// `whole` and the reflector's `m2` (with what it carries): the flat
+    /// controller inverts the connection point's mass alone (the reflector's
+    /// reaction is compensated through the rod), the others all of it.
+    pub fn position_mass(self, whole: f64, m2: f64) -> f64 {
+        match self {
+            Self::Flat => whole - m2,
+            _ => whole,
         }
     }
 
@@ -175,9 +225,7 @@ impl std::fmt::Debug for Controller {
 impl Controller {
     /// The controller of `cfg` (its `controller` and `gains`), nominal model.
     pub fn new(cfg: &Config) -> Result<Self, ControlError> {
-        let mut gains = cfg.gains.clone();
-        gains.controller = cfg.controller.clone();
-        Self::with_model(cfg, gains, ModelParams::nominal(cfg))
+        Self::with_model(cfg, cfg.start_gains(), ModelParams::nominal(cfg))
     }
 
     /// A controller with explicit gains and model masses (the robustness
@@ -200,12 +248,7 @@ impl Controller {
         model: ModelParams,
         design: Design,
     ) -> Result<Self, ControlError> {
-        let kind = ControllerKind::from_name(&gains.controller).ok_or_else(|| {
-            GainsError::new(
-                "controller",
-                format!("unknown controller {:?}", gains.controller),
-            )
-        })?;
+        let kind = gains.controller;
         let sensors = cfg.effective_sensors();
         let est_params = EstimatorParams {
             rereference_trackers: sensors.tracker_interferometer,
@@ -407,8 +450,7 @@ impl Controller {
 
     /// Applies gains already designed by [`Controller::prepare_gains`].
     pub fn apply_design(&mut self, gains: Gains, design: Design) -> Result<(), GainsError> {
-        let kind = ControllerKind::from_name(&gains.controller)
-            .ok_or_else(|| GainsError::new("controller", "unknown controller"))?;
+        let kind = gains.controller;
         if kind != self.kind && self.motion.is_some() {
             return Err(GainsError::new(
                 "controller",
@@ -706,7 +748,7 @@ mod tests {
         let path =
             Path::rest_to_rest(s, s + Vector3::new(0.1, 0.0, 0.0), 1.0, Profile::Cubic).unwrap();
         c.start_motion(Box::new(path));
-        let flat = Gains::default_for("flat");
+        let flat = Gains::default_for(ControllerKind::Flat);
         let err = c.set_gains(flat.clone()).unwrap_err();
         assert_eq!(err.field, "controller");
         assert_eq!(c.kind(), ControllerKind::ElLqr);

@@ -51,14 +51,24 @@ pub fn current(app: &AppState) -> Gains {
 }
 
 /// `patch` (any subset of the gains object) merged into `gains` and parsed:
-/// 400 for a patch that is not an object, wrong types or unknown fields.
-/// Not validated (the design does that).
+/// 400 for a patch that is not an object, wrong types or unknown fields, 422
+/// for an unknown controller name. Not validated (the design does that).
 pub fn merged(gains: &Gains, patch: Value) -> Result<Gains, ApiError> {
     if !patch.is_object() {
         return Err(ApiError::bad_request(
             "invalid_body",
             "a gains patch is a JSON object with any subset of the gains fields",
         ));
+    }
+    // A controller is a name, not a shape: an unknown one is a refused
+    // gain (422 naming the field), as the design's refusals are.
+    if let Some(Value::String(name)) = patch.get("controller") {
+        if let Err(e) = name.parse::<cabletwin_core::ControllerKind>() {
+            return Err(ApiError::unprocessable(
+                "invalid_gains",
+                format!("gains field `controller`: {e}"),
+            ));
+        }
     }
     let mut v = serde_json::to_value(gains).unwrap_or_default();
     merge(&mut v, patch);

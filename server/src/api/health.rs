@@ -2,6 +2,7 @@
 
 use axum::extract::State;
 use axum::Json;
+use cabletwin_core::ControllerKind;
 use serde::Serialize;
 use utoipa::ToSchema;
 
@@ -18,7 +19,7 @@ pub struct Health {
     /// Simulated (plant) time, s.
     pub time: f64,
     /// The controllers this server offers (values of `gains.controller`).
-    pub controllers: &'static [&'static str],
+    pub controllers: Vec<ControllerKind>,
     /// The Rerun web viewer's page, live on this server's stream
     /// (`--rerun-serve`), or null.
     pub rerun_web_url: Option<String>,
@@ -35,7 +36,7 @@ pub async fn health(State(app): State<AppState>) -> Json<Health> {
         status: "ok",
         plant: app.inner.plant,
         time: app.snapshot().time,
-        controllers: cabletwin_core::CONTROLLERS,
+        controllers: ControllerKind::ALL.to_vec(),
         rerun_web_url: app.inner.rerun_web_url.clone(),
         rerun_grpc_url: app.inner.rerun_grpc_url.clone(),
     })

@@ -16,6 +16,7 @@
 //! 422 `invalid_goal` for a malformed goal); what the planner or the gains
 //! design would refuse is `200` with `feasible: false` and the `reason`.
 
+use cabletwin_core::ControllerKind;
 use std::time::Instant;
 
 use axum::extract::State;
@@ -65,7 +66,7 @@ pub struct PreviewView {
     /// Where the copy of the twin started.
     pub from: PreviewFrom,
     /// The controller of the preview (the gains in use, or the candidate ones).
-    pub controller: String,
+    pub controller: ControllerKind,
     /// Mass the reflector carries at the start, kg.
     pub carried_kg: f64,
     /// The copy's sensor seed.
@@ -390,7 +391,7 @@ pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, Ap
     let (start, from) = start_of(app, &asked.load)?;
     let cfg = app.inner.config.clone();
     let began = Instant::now();
-    let controller = asked.gains.controller.clone();
+    let controller = asked.gains.controller;
     let carried_kg = start.layout.carried_mass();
     let (outcome, compute_ms) = super::off_the_workers("the preview", move || {
         let r = run(&cfg, &asked, &start);

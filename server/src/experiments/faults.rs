@@ -6,23 +6,27 @@
 
 use cabletwin_core::config::Config;
 use cabletwin_core::faults::{experiment_rows, run_rows, FaultRow};
+use cabletwin_core::ControllerKind;
 use rayon::prelude::*;
 use serde_json::json;
 
 use super::{failed, header, progress, ExperimentError, ExperimentReport};
 
 /// The controllers of the experiment without `--controller`.
-pub const CONTROLLERS: [&str; 2] = ["el_lqr", "flat"];
+pub const CONTROLLERS: [ControllerKind; 2] = [ControllerKind::ElLqr, ControllerKind::Flat];
 
 /// Runs the experiment for `controllers` on the robot of `cfg`.
-pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, ExperimentError> {
+pub fn faults(
+    cfg: &Config,
+    controllers: &[ControllerKind],
+) -> Result<ExperimentReport, ExperimentError> {
     let name = "faults";
     let rows = experiment_rows(cfg);
     let pb = progress(controllers.len(), "faults");
     let runs: Vec<Result<Vec<FaultRow>, String>> = controllers
         .par_iter()
         .map(|c| {
-            let r = run_rows(&cfg.with_controller(c), &rows);
+            let r = run_rows(&cfg.with_controller(*c), &rows);
             pb.inc(1);
             r
         })
@@ -33,7 +37,7 @@ pub fn faults(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, 
         done.extend(
             r.map_err(|e| failed(name, e))?
                 .into_iter()
-                .map(|row| (c.clone(), row)),
+                .map(|row| (*c, row)),
         );
     }
     let mut table = header(name, cfg).replace(&format!("controller {}, ", cfg.controller), "");

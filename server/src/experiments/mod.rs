@@ -22,6 +22,7 @@ mod faults;
 mod plots;
 mod preview;
 
+use cabletwin_core::ControllerKind;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -42,7 +43,7 @@ pub struct ExperimentOptions {
     /// The robot.
     pub config: Config,
     /// Controller override (`--controller`).
-    pub controller: Option<String>,
+    pub controller: Option<ControllerKind>,
     /// Where plots and recordings go (`--out`).
     pub out: Option<PathBuf>,
     /// Extra arguments after the name (e.g. `--scenario fast` for `compare`).
@@ -122,16 +123,7 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
         });
     }
     let mut cfg = opts.config.clone();
-    if let Some(c) = &opts.controller {
-        if !cabletwin_core::CONTROLLERS.contains(&c.as_str()) {
-            return Err(bad(
-                name,
-                format!(
-                    "--controller {c:?} is not one of {:?}",
-                    cabletwin_core::CONTROLLERS
-                ),
-            ));
-        }
+    if let Some(c) = opts.controller {
         // The config's gains drive the chosen controller (they are one set
         // for all controllers; `mass_adaptation_s = 0` in the config holds
         // for `--controller flat` too).
@@ -166,10 +158,10 @@ pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, Exp
 }
 
 /// The controller of `--controller`, or the experiment's own set.
-fn chosen(opts: &ExperimentOptions, default: [&str; 2]) -> Vec<String> {
-    match &opts.controller {
-        Some(c) => vec![c.clone()],
-        None => default.map(String::from).to_vec(),
+fn chosen(opts: &ExperimentOptions, default: [ControllerKind; 2]) -> Vec<ControllerKind> {
+    match opts.controller {
+        Some(c) => vec![c],
+        None => default.to_vec(),
     }
 }
 
@@ -435,12 +427,12 @@ fn compare(
             ))
         }
     };
-    let controllers = cabletwin_core::CONTROLLERS;
+    let controllers = ControllerKind::ALL;
     let pb = progress(controllers.len(), "compare");
     let runs: Vec<Result<MoveRun, String>> = controllers
         .par_iter()
         .map(|c| {
-            let r = run_one_move(&cfg.with_controller(c), &sc, 5);
+            let r = run_one_move(&cfg.with_controller(*c), &sc, 5);
             pb.inc(1);
             r
         })
@@ -477,7 +469,7 @@ fn compare(
         let series: Vec<(&str, &[Tick])> = controllers
             .iter()
             .zip(&runs)
-            .map(|(c, r)| (*c, &r.ticks[..]))
+            .map(|(c, r)| (c.name(), &r.ticks[..]))
             .collect();
         plots::compare_figure(&svg, &series).map_err(|e| failed(name, e))?;
         table += &format!("  wrote {}\n", svg.display());
@@ -543,12 +535,12 @@ fn pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
 
 fn compare_pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
     let name = "compare";
-    let controllers = cabletwin_core::CONTROLLERS;
+    let controllers = ControllerKind::ALL;
     let pb = progress(controllers.len(), "compare pickplace");
     let runs: Vec<Result<PickPlaceReport, String>> = controllers
         .par_iter()
         .map(|c| {
-            let r = run_pickplace(&cfg.with_controller(c));
+            let r = run_pickplace(&cfg.with_controller(*c));
             pb.inc(1);
             r
         })
@@ -566,7 +558,7 @@ fn compare_pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> 
         .map(|r| r.as_ref().ok().map(pickplace_rows))
         .collect();
     // The row labels (a failed run has none of its own).
-    let template = pickplace_rows(&PickPlaceReport::new(String::new()));
+    let template = pickplace_rows(&PickPlaceReport::new(ControllerKind::default()));
     for (i, (label, _)) in template.iter().enumerate() {
         table += &format!("  {label:<24}");
         for r in &rows {

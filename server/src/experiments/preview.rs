@@ -5,6 +5,7 @@
 //! run on the robot itself; the table sets the predicted figures beside the
 //! actual ones and says which agree within the bands.
 
+use cabletwin_core::ControllerKind;
 use std::time::Instant;
 
 use cabletwin_core::config::Config;
@@ -21,7 +22,7 @@ use super::{failed, header, progress, ExperimentError, ExperimentReport};
 
 /// The controllers of the experiment without `--controller`: the paper's
 /// scheme and the best of ours.
-pub const CONTROLLERS: [&str; 2] = ["el_lqr", "flat"];
+pub const CONTROLLERS: [ControllerKind; 2] = [ControllerKind::ElLqr, ControllerKind::Flat];
 
 /// One move of the experiment.
 #[derive(Debug, Clone)]
@@ -72,7 +73,7 @@ fn pick_move(cfg: &Config) -> Option<Move> {
 
 /// A row: the move, the preview's figures, the run's, their agreement.
 struct Row {
-    controller: String,
+    controller: ControllerKind,
     name: String,
     predicted: GoalReport,
     actual: GoalReport,
@@ -90,7 +91,7 @@ fn run_row(cfg: &Config, m: &Move) -> Result<Row, String> {
     let (predicted, actual) = preview_then_run(cfg, &plant, &m.legs, &m.actions, Settle::default())
         .map_err(|e| e.to_string())?;
     Ok(Row {
-        controller: cfg.controller.clone(),
+        controller: cfg.controller,
         name: m.name.clone(),
         agree: Agreement::of(&predicted, &actual),
         heavier: m.heavier,
@@ -101,16 +102,19 @@ fn run_row(cfg: &Config, m: &Move) -> Result<Row, String> {
 }
 
 /// Runs the experiment for `controllers` on the robot of `cfg`.
-pub fn preview(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport, ExperimentError> {
+pub fn preview(
+    cfg: &Config,
+    controllers: &[ControllerKind],
+) -> Result<ExperimentReport, ExperimentError> {
     let name = "preview";
     // The shortest move first: its planned duration times the others.
     let shortest: Vec<Result<Row, String>> = controllers
         .par_iter()
-        .map(|c| run_row(&cfg.with_controller(c), &headline_move(cfg, None, 1.0)))
+        .map(|c| run_row(&cfg.with_controller(*c), &headline_move(cfg, None, 1.0)))
         .collect();
     let mut jobs = Vec::new();
     for (c, first) in controllers.iter().zip(&shortest) {
-        let ccfg = cfg.with_controller(c);
+        let ccfg = cfg.with_controller(*c);
         if let Ok(r) = first {
             for scale in [1.5, 3.0] {
                 jobs.push((
@@ -147,7 +151,7 @@ pub fn preview(cfg: &Config, controllers: &[String]) -> Result<ExperimentReport,
     for r in shortest.into_iter().chain(rest) {
         rows.push(r.map_err(|e| failed(name, e))?);
     }
-    rows.sort_by(|a, b| a.controller.cmp(&b.controller));
+    rows.sort_by(|a, b| a.controller.name().cmp(b.controller.name()));
     Ok(report(cfg, &rows))
 }
 
