@@ -13,7 +13,7 @@ use cabletwin::api::guard::Guard;
 use cabletwin::api::Access;
 use cabletwin::control::Config;
 use cabletwin::emulate::{EmulateOptions, Emulator, LinkFaults};
-use cabletwin::experiments::{self, ExperimentOptions};
+use cabletwin::experiments::{self, CompareScenario, Experiment, ExperimentOptions};
 use cabletwin::rerun_log::{self, RerunSinks, ServePorts};
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
 use clap::{Args, Parser, Subcommand};
@@ -40,7 +40,10 @@ enum Command {
     /// Run the controller against a plant and serve the API and web UI.
     Serve(ServeArgs),
     /// Run a named experiment in simulated time as fast as the CPU allows.
-    Experiment(ExperimentArgs),
+    Experiment {
+        #[command(subcommand)]
+        which: ExperimentCmd,
+    },
     /// Serve the simulated plant over the hardware UDP protocol.
     Emulate(EmulateArgs),
 }
@@ -107,25 +110,61 @@ struct ServeArgs {
     rt_strict: bool,
 }
 
+/// The experiments of docs/experiments.md.
+#[derive(Debug, Subcommand)]
+enum ExperimentCmd {
+    /// 0.4 m along +x in 5 s: tracking, static error, residual swing.
+    Headline(RunArgs),
+    /// The same move in 2 s.
+    Fast(RunArgs),
+    /// The paper's tables 1-4: model masses varied, excitation near resonance.
+    Robustness(RunArgs),
+    /// Every payload of the cell picked, set down 120° round and back.
+    Pickplace(RunArgs),
+    /// A scenario for every controller, side by side.
+    Compare(CompareArgs),
+    /// Closed-loop ticks per second on one thread.
+    Throughput(RunArgs),
+    /// The preview of a move beside the run that follows (el_lqr and flat,
+    /// or --controller).
+    Preview(RunArgs),
+    /// The headline move under lost beams, an outlier, a stuck encoder and
+    /// lost frames (el_lqr and flat, or --controller).
+    Faults(RunArgs),
+}
+
+/// What every experiment takes.
 #[derive(Debug, Args)]
-struct ExperimentArgs {
-    /// headline, fast, robustness, pickplace, compare or throughput.
-    name: String,
+struct OutputArgs {
     /// Robot/controller/disturbance config (TOML).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// The controller to run, where the experiment runs one.
-    #[arg(long)]
-    controller: Option<cabletwin_core::ControllerKind>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
     /// Folder for plots and recordings.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// Further arguments of the experiment (e.g. `--scenario fast`).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
-    args: Vec<String>,
+}
+
+/// An experiment of one controller.
+#[derive(Debug, Args)]
+struct RunArgs {
+    #[command(flatten)]
+    output: OutputArgs,
+    /// The controller to run (default: the config's).
+    #[arg(long, value_enum)]
+    controller: Option<cabletwin_core::ControllerKind>,
+}
+
+/// `compare`: every controller.
+#[derive(Debug, Args)]
+struct CompareArgs {
+    #[command(flatten)]
+    output: OutputArgs,
+    /// What every controller runs.
+    #[arg(long, value_enum, default_value_t)]
+    scenario: CompareScenario,
 }
 
 #[derive(Debug, Args)]
@@ -295,44 +334,34 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
     Ok(())
 }
 
-/// Options written after the experiment's own arguments (`compare --scenario
-/// fast --json`) land in the trailing arguments: take them out again.
-fn lift_trailing(a: &mut ExperimentArgs) -> Result<()> {
-    let mut rest = Vec::new();
-    let mut it = std::mem::take(&mut a.args).into_iter();
-    while let Some(arg) = it.next() {
-        let mut value = |flag: &str| {
-            it.next()
-                .with_context(|| format!("experiment: {flag} needs a value"))
-        };
-        match arg.as_str() {
-            "--json" => a.json = true,
-            "--out" => a.out = Some(value("--out")?.into()),
-            "--config" => a.config = Some(value("--config")?.into()),
-            "--controller" => {
-                let name = value("--controller")?;
-                a.controller = Some(name.parse().with_context(|| "experiment: --controller")?)
-            }
-            _ => rest.push(arg),
-        }
-    }
-    a.args = rest;
-    Ok(())
-}
-
-fn experiment(mut a: ExperimentArgs) -> Result<()> {
-    lift_trailing(&mut a)?;
-    let config = load_config(a.config.as_deref())?;
+fn experiment(cmd: ExperimentCmd) -> Result<()> {
+    use ExperimentCmd as C;
+    let (which, run) = match cmd {
+        C::Headline(r) => (Experiment::Headline, r),
+        C::Fast(r) => (Experiment::Fast, r),
+        C::Robustness(r) => (Experiment::Robustness, r),
+        C::Pickplace(r) => (Experiment::Pickplace, r),
+        C::Throughput(r) => (Experiment::Throughput, r),
+        C::Preview(r) => (Experiment::Preview, r),
+        C::Faults(r) => (Experiment::Faults, r),
+        C::Compare(c) => (
+            Experiment::Compare(c.scenario),
+            RunArgs {
+                output: c.output,
+                controller: None,
+            },
+        ),
+    };
+    let config = load_config(run.output.config.as_deref())?;
     let report = experiments::run(
-        &a.name,
+        which,
         &ExperimentOptions {
             config,
-            controller: a.controller,
-            out: a.out,
-            args: a.args,
+            controller: run.controller,
+            out: run.output.out,
         },
     )?;
-    if a.json {
+    if run.output.json {
         println!("{}", serde_json::to_string_pretty(&report.json)?);
     } else {
         println!("{}", report.table);
@@ -350,7 +379,7 @@ fn main() -> Result<()> {
         .init();
     let command = cli.command.unwrap_or(Command::Serve(cli.serve));
     match command {
-        Command::Experiment(a) => experiment(a),
+        Command::Experiment { which } => experiment(which),
         Command::Serve(a) => runtime()?.block_on(serve(a)),
         Command::Emulate(a) => runtime()?.block_on(emulate(a)),
     }

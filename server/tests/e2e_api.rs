@@ -503,7 +503,15 @@ fn bad_config_is_refused_naming_the_field() {
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown experiment"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unrecognized subcommand 'nonesuch'"), "{err}");
+    let out = std::process::Command::new(BIN)
+        .args(["experiment", "compare", "--controller", "flat"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unexpected argument '--controller'"), "{err}");
 }
 
 /// A goal queued behind one that is canceled on its way was planned from

@@ -37,17 +37,64 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
 
+/// An experiment of docs/experiments.md, with its own arguments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Experiment {
+    /// 0.4 m along +x in 5 s.
+    Headline,
+    /// The same move in 2 s.
+    Fast,
+    /// The paper's tables 1-4.
+    Robustness,
+    /// Every payload of the cell picked, set down 120° round and back.
+    Pickplace,
+    /// A scenario for every controller, side by side.
+    Compare(CompareScenario),
+    /// Closed-loop ticks per second on one thread.
+    Throughput,
+    /// The preview of a move beside the run that follows.
+    Preview,
+    /// The headline move under each fault.
+    Faults,
+}
+
+impl Experiment {
+    /// The experiment's name on the command line and in its output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Headline => "headline",
+            Self::Fast => "fast",
+            Self::Robustness => "robustness",
+            Self::Pickplace => "pickplace",
+            Self::Compare(_) => "compare",
+            Self::Throughput => "throughput",
+            Self::Preview => "preview",
+            Self::Faults => "faults",
+        }
+    }
+}
+
+/// What `compare` runs for every controller (`--scenario`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum CompareScenario {
+    /// The `headline` move.
+    #[default]
+    Headline,
+    /// The `fast` move.
+    Fast,
+    /// The `pickplace` job.
+    Pickplace,
+}
+
 /// Options of `cabletwin experiment`.
 #[derive(Debug, Clone)]
 pub struct ExperimentOptions {
     /// The robot.
     pub config: Config,
-    /// Controller override (`--controller`).
+    /// Controller override (`--controller`; not for `compare`).
     pub controller: Option<ControllerKind>,
     /// Where plots and recordings go (`--out`).
     pub out: Option<PathBuf>,
-    /// Extra arguments after the name (e.g. `--scenario fast` for `compare`).
-    pub args: Vec<String>,
 }
 
 /// What an experiment produced.
@@ -62,14 +109,6 @@ pub struct ExperimentReport {
 /// Why an experiment did not run.
 #[derive(Debug, thiserror::Error)]
 pub enum ExperimentError {
-    /// No experiment of that name.
-    #[error("unknown experiment `{name}`; known: {}", known.join(", "))]
-    Unknown {
-        /// The name given.
-        name: String,
-        /// The names there are.
-        known: Vec<&'static str>,
-    },
     /// A bad option or argument.
     #[error("experiment `{name}`: {message}")]
     BadArgument {
@@ -88,18 +127,6 @@ pub enum ExperimentError {
     },
 }
 
-/// The experiments of docs/experiments.md.
-pub const KNOWN: [&str; 8] = [
-    "headline",
-    "fast",
-    "robustness",
-    "pickplace",
-    "compare",
-    "throughput",
-    "preview",
-    "faults",
-];
-
 fn failed(name: &str, e: impl std::fmt::Display) -> ExperimentError {
     ExperimentError::Failed {
         name: name.to_string(),
@@ -114,46 +141,45 @@ fn bad(name: &str, message: impl Into<String>) -> ExperimentError {
     }
 }
 
-/// Runs experiment `name`.
-pub fn run(name: &str, opts: &ExperimentOptions) -> Result<ExperimentReport, ExperimentError> {
-    if !KNOWN.contains(&name) {
-        return Err(ExperimentError::Unknown {
-            name: name.to_string(),
-            known: KNOWN.to_vec(),
-        });
-    }
+/// Runs experiment `which`.
+pub fn run(
+    which: Experiment,
+    opts: &ExperimentOptions,
+) -> Result<ExperimentReport, ExperimentError> {
+    let name = which.name();
     let mut cfg = opts.config.clone();
     if let Some(c) = opts.controller {
+        if let Experiment::Compare(_) = which {
+            return Err(bad(
+                name,
+                "compare runs every controller; --controller picks one for the other experiments",
+            ));
+        }
         // The config's gains drive the chosen controller (they are one set
         // for all controllers; `mass_adaptation_s = 0` in the config holds
         // for `--controller flat` too).
         cfg = cfg.with_controller(c);
     }
-    if name == "compare" && opts.controller.is_some() {
-        return Err(bad(
-            name,
-            "compare runs every controller; --controller picks one for the other experiments"
-                .to_string(),
-        ));
-    }
-    let extra_ok = name == "compare";
-    if !opts.args.is_empty() && !extra_ok {
-        return Err(bad(name, format!("unexpected arguments {:?}", opts.args)));
-    }
     if let Some(dir) = &opts.out {
         std::fs::create_dir_all(dir)
             .map_err(|e| failed(name, format!("--out {}: {e}", dir.display())))?;
     }
-    match name {
-        "headline" => single_move(name, &cfg, &MoveScenario::headline(), opts.out.as_deref()),
-        "fast" => single_move(name, &cfg, &MoveScenario::fast(), opts.out.as_deref()),
-        "robustness" => robustness(&cfg, opts.out.as_deref()),
-        "pickplace" => pickplace(&cfg),
-        "compare" => compare(&cfg, &opts.args, opts.out.as_deref()),
-        "throughput" => throughput(&cfg),
-        "preview" => preview::preview(&cfg, &chosen(opts, preview::CONTROLLERS)),
-        "faults" => faults::faults(&cfg, &chosen(opts, faults::CONTROLLERS)),
-        _ => unreachable!("checked against KNOWN"),
+    let out = opts.out.as_deref();
+    match which {
+        Experiment::Headline => single_move(name, &cfg, &MoveScenario::headline(), out),
+        Experiment::Fast => single_move(name, &cfg, &MoveScenario::fast(), out),
+        Experiment::Robustness => robustness(&cfg, out),
+        Experiment::Pickplace => pickplace(&cfg),
+        Experiment::Compare(CompareScenario::Headline) => {
+            compare(&cfg, "headline", &MoveScenario::headline(), out)
+        }
+        Experiment::Compare(CompareScenario::Fast) => {
+            compare(&cfg, "fast", &MoveScenario::fast(), out)
+        }
+        Experiment::Compare(CompareScenario::Pickplace) => compare_pickplace(&cfg),
+        Experiment::Throughput => throughput(&cfg),
+        Experiment::Preview => preview::preview(&cfg, &chosen(opts, preview::CONTROLLERS)),
+        Experiment::Faults => faults::faults(&cfg, &chosen(opts, faults::CONTROLLERS)),
     }
 }
 
@@ -402,37 +428,17 @@ fn robustness(cfg: &Config, out: Option<&Path>) -> Result<ExperimentReport, Expe
 
 fn compare(
     cfg: &Config,
-    args: &[String],
+    scenario_name: &str,
+    sc: &MoveScenario,
     out: Option<&Path>,
 ) -> Result<ExperimentReport, ExperimentError> {
     let name = "compare";
-    let scenario_name = match args {
-        [] => "headline".to_string(),
-        [flag, v] if flag == "--scenario" => v.clone(),
-        _ => {
-            return Err(bad(
-                name,
-                format!("expected `--scenario headline|fast`, got {args:?}"),
-            ))
-        }
-    };
-    let sc = match scenario_name.as_str() {
-        "headline" => MoveScenario::headline(),
-        "fast" => MoveScenario::fast(),
-        "pickplace" => return compare_pickplace(cfg),
-        other => {
-            return Err(bad(
-                name,
-                format!("--scenario must be headline, fast or pickplace, got {other:?}"),
-            ))
-        }
-    };
     let controllers = ControllerKind::ALL;
     let pb = progress(controllers.len(), "compare");
     let runs: Vec<Result<MoveRun, String>> = controllers
         .par_iter()
         .map(|c| {
-            let r = run_one_move(&cfg.with_controller(*c), &sc, 5);
+            let r = run_one_move(&cfg.with_controller(*c), sc, 5);
             pb.inc(1);
             r
         })
