@@ -6,7 +6,7 @@
 //!
 //! The simulated gripper answers at once; the server's loop waits for a
 //! hardware gripper's answer over the UDP link, which is why it keeps its
-//! own copy of the turn-taking (`server/src/control_loop/goals.rs`).
+//! own copy of the turn-taking (`server/src/runtime/control_loop/goals.rs`).
 
 use nalgebra::Vector3;
 

@@ -28,9 +28,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::routing::get;
-use cabletwin::control::Config;
-use cabletwin::rerun_log::RerunSinks;
-use cabletwin::snapshot::Snapshot;
+use cabletwin::pilot::Config;
+use cabletwin::runtime::rerun_log::RerunSinks;
+use cabletwin::runtime::snapshot::Snapshot;
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
 use futures_util::StreamExt;
 

@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::{Action, Layout, Settle};
+use crate::pilot::{Action, Layout, Settle};
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.

@@ -9,44 +9,28 @@
 //!
 //! ## Layout
 //!
+//! Grouped by what runs where:
+//!
 //! | module | what it holds |
 //! | --- | --- |
-//! | [`twin`] | [`twin::Twin`]: starts and stops the control thread, the collector and the Rerun thread; hands out the [`AppState`] |
-//! | [`control_loop`] | the real-time loop: deadline-based ticks, read → update → write, commands in, snapshots out, never blocks; its goal side (stages, settle, gripper) in `control_loop/goals.rs` |
-//! | [`realtime`] | real-time mode: memory locked, the control thread pinned and under SCHED_FIFO |
-//! | [`ticker`] | absolute-deadline waits (sleep, then spin), deadline misses, the jitter histogram |
-//! | [`plant`] | the `Plant` trait (ros2_control style lifecycle) and the in-process simulated plant |
-//! | [`udp_plant`] | the hardware adapter: the UDP protocol with its watchdog |
-//! | [`protocol`] | the versioned binary UDP frames (spec in its module doc) |
-//! | [`emulate`] | `cabletwin emulate`: the simulated plant behind the UDP protocol |
-//! | [`snapshot`] | the state snapshot the loop publishes (the JSON of `GET /api/state`) |
-//! | [`latest`] | the single-writer cell the loop publishes it into without ever waiting |
+//! | [`twin`] | [`twin::Twin`]: starts and stops the threads below; hands out the [`AppState`] |
+//! | [`runtime`] | the threads beside the async workers and what crosses between them: the control loop ([`runtime::control_loop`], with [`runtime::ticker`] and [`runtime::realtime`]), the snapshot it publishes ([`runtime::snapshot`] through [`runtime::latest`]), the collector ([`runtime::telemetry`]) and the Rerun logger ([`runtime::rerun_log`]) |
+//! | [`plant`] | the `Plant` trait (ros2_control style lifecycle) and its adapters: the in-process simulation, hardware over UDP ([`plant::udp`], frames in [`plant::protocol`]), and `cabletwin emulate` ([`plant::emulate`]) |
+//! | [`pilot`] | the controller glue: the one place that talks to `cabletwin-core`'s controller and planner ([`pilot::Pilot`] is the loop's controller block) |
 //! | [`goals`] | the goal book: lifecycle queued → active → (canceling) → succeeded/canceled/aborted, placements, the cell's payloads |
-//! | [`telemetry`] | the collector thread and the telemetry ring buffer |
-//! | [`rerun_log`] | the Rerun logger thread: 3D scene and time series on `sim_time` |
-//! | [`api`] | the HTTP/WebSocket API, one file per resource, errors, auth, OpenAPI |
-//! | [`control`] | the controller glue: the one place that talks to `cabletwin-core`'s controller and planner |
-//! | [`experiments`] | `cabletwin experiment NAME`: the dispatch point |
+//! | [`api`] | the HTTP/WebSocket API on the async workers, one file per resource, errors, auth, OpenAPI |
+//! | [`experiments`] | `cabletwin experiment NAME`: the experiments of docs/experiments.md |
 //!
 //! [`run`] serves an [`AppState`] on a listener until a shutdown future
 //! resolves; `main` and the end-to-end tests share it.
 
 pub mod api;
-pub mod control;
-pub mod control_loop;
-pub mod emulate;
 pub mod experiments;
 pub mod goals;
-pub mod latest;
+pub mod pilot;
 pub mod plant;
-pub mod protocol;
-pub mod realtime;
-pub mod rerun_log;
-pub mod snapshot;
-pub mod telemetry;
-pub mod ticker;
+pub mod runtime;
 pub mod twin;
-pub mod udp_plant;
 
 use std::future::Future;
 use std::time::Duration;

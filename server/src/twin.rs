@@ -10,18 +10,18 @@ use std::thread::JoinHandle;
 
 use tokio::sync::watch;
 
-use crate::latest::Latest;
+use crate::runtime::latest::Latest;
 
 use crate::api::auth::Token;
 use crate::api::{Access, AppState, GainsInUse, Inner};
-use crate::control::{Config, Pilot};
-use crate::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
 use crate::goals::GoalBook;
+use crate::pilot::{Config, Pilot};
+use crate::plant::udp::UdpPlant;
 use crate::plant::{Plant, PlantKind, SimPlantAdapter};
-use crate::rerun_log::{RerunLogger, RerunSinks};
-use crate::snapshot::Snapshot;
-use crate::telemetry::{spawn_collector, Ring, TELEMETRY_HZ, TELEMETRY_SPAN_S};
-use crate::udp_plant::UdpPlant;
+use crate::runtime::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
+use crate::runtime::rerun_log::{RerunLogger, RerunSinks};
+use crate::runtime::snapshot::Snapshot;
+use crate::runtime::telemetry::{spawn_collector, Ring, TELEMETRY_HZ, TELEMETRY_SPAN_S};
 
 /// Which plant to drive.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,7 +48,7 @@ pub struct TwinOptions {
     /// Rerun sinks.
     pub rerun: RerunSinks,
     /// Spin before deadlines (low jitter) and ask for real-time mode
-    /// ([`crate::realtime`]). Off saves a core in tests.
+    /// ([`crate::runtime::realtime`]). Off saves a core in tests.
     pub spin: bool,
     /// Refuse to start when the OS refuses a step of real-time mode.
     pub rt_strict: bool,
@@ -97,7 +97,8 @@ impl Twin {
     /// Starts the control thread, the collector and the Rerun logger.
     pub fn start(opts: TwinOptions) -> Result<Self, StartError> {
         let cfg = opts.config;
-        let cpu = crate::realtime::control_cpu(cfg.control_cpu).map_err(StartError::Realtime)?;
+        let cpu =
+            crate::runtime::realtime::control_cpu(cfg.control_cpu).map_err(StartError::Realtime)?;
         let web_dir = crate::api::web_dir(opts.web_dir).map_err(StartError::WebDir)?;
         if web_dir.is_none() {
             tracing::warn!(
@@ -134,11 +135,11 @@ impl Twin {
         // control thread and the rest start.
         let mut refused = Vec::new();
         if opts.spin {
-            if let Err(e) = crate::realtime::lock_memory() {
+            if let Err(e) = crate::runtime::realtime::lock_memory() {
                 refused.push(e);
             }
         }
-        let strict_refusal = |refused: &[crate::realtime::RtRefused]| {
+        let strict_refusal = |refused: &[crate::runtime::realtime::RtRefused]| {
             let list: Vec<String> = refused.iter().map(ToString::to_string).collect();
             StartError::Realtime(format!(
                 "--rt-strict: the OS refused real-time mode: {}",
@@ -152,14 +153,14 @@ impl Twin {
             None
         } else {
             Some(
-                crate::rerun_log::spawn(&opts.rerun, &cfg)
+                crate::runtime::rerun_log::spawn(&opts.rerun, &cfg)
                     .map_err(|e| StartError::Rerun(e.to_string()))?,
             )
         };
         let gains = cfg.start_gains();
         let pilot = Pilot::new(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
         // The gains must hold the coupled loop stable with every payload of the cell.
-        crate::control::check_cell(&cfg, &gains, pilot.design())
+        crate::pilot::check_cell(&cfg, &gains, pilot.design())
             .map_err(|e| StartError::Controller(e.to_string()))?;
         let in_use = Arc::new(GainsInUse {
             gains: gains.clone(),
@@ -180,7 +181,7 @@ impl Twin {
             let (cfg, loop_tx) = (cfg.clone(), cmd_tx.clone());
             std::thread::Builder::new()
                 .name("planner".into())
-                .spawn(move || crate::control_loop::run_planner(cfg, replan_rx, loop_tx))?
+                .spawn(move || crate::runtime::control_loop::run_planner(cfg, replan_rx, loop_tx))?
         };
         // One sample every `telemetry_every` control ticks: the ring's rate
         // is what that gives (100 Hz at 1 kHz), its span TELEMETRY_SPAN_S.
@@ -194,7 +195,7 @@ impl Twin {
         let book = Arc::new(Mutex::new(GoalBook::with_cell(crate::goals::Cell {
             names: cell.iter().map(|p| p.name.clone()).collect(),
             masses: cell.iter().map(|p| p.mass).collect(),
-            layout: crate::control::Layout::new(&cell),
+            layout: crate::pilot::Layout::new(&cell),
             grip_radius: cfg.grip_radius,
         })));
         let goals_changed = Arc::new(tokio::sync::Notify::new());
@@ -233,7 +234,7 @@ impl Twin {
             .name("control".into())
             .spawn(move || {
                 let refused = if spin {
-                    crate::realtime::setup_control_thread(cpu)
+                    crate::runtime::realtime::setup_control_thread(cpu)
                 } else {
                     Vec::new()
                 };
@@ -255,7 +256,7 @@ impl Twin {
             if refused.is_empty() {
                 tracing::info!(
                     "real-time mode: memory locked, control thread on CPU {cpu} under SCHED_FIFO {}",
-                    crate::realtime::RT_PRIORITY
+                    crate::runtime::realtime::RT_PRIORITY
                 );
             }
         }

@@ -14,13 +14,13 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use cabletwin::control::{plan, Config, GoalFrame, Leg, Pilot};
-use cabletwin::control_loop::{
+use cabletwin::pilot::{plan, Config, GoalFrame, Leg, Pilot};
+use cabletwin::plant::SimPlantAdapter;
+use cabletwin::runtime::control_loop::{
     Command, ControlLoop, GoalOrder, LoopOptions, LoopOutputs, LoopShared,
 };
-use cabletwin::latest::Latest;
-use cabletwin::plant::SimPlantAdapter;
-use cabletwin::snapshot::Snapshot;
+use cabletwin::runtime::latest::Latest;
+use cabletwin::runtime::snapshot::Snapshot;
 use nalgebra::Vector3;
 
 struct Counting;
@@ -74,7 +74,7 @@ fn send_goal(
     commands: &crossbeam_channel::Sender<Command>,
     id: u64,
     cfg: &Config,
-    gains: &cabletwin::control::Gains,
+    gains: &cabletwin::pilot::Gains,
     from: Vector3<f64>,
     legs: &[Leg],
 ) {
@@ -86,7 +86,7 @@ fn send_goal(
         legs,
         &none,
         GoalFrame::Reflector,
-        &cabletwin::control::Layout::new(&[]),
+        &cabletwin::pilot::Layout::new(&[]),
     )
     .expect("plan");
     let (reply, _answer) = tokio::sync::oneshot::channel();

@@ -4,8 +4,8 @@
 
 use axum::body::Body;
 use axum::http::{Method, Request};
-use cabletwin::control::Config;
-use cabletwin::rerun_log::RerunSinks;
+use cabletwin::pilot::Config;
+use cabletwin::runtime::rerun_log::RerunSinks;
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
 use cabletwin::AppState;
 use proptest::prelude::*;

@@ -13,8 +13,8 @@ use utoipa::ToSchema;
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
-use crate::control_loop::Command;
 use crate::plant::PlantKind;
+use crate::runtime::control_loop::Command;
 use cabletwin_core::faults::{
     FaultKind, FaultSensor, SensorFault, MAX_DURATION_S, MAX_MAGNITUDE_M,
 };

@@ -16,8 +16,8 @@ use serde_json::Value;
 use super::error::{ApiError, ErrorBody};
 use super::json::{from_value, JsonBody};
 use super::{AppState, GainsInUse};
-use crate::control::{design, lqr_report, Gains};
-use crate::control_loop::Command;
+use crate::pilot::{design, lqr_report, Gains};
+use crate::runtime::control_loop::Command;
 
 fn merge(into: &mut Value, patch: Value) {
     match (into, patch) {
@@ -107,16 +107,16 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
 
 /// The controller gains in use.
 #[utoipa::path(get, path = "/api/gains", tag = "gains",
-    responses((status = 200, description = "the gains in use", body = crate::control::Gains)))]
+    responses((status = 200, description = "the gains in use", body = crate::pilot::Gains)))]
 pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
     Json(current(&app))
 }
 
 /// Change any subset of the gains; applied at a control tick without a step
 /// in the cable forces.
-#[utoipa::path(patch, path = "/api/gains", tag = "gains", request_body = crate::control::Gains,
+#[utoipa::path(patch, path = "/api/gains", tag = "gains", request_body = crate::pilot::Gains,
     security(("bearer" = [])),
-    responses((status = 200, description = "the full new gains", body = crate::control::Gains),
+    responses((status = 200, description = "the full new gains", body = crate::pilot::Gains),
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
               (status = 409, description = "the controller refused them now (e.g. a controller switch during a goal)", body = ErrorBody),

@@ -20,11 +20,11 @@ use utoipa::IntoParams;
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
-use crate::control::Reference as _;
-use crate::control::{plan, GoalError, GoalFrame, Leg};
-use crate::control_loop::{Command, CommandError, GoalOrder};
 use crate::goals::{GoalEvent, GoalRequest, GoalStatus, GoalView, TargetFrame};
-use crate::rerun_log::RerunMsg;
+use crate::pilot::Reference as _;
+use crate::pilot::{plan, GoalError, GoalFrame, Leg};
+use crate::runtime::control_loop::{Command, CommandError, GoalOrder};
+use crate::runtime::rerun_log::RerunMsg;
 
 /// Plans and queues a goal (shared by REST and the WebSocket `goal` command).
 pub async fn create_goal(
@@ -43,7 +43,7 @@ pub async fn create_goal(
         TargetFrame::ConnectionPoint => GoalFrame::ConnectionPoint,
     };
     let snap = app.snapshot();
-    if snap.mode == crate::snapshot::Mode::Fault {
+    if snap.mode == crate::runtime::snapshot::Mode::Fault {
         return Err(in_fault());
     }
     let _serial = app.inner.goals_lock.lock().await;

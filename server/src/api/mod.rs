@@ -10,7 +10,7 @@
 //! | [`preview`] | `POST /api/goals/preview` |
 //! | [`faults`] | `POST/GET /api/sim/faults` |
 //! | [`gains`] | `GET/PATCH /api/gains`, `GET /api/gains/lqr` |
-//! | [`control`] | `POST /api/stop`, `POST /api/recover` |
+//! | [`mode`] | `POST /api/stop`, `POST /api/recover` |
 //! | [`ws`] | `GET /api/ws` (stream and commands) |
 //! | [`openapi`] | `GET /api/openapi.json` (generated from these handlers by utoipa) |
 //! | [`error`], [`json`], [`auth`], [`guard`] | the error body, the JSON extractor with its body limit and read timeout, token auth, origin and host checks |
@@ -23,7 +23,6 @@
 
 pub mod auth;
 pub mod config;
-pub mod control;
 pub mod error;
 pub mod faults;
 pub mod gains;
@@ -31,6 +30,7 @@ pub mod goals;
 pub mod guard;
 pub mod health;
 pub mod json;
+pub mod mode;
 pub mod openapi;
 pub mod payloads;
 pub mod preview;
@@ -51,13 +51,13 @@ use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
 
-use crate::control::{Config, Gains};
-use crate::control_loop::{Command, LoopShared};
 use crate::goals::GoalBook;
+use crate::pilot::{Config, Gains};
 use crate::plant::PlantKind;
-use crate::rerun_log::RerunMsg;
-use crate::snapshot::Snapshot;
-use crate::telemetry::Ring;
+use crate::runtime::control_loop::{Command, LoopShared};
+use crate::runtime::rerun_log::RerunMsg;
+use crate::runtime::snapshot::Snapshot;
+use crate::runtime::telemetry::Ring;
 use error::ApiError;
 
 /// Who may reach the server and how much of it: the origin and host checks
@@ -110,7 +110,7 @@ pub struct Inner {
     /// Commands to the control loop.
     pub commands: crossbeam_channel::Sender<Command>,
     /// Latest state, published by the control loop.
-    pub state: Arc<crate::latest::Latest<Snapshot>>,
+    pub state: Arc<crate::runtime::latest::Latest<Snapshot>>,
     /// Telemetry ring.
     pub ring: Arc<Mutex<Ring>>,
     /// Every goal.
@@ -150,7 +150,7 @@ pub struct GainsInUse {
     /// The gains.
     pub gains: Gains,
     /// Their design.
-    pub design: crate::control::Design,
+    pub design: crate::pilot::Design,
 }
 
 impl AppState {
@@ -273,8 +273,8 @@ pub fn router(app: AppState) -> Router {
                 .post(faults::inject)
                 .route_layer(auth.clone()),
         )
-        .route("/stop", post(control::stop).route_layer(auth.clone()))
-        .route("/recover", post(control::recover).route_layer(auth))
+        .route("/stop", post(mode::stop).route_layer(auth.clone()))
+        .route("/recover", post(mode::recover).route_layer(auth))
         .route("/ws", get(ws::ws))
         .route("/openapi.json", get(openapi::openapi_json))
         .fallback(api_not_found);

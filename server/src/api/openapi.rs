@@ -5,9 +5,7 @@ use axum::Json;
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
-use super::{
-    config, control, faults, gains, goals, health, payloads, preview, state, telemetry, ws,
-};
+use super::{config, faults, gains, goals, health, mode, payloads, preview, state, telemetry, ws};
 
 struct BearerAuth;
 
@@ -42,16 +40,16 @@ impl Modify for BearerAuth {
         gains::get_gains,
         gains::patch_gains,
         gains::lqr,
-        control::stop,
-        control::recover,
+        mode::stop,
+        mode::recover,
         ws::ws,
         openapi_json,
     ),
     components(schemas(
-        crate::snapshot::Snapshot,
-        crate::snapshot::Mode,
-        crate::snapshot::Pendulum,
-        crate::snapshot::EstimatedMass,
+        crate::runtime::snapshot::Snapshot,
+        crate::runtime::snapshot::Mode,
+        crate::runtime::snapshot::Pendulum,
+        crate::runtime::snapshot::EstimatedMass,
         crate::goals::GoalBody,
         crate::goals::GoalView,
         crate::goals::GoalStatus,
@@ -63,18 +61,18 @@ impl Modify for BearerAuth {
         preview::PreviewFrom,
         faults::FaultBody,
         faults::FaultView,
-        crate::telemetry::Columns,
-        crate::telemetry::PendulumColumns,
-        crate::telemetry::MassColumns,
-        crate::udp_plant::LinkStats,
+        crate::runtime::telemetry::Columns,
+        crate::runtime::telemetry::PendulumColumns,
+        crate::runtime::telemetry::MassColumns,
+        crate::plant::udp::LinkStats,
         cabletwin_core::estimator::SensorHealth,
         cabletwin_core::estimator::SensorState,
-        crate::control::Action,
+        crate::pilot::Action,
         payloads::PayloadView,
         super::error::ErrorBody,
         health::Health,
         state::Timing,
-        control::ModeAnswer,
+        mode::ModeAnswer,
     )),
     modifiers(&BearerAuth)
 )]

@@ -29,12 +29,12 @@ use utoipa::ToSchema;
 use super::error::{ApiError, ErrorBody};
 use super::json::{from_value, JsonBody};
 use super::AppState;
-use crate::control::{
+use crate::goals::{GoalRequest, Placement, TargetFrame};
+use crate::pilot::{
     design, plan, Config, Controller, Design, GainsError, GoalError, GoalFrame, Layout, Leg,
     ModelParams, Settle, Stage,
 };
-use crate::goals::{GoalRequest, Placement, TargetFrame};
-use crate::rerun_log::RerunMsg;
+use crate::runtime::rerun_log::RerunMsg;
 use cabletwin_core::preview::{preview, GoalReport, PreviewSamples, PreviewStart, SEED_OFFSET};
 
 /// Largest `mass` a preview accepts, kg.
@@ -116,10 +116,10 @@ pub struct PreviewView {
 /// What the request asks, checked; the copy's start and the gains.
 struct Asked {
     legs: Vec<Leg>,
-    actions: Vec<Option<crate::control::Action>>,
+    actions: Vec<Option<crate::pilot::Action>>,
     frame: GoalFrame,
     settle: Settle,
-    gains: crate::control::Gains,
+    gains: crate::pilot::Gains,
     /// The design of `gains` where they are the gains in use.
     design: Option<Design>,
     load: Load,
@@ -381,7 +381,7 @@ pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, Ap
         book.cell().map(|c| c.names.clone()).unwrap_or_default()
     };
     let asked = read(app, body, &names)?;
-    if app.snapshot().mode == crate::snapshot::Mode::Fault {
+    if app.snapshot().mode == crate::runtime::snapshot::Mode::Fault {
         return Err(ApiError::conflict(
             "in_fault",
             "the server is in fault (see the state's fault_reason): the estimate a preview \

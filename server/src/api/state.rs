@@ -6,7 +6,7 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::AppState;
-use crate::snapshot::Snapshot;
+use crate::runtime::snapshot::Snapshot;
 
 /// The latest state snapshot.
 #[utoipa::path(get, path = "/api/state", tag = "robot",
@@ -35,7 +35,7 @@ pub struct Timing {
     /// The UDP link's counters (null on the simulated plant): frames
     /// accepted, bad, stale (late, reordered, repeated), missed (sequence
     /// gaps), periods without a new frame, commands sent, send errors.
-    pub link: Option<crate::udp_plant::LinkStats>,
+    pub link: Option<crate::plant::udp::LinkStats>,
 }
 
 /// Percentiles of a histogram.

@@ -7,7 +7,7 @@ use utoipa::IntoParams;
 
 use super::error::ApiError;
 use super::AppState;
-use crate::telemetry::TELEMETRY_SPAN_S;
+use crate::runtime::telemetry::TELEMETRY_SPAN_S;
 
 /// Query of `GET /api/telemetry`.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -22,13 +22,13 @@ pub struct TelemetryQuery {
 /// Recent history, one array per numeric state field, sampled at 100 Hz of
 /// simulated time (`sample_rate_hz`); vectors as arrays of `[x, y, z]`.
 #[utoipa::path(get, path = "/api/telemetry", tag = "robot", params(TelemetryQuery),
-    responses((status = 200, description = "columns of recent samples", body = crate::telemetry::Columns),
+    responses((status = 200, description = "columns of recent samples", body = crate::runtime::telemetry::Columns),
               (status = 400, description = "seconds is not a number", body = super::error::ErrorBody),
               (status = 422, description = "seconds out of range", body = super::error::ErrorBody)))]
 pub async fn telemetry(
     State(app): State<AppState>,
     q: Result<Query<TelemetryQuery>, axum::extract::rejection::QueryRejection>,
-) -> Result<Json<crate::telemetry::Columns>, ApiError> {
+) -> Result<Json<crate::runtime::telemetry::Columns>, ApiError> {
     let Query(q) = q.map_err(|e| ApiError::bad_request("invalid_query", e.body_text()))?;
     let seconds = q.seconds.unwrap_or(10.0);
     if !seconds.is_finite() || seconds <= 0.0 || seconds > TELEMETRY_SPAN_S {

@@ -4,7 +4,7 @@
 //! published every `1 / rate` wall seconds (`?rate=HZ`, default 30, at most
 //! the control rate) as a JSON text frame with the state fields, on its own
 //! timer. A connection that cannot keep up skips ticks and loses frames; the
-//! loop never waits for it nor wakes it ([`crate::latest`]).
+//! loop never waits for it nor wakes it ([`crate::runtime::latest`]).
 //!
 //! **Commands.** A client text frame `{"op": "goal" | "cancel" | "stop" |
 //! "gains" | "recover", "seq": n, ...}` carries the REST body in its other
@@ -282,13 +282,13 @@ pub async fn command(app: &AppState, text: &[u8], authed: bool) -> Value {
             Err(e) => Err(e),
         },
         "stop" => match no_fields(&fields, "stop") {
-            Ok(()) => super::control::do_stop(app)
+            Ok(()) => super::mode::do_stop(app)
                 .await
                 .map(|m| (StatusCode::OK, json!(m))),
             Err(e) => Err(e),
         },
         "recover" => match no_fields(&fields, "recover") {
-            Ok(()) => super::control::do_recover(app)
+            Ok(()) => super::mode::do_recover(app)
                 .await
                 .map(|m| (StatusCode::OK, json!(m))),
             Err(e) => Err(e),

@@ -5,10 +5,14 @@
 //!
 //! Two plants: [`SimPlantAdapter`] (the simulated robot of `cabletwin-core`,
 //! in process; `write` also advances it one control period of simulated time)
-//! and [`crate::udp_plant::UdpPlant`] (hardware, or `cabletwin emulate`, over
-//! the protocol of [`crate::protocol`]).
+//! and [`crate::plant::udp::UdpPlant`] (hardware, or `cabletwin emulate`, over
+//! the protocol of [`crate::plant::protocol`]).
 
-use crate::control::{Action, ActionError, Config, Measurement, SimPlant};
+pub mod emulate;
+pub mod protocol;
+pub mod udp;
+
+use crate::pilot::{Action, ActionError, Config, Measurement, SimPlant};
 use cabletwin_core::faults::{FaultError, SensorFault};
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -119,7 +123,7 @@ pub trait Plant: Send {
         None
     }
     /// The link's counters, for a plant behind one.
-    fn link_stats(&self) -> Option<crate::udp_plant::LinkStats> {
+    fn link_stats(&self) -> Option<crate::plant::udp::LinkStats> {
         None
     }
     /// Injects a sensor fault starting `fault.start_s` seconds from now

@@ -7,9 +7,9 @@ use utoipa::ToSchema;
 
 use super::error::{ApiError, ErrorBody};
 use super::AppState;
-use crate::control::Pilot;
-use crate::control_loop::{Command, CommandError};
-use crate::snapshot::Mode;
+use crate::pilot::Pilot;
+use crate::runtime::control_loop::{Command, CommandError};
+use crate::runtime::snapshot::Mode;
 
 /// Answer of stop and recover.
 #[derive(Debug, Serialize, ToSchema)]

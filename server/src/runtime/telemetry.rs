@@ -17,7 +17,7 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use crate::goals::{GoalBook, GoalEvent};
-use crate::snapshot::Snapshot;
+use crate::runtime::snapshot::Snapshot;
 
 /// Telemetry samples per simulated second.
 pub const TELEMETRY_HZ: f64 = 100.0;
@@ -192,7 +192,7 @@ pub fn spawn_collector(
     ring: Arc<Mutex<Ring>>,
     book: Arc<Mutex<GoalBook>>,
     book_changed: Arc<tokio::sync::Notify>,
-    rerun: Option<Sender<crate::rerun_log::RerunMsg>>,
+    rerun: Option<Sender<crate::runtime::rerun_log::RerunMsg>>,
 ) -> std::io::Result<JoinHandle<()>> {
     std::thread::Builder::new()
         .name("collector".into())
@@ -201,7 +201,8 @@ pub fn spawn_collector(
             // waits never registers with the channel, so the control loop's
             // `try_send` never has a waker lock to take (no priority
             // inversion on the real-time thread).
-            let payloads = |b: &GoalBook| crate::rerun_log::RerunMsg::Payloads(b.payload_marks());
+            let payloads =
+                |b: &GoalBook| crate::runtime::rerun_log::RerunMsg::Payloads(b.payload_marks());
             if let (Some(tx), Ok(b)) = (&rerun, book.lock()) {
                 let _ = tx.try_send(payloads(&b));
             }
@@ -233,8 +234,9 @@ pub fn spawn_collector(
                                 r.push(s);
                             }
                             if let Some(tx) = &rerun {
-                                let _ =
-                                    tx.try_send(crate::rerun_log::RerunMsg::Sample(Box::new(s)));
+                                let _ = tx.try_send(crate::runtime::rerun_log::RerunMsg::Sample(
+                                    Box::new(s),
+                                ));
                             }
                         }
                         Err(TryRecvError::Empty) => {
@@ -269,7 +271,7 @@ mod tests {
         let mut s = at(0.0);
         r.push(s);
         s.time = 0.008;
-        s.estimated_mass = Some(crate::snapshot::EstimatedMass {
+        s.estimated_mass = Some(crate::runtime::snapshot::EstimatedMass {
             end_effector_kg: 0.7,
             reflector_kg: 0.2,
         });

@@ -32,8 +32,8 @@ use cabletwin_core::estimator::SensorState;
 use crossbeam_channel::{Receiver, Sender};
 use rerun::{Color, LineStrips3D, Points3D, RecordingStream, Scalars, SeriesLines};
 
-use crate::control::Config;
-use crate::snapshot::Snapshot;
+use crate::pilot::Config;
+use crate::runtime::snapshot::Snapshot;
 
 /// Messages to the logger.
 #[derive(Debug, Clone)]

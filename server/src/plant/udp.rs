@@ -1,5 +1,5 @@
 //! The hardware adapter: a [`Plant`] over the UDP protocol of
-//! [`crate::protocol`], with the watchdog.
+//! [`crate::plant::protocol`], with the watchdog.
 //!
 //! The socket is non-blocking and connected to the plant's address, so it
 //! only hears that address. `read` drains every datagram that arrived since
@@ -14,9 +14,9 @@
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
 
-use crate::control::{Action, ActionError, Measurement};
+use crate::pilot::{Action, ActionError, Measurement};
+use crate::plant::protocol::{self, CommandFrame, Frame, GripRequest, SensorFrame};
 use crate::plant::{Gripped, Plant, PlantError, PlantKind, PlantState};
-use crate::protocol::{self, CommandFrame, Frame, GripRequest, SensorFrame};
 use nalgebra::Vector3;
 
 /// Counters of the UDP link (`GET /api/timing`'s `link`).
@@ -295,7 +295,7 @@ impl Plant for UdpPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::GripOutcome;
+    use crate::plant::protocol::GripOutcome;
 
     fn frame(seq: u64, l0: f64) -> [u8; protocol::SENSOR_LEN] {
         SensorFrame {

@@ -9,8 +9,8 @@ use std::collections::VecDeque;
 use nalgebra::Vector3;
 
 use super::{ControlLoop, GoalOrder, ReplanRequest, GRIPPER_TIMEOUT_S};
-use crate::control::{profile_of, Action, SettleWatch, Stage, Verdict};
 use crate::goals::{ActionDone, GoalEvent, GoalStatus};
+use crate::pilot::{profile_of, Action, SettleWatch, Stage, Verdict};
 
 /// The goal being executed.
 pub(super) struct ActiveGoal {

@@ -1,7 +1,7 @@
 //! `cabletwin emulate`: the simulated plant behind the UDP protocol of
-//! [`crate::protocol`], so the hardware path runs without hardware.
+//! [`crate::plant::protocol`], so the hardware path runs without hardware.
 //!
-//! Once per control period (absolute deadlines, [`crate::ticker`]): drain the
+//! Once per control period (absolute deadlines, [`crate::runtime::ticker`]): drain the
 //! socket and keep the newest valid command frame; while commands arrive
 //! (one within the last `watchdog_periods` periods) apply its forces and
 //! advance the simulation one period, and carry out a new gripper request
@@ -28,10 +28,10 @@ use std::time::Duration;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 
-use crate::control::Action;
-use crate::control::{Config, SimPlant};
-use crate::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
-use crate::ticker::Ticker;
+use crate::pilot::Action;
+use crate::pilot::{Config, SimPlant};
+use crate::plant::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
+use crate::runtime::ticker::Ticker;
 
 /// What the emulated link does to frames, each a probability per frame in
 /// each direction.

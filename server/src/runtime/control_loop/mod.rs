@@ -1,7 +1,7 @@
 //! The real-time control loop, on its own OS thread (never on tokio).
 //!
 //! Each wall-clock period (`1 / control_rate_hz`, absolute deadlines, see
-//! [`crate::ticker`]):
+//! [`crate::runtime::ticker`]):
 //!
 //! 1. drain the command channel (`try_recv`, never blocks);
 //! 2. run `n` control ticks, each `plant.read()` → [`Pilot::tick`] →
@@ -12,7 +12,7 @@
 //!    runs exactly one tick per period;
 //! 3. publish: the latest [`Snapshot`] into a [`Latest`] cell (the writer
 //!    only `try_lock`s; HTTP handlers and each WebSocket stream read it at
-//!    their own pace, see [`crate::latest`] for why not `watch`/`broadcast`), and every
+//!    their own pace, see [`crate::runtime::latest`] for why not `watch`/`broadcast`), and every
 //!    `telemetry_every` simulated ticks a sample to the collector thread
 //!    (`try_send`: dropped and counted when the collector is behind). Goal
 //!    status changes go to the collector on their own channel;
@@ -35,21 +35,21 @@ use hdrhistogram::Histogram;
 use nalgebra::Vector3;
 use tokio::sync::oneshot;
 
-use crate::control::{
+use crate::goals::{GoalEvent, GoalStatus};
+use crate::pilot::{
     dwell_s, plan_goal_carrying, Config, Controller, Design, Gains, GainsError, GoalError,
     GoalFrame, Leg, Path, Pilot, Stage,
 };
-use crate::goals::{GoalEvent, GoalStatus};
-use crate::latest::Latest;
 use crate::plant::{Plant, PlantError};
-use crate::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
-use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
+use crate::runtime::latest::Latest;
+use crate::runtime::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
+use crate::runtime::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::estimator::EstimatorError;
 use cabletwin_core::trajectory::Profile;
 
 mod goals;
 
-pub use crate::control::{Settle, MIN_DWELL_S};
+pub use crate::pilot::{Settle, MIN_DWELL_S};
 use goals::ActiveGoal;
 
 /// How long the gripper may take to answer a request, s (simulated time);
@@ -193,7 +193,7 @@ pub struct TimingStats {
     /// Telemetry samples dropped because the collector was behind.
     pub telemetry_dropped: u64,
     /// The UDP link's counters (hardware plant only).
-    pub link: Option<crate::udp_plant::LinkStats>,
+    pub link: Option<crate::plant::udp::LinkStats>,
 }
 
 /// What the loop shares with the rest of the server.
@@ -270,7 +270,7 @@ pub struct ControlLoop {
     /// period, at least [`MIN_DWELL_S`].
     settle_dwell_s: f64,
     /// The cell's payload names (the state's `payload`).
-    payload_names: Vec<crate::snapshot::PayloadName>,
+    payload_names: Vec<crate::runtime::snapshot::PayloadName>,
     /// Their masses, kg.
     payload_masses: Vec<f64>,
     fault: Option<FaultReason>,
@@ -278,7 +278,7 @@ pub struct ControlLoop {
     lengths: [f64; 3],
     saturated: bool,
     hold: [f64; 3],
-    last_measurement: Option<crate::control::Measurement>,
+    last_measurement: Option<crate::pilot::Measurement>,
     ticks: u64,
     telemetry_dropped: u64,
     event_dropped: u64,
@@ -302,7 +302,7 @@ impl ControlLoop {
         let cell = cfg.effective_payloads();
         let payload_names = cell
             .iter()
-            .map(|p| crate::snapshot::PayloadName::new(&p.name))
+            .map(|p| crate::runtime::snapshot::PayloadName::new(&p.name))
             .collect();
         let payload_masses = cell.iter().map(|p| p.mass).collect();
         Self {
@@ -584,7 +584,7 @@ impl ControlLoop {
                             self.saturated = false;
                         }
                         Ok(Some(_)) => self.enter_fault(FaultReason::Controller),
-                        Err(crate::control::ControlError::Measurement(
+                        Err(crate::pilot::ControlError::Measurement(
                             EstimatorError::TooFewSensors { what, .. },
                         )) => self.enter_fault(FaultReason::Sensors { what }),
                         Err(_) => self.enter_fault(FaultReason::BadData {

@@ -76,7 +76,7 @@
 
 use thiserror::Error;
 
-use crate::control::ActionError;
+use crate::pilot::ActionError;
 use cabletwin_core::sensors::Validity;
 
 /// The four magic bytes at the start of every frame.
@@ -156,7 +156,7 @@ pub struct GripRequest {
     /// Request id (0: none ever).
     pub id: u32,
     /// `None`: no request.
-    pub action: Option<crate::control::Action>,
+    pub action: Option<crate::pilot::Action>,
     /// For a grip, the payload the server expects.
     pub prefer: Option<u8>,
 }
@@ -333,8 +333,8 @@ impl CommandFrame {
         out[40..44].copy_from_slice(&g.id.to_le_bytes());
         out[44] = match g.action {
             None => 0,
-            Some(crate::control::Action::Grip) => 1,
-            Some(crate::control::Action::Release) => 2,
+            Some(crate::pilot::Action::Grip) => 1,
+            Some(crate::pilot::Action::Release) => 2,
         };
         out[45] = g.prefer.unwrap_or(NONE);
         out
@@ -448,8 +448,8 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
             }
             let action = match bytes[44] {
                 0 => None,
-                1 => Some(crate::control::Action::Grip),
-                2 => Some(crate::control::Action::Release),
+                1 => Some(crate::pilot::Action::Grip),
+                2 => Some(crate::pilot::Action::Release),
                 value => {
                     return Err(DecodeError::BadValue {
                         field: "gripper action",
@@ -521,7 +521,7 @@ mod tests {
             forces: [1.0, 2.0, 50.0],
             gripper: GripRequest {
                 id: 3,
-                action: Some(crate::control::Action::Grip),
+                action: Some(crate::pilot::Action::Grip),
                 prefer: None,
             },
         };
