@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::pilot::{Action, Layout, Settle};
+use crate::pilot::{Action, Frame, Layout, Settle};
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.
@@ -47,17 +47,6 @@ impl GoalStatus {
     pub fn is_terminal(self) -> bool {
         self.rank() == 3
     }
-}
-
-/// Which point a goal's target is for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum TargetFrame {
-    /// The reflector centre (default).
-    #[default]
-    Reflector,
-    /// The connection point; the reflector hangs `l` below it at rest.
-    ConnectionPoint,
 }
 
 /// One waypoint of a multi-leg goal.
@@ -103,7 +92,7 @@ pub struct TargetGoal {
     #[schema(exclusive_minimum = 0.0, maximum = 600.0)]
     pub duration: Option<f64>,
     /// `reflector` (default) or `connection_point`.
-    pub frame: Option<TargetFrame>,
+    pub frame: Option<Frame>,
     /// Reflector to target when it counts as reached, m (default 0.0001,
     /// at most 0.1).
     #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
@@ -122,7 +111,7 @@ pub struct WaypointsGoal {
     #[schema(min_items = 1, max_items = 100)]
     pub waypoints: Vec<Waypoint>,
     /// `reflector` (default) or `connection_point`.
-    pub frame: Option<TargetFrame>,
+    pub frame: Option<Frame>,
     /// Reflector to target when it counts as reached, m (default 0.0001,
     /// at most 0.1).
     #[schema(exclusive_minimum = 0.0, maximum = 0.1)]
@@ -149,7 +138,7 @@ pub struct GoalRequest {
     pub waypoints: Option<Vec<Waypoint>>,
     /// `reflector` (default) or `connection_point`.
     #[serde(default)]
-    pub frame: Option<TargetFrame>,
+    pub frame: Option<Frame>,
     /// Reflector to target when it counts as reached, m.
     #[serde(default)]
     pub tolerance: Option<f64>,
@@ -214,7 +203,7 @@ pub struct GoalView {
     /// Final target `[x, y, z]` in `frame`, m.
     pub target: [f64; 3],
     /// Frame of the target.
-    pub frame: TargetFrame,
+    pub frame: Frame,
     /// Every leg as submitted.
     pub waypoints: Vec<Waypoint>,
     /// Planned duration of the whole path, s.
@@ -483,7 +472,7 @@ mod tests {
             id,
             status: GoalStatus::Queued,
             target: [0.1, 0.0, 0.7],
-            frame: TargetFrame::Reflector,
+            frame: Frame::Reflector,
             waypoints: vec![],
             planned_duration: 1.0,
             tolerance: 1e-4,
@@ -538,7 +527,7 @@ mod tests {
             serde_json::from_str(r#"{"waypoints":[{"target":[0.1,0,0.7]},{"target":[0,0,0.7],"duration":2}],"frame":"connection_point"}"#)
                 .unwrap();
         assert_eq!(r.legs().unwrap()[1].duration, Some(2.0));
-        assert_eq!(r.frame, Some(TargetFrame::ConnectionPoint));
+        assert_eq!(r.frame, Some(Frame::ConnectionPoint));
         let r: GoalRequest = serde_json::from_str(r#"{"waypoints":[]}"#).unwrap();
         assert!(r.legs().unwrap_err().contains("empty"));
         let r: GoalRequest = serde_json::from_str(r#"{}"#).unwrap();

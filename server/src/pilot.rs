@@ -12,7 +12,7 @@ pub use cabletwin_core::config::{Config, ConfigError};
 pub use cabletwin_core::control::design::{Design, ModelParams};
 pub use cabletwin_core::control::gains::{Gains, GainsError};
 pub use cabletwin_core::control::planner::{
-    plan_goal, plan_goal_carrying, plan_stages, Frame as GoalFrame, GoalError, Stage,
+    plan_goal, plan_goal_carrying, plan_stages, Frame, GoalError, Stage,
 };
 pub use cabletwin_core::control::settle::{dwell_s, Settle, SettleWatch, Verdict, MIN_DWELL_S};
 pub use cabletwin_core::control::{ControlError, ControlOutput, Controller, ControllerKind};
@@ -40,7 +40,7 @@ pub fn plan(
     start: Vector3<f64>,
     legs: &[Leg],
     actions: &[Option<Action>],
-    frame: GoalFrame,
+    frame: Frame,
     layout: &Layout,
 ) -> Result<Vec<Stage>, GoalError> {
     plan_stages(cfg, start, legs, actions, frame, profile_of(gains), layout)

@@ -14,7 +14,7 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use cabletwin::pilot::{plan, Config, GoalFrame, Leg, Pilot};
+use cabletwin::pilot::{plan, Config, Frame, Leg, Pilot};
 use cabletwin::plant::SimPlantAdapter;
 use cabletwin::runtime::control_loop::{
     Command, ControlLoop, GoalOrder, LoopOptions, LoopOutputs, LoopShared,
@@ -85,7 +85,7 @@ fn send_goal(
         from,
         legs,
         &none,
-        GoalFrame::Reflector,
+        Frame::Reflector,
         &cabletwin::pilot::Layout::new(&[]),
     )
     .expect("plan");
@@ -97,7 +97,7 @@ fn send_goal(
                 first: Box::new(stages.remove(0)),
                 rest: stages,
                 legs: legs.to_vec(),
-                frame: GoalFrame::Reflector,
+                frame: Frame::Reflector,
                 settle: Default::default(),
             },
             reply,

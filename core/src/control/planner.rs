@@ -21,14 +21,17 @@ use crate::trajectory::{
     SearchOptions, ViaVelocity,
 };
 
-/// Which point a goal's targets are of.
+/// Which point a goal's targets are of (the API's `frame`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "openapi", schema(rename_all = "snake_case"))]
 pub enum Frame {
     /// The reflector centre (the default).
     #[default]
     Reflector,
-    /// The connection point of the cables.
+    /// The connection point of the cables; the reflector hangs `l` below it
+    /// at rest.
     ConnectionPoint,
 }
 

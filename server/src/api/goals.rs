@@ -20,9 +20,9 @@ use utoipa::IntoParams;
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
-use crate::goals::{GoalEvent, GoalRequest, GoalStatus, GoalView, TargetFrame};
+use crate::goals::{GoalEvent, GoalRequest, GoalStatus, GoalView};
 use crate::pilot::Reference as _;
-use crate::pilot::{plan, GoalError, GoalFrame, Leg};
+use crate::pilot::{plan, GoalError, Leg};
 use crate::runtime::control_loop::{Command, CommandError, GoalOrder};
 use crate::runtime::rerun_log::RerunMsg;
 
@@ -38,10 +38,6 @@ pub async fn create_goal(
         .settle()
         .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
     let frame = req.frame.unwrap_or_default();
-    let core_frame = match frame {
-        TargetFrame::Reflector => GoalFrame::Reflector,
-        TargetFrame::ConnectionPoint => GoalFrame::ConnectionPoint,
-    };
     let snap = app.snapshot();
     if snap.mode == crate::runtime::snapshot::Mode::Fault {
         return Err(in_fault());
@@ -81,7 +77,7 @@ pub async fn create_goal(
                 Vector3::from(start),
                 &legs,
                 &actions,
-                core_frame,
+                frame,
                 &layout,
             )
         })
@@ -148,7 +144,7 @@ pub async fn create_goal(
                 first,
                 rest: stages,
                 legs: legs_first,
-                frame: core_frame,
+                frame,
                 settle,
             },
             reply,

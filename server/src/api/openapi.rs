@@ -53,7 +53,7 @@ impl Modify for BearerAuth {
         crate::goals::GoalBody,
         crate::goals::GoalView,
         crate::goals::GoalStatus,
-        crate::goals::TargetFrame,
+        crate::pilot::Frame,
         crate::goals::Waypoint,
         crate::goals::Placement,
         preview::PreviewBody,

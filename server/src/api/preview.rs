@@ -29,9 +29,9 @@ use utoipa::ToSchema;
 use super::error::{ApiError, ErrorBody};
 use super::json::{from_value, JsonBody};
 use super::AppState;
-use crate::goals::{GoalRequest, Placement, TargetFrame};
+use crate::goals::{GoalRequest, Placement};
 use crate::pilot::{
-    design, plan, Config, Controller, Design, GainsError, GoalError, GoalFrame, Layout, Leg,
+    design, plan, Config, Controller, Design, Frame, GainsError, GoalError, Layout, Leg,
     ModelParams, Settle, Stage,
 };
 use crate::runtime::rerun_log::RerunMsg;
@@ -117,7 +117,7 @@ pub struct PreviewView {
 struct Asked {
     legs: Vec<Leg>,
     actions: Vec<Option<crate::pilot::Action>>,
-    frame: GoalFrame,
+    frame: Frame,
     settle: Settle,
     gains: crate::pilot::Gains,
     /// The design of `gains` where they are the gains in use.
@@ -158,10 +158,7 @@ fn read(app: &AppState, body: Value, names: &[String]) -> Result<Asked, ApiError
     let settle = req
         .settle()
         .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
-    let frame = match req.frame.unwrap_or_default() {
-        TargetFrame::Reflector => GoalFrame::Reflector,
-        TargetFrame::ConnectionPoint => GoalFrame::ConnectionPoint,
-    };
+    let frame = req.frame.unwrap_or_default();
     let actions: Vec<_> = legs.iter().map(|w| w.action).collect();
     let load = match (payload, mass) {
         (Some(_), Some(_)) => {

@@ -14,6 +14,7 @@ pub mod udp;
 
 use crate::pilot::{Action, ActionError, Config, Measurement, SimPlant};
 use cabletwin_core::faults::{FaultError, SensorFault};
+pub use cabletwin_core::sim::Truth;
 use nalgebra::Vector3;
 use thiserror::Error;
 
@@ -60,15 +61,6 @@ pub enum PlantError {
     },
 }
 
-/// Ground truth of a simulated plant (absent on hardware).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Truth {
-    /// True connection point, m.
-    pub connection_point: [f64; 3],
-    /// True reflector, m.
-    pub reflector: [f64; 3],
-}
-
 /// What the gripper did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gripped {
@@ -92,7 +84,8 @@ pub trait Plant: Send {
     fn read(&mut self) -> Result<Measurement, PlantError>;
     /// Commands cable forces, N (called once per control period, after `read`).
     fn write(&mut self, forces: [f64; 3]);
-    /// Ground truth, where the plant knows it.
+    /// Ground truth, where the plant knows it (a simulated one; none on
+    /// hardware).
     fn truth(&self) -> Option<Truth> {
         None
     }
@@ -178,11 +171,7 @@ impl Plant for SimPlantAdapter {
         }
     }
     fn truth(&self) -> Option<Truth> {
-        let t = self.sim.truth();
-        Some(Truth {
-            connection_point: t.connection_point.into(),
-            reflector: t.reflector.into(),
-        })
+        Some(self.sim.truth())
     }
     fn reset_fault(&mut self) -> bool {
         // A simulated robot that flew off (the loop diverged before the

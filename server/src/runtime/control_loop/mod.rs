@@ -37,8 +37,8 @@ use tokio::sync::oneshot;
 
 use crate::goals::{GoalEvent, GoalStatus};
 use crate::pilot::{
-    dwell_s, plan_goal_carrying, Config, Controller, Design, Gains, GainsError, GoalError,
-    GoalFrame, Leg, Path, Pilot, Stage,
+    dwell_s, plan_goal_carrying, Config, Controller, Design, Frame, Gains, GainsError, GoalError,
+    Leg, Path, Pilot, Stage,
 };
 use crate::plant::{Plant, PlantError};
 use crate::runtime::latest::Latest;
@@ -88,7 +88,7 @@ pub struct GoalOrder {
     /// The first stage's legs again, for re-planning.
     pub legs: Vec<Leg>,
     /// Frame of the legs.
-    pub frame: GoalFrame,
+    pub frame: Frame,
     /// When it counts as reached.
     pub settle: Settle,
 }
@@ -158,7 +158,7 @@ pub struct ReplanRequest {
     /// The goal's legs.
     pub legs: Vec<Leg>,
     /// Their frame.
-    pub frame: GoalFrame,
+    pub frame: Frame,
     /// The reference profile of the controller in use.
     pub profile: Profile,
     /// The payload mass the path carries, kg (`(lo, hi)`).
@@ -643,8 +643,8 @@ impl ControlLoop {
             connection_point: e.connection_point.into(),
             connection_point_velocity: e.connection_point_velocity.into(),
             reflector: e.reflector.into(),
-            reflector_true: truth.map(|t| t.reflector),
-            connection_point_true: truth.map(|t| t.connection_point),
+            reflector_true: truth.map(|t| t.reflector.into()),
+            connection_point_true: truth.map(|t| t.connection_point.into()),
             reference: r.into(),
             tracking_error: (r - e.reflector).into(),
             pendulum: Pendulum {
