@@ -8,8 +8,8 @@ use nalgebra::{Complex, DMatrix, DVector};
 
 use super::*;
 
-/// Eigenvalues of a square matrix (real Schur form, 2×2 blocks solved in
-/// closed form), in the order they appear on the Schur diagonal.
+/// Eigenvalues of a square matrix (nalgebra's real Schur form and its
+/// `complex_eigenvalues`), in the order they appear on the Schur diagonal.
 ///
 /// Returns an empty vector for a non-square matrix and `NaN` entries if the
 /// matrix is not finite or the QR iteration fails to converge.
@@ -22,37 +22,19 @@ pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<Complex<f64>> {
     if a.iter().any(|v| !v.is_finite()) {
         return nan;
     }
-    let max_iter = 200 * n.max(1);
+    if n == 0 {
+        return Vec::new();
+    }
+    let max_iter = 200 * n;
     // Aᵀ has the same spectrum and gives the QR iteration a second chance.
-    let t = Schur::try_new(a.clone(), f64::EPSILON, max_iter)
+    let Some(schur) = Schur::try_new(a.clone(), f64::EPSILON, max_iter)
         .or_else(|| Schur::try_new(a.transpose(), f64::EPSILON, max_iter))
-        .map(|s| s.unpack().1);
-    let Some(t) = t else {
+    else {
         return nan;
     };
-    let mut out = Vec::with_capacity(n);
-    let mut i = 0;
-    while i < n {
-        if i + 1 < n && t[(i + 1, i)] != 0.0 {
-            let (p, q, r, s) = (t[(i, i)], t[(i, i + 1)], t[(i + 1, i)], t[(i + 1, i + 1)]);
-            let half_trace = 0.5 * (p + s);
-            let half_diff = 0.5 * (p - s);
-            let disc = half_diff * half_diff + q * r;
-            if disc >= 0.0 {
-                let root = disc.sqrt();
-                out.push(Complex::new(half_trace + root, 0.0));
-                out.push(Complex::new(half_trace - root, 0.0));
-            } else {
-                let root = (-disc).sqrt();
-                out.push(Complex::new(half_trace, root));
-                out.push(Complex::new(half_trace, -root));
-            }
-            i += 2;
-        } else {
-            out.push(Complex::new(t[(i, i)], 0.0));
-            i += 1;
-        }
-    }
+    // The real Schur form's 1×1 blocks are real eigenvalues, its 2×2 blocks
+    // complex pairs: nalgebra reads them off.
+    let out: Vec<Complex<f64>> = schur.complex_eigenvalues().iter().copied().collect();
     if out.iter().any(|z| !z.re.is_finite() || !z.im.is_finite()) {
         return nan;
     }
