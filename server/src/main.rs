@@ -16,6 +16,7 @@ use cabletwin::pilot::Config;
 use cabletwin::plant::emulate::{EmulateOptions, Emulator, LinkFaults};
 use cabletwin::runtime::rerun_log::{self, RerunSinks, ServePorts};
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
+use cabletwin_core::ControllerKind;
 use clap::{Args, Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
@@ -153,8 +154,8 @@ struct RunArgs {
     #[command(flatten)]
     output: OutputArgs,
     /// The controller to run (default: the config's).
-    #[arg(long, value_enum)]
-    controller: Option<cabletwin_core::ControllerKind>,
+    #[arg(long, value_parser = controller_name())]
+    controller: Option<ControllerKind>,
 }
 
 /// `compare`: every controller.
@@ -332,6 +333,18 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         .map_err(|_| anyhow::anyhow!("emulator thread panicked"))?;
     tracing::info!(?stats, "emulator stopped");
     Ok(())
+}
+
+/// `--controller`: one of [`ControllerKind::ALL`] by name (clap lists them
+/// in the help and in the error for any other).
+fn controller_name() -> impl clap::builder::TypedValueParser<Value = ControllerKind> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(ControllerKind::ALL.map(ControllerKind::name)).map(
+        |name| {
+            name.parse::<ControllerKind>()
+                .expect("a possible value is a controller's name")
+        },
+    )
 }
 
 fn experiment(cmd: ExperimentCmd) -> Result<()> {

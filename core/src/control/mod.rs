@@ -59,8 +59,6 @@ pub const BUMPLESS_TAU: f64 = 0.2;
 #[serde(rename_all = "snake_case")]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[cfg_attr(feature = "openapi", schema(rename_all = "snake_case"))]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
-#[cfg_attr(feature = "cli", value(rename_all = "snake_case"))]
 pub enum ControllerKind {
     /// Exact linearization of the connection point alone, with the geometric
     /// feed-forward: the pendulum swings freely.
