@@ -398,8 +398,9 @@ pub fn cruise_duration(
         let rise = None;
         return Ok((0.0, Cruise { ramp: 0.5, rise }));
     }
-    // (T, ramp time, rise time) of a move whose ramp takes `ta(V)`, with
-    // `v_short` the speed a move too short to cruise peaks at.
+    // (T, ramp fraction) of a move whose ramp to a speed V takes `ta(V)`,
+    // with `v_short` the speed a move too short to cruise peaks at (it
+    // solves V ta(V) = D).
     let mv = |ta: &dyn Fn(f64) -> f64, v_short: f64| {
         let full = ta(vm);
         if d >= vm * full {
