@@ -297,9 +297,7 @@ impl LoopShape {
         Self {
             damping_on,
             velocity_path: damping_on && gains.damping.design == DampingDesign::FreePlant,
-            mass: gains
-                .controller
-                .position_mass(model.position_mass, model.damping_m2),
+            mass: gains.controller.position_mass(model),
             compensate: flat,
         }
     }

@@ -78,7 +78,7 @@ pub enum ControllerKind {
 
 /// A controller name that is none of [`ControllerKind::ALL`].
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown controller {0:?}; one of el, el_lqr, el_lqr_zv, el_lqr_zvd, flat")]
+#[error("unknown controller {name:?}; one of {names}", name = .0, names = ControllerKind::ALL.map(ControllerKind::name).join(", "))]
 pub struct UnknownController(pub String);
 
 impl std::str::FromStr for ControllerKind {
@@ -119,14 +119,14 @@ impl ControllerKind {
         }
     }
 
-    /// The mass the position loop inverts, out of the whole endeffector's
-    /// `whole` and the reflector's `m2` (with what it carries): the flat
-    /// controller inverts the connection point's mass alone (the reflector's
-    /// reaction is compensated through the rod), the others all of it.
-    pub fn position_mass(self, whole: f64, m2: f64) -> f64 {
+    /// The mass the exact linearization inverts (eq. 31) on `model`: the
+    /// flat controller the connection point's alone (the reflector's
+    /// reaction is compensated through the rod), the others the whole end
+    /// effector's.
+    pub fn position_mass(self, model: &ModelParams) -> f64 {
         match self {
-            Self::Flat => whole - m2,
-            _ => whole,
+            Self::Flat => model.position_mass - model.damping_m2,
+            _ => model.position_mass,
         }
     }
 
@@ -188,7 +188,6 @@ struct Motion {
 /// bumpless-transfer offset. Output: [`ControlOutput`]. Time advances by the
 /// control period at each [`Controller::update`]: the controller has no clock.
 pub struct Controller {
-    kind: ControllerKind,
     dt: f64,
     model: ModelParams,
     gains: Gains,
@@ -213,7 +212,7 @@ pub struct Controller {
 impl std::fmt::Debug for Controller {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Controller")
-            .field("kind", &self.kind)
+            .field("kind", &self.kind())
             .field("time", &self.time)
             .field("gains", &self.gains)
             .finish_non_exhaustive()
@@ -283,12 +282,12 @@ impl Controller {
                 design.velocity_path,
                 d.highpass_hz,
                 d.lowpass_hz,
-                position_mass_for(kind, &model),
+                kind.position_mass(&model),
                 d.enabled,
             ),
             position: PositionLoop::new(
                 geometry,
-                position_mass_for(kind, &model),
+                kind.position_mass(&model),
                 cfg.g,
                 gains.position_coefficients(),
                 gains.integral,
@@ -312,7 +311,6 @@ impl Controller {
             geometry,
         };
         Ok(Self {
-            kind,
             dt: cfg.dt(),
             model,
             gains,
@@ -414,7 +412,7 @@ impl Controller {
 
     /// Which law runs.
     pub fn kind(&self) -> ControllerKind {
-        self.kind
+        self.gains.controller
     }
 
     /// Controller time: periods done times the period, s.
@@ -448,8 +446,8 @@ impl Controller {
 
     /// Applies gains already designed by [`Controller::prepare_gains`].
     pub fn apply_design(&mut self, gains: Gains, design: Design) -> Result<(), GainsError> {
-        let kind = gains.controller;
-        if kind != self.kind && self.motion.is_some() {
+        let (kind, same_law) = (gains.controller, gains.controller == self.kind());
+        if !same_law && self.motion.is_some() {
             return Err(GainsError::new(
                 "controller",
                 "the controller can be switched only at rest (no active goal)",
@@ -476,17 +474,16 @@ impl Controller {
         // The mass estimate carries over while it estimates the same mass
         // (same law) and stays on; otherwise the law starts from the model.
         match (self.law.mass.as_mut(), gains.mass_adaptation_s > 0.0) {
-            (Some(m), true) if kind == self.kind => m.set_forgetting(gains.mass_adaptation_s),
+            (Some(m), true) if same_law => m.set_forgetting(gains.mass_adaptation_s),
             _ => {
                 self.law.mass = mass_estimator_for(&self.model, &gains, self.delay);
-                self.law.position.mass = position_mass_for(kind, &self.model);
+                self.law.position.mass = kind.position_mass(&self.model);
                 self.law.damping.mass = self.law.position.mass;
             }
         }
         self.law.friction_ff = gains.friction_compensation * self.coulomb;
         self.law.integral_band = gains.integral_band;
         self.law.dither = (gains.dither * self.static_friction, gains.dither_hz);
-        self.kind = kind;
         self.gains = gains;
         self.design = design;
         Ok(())
@@ -505,7 +502,7 @@ impl Controller {
             .filter(|c| c.im > 1.0)
             .max_by(|a, b| (a.re / a.norm()).total_cmp(&(b.re / b.norm())))
             .copied();
-        let shaper = match (self.kind, mode) {
+        let shaper = match (self.kind(), mode) {
             (ControllerKind::ElLqrZv, Some(c)) => Shaper::zv(c.norm(), -c.re / c.norm()).ok(),
             (ControllerKind::ElLqrZvd, Some(c)) => Shaper::zvd(c.norm(), -c.re / c.norm()).ok(),
             _ => None,
@@ -614,15 +611,6 @@ fn mass_estimator_for(model: &ModelParams, gains: &Gains, delay: usize) -> Optio
             delay,
         )
     })
-}
-
-/// The mass the exact linearization inverts: the whole endeffector, or the
-/// connection point alone where the pendulum's reaction is compensated.
-pub fn position_mass_for(kind: ControllerKind, model: &ModelParams) -> f64 {
-    match kind {
-        ControllerKind::Flat => model.position_mass - model.damping_m2,
-        _ => model.position_mass,
-    }
 }
 
 /// A smooth stop: a quintic from the reference's current position, velocity
