@@ -232,8 +232,10 @@ impl Path {
                 j == 0
                     || j + 1 == n
                     || via == ViaVelocity::Rest
-                    || (0..3)
-                        .all(|r| (pts[j][r] - pts[j - 1][r]) * (pts[j + 1][r] - pts[j][r]) <= 0.0)
+                    || (0..3).all(|r| {
+                        // The slopes' signs are the displacements' (durations are positive).
+                        stops(pts[j][r] - pts[j - 1][r], pts[j + 1][r] - pts[j][r])
+                    })
             })
             .collect()
     }
@@ -421,10 +423,16 @@ fn s_curve(
     }
 }
 
+/// Whether Spong's heuristic stops an axis between slopes `a` and `b`: they
+/// differ in sign or one is zero.
+fn stops(a: f64, b: f64) -> bool {
+    a * b <= 0.0
+}
+
 /// Spong's via-point velocity of one axis between slopes `a` and `b`, limited
 /// to `limit · min(|a|, |b|)` so neither segment overshoots.
 fn via_velocity(a: f64, b: f64, limit: f64) -> f64 {
-    if a * b <= 0.0 {
+    if stops(a, b) {
         0.0
     } else {
         let m = (0.5 * (a.abs() + b.abs())).min(limit * a.abs().min(b.abs()));

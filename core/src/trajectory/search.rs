@@ -187,8 +187,8 @@ pub struct Leg {
 /// chose that pace); `limits` bind the others, which get `λ · T_i`, with `T_i`
 /// the shortest duration of the leg alone: where it starts and ends at rest
 /// ([`Path::rests`]) the [`cruise_duration`] (it speeds up, cruises at
-/// `v_max` where the distance allows, and slows down; its fraction `α` kept
-/// as `λ` scales it), elsewhere the polynomial's [`min_duration`] (a
+/// `v_max` where the distance allows, and slows down; its [`super::Cruise`]
+/// shape, fractions of the leg, kept as `λ` scales it), elsewhere the polynomial's [`min_duration`] (a
 /// zero-length leg counts `opts.tol`), and one common factor `λ` searched by [`search_duration`]
 /// over the free legs' total. With via-point velocities a leg's peaks differ
 /// from the rest-to-rest ones (lower on a straight run, higher at a sharp
