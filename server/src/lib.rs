@@ -17,7 +17,7 @@
 //! | [`runtime`] | the threads beside the async workers and what crosses between them: the control loop ([`runtime::control_loop`], with [`runtime::ticker`] and [`runtime::realtime`]), the snapshot it publishes ([`runtime::snapshot`] through [`runtime::latest`]), the collector ([`runtime::telemetry`]) and the Rerun logger ([`runtime::rerun_log`]) |
 //! | [`plant`] | the `Plant` trait (ros2_control style lifecycle) and its adapters: the in-process simulation, hardware over UDP ([`plant::udp`], frames in [`plant::protocol`]), and `cabletwin emulate` ([`plant::emulate`]) |
 //! | [`pilot`] | the controller glue: the one place that talks to `cabletwin-core`'s controller and planner ([`pilot::Pilot`] is the loop's controller block) |
-//! | [`goals`] | the goal book: lifecycle queued → active → (canceling) → succeeded/canceled/aborted, placements, the cell's payloads |
+//! | [`goals`] | the goals thread ([`goals::keeper`]), the one owner of the lifecycle queued → active → (canceling) → succeeded/canceled/aborted: the queue, a goal's stages handed to the loop one at a time, re-planning, and the goal book ([`goals::book`]: records, placements, the cell's payloads) |
 //! | [`api`] | the HTTP/WebSocket API on the async workers, one file per resource, errors, auth, OpenAPI |
 //! | [`experiments`] | `cabletwin experiment NAME`: the experiments of docs/experiments.md |
 //!

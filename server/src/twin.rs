@@ -1,5 +1,6 @@
 //! [`Twin`]: the running digital twin without its HTTP front: the control
-//! thread, the collector thread and the Rerun logger, and the [`AppState`]
+//! thread, the goals thread, the collector thread and the Rerun logger, and
+//! the [`AppState`]
 //! the API serves. `main` starts one, serves it with [`crate::run`], then
 //! calls [`Twin::shutdown`], which stops the loop and finishes the recording.
 
@@ -88,7 +89,7 @@ pub struct Twin {
     app: AppState,
     control: Option<JoinHandle<()>>,
     collector: Option<JoinHandle<()>>,
-    planner: Option<JoinHandle<()>>,
+    goals: Option<JoinHandle<()>>,
     rerun: Option<RerunLogger>,
     shared: Arc<LoopShared>,
 }
@@ -174,15 +175,7 @@ impl Twin {
         let (samples_tx, samples_rx) = crossbeam_channel::bounded(4096);
         let (events_tx, events_rx) = crossbeam_channel::bounded(4096);
         let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(256);
-        // The planner thread re-plans a queued goal when the robot stands
-        // elsewhere than planned at its turn (never the control thread).
-        let (replan_tx, replan_rx) = crossbeam_channel::bounded(4);
-        let planner = {
-            let (cfg, loop_tx) = (cfg.clone(), cmd_tx.clone());
-            std::thread::Builder::new()
-                .name("planner".into())
-                .spawn(move || crate::runtime::control_loop::run_planner(cfg, replan_rx, loop_tx))?
-        };
+        let (keeper_tx, keeper_rx) = crossbeam_channel::bounded(256);
         // One sample every `telemetry_every` control ticks: the ring's rate
         // is what that gives (100 Hz at 1 kHz), its span TELEMETRY_SPAN_S.
         let telemetry_every = (cfg.control_rate_hz / TELEMETRY_HZ).round().max(1.0) as u64;
@@ -202,12 +195,19 @@ impl Twin {
         let shared = Arc::new(LoopShared::new());
         let collector = spawn_collector(
             samples_rx,
-            events_rx,
             ring.clone(),
-            book.clone(),
-            goals_changed.clone(),
             rerun.as_ref().map(|r| r.tx.clone()),
         )?;
+        let goals = crate::goals::keeper::spawn(crate::goals::keeper::KeeperParts {
+            config: cfg.clone(),
+            book: book.clone(),
+            changed: goals_changed.clone(),
+            commands: keeper_rx,
+            events: events_rx,
+            to_loop: cmd_tx.clone(),
+            state: state.clone(),
+            rerun: rerun.as_ref().map(|r| r.tx.clone()),
+        })?;
         let control_loop = ControlLoop::new(
             cfg.clone(),
             pilot,
@@ -216,8 +216,7 @@ impl Twin {
             LoopOutputs {
                 state: state.clone(),
                 samples: samples_tx,
-                goal_events: events_tx,
-                replan: replan_tx,
+                events: events_tx,
             },
             shared.clone(),
             LoopOptions {
@@ -269,6 +268,7 @@ impl Twin {
                 guard: opts.access.guard,
                 ws_clients: Arc::new(tokio::sync::Semaphore::new(opts.access.max_ws_clients)),
                 commands: cmd_tx,
+                goal_keeper: keeper_tx,
                 state,
                 ring,
                 goals: book,
@@ -277,7 +277,7 @@ impl Twin {
                 gains: Mutex::new(in_use),
                 faults: Mutex::new(Vec::new()),
                 gains_lock: tokio::sync::Mutex::new(()),
-                goals_lock: tokio::sync::Mutex::new(()),
+                planning: tokio::sync::Mutex::new(()),
                 shared: shared.clone(),
                 rerun: rerun.as_ref().map(|r| r.tx.clone()),
                 rerun_web_url: rerun.as_ref().and_then(|r| r.web_url.clone()),
@@ -290,7 +290,7 @@ impl Twin {
             app,
             control: Some(control),
             collector: Some(collector),
-            planner: Some(planner),
+            goals: Some(goals),
             rerun,
             shared,
         })
@@ -301,7 +301,8 @@ impl Twin {
         self.app.clone()
     }
 
-    /// Stops the control loop, drains the collector and finishes the Rerun
+    /// Stops the control loop, drains the collector, ends the goals thread
+    /// and finishes the Rerun
     /// recording (the `.rrd` file is complete when this returns).
     pub fn shutdown(mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
@@ -311,8 +312,8 @@ impl Twin {
         if let Some(h) = self.collector.take() {
             let _ = h.join();
         }
-        // Ends once the loop (and with it the request channel) is gone.
-        if let Some(h) = self.planner.take() {
+        // Ends once the loop (and with it the event channel) is gone.
+        if let Some(h) = self.goals.take() {
             let _ = h.join();
         }
         if let Some(r) = self.rerun.take() {

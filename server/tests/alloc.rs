@@ -2,7 +2,7 @@
 //! global allocator watches the loop's thread over thousands of periods of
 //! the simulated plant, at rest and following a goal, with every controller.
 //!
-//! What may allocate is named: starting a goal (its path is boxed) and the
+//! What may allocate is named: starting a motion (its path is boxed) and the
 //! first periods after a start (the estimator's and the controller's warm-up).
 //! The count starts after those.
 
@@ -17,7 +17,7 @@ use std::sync::Arc;
 use cabletwin::pilot::{plan, Config, Frame, Leg, Pilot};
 use cabletwin::plant::SimPlantAdapter;
 use cabletwin::runtime::control_loop::{
-    Command, ControlLoop, GoalOrder, LoopOptions, LoopOutputs, LoopShared,
+    Command, ControlLoop, LoopOptions, LoopOutputs, LoopShared, Motion,
 };
 use cabletwin::runtime::latest::Latest;
 use cabletwin::runtime::snapshot::Snapshot;
@@ -68,8 +68,8 @@ fn allocations(f: impl FnOnce()) -> u64 {
     ALLOCATIONS.load(Ordering::Relaxed) - before
 }
 
-/// Plans `legs` from `from` off the loop, as the API does, and queues the
-/// goal (its answer is not awaited).
+/// Plans `legs` from `from` off the loop, as the API does, and hands the
+/// loop its one stage, as the goals thread does.
 fn send_goal(
     commands: &crossbeam_channel::Sender<Command>,
     id: u64,
@@ -89,19 +89,15 @@ fn send_goal(
         &cabletwin::pilot::Layout::new(&[]),
     )
     .expect("plan");
-    let (reply, _answer) = tokio::sync::oneshot::channel();
     commands
-        .send(Command::Goal {
-            order: GoalOrder {
-                id,
-                first: Box::new(stages.remove(0)),
-                rest: stages,
-                legs: legs.to_vec(),
-                frame: Frame::Reflector,
-                settle: Default::default(),
-            },
-            reply,
-        })
+        .send(Command::Follow(Box::new(Motion {
+            goal: id,
+            stage: 0,
+            path: stages.remove(0).path,
+            settle: Default::default(),
+            action: None,
+            last: true,
+        })))
         .unwrap();
 }
 
@@ -124,10 +120,9 @@ fn a_steady_state_period_allocates_nothing() {
             cfg.start_reflector().into(),
         )));
         let (samples, samples_rx) = crossbeam_channel::bounded(4096);
-        let (goal_events, events_rx) = crossbeam_channel::bounded(4096);
+        let (events, events_rx) = crossbeam_channel::bounded(4096);
         let (commands, commands_rx) = crossbeam_channel::bounded(16);
-        let (replan, _replan_rx) = crossbeam_channel::bounded(4);
-        // The collector's part: drain on a thread of its own (not counted).
+        // The collector's and the goals thread's part: drain on a thread of its own (not counted).
         let drain = std::thread::spawn(move || {
             let mut n = 0u64;
             loop {
@@ -146,8 +141,7 @@ fn a_steady_state_period_allocates_nothing() {
             LoopOutputs {
                 state: state.clone(),
                 samples,
-                goal_events,
-                replan,
+                events,
             },
             Arc::new(LoopShared::new()),
             LoopOptions {

@@ -4,8 +4,10 @@
 //! A goal is planned here, before anything is queued: from the end of the
 //! last unfinished goal, or from the reference now. The whole path is checked
 //! for workspace and cable-force feasibility (422 otherwise, and nothing is
-//! queued). The control loop re-plans at activation only when an earlier goal
-//! was canceled and the reference stands elsewhere.
+//! queued), then handed to the goals thread ([`crate::goals::keeper`]),
+//! which queues it, runs it and keeps its entry in the book. It re-plans a
+//! goal's first stage at its turn only when an earlier goal was canceled and
+//! the reference stands elsewhere.
 
 use std::time::{Duration, Instant};
 
@@ -20,13 +22,14 @@ use utoipa::IntoParams;
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
-use crate::goals::{GoalEvent, GoalRequest, GoalStatus, GoalView};
+use crate::goals::keeper::{CancelError, GoalCommand, NewGoal, SubmitError};
+use crate::goals::{GoalRequest, GoalStatus, GoalView};
 use crate::pilot::Reference as _;
-use crate::pilot::{plan, GoalError, Leg};
-use crate::runtime::control_loop::{Command, CommandError, GoalOrder};
+use crate::pilot::{plan, profile_of, GoalError, Leg};
 use crate::runtime::rerun_log::RerunMsg;
 
-/// Plans and queues a goal (shared by REST and the WebSocket `goal` command).
+/// Plans a goal and hands it to the goals thread (shared by REST and the
+/// WebSocket `goal` command).
 pub async fn create_goal(
     app: &AppState,
     req: GoalRequest,
@@ -42,7 +45,7 @@ pub async fn create_goal(
     if snap.mode == crate::runtime::snapshot::Mode::Fault {
         return Err(in_fault());
     }
-    let _serial = app.inner.goals_lock.lock().await;
+    let _one_at_a_time = app.inner.planning.lock().await;
     // From where the last open goal ends, with the payloads where the open
     // goals will have left them.
     let (start, layout) = {
@@ -53,7 +56,7 @@ pub async fn create_goal(
         )
     };
     let actions: Vec<_> = legs.iter().map(|w| w.action).collect();
-    // The first stage's legs, for a re-plan from elsewhere at activation.
+    // The first stage's legs, for a re-plan from elsewhere at its turn.
     let first_legs = actions
         .iter()
         .position(|a| a.is_some())
@@ -66,6 +69,7 @@ pub async fn create_goal(
         })
         .collect();
     let gains = super::gains::current(app);
+    let profile = profile_of(&gains);
     // Planning checks every control period of the path: off the async
     // workers, on the blocking pool.
     let planned = {
@@ -83,102 +87,72 @@ pub async fn create_goal(
         })
         .await?
     };
-    let mut stages = planned.map_err(|e| match e {
+    let stages = planned.map_err(|e| match e {
         GoalError::Plan(_) => ApiError::unprocessable("invalid_goal", e.to_string()),
         GoalError::Workspace { .. } => ApiError::unprocessable("goal_infeasible", e.to_string()),
     })?;
-    let duration: f64 = stages.iter().map(|s| s.path.duration()).sum();
-    let end = stages.last().map_or(Vector3::from(start), |s| s.path.end());
-    let view = {
-        let mut book = app.inner.goals.lock().map_err(|_| poisoned())?;
-        let id = book.next_id();
-        let view = GoalView {
-            id,
-            status: GoalStatus::Queued,
-            target: legs.last().map(|w| w.target).unwrap_or_default(),
-            frame,
-            waypoints: legs.clone(),
-            planned_duration: duration,
-            tolerance: settle.position_m,
-            swing_tolerance: settle.swing_rad,
-            created: snap.time,
-            started: None,
-            finished: None,
-            final_error: None,
-            reason: None,
-            placements: Vec::new(),
-            end: end.into(),
-            actions: stages
-                .iter()
-                .filter_map(|s| s.action.map(|a| (a, s.path.end().into())))
-                .collect(),
-            actions_done: 0,
-        };
-        book.insert(view.clone());
-        view
-    };
-    let id = view.id;
-    if let Some(tx) = &app.inner.rerun {
-        let points = stages
-            .iter()
-            .flat_map(|s| {
-                let total = s.path.duration();
-                (0..=100).map(move |k| s.path.sample(total * k as f64 / 100.0).pos.into())
-            })
-            .collect();
-        let _ = tx.try_send(RerunMsg::Path { id, points });
-    }
     if stages.is_empty() {
         return Err(ApiError::unprocessable(
             "invalid_goal",
             "`waypoints` is empty",
         ));
     }
-    let first = Box::new(stages.remove(0));
-    let mut legs_first = core_legs;
-    legs_first.truncate(first_legs);
-    let answer = app
-        .ask(|reply| Command::Goal {
-            order: GoalOrder {
-                id,
-                first,
-                rest: stages,
-                legs: legs_first,
-                frame,
-                settle,
-            },
-            reply,
-        })
-        .await;
-    let mut book = app.inner.goals.lock().map_err(|_| poisoned())?;
-    match answer {
-        Ok(Ok(status)) => {
-            if status == GoalStatus::Active {
-                book.apply(&GoalEvent {
-                    id,
-                    status,
-                    time: app.snapshot().time,
-                    final_error: None,
-                    reason: None,
-                    action: None,
-                });
-            }
-            let view = book.get(id).cloned().unwrap_or(view);
-            app.inner.goals_changed.notify_waiters();
-            Ok((StatusCode::CREATED, view))
-        }
-        Ok(Err(e)) => {
-            book.remove(id);
-            Err(match e {
-                CommandError::InFault => in_fault(),
-                other => ApiError::conflict("queue_full", other.to_string()),
+    let end = stages.last().map_or(Vector3::from(start), |s| s.path.end());
+    let view = GoalView {
+        id: 0,
+        status: GoalStatus::Queued,
+        target: legs.last().map(|w| w.target).unwrap_or_default(),
+        frame,
+        waypoints: legs.clone(),
+        planned_duration: stages.iter().map(|s| s.path.duration()).sum(),
+        tolerance: settle.position_m,
+        swing_tolerance: settle.swing_rad,
+        created: snap.time,
+        started: None,
+        finished: None,
+        final_error: None,
+        reason: None,
+        placements: Vec::new(),
+        end: end.into(),
+        actions: stages
+            .iter()
+            .filter_map(|s| s.action.map(|a| (a, s.path.end().into())))
+            .collect(),
+        actions_done: 0,
+    };
+    let points: Option<Vec<[f64; 3]>> = app.inner.rerun.as_ref().map(|_| {
+        stages
+            .iter()
+            .flat_map(|s| {
+                let total = s.path.duration();
+                (0..=100).map(move |k| s.path.sample(total * k as f64 / 100.0).pos.into())
             })
-        }
-        Err(e) => {
-            book.remove(id);
-            Err(e)
-        }
+            .collect()
+    });
+    let mut first_legs_of = core_legs;
+    first_legs_of.truncate(first_legs);
+    let goal = NewGoal {
+        view,
+        stages,
+        first_legs: first_legs_of,
+        frame,
+        settle,
+        profile,
+    };
+    let view = app
+        .ask_goals(|reply| GoalCommand::Submit(Box::new(goal), reply))
+        .await?
+        .map_err(|e| match e {
+            SubmitError::InFault => in_fault(),
+            SubmitError::QueueFull => ApiError::conflict("queue_full", e.to_string()),
+        })?;
+    if let (Some(tx), Some(points)) = (&app.inner.rerun, points) {
+        let _ = tx.try_send(RerunMsg::Path {
+            id: view.id,
+            points,
+        });
     }
+    Ok((StatusCode::CREATED, view))
 }
 
 fn in_fault() -> ApiError {
@@ -210,41 +184,15 @@ fn unknown(id: &str) -> ApiError {
 
 /// Cancels a goal (shared by REST and the WebSocket `cancel` command).
 pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> {
-    let current = app
-        .inner
-        .goals
-        .lock()
-        .map_err(|_| poisoned())?
-        .get(id)
-        .cloned()
-        .ok_or_else(|| unknown(&id.to_string()))?;
-    if current.status.is_terminal() {
-        return Err(ApiError::conflict(
-            "goal_finished",
-            format!("goal {id} is already {:?}", current.status).to_lowercase(),
-        ));
-    }
-    let answer = app.ask(|reply| Command::Cancel { id, reply }).await?;
-    let mut book = app.inner.goals.lock().map_err(|_| poisoned())?;
-    match answer {
-        Ok(status) => {
-            book.apply(&GoalEvent {
-                id,
-                status,
-                time: app.snapshot().time,
-                final_error: None,
-                reason: Some("canceled"),
-                action: None,
-            });
-            app.inner.goals_changed.notify_waiters();
-            Ok(book.get(id).cloned().unwrap_or(current))
-        }
-        // It finished between our look and the loop's.
-        Err(_) => Err(ApiError::conflict(
-            "goal_finished",
-            format!("goal {id} is no longer queued or active"),
-        )),
-    }
+    app.ask_goals(|reply| GoalCommand::Cancel(id, reply))
+        .await?
+        .map_err(|e| match e {
+            CancelError::Unknown => unknown(&id.to_string()),
+            CancelError::Finished(status) => ApiError::conflict(
+                "goal_finished",
+                format!("goal {id} is already {status:?}").to_lowercase(),
+            ),
+        })
 }
 
 /// How long a replayed `Idempotency-Key` is remembered.

@@ -51,6 +51,7 @@ use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
 
+use crate::goals::keeper::GoalCommand;
 use crate::goals::GoalBook;
 use crate::pilot::{Config, Gains};
 use crate::plant::PlantKind;
@@ -107,13 +108,15 @@ pub struct Inner {
     pub guard: guard::Guard,
     /// One permit per open WebSocket ([`Access::max_ws_clients`]).
     pub ws_clients: Arc<tokio::sync::Semaphore>,
-    /// Commands to the control loop.
+    /// Commands to the control loop (gains, recover, injected faults).
     pub commands: crossbeam_channel::Sender<Command>,
+    /// Requests to the goals thread (submit, cancel, stop).
+    pub goal_keeper: crossbeam_channel::Sender<GoalCommand>,
     /// Latest state, published by the control loop.
     pub state: Arc<crate::runtime::latest::Latest<Snapshot>>,
     /// Telemetry ring.
     pub ring: Arc<Mutex<Ring>>,
-    /// Every goal.
+    /// Every goal: written by the goals thread alone, read here.
     pub goals: Arc<Mutex<GoalBook>>,
     /// Notified whenever a goal's entry changes (long polls wait on it).
     pub goals_changed: Arc<tokio::sync::Notify>,
@@ -127,8 +130,8 @@ pub struct Inner {
     pub gains: Mutex<Arc<GainsInUse>>,
     /// Serializes gain changes (read-merge-validate-apply).
     pub gains_lock: tokio::sync::Mutex<()>,
-    /// Serializes goal submissions (so each plans from where the one before ends).
-    pub goals_lock: tokio::sync::Mutex<()>,
+    /// Goals are planned one at a time, each from where the one before ends.
+    pub planning: tokio::sync::Mutex<()>,
     /// Loop timing.
     pub shared: Arc<LoopShared>,
     /// Planned paths to the Rerun logger.
@@ -159,22 +162,35 @@ impl AppState {
         self.inner.state.get()
     }
 
-    /// Sends a command built around a reply channel and waits (at most 2 s)
-    /// for the loop's answer.
+    /// Sends a command built around a reply channel to the control loop and
+    /// waits (at most 2 s) for its answer.
     pub async fn ask<T>(
         &self,
         make: impl FnOnce(oneshot::Sender<T>) -> Command,
     ) -> Result<T, ApiError> {
-        let (tx, rx) = oneshot::channel();
-        self.inner
-            .commands
-            .try_send(make(tx))
-            .map_err(|_| ApiError::loop_unavailable())?;
-        tokio::time::timeout(Duration::from_secs(2), rx)
-            .await
-            .map_err(|_| ApiError::loop_unavailable())?
-            .map_err(|_| ApiError::loop_unavailable())
+        request(&self.inner.commands, make).await
     }
+
+    /// The same to the goals thread.
+    pub async fn ask_goals<T>(
+        &self,
+        make: impl FnOnce(oneshot::Sender<T>) -> GoalCommand,
+    ) -> Result<T, ApiError> {
+        request(&self.inner.goal_keeper, make).await
+    }
+}
+
+async fn request<C, T>(
+    to: &crossbeam_channel::Sender<C>,
+    make: impl FnOnce(oneshot::Sender<T>) -> C,
+) -> Result<T, ApiError> {
+    let (tx, rx) = oneshot::channel();
+    to.try_send(make(tx))
+        .map_err(|_| ApiError::loop_unavailable())?;
+    tokio::time::timeout(Duration::from_secs(2), rx)
+        .await
+        .map_err(|_| ApiError::loop_unavailable())?
+        .map_err(|_| ApiError::loop_unavailable())
 }
 
 /// Runs `work` on the blocking pool, off the async workers and the control

@@ -7,6 +7,7 @@ use utoipa::ToSchema;
 
 use super::error::{ApiError, ErrorBody};
 use super::AppState;
+use crate::goals::keeper::GoalCommand;
 use crate::pilot::Pilot;
 use crate::runtime::control_loop::{Command, CommandError};
 use crate::runtime::snapshot::Mode;
@@ -20,7 +21,7 @@ pub struct ModeAnswer {
 
 /// Cancels every goal and comes to rest (shared with the WebSocket `stop`).
 pub async fn do_stop(app: &AppState) -> Result<ModeAnswer, ApiError> {
-    app.ask(|reply| Command::Stop { reply }).await?;
+    app.ask_goals(GoalCommand::Stop).await?;
     Ok(ModeAnswer {
         mode: app.snapshot().mode,
     })
@@ -60,7 +61,6 @@ pub async fn do_recover(app: &AppState) -> Result<ModeAnswer, ApiError> {
             "plant_silent",
             "the plant still sends no valid sensor frames; the fault stays",
         )),
-        Err(e) => Err(ApiError::conflict("recover_refused", e.to_string())),
     }
 }
 

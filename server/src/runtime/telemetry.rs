@@ -1,10 +1,10 @@
 //! The collector thread and the telemetry ring buffer.
 //!
 //! The control loop never touches a lock the API may hold: it `try_send`s a
-//! [`Snapshot`] every `telemetry_every` control ticks and each goal status
-//! change into bounded channels. This thread owns the receiving ends: it puts
-//! samples into the [`Ring`] (behind a mutex the API locks briefly), applies
-//! goal events to the [`GoalBook`], and forwards samples to the Rerun logger.
+//! [`Snapshot`] every `telemetry_every` control ticks into a bounded channel.
+//! This thread owns the receiving end: it puts samples into the [`Ring`]
+//! (behind a mutex the API locks briefly) and forwards them to the Rerun
+//! logger.
 //!
 //! The ring is preallocated: `capacity = span × rate` rows, overwritten oldest
 //! first.
@@ -16,7 +16,6 @@ use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use serde::Serialize;
 use utoipa::ToSchema;
 
-use crate::goals::{GoalBook, GoalEvent};
 use crate::runtime::snapshot::Snapshot;
 
 /// Telemetry samples per simulated second.
@@ -184,73 +183,36 @@ pub struct MassColumns {
     pub reflector_kg: Vec<Option<f64>>,
 }
 
-/// Starts the collector thread. It ends when both input channels are closed
+/// Starts the collector thread. It ends when the sample channel is closed
 /// (the control loop has ended).
 pub fn spawn_collector(
     samples: Receiver<Snapshot>,
-    goal_events: Receiver<GoalEvent>,
     ring: Arc<Mutex<Ring>>,
-    book: Arc<Mutex<GoalBook>>,
-    book_changed: Arc<tokio::sync::Notify>,
     rerun: Option<Sender<crate::runtime::rerun_log::RerunMsg>>,
 ) -> std::io::Result<JoinHandle<()>> {
     std::thread::Builder::new()
         .name("collector".into())
-        .spawn(move || {
+        .spawn(move || loop {
             // Poll instead of blocking in `recv`: a receiver that never
             // waits never registers with the channel, so the control loop's
             // `try_send` never has a waker lock to take (no priority
             // inversion on the real-time thread).
-            let payloads =
-                |b: &GoalBook| crate::runtime::rerun_log::RerunMsg::Payloads(b.payload_marks());
-            if let (Some(tx), Ok(b)) = (&rerun, book.lock()) {
-                let _ = tx.try_send(payloads(&b));
-            }
             loop {
-                let mut open = false;
-                loop {
-                    match goal_events.try_recv() {
-                        Ok(e) => {
-                            if let Ok(mut b) = book.lock() {
-                                b.apply(&e);
-                                if let (Some(tx), Some(_)) = (&rerun, e.action) {
-                                    let _ = tx.try_send(payloads(&b));
-                                }
-                            }
-                            // Long polls (`GET /api/goals/{id}?wait=S`) look again.
-                            book_changed.notify_waiters();
+                match samples.try_recv() {
+                    Ok(s) => {
+                        if let Ok(mut r) = ring.lock() {
+                            r.push(s);
                         }
-                        Err(TryRecvError::Empty) => {
-                            open = true;
-                            break;
+                        if let Some(tx) = &rerun {
+                            let _ = tx
+                                .try_send(crate::runtime::rerun_log::RerunMsg::Sample(Box::new(s)));
                         }
-                        Err(TryRecvError::Disconnected) => break,
                     }
+                    Err(TryRecvError::Empty) => break,
+                    Err(TryRecvError::Disconnected) => return,
                 }
-                loop {
-                    match samples.try_recv() {
-                        Ok(s) => {
-                            if let Ok(mut r) = ring.lock() {
-                                r.push(s);
-                            }
-                            if let Some(tx) = &rerun {
-                                let _ = tx.try_send(crate::runtime::rerun_log::RerunMsg::Sample(
-                                    Box::new(s),
-                                ));
-                            }
-                        }
-                        Err(TryRecvError::Empty) => {
-                            open = true;
-                            break;
-                        }
-                        Err(TryRecvError::Disconnected) => break,
-                    }
-                }
-                if !open {
-                    break;
-                }
-                std::thread::sleep(POLL);
             }
+            std::thread::sleep(POLL);
         })
 }
 

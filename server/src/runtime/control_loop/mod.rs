@@ -5,7 +5,7 @@
 //!
 //! 1. drain the command channel (`try_recv`, never blocks);
 //! 2. run `n` control ticks, each `plant.read()` → [`Pilot::tick`] →
-//!    `plant.write()`, then the goal bookkeeping. For the simulated plant `n`
+//!    `plant.write()`, then the motion's progress ([`motion`]). For the simulated plant `n`
 //!    follows `--speed F`: each wall period advances `F` control periods of
 //!    simulated time (an accumulator handles fractional `F`; at `F = 20` and
 //!    1 kHz that is 20 simulated ticks per wall millisecond). The UDP plant
@@ -14,8 +14,9 @@
 //!    only `try_lock`s; HTTP handlers and each WebSocket stream read it at
 //!    their own pace, see [`crate::runtime::latest`] for why not `watch`/`broadcast`), and every
 //!    `telemetry_every` simulated ticks a sample to the collector thread
-//!    (`try_send`: dropped and counted when the collector is behind). Goal
-//!    status changes go to the collector on their own channel;
+//!    (`try_send`: dropped and counted when the collector is behind). How a
+//!    motion ended, a fault and a recovery go to the goals thread
+//!    ([`LoopEvent`], `try_send` likewise);
 //! 4. record the wake-up jitter and the period's own work (`tick_us`: plant
 //!    exchange, estimator, controller, publishing), and count a deadline miss
 //!    when the work ran past the next deadline. Misses are logged at most
@@ -23,97 +24,48 @@
 //!
 //! Nothing here allocates per tick, takes a lock that someone else may hold
 //! (`try_lock` only), or waits on anything but the clock. Allocation happens
-//! only on events: a goal that starts, a reply.
+//! only on events: a motion that starts, a reply.
 
-use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender};
 use hdrhistogram::Histogram;
-use nalgebra::Vector3;
 use tokio::sync::oneshot;
 
-use crate::goals::{GoalEvent, GoalStatus};
-use crate::pilot::{
-    dwell_s, plan_goal_carrying, Config, Controller, Design, Frame, Gains, GainsError, GoalError,
-    Leg, Path, Pilot, Stage,
-};
+use crate::pilot::{dwell_s, Config, Controller, Design, Gains, GainsError, Pilot};
 use crate::plant::{Plant, PlantError};
 use crate::runtime::latest::Latest;
 use crate::runtime::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
 use crate::runtime::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::estimator::EstimatorError;
-use cabletwin_core::trajectory::Profile;
 
-mod goals;
+mod motion;
 
 pub use crate::pilot::{Settle, MIN_DWELL_S};
-use goals::ActiveGoal;
+pub use motion::{Motion, MotionDone, Outcome};
 
 /// How long the gripper may take to answer a request, s (simulated time);
 /// longer aborts the goal with `gripper_timeout`.
 pub const GRIPPER_TIMEOUT_S: f64 = 2.0;
 
-/// Goals the loop holds in its queue at most.
-pub const QUEUE_CAPACITY: usize = 256;
-
 /// Why the loop refused a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum CommandError {
-    /// The server is in fault.
-    #[error("the server is in fault; POST /api/recover first")]
-    InFault,
     /// The plant still does not answer (recover refused).
     #[error("the plant still sends no valid sensor frames")]
     PlantSilent,
-    /// No such goal in the loop (finished, or never queued).
-    #[error("goal is not queued or active")]
-    NotCancelable,
-    /// The loop's goal queue is full.
-    #[error("goal queue is full ({QUEUE_CAPACITY})")]
-    QueueFull,
-}
-
-/// A planned goal for the loop's queue.
-pub struct GoalOrder {
-    /// Goal id.
-    pub id: u64,
-    /// Its first stage (from the expected start; its path is re-planned at
-    /// activation if the reference is elsewhere by then).
-    pub first: Box<Stage>,
-    /// The stages after it, each planned from the end of the one before.
-    pub rest: Vec<Stage>,
-    /// The first stage's legs again, for re-planning.
-    pub legs: Vec<Leg>,
-    /// Frame of the legs.
-    pub frame: Frame,
-    /// When it counts as reached.
-    pub settle: Settle,
 }
 
 /// A request to the control loop, with its reply channel.
 pub enum Command {
-    /// Queue a planned goal.
-    Goal {
-        /// The goal.
-        order: GoalOrder,
-        /// `queued` or `active`.
-        reply: oneshot::Sender<Result<GoalStatus, CommandError>>,
-    },
-    /// Cancel a goal; replies its new status.
-    Cancel {
-        /// Goal id.
-        id: u64,
-        /// `canceled` (was queued) or `canceling` (was active).
-        reply: oneshot::Sender<Result<GoalStatus, CommandError>>,
-    },
-    /// Cancel every goal and come to rest.
-    Stop {
-        /// Replies once done.
-        reply: oneshot::Sender<()>,
-    },
+    /// Carry out a goal's stage (from the goals thread); its end comes
+    /// back as a [`LoopEvent::MotionDone`].
+    Follow(Box<Motion>),
+    /// Come to rest: the motion running ends `canceled` (from the goals
+    /// thread: a cancel or a stop).
+    Halt,
     /// Apply validated gains with their design (made off the control thread).
     SetGains {
         /// The new gains.
@@ -137,44 +89,25 @@ pub enum Command {
         /// Its start in the plant's simulated time, or why not.
         reply: oneshot::Sender<Result<f64, cabletwin_core::faults::FaultError>>,
     },
-    /// A queued goal's path, re-planned off the loop from where the robot
-    /// came to rest ([`ReplanRequest`]), or why it cannot be.
-    Replanned {
-        /// Goal id.
-        id: u64,
-        /// The path, or the planner's reason.
-        plan: Result<Box<Path>, GoalError>,
+}
+
+/// What the loop tells the goals thread.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LoopEvent {
+    /// A motion ended.
+    MotionDone(MotionDone),
+    /// The loop entered fault: the motion running (if any) is dropped and
+    /// the robot holds; motions are refused until a recovery.
+    Fault {
+        /// Simulated time, s.
+        time: f64,
     },
-}
-
-/// A queued goal whose planned start is not where the robot stands when its
-/// turn comes (an earlier goal was canceled on the way): the loop holds and
-/// asks the planner thread for its path from here.
-pub struct ReplanRequest {
-    /// Goal id.
-    pub id: u64,
-    /// Where the reflector's reference stands.
-    pub from: Vector3<f64>,
-    /// The goal's legs.
-    pub legs: Vec<Leg>,
-    /// Their frame.
-    pub frame: Frame,
-    /// The reference profile of the controller in use.
-    pub profile: Profile,
-    /// The payload mass the path carries, kg (`(lo, hi)`).
-    pub carried: (f64, f64),
-}
-
-/// The planner thread: answers each [`ReplanRequest`] with a
-/// [`Command::Replanned`] to the loop, until the loop is gone.
-pub fn run_planner(cfg: Config, requests: Receiver<ReplanRequest>, loop_tx: Sender<Command>) {
-    for r in requests.iter() {
-        let plan =
-            plan_goal_carrying(&cfg, r.from, &r.legs, r.frame, r.profile, r.carried).map(Box::new);
-        if loop_tx.send(Command::Replanned { id: r.id, plan }).is_err() {
-            break;
-        }
-    }
+    /// The loop left fault with a fresh controller (it holds where its
+    /// first estimate puts the reflector).
+    Recovered {
+        /// Simulated time, s.
+        time: f64,
+    },
 }
 
 /// Timing figures of the loop, shared with the API (`GET /api/timing`).
@@ -237,10 +170,8 @@ pub struct LoopOutputs {
     pub state: Arc<Latest<Snapshot>>,
     /// Telemetry samples to the collector.
     pub samples: Sender<Snapshot>,
-    /// Goal status changes to the collector.
-    pub goal_events: Sender<GoalEvent>,
-    /// Re-planning requests to the planner thread ([`run_planner`]).
-    pub replan: Sender<ReplanRequest>,
+    /// Motion ends, faults and recoveries to the goals thread.
+    pub events: Sender<LoopEvent>,
 }
 
 /// Options of the loop.
@@ -262,10 +193,10 @@ pub struct ControlLoop {
     out: LoopOutputs,
     shared: Arc<LoopShared>,
     opts: LoopOptions,
-    queue: VecDeque<GoalOrder>,
-    active: Option<ActiveGoal>,
-    /// The next goal, held while the planner thread re-plans its first stage.
-    replanning: Option<GoalOrder>,
+    /// The motion being carried out.
+    motion: Option<motion::Running>,
+    /// The goal the state shows as active (kept between its stages).
+    shown_goal: Option<u64>,
     /// How long a goal's settle conditions must hold: half a pendulum
     /// period, at least [`MIN_DWELL_S`].
     settle_dwell_s: f64,
@@ -313,9 +244,8 @@ impl ControlLoop {
             out,
             shared,
             opts,
-            queue: VecDeque::with_capacity(QUEUE_CAPACITY),
-            active: None,
-            replanning: None,
+            motion: None,
+            shown_goal: None,
             settle_dwell_s,
             payload_names,
             payload_masses,
@@ -405,22 +335,8 @@ impl ControlLoop {
         self.publish(misses);
     }
 
-    fn emit(
-        &mut self,
-        id: u64,
-        status: GoalStatus,
-        final_error: Option<f64>,
-        reason: Option<&'static str>,
-    ) {
-        let ev = GoalEvent {
-            id,
-            status,
-            time: self.pilot.time(),
-            final_error,
-            reason,
-            action: None,
-        };
-        if self.out.goal_events.try_send(ev).is_err() {
+    fn send(&mut self, ev: LoopEvent) {
+        if self.out.events.try_send(ev).is_err() {
             self.event_dropped += 1;
         }
     }
@@ -433,67 +349,8 @@ impl ControlLoop {
 
     fn handle(&mut self, cmd: Command) {
         match cmd {
-            Command::Goal { order, reply } => {
-                let id = order.id;
-                let r = if self.fault.is_some() {
-                    Err(CommandError::InFault)
-                } else if self.queue.len() >= QUEUE_CAPACITY {
-                    Err(CommandError::QueueFull)
-                } else {
-                    self.queue.push_back(order);
-                    if self.active.is_none() && self.replanning.is_none() {
-                        self.start_next();
-                    }
-                    Ok(if self.active.as_ref().is_some_and(|a| a.id == id) {
-                        GoalStatus::Active
-                    } else {
-                        GoalStatus::Queued
-                    })
-                };
-                let _ = reply.send(r);
-            }
-            Command::Cancel { id, reply } => {
-                let r = if self.replanning.as_ref().is_some_and(|q| q.id == id) {
-                    self.replanning = None;
-                    self.emit(
-                        id,
-                        GoalStatus::Canceled,
-                        None,
-                        Some("canceled while queued"),
-                    );
-                    self.start_next();
-                    Ok(GoalStatus::Canceled)
-                } else if let Some(pos) = self.queue.iter().position(|q| q.id == id) {
-                    self.queue.remove(pos);
-                    self.emit(
-                        id,
-                        GoalStatus::Canceled,
-                        None,
-                        Some("canceled while queued"),
-                    );
-                    Ok(GoalStatus::Canceled)
-                } else if self.active.as_ref().is_some_and(|a| a.id == id) {
-                    self.cancel_active();
-                    Ok(GoalStatus::Canceling)
-                } else {
-                    Err(CommandError::NotCancelable)
-                };
-                let _ = reply.send(r);
-            }
-            Command::Stop { reply } => {
-                if let Some(q) = self.replanning.take() {
-                    self.emit(q.id, GoalStatus::Canceled, None, Some("stopped"));
-                }
-                while let Some(q) = self.queue.pop_front() {
-                    self.emit(q.id, GoalStatus::Canceled, None, Some("stopped"));
-                }
-                if self.active.is_some() {
-                    self.cancel_active();
-                } else if self.fault.is_none() {
-                    self.pilot.stop();
-                }
-                let _ = reply.send(());
-            }
+            Command::Follow(m) => self.follow(*m),
+            Command::Halt => self.halt(),
             Command::SetGains {
                 gains,
                 design,
@@ -512,6 +369,9 @@ impl ControlLoop {
                     if let Some(kg) = self.held.and_then(|i| self.payload_masses.get(i)) {
                         self.pilot.carry(*kg);
                     }
+                    self.send(LoopEvent::Recovered {
+                        time: self.pilot.time(),
+                    });
                     Ok(Box::new(old))
                 } else {
                     Err(CommandError::PlantSilent)
@@ -520,29 +380,6 @@ impl ControlLoop {
             }
             Command::InjectFault { fault, reply } => {
                 let _ = reply.send(self.plant.inject_fault(fault));
-            }
-            Command::Replanned { id, plan } => {
-                if self.replanning.as_ref().is_none_or(|q| q.id != id) {
-                    return; // canceled, stopped or faulted meanwhile
-                }
-                let Some(mut q) = self.replanning.take() else {
-                    return;
-                };
-                match plan {
-                    Ok(p) => {
-                        q.first.path = *p;
-                        self.activate(q);
-                    }
-                    Err(_) => {
-                        self.emit(
-                            id,
-                            GoalStatus::Aborted,
-                            None,
-                            Some("infeasible from where the previous goal ended"),
-                        );
-                        self.start_next();
-                    }
-                }
             }
         }
     }
@@ -553,15 +390,11 @@ impl ControlLoop {
         }
         self.fault = Some(reason);
         self.hold = self.pilot.hold_forces();
-        if let Some(q) = self.replanning.take() {
-            self.emit(q.id, GoalStatus::Aborted, None, Some("fault"));
-        }
-        while let Some(q) = self.queue.pop_front() {
-            self.emit(q.id, GoalStatus::Aborted, None, Some("fault"));
-        }
-        if let Some(a) = self.active.take() {
-            self.emit(a.id, GoalStatus::Aborted, None, Some("fault"));
-        }
+        self.motion = None;
+        self.shown_goal = None;
+        self.send(LoopEvent::Fault {
+            time: self.pilot.time(),
+        });
         self.pilot.hold();
     }
 
@@ -615,7 +448,7 @@ impl ControlLoop {
         }
         self.plant.write(self.forces);
         self.ticks += 1;
-        self.goal_progress();
+        self.motion_progress();
         if self.opts.telemetry_every > 0 && self.ticks.is_multiple_of(self.opts.telemetry_every) {
             let s = self.snapshot(self.shared.deadline_misses.load(Ordering::Relaxed));
             if self.out.samples.try_send(s).is_err() {
@@ -630,7 +463,7 @@ impl ControlLoop {
         let truth = self.plant.truth();
         let mode = if self.fault.is_some() {
             Mode::Fault
-        } else if self.active.is_some() || !self.pilot.motion_done() {
+        } else if self.shown_goal.is_some() || !self.pilot.motion_done() {
             Mode::Moving
         } else {
             Mode::Holding
@@ -639,7 +472,7 @@ impl ControlLoop {
             time: self.pilot.time(),
             mode,
             fault_reason: self.fault,
-            active_goal: self.active.as_ref().map(|a| a.id),
+            active_goal: self.shown_goal,
             connection_point: e.connection_point.into(),
             connection_point_velocity: e.connection_point_velocity.into(),
             reflector: e.reflector.into(),

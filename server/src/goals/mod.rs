@@ -1,18 +1,23 @@
-//! Goals: the request body, the lifecycle status and the goal book (every
-//! goal ever submitted, newest last).
+//! Goals: what a request says, how a goal shows, and who keeps them.
 //!
 //! Lifecycle (ROS 2 action GoalStatus): `queued → active → succeeded`, with
 //! `canceling` between `active` and `canceled` while an active goal is brought
 //! to rest, `queued → canceled`, and `aborted` from `queued` or `active` (a
-//! fault, or a goal that did not reach its target). Status only moves forward
-//! ([`GoalStatus::rank`]): the HTTP handlers and the control loop's events
-//! may arrive in either order and the book keeps the later state.
+//! fault, or a goal that did not reach its target).
+//!
+//! One owner: the goals thread ([`keeper`]) holds the queue, turns each goal
+//! into motions for the control loop one stage at a time, hears how each
+//! ended, and is the only writer of the [`book`]. The handlers plan a goal
+//! (off the async workers), hand it over and read the book.
 
-use std::collections::BTreeMap;
+pub mod book;
+pub mod keeper;
+
+pub use book::{Cell, GoalBook, BOOK_CAPACITY};
 
 use serde::{Deserialize, Serialize};
 
-use crate::pilot::{Action, Frame, Layout, Settle};
+use crate::pilot::{Action, Frame, Settle};
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.
@@ -34,18 +39,12 @@ pub enum GoalStatus {
 }
 
 impl GoalStatus {
-    /// Order of the lifecycle: a status never goes back to a lower rank.
-    pub fn rank(self) -> u8 {
-        match self {
-            GoalStatus::Queued => 0,
-            GoalStatus::Active => 1,
-            GoalStatus::Canceling => 2,
-            GoalStatus::Succeeded | GoalStatus::Canceled | GoalStatus::Aborted => 3,
-        }
-    }
     /// Finished (succeeded, canceled or aborted).
     pub fn is_terminal(self) -> bool {
-        self.rank() == 3
+        matches!(
+            self,
+            GoalStatus::Succeeded | GoalStatus::Canceled | GoalStatus::Aborted
+        )
     }
 }
 
@@ -261,183 +260,6 @@ pub struct ActionDone {
     pub target: [f64; 3],
 }
 
-/// The cell's payloads as the server knows them: their names and where
-/// each rests, or which one is held. Kept by the goal book from the
-/// control loop's [`ActionDone`] events.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Cell {
-    /// Names, by index.
-    pub names: Vec<String>,
-    /// Masses, kg.
-    pub masses: Vec<f64>,
-    /// Where they are.
-    pub layout: Layout,
-    /// Grip radius, m.
-    pub grip_radius: f64,
-}
-
-/// A status change reported by the control loop.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GoalEvent {
-    /// The goal.
-    pub id: u64,
-    /// Its new status.
-    pub status: GoalStatus,
-    /// Simulated time, s.
-    pub time: f64,
-    /// |target − reflector| at the end, m.
-    pub final_error: Option<f64>,
-    /// Why (aborted/canceled).
-    pub reason: Option<&'static str>,
-    /// A grip or release done (with status `active`).
-    pub action: Option<ActionDone>,
-}
-
-/// Goals kept in the book at most: the oldest finished ones are dropped
-/// beyond it.
-pub const BOOK_CAPACITY: usize = 1000;
-
-/// Every goal, by id (the last [`BOOK_CAPACITY`]), and the cell's payloads.
-#[derive(Debug, Default)]
-pub struct GoalBook {
-    goals: BTreeMap<u64, GoalView>,
-    next_id: u64,
-    cell: Option<Cell>,
-}
-
-impl GoalBook {
-    /// Reserves the next id.
-    pub fn next_id(&mut self) -> u64 {
-        self.next_id += 1;
-        self.next_id
-    }
-    /// Adds a goal, dropping the oldest finished one beyond [`BOOK_CAPACITY`].
-    pub fn insert(&mut self, goal: GoalView) {
-        self.goals.insert(goal.id, goal);
-        while self.goals.len() > BOOK_CAPACITY {
-            let Some(old) = self
-                .goals
-                .values()
-                .find(|g| g.status.is_terminal())
-                .map(|g| g.id)
-            else {
-                break;
-            };
-            self.goals.remove(&old);
-        }
-    }
-
-    /// The book of a cell with these payloads.
-    pub fn with_cell(cell: Cell) -> Self {
-        Self {
-            cell: Some(cell),
-            ..Self::default()
-        }
-    }
-
-    /// The cell, as the loop's events have left it.
-    pub fn cell(&self) -> Option<&Cell> {
-        self.cell.as_ref()
-    }
-
-    /// Every payload as the Rerun scene shows it: name, where it rests (or
-    /// was picked up), held.
-    pub fn payload_marks(&self) -> Vec<(String, [f64; 3], bool)> {
-        self.cell.as_ref().map_or_else(Vec::new, |c| {
-            c.names
-                .iter()
-                .enumerate()
-                .map(|(i, n)| {
-                    (
-                        n.clone(),
-                        c.layout.rest(i).into(),
-                        c.layout.held() == Some(i),
-                    )
-                })
-                .collect()
-        })
-    }
-
-    /// Where the payloads will be once the open goals' remaining actions
-    /// are done (a new goal is planned against it).
-    pub fn projected_layout(&self) -> Layout {
-        let Some(cell) = &self.cell else {
-            return Layout::new(&[]);
-        };
-        let mut l = cell.layout.clone();
-        for g in self.goals.values().filter(|g| !g.status.is_terminal()) {
-            for (a, at) in g.actions.iter().skip(g.actions_done) {
-                let at = nalgebra::Vector3::from(*at);
-                let _ = match a {
-                    Action::Grip => l.grip(&at, cell.grip_radius, None),
-                    Action::Release => l.release(&at),
-                };
-            }
-        }
-        l
-    }
-    /// Removes a goal that was never queued.
-    pub fn remove(&mut self, id: u64) {
-        self.goals.remove(&id);
-    }
-    /// One goal.
-    pub fn get(&self, id: u64) -> Option<&GoalView> {
-        self.goals.get(&id)
-    }
-    /// Where the last goal that is not finished ends, if any.
-    pub fn last_open_end(&self) -> Option<[f64; 3]> {
-        self.goals
-            .values()
-            .rev()
-            .find(|g| !g.status.is_terminal())
-            .map(|g| g.end)
-    }
-    /// All goals, oldest first.
-    pub fn all(&self) -> Vec<GoalView> {
-        self.goals.values().cloned().collect()
-    }
-    /// Moves a goal forward in its lifecycle; ignores moves backwards.
-    pub fn apply(&mut self, ev: &GoalEvent) {
-        let Some(g) = self.goals.get_mut(&ev.id) else {
-            return;
-        };
-        if ev.status.rank() < g.status.rank() || g.status.is_terminal() {
-            return;
-        }
-        if ev.status == GoalStatus::Active && g.started.is_none() {
-            g.started = Some(ev.time);
-        }
-        if ev.status.is_terminal() {
-            g.finished = Some(ev.time);
-            g.final_error = ev.final_error;
-        }
-        if let Some(r) = ev.reason {
-            g.reason = Some(r.to_string());
-        }
-        g.status = ev.status;
-        if let Some(a) = ev.action {
-            g.actions_done += 1;
-            if let Some(cell) = self.cell.as_mut() {
-                let at = nalgebra::Vector3::from(a.position);
-                match a.action {
-                    Action::Grip => {
-                        let _ = cell.layout.hold(a.payload);
-                    }
-                    Action::Release => {
-                        let _ = cell.layout.release(&at);
-                        g.placements.push(Placement {
-                            name: cell.names.get(a.payload).cloned().unwrap_or_default(),
-                            position: a.position,
-                            target: a.target,
-                            error: (at - nalgebra::Vector3::from(a.target)).norm(),
-                        });
-                    }
-                }
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -465,58 +287,6 @@ mod tests {
             let e = req(t, sw).settle().unwrap_err();
             assert!(e.starts_with(&format!("`{field}`")), "{e}");
         }
-    }
-
-    fn goal(id: u64) -> GoalView {
-        GoalView {
-            id,
-            status: GoalStatus::Queued,
-            target: [0.1, 0.0, 0.7],
-            frame: Frame::Reflector,
-            waypoints: vec![],
-            planned_duration: 1.0,
-            tolerance: 1e-4,
-            swing_tolerance: 2e-4,
-            created: 0.0,
-            started: None,
-            finished: None,
-            final_error: None,
-            reason: None,
-            placements: vec![],
-            end: [0.1, 0.0, 0.7],
-            actions: vec![],
-            actions_done: 0,
-        }
-    }
-
-    fn ev(id: u64, status: GoalStatus, time: f64) -> GoalEvent {
-        GoalEvent {
-            id,
-            status,
-            time,
-            final_error: None,
-            reason: None,
-            action: None,
-        }
-    }
-
-    #[test]
-    fn lifecycle_only_moves_forward() {
-        let mut b = GoalBook::default();
-        let id = b.next_id();
-        assert_eq!(id, 1);
-        b.insert(goal(id));
-        b.apply(&ev(id, GoalStatus::Active, 1.0));
-        b.apply(&ev(id, GoalStatus::Canceled, 2.0));
-        // A late "canceling" (from the DELETE handler) does not undo "canceled".
-        b.apply(&ev(id, GoalStatus::Canceling, 1.5));
-        let g = b.get(id).unwrap();
-        assert_eq!(g.status, GoalStatus::Canceled);
-        assert_eq!(g.started, Some(1.0));
-        assert_eq!(g.finished, Some(2.0));
-        // Unknown ids are ignored.
-        b.apply(&ev(99, GoalStatus::Active, 1.0));
-        assert_eq!(b.all().len(), 1);
     }
 
     #[test]

@@ -1,0 +1,265 @@
+//! The goal book: every goal submitted (the last [`BOOK_CAPACITY`]) as the
+//! API shows it, and the cell's payloads as the server knows them.
+//!
+//! Written by the goals thread alone ([`super::keeper`]), through the
+//! transitions of the lifecycle (`insert`, `activate`, `canceling`,
+//! `action_done`, `finish`); the handlers only read it.
+
+use std::collections::BTreeMap;
+
+use nalgebra::Vector3;
+
+use super::{ActionDone, GoalStatus, GoalView, Placement};
+use crate::pilot::{Action, Layout};
+
+/// The cell's payloads as the server knows them: their names and where
+/// each rests, or which one is held. Kept by the goal book from the
+/// grips and releases the control loop reports ([`ActionDone`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cell {
+    /// Names, by index.
+    pub names: Vec<String>,
+    /// Masses, kg.
+    pub masses: Vec<f64>,
+    /// Where they are.
+    pub layout: Layout,
+    /// Grip radius, m.
+    pub grip_radius: f64,
+}
+
+/// Goals kept in the book at most: the oldest finished ones are dropped
+/// beyond it.
+pub const BOOK_CAPACITY: usize = 1000;
+
+/// Every goal, by id (the last [`BOOK_CAPACITY`]), and the cell's payloads.
+#[derive(Debug, Default)]
+pub struct GoalBook {
+    goals: BTreeMap<u64, GoalView>,
+    last_id: u64,
+    cell: Option<Cell>,
+}
+
+impl GoalBook {
+    /// The book of a cell with these payloads.
+    pub fn with_cell(cell: Cell) -> Self {
+        Self {
+            cell: Some(cell),
+            ..Self::default()
+        }
+    }
+
+    /// Adds a goal as `queued` under the next id (increasing from 1), and
+    /// drops the oldest finished one beyond [`BOOK_CAPACITY`]. Returns the id.
+    pub fn insert(&mut self, mut goal: GoalView) -> u64 {
+        self.last_id += 1;
+        goal.id = self.last_id;
+        goal.status = GoalStatus::Queued;
+        self.goals.insert(goal.id, goal);
+        while self.goals.len() > BOOK_CAPACITY {
+            let Some(old) = self
+                .goals
+                .values()
+                .find(|g| g.status.is_terminal())
+                .map(|g| g.id)
+            else {
+                break;
+            };
+            self.goals.remove(&old);
+        }
+        self.last_id
+    }
+
+    /// `queued → active` at simulated time `time`.
+    pub fn activate(&mut self, id: u64, time: f64) {
+        if let Some(g) = self.open_mut(id) {
+            g.status = GoalStatus::Active;
+            g.started.get_or_insert(time);
+        }
+    }
+
+    /// `active → canceling`: the robot is being brought to rest.
+    pub fn canceling(&mut self, id: u64) {
+        if let Some(g) = self.open_mut(id) {
+            g.status = GoalStatus::Canceling;
+            g.reason = Some("canceled".into());
+        }
+    }
+
+    /// Ends a goal (`status` succeeded, canceled or aborted) at `time`.
+    /// A goal already finished stays as it ended.
+    pub fn finish(
+        &mut self,
+        id: u64,
+        status: GoalStatus,
+        time: f64,
+        final_error: Option<f64>,
+        reason: Option<&str>,
+    ) {
+        debug_assert!(status.is_terminal());
+        if let Some(g) = self.open_mut(id) {
+            g.status = status;
+            g.finished = Some(time);
+            g.final_error = final_error;
+            if let Some(r) = reason {
+                g.reason = Some(r.to_string());
+            }
+        }
+    }
+
+    /// A grip or release of goal `id` is done: the cell's layout follows it,
+    /// and a release is one more placement of the goal.
+    pub fn action_done(&mut self, id: u64, a: &ActionDone) {
+        let Some(g) = self.goals.get_mut(&id) else {
+            return;
+        };
+        g.actions_done += 1;
+        let Some(cell) = self.cell.as_mut() else {
+            return;
+        };
+        let at = Vector3::from(a.position);
+        match a.action {
+            Action::Grip => {
+                let _ = cell.layout.hold(a.payload);
+            }
+            Action::Release => {
+                let _ = cell.layout.release(&at);
+                g.placements.push(Placement {
+                    name: cell.names.get(a.payload).cloned().unwrap_or_default(),
+                    position: a.position,
+                    target: a.target,
+                    error: (at - Vector3::from(a.target)).norm(),
+                });
+            }
+        }
+    }
+
+    fn open_mut(&mut self, id: u64) -> Option<&mut GoalView> {
+        self.goals.get_mut(&id).filter(|g| !g.status.is_terminal())
+    }
+
+    /// The cell, as the loop's grips and releases have left it.
+    pub fn cell(&self) -> Option<&Cell> {
+        self.cell.as_ref()
+    }
+
+    /// Every payload as the Rerun scene shows it: name, where it rests (or
+    /// was picked up), held.
+    pub fn payload_marks(&self) -> Vec<(String, [f64; 3], bool)> {
+        self.cell.as_ref().map_or_else(Vec::new, |c| {
+            c.names
+                .iter()
+                .enumerate()
+                .map(|(i, n)| {
+                    (
+                        n.clone(),
+                        c.layout.rest(i).into(),
+                        c.layout.held() == Some(i),
+                    )
+                })
+                .collect()
+        })
+    }
+
+    /// Where the payloads will be once the open goals' remaining actions
+    /// are done (a new goal is planned against it).
+    pub fn projected_layout(&self) -> Layout {
+        let Some(cell) = &self.cell else {
+            return Layout::new(&[]);
+        };
+        let mut l = cell.layout.clone();
+        for g in self.goals.values().filter(|g| !g.status.is_terminal()) {
+            for (a, at) in g.actions.iter().skip(g.actions_done) {
+                let at = Vector3::from(*at);
+                let _ = match a {
+                    Action::Grip => l.grip(&at, cell.grip_radius, None),
+                    Action::Release => l.release(&at),
+                };
+            }
+        }
+        l
+    }
+
+    /// One goal.
+    pub fn get(&self, id: u64) -> Option<&GoalView> {
+        self.goals.get(&id)
+    }
+
+    /// Where the last goal that is not finished ends, if any.
+    pub fn last_open_end(&self) -> Option<[f64; 3]> {
+        self.goals
+            .values()
+            .rev()
+            .find(|g| !g.status.is_terminal())
+            .map(|g| g.end)
+    }
+
+    /// All goals, oldest first.
+    pub fn all(&self) -> Vec<GoalView> {
+        self.goals.values().cloned().collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pilot::Frame;
+
+    pub(crate) fn goal() -> GoalView {
+        GoalView {
+            id: 0,
+            status: GoalStatus::Queued,
+            target: [0.1, 0.0, 0.7],
+            frame: Frame::Reflector,
+            waypoints: vec![],
+            planned_duration: 1.0,
+            tolerance: 1e-4,
+            swing_tolerance: 2e-4,
+            created: 0.0,
+            started: None,
+            finished: None,
+            final_error: None,
+            reason: None,
+            placements: vec![],
+            end: [0.1, 0.0, 0.7],
+            actions: vec![],
+            actions_done: 0,
+        }
+    }
+
+    #[test]
+    fn ids_increase_and_a_finished_goal_stays_as_it_ended() {
+        let mut b = GoalBook::default();
+        assert_eq!(b.insert(goal()), 1);
+        let id = b.insert(goal());
+        assert_eq!(id, 2);
+        b.activate(id, 1.0);
+        b.canceling(id);
+        b.finish(id, GoalStatus::Canceled, 2.0, Some(1e-5), None);
+        // Nothing moves a finished goal again.
+        b.activate(id, 3.0);
+        b.canceling(id);
+        b.finish(id, GoalStatus::Aborted, 4.0, None, Some("fault"));
+        let g = b.get(id).unwrap();
+        assert_eq!(g.status, GoalStatus::Canceled);
+        assert_eq!(g.reason.as_deref(), Some("canceled"));
+        assert_eq!((g.started, g.finished), (Some(1.0), Some(2.0)));
+        assert_eq!(g.final_error, Some(1e-5));
+        // Unknown ids are ignored.
+        b.activate(99, 1.0);
+        assert_eq!(b.all().len(), 2);
+        assert_eq!(b.last_open_end(), Some([0.1, 0.0, 0.7]), "goal 1 is open");
+    }
+
+    #[test]
+    fn the_book_keeps_the_last_thousand_and_never_drops_an_open_goal() {
+        let mut b = GoalBook::default();
+        let open = b.insert(goal());
+        for _ in 0..BOOK_CAPACITY + 10 {
+            let id = b.insert(goal());
+            b.finish(id, GoalStatus::Succeeded, 1.0, None, None);
+        }
+        assert_eq!(b.all().len(), BOOK_CAPACITY);
+        assert!(b.get(open).is_some(), "the open goal is kept");
+        assert!(b.get(2).is_none(), "the oldest finished one is gone");
+    }
+}
