@@ -11,7 +11,7 @@ use crate::control::design::ModelParams;
 use crate::control::{ControlError, ControlOutput, Controller};
 use crate::plant::angles_of;
 use crate::sim::SimPlant;
-use crate::trajectory::{Path, PlanError, Profile, Reference, Sinusoid, Waypoint};
+use crate::trajectory::{Path, PlanError, Profile, Reference, Sinusoid, TimedLeg};
 
 /// Why an experiment could not run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -361,9 +361,9 @@ pub fn robustness_path(cfg: &Config, profile: Profile) -> Result<Path, PlanError
         Vector3::new(0.0, 0.3, 0.0),
         Vector3::new(0.0, 0.0, 0.0),
     ];
-    let wps: Vec<Waypoint> = legs
+    let wps: Vec<TimedLeg> = legs
         .iter()
-        .map(|d| Waypoint {
+        .map(|d| TimedLeg {
             target: s + d,
             duration: 1.5,
         })

@@ -397,7 +397,7 @@ fn plan_carrying(
                 start,
                 &legs
                     .iter()
-                    .map(|l| crate::trajectory::Waypoint {
+                    .map(|l| crate::trajectory::TimedLeg {
                         target: l.target,
                         duration: l.duration.unwrap_or(60.0),
                     })

@@ -17,7 +17,7 @@
 //! | --- | --- |
 //! | [`Profile`], [`Peaks`], [`Limits`], [`min_duration`] | the normalized rest-to-rest polynomials, their exact peaks, the shortest duration within kinematic limits |
 //! | [`cruise_duration`] | the shortest rest-to-rest move with a cruise phase: speed up along the profile's ramp, cruise at `v_max`, slow down |
-//! | [`Path`], [`Waypoint`], [`ViaVelocity`] | waypoints with durations, velocity continuous through them (Spong's heuristic), legs between rests optionally with a cruise phase |
+//! | [`Path`], [`TimedLeg`], [`ViaVelocity`] | legs with their durations decided, velocity continuous through them (Spong's heuristic), legs between rests optionally with a cruise phase |
 //! | [`Sinusoid`] | the excitation of the `robustness` experiment (docs/experiments.md, Table 4) with a smoothstep amplitude ramp |
 //! | [`Hold`] | a fixed point |
 //! | [`Shaper`], [`Shaped`] | ZV / ZVD input shaping (Singer & Seering) of any reference |
@@ -35,7 +35,7 @@ mod search;
 mod shaper;
 mod sinusoid;
 
-pub use path::{Knot, Path, ViaVelocity, Waypoint};
+pub use path::{Knot, Path, TimedLeg, ViaVelocity};
 pub use profile::{cruise_duration, min_duration, Cruise, LimitViolation, Limits, Peaks, Profile};
 pub use search::{min_duration_feasible, plan_path, search_duration, Leg, SearchOptions};
 pub use shaper::{Shaped, Shaper};

@@ -38,9 +38,11 @@ use super::{finite_vec, positive_duration, Cruise, PlanError, Profile, RefSample
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-/// One leg of a path: go to `target` (m) in `duration` (s).
+/// One leg of a built path: go to `target` (m) in `duration` (s). A
+/// [`super::Leg`] is a leg asked for (its duration may be left to the
+/// planner); this is one whose duration is decided.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Waypoint {
+pub struct TimedLeg {
     /// Where the leg ends.
     pub target: Vector3<f64>,
     /// How long the leg takes (s, > 0).
@@ -87,7 +89,7 @@ struct Segment {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Path {
     start: Vector3<f64>,
-    waypoints: Vec<Waypoint>,
+    waypoints: Vec<TimedLeg>,
     profile: Profile,
     via: ViaVelocity,
     /// Per leg, how it speeds up, cruises and slows down; `None`: one
@@ -106,7 +108,7 @@ impl Path {
     /// `waypoints[i].duration`; the message names the field.
     pub fn new(
         start: Vector3<f64>,
-        waypoints: &[Waypoint],
+        waypoints: &[TimedLeg],
         profile: Profile,
         via: ViaVelocity,
     ) -> Result<Self, PlanError> {
@@ -130,7 +132,7 @@ impl Path {
     /// waypoint in motion.
     pub fn with_cruise(
         start: Vector3<f64>,
-        waypoints: &[Waypoint],
+        waypoints: &[TimedLeg],
         profile: Profile,
         via: ViaVelocity,
         cruise: &[Option<Cruise>],
@@ -250,7 +252,7 @@ impl Path {
     ) -> Result<Self, PlanError> {
         Self::new(
             p0,
-            &[Waypoint {
+            &[TimedLeg {
                 target: p1,
                 duration,
             }],
@@ -274,10 +276,10 @@ impl Path {
     /// sampled at `factor · t` it equals this path at `t`.
     pub fn time_scaled(&self, factor: f64) -> Result<Self, PlanError> {
         positive_duration(|| "factor".into(), factor)?;
-        let w: Vec<Waypoint> = self
+        let w: Vec<TimedLeg> = self
             .waypoints
             .iter()
-            .map(|w| Waypoint {
+            .map(|w| TimedLeg {
                 target: w.target,
                 duration: w.duration * factor,
             })
@@ -300,8 +302,8 @@ impl Path {
         self.profile
     }
 
-    /// The waypoints the path was built from.
-    pub fn waypoints(&self) -> &[Waypoint] {
+    /// The legs the path was built from.
+    pub fn legs(&self) -> &[TimedLeg] {
         &self.waypoints
     }
 
@@ -471,8 +473,8 @@ mod tests {
     use crate::trajectory::testutil::assert_fd_consistent;
     use proptest::prelude::*;
 
-    fn wp(x: f64, y: f64, z: f64, duration: f64) -> Waypoint {
-        Waypoint {
+    fn wp(x: f64, y: f64, z: f64, duration: f64) -> TimedLeg {
+        TimedLeg {
             target: Vector3::new(x, y, z),
             duration,
         }
@@ -623,7 +625,7 @@ mod tests {
             assert!((t - (d / 0.25 + ta)).abs() < 1e-12 && (shape.ramp * t - ta).abs() < 1e-12);
             assert_eq!(shape.rise, None);
             assert!(t < min_duration(d, profile, &lim).unwrap(), "{profile:?}");
-            let w = [Waypoint {
+            let w = [TimedLeg {
                 target: p1,
                 duration: t,
             }];
@@ -677,7 +679,7 @@ mod tests {
         for (lim, binds) in [(free, "acc"), (jerky, "jerk")] {
             let (t, shape) = cruise_duration(0.05, Profile::Nonic, &lim).unwrap();
             assert_eq!(shape.ramp, 0.5);
-            let w = [Waypoint {
+            let w = [TimedLeg {
                 target: p1,
                 duration: t,
             }];
@@ -732,7 +734,7 @@ mod tests {
                 assert!((t - (d / 0.25 + ta)).abs() < 1e-12, "{profile:?} {t}");
                 assert!((rise * t - c * 0.2).abs() < 1e-12);
             }
-            let w = [Waypoint {
+            let w = [TimedLeg {
                 target: p1,
                 duration: t,
             }];
@@ -920,7 +922,7 @@ mod tests {
             prop::collection::vec(0.0f64..1.0, 8),
         )
             .prop_map(|(legs, prof, rest, fractions)| {
-                let w: Vec<Waypoint> = legs.iter().map(|&(x, y, z, d)| wp(x, y, z, d)).collect();
+                let w: Vec<TimedLeg> = legs.iter().map(|&(x, y, z, d)| wp(x, y, z, d)).collect();
                 let via = if rest {
                     ViaVelocity::Rest
                 } else {

@@ -14,7 +14,7 @@
 
 use super::{
     check_path, cruise_duration, finite_vec, min_duration, CheckError, Limits, Path, PlanError,
-    Profile, RefSample, Reference, ViaVelocity, Waypoint,
+    Profile, RefSample, Reference, TimedLeg, ViaVelocity,
 };
 use nalgebra::Vector3;
 
@@ -249,10 +249,10 @@ pub fn plan_path(
         prev = leg.target;
     }
     let build = |lambda: f64| -> Result<Path, PlanError> {
-        let w: Vec<Waypoint> = legs
+        let w: Vec<TimedLeg> = legs
             .iter()
             .zip(&base)
-            .map(|(leg, &t)| Waypoint {
+            .map(|(leg, &t)| TimedLeg {
                 target: leg.target,
                 duration: if leg.duration.is_some() {
                     t
@@ -527,7 +527,7 @@ mod tests {
             &opts,
         )
         .unwrap();
-        assert_eq!(p.waypoints()[2].duration, 2.0);
+        assert_eq!(p.legs()[2].duration, 2.0);
         // a_max binds (to the search's tolerance), and thanks to the via
         // velocities leg 0 is faster than its rest-to-rest minimum
         // √(6·√0.05/0.5) = 1.638 s (found: 1.438 s).
@@ -535,17 +535,17 @@ mod tests {
         assert!(pk.acc <= 0.5 * (1.0 + 1e-9) && pk.acc > 0.499, "{pk:?}");
         assert!(pk.vel < 0.3);
         let d0 = (6.0 * 0.05f64.sqrt() / 0.5).sqrt();
-        assert!(p.waypoints()[0].duration < d0 - 0.1, "{:?}", p.waypoints());
+        assert!(p.legs()[0].duration < d0 - 0.1, "{:?}", p.legs());
         // No leg is faster on average than v_max: leg 0 is √0.05 m long.
-        assert!(p.waypoints()[0].duration >= 0.05f64.sqrt() / 0.3);
+        assert!(p.legs()[0].duration >= 0.05f64.sqrt() / 0.3);
         assert!(p.knots()[1].vel.norm() > 0.05);
         check_path(&p, 1e-3, |_, s| lim.admits(s)).unwrap();
         // A 2 % faster version of the free legs breaks a limit (the search is tight).
-        let w: Vec<Waypoint> = p
-            .waypoints()
+        let w: Vec<TimedLeg> = p
+            .legs()
             .iter()
             .enumerate()
-            .map(|(i, w)| Waypoint {
+            .map(|(i, w)| TimedLeg {
                 target: w.target,
                 duration: if i == 2 {
                     w.duration
