@@ -100,250 +100,27 @@
 use nalgebra::Vector3;
 
 use crate::geometry::CableGeometry;
-use crate::sensors::{default_trackers, Measurement, Validity};
+use crate::sensors::{Measurement, Validity};
 
 /// Smallest determinant of `M = Σ n_j n_jᵀ` (the Gram matrix of the unit
 /// range directions) for which a filter accepts a fix: below it the anchors
 /// are (nearly) coplanar with the point and one direction is unobserved.
 pub const MIN_FIX_DET: f64 = 1e-9;
 
-/// Why an estimator step or set-up failed. The estimator state is untouched
-/// whenever one of these is returned.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum EstimatorError {
-    /// A reading of the measurement is NaN or infinite.
-    #[error("non-finite measurement: {which} {index} = {value}")]
-    NonFiniteMeasurement {
-        /// `"cable length"`, `"tracker path"` or `"range"`.
-        which: &'static str,
-        /// Index (0-based) of the reading.
-        index: usize,
-        /// The reading.
-        value: f64,
-    },
-    /// The acceleration hint is not finite.
-    #[error("non-finite acceleration hint {0:?}")]
-    NonFiniteAcceleration([f64; 3]),
-    /// The time step is not a finite positive number.
-    #[error("time step must be finite and > 0, got {0}")]
-    InvalidTimeStep(f64),
-    /// A parameter is out of its valid range.
-    #[error("estimator parameter {name} = {value} is invalid: {why}")]
-    InvalidParameter {
-        /// Field name in [`EstimatorParams`].
-        name: &'static str,
-        /// The rejected value.
-        value: f64,
-        /// What it must satisfy.
-        why: &'static str,
-    },
-    /// Direct kinematics (Gauss-Newton) from the initial guess did not
-    /// converge, or converged to a pose inconsistent with the rod length.
-    #[error("direct kinematics of the {sensor} failed from guess {guess:?}: {why}")]
-    DirectKinematics {
-        /// `"cable robot"` or `"laser trackers"`.
-        sensor: &'static str,
-        /// The initial guess used.
-        guess: [f64; 3],
-        /// What went wrong.
-        why: String,
-    },
-    /// Neither the cables nor the trackers have fixed their point for too
-    /// long ([`BLIND_LIMIT_PERIODS`]): the estimate would drift where no
-    /// sensor sees it, and the robot with it.
-    #[error("too few sensors for {periods} periods: {what}")]
-    TooFewSensors {
-        /// Periods without a fix.
-        periods: u32,
-        /// What is missing.
-        what: &'static str,
-    },
-    /// The estimate reached a degenerate geometry: a point on a pulley or
-    /// tracker, a singular innovation covariance, or the rod along ±y where
-    /// θ of eq. 11 is undefined.
-    #[error("degenerate geometry: {0}")]
-    Degenerate(&'static str),
-}
-
+mod error;
+mod health;
+mod params;
 mod pendulum;
 mod range;
 
+pub use error::EstimatorError;
+use health::{screen, stuck};
+pub use health::{
+    SensorHealth, SensorState, OUTLIER_FLOOR_M, OUTLIER_NIS, STUCK_PERIODS, STUCK_RATE,
+};
+pub use params::EstimatorParams;
 pub use pendulum::{pendulum_reflector_acceleration, pendulum_state, PendulumState};
 pub use range::{range_direct_kinematics, CableEkf, RangeEkf, TrackerEkf};
-
-/// A reading is refused as an outlier when its innovation `y` exceeds
-/// both `√OUTLIER_NIS` standard deviations of its prediction
-/// (`y² > OUTLIER_NIS · s`, χ² with one degree of freedom: 5σ, a chance of
-/// 6·10⁻⁷ for a consistent filter) and [`OUTLIER_FLOOR_M`] (so a filter
-/// tuned to ideal sensors does not refuse its model's own errors).
-pub const OUTLIER_NIS: f64 = 25.0;
-
-/// The smallest innovation refused as an outlier, m (see [`OUTLIER_NIS`]):
-/// far above any sensor's noise and a period's prediction error, far below
-/// the millimetres of a grazing reflection or a stuck encoder in motion.
-pub const OUTLIER_FLOOR_M: f64 = 1e-3;
-
-/// What the estimator made of one sensor's reading this period.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[serde(rename_all = "snake_case")]
-pub enum SensorState {
-    /// Used.
-    Ok,
-    /// A laser tracker without its beam (no reading).
-    NoBeam,
-    /// An encoder reading that did not arrive.
-    Missing,
-    /// Refused as an outlier (innovation test; a stuck encoder in motion).
-    Rejected,
-    /// A tracker whose beam is back, its path length being re-referenced
-    /// before it is used again (interferometers only).
-    Rejoining,
-}
-
-/// Which sensors the estimate of a period rests on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-pub struct SensorHealth {
-    /// The four laser trackers.
-    pub trackers: [SensorState; 4],
-    /// The three winch encoders.
-    pub encoders: [SensorState; 3],
-    /// The estimate runs on fewer sensors than the full set. With fewer
-    /// than three trackers the reflector comes from the pendulum model,
-    /// held on the rod's sphere about the connection point.
-    pub degraded: bool,
-}
-
-impl SensorHealth {
-    /// Every sensor used.
-    pub const ALL_OK: Self = Self {
-        trackers: [SensorState::Ok; 4],
-        encoders: [SensorState::Ok; 3],
-        degraded: false,
-    };
-}
-
-/// Tuning and geometry of the [`StateEstimator`].
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct EstimatorParams {
-    /// Cable detachment points (pulleys) `X_D,i`.
-    pub pulleys: [Vector3<f64>; 3],
-    /// Laser tracker positions.
-    pub trackers: [Vector3<f64>; 4],
-    /// Nominal rod length `l` (m): used to check the initial fix (the
-    /// running estimate uses the measured `|r2 - r1|`, see
-    /// [`pendulum_state`]).
-    pub rod_length: f64,
-    /// How far (m) the initial `|r2 - r1|` may differ from `rod_length`;
-    /// default 0.02 m. Catches, among others, the trackers' mirror solution.
-    pub rod_length_tolerance: f64,
-    /// Gravity g (m/s², along -z) for the pendulum prediction.
-    pub gravity: f64,
-    /// Cable length noise σ assumed by the filter (m); 0 allowed.
-    pub sigma_cable: f64,
-    /// Tracker path noise σ assumed by the filter (m); 0 allowed.
-    pub sigma_tracker: f64,
-    /// Lower bound on both σ's (m), so an `ideal` setting keeps the filters
-    /// well posed; default 1e-9 (the filters then follow the measurement to
-    /// ~1 nm).
-    pub sigma_floor: f64,
-    /// White-acceleration spectral density `q1` (m²/s³) of the connection
-    /// point about the acceleration hint; default 1e-3 (see the module doc).
-    pub accel_psd_connection: f64,
-    /// White-acceleration spectral density `q2` (m²/s³) of the reflector
-    /// about its predicted acceleration; default 1e-5 (see the module doc).
-    pub accel_psd_reflector: f64,
-    /// σ (m/s) of the initial velocity, which the first fix sets to 0;
-    /// default 0.05 m/s.
-    pub initial_velocity_sigma: f64,
-    /// Predict the reflector with the pendulum model
-    /// ([`pendulum_reflector_acceleration`]); if false it gets the same
-    /// acceleration hint as the connection point.
-    pub pendulum_prediction: bool,
-    /// Re-reference a tracker whose beam returns (interferometers, which
-    /// count from wherever they re-acquire the reflector); default false.
-    pub rereference_trackers: bool,
-}
-
-impl EstimatorParams {
-    /// Default tuning for the given robot and sensor noise σ's (m): the
-    /// filters assume the sensors' σ's, the other fields get the defaults
-    /// documented on each field.
-    pub fn new(
-        pulleys: [Vector3<f64>; 3],
-        trackers: [Vector3<f64>; 4],
-        rod_length: f64,
-        gravity: f64,
-        sigma_cable: f64,
-        sigma_tracker: f64,
-    ) -> Self {
-        Self {
-            pulleys,
-            trackers,
-            rod_length,
-            rod_length_tolerance: 0.02,
-            gravity,
-            sigma_cable,
-            sigma_tracker,
-            sigma_floor: 1e-9,
-            accel_psd_connection: 1e-3,
-            accel_psd_reflector: 1e-5,
-            initial_velocity_sigma: 0.05,
-            pendulum_prediction: true,
-            rereference_trackers: false,
-        }
-    }
-
-    /// Checks every field; the first bad one is named in the error.
-    pub fn validate(&self) -> Result<(), EstimatorError> {
-        let bad =
-            |name, value: f64, why| Err(EstimatorError::InvalidParameter { name, value, why });
-        for p in self.pulleys.iter().chain(&self.trackers) {
-            for &v in p.iter() {
-                if !v.is_finite() {
-                    return bad("pulleys/trackers", v, "positions must be finite");
-                }
-            }
-        }
-        let positive = [
-            ("rod_length", self.rod_length),
-            ("rod_length_tolerance", self.rod_length_tolerance),
-            ("gravity", self.gravity),
-            ("sigma_floor", self.sigma_floor),
-            ("accel_psd_connection", self.accel_psd_connection),
-            ("accel_psd_reflector", self.accel_psd_reflector),
-            ("initial_velocity_sigma", self.initial_velocity_sigma),
-        ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(name, v, "must be finite and > 0");
-            }
-        }
-        for (name, v) in [
-            ("sigma_cable", self.sigma_cable),
-            ("sigma_tracker", self.sigma_tracker),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(name, v, "must be finite and >= 0");
-            }
-        }
-        Ok(())
-    }
-}
-
-impl Default for EstimatorParams {
-    /// The built-in robot of docs/experiments.md (pulleys at z = 2 m on a 1.2 m
-    /// circle at 90°, 210°, 330°; trackers at (±1.5, ±1.5, 0); l = 0.3 m;
-    /// g = 9.81) with the `sensors` noise (σ_cable = 10 µm, σ_tracker = 5 µm).
-    fn default() -> Self {
-        let pulleys = [90.0f64, 210.0, 330.0].map(|az| {
-            let a = az.to_radians();
-            Vector3::new(1.2 * a.cos(), 1.2 * a.sin(), 2.0)
-        });
-        Self::new(pulleys, default_trackers(), 0.3, 9.81, 10e-6, 5e-6)
-    }
-}
 
 /// Everything the controller needs from the sensors, one control period.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -413,15 +190,6 @@ pub struct StateEstimator {
 /// before it gives up ([`EstimatorError::TooFewSensors`]; the server then
 /// holds the robot in `fault`).
 pub const BLIND_LIMIT_PERIODS: u32 = 200;
-
-/// A reading that has not changed by a single bit for this many periods
-/// while its filter sees it move faster than [`STUCK_RATE`] is refused as
-/// stuck (and stays refused until it changes): noisy sensors in motion
-/// never repeat themselves.
-pub const STUCK_PERIODS: u32 = 3;
-
-/// The range rate (m/s) above which a repeating reading counts as stuck.
-pub const STUCK_RATE: f64 = 1e-3;
 
 /// Readings a returning interferometer's reference is averaged over while
 /// three other trackers fix the reflector.
@@ -838,60 +606,6 @@ impl StateEstimator {
     pub fn params(&self) -> &EstimatorParams {
         &self.params
     }
-}
-
-/// Latches `stuck[j]` for a reading that has repeated itself for
-/// [`STUCK_PERIODS`] while the filter (its prediction for this period) sees
-/// its range change faster than [`STUCK_RATE`]; releases it once the
-/// reading changes.
-fn stuck<const N: usize>(f: &RangeEkf<N>, repeats: &[u32; N], stuck: &mut [bool; N]) {
-    for j in 0..N {
-        if repeats[j] == 0 {
-            stuck[j] = false;
-        } else if repeats[j] >= STUCK_PERIODS {
-            let d = f.position() - f.anchors()[j];
-            let rate = d.dot(&f.velocity()) / d.norm();
-            stuck[j] |= rate.abs() > STUCK_RATE;
-        }
-    }
-}
-
-/// Which of a filter's `N` readings to use: those that are there and pass
-/// the innovation test ([`OUTLIER_NIS`], [`OUTLIER_FLOOR_M`]), each one's
-/// state for [`SensorHealth`]. When every reading there fails it (three or
-/// more), the prediction, not the sensors, has gone astray (after a long
-/// outage): all of them are used.
-fn screen<const N: usize>(
-    f: &RangeEkf<N>,
-    ranges: &[f64; N],
-    valid: [bool; N],
-    stuck: &[bool; N],
-    absent: SensorState,
-) -> ([SensorState; N], [bool; N]) {
-    let mut state = [SensorState::Ok; N];
-    let mut used = valid;
-    let outlier = |j: usize| {
-        let y = ranges[j] - (f.position() - f.anchors()[j]).norm();
-        f.row_nis(j, ranges[j]) > OUTLIER_NIS && y.abs() > OUTLIER_FLOOR_M
-    };
-    for j in 0..N {
-        if !valid[j] {
-            state[j] = absent;
-        } else if stuck[j] || outlier(j) {
-            state[j] = SensorState::Rejected;
-            used[j] = false;
-        }
-    }
-    let there = valid.iter().filter(|&&v| v).count();
-    if there >= 3 && !used.iter().any(|&u| u) {
-        for (s, v) in state.iter_mut().zip(valid) {
-            if v {
-                *s = SensorState::Ok;
-            }
-        }
-        return (state, valid);
-    }
-    (state, used)
 }
 
 fn check_measurement(m: &Measurement) -> Result<(), EstimatorError> {

@@ -162,7 +162,7 @@ impl Profile {
     /// whose slope peaks are the previous profile's velocity peaks (1, 3/2,
     /// 15/8, 35/16) and whose curvature peaks its acceleration peaks (the
     /// cubic's ramp has none: its acceleration steps, the jerk is an impulse).
-    pub(crate) fn ramp_peaks(self) -> (f64, f64) {
+    pub fn ramp_peaks(self) -> (f64, f64) {
         match self {
             Profile::Cubic => (1.0, 0.0),
             Profile::Quintic => (Profile::Cubic.peaks().vel, Profile::Cubic.peaks().acc),
