@@ -113,7 +113,10 @@ impl ClosedLoop {
 
     /// One period over a lossy link: with `sensor_lost` the controller gets
     /// no reading this period (it runs on its prediction), with
-    /// `command_lost` the drives keep the last command.
+    /// `command_lost` the drives keep the last command, and the controller
+    /// hears of it as a plant that acknowledges the command it applied
+    /// would tell it ([`Controller::make_up`]: its next command delivers
+    /// the impulse this one owed).
     #[inline]
     pub fn step_over_link(
         &mut self,
@@ -126,7 +129,9 @@ impl ClosedLoop {
             m.valid = crate::sensors::Validity::NONE;
         }
         let out = self.controller.update(&m)?;
-        if !command_lost {
+        if command_lost {
+            self.controller.make_up(&out.forces, &self.plant.applied());
+        } else {
             self.plant.apply(&out.forces);
         }
         self.plant.step();
@@ -542,6 +547,51 @@ mod tests {
             .iter()
             .zip(&d)
             .any(|(x, y)| x.reflector_measured != y.reflector_measured));
+    }
+
+    /// A command lost on the link, the drives holding the one before: the
+    /// controller told of it ([`Controller::make_up`], what
+    /// `step_over_link` does) delivers the missed impulse with its next
+    /// command, so a few periods on the robot moves as in the run without
+    /// the loss; not told, it carries the lost impulse's momentum until the
+    /// feedback has worked it off.
+    #[test]
+    fn a_lost_command_is_made_up_by_the_next() {
+        let c = cfg(Disturbance::Ideal);
+        let run = |lose: Option<u64>, told: bool| {
+            let mut cl = ClosedLoop::new(&c).unwrap();
+            let start = c.start_reflector();
+            let path = Path::rest_to_rest(
+                start,
+                start + Vector3::new(0.2, 0.0, 0.0),
+                1.0,
+                cl.controller.kind().profile(),
+            )
+            .unwrap();
+            cl.controller.start_motion(Box::new(path));
+            // Lose the command of a tick where the forces change fast.
+            for k in 0..105u64 {
+                if Some(k) == lose {
+                    let m = cl.plant.measure();
+                    let out = cl.controller.update(&m).unwrap();
+                    if told {
+                        cl.controller.make_up(&out.forces, &cl.plant.applied());
+                    }
+                    cl.plant.step();
+                } else {
+                    cl.step().unwrap();
+                }
+            }
+            cl.plant.truth().connection_point_velocity
+        };
+        let free = run(None, false);
+        let lost = (run(Some(100), false) - free).norm();
+        let made_up = (run(Some(100), true) - free).norm();
+        assert!(lost > 1e-6, "the loss changed the motion: {lost:e} m/s");
+        assert!(
+            made_up < 0.2 * lost,
+            "made up {made_up:e} m/s vs not {lost:e} m/s"
+        );
     }
 
     #[test]

@@ -102,6 +102,12 @@ impl SimPlant {
         self.robot.command(&f);
     }
 
+    /// The command the drives hold (the last one that reached them, as
+    /// clamped), N.
+    pub fn applied(&self) -> Vector3<f64> {
+        self.robot.commanded()
+    }
+
     /// Advances one control period and samples the sensors at its end.
     pub fn step(&mut self) {
         self.robot.step();
@@ -313,6 +319,11 @@ impl CableRobot {
     /// Holds `forces` as the drives' command over the next period.
     pub fn command(&mut self, forces: &Vector3<f64>) {
         self.winches.command = *forces;
+    }
+
+    /// The command the drives hold, N.
+    pub fn commanded(&self) -> Vector3<f64> {
+        self.winches.command
     }
 
     /// Cable speeds `ℓ̇_i = −u_i · ṙ1` (positive: paying out) and the unit matrix.

@@ -200,6 +200,9 @@ pub struct Controller {
     hold: Vector3<f64>,
     time: f64,
     last_accel: Vector3<f64>,
+    /// Force impulse (N over one period) that commands lost on the link
+    /// owed the drives: added to the next command ([`Controller::make_up`]).
+    owed: Vector3<f64>,
     coulomb: f64,
     static_friction: f64,
     l: f64,
@@ -323,6 +326,7 @@ impl Controller {
             hold: cfg.start_reflector(),
             time: 0.0,
             last_accel: Vector3::zeros(),
+            owed: Vector3::zeros(),
             coulomb: cfg.effective_friction().coulomb_n,
             static_friction: cfg.effective_friction().static_n,
             l: cfg.l,
@@ -554,6 +558,27 @@ impl Controller {
         self.hold = pos;
     }
 
+    /// The drives applied `applied` over the period just ended where the
+    /// last update commanded `intended` (N): its command frame was lost or
+    /// came too late, and they held the one before, as a plant that
+    /// acknowledges the command it applied reports. The next update makes
+    /// up for it: its command carries the impulse the drives missed
+    /// (`intended − applied` for one period, added before the force limits),
+    /// and the estimator predicts the period just ended with the
+    /// acceleration of the forces applied, not of those commanded. Commands
+    /// lost one after another add up.
+    pub fn make_up(&mut self, intended: &Vector3<f64>, applied: &Vector3<f64>) {
+        let missed = intended - applied;
+        self.owed += missed;
+        self.last_accel -= self.law.accel_of(&self.estimator_position(), &missed);
+    }
+
+    fn estimator_position(&self) -> Vector3<f64> {
+        self.estimator
+            .last()
+            .map_or(Vector3::zeros(), |e| e.connection_point)
+    }
+
     /// One control period.
     pub fn update(&mut self, m: &Measurement) -> Result<ControlOutput, ControlError> {
         let dt = self.dt;
@@ -567,7 +592,12 @@ impl Controller {
             self.bump += o.forces - n.forces;
             self.pending_old = None;
         }
-        let (out, axis, d) = self.law.step(&est, &w, &self.bump, dt);
+        let (out, axis, d) = if self.owed == Vector3::zeros() {
+            self.law.step(&est, &w, &self.bump, dt)
+        } else {
+            let offset = self.bump + std::mem::take(&mut self.owed);
+            self.law.step(&est, &w, &offset, dt)
+        };
         self.bump *= (-dt / BUMPLESS_TAU).exp();
         self.last_accel = out.accel;
         self.time += dt;

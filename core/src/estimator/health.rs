@@ -58,27 +58,37 @@ impl SensorHealth {
     };
 }
 
-/// A reading that has not changed by a single bit for this many periods
-/// while its filter sees it move faster than [`STUCK_RATE`] is refused as
-/// stuck (and stays refused until it changes): noisy sensors in motion
-/// never repeat themselves.
+/// A reading that has not changed by a single bit for at least this many
+/// periods, while its filter expects it to have moved by more than
+/// [`STUCK_MOTION_M`] meanwhile, is refused as stuck (and stays refused
+/// until it changes): noisy sensors in motion never repeat themselves.
 pub const STUCK_PERIODS: u32 = 3;
 
-/// The range rate (m/s) above which a repeating reading counts as stuck.
-pub const STUCK_RATE: f64 = 1e-3;
+/// How far (m) a repeating reading's range must have moved by its filter's
+/// rate over the repeats to count as stuck: 2 µm, more than an encoder's
+/// count, so a quantized encoder that legitimately repeats while it creeps
+/// is not refused, yet a cable creeping at 1 mm/s (a move across its
+/// pulley's direction) is caught within three periods. A reading at rest
+/// (the `ideal` profile's exact repeats) never counts.
+pub const STUCK_MOTION_M: f64 = 2e-6;
 
 /// Latches `stuck[j]` for a reading that has repeated itself for
-/// [`STUCK_PERIODS`] while the filter (its prediction for this period) sees
-/// its range change faster than [`STUCK_RATE`]; releases it once the
-/// reading changes.
-pub(super) fn stuck<const N: usize>(f: &RangeEkf<N>, repeats: &[u32; N], stuck: &mut [bool; N]) {
+/// [`STUCK_PERIODS`] or more while the filter (its prediction for this
+/// period) sees its range move by more than [`STUCK_MOTION_M`] over the
+/// repeats; releases it once the reading changes.
+pub(super) fn stuck<const N: usize>(
+    f: &RangeEkf<N>,
+    repeats: &[u32; N],
+    dt: f64,
+    stuck: &mut [bool; N],
+) {
     for j in 0..N {
         if repeats[j] == 0 {
             stuck[j] = false;
         } else if repeats[j] >= STUCK_PERIODS {
             let d = f.position() - f.anchors()[j];
             let rate = d.dot(&f.velocity()) / d.norm();
-            stuck[j] |= rate.abs() > STUCK_RATE;
+            stuck[j] |= rate.abs() * f64::from(repeats[j]) * dt > STUCK_MOTION_M;
         }
     }
 }

@@ -116,7 +116,7 @@ mod range;
 pub use error::EstimatorError;
 use health::{screen, stuck};
 pub use health::{
-    SensorHealth, SensorState, OUTLIER_FLOOR_M, OUTLIER_NIS, STUCK_PERIODS, STUCK_RATE,
+    SensorHealth, SensorState, OUTLIER_FLOOR_M, OUTLIER_NIS, STUCK_MOTION_M, STUCK_PERIODS,
 };
 pub use params::EstimatorParams;
 pub use pendulum::{pendulum_reflector_acceleration, pendulum_state, PendulumState};
@@ -307,8 +307,8 @@ impl StateEstimator {
                 rejoining = self.rejoin(&tracker, &cable, m, dt, &mut offsets, &mut paths);
             }
             let (repeats_c, repeats_t) = self.count_repeats(m);
-            stuck(&cable, &repeats_c, &mut self.stuck_c);
-            stuck(&tracker, &repeats_t, &mut self.stuck_t);
+            stuck(&cable, &repeats_c, dt, &mut self.stuck_c);
+            stuck(&tracker, &repeats_t, dt, &mut self.stuck_t);
             let (cables, used_c) = screen(
                 &cable,
                 &lengths,
