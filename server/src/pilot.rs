@@ -265,6 +265,13 @@ impl Pilot {
         self.controller.carry(kg);
     }
 
+    /// The drives held `held` over the last period where `commanded` was
+    /// sent (N): the next command makes up the missed impulse.
+    pub fn make_up(&mut self, commanded: [f64; 3], held: [f64; 3]) {
+        self.controller
+            .make_up(&Vector3::from(commanded), &Vector3::from(held));
+    }
+
     /// Applies gains designed off the control thread, without a step in the forces.
     pub fn set_gains(&mut self, gains: Gains, design: Design) -> Result<(), GainsError> {
         self.controller.apply_design(gains, design)

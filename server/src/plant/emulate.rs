@@ -214,6 +214,7 @@ impl Emulator {
                     tracker_paths: m.tracker_paths,
                     valid: m.valid,
                     gripper,
+                    applied: if armed { last_seq.unwrap_or(0) } else { 0 },
                 }
                 .encode();
                 let lost = link.loss > 0.0 && rng.random_bool(link.loss);

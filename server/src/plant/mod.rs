@@ -119,6 +119,13 @@ pub trait Plant: Send {
     fn link_stats(&self) -> Option<crate::plant::udp::LinkStats> {
         None
     }
+    /// Found by the last `read`: the drives did not apply a command sent
+    /// (lost or late on the link) and held an older one for a period:
+    /// `(commanded, held)` forces, N. The simulated plant applies every
+    /// command.
+    fn missed_command(&self) -> Option<([f64; 3], [f64; 3])> {
+        None
+    }
     /// Injects a sensor fault starting `fault.start_s` seconds from now
     /// (simulated plant only); returns its start in the plant's time.
     /// Called on an event (`POST /api/sim/faults`), never in a steady tick.

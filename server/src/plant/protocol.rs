@@ -2,11 +2,12 @@
 //! the control server and a plant (the real robot's drive computer, or
 //! `cabletwin emulate`).
 //!
-//! # Wire format, version 3
+//! # Wire format, version 4
 //!
 //! Version 2 added the gripper to version 1's frames (8 bytes at the end of
 //! each); version 3 says in the sensor frame which readings are there (a
-//! byte that was reserved): frames keep their sizes. A frame of another
+//! byte that was reserved); version 4 adds to the sensor frame the command
+//! the drives applied (8 bytes at its end: 96 bytes). A frame of another
 //! version is refused with the version named.
 //!
 //! One frame per UDP datagram. All integers and floats are little-endian;
@@ -16,12 +17,12 @@
 //! | offset | size | field | value |
 //! | --- | --- | --- | --- |
 //! | 0 | 4 | magic | ASCII `CTWN` (`0x43 0x54 0x57 0x4e`) |
-//! | 4 | 1 | version | `3` |
+//! | 4 | 1 | version | `4` |
 //! | 5 | 1 | kind | `1` = sensor frame, `2` = command frame |
 //! | 6 | 2 | reserved | `0` (a receiver ignores it; a sender writes 0) |
 //! | 8 | 8 | sequence | `u64`, incremented by one per frame by its sender |
 //!
-//! **Sensor frame** (`kind = 1`, plant → server, 88 bytes):
+//! **Sensor frame** (`kind = 1`, plant → server, 96 bytes):
 //!
 //! | offset | size | field |
 //! | --- | --- | --- |
@@ -33,9 +34,16 @@
 //! | 85 | 1 | held: index of the payload the gripper holds in the cell's list, `255` none |
 //! | 86 | 1 | valid: bit `i` (0-2) set when encoder `i`'s length is there, bit `3 + j` (3-6) when tracker `j` has its beam; bit 7 `0` |
 //! | 87 | 1 | reserved, `0` |
+//! | 88 | 8 | applied: the sequence number of the command frame whose forces the drives held over the period that ended with these readings (`u64`, 0: none yet) |
 //!
 //! A reading whose bit is clear means nothing (it may hold anything, NaN
 //! included); the server's estimator leaves it out (`no_beam` / `missing`).
+//!
+//! `applied` lets the server tell a command that never acted: when it has
+//! not moved on from the frame before while a newer command had been sent,
+//! the drives held the old forces for a period (the newer one was lost or
+//! came too late), and the server's next command makes up the impulse the
+//! drives missed (`Controller::make_up` in `cabletwin-core`).
 //!
 //! **Command frame** (`kind = 2`, server → plant, 48 bytes):
 //!
@@ -82,11 +90,11 @@ use cabletwin_core::sensors::Validity;
 /// The four magic bytes at the start of every frame.
 pub const MAGIC: [u8; 4] = *b"CTWN";
 /// The protocol version this module speaks.
-pub const VERSION: u8 = 3;
+pub const VERSION: u8 = 4;
 /// Size of the common header.
 pub const HEADER_LEN: usize = 16;
 /// Size of a sensor frame.
-pub const SENSOR_LEN: usize = HEADER_LEN + 8 + 3 * 8 + 4 * 8 + 8;
+pub const SENSOR_LEN: usize = HEADER_LEN + 8 + 3 * 8 + 4 * 8 + 8 + 8;
 /// Size of a command frame.
 pub const COMMAND_LEN: usize = HEADER_LEN + 3 * 8 + 8;
 /// The largest frame of this version (a receive buffer of this size suffices;
@@ -176,6 +184,9 @@ pub struct SensorFrame {
     pub valid: Validity,
     /// The gripper.
     pub gripper: GripperState,
+    /// Sequence number of the command whose forces the drives held over the
+    /// period that ended with these readings (0: none yet).
+    pub applied: u64,
 }
 
 /// The valid byte of a sensor frame.
@@ -316,6 +327,7 @@ impl SensorFrame {
         };
         out[85] = g.held.unwrap_or(NONE);
         out[86] = valid_bits(&self.valid);
+        out[88..96].copy_from_slice(&self.applied.to_le_bytes());
         out
     }
 }
@@ -339,6 +351,12 @@ impl CommandFrame {
         out[45] = g.prefer.unwrap_or(NONE);
         out
     }
+}
+
+fn get_u64(bytes: &[u8], offset: usize) -> u64 {
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&bytes[offset..offset + 8]);
+    u64::from_le_bytes(b)
 }
 
 fn get_u32(bytes: &[u8], offset: usize) -> u32 {
@@ -431,6 +449,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
                     outcome,
                     held: index(bytes[85]),
                 },
+                applied: get_u64(bytes, 88),
             }))
         }
         KIND_COMMAND => {
@@ -497,16 +516,21 @@ mod tests {
                 outcome: GripOutcome::NothingHeld,
                 held: Some(2),
             },
+            applied: 0x1112_1314_1516_1718,
         }
     }
 
     #[test]
     fn sensor_frame_layout_is_little_endian_and_round_trips() {
         let bytes = sensor().encode();
-        assert_eq!(bytes.len(), 88);
+        assert_eq!(bytes.len(), 96);
         assert_eq!(&bytes[0..4], b"CTWN");
-        assert_eq!(bytes[4], 3);
+        assert_eq!(bytes[4], 4);
         assert_eq!(&bytes[80..88], &[0x0d, 0x0c, 0x0b, 0x0a, 3, 2, 0x7f, 0]);
+        assert_eq!(
+            &bytes[88..96],
+            &[0x18, 0x17, 0x16, 0x15, 0x14, 0x13, 0x12, 0x11]
+        );
         assert_eq!(bytes[5], 1);
         assert_eq!(&bytes[8..16], &[8, 7, 6, 5, 4, 3, 2, 1]);
         // 1.5 = 0x3FF8_0000_0000_0000
@@ -541,7 +565,7 @@ mod tests {
         let mut b = good;
         b[0] = b'X';
         assert!(matches!(decode(&b), Err(DecodeError::BadMagic { .. })));
-        for old in [1, 2] {
+        for old in [1, 2, 3] {
             let mut b = good;
             b[4] = old;
             assert_eq!(
@@ -571,11 +595,11 @@ mod tests {
         b[5] = 9;
         assert_eq!(decode(&b), Err(DecodeError::UnknownKind { found: 9 }));
         assert_eq!(
-            decode(&good[..87]),
+            decode(&good[..95]),
             Err(DecodeError::WrongLength {
                 kind: "sensor",
-                len: 87,
-                expected: 88
+                len: 95,
+                expected: 96
             })
         );
         let mut f = sensor();
@@ -661,7 +685,7 @@ mod tests {
         fn finite_sensor_frames_round_trip(seq in any::<u64>(), t in -1e9f64..1e9,
             l in proptest::array::uniform3(-1e3f64..1e3), d in proptest::array::uniform4(-1e3f64..1e3)) {
             let gripper = GripperState { ack: seq as u32, outcome: GripOutcome::AlreadyHolding, held: (seq % 3 == 0).then_some((seq % 200) as u8) };
-            let f = SensorFrame { sequence: seq, timestamp: t, cable_lengths: l, tracker_paths: d, valid: Validity::ALL, gripper };
+            let f = SensorFrame { sequence: seq, timestamp: t, cable_lengths: l, tracker_paths: d, valid: Validity::ALL, gripper, applied: seq ^ 5 };
             prop_assert_eq!(decode(&f.encode()), Ok(Frame::Sensor(f)));
         }
 

@@ -9,7 +9,10 @@
 //! valid frame), then [`PlantError::Silent`] and the state `Fault`. Invalid
 //! datagrams are counted and otherwise ignored (they do not feed the
 //! watchdog). `write` sends one command frame per period; the first one is
-//! also the plant's "hello".
+//! also the plant's "hello". The last few commands sent are kept by sequence
+//! number: a sensor frame whose `applied` command has not moved on from the
+//! frame before, while a newer one was sent, tells that the drives held the
+//! old forces for a period ([`Plant::missed_command`]).
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
@@ -36,6 +39,9 @@ pub struct LinkStats {
     pub periods_without_frame: u64,
     /// Command frames sent.
     pub commands_sent: u64,
+    /// Periods the drives held an older command than the newest sent (the
+    /// newer one lost or late; its impulse made up by the next command).
+    pub commands_missed: u64,
     /// Send errors (e.g. nobody listening).
     pub send_errors: u64,
 }
@@ -56,9 +62,17 @@ pub struct UdpPlant {
     request: GripRequest,
     /// What the gripper held when the standing request was made.
     held_at_request: Option<u8>,
+    /// The last [`SENT_KEPT`] commands sent, by sequence number modulo it.
+    sent: [(u64, [f64; 3]); SENT_KEPT],
+    /// A command the drives did not apply, found by the last `read`: what
+    /// was commanded and what they held instead.
+    missed: Option<([f64; 3], [f64; 3])>,
     /// Link counters.
     pub stats: LinkStats,
 }
+
+/// Commands kept for [`Plant::missed_command`].
+pub const SENT_KEPT: usize = 16;
 
 impl UdpPlant {
     /// Binds an ephemeral local port and connects it to the plant at `peer`,
@@ -88,6 +102,8 @@ impl UdpPlant {
             masses,
             request: GripRequest::default(),
             held_at_request: None,
+            sent: [(0, [0.0; 3]); SENT_KEPT],
+            missed: None,
             stats: LinkStats::default(),
         })
     }
@@ -107,6 +123,15 @@ impl UdpPlant {
                             if let Some(last) = self.last_seq.filter(|&l| f.sequence > l) {
                                 self.stats.frames_missed += f.sequence - last - 1;
                             }
+                            // The frame right after the last one: did the
+                            // drives move on to the next command?
+                            let next = self.last.filter(|_| {
+                                self.last_seq.is_some()
+                                    && self.last_seq == f.sequence.checked_sub(1)
+                            });
+                            if let Some(before) = next {
+                                self.missed = self.held_over(before.applied, f.applied);
+                            }
                             self.last_seq = Some(f.sequence);
                             self.last = Some(f);
                             self.stats.frames_ok += 1;
@@ -124,6 +149,24 @@ impl UdpPlant {
             }
         }
         fresh
+    }
+}
+
+impl UdpPlant {
+    /// The drives applied command `now` over the last period, `before` over
+    /// the one before: the same one while a newer one had been sent means
+    /// that newer one (commanded) did not act and `before`'s forces held.
+    fn held_over(&mut self, before: u64, now: u64) -> Option<([f64; 3], [f64; 3])> {
+        if now == 0 || now != before || self.tx_seq <= now {
+            return None;
+        }
+        let kept = |seq: u64| {
+            let (s, f) = self.sent[(seq % SENT_KEPT as u64) as usize];
+            (s == seq).then_some(f)
+        };
+        let (intended, applied) = (kept(now + 1)?, kept(now)?);
+        self.stats.commands_missed += 1;
+        Some((intended, applied))
     }
 }
 
@@ -165,6 +208,7 @@ impl Plant for UdpPlant {
     }
 
     fn read(&mut self) -> Result<Measurement, PlantError> {
+        self.missed = None;
         let fresh = self.drain();
         if fresh {
             self.periods_silent = 0;
@@ -211,6 +255,7 @@ impl Plant for UdpPlant {
             return;
         }
         self.tx_seq += 1;
+        self.sent[(self.tx_seq % SENT_KEPT as u64) as usize] = (self.tx_seq, forces);
         let frame = CommandFrame {
             sequence: self.tx_seq,
             forces,
@@ -221,6 +266,10 @@ impl Plant for UdpPlant {
             Ok(_) => self.stats.commands_sent += 1,
             Err(_) => self.stats.send_errors += 1,
         }
+    }
+
+    fn missed_command(&self) -> Option<([f64; 3], [f64; 3])> {
+        self.missed
     }
 
     fn answering(&self) -> bool {
@@ -298,6 +347,10 @@ mod tests {
     use crate::plant::protocol::GripOutcome;
 
     fn frame(seq: u64, l0: f64) -> [u8; protocol::SENSOR_LEN] {
+        applying(seq, l0, 0)
+    }
+
+    fn applying(seq: u64, l0: f64, applied: u64) -> [u8; protocol::SENSOR_LEN] {
         SensorFrame {
             sequence: seq,
             timestamp: seq as f64 * 1e-3,
@@ -305,8 +358,45 @@ mod tests {
             tracker_paths: [2.0, 2.1, 2.2, 2.3],
             valid: cabletwin_core::sensors::Validity::ALL,
             gripper: protocol::GripperState::default(),
+            applied,
         }
         .encode()
+    }
+
+    /// The drives acknowledge the command they applied: while they keep
+    /// moving on one command a period nothing is missed; a period on the
+    /// same command while a newer one was sent reports that newer one's
+    /// forces and the held ones, once.
+    #[test]
+    fn a_command_the_drives_did_not_apply_is_reported() {
+        let (fake, mut p) = pair(10_000);
+        let force = |k: u64| [k as f64, 2.0 * k as f64, 3.0];
+        let mut buf = [0u8; 64];
+        let mut from = None;
+        let mut reads = Vec::new();
+        // Commands 1..=6 sent; the drives apply 1, 2, 3, 3 (4 lost), 5, 6.
+        for (k, applied) in [(1u64, 1u64), (2, 2), (3, 3), (4, 3), (5, 5), (6, 6)] {
+            p.write(force(k));
+            let (_, f) = fake.recv_from(&mut buf).unwrap();
+            from = Some(f);
+            fake.send_to(&applying(k, 1.0, applied), f).unwrap();
+            read_until_fresh(&mut p).unwrap();
+            reads.push(p.missed_command());
+        }
+        assert_eq!(reads[..3], [None, None, None]);
+        assert_eq!(reads[3], Some((force(4), force(3))), "4 lost, 3 held");
+        assert_eq!(reads[4..], [None, None]);
+        assert_eq!(p.stats.commands_missed, 1);
+        // A sensor frame lost in between hides what the drives did then:
+        // nothing is reported from a gap.
+        p.write(force(7));
+        fake.recv_from(&mut buf).unwrap();
+        fake.send_to(&applying(8, 1.0, 6), from.unwrap()).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert_eq!(p.missed_command(), None);
+        // And none from a period without a new frame.
+        assert_eq!(p.read().map(|m| m.valid.all()), Ok(false));
+        assert_eq!(p.missed_command(), None);
     }
 
     /// A fake plant socket and a UdpPlant connected to it. Reads happen after
@@ -346,6 +436,7 @@ mod tests {
                 tracker_paths: [2.0, 2.1, 2.2, 2.3],
                 valid: cabletwin_core::sensors::Validity::ALL,
                 gripper: protocol::GripperState { ack, outcome, held },
+                applied: 0,
             }
             .encode()
         };

@@ -404,6 +404,9 @@ impl ControlLoop {
             Ok(m) => {
                 self.lengths = m.cable_lengths.into();
                 self.last_measurement = Some(m);
+                if let (None, Some((commanded, held))) = (self.fault, self.plant.missed_command()) {
+                    self.pilot.make_up(commanded, held);
+                }
                 if self.fault.is_none() {
                     match self.pilot.tick(&m) {
                         Ok(Some(out)) if out.forces.iter().all(|f| f.is_finite()) => {
