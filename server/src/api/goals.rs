@@ -23,7 +23,7 @@ use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
 use crate::goals::keeper::{CancelError, GoalCommand, NewGoal, SubmitError};
-use crate::goals::{GoalRequest, GoalStatus, GoalView};
+use crate::goals::{GoalRequest, GoalView};
 use crate::pilot::Reference as _;
 use crate::pilot::{plan, profile_of, GoalError, Leg};
 use crate::runtime::rerun_log::RerunMsg;
@@ -97,29 +97,7 @@ pub async fn create_goal(
             "`waypoints` is empty",
         ));
     }
-    let end = stages.last().map_or(Vector3::from(start), |s| s.path.end());
-    let view = GoalView {
-        id: 0,
-        status: GoalStatus::Queued,
-        target: legs.last().map(|w| w.target).unwrap_or_default(),
-        frame,
-        waypoints: legs.clone(),
-        planned_duration: stages.iter().map(|s| s.path.duration()).sum(),
-        tolerance: settle.position_m,
-        swing_tolerance: settle.swing_rad,
-        created: snap.time,
-        started: None,
-        finished: None,
-        final_error: None,
-        reason: None,
-        placements: Vec::new(),
-        end: end.into(),
-        actions: stages
-            .iter()
-            .filter_map(|s| s.action.map(|a| (a, s.path.end().into())))
-            .collect(),
-        actions_done: 0,
-    };
+    let view = GoalView::planned(legs, frame, &settle, snap.time, &stages);
     let points: Option<Vec<[f64; 3]>> = app.inner.rerun.as_ref().map(|_| {
         stages
             .iter()
@@ -273,9 +251,9 @@ pub async fn create_once(
     Ok((status, view))
 }
 
-/// All goals, newest last.
+/// The goals in the book (the last 1,000; open ones are never dropped), newest last.
 #[utoipa::path(get, path = "/api/goals", tag = "goals",
-    responses((status = 200, description = "all goals, newest last", body = Vec<GoalView>)))]
+    responses((status = 200, description = "the last 1,000 goals (open ones never dropped), newest last", body = Vec<GoalView>)))]
 pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<GoalView>>, ApiError> {
     Ok(Json(app.inner.goals.lock().map_err(|_| poisoned())?.all()))
 }

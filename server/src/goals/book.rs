@@ -204,26 +204,10 @@ mod tests {
     use super::*;
     use crate::pilot::Frame;
 
-    pub(crate) fn goal() -> GoalView {
-        GoalView {
-            id: 0,
-            status: GoalStatus::Queued,
-            target: [0.1, 0.0, 0.7],
-            frame: Frame::Reflector,
-            waypoints: vec![],
-            planned_duration: 1.0,
-            tolerance: 1e-4,
-            swing_tolerance: 2e-4,
-            created: 0.0,
-            started: None,
-            finished: None,
-            final_error: None,
-            reason: None,
-            placements: vec![],
-            end: [0.1, 0.0, 0.7],
-            actions: vec![],
-            actions_done: 0,
-        }
+    fn goal() -> GoalView {
+        let mut g = GoalView::planned(vec![], Frame::Reflector, &Default::default(), 0.0, &[]);
+        g.end = [0.1, 0.0, 0.7];
+        g
     }
 
     #[test]

@@ -195,6 +195,11 @@ impl GoalKeeper {
         r
     }
 
+    /// Ends a goal that never ran, or was cut short, as `aborted`.
+    fn abort(&self, id: u64, time: f64, reason: &str) {
+        self.book(|b| b.finish(id, GoalStatus::Aborted, time, None, Some(reason)));
+    }
+
     fn entry(&self, id: u64) -> Option<GoalView> {
         self.parts.book.lock().ok()?.get(id).cloned()
     }
@@ -313,11 +318,9 @@ impl GoalKeeper {
                     .into_iter()
                     .chain(self.queue.drain(..).map(|q| q.id))
                     .collect();
-                self.book(|b| {
-                    for id in aborted {
-                        b.finish(id, GoalStatus::Aborted, time, None, Some("fault"));
-                    }
-                });
+                for id in aborted {
+                    self.abort(id, time, "fault");
+                }
             }
             LoopEvent::Recovered { .. } => self.fault = false,
         }
@@ -385,15 +388,7 @@ impl GoalKeeper {
                 ) {
                     Ok(path) => first.path = path,
                     Err(_) => {
-                        self.book(|b| {
-                            b.finish(
-                                q.id,
-                                GoalStatus::Aborted,
-                                now,
-                                None,
-                                Some("infeasible from where the previous goal ended"),
-                            )
-                        });
+                        self.abort(q.id, now, "infeasible from where the previous goal ended");
                         continue;
                     }
                 }
@@ -403,15 +398,7 @@ impl GoalKeeper {
             };
             let m = motion(q.id, 0, first, q.settle, q.stages.is_empty());
             if self.parts.to_loop.try_send(m).is_err() {
-                self.book(|b| {
-                    b.finish(
-                        q.id,
-                        GoalStatus::Aborted,
-                        now,
-                        None,
-                        Some("the control loop is busy"),
-                    )
-                });
+                self.abort(q.id, now, "the control loop is busy");
                 continue;
             }
             self.book(|b| b.activate(q.id, now));
@@ -514,29 +501,8 @@ mod tests {
                 &layout,
             )
             .expect("plan");
-            let end = stages.last().unwrap().path.end();
-            let view = GoalView {
-                id: 0,
-                status: GoalStatus::Queued,
-                target: targets.last().unwrap().0,
-                frame: Frame::Reflector,
-                waypoints: vec![],
-                planned_duration: 1.0,
-                tolerance: 1e-4,
-                swing_tolerance: 2e-4,
-                created: 0.0,
-                started: None,
-                finished: None,
-                final_error: None,
-                reason: None,
-                placements: vec![],
-                end: end.into(),
-                actions: stages
-                    .iter()
-                    .filter_map(|s| s.action.map(|a| (a, s.path.end().into())))
-                    .collect(),
-                actions_done: 0,
-            };
+            let view =
+                GoalView::planned(vec![], Frame::Reflector, &Settle::default(), 0.0, &stages);
             NewGoal {
                 view,
                 stages,
@@ -578,6 +544,19 @@ mod tests {
                 Ok(_) => panic!("expected a motion"),
                 Err(_) => panic!("nothing sent to the loop"),
             }
+        }
+
+        /// Goal 1 from the start to `a`, running, and goal 2 back,
+        /// queued: goal 1's motion, the start and `a`.
+        fn there_and_back(&mut self) -> (Box<Motion>, Vector3<f64>, [f64; 3]) {
+            let start = self.cfg.start_reflector();
+            let a = [0.1, 0.0, 0.7];
+            let g1 = self.goal(start, &[(a, None)]);
+            let g2 = self.goal(Vector3::from(a), &[(start.into(), None)]);
+            self.submit(g1).unwrap();
+            let m = self.follow();
+            self.submit(g2).unwrap();
+            (m, start, a)
         }
 
         fn status(&self, id: u64) -> GoalView {
@@ -688,13 +667,7 @@ mod tests {
     #[test]
     fn a_fault_aborts_every_open_goal_and_refuses_new_ones_until_recovered() {
         let mut r = rig();
-        let start = r.cfg.start_reflector();
-        let a = [0.1, 0.0, 0.7];
-        let g1 = r.goal(start, &[(a, None)]);
-        let g2 = r.goal(Vector3::from(a), &[(start.into(), None)]);
-        r.submit(g1).unwrap();
-        let m = r.follow();
-        r.submit(g2).unwrap();
+        let (m, start, a) = r.there_and_back();
         r.report(LoopEvent::Fault { time: 0.4 });
         for id in [1, 2] {
             let g = r.status(id);
@@ -717,13 +690,7 @@ mod tests {
     #[test]
     fn stop_cancels_the_queue_and_halts_the_loop() {
         let mut r = rig();
-        let start = r.cfg.start_reflector();
-        let a = [0.1, 0.0, 0.7];
-        let g1 = r.goal(start, &[(a, None)]);
-        let g2 = r.goal(Vector3::from(a), &[(start.into(), None)]);
-        r.submit(g1).unwrap();
-        let m = r.follow();
-        r.submit(g2).unwrap();
+        let (m, _, _) = r.there_and_back();
         let (tx, mut rx) = oneshot::channel();
         r.commands.send(GoalCommand::Stop(tx)).unwrap();
         assert!(r.keeper.poll());

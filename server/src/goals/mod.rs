@@ -17,7 +17,8 @@ pub use book::{Cell, GoalBook, BOOK_CAPACITY};
 
 use serde::{Deserialize, Serialize};
 
-use crate::pilot::{Action, Frame, Settle};
+use crate::pilot::Reference as _;
+use crate::pilot::{Action, Frame, Settle, Stage};
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.
@@ -232,6 +233,43 @@ pub struct GoalView {
     /// How many of them are done.
     #[serde(skip)]
     pub actions_done: usize,
+}
+
+impl GoalView {
+    /// A goal's entry before it is queued (id 0, `queued`: the goals
+    /// thread numbers it): the legs as submitted, in `frame`, to settle by
+    /// `settle`, submitted at simulated time `created`, planned as `stages`
+    /// (from where the goal starts).
+    pub fn planned(
+        waypoints: Vec<Waypoint>,
+        frame: Frame,
+        settle: &Settle,
+        created: f64,
+        stages: &[Stage],
+    ) -> Self {
+        Self {
+            id: 0,
+            status: GoalStatus::Queued,
+            target: waypoints.last().map(|w| w.target).unwrap_or_default(),
+            frame,
+            waypoints,
+            planned_duration: stages.iter().map(|s| s.path.duration()).sum(),
+            tolerance: settle.position_m,
+            swing_tolerance: settle.swing_rad,
+            created,
+            started: None,
+            finished: None,
+            final_error: None,
+            reason: None,
+            placements: Vec::new(),
+            end: stages.last().map_or([0.0; 3], |s| s.path.end().into()),
+            actions: stages
+                .iter()
+                .filter_map(|s| s.action.map(|a| (a, s.path.end().into())))
+                .collect(),
+            actions_done: 0,
+        }
+    }
 }
 
 /// A payload set down by a goal.
