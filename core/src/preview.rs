@@ -274,7 +274,7 @@ pub fn preview(
     let truth = plant.truth();
     controller.start_at(truth.connection_point, start.reference);
     controller.carry(start.layout.carried_mass());
-    let mut cl = ClosedLoop { plant, controller };
+    let mut cl = ClosedLoop::from_parts(plant, controller);
     let planned: f64 = stages.iter().map(|s| s.path.duration()).sum();
     GoalRecorder::new(truth.time, cfg.dt(), planned).run(&mut cl, cfg, stages, settle)
 }

@@ -53,6 +53,26 @@ pub struct ClosedLoop {
     pub plant: SimPlant,
     /// The controller.
     pub controller: Controller,
+    /// What the drives' acknowledgements over a lossy link tell
+    /// ([`ClosedLoop::step_over_link`]).
+    acks: Acks,
+}
+
+/// Commands lost on the link as the controller learns of them from the
+/// plant's acknowledgement of the command it applied: the drives held the
+/// one before for a period each (the acknowledged number stays), then a
+/// command after them acted (it jumps over them); only when every sensor
+/// frame from the one before the first loss to the jump arrived (a lost
+/// one hides what the drives did). What the server's UDP adapter sees,
+/// modelled.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Acks {
+    /// The impulse the commands lost since the last one applied owed (N).
+    missed: Vector3<f64>,
+    /// A command after lost ones acted: the next sensor frame shows it.
+    shows: bool,
+    /// No sensor frame lost since the one before the first loss.
+    clean: bool,
 }
 
 /// One period of a closed-loop run.
@@ -85,17 +105,20 @@ fn arr(v: &Vector3<f64>) -> [f64; 3] {
 impl ClosedLoop {
     /// The built-in controller of `cfg` on the simulated robot of `cfg`.
     pub fn new(cfg: &Config) -> Result<Self, ScenarioError> {
-        Ok(Self {
-            plant: SimPlant::new(cfg),
-            controller: Controller::new(cfg)?,
-        })
+        Ok(Self::from_parts(SimPlant::new(cfg), Controller::new(cfg)?))
     }
 
     /// A given controller on the simulated robot of `cfg`.
     pub fn with_controller(cfg: &Config, controller: Controller) -> Self {
+        Self::from_parts(SimPlant::new(cfg), controller)
+    }
+
+    /// A given plant and controller.
+    pub fn from_parts(plant: SimPlant, controller: Controller) -> Self {
         Self {
-            plant: SimPlant::new(cfg),
+            plant,
             controller,
+            acks: Acks::default(),
         }
     }
 
@@ -113,10 +136,11 @@ impl ClosedLoop {
 
     /// One period over a lossy link: with `sensor_lost` the controller gets
     /// no reading this period (it runs on its prediction), with
-    /// `command_lost` the drives keep the last command, and the controller
-    /// hears of it as a plant that acknowledges the command it applied
-    /// would tell it ([`Controller::make_up`]: its next command delivers
-    /// the impulse this one owed).
+    /// `command_lost` the drives keep the last command. The controller hears
+    /// of lost commands as from a plant that acknowledges the command it
+    /// applied (two periods later, from sensor frames in a row) and makes
+    /// up the impulse they owed with its next command
+    /// ([`Controller::make_up`]).
     #[inline]
     pub fn step_over_link(
         &mut self,
@@ -128,10 +152,24 @@ impl ClosedLoop {
         if sensor_lost {
             m.valid = crate::sensors::Validity::NONE;
         }
+        let acks = &mut self.acks;
+        acks.clean &= !sensor_lost;
+        if acks.shows {
+            if acks.clean {
+                self.controller.make_up(&acks.missed);
+            }
+            acks.missed = Vector3::zeros();
+            acks.shows = false;
+        }
         let out = self.controller.update(&m)?;
+        let acks = &mut self.acks;
         if command_lost {
-            self.controller.make_up(&out.forces, &self.plant.applied());
+            if acks.missed == Vector3::zeros() {
+                acks.clean = !sensor_lost;
+            }
+            acks.missed += out.forces - self.plant.applied();
         } else {
+            acks.shows = acks.missed != Vector3::zeros();
             self.plant.apply(&out.forces);
         }
         self.plant.step();
@@ -575,7 +613,7 @@ mod tests {
                     let m = cl.plant.measure();
                     let out = cl.controller.update(&m).unwrap();
                     if told {
-                        cl.controller.make_up(&out.forces, &cl.plant.applied());
+                        cl.controller.make_up(&(out.forces - cl.plant.applied()));
                     }
                     cl.plant.step();
                 } else {

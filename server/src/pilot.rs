@@ -265,11 +265,10 @@ impl Pilot {
         self.controller.carry(kg);
     }
 
-    /// The drives held `held` over the last period where `commanded` was
-    /// sent (N): the next command makes up the missed impulse.
-    pub fn make_up(&mut self, commanded: [f64; 3], held: [f64; 3]) {
-        self.controller
-            .make_up(&Vector3::from(commanded), &Vector3::from(held));
+    /// Commands that never acted owed the drives `missed` (N, summed over
+    /// their periods): the next command carries it.
+    pub fn make_up(&mut self, missed: [f64; 3]) {
+        self.controller.make_up(&Vector3::from(missed));
     }
 
     /// Applies gains designed off the control thread, without a step in the forces.

@@ -146,12 +146,6 @@ impl Law {
         }
         (out, axis, d)
     }
-
-    /// The change of the connection point's acceleration (m/s²) that a
-    /// change `df` of the cable forces at `at` makes: `U(x) df / m` (eq. 31).
-    pub(super) fn accel_of(&self, at: &Vector3<f64>, df: &Vector3<f64>) -> Vector3<f64> {
-        self.geometry.unit_matrix(at) * df / self.position.mass
-    }
 }
 
 impl Law {

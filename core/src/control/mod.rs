@@ -558,25 +558,15 @@ impl Controller {
         self.hold = pos;
     }
 
-    /// The drives applied `applied` over the period just ended where the
-    /// last update commanded `intended` (N): its command frame was lost or
-    /// came too late, and they held the one before, as a plant that
-    /// acknowledges the command it applied reports. The next update makes
-    /// up for it: its command carries the impulse the drives missed
-    /// (`intended − applied` for one period, added before the force limits),
-    /// and the estimator predicts the period just ended with the
-    /// acceleration of the forces applied, not of those commanded. Commands
-    /// lost one after another add up.
-    pub fn make_up(&mut self, intended: &Vector3<f64>, applied: &Vector3<f64>) {
-        let missed = intended - applied;
+    /// Commands that never acted (lost on the link, or overtaken by a
+    /// newer one) left the drives holding an older one for a period each,
+    /// as a plant that acknowledges the command it applied reports:
+    /// `missed` is what they owed, the forces of those commands less the
+    /// ones held, summed over their periods (N). The next update's command
+    /// carries it (added before the force limits), so the impulse arrives
+    /// late instead of never. Reports add up until then.
+    pub fn make_up(&mut self, missed: &Vector3<f64>) {
         self.owed += missed;
-        self.last_accel -= self.law.accel_of(&self.estimator_position(), &missed);
-    }
-
-    fn estimator_position(&self) -> Vector3<f64> {
-        self.estimator
-            .last()
-            .map_or(Vector3::zeros(), |e| e.connection_point)
     }
 
     /// One control period.

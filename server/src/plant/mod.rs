@@ -119,11 +119,12 @@ pub trait Plant: Send {
     fn link_stats(&self) -> Option<crate::plant::udp::LinkStats> {
         None
     }
-    /// Found by the last `read`: the drives did not apply a command sent
-    /// (lost or late on the link) and held an older one for a period:
-    /// `(commanded, held)` forces, N. The simulated plant applies every
-    /// command.
-    fn missed_command(&self) -> Option<([f64; 3], [f64; 3])> {
+    /// Found by the last `read`: commands sent that never acted (lost, or
+    /// overtaken by a newer one on the link), the drives holding an older
+    /// one meanwhile: the forces they owed, those commands' less the held
+    /// one's, summed over their periods (N). The simulated plant applies
+    /// every command.
+    fn missed_command(&self) -> Option<[f64; 3]> {
         None
     }
     /// Injects a sensor fault starting `fault.start_s` seconds from now

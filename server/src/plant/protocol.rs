@@ -39,11 +39,11 @@
 //! A reading whose bit is clear means nothing (it may hold anything, NaN
 //! included); the server's estimator leaves it out (`no_beam` / `missing`).
 //!
-//! `applied` lets the server tell a command that never acted: when it has
-//! not moved on from the frame before while a newer command had been sent,
-//! the drives held the old forces for a period (the newer one was lost or
-//! came too late), and the server's next command makes up the impulse the
-//! drives missed (`Controller::make_up` in `cabletwin-core`).
+//! `applied` lets the server tell a command that never acted: the drives
+//! held the one before for a period (it stays) and then jumped past it;
+//! the server's next command makes up the impulse the drives missed
+//! (`Controller::make_up` in `cabletwin-core`, the rule in
+//! [`crate::plant::udp`]).
 //!
 //! **Command frame** (`kind = 2`, server → plant, 48 bytes):
 //!

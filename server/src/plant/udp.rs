@@ -10,9 +10,13 @@
 //! datagrams are counted and otherwise ignored (they do not feed the
 //! watchdog). `write` sends one command frame per period; the first one is
 //! also the plant's "hello". The last few commands sent are kept by sequence
-//! number: a sensor frame whose `applied` command has not moved on from the
-//! frame before, while a newer one was sent, tells that the drives held the
-//! old forces for a period ([`Plant::missed_command`]).
+//! number: when sensor frames in a row show the drives holding one command
+//! (`applied` stays) while newer ones were sent, and then jumping over
+//! those, the ones jumped over never acted, one for each period held
+//! ([`Plant::missed_command`]). A command that only came late (held one
+//! period, then applied) acted, and one jumped over without a held period
+//! (the plant ran fewer periods than the server) had no period of its own:
+//! neither is reported.
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
@@ -39,8 +43,9 @@ pub struct LinkStats {
     pub periods_without_frame: u64,
     /// Command frames sent.
     pub commands_sent: u64,
-    /// Periods the drives held an older command than the newest sent (the
-    /// newer one lost or late; its impulse made up by the next command).
+    /// Commands that never acted (lost, or overtaken by a newer one): the
+    /// drives held an older one meanwhile; the next command made up the
+    /// impulse.
     pub commands_missed: u64,
     /// Send errors (e.g. nobody listening).
     pub send_errors: u64,
@@ -64,9 +69,11 @@ pub struct UdpPlant {
     held_at_request: Option<u8>,
     /// The last [`SENT_KEPT`] commands sent, by sequence number modulo it.
     sent: [(u64, [f64; 3]); SENT_KEPT],
-    /// A command the drives did not apply, found by the last `read`: what
-    /// was commanded and what they held instead.
-    missed: Option<([f64; 3], [f64; 3])>,
+    /// What commands that never acted owed, found by the last `read`.
+    missed: Option<[f64; 3]>,
+    /// Sensor frames in a row, up to the last, in which the drives held the
+    /// same command while a newer one had been sent.
+    held_periods: u64,
     /// Link counters.
     pub stats: LinkStats,
 }
@@ -104,6 +111,7 @@ impl UdpPlant {
             held_at_request: None,
             sent: [(0, [0.0; 3]); SENT_KEPT],
             missed: None,
+            held_periods: 0,
             stats: LinkStats::default(),
         })
     }
@@ -129,8 +137,11 @@ impl UdpPlant {
                                 self.last_seq.is_some()
                                     && self.last_seq == f.sequence.checked_sub(1)
                             });
-                            if let Some(before) = next {
-                                self.missed = self.held_over(before.applied, f.applied);
+                            match next {
+                                Some(before) => {
+                                    self.missed = self.held_over(before.applied, f.applied);
+                                }
+                                None => self.held_periods = 0,
                             }
                             self.last_seq = Some(f.sequence);
                             self.last = Some(f);
@@ -154,19 +165,36 @@ impl UdpPlant {
 
 impl UdpPlant {
     /// The drives applied command `now` over the last period, `before` over
-    /// the one before: the same one while a newer one had been sent means
-    /// that newer one (commanded) did not act and `before`'s forces held.
-    fn held_over(&mut self, before: u64, now: u64) -> Option<([f64; 3], [f64; 3])> {
-        if now == 0 || now != before || self.tx_seq <= now {
+    /// the one before. The same while a newer one was sent: one more period
+    /// held. A jump after periods held: the commands jumped over never
+    /// acted, the first of them one for each period held, the drives on
+    /// `before`'s forces meanwhile. What they owed.
+    fn held_over(&mut self, before: u64, now: u64) -> Option<[f64; 3]> {
+        if before == 0 || now < before {
+            self.held_periods = 0;
+            return None;
+        }
+        if now == before {
+            if self.tx_seq > now {
+                self.held_periods += 1;
+            }
+            return None;
+        }
+        let lost = (now - before - 1).min(std::mem::take(&mut self.held_periods));
+        if lost == 0 || lost >= SENT_KEPT as u64 {
             return None;
         }
         let kept = |seq: u64| {
             let (s, f) = self.sent[(seq % SENT_KEPT as u64) as usize];
-            (s == seq).then_some(f)
+            (s == seq).then_some(Vector3::from(f))
         };
-        let (intended, applied) = (kept(now + 1)?, kept(now)?);
-        self.stats.commands_missed += 1;
-        Some((intended, applied))
+        let held = kept(before)?;
+        let mut owed = Vector3::zeros();
+        for seq in before + 1..=before + lost {
+            owed += kept(seq)? - held;
+        }
+        self.stats.commands_missed += lost;
+        Some(owed.into())
     }
 }
 
@@ -268,7 +296,7 @@ impl Plant for UdpPlant {
         }
     }
 
-    fn missed_command(&self) -> Option<([f64; 3], [f64; 3])> {
+    fn missed_command(&self) -> Option<[f64; 3]> {
         self.missed
     }
 
@@ -363,10 +391,13 @@ mod tests {
         .encode()
     }
 
-    /// The drives acknowledge the command they applied: while they keep
-    /// moving on one command a period nothing is missed; a period on the
-    /// same command while a newer one was sent reports that newer one's
-    /// forces and the held ones, once.
+    /// The drives acknowledge the command they applied: while they move on
+    /// one command a period nothing is missed; commands they jump over
+    /// after holding the one before never acted, and what they owed
+    /// against the one held is reported, once; a command that came late
+    /// (held one period, then applied) acted, and one jumped over without a
+    /// period held (the plant ran fewer periods) had none of its own:
+    /// neither is reported.
     #[test]
     fn a_command_the_drives_did_not_apply_is_reported() {
         let (fake, mut p) = pair(10_000);
@@ -374,8 +405,11 @@ mod tests {
         let mut buf = [0u8; 64];
         let mut from = None;
         let mut reads = Vec::new();
-        // Commands 1..=6 sent; the drives apply 1, 2, 3, 3 (4 lost), 5, 6.
-        for (k, applied) in [(1u64, 1u64), (2, 2), (3, 3), (4, 3), (5, 5), (6, 6)] {
+        // Command k sent in period k; the drives apply 1, 2, 3, 3 (4 lost),
+        // 5, 5, 5 (6 and 7 lost), 8, 8, 9 (9 late, applied), 11 (10
+        // overtaken without a period of its own).
+        let applied = [1u64, 2, 3, 3, 5, 5, 5, 8, 8, 9, 11];
+        for (k, applied) in (1u64..).zip(applied) {
             p.write(force(k));
             let (_, f) = fake.recv_from(&mut buf).unwrap();
             from = Some(f);
@@ -383,15 +417,22 @@ mod tests {
             read_until_fresh(&mut p).unwrap();
             reads.push(p.missed_command());
         }
-        assert_eq!(reads[..3], [None, None, None]);
-        assert_eq!(reads[3], Some((force(4), force(3))), "4 lost, 3 held");
-        assert_eq!(reads[4..], [None, None]);
-        assert_eq!(p.stats.commands_missed, 1);
+        let owed = |ks: &[u64], held: u64| {
+            Some(ks.iter().fold([0.0; 3], |o, &k| {
+                [0, 1, 2].map(|i| o[i] + force(k)[i] - force(held)[i])
+            }))
+        };
+        assert_eq!(reads[..4], [None, None, None, None]);
+        assert_eq!(reads[4], owed(&[4], 3), "4 lost, 3 held");
+        assert_eq!(reads[5..7], [None, None]);
+        assert_eq!(reads[7], owed(&[6, 7], 5), "6 and 7 lost, 5 held");
+        assert_eq!(reads[8..], [None, None, None], "9 late, 10 overtaken");
+        assert_eq!(p.stats.commands_missed, 3);
         // A sensor frame lost in between hides what the drives did then:
         // nothing is reported from a gap.
-        p.write(force(7));
+        p.write(force(12));
         fake.recv_from(&mut buf).unwrap();
-        fake.send_to(&applying(8, 1.0, 6), from.unwrap()).unwrap();
+        fake.send_to(&applying(13, 1.0, 11), from.unwrap()).unwrap();
         read_until_fresh(&mut p).unwrap();
         assert_eq!(p.missed_command(), None);
         // And none from a period without a new frame.

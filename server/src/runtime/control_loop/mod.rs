@@ -404,8 +404,8 @@ impl ControlLoop {
             Ok(m) => {
                 self.lengths = m.cable_lengths.into();
                 self.last_measurement = Some(m);
-                if let (None, Some((commanded, held))) = (self.fault, self.plant.missed_command()) {
-                    self.pilot.make_up(commanded, held);
+                if let (None, Some(missed)) = (self.fault, self.plant.missed_command()) {
+                    self.pilot.make_up(missed);
                 }
                 if self.fault.is_none() {
                     match self.pilot.tick(&m) {
