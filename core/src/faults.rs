@@ -590,7 +590,8 @@ mod tests {
     /// The `faults` experiment's rows with the paper's scheme and the flat
     /// controller on the built-in robot, `realistic`: nothing puts the
     /// server in fault; lost beams cost the estimate little (one or two:
-    /// within 0.3 mm; all four: within 2 mm, back within a second); an
+    /// within 0.3 mm; all four: within 2 mm, back within a second, with
+    /// interferometers too); an
     /// outlier moves it by less than 50 µm; a stuck encoder and lost frames
     /// leave the static error within 1.5× the fault-free run's.
     #[test]
@@ -617,8 +618,9 @@ mod tests {
                         assert!(r.recovery_vs_fault_free_s.unwrap() <= 1.0);
                     }
                     // Interferometers come back off by millimetres: re-referenced
-                    // without a jump; after all four, the reference comes from
-                    // the model and is refined at rest within seconds.
+                    // without a jump; after all four, the references come from
+                    // the model and are refined against the pendulum's physics
+                    // within a second, in motion.
                     "IFM: one beam lost 2 s" => {
                         assert!(
                             est < 3e-4 && r.recovery_vs_fault_free_s.unwrap() <= 1.0,
@@ -631,11 +633,11 @@ mod tests {
                     }
                     "IFM: all beams lost 2 s" => {
                         assert!(
-                            est < 2e-3 && r.recovery_vs_fault_free_s.unwrap() <= 5.0,
+                            est < 2e-3 && r.recovery_vs_fault_free_s.unwrap() <= 1.0,
                             "{controller} {r:?}"
                         );
                         assert!(
-                            m.static_rmse_m <= 3.0 * free.static_rmse_m,
+                            m.static_rmse_m <= 1.5 * free.static_rmse_m,
                             "{controller} {r:?}"
                         );
                     }
