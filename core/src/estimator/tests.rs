@@ -914,3 +914,53 @@ fn a_returning_interferometer_is_re_referenced_without_a_jump() {
         );
     }
 }
+
+/// All four interferometers lose their beam for 2 s while the pendulum
+/// swings (±4 mrad, ±1.2 mm at the reflector: never the plumb line a
+/// refinement at rest would wait for) and come back 1-4 mm off: referenced
+/// to the prediction, then refined by fitting the trackers' positions to
+/// the pendulum's equation about the cables' connection point, the
+/// estimate is back to its noise (under 5 µm RMS) 1 s after the return.
+#[test]
+fn blind_interferometers_are_refined_while_the_pendulum_swings() {
+    let params = EstimatorParams {
+        rereference_trackers: true,
+        ..EstimatorParams::default()
+    };
+    let mut noisy = sensors(&params, 10e-6, 5e-6, 33);
+    let mut est = StateEstimator::new(params, R1, R2).unwrap();
+    let w = (params.gravity / L).sqrt();
+    let pose = |t: f64| {
+        let (th, ph) = (4e-3 * (w * t).cos(), 3e-3 * (w * t).sin());
+        (R1, R1 + e_of(th, ph).0 * L)
+    };
+    let off = [1e-3, -2e-3, 3e-3, -4e-3];
+    let mut at_return = 0.0f64;
+    let mut after = Vec::new();
+    for k in 0..6000 {
+        let (r1, r2) = pose(k as f64 * DT);
+        let mut m = noisy.measure(&r1, &r2);
+        if (1000..3000).contains(&k) {
+            m.valid.trackers = [false; 4];
+        } else if k >= 3000 {
+            for (p, o) in m.tracker_paths.iter_mut().zip(off) {
+                *p += o;
+            }
+        }
+        let out = est.update(&m, &Vector3::zeros(), DT).unwrap();
+        let e = (out.reflector - r2).norm();
+        if (3000..3050).contains(&k) {
+            at_return = at_return.max(e);
+        }
+        if k >= 4000 {
+            after.push(e);
+        }
+    }
+    // The noise's own error: about 3.4 µm RMS (the module doc's table).
+    let after = rms(&after);
+    assert!(after < 5e-6, "1 s after the return: off by {after:e} m RMS");
+    assert!(
+        at_return > 3.0 * after,
+        "the return was off by {at_return:e} m, then {after:e} m RMS"
+    );
+}
