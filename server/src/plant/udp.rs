@@ -132,14 +132,19 @@ impl UdpPlant {
                                 self.stats.frames_missed += f.sequence - last - 1;
                             }
                             // The frame right after the last one: did the
-                            // drives move on to the next command?
+                            // drives move on to the next command? (Two
+                            // frames in one period report both.)
                             let next = self.last.filter(|_| {
-                                self.last_seq.is_some()
-                                    && self.last_seq == f.sequence.checked_sub(1)
+                                self.last_seq.and_then(|l| l.checked_add(1)) == Some(f.sequence)
                             });
                             match next {
                                 Some(before) => {
-                                    self.missed = self.held_over(before.applied, f.applied);
+                                    if let Some(o) = self.held_over(before.applied, f.applied) {
+                                        self.missed = Some(
+                                            self.missed
+                                                .map_or(o, |m| [0, 1, 2].map(|i| m[i] + o[i])),
+                                        );
+                                    }
                                 }
                                 None => self.held_periods = 0,
                             }
@@ -435,6 +440,19 @@ mod tests {
         fake.send_to(&applying(13, 1.0, 11), from.unwrap()).unwrap();
         read_until_fresh(&mut p).unwrap();
         assert_eq!(p.missed_command(), None);
+        // A hold, then two frames read in one period: the jump past 12,
+        // and one more that moves on as it should.
+        p.write(force(13));
+        p.write(force(14));
+        fake.send_to(&applying(14, 1.0, 11), from.unwrap()).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        fake.send_to(&applying(15, 1.0, 13), from.unwrap()).unwrap();
+        fake.send_to(&applying(16, 1.0, 14), from.unwrap()).unwrap();
+        // (Loopback delivers before `send_to` returns: both are there.)
+        let ok = p.stats.frames_ok;
+        p.read().unwrap();
+        assert_eq!(p.stats.frames_ok, ok + 2, "both read at once");
+        assert_eq!(p.missed_command(), owed(&[12], 11), "12 lost, 11 held");
         // And none from a period without a new frame.
         assert_eq!(p.read().map(|m| m.valid.all()), Ok(false));
         assert_eq!(p.missed_command(), None);
