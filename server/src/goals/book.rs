@@ -49,8 +49,9 @@ impl GoalBook {
     }
 
     /// Adds a goal as `queued` under the next id (increasing from 1), and
-    /// drops the oldest finished one beyond [`BOOK_CAPACITY`]. Returns the id.
-    pub fn insert(&mut self, mut goal: GoalView) -> u64 {
+    /// drops the oldest finished one beyond [`BOOK_CAPACITY`]. Returns its
+    /// entry.
+    pub fn insert(&mut self, mut goal: GoalView) -> &GoalView {
         self.last_id += 1;
         goal.id = self.last_id;
         goal.status = GoalStatus::Queued;
@@ -66,7 +67,7 @@ impl GoalBook {
             };
             self.goals.remove(&old);
         }
-        self.last_id
+        &self.goals[&self.last_id]
     }
 
     /// `queued → active` at simulated time `time`.
@@ -213,8 +214,8 @@ mod tests {
     #[test]
     fn ids_increase_and_a_finished_goal_stays_as_it_ended() {
         let mut b = GoalBook::default();
-        assert_eq!(b.insert(goal()), 1);
-        let id = b.insert(goal());
+        assert_eq!(b.insert(goal()).id, 1);
+        let id = b.insert(goal()).id;
         assert_eq!(id, 2);
         b.activate(id, 1.0);
         b.canceling(id);
@@ -237,9 +238,9 @@ mod tests {
     #[test]
     fn the_book_keeps_the_last_thousand_and_never_drops_an_open_goal() {
         let mut b = GoalBook::default();
-        let open = b.insert(goal());
+        let open = b.insert(goal()).id;
         for _ in 0..BOOK_CAPACITY + 10 {
-            let id = b.insert(goal());
+            let id = b.insert(goal()).id;
             b.finish(id, GoalStatus::Succeeded, 1.0, None, None);
         }
         assert_eq!(b.all().len(), BOOK_CAPACITY);

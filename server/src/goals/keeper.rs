@@ -147,9 +147,8 @@ impl GoalKeeper {
     /// A keeper with an empty queue.
     pub fn new(parts: KeeperParts) -> Self {
         if let Some(tx) = &parts.rerun {
-            if let Ok(b) = parts.book.lock() {
-                let _ = tx.try_send(RerunMsg::Payloads(b.payload_marks()));
-            }
+            let marks = locked(&parts.book).payload_marks();
+            let _ = tx.try_send(RerunMsg::Payloads(marks));
         }
         Self {
             parts,
@@ -189,8 +188,8 @@ impl GoalKeeper {
     }
 
     /// Writes the book, then wakes the long polls.
-    fn book<T>(&self, f: impl FnOnce(&mut GoalBook) -> T) -> Option<T> {
-        let r = self.parts.book.lock().ok().map(|mut b| f(&mut b));
+    fn book<T>(&self, f: impl FnOnce(&mut GoalBook) -> T) -> T {
+        let r = f(&mut locked(&self.parts.book));
         self.parts.changed.notify_waiters();
         r
     }
@@ -201,7 +200,7 @@ impl GoalKeeper {
     }
 
     fn entry(&self, id: u64) -> Option<GoalView> {
-        self.parts.book.lock().ok()?.get(id).cloned()
+        locked(&self.parts.book).get(id).cloned()
     }
 
     fn on_command(&mut self, cmd: GoalCommand) {
@@ -236,7 +235,8 @@ impl GoalKeeper {
             settle,
             profile,
         } = goal;
-        let id = self.book(|b| b.insert(view)).unwrap_or_default();
+        let queued = self.book(|b| b.insert(view).clone());
+        let id = queued.id;
         self.queue.push_back(Queued {
             id,
             stages: stages.into(),
@@ -252,8 +252,8 @@ impl GoalKeeper {
             };
             self.start_next(here, now);
         }
-        let entry = self.entry(id);
-        entry.ok_or(SubmitError::QueueFull)
+        // Inserted open, the book keeps it: the entry as it is now.
+        Ok(self.entry(id).unwrap_or(queued))
     }
 
     fn cancel(&mut self, id: u64) -> Result<GoalView, CancelError> {
@@ -337,8 +337,9 @@ impl GoalKeeper {
         let id = d.goal;
         if let Some(a) = d.action {
             self.book(|b| b.action_done(id, &a));
-            if let (Some(tx), Ok(b)) = (&self.parts.rerun, self.parts.book.lock()) {
-                let _ = tx.try_send(RerunMsg::Payloads(b.payload_marks()));
+            if let Some(tx) = &self.parts.rerun {
+                let marks = locked(&self.parts.book).payload_marks();
+                let _ = tx.try_send(RerunMsg::Payloads(marks));
             }
         }
         let Some(r) = self.running.as_mut() else {
@@ -411,6 +412,13 @@ impl GoalKeeper {
             });
         }
     }
+}
+
+/// The book, locked. This thread is its only writer, so a reader that
+/// panicked holding the lock left it whole: a poisoned lock is taken as is.
+fn locked(book: &Mutex<GoalBook>) -> std::sync::MutexGuard<'_, GoalBook> {
+    book.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// The loop's command for one stage.
