@@ -5,9 +5,9 @@
 
 use std::hint::black_box;
 
+use cabletwin_core::closed_loop::ClosedLoop;
 use cabletwin_core::config::Config;
 use cabletwin_core::plant::{rk4, PendulumParams};
-use cabletwin_core::scenario::ClosedLoop;
 use cabletwin_core::sim::CableRobot;
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;

@@ -562,7 +562,7 @@ impl Config {
                     format!("non-finite coordinate in {:?}", p.position),
                 ));
             }
-            let check = crate::control::planner::SampleCheck::carrying(self, p.mass, p.mass);
+            let check = crate::planning::planner::SampleCheck::carrying(self, p.mass, p.mass);
             check
                 .check(&crate::trajectory::RefSample::rest(Vector3::from(
                     p.position,

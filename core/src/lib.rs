@@ -28,6 +28,7 @@
 //! | [`scenario`] | the closed loop in simulated time and the experiments | docs/experiments.md |
 #![warn(missing_docs)]
 
+pub mod closed_loop;
 pub mod config;
 pub mod control;
 pub mod estimator;
@@ -36,12 +37,12 @@ pub mod geometry;
 pub mod lqr;
 pub mod payload;
 pub mod pickplace;
+pub mod planning;
 pub mod plant;
 pub mod preview;
 pub mod scenario;
 pub mod sensors;
 pub mod sim;
-pub mod stages;
 pub mod trajectory;
 pub mod winch;
 

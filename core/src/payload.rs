@@ -96,6 +96,18 @@ impl ActionError {
     }
 }
 
+/// What a gripper did: a grip or a release done.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gripped {
+    /// The payload's index in the cell.
+    pub payload: usize,
+    /// The mass the reflector carries from now on, kg.
+    pub carried_kg: f64,
+    /// Where the payload is (the true reflector of a simulated plant; none
+    /// on hardware, where the estimate is the best there is), m.
+    pub position: Option<[f64; 3]>,
+}
+
 /// Where each payload of a cell is. Fixed size after [`Layout::new`]:
 /// gripping and releasing do not allocate.
 #[derive(Debug, Clone, PartialEq)]

@@ -10,13 +10,14 @@
 use nalgebra::{Rotation3, Vector3};
 use serde::Serialize;
 
+use crate::closed_loop::{run_goal, ClosedLoop, Release, StageObserver};
 use crate::config::Config;
-use crate::control::planner::{plan_stages, Frame, GoalError};
-use crate::control::settle::{dwell_s, Settle, SettleWatch};
 use crate::control::{ControlOutput, Controller, ControllerKind};
 use crate::payload::Action;
-use crate::scenario::{ClosedLoop, ScenarioError};
-use crate::stages::{run_stages, Release, StageObserver, StagesOutcome};
+use crate::planning::planner::{plan_stages, Frame, GoalError};
+use crate::planning::settle::{dwell_s, Settle};
+use crate::planning::stages::{Arrival, GoalRun, Outcome};
+use crate::scenario::ScenarioError;
 use crate::trajectory::Leg;
 
 /// One set-down payload.
@@ -97,7 +98,7 @@ struct Job<'a> {
 }
 
 impl StageObserver for Job<'_> {
-    fn tick(&mut self, t: &crate::scenario::Tick, _out: &ControlOutput, moving: bool) {
+    fn tick(&mut self, t: &crate::closed_loop::Tick, _out: &ControlOutput, moving: bool) {
         let report = &mut *self.report;
         if moving {
             let e = (Vector3::from(t.reference) - Vector3::from(t.reflector)).norm();
@@ -135,7 +136,7 @@ pub fn run_pickplace(
     let mut cl = ClosedLoop::with_controller(cfg, controller);
     let start = cfg.start_reflector();
     let settle = Settle::default();
-    let mut watch = SettleWatch::new(settle, dwell_s(cfg.l, cfg.g));
+    let arrival = Arrival::Settle(settle, dwell_s(cfg.l, cfg.g));
     let mut report = PickPlaceReport::new(name);
     // There: each payload to its spot; back: to where it rested. Each is
     // picked where it rests now (as an orchestrator reads it from
@@ -175,9 +176,10 @@ pub fn run_pickplace(
             report: &mut report,
             cell: &cell,
         };
-        match run_stages(&mut cl, cfg, stages, &mut watch, &mut job)? {
-            StagesOutcome::Succeeded => {}
-            StagesOutcome::Aborted { reason, .. } => {
+        match run_goal(&mut cl, cfg, &mut GoalRun::new(stages, arrival), &mut job)? {
+            Outcome::Succeeded => {}
+            Outcome::Canceled => unreachable!("nothing cancels the job"),
+            Outcome::Aborted { reason, .. } => {
                 return Err(ScenarioError::Aborted {
                     cycle,
                     reason: reason.to_string(),

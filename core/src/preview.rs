@@ -6,7 +6,7 @@
 //! sensor noise, with its own seed) started in the estimated state, the
 //! payloads where the server knows them, and a fresh controller of the gains
 //! in use (or candidate gains) taking over there. The goal's stages run as
-//! the server runs them ([`run_stages`]: settle, grip, release); the
+//! the server runs them (the stage engine [`GoalRun`], driven by [`run_goal`]: settle, grip, release); the
 //! figures come from the copy's ground truth, gathered by [`GoalRecorder`],
 //! which the `preview` experiment also puts on the run that follows to
 //! measure the agreement.
@@ -14,16 +14,16 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::closed_loop::{run_goal, ClosedLoop, Release, StageObserver, Tick};
 use crate::config::Config;
-use crate::control::planner::Stage;
-use crate::control::settle::{dwell_s, Settle, SettleWatch};
 use crate::control::{ControlOutput, Controller};
 use crate::estimator::Estimate;
 use crate::payload::Layout;
+use crate::planning::planner::Stage;
+use crate::planning::settle::{dwell_s, Settle};
+use crate::planning::stages::{Arrival, GoalRun, Outcome};
 use crate::plant::PendulumState;
-use crate::scenario::{ClosedLoop, Tick};
 use crate::sim::{CableRobot, SimPlant};
-use crate::stages::{run_stages, Release, StageObserver, StagesOutcome};
 use crate::trajectory::Reference;
 
 /// Rate of [`PreviewSamples`], Hz.
@@ -135,7 +135,7 @@ pub struct GoalReport {
     pub samples: PreviewSamples,
 }
 
-/// Gathers a [`GoalReport`] from the ticks of [`run_stages`] and of the tail.
+/// Gathers a [`GoalReport`] from the ticks of [`run_goal`] and of the tail.
 #[derive(Debug, Clone)]
 pub struct GoalRecorder {
     report: GoalReport,
@@ -211,9 +211,9 @@ impl GoalRecorder {
         settle: Settle,
     ) -> GoalReport {
         let target = stages.last().map(|s| s.path.end());
-        let mut watch = SettleWatch::new(settle, dwell_s(cfg.l, cfg.g));
-        let ran = run_stages(cl, cfg, stages, &mut watch, &mut self).and_then(|outcome| {
-            if let StagesOutcome::Aborted { reason, .. } = outcome {
+        let mut run = GoalRun::new(stages, Arrival::Settle(settle, dwell_s(cfg.l, cfg.g)));
+        let ran = run_goal(cl, cfg, &mut run, &mut self).and_then(|outcome| {
+            if let Outcome::Aborted { reason, .. } = outcome {
                 self.report.outcome = "aborted";
                 self.report.reason = Some(reason.to_string());
                 self.report.settling_time_s = None;
@@ -307,12 +307,12 @@ pub fn preview_then_run(
     let from = cl.controller.reference_now().pos;
     let layout = cl.plant.payloads().clone();
     let profile = cl.controller.kind().profile();
-    let stages = crate::control::planner::plan_stages(
+    let stages = crate::planning::planner::plan_stages(
         cfg,
         from,
         legs,
         actions,
-        crate::control::planner::Frame::Reflector,
+        crate::planning::planner::Frame::Reflector,
         profile,
         &layout,
     )
@@ -373,7 +373,7 @@ impl Agreement {
 mod tests {
     use super::*;
     use crate::config::Disturbance;
-    use crate::control::planner::{plan_stages, Frame};
+    use crate::planning::planner::{plan_stages, Frame};
     use crate::trajectory::Leg;
 
     fn plan(cfg: &Config, from: Vector3<f64>, to: Vector3<f64>, d: Option<f64>) -> Vec<Stage> {

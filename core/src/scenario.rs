@@ -6,11 +6,10 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::closed_loop::{ClosedLoop, LoopError, Tick};
 use crate::config::Config;
 use crate::control::design::ModelParams;
-use crate::control::{ControlError, ControlOutput, Controller};
-use crate::plant::angles_of;
-use crate::sim::SimPlant;
+use crate::control::{ControlError, Controller};
 use crate::trajectory::{Path, PlanError, Profile, Reference, Sinusoid, TimedLeg};
 
 /// Why an experiment could not run.
@@ -22,13 +21,9 @@ pub enum ScenarioError {
     /// The reference could not be planned.
     #[error(transparent)]
     Plan(#[from] PlanError),
-    /// The closed loop left the physically meaningful range (NaN, or the
-    /// connection point far outside the robot).
-    #[error("the closed loop diverged at t = {time:.3} s")]
-    Diverged {
-        /// Simulated time of divergence, s.
-        time: f64,
-    },
+    /// The closed loop failed (a refused measurement, divergence).
+    #[error(transparent)]
+    Loop(#[from] LoopError),
     /// A goal of the experiment could not be planned.
     #[error("cycle {cycle}: {message}")]
     Goal {
@@ -45,166 +40,6 @@ pub enum ScenarioError {
         /// Why.
         reason: String,
     },
-}
-
-/// The plant and the controller, stepped together one control period at a time.
-pub struct ClosedLoop {
-    /// The simulated robot.
-    pub plant: SimPlant,
-    /// The controller.
-    pub controller: Controller,
-    /// What the drives' acknowledgements over a lossy link tell
-    /// ([`ClosedLoop::step_over_link`]).
-    acks: Acks,
-}
-
-/// Commands lost on the link as the controller learns of them from the
-/// plant's acknowledgement of the command it applied: the drives held the
-/// one before for a period each (the acknowledged number stays), then a
-/// command after them acted (it jumps over them); only when every sensor
-/// frame from the one before the first loss to the jump arrived (a lost
-/// one hides what the drives did). What the server's UDP adapter sees,
-/// modelled.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct Acks {
-    /// The impulse the commands lost since the last one applied owed (N).
-    missed: Vector3<f64>,
-    /// A command after lost ones acted: the next sensor frame shows it.
-    shows: bool,
-    /// No sensor frame lost since the one before the first loss.
-    clean: bool,
-}
-
-/// One period of a closed-loop run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Tick {
-    /// Simulated time at the start of the period, s.
-    pub time: f64,
-    /// Reflector reference, m.
-    pub reference: [f64; 3],
-    /// True reflector centre, m.
-    pub reflector: [f64; 3],
-    /// Reflector as the laser trackers see it (the estimate), m.
-    pub reflector_measured: [f64; 3],
-    /// True connection point, m.
-    pub connection_point: [f64; 3],
-    /// True pendulum angles θ, φ, rad.
-    pub angles: [f64; 2],
-    /// Commanded cable forces, N.
-    pub forces: [f64; 3],
-    /// A force hit a limit.
-    pub saturated: bool,
-    /// The estimate ran on fewer sensors than the full set.
-    pub degraded: bool,
-}
-
-fn arr(v: &Vector3<f64>) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
-
-impl ClosedLoop {
-    /// The built-in controller of `cfg` on the simulated robot of `cfg`.
-    pub fn new(cfg: &Config) -> Result<Self, ScenarioError> {
-        Ok(Self::from_parts(SimPlant::new(cfg), Controller::new(cfg)?))
-    }
-
-    /// A given controller on the simulated robot of `cfg`.
-    pub fn with_controller(cfg: &Config, controller: Controller) -> Self {
-        Self::from_parts(SimPlant::new(cfg), controller)
-    }
-
-    /// A given plant and controller.
-    pub fn from_parts(plant: SimPlant, controller: Controller) -> Self {
-        Self {
-            plant,
-            controller,
-            acks: Acks::default(),
-        }
-    }
-
-    /// One control period: measure, control, command, integrate.
-    #[inline]
-    pub fn step(&mut self) -> Result<Tick, ScenarioError> {
-        self.step_with_output().map(|(t, _)| t)
-    }
-
-    /// [`ClosedLoop::step`], with the controller's output of the period.
-    #[inline]
-    pub fn step_with_output(&mut self) -> Result<(Tick, ControlOutput), ScenarioError> {
-        self.step_over_link(false, false)
-    }
-
-    /// One period over a lossy link: with `sensor_lost` the controller gets
-    /// no reading this period (it runs on its prediction), with
-    /// `command_lost` the drives keep the last command. The controller hears
-    /// of lost commands as from a plant that acknowledges the command it
-    /// applied (two periods later, from sensor frames in a row) and makes
-    /// up the impulse they owed with its next command
-    /// ([`Controller::make_up`]).
-    #[inline]
-    pub fn step_over_link(
-        &mut self,
-        sensor_lost: bool,
-        command_lost: bool,
-    ) -> Result<(Tick, ControlOutput), ScenarioError> {
-        let truth = self.plant.truth();
-        let mut m = self.plant.measure();
-        if sensor_lost {
-            m.valid = crate::sensors::Validity::NONE;
-        }
-        let acks = &mut self.acks;
-        acks.clean &= !sensor_lost;
-        if acks.shows {
-            if acks.clean {
-                self.controller.make_up(&acks.missed);
-            }
-            acks.missed = Vector3::zeros();
-            acks.shows = false;
-        }
-        let out = self.controller.update(&m)?;
-        let acks = &mut self.acks;
-        if command_lost {
-            if acks.missed == Vector3::zeros() {
-                acks.clean = !sensor_lost;
-            }
-            acks.missed += out.forces - self.plant.applied();
-        } else {
-            acks.shows = acks.missed != Vector3::zeros();
-            self.plant.apply(&out.forces);
-        }
-        self.plant.step();
-        let (theta, phi) = angles_of(&(truth.reflector - truth.connection_point));
-        if !truth.reflector.iter().all(|x| x.is_finite()) || truth.connection_point.norm() > 1e3 {
-            return Err(ScenarioError::Diverged { time: truth.time });
-        }
-        let tick = Tick {
-            time: truth.time,
-            reference: arr(&out.reference.pos),
-            reflector: arr(&truth.reflector),
-            reflector_measured: arr(&out.estimate.reflector),
-            connection_point: arr(&truth.connection_point),
-            angles: [theta, phi],
-            forces: arr(&out.forces),
-            saturated: out.saturated,
-            degraded: self.controller.sensor_health().degraded,
-        };
-        Ok((tick, out))
-    }
-
-    /// Runs until simulated time `until`, handing each tick to `f`.
-    pub fn run_until(&mut self, until: f64, mut f: impl FnMut(&Tick)) -> Result<(), ScenarioError> {
-        let dt = self.controller_dt();
-        while self.plant.truth().time < until - 0.5 * dt {
-            let t = self.step()?;
-            f(&t);
-        }
-        Ok(())
-    }
-
-    fn controller_dt(&self) -> f64 {
-        // The controller advances by its period each update.
-        self.controller.period()
-    }
 }
 
 fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {

@@ -11,13 +11,16 @@
 pub use cabletwin_core::config::{Config, ConfigError};
 pub use cabletwin_core::control::design::{Design, ModelParams};
 pub use cabletwin_core::control::gains::{Gains, GainsError};
-pub use cabletwin_core::control::planner::{
-    plan_goal, plan_goal_carrying, plan_stages, Frame, GoalError, Stage,
-};
-pub use cabletwin_core::control::settle::{dwell_s, Settle, SettleWatch, Verdict, MIN_DWELL_S};
 pub use cabletwin_core::control::{ControlError, ControlOutput, Controller, ControllerKind};
 pub use cabletwin_core::estimator::Estimate;
 pub use cabletwin_core::payload::{Action, ActionError, Layout};
+pub use cabletwin_core::planning::planner::{
+    plan_goal, plan_stages, stages_hold, Frame, GoalError, GoalSpec, Stage,
+};
+pub use cabletwin_core::planning::settle::{dwell_s, Settle, MIN_DWELL_S};
+pub use cabletwin_core::planning::stages::{
+    AbortReason, Acted, Answer, Arrival, GoalRun, Input, Outcome, Phase, Step, Task,
+};
 pub use cabletwin_core::sensors::Measurement;
 pub use cabletwin_core::sim::SimPlant;
 pub use cabletwin_core::trajectory::{Leg, Path, Reference};
@@ -30,20 +33,39 @@ pub fn profile_of(gains: &Gains) -> cabletwin_core::trajectory::Profile {
     gains.controller.profile()
 }
 
-/// Plans a goal from the reflector at rest at `start` for the controller of
-/// `gains`, cut into stages at its gripper `actions`, with the payloads
-/// where `layout` has them (core's planner: every stage checked for
-/// workspace and cable force feasibility with the mass it carries).
+/// The goal of `legs` (with their gripper `actions`, in `frame`) as it is
+/// planned for the controller of `gains`.
+pub fn goal_spec(
+    gains: &Gains,
+    legs: Vec<Leg>,
+    actions: Vec<Option<Action>>,
+    frame: Frame,
+) -> GoalSpec {
+    GoalSpec {
+        legs,
+        actions,
+        frame,
+        profile: profile_of(gains),
+    }
+}
+
+/// Plans a goal from the reflector at rest at `start`, cut into stages at
+/// its gripper actions, with the payloads where `layout` has them (core's
+/// planner: every stage checked for workspace and cable force feasibility
+/// with the mass it carries).
 pub fn plan(
     cfg: &Config,
-    gains: &Gains,
+    spec: &GoalSpec,
     start: Vector3<f64>,
-    legs: &[Leg],
-    actions: &[Option<Action>],
-    frame: Frame,
     layout: &Layout,
 ) -> Result<Vec<Stage>, GoalError> {
-    plan_stages(cfg, start, legs, actions, frame, profile_of(gains), layout)
+    spec.plan(cfg, start, layout)
+}
+
+/// The run of a goal's `stages` on core's stage engine, each stage settled
+/// by `settle` (for half a pendulum period of the robot of `cfg`).
+pub fn goal_run(cfg: &Config, stages: Vec<Stage>, settle: Settle) -> GoalRun {
+    GoalRun::new(stages, Arrival::Settle(settle, dwell_s(cfg.l, cfg.g)))
 }
 
 /// Validates and designs gains for the robot of `cfg` (off the control

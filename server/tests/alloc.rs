@@ -2,7 +2,7 @@
 //! global allocator watches the loop's thread over thousands of periods of
 //! the simulated plant, at rest and following a goal, with every controller.
 //!
-//! What may allocate is named: starting a motion (its path is boxed) and the
+//! What may allocate is named: starting a stage (its path is boxed) and the
 //! first periods after a start (the estimator's and the controller's warm-up).
 //! The count starts after those.
 
@@ -14,10 +14,10 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use cabletwin::pilot::{plan, Config, Frame, Leg, Pilot};
+use cabletwin::pilot::{goal_run, goal_spec, plan, Config, Frame, Leg, Pilot};
 use cabletwin::plant::SimPlantAdapter;
 use cabletwin::runtime::control_loop::{
-    Command, ControlLoop, LoopOptions, LoopOutputs, LoopShared, Motion,
+    Command, ControlLoop, LoopOptions, LoopOutputs, LoopShared,
 };
 use cabletwin::runtime::latest::Latest;
 use cabletwin::runtime::snapshot::Snapshot;
@@ -78,26 +78,18 @@ fn send_goal(
     from: Vector3<f64>,
     legs: &[Leg],
 ) {
-    let none = vec![None; legs.len()];
-    let mut stages = plan(
-        cfg,
+    let spec = goal_spec(
         gains,
-        from,
-        legs,
-        &none,
+        legs.to_vec(),
+        vec![None; legs.len()],
         Frame::Reflector,
-        &cabletwin::pilot::Layout::new(&[]),
-    )
-    .expect("plan");
+    );
+    let stages = plan(cfg, &spec, from, &cabletwin::pilot::Layout::new(&[])).expect("plan");
     commands
-        .send(Command::Follow(Box::new(Motion {
+        .send(Command::Run {
             goal: id,
-            stage: 0,
-            path: stages.remove(0).path,
-            settle: Default::default(),
-            action: None,
-            last: true,
-        })))
+            run: Box::new(goal_run(cfg, stages, Default::default())),
+        })
         .unwrap();
 }
 

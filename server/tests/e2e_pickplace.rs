@@ -119,3 +119,97 @@ async fn a_grip_with_nothing_in_reach_and_a_release_with_nothing_held_abort_with
     let (_, all) = s.get("/api/goals").await;
     assert_eq!(all.as_array().map(Vec::len), Some(2), "{all}");
 }
+
+/// The controller a goal was planned for cannot be switched while any goal
+/// is open: queued, and at every stage and phase of a pick and place that
+/// runs (following, settling, after the grip, after the release), the
+/// switch is refused with 409 `goal_open` naming the goal, and the goals
+/// run on undisturbed. Once none is open it is accepted.
+#[tokio::test]
+async fn a_controller_switch_is_refused_at_every_stage_of_an_open_goal() {
+    let s = start_server(BIN, &["--speed", "4"]).await;
+    let (_, cell) = s.get("/api/payloads").await;
+    let pad = vec3(&payload(&cell, "a")["position"]);
+    let spot = [0.1, 0.25, 0.55];
+    let (status, g1) = s
+        .post(
+            "/api/goals",
+            &json!({"waypoints": [
+                {"target": pad, "action": "grip"},
+                {"target": spot, "action": "release"},
+                {"target": [0.0, 0.0, 0.7]},
+            ]}),
+        )
+        .await;
+    assert_eq!(status, 201, "{g1}");
+    assert_eq!(g1["stages"], 3, "{g1}");
+    let (status, g2) = s
+        .post("/api/goals", &json!({"target": [0.05, 0.05, 0.7]}))
+        .await;
+    assert_eq!(status, 201, "{g2}");
+    assert_eq!(g2["status"], "queued");
+    let mut seen = std::collections::BTreeSet::new();
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    loop {
+        let (_, goals) = s.get("/api/goals").await;
+        let open: Vec<&Value> = goals
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|g| ["queued", "active", "canceling"].contains(&g["status"].as_str().unwrap()))
+            .collect();
+        let Some(first) = open.first() else {
+            break;
+        };
+        let (status, e) = s.patch("/api/gains", &json!({"controller": "el"})).await;
+        assert_eq!(status, 409, "a switch with goal {} open: {e}", first["id"]);
+        assert_eq!(e["error"], "goal_open", "{e}");
+        let msg = e["message"].as_str().unwrap();
+        assert!(
+            msg.contains("`controller`") && msg.contains("is open"),
+            "{msg}"
+        );
+        for g in &open {
+            seen.insert(format!(
+                "{} {} {} {}",
+                g["id"], g["status"], g["stage"], g["phase"]
+            ));
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "goals never ended: {seen:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let (_, g) = s.get("/api/gains").await;
+    assert_eq!(g["controller"], "el_lqr", "the controller in use stayed");
+    for want in [
+        "2 \"queued\" null null",
+        "1 \"active\" 0 \"following\"",
+        "1 \"active\" 0 \"settling\"",
+        "1 \"active\" 1 \"following\"",
+        "1 \"active\" 1 \"settling\"",
+        "1 \"active\" 2 \"following\"",
+        "1 \"active\" 2 \"settling\"",
+        "2 \"active\" 0 \"following\"",
+        "2 \"active\" 0 \"settling\"",
+    ] {
+        assert!(seen.contains(want), "never tried at {want}: {seen:?}");
+    }
+    for id in [1, 2] {
+        let (_, g) = s.get(&format!("/api/goals/{id}")).await;
+        assert_eq!(g["status"], "succeeded", "{g}");
+    }
+    let (_, g1) = s.get("/api/goals/1").await;
+    assert!(
+        g1["placements"][0]["error"].as_f64().unwrap() < 1e-3,
+        "{g1}"
+    );
+    // Nothing open: the switch is taken, and back.
+    let (status, g) = s.patch("/api/gains", &json!({"controller": "el"})).await;
+    assert_eq!((status, &g["controller"]), (200, &json!("el")), "{g}");
+    let (status, _) = s
+        .patch("/api/gains", &json!({"controller": "el_lqr"}))
+        .await;
+    assert_eq!(status, 200);
+}

@@ -9,8 +9,6 @@
 //! | [`flat`] | the reflector as a flat output: the full pendulum model inverted | beyond the paper |
 //! | [`adaptation`] | online estimate of the mass in `D(x)` | beyond the paper (eq. 31) |
 //! | [`gains`] | the gains object of the API, validated | docs/api.md |
-//! | [`planner`] | goals to reference paths (cut at gripper actions), refused outside the workspace | sec. 3.1 |
-//! | [`settle`] | when a goal counts as reached: reflector on target, pendulum at rest | beyond the paper |
 //!
 //! The law that superposes them (fig. 5) is `law.rs`. [`Controller`]
 //! composes them with the estimator ([`crate::estimator`]) and
@@ -23,9 +21,7 @@ pub mod design;
 pub mod filters;
 pub mod flat;
 pub mod gains;
-pub mod planner;
 pub mod position;
-pub mod settle;
 
 mod law;
 use law::Law;
@@ -688,8 +684,8 @@ impl Reference for Brake {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::closed_loop::ClosedLoop;
     use crate::config::Disturbance;
-    use crate::scenario::ClosedLoop;
     use crate::trajectory::{Path, Profile};
 
     fn ideal() -> Config {

@@ -79,7 +79,35 @@ pub fn merged(gains: &Gains, patch: Value) -> Result<Gains, ApiError> {
 /// WebSocket `gains` command). Returns the full new gains.
 pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     let _serial = app.inner.gains_lock.lock().await;
-    let new = merged(&current(app), patch)?;
+    let old = current(app);
+    let new = merged(&old, patch)?;
+    // Every open goal was planned and is run for the controller in use: a
+    // switch waits until none is open. Held until the switch is applied, so
+    // no goal is planned meanwhile for the controller that goes.
+    let _no_goal_planned = if new.controller != old.controller {
+        let planning = app.inner.planning.lock().await;
+        let book = app
+            .inner
+            .goals
+            .lock()
+            .map_err(|_| super::goals::poisoned())?;
+        if let Some(g) = book.first_open() {
+            return Err(ApiError::conflict(
+                "goal_open",
+                format!(
+                    "gains field `controller` cannot change while goal {} is open ({}): \
+                     its stages were planned for {}; cancel it (POST /api/stop cancels \
+                     every goal) or wait until it has ended",
+                    g.id,
+                    g.progress_words(),
+                    old.controller
+                ),
+            ));
+        }
+        Some(planning)
+    } else {
+        None
+    };
     // Validation and the LQR design (with the coupled stability check) run
     // on the blocking pool: off the control thread and the async workers.
     let d = {
@@ -119,7 +147,7 @@ pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
     responses((status = 200, description = "the full new gains", body = crate::pilot::Gains),
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
-              (status = 409, description = "the controller refused them now (e.g. a controller switch during a goal)", body = ErrorBody),
+              (status = 409, description = "`goal_open`: a controller switch while a goal is open (queued, active or canceling), naming the goal", body = ErrorBody),
               (status = 422, description = "unstable, non-finite or negative: the gains in use stay", body = ErrorBody)))]
 pub async fn patch_gains(
     State(app): State<AppState>,

@@ -25,7 +25,7 @@ use super::AppState;
 use crate::goals::keeper::{CancelError, GoalCommand, NewGoal, SubmitError};
 use crate::goals::{GoalRequest, GoalView};
 use crate::pilot::Reference as _;
-use crate::pilot::{plan, profile_of, GoalError, Leg};
+use crate::pilot::{goal_spec, plan, GoalError, Leg};
 use crate::runtime::rerun_log::RerunMsg;
 
 /// Plans a goal and hands it to the goals thread (shared by REST and the
@@ -56,11 +56,6 @@ pub async fn create_goal(
         )
     };
     let actions: Vec<_> = legs.iter().map(|w| w.action).collect();
-    // The first stage's legs, for a re-plan from elsewhere at its turn.
-    let first_legs = actions
-        .iter()
-        .position(|a| a.is_some())
-        .map_or(legs.len(), |i| i + 1);
     let core_legs: Vec<Leg> = legs
         .iter()
         .map(|w| Leg {
@@ -68,22 +63,13 @@ pub async fn create_goal(
             duration: w.duration,
         })
         .collect();
-    let gains = super::gains::current(app);
-    let profile = profile_of(&gains);
+    let spec = goal_spec(&super::gains::current(app), core_legs, actions, frame);
     // Planning checks every control period of the path: off the async
     // workers, on the blocking pool.
     let planned = {
-        let (cfg, legs) = (app.inner.config.clone(), core_legs.clone());
+        let (cfg, spec) = (app.inner.config.clone(), spec.clone());
         super::off_the_workers("the planner", move || {
-            plan(
-                &cfg,
-                &gains,
-                Vector3::from(start),
-                &legs,
-                &actions,
-                frame,
-                &layout,
-            )
+            plan(&cfg, &spec, Vector3::from(start), &layout)
         })
         .await?
     };
@@ -107,15 +93,11 @@ pub async fn create_goal(
             })
             .collect()
     });
-    let mut first_legs_of = core_legs;
-    first_legs_of.truncate(first_legs);
     let goal = NewGoal {
         view,
+        spec,
         stages,
-        first_legs: first_legs_of,
-        frame,
         settle,
-        profile,
     };
     let view = app
         .ask_goals(|reply| GoalCommand::Submit(Box::new(goal), reply))
@@ -123,6 +105,7 @@ pub async fn create_goal(
         .map_err(|e| match e {
             SubmitError::InFault => in_fault(),
             SubmitError::QueueFull => ApiError::conflict("queue_full", e.to_string()),
+            SubmitError::Infeasible(m) => ApiError::unprocessable("goal_infeasible", m),
         })?;
     if let (Some(tx), Some(points)) = (&app.inner.rerun, points) {
         let _ = tx.try_send(RerunMsg::Path {

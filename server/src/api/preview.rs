@@ -31,7 +31,7 @@ use super::json::{from_value, JsonBody};
 use super::AppState;
 use crate::goals::{GoalRequest, Placement};
 use crate::pilot::{
-    design, plan, Config, Controller, Design, Frame, GainsError, GoalError, Layout, Leg,
+    design, goal_spec, plan, Config, Controller, Design, Frame, GainsError, GoalError, Layout, Leg,
     ModelParams, Settle, Stage,
 };
 use crate::runtime::rerun_log::RerunMsg;
@@ -260,15 +260,13 @@ fn run(cfg: &Config, asked: &Asked, start: &PreviewStart) -> Result<Outcome, Api
             )));
         }
     }
-    let stages: Vec<Stage> = match plan(
-        cfg,
+    let spec = goal_spec(
         &asked.gains,
-        start.reference,
-        &asked.legs,
-        &asked.actions,
+        asked.legs.clone(),
+        asked.actions.clone(),
         asked.frame,
-        &start.layout,
-    ) {
+    );
+    let stages: Vec<Stage> = match plan(cfg, &spec, start.reference, &start.layout) {
         Ok(s) => s,
         Err(e @ GoalError::Plan(_)) => {
             return Err(ApiError::unprocessable("invalid_goal", e.to_string()))

@@ -26,12 +26,12 @@ use cabletwin_core::ControllerKind;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use cabletwin_core::closed_loop::Tick;
 use cabletwin_core::config::Config;
 use cabletwin_core::control::Controller;
 use cabletwin_core::pickplace::PickPlaceReport;
 use cabletwin_core::scenario::{
-    self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, Tick, EXCITATION_FACTORS,
-    MASS_FACTORS,
+    self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, EXCITATION_FACTORS, MASS_FACTORS,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;

@@ -2,15 +2,16 @@
 //! API shows it, and the cell's payloads as the server knows them.
 //!
 //! Written by the goals thread alone ([`super::keeper`]), through the
-//! transitions of the lifecycle (`insert`, `activate`, `canceling`,
-//! `action_done`, `finish`); the handlers only read it.
+//! transitions of the lifecycle (`insert`, `replanned`, `activate`,
+//! `progress`, `canceling`, `action_done`, `finish`); the handlers only read
+//! it.
 
 use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
 
 use super::{ActionDone, GoalStatus, GoalView, Placement};
-use crate::pilot::{Action, Layout};
+use crate::pilot::{Action, Layout, Phase, Stage};
 
 /// The cell's payloads as the server knows them: their names and where
 /// each rests, or which one is held. Kept by the goal book from the
@@ -78,6 +79,21 @@ impl GoalBook {
         }
     }
 
+    /// A queued goal was planned again as `stages`.
+    pub fn replanned(&mut self, id: u64, stages: &[Stage]) {
+        if let Some(g) = self.open_mut(id) {
+            g.replanned(stages);
+        }
+    }
+
+    /// The running goal entered stage `stage` (from 0) or a new `phase` of it.
+    pub fn progress(&mut self, id: u64, stage: usize, phase: Phase) {
+        if let Some(g) = self.open_mut(id) {
+            g.stage = Some(stage);
+            g.phase = Some(phase);
+        }
+    }
+
     /// `active → canceling`: the robot is being brought to rest.
     pub fn canceling(&mut self, id: u64) {
         if let Some(g) = self.open_mut(id) {
@@ -99,6 +115,7 @@ impl GoalBook {
         debug_assert!(status.is_terminal());
         if let Some(g) = self.open_mut(id) {
             g.status = status;
+            g.phase = None;
             g.finished = Some(time);
             g.final_error = final_error;
             if let Some(r) = reason {
@@ -164,11 +181,23 @@ impl GoalBook {
     /// Where the payloads will be once the open goals' remaining actions
     /// are done (a new goal is planned against it).
     pub fn projected_layout(&self) -> Layout {
+        self.layout_before(u64::MAX)
+    }
+
+    /// Where the payloads will be when goal `id` starts: as the grips and
+    /// releases done left them, then the remaining actions of the open goals
+    /// before it.
+    pub fn layout_before(&self, id: u64) -> Layout {
         let Some(cell) = &self.cell else {
             return Layout::new(&[]);
         };
         let mut l = cell.layout.clone();
-        for g in self.goals.values().filter(|g| !g.status.is_terminal()) {
+        for g in self
+            .goals
+            .range(..id)
+            .map(|(_, g)| g)
+            .filter(|g| !g.status.is_terminal())
+        {
             for (a, at) in g.actions.iter().skip(g.actions_done) {
                 let at = Vector3::from(*at);
                 let _ = match a {
@@ -183,6 +212,11 @@ impl GoalBook {
     /// One goal.
     pub fn get(&self, id: u64) -> Option<&GoalView> {
         self.goals.get(&id)
+    }
+
+    /// The oldest goal that is not finished, if any.
+    pub fn first_open(&self) -> Option<&GoalView> {
+        self.goals.values().find(|g| !g.status.is_terminal())
     }
 
     /// Where the last goal that is not finished ends, if any.

@@ -3,14 +3,19 @@
 //! It holds the queue and the goal running, writes the [`GoalBook`] (the
 //! only writer) and wakes the long polls when it changes. The handlers hand
 //! it planned goals, cancels and stops ([`GoalCommand`], each answered once
-//! the book shows it). It hands the control loop one stage at a time
-//! ([`Command::Follow`]) or asks it to come to rest ([`Command::Halt`]), and
-//! hears back how each stage ended, a fault, a recovery ([`LoopEvent`]).
+//! the book shows it). It hands the control loop one whole goal at a time
+//! ([`Command::Run`]: its stages on core's stage engine, which the loop
+//! drives) or asks it to come to rest ([`Command::Halt`]), and hears back
+//! each goal's progress, grips and releases and end, a fault, a recovery
+//! ([`LoopEvent`]).
 //!
-//! A queued goal planned from where the goal before it was to end, while the
-//! robot stands elsewhere (that one was canceled on its way), has its first
-//! stage re-planned here when its turn comes: this thread is not real-time,
-//! the loop never plans.
+//! Goals are queued, never run here. A queued goal was planned from where
+//! the goals before it were to leave the robot and the payloads; when one
+//! of them ends otherwise (canceled on its way, aborted before its grips
+//! and releases were done), every queued goal is checked against what really
+//! happened ([`stages_hold`]) and planned again where it no longer holds, or
+//! aborted at once, with the planner's reason, where it cannot be. This
+//! thread is not real-time: the loop never plans.
 //!
 //! It polls its two channels (every [`POLL`]) instead of blocking: a receiver
 //! that never waits never registers with the channel, so the control loop's
@@ -25,12 +30,11 @@ use nalgebra::Vector3;
 use tokio::sync::{oneshot, Notify};
 
 use super::{GoalBook, GoalStatus, GoalView};
-use crate::pilot::{plan_goal_carrying, Config, Frame, Leg, Stage};
-use crate::runtime::control_loop::{Command, LoopEvent, Motion, MotionDone, Outcome, Settle};
+use crate::pilot::{goal_run, stages_hold, Config, GoalSpec, Outcome, Stage};
+use crate::runtime::control_loop::{Command, Ended, GoalDone, LoopEvent, Settle};
 use crate::runtime::latest::Latest;
 use crate::runtime::rerun_log::RerunMsg;
 use crate::runtime::snapshot::Snapshot;
-use cabletwin_core::trajectory::Profile;
 
 /// How often the goals thread looks at its channels.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(1);
@@ -42,20 +46,18 @@ pub const QUEUE_CAPACITY: usize = 256;
 pub struct NewGoal {
     /// The book's entry (its id and status are the keeper's to set).
     pub view: GoalView,
-    /// Its stages, planned from `view`'s start, at least one.
+    /// The goal as asked for, to plan it again from elsewhere.
+    pub spec: GoalSpec,
+    /// Its stages, planned from where the open goals were to end with the
+    /// payloads where they were to leave them (the book's projection), at
+    /// least one.
     pub stages: Vec<Stage>,
-    /// The first stage's legs, to re-plan it from elsewhere at its turn.
-    pub first_legs: Vec<Leg>,
-    /// Frame of the legs.
-    pub frame: Frame,
     /// When each stage counts as settled.
     pub settle: Settle,
-    /// The reference profile the stages were planned for.
-    pub profile: Profile,
 }
 
 /// Why a goal was not queued.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SubmitError {
     /// The server is in fault.
     #[error("the server is in fault; POST /api/recover first")]
@@ -63,6 +65,10 @@ pub enum SubmitError {
     /// The queue is full.
     #[error("goal queue is full ({QUEUE_CAPACITY})")]
     QueueFull,
+    /// An open goal ended otherwise than planned while this one was
+    /// planned, and from where it left things this one is infeasible.
+    #[error("{0}")]
+    Infeasible(String),
 }
 
 /// Why a goal cannot be canceled.
@@ -91,19 +97,14 @@ pub enum GoalCommand {
 /// A goal waiting for its turn.
 struct Queued {
     id: u64,
-    stages: VecDeque<Stage>,
-    first_legs: Vec<Leg>,
-    frame: Frame,
+    spec: GoalSpec,
+    stages: Vec<Stage>,
     settle: Settle,
-    profile: Profile,
 }
 
-/// The goal running: the stage the loop carries out, those after it.
+/// The goal running.
 struct Running {
     id: u64,
-    stage: usize,
-    rest: VecDeque<Stage>,
-    settle: Settle,
     canceling: bool,
 }
 
@@ -119,7 +120,7 @@ pub struct KeeperParts {
     pub commands: Receiver<GoalCommand>,
     /// What the loop reports.
     pub events: Receiver<LoopEvent>,
-    /// Motions and halts to the loop.
+    /// Goals and halts to the loop.
     pub to_loop: Sender<Command>,
     /// The loop's latest state (simulated time, the reference at rest).
     pub state: Arc<Latest<Snapshot>>,
@@ -146,16 +147,14 @@ pub fn spawn(parts: KeeperParts) -> std::io::Result<JoinHandle<()>> {
 impl GoalKeeper {
     /// A keeper with an empty queue.
     pub fn new(parts: KeeperParts) -> Self {
-        if let Some(tx) = &parts.rerun {
-            let marks = locked(&parts.book).payload_marks();
-            let _ = tx.try_send(RerunMsg::Payloads(marks));
-        }
-        Self {
+        let keeper = Self {
             parts,
             queue: VecDeque::new(),
             running: None,
             fault: false,
-        }
+        };
+        keeper.mark_payloads();
+        keeper
     }
 
     /// Serves until the loop's event channel closes.
@@ -203,6 +202,14 @@ impl GoalKeeper {
         locked(&self.parts.book).get(id).cloned()
     }
 
+    /// The payloads' marks to the Rerun scene.
+    fn mark_payloads(&self) {
+        if let Some(tx) = &self.parts.rerun {
+            let marks = locked(&self.parts.book).payload_marks();
+            let _ = tx.try_send(RerunMsg::Payloads(marks));
+        }
+    }
+
     fn on_command(&mut self, cmd: GoalCommand) {
         match cmd {
             GoalCommand::Submit(goal, reply) => {
@@ -220,6 +227,14 @@ impl GoalKeeper {
         }
     }
 
+    /// Where the robot stands now, or where the open goals will leave it.
+    fn queue_end(&self, book: &GoalBook) -> Vector3<f64> {
+        Vector3::from(
+            book.last_open_end()
+                .unwrap_or_else(|| self.parts.state.get().reference),
+        )
+    }
+
     fn submit(&mut self, goal: NewGoal) -> Result<GoalView, SubmitError> {
         if self.fault {
             return Err(SubmitError::InFault);
@@ -228,22 +243,30 @@ impl GoalKeeper {
             return Err(SubmitError::QueueFull);
         }
         let NewGoal {
-            view,
-            stages,
-            first_legs,
-            frame,
+            mut view,
+            spec,
+            mut stages,
             settle,
-            profile,
         } = goal;
+        // Planned against the book's projection; an open goal may have
+        // ended otherwise meanwhile.
+        let (from, layout) = {
+            let book = locked(&self.parts.book);
+            (self.queue_end(&book), book.projected_layout())
+        };
+        if !stages_hold(&self.parts.config, from, &stages, &layout) {
+            stages = spec
+                .plan(&self.parts.config, from, &layout)
+                .map_err(|e| SubmitError::Infeasible(e.to_string()))?;
+            view.replanned(&stages);
+        }
         let queued = self.book(|b| b.insert(view).clone());
         let id = queued.id;
         self.queue.push_back(Queued {
             id,
-            stages: stages.into(),
-            first_legs,
-            frame,
+            spec,
+            stages,
             settle,
-            profile,
         });
         if self.running.is_none() {
             let (here, now) = {
@@ -274,6 +297,13 @@ impl GoalKeeper {
                     Some("canceled while queued"),
                 )
             });
+            // The goals after it were planned from where it was to end.
+            let here = Vector3::from(self.parts.state.get().reference);
+            if self.running.is_none() {
+                self.start_next(here, now);
+            } else {
+                self.recheck_queue(None, now);
+            }
         } else {
             self.cancel_running();
         }
@@ -308,7 +338,16 @@ impl GoalKeeper {
 
     fn on_event(&mut self, ev: LoopEvent) {
         match ev {
-            LoopEvent::MotionDone(done) => self.motion_done(done),
+            LoopEvent::Progress(p) if self.is_running(p.goal) => {
+                self.book(|b| b.progress(p.goal, p.stage, p.phase));
+            }
+            LoopEvent::Progress(_) => {}
+            LoopEvent::Acted { goal, done } if self.is_running(goal) => {
+                self.book(|b| b.action_done(goal, &done));
+                self.mark_payloads();
+            }
+            LoopEvent::Acted { .. } => {}
+            LoopEvent::GoalDone(done) => self.goal_done(done),
             LoopEvent::Fault { time } => {
                 self.fault = true;
                 let aborted: Vec<u64> = self
@@ -326,88 +365,104 @@ impl GoalKeeper {
         }
     }
 
-    fn motion_done(&mut self, d: MotionDone) {
-        if !self
-            .running
-            .as_ref()
-            .is_some_and(|r| r.id == d.goal && r.stage == d.stage)
-        {
-            return; // a goal that a fault ended meanwhile
-        }
-        let id = d.goal;
-        if let Some(a) = d.action {
-            self.book(|b| b.action_done(id, &a));
-            if let Some(tx) = &self.parts.rerun {
-                let marks = locked(&self.parts.book).payload_marks();
-                let _ = tx.try_send(RerunMsg::Payloads(marks));
-            }
-        }
-        let Some(r) = self.running.as_mut() else {
-            return;
-        };
-        let end = match d.outcome {
-            Outcome::Settled if r.canceling => Some((GoalStatus::Canceled, Some("canceled"))),
-            Outcome::Settled => match r.rest.pop_front() {
-                Some(next) => {
-                    r.stage += 1;
-                    let m = motion(id, r.stage, next, r.settle, r.rest.is_empty());
-                    match self.parts.to_loop.try_send(m) {
-                        Ok(()) => None,
-                        Err(_) => Some((GoalStatus::Aborted, Some("the control loop is busy"))),
-                    }
-                }
-                None => Some((GoalStatus::Succeeded, None)),
-            },
-            Outcome::Canceled => Some((GoalStatus::Canceled, Some("canceled"))),
-            Outcome::Aborted(reason) => Some((GoalStatus::Aborted, Some(reason))),
-        };
-        if let Some((status, reason)) = end {
-            self.running = None;
-            self.book(|b| b.finish(id, status, d.time, Some(d.error), reason));
-            self.start_next(Vector3::from(d.reference), d.time);
-        }
+    fn is_running(&self, id: u64) -> bool {
+        self.running.as_ref().is_some_and(|r| r.id == id)
     }
 
-    /// Starts the next queued goal from `here` (the reference at rest): its
-    /// first stage re-planned from there if it was planned from elsewhere.
-    fn start_next(&mut self, here: Vector3<f64>, now: f64) {
-        while self.running.is_none() {
-            let Some(mut q) = self.queue.pop_front() else {
-                return;
-            };
-            let Some(first) = q.stages.front_mut() else {
-                continue;
-            };
-            if (first.path.start() - here).norm() >= 1e-9 {
-                match plan_goal_carrying(
-                    &self.parts.config,
-                    here,
-                    &q.first_legs,
-                    q.frame,
-                    q.profile,
-                    first.carried,
-                ) {
-                    Ok(path) => first.path = path,
-                    Err(_) => {
-                        self.abort(q.id, now, "infeasible from where the previous goal ended");
+    fn goal_done(&mut self, d: GoalDone) {
+        let Some(r) = self.running.take_if(|r| r.id == d.goal) else {
+            return; // a goal that a fault ended meanwhile
+        };
+        let (status, reason) = match d.ended {
+            Ended::Run(Outcome::Succeeded) if r.canceling => {
+                (GoalStatus::Canceled, Some("canceled".to_string()))
+            }
+            Ended::Run(Outcome::Succeeded) => (GoalStatus::Succeeded, None),
+            Ended::Run(Outcome::Canceled) => (GoalStatus::Canceled, Some("canceled".to_string())),
+            Ended::Run(Outcome::Aborted { reason, .. }) => {
+                (GoalStatus::Aborted, Some(reason.to_string()))
+            }
+            Ended::Fault => (GoalStatus::Aborted, Some("fault".to_string())),
+            Ended::Superseded => (GoalStatus::Aborted, Some("superseded".to_string())),
+        };
+        self.book(|b| b.finish(r.id, status, d.time, Some(d.error), reason.as_deref()));
+        self.start_next(Vector3::from(d.reference), d.time);
+    }
+
+    /// Checks every queued goal against where the goals before it leave the
+    /// robot (the first from `here`, the reference at rest, or from where
+    /// the goal running ends) and the payloads (the book's layout as the
+    /// grips and releases done left it, with the open goals' actions before
+    /// it): planned again where its stages no longer hold, aborted with the
+    /// planner's reason where it is infeasible now.
+    fn recheck_queue(&mut self, here: Option<Vector3<f64>>, now: f64) {
+        let cfg = self.parts.config.clone();
+        let mut from = match here {
+            Some(h) => h,
+            None => {
+                let running_end = self
+                    .running
+                    .as_ref()
+                    .and_then(|r| locked(&self.parts.book).get(r.id).map(|g| g.end));
+                match running_end {
+                    Some(end) => Vector3::from(end),
+                    None => Vector3::from(self.parts.state.get().reference),
+                }
+            }
+        };
+        let mut k = 0;
+        while k < self.queue.len() {
+            let id = self.queue[k].id;
+            let layout = locked(&self.parts.book).layout_before(id);
+            let q = &mut self.queue[k];
+            if !stages_hold(&cfg, from, &q.stages, &layout) {
+                match q.spec.plan(&cfg, from, &layout) {
+                    Ok(stages) => {
+                        q.stages = stages;
+                        let planned = q.stages.clone();
+                        self.book(|b| b.replanned(id, &planned));
+                    }
+                    Err(e) => {
+                        self.queue.remove(k);
+                        self.abort(
+                            id,
+                            now,
+                            &format!(
+                                "infeasible from where the goals before it left the robot \
+                                 and the payloads: {e}"
+                            ),
+                        );
                         continue;
                     }
                 }
             }
-            let Some(first) = q.stages.pop_front() else {
-                continue;
+            if let Some(s) = self.queue[k].stages.last() {
+                from = s.path.end();
+            }
+            k += 1;
+        }
+    }
+
+    /// Starts the next queued goal from `here` (the reference at rest),
+    /// the queue checked first against what the goals before did.
+    fn start_next(&mut self, here: Vector3<f64>, now: f64) {
+        if self.running.is_some() {
+            return;
+        }
+        self.recheck_queue(Some(here), now);
+        while self.running.is_none() {
+            let Some(q) = self.queue.pop_front() else {
+                return;
             };
-            let m = motion(q.id, 0, first, q.settle, q.stages.is_empty());
-            if self.parts.to_loop.try_send(m).is_err() {
+            let run = Box::new(goal_run(&self.parts.config, q.stages, q.settle));
+            let cmd = Command::Run { goal: q.id, run };
+            if self.parts.to_loop.try_send(cmd).is_err() {
                 self.abort(q.id, now, "the control loop is busy");
                 continue;
             }
             self.book(|b| b.activate(q.id, now));
             self.running = Some(Running {
                 id: q.id,
-                stage: 0,
-                rest: q.stages,
-                settle: q.settle,
                 canceling: false,
             });
         }
@@ -421,23 +476,12 @@ fn locked(book: &Mutex<GoalBook>) -> std::sync::MutexGuard<'_, GoalBook> {
         .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
-/// The loop's command for one stage.
-fn motion(goal: u64, stage: usize, s: Stage, settle: Settle, last: bool) -> Command {
-    Command::Follow(Box::new(Motion {
-        goal,
-        stage,
-        path: s.path,
-        settle,
-        action: s.action.map(|a| (a, s.payload)),
-        last,
-    }))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::goals::Cell;
-    use crate::pilot::{plan, Action, Layout};
+    use crate::goals::{ActionDone, Cell};
+    use crate::pilot::{goal_spec, plan, Action, Frame, GoalRun, Input, Layout, Leg, Phase, Step};
+    use crate::runtime::control_loop::Progress;
 
     /// A keeper with the loop played by the test: what the keeper sends the
     /// loop comes out of `to_loop`, what the loop reports goes into `events`.
@@ -486,8 +530,31 @@ mod tests {
         }
     }
 
+    /// The goal the keeper sent the loop.
+    struct Sent {
+        goal: u64,
+        run: Box<GoalRun>,
+    }
+
+    impl Sent {
+        /// The engine's first step: the first stage's path.
+        fn first_path(&mut self) -> crate::pilot::Path {
+            match self.run.tick(&Input {
+                now: 0.0,
+                reflector: Vector3::zeros(),
+                swing: 0.0,
+                moving: false,
+                answer: None,
+            }) {
+                Step::Follow(p) => p,
+                s => panic!("{s:?}"),
+            }
+        }
+    }
+
     impl Rig {
-        /// A goal through `targets` from `from`, planned as the handler does.
+        /// A goal through `targets` from `from`, planned as the handler does
+        /// (against the book's projection).
         fn goal(&self, from: Vector3<f64>, targets: &[([f64; 3], Option<Action>)]) -> NewGoal {
             let legs: Vec<Leg> = targets
                 .iter()
@@ -497,27 +564,16 @@ mod tests {
                 })
                 .collect();
             let actions: Vec<_> = targets.iter().map(|(_, a)| *a).collect();
-            let gains = self.cfg.start_gains();
+            let spec = goal_spec(&self.cfg.start_gains(), legs, actions, Frame::Reflector);
             let layout = self.book.lock().unwrap().projected_layout();
-            let stages = plan(
-                &self.cfg,
-                &gains,
-                from,
-                &legs,
-                &actions,
-                Frame::Reflector,
-                &layout,
-            )
-            .expect("plan");
+            let stages = plan(&self.cfg, &spec, from, &layout).expect("plan");
             let view =
                 GoalView::planned(vec![], Frame::Reflector, &Settle::default(), 0.0, &stages);
             NewGoal {
                 view,
+                spec,
                 stages,
-                first_legs: legs[..1].to_vec(),
-                frame: Frame::Reflector,
                 settle: Settle::default(),
-                profile: gains.controller.profile(),
             }
         }
 
@@ -542,29 +598,29 @@ mod tests {
             assert!(self.keeper.poll());
         }
 
-        /// The motion the keeper sent the loop (and that it sent only one).
-        fn follow(&self) -> Box<Motion> {
+        /// The goal the keeper sent the loop (and that it sent only one).
+        fn sent(&self) -> Sent {
             match self.to_loop.try_recv() {
-                Ok(Command::Follow(m)) => {
+                Ok(Command::Run { goal, run }) => {
                     assert!(self.to_loop.is_empty(), "one command at a time");
-                    m
+                    Sent { goal, run }
                 }
-                Ok(_) => panic!("expected a motion"),
+                Ok(_) => panic!("expected a goal"),
                 Err(_) => panic!("nothing sent to the loop"),
             }
         }
 
         /// Goal 1 from the start to `a`, running, and goal 2 back,
-        /// queued: goal 1's motion, the start and `a`.
-        fn there_and_back(&mut self) -> (Box<Motion>, Vector3<f64>, [f64; 3]) {
+        /// queued: goal 1 as sent, the start and `a`.
+        fn there_and_back(&mut self) -> (Sent, Vector3<f64>, [f64; 3]) {
             let start = self.cfg.start_reflector();
             let a = [0.1, 0.0, 0.7];
             let g1 = self.goal(start, &[(a, None)]);
             let g2 = self.goal(Vector3::from(a), &[(start.into(), None)]);
             self.submit(g1).unwrap();
-            let m = self.follow();
+            let sent = self.sent();
             self.submit(g2).unwrap();
-            (m, start, a)
+            (sent, start, a)
         }
 
         fn status(&self, id: u64) -> GoalView {
@@ -572,55 +628,63 @@ mod tests {
         }
     }
 
-    fn done(m: &Motion, outcome: Outcome, time: f64) -> LoopEvent {
-        LoopEvent::MotionDone(MotionDone {
-            goal: m.goal,
-            stage: m.stage,
-            outcome,
+    fn done(goal: u64, ended: Ended, time: f64, reference: [f64; 3]) -> LoopEvent {
+        LoopEvent::GoalDone(GoalDone {
+            goal,
+            ended,
             time,
             error: 2e-5,
-            reference: m.path.end().into(),
-            action: None,
+            reference,
         })
     }
 
     #[test]
-    fn a_goal_runs_stage_by_stage_and_succeeds() {
+    fn a_goal_runs_on_the_loop_whole_and_the_book_follows_its_stages() {
         let mut r = rig();
         let start = r.cfg.start_reflector();
         let pad = r.cfg.effective_payloads()[0].position;
-        let g = r.goal(start, &[(pad, Some(Action::Grip)), ([0.1, 0.0, 0.7], None)]);
+        let end = [0.1, 0.0, 0.7];
+        let g = r.goal(start, &[(pad, Some(Action::Grip)), (end, None)]);
         let v = r.submit(g).unwrap();
-        assert_eq!((v.id, v.status), (1, GoalStatus::Active));
-        let m = r.follow();
-        assert_eq!((m.goal, m.stage, m.last), (1, 0, false));
-        assert_eq!(m.action.map(|a| a.0), Some(Action::Grip));
-        // The grip done: the book holds the payload, the next stage goes out.
-        let mut ev = done(&m, Outcome::Settled, 1.5);
-        if let LoopEvent::MotionDone(d) = &mut ev {
-            d.action = Some(crate::goals::ActionDone {
+        assert_eq!((v.id, v.status, v.stages), (1, GoalStatus::Active, 2));
+        let mut sent = r.sent();
+        assert_eq!((sent.goal, sent.run.stages()), (1, 2));
+        assert!((sent.first_path().start() - start).norm() < 1e-12);
+        // Progress shows in the book; the grip moves the payload.
+        r.report(LoopEvent::Progress(Progress {
+            goal: 1,
+            stage: 0,
+            phase: Phase::Gripping,
+        }));
+        let g = r.status(1);
+        assert_eq!((g.stage, g.phase), (Some(0), Some(Phase::Gripping)));
+        r.report(LoopEvent::Acted {
+            goal: 1,
+            done: ActionDone {
                 action: Action::Grip,
                 payload: 0,
-                position: m.path.end().into(),
-                target: m.path.end().into(),
-            });
-        }
-        r.report(ev);
+                position: pad,
+                target: pad,
+            },
+        });
         assert_eq!(
             r.book.lock().unwrap().cell().unwrap().layout.held(),
             Some(0)
         );
-        let m2 = r.follow();
-        assert_eq!((m2.stage, m2.last), (1, true));
-        assert!((m2.path.start() - m.path.end()).norm() < 1e-12);
+        r.report(LoopEvent::Progress(Progress {
+            goal: 1,
+            stage: 1,
+            phase: Phase::Following,
+        }));
         assert_eq!(r.status(1).status, GoalStatus::Active);
-        r.report(done(&m2, Outcome::Settled, 3.0));
+        r.report(done(1, Ended::Run(Outcome::Succeeded), 3.0, end));
         let g = r.status(1);
         assert_eq!(g.status, GoalStatus::Succeeded);
         assert_eq!((g.finished, g.final_error), (Some(3.0), Some(2e-5)));
+        assert_eq!((g.stage, g.phase), (Some(1), None));
         assert!(r.to_loop.is_empty());
         // A late report of it changes nothing.
-        r.report(done(&m2, Outcome::Aborted("settle_timeout"), 4.0));
+        r.report(done(1, Ended::Fault, 4.0, end));
         assert_eq!(r.status(1).status, GoalStatus::Succeeded);
     }
 
@@ -633,8 +697,10 @@ mod tests {
         let second = r.goal(Vector3::from(a), &[([0.0, 0.1, 0.7], None)]);
         let third = r.goal(Vector3::from(a), &[([0.0, -0.1, 0.7], None)]);
         assert_eq!(r.submit(first).unwrap().status, GoalStatus::Active);
-        let m = r.follow();
+        let _ = r.sent();
         assert_eq!(r.submit(second).unwrap().status, GoalStatus::Queued);
+        // Planned from `a` as the handler does; goal 2 ends elsewhere, so
+        // the keeper plans it again from goal 2's end.
         assert_eq!(r.submit(third).unwrap().status, GoalStatus::Queued);
         assert!(r.to_loop.is_empty(), "queued goals wait");
         // A queued goal is canceled at once.
@@ -649,33 +715,156 @@ mod tests {
         assert_eq!(r.cancel(1).unwrap().status, GoalStatus::Canceling);
         assert!(matches!(r.to_loop.try_recv(), Ok(Command::Halt)));
         // It comes to rest part way; goal 2 is re-planned from there.
-        let part_way = Vector3::new(0.05, 0.0, 0.7);
-        r.report(LoopEvent::MotionDone(MotionDone {
-            reference: part_way.into(),
-            ..match done(&m, Outcome::Canceled, 0.6) {
-                LoopEvent::MotionDone(d) => d,
-                _ => unreachable!(),
-            }
-        }));
+        let part_way = [0.05, 0.0, 0.7];
+        r.report(done(1, Ended::Run(Outcome::Canceled), 0.6, part_way));
         let g1 = r.status(1);
         assert_eq!(
             (g1.status, g1.reason.as_deref()),
             (GoalStatus::Canceled, Some("canceled"))
         );
-        let m = r.follow();
-        assert_eq!(m.goal, 2);
+        let mut sent = r.sent();
+        assert_eq!(sent.goal, 2);
+        let path = sent.first_path();
         assert!(
-            (m.path.start() - part_way).norm() < 1e-12,
+            (path.start() - Vector3::from(part_way)).norm() < 1e-12,
             "re-planned from where it stands"
         );
-        assert!((m.path.end() - Vector3::new(0.0, 0.1, 0.7)).norm() < 1e-9);
+        assert!((path.end() - Vector3::new(0.0, 0.1, 0.7)).norm() < 1e-9);
         assert_eq!(r.status(2).status, GoalStatus::Active);
+        assert_eq!(r.status(2).end, [0.0, 0.1, 0.7]);
+    }
+
+    #[test]
+    fn after_an_abort_before_its_release_the_queue_is_planned_for_the_payloads_as_they_are() {
+        let mut r = rig();
+        let start = r.cfg.start_reflector();
+        let cell = r.cfg.effective_payloads();
+        let (pad, heavy_pad) = (cell[0].position, cell[2].position);
+        let spot = [0.0, 0.2, 0.6];
+        // Goal 1: grip payload a, set it down at the spot. Goal 2 (planned
+        // for a on the spot): grip at the spot, carry it back. Goal 3:
+        // grip the heaviest payload (planned for an empty gripper).
+        let g1 = r.goal(
+            start,
+            &[(pad, Some(Action::Grip)), (spot, Some(Action::Release))],
+        );
+        r.submit(g1).unwrap();
+        let _ = r.sent();
+        let g2 = r.goal(
+            Vector3::from(spot),
+            &[(spot, Some(Action::Grip)), (pad, Some(Action::Release))],
+        );
+        assert_eq!(r.submit(g2).unwrap().status, GoalStatus::Queued);
+        let g3 = r.goal(Vector3::from(pad), &[(heavy_pad, Some(Action::Grip))]);
+        assert_eq!(r.submit(g3).unwrap().status, GoalStatus::Queued);
+        // Goal 1 grips, then is aborted on its way: payload a is still held.
+        r.report(LoopEvent::Acted {
+            goal: 1,
+            done: ActionDone {
+                action: Action::Grip,
+                payload: 0,
+                position: pad,
+                target: pad,
+            },
+        });
+        let here = [0.2, 0.1, 0.65];
+        r.report(done(
+            1,
+            Ended::Run(Outcome::Aborted {
+                stage: 1,
+                reason: crate::pilot::AbortReason::GripperTimeout,
+            }),
+            2.0,
+            here,
+        ));
+        assert_eq!(r.status(1).status, GoalStatus::Aborted);
+        // Goal 2 runs from where the robot stands, planned for the mass it
+        // really carries (its grip finds the gripper full: the loop's
+        // engine will abort it there, not the planner).
+        let mut sent = r.sent();
+        assert_eq!(sent.goal, 2);
+        assert!((sent.first_path().start() - Vector3::from(here)).norm() < 1e-12);
+        // Goal 3 was planned for an empty gripper; with goal 2's release of
+        // a done it is still one; it stays queued, planned from goal 2's end.
+        assert_eq!(r.status(3).status, GoalStatus::Queued);
+        // Goal 2 aborts at once (already holding): goal 3 is planned again
+        // for the payload still held, and runs.
+        r.report(done(
+            2,
+            Ended::Run(Outcome::Aborted {
+                stage: 0,
+                reason: crate::pilot::AbortReason::Gripper(
+                    cabletwin_core::payload::ActionError::AlreadyHolding,
+                ),
+            }),
+            3.0,
+            here,
+        ));
+        assert_eq!(
+            r.status(2).reason.as_deref(),
+            Some("already_holding"),
+            "{:?}",
+            r.status(2)
+        );
+        let sent = r.sent();
+        assert_eq!(sent.goal, 3);
+    }
+
+    #[test]
+    fn a_queued_goal_infeasible_from_where_the_goal_before_stopped_is_aborted_with_the_reason() {
+        let mut r = rig();
+        let start = r.cfg.start_reflector();
+        let a = [0.3, 0.0, 0.7];
+        let leg = |target: [f64; 3], duration| Leg {
+            target: Vector3::from(target),
+            duration: Some(duration),
+        };
+        let g1 = r.goal(start, &[(a, None)]);
+        r.submit(g1).unwrap();
+        let _ = r.sent();
+        // Goal 2: 1 cm in 0.2 s from where goal 1 ends; goal 3 after it.
+        let gains = r.cfg.start_gains();
+        let spec = goal_spec(
+            &gains,
+            vec![leg([0.31, 0.0, 0.7], 0.2)],
+            vec![None],
+            Frame::Reflector,
+        );
+        let layout = r.book.lock().unwrap().projected_layout();
+        let stages = plan(&r.cfg, &spec, Vector3::from(a), &layout).expect("1 cm in 0.2 s");
+        assert!(
+            plan(&r.cfg, &spec, start, &layout).is_err(),
+            "31 cm in 0.2 s must be infeasible for this test"
+        );
+        let view = GoalView::planned(vec![], Frame::Reflector, &Settle::default(), 0.0, &stages);
+        r.submit(NewGoal {
+            view,
+            spec,
+            stages,
+            settle: Settle::default(),
+        })
+        .unwrap();
+        let g3 = r.goal(Vector3::new(0.31, 0.0, 0.7), &[([0.0, 0.1, 0.7], None)]);
+        r.submit(g3).unwrap();
+        // Goal 1 is canceled before it moved: goal 2 cannot be done from
+        // there in its time, and says why; goal 3 runs from the start.
+        assert_eq!(r.cancel(1).unwrap().status, GoalStatus::Canceling);
+        assert!(matches!(r.to_loop.try_recv(), Ok(Command::Halt)));
+        r.report(done(1, Ended::Run(Outcome::Canceled), 0.1, start.into()));
+        let g2 = r.status(2);
+        assert_eq!(g2.status, GoalStatus::Aborted);
+        let reason = g2.reason.unwrap();
+        assert!(reason.starts_with("infeasible from where"), "{reason}");
+        assert!(reason.contains("leaves the workspace"), "{reason}");
+        let mut sent = r.sent();
+        assert_eq!(sent.goal, 3);
+        assert!((sent.first_path().start() - start).norm() < 1e-12);
     }
 
     #[test]
     fn a_fault_aborts_every_open_goal_and_refuses_new_ones_until_recovered() {
         let mut r = rig();
-        let (m, start, a) = r.there_and_back();
+        let (sent, start, a) = r.there_and_back();
         r.report(LoopEvent::Fault { time: 0.4 });
         for id in [1, 2] {
             let g = r.status(id);
@@ -684,21 +873,21 @@ mod tests {
                 (GoalStatus::Aborted, Some("fault"))
             );
         }
-        // The loop's report of the motion it dropped changes nothing.
-        r.report(done(&m, Outcome::Aborted("fault"), 0.4));
+        // The loop's report of the goal it dropped changes nothing.
+        r.report(done(sent.goal, Ended::Fault, 0.4, a));
         let g3 = r.goal(start, &[(a, None)]);
         assert_eq!(r.submit(g3).unwrap_err(), SubmitError::InFault);
         assert_eq!(r.book.lock().unwrap().all().len(), 2, "nothing queued");
         r.report(LoopEvent::Recovered { time: 1.0 });
         let g3 = r.goal(start, &[(a, None)]);
         assert_eq!(r.submit(g3).unwrap().status, GoalStatus::Active);
-        assert_eq!(r.follow().goal, 3);
+        assert_eq!(r.sent().goal, 3);
     }
 
     #[test]
     fn stop_cancels_the_queue_and_halts_the_loop() {
         let mut r = rig();
-        let (m, _, _) = r.there_and_back();
+        let (sent, _, a) = r.there_and_back();
         let (tx, mut rx) = oneshot::channel();
         r.commands.send(GoalCommand::Stop(tx)).unwrap();
         assert!(r.keeper.poll());
@@ -710,8 +899,8 @@ mod tests {
             (GoalStatus::Canceled, Some("stopped"))
         );
         assert_eq!(r.status(1).status, GoalStatus::Canceling);
-        // Settled before the halt reached the loop: still canceled.
-        r.report(done(&m, Outcome::Settled, 1.2));
+        // Succeeded before the halt reached the loop: still canceled.
+        r.report(done(sent.goal, Ended::Run(Outcome::Succeeded), 1.2, a));
         assert_eq!(r.status(1).status, GoalStatus::Canceled);
         assert!(r.to_loop.is_empty());
         // Idle, a stop still tells the loop to rest.

@@ -18,7 +18,7 @@ pub use book::{Cell, GoalBook, BOOK_CAPACITY};
 use serde::{Deserialize, Serialize};
 
 use crate::pilot::Reference as _;
-use crate::pilot::{Action, Frame, Settle, Stage};
+use crate::pilot::{Action, Frame, Phase, Settle, Stage};
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.
@@ -224,6 +224,14 @@ pub struct GoalView {
     pub reason: Option<String>,
     /// One per release done so far.
     pub placements: Vec<Placement>,
+    /// How many stages the goal was cut into (after each grip and release).
+    pub stages: usize,
+    /// The stage running or last run, from 0 (null while queued).
+    pub stage: Option<usize>,
+    /// What the running stage does: `following` its path, `settling` at its
+    /// end, `gripping`, `releasing`, `halting` (canceled, coming to rest);
+    /// null unless active or canceling.
+    pub phase: Option<Phase>,
     /// Reflector at the end of the planned path (where the next goal starts).
     #[serde(skip)]
     pub end: [f64; 3],
@@ -262,6 +270,9 @@ impl GoalView {
             final_error: None,
             reason: None,
             placements: Vec::new(),
+            stages: stages.len(),
+            stage: None,
+            phase: None,
             end: stages.last().map_or([0.0; 3], |s| s.path.end().into()),
             actions: stages
                 .iter()
@@ -269,6 +280,38 @@ impl GoalView {
                 .collect(),
             actions_done: 0,
         }
+    }
+
+    /// Its status and where it is, in words: `queued`, `active, stage 2 of
+    /// 3, settling`, ...
+    pub fn progress_words(&self) -> String {
+        let status = serde_json::to_value(self.status)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default();
+        match (self.stage, self.phase) {
+            (Some(k), Some(p)) if !self.status.is_terminal() => {
+                let phase = serde_json::to_value(p)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default();
+                format!("{status}, stage {} of {}, {phase}", k + 1, self.stages)
+            }
+            _ => status,
+        }
+    }
+
+    /// A queued goal planned again (from elsewhere, or for another payload
+    /// layout): its duration, its end and its actions' targets as `stages`
+    /// have them.
+    pub fn replanned(&mut self, stages: &[Stage]) {
+        self.planned_duration = stages.iter().map(|s| s.path.duration()).sum();
+        self.stages = stages.len();
+        self.end = stages.last().map_or(self.end, |s| s.path.end().into());
+        self.actions = stages
+            .iter()
+            .filter_map(|s| s.action.map(|a| (a, s.path.end().into())))
+            .collect();
     }
 }
 

@@ -61,17 +61,9 @@ pub enum PlantError {
     },
 }
 
-/// What the gripper did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Gripped {
-    /// The payload's index in the cell.
-    pub payload: usize,
-    /// The mass the reflector carries from now on, kg.
-    pub carried_kg: f64,
-    /// Where the payload is (the true reflector of a simulated plant; none
-    /// on hardware, where the estimate is the best there is), m.
-    pub position: Option<[f64; 3]>,
-}
+/// What the gripper did (core's type: the stage engine takes it as the
+/// gripper's answer).
+pub use cabletwin_core::payload::Gripped;
 
 /// A plant the control loop drives. Implementations do not block and do not
 /// allocate in `read` or `write`.

@@ -5,7 +5,7 @@
 //!
 //! 1. drain the command channel (`try_recv`, never blocks);
 //! 2. run `n` control ticks, each `plant.read()` → [`Pilot::tick`] →
-//!    `plant.write()`, then the motion's progress ([`Motion`]). For the simulated plant `n`
+//!    `plant.write()`, then the goal's progress (core's stage engine, [`goal`]). For the simulated plant `n`
 //!    follows `--speed F`: each wall period advances `F` control periods of
 //!    simulated time (an accumulator handles fractional `F`; at `F = 20` and
 //!    1 kHz that is 20 simulated ticks per wall millisecond). The UDP plant
@@ -14,8 +14,8 @@
 //!    only `try_lock`s; HTTP handlers and each WebSocket stream read it at
 //!    their own pace, see [`crate::runtime::latest`] for why not `watch`/`broadcast`), and every
 //!    `telemetry_every` simulated ticks a sample to the collector thread
-//!    (`try_send`: dropped and counted when the collector is behind). How a
-//!    motion ended, a fault and a recovery go to the goals thread
+//!    (`try_send`: dropped and counted when the collector is behind). A
+//!    goal's progress and end, a fault and a recovery go to the goals thread
 //!    ([`LoopEvent`], `try_send` likewise);
 //! 4. record the wake-up jitter and the period's own work (`tick_us`: plant
 //!    exchange, estimator, controller, publishing), and count a deadline miss
@@ -24,7 +24,7 @@
 //!
 //! Nothing here allocates per tick, takes a lock that someone else may hold
 //! (`try_lock` only), or waits on anything but the clock. Allocation happens
-//! only on events: a motion that starts, a reply.
+//! only on events: a stage that starts, a reply.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -34,21 +34,17 @@ use crossbeam_channel::{Receiver, Sender};
 use hdrhistogram::Histogram;
 use tokio::sync::oneshot;
 
-use crate::pilot::{dwell_s, Config, Controller, Design, Gains, GainsError, Pilot};
+use crate::pilot::{Config, Controller, Design, Gains, GainsError, GoalRun, Pilot};
 use crate::plant::{Plant, PlantError};
 use crate::runtime::latest::Latest;
 use crate::runtime::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
 use crate::runtime::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::estimator::EstimatorError;
 
-mod motion;
+mod goal;
 
 pub use crate::pilot::{Settle, MIN_DWELL_S};
-pub use motion::{Motion, MotionDone, Outcome};
-
-/// How long the gripper may take to answer a request, s (simulated time);
-/// longer aborts the goal with `gripper_timeout`.
-pub const GRIPPER_TIMEOUT_S: f64 = 2.0;
+pub use goal::{Ended, GoalDone, Progress};
 
 /// Why the loop refused a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -60,10 +56,15 @@ pub enum CommandError {
 
 /// A request to the control loop, with its reply channel.
 pub enum Command {
-    /// Carry out a goal's stage (from the goals thread); its end comes
-    /// back as a [`LoopEvent::MotionDone`].
-    Follow(Box<Motion>),
-    /// Come to rest: the motion running ends `canceled` (from the goals
+    /// Carry out a goal, stage by stage (from the goals thread); its end
+    /// comes back as a [`LoopEvent::GoalDone`].
+    Run {
+        /// The goal's id.
+        goal: u64,
+        /// Its stages on core's engine.
+        run: Box<GoalRun>,
+    },
+    /// Come to rest: the goal running ends `canceled` (from the goals
     /// thread: a cancel or a stop).
     Halt,
     /// Apply validated gains with their design (made off the control thread).
@@ -94,10 +95,19 @@ pub enum Command {
 /// What the loop tells the goals thread.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LoopEvent {
-    /// A motion ended.
-    MotionDone(MotionDone),
-    /// The loop entered fault: the motion running (if any) is dropped and
-    /// the robot holds; motions are refused until a recovery.
+    /// The goal running entered a stage or a phase.
+    Progress(Progress),
+    /// It gripped or released.
+    Acted {
+        /// The goal.
+        goal: u64,
+        /// What the gripper did.
+        done: crate::goals::ActionDone,
+    },
+    /// It ended.
+    GoalDone(GoalDone),
+    /// The loop entered fault: the goal running (if any) is dropped and
+    /// the robot holds; goals are refused until a recovery.
     Fault {
         /// Simulated time, s.
         time: f64,
@@ -170,7 +180,7 @@ pub struct LoopOutputs {
     pub state: Arc<Latest<Snapshot>>,
     /// Telemetry samples to the collector.
     pub samples: Sender<Snapshot>,
-    /// Motion ends, faults and recoveries to the goals thread.
+    /// Goals' progress and ends, faults and recoveries to the goals thread.
     pub events: Sender<LoopEvent>,
 }
 
@@ -193,13 +203,8 @@ pub struct ControlLoop {
     out: LoopOutputs,
     shared: Arc<LoopShared>,
     opts: LoopOptions,
-    /// The motion being carried out.
-    motion: Option<motion::Running>,
-    /// The goal the state shows as active (kept between its stages).
-    shown_goal: Option<u64>,
-    /// How long a goal's settle conditions must hold: half a pendulum
-    /// period, at least [`MIN_DWELL_S`].
-    settle_dwell_s: f64,
+    /// The goal being carried out.
+    goal: Option<goal::Running>,
     /// The cell's payload names (the state's `payload`).
     payload_names: Vec<crate::runtime::snapshot::PayloadName>,
     /// Their masses, kg.
@@ -229,7 +234,6 @@ impl ControlLoop {
         opts: LoopOptions,
     ) -> Self {
         let hold = pilot.hold_forces();
-        let settle_dwell_s = dwell_s(cfg.l, cfg.g);
         let cell = cfg.effective_payloads();
         let payload_names = cell
             .iter()
@@ -244,9 +248,7 @@ impl ControlLoop {
             out,
             shared,
             opts,
-            motion: None,
-            shown_goal: None,
-            settle_dwell_s,
+            goal: None,
             payload_names,
             payload_masses,
             fault: None,
@@ -349,7 +351,7 @@ impl ControlLoop {
 
     fn handle(&mut self, cmd: Command) {
         match cmd {
-            Command::Follow(m) => self.follow(*m),
+            Command::Run { goal, run } => self.run_goal(goal, run),
             Command::Halt => self.halt(),
             Command::SetGains {
                 gains,
@@ -390,8 +392,7 @@ impl ControlLoop {
         }
         self.fault = Some(reason);
         self.hold = self.pilot.hold_forces();
-        self.motion = None;
-        self.shown_goal = None;
+        self.goal = None;
         self.send(LoopEvent::Fault {
             time: self.pilot.time(),
         });
@@ -451,7 +452,7 @@ impl ControlLoop {
         }
         self.plant.write(self.forces);
         self.ticks += 1;
-        self.motion_progress();
+        self.goal_progress();
         if self.opts.telemetry_every > 0 && self.ticks.is_multiple_of(self.opts.telemetry_every) {
             let s = self.snapshot(self.shared.deadline_misses.load(Ordering::Relaxed));
             if self.out.samples.try_send(s).is_err() {
@@ -466,7 +467,7 @@ impl ControlLoop {
         let truth = self.plant.truth();
         let mode = if self.fault.is_some() {
             Mode::Fault
-        } else if self.shown_goal.is_some() || !self.pilot.motion_done() {
+        } else if self.goal.is_some() || !self.pilot.motion_done() {
             Mode::Moving
         } else {
             Mode::Holding
@@ -475,7 +476,7 @@ impl ControlLoop {
             time: self.pilot.time(),
             mode,
             fault_reason: self.fault,
-            active_goal: self.shown_goal,
+            active_goal: self.goal.as_ref().map(|g| g.id()),
             connection_point: e.connection_point.into(),
             connection_point_velocity: e.connection_point_velocity.into(),
             reflector: e.reflector.into(),

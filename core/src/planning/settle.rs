@@ -51,7 +51,36 @@ pub enum Verdict {
     /// Settled: the conditions held for the whole dwell.
     Settled,
     /// Not settled `timeout_s` after the path ended; why.
-    TimedOut(&'static str),
+    TimedOut(SettleMiss),
+}
+
+/// Which settle condition a goal that timed out was missing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SettleMiss {
+    /// The pendulum kept swinging above the swing tolerance.
+    Swinging,
+    /// The reflector stayed outside the position tolerance.
+    Outside,
+    /// Both.
+    SwingingOutside,
+}
+
+impl std::fmt::Display for SettleMiss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::SwingingOutside => {
+                "did not settle in time: the pendulum kept swinging above the goal's \
+                 swing_tolerance, and the reflector outside its tolerance"
+            }
+            Self::Outside => {
+                "did not settle in time: the reflector stayed outside the goal's tolerance"
+            }
+            Self::Swinging => {
+                "did not settle in time: the pendulum kept swinging above the goal's \
+                 swing_tolerance"
+            }
+        })
+    }
 }
 
 /// The settle test of one target. Input per tick: the time, the reflector's
@@ -98,17 +127,9 @@ impl SettleWatch {
         self.settled_since = None;
         if now - done_at > s.timeout_s {
             return Verdict::TimedOut(match (near, calm) {
-                (false, false) => {
-                    "did not settle in time: the pendulum kept swinging above the goal's \
-                     swing_tolerance, and the reflector outside its tolerance"
-                }
-                (false, true) => {
-                    "did not settle in time: the reflector stayed outside the goal's tolerance"
-                }
-                _ => {
-                    "did not settle in time: the pendulum kept swinging above the goal's \
-                     swing_tolerance"
-                }
+                (false, false) => SettleMiss::SwingingOutside,
+                (false, true) => SettleMiss::Outside,
+                _ => SettleMiss::Swinging,
             });
         }
         Verdict::Waiting
@@ -138,14 +159,24 @@ mod tests {
         assert_eq!(w.update(0.5, 5e-5, 1e-4), Verdict::Settled);
         w.restart();
         assert_eq!(w.update(1.0, 1e-3, 0.0), Verdict::Waiting);
-        match w.update(6.01, 1e-3, 0.0) {
-            Verdict::TimedOut(r) => assert!(r.contains("reflector stayed outside"), "{r}"),
-            v => panic!("{v:?}"),
-        }
-        match w.update(6.02, 1e-5, 1.0) {
-            Verdict::TimedOut(r) => assert!(r.ends_with("swing_tolerance"), "{r}"),
-            v => panic!("{v:?}"),
-        }
+        assert_eq!(
+            w.update(6.01, 1e-3, 0.0),
+            Verdict::TimedOut(SettleMiss::Outside)
+        );
+        assert_eq!(
+            w.update(6.02, 1e-5, 1.0),
+            Verdict::TimedOut(SettleMiss::Swinging)
+        );
+        assert_eq!(
+            w.update(6.03, 1e-3, 1.0),
+            Verdict::TimedOut(SettleMiss::SwingingOutside)
+        );
+        assert!(SettleMiss::Outside
+            .to_string()
+            .contains("reflector stayed outside"));
+        assert!(SettleMiss::Swinging
+            .to_string()
+            .ends_with("swing_tolerance"));
         assert!((dwell_s(0.3, 9.81) - 0.549_3).abs() < 1e-3);
         assert_eq!(dwell_s(1e-4, 9.81), MIN_DWELL_S);
     }

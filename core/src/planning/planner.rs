@@ -256,6 +256,43 @@ pub struct Stage {
     pub payload: Option<usize>,
 }
 
+/// A goal as asked for, before it is planned: its legs (in `frame`), the
+/// gripper action at the end of each (if any), and the reference profile of
+/// the controller it is planned for. Kept beside its stages so that the
+/// goal can be planned again from elsewhere ([`GoalSpec::plan`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GoalSpec {
+    /// The legs, as submitted.
+    pub legs: Vec<Leg>,
+    /// `actions[i]`: what the gripper does at the end of leg `i`.
+    pub actions: Vec<Option<Action>>,
+    /// Frame of the legs' targets.
+    pub frame: Frame,
+    /// The reference profile of the controller.
+    pub profile: Profile,
+}
+
+impl GoalSpec {
+    /// The goal's stages from the reflector at rest at `start`, with the
+    /// payloads where `layout` has them ([`plan_stages`]).
+    pub fn plan(
+        &self,
+        cfg: &Config,
+        start: Vector3<f64>,
+        layout: &Layout,
+    ) -> Result<Vec<Stage>, GoalError> {
+        plan_stages(
+            cfg,
+            start,
+            &self.legs,
+            &self.actions,
+            self.frame,
+            self.profile,
+            layout,
+        )
+    }
+}
+
 /// Plans a goal whose legs may end in gripper actions (`actions[i]` at the
 /// end of leg `i`), from the reflector at rest at `start`, with the payloads
 /// where `layout` has them when the goal starts. The goal is cut after each
@@ -276,10 +313,7 @@ pub fn plan_stages(
     layout: &Layout,
 ) -> Result<Vec<Stage>, GoalError> {
     let legs = lifted(cfg, legs, frame)?;
-    let mut layout = layout.clone();
-    let mut carried = (layout.carried_mass(), layout.carried_mass());
-    // Where the projection no longer knows which payload is held.
-    let mut unknown = false;
+    let mut projection = Projection::new(layout);
     let mut stages = Vec::new();
     let (mut from, mut first) = (start, 0usize);
     for i in 0..legs.len() {
@@ -287,38 +321,92 @@ pub fn plan_stages(
         if action.is_none() && i + 1 < legs.len() {
             continue;
         }
+        let carried = projection.carried;
         let path = plan_carrying(cfg, from, &legs[first..=i], first, profile, carried)?;
         from = path.end();
         first = i + 1;
+        let payload = projection.act(cfg, action, &from);
         stages.push(Stage {
             path,
             action,
             carried,
-            payload: None,
+            payload,
         });
+    }
+    Ok(stages)
+}
+
+/// Whether `stages` (planned by [`plan_stages`]) still hold from `start`
+/// with the payloads where `layout` has them: they start there, and the
+/// layout gives every stage the mass it was checked with and every grip the
+/// payload it expects. Where they do, planning again gives the same stages;
+/// where not (an earlier goal ended without its grips and releases, or was
+/// brought to rest elsewhere), they must be planned again.
+pub fn stages_hold(cfg: &Config, start: Vector3<f64>, stages: &[Stage], layout: &Layout) -> bool {
+    let Some(first) = stages.first() else {
+        return false;
+    };
+    if (first.path.start() - start).norm() >= 1e-9 {
+        return false;
+    }
+    let mut projection = Projection::new(layout);
+    stages.iter().all(|s| {
+        s.carried == projection.carried && {
+            let payload = projection.act(cfg, s.action, &s.path.end());
+            s.action != Some(Action::Grip) || payload == s.payload
+        }
+    })
+}
+
+/// The payloads as a goal's actions leave them, stage by stage: what each
+/// stage carries and the payload each grip expects. After a grip, the
+/// payload resting within `cfg.grip_radius` of the stage's end; where none
+/// rests there (it may be one an earlier goal puts there), any payload of
+/// the cell, so the stages after it are checked for every mass between the
+/// lightest and the heaviest. After a release, nothing.
+#[derive(Debug, Clone)]
+struct Projection {
+    layout: Layout,
+    /// Carried along the next stage, kg: `(lo, hi)`, equal where known.
+    carried: (f64, f64),
+    /// The projection no longer knows which payload is held.
+    unknown: bool,
+}
+
+impl Projection {
+    fn new(layout: &Layout) -> Self {
+        let kg = layout.carried_mass();
+        Self {
+            layout: layout.clone(),
+            carried: (kg, kg),
+            unknown: false,
+        }
+    }
+
+    /// `action` done at `at`: returns the payload a grip expects there.
+    fn act(&mut self, cfg: &Config, action: Option<Action>, at: &Vector3<f64>) -> Option<usize> {
         match action {
-            Some(Action::Grip) => match layout.grip(&from, cfg.grip_radius, None) {
-                Ok(p) if !unknown => {
-                    carried = (layout.mass(p), layout.mass(p));
-                    if let Some(s) = stages.last_mut() {
-                        s.payload = Some(p);
-                    }
+            Some(Action::Grip) => match self.layout.grip(at, cfg.grip_radius, None) {
+                Ok(p) if !self.unknown => {
+                    self.carried = (self.layout.mass(p), self.layout.mass(p));
+                    Some(p)
                 }
                 _ => {
-                    unknown = true;
-                    carried = layout.mass_range();
+                    self.unknown = true;
+                    self.carried = self.layout.mass_range();
+                    None
                 }
             },
             Some(Action::Release) => {
-                if !unknown {
-                    let _ = layout.release(&from);
+                if !self.unknown {
+                    let _ = self.layout.release(at);
                 }
-                carried = (0.0, 0.0);
+                self.carried = (0.0, 0.0);
+                None
             }
-            None => {}
+            None => None,
         }
     }
-    Ok(stages)
 }
 
 /// [`plan_goal`] for legs already in the reflector's frame, named from
@@ -523,6 +611,59 @@ mod tests {
         .unwrap();
         assert_eq!(s[1].carried, (0.1, 0.4));
         assert_eq!(s[0].payload, None);
+    }
+
+    /// Stages hold where the layout gives every stage the mass it was
+    /// planned with; a payload held, or one elsewhere, asks for a new plan.
+    #[test]
+    fn stages_hold_only_for_their_start_and_the_payloads_they_were_planned_for() {
+        let cfg = Config::default();
+        let layout = Layout::new(&cfg.effective_payloads());
+        let c = layout.rest(2);
+        let start = cfg.start_reflector();
+        let spec = GoalSpec {
+            legs: vec![
+                Leg {
+                    target: c,
+                    duration: None,
+                },
+                leg(0.1, 0.0, 0.9, None),
+            ],
+            actions: vec![Some(Action::Grip), Some(Action::Release)],
+            frame: Frame::Reflector,
+            profile: Profile::Cubic,
+        };
+        let stages = spec.plan(&cfg, start, &layout).unwrap();
+        assert!(stages_hold(&cfg, start, &stages, &layout));
+        // From elsewhere.
+        let moved = start + Vector3::new(0.01, 0.0, 0.0);
+        assert!(!stages_hold(&cfg, moved, &stages, &layout));
+        // Holding payload a: the first stage carries it, the grip finds the
+        // gripper full.
+        let mut holding = layout.clone();
+        holding.hold(0).unwrap();
+        assert!(!stages_hold(&cfg, start, &stages, &holding));
+        // Payload c set down 10 mm away (beyond the grip radius): the grip
+        // no longer finds it.
+        let mut shifted = layout.clone();
+        shifted.hold(2).unwrap();
+        shifted
+            .release(&(c + Vector3::new(0.01, 0.0, 0.0)))
+            .unwrap();
+        assert!(!stages_hold(&cfg, start, &stages, &shifted));
+        // Set down 10 um off (a real release), it still holds.
+        let mut close = layout.clone();
+        close.hold(2).unwrap();
+        close.release(&(c + Vector3::new(1e-5, 0.0, 0.0))).unwrap();
+        assert!(stages_hold(&cfg, start, &stages, &close));
+        // Planned again for a held payload: another plan, which holds.
+        let again = spec.plan(&cfg, start, &holding).unwrap();
+        assert!(stages_hold(&cfg, start, &again, &holding));
+        assert_eq!(again[0].carried, (layout.mass(0), layout.mass(0)));
+        assert!(
+            !stages_hold(&cfg, start, &[], &layout),
+            "no stages never hold"
+        );
     }
 
     #[test]

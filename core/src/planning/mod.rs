@@ -1,0 +1,13 @@
+//! Planning: from a goal of the API to the stages the robot runs, and the
+//! engine that runs them. Above the controllers (it plans for their
+//! reference profiles), below the closed loop and the experiments.
+//!
+//! | module | what | paper |
+//! | --- | --- | --- |
+//! | [`planner`] | goals to reference paths, cut at gripper actions into stages, refused outside the workspace | sec. 3.1 |
+//! | [`settle`] | when a stage counts as reached: reflector on target, pendulum at rest | beyond the paper |
+//! | [`stages`] | the one engine that runs a goal's stages: follow, settle, grip or release, next | beyond the paper |
+
+pub mod planner;
+pub mod settle;
+pub mod stages;
