@@ -15,6 +15,9 @@ use crate::control::ControllerKind;
 use crate::geometry::CableGeometry;
 use crate::payload::{PayloadSpec, MAX_PAYLOADS};
 
+/// The largest encoder zero error a config may give, m.
+pub const MAX_CABLE_OFFSET_M: f64 = 0.1;
+
 /// The disturbance profile of `docs/experiments.md`: which of the configured
 /// measurement, drive and friction effects the simulated plant applies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -171,6 +174,32 @@ pub struct Config {
     /// The cell's payloads (`[[payloads]]`); none given: the built-in cell
     /// ([`crate::payload::builtin_cell`]).
     pub payloads: Vec<PayloadSpec>,
+    /// The encoders' zeros, m: each cable's reading counts
+    /// `|X_D,i − r1| + cable_offsets[i]` (what a calibration identifies).
+    pub cable_offsets: [f64; 3],
+    /// The true values of the simulated plant where they differ from the
+    /// model (`[plant]`): everything outside it is the model the controller
+    /// and the estimator use; the simulated plant (in process, `cabletwin
+    /// emulate`, every experiment) is the model with this table's values.
+    pub plant: Option<PlantTable>,
+}
+
+/// The `[plant]` table: the true values of a simulated plant that differs
+/// from its model. Any subset may be given; what is left out is the
+/// model's.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantTable {
+    /// Pulleys `X_D,i`, m.
+    pub pulleys: Option<[[f64; 3]; 3]>,
+    /// Rod length, m.
+    pub l: Option<f64>,
+    /// Mass of the connection point and platform, kg.
+    pub m1: Option<f64>,
+    /// Mass of the reflector, kg.
+    pub m2: Option<f64>,
+    /// The encoders' zero errors, m, added to each measured cable length.
+    pub cable_offsets: Option<[f64; 3]>,
 }
 
 impl Default for Config {
@@ -205,6 +234,8 @@ impl Default for Config {
             gains: Gains::default(),
             grip_radius: crate::payload::DEFAULT_GRIP_RADIUS,
             payloads: Vec::new(),
+            cable_offsets: [0.0; 3],
+            plant: None,
         }
     }
 }
@@ -309,6 +340,34 @@ impl Config {
         self.m1 + self.m2
     }
 
+    /// The configuration of the simulated plant: the model with the
+    /// `[plant]` table's values (itself without a table), the cell's
+    /// payloads as the model has them.
+    pub fn plant(&self) -> Config {
+        let mut c = self.clone();
+        if let Some(t) = c.plant.take() {
+            // The cell is the same: the built-in one's masses follow the
+            // model's `m2`, not the plant's.
+            c.payloads = self.effective_payloads();
+            if let Some(p) = t.pulleys {
+                c.pulleys = p;
+            }
+            if let Some(l) = t.l {
+                c.l = l;
+            }
+            if let Some(m) = t.m1 {
+                c.m1 = m;
+            }
+            if let Some(m) = t.m2 {
+                c.m2 = m;
+            }
+            if let Some(o) = t.cable_offsets {
+                c.cable_offsets = o;
+            }
+        }
+        c
+    }
+
     /// The cell's payloads: the config's, or the built-in cell where it gives none.
     pub fn effective_payloads(&self) -> Vec<PayloadSpec> {
         if self.payloads.is_empty() {
@@ -408,6 +467,14 @@ impl Config {
                 }
             }
         }
+        for (i, o) in self.cable_offsets.iter().enumerate() {
+            if !(o.is_finite() && o.abs() <= MAX_CABLE_OFFSET_M) {
+                return Err(ConfigError::invalid(
+                    &format!("cable_offsets[{i}]"),
+                    format!("must be finite and within ±{MAX_CABLE_OFFSET_M} m, got {o}"),
+                ));
+            }
+        }
         if self.start.iter().any(|c| !c.is_finite()) {
             return Err(ConfigError::invalid("start", "non-finite coordinate"));
         }
@@ -500,7 +567,32 @@ impl Config {
                 format!("outside the wrench-feasible workspace: {e}"),
             )
         })?;
-        self.validate_payloads()
+        self.validate_payloads()?;
+        self.validate_plant()
+    }
+
+    /// The `[plant]` table: the plant it makes must itself be a valid
+    /// robot (the error names `plant.<field>`).
+    fn validate_plant(&self) -> Result<(), ConfigError> {
+        if self.plant.is_none() {
+            return Ok(());
+        }
+        self.plant().validate().map_err(|e| match e {
+            ConfigError::Invalid { field, message } => {
+                let ours = ["pulleys", "l", "m1", "m2", "cable_offsets"]
+                    .iter()
+                    .any(|f| field == *f || field.starts_with(&format!("{f}[")));
+                if ours {
+                    ConfigError::invalid(&format!("plant.{field}"), message)
+                } else {
+                    ConfigError::invalid(
+                        &field,
+                        format!("with the [plant] table's values: {message}"),
+                    )
+                }
+            }
+            other => other,
+        })
     }
 
     /// The cell: a grip radius in (0, 0.1] m; at most [`MAX_PAYLOADS`]
@@ -693,6 +785,31 @@ mod tests {
         assert!(err.field().unwrap().contains("built-in cell"), "{err}");
     }
 
+    /// The `[plant]` table moves the simulated plant, not the model; any
+    /// subset may be given; without it the plant is the model.
+    #[test]
+    fn the_plant_table_is_the_simulations_truth_over_the_model() {
+        let c = Config::from_toml_str("l = 0.32").unwrap();
+        assert_eq!(c.plant(), c, "no table: the plant is the model");
+        let c = Config::from_toml_str(
+            "m2 = 0.25\ncable_offsets = [0.001, 0.0, 0.0]\n[plant]\nl = 0.31\nm1 = 0.52\ncable_offsets = [0.002, -0.001, 0.0]",
+        )
+        .unwrap();
+        let p = c.plant();
+        assert_eq!((c.l, c.m1, c.m2), (0.3, 0.5, 0.25), "the model");
+        assert_eq!((p.l, p.m1, p.m2), (0.31, 0.52, 0.25), "the plant");
+        assert_eq!(p.cable_offsets, [0.002, -0.001, 0.0]);
+        assert_eq!(p.pulleys, c.pulleys);
+        assert_eq!(p.plant, None);
+        assert_eq!(
+            p.effective_payloads(),
+            c.effective_payloads(),
+            "the same cell"
+        );
+        let e = Config::from_toml_str("[plant]\nrod = 0.3").unwrap_err();
+        assert!(e.to_string().contains("rod"), "{e}");
+    }
+
     #[test]
     fn each_physical_error_names_its_field() {
         for (toml, field) in [
@@ -719,6 +836,17 @@ mod tests {
             (
                 "[gains.position]\npoles = [-1.0, 2.0]",
                 "gains.position.poles[1]",
+            ),
+            ("cable_offsets = [0.0, 0.2, 0.0]", "cable_offsets[1]"),
+            ("[plant]\nl = -0.3", "plant.l"),
+            ("[plant]\nm2 = 0.0", "plant.m2"),
+            (
+                "[plant]\ncable_offsets = [0.0, 0.0, nan]",
+                "plant.cable_offsets[2]",
+            ),
+            (
+                "[plant]\npulleys = [[0, 0, 2], [1, 0, 2], [2, 0, 2]]",
+                "plant.pulleys",
             ),
         ] {
             let err = Config::from_toml_str(toml).unwrap_err();

@@ -139,6 +139,8 @@ pub struct SensorModel {
     trackers: [Vector3<f64>; 4],
     sigma_cable: f64,
     sigma_tracker: f64,
+    /// Added to each cable's reading: the encoders' zero error, m.
+    cable_offsets: [f64; 3],
     rng: ChaCha8Rng,
 }
 
@@ -180,8 +182,17 @@ impl SensorModel {
             trackers,
             sigma_cable,
             sigma_tracker,
+            cable_offsets: [0.0; 3],
             rng: ChaCha8Rng::seed_from_u64(seed),
         })
+    }
+
+    /// The same sensors with encoders that count from a zero off by
+    /// `offsets` (m, added to each cable's reading, as a real encoder's
+    /// unknown zero: `length_i = |X_D,i − r1| + offset_i`).
+    pub fn with_cable_offsets(mut self, offsets: [f64; 3]) -> Self {
+        self.cable_offsets = offsets;
+        self
     }
 
     /// [`SensorModel::new`] with the built-in trackers ([`DEFAULT_TRACKERS`]).
@@ -220,7 +231,9 @@ impl SensorModel {
     /// The noise-free readings for `r1`, `r2` (does not touch the generator).
     pub fn exact(&self, r1: &Vector3<f64>, r2: &Vector3<f64>) -> Measurement {
         Measurement {
-            cable_lengths: Vector3::from_fn(|i, _| (self.pulleys[i] - r1).norm()),
+            cable_lengths: Vector3::from_fn(|i, _| {
+                (self.pulleys[i] - r1).norm() + self.cable_offsets[i]
+            }),
             tracker_paths: self.trackers.map(|t| (r2 - t).norm()),
             valid: Validity::ALL,
         }

@@ -40,13 +40,17 @@ pub struct SimPlant {
 }
 
 impl SimPlant {
-    /// The robot of `cfg` at rest at its start, sensors seeded with `cfg.seed`.
+    /// The simulated plant of `cfg` (its `[plant]` table where it differs
+    /// from the model: [`Config::plant`]) at rest at its start, sensors
+    /// seeded with `cfg.seed`.
     pub fn new(cfg: &Config) -> Self {
-        Self::with_robot(cfg, CableRobot::new(cfg))
+        let plant = cfg.plant();
+        Self::with_robot(&plant, CableRobot::new(&plant))
     }
 
-    /// `robot` measured by the sensors of `cfg` (seeded with `cfg.seed`),
-    /// the delay line filled with what they see of it now.
+    /// `robot` measured by the sensors of `cfg` (its pulleys and encoder
+    /// zeros, seeded with `cfg.seed`), the delay line filled with what they
+    /// see of it now.
     pub fn with_robot(cfg: &Config, robot: CableRobot) -> Self {
         let s = cfg.effective_sensors();
         let mut sensors = SensorModel::new(
@@ -56,7 +60,8 @@ impl SimPlant {
             s.tracker_sigma_m,
             cfg.seed,
         )
-        .expect("a validated config has finite positions and noise levels");
+        .expect("a validated config has finite positions and noise levels")
+        .with_cable_offsets(cfg.cable_offsets);
         let t = robot.truth();
         let first = sensors.measure(&t.connection_point, &t.reflector);
         Self {

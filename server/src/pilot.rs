@@ -12,7 +12,7 @@ pub use cabletwin_core::config::{Config, ConfigError};
 pub use cabletwin_core::control::design::{Design, ModelParams};
 pub use cabletwin_core::control::gains::{Gains, GainsError};
 pub use cabletwin_core::control::{ControlError, ControlOutput, Controller, ControllerKind};
-pub use cabletwin_core::estimator::Estimate;
+pub use cabletwin_core::estimator::{Estimate, ModelFidelity, ModelResidual};
 pub use cabletwin_core::payload::{Action, ActionError, Layout};
 pub use cabletwin_core::planning::planner::{
     plan_goal, plan_stages, stages_hold, Frame, GoalError, GoalSpec, Stage,
@@ -128,11 +128,14 @@ pub fn lqr_report(d: &Design) -> LqrReport {
     }
 }
 
-/// Core's controller with what the control loop keeps beside it.
+/// Core's controller with what the control loop keeps beside it: the last
+/// estimate and the model's fidelity (core's [`ModelFidelity`], fed each
+/// period from the estimate).
 pub struct Pilot {
     cfg: Config,
     controller: Controller,
     estimate: Estimate,
+    fidelity: ModelFidelity,
     time: f64,
     /// After a restart: hold where the first estimate finds the reflector.
     rehold: bool,
@@ -159,6 +162,7 @@ impl Pilot {
             cfg: cfg.clone(),
             controller,
             estimate,
+            fidelity: ModelFidelity::new(cfg.pulley_vectors(), cfg.tracker_vectors(), cfg.l, cfg.g),
             time: 0.0,
             rehold: false,
         })
@@ -181,6 +185,9 @@ impl Pilot {
         }
         let out = self.controller.update(m)?;
         self.estimate = out.estimate;
+        let degraded = self.controller.sensor_health().degraded;
+        self.fidelity
+            .update(self.time, self.cfg.dt(), &out.estimate, degraded);
         if self.rehold {
             self.rehold = false;
             self.controller.hold_at(out.estimate.reflector);
@@ -226,6 +233,11 @@ impl Pilot {
         self.estimate
     }
 
+    /// How well the model fits what the sensors read, over the last second.
+    pub fn model_residual(&self) -> ModelResidual {
+        self.fidelity.residual()
+    }
+
     /// Which sensors the last estimate rests on.
     pub fn sensor_health(&self) -> cabletwin_core::estimator::SensorHealth {
         self.controller.sensor_health()
@@ -258,6 +270,7 @@ impl Pilot {
     /// be dropped off the control thread.
     pub fn restart(&mut self, fresh: Controller) -> Controller {
         self.rehold = true;
+        self.fidelity.reset();
         std::mem::replace(&mut self.controller, fresh)
     }
 
@@ -285,6 +298,8 @@ impl Pilot {
     /// this period: the controller's model changes at once.
     pub fn carry(&mut self, kg: f64) {
         self.controller.carry(kg);
+        // A payload on its pad pushes the reflector: not a model error.
+        self.fidelity.quiet(self.time);
     }
 
     /// Commands that never acted owed the drives `missed` (N, summed over

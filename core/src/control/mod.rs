@@ -248,6 +248,7 @@ impl Controller {
         let sensors = cfg.effective_sensors();
         let est_params = EstimatorParams {
             rereference_trackers: sensors.tracker_interferometer,
+            cable_offsets: cfg.cable_offsets,
             ..EstimatorParams::new(
                 cfg.pulley_vectors(),
                 cfg.tracker_vectors(),

@@ -108,12 +108,14 @@ use crate::sensors::{Measurement, Validity};
 pub const MIN_FIX_DET: f64 = 1e-9;
 
 mod error;
+pub mod fidelity;
 mod health;
 mod params;
 mod pendulum;
 mod range;
 
 pub use error::EstimatorError;
+pub use fidelity::{ModelFidelity, ModelResidual};
 use health::{screen, stuck};
 pub use health::{
     SensorHealth, SensorState, OUTLIER_FLOOR_M, OUTLIER_NIS, STUCK_MOTION_M, STUCK_PERIODS,
@@ -310,6 +312,17 @@ impl StateEstimator {
     ) -> Result<Estimate, EstimatorError> {
         check_measurement(m)?;
         check_step(acc_hint, dt)?;
+        // The encoders count from their zeros: the lengths the geometry has.
+        let zeroed;
+        let m = if self.params.cable_offsets == [0.0; 3] {
+            m
+        } else {
+            zeroed = Measurement {
+                cable_lengths: m.cable_lengths - Vector3::from(self.params.cable_offsets),
+                ..*m
+            };
+            &zeroed
+        };
         let mut health = SensorHealth::ALL_OK;
         let mut offsets = self.tracker_offset;
         let mut blind = 0;

@@ -46,6 +46,10 @@ pub struct EstimatorParams {
     /// Re-reference a tracker whose beam returns (interferometers, which
     /// count from wherever they re-acquire the reflector); default false.
     pub rereference_trackers: bool,
+    /// The encoders' zeros (m): subtracted from each cable's reading, which
+    /// counts `|X_D,i − r1| + offset_i`; default 0.
+    #[serde(default)]
+    pub cable_offsets: [f64; 3],
 }
 
 impl EstimatorParams {
@@ -74,6 +78,7 @@ impl EstimatorParams {
             initial_velocity_sigma: 0.05,
             pendulum_prediction: true,
             rereference_trackers: false,
+            cable_offsets: [0.0; 3],
         }
     }
 
@@ -100,6 +105,11 @@ impl EstimatorParams {
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return bad(name, v, "must be finite and > 0");
+            }
+        }
+        for &o in &self.cable_offsets {
+            if !o.is_finite() {
+                return bad("cable_offsets", o, "must be finite");
             }
         }
         for (name, v) in [

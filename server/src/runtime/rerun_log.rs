@@ -23,6 +23,8 @@
 //! | `plots/tracking_error/{x,y,z,norm}` | Scalars | reference − reflector, m |
 //! | `plots/saturated` | Scalars | 1 when a force hit a limit |
 //! | `plots/sensors/degraded` | Scalars | 1 when the estimate runs on fewer sensors than all |
+//! | `plots/model/{cables_m,trackers_m}` | Scalars | the model's fidelity: what the encoders and trackers read minus what the model predicts, RMS over the last second, m (while judged) |
+//! | `plots/model/inconsistent` | Scalars | 1 when that is beyond the sensors' noise (calibrate) |
 //! | `world/preview_path` | LineStrips3D | the predicted reflector path of the last preview (a ghost) |
 
 use std::path::PathBuf;
@@ -285,7 +287,7 @@ pub fn cell_camera(cfg: &Config) -> ([f32; 3], [f32; 3]) {
 
 /// The plots' series: entity path, legend name and colour. Distinct colours
 /// within each plot.
-const SERIES: [(&str, &str, [u8; 3]); 10] = [
+const SERIES: [(&str, &str, [u8; 3]); 13] = [
     ("plots/pendulum/theta", "θ", [31, 119, 180]),
     ("plots/pendulum/phi", "φ", [255, 127, 14]),
     ("plots/forces/f1", "F1", [214, 39, 40]),
@@ -296,6 +298,9 @@ const SERIES: [(&str, &str, [u8; 3]); 10] = [
     ("plots/tracking_error/z", "e_z", [31, 119, 180]),
     ("plots/tracking_error/norm", "|e|", [127, 127, 127]),
     ("plots/saturated", "saturated", [148, 103, 189]),
+    ("plots/model/cables_m", "encoders − model", [214, 39, 40]),
+    ("plots/model/trackers_m", "trackers − model", [31, 119, 180]),
+    ("plots/model/inconsistent", "inconsistent", [255, 0, 0]),
 ];
 
 /// Hosts the web viewer on 127.0.0.1:`port` (0: any free port), pointed at
@@ -561,6 +566,19 @@ fn log_sample(
         "plots/sensors/degraded",
         &Scalars::single(if s.sensors.degraded { 1.0 } else { 0.0 }),
     )?;
+    let r = &s.model_residual;
+    if r.consistent.is_some() {
+        rec.log("plots/model/cables_m", &Scalars::single(r.cables_m))?;
+        rec.log("plots/model/trackers_m", &Scalars::single(r.trackers_m))?;
+        rec.log(
+            "plots/model/inconsistent",
+            &Scalars::single(if r.consistent == Some(false) {
+                1.0
+            } else {
+                0.0
+            }),
+        )?;
+    }
     rec.log("plots/pendulum/theta", &Scalars::single(s.pendulum.theta))?;
     rec.log("plots/pendulum/phi", &Scalars::single(s.pendulum.phi))?;
     for (i, f) in s.cable_forces.iter().enumerate() {

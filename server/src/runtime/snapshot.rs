@@ -176,6 +176,12 @@ pub struct Snapshot {
     /// `no_beam` or `rejected`, per encoder `ok`, `missing` or `rejected`,
     /// and `degraded` when it runs on fewer than all of them.
     pub sensors: cabletwin_core::estimator::SensorHealth,
+    /// How well the model fits the machine, over the last second: the RMS
+    /// of what the encoders (`cables_m`) and the trackers (`trackers_m`)
+    /// read minus what the model predicts for them, the misfit of the
+    /// connection point behind both (`misfit_m`), and `consistent`: within
+    /// what the sensors' noise explains (null while it cannot be judged).
+    pub model_residual: cabletwin_core::estimator::ModelResidual,
 }
 
 impl Snapshot {
@@ -202,6 +208,7 @@ impl Snapshot {
             estimated_mass: None,
             payload: None,
             sensors: cabletwin_core::estimator::SensorHealth::ALL_OK,
+            model_residual: cabletwin_core::estimator::ModelResidual::UNKNOWN,
         }
     }
 }
@@ -238,6 +245,7 @@ mod tests {
             "estimated_mass",
             "payload",
             "sensors",
+            "model_residual",
         ];
         want.sort();
         assert_eq!(keys, want);

@@ -116,6 +116,11 @@ impl Ring {
             },
             active_goal: col(&rows, |s| s.active_goal),
             degraded: col(&rows, |s| s.sensors.degraded),
+            model_residual: ResidualColumns {
+                cables_m: col(&rows, |s| s.model_residual.cables_m),
+                trackers_m: col(&rows, |s| s.model_residual.trackers_m),
+                consistent: col(&rows, |s| s.model_residual.consistent),
+            },
         }
     }
 }
@@ -159,6 +164,19 @@ pub struct Columns {
     pub active_goal: Vec<Option<u64>>,
     /// The estimate ran on fewer than all sensors.
     pub degraded: Vec<bool>,
+    /// The model's fidelity (the state's `model_residual`).
+    pub model_residual: ResidualColumns,
+}
+
+/// The model fidelity's columns.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct ResidualColumns {
+    /// Encoders against the model's prediction, RMS over the last second, m.
+    pub cables_m: Vec<f64>,
+    /// Trackers against the model's prediction, m.
+    pub trackers_m: Vec<f64>,
+    /// Within the sensors' noise (null: not judged).
+    pub consistent: Vec<Option<bool>>,
 }
 
 /// The pendulum's columns.

@@ -496,6 +496,7 @@ impl ControlLoop {
             deadline_misses: misses,
             payload: self.held.and_then(|i| self.payload_names.get(i).copied()),
             sensors: self.pilot.sensor_health(),
+            model_residual: self.pilot.model_residual(),
             estimated_mass: self
                 .pilot
                 .mass_estimate()
