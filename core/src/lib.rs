@@ -28,6 +28,7 @@
 //! | [`scenario`] | the closed loop in simulated time and the experiments | docs/experiments.md |
 #![warn(missing_docs)]
 
+pub mod calibration;
 pub mod closed_loop;
 pub mod config;
 pub mod control;

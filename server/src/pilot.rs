@@ -46,6 +46,7 @@ pub fn goal_spec(
         actions,
         frame,
         profile: profile_of(gains),
+        stop_each_leg: false,
     }
 }
 

@@ -524,6 +524,36 @@ impl Controller {
         });
     }
 
+    /// A copy of the whole controller (estimator, law, integrators and
+    /// filters) while it holds at rest, no motion running: what a
+    /// calibration's swing replays on candidate plants. `None` while a
+    /// motion runs.
+    pub fn at_rest(&self) -> Option<Controller> {
+        if self.motion.is_some() {
+            return None;
+        }
+        Some(Controller {
+            dt: self.dt,
+            model: self.model,
+            gains: self.gains.clone(),
+            design: self.design.clone(),
+            estimator: self.estimator.clone(),
+            law: self.law.clone(),
+            pending_old: self.pending_old.clone(),
+            bump: self.bump,
+            motion: None,
+            hold: self.hold,
+            time: self.time,
+            last_accel: self.last_accel,
+            owed: self.owed,
+            coulomb: self.coulomb,
+            static_friction: self.static_friction,
+            l: self.l,
+            delay: self.delay,
+            carried: self.carried,
+        })
+    }
+
     /// The reflector's reference at the controller's current time.
     pub fn reference_now(&self) -> RefSample {
         match &self.motion {

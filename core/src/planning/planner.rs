@@ -270,6 +270,9 @@ pub struct GoalSpec {
     pub frame: Frame,
     /// The reference profile of the controller.
     pub profile: Profile,
+    /// Every leg a stage of its own, the robot at rest at its end (a
+    /// calibration's poses); else only legs with an action end a stage.
+    pub stop_each_leg: bool,
 }
 
 impl GoalSpec {
@@ -281,7 +284,7 @@ impl GoalSpec {
         start: Vector3<f64>,
         layout: &Layout,
     ) -> Result<Vec<Stage>, GoalError> {
-        plan_stages(
+        cut_stages(
             cfg,
             start,
             &self.legs,
@@ -289,6 +292,7 @@ impl GoalSpec {
             self.frame,
             self.profile,
             layout,
+            self.stop_each_leg,
         )
     }
 }
@@ -312,13 +316,28 @@ pub fn plan_stages(
     profile: Profile,
     layout: &Layout,
 ) -> Result<Vec<Stage>, GoalError> {
+    cut_stages(cfg, start, legs, actions, frame, profile, layout, false)
+}
+
+/// [`plan_stages`], with every leg a stage of its own where `each`.
+#[allow(clippy::too_many_arguments)]
+fn cut_stages(
+    cfg: &Config,
+    start: Vector3<f64>,
+    legs: &[Leg],
+    actions: &[Option<Action>],
+    frame: Frame,
+    profile: Profile,
+    layout: &Layout,
+    each: bool,
+) -> Result<Vec<Stage>, GoalError> {
     let legs = lifted(cfg, legs, frame)?;
     let mut projection = Projection::new(layout);
     let mut stages = Vec::new();
     let (mut from, mut first) = (start, 0usize);
     for i in 0..legs.len() {
         let action = actions.get(i).copied().flatten();
-        if action.is_none() && i + 1 < legs.len() {
+        if !each && action.is_none() && i + 1 < legs.len() {
             continue;
         }
         let carried = projection.carried;
@@ -632,6 +651,7 @@ mod tests {
             actions: vec![Some(Action::Grip), Some(Action::Release)],
             frame: Frame::Reflector,
             profile: Profile::Cubic,
+            stop_each_leg: false,
         };
         let stages = spec.plan(&cfg, start, &layout).unwrap();
         assert!(stages_hold(&cfg, start, &stages, &layout));

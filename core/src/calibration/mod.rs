@@ -1,0 +1,327 @@
+//! Calibration: the twin learns the cell it drives. Beyond the paper.
+//!
+//! A real cell never matches its drawing; every number the estimator and the
+//! model-based controllers use (the pulleys `X_D,i`, the encoders' zeros,
+//! the rod `l`, the masses) comes from the config. A calibration moves the
+//! robot through well-spread rest poses ([`poses`]), waits at each until the
+//! raw readings are still (the model being calibrated cannot be trusted to
+//! say when the pendulum is at rest: [`still`]), averages them, excites the
+//! pendulum and records its swing where `l` or the masses are asked for,
+//! then fits the parameters by nonlinear least squares ([`fit`], [`swing`])
+//! and says what the data cannot tell apart.
+//!
+//! | module | what |
+//! | --- | --- |
+//! | [`poses`] | the request checked, the poses planned inside the safe workspace, the excitation |
+//! | [`still`] | one pose's raw readings: still, averaged |
+//! | [`session`] | the procedure over a run of the stage engine, fed raw samples by its driver (the server's goals thread, or [`run`] in simulation) |
+//! | [`fit`] | the statics: cables, trackers and cable forces at rest, fitted with Levenberg-Marquardt; conditioning, covariance, unidentifiable combinations |
+//! | [`swing`] | the dynamics: the recorded swing matched by the closed loop simulated on candidate `l`, `m1`, `m2` |
+//! | [`run`] | a whole calibration on the simulated plant in simulated time |
+//!
+//! What the data can tell apart (see [`fit`]): per cable, its pulley (3)
+//! and its encoder's zero (1) enter only its own equation, so poses must
+//! spread in height or `p_iz` and `offset_i` blur; with `l` unknown the
+//! statics see only `p_iz − l` (a rod longer by δ and every pulley higher
+//! by δ fit the same), which the swing resolves; the forces at rest see
+//! `m1 + m2`, the swing splits them.
+
+pub mod fit;
+pub mod poses;
+pub mod run;
+pub mod session;
+pub mod still;
+pub mod swing;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+
+/// Poses a calibration may ask for.
+pub const POSES_MIN: usize = 6;
+/// Poses a calibration may ask for at most.
+pub const POSES_MAX: usize = 100;
+/// Default number of poses.
+pub const POSES_DEFAULT: usize = 16;
+
+/// A parameter group a calibration may identify (the API's `parameters`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub enum Group {
+    /// The three pulleys, 3 × 3 coordinates.
+    Pulleys,
+    /// The encoders' zeros, 3.
+    CableOffsets,
+    /// The rod's length.
+    L,
+    /// `m1` and `m2`.
+    Masses,
+}
+
+impl Group {
+    /// Every group, in the order of the parameter vector.
+    pub const ALL: [Group; 4] = [Group::Pulleys, Group::CableOffsets, Group::L, Group::Masses];
+}
+
+/// Which parameters are identified.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Groups {
+    /// The pulleys.
+    pub pulleys: bool,
+    /// The encoders' zeros.
+    pub cable_offsets: bool,
+    /// The rod.
+    pub l: bool,
+    /// The masses.
+    pub masses: bool,
+}
+
+impl Groups {
+    /// All of them.
+    pub const ALL: Self = Self {
+        pulleys: true,
+        cable_offsets: true,
+        l: true,
+        masses: true,
+    };
+
+    /// Of a list of groups.
+    pub fn of(list: &[Group]) -> Self {
+        let has = |g| list.contains(&g);
+        Self {
+            pulleys: has(Group::Pulleys),
+            cable_offsets: has(Group::CableOffsets),
+            l: has(Group::L),
+            masses: has(Group::Masses),
+        }
+    }
+
+    /// Whether the pendulum's swing is needed (the rod or the masses).
+    pub fn dynamic(&self) -> bool {
+        self.l || self.masses
+    }
+
+    /// Whether parameter `p` (index into [`Param::ALL`]) is identified.
+    pub fn has(&self, p: Param) -> bool {
+        match p {
+            Param::Pulley(..) => self.pulleys,
+            Param::Offset(_) => self.cable_offsets,
+            Param::L => self.l,
+            Param::M1 | Param::M2 => self.masses,
+        }
+    }
+}
+
+/// One scalar parameter of the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Param {
+    /// Pulley `i`, coordinate `k` (x, y, z).
+    Pulley(usize, usize),
+    /// Cable `i`'s encoder zero.
+    Offset(usize),
+    /// The rod.
+    L,
+    /// The connection point and platform.
+    M1,
+    /// The reflector.
+    M2,
+}
+
+impl Param {
+    /// All fifteen, in the order of the parameter vector.
+    pub const ALL: [Param; 15] = [
+        Param::Pulley(0, 0),
+        Param::Pulley(0, 1),
+        Param::Pulley(0, 2),
+        Param::Pulley(1, 0),
+        Param::Pulley(1, 1),
+        Param::Pulley(1, 2),
+        Param::Pulley(2, 0),
+        Param::Pulley(2, 1),
+        Param::Pulley(2, 2),
+        Param::Offset(0),
+        Param::Offset(1),
+        Param::Offset(2),
+        Param::L,
+        Param::M1,
+        Param::M2,
+    ];
+
+    /// The API's name: `pulleys[i][k]`, `cable_offsets[i]`, `l`, `m1`, `m2`.
+    pub fn name(self) -> String {
+        match self {
+            Param::Pulley(i, k) => format!("pulleys[{i}][{k}]"),
+            Param::Offset(i) => format!("cable_offsets[{i}]"),
+            Param::L => "l".into(),
+            Param::M1 => "m1".into(),
+            Param::M2 => "m2".into(),
+        }
+    }
+
+    /// Its value in `cfg`.
+    pub fn get(self, cfg: &Config) -> f64 {
+        match self {
+            Param::Pulley(i, k) => cfg.pulleys[i][k],
+            Param::Offset(i) => cfg.cable_offsets[i],
+            Param::L => cfg.l,
+            Param::M1 => cfg.m1,
+            Param::M2 => cfg.m2,
+        }
+    }
+
+    /// Sets it in `cfg`.
+    pub fn set(self, cfg: &mut Config, v: f64) {
+        match self {
+            Param::Pulley(i, k) => cfg.pulleys[i][k] = v,
+            Param::Offset(i) => cfg.cable_offsets[i] = v,
+            Param::L => cfg.l = v,
+            Param::M1 => cfg.m1 = v,
+            Param::M2 => cfg.m2 = v,
+        }
+    }
+
+    /// A typical size of an error of it, for scaling: 1 mm for lengths,
+    /// 1 % of the model's value for masses.
+    pub fn scale(self, cfg: &Config) -> f64 {
+        match self {
+            Param::M1 | Param::M2 => 0.01 * self.get(cfg),
+            _ => 1e-3,
+        }
+    }
+}
+
+/// A box of reflector positions, m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Region {
+    /// The lower corner, m.
+    pub min: [f64; 3],
+    /// The upper corner, m.
+    pub max: [f64; 3],
+}
+
+/// What a calibration is asked for (the API's body, checked).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Request {
+    /// Rest poses, [`POSES_MIN`] to [`POSES_MAX`].
+    pub poses: usize,
+    /// What to identify.
+    pub groups: Groups,
+    /// Where the poses may lie; `None`: the safe part of the workspace.
+    pub region: Option<Region>,
+}
+
+impl Default for Request {
+    fn default() -> Self {
+        Self {
+            poses: POSES_DEFAULT,
+            groups: Groups::ALL,
+            region: None,
+        }
+    }
+}
+
+/// Why a calibration cannot be done, or was given up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    /// A field of the request is wrong (422 naming it).
+    #[error("`{field}`: {message}")]
+    Invalid {
+        /// The field: `poses`, `parameters`, `region`.
+        field: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// The measurements did not come as needed (a pose never still, a
+    /// sensor missing throughout).
+    #[error("{0}")]
+    Measurement(String),
+    /// The fit failed (did not converge, or nothing is identifiable).
+    #[error("{0}")]
+    Fit(String),
+}
+
+impl CalibrationError {
+    fn invalid(field: &'static str, message: impl Into<String>) -> Self {
+        Self::Invalid {
+            field,
+            message: message.into(),
+        }
+    }
+}
+
+/// One identified parameter of the result.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ParameterResult {
+    /// `pulleys[i][k]`, `cable_offsets[i]`, `l`, `m1`, `m2`.
+    pub name: String,
+    /// The model's value before.
+    pub model: f64,
+    /// The fitted value (the model's along what the poses cannot tell
+    /// apart: [`CalibrationResult::unidentifiable`]).
+    pub identified: f64,
+    /// Its standard deviation from the fit's covariance.
+    pub sigma: f64,
+}
+
+/// The RMS of the residuals of the rest poses (each reading against what
+/// the parameters predict from the others), m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Residuals {
+    /// Of the cable encoders.
+    pub cables_m: f64,
+    /// Of the laser trackers.
+    pub trackers_m: f64,
+}
+
+/// What a calibration found (the API's `result`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct CalibrationResult {
+    /// Every parameter asked for.
+    pub parameters: Vec<ParameterResult>,
+    /// With the model's values.
+    pub residual_rms_before: Residuals,
+    /// With the identified ones.
+    pub residual_rms_after: Residuals,
+    /// Of the scaled parameter Jacobian (largest / smallest singular value
+    /// of the directions it tells apart).
+    pub condition_number: f64,
+    /// Parameter combinations the data cannot tell apart, e.g. `l +
+    /// pulleys[0][2] + ...`; they keep the model's values.
+    pub unidentifiable: Vec<String>,
+    /// How long the calibration ran, simulated (or plant) s.
+    pub duration_s: f64,
+    /// Where the reflector rested at each pose, m (the trackers'
+    /// readings, averaged).
+    pub poses_m: Vec<[f64; 3]>,
+}
+
+impl CalibrationResult {
+    /// The model of `cfg` with the identified values. The simulated plant
+    /// stays the cell it was: every value of `[plant]` is written out (the
+    /// true pulleys, `l`, masses and zeros `cfg` simulated), so a model that
+    /// moves does not move the simulated truth with it. On hardware the
+    /// table is unused.
+    pub fn applied_to(&self, cfg: &Config) -> Config {
+        let truth = cfg.plant();
+        let mut c = cfg.clone();
+        c.plant = Some(crate::config::PlantTable {
+            pulleys: Some(truth.pulleys),
+            l: Some(truth.l),
+            m1: Some(truth.m1),
+            m2: Some(truth.m2),
+            cable_offsets: Some(truth.cable_offsets),
+        });
+        for p in Param::ALL {
+            if let Some(r) = self.parameters.iter().find(|r| r.name == p.name()) {
+                p.set(&mut c, r.identified);
+            }
+        }
+        c
+    }
+}

@@ -1,0 +1,257 @@
+//! Where a calibration takes its readings: well-spread rest poses inside the
+//! safe workspace, and a short excitation of the pendulum.
+//!
+//! Candidates on a grid over the region (default: a box about the start
+//! reaching 30 % of the pulleys' radius sideways and a quarter of the way
+//! to the pulleys up and down) are kept where the robot can hold the
+//! reflector at rest with the planner's force margin and the trackers see
+//! it ([`SampleCheck`]), and clear of the cell's payloads. Of those the
+//! poses are picked farthest-first (heights counted double: only poses at
+//! several heights separate each pulley's height from its encoder's zero),
+//! then visited nearest-first from the start, so each pose is approached
+//! from another direction (which evens out the drives' stick-slip in the
+//! forces). Where the rod or the masses are asked for, the last pose is
+//! followed by three excitations: steps of the reference of
+//! [`EXCITATION_M`] towards the region's middle, across, and back to the
+//! pose, each followed by a swing the calibration records.
+
+use nalgebra::Vector3;
+
+use super::{CalibrationError, Region, Request, POSES_MAX, POSES_MIN};
+use crate::config::Config;
+use crate::planning::planner::{GoalSpec, SampleCheck};
+use crate::trajectory::{Leg, Profile, RefSample};
+
+/// How far the excitation steps the reference, m.
+pub const EXCITATION_M: f64 = 0.08;
+
+/// Grid points per axis over the region (sideways, and in height).
+const GRID: usize = 9;
+const GRID_Z: usize = 5;
+
+/// How close to a resting payload no pose may come, m.
+pub const PAYLOAD_CLEARANCE_M: f64 = 0.08;
+
+/// The poses and the excitation of a calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The reflector's rest poses, in the order visited, m.
+    pub poses: Vec<Vector3<f64>>,
+    /// Where the excitations step the reference to, one after the other,
+    /// from the last pose (where the rod or the masses are asked for).
+    pub excitation: Vec<Vector3<f64>>,
+    /// The region the poses were picked in.
+    pub region: Region,
+}
+
+impl Plan {
+    /// The goal that visits them: one leg per pose, then the excitation,
+    /// each at the planner's shortest duration.
+    pub fn spec(&self, profile: Profile) -> GoalSpec {
+        let legs: Vec<Leg> = self
+            .poses
+            .iter()
+            .chain(&self.excitation)
+            .map(|&target| Leg {
+                target,
+                duration: None,
+            })
+            .collect();
+        GoalSpec {
+            actions: vec![None; legs.len()],
+            legs,
+            frame: crate::planning::planner::Frame::Reflector,
+            profile,
+            stop_each_leg: true,
+        }
+    }
+}
+
+/// The least a region may span in x and y, m: over a few centimetres
+/// the cables' directions hardly change and the pulleys' coordinates come
+/// out with millimetres of σ.
+pub const MIN_SPAN_XY_M: f64 = 0.1;
+
+/// The least a region may span in z, m.
+pub const MIN_SPAN_Z_M: f64 = 0.05;
+
+/// The default region of the robot of `cfg`.
+pub fn default_region(cfg: &Config) -> Region {
+    let c = cfg.start_reflector();
+    let r1 = cfg.start_connection_point();
+    let radius = cfg
+        .pulley_vectors()
+        .iter()
+        .map(|p| (p.xy() - r1.xy()).norm())
+        .fold(f64::INFINITY, f64::min);
+    let top = cfg
+        .pulleys
+        .iter()
+        .map(|p| p[2])
+        .fold(f64::INFINITY, f64::min);
+    let side = 0.3 * radius;
+    let up = 0.25 * (top - r1.z);
+    Region {
+        min: [c.x - side, c.y - side, c.z - up],
+        max: [c.x + side, c.y + side, c.z + up],
+    }
+}
+
+/// Checks `req` for the robot of `cfg` and plans its poses; the error names
+/// the field (`poses`, `region`).
+pub fn plan(cfg: &Config, req: &Request) -> Result<Plan, CalibrationError> {
+    if !(POSES_MIN..=POSES_MAX).contains(&req.poses) {
+        return Err(CalibrationError::invalid(
+            "poses",
+            format!("must be {POSES_MIN} to {POSES_MAX}, got {}", req.poses),
+        ));
+    }
+    let region = match req.region {
+        Some(r) => {
+            for (k, axis) in ["x", "y", "z"].iter().enumerate() {
+                if !(r.min[k].is_finite() && r.max[k].is_finite()) {
+                    return Err(CalibrationError::invalid(
+                        "region",
+                        format!(
+                            "its corners must be finite (min.{axis} = {}, max.{axis} = {})",
+                            r.min[k], r.max[k]
+                        ),
+                    ));
+                }
+                if r.min[k] >= r.max[k] {
+                    return Err(CalibrationError::invalid(
+                        "region",
+                        format!(
+                            "min.{axis} = {} is not below max.{axis} = {}",
+                            r.min[k], r.max[k]
+                        ),
+                    ));
+                }
+                let need = if k == 2 { MIN_SPAN_Z_M } else { MIN_SPAN_XY_M };
+                if r.max[k] - r.min[k] < need {
+                    return Err(CalibrationError::invalid(
+                        "region",
+                        format!(
+                            "it spans {:.3} m in {axis}, poses closer than {need} m cannot tell the pulleys apart",
+                            r.max[k] - r.min[k]
+                        ),
+                    ));
+                }
+            }
+            r
+        }
+        None => default_region(cfg),
+    };
+    let check = SampleCheck::new(cfg);
+    let pads: Vec<Vector3<f64>> = cfg
+        .effective_payloads()
+        .iter()
+        .map(|p| Vector3::from(p.position))
+        .collect();
+    let at = |i: usize, n: usize, k: usize| {
+        if n == 1 {
+            0.5 * (region.min[k] + region.max[k])
+        } else {
+            region.min[k] + (region.max[k] - region.min[k]) * i as f64 / (n - 1) as f64
+        }
+    };
+    let mut feasible = Vec::new();
+    for i in 0..GRID {
+        for j in 0..GRID {
+            for k in 0..GRID_Z {
+                let p = Vector3::new(at(i, GRID, 0), at(j, GRID, 1), at(k, GRID_Z, 2));
+                let clear = pads.iter().all(|q| (p - q).norm() >= PAYLOAD_CLEARANCE_M);
+                if clear && check.check(&RefSample::rest(p)).is_ok() {
+                    feasible.push(p);
+                }
+            }
+        }
+    }
+    let tried = GRID * GRID * GRID_Z;
+    if feasible.is_empty() {
+        return Err(CalibrationError::invalid(
+            "region",
+            format!(
+                "no rest pose in it is inside the workspace (of {tried} tried: the cable forces, \
+                 the pulleys' clearance, the trackers' view, {PAYLOAD_CLEARANCE_M} m from the payloads)"
+            ),
+        ));
+    }
+    if feasible.len() < req.poses {
+        return Err(CalibrationError::invalid(
+            "region",
+            format!(
+                "only {} rest poses in it are inside the workspace, {} asked for: widen it or ask for fewer poses",
+                feasible.len(),
+                req.poses
+            ),
+        ));
+    }
+    let dist = |a: &Vector3<f64>, b: &Vector3<f64>| {
+        let d = a - b;
+        (d.x * d.x + d.y * d.y + 4.0 * d.z * d.z).sqrt()
+    };
+    // Farthest first, from the start.
+    let start = cfg.start_reflector();
+    let mut picked: Vec<Vector3<f64>> = Vec::with_capacity(req.poses);
+    let mut nearest: Vec<f64> = feasible.iter().map(|p| dist(p, &start)).collect();
+    while picked.len() < req.poses {
+        let (i, _) = nearest
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .expect("candidates left");
+        let p = feasible[i];
+        picked.push(p);
+        for (q, n) in feasible.iter().zip(nearest.iter_mut()) {
+            *n = n.min(dist(q, &p));
+        }
+    }
+    // Visited nearest first.
+    let mut poses = Vec::with_capacity(picked.len());
+    let mut here = start;
+    while !picked.is_empty() {
+        let (i, _) = picked
+            .iter()
+            .enumerate()
+            .min_by(|a, b| dist(a.1, &here).total_cmp(&dist(b.1, &here)))
+            .expect("poses left");
+        here = picked.swap_remove(i);
+        poses.push(here);
+    }
+    let excitation = if req.groups.dynamic() {
+        // Towards the region's middle, across, and back: each step swings
+        // the pendulum about another axis.
+        let last = *poses.last().expect("at least POSES_MIN poses");
+        let middle = Vector3::from(region.min).lerp(&Vector3::from(region.max), 0.5);
+        let toward = Vector3::new(middle.x - last.x, middle.y - last.y, 0.0);
+        let d = if toward.norm() > 1e-6 {
+            toward.normalize()
+        } else {
+            Vector3::x()
+        };
+        let across = Vector3::new(-d.y, d.x, 0.0);
+        let steps = [
+            last + d * EXCITATION_M,
+            last + (d + across) * EXCITATION_M,
+            last,
+        ];
+        if steps
+            .iter()
+            .any(|to| check.check(&RefSample::rest(*to)).is_err())
+        {
+            return Err(CalibrationError::invalid(
+                "region",
+                "the pendulum cannot be excited from the last pose inside the workspace",
+            ));
+        }
+        steps.to_vec()
+    } else {
+        Vec::new()
+    };
+    Ok(Plan {
+        poses,
+        excitation,
+        region,
+    })
+}

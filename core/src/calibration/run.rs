@@ -1,0 +1,312 @@
+//! A whole calibration on the simulated plant, in simulated time: the
+//! driver `cabletwin calibrate` and the `calibration` experiment use. The
+//! closed loop is the config's (the plant its `[plant]` table, the
+//! controller and the estimator its model); the goal of the session runs on
+//! the stage engine as the server runs it, the session measuring at each
+//! pose, then the fits.
+
+use super::session::{Session, POSE_TIMEOUT_S};
+use super::still::RawSample;
+use super::{CalibrationError, CalibrationResult, Request};
+use crate::closed_loop::ClosedLoop;
+use crate::config::Config;
+use crate::planning::stages::{Answer, Input, Outcome, Step, Task};
+
+/// How long the robot holds at its start before the calibration begins
+/// (the estimator settles), s.
+pub const HOLD_BEFORE_S: f64 = 1.0;
+
+/// Calibrates the model of `cfg` against its simulated plant as `req`
+/// asks. `Err` for a request that cannot be done (naming its field), for a
+/// calibration aborted (a pose never still, the loop failed) and for a fit
+/// that did not converge.
+pub fn calibrate(cfg: &Config, req: &Request) -> Result<CalibrationResult, CalibrationError> {
+    let session = measure(cfg, req)?;
+    session.solve(&session.measured()?)
+}
+
+/// The measuring part of [`calibrate`]: the session once every pose and
+/// the swing are measured.
+pub fn measure(cfg: &Config, req: &Request) -> Result<Session, CalibrationError> {
+    let gains = cfg.start_gains();
+    let mut session = Session::new(cfg, &gains, req)?;
+    let mut cl = ClosedLoop::new(cfg)
+        .map_err(|e| CalibrationError::Measurement(format!("the controller: {e}")))?;
+    let failed = |e: crate::closed_loop::LoopError| {
+        CalibrationError::Measurement(format!("the closed loop failed: {e}"))
+    };
+    cl.run_until(HOLD_BEFORE_S, |_| {}).map_err(failed)?;
+    let from = cl.controller.reference_now().pos;
+    let mut run = session.goal_run(from, cl.plant.payloads())?;
+    let mut last: Option<(Input, RawSample)> = None;
+    loop {
+        let mut answer = None;
+        let mut unlabelled = last.map(|(_, raw)| raw);
+        loop {
+            let input = match last {
+                Some((i, _)) => Input {
+                    moving: cl.controller.is_moving(),
+                    answer: answer.take(),
+                    ..i
+                },
+                None => Input {
+                    now: cl.plant.truth().time,
+                    reflector: cl.controller.reference_now().pos,
+                    swing: 0.0,
+                    moving: cl.controller.is_moving(),
+                    answer: None,
+                },
+            };
+            match run.tick(&input) {
+                Step::Wait => {
+                    // The period's sample, with the stage and phase the
+                    // engine has after it.
+                    if let Some(raw) = unlabelled.take() {
+                        if let Some(a) = session.sample(&raw, run.stage(), run.phase()) {
+                            if session.wants_controller() {
+                                if let Some(c) = cl.controller.at_rest() {
+                                    session.controller_before_swing(c);
+                                }
+                            }
+                            answer = Some(a);
+                            continue;
+                        }
+                    }
+                    break;
+                }
+                Step::Follow(path) => {
+                    let r = cl.controller.shape(path);
+                    cl.controller.start_motion(r);
+                }
+                Step::Ask(Task::Measure) | Step::Settled | Step::Acted(_) => {}
+                Step::Ask(Task::Gripper { .. }) => {
+                    answer = Some(Answer::Gripper(Err(crate::payload::ActionError::NoGripper)));
+                }
+                Step::Halt => cl.controller.brake(cfg.limits.a_max),
+                Step::Done(Outcome::Succeeded) => return Ok(session),
+                Step::Done(Outcome::Canceled) => {
+                    return Err(CalibrationError::Measurement("canceled".into()))
+                }
+                Step::Done(Outcome::Aborted { stage, reason }) => {
+                    return Err(CalibrationError::Measurement(format!(
+                        "pose {} of {}: {}",
+                        stage + 1,
+                        session.stages(),
+                        aborted_why(reason)
+                    )))
+                }
+            }
+        }
+        let m = cl.plant.measure();
+        let (t, out) = cl.step_with_output().map_err(failed)?;
+        let e = out.estimate;
+        last = Some((
+            Input {
+                now: t.time,
+                reflector: e.reflector,
+                swing: e.theta.hypot(e.phi),
+                moving: cl.controller.is_moving(),
+                answer: None,
+            },
+            RawSample {
+                time: t.time,
+                m,
+                forces: out.forces.into(),
+            },
+        ));
+    }
+}
+
+/// Why a pose was given up, in words.
+pub fn aborted_why(reason: crate::planning::stages::AbortReason) -> String {
+    match reason {
+        crate::planning::stages::AbortReason::MeasureTimeout => {
+            format!("the raw readings did not come to rest within {POSE_TIMEOUT_S} s")
+        }
+        r => r.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibration::{fit::fit_statics, Group, Groups, Param, Region};
+    use crate::config::PlantTable;
+
+    /// Every pulley coordinate 3 mm off, the encoders' zeros and the masses
+    /// off too, `realistic`: identified within the targets.
+    #[test]
+    fn a_cell_off_its_drawing_is_identified() {
+        let base = Config::default();
+        let mut p = base.pulleys;
+        for (i, q) in p.iter_mut().enumerate() {
+            for (k, c) in q.iter_mut().enumerate() {
+                *c += if (i * 3 + k) % 2 == 0 { 3e-3 } else { -3e-3 };
+            }
+        }
+        let cfg = Config {
+            plant: Some(PlantTable {
+                pulleys: Some(p),
+                cable_offsets: Some([4e-3, -2e-3, 3e-3]),
+                m1: Some(base.m1 / 1.15),
+                m2: Some(base.m2 / 0.85),
+                ..Default::default()
+            }),
+            ..base.clone()
+        };
+        let r = calibrate(&cfg, &Request::default()).unwrap();
+        let truth = cfg.plant();
+        assert_eq!(r.parameters.len(), 15);
+        assert!(r
+            .parameters
+            .iter()
+            .all(|p| p.name != "l" || (p.model - base.l).abs() < 1e-12));
+        assert!(r.unidentifiable.is_empty(), "{:?}", r.unidentifiable);
+        assert!(r.duration_s <= 120.0, "{} s", r.duration_s);
+        for p in &r.parameters {
+            let q = Param::ALL.iter().find(|q| q.name() == p.name).unwrap();
+            let err = (p.identified - q.get(&truth)).abs();
+            let tol = match q {
+                Param::M1 | Param::M2 => 0.05 * q.get(&truth),
+                Param::L => 3e-4,
+                _ => 1e-4,
+            };
+            assert!(
+                err < tol,
+                "{}: off by {err:e} (sigma {:e})",
+                p.name,
+                p.sigma
+            );
+            assert!(p.sigma > 0.0 && p.sigma.is_finite(), "{}", p.name);
+        }
+        assert!(
+            r.residual_rms_before.cables_m > 1e-3,
+            "{:?}",
+            r.residual_rms_before
+        );
+        assert!(
+            r.residual_rms_after.cables_m < 1e-5,
+            "{:?}",
+            r.residual_rms_after
+        );
+        assert!(r.condition_number > 1.0 && r.condition_number < 1e4);
+        assert_eq!(
+            r.poses_m.len(),
+            16 + 3,
+            "the poses, then the rests after the swings"
+        );
+        // Applied, the model is the plant's, and the simulated plant the
+        // same cell as before.
+        let applied = r.applied_to(&cfg);
+        assert!((applied.l - truth.l).abs() < 3e-4);
+        let (was, is) = (cfg.plant(), applied.plant());
+        assert_eq!(
+            (was.pulleys, was.l, was.m1, was.m2, was.cable_offsets),
+            (is.pulleys, is.l, is.m1, is.m2, is.cable_offsets)
+        );
+    }
+
+    /// The statics alone see each pulley's height less the rod's length:
+    /// asked for both without the swing, the combination is named and kept
+    /// at the model's values.
+    #[test]
+    fn the_statics_alone_cannot_tell_the_rod_from_the_pulleys_heights() {
+        let cfg = Config {
+            plant: Some(PlantTable {
+                cable_offsets: Some([2e-3, 0.0, -1e-3]),
+                ..Default::default()
+            }),
+            ..Config::default()
+        };
+        let req = Request {
+            groups: Groups::of(&[Group::Pulleys, Group::CableOffsets]),
+            ..Request::default()
+        };
+        let session = measure(&cfg, &req).unwrap();
+        let m = session.measured().unwrap();
+        assert!(m.swings.is_empty(), "no swing without l or the masses");
+        let groups = Groups::of(&[Group::Pulleys, Group::CableOffsets, Group::L]);
+        let fit = fit_statics(&cfg, &m.readings, groups, None).unwrap();
+        assert_eq!(fit.unidentifiable.len(), 1, "{:?}", fit.unidentifiable);
+        let combo = &fit.unidentifiable[0];
+        for name in ["l", "pulleys[0][2]", "pulleys[1][2]", "pulleys[2][2]"] {
+            assert!(combo.contains(name), "{combo}");
+        }
+        // Along the combination (each height and l moved alike) the fit
+        // did not move: the change in their sum is nil, and the cables
+        // are still fitted to their noise.
+        let moved: f64 = [2, 5, 8, 12]
+            .iter()
+            .map(|&i| fit.theta[i] - Param::ALL[i].get(&cfg))
+            .sum();
+        assert!(moved.abs() < 1e-9, "{moved:e}");
+        assert!(fit.after.cables_m < 1e-5, "{:?}", fit.after);
+        // Without the rod, the offsets are found.
+        let r = session.solve(&m).unwrap();
+        assert!(r.unidentifiable.is_empty());
+        let off = r
+            .parameters
+            .iter()
+            .find(|p| p.name == "cable_offsets[0]")
+            .unwrap();
+        assert!((off.identified - 2e-3).abs() < 5e-5, "{off:?}");
+    }
+
+    #[test]
+    fn a_bad_request_is_refused_naming_the_field() {
+        let cfg = Config::default();
+        for (req, field) in [
+            (
+                Request {
+                    poses: 5,
+                    ..Request::default()
+                },
+                "poses",
+            ),
+            (
+                Request {
+                    poses: 101,
+                    ..Request::default()
+                },
+                "poses",
+            ),
+            (
+                Request {
+                    region: Some(Region {
+                        min: [5.0, 5.0, 0.5],
+                        max: [6.0, 6.0, 0.8],
+                    }),
+                    ..Request::default()
+                },
+                "region",
+            ),
+            (
+                Request {
+                    region: Some(Region {
+                        min: [0.1, -0.1, 0.5],
+                        max: [0.0, 0.1, 0.8],
+                    }),
+                    ..Request::default()
+                },
+                "region",
+            ),
+            (
+                Request {
+                    region: Some(Region {
+                        min: [-0.01, -0.01, 0.69],
+                        max: [0.01, 0.01, 0.71],
+                    }),
+                    ..Request::default()
+                },
+                "region",
+            ),
+        ] {
+            match calibrate(&cfg, &req) {
+                Err(CalibrationError::Invalid { field: f, message }) => {
+                    assert_eq!(f, field, "{message}")
+                }
+                other => panic!("{req:?}: {other:?}"),
+            }
+        }
+    }
+}

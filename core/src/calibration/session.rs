@@ -1,0 +1,323 @@
+//! A calibration as it runs: the procedure of the module doc over one run
+//! of the stage engine, whatever drives it.
+//!
+//! The driver (the server's goals thread over the real or simulated plant,
+//! or [`super::run::calibrate`] in simulated time) runs the goal of
+//! [`Session::spec`] on the stage engine with [`Arrival::Measure`] and hands
+//! the session every control period's [`RawSample`] with the stage and the
+//! phase the engine is in after that period. At each rest pose the session
+//! waits until the raw readings are still ([`Stillness`]) and answers
+//! [`Answer::Measured`] with the averaged reading kept; at the excitation it
+//! records the swing from the step's start for [`SWING_PERIODS`] pendulum
+//! periods after the step. Then [`Session::solve`] (off any real-time
+//! thread: it simulates the swing dozens of times) fits the statics, the
+//! swing, and the statics again with the swing's estimate.
+//!
+//! [`Arrival::Measure`]: crate::planning::stages::Arrival::Measure
+
+use nalgebra::Vector3;
+
+use super::fit::{fit_statics, StaticFit};
+use super::poses::{plan, Plan};
+use super::still::{PoseReading, RawSample, Stillness};
+use super::swing::{fit_swing, Swing};
+use super::{CalibrationError, CalibrationResult, Groups, Param, ParameterResult, Request};
+use crate::config::Config;
+use crate::control::gains::Gains;
+use crate::planning::planner::{plan_goal, Frame, GoalSpec};
+use crate::planning::stages::{Answer, Arrival, GoalRun, Phase};
+use crate::trajectory::{Leg, Profile};
+
+/// Pendulum periods of the swing recorded after the step.
+pub const SWING_PERIODS: f64 = 4.0;
+
+/// How long a pose may take to come to rest, s (then the calibration is
+/// aborted: the engine's measurement timeout).
+pub const POSE_TIMEOUT_S: f64 = 30.0;
+
+/// What the session has measured (the input of [`Session::solve`]).
+#[derive(Debug, Clone)]
+pub struct Measured {
+    /// Each rest pose's reading, then the rest at the end of each swing.
+    pub readings: Vec<PoseReading>,
+    /// The swings, where asked for.
+    pub swings: Vec<Swing>,
+    /// From the first sample to the last, s.
+    pub duration_s: f64,
+}
+
+/// One excitation as it is measured.
+#[derive(Debug, Clone, Default)]
+struct Excited {
+    samples: Vec<RawSample>,
+    /// When the swing's measuring phase began (the step ended).
+    since: Option<f64>,
+    /// The controller at rest before the step.
+    controller: Option<super::swing::AtRest>,
+    /// The rest after it.
+    after: Option<PoseReading>,
+}
+
+/// One calibration's procedure (module doc).
+#[derive(Debug, Clone)]
+pub struct Session {
+    model: Config,
+    gains: Gains,
+    groups: Groups,
+    plan: Plan,
+    profile: Profile,
+    period_s: f64,
+    readings: Vec<Option<PoseReading>>,
+    still: Option<(usize, Stillness)>,
+    excited: Vec<Excited>,
+    first: Option<f64>,
+    last: f64,
+}
+
+impl Session {
+    /// A calibration of the robot of `model` (run by the controller of
+    /// `gains`, reference `profile`) as `req` asks; the error names the
+    /// request's field.
+    pub fn new(model: &Config, gains: &Gains, req: &Request) -> Result<Self, CalibrationError> {
+        let plan = plan(model, req)?;
+        let n = plan.poses.len();
+        let k = plan.excitation.len();
+        Ok(Self {
+            model: model.clone(),
+            gains: gains.clone(),
+            groups: req.groups,
+            profile: gains.controller.profile(),
+            period_s: 2.0 * std::f64::consts::PI * (model.l / model.g).sqrt(),
+            plan,
+            readings: vec![None; n],
+            still: None,
+            excited: vec![Excited::default(); k],
+            first: None,
+            last: 0.0,
+        })
+    }
+
+    /// The goal to run: the poses, then the excitations.
+    pub fn spec(&self) -> GoalSpec {
+        self.plan.spec(self.profile)
+    }
+
+    /// The goal of [`Session::spec`] planned from `from` (the reference at
+    /// rest) for the cell's `payloads`, on the stage engine, each stage
+    /// ending in a measurement ([`POSE_TIMEOUT_S`]). `Err` when a pose
+    /// cannot be reached.
+    pub fn goal_run(
+        &self,
+        from: Vector3<f64>,
+        payloads: &crate::payload::Layout,
+    ) -> Result<GoalRun, CalibrationError> {
+        let stages = self.spec().plan(&self.model, from, payloads).map_err(|e| {
+            CalibrationError::Measurement(format!("the poses cannot be reached: {e}"))
+        })?;
+        Ok(GoalRun::new(
+            stages,
+            Arrival::Measure {
+                timeout_s: POSE_TIMEOUT_S,
+            },
+        ))
+    }
+
+    /// The planned poses, m.
+    pub fn poses(&self) -> &[Vector3<f64>] {
+        &self.plan.poses
+    }
+
+    /// How many stages the goal has.
+    pub fn stages(&self) -> usize {
+        self.plan.poses.len() + self.plan.excitation.len()
+    }
+
+    /// Stages measured so far (poses, then swings).
+    pub fn measured_stages(&self) -> usize {
+        self.readings.iter().filter(|r| r.is_some()).count()
+            + self.excited.iter().filter(|e| e.after.is_some()).count()
+    }
+
+    /// The measured readings so far (where the reflector rested, by the
+    /// trackers), m.
+    pub fn readings(&self) -> impl Iterator<Item = &PoseReading> {
+        self.readings.iter().flatten()
+    }
+
+    /// Feeds the stillness test of stage `k`; its reading once still.
+    fn still(&mut self, k: usize, s: &RawSample) -> Option<PoseReading> {
+        let sig = self.model.effective_sensors();
+        let half = 0.5 * self.period_s.max(0.2);
+        let fresh = || Stillness::new(half, sig.cable_sigma_m, sig.tracker_sigma_m);
+        let (at, still) = self.still.get_or_insert_with(|| (k, fresh()));
+        if *at != k {
+            *at = k;
+            *still = fresh();
+        }
+        let r = still.push(s)?;
+        self.still = None;
+        Some(r)
+    }
+
+    /// One control period's sample, with the engine's stage and phase after
+    /// it: `Some(Measured)` once the pose or the swing is measured.
+    pub fn sample(
+        &mut self,
+        s: &RawSample,
+        stage: Option<usize>,
+        phase: Option<Phase>,
+    ) -> Option<Answer> {
+        self.first.get_or_insert(s.time);
+        self.last = s.time;
+        let k = stage?;
+        let n = self.plan.poses.len();
+        if k < n {
+            if phase != Some(Phase::Measuring) || self.readings[k].is_some() {
+                return None;
+            }
+            self.readings[k] = Some(self.still(k, s)?);
+            return Some(Answer::Measured);
+        }
+        // An excitation: every sample from the step's first period on,
+        // until still again after at least SWING_PERIODS periods.
+        let period = self.period_s;
+        let e = self.excited.get_mut(k - n)?;
+        if e.after.is_some() {
+            return None;
+        }
+        e.samples.push(*s);
+        if phase != Some(Phase::Measuring) {
+            return None;
+        }
+        let since = *e.since.get_or_insert(s.time);
+        if s.time - since < SWING_PERIODS * period {
+            return None;
+        }
+        let r = self.still(k, s)?;
+        self.excited[k - n].after = Some(r);
+        Some(Answer::Measured)
+    }
+
+    /// Whether the driver should hand over a copy of the controller now
+    /// ([`Session::controller_before_swing`]): a stage has just been
+    /// measured and an excitation starts next.
+    pub fn wants_controller(&self) -> bool {
+        let done = self.measured_stages();
+        let n = self.plan.poses.len();
+        done >= n
+            && self
+                .excited
+                .get(done - n)
+                .is_some_and(|e| e.controller.is_none() && e.samples.is_empty())
+    }
+
+    /// The controller at rest just before the next excitation
+    /// ([`crate::control::Controller::at_rest`]), which the swing's fit
+    /// replays.
+    pub fn controller_before_swing(&mut self, c: crate::control::Controller) {
+        let n = self.plan.poses.len();
+        let done = self.measured_stages();
+        if let Some(e) = self.excited.get_mut(done.saturating_sub(n)) {
+            e.controller = super::swing::AtRest::new(c);
+        }
+    }
+
+    /// What was measured.
+    pub fn measured(&self) -> Result<Measured, CalibrationError> {
+        let mut readings: Vec<PoseReading> = self.readings.iter().flatten().copied().collect();
+        if readings.len() < self.plan.poses.len() {
+            return Err(CalibrationError::Measurement(format!(
+                "{} of {} poses were measured",
+                readings.len(),
+                self.plan.poses.len()
+            )));
+        }
+        let mut swings = Vec::new();
+        let mut from = self.plan.poses.last().copied();
+        for (to, e) in self.plan.excitation.iter().zip(&self.excited) {
+            let (Some(start), Some(after)) = (from, e.after) else {
+                break;
+            };
+            let path = plan_goal(
+                &self.model,
+                start,
+                &[Leg {
+                    target: *to,
+                    duration: None,
+                }],
+                Frame::Reflector,
+                self.profile,
+            )
+            .map_err(|e| CalibrationError::Fit(format!("the excitation: {e}")))?;
+            swings.push(Swing {
+                samples: e.samples.clone(),
+                path,
+                rest: Vector3::zeros(),
+                controller: e.controller.clone(),
+            });
+            readings.push(after);
+            from = Some(*to);
+        }
+        Ok(Measured {
+            readings,
+            swings,
+            duration_s: self.last - self.first.unwrap_or(self.last),
+        })
+    }
+
+    /// Fits what was measured (module doc): the result, or why not.
+    pub fn solve(&self, measured: &Measured) -> Result<CalibrationResult, CalibrationError> {
+        solve(&self.model, &self.gains, self.groups, measured)
+    }
+}
+
+/// The fits of [`Session::solve`], on their own (the model, the gains that
+/// ran, what to identify, what was measured).
+pub fn solve(
+    model: &Config,
+    gains: &Gains,
+    groups: Groups,
+    measured: &Measured,
+) -> Result<CalibrationResult, CalibrationError> {
+    let readings = &measured.readings;
+    let n_poses = readings.len() - measured.swings.len();
+    let fit: StaticFit = if groups.dynamic() && !measured.swings.is_empty() {
+        // The statics with the rod held, the swings on their geometry,
+        // then the statics again with the swings' estimate.
+        let first = fit_statics(model, readings, Groups { l: false, ..groups }, None)?;
+        // Each swing starts at rest where the stage before it ended.
+        let swings: Vec<Swing> = measured
+            .swings
+            .iter()
+            .enumerate()
+            .map(|(k, s)| Swing {
+                rest: first.r2[if k == 0 { n_poses - 1 } else { n_poses + k - 1 }],
+                ..s.clone()
+            })
+            .collect();
+        let prior = fit_swing(model, gains, &first, &swings, groups)?;
+        fit_statics(model, readings, groups, Some(&prior))?
+    } else {
+        fit_statics(model, readings, groups, None)?
+    };
+    let parameters = fit
+        .free
+        .iter()
+        .enumerate()
+        .map(|(k, p)| ParameterResult {
+            name: p.name(),
+            model: p.get(model),
+            identified: fit.theta[Param::ALL.iter().position(|q| q == p).unwrap_or(0)],
+            sigma: fit.cov[(k, k)].max(0.0).sqrt(),
+        })
+        .collect();
+    Ok(CalibrationResult {
+        parameters,
+        residual_rms_before: fit.before,
+        residual_rms_after: fit.after,
+        condition_number: fit.condition_number,
+        unidentifiable: fit.unidentifiable,
+        duration_s: measured.duration_s,
+        poses_m: fit.r2.iter().map(|r| (*r).into()).collect(),
+    })
+}
