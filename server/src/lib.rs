@@ -19,6 +19,7 @@
 //! | [`pilot`] | the controller glue: the one place that talks to `cabletwin-core`'s controller and planner ([`pilot::Pilot`] is the loop's controller block) |
 //! | [`goals`] | the goals thread ([`goals::keeper`]), the one owner of the lifecycle queued → active → (canceling) → succeeded/canceled/aborted: the queue, a goal's stages handed to the loop one at a time, re-planning, and the goal book ([`goals::book`]: records, placements, the cell's payloads) |
 //! | [`api`] | the HTTP/WebSocket API on the async workers, one file per resource, errors, auth, OpenAPI |
+//! | `opcua` | the OPC UA server beside the API (`serve --opcua ADDR`, feature `opcua`, on by default): the `Cell` object, its variables from the snapshot, its methods through the API's functions |
 //! | [`experiments`] | `cabletwin experiment NAME`: the experiments of docs/experiments.md |
 //!
 //! [`run`] serves an [`AppState`] on a listener until a shutdown future
@@ -27,6 +28,8 @@
 pub mod api;
 pub mod experiments;
 pub mod goals;
+#[cfg(feature = "opcua")]
+pub mod opcua;
 pub mod pilot;
 pub mod plant;
 pub mod runtime;

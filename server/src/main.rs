@@ -109,6 +109,19 @@ struct ServeArgs {
     /// of warning and running without it.
     #[arg(long, conflicts_with = "no_spin")]
     rt_strict: bool,
+    /// Also serve the cell over OPC UA at this address (e.g. 127.0.0.1:4840;
+    /// endpoint opc.tcp://ADDR/; port 0: any free port, printed at start).
+    #[arg(long, value_name = "ADDR")]
+    opcua: Option<String>,
+    /// The OPC UA server's PKI folder: its certificate (made at first start),
+    /// private key, and the trusted and rejected client certificates.
+    #[arg(
+        long,
+        value_name = "DIR",
+        default_value = "cabletwin-pki",
+        requires = "opcua"
+    )]
+    opcua_pki: PathBuf,
 }
 
 /// The experiments of docs/experiments.md.
@@ -257,6 +270,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
         bail!("--max-ws-clients 0: must be at least 1");
     }
     let guard = Guard::new(loopback, &a.allow_host, &a.allow_origin)?;
+    let opcua = opcua::bind(a.opcua.as_deref(), &a.opcua_pki, a.no_auth, token.clone()).await?;
     let twin = Twin::start(TwinOptions {
         config,
         plant: a.plant,
@@ -280,6 +294,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
     })?;
     tracing::info!(%addr, "listening");
     println!("cabletwin listening on http://{addr}");
+    let opcua = opcua::start(opcua, &twin)?;
     let signalled = Arc::new(tokio::sync::Notify::new());
     let notify = signalled.clone();
     let shutdown = async move {
@@ -292,8 +307,90 @@ async fn serve(a: ServeArgs) -> Result<()> {
             tracing::warn!("connections still open after 5 s; closing anyway");
         }
     }
+    opcua::shutdown(opcua).await;
     tokio::task::spawn_blocking(move || twin.shutdown()).await?;
     Ok(())
+}
+
+/// `--opcua`: the OPC UA server beside the HTTP API (docs/opcua.md).
+#[cfg(feature = "opcua")]
+mod opcua {
+    use std::path::Path;
+
+    use anyhow::{Context, Result};
+    use cabletwin::api::auth::Token;
+    use cabletwin::opcua::{Bound, OpcUa, OpcUaOptions};
+    use cabletwin::twin::Twin;
+
+    use super::resolve;
+
+    /// Checks `--opcua`'s address, binds it and readies the certificate in
+    /// `pki`, before the twin starts.
+    pub async fn bind(
+        addr: Option<&str>,
+        pki: &Path,
+        no_auth: bool,
+        token: Option<Token>,
+    ) -> Result<Option<Bound>> {
+        let Some(addr) = addr else {
+            return Ok(None);
+        };
+        let resolved = resolve("--opcua", addr).map_err(anyhow::Error::msg)?;
+        let bound = cabletwin::opcua::bind(OpcUaOptions {
+            addr: resolved,
+            pki: pki.to_path_buf(),
+            token,
+            no_auth,
+        })
+        .await
+        .with_context(|| format!("--opcua {addr}"))?;
+        Ok(Some(bound))
+    }
+
+    /// Starts the server over the twin's state.
+    pub fn start(bound: Option<Bound>, twin: &Twin) -> Result<Option<OpcUa>> {
+        let Some(bound) = bound else {
+            return Ok(None);
+        };
+        let server = bound.start(twin.app()).context("--opcua")?;
+        tracing::info!(endpoint = %server.endpoint_url(), "OPC UA listening");
+        println!("cabletwin OPC UA on {}", server.endpoint_url());
+        Ok(Some(server))
+    }
+
+    pub async fn shutdown(server: Option<OpcUa>) {
+        if let Some(s) = server {
+            s.shutdown().await;
+        }
+    }
+}
+
+/// `--opcua` in a binary built without the `opcua` feature: refused.
+#[cfg(not(feature = "opcua"))]
+mod opcua {
+    use std::path::Path;
+
+    use anyhow::{bail, Result};
+    use cabletwin::api::auth::Token;
+    use cabletwin::twin::Twin;
+
+    pub async fn bind(
+        addr: Option<&str>,
+        _pki: &Path,
+        _no_auth: bool,
+        _token: Option<Token>,
+    ) -> Result<Option<()>> {
+        if let Some(addr) = addr {
+            bail!("--opcua {addr}: this binary was built without OPC UA (cargo feature `opcua`)");
+        }
+        Ok(None)
+    }
+
+    pub fn start(_bound: Option<()>, _twin: &Twin) -> Result<Option<()>> {
+        Ok(None)
+    }
+
+    pub async fn shutdown(_server: Option<()>) {}
 }
 
 async fn emulate(a: EmulateArgs) -> Result<()> {

@@ -1,0 +1,502 @@
+//! The cell's methods (docs/opcua.md, "Methods"), each through the code path
+//! of its REST call, so a goal from OPC UA is the same goal (`GET
+//! /api/goals`, the web UI, Rerun):
+//!
+//! | method | REST | function |
+//! | --- | --- | --- |
+//! | `MoveTo` | `POST /api/goals` with one waypoint | [`create_once`] |
+//! | `GoalStatus` | `GET /api/goals/{id}` | the goal book |
+//! | `Cancel` | `DELETE /api/goals/{id}` | [`cancel_goal`] |
+//! | `Stop` | `POST /api/stop` | [`do_stop`] |
+//! | `Recover` | `POST /api/recover` | [`do_recover`] |
+//!
+//! Arguments are read ([`move_request`], [`goal_id`]) before anything is
+//! asked of the API: a wrong type or length, a non-finite number or an
+//! unknown action is `BadInvalidArgument` (with the argument's own status in
+//! the input argument results); an API error becomes the status of
+//! [`status_of`]. Either way the message a person reads is the operation's
+//! diagnostic (`AdditionalInfo`, returned when the request asks for it),
+//! and nothing has changed.
+
+use opcua::server::node_manager::MethodCall;
+use opcua::types::{DiagnosticInfo, StatusCode, Variant};
+
+use super::nodes::Method;
+use crate::api::error::ApiError;
+use crate::api::goals::{cancel_goal, create_once};
+use crate::api::mode::{do_recover, do_stop};
+use crate::api::AppState;
+use crate::goals::GoalRequest;
+
+/// `FinalError` of a goal that has none yet.
+pub const NO_FINAL_ERROR: f64 = -1.0;
+
+/// Why a call did nothing: its status, the message, and per input argument
+/// its own status (empty: the arguments were not the problem).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refusal {
+    /// The call's status code.
+    pub status: StatusCode,
+    /// What a person reads.
+    pub message: String,
+    /// One status per input argument, or none.
+    pub arguments: Vec<StatusCode>,
+}
+
+impl Refusal {
+    /// The API's error, as the status of [`status_of`] with its message.
+    pub fn api(e: &ApiError) -> Self {
+        Self {
+            status: status_of(e),
+            message: e.message.clone(),
+            arguments: Vec::new(),
+        }
+    }
+
+    fn argument(count: usize, bad: usize, message: String) -> Self {
+        let mut arguments = vec![StatusCode::Good; count];
+        arguments[bad] = StatusCode::BadInvalidArgument;
+        Self {
+            status: StatusCode::BadInvalidArgument,
+            message,
+            arguments,
+        }
+    }
+}
+
+/// The OPC UA status of an API error: 4xx answers that say the request
+/// cannot be done as given are `BadInvalidArgument` (a refused goal: outside
+/// the workspace, infeasible forces, a duration out of range); 409 (fault,
+/// a finished goal, a silent plant) `BadInvalidState`; 404 `BadNotFound`;
+/// the control loop not answering `BadResourceUnavailable`.
+pub fn status_of(e: &ApiError) -> StatusCode {
+    match e.status.as_u16() {
+        400 | 413 | 422 => StatusCode::BadInvalidArgument,
+        401 | 403 => StatusCode::BadUserAccessDenied,
+        404 => StatusCode::BadNotFound,
+        409 if e.code == "queue_full" => StatusCode::BadTooManyOperations,
+        409 => StatusCode::BadInvalidState,
+        503 => StatusCode::BadResourceUnavailable,
+        _ => StatusCode::BadInternalError,
+    }
+}
+
+/// Runs `method` with the call's arguments and sets its outputs, or its
+/// status and diagnostic.
+pub async fn run(app: &AppState, method: Method, call: &mut MethodCall) {
+    let args = call.arguments().to_vec();
+    let outcome = match check_count(method, &args) {
+        Err(r) => Err(r),
+        Ok(()) => dispatch(app, method, &args).await,
+    };
+    match outcome {
+        Ok(outputs) => {
+            call.set_outputs(outputs);
+            call.set_status(StatusCode::Good);
+        }
+        Err(r) => {
+            tracing::info!(
+                method = method.name(),
+                status = %r.status,
+                "OPC UA call refused: {}",
+                r.message
+            );
+            if r.arguments.len() == args.len() && !r.arguments.is_empty() {
+                call.set_argument_error(r.arguments);
+            }
+            call.set_status(r.status);
+            call.set_diagnostic_info(DiagnosticInfo {
+                additional_info: Some(r.message.into()),
+                ..Default::default()
+            });
+        }
+    }
+}
+
+fn check_count(method: Method, args: &[Variant]) -> Result<(), Refusal> {
+    let want = method.inputs().len();
+    if args.len() == want {
+        return Ok(());
+    }
+    let names: Vec<String> = method
+        .inputs()
+        .iter()
+        .map(|a| a.name.as_ref().to_string())
+        .collect();
+    Err(Refusal {
+        status: if args.len() < want {
+            StatusCode::BadArgumentsMissing
+        } else {
+            StatusCode::BadTooManyArguments
+        },
+        message: format!(
+            "{} takes {want} argument(s) ({}), got {}",
+            method.name(),
+            names.join(", "),
+            args.len()
+        ),
+        arguments: Vec::new(),
+    })
+}
+
+async fn dispatch(
+    app: &AppState,
+    method: Method,
+    args: &[Variant],
+) -> Result<Vec<Variant>, Refusal> {
+    match method {
+        Method::MoveTo => {
+            let req = move_request(args)?;
+            let (_, view) = create_once(app, None, req)
+                .await
+                .map_err(|e| Refusal::api(&e))?;
+            Ok(vec![Variant::UInt64(view.id)])
+        }
+        Method::GoalStatus => {
+            let id = goal_id(args, 0)?;
+            let goal = app
+                .inner
+                .goals
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .get(id)
+                .cloned()
+                .ok_or_else(|| Refusal {
+                    status: StatusCode::BadNotFound,
+                    message: format!("no goal with id {id}"),
+                    arguments: Vec::new(),
+                })?;
+            // The status's name as REST spells it.
+            let status = serde_json::to_value(goal.status)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default();
+            Ok(vec![
+                Variant::from(status),
+                Variant::from(goal.reason.unwrap_or_default()),
+                Variant::Double(goal.final_error.unwrap_or(NO_FINAL_ERROR)),
+            ])
+        }
+        Method::Cancel => {
+            let id = goal_id(args, 0)?;
+            cancel_goal(app, id).await.map_err(|e| Refusal::api(&e))?;
+            Ok(Vec::new())
+        }
+        Method::Stop => {
+            do_stop(app).await.map_err(|e| Refusal::api(&e))?;
+            Ok(Vec::new())
+        }
+        Method::Recover => {
+            do_recover(app).await.map_err(|e| Refusal::api(&e))?;
+            Ok(Vec::new())
+        }
+    }
+}
+
+/// The goal of `MoveTo(Target, Duration, Action)`: the body `POST
+/// /api/goals` takes, one waypoint with that action, read by the API's own
+/// deserializer (so it is the same request, whatever fields the request
+/// type grows).
+pub fn move_request(args: &[Variant]) -> Result<GoalRequest, Refusal> {
+    let n = args.len();
+    let target = target(&args[0]).map_err(|m| Refusal::argument(n, 0, m))?;
+    let duration = duration(&args[1]).map_err(|m| Refusal::argument(n, 1, m))?;
+    let action = action(&args[2]).map_err(|m| Refusal::argument(n, 2, m))?;
+    let body = serde_json::json!({
+        "waypoints": [{"target": target, "duration": duration, "action": action}],
+    });
+    serde_json::from_value(body).map_err(|e| Refusal {
+        status: StatusCode::BadInvalidArgument,
+        message: e.to_string(),
+        arguments: Vec::new(),
+    })
+}
+
+fn number(v: &Variant) -> Option<f64> {
+    match v {
+        Variant::Double(_) | Variant::Float(_) => v.as_f64(),
+        v if v.is_numeric() => v.as_f64(),
+        _ => None,
+    }
+}
+
+fn type_name(v: &Variant) -> String {
+    match v.scalar_type_id() {
+        None => "nothing".into(),
+        Some(t) if v.is_array() => format!("an array of {t:?}"),
+        Some(t) => format!("{t:?}"),
+    }
+}
+
+/// `Target`: three finite numbers.
+fn target(v: &Variant) -> Result<[f64; 3], String> {
+    let bad =
+        |what: String| format!("`Target` must be 3 finite numbers [x, y, z] in metres; {what}");
+    let Variant::Array(a) = v else {
+        return Err(bad(format!("got {}", type_name(v))));
+    };
+    if a.values.len() != 3 {
+        return Err(bad(format!("got {} of them", a.values.len())));
+    }
+    let mut t = [0.0; 3];
+    for (k, value) in a.values.iter().enumerate() {
+        let x = number(value).ok_or_else(|| bad(format!("element {k} is {}", type_name(value))))?;
+        if !x.is_finite() {
+            return Err(bad(format!("element {k} is {x}")));
+        }
+        t[k] = x;
+    }
+    Ok(t)
+}
+
+/// `Duration`: 0 for the planner's choice, else a positive number of
+/// seconds (the API checks its range).
+fn duration(v: &Variant) -> Result<Option<f64>, String> {
+    let d = number(v).ok_or_else(|| {
+        format!(
+            "`Duration` must be a number of seconds (0: the planner picks); got {}",
+            type_name(v)
+        )
+    })?;
+    if !d.is_finite() || d < 0.0 {
+        return Err(format!(
+            "`Duration` must be 0 (the planner picks) or a positive number of seconds, got {d}"
+        ));
+    }
+    Ok((d > 0.0).then_some(d))
+}
+
+/// `Action`: "", "grip" or "release".
+fn action(v: &Variant) -> Result<Option<&'static str>, String> {
+    let s = match v {
+        Variant::String(s) => s.as_ref(),
+        Variant::Empty => "",
+        _ => {
+            return Err(format!(
+                "`Action` must be a String (\"\", \"grip\" or \"release\"); got {}",
+                type_name(v)
+            ))
+        }
+    };
+    match s {
+        "" => Ok(None),
+        "grip" => Ok(Some("grip")),
+        "release" => Ok(Some("release")),
+        other => Err(format!(
+            "`Action` must be \"\", \"grip\" or \"release\", got {other:?}"
+        )),
+    }
+}
+
+/// `GoalId` (argument `k`): a non-negative integer (any integer type, as
+/// clients that infer types send Int64).
+pub fn goal_id(args: &[Variant], k: usize) -> Result<u64, Refusal> {
+    let v = &args[k];
+    let id = match *v {
+        Variant::UInt64(x) => Some(x),
+        Variant::UInt32(x) => Some(x.into()),
+        Variant::UInt16(x) => Some(x.into()),
+        Variant::Byte(x) => Some(x.into()),
+        Variant::Int64(x) => u64::try_from(x).ok(),
+        Variant::Int32(x) => u64::try_from(x).ok(),
+        Variant::Int16(x) => u64::try_from(x).ok(),
+        Variant::SByte(x) => u64::try_from(x).ok(),
+        _ => None,
+    };
+    id.ok_or_else(|| {
+        Refusal::argument(
+            args.len(),
+            k,
+            format!(
+                "`GoalId` must be a non-negative integer (UInt64); got {} {v}",
+                type_name(v)
+            ),
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use axum::http::StatusCode as Http;
+
+    fn doubles(v: &[f64]) -> Variant {
+        Variant::from(v.to_vec())
+    }
+
+    fn move_to(t: Variant, d: Variant, a: Variant) -> Result<GoalRequest, Refusal> {
+        move_request(&[t, d, a])
+    }
+
+    #[test]
+    fn a_move_is_the_rest_body_with_one_waypoint() {
+        let req = move_to(
+            doubles(&[0.1, 0.0, 0.7]),
+            Variant::Double(2.0),
+            Variant::from("grip"),
+        )
+        .unwrap();
+        let want: GoalRequest = serde_json::from_value(serde_json::json!({
+            "waypoints": [{"target": [0.1, 0.0, 0.7], "duration": 2.0, "action": "grip"}]
+        }))
+        .unwrap();
+        assert_eq!(req, want);
+        // Duration 0: the planner picks; Action "": none.
+        let req = move_to(
+            doubles(&[0.1, 0.0, 0.7]),
+            Variant::Double(0.0),
+            Variant::from(""),
+        )
+        .unwrap();
+        let w = &req.waypoints.as_ref().unwrap()[0];
+        assert_eq!(w.duration, None);
+        assert_eq!(w.action, None);
+        // Integers are numbers too (clients that infer types).
+        assert!(move_to(
+            Variant::from(vec![0i64, 0, 1]),
+            Variant::Int64(3),
+            Variant::from("release"),
+        )
+        .is_ok());
+    }
+
+    #[test]
+    fn bad_arguments_name_what_is_wrong() {
+        let ok_t = || doubles(&[0.1, 0.0, 0.7]);
+        let cases = [
+            (
+                move_to(
+                    doubles(&[0.1, 0.0]),
+                    Variant::Double(0.0),
+                    Variant::from(""),
+                ),
+                0,
+                "got 2 of them",
+            ),
+            (
+                move_to(
+                    doubles(&[0.1, f64::NAN, 0.7]),
+                    Variant::Double(0.0),
+                    Variant::from(""),
+                ),
+                0,
+                "element 1 is NaN",
+            ),
+            (
+                move_to(
+                    Variant::Double(1.0),
+                    Variant::Double(0.0),
+                    Variant::from(""),
+                ),
+                0,
+                "got Double",
+            ),
+            (
+                move_to(ok_t(), Variant::Double(-1.0), Variant::from("")),
+                1,
+                "positive number of seconds, got -1",
+            ),
+            (
+                move_to(ok_t(), Variant::Double(f64::INFINITY), Variant::from("")),
+                1,
+                "got inf",
+            ),
+            (
+                move_to(ok_t(), Variant::from("2"), Variant::from("")),
+                1,
+                "got String",
+            ),
+            (
+                move_to(ok_t(), Variant::Double(0.0), Variant::from("drop")),
+                2,
+                "got \"drop\"",
+            ),
+            (
+                move_to(ok_t(), Variant::Double(0.0), Variant::Int32(1)),
+                2,
+                "must be a String",
+            ),
+        ];
+        for (r, arg, text) in cases {
+            let r = r.unwrap_err();
+            assert_eq!(r.status, StatusCode::BadInvalidArgument);
+            assert!(r.message.contains(text), "{} lacks {text:?}", r.message);
+            assert_eq!(r.arguments.len(), 3);
+            assert_eq!(r.arguments[arg], StatusCode::BadInvalidArgument);
+            assert_eq!(
+                r.arguments.iter().filter(|s| s.is_good()).count(),
+                2,
+                "{r:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn goal_ids() {
+        assert_eq!(goal_id(&[Variant::UInt64(7)], 0).unwrap(), 7);
+        assert_eq!(goal_id(&[Variant::Int64(7)], 0).unwrap(), 7);
+        assert_eq!(goal_id(&[Variant::Int32(7)], 0).unwrap(), 7);
+        for bad in [
+            Variant::Int64(-1),
+            Variant::Double(7.0),
+            Variant::from("7"),
+            Variant::Empty,
+        ] {
+            let r = goal_id(std::slice::from_ref(&bad), 0).unwrap_err();
+            assert_eq!(r.status, StatusCode::BadInvalidArgument, "{bad:?}");
+            assert!(r.message.contains("GoalId"));
+        }
+    }
+
+    #[test]
+    fn argument_counts() {
+        let r = check_count(Method::MoveTo, &[Variant::Double(1.0)]).unwrap_err();
+        assert_eq!(r.status, StatusCode::BadArgumentsMissing);
+        assert!(
+            r.message.contains("Target, Duration, Action"),
+            "{}",
+            r.message
+        );
+        let r = check_count(Method::Stop, &[Variant::Double(1.0)]).unwrap_err();
+        assert_eq!(r.status, StatusCode::BadTooManyArguments);
+        assert!(check_count(Method::Stop, &[]).is_ok());
+    }
+
+    #[test]
+    fn api_errors_map_to_status_codes() {
+        let cases = [
+            (
+                ApiError::unprocessable("goal_infeasible", "outside"),
+                StatusCode::BadInvalidArgument,
+            ),
+            (
+                ApiError::unprocessable("invalid_goal", "x"),
+                StatusCode::BadInvalidArgument,
+            ),
+            (
+                ApiError::conflict("in_fault", "x"),
+                StatusCode::BadInvalidState,
+            ),
+            (
+                ApiError::conflict("queue_full", "x"),
+                StatusCode::BadTooManyOperations,
+            ),
+            (
+                ApiError::not_found("goal_not_found", "x"),
+                StatusCode::BadNotFound,
+            ),
+            (
+                ApiError::loop_unavailable(),
+                StatusCode::BadResourceUnavailable,
+            ),
+            (
+                ApiError::new(Http::INTERNAL_SERVER_ERROR, "internal", "x"),
+                StatusCode::BadInternalError,
+            ),
+        ];
+        for (e, want) in cases {
+            assert_eq!(status_of(&e), want, "{e:?}");
+            assert_eq!(Refusal::api(&e).message, e.message);
+        }
+    }
+}
