@@ -2,7 +2,8 @@
 # Installs what the tests need beyond the Rust toolchain, once: Debian's
 # Chromium and ChromeDriver (browser test of the web UI), a TrueType font
 # (experiment plots), the browser test's npm packages and, for the REST
-# fuzzing, a Python venv (scripts/fuzz-api.sh installs schemathesis in it).
+# fuzzing and the OPC UA test, Python venvs (scripts/fuzz-api.sh installs
+# schemathesis, scripts/opcua-venv.sh the asyncua client).
 # Idempotent.
 set -euo pipefail
 cd "$(dirname "$0")/.."

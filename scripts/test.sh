@@ -1,21 +1,26 @@
 #!/usr/bin/env bash
 # The project's whole test suite: unit, property and end-to-end tests of the
 # workspace's default members (cargo), the REST contract fuzzed from the
-# server's own OpenAPI spec (schemathesis), then the web UI in headless
-# Chromium against a running server. One build profile (dev) serves all of it,
-# with the same feature set as `cargo run -p cabletwin` (README, "Build
-# times"). The benchmarks (cargo bench -p cabletwin-bench) are not built here.
+# server's own OpenAPI spec (schemathesis), the OPC UA server against the
+# asyncua client, the pick-and-place job over REST and over OPC UA, then the
+# web UI in headless Chromium against a running server. One build profile
+# (dev) serves all of it, with the same feature set as `cargo run -p
+# cabletwin` (README, "Build times"). The benchmarks (cargo bench -p
+# cabletwin-bench) are not built here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo build --all-targets --locked
 cargo test --locked
 scripts/fuzz-api.sh target/debug/cabletwin
-# A server on a free port at `--speed $1`; sets $port and $server.
+# The OPC UA server against a client nobody here wrote (asyncua, from PyPI).
+scripts/opcua-e2e.sh target/debug/cabletwin
+# A server on a free port at `--speed $1` (further `serve` flags after it);
+# sets $port and $server.
 serve() {
   port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
   log=$(mktemp)
-  ./target/debug/cabletwin serve --listen "127.0.0.1:$port" --speed "$1" >"$log" 2>&1 &
+  ./target/debug/cabletwin serve --listen "127.0.0.1:$port" --speed "$1" "${@:2}" >"$log" 2>&1 &
   server=$!
   trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true' EXIT
   for _ in $(seq 1 100); do
@@ -28,6 +33,12 @@ serve() {
 # fails if a goal does not succeed or a placement misses by over 1 mm.
 serve 20
 python3 examples/pick_and_place.py --url "http://127.0.0.1:$port"
+kill $server; wait $server 2>/dev/null || true
+# The same job over OPC UA, on a fresh server alike: the same checks, the
+# same picks-per-minute line (docs/opcua.md compares the two).
+opcua_port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+serve 20 --opcua "127.0.0.1:$opcua_port" --opcua-pki target/opcua-pki
+"$(scripts/opcua-venv.sh)" examples/pick_and_place_opcua.py --url "http://127.0.0.1:$port" --opcua "opc.tcp://127.0.0.1:$opcua_port/"
 kill $server; wait $server 2>/dev/null || true
 # Browser test: a real server on a free port, sped up 5x.
 serve 5
