@@ -154,11 +154,16 @@ async fn dispatch(
         }
         Method::GoalStatus => {
             let id = goal_id(args, 0)?;
+            // As `GET /api/goals/{id}` reads it (a poisoned book is its 500).
             let goal = app
                 .inner
                 .goals
                 .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .map_err(|_| Refusal {
+                    status: StatusCode::BadInternalError,
+                    message: "goal book poisoned".into(),
+                    arguments: Vec::new(),
+                })?
                 .get(id)
                 .cloned()
                 .ok_or_else(|| Refusal {
