@@ -14,7 +14,10 @@ Reports per round the notifications per second per client (min, mean, max
 over the clients) and the deadline misses of the control loop in each phase
 (`GET /api/timing` before and after). Prints one JSON object with --json. A
 measurement for docs/opcua.md, not a test: it asserts nothing. Other load
-on the machine shows in both phases; compare them round by round.
+on the machine shows in the misses of both phases (another cabletwin with a
+spinning SCHED_FIFO loop on the same CPU, a build, a test binary): each
+phase lists the other processes that used over 5 % of a CPU while it ran
+(`others`), so a disturbed round can be told from a quiet one.
 
     target/asyncua-venv/bin/python scripts/opcua-bench.py [--bin target/debug/cabletwin]
         [--clients 10] [--seconds 30] [--rounds 3] [-- more serve flags]
@@ -24,6 +27,7 @@ import argparse
 import asyncio
 import json
 import logging
+import os
 import socket
 import subprocess
 import sys
@@ -71,6 +75,40 @@ class Mover(threading.Thread):
                 if g["status"] in ("succeeded", "aborted", "canceled"):
                     break
             k += 1
+
+
+def cpu_times(skip):
+    """CPU time (clock ticks) of every process but `skip`, by pid: (comm, ticks)."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) in skip:
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        comm = stat[stat.index("(") + 1:stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2:].split()
+        out[int(d.name)] = (comm, int(fields[11]) + int(fields[12]))
+    return out
+
+
+class Others:
+    """The other processes that used more than 5 % of a CPU in a phase:
+    their load shows in the loop's deadline misses (another cabletwin with
+    a spinning SCHED_FIFO loop, a build, a test binary)."""
+
+    def __init__(self, skip):
+        self.skip = skip
+        self.last, self.t = cpu_times(skip), time.monotonic()
+
+    def since(self):
+        now, t = cpu_times(self.skip), time.monotonic()
+        hz = os.sysconf("SC_CLK_TCK")
+        busy = sorted({comm for pid, (comm, ticks) in now.items()
+                       if ticks - self.last.get(pid, (comm, 0))[1] > 0.05 * (t - self.t) * hz})
+        self.last, self.t = now, t
+        return busy
 
 
 def timing(url):
@@ -139,17 +177,22 @@ def main():
         mover.start()
         time.sleep(2.0)
 
+        others = Others({proc.pid, os.getpid()})
         rounds = []
         for _ in range(args.rounds):
+            others.since()
             m0 = timing(url)
             time.sleep(args.seconds)
             m1 = timing(url)
+            others_without = others.since()
             rates = asyncio.run(subscribed(endpoint, args.seconds, args.clients))
             m2 = timing(url)
             rounds.append({
                 "notifications_per_s": {"min": min(rates), "mean": sum(rates) / len(rates), "max": max(rates)},
                 "deadline_misses_without": m1 - m0,
                 "deadline_misses_with": m2 - m1,
+                "others_without": others_without,
+                "others_with": others.since(),
             })
         mover.stop.set()
         mover.join(timeout=30)
@@ -160,9 +203,11 @@ def main():
             print(f"{args.clients} clients subscribed to Reflector, phases of {args.seconds:.0f} s:")
             for k, r in enumerate(rounds, 1):
                 n = r["notifications_per_s"]
+                quiet = lambda o: "quiet" if not o else "with " + ", ".join(o)  # noqa: E731
                 print(f"round {k}: {n['min']:.2f} / {n['mean']:.2f} / {n['max']:.2f} notifications/s "
                       f"(min / mean / max); deadline misses {r['deadline_misses_without']} without the "
-                      f"clients, {r['deadline_misses_with']} with them")
+                      f"clients ({quiet(r['others_without'])}), {r['deadline_misses_with']} with them "
+                      f"({quiet(r['others_with'])})")
     finally:
         proc.terminate()
         proc.wait(timeout=30)
