@@ -24,7 +24,10 @@ fi
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
 base="http://127.0.0.1:$port"
 rm -rf "$out" && mkdir -p "$out" # fresh: no crash cache replayed from an earlier run
-"$bin" serve --listen "127.0.0.1:$port" --speed 5 --no-spin --token "$token" >"$out/server.log" 2>&1 &
+# Its journal in the report folder (fresh each run): the fuzzing goes through
+# the journal and the audit as an operator's requests would.
+"$bin" serve --listen "127.0.0.1:$port" --speed 5 --no-spin --token "$token" --viewer-token "$token-viewer" \
+  --journal "$out/journal.sqlite" >"$out/server.log" 2>&1 &
 server=$!
 trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true' EXIT
 for _ in $(seq 1 100); do
@@ -50,3 +53,5 @@ echo "fuzz-api: with the token"
 fuzz -H "Authorization: Bearer $token"
 echo "fuzz-api: without it (every change must be a documented 401)"
 fuzz --exclude-checks positive_data_acceptance
+echo "fuzz-api: with the viewer's token (every change must be a documented 403)"
+fuzz -H "Authorization: Bearer $token-viewer" --exclude-checks positive_data_acceptance

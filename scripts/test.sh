@@ -15,7 +15,8 @@ scripts/fuzz-api.sh target/debug/cabletwin
 serve() {
   port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
   log=$(mktemp)
-  ./target/debug/cabletwin serve --listen "127.0.0.1:$port" --speed "$1" >"$log" 2>&1 &
+  journal=$(mktemp -d)/journal.sqlite # a fresh journal per server
+  ./target/debug/cabletwin serve --listen "127.0.0.1:$port" --speed "$1" --journal "$journal" >"$log" 2>&1 &
   server=$!
   trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true' EXIT
   for _ in $(seq 1 100); do

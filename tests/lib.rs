@@ -114,12 +114,17 @@ pub struct Server {
 }
 
 /// Starts `bin serve --listen 127.0.0.1:0 --no-spin ARGS` and waits until it
-/// prints its address and answers `GET /api/health`.
+/// prints its address and answers `GET /api/health`. Without `--journal` in
+/// `args` the server keeps its journal in memory (`--journal none`), so
+/// tests run in parallel never share one.
 pub async fn start_server(bin: &str, args: &[&str]) -> Server {
     let mut all: Vec<String> = ["serve", "--listen", "127.0.0.1:0", "--no-spin"]
         .iter()
         .map(|s| s.to_string())
         .collect();
+    if !args.contains(&"--journal") {
+        all.extend(["--journal".to_string(), "none".to_string()]);
+    }
     all.extend(args.iter().map(|s| s.to_string()));
     let bin = bin.to_string();
     let proc = tokio::task::spawn_blocking(move || {

@@ -3,6 +3,7 @@ import { Link, rest, errorMessage, getToken, setToken } from './link.js';
 import { RobotView } from './robotview.js';
 import { ScrollPlot } from './plot.js';
 import { GainsForm } from './gains.js';
+import { refreshRole } from './audit.js';
 import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
 import { telemetrySeries } from './telemetry.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, faultBody, faultText, faultSpan, KIND_TEXT, WITH_MAGNITUDE, TRACKERS, ENCODERS } from './sensors.js';
@@ -318,6 +319,7 @@ function onStatus({ state, retryInMs, detail }) {
 }
 
 function onOpen() {
+  refreshRole();
   loadConfig();
   prefillPlots();
   loadHealth();

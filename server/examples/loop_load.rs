@@ -155,6 +155,8 @@ fn main() {
         plant: PlantChoice::Sim,
         speed: 1.0,
         token: None,
+        viewer_token: None,
+        journal: cabletwin::twin::JournalAt::Memory,
         access: Default::default(),
         rerun: RerunSinks::default(),
         spin: true,

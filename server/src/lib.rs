@@ -18,6 +18,7 @@
 //! | [`plant`] | the `Plant` trait (ros2_control style lifecycle) and its adapters: the in-process simulation, hardware over UDP ([`plant::udp`], frames in [`plant::protocol`]), and `cabletwin emulate` ([`plant::emulate`]) |
 //! | [`pilot`] | the controller glue: the one place that talks to `cabletwin-core`'s controller and planner ([`pilot::Pilot`] is the loop's controller block) |
 //! | [`goals`] | the goals thread ([`goals::keeper`]), the one owner of the lifecycle queued → active → (canceling) → succeeded/canceled/aborted: the queue, a goal's stages handed to the loop one at a time, re-planning, and the goal book ([`goals::book`]: records, placements, the cell's payloads) |
+//! | [`journal`] | the journal (SQLite, its own writer thread): goals, idempotency keys, faults, gains, calibrations and the audit, across restarts |
 //! | [`api`] | the HTTP/WebSocket API on the async workers, one file per resource, errors, auth, OpenAPI |
 //! | [`experiments`] | `cabletwin experiment NAME`: the experiments of docs/experiments.md |
 //!
@@ -27,6 +28,7 @@
 pub mod api;
 pub mod experiments;
 pub mod goals;
+pub mod journal;
 pub mod pilot;
 pub mod plant;
 pub mod runtime;
@@ -64,9 +66,9 @@ pub async fn run(
         .header_read_timeout(HEADER_TIMEOUT);
     let mut shutdown = std::pin::pin!(shutdown);
     loop {
-        let stream = tokio::select! {
+        let (stream, remote) = tokio::select! {
             accepted = listener.accept() => match accepted {
-                Ok((stream, _)) => stream,
+                Ok(accepted) => accepted,
                 Err(e) => {
                     // Out of file descriptors and the like: pass, then go on.
                     tracing::warn!("accept: {e}");
@@ -77,7 +79,16 @@ pub async fn run(
             () = &mut shutdown => break,
         };
         let _ = stream.set_nodelay(true);
-        let service = hyper_util::service::TowerToHyperService::new(router.clone());
+        // The client's address, for the audit.
+        let service =
+            hyper_util::service::TowerToHyperService::new(tower::ServiceExt::map_request(
+                router.clone(),
+                move |mut req: axum::http::Request<_>| {
+                    req.extensions_mut()
+                        .insert(axum::extract::ConnectInfo(remote));
+                    req
+                },
+            ));
         let conn = graceful.watch(
             http.serve_connection_with_upgrades(TokioIo::new(stream), service)
                 .into_owned(),

@@ -15,7 +15,7 @@ use cabletwin::experiments::{self, CompareScenario, Experiment, ExperimentOption
 use cabletwin::pilot::Config;
 use cabletwin::plant::emulate::{EmulateOptions, Emulator, LinkFaults};
 use cabletwin::runtime::rerun_log::{self, RerunSinks, ServePorts};
-use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
+use cabletwin::twin::{JournalAt, PlantChoice, Twin, TwinOptions};
 use cabletwin_core::ControllerKind;
 use clap::{Args, Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
@@ -66,6 +66,19 @@ struct ServeArgs {
     /// When set, every request that changes something needs `Authorization: Bearer T`.
     #[arg(long, env = "CABLETWIN_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// The viewer's token: may read everything and stream; every change is
+    /// refused with 403 `forbidden_role`. Needs --token (the operator's).
+    #[arg(
+        long,
+        env = "CABLETWIN_VIEWER_TOKEN",
+        hide_env_values = true,
+        value_name = "V"
+    )]
+    viewer_token: Option<String>,
+    /// The journal (SQLite) that keeps goals, idempotency keys, faults, gains,
+    /// calibrations and the audit across restarts; `none`: kept in memory only.
+    #[arg(long, value_name = "FILE", default_value = cabletwin::journal::DEFAULT_FILE)]
+    journal: String,
     /// Run without a token on a non-loopback address (anyone who reaches the
     /// port can drive the robot).
     #[arg(long)]
@@ -245,6 +258,15 @@ async fn serve(a: ServeArgs) -> Result<()> {
         .with_context(|| format!("--listen {}", a.listen))?;
     let addr = listener.local_addr()?;
     let token = a.token.and_then(Token::new);
+    let viewer_token = a.viewer_token.and_then(Token::new);
+    if viewer_token.is_some() && viewer_token == token {
+        bail!("--viewer-token is the same as --token: give the viewer a token of its own");
+    }
+    let journal = match a.journal.as_str() {
+        "none" => JournalAt::Memory,
+        "" => bail!("--journal: give a file, or `none` for no journal"),
+        file => JournalAt::File(file.into()),
+    };
     let loopback = addr.ip().is_loopback();
     if !loopback && token.is_none() && !a.no_auth {
         bail!(
@@ -262,6 +284,8 @@ async fn serve(a: ServeArgs) -> Result<()> {
         plant: a.plant,
         speed: a.speed,
         token,
+        viewer_token,
+        journal,
         access: Access {
             guard,
             max_ws_clients: a.max_ws_clients,

@@ -16,6 +16,7 @@ use crate::runtime::latest::Latest;
 use crate::api::auth::Token;
 use crate::api::{Access, AppState, GainsInUse, Inner};
 use crate::goals::GoalBook;
+use crate::journal::Journal;
 use crate::pilot::{Config, Pilot};
 use crate::plant::udp::UdpPlant;
 use crate::plant::{Plant, PlantKind, SimPlantAdapter};
@@ -42,8 +43,12 @@ pub struct TwinOptions {
     pub plant: PlantChoice,
     /// Simulated seconds per wall second (sim only).
     pub speed: f64,
-    /// Required bearer token.
+    /// Required bearer token (the operator's).
     pub token: Option<Token>,
+    /// The viewer's token: reads and streams, changes nothing.
+    pub viewer_token: Option<Token>,
+    /// Where the journal is kept.
+    pub journal: JournalAt,
     /// Origin and host checks, WebSocket limits.
     pub access: Access,
     /// Rerun sinks.
@@ -76,6 +81,14 @@ pub enum StartError {
     /// `--web-dir` names a folder without the web UI.
     #[error("{0}")]
     WebDir(String),
+    /// The journal cannot be opened (the message names the file and what to do).
+    #[error("{0}")]
+    Journal(String),
+    /// A viewer token without an operator token.
+    #[error(
+        "--viewer-token needs --token: without an operator token everyone may change everything"
+    )]
+    ViewerWithoutOperator,
     /// The controller of the config cannot be built.
     #[error("controller: {0}")]
     Controller(String),
@@ -84,9 +97,26 @@ pub enum StartError {
     Thread(#[from] std::io::Error),
 }
 
+/// Where the journal is kept (`--journal FILE` or `--journal none`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum JournalAt {
+    /// In this file (created where none is).
+    File(std::path::PathBuf),
+    /// In memory: nothing survives the process.
+    Memory,
+}
+
+impl Default for JournalAt {
+    /// [`crate::journal::DEFAULT_FILE`] in the working folder.
+    fn default() -> Self {
+        Self::File(crate::journal::DEFAULT_FILE.into())
+    }
+}
+
 /// The running twin.
 pub struct Twin {
     app: AppState,
+    journal: Journal,
     control: Option<JoinHandle<()>>,
     collector: Option<JoinHandle<()>>,
     goals: Option<JoinHandle<()>>,
@@ -116,6 +146,23 @@ impl Twin {
                 opts.speed,
                 "must be a number in (0, 1000]",
             ));
+        }
+        if opts.viewer_token.is_some() && opts.token.is_none() {
+            return Err(StartError::ViewerWithoutOperator);
+        }
+        // The journal first: a start it refuses starts nothing.
+        let (journal, restart) = match &opts.journal {
+            JournalAt::File(path) => Journal::open(path, crate::goals::BOOK_CAPACITY),
+            JournalAt::Memory => Journal::in_memory(),
+        }
+        .map_err(|e| StartError::Journal(e.to_string()))?;
+        if !restart.aborted.is_empty() {
+            tracing::warn!(
+                journal = journal.name(),
+                "{} goal(s) open when the server stopped are now aborted (server_restarted): {:?}",
+                restart.aborted.len(),
+                restart.aborted
+            );
         }
         let (plant, kind): (Box<dyn Plant>, PlantKind) = match opts.plant {
             PlantChoice::Sim => (Box::new(SimPlantAdapter::new(&cfg)), PlantKind::Sim),
@@ -185,12 +232,14 @@ impl Twin {
             telemetry_hz,
         )));
         let cell = cfg.effective_payloads();
-        let book = Arc::new(Mutex::new(GoalBook::with_cell(crate::goals::Cell {
+        let mut book = GoalBook::with_cell(crate::goals::Cell {
             names: cell.iter().map(|p| p.name.clone()).collect(),
             masses: cell.iter().map(|p| p.mass).collect(),
             layout: crate::pilot::Layout::new(&cell),
             grip_radius: cfg.grip_radius,
-        })));
+        });
+        book.resume_after(restart.last_goal);
+        let book = Arc::new(Mutex::new(book));
         let goals_changed = Arc::new(tokio::sync::Notify::new());
         let shared = Arc::new(LoopShared::new());
         let collector = spawn_collector(
@@ -207,6 +256,7 @@ impl Twin {
             to_loop: cmd_tx.clone(),
             state: state.clone(),
             rerun: rerun.as_ref().map(|r| r.tx.clone()),
+            journal: journal.clone(),
         })?;
         let control_loop = ControlLoop::new(
             cfg.clone(),
@@ -265,6 +315,8 @@ impl Twin {
                 config: cfg,
                 plant: kind,
                 token: opts.token,
+                viewer_token: opts.viewer_token,
+                journal: journal.clone(),
                 guard: opts.access.guard,
                 ws_clients: Arc::new(tokio::sync::Semaphore::new(opts.access.max_ws_clients)),
                 commands: cmd_tx,
@@ -288,6 +340,7 @@ impl Twin {
         };
         Ok(Self {
             app,
+            journal,
             control: Some(control),
             collector: Some(collector),
             goals: Some(goals),
@@ -316,6 +369,8 @@ impl Twin {
         if let Some(h) = self.goals.take() {
             let _ = h.join();
         }
+        // Everything recorded is written before the process ends.
+        self.journal.close();
         if let Some(r) = self.rerun.take() {
             r.finish();
         }

@@ -459,6 +459,8 @@ async fn web_ui_is_served_at_root() {
     let out = std::process::Command::new(BIN)
         .args([
             "serve",
+            "--journal",
+            "none",
             "--listen",
             "127.0.0.1:0",
             "--web-dir",
@@ -481,7 +483,14 @@ fn bad_config_is_refused_naming_the_field() {
         let path = dir.join("bad.toml");
         std::fs::write(&path, text).unwrap();
         let out = std::process::Command::new(BIN)
-            .args(["serve", "--listen", "127.0.0.1:0", "--config"])
+            .args([
+                "serve",
+                "--journal",
+                "none",
+                "--listen",
+                "127.0.0.1:0",
+                "--config",
+            ])
             .arg(&path)
             .output()
             .unwrap();
@@ -493,7 +502,7 @@ fn bad_config_is_refused_naming_the_field() {
         );
     }
     let out = std::process::Command::new(BIN)
-        .args(["serve", "--plant", "tcp://x"])
+        .args(["serve", "--journal", "none", "--plant", "tcp://x"])
         .output()
         .unwrap();
     assert!(!out.status.success());

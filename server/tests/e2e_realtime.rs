@@ -28,7 +28,15 @@ fn start(
     };
     let mut child = Command::new(cmd)
         .args(rest)
-        .args(["serve", "--listen", "127.0.0.1:0", "--speed", "2"])
+        .args([
+            "serve",
+            "--journal",
+            "none",
+            "--listen",
+            "127.0.0.1:0",
+            "--speed",
+            "2",
+        ])
         .args(args)
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
@@ -159,6 +167,8 @@ fn rt_strict_needs_real_time_mode_and_a_cpu_that_exists() {
     let out = Command::new(BIN)
         .args([
             "serve",
+            "--journal",
+            "none",
             "--listen",
             "127.0.0.1:0",
             "--rt-strict",
@@ -171,7 +181,15 @@ fn rt_strict_needs_real_time_mode_and_a_cpu_that_exists() {
     let dir = std::env::temp_dir().join(format!("cabletwin-rt-cpu-{}", std::process::id()));
     std::fs::write(&dir, "control_cpu = 4096\n").unwrap();
     let out = Command::new(BIN)
-        .args(["serve", "--listen", "127.0.0.1:0", "--no-spin", "--config"])
+        .args([
+            "serve",
+            "--journal",
+            "none",
+            "--listen",
+            "127.0.0.1:0",
+            "--no-spin",
+            "--config",
+        ])
         .arg(&dir)
         .output()
         .unwrap();

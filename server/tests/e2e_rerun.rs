@@ -155,6 +155,8 @@ fn busy_rerun_port_is_refused_naming_the_flag() {
     let out = std::process::Command::new(BIN)
         .args([
             "serve",
+            "--journal",
+            "none",
             "--listen",
             "127.0.0.1:0",
             "--rerun-serve",

@@ -181,6 +181,8 @@ async fn allow_origin_trusts_a_named_origin_only() {
     let out = Command::new(BIN)
         .args([
             "serve",
+            "--journal",
+            "none",
             "--listen",
             "127.0.0.1:0",
             "--allow-origin",
@@ -273,7 +275,7 @@ async fn a_rebinding_host_is_refused_on_loopback() {
 #[test]
 fn an_open_lan_server_is_refused_without_a_token() {
     let out = Command::new(BIN)
-        .args(["serve", "--listen", "0.0.0.0:0"])
+        .args(["serve", "--journal", "none", "--listen", "0.0.0.0:0"])
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -291,7 +293,14 @@ async fn an_open_lan_server_starts_with_no_auth_or_a_token() {
         all.extend_from_slice(args);
         // start_server listens on 127.0.0.1; this one on every interface.
         let mut child = Command::new(BIN)
-            .args(["serve", "--listen", "0.0.0.0:0", "--no-spin"])
+            .args([
+                "serve",
+                "--journal",
+                "none",
+                "--listen",
+                "0.0.0.0:0",
+                "--no-spin",
+            ])
             .args(&all)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
@@ -425,6 +434,8 @@ async fn the_token_is_never_logged() {
     let mut child = Command::new(BIN)
         .args([
             "serve",
+            "--journal",
+            "none",
             "--listen",
             "127.0.0.1:0",
             "--no-spin",

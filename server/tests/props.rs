@@ -18,6 +18,8 @@ fn twin() -> Twin {
         plant: PlantChoice::Sim,
         speed: 5.0,
         token: None,
+        viewer_token: None,
+        journal: cabletwin::twin::JournalAt::Memory,
         access: Default::default(),
         rerun: RerunSinks::default(),
         spin: false,
@@ -189,7 +191,15 @@ proptest! {
         rt.block_on(async {
             for c in cmds {
                 let before = probe(&app);
-                let reply = cabletwin::api::ws::command(&app, &c, true).await;
+                let reply = cabletwin::api::ws::command(
+                    &app,
+                    &c,
+                    &cabletwin::api::auth::Caller {
+                        role: cabletwin::api::auth::Role::Operator,
+                        remote: "test".into(),
+                    },
+                )
+                .await;
                 let after = probe(&app);
                 let status = reply["status"].as_u64().unwrap() as u16;
                 assert!(reply.get("reply_to").is_some(), "{reply}");

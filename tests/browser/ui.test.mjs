@@ -190,6 +190,30 @@ test('a reachable goal is sent and reaches succeeded', { skip, timeout: TEST_TIM
   await shot('02-goal-succeeded');
 });
 
+test('the operator sees the audit: the goal the page sent is in it', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await page.waitForSelector('#role[data-role="operator"]');
+  // the goal of the test before went over the WebSocket: recorded as `WS /api/ws goal`
+  await page.waitForFunction(() => [...document.querySelectorAll('#audit-body tr[data-audit-id]')].some((tr) => tr.textContent.includes('/api/ws goal')), null, { timeout: 10000 });
+  const audit = await api('GET', '/api/audit?limit=1000');
+  assert.equal(audit.status, 200, audit.text);
+  assert.ok(audit.body.some((a) => a.method === 'WS' && a.path === '/api/ws goal' && a.status === 201), audit.text);
+});
+
+test('a viewer is shown no commands', { skip, timeout: TEST_TIMEOUT }, async () => {
+  // the server here has no tokens: a second tab is told it is a viewer, as GET /api/whoami answers one
+  const viewer = await browser.newPage({ viewport: { width: 1366, height: 900 } });
+  await viewer.route('**/api/whoami', (route) => route.fulfill({ status: 200, contentType: 'application/json', body: JSON.stringify({ role: 'viewer', token_required: true, may_change: false }) }));
+  await viewer.goto(BASE + '/');
+  await viewer.waitForSelector('body[data-role="viewer"]');
+  for (const sel of ['#commands', '#btn-stop', '#gains-submit', '#damping-toggle', '#audit-table']) {
+    assert.equal(await viewer.isVisible(sel), false, `${sel} is shown to a viewer`);
+  }
+  assert.equal((await viewer.textContent('#role')).trim(), 'viewer: read only');
+  await viewer.waitForSelector('#conn-status[data-state="open"]');
+  assert.equal(await viewer.isVisible('#view-top'), true, 'the views are shown');
+  await viewer.close();
+});
+
 test('a goal outside the workspace shows the server message', { skip, timeout: TEST_TIMEOUT }, async () => {
   const body = { target: [5, 0, 0.7], frame: 'reflector', duration: 1 };
   await page.fill('#goal-x', '5');

@@ -1,15 +1,22 @@
-//! Bearer-token auth for every request that changes something: POST, PUT,
-//! PATCH and DELETE need `Authorization: Bearer <token>` when the server has a
-//! token (`--token` or `CABLETWIN_TOKEN`). GET and HEAD never do. WebSocket
-//! commands check the same token (header on the upgrade or `?token=`), see
-//! [`super::ws`]. The token is compared in constant time and never printed
-//! ([`Token`]'s `Debug` hides it; the request log leaves out query strings).
+//! Bearer-token auth and roles. The operator's token (`--token` or
+//! `CABLETWIN_TOKEN`) may do everything; the viewer's (`--viewer-token` or
+//! `CABLETWIN_VIEWER_TOKEN`) may read everything and stream. Every request
+//! that changes something (POST, PUT, PATCH, DELETE) needs the operator's
+//! token when the server has one: without it (or with a wrong one) 401, with
+//! the viewer's 403 `forbidden_role`. GET and HEAD never need a token.
+//! WebSocket commands follow the same rule with the token of the upgrade
+//! (header or `?token=`), see [`super::ws`]. Tokens are compared in constant
+//! time (both, always) and never printed ([`Token`]'s `Debug` hides it; the
+//! request log leaves out query strings).
 
 use axum::body::Body;
 use axum::extract::State;
 use axum::http::{header, HeaderMap, Method, Request};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
+
+use serde::Serialize;
+use utoipa::ToSchema;
 
 use super::error::ApiError;
 use super::AppState;
@@ -51,15 +58,79 @@ pub fn bearer(headers: &HeaderMap) -> Option<&str> {
         .map(str::trim)
 }
 
-/// Whether `given` satisfies the server's token (always, when it has none).
-pub fn authorized(app: &AppState, given: Option<&str>) -> bool {
-    match &app.inner.token {
-        None => true,
-        Some(t) => given.is_some_and(|g| t.matches(g)),
+/// Who a request is, by its token.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// May do everything: the operator's token, or any request where the
+    /// server has no token.
+    Operator,
+    /// The viewer's token: reads and streams, changes nothing.
+    Viewer,
+    /// No token, or a wrong one, where the server has one: reads and streams.
+    Anonymous,
+}
+
+impl Role {
+    /// As the API and the audit write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Operator => "operator",
+            Role::Viewer => "viewer",
+            Role::Anonymous => "anonymous",
+        }
     }
 }
 
-/// Middleware: 401 for a changing request without the right token.
+/// The role of a request bearing `given` (both tokens compared, in constant
+/// time, whatever matches).
+pub fn role(app: &AppState, given: Option<&str>) -> Role {
+    let Some(operator) = &app.inner.token else {
+        return Role::Operator;
+    };
+    let Some(g) = given else {
+        return Role::Anonymous;
+    };
+    let is_operator = operator.matches(g);
+    let is_viewer = app
+        .inner
+        .viewer_token
+        .as_ref()
+        .is_some_and(|v| v.matches(g));
+    if is_operator {
+        Role::Operator
+    } else if is_viewer {
+        Role::Viewer
+    } else {
+        Role::Anonymous
+    }
+}
+
+/// Whether `given` is the operator's (always, when the server has no token).
+pub fn authorized(app: &AppState, given: Option<&str>) -> bool {
+    role(app, given) == Role::Operator
+}
+
+/// The refusal of a change for `role`, if it may not make one.
+pub fn may_change(role: Role) -> Result<(), ApiError> {
+    match role {
+        Role::Operator => Ok(()),
+        Role::Viewer => Err(ApiError::forbidden_role()),
+        Role::Anonymous => Err(ApiError::unauthorized()),
+    }
+}
+
+/// Who sent a WebSocket command: the role of its upgrade, the client's address.
+#[derive(Debug, Clone)]
+pub struct Caller {
+    /// The role.
+    pub role: Role,
+    /// The remote address, or `unknown`.
+    pub remote: String,
+}
+
+/// Middleware: 401 for a changing request without the operator's token,
+/// 403 `forbidden_role` with the viewer's.
 pub async fn require_token(
     State(app): State<AppState>,
     req: Request<Body>,
@@ -69,10 +140,37 @@ pub async fn require_token(
         *req.method(),
         Method::POST | Method::PUT | Method::PATCH | Method::DELETE
     );
-    if changes && !authorized(&app, bearer(req.headers())) {
-        return ApiError::unauthorized().into_response();
+    if changes {
+        if let Err(e) = may_change(role(&app, bearer(req.headers()))) {
+            return e.into_response();
+        }
     }
     next.run(req).await
+}
+
+/// Answer of `GET /api/whoami`.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct WhoAmI {
+    /// The role of this request's token: `operator`, `viewer` or
+    /// `anonymous` (no token, or a wrong one, where the server has one).
+    pub role: Role,
+    /// The server has an operator token (changes need it).
+    pub token_required: bool,
+    /// Whether this role may change something (the web UI shows commands).
+    pub may_change: bool,
+}
+
+/// Which role the request's token has (the web UI hides the commands of a
+/// viewer). Never refused: a wrong token is `anonymous`.
+#[utoipa::path(get, path = "/api/whoami", tag = "server",
+    responses((status = 200, description = "the role of the request's bearer token", body = WhoAmI)))]
+pub async fn whoami(State(app): State<AppState>, headers: HeaderMap) -> axum::Json<WhoAmI> {
+    let r = role(&app, bearer(&headers));
+    axum::Json(WhoAmI {
+        role: r,
+        token_required: app.inner.token.is_some(),
+        may_change: r == Role::Operator,
+    })
 }
 
 #[cfg(test)]

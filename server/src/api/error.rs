@@ -56,6 +56,24 @@ impl ApiError {
     pub fn forbidden(code: &'static str, message: impl Into<String>) -> Self {
         Self::new(StatusCode::FORBIDDEN, code, message)
     }
+    /// 403 `forbidden_role`: the viewer's token on a change.
+    pub fn forbidden_role() -> Self {
+        Self::new(
+            StatusCode::FORBIDDEN,
+            "forbidden_role",
+            "the viewer's token may read and stream, not change anything; send the operator's token",
+        )
+    }
+    /// 503 `journal_failed`: the journal did not take a change's records.
+    pub fn journal_failed(what: impl std::fmt::Display) -> Self {
+        Self::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "journal_failed",
+            format!(
+                "{what}; the change may have been made but is not on disk: see the server's log"
+            ),
+        )
+    }
     /// 404.
     pub fn not_found(code: &'static str, message: impl Into<String>) -> Self {
         Self::new(StatusCode::NOT_FOUND, code, message)
@@ -87,7 +105,10 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        (self.status, axum::Json(self.body())).into_response()
+        let mut res = (self.status, axum::Json(self.body())).into_response();
+        res.extensions_mut()
+            .insert(super::audit::ErrorCode(self.code));
+        res
     }
 }
 

@@ -5,11 +5,12 @@
 
 use axum::extract::State;
 use axum::http::StatusCode;
-use axum::Json;
+use axum::{Extension, Json};
 use serde::Serialize;
-use serde_json::Value;
+use serde_json::{json, Value};
 use utoipa::ToSchema;
 
+use super::audit::AuditNote;
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
@@ -176,6 +177,7 @@ fn show(v: Option<&Value>) -> String {
         (status = 201, description = "injected; it acts from now", body = FaultView),
         (status = 400, description = "not a JSON object, or an unknown field", body = ErrorBody),
         (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
         (status = 409, description = "the plant is hardware, or 64 faults are active or still to come", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
         (status = 422, description = "an unknown sensor, index or kind, or a duration or magnitude out of range (nothing injected)", body = ErrorBody),
@@ -183,7 +185,7 @@ fn show(v: Option<&Value>) -> String {
 pub async fn inject(
     State(app): State<AppState>,
     JsonBody(body): JsonBody<Value>,
-) -> Result<(StatusCode, Json<FaultView>), ApiError> {
+) -> Result<(StatusCode, Extension<AuditNote>, Json<FaultView>), ApiError> {
     let fault = read(body)?;
     if app.inner.plant != PlantKind::Sim {
         return Err(ApiError::conflict(
@@ -198,8 +200,8 @@ pub async fn inject(
     // plant keeps its own.
     let start = app.snapshot().time;
     let dt = app.inner.config.dt();
-    let mut list = app.inner.faults.lock().map_err(|_| poisoned())?;
-    let id = list.last().map_or(1, |f| f.id + 1);
+    // Ids from the journal: never one given before, across restarts.
+    let id = app.inner.journal.next_fault_id();
     let view = FaultView {
         id,
         sensor: fault.sensor,
@@ -211,11 +213,23 @@ pub async fn inject(
         end: start + fault.duration_s.max(dt),
         active: true,
     };
-    list.push(view.clone());
-    if list.len() > FAULT_LIST {
-        list.remove(0);
+    {
+        let mut list = app.inner.faults.lock().map_err(|_| poisoned())?;
+        list.push(view.clone());
+        if list.len() > FAULT_LIST {
+            list.remove(0);
+        }
     }
-    Ok((StatusCode::CREATED, Json(view)))
+    app.inner.journal.fault(id, &view);
+    super::durable(&app).await?;
+    let note = AuditNote(format!(
+        "fault {id}: {} {} {} for {} s",
+        json!(view.sensor).as_str().unwrap_or("?"),
+        view.index,
+        json!(view.kind).as_str().unwrap_or("?"),
+        view.duration
+    ));
+    Ok((StatusCode::CREATED, Extension(note), Json(view)))
 }
 
 fn poisoned() -> ApiError {

@@ -10,9 +10,10 @@
 use std::sync::Arc;
 
 use axum::extract::State;
-use axum::Json;
+use axum::{Extension, Json};
 use serde_json::Value;
 
+use super::audit::{gains_summary, AuditNote};
 use super::error::{ApiError, ErrorBody};
 use super::json::{from_value, JsonBody};
 use super::{AppState, GainsInUse};
@@ -130,6 +131,8 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     if let Ok(mut slot) = app.inner.gains.lock() {
         *slot = taken;
     }
+    app.inner.journal.gains(&new);
+    super::durable(app).await?;
     Ok(new)
 }
 
@@ -147,13 +150,16 @@ pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
     responses((status = 200, description = "the full new gains", body = crate::pilot::Gains),
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
               (status = 409, description = "`goal_open`: a controller switch while a goal is open (queued, active or canceling), naming the goal", body = ErrorBody),
               (status = 422, description = "unstable, non-finite or negative: the gains in use stay", body = ErrorBody)))]
 pub async fn patch_gains(
     State(app): State<AppState>,
     JsonBody(body): JsonBody<Value>,
-) -> Result<Json<Gains>, ApiError> {
-    patch(&app, body).await.map(Json)
+) -> Result<(Extension<AuditNote>, Json<Gains>), ApiError> {
+    let note = AuditNote(gains_summary(&body));
+    let g = patch(&app, body).await?;
+    Ok((Extension(note), Json(g)))
 }
 
 /// The pendulum damping's LQR design: `A`, `B` (linearized at the hanging

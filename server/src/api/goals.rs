@@ -9,16 +9,18 @@
 //! goal's first stage at its turn only when an earlier goal was canceled and
 //! the reference stands elsewhere.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
-use axum::Json;
+use axum::{Extension, Json};
 use nalgebra::Vector3;
 use serde::Deserialize;
+use serde_json::{json, Value};
 use utoipa::IntoParams;
 
+use super::audit::{goal_summary, AuditNote};
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
@@ -29,11 +31,19 @@ use crate::pilot::{goal_spec, plan, GoalError, Leg};
 use crate::runtime::rerun_log::RerunMsg;
 
 /// Plans a goal and hands it to the goals thread (shared by REST and the
-/// WebSocket `goal` command).
+/// WebSocket `goal` command); answers once the goal is in the journal.
 pub async fn create_goal(
     app: &AppState,
     req: GoalRequest,
 ) -> Result<(StatusCode, GoalView), ApiError> {
+    let queued = submit_goal(app, req).await?;
+    super::durable(app).await?;
+    Ok(queued)
+}
+
+/// Plans a goal and hands it to the goals thread; its journal record may
+/// not be on disk yet.
+async fn submit_goal(app: &AppState, req: GoalRequest) -> Result<(StatusCode, GoalView), ApiError> {
     let legs = req
         .legs()
         .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
@@ -143,9 +153,11 @@ fn unknown(id: &str) -> ApiError {
     ApiError::not_found("goal_not_found", format!("no goal with id {id}"))
 }
 
-/// Cancels a goal (shared by REST and the WebSocket `cancel` command).
+/// Cancels a goal (shared by REST and the WebSocket `cancel` command);
+/// answers once its new status is in the journal.
 pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> {
-    app.ask_goals(|reply| GoalCommand::Cancel(id, reply))
+    let g = app
+        .ask_goals(|reply| GoalCommand::Cancel(id, reply))
         .await?
         .map_err(|e| match e {
             CancelError::Unknown => unknown(&id.to_string()),
@@ -153,7 +165,9 @@ pub async fn cancel_goal(app: &AppState, id: u64) -> Result<GoalView, ApiError> 
                 "goal_finished",
                 format!("goal {id} is already {status:?}").to_lowercase(),
             ),
-        })
+        })?;
+    super::durable(app).await?;
+    Ok(g)
 }
 
 /// How long a replayed `Idempotency-Key` is remembered.
@@ -176,51 +190,73 @@ pub const IDEMPOTENCY_KEYS: usize = 10_000;
         (status = 201, description = "queued (or already active)", body = GoalView),
         (status = 400, description = "not JSON, wrong types, or a malformed Idempotency-Key", body = ErrorBody),
         (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
         (status = 409, description = "the server is in fault", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
-        (status = 422, description = "neither or both of target and waypoints, a duration or tolerance out of range, over 100 waypoints, outside the workspace, infeasible forces, where the laser trackers cannot measure the reflector", body = ErrorBody)))]
+        (status = 422, description = "neither or both of target and waypoints, a duration or tolerance out of range, over 100 waypoints, outside the workspace, infeasible forces, where the laser trackers cannot measure the reflector", body = ErrorBody),
+        (status = 503, description = "the journal could not take the goal (`journal_failed`)", body = ErrorBody)))]
 pub async fn create(
     State(app): State<AppState>,
     headers: HeaderMap,
     JsonBody(req): JsonBody<GoalRequest>,
-) -> Result<(StatusCode, Json<GoalView>), ApiError> {
+) -> Result<(StatusCode, Extension<AuditNote>, Json<Value>), ApiError> {
     let key = headers
         .get("idempotency-key")
         .map(|k| k.to_str().map_err(|_| invalid_idempotency_key()))
         .transpose()?;
-    create_once(&app, key, req).await.map(|(s, v)| (s, Json(v)))
+    let (status, g) = create_once(&app, key, req).await?;
+    Ok((status, Extension(create_note(status, &g)), Json(g)))
+}
+
+/// The audit's summary of a goal created (`goal 12 queued`) or answered
+/// again for its key (`goal 12: repeated Idempotency-Key`).
+pub fn create_note(status: StatusCode, g: &Value) -> AuditNote {
+    AuditNote(if status == StatusCode::OK {
+        format!("goal {}: repeated Idempotency-Key", g["id"])
+    } else {
+        goal_summary(g)
+    })
 }
 
 /// Plans and queues a goal once per `key` (REST's `Idempotency-Key`, the
 /// WebSocket's `idempotency_key`): a repeat within [`IDEMPOTENCY_WINDOW`]
-/// answers the first goal with `200` and queues nothing.
+/// (wall clock, across restarts: the journal holds the keys) answers the
+/// first goal with `200` and queues nothing. Answers once the goal and its
+/// key are on disk.
 pub async fn create_once(
     app: &AppState,
     key: Option<&str>,
     req: GoalRequest,
-) -> Result<(StatusCode, GoalView), ApiError> {
+) -> Result<(StatusCode, Value), ApiError> {
     let Some(key) = key else {
-        return create_goal(app, req).await;
+        return create_goal(app, req).await.map(|(s, g)| (s, json!(g)));
     };
     if key.is_empty() || key.len() > 255 || !key.bytes().all(|b| b.is_ascii_graphic()) {
         return Err(invalid_idempotency_key());
     }
+    let window = IDEMPOTENCY_WINDOW.as_millis() as i64;
     // Held across the creation: two requests with one key cannot both create.
     let mut keys = app.inner.idempotency.lock().await;
-    keys.retain(|_, (_, at)| at.elapsed() < IDEMPOTENCY_WINDOW);
-    if let Some((id, _)) = keys.get(key) {
-        let goal = app
-            .inner
-            .goals
-            .lock()
-            .map_err(|_| poisoned())?
-            .get(*id)
-            .cloned();
-        if let Some(goal) = goal {
+    let now = crate::journal::wall_ms();
+    keys.retain(|_, (_, at)| now - *at < window);
+    let earlier = match keys.get(key) {
+        Some((id, _)) => Some(*id),
+        None => {
+            let k = key.to_string();
+            app.inner
+                .journal
+                .read(move |c| crate::journal::store::key(c, &k, now - window))
+                .await
+                .map_err(|e| super::journal_error(&e))?
+                .flatten()
+        }
+    };
+    if let Some(id) = earlier {
+        if let Some(goal) = find(app, id).await? {
             return Ok((StatusCode::OK, goal));
         }
     }
-    let (status, view) = create_goal(app, req).await?;
+    let (status, view) = submit_goal(app, req).await?;
     if keys.len() >= IDEMPOTENCY_KEYS {
         if let Some(oldest) = keys
             .iter()
@@ -230,15 +266,48 @@ pub async fn create_once(
             keys.remove(&oldest);
         }
     }
-    keys.insert(key.to_string(), (view.id, Instant::now()));
-    Ok((status, view))
+    keys.insert(key.to_string(), (view.id, now));
+    app.inner.journal.key(key, view.id, now);
+    super::durable(app).await?;
+    Ok((status, json!(view)))
+}
+
+/// Goal `id` as the API shows it: from the book, else as the journal had
+/// it at start, else from the journal (a goal the book no longer holds).
+pub async fn find(app: &AppState, id: u64) -> Result<Option<Value>, ApiError> {
+    if let Some(g) = app.inner.goals.lock().map_err(|_| poisoned())?.get(id) {
+        return Ok(Some(json!(g)));
+    }
+    if let Some(g) = app.inner.journal.restored_goal(id) {
+        return Ok(Some(g.clone()));
+    }
+    app.inner
+        .journal
+        .read(move |c| crate::journal::store::goal(c, id))
+        .await
+        .map(Option::flatten)
+        .map_err(|e| super::journal_error(&e))
 }
 
 /// The goals in the book (the last 1,000; open ones are never dropped), newest last.
 #[utoipa::path(get, path = "/api/goals", tag = "goals",
-    responses((status = 200, description = "the last 1,000 goals (open ones never dropped), newest last", body = Vec<GoalView>)))]
-pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<GoalView>>, ApiError> {
-    Ok(Json(app.inner.goals.lock().map_err(|_| poisoned())?.all()))
+    responses((status = 200, description = "the last 1,000 goals (open ones never dropped; after a restart, the goals of the journal before it), newest last", body = Vec<GoalView>)))]
+pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<Value>>, ApiError> {
+    let book = app.inner.goals.lock().map_err(|_| poisoned())?.all();
+    // After a restart the book starts empty: the goals before it, as the
+    // journal had them, come first.
+    let first = book.first().map_or(u64::MAX, |g| g.id);
+    let room = crate::goals::BOOK_CAPACITY.saturating_sub(book.len());
+    let restored = app.inner.journal.restored_goals();
+    let before: Vec<&Value> = restored
+        .iter()
+        .filter(|(id, _)| *id < first)
+        .map(|(_, g)| g)
+        .collect();
+    let skip = before.len().saturating_sub(room);
+    let mut all: Vec<Value> = before.into_iter().skip(skip).cloned().collect();
+    all.extend(book.iter().map(|g| json!(g)));
+    Ok(Json(all))
 }
 
 /// Query of `GET /api/goals/{id}`.
@@ -266,7 +335,7 @@ pub async fn get_one(
     State(app): State<AppState>,
     Path(id): Path<String>,
     q: Result<Query<WaitQuery>, QueryRejection>,
-) -> Result<Json<GoalView>, ApiError> {
+) -> Result<Json<Value>, ApiError> {
     let Query(q) = q.map_err(|e| ApiError::bad_request("invalid_query", e.body_text()))?;
     let wait = q.wait.unwrap_or(0.0);
     if !(wait.is_finite() && (0.0..=MAX_WAIT_S).contains(&wait)) {
@@ -288,10 +357,13 @@ pub async fn get_one(
             .lock()
             .map_err(|_| poisoned())?
             .get(n)
-            .cloned()
-            .ok_or_else(|| unknown(&id))?;
+            .cloned();
+        let Some(goal) = goal else {
+            // Not in the book: finished before it (or before a restart).
+            return find(&app, n).await?.map(Json).ok_or_else(|| unknown(&id));
+        };
         if goal.status.is_terminal() || tokio::time::Instant::now() >= deadline {
-            return Ok(Json(goal));
+            return Ok(Json(json!(goal)));
         }
         let _ = tokio::time::timeout_at(deadline, changed).await;
     }
@@ -304,12 +376,15 @@ pub async fn get_one(
     security(("bearer" = [])),
     responses((status = 200, description = "the goal, canceled or canceling", body = GoalView),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
               (status = 404, description = "unknown goal id", body = ErrorBody),
               (status = 409, description = "the goal has already finished", body = ErrorBody)))]
 pub async fn cancel(
     State(app): State<AppState>,
     Path(id): Path<String>,
-) -> Result<Json<GoalView>, ApiError> {
+) -> Result<(Extension<AuditNote>, Json<GoalView>), ApiError> {
     let n: u64 = id.parse().map_err(|_| unknown(&id))?;
-    cancel_goal(&app, n).await.map(Json)
+    let g = cancel_goal(&app, n).await?;
+    let note = AuditNote(goal_summary(&json!(g)));
+    Ok((Extension(note), Json(g)))
 }

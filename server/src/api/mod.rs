@@ -12,15 +12,19 @@
 //! | [`gains`] | `GET/PATCH /api/gains`, `GET /api/gains/lqr` |
 //! | [`mode`] | `POST /api/stop`, `POST /api/recover` |
 //! | [`ws`] | `GET /api/ws` (stream and commands) |
+//! | [`audit`] | `GET /api/audit` (the audit trail), and the layer that records every change and refusal |
+//! | [`auth`] | `GET /api/whoami` (the role of a token), roles and the token check |
 //! | [`openapi`] | `GET /api/openapi.json` (generated from these handlers by utoipa) |
 //! | [`error`], [`json`], [`auth`], [`guard`] | the error body, the JSON extractor with its body limit and read timeout, token auth, origin and host checks |
 //!
 //! Layers, outermost first: trace (paths without query strings, so a
-//! `?token=` is never logged), error-body normalizer, body limit
+//! `?token=` is never logged), error-body normalizer, audit ([`audit`]: every
+//! request that changes something, whatever answers it), body limit
 //! ([`json::BODY_LIMIT`], 413), origin and host checks ([`guard`], 403), token
-//! auth (401). No CORS layer: browsers get the same-origin web UI from `/`;
+//! auth and roles (401, 403 `forbidden_role`). No CORS layer: browsers get the same-origin web UI from `/`;
 //! cross-origin requests that change anything are refused.
 
+pub mod audit;
 pub mod auth;
 pub mod config;
 pub mod error;
@@ -102,8 +106,12 @@ pub struct Inner {
     pub config: Config,
     /// Sim or UDP.
     pub plant: PlantKind,
-    /// Required bearer token, if any.
+    /// The operator's bearer token, if any.
     pub token: Option<auth::Token>,
+    /// The viewer's bearer token, if any (reads and streams only).
+    pub viewer_token: Option<auth::Token>,
+    /// The journal: goals, keys, faults, gains, calibrations, the audit.
+    pub journal: crate::journal::Journal,
     /// Origin and host checks.
     pub guard: guard::Guard,
     /// One permit per open WebSocket ([`Access::max_ws_clients`]).
@@ -120,9 +128,10 @@ pub struct Inner {
     pub goals: Arc<Mutex<GoalBook>>,
     /// Notified whenever a goal's entry changes (long polls wait on it).
     pub goals_changed: Arc<tokio::sync::Notify>,
-    /// `Idempotency-Key` of `POST /api/goals` → the goal it created, and when.
-    pub idempotency:
-        tokio::sync::Mutex<std::collections::HashMap<String, (u64, std::time::Instant)>>,
+    /// `Idempotency-Key` of `POST /api/goals` → the goal it created, and
+    /// when (wall clock, ms since the Unix epoch); the journal holds them
+    /// across restarts.
+    pub idempotency: tokio::sync::Mutex<std::collections::HashMap<String, (u64, i64)>>,
     /// The sensor faults injected (`/api/sim/faults`), oldest first.
     pub faults: Mutex<Vec<faults::FaultView>>,
     /// The gains in use and their design, replaced whole when the loop has
@@ -209,6 +218,21 @@ pub async fn off_the_workers<T: Send + 'static>(
     })
 }
 
+/// The answer to a journal that failed a read or a write.
+pub fn journal_error(e: &crate::journal::JournalError) -> ApiError {
+    ApiError::journal_failed(e)
+}
+
+/// Waits until the journal holds every record sent so far (a change is on
+/// disk before its answer reports it); 503 `journal_failed` otherwise.
+pub async fn durable(app: &AppState) -> Result<(), ApiError> {
+    app.inner
+        .journal
+        .durable()
+        .await
+        .map_err(|e| journal_error(&e))
+}
+
 /// The web UI's folder in the source tree this binary was built from.
 pub const SOURCE_WEB_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../web");
 
@@ -292,6 +316,8 @@ pub fn router(app: AppState) -> Router {
         .route("/stop", post(mode::stop).route_layer(auth.clone()))
         .route("/recover", post(mode::recover).route_layer(auth))
         .route("/ws", get(ws::ws))
+        .route("/audit", get(audit::list))
+        .route("/whoami", get(auth::whoami))
         .route("/openapi.json", get(openapi::openapi_json))
         .fallback(api_not_found);
     Router::new()
@@ -308,6 +334,10 @@ pub fn router(app: AppState) -> Router {
         ))
         .layer(DefaultBodyLimit::max(json::BODY_LIMIT))
         .layer(RequestBodyLimitLayer::new(json::BODY_LIMIT))
+        .layer(axum::middleware::from_fn_with_state(
+            app.clone(),
+            audit::record,
+        ))
         .layer(axum::middleware::from_fn(error::normalize_errors))
         .layer(TraceLayer::new_for_http().make_span_with(request_span))
         .with_state(app)

@@ -1,10 +1,12 @@
 //! `POST /api/stop` and `POST /api/recover`.
 
 use axum::extract::State;
-use axum::Json;
+use axum::{Extension, Json};
 use serde::Serialize;
+use serde_json::json;
 use utoipa::ToSchema;
 
+use super::audit::AuditNote;
 use super::error::{ApiError, ErrorBody};
 use super::AppState;
 use crate::goals::keeper::GoalCommand;
@@ -22,6 +24,8 @@ pub struct ModeAnswer {
 /// Cancels every goal and comes to rest (shared with the WebSocket `stop`).
 pub async fn do_stop(app: &AppState) -> Result<ModeAnswer, ApiError> {
     app.ask_goals(GoalCommand::Stop).await?;
+    // The goals canceled are on disk before the answer says so.
+    super::durable(app).await?;
     Ok(ModeAnswer {
         mode: app.snapshot().mode,
     })
@@ -67,16 +71,28 @@ pub async fn do_recover(app: &AppState) -> Result<ModeAnswer, ApiError> {
 /// Cancel every goal and hold the reflector where it comes to rest.
 #[utoipa::path(post, path = "/api/stop", tag = "goals", security(("bearer" = [])),
     responses((status = 200, description = "every goal canceled", body = ModeAnswer),
-              (status = 401, description = "missing or wrong token", body = ErrorBody)))]
-pub async fn stop(State(app): State<AppState>) -> Result<Json<ModeAnswer>, ApiError> {
-    do_stop(&app).await.map(Json)
+              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody)))]
+pub async fn stop(
+    State(app): State<AppState>,
+) -> Result<(Extension<AuditNote>, Json<ModeAnswer>), ApiError> {
+    let m = do_stop(&app).await?;
+    Ok((
+        Extension(AuditNote("stop: every goal canceled".into())),
+        Json(m),
+    ))
 }
 
 /// Leave `fault` once the plant answers again; a fault never clears by itself.
 #[utoipa::path(post, path = "/api/recover", tag = "server", security(("bearer" = [])),
     responses((status = 200, description = "not (or no longer) in fault", body = ModeAnswer),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
               (status = 409, description = "the plant is still silent", body = ErrorBody)))]
-pub async fn recover(State(app): State<AppState>) -> Result<Json<ModeAnswer>, ApiError> {
-    do_recover(&app).await.map(Json)
+pub async fn recover(
+    State(app): State<AppState>,
+) -> Result<(Extension<AuditNote>, Json<ModeAnswer>), ApiError> {
+    let m = do_recover(&app).await?;
+    let note = AuditNote(format!("recover: {}", json!(m.mode)));
+    Ok((Extension(note), Json(m)))
 }

@@ -5,7 +5,10 @@ use axum::Json;
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
-use super::{config, faults, gains, goals, health, mode, payloads, preview, state, telemetry, ws};
+use super::{
+    audit, auth, config, faults, gains, goals, health, mode, payloads, preview, state, telemetry,
+    ws,
+};
 
 struct BearerAuth;
 
@@ -22,7 +25,7 @@ impl Modify for BearerAuth {
 /// The API description.
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "cabletwin", description = "Digital twin and control server of a 3-cable robot carrying a pendulum with a laser-tracked reflector (reference: docs/api.md). Units SI; vectors [x, y, z], z up. Every 4xx/5xx answer has the body {\"error\", \"message\"}. Requests that change something need `Authorization: Bearer <token>` when the server has a token."),
+    info(title = "cabletwin", description = "Digital twin and control server of a 3-cable robot carrying a pendulum with a laser-tracked reflector (reference: docs/api.md). Units SI; vectors [x, y, z], z up. Every 4xx/5xx answer has the body {\"error\", \"message\"}. Requests that change something need the operator's `Authorization: Bearer <token>` when the server has a token (the viewer's token: 403 forbidden_role)."),
     paths(
         health::health,
         config::config,
@@ -43,6 +46,8 @@ impl Modify for BearerAuth {
         mode::stop,
         mode::recover,
         ws::ws,
+        auth::whoami,
+        audit::list,
         openapi_json,
     ),
     components(schemas(
@@ -73,6 +78,9 @@ impl Modify for BearerAuth {
         health::Health,
         state::Timing,
         mode::ModeAnswer,
+        auth::WhoAmI,
+        auth::Role,
+        crate::journal::AuditRecord,
     )),
     modifiers(&BearerAuth)
 )]

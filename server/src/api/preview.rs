@@ -469,6 +469,7 @@ pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, Ap
         (status = 200, description = "the prediction, or `feasible: false` with the reason", body = PreviewView),
         (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
         (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 403, description = "`forbidden_role`: the viewer's token (a preview runs on the server's CPU)", body = ErrorBody),
         (status = 409, description = "the server is in fault", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
         (status = 422, description = "a malformed goal (as POST /api/goals), an unknown payload, `mass` out of range or with gripper actions, both `payload` and `mass`", body = ErrorBody)))]

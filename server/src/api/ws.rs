@@ -10,25 +10,32 @@
 //! "gains" | "recover", "seq": n, ...}` carries the REST body in its other
 //! fields (`"id"` for cancel). It is answered by `{"reply_to": n, "status":
 //! <HTTP status>, "body": <the REST answer or error body>}` with the same
-//! validation as REST. Every command changes something, so where the server
-//! has a token it needs the token on the upgrade (`Authorization: Bearer` or
-//! `?token=`); without it each command is answered 401 (the stream still
-//! flows). A wrong token refuses the upgrade with 401.
+//! validation as REST. Every command is a change, so where the server has a
+//! token it needs the operator's token on the upgrade (`Authorization:
+//! Bearer` or `?token=`): without it each command is answered 401, with the
+//! viewer's 403 `forbidden_role` (the stream flows for both). A wrong token
+//! refuses the upgrade with 401. Each command is recorded in the audit
+//! (method `WS`, path `/api/ws OP`), as its REST twin is.
 //!
 //! **Limits.** At most [`Access::max_ws_clients`](super::Access) connections
-//! at once (the upgrade beyond is answered 503 `too_many_clients`), and each
-//! connection's commands are rate limited ([`COMMANDS_PER_S`] on average,
-//! bursts of [`COMMAND_BURST`]); a command over the limit is answered with
-//! status 429 `too_many_requests` and not carried out. Upgrades from a
-//! foreign `Origin` are refused before they get here ([`super::guard`]).
+//! at once (the upgrade beyond is answered 503 `too_many_clients`). A client
+//! message (a frame or the frames of one message) over
+//! [`super::json::BODY_LIMIT`] (64 KiB, as a REST body) is not read: the
+//! connection is closed with code 1009 (message too big). Every message a
+//! client sends (text, binary, ping) counts against its command rate
+//! ([`COMMANDS_PER_S`] on average, bursts of [`COMMAND_BURST`]); a command
+//! over the limit is answered with status 429 `too_many_requests` and not
+//! carried out. Upgrades from a foreign `Origin` are refused before they get
+//! here ([`super::guard`]).
 
 use std::time::{Duration, Instant};
 
 use axum::extract::rejection::QueryRejection;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Query, State};
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{ConnectInfo, Query, State};
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
+use axum::Extension;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
 use serde_json::{json, Map, Value};
@@ -36,9 +43,9 @@ use tokio::sync::mpsc;
 use tokio::time::MissedTickBehavior;
 use utoipa::IntoParams;
 
-use super::auth::{authorized, bearer};
+use super::auth::{bearer, may_change, role, Caller, Role};
 use super::error::ApiError;
-use super::json::{from_value, parse};
+use super::json::{from_value, parse, BODY_LIMIT};
 use super::AppState;
 use crate::goals::GoalRequest;
 
@@ -113,6 +120,7 @@ pub async fn ws(
     State(app): State<AppState>,
     q: Result<Query<WsQuery>, QueryRejection>,
     headers: HeaderMap,
+    remote: Option<Extension<ConnectInfo<std::net::SocketAddr>>>,
     upgrade: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Response {
     let Query(q) = match q {
@@ -129,10 +137,14 @@ pub async fn ws(
         .into_response();
     }
     let given = bearer(&headers).or(q.token.as_deref());
-    let authed = authorized(&app, given);
-    if given.is_some() && !authed {
+    let role = role(&app, given);
+    if given.is_some() && role == Role::Anonymous {
         return ApiError::unauthorized().into_response();
     }
+    let caller = Caller {
+        role,
+        remote: remote.map_or_else(|| "unknown".into(), |c| c.0 .0.to_string()),
+    };
     let upgrade = match upgrade {
         Ok(u) => u,
         Err(e) => {
@@ -147,13 +159,28 @@ pub async fn ws(
         )
         .into_response();
     };
-    upgrade.on_upgrade(move |socket| async move {
-        session(app, socket, rate, authed).await;
-        drop(permit);
-    })
+    upgrade
+        .max_message_size(BODY_LIMIT)
+        .max_frame_size(BODY_LIMIT)
+        .on_upgrade(move |socket| async move {
+            session(app, socket, rate, caller).await;
+            drop(permit);
+        })
 }
 
-async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
+/// Whether a read error is a message over the size limit.
+fn too_big(e: &axum::Error) -> bool {
+    let mut source: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(s) = source {
+        if let Some(t) = s.downcast_ref::<tungstenite::Error>() {
+            return matches!(t, tungstenite::Error::Capacity(_));
+        }
+        source = s.source();
+    }
+    false
+}
+
+async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
     let mut bucket = Bucket::new(COMMAND_BURST, COMMANDS_PER_S, Instant::now());
     let (mut sink, mut stream) = socket.split();
     let mut closing = app.closing.subscribe();
@@ -175,7 +202,21 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
                 }
             }
             msg = stream.next() => match msg {
-                Some(Ok(Message::Text(t))) if !bucket.take(Instant::now()) => {
+                Some(Ok(Message::Close(_))) | None => break,
+                Some(Err(e)) => {
+                    if too_big(&e) {
+                        let _ = sink
+                            .send(Message::Close(Some(CloseFrame {
+                                code: 1009,
+                                reason: format!("a message is at most {BODY_LIMIT} bytes").into(),
+                            })))
+                            .await;
+                    }
+                    break;
+                }
+                // Every message counts against the rate, whatever it is.
+                Some(Ok(m)) if !bucket.take(Instant::now()) => {
+                    let Message::Text(t) = m else { continue };
                     let seq = serde_json::from_str::<Value>(t.as_str())
                         .ok()
                         .and_then(|mut v| v.get_mut("seq").map(Value::take))
@@ -184,7 +225,7 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
                         StatusCode::TOO_MANY_REQUESTS,
                         "too_many_requests",
                         format!(
-                            "more than {COMMANDS_PER_S} commands a second (bursts of \
+                            "more than {COMMANDS_PER_S} messages a second (bursts of \
                              {COMMAND_BURST}); this one was not carried out"
                         ),
                     );
@@ -193,8 +234,9 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
                 Some(Ok(Message::Text(t))) => {
                     let app = app.clone();
                     let tx = reply_tx.clone();
+                    let caller = caller.clone();
                     tokio::spawn(async move {
-                        let reply = command(&app, t.as_bytes(), authed).await;
+                        let reply = command(&app, t.as_bytes(), &caller).await;
                         let _ = tx.send(reply.to_string()).await;
                     });
                 }
@@ -202,7 +244,6 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, authed: bool) {
                     let e = ApiError::bad_request("invalid_json", "commands are JSON text frames");
                     let _ = reply_tx.try_send(reply(Value::Null, e.status, json!(e.body())).to_string());
                 }
-                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
                 Some(Ok(_)) => {}
             },
             _ = closing.changed() => {
@@ -221,38 +262,67 @@ fn err(seq: Value, e: ApiError) -> Value {
     reply(seq, e.status, json!(e.body()))
 }
 
-/// Runs one command frame; returns the reply frame. Never panics on any input.
-pub async fn command(app: &AppState, text: &[u8], authed: bool) -> Value {
+/// Runs one command frame from `caller`; returns the reply frame, and
+/// records it in the audit. Never panics on any input.
+pub async fn command(app: &AppState, text: &[u8], caller: &Caller) -> Value {
+    let (op, reply, summary) = run_command(app, text, caller).await;
+    let status = reply["status"].as_u64().unwrap_or(0) as u16;
+    let summary = summary.unwrap_or_else(|| {
+        reply["body"]["error"]
+            .as_str()
+            .map_or_else(|| "ok".to_string(), str::to_string)
+    });
+    super::audit::command(app, caller, &op, status, summary);
+    reply
+}
+
+/// The command's op (empty when it has none), its reply, and what it did
+/// when it succeeded.
+async fn run_command(
+    app: &AppState,
+    text: &[u8],
+    caller: &Caller,
+) -> (String, Value, Option<String>) {
     let v: Value = match parse(text) {
         Ok(v) => v,
-        Err(e) => return err(Value::Null, e),
+        Err(e) => return (String::new(), err(Value::Null, e), None),
     };
     let Value::Object(mut obj) = v else {
-        return err(
-            Value::Null,
-            ApiError::bad_request(
-                "invalid_body",
-                "a command is a JSON object with `op` and `seq`",
+        return (
+            String::new(),
+            err(
+                Value::Null,
+                ApiError::bad_request(
+                    "invalid_body",
+                    "a command is a JSON object with `op` and `seq`",
+                ),
             ),
+            None,
         );
     };
     let seq = obj.remove("seq").unwrap_or(Value::Null);
     let op = match obj.remove("op") {
         Some(Value::String(op)) => op,
         _ => {
-            return err(
-                seq,
-                ApiError::bad_request(
-                    "invalid_body",
-                    "missing `op` (goal, preview, cancel, stop, gains or recover)",
+            return (
+                String::new(),
+                err(
+                    seq,
+                    ApiError::bad_request(
+                        "invalid_body",
+                        "missing `op` (goal, preview, cancel, stop, gains or recover)",
+                    ),
                 ),
+                None,
             )
         }
     };
-    if !authed && app.inner.token.is_some() {
-        return err(seq, ApiError::unauthorized());
+    // Only the operator's commands run (as REST's changes).
+    if let Err(e) = may_change(caller.role) {
+        return (op, err(seq, e), None);
     }
     let fields = Value::Object(obj);
+    let gains_note = (op == "gains").then(|| super::audit::gains_summary(&fields));
     let result: Result<(StatusCode, Value), ApiError> = match op.as_str() {
         "goal" => {
             // The WebSocket's Idempotency-Key is a field of the command.
@@ -269,9 +339,7 @@ pub async fn command(app: &AppState, text: &[u8], authed: bool) -> Value {
                 )),
             };
             match (key, from_value::<GoalRequest>(fields)) {
-                (Ok(key), Ok(req)) => super::goals::create_once(app, key.as_deref(), req)
-                    .await
-                    .map(|(s, g)| (s, json!(g))),
+                (Ok(key), Ok(req)) => super::goals::create_once(app, key.as_deref(), req).await,
                 (Err(e), _) | (_, Err(e)) => Err(e),
             }
         }
@@ -305,8 +373,18 @@ pub async fn command(app: &AppState, text: &[u8], authed: bool) -> Value {
         )),
     };
     match result {
-        Ok((status, body)) => reply(seq, status, body),
-        Err(e) => err(seq, e),
+        Ok((status, body)) => {
+            let summary = match op.as_str() {
+                "goal" => super::goals::create_note(status, &body).0,
+                "cancel" => super::audit::goal_summary(&body),
+                "stop" => "stop: every goal canceled".into(),
+                "recover" => format!("recover: {}", body["mode"]),
+                "gains" => gains_note.unwrap_or_default(),
+                _ => "ok".into(),
+            };
+            (op, reply(seq, status, body), Some(summary))
+        }
+        Err(e) => (op, err(seq, e), None),
     }
 }
 

@@ -38,6 +38,8 @@ pub struct GoalBook {
     goals: BTreeMap<u64, GoalView>,
     last_id: u64,
     cell: Option<Cell>,
+    /// Goals written since [`GoalBook::take_changed`] last ran (for the journal).
+    changed: Vec<u64>,
 }
 
 impl GoalBook {
@@ -49,6 +51,20 @@ impl GoalBook {
         }
     }
 
+    /// Goal ids continue after `last_id` (the journal's highest: ids are
+    /// never reused across restarts).
+    pub fn resume_after(&mut self, last_id: u64) {
+        self.last_id = self.last_id.max(last_id);
+    }
+
+    /// The goals written since the last call, each once, oldest first.
+    pub fn take_changed(&mut self) -> Vec<u64> {
+        let mut ids = std::mem::take(&mut self.changed);
+        ids.sort_unstable();
+        ids.dedup();
+        ids
+    }
+
     /// Adds a goal as `queued` under the next id (increasing from 1), and
     /// drops the oldest finished one beyond [`BOOK_CAPACITY`]. Returns its
     /// entry.
@@ -57,6 +73,7 @@ impl GoalBook {
         goal.id = self.last_id;
         goal.status = GoalStatus::Queued;
         self.goals.insert(goal.id, goal);
+        self.changed.push(self.last_id);
         while self.goals.len() > BOOK_CAPACITY {
             let Some(old) = self
                 .goals
@@ -131,6 +148,7 @@ impl GoalBook {
             return;
         };
         g.actions_done += 1;
+        self.changed.push(id);
         let Some(cell) = self.cell.as_mut() else {
             return;
         };
@@ -151,8 +169,14 @@ impl GoalBook {
         }
     }
 
+    /// An open goal's entry, to write (marked changed).
     fn open_mut(&mut self, id: u64) -> Option<&mut GoalView> {
-        self.goals.get_mut(&id).filter(|g| !g.status.is_terminal())
+        let g = self
+            .goals
+            .get_mut(&id)
+            .filter(|g| !g.status.is_terminal())?;
+        self.changed.push(id);
+        Some(g)
     }
 
     /// The cell, as the loop's grips and releases have left it.
@@ -280,5 +304,26 @@ mod tests {
         assert_eq!(b.all().len(), BOOK_CAPACITY);
         assert!(b.get(open).is_some(), "the open goal is kept");
         assert!(b.get(2).is_none(), "the oldest finished one is gone");
+    }
+
+    #[test]
+    fn every_write_is_marked_for_the_journal_and_ids_resume() {
+        let mut b = GoalBook::default();
+        b.resume_after(41);
+        let id = b.insert(goal()).id;
+        assert_eq!(id, 42);
+        b.activate(id, 1.0);
+        b.progress(id, 0, Phase::Following);
+        assert_eq!(b.take_changed(), vec![42]);
+        assert!(b.take_changed().is_empty());
+        b.finish(id, GoalStatus::Succeeded, 2.0, None, None);
+        b.finish(id, GoalStatus::Aborted, 3.0, None, None);
+        assert_eq!(
+            b.take_changed(),
+            vec![42],
+            "a finished goal is not written again"
+        );
+        b.activate(id, 4.0);
+        assert!(b.take_changed().is_empty());
     }
 }

@@ -30,6 +30,7 @@ use nalgebra::Vector3;
 use tokio::sync::{oneshot, Notify};
 
 use super::{GoalBook, GoalStatus, GoalView};
+use crate::journal::Journal;
 use crate::pilot::{goal_run, stages_hold, Config, GoalSpec, Outcome, Stage};
 use crate::runtime::control_loop::{Command, Ended, GoalDone, LoopEvent, Settle};
 use crate::runtime::latest::Latest;
@@ -126,6 +127,8 @@ pub struct KeeperParts {
     pub state: Arc<Latest<Snapshot>>,
     /// The payloads' marks to the Rerun logger after each grip or release.
     pub rerun: Option<Sender<RerunMsg>>,
+    /// Each goal's entry after every write of the book (never waited on).
+    pub journal: Journal,
 }
 
 /// The goals thread's state.
@@ -186,9 +189,22 @@ impl GoalKeeper {
         self.parts.state.get().time
     }
 
-    /// Writes the book, then wakes the long polls.
+    /// Writes the book, hands the journal every entry written, then wakes
+    /// the long polls.
     fn book<T>(&self, f: impl FnOnce(&mut GoalBook) -> T) -> T {
-        let r = f(&mut locked(&self.parts.book));
+        let (r, written) = {
+            let mut book = locked(&self.parts.book);
+            let r = f(&mut book);
+            let written: Vec<GoalView> = book
+                .take_changed()
+                .into_iter()
+                .filter_map(|id| book.get(id).cloned())
+                .collect();
+            (r, written)
+        };
+        for g in &written {
+            self.parts.journal.goal(g);
+        }
         self.parts.changed.notify_waiters();
         r
     }
@@ -519,6 +535,7 @@ mod tests {
             to_loop: to_loop_tx,
             state,
             rerun: None,
+            journal: Journal::disabled(),
         });
         Rig {
             keeper,

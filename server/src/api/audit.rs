@@ -1,0 +1,193 @@
+//! The audit trail: every request that changes something, and every refusal
+//! of one, recorded in the journal ([`crate::journal::AuditRecord`]), and
+//! `GET /api/audit` (the operator's).
+//!
+//! The [`record`] layer sees every request with a method that changes
+//! something (POST, PUT, PATCH, DELETE), whatever its answer (the origin,
+//! host and token checks and the body limit included), and WebSocket
+//! upgrades that are refused (401, 403). WebSocket commands are recorded by
+//! [`super::ws`] through [`command`]. A handler says what it did with an
+//! [`AuditNote`] in its answer's extensions (`goal 12 queued`); a refusal is
+//! summed up by its error code (every [`super::error::ApiError`] answer
+//! carries an [`ErrorCode`]).
+
+use std::net::SocketAddr;
+
+use axum::body::Body;
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{ConnectInfo, Query, State};
+use axum::http::{HeaderMap, Method, Request};
+use axum::middleware::Next;
+use axum::response::Response;
+use axum::Json;
+use serde::Deserialize;
+use utoipa::IntoParams;
+
+use super::auth::{self, Role};
+use super::error::{ApiError, ErrorBody};
+use super::AppState;
+use crate::journal::{now_rfc3339, store, AuditRecord};
+
+/// What a handler did, for the audit (`goal 12 queued`).
+#[derive(Debug, Clone)]
+pub struct AuditNote(pub String);
+
+/// The machine code of an error answer, for the audit.
+#[derive(Debug, Clone, Copy)]
+pub struct ErrorCode(pub &'static str);
+
+/// The client's address as the accept loop saw it, or `unknown` (a router
+/// served without [`crate::run`], as in the in-process tests).
+pub fn remote_of(ext: &axum::http::Extensions) -> String {
+    ext.get::<ConnectInfo<SocketAddr>>()
+        .map_or_else(|| "unknown".to_string(), |c| c.0.to_string())
+}
+
+/// The `token` of a query string (the WebSocket's `?token=`), decoded.
+fn query_token(query: Option<&str>) -> Option<String> {
+    query?.split('&').find_map(|kv| {
+        let v = kv.strip_prefix("token=")?;
+        Some(
+            percent_encoding::percent_decode_str(&v.replace('+', " "))
+                .decode_utf8_lossy()
+                .into_owned(),
+        )
+    })
+}
+
+/// Middleware: records every request that changes something, and refused
+/// WebSocket upgrades.
+pub async fn record(State(app): State<AppState>, req: Request<Body>, next: Next) -> Response {
+    let method = req.method().clone();
+    let changes = matches!(
+        method,
+        Method::POST | Method::PUT | Method::PATCH | Method::DELETE
+    );
+    let upgrade = req.headers().contains_key(axum::http::header::UPGRADE);
+    if !changes && !upgrade {
+        return next.run(req).await;
+    }
+    let path = req.uri().path().to_string();
+    let remote = remote_of(req.extensions());
+    let token = auth::bearer(req.headers())
+        .map(str::to_string)
+        .or_else(|| query_token(req.uri().query()));
+    let role = auth::role(&app, token.as_deref());
+    let res = next.run(req).await;
+    let status = res.status();
+    if !changes && !matches!(status.as_u16(), 401 | 403) {
+        return res;
+    }
+    let summary = if let Some(n) = res.extensions().get::<AuditNote>() {
+        n.0.clone()
+    } else if let Some(c) = res.extensions().get::<ErrorCode>() {
+        c.0.to_string()
+    } else if status.is_client_error() || status.is_server_error() {
+        super::error::default_for(status).0.to_string()
+    } else {
+        "ok".to_string()
+    };
+    app.inner.journal.audit(AuditRecord {
+        id: 0,
+        time: now_rfc3339(),
+        role: role.name().into(),
+        remote,
+        method: method.to_string(),
+        path,
+        status: status.as_u16(),
+        summary,
+    });
+    res
+}
+
+/// Records a WebSocket command: its `op` in the path, the summary from its
+/// reply (`status`, `body`).
+pub fn command(app: &AppState, caller: &auth::Caller, op: &str, status: u16, summary: String) {
+    app.inner.journal.audit(AuditRecord {
+        id: 0,
+        time: now_rfc3339(),
+        role: caller.role.name().into(),
+        remote: caller.remote.clone(),
+        method: "WS".into(),
+        path: if op.is_empty() {
+            "/api/ws".into()
+        } else {
+            format!("/api/ws {op}")
+        },
+        status,
+        summary,
+    });
+}
+
+/// A goal's summary: `goal 12 queued`.
+pub fn goal_summary(goal: &serde_json::Value) -> String {
+    format!(
+        "goal {} {}",
+        goal["id"],
+        goal["status"].as_str().unwrap_or("?")
+    )
+}
+
+/// A gains patch's summary: the fields it sets, `gains: controller, damping`.
+pub fn gains_summary(patch: &serde_json::Value) -> String {
+    let keys: Vec<&str> = patch
+        .as_object()
+        .map(|o| o.keys().map(String::as_str).collect())
+        .unwrap_or_default();
+    format!("gains: {}", keys.join(", "))
+}
+
+/// Query of `GET /api/audit`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct AuditQuery {
+    /// Records after this id (default 0: from the oldest kept).
+    #[param(minimum = 0)]
+    pub since: Option<u64>,
+    /// At most this many (1 to 1000, default 100).
+    #[param(minimum = 1, maximum = 1000)]
+    pub limit: Option<usize>,
+}
+
+/// Most records one `GET /api/audit` answers.
+pub const MAX_LIMIT: usize = 1000;
+
+/// The audit trail, oldest first: every request that changed something or
+/// was refused (REST and WebSocket commands), with wall-clock time, role,
+/// remote address, method, path, status and a summary. Operator only.
+#[utoipa::path(get, path = "/api/audit", tag = "server", params(AuditQuery),
+    security(("bearer" = [])),
+    responses((status = 200, description = "audit records after `since`, oldest first", body = [AuditRecord]),
+              (status = 400, description = "since or limit is not a number", body = ErrorBody),
+              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
+              (status = 422, description = "limit outside [1, 1000]", body = ErrorBody),
+              (status = 500, description = "the journal could not be read", body = ErrorBody)))]
+pub async fn list(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    q: Result<Query<AuditQuery>, QueryRejection>,
+) -> Result<Json<Vec<AuditRecord>>, ApiError> {
+    match auth::role(&app, auth::bearer(&headers)) {
+        Role::Operator => {}
+        Role::Viewer => return Err(ApiError::forbidden_role()),
+        Role::Anonymous => return Err(ApiError::unauthorized()),
+    }
+    let Query(q) = q.map_err(|e| ApiError::bad_request("invalid_query", e.body_text()))?;
+    let limit = q.limit.unwrap_or(100);
+    if !(1..=MAX_LIMIT).contains(&limit) {
+        return Err(ApiError::unprocessable(
+            "invalid_limit",
+            format!("limit must be 1 to {MAX_LIMIT}, got {limit}"),
+        ));
+    }
+    let since = q.since.unwrap_or(0).min(i64::MAX as u64);
+    let records = app
+        .inner
+        .journal
+        .read(move |c| store::audit(c, since, limit))
+        .await
+        .map_err(|e| super::journal_error(&e))?
+        .unwrap_or_default();
+    Ok(Json(records))
+}
