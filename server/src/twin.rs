@@ -156,12 +156,12 @@ impl Twin {
             JournalAt::Memory => Journal::in_memory(),
         }
         .map_err(|e| StartError::Journal(e.to_string()))?;
-        if !restart.aborted.is_empty() {
+        if let (Some(first), Some(last)) = (restart.aborted.first(), restart.aborted.last()) {
             tracing::warn!(
                 journal = journal.name(),
-                "{} goal(s) open when the server stopped are now aborted (server_restarted): {:?}",
+                "{} goal(s) open when the server stopped (ids {first} to {last}) are now \
+                 aborted with reason server_restarted",
                 restart.aborted.len(),
-                restart.aborted
             );
         }
         let (plant, kind): (Box<dyn Plant>, PlantKind) = match opts.plant {

@@ -141,8 +141,8 @@ pub fn gains_summary(patch: &serde_json::Value) -> String {
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct AuditQuery {
-    /// Records after this id (default 0: from the oldest kept).
-    #[param(minimum = 0)]
+    /// Records after this id (default 0: from the oldest kept; at most 2^63 − 1).
+    #[param(minimum = 0, maximum = 9223372036854775807_i64)]
     pub since: Option<u64>,
     /// At most this many (1 to 1000, default 100).
     #[param(minimum = 1, maximum = 1000)]
@@ -161,7 +161,7 @@ pub const MAX_LIMIT: usize = 1000;
               (status = 400, description = "since or limit is not a number", body = ErrorBody),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-              (status = 422, description = "limit outside [1, 1000]", body = ErrorBody),
+              (status = 422, description = "limit outside [1, 1000], since over 2^63 − 1", body = ErrorBody),
               (status = 500, description = "the journal could not be read", body = ErrorBody)))]
 pub async fn list(
     State(app): State<AppState>,
@@ -181,7 +181,13 @@ pub async fn list(
             format!("limit must be 1 to {MAX_LIMIT}, got {limit}"),
         ));
     }
-    let since = q.since.unwrap_or(0).min(i64::MAX as u64);
+    let since = q.since.unwrap_or(0);
+    if since > i64::MAX as u64 {
+        return Err(ApiError::unprocessable(
+            "invalid_since",
+            format!("since must be 0 to {}, got {since}", i64::MAX),
+        ));
+    }
     let records = app
         .inner
         .journal
