@@ -4,7 +4,7 @@
 //!
 //! ```sh
 //! cargo build -p cabletwin && cargo run -p cabletwin --example journal_bench -- \
-//!     [--goals 100000] [--seconds 20] [--bin target/debug/cabletwin]
+//!     [--goals 100000] [--seconds 10] [--bin target/debug/cabletwin]
 //! ```
 //!
 //! 1. Fills a journal in a temp folder with `--goals` finished goals (each
@@ -13,9 +13,10 @@
 //! 2. Starts the real binary on it five times and on `--journal none` five
 //!    times: wall time from spawn to the first `GET /api/health` answer.
 //! 3. Serves under a load of goals (one posted with an Idempotency-Key every
-//!    100 ms, each answered once on disk) for `--seconds`, with the journal
-//!    and without: `GET /api/timing`'s `tick_us` and 2000 sequential
-//!    `GET /api/state` (mean and p99 µs), and the same with no load.
+//!    500 ms, each answered once on disk; their latency) for `--seconds`,
+//!    with the journal and without, alternated three times: `GET
+//!    /api/timing`'s `tick_us` and 2000 sequential `GET /api/state` (mean
+//!    and p99 µs), idle and under the load.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -169,27 +170,41 @@ async fn under_load(bin: &str, args: &[&str], seconds: f64, http: &reqwest::Clie
         let (http, addr) = (http.clone(), addr.clone());
         tokio::spawn(async move {
             let mut n = 0u64;
-            let mut answered = 0u64;
+            let mut ms = Vec::new();
             while Instant::now() < stop_at {
                 let x = 0.02 * (n % 5) as f64 - 0.04;
+                let t = Instant::now();
                 let r = http
                     .post(format!("http://{addr}/api/goals"))
                     .header("Idempotency-Key", format!("bench-{n}"))
-                    .json(&json!({"target": [x, 0.0, 0.7], "duration": 0.3}))
+                    .json(&json!({"target": [x, 0.0, 0.7], "duration": 1.0}))
                     .send()
                     .await;
-                if r.is_ok_and(|r| r.status().is_success()) {
-                    answered += 1;
+                match r {
+                    Ok(r) if r.status().is_success() => ms.push(t.elapsed().as_secs_f64() * 1e3),
+                    Ok(r) => eprintln!(
+                        "POST /api/goals: {} {}",
+                        r.status(),
+                        r.text().await.unwrap_or_default()
+                    ),
+                    Err(e) => eprintln!("POST /api/goals: {e}"),
                 }
                 n += 1;
-                tokio::time::sleep(Duration::from_millis(100)).await;
+                tokio::time::sleep(Duration::from_millis(500)).await;
             }
-            answered
+            ms
         })
     };
     tokio::time::sleep(Duration::from_secs_f64(seconds / 2.0)).await;
     let (load_mean, load_p99) = state_cost(http, &addr).await;
-    let goals = poster.await.unwrap();
+    let mut post_ms = poster.await.unwrap();
+    let goals = post_ms.len();
+    let post_mean = post_ms.iter().sum::<f64>() / goals.max(1) as f64;
+    let post_p99 = if goals > 0 {
+        pct(&mut post_ms, 0.99)
+    } else {
+        0.0
+    };
     tokio::time::sleep(Duration::from_millis(1200)).await;
     let timing: Value = http
         .get(format!("http://{addr}/api/timing"))
@@ -202,6 +217,7 @@ async fn under_load(bin: &str, args: &[&str], seconds: f64, http: &reqwest::Clie
     stop(child);
     json!({
         "goals_posted": goals,
+        "post_goal_ms": {"mean": (post_mean * 100.0).round() / 100.0, "p99": (post_p99 * 100.0).round() / 100.0},
         "tick_us": timing["tick_us"],
         "state_us_idle": {"mean": idle_mean.round(), "p99": idle_p99.round()},
         "state_us_under_load": {"mean": load_mean.round(), "p99": load_p99.round()},
@@ -215,7 +231,7 @@ async fn main() {
         .unwrap_or(100_000);
     let seconds: f64 = arg("--seconds")
         .and_then(|s| s.parse().ok())
-        .unwrap_or(20.0);
+        .unwrap_or(10.0);
     let bin = arg("--bin").unwrap_or_else(|| {
         concat!(env!("CARGO_MANIFEST_DIR"), "/../target/debug/cabletwin").to_string()
     });
@@ -240,13 +256,16 @@ async fn main() {
             pct(&mut t, 1.0)
         );
     }
-    let fresh = dir.join("load.sqlite");
-    for (what, args) in [
-        ("journal", vec!["--journal", fresh.to_str().unwrap()]),
-        ("none", vec!["--journal", "none"]),
-    ] {
-        let r = under_load(&bin, &args, seconds, &http).await;
-        println!("under load, {what}: {r}");
+    // Alternated, three times each: the machine is shared.
+    for round in 0..3 {
+        let fresh = dir.join(format!("load-{round}.sqlite"));
+        for (what, args) in [
+            ("journal", vec!["--journal", fresh.to_str().unwrap()]),
+            ("none", vec!["--journal", "none"]),
+        ] {
+            let r = under_load(&bin, &args, seconds, &http).await;
+            println!("under load, {what}: {r}");
+        }
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

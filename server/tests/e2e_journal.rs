@@ -212,12 +212,17 @@ async fn sigkill_during_a_pick_and_place_job_loses_and_duplicates_no_goal() {
                         let x = 0.02 * (n % 5) as f64 - 0.04;
                         json!({"target": [x, 0.05 * client as f64 - 0.05, 0.7], "duration": 0.5})
                     };
-                    let k = ledger.lock().unwrap().len();
-                    ledger.lock().unwrap().push(Sent {
-                        key: key.clone(),
-                        body: body.clone(),
-                        answer: None,
-                    });
+                    // Its place in the ledger, taken under one lock: the
+                    // other clients push theirs meanwhile.
+                    let k = {
+                        let mut l = ledger.lock().unwrap();
+                        l.push(Sent {
+                            key: key.clone(),
+                            body: body.clone(),
+                            answer: None,
+                        });
+                        l.len() - 1
+                    };
                     let r = http
                         .post(format!("{base}/api/goals"))
                         .header("Idempotency-Key", &key)

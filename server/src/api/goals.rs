@@ -330,7 +330,8 @@ pub const MAX_WAIT_S: f64 = 60.0;
     responses((status = 200, description = "the goal", body = GoalView),
               (status = 400, description = "wait is not a number", body = ErrorBody),
               (status = 404, description = "unknown goal id", body = ErrorBody),
-              (status = 422, description = "wait outside [0, 60] s", body = ErrorBody)))]
+              (status = 422, description = "wait outside [0, 60] s", body = ErrorBody),
+              (status = 503, description = "the journal could not be read (`journal_failed`)", body = ErrorBody)))]
 pub async fn get_one(
     State(app): State<AppState>,
     Path(id): Path<String>,
