@@ -23,7 +23,7 @@ use opcua::types::{DiagnosticInfo, StatusCode, Variant};
 
 use super::nodes::Method;
 use crate::api::error::ApiError;
-use crate::api::goals::{cancel_goal, create_once};
+use crate::api::goals::{cancel_goal, create_goal};
 use crate::api::mode::{do_recover, do_stop};
 use crate::api::AppState;
 use crate::goals::GoalRequest;
@@ -147,9 +147,7 @@ async fn dispatch(
     match method {
         Method::MoveTo => {
             let req = move_request(args)?;
-            let (_, view) = create_once(app, None, req)
-                .await
-                .map_err(|e| Refusal::api(&e))?;
+            let (_, view) = create_goal(app, req).await.map_err(|e| Refusal::api(&e))?;
             Ok(vec![Variant::UInt64(view.id)])
         }
         Method::GoalStatus => {
