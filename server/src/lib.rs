@@ -27,6 +27,7 @@
 //! resolves; `main` and the end-to-end tests share it.
 
 pub mod api;
+pub mod calibration;
 pub mod experiments;
 pub mod goals;
 pub mod journal;

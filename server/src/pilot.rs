@@ -8,6 +8,7 @@
 //! is the reflector). No allocation per tick; starting a goal allocates once
 //! (core's `shape` boxes the reference).
 
+pub use cabletwin_core::calibration::still::RawSample;
 pub use cabletwin_core::config::{Config, ConfigError};
 pub use cabletwin_core::control::design::{Design, ModelParams};
 pub use cabletwin_core::control::gains::{Gains, GainsError};
@@ -273,6 +274,25 @@ impl Pilot {
         self.rehold = true;
         self.fidelity.reset();
         std::mem::replace(&mut self.controller, fresh)
+    }
+
+    /// A copy of the controller while it holds at rest (a calibration's
+    /// swing replays it); `None` while a motion runs.
+    pub fn controller_at_rest(&self) -> Option<Controller> {
+        self.controller.at_rest()
+    }
+
+    /// Takes over `next`'s model, controller and fidelity test (a
+    /// calibration applied: built off the control thread with the new
+    /// model), keeping the clock; the new controller's estimator starts
+    /// again from the next measurement and it holds there, as after
+    /// [`Pilot::restart`]. Returns the pilot it replaced, to be dropped off
+    /// the control thread.
+    pub fn adopt(&mut self, mut next: Pilot) -> Pilot {
+        next.time = self.time;
+        next.estimate = self.estimate;
+        next.rehold = true;
+        std::mem::replace(self, next)
     }
 
     /// Static forces that hold the estimated pose, clamped to the limits: the

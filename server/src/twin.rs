@@ -247,6 +247,7 @@ impl Twin {
             ring.clone(),
             rerun.as_ref().map(|r| r.tx.clone()),
         )?;
+        let calibrations = Arc::new(Mutex::new(restore_calibrations(&journal)));
         let goals = crate::goals::keeper::spawn(crate::goals::keeper::KeeperParts {
             config: cfg.clone(),
             book: book.clone(),
@@ -257,6 +258,7 @@ impl Twin {
             state: state.clone(),
             rerun: rerun.as_ref().map(|r| r.tx.clone()),
             journal: journal.clone(),
+            calibrations: calibrations.clone(),
         })?;
         let control_loop = ControlLoop::new(
             cfg.clone(),
@@ -312,8 +314,9 @@ impl Twin {
         let (closing, _) = watch::channel(false);
         let app = AppState {
             inner: Arc::new(Inner {
-                config: cfg,
+                model: std::sync::RwLock::new(Arc::new(cfg)),
                 plant: kind,
+                calibrations,
                 token: opts.token,
                 viewer_token: opts.viewer_token,
                 journal: journal.clone(),
@@ -375,4 +378,37 @@ impl Twin {
             r.finish();
         }
     }
+}
+
+/// The calibrations the journal kept; one running when the server stopped
+/// is aborted `server_restarted` (its poses cannot be resumed).
+fn restore_calibrations(journal: &Journal) -> crate::calibration::CalibrationBook {
+    use crate::calibration::{CalibrationStatus, CalibrationView};
+    let kept = match journal.calibrations_blocking() {
+        Ok(kept) => kept,
+        Err(e) => {
+            tracing::warn!("the journal's calibrations could not be read: {e}");
+            Vec::new()
+        }
+    };
+    let views = kept.into_iter().filter_map(|(id, v)| {
+        let mut view: CalibrationView = match serde_json::from_value(v) {
+            Ok(view) => view,
+            Err(e) => {
+                tracing::warn!("the journal's calibration {id} is unreadable ({e}); left out");
+                return None;
+            }
+        };
+        if view.status == CalibrationStatus::Running {
+            let at = view.started;
+            view.finish(
+                CalibrationStatus::Aborted,
+                at,
+                Some("server_restarted".into()),
+            );
+            journal.put_calibration(id, &view);
+        }
+        Some(view)
+    });
+    crate::calibration::CalibrationBook::restored(views.collect::<Vec<_>>())
 }

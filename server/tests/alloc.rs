@@ -89,6 +89,7 @@ fn send_goal(
         .send(Command::Run {
             goal: id,
             run: Box::new(goal_run(cfg, stages, Default::default())),
+            tap: None,
         })
         .unwrap();
 }

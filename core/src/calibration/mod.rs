@@ -97,6 +97,52 @@ impl Groups {
         }
     }
 
+    /// Of the API's and the command line's names (`pulleys`,
+    /// `cable_offsets`, `l`, `masses`); an empty list or an unknown name is
+    /// an error naming `parameters`.
+    pub fn parse<S: AsRef<str>>(names: &[S]) -> Result<Self, CalibrationError> {
+        const NAMES: &str = "pulleys, cable_offsets, l, masses";
+        if names.is_empty() {
+            return Err(CalibrationError::invalid(
+                "parameters",
+                format!("is empty: name at least one of {NAMES}"),
+            ));
+        }
+        let mut list = Vec::with_capacity(names.len());
+        for n in names {
+            let g = match n.as_ref() {
+                "pulleys" => Group::Pulleys,
+                "cable_offsets" => Group::CableOffsets,
+                "l" => Group::L,
+                "masses" => Group::Masses,
+                other => {
+                    return Err(CalibrationError::invalid(
+                        "parameters",
+                        format!("unknown parameter {other:?}: one of {NAMES}"),
+                    ))
+                }
+            };
+            list.push(g);
+        }
+        Ok(Self::of(&list))
+    }
+
+    /// The names of the groups identified, in [`Group::ALL`]'s order.
+    pub fn names(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        for (on, name) in [
+            (self.pulleys, "pulleys"),
+            (self.cable_offsets, "cable_offsets"),
+            (self.l, "l"),
+            (self.masses, "masses"),
+        ] {
+            if on {
+                v.push(name);
+            }
+        }
+        v
+    }
+
     /// Whether the pendulum's swing is needed (the rod or the masses).
     pub fn dynamic(&self) -> bool {
         self.l || self.masses
@@ -253,7 +299,7 @@ impl CalibrationError {
 }
 
 /// One identified parameter of the result.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ParameterResult {
     /// `pulleys[i][k]`, `cable_offsets[i]`, `l`, `m1`, `m2`.
@@ -269,7 +315,7 @@ pub struct ParameterResult {
 
 /// The RMS of the residuals of the rest poses (each reading against what
 /// the parameters predict from the others), m.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Residuals {
     /// Of the cable encoders.
@@ -279,7 +325,7 @@ pub struct Residuals {
 }
 
 /// What a calibration found (the API's `result`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CalibrationResult {
     /// Every parameter asked for.
@@ -323,5 +369,33 @@ impl CalibrationResult {
             }
         }
         c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parameter_names_are_read_and_a_wrong_list_names_the_field() {
+        let g = Groups::parse(&["l", "pulleys"]).unwrap();
+        assert_eq!(g.names(), vec!["pulleys", "l"]);
+        assert!(g.dynamic() && !g.cable_offsets && !g.masses);
+        assert_eq!(
+            Groups::parse(&["pulleys", "cable_offsets", "l", "masses"]).unwrap(),
+            Groups::ALL
+        );
+        for bad in [vec![], vec!["pulleys", "offsets"]] {
+            match Groups::parse(&bad) {
+                Err(CalibrationError::Invalid { field, message }) => {
+                    assert_eq!(field, "parameters");
+                    assert!(
+                        bad.is_empty() || message.contains("\"offsets\""),
+                        "{message}"
+                    );
+                }
+                other => panic!("{bad:?}: {other:?}"),
+            }
+        }
     }
 }

@@ -122,6 +122,11 @@ impl Session {
         ))
     }
 
+    /// What it identifies.
+    pub fn groups(&self) -> Groups {
+        self.groups
+    }
+
     /// The planned poses, m.
     pub fn poses(&self) -> &[Vector3<f64>] {
         &self.plan.poses

@@ -199,7 +199,7 @@ pub async fn inject(
     // The server's time (the state's), which the list compares with; the
     // plant keeps its own.
     let start = app.snapshot().time;
-    let dt = app.inner.config.dt();
+    let dt = app.inner.config().dt();
     // Ids from the journal: never one given before, across restarts.
     let id = app.inner.journal.next_fault_id();
     let view = FaultView {

@@ -82,6 +82,24 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     let _serial = app.inner.gains_lock.lock().await;
     let old = current(app);
     let new = merged(&old, patch)?;
+    // A calibration runs with the gains it started with (its swing is
+    // replayed with them); it starts holding this lock, so none starts
+    // between this look and the change.
+    let running = app
+        .inner
+        .calibrations
+        .lock()
+        .ok()
+        .and_then(|b| b.running().map(|c| c.id));
+    if let Some(id) = running {
+        return Err(ApiError::conflict(
+            "calibrating",
+            format!(
+                "calibration {id} is running with the gains in use; they cannot change until it \
+                 has ended (DELETE /api/calibration/{id} cancels it)"
+            ),
+        ));
+    }
     // Every open goal was planned and is run for the controller in use: a
     // switch waits until none is open. Held until the switch is applied, so
     // no goal is planned meanwhile for the controller that goes.
@@ -112,7 +130,7 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     // Validation and the LQR design (with the coupled stability check) run
     // on the blocking pool: off the control thread and the async workers.
     let d = {
-        let (cfg, gains) = (app.inner.config.clone(), new.clone());
+        let (cfg, gains) = (app.inner.config(), new.clone());
         super::off_the_workers("the gains design", move || design(&cfg, &gains))
             .await?
             .map_err(|e| ApiError::unprocessable("invalid_gains", e.to_string()))?
@@ -151,7 +169,7 @@ pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-              (status = 409, description = "`goal_open`: a controller switch while a goal is open (queued, active or canceling), naming the goal", body = ErrorBody),
+              (status = 409, description = "`goal_open`: a controller switch while a goal is open (queued, active or canceling), naming the goal; `calibrating`: a calibration runs", body = ErrorBody),
               (status = 422, description = "unstable, non-finite or negative: the gains in use stay", body = ErrorBody)))]
 pub async fn patch_gains(
     State(app): State<AppState>,

@@ -77,7 +77,7 @@ async fn submit_goal(app: &AppState, req: GoalRequest) -> Result<(StatusCode, Go
     // Planning checks every control period of the path: off the async
     // workers, on the blocking pool.
     let planned = {
-        let (cfg, spec) = (app.inner.config.clone(), spec.clone());
+        let (cfg, spec) = (app.inner.config(), spec.clone());
         super::off_the_workers("the planner", move || {
             plan(&cfg, &spec, Vector3::from(start), &layout)
         })
@@ -116,6 +116,7 @@ async fn submit_goal(app: &AppState, req: GoalRequest) -> Result<(StatusCode, Go
             SubmitError::InFault => in_fault(),
             SubmitError::QueueFull => ApiError::conflict("queue_full", e.to_string()),
             SubmitError::Infeasible(m) => ApiError::unprocessable("goal_infeasible", m),
+            SubmitError::Calibrating(_) => ApiError::conflict("calibrating", e.to_string()),
         })?;
     if let (Some(tx), Some(points)) = (&app.inner.rerun, points) {
         let _ = tx.try_send(RerunMsg::Path {

@@ -26,6 +26,7 @@
 
 pub mod audit;
 pub mod auth;
+pub mod calibration;
 pub mod config;
 pub mod error;
 pub mod faults;
@@ -102,8 +103,11 @@ pub struct AppState {
 
 /// The shared parts of [`AppState`].
 pub struct Inner {
-    /// The configuration in use.
-    pub config: Config,
+    /// The model in use (the config; a calibration applied replaces it,
+    /// so read it with [`Inner::config`]).
+    pub model: std::sync::RwLock<Arc<Config>>,
+    /// Every calibration: written by the goals thread alone, read here.
+    pub calibrations: Arc<Mutex<crate::calibration::CalibrationBook>>,
     /// Sim or UDP.
     pub plant: PlantKind,
     /// The operator's bearer token, if any.
@@ -163,6 +167,17 @@ pub struct GainsInUse {
     pub gains: Gains,
     /// Their design.
     pub design: crate::pilot::Design,
+}
+
+impl Inner {
+    /// The model in use now (a calibration applied replaces it: take one
+    /// copy per request).
+    pub fn config(&self) -> Arc<Config> {
+        self.model
+            .read()
+            .map(|m| m.clone())
+            .unwrap_or_else(|p| p.into_inner().clone())
+    }
 }
 
 impl AppState {
@@ -280,6 +295,7 @@ pub fn router(app: AppState) -> Router {
     let api = Router::new()
         .route("/health", get(health::health))
         .route("/config", get(config::config))
+        .route("/config.toml", get(config::config_toml))
         .route("/state", get(state::state))
         .route("/timing", get(state::timing))
         .route("/payloads", get(payloads::payloads))
@@ -312,6 +328,22 @@ pub fn router(app: AppState) -> Router {
             get(faults::list)
                 .post(faults::inject)
                 .route_layer(auth.clone()),
+        )
+        .route(
+            "/calibration",
+            get(calibration::list)
+                .post(calibration::create)
+                .route_layer(auth.clone()),
+        )
+        .route(
+            "/calibration/{id}",
+            get(calibration::get_one)
+                .delete(calibration::cancel)
+                .route_layer(auth.clone()),
+        )
+        .route(
+            "/calibration/{id}/apply",
+            post(calibration::apply).route_layer(auth.clone()),
         )
         .route("/stop", post(mode::stop).route_layer(auth.clone()))
         .route("/recover", post(mode::recover).route_layer(auth))

@@ -41,7 +41,7 @@ pub async fn do_recover(app: &AppState) -> Result<ModeAnswer, ApiError> {
     // The fresh controller (its LQR solved) is built here, on the blocking
     // pool, never on the control thread; gain changes wait meanwhile.
     let _serial = app.inner.gains_lock.lock().await;
-    let (cfg, gains) = (app.inner.config.clone(), super::gains::current(app));
+    let (cfg, gains) = (app.inner.config(), super::gains::current(app));
     let fresh = super::off_the_workers("building the controller", move || {
         Pilot::fresh_controller(&cfg, &gains)
     })

@@ -6,8 +6,8 @@ use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
 use super::{
-    audit, auth, config, faults, gains, goals, health, mode, payloads, preview, state, telemetry,
-    ws,
+    audit, auth, calibration, config, faults, gains, goals, health, mode, payloads, preview, state,
+    telemetry, ws,
 };
 
 struct BearerAuth;
@@ -29,6 +29,7 @@ impl Modify for BearerAuth {
     paths(
         health::health,
         config::config,
+        config::config_toml,
         state::state,
         state::timing,
         telemetry::telemetry,
@@ -45,6 +46,11 @@ impl Modify for BearerAuth {
         gains::lqr,
         mode::stop,
         mode::recover,
+        calibration::create,
+        calibration::list,
+        calibration::get_one,
+        calibration::cancel,
+        calibration::apply,
         ws::ws,
         auth::whoami,
         audit::list,
@@ -84,6 +90,14 @@ impl Modify for BearerAuth {
         auth::WhoAmI,
         auth::Role,
         crate::journal::AuditRecord,
+        crate::calibration::CalibrationRequest,
+        crate::calibration::CalibrationView,
+        crate::calibration::CalibrationStatus,
+        crate::calibration::CalibrationStep,
+        cabletwin_core::calibration::Region,
+        cabletwin_core::calibration::CalibrationResult,
+        cabletwin_core::calibration::ParameterResult,
+        cabletwin_core::calibration::Residuals,
     )),
     modifiers(&BearerAuth)
 )]

@@ -301,7 +301,7 @@ fn run(cfg: &Config, asked: &Asked, start: &PreviewStart) -> Result<Outcome, Api
 /// end; with the payloads where the book has (or will have) them, and the
 /// load of the request.
 fn start_of(app: &AppState, load: &Load) -> Result<(PreviewStart, PreviewFrom), ApiError> {
-    let cfg = &app.inner.config;
+    let cfg = &app.inner.config();
     let snap = app.snapshot();
     let book = app
         .inner
@@ -384,7 +384,7 @@ pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, Ap
         ));
     }
     let (start, from) = start_of(app, &asked.load)?;
-    let cfg = app.inner.config.clone();
+    let cfg = app.inner.config();
     let began = Instant::now();
     let controller = asked.gains.controller;
     let carried_kg = start.layout.carried_mass();
@@ -400,7 +400,7 @@ pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, Ap
         from,
         controller,
         carried_kg,
-        seed: app.inner.config.seed.wrapping_add(SEED_OFFSET),
+        seed: app.inner.config().seed.wrapping_add(SEED_OFFSET),
         outcome: None,
         planned_duration: None,
         max_tracking_error_m: None,

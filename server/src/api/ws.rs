@@ -6,9 +6,10 @@
 //! timer. A connection that cannot keep up skips ticks and loses frames; the
 //! loop never waits for it nor wakes it ([`crate::runtime::latest`]).
 //!
-//! **Commands.** A client text frame `{"op": "goal" | "cancel" | "stop" |
-//! "gains" | "recover", "seq": n, ...}` carries the REST body in its other
-//! fields (`"id"` for cancel). It is answered by `{"reply_to": n, "status":
+//! **Commands.** A client text frame `{"op": "goal" | "preview" | "cancel" |
+//! "stop" | "gains" | "recover" | "calibrate" | "calibration_cancel" |
+//! "calibration_apply", "seq": n, ...}` carries the REST body in its other
+//! fields (`"id"` for cancel and the calibration's commands). It is answered by `{"reply_to": n, "status":
 //! <HTTP status>, "body": <the REST answer or error body>}` with the same
 //! validation as REST. Every command is a change, so where the server has a
 //! token it needs the operator's token on the upgrade (`Authorization:
@@ -127,7 +128,7 @@ pub async fn ws(
         Ok(q) => q,
         Err(e) => return ApiError::bad_request("invalid_query", e.body_text()).into_response(),
     };
-    let max = app.inner.config.control_rate_hz;
+    let max = app.inner.config().control_rate_hz;
     let rate = q.rate.unwrap_or(DEFAULT_RATE_HZ);
     if !rate.is_finite() || !(MIN_RATE_HZ..=max).contains(&rate) {
         return ApiError::unprocessable(
@@ -308,10 +309,7 @@ async fn run_command(
                 String::new(),
                 err(
                     seq,
-                    ApiError::bad_request(
-                        "invalid_body",
-                        "missing `op` (goal, preview, cancel, stop, gains or recover)",
-                    ),
+                    ApiError::bad_request("invalid_body", format!("missing `op` ({OPS})")),
                 ),
                 None,
             )
@@ -367,9 +365,24 @@ async fn run_command(
         "preview" => super::preview::preview_goal(app, fields)
             .await
             .map(|p| (StatusCode::OK, json!(p))),
+        "calibrate" => super::calibration::start(app, fields)
+            .await
+            .map(|c| (StatusCode::CREATED, json!(c))),
+        "calibration_cancel" => match calibration_id(&fields) {
+            Ok(id) => super::calibration::cancel_calibration(app, id)
+                .await
+                .map(|c| (StatusCode::OK, json!(c))),
+            Err(e) => Err(e),
+        },
+        "calibration_apply" => match calibration_id(&fields) {
+            Ok(id) => super::calibration::apply_calibration(app, id)
+                .await
+                .map(|c| (StatusCode::OK, c)),
+            Err(e) => Err(e),
+        },
         other => Err(ApiError::bad_request(
             "unknown_op",
-            format!("unknown op `{other}` (goal, preview, cancel, stop, gains or recover)"),
+            format!("unknown op `{other}` ({OPS})"),
         )),
     };
     match result {
@@ -380,11 +393,40 @@ async fn run_command(
                 "stop" => "stop: every goal canceled".into(),
                 "recover" => format!("recover: {}", body["mode"]),
                 "gains" => gains_note.unwrap_or_default(),
+                "calibrate" => format!("calibration {} {}", body["id"], body["status"]),
+                "calibration_cancel" => format!("calibration {} canceled", body["id"]),
+                "calibration_apply" => "calibration applied".into(),
                 _ => "ok".into(),
             };
             (op, reply(seq, status, body), Some(summary))
         }
         Err(e) => (op, err(seq, e), None),
+    }
+}
+
+/// The commands a client may send.
+const OPS: &str = "goal, preview, cancel, stop, gains, recover, calibrate, calibration_cancel or calibration_apply";
+
+/// The `id` of a calibration command, its only field.
+fn calibration_id(fields: &Value) -> Result<u64, ApiError> {
+    let obj = fields.as_object().cloned().unwrap_or_else(Map::new);
+    if obj.keys().any(|k| k != "id") {
+        return Err(ApiError::bad_request(
+            "invalid_body",
+            "a calibration command takes only `id`",
+        ));
+    }
+    match obj.get("id") {
+        Some(v) => v.as_u64().ok_or_else(|| {
+            ApiError::not_found(
+                "calibration_not_found",
+                format!("no calibration with id {v}"),
+            )
+        }),
+        None => Err(ApiError::bad_request(
+            "invalid_body",
+            "the command needs `id`",
+        )),
     }
 }
 

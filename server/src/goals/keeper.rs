@@ -29,13 +29,17 @@ use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use nalgebra::Vector3;
 use tokio::sync::{oneshot, Notify};
 
+use super::calibrate::{Active, CalibrateError, CalibrationRefusal};
 use super::{GoalBook, GoalStatus, GoalView};
+use crate::calibration::{CalibrationBook, CalibrationView};
 use crate::journal::Journal;
 use crate::pilot::{goal_run, stages_hold, Config, GoalSpec, Outcome, Stage};
 use crate::runtime::control_loop::{Command, Ended, GoalDone, LoopEvent, Settle};
 use crate::runtime::latest::Latest;
 use crate::runtime::rerun_log::RerunMsg;
 use crate::runtime::snapshot::Snapshot;
+use cabletwin_core::calibration::session::Session;
+use cabletwin_core::calibration::CalibrationResult;
 
 /// How often the goals thread looks at its channels.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(1);
@@ -70,6 +74,9 @@ pub enum SubmitError {
     /// planned, and from where it left things this one is infeasible.
     #[error("{0}")]
     Infeasible(String),
+    /// A calibration runs.
+    #[error("calibration {0} is running; goals wait until it has ended (DELETE /api/calibration/{0} cancels it)")]
+    Calibrating(u64),
 }
 
 /// Why a goal cannot be canceled.
@@ -91,21 +98,38 @@ pub enum GoalCommand {
     /// Cancel a goal; replies its entry (`canceled`, or `canceling` while
     /// the robot comes to rest).
     Cancel(u64, oneshot::Sender<Result<GoalView, CancelError>>),
-    /// Cancel every goal and come to rest.
+    /// Cancel every goal and come to rest (and the calibration running).
     Stop(oneshot::Sender<()>),
+    /// Start a calibration (the request checked, its session made).
+    Calibrate(
+        Box<Session>,
+        oneshot::Sender<Result<CalibrationView, CalibrateError>>,
+    ),
+    /// Cancel a calibration.
+    CancelCalibration(
+        u64,
+        oneshot::Sender<Result<CalibrationView, CalibrationRefusal>>,
+    ),
+    /// Whether a calibration may be applied now: its result.
+    Applicable(
+        u64,
+        oneshot::Sender<Result<CalibrationResult, CalibrationRefusal>>,
+    ),
+    /// The loop took over a calibration's model.
+    Applied(u64, Box<Config>, oneshot::Sender<()>),
 }
 
 /// A goal waiting for its turn.
-struct Queued {
-    id: u64,
+pub(super) struct Queued {
+    pub(super) id: u64,
     spec: GoalSpec,
     stages: Vec<Stage>,
     settle: Settle,
 }
 
 /// The goal running.
-struct Running {
-    id: u64,
+pub(super) struct Running {
+    pub(super) id: u64,
     canceling: bool,
 }
 
@@ -129,14 +153,18 @@ pub struct KeeperParts {
     pub rerun: Option<Sender<RerunMsg>>,
     /// Each goal's entry after every write of the book (never waited on).
     pub journal: Journal,
+    /// The calibrations' book it writes (notified on `changed` too).
+    pub calibrations: Arc<Mutex<CalibrationBook>>,
 }
 
 /// The goals thread's state.
 pub struct GoalKeeper {
-    parts: KeeperParts,
-    queue: VecDeque<Queued>,
-    running: Option<Running>,
-    fault: bool,
+    pub(super) parts: KeeperParts,
+    pub(super) queue: VecDeque<Queued>,
+    pub(super) running: Option<Running>,
+    pub(super) fault: bool,
+    /// The calibration running (its poses on the loop, or its fit).
+    pub(super) calibration: Option<Active>,
 }
 
 /// Starts the goals thread. It ends when the control loop has ended (its
@@ -155,6 +183,7 @@ impl GoalKeeper {
             queue: VecDeque::new(),
             running: None,
             fault: false,
+            calibration: None,
         };
         keeper.mark_payloads();
         keeper
@@ -172,6 +201,9 @@ impl GoalKeeper {
 
     /// Handles what has come in on both channels; false once the loop is gone.
     pub fn poll(&mut self) -> bool {
+        // A calibration's readings first: its measurements are answered
+        // before the loop's report of its end is read.
+        self.poll_calibration();
         loop {
             match self.parts.events.try_recv() {
                 Ok(ev) => self.on_event(ev),
@@ -185,7 +217,7 @@ impl GoalKeeper {
         true
     }
 
-    fn now(&self) -> f64 {
+    pub(super) fn now(&self) -> f64 {
         self.parts.state.get().time
     }
 
@@ -240,6 +272,21 @@ impl GoalKeeper {
                 self.stop();
                 let _ = reply.send(());
             }
+            GoalCommand::Calibrate(session, reply) => {
+                let r = self.calibrate(session);
+                let _ = reply.send(r);
+            }
+            GoalCommand::CancelCalibration(id, reply) => {
+                let r = self.cancel_calibration(id);
+                let _ = reply.send(r);
+            }
+            GoalCommand::Applicable(id, reply) => {
+                let _ = reply.send(self.applicable(id));
+            }
+            GoalCommand::Applied(id, config, reply) => {
+                self.applied(id, *config);
+                let _ = reply.send(());
+            }
         }
     }
 
@@ -254,6 +301,9 @@ impl GoalKeeper {
     fn submit(&mut self, goal: NewGoal) -> Result<GoalView, SubmitError> {
         if self.fault {
             return Err(SubmitError::InFault);
+        }
+        if let Some(a) = &self.calibration {
+            return Err(SubmitError::Calibrating(a.id()));
         }
         if self.queue.len() >= QUEUE_CAPACITY {
             return Err(SubmitError::QueueFull);
@@ -347,6 +397,8 @@ impl GoalKeeper {
         });
         if self.running.is_some() {
             self.cancel_running();
+        } else if let Some(id) = self.calibration.as_ref().map(|a| a.id()) {
+            let _ = self.cancel_calibration(id);
         } else {
             let _ = self.parts.to_loop.try_send(Command::Halt);
         }
@@ -363,9 +415,18 @@ impl GoalKeeper {
                 self.mark_payloads();
             }
             LoopEvent::Acted { .. } => {}
+            LoopEvent::GoalDone(done)
+                if self
+                    .calibration
+                    .as_ref()
+                    .is_some_and(|a| a.on_loop() && a.id() == done.goal) =>
+            {
+                self.calibration_run_done(done)
+            }
             LoopEvent::GoalDone(done) => self.goal_done(done),
             LoopEvent::Fault { time } => {
                 self.fault = true;
+                self.calibration_fault(time);
                 let aborted: Vec<u64> = self
                     .running
                     .take()
@@ -462,7 +523,7 @@ impl GoalKeeper {
     /// Starts the next queued goal from `here` (the reference at rest),
     /// the queue checked first against what the goals before did.
     fn start_next(&mut self, here: Vector3<f64>, now: f64) {
-        if self.running.is_some() {
+        if self.running.is_some() || self.calibration.is_some() {
             return;
         }
         self.recheck_queue(Some(here), now);
@@ -471,7 +532,11 @@ impl GoalKeeper {
                 return;
             };
             let run = Box::new(goal_run(&self.parts.config, q.stages, q.settle));
-            let cmd = Command::Run { goal: q.id, run };
+            let cmd = Command::Run {
+                goal: q.id,
+                run,
+                tap: None,
+            };
             if self.parts.to_loop.try_send(cmd).is_err() {
                 self.abort(q.id, now, "the control loop is busy");
                 continue;
@@ -487,7 +552,7 @@ impl GoalKeeper {
 
 /// The book, locked. This thread is its only writer, so a reader that
 /// panicked holding the lock left it whole: a poisoned lock is taken as is.
-fn locked(book: &Mutex<GoalBook>) -> std::sync::MutexGuard<'_, GoalBook> {
+pub(super) fn locked(book: &Mutex<GoalBook>) -> std::sync::MutexGuard<'_, GoalBook> {
     book.lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
@@ -536,6 +601,7 @@ mod tests {
             state,
             rerun: None,
             journal: Journal::disabled(),
+            calibrations: Default::default(),
         });
         Rig {
             keeper,
@@ -618,7 +684,7 @@ mod tests {
         /// The goal the keeper sent the loop (and that it sent only one).
         fn sent(&self) -> Sent {
             match self.to_loop.try_recv() {
-                Ok(Command::Run { goal, run }) => {
+                Ok(Command::Run { goal, run, .. }) => {
                     assert!(self.to_loop.is_empty(), "one command at a time");
                     Sent { goal, run }
                 }

@@ -12,7 +12,9 @@
 
 use super::{ControlLoop, LoopEvent};
 use crate::goals::ActionDone;
-use crate::pilot::{Acted, Answer, GoalRun, Input, Outcome, Phase, Step, Task};
+use crate::pilot::{
+    Acted, Answer, Controller, GoalRun, Input, Measurement, Outcome, Phase, RawSample, Step, Task,
+};
 
 /// How a goal the loop was given ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,23 +54,60 @@ pub struct Progress {
     pub phase: Phase,
 }
 
+/// A calibration's view of its run (made by the goals thread, which reads
+/// both ends): each control period's raw readings with the engine's stage
+/// and phase after it, and the controller copied at rest when asked
+/// ([`super::Command::Answer`]). Bounded channels the loop only
+/// `try_send`s on; a sample that does not fit is lost and the gap shows in
+/// [`Tapped::seq`].
+pub struct Tap {
+    /// Every period's sample.
+    pub samples: crossbeam_channel::Sender<Tapped>,
+    /// The controller at rest, when asked.
+    pub copies: crossbeam_channel::Sender<Box<Controller>>,
+}
+
+/// One control period of a calibration's run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tapped {
+    /// Counts every sample of the run from 0 (a gap: samples lost).
+    pub seq: u64,
+    /// The raw readings and the forces commanded.
+    pub raw: RawSample,
+    /// The engine's stage after the period.
+    pub stage: Option<usize>,
+    /// Its phase.
+    pub phase: Option<Phase>,
+}
+
 /// The goal being carried out.
 pub(super) struct Running {
     id: u64,
     run: Box<GoalRun>,
     /// The stage and phase last reported.
     shown: Option<(usize, Phase)>,
+    /// A calibration's tap (its measurements wait for the goals thread).
+    tap: Option<Box<Tap>>,
+    /// Samples tapped so far.
+    seq: u64,
+    /// The goals thread's answer, for the engine's next poll.
+    pending: Option<Answer>,
 }
 
 impl Running {
     pub(super) fn id(&self) -> u64 {
         self.id
     }
+
+    /// A calibration's run.
+    pub(super) fn calibrating(&self) -> bool {
+        self.tap.is_some()
+    }
 }
 
 impl ControlLoop {
     /// Starts a goal (a fault refuses it: reported at once).
-    pub(super) fn run_goal(&mut self, id: u64, run: Box<GoalRun>) {
+    pub(super) fn run_goal(&mut self, id: u64, run: Box<GoalRun>, tap: Option<Box<Tap>>) {
         if let Some(old) = self.goal.take() {
             self.report(&old, Ended::Superseded);
         }
@@ -76,6 +115,9 @@ impl ControlLoop {
             id,
             run,
             shown: None,
+            tap,
+            seq: 0,
+            pending: None,
         };
         if self.fault.is_some() {
             self.report(&r, Ended::Fault);
@@ -83,6 +125,45 @@ impl ControlLoop {
         }
         self.goal = Some(r);
         self.goal_progress();
+    }
+
+    /// A calibration's measurement is done: the controller copied first
+    /// where asked (at rest, before the engine goes on), then the engine
+    /// polled with the answer, so a motion it starts begins with the
+    /// period's first tick, as the copy does.
+    pub(super) fn answer(&mut self, id: u64, copy: bool) {
+        let Some(r) = self.goal.as_mut().filter(|r| r.id == id) else {
+            return; // ended meanwhile (canceled, a fault)
+        };
+        if let (true, Some(tap)) = (copy, &r.tap) {
+            if let Some(c) = self.pilot.controller_at_rest() {
+                let _ = tap.copies.try_send(Box::new(c));
+            }
+        }
+        r.pending = Some(Answer::Measured);
+        self.goal_progress();
+    }
+
+    /// Hands a calibration its period's sample (after the engine's poll).
+    pub(super) fn tap(&mut self, m: Measurement) {
+        let Some(r) = self.goal.as_mut() else {
+            return;
+        };
+        let Some(tap) = &r.tap else {
+            return;
+        };
+        let t = Tapped {
+            seq: r.seq,
+            raw: RawSample {
+                time: self.pilot.time(),
+                m,
+                forces: self.forces,
+            },
+            stage: r.run.stage(),
+            phase: r.run.phase(),
+        };
+        r.seq += 1;
+        let _ = tap.samples.try_send(t);
     }
 
     /// Cancels the goal running: its reference comes to rest and it ends
@@ -109,7 +190,7 @@ impl ControlLoop {
         let mut answer = if r.run.awaits_gripper() {
             self.plant.gripper_done().map(Answer::Gripper)
         } else {
-            None
+            r.pending.take()
         };
         let ended = loop {
             let e = self.pilot.estimate();
@@ -134,7 +215,9 @@ impl ControlLoop {
                         Err(e) => Some(Answer::Gripper(Err(e))),
                     };
                 }
-                // Goals of the API measure nothing.
+                // A calibration's answer comes from the goals thread;
+                // goals of the API measure nothing.
+                Step::Ask(Task::Measure) if r.tap.is_some() => {}
                 Step::Ask(Task::Measure) => answer = Some(Answer::Measured),
                 Step::Acted(a) => self.acted(r.id, &a),
                 Step::Halt => self.pilot.stop(),

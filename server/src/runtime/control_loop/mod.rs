@@ -44,7 +44,7 @@ use cabletwin_core::estimator::EstimatorError;
 mod goal;
 
 pub use crate::pilot::{Settle, MIN_DWELL_S};
-pub use goal::{Ended, GoalDone, Progress};
+pub use goal::{Ended, GoalDone, Progress, Tap, Tapped};
 
 /// Why the loop refused a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -52,6 +52,17 @@ pub enum CommandError {
     /// The plant still does not answer (recover refused).
     #[error("the plant still sends no valid sensor frames")]
     PlantSilent,
+}
+
+/// Why the loop refused a new model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum RemodelError {
+    /// In fault.
+    #[error("the server is in fault; POST /api/recover first")]
+    Fault,
+    /// A goal runs or the reference still moves.
+    #[error("the robot is not at rest")]
+    Moving,
 }
 
 /// A request to the control loop, with its reply channel.
@@ -63,6 +74,31 @@ pub enum Command {
         goal: u64,
         /// Its stages on core's engine.
         run: Box<GoalRun>,
+        /// A calibration's tap: its measurements are answered by the goals
+        /// thread ([`Command::Answer`]), not at once.
+        tap: Option<Box<Tap>>,
+    },
+    /// A calibration's answer: the pose (or the swing) the engine waits on
+    /// is measured; where `copy`, first a copy of the controller at rest
+    /// goes back on the tap (the swing that follows is replayed from it).
+    Answer {
+        /// The goal (the calibration's run).
+        goal: u64,
+        /// Copy the controller before the engine goes on.
+        copy: bool,
+    },
+    /// A calibration applied: the loop takes over `next` (the new model's
+    /// controller, built off the control thread) at rest.
+    Remodel {
+        /// The model.
+        config: Box<Config>,
+        /// Its controller block.
+        next: Box<Pilot>,
+        /// The cell's payload masses under the new model, kg (the built-in
+        /// cell's follow `m2`).
+        masses: Vec<f64>,
+        /// Ok with the pilot it replaced (dropped by the caller), or why not.
+        reply: oneshot::Sender<Result<Box<Pilot>, RemodelError>>,
     },
     /// Come to rest: the goal running ends `canceled` (from the goals
     /// thread: a cancel or a stop).
@@ -351,7 +387,31 @@ impl ControlLoop {
 
     fn handle(&mut self, cmd: Command) {
         match cmd {
-            Command::Run { goal, run } => self.run_goal(goal, run),
+            Command::Run { goal, run, tap } => self.run_goal(goal, run, tap),
+            Command::Answer { goal, copy } => self.answer(goal, copy),
+            Command::Remodel {
+                config,
+                next,
+                mut masses,
+                reply,
+            } => {
+                let r = if self.fault.is_some() {
+                    Err(RemodelError::Fault)
+                } else if self.goal.is_some() || !self.pilot.motion_done() {
+                    Err(RemodelError::Moving)
+                } else {
+                    self.cfg = *config;
+                    std::mem::swap(&mut self.payload_masses, &mut masses);
+                    let old = self.pilot.adopt(*next);
+                    // The new pilot starts bare: it carries what the gripper
+                    // still holds.
+                    if let Some(kg) = self.held.and_then(|i| self.payload_masses.get(i)) {
+                        self.pilot.carry(*kg);
+                    }
+                    Ok(Box::new(old))
+                };
+                let _ = reply.send(r);
+            }
             Command::Halt => self.halt(),
             Command::SetGains {
                 gains,
@@ -401,6 +461,7 @@ impl ControlLoop {
 
     fn tick(&mut self) {
         let read = self.plant.read();
+        let fresh = read.as_ref().ok().copied();
         match read {
             Ok(m) => {
                 self.lengths = m.cable_lengths.into();
@@ -453,6 +514,9 @@ impl ControlLoop {
         self.plant.write(self.forces);
         self.ticks += 1;
         self.goal_progress();
+        if let Some(m) = fresh.filter(|_| self.fault.is_none()) {
+            self.tap(m);
+        }
         if self.opts.telemetry_every > 0 && self.ticks.is_multiple_of(self.opts.telemetry_every) {
             let s = self.snapshot(self.shared.deadline_misses.load(Ordering::Relaxed));
             if self.out.samples.try_send(s).is_err() {
@@ -476,7 +540,11 @@ impl ControlLoop {
             time: self.pilot.time(),
             mode,
             fault_reason: self.fault,
-            active_goal: self.goal.as_ref().map(|g| g.id()),
+            active_goal: self
+                .goal
+                .as_ref()
+                .filter(|g| !g.calibrating())
+                .map(|g| g.id()),
             connection_point: e.connection_point.into(),
             connection_point_velocity: e.connection_point_velocity.into(),
             reflector: e.reflector.into(),

@@ -1,0 +1,235 @@
+//! End-to-end: a cell that differs from its model is calibrated through the
+//! API on the in-process plant and the result applied; a calibration is
+//! canceled. Over UDP: `e2e_calibration_udp.rs` (its own binary, so the
+//! real-time run does not share the machine with these).
+
+use std::time::Duration;
+
+use cabletwin_e2e::{start_server, vec3};
+use serde_json::{json, Value};
+
+mod calibration_common;
+use calibration_common::*;
+
+const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+
+#[tokio::test]
+async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
+    // The plant's pulleys are the drawing's; the model's are 3 mm off.
+    let cfg = write_config(
+        "calibration-sim",
+        &format!(
+            "pulleys = {}\n[plant]\npulleys = {}\n",
+            toml_pulleys(&moved(3e-3)),
+            toml_pulleys(&builtin_pulleys())
+        ),
+    );
+    let s = start_server(BIN, &["--config", &cfg, "--speed", "10"]).await;
+    let (_, c) = s.get("/api/config").await;
+    assert!(
+        c["plant"].is_object(),
+        "the simulated plant's truth shows: {c}"
+    );
+    let st = s
+        .wait_for("/api/state", Duration::from_secs(20), |v| {
+            v["time"].as_f64().unwrap() > 3.0
+        })
+        .await;
+    assert_eq!(
+        st["model_residual"]["consistent"], false,
+        "3 mm off is flagged: {st}"
+    );
+
+    // Bad requests name the field and start nothing.
+    for (body, field) in [
+        (json!({"poses": 3}), "poses"),
+        (json!({"poses": 101}), "poses"),
+        (json!({"parameters": []}), "parameters"),
+        (json!({"parameters": ["pulleys", "lengths"]}), "parameters"),
+        (
+            json!({"region": {"min": [5.0, 5.0, 0.1], "max": [6.0, 6.0, 0.5]}}),
+            "region",
+        ),
+    ] {
+        let (status, e) = s.post("/api/calibration", &body).await;
+        assert_eq!(status, 422, "{body}: {e}");
+        assert!(
+            e["message"]
+                .as_str()
+                .unwrap()
+                .contains(&format!("`{field}`")),
+            "{body}: {e}"
+        );
+    }
+    let (status, e) = s.post("/api/calibration", &json!({"posez": 8})).await;
+    assert_eq!(status, 400, "unknown field: {e}");
+    let (_, list) = s.get("/api/calibration").await;
+    assert_eq!(list, json!([]), "nothing started");
+
+    let (status, c) = s.post("/api/calibration", &json!({})).await;
+    assert_eq!(status, 201, "{c}");
+    assert_eq!(c["status"], "running", "{c}");
+    assert_eq!(c["poses"], 16);
+    let id = c["id"].as_u64().unwrap();
+
+    // While it runs: goals, gains and a second calibration are refused.
+    let here = vec3(&st["reflector"]);
+    let (status, e) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [here[0] + 0.05, here[1], here[2]]}),
+        )
+        .await;
+    assert_eq!(
+        (status, e["error"].as_str()),
+        (409, Some("calibrating")),
+        "{e}"
+    );
+    let (status, e) = s.patch("/api/gains", &json!({"integral": 0.5})).await;
+    assert_eq!(
+        (status, e["error"].as_str()),
+        (409, Some("calibrating")),
+        "{e}"
+    );
+    let (status, e) = s.post("/api/calibration", &json!({})).await;
+    assert_eq!(
+        (status, e["error"].as_str()),
+        (409, Some("calibrating")),
+        "{e}"
+    );
+    let (status, e) = s
+        .post(&format!("/api/calibration/{id}/apply"), &json!({}))
+        .await;
+    assert_eq!(status, 409, "apply while running: {e}");
+    let st = s.state().await;
+    assert_eq!(
+        st["active_goal"],
+        Value::Null,
+        "a calibration is not a goal: {st}"
+    );
+
+    let c = finished(&s, id, Duration::from_secs(120)).await;
+    assert_eq!(c["status"], "succeeded", "{c}");
+    let r = &c["result"];
+    let err = worst_pulley_error(r, &builtin_pulleys());
+    // The 0.1 mm target is measured by `cabletwin experiment calibration`
+    // (docs/calibration.md); here the server's path must identify them.
+    assert!(err < 3e-4, "pulleys within 0.3 mm: {err} m\n{r}");
+    assert!(
+        r["residual_rms_after"]["cables_m"].as_f64().unwrap()
+            < r["residual_rms_before"]["cables_m"].as_f64().unwrap(),
+        "{r}"
+    );
+    assert_eq!(c["pose"], 16, "{c}");
+    assert!(c["applied"].is_null());
+    // Cancel a finished one: 409; an unknown id: 404.
+    let (status, _) = s.delete(&format!("/api/calibration/{id}")).await;
+    assert_eq!(status, 409);
+    let (status, _) = s.delete("/api/calibration/999").await;
+    assert_eq!(status, 404);
+
+    let (status, model) = s
+        .post(&format!("/api/calibration/{id}/apply"), &json!({}))
+        .await;
+    assert_eq!(status, 200, "{model}");
+    let p = &model["pulleys"];
+    for (i, row) in builtin_pulleys().iter().enumerate() {
+        for (k, t) in row.iter().enumerate() {
+            assert!((p[i][k].as_f64().unwrap() - t).abs() < 3e-4, "{model}");
+        }
+    }
+    let (_, again) = s.get("/api/config").await;
+    assert_eq!(
+        again["pulleys"], model["pulleys"],
+        "GET /api/config shows the new model"
+    );
+    let (status, e) = s
+        .post(&format!("/api/calibration/{id}/apply"), &json!({}))
+        .await;
+    assert_eq!(
+        (status, e["error"].as_str()),
+        (409, Some("calibration_applied")),
+        "{e}"
+    );
+    let (_, c) = s.get(&format!("/api/calibration/{id}")).await;
+    assert!(c["applied"].is_number(), "{c}");
+    // Kept as a config file, the model comes back at the next start.
+    let kept = s
+        .http
+        .get(format!("{}/api/config.toml", s.base))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let path = write_config("calibration-kept", &kept);
+    let next = start_server(BIN, &["--config", &path]).await;
+    let (_, back) = next.get("/api/config").await;
+    assert_eq!(back["pulleys"], model["pulleys"], "{kept}");
+    assert_eq!(
+        back["plant"], model["plant"],
+        "the same simulated cell: {kept}"
+    );
+    drop(next);
+
+    // The twin agrees with the cell now, and a goal runs.
+    let st = consistent_soon(&s).await;
+    assert_eq!(st["model_residual"]["consistent"], true, "{st}");
+    let here = vec3(&st["reflector"]);
+    let (status, g) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [here[0] + 0.17, here[1], here[2]], "duration": 2.0}),
+        )
+        .await;
+    assert_eq!(status, 201, "{g}");
+    let gid = g["id"].as_u64().unwrap();
+    let g = s
+        .wait_for(&format!("/api/goals/{gid}"), Duration::from_secs(60), |g| {
+            g["status"] != "queued" && g["status"] != "active"
+        })
+        .await;
+    assert_eq!(g["status"], "succeeded", "{g}");
+}
+
+#[tokio::test]
+async fn a_calibration_is_canceled_and_the_robot_comes_to_rest() {
+    let s = start_server(BIN, &["--speed", "10"]).await;
+    let start = s
+        .wait_for("/api/state", Duration::from_secs(20), |v| {
+            v["time"].as_f64().unwrap() > 1.0
+        })
+        .await;
+    let (status, c) = s
+        .post(
+            "/api/calibration",
+            &json!({"poses": 6, "parameters": ["pulleys"]}),
+        )
+        .await;
+    assert_eq!(status, 201, "{c}");
+    let id = c["id"].as_u64().unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (status, c) = s.delete(&format!("/api/calibration/{id}")).await;
+    assert_eq!(status, 200, "{c}");
+    assert_eq!(c["status"], "canceled", "{c}");
+    let st = s
+        .wait_for("/api/state", Duration::from_secs(20), |v| {
+            v["mode"] == "holding"
+        })
+        .await;
+    assert_eq!(st["mode"], "holding", "{st}");
+    let (status, e) = s
+        .post(&format!("/api/calibration/{id}/apply"), &json!({}))
+        .await;
+    assert_eq!(
+        (status, e["error"].as_str()),
+        (409, Some("calibration_finished")),
+        "{e}"
+    );
+    // Goals run again: back to where it started.
+    let (status, g) = s
+        .post("/api/goals", &json!({"target": start["reflector"]}))
+        .await;
+    assert_eq!(status, 201, "{g}");
+}

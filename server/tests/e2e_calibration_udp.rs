@@ -1,0 +1,63 @@
+//! End-to-end: a cell calibrated over the hardware protocol: `cabletwin
+//! emulate` simulates the true cell, `serve` has the drawing's model.
+
+use std::time::Duration;
+
+use cabletwin_e2e::{start_emulator, start_server};
+use serde_json::json;
+
+mod calibration_common;
+use calibration_common::*;
+
+const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+
+#[tokio::test]
+async fn a_cell_is_calibrated_over_udp() {
+    // The emulator simulates the true cell: the drawing's pulleys and
+    // encoders whose zeros are off; the server's model has neither right.
+    let truth = write_config(
+        "calibration-udp-plant",
+        "[plant]\ncable_offsets = [0.002, -0.001, 0.0015]\n",
+    );
+    let model = write_config(
+        "calibration-udp-model",
+        &format!("pulleys = {}\n", toml_pulleys(&moved(2e-3))),
+    );
+    let mut emu = start_emulator(BIN, "127.0.0.1:0", &["--config", &truth]);
+    let udp = emu.addr.clone();
+    let s = start_server(
+        BIN,
+        &["--config", &model, "--plant", &format!("udp://{udp}")],
+    )
+    .await;
+    s.wait_for("/api/state", Duration::from_secs(20), |v| {
+        v["time"].as_f64().unwrap() > 1.0
+    })
+    .await;
+    let (_, c) = s.get("/api/config").await;
+    assert!(c["plant"].is_null(), "no simulated truth over UDP: {c}");
+    let (status, c) = s
+        .post(
+            "/api/calibration",
+            &json!({"poses": 8, "parameters": ["pulleys", "cable_offsets"]}),
+        )
+        .await;
+    assert_eq!(status, 201, "{c}");
+    let id = c["id"].as_u64().unwrap();
+    let c = finished(&s, id, Duration::from_secs(150)).await;
+    assert_eq!(c["status"], "succeeded", "{c}");
+    let r = &c["result"];
+    let err = worst_pulley_error(r, &builtin_pulleys());
+    assert!(err < 3e-4, "pulleys within 0.3 mm over UDP: {err} m\n{r}");
+    for (i, t) in [0.002, -0.001, 0.0015].iter().enumerate() {
+        let o = identified(r, &format!("cable_offsets[{i}]"));
+        assert!((o - t).abs() < 3e-4, "cable_offsets[{i}] {o} vs {t}\n{r}");
+    }
+    let (status, m) = s
+        .post(&format!("/api/calibration/{id}/apply"), &json!({}))
+        .await;
+    assert_eq!(status, 200, "{m}");
+    let st = consistent_soon(&s).await;
+    assert_eq!(st["model_residual"]["consistent"], true, "{st}");
+    emu.kill();
+}
