@@ -4,6 +4,7 @@ import { RobotView } from './robotview.js';
 import { ScrollPlot } from './plot.js';
 import { GainsForm } from './gains.js';
 import { refreshRole } from './audit.js';
+import { initCalibration, showFidelity } from './calibration.js';
 import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
 import { telemetrySeries } from './telemetry.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, faultBody, faultText, faultSpan, KIND_TEXT, WITH_MAGNITUDE, TRACKERS, ENCODERS } from './sensors.js';
@@ -165,6 +166,7 @@ function renderState() {
   renderActiveGoal();
   renderPayloadRows();
   renderSensors(s.sensors);
+  showFidelity(s);
   for (const v of views) v.setState(s);
 }
 
@@ -1435,6 +1437,7 @@ $('token-form').addEventListener('submit', (ev) => {
 });
 
 // ---------- start ----------
+initCalibration((text, ok) => log(text, ok ? 'ok' : 'error'));
 loadConfig();
 refreshPayloads();
 link.connect();

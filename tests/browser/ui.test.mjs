@@ -764,6 +764,41 @@ test('an outlier shows its tracker rejected, and the preset blocks the beam of T
   assert.deepEqual(pageErrors, [], 'no script errors on the page');
 });
 
+test('a calibration started from the panel shows its progress and the before/after table, and is applied', { skip, timeout: TEST_TIMEOUT }, async () => {
+  await page.setViewportSize({ width: 1366, height: 900 });
+  await page.waitForSelector('#mode[data-mode="holding"]', { timeout: 30000 });
+  // the fidelity line reads the state's model_residual
+  await page.waitForFunction(() => /consistent|judged/.test(document.getElementById('fidelity').textContent));
+  await page.fill('#cal-poses', '6');
+  for (const v of ['cable_offsets', 'l', 'masses']) await page.uncheck(`input[name="cal-param"][value="${v}"]`);
+  await page.click('#btn-calibrate');
+  await page.waitForSelector('#calibration[data-status="running"]');
+  await page.waitForFunction(() => /pose \d+ of 6/.test(document.getElementById('cal-status').textContent));
+  assert.equal(await page.isVisible('#btn-cal-cancel'), true, 'a running calibration can be canceled');
+  // a goal meanwhile is refused: the calibration has the robot
+  const refused = await api('POST', '/api/goals', { target: [0.0, 0.0, 0.7] });
+  assert.equal(refused.status, 409, refused.text);
+  assert.equal(refused.body.error, 'calibrating', refused.text);
+  await page.waitForSelector('#calibration[data-status="succeeded"]', { timeout: 120000 });
+  await page.waitForSelector('#cal-body tr[data-param="pulleys[0][2]"]');
+  const rows = await page.$$eval('#cal-body tr', (trs) => trs.map((tr) => [...tr.children].map((td) => td.textContent)));
+  assert.equal(rows.length, 9, `the nine pulley coordinates: ${JSON.stringify(rows)}`);
+  assert.ok(rows.every((r) => / mm$/.test(r[4])), `each with its sigma: ${JSON.stringify(rows)}`);
+  assert.match(await page.textContent('#cal-summary'), /residuals before: cables .* after: cables/);
+  await shot('08-calibration');
+  await page.click('#btn-cal-apply');
+  await page.waitForFunction(() => /is applied/.test(document.getElementById('cal-status').textContent));
+  const list = await api('GET', '/api/calibration');
+  const last = list.body[list.body.length - 1];
+  assert.equal(last.status, 'succeeded', list.text);
+  assert.ok(Number.isFinite(last.applied), list.text);
+  const cfg = await api('GET', '/api/config');
+  const p = last.result.parameters.find((q) => q.name === 'pulleys[0][2]');
+  assert.equal(cfg.body.pulleys[0][2], p.identified, 'the model in use is the identified one');
+  await page.waitForSelector('#model-banner[hidden]', { state: 'attached' });
+  assert.deepEqual(pageErrors, [], 'no script errors on the page');
+});
+
 test('the layout fits laptop and tablet widths', { skip, timeout: TEST_TIMEOUT }, async () => {
   for (const [w, h] of [
     [1366, 768],
