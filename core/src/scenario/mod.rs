@@ -12,6 +12,9 @@ use crate::control::design::ModelParams;
 use crate::control::{ControlError, Controller};
 use crate::trajectory::{Path, PlanError, Profile, Reference, Sinusoid, TimedLeg};
 
+mod goal;
+pub use goal::{run_move_goal, GoalMove};
+
 /// Why an experiment could not run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ScenarioError {
@@ -155,26 +158,12 @@ pub fn run_move_perturbed(
         sc.duration,
         profile,
     )?);
-    let t_move = sc.hold_before;
-    let t_end = t_move + sc.duration;
-    let total = t_end + sc.hold_after;
-    let mut started = false;
-    let mut m = MoveMetrics {
-        max_tracking_error_m: 0.0,
-        static_rmse_m: 0.0,
-        static_rmse_measured_m: 0.0,
-        residual_swing_rad: 0.0,
-        settling_time_s: None,
-        min_cable_force_n: f64::INFINITY,
-        max_cable_force_n: f64::NEG_INFINITY,
-        saturated_ticks: 0,
-    };
-    let (mut sq, mut sq_meas, mut n_static) = (0.0, 0.0, 0u64);
-    let mut last_outside: Option<f64> = None;
     let dt = cfg.dt();
+    let mut meter = MoveMeter::new(sc, dt);
     let mut path = Some(path);
-    while cl.plant.truth().time < total - 0.5 * dt {
-        if !started && cl.plant.truth().time >= t_move - 0.5 * dt {
+    let mut started = false;
+    while cl.plant.truth().time < meter.total - 0.5 * dt {
+        if !started && cl.plant.truth().time >= sc.hold_before - 0.5 * dt {
             cl.controller
                 .start_motion(Box::new(path.take().expect("started once")));
             started = true;
@@ -186,18 +175,71 @@ pub fn run_move_perturbed(
             cl.step()?
         };
         record(&t);
+        meter.push(&t);
+    }
+    Ok(meter.finish())
+}
+
+/// The figures of a [`MoveScenario`], gathered tick by tick from the
+/// plant's ground truth ([`MoveMetrics`]' windows: the move's start to 1 s
+/// after its end, the last 3 s of the scenario). Ticks past the scenario's
+/// end are not counted.
+#[derive(Debug, Clone)]
+pub(crate) struct MoveMeter {
+    m: MoveMetrics,
+    t_move: f64,
+    t_end: f64,
+    pub(crate) total: f64,
+    dt: f64,
+    sq: f64,
+    sq_meas: f64,
+    n_static: u64,
+    last_outside: Option<f64>,
+}
+
+impl MoveMeter {
+    pub(crate) fn new(sc: &MoveScenario, dt: f64) -> Self {
+        let t_move = sc.hold_before;
+        let t_end = t_move + sc.duration;
+        Self {
+            m: MoveMetrics {
+                max_tracking_error_m: 0.0,
+                static_rmse_m: 0.0,
+                static_rmse_measured_m: 0.0,
+                residual_swing_rad: 0.0,
+                settling_time_s: None,
+                min_cable_force_n: f64::INFINITY,
+                max_cable_force_n: f64::NEG_INFINITY,
+                saturated_ticks: 0,
+            },
+            t_move,
+            t_end,
+            total: t_end + sc.hold_after,
+            dt,
+            sq: 0.0,
+            sq_meas: 0.0,
+            n_static: 0,
+            last_outside: None,
+        }
+    }
+
+    pub(crate) fn push(&mut self, t: &Tick) {
+        let (dt, total, m) = (self.dt, self.total, &mut self.m);
+        if t.time >= total - 0.5 * dt {
+            return;
+        }
         let e = dist(&t.reference, &t.reflector);
-        if t.time >= t_move - 0.5 * dt && t.time <= t_end + 1.0 {
+        if t.time >= self.t_move - 0.5 * dt && t.time <= self.t_end + 1.0 {
             m.max_tracking_error_m = m.max_tracking_error_m.max(e);
         }
         if t.time >= total - 3.0 - 0.5 * dt {
-            sq += e * e;
-            sq_meas += dist(&t.reference, &t.reflector_measured).powi(2);
-            n_static += 1;
+            self.sq += e * e;
+            self.sq_meas += dist(&t.reference, &t.reflector_measured).powi(2);
+            self.n_static += 1;
             m.residual_swing_rad = m.residual_swing_rad.max(t.angles[0].hypot(t.angles[1]));
         }
-        if t.time >= t_end && e >= SETTLE_BAND {
-            last_outside = Some(t.time);
+        if t.time >= self.t_end && e >= SETTLE_BAND {
+            self.last_outside = Some(t.time);
         }
         for f in t.forces {
             m.min_cable_force_n = m.min_cable_force_n.min(f);
@@ -205,14 +247,19 @@ pub fn run_move_perturbed(
         }
         m.saturated_ticks += u64::from(t.saturated);
     }
-    m.static_rmse_m = (sq / n_static.max(1) as f64).sqrt();
-    m.static_rmse_measured_m = (sq_meas / n_static.max(1) as f64).sqrt();
-    m.settling_time_s = match last_outside {
-        None => Some(0.0),
-        Some(t) if t < total - 1.0 => Some(t + dt - t_end),
-        Some(_) => None,
-    };
-    Ok(m)
+
+    pub(crate) fn finish(self) -> MoveMetrics {
+        let mut m = self.m;
+        let n = self.n_static.max(1) as f64;
+        m.static_rmse_m = (self.sq / n).sqrt();
+        m.static_rmse_measured_m = (self.sq_meas / n).sqrt();
+        m.settling_time_s = match self.last_outside {
+            None => Some(0.0),
+            Some(t) if t < self.total - 1.0 => Some(t + self.dt - self.t_end),
+            Some(_) => None,
+        };
+        m
+    }
 }
 
 /// RMSE of each axis of the reflector against its reference.
