@@ -98,7 +98,20 @@ pub fn measure(cfg: &Config, req: &Request) -> Result<Session, CalibrationError>
             }
         }
         let m = cl.plant.measure();
-        let (t, out) = cl.step_with_output().map_err(failed)?;
+        let (t, out) = cl.step_with_output().map_err(|e| {
+            let at = match run.stage() {
+                Some(k) if k < session.poses().len() => {
+                    format!("on the way to pose {} of {}", k + 1, session.poses().len())
+                }
+                Some(k) => format!(
+                    "in excitation {} of {}",
+                    k + 1 - session.poses().len(),
+                    session.stages() - session.poses().len()
+                ),
+                None => "before the first pose".into(),
+            };
+            CalibrationError::Measurement(format!("{at}: the closed loop failed: {e}"))
+        })?;
         let e = out.estimate;
         last = Some((
             Input {
