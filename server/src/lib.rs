@@ -20,11 +20,13 @@
 //! | [`goals`] | the goals thread ([`goals::keeper`]), the one owner of the lifecycle queued → active → (canceling) → succeeded/canceled/aborted: the queue, a goal's stages handed to the loop one at a time, re-planning, and the goal book ([`goals::book`]: records, placements, the cell's payloads) |
 //! | [`api`] | the HTTP/WebSocket API on the async workers, one file per resource, errors, auth, OpenAPI |
 //! | [`experiments`] | `cabletwin experiment NAME`: the experiments of docs/experiments.md |
+//! | [`calibrate`] | `cabletwin calibrate`: the config's model calibrated against its simulated plant, the calibrated config written (docs/calibration.md) |
 //!
 //! [`run`] serves an [`AppState`] on a listener until a shutdown future
 //! resolves; `main` and the end-to-end tests share it.
 
 pub mod api;
+pub mod calibrate;
 pub mod experiments;
 pub mod goals;
 pub mod pilot;

@@ -1,5 +1,6 @@
-//! `cabletwin`: serve the digital twin, run an experiment, or emulate the
-//! hardware (see `docs/api.md`, "Binary and command line").
+//! `cabletwin`: serve the digital twin, run an experiment, emulate the
+//! hardware, or calibrate a model (see `docs/api.md`, "Binary and command
+//! line", and `docs/calibration.md`).
 
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::{Path, PathBuf};
@@ -11,11 +12,13 @@ use anyhow::{bail, Context, Result};
 use cabletwin::api::auth::Token;
 use cabletwin::api::guard::Guard;
 use cabletwin::api::Access;
+use cabletwin::calibrate::{self, CalibrateOptions};
 use cabletwin::experiments::{self, CompareScenario, Experiment, ExperimentOptions};
 use cabletwin::pilot::Config;
 use cabletwin::plant::emulate::{EmulateOptions, Emulator, LinkFaults};
 use cabletwin::runtime::rerun_log::{self, RerunSinks, ServePorts};
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
+use cabletwin_core::calibration::{Group, POSES_DEFAULT};
 use cabletwin_core::ControllerKind;
 use clap::{Args, Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
@@ -47,6 +50,9 @@ enum Command {
     },
     /// Serve the simulated plant over the hardware UDP protocol.
     Emulate(EmulateArgs),
+    /// Calibrate the config's model against its simulated plant (in
+    /// simulated time) and write the calibrated config.
+    Calibrate(CalibrateArgs),
 }
 
 #[derive(Debug, Args)]
@@ -132,6 +138,34 @@ enum ExperimentCmd {
     /// The headline move under lost beams, an outlier, a stuck encoder and
     /// lost frames (el_lqr and flat, or --controller).
     Faults(RunArgs),
+}
+
+/// `cabletwin calibrate`.
+#[derive(Debug, Args)]
+struct CalibrateArgs {
+    /// The model to calibrate and its simulated plant (`[plant]`: the true
+    /// values where they differ from the model), TOML; absent: the
+    /// built-in robot.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Rest poses (6 to 100).
+    #[arg(long, value_name = "N", default_value_t = POSES_DEFAULT)]
+    poses: usize,
+    /// What to identify, comma-separated: pulleys, cable_offsets, l,
+    /// masses (default: all of them).
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = calibrate::parse_parameter)]
+    parameters: Vec<Group>,
+    /// Print the result as one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Where the calibrated config goes (TOML; written only when the
+    /// calibration succeeded).
+    #[arg(long, value_name = "G.toml")]
+    out: PathBuf,
+    /// `sim`: the config's simulated plant in simulated time;
+    /// `udp://HOST:PORT`: hardware (not available in this build).
+    #[arg(long, value_name = "PLANT", default_value = "sim")]
+    plant: String,
 }
 
 /// What every experiment takes.
@@ -382,6 +416,29 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
     Ok(())
 }
 
+fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
+    match a.plant.as_str() {
+        "sim" => {}
+        p if p.starts_with("udp://") => {
+            bail!("calibrate --plant udp://: not available in this build")
+        }
+        p => bail!("calibrate --plant {p}: expected `sim` or `udp://HOST:PORT`"),
+    }
+    let opts = CalibrateOptions {
+        config: load_config(a.config.as_deref())?,
+        poses: a.poses,
+        parameters: a.parameters,
+        out: a.out,
+    };
+    let result = calibrate::calibrate(&opts)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        print!("{}", calibrate::table(&result, &opts.out));
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
@@ -395,6 +452,7 @@ fn main() -> Result<()> {
         Command::Experiment { which } => experiment(which),
         Command::Serve(a) => runtime()?.block_on(serve(a)),
         Command::Emulate(a) => runtime()?.block_on(emulate(a)),
+        Command::Calibrate(a) => calibrate_cmd(a),
     }
 }
 
