@@ -138,6 +138,24 @@ enum ExperimentCmd {
     /// The headline move under lost beams, an outlier, a stuck encoder and
     /// lost frames (el_lqr and flat, or --controller).
     Faults(RunArgs),
+    /// A model off its plant calibrated, on every robot (or --config's):
+    /// the errors left, the fast move before, after and on the true model.
+    Calibration(CalibrationArgs),
+}
+
+/// `experiment calibration`.
+#[derive(Debug, Args)]
+struct CalibrationArgs {
+    /// The one robot to run (TOML; its `[plant]`, if any, is its truth);
+    /// absent: the built-in robot, heavy, long rod and short rod.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Rest poses of each calibration (6 to 100).
+    #[arg(long, value_name = "N", default_value_t = POSES_DEFAULT)]
+    poses: usize,
 }
 
 /// `cabletwin calibrate`.
@@ -391,6 +409,17 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
         C::Throughput(r) => (Experiment::Throughput, r),
         C::Preview(r) => (Experiment::Preview, r),
         C::Faults(r) => (Experiment::Faults, r),
+        C::Calibration(c) => (
+            Experiment::Calibration(c.poses),
+            RunArgs {
+                output: OutputArgs {
+                    config: c.config,
+                    json: c.json,
+                    out: None,
+                },
+                controller: None,
+            },
+        ),
         C::Compare(c) => (
             Experiment::Compare(c.scenario),
             RunArgs {
@@ -400,12 +429,19 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
         ),
     };
     let config = load_config(run.output.config.as_deref())?;
+    let config_name = run.output.config.as_deref().map(|p| {
+        p.file_stem()
+            .unwrap_or(p.as_os_str())
+            .to_string_lossy()
+            .into_owned()
+    });
     let report = experiments::run(
         which,
         &ExperimentOptions {
             config,
             controller: run.controller,
             out: run.output.out,
+            config_name,
         },
     )?;
     if run.output.json {

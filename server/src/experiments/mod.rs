@@ -17,7 +17,9 @@
 //! | `throughput` | closed-loop ticks per second on one thread |
 //! | `faults` | the headline move under lost beams, an outlier, a stuck encoder, lost frames |
 //! | `preview` | the preview of a move beside the run that follows, per controller |
+//! | `calibration` | a model off its plant calibrated on every robot: the errors left, the `fast` move before, after and on the true model |
 
+pub mod calibration;
 mod faults;
 mod plots;
 mod preview;
@@ -56,6 +58,8 @@ pub enum Experiment {
     Preview,
     /// The headline move under each fault.
     Faults,
+    /// A calibration on every robot and model error, with this many poses.
+    Calibration(usize),
 }
 
 impl Experiment {
@@ -70,6 +74,7 @@ impl Experiment {
             Self::Throughput => "throughput",
             Self::Preview => "preview",
             Self::Faults => "faults",
+            Self::Calibration(_) => "calibration",
         }
     }
 }
@@ -95,6 +100,10 @@ pub struct ExperimentOptions {
     pub controller: Option<ControllerKind>,
     /// Where plots and recordings go (`--out`).
     pub out: Option<PathBuf>,
+    /// The robot's name where it came from `--config` (the file's stem);
+    /// `None`: the built-in robot. `calibration` runs this robot only
+    /// where it is given, every robot otherwise.
+    pub config_name: Option<String>,
 }
 
 /// What an experiment produced.
@@ -180,6 +189,9 @@ pub fn run(
         Experiment::Throughput => throughput(&cfg),
         Experiment::Preview => preview::preview(&cfg, &chosen(opts, preview::CONTROLLERS)),
         Experiment::Faults => faults::faults(&cfg, &chosen(opts, faults::CONTROLLERS)),
+        Experiment::Calibration(poses) => {
+            calibration::calibration(&cfg, opts.config_name.as_deref(), poses)
+        }
     }
 }
 

@@ -1,0 +1,614 @@
+//! `cabletwin experiment calibration`: how well a calibration finds a cell
+//! that differs from its drawing, and what that is worth to a move
+//! (docs/calibration.md).
+//!
+//! For each robot (the built-in one and those of `configs/heavy.toml`,
+//! `long-rod.toml`, `short-rod.toml`; with `--config` that one only) and
+//! each [`Case`], the simulated plant keeps the robot's values and the
+//! model is moved off them (the encoders' zeros excepted: those are the
+//! cell's, see [`Case::CableZero`]); the model is calibrated against the
+//! plant in simulated time (core's `calibration::run::calibrate`, every
+//! parameter), and the `fast` move is run as a goal of the server (core's
+//! `scenario::run_move_goal`, the default settle tolerances) three times:
+//! on the mis-specified model, on the calibrated one, on the true one. The
+//! runs are independent and spread over the cores.
+
+use std::time::Instant;
+
+use cabletwin_core::calibration::{
+    run::calibrate, CalibrationResult, Groups, Param, Request, POSES_MAX, POSES_MIN,
+};
+use cabletwin_core::config::{Config, PlantTable};
+use cabletwin_core::control::Controller;
+use cabletwin_core::planning::settle::Settle;
+use cabletwin_core::scenario::{run_move_goal, GoalMove, MoveScenario};
+use rayon::prelude::*;
+use serde_json::{json, Value};
+
+use super::{bad, failed, progress, ExperimentError, ExperimentReport};
+
+/// Pulleys and encoder zeros are to be found within this, m.
+pub const TARGET_LENGTH_M: f64 = 1e-4;
+/// The stretch target of the pulleys and zeros, m.
+pub const STRETCH_LENGTH_M: f64 = 20e-6;
+/// The rod is to be found within this, m.
+pub const TARGET_L_M: f64 = 3e-4;
+/// The masses within this fraction of their value.
+pub const TARGET_MASS_REL: f64 = 0.05;
+/// 16 poses are to take at most this long, simulated s.
+pub const TARGET_DURATION_S: f64 = 120.0;
+/// The fast move on the calibrated model within this factor of the true
+/// model's, on tracking error, residual swing and settling time.
+pub const TARGET_FAST_RATIO: f64 = 1.2;
+
+/// The encoders' zero errors of [`Case::CableZero`], m.
+pub const CABLE_ZERO_M: [f64; 3] = [4e-3, -2e-3, 3e-3];
+
+/// The seed of the pulleys' signs.
+pub const PULLEY_SEED: u32 = 1;
+
+/// The robots of the experiment without `--config`, by name.
+pub fn robots() -> Vec<(String, Config)> {
+    let shipped = [
+        ("heavy", include_str!("../../../configs/heavy.toml")),
+        ("long rod", include_str!("../../../configs/long-rod.toml")),
+        ("short rod", include_str!("../../../configs/short-rod.toml")),
+    ];
+    let mut v = vec![("built-in".to_string(), Config::default())];
+    for (name, toml) in shipped {
+        let cfg = Config::from_toml_str(toml).expect("the shipped configs load");
+        v.push((name.to_string(), cfg));
+    }
+    v
+}
+
+/// How the model differs from the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Case {
+    /// Every pulley coordinate of the model off by ±3 mm (seeded signs).
+    Pulleys3mm,
+    /// The same by ±10 mm.
+    Pulleys10mm,
+    /// The plant's encoders read +4, −2, +3 mm long (`cable_offsets` of the
+    /// plant; the model keeps the robot's zeros, 0): a zero is the cell's,
+    /// what its reading counts beyond `|X_D,i − r1|`, and a model that has
+    /// not been calibrated does not know it.
+    CableZero,
+    /// The model's rod 2 % long.
+    Rod,
+    /// The model's `m1` 15 % heavy, `m2` 15 % light.
+    Masses,
+    /// All of them at once, the pulleys by ±3 mm.
+    All,
+}
+
+impl Case {
+    /// Every case, in the table's order.
+    pub const ALL: [Case; 6] = [
+        Case::Pulleys3mm,
+        Case::Pulleys10mm,
+        Case::CableZero,
+        Case::Rod,
+        Case::Masses,
+        Case::All,
+    ];
+
+    /// Its name in the table and the JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Case::Pulleys3mm => "pulleys_3mm",
+            Case::Pulleys10mm => "pulleys_10mm",
+            Case::CableZero => "cable_zero",
+            Case::Rod => "rod",
+            Case::Masses => "masses",
+            Case::All => "all",
+        }
+    }
+
+    /// The config of the case on `robot`: its true values (`robot.plant()`)
+    /// pinned in `[plant]`, the model moved.
+    pub fn config(self, robot: &Config) -> Config {
+        let truth = robot.plant();
+        let mut c = truth.clone();
+        let mut plant = PlantTable {
+            pulleys: Some(truth.pulleys),
+            l: Some(truth.l),
+            m1: Some(truth.m1),
+            m2: Some(truth.m2),
+            cable_offsets: Some(truth.cable_offsets),
+        };
+        let pulleys = |mm: f64| {
+            let mut p = truth.pulleys;
+            for (i, q) in p.iter_mut().enumerate() {
+                for (k, x) in q.iter_mut().enumerate() {
+                    let bit = (PULLEY_SEED.wrapping_mul(2_654_435_761) >> (i * 3 + k)) & 1;
+                    *x += if bit == 0 { mm * 1e-3 } else { -mm * 1e-3 };
+                }
+            }
+            p
+        };
+        let zero = |o: [f64; 3]| [0, 1, 2].map(|i| o[i] + CABLE_ZERO_M[i]);
+        match self {
+            Case::Pulleys3mm => c.pulleys = pulleys(3.0),
+            Case::Pulleys10mm => c.pulleys = pulleys(10.0),
+            Case::CableZero => plant.cable_offsets = Some(zero(truth.cable_offsets)),
+            Case::Rod => c.l = 1.02 * truth.l,
+            Case::Masses => (c.m1, c.m2) = (1.15 * truth.m1, 0.85 * truth.m2),
+            Case::All => {
+                c.pulleys = pulleys(3.0);
+                plant.cable_offsets = Some(zero(truth.cable_offsets));
+                c.l = 1.02 * truth.l;
+                (c.m1, c.m2) = (1.15 * truth.m1, 0.85 * truth.m2);
+            }
+        }
+        c.plant = Some(plant);
+        c
+    }
+}
+
+/// One robot and case, run.
+struct Row {
+    robot: String,
+    case: Case,
+    poses: usize,
+    cfg: Config,
+    result: Result<CalibrationResult, String>,
+    before: Result<GoalMove, String>,
+    after: Option<Result<GoalMove, String>>,
+    truth: Result<GoalMove, String>,
+}
+
+/// The errors of a result against the plant's truth.
+#[derive(Debug, Clone, Copy, Default)]
+struct Errors {
+    pulley: f64,
+    offset: f64,
+    l: f64,
+    mass_rel: f64,
+    /// The largest |error| / sigma, and of which parameter.
+    sigmas: f64,
+    sigmas_of: Option<Param>,
+}
+
+fn errors(cfg: &Config, r: &CalibrationResult) -> Errors {
+    let truth = cfg.plant();
+    let mut e = Errors::default();
+    for p in Param::ALL {
+        let Some(q) = r.parameters.iter().find(|q| q.name == p.name()) else {
+            continue;
+        };
+        let err = q.identified - p.get(&truth);
+        match p {
+            Param::Pulley(..) => e.pulley = e.pulley.max(err.abs()),
+            Param::Offset(_) => e.offset = e.offset.max(err.abs()),
+            Param::L => e.l = err,
+            Param::M1 | Param::M2 => e.mass_rel = e.mass_rel.max((err / p.get(&truth)).abs()),
+        }
+        let z = err.abs() / q.sigma;
+        if z > e.sigmas || e.sigmas_of.is_none() {
+            (e.sigmas, e.sigmas_of) = (z, Some(p));
+        }
+    }
+    e
+}
+
+fn fast(cfg: &Config) -> Result<GoalMove, String> {
+    let c = Controller::new(cfg).map_err(|e| e.to_string())?;
+    run_move_goal(cfg, c, &MoveScenario::fast(), Settle::default()).map_err(|e| e.to_string())
+}
+
+fn run_row(robot: &str, case: Case, base: &Config, poses: usize) -> Row {
+    let cfg = case.config(base);
+    let req = Request {
+        poses,
+        groups: Groups::ALL,
+        region: None,
+    };
+    let result = cfg
+        .validate()
+        .map_err(|e| e.to_string())
+        .and_then(|()| calibrate(&cfg, &req).map_err(|e| e.to_string()));
+    let after = result.as_ref().ok().map(|r| fast(&r.applied_to(&cfg)));
+    Row {
+        robot: robot.to_string(),
+        case,
+        poses,
+        before: fast(&cfg),
+        truth: fast(&cfg.plant()),
+        after,
+        result,
+        cfg,
+    }
+}
+
+fn fast_json(r: &Result<GoalMove, String>) -> Value {
+    match r {
+        Ok(g) => json!({
+            "outcome": g.outcome,
+            "max_tracking_error_m": g.metrics.max_tracking_error_m,
+            "residual_swing_rad": g.metrics.residual_swing_rad,
+            "settling_time_s": g.metrics.settling_time_s,
+            "reason": g.reason,
+        }),
+        Err(e) => json!({ "outcome": "not_run", "reason": e }),
+    }
+}
+
+/// Whether the fast move on the calibrated model is within
+/// [`TARGET_FAST_RATIO`] of the true model's (the same outcome; a
+/// settling time the truth has, the calibrated model must have too).
+fn fast_within(after: &GoalMove, truth: &GoalMove) -> bool {
+    let (a, t) = (&after.metrics, &truth.metrics);
+    let k = TARGET_FAST_RATIO;
+    let settling = match (a.settling_time_s, t.settling_time_s) {
+        (Some(a), Some(t)) => a <= k * t,
+        (None, Some(_)) => false,
+        (_, None) => true,
+    };
+    after.outcome == truth.outcome
+        && a.max_tracking_error_m <= k * t.max_tracking_error_m
+        && a.residual_swing_rad <= k * t.residual_swing_rad
+        && settling
+}
+
+/// Which targets a row meets (`None`: not judged).
+#[derive(Debug, Clone, Copy, Default)]
+struct Met {
+    lengths: bool,
+    stretch: bool,
+    l: bool,
+    masses: bool,
+    duration: Option<bool>,
+    fast: Option<bool>,
+}
+
+fn met(row: &Row, r: &CalibrationResult, e: &Errors) -> Met {
+    let lengths = e.pulley.max(e.offset);
+    let fast = match (&row.after, &row.truth) {
+        (Some(Ok(a)), Ok(t)) => Some(fast_within(a, t)),
+        _ => None,
+    };
+    Met {
+        lengths: lengths <= TARGET_LENGTH_M,
+        stretch: lengths <= STRETCH_LENGTH_M,
+        l: e.l.abs() <= TARGET_L_M,
+        masses: e.mass_rel <= TARGET_MASS_REL,
+        duration: (row.poses == 16).then_some(r.duration_s <= TARGET_DURATION_S),
+        fast,
+    }
+}
+
+fn row_json(row: &Row) -> Value {
+    let mut v = json!({
+        "robot": row.robot,
+        "case": row.case.name(),
+        "poses": row.poses,
+        "controller": row.cfg.controller,
+        "disturbance": row.cfg.disturbance.name(),
+        "fast_before": fast_json(&row.before),
+        "fast_after": row.after.as_ref().map_or(Value::Null, fast_json),
+        "fast_truth": fast_json(&row.truth),
+    });
+    match &row.result {
+        Ok(r) => {
+            let e = errors(&row.cfg, r);
+            let m = met(row, r, &e);
+            v["duration_s"] = json!(r.duration_s);
+            v["max_pulley_error_m"] = json!(e.pulley);
+            v["max_cable_offset_error_m"] = json!(e.offset);
+            v["l_error_m"] = json!(e.l);
+            v["mass_error_rel"] = json!(e.mass_rel);
+            v["residual_rms_before"] = json!(r.residual_rms_before);
+            v["residual_rms_after"] = json!(r.residual_rms_after);
+            v["condition_number"] = json!(r.condition_number);
+            v["unidentifiable"] = json!(r.unidentifiable);
+            v["max_error_sigmas"] = json!(e.sigmas);
+            v["max_error_sigmas_parameter"] = json!(e.sigmas_of.map(Param::name));
+            v["targets"] = json!({
+                "pulleys_cable_offsets": m.lengths,
+                "stretch_20um": m.stretch,
+                "l": m.l,
+                "masses": m.masses,
+                "duration": m.duration,
+                "fast_after": m.fast,
+            });
+            v["error"] = Value::Null;
+        }
+        Err(why) => v["error"] = json!(why),
+    }
+    v
+}
+
+fn abbrev(r: &Result<GoalMove, String>) -> &'static str {
+    match r {
+        Ok(g) if g.outcome == "succeeded" => "ok",
+        Ok(g) if g.outcome == "aborted" => "abort",
+        Ok(_) => "fault",
+        Err(_) => "-",
+    }
+}
+
+/// Three figures of the fast runs, before / after / truth.
+fn three(row: &Row, f: impl Fn(&GoalMove) -> String) -> String {
+    let one = |r: Option<&Result<GoalMove, String>>| match r {
+        Some(Ok(g)) => f(g),
+        _ => "-".to_string(),
+    };
+    format!(
+        "{}/{}/{}",
+        one(Some(&row.before)),
+        one(row.after.as_ref()),
+        one(Some(&row.truth))
+    )
+}
+
+fn tables(rows: &[Row], poses: usize) -> String {
+    let mut t = format!(
+        "\nidentified − plant truth ({poses} poses, every parameter; cables and trackers: the rest poses' residual RMS before → after)\n"
+    );
+    t += &format!(
+        "  {:<10} {:<13} {:>6} {:>9} {:>9} {:>8} {:>6} {:>17} {:>15} {:>14}  {}\n",
+        "robot",
+        "case",
+        "sim s",
+        "pulley µm",
+        "offset µm",
+        "l µm",
+        "mass %",
+        "cables µm",
+        "trackers µm",
+        "max |err|/σ",
+        "misses"
+    );
+    for row in rows {
+        let r = match &row.result {
+            Ok(r) => r,
+            Err(why) => {
+                t += &format!(
+                    "  {:<10} {:<13} failed: {why}\n",
+                    row.robot,
+                    row.case.name()
+                );
+                continue;
+            }
+        };
+        let e = errors(&row.cfg, r);
+        let m = met(row, r, &e);
+        let mut misses = Vec::new();
+        for (ok, what) in [
+            (m.lengths, "lengths"),
+            (m.l, "l"),
+            (m.masses, "masses"),
+            (m.duration.unwrap_or(true), "duration"),
+            (m.fast.unwrap_or(true), "fast"),
+        ] {
+            if !ok {
+                misses.push(what);
+            }
+        }
+        let (b, a) = (r.residual_rms_before, r.residual_rms_after);
+        t += &format!(
+            "  {:<10} {:<13} {:>6.1} {:>9.1} {:>9.1} {:>8.1} {:>6.2} {:>17} {:>15} {:>14}  {}\n",
+            row.robot,
+            row.case.name(),
+            r.duration_s,
+            e.pulley * 1e6,
+            e.offset * 1e6,
+            e.l * 1e6,
+            e.mass_rel * 100.0,
+            format!("{:.0} → {:.1}", b.cables_m * 1e6, a.cables_m * 1e6),
+            format!("{:.0} → {:.1}", b.trackers_m * 1e6, a.trackers_m * 1e6),
+            format!(
+                "{:.1} {}",
+                e.sigmas,
+                e.sigmas_of.map(Param::name).unwrap_or_default()
+            ),
+            if misses.is_empty() {
+                "-".to_string()
+            } else {
+                misses.join(", ")
+            }
+        );
+    }
+    t += "\nthe fast move as a goal (0.4 m along +x in 2 s, default settle tolerances): before / after / truth\n";
+    t += &format!(
+        "  {:<10} {:<13} {:<17} {:>20} {:>20} {:>20}\n",
+        "robot", "case", "outcome", "tracking mm", "swing mrad", "settling s"
+    );
+    for row in rows {
+        let outcome = format!(
+            "{}/{}/{}",
+            abbrev(&row.before),
+            row.after.as_ref().map_or("-", abbrev),
+            abbrev(&row.truth)
+        );
+        t += &format!(
+            "  {:<10} {:<13} {:<17} {:>20} {:>20} {:>20}\n",
+            row.robot,
+            row.case.name(),
+            outcome,
+            three(row, |g| format!(
+                "{:.2}",
+                g.metrics.max_tracking_error_m * 1e3
+            )),
+            three(row, |g| format!(
+                "{:.3}",
+                g.metrics.residual_swing_rad * 1e3
+            )),
+            three(row, |g| g
+                .metrics
+                .settling_time_s
+                .map_or("never".into(), |s| format!("{s:.2}"))),
+        );
+        for (what, r) in [
+            ("before", Some(&row.before)),
+            ("after", row.after.as_ref()),
+            ("truth", Some(&row.truth)),
+        ] {
+            let why = match r {
+                Some(Ok(g)) => g.reason.clone(),
+                Some(Err(e)) => Some(e.clone()),
+                None => None,
+            };
+            if let Some(why) = why {
+                t += &format!("      {what}: {why}\n");
+            }
+        }
+    }
+    t
+}
+
+/// How many rows meet each target, as the summary line and the JSON say.
+fn summary(rows: &[Row]) -> (String, Value) {
+    let ok: Vec<(Met, &Row)> = rows
+        .iter()
+        .filter_map(|row| {
+            let r = row.result.as_ref().ok()?;
+            Some((met(row, r, &errors(&row.cfg, r)), row))
+        })
+        .collect();
+    let count = |f: &dyn Fn(&Met) -> Option<bool>| {
+        let judged: Vec<bool> = ok.iter().filter_map(|(m, _)| f(m)).collect();
+        (judged.iter().filter(|b| **b).count(), judged.len())
+    };
+    let items = [
+        ("pulleys_cable_offsets", count(&|m| Some(m.lengths))),
+        ("stretch_20um", count(&|m| Some(m.stretch))),
+        ("l", count(&|m| Some(m.l))),
+        ("masses", count(&|m| Some(m.masses))),
+        ("duration", count(&|m| m.duration)),
+        ("fast_after", count(&|m| m.fast)),
+    ];
+    let mut line = format!(
+        "\nrows meeting each target ({} of {} calibrated):",
+        ok.len(),
+        rows.len()
+    );
+    let mut v = serde_json::Map::new();
+    for (name, (n, of)) in items {
+        line += &format!(" {name} {n}/{of},");
+        v.insert(name.to_string(), json!({ "met": n, "judged": of }));
+    }
+    line.pop();
+    line.push('\n');
+    (line, Value::Object(v))
+}
+
+/// Runs the experiment with `poses` poses: on the robot of `cfg` alone
+/// where it came from `--config` (`name`), on every robot of [`robots`]
+/// otherwise.
+pub fn calibration(
+    cfg: &Config,
+    name: Option<&str>,
+    poses: usize,
+) -> Result<ExperimentReport, ExperimentError> {
+    let exp = "calibration";
+    if !(POSES_MIN..=POSES_MAX).contains(&poses) {
+        return Err(bad(
+            exp,
+            format!("--poses {poses}: `poses` must be {POSES_MIN} to {POSES_MAX}"),
+        ));
+    }
+    let robots = match name {
+        Some(n) => vec![(n.to_string(), cfg.clone())],
+        None => robots(),
+    };
+    let jobs: Vec<(&str, Case, &Config)> = robots
+        .iter()
+        .flat_map(|(n, c)| Case::ALL.map(|case| (n.as_str(), case, c)))
+        .collect();
+    let began = Instant::now();
+    let pb = progress(jobs.len(), exp);
+    let rows: Vec<Row> = jobs
+        .par_iter()
+        .map(|(n, case, c)| {
+            let r = run_row(n, *case, c, poses);
+            pb.inc(1);
+            r
+        })
+        .collect();
+    pb.finish_and_clear();
+    let wall = began.elapsed().as_secs_f64();
+    if rows.iter().all(|r| r.result.is_err()) {
+        if let Some(Err(why)) = rows.first().map(|r| &r.result) {
+            return Err(failed(exp, format!("no calibration succeeded: {why}")));
+        }
+    }
+    let mut table = format!(
+        "experiment calibration: {} robot(s) x {} cases, {poses} poses; the plant keeps each robot's values, the model is moved\n",
+        robots.len(),
+        Case::ALL.len()
+    );
+    table += &format!(
+        "targets: pulleys and offsets within {:.0} µm (stretch {:.0} µm), l within {:.0} µm, masses within {:.0} %, 16 poses within {TARGET_DURATION_S:.0} s simulated, fast_after within {TARGET_FAST_RATIO}x of fast_truth (tracking, residual swing, settling; the same outcome)\n",
+        TARGET_LENGTH_M * 1e6,
+        STRETCH_LENGTH_M * 1e6,
+        TARGET_L_M * 1e6,
+        TARGET_MASS_REL * 100.0
+    );
+    table += &tables(&rows, poses);
+    let (line, met) = summary(&rows);
+    table += &line;
+    table += &format!(
+        "ran {} rows in {wall:.1} s wall on {} threads\n",
+        rows.len(),
+        rayon::current_num_threads()
+    );
+    let json = json!({
+        "poses": poses,
+        "targets": {
+            "length_m": TARGET_LENGTH_M,
+            "stretch_length_m": STRETCH_LENGTH_M,
+            "l_m": TARGET_L_M,
+            "mass_rel": TARGET_MASS_REL,
+            "duration_s": TARGET_DURATION_S,
+            "fast_ratio": TARGET_FAST_RATIO,
+        },
+        "met": met,
+        "rows": rows.iter().map(row_json).collect::<Vec<_>>(),
+    });
+    Ok(ExperimentReport { table, json })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each case moves the model the way its name says and keeps the
+    /// plant the robot's; every case is a valid config on every robot.
+    #[test]
+    fn each_case_moves_the_model_off_the_robots_plant() {
+        for (name, robot) in robots() {
+            for case in Case::ALL {
+                let c = case.config(&robot);
+                c.validate()
+                    .unwrap_or_else(|e| panic!("{name} {}: {e}", case.name()));
+                let p = c.plant();
+                let pinned = |a: &Config| (a.pulleys, a.l, a.m1, a.m2);
+                assert_eq!(pinned(&p), pinned(&robot), "{name} {}", case.name());
+                let dp = c
+                    .pulleys
+                    .iter()
+                    .flatten()
+                    .zip(robot.pulleys.iter().flatten())
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                let want = match case {
+                    Case::Pulleys10mm => 10e-3,
+                    Case::Pulleys3mm | Case::All => 3e-3,
+                    _ => 0.0,
+                };
+                assert!((dp - want).abs() < 1e-12, "{name} {}: {dp}", case.name());
+                let zeros = matches!(case, Case::CableZero | Case::All);
+                assert_eq!(p.cable_offsets, if zeros { CABLE_ZERO_M } else { [0.0; 3] });
+                assert_eq!(c.cable_offsets, [0.0; 3], "the model's zeros");
+            }
+        }
+    }
+
+    #[test]
+    fn too_few_poses_are_refused_naming_poses() {
+        let e = calibration(&Config::default(), Some("x"), 5).unwrap_err();
+        assert!(e.to_string().contains("`poses`"), "{e}");
+    }
+}
