@@ -165,9 +165,9 @@ struct Errors {
     offset: f64,
     l: f64,
     mass_rel: f64,
-    /// The largest |error| / sigma, and of which parameter.
-    sigmas: f64,
-    sigmas_of: Option<Param>,
+    /// The largest |error| / sigma of each group: pulleys, zeros, rod,
+    /// masses.
+    sigmas: [f64; 4],
 }
 
 fn errors(cfg: &Config, r: &CalibrationResult) -> Errors {
@@ -178,16 +178,25 @@ fn errors(cfg: &Config, r: &CalibrationResult) -> Errors {
             continue;
         };
         let err = q.identified - p.get(&truth);
-        match p {
-            Param::Pulley(..) => e.pulley = e.pulley.max(err.abs()),
-            Param::Offset(_) => e.offset = e.offset.max(err.abs()),
-            Param::L => e.l = err,
-            Param::M1 | Param::M2 => e.mass_rel = e.mass_rel.max((err / p.get(&truth)).abs()),
-        }
-        let z = err.abs() / q.sigma;
-        if z > e.sigmas || e.sigmas_of.is_none() {
-            (e.sigmas, e.sigmas_of) = (z, Some(p));
-        }
+        let group = match p {
+            Param::Pulley(..) => {
+                e.pulley = e.pulley.max(err.abs());
+                0
+            }
+            Param::Offset(_) => {
+                e.offset = e.offset.max(err.abs());
+                1
+            }
+            Param::L => {
+                e.l = err;
+                2
+            }
+            Param::M1 | Param::M2 => {
+                e.mass_rel = e.mass_rel.max((err / p.get(&truth)).abs());
+                3
+            }
+        };
+        e.sigmas[group] = e.sigmas[group].max(err.abs() / q.sigma);
     }
     e
 }
@@ -302,8 +311,12 @@ fn row_json(row: &Row) -> Value {
             v["residual_rms_after"] = json!(r.residual_rms_after);
             v["condition_number"] = json!(r.condition_number);
             v["unidentifiable"] = json!(r.unidentifiable);
-            v["max_error_sigmas"] = json!(e.sigmas);
-            v["max_error_sigmas_parameter"] = json!(e.sigmas_of.map(Param::name));
+            v["error_sigmas"] = json!({
+                "pulleys": e.sigmas[0],
+                "cable_offsets": e.sigmas[1],
+                "l": e.sigmas[2],
+                "masses": e.sigmas[3],
+            });
             v["targets"] = json!({
                 "pulleys_cable_offsets": m.lengths,
                 "stretch_20um": m.stretch,
@@ -347,7 +360,7 @@ fn tables(rows: &[Row], poses: usize) -> String {
         "\nidentified − plant truth ({poses} poses, every parameter; cables and trackers: the rest poses' residual RMS before → after)\n"
     );
     t += &format!(
-        "  {:<10} {:<13} {:>6} {:>9} {:>9} {:>8} {:>6} {:>17} {:>15} {:>14}  {}\n",
+        "  {:<10} {:<13} {:>6} {:>9} {:>9} {:>8} {:>6} {:>17} {:>15} {:>20}  {}\n",
         "robot",
         "case",
         "sim s",
@@ -357,7 +370,7 @@ fn tables(rows: &[Row], poses: usize) -> String {
         "mass %",
         "cables µm",
         "trackers µm",
-        "max |err|/σ",
+        "|err|/σ p/o/l/m",
         "misses"
     );
     for row in rows {
@@ -388,7 +401,7 @@ fn tables(rows: &[Row], poses: usize) -> String {
         }
         let (b, a) = (r.residual_rms_before, r.residual_rms_after);
         t += &format!(
-            "  {:<10} {:<13} {:>6.1} {:>9.1} {:>9.1} {:>8.1} {:>6.2} {:>17} {:>15} {:>14}  {}\n",
+            "  {:<10} {:<13} {:>6.1} {:>9.1} {:>9.1} {:>8.1} {:>6.2} {:>17} {:>15} {:>20}  {}\n",
             row.robot,
             row.case.name(),
             r.duration_s,
@@ -398,11 +411,7 @@ fn tables(rows: &[Row], poses: usize) -> String {
             e.mass_rel * 100.0,
             format!("{:.0} → {:.1}", b.cables_m * 1e6, a.cables_m * 1e6),
             format!("{:.0} → {:.1}", b.trackers_m * 1e6, a.trackers_m * 1e6),
-            format!(
-                "{:.1} {}",
-                e.sigmas,
-                e.sigmas_of.map(Param::name).unwrap_or_default()
-            ),
+            e.sigmas.map(|z| format!("{z:.0}")).join("/"),
             if misses.is_empty() {
                 "-".to_string()
             } else {
