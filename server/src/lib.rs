@@ -22,6 +22,7 @@
 //! | [`api`] | the HTTP/WebSocket API on the async workers, one file per resource, errors, auth, OpenAPI |
 //! | `opcua` | the OPC UA server beside the API (`serve --opcua ADDR`, feature `opcua`, on by default): the `Cell` object, its variables from the snapshot, its methods through the API's functions |
 //! | [`experiments`] | `cabletwin experiment NAME`: the experiments of docs/experiments.md |
+//! | [`calibration`] | calibrations on the server (the request, the view, the book the goals thread writes) and `cabletwin calibrate` ([`calibration::cli`]: the config's model calibrated, the calibrated config written; docs/calibration.md) |
 //!
 //! [`run`] serves an [`AppState`] on a listener until a shutdown future
 //! resolves; `main` and the end-to-end tests share it.

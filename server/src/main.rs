@@ -1,5 +1,6 @@
-//! `cabletwin`: serve the digital twin, run an experiment, or emulate the
-//! hardware (see `docs/api.md`, "Binary and command line").
+//! `cabletwin`: serve the digital twin, run an experiment, emulate the
+//! hardware, or calibrate a model (see `docs/api.md`, "Binary and command
+//! line", and `docs/calibration.md`).
 
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::{Path, PathBuf};
@@ -11,11 +12,13 @@ use anyhow::{bail, Context, Result};
 use cabletwin::api::auth::Token;
 use cabletwin::api::guard::Guard;
 use cabletwin::api::Access;
+use cabletwin::calibration::cli::{self as calibrate, CalibrateOptions};
 use cabletwin::experiments::{self, CompareScenario, Experiment, ExperimentOptions};
 use cabletwin::pilot::Config;
 use cabletwin::plant::emulate::{EmulateOptions, Emulator, LinkFaults};
 use cabletwin::runtime::rerun_log::{self, RerunSinks, ServePorts};
 use cabletwin::twin::{JournalAt, PlantChoice, Twin, TwinOptions};
+use cabletwin_core::calibration::{Group, POSES_DEFAULT};
 use cabletwin_core::ControllerKind;
 use clap::{Args, Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
@@ -47,6 +50,10 @@ enum Command {
     },
     /// Serve the simulated plant over the hardware UDP protocol.
     Emulate(EmulateArgs),
+    /// Calibrate the config's model against its simulated plant (in
+    /// simulated time) or the plant behind `--plant udp://` (in real time)
+    /// and write the calibrated config.
+    Calibrate(CalibrateArgs),
 }
 
 #[derive(Debug, Args)]
@@ -158,6 +165,53 @@ enum ExperimentCmd {
     /// The headline move under lost beams, an outlier, a stuck encoder and
     /// lost frames (el_lqr and flat, or --controller).
     Faults(RunArgs),
+    /// A model off its plant calibrated, on every robot (or --config's):
+    /// the errors left, the fast move before, after and on the true model.
+    Calibration(CalibrationArgs),
+}
+
+/// `experiment calibration`.
+#[derive(Debug, Args)]
+struct CalibrationArgs {
+    /// The one robot to run (TOML; its `[plant]`, if any, is its truth);
+    /// absent: the built-in robot, heavy, long rod and short rod.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Rest poses of each calibration (6 to 100).
+    #[arg(long, value_name = "N", default_value_t = POSES_DEFAULT)]
+    poses: usize,
+}
+
+/// `cabletwin calibrate`.
+#[derive(Debug, Args)]
+struct CalibrateArgs {
+    /// The model to calibrate and its simulated plant (`[plant]`: the true
+    /// values where they differ from the model), TOML; absent: the
+    /// built-in robot.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Rest poses (6 to 100).
+    #[arg(long, value_name = "N", default_value_t = POSES_DEFAULT)]
+    poses: usize,
+    /// What to identify, comma-separated: pulleys, cable_offsets, l,
+    /// masses (default: all of them).
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = calibrate::parse_parameter)]
+    parameters: Vec<Group>,
+    /// Print the result as one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Where the calibrated config goes (TOML; written only when the
+    /// calibration succeeded).
+    #[arg(long, value_name = "G.toml")]
+    out: PathBuf,
+    /// `sim`: the config's simulated plant in simulated time;
+    /// `udp://HOST:PORT`: hardware or `cabletwin emulate`, in real time
+    /// (the server's control loop, without HTTP).
+    #[arg(long, value_name = "PLANT", default_value = "sim")]
+    plant: String,
 }
 
 /// What every experiment takes.
@@ -478,6 +532,17 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
         C::Throughput(r) => (Experiment::Throughput, r),
         C::Preview(r) => (Experiment::Preview, r),
         C::Faults(r) => (Experiment::Faults, r),
+        C::Calibration(c) => (
+            Experiment::Calibration(c.poses),
+            RunArgs {
+                output: OutputArgs {
+                    config: c.config,
+                    json: c.json,
+                    out: None,
+                },
+                controller: None,
+            },
+        ),
         C::Compare(c) => (
             Experiment::Compare(c.scenario),
             RunArgs {
@@ -487,18 +552,55 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
         ),
     };
     let config = load_config(run.output.config.as_deref())?;
+    let config_name = run.output.config.as_deref().map(|p| {
+        p.file_stem()
+            .unwrap_or(p.as_os_str())
+            .to_string_lossy()
+            .into_owned()
+    });
     let report = experiments::run(
         which,
         &ExperimentOptions {
             config,
             controller: run.controller,
             out: run.output.out,
+            config_name,
         },
     )?;
     if run.output.json {
         println!("{}", serde_json::to_string_pretty(&report.json)?);
     } else {
         println!("{}", report.table);
+    }
+    Ok(())
+}
+
+fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
+    let udp = match a.plant.as_str() {
+        "sim" => None,
+        p => match p
+            .strip_prefix("udp://")
+            .map(str::parse::<std::net::SocketAddr>)
+        {
+            Some(Ok(addr)) => Some(addr),
+            Some(Err(e)) => bail!("calibrate --plant {p}: not HOST:PORT ({e})"),
+            None => bail!("calibrate --plant {p}: expected `sim` or `udp://HOST:PORT`"),
+        },
+    };
+    let opts = CalibrateOptions {
+        config: load_config(a.config.as_deref())?,
+        poses: a.poses,
+        parameters: a.parameters,
+        out: a.out,
+    };
+    let result = match udp {
+        None => calibrate::calibrate(&opts)?,
+        Some(addr) => calibrate::calibrate_udp(&opts, addr)?,
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        print!("{}", calibrate::table(&result, &opts.out));
     }
     Ok(())
 }
@@ -516,6 +618,7 @@ fn main() -> Result<()> {
         Command::Experiment { which } => experiment(which),
         Command::Serve(a) => runtime()?.block_on(serve(*a)),
         Command::Emulate(a) => runtime()?.block_on(emulate(a)),
+        Command::Calibrate(a) => calibrate_cmd(a),
     }
 }
 

@@ -74,7 +74,9 @@ class Server:
         self.opcua = f"opc.tcp://127.0.0.1:{self.opcua_port}/"
         self.log = tempfile.NamedTemporaryFile(prefix="cabletwin-opcua-", suffix=".log", delete=False)
         args = [binary, "serve", "--listen", f"127.0.0.1:{self.http_port}", "--speed", "5", "--no-spin",
-                "--opcua", f"127.0.0.1:{self.opcua_port}", "--opcua-pki", str(pki), *extra]
+                "--opcua", f"127.0.0.1:{self.opcua_port}", "--opcua-pki", str(pki),
+                # Two servers at once: each its own journal, in memory.
+                "--journal", "none", *extra]
         self.proc = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT)
         # The first start makes the certificate (an RSA key: seconds).
         deadline = time.monotonic() + 120
@@ -258,6 +260,11 @@ async def move_and_subscribe(open_server, _):
     assert mine[0]["status"] == "succeeded"
     assert max(abs(a - b) for a, b in zip(mine[0]["target"], target)) < 1e-12, mine[0]
     assert mine[0]["waypoints"] == [{"target": target, "duration": 4.0}], mine[0]["waypoints"]
+    # The call is in the audit, as a REST request would be.
+    code, audit = open_server.rest("GET", "/api/audit?limit=1000")
+    calls = [a for a in audit if a["method"] == "OPCUA" and a["summary"] == f"goal {goal} queued"]
+    assert code == 200 and len(calls) == 1, audit
+    assert calls[0]["path"] == "opc.tcp Cell.MoveTo" and calls[0]["status"] == 200, calls
 
 
 async def outside_the_workspace(open_server, _):
@@ -366,6 +373,10 @@ async def operator_with_token(_, token_server):
         assert (await wait_goal(cell, ns, goal))[0] == "succeeded"
     code, g = token_server.rest("GET", f"/api/goals/{goal}")
     assert code == 200 and g["status"] == "succeeded", g
+    # The operator's call is in the audit, with the role.
+    code, audit = token_server.rest("GET", "/api/audit?limit=1000")
+    calls = [a for a in audit if a["method"] == "OPCUA" and a["summary"] == f"goal {goal} queued"]
+    assert code == 200 and len(calls) == 1 and calls[0]["role"] == "operator", audit
     wrong = Client(token_server.opcua)
     wrong.set_user("operator")
     wrong.set_password(TOKEN + "x")

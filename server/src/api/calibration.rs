@@ -25,7 +25,7 @@ use super::goals::{WaitQuery, MAX_WAIT_S};
 use super::json::JsonBody;
 use super::AppState;
 use crate::calibration::{CalibrationRequest, CalibrationStatus, CalibrationView};
-use crate::goals::calibrate::{CalibrateError, CalibrationRefusal};
+use crate::goals::calibrate::{Busy, CalibrationRefusal};
 use crate::goals::keeper::GoalCommand;
 use crate::pilot::Pilot;
 use crate::runtime::control_loop::{Command, RemodelError};
@@ -37,11 +37,11 @@ fn unknown(id: &str) -> ApiError {
     )
 }
 
-fn busy(e: &CalibrateError) -> ApiError {
+fn busy(e: &Busy) -> ApiError {
     let code = match e {
-        CalibrateError::InFault => "in_fault",
-        CalibrateError::GoalOpen(_) => "goal_open",
-        CalibrateError::Calibrating(_) => "calibrating",
+        Busy::InFault => "in_fault",
+        Busy::GoalOpen(_) => "goal_open",
+        Busy::Calibrating(_) => "calibrating",
     };
     ApiError::conflict(code, e.to_string())
 }

@@ -27,7 +27,7 @@ pub const TAP_CAPACITY: usize = 1 << 15;
 
 /// Why a calibration was not started.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum CalibrateError {
+pub enum Busy {
     /// In fault.
     #[error("the server is in fault; POST /api/recover first")]
     InFault,
@@ -51,9 +51,9 @@ pub enum CalibrationRefusal {
     /// Apply: it was applied already.
     #[error("calibration was applied already")]
     Applied,
-    /// Apply: the rules of [`CalibrateError`].
+    /// Apply: the rules of [`Busy`].
     #[error("{0}")]
-    Busy(CalibrateError),
+    Busy(Busy),
 }
 
 /// The calibration the goals thread runs.
@@ -104,28 +104,25 @@ impl GoalKeeper {
     }
 
     /// Why nothing else may start now (goals open, fault, a calibration).
-    pub(super) fn busy(&self) -> Option<CalibrateError> {
+    pub(super) fn busy(&self) -> Option<Busy> {
         if self.fault {
-            return Some(CalibrateError::InFault);
+            return Some(Busy::InFault);
         }
         if let Some(a) = &self.calibration {
-            return Some(CalibrateError::Calibrating(a.id));
+            return Some(Busy::Calibrating(a.id));
         }
         let open = self
             .running
             .as_ref()
             .map(|r| r.id)
             .or_else(|| self.queue.front().map(|q| q.id));
-        open.map(CalibrateError::GoalOpen)
+        open.map(Busy::GoalOpen)
     }
 
     /// Starts a calibration of `session` (checked by the handler): its
     /// entry, `running`, or `aborted` at once when its poses cannot be
     /// reached from here.
-    pub(super) fn calibrate(
-        &mut self,
-        session: Box<Session>,
-    ) -> Result<CalibrationView, CalibrateError> {
+    pub(super) fn calibrate(&mut self, session: Box<Session>) -> Result<CalibrationView, Busy> {
         if let Some(e) = self.busy() {
             return Err(e);
         }
@@ -179,7 +176,21 @@ impl GoalKeeper {
             fit: None,
         });
         self.calibration_book(id, |_| {});
+        self.show_poses(id, Vec::new());
         Ok(self.calibration_entry(id).unwrap_or(view))
+    }
+
+    /// The calibration's poses to the Rerun scene: planned, and `measured`.
+    fn show_poses(&self, id: u64, measured: Vec<[f64; 3]>) {
+        let (Some(tx), Some(a)) = (&self.parts.rerun, &self.calibration) else {
+            return;
+        };
+        let planned = a.session.poses().iter().map(|p| (*p).into()).collect();
+        let _ = tx.try_send(crate::runtime::rerun_log::RerunMsg::CalibrationPoses {
+            id,
+            planned,
+            measured,
+        });
     }
 
     fn calibration_entry(&self, id: u64) -> Option<CalibrationView> {
@@ -325,6 +336,9 @@ impl GoalKeeper {
             Err(TryRecvError::Disconnected) => Err(CalibrationError::Fit("the fit failed".into())),
         };
         let id = a.id;
+        if let Ok(result) = &r {
+            self.show_poses(id, result.poses_m.clone());
+        }
         self.calibration = None;
         let now = self.now();
         self.calibration_book(id, |v| match r {

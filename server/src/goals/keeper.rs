@@ -29,7 +29,7 @@ use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use nalgebra::Vector3;
 use tokio::sync::{oneshot, Notify};
 
-use super::calibrate::{Active, CalibrateError, CalibrationRefusal};
+use super::calibrate::{Active, Busy, CalibrationRefusal};
 use super::{GoalBook, GoalStatus, GoalView};
 use crate::calibration::{CalibrationBook, CalibrationView};
 use crate::journal::Journal;
@@ -101,10 +101,7 @@ pub enum GoalCommand {
     /// Cancel every goal and come to rest (and the calibration running).
     Stop(oneshot::Sender<()>),
     /// Start a calibration (the request checked, its session made).
-    Calibrate(
-        Box<Session>,
-        oneshot::Sender<Result<CalibrationView, CalibrateError>>,
-    ),
+    Calibrate(Box<Session>, oneshot::Sender<Result<CalibrationView, Busy>>),
     /// Cancel a calibration.
     CancelCalibration(
         u64,

@@ -81,9 +81,44 @@ pub fn status_of(e: &ApiError) -> StatusCode {
     }
 }
 
+/// Records a call that changes something (or its refusal) in the audit,
+/// as the REST API's audit layer records a request: method `OPCUA`, path
+/// `opc.tcp Cell.<Method>`, the HTTP status the call's status code stands
+/// for (200 Good, 403 BadUserAccessDenied, 409 BadInvalidState, 422
+/// BadInvalidArgument, 400 for the argument count, 500 otherwise).
+pub fn audit(app: &AppState, method: Method, operator: bool, call: &MethodCall, summary: &str) {
+    let status = call.status();
+    let http = if status.is_good() {
+        200
+    } else if status == StatusCode::BadUserAccessDenied {
+        403
+    } else if status == StatusCode::BadInvalidState || status == StatusCode::BadTooManyOperations {
+        409
+    } else if status == StatusCode::BadInvalidArgument {
+        422
+    } else if status == StatusCode::BadNotFound {
+        404
+    } else if status == StatusCode::BadArgumentsMissing || status == StatusCode::BadTooManyArguments
+    {
+        400
+    } else {
+        500
+    };
+    app.inner.journal.audit(crate::journal::AuditRecord {
+        id: 0,
+        time: crate::journal::now_rfc3339(),
+        role: if operator { "operator" } else { "anonymous" }.into(),
+        remote: "opc.tcp session".into(),
+        method: "OPCUA".into(),
+        path: format!("opc.tcp Cell.{}", method.name()),
+        status: http,
+        summary: summary.into(),
+    });
+}
+
 /// Runs `method` with the call's arguments and sets its outputs, or its
-/// status and diagnostic.
-pub async fn run(app: &AppState, method: Method, call: &mut MethodCall) {
+/// status and diagnostic; what it did, for the audit.
+pub async fn run(app: &AppState, method: Method, call: &mut MethodCall) -> String {
     let args = call.arguments().to_vec();
     let outcome = match check_count(method, &args) {
         Err(r) => Err(r),
@@ -91,8 +126,14 @@ pub async fn run(app: &AppState, method: Method, call: &mut MethodCall) {
     };
     match outcome {
         Ok(outputs) => {
+            let summary = match (method, outputs.first()) {
+                (Method::MoveTo, Some(Variant::UInt64(id))) => format!("goal {id} queued"),
+                (Method::Cancel, _) => format!("cancel: {:?}", args.first()),
+                (m, _) => format!("{}: ok", m.name().to_lowercase()),
+            };
             call.set_outputs(outputs);
             call.set_status(StatusCode::Good);
+            summary
         }
         Err(r) => {
             tracing::info!(
@@ -105,10 +146,12 @@ pub async fn run(app: &AppState, method: Method, call: &mut MethodCall) {
                 call.set_argument_error(r.arguments);
             }
             call.set_status(r.status);
+            let summary = r.message.clone();
             call.set_diagnostic_info(DiagnosticInfo {
                 additional_info: Some(r.message.into()),
                 ..Default::default()
             });
+            summary
         }
     }
 }

@@ -350,11 +350,10 @@ impl InMemoryNodeManagerImpl for CellNodes {
             // async-opcua has asked the same before the call reached here
             // (`AuthManager::is_user_executable`); asked again so no path
             // around it can change the robot.
-            if method.changes_something()
-                && !context
-                    .authenticator
-                    .is_user_executable(&context.token, call.method_id())
-            {
+            let operator = context
+                .authenticator
+                .is_user_executable(&context.token, call.method_id());
+            if method.changes_something() && !operator {
                 call.set_status(StatusCode::BadUserAccessDenied);
                 call.set_diagnostic_info(DiagnosticInfo {
                     additional_info: Some(
@@ -362,9 +361,13 @@ impl InMemoryNodeManagerImpl for CellNodes {
                     ),
                     ..Default::default()
                 });
+                super::methods::audit(&self.app, method, operator, call, "forbidden_role");
                 continue;
             }
-            super::methods::run(&self.app, method, call).await;
+            let summary = super::methods::run(&self.app, method, call).await;
+            if method.changes_something() {
+                super::methods::audit(&self.app, method, operator, call, &summary);
+            }
         }
         Ok(())
     }

@@ -26,6 +26,7 @@
 //! | `plots/model/{cables_m,trackers_m}` | Scalars | the model's fidelity: what the encoders and trackers read minus what the model predicts, RMS over the last second, m (while judged) |
 //! | `plots/model/inconsistent` | Scalars | 1 when that is beyond the sensors' noise (calibrate) |
 //! | `world/preview_path` | LineStrips3D | the predicted reflector path of the last preview (a ghost) |
+//! | `world/calibration/{planned,measured}` | Points3D | a calibration's rest poses as planned, and where the fit puts the reflector at each |
 
 use std::path::PathBuf;
 use std::thread::JoinHandle;
@@ -54,6 +55,17 @@ pub enum RerunMsg {
     Preview {
         /// Points of the predicted (true, simulated) reflector path.
         points: Vec<[f64; 3]>,
+    },
+    /// A calibration's rest poses: the planned ones (at its start), and
+    /// where the reflector rested at each (the fit's, once it succeeded).
+    CalibrationPoses {
+        /// Calibration id.
+        id: u64,
+        /// The planned poses.
+        planned: Vec<[f64; 3]>,
+        /// Where it rested at each pose and after each swing (empty until
+        /// the fit).
+        measured: Vec<[f64; 3]>,
     },
     /// The cell's payloads changed (and at start): `(name, position, held)`.
     Payloads(Vec<(String, [f64; 3], bool)>),
@@ -444,6 +456,28 @@ fn logger(rec: RecordingStream, rx: Receiver<RerunMsg>, cfg: &Config) {
                     .with_labels(["preview"])
                     .with_colors([Color::from_unmultiplied_rgba(170, 120, 255, 140)]),
             ),
+            RerunMsg::CalibrationPoses {
+                id,
+                planned,
+                measured,
+            } => rec
+                .log(
+                    "world/calibration/planned",
+                    &Points3D::new(planned.iter().map(|p| v(*p)))
+                        .with_radii([0.012])
+                        .with_colors([Color::from_unmultiplied_rgba(120, 120, 120, 160)])
+                        .with_labels(
+                            (1..=planned.len()).map(|k| format!("calibration {id} pose {k}")),
+                        ),
+                )
+                .and_then(|()| {
+                    rec.log(
+                        "world/calibration/measured",
+                        &Points3D::new(measured.iter().map(|p| v(*p)))
+                            .with_radii([0.008])
+                            .with_colors([Color::from_rgb(230, 160, 0)]),
+                    )
+                }),
             RerunMsg::Finish => break,
         };
         if let Err(e) = r {

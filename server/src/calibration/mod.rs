@@ -9,6 +9,8 @@
 //! request, hand it over and read the book. The procedure, the fits and
 //! what the poses can tell apart are core's ([`cabletwin_core::calibration`]).
 
+pub mod cli;
+
 use std::collections::BTreeMap;
 
 use cabletwin_core::calibration::{
