@@ -4,7 +4,7 @@
 //! all go back. Each cycle is one goal of three legs (grip at the payload,
 //! release at its place spot, the start), planned by [`plan_stages`] with
 //! the shortest durations within the limits, each stage ended only once
-//! settled ([`SettleWatch`], the goal defaults), as the server runs goals.
+//! settled ([`crate::planning::settle::SettleWatch`], the goal defaults), as the server runs goals.
 //! The figures come from the plant's ground truth.
 
 use nalgebra::{Rotation3, Vector3};

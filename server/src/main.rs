@@ -98,7 +98,8 @@ struct ServeArgs {
     /// (any port; repeatable).
     #[arg(long, value_name = "NAME")]
     allow_host: Vec<String>,
-    /// The web UI's folder (default: the source tree's `web/`, where it exists).
+    /// Serve the web UI from this folder instead of the files built into
+    /// the binary (working on the page: `--web-dir web`).
     #[arg(long, value_name = "DIR", env = "CABLETWIN_WEB_DIR")]
     web_dir: Option<PathBuf>,
     /// Concurrent WebSocket clients at most (503 beyond).

@@ -131,11 +131,6 @@ impl Twin {
         let cpu =
             crate::runtime::realtime::control_cpu(cfg.control_cpu).map_err(StartError::Realtime)?;
         let web_dir = crate::api::web_dir(opts.web_dir).map_err(StartError::WebDir)?;
-        if web_dir.is_none() {
-            tracing::warn!(
-                "no web UI folder (the source tree's web/ is not here): the API runs, `/` says so; give --web-dir DIR"
-            );
-        }
         if opts.rt_strict && !opts.spin {
             return Err(StartError::Realtime(
                 "--rt-strict asks for real-time mode, which --no-spin turns off".into(),

@@ -442,14 +442,37 @@ async fn openapi_lists_every_path() {
 
 #[tokio::test]
 async fn web_ui_is_served_at_root() {
-    // From the source tree by default (cargo run, the tests).
-    let s = sim().await;
+    // Built into the binary: a copy run outside the source tree serves it.
+    let installed = cabletwin_e2e::temp_dir("installed");
+    let bin = installed.join("cabletwin");
+    std::fs::copy(BIN, &bin).unwrap();
+    let s = start_server(bin.to_str().unwrap(), &["--speed", "5"]).await;
     let r = s.http.get(format!("{}/", s.base)).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 200);
     let ct = r.headers()["content-type"].to_str().unwrap().to_string();
     assert!(ct.starts_with("text/html"), "{ct}");
     assert!(r.text().await.unwrap().contains("cabletwin"));
-    // From the folder --web-dir names (an installed binary).
+    for (path, mime) in [("/app.js", "text/javascript"), ("/style.css", "text/css")] {
+        let r = s
+            .http
+            .get(format!("{}{path}", s.base))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 200, "{path}");
+        let ct = r.headers()["content-type"].to_str().unwrap().to_string();
+        assert!(ct.starts_with(mime), "{path}: {ct}");
+    }
+    let r = s
+        .http
+        .get(format!("{}/nothing.js", s.base))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+    drop(s);
+    std::fs::remove_dir_all(&installed).unwrap();
+    // From the folder --web-dir names (working on the page).
     let dir = cabletwin_e2e::temp_dir("webdir");
     std::fs::write(dir.join("index.html"), "<title>a copied UI</title>").unwrap();
     let s = start_server(BIN, &["--speed", "5", "--web-dir", dir.to_str().unwrap()]).await;

@@ -72,6 +72,7 @@ async fn bad_faults_name_the_field_and_inject_nothing() {
         (with("sensor", json!("laser")), 422, "`sensor`"),
         (with("index", json!(3)), 422, "`index`"),
         (with("index", json!(-1)), 422, "`index`"),
+        (with("index", json!(1.5)), 422, "`index`"),
         (with("kind", json!("melt")), 422, "`kind`"),
         (with("duration", json!(-1.0)), 422, "`duration`"),
         (with("duration", json!(1e9)), 422, "`duration`"),
@@ -89,6 +90,10 @@ async fn bad_faults_name_the_field_and_inject_nothing() {
     }
     assert!(faults(&s).await.is_empty());
     assert_eq!(s.state().await["sensors"]["degraded"], false);
+    // An integral number is an integer, as JSON Schema counts it.
+    let (st, v) = s.post("/api/sim/faults", &with("index", json!(2.0))).await;
+    assert_eq!(st, 201, "{v}");
+    assert_eq!(v["index"], 2, "{v}");
 }
 
 /// All four beams lost in the middle of a move: the goal still succeeds,

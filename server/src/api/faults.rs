@@ -105,7 +105,15 @@ fn read(body: Value) -> Result<SensorFault, ApiError> {
         }
     };
     let count = sensor.count();
-    let index = match obj.get("index").and_then(Value::as_u64) {
+    // An integral number is an integer, as JSON Schema counts it (`2.0`).
+    let integral = |v: &Value| {
+        v.as_u64().or_else(|| {
+            v.as_f64()
+                .filter(|f| f.fract() == 0.0 && *f >= 0.0 && *f < 1e15)
+                .map(|f| f as u64)
+        })
+    };
+    let index = match obj.get("index").and_then(integral) {
         Some(i) if (i as usize) < count => i as usize,
         _ => {
             return Err(invalid(

@@ -41,6 +41,7 @@ pub mod payloads;
 pub mod preview;
 pub mod state;
 pub mod telemetry;
+pub mod web;
 pub mod ws;
 
 use std::path::PathBuf;
@@ -48,7 +49,6 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use axum::extract::DefaultBodyLimit;
-use axum::response::IntoResponse;
 use axum::routing::{get, post};
 use axum::Router;
 use tokio::sync::{oneshot, watch};
@@ -248,13 +248,9 @@ pub async fn durable(app: &AppState) -> Result<(), ApiError> {
         .map_err(|e| journal_error(&e))
 }
 
-/// The web UI's folder in the source tree this binary was built from.
-pub const SOURCE_WEB_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../web");
-
 /// The folder of the web UI: `given` (`--web-dir`, or `CABLETWIN_WEB_DIR`),
-/// else the source tree's `web/` where it still exists (`cargo run`), else
-/// none (an installed or copied binary: the API runs, `/` says where the UI
-/// is missing). A given folder without `index.html` is refused.
+/// else none: the files built into the binary ([`web`]). A given folder
+/// without `index.html` is refused.
 pub fn web_dir(given: Option<PathBuf>) -> Result<Option<PathBuf>, String> {
     match given {
         Some(dir) if dir.join("index.html").is_file() => Ok(Some(dir)),
@@ -262,18 +258,9 @@ pub fn web_dir(given: Option<PathBuf>) -> Result<Option<PathBuf>, String> {
             "--web-dir {}: no index.html there (the web UI's files are the `web/` folder of the source tree)",
             dir.display()
         )),
-        None => {
-            let source = PathBuf::from(SOURCE_WEB_DIR);
-            Ok(source.join("index.html").is_file().then_some(source))
-        }
+        // The files built into the binary ([`web`]).
+        None => Ok(None),
     }
-}
-
-async fn web_ui_missing() -> ApiError {
-    ApiError::not_found(
-        "web_ui_not_found",
-        "this server has no web UI folder: start it with --web-dir DIR (the `web/` folder of the source tree)",
-    )
 }
 
 /// The request log's span: method and path, never the query string (a
@@ -356,9 +343,11 @@ pub fn router(app: AppState) -> Router {
         .nest("/api", api)
         .fallback_service(match &app.inner.web_dir {
             Some(dir) => axum::routing::get_service(ServeDir::new(dir)),
-            None => axum::routing::get_service(tower::service_fn(|_req| async {
-                Ok::<_, std::convert::Infallible>(web_ui_missing().await.into_response())
-            })),
+            None => axum::routing::get_service(tower::service_fn(
+                |req: axum::http::Request<axum::body::Body>| async move {
+                    Ok::<_, std::convert::Infallible>(web::serve(req.uri().clone()).await)
+                },
+            )),
         })
         .layer(axum::middleware::from_fn_with_state(
             app.clone(),

@@ -28,12 +28,16 @@ pub const BOOK_CAPACITY: usize = 256;
 #[schema(example = json!({"poses": 16, "parameters": ["pulleys", "cable_offsets", "l", "masses"]}))]
 pub struct CalibrationRequest {
     /// Rest poses, 6 to 100 (default 16).
+    /// (An integral number such as `16.0` is an integer, as JSON Schema
+    /// counts it.)
     #[serde(default)]
-    #[schema(minimum = 6, maximum = 100)]
-    pub poses: Option<i64>,
+    #[schema(value_type = Option<i64>, minimum = 6, maximum = 100)]
+    pub poses: Option<f64>,
     /// What to identify: `pulleys`, `cable_offsets`, `l`, `masses`
-    /// (default all).
+    /// (default all). Read as names, so an unknown one is a 422 naming
+    /// `parameters`.
     #[serde(default)]
+    #[schema(value_type = Option<Vec<cabletwin_core::calibration::Group>>, min_items = 1)]
     pub parameters: Option<Vec<String>>,
     /// Where the poses may lie (reflector positions, m); default: the safe
     /// part of the workspace.
@@ -48,9 +52,15 @@ impl CalibrationRequest {
     pub fn checked(&self) -> Result<Request, CalibrationError> {
         let poses = match self.poses {
             None => POSES_DEFAULT,
+            Some(n) if n.fract() != 0.0 || !n.is_finite() => {
+                return Err(CalibrationError::Invalid {
+                    field: "poses",
+                    message: format!("must be a whole number 6 to 100, got {n}"),
+                })
+            }
             // Below 0 or beyond usize: out of range all the same.
-            Some(n) if n < 0 => 0,
-            Some(n) => usize::try_from(n).unwrap_or(usize::MAX),
+            Some(n) if n < 0.0 => 0,
+            Some(n) => n.min(usize::MAX as f64) as usize,
         };
         let groups = match &self.parameters {
             None => Groups::ALL,
@@ -228,6 +238,13 @@ mod tests {
             })
         ));
         assert!(serde_json::from_str::<CalibrationRequest>(r#"{"pose": 8}"#).is_err());
+        let whole: CalibrationRequest = serde_json::from_str(r#"{"poses": 21.0}"#).unwrap();
+        assert_eq!(whole.checked().unwrap().poses, 21);
+        let half: CalibrationRequest = serde_json::from_str(r#"{"poses": 20.5}"#).unwrap();
+        assert!(matches!(
+            half.checked(),
+            Err(CalibrationError::Invalid { field: "poses", .. })
+        ));
     }
 
     #[test]

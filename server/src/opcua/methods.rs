@@ -4,7 +4,7 @@
 //!
 //! | method | REST | function |
 //! | --- | --- | --- |
-//! | `MoveTo` | `POST /api/goals` with one waypoint | [`create_once`] |
+//! | `MoveTo` | `POST /api/goals` with one waypoint | [`create_goal`] |
 //! | `GoalStatus` | `GET /api/goals/{id}` | the goal book |
 //! | `Cancel` | `DELETE /api/goals/{id}` | [`cancel_goal`] |
 //! | `Stop` | `POST /api/stop` | [`do_stop`] |

@@ -5,7 +5,7 @@
 //!
 //! 1. drain the command channel (`try_recv`, never blocks);
 //! 2. run `n` control ticks, each `plant.read()` → [`Pilot::tick`] →
-//!    `plant.write()`, then the goal's progress (core's stage engine, [`goal`]). For the simulated plant `n`
+//!    `plant.write()`, then the goal's progress (core's stage engine, `goal.rs`). For the simulated plant `n`
 //!    follows `--speed F`: each wall period advances `F` control periods of
 //!    simulated time (an accumulator handles fractional `F`; at `F = 20` and
 //!    1 kHz that is 20 simulated ticks per wall millisecond). The UDP plant
