@@ -316,9 +316,40 @@ pub fn rk4<const N: usize>(
     x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)
 }
 
+/// `n` bare steps of the 5-DoF model (eq. 1-5 by [`rk4`], step `h`) under
+/// constant forces `f`, from `s`: no drives, sensors, estimator or
+/// controller. The yardstick a closed-loop tick is measured against
+/// (`cabletwin experiment throughput`); here, so it is built as the closed
+/// loop is (this crate's optimisation, not the caller's).
+#[inline(never)]
+pub fn bare_steps(
+    p: &PendulumParams,
+    mut s: PendulumState,
+    f: &Vector3<f64>,
+    h: f64,
+    n: u64,
+) -> PendulumState {
+    for _ in 0..n {
+        s = rk4(&s, h, |x| p.derivatives(x, f));
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bare_steps_are_rk4_steps() {
+        let f = Vector3::new(0.01, 0.0, (P.m1 + P.m2) * P.g);
+        let mut s = PendulumParams::rest_at(&Vector3::new(0.0, 0.0, 1.0));
+        s[3] = 0.01;
+        let mut by_hand = s;
+        for _ in 0..10 {
+            by_hand = rk4(&by_hand, 1e-3, |x| P.derivatives(x, &f));
+        }
+        assert_eq!(bare_steps(&P, s, &f, 1e-3, 10), by_hand);
+    }
 
     const P: PendulumParams = PendulumParams {
         m1: 0.5,

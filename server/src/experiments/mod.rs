@@ -614,24 +614,62 @@ fn throughput(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
         hold_after: 60.0 - base.hold_before - base.duration,
         ..base
     };
-    let ctrl = Controller::new(cfg).map_err(|e| failed(name, e))?;
+    // The best of three runs: the machine's other work only slows a run.
+    let mut best = f64::INFINITY;
     let mut ticks = 0u64;
-    let start = Instant::now();
-    scenario::run_move(cfg, ctrl, &sc, |_| ticks += 1).map_err(|e| failed(name, e))?;
-    let wall = start.elapsed().as_secs_f64();
+    for _ in 0..3 {
+        let ctrl = Controller::new(cfg).map_err(|e| failed(name, e))?;
+        let mut n = 0u64;
+        let start = Instant::now();
+        scenario::run_move(cfg, ctrl, &sc, |_| n += 1).map_err(|e| failed(name, e))?;
+        best = best.min(start.elapsed().as_secs_f64());
+        ticks = n;
+    }
+    let wall = best;
     let tps = ticks as f64 / wall;
     let rtf = 60.0 / wall;
+    let bare = bare_plant_steps_per_second(cfg, ticks);
+    let ratio = tps / bare;
     let table = header(name, cfg)
         + &format!(
-            "  simulated 60 s = {ticks} closed-loop ticks in {wall:.3} s wall on one thread\n  ticks_per_second {tps:>14.0}\n  realtime_factor  {rtf:>14.1}\n"
+            "  simulated 60 s = {ticks} closed-loop ticks in {wall:.3} s wall on one thread (best of 3)\n  ticks_per_second            {tps:>14.0}\n  realtime_factor             {rtf:>14.1}\n  bare_plant_steps_per_second {bare:>14.0}\n  ratio                       {ratio:>14.3}  (closed-loop tick against a bare 5-DoF RK4 step of the same plant)\n"
         );
     let json = json!({
         "ticks": ticks,
         "wall_seconds": wall,
         "ticks_per_second": tps,
         "realtime_factor": rtf,
+        "bare_plant_steps_per_second": bare,
+        "ratio": ratio,
         "controller": cfg.controller,
         "disturbance": cfg.disturbance.name(),
     });
     Ok(ExperimentReport { table, json })
+}
+
+/// Steps per second of the bare 5-DoF model (eq. 1-5 integrated by RK4 at
+/// the control period, constant forces holding it up: no drives, sensors,
+/// estimator or controller), in the same process: what a closed-loop tick
+/// is measured against. The best of three runs of `steps` steps each.
+fn bare_plant_steps_per_second(cfg: &Config, steps: u64) -> f64 {
+    use cabletwin_core::plant::{bare_steps, PendulumParams};
+    use nalgebra::Vector3;
+    let p = PendulumParams {
+        m1: cfg.m1,
+        m2: cfg.m2,
+        l: cfg.l,
+        g: cfg.g,
+    };
+    let f = Vector3::new(0.01, 0.0, cfg.total_mass() * cfg.g);
+    let dt = cfg.dt();
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        let mut s = PendulumParams::rest_at(&cfg.start_connection_point());
+        s[3] = 0.01;
+        let start = Instant::now();
+        s = bare_steps(&p, std::hint::black_box(s), &f, dt, steps);
+        std::hint::black_box(&s);
+        best = best.min(start.elapsed().as_secs_f64());
+    }
+    steps as f64 / best
 }
