@@ -24,8 +24,13 @@
 //! | [`trajectory`] | cubic and smoother profiles, paths, sinusoid, input shaping | sec. 3.1 |
 //! | [`lqr`] | Riccati and Lyapunov solvers, eigenvalues, controllability | eq. 45-46 |
 //! | [`control`] | exact linearization, damping, coupling, gains, design | eq. 22-46, fig. 4-5 |
+//! | [`faults`] | sensor faults of the simulated plant: a lost beam, an outlier, a stuck encoder | beyond the paper |
+//! | [`planning`] | the goal planner (feasibility of every period), the settle test, the stage engine that runs a goal | beyond the paper |
+//! | [`closed_loop`] | plant and controller stepped together in simulated time; a goal run on the stage engine | fig. 5 |
+//! | [`preview`] | what a goal would do, simulated from the estimated state before it is sent | beyond the paper |
+//! | [`calibration`] | the cell's pulleys, encoder zeros, rod and masses identified from rest poses and a swing | beyond the paper |
 //! | [`pickplace`] | the pick-and-place job of the `pickplace` experiment | docs/experiments.md |
-//! | [`scenario`] | the closed loop in simulated time and the experiments | docs/experiments.md |
+//! | [`scenario`] | the experiments' runs and figures | docs/experiments.md |
 #![warn(missing_docs)]
 
 pub mod calibration;

@@ -3,7 +3,10 @@
 //! | file | paths |
 //! | --- | --- |
 //! | [`health`] | `GET /api/health` |
-//! | [`config`] | `GET /api/config` |
+//! | [`config`] | `GET /api/config`, `GET /api/config.toml` |
+//! | [`payloads`] | `GET /api/payloads` |
+//! | [`calibration`] | `POST/GET /api/calibration`, `GET/DELETE /api/calibration/{id}`, `POST /api/calibration/{id}/apply` |
+//! | [`web`] | `/` and the web UI's files, built into the binary |
 //! | [`state`] | `GET /api/state`, `GET /api/timing` (loop timing figures) |
 //! | [`telemetry`] | `GET /api/telemetry?seconds=N` |
 //! | [`goals`] | `POST/GET /api/goals`, `GET/DELETE /api/goals/{id}` |
