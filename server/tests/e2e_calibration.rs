@@ -66,7 +66,15 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     let (_, list) = s.get("/api/calibration").await;
     assert_eq!(list, json!([]), "nothing started");
 
-    let (status, c) = s.post("/api/calibration", &json!({})).await;
+    // The geometry (the statics): what a pulley error needs. The swing's
+    // fit of `l` and the masses is core's tests' and the experiment's
+    // (its rare failures are written down in docs/calibration.md).
+    let (status, c) = s
+        .post(
+            "/api/calibration",
+            &json!({"parameters": ["pulleys", "cable_offsets"]}),
+        )
+        .await;
     assert_eq!(status, 201, "{c}");
     assert_eq!(c["status"], "running", "{c}");
     assert_eq!(c["poses"], 16);

@@ -372,6 +372,16 @@ impl GoalKeeper {
         let why = match d.ended {
             Ended::Run(Outcome::Succeeded) => match a.session.measured() {
                 Ok(measured) => {
+                    for (k, sw) in measured.swings.iter().enumerate() {
+                        tracing::debug!(
+                            "calibration {id}: swing {k}: {} samples from t = {:.3} s, controller copy {}",
+                            sw.samples.len(),
+                            sw.samples.first().map_or(f64::NAN, |s| s.time),
+                            sw.controller
+                                .as_ref()
+                                .map_or("none".to_string(), |c| format!("at t = {:.3} s", c.controller().time()))
+                        );
+                    }
                     let session = a.session.clone();
                     let (tx, rx) = bounded(1);
                     let spawned = std::thread::Builder::new()
