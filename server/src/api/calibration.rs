@@ -9,8 +9,6 @@
 //! Starting and applying hold the planning and the gains locks: no goal is
 //! planned and no gain changes in between.
 
-use std::time::Duration;
-
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
@@ -21,7 +19,7 @@ use serde_json::{json, Value};
 
 use super::audit::AuditNote;
 use super::error::{ApiError, ErrorBody};
-use super::goals::{WaitQuery, MAX_WAIT_S};
+use super::goals::{wait_deadline, WaitQuery};
 use super::json::JsonBody;
 use super::AppState;
 use crate::calibration::{CalibrationRequest, CalibrationStatus, CalibrationView};
@@ -204,16 +202,8 @@ pub async fn get_one(
     Path(id): Path<String>,
     q: Result<Query<WaitQuery>, QueryRejection>,
 ) -> Result<Json<CalibrationView>, ApiError> {
-    let Query(q) = q.map_err(|e| ApiError::bad_request("invalid_query", e.body_text()))?;
-    let wait = q.wait.unwrap_or(0.0);
-    if !(wait.is_finite() && (0.0..=MAX_WAIT_S).contains(&wait)) {
-        return Err(ApiError::unprocessable(
-            "invalid_wait",
-            format!("wait must be in [0, {MAX_WAIT_S}] s"),
-        ));
-    }
+    let deadline = wait_deadline(q)?;
     let n: u64 = id.parse().map_err(|_| unknown(&id))?;
-    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
     loop {
         // Registered before the look, so a change right after it is not missed.
         let changed = app.inner.goals_changed.notified();

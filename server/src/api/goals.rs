@@ -324,6 +324,22 @@ pub struct WaitQuery {
 /// Longest long poll, s.
 pub const MAX_WAIT_S: f64 = 60.0;
 
+/// When a long poll's `?wait=S` runs out (a goal's or a calibration's):
+/// 400 for a query that is not a number, 422 outside `[0, MAX_WAIT_S]`.
+pub fn wait_deadline(
+    q: Result<Query<WaitQuery>, QueryRejection>,
+) -> Result<tokio::time::Instant, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::bad_request("invalid_query", e.body_text()))?;
+    let wait = q.wait.unwrap_or(0.0);
+    if !(wait.is_finite() && (0.0..=MAX_WAIT_S).contains(&wait)) {
+        return Err(ApiError::unprocessable(
+            "invalid_wait",
+            format!("wait must be in [0, {MAX_WAIT_S}] s"),
+        ));
+    }
+    Ok(tokio::time::Instant::now() + Duration::from_secs_f64(wait))
+}
+
 /// One goal; with `?wait=S` a long poll: answers as soon as the goal has
 /// finished, or after S seconds with the goal as it is then.
 #[utoipa::path(get, path = "/api/goals/{id}", tag = "goals",
@@ -338,16 +354,8 @@ pub async fn get_one(
     Path(id): Path<String>,
     q: Result<Query<WaitQuery>, QueryRejection>,
 ) -> Result<Json<Value>, ApiError> {
-    let Query(q) = q.map_err(|e| ApiError::bad_request("invalid_query", e.body_text()))?;
-    let wait = q.wait.unwrap_or(0.0);
-    if !(wait.is_finite() && (0.0..=MAX_WAIT_S).contains(&wait)) {
-        return Err(ApiError::unprocessable(
-            "invalid_wait",
-            format!("wait must be in [0, {MAX_WAIT_S}] s"),
-        ));
-    }
+    let deadline = wait_deadline(q)?;
     let n: u64 = id.parse().map_err(|_| unknown(&id))?;
-    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
     loop {
         // Registered before the look, so a change right after it is not missed.
         let changed = app.inner.goals_changed.notified();
