@@ -10,6 +10,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::config::Config;
+
 /// Smallest |det| of the matrix of cable unit vectors `[u_1 u_2 u_3]` that the
 /// controller accepts (eq. 38 asks for `det D ≠ 0`; this is its margin).
 pub const MIN_UNIT_DET: f64 = 1e-3;
@@ -19,6 +21,13 @@ pub const MIN_UNIT_DET: f64 = 1e-3;
 pub struct CableGeometry {
     /// Detachment points `X_D,i`, one per cable.
     pub pulleys: [Vector3<f64>; 3],
+}
+
+impl Config {
+    /// The cable geometry of this config's pulleys.
+    pub fn geometry(&self) -> CableGeometry {
+        CableGeometry::new(self.pulley_vectors())
+    }
 }
 
 /// Why a pose is not in the wrench-feasible workspace.

@@ -9,10 +9,11 @@
 //! (core's `shape` boxes the reference).
 
 pub use cabletwin_core::calibration::still::RawSample;
+pub use cabletwin_core::config::gains::{Gains, GainsError};
+pub use cabletwin_core::config::ControllerKind;
 pub use cabletwin_core::config::{Config, ConfigError};
 pub use cabletwin_core::control::design::{Design, ModelParams};
-pub use cabletwin_core::control::gains::{Gains, GainsError};
-pub use cabletwin_core::control::{ControlError, ControlOutput, Controller, ControllerKind};
+pub use cabletwin_core::control::{ControlError, ControlOutput, Controller};
 pub use cabletwin_core::estimator::{Estimate, ModelFidelity, ModelResidual};
 pub use cabletwin_core::payload::{Action, ActionError, Layout};
 pub use cabletwin_core::planning::planner::{

@@ -11,14 +11,14 @@
 //! steps the position reference.
 //!
 //! * With the paper's design on the free plant
-//!   ([`super::gains::DampingDesign::FreePlant`]) the LQR does not know the
+//!   ([`crate::config::gains::DampingDesign::FreePlant`]) the LQR does not know the
 //!   position loop, whose `a0 (w − y) + a1 (ẇ − ẏ)` pulls the connection point
 //!   back: so, as in the paper, the low-pass "integral" `ξ` of `u_p*/m`
 //!   (`ξ̇ = u_p*/m − ω_lp ξ`, approximately the velocity that acceleration
 //!   would give) is added to `ẇ`, and the connection-point states of the LQR
 //!   are set to zero ("control signal selection").
 //! * With the design on the loop it acts in
-//!   ([`super::gains::DampingDesign::PositionLoop`]) the LQR is solved on the
+//!   ([`crate::config::gains::DampingDesign::PositionLoop`]) the LQR is solved on the
 //!   plant with the position loop's PD part closed around it, so its force is
 //!   applied as designed: on `ẅ` only, with its connection-point columns
 //!   acting on the tracking errors `y − w`, `ẏ − ẇ` (which the position loop

@@ -29,8 +29,8 @@
 
 use nalgebra::{Complex, DMatrix, SMatrix};
 
-use super::gains::{DampingDesign, Gains, GainsError};
-use super::ControllerKind;
+use crate::config::gains::{DampingDesign, Gains, GainsError};
+use crate::config::ControllerKind;
 use crate::lqr;
 use crate::plant::PendulumParams;
 

@@ -8,7 +8,6 @@
 //! | [`design`] | linearization, LQR design, coupled stability check | eq. 42-46 |
 //! | [`flat`] | the reflector as a flat output: the full pendulum model inverted | beyond the paper |
 //! | [`adaptation`] | online estimate of the mass in `D(x)` | beyond the paper (eq. 31) |
-//! | [`gains`] | the gains object of the API, validated | docs/api.md |
 //!
 //! The law that superposes them (fig. 5) is `law.rs`. [`Controller`]
 //! composes them with the estimator ([`crate::estimator`]) and
@@ -20,16 +19,15 @@ pub mod damping;
 pub mod design;
 pub mod filters;
 pub mod flat;
-pub mod gains;
 pub mod position;
 
 mod law;
 use law::Law;
 
 use nalgebra::Vector3;
-use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
+use crate::config::gains::{Gains, GainsError};
+use crate::config::{Config, ControllerKind};
 use crate::estimator::{Estimate, EstimatorError, EstimatorParams, StateEstimator};
 use crate::geometry::CableGeometry;
 use crate::sensors::Measurement;
@@ -39,7 +37,6 @@ use adaptation::MassEstimator;
 use damping::{DampingInput, DampingOutput, GeometricFeedForward, PendulumDamping};
 use design::{Design, ModelParams};
 use flat::FlatFeedForward;
-use gains::{Gains, GainsError};
 use position::{AxisReference, PositionInput, PositionLoop};
 
 /// After this long at rest the integrators run whatever the error, s.
@@ -48,73 +45,7 @@ pub const INTEGRAL_DELAY: f64 = 1.0;
 /// Time constant of the bumpless transfer after a gains change, s.
 pub const BUMPLESS_TAU: f64 = 0.2;
 
-/// Which control law runs: the one name of a controller, in the config
-/// (`controller`), the gains (`controller`), the API and the CLI
-/// (`--controller`), written as in [`ControllerKind::name`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[cfg_attr(feature = "openapi", schema(rename_all = "snake_case"))]
-pub enum ControllerKind {
-    /// Exact linearization of the connection point alone, with the geometric
-    /// feed-forward: the pendulum swings freely.
-    El,
-    /// The paper's full scheme: exact linearization plus LQR pendulum damping.
-    #[default]
-    ElLqr,
-    /// `el_lqr` with its references shaped by a zero-vibration (ZV) shaper
-    /// tuned to the least damped pendulum mode of the coupled loop.
-    ElLqrZv,
-    /// The same with a zero-vibration-derivative (ZVD) shaper.
-    ElLqrZvd,
-    /// The full pendulum model inverted through the reflector's flat output
-    /// ([`flat`]): moves and damps at once.
-    Flat,
-}
-
-/// A controller name that is none of [`ControllerKind::ALL`].
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown controller {name:?}; one of {names}", name = .0, names = ControllerKind::ALL.map(ControllerKind::name).join(", "))]
-pub struct UnknownController(pub String);
-
-impl std::str::FromStr for ControllerKind {
-    type Err = UnknownController;
-
-    fn from_str(name: &str) -> Result<Self, Self::Err> {
-        Self::ALL
-            .into_iter()
-            .find(|k| k.name() == name)
-            .ok_or_else(|| UnknownController(name.to_string()))
-    }
-}
-
-impl std::fmt::Display for ControllerKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
 impl ControllerKind {
-    /// Every controller, the paper's schemes first.
-    pub const ALL: [ControllerKind; 5] = [
-        Self::El,
-        Self::ElLqr,
-        Self::ElLqrZv,
-        Self::ElLqrZvd,
-        Self::Flat,
-    ];
-
-    /// The controller's name in configs, the API and the CLI.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::El => "el",
-            Self::ElLqr => "el_lqr",
-            Self::ElLqrZv => "el_lqr_zv",
-            Self::ElLqrZvd => "el_lqr_zvd",
-            Self::Flat => "flat",
-        }
-    }
-
     /// The mass the exact linearization inverts (eq. 31) on `model`: the
     /// flat controller the connection point's alone (the reflector's
     /// reaction is compensated through the rod), the others the whole end
@@ -809,7 +740,11 @@ mod tests {
             disturbance: Disturbance::Sensors,
             ..Config::default()
         };
-        let model = crate::scenario::varied_model(&cfg, crate::scenario::MassVariation::M1InD, 0.1);
+        let model = crate::experiments::scenario::varied_model(
+            &cfg,
+            crate::experiments::scenario::MassVariation::M1InD,
+            0.1,
+        );
         let ctrl = Controller::with_model(&cfg, cfg.gains.clone(), model).unwrap();
         assert_eq!(ctrl.position_mass(), 0.25);
         let mut cl = ClosedLoop::with_controller(&cfg, ctrl);

@@ -9,7 +9,7 @@
 //! cell's, see [`Case::CableZero`]); the model is calibrated against the
 //! plant in simulated time (core's `calibration::run::calibrate`, every
 //! parameter), and the `fast` move is run as a goal of the server (core's
-//! `scenario::run_move_goal`, the default settle tolerances) three times:
+//! `experiments::scenario::run_move_goal`, the default settle tolerances) three times:
 //! on the mis-specified model, on the calibrated one, on the true one. The
 //! runs are independent and spread over the cores.
 
@@ -20,8 +20,8 @@ use cabletwin_core::calibration::{
 };
 use cabletwin_core::config::{Config, PlantTable};
 use cabletwin_core::control::Controller;
+use cabletwin_core::experiments::scenario::{run_move_goal, GoalMove, MoveScenario};
 use cabletwin_core::planning::settle::Settle;
-use cabletwin_core::scenario::{run_move_goal, GoalMove, MoveScenario};
 use rayon::prelude::*;
 use serde_json::{json, Value};
 

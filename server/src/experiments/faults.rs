@@ -5,7 +5,7 @@
 //! parallel and prints the table.
 
 use cabletwin_core::config::Config;
-use cabletwin_core::faults::{experiment_rows, run_rows, FaultRow};
+use cabletwin_core::experiments::faults::{experiment_rows, run_rows, FaultRow};
 use cabletwin_core::ControllerKind;
 use rayon::prelude::*;
 use serde_json::json;

@@ -2,7 +2,7 @@
 //! simulated time as fast as the CPU allows.
 //!
 //! The closed loop and the figures are computed in
-//! [`cabletwin_core::scenario`]; this module picks the runs, spreads
+//! [`cabletwin_core::experiments::scenario`]; this module picks the runs, spreads
 //! independent ones over all cores (rayon) with a progress bar on a terminal
 //! (indicatif hides it when stderr is piped), prints a table or one JSON
 //! object, and writes plots and recordings under `--out`.
@@ -31,8 +31,8 @@ use std::time::Instant;
 use cabletwin_core::closed_loop::Tick;
 use cabletwin_core::config::Config;
 use cabletwin_core::control::Controller;
-use cabletwin_core::pickplace::PickPlaceReport;
-use cabletwin_core::scenario::{
+use cabletwin_core::experiments::pickplace::PickPlaceReport;
+use cabletwin_core::experiments::scenario::{
     self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, EXCITATION_FACTORS, MASS_FACTORS,
 };
 use indicatif::{ProgressBar, ProgressStyle};
@@ -524,7 +524,7 @@ fn pickplace_rows(r: &PickPlaceReport) -> Vec<(&'static str, String)> {
 
 fn run_pickplace(cfg: &Config) -> Result<PickPlaceReport, String> {
     let ctrl = Controller::new(cfg).map_err(|e| e.to_string())?;
-    cabletwin_core::pickplace::run_pickplace(cfg, ctrl).map_err(|e| e.to_string())
+    cabletwin_core::experiments::pickplace::run_pickplace(cfg, ctrl).map_err(|e| e.to_string())
 }
 
 fn pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {

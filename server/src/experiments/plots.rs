@@ -10,7 +10,7 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use cabletwin_core::closed_loop::Tick;
-use cabletwin_core::scenario::AxisRmse;
+use cabletwin_core::experiments::scenario::AxisRmse;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;

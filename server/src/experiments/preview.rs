@@ -9,10 +9,11 @@ use cabletwin_core::ControllerKind;
 use std::time::Instant;
 
 use cabletwin_core::config::Config;
+use cabletwin_core::experiments::pickplace::place_spot;
+use cabletwin_core::experiments::preview::{preview_then_run, Agreement};
 use cabletwin_core::payload::Action;
-use cabletwin_core::pickplace::place_spot;
 use cabletwin_core::planning::settle::Settle;
-use cabletwin_core::preview::{preview_then_run, Agreement, GoalReport};
+use cabletwin_core::preview::GoalReport;
 use cabletwin_core::trajectory::Leg;
 use nalgebra::Vector3;
 use rayon::prelude::*;

@@ -533,7 +533,7 @@ mod controller_tests {
         let c = Config {
             disturbance: d,
             controller,
-            gains: crate::control::gains::Gains::default_for(controller),
+            gains: crate::config::gains::Gains::default_for(controller),
             ..Config::default()
         };
         run_move(
@@ -582,7 +582,7 @@ mod controller_tests {
         let mut c = Config {
             controller: ControllerKind::Flat,
             disturbance: d,
-            gains: crate::control::gains::Gains::default_for(ControllerKind::Flat),
+            gains: crate::config::gains::Gains::default_for(ControllerKind::Flat),
             ..Config::default()
         };
         c.gains.mass_adaptation_s = adaptation;

@@ -118,7 +118,7 @@ pub fn run_move_goal(
 mod tests {
     use super::*;
     use crate::config::Disturbance;
-    use crate::scenario::run_move;
+    use crate::experiments::scenario::run_move;
 
     /// Run as a goal of the server, the `fast` move follows the same path
     /// as the plain scenario, tick for tick: the same figures, and the

@@ -12,12 +12,13 @@ use serde::Serialize;
 
 use crate::closed_loop::{run_goal, ClosedLoop, Release, StageObserver};
 use crate::config::Config;
-use crate::control::{ControlOutput, Controller, ControllerKind};
+use crate::config::ControllerKind;
+use crate::control::{ControlOutput, Controller};
+use crate::experiments::scenario::ScenarioError;
 use crate::payload::Action;
 use crate::planning::planner::{plan_stages, Frame, GoalError};
 use crate::planning::settle::{dwell_s, Settle};
 use crate::planning::stages::{Arrival, GoalRun, Outcome};
-use crate::scenario::ScenarioError;
 use crate::trajectory::Leg;
 
 /// One set-down payload.

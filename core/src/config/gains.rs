@@ -1,7 +1,7 @@
 //! The controller gains as one validated type: the gains object of `docs/api.md`.
 //!
 //! Validation here checks each field on its own (finite, signs, ranges);
-//! [`super::design::Design::new`] then checks the gains together: it solves
+//! [`crate::control::design::Design::new`] then checks the gains together: it solves
 //! the LQR and refuses gains whose coupled closed loop is not stable.
 
 use serde::{Deserialize, Serialize};
@@ -125,7 +125,7 @@ pub struct Gains {
     /// controller feeds forward on the planned cable speed.
     pub friction_compensation: f64,
     /// Time constant of the online estimate of the masses in `D(x)` (eq. 31)
-    /// from Newton's law of the end effector, s (see [`super::adaptation`]);
+    /// from Newton's law of the end effector, s (see [`crate::control::adaptation`]);
     /// 0 keeps the model's masses as configured. At least
     /// [`MIN_MASS_ADAPTATION_S`] where on.
     pub mass_adaptation_s: f64,
@@ -181,7 +181,7 @@ impl Gains {
     }
 
     /// Field-by-field checks; the coupled stability check is in
-    /// [`super::design::Design::new`].
+    /// [`crate::control::design::Design::new`].
     pub fn validate(&self) -> Result<(), GainsError> {
         for (i, p) in self.position.poles.iter().enumerate() {
             if !p.is_finite() || *p >= 0.0 {

@@ -10,10 +10,13 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::control::gains::Gains;
-use crate::control::ControllerKind;
-use crate::geometry::CableGeometry;
-use crate::payload::{PayloadSpec, MAX_PAYLOADS};
+use crate::payload::PayloadSpec;
+
+pub mod gains;
+mod kind;
+
+use gains::Gains;
+pub use kind::{ControllerKind, UnknownController};
 
 /// The largest encoder zero error a config may give, m.
 pub const MAX_CABLE_OFFSET_M: f64 = 0.1;
@@ -258,7 +261,7 @@ pub enum ConfigError {
 }
 
 impl ConfigError {
-    fn invalid(field: &str, message: impl Into<String>) -> Self {
+    pub(crate) fn invalid(field: &str, message: impl Into<String>) -> Self {
         Self::Invalid {
             field: field.to_string(),
             message: message.into(),
@@ -279,10 +282,12 @@ fn v3(a: &[f64; 3]) -> Vector3<f64> {
 }
 
 impl Config {
-    /// Reads a TOML document; absent fields take their defaults. The result is validated.
-    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+    /// Parses a TOML file of this type and checks its fields one by one
+    /// ([`Config::check_fields`]); [`Config::from_toml_str`] also checks
+    /// that the robot can hold its start and its payloads.
+    pub fn parse_toml(text: &str) -> Result<Self, ConfigError> {
         let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
-        cfg.validate()?;
+        cfg.check_fields()?;
         Ok(cfg)
     }
 
@@ -294,11 +299,6 @@ impl Config {
     /// The trackers as vectors.
     pub fn tracker_vectors(&self) -> [Vector3<f64>; 4] {
         self.trackers.map(|p| v3(&p))
-    }
-
-    /// The cable geometry.
-    pub fn geometry(&self) -> CableGeometry {
-        CableGeometry::new(self.pulley_vectors())
     }
 
     /// The connection point at the start.
@@ -404,8 +404,12 @@ impl Config {
         }
     }
 
-    /// Checks that the robot is physically possible; the error names the field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    /// Checks each field on its own and the geometry's shape (finite,
+    /// positive, in range; pulleys and trackers apart, the pulleys not in a
+    /// line); the error names the field. What the robot can do with these
+    /// numbers (hold its start and its payloads) is
+    /// [`Config::validate`]'s, in [`crate::planning::feasibility`].
+    pub fn check_fields(&self) -> Result<(), ConfigError> {
         let positive = |field: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
@@ -538,137 +542,6 @@ impl Config {
         self.gains
             .validate()
             .map_err(|e| ConfigError::invalid(&format!("gains.{}", e.field), e.message))?;
-        // The start pose: the whole robot at rest there needs cable forces
-        // inside the limits, and the reflector must hang clear of the pulleys.
-        let geo = self.geometry();
-        let start = self.start_connection_point();
-        if let Some(top) = p.iter().map(|q| q.z).reduce(f64::min) {
-            if start.z >= top {
-                return Err(ConfigError::invalid(
-                    "start",
-                    format!(
-                        "connection point z = {} is not below the lowest pulley (z = {top})",
-                        start.z
-                    ),
-                ));
-            }
-        }
-        geo.feasible_forces(
-            &start,
-            self.total_mass(),
-            self.g,
-            &Vector3::zeros(),
-            self.force_min,
-            self.force_max,
-        )
-        .map_err(|e| {
-            ConfigError::invalid(
-                "start",
-                format!("outside the wrench-feasible workspace: {e}"),
-            )
-        })?;
-        self.validate_payloads()?;
-        self.validate_plant()
-    }
-
-    /// The `[plant]` table: the plant it makes must itself be a valid
-    /// robot (the error names `plant.<field>`).
-    fn validate_plant(&self) -> Result<(), ConfigError> {
-        if self.plant.is_none() {
-            return Ok(());
-        }
-        self.plant().validate().map_err(|e| match e {
-            ConfigError::Invalid { field, message } => {
-                let ours = ["pulleys", "l", "m1", "m2", "cable_offsets"]
-                    .iter()
-                    .any(|f| field == *f || field.starts_with(&format!("{f}[")));
-                if ours {
-                    ConfigError::invalid(&format!("plant.{field}"), message)
-                } else {
-                    ConfigError::invalid(
-                        &field,
-                        format!("with the [plant] table's values: {message}"),
-                    )
-                }
-            }
-            other => other,
-        })
-    }
-
-    /// The cell: a grip radius in (0, 0.1] m; at most [`MAX_PAYLOADS`]
-    /// payloads with unique names, positive masses, and resting places the
-    /// robot can reach carrying them (cable forces and trackers, as the
-    /// planner checks a goal's target). The built-in cell is checked alike,
-    /// and named as such.
-    fn validate_payloads(&self) -> Result<(), ConfigError> {
-        let r = self.grip_radius;
-        if !(r.is_finite() && r > 0.0 && r <= 0.1) {
-            return Err(ConfigError::invalid(
-                "grip_radius",
-                format!("must be in (0, 0.1] m, got {r}"),
-            ));
-        }
-        if self.payloads.len() > MAX_PAYLOADS {
-            return Err(ConfigError::invalid(
-                "payloads",
-                format!(
-                    "at most {MAX_PAYLOADS} payloads, got {}",
-                    self.payloads.len()
-                ),
-            ));
-        }
-        let builtin = self.payloads.is_empty();
-        let cell = self.effective_payloads();
-        let field = |i: usize, what: &str| {
-            if builtin {
-                format!(
-                    "payloads (the built-in cell's `{}`: give [[payloads]] for this robot).{what}",
-                    cell[i].name
-                )
-            } else {
-                format!("payloads[{i}].{what}")
-            }
-        };
-        for (i, p) in cell.iter().enumerate() {
-            if p.name.trim().is_empty() || p.name.len() > 64 {
-                return Err(ConfigError::invalid(
-                    &field(i, "name"),
-                    "must be 1 to 64 characters, not blank",
-                ));
-            }
-            if let Some(j) = cell[..i].iter().position(|q| q.name == p.name) {
-                return Err(ConfigError::invalid(
-                    &field(i, "name"),
-                    format!("{:?} is also the name of payloads[{j}]", p.name),
-                ));
-            }
-            if !(p.mass.is_finite() && p.mass > 0.0) {
-                return Err(ConfigError::invalid(
-                    &field(i, "mass"),
-                    format!("must be a positive finite number, got {}", p.mass),
-                ));
-            }
-            if p.position.iter().any(|c| !c.is_finite()) {
-                return Err(ConfigError::invalid(
-                    &field(i, "position"),
-                    format!("non-finite coordinate in {:?}", p.position),
-                ));
-            }
-            let check = crate::planning::planner::SampleCheck::carrying(self, p.mass, p.mass);
-            check
-                .check(&crate::trajectory::RefSample::rest(Vector3::from(
-                    p.position,
-                )))
-                .map_err(|e| {
-                    ConfigError::invalid(
-                        &field(i, "position"),
-                        format!(
-                            "the robot cannot hold the reflector there carrying {} kg: {e}",
-                            p.mass
-                        ),
-                    )
-                })?;
-        }
         Ok(())
     }
 }
