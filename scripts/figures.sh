@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Re-runs every experiment whose figures the README quotes, writing the
+# Re-runs the experiments of docs/results.md with their plots, writing the
 # tables, JSON and plots under out/figures/.
 set -euo pipefail
 cd "$(dirname "$0")/.."

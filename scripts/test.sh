@@ -5,13 +5,16 @@
 # asyncua client, the pick-and-place job over REST and over OPC UA, then the
 # web UI in headless Chromium against a running server. One build profile
 # (dev) serves all of it, with the same feature set as `cargo run -p
-# cabletwin` (README, "Build times"). The benchmarks (cargo bench -p
+# cabletwin` (docs/development.md, "Build times"). The benchmarks (cargo bench -p
 # cabletwin-bench) are not built here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo build --all-targets --locked
 cargo test --locked
+# docs/results.md and the README's table are what docs/results/*.json renders
+# (server/tests/results_drift.rs, above, checks that JSON against the code).
+python3 scripts/results.py --check
 scripts/fuzz-api.sh target/debug/cabletwin
 # The OPC UA server against a client nobody here wrote (asyncua, from PyPI).
 scripts/opcua-e2e.sh target/debug/cabletwin

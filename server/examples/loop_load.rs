@@ -1,4 +1,4 @@
-//! Load benchmark for the README's loop figures (not a test):
+//! Load benchmark for the loop figures of server/README.md (not a test):
 //!
 //! ```text
 //! cargo run --release -p cabletwin --example loop_load -- [SECONDS] [CONNECTIONS] [WS_CLIENTS] [hog]

@@ -751,7 +751,7 @@ mod tests {
         assert_eq!(c.effective_friction().static_n, 0.03);
     }
 
-    /// The configs the README's figures use all load, and each designs a
+    /// The configs docs/results.md's figures use all load, and each designs a
     /// controller (a refused gain or robot would break `scripts/figures.sh`).
     #[test]
     fn every_shipped_config_loads_and_designs() {
