@@ -7,9 +7,9 @@ import { refreshRole } from './audit.js';
 import { initCalibration, showFidelity } from './calibration.js';
 import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
 import { telemetrySeries } from './telemetry.js';
+import { $, setCell, setText, showFormError, readNumber, formBody, syncRows } from './dom.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, faultBody, faultText, faultSpan, KIND_TEXT, WITH_MAGNITUDE, TRACKERS, ENCODERS } from './sensors.js';
 
-const $ = (id) => document.getElementById(id);
 const PLOT_WINDOW_S = 20;
 const C = { blue: '#1d4ed8', orange: '#c2410c', green: '#15803d', violet: '#7c3aed' };
 
@@ -97,29 +97,6 @@ async function prefillPlots() {
   } catch {
     /* history is a convenience: live frames fill the plots anyway */
   }
-}
-
-function setText(id, text) {
-  const e = $(id);
-  if (e) setCell(e, text);
-}
-
-/** Sets an element's text only when it changes (no layout work otherwise). */
-/** Shows (or with no text clears) a form's error box, with the status for the tests. */
-function showFormError(id, text, status) {
-  const e = $(id);
-  e.hidden = !text;
-  e.textContent = text || '';
-  e.dataset.status = status == null ? '' : String(status);
-}
-
-/** The number in input `id`, or an error naming the field as `name`. */
-function readNumber(id, name) {
-  const v = $(id).value.trim();
-  if (v === '') throw new Error(`${name} is empty`);
-  const x = Number(v);
-  if (!Number.isFinite(x)) throw new Error(`${name} is not a number`);
-  return x;
 }
 
 function renderState() {
@@ -453,36 +430,6 @@ function renderPlacementsCell(td, g) {
   });
 }
 
-/**
- * Keeps the rows of table `body` in step with `items` (in display order),
- * one row per item keyed by its id in `data-{kind}-id`: rows are made by
- * `make(tr, item, key)` once, filled by `fill(tr, item, key)` each time,
- * moved into order, and the rows of items gone are removed. Rows are
- * reused, so focus and selection survive a refresh.
- */
-function syncRows(body, kind, items, make, fill) {
-  const attr = `${kind}Id`;
-  const rows = new Map([...body.querySelectorAll(`tr[data-${kind}-id]`)].map((tr) => [tr.dataset[attr], tr]));
-  body.querySelector('tr.empty')?.remove();
-  let prev = null;
-  for (const item of items) {
-    const key = String(item.id);
-    let tr = rows.get(key);
-    if (!tr) {
-      tr = document.createElement('tr');
-      tr.dataset[attr] = key;
-      tr.dataset.testid = `${kind}-row-${key}`;
-      make(tr, item, key);
-    }
-    rows.delete(key);
-    fill(tr, item, key);
-    const want = prev ? prev.nextSibling : body.firstChild;
-    if (want !== tr) body.insertBefore(tr, want);
-    prev = tr;
-  }
-  for (const tr of rows.values()) tr.remove();
-}
-
 function renderGoals() {
   const body = $('goals-body');
   const shown = goals.slice(-20).reverse();
@@ -567,18 +514,6 @@ function goalFormBody() {
   const d = $('goal-duration').value.trim();
   if (d !== '') body.duration = readNumber('goal-duration', 'duration');
   return body;
-}
-
-/** A form's body from `read()`, or null with the reason shown in `errId`. */
-function formBody(errId, read) {
-  try {
-    const body = read();
-    showFormError(errId, '', null);
-    return body;
-  } catch (e) {
-    showFormError(errId, e.message, null);
-    return null;
-  }
 }
 
 $('goal-form').addEventListener('submit', async (ev) => {
@@ -689,10 +624,6 @@ function renderPayloadRows() {
     prev = tr;
   }
   for (const tr of rows.values()) tr.remove();
-}
-
-function setCell(c, t) {
-  if (c.textContent !== t) c.textContent = t;
 }
 
 /** Where the reflector rests at the start: the config's start (a connection point) less the rod. */
