@@ -8,6 +8,7 @@ import { initCalibration, showFidelity } from './calibration.js';
 import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
 import { telemetrySeries } from './telemetry.js';
 import { PREVIEW_FIGURES, outcomeOf, outcomeText, previewMeta } from './figures.js';
+import { createLog } from './log.js';
 import { $, setCell, setText, showFormError, readNumber, formBody, syncRows } from './dom.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, faultBody, faultText, faultSpan, KIND_TEXT, WITH_MAGNITUDE, TRACKERS, ENCODERS } from './sensors.js';
 
@@ -22,6 +23,7 @@ let payloads = []; // GET /api/payloads: [{name, mass, position, held}]
 let lastHeld; // the state's `payload` last seen (undefined before the first frame)
 let lastSaturation = null; // {t: sim time, wall: ms}
 let lastSensorsKey; // the state's `sensors` last seen, as JSON (undefined before the first frame)
+const log = createLog(() => latest);
 
 // ---------- views and plots ----------
 const views = [new RobotView($('view-top'), 'xy'), new RobotView($('view-side'), 'xz')];
@@ -311,20 +313,7 @@ function onOpen() {
 
 const link = new Link({ rate: 30, onState, onStatus, onOpen });
 
-// ---------- command log ----------
-function log(text, kind = 'info') {
-  const li = document.createElement('div');
-  li.className = kind;
-  const t = latest ? `t=${latest.time.toFixed(2)} s` : new Date().toLocaleTimeString();
-  const time = document.createElement('span');
-  time.className = 'muted';
-  time.textContent = `${t} `;
-  li.append(time, document.createTextNode(text));
-  const ol = $('command-log');
-  ol.prepend(li);
-  while (ol.children.length > 6) ol.lastChild.remove();
-}
-
+// ---------- commands ----------
 async function run(op, body, what) {
   try {
     const r = await link.command(op, body);
