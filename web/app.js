@@ -9,8 +9,9 @@ import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
 import { telemetrySeries } from './telemetry.js';
 import { PREVIEW_FIGURES, outcomeOf, outcomeText, previewMeta } from './figures.js';
 import { createLog } from './log.js';
+import { initFaults } from './faults.js';
 import { $, setCell, setText, showFormError, readNumber, formBody, syncRows } from './dom.js';
-import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, faultBody, faultText, faultSpan, KIND_TEXT, WITH_MAGNITUDE, TRACKERS, ENCODERS } from './sensors.js';
+import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, TRACKERS, ENCODERS } from './sensors.js';
 
 const PLOT_WINDOW_S = 20;
 const C = { blue: '#1d4ed8', orange: '#c2410c', green: '#15803d', violet: '#7c3aed' };
@@ -22,7 +23,6 @@ let goals = [];
 let payloads = []; // GET /api/payloads: [{name, mass, position, held}]
 let lastHeld; // the state's `payload` last seen (undefined before the first frame)
 let lastSaturation = null; // {t: sim time, wall: ms}
-let lastSensorsKey; // the state's `sensors` last seen, as JSON (undefined before the first frame)
 const log = createLog(() => latest);
 
 // ---------- views and plots ----------
@@ -74,12 +74,7 @@ function onState(s) {
     lastHeld = held;
     refreshPayloads();
   }
-  // a sensor changed state (a fault began or ended, maybe injected elsewhere): the faults list is stale
-  const sensorsKey = JSON.stringify(s.sensors ?? null);
-  if (sensorsKey !== lastSensorsKey) {
-    if (lastSensorsKey !== undefined) refreshFaults();
-    lastSensorsKey = sensorsKey;
-  }
+  faults.onState(s);
 }
 
 const scaled = (v, k) => (num(v) === null ? null : v * k);
@@ -245,7 +240,7 @@ async function loadHealth() {
     const r = await rest('GET', '/api/health');
     if (r.status === 200 && r.body && typeof r.body === 'object') {
       setServerInfo('health', r.body.plant ? `plant ${r.body.plant}` : '');
-      setPlant(typeof r.body.plant === 'string' ? r.body.plant : '');
+      faults.setPlant(typeof r.body.plant === 'string' ? r.body.plant : '');
       if (Array.isArray(r.body.controllers)) gainsForm.setChoices('controller', r.body.controllers);
       setRerun(r.body.rerun_web_url, 'health');
     }
@@ -308,7 +303,7 @@ function onOpen() {
   if (!gainsForm.dirty) loadGains();
   refreshGoals();
   refreshPayloads();
-  refreshFaults();
+  faults.refresh();
 }
 
 const link = new Link({ rate: 30, onState, onStatus, onOpen });
@@ -1134,178 +1129,7 @@ $('damping-toggle').addEventListener('click', async () => {
 });
 
 // ---------- sensor faults (simulated plant) ----------
-// `POST /api/sim/faults` injects a fault into a sensor of the simulated plant;
-// `GET /api/sim/faults` lists them. No WebSocket op: REST, with the bearer
-// token like every REST call. Offered only when `GET /api/health` says plant
-// `sim` (a hardware server answers 409 not_simulated).
-let plant = null; // 'sim', 'udp', … ; null: not known yet
-let faults = []; // GET /api/sim/faults
-const FAULT_ROWS = 10;
-const FAULT_POLL_MS = 1000;
-
-function setPlant(p) {
-  if (p === plant) return;
-  plant = p;
-  renderFaultAvailability();
-  if (plant === 'sim') refreshFaults();
-}
-
-/** The form is usable on the simulated plant only; elsewhere it says why. */
-function renderFaultAvailability(detail) {
-  const sim = plant === 'sim';
-  $('fault-fieldset').disabled = !sim;
-  $('fault-form').dataset.plant = plant || '';
-  setText(
-    'fault-hint',
-    detail ||
-      (sim
-        ? 'Faults act on the simulated plant’s sensor readings, in simulated time: watch the sensor badges and the estimate ride through.'
-        : plant === null
-          ? 'Checking the plant…'
-          : `Fault injection needs the simulated plant: this server drives ${plant ? `plant “${plant}” (hardware)` : 'a plant it does not name'}.`),
-  );
-}
-
-/** The index choices of the chosen sensor (T1–T4 or E1–E3, 0-based values); keeps the index when it exists. */
-function renderFaultIndexChoices() {
-  const sensor = $('fault-sensor').value;
-  const sel = $('fault-index');
-  const keep = sel.value;
-  const n = sensor === 'encoder' ? ENCODERS : TRACKERS;
-  sel.replaceChildren(...Array.from({ length: n }, (_, i) => new Option(sensorName(sensor, i), String(i))));
-  sel.value = Number(keep) < n ? keep : '0';
-  // an encoder has no beam: its "beam loss" is a reading lost
-  $('fault-kind').querySelector('option[value="beam_loss"]').textContent = sensor === 'encoder' ? 'reading lost' : KIND_TEXT.beam_loss;
-}
-
-/** Magnitude only for the kinds that take one. */
-function renderFaultMagnitude() {
-  $('fault-magnitude').disabled = !WITH_MAGNITUDE.has($('fault-kind').value);
-}
-
-$('fault-sensor').addEventListener('change', renderFaultIndexChoices);
-$('fault-kind').addEventListener('change', renderFaultMagnitude);
-$('fault-form').addEventListener('input', () => showFormError('fault-error', '', null));
-
-function faultFormBody() {
-  return faultBody({
-    sensor: $('fault-sensor').value,
-    index: $('fault-index').value,
-    kind: $('fault-kind').value,
-    duration: $('fault-duration').value,
-    magnitudeMm: $('fault-magnitude').value,
-  });
-}
-
-/**
- * Injects `bodies` one after the other; stops at the first refusal, whose
- * message (naming the field) goes under the form and to the log.
- */
-async function injectFaults(bodies) {
-  showFormError('fault-error', '', null);
-  const buttons = [...$('fault-form').querySelectorAll('button')];
-  for (const b of buttons) b.disabled = true;
-  try {
-    for (const body of bodies) {
-      const name = sensorName(body.sensor, body.index);
-      const r = await rest('POST', '/api/sim/faults', body);
-      if (r.status >= 200 && r.status < 300 && r.body && typeof r.body === 'object') {
-        $('fault-form').dataset.lastFault = String(r.body.id);
-        log(`Fault #${r.body.id} on ${name}: ${faultText(r.body)}, from t = ${fixed(r.body.start, 2)} s.`, 'ok');
-        continue;
-      }
-      const msg = errorMessage(r);
-      showFormError('fault-error', msg, r.status);
-      log(`Fault on ${name} refused (${r.status}): ${msg}`, 'error');
-      if (r.status === 409 && r.body && r.body.error === 'not_simulated') {
-        plant = 'not_simulated'; // the server says so, whatever the health said
-        renderFaultAvailability(`Fault injection needs the simulated plant: ${msg}`);
-      }
-      break;
-    }
-  } catch (e) {
-    showFormError('fault-error', `Not sent: ${e.message}`, null);
-    log(`Fault not sent: ${e.message}`, 'error');
-  } finally {
-    for (const b of buttons) b.disabled = false;
-    refreshFaults();
-  }
-}
-
-$('fault-form').addEventListener('submit', (ev) => {
-  ev.preventDefault();
-  let body;
-  try {
-    body = faultFormBody();
-  } catch (e) {
-    showFormError('fault-error', e.message, null);
-    return;
-  }
-  injectFaults([body]);
-});
-
-for (const btn of $('fault-form').querySelectorAll('button[data-preset]')) {
-  btn.addEventListener('click', () => injectFaults(JSON.parse(btn.dataset.preset)));
-}
-
-let faultsInFlight = false;
-let faultsAgain = false;
-let faultsTimer = null;
-/** Reads the list; polls again every second while a fault is active. */
-async function refreshFaults() {
-  if (plant !== 'sim') return;
-  if (faultsInFlight) {
-    faultsAgain = true;
-    return;
-  }
-  faultsInFlight = true;
-  clearTimeout(faultsTimer);
-  faultsTimer = null;
-  try {
-    const r = await rest('GET', '/api/sim/faults');
-    if (r.status === 200 && Array.isArray(r.body)) {
-      faults = r.body.filter((f) => f && typeof f === 'object' && f.id != null);
-      renderFaults();
-    }
-  } catch {
-    /* disconnected: the banner says so */
-  } finally {
-    faultsInFlight = false;
-    if (faultsAgain) {
-      faultsAgain = false;
-      refreshFaults();
-    } else if (faults.some((f) => f.active === true)) {
-      faultsTimer = setTimeout(refreshFaults, FAULT_POLL_MS);
-    }
-  }
-}
-
-/** The faults table: the last ten, newest first, the active ones highlighted. */
-function renderFaults() {
-  const body = $('faults-body');
-  const shown = [...faults].sort((a, b) => Number(b.id) - Number(a.id)).slice(0, FAULT_ROWS);
-  if (!shown.length) {
-    if (!body.querySelector('tr.empty')) body.innerHTML = '<tr class="empty"><td colspan="5">none injected</td></tr>';
-    return;
-  }
-  syncRows(body, 'fault', shown, (tr) => {
-    tr.innerHTML = '<td class="num"></td><td></td><td></td><td class="num"></td><td><span class="badge small"></span></td>';
-  }, (tr, f, key) => {
-    const active = f.active === true;
-    tr.dataset.active = String(active);
-    setCell(tr.cells[0], `#${key}`);
-    setCell(tr.cells[1], sensorName(f.sensor, f.index));
-    setCell(tr.cells[2], faultText(f));
-    setCell(tr.cells[3], faultSpan(f));
-    const badge = tr.cells[4].firstChild;
-    setCell(badge, active ? 'active' : 'ended');
-    badge.dataset.status = active ? 'fault-active' : 'fault-ended';
-  });
-}
-
-renderFaultIndexChoices();
-renderFaultMagnitude();
-renderFaultAvailability();
+const faults = initFaults({ log });
 
 // ---------- token ----------
 $('token').value = getToken();
