@@ -2,7 +2,6 @@
 import { Link, rest, errorMessage, getToken, setToken } from './link.js';
 import { RobotView } from './robotview.js';
 import { ScrollPlot } from './plot.js';
-import { GainsForm } from './gains.js';
 import { refreshRole } from './audit.js';
 import { initCalibration, showFidelity } from './calibration.js';
 import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
@@ -10,6 +9,7 @@ import { telemetrySeries } from './telemetry.js';
 import { PREVIEW_FIGURES, outcomeOf, outcomeText, previewMeta } from './figures.js';
 import { createLog } from './log.js';
 import { initFaults } from './faults.js';
+import { initGains } from './gainspanel.js';
 import { $, setCell, setText, showFormError, readNumber, formBody, syncRows } from './dom.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, TRACKERS, ENCODERS } from './sensors.js';
 
@@ -241,7 +241,7 @@ async function loadHealth() {
     if (r.status === 200 && r.body && typeof r.body === 'object') {
       setServerInfo('health', r.body.plant ? `plant ${r.body.plant}` : '');
       faults.setPlant(typeof r.body.plant === 'string' ? r.body.plant : '');
-      if (Array.isArray(r.body.controllers)) gainsForm.setChoices('controller', r.body.controllers);
+      if (Array.isArray(r.body.controllers)) gains.setControllers(r.body.controllers);
       setRerun(r.body.rerun_web_url, 'health');
     }
     return r.status;
@@ -300,7 +300,7 @@ function onOpen() {
   loadConfig();
   prefillPlots();
   loadHealth();
-  if (!gainsForm.dirty) loadGains();
+  gains.onOpen();
   refreshGoals();
   refreshPayloads();
   faults.refresh();
@@ -889,244 +889,7 @@ $('preview-clear').addEventListener('click', () => {
 });
 
 // ---------- gains ----------
-const gainsForm = new GainsForm($('gains-fields'), {
-  onDirty: (n) => {
-    $('gains-submit').disabled = n === 0;
-    $('gains-revert').disabled = n === 0;
-    $('gains-preview').disabled = n === 0 || gainsPreviewing;
-    setText('gains-dirty', n ? `${n} field${n > 1 ? 's' : ''} edited, not applied` : '');
-    if (comparedPatch !== null && candidatePatchKey() !== comparedPatch) gainsCompareOutdated('The gains were edited since this preview: press Preview change again.');
-  },
-});
-let gainsInUse = null;
-
-function setGainsStatus(text, status) {
-  setText('gains-status', text);
-  $('gains-status').dataset.status = status == null ? '' : String(status);
-}
-
-function applyGainsInUse(g, { keepEdits = false } = {}) {
-  gainsInUse = g;
-  // the controller in use (switchable at rest), not the one the server started with
-  setServerInfo('gains', g && typeof g.controller === 'string' ? `controller ${g.controller}` : '');
-  if (keepEdits && gainsForm.dirty) {
-    gainsForm.gains = g;
-    gainsForm.refreshDirty();
-  } else {
-    gainsForm.setGains(g);
-  }
-  const enabled = g && g.damping && typeof g.damping.enabled === 'boolean' ? g.damping.enabled : null;
-  const t = $('damping-toggle');
-  t.disabled = enabled === null;
-  t.setAttribute('aria-checked', enabled ? 'true' : 'false');
-  setText('damping-state', enabled === null ? '(not reported)' : enabled ? 'on' : 'off');
-}
-
-async function loadGains() {
-  try {
-    const r = await rest('GET', '/api/gains');
-    if (r.status === 200 && r.body && typeof r.body === 'object') {
-      applyGainsInUse(r.body);
-      showFormError('gains-error', '', null);
-      setGainsStatus('gains in use loaded', '');
-    }
-  } catch {
-    /* retried on the next connection */
-  }
-}
-
-async function patchGains(patch, what, opts = {}) {
-  showFormError('gains-error', '', null);
-  try {
-    const r = await link.command('gains', patch);
-    if (r.status >= 200 && r.status < 300) {
-      gainsCompareOutdated('Gains were applied since this preview: its column "in use" is outdated.');
-      if (r.body && typeof r.body === 'object' && !Array.isArray(r.body)) applyGainsInUse(r.body, opts);
-      else await loadGains();
-      setGainsStatus(`${what} applied${latest ? ` at t = ${latest.time.toFixed(2)} s` : ''}`, r.status);
-      log(`${what} applied.`, 'ok');
-    } else {
-      const msg = errorMessage(r);
-      showFormError('gains-error', msg, r.status);
-      setGainsStatus(`${what} refused, gains unchanged`, r.status);
-      log(`${what} refused (${r.status}): ${msg}`, 'error');
-    }
-    return r;
-  } catch (e) {
-    showFormError('gains-error', `Not sent: ${e.message}`, null);
-    log(`${what} not sent: ${e.message}`, 'error');
-    return null;
-  }
-}
-
-$('gains-form').addEventListener('submit', async (ev) => {
-  ev.preventDefault();
-  const patch = formBody('gains-error', () => gainsForm.patch());
-  if (!patch) return;
-  if (!Object.keys(patch).length) {
-    setGainsStatus('nothing changed', '');
-    return;
-  }
-  const btn = $('gains-submit');
-  btn.disabled = true;
-  await patchGains(patch, 'Gains');
-  btn.disabled = gainsForm.refreshDirty() === 0;
-});
-
-// ---------- gains preview ----------
-// "Preview change": a standard move run twice on a copy of the twin, with the
-// gains in use and with the candidate patch (the one Apply would send);
-// nothing is applied.
-let gainsPreviewing = false;
-let comparedPatch = null; // JSON of the patch the comparison shows (null: none shown)
-let compareSeq = 0;
-
-/** The patch Apply would send, as a key; null when the form cannot give one. */
-function candidatePatchKey() {
-  try {
-    return JSON.stringify(gainsForm.patch());
-  } catch {
-    return null;
-  }
-}
-
-/**
- * The standard move: from the reference now, 0.2 m along +x (−x when +x would
- * end beyond x = 0.3 m), the planner's shortest duration. null before a state.
- */
-function standardMove() {
-  const r = latest && Array.isArray(latest.reference) && latest.reference.length === 3 && latest.reference.every((x) => num(x) !== null) ? latest.reference : null;
-  if (!r) return null;
-  const dx = r[0] + 0.2 > 0.3 ? -0.2 : 0.2;
-  return { from: r, body: { target: [r[0] + dx, r[1], r[2]], frame: 'reflector' } };
-}
-
-$('gains-preview').addEventListener('click', async () => {
-  const patch = formBody('gains-error', () => gainsForm.patch());
-  if (!patch) return;
-  const move = standardMove();
-  if (!move) {
-    showFormError('gains-error', 'No state from the server yet: the move starts at the reference.', null);
-    return;
-  }
-  const seq = ++compareSeq;
-  comparedPatch = JSON.stringify(patch);
-  const box = $('gains-compare');
-  box.hidden = false;
-  box.dataset.state = 'pending';
-  setGainsCompareStale('');
-  showFormError('gains-compare-error', '', null);
-  setText('gains-compare-move', `— ${vecM(move.from)} → ${vecM(move.body.target)}, shortest duration: computing…`);
-  gainsPreviewing = true;
-  $('gains-preview').disabled = true;
-  const ask = (body) => link.command('preview', body).catch((e) => ({ status: null, body: { message: `Not sent: ${e.message}` } }));
-  try {
-    const [inUse, candidate] = await Promise.all([ask(move.body), ask({ ...move.body, gains: patch })]);
-    if (seq !== compareSeq) return;
-    setText('gains-compare-move', `— ${vecM(move.from)} → ${vecM(move.body.target)}, shortest duration`);
-    renderGainsCompare(inUse, candidate);
-  } finally {
-    gainsPreviewing = false;
-    $('gains-preview').disabled = gainsForm.refreshDirty() === 0;
-  }
-});
-
-/** One column's answer: the figures, or why there are none. */
-function compareColumn(r) {
-  if (!r || r.status !== 200 || !r.body || typeof r.body !== 'object') return { error: errorMessage(r), status: r ? r.status : null };
-  if (r.body.feasible !== true) return { body: r.body, error: r.body.reason || 'infeasible', field: r.body.field };
-  return { body: r.body };
-}
-
-function renderGainsCompare(inUseReply, candidateReply) {
-  const box = $('gains-compare');
-  const a = compareColumn(inUseReply);
-  const b = compareColumn(candidateReply);
-  box.dataset.state = a.error || b.error ? 'error' : 'done';
-  box.dataset.candidate = b.field ? 'refused' : b.error ? 'infeasible' : outcomeOf(b.body);
-  const errors = [];
-  if (b.field) errors.push(`Candidate gains refused, field ${b.field}: ${String(b.error).replace(/^gains: /, '')}`);
-  else if (b.error) errors.push(`Candidate: ${b.error}`);
-  if (a.error) errors.push(`Gains in use: ${a.error}`);
-  showFormError('gains-compare-error', errors.join('\n'), b.field || b.error ? candidateReply?.status : inUseReply?.status);
-  const tbody = $('gains-compare-body');
-  tbody.replaceChildren(
-    ...PREVIEW_FIGURES.filter((f) => f.key !== 'duration').map((f) => {
-      const tr = document.createElement('tr');
-      tr.dataset.row = f.key;
-      const th = document.createElement('th');
-      th.scope = 'row';
-      th.textContent = f.label;
-      tr.append(th, compareCell(f, a, null, 'in_use'), compareCell(f, b, a, 'candidate'));
-      return tr;
-    }),
-  );
-  const what = b.field ? `candidate refused (${b.field})` : b.error ? 'candidate infeasible' : `candidate ${outcomeText(b.body)}`;
-  log(`Gains preview: ${what}; nothing applied.`, b.error ? 'error' : 'info');
-}
-
-/** A cell of the comparison; the candidate's lower-is-better figures carry the change against the gains in use. */
-function compareCell(f, col, base, name) {
-  const td = document.createElement('td');
-  td.className = 'num';
-  td.dataset.col = name;
-  const feasible = col.body && col.body.feasible === true;
-  if (!feasible) {
-    td.textContent = f.key === 'outcome' ? (col.field ? 'refused' : col.body ? 'infeasible' : 'error') : '—';
-    return td;
-  }
-  td.textContent = f.text(col.body);
-  if (!f.better || !base || !base.body || base.body.feasible !== true) return td;
-  const x = num(f.value(col.body));
-  const y = num(f.value(base.body));
-  if (x === null || y === null || y === 0) return td;
-  const rel = (x - y) / Math.abs(y);
-  if (Math.abs(rel) < 0.005) {
-    td.dataset.change = 'same';
-    return td;
-  }
-  td.dataset.change = rel < 0 ? 'better' : 'worse';
-  const span = document.createElement('span');
-  span.className = 'change';
-  span.textContent = ` (${rel > 0 ? '+' : '−'}${fixed(Math.abs(rel) * 100, 0)} %)`;
-  td.append(span);
-  return td;
-}
-
-function setGainsCompareStale(note) {
-  $('gains-compare').dataset.stale = String(!!note);
-  const p = $('gains-compare-stale');
-  p.hidden = !note;
-  p.textContent = note;
-}
-
-/** The comparison no longer describes the form or the gains in use: it says so (a pending one is dropped). */
-function gainsCompareOutdated(note) {
-  const box = $('gains-compare');
-  if (box.hidden) return;
-  if (box.dataset.state === 'pending') {
-    compareSeq++;
-    box.hidden = true;
-    comparedPatch = null;
-    return;
-  }
-  if (box.dataset.stale !== 'true') setGainsCompareStale(note);
-}
-
-$('gains-revert').addEventListener('click', () => {
-  if (gainsInUse) gainsForm.setGains(gainsInUse);
-  showFormError('gains-error', '', null);
-  setGainsStatus('edits reverted', '');
-});
-$('gains-reload').addEventListener('click', () => loadGains());
-
-$('damping-toggle').addEventListener('click', async () => {
-  const t = $('damping-toggle');
-  const next = t.getAttribute('aria-checked') !== 'true';
-  t.disabled = true;
-  await patchGains({ damping: { enabled: next } }, `Damping ${next ? 'on' : 'off'}`, { keepEdits: true });
-  t.disabled = false;
-});
+const gains = initGains({ link, log, state: () => latest, setInfo: (text) => setServerInfo('gains', text) });
 
 // ---------- sensor faults (simulated plant) ----------
 const faults = initFaults({ log });
