@@ -1,20 +1,16 @@
 // cabletwin operator page: wires the live link, the views, the plots and the forms.
 import { Link, rest, errorMessage, getToken, setToken } from './link.js';
-import { RobotView } from './robotview.js';
 import { ScrollPlot } from './plot.js';
 import { refreshRole } from './audit.js';
 import { initCalibration, showFidelity } from './calibration.js';
 import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
-import { telemetrySeries } from './telemetry.js';
 import { PREVIEW_FIGURES, outcomeOf, outcomeText, previewMeta } from './figures.js';
 import { createLog } from './log.js';
 import { initFaults } from './faults.js';
 import { initGains } from './gainspanel.js';
+import { initLive, COLORS, FORCE_SERIES, scaled, forceLimits } from './live.js';
 import { $, setCell, setText, showFormError, readNumber, formBody, syncRows } from './dom.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, TRACKERS, ENCODERS } from './sensors.js';
-
-const PLOT_WINDOW_S = 20;
-const C = { blue: '#1d4ed8', orange: '#c2410c', green: '#15803d', violet: '#7c3aed' };
 
 let config = null;
 let latest = null;
@@ -26,47 +22,14 @@ let lastSaturation = null; // {t: sim time, wall: ms}
 const log = createLog(() => latest);
 
 // ---------- views and plots ----------
-const views = [new RobotView($('view-top'), 'xy'), new RobotView($('view-side'), 'xz')];
-$('side-plane').addEventListener('change', (e) => {
-  views[1].setPlane(e.target.value);
-  $('view-side').setAttribute('aria-label', `Side view (${e.target.value === 'xz' ? 'x–z' : 'y–z'}) of the robot`);
-});
-/** The three cable forces' series, in the live and the preview plots alike. */
-const FORCE_SERIES = [
-  { label: 'F1', color: C.blue },
-  { label: 'F2', color: C.orange },
-  { label: 'F3', color: C.green },
-];
-
-const plots = {
-  angles: new ScrollPlot($('plot-angles'), { series: [{ label: 'θ', color: C.blue }, { label: 'φ', color: C.orange }], minSpan: 1 }),
-  forces: new ScrollPlot($('plot-forces'), {
-    series: FORCE_SERIES,
-    minSpan: 0.5,
-  }),
-  error: new ScrollPlot($('plot-error'), { series: [{ label: '|e|', color: C.violet }], minSpan: 0.01, zeroBased: true }),
-  errorXyz: new ScrollPlot($('plot-error-xyz'), {
-    series: [
-      { label: 'x', color: C.blue },
-      { label: 'y', color: C.orange },
-      { label: 'z', color: C.green },
-    ],
-    minSpan: 0.01,
-  }),
-};
+const live = initLive();
+const views = live.views;
 
 function onState(s) {
   if (!s || typeof s !== 'object' || num(s.time) === null) return;
   latest = s;
   frameDirty = true;
-  const p = s.pendulum || {};
-  const e = Array.isArray(s.tracking_error) ? s.tracking_error : [];
-  const f = Array.isArray(s.cable_forces) ? s.cable_forces : [];
-  const en = norm(e);
-  plots.angles.push(s.time, [scaled(p.theta, 1e3), scaled(p.phi, 1e3)]);
-  plots.forces.push(s.time, [f[0], f[1], f[2]]);
-  plots.error.push(s.time, [scaled(en, 1e3)]);
-  plots.errorXyz.push(s.time, [0, 1, 2].map((i) => scaled(e[i], 1e3)));
+  live.onState(s);
   if (s.saturated === true) lastSaturation = { t: s.time, wall: performance.now() };
   // a grip or a release: the polled list is stale at once
   const held = typeof s.payload === 'string' ? s.payload : null;
@@ -75,26 +38,6 @@ function onState(s) {
     refreshPayloads();
   }
   faults.onState(s);
-}
-
-const scaled = (v, k) => (num(v) === null ? null : v * k);
-
-/** Fills the plots with the last 20 s from `GET /api/telemetry` (silently skipped if unavailable). */
-async function prefillPlots() {
-  try {
-    const r = await rest('GET', `/api/telemetry?seconds=${PLOT_WINDOW_S}`);
-    const s = r.status === 200 ? telemetrySeries(r.body) : null;
-    if (!s) return;
-    const mul = (a, k) => (a ? a.map((v) => scaled(v, k)) : []);
-    const cols = (v, k) => (v ? v.map((c) => mul(c, k)) : [[], [], []]);
-    const errNorm = s.error ? s.time.map((_, i) => norm(s.error.map((c) => c[i]))) : [];
-    plots.angles.prefill(s.time, [mul(s.theta, 1e3), mul(s.phi, 1e3)]);
-    plots.forces.prefill(s.time, cols(s.forces, 1));
-    plots.error.prefill(s.time, [mul(errNorm, 1e3)]);
-    plots.errorXyz.prefill(s.time, cols(s.error, 1e3));
-  } catch {
-    /* history is a convenience: live frames fill the plots anyway */
-  }
 }
 
 function renderState() {
@@ -129,20 +72,15 @@ function renderState() {
     setText(`r-cp-${i}`, mm(s.connection_point?.[i]));
     setText(`r-f-${i}`, fixed(s.cable_forces?.[i], 2));
     setText(`r-len-${i}`, mm(s.cable_lengths?.[i], 2));
-    setText(`leg-f${i}`, `${fixed(s.cable_forces?.[i], 2)} N`);
   }
   const p = s.pendulum || {};
   setText('r-theta', mrad(p.theta));
   setText('r-phi', mrad(p.phi));
-  setText('leg-theta', `${mrad(p.theta)} mrad`);
-  setText('leg-phi', `${mrad(p.phi)} mrad`);
-  setText('leg-err', smallLength(norm(e)));
-  ['x', 'y', 'z'].forEach((a, i) => setText(`leg-e${a}`, `${mm(e?.[i])} mm`));
   renderActiveGoal();
   renderPayloadRows();
   renderSensors(s.sensors);
   showFidelity(s);
-  for (const v of views) v.setState(s);
+  live.render(s);
 }
 
 /** The sensor badges in the state card, the degraded badge in the top bar and the card's note. */
@@ -199,8 +137,7 @@ function frame() {
     frameDirty = false;
     renderState();
   }
-  for (const v of views) v.draw();
-  for (const p of Object.values(plots)) p.draw();
+  live.draw();
   for (const p of Object.values(previewPlots)) p.draw();
   requestAnimationFrame(frame);
 }
@@ -212,18 +149,9 @@ async function loadConfig() {
     const r = await rest('GET', '/api/config');
     if (r.status !== 200 || !r.body || typeof r.body !== 'object') return;
     config = r.body;
-    for (const v of views) v.setConfig(config);
+    live.setConfig(config);
     if (!ppFilled) fillPlace();
-    const fmin = num(config.force_min);
-    const fmax = num(config.force_max);
-    setText('force-min', fixed(fmin, 1));
-    setText('force-max', fixed(fmax, 1));
-    const limits = [
-      ...(fmin !== null ? [{ value: fmin, label: `min ${fmin} N` }] : []),
-      ...(fmax !== null ? [{ value: fmax, label: `max ${fmax} N` }] : []),
-    ];
-    plots.forces.setLimits(limits);
-    previewPlots.forces.setLimits(limits);
+    previewPlots.forces.setLimits(forceLimits(config));
     const info = [];
     if (config.disturbance) info.push(`disturbance ${config.disturbance}`);
     if (num(config.control_rate_hz) !== null) info.push(`control ${config.control_rate_hz} Hz`);
@@ -298,7 +226,7 @@ function onStatus({ state, retryInMs, detail }) {
 function onOpen() {
   refreshRole();
   loadConfig();
-  prefillPlots();
+  live.prefill();
   loadHealth();
   gains.onOpen();
   refreshGoals();
@@ -728,7 +656,7 @@ const previewPlots = {
     minSpan: 0.5,
     elapsed: true,
   }),
-  swing: new ScrollPlot($('preview-plot-swing'), { series: [{ label: 'swing', color: C.violet }], minSpan: 1, zeroBased: true, elapsed: true }),
+  swing: new ScrollPlot($('preview-plot-swing'), { series: [{ label: 'swing', color: COLORS.violet }], minSpan: 1, zeroBased: true, elapsed: true }),
 };
 
 let previewSeq = 0; // answers to an older preview are dropped
