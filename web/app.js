@@ -1,14 +1,13 @@
 // cabletwin operator page: wires the live link, the views, the plots and the forms.
 import { Link, rest, errorMessage, getToken, setToken } from './link.js';
-import { ScrollPlot } from './plot.js';
 import { refreshRole } from './audit.js';
 import { initCalibration, showFidelity } from './calibration.js';
 import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
-import { PREVIEW_FIGURES, outcomeOf, outcomeText, previewMeta } from './figures.js';
 import { createLog } from './log.js';
 import { initFaults } from './faults.js';
 import { initGains } from './gainspanel.js';
-import { initLive, COLORS, FORCE_SERIES, scaled, forceLimits } from './live.js';
+import { initLive } from './live.js';
+import { initPreview } from './preview.js';
 import { $, setCell, setText, showFormError, readNumber, formBody, syncRows } from './dom.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, TRACKERS, ENCODERS } from './sensors.js';
 
@@ -138,7 +137,7 @@ function frame() {
     renderState();
   }
   live.draw();
-  for (const p of Object.values(previewPlots)) p.draw();
+  preview.draw();
   requestAnimationFrame(frame);
 }
 requestAnimationFrame(frame);
@@ -151,7 +150,7 @@ async function loadConfig() {
     config = r.body;
     live.setConfig(config);
     if (!ppFilled) fillPlace();
-    previewPlots.forces.setLimits(forceLimits(config));
+    preview.setConfig(config);
     const info = [];
     if (config.disturbance) info.push(`disturbance ${config.disturbance}`);
     if (num(config.control_rate_hz) !== null) info.push(`control ${config.control_rate_hz} Hz`);
@@ -408,7 +407,7 @@ async function sendGoal(form, body, what, accepted) {
       const id = r.body && r.body.id != null ? r.body.id : '?';
       $(`${form}-form`).dataset.lastGoal = String(id);
       log(accepted(id, r.body && r.body.status ? r.body.status : 'ok'), 'ok');
-      previewOutdated(null, `Goal #${id} was sent since this preview.`);
+      preview.outdated(null, `Goal #${id} was sent since this preview.`);
       refreshGoals();
     } else {
       const msg = errorMessage(r);
@@ -445,9 +444,9 @@ $('goal-form').addEventListener('submit', async (ev) => {
 $('goal-preview').addEventListener('click', () => {
   const body = formBody('goal-error', goalFormBody);
   if (!body) return;
-  previewGoal('goal', body, `goal to ${vecM(body.target)}${body.frame === 'connection_point' ? ' (conn. point)' : ''}`);
+  preview.ask('goal', body, `goal to ${vecM(body.target)}${body.frame === 'connection_point' ? ' (conn. point)' : ''}`);
 });
-$('goal-form').addEventListener('input', () => previewOutdated('goal', 'The goal form changed since this preview: press Preview again.'));
+$('goal-form').addEventListener('input', () => preview.outdated('goal', 'The goal form changed since this preview: press Preview again.'));
 
 $('goal-fill').addEventListener('click', () => {
   if (!latest) return;
@@ -455,7 +454,7 @@ $('goal-fill').addEventListener('click', () => {
   const p = cpFrame ? latest.connection_point : latest.reflector;
   if (!Array.isArray(p)) return;
   ['goal-x', 'goal-y', 'goal-z'].forEach((id, i) => ($(id).value = p[i].toFixed(4)));
-  previewOutdated('goal', 'The goal form changed since this preview: press Preview again.');
+  preview.outdated('goal', 'The goal form changed since this preview: press Preview again.');
 });
 
 $('btn-cancel-active').addEventListener('click', () => {
@@ -641,180 +640,12 @@ $('pp-form').addEventListener('submit', async (ev) => {
 $('pp-preview').addEventListener('click', () => {
   const pp = formBody('pp-error', ppFormBody);
   if (!pp) return;
-  previewGoal('pp', pp.body, `pick ${pp.name}, place at ${vecM(pp.body.waypoints[1].target)}`);
+  preview.ask('pp', pp.body, `pick ${pp.name}, place at ${vecM(pp.body.waypoints[1].target)}`, () => payloads.length > 0);
 });
-$('pp-form').addEventListener('input', () => previewOutdated('pp', 'The pick & place form changed since this preview: press Preview again.'));
+$('pp-form').addEventListener('input', () => preview.outdated('pp', 'The pick & place form changed since this preview: press Preview again.'));
 
 // ---------- preview ----------
-// A goal planned and run on a copy of the twin (op `preview`): nothing is sent
-// or moved. One card, placed under the form that asked; the predicted
-// reflector path is drawn in both views as a ghost until a goal is sent or
-// the form changes.
-const previewPlots = {
-  forces: new ScrollPlot($('preview-plot-forces'), {
-    series: FORCE_SERIES,
-    minSpan: 0.5,
-    elapsed: true,
-  }),
-  swing: new ScrollPlot($('preview-plot-swing'), { series: [{ label: 'swing', color: COLORS.violet }], minSpan: 1, zeroBased: true, elapsed: true }),
-};
-
-let previewSeq = 0; // answers to an older preview are dropped
-
-/** Asks for a preview of `body` for form `form` ('goal' or 'pp'); `what` names it in the card and the log. */
-async function previewGoal(form, body, what) {
-  const seq = ++previewSeq;
-  const card = $('preview');
-  $(`${form}-form`).after(card);
-  card.hidden = false;
-  card.dataset.for = form;
-  card.dataset.state = 'pending';
-  card.dataset.feasible = '';
-  card.dataset.outcome = '';
-  setPreviewStale('');
-  setText('preview-what', `of the ${what}`);
-  setVerdict('computing…', '');
-  showFormError('preview-reason', '', null);
-  setText('preview-meta', '');
-  renderPreviewFigures(null);
-  renderPreviewPlacements([]);
-  $('preview-plots').hidden = true;
-  setGhost([]);
-  const btn = $(`${form}-preview`);
-  btn.disabled = true;
-  try {
-    const r = await link.command('preview', body);
-    if (seq !== previewSeq) return;
-    if (r.status === 200 && r.body && typeof r.body === 'object') showPreview(r.body, what);
-    else previewFailed(errorMessage(r), r.status, what);
-  } catch (e) {
-    if (seq === previewSeq) previewFailed(`Not sent: ${e.message}`, null, what);
-  } finally {
-    btn.disabled = form === 'pp' && !payloads.length;
-  }
-}
-
-function setVerdict(text, status) {
-  setText('preview-verdict', text);
-  $('preview-verdict').dataset.status = status;
-}
-
-function setGhost(points) {
-  for (const v of views) v.setGhost(points);
-}
-
-/** The card for an answer of status 200: feasible or not. */
-function showPreview(b, what) {
-  const card = $('preview');
-  const outcome = outcomeOf(b);
-  card.dataset.state = 'done';
-  card.dataset.feasible = String(b.feasible === true);
-  card.dataset.outcome = outcome;
-  setVerdict(b.feasible === true ? `feasible · ${outcomeText(b)}` : 'infeasible', outcome);
-  const reason = typeof b.reason === 'string' && b.reason ? b.reason : '';
-  const lead = { infeasible: 'Infeasible', aborted: 'Would be aborted', fault: 'Would fault' }[outcome];
-  showFormError('preview-reason', lead ? `${lead}: ${reason || 'no reason given'}` : reason, 200);
-  setText('preview-meta', previewMeta(b));
-  const feasible = b.feasible === true;
-  renderPreviewFigures(feasible ? b : null);
-  renderPreviewPlacements(b.placements);
-  $('preview-plots').hidden = !feasible;
-  const s = feasible && b.samples && typeof b.samples === 'object' ? b.samples : {};
-  const time = Array.isArray(s.time) ? s.time : [];
-  const f = Array.isArray(s.cable_forces) ? s.cable_forces : [];
-  const p = Array.isArray(s.pendulum) ? s.pendulum : [];
-  const col = (rows, k) => time.map((_, i) => (Array.isArray(rows[i]) ? num(rows[i][k]) : null));
-  const swing = time.map((_, i) => (Array.isArray(p[i]) ? scaled(norm(p[i]), 1e3) : null));
-  previewPlots.forces.show(time, [col(f, 0), col(f, 1), col(f, 2)]);
-  previewPlots.swing.show(time, [swing]);
-  setGhost(feasible && Array.isArray(s.reflector) ? s.reflector : []);
-  const track = feasible ? `, max tracking error ${mm(b.max_tracking_error_m)} mm` : `: ${reason}`;
-  log(`Preview of the ${what}: ${outcomeText(b)}${track}.`, feasible && outcome === 'succeeded' ? 'info' : 'error');
-}
-
-/** The card for a refused preview (400, 409, 422) or one not sent. */
-function previewFailed(msg, status, what) {
-  const card = $('preview');
-  card.dataset.state = 'error';
-  card.dataset.feasible = '';
-  card.dataset.outcome = '';
-  setVerdict(status ? `refused (${status})` : 'not sent', 'infeasible');
-  showFormError('preview-reason', msg, status);
-  setText('preview-meta', '');
-  renderPreviewFigures(null);
-  renderPreviewPlacements([]);
-  $('preview-plots').hidden = true;
-  setGhost([]);
-  log(`Preview of the ${what} refused${status ? ` (${status})` : ''}: ${msg}`, 'error');
-}
-
-function renderPreviewFigures(b) {
-  const dl = $('preview-figures');
-  dl.replaceChildren();
-  dl.hidden = !b;
-  if (!b) return;
-  for (const f of PREVIEW_FIGURES) {
-    if (f.compareOnly) continue;
-    const dt = document.createElement('dt');
-    dt.textContent = f.label;
-    const dd = document.createElement('dd');
-    dd.className = 'num';
-    dd.id = `preview-${f.key}`;
-    dd.dataset.testid = dd.id;
-    dd.textContent = f.text(b);
-    dl.append(dt, dd);
-  }
-}
-
-/** The releases it would do: "a set down 3.6 µm from the target, at [..] m". */
-function renderPreviewPlacements(list) {
-  const ul = $('preview-placements');
-  const items = Array.isArray(list) ? list.filter((p) => p && typeof p.name === 'string') : [];
-  ul.hidden = !items.length;
-  ul.replaceChildren(
-    ...items.map((p) => {
-      const li = document.createElement('li');
-      li.dataset.payload = p.name;
-      const b = document.createElement('b');
-      b.textContent = p.name;
-      li.append(b, ` set down ${smallLength(p.error)} from its target, at ${vecM(p.position)}`);
-      return li;
-    }),
-  );
-}
-
-function setPreviewStale(note) {
-  const card = $('preview');
-  card.dataset.stale = String(!!note);
-  const p = $('preview-stale');
-  p.hidden = !note;
-  p.textContent = note;
-}
-
-/**
- * The preview no longer says what the form (`form`; null: any) would do: its
- * ghost path goes, the card says so (one still being computed is dropped).
- */
-function previewOutdated(form, note) {
-  const card = $('preview');
-  if (card.hidden || (form && card.dataset.for !== form)) return;
-  setGhost([]);
-  if (card.dataset.state === 'pending') {
-    previewSeq++;
-    card.hidden = true;
-    return;
-  }
-  if (card.dataset.stale !== 'true') setPreviewStale(note);
-}
-
-$('preview-clear').addEventListener('click', () => {
-  const card = $('preview');
-  previewSeq++;
-  card.hidden = true;
-  card.dataset.state = '';
-  setGhost([]);
-  $(`${card.dataset.for || 'goal'}-preview`).focus(); // the card is gone: focus back where it was asked for
-});
+const preview = initPreview({ link, log, views });
 
 // ---------- gains ----------
 const gains = initGains({ link, log, state: () => latest, setInfo: (text) => setServerInfo('gains', text) });
