@@ -2,21 +2,20 @@
 import { Link, rest, getToken, setToken } from './link.js';
 import { refreshRole } from './audit.js';
 import { initCalibration, showFidelity } from './calibration.js';
-import { mm, smallLength, mrad, fixed, norm, vecM, num } from './format.js';
+import { mm, smallLength, mrad, fixed, norm, num } from './format.js';
 import { createLog } from './log.js';
 import { initFaults } from './faults.js';
 import { initGains } from './gainspanel.js';
 import { initLive } from './live.js';
 import { initPreview } from './preview.js';
 import { initGoals } from './goals.js';
-import { $, setCell, setText, showFormError, readNumber, formBody } from './dom.js';
+import { initPayloads } from './payloads.js';
+import { $, setCell, setText } from './dom.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, TRACKERS, ENCODERS } from './sensors.js';
 
 let config = null;
 let latest = null;
 let frameDirty = false;
-let payloads = []; // GET /api/payloads: [{name, mass, position, held}]
-let lastHeld; // the state's `payload` last seen (undefined before the first frame)
 let lastSaturation = null; // {t: sim time, wall: ms}
 const log = createLog(() => latest);
 
@@ -30,12 +29,7 @@ function onState(s) {
   frameDirty = true;
   live.onState(s);
   if (s.saturated === true) lastSaturation = { t: s.time, wall: performance.now() };
-  // a grip or a release: the polled list is stale at once
-  const held = typeof s.payload === 'string' ? s.payload : null;
-  if (held !== lastHeld) {
-    lastHeld = held;
-    refreshPayloads();
-  }
+  payloads.onState(s);
   faults.onState(s);
 }
 
@@ -76,7 +70,7 @@ function renderState() {
   setText('r-theta', mrad(p.theta));
   setText('r-phi', mrad(p.phi));
   goals.render(s);
-  renderPayloadRows();
+  payloads.render(s);
   renderSensors(s.sensors);
   showFidelity(s);
   live.render(s);
@@ -132,7 +126,7 @@ async function loadConfig() {
     if (r.status !== 200 || !r.body || typeof r.body !== 'object') return;
     config = r.body;
     live.setConfig(config);
-    if (!ppFilled) fillPlace();
+    payloads.onConfig();
     preview.setConfig(config);
     const info = [];
     if (config.disturbance) info.push(`disturbance ${config.disturbance}`);
@@ -212,189 +206,20 @@ function onOpen() {
   loadHealth();
   gains.onOpen();
   goals.refresh();
-  refreshPayloads();
+  payloads.refresh();
   faults.refresh();
 }
 
 const link = new Link({ rate: 30, onState, onStatus, onOpen });
-
-// ---------- payloads, pick and place ----------
-let payloadsInFlight = false;
-let payloadsAgain = false;
-async function refreshPayloads() {
-  if (payloadsInFlight) {
-    payloadsAgain = true; // a grip or release while a poll was out: ask once more after it
-    return;
-  }
-  payloadsInFlight = true;
-  try {
-    const r = await rest('GET', '/api/payloads');
-    if (r.status === 200 && Array.isArray(r.body)) {
-      payloads = r.body.filter((p) => p && typeof p.name === 'string');
-      for (const v of views) v.setPayloads(payloads);
-      renderPayloadRows();
-      renderPayloadChoices();
-    }
-  } catch {
-    /* disconnected: the banner says so */
-  } finally {
-    payloadsInFlight = false;
-    if (payloadsAgain) {
-      payloadsAgain = false;
-      refreshPayloads();
-    }
-  }
-}
-setInterval(refreshPayloads, 1000);
-
-/** Held by the state's `payload` when frames carry it, else by the polled `held`. */
-function isHeld(p) {
-  return latest && 'payload' in latest ? latest.payload === p.name : p.held === true;
-}
-
-/** The payloads table in the state panel: mass, and where each rests (the held one: at the reflector). */
-function renderPayloadRows() {
-  const body = $('payloads-body');
-  if (!payloads.length) {
-    if (!body.querySelector('tr.empty')) body.innerHTML = '<tr class="empty"><td colspan="5">the cell has no payloads</td></tr>';
-    return;
-  }
-  body.querySelector('tr.empty')?.remove();
-  const rows = new Map([...body.querySelectorAll('tr[data-payload]')].map((tr) => [tr.dataset.payload, tr]));
-  let prev = null;
-  for (const p of payloads) {
-    let tr = rows.get(p.name);
-    if (!tr) {
-      tr = document.createElement('tr');
-      tr.dataset.payload = p.name;
-      tr.dataset.testid = `payload-${p.name}`;
-      tr.innerHTML = '<th scope="row"></th><td class="num"></td><td class="num"></td><td class="num"></td><td class="num"></td>';
-    }
-    rows.delete(p.name);
-    const held = isHeld(p);
-    const pos = held && latest && Array.isArray(latest.reflector) ? latest.reflector : p.position;
-    tr.dataset.held = String(held);
-    setCell(tr.cells[0], held ? `${p.name} (held)` : p.name);
-    setCell(tr.cells[1], fixed(p.mass, 3));
-    for (let i = 0; i < 3; i++) setCell(tr.cells[2 + i], mm(Array.isArray(pos) ? pos[i] : null));
-    const want = prev ? prev.nextSibling : body.firstChild;
-    if (want !== tr) body.insertBefore(tr, want);
-    prev = tr;
-  }
-  for (const tr of rows.values()) tr.remove();
-}
-
-/** Where the reflector rests at the start: the config's start (a connection point) less the rod. */
-function home() {
-  const st = config && Array.isArray(config.start) ? config.start : null;
-  const l = config ? num(config.l) : null;
-  if (!st || st.length !== 3 || !st.every((x) => num(x) !== null) || l === null) return null;
-  return [st[0], st[1], st[2] - l];
-}
-
-/** `p` turned by 120° about the vertical through `axis` (the next pad round the cell). */
-function nextSpot(p, axis) {
-  const a = (2 * Math.PI) / 3;
-  const x = p[0] - axis[0];
-  const y = p[1] - axis[1];
-  return [axis[0] + x * Math.cos(a) - y * Math.sin(a), axis[1] + x * Math.sin(a) + y * Math.cos(a), p[2]];
-}
-
-/** The payload select; keeps the choice. Fills the place target the first time a payload is chosen. */
-function renderPayloadChoices() {
-  const sel = $('pp-payload');
-  const want = payloads.map((p) => `${p.name}${isHeld(p) ? ' (held)' : ''}`);
-  const have = [...sel.options].map((o) => o.textContent);
-  if (JSON.stringify(want) !== JSON.stringify(have)) {
-    const keep = sel.value;
-    sel.replaceChildren(
-      ...payloads.map((p, i) => {
-        const o = document.createElement('option');
-        o.value = p.name;
-        o.textContent = want[i];
-        return o;
-      }),
-    );
-    if (!payloads.length) sel.append(new Option('no payloads', ''));
-    if (payloads.some((p) => p.name === keep)) sel.value = keep;
-  }
-  $('pp-submit').disabled = !payloads.length;
-  $('pp-preview').disabled = !payloads.length;
-  renderPickFrom();
-  if (!ppFilled && payloads.length) fillPlace();
-}
-
-let ppFilled = false;
-function selectedPayload() {
-  return payloads.find((p) => p.name === $('pp-payload').value) || null;
-}
-function renderPickFrom() {
-  const p = selectedPayload();
-  setText('pp-from', !p || !Array.isArray(p.position) ? '' : isHeld(p) ? `${p.name} is held now: release it first` : `picked where it rests, at ${vecM(p.position)}`);
-}
-/** Suggests the place target: the spot 120° further round the start, as examples/pick_and_place.py does. */
-function fillPlace() {
-  const p = selectedPayload();
-  const h = home();
-  if (!p || !Array.isArray(p.position) || !h) return; // retried once the config is in
-  const spot = nextSpot(p.position, h);
-  ['pp-x', 'pp-y', 'pp-z'].forEach((id, i) => ($(id).value = spot[i].toFixed(4)));
-  ppFilled = true;
-}
-$('pp-payload').addEventListener('change', () => {
-  renderPickFrom();
-  fillPlace();
-});
-
-/**
- * The pick-and-place form's goal: grip where the chosen payload rests, release
- * at the place target, return to the start. {name, body}; throws saying what is missing.
- */
-function ppFormBody() {
-  const p = selectedPayload();
-  if (!p || !Array.isArray(p.position)) throw new Error('choose a payload');
-  const h = home();
-  if (!h) throw new Error('the start is not known yet (GET /api/config has not answered)');
-  const place = ['pp-x', 'pp-y', 'pp-z'].map((id, i) => readNumber(id, `place ${'xyz'[i]}`));
-  return {
-    name: p.name,
-    body: {
-      waypoints: [
-        { target: p.position, action: 'grip' },
-        { target: place, action: 'release' },
-        { target: h },
-      ],
-    },
-  };
-}
-
-$('pp-form').addEventListener('submit', async (ev) => {
-  ev.preventDefault();
-  const pp = formBody('pp-error', ppFormBody);
-  if (!pp) return;
-  const { name, body } = pp;
-  const btn = $('pp-submit');
-  btn.disabled = true;
-  try {
-    const [pick, place] = body.waypoints;
-    await goals.sendGoal('pp', body, 'Pick & place', (id, st) => `Goal #${id}: pick ${name} at ${vecM(pick.target)}, place at ${vecM(place.target)}, return: ${st}.`);
-  } finally {
-    btn.disabled = !payloads.length;
-  }
-});
-
-$('pp-preview').addEventListener('click', () => {
-  const pp = formBody('pp-error', ppFormBody);
-  if (!pp) return;
-  preview.ask('pp', pp.body, `pick ${pp.name}, place at ${vecM(pp.body.waypoints[1].target)}`, () => payloads.length > 0);
-});
-$('pp-form').addEventListener('input', () => preview.outdated('pp', 'The pick & place form changed since this preview: press Preview again.'));
 
 // ---------- preview ----------
 const preview = initPreview({ link, log, views });
 
 // ---------- goals ----------
 const goals = initGoals({ link, log, state: () => latest, config: () => config, views, preview });
+
+// ---------- payloads, pick and place ----------
+const payloads = initPayloads({ state: () => latest, config: () => config, views, sendGoal: goals.sendGoal, preview });
 
 // ---------- gains ----------
 const gains = initGains({ link, log, state: () => latest, setInfo: (text) => setServerInfo('gains', text) });
@@ -414,5 +239,5 @@ $('token-form').addEventListener('submit', (ev) => {
 // ---------- start ----------
 initCalibration((text, ok) => log(text, ok ? 'ok' : 'error'));
 loadConfig();
-refreshPayloads();
+payloads.refresh();
 link.connect();
