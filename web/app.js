@@ -1,9 +1,10 @@
 // cabletwin operator page: wires the live link, the views, the plots and the forms.
-import { Link, rest, getToken, setToken } from './link.js';
+import { Link, getToken, setToken } from './link.js';
 import { refreshRole } from './audit.js';
 import { initCalibration, showFidelity } from './calibration.js';
 import { mm, smallLength, mrad, fixed, norm, num } from './format.js';
 import { createLog } from './log.js';
+import { initServerInfo } from './serverinfo.js';
 import { initFaults } from './faults.js';
 import { initGains } from './gainspanel.js';
 import { initLive } from './live.js';
@@ -13,7 +14,6 @@ import { initPayloads } from './payloads.js';
 import { $, setCell, setText } from './dom.js';
 import { sensorHealth, sensorName, sensorBadgeText, stateWords, degradedNote, degradedBadgeText, TRACKERS, ENCODERS } from './sensors.js';
 
-let config = null;
 let latest = null;
 let frameDirty = false;
 let lastSaturation = null; // {t: sim time, wall: ms}
@@ -120,54 +120,17 @@ function frame() {
 requestAnimationFrame(frame);
 
 // ---------- config, health ----------
-async function loadConfig() {
-  try {
-    const r = await rest('GET', '/api/config');
-    if (r.status !== 200 || !r.body || typeof r.body !== 'object') return;
-    config = r.body;
+const server = initServerInfo({
+  onConfig: (config) => {
     live.setConfig(config);
     payloads.onConfig();
     preview.setConfig(config);
-    const info = [];
-    if (config.disturbance) info.push(`disturbance ${config.disturbance}`);
-    if (num(config.control_rate_hz) !== null) info.push(`control ${config.control_rate_hz} Hz`);
-    if (num(config.l) !== null) info.push(`rod ${config.l} m`);
-    setServerInfo('config', info.join(' · '));
-    setRerun(config.rerun_web_url, 'config');
-  } catch {
-    /* server not reachable: retried on the next connection */
-  }
-}
-
-async function loadHealth() {
-  try {
-    const r = await rest('GET', '/api/health');
-    if (r.status === 200 && r.body && typeof r.body === 'object') {
-      setServerInfo('health', r.body.plant ? `plant ${r.body.plant}` : '');
-      faults.setPlant(typeof r.body.plant === 'string' ? r.body.plant : '');
-      if (Array.isArray(r.body.controllers)) gains.setControllers(r.body.controllers);
-      setRerun(r.body.rerun_web_url, 'health');
-    }
-    return r.status;
-  } catch {
-    return null;
-  }
-}
-
-const rerunUrls = {};
-function setRerun(url, from) {
-  rerunUrls[from] = typeof url === 'string' && url ? url : null;
-  const u = rerunUrls.config || rerunUrls.health;
-  const a = $('rerun-link');
-  a.hidden = !u;
-  if (u) a.href = u;
-}
-
-const serverInfo = {};
-function setServerInfo(from, text) {
-  serverInfo[from] = text;
-  setText('server-info', [serverInfo.health, serverInfo.gains, serverInfo.config].filter(Boolean).join(' · '));
-}
+  },
+  onHealth: (health) => {
+    faults.setPlant(typeof health.plant === 'string' ? health.plant : '');
+    if (Array.isArray(health.controllers)) gains.setControllers(health.controllers);
+  },
+});
 
 // ---------- connection status ----------
 function onStatus({ state, retryInMs, detail }) {
@@ -186,7 +149,7 @@ function onStatus({ state, retryInMs, detail }) {
   renderMode();
   if (state === 'closed') {
     // tell apart "server down" from "server up but the socket refused (token?)"
-    loadHealth().then((st) => {
+    server.loadHealth().then((st) => {
       if (link.state === 'open') return;
       setText(
         'banner-detail',
@@ -201,9 +164,9 @@ function onStatus({ state, retryInMs, detail }) {
 
 function onOpen() {
   refreshRole();
-  loadConfig();
+  server.loadConfig();
   live.prefill();
-  loadHealth();
+  server.loadHealth();
   gains.onOpen();
   goals.refresh();
   payloads.refresh();
@@ -216,13 +179,13 @@ const link = new Link({ rate: 30, onState, onStatus, onOpen });
 const preview = initPreview({ link, log, views });
 
 // ---------- goals ----------
-const goals = initGoals({ link, log, state: () => latest, config: () => config, views, preview });
+const goals = initGoals({ link, log, state: () => latest, config: server.config, views, preview });
 
 // ---------- payloads, pick and place ----------
-const payloads = initPayloads({ state: () => latest, config: () => config, views, sendGoal: goals.sendGoal, preview });
+const payloads = initPayloads({ state: () => latest, config: server.config, views, sendGoal: goals.sendGoal, preview });
 
 // ---------- gains ----------
-const gains = initGains({ link, log, state: () => latest, setInfo: (text) => setServerInfo('gains', text) });
+const gains = initGains({ link, log, state: () => latest, setInfo: (text) => server.setInfo('gains', text) });
 
 // ---------- sensor faults (simulated plant) ----------
 const faults = initFaults({ log });
@@ -238,6 +201,6 @@ $('token-form').addEventListener('submit', (ev) => {
 
 // ---------- start ----------
 initCalibration((text, ok) => log(text, ok ? 'ok' : 'error'));
-loadConfig();
+server.loadConfig();
 payloads.refresh();
 link.connect();
