@@ -4,9 +4,9 @@
 
 use serde::Serialize;
 
-use super::scenario::{run_move_perturbed, MoveMetrics, MoveScenario, Perturbation};
+use super::scenario::{run_move_perturbed, MoveMetrics, MoveScenario, Perturbation, ScenarioError};
 use crate::config::Config;
-use crate::control::Controller;
+use crate::control::{ControlError, Controller};
 use crate::faults::{FaultKind, FaultSensor, SensorFault};
 
 /// The rows of the `faults` experiment (docs/experiments.md): the
@@ -127,14 +127,14 @@ pub struct FaultRow {
 
 /// A run's figures (or why it failed), its estimate and estimate error
 /// tick by tick, and its degraded periods.
-type Estimates = (Result<MoveMetrics, String>, Trace, u64);
+type Estimates = (Result<MoveMetrics, ScenarioError>, Trace, u64);
 
 /// The reflector estimate and its error (m), tick by tick.
 type Trace = Vec<([f64; 3], f64)>;
 
 /// The estimate and its error, tick by tick.
-fn estimates(cfg: &Config, p: &Perturbation) -> Result<Estimates, String> {
-    let controller = Controller::new(cfg).map_err(|e| e.to_string())?;
+fn estimates(cfg: &Config, p: &Perturbation) -> Result<Estimates, ControlError> {
+    let controller = Controller::new(cfg)?;
     let mut ticks = Vec::with_capacity(12_000);
     let mut degraded = 0u64;
     let run = run_move_perturbed(cfg, controller, &MoveScenario::headline(), p, |t| {
@@ -144,15 +144,20 @@ fn estimates(cfg: &Config, p: &Perturbation) -> Result<Estimates, String> {
             .sqrt();
         ticks.push((t.reflector_measured, e));
         degraded += u64::from(t.degraded);
-    })
-    .map_err(|e| e.to_string());
+    });
     Ok((run, ticks, degraded))
 }
 
 /// Runs `rows` (e.g. [`experiment_rows`]): the `headline` move with the
 /// controller of `cfg` under each, beside the same robot's run without
 /// faults (made once per robot of [`for_row`]).
-pub fn run_rows(cfg: &Config, rows: &[(&str, Perturbation)]) -> Result<Vec<FaultRow>, String> {
+///
+/// Fails only where the config's controller cannot be built; a run that
+/// fails is a row with its `reason`.
+pub fn run_rows(
+    cfg: &Config,
+    rows: &[(&str, Perturbation)],
+) -> Result<Vec<FaultRow>, ControlError> {
     let mut free: Vec<(Config, Trace)> = Vec::new();
     rows.iter()
         .map(|(name, p)| {
@@ -177,7 +182,7 @@ fn run_row(
     name: &str,
     p: &Perturbation,
     free: &[([f64; 3], f64)],
-) -> Result<FaultRow, String> {
+) -> Result<FaultRow, ControlError> {
     let (run, ticks, degraded_ticks) = estimates(cfg, p)?;
     let dt = cfg.dt();
     let start = p.faults.iter().map(|f| f.start_s).reduce(f64::min);
@@ -218,7 +223,7 @@ fn run_row(
     let (recovery_s, recovery_vs_fault_free_s) = (since_end(above_before), since_end(above_free));
     let (metrics, reason) = match run {
         Ok(m) => (Some(m), None),
-        Err(e) => (None, Some(e)),
+        Err(e) => (None, Some(e.to_string())),
     };
     let mode_fault = metrics.is_none();
     Ok(FaultRow {

@@ -23,7 +23,7 @@ pub fn faults(
     let name = "faults";
     let rows = experiment_rows(cfg);
     let pb = progress(controllers.len(), "faults");
-    let runs: Vec<Result<Vec<FaultRow>, String>> = controllers
+    let runs: Vec<Result<Vec<FaultRow>, _>> = controllers
         .par_iter()
         .map(|c| {
             let r = run_rows(&cfg.with_controller(*c), &rows);
