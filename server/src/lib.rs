@@ -37,6 +37,7 @@ pub mod opcua;
 pub mod pilot;
 pub mod plant;
 pub mod runtime;
+pub mod sync;
 pub mod twin;
 
 use std::future::Future;

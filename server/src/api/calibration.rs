@@ -27,6 +27,7 @@ use crate::goals::calibrate::{Busy, CalibrationRefusal};
 use crate::goals::keeper::GoalCommand;
 use crate::pilot::Pilot;
 use crate::runtime::control_loop::{Command, RemodelError};
+use crate::sync::{Locked, RwLocked};
 
 fn unknown(id: &str) -> ApiError {
     ApiError::not_found(
@@ -139,14 +140,9 @@ pub async fn apply_calibration(app: &AppState, id: u64) -> Result<Value, ApiErro
     // The old controller block is dropped here, off the control thread.
     drop(replaced);
     let model = std::sync::Arc::new(model);
-    match app.inner.model.write() {
-        Ok(mut m) => *m = model.clone(),
-        Err(p) => *p.into_inner() = model.clone(),
-    }
+    *app.inner.model.write_locked() = model.clone();
     let gains = super::gains::current(app);
-    if let Ok(mut slot) = app.inner.gains.lock() {
-        *slot = std::sync::Arc::new(super::GainsInUse { gains, design });
-    }
+    *app.inner.gains.locked() = std::sync::Arc::new(super::GainsInUse { gains, design });
     app.ask_goals(|reply| GoalCommand::Applied(id, Box::new((*model).clone()), reply))
         .await?;
     super::durable(app).await?;
@@ -183,10 +179,7 @@ pub async fn list(State(app): State<AppState>) -> Json<Vec<CalibrationView>> {
 
 fn book(app: &AppState) -> std::sync::MutexGuard<'_, crate::calibration::CalibrationBook> {
     // Written by the goals thread alone, which never panics holding it.
-    app.inner
-        .calibrations
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
+    app.inner.calibrations.locked()
 }
 
 /// One calibration; with `wait`, as soon as it has finished (or after

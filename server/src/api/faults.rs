@@ -16,6 +16,7 @@ use super::json::JsonBody;
 use super::AppState;
 use crate::plant::PlantKind;
 use crate::runtime::control_loop::Command;
+use crate::sync::Locked;
 use cabletwin_core::faults::{
     FaultKind, FaultSensor, SensorFault, MAX_DURATION_S, MAX_MAGNITUDE_M,
 };
@@ -222,7 +223,7 @@ pub async fn inject(
         active: true,
     };
     {
-        let mut list = app.inner.faults.lock().map_err(|_| poisoned())?;
+        let mut list = app.inner.faults.locked();
         list.push(view.clone());
         if list.len() > FAULT_LIST {
             list.remove(0);
@@ -240,21 +241,13 @@ pub async fn inject(
     Ok((StatusCode::CREATED, Extension(note), Json(view)))
 }
 
-fn poisoned() -> ApiError {
-    ApiError::new(
-        StatusCode::INTERNAL_SERVER_ERROR,
-        "internal",
-        "fault list poisoned",
-    )
-}
-
 /// The faults injected since start (the last 1,000), oldest first, each
 /// with whether it acts now.
 #[utoipa::path(get, path = "/api/sim/faults", tag = "robot",
     responses((status = 200, description = "every fault injected", body = [FaultView])))]
 pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<FaultView>>, ApiError> {
     let now = app.snapshot().time;
-    let list = app.inner.faults.lock().map_err(|_| poisoned())?;
+    let list = app.inner.faults.locked();
     Ok(Json(
         list.iter()
             .map(|f| FaultView {

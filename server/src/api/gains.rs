@@ -19,6 +19,7 @@ use super::json::{from_value, JsonBody};
 use super::{AppState, GainsInUse};
 use crate::pilot::{design, lqr_report, Gains};
 use crate::runtime::control_loop::Command;
+use crate::sync::Locked;
 
 fn merge(into: &mut Value, patch: Value) {
     match (into, patch) {
@@ -39,11 +40,7 @@ fn merge(into: &mut Value, patch: Value) {
 /// The gains in use and their design (also after a panic elsewhere
 /// poisoned their lock).
 pub fn in_use(app: &AppState) -> Arc<GainsInUse> {
-    app.inner
-        .gains
-        .lock()
-        .map(|g| g.clone())
-        .unwrap_or_else(|e| e.into_inner().clone())
+    app.inner.gains.locked().clone()
 }
 
 /// The gains in use.
@@ -85,12 +82,7 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     // A calibration runs with the gains it started with (its swing is
     // replayed with them); it starts holding this lock, so none starts
     // between this look and the change.
-    let running = app
-        .inner
-        .calibrations
-        .lock()
-        .ok()
-        .and_then(|b| b.running().map(|c| c.id));
+    let running = app.inner.calibrations.locked().running().map(|c| c.id);
     if let Some(id) = running {
         return Err(ApiError::conflict(
             "calibrating",
@@ -105,11 +97,7 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     // no goal is planned meanwhile for the controller that goes.
     let _no_goal_planned = if new.controller != old.controller {
         let planning = app.inner.planning.lock().await;
-        let book = app
-            .inner
-            .goals
-            .lock()
-            .map_err(|_| super::goals::poisoned())?;
+        let book = app.inner.goals.locked();
         if let Some(g) = book.first_open() {
             return Err(ApiError::conflict(
                 "goal_open",
@@ -146,9 +134,7 @@ pub async fn patch(app: &AppState, patch: Value) -> Result<Gains, ApiError> {
     })
     .await?
     .map_err(|e| ApiError::conflict("gains_refused", e.to_string()))?;
-    if let Ok(mut slot) = app.inner.gains.lock() {
-        *slot = taken;
-    }
+    *app.inner.gains.locked() = taken;
     app.inner.journal.gains(&new);
     super::durable(app).await?;
     Ok(new)

@@ -29,6 +29,7 @@ use crate::goals::{GoalRequest, GoalView};
 use crate::pilot::Reference as _;
 use crate::pilot::{goal_spec, plan, GoalError, Leg};
 use crate::runtime::rerun_log::RerunMsg;
+use crate::sync::Locked;
 
 /// Plans a goal and hands it to the goals thread (shared by REST and the
 /// WebSocket `goal` command); answers once the goal is in the journal.
@@ -59,7 +60,7 @@ async fn submit_goal(app: &AppState, req: GoalRequest) -> Result<(StatusCode, Go
     // From where the last open goal ends, with the payloads where the open
     // goals will have left them.
     let (start, layout) = {
-        let book = app.inner.goals.lock().map_err(|_| poisoned())?;
+        let book = app.inner.goals.locked();
         (
             book.last_open_end().unwrap_or(snap.reference),
             book.projected_layout(),
@@ -142,14 +143,6 @@ fn invalid_idempotency_key() -> ApiError {
 }
 
 /// The goal book's lock was poisoned by a panic elsewhere.
-pub(super) fn poisoned() -> ApiError {
-    ApiError::new(
-        StatusCode::INTERNAL_SERVER_ERROR,
-        "internal",
-        "goal book poisoned",
-    )
-}
-
 fn unknown(id: &str) -> ApiError {
     ApiError::not_found("goal_not_found", format!("no goal with id {id}"))
 }
@@ -276,7 +269,7 @@ pub async fn create_once(
 /// Goal `id` as the API shows it: from the book, else as the journal had
 /// it at start, else from the journal (a goal the book no longer holds).
 pub async fn find(app: &AppState, id: u64) -> Result<Option<Value>, ApiError> {
-    if let Some(g) = app.inner.goals.lock().map_err(|_| poisoned())?.get(id) {
+    if let Some(g) = app.inner.goals.locked().get(id) {
         return Ok(Some(json!(g)));
     }
     if let Some(g) = app.inner.journal.restored_goal(id) {
@@ -294,7 +287,7 @@ pub async fn find(app: &AppState, id: u64) -> Result<Option<Value>, ApiError> {
 #[utoipa::path(get, path = "/api/goals", tag = "goals",
     responses((status = 200, description = "the last 1,000 goals (open ones never dropped; after a restart, the goals of the journal before it), newest last", body = Vec<GoalView>)))]
 pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<Value>>, ApiError> {
-    let book = app.inner.goals.lock().map_err(|_| poisoned())?.all();
+    let book = app.inner.goals.locked().all();
     // After a restart the book starts empty: the goals before it, as the
     // journal had them, come first.
     let first = book.first().map_or(u64::MAX, |g| g.id);
@@ -361,13 +354,7 @@ pub async fn get_one(
         let changed = app.inner.goals_changed.notified();
         tokio::pin!(changed);
         changed.as_mut().enable();
-        let goal = app
-            .inner
-            .goals
-            .lock()
-            .map_err(|_| poisoned())?
-            .get(n)
-            .cloned();
+        let goal = app.inner.goals.locked().get(n).cloned();
         let Some(goal) = goal else {
             // Not in the book: finished before it (or before a restart).
             return find(&app, n).await?.map(Json).ok_or_else(|| unknown(&id));

@@ -67,6 +67,7 @@ use crate::runtime::control_loop::{Command, LoopShared};
 use crate::runtime::rerun_log::RerunMsg;
 use crate::runtime::snapshot::Snapshot;
 use crate::runtime::telemetry::Ring;
+use crate::sync::RwLocked;
 use error::ApiError;
 
 /// Who may reach the server and how much of it: the origin and host checks
@@ -176,10 +177,7 @@ impl Inner {
     /// The model in use now (a calibration applied replaces it: take one
     /// copy per request).
     pub fn config(&self) -> Arc<Config> {
-        self.model
-            .read()
-            .map(|m| m.clone())
-            .unwrap_or_else(|p| p.into_inner().clone())
+        self.model.read_locked().clone()
     }
 }
 

@@ -8,6 +8,7 @@ use utoipa::ToSchema;
 
 use super::error::ApiError;
 use super::AppState;
+use crate::sync::Locked;
 
 /// One payload of the cell.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
@@ -27,11 +28,7 @@ pub struct PayloadView {
     responses((status = 200, description = "every payload of the cell", body = [PayloadView])))]
 pub async fn payloads(State(app): State<AppState>) -> Result<Json<Vec<PayloadView>>, ApiError> {
     let reflector = app.snapshot().reflector;
-    let book = app
-        .inner
-        .goals
-        .lock()
-        .map_err(|_| super::goals::poisoned())?;
+    let book = app.inner.goals.locked();
     let Some(cell) = book.cell() else {
         return Ok(Json(Vec::new()));
     };

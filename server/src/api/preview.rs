@@ -35,6 +35,7 @@ use crate::pilot::{
     ModelParams, Settle, Stage,
 };
 use crate::runtime::rerun_log::RerunMsg;
+use crate::sync::Locked;
 use cabletwin_core::preview::{preview, GoalReport, PreviewSamples, PreviewStart, SEED_OFFSET};
 
 /// Largest `mass` a preview accepts, kg.
@@ -303,11 +304,7 @@ fn run(cfg: &Config, asked: &Asked, start: &PreviewStart) -> Result<Outcome, Api
 fn start_of(app: &AppState, load: &Load) -> Result<(PreviewStart, PreviewFrom), ApiError> {
     let cfg = &app.inner.config();
     let snap = app.snapshot();
-    let book = app
-        .inner
-        .goals
-        .lock()
-        .map_err(|_| super::goals::poisoned())?;
+    let book = app.inner.goals.locked();
     let (mut start, from) = match book.last_open_end() {
         Some(end) => (
             PreviewStart::at_rest(cfg, Vector3::from(end), book.projected_layout()),
@@ -368,11 +365,7 @@ fn start_of(app: &AppState, load: &Load) -> Result<(PreviewStart, PreviewFrom), 
 pub async fn preview_goal(app: &AppState, body: Value) -> Result<PreviewView, ApiError> {
     // The cell's payload names: the body may name one, the placements do.
     let names: Vec<String> = {
-        let book = app
-            .inner
-            .goals
-            .lock()
-            .map_err(|_| super::goals::poisoned())?;
+        let book = app.inner.goals.locked();
         book.cell().map(|c| c.names.clone()).unwrap_or_default()
     };
     let asked = read(app, body, &names)?;

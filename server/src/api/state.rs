@@ -7,6 +7,7 @@ use utoipa::ToSchema;
 
 use super::AppState;
 use crate::runtime::snapshot::Snapshot;
+use crate::sync::Locked;
 
 /// The latest state snapshot.
 #[utoipa::path(get, path = "/api/state", tag = "robot",
@@ -58,13 +59,7 @@ pub struct Percentiles {
 #[utoipa::path(get, path = "/api/timing", tag = "server",
     responses((status = 200, description = "control loop timing", body = Timing)))]
 pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
-    let t = app
-        .inner
-        .shared
-        .timing
-        .lock()
-        .map(|t| t.clone())
-        .unwrap_or_else(|e| e.into_inner().clone());
+    let t = app.inner.shared.timing.locked().clone();
     let pct = |h: &hdrhistogram::Histogram<u64>| Percentiles {
         count: h.len(),
         p50: h.value_at_quantile(0.5),

@@ -8,6 +8,7 @@ use utoipa::IntoParams;
 use super::error::ApiError;
 use super::AppState;
 use crate::runtime::telemetry::TELEMETRY_SPAN_S;
+use crate::sync::Locked;
 
 /// Query of `GET /api/telemetry`.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -37,12 +38,6 @@ pub async fn telemetry(
             format!("seconds must be in (0, {TELEMETRY_SPAN_S}] (the ring's span)"),
         ));
     }
-    let ring = app.inner.ring.lock().map_err(|_| {
-        ApiError::new(
-            axum::http::StatusCode::INTERNAL_SERVER_ERROR,
-            "internal",
-            "telemetry ring poisoned",
-        )
-    })?;
+    let ring = app.inner.ring.locked();
     Ok(Json(ring.columns(seconds)))
 }

@@ -12,6 +12,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::sync::Locked;
 use cabletwin_core::calibration::{
     run, CalibrationError, CalibrationResult, Group, Groups, Request, POSES_MAX, POSES_MIN,
 };
@@ -241,12 +242,7 @@ fn over_udp(
             .map_err(|e| failed("the calibration", &e.message))?;
         let mut last_pose = usize::MAX;
         loop {
-            let view = app
-                .inner
-                .calibrations
-                .lock()
-                .ok()
-                .and_then(|b| b.get(started.id).cloned());
+            let view = app.inner.calibrations.locked().get(started.id).cloned();
             let Some(v) = view else {
                 return Err(CalibrationError::Measurement(
                     "the calibration vanished".into(),

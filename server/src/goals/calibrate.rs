@@ -20,6 +20,7 @@ use super::keeper::GoalKeeper;
 use crate::calibration::{CalibrationBook, CalibrationStatus, CalibrationStep, CalibrationView};
 use crate::pilot::{Config, Controller, Outcome};
 use crate::runtime::control_loop::{Command, Ended, GoalDone, Tap, Tapped};
+use crate::sync::Locked;
 
 /// Samples the tap holds (a few seconds at the highest `--speed`): the
 /// goals thread drains it every millisecond.
@@ -86,8 +87,7 @@ impl Active {
 /// The book, locked (the goals thread is its only writer: a poisoned lock
 /// is taken as is).
 pub(super) fn locked(book: &Mutex<CalibrationBook>) -> std::sync::MutexGuard<'_, CalibrationBook> {
-    book.lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
+    book.locked()
 }
 
 impl GoalKeeper {

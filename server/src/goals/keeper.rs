@@ -38,6 +38,7 @@ use crate::runtime::control_loop::{Command, Ended, GoalDone, LoopEvent, Settle};
 use crate::runtime::latest::Latest;
 use crate::runtime::rerun_log::RerunMsg;
 use crate::runtime::snapshot::Snapshot;
+use crate::sync::Locked;
 use cabletwin_core::calibration::session::Session;
 use cabletwin_core::calibration::CalibrationResult;
 
@@ -550,8 +551,7 @@ impl GoalKeeper {
 /// The book, locked. This thread is its only writer, so a reader that
 /// panicked holding the lock left it whole: a poisoned lock is taken as is.
 pub(super) fn locked(book: &Mutex<GoalBook>) -> std::sync::MutexGuard<'_, GoalBook> {
-    book.lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
+    book.locked()
 }
 
 #[cfg(test)]

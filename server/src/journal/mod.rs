@@ -39,7 +39,7 @@ pub mod store;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -50,6 +50,7 @@ use tokio::sync::watch;
 use utoipa::ToSchema;
 
 use crate::goals::{GoalStatus, GoalView};
+use crate::sync::Locked;
 
 /// The journal's file when `--journal` is not given, in the working folder.
 pub const DEFAULT_FILE: &str = "cabletwin-journal.sqlite";
@@ -224,10 +225,6 @@ pub struct Restart {
     /// Goals that were open when the server stopped, now `aborted` with
     /// reason `server_restarted`.
     pub aborted: Vec<u64>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// Milliseconds since the Unix epoch, wall clock.
@@ -451,7 +448,7 @@ impl Journal {
             .name("journal".into())
             .spawn(move || write_loop(&writer_shared, &rx, keep));
         match writer {
-            Ok(h) => *lock(&shared.writer) = Some(h),
+            Ok(h) => *shared.writer.locked() = Some(h),
             Err(e) => {
                 shared.committed.send_modify(|c| {
                     c.failed = Some(format!("cannot start the writer thread: {e}"))
@@ -476,7 +473,7 @@ impl Journal {
     }
 
     fn send(&self, m: Msg) {
-        let mut s = lock(&self.0.sending);
+        let mut s = self.0.sending.locked();
         let Some(tx) = &s.tx else {
             return;
         };
@@ -543,7 +540,7 @@ impl Journal {
     /// Waits until every record sent so far is on disk (committed). An
     /// error when the writer failed or took over [`DURABLE_TIMEOUT`].
     pub async fn durable(&self) -> Result<(), JournalError> {
-        let target = lock(&self.0.sending).seq;
+        let target = self.0.sending.locked().seq;
         let mut rx = self.0.committed.subscribe();
         let waited = tokio::time::timeout(
             DURABLE_TIMEOUT,
@@ -569,7 +566,7 @@ impl Journal {
 
     /// The same, blocking (threads that are not async).
     pub fn durable_blocking(&self) -> Result<(), JournalError> {
-        let target = lock(&self.0.sending).seq;
+        let target = self.0.sending.locked().seq;
         let deadline = std::time::Instant::now() + DURABLE_TIMEOUT;
         loop {
             let c = self.0.committed.borrow().clone();
@@ -601,10 +598,12 @@ impl Journal {
         let Some(conn) = &self.0.conn else {
             return Ok(None);
         };
-        f(&lock(conn)).map(Some).map_err(|e| JournalError::Failed {
-            path: self.0.name.clone(),
-            what: e.to_string(),
-        })
+        f(&conn.locked())
+            .map(Some)
+            .map_err(|e| JournalError::Failed {
+                path: self.0.name.clone(),
+                what: e.to_string(),
+            })
     }
 
     /// Runs a read on the blocking pool.
@@ -658,8 +657,8 @@ impl Journal {
 
     /// Stops the writer after it has written everything sent (shutdown).
     pub fn close(&self) {
-        lock(&self.0.sending).tx = None;
-        if let Some(h) = lock(&self.0.writer).take() {
+        self.0.sending.locked().tx = None;
+        if let Some(h) = self.0.writer.locked().take() {
             let _ = h.join();
         }
     }
@@ -681,7 +680,7 @@ fn write_loop(shared: &Shared, rx: &crossbeam_channel::Receiver<Msg>, keep: Rete
             }
         }
         let n = batch.len() as u64;
-        let r = store::write(&mut lock(conn), &batch, &now_rfc3339());
+        let r = store::write(&mut conn.locked(), &batch, &now_rfc3339());
         batch.clear();
         done += n;
         since_prune += n;
@@ -697,7 +696,7 @@ fn write_loop(shared: &Shared, rx: &crossbeam_channel::Receiver<Msg>, keep: Rete
         }
         if since_prune >= PRUNE_EVERY {
             since_prune = 0;
-            if let Err(e) = store::prune(&mut lock(conn), &keep, wall_ms(), KEY_WINDOW_MS) {
+            if let Err(e) = store::prune(&mut conn.locked(), &keep, wall_ms(), KEY_WINDOW_MS) {
                 tracing::warn!(journal = %shared.name, "journal pruning failed: {e}");
             }
         }

@@ -27,6 +27,7 @@ use crate::api::goals::{cancel_goal, create_goal};
 use crate::api::mode::{do_recover, do_stop};
 use crate::api::AppState;
 use crate::goals::GoalRequest;
+use crate::sync::Locked;
 
 /// `FinalError` of a goal that has none yet.
 pub const NO_FINAL_ERROR: f64 = -1.0;
@@ -195,16 +196,11 @@ async fn dispatch(
         }
         Method::GoalStatus => {
             let id = goal_id(args, 0)?;
-            // As `GET /api/goals/{id}` reads it (a poisoned book is its 500).
+            // As `GET /api/goals/{id}` reads it.
             let goal = app
                 .inner
                 .goals
-                .lock()
-                .map_err(|_| Refusal {
-                    status: StatusCode::BadInternalError,
-                    message: "goal book poisoned".into(),
-                    arguments: Vec::new(),
-                })?
+                .locked()
                 .get(id)
                 .cloned()
                 .ok_or_else(|| Refusal {

@@ -16,6 +16,7 @@
 //! lock, with 127 deadline misses in 15 s and stalls up to 61 ms; a reader
 //! of `watch` holding its read lock can make the loop's write wait.
 
+use crate::sync::Locked;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
@@ -48,7 +49,7 @@ impl<T: Copy> Latest<T> {
         let cur = self.current.load(Ordering::Acquire);
         for k in 1..SLOTS {
             let i = (cur + k) % SLOTS;
-            if let Ok(mut slot) = self.slots[i].try_lock() {
+            if let Some(mut slot) = self.slots[i].try_locked() {
                 *slot = v;
                 drop(slot);
                 self.current.store(i, Ordering::Release);
@@ -71,10 +72,7 @@ impl<T: Copy> Latest<T> {
         // and two loads, so a reader retries at most a few times.
         loop {
             let i = self.current.load(Ordering::Acquire);
-            let slot = match self.slots[i].lock() {
-                Ok(v) => v,
-                Err(poisoned) => poisoned.into_inner(),
-            };
+            let slot = self.slots[i].locked();
             // While the lock is held the writer cannot change this slot; if
             // it is still current, its value is the published one.
             if self.current.load(Ordering::Acquire) == i {

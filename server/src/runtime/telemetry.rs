@@ -17,6 +17,7 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use crate::runtime::snapshot::Snapshot;
+use crate::sync::Locked;
 
 /// Telemetry samples per simulated second.
 pub const TELEMETRY_HZ: f64 = 100.0;
@@ -218,9 +219,7 @@ pub fn spawn_collector(
             loop {
                 match samples.try_recv() {
                     Ok(s) => {
-                        if let Ok(mut r) = ring.lock() {
-                            r.push(s);
-                        }
+                        ring.locked().push(s);
                         if let Some(tx) = &rerun {
                             let _ = tx
                                 .try_send(crate::runtime::rerun_log::RerunMsg::Sample(Box::new(s)));

@@ -39,6 +39,7 @@ use crate::plant::{Plant, PlantError};
 use crate::runtime::latest::Latest;
 use crate::runtime::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
 use crate::runtime::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
+use crate::sync::Locked;
 use cabletwin_core::estimator::EstimatorError;
 
 mod goal;
@@ -342,7 +343,7 @@ impl ControlLoop {
                 .store(ticker.misses, Ordering::Relaxed);
             // About once a second, hand the jitter figures over (try_lock only).
             if wall_ticks.is_multiple_of(1000) || merged_misses != ticker.misses {
-                if let Ok(mut t) = self.shared.timing.try_lock() {
+                if let Some(mut t) = self.shared.timing.try_locked() {
                     let _ = local.add(&ticker.jitter);
                     ticker.jitter.reset();
                     let _ = t.jitter_us.add(&local);
