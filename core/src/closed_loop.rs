@@ -130,7 +130,7 @@ impl ClosedLoop {
         sensor_lost: bool,
         command_lost: bool,
     ) -> Result<(Tick, ControlOutput), LoopError> {
-        let truth = self.plant.truth();
+        let truth = self.plant.pose();
         let mut m = self.plant.measure();
         if sensor_lost {
             m.valid = crate::sensors::Validity::NONE;
@@ -177,7 +177,7 @@ impl ClosedLoop {
     /// Runs until simulated time `until`, handing each tick to `f`.
     pub fn run_until(&mut self, until: f64, mut f: impl FnMut(&Tick)) -> Result<(), LoopError> {
         let dt = self.controller_dt();
-        while self.plant.truth().time < until - 0.5 * dt {
+        while self.plant.pose().time < until - 0.5 * dt {
             let t = self.step()?;
             f(&t);
         }
@@ -236,11 +236,8 @@ pub fn run_goal(
     loop {
         let mut answer = None;
         loop {
-            let (now, reflector, swing) = last.unwrap_or((
-                cl.plant.truth().time,
-                cl.controller.reference_now().pos,
-                0.0,
-            ));
+            let (now, reflector, swing) =
+                last.unwrap_or((cl.plant.pose().time, cl.controller.reference_now().pos, 0.0));
             let input = Input {
                 now,
                 reflector,

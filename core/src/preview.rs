@@ -219,7 +219,7 @@ impl GoalRecorder {
                 self.report.settling_time_s = None;
             }
             self.in_tail = true;
-            let until = cl.plant.truth().time + TAIL_S;
+            let until = cl.plant.pose().time + TAIL_S;
             cl.run_until(until, |t| self.record(t))
         });
         if let Err(e) = ran {

@@ -116,7 +116,7 @@ impl SimPlant {
     /// Advances one control period and samples the sensors at its end.
     pub fn step(&mut self) {
         self.robot.step();
-        let t = self.robot.truth();
+        let t = self.robot.pose();
         self.head = (self.head + 1) % MAX_DELAY;
         let mut m = self.sensors.measure(&t.connection_point, &t.reflector);
         self.faults.apply(t.time, self.dt, &mut m);
@@ -126,6 +126,13 @@ impl SimPlant {
     /// The ground truth.
     pub fn truth(&self) -> Truth {
         self.robot.truth()
+    }
+
+    /// Where the robot is ([`CableRobot::pose`]): the time, the connection
+    /// point and the reflector of [`SimPlant::truth`], for less.
+    #[inline]
+    pub fn pose(&self) -> Pose {
+        self.robot.pose()
     }
 
     /// The physics, for experiments that perturb it.
@@ -187,6 +194,18 @@ pub struct Truth {
     pub tensions: Vector3<f64>,
     /// Number of winches held by static friction.
     pub stuck_winches: usize,
+}
+
+/// Where the robot is at an instant: the fields of [`Truth`] of the same
+/// names, computed alike.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    /// Simulated time, s.
+    pub time: f64,
+    /// Connection point `r1`, m.
+    pub connection_point: Vector3<f64>,
+    /// Reflector centre `r2`, m.
+    pub reflector: Vector3<f64>,
 }
 
 /// The physics of the cable robot with its pendulum and drives.
@@ -394,6 +413,18 @@ impl CableRobot {
                     self.support = None;
                 }
             }
+        }
+    }
+
+    /// Where the robot is now: the part of [`CableRobot::truth`] a control
+    /// period needs (the time, the connection point, the reflector), at the
+    /// cost of one rod direction instead of the cable rates and friction.
+    #[inline]
+    pub fn pose(&self) -> Pose {
+        Pose {
+            time: self.time,
+            connection_point: PendulumParams::connection_point(&self.state),
+            reflector: self.params.reflector(&self.state),
         }
     }
 

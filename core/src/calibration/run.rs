@@ -50,7 +50,7 @@ pub fn measure(cfg: &Config, req: &Request) -> Result<Session, CalibrationError>
                     ..i
                 },
                 None => Input {
-                    now: cl.plant.truth().time,
+                    now: cl.plant.pose().time,
                     reflector: cl.controller.reference_now().pos,
                     swing: 0.0,
                     moving: cl.controller.is_moving(),

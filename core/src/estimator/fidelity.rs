@@ -389,8 +389,8 @@ mod tests {
             }
         };
         let mut k = 0;
-        while cl.plant.truth().time < seconds {
-            let now = cl.plant.truth().time;
+        while cl.plant.pose().time < seconds {
+            let now = cl.plant.pose().time;
             cl.plant.inject(fault(k, now + 0.5)).unwrap();
             if k % 4 == 1 {
                 cl.plant.inject(fault(0, now + 0.5)).unwrap();

@@ -76,12 +76,7 @@ pub const STUCK_MOTION_M: f64 = 2e-6;
 /// [`STUCK_PERIODS`] or more while the filter (its prediction for this
 /// period) sees its range move by more than [`STUCK_MOTION_M`] over the
 /// repeats; releases it once the reading changes.
-pub(super) fn stuck<const N: usize>(
-    f: &RangeEkf<N>,
-    repeats: &[u32; N],
-    dt: f64,
-    stuck: &mut [bool; N],
-) {
+pub fn stuck<const N: usize>(f: &RangeEkf<N>, repeats: &[u32; N], dt: f64, stuck: &mut [bool; N]) {
     for j in 0..N {
         if repeats[j] == 0 {
             stuck[j] = false;
@@ -98,7 +93,7 @@ pub(super) fn stuck<const N: usize>(
 /// state for [`SensorHealth`]. When every reading there fails it (three or
 /// more), the prediction, not the sensors, has gone astray (after a long
 /// outage): all of them are used.
-pub(super) fn screen<const N: usize>(
+pub fn screen<const N: usize>(
     f: &RangeEkf<N>,
     ranges: &[f64; N],
     valid: [bool; N],

@@ -119,9 +119,9 @@ use blind::Plumb;
 pub use blind::{PLUMB_WINDOWS, PLUMB_WINDOW_S, REJOIN_PERIODS};
 pub use error::EstimatorError;
 pub use fidelity::{ModelFidelity, ModelResidual};
-use health::{screen, stuck};
 pub use health::{
-    SensorHealth, SensorState, OUTLIER_FLOOR_M, OUTLIER_NIS, STUCK_MOTION_M, STUCK_PERIODS,
+    screen, stuck, SensorHealth, SensorState, OUTLIER_FLOOR_M, OUTLIER_NIS, STUCK_MOTION_M,
+    STUCK_PERIODS,
 };
 pub use params::EstimatorParams;
 pub use pendulum::{pendulum_reflector_acceleration, pendulum_state, PendulumState};

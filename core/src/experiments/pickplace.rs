@@ -151,7 +151,7 @@ pub fn run_pickplace(
         .enumerate()
         .map(|(i, p)| (i, Vector3::from(p.position)));
     let jobs: Vec<(usize, Vector3<f64>)> = there.chain(back).collect();
-    let t0 = cl.plant.truth().time;
+    let t0 = cl.plant.pose().time;
     for (cycle, (payload, place)) in jobs.into_iter().enumerate() {
         let pick = cl.plant.payloads().rest(payload);
         let legs = [pick, place, start].map(|target| Leg {
@@ -189,7 +189,7 @@ pub fn run_pickplace(
         }
         report.cycles += 1;
     }
-    let total = cl.plant.truth().time - t0;
+    let total = cl.plant.pose().time - t0;
     report.cycle_time_s = total / report.cycles.max(1) as f64;
     report.picks_per_minute = if total > 0.0 {
         60.0 / report.cycle_time_s

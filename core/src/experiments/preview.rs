@@ -33,7 +33,7 @@ pub fn preview_then_run(
 ) -> Result<(GoalReport, GoalReport), ScenarioError> {
     let mut cl = ClosedLoop::with_controller(plant, Controller::new(cfg)?);
     let mut last = None;
-    while cl.plant.truth().time < HOLD_BEFORE_S - 0.5 * cfg.dt() {
+    while cl.plant.pose().time < HOLD_BEFORE_S - 0.5 * cfg.dt() {
         last = Some(cl.step_with_output()?.1.estimate);
     }
     let est = last.expect("the hold runs at least one period");
@@ -56,7 +56,7 @@ pub fn preview_then_run(
     let start = PreviewStart::from_estimate(&est, from, layout);
     let predicted = preview(cfg, Controller::new(cfg)?, &start, stages.clone(), settle);
     let planned: f64 = stages.iter().map(|s| s.path.duration()).sum();
-    let t0 = cl.plant.truth().time;
+    let t0 = cl.plant.pose().time;
     let ran = GoalRecorder::new(t0, cfg.dt(), planned).run(&mut cl, cfg, stages, settle);
     Ok((predicted, ran))
 }

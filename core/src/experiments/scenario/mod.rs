@@ -162,8 +162,8 @@ pub fn run_move_perturbed(
     let mut meter = MoveMeter::new(sc, dt);
     let mut path = Some(path);
     let mut started = false;
-    while cl.plant.truth().time < meter.total - 0.5 * dt {
-        if !started && cl.plant.truth().time >= sc.hold_before - 0.5 * dt {
+    while cl.plant.pose().time < meter.total - 0.5 * dt {
+        if !started && cl.plant.pose().time >= sc.hold_before - 0.5 * dt {
             cl.controller
                 .start_motion(Box::new(path.take().expect("started once")));
             started = true;
@@ -311,7 +311,7 @@ pub fn run_reference(
     let mut cl = ClosedLoop::with_controller(cfg, controller);
     cl.run_until(hold, |_| {})?;
     cl.controller.start_motion(reference);
-    let start = cl.plant.truth().time;
+    let start = cl.plant.pose().time;
     let (from, until) = (from + start, until + start);
     let mut sq = [0.0f64; 3];
     let mut n = 0u64;
