@@ -118,10 +118,27 @@ pub struct Server {
 /// `args` the server keeps its journal in memory (`--journal none`), so
 /// tests run in parallel never share one.
 pub async fn start_server(bin: &str, args: &[&str]) -> Server {
-    let mut all: Vec<String> = ["serve", "--listen", "127.0.0.1:0", "--no-spin"]
+    start(bin, args, false).await
+}
+
+/// As [`start_server`], in the server's real-time mode (without
+/// `--no-spin`: memory locked, the control thread spinning on its own CPU
+/// under SCHED_FIFO where the OS allows it), as a server driving hardware
+/// runs: for a test whose plant runs in real time on the other side of the
+/// UDP link, where a loop that misses its periods on a busy machine keeps
+/// the robot from coming to rest.
+pub async fn start_server_realtime(bin: &str, args: &[&str]) -> Server {
+    start(bin, args, true).await
+}
+
+async fn start(bin: &str, args: &[&str], realtime: bool) -> Server {
+    let mut all: Vec<String> = ["serve", "--listen", "127.0.0.1:0"]
         .iter()
         .map(|s| s.to_string())
         .collect();
+    if !realtime {
+        all.push("--no-spin".to_string());
+    }
     if !args.contains(&"--journal") {
         all.extend(["--journal".to_string(), "none".to_string()]);
     }

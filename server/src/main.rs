@@ -269,6 +269,12 @@ struct EmulateArgs {
     /// Probability that a frame arrives twice, each direction.
     #[arg(long, value_name = "P", default_value_t = 0.0)]
     duplicate: f64,
+    /// Run the plant's thread as hardware keeps time: memory locked, the
+    /// thread pinned to CPU N under SCHED_FIFO (a step the OS refuses is a
+    /// warning). For a busy machine, where the emulated plant would
+    /// otherwise fall behind real time.
+    #[arg(long, value_name = "N")]
+    realtime_cpu: Option<usize>,
 }
 
 fn resolve(what: &str, addr: &str) -> Result<SocketAddr, String> {
@@ -487,6 +493,20 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         duplicate: a.duplicate,
     };
     link.validate().map_err(anyhow::Error::msg)?;
+    let realtime = a.realtime_cpu;
+    let cpus = cabletwin::runtime::realtime::cpus();
+    if let Some(cpu) = realtime.filter(|&c| c >= cpus) {
+        anyhow::bail!(
+            "--realtime-cpu {cpu}: this machine has {cpus} CPU{} (0 to {})",
+            if cpus == 1 { "" } else { "s" },
+            cpus - 1
+        );
+    }
+    if realtime.is_some() {
+        if let Err(r) = cabletwin::runtime::realtime::lock_memory() {
+            tracing::warn!("emulator real-time mode: {} refused: {}", r.step, r.reason);
+        }
+    }
     let emu = Emulator::bind(EmulateOptions {
         listen,
         peer,
@@ -501,7 +521,18 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
     let s = stop.clone();
     let thread = std::thread::Builder::new()
         .name("emulator".into())
-        .spawn(move || emu.run(s))?;
+        .spawn(move || {
+            if let Some(cpu) = realtime {
+                for r in cabletwin::runtime::realtime::setup_control_thread(cpu) {
+                    tracing::warn!("emulator real-time mode: {} refused: {}", r.step, r.reason);
+                }
+                tracing::info!(
+                    cpu,
+                    "emulator real-time mode: the plant's thread pinned, SCHED_FIFO"
+                );
+            }
+            emu.run(s)
+        })?;
     shutdown_signal().await;
     stop.store(true, Ordering::Relaxed);
     let stats = tokio::task::spawn_blocking(move || thread.join())

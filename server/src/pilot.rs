@@ -14,7 +14,7 @@ pub use cabletwin_core::config::ControllerKind;
 pub use cabletwin_core::config::{Config, ConfigError};
 pub use cabletwin_core::control::design::{Design, ModelParams};
 pub use cabletwin_core::control::{ControlError, ControlOutput, Controller};
-pub use cabletwin_core::estimator::{Estimate, ModelFidelity, ModelResidual};
+pub use cabletwin_core::estimator::{Estimate, ModelFidelity, ModelResidual, Reading};
 pub use cabletwin_core::payload::{Action, ActionError, Layout};
 pub use cabletwin_core::planning::planner::{
     plan_goal, plan_stages, stages_hold, Frame, GoalError, GoalSpec, Stage,
@@ -24,6 +24,7 @@ pub use cabletwin_core::planning::stages::{
     AbortReason, Acted, Answer, Arrival, GoalRun, Input, Outcome, Phase, Step, Task,
 };
 pub use cabletwin_core::sensors::Measurement;
+use cabletwin_core::sensors::Validity;
 pub use cabletwin_core::sim::SimPlant;
 pub use cabletwin_core::trajectory::{Leg, Path, Reference};
 
@@ -189,8 +190,9 @@ impl Pilot {
         let out = self.controller.update(m)?;
         self.estimate = out.estimate;
         let degraded = self.controller.sensor_health().degraded;
+        let reading = Reading::of(degraded, m.valid != Validity::NONE);
         self.fidelity
-            .update(self.time, self.cfg.dt(), &out.estimate, degraded);
+            .update(self.time, self.cfg.dt(), &out.estimate, reading);
         if self.rehold {
             self.rehold = false;
             self.controller.hold_at(out.estimate.reflector);

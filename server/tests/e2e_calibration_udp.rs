@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use cabletwin_e2e::{start_emulator, start_server};
+use cabletwin_e2e::{start_emulator, start_server_realtime};
 use serde_json::json;
 
 mod calibration_common;
@@ -11,13 +11,12 @@ use calibration_common::*;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
 
-// Ignored in CI: on the fresh 2-core CI machine a pose over the real-time
-// link did not come to rest within 30 s in two runs of four (pose 7 of 8
-// with the model 2 mm off, pose 1 of 6 at 1 mm), while it passes on a warm
-// machine (56 s). Run it with `cargo test -p cabletwin --test
-// e2e_calibration_udp -- --ignored`; docs/calibration.md.
+// The server runs in its real-time mode, as it would drive hardware, and
+// the emulator keeps its time as hardware does: with `--no-spin` and a
+// plant thread at normal priority, on a busy 2-core machine the loop
+// missed tens of periods a second, the emulated plant fell behind real
+// time, and a pose never came to rest (docs/calibration.md).
 #[tokio::test]
-#[ignore = "flaky on the 2-core CI machine: a pose over UDP may not come to rest within 30 s"]
 async fn a_cell_is_calibrated_over_udp() {
     // The emulator simulates the true cell: the drawing's pulleys and
     // encoders whose zeros are off; the server's model has neither right.
@@ -33,9 +32,15 @@ async fn a_cell_is_calibrated_over_udp() {
         "calibration-udp-model",
         &format!("pulleys = {}\n", toml_pulleys(&moved(1e-3))),
     );
-    let mut emu = start_emulator(BIN, "127.0.0.1:0", &["--config", &truth]);
+    // The emulated cell keeps its time as hardware would (its thread on
+    // CPU 0 under SCHED_FIFO), the server's control thread on the last CPU.
+    let mut emu = start_emulator(
+        BIN,
+        "127.0.0.1:0",
+        &["--config", &truth, "--realtime-cpu", "0"],
+    );
     let udp = emu.addr.clone();
-    let s = start_server(
+    let s = start_server_realtime(
         BIN,
         &["--config", &model, "--plant", &format!("udp://{udp}")],
     )

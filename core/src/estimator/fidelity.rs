@@ -23,7 +23,9 @@
 //! against the noise the sensors' σ's give the fit, with a floor for what
 //! the estimator's lag adds in fast moves ([`FLOOR_M`]). It cannot be
 //! judged (`None`) before a window has completed, while the estimate runs
-//! on fewer sensors than the full set (a lost beam is not a model error),
+//! on fewer sensors than the full set (a lost beam is not a model error;
+//! a window rides through up to [`LOST_FRAMES_RIDDEN`] lost frames in a row
+//! on the estimator's prediction: the link, not the sensors),
 //! and for [`QUIET_S`] after a grip or a release (a payload resting on its
 //! pad pushes the reflector up).
 //!
@@ -37,6 +39,35 @@ use super::Estimate;
 
 /// Length of one fit window, s.
 pub const WINDOW_S: f64 = 0.5;
+
+/// Lost frames in a row (a period without any reading: the link lost or
+/// delayed it) a window rides through on the estimator's prediction; more,
+/// and it starts again. A real-time link on a busy machine loses a frame
+/// every few hundred milliseconds, a window is 500 periods long.
+pub const LOST_FRAMES_RIDDEN: u32 = 5;
+
+/// What a period's estimate rests on, for [`ModelFidelity::update`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reading {
+    /// Every sensor.
+    Full,
+    /// Fewer sensors than the full set: not judged.
+    Degraded,
+    /// No reading at all this period (a lost frame): the prediction.
+    Lost,
+}
+
+impl Reading {
+    /// The reading of a period whose estimate is `degraded` (the
+    /// estimator's own health) and whose measurement had `any` reading.
+    pub fn of(degraded: bool, any: bool) -> Self {
+        match (any, degraded) {
+            (false, _) => Self::Lost,
+            (true, true) => Self::Degraded,
+            (true, false) => Self::Full,
+        }
+    }
+}
 
 /// How long after a grip or a release nothing is judged, s.
 pub const QUIET_S: f64 = 1.5;
@@ -125,6 +156,8 @@ pub struct ModelFidelity {
     /// low-passed.
     vz: Option<(f64, f64)>,
     quiet_until: f64,
+    /// Lost frames in a row.
+    lost: u32,
     out: ModelResidual,
 }
 
@@ -144,6 +177,7 @@ impl ModelFidelity {
             fits: [None; 2],
             vz: None,
             quiet_until: f64::NEG_INFINITY,
+            lost: 0,
             out: ModelResidual::UNKNOWN,
         }
     }
@@ -167,9 +201,18 @@ impl ModelFidelity {
         self.window = Window::default();
     }
 
-    /// One period at time `now` (s, period `dt`) with estimate `e`;
-    /// `degraded`: it rests on fewer sensors than the full set.
-    pub fn update(&mut self, now: f64, dt: f64, e: &Estimate, degraded: bool) -> ModelResidual {
+    /// One period at time `now` (s, period `dt`) with estimate `e`, which
+    /// rests on `reading`.
+    pub fn update(&mut self, now: f64, dt: f64, e: &Estimate, reading: Reading) -> ModelResidual {
+        self.lost = match reading {
+            Reading::Lost => self.lost + 1,
+            _ => 0,
+        };
+        let degraded = match reading {
+            Reading::Full => false,
+            Reading::Degraded => true,
+            Reading::Lost => self.lost > LOST_FRAMES_RIDDEN,
+        };
         let vz = e.reflector_velocity.z;
         let az = match self.vz {
             Some((v0, a)) => {
@@ -335,7 +378,12 @@ mod tests {
     impl StageObserver for Watch {
         fn tick(&mut self, t: &Tick, out: &ControlOutput, _moving: bool) {
             self.now = t.time;
-            let r = self.m.update(t.time, self.dt, &out.estimate, t.degraded);
+            let r = self.m.update(
+                t.time,
+                self.dt,
+                &out.estimate,
+                Reading::of(t.degraded, true),
+            );
             if let Some(c) = r.consistent {
                 self.judged += 1;
                 let b = Vector3::from(r.misfit_m);
@@ -523,5 +571,46 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Over a real-time link that loses a frame now and then (one in 150
+    /// periods, both ways), the monitor still judges a correct model
+    /// consistent at rest and flags a 3 mm pulley error; a longer outage
+    /// than [`LOST_FRAMES_RIDDEN`] is not judged.
+    #[test]
+    fn lost_frames_now_and_then_are_ridden_through_and_an_outage_is_not_judged() {
+        let verdicts = |cfg: &Config, outage: bool| {
+            let mut cl = ClosedLoop::new(cfg).unwrap();
+            let mut m =
+                ModelFidelity::new(cfg.pulley_vectors(), cfg.tracker_vectors(), cfg.l, cfg.g);
+            let mut last = ModelResidual::UNKNOWN;
+            let mut judged = 0;
+            for k in 0..3000u32 {
+                let lost = if outage { k >= 2900 } else { k % 150 == 75 };
+                let (t, out) = cl.step_over_link(lost, lost).unwrap();
+                last = m.update(
+                    t.time,
+                    cfg.dt(),
+                    &out.estimate,
+                    Reading::of(t.degraded, !lost),
+                );
+                judged += u32::from(last.consistent.is_some());
+            }
+            (last, judged)
+        };
+        let cfg = Config::default();
+        let (r, judged) = verdicts(&cfg, false);
+        assert_eq!(r.consistent, Some(true), "{r:?}");
+        assert!(judged > 2000, "judged {judged} of 3000 periods");
+        let mut off = cfg.clone();
+        let mut p = cfg.pulleys;
+        p[0][0] += 3e-3;
+        p[1][2] -= 3e-3;
+        off.plant = Some(PlantTable {
+            pulleys: Some(p),
+            ..PlantTable::default()
+        });
+        assert_eq!(verdicts(&off, false).0.consistent, Some(false));
+        assert_eq!(verdicts(&cfg, true).0.consistent, None, "a 0.1 s outage");
     }
 }

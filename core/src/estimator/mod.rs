@@ -118,7 +118,7 @@ mod range;
 use blind::Plumb;
 pub use blind::{PLUMB_WINDOWS, PLUMB_WINDOW_S, REJOIN_PERIODS};
 pub use error::EstimatorError;
-pub use fidelity::{ModelFidelity, ModelResidual};
+pub use fidelity::{ModelFidelity, ModelResidual, Reading};
 pub use health::{
     screen, stuck, SensorHealth, SensorState, OUTLIER_FLOOR_M, OUTLIER_NIS, STUCK_MOTION_M,
     STUCK_PERIODS,
