@@ -338,22 +338,42 @@ def timing_section():
 
 
 def readme_table():
-    """The README's one results table (between its markers)."""
+    """The README's one results table (between its markers): the main
+    figures against their targets."""
     h = load("compare_headline_realistic")["controllers"]
     f = load("compare_fast_realistic")["controllers"]
+    fs = load("compare_fast_sensors")["controllers"]
     p = load("compare_pickplace_realistic")["controllers"]
-    ok = lambda c: "error" not in p[c]
+    rob = {c: load(f"robustness_{c}")["tables"]["excitation"] for c in ["el_lqr", "flat"]}
+    at_f0 = {c: next(r for r in t if r["factor"] == 1.0)["rmse_y_m"] for c, t in rob.items()}
+    faults = load("faults")["rows"]
+    free = {r["controller"]: r for r in faults if r["name"] == "no fault"}
+    lost = [r for r in faults if "beams lost" in r["name"] and not r["name"].startswith("IFM")]
+    est = max(r["max_estimate_error_m"] for r in lost)
+    static = max(r["static_rmse_m"] / free[r["controller"]]["static_rmse_m"] for r in faults if r.get("static_rmse_m"))
+    previews = [load(n) for n in ["preview", "preview_heavy", "preview_long_rod", "preview_short_rod"]]
+    cal = load("calibration")
+    met = cal["met"]
+    builtin = [r for r in cal["rows"] if r["robot"] == "built-in" and r.get("error") is None]
+    count = lambda k: f"{met[k]['met']} of {met[k]['judged']} calibrated rows"
+    b_ok = lambda k: sum(1 for r in builtin if r["targets"][k])
+    pick = lambda c: p[c]
     rows = [
-        ["headline: max tracking error"] + [mm(h[c]["max_tracking_error_m"]) for c in CONTROLLERS],
-        ["headline: static RMSE"] + [um(h[c]["static_rmse_m"]) for c in CONTROLLERS],
-        ["headline: residual swing"] + [mrad(h[c]["residual_swing_rad"]) for c in CONTROLLERS],
-        ["fast: max tracking error"] + [mm(f[c]["max_tracking_error_m"]) for c in CONTROLLERS],
-        ["fast: saturated ticks"] + [str(f[c]["saturated_ticks"]) for c in CONTROLLERS],
-        ["pick and place: picks per minute"] + [f"{p[c]['picks_per_minute']:.2f}" if ok(c) else "never settles" for c in CONTROLLERS],
-        ["pick and place: max placement error"] + [f"{p[c]['max_place_error_m'] * 1e6:.0f} µm" if ok(c) else "—" for c in CONTROLLERS],
+        ["headline move (0.4 m in 5 s), the paper's `el_lqr`: tracking / static", "", f"{mm(h['el_lqr']['max_tracking_error_m'])} / {um(h['el_lqr']['static_rmse_m'])}"],
+        ["headline move, `flat`: tracking / static / swing", "", f"{mm(h['flat']['max_tracking_error_m'])} / {um(h['flat']['static_rmse_m'])} / {mrad(h['flat']['residual_swing_rad'])}"],
+        ["fast move (0.4 m in 2 s), `flat`, sensors: tracking / swing / settling", "≤ 1 mm / 0.2 mrad / 0.5 s", f"{mm(fs['flat']['max_tracking_error_m'])} / {mrad(fs['flat']['residual_swing_rad'])} / {secs(fs['flat']['settling_time_s'])}"],
+        ["fast move, `flat`, realistic: tracking / swing / static", "≤ 1 mm / 0.5 mrad / 25 µm", f"{mm(f['flat']['max_tracking_error_m'])} / {mrad(f['flat']['residual_swing_rad'])} / {um(f['flat']['static_rmse_m'])}"],
+        ["fast move, the paper's schemes: saturated ticks", "0", " / ".join(str(f[c]["saturated_ticks"]) for c in ["el_lqr", "el_lqr_zv", "el_lqr_zvd"])],
+        ["sinusoid at the pendulum's frequency, `flat`: RMSE y", "≤ 5 mm", f"{mm(at_f0['flat'], 2)} (`el_lqr` {mm(at_f0['el_lqr'], 1)}, the paper's 65.5 mm)"],
+        ["pick and place, `flat`: picks a minute / placement / swing at release", "≥ 5 / ≤ 1 mm / ≤ 0.5 mrad", f"{pick('flat')['picks_per_minute']:.2f} / {pick('flat')['max_place_error_m'] * 1e6:.0f} µm / {mrad(pick('flat')['max_release_swing_rad'])}"],
+        ["beams lost: the estimate off the truth / the static error against fault-free", "≤ 0.3 mm / ≤ 1.5×", f"{mm(est)} / {static:.2f}× (worst row)"],
+        ["preview against the run that followed, 4 robots", "every move within 20 %", f"{sum(x['agreed'] for x in previews)} of {sum(x['moves'] for x in previews)} moves"],
+        ["calibration: pulleys and encoder zeros within 0.1 mm", "every row (stretch 20 µm)", f"{count('pulleys_cable_offsets')}; built-in robot {b_ok('pulleys_cable_offsets')} of {len(builtin)}; 20 µm: {met['stretch_20um']['met']}"],
+        ["calibration: `l` within 0.3 mm / masses within 5 %", "every row", f"{met['l']['met']} / {met['masses']['met']} of {met['l']['judged']}"],
+        ["calibration: 16 poses within 120 s simulated", "every row", count("duration")],
+        ["calibration: the fast move after it within 1.2× of the true model's", "every row", f"{count('fast_after')} ({len(cal['rows']) - met['l']['judged']} of {len(cal['rows'])} did not calibrate)"],
     ]
-    heads = ["", "el", "el_lqr (the paper's)", "el_lqr_zv", "el_lqr_zvd", "flat"]
-    return table(heads, rows)
+    return table(["", "target", "reached"], rows)
 
 
 def readme_with_table(text):
