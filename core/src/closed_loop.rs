@@ -21,6 +21,9 @@ pub enum LoopError {
     /// The controller refused a measurement.
     #[error(transparent)]
     Control(#[from] ControlError),
+    /// The config describes no possible robot ([`Config::validate`]).
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
     /// The closed loop left the physically meaningful range (NaN, or the
     /// connection point far outside the robot).
     #[error("the closed loop diverged at t = {time:.3} s")]
@@ -88,12 +91,17 @@ fn arr(v: &Vector3<f64>) -> [f64; 3] {
 impl ClosedLoop {
     /// The built-in controller of `cfg` on the simulated robot of `cfg`.
     pub fn new(cfg: &Config) -> Result<Self, LoopError> {
-        Ok(Self::from_parts(SimPlant::new(cfg), Controller::new(cfg)?))
+        let valid = cfg.clone().validated()?;
+        Ok(Self::from_parts(
+            SimPlant::new(&valid),
+            Controller::new(cfg)?,
+        ))
     }
 
-    /// A given controller on the simulated robot of `cfg`.
-    pub fn with_controller(cfg: &Config, controller: Controller) -> Self {
-        Self::from_parts(SimPlant::new(cfg), controller)
+    /// A given controller on the simulated robot of `cfg` (validated first).
+    pub fn with_controller(cfg: &Config, controller: Controller) -> Result<Self, LoopError> {
+        let valid = cfg.clone().validated()?;
+        Ok(Self::from_parts(SimPlant::new(&valid), controller))
     }
 
     /// A given plant and controller.

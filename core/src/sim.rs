@@ -8,7 +8,7 @@
 
 use nalgebra::{SVector, Vector3};
 
-use crate::config::Config;
+use crate::config::{Config, ValidConfig};
 use crate::faults::{FaultError, FaultSchedule, SensorFault};
 use crate::geometry::CableGeometry;
 use crate::payload::{ActionError, Layout};
@@ -43,15 +43,17 @@ impl SimPlant {
     /// The simulated plant of `cfg` (its `[plant]` table where it differs
     /// from the model: [`Config::plant`]) at rest at its start, sensors
     /// seeded with `cfg.seed`.
-    pub fn new(cfg: &Config) -> Self {
+    pub fn new(cfg: &ValidConfig) -> Self {
         let plant = cfg.plant();
         Self::with_robot(&plant, CableRobot::new(&plant))
     }
 
     /// `robot` measured by the sensors of `cfg` (its pulleys and encoder
     /// zeros, seeded with `cfg.seed`), the delay line filled with what they
-    /// see of it now.
-    pub fn with_robot(cfg: &Config, robot: CableRobot) -> Self {
+    /// see of it now. `cfg`'s pulleys, trackers and noise levels must be
+    /// those of a [`ValidConfig`] (the preview's seeded copy and the
+    /// calibration's candidate rods and masses are: they change neither).
+    pub(crate) fn with_robot(cfg: &Config, robot: CableRobot) -> Self {
         let s = cfg.effective_sensors();
         let mut sensors = SensorModel::new(
             cfg.pulley_vectors(),

@@ -479,7 +479,7 @@ mod opcua {
 }
 
 async fn emulate(a: EmulateArgs) -> Result<()> {
-    let config = load_config(a.config.as_deref())?;
+    let config = load_config(a.config.as_deref())?.validated()?;
     let listen = resolve("--listen", &a.listen).map_err(anyhow::Error::msg)?;
     let peer = a
         .peer

@@ -356,7 +356,7 @@ mod tests {
             m1: cfg.m1 + 0.5,
             ..cfg.clone()
         };
-        let mut plant = SimPlant::new(&heavier);
+        let mut plant = SimPlant::new(&heavier.clone().validated().unwrap());
         let mut pilot = Pilot::new(&cfg, &cfg.gains).unwrap();
         let weight = |p: &Pilot| {
             let f = Vector3::from(p.hold_forces());

@@ -95,6 +95,9 @@ pub enum StartError {
     /// A thread could not be spawned.
     #[error("cannot start a thread: {0}")]
     Thread(#[from] std::io::Error),
+    /// The config describes no possible robot.
+    #[error("config: {0}")]
+    Config(#[from] cabletwin_core::config::ConfigError),
 }
 
 /// Where the journal is kept (`--journal FILE` or `--journal none`).
@@ -160,7 +163,10 @@ impl Twin {
             );
         }
         let (plant, kind): (Box<dyn Plant>, PlantKind) = match opts.plant {
-            PlantChoice::Sim => (Box::new(SimPlantAdapter::new(&cfg)), PlantKind::Sim),
+            PlantChoice::Sim => (
+                Box::new(SimPlantAdapter::new(cfg.clone().validated()?)),
+                PlantKind::Sim,
+            ),
             PlantChoice::Udp(addr) => {
                 if opts.speed != 1.0 {
                     return Err(StartError::Speed(

@@ -107,7 +107,7 @@ fn a_steady_state_period_allocates_nothing() {
         let cfg = Config::default().with_controller(controller);
         let gains = cfg.gains.clone();
         let pilot = Pilot::new(&cfg, &gains).expect("controller");
-        let plant = Box::new(SimPlantAdapter::new(&cfg));
+        let plant = Box::new(SimPlantAdapter::new(cfg.clone().validated().unwrap()));
         let state = Arc::new(Latest::new(Snapshot::initial(
             cfg.start_connection_point().into(),
             cfg.start_reflector().into(),

@@ -5,7 +5,8 @@
 //! built-in default of `docs/experiments.md`, so a file that sets only `l = 0.5` is
 //! valid. Loading refuses unknown fields and wrong types (serde), and
 //! [`Config::validate`] refuses physically impossible robots with a
-//! [`ConfigError`] that names the field.
+//! [`ConfigError`] that names the field; [`ValidConfig`] is a config that
+//! passed it, what a simulated plant is built from.
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -17,6 +18,37 @@ mod kind;
 
 use gains::Gains;
 pub use kind::{ControllerKind, UnknownController};
+
+/// A [`Config`] that passed [`Config::validate`] (every field, the start
+/// pose, the payloads, a `[plant]` table's robot): what a simulated plant
+/// is built from ([`crate::sim::SimPlant::new`]), so nothing downstream
+/// meets an impossible robot. Made only by [`Config::validated`]; read
+/// through `Deref`, changed by taking the config out ([`ValidConfig::into_inner`])
+/// and validating it again.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct ValidConfig(Config);
+
+impl ValidConfig {
+    /// `cfg`, which the caller has validated ([`Config::validated`] is the
+    /// one caller).
+    pub(crate) fn vouched(cfg: Config) -> Self {
+        Self(cfg)
+    }
+
+    /// The config, to change it.
+    pub fn into_inner(self) -> Config {
+        self.0
+    }
+}
+
+impl std::ops::Deref for ValidConfig {
+    type Target = Config;
+
+    fn deref(&self) -> &Config {
+        &self.0
+    }
+}
 
 /// The largest encoder zero error a config may give, m.
 pub const MAX_CABLE_OFFSET_M: f64 = 0.1;

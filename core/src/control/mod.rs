@@ -747,7 +747,7 @@ mod tests {
         );
         let ctrl = Controller::with_model(&cfg, cfg.gains.clone(), model).unwrap();
         assert_eq!(ctrl.position_mass(), 0.25);
-        let mut cl = ClosedLoop::with_controller(&cfg, ctrl);
+        let mut cl = ClosedLoop::with_controller(&cfg, ctrl).unwrap();
         cl.run_until(1.0, |_| {}).unwrap();
         let (whole, _) = cl.controller.mass_estimate().unwrap();
         assert!((whole - 0.7).abs() < 0.01, "{whole}");

@@ -134,7 +134,7 @@ pub fn run_pickplace(
     let profile = controller.kind().profile();
     let name = controller.kind();
     let cell = cfg.effective_payloads();
-    let mut cl = ClosedLoop::with_controller(cfg, controller);
+    let mut cl = ClosedLoop::with_controller(cfg, controller)?;
     let start = cfg.start_reflector();
     let settle = Settle::default();
     let arrival = Arrival::Settle(settle, dwell_s(cfg.l, cfg.g));

@@ -31,7 +31,7 @@ pub fn preview_then_run(
     actions: &[Option<crate::payload::Action>],
     settle: Settle,
 ) -> Result<(GoalReport, GoalReport), ScenarioError> {
-    let mut cl = ClosedLoop::with_controller(plant, Controller::new(cfg)?);
+    let mut cl = ClosedLoop::with_controller(plant, Controller::new(cfg)?)?;
     let mut last = None;
     while cl.plant.pose().time < HOLD_BEFORE_S - 0.5 * cfg.dt() {
         last = Some(cl.step_with_output()?.1.estimate);

@@ -7,7 +7,7 @@
 
 use nalgebra::Vector3;
 
-use crate::config::{Config, ConfigError};
+use crate::config::{Config, ConfigError, ValidConfig};
 use crate::payload::MAX_PAYLOADS;
 
 impl Config {
@@ -17,6 +17,12 @@ impl Config {
         let cfg = Config::parse_toml(text)?;
         cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// This config as a [`ValidConfig`], once [`Config::validate`] passes.
+    pub fn validated(self) -> Result<ValidConfig, ConfigError> {
+        self.validate()?;
+        Ok(ValidConfig::vouched(self))
     }
 
     /// Checks that the robot is physically possible: every field
@@ -163,7 +169,28 @@ impl Config {
 
 #[cfg(test)]
 mod tests {
+    use crate::closed_loop::{ClosedLoop, LoopError};
     use crate::config::Config;
+
+    /// A simulated plant is built only from a validated config: an
+    /// impossible one is refused, naming the field, by `validated` and by
+    /// the closed loop that would have built its plant.
+    #[test]
+    fn only_a_valid_config_builds_a_simulated_plant() {
+        let bad = Config {
+            l: -0.3,
+            ..Config::default()
+        };
+        assert_eq!(bad.clone().validated().unwrap_err().field(), Some("l"));
+        match ClosedLoop::new(&bad) {
+            Err(LoopError::Config(e)) => assert_eq!(e.field(), Some("l")),
+            Err(e) => panic!("another refusal: {e}"),
+            Ok(_) => panic!("an impossible robot was simulated"),
+        }
+        let good = Config::default().validated().unwrap();
+        assert_eq!(*good, Config::default());
+        assert_eq!(good.into_inner(), Config::default());
+    }
 
     #[test]
     fn a_start_the_cables_cannot_hold_is_refused_by_validate_not_by_the_field_check() {

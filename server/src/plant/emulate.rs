@@ -29,9 +29,10 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 
 use crate::pilot::Action;
-use crate::pilot::{Config, SimPlant};
+use crate::pilot::SimPlant;
 use crate::plant::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
 use crate::runtime::ticker::Ticker;
+use cabletwin_core::config::ValidConfig;
 
 /// What the emulated link does to frames, each a probability per frame in
 /// each direction.
@@ -90,7 +91,7 @@ pub struct EmulateOptions {
     /// Fixed peer to send sensor frames to (else: who sent the last command).
     pub peer: Option<SocketAddr>,
     /// The robot.
-    pub config: Config,
+    pub config: ValidConfig,
     /// What the link does to the frames.
     pub link: LinkFaults,
 }

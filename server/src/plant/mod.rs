@@ -12,7 +12,8 @@ pub mod emulate;
 pub mod protocol;
 pub mod udp;
 
-use crate::pilot::{Action, ActionError, Config, Measurement, SimPlant};
+use crate::pilot::{Action, ActionError, Measurement, SimPlant};
+use cabletwin_core::config::ValidConfig;
 use cabletwin_core::faults::{FaultError, SensorFault};
 pub use cabletwin_core::sim::Truth;
 use nalgebra::Vector3;
@@ -136,7 +137,7 @@ pub trait Plant: Send {
 pub struct SimPlantAdapter {
     sim: SimPlant,
     /// To put a simulation that diverged back at its start on recovery.
-    config: Config,
+    config: ValidConfig,
     state: PlantState,
     /// The outcome of the last gripper request, until collected.
     gripper: Option<Result<Gripped, ActionError>>,
@@ -144,10 +145,10 @@ pub struct SimPlantAdapter {
 
 impl SimPlantAdapter {
     /// A simulated robot at the configured start pose.
-    pub fn new(config: &Config) -> Self {
+    pub fn new(config: ValidConfig) -> Self {
         Self {
-            sim: SimPlant::new(config),
-            config: config.clone(),
+            sim: SimPlant::new(&config),
+            config,
             state: PlantState::Active,
             gripper: None,
         }

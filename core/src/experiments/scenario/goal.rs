@@ -49,7 +49,7 @@ pub fn run_move_goal(
     }
 
     let profile = controller.kind().profile();
-    let mut cl = ClosedLoop::with_controller(cfg, controller);
+    let mut cl = ClosedLoop::with_controller(cfg, controller)?;
     let dt = cfg.dt();
     let mut meter = MoveMeter::new(sc, dt);
     let fault = |e: LoopError| Some(format!("the server would fault: {e}"));

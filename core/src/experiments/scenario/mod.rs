@@ -142,7 +142,7 @@ pub fn run_move_perturbed(
 ) -> Result<MoveMetrics, ScenarioError> {
     use rand::{Rng, SeedableRng};
     let profile = controller.kind().profile();
-    let mut cl = ClosedLoop::with_controller(cfg, controller);
+    let mut cl = ClosedLoop::with_controller(cfg, controller)?;
     for f in &perturbation.faults {
         cl.plant.inject(*f).map_err(|e| ScenarioError::Goal {
             cycle: 0,
@@ -308,7 +308,7 @@ pub fn run_reference(
     until: f64,
     factor: f64,
 ) -> Result<AxisRmse, ScenarioError> {
-    let mut cl = ClosedLoop::with_controller(cfg, controller);
+    let mut cl = ClosedLoop::with_controller(cfg, controller)?;
     cl.run_until(hold, |_| {})?;
     cl.controller.start_motion(reference);
     let start = cl.plant.pose().time;
@@ -627,7 +627,7 @@ mod controller_tests {
         let model = varied_model(&c, MassVariation::M2InDamping, 0.1);
         let ctrl = Controller::with_model(&c, c.gains.clone(), model).unwrap();
         let path = ctrl.shape(robustness_path(&c, ctrl.kind().profile()).unwrap());
-        let mut cl = ClosedLoop::with_controller(&c, ctrl);
+        let mut cl = ClosedLoop::with_controller(&c, ctrl).unwrap();
         cl.run_until(1.0, |_| {}).unwrap();
         // At rest nothing tells m2 apart: it is still the model's.
         let (whole, m2) = cl.controller.mass_estimate().unwrap();
