@@ -1,6 +1,34 @@
 // DOM helpers the panels share: element lookup, text that changes only when
-// it differs, form error boxes, number fields, and tables kept in step with a
-// list. Stateless.
+// it differs, form error boxes, number fields, tables kept in step with a
+// list, and reads that never overlap. Stateless (a `coalesced` read keeps
+// its own two flags).
+
+/**
+ * `read` (async) made safe to call at any time: never two at once, and a
+ * call while one is out (a grip while the list was being polled) runs it
+ * once more after it, so the last call's answer is the one shown.
+ */
+export function coalesced(read) {
+  let inFlight = false;
+  let again = false;
+  const call = async () => {
+    if (inFlight) {
+      again = true;
+      return;
+    }
+    inFlight = true;
+    try {
+      await read();
+    } finally {
+      inFlight = false;
+      if (again) {
+        again = false;
+        call();
+      }
+    }
+  };
+  return call;
+}
 
 /** The element with id `id` (null when there is none). */
 export const $ = (id) => document.getElementById(id);

@@ -9,7 +9,7 @@
 // and every second while a fault is active.
 import { rest, errorMessage } from './link.js';
 import { fixed } from './format.js';
-import { $, setCell, setText, showFormError, syncRows } from './dom.js';
+import { $, coalesced, setCell, setText, showFormError, syncRows } from './dom.js';
 import { sensorName, faultBody, faultText, faultSpan, KIND_TEXT, WITH_MAGNITUDE, TRACKERS, ENCODERS } from './sensors.js';
 
 const FAULT_ROWS = 10;
@@ -24,8 +24,6 @@ export function initFaults({ log }) {
   let plant = null; // 'sim', 'udp', … ; null: not known yet
   let faults = []; // GET /api/sim/faults
   let lastSensorsKey; // the state's `sensors` last seen, as JSON (undefined before the first frame)
-  let inFlight = false;
-  let again = false;
   let timer = null;
 
   function setPlant(p) {
@@ -123,15 +121,10 @@ export function initFaults({ log }) {
   }
 
   /** Reads the list; polls again every second while a fault is active. */
-  async function refresh() {
-    if (plant !== 'sim') return;
-    if (inFlight) {
-      again = true;
-      return;
-    }
-    inFlight = true;
+  const refresh = coalesced(async () => {
     clearTimeout(timer);
     timer = null;
+    if (plant !== 'sim') return;
     try {
       const r = await rest('GET', '/api/sim/faults');
       if (r.status === 200 && Array.isArray(r.body)) {
@@ -140,16 +133,9 @@ export function initFaults({ log }) {
       }
     } catch {
       /* disconnected: the banner says so */
-    } finally {
-      inFlight = false;
-      if (again) {
-        again = false;
-        refresh();
-      } else if (faults.some((f) => f.active === true)) {
-        timer = setTimeout(refresh, FAULT_POLL_MS);
-      }
     }
-  }
+    if (faults.some((f) => f.active === true)) timer = setTimeout(refresh, FAULT_POLL_MS);
+  });
 
   /** The faults table: the last ten, newest first, the active ones highlighted. */
   function renderFaults() {

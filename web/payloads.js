@@ -6,7 +6,7 @@
 // for its preview.
 import { rest } from './link.js';
 import { mm, fixed, vecM, num } from './format.js';
-import { $, setCell, setText, readNumber, formBody } from './dom.js';
+import { $, coalesced, setCell, setText, readNumber, formBody } from './dom.js';
 
 const POLL_MS = 1000;
 
@@ -31,16 +31,10 @@ function nextSpot(p, axis) {
 export function initPayloads({ state, config, views, sendGoal, preview }) {
   let payloads = []; // GET /api/payloads: [{name, mass, position, held}]
   let lastHeld; // the state's `payload` last seen (undefined before the first frame)
-  let inFlight = false;
-  let again = false;
   let filled = false; // the place target was suggested once
 
-  async function refresh() {
-    if (inFlight) {
-      again = true; // a grip or release while a poll was out: ask once more after it
-      return;
-    }
-    inFlight = true;
+  // A grip or release while a poll was out asks once more after it.
+  const refresh = coalesced(async () => {
     try {
       const r = await rest('GET', '/api/payloads');
       if (r.status === 200 && Array.isArray(r.body)) {
@@ -51,14 +45,8 @@ export function initPayloads({ state, config, views, sendGoal, preview }) {
       }
     } catch {
       /* disconnected: the banner says so */
-    } finally {
-      inFlight = false;
-      if (again) {
-        again = false;
-        refresh();
-      }
     }
-  }
+  });
 
   /** A grip or a release: the polled list is stale at once. */
   function onState(s) {

@@ -135,16 +135,17 @@ fn layer_of(module: &str) -> Option<usize> {
 
 #[test]
 fn every_module_is_in_a_layer() {
-    for m in declared() {
+    let declared = declared();
+    for m in &declared {
         assert!(
-            layer_of(&m).is_some(),
+            layer_of(m).is_some(),
             "core's module `{m}` is in no layer of tests/layers.rs"
         );
     }
     for (_, ms) in LAYERS {
         for m in *ms {
             assert!(
-                declared().contains(*m),
+                declared.contains(*m),
                 "tests/layers.rs names `{m}`, which lib.rs does not declare"
             );
         }
