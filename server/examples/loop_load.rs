@@ -151,7 +151,9 @@ fn main() {
         .build()
         .unwrap();
     let twin = Twin::start(TwinOptions {
-        config: Config::default(),
+        config: Config::default()
+            .validated()
+            .expect("the built-in robot is valid"),
         plant: PlantChoice::Sim,
         speed: 1.0,
         token: None,

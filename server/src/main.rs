@@ -19,6 +19,7 @@ use cabletwin::plant::emulate::{EmulateOptions, Emulator, LinkFaults};
 use cabletwin::runtime::rerun_log::{self, RerunSinks, ServePorts};
 use cabletwin::twin::{JournalAt, PlantChoice, Twin, TwinOptions};
 use cabletwin_core::calibration::{Group, POSES_DEFAULT};
+use cabletwin_core::config::ValidConfig;
 use cabletwin_core::ControllerKind;
 use clap::{Args, Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
@@ -294,13 +295,16 @@ fn parse_plant(s: &str) -> Result<PlantChoice, String> {
     }
 }
 
-fn load_config(path: Option<&Path>) -> Result<Config> {
+/// The config of `--config` (or the built-in robot), validated once.
+fn load_config(path: Option<&Path>) -> Result<ValidConfig> {
     let Some(path) = path else {
-        return Ok(Config::default());
+        return Config::default().validated().context("the built-in robot");
     };
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("--config {}: cannot read the file", path.display()))?;
-    Config::from_toml_str(&text).with_context(|| format!("--config {}", path.display()))
+    Config::parse_toml(&text)
+        .and_then(Config::validated)
+        .with_context(|| format!("--config {}", path.display()))
 }
 
 async fn shutdown_signal() {
@@ -479,7 +483,7 @@ mod opcua {
 }
 
 async fn emulate(a: EmulateArgs) -> Result<()> {
-    let config = load_config(a.config.as_deref())?.validated()?;
+    let config = load_config(a.config.as_deref())?;
     let listen = resolve("--listen", &a.listen).map_err(anyhow::Error::msg)?;
     let peer = a
         .peer
@@ -493,15 +497,11 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         duplicate: a.duplicate,
     };
     link.validate().map_err(anyhow::Error::msg)?;
-    let realtime = a.realtime_cpu;
-    let cpus = cabletwin::runtime::realtime::cpus();
-    if let Some(cpu) = realtime.filter(|&c| c >= cpus) {
-        anyhow::bail!(
-            "--realtime-cpu {cpu}: this machine has {cpus} CPU{} (0 to {})",
-            if cpus == 1 { "" } else { "s" },
-            cpus - 1
-        );
-    }
+    let realtime = a
+        .realtime_cpu
+        .map(|c| cabletwin::runtime::realtime::existing_cpu("--realtime-cpu", c))
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
     if realtime.is_some() {
         if let Err(r) = cabletwin::runtime::realtime::lock_memory() {
             tracing::warn!("emulator real-time mode: {} refused: {}", r.step, r.reason);
@@ -583,7 +583,7 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
             },
         ),
     };
-    let config = load_config(run.output.config.as_deref())?;
+    let config = load_config(run.output.config.as_deref())?.into_inner();
     let config_name = run.output.config.as_deref().map(|p| {
         p.file_stem()
             .unwrap_or(p.as_os_str())
@@ -620,7 +620,7 @@ fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
         },
     };
     let opts = CalibrateOptions {
-        config: load_config(a.config.as_deref())?,
+        config: load_config(a.config.as_deref())?.into_inner(),
         poses: a.poses,
         parameters: a.parameters,
         out: a.out,

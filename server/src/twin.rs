@@ -24,6 +24,7 @@ use crate::runtime::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopSh
 use crate::runtime::rerun_log::{RerunLogger, RerunSinks};
 use crate::runtime::snapshot::Snapshot;
 use crate::runtime::telemetry::{spawn_collector, Ring, TELEMETRY_HZ, TELEMETRY_SPAN_S};
+use cabletwin_core::config::ValidConfig;
 
 /// Which plant to drive.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,8 +38,8 @@ pub enum PlantChoice {
 /// Everything `cabletwin serve` is started with, besides the listen address.
 #[derive(Debug, Clone)]
 pub struct TwinOptions {
-    /// The configuration (validated).
-    pub config: Config,
+    /// The configuration, validated.
+    pub config: ValidConfig,
     /// The plant.
     pub plant: PlantChoice,
     /// Simulated seconds per wall second (sim only).
@@ -95,9 +96,6 @@ pub enum StartError {
     /// A thread could not be spawned.
     #[error("cannot start a thread: {0}")]
     Thread(#[from] std::io::Error),
-    /// The config describes no possible robot.
-    #[error("config: {0}")]
-    Config(#[from] cabletwin_core::config::ConfigError),
 }
 
 /// Where the journal is kept (`--journal FILE` or `--journal none`).
@@ -130,7 +128,8 @@ pub struct Twin {
 impl Twin {
     /// Starts the control thread, the collector and the Rerun logger.
     pub fn start(opts: TwinOptions) -> Result<Self, StartError> {
-        let cfg = opts.config;
+        let valid = opts.config;
+        let cfg = Config::clone(&valid);
         let cpu =
             crate::runtime::realtime::control_cpu(cfg.control_cpu).map_err(StartError::Realtime)?;
         let web_dir = crate::api::web_dir(opts.web_dir).map_err(StartError::WebDir)?;
@@ -163,10 +162,7 @@ impl Twin {
             );
         }
         let (plant, kind): (Box<dyn Plant>, PlantKind) = match opts.plant {
-            PlantChoice::Sim => (
-                Box::new(SimPlantAdapter::new(cfg.clone().validated()?)),
-                PlantKind::Sim,
-            ),
+            PlantChoice::Sim => (Box::new(SimPlantAdapter::new(valid)), PlantKind::Sim),
             PlantChoice::Udp(addr) => {
                 if opts.speed != 1.0 {
                     return Err(StartError::Speed(

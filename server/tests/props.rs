@@ -14,7 +14,7 @@ use tower::ServiceExt;
 
 fn twin() -> Twin {
     Twin::start(TwinOptions {
-        config: Config::default(),
+        config: Config::default().validated().unwrap(),
         plant: PlantChoice::Sim,
         speed: 5.0,
         token: None,

@@ -207,7 +207,10 @@ fn over_udp(
         .build()
         .map_err(|e| failed("the async runtime", &e))?;
     let twin = crate::twin::Twin::start(crate::twin::TwinOptions {
-        config: cfg.clone(),
+        config: cfg
+            .clone()
+            .validated()
+            .map_err(|e| failed("the config", &e))?,
         plant: crate::twin::PlantChoice::Udp(addr),
         speed: 1.0,
         token: None,

@@ -46,16 +46,24 @@ pub fn cpus() -> usize {
 
 /// The CPU the control thread goes on: `cpu`, checked, or the last one.
 pub fn control_cpu(cpu: Option<usize>) -> Result<usize, String> {
-    let n = cpus();
     match cpu {
-        None => Ok(n - 1),
-        Some(c) if c < n => Ok(c),
-        Some(c) => Err(format!(
-            "config field `control_cpu`: {c}, but this machine has {n} CPU{} (0 to {})",
-            if n == 1 { "" } else { "s" },
-            n - 1
-        )),
+        None => Ok(cpus() - 1),
+        Some(c) => existing_cpu("config field `control_cpu`", c),
     }
+}
+
+/// `cpu` if this machine has it; else the error names `what` (a config
+/// field, a flag) and the CPUs there are.
+pub fn existing_cpu(what: &str, cpu: usize) -> Result<usize, String> {
+    let n = cpus();
+    if cpu < n {
+        return Ok(cpu);
+    }
+    Err(format!(
+        "{what}: {cpu}, but this machine has {n} CPU{} (0 to {})",
+        if n == 1 { "" } else { "s" },
+        n - 1
+    ))
 }
 
 /// Step 1, for the whole process: call before any thread starts.
