@@ -37,6 +37,10 @@ pub struct SimPlant {
     force_max: f64,
     dt: f64,
     faults: FaultSchedule,
+    /// The robot's pose at the end of the last period (or at the start),
+    /// the one the sensors sampled: computed once per period, read by the
+    /// loop as often as it likes ([`SimPlant::pose`]).
+    pose: Pose,
 }
 
 impl SimPlant {
@@ -64,8 +68,8 @@ impl SimPlant {
         )
         .expect("a validated config has finite positions and noise levels")
         .with_cable_offsets(cfg.cable_offsets);
-        let t = robot.truth();
-        let first = sensors.measure(&t.connection_point, &t.reflector);
+        let pose = robot.pose();
+        let first = sensors.measure(&pose.connection_point, &pose.reflector);
         Self {
             robot,
             sensors,
@@ -76,6 +80,7 @@ impl SimPlant {
             force_max: cfg.force_max,
             dt: cfg.dt(),
             faults: FaultSchedule::default(),
+            pose,
         }
     }
 
@@ -123,6 +128,7 @@ impl SimPlant {
         let mut m = self.sensors.measure(&t.connection_point, &t.reflector);
         self.faults.apply(t.time, self.dt, &mut m);
         self.line[self.head] = m;
+        self.pose = t;
     }
 
     /// The ground truth.
@@ -131,15 +137,14 @@ impl SimPlant {
     }
 
     /// Where the robot is ([`CableRobot::pose`]): the time, the connection
-    /// point and the reflector of [`SimPlant::truth`], for less.
+    /// point and the reflector of [`SimPlant::truth`], as the last period
+    /// left them. Only [`SimPlant::step`] moves the robot (a grip or a
+    /// release changes the mass it carries, not where it is), so this is
+    /// the pose the sensors sampled, computed once per period however often
+    /// it is read.
     #[inline]
     pub fn pose(&self) -> Pose {
-        self.robot.pose()
-    }
-
-    /// The physics, for experiments that perturb it.
-    pub fn robot_mut(&mut self) -> &mut CableRobot {
-        &mut self.robot
+        self.pose
     }
 
     /// The gripper closes ([`CableRobot::grip`]); returns the payload's index.
@@ -363,8 +368,11 @@ impl CableRobot {
         (u, -(u.transpose() * v1))
     }
 
+    /// `ẏ` of the robot's 13 states (the 5-DoF state, the winches'
+    /// deflections) with the drives' lag decayed by `decay` since the step
+    /// began ([`Winches::lag_decay`]).
     #[inline]
-    fn derivatives(&self, y: &Full, tau: f64) -> Full {
+    fn derivatives(&self, y: &Full, decay: Option<f64>) -> Full {
         let s = y.fixed_rows::<10>(0).into_owned();
         let z = Vector3::new(y[10], y[11], y[12]);
         let r1 = Vector3::new(s[0], s[1], s[2]);
@@ -372,7 +380,7 @@ impl CableRobot {
         let (u, ldot) = self.cable_rates(&r1, &v1);
         let (ff, zdot) = self.winches.friction(&z, &ldot);
         // A cable can pull but not push: a slack cable carries nothing.
-        let t = (self.winches.motor_at(tau) + ff).map(|x| x.max(0.0));
+        let t = (self.winches.motor_after(decay) + ff).map(|x| x.max(0.0));
         let d = match self.support_force(&s) {
             Some(f2) => self.params.derivatives_loaded(&s, &(u * t), &f2),
             None => self.params.derivatives(&s, &(u * t)),
@@ -393,12 +401,15 @@ impl CableRobot {
             y[10] = self.winches.deflection.x;
             y[11] = self.winches.deflection.y;
             y[12] = self.winches.deflection.z;
-            // The stage's time offset within the step follows the RK4 nodes.
+            // The stage's time offset within the step follows the RK4 nodes
+            // (0, h/2, h/2, h): the drives' lag decays over it.
             let h = self.h;
+            let half = self.winches.lag_decay(0.5 * h);
+            let whole = self.winches.lag_decay(h);
+            let decays = [self.winches.lag_decay(0.0), half, half, whole];
             let mut node = 0usize;
-            let nodes = [0.0, 0.5 * h, 0.5 * h, h];
             let y1 = rk4(&y, h, |x| {
-                let d = self.derivatives(x, nodes[node]);
+                let d = self.derivatives(x, decays[node]);
                 node += 1;
                 d
             });
@@ -407,7 +418,7 @@ impl CableRobot {
             let v1 = Vector3::new(y1[5], y1[6], y1[7]);
             let (_, ldot) = self.cable_rates(&r1, &v1);
             self.winches
-                .end_step(h, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
+                .end_step(whole, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
             self.time += h;
             if let Some((centre, top)) = self.support {
                 let r2 = self.params.reflector(&self.state);
@@ -480,6 +491,31 @@ mod tests {
             );
             assert!((t.time - 2.0).abs() < 1e-9);
         }
+    }
+
+    /// The pose a plant hands out is the robot's own, as the last period
+    /// left it: at the start, after periods of a move, and across a grip
+    /// (which changes the mass, not the place).
+    #[test]
+    fn the_pose_is_the_robots_after_each_period() {
+        let cfg = Config::default().validated().unwrap();
+        let mut plant = SimPlant::new(&cfg);
+        let same = |p: &SimPlant| {
+            let (a, t) = (p.pose(), p.truth());
+            assert_eq!(a.time, t.time);
+            assert_eq!(a.connection_point, t.connection_point);
+            assert_eq!(a.reflector, t.reflector);
+        };
+        same(&plant);
+        let push = plant.applied() + Vector3::new(0.3, -0.2, 0.1);
+        plant.apply(&push);
+        for _ in 0..50 {
+            plant.step();
+            same(&plant);
+        }
+        assert!(plant.pose().time > 0.049);
+        let _ = plant.grip(10.0, None);
+        same(&plant);
     }
 
     /// Scales all three commands by `1 + eps` from the static forces and

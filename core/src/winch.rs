@@ -113,14 +113,33 @@ impl Winches {
     }
 
     /// Motor forces `τ` seconds into a step that started with `self.motor`:
-    /// the exact solution of the first-order lag under a held command.
+    /// the exact solution of the first-order lag under a held command,
+    /// `motor_after(lag_decay(τ))`.
     #[inline]
     pub fn motor_at(&self, tau: f64) -> Vector3<f64> {
+        self.motor_after(self.lag_decay(tau))
+    }
+
+    /// The lag's decay `e^(−τ/T)` over `τ` seconds, `None` without a lag (the
+    /// motor follows the command at once). A step takes the few it needs
+    /// once ([`crate::sim::CableRobot::step`]: the RK4 nodes' three) instead
+    /// of an exponential at each stage.
+    #[inline]
+    pub fn lag_decay(&self, tau: f64) -> Option<f64> {
         if self.lag <= 0.0 {
-            return self.command;
+            None
+        } else {
+            Some((-tau / self.lag).exp())
         }
-        let k = (-tau / self.lag).exp();
-        self.command + (self.motor - self.command) * k
+    }
+
+    /// Motor forces with the lag decayed by `decay` ([`Winches::lag_decay`]).
+    #[inline]
+    pub fn motor_after(&self, decay: Option<f64>) -> Vector3<f64> {
+        match decay {
+            None => self.command,
+            Some(k) => self.command + (self.motor - self.command) * k,
+        }
     }
 
     /// Friction force of each cable for the pre-sliding deflection `z` and
@@ -147,10 +166,11 @@ impl Winches {
         (f, zdot)
     }
 
-    /// Ends an integration step of length `h`: advances the lag exactly, takes
-    /// the new deflections and switches modes on the cable speeds at the step's end.
-    pub fn end_step(&mut self, h: f64, z: Vector3<f64>, ldot: &Vector3<f64>) {
-        self.motor = self.motor_at(h);
+    /// Ends an integration step: advances the lag exactly by the step's
+    /// `decay` ([`Winches::lag_decay`] of its length), takes the new
+    /// deflections and switches modes on the cable speeds at the step's end.
+    pub fn end_step(&mut self, decay: Option<f64>, z: Vector3<f64>, ldot: &Vector3<f64>) {
+        self.motor = self.motor_after(decay);
         self.deflection = z;
         let p = self.friction;
         if !p.is_active() {

@@ -44,6 +44,7 @@
 //! follow the stick-slip); each mass stays within [`MASS_RANGE`] of the
 //! model's, and `m2` below `M`.
 
+use super::filters::ExpOf;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 /// Each estimated mass stays within these multiples of the model's.
@@ -95,6 +96,9 @@ pub struct MassEstimator {
     info: Matrix2<f64>,
     moment: Vector2<f64>,
     estimate: Vector2<f64>,
+    /// The period's decays: the drive lag's, the filter's, the two
+    /// forgetting factors.
+    decays: [ExpOf; 4],
 }
 
 impl MassEstimator {
@@ -128,6 +132,7 @@ impl MassEstimator {
             info,
             moment: info * model,
             estimate: model,
+            decays: [ExpOf::new(); 4],
         }
     }
 
@@ -179,7 +184,7 @@ impl MassEstimator {
     ) {
         // Drive lag, exact for a command held over the period.
         let b = if self.lag_s > 0.0 {
-            1.0 - (-dt / self.lag_s).exp()
+            1.0 - self.decays[0].of(-dt / self.lag_s)
         } else {
             1.0
         };
@@ -194,7 +199,7 @@ impl MassEstimator {
         let known = self.line[self.head];
         self.line[self.head] = unit * self.lagged;
         self.head = (self.head + 1) % (self.delay + 1);
-        let a = 1.0 - (-self.omega * dt).exp();
+        let a = 1.0 - self.decays[1].of(-self.omega * dt);
         let raw = [*velocity, known, planned.copied().unwrap_or_default()];
         let old = self.filtered.unwrap_or(raw);
         let new = [0, 1, 2].map(|i| old[i] + (raw[i] - old[i]) * a);
@@ -207,7 +212,7 @@ impl MassEstimator {
         let phi = (new[0] - old[0]) / dt + Vector3::new(0.0, 0.0, self.g);
         let y = new[1];
         let psi = new[2];
-        let lambda = (-dt / self.forget_s).exp();
+        let lambda = self.decays[2].of(-dt / self.forget_s);
         let gram = Matrix2::new(
             phi.norm_squared(),
             phi.dot(&psi),
@@ -216,7 +221,7 @@ impl MassEstimator {
         );
         // Each moment equation forgets at its own pace: m2 is told apart
         // only while the pendulum swings, so its row keeps a longer memory.
-        let lambda2 = (-dt / (M2_MEMORY * self.forget_s)).exp();
+        let lambda2 = self.decays[3].of(-dt / (M2_MEMORY * self.forget_s));
         let decay = Matrix2::new(lambda, 0.0, 0.0, lambda2);
         self.info = decay * self.info + gram * dt;
         self.moment = decay * self.moment + Vector2::new(phi.dot(&y), psi.dot(&y)) * dt;

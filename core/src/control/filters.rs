@@ -5,6 +5,40 @@
 
 use nalgebra::Vector3;
 
+/// `e^x` of the last argument, kept: a filter's decay over a control period
+/// is the same every period, and its exponential costs more than the rest of
+/// its step. Bit for bit what `x.exp()` gives: computed again whenever the
+/// argument's bits change. A cache, not part of a filter's value: any two
+/// compare equal.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ExpOf {
+    x: f64,
+    value: f64,
+}
+
+impl ExpOf {
+    /// Holds `e^0 = 1`.
+    pub(crate) const fn new() -> Self {
+        Self { x: 0.0, value: 1.0 }
+    }
+
+    /// `e^x`.
+    #[inline]
+    pub(crate) fn of(&mut self, x: f64) -> f64 {
+        if x.to_bits() != self.x.to_bits() {
+            self.x = x;
+            self.value = x.exp();
+        }
+        self.value
+    }
+}
+
+impl PartialEq for ExpOf {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
 /// First-order high-pass `H(s) = s / (s + ω)`, `ω = 2π f_c`.
 ///
 /// Input: a signal `x`. State: its low-pass part `x_lp` (`ẋ_lp = ω (x − x_lp)`).
@@ -14,6 +48,7 @@ use nalgebra::Vector3;
 pub struct HighPass {
     omega: f64,
     low: f64,
+    decay: ExpOf,
 }
 
 impl HighPass {
@@ -22,13 +57,14 @@ impl HighPass {
         Self {
             omega: 2.0 * std::f64::consts::PI * f_c,
             low: x0,
+            decay: ExpOf::new(),
         }
     }
 
     /// One period `dt` with input `x`; returns the output.
     #[inline]
     pub fn step(&mut self, x: f64, dt: f64) -> f64 {
-        self.low += (1.0 - (-self.omega * dt).exp()) * (x - self.low);
+        self.low += (1.0 - self.decay.of(-self.omega * dt)) * (x - self.low);
         x - self.low
     }
 
@@ -57,6 +93,7 @@ impl HighPass {
 pub struct LeakyIntegrator {
     omega: f64,
     state: Vector3<f64>,
+    decay: ExpOf,
 }
 
 impl LeakyIntegrator {
@@ -65,13 +102,14 @@ impl LeakyIntegrator {
         Self {
             omega: 2.0 * std::f64::consts::PI * f_c,
             state: Vector3::zeros(),
+            decay: ExpOf::new(),
         }
     }
 
     /// One period `dt` with input `u` held over it; returns `ξ`.
     #[inline]
     pub fn step(&mut self, u: &Vector3<f64>, dt: f64) -> Vector3<f64> {
-        let k = (-self.omega * dt).exp();
+        let k = self.decay.of(-self.omega * dt);
         let gain = if self.omega > 0.0 {
             (1.0 - k) / self.omega
         } else {
