@@ -322,6 +322,7 @@ impl Twin {
                 commands: cmd_tx,
                 goal_keeper: keeper_tx,
                 state,
+                state_json: Default::default(),
                 ring,
                 goals: book,
                 goals_changed,

@@ -130,6 +130,8 @@ pub struct Inner {
     pub goal_keeper: crossbeam_channel::Sender<GoalCommand>,
     /// Latest state, published by the control loop.
     pub state: Arc<crate::runtime::latest::Latest<Snapshot>>,
+    /// Its JSON, serialised once per snapshot for every reader.
+    pub state_json: state::SnapshotJson,
     /// Telemetry ring.
     pub ring: Arc<Mutex<Ring>>,
     /// Every goal: written by the goals thread alone, read here.
@@ -185,6 +187,18 @@ impl AppState {
     /// The latest snapshot.
     pub fn snapshot(&self) -> Snapshot {
         self.inner.state.get()
+    }
+
+    /// The newest snapshot's JSON, serialised once for every reader
+    /// ([`state::SnapshotJson`]).
+    pub fn snapshot_json(&self) -> Result<axum::extract::ws::Utf8Bytes, ApiError> {
+        self.inner.state_json.get(&self.inner.state).map_err(|e| {
+            ApiError::new(
+                axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+                "internal",
+                format!("the state did not serialise: {e}"),
+            )
+        })
     }
 
     /// Sends a command built around a reply channel to the control loop and

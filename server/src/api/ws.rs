@@ -191,9 +191,11 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
     loop {
         tokio::select! {
             _ = ticks.tick() => {
-                let text = serde_json::to_string(&app.snapshot()).unwrap_or_default();
+                // A snapshot always serialises (`SnapshotJson::get`); were one
+                // refused, the stream would go on with the next.
+                let Ok(text) = app.snapshot_json() else { continue };
                 // A slow client makes this await; the ticks it misses are skipped.
-                if sink.send(Message::Text(text.into())).await.is_err() {
+                if sink.send(Message::Text(text)).await.is_err() {
                     break;
                 }
             }

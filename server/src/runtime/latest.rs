@@ -26,7 +26,8 @@ const SLOTS: usize = 4;
 
 /// The newest value of one writer.
 pub struct Latest<T: Copy> {
-    slots: [Mutex<T>; SLOTS],
+    /// Each value with its own number (the `version` it was published as).
+    slots: [Mutex<(T, u64)>; SLOTS],
     current: AtomicUsize,
     version: AtomicU64,
     skipped: AtomicU64,
@@ -36,7 +37,7 @@ impl<T: Copy> Latest<T> {
     /// Holds `initial`.
     pub fn new(initial: T) -> Self {
         Self {
-            slots: std::array::from_fn(|_| Mutex::new(initial)),
+            slots: std::array::from_fn(|_| Mutex::new((initial, 0))),
             current: AtomicUsize::new(0),
             version: AtomicU64::new(0),
             skipped: AtomicU64::new(0),
@@ -47,13 +48,15 @@ impl<T: Copy> Latest<T> {
     /// was busy and the value was dropped (the previous one stays).
     pub fn publish(&self, v: T) -> bool {
         let cur = self.current.load(Ordering::Acquire);
+        // One writer: nobody else moves the version between here and the store.
+        let number = self.version.load(Ordering::Acquire) + 1;
         for k in 1..SLOTS {
             let i = (cur + k) % SLOTS;
             if let Some(mut slot) = self.slots[i].try_locked() {
-                *slot = v;
+                *slot = (v, number);
                 drop(slot);
                 self.current.store(i, Ordering::Release);
-                self.version.fetch_add(1, Ordering::Release);
+                self.version.store(number, Ordering::Release);
                 return true;
             }
         }
@@ -68,6 +71,13 @@ impl<T: Copy> Latest<T> {
     /// (four publishes) would otherwise read a value the writer has put in
     /// that slot but not yet published, and the next `get` an older one.
     pub fn get(&self) -> T {
+        self.get_numbered().0
+    }
+
+    /// [`Latest::get`] with the value's own number: the [`Latest::version`]
+    /// it was published as (0: the initial value). Two reads of the same
+    /// number are the same value.
+    pub fn get_numbered(&self) -> (T, u64) {
         // The writer publishes once a control period; a retry takes a lock
         // and two loads, so a reader retries at most a few times.
         loop {
@@ -105,6 +115,23 @@ mod tests {
             assert_eq!(l.get(), v);
         }
         assert_eq!(l.version(), 10);
+        assert_eq!(l.get_numbered(), (10, 10));
+    }
+
+    #[test]
+    fn a_value_carries_the_number_it_was_published_as() {
+        let l = Latest::new('a');
+        assert_eq!(l.get_numbered(), ('a', 0));
+        l.publish('b');
+        l.publish('c');
+        assert_eq!(l.get_numbered(), ('c', 2));
+        // A skipped publish takes no number.
+        let held: Vec<_> = (0..SLOTS).map(|i| l.slots[i].lock().unwrap()).collect();
+        assert!(!l.publish('d'));
+        drop(held);
+        assert_eq!(l.version(), 2);
+        l.publish('e');
+        assert_eq!(l.get_numbered(), ('e', 3));
     }
 
     #[test]
