@@ -123,6 +123,8 @@ pub struct Controller {
     law: Law,
     pending_old: Option<Law>,
     bump: Vector3<f64>,
+    /// The bump's decay over a period, `e^(−dt/τ)`.
+    bump_decay: filters::ExpOf,
     motion: Option<Motion>,
     hold: Vector3<f64>,
     time: f64,
@@ -250,6 +252,7 @@ impl Controller {
             law,
             pending_old: None,
             bump: Vector3::zeros(),
+            bump_decay: filters::ExpOf::new(),
             motion: None,
             hold: cfg.start_reflector(),
             time: 0.0,
@@ -472,6 +475,7 @@ impl Controller {
             law: self.law.clone(),
             pending_old: self.pending_old.clone(),
             bump: self.bump,
+            bump_decay: self.bump_decay,
             motion: None,
             hold: self.hold,
             time: self.time,
@@ -546,7 +550,7 @@ impl Controller {
             let offset = self.bump + std::mem::take(&mut self.owed);
             self.law.step(&est, &w, &offset, dt)
         };
-        self.bump *= (-dt / BUMPLESS_TAU).exp();
+        self.bump *= self.bump_decay.of(-dt / BUMPLESS_TAU);
         self.last_accel = out.accel;
         self.time += dt;
         if let Some(mo) = &self.motion {

@@ -102,9 +102,11 @@ pub fn screen<const N: usize>(
 ) -> ([SensorState; N], [bool; N]) {
     let mut state = [SensorState::Ok; N];
     let mut used = valid;
+    // The floor first: within it (every period of a sound sensor) the
+    // innovation's χ² need not be formed.
     let outlier = |j: usize| {
         let y = ranges[j] - (f.position() - f.anchors()[j]).norm();
-        f.row_nis(j, ranges[j]) > OUTLIER_NIS && y.abs() > OUTLIER_FLOOR_M
+        y.abs() > OUTLIER_FLOOR_M && f.row_nis(j, ranges[j]) > OUTLIER_NIS
     };
     for j in 0..N {
         if !valid[j] {
