@@ -17,7 +17,6 @@ use axum::body::Body;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{ConnectInfo, Query, State};
 use axum::http::{HeaderMap, Method, Request};
-use axum::middleware::Next;
 use axum::response::Response;
 use axum::Json;
 use serde::Deserialize;
@@ -55,49 +54,68 @@ fn query_token(query: Option<&str>) -> Option<String> {
     })
 }
 
-/// Middleware: records every request that changes something, and refused
-/// WebSocket upgrades.
-pub async fn record(State(app): State<AppState>, req: Request<Body>, next: Next) -> Response {
-    let method = req.method().clone();
-    let changes = matches!(
-        method,
-        Method::POST | Method::PUT | Method::PATCH | Method::DELETE
-    );
-    let upgrade = req.headers().contains_key(axum::http::header::UPGRADE);
-    if !changes && !upgrade {
-        return next.run(req).await;
+/// What the audit keeps of a request that changes something (or asks for a
+/// WebSocket upgrade) while it is answered: [`Pending::begin`] before,
+/// [`Pending::finish`] with the answer ([`super::edge`]).
+pub struct Pending {
+    method: Method,
+    changes: bool,
+    path: String,
+    remote: String,
+    role: Role,
+}
+
+impl Pending {
+    /// `None` for a plain read: nothing of it is recorded.
+    pub fn begin(app: &AppState, req: &Request<Body>) -> Option<Self> {
+        let method = req.method().clone();
+        let changes = matches!(
+            method,
+            Method::POST | Method::PUT | Method::PATCH | Method::DELETE
+        );
+        let upgrade = req.headers().contains_key(axum::http::header::UPGRADE);
+        if !changes && !upgrade {
+            return None;
+        }
+        let token = auth::bearer(req.headers())
+            .map(str::to_string)
+            .or_else(|| query_token(req.uri().query()));
+        Some(Self {
+            method,
+            changes,
+            path: req.uri().path().to_string(),
+            remote: remote_of(req.extensions()),
+            role: auth::role(app, token.as_deref()),
+        })
     }
-    let path = req.uri().path().to_string();
-    let remote = remote_of(req.extensions());
-    let token = auth::bearer(req.headers())
-        .map(str::to_string)
-        .or_else(|| query_token(req.uri().query()));
-    let role = auth::role(&app, token.as_deref());
-    let res = next.run(req).await;
-    let status = res.status();
-    if !changes && !matches!(status.as_u16(), 401 | 403) {
-        return res;
+
+    /// Records every change and every refused upgrade (401, 403) with
+    /// what `res` says of it.
+    pub fn finish(self, app: &AppState, res: &Response) {
+        let status = res.status();
+        if !self.changes && !matches!(status.as_u16(), 401 | 403) {
+            return;
+        }
+        let summary = if let Some(n) = res.extensions().get::<AuditNote>() {
+            n.0.clone()
+        } else if let Some(c) = res.extensions().get::<ErrorCode>() {
+            c.0.to_string()
+        } else if status.is_client_error() || status.is_server_error() {
+            super::error::default_for(status).0.to_string()
+        } else {
+            "ok".to_string()
+        };
+        app.inner.journal.audit(AuditRecord {
+            id: 0,
+            time: now_rfc3339(),
+            role: self.role.name().into(),
+            remote: self.remote,
+            method: self.method.to_string(),
+            path: self.path,
+            status: status.as_u16(),
+            summary,
+        });
     }
-    let summary = if let Some(n) = res.extensions().get::<AuditNote>() {
-        n.0.clone()
-    } else if let Some(c) = res.extensions().get::<ErrorCode>() {
-        c.0.to_string()
-    } else if status.is_client_error() || status.is_server_error() {
-        super::error::default_for(status).0.to_string()
-    } else {
-        "ok".to_string()
-    };
-    app.inner.journal.audit(AuditRecord {
-        id: 0,
-        time: now_rfc3339(),
-        role: role.name().into(),
-        remote,
-        method: method.to_string(),
-        path,
-        status: status.as_u16(),
-        summary,
-    });
-    res
 }
 
 /// Records a WebSocket command: its `op` in the path, the summary from its

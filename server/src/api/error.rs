@@ -4,8 +4,7 @@
 //! query rejections, the body limit layer).
 
 use axum::body::Body;
-use axum::http::{header, HeaderValue, Request, StatusCode};
-use axum::middleware::Next;
+use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -135,10 +134,10 @@ pub fn default_for(status: StatusCode) -> (&'static str, &'static str) {
     }
 }
 
-/// Middleware: any 4xx/5xx answer that is not already JSON gets the error body.
-/// The original text (axum's rejection message) becomes the message.
-pub async fn normalize_errors(req: Request<Body>, next: Next) -> Response {
-    let res = next.run(req).await;
+/// Any 4xx/5xx answer that is not already JSON gets the error body
+/// ([`super::edge`] passes every answer through here). The original text
+/// (axum's rejection message) becomes the message.
+pub async fn normalize(res: Response) -> Response {
     let status = res.status();
     if !(status.is_client_error() || status.is_server_error()) {
         return res;

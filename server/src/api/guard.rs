@@ -18,14 +18,9 @@
 //! Listening on a non-loopback address without a token is refused at start
 //! (`main`), unless `--no-auth`.
 
-use axum::body::Body;
-use axum::extract::State;
-use axum::http::{header, HeaderMap, Method, Request};
-use axum::middleware::Next;
-use axum::response::{IntoResponse, Response};
+use axum::http::{header, HeaderMap, Method};
 
 use super::error::ApiError;
-use super::AppState;
 
 /// Who may reach the server: built once at start from the listen address
 /// and the `--allow-origin` / `--allow-host` flags.
@@ -100,9 +95,17 @@ impl Guard {
         let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
         if self.check_host {
             if let Some(host) = host {
-                let name = host_of(&host.to_ascii_lowercase()).to_string();
-                let local = matches!(name.as_str(), "localhost" | "127.0.0.1" | "[::1]");
-                if !local && !self.allowed_hosts.contains(&name) {
+                // No allocation for the loopback names every local client sends.
+                let name = host_of(host);
+                let local = ["localhost", "127.0.0.1", "[::1]"]
+                    .iter()
+                    .any(|l| name.eq_ignore_ascii_case(l));
+                if !local
+                    && !self
+                        .allowed_hosts
+                        .iter()
+                        .any(|a| name.eq_ignore_ascii_case(a))
+                {
                     return Err(ApiError::forbidden(
                         "forbidden_host",
                         format!(
@@ -170,18 +173,6 @@ fn normalize_origin(origin: &str) -> Option<String> {
         && !authority.contains(['/', '?', '#', '@', ' '])
         && !host_of(authority).is_empty();
     (scheme_ok && authority_ok).then_some(o)
-}
-
-/// Middleware: 403 for a foreign `Host` or `Origin` (see the module doc).
-pub async fn check_origin_and_host(
-    State(app): State<AppState>,
-    req: Request<Body>,
-    next: Next,
-) -> Response {
-    match app.inner.guard.check(req.method(), req.headers()) {
-        Ok(()) => next.run(req).await,
-        Err(e) => e.into_response(),
-    }
 }
 
 #[cfg(test)]

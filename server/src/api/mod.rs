@@ -21,16 +21,18 @@
 //! | [`error`], [`json`], [`auth`], [`guard`] | the error body, the JSON extractor with its body limit and read timeout, token auth, origin and host checks |
 //!
 //! Layers, outermost first: trace (paths without query strings, so a
-//! `?token=` is never logged), error-body normalizer, audit ([`audit`]: every
-//! request that changes something, whatever answers it), body limit
-//! ([`json::BODY_LIMIT`], 413), origin and host checks ([`guard`], 403), token
-//! auth and roles (401, 403 `forbidden_role`). No CORS layer: browsers get the same-origin web UI from `/`;
+//! `?token=` is never logged); the [`edge`]: origin and host checks
+//! ([`guard`], 403), then the audit ([`audit`]: every request that changes
+//! something, whatever answers it) and the error-body normalizer on the way
+//! back; body limit ([`json::BODY_LIMIT`], 413); token auth and roles (401,
+//! 403 `forbidden_role`) on the routes that need them. No CORS layer: browsers get the same-origin web UI from `/`;
 //! cross-origin requests that change anything are refused.
 
 pub mod audit;
 pub mod auth;
 pub mod calibration;
 pub mod config;
+pub mod edge;
 pub mod error;
 pub mod faults;
 pub mod gains;
@@ -52,7 +54,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use axum::extract::DefaultBodyLimit;
-use axum::routing::{get, post};
+use axum::routing::{any, get, post};
 use axum::Router;
 use tokio::sync::{oneshot, watch};
 use tower_http::limit::RequestBodyLimitLayer;
@@ -295,86 +297,83 @@ pub fn router(app: AppState) -> Router {
     // unknown path a 404.
     let auth = axum::middleware::from_fn_with_state(app.clone(), auth::require_token);
     let api = Router::new()
-        .route("/health", get(health::health))
-        .route("/config", get(config::config))
-        .route("/config.toml", get(config::config_toml))
-        .route("/state", get(state::state))
-        .route("/timing", get(state::timing))
-        .route("/payloads", get(payloads::payloads))
-        .route("/telemetry", get(telemetry::telemetry))
+        .route("/api/health", get(health::health))
+        .route("/api/config", get(config::config))
+        .route("/api/config.toml", get(config::config_toml))
+        .route("/api/state", get(state::state))
+        .route("/api/timing", get(state::timing))
+        .route("/api/payloads", get(payloads::payloads))
+        .route("/api/telemetry", get(telemetry::telemetry))
         .route(
-            "/goals",
+            "/api/goals",
             get(goals::list)
                 .post(goals::create)
                 .route_layer(auth.clone()),
         )
         .route(
-            "/goals/preview",
+            "/api/goals/preview",
             post(preview::create).route_layer(auth.clone()),
         )
         .route(
-            "/goals/{id}",
+            "/api/goals/{id}",
             get(goals::get_one)
                 .delete(goals::cancel)
                 .route_layer(auth.clone()),
         )
         .route(
-            "/gains",
+            "/api/gains",
             get(gains::get_gains)
                 .patch(gains::patch_gains)
                 .route_layer(auth.clone()),
         )
-        .route("/gains/lqr", get(gains::lqr))
+        .route("/api/gains/lqr", get(gains::lqr))
         .route(
-            "/sim/faults",
+            "/api/sim/faults",
             get(faults::list)
                 .post(faults::inject)
                 .route_layer(auth.clone()),
         )
         .route(
-            "/calibration",
+            "/api/calibration",
             get(calibration::list)
                 .post(calibration::create)
                 .route_layer(auth.clone()),
         )
         .route(
-            "/calibration/{id}",
+            "/api/calibration/{id}",
             get(calibration::get_one)
                 .delete(calibration::cancel)
                 .route_layer(auth.clone()),
         )
         .route(
-            "/calibration/{id}/apply",
+            "/api/calibration/{id}/apply",
             post(calibration::apply).route_layer(auth.clone()),
         )
-        .route("/stop", post(mode::stop).route_layer(auth.clone()))
-        .route("/recover", post(mode::recover).route_layer(auth))
-        .route("/ws", get(ws::ws))
-        .route("/audit", get(audit::list))
-        .route("/whoami", get(auth::whoami))
-        .route("/openapi.json", get(openapi::openapi_json))
-        .fallback(api_not_found);
-    Router::new()
-        .nest("/api", api)
-        .fallback_service(match &app.inner.web_dir {
-            Some(dir) => axum::routing::get_service(ServeDir::new(dir)),
-            None => axum::routing::get_service(tower::service_fn(
-                |req: axum::http::Request<axum::body::Body>| async move {
-                    Ok::<_, std::convert::Infallible>(web::serve(req.uri().clone()).await)
-                },
-            )),
-        })
-        .layer(axum::middleware::from_fn_with_state(
-            app.clone(),
-            guard::check_origin_and_host,
-        ))
-        .layer(DefaultBodyLimit::max(json::BODY_LIMIT))
-        .layer(RequestBodyLimitLayer::new(json::BODY_LIMIT))
-        .layer(axum::middleware::from_fn_with_state(
-            app.clone(),
-            audit::record,
-        ))
-        .layer(axum::middleware::from_fn(error::normalize_errors))
-        .layer(TraceLayer::new_for_http().make_span_with(request_span))
-        .with_state(app)
+        .route("/api/stop", post(mode::stop).route_layer(auth.clone()))
+        .route("/api/recover", post(mode::recover).route_layer(auth))
+        .route("/api/ws", get(ws::ws))
+        .route("/api/audit", get(audit::list))
+        .route("/api/whoami", get(auth::whoami))
+        .route("/api/openapi.json", get(openapi::openapi_json))
+        // Unknown API paths answer a JSON 404 (the web UI's files are not
+        // looked for under /api). The routes are flat, not nested: a
+        // nested router rewrites every request's URI.
+        .route("/api", any(api_not_found))
+        .route("/api/{*rest}", any(api_not_found));
+    api.fallback_service(match &app.inner.web_dir {
+        Some(dir) => axum::routing::get_service(ServeDir::new(dir)),
+        None => axum::routing::get_service(tower::service_fn(
+            |req: axum::http::Request<axum::body::Body>| async move {
+                Ok::<_, std::convert::Infallible>(web::serve(req.uri().clone()).await)
+            },
+        )),
+    })
+    .layer(DefaultBodyLimit::max(json::BODY_LIMIT))
+    .layer(RequestBodyLimitLayer::new(json::BODY_LIMIT))
+    .layer(axum::middleware::from_fn_with_state(
+        app.clone(),
+        edge::edge,
+    ))
+    .layer(TraceLayer::new_for_http().make_span_with(request_span))
+    .with_state(app)
 }
