@@ -5,7 +5,10 @@ reference, or -x if that leaves the workspace side), one after another.
 Prints the server's compute_ms (design, plan and the copy's run on the
 blocking pool) and the client's round trip, as p50 / p95 / max.
 
-    python3 scripts/preview-bench.py --url http://127.0.0.1:8080 [-n 50] [--token T]
+    python3 scripts/preview-bench.py --url http://127.0.0.1:8080 [-n 50] [--token T] [--json]
+
+With --json, the figures are printed as one JSON object instead (what
+docs/results/preview_bench.json keeps).
 
 Standard library only; nothing is queued or moved.
 """
@@ -37,6 +40,7 @@ def main():
     ap.add_argument("--url", required=True)
     ap.add_argument("-n", type=int, default=50)
     ap.add_argument("--token")
+    ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     a = ap.parse_args()
     ref = call(a.url, "/api/state")["reference"]
     dx = 0.4 if ref[0] <= 0.0 else -0.4
@@ -50,6 +54,12 @@ def main():
             sys.exit(f"preview refused: {p.get('reason')}")
         compute.append(p["compute_ms"])
     goals = call(a.url, "/api/goals")
+    if a.json:
+        figures = lambda xs: {"p50": pct(xs, 50), "p95": pct(xs, 95), "max": max(xs)}
+        print(json.dumps({"previews": a.n, "move_s": 5.0, "planned_duration_s": p["planned_duration"],
+                          "samples": len(p["samples"]["time"]), "goals_queued": len(goals),
+                          "compute_ms": figures(compute), "round_trip_ms": figures(trip)}, sort_keys=True))
+        return
     print(f"{a.n} previews of a 5 s move ({p['planned_duration']} s planned, "
           f"{len(p['samples']['time'])} samples), {len(goals)} goals queued")
     for name, xs in (("compute_ms", compute), ("round trip ms", trip)):

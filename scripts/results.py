@@ -33,6 +33,11 @@ def load(name):
 
 
 def command(run):
+    """The command a run's JSON comes from: an experiment's arguments, or
+    (a speed figure of the release build or a running server) the command
+    line itself."""
+    if "command" in run:
+        return run["command"]
     return "cabletwin experiment " + " ".join(run["args"])
 
 
@@ -328,12 +333,26 @@ def calibration_section():
 
 def timing_section():
     d = load("throughput")
+    r = load("throughput_release")
+    pv = load("preview_bench")
+    ll = load("loop_load")
     return (
         "## Speed (measured on this machine, not compared by the drift test)\n\n"
         f"{cmd('throughput')} (the dev build the figures above come from; one thread, best of three): "
         f"{d['ticks_per_second'] / 1e6:.2f} M closed-loop ticks per second against "
-        f"{d['bare_plant_steps_per_second'] / 1e6:.2f} M bare plant steps in the same run (ratio {d['ratio']:.2f}). "
-        "Release-build figures, the load benchmark and the preview's time are in server/README.md.\n"
+        f"{d['bare_plant_steps_per_second'] / 1e6:.2f} M bare plant steps in the same run (ratio {d['ratio']:.3f}). "
+        f"The release build ({cmd('throughput_release')}): {r['ticks_per_second'] / 1e6:.2f} M against "
+        f"{r['bare_plant_steps_per_second'] / 1e6:.2f} M (ratio {r['ratio']:.3f}).\n\n"
+        f"The preview of a 5 s move while the loop runs ({cmd('preview_bench')}): compute_ms p50 "
+        f"{pv['compute_ms']['p50']:.1f}, p95 {pv['compute_ms']['p95']:.1f}, max {pv['compute_ms']['max']:.1f} "
+        f"over {pv['previews']} previews (round trip p50 {pv['round_trip_ms']['p50']:.1f} ms).\n\n"
+        f"The load benchmark ({cmd('loop_load')}; {ll['seconds']:.0f} s, {ll['connections']} connections on "
+        f"`GET /api/state`, {ll['ws_clients']} WebSocket clients at 50 Hz, an orchestrator): "
+        f"{ll['state_requests_per_s'] / 1e3:.1f} k req/s against the bare handler's {ll['bare_requests_per_s'] / 1e3:.1f} k "
+        f"(ratio {ll['ratio']:.2f}; {ll['ratio_without_ws']:.2f} without the WebSocket load), `tick_us` p50 / p99 / p99.9 / max "
+        f"{ll['tick_us']['p50']} / {ll['tick_us']['p99']} / {ll['tick_us']['p999']} / {ll['tick_us']['max']} µs, "
+        f"{ll['deadline_misses']} deadline misses, {ll['orchestrator_refused']} of {ll['orchestrator_requests']} "
+        "orchestrator requests not answered 2xx. server/README.md says what the load benchmark does.\n"
     )
 
 
@@ -358,6 +377,7 @@ def readme_table():
     count = lambda k: f"{met[k]['met']} of {met[k]['judged']} calibrated rows"
     b_ok = lambda k: sum(1 for r in builtin if r["targets"][k])
     pick = lambda c: p[c]
+    tr, pv, ll = load("throughput_release"), load("preview_bench"), load("loop_load")
     rows = [
         ["headline move (0.4 m in 5 s), the paper's `el_lqr`: tracking / static", "", f"{mm(h['el_lqr']['max_tracking_error_m'])} / {um(h['el_lqr']['static_rmse_m'])}"],
         ["headline move, `flat`: tracking / static / swing", "", f"{mm(h['flat']['max_tracking_error_m'])} / {um(h['flat']['static_rmse_m'])} / {mrad(h['flat']['residual_swing_rad'])}"],
@@ -372,6 +392,9 @@ def readme_table():
         ["calibration: `l` within 0.3 mm / masses within 5 %", "every row", f"{met['l']['met']} / {met['masses']['met']} of {met['l']['judged']}"],
         ["calibration: 16 poses within 120 s simulated", "every row", count("duration")],
         ["calibration: the fast move after it within 1.2× of the true model's", "every row", f"{count('fast_after')} ({len(cal['rows']) - met['l']['judged']} of {len(cal['rows'])} did not calibrate)"],
+        ["speed: a closed-loop tick against a bare plant step (release, one thread)", "≥ 0.5× (stretch 0.6×)", f"{tr['ratio']:.2f}× ({tr['ticks_per_second'] / 1e6:.2f} M ticks/s)"],
+        ["speed: preview of a 5 s move while the loop runs (release), median", "≤ 5 ms", f"{pv['compute_ms']['p50']:.1f} ms"],
+        ["speed: `GET /api/state` against a bare axum handler, full load / the loop's `tick_us` p99.9", "≥ 0.9× / ≤ 100 µs", f"{ll['ratio']:.2f}× / {ll['tick_us']['p999']} µs"],
     ]
     return table(["", "target", "reached"], rows)
 
@@ -405,6 +428,9 @@ def main():
     if a.run:
         for run in runs():
             if a.only and run["name"] not in a.only:
+                continue
+            if "args" not in run:
+                print(f"== not run here (release build or a running server): {command(run)}", file=sys.stderr)
                 continue
             print(f"== {command(run)}", file=sys.stderr)
             out = subprocess.run([a.run, "experiment", *run["args"], "--json"], cwd=ROOT, check=True, capture_output=True, text=True).stdout

@@ -1,7 +1,7 @@
 //! Load benchmark for the loop figures of server/README.md (not a test):
 //!
 //! ```text
-//! cargo run --release -p cabletwin --example loop_load -- [SECONDS] [CONNECTIONS] [WS_CLIENTS] [hog]
+//! cargo run --release -p cabletwin --example loop_load -- [SECONDS] [CONNECTIONS] [WS_CLIENTS] [hog] [json]
 //! ```
 //!
 //! In one process, on loopback only:
@@ -21,7 +21,9 @@
 //!    serialized per request), and its requests/s; then SECONDS/4 of the
 //!    GET load alone against the twin again.
 //!
-//! Every loop is bounded by time; the program stops by itself.
+//! With `json`, the figures are printed as one JSON object after the text
+//! (what docs/results/loop_load.json keeps). Every loop is bounded by time;
+//! the program stops by itself.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -146,6 +148,7 @@ fn main() {
     let conns: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(8);
     let ws_n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(50);
     let with_hog = args.iter().any(|a| a == "hog");
+    let with_json = args.iter().any(|a| a == "json");
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -229,6 +232,35 @@ fn main() {
         println!("bare axum handler, same JSON: {bn} requests, {brps:.0} req/s");
         println!("GET /api/state without the WebSocket load: {qn} requests, {qrps:.0} req/s");
         println!("ratio under load / bare: {:.2}; without WebSocket load / bare: {:.2}", rps / brps, qrps / brps);
+        if with_json {
+            let pct = |h: &hdrhistogram::Histogram<u64>| {
+                serde_json::json!({
+                    "p50": h.value_at_quantile(0.5),
+                    "p99": h.value_at_quantile(0.99),
+                    "p999": h.value_at_quantile(0.999),
+                    "max": h.max(),
+                    "count": h.len(),
+                })
+            };
+            let report = serde_json::json!({
+                "seconds": secs,
+                "connections": conns,
+                "ws_clients": ws_n,
+                "hog": with_hog,
+                "deadline_misses": t_after.1 - t_before.1,
+                "tick_us": pct(w),
+                "jitter_us": pct(h),
+                "orchestrator_requests": sent,
+                "orchestrator_refused": refused,
+                "state_requests_per_s": rps,
+                "ws_frames_per_client_per_s": frames as f64 / ws_n.max(1) as f64 / secs,
+                "bare_requests_per_s": brps,
+                "state_requests_per_s_without_ws": qrps,
+                "ratio": rps / brps,
+                "ratio_without_ws": qrps / brps,
+            });
+            println!("{report}");
+        }
         let _ = tx.send(());
         let _ = server.await;
     });
