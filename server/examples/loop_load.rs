@@ -24,6 +24,18 @@
 //! With `json`, the figures are printed as one JSON object after the text
 //! (what docs/results/loop_load.json keeps). Every loop is bounded by time;
 //! the program stops by itself.
+//!
+//! ```text
+//! cargo run --release -p cabletwin --example loop_load -- router [REQUESTS=200000]
+//! ```
+//!
+//! What a request costs in the router alone, without network or client:
+//! `GET /api/state` sent straight into the server's router
+//! (`tower::ServiceExt::oneshot`, the headers a client sends), then into a
+//! bare axum router whose one handler returns the same snapshot's JSON, on
+//! one thread, in alternating rounds; prints the best round's ns per
+//! request of each, body read. The difference is what the server's layers
+//! (the edge middleware, body limits, tracing) and its handler add.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -142,18 +154,62 @@ fn hog(stop: Arc<AtomicBool>) -> Vec<std::thread::JoinHandle<()>> {
         .collect()
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let secs: f64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(60.0);
-    let conns: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(8);
-    let ws_n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(50);
-    let with_hog = args.iter().any(|a| a == "hog");
-    let with_json = args.iter().any(|a| a == "json");
-    let rt = tokio::runtime::Builder::new_multi_thread()
+fn state_request() -> axum::http::Request<axum::body::Body> {
+    axum::http::Request::get("/api/state")
+        .header("host", "127.0.0.1:8080")
+        .header("accept", "*/*")
+        .header("user-agent", "loop_load")
+        .body(axum::body::Body::empty())
+        .unwrap()
+}
+
+/// ns per request over `n` requests into `router`, body read.
+async fn router_round(router: &axum::Router, n: u32) -> f64 {
+    use tower::ServiceExt;
+    let t = Instant::now();
+    for _ in 0..n {
+        let res = router.clone().oneshot(state_request()).await.unwrap();
+        assert!(res.status().is_success());
+        let body = axum::body::to_bytes(res.into_body(), usize::MAX)
+            .await
+            .unwrap();
+        std::hint::black_box(body);
+    }
+    t.elapsed().as_secs_f64() * 1e9 / f64::from(n)
+}
+
+/// The `router` mode (see the module doc).
+fn router_cost(requests: u32) {
+    let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .unwrap();
-    let twin = Twin::start(TwinOptions {
+    let twin = Twin::start(options(false)).unwrap();
+    let app = twin.app();
+    let ours = cabletwin::api::router(app.clone());
+    let snap = app.snapshot();
+    let bare =
+        axum::Router::new().route("/api/state", get(move || async move { axum::Json(snap) }));
+    rt.block_on(async {
+        let (mut best_ours, mut best_bare) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..5 {
+            best_ours = best_ours.min(router_round(&ours, requests / 5).await);
+            best_bare = best_bare.min(router_round(&bare, requests / 5).await);
+        }
+        println!(
+            "GET /api/state in process, best of 5 rounds of {}: the server's router {best_ours:.0} ns, \
+             a bare axum handler serialising the same snapshot {best_bare:.0} ns per request (ratio {:.2})",
+            requests / 5,
+            best_bare / best_ours
+        );
+    });
+    twin.shutdown();
+}
+
+/// The twin of the built-in robot on the simulated plant at 1 kHz, its
+/// loop in real-time mode if `spin`.
+fn options(spin: bool) -> TwinOptions {
+    TwinOptions {
         config: Config::default()
             .validated()
             .expect("the built-in robot is valid"),
@@ -164,11 +220,29 @@ fn main() {
         journal: cabletwin::twin::JournalAt::Memory,
         access: Default::default(),
         rerun: RerunSinks::default(),
-        spin: true,
+        spin,
         rt_strict: false,
         web_dir: None,
-    })
-    .unwrap();
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) == Some("router") {
+        let requests = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(200_000);
+        router_cost(requests);
+        return;
+    }
+    let secs: f64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(60.0);
+    let conns: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(8);
+    let ws_n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(50);
+    let with_hog = args.iter().any(|a| a == "hog");
+    let with_json = args.iter().any(|a| a == "json");
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let twin = Twin::start(options(true)).unwrap();
     let app = twin.app();
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

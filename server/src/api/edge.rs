@@ -5,7 +5,7 @@
 //!
 //! One middleware, not three: each `from_fn` layer boxes the rest of the
 //! stack and its own future on every request. Measured in process
-//! (`cargo run --release -p cabletwin --example router_cost`), the three
+//! (`cargo run --release -p cabletwin --example loop_load -- router`), the three
 //! cost about 1.8 µs a request, more than the state's handler itself. A
 //! plain read that passes the checks costs here two header lookups and one
 //! status test.
