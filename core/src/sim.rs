@@ -238,6 +238,16 @@ pub struct CableRobot {
 
 type Full = SVector<f64, 13>;
 
+/// The 5-DoF state, the first 10 of the robot's 13, copied as an array (a
+/// fixed view's `into_owned` goes through nalgebra's generic iterator: 2 %
+/// of a control period in the profile).
+#[inline]
+fn pendulum_part(y: &Full) -> PendulumState {
+    let mut s = [0.0; 10];
+    s.copy_from_slice(&y.as_slice()[..10]);
+    PendulumState::from(s)
+}
+
 impl CableRobot {
     /// The robot of `cfg` at rest at its start pose, its drives holding the
     /// static cable forces.
@@ -373,7 +383,7 @@ impl CableRobot {
     /// began ([`Winches::lag_decay`]).
     #[inline]
     fn derivatives(&self, y: &Full, decay: Option<f64>) -> Full {
-        let s = y.fixed_rows::<10>(0).into_owned();
+        let s = pendulum_part(y);
         let z = Vector3::new(y[10], y[11], y[12]);
         let r1 = Vector3::new(s[0], s[1], s[2]);
         let v1 = Vector3::new(s[5], s[6], s[7]);
@@ -413,7 +423,7 @@ impl CableRobot {
                 node += 1;
                 d
             });
-            self.state = y1.fixed_rows::<10>(0).into_owned();
+            self.state = pendulum_part(&y1);
             let r1 = Vector3::new(y1[0], y1[1], y1[2]);
             let v1 = Vector3::new(y1[5], y1[6], y1[7]);
             let (_, ldot) = self.cable_rates(&r1, &v1);
