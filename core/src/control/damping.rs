@@ -162,7 +162,9 @@ impl PendulumDamping {
             return DampingOutput::default();
         }
         let (e, ed) = (&pos_error, &vel_error);
-        let x = nalgebra::SVector::<f64, 10>::from_column_slice(&[
+        // From the array itself: `from_column_slice` goes through nalgebra's
+        // generic iterator.
+        let x = nalgebra::SVector::<f64, 10>::from([
             e.x, e.y, e.z, th, ph, ed.x, ed.y, ed.z, theta_dot, phi_dot,
         ]);
         let force = -(self.k * x);
