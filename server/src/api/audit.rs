@@ -2,7 +2,7 @@
 //! of one, recorded in the journal ([`crate::journal::AuditRecord`]), and
 //! `GET /api/audit` (the operator's).
 //!
-//! The [`record`] layer sees every request with a method that changes
+//! The audit ([`Pending`], in [`super::edge`]) sees every request with a method that changes
 //! something (POST, PUT, PATCH, DELETE), whatever its answer (the origin,
 //! host and token checks and the body limit included), and WebSocket
 //! upgrades that are refused (401, 403). WebSocket commands are recorded by

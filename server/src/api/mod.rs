@@ -15,10 +15,10 @@
 //! | [`gains`] | `GET/PATCH /api/gains`, `GET /api/gains/lqr` |
 //! | [`mode`] | `POST /api/stop`, `POST /api/recover` |
 //! | [`ws`] | `GET /api/ws` (stream and commands) |
-//! | [`audit`] | `GET /api/audit` (the audit trail), and the layer that records every change and refusal |
+//! | [`audit`] | `GET /api/audit` (the audit trail), and what [`edge`] records of every change and refusal |
 //! | [`auth`] | `GET /api/whoami` (the role of a token), roles and the token check |
 //! | [`openapi`] | `GET /api/openapi.json` (generated from these handlers by utoipa) |
-//! | [`error`], [`json`], [`auth`], [`guard`] | the error body, the JSON extractor with its body limit and read timeout, token auth, origin and host checks |
+//! | [`edge`], [`error`], [`json`], [`auth`], [`guard`] | the one middleware, the error body, the JSON extractor with its body limit and read timeout, token auth, origin and host checks |
 //!
 //! Layers, outermost first: trace (paths without query strings, so a
 //! `?token=` is never logged); the [`edge`]: origin and host checks
