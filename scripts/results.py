@@ -349,7 +349,7 @@ def timing_section():
         f"The load benchmark ({cmd('loop_load')}; {ll['seconds']:.0f} s, {ll['connections']} connections on "
         f"`GET /api/state`, {ll['ws_clients']} WebSocket clients at 50 Hz, an orchestrator): "
         f"{ll['state_requests_per_s'] / 1e3:.1f} k req/s against the bare handler's {ll['bare_requests_per_s'] / 1e3:.1f} k "
-        f"(ratio {ll['ratio']:.2f}; {ll['ratio_without_ws']:.2f} without the WebSocket load), `tick_us` p50 / p99 / p99.9 / max "
+        f"in alternating rounds under the same load (ratio {ll['ratio']:.2f}; {ll['ratio_without_ws']:.2f} without the WebSocket load), `tick_us` p50 / p99 / p99.9 / max "
         f"{ll['tick_us']['p50']} / {ll['tick_us']['p99']} / {ll['tick_us']['p999']} / {ll['tick_us']['max']} µs, "
         f"{ll['deadline_misses']} deadline misses, {ll['orchestrator_refused']} of {ll['orchestrator_requests']} "
         "orchestrator requests not answered 2xx. server/README.md says what the load benchmark does.\n"

@@ -8,18 +8,19 @@
 //! 1. starts the twin (simulated plant, 1 kHz, real-time mode: spinning
 //!    waits, memory locked, the control thread pinned and SCHED_FIFO where
 //!    permitted) and its API;
-//! 2. for SECONDS (default 60) runs WS_CLIENTS (default 50) WebSocket clients at 50 Hz,
-//!    CONNECTIONS (default 8) keep-alive clients hitting `GET /api/state` as
-//!    fast as they can, and an orchestrator: a goal and a gains change every
-//!    second, a stop and a recover every minute; with `hog`, also one thread
-//!    per CPU spinning at normal priority for the whole run. Reports the
+//! 2. for SECONDS (default 60) runs WS_CLIENTS (default 50) WebSocket clients at 50 Hz
+//!    and an orchestrator (a goal and a gains change every second, a stop
+//!    and a recover every minute; with `hog`, also one thread per CPU
+//!    spinning at normal priority), and CONNECTIONS (default 8) keep-alive
+//!    clients hitting `GET /api/state` as fast as they can, in 16
+//!    alternating rounds on the twin and on a bare axum handler that
+//!    returns the same JSON (one snapshot serialized per request): both
+//!    under the same load of the process and the machine. Reports the
 //!    loop's deadline misses, its own work per period (`tick_us`) and its
 //!    wake-up jitter (from the loop's own histograms over the window), the
-//!    commands' answers and the requests/s;
-//! 3. then, with the twin still running, the same GET load for SECONDS/4
-//!    against a bare axum handler that returns the same JSON (one snapshot
-//!    serialized per request), and its requests/s; then SECONDS/4 of the
-//!    GET load alone against the twin again.
+//!    commands' answers and the requests/s of each;
+//! 3. then, with the twin still running, SECONDS/2 of the GET load alone
+//!    in eight alternating rounds on each, and their requests/s.
 //!
 //! With `json`, the figures are printed as one JSON object after the text
 //! (what docs/results/loop_load.json keeps). Every loop is bounded by time;
@@ -76,6 +77,30 @@ async fn hammer(url: String, conns: usize, secs: f64) -> (u64, f64) {
     }
     let n = count.load(Ordering::Relaxed);
     (n, n as f64 / t0.elapsed().as_secs_f64())
+}
+
+/// The GET load for `secs` in all, in `rounds` alternating rounds on
+/// `twin` and on `bare`, each half the time: both see the same load of the
+/// rest of the process and the machine. Returns (requests, requests/s) of
+/// the twin, then of the bare handler.
+async fn alternate(
+    twin: &str,
+    bare: &str,
+    conns: usize,
+    secs: f64,
+    rounds: u32,
+) -> (u64, f64, u64, f64) {
+    let round = secs / 2.0 / f64::from(rounds);
+    let (mut tn, mut tt, mut bn, mut bt) = (0u64, 0.0, 0u64, 0.0);
+    for _ in 0..rounds {
+        let t = Instant::now();
+        tn += hammer(twin.to_string(), conns, round).await.0;
+        tt += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        bn += hammer(bare.to_string(), conns, round).await.0;
+        bt += t.elapsed().as_secs_f64();
+    }
+    (tn, tn as f64 / tt, bn, bn as f64 / bt)
 }
 
 async fn ws_clients(addr: String, clients: usize, rate: u32, secs: f64) -> u64 {
@@ -270,7 +295,9 @@ fn main() {
         let hogs = if with_hog { hog(hog_stop.clone()) } else { Vec::new() };
         let ws = tokio::spawn(ws_clients(addr.clone(), ws_n, 50, secs));
         let orch = tokio::spawn(orchestrator(addr.clone(), secs));
-        let (n, rps) = hammer(format!("http://{addr}/api/state"), conns, secs).await;
+        let twin_url = format!("http://{addr}/api/state");
+        let bare_url = format!("http://{bare_addr}/api/state");
+        let (n, rps, bn, brps) = alternate(&twin_url, &bare_url, conns, secs, 16).await;
         let frames = ws.await.unwrap();
         let (sent, refused) = orch.await.unwrap();
         // The loop hands its histograms over about once a second.
@@ -280,8 +307,7 @@ fn main() {
         for h in hogs {
             let _ = h.join();
         }
-        let (bn, brps) = hammer(format!("http://{bare_addr}/api/state"), conns, secs / 4.0).await;
-        let (qn, qrps) = hammer(format!("http://{addr}/api/state"), conns, secs / 4.0).await;
+        let (qn, qrps, qbn, qbrps) = alternate(&twin_url, &bare_url, conns, secs / 2.0, 8).await;
         let h = &t_after.0;
         let w = &t_after.2;
         println!(
@@ -301,11 +327,12 @@ fn main() {
             );
         }
         println!("orchestrator: {sent} requests, {refused} not answered 2xx");
-        println!("GET /api/state: {n} requests, {rps:.0} req/s");
+        println!("GET /api/state under the load: {n} requests, {rps:.0} req/s");
         println!("WebSocket frames received: {frames} ({:.1} per client per s)", frames as f64 / ws_n.max(1) as f64 / secs);
-        println!("bare axum handler, same JSON: {bn} requests, {brps:.0} req/s");
+        println!("bare axum handler, same JSON, under the same load: {bn} requests, {brps:.0} req/s");
         println!("GET /api/state without the WebSocket load: {qn} requests, {qrps:.0} req/s");
-        println!("ratio under load / bare: {:.2}; without WebSocket load / bare: {:.2}", rps / brps, qrps / brps);
+        println!("bare axum handler without the WebSocket load: {qbn} requests, {qbrps:.0} req/s");
+        println!("ratio to the bare handler under the load: {:.2}; without the WebSocket load: {:.2}", rps / brps, qrps / qbrps);
         if with_json {
             let pct = |h: &hdrhistogram::Histogram<u64>| {
                 serde_json::json!({
@@ -330,8 +357,9 @@ fn main() {
                 "ws_frames_per_client_per_s": frames as f64 / ws_n.max(1) as f64 / secs,
                 "bare_requests_per_s": brps,
                 "state_requests_per_s_without_ws": qrps,
+                "bare_requests_per_s_without_ws": qbrps,
                 "ratio": rps / brps,
-                "ratio_without_ws": qrps / brps,
+                "ratio_without_ws": qrps / qbrps,
             });
             println!("{report}");
         }
