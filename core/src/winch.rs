@@ -112,14 +112,6 @@ impl Winches {
         }
     }
 
-    /// Motor forces `τ` seconds into a step that started with `self.motor`:
-    /// the exact solution of the first-order lag under a held command,
-    /// `motor_after(lag_decay(τ))`.
-    #[inline]
-    pub fn motor_at(&self, tau: f64) -> Vector3<f64> {
-        self.motor_after(self.lag_decay(tau))
-    }
-
     /// The lag's decay `e^(−τ/T)` over `τ` seconds, `None` without a lag (the
     /// motor follows the command at once). A step takes the few it needs
     /// once ([`crate::sim::CableRobot::step`]: the RK4 nodes' three) instead
@@ -133,7 +125,9 @@ impl Winches {
         }
     }
 
-    /// Motor forces with the lag decayed by `decay` ([`Winches::lag_decay`]).
+    /// Motor forces `τ` seconds into a step that started with `self.motor`,
+    /// `decay` being [`Winches::lag_decay`] of `τ`: the exact solution of
+    /// the first-order lag under a held command.
     #[inline]
     pub fn motor_after(&self, decay: Option<f64>) -> Vector3<f64> {
         match decay {
