@@ -286,7 +286,7 @@ fn main() {
 
         // The window's own figures: the histograms start empty here.
         {
-            let mut t = app.inner.shared.timing.lock().unwrap();
+            let mut t = app.services().control.timing.timing.lock().unwrap();
             t.jitter_us.reset();
             t.tick_us.reset();
         }
@@ -376,10 +376,14 @@ fn timing(
     u64,
     hdrhistogram::Histogram<u64>,
 ) {
-    let t = app.inner.shared.timing.lock().unwrap().clone();
+    let t = app.services().control.timing.timing.lock().unwrap().clone();
     (
         t.jitter_us,
-        app.inner.shared.deadline_misses.load(Ordering::Relaxed),
+        app.services()
+            .control
+            .timing
+            .deadline_misses
+            .load(Ordering::Relaxed),
         t.tick_us,
     )
 }

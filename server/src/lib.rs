@@ -34,6 +34,7 @@ pub mod goals;
 pub mod journal;
 #[cfg(feature = "opcua")]
 pub mod opcua;
+pub mod ops;
 pub mod pilot;
 pub mod plant;
 pub mod runtime;

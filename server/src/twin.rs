@@ -14,9 +14,10 @@ use tokio::sync::watch;
 use crate::runtime::latest::Latest;
 
 use crate::api::auth::Token;
-use crate::api::{Access, AppState, GainsInUse, Inner};
+use crate::api::{Access, AppState, Inner};
 use crate::goals::GoalBook;
 use crate::journal::Journal;
+use crate::ops::services::{GainsInUse, GoalsHandle, LoopHandle, ModelHandle, Services};
 use crate::pilot::{Config, Pilot};
 use crate::plant::udp::UdpPlant;
 use crate::plant::{Plant, PlantKind, SimPlantAdapter};
@@ -309,30 +310,39 @@ impl Twin {
             }
         }
         let (closing, _) = watch::channel(false);
+        let services = Arc::new(Services {
+            model: ModelHandle {
+                config: std::sync::RwLock::new(Arc::new(cfg)),
+                plant: kind,
+                gains: Mutex::new(in_use),
+                gains_lock: tokio::sync::Mutex::new(()),
+            },
+            control: LoopHandle {
+                commands: cmd_tx,
+                state,
+                timing: shared.clone(),
+                faults: Mutex::new(Vec::new()),
+            },
+            goals: GoalsHandle {
+                keeper: keeper_tx,
+                book,
+                changed: goals_changed,
+                idempotency: Default::default(),
+                planning: tokio::sync::Mutex::new(()),
+            },
+            calibrations,
+            journal: journal.clone(),
+            rerun: rerun.as_ref().map(|r| r.tx.clone()),
+        });
         let app = AppState {
             inner: Arc::new(Inner {
-                model: std::sync::RwLock::new(Arc::new(cfg)),
-                plant: kind,
-                calibrations,
+                services,
                 token: opts.token,
                 viewer_token: opts.viewer_token,
-                journal: journal.clone(),
                 guard: opts.access.guard,
                 ws_clients: Arc::new(tokio::sync::Semaphore::new(opts.access.max_ws_clients)),
-                commands: cmd_tx,
-                goal_keeper: keeper_tx,
-                state,
                 state_json: Default::default(),
                 ring,
-                goals: book,
-                goals_changed,
-                idempotency: Default::default(),
-                gains: Mutex::new(in_use),
-                faults: Mutex::new(Vec::new()),
-                gains_lock: tokio::sync::Mutex::new(()),
-                planning: tokio::sync::Mutex::new(()),
-                shared: shared.clone(),
-                rerun: rerun.as_ref().map(|r| r.tx.clone()),
                 rerun_web_url: rerun.as_ref().and_then(|r| r.web_url.clone()),
                 rerun_grpc_url: rerun.as_ref().and_then(|r| r.grpc_url.clone()),
                 web_dir,

@@ -112,8 +112,8 @@ struct Probe {
 
 fn probe(app: &AppState) -> Probe {
     Probe {
-        goals: app.inner.goals.lock().unwrap().all().len(),
-        gains: serde_json::to_value(&app.inner.gains.lock().unwrap().gains).unwrap(),
+        goals: app.services().goals.book.lock().unwrap().all().len(),
+        gains: serde_json::to_value(&app.services().model.gains.lock().unwrap().gains).unwrap(),
     }
 }
 

@@ -5,8 +5,9 @@
 //! The audit ([`Pending`], in [`super::edge`]) sees every request with a method that changes
 //! something (POST, PUT, PATCH, DELETE), whatever its answer (the origin,
 //! host and token checks and the body limit included), and WebSocket
-//! upgrades that are refused (401, 403). WebSocket commands are recorded by
-//! [`super::ws`] through [`command`]. A handler says what it did with an
+//! upgrades that are refused (401, 403). WebSocket commands and OPC UA
+//! calls are recorded where the operations layer runs them
+//! ([`crate::ops::perform_recorded`]). A handler says what it did with an
 //! [`AuditNote`] in its answer's extensions (`goal 12 queued`); a refusal is
 //! summed up by its error code (every [`super::error::ApiError`] answer
 //! carries an [`ErrorCode`]).
@@ -22,10 +23,11 @@ use axum::Json;
 use serde::Deserialize;
 use utoipa::IntoParams;
 
-use super::auth::{self, Role};
+use super::auth;
 use super::error::{ApiError, ErrorBody};
 use super::AppState;
-use crate::journal::{now_rfc3339, store, AuditRecord};
+use crate::journal::{store, AuditRecord};
+use crate::ops::audit::{record, Caller, Role, Via};
 
 /// What a handler did, for the audit (`goal 12 queued`).
 #[derive(Debug, Clone)]
@@ -105,54 +107,22 @@ impl Pending {
         } else {
             "ok".to_string()
         };
-        app.inner.journal.audit(AuditRecord {
-            id: 0,
-            time: now_rfc3339(),
-            role: self.role.name().into(),
+        let caller = Caller {
+            role: self.role,
             remote: self.remote,
-            method: self.method.to_string(),
-            path: self.path,
-            status: status.as_u16(),
+        };
+        let via = Via::Rest {
+            method: self.method.as_str(),
+            path: &self.path,
+        };
+        record(
+            &app.services().journal,
+            &caller,
+            via,
+            status.as_u16(),
             summary,
-        });
+        );
     }
-}
-
-/// Records a WebSocket command: its `op` in the path, the summary from its
-/// reply (`status`, `body`).
-pub fn command(app: &AppState, caller: &auth::Caller, op: &str, status: u16, summary: String) {
-    app.inner.journal.audit(AuditRecord {
-        id: 0,
-        time: now_rfc3339(),
-        role: caller.role.name().into(),
-        remote: caller.remote.clone(),
-        method: "WS".into(),
-        path: if op.is_empty() {
-            "/api/ws".into()
-        } else {
-            format!("/api/ws {op}")
-        },
-        status,
-        summary,
-    });
-}
-
-/// A goal's summary: `goal 12 queued`.
-pub fn goal_summary(goal: &serde_json::Value) -> String {
-    format!(
-        "goal {} {}",
-        goal["id"],
-        goal["status"].as_str().unwrap_or("?")
-    )
-}
-
-/// A gains patch's summary: the fields it sets, `gains: controller, damping`.
-pub fn gains_summary(patch: &serde_json::Value) -> String {
-    let keys: Vec<&str> = patch
-        .as_object()
-        .map(|o| o.keys().map(String::as_str).collect())
-        .unwrap_or_default();
-    format!("gains: {}", keys.join(", "))
 }
 
 /// Query of `GET /api/audit`.
@@ -207,11 +177,11 @@ pub async fn list(
         ));
     }
     let records = app
-        .inner
+        .services()
         .journal
         .read(move |c| store::audit(c, since, limit))
         .await
-        .map_err(|e| super::journal_error(&e))?
+        .map_err(|e| crate::ops::services::journal_error(&e))?
         .unwrap_or_default();
     Ok(Json(records))
 }

@@ -15,11 +15,13 @@ use axum::http::{header, HeaderMap, Method, Request};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
+use axum::extract::FromRequestParts;
+use axum::http::request::Parts;
 use serde::Serialize;
 use utoipa::ToSchema;
 
-use super::error::ApiError;
 use super::AppState;
+pub use crate::ops::{ApiError, Caller, Role};
 
 /// The server's bearer token. Its `Debug` does not show it, so no log line
 /// or panic message can.
@@ -58,30 +60,6 @@ pub fn bearer(headers: &HeaderMap) -> Option<&str> {
         .map(str::trim)
 }
 
-/// Who a request is, by its token.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum Role {
-    /// May do everything: the operator's token, or any request where the
-    /// server has no token.
-    Operator,
-    /// The viewer's token: reads and streams, changes nothing.
-    Viewer,
-    /// No token, or a wrong one, where the server has one: reads and streams.
-    Anonymous,
-}
-
-impl Role {
-    /// As the API and the audit write it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::Operator => "operator",
-            Role::Viewer => "viewer",
-            Role::Anonymous => "anonymous",
-        }
-    }
-}
-
 /// The role of a request bearing `given` (both tokens compared, in constant
 /// time, whatever matches).
 pub fn role(app: &AppState, given: Option<&str>) -> Role {
@@ -113,20 +91,23 @@ pub fn authorized(app: &AppState, given: Option<&str>) -> bool {
 
 /// The refusal of a change for `role`, if it may not make one.
 pub fn may_change(role: Role) -> Result<(), ApiError> {
-    match role {
-        Role::Operator => Ok(()),
-        Role::Viewer => Err(ApiError::forbidden_role()),
-        Role::Anonymous => Err(ApiError::unauthorized()),
-    }
+    role.may(Role::Operator)
 }
 
-/// Who sent a WebSocket command: the role of its upgrade, the client's address.
-#[derive(Debug, Clone)]
-pub struct Caller {
-    /// The role.
-    pub role: Role,
-    /// The remote address, or `unknown`.
-    pub remote: String,
+/// The caller of a REST request: the role of its bearer token, the
+/// client's address.
+impl FromRequestParts<AppState> for Caller {
+    type Rejection = std::convert::Infallible;
+
+    async fn from_request_parts(
+        parts: &mut Parts,
+        app: &AppState,
+    ) -> Result<Self, Self::Rejection> {
+        Ok(Caller {
+            role: role(app, bearer(&parts.headers)),
+            remote: super::audit::remote_of(&parts.extensions),
+        })
+    }
 }
 
 /// Middleware: 401 for a changing request without the operator's token,

@@ -2,9 +2,10 @@
 
 use axum::extract::State;
 use axum::Json;
-use serde_json::{json, Value};
+use serde_json::Value;
 
 use super::AppState;
+use crate::ops::config::config_json;
 use crate::plant::PlantKind;
 
 /// The configuration in use: the model of the robot (what the controller
@@ -15,7 +16,10 @@ use crate::plant::PlantKind;
 #[utoipa::path(get, path = "/api/config", tag = "robot",
     responses((status = 200, description = "the configuration in use (same fields as the --config TOML); `plant`: the simulated plant's true pulleys, l, m1, m2 and cable_offsets (simulated plant only)", body = Object)))]
 pub async fn config(State(app): State<AppState>) -> Json<Value> {
-    Json(config_json(&app.inner.config(), app.inner.plant))
+    Json(config_json(
+        &app.services().config(),
+        app.services().model.plant,
+    ))
 }
 
 /// The model in use as a `--config` file: what to keep after a calibration
@@ -27,8 +31,8 @@ pub async fn config(State(app): State<AppState>) -> Json<Value> {
 pub async fn config_toml(
     State(app): State<AppState>,
 ) -> Result<([(axum::http::header::HeaderName, &'static str); 1], String), super::error::ApiError> {
-    let mut cfg = (*app.inner.config()).clone();
-    if app.inner.plant != PlantKind::Sim {
+    let mut cfg = (*app.services().config()).clone();
+    if app.services().model.plant != PlantKind::Sim {
         cfg.plant = None;
     }
     let text = toml::to_string(&cfg).map_err(|e| {
@@ -42,26 +46,4 @@ pub async fn config_toml(
         [(axum::http::header::CONTENT_TYPE, "application/toml")],
         text,
     ))
-}
-
-/// The config as `GET /api/config` shows it.
-pub fn config_json(cfg: &crate::pilot::Config, plant: PlantKind) -> Value {
-    let mut v = serde_json::to_value(cfg).unwrap_or_default();
-    if let Some(o) = v.as_object_mut() {
-        o.remove("plant");
-        if plant == PlantKind::Sim {
-            let p = cfg.plant();
-            o.insert(
-                "plant".into(),
-                json!({
-                    "pulleys": p.pulleys,
-                    "l": p.l,
-                    "m1": p.m1,
-                    "m2": p.m2,
-                    "cable_offsets": p.cable_offsets,
-                }),
-            );
-        }
-    }
-    v
 }

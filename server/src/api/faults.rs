@@ -1,183 +1,18 @@
 //! `POST /api/sim/faults`, `GET /api/sim/faults`: sensor faults injected
-//! into the simulated plant, to see the estimator and the controller ride
-//! through them (core's [`cabletwin_core::faults`]). A fault starts when
-//! the control loop takes it; its end is in simulated time.
+//! into the simulated plant ([`crate::ops::faults`]), to see the estimator
+//! and the controller ride through them.
 
 use axum::extract::State;
-use axum::http::StatusCode;
-use axum::{Extension, Json};
-use serde::Serialize;
-use serde_json::{json, Value};
-use utoipa::ToSchema;
+use axum::response::Response;
+use axum::Json;
+use serde_json::Value;
 
-use super::audit::AuditNote;
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
-use crate::plant::PlantKind;
-use crate::runtime::control_loop::Command;
+use crate::ops::faults::{FaultBody, FaultView};
+use crate::ops::{Caller, Operation};
 use crate::sync::Locked;
-use cabletwin_core::faults::{
-    FaultKind, FaultSensor, SensorFault, MAX_DURATION_S, MAX_MAGNITUDE_M,
-};
-
-/// Faults the list keeps at most (the oldest are forgotten beyond).
-pub const FAULT_LIST: usize = 1000;
-
-/// One injected fault as the API shows it.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct FaultView {
-    /// Id, increasing from 1.
-    pub id: u64,
-    /// `tracker` or `encoder`.
-    #[schema(value_type = String)]
-    pub sensor: FaultSensor,
-    /// Which one, from 0.
-    pub index: usize,
-    /// `beam_loss`, `outlier` or `stuck`.
-    #[schema(value_type = String)]
-    pub kind: FaultKind,
-    /// How long, s (0: one sample).
-    pub duration: f64,
-    /// Metres (`outlier`, `stuck`).
-    pub magnitude: f64,
-    /// Simulated time it began (the state's `time`), s.
-    pub start: f64,
-    /// Simulated time it ends, s.
-    pub end: f64,
-    /// It acts now.
-    pub active: bool,
-}
-
-/// The body of `POST /api/sim/faults` as the OpenAPI spec describes it.
-#[derive(Debug, Clone, Serialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct FaultBody {
-    /// `tracker` or `encoder`.
-    #[schema(pattern = "^(tracker|encoder)$")]
-    sensor: String,
-    /// Which one, from 0 (trackers 0-3, encoders 0-2).
-    #[schema(minimum = 0, maximum = 3)]
-    index: usize,
-    /// `beam_loss`, `outlier` or `stuck`.
-    #[schema(pattern = "^(beam_loss|outlier|stuck)$")]
-    kind: String,
-    /// How long, s (0: one sample; at most 3600).
-    #[schema(minimum = 0.0, maximum = 3600.0)]
-    duration: f64,
-    /// Metres, for `outlier` (the offset) and `stuck` (added to the value it
-    /// sticks at); at most 1 m either way; default 0.
-    #[schema(minimum = -1.0, maximum = 1.0)]
-    magnitude: Option<f64>,
-}
-
-fn invalid(field: &str, message: impl std::fmt::Display) -> ApiError {
-    ApiError::unprocessable("invalid_fault", format!("`{field}`: {message}"))
-}
-
-/// Reads a fault body; every wrong field is a 422 that names it.
-fn read(body: Value) -> Result<SensorFault, ApiError> {
-    let Value::Object(obj) = body else {
-        return Err(ApiError::bad_request(
-            "invalid_body",
-            "a fault is a JSON object: {\"sensor\", \"index\", \"kind\", \"duration\", \"magnitude\"}",
-        ));
-    };
-    if let Some(k) = obj
-        .keys()
-        .find(|k| !["sensor", "index", "kind", "duration", "magnitude"].contains(&k.as_str()))
-    {
-        return Err(ApiError::bad_request(
-            "invalid_body",
-            format!("unknown field `{k}` (sensor, index, kind, duration, magnitude)"),
-        ));
-    }
-    let sensor = match obj.get("sensor").and_then(Value::as_str) {
-        Some("tracker") => FaultSensor::Tracker,
-        Some("encoder") => FaultSensor::Encoder,
-        _ => {
-            return Err(invalid(
-                "sensor",
-                format!(
-                    "must be \"tracker\" or \"encoder\", got {}",
-                    show(obj.get("sensor"))
-                ),
-            ))
-        }
-    };
-    let count = sensor.count();
-    // An integral number is an integer, as JSON Schema counts it (`2.0`).
-    let integral = |v: &Value| {
-        v.as_u64().or_else(|| {
-            v.as_f64()
-                .filter(|f| f.fract() == 0.0 && *f >= 0.0 && *f < 1e15)
-                .map(|f| f as u64)
-        })
-    };
-    let index = match obj.get("index").and_then(integral) {
-        Some(i) if (i as usize) < count => i as usize,
-        _ => {
-            return Err(invalid(
-                "index",
-                format!(
-                    "must be an integer 0 to {}, got {}",
-                    count - 1,
-                    show(obj.get("index"))
-                ),
-            ))
-        }
-    };
-    let kind = match obj.get("kind").and_then(Value::as_str) {
-        Some("beam_loss") => FaultKind::BeamLoss,
-        Some("outlier") => FaultKind::Outlier,
-        Some("stuck") => FaultKind::Stuck,
-        _ => {
-            return Err(invalid(
-                "kind",
-                format!(
-                    "must be \"beam_loss\", \"outlier\" or \"stuck\", got {}",
-                    show(obj.get("kind"))
-                ),
-            ))
-        }
-    };
-    let duration = match obj.get("duration").and_then(Value::as_f64) {
-        Some(d) if d.is_finite() && (0.0..=MAX_DURATION_S).contains(&d) => d,
-        _ => {
-            return Err(invalid(
-                "duration",
-                format!(
-                    "must be a number of seconds in [0, {MAX_DURATION_S}] (0: one sample), got {}",
-                    show(obj.get("duration"))
-                ),
-            ))
-        }
-    };
-    let magnitude = match obj.get("magnitude") {
-        None | Some(Value::Null) => 0.0,
-        Some(v) => match v.as_f64() {
-            Some(m) if m.is_finite() && m.abs() <= MAX_MAGNITUDE_M => m,
-            _ => {
-                return Err(invalid(
-                    "magnitude",
-                    format!("must be a number of metres within ±{MAX_MAGNITUDE_M}, got {v}"),
-                ))
-            }
-        },
-    };
-    Ok(SensorFault {
-        sensor,
-        index,
-        kind,
-        start_s: 0.0,
-        duration_s: duration,
-        magnitude_m: magnitude,
-    })
-}
-
-fn show(v: Option<&Value>) -> String {
-    v.map_or("nothing".into(), Value::to_string)
-}
 
 /// Injects a fault into the simulated plant, starting now.
 #[utoipa::path(post, path = "/api/sim/faults", tag = "robot", request_body = FaultBody,
@@ -193,52 +28,10 @@ fn show(v: Option<&Value>) -> String {
         (status = 503, description = "the control loop did not answer", body = ErrorBody)))]
 pub async fn inject(
     State(app): State<AppState>,
+    caller: Caller,
     JsonBody(body): JsonBody<Value>,
-) -> Result<(StatusCode, Extension<AuditNote>, Json<FaultView>), ApiError> {
-    let fault = read(body)?;
-    if app.inner.plant != PlantKind::Sim {
-        return Err(ApiError::conflict(
-            "not_simulated",
-            "faults are injected into the simulated plant only; this server drives hardware",
-        ));
-    }
-    app.ask(|reply| Command::InjectFault { fault, reply })
-        .await?
-        .map_err(|e| ApiError::conflict("faults_full", e.to_string()))?;
-    // The server's time (the state's), which the list compares with; the
-    // plant keeps its own.
-    let start = app.snapshot().time;
-    let dt = app.inner.config().dt();
-    // Ids from the journal: never one given before, across restarts.
-    let id = app.inner.journal.next_fault_id();
-    let view = FaultView {
-        id,
-        sensor: fault.sensor,
-        index: fault.index,
-        kind: fault.kind,
-        duration: fault.duration_s,
-        magnitude: fault.magnitude_m,
-        start,
-        end: start + fault.duration_s.max(dt),
-        active: true,
-    };
-    {
-        let mut list = app.inner.faults.locked();
-        list.push(view.clone());
-        if list.len() > FAULT_LIST {
-            list.remove(0);
-        }
-    }
-    app.inner.journal.fault(id, &view);
-    super::durable(&app).await?;
-    let note = AuditNote(format!(
-        "fault {id}: {} {} {} for {} s",
-        json!(view.sensor).as_str().unwrap_or("?"),
-        view.index,
-        json!(view.kind).as_str().unwrap_or("?"),
-        view.duration
-    ));
-    Ok((StatusCode::CREATED, Extension(note), Json(view)))
+) -> Response {
+    super::perform(&app, caller, Operation::fault(body)).await
 }
 
 /// The faults injected since start (the last 1,000), oldest first, each
@@ -247,7 +40,7 @@ pub async fn inject(
     responses((status = 200, description = "every fault injected", body = [FaultView])))]
 pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<FaultView>>, ApiError> {
     let now = app.snapshot().time;
-    let list = app.inner.faults.locked();
+    let list = app.services().control.faults.locked();
     Ok(Json(
         list.iter()
             .map(|f| FaultView {

@@ -34,7 +34,7 @@ pub struct Health {
 pub async fn health(State(app): State<AppState>) -> Json<Health> {
     Json(Health {
         status: "ok",
-        plant: app.inner.plant,
+        plant: app.services().model.plant,
         time: app.snapshot().time,
         controllers: ControllerKind::ALL.to_vec(),
         rerun_web_url: app.inner.rerun_web_url.clone(),

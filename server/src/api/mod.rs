@@ -51,26 +51,19 @@ pub mod ws;
 
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
 use axum::extract::DefaultBodyLimit;
+use axum::response::{IntoResponse, Response};
 use axum::routing::{any, get, post};
 use axum::Router;
-use tokio::sync::{oneshot, watch};
+use tokio::sync::watch;
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
 
-use crate::goals::keeper::GoalCommand;
-use crate::goals::GoalBook;
-use crate::pilot::{Config, Gains};
-use crate::plant::PlantKind;
-use crate::runtime::control_loop::{Command, LoopShared};
-use crate::runtime::rerun_log::RerunMsg;
+use crate::ops::{self, ApiError, Caller, Operation, Services};
 use crate::runtime::snapshot::Snapshot;
 use crate::runtime::telemetry::Ring;
-use crate::sync::RwLocked;
-use error::ApiError;
 
 /// Who may reach the server and how much of it: the origin and host checks
 /// and the WebSocket limits.
@@ -107,56 +100,24 @@ pub struct AppState {
     pub closing: Arc<watch::Sender<bool>>,
 }
 
-/// The shared parts of [`AppState`].
+/// The shared parts of [`AppState`]: the services every operation runs
+/// against, and what only HTTP has (tokens, the origin and host checks,
+/// the WebSocket slots, the state's JSON, the telemetry ring, the pages).
 pub struct Inner {
-    /// The model in use (the config; a calibration applied replaces it,
-    /// so read it with [`Inner::config`]).
-    pub model: std::sync::RwLock<Arc<Config>>,
-    /// Every calibration: written by the goals thread alone, read here.
-    pub calibrations: Arc<Mutex<crate::calibration::CalibrationBook>>,
-    /// Sim or UDP.
-    pub plant: PlantKind,
+    /// The model, the loop, the goals, the calibrations, the journal.
+    pub services: Arc<Services>,
     /// The operator's bearer token, if any.
     pub token: Option<auth::Token>,
     /// The viewer's bearer token, if any (reads and streams only).
     pub viewer_token: Option<auth::Token>,
-    /// The journal: goals, keys, faults, gains, calibrations, the audit.
-    pub journal: crate::journal::Journal,
     /// Origin and host checks.
     pub guard: guard::Guard,
     /// One permit per open WebSocket ([`Access::max_ws_clients`]).
     pub ws_clients: Arc<tokio::sync::Semaphore>,
-    /// Commands to the control loop (gains, recover, injected faults).
-    pub commands: crossbeam_channel::Sender<Command>,
-    /// Requests to the goals thread (submit, cancel, stop).
-    pub goal_keeper: crossbeam_channel::Sender<GoalCommand>,
-    /// Latest state, published by the control loop.
-    pub state: Arc<crate::runtime::latest::Latest<Snapshot>>,
-    /// Its JSON, serialised once per snapshot for every reader.
+    /// The state's JSON, serialised once per snapshot for every reader.
     pub state_json: state::SnapshotJson,
     /// Telemetry ring.
     pub ring: Arc<Mutex<Ring>>,
-    /// Every goal: written by the goals thread alone, read here.
-    pub goals: Arc<Mutex<GoalBook>>,
-    /// Notified whenever a goal's entry changes (long polls wait on it).
-    pub goals_changed: Arc<tokio::sync::Notify>,
-    /// `Idempotency-Key` of `POST /api/goals` → the goal it created, and
-    /// when (wall clock, ms since the Unix epoch); the journal holds them
-    /// across restarts.
-    pub idempotency: tokio::sync::Mutex<std::collections::HashMap<String, (u64, i64)>>,
-    /// The sensor faults injected (`/api/sim/faults`), oldest first.
-    pub faults: Mutex<Vec<faults::FaultView>>,
-    /// The gains in use and their design, replaced whole when the loop has
-    /// taken a change.
-    pub gains: Mutex<Arc<GainsInUse>>,
-    /// Serializes gain changes (read-merge-validate-apply).
-    pub gains_lock: tokio::sync::Mutex<()>,
-    /// Goals are planned one at a time, each from where the one before ends.
-    pub planning: tokio::sync::Mutex<()>,
-    /// Loop timing.
-    pub shared: Arc<LoopShared>,
-    /// Planned paths to the Rerun logger.
-    pub rerun: Option<crossbeam_channel::Sender<RerunMsg>>,
     /// The Rerun web viewer's page (`--rerun-serve`).
     pub rerun_web_url: Option<String>,
     /// The Rerun gRPC server's proxy URL (`--rerun-serve`).
@@ -165,104 +126,45 @@ pub struct Inner {
     pub web_dir: Option<PathBuf>,
 }
 
-/// The gains the controller uses and their design (the LQR of the pendulum
-/// damping, checked for coupled stability with every payload of the cell):
-/// what `GET /api/gains` and `GET /api/gains/lqr` answer and a preview
-/// starts from without redesigning.
-#[derive(Debug, Clone)]
-pub struct GainsInUse {
-    /// The gains.
-    pub gains: Gains,
-    /// Their design.
-    pub design: crate::pilot::Design,
-}
-
-impl Inner {
-    /// The model in use now (a calibration applied replaces it: take one
-    /// copy per request).
-    pub fn config(&self) -> Arc<Config> {
-        self.model.read_locked().clone()
-    }
-}
-
 impl AppState {
+    /// The services operations run against.
+    pub fn services(&self) -> &Services {
+        &self.inner.services
+    }
+
     /// The latest snapshot.
     pub fn snapshot(&self) -> Snapshot {
-        self.inner.state.get()
+        self.services().snapshot()
     }
 
     /// The newest snapshot's JSON, serialised once for every reader
     /// ([`state::SnapshotJson`]).
     pub fn snapshot_json(&self) -> Result<axum::extract::ws::Utf8Bytes, ApiError> {
-        self.inner.state_json.get(&self.inner.state).map_err(|e| {
-            ApiError::new(
-                axum::http::StatusCode::INTERNAL_SERVER_ERROR,
-                "internal",
-                format!("the state did not serialise: {e}"),
-            )
-        })
-    }
-
-    /// Sends a command built around a reply channel to the control loop and
-    /// waits (at most 2 s) for its answer.
-    pub async fn ask<T>(
-        &self,
-        make: impl FnOnce(oneshot::Sender<T>) -> Command,
-    ) -> Result<T, ApiError> {
-        request(&self.inner.commands, make).await
-    }
-
-    /// The same to the goals thread.
-    pub async fn ask_goals<T>(
-        &self,
-        make: impl FnOnce(oneshot::Sender<T>) -> GoalCommand,
-    ) -> Result<T, ApiError> {
-        request(&self.inner.goal_keeper, make).await
+        self.inner
+            .state_json
+            .get(&self.services().control.state)
+            .map_err(|e| {
+                ApiError::new(
+                    axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+                    "internal",
+                    format!("the state did not serialise: {e}"),
+                )
+            })
     }
 }
 
-async fn request<C, T>(
-    to: &crossbeam_channel::Sender<C>,
-    make: impl FnOnce(oneshot::Sender<T>) -> C,
-) -> Result<T, ApiError> {
-    let (tx, rx) = oneshot::channel();
-    to.try_send(make(tx))
-        .map_err(|_| ApiError::loop_unavailable())?;
-    tokio::time::timeout(Duration::from_secs(2), rx)
-        .await
-        .map_err(|_| ApiError::loop_unavailable())?
-        .map_err(|_| ApiError::loop_unavailable())
-}
-
-/// Runs `work` on the blocking pool, off the async workers and the control
-/// thread: planning, gains design, building a controller. A panic there is
-/// a 500 naming `what`.
-pub async fn off_the_workers<T: Send + 'static>(
-    what: &'static str,
-    work: impl FnOnce() -> T + Send + 'static,
-) -> Result<T, ApiError> {
-    tokio::task::spawn_blocking(work).await.map_err(|_| {
-        ApiError::new(
-            axum::http::StatusCode::INTERNAL_SERVER_ERROR,
-            "internal",
-            format!("{what} failed"),
-        )
-    })
-}
-
-/// The answer to a journal that failed a read or a write.
-pub fn journal_error(e: &crate::journal::JournalError) -> ApiError {
-    ApiError::journal_failed(e)
-}
-
-/// Waits until the journal holds every record sent so far (a change is on
-/// disk before its answer reports it); 503 `journal_failed` otherwise.
-pub async fn durable(app: &AppState) -> Result<(), ApiError> {
-    app.inner
-        .journal
-        .durable()
-        .await
-        .map_err(|e| journal_error(&e))
+/// Runs an operation a REST handler read (or refused while reading) for
+/// `caller` and answers it: its status and body, and its note for the
+/// audit the edge records ([`edge`]).
+pub async fn perform(app: &AppState, caller: Caller, op: Result<Operation, ApiError>) -> Response {
+    match ops::perform(app.services(), &caller, op).await {
+        Ok(o) => {
+            let mut res = (o.status, axum::Json(o.body)).into_response();
+            res.extensions_mut().insert(audit::AuditNote(o.note));
+            res
+        }
+        Err(e) => e.into_response(),
+    }
 }
 
 /// The folder of the web UI: `given` (`--web-dir`, or `CABLETWIN_WEB_DIR`),

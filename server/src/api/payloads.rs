@@ -28,7 +28,7 @@ pub struct PayloadView {
     responses((status = 200, description = "every payload of the cell", body = [PayloadView])))]
 pub async fn payloads(State(app): State<AppState>) -> Result<Json<Vec<PayloadView>>, ApiError> {
     let reflector = app.snapshot().reflector;
-    let book = app.inner.goals.locked();
+    let book = app.services().goals.book.locked();
     let Some(cell) = book.cell() else {
         return Ok(Json(Vec::new()));
     };

@@ -122,7 +122,7 @@ pub struct Percentiles {
 #[utoipa::path(get, path = "/api/timing", tag = "server",
     responses((status = 200, description = "control loop timing", body = Timing)))]
 pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
-    let t = app.inner.shared.timing.locked().clone();
+    let t = app.services().control.timing.timing.locked().clone();
     let pct = |h: &hdrhistogram::Histogram<u64>| Percentiles {
         count: h.len(),
         p50: h.value_at_quantile(0.5),
@@ -132,8 +132,9 @@ pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
     };
     Json(Timing {
         deadline_misses: app
-            .inner
-            .shared
+            .services()
+            .control
+            .timing
             .deadline_misses
             .load(std::sync::atomic::Ordering::Relaxed),
         wall_ticks: t.wall_ticks,

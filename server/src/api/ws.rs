@@ -7,11 +7,12 @@
 //! loop never waits for it nor wakes it ([`crate::runtime::latest`]).
 //!
 //! **Commands.** A client text frame `{"op": "goal" | "preview" | "cancel" |
-//! "stop" | "gains" | "recover" | "calibrate" | "calibration_cancel" |
-//! "calibration_apply", "seq": n, ...}` carries the REST body in its other
+//! "stop" | "gains" | "recover" | "fault" | "calibrate" | "calibration_cancel"
+//! | "calibration_apply", "seq": n, ...}` carries the REST body in its other
 //! fields (`"id"` for cancel and the calibration's commands). It is answered by `{"reply_to": n, "status":
-//! <HTTP status>, "body": <the REST answer or error body>}` with the same
-//! validation as REST. Every command is a change, so where the server has a
+//! <HTTP status>, "body": <the REST answer or error body>}`: each op is the
+//! operation its REST twin runs ([`crate::ops::Operation`]), read, checked,
+//! authorised and summed up for the audit by the same code. Every command is a change, so where the server has a
 //! token it needs the operator's token on the upgrade (`Authorization:
 //! Bearer` or `?token=`): without it each command is answered 401, with the
 //! viewer's 403 `forbidden_role` (the stream flows for both). A wrong token
@@ -24,9 +25,9 @@
 //! [`super::json::BODY_LIMIT`] (64 KiB, as a REST body) is not read: the
 //! connection is closed with code 1009 (message too big). Every message a
 //! client sends (text, binary, ping) counts against its command rate
-//! ([`COMMANDS_PER_S`] on average, bursts of [`COMMAND_BURST`]); a command
-//! over the limit is answered with status 429 `too_many_requests` and not
-//! carried out. Upgrades from a foreign `Origin` are refused before they get
+//! ([`COMMANDS_PER_S`] on average, bursts of [`COMMAND_BURST`]; a command
+//! costs its operation's [`Operation::cost`]); a command over the limit is
+//! answered with status 429 `too_many_requests` and not carried out. Upgrades from a foreign `Origin` are refused before they get
 //! here ([`super::guard`]).
 
 use std::time::{Duration, Instant};
@@ -39,16 +40,16 @@ use axum::response::{IntoResponse, Response};
 use axum::Extension;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
-use serde_json::{json, Map, Value};
+use serde_json::{json, Value};
 use tokio::sync::mpsc;
 use tokio::time::MissedTickBehavior;
 use utoipa::IntoParams;
 
-use super::auth::{bearer, may_change, role, Caller, Role};
+use super::auth::{bearer, role, Caller, Role};
 use super::error::ApiError;
-use super::json::{from_value, parse, BODY_LIMIT};
+use super::json::{parse, BODY_LIMIT};
 use super::AppState;
-use crate::goals::GoalRequest;
+use crate::ops::{self, Operation, Via};
 
 /// Default frames per wall second.
 pub const DEFAULT_RATE_HZ: f64 = 30.0;
@@ -85,11 +86,16 @@ impl Bucket {
 
     /// Takes one token, if there is one.
     pub fn take(&mut self, now: Instant) -> bool {
+        self.take_n(1.0, now)
+    }
+
+    /// Takes `n` tokens, if there are as many; none otherwise.
+    pub fn take_n(&mut self, n: f64, now: Instant) -> bool {
         let dt = now.saturating_duration_since(self.last).as_secs_f64();
         self.last = now;
         self.tokens = (self.tokens + dt * self.rate).min(self.burst);
-        if self.tokens >= 1.0 {
-            self.tokens -= 1.0;
+        if self.tokens >= n {
+            self.tokens -= n;
             true
         } else {
             false
@@ -128,7 +134,7 @@ pub async fn ws(
         Ok(q) => q,
         Err(e) => return ApiError::bad_request("invalid_query", e.body_text()).into_response(),
     };
-    let max = app.inner.config().control_rate_hz;
+    let max = app.services().config().control_rate_hz;
     let rate = q.rate.unwrap_or(DEFAULT_RATE_HZ);
     if !rate.is_finite() || !(MIN_RATE_HZ..=max).contains(&rate) {
         return ApiError::unprocessable(
@@ -224,22 +230,22 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
                         .ok()
                         .and_then(|mut v| v.get_mut("seq").map(Value::take))
                         .unwrap_or(Value::Null);
-                    let e = ApiError::new(
-                        StatusCode::TOO_MANY_REQUESTS,
-                        "too_many_requests",
-                        format!(
-                            "more than {COMMANDS_PER_S} messages a second (bursts of \
-                             {COMMAND_BURST}); this one was not carried out"
-                        ),
-                    );
-                    let _ = reply_tx.try_send(err(seq, e).to_string());
+                    let _ = reply_tx.try_send(err(seq, too_many()).to_string());
                 }
                 Some(Ok(Message::Text(t))) => {
+                    let read = read_command(t.as_bytes());
+                    // The message took one command; a costlier operation
+                    // takes the rest of its cost, or is not carried out.
+                    let extra = read.2.as_ref().map_or(0, |op| op.cost().saturating_sub(1));
+                    if extra > 0 && !bucket.take_n(f64::from(extra), Instant::now()) {
+                        let _ = reply_tx.try_send(err(read.0, too_many()).to_string());
+                        continue;
+                    }
                     let app = app.clone();
                     let tx = reply_tx.clone();
                     let caller = caller.clone();
                     tokio::spawn(async move {
-                        let reply = command(&app, t.as_bytes(), &caller).await;
+                        let reply = run_command(&app, &caller, read).await;
                         let _ = tx.send(reply.to_string()).await;
                     });
                 }
@@ -257,6 +263,17 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
     }
 }
 
+fn too_many() -> ApiError {
+    ApiError::new(
+        StatusCode::TOO_MANY_REQUESTS,
+        "too_many_requests",
+        format!(
+            "more than {COMMANDS_PER_S} commands a second (bursts of {COMMAND_BURST}; a \
+             preview or a calibration counts as five); this one was not carried out"
+        ),
+    )
+}
+
 fn reply(seq: Value, status: StatusCode, body: Value) -> Value {
     json!({"reply_to": seq, "status": status.as_u16(), "body": body})
 }
@@ -265,198 +282,58 @@ fn err(seq: Value, e: ApiError) -> Value {
     reply(seq, e.status, json!(e.body()))
 }
 
-/// Runs one command frame from `caller`; returns the reply frame, and
-/// records it in the audit. Never panics on any input.
-pub async fn command(app: &AppState, text: &[u8], caller: &Caller) -> Value {
-    let (op, reply, summary) = run_command(app, text, caller).await;
-    let status = reply["status"].as_u64().unwrap_or(0) as u16;
-    let summary = summary.unwrap_or_else(|| {
-        reply["body"]["error"]
-            .as_str()
-            .map_or_else(|| "ok".to_string(), str::to_string)
-    });
-    super::audit::command(app, caller, &op, status, summary);
-    reply
-}
-
-/// The command's op (empty when it has none), its reply, and what it did
-/// when it succeeded.
-async fn run_command(
-    app: &AppState,
-    text: &[u8],
-    caller: &Caller,
-) -> (String, Value, Option<String>) {
+/// A command frame read: its `seq`, its `op` (empty when it has none) and
+/// the operation (or why it is refused). Never panics on any input.
+pub fn read_command(text: &[u8]) -> (Value, String, Result<Operation, ApiError>) {
     let v: Value = match parse(text) {
         Ok(v) => v,
-        Err(e) => return (String::new(), err(Value::Null, e), None),
+        Err(e) => return (Value::Null, String::new(), Err(e)),
     };
     let Value::Object(mut obj) = v else {
         return (
+            Value::Null,
             String::new(),
-            err(
-                Value::Null,
-                ApiError::bad_request(
-                    "invalid_body",
-                    "a command is a JSON object with `op` and `seq`",
-                ),
-            ),
-            None,
+            Err(ApiError::bad_request(
+                "invalid_body",
+                "a command is a JSON object with `op` and `seq`",
+            )),
         );
     };
     let seq = obj.remove("seq").unwrap_or(Value::Null);
-    let op = match obj.remove("op") {
-        Some(Value::String(op)) => op,
-        _ => {
-            return (
-                String::new(),
-                err(
-                    seq,
-                    ApiError::bad_request("invalid_body", format!("missing `op` ({OPS})")),
-                ),
-                None,
-            )
+    match obj.remove("op") {
+        Some(Value::String(op)) => {
+            let parsed = Operation::parse(&op, Value::Object(obj));
+            (seq, op, parsed)
         }
-    };
-    // Only the operator's commands run (as REST's changes).
-    if let Err(e) = may_change(caller.role) {
-        return (op, err(seq, e), None);
-    }
-    let fields = Value::Object(obj);
-    let gains_note = (op == "gains").then(|| super::audit::gains_summary(&fields));
-    let result: Result<(StatusCode, Value), ApiError> = match op.as_str() {
-        "goal" => {
-            // The WebSocket's Idempotency-Key is a field of the command.
-            let mut fields = fields;
-            let key = match fields
-                .as_object_mut()
-                .and_then(|o| o.remove("idempotency_key"))
-            {
-                None => Ok(None),
-                Some(Value::String(k)) => Ok(Some(k)),
-                Some(_) => Err(ApiError::bad_request(
-                    "invalid_idempotency_key",
-                    "idempotency_key is a string",
-                )),
-            };
-            match (key, from_value::<GoalRequest>(fields)) {
-                (Ok(key), Ok(req)) => super::goals::create_once(app, key.as_deref(), req).await,
-                (Err(e), _) | (_, Err(e)) => Err(e),
-            }
-        }
-        "cancel" => match cancel_id(&fields) {
-            Ok(id) => super::goals::cancel_goal(app, id)
-                .await
-                .map(|g| (StatusCode::OK, json!(g))),
-            Err(e) => Err(e),
-        },
-        "stop" => match no_fields(&fields, "stop") {
-            Ok(()) => super::mode::do_stop(app)
-                .await
-                .map(|m| (StatusCode::OK, json!(m))),
-            Err(e) => Err(e),
-        },
-        "recover" => match no_fields(&fields, "recover") {
-            Ok(()) => super::mode::do_recover(app)
-                .await
-                .map(|m| (StatusCode::OK, json!(m))),
-            Err(e) => Err(e),
-        },
-        "gains" => super::gains::patch(app, fields)
-            .await
-            .map(|g| (StatusCode::OK, json!(g))),
-        "preview" => super::preview::preview_goal(app, fields)
-            .await
-            .map(|p| (StatusCode::OK, json!(p))),
-        "calibrate" => super::calibration::start(app, fields)
-            .await
-            .map(|c| (StatusCode::CREATED, json!(c))),
-        "calibration_cancel" => match calibration_id(&fields) {
-            Ok(id) => super::calibration::cancel_calibration(app, id)
-                .await
-                .map(|c| (StatusCode::OK, json!(c))),
-            Err(e) => Err(e),
-        },
-        "calibration_apply" => match calibration_id(&fields) {
-            Ok(id) => super::calibration::apply_calibration(app, id)
-                .await
-                .map(|c| (StatusCode::OK, c)),
-            Err(e) => Err(e),
-        },
-        other => Err(ApiError::bad_request(
-            "unknown_op",
-            format!("unknown op `{other}` ({OPS})"),
-        )),
-    };
-    match result {
-        Ok((status, body)) => {
-            let summary = match op.as_str() {
-                "goal" => super::goals::create_note(status, &body).0,
-                "cancel" => super::audit::goal_summary(&body),
-                "stop" => "stop: every goal canceled".into(),
-                "recover" => format!("recover: {}", body["mode"]),
-                "gains" => gains_note.unwrap_or_default(),
-                "calibrate" => format!("calibration {} {}", body["id"], body["status"]),
-                "calibration_cancel" => format!("calibration {} canceled", body["id"]),
-                "calibration_apply" => "calibration applied".into(),
-                _ => "ok".into(),
-            };
-            (op, reply(seq, status, body), Some(summary))
-        }
-        Err(e) => (op, err(seq, e), None),
+        _ => (
+            seq,
+            String::new(),
+            Err(ApiError::bad_request(
+                "invalid_body",
+                format!("missing `op` ({})", ops::NAMES.join(", ")),
+            )),
+        ),
     }
 }
 
-/// The commands a client may send.
-const OPS: &str = "goal, preview, cancel, stop, gains, recover, calibrate, calibration_cancel or calibration_apply";
-
-/// The `id` of a calibration command, its only field.
-fn calibration_id(fields: &Value) -> Result<u64, ApiError> {
-    let obj = fields.as_object().cloned().unwrap_or_else(Map::new);
-    if obj.keys().any(|k| k != "id") {
-        return Err(ApiError::bad_request(
-            "invalid_body",
-            "a calibration command takes only `id`",
-        ));
-    }
-    match obj.get("id") {
-        Some(v) => v.as_u64().ok_or_else(|| {
-            ApiError::not_found(
-                "calibration_not_found",
-                format!("no calibration with id {v}"),
-            )
-        }),
-        None => Err(ApiError::bad_request(
-            "invalid_body",
-            "the command needs `id`",
-        )),
+/// Runs one command read by [`read_command`] for `caller` and records it
+/// in the audit (method `WS`, path `/api/ws OP`); returns the reply frame.
+pub async fn run_command(
+    app: &AppState,
+    caller: &Caller,
+    (seq, op, parsed): (Value, String, Result<Operation, ApiError>),
+) -> Value {
+    let via = Via::WebSocket { op: &op };
+    match ops::perform_recorded(app.services(), caller, via, parsed).await {
+        Ok(o) => reply(seq, o.status, o.body),
+        Err(e) => err(seq, e),
     }
 }
 
-fn cancel_id(fields: &Value) -> Result<u64, ApiError> {
-    let obj = fields.as_object().cloned().unwrap_or_else(Map::new);
-    if obj.keys().any(|k| k != "id") {
-        return Err(ApiError::bad_request(
-            "invalid_body",
-            "cancel takes only `id`",
-        ));
-    }
-    match obj.get("id") {
-        Some(v) => v
-            .as_u64()
-            .ok_or_else(|| ApiError::not_found("goal_not_found", format!("no goal with id {v}"))),
-        None => Err(ApiError::bad_request("invalid_body", "cancel needs `id`")),
-    }
-}
-
-fn no_fields(fields: &Value, op: &str) -> Result<(), ApiError> {
-    if fields.as_object().is_some_and(|o| !o.is_empty()) {
-        Err(ApiError::bad_request(
-            "invalid_body",
-            format!("{op} takes no fields besides op and seq"),
-        ))
-    } else {
-        Ok(())
-    }
+/// Reads and runs one command frame from `caller` ([`read_command`],
+/// [`run_command`]); returns the reply frame.
+pub async fn command(app: &AppState, text: &[u8], caller: &Caller) -> Value {
+    run_command(app, caller, read_command(text)).await
 }
 
 #[cfg(test)]

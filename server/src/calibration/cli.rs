@@ -240,12 +240,19 @@ fn over_udp(
                 "udp://{addr} sends no valid sensor frames"
             )));
         }
-        let started = crate::api::calibration::start(&app, body)
+        let checked = crate::ops::calibration::parse(body)
+            .map_err(|e| failed("the calibration", &e.message))?;
+        let started = crate::ops::calibration::start(app.services(), checked)
             .await
             .map_err(|e| failed("the calibration", &e.message))?;
         let mut last_pose = usize::MAX;
         loop {
-            let view = app.inner.calibrations.locked().get(started.id).cloned();
+            let view = app
+                .services()
+                .calibrations
+                .locked()
+                .get(started.id)
+                .cloned();
             let Some(v) = view else {
                 return Err(CalibrationError::Measurement(
                     "the calibration vanished".into(),

@@ -2,16 +2,16 @@
 //! of its REST call, so a goal from OPC UA is the same goal (`GET
 //! /api/goals`, the web UI, Rerun):
 //!
-//! | method | REST | function |
+//! | method | REST | operation |
 //! | --- | --- | --- |
-//! | `MoveTo` | `POST /api/goals` with one waypoint | [`create_goal`] |
-//! | `GoalStatus` | `GET /api/goals/{id}` | the goal book |
-//! | `Cancel` | `DELETE /api/goals/{id}` | [`cancel_goal`] |
-//! | `Stop` | `POST /api/stop` | [`do_stop`] |
-//! | `Recover` | `POST /api/recover` | [`do_recover`] |
+//! | `MoveTo` | `POST /api/goals` with one waypoint | [`Operation::Goal`] |
+//! | `GoalStatus` | `GET /api/goals/{id}` | none: the goal book read |
+//! | `Cancel` | `DELETE /api/goals/{id}` | [`Operation::Cancel`] |
+//! | `Stop` | `POST /api/stop` | [`Operation::Stop`] |
+//! | `Recover` | `POST /api/recover` | [`Operation::Recover`] |
 //!
 //! Arguments are read ([`move_request`], [`goal_id`]) before anything is
-//! asked of the API: a wrong type or length, a non-finite number or an
+//! asked of the operations layer: a wrong type or length, a non-finite number or an
 //! unknown action is `BadInvalidArgument` (with the argument's own status in
 //! the input argument results); an API error becomes the status of
 //! [`status_of`]. Either way the message a person reads is the operation's
@@ -22,11 +22,8 @@ use opcua::server::node_manager::MethodCall;
 use opcua::types::{DiagnosticInfo, StatusCode, Variant};
 
 use super::nodes::Method;
-use crate::api::error::ApiError;
-use crate::api::goals::{cancel_goal, create_goal};
-use crate::api::mode::{do_recover, do_stop};
 use crate::api::AppState;
-use crate::goals::GoalRequest;
+use crate::ops::{self, ApiError, Caller, Operation, Outcome, Services, Via};
 use crate::sync::Locked;
 
 /// `FinalError` of a goal that has none yet.
@@ -47,9 +44,14 @@ pub struct Refusal {
 impl Refusal {
     /// The API's error, as the status of [`status_of`] with its message.
     pub fn api(e: &ApiError) -> Self {
+        let message = if e.code == "unauthorized" {
+            "this method needs the operator: a UserName identity whose password is the server's token".into()
+        } else {
+            e.message.clone()
+        };
         Self {
             status: status_of(e),
-            message: e.message.clone(),
+            message,
             arguments: Vec::new(),
         }
     }
@@ -82,59 +84,59 @@ pub fn status_of(e: &ApiError) -> StatusCode {
     }
 }
 
-/// Records a call that changes something (or its refusal) in the audit,
-/// as the REST API's audit layer records a request: method `OPCUA`, path
-/// `opc.tcp Cell.<Method>`, the HTTP status the call's status code stands
-/// for (200 Good, 403 BadUserAccessDenied, 409 BadInvalidState, 422
-/// BadInvalidArgument, 400 for the argument count, 500 otherwise).
-pub fn audit(app: &AppState, method: Method, operator: bool, call: &MethodCall, summary: &str) {
-    let status = call.status();
-    let http = if status.is_good() {
-        200
-    } else if status == StatusCode::BadUserAccessDenied {
-        403
-    } else if status == StatusCode::BadInvalidState || status == StatusCode::BadTooManyOperations {
-        409
-    } else if status == StatusCode::BadInvalidArgument {
-        422
-    } else if status == StatusCode::BadNotFound {
-        404
-    } else if status == StatusCode::BadArgumentsMissing || status == StatusCode::BadTooManyArguments
-    {
+/// The HTTP status an argument refusal stands for in the audit: 400 for
+/// the argument count, 422 for an argument's value.
+fn http_of(r: &Refusal) -> u16 {
+    if r.status == StatusCode::BadArgumentsMissing || r.status == StatusCode::BadTooManyArguments {
         400
     } else {
-        500
-    };
-    app.inner.journal.audit(crate::journal::AuditRecord {
-        id: 0,
-        time: crate::journal::now_rfc3339(),
-        role: if operator { "operator" } else { "anonymous" }.into(),
-        remote: "opc.tcp session".into(),
-        method: "OPCUA".into(),
-        path: format!("opc.tcp Cell.{}", method.name()),
-        status: http,
-        summary: summary.into(),
-    });
+        422
+    }
 }
 
-/// Runs `method` with the call's arguments and sets its outputs, or its
-/// status and diagnostic; what it did, for the audit.
-pub async fn run(app: &AppState, method: Method, call: &mut MethodCall) -> String {
+/// Runs `method` for `caller` with the call's arguments and sets its
+/// outputs, or its status and diagnostic. A method that changes something
+/// is an operation ([`crate::ops::Operation`]): read from the arguments
+/// here, then authorised, run and recorded in the audit (method `OPCUA`,
+/// path `opc.tcp Cell.<Method>`) by the operations layer, as its REST twin
+/// is; arguments it cannot read are recorded here with their refusal.
+pub async fn run(app: &AppState, method: Method, caller: &Caller, call: &mut MethodCall) {
     let args = call.arguments().to_vec();
+    let s = app.services();
     let outcome = match check_count(method, &args) {
         Err(r) => Err(r),
-        Ok(()) => dispatch(app, method, &args).await,
+        Ok(()) if method == Method::GoalStatus => goal_status(s, &args),
+        Ok(()) => match operation(method, &args) {
+            Err(r) => Err(r),
+            Ok(op) => {
+                let via = Via::OpcUa {
+                    method: method.name(),
+                };
+                let done = ops::perform_recorded(s, caller, via, Ok(op)).await;
+                return finish(
+                    method,
+                    call,
+                    done.map(|o| outputs(method, &o))
+                        .map_err(|e| Refusal::api(&e)),
+                );
+            }
+        },
     };
+    if let (Err(r), true) = (&outcome, method.changes_something()) {
+        let via = Via::OpcUa {
+            method: method.name(),
+        };
+        ops::audit::record(&s.journal, caller, via, http_of(r), r.message.clone());
+    }
+    finish(method, call, outcome);
+}
+
+/// Sets the call's outputs and status, or its refusal.
+fn finish(method: Method, call: &mut MethodCall, outcome: Result<Vec<Variant>, Refusal>) {
     match outcome {
         Ok(outputs) => {
-            let summary = match (method, outputs.first()) {
-                (Method::MoveTo, Some(Variant::UInt64(id))) => format!("goal {id} queued"),
-                (Method::Cancel, _) => format!("cancel: {:?}", args.first()),
-                (m, _) => format!("{}: ok", m.name().to_lowercase()),
-            };
             call.set_outputs(outputs);
             call.set_status(StatusCode::Good);
-            summary
         }
         Err(r) => {
             tracing::info!(
@@ -143,17 +145,42 @@ pub async fn run(app: &AppState, method: Method, call: &mut MethodCall) -> Strin
                 "OPC UA call refused: {}",
                 r.message
             );
-            if r.arguments.len() == args.len() && !r.arguments.is_empty() {
+            if r.arguments.len() == call.arguments().len() && !r.arguments.is_empty() {
                 call.set_argument_error(r.arguments);
             }
             call.set_status(r.status);
-            let summary = r.message.clone();
             call.set_diagnostic_info(DiagnosticInfo {
                 additional_info: Some(r.message.into()),
                 ..Default::default()
             });
-            summary
         }
+    }
+}
+
+/// The operation a method that changes something asks for, read from its
+/// arguments.
+pub fn operation(method: Method, args: &[Variant]) -> Result<Operation, Refusal> {
+    let op = match method {
+        Method::MoveTo => Operation::goal(move_request(args)?, None),
+        Method::Cancel => Ok(Operation::Cancel {
+            id: goal_id(args, 0)?,
+        }),
+        Method::Stop => Ok(Operation::Stop),
+        Method::Recover => Ok(Operation::Recover),
+        Method::GoalStatus => Err(ApiError::bad_request(
+            "invalid_body",
+            "GoalStatus changes nothing",
+        )),
+    };
+    op.map_err(|e| Refusal::api(&e))
+}
+
+/// The outputs of a method whose operation ran: `MoveTo` answers the
+/// goal's id, the others nothing.
+fn outputs(method: Method, done: &Outcome) -> Vec<Variant> {
+    match method {
+        Method::MoveTo => vec![Variant::UInt64(done.body["id"].as_u64().unwrap_or(0))],
+        _ => Vec::new(),
     }
 }
 
@@ -183,75 +210,45 @@ fn check_count(method: Method, args: &[Variant]) -> Result<(), Refusal> {
     })
 }
 
-async fn dispatch(
-    app: &AppState,
-    method: Method,
-    args: &[Variant],
-) -> Result<Vec<Variant>, Refusal> {
-    match method {
-        Method::MoveTo => {
-            let req = move_request(args)?;
-            let (_, view) = create_goal(app, req).await.map_err(|e| Refusal::api(&e))?;
-            Ok(vec![Variant::UInt64(view.id)])
-        }
-        Method::GoalStatus => {
-            let id = goal_id(args, 0)?;
-            // As `GET /api/goals/{id}` reads it.
-            let goal = app
-                .inner
-                .goals
-                .locked()
-                .get(id)
-                .cloned()
-                .ok_or_else(|| Refusal {
-                    status: StatusCode::BadNotFound,
-                    message: format!("no goal with id {id}"),
-                    arguments: Vec::new(),
-                })?;
-            // The status's name as REST spells it.
-            let status = serde_json::to_value(goal.status)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_owned))
-                .unwrap_or_default();
-            Ok(vec![
-                Variant::from(status),
-                Variant::from(goal.reason.unwrap_or_default()),
-                Variant::Double(goal.final_error.unwrap_or(NO_FINAL_ERROR)),
-            ])
-        }
-        Method::Cancel => {
-            let id = goal_id(args, 0)?;
-            cancel_goal(app, id).await.map_err(|e| Refusal::api(&e))?;
-            Ok(Vec::new())
-        }
-        Method::Stop => {
-            do_stop(app).await.map_err(|e| Refusal::api(&e))?;
-            Ok(Vec::new())
-        }
-        Method::Recover => {
-            do_recover(app).await.map_err(|e| Refusal::api(&e))?;
-            Ok(Vec::new())
-        }
-    }
+/// `GoalStatus(GoalId)`: the goal as `GET /api/goals/{id}` reads it from
+/// the book.
+fn goal_status(s: &Services, args: &[Variant]) -> Result<Vec<Variant>, Refusal> {
+    let id = goal_id(args, 0)?;
+    let goal = s
+        .goals
+        .book
+        .locked()
+        .get(id)
+        .cloned()
+        .ok_or_else(|| Refusal {
+            status: StatusCode::BadNotFound,
+            message: format!("no goal with id {id}"),
+            arguments: Vec::new(),
+        })?;
+    // The status's name as REST spells it.
+    let status = serde_json::to_value(goal.status)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default();
+    Ok(vec![
+        Variant::from(status),
+        Variant::from(goal.reason.unwrap_or_default()),
+        Variant::Double(goal.final_error.unwrap_or(NO_FINAL_ERROR)),
+    ])
 }
 
 /// The goal of `MoveTo(Target, Duration, Action)`: the body `POST
-/// /api/goals` takes, one waypoint with that action, read by the API's own
-/// deserializer (so it is the same request, whatever fields the request
-/// type grows).
-pub fn move_request(args: &[Variant]) -> Result<GoalRequest, Refusal> {
+/// /api/goals` takes, one waypoint with that action, read by the
+/// operation as a REST body is (so it is the same request, whatever fields
+/// the request type grows).
+pub fn move_request(args: &[Variant]) -> Result<serde_json::Value, Refusal> {
     let n = args.len();
     let target = target(&args[0]).map_err(|m| Refusal::argument(n, 0, m))?;
     let duration = duration(&args[1]).map_err(|m| Refusal::argument(n, 1, m))?;
     let action = action(&args[2]).map_err(|m| Refusal::argument(n, 2, m))?;
-    let body = serde_json::json!({
+    Ok(serde_json::json!({
         "waypoints": [{"target": target, "duration": duration, "action": action}],
-    });
-    serde_json::from_value(body).map_err(|e| Refusal {
-        status: StatusCode::BadInvalidArgument,
-        message: e.to_string(),
-        arguments: Vec::new(),
-    })
+    }))
 }
 
 fn number(v: &Variant) -> Option<f64> {
@@ -360,6 +357,7 @@ pub fn goal_id(args: &[Variant], k: usize) -> Result<u64, Refusal> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::goals::GoalRequest;
     use axum::http::StatusCode as Http;
 
     fn doubles(v: &[f64]) -> Variant {
@@ -367,7 +365,7 @@ mod tests {
     }
 
     fn move_to(t: Variant, d: Variant, a: Variant) -> Result<GoalRequest, Refusal> {
-        move_request(&[t, d, a])
+        move_request(&[t, d, a]).map(|body| serde_json::from_value(body).unwrap())
     }
 
     #[test]
@@ -540,5 +538,9 @@ mod tests {
             assert_eq!(status_of(&e), want, "{e:?}");
             assert_eq!(Refusal::api(&e).message, e.message);
         }
+        let r = Refusal::api(&ApiError::unauthorized());
+        assert_eq!(r.status, StatusCode::BadUserAccessDenied);
+        assert!(r.message.contains("UserName identity"), "{}", r.message);
+        {}
     }
 }

@@ -19,13 +19,14 @@ use opcua::server::node_manager::memory::{
 use opcua::server::node_manager::{MethodCall, NodeManagerBuilder, RequestContext, ServerContext};
 use opcua::sync::RwLock;
 use opcua::types::{
-    Argument, DataTypeId, DiagnosticInfo, LocalizedText, NodeId, ObjectId, ObjectTypeId,
-    QualifiedName, StatusCode, UAString, VariableTypeId, Variant,
+    Argument, DataTypeId, LocalizedText, NodeId, ObjectId, ObjectTypeId, QualifiedName, StatusCode,
+    UAString, VariableTypeId, Variant,
 };
 
 use super::publish;
 use super::NAMESPACE;
 use crate::api::AppState;
+use crate::ops::{Caller, Role};
 
 /// The object's node id and browse name.
 pub const CELL: &str = "Cell";
@@ -353,21 +354,17 @@ impl InMemoryNodeManagerImpl for CellNodes {
             let operator = context
                 .authenticator
                 .is_user_executable(&context.token, call.method_id());
-            if method.changes_something() && !operator {
-                call.set_status(StatusCode::BadUserAccessDenied);
-                call.set_diagnostic_info(DiagnosticInfo {
-                    additional_info: Some(
-                        "this method needs the operator: a UserName identity whose password is the server's token".into(),
-                    ),
-                    ..Default::default()
-                });
-                super::methods::audit(&self.app, method, operator, call, "forbidden_role");
-                continue;
-            }
-            let summary = super::methods::run(&self.app, method, call).await;
-            if method.changes_something() {
-                super::methods::audit(&self.app, method, operator, call, &summary);
-            }
+            // A caller without the operator's identity is refused by the
+            // operations layer, recorded in the audit like any refusal.
+            let caller = Caller {
+                role: if operator {
+                    Role::Operator
+                } else {
+                    Role::Anonymous
+                },
+                remote: "opc.tcp session".into(),
+            };
+            super::methods::run(&self.app, method, &caller, call).await;
         }
         Ok(())
     }

@@ -1,0 +1,28 @@
+//! The model in use as the API shows it (`GET /api/config`, a calibration's
+//! `apply`).
+
+use serde_json::{json, Value};
+
+use crate::plant::PlantKind;
+
+/// The config as `GET /api/config` shows it.
+pub fn config_json(cfg: &crate::pilot::Config, plant: PlantKind) -> Value {
+    let mut v = serde_json::to_value(cfg).unwrap_or_default();
+    if let Some(o) = v.as_object_mut() {
+        o.remove("plant");
+        if plant == PlantKind::Sim {
+            let p = cfg.plant();
+            o.insert(
+                "plant".into(),
+                json!({
+                    "pulleys": p.pulleys,
+                    "l": p.l,
+                    "m1": p.m1,
+                    "m2": p.m2,
+                    "cable_offsets": p.cable_offsets,
+                }),
+            );
+        }
+    }
+    v
+}
