@@ -41,6 +41,9 @@ pub mod runtime;
 pub mod sync;
 pub mod twin;
 
+#[cfg(all(test, feature = "opcua"))]
+mod transports_agree;
+
 use std::future::Future;
 use std::time::Duration;
 

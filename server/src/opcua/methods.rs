@@ -23,7 +23,7 @@ use opcua::types::{DiagnosticInfo, StatusCode, Variant};
 
 use super::nodes::Method;
 use crate::api::AppState;
-use crate::ops::{self, ApiError, Caller, Operation, Outcome, Services, Via};
+use crate::ops::{self, ApiError, Caller, Operation, Outcome, Role, Services, Via};
 use crate::sync::Locked;
 
 /// `FinalError` of a goal that has none yet.
@@ -101,34 +101,51 @@ fn http_of(r: &Refusal) -> u16 {
 /// path `opc.tcp Cell.<Method>`) by the operations layer, as its REST twin
 /// is; arguments it cannot read are recorded here with their refusal.
 pub async fn run(app: &AppState, method: Method, caller: &Caller, call: &mut MethodCall) {
-    let args = call.arguments().to_vec();
-    let s = app.services();
-    let outcome = match check_count(method, &args) {
-        Err(r) => Err(r),
-        Ok(()) if method == Method::GoalStatus => goal_status(s, &args),
-        Ok(()) => match operation(method, &args) {
-            Err(r) => Err(r),
-            Ok(op) => {
-                let via = Via::OpcUa {
-                    method: method.name(),
-                };
-                let done = ops::perform_recorded(s, caller, via, Ok(op)).await;
-                return finish(
-                    method,
-                    call,
-                    done.map(|o| outputs(method, &o))
-                        .map_err(|e| Refusal::api(&e)),
-                );
-            }
-        },
-    };
-    if let (Err(r), true) = (&outcome, method.changes_something()) {
-        let via = Via::OpcUa {
-            method: method.name(),
-        };
-        ops::audit::record(&s.journal, caller, via, http_of(r), r.message.clone());
-    }
+    let outcome = answer(app, method, caller, call.arguments()).await;
     finish(method, call, outcome);
+}
+
+/// What `method` called with `args` by `caller` answers: its outputs, or
+/// its refusal ([`run`] without the call's bookkeeping).
+pub async fn answer(
+    app: &AppState,
+    method: Method,
+    caller: &Caller,
+    args: &[Variant],
+) -> Result<Vec<Variant>, Refusal> {
+    let s = app.services();
+    let via = Via::OpcUa {
+        method: method.name(),
+    };
+    // As for every operation, a caller who may not run it learns nothing
+    // of its arguments' limits.
+    if method.changes_something() {
+        if let Err(e) = caller.role.may(Role::Operator) {
+            let (status, summary) = ops::summary(&Err(e.clone()));
+            ops::audit::record(&s.journal, caller, via, status, summary);
+            return Err(Refusal::api(&e));
+        }
+    }
+    let read = check_count(method, args).and_then(|()| {
+        if method == Method::GoalStatus {
+            Ok(None)
+        } else {
+            operation(method, args).map(Some)
+        }
+    });
+    match read {
+        Ok(None) => goal_status(s, args),
+        Ok(Some(op)) => ops::perform_recorded(s, caller, via, Ok(op))
+            .await
+            .map(|o| outputs(method, &o))
+            .map_err(|e| Refusal::api(&e)),
+        Err(r) => {
+            if method.changes_something() {
+                ops::audit::record(&s.journal, caller, via, http_of(&r), r.message.clone());
+            }
+            Err(r)
+        }
+    }
 }
 
 /// Sets the call's outputs and status, or its refusal.

@@ -44,27 +44,74 @@ pub struct FaultView {
     pub active: bool,
 }
 
-/// The body of `POST /api/sim/faults` as the OpenAPI spec describes it.
-#[derive(Debug, Clone, Serialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct FaultBody {
-    /// `tracker` or `encoder`.
-    #[schema(pattern = "^(tracker|encoder)$")]
-    sensor: String,
-    /// Which one, from 0 (trackers 0-3, encoders 0-2).
-    #[schema(minimum = 0, maximum = 3)]
-    index: usize,
-    /// `beam_loss`, `outlier` or `stuck`.
-    #[schema(pattern = "^(beam_loss|outlier|stuck)$")]
-    kind: String,
-    /// How long, s (0: one sample; at most 3600).
-    #[schema(minimum = 0.0, maximum = 3600.0)]
-    duration: f64,
-    /// Metres, for `outlier` (the offset) and `stuck` (added to the value it
-    /// sticks at); at most 1 m either way; default 0.
-    #[schema(minimum = -1.0, maximum = 1.0)]
-    magnitude: Option<f64>,
+/// The body of `POST /api/sim/faults` as the OpenAPI spec describes it:
+/// one form per sensor, so the spec says which indices each has (trackers
+/// 0 to 3, encoders 0 to 2), from the same counts [`read`] checks against.
+/// Only the spec uses it.
+pub struct FaultBody;
+
+impl utoipa::PartialSchema for FaultBody {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{
+            AdditionalProperties, ObjectBuilder, OneOfBuilder, SchemaType, Type,
+        };
+        let number = |min: f64, max: f64, description: &str| {
+            ObjectBuilder::new()
+                .schema_type(Type::Number)
+                .minimum(Some(min))
+                .maximum(Some(max))
+                .description(Some(description))
+        };
+        let form = |sensor: FaultSensor, name: &str| {
+            ObjectBuilder::new()
+                .property(
+                    "sensor",
+                    ObjectBuilder::new()
+                        .schema_type(Type::String)
+                        .enum_values(Some([name])),
+                )
+                .required("sensor")
+                .property(
+                    "index",
+                    ObjectBuilder::new()
+                        .schema_type(Type::Integer)
+                        .minimum(Some(0.0))
+                        .maximum(Some((sensor.count() - 1) as f64))
+                        .description(Some("Which one, from 0")),
+                )
+                .required("index")
+                .property(
+                    "kind",
+                    ObjectBuilder::new()
+                        .schema_type(Type::String)
+                        .enum_values(Some(["beam_loss", "outlier", "stuck"])),
+                )
+                .required("kind")
+                .property(
+                    "duration",
+                    number(0.0, MAX_DURATION_S, "How long, s (0: one sample)"),
+                )
+                .required("duration")
+                .property(
+                    "magnitude",
+                    number(
+                        -MAX_MAGNITUDE_M,
+                        MAX_MAGNITUDE_M,
+                        "Metres, for `outlier` (the offset) and `stuck` (added to the value it \
+                         sticks at); default 0",
+                    )
+                    .schema_type(SchemaType::from_iter([Type::Number, Type::Null])),
+                )
+                .additional_properties(Some(AdditionalProperties::FreeForm(false)))
+        };
+        OneOfBuilder::new()
+            .item(form(FaultSensor::Tracker, "tracker"))
+            .item(form(FaultSensor::Encoder, "encoder"))
+            .into()
+    }
 }
+
+impl utoipa::ToSchema for FaultBody {}
 
 fn invalid(field: &str, message: impl std::fmt::Display) -> ApiError {
     ApiError::unprocessable("invalid_fault", format!("`{field}`: {message}"))
