@@ -39,6 +39,7 @@ pub mod pilot;
 pub mod plant;
 pub mod runtime;
 pub mod sync;
+pub mod ticker;
 pub mod twin;
 
 #[cfg(all(test, feature = "opcua"))]

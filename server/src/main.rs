@@ -9,11 +9,11 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use cabletwin::api::auth::Token;
 use cabletwin::api::guard::Guard;
 use cabletwin::api::Access;
 use cabletwin::calibration::cli::{self as calibrate, CalibrateOptions};
 use cabletwin::experiments::{self, CompareScenario, Experiment, ExperimentOptions};
+use cabletwin::ops::Token;
 use cabletwin::pilot::Config;
 use cabletwin::plant::emulate::{EmulateOptions, Emulator, LinkFaults};
 use cabletwin::runtime::rerun_log::{self, RerunSinks, ServePorts};
@@ -407,8 +407,8 @@ mod opcua {
     use std::path::Path;
 
     use anyhow::{Context, Result};
-    use cabletwin::api::auth::Token;
     use cabletwin::opcua::{Bound, OpcUa, OpcUaOptions};
+    use cabletwin::ops::Token;
     use cabletwin::twin::Twin;
 
     use super::resolve;
@@ -441,7 +441,9 @@ mod opcua {
         let Some(bound) = bound else {
             return Ok(None);
         };
-        let server = bound.start(twin.app()).context("--opcua")?;
+        let server = bound
+            .start(twin.app().inner.services.clone())
+            .context("--opcua")?;
         tracing::info!(endpoint = %server.endpoint_url(), "OPC UA listening");
         println!("cabletwin OPC UA on {}", server.endpoint_url());
         Ok(Some(server))
@@ -460,7 +462,7 @@ mod opcua {
     use std::path::Path;
 
     use anyhow::{bail, Result};
-    use cabletwin::api::auth::Token;
+    use cabletwin::ops::Token;
     use cabletwin::twin::Twin;
 
     pub async fn bind(

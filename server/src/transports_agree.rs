@@ -10,10 +10,9 @@ use opcua::types::Variant;
 use serde_json::{json, Value};
 use tower::ServiceExt;
 
-use crate::api::auth::Token;
 use crate::journal::store;
-use crate::opcua::methods::{self, status_of};
-use crate::opcua::nodes::Method;
+use crate::opcua::methods::{self, status_of, Method};
+use crate::ops::Token;
 use crate::ops::{ApiError, Caller, Role};
 use crate::pilot::Config;
 use crate::runtime::rerun_log::RerunSinks;
@@ -270,7 +269,7 @@ async fn run(transport: Transport) -> (Vec<Answer>, Vec<(u16, String)>) {
             }
             Transport::OpcUa => {
                 let (method, args) = s.opcua.clone().unwrap_or((Method::Stop, vec![]));
-                match methods::answer(&app, method, &caller, &args).await {
+                match methods::answer(app.services(), method, &caller, &args).await {
                     Ok(out) => (
                         200,
                         match out.first() {

@@ -13,11 +13,11 @@ use tokio::sync::watch;
 
 use crate::runtime::latest::Latest;
 
-use crate::api::auth::Token;
 use crate::api::{Access, AppState, Inner};
 use crate::goals::GoalBook;
 use crate::journal::Journal;
 use crate::ops::services::{GainsInUse, GoalsHandle, LoopHandle, ModelHandle, Services};
+use crate::ops::Token;
 use crate::pilot::{Config, Pilot};
 use crate::plant::udp::UdpPlant;
 use crate::plant::{Plant, PlantKind, SimPlantAdapter};
@@ -337,8 +337,10 @@ impl Twin {
         let app = AppState {
             inner: Arc::new(Inner {
                 services,
-                token: opts.token,
-                viewer_token: opts.viewer_token,
+                tokens: crate::ops::Tokens {
+                    operator: opts.token,
+                    viewer: opts.viewer_token,
+                },
                 guard: opts.access.guard,
                 ws_clients: Arc::new(tokio::sync::Semaphore::new(opts.access.max_ws_clients)),
                 state_json: Default::default(),

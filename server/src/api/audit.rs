@@ -10,13 +10,11 @@
 //! ([`crate::ops::perform_recorded`]). A handler says what it did with an
 //! [`AuditNote`] in its answer's extensions (`goal 12 queued`); a refusal is
 //! summed up by its error code (every [`super::error::ApiError`] answer
-//! carries an [`ErrorCode`]).
-
-use std::net::SocketAddr;
+//! carries an [`super::error::ErrorCode`]).
 
 use axum::body::Body;
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{ConnectInfo, Query, State};
+use axum::extract::{Query, State};
 use axum::http::{HeaderMap, Method, Request};
 use axum::response::Response;
 use axum::Json;
@@ -27,22 +25,12 @@ use super::auth;
 use super::error::{ApiError, ErrorBody};
 use super::AppState;
 use crate::journal::{store, AuditRecord};
-use crate::ops::audit::{record, Caller, Role, Via};
+use crate::ops::audit::record;
+use crate::ops::{Caller, Role, Via};
 
 /// What a handler did, for the audit (`goal 12 queued`).
 #[derive(Debug, Clone)]
 pub struct AuditNote(pub String);
-
-/// The machine code of an error answer, for the audit.
-#[derive(Debug, Clone, Copy)]
-pub struct ErrorCode(pub &'static str);
-
-/// The client's address as the accept loop saw it, or `unknown` (a router
-/// served without [`crate::run`], as in the in-process tests).
-pub fn remote_of(ext: &axum::http::Extensions) -> String {
-    ext.get::<ConnectInfo<SocketAddr>>()
-        .map_or_else(|| "unknown".to_string(), |c| c.0.to_string())
-}
 
 /// The `token` of a query string (the WebSocket's `?token=`), decoded.
 fn query_token(query: Option<&str>) -> Option<String> {
@@ -86,7 +74,7 @@ impl Pending {
             method,
             changes,
             path: req.uri().path().to_string(),
-            remote: remote_of(req.extensions()),
+            remote: auth::remote_of(req.extensions()),
             role: auth::role(app, token.as_deref()),
         })
     }
@@ -100,7 +88,7 @@ impl Pending {
         }
         let summary = if let Some(n) = res.extensions().get::<AuditNote>() {
             n.0.clone()
-        } else if let Some(c) = res.extensions().get::<ErrorCode>() {
+        } else if let Some(c) = res.extensions().get::<super::error::ErrorCode>() {
             c.0.to_string()
         } else if status.is_client_error() || status.is_server_error() {
             super::error::default_for(status).0.to_string()

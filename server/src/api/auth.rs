@@ -20,35 +20,12 @@ use axum::http::request::Parts;
 use serde::Serialize;
 use utoipa::ToSchema;
 
+use std::net::SocketAddr;
+
+use axum::extract::ConnectInfo;
+
 use super::AppState;
-pub use crate::ops::{ApiError, Caller, Role};
-
-/// The server's bearer token. Its `Debug` does not show it, so no log line
-/// or panic message can.
-#[derive(Clone, PartialEq, Eq)]
-pub struct Token(String);
-
-impl Token {
-    /// A token; `None` for an empty string (an empty `CABLETWIN_TOKEN` means
-    /// no token, not the empty one).
-    pub fn new(token: impl Into<String>) -> Option<Self> {
-        let t = token.into();
-        (!t.is_empty()).then_some(Self(t))
-    }
-
-    /// Whether `given` is this token, in time independent of where they
-    /// differ (`subtle`; only the length can show).
-    pub fn matches(&self, given: &str) -> bool {
-        use subtle::ConstantTimeEq;
-        self.0.as_bytes().ct_eq(given.as_bytes()).into()
-    }
-}
-
-impl std::fmt::Debug for Token {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Token(<hidden>)")
-    }
-}
+pub use crate::ops::{ApiError, Caller, Role, Token};
 
 /// The bearer token of a request's headers, if any.
 pub fn bearer(headers: &HeaderMap) -> Option<&str> {
@@ -60,28 +37,16 @@ pub fn bearer(headers: &HeaderMap) -> Option<&str> {
         .map(str::trim)
 }
 
-/// The role of a request bearing `given` (both tokens compared, in constant
-/// time, whatever matches).
+/// The client's address as the accept loop saw it, or `unknown` (a router
+/// served without [`crate::run`], as in the in-process tests).
+pub fn remote_of(ext: &axum::http::Extensions) -> String {
+    ext.get::<ConnectInfo<SocketAddr>>()
+        .map_or_else(|| "unknown".to_string(), |c| c.0.to_string())
+}
+
+/// The role of a request bearing `given` ([`crate::ops::Tokens::role`]).
 pub fn role(app: &AppState, given: Option<&str>) -> Role {
-    let Some(operator) = &app.inner.token else {
-        return Role::Operator;
-    };
-    let Some(g) = given else {
-        return Role::Anonymous;
-    };
-    let is_operator = operator.matches(g);
-    let is_viewer = app
-        .inner
-        .viewer_token
-        .as_ref()
-        .is_some_and(|v| v.matches(g));
-    if is_operator {
-        Role::Operator
-    } else if is_viewer {
-        Role::Viewer
-    } else {
-        Role::Anonymous
-    }
+    app.inner.tokens.role(given)
 }
 
 /// Whether `given` is the operator's (always, when the server has no token).
@@ -105,7 +70,7 @@ impl FromRequestParts<AppState> for Caller {
     ) -> Result<Self, Self::Rejection> {
         Ok(Caller {
             role: role(app, bearer(&parts.headers)),
-            remote: super::audit::remote_of(&parts.extensions),
+            remote: remote_of(&parts.extensions),
         })
     }
 }
@@ -149,29 +114,7 @@ pub async fn whoami(State(app): State<AppState>, headers: HeaderMap) -> axum::Js
     let r = role(&app, bearer(&headers));
     axum::Json(WhoAmI {
         role: r,
-        token_required: app.inner.token.is_some(),
+        token_required: app.inner.tokens.operator.is_some(),
         may_change: r == Role::Operator,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn token_comparison() {
-        let t = Token::new("secret").unwrap();
-        assert!(t.matches("secret"));
-        assert!(!t.matches("secreT"));
-        assert!(!t.matches("secret2"));
-        assert!(!t.matches("secre"));
-        assert!(!t.matches(""));
-        assert!(Token::new("").is_none());
-    }
-
-    #[test]
-    fn token_is_never_printed() {
-        let t = Token::new("hunter2").unwrap();
-        assert!(!format!("{t:?} {:?}", Some(&t)).contains("hunter2"));
-    }
 }

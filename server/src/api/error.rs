@@ -8,11 +8,14 @@ use axum::body::Body;
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 
+/// The machine code of an error answer, for the audit.
+#[derive(Debug, Clone, Copy)]
+pub struct ErrorCode(pub &'static str);
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let mut res = (self.status, axum::Json(self.body())).into_response();
-        res.extensions_mut()
-            .insert(super::audit::ErrorCode(self.code));
+        res.extensions_mut().insert(ErrorCode(self.code));
         res
     }
 }

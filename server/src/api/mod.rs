@@ -106,10 +106,8 @@ pub struct AppState {
 pub struct Inner {
     /// The model, the loop, the goals, the calibrations, the journal.
     pub services: Arc<Services>,
-    /// The operator's bearer token, if any.
-    pub token: Option<auth::Token>,
-    /// The viewer's bearer token, if any (reads and streams only).
-    pub viewer_token: Option<auth::Token>,
+    /// The operator's and the viewer's bearer tokens.
+    pub tokens: ops::Tokens,
     /// Origin and host checks.
     pub guard: guard::Guard,
     /// One permit per open WebSocket ([`Access::max_ws_clients`]).

@@ -10,8 +10,9 @@ use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
 
-use super::{ActionDone, GoalStatus, GoalView, Placement};
+use super::{GoalStatus, GoalView, Placement};
 use crate::pilot::{Action, Layout, Phase, Stage};
+use crate::runtime::control_loop::ActionDone;
 
 /// The cell's payloads as the server knows them: their names and where
 /// each rests, or which one is held. Kept by the goal book from the

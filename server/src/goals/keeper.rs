@@ -557,8 +557,9 @@ pub(super) fn locked(book: &Mutex<GoalBook>) -> std::sync::MutexGuard<'_, GoalBo
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::goals::{ActionDone, Cell};
+    use crate::goals::Cell;
     use crate::pilot::{goal_spec, plan, Action, Frame, GoalRun, Input, Layout, Leg, Phase, Step};
+    use crate::runtime::control_loop::ActionDone;
     use crate::runtime::control_loop::Progress;
 
     /// A keeper with the loop played by the test: what the keeper sends the

@@ -329,19 +329,6 @@ pub struct Placement {
     pub error: f64,
 }
 
-/// A grip or release the control loop did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ActionDone {
-    /// Which.
-    pub action: Action,
-    /// The payload's index in the cell.
-    pub payload: usize,
-    /// Where the reflector was (the payload's position at a release), m.
-    pub position: [f64; 3],
-    /// The leg's target (reflector), m.
-    pub target: [f64; 3],
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

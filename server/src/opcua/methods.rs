@@ -19,15 +19,155 @@
 //! and nothing has changed.
 
 use opcua::server::node_manager::MethodCall;
-use opcua::types::{DiagnosticInfo, StatusCode, Variant};
+use opcua::types::{
+    Argument, DataTypeId, DiagnosticInfo, LocalizedText, NodeId, StatusCode, UAString, Variant,
+};
 
-use super::nodes::Method;
-use crate::api::AppState;
+use super::node_id;
 use crate::ops::{self, ApiError, Caller, Operation, Outcome, Role, Services, Via};
 use crate::sync::Locked;
 
 /// `FinalError` of a goal that has none yet.
 pub const NO_FINAL_ERROR: f64 = -1.0;
+
+/// A method of `Cell`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// `MoveTo(Target Double[3], Duration Double, Action String) → GoalId UInt64`.
+    MoveTo,
+    /// `GoalStatus(GoalId UInt64) → Status String, Reason String, FinalError Double`.
+    GoalStatus,
+    /// `Cancel(GoalId UInt64)`.
+    Cancel,
+    /// `Stop()`.
+    Stop,
+    /// `Recover()`.
+    Recover,
+}
+
+impl Method {
+    /// Every method.
+    pub const ALL: [Method; 5] = [
+        Method::MoveTo,
+        Method::GoalStatus,
+        Method::Cancel,
+        Method::Stop,
+        Method::Recover,
+    ];
+
+    /// Browse name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::MoveTo => "MoveTo",
+            Method::GoalStatus => "GoalStatus",
+            Method::Cancel => "Cancel",
+            Method::Stop => "Stop",
+            Method::Recover => "Recover",
+        }
+    }
+
+    /// Whether it changes something (and so needs the operator where the
+    /// server has a token).
+    pub fn changes_something(self) -> bool {
+        self != Method::GoalStatus
+    }
+
+    /// What it does, for a client's browser.
+    pub fn description(self) -> &'static str {
+        match self {
+            Method::MoveTo => "queue a goal: the reflector to Target in Duration s (0: the planner picks), then Action (\"\", \"grip\" or \"release\"); answers its id",
+            Method::GoalStatus => "a goal's status (queued, active, canceling, succeeded, canceled, aborted), why it was aborted or canceled, and its final error in m (-1 until it has one)",
+            Method::Cancel => "cancel a queued goal, or bring an active one to rest",
+            Method::Stop => "cancel every goal and hold the reflector where it comes to rest",
+            Method::Recover => "leave fault once the plant answers again",
+        }
+    }
+
+    /// Input arguments.
+    pub fn inputs(self) -> Vec<Argument> {
+        match self {
+            Method::MoveTo => vec![
+                argument(
+                    "Target",
+                    DataTypeId::Double,
+                    Some(3),
+                    "reflector target [x, y, z], m",
+                ),
+                argument(
+                    "Duration",
+                    DataTypeId::Double,
+                    None,
+                    "s; 0: the shortest within the limits",
+                ),
+                argument(
+                    "Action",
+                    DataTypeId::String,
+                    None,
+                    "\"\", \"grip\" or \"release\", done once settled at Target",
+                ),
+            ],
+            Method::GoalStatus | Method::Cancel => {
+                vec![argument(
+                    "GoalId",
+                    DataTypeId::UInt64,
+                    None,
+                    "the goal's id",
+                )]
+            }
+            Method::Stop | Method::Recover => Vec::new(),
+        }
+    }
+
+    /// Output arguments.
+    pub fn outputs(self) -> Vec<Argument> {
+        match self {
+            Method::MoveTo => vec![argument(
+                "GoalId",
+                DataTypeId::UInt64,
+                None,
+                "the queued goal's id (GET /api/goals/{id})",
+            )],
+            Method::GoalStatus => vec![
+                argument(
+                    "Status",
+                    DataTypeId::String,
+                    None,
+                    "queued, active, canceling, succeeded, canceled or aborted",
+                ),
+                argument(
+                    "Reason",
+                    DataTypeId::String,
+                    None,
+                    "why it was aborted or canceled; empty otherwise",
+                ),
+                argument(
+                    "FinalError",
+                    DataTypeId::Double,
+                    None,
+                    "|target - reflector| when it finished, m; -1 until then",
+                ),
+            ],
+            _ => Vec::new(),
+        }
+    }
+
+    /// The method a call names, if it is one of the cell's in namespace `ns`.
+    pub fn of(id: &NodeId, ns: u16) -> Option<Method> {
+        Method::ALL
+            .into_iter()
+            .find(|m| *id == node_id(ns, m.name()))
+    }
+}
+
+fn argument(name: &str, data_type: DataTypeId, len: Option<u32>, description: &str) -> Argument {
+    Argument {
+        name: UAString::from(name),
+        data_type: data_type.into(),
+        value_rank: if len.is_some() { 1 } else { -1 },
+        array_dimensions: len.map(|n| vec![n]),
+        description: LocalizedText::new("", description),
+    }
+}
 
 /// Why a call did nothing: its status, the message, and per input argument
 /// its own status (empty: the arguments were not the problem).
@@ -100,20 +240,19 @@ fn http_of(r: &Refusal) -> u16 {
 /// here, then authorised, run and recorded in the audit (method `OPCUA`,
 /// path `opc.tcp Cell.<Method>`) by the operations layer, as its REST twin
 /// is; arguments it cannot read are recorded here with their refusal.
-pub async fn run(app: &AppState, method: Method, caller: &Caller, call: &mut MethodCall) {
-    let outcome = answer(app, method, caller, call.arguments()).await;
+pub async fn run(s: &Services, method: Method, caller: &Caller, call: &mut MethodCall) {
+    let outcome = answer(s, method, caller, call.arguments()).await;
     finish(method, call, outcome);
 }
 
 /// What `method` called with `args` by `caller` answers: its outputs, or
 /// its refusal ([`run`] without the call's bookkeeping).
 pub async fn answer(
-    app: &AppState,
+    s: &Services,
     method: Method,
     caller: &Caller,
     args: &[Variant],
 ) -> Result<Vec<Variant>, Refusal> {
-    let s = app.services();
     let via = Via::OpcUa {
         method: method.name(),
     };

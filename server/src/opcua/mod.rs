@@ -31,14 +31,30 @@ use std::time::Duration;
 
 use opcua::server::node_manager::memory::InMemoryNodeManager;
 use opcua::server::{ServerBuilder, ServerHandle};
+use opcua::types::NodeId;
 use tokio::net::TcpListener;
 use tokio::task::JoinHandle;
 
-use crate::api::auth::Token;
-use crate::api::AppState;
+use crate::ops::Services;
+use crate::ops::Token;
 
 /// The namespace of the cell's nodes.
 pub const NAMESPACE: &str = "urn:cabletwin";
+
+/// The object's node id and browse name.
+pub const CELL: &str = "Cell";
+
+/// The node id of `Cell`'s member `name` (a variable or a method).
+pub fn node_id(ns: u16, name: &str) -> NodeId {
+    NodeId::new(ns, format!("{CELL}.{name}"))
+}
+
+/// Updates per second.
+pub const RATE_HZ: f64 = 20.0;
+
+/// The fastest sampling and publishing interval a client is given, ms (one
+/// update period: there is nothing faster to see).
+pub const MIN_INTERVAL_MS: f64 = 1000.0 / RATE_HZ;
 
 /// The server's application URI (also in its certificate). Not
 /// [`NAMESPACE`]: the server's own diagnostics live in a namespace of that
@@ -121,7 +137,7 @@ impl Bound {
 
     /// Builds the server over `app` and runs it, with its publisher, on the
     /// current tokio runtime.
-    pub fn start(self, app: AppState) -> Result<OpcUa, OpcUaError> {
+    pub fn start(self, services: std::sync::Arc<Services>) -> Result<OpcUa, OpcUaError> {
         let host = security::host_name(self.addr.ip());
         let auth = Arc::new(security::CellAuth::new(self.opts.token.clone()));
         let mut builder = ServerBuilder::new()
@@ -143,7 +159,7 @@ impl Bound {
             .trust_client_certs(false)
             .discovery_urls(vec![ENDPOINT_PATH.to_string()])
             .with_authenticator(auth)
-            .with_node_manager(nodes::builder(app.clone()))
+            .with_node_manager(nodes::builder(services.clone()))
             // The variables change at publish::RATE_HZ: sampling and
             // publishing as fast as that, the subscriptions looked at often
             // enough to keep the pace.
@@ -153,14 +169,14 @@ impl Bound {
             builder = builder.add_endpoint(id, endpoint);
         }
         let limits = builder.limits_mut();
-        limits.subscriptions.min_sampling_interval_ms = publish::MIN_INTERVAL_MS;
-        limits.subscriptions.min_publishing_interval_ms = publish::MIN_INTERVAL_MS;
+        limits.subscriptions.min_sampling_interval_ms = MIN_INTERVAL_MS;
+        limits.subscriptions.min_publishing_interval_ms = MIN_INTERVAL_MS;
         let (server, handle) = builder.build().map_err(OpcUaError::Build)?;
         let cell = handle
             .node_managers()
             .get_of_type::<InMemoryNodeManager<nodes::CellNodes>>()
             .ok_or_else(|| OpcUaError::Build("the cell's node manager is missing".into()))?;
-        let publisher = publish::spawn(app, cell, handle.subscriptions().clone());
+        let publisher = publish::spawn(services, cell, handle.subscriptions().clone());
         let server = tokio::spawn(async move {
             if let Err(e) = server.run_with(self.listener).await {
                 tracing::error!("OPC UA server stopped: {e}");

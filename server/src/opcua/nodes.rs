@@ -19,17 +19,15 @@ use opcua::server::node_manager::memory::{
 use opcua::server::node_manager::{MethodCall, NodeManagerBuilder, RequestContext, ServerContext};
 use opcua::sync::RwLock;
 use opcua::types::{
-    Argument, DataTypeId, LocalizedText, NodeId, ObjectId, ObjectTypeId, QualifiedName, StatusCode,
-    UAString, VariableTypeId, Variant,
+    DataTypeId, NodeId, ObjectId, ObjectTypeId, QualifiedName, StatusCode, VariableTypeId, Variant,
 };
 
-use super::publish;
+use super::methods::Method;
 use super::NAMESPACE;
-use crate::api::AppState;
-use crate::ops::{Caller, Role};
+use super::{node_id, CELL};
+use std::sync::Arc;
 
-/// The object's node id and browse name.
-pub const CELL: &str = "Cell";
+use crate::ops::{Caller, Role, Services};
 
 /// A variable of `Cell`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -132,149 +130,6 @@ impl Var {
     }
 }
 
-/// A method of `Cell`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Method {
-    /// `MoveTo(Target Double[3], Duration Double, Action String) → GoalId UInt64`.
-    MoveTo,
-    /// `GoalStatus(GoalId UInt64) → Status String, Reason String, FinalError Double`.
-    GoalStatus,
-    /// `Cancel(GoalId UInt64)`.
-    Cancel,
-    /// `Stop()`.
-    Stop,
-    /// `Recover()`.
-    Recover,
-}
-
-impl Method {
-    /// Every method.
-    pub const ALL: [Method; 5] = [
-        Method::MoveTo,
-        Method::GoalStatus,
-        Method::Cancel,
-        Method::Stop,
-        Method::Recover,
-    ];
-
-    /// Browse name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::MoveTo => "MoveTo",
-            Method::GoalStatus => "GoalStatus",
-            Method::Cancel => "Cancel",
-            Method::Stop => "Stop",
-            Method::Recover => "Recover",
-        }
-    }
-
-    /// Whether it changes something (and so needs the operator where the
-    /// server has a token).
-    pub fn changes_something(self) -> bool {
-        self != Method::GoalStatus
-    }
-
-    fn description(self) -> &'static str {
-        match self {
-            Method::MoveTo => "queue a goal: the reflector to Target in Duration s (0: the planner picks), then Action (\"\", \"grip\" or \"release\"); answers its id",
-            Method::GoalStatus => "a goal's status (queued, active, canceling, succeeded, canceled, aborted), why it was aborted or canceled, and its final error in m (-1 until it has one)",
-            Method::Cancel => "cancel a queued goal, or bring an active one to rest",
-            Method::Stop => "cancel every goal and hold the reflector where it comes to rest",
-            Method::Recover => "leave fault once the plant answers again",
-        }
-    }
-
-    /// Input arguments.
-    pub fn inputs(self) -> Vec<Argument> {
-        match self {
-            Method::MoveTo => vec![
-                argument(
-                    "Target",
-                    DataTypeId::Double,
-                    Some(3),
-                    "reflector target [x, y, z], m",
-                ),
-                argument(
-                    "Duration",
-                    DataTypeId::Double,
-                    None,
-                    "s; 0: the shortest within the limits",
-                ),
-                argument(
-                    "Action",
-                    DataTypeId::String,
-                    None,
-                    "\"\", \"grip\" or \"release\", done once settled at Target",
-                ),
-            ],
-            Method::GoalStatus | Method::Cancel => {
-                vec![argument(
-                    "GoalId",
-                    DataTypeId::UInt64,
-                    None,
-                    "the goal's id",
-                )]
-            }
-            Method::Stop | Method::Recover => Vec::new(),
-        }
-    }
-
-    /// Output arguments.
-    pub fn outputs(self) -> Vec<Argument> {
-        match self {
-            Method::MoveTo => vec![argument(
-                "GoalId",
-                DataTypeId::UInt64,
-                None,
-                "the queued goal's id (GET /api/goals/{id})",
-            )],
-            Method::GoalStatus => vec![
-                argument(
-                    "Status",
-                    DataTypeId::String,
-                    None,
-                    "queued, active, canceling, succeeded, canceled or aborted",
-                ),
-                argument(
-                    "Reason",
-                    DataTypeId::String,
-                    None,
-                    "why it was aborted or canceled; empty otherwise",
-                ),
-                argument(
-                    "FinalError",
-                    DataTypeId::Double,
-                    None,
-                    "|target - reflector| when it finished, m; -1 until then",
-                ),
-            ],
-            _ => Vec::new(),
-        }
-    }
-
-    /// The method a call names, if it is one of the cell's in namespace `ns`.
-    pub fn of(id: &NodeId, ns: u16) -> Option<Method> {
-        Method::ALL
-            .into_iter()
-            .find(|m| *id == node_id(ns, m.name()))
-    }
-}
-
-fn argument(name: &str, data_type: DataTypeId, len: Option<u32>, description: &str) -> Argument {
-    Argument {
-        name: UAString::from(name),
-        data_type: data_type.into(),
-        value_rank: if len.is_some() { 1 } else { -1 },
-        array_dimensions: len.map(|n| vec![n]),
-        description: LocalizedText::new("", description),
-    }
-}
-
-/// The node id of `Cell`'s member `name` (a variable or a method).
-pub fn node_id(ns: u16, name: &str) -> NodeId {
-    NodeId::new(ns, format!("{CELL}.{name}"))
-}
-
 /// Whether `method_id` is one of the cell's methods that change something
 /// (in any namespace but 0, where the cell's nodes are not).
 pub fn changes_something(method_id: &NodeId) -> bool {
@@ -285,7 +140,7 @@ pub fn changes_something(method_id: &NodeId) -> bool {
 /// The cell's node manager: async-opcua's in-memory node manager with the
 /// cell's method calls ([`super::methods`]).
 pub struct CellNodes {
-    app: AppState,
+    services: Arc<Services>,
     ns: u16,
 }
 
@@ -297,12 +152,12 @@ impl CellNodes {
 }
 
 /// The node manager over `app`, for [`opcua::server::ServerBuilder::with_node_manager`].
-pub fn builder(app: AppState) -> impl NodeManagerBuilder {
-    InMemoryNodeManagerBuilder::new(CellNodesBuilder { app })
+pub fn builder(services: Arc<Services>) -> impl NodeManagerBuilder {
+    InMemoryNodeManagerBuilder::new(CellNodesBuilder { services })
 }
 
 struct CellNodesBuilder {
-    app: AppState,
+    services: Arc<Services>,
 }
 
 impl InMemoryNodeManagerImplBuilder for CellNodesBuilder {
@@ -318,7 +173,10 @@ impl InMemoryNodeManagerImplBuilder for CellNodesBuilder {
         // Here rather than in `init` (when the server runs): the publisher
         // writes the variables from the start.
         populate(address_space, ns);
-        CellNodes { app: self.app, ns }
+        CellNodes {
+            services: self.services,
+            ns,
+        }
     }
 }
 
@@ -364,7 +222,7 @@ impl InMemoryNodeManagerImpl for CellNodes {
                 },
                 remote: "opc.tcp session".into(),
             };
-            super::methods::run(&self.app, method, &caller, call).await;
+            super::methods::run(&self.services, method, &caller, call).await;
         }
         Ok(())
     }
@@ -389,7 +247,7 @@ fn populate(space: &mut AddressSpace, ns: u16) {
         .data_type(var.data_type())
         .access_level(AccessLevel::CURRENT_READ)
         .user_access_level(AccessLevel::CURRENT_READ)
-        .minimum_sampling_interval(publish::MIN_INTERVAL_MS)
+        .minimum_sampling_interval(super::MIN_INTERVAL_MS)
         .has_type_definition(VariableTypeId::BaseDataVariableType)
         .component_of(cell.clone())
         .value(var.initial());

@@ -1,13 +1,13 @@
 //! The cell's variables, kept at [`RATE_HZ`] from the state snapshot: a
 //! tokio task reads the snapshot cell the API reads
-//! ([`AppState::snapshot`], never waiting on the control loop) and writes
+//! ([`Services::snapshot`], never waiting on the control loop) and writes
 //! every variable; async-opcua passes each value that changed to the
 //! monitored items that watch it.
 //!
 //! Each value carries the instant it was taken as its source timestamp, on
 //! the task's 50 ms grid (the interval's deadline, not the moment the task
 //! happened to run): a monitored item sampling at the minimum interval
-//! ([`MIN_INTERVAL_MS`]) then takes every value, jitter or not.
+//! ([`super::MIN_INTERVAL_MS`]) then takes every value, jitter or not.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -18,19 +18,14 @@ use opcua::types::{DataValue, DateTime, NodeId, Variant};
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
 
-use super::nodes::{node_id, CellNodes, Var};
-use crate::api::AppState;
+use super::nodes::{CellNodes, Var};
+use super::{node_id, RATE_HZ};
+
+use crate::ops::Services;
 use crate::runtime::snapshot::{Mode, Snapshot};
 
-/// Updates per second.
-pub const RATE_HZ: f64 = 20.0;
-
-/// The fastest sampling and publishing interval a client is given, ms (one
-/// update period: there is nothing faster to see).
-pub const MIN_INTERVAL_MS: f64 = 1000.0 / RATE_HZ;
-
 /// How often async-opcua looks at its subscriptions, ms: a fifth of the
-/// update period, so a subscription publishing at [`MIN_INTERVAL_MS`] is
+/// update period, so a subscription publishing at [`super::MIN_INTERVAL_MS`] is
 /// late by at most that.
 pub const POLL_MS: u64 = 10;
 
@@ -62,7 +57,7 @@ pub fn values(s: &Snapshot) -> [Variant; 10] {
 /// Starts the task that writes the variables of `cell` from `app`'s
 /// snapshot until aborted.
 pub fn spawn(
-    app: AppState,
+    services: Arc<Services>,
     cell: Arc<InMemoryNodeManager<CellNodes>>,
     subscriptions: Arc<SubscriptionCache>,
 ) -> JoinHandle<()> {
@@ -77,7 +72,7 @@ pub fn spawn(
             let at = ticker.tick().await;
             // 100 ns ticks since the start, on the interval's grid.
             let taken = DateTime::from(start_ticks + (at - start).as_nanos() as i64 / 100);
-            let snapshot = app.snapshot();
+            let snapshot = services.snapshot();
             let updates = ids
                 .iter()
                 .zip(values(&snapshot))

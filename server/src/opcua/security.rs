@@ -28,7 +28,7 @@ use opcua::types::{
 };
 
 use super::{APPLICATION_URI, ENDPOINT_PATH};
-use crate::api::auth::Token;
+use crate::ops::Token;
 
 /// The policy id of anonymous identity tokens (async-opcua checks a client's
 /// anonymous token against this very string).
@@ -329,7 +329,7 @@ mod tests {
             ("Recover", true),
             ("GoalStatus", false),
         ] {
-            let id = super::super::nodes::node_id(ns, name);
+            let id = super::super::node_id(ns, name);
             assert_eq!(auth.is_user_executable(&anonymous, &id), !changes, "{name}");
             assert!(auth.is_user_executable(&UserToken(OPERATOR.into()), &id));
         }

@@ -1,56 +1,8 @@
-//! Who asks ([`Role`], [`Caller`]) and the record the audit keeps of what
-//! they asked ([`record`]), whichever transport carried it.
+//! The record the audit keeps of what a caller asked ([`record`]),
+//! whichever transport ([`Via`]) carried it.
 
-use serde::Serialize;
-use utoipa::ToSchema;
-
-use super::error::ApiError;
+use super::access::Caller;
 use crate::journal::{now_rfc3339, AuditRecord, Journal};
-
-/// Who a request is, by its token.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum Role {
-    /// May do everything: the operator's token, or any request where the
-    /// server has no token.
-    Operator,
-    /// The viewer's token: reads and streams, changes nothing.
-    Viewer,
-    /// No token, or a wrong one, where the server has one: reads and streams.
-    Anonymous,
-}
-
-impl Role {
-    /// As the API and the audit write it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::Operator => "operator",
-            Role::Viewer => "viewer",
-            Role::Anonymous => "anonymous",
-        }
-    }
-
-    /// The refusal of an operation that needs `needed`, if this role may
-    /// not run it: 401 without a token (or with a wrong one), 403
-    /// `forbidden_role` with the viewer's.
-    pub fn may(self, needed: Role) -> Result<(), ApiError> {
-        match (needed, self) {
-            (_, Role::Operator) | (Role::Anonymous, _) | (Role::Viewer, Role::Viewer) => Ok(()),
-            (_, Role::Viewer) => Err(ApiError::forbidden_role()),
-            (_, Role::Anonymous) => Err(ApiError::unauthorized()),
-        }
-    }
-}
-
-/// Who asks: their role and their address (`unknown` where the transport
-/// does not know it).
-#[derive(Debug, Clone)]
-pub struct Caller {
-    /// The role.
-    pub role: Role,
-    /// The remote address, or `unknown`.
-    pub remote: String,
-}
 
 /// The transport a request came by, as the audit names it.
 #[derive(Debug, Clone, Copy)]
@@ -108,24 +60,6 @@ pub fn record(journal: &Journal, caller: &Caller, via: Via<'_>, status: u16, sum
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_operator_may_everything_the_others_only_reads() {
-        for needed in [Role::Operator, Role::Viewer, Role::Anonymous] {
-            assert!(Role::Operator.may(needed).is_ok());
-        }
-        assert_eq!(
-            Role::Viewer.may(Role::Operator).unwrap_err().code,
-            "forbidden_role"
-        );
-        assert_eq!(
-            Role::Anonymous.may(Role::Operator).unwrap_err().code,
-            "unauthorized"
-        );
-        assert!(Role::Anonymous.may(Role::Anonymous).is_ok());
-        assert!(Role::Viewer.may(Role::Viewer).is_ok());
-        assert!(Role::Anonymous.may(Role::Viewer).is_err());
-    }
 
     #[test]
     fn each_transport_names_its_records() {

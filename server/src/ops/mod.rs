@@ -18,13 +18,14 @@
 //! | --- | --- |
 //! | [`services`] | the handles operations run against: the model, the loop, the goals, the journal |
 //! | [`goals`], [`mode`], [`gains`], [`preview`], [`faults`], [`calibration`] | each operation's work |
-//! | [`audit`] | roles, the caller, the audit's record |
+//! | [`access`], [`audit`] | tokens, roles and the caller; the audit's record |
 //! | [`error`], [`json`] | the error every transport answers, reading JSON into request types |
 //!
 //! Layers: the transports (`api`, `opcua`) use this module; it uses the
 //! services below it (`goals`, `calibration`, `journal`, `runtime`, `pilot`)
 //! and never a transport.
 
+pub mod access;
 pub mod audit;
 pub mod calibration;
 pub mod config;
@@ -40,7 +41,8 @@ pub mod services;
 use axum::http::StatusCode;
 use serde_json::{json, Map, Value};
 
-pub use audit::{Caller, Role, Via};
+pub use access::{Caller, Role, Token, Tokens};
+pub use audit::Via;
 pub use error::{ApiError, ErrorBody};
 pub use services::{GainsInUse, Services};
 

@@ -1,7 +1,7 @@
 //! `cabletwin emulate`: the simulated plant behind the UDP protocol of
 //! [`crate::plant::protocol`], so the hardware path runs without hardware.
 //!
-//! Once per control period (absolute deadlines, [`crate::runtime::ticker`]): drain the
+//! Once per control period (absolute deadlines, [`crate::ticker`]): drain the
 //! socket and keep the newest valid command frame; while commands arrive
 //! (one within the last `watchdog_periods` periods) apply its forces and
 //! advance the simulation one period, and carry out a new gripper request
@@ -31,7 +31,7 @@ use rand::{Rng, SeedableRng};
 use crate::pilot::Action;
 use crate::pilot::SimPlant;
 use crate::plant::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
-use crate::runtime::ticker::Ticker;
+use crate::ticker::Ticker;
 use cabletwin_core::config::ValidConfig;
 
 /// What the emulated link does to frames, each a probability per frame in

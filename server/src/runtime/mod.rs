@@ -4,7 +4,7 @@
 //! | module | thread | what crosses |
 //! | --- | --- | --- |
 //! | [`control_loop`] | the control thread: read → update → write every period, never waits | commands in over a bounded channel; a [`snapshot::Snapshot`] out each tick |
-//! | [`ticker`], [`realtime`] | the control thread: absolute deadlines, memory locking, CPU pinning, SCHED_FIFO | |
+//! | [`realtime`] (and [`crate::ticker`]) | the control thread: absolute deadlines, memory locking, CPU pinning, SCHED_FIFO | |
 //! | [`latest`] | | the single-writer cell the loop publishes the snapshot into without waiting |
 //! | [`snapshot`] | | the state of `GET /api/state` |
 //! | [`telemetry`] | the collector: snapshots into the telemetry ring and the goal book | |
@@ -16,4 +16,3 @@ pub mod realtime;
 pub mod rerun_log;
 pub mod snapshot;
 pub mod telemetry;
-pub mod ticker;

@@ -10,8 +10,8 @@
 //! The queue, the order of the goals, the book and re-planning are the
 //! goals thread's; nothing here plans.
 
+use super::ActionDone;
 use super::{ControlLoop, LoopEvent};
-use crate::goals::ActionDone;
 use crate::pilot::{
     Acted, Answer, Controller, GoalRun, Input, Measurement, Outcome, Phase, RawSample, Step, Task,
 };

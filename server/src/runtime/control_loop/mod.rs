@@ -1,7 +1,7 @@
 //! The real-time control loop, on its own OS thread (never on tokio).
 //!
 //! Each wall-clock period (`1 / control_rate_hz`, absolute deadlines, see
-//! [`crate::runtime::ticker`]):
+//! [`crate::ticker`]):
 //!
 //! 1. drain the command channel (`try_recv`, never blocks);
 //! 2. run `n` control ticks, each `plant.read()` → [`Pilot::tick`] →
@@ -38,8 +38,8 @@ use crate::pilot::{Config, Controller, Design, Gains, GainsError, GoalRun, Pilot
 use crate::plant::{Plant, PlantError};
 use crate::runtime::latest::Latest;
 use crate::runtime::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
-use crate::runtime::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use crate::sync::Locked;
+use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::estimator::EstimatorError;
 
 mod goal;
@@ -129,6 +129,19 @@ pub enum Command {
     },
 }
 
+/// A grip or release the control loop did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActionDone {
+    /// Which.
+    pub action: crate::pilot::Action,
+    /// The payload's index in the cell.
+    pub payload: usize,
+    /// Where the reflector was (the payload's position at a release), m.
+    pub position: [f64; 3],
+    /// The leg's target (reflector), m.
+    pub target: [f64; 3],
+}
+
 /// What the loop tells the goals thread.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LoopEvent {
@@ -139,7 +152,7 @@ pub enum LoopEvent {
         /// The goal.
         goal: u64,
         /// What the gripper did.
-        done: crate::goals::ActionDone,
+        done: ActionDone,
     },
     /// It ended.
     GoalDone(GoalDone),
