@@ -289,6 +289,18 @@ def preview_section():
     )
 
 
+def coverage_line(d):
+    c = d.get("coverage")
+    if not c:
+        return ""
+    pct = lambda g: f"{c[g]['within']} of {c[g]['of']}"
+    return (
+        f"σ coverage: {pct('all')} identified parameters of the calibrated rows lie within {c['sigmas']:.0f} σ "
+        f"of the truth ({100 * c['all']['within'] / max(c['all']['of'], 1):.1f} %; pulleys {pct('pulleys')}, "
+        f"encoder zeros {pct('cable_offsets')}, `l` {pct('l')}, masses {pct('masses')}).\n\n"
+    )
+
+
 def calibration_section():
     d = load("calibration")
     met = d["met"]
@@ -326,6 +338,7 @@ def calibration_section():
         + f"\n\nWorst over the calibrated rows: pulleys {worst('max_pulley_error_m', lambda v: um(v, 0))}, "
         f"encoder zeros {worst('max_cable_offset_error_m', lambda v: um(v, 0))}, `l` {worst('l_error_m', lambda v: um(v, 0))}, "
         f"masses {worst('mass_error_rel', lambda v: f'{v * 100:.1f} %')}.\n\n"
+        + coverage_line(d)
         + table(["robot", "case", "pulleys", "encoder zeros", "l", "masses", "duration"], per)
         + "\n"
     )

@@ -185,6 +185,10 @@ struct CalibrationArgs {
     /// Rest poses of each calibration (6 to 100).
     #[arg(long, value_name = "N", default_value_t = POSES_DEFAULT)]
     poses: usize,
+    /// Noise seeds per robot and case (1 to 100): the config's seed and
+    /// the N − 1 after it.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    seeds: usize,
 }
 
 /// `cabletwin calibrate`.
@@ -565,7 +569,7 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
         C::Preview(r) => (Experiment::Preview, r),
         C::Faults(r) => (Experiment::Faults, r),
         C::Calibration(c) => (
-            Experiment::Calibration(c.poses),
+            Experiment::Calibration(c.poses, c.seeds),
             RunArgs {
                 output: OutputArgs {
                     config: c.config,

@@ -10,14 +10,16 @@
 //! [`Answer::Measured`] with the averaged reading kept; at the excitation it
 //! records the swing from the step's start for [`SWING_PERIODS`] pendulum
 //! periods after the step. Then [`Session::solve`] (off any real-time
-//! thread: it simulates the swing dozens of times) fits the statics, the
-//! swing, and the statics again with the swing's estimate.
+//! thread: it simulates the swing dozens of times) fits the statics, each
+//! swing on its own, and the statics again with the swings' mean, whose
+//! covariance holds their scatter; swings that disagree end the
+//! calibration (`swings_prior`: the self-check).
 //!
 //! [`Arrival::Measure`]: crate::planning::stages::Arrival::Measure
 
 use nalgebra::Vector3;
 
-use super::fit::{fit_statics, StaticFit};
+use super::fit::{fit_statics, Prior, StaticFit};
 use super::poses::{plan, Plan};
 use super::still::{PoseReading, RawSample, Stillness};
 use super::swing::{fit_swing, Swing};
@@ -276,6 +278,103 @@ impl Session {
     }
 }
 
+/// How far apart the swings' estimates of the rod may lie (largest −
+/// smallest) before the calibration is given up, m.
+pub const SWING_L_SPREAD_M: f64 = 500e-6;
+
+/// How far apart their estimates of the mass split `m2 − m1` may lie,
+/// relative to `m1 + m2`.
+pub const SWING_SPLIT_SPREAD_REL: f64 = 0.05;
+
+/// Student's t, two-sided 95 %, for 1 to 10 degrees of freedom.
+const T95: [f64; 10] = [
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+];
+
+/// The swings fitted one by one, each an independent estimate of the rod
+/// and the mass split: their mean, with a covariance that holds the
+/// scatter between them (the sample covariance of the mean, widened by
+/// Student's t for so few swings, so that 3 σ spans the 95 % interval of
+/// the mean) beside the fits' own; `Err` (the calibration aborted) when fewer than two fit or
+/// they disagree beyond [`SWING_L_SPREAD_M`] / [`SWING_SPLIT_SPREAD_REL`]:
+/// one swing does not predict the next, so none of them is reported.
+fn swings_prior(
+    model: &Config,
+    gains: &Gains,
+    first: &StaticFit,
+    swings: &[Swing],
+    groups: Groups,
+) -> Result<Prior, CalibrationError> {
+    let mut fits = Vec::new();
+    let mut failed = Vec::new();
+    for (k, s) in swings.iter().enumerate() {
+        match fit_swing(model, gains, first, std::slice::from_ref(s), groups) {
+            Ok(p) => fits.push(p),
+            Err(e) => failed.push(format!("swing {}: {e}", k + 1)),
+        }
+    }
+    if fits.len() < 2.min(swings.len()) {
+        return Err(CalibrationError::Fit(format!(
+            "fewer than two swings fitted ({})",
+            failed.join("; ")
+        )));
+    }
+    combine(&fits, first.theta[13] + first.theta[14])
+}
+
+/// The swings' estimates `fits` (at least one, alike in their rows) as one
+/// (see [`swings_prior`]); `total` is `m1 + m2`, which the mass split's
+/// spread is judged against.
+fn combine(fits: &[Prior], total: f64) -> Result<Prior, CalibrationError> {
+    let n = fits.len();
+    let k = fits[0].values.len();
+    let nf = n as f64;
+    let mean: Vec<f64> = (0..k)
+        .map(|j| fits.iter().map(|f| f.values[j]).sum::<f64>() / nf)
+        .collect();
+    for (j, row) in fits[0].rows.iter().enumerate() {
+        let (lo, hi) = fits
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), f| {
+                (a.min(f.values[j]), b.max(f.values[j]))
+            });
+        let is_l = row.iter().any(|(p, _)| *p == Param::L);
+        let (limit, what) = if is_l {
+            (SWING_L_SPREAD_M, "the rod")
+        } else {
+            (SWING_SPLIT_SPREAD_REL * total, "the mass split m2 - m1")
+        };
+        if hi - lo > limit {
+            let list: Vec<String> = fits.iter().map(|f| format!("{:.6}", f.values[j])).collect();
+            return Err(CalibrationError::Fit(format!(
+                "the self-check: the swings disagree on {what} ({}, spread {:.6} > {limit:.6}): \
+                 the swing's fit does not predict a repeated swing",
+                list.join(", "),
+                hi - lo
+            )));
+        }
+    }
+    let t = T95.get(n.saturating_sub(2)).copied().unwrap_or(1.96);
+    let widen = (t / 3.0).max(1.0).powi(2);
+    let cov = nalgebra::DMatrix::from_fn(k, k, |a, b| {
+        let own = fits.iter().map(|f| f.cov[(a, b)]).sum::<f64>() / (nf * nf);
+        let scatter = if n > 1 {
+            fits.iter()
+                .map(|f| (f.values[a] - mean[a]) * (f.values[b] - mean[b]))
+                .sum::<f64>()
+                / ((nf - 1.0) * nf)
+        } else {
+            0.0
+        };
+        own + widen * scatter
+    });
+    Ok(Prior {
+        rows: fits[0].rows.clone(),
+        values: mean,
+        cov,
+    })
+}
+
 /// The fits of [`Session::solve`], on their own (the model, the gains that
 /// ran, what to identify, what was measured).
 pub fn solve(
@@ -300,7 +399,7 @@ pub fn solve(
                 ..s.clone()
             })
             .collect();
-        let prior = fit_swing(model, gains, &first, &swings, groups)?;
+        let prior = swings_prior(model, gains, &first, &swings, groups)?;
         fit_statics(model, readings, groups, Some(&prior))?
     } else {
         fit_statics(model, readings, groups, None)?
@@ -325,4 +424,56 @@ pub fn solve(
         duration_s: measured.duration_s,
         poses_m: fit.r2.iter().map(|r| (*r).into()).collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    fn one(l: f64, split: f64, sigma: f64) -> Prior {
+        Prior {
+            rows: vec![
+                vec![(Param::L, 1.0)],
+                vec![(Param::M2, 1.0), (Param::M1, -1.0)],
+            ],
+            values: vec![l, split],
+            cov: DMatrix::from_diagonal_element(2, 2, sigma * sigma),
+        }
+    }
+
+    /// Swings that agree give their mean, with a σ that holds their
+    /// scatter (far above the fits' own here); one that disagrees on the
+    /// rod or on the split ends the calibration with the self-check's
+    /// reason.
+    #[test]
+    fn repeated_swings_are_combined_by_their_scatter_and_checked() {
+        let fits = [
+            one(0.30006, -0.3, 1e-6),
+            one(0.29994, -0.3, 1e-6),
+            one(0.30000, -0.3, 1e-6),
+        ];
+        let p = combine(&fits, 0.7).unwrap();
+        assert!((p.values[0] - 0.3).abs() < 1e-12, "{:?}", p.values);
+        // The scatter's standard error is 35 µm; widened by t(2) / 3.
+        let sigma = p.cov[(0, 0)].sqrt();
+        let se = (3.6e-9f64 / 3.0).sqrt();
+        assert!(sigma > se && sigma < 1.6 * se, "{sigma:e} against {se:e}");
+        assert!(p.cov[(1, 1)] < 1e-11, "the split did not scatter");
+        let rod = [one(0.3, -0.3, 1e-6), one(0.3006, -0.3, 1e-6)];
+        match combine(&rod, 0.7) {
+            Err(CalibrationError::Fit(why)) => {
+                assert!(
+                    why.contains("self-check") && why.contains("the rod"),
+                    "{why}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        let split = [one(0.3, -0.3, 1e-6), one(0.3, -0.34, 1e-6)];
+        match combine(&split, 0.7) {
+            Err(CalibrationError::Fit(why)) => assert!(why.contains("mass split"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+    }
 }

@@ -146,11 +146,16 @@ impl Case {
     }
 }
 
-/// One robot and case, run.
+/// The most noise seeds `--seeds` takes.
+pub const SEEDS_MAX: usize = 100;
+
+/// One robot and case, run on one noise seed.
 struct Row {
     robot: String,
     case: Case,
     poses: usize,
+    /// The noise seed it ran with (the config's `seed`).
+    seed: u64,
     cfg: Config,
     result: Result<CalibrationResult, String>,
     before: Result<GoalMove, String>,
@@ -206,8 +211,11 @@ fn fast(cfg: &Config) -> Result<GoalMove, String> {
     run_move_goal(cfg, c, &MoveScenario::fast(), Settle::default()).map_err(|e| e.to_string())
 }
 
-fn run_row(robot: &str, case: Case, base: &Config, poses: usize) -> Row {
-    let cfg = case.config(base);
+/// The row of `robot` and `case` on the `k`-th seed after the robot's own
+/// (`k` 0: the robot's config as it is).
+fn run_row(robot: &str, case: Case, base: &Config, poses: usize, k: usize) -> Row {
+    let mut cfg = case.config(base);
+    cfg.seed = base.seed.wrapping_add(k as u64);
     let req = Request {
         poses,
         groups: Groups::ALL,
@@ -222,6 +230,7 @@ fn run_row(robot: &str, case: Case, base: &Config, poses: usize) -> Row {
         robot: robot.to_string(),
         case,
         poses,
+        seed: cfg.seed,
         before: fast(&cfg),
         truth: fast(&cfg.plant()),
         after,
@@ -503,6 +512,142 @@ fn summary(rows: &[Row]) -> (String, Value) {
     (line, Value::Object(v))
 }
 
+/// How many of the identified parameters of the calibrated rows lie
+/// within [`COVERAGE_SIGMAS`] of their σ from the truth, per group
+/// (pulleys, zeros, rod, masses) and in all: `(within, of)`.
+fn coverage(rows: &[Row]) -> [(usize, usize); 5] {
+    let mut c = [(0, 0); 5];
+    for row in rows {
+        let Ok(r) = &row.result else { continue };
+        let truth = row.cfg.plant();
+        for p in Param::ALL {
+            let Some(q) = r.parameters.iter().find(|q| q.name == p.name()) else {
+                continue;
+            };
+            let g = match p {
+                Param::Pulley(..) => 0,
+                Param::Offset(_) => 1,
+                Param::L => 2,
+                Param::M1 | Param::M2 => 3,
+            };
+            let ok = (q.identified - p.get(&truth)).abs() <= COVERAGE_SIGMAS * q.sigma;
+            for k in [g, 4] {
+                c[k].1 += 1;
+                c[k].0 += usize::from(ok);
+            }
+        }
+    }
+    c
+}
+
+/// The σs the coverage counts errors within.
+pub const COVERAGE_SIGMAS: f64 = 3.0;
+
+/// The coverage as JSON.
+fn coverage_json(rows: &[Row]) -> Value {
+    let c = coverage(rows);
+    let one = |(n, of): (usize, usize)| json!({ "within": n, "of": of });
+    json!({
+        "sigmas": COVERAGE_SIGMAS,
+        "all": one(c[4]),
+        "pulleys": one(c[0]),
+        "cable_offsets": one(c[1]),
+        "l": one(c[2]),
+        "masses": one(c[3]),
+    })
+}
+
+/// The worst of one robot and case over its seeds: `runs` the rows of
+/// each seed.
+fn worst_json(runs: &[&Row]) -> Value {
+    let ok: Vec<(Errors, &CalibrationResult)> = runs
+        .iter()
+        .filter_map(|row| {
+            let r = row.result.as_ref().ok()?;
+            Some((errors(&row.cfg, r), r))
+        })
+        .collect();
+    let max = |f: &dyn Fn(&Errors, &CalibrationResult) -> f64| {
+        ok.iter()
+            .map(|(e, r)| f(e, r))
+            .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v))))
+    };
+    json!({
+        "runs": runs.len(),
+        "aborted": runs.len() - ok.len(),
+        "max_pulley_error_m": max(&|e, _| e.pulley),
+        "max_cable_offset_error_m": max(&|e, _| e.offset),
+        "max_abs_l_error_m": max(&|e, _| e.l.abs()),
+        "mass_error_rel": max(&|e, _| e.mass_rel),
+        "duration_s": max(&|_, r| r.duration_s),
+        "error_sigmas": {
+            "pulleys": max(&|e, _| e.sigmas[0]),
+            "cable_offsets": max(&|e, _| e.sigmas[1]),
+            "l": max(&|e, _| e.sigmas[2]),
+            "masses": max(&|e, _| e.sigmas[3]),
+        },
+        "errors": runs
+            .iter()
+            .filter_map(|row| row.result.as_ref().err().map(|e| json!({ "seed": row.seed, "error": e })))
+            .collect::<Vec<_>>(),
+    })
+}
+
+/// The table of the worst per robot and case over the seeds.
+fn worst_table(groups: &[(String, Case, Vec<&Row>)], seeds: usize) -> String {
+    let mut t = format!(
+        "
+worst over {seeds} seeds, identified − plant truth
+"
+    );
+    t += &format!(
+        "  {:<10} {:<13} {:>7} {:>6} {:>9} {:>9} {:>8} {:>6} {:>20}
+",
+        "robot",
+        "case",
+        "aborted",
+        "sim s",
+        "pulley µm",
+        "offset µm",
+        "|l| µm",
+        "mass %",
+        "|err|/σ p/o/l/m"
+    );
+    for (robot, case, runs) in groups {
+        let w = worst_json(runs);
+        let f = |k: &str, scale: f64, digits: usize| {
+            w[k].as_f64()
+                .map_or("-".to_string(), |v| format!("{:.*}", digits, v * scale))
+        };
+        let s = |k: &str| {
+            w["error_sigmas"][k]
+                .as_f64()
+                .map_or("-".to_string(), |v| format!("{v:.0}"))
+        };
+        t += &format!(
+            "  {:<10} {:<13} {:>7} {:>6} {:>9} {:>9} {:>8} {:>6} {:>20}
+",
+            robot,
+            case.name(),
+            format!("{}/{}", w["aborted"], w["runs"]),
+            f("duration_s", 1.0, 1),
+            f("max_pulley_error_m", 1e6, 1),
+            f("max_cable_offset_error_m", 1e6, 1),
+            f("max_abs_l_error_m", 1e6, 1),
+            f("mass_error_rel", 100.0, 2),
+            ["pulleys", "cable_offsets", "l", "masses"].map(s).join("/"),
+        );
+        for e in w["errors"].as_array().into_iter().flatten() {
+            t += &format!(
+                "      seed {}: {}\n",
+                e["seed"],
+                e["error"].as_str().unwrap_or("")
+            );
+        }
+    }
+    t
+}
+
 /// Runs the experiment with `poses` poses: on the robot of `cfg` alone
 /// where it came from `--config` (`name`), on every robot of [`robots`]
 /// otherwise.
@@ -510,6 +655,7 @@ pub fn calibration(
     cfg: &Config,
     name: Option<&str>,
     poses: usize,
+    seeds: usize,
 ) -> Result<ExperimentReport, ExperimentError> {
     let exp = "calibration";
     if !(POSES_MIN..=POSES_MAX).contains(&poses) {
@@ -518,20 +664,27 @@ pub fn calibration(
             format!("--poses {poses}: `poses` must be {POSES_MIN} to {POSES_MAX}"),
         ));
     }
+    if !(1..=SEEDS_MAX).contains(&seeds) {
+        return Err(bad(
+            exp,
+            format!("--seeds {seeds}: `seeds` must be 1 to {SEEDS_MAX}"),
+        ));
+    }
     let robots = match name {
         Some(n) => vec![(n.to_string(), cfg.clone())],
         None => robots(),
     };
-    let jobs: Vec<(&str, Case, &Config)> = robots
+    let jobs: Vec<(&str, Case, &Config, usize)> = robots
         .iter()
         .flat_map(|(n, c)| Case::ALL.map(|case| (n.as_str(), case, c)))
+        .flat_map(|(n, case, c)| (0..seeds).map(move |k| (n, case, c, k)))
         .collect();
     let began = Instant::now();
     let pb = progress(jobs.len(), exp);
     let rows: Vec<Row> = jobs
         .par_iter()
-        .map(|(n, case, c)| {
-            let r = run_row(n, *case, c, poses);
+        .map(|(n, case, c, k)| {
+            let r = run_row(n, *case, c, poses, *k);
             pb.inc(1);
             r
         })
@@ -555,15 +708,28 @@ pub fn calibration(
         TARGET_L_M * 1e6,
         TARGET_MASS_REL * 100.0
     );
-    table += &tables(&rows, poses);
+    let groups: Vec<(String, Case, Vec<&Row>)> = rows
+        .chunks(seeds)
+        .map(|c| (c[0].robot.clone(), c[0].case, c.iter().collect()))
+        .collect();
+    if seeds == 1 {
+        table += &tables(&rows, poses);
+    } else {
+        table += &worst_table(&groups, seeds);
+    }
     let (line, met) = summary(&rows);
     table += &line;
+    let cov = coverage(&rows);
+    table += &format!(
+        "parameters within {COVERAGE_SIGMAS} σ of the truth: {}/{} (pulleys {}/{}, zeros {}/{}, l {}/{}, masses {}/{})\n",
+        cov[4].0, cov[4].1, cov[0].0, cov[0].1, cov[1].0, cov[1].1, cov[2].0, cov[2].1, cov[3].0, cov[3].1
+    );
     table += &format!(
         "ran {} rows in {wall:.1} s wall on {} threads\n",
         rows.len(),
         rayon::current_num_threads()
     );
-    let json = json!({
+    let mut json = json!({
         "poses": poses,
         "targets": {
             "length_m": TARGET_LENGTH_M,
@@ -574,8 +740,31 @@ pub fn calibration(
             "fast_ratio": TARGET_FAST_RATIO,
         },
         "met": met,
+        "coverage": coverage_json(&rows),
         "rows": rows.iter().map(row_json).collect::<Vec<_>>(),
     });
+    if seeds > 1 {
+        // Each run (with its seed), and per robot and case the worst.
+        json["seeds"] = json!(seeds);
+        json["rows"] = groups
+            .iter()
+            .map(|(robot, case, runs)| {
+                json!({
+                    "robot": robot,
+                    "case": case.name(),
+                    "worst": worst_json(runs),
+                    "runs": runs
+                        .iter()
+                        .map(|r| {
+                            let mut v = row_json(r);
+                            v["seed"] = json!(r.seed);
+                            v
+                        })
+                        .collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+    }
     Ok(ExperimentReport { table, json })
 }
 
@@ -617,7 +806,11 @@ mod tests {
 
     #[test]
     fn too_few_poses_are_refused_naming_poses() {
-        let e = calibration(&Config::default(), Some("x"), 5).unwrap_err();
+        let e = calibration(&Config::default(), Some("x"), 5, 1).unwrap_err();
         assert!(e.to_string().contains("`poses`"), "{e}");
+        for seeds in [0, SEEDS_MAX + 1] {
+            let e = calibration(&Config::default(), Some("x"), 16, seeds).unwrap_err();
+            assert!(e.to_string().contains("`seeds`"), "{e}");
+        }
     }
 }

@@ -58,8 +58,9 @@ pub enum Experiment {
     Preview,
     /// The headline move under each fault.
     Faults,
-    /// A calibration on every robot and model error, with this many poses.
-    Calibration(usize),
+    /// A calibration on every robot and model error, with this many poses,
+    /// over this many noise seeds.
+    Calibration(usize, usize),
 }
 
 impl Experiment {
@@ -74,7 +75,7 @@ impl Experiment {
             Self::Throughput => "throughput",
             Self::Preview => "preview",
             Self::Faults => "faults",
-            Self::Calibration(_) => "calibration",
+            Self::Calibration(..) => "calibration",
         }
     }
 }
@@ -189,8 +190,8 @@ pub fn run(
         Experiment::Throughput => throughput(&cfg),
         Experiment::Preview => preview::preview(&cfg, &chosen(opts, preview::CONTROLLERS)),
         Experiment::Faults => faults::faults(&cfg, &chosen(opts, faults::CONTROLLERS)),
-        Experiment::Calibration(poses) => {
-            calibration::calibration(&cfg, opts.config_name.as_deref(), poses)
+        Experiment::Calibration(poses, seeds) => {
+            calibration::calibration(&cfg, opts.config_name.as_deref(), poses, seeds)
         }
     }
 }
