@@ -276,6 +276,10 @@ struct EmulateArgs {
     /// otherwise fall behind real time.
     #[arg(long, value_name = "N")]
     realtime_cpu: Option<usize>,
+    /// Write the plant's true state at 100 Hz to FILE (CSV with a header
+    /// row; JSON lines for a name ending in `.jsonl` or `.json`).
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
 }
 
 fn resolve(what: &str, addr: &str) -> Result<SocketAddr, String> {
@@ -512,6 +516,7 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         peer,
         config,
         link,
+        record: a.record,
     })
     .with_context(|| format!("--listen {listen}"))?;
     let addr = emu.local_addr()?;

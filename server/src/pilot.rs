@@ -141,7 +141,8 @@ pub struct Pilot {
     estimate: Estimate,
     fidelity: ModelFidelity,
     time: f64,
-    /// After a restart: hold where the first estimate finds the reflector.
+    /// At the start and after a restart: hold where the first estimate
+    /// finds the cell (the reflector's rest point under the connection point).
     rehold: bool,
 }
 
@@ -168,7 +169,9 @@ impl Pilot {
             estimate,
             fidelity: ModelFidelity::new(cfg.pulley_vectors(), cfg.tracker_vectors(), cfg.l, cfg.g),
             time: 0.0,
-            rehold: false,
+            // Hold where the first fix finds the reflector: a plant that
+            // braked after a server died is taken over where it stands.
+            rehold: true,
         })
     }
 
@@ -195,7 +198,10 @@ impl Pilot {
             .update(self.time, self.cfg.dt(), &out.estimate, reading);
         if self.rehold {
             self.rehold = false;
-            self.controller.hold_at(out.estimate.reflector);
+            // Where the reflector comes to rest under the connection point
+            // (a swing at the first fix is damped about it, not held).
+            let below = out.estimate.connection_point - Vector3::new(0.0, 0.0, self.cfg.l);
+            self.controller.hold_at(below);
             return Ok(None);
         }
         Ok(Some(out))

@@ -3,14 +3,22 @@
 //!
 //! Once per control period (absolute deadlines, [`crate::runtime::ticker`]): drain the
 //! socket and keep the newest valid command frame; while commands arrive
-//! (one within the last `watchdog_periods` periods) apply its forces and
-//! advance the simulation one period, and carry out a new gripper request
-//! (each request id once) on the simulated payloads; then send a sensor frame
-//! (cable lengths, tracker path lengths, the simulated time as timestamp, the
-//! gripper's state) to the
-//! peer: the fixed `--peer`, or the address the latest command came from.
-//! Without commands the simulation stands still (the drives' brakes hold)
-//! and sensor frames keep going to the last peer, so a server can recover.
+//! (the last one within its command timeout) apply its forces, and carry
+//! out a new gripper request (each request id once) on the simulated
+//! payloads; then advance the simulation one period and send a sensor
+//! frame (cable lengths, tracker path lengths, the simulated time as
+//! timestamp, the gripper's state) to the peer: the fixed `--peer`, or the
+//! address the latest command came from.
+//!
+//! The physics never stands still. Without commands (before the first one,
+//! or once the last one is older than its timeout) the drives make the
+//! protocol's safe reaction ([`crate::plant::safe`]): a quick stop, then
+//! they hold the cable lengths; sensor frames keep going to the last peer,
+//! so a server can take over from where the cell is.
+//!
+//! With `--record FILE` the emulator writes its true state at 100 Hz
+//! ([`Recorder`]): CSV with a header row, or JSON lines for a name ending
+//! in `.jsonl` or `.json`.
 //!
 //! A bad link can be put in between ([`LinkFaults`]: `--loss`, `--reorder`,
 //! `--duplicate`, each a probability per frame and direction): a lost
@@ -19,8 +27,9 @@
 //! one period and sent (or taken) after the next; a duplicated one is sent
 //! twice.
 
-use std::io::ErrorKind;
+use std::io::{ErrorKind, Write};
 use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -31,8 +40,10 @@ use rand::{Rng, SeedableRng};
 use crate::pilot::Action;
 use crate::pilot::SimPlant;
 use crate::plant::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
+use crate::plant::safe::Brakes;
 use crate::runtime::ticker::Ticker;
 use cabletwin_core::config::ValidConfig;
+use cabletwin_core::sim::Truth;
 
 /// What the emulated link does to frames, each a probability per frame in
 /// each direction.
@@ -94,20 +105,100 @@ pub struct EmulateOptions {
     pub config: ValidConfig,
     /// What the link does to the frames.
     pub link: LinkFaults,
+    /// Where to write the true state at 100 Hz.
+    pub record: Option<PathBuf>,
+}
+
+/// The file format of a record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecordFormat {
+    /// CSV with a header row.
+    Csv,
+    /// One JSON object a line.
+    JsonLines,
+}
+
+/// Writes the emulator's true state, one row a call: `time`, the
+/// connection point and the reflector (x, y, z), the cable lengths and the
+/// cable forces (tensions), metres, newtons, seconds. Each row is flushed
+/// as written (a reader sees whole rows while the emulator runs).
+pub struct Recorder {
+    out: std::io::BufWriter<std::fs::File>,
+    format: RecordFormat,
+}
+
+/// The CSV header row of a record.
+pub const RECORD_HEADER: &str = "time,connection_point_x,connection_point_y,connection_point_z,\
+reflector_x,reflector_y,reflector_z,cable_length_1,cable_length_2,cable_length_3,\
+cable_force_1,cable_force_2,cable_force_3";
+
+impl Recorder {
+    /// Creates `path` (JSON lines for `.jsonl` or `.json`, else CSV); the
+    /// error names the file.
+    pub fn create(path: &Path) -> Result<Self, String> {
+        let format = match path.extension().and_then(|e| e.to_str()) {
+            Some("jsonl" | "json") => RecordFormat::JsonLines,
+            _ => RecordFormat::Csv,
+        };
+        let file =
+            std::fs::File::create(path).map_err(|e| format!("--record {}: {e}", path.display()))?;
+        let mut r = Self {
+            out: std::io::BufWriter::new(file),
+            format,
+        };
+        if format == RecordFormat::Csv {
+            r.line(format_args!("{RECORD_HEADER}"))
+                .map_err(|e| format!("--record {}: {e}", path.display()))?;
+        }
+        Ok(r)
+    }
+
+    fn line(&mut self, args: std::fmt::Arguments<'_>) -> std::io::Result<()> {
+        self.out.write_fmt(args)?;
+        self.out.write_all(b"\n")?;
+        self.out.flush()
+    }
+
+    /// Writes one row.
+    pub fn row(&mut self, t: &Truth) -> std::io::Result<()> {
+        let (p, r, l, f) = (t.connection_point, t.reflector, t.cable_lengths, t.tensions);
+        match self.format {
+            RecordFormat::Csv => self.line(format_args!(
+                "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                t.time, p.x, p.y, p.z, r.x, r.y, r.z, l.x, l.y, l.z, f.x, f.y, f.z
+            )),
+            RecordFormat::JsonLines => self.line(format_args!(
+                "{{\"time\":{},\"connection_point\":[{},{},{}],\"reflector\":[{},{},{}],\
+                 \"cable_lengths\":[{},{},{}],\"cable_forces\":[{},{},{}]}}",
+                t.time, p.x, p.y, p.z, r.x, r.y, r.z, l.x, l.y, l.z, f.x, f.y, f.z
+            )),
+        }
+    }
 }
 
 /// A bound emulator.
 pub struct Emulator {
     socket: UdpSocket,
     opts: EmulateOptions,
+    recorder: Option<Recorder>,
 }
 
 impl Emulator {
     /// Binds the socket.
     pub fn bind(opts: EmulateOptions) -> std::io::Result<Self> {
+        let recorder = opts
+            .record
+            .as_deref()
+            .map(Recorder::create)
+            .transpose()
+            .map_err(std::io::Error::other)?;
         let socket = UdpSocket::bind(opts.listen)?;
         socket.set_nonblocking(true)?;
-        Ok(Self { socket, opts })
+        Ok(Self {
+            socket,
+            opts,
+            recorder,
+        })
     }
 
     /// The bound address.
@@ -116,11 +207,18 @@ impl Emulator {
     }
 
     /// Runs until `stop` is set.
-    pub fn run(self, stop: Arc<AtomicBool>) -> EmulatorStats {
+    pub fn run(mut self, stop: Arc<AtomicBool>) -> EmulatorStats {
         let cfg = &self.opts.config;
         let mut sim = SimPlant::new(cfg);
         let dt = cfg.dt();
-        let watchdog = u64::from(cfg.watchdog_periods.max(1));
+        // The drives' own model of the cell: its true geometry and weight.
+        let plant_cfg = cfg.plant();
+        let geometry = plant_cfg.geometry();
+        let record_every = ((0.01 / dt).round() as u64).max(1);
+        let mut recorder = self.recorder.take();
+        let mut lengths: [f64; 3] = sim.truth().cable_lengths.into();
+        let mut brakes = Brakes::holding(lengths);
+        let mut timeout_periods = u64::MAX;
         let mut ticker = Ticker::new(Duration::from_secs_f64(dt), true);
         let mut peer = self.opts.peer;
         let mut last_seq: Option<u64> = None;
@@ -168,6 +266,7 @@ impl Emulator {
                             if new_client || protocol::is_newer(last_seq, c.sequence) {
                                 last_seq = Some(c.sequence);
                                 forces = c.forces;
+                                timeout_periods = ((c.timeout_s() / dt).round() as u64).max(1);
                                 // Each gripper request id is carried out once.
                                 if let Some(action) =
                                     c.gripper.action.filter(|_| c.gripper.id != gripper.ack)
@@ -198,12 +297,40 @@ impl Emulator {
                     Err(_) => break,
                 }
             }
-            let armed = last_cmd_period.is_some_and(|p| stats.periods - p < watchdog);
+            let armed = last_cmd_period.is_some_and(|p| stats.periods - p < timeout_periods);
+            let truth = sim.truth();
+            let now: [f64; 3] = truth.cable_lengths.into();
+            let speeds = [0, 1, 2].map(|i| (now[i] - lengths[i]) / dt);
+            lengths = now;
             if armed {
-                sim.apply(&Vector3::from(forces));
-                sim.step();
-                time += dt;
-                stats.stepped += 1;
+                brakes.command();
+            } else {
+                brakes.timeout(now, speeds);
+            }
+            let mass = plant_cfg.total_mass()
+                + sim
+                    .payloads()
+                    .held()
+                    .map_or(0.0, |i| sim.payloads().mass(i));
+            let weight = geometry
+                .forces_for(
+                    &truth.connection_point,
+                    &Vector3::new(0.0, 0.0, mass * plant_cfg.g),
+                )
+                .map_or([plant_cfg.force_min; 3], Into::into);
+            let applied = brakes.forces(now, speeds, weight, dt).unwrap_or(forces);
+            sim.apply(&Vector3::from(applied));
+            sim.step();
+            time += dt;
+            stats.stepped += 1;
+            if let Some(r) = recorder
+                .as_mut()
+                .filter(|_| stats.periods % record_every == 0)
+            {
+                if let Err(e) = r.row(&sim.truth()) {
+                    tracing::warn!("--record: {e}; recording stopped");
+                    recorder = None;
+                }
             }
             if let Some(to) = peer {
                 let m = sim.measure();

@@ -10,6 +10,7 @@
 
 pub mod emulate;
 pub mod protocol;
+pub mod safe;
 pub mod udp;
 
 use crate::pilot::{Action, ActionError, Measurement, SimPlant};

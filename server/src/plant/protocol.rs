@@ -2,13 +2,15 @@
 //! the control server and a plant (the real robot's drive computer, or
 //! `cabletwin emulate`).
 //!
-//! # Wire format, version 4
+//! # Wire format, version 5
 //!
 //! Version 2 added the gripper to version 1's frames (8 bytes at the end of
 //! each); version 3 says in the sensor frame which readings are there (a
 //! byte that was reserved); version 4 adds to the sensor frame the command
-//! the drives applied (8 bytes at its end: 96 bytes). A frame of another
-//! version is refused with the version named.
+//! the drives applied (8 bytes at its end: 96 bytes); version 5 gives the
+//! command frame its command timeout (two bytes that were reserved) and the
+//! plant a safe reaction (see Rules). A frame of another version is refused
+//! with the version named.
 //!
 //! One frame per UDP datagram. All integers and floats are little-endian;
 //! floats are IEEE 754 binary64. Every frame starts with the same 16-byte
@@ -17,7 +19,7 @@
 //! | offset | size | field | value |
 //! | --- | --- | --- | --- |
 //! | 0 | 4 | magic | ASCII `CTWN` (`0x43 0x54 0x57 0x4e`) |
-//! | 4 | 1 | version | `4` |
+//! | 4 | 1 | version | `5` |
 //! | 5 | 1 | kind | `1` = sensor frame, `2` = command frame |
 //! | 6 | 2 | reserved | `0` (a receiver ignores it; a sender writes 0) |
 //! | 8 | 8 | sequence | `u64`, incremented by one per frame by its sender |
@@ -53,7 +55,7 @@
 //! | 40 | 4 | gripper request id (`u32`, 0: none ever); one more for each new request |
 //! | 44 | 1 | its action: `0` none, `1` grip, `2` release |
 //! | 45 | 1 | for a grip, the payload the server expects (index, `255`: the nearest in reach) |
-//! | 46 | 2 | reserved, `0` |
+//! | 46 | 2 | command timeout, ms (`u16`; `0`: [`DEFAULT_COMMAND_TIMEOUT_MS`], 50 ms) |
 //!
 //! The server repeats a request in every command frame until a sensor
 //! frame acknowledges its id (a lost frame loses nothing); the plant carries
@@ -74,10 +76,14 @@
 //! - A receiver keeps the frame with the highest sequence number it has seen and
 //!   drops older ones (UDP may reorder). A sequence number lower than the last
 //!   one by more than [`SEQUENCE_RESTART_WINDOW`] is taken as a restarted sender.
-//! - A plant that receives no command for a while holds its last forces (the
-//!   emulator freezes its simulation until commands come back); the server's
-//!   watchdog puts it in `fault` when no valid sensor frame arrives for
-//!   `watchdog_periods` control periods.
+//! - A plant that receives no valid command frame for the command timeout
+//!   the last one asked for makes its safe reaction ([`crate::plant::safe`]):
+//!   a quick stop (each cable's speed ramps linearly to rest, all together,
+//!   the fastest at [`QUICK_STOP_DECEL`]), then it holds the cable lengths
+//!   (the brakes); a plant before its first command holds them too. The
+//!   next valid command frame ends it: the server takes over from where
+//!   the cell is. The server's watchdog puts it in `fault` when no valid
+//!   sensor frame arrives for `watchdog_periods` control periods.
 //!
 //! Encoding writes into fixed-size arrays and decoding reads from a borrowed
 //! slice: neither allocates, so both run on the control thread.
@@ -90,7 +96,7 @@ use cabletwin_core::sensors::Validity;
 /// The four magic bytes at the start of every frame.
 pub const MAGIC: [u8; 4] = *b"CTWN";
 /// The protocol version this module speaks.
-pub const VERSION: u8 = 4;
+pub const VERSION: u8 = 5;
 /// Size of the common header.
 pub const HEADER_LEN: usize = 16;
 /// Size of a sensor frame.
@@ -102,6 +108,11 @@ pub const COMMAND_LEN: usize = HEADER_LEN + 3 * 8 + 8;
 pub const MAX_FRAME_LEN: usize = SENSOR_LEN;
 /// A sequence number this much below the last one means the sender restarted.
 pub const SEQUENCE_RESTART_WINDOW: u64 = 1000;
+/// The command timeout a command frame asks for when its field is 0, ms.
+pub const DEFAULT_COMMAND_TIMEOUT_MS: u16 = 50;
+/// The quick stop's ramp: each winch's cable speed falls at this rate
+/// (m/s²) or slower, all three reaching rest together.
+pub const QUICK_STOP_DECEL: f64 = 5.0;
 
 /// Frame kind byte of a sensor frame.
 pub const KIND_SENSOR: u8 = 1;
@@ -218,6 +229,21 @@ pub struct CommandFrame {
     pub forces: [f64; 3],
     /// The gripper request standing.
     pub gripper: GripRequest,
+    /// After this long without a valid command frame, ms, the plant makes
+    /// its safe reaction (0: [`DEFAULT_COMMAND_TIMEOUT_MS`]).
+    pub timeout_ms: u16,
+}
+
+impl CommandFrame {
+    /// The command timeout this frame asks for, s.
+    pub fn timeout_s(&self) -> f64 {
+        let ms = if self.timeout_ms == 0 {
+            DEFAULT_COMMAND_TIMEOUT_MS
+        } else {
+            self.timeout_ms
+        };
+        f64::from(ms) * 1e-3
+    }
 }
 
 /// A decoded frame of either kind.
@@ -349,6 +375,7 @@ impl CommandFrame {
             Some(crate::pilot::Action::Release) => 2,
         };
         out[45] = g.prefer.unwrap_or(NONE);
+        out[46..48].copy_from_slice(&self.timeout_ms.to_le_bytes());
         out
     }
 }
@@ -484,6 +511,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
                     action,
                     prefer: index(bytes[45]),
                 },
+                timeout_ms: u16::from_le_bytes([bytes[46], bytes[47]]),
             }))
         }
         other => Err(DecodeError::UnknownKind { found: other }),
@@ -525,7 +553,7 @@ mod tests {
         let bytes = sensor().encode();
         assert_eq!(bytes.len(), 96);
         assert_eq!(&bytes[0..4], b"CTWN");
-        assert_eq!(bytes[4], 4);
+        assert_eq!(bytes[4], 5);
         assert_eq!(&bytes[80..88], &[0x0d, 0x0c, 0x0b, 0x0a, 3, 2, 0x7f, 0]);
         assert_eq!(
             &bytes[88..96],
@@ -548,11 +576,14 @@ mod tests {
                 action: Some(crate::pilot::Action::Grip),
                 prefer: None,
             },
+            timeout_ms: 0x0102,
         };
         let bytes = c.encode();
         assert_eq!(bytes.len(), 48);
         assert_eq!(bytes[5], 2);
-        assert_eq!(&bytes[40..48], &[3, 0, 0, 0, 1, 255, 0, 0]);
+        assert_eq!(&bytes[40..48], &[3, 0, 0, 0, 1, 255, 2, 1]);
+        assert_eq!(c.timeout_s(), 0.258);
+        assert_eq!(CommandFrame { timeout_ms: 0, ..c }.timeout_s(), 0.05);
         // 2.0 = 0x4000_0000_0000_0000, the second force at offset 24
         assert_eq!(&bytes[24..32], &[0, 0, 0, 0, 0, 0, 0, 0x40]);
         assert_eq!(decode(&bytes), Ok(Frame::Command(c)));
@@ -565,7 +596,7 @@ mod tests {
         let mut b = good;
         b[0] = b'X';
         assert!(matches!(decode(&b), Err(DecodeError::BadMagic { .. })));
-        for old in [1, 2, 3] {
+        for old in [1, 2, 3, 4] {
             let mut b = good;
             b[4] = old;
             assert_eq!(
@@ -614,6 +645,7 @@ mod tests {
             sequence: 1,
             forces: [1.0, f64::INFINITY, 1.0],
             gripper: GripRequest::default(),
+            timeout_ms: 0,
         };
         assert_eq!(
             decode(&c.encode()),

@@ -293,6 +293,7 @@ impl Plant for UdpPlant {
             sequence: self.tx_seq,
             forces,
             gripper: self.request,
+            timeout_ms: protocol::DEFAULT_COMMAND_TIMEOUT_MS,
         }
         .encode();
         match self.socket.send(&frame) {
@@ -557,6 +558,7 @@ mod tests {
                 sequence: 1,
                 forces: [1.0, 2.0, 3.0],
                 gripper: GripRequest::default(),
+                timeout_ms: protocol::DEFAULT_COMMAND_TIMEOUT_MS,
             }))
         );
         fake.send_to(&frame(5, 1.5), from).unwrap();

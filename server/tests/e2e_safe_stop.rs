@@ -1,0 +1,166 @@
+//! End-to-end: the plant's safe reaction (protocol version 5). The server
+//! is killed (SIGKILL) at the fast move's top speed; the emulator's record
+//! of its true state shows what the cell did afterwards: the quick stop,
+//! then the brakes. A new server then takes over from where the cell is.
+
+use std::time::Duration;
+
+use cabletwin_e2e::{dist, start_emulator, start_server_realtime, temp_dir, vec3};
+use serde_json::json;
+
+const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+
+/// One row of the emulator's CSV record.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    time: f64,
+    cp: [f64; 3],
+    reflector: [f64; 3],
+    forces: [f64; 3],
+}
+
+fn read_record(path: &std::path::Path) -> Vec<Row> {
+    let text = std::fs::read_to_string(path).expect("record");
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some(cabletwin::plant::emulate::RECORD_HEADER),
+        "header row"
+    );
+    lines
+        .filter_map(|l| {
+            let v: Vec<f64> = l
+                .split(',')
+                .map(|x| x.parse().ok())
+                .collect::<Option<_>>()?;
+            (v.len() == 13).then(|| Row {
+                time: v[0],
+                cp: [v[1], v[2], v[3]],
+                reflector: [v[4], v[5], v[6]],
+                forces: [v[10], v[11], v[12]],
+            })
+        })
+        .collect()
+}
+
+/// The pendulum's angle from the vertical, rad.
+fn swing(r: &Row) -> f64 {
+    let d = [0, 1, 2].map(|i| r.reflector[i] - r.cp[i]);
+    let h = (d[0] * d[0] + d[1] * d[1]).sqrt();
+    h.atan2(-d[2])
+}
+
+#[tokio::test]
+async fn a_server_killed_at_top_speed_leaves_the_cell_braked_within_50_mm() {
+    let dir = temp_dir("safe-stop");
+    let record = dir.join("truth.csv");
+    let emu = start_emulator(BIN, "127.0.0.1:0", &["--record", record.to_str().unwrap()]);
+    let plant = format!("udp://{}", emu.addr);
+    let mut s = start_server_realtime(BIN, &["--plant", &plant]).await;
+    let st = s
+        .wait_for("/api/state", Duration::from_secs(20), |v| {
+            v["time"].as_f64().unwrap() > 1.0
+        })
+        .await;
+    assert_eq!(st["mode"], "holding", "{st}");
+    let start = vec3(&st["reflector"]);
+    let target = [start[0] + 0.4, start[1], start[2]];
+    let (status, g) = s
+        .post("/api/goals", &json!({"target": target, "duration": 2.0}))
+        .await;
+    assert_eq!(status, 201, "{g}");
+    // Kill at mid-move (the profile's top speed).
+    s.wait_for("/api/state", Duration::from_secs(20), |v| {
+        vec3(&v["reflector"])[0] > start[0] + 0.2
+    })
+    .await;
+    s.proc.kill();
+    let killed = read_record(&record).last().copied().expect("rows");
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let rows = read_record(&record);
+    let before: Vec<&Row> = rows.iter().filter(|r| r.time <= killed.time).collect();
+    let after: Vec<&Row> = rows.iter().filter(|r| r.time >= killed.time).collect();
+    assert!(
+        after.len() > 200,
+        "the physics ran on: {} rows",
+        after.len()
+    );
+    // The speed when killed, over the last 20 ms recorded.
+    let b = before[before.len().saturating_sub(3)];
+    let speed = dist(killed.cp, b.cp) / (killed.time - b.time);
+    assert!(speed > 0.2, "killed at {speed} m/s, not at speed");
+    let travel = after
+        .iter()
+        .map(|r| dist(r.cp, killed.cp))
+        .fold(0.0, f64::max);
+    // At rest: after this time the connection point moves less than 0.5 mm.
+    let end = after.last().unwrap().cp;
+    let rest = after
+        .iter()
+        .rev()
+        .find(|r| dist(r.cp, end) > 5e-4)
+        .map_or(killed.time, |r| r.time);
+    let (lo, hi) = after
+        .iter()
+        .flat_map(|r| r.forces)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), f| {
+            (lo.min(f), hi.max(f))
+        });
+    let swing_after = after
+        .iter()
+        .filter(|r| r.time > rest)
+        .map(|r| swing(r))
+        .fold(0.0, f64::max);
+    println!(
+        "safe stop: killed at {speed:.3} m/s; travel {:.1} mm; at rest after {:.3} s; \
+         cable forces {lo:.2}..{hi:.2} N; pendulum swing after rest {:.2} deg",
+        travel * 1e3,
+        rest - killed.time,
+        swing_after.to_degrees()
+    );
+    assert!(travel <= 0.05, "travelled {travel} m");
+    assert!(
+        rest - killed.time <= 1.0,
+        "at rest after {} s",
+        rest - killed.time
+    );
+    assert!(lo >= 0.5 - 1e-9 && hi <= 50.0 + 1e-9, "forces {lo}..{hi}");
+
+    // A new server takes over from where the cell is: no jump.
+    let held = read_record(&record).last().unwrap().cp;
+    let s2 = start_server_realtime(BIN, &["--plant", &plant]).await;
+    let st = s2
+        .wait_for("/api/state", Duration::from_secs(20), |v| {
+            v["time"].as_f64().unwrap() > 1.0
+        })
+        .await;
+    assert_eq!(st["mode"], "holding", "{st}");
+    let rows = read_record(&record);
+    let t0 = rows.last().unwrap().time - 1.0;
+    let excursion = rows
+        .iter()
+        .filter(|r| r.time >= t0)
+        .map(|r| dist(r.cp, held))
+        .fold(0.0, f64::max);
+    // Then it damps the swing about where the cell stood.
+    let st = s2
+        .wait_for("/api/state", Duration::from_secs(30), |v| {
+            v["time"].as_f64().unwrap() > 5.0
+        })
+        .await;
+    let settled = read_record(&record).last().unwrap().cp;
+    println!(
+        "takeover: the connection point moved up to {:.1} mm damping the swing, \
+         came to rest {:.1} mm from where it was braked",
+        excursion * 1e3,
+        dist(settled, held) * 1e3
+    );
+    assert_eq!(st["mode"], "holding", "{st}");
+    assert!(
+        dist(settled, held) < 5e-3,
+        "the new server moved the cell to {settled:?} from {held:?}"
+    );
+    drop(s2);
+    drop(emu);
+    let _ = std::fs::remove_dir_all(&dir);
+}
