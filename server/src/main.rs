@@ -51,6 +51,12 @@ enum Command {
     },
     /// Serve the simulated plant over the hardware UDP protocol.
     Emulate(EmulateArgs),
+    /// Write a new pre-shared key for the plant link to FILE (mode 0600;
+    /// an existing file is kept).
+    Keygen {
+        /// The key file to create.
+        file: PathBuf,
+    },
     /// Calibrate the config's model against its simulated plant (in
     /// simulated time) or the plant behind `--plant udp://` (in real time)
     /// and write the calibrated config.
@@ -486,6 +492,17 @@ mod opcua {
     pub async fn shutdown(_server: Option<()>) {}
 }
 
+fn keygen(file: &std::path::Path) -> Result<()> {
+    let key = cabletwin::plant::auth::Key::generate().context("the OS's random source")?;
+    key.write_new(file)
+        .with_context(|| format!("keygen {}", file.display()))?;
+    println!(
+        "wrote a new plant-link key to {} (mode 0600)",
+        file.display()
+    );
+    Ok(())
+}
+
 async fn emulate(a: EmulateArgs) -> Result<()> {
     let config = load_config(a.config.as_deref())?;
     let listen = resolve("--listen", &a.listen).map_err(anyhow::Error::msg)?;
@@ -656,6 +673,7 @@ fn main() -> Result<()> {
         Command::Serve(a) => runtime()?.block_on(serve(*a)),
         Command::Emulate(a) => runtime()?.block_on(emulate(a)),
         Command::Calibrate(a) => calibrate_cmd(a),
+        Command::Keygen { file } => keygen(&file),
     }
 }
 

@@ -8,6 +8,7 @@
 //! and [`crate::plant::udp::UdpPlant`] (hardware, or `cabletwin emulate`, over
 //! the protocol of [`crate::plant::protocol`]).
 
+pub mod auth;
 pub mod emulate;
 pub mod protocol;
 pub mod safe;
