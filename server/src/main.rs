@@ -51,6 +51,12 @@ enum Command {
     },
     /// Serve the simulated plant over the hardware UDP protocol.
     Emulate(EmulateArgs),
+    /// Write a new pre-shared key for the plant link to FILE (mode 0600;
+    /// an existing file is kept).
+    Keygen {
+        /// The key file to create.
+        file: PathBuf,
+    },
     /// Calibrate the config's model against its simulated plant (in
     /// simulated time) or the plant behind `--plant udp://` (in real time)
     /// and write the calibrated config.
@@ -280,6 +286,10 @@ struct EmulateArgs {
     /// otherwise fall behind real time.
     #[arg(long, value_name = "N")]
     realtime_cpu: Option<usize>,
+    /// Write the plant's true state at 100 Hz to FILE (CSV with a header
+    /// row; JSON lines for a name ending in `.jsonl` or `.json`).
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
 }
 
 fn resolve(what: &str, addr: &str) -> Result<SocketAddr, String> {
@@ -488,6 +498,17 @@ mod opcua {
     pub async fn shutdown(_server: Option<()>) {}
 }
 
+fn keygen(file: &std::path::Path) -> Result<()> {
+    let key = cabletwin::plant::auth::Key::generate().context("the OS's random source")?;
+    key.write_new(file)
+        .with_context(|| format!("keygen {}", file.display()))?;
+    println!(
+        "wrote a new plant-link key to {} (mode 0600)",
+        file.display()
+    );
+    Ok(())
+}
+
 async fn emulate(a: EmulateArgs) -> Result<()> {
     let config = load_config(a.config.as_deref())?;
     let listen = resolve("--listen", &a.listen).map_err(anyhow::Error::msg)?;
@@ -518,6 +539,7 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         peer,
         config,
         link,
+        record: a.record,
     })
     .with_context(|| format!("--listen {listen}"))?;
     let addr = emu.local_addr()?;
@@ -657,6 +679,7 @@ fn main() -> Result<()> {
         Command::Serve(a) => runtime()?.block_on(serve(*a)),
         Command::Emulate(a) => runtime()?.block_on(emulate(a)),
         Command::Calibrate(a) => calibrate_cmd(a),
+        Command::Keygen { file } => keygen(&file),
     }
 }
 

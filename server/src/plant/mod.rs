@@ -8,8 +8,10 @@
 //! and [`crate::plant::udp::UdpPlant`] (hardware, or `cabletwin emulate`, over
 //! the protocol of [`crate::plant::protocol`]).
 
+pub mod auth;
 pub mod emulate;
 pub mod protocol;
+pub mod safe;
 pub mod udp;
 
 use crate::pilot::{Action, ActionError, Measurement, SimPlant};
