@@ -10,7 +10,8 @@ use serde_json::Value;
 use super::error::{ApiError, ErrorBody};
 use super::json::JsonBody;
 use super::AppState;
-use crate::ops::faults::{FaultBody, FaultView};
+use crate::ops::faults::FaultBody;
+use crate::ops::injected::FaultView;
 use crate::ops::{Caller, Operation};
 use crate::sync::Locked;
 

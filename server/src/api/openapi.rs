@@ -71,7 +71,7 @@ impl Modify for BearerAuth {
         crate::ops::preview::PreviewView,
         crate::ops::preview::PreviewFrom,
         crate::ops::faults::FaultBody,
-        crate::ops::faults::FaultView,
+        crate::ops::injected::FaultView,
         crate::runtime::telemetry::Columns,
         crate::runtime::telemetry::PendulumColumns,
         crate::runtime::telemetry::MassColumns,

@@ -10,6 +10,7 @@
 //! what the poses can tell apart are core's ([`cabletwin_core::calibration`]).
 
 pub mod cli;
+pub mod job;
 
 use std::collections::BTreeMap;
 

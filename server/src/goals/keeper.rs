@@ -29,9 +29,9 @@ use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use nalgebra::Vector3;
 use tokio::sync::{oneshot, Notify};
 
-use super::calibrate::{Active, Busy, CalibrationRefusal};
 use super::{GoalBook, GoalStatus, GoalView};
-use crate::calibration::{CalibrationBook, CalibrationView};
+use crate::calibration::job::{CalibrationCommand, CalibrationJob, Lent};
+use crate::calibration::CalibrationBook;
 use crate::journal::Journal;
 use crate::pilot::{goal_run, stages_hold, Config, GoalSpec, Outcome, Stage};
 use crate::runtime::control_loop::{Command, Ended, GoalDone, LoopEvent, Settle};
@@ -39,8 +39,6 @@ use crate::runtime::latest::Latest;
 use crate::runtime::rerun_log::RerunMsg;
 use crate::runtime::snapshot::Snapshot;
 use crate::sync::Locked;
-use cabletwin_core::calibration::session::Session;
-use cabletwin_core::calibration::CalibrationResult;
 
 /// How often the goals thread looks at its channels.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(1);
@@ -101,20 +99,11 @@ pub enum GoalCommand {
     Cancel(u64, oneshot::Sender<Result<GoalView, CancelError>>),
     /// Cancel every goal and come to rest (and the calibration running).
     Stop(oneshot::Sender<()>),
-    /// Start a calibration (the request checked, its session made).
-    Calibrate(Box<Session>, oneshot::Sender<Result<CalibrationView, Busy>>),
-    /// Cancel a calibration.
-    CancelCalibration(
-        u64,
-        oneshot::Sender<Result<CalibrationView, CalibrationRefusal>>,
-    ),
-    /// Whether a calibration may be applied now: its result.
-    Applicable(
-        u64,
-        oneshot::Sender<Result<CalibrationResult, CalibrationRefusal>>,
-    ),
-    /// The loop took over a calibration's model.
-    Applied(u64, Box<Config>, oneshot::Sender<()>),
+    /// A calibration's command, for its job.
+    Calibration(CalibrationCommand),
+    /// The loop took over a new model (a calibration applied): re-planning
+    /// uses it from now on.
+    Remodeled(Box<Config>, oneshot::Sender<()>),
 }
 
 /// A goal waiting for its turn.
@@ -161,8 +150,8 @@ pub struct GoalKeeper {
     pub(super) queue: VecDeque<Queued>,
     pub(super) running: Option<Running>,
     pub(super) fault: bool,
-    /// The calibration running (its poses on the loop, or its fit).
-    pub(super) calibration: Option<Active>,
+    /// The calibrations: their job and their book.
+    pub(super) calibration: CalibrationJob,
 }
 
 /// Starts the goals thread. It ends when the control loop has ended (its
@@ -176,12 +165,19 @@ pub fn spawn(parts: KeeperParts) -> std::io::Result<JoinHandle<()>> {
 impl GoalKeeper {
     /// A keeper with an empty queue.
     pub fn new(parts: KeeperParts) -> Self {
+        let calibration = CalibrationJob::new(
+            parts.calibrations.clone(),
+            parts.journal.clone(),
+            parts.changed.clone(),
+            parts.to_loop.clone(),
+            parts.rerun.clone(),
+        );
         let keeper = Self {
             parts,
             queue: VecDeque::new(),
             running: None,
             fault: false,
-            calibration: None,
+            calibration,
         };
         keeper.mark_payloads();
         keeper
@@ -201,7 +197,8 @@ impl GoalKeeper {
     pub fn poll(&mut self) -> bool {
         // A calibration's readings first: its measurements are answered
         // before the loop's report of its end is read.
-        self.poll_calibration();
+        let now = self.now();
+        self.calibration.poll(now);
         loop {
             match self.parts.events.try_recv() {
                 Ok(ev) => self.on_event(ev),
@@ -270,22 +267,34 @@ impl GoalKeeper {
                 self.stop();
                 let _ = reply.send(());
             }
-            GoalCommand::Calibrate(session, reply) => {
-                let r = self.calibrate(session);
-                let _ = reply.send(r);
+            GoalCommand::Calibration(cmd) => {
+                let (here, now) = {
+                    let s = self.parts.state.get();
+                    (Vector3::from(s.reference), s.time)
+                };
+                let layout = locked(&self.parts.book).projected_layout();
+                let lent = Lent {
+                    here,
+                    now,
+                    layout: &layout,
+                    goal_open: self.open_goal(),
+                    in_fault: self.fault,
+                };
+                self.calibration.command(cmd, &lent);
             }
-            GoalCommand::CancelCalibration(id, reply) => {
-                let r = self.cancel_calibration(id);
-                let _ = reply.send(r);
-            }
-            GoalCommand::Applicable(id, reply) => {
-                let _ = reply.send(self.applicable(id));
-            }
-            GoalCommand::Applied(id, config, reply) => {
-                self.applied(id, *config);
+            GoalCommand::Remodeled(config, reply) => {
+                self.parts.config = *config;
                 let _ = reply.send(());
             }
         }
+    }
+
+    /// The goal open first (running, else the first queued), if any.
+    fn open_goal(&self) -> Option<u64> {
+        self.running
+            .as_ref()
+            .map(|r| r.id)
+            .or_else(|| self.queue.front().map(|q| q.id))
     }
 
     /// Where the robot stands now, or where the open goals will leave it.
@@ -300,8 +309,8 @@ impl GoalKeeper {
         if self.fault {
             return Err(SubmitError::InFault);
         }
-        if let Some(a) = &self.calibration {
-            return Err(SubmitError::Calibrating(a.id()));
+        if let Some(id) = self.calibration.running() {
+            return Err(SubmitError::Calibrating(id));
         }
         if self.queue.len() >= QUEUE_CAPACITY {
             return Err(SubmitError::QueueFull);
@@ -395,9 +404,7 @@ impl GoalKeeper {
         });
         if self.running.is_some() {
             self.cancel_running();
-        } else if let Some(id) = self.calibration.as_ref().map(|a| a.id()) {
-            let _ = self.cancel_calibration(id);
-        } else {
+        } else if !self.calibration.stop(now) {
             let _ = self.parts.to_loop.try_send(Command::Halt);
         }
     }
@@ -413,18 +420,14 @@ impl GoalKeeper {
                 self.mark_payloads();
             }
             LoopEvent::Acted { .. } => {}
-            LoopEvent::GoalDone(done)
-                if self
-                    .calibration
-                    .as_ref()
-                    .is_some_and(|a| a.on_loop() && a.id() == done.goal) =>
-            {
-                self.calibration_run_done(done)
+            LoopEvent::GoalDone(done) => {
+                if !self.calibration.ended(done) {
+                    self.goal_done(done);
+                }
             }
-            LoopEvent::GoalDone(done) => self.goal_done(done),
             LoopEvent::Fault { time } => {
                 self.fault = true;
-                self.calibration_fault(time);
+                self.calibration.fault(time);
                 let aborted: Vec<u64> = self
                     .running
                     .take()
@@ -521,7 +524,7 @@ impl GoalKeeper {
     /// Starts the next queued goal from `here` (the reference at rest),
     /// the queue checked first against what the goals before did.
     fn start_next(&mut self, here: Vector3<f64>, now: f64) {
-        if self.running.is_some() || self.calibration.is_some() {
+        if self.running.is_some() || self.calibration.running().is_some() {
             return;
         }
         self.recheck_queue(Some(here), now);

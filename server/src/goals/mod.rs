@@ -11,7 +11,6 @@
 //! (off the async workers), hand it over and read the book.
 
 pub mod book;
-pub mod calibrate;
 pub mod keeper;
 
 pub use book::{Cell, GoalBook, BOOK_CAPACITY};

@@ -15,8 +15,8 @@ use serde_json::Value;
 use super::error::ApiError;
 use super::json::from_value;
 use super::services::{off_the_workers, GainsInUse, Services};
+use crate::calibration::job::{Busy, CalibrationCommand, CalibrationRefusal};
 use crate::calibration::{CalibrationRequest, CalibrationView};
-use crate::goals::calibrate::{Busy, CalibrationRefusal};
 use crate::goals::keeper::GoalCommand;
 use crate::pilot::Pilot;
 use crate::runtime::control_loop::{Command, RemodelError};
@@ -81,7 +81,7 @@ pub async fn start(s: &Services, req: Request) -> Result<CalibrationView, ApiErr
     .map_err(invalid)?;
     let view = s
         .goals
-        .ask(|reply| GoalCommand::Calibrate(Box::new(session), reply))
+        .ask(|reply| GoalCommand::Calibration(CalibrationCommand::Start(Box::new(session), reply)))
         .await?
         .map_err(|e| busy(&e))?;
     s.durable().await?;
@@ -92,7 +92,7 @@ pub async fn start(s: &Services, req: Request) -> Result<CalibrationView, ApiErr
 pub async fn cancel(s: &Services, id: u64) -> Result<CalibrationView, ApiError> {
     let v = s
         .goals
-        .ask(|reply| GoalCommand::CancelCalibration(id, reply))
+        .ask(|reply| GoalCommand::Calibration(CalibrationCommand::Cancel(id, reply)))
         .await?
         .map_err(|e| refused(&id.to_string(), e))?;
     s.durable().await?;
@@ -106,7 +106,7 @@ pub async fn apply(s: &Services, id: u64) -> Result<Value, ApiError> {
     let _gains_stay = s.model.gains_lock.lock().await;
     let result = s
         .goals
-        .ask(|reply| GoalCommand::Applicable(id, reply))
+        .ask(|reply| GoalCommand::Calibration(CalibrationCommand::Applicable(id, reply)))
         .await?
         .map_err(|e| refused(&id.to_string(), e))?;
     let (cfg, gains) = (s.config(), s.model.gains());
@@ -149,7 +149,10 @@ pub async fn apply(s: &Services, id: u64) -> Result<Value, ApiError> {
     let gains = s.model.gains();
     *s.model.gains.locked() = std::sync::Arc::new(GainsInUse { gains, design });
     s.goals
-        .ask(|reply| GoalCommand::Applied(id, Box::new((*model).clone()), reply))
+        .ask(|reply| GoalCommand::Remodeled(Box::new((*model).clone()), reply))
+        .await?;
+    s.goals
+        .ask(|reply| GoalCommand::Calibration(CalibrationCommand::Applied(id, reply)))
         .await?;
     s.durable().await?;
     Ok(super::config::config_json(&model, s.model.plant))

@@ -3,11 +3,10 @@
 //! A fault starts when the control loop takes it; its end is in simulated
 //! time.
 
-use serde::Serialize;
 use serde_json::{json, Value};
-use utoipa::ToSchema;
 
 use super::error::ApiError;
+use super::injected::{FaultView, FAULT_LIST};
 use super::services::Services;
 use crate::plant::PlantKind;
 use crate::runtime::control_loop::Command;
@@ -15,34 +14,6 @@ use crate::sync::Locked;
 use cabletwin_core::faults::{
     FaultKind, FaultSensor, SensorFault, MAX_DURATION_S, MAX_MAGNITUDE_M,
 };
-
-/// Faults the list keeps at most (the oldest are forgotten beyond).
-pub const FAULT_LIST: usize = 1000;
-
-/// One injected fault as the API shows it.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct FaultView {
-    /// Id, increasing from 1.
-    pub id: u64,
-    /// `tracker` or `encoder`.
-    #[schema(value_type = String)]
-    pub sensor: FaultSensor,
-    /// Which one, from 0.
-    pub index: usize,
-    /// `beam_loss`, `outlier` or `stuck`.
-    #[schema(value_type = String)]
-    pub kind: FaultKind,
-    /// How long, s (0: one sample).
-    pub duration: f64,
-    /// Metres (`outlier`, `stuck`).
-    pub magnitude: f64,
-    /// Simulated time it began (the state's `time`), s.
-    pub start: f64,
-    /// Simulated time it ends, s.
-    pub end: f64,
-    /// It acts now.
-    pub active: bool,
-}
 
 /// The body of `POST /api/sim/faults` as the OpenAPI spec describes it:
 /// one form per sensor, so the spec says which indices each has (trackers

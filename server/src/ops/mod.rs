@@ -18,6 +18,7 @@
 //! | --- | --- |
 //! | [`services`] | the handles operations run against: the model, the loop, the goals, the journal |
 //! | [`goals`], [`mode`], [`gains`], [`preview`], [`faults`], [`calibration`] | each operation's work |
+//! | [`injected`] | the sensor faults injected so far |
 //! | [`access`], [`audit`] | tokens, roles and the caller; the audit's record |
 //! | [`error`], [`json`] | the error every transport answers, reading JSON into request types |
 //!
@@ -33,6 +34,7 @@ pub mod error;
 pub mod faults;
 pub mod gains;
 pub mod goals;
+pub mod injected;
 pub mod json;
 pub mod mode;
 pub mod preview;

@@ -91,7 +91,7 @@ pub struct LoopHandle {
     /// The loop's timing figures.
     pub timing: Arc<LoopShared>,
     /// The sensor faults injected (`/api/sim/faults`), oldest first.
-    pub faults: Mutex<Vec<super::faults::FaultView>>,
+    pub faults: Mutex<Vec<super::injected::FaultView>>,
 }
 
 impl LoopHandle {

@@ -54,8 +54,9 @@ pub struct Progress {
     pub phase: Phase,
 }
 
-/// A calibration's view of its run (made by the goals thread, which reads
-/// both ends): each control period's raw readings with the engine's stage
+/// A measuring run's view of itself (a run whose stages each end in a
+/// measurement another thread answers, as a calibration's poses do; made
+/// by the goals thread, which reads both ends): each control period's raw readings with the engine's stage
 /// and phase after it, and the controller copied at rest when asked
 /// ([`super::Command::Answer`]). Bounded channels the loop only
 /// `try_send`s on; a sample that does not fit is lost and the gap shows in
@@ -67,7 +68,7 @@ pub struct Tap {
     pub copies: crossbeam_channel::Sender<Box<Controller>>,
 }
 
-/// One control period of a calibration's run.
+/// One control period of a measuring run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tapped {
     /// Counts every sample of the run from 0 (a gap: samples lost).
@@ -86,7 +87,7 @@ pub(super) struct Running {
     run: Box<GoalRun>,
     /// The stage and phase last reported.
     shown: Option<(usize, Phase)>,
-    /// A calibration's tap (its measurements wait for the goals thread).
+    /// A measuring run's tap (its measurements wait for the goals thread).
     tap: Option<Box<Tap>>,
     /// Samples tapped so far.
     seq: u64,
@@ -99,8 +100,8 @@ impl Running {
         self.id
     }
 
-    /// A calibration's run.
-    pub(super) fn calibrating(&self) -> bool {
+    /// A measuring run (its stages end when another thread says so).
+    pub(super) fn measuring(&self) -> bool {
         self.tap.is_some()
     }
 }
@@ -127,7 +128,7 @@ impl ControlLoop {
         self.goal_progress();
     }
 
-    /// A calibration's measurement is done: the controller copied first
+    /// A measurement is done: the controller copied first
     /// where asked (at rest, before the engine goes on), then the engine
     /// polled with the answer, so a motion it starts begins with the
     /// period's first tick, as the copy does.
@@ -144,7 +145,7 @@ impl ControlLoop {
         self.goal_progress();
     }
 
-    /// Hands a calibration its period's sample (after the engine's poll).
+    /// Hands a measuring run its period's sample (after the engine's poll).
     pub(super) fn tap(&mut self, m: Measurement) {
         let Some(r) = self.goal.as_mut() else {
             return;
@@ -215,7 +216,7 @@ impl ControlLoop {
                         Err(e) => Some(Answer::Gripper(Err(e))),
                     };
                 }
-                // A calibration's answer comes from the goals thread;
+                // A measuring run's answer comes from the goals thread;
                 // goals of the API measure nothing.
                 Step::Ask(Task::Measure) if r.tap.is_some() => {}
                 Step::Ask(Task::Measure) => answer = Some(Answer::Measured),

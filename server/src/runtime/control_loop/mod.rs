@@ -75,21 +75,21 @@ pub enum Command {
         goal: u64,
         /// Its stages on core's engine.
         run: Box<GoalRun>,
-        /// A calibration's tap: its measurements are answered by the goals
-        /// thread ([`Command::Answer`]), not at once.
+        /// A measuring run's tap (a calibration's): its measurements are
+        /// answered by the goals thread ([`Command::Answer`]), not at once.
         tap: Option<Box<Tap>>,
     },
-    /// A calibration's answer: the pose (or the swing) the engine waits on
-    /// is measured; where `copy`, first a copy of the controller at rest
+    /// A measuring run's answer: the stage the engine waits on (a pose, a
+    /// swing) is measured; where `copy`, first a copy of the controller at rest
     /// goes back on the tap (the swing that follows is replayed from it).
     Answer {
-        /// The goal (the calibration's run).
+        /// The measuring run.
         goal: u64,
         /// Copy the controller before the engine goes on.
         copy: bool,
     },
-    /// A calibration applied: the loop takes over `next` (the new model's
-    /// controller, built off the control thread) at rest.
+    /// A new model (a calibration applied): the loop takes over `next`
+    /// (the new model's controller, built off the control thread) at rest.
     Remodel {
         /// The model.
         config: Box<Config>,
@@ -557,7 +557,7 @@ impl ControlLoop {
             active_goal: self
                 .goal
                 .as_ref()
-                .filter(|g| !g.calibrating())
+                .filter(|g| !g.measuring())
                 .map(|g| g.id()),
             connection_point: e.connection_point.into(),
             connection_point_velocity: e.connection_point_velocity.into(),

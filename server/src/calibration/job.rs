@@ -1,10 +1,14 @@
-//! The goals thread's side of a calibration: it runs the session's poses
-//! on the control loop as one goal (core's stage engine, each stage ending
-//! in a measurement), feeds the session the raw readings the loop taps each
-//! period, answers each measurement once the session has it, copies the
-//! controller at rest before a swing, and fits on a thread of its own once
-//! everything is measured. A calibration excludes goals: it starts only
-//! with none open and out of fault, and goals are refused while it runs.
+//! A calibration as a job of its own on the goals thread, beside the
+//! goals: it runs the session's poses on the control loop as one run of
+//! core's stage engine (each stage ending in a measurement), feeds the
+//! session the raw readings the loop taps each period, answers each
+//! measurement once the session has it, copies the controller at rest
+//! before a swing, and fits on a thread of its own once everything is
+//! measured. The goals thread forwards the job its commands
+//! ([`CalibrationCommand`]) and the loop's reports, and lends it what it
+//! needs of the goals ([`Lent`]): a calibration starts only with no goal
+//! open and out of fault, and goals are refused while it runs. It knows
+//! nothing else of the goals, nor they of it.
 //!
 //! The loop only follows the poses; nothing of the session runs there.
 
@@ -13,13 +17,15 @@ use std::sync::{Arc, Mutex};
 use cabletwin_core::calibration::run::aborted_why;
 use cabletwin_core::calibration::session::Session;
 use cabletwin_core::calibration::{CalibrationError, CalibrationResult};
-use crossbeam_channel::{bounded, Receiver, TryRecvError};
+use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
 use nalgebra::Vector3;
+use tokio::sync::{oneshot, Notify};
 
-use super::keeper::GoalKeeper;
-use crate::calibration::{CalibrationBook, CalibrationStatus, CalibrationStep, CalibrationView};
-use crate::pilot::{Config, Controller, Outcome};
+use super::{CalibrationBook, CalibrationStatus, CalibrationStep, CalibrationView};
+use crate::journal::Journal;
+use crate::pilot::{Controller, Layout, Outcome};
 use crate::runtime::control_loop::{Command, Ended, GoalDone, Tap, Tapped};
+use crate::runtime::rerun_log::RerunMsg;
 use crate::sync::Locked;
 
 /// Samples the tap holds (a few seconds at the highest `--speed`): the
@@ -58,7 +64,7 @@ pub enum CalibrationRefusal {
 }
 
 /// The calibration the goals thread runs.
-pub(super) struct Active {
+struct Active {
     id: u64,
     session: Box<Session>,
     samples: Receiver<Tapped>,
@@ -72,70 +78,151 @@ pub(super) struct Active {
     fit: Option<Receiver<Result<CalibrationResult, CalibrationError>>>,
 }
 
-impl Active {
-    /// The loop's id of its run.
-    pub(super) fn id(&self) -> u64 {
-        self.id
-    }
-
-    /// Whether the loop runs it.
-    pub(super) fn on_loop(&self) -> bool {
-        self.on_loop
-    }
+/// A calibration's job on the goals thread: the calibration running (its
+/// poses on the loop, or its fit) and the book of every calibration, which
+/// it alone writes.
+pub struct CalibrationJob {
+    book: Arc<Mutex<CalibrationBook>>,
+    journal: Journal,
+    changed: Arc<Notify>,
+    to_loop: Sender<Command>,
+    rerun: Option<Sender<RerunMsg>>,
+    active: Option<Active>,
 }
 
-/// The book, locked (the goals thread is its only writer: a poisoned lock
-/// is taken as is).
-pub(super) fn locked(book: &Mutex<CalibrationBook>) -> std::sync::MutexGuard<'_, CalibrationBook> {
-    book.locked()
+/// What the goals thread lends the job for a command: where the robot
+/// stands at rest, the time, where the payloads are, and what else keeps
+/// the cell.
+pub struct Lent<'a> {
+    /// The reference at rest.
+    pub here: Vector3<f64>,
+    /// The loop's time, s.
+    pub now: f64,
+    /// The payloads as the open goals will leave them.
+    pub layout: &'a Layout,
+    /// A goal open (queued, active, canceling), if any.
+    pub goal_open: Option<u64>,
+    /// The server is in fault.
+    pub in_fault: bool,
 }
 
-impl GoalKeeper {
+/// A calibration's commands, which the goals thread forwards to its job.
+pub enum CalibrationCommand {
+    /// Start a calibration (the request checked, its session made).
+    Start(Box<Session>, oneshot::Sender<Result<CalibrationView, Busy>>),
+    /// Cancel a calibration.
+    Cancel(
+        u64,
+        oneshot::Sender<Result<CalibrationView, CalibrationRefusal>>,
+    ),
+    /// Whether a calibration may be applied now: its result.
+    Applicable(
+        u64,
+        oneshot::Sender<Result<CalibrationResult, CalibrationRefusal>>,
+    ),
+    /// The loop took over a calibration's model.
+    Applied(u64, oneshot::Sender<()>),
+}
+
+impl CalibrationJob {
+    /// A job with nothing running, writing `book`.
+    pub fn new(
+        book: Arc<Mutex<CalibrationBook>>,
+        journal: Journal,
+        changed: Arc<Notify>,
+        to_loop: Sender<Command>,
+        rerun: Option<Sender<RerunMsg>>,
+    ) -> Self {
+        Self {
+            book,
+            journal,
+            changed,
+            to_loop,
+            rerun,
+            active: None,
+        }
+    }
+
+    /// The calibration running, if any (goals wait while it does).
+    pub fn running(&self) -> Option<u64> {
+        self.active.as_ref().map(|a| a.id)
+    }
+
+    /// Carries out a command.
+    pub fn command(&mut self, cmd: CalibrationCommand, cell: &Lent<'_>) {
+        match cmd {
+            CalibrationCommand::Start(session, reply) => {
+                let _ = reply.send(self.start(session, cell));
+            }
+            CalibrationCommand::Cancel(id, reply) => {
+                let _ = reply.send(self.cancel(id, cell.now));
+            }
+            CalibrationCommand::Applicable(id, reply) => {
+                let _ = reply.send(self.applicable(id, cell));
+            }
+            CalibrationCommand::Applied(id, reply) => {
+                self.applied(id, cell.now);
+                let _ = reply.send(());
+            }
+        }
+    }
+
+    /// Cancels the calibration running, if any (a stop): whether one was.
+    pub fn stop(&mut self, now: f64) -> bool {
+        match self.running() {
+            Some(id) => self.cancel(id, now).is_ok(),
+            None => false,
+        }
+    }
+
+    /// The loop ended a run: whether it was this job's (then handled).
+    pub fn ended(&mut self, d: GoalDone) -> bool {
+        let ours = self
+            .active
+            .as_ref()
+            .is_some_and(|a| a.on_loop && a.id == d.goal);
+        if ours {
+            self.run_done(d);
+        }
+        ours
+    }
+
     /// Writes the calibration book, journals the entry, wakes the long polls.
     fn calibration_book(&self, id: u64, f: impl FnOnce(&mut CalibrationView)) {
-        let written = locked(&self.parts.calibrations).update(id, |v| {
+        let written = self.book.locked().update(id, |v| {
             f(v);
             v.clone()
         });
         if let Some(v) = written {
-            self.parts.journal.put_calibration(id, &v);
+            self.journal.put_calibration(id, &v);
         }
-        self.parts.changed.notify_waiters();
+        self.changed.notify_waiters();
     }
 
-    /// Why nothing else may start now (goals open, fault, a calibration).
-    pub(super) fn busy(&self) -> Option<Busy> {
-        if self.fault {
+    /// Why no calibration may start (or be applied) now.
+    fn busy(&self, cell: &Lent<'_>) -> Option<Busy> {
+        if cell.in_fault {
             return Some(Busy::InFault);
         }
-        if let Some(a) = &self.calibration {
+        if let Some(a) = &self.active {
             return Some(Busy::Calibrating(a.id));
         }
-        let open = self
-            .running
-            .as_ref()
-            .map(|r| r.id)
-            .or_else(|| self.queue.front().map(|q| q.id));
-        open.map(Busy::GoalOpen)
+        cell.goal_open.map(Busy::GoalOpen)
     }
 
     /// Starts a calibration of `session` (checked by the handler): its
     /// entry, `running`, or `aborted` at once when its poses cannot be
     /// reached from here.
-    pub(super) fn calibrate(&mut self, session: Box<Session>) -> Result<CalibrationView, Busy> {
-        if let Some(e) = self.busy() {
+    fn start(&mut self, session: Box<Session>, cell: &Lent<'_>) -> Result<CalibrationView, Busy> {
+        if let Some(e) = self.busy(cell) {
             return Err(e);
         }
-        let id = self.parts.journal.next_calibration_id();
-        let (here, now) = {
-            let s = self.parts.state.get();
-            (Vector3::from(s.reference), s.time)
-        };
+        let id = self.journal.next_calibration_id();
+        let (here, now) = (cell.here, cell.now);
         let groups = session.groups();
         let view = CalibrationView::running(id, session.poses().len(), &groups, now);
-        locked(&self.parts.calibrations).put(view.clone());
-        let layout = super::keeper::locked(&self.parts.book).projected_layout();
-        let run = match session.goal_run(here, &layout) {
+        self.book.locked().put(view.clone());
+        let run = match session.goal_run(here, cell.layout) {
             Ok(run) => run,
             Err(e) => {
                 self.calibration_book(id, |v| {
@@ -155,7 +242,7 @@ impl GoalKeeper {
             run: Box::new(run),
             tap: Some(tap),
         };
-        if self.parts.to_loop.try_send(cmd).is_err() {
+        if self.to_loop.try_send(cmd).is_err() {
             self.calibration_book(id, |v| {
                 v.finish(
                     CalibrationStatus::Aborted,
@@ -165,7 +252,7 @@ impl GoalKeeper {
             });
             return Ok(self.calibration_entry(id).unwrap_or(view));
         }
-        self.calibration = Some(Active {
+        self.active = Some(Active {
             id,
             session,
             samples,
@@ -182,11 +269,11 @@ impl GoalKeeper {
 
     /// The calibration's poses to the Rerun scene: planned, and `measured`.
     fn show_poses(&self, id: u64, measured: Vec<[f64; 3]>) {
-        let (Some(tx), Some(a)) = (&self.parts.rerun, &self.calibration) else {
+        let (Some(tx), Some(a)) = (&self.rerun, &self.active) else {
             return;
         };
         let planned = a.session.poses().iter().map(|p| (*p).into()).collect();
-        let _ = tx.try_send(crate::runtime::rerun_log::RerunMsg::CalibrationPoses {
+        let _ = tx.try_send(RerunMsg::CalibrationPoses {
             id,
             planned,
             measured,
@@ -194,34 +281,26 @@ impl GoalKeeper {
     }
 
     fn calibration_entry(&self, id: u64) -> Option<CalibrationView> {
-        locked(&self.parts.calibrations).get(id).cloned()
+        self.book.locked().get(id).cloned()
     }
 
     /// Cancels calibration `id`: the robot is brought to rest, the entry
     /// is `canceled` at once, the fit (if it runs) is dropped.
-    pub(super) fn cancel_calibration(
-        &mut self,
-        id: u64,
-    ) -> Result<CalibrationView, CalibrationRefusal> {
+    fn cancel(&mut self, id: u64, now: f64) -> Result<CalibrationView, CalibrationRefusal> {
         let entry = self
             .calibration_entry(id)
             .ok_or(CalibrationRefusal::Unknown)?;
-        let Some(a) = self
-            .calibration
-            .as_mut()
-            .filter(|a| a.id == id && !a.canceled)
-        else {
+        let Some(a) = self.active.as_mut().filter(|a| a.id == id && !a.canceled) else {
             return Err(CalibrationRefusal::Status(status_word(entry.status)));
         };
         a.canceled = true;
         a.fit = None;
         let on_loop = a.on_loop;
         if on_loop {
-            let _ = self.parts.to_loop.try_send(Command::Halt);
+            let _ = self.to_loop.try_send(Command::Halt);
         } else {
-            self.calibration = None;
+            self.active = None;
         }
-        let now = self.now();
         self.calibration_book(id, |v| {
             v.finish(CalibrationStatus::Canceled, now, Some("canceled".into()))
         });
@@ -230,7 +309,11 @@ impl GoalKeeper {
     }
 
     /// Whether calibration `id` may be applied now: its result.
-    pub(super) fn applicable(&self, id: u64) -> Result<CalibrationResult, CalibrationRefusal> {
+    fn applicable(
+        &self,
+        id: u64,
+        cell: &Lent<'_>,
+    ) -> Result<CalibrationResult, CalibrationRefusal> {
         let entry = self
             .calibration_entry(id)
             .ok_or(CalibrationRefusal::Unknown)?;
@@ -240,7 +323,7 @@ impl GoalKeeper {
         if entry.applied.is_some() {
             return Err(CalibrationRefusal::Applied);
         }
-        if let Some(e) = self.busy() {
+        if let Some(e) = self.busy(cell) {
             return Err(CalibrationRefusal::Busy(e));
         }
         entry
@@ -248,18 +331,15 @@ impl GoalKeeper {
             .ok_or(CalibrationRefusal::Status("without a result"))
     }
 
-    /// The loop took over the new model of calibration `id`: re-planning
-    /// uses it from now on.
-    pub(super) fn applied(&mut self, id: u64, config: Config) {
-        self.parts.config = config;
-        let now = self.now();
+    /// The loop took over the new model of calibration `id`.
+    fn applied(&mut self, id: u64, now: f64) {
         self.calibration_book(id, |v| v.applied = Some(now));
     }
 
     /// Drains the tap: the session fed, each measurement answered, the
     /// controller copy handed over; then the fit's result.
-    pub(super) fn poll_calibration(&mut self) {
-        let Some(a) = self.calibration.as_mut() else {
+    pub fn poll(&mut self, now: f64) {
+        let Some(a) = self.active.as_mut() else {
             return;
         };
         while let Ok(c) = a.copies.try_recv() {
@@ -282,9 +362,8 @@ impl GoalKeeper {
         let (id, canceled) = (a.id, a.canceled);
         if let (Some(n), false) = (lost, canceled) {
             // The swing's replay and the stillness windows need every period.
-            let _ = self.parts.to_loop.try_send(Command::Halt);
+            let _ = self.to_loop.try_send(Command::Halt);
             a.canceled = true;
-            let now = self.now();
             self.calibration_book(id, |v| {
                 v.finish(
                     CalibrationStatus::Aborted,
@@ -299,13 +378,10 @@ impl GoalKeeper {
         }
         if !answers.is_empty() {
             for copy in answers {
-                let _ = self
-                    .parts
-                    .to_loop
-                    .try_send(Command::Answer { goal: id, copy });
+                let _ = self.to_loop.try_send(Command::Answer { goal: id, copy });
             }
             let (pose, swing) = self
-                .calibration
+                .active
                 .as_ref()
                 .map(|a| {
                     let n = a.session.poses().len();
@@ -320,11 +396,11 @@ impl GoalKeeper {
                 }
             });
         }
-        self.poll_fit();
+        self.poll_fit(now);
     }
 
-    fn poll_fit(&mut self) {
-        let Some(a) = self.calibration.as_mut() else {
+    fn poll_fit(&mut self, now: f64) {
+        let Some(a) = self.active.as_mut() else {
             return;
         };
         let Some(rx) = &a.fit else {
@@ -339,8 +415,7 @@ impl GoalKeeper {
         if let Ok(result) = &r {
             self.show_poses(id, result.poses_m.clone());
         }
-        self.calibration = None;
-        let now = self.now();
+        self.active = None;
         self.calibration_book(id, |v| match r {
             Ok(result) => {
                 v.finish(CalibrationStatus::Succeeded, now, None);
@@ -355,18 +430,14 @@ impl GoalKeeper {
     }
 
     /// The loop ended the calibration's run: on to the fit, or its end.
-    pub(super) fn calibration_run_done(&mut self, d: GoalDone) {
-        let Some(a) = self
-            .calibration
-            .as_mut()
-            .filter(|a| a.on_loop && a.id == d.goal)
-        else {
+    fn run_done(&mut self, d: GoalDone) {
+        let Some(a) = self.active.as_mut().filter(|a| a.on_loop && a.id == d.goal) else {
             return;
         };
         a.on_loop = false;
         let id = a.id;
         if a.canceled {
-            self.calibration = None;
+            self.active = None;
             return;
         }
         let why = match d.ended {
@@ -410,19 +481,19 @@ impl GoalKeeper {
             Ended::Fault => "fault".into(),
             Ended::Superseded => "superseded".into(),
         };
-        self.calibration = None;
+        self.active = None;
         self.calibration_book(id, |v| {
             v.finish(CalibrationStatus::Aborted, d.time, Some(why))
         });
     }
 
     /// A fault: the loop dropped the run.
-    pub(super) fn calibration_fault(&mut self, time: f64) {
-        let Some(a) = self.calibration.as_ref().filter(|a| a.on_loop) else {
+    pub fn fault(&mut self, time: f64) {
+        let Some(a) = self.active.as_ref().filter(|a| a.on_loop) else {
             return;
         };
         let (id, canceled) = (a.id, a.canceled);
-        self.calibration = None;
+        self.active = None;
         if !canceled {
             self.calibration_book(id, |v| {
                 v.finish(CalibrationStatus::Aborted, time, Some("fault".into()))
@@ -440,6 +511,3 @@ fn status_word(s: CalibrationStatus) -> &'static str {
         CalibrationStatus::Canceled => "canceled",
     }
 }
-
-/// The calibrations' book, shared.
-pub type SharedBook = Arc<Mutex<CalibrationBook>>;
