@@ -15,13 +15,14 @@ use crate::runtime::latest::Latest;
 
 use crate::api::{Access, AppState, Inner};
 use crate::goals::GoalBook;
-use crate::journal::Journal;
+use crate::journal::{Journal, Restart};
 use crate::ops::services::{GainsInUse, GoalsHandle, LoopHandle, ModelHandle, Services};
 use crate::ops::Token;
 use crate::pilot::{Config, Pilot};
 use crate::plant::udp::UdpPlant;
 use crate::plant::{Plant, PlantKind, SimPlantAdapter};
 use crate::runtime::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
+use crate::runtime::realtime::RtRefused;
 use crate::runtime::rerun_log::{RerunLogger, RerunSinks};
 use crate::runtime::snapshot::Snapshot;
 use crate::runtime::telemetry::{spawn_collector, Ring, TELEMETRY_HZ, TELEMETRY_SPAN_S};
@@ -127,238 +128,52 @@ pub struct Twin {
 }
 
 impl Twin {
-    /// Starts the control thread, the collector and the Rerun logger.
+    /// Starts the twin, in steps (each its own function below, each
+    /// testable alone): the options checked, the journal opened, the plant
+    /// connected, real-time mode's first step and Rerun, the controller,
+    /// the threads, and the API's state over them. A step that fails starts
+    /// nothing after it (and stops what it started).
     pub fn start(opts: TwinOptions) -> Result<Self, StartError> {
-        let valid = opts.config;
-        let cfg = Config::clone(&valid);
-        let cpu =
-            crate::runtime::realtime::control_cpu(cfg.control_cpu).map_err(StartError::Realtime)?;
-        let web_dir = crate::api::web_dir(opts.web_dir).map_err(StartError::WebDir)?;
-        if opts.rt_strict && !opts.spin {
-            return Err(StartError::Realtime(
-                "--rt-strict asks for real-time mode, which --no-spin turns off".into(),
-            ));
+        let checked = check_options(&opts)?;
+        let (journal, restart) = open_journal(&opts.journal)?;
+        let (plant, kind) = connect_plant(&opts)?;
+        let mut refused = lock_memory(&opts)?;
+        let rerun = start_rerun(&opts.rerun, &checked.config)?;
+        let (pilot, in_use) = controller(&checked.config)?;
+        let threads = spawn_threads(&opts, &checked, &journal, &restart, plant, pilot, &rerun)?;
+        refused.extend(threads.refused.iter().cloned());
+        if let Err(e) = real_time_taken(&opts, checked.cpu, &refused) {
+            let _ = threads.control.join();
+            return Err(e);
         }
-        if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 1000.0) {
-            return Err(StartError::Speed(
-                opts.speed,
-                "must be a number in (0, 1000]",
-            ));
-        }
-        if opts.viewer_token.is_some() && opts.token.is_none() {
-            return Err(StartError::ViewerWithoutOperator);
-        }
-        // The journal first: a start it refuses starts nothing.
-        let (journal, restart) = match &opts.journal {
-            JournalAt::File(path) => Journal::open(path, crate::goals::BOOK_CAPACITY),
-            JournalAt::Memory => Journal::in_memory(),
-        }
-        .map_err(|e| StartError::Journal(e.to_string()))?;
-        if let (Some(first), Some(last)) = (restart.aborted.first(), restart.aborted.last()) {
-            tracing::warn!(
-                journal = journal.name(),
-                "{} goal(s) open when the server stopped (ids {first} to {last}) are now \
-                 aborted with reason server_restarted",
-                restart.aborted.len(),
-            );
-        }
-        let (plant, kind): (Box<dyn Plant>, PlantKind) = match opts.plant {
-            PlantChoice::Sim => (Box::new(SimPlantAdapter::new(valid)), PlantKind::Sim),
-            PlantChoice::Udp(addr) => {
-                if opts.speed != 1.0 {
-                    return Err(StartError::Speed(
-                        opts.speed,
-                        "only the simulated plant runs faster than real time",
-                    ));
-                }
-                let masses = cfg.effective_payloads().iter().map(|p| p.mass).collect();
-                let p = UdpPlant::connect(addr, cfg.watchdog_periods, masses)
-                    .map_err(|e| StartError::Udp(addr, e))?;
-                (Box::new(p), PlantKind::Udp)
-            }
-        };
-        // Real-time mode, step 1: the whole process's memory, before the
-        // control thread and the rest start.
-        let mut refused = Vec::new();
-        if opts.spin {
-            if let Err(e) = crate::runtime::realtime::lock_memory() {
-                refused.push(e);
-            }
-        }
-        let strict_refusal = |refused: &[crate::runtime::realtime::RtRefused]| {
-            let list: Vec<String> = refused.iter().map(ToString::to_string).collect();
-            StartError::Realtime(format!(
-                "--rt-strict: the OS refused real-time mode: {}",
-                list.join("; ")
-            ))
-        };
-        if opts.rt_strict && !refused.is_empty() {
-            return Err(strict_refusal(&refused));
-        }
-        let rerun = if opts.rerun.is_off() {
-            None
-        } else {
-            Some(
-                crate::runtime::rerun_log::spawn(&opts.rerun, &cfg)
-                    .map_err(|e| StartError::Rerun(e.to_string()))?,
-            )
-        };
-        let gains = cfg.start_gains();
-        let pilot = Pilot::new(&cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
-        // The gains must hold the coupled loop stable with every payload of the cell.
-        crate::pilot::check_cell(&cfg, &gains, pilot.design())
-            .map_err(|e| StartError::Controller(e.to_string()))?;
-        let in_use = Arc::new(GainsInUse {
-            gains: gains.clone(),
-            design: pilot.design().clone(),
-        });
-        let start = Snapshot::initial(
-            cfg.start_connection_point().into(),
-            cfg.start_reflector().into(),
-        );
-        let state = Arc::new(Latest::new(start));
-        let (samples_tx, samples_rx) = crossbeam_channel::bounded(4096);
-        let (events_tx, events_rx) = crossbeam_channel::bounded(4096);
-        let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(256);
-        let (keeper_tx, keeper_rx) = crossbeam_channel::bounded(256);
-        // One sample every `telemetry_every` control ticks: the ring's rate
-        // is what that gives (100 Hz at 1 kHz), its span TELEMETRY_SPAN_S.
-        let telemetry_every = (cfg.control_rate_hz / TELEMETRY_HZ).round().max(1.0) as u64;
-        let telemetry_hz = cfg.control_rate_hz / telemetry_every as f64;
-        let ring = Arc::new(Mutex::new(Ring::with_rate(
-            (telemetry_hz * TELEMETRY_SPAN_S).ceil() as usize,
-            telemetry_hz,
-        )));
-        let cell = cfg.effective_payloads();
-        let mut book = GoalBook::with_cell(crate::goals::Cell {
-            names: cell.iter().map(|p| p.name.clone()).collect(),
-            masses: cell.iter().map(|p| p.mass).collect(),
-            layout: crate::pilot::Layout::new(&cell),
-            grip_radius: cfg.grip_radius,
-        });
-        book.resume_after(restart.last_goal);
-        let book = Arc::new(Mutex::new(book));
-        let goals_changed = Arc::new(tokio::sync::Notify::new());
-        let shared = Arc::new(LoopShared::new());
-        let collector = spawn_collector(
-            samples_rx,
-            ring.clone(),
-            rerun.as_ref().map(|r| r.tx.clone()),
-        )?;
-        let calibrations = Arc::new(Mutex::new(restore_calibrations(&journal)));
-        let goals = crate::goals::keeper::spawn(crate::goals::keeper::KeeperParts {
-            config: cfg.clone(),
-            book: book.clone(),
-            changed: goals_changed.clone(),
-            commands: keeper_rx,
-            events: events_rx,
-            to_loop: cmd_tx.clone(),
-            state: state.clone(),
-            rerun: rerun.as_ref().map(|r| r.tx.clone()),
-            journal: journal.clone(),
-            calibrations: calibrations.clone(),
-        })?;
-        let control_loop = ControlLoop::new(
-            cfg.clone(),
-            pilot,
-            plant,
-            cmd_rx,
-            LoopOutputs {
-                state: state.clone(),
-                samples: samples_tx,
-                events: events_tx,
-            },
-            shared.clone(),
-            LoopOptions {
-                speed: opts.speed,
-                telemetry_every,
-                spin: opts.spin,
-            },
-        );
-        // Steps 2 and 3 on the control thread itself, reported before it
-        // runs: with --rt-strict a refusal stops it there.
-        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
-        let (spin, strict) = (opts.spin, opts.rt_strict);
-        let control = std::thread::Builder::new()
-            .name("control".into())
-            .spawn(move || {
-                let refused = if spin {
-                    crate::runtime::realtime::setup_control_thread(cpu)
-                } else {
-                    Vec::new()
-                };
-                let run = !strict || refused.is_empty();
-                let _ = ready_tx.send(refused);
-                if run {
-                    control_loop.run();
-                }
-            })?;
-        refused.extend(ready_rx.recv().unwrap_or_default());
-        if opts.rt_strict && !refused.is_empty() {
-            let _ = control.join();
-            return Err(strict_refusal(&refused));
-        }
-        if opts.spin {
-            for r in &refused {
-                tracing::warn!("real-time mode: {r}; running without it");
-            }
-            if refused.is_empty() {
-                tracing::info!(
-                    "real-time mode: memory locked, control thread on CPU {cpu} under SCHED_FIFO {}",
-                    crate::runtime::realtime::RT_PRIORITY
-                );
-            }
-        }
-        let (closing, _) = watch::channel(false);
         let services = Arc::new(Services {
             model: ModelHandle {
-                config: std::sync::RwLock::new(Arc::new(cfg)),
+                config: std::sync::RwLock::new(Arc::new(checked.config.clone())),
                 plant: kind,
                 gains: Mutex::new(in_use),
                 gains_lock: tokio::sync::Mutex::new(()),
             },
-            control: LoopHandle {
-                commands: cmd_tx,
-                state,
-                timing: shared.clone(),
-                faults: Mutex::new(Vec::new()),
-            },
-            goals: GoalsHandle {
-                keeper: keeper_tx,
-                book,
-                changed: goals_changed,
-                idempotency: Default::default(),
-                planning: tokio::sync::Mutex::new(()),
-            },
-            calibrations,
+            control: threads.control_handle,
+            goals: threads.goals_handle,
+            calibrations: threads.calibrations,
             journal: journal.clone(),
             rerun: rerun.as_ref().map(|r| r.tx.clone()),
         });
-        let app = AppState {
-            inner: Arc::new(Inner {
-                services,
-                tokens: crate::ops::Tokens {
-                    operator: opts.token,
-                    viewer: opts.viewer_token,
-                },
-                guard: opts.access.guard,
-                ws_clients: Arc::new(tokio::sync::Semaphore::new(opts.access.max_ws_clients)),
-                state_json: Default::default(),
-                ring,
-                rerun_web_url: rerun.as_ref().and_then(|r| r.web_url.clone()),
-                rerun_grpc_url: rerun.as_ref().and_then(|r| r.grpc_url.clone()),
-                web_dir,
-            }),
-            closing: Arc::new(closing),
-        };
+        let app = api_state(
+            opts,
+            checked.web_dir,
+            services,
+            threads.ring,
+            rerun.as_ref(),
+        );
         Ok(Self {
             app,
             journal,
-            control: Some(control),
-            collector: Some(collector),
-            goals: Some(goals),
+            control: Some(threads.control),
+            collector: Some(threads.collector),
+            goals: Some(threads.goals),
             rerun,
-            shared,
+            shared: threads.shared,
         })
     }
 
@@ -391,6 +206,326 @@ impl Twin {
 }
 
 /// The calibrations the journal kept; one running when the server stopped
+
+/// What step 1 found: the config, the control thread's CPU, the web UI's
+/// folder.
+pub struct Checked {
+    /// The model.
+    pub config: Config,
+    /// The CPU the control thread is pinned to in real-time mode.
+    pub cpu: usize,
+    /// The web UI's folder, if one was given.
+    pub web_dir: Option<std::path::PathBuf>,
+}
+
+/// Step 1: the options that need no resource, checked (a wrong one starts
+/// nothing).
+pub fn check_options(opts: &TwinOptions) -> Result<Checked, StartError> {
+    let config = Config::clone(&opts.config);
+    let cpu =
+        crate::runtime::realtime::control_cpu(config.control_cpu).map_err(StartError::Realtime)?;
+    let web_dir = crate::api::web_dir(opts.web_dir.clone()).map_err(StartError::WebDir)?;
+    if opts.rt_strict && !opts.spin {
+        return Err(StartError::Realtime(
+            "--rt-strict asks for real-time mode, which --no-spin turns off".into(),
+        ));
+    }
+    if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 1000.0) {
+        return Err(StartError::Speed(
+            opts.speed,
+            "must be a number in (0, 1000]",
+        ));
+    }
+    if matches!(opts.plant, PlantChoice::Udp(_)) && opts.speed != 1.0 {
+        return Err(StartError::Speed(
+            opts.speed,
+            "only the simulated plant runs faster than real time",
+        ));
+    }
+    if opts.viewer_token.is_some() && opts.token.is_none() {
+        return Err(StartError::ViewerWithoutOperator);
+    }
+    Ok(Checked {
+        config,
+        cpu,
+        web_dir,
+    })
+}
+
+/// Step 2: the journal, first of the resources: a start it refuses starts
+/// nothing. The goals open when the server stopped are aborted, and said.
+pub fn open_journal(at: &JournalAt) -> Result<(Journal, Restart), StartError> {
+    let (journal, restart) = match at {
+        JournalAt::File(path) => Journal::open(path, crate::goals::BOOK_CAPACITY),
+        JournalAt::Memory => Journal::in_memory(),
+    }
+    .map_err(|e| StartError::Journal(e.to_string()))?;
+    if let (Some(first), Some(last)) = (restart.aborted.first(), restart.aborted.last()) {
+        tracing::warn!(
+            journal = journal.name(),
+            "{} goal(s) open when the server stopped (ids {first} to {last}) are now \
+             aborted with reason server_restarted",
+            restart.aborted.len(),
+        );
+    }
+    Ok((journal, restart))
+}
+
+/// Step 3: the plant, simulated or over UDP.
+pub fn connect_plant(opts: &TwinOptions) -> Result<(Box<dyn Plant>, PlantKind), StartError> {
+    Ok(match opts.plant {
+        PlantChoice::Sim => (
+            Box::new(SimPlantAdapter::new(opts.config.clone())),
+            PlantKind::Sim,
+        ),
+        PlantChoice::Udp(addr) => {
+            let cfg = &opts.config;
+            let masses = cfg.effective_payloads().iter().map(|p| p.mass).collect();
+            let p = UdpPlant::connect(addr, cfg.watchdog_periods, masses)
+                .map_err(|e| StartError::Udp(addr, e))?;
+            (Box::new(p), PlantKind::Udp)
+        }
+    })
+}
+
+/// Step 4: real-time mode's first step, the whole process's memory locked
+/// before the control thread and the rest start: what the OS refused
+/// (with `--rt-strict`, a refusal stops the start).
+pub fn lock_memory(opts: &TwinOptions) -> Result<Vec<RtRefused>, StartError> {
+    let mut refused = Vec::new();
+    if opts.spin {
+        if let Err(e) = crate::runtime::realtime::lock_memory() {
+            refused.push(e);
+        }
+    }
+    if opts.rt_strict && !refused.is_empty() {
+        return Err(strict_refusal(&refused));
+    }
+    Ok(refused)
+}
+
+fn strict_refusal(refused: &[RtRefused]) -> StartError {
+    let list: Vec<String> = refused.iter().map(ToString::to_string).collect();
+    StartError::Realtime(format!(
+        "--rt-strict: the OS refused real-time mode: {}",
+        list.join("; ")
+    ))
+}
+
+/// Step 4 too: the Rerun logger, where a sink is asked for.
+pub fn start_rerun(sinks: &RerunSinks, cfg: &Config) -> Result<Option<RerunLogger>, StartError> {
+    if sinks.is_off() {
+        return Ok(None);
+    }
+    crate::runtime::rerun_log::spawn(sinks, cfg)
+        .map(Some)
+        .map_err(|e| StartError::Rerun(e.to_string()))
+}
+
+/// Step 5: the controller of the config's start gains, which must hold the
+/// coupled loop stable with every payload of the cell.
+pub fn controller(cfg: &Config) -> Result<(Pilot, Arc<GainsInUse>), StartError> {
+    let gains = cfg.start_gains();
+    let pilot = Pilot::new(cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
+    crate::pilot::check_cell(cfg, &gains, pilot.design())
+        .map_err(|e| StartError::Controller(e.to_string()))?;
+    let in_use = Arc::new(GainsInUse {
+        gains,
+        design: pilot.design().clone(),
+    });
+    Ok((pilot, in_use))
+}
+
+/// What step 6 started: the threads, and the handles to them the services
+/// take.
+pub struct Threads {
+    /// The control thread.
+    pub control: JoinHandle<()>,
+    /// The collector thread.
+    pub collector: JoinHandle<()>,
+    /// The goals thread.
+    pub goals: JoinHandle<()>,
+    /// The loop's commands, state, timing.
+    pub control_handle: LoopHandle,
+    /// The goals thread's requests and book.
+    pub goals_handle: GoalsHandle,
+    /// The calibrations' book.
+    pub calibrations: Arc<Mutex<crate::calibration::CalibrationBook>>,
+    /// The telemetry ring.
+    pub ring: Arc<Mutex<Ring>>,
+    /// The loop's timing and stop flag.
+    pub shared: Arc<LoopShared>,
+    /// What the OS refused of real-time mode on the control thread.
+    pub refused: Vec<RtRefused>,
+}
+
+/// Step 6: the channels, the goal book, the collector, the goals thread
+/// and the control thread (which takes real-time mode's steps 2 and 3 on
+/// itself and reports them before it runs; with `--rt-strict` a refusal
+/// stops it there).
+pub fn spawn_threads(
+    opts: &TwinOptions,
+    checked: &Checked,
+    journal: &Journal,
+    restart: &Restart,
+    plant: Box<dyn Plant>,
+    pilot: Pilot,
+    rerun: &Option<RerunLogger>,
+) -> Result<Threads, StartError> {
+    let cfg = &checked.config;
+    let start = Snapshot::initial(
+        cfg.start_connection_point().into(),
+        cfg.start_reflector().into(),
+    );
+    let state = Arc::new(Latest::new(start));
+    let (samples_tx, samples_rx) = crossbeam_channel::bounded(4096);
+    let (events_tx, events_rx) = crossbeam_channel::bounded(4096);
+    let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(256);
+    let (keeper_tx, keeper_rx) = crossbeam_channel::bounded(256);
+    // One sample every `telemetry_every` control ticks: the ring's rate
+    // is what that gives (100 Hz at 1 kHz), its span TELEMETRY_SPAN_S.
+    let telemetry_every = (cfg.control_rate_hz / TELEMETRY_HZ).round().max(1.0) as u64;
+    let telemetry_hz = cfg.control_rate_hz / telemetry_every as f64;
+    let ring = Arc::new(Mutex::new(Ring::with_rate(
+        (telemetry_hz * TELEMETRY_SPAN_S).ceil() as usize,
+        telemetry_hz,
+    )));
+    let cell = cfg.effective_payloads();
+    let mut book = GoalBook::with_cell(crate::goals::Cell {
+        names: cell.iter().map(|p| p.name.clone()).collect(),
+        masses: cell.iter().map(|p| p.mass).collect(),
+        layout: crate::pilot::Layout::new(&cell),
+        grip_radius: cfg.grip_radius,
+    });
+    book.resume_after(restart.last_goal);
+    let book = Arc::new(Mutex::new(book));
+    let goals_changed = Arc::new(tokio::sync::Notify::new());
+    let shared = Arc::new(LoopShared::new());
+    let rerun_tx = rerun.as_ref().map(|r| r.tx.clone());
+    let collector = spawn_collector(samples_rx, ring.clone(), rerun_tx.clone())?;
+    let calibrations = Arc::new(Mutex::new(restore_calibrations(journal)));
+    let goals = crate::goals::keeper::spawn(crate::goals::keeper::KeeperParts {
+        config: cfg.clone(),
+        book: book.clone(),
+        changed: goals_changed.clone(),
+        commands: keeper_rx,
+        events: events_rx,
+        to_loop: cmd_tx.clone(),
+        state: state.clone(),
+        rerun: rerun_tx,
+        journal: journal.clone(),
+        calibrations: calibrations.clone(),
+    })?;
+    let control_loop = ControlLoop::new(
+        cfg.clone(),
+        pilot,
+        plant,
+        cmd_rx,
+        LoopOutputs {
+            state: state.clone(),
+            samples: samples_tx,
+            events: events_tx,
+        },
+        shared.clone(),
+        LoopOptions {
+            speed: opts.speed,
+            telemetry_every,
+            spin: opts.spin,
+        },
+    );
+    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
+    let (spin, strict, cpu) = (opts.spin, opts.rt_strict, checked.cpu);
+    let control = std::thread::Builder::new()
+        .name("control".into())
+        .spawn(move || {
+            let refused = if spin {
+                crate::runtime::realtime::setup_control_thread(cpu)
+            } else {
+                Vec::new()
+            };
+            let run = !strict || refused.is_empty();
+            let _ = ready_tx.send(refused);
+            if run {
+                control_loop.run();
+            }
+        })?;
+    let refused = ready_rx.recv().unwrap_or_default();
+    Ok(Threads {
+        control,
+        collector,
+        goals,
+        control_handle: LoopHandle {
+            commands: cmd_tx,
+            state,
+            timing: shared.clone(),
+            faults: Mutex::new(Vec::new()),
+        },
+        goals_handle: GoalsHandle {
+            keeper: keeper_tx,
+            book,
+            changed: goals_changed,
+            idempotency: Default::default(),
+            planning: tokio::sync::Mutex::new(()),
+        },
+        calibrations,
+        ring,
+        shared,
+        refused,
+    })
+}
+
+/// Step 6's end: with `--rt-strict`, every refusal of real-time mode stops
+/// the start; otherwise each is logged, or the mode taken is.
+pub fn real_time_taken(
+    opts: &TwinOptions,
+    cpu: usize,
+    refused: &[RtRefused],
+) -> Result<(), StartError> {
+    if opts.rt_strict && !refused.is_empty() {
+        return Err(strict_refusal(refused));
+    }
+    if opts.spin {
+        for r in refused {
+            tracing::warn!("real-time mode: {r}; running without it");
+        }
+        if refused.is_empty() {
+            tracing::info!(
+                "real-time mode: memory locked, control thread on CPU {cpu} under SCHED_FIFO {}",
+                crate::runtime::realtime::RT_PRIORITY
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Step 7: the API's state over the services, with what only HTTP has.
+pub fn api_state(
+    opts: TwinOptions,
+    web_dir: Option<std::path::PathBuf>,
+    services: Arc<Services>,
+    ring: Arc<Mutex<Ring>>,
+    rerun: Option<&RerunLogger>,
+) -> AppState {
+    let (closing, _) = watch::channel(false);
+    AppState {
+        inner: Arc::new(Inner {
+            services,
+            tokens: crate::ops::Tokens {
+                operator: opts.token,
+                viewer: opts.viewer_token,
+            },
+            guard: opts.access.guard,
+            ws_clients: Arc::new(tokio::sync::Semaphore::new(opts.access.max_ws_clients)),
+            state_json: Default::default(),
+            ring,
+            rerun_web_url: rerun.and_then(|r| r.web_url.clone()),
+            rerun_grpc_url: rerun.and_then(|r| r.grpc_url.clone()),
+            web_dir,
+        }),
+        closing: Arc::new(closing),
+    }
+}
+
 /// is aborted `server_restarted` (its poses cannot be resumed).
 fn restore_calibrations(journal: &Journal) -> crate::calibration::CalibrationBook {
     use crate::calibration::{CalibrationStatus, CalibrationView};
@@ -421,4 +556,66 @@ fn restore_calibrations(journal: &Journal) -> crate::calibration::CalibrationBoo
         Some(view)
     });
     crate::calibration::CalibrationBook::restored(views.collect::<Vec<_>>())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options() -> TwinOptions {
+        TwinOptions {
+            config: Config::default().validated().expect("the built-in robot"),
+            plant: PlantChoice::Sim,
+            speed: 1.0,
+            token: None,
+            viewer_token: None,
+            journal: JournalAt::Memory,
+            access: Default::default(),
+            rerun: RerunSinks::default(),
+            spin: false,
+            rt_strict: false,
+            web_dir: None,
+        }
+    }
+
+    #[test]
+    fn the_options_are_checked_before_anything_starts() {
+        assert!(check_options(&options()).is_ok());
+        let refused = |o: TwinOptions| check_options(&o).err().map(|e| e.to_string());
+        let mut o = options();
+        o.speed = 0.0;
+        assert!(refused(o).unwrap().contains("--speed 0"));
+        let mut o = options();
+        o.speed = 2.0;
+        o.plant = PlantChoice::Udp("127.0.0.1:9".parse().unwrap());
+        assert!(refused(o).unwrap().contains("faster than real time"));
+        let mut o = options();
+        o.viewer_token = Token::new("v");
+        assert!(refused(o).unwrap().contains("--viewer-token needs --token"));
+        let mut o = options();
+        o.rt_strict = true;
+        assert!(refused(o).unwrap().contains("--no-spin"));
+        let mut o = options();
+        o.web_dir = Some("/nonexistent-web-ui".into());
+        assert!(refused(o).unwrap().contains("index.html"));
+    }
+
+    #[test]
+    fn each_step_stands_alone() {
+        let (journal, restart) = open_journal(&JournalAt::Memory).expect("a journal in memory");
+        assert_eq!((restart.last_goal, restart.aborted.len()), (0, 0));
+        drop(journal);
+        let (_plant, kind) = connect_plant(&options()).expect("the simulated plant");
+        assert_eq!(kind, PlantKind::Sim);
+        assert!(lock_memory(&options())
+            .expect("no real-time mode asked")
+            .is_empty());
+        assert!(start_rerun(&RerunSinks::default(), &Config::default())
+            .expect("no sink")
+            .is_none());
+        let (pilot, in_use) = controller(&Config::default()).expect("the start gains hold");
+        assert_eq!(in_use.gains, Config::default().start_gains());
+        drop(pilot);
+        assert!(real_time_taken(&options(), 0, &[]).is_ok());
+    }
 }
