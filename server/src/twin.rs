@@ -205,8 +205,6 @@ impl Twin {
     }
 }
 
-/// The calibrations the journal kept; one running when the server stopped
-
 /// What step 1 found: the config, the control thread's CPU, the web UI's
 /// folder.
 pub struct Checked {
@@ -526,6 +524,7 @@ pub fn api_state(
     }
 }
 
+/// The calibrations the journal kept; one running when the server stopped
 /// is aborted `server_restarted` (its poses cannot be resumed).
 fn restore_calibrations(journal: &Journal) -> crate::calibration::CalibrationBook {
     use crate::calibration::{CalibrationStatus, CalibrationView};
