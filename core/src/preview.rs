@@ -283,7 +283,7 @@ pub fn preview(
 mod tests {
     use super::*;
     use crate::config::Disturbance;
-    use crate::planning::planner::{plan_stages, Frame};
+    use crate::planning::planner::{Frame, GoalSpec};
     use crate::trajectory::Leg;
 
     fn plan(cfg: &Config, from: Vector3<f64>, to: Vector3<f64>, d: Option<f64>) -> Vec<Stage> {
@@ -293,16 +293,9 @@ mod tests {
         }];
         let layout = Layout::new(&cfg.effective_payloads());
         let profile = Controller::new(cfg).unwrap().kind().profile();
-        plan_stages(
-            cfg,
-            from,
-            &legs,
-            &[None],
-            Frame::Reflector,
-            profile,
-            &layout,
-        )
-        .unwrap()
+        GoalSpec::new(legs.to_vec(), vec![None], Frame::Reflector, profile)
+            .plan(cfg, from, &layout)
+            .unwrap()
     }
 
     /// From rest at the start, the preview of the headline move is the

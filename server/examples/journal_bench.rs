@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 
 use cabletwin::goals::{GoalStatus, GoalView, Waypoint};
 use cabletwin::journal::{now_rfc3339, AuditRecord, Journal};
-use cabletwin::pilot::Frame;
+use cabletwin::model::Frame;
 use serde_json::{json, Value};
 
 fn arg(name: &str) -> Option<String> {
@@ -41,12 +41,12 @@ fn fill(path: &std::path::Path, n: u64) {
         Waypoint {
             target: [0.3, 0.2, 0.35],
             duration: None,
-            action: Some(cabletwin::pilot::Action::Grip),
+            action: Some(cabletwin::model::Action::Grip),
         },
         Waypoint {
             target: [0.1, 0.25, 0.55],
             duration: None,
-            action: Some(cabletwin::pilot::Action::Release),
+            action: Some(cabletwin::model::Action::Release),
         },
         Waypoint {
             target: [0.0, 0.0, 0.7],

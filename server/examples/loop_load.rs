@@ -43,7 +43,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::routing::get;
-use cabletwin::pilot::Config;
+use cabletwin::model::Config;
 use cabletwin::runtime::rerun_log::RerunSinks;
 use cabletwin::runtime::snapshot::Snapshot;
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};

@@ -16,7 +16,8 @@
 //! | [`twin`] | [`twin::Twin`]: starts and stops the threads below; hands out the [`AppState`] |
 //! | [`runtime`] | the threads beside the async workers and what crosses between them: the control loop ([`runtime::control_loop`], with [`ticker`] and [`runtime::realtime`]), the snapshot it publishes ([`runtime::snapshot`] through [`runtime::latest`]), the collector ([`runtime::telemetry`]) and the Rerun logger ([`runtime::rerun_log`]) |
 //! | [`plant`] | the `Plant` trait (ros2_control style lifecycle) and its adapters: the in-process simulation, hardware over UDP ([`plant::udp`], frames in [`plant::protocol`]), and `cabletwin emulate` ([`plant::emulate`]) |
-//! | [`pilot`] | the controller glue: the one place that talks to `cabletwin-core`'s controller and planner ([`pilot::Pilot`] is the loop's controller block) |
+//! | [`model`] | the server's door into `cabletwin-core`: its config, gains, controller, planner (one entry, `GoalSpec::plan`) and the design calls |
+//! | [`pilot`] | the loop's controller block ([`pilot::Pilot`]) |
 //! | [`goals`] | the goals thread ([`goals::keeper`]), the one owner of the lifecycle queued → active → (canceling) → succeeded/canceled/aborted: the queue, a goal's stages handed to the loop one at a time, re-planning, and the goal book ([`goals::book`]: records, placements, the cell's payloads) |
 //! | [`journal`] | the journal (SQLite, its own writer thread): goals, idempotency keys, faults, gains, calibrations and the audit, across restarts |
 //! | [`api`] | the HTTP/WebSocket API on the async workers, one file per resource, errors, auth, OpenAPI |
@@ -32,6 +33,7 @@ pub mod calibration;
 pub mod experiments;
 pub mod goals;
 pub mod journal;
+pub mod model;
 #[cfg(feature = "opcua")]
 pub mod opcua;
 pub mod ops;

@@ -1,136 +1,20 @@
-//! The controller glue: the one module of the server that names
-//! `cabletwin-core`'s controller, planner, gains and simulated plant.
+//! The control loop's controller block.
 //!
 //! [`Pilot`] is one block for the control loop: input the measurement of a
 //! period; state core's [`Controller`] (estimator, reference, law) and the
 //! last estimate; output the cable forces. It also answers what the loop's
 //! goal bookkeeping needs (is the reference still moving, where is it, where
 //! is the reflector). No allocation per tick; starting a goal allocates once
-//! (core's `shape` boxes the reference).
+//! (core's `shape` boxes the reference). What it names of `cabletwin-core`
+//! comes through [`crate::model`].
 
-pub use cabletwin_core::calibration::still::RawSample;
-pub use cabletwin_core::config::gains::{Gains, GainsError};
-pub use cabletwin_core::config::ControllerKind;
-pub use cabletwin_core::config::{Config, ConfigError};
-pub use cabletwin_core::control::design::{Design, ModelParams};
-pub use cabletwin_core::control::{ControlError, ControlOutput, Controller};
-pub use cabletwin_core::estimator::{Estimate, ModelFidelity, ModelResidual, Reading};
-pub use cabletwin_core::payload::{Action, ActionError, Layout};
-pub use cabletwin_core::planning::planner::{
-    plan_goal, plan_stages, stages_hold, Frame, GoalError, GoalSpec, Stage,
-};
-pub use cabletwin_core::planning::settle::{dwell_s, Settle, MIN_DWELL_S};
-pub use cabletwin_core::planning::stages::{
-    AbortReason, Acted, Answer, Arrival, GoalRun, Input, Outcome, Phase, Step, Task,
-};
-pub use cabletwin_core::sensors::Measurement;
 use cabletwin_core::sensors::Validity;
-pub use cabletwin_core::sim::SimPlant;
-pub use cabletwin_core::trajectory::{Leg, Path, Reference};
+use nalgebra::Vector3;
 
-use nalgebra::{DMatrix, Vector3};
-use serde::Serialize;
-
-/// The reference profile of the controller a set of gains selects.
-pub fn profile_of(gains: &Gains) -> cabletwin_core::trajectory::Profile {
-    gains.controller.profile()
-}
-
-/// The goal of `legs` (with their gripper `actions`, in `frame`) as it is
-/// planned for the controller of `gains`.
-pub fn goal_spec(
-    gains: &Gains,
-    legs: Vec<Leg>,
-    actions: Vec<Option<Action>>,
-    frame: Frame,
-) -> GoalSpec {
-    GoalSpec {
-        legs,
-        actions,
-        frame,
-        profile: profile_of(gains),
-        stop_each_leg: false,
-    }
-}
-
-/// Plans a goal from the reflector at rest at `start`, cut into stages at
-/// its gripper actions, with the payloads where `layout` has them (core's
-/// planner: every stage checked for workspace and cable force feasibility
-/// with the mass it carries).
-pub fn plan(
-    cfg: &Config,
-    spec: &GoalSpec,
-    start: Vector3<f64>,
-    layout: &Layout,
-) -> Result<Vec<Stage>, GoalError> {
-    spec.plan(cfg, start, layout)
-}
-
-/// The run of a goal's `stages` on core's stage engine, each stage settled
-/// by `settle` (for half a pendulum period of the robot of `cfg`).
-pub fn goal_run(cfg: &Config, stages: Vec<Stage>, settle: Settle) -> GoalRun {
-    GoalRun::new(stages, Arrival::Settle(settle, dwell_s(cfg.l, cfg.g)))
-}
-
-/// Validates and designs gains for the robot of `cfg` (off the control
-/// thread), and checks the coupled loop with them carrying each payload of
-/// the cell (a payload is gripped without a new design).
-pub fn design(cfg: &Config, gains: &Gains) -> Result<Design, GainsError> {
-    let d = Design::new(gains, &ModelParams::nominal(cfg))?;
-    check_cell(cfg, gains, &d)?;
-    Ok(d)
-}
-
-/// Checks the coupled loop of design `d` (of `gains`) carrying each payload
-/// of the cell of `cfg`; the error names the payload.
-pub fn check_cell(cfg: &Config, gains: &Gains, d: &Design) -> Result<(), GainsError> {
-    let model = ModelParams::nominal(cfg);
-    for p in cfg.effective_payloads() {
-        d.check_carrying(gains, &model, p.mass).map_err(|e| {
-            GainsError::new(&e.field, format!("payload {:?}: {}", p.name, e.message))
-        })?;
-    }
-    Ok(())
-}
-
-/// The matrices of `GET /api/gains/lqr`.
-#[derive(Debug, Clone, Serialize)]
-#[allow(non_snake_case)]
-pub struct LqrReport {
-    /// Plant linearized at the hanging equilibrium (eq. 42-44), 10×10.
-    pub A: Vec<Vec<f64>>,
-    /// Its input matrix, 10×3.
-    pub B: Vec<Vec<f64>>,
-    /// The model the LQR is solved on, 10×10.
-    pub design_A: Vec<Vec<f64>>,
-    /// Its input matrix, 10×3.
-    pub design_B: Vec<Vec<f64>>,
-    /// State weights, 10×10.
-    pub Q: Vec<Vec<f64>>,
-    /// Input weights, 3×3.
-    pub R: Vec<Vec<f64>>,
-    /// The Riccati solution's gain, 3×10 (`u_p = -K x_p`).
-    pub K: Vec<Vec<f64>>,
-}
-
-fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    (0..m.nrows())
-        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
-        .collect()
-}
-
-/// The LQR report of a design.
-pub fn lqr_report(d: &Design) -> LqrReport {
-    LqrReport {
-        A: rows(&d.a),
-        B: rows(&d.b),
-        design_A: rows(&d.design_a),
-        design_B: rows(&d.design_b),
-        Q: rows(&d.q),
-        R: rows(&d.r),
-        K: rows(&d.k),
-    }
-}
+use crate::model::{
+    Config, ControlError, ControlOutput, Controller, Design, Estimate, Gains, GainsError,
+    Measurement, ModelFidelity, ModelParams, ModelResidual, Path, Reading,
+};
 
 /// Core's controller with what the control loop keeps beside it: the last
 /// estimate and the model's fidelity (core's [`ModelFidelity`], fed each

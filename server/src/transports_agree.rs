@@ -11,10 +11,10 @@ use serde_json::{json, Value};
 use tower::ServiceExt;
 
 use crate::journal::store;
+use crate::model::Config;
 use crate::opcua::methods::{self, status_of, Method};
 use crate::ops::Token;
 use crate::ops::{ApiError, Caller, Role};
-use crate::pilot::Config;
 use crate::runtime::rerun_log::RerunSinks;
 use crate::twin::{JournalAt, PlantChoice, Twin, TwinOptions};
 use crate::AppState;

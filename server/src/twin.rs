@@ -16,9 +16,10 @@ use crate::runtime::latest::Latest;
 use crate::api::{Access, AppState, Inner};
 use crate::goals::GoalBook;
 use crate::journal::{Journal, Restart};
+use crate::model::Config;
 use crate::ops::services::{GainsInUse, GoalsHandle, LoopHandle, ModelHandle, Services};
 use crate::ops::Token;
-use crate::pilot::{Config, Pilot};
+use crate::pilot::Pilot;
 use crate::plant::udp::UdpPlant;
 use crate::plant::{Plant, PlantKind, SimPlantAdapter};
 use crate::runtime::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
@@ -325,7 +326,7 @@ pub fn start_rerun(sinks: &RerunSinks, cfg: &Config) -> Result<Option<RerunLogge
 pub fn controller(cfg: &Config) -> Result<(Pilot, Arc<GainsInUse>), StartError> {
     let gains = cfg.start_gains();
     let pilot = Pilot::new(cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
-    crate::pilot::check_cell(cfg, &gains, pilot.design())
+    crate::model::check_cell(cfg, &gains, pilot.design())
         .map_err(|e| StartError::Controller(e.to_string()))?;
     let in_use = Arc::new(GainsInUse {
         gains,
@@ -392,7 +393,7 @@ pub fn spawn_threads(
     let mut book = GoalBook::with_cell(crate::goals::Cell {
         names: cell.iter().map(|p| p.name.clone()).collect(),
         masses: cell.iter().map(|p| p.mass).collect(),
-        layout: crate::pilot::Layout::new(&cell),
+        layout: crate::model::Layout::new(&cell),
         grip_radius: cfg.grip_radius,
     });
     book.resume_after(restart.last_goal);

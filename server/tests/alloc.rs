@@ -14,7 +14,8 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use cabletwin::pilot::{goal_run, goal_spec, plan, Config, Frame, Leg, Pilot};
+use cabletwin::model::{goal_run, goal_spec, Config, Frame, Leg};
+use cabletwin::pilot::Pilot;
 use cabletwin::plant::SimPlantAdapter;
 use cabletwin::runtime::control_loop::{
     Command, ControlLoop, LoopOptions, LoopOutputs, LoopShared,
@@ -74,7 +75,7 @@ fn send_goal(
     commands: &crossbeam_channel::Sender<Command>,
     id: u64,
     cfg: &Config,
-    gains: &cabletwin::pilot::Gains,
+    gains: &cabletwin::model::Gains,
     from: Vector3<f64>,
     legs: &[Leg],
 ) {
@@ -84,7 +85,9 @@ fn send_goal(
         vec![None; legs.len()],
         Frame::Reflector,
     );
-    let stages = plan(cfg, &spec, from, &cabletwin::pilot::Layout::new(&[])).expect("plan");
+    let stages = spec
+        .plan(cfg, from, &cabletwin::model::Layout::new(&[]))
+        .expect("plan");
     commands
         .send(Command::Run {
             goal: id,

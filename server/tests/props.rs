@@ -4,7 +4,7 @@
 
 use axum::body::Body;
 use axum::http::{Method, Request};
-use cabletwin::pilot::Config;
+use cabletwin::model::Config;
 use cabletwin::runtime::rerun_log::RerunSinks;
 use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
 use cabletwin::AppState;

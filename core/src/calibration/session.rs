@@ -26,7 +26,8 @@ use super::swing::{fit_swing, Swing};
 use super::{CalibrationError, CalibrationResult, Groups, Param, ParameterResult, Request};
 use crate::config::gains::Gains;
 use crate::config::Config;
-use crate::planning::planner::{plan_goal, Frame, GoalSpec};
+use crate::payload::Layout;
+use crate::planning::planner::{Frame, GoalSpec};
 use crate::planning::stages::{Answer, Arrival, GoalRun, Phase};
 use crate::trajectory::{Leg, Profile};
 
@@ -245,16 +246,17 @@ impl Session {
             let (Some(start), Some(after)) = (from, e.after) else {
                 break;
             };
-            let path = plan_goal(
-                &self.model,
-                start,
-                &[Leg {
+            let path = GoalSpec::new(
+                vec![Leg {
                     target: *to,
                     duration: None,
                 }],
+                vec![None],
                 Frame::Reflector,
                 self.profile,
             )
+            .plan(&self.model, start, &Layout::new(&[]))
+            .map(|mut stages| stages.remove(0).path)
             .map_err(|e| CalibrationError::Fit(format!("the excitation: {e}")))?;
             swings.push(Swing {
                 samples: e.samples.clone(),

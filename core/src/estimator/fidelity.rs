@@ -347,7 +347,7 @@ mod tests {
     use crate::control::ControlOutput;
     use crate::faults::{FaultKind, FaultSensor, SensorFault};
     use crate::payload::Action;
-    use crate::planning::planner::{plan_stages, Frame};
+    use crate::planning::planner::{Frame, GoalSpec};
     use crate::planning::settle::{dwell_s, Settle};
     use crate::planning::stages::{Arrival, GoalRun, Outcome};
     use crate::trajectory::Leg;
@@ -453,15 +453,13 @@ mod tests {
                 })
                 .collect();
             let actions: Vec<_> = job.iter().map(|(_, a)| *a).collect();
-            let stages = plan_stages(
-                cfg,
-                from,
-                &legs,
-                &actions,
+            let stages = GoalSpec::new(
+                legs.to_vec(),
+                actions.to_vec(),
                 Frame::Reflector,
                 cl.controller.kind().profile(),
-                cl.plant.payloads(),
             )
+            .plan(cfg, from, cl.plant.payloads())
             .unwrap();
             let arrival = Arrival::Settle(Settle::default(), dwell_s(cfg.l, cfg.g));
             let mut run = GoalRun::new(stages, arrival);

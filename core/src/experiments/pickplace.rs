@@ -16,7 +16,7 @@ use crate::config::ControllerKind;
 use crate::control::{ControlOutput, Controller};
 use crate::experiments::scenario::ScenarioError;
 use crate::payload::Action;
-use crate::planning::planner::{plan_stages, Frame, GoalError};
+use crate::planning::planner::{Frame, GoalError, GoalSpec};
 use crate::planning::settle::{dwell_s, Settle};
 use crate::planning::stages::{Arrival, GoalRun, Outcome};
 use crate::trajectory::Leg;
@@ -160,19 +160,12 @@ pub fn run_pickplace(
         });
         let actions = [Some(Action::Grip), Some(Action::Release), None];
         let from = cl.controller.reference_now().pos;
-        let stages = plan_stages(
-            cfg,
-            from,
-            &legs,
-            &actions,
-            Frame::Reflector,
-            profile,
-            cl.plant.payloads(),
-        )
-        .map_err(|e: GoalError| ScenarioError::Goal {
-            cycle,
-            message: e.to_string(),
-        })?;
+        let stages = GoalSpec::new(legs.to_vec(), actions.to_vec(), Frame::Reflector, profile)
+            .plan(cfg, from, cl.plant.payloads())
+            .map_err(|e: GoalError| ScenarioError::Goal {
+                cycle,
+                message: e.to_string(),
+            })?;
         let mut job = Job {
             report: &mut report,
             cell: &cell,

@@ -40,15 +40,13 @@ pub fn preview_then_run(
     let from = cl.controller.reference_now().pos;
     let layout = cl.plant.payloads().clone();
     let profile = cl.controller.kind().profile();
-    let stages = crate::planning::planner::plan_stages(
-        cfg,
-        from,
-        legs,
-        actions,
+    let stages = crate::planning::planner::GoalSpec::new(
+        legs.to_vec(),
+        actions.to_vec(),
         crate::planning::planner::Frame::Reflector,
         profile,
-        &layout,
     )
+    .plan(cfg, from, &layout)
     .map_err(|e| ScenarioError::Goal {
         cycle: 0,
         message: e.to_string(),

@@ -186,12 +186,14 @@ impl<'a> SampleCheck<'a> {
     }
 }
 
-/// Plans a goal from the reflector at rest at `start` through `legs` (in
-/// `frame`), with the reference `profile`. Legs without a duration get the
+/// The tests' shorthand for a goal without actions: the path from the
+/// reflector at rest at `start` through `legs` (in `frame`), with the
+/// reference `profile`. Legs without a duration get the
 /// shortest one within the config's `limits` and the cable force limits;
 /// given durations are kept and only checked against the workspace and the
 /// forces (also when the goal mixes timed and untimed legs).
-pub fn plan_goal(
+#[cfg(test)]
+fn plan_goal(
     cfg: &Config,
     start: Vector3<f64>,
     legs: &[Leg],
@@ -201,9 +203,10 @@ pub fn plan_goal(
     plan_goal_carrying(cfg, start, legs, frame, profile, (0.0, 0.0))
 }
 
-/// [`plan_goal`] with a payload of `carried` kg (`(lo, hi)`: checked for
+/// The tests' `plan_goal` with a payload of `carried` kg (`(lo, hi)`: checked for
 /// both, and so for every mass between).
-pub fn plan_goal_carrying(
+#[cfg(test)]
+fn plan_goal_carrying(
     cfg: &Config,
     start: Vector3<f64>,
     legs: &[Leg],
@@ -276,8 +279,30 @@ pub struct GoalSpec {
 }
 
 impl GoalSpec {
+    /// A goal of `legs` (in `frame`), the gripper action at the end of each
+    /// (`actions[i]` for leg `i`; missing ones are none), planned with the
+    /// reference `profile`; only legs with an action end a stage.
+    pub fn new(
+        legs: Vec<Leg>,
+        actions: Vec<Option<Action>>,
+        frame: Frame,
+        profile: Profile,
+    ) -> Self {
+        Self {
+            legs,
+            actions,
+            frame,
+            profile,
+            stop_each_leg: false,
+        }
+    }
+
     /// The goal's stages from the reflector at rest at `start`, with the
-    /// payloads where `layout` has them ([`plan_stages`]).
+    /// payloads where `layout` has them: the one way the server, the
+    /// preview, the experiments and calibration plan a goal. The goal is
+    /// cut after each action into [`Stage`]s, each planned from the end of
+    /// the one before and checked for the workspace and the cable forces
+    /// with the mass it carries (see `plan_stages` in the source).
     pub fn plan(
         &self,
         cfg: &Config,
@@ -297,7 +322,7 @@ impl GoalSpec {
     }
 }
 
-/// Plans a goal whose legs may end in gripper actions (`actions[i]` at the
+/// The tests' shorthand for [`GoalSpec::plan`]: plans a goal whose legs may end in gripper actions (`actions[i]` at the
 /// end of leg `i`), from the reflector at rest at `start`, with the payloads
 /// where `layout` has them when the goal starts. The goal is cut after each
 /// action into [`Stage`]s, each planned from the end of the one before and
@@ -307,7 +332,8 @@ impl GoalSpec {
 /// there: the stage is checked for every payload of the cell); after a
 /// release, nothing. Whether a grip finds a payload is decided when it is
 /// done, not here (`nothing_to_grip` aborts the goal then).
-pub fn plan_stages(
+#[cfg(test)]
+fn plan_stages(
     cfg: &Config,
     start: Vector3<f64>,
     legs: &[Leg],
@@ -319,7 +345,7 @@ pub fn plan_stages(
     cut_stages(cfg, start, legs, actions, frame, profile, layout, false)
 }
 
-/// [`plan_stages`], with every leg a stage of its own where `each`.
+/// `plan_stages`, with every leg a stage of its own where `each`.
 #[allow(clippy::too_many_arguments)]
 fn cut_stages(
     cfg: &Config,
@@ -355,7 +381,7 @@ fn cut_stages(
     Ok(stages)
 }
 
-/// Whether `stages` (planned by [`plan_stages`]) still hold from `start`
+/// Whether `stages` (planned by [`GoalSpec::plan`]) still hold from `start`
 /// with the payloads where `layout` has them: they start there, and the
 /// layout gives every stage the mass it was checked with and every grip the
 /// payload it expects. Where they do, planning again gives the same stages;

@@ -10,21 +10,21 @@ use serde_json::Value;
 use super::error::ErrorBody;
 use super::json::JsonBody;
 use super::AppState;
+use crate::model::{lqr_report, Gains};
 use crate::ops::{Caller, Operation};
-use crate::pilot::{lqr_report, Gains};
 
 /// The controller gains in use.
 #[utoipa::path(get, path = "/api/gains", tag = "gains",
-    responses((status = 200, description = "the gains in use", body = crate::pilot::Gains)))]
+    responses((status = 200, description = "the gains in use", body = crate::model::Gains)))]
 pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
     Json(app.services().model.gains())
 }
 
 /// Change any subset of the gains; applied at a control tick without a step
 /// in the cable forces.
-#[utoipa::path(patch, path = "/api/gains", tag = "gains", request_body = crate::pilot::Gains,
+#[utoipa::path(patch, path = "/api/gains", tag = "gains", request_body = crate::model::Gains,
     security(("bearer" = [])),
-    responses((status = 200, description = "the full new gains", body = crate::pilot::Gains),
+    responses((status = 200, description = "the full new gains", body = crate::model::Gains),
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
               (status = 401, description = "missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),

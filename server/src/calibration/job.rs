@@ -23,7 +23,7 @@ use tokio::sync::{oneshot, Notify};
 
 use super::{CalibrationBook, CalibrationStatus, CalibrationStep, CalibrationView};
 use crate::journal::Journal;
-use crate::pilot::{Controller, Layout, Outcome};
+use crate::model::{Controller, Layout, Outcome};
 use crate::runtime::control_loop::{Command, Ended, GoalDone, Tap, Tapped};
 use crate::runtime::rerun_log::RerunMsg;
 use crate::sync::Locked;

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use nalgebra::Vector3;
 
 use super::{GoalStatus, GoalView, Placement};
-use crate::pilot::{Action, Layout, Phase, Stage};
+use crate::model::{Action, Layout, Phase, Stage};
 use crate::runtime::control_loop::ActionDone;
 
 /// The cell's payloads as the server knows them: their names and where
@@ -262,7 +262,7 @@ impl GoalBook {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pilot::Frame;
+    use crate::model::Frame;
 
     fn goal() -> GoalView {
         let mut g = GoalView::planned(vec![], Frame::Reflector, &Default::default(), 0.0, &[]);

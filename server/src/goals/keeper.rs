@@ -33,7 +33,7 @@ use super::{GoalBook, GoalStatus, GoalView};
 use crate::calibration::job::{CalibrationCommand, CalibrationJob, Lent};
 use crate::calibration::CalibrationBook;
 use crate::journal::Journal;
-use crate::pilot::{goal_run, stages_hold, Config, GoalSpec, Outcome, Stage};
+use crate::model::{goal_run, stages_hold, Config, GoalSpec, Outcome, Stage};
 use crate::runtime::control_loop::{Command, Ended, GoalDone, LoopEvent, Settle};
 use crate::runtime::latest::Latest;
 use crate::runtime::rerun_log::RerunMsg;
@@ -561,7 +561,7 @@ pub(super) fn locked(book: &Mutex<GoalBook>) -> std::sync::MutexGuard<'_, GoalBo
 mod tests {
     use super::*;
     use crate::goals::Cell;
-    use crate::pilot::{goal_spec, plan, Action, Frame, GoalRun, Input, Layout, Leg, Phase, Step};
+    use crate::model::{goal_spec, Action, Frame, GoalRun, Input, Layout, Leg, Phase, Step};
     use crate::runtime::control_loop::ActionDone;
     use crate::runtime::control_loop::Progress;
 
@@ -622,7 +622,7 @@ mod tests {
 
     impl Sent {
         /// The engine's first step: the first stage's path.
-        fn first_path(&mut self) -> crate::pilot::Path {
+        fn first_path(&mut self) -> crate::model::Path {
             match self.run.tick(&Input {
                 now: 0.0,
                 reflector: Vector3::zeros(),
@@ -650,7 +650,7 @@ mod tests {
             let actions: Vec<_> = targets.iter().map(|(_, a)| *a).collect();
             let spec = goal_spec(&self.cfg.start_gains(), legs, actions, Frame::Reflector);
             let layout = self.book.lock().unwrap().projected_layout();
-            let stages = plan(&self.cfg, &spec, from, &layout).expect("plan");
+            let stages = spec.plan(&self.cfg, from, &layout).expect("plan");
             let view =
                 GoalView::planned(vec![], Frame::Reflector, &Settle::default(), 0.0, &stages);
             NewGoal {
@@ -856,7 +856,7 @@ mod tests {
             1,
             Ended::Run(Outcome::Aborted {
                 stage: 1,
-                reason: crate::pilot::AbortReason::GripperTimeout,
+                reason: crate::model::AbortReason::GripperTimeout,
             }),
             2.0,
             here,
@@ -877,7 +877,7 @@ mod tests {
             2,
             Ended::Run(Outcome::Aborted {
                 stage: 0,
-                reason: crate::pilot::AbortReason::Gripper(
+                reason: crate::model::AbortReason::Gripper(
                     cabletwin_core::payload::ActionError::AlreadyHolding,
                 ),
             }),
@@ -915,9 +915,11 @@ mod tests {
             Frame::Reflector,
         );
         let layout = r.book.lock().unwrap().projected_layout();
-        let stages = plan(&r.cfg, &spec, Vector3::from(a), &layout).expect("1 cm in 0.2 s");
+        let stages = spec
+            .plan(&r.cfg, Vector3::from(a), &layout)
+            .expect("1 cm in 0.2 s");
         assert!(
-            plan(&r.cfg, &spec, start, &layout).is_err(),
+            spec.plan(&r.cfg, start, &layout).is_err(),
             "31 cm in 0.2 s must be infeasible for this test"
         );
         let view = GoalView::planned(vec![], Frame::Reflector, &Settle::default(), 0.0, &stages);

@@ -17,8 +17,8 @@ pub use book::{Cell, GoalBook, BOOK_CAPACITY};
 
 use serde::{Deserialize, Serialize};
 
-use crate::pilot::Reference as _;
-use crate::pilot::{Action, Frame, Phase, Settle, Stage};
+use crate::model::Reference as _;
+use crate::model::{Action, Frame, Phase, Settle, Stage};
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.

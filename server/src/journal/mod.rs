@@ -790,7 +790,7 @@ mod tests {
         let path = temp("restart");
         let mut g = GoalView::planned(
             vec![],
-            crate::pilot::Frame::Reflector,
+            crate::model::Frame::Reflector,
             &Default::default(),
             1.0,
             &[],
@@ -806,7 +806,7 @@ mod tests {
             g.status = GoalStatus::Active;
             g.started = Some(2.0);
             j.goal(&g); // goal 3
-            g.phase = Some(crate::pilot::Phase::Settling);
+            g.phase = Some(crate::model::Phase::Settling);
             j.goal(&g); // not a status change
             g.id = 1;
             g.status = GoalStatus::Succeeded;

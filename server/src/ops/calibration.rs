@@ -117,7 +117,7 @@ pub async fn apply(s: &Services, id: u64) -> Result<Value, ApiError> {
             .map_err(|e| format!("the identified model is not a valid config: {e}"))?;
         let pilot =
             Pilot::new(&model, &gains).map_err(|e| format!("the new model's controller: {e}"))?;
-        crate::pilot::check_cell(&model, &gains, pilot.design())
+        crate::model::check_cell(&model, &gains, pilot.design())
             .map_err(|e| format!("the gains with the new model: {e}"))?;
         let masses: Vec<f64> = model.effective_payloads().iter().map(|p| p.mass).collect();
         Ok::<_, String>((model, pilot, masses))

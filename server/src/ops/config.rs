@@ -6,7 +6,7 @@ use serde_json::{json, Value};
 use crate::plant::PlantKind;
 
 /// The config as `GET /api/config` shows it.
-pub fn config_json(cfg: &crate::pilot::Config, plant: PlantKind) -> Value {
+pub fn config_json(cfg: &crate::model::Config, plant: PlantKind) -> Value {
     let mut v = serde_json::to_value(cfg).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
         o.remove("plant");

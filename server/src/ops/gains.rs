@@ -12,7 +12,7 @@ use serde_json::Value;
 use super::error::ApiError;
 use super::json::from_value;
 use super::services::{off_the_workers, GainsInUse, Services};
-use crate::pilot::{design, Gains};
+use crate::model::{design, Gains};
 use crate::runtime::control_loop::Command;
 use crate::sync::Locked;
 

@@ -16,8 +16,8 @@ use super::error::ApiError;
 use super::services::{journal_error, off_the_workers, Services};
 use crate::goals::keeper::{CancelError, GoalCommand, NewGoal, SubmitError};
 use crate::goals::{GoalRequest, GoalView};
-use crate::pilot::Reference as _;
-use crate::pilot::{goal_spec, plan, GoalError, Leg};
+use crate::model::Reference as _;
+use crate::model::{goal_spec, GoalError, Leg};
 use crate::runtime::rerun_log::RerunMsg;
 use crate::sync::Locked;
 
@@ -85,7 +85,7 @@ async fn submit_goal(s: &Services, req: GoalRequest) -> Result<(StatusCode, Goal
     let planned = {
         let (cfg, spec) = (s.config(), spec.clone());
         off_the_workers("the planner", move || {
-            plan(&cfg, &spec, Vector3::from(start), &layout)
+            spec.plan(&cfg, Vector3::from(start), &layout)
         })
         .await?
     };

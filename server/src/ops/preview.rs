@@ -28,8 +28,8 @@ use super::error::ApiError;
 use super::json::from_value;
 use super::services::{off_the_workers, Services};
 use crate::goals::{GoalRequest, Placement};
-use crate::pilot::{
-    design, goal_spec, plan, Config, Controller, Design, Frame, GainsError, GoalError, Layout, Leg,
+use crate::model::{
+    design, goal_spec, Config, Controller, Design, Frame, GainsError, GoalError, Layout, Leg,
     ModelParams, Settle, Stage,
 };
 use crate::runtime::rerun_log::RerunMsg;
@@ -117,10 +117,10 @@ pub struct PreviewView {
 /// What the request asks, checked; the copy's start and the gains.
 struct Asked {
     legs: Vec<Leg>,
-    actions: Vec<Option<crate::pilot::Action>>,
+    actions: Vec<Option<crate::model::Action>>,
     frame: Frame,
     settle: Settle,
-    gains: crate::pilot::Gains,
+    gains: crate::model::Gains,
     /// The design of `gains` where they are the gains in use.
     design: Option<Design>,
     load: Load,
@@ -309,7 +309,7 @@ fn run(cfg: &Config, asked: &Asked, start: &PreviewStart) -> Result<Outcome, Api
         asked.actions.clone(),
         asked.frame,
     );
-    let stages: Vec<Stage> = match plan(cfg, &spec, start.reference, &start.layout) {
+    let stages: Vec<Stage> = match spec.plan(cfg, start.reference, &start.layout) {
         Ok(s) => s,
         Err(e @ GoalError::Plan(_)) => {
             return Err(ApiError::unprocessable("invalid_goal", e.to_string()))

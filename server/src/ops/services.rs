@@ -15,7 +15,7 @@ use crate::calibration::CalibrationBook;
 use crate::goals::keeper::GoalCommand;
 use crate::goals::GoalBook;
 use crate::journal::{Journal, JournalError};
-use crate::pilot::{Config, Design, Gains};
+use crate::model::{Config, Design, Gains};
 use crate::plant::PlantKind;
 use crate::runtime::control_loop::{Command, LoopShared};
 use crate::runtime::latest::Latest;

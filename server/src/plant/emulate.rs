@@ -37,8 +37,8 @@ use std::time::Duration;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 
-use crate::pilot::Action;
-use crate::pilot::SimPlant;
+use crate::model::Action;
+use crate::model::SimPlant;
 use crate::plant::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
 use crate::plant::safe::Brakes;
 use crate::ticker::Ticker;

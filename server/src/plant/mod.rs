@@ -14,7 +14,7 @@ pub mod protocol;
 pub mod safe;
 pub mod udp;
 
-use crate::pilot::{Action, ActionError, Measurement, SimPlant};
+use crate::model::{Action, ActionError, Measurement, SimPlant};
 use cabletwin_core::config::ValidConfig;
 use cabletwin_core::faults::{FaultError, SensorFault};
 pub use cabletwin_core::sim::Truth;

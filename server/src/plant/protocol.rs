@@ -90,7 +90,7 @@
 
 use thiserror::Error;
 
-use crate::pilot::ActionError;
+use crate::model::ActionError;
 use cabletwin_core::sensors::Validity;
 
 /// The four magic bytes at the start of every frame.
@@ -175,7 +175,7 @@ pub struct GripRequest {
     /// Request id (0: none ever).
     pub id: u32,
     /// `None`: no request.
-    pub action: Option<crate::pilot::Action>,
+    pub action: Option<crate::model::Action>,
     /// For a grip, the payload the server expects.
     pub prefer: Option<u8>,
 }
@@ -371,8 +371,8 @@ impl CommandFrame {
         out[40..44].copy_from_slice(&g.id.to_le_bytes());
         out[44] = match g.action {
             None => 0,
-            Some(crate::pilot::Action::Grip) => 1,
-            Some(crate::pilot::Action::Release) => 2,
+            Some(crate::model::Action::Grip) => 1,
+            Some(crate::model::Action::Release) => 2,
         };
         out[45] = g.prefer.unwrap_or(NONE);
         out[46..48].copy_from_slice(&self.timeout_ms.to_le_bytes());
@@ -494,8 +494,8 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
             }
             let action = match bytes[44] {
                 0 => None,
-                1 => Some(crate::pilot::Action::Grip),
-                2 => Some(crate::pilot::Action::Release),
+                1 => Some(crate::model::Action::Grip),
+                2 => Some(crate::model::Action::Release),
                 value => {
                     return Err(DecodeError::BadValue {
                         field: "gripper action",
@@ -573,7 +573,7 @@ mod tests {
             forces: [1.0, 2.0, 50.0],
             gripper: GripRequest {
                 id: 3,
-                action: Some(crate::pilot::Action::Grip),
+                action: Some(crate::model::Action::Grip),
                 prefer: None,
             },
             timeout_ms: 0x0102,

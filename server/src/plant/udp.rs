@@ -21,7 +21,7 @@
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
 
-use crate::pilot::{Action, ActionError, Measurement};
+use crate::model::{Action, ActionError, Measurement};
 use crate::plant::protocol::{self, CommandFrame, Frame, GripRequest, SensorFrame};
 use crate::plant::{Gripped, Plant, PlantError, PlantKind, PlantState};
 use nalgebra::Vector3;

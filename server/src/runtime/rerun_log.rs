@@ -35,7 +35,7 @@ use cabletwin_core::estimator::SensorState;
 use crossbeam_channel::{Receiver, Sender};
 use rerun::{Color, LineStrips3D, Points3D, RecordingStream, Scalars, SeriesLines};
 
-use crate::pilot::Config;
+use crate::model::Config;
 use crate::runtime::snapshot::Snapshot;
 
 /// Messages to the logger.

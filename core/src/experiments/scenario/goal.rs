@@ -7,7 +7,7 @@ use super::{MoveMeter, MoveMetrics, MoveScenario, ScenarioError};
 use crate::closed_loop::{run_goal, ClosedLoop, LoopError, StageObserver, Tick};
 use crate::config::Config;
 use crate::control::{ControlOutput, Controller};
-use crate::planning::planner::{plan_stages, Frame};
+use crate::planning::planner::{Frame, GoalSpec};
 use crate::planning::settle::{dwell_s, Settle};
 use crate::planning::stages::{Arrival, GoalRun, Outcome};
 use crate::trajectory::Leg;
@@ -66,19 +66,12 @@ pub fn run_move_goal(
         duration: Some(sc.duration),
     }];
     let from = cl.controller.reference_now().pos;
-    let stages = plan_stages(
-        cfg,
-        from,
-        &legs,
-        &[None],
-        Frame::Reflector,
-        profile,
-        cl.plant.payloads(),
-    )
-    .map_err(|e| ScenarioError::Goal {
-        cycle: 0,
-        message: e.to_string(),
-    })?;
+    let stages = GoalSpec::new(legs.to_vec(), vec![None], Frame::Reflector, profile)
+        .plan(cfg, from, cl.plant.payloads())
+        .map_err(|e| ScenarioError::Goal {
+            cycle: 0,
+            message: e.to_string(),
+        })?;
     let arrival = Arrival::Settle(settle, dwell_s(cfg.l, cfg.g));
     let ran = run_goal(
         &mut cl,

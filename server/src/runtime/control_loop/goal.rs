@@ -12,7 +12,7 @@
 
 use super::ActionDone;
 use super::{ControlLoop, LoopEvent};
-use crate::pilot::{
+use crate::model::{
     Acted, Answer, Controller, GoalRun, Input, Measurement, Outcome, Phase, RawSample, Step, Task,
 };
 
@@ -264,8 +264,8 @@ impl ControlLoop {
             .position
             .unwrap_or_else(|| self.pilot.estimate().reflector.into());
         self.held = match a.action {
-            crate::pilot::Action::Grip => Some(g.payload),
-            crate::pilot::Action::Release => None,
+            crate::model::Action::Grip => Some(g.payload),
+            crate::model::Action::Release => None,
         };
         self.send(LoopEvent::Acted {
             goal,

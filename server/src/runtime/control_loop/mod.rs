@@ -34,7 +34,8 @@ use crossbeam_channel::{Receiver, Sender};
 use hdrhistogram::Histogram;
 use tokio::sync::oneshot;
 
-use crate::pilot::{Config, Controller, Design, Gains, GainsError, GoalRun, Pilot};
+use crate::model::{Config, Controller, Design, Gains, GainsError, GoalRun};
+use crate::pilot::Pilot;
 use crate::plant::{Plant, PlantError};
 use crate::runtime::latest::Latest;
 use crate::runtime::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
@@ -44,7 +45,7 @@ use cabletwin_core::estimator::EstimatorError;
 
 mod goal;
 
-pub use crate::pilot::{Settle, MIN_DWELL_S};
+pub use crate::model::{Settle, MIN_DWELL_S};
 pub use goal::{Ended, GoalDone, Progress, Tap, Tapped};
 
 /// Why the loop refused a command.
@@ -133,7 +134,7 @@ pub enum Command {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ActionDone {
     /// Which.
-    pub action: crate::pilot::Action,
+    pub action: crate::model::Action,
     /// The payload's index in the cell.
     pub payload: usize,
     /// Where the reflector was (the payload's position at a release), m.
@@ -264,7 +265,7 @@ pub struct ControlLoop {
     lengths: [f64; 3],
     saturated: bool,
     hold: [f64; 3],
-    last_measurement: Option<crate::pilot::Measurement>,
+    last_measurement: Option<crate::model::Measurement>,
     ticks: u64,
     telemetry_dropped: u64,
     event_dropped: u64,
@@ -496,7 +497,7 @@ impl ControlLoop {
                             self.saturated = false;
                         }
                         Ok(Some(_)) => self.enter_fault(FaultReason::Controller),
-                        Err(crate::pilot::ControlError::Measurement(
+                        Err(crate::model::ControlError::Measurement(
                             EstimatorError::TooFewSensors { what, .. },
                         )) => self.enter_fault(FaultReason::Sensors { what }),
                         Err(_) => self.enter_fault(FaultReason::BadData {
