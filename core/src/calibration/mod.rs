@@ -16,7 +16,8 @@
 //! | [`still`] | one pose's raw readings: still, averaged |
 //! | [`session`] | the procedure over a run of the stage engine, fed raw samples by its driver (the server's goals thread, or [`run`] in simulation) |
 //! | [`fit`] | the statics: cables, trackers and cable forces at rest, fitted with Levenberg-Marquardt; conditioning, covariance, unidentifiable combinations |
-//! | [`swing`] | the dynamics: the recorded swing matched by the closed loop simulated on candidate `l`, `m1`, `m2` |
+//! | [`pivot`] | the rod: the reflector as a pendulum on the connection point's recorded path, no controller in the model |
+//! | [`swing`] | the dynamics: the recorded swing matched by the closed loop simulated on candidate `l`, `m1`, `m2` (the mass split) |
 //! | [`run`] | a whole calibration on the simulated plant in simulated time |
 //!
 //! What the data can tell apart (see [`fit`]): per cable, its pulley (3)
@@ -27,6 +28,7 @@
 //! `m1 + m2`, the swing splits them.
 
 pub mod fit;
+pub mod pivot;
 pub mod poses;
 pub mod run;
 pub mod session;

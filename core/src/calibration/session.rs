@@ -11,7 +11,9 @@
 //! records the swing from the step's start for [`SWING_PERIODS`] pendulum
 //! periods after the step. Then [`Session::solve`] (off any real-time
 //! thread: it simulates the swing dozens of times) fits the statics, each
-//! swing on its own, and the statics again with the swings' mean, whose
+//! swing on its own (the rod from the reflector on its recorded pivot,
+//! [`super::pivot`], the mass split from the replay with that rod), and
+//! the statics again with the swings' mean, whose
 //! covariance holds their scatter; swings that disagree end the
 //! calibration (`swings_prior`: the self-check).
 //!
@@ -20,6 +22,7 @@
 use nalgebra::Vector3;
 
 use super::fit::{fit_statics, Prior, StaticFit};
+use super::pivot::fit_l;
 use super::poses::{plan, Plan};
 use super::still::{PoseReading, RawSample, Stillness};
 use super::swing::{fit_swing, Swing};
@@ -308,7 +311,7 @@ fn swings_prior(
     let mut fits = Vec::new();
     let mut failed = Vec::new();
     for (k, s) in swings.iter().enumerate() {
-        match fit_swing(model, gains, first, std::slice::from_ref(s), groups) {
+        match one_swing(model, gains, first, s, groups) {
             Ok(p) => fits.push(p),
             Err(e) => failed.push(format!("swing {}: {e}", k + 1)),
         }
@@ -320,6 +323,51 @@ fn swings_prior(
         )));
     }
     combine(&fits, first.theta[13] + first.theta[14])
+}
+
+/// One swing's estimate: the rod from the reflector on its recorded pivot
+/// ([`fit_l`], no controller in the model), then, where the masses are
+/// asked for, the split `m2 − m1` from the closed loop's replay
+/// ([`fit_swing`]) with the rod held at that value (the replay's own rod
+/// trades against what it does not reproduce: docs/calibration.md).
+fn one_swing(
+    model: &Config,
+    gains: &Gains,
+    first: &StaticFit,
+    swing: &Swing,
+    groups: Groups,
+) -> Result<Prior, CalibrationError> {
+    if !groups.l {
+        return fit_swing(model, gains, first, std::slice::from_ref(swing), groups);
+    }
+    let rod = fit_l(model, first, &swing.samples)?;
+    if !groups.masses {
+        return Ok(rod);
+    }
+    // The statics' geometry on that rod: every pulley's height moves with
+    // it (the statics see `p_iz − l`).
+    let l = rod.values[0];
+    let mut on_rod = first.clone();
+    let dl = l - on_rod.theta[12];
+    for i in 0..3 {
+        on_rod.theta[3 * i + 2] += dl;
+    }
+    on_rod.theta[12] = l;
+    let split = fit_swing(
+        model,
+        gains,
+        &on_rod,
+        std::slice::from_ref(swing),
+        Groups { l: false, ..groups },
+    )?;
+    let mut cov = nalgebra::DMatrix::zeros(2, 2);
+    cov[(0, 0)] = rod.cov[(0, 0)];
+    cov[(1, 1)] = split.cov[(0, 0)];
+    Ok(Prior {
+        rows: vec![rod.rows[0].clone(), split.rows[0].clone()],
+        values: vec![l, split.values[0]],
+        cov,
+    })
 }
 
 /// The swings' estimates `fits` (at least one, alike in their rows) as one
