@@ -293,7 +293,20 @@ async fn run(transport: Transport) -> (Vec<Answer>, Vec<(u16, String)>) {
         .expect("the audit reads")
         .unwrap_or_default();
     twin.shutdown();
-    let records = records.into_iter().map(|r| (r.status, r.summary)).collect();
+    // A recover's summary names the mode it left the server in, which is
+    // the robot's (still coming to rest after the stop, or at rest), not
+    // the transport's: compared without it.
+    let records = records
+        .into_iter()
+        .map(|r| {
+            let summary = if r.summary.starts_with("recover: ") {
+                "recover".to_string()
+            } else {
+                r.summary
+            };
+            (r.status, summary)
+        })
+        .collect();
     (answers, records)
 }
 

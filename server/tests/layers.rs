@@ -20,7 +20,10 @@ use std::path::{Path, PathBuf};
 /// `cabletwin calibrate`); a file belongs to its longest entry.
 const LAYERS: &[(&str, &[&str])] = &[
     ("foundations", &["sync", "ticker"]),
-    ("the loop and the plant", &["model", "pilot", "plant", "runtime"]),
+    (
+        "the loop and the plant",
+        &["model", "pilot", "plant", "runtime"],
+    ),
     ("services", &["journal", "goals", "calibration", "ops"]),
     ("transports", &["api", "opcua"]),
     ("commands", &["twin", "experiments", "calibration::cli"]),
