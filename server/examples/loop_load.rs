@@ -248,6 +248,7 @@ fn options(spin: bool) -> TwinOptions {
         spin,
         rt_strict: false,
         web_dir: None,
+        plant_key: None,
     }
 }
 

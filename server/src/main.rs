@@ -74,6 +74,10 @@ struct ServeArgs {
     /// `sim` (in process) or `udp://HOST:PORT` (hardware or `cabletwin emulate`).
     #[arg(long, default_value = "sim", value_parser = parse_plant)]
     plant: PlantChoice,
+    /// The plant link's pre-shared key (made by `cabletwin keygen`; mode
+    /// 0600). Needed for a plant off loopback.
+    #[arg(long, value_name = "FILE")]
+    plant_key: Option<PathBuf>,
     /// Simulated plant only: simulated seconds per wall second.
     #[arg(long, default_value_t = 1.0)]
     speed: f64,
@@ -224,6 +228,10 @@ struct CalibrateArgs {
     /// (the server's control loop, without HTTP).
     #[arg(long, value_name = "PLANT", default_value = "sim")]
     plant: String,
+    /// With `--plant udp://`: the link's pre-shared key (needed off
+    /// loopback), as for `serve`.
+    #[arg(long, value_name = "FILE")]
+    plant_key: Option<PathBuf>,
 }
 
 /// What every experiment takes.
@@ -290,6 +298,10 @@ struct EmulateArgs {
     /// row; JSON lines for a name ending in `.jsonl` or `.json`).
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// The plant link's pre-shared key (made by `cabletwin keygen`; mode
+    /// 0600). Needed to listen off loopback.
+    #[arg(long, value_name = "FILE")]
+    plant_key: Option<PathBuf>,
 }
 
 fn resolve(what: &str, addr: &str) -> Result<SocketAddr, String> {
@@ -371,6 +383,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
         bail!("--max-ws-clients 0: must be at least 1");
     }
     let guard = Guard::new(loopback, &a.allow_host, &a.allow_origin)?;
+    let plant_key = load_plant_key(a.plant_key.as_deref())?;
     let opcua = opcua::bind(a.opcua.as_deref(), &a.opcua_pki, a.no_auth, token.clone()).await?;
     let twin = Twin::start(TwinOptions {
         config,
@@ -394,6 +407,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
         spin: !a.no_spin,
         rt_strict: a.rt_strict,
         web_dir: a.web_dir,
+        plant_key,
     })?;
     tracing::info!(%addr, "listening");
     println!("cabletwin listening on http://{addr}");
@@ -498,6 +512,12 @@ mod opcua {
     pub async fn shutdown(_server: Option<()>) {}
 }
 
+/// `--plant-key FILE`, checked as ssh checks a private key.
+fn load_plant_key(path: Option<&Path>) -> Result<Option<cabletwin::plant::auth::Key>> {
+    path.map(|p| cabletwin::plant::auth::Key::load(p).context("--plant-key"))
+        .transpose()
+}
+
 fn keygen(file: &std::path::Path) -> Result<()> {
     let key = cabletwin::plant::auth::Key::generate().context("the OS's random source")?;
     key.write_new(file)
@@ -524,6 +544,14 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         duplicate: a.duplicate,
     };
     link.validate().map_err(anyhow::Error::msg)?;
+    let key = load_plant_key(a.plant_key.as_deref())?;
+    if key.is_none() && !listen.ip().is_loopback() {
+        bail!(
+            "--listen {listen}: not a loopback address, and no --plant-key: anyone on the \
+             network could command the cell. Make a key with `cabletwin keygen FILE`, give \
+             the server the same file and pass --plant-key FILE"
+        );
+    }
     let realtime = a
         .realtime_cpu
         .map(|c| cabletwin::runtime::realtime::existing_cpu("--realtime-cpu", c))
@@ -540,6 +568,7 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         config,
         link,
         record: a.record,
+        key: key.unwrap_or_else(cabletwin::plant::auth::Key::well_known),
     })
     .with_context(|| format!("--listen {listen}"))?;
     let addr = emu.local_addr()?;
@@ -567,6 +596,10 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         .await?
         .map_err(|_| anyhow::anyhow!("emulator thread panicked"))?;
     tracing::info!(?stats, "emulator stopped");
+    println!(
+        "cabletwin emulate stopped: commands {} rejected {} bad {} hellos {}",
+        stats.commands, stats.rejected, stats.bad, stats.hellos
+    );
     Ok(())
 }
 
@@ -655,7 +688,10 @@ fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
     };
     let result = match udp {
         None => calibrate::calibrate(&opts)?,
-        Some(addr) => calibrate::calibrate_udp(&opts, addr)?,
+        Some(addr) => {
+            let key = load_plant_key(a.plant_key.as_deref())?;
+            calibrate::calibrate_udp(&opts, addr, key.as_ref())?
+        }
     };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&result)?);

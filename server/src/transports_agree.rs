@@ -37,6 +37,7 @@ fn twin(tokens: bool) -> Twin {
         spin: false,
         rt_strict: false,
         web_dir: None,
+        plant_key: None,
     })
     .expect("the twin starts")
 }

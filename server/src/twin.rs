@@ -62,6 +62,10 @@ pub struct TwinOptions {
     pub rt_strict: bool,
     /// The web UI's folder (`--web-dir`); none: the source tree's, if there.
     pub web_dir: Option<std::path::PathBuf>,
+    /// The plant link's pre-shared key (`--plant-key`); none: the
+    /// well-known key, for a plant on loopback only
+    /// ([`crate::plant::link`]).
+    pub plant_key: Option<crate::plant::auth::Key>,
 }
 
 /// Why the twin did not start.
@@ -73,6 +77,13 @@ pub enum StartError {
     /// The UDP socket could not be opened.
     #[error("--plant udp://{0}: {1}")]
     Udp(SocketAddr, std::io::Error),
+    /// A plant off loopback without `--plant-key`.
+    #[error(
+        "--plant udp://{0}: not a loopback address, and no --plant-key: anyone on the \
+         network could command the cell. Make a key with `cabletwin keygen FILE`, give \
+         it to the plant and pass --plant-key FILE"
+    )]
+    PlantKeyMissing(SocketAddr),
     /// Rerun sink error.
     #[error("{0}")]
     Rerun(String),
@@ -148,6 +159,11 @@ impl Twin {
         if opts.viewer_token.is_some() && opts.token.is_none() {
             return Err(StartError::ViewerWithoutOperator);
         }
+        if let PlantChoice::Udp(addr) = opts.plant {
+            if opts.plant_key.is_none() && !addr.ip().is_loopback() {
+                return Err(StartError::PlantKeyMissing(addr));
+            }
+        }
         // The journal first: a start it refuses starts nothing.
         let (journal, restart) = match &opts.journal {
             JournalAt::File(path) => Journal::open(path, crate::goals::BOOK_CAPACITY),
@@ -172,7 +188,11 @@ impl Twin {
                     ));
                 }
                 let masses = cfg.effective_payloads().iter().map(|p| p.mass).collect();
-                let p = UdpPlant::connect(addr, cfg.watchdog_periods, masses)
+                let key = opts
+                    .plant_key
+                    .clone()
+                    .unwrap_or_else(crate::plant::auth::Key::well_known);
+                let p = UdpPlant::connect(addr, cfg.watchdog_periods, masses, key)
                     .map_err(|e| StartError::Udp(addr, e))?;
                 (Box::new(p), PlantKind::Udp)
             }

@@ -25,6 +25,7 @@ fn twin() -> Twin {
         spin: false,
         rt_strict: false,
         web_dir: None,
+        plant_key: None,
     })
     .expect("twin starts")
 }

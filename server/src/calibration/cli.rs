@@ -179,9 +179,13 @@ pub fn calibrate(opts: &CalibrateOptions) -> Result<CalibrationResult, Calibrate
 /// loop on its thread, the goals thread running the poses, as `POST
 /// /api/calibration` does), no HTTP. The calibrated config is the model's
 /// with the identified values, without `[plant]` (unused on hardware).
+///
+/// `key`: the plant link's pre-shared key (`--plant-key`); none: loopback
+/// only.
 pub fn calibrate_udp(
     opts: &CalibrateOptions,
     addr: std::net::SocketAddr,
+    key: Option<&crate::plant::auth::Key>,
 ) -> Result<CalibrationResult, CalibrateError> {
     let mut cfg = opts.config.clone();
     cfg.plant = None;
@@ -189,7 +193,7 @@ pub fn calibrate_udp(
         config: cfg,
         ..opts.clone()
     };
-    calibrate_with(&opts, |cfg, req| over_udp(cfg, req, addr))
+    calibrate_with(&opts, |cfg, req| over_udp(cfg, req, addr, key))
 }
 
 /// The calibration of [`calibrate_udp`], on the server's runtime.
@@ -197,6 +201,7 @@ fn over_udp(
     cfg: &Config,
     req: &Request,
     addr: std::net::SocketAddr,
+    key: Option<&crate::plant::auth::Key>,
 ) -> Result<CalibrationResult, CalibrationError> {
     use crate::calibration::CalibrationStatus;
     let failed = |what: &str, e: &dyn std::fmt::Display| {
@@ -224,6 +229,7 @@ fn over_udp(
         spin: false,
         rt_strict: false,
         web_dir: None,
+        plant_key: key.cloned(),
     })
     .map_err(|e| failed(&format!("the control loop on udp://{addr}"), &e))?;
     let app = twin.app();

@@ -1,8 +1,7 @@
-//! The plant link's pre-shared key and its building blocks (not yet
-//! carried in the frames: the link is not authenticated yet): the key file, read and
-//! checked as ssh checks a private key; `cabletwin keygen`; the MAC
-//! (HMAC-SHA-256 under the key, bound to a session nonce); the replay
-//! window.
+//! The plant link's pre-shared key and its building blocks: the key file,
+//! read and checked as ssh checks a private key; `cabletwin keygen`; the
+//! MAC (HMAC-SHA-256 under the key over a frame that carries its session's
+//! two nonces, [`crate::plant::link`]); the replay window.
 //!
 //! HMAC rather than an AEAD: the frames need integrity and origin, not
 //! secrecy (cable lengths and forces are no secret, and a plain frame stays
@@ -116,27 +115,31 @@ impl Key {
         writeln!(f, "{hex}")
     }
 
-    /// The MAC of `frame` in the session `nonce`: HMAC-SHA-256 over the
-    /// nonce's 8 bytes (little-endian) followed by the frame, cut to
-    /// [`TAG_LEN`] bytes. Does not allocate.
-    pub fn tag(&self, nonce: u64, frame: &[u8]) -> [u8; TAG_LEN] {
+    /// The well-known key of an unauthenticated link (loopback only): 32
+    /// zero bytes. Anyone can compute its MACs; it keeps one frame layout
+    /// and one code path, and the session's nonces and pinning still keep
+    /// two servers on one machine apart.
+    pub const fn well_known() -> Self {
+        Self([0; KEY_LEN])
+    }
+
+    /// The MAC of `bytes` (a frame up to its MAC, its session's nonces
+    /// included): HMAC-SHA-256, cut to [`TAG_LEN`] bytes. Does not allocate.
+    pub fn tag(&self, bytes: &[u8]) -> [u8; TAG_LEN] {
         let mut mac = <Hmac<Sha256> as Mac>::new_from_slice(&self.0)
             .unwrap_or_else(|_| unreachable!("HMAC takes a key of any length"));
-        mac.update(&nonce.to_le_bytes());
-        mac.update(frame);
+        mac.update(bytes);
         let full = mac.finalize().into_bytes();
         let mut out = [0u8; TAG_LEN];
         out.copy_from_slice(&full[..TAG_LEN]);
         out
     }
 
-    /// Whether `tag` is the MAC of `frame` in `nonce`, compared in
-    /// constant time.
-    pub fn verify(&self, nonce: u64, frame: &[u8], tag: &[u8]) -> bool {
+    /// Whether `tag` is the MAC of `bytes`, compared in constant time.
+    pub fn verify(&self, bytes: &[u8], tag: &[u8]) -> bool {
         let mut mac = <Hmac<Sha256> as Mac>::new_from_slice(&self.0)
             .unwrap_or_else(|_| unreachable!("HMAC takes a key of any length"));
-        mac.update(&nonce.to_le_bytes());
-        mac.update(frame);
+        mac.update(bytes);
         mac.verify_truncated_left(tag).is_ok()
     }
 }
@@ -211,17 +214,17 @@ mod tests {
     }
 
     #[test]
-    fn the_mac_binds_key_nonce_and_every_byte() {
+    fn the_mac_binds_key_and_every_byte() {
         let k = Key([7; KEY_LEN]);
         let frame = [1u8, 2, 3, 4];
-        let t = k.tag(42, &frame);
-        assert!(k.verify(42, &frame, &t));
-        assert!(!k.verify(43, &frame, &t), "another session");
-        assert!(!Key([8; KEY_LEN]).verify(42, &frame, &t), "another key");
+        let t = k.tag(&frame);
+        assert!(k.verify(&frame, &t));
+        assert!(!Key([8; KEY_LEN]).verify(&frame, &t), "another key");
+        assert!(!Key::well_known().verify(&frame, &t), "the well-known key");
         for i in 0..frame.len() {
             let mut f = frame;
             f[i] ^= 1;
-            assert!(!k.verify(42, &f, &t), "byte {i}");
+            assert!(!k.verify(&f, &t), "byte {i}");
         }
     }
 

@@ -8,7 +8,14 @@
 //! payloads; then advance the simulation one period and send a sensor
 //! frame (cable lengths, tracker path lengths, the simulated time as
 //! timestamp, the gripper's state) to the peer: the fixed `--peer`, or the
-//! address the latest command came from.
+//! address the session's hello came from.
+//!
+//! Every command frame is checked against the link's session
+//! ([`crate::plant::link`], under `--plant-key` or the well-known key on
+//! loopback): a hello starts a session only while no session commands the
+//! plant; a frame from another address, under another key or nonce, or
+//! replayed, is counted (`rejected`) and never applied. Once a second with
+//! any rejected, a warning is logged.
 //!
 //! The physics never stands still. Without commands (before the first one,
 //! or once the last one is older than its timeout) the drives make the
@@ -39,6 +46,8 @@ use rand::{Rng, SeedableRng};
 
 use crate::pilot::Action;
 use crate::pilot::SimPlant;
+use crate::plant::auth::Key;
+use crate::plant::link::{Heard, PlantSession};
 use crate::plant::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
 use crate::plant::safe::Brakes;
 use crate::ticker::Ticker;
@@ -84,6 +93,11 @@ pub struct EmulatorStats {
     pub commands: u64,
     /// Datagrams that were not valid command frames.
     pub bad: u64,
+    /// Valid command frames the session refused (another address, key,
+    /// nonce, or a replay): never applied.
+    pub rejected: u64,
+    /// Hellos heard (a new session, or its server repeating it).
+    pub hellos: u64,
     /// Sensor frames sent.
     pub sent: u64,
     /// Frames the emulated link lost, held back or sent twice (both ways).
@@ -107,6 +121,9 @@ pub struct EmulateOptions {
     pub link: LinkFaults,
     /// Where to write the true state at 100 Hz.
     pub record: Option<PathBuf>,
+    /// The link's key (`--plant-key`; [`Key::well_known`] without one, on
+    /// loopback only).
+    pub key: Key,
 }
 
 /// The file format of a record.
@@ -220,7 +237,8 @@ impl Emulator {
         let mut brakes = Brakes::holding(lengths);
         let mut timeout_periods = u64::MAX;
         let mut ticker = Ticker::new(Duration::from_secs_f64(dt), true);
-        let mut peer = self.opts.peer;
+        let mut session = PlantSession::new(self.opts.key.clone());
+        let mut rejected_mark = 0u64;
         let mut last_seq: Option<u64> = None;
         let mut last_cmd_period: Option<u64> = None;
         let mut forces = [0.0; 3];
@@ -259,11 +277,31 @@ impl Emulator {
                         continue;
                     }
                 }
+                let commanding =
+                    last_cmd_period.is_some_and(|p| stats.periods - p < timeout_periods);
                 match got {
                     Ok((n, from)) => match protocol::decode(&buf[..n]) {
                         Ok(Frame::Command(c)) => {
-                            let new_client = self.opts.peer.is_none() && peer != Some(from);
-                            if new_client || protocol::is_newer(last_seq, c.sequence) {
+                            let heard = match session.hear(from, &buf[..n], c.sequence, commanding)
+                            {
+                                Ok(h) => h,
+                                Err(e) => {
+                                    tracing::warn!("the OS's random source: {e}");
+                                    Heard::Rejected
+                                }
+                            };
+                            match heard {
+                                Heard::Rejected => stats.rejected += 1,
+                                Heard::Hello => {
+                                    stats.hellos += 1;
+                                    // A new session numbers afresh.
+                                    if !commanding {
+                                        last_seq = None;
+                                    }
+                                }
+                                Heard::Command => {}
+                            }
+                            if heard == Heard::Command && protocol::is_newer(last_seq, c.sequence) {
                                 last_seq = Some(c.sequence);
                                 forces = c.forces;
                                 timeout_periods = ((c.timeout_s() / dt).round() as u64).max(1);
@@ -286,9 +324,6 @@ impl Emulator {
                                 }
                                 last_cmd_period = Some(stats.periods);
                                 stats.commands += 1;
-                                if self.opts.peer.is_none() {
-                                    peer = Some(from);
-                                }
                             }
                         }
                         _ => stats.bad += 1,
@@ -332,10 +367,19 @@ impl Emulator {
                     recorder = None;
                 }
             }
-            if let Some(to) = peer {
+            if stats.periods.is_multiple_of(1000) && stats.rejected > rejected_mark {
+                tracing::warn!(
+                    rejected = stats.rejected,
+                    "the plant link refused {} command frame(s) in the last second \
+                     (another address, key, session or a replay); none applied",
+                    stats.rejected - rejected_mark
+                );
+                rejected_mark = stats.rejected;
+            }
+            if let Some(to) = session.peer().map(|p| self.opts.peer.unwrap_or(p)) {
                 let m = sim.measure();
                 seq += 1;
-                let frame = SensorFrame {
+                let mut frame = SensorFrame {
                     sequence: seq,
                     timestamp: time,
                     cable_lengths: m.cable_lengths.into(),
@@ -345,6 +389,7 @@ impl Emulator {
                     applied: if armed { last_seq.unwrap_or(0) } else { 0 },
                 }
                 .encode();
+                session.seal(&mut frame);
                 let lost = link.loss > 0.0 && rng.random_bool(link.loss);
                 let late = !lost
                     && late_sensor.is_none()

@@ -10,6 +10,7 @@
 
 pub mod auth;
 pub mod emulate;
+pub mod link;
 pub mod protocol;
 pub mod safe;
 pub mod udp;

@@ -9,8 +9,10 @@
 //! byte that was reserved); version 4 adds to the sensor frame the command
 //! the drives applied (8 bytes at its end: 96 bytes); version 5 gives the
 //! command frame its command timeout (two bytes that were reserved) and the
-//! plant a safe reaction (see Rules). A frame of another version is refused
-//! with the version named.
+//! plant a safe reaction (see Rules) and every frame a 32-byte trailer:
+//! the session's two nonces and a MAC ([`crate::plant::link`]: the hello,
+//! the MAC, the replay window, the pinned addresses). A frame of another
+//! version is refused with the version named.
 //!
 //! One frame per UDP datagram. All integers and floats are little-endian;
 //! floats are IEEE 754 binary64. Every frame starts with the same 16-byte
@@ -24,7 +26,16 @@
 //! | 6 | 2 | reserved | `0` (a receiver ignores it; a sender writes 0) |
 //! | 8 | 8 | sequence | `u64`, incremented by one per frame by its sender |
 //!
-//! **Sensor frame** (`kind = 1`, plant → server, 96 bytes):
+//! Every frame ends with the same 32-byte trailer, at offset `len - 32`:
+//!
+//! | offset | size | field | value |
+//! | --- | --- | --- | --- |
+//! | len − 32 | 8 | server nonce | `u64`, the server's random nonce of the session |
+//! | len − 24 | 8 | plant nonce | `u64`, the plant's random nonce of the session (`0` in a hello) |
+//! | len − 16 | 16 | MAC | the first 16 bytes of HMAC-SHA-256 under the pre-shared key over bytes `0 .. len − 16` |
+//!
+//! **Sensor frame** (`kind = 1`, plant → server, 128 bytes: 96 and the
+//! trailer):
 //!
 //! | offset | size | field |
 //! | --- | --- | --- |
@@ -47,7 +58,8 @@
 //! (`Controller::make_up` in `cabletwin-core`, the rule in
 //! [`crate::plant::udp`]).
 //!
-//! **Command frame** (`kind = 2`, server → plant, 48 bytes):
+//! **Command frame** (`kind = 2`, server → plant, 80 bytes: 48 and the
+//! trailer):
 //!
 //! | offset | size | field |
 //! | --- | --- | --- |
@@ -71,11 +83,11 @@
 //!   a receiver never acts on part of a frame.
 //! - The server sends one command frame per control period. The plant sends one
 //!   sensor frame per control period to the address the latest valid command
-//!   frame came from (or to a fixed peer it was configured with), so the first
-//!   command frame is also the "hello".
-//! - A receiver keeps the frame with the highest sequence number it has seen and
-//!   drops older ones (UDP may reorder). A sequence number lower than the last
-//!   one by more than [`SEQUENCE_RESTART_WINDOW`] is taken as a restarted sender.
+//!   session's hello came from (or to a fixed peer it was configured with).
+//! - A receiver takes a frame only when its trailer verifies and it is the
+//!   session's ([`crate::plant::link`]); of those it keeps the one with the
+//!   highest sequence number it has seen and drops older ones (UDP may
+//!   reorder). A restarted sender starts a new session (a new nonce).
 //! - A plant that receives no valid command frame for the command timeout
 //!   the last one asked for makes its safe reaction ([`crate::plant::safe`]):
 //!   a quick stop (each cable's speed ramps linearly to rest, all together,
@@ -99,10 +111,13 @@ pub const MAGIC: [u8; 4] = *b"CTWN";
 pub const VERSION: u8 = 5;
 /// Size of the common header.
 pub const HEADER_LEN: usize = 16;
+/// Size of the trailer every frame ends with: the session's server nonce
+/// and plant nonce (2 × `u64`) and the MAC ([`crate::plant::auth::TAG_LEN`]).
+pub const TRAILER_LEN: usize = 8 + 8 + crate::plant::auth::TAG_LEN;
 /// Size of a sensor frame.
-pub const SENSOR_LEN: usize = HEADER_LEN + 8 + 3 * 8 + 4 * 8 + 8 + 8;
+pub const SENSOR_LEN: usize = HEADER_LEN + 8 + 3 * 8 + 4 * 8 + 8 + 8 + TRAILER_LEN;
 /// Size of a command frame.
-pub const COMMAND_LEN: usize = HEADER_LEN + 3 * 8 + 8;
+pub const COMMAND_LEN: usize = HEADER_LEN + 3 * 8 + 8 + TRAILER_LEN;
 /// The largest frame of this version (a receive buffer of this size suffices;
 /// receivers use a larger one to detect oversized datagrams).
 pub const MAX_FRAME_LEN: usize = SENSOR_LEN;
@@ -551,7 +566,7 @@ mod tests {
     #[test]
     fn sensor_frame_layout_is_little_endian_and_round_trips() {
         let bytes = sensor().encode();
-        assert_eq!(bytes.len(), 96);
+        assert_eq!(bytes.len(), 128);
         assert_eq!(&bytes[0..4], b"CTWN");
         assert_eq!(bytes[4], 5);
         assert_eq!(&bytes[80..88], &[0x0d, 0x0c, 0x0b, 0x0a, 3, 2, 0x7f, 0]);
@@ -579,7 +594,7 @@ mod tests {
             timeout_ms: 0x0102,
         };
         let bytes = c.encode();
-        assert_eq!(bytes.len(), 48);
+        assert_eq!(bytes.len(), 80);
         assert_eq!(bytes[5], 2);
         assert_eq!(&bytes[40..48], &[3, 0, 0, 0, 1, 255, 2, 1]);
         assert_eq!(c.timeout_s(), 0.258);
@@ -626,11 +641,11 @@ mod tests {
         b[5] = 9;
         assert_eq!(decode(&b), Err(DecodeError::UnknownKind { found: 9 }));
         assert_eq!(
-            decode(&good[..95]),
+            decode(&good[..127]),
             Err(DecodeError::WrongLength {
                 kind: "sensor",
-                len: 95,
-                expected: 96
+                len: 127,
+                expected: 128
             })
         );
         let mut f = sensor();
@@ -691,7 +706,7 @@ mod tests {
 
         /// Random bytes never panic and never decode into a non-finite value.
         #[test]
-        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..128)) {
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..160)) {
             if let Ok(frame) = decode(&bytes) {
                 assert_finite(&frame);
             }
@@ -701,7 +716,7 @@ mod tests {
         /// decodes only into finite values (this reaches the float checks that
         /// pure random bytes rarely do).
         #[test]
-        fn random_payloads_decode_finite(kind in 1u8..=2, payload in proptest::collection::vec(any::<u8>(), 80)) {
+        fn random_payloads_decode_finite(kind in 1u8..=2, payload in proptest::collection::vec(any::<u8>(), SENSOR_LEN - HEADER_LEN)) {
             let len = if kind == KIND_SENSOR { SENSOR_LEN } else { COMMAND_LEN };
             let mut bytes = vec![0u8; len];
             header(kind, 42, &mut bytes);

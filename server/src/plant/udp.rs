@@ -1,8 +1,13 @@
 //! The hardware adapter: a [`Plant`] over the UDP protocol of
 //! [`crate::plant::protocol`], with the watchdog.
 //!
-//! The socket is non-blocking and connected to the plant's address, so it
-//! only hears that address. `read` drains every datagram that arrived since
+//! The socket is non-blocking and sends to the plant's address; every
+//! datagram is checked against the link's session
+//! ([`crate::plant::link`]): from another address, under another key or
+//! nonce, or replayed, it is counted as rejected (`rejected`) and never
+//! read. When more than [`REJECT_BURST`] datagrams are rejected or bad in a
+//! second, `rejecting` is set and a warning logged: a stranger on the
+//! network, never a fault. `read` drains every datagram that arrived since
 //! the last period, keeps the valid sensor frame with the newest sequence
 //! number and returns it; when no new frame came it returns the last one
 //! again until the watchdog runs out (`watchdog_periods` periods with no
@@ -22,6 +27,8 @@ use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
 
 use crate::pilot::{Action, ActionError, Measurement};
+use crate::plant::auth::Key;
+use crate::plant::link::ServerSession;
 use crate::plant::protocol::{self, CommandFrame, Frame, GripRequest, SensorFrame};
 use crate::plant::{Gripped, Plant, PlantError, PlantKind, PlantState};
 use nalgebra::Vector3;
@@ -49,11 +56,27 @@ pub struct LinkStats {
     pub commands_missed: u64,
     /// Send errors (e.g. nobody listening).
     pub send_errors: u64,
+    /// Datagrams refused by the link's session: from another address than
+    /// the plant's, a MAC that fails, another session's nonces, or a
+    /// sequence number the replay window refuses. Never acted on.
+    pub rejected: u64,
+    /// Over the last second, more than [`REJECT_BURST`] datagrams were
+    /// rejected or bad: someone else is sending to the server's link port
+    /// (a warning, not a fault).
+    pub rejecting: bool,
 }
+
+/// Rejected or bad datagrams in a second that make [`LinkStats::rejecting`].
+pub const REJECT_BURST: u64 = 20;
 
 /// Hardware over UDP.
 pub struct UdpPlant {
     socket: UdpSocket,
+    peer: SocketAddr,
+    session: ServerSession,
+    /// Reads so far, and `rejected + frames_bad` at the last second's end.
+    reads: u64,
+    refused_mark: u64,
     watchdog_periods: u32,
     state: PlantState,
     last: Option<SensorFrame>,
@@ -82,12 +105,15 @@ pub struct UdpPlant {
 pub const SENT_KEPT: usize = 16;
 
 impl UdpPlant {
-    /// Binds an ephemeral local port and connects it to the plant at `peer`,
-    /// whose cell has payloads of `masses` (kg, by index).
+    /// Binds an ephemeral local port for the plant at `peer`, whose cell
+    /// has payloads of `masses` (kg, by index); the link's frames are
+    /// sealed under `key` (the well-known key without one: loopback only,
+    /// the caller's check).
     pub fn connect(
         peer: SocketAddr,
         watchdog_periods: u32,
         masses: Vec<f64>,
+        key: Key,
     ) -> std::io::Result<Self> {
         let local: SocketAddr = if peer.is_ipv4() {
             "0.0.0.0:0".parse().unwrap_or_else(|_| unreachable!())
@@ -95,10 +121,13 @@ impl UdpPlant {
             "[::]:0".parse().unwrap_or_else(|_| unreachable!())
         };
         let socket = UdpSocket::bind(local)?;
-        socket.connect(peer)?;
         socket.set_nonblocking(true)?;
         Ok(Self {
             socket,
+            peer,
+            session: ServerSession::new(key, peer)?,
+            reads: 0,
+            refused_mark: 0,
             watchdog_periods: watchdog_periods.max(1),
             state: PlantState::Inactive,
             last: None,
@@ -120,12 +149,20 @@ impl UdpPlant {
     fn drain(&mut self) -> bool {
         let mut fresh = false;
         // After a silence the plant may have restarted its sequence numbers.
+        // A plant that restarted has a new nonce: say hello again.
         if self.periods_silent >= self.watchdog_periods {
             self.last_seq = None;
+            self.session.restart();
         }
         loop {
-            match self.socket.recv(&mut self.buf) {
-                Ok(n) => match protocol::decode(&self.buf[..n]) {
+            match self.socket.recv_from(&mut self.buf) {
+                Ok((_, from)) if from != self.peer => self.stats.rejected += 1,
+                Ok((n, from)) => match protocol::decode(&self.buf[..n]) {
+                    Ok(Frame::Sensor(f))
+                        if !self.session.accept(from, &self.buf[..n], f.sequence) =>
+                    {
+                        self.stats.rejected += 1;
+                    }
                     Ok(Frame::Sensor(f)) => {
                         if protocol::is_newer(self.last_seq, f.sequence) {
                             if let Some(last) = self.last_seq.filter(|&l| f.sequence > l) {
@@ -242,6 +279,22 @@ impl Plant for UdpPlant {
 
     fn read(&mut self) -> Result<Measurement, PlantError> {
         self.missed = None;
+        self.reads += 1;
+        if self.reads.is_multiple_of(1000) {
+            let refused = self.stats.rejected + self.stats.frames_bad;
+            let burst = refused - self.refused_mark > REJECT_BURST;
+            if burst && !self.stats.rejecting {
+                tracing::warn!(
+                    rejected = self.stats.rejected,
+                    bad = self.stats.frames_bad,
+                    "the plant link refuses datagrams from someone else: {} in the last second \
+                     (another address, key, session or a replay); none acted on",
+                    refused - self.refused_mark
+                );
+            }
+            self.stats.rejecting = burst;
+            self.refused_mark = refused;
+        }
         let fresh = self.drain();
         if fresh {
             self.periods_silent = 0;
@@ -249,6 +302,8 @@ impl Plant for UdpPlant {
             self.periods_silent = self.periods_silent.saturating_add(1);
         }
         if self.periods_silent >= self.watchdog_periods {
+            // Say hello again from the next command on.
+            self.session.restart();
             if self.state != PlantState::Finalized {
                 self.state = PlantState::Fault;
             }
@@ -289,14 +344,15 @@ impl Plant for UdpPlant {
         }
         self.tx_seq += 1;
         self.sent[(self.tx_seq % SENT_KEPT as u64) as usize] = (self.tx_seq, forces);
-        let frame = CommandFrame {
+        let mut frame = CommandFrame {
             sequence: self.tx_seq,
             forces,
             gripper: self.request,
             timeout_ms: protocol::DEFAULT_COMMAND_TIMEOUT_MS,
         }
         .encode();
-        match self.socket.send(&frame) {
+        self.session.seal(&mut frame);
+        match self.socket.send_to(&frame, self.peer) {
             Ok(_) => self.stats.commands_sent += 1,
             Err(_) => self.stats.send_errors += 1,
         }
@@ -380,6 +436,24 @@ mod tests {
     use super::*;
     use crate::plant::protocol::GripOutcome;
 
+    /// The fake plant's nonce.
+    const NONCE: u64 = 0x5eed;
+
+    /// A sensor frame of the fake plant, sealed in the session `p` opened
+    /// (the well-known key, the fake's nonce).
+    fn sealed(p: &UdpPlant, f: [u8; protocol::SENSOR_LEN]) -> [u8; protocol::SENSOR_LEN] {
+        sealed_as(p, f, NONCE)
+    }
+
+    fn sealed_as(
+        p: &UdpPlant,
+        mut f: [u8; protocol::SENSOR_LEN],
+        nonce: u64,
+    ) -> [u8; protocol::SENSOR_LEN] {
+        crate::plant::link::seal(&Key::well_known(), p.session.server_nonce(), nonce, &mut f);
+        f
+    }
+
     fn frame(seq: u64, l0: f64) -> [u8; protocol::SENSOR_LEN] {
         applying(seq, l0, 0)
     }
@@ -408,7 +482,7 @@ mod tests {
     fn a_command_the_drives_did_not_apply_is_reported() {
         let (fake, mut p) = pair(10_000);
         let force = |k: u64| [k as f64, 2.0 * k as f64, 3.0];
-        let mut buf = [0u8; 64];
+        let mut buf = [0u8; 128];
         let mut from = None;
         let mut reads = Vec::new();
         // Command k sent in period k; the drives apply 1, 2, 3, 3 (4 lost),
@@ -419,7 +493,8 @@ mod tests {
             p.write(force(k));
             let (_, f) = fake.recv_from(&mut buf).unwrap();
             from = Some(f);
-            fake.send_to(&applying(k, 1.0, applied), f).unwrap();
+            fake.send_to(&sealed(&p, applying(k, 1.0, applied)), f)
+                .unwrap();
             read_until_fresh(&mut p).unwrap();
             reads.push(p.missed_command());
         }
@@ -438,17 +513,21 @@ mod tests {
         // nothing is reported from a gap.
         p.write(force(12));
         fake.recv_from(&mut buf).unwrap();
-        fake.send_to(&applying(13, 1.0, 11), from.unwrap()).unwrap();
+        fake.send_to(&sealed(&p, applying(13, 1.0, 11)), from.unwrap())
+            .unwrap();
         read_until_fresh(&mut p).unwrap();
         assert_eq!(p.missed_command(), None);
         // A hold, then two frames read in one period: the jump past 12,
         // and one more that moves on as it should.
         p.write(force(13));
         p.write(force(14));
-        fake.send_to(&applying(14, 1.0, 11), from.unwrap()).unwrap();
+        fake.send_to(&sealed(&p, applying(14, 1.0, 11)), from.unwrap())
+            .unwrap();
         read_until_fresh(&mut p).unwrap();
-        fake.send_to(&applying(15, 1.0, 13), from.unwrap()).unwrap();
-        fake.send_to(&applying(16, 1.0, 14), from.unwrap()).unwrap();
+        fake.send_to(&sealed(&p, applying(15, 1.0, 13)), from.unwrap())
+            .unwrap();
+        fake.send_to(&sealed(&p, applying(16, 1.0, 14)), from.unwrap())
+            .unwrap();
         // (Loopback delivers before `send_to` returns: both are there.)
         let ok = p.stats.frames_ok;
         p.read().unwrap();
@@ -464,15 +543,22 @@ mod tests {
     /// test drains with a bounded retry so it does not depend on timing.
     fn pair(watchdog: u32) -> (UdpSocket, UdpPlant) {
         let fake = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let plant = UdpPlant::connect(fake.local_addr().unwrap(), watchdog, vec![0.1]).unwrap();
+        let plant = UdpPlant::connect(
+            fake.local_addr().unwrap(),
+            watchdog,
+            vec![0.1],
+            Key::well_known(),
+        )
+        .unwrap();
         (fake, plant)
     }
 
     fn read_until_fresh(p: &mut UdpPlant) -> Result<Measurement, PlantError> {
-        let before = p.stats.frames_ok + p.stats.frames_bad + p.stats.frames_stale;
+        let heard = |s: &LinkStats| s.frames_ok + s.frames_bad + s.frames_stale + s.rejected;
+        let before = heard(&p.stats);
         for _ in 0..1000 {
             let r = p.read();
-            if p.stats.frames_ok + p.stats.frames_bad + p.stats.frames_stale > before {
+            if heard(&p.stats) > before {
                 return r;
             }
             std::thread::sleep(std::time::Duration::from_millis(1));
@@ -486,7 +572,7 @@ mod tests {
     fn a_gripper_request_is_repeated_until_acknowledged() {
         let (fake, mut p) = pair(10_000);
         p.write([1.0; 3]);
-        let mut buf = [0u8; 64];
+        let mut buf = [0u8; 128];
         let (_, from) = fake.recv_from(&mut buf).unwrap();
         let reply = |ack: u32, outcome, held| {
             SensorFrame {
@@ -500,13 +586,13 @@ mod tests {
             }
             .encode()
         };
-        fake.send_to(&reply(0, GripOutcome::Done, None), from)
+        fake.send_to(&sealed(&p, reply(0, GripOutcome::Done, None)), from)
             .unwrap();
         read_until_fresh(&mut p).unwrap();
         p.gripper_request(Action::Grip, 0.005, Some(0)).unwrap();
         let sent = |fake: &UdpSocket, p: &mut UdpPlant| {
             p.write([1.0; 3]);
-            let mut buf = [0u8; 64];
+            let mut buf = [0u8; 128];
             let (n, _) = fake.recv_from(&mut buf).unwrap();
             match protocol::decode(&buf[..n]) {
                 Ok(Frame::Command(c)) => c.gripper,
@@ -518,7 +604,7 @@ mod tests {
             assert_eq!((g.id, g.action, g.prefer), (1, Some(Action::Grip), Some(0)));
             assert_eq!(p.gripper_done(), None);
         }
-        fake.send_to(&reply(1, GripOutcome::Done, Some(0)), from)
+        fake.send_to(&sealed(&p, reply(1, GripOutcome::Done, Some(0))), from)
             .unwrap();
         read_until_fresh(&mut p).unwrap();
         let done = p.gripper_done().unwrap().unwrap();
@@ -531,13 +617,13 @@ mod tests {
         // A release the plant refuses, with its reason.
         p.gripper_request(Action::Release, 0.005, None).unwrap();
         assert_eq!(sent(&fake, &mut p).id, 2);
-        fake.send_to(&reply(2, GripOutcome::NothingHeld, None), from)
+        fake.send_to(&sealed(&p, reply(2, GripOutcome::NothingHeld, None)), from)
             .unwrap();
         read_until_fresh(&mut p).unwrap();
         assert_eq!(p.gripper_done(), Some(Err(ActionError::NothingHeld)));
         // Holding a payload the cell does not have is refused.
         p.gripper_request(Action::Grip, 0.005, None).unwrap();
-        fake.send_to(&reply(3, GripOutcome::Done, Some(7)), from)
+        fake.send_to(&sealed(&p, reply(3, GripOutcome::Done, Some(7))), from)
             .unwrap();
         read_until_fresh(&mut p).unwrap();
         assert_eq!(p.gripper_done(), Some(Err(ActionError::UnknownPayload)));
@@ -550,7 +636,7 @@ mod tests {
         assert_eq!(p.state(), PlantState::Inactive);
         // Say hello so the fake knows our address.
         p.write([1.0, 2.0, 3.0]);
-        let mut buf = [0u8; 64];
+        let mut buf = [0u8; 128];
         let (n, from) = fake.recv_from(&mut buf).unwrap();
         assert_eq!(
             protocol::decode(&buf[..n]),
@@ -561,20 +647,38 @@ mod tests {
                 timeout_ms: protocol::DEFAULT_COMMAND_TIMEOUT_MS,
             }))
         );
-        fake.send_to(&frame(5, 1.5), from).unwrap();
+        fake.send_to(&sealed(&p, frame(5, 1.5)), from).unwrap();
         let m = read_until_fresh(&mut p).unwrap();
         assert_eq!(m.cable_lengths[0], 1.5);
         assert_eq!(p.state(), PlantState::Active);
         // An older frame is dropped; garbage is counted as bad.
-        fake.send_to(&frame(4, 9.0), from).unwrap();
+        fake.send_to(&sealed(&p, frame(4, 9.0)), from).unwrap();
         let m = read_until_fresh(&mut p).unwrap();
         assert_eq!(m.cable_lengths[0], 1.5);
         assert_eq!(p.stats.frames_stale, 1);
         fake.send_to(b"garbage", from).unwrap();
         read_until_fresh(&mut p).unwrap();
         assert_eq!(p.stats.frames_bad, 1);
+        // A replayed frame, one from another address, one under another
+        // key: rejected, never read.
+        fake.send_to(&sealed(&p, frame(5, 7.0)), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+        stranger.send_to(&sealed(&p, frame(7, 7.0)), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        let mut forged = frame(8, 7.0);
+        crate::plant::link::seal(
+            &Key::generate().unwrap(),
+            p.session.server_nonce(),
+            NONCE,
+            &mut forged,
+        );
+        fake.send_to(&forged, from).unwrap();
+        let m = read_until_fresh(&mut p).unwrap();
+        assert_eq!(m.cable_lengths[0], 1.5);
+        assert_eq!(p.stats.rejected, 3);
         // A negative length is an impossible measurement: fault, named field.
-        fake.send_to(&frame(6, -1.0), from).unwrap();
+        fake.send_to(&sealed(&p, frame(6, -1.0)), from).unwrap();
         assert_eq!(
             read_until_fresh(&mut p),
             Err(PlantError::BadData {
@@ -588,16 +692,29 @@ mod tests {
     fn watchdog_trips_after_n_silent_periods_and_recovers_only_with_frames() {
         let (fake, mut p) = pair(3);
         p.write([1.0, 1.0, 1.0]);
-        let mut buf = [0u8; 64];
+        let mut buf = [0u8; 128];
         let (_, from) = fake.recv_from(&mut buf).unwrap();
-        fake.send_to(&frame(1, 1.0), from).unwrap();
+        fake.send_to(&sealed(&p, frame(1, 1.0)), from).unwrap();
         read_until_fresh(&mut p).unwrap();
         assert_eq!(p.read().map(|m| m.cable_lengths[0]), Ok(1.0));
         assert!(p.read().is_ok());
         assert_eq!(p.read(), Err(PlantError::Silent { periods: 3 }));
         assert_eq!(p.state(), PlantState::Fault);
         assert!(!p.reset_fault());
-        fake.send_to(&frame(2, 1.0), from).unwrap();
+        // After the silence the server says hello again: a replay of the
+        // session's frames is refused; the plant's next one resumes it.
+        p.write([1.0; 3]);
+        let (n, _) = fake.recv_from(&mut buf).unwrap();
+        assert_eq!(
+            crate::plant::link::open(&Key::well_known(), &buf[..n]),
+            Some((p.session.server_nonce(), 0)),
+            "a hello"
+        );
+        fake.send_to(&sealed(&p, frame(1, 1.0)), from).unwrap();
+        assert!(read_until_fresh(&mut p).is_err());
+        assert_eq!(p.stats.rejected, 1);
+        assert!(!p.answering());
+        fake.send_to(&sealed(&p, frame(2, 1.0)), from).unwrap();
         read_until_fresh(&mut p).unwrap();
         assert!(p.answering());
         assert!(p.reset_fault());
