@@ -13,8 +13,8 @@
 //! again until the watchdog runs out (`watchdog_periods` periods with no
 //! valid frame), then [`PlantError::Silent`] and the state `Fault`. Invalid
 //! datagrams are counted and otherwise ignored (they do not feed the
-//! watchdog). `write` sends one command frame per period; the first one is
-//! also the plant's "hello". The last few commands sent are kept by sequence
+//! watchdog). `write` sends one command frame per period (hellos until the
+//! plant's nonce is known). The last few commands sent are kept by sequence
 //! number: when sensor frames in a row show the drives holding one command
 //! (`applied` stays) while newer ones were sent, and then jumping over
 //! those, the ones jumped over never acted, one for each period held

@@ -182,6 +182,10 @@ pub struct Snapshot {
     /// connection point behind both (`misfit_m`), and `consistent`: within
     /// what the sensors' noise explains (null while it cannot be judged).
     pub model_residual: cabletwin_core::estimator::ModelResidual,
+    /// The UDP link's counters (null on the simulated plant), as in
+    /// `GET /api/timing`: `rejected` counts the datagrams the link refused,
+    /// `rejecting` flags a burst of them.
+    pub link: Option<crate::plant::udp::LinkStats>,
 }
 
 impl Snapshot {
@@ -209,6 +213,7 @@ impl Snapshot {
             payload: None,
             sensors: cabletwin_core::estimator::SensorHealth::ALL_OK,
             model_residual: cabletwin_core::estimator::ModelResidual::UNKNOWN,
+            link: None,
         }
     }
 }
@@ -246,6 +251,7 @@ mod tests {
             "payload",
             "sensors",
             "model_residual",
+            "link",
         ];
         want.sort();
         assert_eq!(keys, want);

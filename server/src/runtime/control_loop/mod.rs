@@ -579,6 +579,7 @@ impl ControlLoop {
             payload: self.held.and_then(|i| self.payload_names.get(i).copied()),
             sensors: self.pilot.sensor_health(),
             model_residual: self.pilot.model_residual(),
+            link: self.plant.link_stats(),
             estimated_mass: self
                 .pilot
                 .mass_estimate()
