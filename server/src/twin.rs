@@ -64,6 +64,10 @@ pub struct TwinOptions {
     pub rt_strict: bool,
     /// The web UI's folder (`--web-dir`); none: the source tree's, if there.
     pub web_dir: Option<std::path::PathBuf>,
+    /// The plant link's pre-shared key (`--plant-key`); none: the
+    /// well-known key, for a plant on loopback only
+    /// ([`crate::plant::link`]).
+    pub plant_key: Option<crate::plant::auth::Key>,
 }
 
 /// Why the twin did not start.
@@ -75,6 +79,13 @@ pub enum StartError {
     /// The UDP socket could not be opened.
     #[error("--plant udp://{0}: {1}")]
     Udp(SocketAddr, std::io::Error),
+    /// A plant off loopback without `--plant-key`.
+    #[error(
+        "--plant udp://{0}: not a loopback address, and no --plant-key: anyone on the \
+         network could command the cell. Make a key with `cabletwin keygen FILE`, give \
+         it to the plant and pass --plant-key FILE"
+    )]
+    PlantKeyMissing(SocketAddr),
     /// Rerun sink error.
     #[error("{0}")]
     Rerun(String),
@@ -244,6 +255,11 @@ pub fn check_options(opts: &TwinOptions) -> Result<Checked, StartError> {
     if opts.viewer_token.is_some() && opts.token.is_none() {
         return Err(StartError::ViewerWithoutOperator);
     }
+    if let PlantChoice::Udp(addr) = opts.plant {
+        if opts.plant_key.is_none() && !addr.ip().is_loopback() {
+            return Err(StartError::PlantKeyMissing(addr));
+        }
+    }
     Ok(Checked {
         config,
         cpu,
@@ -280,7 +296,11 @@ pub fn connect_plant(opts: &TwinOptions) -> Result<(Box<dyn Plant>, PlantKind), 
         PlantChoice::Udp(addr) => {
             let cfg = &opts.config;
             let masses = cfg.effective_payloads().iter().map(|p| p.mass).collect();
-            let p = UdpPlant::connect(addr, cfg.watchdog_periods, masses)
+            let key = opts
+                .plant_key
+                .clone()
+                .unwrap_or_else(crate::plant::auth::Key::well_known);
+            let p = UdpPlant::connect(addr, cfg.watchdog_periods, masses, key)
                 .map_err(|e| StartError::Udp(addr, e))?;
             (Box::new(p), PlantKind::Udp)
         }
@@ -575,6 +595,7 @@ mod tests {
             spin: false,
             rt_strict: false,
             web_dir: None,
+            plant_key: None,
         }
     }
 
@@ -589,6 +610,9 @@ mod tests {
         o.speed = 2.0;
         o.plant = PlantChoice::Udp("127.0.0.1:9".parse().unwrap());
         assert!(refused(o).unwrap().contains("faster than real time"));
+        let mut o = options();
+        o.plant = PlantChoice::Udp("192.0.2.7:9000".parse().unwrap());
+        assert!(refused(o).unwrap().contains("192.0.2.7:9000"));
         let mut o = options();
         o.viewer_token = Token::new("v");
         assert!(refused(o).unwrap().contains("--viewer-token needs --token"));
