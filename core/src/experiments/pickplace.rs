@@ -2,7 +2,7 @@
 //! cell picked, carried 120° further round the cell's axis at the same
 //! height, set down, and the robot back at its start between payloads; then
 //! all go back. Each cycle is one goal of three legs (grip at the payload,
-//! release at its place spot, the start), planned by [`plan_stages`] with
+//! release at its place spot, the start), planned by [`GoalSpec::plan`](crate::planning::planner::GoalSpec::plan) with
 //! the shortest durations within the limits, each stage ended only once
 //! settled ([`crate::planning::settle::SettleWatch`], the goal defaults), as the server runs goals.
 //! The figures come from the plant's ground truth.

@@ -7,7 +7,7 @@
 //! the plant's gripper (a hardware gripper answers over the link, periods
 //! later), the preview and the experiments with the simulated one
 //! ([`crate::closed_loop::run_goal`], which answers at once). The stages
-//! come from [`super::planner::plan_stages`], the one place that cuts a goal
+//! come from [`super::planner::GoalSpec::plan`], the one place that cuts a goal
 //! at its gripper actions.
 //!
 //! A periodic block without a clock of its own. Input, per call: [`Input`]

@@ -5,10 +5,13 @@
 //! to rest, `queued → canceled`, and `aborted` from `queued` or `active` (a
 //! fault, or a goal that did not reach its target).
 //!
-//! One owner: the goals thread ([`keeper`]) holds the queue, turns each goal
-//! into motions for the control loop one stage at a time, hears how each
-//! ended, and is the only writer of the [`book`]. The handlers plan a goal
-//! (off the async workers), hand it over and read the book.
+//! One owner: the goals thread ([`keeper`]) holds the queue, hands the
+//! control loop each goal whole (all its stages, on core's stage engine),
+//! hears how each ended, and is the only writer of the [`book`]. The
+//! operations layer ([`crate::ops::goals`]) plans a goal (off the async
+//! workers) and hands it over; the handlers read the book. A calibration
+//! runs beside the goals as a job of its own ([`crate::calibration::job`]),
+//! which the goals thread forwards its commands to.
 
 pub mod book;
 pub mod keeper;

@@ -8,8 +8,8 @@
 //! | --- | --- |
 //! | `mod.rs` | [`OpcUaOptions`], [`bind`] (address checks, the listener, the certificate) and [`Bound::start`] (the server, its publisher) → [`OpcUa`] |
 //! | [`nodes`] | the address space: the `Cell` object under `Objects`, its variables and methods ([`nodes::CellNodes`], the node manager) |
-//! | [`methods`] | the methods' arguments read and checked, each run through the REST API's own functions ([`crate::api::goals::create_once`], [`crate::api::goals::cancel_goal`], [`crate::api::mode::do_stop`], [`crate::api::mode::do_recover`], the goal book) |
-//! | [`publish`] | the task that copies the state snapshot into the variables at [`publish::RATE_HZ`] |
+//! | [`methods`] | the `Cell` object's methods ([`methods::Method`]), their arguments read and checked, each an operation of [`crate::ops`] (as its REST twin is), and the goal book read for `GoalStatus` |
+//! | [`publish`] | the task that copies the state snapshot into the variables at [`RATE_HZ`] |
 //! | [`security`] | endpoints and security policies for an address, the application certificate, who may call what ([`security::CellAuth`]) |
 //!
 //! Nothing here touches the control thread: the variables are read from the

@@ -2,7 +2,7 @@
 //!
 //! Starting checks the request, makes the session (its poses planned off
 //! the async workers) and hands it to the goals thread, which runs it
-//! ([`crate::goals::calibrate`]). Apply builds the new model's controller
+//! ([`crate::calibration::job`]). Apply builds the new model's controller
 //! (its gains designed anew and checked with every payload) off the
 //! workers and hands it to the control loop, which takes it over at rest.
 //! Starting and applying hold the planning and the gains locks: no goal is

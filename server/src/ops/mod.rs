@@ -20,7 +20,7 @@
 //! | [`goals`], [`mode`], [`gains`], [`preview`], [`faults`], [`calibration`] | each operation's work |
 //! | [`injected`] | the sensor faults injected so far |
 //! | [`access`], [`audit`] | tokens, roles and the caller; the audit's record |
-//! | [`error`], [`json`] | the error every transport answers, reading JSON into request types |
+//! | [`error`], [`mod@json`] | the error every transport answers, reading JSON into request types |
 //!
 //! Layers: the transports (`api`, `opcua`) use this module; it uses the
 //! services below it (`goals`, `calibration`, `journal`, `runtime`, `pilot`)
