@@ -128,6 +128,16 @@ struct Emulator {
     lines: mpsc::Receiver<String>,
 }
 
+impl Drop for Emulator {
+    /// A test that fails leaves no emulator behind.
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
 impl Emulator {
     fn start(key: &std::path::Path, record: &std::path::Path) -> Emulator {
         let mut child = Command::new(BIN)

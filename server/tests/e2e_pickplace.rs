@@ -149,6 +149,7 @@ async fn a_controller_switch_is_refused_at_every_stage_of_an_open_goal() {
     assert_eq!(status, 201, "{g2}");
     assert_eq!(g2["status"], "queued");
     let mut seen = std::collections::BTreeSet::new();
+    let mut switched_after = false;
     let deadline = std::time::Instant::now() + Duration::from_secs(120);
     loop {
         let (_, goals) = s.get("/api/goals").await;
@@ -162,6 +163,18 @@ async fn a_controller_switch_is_refused_at_every_stage_of_an_open_goal() {
             break;
         };
         let (status, e) = s.patch("/api/gains", &json!({"controller": "el"})).await;
+        if status == 200 {
+            // The last goal ended between the look and the switch: taken,
+            // as it must be with no goal open.
+            let (_, g) = s.get(&format!("/api/goals/{}", first["id"])).await;
+            assert!(
+                ["succeeded", "canceled", "aborted"].contains(&g["status"].as_str().unwrap()),
+                "a switch with goal {} still open was taken: {g}",
+                first["id"]
+            );
+            switched_after = true;
+            break;
+        }
         assert_eq!(status, 409, "a switch with goal {} open: {e}", first["id"]);
         assert_eq!(e["error"], "goal_open", "{e}");
         let msg = e["message"].as_str().unwrap();
@@ -182,7 +195,11 @@ async fn a_controller_switch_is_refused_at_every_stage_of_an_open_goal() {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     let (_, g) = s.get("/api/gains").await;
-    assert_eq!(g["controller"], "el_lqr", "the controller in use stayed");
+    let want = if switched_after { "el" } else { "el_lqr" };
+    assert_eq!(
+        g["controller"], want,
+        "the controller in use stayed while a goal was open"
+    );
     for want in [
         "2 \"queued\" null null",
         "1 \"active\" 0 \"following\"",

@@ -93,11 +93,7 @@ pub async fn cancel(
     caller: Caller,
     Path(id): Path<String>,
 ) -> Response {
-    let op = id
-        .parse()
-        .map(|id| Operation::CalibrationCancel { id })
-        .map_err(|_| unknown(&id));
-    super::perform(&app, caller, op).await
+    super::perform(&app, caller, Operation::with_id("calibration_cancel", &id)).await
 }
 
 /// Apply a succeeded calibration: the identified values replace the
@@ -117,9 +113,5 @@ pub async fn apply(
     caller: Caller,
     Path(id): Path<String>,
 ) -> Response {
-    let op = id
-        .parse()
-        .map(|id| Operation::CalibrationApply { id })
-        .map_err(|_| unknown(&id));
-    super::perform(&app, caller, op).await
+    super::perform(&app, caller, Operation::with_id("calibration_apply", &id)).await
 }

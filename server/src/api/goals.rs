@@ -163,9 +163,5 @@ pub async fn cancel(
     caller: Caller,
     Path(id): Path<String>,
 ) -> Response {
-    let op = id
-        .parse()
-        .map(|id| Operation::Cancel { id })
-        .map_err(|_| unknown(&id));
-    super::perform(&app, caller, op).await
+    super::perform(&app, caller, Operation::with_id("cancel", &id)).await
 }

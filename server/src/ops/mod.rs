@@ -170,6 +170,16 @@ impl Operation {
         }
     }
 
+    /// A command that takes only an `id`, from a path's (REST's
+    /// `/api/goals/{id}`): read as [`Operation::parse`] reads `{"id": n}`,
+    /// so an id that is no number names no goal (404) on every transport.
+    pub fn with_id(name: &str, id: &str) -> Result<Self, ApiError> {
+        let id = id
+            .parse::<u64>()
+            .map_or_else(|_| Value::String(id.to_string()), Value::from);
+        Self::parse(name, json!({ "id": id }))
+    }
+
     /// A goal from its body (either form of `POST /api/goals`) and its
     /// idempotency key: 400 for wrong types or unknown fields or a malformed
     /// key, 422 `invalid_goal` for a duration or tolerance out of range,
@@ -417,9 +427,10 @@ fn id_only(fields: &Value, name: &str, code: &'static str, what: &str) -> Result
         ));
     }
     match obj.get("id") {
-        Some(v) => v
-            .as_u64()
-            .ok_or_else(|| ApiError::not_found(code, format!("no {what} with id {v}"))),
+        Some(v) => v.as_u64().ok_or_else(|| {
+            let shown = v.as_str().map_or_else(|| v.to_string(), str::to_string);
+            ApiError::not_found(code, format!("no {what} with id {shown}"))
+        }),
         None => Err(ApiError::bad_request(
             "invalid_body",
             format!("{name} needs `id`"),
@@ -460,6 +471,11 @@ mod tests {
             assert_eq!(op.role(), Role::Operator);
             assert!(op.cost() >= 1);
         }
+        let op = Operation::with_id("calibration_apply", "12").unwrap();
+        assert!(matches!(op, Operation::CalibrationApply { id: 12 }));
+        let e = Operation::with_id("cancel", "x1").unwrap_err();
+        assert_eq!((e.status.as_u16(), e.code), (404, "goal_not_found"));
+        assert_eq!(e.message, "no goal with id x1");
         let e = Operation::parse("launch", json!({})).unwrap_err();
         assert_eq!((e.status.as_u16(), e.code), (400, "unknown_op"));
     }
