@@ -260,11 +260,13 @@ async def move_and_subscribe(open_server, _):
     assert mine[0]["status"] == "succeeded"
     assert max(abs(a - b) for a, b in zip(mine[0]["target"], target)) < 1e-12, mine[0]
     assert mine[0]["waypoints"] == [{"target": target, "duration": 4.0}], mine[0]["waypoints"]
-    # The call is in the audit, as a REST request would be.
+    # The call is in the audit as its REST twin (POST /api/goals) records
+    # it: the operation's status (201) and summary (the goal's id and its
+    # status when it was queued: queued, or active when it started at once).
     code, audit = open_server.rest("GET", "/api/audit?limit=1000")
-    calls = [a for a in audit if a["method"] == "OPCUA" and a["summary"] == f"goal {goal} queued"]
+    calls = [a for a in audit if a["method"] == "OPCUA" and a["summary"] in (f"goal {goal} queued", f"goal {goal} active")]
     assert code == 200 and len(calls) == 1, audit
-    assert calls[0]["path"] == "opc.tcp Cell.MoveTo" and calls[0]["status"] == 200, calls
+    assert calls[0]["path"] == "opc.tcp Cell.MoveTo" and calls[0]["status"] == 201, calls
 
 
 async def outside_the_workspace(open_server, _):
@@ -375,7 +377,7 @@ async def operator_with_token(_, token_server):
     assert code == 200 and g["status"] == "succeeded", g
     # The operator's call is in the audit, with the role.
     code, audit = token_server.rest("GET", "/api/audit?limit=1000")
-    calls = [a for a in audit if a["method"] == "OPCUA" and a["summary"] == f"goal {goal} queued"]
+    calls = [a for a in audit if a["method"] == "OPCUA" and a["summary"] in (f"goal {goal} queued", f"goal {goal} active")]
     assert code == 200 and len(calls) == 1 and calls[0]["role"] == "operator", audit
     wrong = Client(token_server.opcua)
     wrong.set_user("operator")
