@@ -44,9 +44,8 @@ use std::time::{Duration, Instant};
 
 use axum::routing::get;
 use cabletwin::model::Config;
-use cabletwin::runtime::rerun_log::RerunSinks;
 use cabletwin::runtime::snapshot::Snapshot;
-use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
+use cabletwin::twin::{Twin, TwinOptions};
 use futures_util::StreamExt;
 
 async fn hammer(url: String, conns: usize, secs: f64) -> (u64, f64) {
@@ -235,20 +234,12 @@ fn router_cost(requests: u32) {
 /// loop in real-time mode if `spin`.
 fn options(spin: bool) -> TwinOptions {
     TwinOptions {
-        config: Config::default()
-            .validated()
-            .expect("the built-in robot is valid"),
-        plant: PlantChoice::Sim,
-        speed: 1.0,
-        token: None,
-        viewer_token: None,
-        journal: cabletwin::twin::JournalAt::Memory,
-        access: Default::default(),
-        rerun: RerunSinks::default(),
         spin,
-        rt_strict: false,
-        web_dir: None,
-        plant_key: None,
+        ..TwinOptions::simulated(
+            Config::default()
+                .validated()
+                .expect("the built-in robot is valid"),
+        )
     }
 }
 

@@ -15,8 +15,7 @@ use crate::model::Config;
 use crate::opcua::methods::{self, status_of, Method};
 use crate::ops::Token;
 use crate::ops::{ApiError, Caller, Role};
-use crate::runtime::rerun_log::RerunSinks;
-use crate::twin::{JournalAt, PlantChoice, Twin, TwinOptions};
+use crate::twin::{Twin, TwinOptions};
 use crate::AppState;
 
 const OPERATOR: &str = "operator-token";
@@ -26,18 +25,9 @@ const VIEWER: &str = "viewer-token";
 /// request's token), without for the transports handed a role.
 fn twin(tokens: bool) -> Twin {
     Twin::start(TwinOptions {
-        config: Config::default().validated().expect("the built-in robot"),
-        plant: PlantChoice::Sim,
-        speed: 1.0,
         token: tokens.then(|| Token::new(OPERATOR)).flatten(),
         viewer_token: tokens.then(|| Token::new(VIEWER)).flatten(),
-        journal: JournalAt::Memory,
-        access: Default::default(),
-        rerun: RerunSinks::default(),
-        spin: false,
-        rt_strict: false,
-        web_dir: None,
-        plant_key: None,
+        ..TwinOptions::simulated(Config::default().validated().expect("the built-in robot"))
     })
     .expect("the twin starts")
 }

@@ -70,6 +70,29 @@ pub struct TwinOptions {
     pub plant_key: Option<crate::plant::auth::Key>,
 }
 
+impl TwinOptions {
+    /// `config` on the simulated plant in real time, with the journal in
+    /// memory, no token, no Rerun sink, no real-time mode and the web UI
+    /// built in: what a test or a benchmark starts from, changing the
+    /// fields it needs.
+    pub fn simulated(config: ValidConfig) -> Self {
+        Self {
+            config,
+            plant: PlantChoice::Sim,
+            speed: 1.0,
+            token: None,
+            viewer_token: None,
+            journal: JournalAt::Memory,
+            access: Default::default(),
+            rerun: RerunSinks::default(),
+            spin: false,
+            rt_strict: false,
+            web_dir: None,
+            plant_key: None,
+        }
+    }
+}
+
 /// Why the twin did not start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
@@ -583,20 +606,7 @@ mod tests {
     use super::*;
 
     fn options() -> TwinOptions {
-        TwinOptions {
-            config: Config::default().validated().expect("the built-in robot"),
-            plant: PlantChoice::Sim,
-            speed: 1.0,
-            token: None,
-            viewer_token: None,
-            journal: JournalAt::Memory,
-            access: Default::default(),
-            rerun: RerunSinks::default(),
-            spin: false,
-            rt_strict: false,
-            web_dir: None,
-            plant_key: None,
-        }
+        TwinOptions::simulated(Config::default().validated().expect("the built-in robot"))
     }
 
     #[test]

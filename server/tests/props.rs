@@ -5,8 +5,7 @@
 use axum::body::Body;
 use axum::http::{Method, Request};
 use cabletwin::model::Config;
-use cabletwin::runtime::rerun_log::RerunSinks;
-use cabletwin::twin::{PlantChoice, Twin, TwinOptions};
+use cabletwin::twin::{Twin, TwinOptions};
 use cabletwin::AppState;
 use proptest::prelude::*;
 use serde_json::{Map, Value};
@@ -14,18 +13,8 @@ use tower::ServiceExt;
 
 fn twin() -> Twin {
     Twin::start(TwinOptions {
-        config: Config::default().validated().unwrap(),
-        plant: PlantChoice::Sim,
         speed: 5.0,
-        token: None,
-        viewer_token: None,
-        journal: cabletwin::twin::JournalAt::Memory,
-        access: Default::default(),
-        rerun: RerunSinks::default(),
-        spin: false,
-        rt_strict: false,
-        web_dir: None,
-        plant_key: None,
+        ..TwinOptions::simulated(Config::default().validated().unwrap())
     })
     .expect("twin starts")
 }
