@@ -18,11 +18,11 @@
 //! | [`plant`] | the `Plant` trait (ros2_control style lifecycle) and its adapters: the in-process simulation, hardware over UDP ([`plant::udp`], frames in [`plant::protocol`]), and `cabletwin emulate` ([`plant::emulate`]) |
 //! | [`model`] | the server's door into `cabletwin-core`: its config, gains, controller, planner (one entry, `GoalSpec::plan`) and the design calls |
 //! | [`pilot`] | the loop's controller block ([`pilot::Pilot`]) |
-//! | [`goals`] | the goals thread ([`goals::keeper`]), the one owner of the lifecycle queued → active → (canceling) → succeeded/canceled/aborted: the queue, a goal's stages handed to the loop one at a time, re-planning, and the goal book ([`goals::book`]: records, placements, the cell's payloads) |
+//! | [`goals`] | the goals thread ([`goals::keeper`]), the one owner of the lifecycle queued → active → (canceling) → succeeded/canceled/aborted: the queue, each goal handed to the loop whole (all its stages, on core's stage engine), re-planning, and the goal book ([`goals::book`]: records, placements, the cell's payloads) |
 //! | [`journal`] | the journal (SQLite, its own writer thread): goals, idempotency keys, faults, gains, calibrations and the audit, across restarts |
 //! | [`api`] | the HTTP/WebSocket API on the async workers, one file per resource, errors, auth, OpenAPI |
 //! | `opcua` | the OPC UA server beside the API (`serve --opcua ADDR`, feature `opcua`, on by default): the `Cell` object, its variables from the snapshot, its methods through the API's functions |
-//! | [`experiments`] | `cabletwin experiment NAME`: the experiments of docs/experiments.md |
+//! | [`reports`] | `cabletwin experiment NAME`: the tables, JSON and plots over core's experiments (docs/experiments.md) |
 //! | [`calibration`] | calibrations on the server (the request, the view, the book the goals thread writes) and `cabletwin calibrate` ([`calibration::cli`]: the config's model calibrated, the calibrated config written; docs/calibration.md) |
 //!
 //! [`run`] serves an [`AppState`] on a listener until a shutdown future
@@ -30,7 +30,6 @@
 
 pub mod api;
 pub mod calibration;
-pub mod experiments;
 pub mod goals;
 pub mod journal;
 pub mod model;
@@ -39,6 +38,7 @@ pub mod opcua;
 pub mod ops;
 pub mod pilot;
 pub mod plant;
+pub mod reports;
 pub mod runtime;
 pub mod sync;
 pub mod ticker;

@@ -12,10 +12,10 @@ use anyhow::{bail, Context, Result};
 use cabletwin::api::guard::Guard;
 use cabletwin::api::Access;
 use cabletwin::calibration::cli::{self as calibrate, CalibrateOptions};
-use cabletwin::experiments::{self, CompareScenario, Experiment, ExperimentOptions};
 use cabletwin::model::Config;
 use cabletwin::ops::Token;
 use cabletwin::plant::emulate::{EmulateOptions, Emulator, LinkFaults};
+use cabletwin::reports::{self, CompareScenario, Experiment, ReportOptions};
 use cabletwin::runtime::rerun_log::{self, RerunSinks, ServePorts};
 use cabletwin::twin::{JournalAt, PlantChoice, Twin, TwinOptions};
 use cabletwin_core::calibration::{Group, POSES_DEFAULT};
@@ -304,19 +304,36 @@ struct EmulateArgs {
     plant_key: Option<PathBuf>,
 }
 
-fn resolve(what: &str, addr: &str) -> Result<SocketAddr, String> {
-    addr.to_socket_addrs()
-        .map_err(|e| format!("{what} {addr}: {e}"))?
-        .next()
-        .ok_or_else(|| format!("{what} {addr}: no address"))
+/// An address of a flag that names no socket address.
+#[derive(Debug, thiserror::Error)]
+#[error("{flag} {addr}: {}", reason.as_ref().map_or_else(|| "no address".to_string(), ToString::to_string))]
+struct BadAddress {
+    flag: &'static str,
+    addr: String,
+    reason: Option<std::io::Error>,
 }
 
+fn resolve(flag: &'static str, addr: &str) -> Result<SocketAddr, BadAddress> {
+    let bad = |reason| BadAddress {
+        flag,
+        addr: addr.to_string(),
+        reason,
+    };
+    addr.to_socket_addrs()
+        .map_err(|e| bad(Some(e)))?
+        .next()
+        .ok_or_else(|| bad(None))
+}
+
+/// `--plant`'s value parser (clap wants its error as a string).
 fn parse_plant(s: &str) -> Result<PlantChoice, String> {
     if s == "sim" {
         return Ok(PlantChoice::Sim);
     }
     match s.strip_prefix("udp://") {
-        Some(addr) => resolve("udp://", addr).map(PlantChoice::Udp),
+        Some(addr) => resolve("udp://", addr)
+            .map(PlantChoice::Udp)
+            .map_err(|e| e.to_string()),
         None => Err(format!("`{s}`: expected `sim` or `udp://HOST:PORT`")),
     }
 }
@@ -452,7 +469,7 @@ mod opcua {
         let Some(addr) = addr else {
             return Ok(None);
         };
-        let resolved = resolve("--opcua", addr).map_err(anyhow::Error::msg)?;
+        let resolved = resolve("--opcua", addr)?;
         let bound = cabletwin::opcua::bind(OpcUaOptions {
             addr: resolved,
             pki: pki.to_path_buf(),
@@ -531,19 +548,18 @@ fn keygen(file: &std::path::Path) -> Result<()> {
 
 async fn emulate(a: EmulateArgs) -> Result<()> {
     let config = load_config(a.config.as_deref())?;
-    let listen = resolve("--listen", &a.listen).map_err(anyhow::Error::msg)?;
+    let listen = resolve("--listen", &a.listen)?;
     let peer = a
         .peer
         .as_deref()
         .map(|p| resolve("--peer", p))
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
+        .transpose()?;
     let link = LinkFaults {
         loss: a.loss,
         reorder: a.reorder,
         duplicate: a.duplicate,
     };
-    link.validate().map_err(anyhow::Error::msg)?;
+    link.validate()?;
     let key = load_plant_key(a.plant_key.as_deref())?;
     if key.is_none() && !listen.ip().is_loopback() {
         bail!(
@@ -555,8 +571,7 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
     let realtime = a
         .realtime_cpu
         .map(|c| cabletwin::runtime::realtime::existing_cpu("--realtime-cpu", c))
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
+        .transpose()?;
     if realtime.is_some() {
         if let Err(r) = cabletwin::runtime::realtime::lock_memory() {
             tracing::warn!("emulator real-time mode: {} refused: {}", r.step, r.reason);
@@ -569,8 +584,7 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         link,
         record: a.record,
         key: key.unwrap_or_else(cabletwin::plant::auth::Key::well_known),
-    })
-    .with_context(|| format!("--listen {listen}"))?;
+    })?;
     let addr = emu.local_addr()?;
     println!("cabletwin emulate listening on udp://{addr}");
     tracing::info!(%addr, "emulating the plant");
@@ -651,9 +665,9 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
             .to_string_lossy()
             .into_owned()
     });
-    let report = experiments::run(
+    let report = reports::run(
         which,
-        &ExperimentOptions {
+        &ReportOptions {
             config,
             controller: run.controller,
             out: run.output.out,

@@ -109,19 +109,24 @@ pub enum StartError {
          it to the plant and pass --plant-key FILE"
     )]
     PlantKeyMissing(SocketAddr),
-    /// Rerun sink error.
-    #[error("{0}")]
-    Rerun(String),
-    /// `--rt-strict`, and the OS refused a step of real-time mode (or the
-    /// config names a CPU that does not exist).
-    #[error("{0}")]
-    Realtime(String),
+    /// A Rerun sink could not be opened.
+    #[error(transparent)]
+    Rerun(#[from] crate::runtime::rerun_log::RerunError),
+    /// The config names a CPU that does not exist.
+    #[error(transparent)]
+    Cpu(#[from] crate::runtime::realtime::NoSuchCpu),
+    /// `--rt-strict` with `--no-spin`: real-time mode asked for and turned off.
+    #[error("--rt-strict asks for real-time mode, which --no-spin turns off")]
+    StrictWithoutSpin,
+    /// `--rt-strict`, and the OS refused these steps of real-time mode.
+    #[error("--rt-strict: the OS refused real-time mode: {}", list(.0))]
+    Realtime(Vec<RtRefused>),
     /// `--web-dir` names a folder without the web UI.
-    #[error("{0}")]
-    WebDir(String),
+    #[error(transparent)]
+    WebDir(#[from] crate::api::NoWebUi),
     /// The journal cannot be opened (the message names the file and what to do).
-    #[error("{0}")]
-    Journal(String),
+    #[error(transparent)]
+    Journal(#[from] crate::journal::JournalError),
     /// A viewer token without an operator token.
     #[error(
         "--viewer-token needs --token: without an operator token everyone may change everything"
@@ -129,7 +134,11 @@ pub enum StartError {
     ViewerWithoutOperator,
     /// The controller of the config cannot be built.
     #[error("controller: {0}")]
-    Controller(String),
+    Controller(#[from] crate::pilot::PilotError),
+    /// The config's start gains do not hold the loop stable with a payload
+    /// of the cell.
+    #[error("controller: {0}")]
+    Unstable(#[from] crate::model::GainsError),
     /// A thread could not be spawned.
     #[error("cannot start a thread: {0}")]
     Thread(#[from] std::io::Error),
@@ -255,13 +264,10 @@ pub struct Checked {
 /// nothing).
 pub fn check_options(opts: &TwinOptions) -> Result<Checked, StartError> {
     let config = Config::clone(&opts.config);
-    let cpu =
-        crate::runtime::realtime::control_cpu(config.control_cpu).map_err(StartError::Realtime)?;
-    let web_dir = crate::api::web_dir(opts.web_dir.clone()).map_err(StartError::WebDir)?;
+    let cpu = crate::runtime::realtime::control_cpu(config.control_cpu)?;
+    let web_dir = crate::api::web_dir(opts.web_dir.clone())?;
     if opts.rt_strict && !opts.spin {
-        return Err(StartError::Realtime(
-            "--rt-strict asks for real-time mode, which --no-spin turns off".into(),
-        ));
+        return Err(StartError::StrictWithoutSpin);
     }
     if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 1000.0) {
         return Err(StartError::Speed(
@@ -296,8 +302,7 @@ pub fn open_journal(at: &JournalAt) -> Result<(Journal, Restart), StartError> {
     let (journal, restart) = match at {
         JournalAt::File(path) => Journal::open(path, crate::goals::BOOK_CAPACITY),
         JournalAt::Memory => Journal::in_memory(),
-    }
-    .map_err(|e| StartError::Journal(e.to_string()))?;
+    }?;
     if let (Some(first), Some(last)) = (restart.aborted.first(), restart.aborted.last()) {
         tracing::warn!(
             journal = journal.name(),
@@ -346,12 +351,13 @@ pub fn lock_memory(opts: &TwinOptions) -> Result<Vec<RtRefused>, StartError> {
     Ok(refused)
 }
 
-fn strict_refusal(refused: &[RtRefused]) -> StartError {
+fn list(refused: &[RtRefused]) -> String {
     let list: Vec<String> = refused.iter().map(ToString::to_string).collect();
-    StartError::Realtime(format!(
-        "--rt-strict: the OS refused real-time mode: {}",
-        list.join("; ")
-    ))
+    list.join("; ")
+}
+
+fn strict_refusal(refused: &[RtRefused]) -> StartError {
+    StartError::Realtime(refused.to_vec())
 }
 
 /// Step 4 too: the Rerun logger, where a sink is asked for.
@@ -361,16 +367,15 @@ pub fn start_rerun(sinks: &RerunSinks, cfg: &Config) -> Result<Option<RerunLogge
     }
     crate::runtime::rerun_log::spawn(sinks, cfg)
         .map(Some)
-        .map_err(|e| StartError::Rerun(e.to_string()))
+        .map_err(StartError::from)
 }
 
 /// Step 5: the controller of the config's start gains, which must hold the
 /// coupled loop stable with every payload of the cell.
 pub fn controller(cfg: &Config) -> Result<(Pilot, Arc<GainsInUse>), StartError> {
     let gains = cfg.start_gains();
-    let pilot = Pilot::new(cfg, &gains).map_err(|e| StartError::Controller(e.to_string()))?;
-    crate::model::check_cell(cfg, &gains, pilot.design())
-        .map_err(|e| StartError::Controller(e.to_string()))?;
+    let pilot = Pilot::new(cfg, &gains)?;
+    crate::model::check_cell(cfg, &gains, pilot.design())?;
     let in_use = Arc::new(GainsInUse {
         gains,
         design: pilot.design().clone(),

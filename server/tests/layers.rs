@@ -26,7 +26,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ),
     ("services", &["journal", "goals", "calibration", "ops"]),
     ("transports", &["api", "opcua"]),
-    ("commands", &["twin", "experiments", "calibration::cli"]),
+    ("commands", &["twin", "reports", "calibration::cli"]),
 ];
 
 fn src() -> PathBuf {
@@ -332,4 +332,89 @@ fn the_graph_sees_what_files_name() {
     assert!(g["twin"].contains("api"));
     assert!(g["opcua::nodes"].contains("opcua::methods"));
     assert!(g["api"].contains("api::goals"), "{:?}", g["api"]);
+}
+
+/// The functions that may answer with a `String` error: clap's value
+/// parsers, which clap wants so (file, function).
+const VALUE_PARSERS: &[(&str, &str)] = &[
+    ("main.rs", "parse_plant"),
+    ("calibration/cli.rs", "parse_parameter"),
+];
+
+/// Every `Result<…, String>` in the server's source (the binary's too,
+/// tests aside), as (file, line, the function it is in).
+fn string_errors() -> Vec<(String, usize, String)> {
+    let mut out = Vec::new();
+    let mut todo = vec![src()];
+    while let Some(dir) = todo.pop() {
+        for entry in fs::read_dir(&dir).unwrap() {
+            let p = entry.unwrap().path();
+            if p.is_dir() {
+                todo.push(p);
+                continue;
+            }
+            if p.extension().is_none_or(|e| e != "rs") {
+                continue;
+            }
+            let rel = p.strip_prefix(src()).unwrap().display().to_string();
+            let text = code(&p);
+            let mut function = String::new();
+            for (i, line) in text.lines().enumerate() {
+                if let Some(at) = line.find("fn ") {
+                    let name: String = line[at + 3..]
+                        .chars()
+                        .take_while(|c| c.is_alphanumeric() || *c == '_')
+                        .collect();
+                    if !name.is_empty() {
+                        function = name;
+                    }
+                }
+                let compact: String = line.chars().filter(|c| !c.is_whitespace()).collect();
+                if let Some(at) = compact.find("Result<") {
+                    // The error type: what follows the last top-level comma.
+                    let mut depth = 0;
+                    let mut err_start = None;
+                    let mut end = None;
+                    for (k, c) in compact[at + 7..].char_indices() {
+                        match c {
+                            '<' | '(' | '[' => depth += 1,
+                            '>' | ')' | ']' if depth == 0 => {
+                                end = Some(k);
+                                break;
+                            }
+                            '>' | ')' | ']' => depth -= 1,
+                            ',' if depth == 0 => err_start = Some(k + 1),
+                            _ => {}
+                        }
+                    }
+                    if let (Some(s), Some(e)) = (err_start, end) {
+                        if &compact[at + 7 + s..at + 7 + e] == "String" {
+                            out.push((rel.clone(), i + 1, function.clone()));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn errors_are_typed_outside_the_value_parsers() {
+    let found = string_errors();
+    // The search sees the value parsers, so it would see any other.
+    for (file, f) in VALUE_PARSERS {
+        assert!(
+            found.iter().any(|(p, _, g)| p == file && g == f),
+            "{file}: {f} not seen: {found:?}"
+        );
+    }
+    let other: Vec<_> = found
+        .iter()
+        .filter(|(p, _, g)| !VALUE_PARSERS.contains(&(p.as_str(), g.as_str())))
+        .collect();
+    assert!(
+        other.is_empty(),
+        "a `Result<_, String>` outside clap's value parsers (give it an error type that names what is wrong): {other:?}"
+    );
 }

@@ -165,16 +165,21 @@ pub async fn perform(app: &AppState, caller: Caller, op: Result<Operation, ApiEr
     }
 }
 
+/// `--web-dir` names a folder without the web UI's `index.html`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "--web-dir {}: no index.html there (the web UI's files are the `web/` folder of the source tree)",
+    .0.display()
+)]
+pub struct NoWebUi(pub PathBuf);
+
 /// The folder of the web UI: `given` (`--web-dir`, or `CABLETWIN_WEB_DIR`),
 /// else none: the files built into the binary ([`web`]). A given folder
 /// without `index.html` is refused.
-pub fn web_dir(given: Option<PathBuf>) -> Result<Option<PathBuf>, String> {
+pub fn web_dir(given: Option<PathBuf>) -> Result<Option<PathBuf>, NoWebUi> {
     match given {
         Some(dir) if dir.join("index.html").is_file() => Ok(Some(dir)),
-        Some(dir) => Err(format!(
-            "--web-dir {}: no index.html there (the web UI's files are the `web/` folder of the source tree)",
-            dir.display()
-        )),
+        Some(dir) => Err(NoWebUi(dir)),
         // The files built into the binary ([`web`]).
         None => Ok(None),
     }

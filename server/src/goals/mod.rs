@@ -150,10 +150,37 @@ pub struct GoalRequest {
     pub swing_tolerance: Option<f64>,
 }
 
+/// Why a goal's body is not a goal (422 `invalid_goal` on every transport).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GoalRequestError {
+    /// A tolerance outside its range.
+    #[error("`{field}` must be in (0, {max}], got {value:e}")]
+    OutOfRange {
+        /// `tolerance` or `swing_tolerance`.
+        field: &'static str,
+        /// Its largest value.
+        max: f64,
+        /// The value given.
+        value: f64,
+    },
+    /// Both `target` and `waypoints`.
+    #[error("give either `target` or `waypoints`, not both")]
+    TargetAndWaypoints,
+    /// Neither `target` nor `waypoints`.
+    #[error("missing `target` (or `waypoints`)")]
+    NoTarget,
+    /// A goal-wide `duration` beside `waypoints`.
+    #[error("`duration` goes into each waypoint")]
+    DurationBesideWaypoints,
+    /// `waypoints: []`.
+    #[error("`waypoints` is empty")]
+    NoWaypoints,
+}
+
 impl GoalRequest {
     /// When the goal counts as reached: the defaults of [`Settle`] with the
     /// goal's `tolerance` and `swing_tolerance`, or which of them is wrong.
-    pub fn settle(&self) -> Result<Settle, String> {
+    pub fn settle(&self) -> Result<Settle, GoalRequestError> {
         let mut s = Settle::default();
         for (field, given, max, slot) in [
             ("tolerance", self.tolerance, 0.1, &mut s.position_m),
@@ -166,7 +193,11 @@ impl GoalRequest {
         ] {
             if let Some(v) = given {
                 if !(v.is_finite() && v > 0.0 && v <= max) {
-                    return Err(format!("`{field}` must be in (0, {max}], got {v:e}"));
+                    return Err(GoalRequestError::OutOfRange {
+                        field,
+                        max,
+                        value: v,
+                    });
                 }
                 *slot = v;
             }
@@ -174,10 +205,10 @@ impl GoalRequest {
         Ok(s)
     }
     /// The legs as (target, duration), or why the body is not a goal.
-    pub fn legs(&self) -> Result<Vec<Waypoint>, String> {
+    pub fn legs(&self) -> Result<Vec<Waypoint>, GoalRequestError> {
         match (&self.target, &self.waypoints) {
-            (Some(_), Some(_)) => Err("give either `target` or `waypoints`, not both".into()),
-            (None, None) => Err("missing `target` (or `waypoints`)".into()),
+            (Some(_), Some(_)) => Err(GoalRequestError::TargetAndWaypoints),
+            (None, None) => Err(GoalRequestError::NoTarget),
             (Some(t), None) => Ok(vec![Waypoint {
                 target: *t,
                 duration: self.duration,
@@ -185,10 +216,10 @@ impl GoalRequest {
             }]),
             (None, Some(w)) => {
                 if self.duration.is_some() {
-                    return Err("`duration` goes into each waypoint".into());
+                    return Err(GoalRequestError::DurationBesideWaypoints);
                 }
                 if w.is_empty() {
-                    return Err("`waypoints` is empty".into());
+                    return Err(GoalRequestError::NoWaypoints);
                 }
                 Ok(w.clone())
             }
@@ -355,7 +386,7 @@ mod tests {
             (None, Some(f64::NAN), "swing_tolerance"),
             (None, Some(1.0), "swing_tolerance"),
         ] {
-            let e = req(t, sw).settle().unwrap_err();
+            let e = req(t, sw).settle().unwrap_err().to_string();
             assert!(e.starts_with(&format!("`{field}`")), "{e}");
         }
     }
@@ -370,7 +401,7 @@ mod tests {
         assert_eq!(r.legs().unwrap()[1].duration, Some(2.0));
         assert_eq!(r.frame, Some(Frame::ConnectionPoint));
         let r: GoalRequest = serde_json::from_str(r#"{"waypoints":[]}"#).unwrap();
-        assert!(r.legs().unwrap_err().contains("empty"));
+        assert_eq!(r.legs(), Err(GoalRequestError::NoWaypoints));
         let r: GoalRequest = serde_json::from_str(r#"{}"#).unwrap();
         assert!(r.legs().is_err());
         assert!(serde_json::from_str::<GoalRequest>(r#"{"target":[1,2]}"#).is_err());

@@ -398,10 +398,9 @@ fn goal_status(s: &Services, args: &[Variant]) -> Result<Vec<Variant>, Refusal> 
 /// operation as a REST body is (so it is the same request, whatever fields
 /// the request type grows).
 pub fn move_request(args: &[Variant]) -> Result<serde_json::Value, Refusal> {
-    let n = args.len();
-    let target = target(&args[0]).map_err(|m| Refusal::argument(n, 0, m))?;
-    let duration = duration(&args[1]).map_err(|m| Refusal::argument(n, 1, m))?;
-    let action = action(&args[2]).map_err(|m| Refusal::argument(n, 2, m))?;
+    let target = target(args, 0)?;
+    let duration = duration(args, 1)?;
+    let action = action(args, 2)?;
     Ok(serde_json::json!({
         "waypoints": [{"target": target, "duration": duration, "action": action}],
     }))
@@ -423,10 +422,16 @@ fn type_name(v: &Variant) -> String {
     }
 }
 
-/// `Target`: three finite numbers.
-fn target(v: &Variant) -> Result<[f64; 3], String> {
-    let bad =
-        |what: String| format!("`Target` must be 3 finite numbers [x, y, z] in metres; {what}");
+/// `Target` (argument `k`): three finite numbers.
+fn target(args: &[Variant], k: usize) -> Result<[f64; 3], Refusal> {
+    let v = &args[k];
+    let bad = |what: String| {
+        Refusal::argument(
+            args.len(),
+            k,
+            format!("`Target` must be 3 finite numbers [x, y, z] in metres; {what}"),
+        )
+    };
     let Variant::Array(a) = v else {
         return Err(bad(format!("got {}", type_name(v))));
     };
@@ -434,52 +439,56 @@ fn target(v: &Variant) -> Result<[f64; 3], String> {
         return Err(bad(format!("got {} of them", a.values.len())));
     }
     let mut t = [0.0; 3];
-    for (k, value) in a.values.iter().enumerate() {
-        let x = number(value).ok_or_else(|| bad(format!("element {k} is {}", type_name(value))))?;
+    for (i, value) in a.values.iter().enumerate() {
+        let x = number(value).ok_or_else(|| bad(format!("element {i} is {}", type_name(value))))?;
         if !x.is_finite() {
-            return Err(bad(format!("element {k} is {x}")));
+            return Err(bad(format!("element {i} is {x}")));
         }
-        t[k] = x;
+        t[i] = x;
     }
     Ok(t)
 }
 
-/// `Duration`: 0 for the planner's choice, else a positive number of
-/// seconds (the API checks its range).
-fn duration(v: &Variant) -> Result<Option<f64>, String> {
+/// `Duration` (argument `k`): 0 for the planner's choice, else a positive
+/// number of seconds (the operation checks its range).
+fn duration(args: &[Variant], k: usize) -> Result<Option<f64>, Refusal> {
+    let v = &args[k];
+    let bad = |m: String| Refusal::argument(args.len(), k, m);
     let d = number(v).ok_or_else(|| {
-        format!(
+        bad(format!(
             "`Duration` must be a number of seconds (0: the planner picks); got {}",
             type_name(v)
-        )
+        ))
     })?;
     if !d.is_finite() || d < 0.0 {
-        return Err(format!(
+        return Err(bad(format!(
             "`Duration` must be 0 (the planner picks) or a positive number of seconds, got {d}"
-        ));
+        )));
     }
     Ok((d > 0.0).then_some(d))
 }
 
-/// `Action`: "", "grip" or "release".
-fn action(v: &Variant) -> Result<Option<&'static str>, String> {
+/// `Action` (argument `k`): "", "grip" or "release".
+fn action(args: &[Variant], k: usize) -> Result<Option<&'static str>, Refusal> {
+    let v = &args[k];
+    let bad = |m: String| Refusal::argument(args.len(), k, m);
     let s = match v {
         Variant::String(s) => s.as_ref(),
         Variant::Empty => "",
         _ => {
-            return Err(format!(
+            return Err(bad(format!(
                 "`Action` must be a String (\"\", \"grip\" or \"release\"); got {}",
                 type_name(v)
-            ))
+            )))
         }
     };
     match s {
         "" => Ok(None),
         "grip" => Ok(Some("grip")),
         "release" => Ok(Some("release")),
-        other => Err(format!(
+        other => Err(bad(format!(
             "`Action` must be \"\", \"grip\" or \"release\", got {other:?}"
-        )),
+        ))),
     }
 }
 

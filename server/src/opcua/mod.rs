@@ -93,8 +93,8 @@ pub enum OpcUaError {
     #[error("{0}: cannot listen there: {1}")]
     Listen(SocketAddr, std::io::Error),
     /// The certificate folder, the certificate or its key.
-    #[error("{0}")]
-    Certificate(String),
+    #[error(transparent)]
+    Certificate(#[from] security::PkiError),
     /// async-opcua refused the configuration.
     #[error("the OPC UA server cannot be built: {0}")]
     Build(String),
@@ -120,8 +120,7 @@ pub async fn bind(opts: OpcUaOptions) -> Result<Bound, OpcUaError> {
     let addr = listener
         .local_addr()
         .map_err(|e| OpcUaError::Listen(opts.addr, e))?;
-    security::ensure_certificate(&opts.pki, &security::host_name(addr.ip()))
-        .map_err(OpcUaError::Certificate)?;
+    security::ensure_certificate(&opts.pki, &security::host_name(addr.ip()))?;
     Ok(Bound {
         listener,
         addr,

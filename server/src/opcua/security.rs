@@ -15,7 +15,7 @@
 //!   endpoint too.
 
 use std::net::IpAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use async_trait::async_trait;
 use opcua::crypto::{CertificateStore, SecurityPolicy, X509Data};
@@ -89,20 +89,18 @@ pub fn host_name(ip: IpAddr) -> String {
 /// `rejected/`) and the application certificate with its private key at
 /// first start; after that checks both can be read. A certificate or key
 /// that is there but unreadable stops the start: it is never replaced.
-pub fn ensure_certificate(pki: &Path, host: &str) -> Result<(), String> {
+pub fn ensure_certificate(pki: &Path, host: &str) -> Result<(), PkiError> {
     let store = CertificateStore::new(pki);
-    store
-        .ensure_pki_path()
-        .map_err(|e| format!("--opcua-pki {}: {e}", pki.display()))?;
+    let unusable = |e: &dyn std::fmt::Display| PkiError::Unusable {
+        pki: pki.to_path_buf(),
+        reason: e.to_string(),
+    };
+    store.ensure_pki_path().map_err(|e| unusable(&e))?;
     let (cert, key) = (store.own_certificate_path(), store.own_private_key_path());
     match (cert.exists(), key.exists()) {
         (true, true) => {
-            store
-                .read_own_cert()
-                .map_err(|e| format!("--opcua-pki {}: {e}", pki.display()))?;
-            store
-                .read_own_pkey()
-                .map_err(|e| format!("--opcua-pki {}: {e}", pki.display()))?;
+            store.read_own_cert().map_err(|e| unusable(&e))?;
+            store.read_own_pkey().map_err(|e| unusable(&e))?;
             Ok(())
         }
         (false, false) => {
@@ -124,11 +122,9 @@ pub fn ensure_certificate(pki: &Path, host: &str) -> Result<(), String> {
             };
             store
                 .create_and_store_application_instance_cert(&data, false)
-                .map_err(|e| {
-                    format!(
-                        "--opcua-pki {}: cannot make the certificate: {e}",
-                        pki.display()
-                    )
+                .map_err(|e| PkiError::Unmade {
+                    pki: pki.to_path_buf(),
+                    reason: e.to_string(),
                 })?;
             private_to_owner(&key)?;
             tracing::info!(
@@ -137,24 +133,78 @@ pub fn ensure_certificate(pki: &Path, host: &str) -> Result<(), String> {
             );
             Ok(())
         }
-        (true, false) | (false, true) => Err(format!(
-            "--opcua-pki {}: {} is there without {}; restore it, or remove both to make a new certificate",
-            pki.display(),
-            if cert.exists() { &cert } else { &key }.display(),
-            if cert.exists() { &key } else { &cert }.display(),
-        )),
+        (true, false) | (false, true) => {
+            let (there, missing) = if cert.exists() {
+                (cert, key)
+            } else {
+                (key, cert)
+            };
+            Err(PkiError::HalfThere {
+                pki: pki.to_path_buf(),
+                there,
+                missing,
+            })
+        }
     }
 }
 
+/// Why the OPC UA certificate store cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum PkiError {
+    /// The folder, the certificate or the key cannot be read (or made).
+    #[error("--opcua-pki {}: {reason}", pki.display())]
+    Unusable {
+        /// The PKI folder.
+        pki: PathBuf,
+        /// What the store said.
+        reason: String,
+    },
+    /// The certificate could not be made at first start.
+    #[error("--opcua-pki {}: cannot make the certificate: {reason}", pki.display())]
+    Unmade {
+        /// The PKI folder.
+        pki: PathBuf,
+        /// What the store said.
+        reason: String,
+    },
+    /// One of the certificate and its key is there without the other.
+    #[error(
+        "--opcua-pki {}: {} is there without {}; restore it, or remove both to make a new certificate",
+        pki.display(),
+        there.display(),
+        missing.display()
+    )]
+    HalfThere {
+        /// The PKI folder.
+        pki: PathBuf,
+        /// The file that is there.
+        there: PathBuf,
+        /// The file that is not.
+        missing: PathBuf,
+    },
+    /// The private key's mode could not be set to 0600.
+    #[error("{}: {cause}", key.display())]
+    KeyMode {
+        /// The key file.
+        key: PathBuf,
+        /// Why.
+        cause: std::io::Error,
+    },
+}
+
 #[cfg(unix)]
-fn private_to_owner(key: &Path) -> Result<(), String> {
+fn private_to_owner(key: &Path) -> Result<(), PkiError> {
     use std::os::unix::fs::PermissionsExt;
-    std::fs::set_permissions(key, std::fs::Permissions::from_mode(0o600))
-        .map_err(|e| format!("{}: {e}", key.display()))
+    std::fs::set_permissions(key, std::fs::Permissions::from_mode(0o600)).map_err(|cause| {
+        PkiError::KeyMode {
+            key: key.to_path_buf(),
+            cause,
+        }
+    })
 }
 
 #[cfg(not(unix))]
-fn private_to_owner(_key: &Path) -> Result<(), String> {
+fn private_to_owner(_key: &Path) -> Result<(), PkiError> {
     Ok(())
 }
 
@@ -350,7 +400,9 @@ mod tests {
         assert_eq!(std::fs::read(&cert).unwrap(), first);
         // Half of it missing: refused, nothing replaced.
         std::fs::remove_file(dir.join("private/private.pem")).unwrap();
-        let e = ensure_certificate(&dir, "127.0.0.1").unwrap_err();
+        let e = ensure_certificate(&dir, "127.0.0.1")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("without"), "{e}");
         assert_eq!(std::fs::read(&cert).unwrap(), first);
         // Damaged: refused.

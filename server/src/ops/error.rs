@@ -100,3 +100,10 @@ impl ApiError {
         }
     }
 }
+
+impl From<crate::goals::GoalRequestError> for ApiError {
+    /// 422 `invalid_goal`, naming what is wrong.
+    fn from(e: crate::goals::GoalRequestError) -> Self {
+        Self::unprocessable("invalid_goal", e.to_string())
+    }
+}

@@ -50,12 +50,8 @@ pub async fn create_goal(
 /// Plans a goal and hands it to the goals thread; its journal record may
 /// not be on disk yet.
 async fn submit_goal(s: &Services, req: GoalRequest) -> Result<(StatusCode, GoalView), ApiError> {
-    let legs = req
-        .legs()
-        .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
-    let settle = req
-        .settle()
-        .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+    let legs = req.legs()?;
+    let settle = req.settle()?;
     let frame = req.frame.unwrap_or_default();
     let snap = s.snapshot();
     if snap.mode == crate::runtime::snapshot::Mode::Fault {

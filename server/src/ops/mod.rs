@@ -189,12 +189,8 @@ impl Operation {
         if let Some(k) = &key {
             goals::check_key(k)?;
         }
-        request
-            .legs()
-            .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
-        request
-            .settle()
-            .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+        request.legs()?;
+        request.settle()?;
         Ok(Self::Goal { request, key })
     }
 

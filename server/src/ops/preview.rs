@@ -173,11 +173,8 @@ impl PreviewRequest {
         let mut take = |k: &str| obj.remove(k).filter(|v| !v.is_null());
         let (gains, payload, mass) = (take("gains"), take("payload"), take("mass"));
         let goal: GoalRequest = from_value(Value::Object(obj))?;
-        let legs = goal
-            .legs()
-            .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
-        goal.settle()
-            .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+        let legs = goal.legs()?;
+        goal.settle()?;
         let load = match (payload, mass) {
             (Some(_), Some(_)) => {
                 return Err(invalid("payload", "give `payload` or `mass`, not both"));
@@ -227,12 +224,8 @@ impl PreviewRequest {
 fn read(s: &Services, req: PreviewRequest, names: &[String]) -> Result<Asked, ApiError> {
     let PreviewRequest { goal, gains, load } = req;
     // Checked when the request was read.
-    let legs = goal
-        .legs()
-        .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
-    let settle = goal
-        .settle()
-        .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+    let legs = goal.legs()?;
+    let settle = goal.settle()?;
     let frame = goal.frame.unwrap_or_default();
     let actions: Vec<_> = legs.iter().map(|w| w.action).collect();
     let load = match load {

@@ -66,16 +66,26 @@ pub struct LinkFaults {
     pub duplicate: f64,
 }
 
+/// A link fault's probability outside [0, 1].
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("{flag} {value}: a probability is a number in [0, 1]")]
+pub struct BadProbability {
+    /// `--loss`, `--reorder` or `--duplicate`.
+    pub flag: &'static str,
+    /// The value given.
+    pub value: f64,
+}
+
 impl LinkFaults {
     /// Checks each probability; the error names the flag.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), BadProbability> {
         for (flag, p) in [
             ("--loss", self.loss),
             ("--reorder", self.reorder),
             ("--duplicate", self.duplicate),
         ] {
             if !(p.is_finite() && (0.0..=1.0).contains(&p)) {
-                return Err(format!("{flag} {p}: a probability is a number in [0, 1]"));
+                return Err(BadProbability { flag, value: p });
             }
         }
         Ok(())
@@ -152,20 +162,22 @@ cable_force_1,cable_force_2,cable_force_3";
 impl Recorder {
     /// Creates `path` (JSON lines for `.jsonl` or `.json`, else CSV); the
     /// error names the file.
-    pub fn create(path: &Path) -> Result<Self, String> {
+    pub fn create(path: &Path) -> Result<Self, EmulatorError> {
         let format = match path.extension().and_then(|e| e.to_str()) {
             Some("jsonl" | "json") => RecordFormat::JsonLines,
             _ => RecordFormat::Csv,
         };
-        let file =
-            std::fs::File::create(path).map_err(|e| format!("--record {}: {e}", path.display()))?;
+        let failed = |cause| EmulatorError::Record {
+            path: path.to_path_buf(),
+            cause,
+        };
+        let file = std::fs::File::create(path).map_err(failed)?;
         let mut r = Self {
             out: std::io::BufWriter::new(file),
             format,
         };
         if format == RecordFormat::Csv {
-            r.line(format_args!("{RECORD_HEADER}"))
-                .map_err(|e| format!("--record {}: {e}", path.display()))?;
+            r.line(format_args!("{RECORD_HEADER}")).map_err(failed)?;
         }
         Ok(r)
     }
@@ -193,6 +205,27 @@ impl Recorder {
     }
 }
 
+/// Why the emulator did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatorError {
+    /// The record file cannot be made or written.
+    #[error("--record {}: {cause}", path.display())]
+    Record {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        cause: std::io::Error,
+    },
+    /// The socket cannot be bound.
+    #[error("--listen {addr}: {cause}")]
+    Listen {
+        /// The address.
+        addr: SocketAddr,
+        /// Why.
+        cause: std::io::Error,
+    },
+}
+
 /// A bound emulator.
 pub struct Emulator {
     socket: UdpSocket,
@@ -201,16 +234,15 @@ pub struct Emulator {
 }
 
 impl Emulator {
-    /// Binds the socket.
-    pub fn bind(opts: EmulateOptions) -> std::io::Result<Self> {
-        let recorder = opts
-            .record
-            .as_deref()
-            .map(Recorder::create)
-            .transpose()
-            .map_err(std::io::Error::other)?;
-        let socket = UdpSocket::bind(opts.listen)?;
-        socket.set_nonblocking(true)?;
+    /// Binds the socket (and makes the record file, where one is asked for).
+    pub fn bind(opts: EmulateOptions) -> Result<Self, EmulatorError> {
+        let recorder = opts.record.as_deref().map(Recorder::create).transpose()?;
+        let listen = |cause| EmulatorError::Listen {
+            addr: opts.listen,
+            cause,
+        };
+        let socket = UdpSocket::bind(opts.listen).map_err(listen)?;
+        socket.set_nonblocking(true).map_err(listen)?;
         Ok(Self {
             socket,
             opts,
@@ -286,7 +318,7 @@ impl Emulator {
                             {
                                 Ok(h) => h,
                                 Err(e) => {
-                                    tracing::warn!("the OS's random source: {e}");
+                                    tracing::warn!("the OS's random cause: {e}");
                                     Heard::Rejected
                                 }
                             };

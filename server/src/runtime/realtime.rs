@@ -39,13 +39,25 @@ pub struct RtRefused {
     pub reason: String,
 }
 
+/// A CPU named (a config field, a flag) that this machine does not have.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{what}: {cpu}, but this machine has {cpus} CPU{} (0 to {})", if *cpus == 1 { "" } else { "s" }, cpus - 1)]
+pub struct NoSuchCpu {
+    /// Where it was named: `config field `control_cpu``, `--realtime-cpu`.
+    pub what: String,
+    /// The CPU named.
+    pub cpu: usize,
+    /// How many this process may run on.
+    pub cpus: usize,
+}
+
 /// The number of CPUs this process may run on.
 pub fn cpus() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// The CPU the control thread goes on: `cpu`, checked, or the last one.
-pub fn control_cpu(cpu: Option<usize>) -> Result<usize, String> {
+pub fn control_cpu(cpu: Option<usize>) -> Result<usize, NoSuchCpu> {
     match cpu {
         None => Ok(cpus() - 1),
         Some(c) => existing_cpu("config field `control_cpu`", c),
@@ -54,16 +66,16 @@ pub fn control_cpu(cpu: Option<usize>) -> Result<usize, String> {
 
 /// `cpu` if this machine has it; else the error names `what` (a config
 /// field, a flag) and the CPUs there are.
-pub fn existing_cpu(what: &str, cpu: usize) -> Result<usize, String> {
+pub fn existing_cpu(what: &str, cpu: usize) -> Result<usize, NoSuchCpu> {
     let n = cpus();
     if cpu < n {
         return Ok(cpu);
     }
-    Err(format!(
-        "{what}: {cpu}, but this machine has {n} CPU{} (0 to {})",
-        if n == 1 { "" } else { "s" },
-        n - 1
-    ))
+    Err(NoSuchCpu {
+        what: what.to_string(),
+        cpu,
+        cpus: n,
+    })
 }
 
 /// Step 1, for the whole process: call before any thread starts.
@@ -89,53 +101,56 @@ pub fn lock_memory() -> Result<(), RtRefused> {
 
 /// Steps 2 and 3, for the calling thread (the control thread, at its start).
 pub fn setup_control_thread(cpu: usize) -> Vec<RtRefused> {
-    let mut refused = Vec::new();
-    if let Err(reason) = pin(cpu) {
-        refused.push(RtRefused {
-            step: format!("pin to CPU {cpu}"),
-            reason,
-        });
-    }
-    if let Err(reason) = elevate() {
-        refused.push(RtRefused {
-            step: "SCHED_FIFO".into(),
-            reason: format!("{reason} (needs root or CAP_SYS_NICE)"),
-        });
-    }
-    refused
+    [pin(cpu), elevate()]
+        .into_iter()
+        .filter_map(Result::err)
+        .collect()
 }
 
 #[cfg(target_os = "linux")]
-fn pin(cpu: usize) -> Result<(), String> {
+fn pin(cpu: usize) -> Result<(), RtRefused> {
     use rustix::thread::{sched_setaffinity, CpuSet};
     let mut set = CpuSet::new();
     set.set(cpu);
-    sched_setaffinity(None, &set).map_err(|e| e.to_string())
+    sched_setaffinity(None, &set).map_err(|e| RtRefused {
+        step: format!("pin to CPU {cpu}"),
+        reason: e.to_string(),
+    })
 }
 
 #[cfg(not(target_os = "linux"))]
-fn pin(_cpu: usize) -> Result<(), String> {
-    Err("only on Linux".into())
+fn pin(cpu: usize) -> Result<(), RtRefused> {
+    Err(RtRefused {
+        step: format!("pin to CPU {cpu}"),
+        reason: "only on Linux".into(),
+    })
 }
 
 #[cfg(unix)]
-fn elevate() -> Result<(), String> {
+fn elevate() -> Result<(), RtRefused> {
     use thread_priority::{
         set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy,
         ThreadPriority, ThreadSchedulePolicy,
     };
-    let p = ThreadPriority::Crossplatform(RT_PRIORITY.try_into().map_err(|e: String| e)?);
+    let refused = |reason: String| RtRefused {
+        step: "SCHED_FIFO".into(),
+        reason: format!("{reason} (needs root or CAP_SYS_NICE)"),
+    };
+    let p = ThreadPriority::Crossplatform(RT_PRIORITY.try_into().map_err(refused)?);
     set_thread_priority_and_policy(
         thread_native_id(),
         p,
         ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
     )
-    .map_err(|e| format!("{e:?}"))
+    .map_err(|e| refused(format!("{e:?}")))
 }
 
 #[cfg(not(unix))]
-fn elevate() -> Result<(), String> {
-    Err("real-time priority only on unix".into())
+fn elevate() -> Result<(), RtRefused> {
+    Err(RtRefused {
+        step: "SCHED_FIFO".into(),
+        reason: "real-time priority only on unix".into(),
+    })
 }
 
 #[cfg(test)]
@@ -147,7 +162,7 @@ mod tests {
         let n = cpus();
         assert_eq!(control_cpu(None), Ok(n - 1));
         assert_eq!(control_cpu(Some(0)), Ok(0));
-        let e = control_cpu(Some(n)).unwrap_err();
+        let e = control_cpu(Some(n)).unwrap_err().to_string();
         assert!(
             e.contains("control_cpu") && e.contains(&n.to_string()),
             "{e}"

@@ -23,8 +23,9 @@ pub enum Ended {
     Run(Outcome),
     /// Refused at once: the loop is in fault.
     Fault,
-    /// Replaced by another goal before it ended (the goals thread sends
-    /// one at a time, so only a bug gets here).
+    /// Replaced by another goal before it ended (the goals thread hands
+    /// the loop one goal, and the next only after this one's end, so only
+    /// a bug gets here).
     Superseded,
 }
 

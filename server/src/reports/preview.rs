@@ -11,6 +11,7 @@ use std::time::Instant;
 use cabletwin_core::config::Config;
 use cabletwin_core::experiments::pickplace::place_spot;
 use cabletwin_core::experiments::preview::{preview_then_run, Agreement};
+use cabletwin_core::experiments::scenario::ScenarioError;
 use cabletwin_core::payload::Action;
 use cabletwin_core::planning::settle::Settle;
 use cabletwin_core::preview::GoalReport;
@@ -19,7 +20,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde_json::json;
 
-use super::{failed, header, progress, ExperimentError, ExperimentReport};
+use super::{failed, header, progress, Report, ReportError};
 
 /// The controllers of the experiment without `--controller`: the paper's
 /// scheme and the best of ours.
@@ -83,14 +84,14 @@ struct Row {
     wall_ms: f64,
 }
 
-fn run_row(cfg: &Config, m: &Move) -> Result<Row, String> {
+fn run_row(cfg: &Config, m: &Move) -> Result<Row, ScenarioError> {
     let began = Instant::now();
     let plant = Config {
         m2: cfg.m2 * (1.0 + m.heavier),
         ..cfg.clone()
     };
-    let (predicted, actual) = preview_then_run(cfg, &plant, &m.legs, &m.actions, Settle::default())
-        .map_err(|e| e.to_string())?;
+    let (predicted, actual) =
+        preview_then_run(cfg, &plant, &m.legs, &m.actions, Settle::default())?;
     Ok(Row {
         controller: cfg.controller,
         name: m.name.clone(),
@@ -103,13 +104,10 @@ fn run_row(cfg: &Config, m: &Move) -> Result<Row, String> {
 }
 
 /// Runs the experiment for `controllers` on the robot of `cfg`.
-pub fn preview(
-    cfg: &Config,
-    controllers: &[ControllerKind],
-) -> Result<ExperimentReport, ExperimentError> {
+pub fn preview(cfg: &Config, controllers: &[ControllerKind]) -> Result<Report, ReportError> {
     let name = "preview";
     // The shortest move first: its planned duration times the others.
-    let shortest: Vec<Result<Row, String>> = controllers
+    let shortest: Vec<Result<Row, ScenarioError>> = controllers
         .par_iter()
         .map(|c| run_row(&cfg.with_controller(*c), &headline_move(cfg, None, 1.0)))
         .collect();
@@ -139,7 +137,7 @@ pub fn preview(
         }
     }
     let pb = progress(jobs.len(), "preview");
-    let rest: Vec<Result<Row, String>> = jobs
+    let rest: Vec<Result<Row, ScenarioError>> = jobs
         .par_iter()
         .map(|(c, m)| {
             let r = run_row(c, m);
@@ -156,7 +154,7 @@ pub fn preview(
     Ok(report(cfg, &rows))
 }
 
-fn report(cfg: &Config, rows: &[Row]) -> ExperimentReport {
+fn report(cfg: &Config, rows: &[Row]) -> Report {
     let mut table = header("preview", cfg).replace(&format!("controller {}, ", cfg.controller), "");
     table += "  preview / run; agreement: within 20 %, or 50 µm, 0.2 mrad, 0.5 N\n";
     table += &format!(
@@ -236,5 +234,5 @@ fn report(cfg: &Config, rows: &[Row]) -> ExperimentReport {
         "agreed": agreed,
         "moves": rows.len(),
     });
-    ExperimentReport { table, json }
+    Report { table, json }
 }

@@ -22,8 +22,24 @@ const FONT_PATHS: [&str; 4] = [
     "/usr/share/fonts/dejavu/DejaVuSans.ttf",
 ];
 
-fn ensure_font() -> Result<(), String> {
-    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
+/// Why a figure was not drawn.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum PlotError {
+    /// No font file was found.
+    #[error(
+        "no font for the plots: install fonts-dejavu-core or set CABLETWIN_FONT (looked at {0})"
+    )]
+    NoFont(String),
+    /// The font file is not one plotters can use.
+    #[error("{0} is not a usable TrueType font")]
+    BadFont(String),
+    /// Plotters failed to draw or to write the SVG.
+    #[error("drawing: {0}")]
+    Draw(String),
+}
+
+fn ensure_font() -> Result<(), PlotError> {
+    static DONE: OnceLock<Result<(), PlotError>> = OnceLock::new();
     DONE.get_or_init(|| {
         let candidates: Vec<String> = std::env::var("CABLETWIN_FONT")
             .into_iter()
@@ -33,19 +49,16 @@ fn ensure_font() -> Result<(), String> {
             if let Ok(bytes) = std::fs::read(path) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
                 return plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-                    .map_err(|_| format!("{path} is not a usable TrueType font"));
+                    .map_err(|_| PlotError::BadFont(path.clone()));
             }
         }
-        Err(format!(
-            "no font for the plots: install fonts-dejavu-core or set CABLETWIN_FONT (looked at {})",
-            candidates.join(", ")
-        ))
+        Err(PlotError::NoFont(candidates.join(", ")))
     })
     .clone()
 }
 
-fn err(e: impl std::fmt::Display) -> String {
-    e.to_string()
+fn err(e: impl std::fmt::Display) -> PlotError {
+    PlotError::Draw(e.to_string())
 }
 
 const AXES: [(&str, RGBColor); 3] = [
@@ -76,7 +89,7 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Draws the legend of a panel's labelled series.
-fn legend<'b>(chart: &mut Chart<'b, 'b>) -> Result<(), String> {
+fn legend<'b>(chart: &mut Chart<'b, 'b>) -> Result<(), PlotError> {
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
@@ -93,7 +106,7 @@ fn panel(
     unit: &str,
     t: &[f64],
     series: &[(String, RGBColor, Vec<f64>)],
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     let (t0, t1) = (
         t.first().copied().unwrap_or(0.0),
         t.last().copied().unwrap_or(1.0),
@@ -128,7 +141,7 @@ fn panel(
 }
 
 /// Reference vs reflector, errors, pendulum angles and cable forces of one move.
-pub fn move_figure(path: &Path, name: &str, ticks: &[Tick]) -> Result<(), String> {
+pub fn move_figure(path: &Path, name: &str, ticks: &[Tick]) -> Result<(), PlotError> {
     ensure_font()?;
     let root = SVGBackend::new(path, (1100, 1400)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
@@ -204,7 +217,7 @@ pub fn move_figure(path: &Path, name: &str, ticks: &[Tick]) -> Result<(), String
 }
 
 /// Error magnitude over time for several controllers.
-pub fn compare_figure(path: &Path, runs: &[(&str, &[Tick])]) -> Result<(), String> {
+pub fn compare_figure(path: &Path, runs: &[(&str, &[Tick])]) -> Result<(), PlotError> {
     ensure_font()?;
     let root = SVGBackend::new(path, (1100, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
@@ -247,7 +260,7 @@ pub fn compare_figure(path: &Path, runs: &[(&str, &[Tick])]) -> Result<(), Strin
 }
 
 /// The robustness tables as RMSE against the varied factor.
-pub fn robustness_figure(path: &Path, tables: [&[AxisRmse]; 4]) -> Result<(), String> {
+pub fn robustness_figure(path: &Path, tables: [&[AxisRmse]; 4]) -> Result<(), PlotError> {
     ensure_font()?;
     let root = SVGBackend::new(path, (1100, 1000)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;

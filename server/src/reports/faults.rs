@@ -10,16 +10,13 @@ use cabletwin_core::ControllerKind;
 use rayon::prelude::*;
 use serde_json::json;
 
-use super::{failed, header, progress, ExperimentError, ExperimentReport};
+use super::{failed, header, progress, Report, ReportError};
 
 /// The controllers of the experiment without `--controller`.
 pub const CONTROLLERS: [ControllerKind; 2] = [ControllerKind::ElLqr, ControllerKind::Flat];
 
 /// Runs the experiment for `controllers` on the robot of `cfg`.
-pub fn faults(
-    cfg: &Config,
-    controllers: &[ControllerKind],
-) -> Result<ExperimentReport, ExperimentError> {
+pub fn faults(cfg: &Config, controllers: &[ControllerKind]) -> Result<Report, ReportError> {
     let name = "faults";
     let rows = experiment_rows(cfg);
     let pb = progress(controllers.len(), "faults");
@@ -86,5 +83,5 @@ pub fn faults(
         "disturbance": cfg.disturbance.name(),
         "rows": json_rows,
     });
-    Ok(ExperimentReport { table, json })
+    Ok(Report { table, json })
 }

@@ -25,7 +25,7 @@ use cabletwin_core::planning::settle::Settle;
 use rayon::prelude::*;
 use serde_json::{json, Value};
 
-use super::{bad, failed, progress, ExperimentError, ExperimentReport};
+use super::{bad, failed, progress, Report, ReportError, RunError};
 
 /// Pulleys and encoder zeros are to be found within this, m.
 pub const TARGET_LENGTH_M: f64 = 1e-4;
@@ -157,10 +157,10 @@ struct Row {
     /// The noise seed it ran with (the config's `seed`).
     seed: u64,
     cfg: Config,
-    result: Result<CalibrationResult, String>,
-    before: Result<GoalMove, String>,
-    after: Option<Result<GoalMove, String>>,
-    truth: Result<GoalMove, String>,
+    result: Result<CalibrationResult, RunError>,
+    before: Result<GoalMove, RunError>,
+    after: Option<Result<GoalMove, RunError>>,
+    truth: Result<GoalMove, RunError>,
 }
 
 /// The errors of a result against the plant's truth.
@@ -206,9 +206,14 @@ fn errors(cfg: &Config, r: &CalibrationResult) -> Errors {
     e
 }
 
-fn fast(cfg: &Config) -> Result<GoalMove, String> {
-    let c = Controller::new(cfg).map_err(|e| e.to_string())?;
-    run_move_goal(cfg, c, &MoveScenario::fast(), Settle::default()).map_err(|e| e.to_string())
+fn fast(cfg: &Config) -> Result<GoalMove, RunError> {
+    let c = Controller::new(cfg)?;
+    Ok(run_move_goal(
+        cfg,
+        c,
+        &MoveScenario::fast(),
+        Settle::default(),
+    )?)
 }
 
 /// The row of `robot` and `case` on the `k`-th seed after the robot's own
@@ -223,8 +228,8 @@ fn run_row(robot: &str, case: Case, base: &Config, poses: usize, k: usize) -> Ro
     };
     let result = cfg
         .validate()
-        .map_err(|e| e.to_string())
-        .and_then(|()| calibrate(&cfg, &req).map_err(|e| e.to_string()));
+        .map_err(RunError::from)
+        .and_then(|()| Ok(calibrate(&cfg, &req)?));
     let after = result.as_ref().ok().map(|r| fast(&r.applied_to(&cfg)));
     Row {
         robot: robot.to_string(),
@@ -239,7 +244,7 @@ fn run_row(robot: &str, case: Case, base: &Config, poses: usize, k: usize) -> Ro
     }
 }
 
-fn fast_json(r: &Result<GoalMove, String>) -> Value {
+fn fast_json(r: &Result<GoalMove, RunError>) -> Value {
     match r {
         Ok(g) => json!({
             "outcome": g.outcome,
@@ -248,7 +253,7 @@ fn fast_json(r: &Result<GoalMove, String>) -> Value {
             "settling_time_s": g.metrics.settling_time_s,
             "reason": g.reason,
         }),
-        Err(e) => json!({ "outcome": "not_run", "reason": e }),
+        Err(e) => json!({ "outcome": "not_run", "reason": e.to_string() }),
     }
 }
 
@@ -336,12 +341,12 @@ fn row_json(row: &Row) -> Value {
             });
             v["error"] = Value::Null;
         }
-        Err(why) => v["error"] = json!(why),
+        Err(why) => v["error"] = json!(why.to_string()),
     }
     v
 }
 
-fn abbrev(r: &Result<GoalMove, String>) -> &'static str {
+fn abbrev(r: &Result<GoalMove, RunError>) -> &'static str {
     match r {
         Ok(g) if g.outcome == "succeeded" => "ok",
         Ok(g) if g.outcome == "aborted" => "abort",
@@ -352,7 +357,7 @@ fn abbrev(r: &Result<GoalMove, String>) -> &'static str {
 
 /// Three figures of the fast runs, before / after / truth.
 fn three(row: &Row, f: impl Fn(&GoalMove) -> String) -> String {
-    let one = |r: Option<&Result<GoalMove, String>>| match r {
+    let one = |r: Option<&Result<GoalMove, RunError>>| match r {
         Some(Ok(g)) => f(g),
         _ => "-".to_string(),
     };
@@ -465,7 +470,7 @@ fn tables(rows: &[Row], poses: usize) -> String {
         ] {
             let why = match r {
                 Some(Ok(g)) => g.reason.clone(),
-                Some(Err(e)) => Some(e.clone()),
+                Some(Err(e)) => Some(e.to_string()),
                 None => None,
             };
             if let Some(why) = why {
@@ -588,7 +593,7 @@ fn worst_json(runs: &[&Row]) -> Value {
         },
         "errors": runs
             .iter()
-            .filter_map(|row| row.result.as_ref().err().map(|e| json!({ "seed": row.seed, "error": e })))
+            .filter_map(|row| row.result.as_ref().err().map(|e| json!({ "seed": row.seed, "error": e.to_string() })))
             .collect::<Vec<_>>(),
     })
 }
@@ -656,7 +661,7 @@ pub fn calibration(
     name: Option<&str>,
     poses: usize,
     seeds: usize,
-) -> Result<ExperimentReport, ExperimentError> {
+) -> Result<Report, ReportError> {
     let exp = "calibration";
     if !(POSES_MIN..=POSES_MAX).contains(&poses) {
         return Err(bad(
@@ -681,7 +686,7 @@ pub fn calibration(
         .collect();
     let began = Instant::now();
     let pb = progress(jobs.len(), exp);
-    let rows: Vec<Row> = jobs
+    let mut rows: Vec<Row> = jobs
         .par_iter()
         .map(|(n, case, c, k)| {
             let r = run_row(n, *case, c, poses, *k);
@@ -691,9 +696,9 @@ pub fn calibration(
         .collect();
     pb.finish_and_clear();
     let wall = began.elapsed().as_secs_f64();
-    if rows.iter().all(|r| r.result.is_err()) {
-        if let Some(Err(why)) = rows.first().map(|r| &r.result) {
-            return Err(failed(exp, format!("no calibration succeeded: {why}")));
+    if !rows.is_empty() && rows.iter().all(|r| r.result.is_err()) {
+        if let Err(why) = rows.swap_remove(0).result {
+            return Err(failed(exp, RunError::NoneSucceeded(Box::new(why))));
         }
     }
     let mut table = format!(
@@ -765,7 +770,7 @@ pub fn calibration(
             })
             .collect();
     }
-    Ok(ExperimentReport { table, json })
+    Ok(Report { table, json })
 }
 
 #[cfg(test)]

@@ -28,14 +28,17 @@ use cabletwin_core::ControllerKind;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use cabletwin_core::calibration::CalibrationError;
 use cabletwin_core::closed_loop::Tick;
-use cabletwin_core::config::Config;
-use cabletwin_core::control::Controller;
+use cabletwin_core::config::{Config, ConfigError};
+use cabletwin_core::control::{ControlError, Controller};
 use cabletwin_core::experiments::pickplace::PickPlaceReport;
 use cabletwin_core::experiments::scenario::{
-    self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, EXCITATION_FACTORS, MASS_FACTORS,
+    self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, ScenarioError, EXCITATION_FACTORS,
+    MASS_FACTORS,
 };
 use indicatif::{ProgressBar, ProgressStyle};
+use plots::PlotError;
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -94,7 +97,7 @@ pub enum CompareScenario {
 
 /// Options of `cabletwin experiment`.
 #[derive(Debug, Clone)]
-pub struct ExperimentOptions {
+pub struct ReportOptions {
     /// The robot.
     pub config: Config,
     /// Controller override (`--controller`; not for `compare`).
@@ -109,7 +112,7 @@ pub struct ExperimentOptions {
 
 /// What an experiment produced.
 #[derive(Debug, Clone)]
-pub struct ExperimentReport {
+pub struct Report {
     /// The printed table.
     pub table: String,
     /// The `--json` object.
@@ -118,7 +121,7 @@ pub struct ExperimentReport {
 
 /// Why an experiment did not run.
 #[derive(Debug, thiserror::Error)]
-pub enum ExperimentError {
+pub enum ReportError {
     /// A bad option or argument.
     #[error("experiment `{name}`: {message}")]
     BadArgument {
@@ -127,35 +130,80 @@ pub enum ExperimentError {
         /// What is wrong.
         message: String,
     },
+    /// `--out` names a folder that cannot be made.
+    #[error("--out {}: {cause}", dir.display())]
+    Out {
+        /// The folder.
+        dir: PathBuf,
+        /// Why it cannot be made.
+        cause: std::io::Error,
+    },
     /// The experiment failed.
-    #[error("experiment `{name}`: {message}")]
+    #[error("experiment `{name}`: {cause}")]
     Failed {
         /// The experiment.
         name: String,
         /// What went wrong.
-        message: String,
+        cause: RunError,
     },
 }
 
-fn failed(name: &str, e: impl std::fmt::Display) -> ExperimentError {
-    ExperimentError::Failed {
+/// Why a run of an experiment, or the writing of its outputs, failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The controller of the config cannot be built.
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    /// The closed loop or the experiment's plan failed.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The calibration of the experiment failed to run (not a calibration
+    /// that ended aborted: that is a row of the report).
+    #[error(transparent)]
+    Calibration(#[from] CalibrationError),
+    /// The config (the experiment's case of it) is not valid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Not one calibration of the experiment succeeded: the first one's reason.
+    #[error("no calibration succeeded: {0}")]
+    NoneSucceeded(Box<RunError>),
+    /// A result could not be put into JSON.
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    /// A figure could not be drawn.
+    #[error("{}: {cause}", path.display())]
+    Plot {
+        /// The figure's file.
+        path: PathBuf,
+        /// Why.
+        cause: PlotError,
+    },
+    /// An output file could not be written.
+    #[error("{}: {cause}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        cause: std::io::Error,
+    },
+}
+
+fn failed(name: &str, e: impl Into<RunError>) -> ReportError {
+    ReportError::Failed {
         name: name.to_string(),
-        message: e.to_string(),
+        cause: e.into(),
     }
 }
 
-fn bad(name: &str, message: impl Into<String>) -> ExperimentError {
-    ExperimentError::BadArgument {
+fn bad(name: &str, message: impl Into<String>) -> ReportError {
+    ReportError::BadArgument {
         name: name.to_string(),
         message: message.into(),
     }
 }
 
 /// Runs experiment `which`.
-pub fn run(
-    which: Experiment,
-    opts: &ExperimentOptions,
-) -> Result<ExperimentReport, ExperimentError> {
+pub fn run(which: Experiment, opts: &ReportOptions) -> Result<Report, ReportError> {
     let name = which.name();
     let mut cfg = opts.config.clone();
     if let Some(c) = opts.controller {
@@ -171,8 +219,10 @@ pub fn run(
         cfg = cfg.with_controller(c);
     }
     if let Some(dir) = &opts.out {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| failed(name, format!("--out {}: {e}", dir.display())))?;
+        std::fs::create_dir_all(dir).map_err(|cause| ReportError::Out {
+            dir: dir.clone(),
+            cause,
+        })?;
     }
     let out = opts.out.as_deref();
     match which {
@@ -197,7 +247,7 @@ pub fn run(
 }
 
 /// The controller of `--controller`, or the experiment's own set.
-fn chosen(opts: &ExperimentOptions, default: [ControllerKind; 2]) -> Vec<ControllerKind> {
+fn chosen(opts: &ReportOptions, default: [ControllerKind; 2]) -> Vec<ControllerKind> {
     match opts.controller {
         Some(c) => vec![c],
         None => default.to_vec(),
@@ -210,8 +260,8 @@ struct MoveRun {
     ticks: Vec<Tick>,
 }
 
-fn run_one_move(cfg: &Config, sc: &MoveScenario, keep_every: usize) -> Result<MoveRun, String> {
-    let ctrl = Controller::new(cfg).map_err(|e| e.to_string())?;
+fn run_one_move(cfg: &Config, sc: &MoveScenario, keep_every: usize) -> Result<MoveRun, RunError> {
+    let ctrl = Controller::new(cfg)?;
     let mut ticks = Vec::new();
     let mut k = 0usize;
     let metrics = scenario::run_move(cfg, ctrl, sc, |t| {
@@ -219,8 +269,7 @@ fn run_one_move(cfg: &Config, sc: &MoveScenario, keep_every: usize) -> Result<Mo
             ticks.push(*t);
         }
         k += 1;
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
     Ok(MoveRun { metrics, ticks })
 }
 
@@ -270,7 +319,7 @@ fn single_move(
     cfg: &Config,
     sc: &MoveScenario,
     out: Option<&Path>,
-) -> Result<ExperimentReport, ExperimentError> {
+) -> Result<Report, ReportError> {
     let run = run_one_move(cfg, sc, 5).map_err(|e| failed(name, e))?;
     let mut table = header(name, cfg);
     for (k, v) in metric_rows(&run.metrics) {
@@ -283,12 +332,15 @@ fn single_move(
     let mut json = serde_json::to_value(run.metrics).map_err(|e| failed(name, e))?;
     json["controller"] = json!(cfg.controller);
     json["disturbance"] = json!(cfg.disturbance.name());
-    Ok(ExperimentReport { table, json })
+    Ok(Report { table, json })
 }
 
-fn write_move_outputs(dir: &Path, name: &str, ticks: &[Tick]) -> Result<Vec<String>, String> {
+fn write_move_outputs(dir: &Path, name: &str, ticks: &[Tick]) -> Result<Vec<String>, RunError> {
     let svg = dir.join(format!("{name}.svg"));
-    plots::move_figure(&svg, name, ticks)?;
+    plots::move_figure(&svg, name, ticks).map_err(|cause| RunError::Plot {
+        path: svg.clone(),
+        cause,
+    })?;
     let csv = dir.join(format!("{name}.csv"));
     let mut text = String::from("time,ref_x,ref_y,ref_z,refl_x,refl_y,refl_z,meas_x,meas_y,meas_z,cp_x,cp_y,cp_z,theta,phi,f1,f2,f3,saturated\n");
     for t in ticks {
@@ -305,7 +357,10 @@ fn write_move_outputs(dir: &Path, name: &str, ticks: &[Tick]) -> Result<Vec<Stri
         text += &v.join(",");
         text += &format!(",{}\n", u8::from(t.saturated));
     }
-    std::fs::write(&csv, text).map_err(|e| format!("{}: {e}", csv.display()))?;
+    std::fs::write(&csv, text).map_err(|cause| RunError::Write {
+        path: csv.clone(),
+        cause,
+    })?;
     Ok(vec![svg.display().to_string(), csv.display().to_string()])
 }
 
@@ -361,7 +416,7 @@ enum Job {
     Excitation(f64),
 }
 
-fn robustness(cfg: &Config, out: Option<&Path>) -> Result<ExperimentReport, ExperimentError> {
+fn robustness(cfg: &Config, out: Option<&Path>) -> Result<Report, ReportError> {
     let name = "robustness";
     let mut jobs = Vec::new();
     for which in [
@@ -377,7 +432,7 @@ fn robustness(cfg: &Config, out: Option<&Path>) -> Result<ExperimentReport, Expe
         jobs.push(Job::Excitation(f));
     }
     let pb = progress(jobs.len(), "robustness");
-    let results: Vec<Result<AxisRmse, String>> = jobs
+    let results: Vec<Result<AxisRmse, ScenarioError>> = jobs
         .par_iter()
         .map(|job| {
             let r = match *job {
@@ -385,7 +440,7 @@ fn robustness(cfg: &Config, out: Option<&Path>) -> Result<ExperimentReport, Expe
                 Job::Excitation(f) => scenario::excitation_row(cfg, f),
             };
             pb.inc(1);
-            r.map_err(|e| e.to_string())
+            r
         })
         .collect();
     pb.finish_and_clear();
@@ -423,7 +478,15 @@ fn robustness(cfg: &Config, out: Option<&Path>) -> Result<ExperimentReport, Expe
     }
     if let Some(dir) = out {
         let svg = dir.join("robustness.svg");
-        plots::robustness_figure(&svg, [t1, t2, t3, t4]).map_err(|e| failed(name, e))?;
+        plots::robustness_figure(&svg, [t1, t2, t3, t4]).map_err(|cause| {
+            failed(
+                name,
+                RunError::Plot {
+                    path: svg.clone(),
+                    cause,
+                },
+            )
+        })?;
         table += &format!("\n  wrote {}\n", svg.display());
     }
     let json = json!({
@@ -436,7 +499,7 @@ fn robustness(cfg: &Config, out: Option<&Path>) -> Result<ExperimentReport, Expe
             "excitation": t4,
         }
     });
-    Ok(ExperimentReport { table, json })
+    Ok(Report { table, json })
 }
 
 fn compare(
@@ -444,11 +507,11 @@ fn compare(
     scenario_name: &str,
     sc: &MoveScenario,
     out: Option<&Path>,
-) -> Result<ExperimentReport, ExperimentError> {
+) -> Result<Report, ReportError> {
     let name = "compare";
     let controllers = ControllerKind::ALL;
     let pb = progress(controllers.len(), "compare");
-    let runs: Vec<Result<MoveRun, String>> = controllers
+    let runs: Vec<Result<MoveRun, RunError>> = controllers
         .par_iter()
         .map(|c| {
             let r = run_one_move(&cfg.with_controller(*c), sc, 5);
@@ -490,7 +553,15 @@ fn compare(
             .zip(&runs)
             .map(|(c, r)| (c.name(), &r.ticks[..]))
             .collect();
-        plots::compare_figure(&svg, &series).map_err(|e| failed(name, e))?;
+        plots::compare_figure(&svg, &series).map_err(|cause| {
+            failed(
+                name,
+                RunError::Plot {
+                    path: svg.clone(),
+                    cause,
+                },
+            )
+        })?;
         table += &format!("  wrote {}\n", svg.display());
     }
     let json = json!({
@@ -498,7 +569,7 @@ fn compare(
         "disturbance": cfg.disturbance.name(),
         "controllers": map,
     });
-    Ok(ExperimentReport { table, json })
+    Ok(Report { table, json })
 }
 
 fn pickplace_rows(r: &PickPlaceReport) -> Vec<(&'static str, String)> {
@@ -523,12 +594,14 @@ fn pickplace_rows(r: &PickPlaceReport) -> Vec<(&'static str, String)> {
     ]
 }
 
-fn run_pickplace(cfg: &Config) -> Result<PickPlaceReport, String> {
-    let ctrl = Controller::new(cfg).map_err(|e| e.to_string())?;
-    cabletwin_core::experiments::pickplace::run_pickplace(cfg, ctrl).map_err(|e| e.to_string())
+fn run_pickplace(cfg: &Config) -> Result<PickPlaceReport, RunError> {
+    let ctrl = Controller::new(cfg)?;
+    Ok(cabletwin_core::experiments::pickplace::run_pickplace(
+        cfg, ctrl,
+    )?)
 }
 
-fn pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
+fn pickplace(cfg: &Config) -> Result<Report, ReportError> {
     let name = "pickplace";
     let r = run_pickplace(cfg).map_err(|e| failed(name, e))?;
     let mut table = header(name, cfg);
@@ -549,14 +622,14 @@ fn pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
     }
     let mut json = serde_json::to_value(&r).map_err(|e| failed(name, e))?;
     json["disturbance"] = json!(cfg.disturbance.name());
-    Ok(ExperimentReport { table, json })
+    Ok(Report { table, json })
 }
 
-fn compare_pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
+fn compare_pickplace(cfg: &Config) -> Result<Report, ReportError> {
     let name = "compare";
     let controllers = ControllerKind::ALL;
     let pb = progress(controllers.len(), "compare pickplace");
-    let runs: Vec<Result<PickPlaceReport, String>> = controllers
+    let runs: Vec<Result<PickPlaceReport, RunError>> = controllers
         .par_iter()
         .map(|c| {
             let r = run_pickplace(&cfg.with_controller(*c));
@@ -590,7 +663,7 @@ fn compare_pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> 
     for (c, r) in controllers.iter().zip(&runs) {
         let v = match r {
             Ok(r) => serde_json::to_value(r).map_err(|e| failed(name, e))?,
-            Err(e) => json!({ "error": e }),
+            Err(e) => json!({ "error": e.to_string() }),
         };
         map.insert(c.to_string(), v);
     }
@@ -604,10 +677,10 @@ fn compare_pickplace(cfg: &Config) -> Result<ExperimentReport, ExperimentError> 
         "disturbance": cfg.disturbance.name(),
         "controllers": map,
     });
-    Ok(ExperimentReport { table, json })
+    Ok(Report { table, json })
 }
 
-fn throughput(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
+fn throughput(cfg: &Config) -> Result<Report, ReportError> {
     let name = "throughput";
     // 60 simulated seconds of the headline scenario: its move, then a hold.
     let base = MoveScenario::headline();
@@ -645,7 +718,7 @@ fn throughput(cfg: &Config) -> Result<ExperimentReport, ExperimentError> {
         "controller": cfg.controller,
         "disturbance": cfg.disturbance.name(),
     });
-    Ok(ExperimentReport { table, json })
+    Ok(Report { table, json })
 }
 
 /// Steps per second of the bare 5-DoF model (eq. 1-5 integrated by RK4 at
