@@ -211,6 +211,18 @@ pub struct Release {
     pub swing_rad: f64,
 }
 
+impl Release {
+    /// The placement it made, of the payload called `name`.
+    pub fn placement(&self, name: String) -> crate::payload::Placement {
+        crate::payload::Placement::new(
+            name,
+            self.position.into(),
+            self.target.into(),
+            self.swing_rad,
+        )
+    }
+}
+
 /// What [`run_goal`] reports while it runs; every method has a default
 /// that ignores it.
 pub trait StageObserver {

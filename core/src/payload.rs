@@ -296,3 +296,37 @@ mod tests {
         assert_eq!(Layout::new(&[]).mass_range(), (0.0, 0.0));
     }
 }
+
+/// A payload set down: where, against where it was to go, and how still
+/// it hung (the experiments' and the API's `placements`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Placement {
+    /// The payload.
+    pub name: String,
+    /// Where it was set down (the reflector at the release: the truth in
+    /// an experiment, the estimate on a running cell), m.
+    pub position: [f64; 3],
+    /// The release leg's target (reflector), m.
+    pub target: [f64; 3],
+    /// `|position − target|`, m.
+    pub error: f64,
+    /// Pendulum swing `√(θ² + φ²)` when the gripper opened (as `position`:
+    /// truth or estimate), rad.
+    pub release_swing_rad: f64,
+}
+
+impl Placement {
+    /// `name` set down at `position` for `target`, swinging
+    /// `release_swing_rad`.
+    pub fn new(name: String, position: [f64; 3], target: [f64; 3], release_swing_rad: f64) -> Self {
+        let error = (Vector3::from(position) - Vector3::from(target)).norm();
+        Self {
+            name,
+            position,
+            target,
+            error,
+            release_swing_rad,
+        }
+    }
+}

@@ -14,6 +14,7 @@ pub use cabletwin_core::config::{Config, ConfigError};
 pub use cabletwin_core::control::design::{Design, ModelParams};
 pub use cabletwin_core::control::{ControlError, ControlOutput, Controller};
 pub use cabletwin_core::estimator::{Estimate, ModelFidelity, ModelResidual, Reading};
+pub use cabletwin_core::payload::Placement;
 pub use cabletwin_core::payload::{Action, ActionError, Layout};
 pub use cabletwin_core::planning::planner::{stages_hold, Frame, GoalError, GoalSpec, Stage};
 pub use cabletwin_core::planning::settle::{dwell_s, Settle, MIN_DWELL_S};

@@ -77,6 +77,12 @@ async fn a_payload_is_gripped_carried_and_set_down_where_the_goal_put_it() {
     let err = p["error"].as_f64().unwrap();
     assert!(err < 1e-3, "set down {err} m off: {p}");
     assert!((dist(vec3(&p["position"]), to) - err).abs() < 1e-12);
+    // Released settled (within a few times the default swing tolerance, 0.2 mrad).
+    let swing = p["release_swing_rad"].as_f64().expect("release_swing_rad");
+    assert!(
+        (0.0..1e-3).contains(&swing),
+        "released swinging {swing} rad: {p}"
+    );
     // It rests there now; nothing is held.
     let (_, cell) = s.get("/api/payloads").await;
     let a = payload(&cell, "a");

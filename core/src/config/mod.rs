@@ -135,7 +135,10 @@ impl Default for Friction {
     }
 }
 
-/// Kinematic limits the trajectory planner keeps to when a goal has no duration.
+/// Kinematic limits the trajectory planner keeps to when a goal has no
+/// duration (the file's `[limits]`, each positive and finite there; the
+/// trajectory's own checks, [`crate::trajectory::min_duration`] and the
+/// path checks, also take `+inf` as no limit).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Limits {

@@ -15,26 +15,11 @@ use crate::config::Config;
 use crate::config::ControllerKind;
 use crate::control::{ControlOutput, Controller};
 use crate::experiments::scenario::ScenarioError;
-use crate::payload::Action;
+use crate::payload::{Action, Placement};
 use crate::planning::planner::{Frame, GoalError, GoalSpec};
 use crate::planning::settle::{dwell_s, Settle};
 use crate::planning::stages::{Arrival, GoalRun, Outcome};
 use crate::trajectory::Leg;
-
-/// One set-down payload.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Placement {
-    /// The payload.
-    pub name: String,
-    /// Where it was set down (the true reflector at the release), m.
-    pub position: [f64; 3],
-    /// The release leg's target, m.
-    pub target: [f64; 3],
-    /// `|position − target|`, m.
-    pub error: f64,
-    /// Pendulum swing `√(θ² + φ²)` when the gripper opened (truth), rad.
-    pub release_swing_rad: f64,
-}
 
 /// The figures of `pickplace` (fields of docs/api.md).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -88,10 +73,6 @@ pub fn place_spot(cfg: &Config, p: [f64; 3]) -> Vector3<f64> {
     axis + turn * Vector3::new(r.x, r.y, 0.0) + Vector3::new(0.0, 0.0, r.z)
 }
 
-fn arr(v: &Vector3<f64>) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
-
 /// The job's figures, gathered from the stages as they run.
 struct Job<'a> {
     report: &'a mut PickPlaceReport,
@@ -112,13 +93,7 @@ impl StageObserver for Job<'_> {
     }
 
     fn released(&mut self, r: &Release) {
-        let p = Placement {
-            name: self.cell[r.payload].name.clone(),
-            position: arr(&r.position),
-            target: arr(&r.target),
-            error: (r.position - r.target).norm(),
-            release_swing_rad: r.swing_rad,
-        };
+        let p = r.placement(self.cell[r.payload].name.clone());
         let report = &mut *self.report;
         report.max_place_error_m = report.max_place_error_m.max(p.error);
         report.max_release_swing_rad = report.max_release_swing_rad.max(p.release_swing_rad);

@@ -17,8 +17,8 @@ use crate::config::Config;
 use crate::geometry::WorkspaceError;
 use crate::payload::{Action, Layout};
 use crate::trajectory::{
-    check_path, plan_path, CheckError, Leg, Limits, Path, PlanError, Profile, RefSample,
-    SearchOptions, ViaVelocity,
+    check_path, plan_path, CheckError, Leg, Path, PlanError, Profile, RefSample, SearchOptions,
+    ViaVelocity,
 };
 
 /// Which point a goal's targets are of (the API's `frame`).
@@ -503,11 +503,7 @@ fn plan_carrying(
             })?;
     }
     // The limits bind only the legs the planner times (see `plan_path`).
-    let limits = Limits {
-        v_max: cfg.limits.v_max,
-        a_max: cfg.limits.a_max,
-        j_max: Some(cfg.limits.j_max),
-    };
+    let limits = cfg.limits;
     let opts = SearchOptions {
         step: cfg.dt().max(1e-3),
         ..SearchOptions::default()

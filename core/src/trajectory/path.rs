@@ -611,7 +611,7 @@ mod tests {
         let lim = Limits {
             v_max: 0.25,
             a_max: 0.5,
-            j_max: None,
+            j_max: f64::INFINITY,
         };
         let (p0, p1) = (
             Vector3::new(0.35, 0.0, 0.55),
@@ -670,12 +670,9 @@ mod tests {
         let free = Limits {
             v_max: 0.25,
             a_max: 0.5,
-            j_max: None,
+            j_max: f64::INFINITY,
         };
-        let jerky = Limits {
-            j_max: Some(2.0),
-            ..free
-        };
+        let jerky = Limits { j_max: 2.0, ..free };
         for (lim, binds) in [(free, "acc"), (jerky, "jerk")] {
             let (t, shape) = cruise_duration(0.05, Profile::Nonic, &lim).unwrap();
             assert_eq!(shape.ramp, 0.5);
@@ -714,7 +711,7 @@ mod tests {
         let lim = Limits {
             v_max: 0.25,
             a_max: 0.5,
-            j_max: Some(2.5),
+            j_max: 2.5,
         };
         let p0 = Vector3::new(0.35, 0.0, 0.55);
         for (d, profile) in [

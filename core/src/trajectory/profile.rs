@@ -252,18 +252,12 @@ where
 }
 
 /// Kinematic limits on the magnitude of the reference's velocity,
-/// acceleration and (optionally) jerk. A limit of `+inf` means none.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Limits {
-    /// Largest speed |v| (m/s).
-    pub v_max: f64,
-    /// Largest acceleration |a| (m/s²).
-    pub a_max: f64,
-    /// Largest jerk |j| (m/s³), if limited. For the cubic it bounds the
-    /// constant jerk `12 D/T³` inside the move; the Dirac impulses at its ends
-    /// cannot be bounded by any duration.
-    pub j_max: Option<f64>,
-}
+/// acceleration and jerk: the config's (`[limits]`), one type for the file
+/// and the planner. A limit of `+inf` means none (a jerk limit is
+/// `+inf` for a profile whose jerk is not bounded). For the cubic `j_max`
+/// bounds the constant jerk `12 D/T³` inside the move; the Dirac impulses
+/// at its ends cannot be bounded by any duration.
+pub use crate::config::Limits;
 
 /// A sample that exceeds a [`Limits`] bound.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -292,9 +286,7 @@ impl Limits {
         };
         check("v_max", self.v_max)?;
         check("a_max", self.a_max)?;
-        if let Some(j) = self.j_max {
-            check("j_max", j)?;
-        }
+        check("j_max", self.j_max)?;
         Ok(())
     }
 
@@ -316,8 +308,8 @@ impl Limits {
         };
         test("velocity", "v_max", s.vel.norm(), self.v_max)?;
         test("acceleration", "a_max", s.acc.norm(), self.a_max)?;
-        if let Some(j) = self.j_max {
-            test("jerk", "j_max", s.jerk.norm(), j)?;
+        if self.j_max.is_finite() {
+            test("jerk", "j_max", s.jerk.norm(), self.j_max)?;
         }
         Ok(())
     }
@@ -338,8 +330,8 @@ pub fn min_duration(distance: f64, profile: Profile, limits: &Limits) -> Result<
     limits.validate()?;
     let pk = profile.peaks();
     let mut t = (pk.vel * d / limits.v_max).max((pk.acc * d / limits.a_max).sqrt());
-    if let Some(j) = limits.j_max {
-        t = t.max((pk.jerk * d / j).cbrt());
+    if limits.j_max.is_finite() {
+        t = t.max((pk.jerk * d / limits.j_max).cbrt());
     }
     Ok(t)
 }
@@ -411,7 +403,7 @@ pub fn cruise_duration(
         }
     };
     let (ca, cj) = profile.ramp_peaks();
-    let jerk = limits.j_max.filter(|_| cj > 0.0);
+    let jerk = Some(limits.j_max).filter(|j| j.is_finite() && cj > 0.0);
     let hermite_ta = |v: f64| {
         let ta = ca * v / am;
         jerk.map_or(ta, |j| ta.max((cj * v / j).sqrt()))
@@ -646,7 +638,7 @@ mod tests {
         let l = Limits {
             v_max: 0.2,
             a_max: 0.5,
-            j_max: None,
+            j_max: f64::INFINITY,
         };
         let t = min_duration(d, Profile::Cubic, &l).unwrap();
         assert!(close(t, 3.0, 1e-15));
@@ -658,7 +650,7 @@ mod tests {
         let l3 = Limits {
             v_max: 10.0,
             a_max: 10.0,
-            j_max: Some(0.2),
+            j_max: 0.2,
         };
         let t3 = min_duration(d, Profile::Quintic, &l3).unwrap();
         assert!(close(t3, 120f64.cbrt(), 1e-15));
@@ -676,7 +668,7 @@ mod tests {
                     pk.acc * d / (t * t),
                     pk.jerk * d / t.powi(3),
                 ];
-                let lims = [lim.v_max, lim.a_max, lim.j_max.unwrap_or(f64::INFINITY)];
+                let lims = [lim.v_max, lim.a_max, lim.j_max];
                 let binding = (0..3).filter(|&k| close(peak[k], lims[k], 1e-12)).count();
                 assert!(binding >= 1, "{p:?} {lim:?}: peaks {peak:?}");
                 for k in 0..3 {
@@ -696,7 +688,7 @@ mod tests {
         let none = Limits {
             v_max: f64::INFINITY,
             a_max: f64::INFINITY,
-            j_max: None,
+            j_max: f64::INFINITY,
         };
         assert_eq!(min_duration(1.0, Profile::Cubic, &none).unwrap(), 0.0);
     }
@@ -706,7 +698,7 @@ mod tests {
         let l = Limits {
             v_max: 0.2,
             a_max: 0.5,
-            j_max: None,
+            j_max: f64::INFINITY,
         };
         let e = min_duration(0.1, Profile::Cubic, &Limits { v_max: 0.0, ..l }).unwrap_err();
         assert_eq!(
@@ -723,7 +715,7 @@ mod tests {
             0.1,
             Profile::Cubic,
             &Limits {
-                j_max: Some(f64::NAN),
+                j_max: f64::NAN,
                 ..l
             },
         )
@@ -738,7 +730,7 @@ mod tests {
         let l = Limits {
             v_max: 0.2,
             a_max: 0.5,
-            j_max: Some(2.0),
+            j_max: 2.0,
         };
         let mut s = RefSample::rest(Vector3::zeros());
         s.vel = Vector3::new(0.12, 0.16, 0.0); // |v| = 0.2

@@ -318,7 +318,7 @@ mod tests {
     const LIM: Limits = Limits {
         v_max: 1.0,
         a_max: 1.0,
-        j_max: None,
+        j_max: f64::INFINITY,
     };
 
     #[test]
@@ -453,7 +453,7 @@ mod tests {
         let lim = Limits {
             v_max: 0.25,
             a_max: 0.5,
-            j_max: None,
+            j_max: f64::INFINITY,
         };
         let leg = [Leg {
             target: x(0.4),
@@ -496,7 +496,7 @@ mod tests {
         let lim = Limits {
             v_max: 0.3,
             a_max: 0.5,
-            j_max: None,
+            j_max: f64::INFINITY,
         };
         let legs = [
             Leg {

@@ -160,12 +160,12 @@ impl GoalBook {
             }
             Action::Release => {
                 let _ = cell.layout.release(&at);
-                g.placements.push(Placement {
-                    name: cell.names.get(a.payload).cloned().unwrap_or_default(),
-                    position: a.position,
-                    target: a.target,
-                    error: (at - Vector3::from(a.target)).norm(),
-                });
+                g.placements.push(Placement::new(
+                    cell.names.get(a.payload).cloned().unwrap_or_default(),
+                    a.position,
+                    a.target,
+                    a.swing_rad,
+                ));
             }
         }
     }

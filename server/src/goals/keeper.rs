@@ -115,7 +115,7 @@ pub(super) struct Queued {
 }
 
 /// The goal running.
-pub(super) struct Running {
+pub(super) struct ActiveGoal {
     pub(super) id: u64,
     canceling: bool,
 }
@@ -148,7 +148,7 @@ pub struct KeeperParts {
 pub struct GoalKeeper {
     pub(super) parts: KeeperParts,
     pub(super) queue: VecDeque<Queued>,
-    pub(super) running: Option<Running>,
+    pub(super) running: Option<ActiveGoal>,
     pub(super) fault: bool,
     /// The calibrations: their job and their book.
     pub(super) calibration: CalibrationJob,
@@ -543,7 +543,7 @@ impl GoalKeeper {
                 continue;
             }
             self.book(|b| b.activate(q.id, now));
-            self.running = Some(Running {
+            self.running = Some(ActiveGoal {
                 id: q.id,
                 canceling: false,
             });
@@ -749,6 +749,7 @@ mod tests {
                 payload: 0,
                 position: pad,
                 target: pad,
+                swing_rad: 0.0,
             },
         });
         assert_eq!(
@@ -849,6 +850,7 @@ mod tests {
                 payload: 0,
                 position: pad,
                 target: pad,
+                swing_rad: 0.0,
             },
         });
         let here = [0.2, 0.1, 0.65];

@@ -349,18 +349,9 @@ impl GoalView {
     }
 }
 
-/// A payload set down by a goal.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-pub struct Placement {
-    /// The payload.
-    pub name: String,
-    /// Where it was set down (the reflector at the release), m.
-    pub position: [f64; 3],
-    /// The release leg's target (reflector), m.
-    pub target: [f64; 3],
-    /// `|position − target|`, m.
-    pub error: f64,
-}
+/// A payload set down by a goal (the estimate's reflector and swing at the
+/// release).
+pub use crate::model::Placement;
 
 #[cfg(test)]
 mod tests {

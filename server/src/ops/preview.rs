@@ -470,14 +470,13 @@ pub async fn preview(s: &Services, req: PreviewRequest) -> Result<PreviewView, A
             view.placements = r
                 .releases
                 .iter()
-                .map(|p| Placement {
-                    name: names
-                        .get(p.payload)
-                        .cloned()
-                        .unwrap_or_else(|| "mass".into()),
-                    position: p.position.into(),
-                    target: p.target.into(),
-                    error: (p.position - p.target).norm(),
+                .map(|p| {
+                    p.placement(
+                        names
+                            .get(p.payload)
+                            .cloned()
+                            .unwrap_or_else(|| "mass".into()),
+                    )
                 })
                 .collect();
             view.samples = Some(r.samples);

@@ -48,7 +48,7 @@ use crate::model::Action;
 use crate::model::SimPlant;
 use crate::plant::auth::Key;
 use crate::plant::link::{Heard, PlantSession};
-use crate::plant::protocol::{self, Frame, GripOutcome, GripperState, SensorFrame};
+use crate::plant::protocol::{self, Decoded, GripOutcome, GripperState, SensorFrame};
 use crate::plant::safe::Brakes;
 use crate::ticker::Ticker;
 use cabletwin_core::config::ValidConfig;
@@ -313,7 +313,7 @@ impl Emulator {
                     last_cmd_period.is_some_and(|p| stats.periods - p < timeout_periods);
                 match got {
                     Ok((n, from)) => match protocol::decode(&buf[..n]) {
-                        Ok(Frame::Command(c)) => {
+                        Ok(Decoded::Command(c)) => {
                             let heard = match session.hear(from, &buf[..n], c.sequence, commanding)
                             {
                                 Ok(h) => h,

@@ -263,7 +263,7 @@ impl CommandFrame {
 
 /// A decoded frame of either kind.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Frame {
+pub enum Decoded {
     /// A sensor frame.
     Sensor(SensorFrame),
     /// A command frame.
@@ -413,7 +413,7 @@ fn index(byte: u8) -> Option<u8> {
 
 /// Decodes one datagram: checks length, magic, version, kind and that every
 /// number is finite. Never panics, never allocates.
-pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
+pub fn decode(bytes: &[u8]) -> Result<Decoded, DecodeError> {
     if bytes.len() < HEADER_LEN {
         return Err(DecodeError::TooShort { len: bytes.len() });
     }
@@ -480,7 +480,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
                     })
                 }
             };
-            Ok(Frame::Sensor(SensorFrame {
+            Ok(Decoded::Sensor(SensorFrame {
                 sequence,
                 timestamp,
                 cable_lengths,
@@ -518,7 +518,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
                     })
                 }
             };
-            Ok(Frame::Command(CommandFrame {
+            Ok(Decoded::Command(CommandFrame {
                 sequence,
                 forces,
                 gripper: GripRequest {
@@ -578,7 +578,7 @@ mod tests {
         assert_eq!(&bytes[8..16], &[8, 7, 6, 5, 4, 3, 2, 1]);
         // 1.5 = 0x3FF8_0000_0000_0000
         assert_eq!(&bytes[16..24], &[0, 0, 0, 0, 0, 0, 0xf8, 0x3f]);
-        assert_eq!(decode(&bytes), Ok(Frame::Sensor(sensor())));
+        assert_eq!(decode(&bytes), Ok(Decoded::Sensor(sensor())));
     }
 
     #[test]
@@ -601,7 +601,7 @@ mod tests {
         assert_eq!(CommandFrame { timeout_ms: 0, ..c }.timeout_s(), 0.05);
         // 2.0 = 0x4000_0000_0000_0000, the second force at offset 24
         assert_eq!(&bytes[24..32], &[0, 0, 0, 0, 0, 0, 0, 0x40]);
-        assert_eq!(decode(&bytes), Ok(Frame::Command(c)));
+        assert_eq!(decode(&bytes), Ok(Decoded::Command(c)));
     }
 
     #[test]
@@ -690,14 +690,14 @@ mod tests {
         assert!(is_newer(Some(5000), 3), "restarted sender");
     }
 
-    fn assert_finite(frame: &Frame) {
+    fn assert_finite(frame: &Decoded) {
         match frame {
-            Frame::Sensor(s) => {
+            Decoded::Sensor(s) => {
                 assert!(s.timestamp.is_finite());
                 assert!(s.cable_lengths.iter().all(|v| v.is_finite()));
                 assert!(s.tracker_paths.iter().all(|v| v.is_finite()));
             }
-            Frame::Command(c) => assert!(c.forces.iter().all(|v| v.is_finite())),
+            Decoded::Command(c) => assert!(c.forces.iter().all(|v| v.is_finite())),
         }
     }
 
@@ -733,7 +733,7 @@ mod tests {
             l in proptest::array::uniform3(-1e3f64..1e3), d in proptest::array::uniform4(-1e3f64..1e3)) {
             let gripper = GripperState { ack: seq as u32, outcome: GripOutcome::AlreadyHolding, held: (seq % 3 == 0).then_some((seq % 200) as u8) };
             let f = SensorFrame { sequence: seq, timestamp: t, cable_lengths: l, tracker_paths: d, valid: Validity::ALL, gripper, applied: seq ^ 5 };
-            prop_assert_eq!(decode(&f.encode()), Ok(Frame::Sensor(f)));
+            prop_assert_eq!(decode(&f.encode()), Ok(Decoded::Sensor(f)));
         }
 
         /// A reading its valid bit says is missing may hold anything, NaN
@@ -749,7 +749,7 @@ mod tests {
             for (j, there) in f.valid.trackers.iter().enumerate() {
                 if !there { b[48 + 8 * j..56 + 8 * j].copy_from_slice(&junk.to_le_bytes()); }
             }
-            let Ok(Frame::Sensor(g)) = decode(&b) else { panic!("refused {bits:#x}") };
+            let Ok(Decoded::Sensor(g)) = decode(&b) else { panic!("refused {bits:#x}") };
             prop_assert_eq!(g.valid, f.valid);
             prop_assert_eq!(valid_bits(&g.valid), bits);
             for i in 0..3 { if !f.valid.cables[i] { prop_assert_eq!(g.cable_lengths[i], 0.0); } else { prop_assert_eq!(g.cable_lengths[i], f.cable_lengths[i]); } }

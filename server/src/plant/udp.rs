@@ -29,7 +29,7 @@ use std::net::{SocketAddr, UdpSocket};
 use crate::model::{Action, ActionError, Measurement};
 use crate::plant::auth::Key;
 use crate::plant::link::ServerSession;
-use crate::plant::protocol::{self, CommandFrame, Frame, GripRequest, SensorFrame};
+use crate::plant::protocol::{self, CommandFrame, Decoded, GripRequest, SensorFrame};
 use crate::plant::{Gripped, Plant, PlantError, PlantKind, PlantState};
 use nalgebra::Vector3;
 
@@ -158,12 +158,12 @@ impl UdpPlant {
             match self.socket.recv_from(&mut self.buf) {
                 Ok((_, from)) if from != self.peer => self.stats.rejected += 1,
                 Ok((n, from)) => match protocol::decode(&self.buf[..n]) {
-                    Ok(Frame::Sensor(f))
+                    Ok(Decoded::Sensor(f))
                         if !self.session.accept(from, &self.buf[..n], f.sequence) =>
                     {
                         self.stats.rejected += 1;
                     }
-                    Ok(Frame::Sensor(f)) => {
+                    Ok(Decoded::Sensor(f)) => {
                         if protocol::is_newer(self.last_seq, f.sequence) {
                             if let Some(last) = self.last_seq.filter(|&l| f.sequence > l) {
                                 self.stats.frames_missed += f.sequence - last - 1;
@@ -193,7 +193,7 @@ impl UdpPlant {
                             self.stats.frames_stale += 1;
                         }
                     }
-                    Ok(Frame::Command(_)) | Err(_) => self.stats.frames_bad += 1,
+                    Ok(Decoded::Command(_)) | Err(_) => self.stats.frames_bad += 1,
                 },
                 Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                 // ICMP port unreachable from an earlier send, and the like:
@@ -595,7 +595,7 @@ mod tests {
             let mut buf = [0u8; 128];
             let (n, _) = fake.recv_from(&mut buf).unwrap();
             match protocol::decode(&buf[..n]) {
-                Ok(Frame::Command(c)) => c.gripper,
+                Ok(Decoded::Command(c)) => c.gripper,
                 other => panic!("{other:?}"),
             }
         };
@@ -640,7 +640,7 @@ mod tests {
         let (n, from) = fake.recv_from(&mut buf).unwrap();
         assert_eq!(
             protocol::decode(&buf[..n]),
-            Ok(Frame::Command(CommandFrame {
+            Ok(Decoded::Command(CommandFrame {
                 sequence: 1,
                 forces: [1.0, 2.0, 3.0],
                 gripper: GripRequest::default(),

@@ -261,9 +261,9 @@ impl ControlLoop {
     fn acted(&mut self, goal: u64, a: &Acted) {
         let g = a.gripped;
         self.pilot.carry(g.carried_kg);
-        let position = g
-            .position
-            .unwrap_or_else(|| self.pilot.estimate().reflector.into());
+        let estimate = self.pilot.estimate();
+        let position = g.position.unwrap_or_else(|| estimate.reflector.into());
+        let swing_rad = estimate.theta.hypot(estimate.phi);
         self.held = match a.action {
             crate::model::Action::Grip => Some(g.payload),
             crate::model::Action::Release => None,
@@ -275,6 +275,7 @@ impl ControlLoop {
                 payload: g.payload,
                 position,
                 target: a.target.into(),
+                swing_rad,
             },
         });
     }

@@ -141,6 +141,9 @@ pub struct ActionDone {
     pub position: [f64; 3],
     /// The leg's target (reflector), m.
     pub target: [f64; 3],
+    /// The estimated pendulum swing `√(θ² + φ²)` when the gripper closed
+    /// or opened, rad.
+    pub swing_rad: f64,
 }
 
 /// What the loop tells the goals thread.
