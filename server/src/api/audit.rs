@@ -135,7 +135,7 @@ pub const MAX_LIMIT: usize = 1000;
     security(("bearer" = [])),
     responses((status = 200, description = "audit records after `since`, oldest first", body = [AuditRecord]),
               (status = 400, description = "since or limit is not a number", body = ErrorBody),
-              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
               (status = 422, description = "limit outside [1, 1000], since over 2^63 − 1", body = ErrorBody),
               (status = 500, description = "the journal could not be read", body = ErrorBody)))]

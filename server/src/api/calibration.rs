@@ -25,11 +25,12 @@ use crate::sync::Locked;
     request_body = CalibrationRequest, security(("bearer" = [])),
     responses((status = 201, description = "the calibration, `running` (or `aborted` at once with the reason: poses unreachable from here)", body = CalibrationView),
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
-              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
               (status = 409, description = "`goal_open`, `in_fault` or `calibrating` (another runs)", body = ErrorBody),
               (status = 413, description = "body over 64 KiB", body = ErrorBody),
-              (status = 422, description = "`invalid_calibration`: poses outside 6-100, an empty or unknown parameter list, a region outside the workspace; the message names the field", body = ErrorBody)))]
+              (status = 422, description = "`invalid_calibration`: poses outside 6-100, an empty or unknown parameter list, a region outside the workspace; the message names the field", body = ErrorBody),
+              (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
 pub async fn create(
     State(app): State<AppState>,
     caller: Caller,
@@ -84,10 +85,11 @@ pub async fn get_one(
     params(("id" = u64, Path, description = "calibration id")),
     security(("bearer" = [])),
     responses((status = 200, description = "the calibration, canceled", body = CalibrationView),
-              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-              (status = 404, description = "unknown calibration id", body = ErrorBody),
-              (status = 409, description = "`calibration_finished`: it has ended", body = ErrorBody)))]
+              (status = 404, description = "`calibration_not_found`: unknown calibration id", body = ErrorBody),
+              (status = 409, description = "`calibration_finished`: it has ended", body = ErrorBody),
+              (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
 pub async fn cancel(
     State(app): State<AppState>,
     caller: Caller,
@@ -103,11 +105,12 @@ pub async fn cancel(
     params(("id" = u64, Path, description = "calibration id")),
     security(("bearer" = [])),
     responses((status = 200, description = "the new model, as GET /api/config", body = Object),
-              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-              (status = 404, description = "unknown calibration id", body = ErrorBody),
+              (status = 404, description = "`calibration_not_found`: unknown calibration id", body = ErrorBody),
               (status = 409, description = "`calibration_finished` (it did not succeed), `calibration_applied`, `goal_open`, `calibrating`, `in_fault` or `not_at_rest`", body = ErrorBody),
-              (status = 422, description = "`invalid_model`: the identified model is not a valid config, or the gains are unstable with it; the model in use stays", body = ErrorBody)))]
+              (status = 422, description = "`invalid_model`: the identified model is not a valid config, or the gains are unstable with it; the model in use stays", body = ErrorBody),
+              (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
 pub async fn apply(
     State(app): State<AppState>,
     caller: Caller,

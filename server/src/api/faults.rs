@@ -21,12 +21,12 @@ use crate::sync::Locked;
     responses(
         (status = 201, description = "injected; it acts from now", body = FaultView),
         (status = 400, description = "not a JSON object, or an unknown field", body = ErrorBody),
-        (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
         (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-        (status = 409, description = "the plant is hardware, or 64 faults are active or still to come", body = ErrorBody),
+        (status = 409, description = "`not_simulated`: the plant is hardware; `faults_full`: 64 faults are active or still to come", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
-        (status = 422, description = "an unknown sensor, index or kind, or a duration or magnitude out of range (nothing injected)", body = ErrorBody),
-        (status = 503, description = "the control loop did not answer", body = ErrorBody)))]
+        (status = 422, description = "`invalid_fault`: an unknown sensor, index or kind, or a duration or magnitude out of range (nothing injected)", body = ErrorBody),
+        (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
 pub async fn inject(
     State(app): State<AppState>,
     caller: Caller,

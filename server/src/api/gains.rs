@@ -26,10 +26,11 @@ pub async fn get_gains(State(app): State<AppState>) -> Json<Gains> {
     security(("bearer" = [])),
     responses((status = 200, description = "the full new gains", body = crate::model::Gains),
               (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
-              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-              (status = 409, description = "`goal_open`: a controller switch while a goal is open (queued, active or canceling), naming the goal; `calibrating`: a calibration runs", body = ErrorBody),
-              (status = 422, description = "unstable, non-finite or negative: the gains in use stay", body = ErrorBody)))]
+              (status = 409, description = "`goal_open`: a controller switch while a goal is open (queued, active or canceling), naming the goal; `calibrating`: a calibration runs; `gains_refused`: the loop refused them (in fault)", body = ErrorBody),
+              (status = 422, description = "`invalid_gains`: unstable, non-finite or negative, naming the field: the gains in use stay", body = ErrorBody),
+              (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
 pub async fn patch_gains(
     State(app): State<AppState>,
     caller: Caller,

@@ -38,12 +38,12 @@ use crate::sync::Locked;
         (status = 200, description = "the goal an earlier POST with this Idempotency-Key created", body = GoalView),
         (status = 201, description = "queued (or already active)", body = GoalView),
         (status = 400, description = "not JSON, wrong types, or a malformed Idempotency-Key", body = ErrorBody),
-        (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
         (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-        (status = 409, description = "the server is in fault", body = ErrorBody),
+        (status = 409, description = "`in_fault`: the server is in fault; `queue_full`: 256 goals are queued; `calibrating`: a calibration runs", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
-        (status = 422, description = "neither or both of target and waypoints, a duration or tolerance out of range, over 100 waypoints, outside the workspace, infeasible forces, where the laser trackers cannot measure the reflector", body = ErrorBody),
-        (status = 503, description = "the journal could not take the goal (`journal_failed`)", body = ErrorBody)))]
+        (status = 422, description = "`invalid_goal`: neither or both of target and waypoints, a duration or tolerance out of range, over 100 waypoints; `goal_infeasible`: outside the workspace, infeasible forces, where the laser trackers cannot measure the reflector", body = ErrorBody),
+        (status = 503, description = "`journal_failed`: the journal could not take the goal, or `control_loop_unavailable`: the goals thread did not answer", body = ErrorBody)))]
 pub async fn create(
     State(app): State<AppState>,
     caller: Caller,
@@ -154,10 +154,11 @@ pub async fn get_one(
     params(("id" = u64, Path, description = "goal id")),
     security(("bearer" = [])),
     responses((status = 200, description = "the goal, canceled or canceling", body = GoalView),
-              (status = 401, description = "missing or wrong token", body = ErrorBody),
+              (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-              (status = 404, description = "unknown goal id", body = ErrorBody),
-              (status = 409, description = "the goal has already finished", body = ErrorBody)))]
+              (status = 404, description = "`goal_not_found`: unknown goal id", body = ErrorBody),
+              (status = 409, description = "`goal_finished`: the goal has already finished", body = ErrorBody),
+              (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
 pub async fn cancel(
     State(app): State<AppState>,
     caller: Caller,

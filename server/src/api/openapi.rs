@@ -109,3 +109,67 @@ pub struct ApiDoc;
 pub async fn openapi_json() -> Json<utoipa::openapi::OpenApi> {
     Json(ApiDoc::openapi())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::{Operation, NAMES};
+    use serde_json::{json, Value};
+
+    /// Each operation's REST route: (operation, its fields, method, path).
+    const ROUTES: [(&str, &str, &str); 10] = [
+        ("goal", "post", "/api/goals"),
+        ("preview", "post", "/api/goals/preview"),
+        ("cancel", "delete", "/api/goals/{id}"),
+        ("stop", "post", "/api/stop"),
+        ("gains", "patch", "/api/gains"),
+        ("recover", "post", "/api/recover"),
+        ("fault", "post", "/api/sim/faults"),
+        ("calibrate", "post", "/api/calibration"),
+        ("calibration_cancel", "delete", "/api/calibration/{id}"),
+        ("calibration_apply", "post", "/api/calibration/{id}/apply"),
+    ];
+
+    fn fields(name: &str) -> Value {
+        match name {
+            "goal" | "preview" => json!({"target": [0.1, 0.0, 0.7]}),
+            "cancel" | "calibration_cancel" | "calibration_apply" => json!({"id": 3}),
+            "gains" => json!({"controller": "flat"}),
+            "fault" => {
+                json!({"sensor": "tracker", "index": 1, "kind": "beam_loss", "duration": 1.0})
+            }
+            _ => json!({}),
+        }
+    }
+
+    #[test]
+    fn every_refusal_of_an_operation_is_documented_on_its_route() {
+        let spec = serde_json::to_value(ApiDoc::openapi()).unwrap();
+        let mut named: Vec<&str> = ROUTES.iter().map(|r| r.0).collect();
+        named.sort_unstable();
+        let mut all = NAMES.to_vec();
+        all.sort_unstable();
+        assert_eq!(named, all, "every operation has its route here");
+        let mut missing = Vec::new();
+        for (name, method, path) in ROUTES {
+            let op = Operation::parse(name, fields(name)).unwrap();
+            let responses = &spec["paths"][path][method]["responses"];
+            assert!(responses.is_object(), "{method} {path}: no such route");
+            // The refusals every changing operation shares.
+            let shared: [(u16, &str); 2] = [(401, "unauthorized"), (403, "forbidden_role")];
+            for (status, code) in op.refusals().iter().copied().chain(shared) {
+                let description = responses[status.to_string()]["description"]
+                    .as_str()
+                    .unwrap_or("");
+                if description.is_empty() || !description.contains(code) {
+                    missing.push(format!("{method} {path}: {status} `{code}`"));
+                }
+            }
+        }
+        assert!(
+            missing.is_empty(),
+            "refusals the OpenAPI responses do not name:\n{}",
+            missing.join("\n")
+        );
+    }
+}

@@ -21,11 +21,11 @@ use crate::ops::{Caller, Operation};
     responses(
         (status = 200, description = "the prediction, or `feasible: false` with the reason", body = PreviewView),
         (status = 400, description = "not JSON, wrong types or unknown fields", body = ErrorBody),
-        (status = 401, description = "missing or wrong token", body = ErrorBody),
+        (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
         (status = 403, description = "`forbidden_role`: the viewer's token (a preview runs on the server's CPU)", body = ErrorBody),
-        (status = 409, description = "the server is in fault", body = ErrorBody),
+        (status = 409, description = "`in_fault`: the server is in fault", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
-        (status = 422, description = "a malformed goal (as POST /api/goals), an unknown payload, `mass` out of range or with gripper actions, both `payload` and `mass`", body = ErrorBody)))]
+        (status = 422, description = "`invalid_goal`: a malformed goal (as POST /api/goals); `unknown_payload`: an unknown payload; `invalid_preview`: `mass` out of range or with gripper actions, both `payload` and `mass`", body = ErrorBody)))]
 pub async fn create(
     State(app): State<AppState>,
     caller: Caller,

@@ -259,6 +259,8 @@ impl Operation {
                 (409, "calibrating"),
                 (422, "invalid_goal"),
                 (422, "goal_infeasible"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::Preview(_) => &[
                 (409, "in_fault"),
@@ -266,29 +268,46 @@ impl Operation {
                 (422, "invalid_preview"),
                 (422, "unknown_payload"),
             ],
-            Self::Cancel { .. } => &[(404, "goal_not_found"), (409, "goal_finished")],
-            Self::Stop => &[],
-            Self::Recover => &[(409, "recover_refused"), (409, "plant_silent")],
+            Self::Cancel { .. } => &[
+                (404, "goal_not_found"),
+                (409, "goal_finished"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
+            ],
+            Self::Stop => &[(503, "journal_failed"), (503, "control_loop_unavailable")],
+            Self::Recover => &[
+                (409, "recover_refused"),
+                (409, "plant_silent"),
+                (503, "control_loop_unavailable"),
+            ],
             Self::Gains { .. } => &[
                 (409, "goal_open"),
                 (409, "calibrating"),
                 (409, "gains_refused"),
                 (422, "invalid_gains"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::Fault(_) => &[
                 (409, "not_simulated"),
                 (409, "faults_full"),
                 (422, "invalid_fault"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::Calibrate(_) => &[
                 (409, "goal_open"),
                 (409, "in_fault"),
                 (409, "calibrating"),
                 (422, "invalid_calibration"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::CalibrationCancel { .. } => &[
                 (404, "calibration_not_found"),
                 (409, "calibration_finished"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::CalibrationApply { .. } => &[
                 (404, "calibration_not_found"),
@@ -299,6 +318,8 @@ impl Operation {
                 (409, "in_fault"),
                 (409, "not_at_rest"),
                 (422, "invalid_model"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
         }
     }
@@ -532,7 +553,7 @@ mod tests {
     }
 
     #[test]
-    fn every_refusal_an_operation_names_is_a_client_error() {
+    fn every_refusal_an_operation_names_is_a_client_error_or_unavailable() {
         let ops = [
             Operation::parse("goal", json!({"target": [0.1, 0.0, 0.7]})).unwrap(),
             Operation::Stop,
@@ -543,7 +564,7 @@ mod tests {
         for op in ops {
             for (status, code) in op.refusals() {
                 assert!(
-                    (400..500).contains(status),
+                    (400..500).contains(status) || *status == 503,
                     "{}: {status} {code}",
                     op.name()
                 );
