@@ -56,10 +56,13 @@ pub fn goal_run(cfg: &Config, stages: Vec<Stage>, settle: Settle) -> GoalRun {
     GoalRun::new(stages, Arrival::Settle(settle, dwell_s(cfg.l, cfg.g)))
 }
 
-/// Validates and designs gains for the robot of `cfg` (off the control
-/// thread), and checks the coupled loop with them carrying each payload of
-/// the cell (a payload is gripped without a new design).
+/// Validates gains against the robot's physical bounds
+/// ([`Config::check_gains`]: the one check of every gains change), designs
+/// them for the robot of `cfg` (off the control thread), and checks the
+/// coupled loop with them carrying each payload of the cell (a payload is
+/// gripped without a new design).
 pub fn design(cfg: &Config, gains: &Gains) -> Result<Design, GainsError> {
+    cfg.check_gains(gains)?;
     let d = Design::new(gains, &ModelParams::nominal(cfg))?;
     check_cell(cfg, gains, &d)?;
     Ok(d)

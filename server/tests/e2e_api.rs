@@ -265,6 +265,31 @@ async fn bad_gains_are_refused_and_unchanged() {
             "gains changed by {body}"
         );
     }
+    // Past the robot's physical bounds: refused naming the field (a dither
+    // of 1e6 × the static friction would swing the forces over their whole
+    // range, 20 times a second).
+    for (body, field) in [
+        (json!({"dither": 1e6, "dither_hz": 20}), "dither"),
+        (json!({"dither_hz": 400.0}), "dither_hz"),
+        (
+            json!({"position": {"poles": [-5000.0, -10.0]}}),
+            "position.poles[0]",
+        ),
+    ] {
+        let (status, e) = s.patch("/api/gains", &body).await;
+        assert_eq!(status, 422, "{body} → {e}");
+        assert_eq!(e["error"], "invalid_gains", "{e}");
+        let message = e["message"].as_str().unwrap();
+        assert!(
+            message.starts_with(&format!("gains field `{field}`")),
+            "{body} → {e}"
+        );
+        assert_eq!(
+            s.get("/api/gains").await.1,
+            before,
+            "gains changed by {body}"
+        );
+    }
     // A good partial patch merges.
     let (status, after) = s
         .patch("/api/gains", &json!({"position": {"poles": [-8.0, -9.0]}}))

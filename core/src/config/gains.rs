@@ -190,12 +190,6 @@ impl Gains {
                     format!("a pole must be finite with negative real part, got {p}"),
                 ));
             }
-            if *p < -1000.0 {
-                return Err(GainsError::new(
-                    format!("position.poles[{i}]"),
-                    format!("{p} is faster than the control rate can realise (limit -1000)"),
-                ));
-            }
         }
         let finite_nonneg = |field: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {

@@ -53,6 +53,28 @@ impl std::ops::Deref for ValidConfig {
 /// The largest encoder zero error a config may give, m.
 pub const MAX_CABLE_OFFSET_M: f64 = 0.1;
 
+/// The physical bounds of the fields that command the cell, checked for the
+/// config file ([`Config::check_fields`]) and for every gains change
+/// ([`Config::check_gains`]: the API, the WebSocket, OPC UA and the UI all
+/// change gains through it), so no input can ask the drives for what they
+/// cannot do or the loop for what it cannot run.
+pub mod bounds {
+    /// Control rates the loop can run, Hz.
+    pub const CONTROL_RATE_HZ: (f64, f64) = (100.0, 10_000.0);
+    /// The longest sensor silence the watchdog may wait before the fault, s
+    /// (`watchdog_periods` control periods): longer and a cell at full speed
+    /// runs blind for a metre.
+    pub const WATCHDOG_S: f64 = 0.5;
+    /// The largest planner speed, m/s.
+    pub const V_MAX: f64 = 5.0;
+    /// The largest planner acceleration, m/s² (about 5 g).
+    pub const A_MAX: f64 = 50.0;
+    /// The largest planner jerk, m/s³.
+    pub const J_MAX: f64 = 10_000.0;
+    /// A dither completes a period in at least this many control periods.
+    pub const DITHER_SAMPLES: f64 = 4.0;
+}
+
 /// The disturbance profile of `docs/experiments.md`: which of the configured
 /// measurement, drive and friction effects the simulated plant applies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -177,8 +199,12 @@ pub struct Config {
     pub g: f64,
     /// Smallest cable force the drives may command, N.
     pub force_min: f64,
-    /// Largest cable force the drives may command, N.
+    /// Largest cable force the drives may command, N (at most
+    /// `drive_force_max`).
     pub force_max: f64,
+    /// The drives' rated cable force, N: what the hardware can pull.
+    /// `force_max` may not exceed it.
+    pub drive_force_max: f64,
     /// Control rate, Hz.
     pub control_rate_hz: f64,
     /// Plant integration steps per control period (RK4), at least 1.
@@ -252,6 +278,7 @@ impl Default for Config {
             g: 9.81,
             force_min: 0.5,
             force_max: 50.0,
+            drive_force_max: 100.0,
             control_rate_hz: 1000.0,
             plant_substeps: 1,
             start: [0.0, 0.0, 1.0],
@@ -471,7 +498,23 @@ impl Config {
         positive("g", self.g)?;
         positive("force_min", self.force_min)?;
         positive("force_max", self.force_max)?;
-        positive("control_rate_hz", self.control_rate_hz)?;
+        positive("drive_force_max", self.drive_force_max)?;
+        if self.force_max > self.drive_force_max {
+            return Err(ConfigError::invalid(
+                "force_max",
+                format!(
+                    "must be within the drives' rated force drive_force_max ({} > {})",
+                    self.force_max, self.drive_force_max
+                ),
+            ));
+        }
+        let (lo, hi) = bounds::CONTROL_RATE_HZ;
+        if !(lo..=hi).contains(&self.control_rate_hz) {
+            return Err(ConfigError::invalid(
+                "control_rate_hz",
+                format!("must be {lo} to {hi} Hz, got {}", self.control_rate_hz),
+            ));
+        }
         if self.force_min >= self.force_max {
             return Err(ConfigError::invalid(
                 "force_min",
@@ -487,10 +530,16 @@ impl Config {
                 format!("must be 1 to 100, got {}", self.plant_substeps),
             ));
         }
-        if self.watchdog_periods == 0 {
+        let most = (bounds::WATCHDOG_S * self.control_rate_hz).floor() as u32;
+        if !(1..=most).contains(&self.watchdog_periods) {
             return Err(ConfigError::invalid(
                 "watchdog_periods",
-                "must be at least 1",
+                format!(
+                    "must be 1 to {most} ({} s at {} Hz), got {}",
+                    bounds::WATCHDOG_S,
+                    self.control_rate_hz,
+                    self.watchdog_periods
+                ),
             ));
         }
         for (name, pts) in [
@@ -571,12 +620,77 @@ impl Config {
                 ),
             ));
         }
-        positive("limits.v_max", self.limits.v_max)?;
-        positive("limits.a_max", self.limits.a_max)?;
-        positive("limits.j_max", self.limits.j_max)?;
-        self.gains
-            .validate()
+        for (field, v, most) in [
+            ("limits.v_max", self.limits.v_max, bounds::V_MAX),
+            ("limits.a_max", self.limits.a_max, bounds::A_MAX),
+            ("limits.j_max", self.limits.j_max, bounds::J_MAX),
+        ] {
+            positive(field, v)?;
+            if v > most {
+                return Err(ConfigError::invalid(
+                    field,
+                    format!("must be at most {most}, got {v}"),
+                ));
+            }
+        }
+        self.check_gains(&self.gains)
             .map_err(|e| ConfigError::invalid(&format!("gains.{}", e.field), e.message))?;
+        Ok(())
+    }
+
+    /// Force margin kept free for feedback, damping and the dither: 1 % of
+    /// the force range, N.
+    pub fn force_margin(&self) -> f64 {
+        0.01 * (self.force_max - self.force_min)
+    }
+
+    /// Checks `gains` on their own ([`Gains::validate`]) and against this
+    /// robot's physical bounds: a dither whose amplitude fits the force
+    /// margin ([`Config::force_margin`]) and whose frequency the control
+    /// rate can make ([`bounds::DITHER_SAMPLES`] periods a cycle), position
+    /// poles the control rate can realise (`|p| ≤ control_rate_hz`). The
+    /// one check of every gains change: the config file, `PATCH
+    /// /api/gains`, the WebSocket, OPC UA and a preview's candidate gains.
+    pub fn check_gains(&self, gains: &Gains) -> Result<(), gains::GainsError> {
+        use gains::GainsError;
+        for (i, p) in gains.position.poles.iter().enumerate() {
+            if *p < -self.control_rate_hz {
+                return Err(GainsError::new(
+                    format!("position.poles[{i}]"),
+                    format!(
+                        "{p} is faster than the control rate can realise (limit -{} at {} Hz)",
+                        self.control_rate_hz, self.control_rate_hz
+                    ),
+                ));
+            }
+        }
+        gains.validate()?;
+        let static_n = self.friction.static_n;
+        let amplitude = gains.dither * static_n;
+        let margin = self.force_margin();
+        if amplitude > margin {
+            return Err(GainsError::new(
+                "dither",
+                format!(
+                    "{} × friction.static_n ({static_n} N) = {amplitude} N exceeds the force \
+                     margin ({margin} N, 1 % of force_max − force_min): at most {}",
+                    gains.dither,
+                    margin / static_n
+                ),
+            ));
+        }
+        let most_hz = self.control_rate_hz / bounds::DITHER_SAMPLES;
+        if gains.dither_hz > most_hz {
+            return Err(GainsError::new(
+                "dither_hz",
+                format!(
+                    "must be at most {most_hz} Hz ({} control periods a cycle at {} Hz), got {}",
+                    bounds::DITHER_SAMPLES,
+                    self.control_rate_hz,
+                    gains.dither_hz
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -689,7 +803,8 @@ mod tests {
         let err = Config::from_toml_str(&one("name = \"a\"\nmass = 0.2")).unwrap_err();
         assert!(err.to_string().contains("position"), "{err}");
         // The built-in cell is checked too, and named as such.
-        let err = Config::from_toml_str("force_max = 6.0").unwrap_err();
+        // (With a dither that fits the narrow force range's margin.)
+        let err = Config::from_toml_str("force_max = 6.0\n[gains]\ndither = 1.0").unwrap_err();
         assert!(err.field().unwrap().contains("built-in cell"), "{err}");
     }
 
@@ -719,6 +834,26 @@ mod tests {
     }
 
     #[test]
+    fn the_bounds_scale_with_the_robot() {
+        // A faster loop realises faster poles and dithers, and waits as
+        // long in more periods; a wider force range takes a larger dither.
+        let c = Config::from_toml_str(
+            "control_rate_hz = 2000.0\nwatchdog_periods = 1000\n[gains]\ndither_hz = 500.0\n[gains.position]\npoles = [-1500.0, -5.0]",
+        );
+        assert!(c.is_ok(), "{c:?}");
+        let c = Config::from_toml_str("force_min = 0.5\nforce_max = 90.0\n[gains]\ndither = 25.0");
+        assert!(c.is_ok(), "{c:?}");
+        // At the bound itself: accepted.
+        let c = Config::default();
+        let most = c.force_margin() / c.friction.static_n;
+        let mut g = c.gains.clone();
+        g.dither = most;
+        assert_eq!(c.check_gains(&g), Ok(()));
+        g.dither = most * 1.01;
+        assert_eq!(c.check_gains(&g).unwrap_err().field, "dither");
+    }
+
+    #[test]
     fn each_physical_error_names_its_field() {
         for (toml, field) in [
             ("m1 = 0.0", "m1"),
@@ -741,6 +876,23 @@ mod tests {
             ("[limits]\nv_max = 0.0", "limits.v_max"),
             ("[limits]\nj_max = -1.0", "limits.j_max"),
             ("watchdog_periods = 0", "watchdog_periods"),
+            // The physical bounds (config::bounds).
+            ("force_max = 120.0", "force_max"),
+            ("drive_force_max = 40.0", "force_max"),
+            ("drive_force_max = 0.0", "drive_force_max"),
+            ("control_rate_hz = 50.0", "control_rate_hz"),
+            ("control_rate_hz = 1e6", "control_rate_hz"),
+            ("watchdog_periods = 501", "watchdog_periods"),
+            ("[limits]\nv_max = 100.0", "limits.v_max"),
+            ("[limits]\na_max = 1e3", "limits.a_max"),
+            ("[limits]\nj_max = 1e9", "limits.j_max"),
+            ("[gains]\ndither = 1e6", "gains.dither"),
+            ("[gains]\ndither = 17.0", "gains.dither"),
+            ("[gains]\ndither_hz = 251.0", "gains.dither_hz"),
+            (
+                "[gains.position]\npoles = [-1001.0, -5.0]",
+                "gains.position.poles[0]",
+            ),
             (
                 "[gains.position]\npoles = [-1.0, 2.0]",
                 "gains.position.poles[1]",

@@ -51,9 +51,10 @@ pub enum GoalError {
     },
 }
 
-/// Force margin kept free for feedback and damping: 1 % of the force range.
+/// Force margin kept free for feedback and damping: 1 % of the force range
+/// ([`Config::force_margin`]).
 pub fn force_margin(cfg: &Config) -> f64 {
-    0.01 * (cfg.force_max - cfg.force_min)
+    cfg.force_margin()
 }
 
 /// The connection point the feed-forward commands for a reflector reference
