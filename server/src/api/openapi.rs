@@ -113,10 +113,9 @@ pub async fn openapi_json() -> Json<utoipa::openapi::OpenApi> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::{Operation, NAMES};
-    use serde_json::{json, Value};
+    use crate::ops::{sample_fields as fields, Operation, NAMES};
 
-    /// Each operation's REST route: (operation, its fields, method, path).
+    /// Each operation's REST route: (operation, method, path).
     const ROUTES: [(&str, &str, &str); 10] = [
         ("goal", "post", "/api/goals"),
         ("preview", "post", "/api/goals/preview"),
@@ -129,18 +128,6 @@ mod tests {
         ("calibration_cancel", "delete", "/api/calibration/{id}"),
         ("calibration_apply", "post", "/api/calibration/{id}/apply"),
     ];
-
-    fn fields(name: &str) -> Value {
-        match name {
-            "goal" | "preview" => json!({"target": [0.1, 0.0, 0.7]}),
-            "cancel" | "calibration_cancel" | "calibration_apply" => json!({"id": 3}),
-            "gains" => json!({"controller": "flat"}),
-            "fault" => {
-                json!({"sensor": "tracker", "index": 1, "kind": "beam_loss", "duration": 1.0})
-            }
-            _ => json!({}),
-        }
-    }
 
     #[test]
     fn every_refusal_of_an_operation_is_documented_on_its_route() {

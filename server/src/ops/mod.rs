@@ -466,21 +466,27 @@ fn no_fields(fields: &Value, name: &str) -> Result<(), ApiError> {
     }
 }
 
+/// Fields that make a valid operation of each name (the tests' samples).
+#[cfg(test)]
+pub(crate) fn sample_fields(name: &str) -> Value {
+    match name {
+        "goal" | "preview" => json!({"target": [0.1, 0.0, 0.7]}),
+        "cancel" | "calibration_cancel" | "calibration_apply" => json!({"id": 3}),
+        "gains" => json!({"controller": "flat"}),
+        "fault" => {
+            json!({"sensor": "tracker", "index": 1, "kind": "beam_loss", "duration": 1.0})
+        }
+        _ => json!({}),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn every_name_parses_to_its_operation() {
-        let fields = |name: &str| match name {
-            "goal" | "preview" => json!({"target": [0.1, 0.0, 0.7]}),
-            "cancel" | "calibration_cancel" | "calibration_apply" => json!({"id": 3}),
-            "gains" => json!({"controller": "flat"}),
-            "fault" => {
-                json!({"sensor": "tracker", "index": 1, "kind": "beam_loss", "duration": 1.0})
-            }
-            _ => json!({}),
-        };
+        let fields = sample_fields;
         for name in NAMES {
             let op =
                 Operation::parse(name, fields(name)).unwrap_or_else(|e| panic!("{name}: {e:?}"));
