@@ -349,6 +349,7 @@ def timing_section():
     r = load("throughput_release")
     pv = load("preview_bench")
     ll = load("loop_load")
+    st = load("stop_latency")
     return (
         "## Speed (measured on this machine, not compared by the drift test)\n\n"
         f"{cmd('throughput')} (the dev build the figures above come from; one thread, best of three): "
@@ -365,7 +366,15 @@ def timing_section():
         f"in alternating rounds under the same load (ratio {ll['ratio']:.2f}; {ll['ratio_without_ws']:.2f} without the WebSocket load), `tick_us` p50 / p99 / p99.9 / max "
         f"{ll['tick_us']['p50']} / {ll['tick_us']['p99']} / {ll['tick_us']['p999']} / {ll['tick_us']['max']} µs, "
         f"{ll['deadline_misses']} deadline misses, {ll['orchestrator_refused']} of {ll['orchestrator_requests']} "
-        "orchestrator requests not answered 2xx. server/README.md says what the load benchmark does.\n"
+        "orchestrator requests not answered 2xx. server/README.md says what the load benchmark does.\n\n"
+        f"The stop's round trip ({cmd('stop_latency')}, the dev build): `POST /api/stop` answered once the control "
+        f"loop has acted on it, p50 / p99 / max {st['stop_ms']['p50']:.1f} / {st['stop_ms']['p99']:.1f} / {st['stop_ms']['max']:.1f} ms "
+        f"over {st['rounds']} stops, each sent while the goals thread planned again a queue of {st['queue']} goals of "
+        f"{st['waypoints']} waypoints (p50 {st['open_at_answer']['p50']:.0f} goals still open at the answer; the goals thread "
+        f"dropped them {st['queue_dropped_after_ms']['p50']:.0f} ms after it, p50, max {st['queue_dropped_after_ms']['max']:.0f} ms); "
+        f"an idle server's stop: p50 / p99 {st['idle_stop_ms']['p50']:.1f} / {st['idle_stop_ms']['p99']:.1f} ms. "
+        "The stop reaches the loop on a path of its own (an atomic the loop reads each period), waiting on neither the "
+        "goals thread nor the journal.\n"
     )
 
 

@@ -457,6 +457,7 @@ pub fn spawn_threads(
         rerun: rerun_tx,
         journal: journal.clone(),
         calibrations: calibrations.clone(),
+        shared: shared.clone(),
     })?;
     let control_loop = ControlLoop::new(
         cfg.clone(),

@@ -34,7 +34,7 @@ use crate::calibration::job::{CalibrationCommand, CalibrationJob, Lent};
 use crate::calibration::CalibrationBook;
 use crate::journal::Journal;
 use crate::model::{goal_run, stages_hold, Config, GoalSpec, Outcome, Stage};
-use crate::runtime::control_loop::{Command, Ended, GoalDone, LoopEvent, Settle};
+use crate::runtime::control_loop::{Command, Ended, GoalDone, LoopEvent, LoopShared, Settle};
 use crate::runtime::latest::Latest;
 use crate::runtime::rerun_log::RerunMsg;
 use crate::runtime::snapshot::Snapshot;
@@ -97,8 +97,6 @@ pub enum GoalCommand {
     /// Cancel a goal; replies its entry (`canceled`, or `canceling` while
     /// the robot comes to rest).
     Cancel(u64, oneshot::Sender<Result<GoalView, CancelError>>),
-    /// Cancel every goal and come to rest (and the calibration running).
-    Stop(oneshot::Sender<()>),
     /// A calibration's command, for its job.
     Calibration(CalibrationCommand),
     /// The loop took over a new model (a calibration applied): re-planning
@@ -142,6 +140,11 @@ pub struct KeeperParts {
     pub journal: Journal,
     /// The calibrations' book it writes (notified on `changed` too).
     pub calibrations: Arc<Mutex<CalibrationBook>>,
+    /// What the loop shares: the stops asked
+    /// ([`crate::runtime::control_loop::StopLatch`]), which this thread
+    /// reads at each poll, before it starts a goal and between two goals it
+    /// plans again.
+    pub shared: Arc<LoopShared>,
 }
 
 /// The goals thread's state.
@@ -152,6 +155,8 @@ pub struct GoalKeeper {
     pub(super) fault: bool,
     /// The calibrations: their job and their book.
     pub(super) calibration: CalibrationJob,
+    /// Stops taken (the latch's `asked` when last read).
+    stops_seen: u64,
 }
 
 /// Starts the goals thread. It ends when the control loop has ended (its
@@ -178,6 +183,7 @@ impl GoalKeeper {
             running: None,
             fault: false,
             calibration,
+            stops_seen: 0,
         };
         keeper.mark_payloads();
         keeper
@@ -199,6 +205,7 @@ impl GoalKeeper {
         // before the loop's report of its end is read.
         let now = self.now();
         self.calibration.poll(now);
+        self.take_stop();
         loop {
             match self.parts.events.try_recv() {
                 Ok(ev) => self.on_event(ev),
@@ -262,10 +269,6 @@ impl GoalKeeper {
             GoalCommand::Cancel(id, reply) => {
                 let r = self.cancel(id);
                 let _ = reply.send(r);
-            }
-            GoalCommand::Stop(reply) => {
-                self.stop();
-                let _ = reply.send(());
             }
             GoalCommand::Calibration(cmd) => {
                 let (here, now) = {
@@ -394,6 +397,25 @@ impl GoalKeeper {
         }
     }
 
+    /// A stop asked since the last look (the loop's stop latch): the queue
+    /// and the calibration dropped, the goal running canceled (the loop has
+    /// halted it already, or does at its next period). Whether there was
+    /// one.
+    fn take_stop(&mut self) -> bool {
+        let asked = self.parts.shared.stops.asked();
+        if asked <= self.stops_seen {
+            return false;
+        }
+        self.stops_seen = asked;
+        self.stop();
+        true
+    }
+
+    /// Whether a stop waits to be taken (planning gives way to it).
+    fn stop_waits(&self) -> bool {
+        self.parts.shared.stops.asked() > self.stops_seen
+    }
+
     fn stop(&mut self) {
         let now = self.now();
         let stopped: Vec<u64> = self.queue.drain(..).map(|q| q.id).collect();
@@ -440,6 +462,9 @@ impl GoalKeeper {
                 }
             }
             LoopEvent::Recovered { .. } => self.fault = false,
+            LoopEvent::Stopped { .. } => {
+                self.take_stop();
+            }
         }
     }
 
@@ -490,6 +515,10 @@ impl GoalKeeper {
         };
         let mut k = 0;
         while k < self.queue.len() {
+            if self.stop_waits() {
+                // The stop drops the queue: planning it further is wasted.
+                return;
+            }
             let id = self.queue[k].id;
             let layout = locked(&self.parts.book).layout_before(id);
             let q = &mut self.queue[k];
@@ -529,6 +558,9 @@ impl GoalKeeper {
         }
         self.recheck_queue(Some(here), now);
         while self.running.is_none() {
+            if self.take_stop() {
+                return;
+            }
             let Some(q) = self.queue.pop_front() else {
                 return;
             };
@@ -574,6 +606,7 @@ mod tests {
         events: Sender<LoopEvent>,
         to_loop: Receiver<Command>,
         cfg: Config,
+        shared: Arc<LoopShared>,
     }
 
     fn rig() -> Rig {
@@ -592,6 +625,7 @@ mod tests {
             cfg.start_connection_point().into(),
             cfg.start_reflector().into(),
         )));
+        let shared = Arc::new(LoopShared::new());
         let keeper = GoalKeeper::new(KeeperParts {
             config: cfg.clone(),
             book: book.clone(),
@@ -603,9 +637,11 @@ mod tests {
             rerun: None,
             journal: Journal::disabled(),
             calibrations: Default::default(),
+            shared: shared.clone(),
         });
         Rig {
             keeper,
+            shared,
             book,
             commands,
             events,
@@ -974,10 +1010,8 @@ mod tests {
     fn stop_cancels_the_queue_and_halts_the_loop() {
         let mut r = rig();
         let (sent, _, a) = r.there_and_back();
-        let (tx, mut rx) = oneshot::channel();
-        r.commands.send(GoalCommand::Stop(tx)).unwrap();
+        r.shared.stops.ask();
         assert!(r.keeper.poll());
-        assert!(rx.try_recv().is_ok());
         assert!(matches!(r.to_loop.try_recv(), Ok(Command::Halt)));
         let g2 = r.status(2);
         assert_eq!(
@@ -990,10 +1024,12 @@ mod tests {
         assert_eq!(r.status(1).status, GoalStatus::Canceled);
         assert!(r.to_loop.is_empty());
         // Idle, a stop still tells the loop to rest.
-        let (tx, _rx) = oneshot::channel();
-        r.commands.send(GoalCommand::Stop(tx)).unwrap();
+        r.shared.stops.ask();
         assert!(r.keeper.poll());
         assert!(matches!(r.to_loop.try_recv(), Ok(Command::Halt)));
+        // Taken once: the next poll sends nothing.
+        assert!(r.keeper.poll());
+        assert!(r.to_loop.is_empty());
         // The loop gone, the keeper ends.
         drop(r.events);
         assert!(!r.keeper.poll());

@@ -5,7 +5,6 @@ use utoipa::ToSchema;
 
 use super::error::ApiError;
 use super::services::{off_the_workers, Services};
-use crate::goals::keeper::GoalCommand;
 use crate::pilot::Pilot;
 use crate::runtime::control_loop::{Command, CommandError};
 use crate::runtime::snapshot::Mode;
@@ -17,11 +16,13 @@ pub struct ModeAnswer {
     pub mode: Mode,
 }
 
-/// Cancels every goal and comes to rest (shared with the WebSocket `stop`).
+/// Cancels every goal and comes to rest (REST, the WebSocket's `stop`, OPC
+/// UA's `Stop`): on the stop's own path to the loop, answered once the loop
+/// has acted, waiting on neither the goals thread (which drops its queue
+/// when it next looks, its book and journal records following) nor the
+/// journal (the audit's record is written after the answer).
 pub async fn stop(s: &Services) -> Result<ModeAnswer, ApiError> {
-    s.goals.ask(GoalCommand::Stop).await?;
-    // The goals canceled are on disk before the answer says so.
-    s.durable().await?;
+    s.control.stop().await?;
     Ok(ModeAnswer {
         mode: s.snapshot().mode,
     })

@@ -100,6 +100,25 @@ impl LoopHandle {
         self.state.get()
     }
 
+    /// Stops the robot on the stop's own path
+    /// ([`crate::runtime::control_loop::StopLatch`]): asked with one atomic
+    /// add, then the loop's period that acted on it awaited (at
+    /// most 2 s, looked at every half millisecond), neither the goals thread nor
+    /// the journal on the way. The goals thread drops its queue when it
+    /// next looks.
+    pub async fn stop(&self) -> Result<(), ApiError> {
+        let stops = &self.timing.stops;
+        let asked = stops.ask();
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
+        while stops.acted() < asked {
+            if tokio::time::Instant::now() >= deadline {
+                return Err(ApiError::loop_unavailable());
+            }
+            tokio::time::sleep(Duration::from_micros(500)).await;
+        }
+        Ok(())
+    }
+
     /// Sends a command built around a reply channel and waits (at most
     /// 2 s) for its answer.
     pub async fn ask<T>(

@@ -163,6 +163,15 @@ pub enum LoopEvent {
         /// Simulated time, s.
         time: f64,
     },
+    /// A stop came by its own path ([`StopLatch`]): the loop halted (the
+    /// goal running, if any, ends `canceled` at rest, in a
+    /// [`LoopEvent::GoalDone`] after this); sent before anything the halt
+    /// brings, so the goals thread drops its queue before it could start
+    /// the next goal.
+    Stopped {
+        /// Simulated time, s.
+        time: f64,
+    },
     /// The loop left fault with a fresh controller (it holds where its
     /// first estimate puts the reflector).
     Recovered {
@@ -190,10 +199,43 @@ pub struct TimingStats {
     pub link: Option<crate::plant::udp::LinkStats>,
 }
 
+/// A stop's own way to the loop: any thread asks ([`StopLatch::ask`]:
+/// one atomic add, never waits on a lock or a channel), the loop acts at
+/// its next period, whatever the goals thread or the journal are doing, and
+/// says so ([`StopLatch::acted`]); the goals thread reads it too and drops
+/// its queue ([`StopLatch::asked`]).
+#[derive(Debug, Default)]
+pub struct StopLatch {
+    asked: AtomicU64,
+    acted: AtomicU64,
+}
+
+impl StopLatch {
+    /// Asks the loop to come to rest (the goal running ends `canceled`);
+    /// the stop's number, which [`StopLatch::acted`] reaches once the loop
+    /// has acted on it.
+    pub fn ask(&self) -> u64 {
+        self.asked.fetch_add(1, Ordering::AcqRel) + 1
+    }
+
+    /// Stops asked so far.
+    pub fn asked(&self) -> u64 {
+        self.asked.load(Ordering::Acquire)
+    }
+
+    /// Stops the loop has acted on (its reference coming to rest, the goal
+    /// running canceled, the snapshot published).
+    pub fn acted(&self) -> u64 {
+        self.acted.load(Ordering::Acquire)
+    }
+}
+
 /// What the loop shares with the rest of the server.
 pub struct LoopShared {
     /// Set to stop the loop.
     pub stop: AtomicBool,
+    /// Stops asked and acted on (the stop's path, around every channel).
+    pub stops: StopLatch,
     /// Timing figures.
     pub timing: Mutex<TimingStats>,
     /// Deadline misses, updated every period.
@@ -205,6 +247,7 @@ impl LoopShared {
     pub fn new() -> Self {
         Self {
             stop: AtomicBool::new(false),
+            stops: StopLatch::default(),
             timing: Mutex::new(TimingStats {
                 jitter_us: jitter_histogram(),
                 tick_us: jitter_histogram(),
@@ -271,6 +314,8 @@ pub struct ControlLoop {
     event_dropped: u64,
     /// The payload the gripper holds.
     held: Option<usize>,
+    /// Stops acted on ([`StopLatch`]).
+    stops_acted: u64,
 }
 
 impl ControlLoop {
@@ -312,6 +357,7 @@ impl ControlLoop {
             telemetry_dropped: 0,
             event_dropped: 0,
             held: None,
+            stops_acted: 0,
         }
     }
 
@@ -382,10 +428,23 @@ impl ControlLoop {
     /// nothing (test `alloc` in `server/tests`).
     pub fn period(&mut self, n: u64, misses: u64) {
         self.drain_commands();
+        // A stop asked since the last period, after the commands (a goal
+        // sent before the stop is canceled by it).
+        let stops = self.shared.stops.asked();
+        if stops > self.stops_acted {
+            self.send(LoopEvent::Stopped {
+                time: self.pilot.time(),
+            });
+            self.halt();
+        }
         for _ in 0..n {
             self.tick();
         }
         self.publish(misses);
+        if stops > self.stops_acted {
+            self.stops_acted = stops;
+            self.shared.stops.acted.store(stops, Ordering::Release);
+        }
     }
 
     fn send(&mut self, ev: LoopEvent) {
