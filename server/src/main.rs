@@ -17,6 +17,7 @@ use cabletwin::model::Config;
 use cabletwin::ops::Token;
 use cabletwin::plant::emulate::{EmulateOptions, Emulator, LinkFaults};
 use cabletwin::runtime::rerun_log::{self, RerunSinks, ServePorts};
+use cabletwin::runtime::supervision;
 use cabletwin::twin::{JournalAt, PlantChoice, Twin, TwinOptions};
 use cabletwin_core::calibration::{Group, POSES_DEFAULT};
 use cabletwin_core::config::ValidConfig;
@@ -137,6 +138,11 @@ struct ServeArgs {
     /// real-time mode (memory locking, CPU pinning, SCHED_FIFO).
     #[arg(long)]
     no_spin: bool,
+    /// Tests only: route `POST /api/debug/loop`, which makes the control
+    /// loop panic, stall or command NaN (server/README.md, "Supervision").
+    /// Never on a production server.
+    #[arg(long, hide = true)]
+    debug_hooks: bool,
     /// Refuse to run when the OS refuses any step of real-time mode, instead
     /// of warning and running without it.
     #[arg(long, conflicts_with = "no_spin")]
@@ -408,9 +414,22 @@ async fn serve(a: ServeArgs) -> Result<()> {
         rt_strict: a.rt_strict,
         web_dir: a.web_dir,
         plant_key,
+        debug_hooks: a.debug_hooks,
     })?;
+    if a.debug_hooks {
+        tracing::warn!("--debug-hooks: POST /api/debug/loop can make the control loop fail");
+    }
     tracing::info!(%addr, "listening");
     println!("cabletwin listening on http://{addr}");
+    // Under systemd: ready, and the watchdog kept while the loop is alive
+    // and on time.
+    let shared = twin.app().services().control.timing.clone();
+    let running = shared.clone();
+    let _watchdog = supervision::spawn_watchdog(
+        move || shared.heartbeat.verdict().is_none(),
+        move || !running.stop.load(std::sync::atomic::Ordering::Relaxed),
+    );
+    supervision::notify_ready();
     let opcua = opcua::start(opcua, &twin)?;
     let signalled = Arc::new(tokio::sync::Notify::new());
     let notify = signalled.clone();

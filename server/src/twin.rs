@@ -22,10 +22,10 @@ use crate::ops::Token;
 use crate::pilot::Pilot;
 use crate::plant::udp::UdpPlant;
 use crate::plant::{Plant, PlantKind, SimPlantAdapter};
-use crate::runtime::control_loop::{ControlLoop, LoopOptions, LoopOutputs, LoopShared};
+use crate::runtime::control_loop::{ControlLoop, LoopEvent, LoopOptions, LoopOutputs, LoopShared};
 use crate::runtime::realtime::RtRefused;
 use crate::runtime::rerun_log::{RerunLogger, RerunSinks};
-use crate::runtime::snapshot::Snapshot;
+use crate::runtime::snapshot::{FaultReason, Mode, Snapshot};
 use crate::runtime::telemetry::{spawn_collector, Ring, TELEMETRY_HZ, TELEMETRY_SPAN_S};
 use cabletwin_core::config::ValidConfig;
 
@@ -68,6 +68,9 @@ pub struct TwinOptions {
     /// well-known key, for a plant on loopback only
     /// ([`crate::plant::link`]).
     pub plant_key: Option<crate::plant::auth::Key>,
+    /// The tests' triggers of the loop's failures (`serve --debug-hooks`,
+    /// hidden: `POST /api/debug/loop`); never on a production server.
+    pub debug_hooks: bool,
 }
 
 impl TwinOptions {
@@ -89,6 +92,7 @@ impl TwinOptions {
             rt_strict: false,
             web_dir: None,
             plant_key: None,
+            debug_hooks: false,
         }
     }
 }
@@ -422,6 +426,7 @@ pub fn spawn_threads(
     let state = Arc::new(Latest::new(start));
     let (samples_tx, samples_rx) = crossbeam_channel::bounded(4096);
     let (events_tx, events_rx) = crossbeam_channel::bounded(4096);
+    let events_tx_catcher = events_tx.clone();
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(256);
     let (keeper_tx, keeper_rx) = crossbeam_channel::bounded(256);
     // One sample every `telemetry_every` control ticks: the ring's rate
@@ -467,15 +472,19 @@ pub fn spawn_threads(
         LoopOutputs {
             state: state.clone(),
             samples: samples_tx,
-            events: events_tx,
+            events: events_tx.clone(),
         },
         shared.clone(),
         LoopOptions {
             speed: opts.speed,
             telemetry_every,
             spin: opts.spin,
+            debug_hooks: opts.debug_hooks,
         },
     );
+    // What the control thread's catcher tells when it panics.
+    let (fault_state, fault_events, fault_shared) =
+        (state.clone(), events_tx_catcher, shared.clone());
     let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
     let (spin, strict, cpu) = (opts.spin, opts.rt_strict, checked.cpu);
     let control = std::thread::Builder::new()
@@ -489,7 +498,15 @@ pub fn spawn_threads(
             let run = !strict || refused.is_empty();
             let _ = ready_tx.send(refused);
             if run {
-                control_loop.run();
+                let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    control_loop.run();
+                }));
+                if ran.is_err() {
+                    // The loop is gone (its plant dropped: no more commands,
+                    // the plant's safe reaction follows); this thread is the
+                    // state's one writer now.
+                    control_panicked(&fault_shared, &fault_state, &fault_events);
+                }
             }
         })?;
     let refused = ready_rx.recv().unwrap_or_default();
@@ -515,6 +532,28 @@ pub fn spawn_threads(
         shared,
         refused,
     })
+}
+
+/// The control thread panicked: the supervision's verdict, the state in
+/// `fault` naming it, the goals thread told (it aborts the open goals and
+/// writes the audit's record).
+fn control_panicked(
+    shared: &LoopShared,
+    state: &Latest<Snapshot>,
+    events: &crossbeam_channel::Sender<LoopEvent>,
+) {
+    shared.heartbeat.panicked();
+    let reason = FaultReason::Panicked;
+    tracing::error!("{reason}");
+    let mut s = state.get();
+    s.mode = Mode::Fault;
+    s.fault_reason = Some(reason);
+    s.active_goal = None;
+    state.publish(s);
+    let _ = events.try_send(LoopEvent::Fault {
+        time: s.time,
+        reason,
+    });
 }
 
 /// Step 6's end: with `--rt-strict`, every refusal of real-time mode stops
@@ -564,6 +603,7 @@ pub fn api_state(
             rerun_web_url: rerun.and_then(|r| r.web_url.clone()),
             rerun_grpc_url: rerun.and_then(|r| r.grpc_url.clone()),
             web_dir,
+            debug_hooks: opts.debug_hooks,
         }),
         closing: Arc::new(closing),
     }

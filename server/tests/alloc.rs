@@ -144,6 +144,7 @@ fn a_steady_state_period_allocates_nothing() {
                 speed: 1.0,
                 telemetry_every: 10,
                 spin: false,
+                debug_hooks: false,
             },
         );
         // Warm up at rest.

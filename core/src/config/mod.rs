@@ -198,6 +198,10 @@ pub struct Config {
     pub seed: u64,
     /// Control periods without a valid sensor frame before the server faults.
     pub watchdog_periods: u32,
+    /// Deadline misses in a row the control loop tolerates: one more (or
+    /// that many periods without one, a stall) puts the server in fault
+    /// and the plant is sent no more commands. 1 to 1000.
+    pub deadline_misses_in_a_row: u32,
     /// The CPU the server's control thread is pinned to in real-time mode
     /// (absent: the last one). Checked against the machine at start.
     pub control_cpu: Option<usize>,
@@ -265,6 +269,7 @@ impl Default for Config {
             controller: ControllerKind::ElLqr,
             seed: 1,
             watchdog_periods: 50,
+            deadline_misses_in_a_row: 20,
             control_cpu: None,
             gains: Gains::default(),
             grip_radius: crate::payload::DEFAULT_GRIP_RADIUS,
@@ -488,6 +493,12 @@ impl Config {
             return Err(ConfigError::invalid(
                 "watchdog_periods",
                 "must be at least 1",
+            ));
+        }
+        if !(1..=1000).contains(&self.deadline_misses_in_a_row) {
+            return Err(ConfigError::invalid(
+                "deadline_misses_in_a_row",
+                format!("must be 1 to 1000, got {}", self.deadline_misses_in_a_row),
             ));
         }
         for (name, pts) in [
@@ -738,6 +749,11 @@ mod tests {
             ("[limits]\nv_max = 0.0", "limits.v_max"),
             ("[limits]\nj_max = -1.0", "limits.j_max"),
             ("watchdog_periods = 0", "watchdog_periods"),
+            ("deadline_misses_in_a_row = 0", "deadline_misses_in_a_row"),
+            (
+                "deadline_misses_in_a_row = 1001",
+                "deadline_misses_in_a_row",
+            ),
             (
                 "[gains.position]\npoles = [-1.0, 2.0]",
                 "gains.position.poles[1]",

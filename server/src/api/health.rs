@@ -1,6 +1,7 @@
 //! `GET /api/health`.
 
 use axum::extract::State;
+use axum::http::StatusCode;
 use axum::Json;
 use cabletwin_core::ControllerKind;
 use serde::Serialize;
@@ -12,8 +13,11 @@ use crate::plant::PlantKind;
 /// Health answer.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct Health {
-    /// Always `ok` when the server answers.
+    /// `ok`, or `fault` (answered 503) when the server is in fault or its
+    /// control loop is not alive and on time.
     pub status: &'static str,
+    /// Why `fault`, as the state's `fault_reason` says it (null when `ok`).
+    pub reason: Option<String>,
     /// `sim` or `udp`.
     pub plant: PlantKind,
     /// Simulated (plant) time, s.
@@ -28,16 +32,37 @@ pub struct Health {
     pub rerun_grpc_url: Option<String>,
 }
 
-/// The server accepts requests.
+/// The server accepts requests, and whether its control loop is well: 503
+/// naming the reason when the server is in fault, the control thread
+/// panicked or it has stalled (the supervision's verdict, found here even
+/// while the loop cannot publish).
 #[utoipa::path(get, path = "/api/health", tag = "server",
-    responses((status = 200, description = "the server is up", body = Health)))]
-pub async fn health(State(app): State<AppState>) -> Json<Health> {
-    Json(Health {
-        status: "ok",
-        plant: app.services().model.plant,
-        time: app.snapshot().time,
-        controllers: ControllerKind::ALL.to_vec(),
-        rerun_web_url: app.inner.rerun_web_url.clone(),
-        rerun_grpc_url: app.inner.rerun_grpc_url.clone(),
-    })
+    responses((status = 200, description = "the server is up and not in fault", body = Health),
+        (status = 503, description = "in fault, or the control loop panicked or stalled: `reason` says why", body = Health)))]
+pub async fn health(State(app): State<AppState>) -> (StatusCode, Json<Health>) {
+    let snapshot = app.snapshot();
+    let reason = app
+        .services()
+        .control
+        .timing
+        .heartbeat
+        .verdict()
+        .or(snapshot.fault_reason);
+    let code = if reason.is_some() {
+        StatusCode::SERVICE_UNAVAILABLE
+    } else {
+        StatusCode::OK
+    };
+    (
+        code,
+        Json(Health {
+            status: if reason.is_some() { "fault" } else { "ok" },
+            reason: reason.map(|r| r.to_string()),
+            plant: app.services().model.plant,
+            time: snapshot.time,
+            controllers: ControllerKind::ALL.to_vec(),
+            rerun_web_url: app.inner.rerun_web_url.clone(),
+            rerun_grpc_url: app.inner.rerun_grpc_url.clone(),
+        }),
+    )
 }

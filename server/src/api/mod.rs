@@ -14,6 +14,7 @@
 //! | [`faults`] | `POST/GET /api/sim/faults` |
 //! | [`gains`] | `GET/PATCH /api/gains`, `GET /api/gains/lqr` |
 //! | [`mode`] | `POST /api/stop`, `POST /api/recover` |
+//! | [`debug`] | `POST /api/debug/loop`, only under the hidden `serve --debug-hooks` (the tests' triggers of the loop's failures) |
 //! | [`ws`] | `GET /api/ws` (stream and commands) |
 //! | [`audit`] | `GET /api/audit` (the audit trail), and what [`edge`] records of every change and refusal |
 //! | [`auth`] | `GET /api/whoami` (the role of a token), roles and the token check |
@@ -32,6 +33,7 @@ pub mod audit;
 pub mod auth;
 pub mod calibration;
 pub mod config;
+pub mod debug;
 pub mod edge;
 pub mod error;
 pub mod faults;
@@ -122,6 +124,8 @@ pub struct Inner {
     pub rerun_grpc_url: Option<String>,
     /// The web UI's folder, served at `/` (none: `/` answers 404 saying so).
     pub web_dir: Option<PathBuf>,
+    /// `POST /api/debug/loop` is routed (`serve --debug-hooks`, tests only).
+    pub debug_hooks: bool,
 }
 
 impl AppState {
@@ -250,11 +254,21 @@ pub fn router(app: AppState) -> Router {
             post(calibration::apply).route_layer(auth.clone()),
         )
         .route("/api/stop", post(mode::stop).route_layer(auth.clone()))
-        .route("/api/recover", post(mode::recover).route_layer(auth))
+        .route(
+            "/api/recover",
+            post(mode::recover).route_layer(auth.clone()),
+        )
         .route("/api/ws", get(ws::ws))
         .route("/api/audit", get(audit::list))
         .route("/api/whoami", get(auth::whoami))
-        .route("/api/openapi.json", get(openapi::openapi_json))
+        .route("/api/openapi.json", get(openapi::openapi_json));
+    // The tests' triggers, on a server started with them only.
+    let api = if app.inner.debug_hooks {
+        api.route("/api/debug/loop", post(debug::loop_hook).route_layer(auth))
+    } else {
+        api
+    };
+    let api = api
         // Unknown API paths answer a JSON 404 (the web UI's files are not
         // looked for under /api). The routes are flat, not nested: a
         // nested router rewrites every request's URI.

@@ -230,6 +230,7 @@ fn over_udp(
         rt_strict: false,
         web_dir: None,
         plant_key: key.cloned(),
+        debug_hooks: false,
     })
     .map_err(|e| failed(&format!("the control loop on udp://{addr}"), &e))?;
     let app = twin.app();

@@ -447,8 +447,20 @@ impl GoalKeeper {
                     self.goal_done(done);
                 }
             }
-            LoopEvent::Fault { time } => {
+            LoopEvent::Fault { time, reason } => {
                 self.fault = true;
+                // The operator reads why in the audit too, beside the state
+                // and /api/health.
+                self.parts.journal.audit(crate::journal::AuditRecord {
+                    id: 0,
+                    time: crate::journal::now_rfc3339(),
+                    role: "server".into(),
+                    remote: String::new(),
+                    method: "FAULT".into(),
+                    path: "control loop".into(),
+                    status: 503,
+                    summary: reason.to_string(),
+                });
                 self.calibration.fault(time);
                 let aborted: Vec<u64> = self
                     .running
@@ -987,7 +999,10 @@ mod tests {
     fn a_fault_aborts_every_open_goal_and_refuses_new_ones_until_recovered() {
         let mut r = rig();
         let (sent, start, a) = r.there_and_back();
-        r.report(LoopEvent::Fault { time: 0.4 });
+        r.report(LoopEvent::Fault {
+            time: 0.4,
+            reason: crate::runtime::snapshot::FaultReason::Panicked,
+        });
         for id in [1, 2] {
             let g = r.status(id);
             assert_eq!(

@@ -80,6 +80,11 @@ pub trait Plant: Send {
     fn read(&mut self) -> Result<Measurement, PlantError>;
     /// Commands cable forces, N (called once per control period, after `read`).
     fn write(&mut self, forces: [f64; 3]);
+    /// No command this period, in its place (the server in fault): the
+    /// plant makes its safe reaction ([`crate::plant::safe`]). Over the
+    /// link that is sending nothing (the plant's command timeout runs
+    /// out); the simulated plant's drives carry it out themselves.
+    fn release(&mut self) {}
     /// Ground truth, where the plant knows it (a simulated one; none on
     /// hardware).
     fn truth(&self) -> Option<Truth> {
@@ -139,6 +144,10 @@ pub trait Plant: Send {
 /// control period of simulated time.
 pub struct SimPlantAdapter {
     sim: SimPlant,
+    /// The simulated drives' safe reaction, when released.
+    brakes: crate::plant::safe::Brakes,
+    /// The cable lengths when the last period began, m.
+    lengths: [f64; 3],
     /// To put a simulation that diverged back at its start on recovery.
     config: ValidConfig,
     state: PlantState,
@@ -149,8 +158,12 @@ pub struct SimPlantAdapter {
 impl SimPlantAdapter {
     /// A simulated robot at the configured start pose.
     pub fn new(config: ValidConfig) -> Self {
+        let sim = SimPlant::new(&config);
+        let lengths: [f64; 3] = sim.truth().cable_lengths.into();
         Self {
-            sim: SimPlant::new(&config),
+            sim,
+            brakes: crate::plant::safe::Brakes::holding(lengths),
+            lengths,
             config,
             state: PlantState::Active,
             gripper: None,
@@ -170,9 +183,44 @@ impl Plant for SimPlantAdapter {
     }
     fn write(&mut self, forces: [f64; 3]) {
         if self.state == PlantState::Active {
+            self.brakes.command();
+            self.lengths = self.sim.truth().cable_lengths.into();
             self.sim.apply(&Vector3::from(forces));
             self.sim.step();
         }
+    }
+    fn release(&mut self) {
+        if self.state == PlantState::Finalized {
+            return;
+        }
+        // As the emulator's drives do: a quick stop along the cables'
+        // speeds, then the lengths held, over the weight where the cell is.
+        let cfg = self.config.plant();
+        let dt = self.config.dt();
+        let truth = self.sim.truth();
+        let now: [f64; 3] = truth.cable_lengths.into();
+        let speeds = [0, 1, 2].map(|i| (now[i] - self.lengths[i]) / dt);
+        self.brakes.timeout(now, speeds);
+        let mass = cfg.total_mass()
+            + self
+                .sim
+                .payloads()
+                .held()
+                .map_or(0.0, |i| self.sim.payloads().mass(i));
+        let weight = cfg
+            .geometry()
+            .forces_for(
+                &truth.connection_point,
+                &Vector3::new(0.0, 0.0, mass * cfg.g),
+            )
+            .map_or([cfg.force_min; 3], Into::into);
+        let forces = self
+            .brakes
+            .forces(now, speeds, weight, dt)
+            .unwrap_or(weight);
+        self.sim.apply(&Vector3::from(forces));
+        self.sim.step();
+        self.lengths = now;
     }
     fn truth(&self) -> Option<Truth> {
         Some(self.sim.truth())
@@ -184,6 +232,7 @@ impl Plant for SimPlantAdapter {
         let sane = |p: &Vector3<f64>| p.iter().all(|x| x.is_finite()) && p.norm() < 100.0;
         if !(sane(&t.connection_point) && sane(&t.reflector)) {
             self.sim = SimPlant::new(&self.config);
+            self.lengths = self.sim.truth().cable_lengths.into();
             tracing::warn!("the simulated robot had diverged: put back at rest at its start");
         }
         self.state = PlantState::Active;

@@ -13,7 +13,9 @@ pub enum Mode {
     Holding,
     /// A goal is active (or being canceled).
     Moving,
-    /// The plant went silent or sent bad data; forces at a safe hold.
+    /// Something failed (the state's `fault_reason` says what): goals are
+    /// refused, the plant is sent no commands and makes its safe reaction
+    /// (the winches brought to rest, the cable lengths held).
     Fault,
 }
 
@@ -30,13 +32,32 @@ pub enum FaultReason {
         /// Which field.
         field: &'static str,
     },
-    /// The controller could not produce finite forces.
-    Controller,
     /// Too few sensors left to observe the robot (see the state's `sensors`).
     Sensors {
         /// What is missing.
         what: &'static str,
     },
+    /// The estimate or the command was not finite (NaN or infinite): the
+    /// plant is sent nothing more (its safe reaction follows).
+    NonFinite {
+        /// `estimate` or `command`.
+        what: &'static str,
+    },
+    /// More deadline misses in a row than `deadline_misses_in_a_row`: the
+    /// plant is sent nothing more.
+    DeadlineMisses {
+        /// The configured limit.
+        limit: u32,
+    },
+    /// The control thread ran no period for this long (the supervision's
+    /// finding): the plant is sent nothing more.
+    Stalled {
+        /// How long it had run none when found, ms.
+        ms: u32,
+    },
+    /// The control thread panicked: no loop runs, the plant is sent
+    /// nothing more; only a restart of the server helps.
+    Panicked,
 }
 
 impl std::fmt::Display for FaultReason {
@@ -49,8 +70,25 @@ impl std::fmt::Display for FaultReason {
             FaultReason::BadData { field } => {
                 write!(f, "plant sent an impossible measurement ({field})")
             }
-            FaultReason::Controller => write!(f, "controller produced non-finite forces"),
             FaultReason::Sensors { what } => write!(f, "too few sensors: {what}"),
+            FaultReason::NonFinite { what } => write!(
+                f,
+                "non-finite {what} (NaN or infinite): the plant is sent no more commands"
+            ),
+            FaultReason::DeadlineMisses { limit } => write!(
+                f,
+                "control loop: more than {limit} deadline misses in a row: the plant is sent \
+                 no more commands"
+            ),
+            FaultReason::Stalled { ms } => write!(
+                f,
+                "control loop stalled: no period for {ms} ms: the plant is sent no more commands"
+            ),
+            FaultReason::Panicked => write!(
+                f,
+                "control loop panicked: no loop runs and the plant is sent no more commands; \
+                 restart the server"
+            ),
         }
     }
 }

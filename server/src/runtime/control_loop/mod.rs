@@ -39,6 +39,7 @@ use crate::pilot::Pilot;
 use crate::plant::{Plant, PlantError};
 use crate::runtime::latest::Latest;
 use crate::runtime::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
+use crate::runtime::supervision::Heartbeat;
 use crate::sync::Locked;
 use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::estimator::EstimatorError;
@@ -121,6 +122,9 @@ pub enum Command {
         /// Ok with the controller it replaced (dropped by the caller), or why not.
         reply: oneshot::Sender<Result<Box<Controller>, CommandError>>,
     },
+    /// A test's trigger (only with `serve --debug-hooks`; ignored
+    /// otherwise): the loop's panic, a stall, a non-finite command.
+    Debug(DebugHook),
     /// Inject a sensor fault into the plant (simulated only), starting now.
     InjectFault {
         /// The fault; `start_s` is its delay from now.
@@ -128,6 +132,19 @@ pub enum Command {
         /// Its start in the plant's simulated time, or why not.
         reply: oneshot::Sender<Result<f64, cabletwin_core::faults::FaultError>>,
     },
+}
+
+/// A failure the loop makes on purpose, for the tests of its supervision
+/// (`serve --debug-hooks`, `POST /api/debug/loop`); a server started
+/// without the flag has no route to it and the loop ignores it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DebugHook {
+    /// Panic on the control thread.
+    Panic,
+    /// Sleep on the control thread this long (a stall).
+    Stall(Duration),
+    /// The next command's forces NaN.
+    NanCommand,
 }
 
 /// A grip or release the control loop did.
@@ -162,6 +179,8 @@ pub enum LoopEvent {
     Fault {
         /// Simulated time, s.
         time: f64,
+        /// Why.
+        reason: FaultReason,
     },
     /// A stop came by its own path ([`StopLatch`]): the loop halted (the
     /// goal running, if any, ends `canceled` at rest, in a
@@ -240,6 +259,8 @@ pub struct LoopShared {
     pub timing: Mutex<TimingStats>,
     /// Deadline misses, updated every period.
     pub deadline_misses: AtomicU64,
+    /// The control thread's heartbeat (its supervision).
+    pub heartbeat: Heartbeat,
 }
 
 impl LoopShared {
@@ -258,6 +279,7 @@ impl LoopShared {
                 link: None,
             }),
             deadline_misses: AtomicU64::new(0),
+            heartbeat: Heartbeat::default(),
         }
     }
 }
@@ -286,6 +308,8 @@ pub struct LoopOptions {
     pub telemetry_every: u64,
     /// Spin before deadlines (low jitter; costs CPU).
     pub spin: bool,
+    /// Act on [`Command::Debug`] (`serve --debug-hooks`, tests only).
+    pub debug_hooks: bool,
 }
 
 /// The loop's state.
@@ -316,6 +340,12 @@ pub struct ControlLoop {
     held: Option<usize>,
     /// Stops acted on ([`StopLatch`]).
     stops_acted: u64,
+    /// Deadline misses counted when the last period began, and how many
+    /// periods in a row have missed.
+    misses_seen: u64,
+    misses_in_a_row: u64,
+    /// A debug hook's NaN for the next command.
+    nan_next: bool,
 }
 
 impl ControlLoop {
@@ -358,6 +388,9 @@ impl ControlLoop {
             event_dropped: 0,
             held: None,
             stops_acted: 0,
+            misses_seen: 0,
+            misses_in_a_row: 0,
+            nan_next: false,
         }
     }
 
@@ -372,9 +405,15 @@ impl ControlLoop {
         let mut work = jitter_histogram();
         let mut merged_misses = 0u64;
         let mut logged = (std::time::Instant::now(), 0u64);
+        // A stall: as many periods without one as misses in a row allowed.
+        self.shared
+            .heartbeat
+            .stall_after(period * self.cfg.deadline_misses_in_a_row);
+        self.shared.heartbeat.beat();
         self.publish(0);
         while !self.shared.stop.load(Ordering::Relaxed) {
-            ticker.wait();
+            let late = ticker.wait();
+            self.shared.heartbeat.beat();
             let started = std::time::Instant::now();
             wall_ticks += 1;
             let n = if sim {
@@ -385,6 +424,7 @@ impl ControlLoop {
             } else {
                 1
             };
+            self.supervise(ticker.misses, late, period);
             self.period(n, ticker.misses);
             work.saturating_record((started.elapsed().as_micros() as u64).clamp(1, JITTER_MAX_US));
             ticker.finish();
@@ -444,6 +484,29 @@ impl ControlLoop {
         if stops > self.stops_acted {
             self.stops_acted = stops;
             self.shared.stops.acted.store(stops, Ordering::Release);
+        }
+    }
+
+    /// More deadline misses in a row than allowed is a fault: periods
+    /// that missed back to back, or a wake-up so late it skipped as many
+    /// (a stall, the thread or the process held up).
+    fn supervise(&mut self, misses: u64, late: Duration, period: Duration) {
+        let new = misses.saturating_sub(self.misses_seen);
+        self.misses_seen = misses;
+        self.misses_in_a_row = if new > 0 {
+            self.misses_in_a_row + new
+        } else {
+            0
+        };
+        let limit = self.cfg.deadline_misses_in_a_row;
+        if self.misses_in_a_row > u64::from(limit) && self.fault.is_none() {
+            self.enter_fault(if late > period * limit {
+                FaultReason::Stalled {
+                    ms: late.as_millis().min(u128::from(u32::MAX)) as u32,
+                }
+            } else {
+                FaultReason::DeadlineMisses { limit }
+            });
         }
     }
 
@@ -514,6 +577,19 @@ impl ControlLoop {
                 };
                 let _ = reply.send(r);
             }
+            Command::Debug(hook) if self.opts.debug_hooks => {
+                tracing::warn!("debug hook: {hook:?}");
+                match hook {
+                    DebugHook::Panic => panic!("debug hook: the control loop's panic"),
+                    DebugHook::Stall(d) => std::thread::sleep(d),
+                    DebugHook::NanCommand => self.nan_next = true,
+                }
+            }
+            Command::Debug(hook) => {
+                tracing::warn!(
+                    "debug hook {hook:?} ignored: the server runs without --debug-hooks"
+                );
+            }
             Command::InjectFault { fault, reply } => {
                 let _ = reply.send(self.plant.inject_fault(fault));
             }
@@ -529,7 +605,9 @@ impl ControlLoop {
         self.goal = None;
         self.send(LoopEvent::Fault {
             time: self.pilot.time(),
+            reason,
         });
+        tracing::error!("fault: {reason}");
         self.pilot.hold();
     }
 
@@ -545,9 +623,21 @@ impl ControlLoop {
                 }
                 if self.fault.is_none() {
                     match self.pilot.tick(&m) {
-                        Ok(Some(out)) if out.forces.iter().all(|f| f.is_finite()) => {
-                            self.forces = out.forces.into();
-                            self.saturated = out.saturated;
+                        Ok(Some(mut out)) => {
+                            if std::mem::take(&mut self.nan_next) {
+                                out.forces[0] = f64::NAN;
+                            }
+                            let e = self.pilot.estimate();
+                            if !(e.connection_point.iter().all(|x| x.is_finite())
+                                && e.reflector.iter().all(|x| x.is_finite()))
+                            {
+                                self.enter_fault(FaultReason::NonFinite { what: "estimate" });
+                            } else if !out.forces.iter().all(|f| f.is_finite()) {
+                                self.enter_fault(FaultReason::NonFinite { what: "command" });
+                            } else {
+                                self.forces = out.forces.into();
+                                self.saturated = out.saturated;
+                            }
                         }
                         // Just restarted: hold this period.
                         Ok(None) => {
@@ -555,7 +645,6 @@ impl ControlLoop {
                             self.forces = self.hold;
                             self.saturated = false;
                         }
-                        Ok(Some(_)) => self.enter_fault(FaultReason::Controller),
                         Err(crate::model::ControlError::Measurement(
                             EstimatorError::TooFewSensors { what, .. },
                         )) => self.enter_fault(FaultReason::Sensors { what }),
@@ -585,7 +674,18 @@ impl ControlLoop {
             self.forces = self.hold;
             self.saturated = false;
         }
-        self.plant.write(self.forces);
+        if self.fault.is_none() && !self.forces.iter().all(|f| f.is_finite()) {
+            self.enter_fault(FaultReason::NonFinite { what: "command" });
+        }
+        if self.fault.is_some() || !self.forces.iter().all(|f| f.is_finite()) {
+            // In fault no command: whatever the server could send is not
+            // to be trusted (it cannot see the cell, or is not on time); the
+            // plant's safe reaction brings the winches to rest and holds
+            // the cable lengths (plant::safe).
+            self.plant.release();
+        } else {
+            self.plant.write(self.forces);
+        }
         self.ticks += 1;
         self.goal_progress();
         if let Some(m) = fresh.filter(|_| self.fault.is_none()) {
