@@ -23,7 +23,9 @@ pub struct Proc {
 }
 
 impl Proc {
-    fn spawn(bin: &str, args: &[&str], marker: &str) -> Proc {
+    /// Starts `bin ARGS` and waits (at most 60 s) until it prints `marker`;
+    /// what follows the marker on that line is its address.
+    pub fn spawn(bin: &str, args: &[&str], marker: &str) -> Proc {
         let mut child = Command::new(bin)
             .args(args)
             .env(

@@ -269,7 +269,7 @@ impl Default for Config {
             controller: ControllerKind::ElLqr,
             seed: 1,
             watchdog_periods: 50,
-            deadline_misses_in_a_row: 20,
+            deadline_misses_in_a_row: 50,
             control_cpu: None,
             gains: Gains::default(),
             grip_radius: crate::payload::DEFAULT_GRIP_RADIUS,

@@ -15,7 +15,8 @@ use crate::ops::ApiError;
 use crate::runtime::control_loop::{Command, DebugHook};
 
 /// The body: `{"hook": "panic"}`, `{"hook": "stall", "seconds": 0.5}`
-/// (at most 10 s), `{"hook": "nan"}`.
+/// (at most 10 s), `{"hook": "nan"}` (the next command),
+/// `{"hook": "nan_reading"}` (the next reading).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HookRequest {
@@ -31,6 +32,7 @@ pub async fn loop_hook(
     let hook = match (r.hook.as_str(), r.seconds) {
         ("panic", None) => DebugHook::Panic,
         ("nan", None) => DebugHook::NanCommand,
+        ("nan_reading", None) => DebugHook::NanReading,
         ("stall", Some(s)) if s.is_finite() && s > 0.0 && s <= 10.0 => {
             DebugHook::Stall(std::time::Duration::from_secs_f64(s))
         }
@@ -43,7 +45,9 @@ pub async fn loop_hook(
         (h, _) => {
             return Err(ApiError::unprocessable(
                 "invalid_hook",
-                format!("unknown hook `{h}` (panic, stall, nan; only stall takes `seconds`)"),
+                format!(
+                "unknown hook `{h}` (panic, stall, nan, nan_reading; only stall takes `seconds`)"
+            ),
             ))
         }
     };

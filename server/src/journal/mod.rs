@@ -184,6 +184,9 @@ pub enum Msg {
     },
     /// An audit record (its id is the journal's).
     Audit(AuditRecord),
+    /// A probe: one small write (a counter in `meta`) that shows the
+    /// journal takes writes now ([`Journal::writable`]).
+    Probe(u64),
 }
 
 /// How far the writer has got: records committed (in the order sent), and
@@ -211,6 +214,8 @@ struct Shared {
     writer: Mutex<Option<JoinHandle<()>>>,
     /// An exclusive lock on the file while this server uses it.
     _lock: Option<File>,
+    /// Probes sent ([`Journal::writable`]).
+    probes: AtomicU64,
 }
 
 /// The journal handle: cheap to clone; every clone sends to the one writer.
@@ -414,6 +419,7 @@ impl Journal {
             committed,
             last_fault: AtomicU64::new(0),
             last_calibration: AtomicU64::new(0),
+            probes: AtomicU64::new(0),
             restored: Vec::new(),
             writer: Mutex::new(None),
             _lock: None,
@@ -439,6 +445,7 @@ impl Journal {
             committed,
             last_fault: AtomicU64::new(r.last_fault),
             last_calibration: AtomicU64::new(r.last_calibration),
+            probes: AtomicU64::new(0),
             restored: r.goals,
             writer: Mutex::new(None),
             _lock: lock_file,
@@ -535,6 +542,20 @@ impl Journal {
     /// is given by the journal).
     pub fn audit(&self, a: AuditRecord) {
         self.send(Msg::Audit(a));
+    }
+
+    /// Whether the journal takes a write now: a probe written and committed
+    /// behind every record sent so far ([`Journal::durable`]). An operation
+    /// that changes something asks first and is refused while this fails,
+    /// so no change is made that its record could not follow. A failure
+    /// stays (the writer's first failure is kept): once a write failed,
+    /// every later probe fails too. Always Ok without a journal.
+    pub async fn writable(&self) -> Result<(), JournalError> {
+        if self.0.conn.is_some() {
+            let n = self.0.probes.fetch_add(1, Ordering::Relaxed) + 1;
+            self.send(Msg::Probe(n));
+        }
+        self.durable().await
     }
 
     /// Waits until every record sent so far is on disk (committed). An

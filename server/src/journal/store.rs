@@ -300,6 +300,13 @@ fn write_one(tx: &Transaction<'_>, m: &Msg, wall: &str) -> rusqlite::Result<()> 
                 params![a.time, a.role, a.remote, a.method, a.path, a.status, a.summary],
             )?;
         }
+        Msg::Probe(n) => {
+            tx.execute(
+                "INSERT INTO meta (key, value) VALUES ('probe', ?1)
+                 ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                params![*n as i64],
+            )?;
+        }
     }
     Ok(())
 }

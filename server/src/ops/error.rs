@@ -84,6 +84,15 @@ impl ApiError {
     pub fn unprocessable(code: &'static str, message: impl Into<String>) -> Self {
         Self::new(StatusCode::UNPROCESSABLE_ENTITY, code, message)
     }
+    /// 503 `journal_failed`: a change refused before it was made, the
+    /// journal taking no write.
+    pub fn journal_refused(what: impl std::fmt::Display) -> Self {
+        Self::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "journal_failed",
+            format!("{what}; refused, nothing was changed (a change is made only when its record can be kept)"),
+        )
+    }
     /// 503: the control loop did not answer.
     pub fn loop_unavailable() -> Self {
         Self::new(

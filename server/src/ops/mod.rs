@@ -243,6 +243,24 @@ impl Operation {
         Role::Operator
     }
 
+    /// Whether it is refused (503 `journal_failed`) before it runs while
+    /// the journal takes no write: every change that leaves a record
+    /// (a goal, gains, an injected fault, a calibration and its
+    /// application). A preview changes nothing; a stop, a cancel, a
+    /// recover and a calibration's cancel bring the robot to rest or out
+    /// of fault and are never refused for the journal (their records
+    /// follow if it takes them again; its failure is logged).
+    pub fn needs_its_record(&self) -> bool {
+        matches!(
+            self,
+            Self::Goal { .. }
+                | Self::Gains { .. }
+                | Self::Fault(_)
+                | Self::Calibrate(_)
+                | Self::CalibrationApply { .. }
+        )
+    }
+
     /// What it costs against a client's command rate, in commands: a
     /// preview runs thousands of control periods and a calibration plans
     /// its poses, each five; the others one.
@@ -388,6 +406,14 @@ pub async fn perform(
     caller.role.may(Role::Operator)?;
     let op = op?;
     caller.role.may(op.role())?;
+    if op.needs_its_record() {
+        // No change without its record: refused, nothing changed, while
+        // the journal takes no write.
+        s.journal
+            .writable()
+            .await
+            .map_err(|e| ApiError::journal_refused(&e))?;
+    }
     op.run(s).await
 }
 

@@ -82,8 +82,9 @@ pub trait Plant: Send {
     fn write(&mut self, forces: [f64; 3]);
     /// No command this period, in its place (the server in fault): the
     /// plant makes its safe reaction ([`crate::plant::safe`]). Over the
-    /// link that is sending nothing (the plant's command timeout runs
-    /// out); the simulated plant's drives carry it out themselves.
+    /// link that is sending no command the plant would apply (its command
+    /// timeout runs out; hellos only while the session is not agreed); the
+    /// simulated plant's drives carry it out themselves.
     fn release(&mut self) {}
     /// Ground truth, where the plant knows it (a simulated one; none on
     /// hardware).
@@ -116,6 +117,13 @@ pub trait Plant: Send {
     fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
         None
     }
+    /// Withdraws the standing gripper request (its goal timed out, was
+    /// canceled or stopped, or the server is in fault): the command frames
+    /// stop carrying it, so a slow plant does not grip or release later on
+    /// its own. An answer the plant had already sent is still taken by
+    /// [`Plant::gripper_done`] (the sensor frames say what the gripper holds
+    /// either way). The simulated gripper answers at once: nothing stands.
+    fn gripper_withdraw(&mut self) {}
     /// The link's counters, for a plant behind one.
     fn link_stats(&self) -> Option<crate::plant::udp::LinkStats> {
         None

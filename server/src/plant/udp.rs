@@ -90,6 +90,9 @@ pub struct UdpPlant {
     request: GripRequest,
     /// What the gripper held when the standing request was made.
     held_at_request: Option<u8>,
+    /// The request whose answer is awaited (its id and action), also once
+    /// withdrawn from the frames.
+    awaited: Option<(u32, Action)>,
     /// The last [`SENT_KEPT`] commands sent, by sequence number modulo it.
     sent: [(u64, [f64; 3]); SENT_KEPT],
     /// What commands that never acted owed, found by the last `read`.
@@ -138,6 +141,7 @@ impl UdpPlant {
             masses,
             request: GripRequest::default(),
             held_at_request: None,
+            awaited: None,
             sent: [(0, [0.0; 3]); SENT_KEPT],
             missed: None,
             held_periods: 0,
@@ -358,6 +362,18 @@ impl Plant for UdpPlant {
         }
     }
 
+    /// In fault: no command the plant would apply. While the session is
+    /// not agreed (the plant went silent, or restarted) the server says
+    /// hello each period, as before (a plant never applies a hello's
+    /// forces: its safe reaction goes on), so a plant that answers again
+    /// finds it and `recover` can take over; once it answers, nothing.
+    fn release(&mut self) {
+        if !self.session.established() {
+            let last = self.sent[(self.tx_seq % SENT_KEPT as u64) as usize].1;
+            self.write(last);
+        }
+    }
+
     fn missed_command(&self) -> Option<[f64; 3]> {
         self.missed
     }
@@ -395,17 +411,30 @@ impl Plant for UdpPlant {
             action: Some(action),
             prefer: prefer.and_then(|i| u8::try_from(i).ok()),
         };
+        self.awaited = Some((self.request.id, action));
         Ok(())
     }
 
+    fn gripper_withdraw(&mut self) {
+        if self.request.action.take().is_some() {
+            tracing::info!(
+                id = self.request.id,
+                "gripper request withdrawn: the command frames no longer carry it"
+            );
+        }
+    }
+
     fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
-        let action = self.request.action?;
+        let (id, action) = self.awaited?;
         let g = self.last?.gripper;
-        if g.ack != self.request.id {
+        if g.ack != id {
             return None;
         }
         // Carried out: stop asking (the plant does each id once anyway).
-        self.request.action = None;
+        self.awaited = None;
+        if self.request.id == id {
+            self.request.action = None;
+        }
         let mass = |i: u8| self.masses.get(usize::from(i)).copied();
         if let Some(e) = g.outcome.error() {
             return Some(Err(e));
@@ -627,6 +656,57 @@ mod tests {
             .unwrap();
         read_until_fresh(&mut p).unwrap();
         assert_eq!(p.gripper_done(), Some(Err(ActionError::UnknownPayload)));
+    }
+
+    /// A withdrawn request leaves the command frames at once; an ack the
+    /// plant had sent for it is still taken.
+    #[test]
+    fn a_withdrawn_gripper_request_is_no_longer_sent() {
+        let (fake, mut p) = pair(10_000);
+        p.write([1.0; 3]);
+        let mut buf = [0u8; 128];
+        let (_, from) = fake.recv_from(&mut buf).unwrap();
+        let reply = |ack: u32, held| {
+            SensorFrame {
+                sequence: u64::from(ack) + 10,
+                timestamp: 0.0,
+                cable_lengths: [1.0, 1.2, 1.3],
+                tracker_paths: [2.0, 2.1, 2.2, 2.3],
+                valid: cabletwin_core::sensors::Validity::ALL,
+                gripper: protocol::GripperState {
+                    ack,
+                    outcome: GripOutcome::Done,
+                    held,
+                },
+                applied: 0,
+            }
+            .encode()
+        };
+        fake.send_to(&sealed(&p, reply(0, None)), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        let sent = |fake: &UdpSocket, p: &mut UdpPlant| {
+            p.write([1.0; 3]);
+            let mut buf = [0u8; 128];
+            let (n, _) = fake.recv_from(&mut buf).unwrap();
+            match protocol::decode(&buf[..n]) {
+                Ok(Frame::Command(c)) => c.gripper,
+                other => panic!("{other:?}"),
+            }
+        };
+        p.gripper_request(Action::Grip, 0.005, Some(0)).unwrap();
+        assert_eq!(sent(&fake, &mut p).action, Some(Action::Grip));
+        p.gripper_withdraw();
+        for _ in 0..3 {
+            let g = sent(&fake, &mut p);
+            assert_eq!((g.id, g.action), (1, None), "withdrawn: not repeated");
+        }
+        assert_eq!(p.gripper_done(), None);
+        // The plant had carried it out before it saw the withdrawal.
+        fake.send_to(&sealed(&p, reply(1, Some(0))), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        let done = p.gripper_done().unwrap().unwrap();
+        assert_eq!(done.payload, 0);
+        assert_eq!(sent(&fake, &mut p).action, None);
     }
 
     #[test]

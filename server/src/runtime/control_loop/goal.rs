@@ -171,6 +171,10 @@ impl ControlLoop {
     /// `canceled` there (after the gripper's answer, if one is awaited).
     /// With no goal the reference comes to rest.
     pub(super) fn halt(&mut self) {
+        // A grip or release not yet done is not to be done late: withdrawn
+        // (an answer already under way is still taken; else the engine
+        // ends the goal at the gripper's timeout).
+        self.plant.gripper_withdraw();
         match self.goal.as_mut() {
             Some(r) => {
                 r.run.cancel();
@@ -226,7 +230,11 @@ impl ControlLoop {
             }
         };
         match ended {
-            Some(outcome) => self.report(&r, Ended::Run(outcome)),
+            Some(outcome) => {
+                // Its gripper timeout, or any other end: its request goes.
+                self.plant.gripper_withdraw();
+                self.report(&r, Ended::Run(outcome));
+            }
             None => {
                 let now = r.run.stage().zip(r.run.phase());
                 if now != r.shown {

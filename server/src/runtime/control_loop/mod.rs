@@ -145,6 +145,9 @@ pub enum DebugHook {
     Stall(Duration),
     /// The next command's forces NaN.
     NanCommand,
+    /// The next reading's first cable length NaN, as the estimator gets it
+    /// (over the link a frame with a NaN is refused whole at decoding).
+    NanReading,
 }
 
 /// A grip or release the control loop did.
@@ -346,6 +349,8 @@ pub struct ControlLoop {
     misses_in_a_row: u64,
     /// A debug hook's NaN for the next command.
     nan_next: bool,
+    /// A debug hook's NaN for the next reading.
+    nan_reading: bool,
 }
 
 impl ControlLoop {
@@ -391,6 +396,7 @@ impl ControlLoop {
             misses_seen: 0,
             misses_in_a_row: 0,
             nan_next: false,
+            nan_reading: false,
         }
     }
 
@@ -583,6 +589,7 @@ impl ControlLoop {
                     DebugHook::Panic => panic!("debug hook: the control loop's panic"),
                     DebugHook::Stall(d) => std::thread::sleep(d),
                     DebugHook::NanCommand => self.nan_next = true,
+                    DebugHook::NanReading => self.nan_reading = true,
                 }
             }
             Command::Debug(hook) => {
@@ -603,6 +610,9 @@ impl ControlLoop {
         self.fault = Some(reason);
         self.hold = self.pilot.hold_forces();
         self.goal = None;
+        // No request outlives its goal: after a recover the frames would
+        // carry it again.
+        self.plant.gripper_withdraw();
         self.send(LoopEvent::Fault {
             time: self.pilot.time(),
             reason,
@@ -612,7 +622,10 @@ impl ControlLoop {
     }
 
     fn tick(&mut self) {
-        let read = self.plant.read();
+        let mut read = self.plant.read();
+        if let (true, Ok(m)) = (std::mem::take(&mut self.nan_reading), read.as_mut()) {
+            m.cable_lengths[0] = f64::NAN;
+        }
         let fresh = read.as_ref().ok().copied();
         match read {
             Ok(m) => {
