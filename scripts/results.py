@@ -344,6 +344,43 @@ def calibration_section():
     )
 
 
+def failure_section():
+    d = load("failure_matrix")
+    rows = []
+    for r in d["rows"]:
+        stops = r["stops_the_cell"]
+        ok = lambda v, target: f"{v}" if not stops else (f"{v} ✓" if target else f"{v} ✗")
+        rows.append([
+            r["failure"],
+            f"{r['speed_m_per_s']:.2f} m/s",
+            ok(mm(r["travel_m"], 1), r["travel_m"] <= 0.05),
+            ok(secs(r["rest_s"], 2), r["rest_s"] <= 1.0),
+            ok(f"{r['force_min_n']:.2f}-{r['force_max_n']:.2f} N", d["force_min_n"] <= r["force_min_n"] and r["force_max_n"] <= d["force_max_n"]),
+            f"{r['swing_rad'] * 180 / 3.141592653589793:.2f}°",
+            r["health"], r["state"], r["audit"],
+        ])
+    return (
+        "## Failures: what the cell did, what the operator was told\n\n"
+        f"{cmd('failure_matrix')}: the server drives `cabletwin emulate --record` over UDP through a relay the test "
+        "can cut; at the fast move's top speed (0.4 m in 2 s, half way) one thing fails, and the emulator's record "
+        "of its true state says what the cell did after it: the connection point's travel from where it was, the "
+        "time until it stays within 0.5 mm of where it ends, the cable forces, the pendulum's largest swing once "
+        "at rest (the brakes hold the cable lengths, nothing damps it). Targets for a failure: travel ≤ 50 mm, "
+        f"at rest within 1 s, forces within force_min/force_max ({d['force_min_n']:g}-{d['force_max_n']:g} N), "
+        "the reason on `/api/health`, in the state and in the audit. The stop is no failure but a controlled "
+        "stop: core's smooth brake (`control::Brake`, a quintic over t = 2v/`limits.a_max`, mean deceleration "
+        "a_max/2: about 0.16 m from 0.28 m/s at 0.5 m/s²), not the drives' quick stop, so it misses the failures' "
+        "travel and rest targets; the journal's failure stops nothing. Neither row carries those targets. The full disk is the file-size limit (`prlimit --fsize=1` on "
+        "the running server: every write past a file's first byte fails, EFBIG as ENOSPC), a tmpfs of its own "
+        "needing a mount. The NaN reading is put in by the test hook after decoding: over the link a frame "
+        "carrying a NaN is refused whole (the link-cut rows). A gain absurd enough to matter is refused by the "
+        "physical bounds (issue 33, deliverable 4) and has no row here yet.\n\n"
+        + table(["failure", "speed at it", "travel after", "at rest after", "cable forces after", "swing at rest",
+                 "/api/health", "state", "audit"], rows)
+        + "\n"
+    )
+
+
 def timing_section():
     d = load("throughput")
     r = load("throughput_release")
@@ -437,7 +474,7 @@ def render():
         "`cargo build -p cabletwin && scripts/results.py --run target/debug/cabletwin`. "
         "[experiments.md](experiments.md) says what each experiment does and what its JSON fields mean.\n"
     )
-    sections = [compare_section(), robustness_section(), pickplace_section(), faults_section(), preview_section(), calibration_section(), timing_section()]
+    sections = [compare_section(), robustness_section(), pickplace_section(), faults_section(), preview_section(), calibration_section(), failure_section(), timing_section()]
     return head + "\n" + "\n".join(sections)
 
 

@@ -1,0 +1,109 @@
+//! The emulator's record (`cabletwin emulate --record FILE.csv`) read back,
+//! and what it shows of the cell after a failure: the connection point's
+//! travel, the time to rest, the cable forces, the pendulum's swing.
+
+#![allow(dead_code)]
+
+use cabletwin_e2e::dist;
+
+/// One row of the emulator's CSV record.
+#[derive(Debug, Clone, Copy)]
+pub struct Row {
+    /// Emulator time, s.
+    pub time: f64,
+    /// Connection point, m.
+    pub cp: [f64; 3],
+    /// Reflector, m.
+    pub reflector: [f64; 3],
+    /// Cable forces, N.
+    pub forces: [f64; 3],
+}
+
+/// Every row of the record so far.
+pub fn read_record(path: &std::path::Path) -> Vec<Row> {
+    let text = std::fs::read_to_string(path).expect("record");
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some(cabletwin::plant::emulate::RECORD_HEADER),
+        "header row"
+    );
+    lines
+        .filter_map(|l| {
+            let v: Vec<f64> = l
+                .split(',')
+                .map(|x| x.parse().ok())
+                .collect::<Option<_>>()?;
+            (v.len() == 13).then(|| Row {
+                time: v[0],
+                cp: [v[1], v[2], v[3]],
+                reflector: [v[4], v[5], v[6]],
+                forces: [v[10], v[11], v[12]],
+            })
+        })
+        .collect()
+}
+
+/// The pendulum's angle from the vertical, rad.
+pub fn swing(r: &Row) -> f64 {
+    let d = [0, 1, 2].map(|i| r.reflector[i] - r.cp[i]);
+    let h = (d[0] * d[0] + d[1] * d[1]).sqrt();
+    h.atan2(-d[2])
+}
+
+/// What the cell did after the failure at `at` (a record row's time).
+#[derive(Debug, Clone, Copy)]
+pub struct After {
+    /// The connection point's speed at the failure, m/s.
+    pub speed: f64,
+    /// Its largest distance from where it was at the failure, m.
+    pub travel: f64,
+    /// From the failure until it stays within 0.5 mm of where it ends, s.
+    pub rest: f64,
+    /// The smallest and largest cable force after the failure, N.
+    pub forces: (f64, f64),
+    /// The pendulum's largest swing once at rest, rad.
+    pub swing: f64,
+}
+
+/// [`After`] from `rows`, the failure at `at`.
+pub fn after(rows: &[Row], at: f64) -> After {
+    let before: Vec<&Row> = rows.iter().filter(|r| r.time <= at).collect();
+    let after: Vec<&Row> = rows.iter().filter(|r| r.time >= at).collect();
+    assert!(
+        after.len() > 100,
+        "the physics ran on: {} rows",
+        after.len()
+    );
+    let at_row = before.last().expect("rows before the failure");
+    let b = before[before.len().saturating_sub(3)];
+    let speed = dist(at_row.cp, b.cp) / (at_row.time - b.time).max(1e-9);
+    let travel = after
+        .iter()
+        .map(|r| dist(r.cp, at_row.cp))
+        .fold(0.0, f64::max);
+    let end = after.last().unwrap().cp;
+    let rest_at = after
+        .iter()
+        .rev()
+        .find(|r| dist(r.cp, end) > 5e-4)
+        .map_or(at, |r| r.time);
+    let forces = after
+        .iter()
+        .flat_map(|r| r.forces)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), f| {
+            (lo.min(f), hi.max(f))
+        });
+    let swing = after
+        .iter()
+        .filter(|r| r.time > rest_at)
+        .map(|r| swing(r))
+        .fold(0.0, f64::max);
+    After {
+        speed,
+        travel,
+        rest: rest_at - at,
+        forces,
+        swing,
+    }
+}
