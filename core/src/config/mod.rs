@@ -227,6 +227,10 @@ pub struct Config {
     pub seed: u64,
     /// Control periods without a valid sensor frame before the server faults.
     pub watchdog_periods: u32,
+    /// Deadline misses in a row the control loop tolerates: one more (or
+    /// that many periods without one, a stall) puts the server in fault
+    /// and the plant is sent no more commands. 1 to 1000.
+    pub deadline_misses_in_a_row: u32,
     /// The CPU the server's control thread is pinned to in real-time mode
     /// (absent: the last one). Checked against the machine at start.
     pub control_cpu: Option<usize>,
@@ -295,6 +299,7 @@ impl Default for Config {
             controller: ControllerKind::ElLqr,
             seed: 1,
             watchdog_periods: 50,
+            deadline_misses_in_a_row: 50,
             control_cpu: None,
             gains: Gains::default(),
             grip_radius: crate::payload::DEFAULT_GRIP_RADIUS,
@@ -540,6 +545,12 @@ impl Config {
                     self.control_rate_hz,
                     self.watchdog_periods
                 ),
+            ));
+        }
+        if !(1..=1000).contains(&self.deadline_misses_in_a_row) {
+            return Err(ConfigError::invalid(
+                "deadline_misses_in_a_row",
+                format!("must be 1 to 1000, got {}", self.deadline_misses_in_a_row),
             ));
         }
         for (name, pts) in [
@@ -892,6 +903,11 @@ mod tests {
             (
                 "[gains.position]\npoles = [-1001.0, -5.0]",
                 "gains.position.poles[0]",
+            ),
+            ("deadline_misses_in_a_row = 0", "deadline_misses_in_a_row"),
+            (
+                "deadline_misses_in_a_row = 1001",
+                "deadline_misses_in_a_row",
             ),
             (
                 "[gains.position]\npoles = [-1.0, 2.0]",

@@ -13,7 +13,7 @@ use crate::ops::{Caller, Operation};
     responses((status = 200, description = "every goal canceled", body = ModeAnswer),
               (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
               (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
-              (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
+              (status = 503, description = "`control_loop_unavailable`: the control loop did not act on it within 2 s", body = ErrorBody)))]
 pub async fn stop(State(app): State<AppState>, caller: Caller) -> Response {
     super::perform(&app, caller, Ok(Operation::Stop)).await
 }

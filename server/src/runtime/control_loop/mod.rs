@@ -39,6 +39,7 @@ use crate::pilot::Pilot;
 use crate::plant::{Plant, PlantError};
 use crate::runtime::latest::Latest;
 use crate::runtime::snapshot::{EstimatedMass, FaultReason, Mode, Pendulum, Snapshot};
+use crate::runtime::supervision::Heartbeat;
 use crate::sync::Locked;
 use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::estimator::EstimatorError;
@@ -121,6 +122,9 @@ pub enum Command {
         /// Ok with the controller it replaced (dropped by the caller), or why not.
         reply: oneshot::Sender<Result<Box<Controller>, CommandError>>,
     },
+    /// A test's trigger (only with `serve --debug-hooks`; ignored
+    /// otherwise): the loop's panic, a stall, a non-finite command.
+    Debug(DebugHook),
     /// Inject a sensor fault into the plant (simulated only), starting now.
     InjectFault {
         /// The fault; `start_s` is its delay from now.
@@ -128,6 +132,22 @@ pub enum Command {
         /// Its start in the plant's simulated time, or why not.
         reply: oneshot::Sender<Result<f64, cabletwin_core::faults::FaultError>>,
     },
+}
+
+/// A failure the loop makes on purpose, for the tests of its supervision
+/// (`serve --debug-hooks`, `POST /api/debug/loop`); a server started
+/// without the flag has no route to it and the loop ignores it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DebugHook {
+    /// Panic on the control thread.
+    Panic,
+    /// Sleep on the control thread this long (a stall).
+    Stall(Duration),
+    /// The next command's forces NaN.
+    NanCommand,
+    /// The next reading's first cable length NaN, as the estimator gets it
+    /// (over the link a frame with a NaN is refused whole at decoding).
+    NanReading,
 }
 
 /// A grip or release the control loop did.
@@ -165,6 +185,17 @@ pub enum LoopEvent {
     Fault {
         /// Simulated time, s.
         time: f64,
+        /// Why.
+        reason: FaultReason,
+    },
+    /// A stop came by its own path ([`StopLatch`]): the loop halted (the
+    /// goal running, if any, ends `canceled` at rest, in a
+    /// [`LoopEvent::GoalDone`] after this); sent before anything the halt
+    /// brings, so the goals thread drops its queue before it could start
+    /// the next goal.
+    Stopped {
+        /// Simulated time, s.
+        time: f64,
     },
     /// The loop left fault with a fresh controller (it holds where its
     /// first estimate puts the reflector).
@@ -193,14 +224,49 @@ pub struct TimingStats {
     pub link: Option<crate::plant::udp::LinkStats>,
 }
 
+/// A stop's own way to the loop: any thread asks ([`StopLatch::ask`]:
+/// one atomic add, never waits on a lock or a channel), the loop acts at
+/// its next period, whatever the goals thread or the journal are doing, and
+/// says so ([`StopLatch::acted`]); the goals thread reads it too and drops
+/// its queue ([`StopLatch::asked`]).
+#[derive(Debug, Default)]
+pub struct StopLatch {
+    asked: AtomicU64,
+    acted: AtomicU64,
+}
+
+impl StopLatch {
+    /// Asks the loop to come to rest (the goal running ends `canceled`);
+    /// the stop's number, which [`StopLatch::acted`] reaches once the loop
+    /// has acted on it.
+    pub fn ask(&self) -> u64 {
+        self.asked.fetch_add(1, Ordering::AcqRel) + 1
+    }
+
+    /// Stops asked so far.
+    pub fn asked(&self) -> u64 {
+        self.asked.load(Ordering::Acquire)
+    }
+
+    /// Stops the loop has acted on (its reference coming to rest, the goal
+    /// running canceled, the snapshot published).
+    pub fn acted(&self) -> u64 {
+        self.acted.load(Ordering::Acquire)
+    }
+}
+
 /// What the loop shares with the rest of the server.
 pub struct LoopShared {
     /// Set to stop the loop.
     pub stop: AtomicBool,
+    /// Stops asked and acted on (the stop's path, around every channel).
+    pub stops: StopLatch,
     /// Timing figures.
     pub timing: Mutex<TimingStats>,
     /// Deadline misses, updated every period.
     pub deadline_misses: AtomicU64,
+    /// The control thread's heartbeat (its supervision).
+    pub heartbeat: Heartbeat,
 }
 
 impl LoopShared {
@@ -208,6 +274,7 @@ impl LoopShared {
     pub fn new() -> Self {
         Self {
             stop: AtomicBool::new(false),
+            stops: StopLatch::default(),
             timing: Mutex::new(TimingStats {
                 jitter_us: jitter_histogram(),
                 tick_us: jitter_histogram(),
@@ -218,6 +285,7 @@ impl LoopShared {
                 link: None,
             }),
             deadline_misses: AtomicU64::new(0),
+            heartbeat: Heartbeat::default(),
         }
     }
 }
@@ -246,6 +314,8 @@ pub struct LoopOptions {
     pub telemetry_every: u64,
     /// Spin before deadlines (low jitter; costs CPU).
     pub spin: bool,
+    /// Act on [`Command::Debug`] (`serve --debug-hooks`, tests only).
+    pub debug_hooks: bool,
 }
 
 /// The loop's state.
@@ -274,6 +344,16 @@ pub struct ControlLoop {
     event_dropped: u64,
     /// The payload the gripper holds.
     held: Option<usize>,
+    /// Stops acted on ([`StopLatch`]).
+    stops_acted: u64,
+    /// Deadline misses counted when the last period began, and how many
+    /// periods in a row have missed.
+    misses_seen: u64,
+    misses_in_a_row: u64,
+    /// A debug hook's NaN for the next command.
+    nan_next: bool,
+    /// A debug hook's NaN for the next reading.
+    nan_reading: bool,
 }
 
 impl ControlLoop {
@@ -315,6 +395,11 @@ impl ControlLoop {
             telemetry_dropped: 0,
             event_dropped: 0,
             held: None,
+            stops_acted: 0,
+            misses_seen: 0,
+            misses_in_a_row: 0,
+            nan_next: false,
+            nan_reading: false,
         }
     }
 
@@ -329,9 +414,15 @@ impl ControlLoop {
         let mut work = jitter_histogram();
         let mut merged_misses = 0u64;
         let mut logged = (std::time::Instant::now(), 0u64);
+        // A stall: as many periods without one as misses in a row allowed.
+        self.shared
+            .heartbeat
+            .stall_after(period * self.cfg.deadline_misses_in_a_row);
+        self.shared.heartbeat.beat();
         self.publish(0);
         while !self.shared.stop.load(Ordering::Relaxed) {
-            ticker.wait();
+            let late = ticker.wait();
+            self.shared.heartbeat.beat();
             let started = std::time::Instant::now();
             wall_ticks += 1;
             let n = if sim {
@@ -342,6 +433,7 @@ impl ControlLoop {
             } else {
                 1
             };
+            self.supervise(ticker.misses, late, period);
             self.period(n, ticker.misses);
             work.saturating_record((started.elapsed().as_micros() as u64).clamp(1, JITTER_MAX_US));
             ticker.finish();
@@ -385,10 +477,46 @@ impl ControlLoop {
     /// nothing (test `alloc` in `server/tests`).
     pub fn period(&mut self, n: u64, misses: u64) {
         self.drain_commands();
+        // A stop asked since the last period, after the commands (a goal
+        // sent before the stop is canceled by it).
+        let stops = self.shared.stops.asked();
+        if stops > self.stops_acted {
+            self.send(LoopEvent::Stopped {
+                time: self.pilot.time(),
+            });
+            self.halt();
+        }
         for _ in 0..n {
             self.tick();
         }
         self.publish(misses);
+        if stops > self.stops_acted {
+            self.stops_acted = stops;
+            self.shared.stops.acted.store(stops, Ordering::Release);
+        }
+    }
+
+    /// More deadline misses in a row than allowed is a fault: periods
+    /// that missed back to back, or a wake-up so late it skipped as many
+    /// (a stall, the thread or the process held up).
+    fn supervise(&mut self, misses: u64, late: Duration, period: Duration) {
+        let new = misses.saturating_sub(self.misses_seen);
+        self.misses_seen = misses;
+        self.misses_in_a_row = if new > 0 {
+            self.misses_in_a_row + new
+        } else {
+            0
+        };
+        let limit = self.cfg.deadline_misses_in_a_row;
+        if self.misses_in_a_row > u64::from(limit) && self.fault.is_none() {
+            self.enter_fault(if late > period * limit {
+                FaultReason::Stalled {
+                    ms: late.as_millis().min(u128::from(u32::MAX)) as u32,
+                }
+            } else {
+                FaultReason::DeadlineMisses { limit }
+            });
+        }
     }
 
     fn send(&mut self, ev: LoopEvent) {
@@ -458,6 +586,20 @@ impl ControlLoop {
                 };
                 let _ = reply.send(r);
             }
+            Command::Debug(hook) if self.opts.debug_hooks => {
+                tracing::warn!("debug hook: {hook:?}");
+                match hook {
+                    DebugHook::Panic => panic!("debug hook: the control loop's panic"),
+                    DebugHook::Stall(d) => std::thread::sleep(d),
+                    DebugHook::NanCommand => self.nan_next = true,
+                    DebugHook::NanReading => self.nan_reading = true,
+                }
+            }
+            Command::Debug(hook) => {
+                tracing::warn!(
+                    "debug hook {hook:?} ignored: the server runs without --debug-hooks"
+                );
+            }
             Command::InjectFault { fault, reply } => {
                 let _ = reply.send(self.plant.inject_fault(fault));
             }
@@ -471,14 +613,22 @@ impl ControlLoop {
         self.fault = Some(reason);
         self.hold = self.pilot.hold_forces();
         self.goal = None;
+        // No request outlives its goal: after a recover the frames would
+        // carry it again.
+        self.plant.gripper_withdraw();
         self.send(LoopEvent::Fault {
             time: self.pilot.time(),
+            reason,
         });
+        tracing::error!("fault: {reason}");
         self.pilot.hold();
     }
 
     fn tick(&mut self) {
-        let read = self.plant.read();
+        let mut read = self.plant.read();
+        if let (true, Ok(m)) = (std::mem::take(&mut self.nan_reading), read.as_mut()) {
+            m.cable_lengths[0] = f64::NAN;
+        }
         let fresh = read.as_ref().ok().copied();
         match read {
             Ok(m) => {
@@ -489,9 +639,21 @@ impl ControlLoop {
                 }
                 if self.fault.is_none() {
                     match self.pilot.tick(&m) {
-                        Ok(Some(out)) if out.forces.iter().all(|f| f.is_finite()) => {
-                            self.forces = out.forces.into();
-                            self.saturated = out.saturated;
+                        Ok(Some(mut out)) => {
+                            if std::mem::take(&mut self.nan_next) {
+                                out.forces[0] = f64::NAN;
+                            }
+                            let e = self.pilot.estimate();
+                            if !(e.connection_point.iter().all(|x| x.is_finite())
+                                && e.reflector.iter().all(|x| x.is_finite()))
+                            {
+                                self.enter_fault(FaultReason::NonFinite { what: "estimate" });
+                            } else if !out.forces.iter().all(|f| f.is_finite()) {
+                                self.enter_fault(FaultReason::NonFinite { what: "command" });
+                            } else {
+                                self.forces = out.forces.into();
+                                self.saturated = out.saturated;
+                            }
                         }
                         // Just restarted: hold this period.
                         Ok(None) => {
@@ -499,7 +661,6 @@ impl ControlLoop {
                             self.forces = self.hold;
                             self.saturated = false;
                         }
-                        Ok(Some(_)) => self.enter_fault(FaultReason::Controller),
                         Err(crate::model::ControlError::Measurement(
                             EstimatorError::TooFewSensors { what, .. },
                         )) => self.enter_fault(FaultReason::Sensors { what }),
@@ -529,7 +690,18 @@ impl ControlLoop {
             self.forces = self.hold;
             self.saturated = false;
         }
-        self.plant.write(self.forces);
+        if self.fault.is_none() && !self.forces.iter().all(|f| f.is_finite()) {
+            self.enter_fault(FaultReason::NonFinite { what: "command" });
+        }
+        if self.fault.is_some() || !self.forces.iter().all(|f| f.is_finite()) {
+            // In fault no command: whatever the server could send is not
+            // to be trusted (it cannot see the cell, or is not on time); the
+            // plant's safe reaction brings the winches to rest and holds
+            // the cable lengths (plant::safe).
+            self.plant.release();
+        } else {
+            self.plant.write(self.forces);
+        }
         self.ticks += 1;
         self.goal_progress();
         if let Some(m) = fresh.filter(|_| self.fault.is_none()) {
