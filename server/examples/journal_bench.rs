@@ -80,6 +80,7 @@ fn fill(path: &std::path::Path, n: u64) {
             path: "/api/goals".into(),
             status: 201,
             summary: format!("goal {id} active"),
+            count: None,
         });
         if id % 5000 == 0 {
             j.durable_blocking().expect("written");

@@ -231,10 +231,17 @@ fn router_cost(requests: u32) {
 }
 
 /// The twin of the built-in robot on the simulated plant at 1 kHz, its
-/// loop in real-time mode if `spin`.
+/// loop in real-time mode if `spin`; no limit on what one source asks
+/// (every client here is on 127.0.0.1: the figures are the server's speed,
+/// not its abuse limits).
 fn options(spin: bool) -> TwinOptions {
     TwinOptions {
         spin,
+        access: cabletwin::api::Access {
+            max_ws_per_source: cabletwin::api::MAX_WS_CLIENTS,
+            rate_limits: cabletwin::ops::limits::RateLimits::OFF,
+            ..Default::default()
+        },
         ..TwinOptions::simulated(
             Config::default()
                 .validated()

@@ -60,9 +60,17 @@ use tokio::net::TcpListener;
 /// have [`api::json::BODY_TIMEOUT`].
 pub const HEADER_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// How long a connection refused at accept (over a connection cap) has to
+/// take its 429 before it is dropped.
+pub const REFUSAL_WRITE_TIMEOUT: Duration = Duration::from_secs(1);
+
 /// Serves the API and the web UI of `app` on `listener` (HTTP/1.1, with
 /// WebSocket upgrades) until `shutdown` resolves, then closes WebSocket
 /// streams and finishes open requests.
+///
+/// Each connection counts against its source's cap and the cap in all
+/// ([`api::conns`]); one beyond them is answered 429 and closed unread,
+/// and counted in the audit.
 ///
 /// The accept loop is hyper's own rather than `axum::serve`, which has no
 /// header read timeout.
@@ -91,6 +99,13 @@ pub async fn run(
             },
             () = &mut shutdown => break,
         };
+        let held = match app.inner.connections.open(remote.ip()) {
+            Ok(held) => held,
+            Err(e) => {
+                refuse_connection(&app, stream, remote, e);
+                continue;
+            }
+        };
         let _ = stream.set_nodelay(true);
         // The client's address, for the audit.
         let service =
@@ -110,10 +125,41 @@ pub async fn run(
             if let Err(e) = conn.await {
                 tracing::trace!("connection: {e}");
             }
+            drop(held);
         });
     }
     // WebSocket tasks watch this and close their streams.
     let _ = app.closing.send(true);
     graceful.shutdown().await;
     Ok(())
+}
+
+/// Answers a connection over a cap with its 429 and closes it (within
+/// [`REFUSAL_WRITE_TIMEOUT`]); the audit counts it.
+fn refuse_connection(
+    app: &AppState,
+    mut stream: tokio::net::TcpStream,
+    remote: std::net::SocketAddr,
+    e: ops::ApiError,
+) {
+    use tokio::io::AsyncWriteExt;
+    let caller = ops::Caller {
+        role: ops::Role::Anonymous,
+        remote: remote.to_string(),
+    };
+    ops::audit::record(
+        app.services(),
+        &caller,
+        ops::Via::Connection,
+        e.status.as_u16(),
+        e.code.to_string(),
+    );
+    let bytes = api::conns::refusal_bytes(&e);
+    tokio::spawn(async move {
+        let _ = tokio::time::timeout(REFUSAL_WRITE_TIMEOUT, async {
+            let _ = stream.write_all(&bytes).await;
+            let _ = stream.shutdown().await;
+        })
+        .await;
+    });
 }

@@ -105,8 +105,10 @@ struct ServeArgs {
     /// (`scheme://host[:port]`; repeatable).
     #[arg(long, value_name = "ORIGIN")]
     allow_origin: Vec<String>,
-    /// While listening on loopback, also answer requests for this host name
-    /// (any port; repeatable).
+    /// Also answer requests for this host name (any port; repeatable). The
+    /// loopback names and the listen address are answered without it; a
+    /// server on the LAN reached by a name needs it (DNS rebinding fails on
+    /// every other name).
     #[arg(long, value_name = "NAME")]
     allow_host: Vec<String>,
     /// Serve the web UI from this folder instead of the files built into
@@ -116,6 +118,23 @@ struct ServeArgs {
     /// Concurrent WebSocket clients at most (503 beyond).
     #[arg(long, value_name = "N", default_value_t = cabletwin::api::MAX_WS_CLIENTS)]
     max_ws_clients: usize,
+    /// WebSocket clients from one address at most (429 beyond).
+    #[arg(long, value_name = "N", default_value_t = cabletwin::api::conns::MAX_WS_PER_SOURCE)]
+    max_ws_per_source: usize,
+    /// HTTP connections open at once from one address at most (429 beyond).
+    #[arg(long, value_name = "N", default_value_t = cabletwin::api::conns::MAX_CONNECTIONS_PER_SOURCE)]
+    max_connections_per_source: usize,
+    /// HTTP connections open at once in all at most (429 beyond).
+    #[arg(long, value_name = "N", default_value_t = cabletwin::api::conns::MAX_CONNECTIONS)]
+    max_connections: usize,
+    /// Requests a second one address may send, on average (bursts of twice
+    /// as many), without the operator's token; 0: no limit (429 beyond).
+    #[arg(long, value_name = "R", default_value_t = cabletwin::ops::limits::REQUESTS_PER_S)]
+    rate_limit: f64,
+    /// The same for requests with the operator's token (everyone's, where
+    /// the server has no token).
+    #[arg(long, value_name = "R", default_value_t = cabletwin::ops::limits::OPERATOR_REQUESTS_PER_S)]
+    operator_rate_limit: f64,
     /// Stream to a Rerun recording file.
     #[arg(long, value_name = "FILE.rrd")]
     rerun_save: Option<PathBuf>,
@@ -379,10 +398,25 @@ async fn serve(a: ServeArgs) -> Result<()> {
              or --no-auth to run open anyway"
         );
     }
-    if a.max_ws_clients == 0 {
-        bail!("--max-ws-clients 0: must be at least 1");
+    for (flag, n) in [
+        ("--max-ws-clients", a.max_ws_clients),
+        ("--max-ws-per-source", a.max_ws_per_source),
+        ("--max-connections-per-source", a.max_connections_per_source),
+        ("--max-connections", a.max_connections),
+    ] {
+        if n == 0 {
+            bail!("{flag} 0: must be at least 1");
+        }
     }
-    let guard = Guard::new(loopback, &a.allow_host, &a.allow_origin)?;
+    for (flag, r) in [
+        ("--rate-limit", a.rate_limit),
+        ("--operator-rate-limit", a.operator_rate_limit),
+    ] {
+        if !r.is_finite() || r < 0.0 {
+            bail!("{flag} {r}: requests a second, 0 or more (0: no limit)");
+        }
+    }
+    let guard = Guard::new(addr.ip(), &a.allow_host, &a.allow_origin)?;
     let plant_key = load_plant_key(a.plant_key.as_deref())?;
     let opcua = opcua::bind(a.opcua.as_deref(), &a.opcua_pki, a.no_auth, token.clone()).await?;
     let twin = Twin::start(TwinOptions {
@@ -395,6 +429,13 @@ async fn serve(a: ServeArgs) -> Result<()> {
         access: Access {
             guard,
             max_ws_clients: a.max_ws_clients,
+            max_ws_per_source: a.max_ws_per_source,
+            max_connections_per_source: a.max_connections_per_source,
+            max_connections: a.max_connections,
+            rate_limits: cabletwin::ops::limits::RateLimits {
+                per_s: a.rate_limit,
+                operator_per_s: a.operator_rate_limit,
+            },
         },
         rerun: RerunSinks {
             save: a.rerun_save,

@@ -274,6 +274,8 @@ async fn run(transport: Transport) -> (Vec<Answer>, Vec<(u16, String)>) {
             }
         };
         answers.push(a);
+        // A refusal counted is written at once, in its step's place.
+        app.services().refusals.flush(&app.services().journal);
     }
     app.services().durable().await.expect("the journal commits");
     let records = app
@@ -292,6 +294,9 @@ async fn run(transport: Transport) -> (Vec<Answer>, Vec<(u16, String)>) {
         .map(|r| {
             let summary = if r.summary.starts_with("recover: ") {
                 "recover".to_string()
+            } else if r.count.is_some() {
+                // A refusal counted: its code, as a record of one names it.
+                r.summary.split(':').next().unwrap_or_default().to_string()
             } else {
                 r.summary
             };

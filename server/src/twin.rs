@@ -193,6 +193,8 @@ impl Twin {
             calibrations: threads.calibrations,
             journal: journal.clone(),
             rerun: rerun.as_ref().map(|r| r.tx.clone()),
+            limits: crate::ops::limits::Limiter::new(opts.access.rate_limits),
+            refusals: Default::default(),
         });
         let app = api_state(
             opts,
@@ -232,7 +234,9 @@ impl Twin {
         if let Some(h) = self.goals.take() {
             let _ = h.join();
         }
-        // Everything recorded is written before the process ends.
+        // Everything recorded is written before the process ends, the
+        // refusals counted so far with it.
+        self.app.services().refusals.flush(&self.journal);
         self.journal.close();
         if let Some(r) = self.rerun.take() {
             r.finish();
@@ -558,6 +562,17 @@ pub fn api_state(
             },
             guard: opts.access.guard,
             ws_clients: Arc::new(tokio::sync::Semaphore::new(opts.access.max_ws_clients)),
+            // The cap in all is the semaphore's above (503 beyond).
+            ws_sources: crate::api::conns::Conns::new(
+                "WebSockets",
+                opts.access.max_ws_per_source,
+                usize::MAX,
+            ),
+            connections: crate::api::conns::Conns::new(
+                "HTTP connections",
+                opts.access.max_connections_per_source,
+                opts.access.max_connections,
+            ),
             state_json: Default::default(),
             ring,
             rerun_web_url: rerun.and_then(|r| r.web_url.clone()),

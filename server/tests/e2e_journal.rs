@@ -535,17 +535,37 @@ async fn a_viewer_reads_and_streams_but_every_change_is_refused_and_audited() {
         let (status, a) =
             call_as(&s, Some("op-t"), Method::GET, "/api/audit?limit=1000", None).await;
         assert_eq!(status, 200, "{a}");
-        if a.as_array().unwrap().len() >= changes.len() + 2 || Instant::now() > until {
+        // Refusals are counted: a record stands for `count` of them.
+        let requests: u64 = a
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["count"].as_u64().unwrap_or(1))
+            .sum();
+        if requests >= changes.len() as u64 + 2 || Instant::now() > until {
             break a;
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     };
     let records = audit.as_array().unwrap();
-    let viewer_refusals = records
-        .iter()
-        .filter(|r| r["role"] == "viewer" && r["status"] == 403 && r["summary"] == "forbidden_role")
-        .count();
-    assert_eq!(viewer_refusals, changes.len() + 1, "{audit:#}");
+    // The viewer's refusals are counted, by source, method and code: one
+    // record each with how many.
+    let viewer: Vec<&Value> = records.iter().filter(|r| r["role"] == "viewer").collect();
+    assert!(
+        viewer.iter().all(|r| r["status"] == 403
+            && r["summary"]
+                .as_str()
+                .unwrap()
+                .starts_with("forbidden_role: ")
+            && r["remote"] == "127.0.0.1"),
+        "{audit:#}"
+    );
+    let viewer_refusals: u64 = viewer.iter().map(|r| r["count"].as_u64().unwrap()).sum();
+    assert_eq!(viewer_refusals, changes.len() as u64 + 1, "{audit:#}");
+    assert!(
+        viewer.len() < changes.len(),
+        "counted, not one record each: {audit:#}"
+    );
     let created = records
         .iter()
         .find(|r| r["role"] == "operator" && r["status"] == 201)

@@ -225,7 +225,9 @@ async fn a_websocket_from_a_foreign_origin_is_refused() {
             .expect("reply")
             .unwrap()
             .unwrap();
-        let v: Value = serde_json::from_str(msg.to_text().unwrap()).unwrap();
+        // The server's pings (answered by the client library) are not JSON.
+        let Message::Text(text) = msg else { continue };
+        let v: Value = serde_json::from_str(text.as_str()).unwrap();
         if v["reply_to"] == 1 {
             break v;
         }
@@ -367,7 +369,9 @@ async fn websocket_clients_are_capped_and_their_commands_rate_limited() {
             .expect("replies")
             .unwrap()
             .unwrap();
-        let v: Value = serde_json::from_str(msg.to_text().unwrap()).unwrap();
+        // The server's pings (answered by the client library) are not JSON.
+        let Message::Text(text) = msg else { continue };
+        let v: Value = serde_json::from_str(text.as_str()).unwrap();
         if v.get("reply_to").is_none() {
             continue;
         }

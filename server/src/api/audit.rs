@@ -4,8 +4,10 @@
 //!
 //! The audit ([`Pending`], in [`super::edge`]) sees every request with a method that changes
 //! something (POST, PUT, PATCH, DELETE), whatever its answer (the origin,
-//! host and token checks and the body limit included), and WebSocket
-//! upgrades that are refused (401, 403). WebSocket commands and OPC UA
+//! host and token checks, the rate limit and the body limit included), and
+//! WebSocket upgrades that are refused (401, 403, 429). Refusals a stranger
+//! can cause at will are counted rather than recorded one by one
+//! ([`crate::ops::audit`]). WebSocket commands and OPC UA
 //! calls are recorded where the operations layer runs them
 //! ([`crate::ops::perform_recorded`]). A handler says what it did with an
 //! [`AuditNote`] in its answer's extensions (`goal 12 queued`); a refusal is
@@ -31,6 +33,11 @@ use crate::ops::{Caller, Role, Via};
 /// What a handler did, for the audit (`goal 12 queued`).
 #[derive(Debug, Clone)]
 pub struct AuditNote(pub String);
+
+/// An answer an operation gave (its refusals of the operator are recorded
+/// one by one; any other refusal is counted: [`crate::ops::audit`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Decided;
 
 /// The `token` of a query string (the WebSocket's `?token=`), decoded.
 fn query_token(query: Option<&str>) -> Option<String> {
@@ -83,7 +90,7 @@ impl Pending {
     /// what `res` says of it.
     pub fn finish(self, app: &AppState, res: &Response) {
         let status = res.status();
-        if !self.changes && !matches!(status.as_u16(), 401 | 403) {
+        if !self.changes && !matches!(status.as_u16(), 401 | 403 | 429) {
             return;
         }
         let summary = if let Some(n) = res.extensions().get::<AuditNote>() {
@@ -103,13 +110,14 @@ impl Pending {
             method: self.method.as_str(),
             path: &self.path,
         };
-        record(
-            &app.services().journal,
-            &caller,
-            via,
-            status.as_u16(),
-            summary,
-        );
+        let decided = res.extensions().get::<Decided>().is_some();
+        if status.as_u16() >= 400 && !decided {
+            let s = app.services();
+            s.refusals
+                .count(&s.journal, &caller, via, status.as_u16(), &summary);
+        } else {
+            record(app.services(), &caller, via, status.as_u16(), summary);
+        }
     }
 }
 
@@ -164,6 +172,8 @@ pub async fn list(
             format!("since must be 0 to {}, got {since}", i64::MAX),
         ));
     }
+    // The refusals counted so far are written first, so the answer has them.
+    app.services().refusals.flush(&app.services().journal);
     let records = app
         .services()
         .journal

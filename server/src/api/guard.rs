@@ -5,10 +5,13 @@
 //! interface through a name of its own that resolves to 127.0.0.1 (DNS
 //! rebinding). Two checks close both, before the token is looked at:
 //!
-//! - **Host** (while listening on a loopback address): a request whose `Host`
-//!   is not `localhost`, `127.0.0.1` or `[::1]` (any port), nor a name given
-//!   with `--allow-host`, is refused with 403 `forbidden_host`. A rebinding
-//!   page's requests carry its own name as `Host`.
+//! - **Host**, on every address the server listens on: a request whose
+//!   `Host` is not `localhost`, `127.0.0.1` or `[::1]`, nor a name given
+//!   with `--allow-host`, nor the address the server listens on (any port;
+//!   listening on every address, `0.0.0.0` or `::`, any IP address), is
+//!   refused with 403 `forbidden_host`. A rebinding page's requests carry
+//!   its own name as `Host`, never an IP address: a server on the LAN
+//!   reached by a name (`robot.lab`) must be told it with `--allow-host`.
 //! - **Origin**: a WebSocket upgrade, or any request that is not `GET`,
 //!   `HEAD` or `OPTIONS`, whose `Origin` names another origin than the
 //!   server's own (the `Host` it was reached by) or one given with
@@ -18,6 +21,8 @@
 //! Listening on a non-loopback address without a token is refused at start
 //! (`main`), unless `--no-auth`.
 
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr};
+
 use axum::http::{header, HeaderMap, Method};
 
 use super::error::ApiError;
@@ -26,8 +31,9 @@ use super::error::ApiError;
 /// and the `--allow-origin` / `--allow-host` flags.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Guard {
-    /// Check `Host` (the server listens on a loopback address).
-    pub check_host: bool,
+    /// The address the server listens on (`None`: loopback alone), whose
+    /// `Host` it answers beside the loopback names.
+    pub listen: Option<IpAddr>,
     /// Further host names accepted in `Host` (lower case, no port).
     pub allowed_hosts: Vec<String>,
     /// Further origins accepted in `Origin` (`scheme://host[:port]`, lower
@@ -48,9 +54,9 @@ pub struct GuardError {
 }
 
 impl Guard {
-    /// The guard of a server listening on `loopback` (or not), with the
-    /// extra names and origins of the command line, each checked.
-    pub fn new(loopback: bool, hosts: &[String], origins: &[String]) -> Result<Self, GuardError> {
+    /// The guard of a server listening on `listen`, with the extra names
+    /// and origins of the command line, each checked.
+    pub fn new(listen: IpAddr, hosts: &[String], origins: &[String]) -> Result<Self, GuardError> {
         let allowed_hosts = hosts
             .iter()
             .map(|h| {
@@ -83,7 +89,7 @@ impl Guard {
             })
             .collect::<Result<_, _>>()?;
         Ok(Self {
-            check_host: loopback,
+            listen: (!listen.is_loopback()).then_some(listen),
             allowed_hosts,
             allowed_origins,
         })
@@ -93,28 +99,28 @@ impl Guard {
     /// refusal otherwise.
     pub fn check(&self, method: &Method, headers: &HeaderMap) -> Result<(), ApiError> {
         let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
-        if self.check_host {
-            if let Some(host) = host {
-                // No allocation for the loopback names every local client sends.
-                let name = host_of(host);
-                let local = ["localhost", "127.0.0.1", "[::1]"]
+        if let Some(host) = host {
+            if !self.host_allowed(host) {
+                let listen = match self.listen {
+                    None => String::new(),
+                    Some(ip) if ip.is_unspecified() => ", any IP address".into(),
+                    Some(IpAddr::V6(ip)) => format!(", [{ip}]"),
+                    Some(ip) => format!(", {ip}"),
+                };
+                let told: String = self
+                    .allowed_hosts
                     .iter()
-                    .any(|l| name.eq_ignore_ascii_case(l));
-                if !local
-                    && !self
-                        .allowed_hosts
-                        .iter()
-                        .any(|a| name.eq_ignore_ascii_case(a))
-                {
-                    return Err(ApiError::forbidden(
-                        "forbidden_host",
-                        format!(
-                            "Host `{host}` is not this server's: it listens on loopback and \
-                             answers localhost, 127.0.0.1 and [::1] (start it with \
-                             --allow-host NAME to accept another name)"
-                        ),
-                    ));
-                }
+                    .map(|h| format!(", {h}"))
+                    .collect();
+                return Err(ApiError::forbidden(
+                    "forbidden_host",
+                    format!(
+                        "Host `{}` is not this server's: it answers localhost, 127.0.0.1, \
+                         [::1]{listen}{told} (start it with --allow-host NAME to accept \
+                         another name)",
+                        crate::ops::audit::cut(host, 100)
+                    ),
+                ));
             }
         }
         let upgrade = headers
@@ -145,6 +151,35 @@ impl Guard {
                 ),
             )),
         }
+    }
+}
+
+impl Guard {
+    /// Whether a request's `Host` names this server: a loopback name, a
+    /// name given with `--allow-host`, or the address it listens on (any
+    /// IP address where it listens on every one); any port.
+    pub fn host_allowed(&self, host: &str) -> bool {
+        // No allocation for the loopback names every local client sends.
+        let name = host_of(host);
+        let local = ["localhost", "127.0.0.1", "[::1]"]
+            .iter()
+            .any(|l| name.eq_ignore_ascii_case(l));
+        if local
+            || self
+                .allowed_hosts
+                .iter()
+                .any(|a| name.eq_ignore_ascii_case(a))
+        {
+            return true;
+        }
+        let Some(listen) = self.listen else {
+            return false;
+        };
+        let ip = match name.strip_prefix('[').and_then(|n| n.strip_suffix(']')) {
+            Some(v6) => v6.parse::<Ipv6Addr>().ok().map(IpAddr::V6),
+            None => name.parse::<Ipv4Addr>().ok().map(IpAddr::V4),
+        };
+        ip.is_some_and(|ip| listen.is_unspecified() || ip == listen)
     }
 }
 
@@ -179,6 +214,8 @@ fn normalize_origin(origin: &str) -> Option<String> {
 mod tests {
     use super::*;
     use axum::http::HeaderValue;
+
+    const LOOPBACK: IpAddr = IpAddr::V4(Ipv4Addr::LOCALHOST);
 
     fn headers(pairs: &[(header::HeaderName, &str)]) -> HeaderMap {
         let mut h = HeaderMap::new();
@@ -221,7 +258,7 @@ mod tests {
 
     #[test]
     fn loopback_server_refuses_foreign_hosts_on_every_method() {
-        let g = Guard::new(true, &[], &[]).unwrap();
+        let g = Guard::new(LOOPBACK, &[], &[]).unwrap();
         for host in ["localhost:8080", "127.0.0.1:1", "[::1]:8080", "LOCALHOST"] {
             let h = headers(&[(header::HOST, host)]);
             assert_eq!(code(g.check(&Method::GET, &h)), "ok", "{host}");
@@ -235,18 +272,54 @@ mod tests {
             assert_eq!(code(g.check(&Method::GET, &h)), "forbidden_host", "{host}");
             assert_eq!(code(g.check(&Method::POST, &h)), "forbidden_host");
         }
-        let g = Guard::new(true, &["Robot.Lab".into()], &[]).unwrap();
+        let g = Guard::new(LOOPBACK, &["Robot.Lab".into()], &[]).unwrap();
         let h = headers(&[(header::HOST, "robot.lab:8080")]);
-        assert_eq!(code(g.check(&Method::GET, &h)), "ok");
-        // Off loopback the Host is not checked (the token guards instead).
-        let g = Guard::new(false, &[], &[]).unwrap();
-        let h = headers(&[(header::HOST, "evil.example")]);
         assert_eq!(code(g.check(&Method::GET, &h)), "ok");
     }
 
     #[test]
+    fn off_loopback_the_host_is_the_listen_address_or_a_name_given() {
+        let check =
+            |g: &Guard, host: &str| code(g.check(&Method::GET, &headers(&[(header::HOST, host)])));
+        let lan = Guard::new("192.0.2.2".parse().unwrap(), &["robot.lab".into()], &[]).unwrap();
+        for ok in [
+            "192.0.2.2:8080",
+            "192.0.2.2",
+            "robot.lab:8080",
+            "localhost:8080",
+            "127.0.0.1",
+        ] {
+            assert_eq!(check(&lan, ok), "ok", "{ok}");
+        }
+        // A rebinding page's own name, another address of the LAN, a name
+        // that merely starts like the address.
+        for bad in [
+            "evil.example:8080",
+            "192.0.2.3:8080",
+            "192.0.2.2.evil.example",
+        ] {
+            assert_eq!(check(&lan, bad), "forbidden_host", "{bad}");
+        }
+        let e = lan
+            .check(&Method::GET, &headers(&[(header::HOST, "evil.example")]))
+            .unwrap_err();
+        assert!(e.message.contains("192.0.2.2, robot.lab"), "{}", e.message);
+        // On every address: any IP address, no name it was not told.
+        let any = Guard::new("0.0.0.0".parse().unwrap(), &[], &[]).unwrap();
+        for ok in ["192.0.2.2:8080", "10.1.2.3", "[fe80::1]:8080", "localhost"] {
+            assert_eq!(check(&any, ok), "ok", "{ok}");
+        }
+        for bad in ["evil.example", "10.1.2.3.nip.io", "robot.lab"] {
+            assert_eq!(check(&any, bad), "forbidden_host", "{bad}");
+        }
+        let v6 = Guard::new("::".parse().unwrap(), &[], &[]).unwrap();
+        assert_eq!(check(&v6, "[2001:db8::1]:80"), "ok");
+        assert_eq!(check(&v6, "rebind.example"), "forbidden_host");
+    }
+
+    #[test]
     fn foreign_origins_may_read_but_not_change_or_upgrade() {
-        let g = Guard::new(true, &[], &["http://app.example:3000".into()]).unwrap();
+        let g = Guard::new(LOOPBACK, &[], &["http://app.example:3000".into()]).unwrap();
         let at =
             |origin: &str| headers(&[(header::HOST, "127.0.0.1:8080"), (header::ORIGIN, origin)]);
         let foreign = at("http://evil.example");
@@ -279,11 +352,11 @@ mod tests {
 
     #[test]
     fn bad_flags_are_refused_naming_the_flag() {
-        let e = Guard::new(true, &["http://robot.lab".into()], &[]).unwrap_err();
+        let e = Guard::new(LOOPBACK, &["http://robot.lab".into()], &[]).unwrap_err();
         assert_eq!(e.flag, "--allow-host");
-        let e = Guard::new(true, &["robot.lab:80".into()], &[]).unwrap_err();
+        let e = Guard::new(LOOPBACK, &["robot.lab:80".into()], &[]).unwrap_err();
         assert_eq!(e.flag, "--allow-host");
-        let e = Guard::new(true, &[], &["robot.lab".into()]).unwrap_err();
+        let e = Guard::new(LOOPBACK, &[], &["robot.lab".into()]).unwrap_err();
         assert_eq!(e.flag, "--allow-origin");
         assert!(e.to_string().starts_with("--allow-origin robot.lab: "));
     }

@@ -19,6 +19,7 @@
 //! | [`auth`] | `GET /api/whoami` (the role of a token), roles and the token check |
 //! | [`openapi`] | `GET /api/openapi.json` (generated from these handlers by utoipa) |
 //! | [`edge`], [`error`], [`json`], [`auth`], [`guard`] | the one middleware, the error body, the JSON extractor with its body limit and read timeout, token auth, origin and host checks |
+//! | [`conns`] | open connections and WebSockets per source address, capped |
 //!
 //! Layers, outermost first: trace (paths without query strings, so a
 //! `?token=` is never logged); the [`edge`]: origin and host checks
@@ -32,6 +33,7 @@ pub mod audit;
 pub mod auth;
 pub mod calibration;
 pub mod config;
+pub mod conns;
 pub mod edge;
 pub mod error;
 pub mod faults;
@@ -65,14 +67,22 @@ use crate::ops::{self, ApiError, Caller, Operation, Services};
 use crate::runtime::snapshot::Snapshot;
 use crate::runtime::telemetry::Ring;
 
-/// Who may reach the server and how much of it: the origin and host checks
-/// and the WebSocket limits.
+/// Who may reach the server and how much of it: the origin and host
+/// checks, the requests per source, the connection and WebSocket limits.
 #[derive(Debug, Clone)]
 pub struct Access {
     /// Origin and host checks.
     pub guard: guard::Guard,
     /// Concurrent WebSocket clients at most (503 `too_many_clients` beyond).
     pub max_ws_clients: usize,
+    /// WebSockets open at once from one address (429 beyond).
+    pub max_ws_per_source: usize,
+    /// HTTP connections open at once from one address (429 beyond).
+    pub max_connections_per_source: usize,
+    /// HTTP connections open at once in all (429 beyond).
+    pub max_connections: usize,
+    /// Requests per second per source ([`crate::ops::limits`]).
+    pub rate_limits: crate::ops::limits::RateLimits,
 }
 
 /// Default [`Access::max_ws_clients`].
@@ -82,11 +92,12 @@ impl Default for Access {
     /// A server on loopback with no extra names or origins.
     fn default() -> Self {
         Self {
-            guard: guard::Guard {
-                check_host: true,
-                ..Default::default()
-            },
+            guard: guard::Guard::default(),
             max_ws_clients: MAX_WS_CLIENTS,
+            max_ws_per_source: conns::MAX_WS_PER_SOURCE,
+            max_connections_per_source: conns::MAX_CONNECTIONS_PER_SOURCE,
+            max_connections: conns::MAX_CONNECTIONS,
+            rate_limits: Default::default(),
         }
     }
 }
@@ -112,6 +123,11 @@ pub struct Inner {
     pub guard: guard::Guard,
     /// One permit per open WebSocket ([`Access::max_ws_clients`]).
     pub ws_clients: Arc<tokio::sync::Semaphore>,
+    /// The WebSockets open, by source ([`Access::max_ws_per_source`]).
+    pub ws_sources: Arc<conns::Conns>,
+    /// The HTTP connections open, by source
+    /// ([`Access::max_connections_per_source`], [`Access::max_connections`]).
+    pub connections: Arc<conns::Conns>,
     /// The state's JSON, serialised once per snapshot for every reader.
     pub state_json: state::SnapshotJson,
     /// Telemetry ring.
@@ -155,14 +171,16 @@ impl AppState {
 /// `caller` and answers it: its status and body, and its note for the
 /// audit the edge records ([`edge`]).
 pub async fn perform(app: &AppState, caller: Caller, op: Result<Operation, ApiError>) -> Response {
-    match ops::perform(app.services(), &caller, op).await {
+    let mut res = match ops::perform(app.services(), &caller, op).await {
         Ok(o) => {
             let mut res = (o.status, axum::Json(o.body)).into_response();
             res.extensions_mut().insert(audit::AuditNote(o.note));
             res
         }
         Err(e) => e.into_response(),
-    }
+    };
+    res.extensions_mut().insert(audit::Decided);
+    res
 }
 
 /// The folder of the web UI: `given` (`--web-dir`, or `CABLETWIN_WEB_DIR`),

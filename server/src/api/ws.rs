@@ -20,15 +20,24 @@
 //! (method `WS`, path `/api/ws OP`), as its REST twin is.
 //!
 //! **Limits.** At most [`Access::max_ws_clients`](super::Access) connections
-//! at once (the upgrade beyond is answered 503 `too_many_clients`). A client
+//! at once (the upgrade beyond is answered 503 `too_many_clients`), and at
+//! most [`Access::max_ws_per_source`](super::Access) from one address (429
+//! `too_many_connections`, with `Retry-After`). A client that does not
+//! read is closed: a frame the server cannot hand over within
+//! [`SEND_TIMEOUT`], or a ping ([`PING_EVERY`]) that has no answer (nor any
+//! other message from the client) within [`SEND_TIMEOUT`], ends the
+//! connection and frees its place. At most [`IN_FLIGHT`] commands of one
+//! connection run at once (429 beyond). A client
 //! message (a frame or the frames of one message) over
 //! [`super::json::BODY_LIMIT`] (64 KiB, as a REST body) is not read: the
 //! connection is closed with code 1009 (message too big). Every message a
 //! client sends (text, binary, ping) counts against its command rate
 //! ([`COMMANDS_PER_S`] on average, bursts of [`COMMAND_BURST`]; a command
 //! costs its operation's [`Operation::cost`]); a command over the limit is
-//! answered with status 429 `too_many_requests` and not carried out. Upgrades from a foreign `Origin` are refused before they get
-//! here ([`super::guard`]).
+//! answered with status 429 `too_many_requests` and not carried out; so is
+//! a message over its source's request rate ([`crate::ops::limits`],
+//! shared with its REST requests). Upgrades from a foreign `Origin` are
+//! refused before they get here ([`super::guard`]).
 
 use std::time::{Duration, Instant};
 
@@ -49,6 +58,7 @@ use super::auth::{bearer, role, Caller, Role};
 use super::error::ApiError;
 use super::json::{parse, BODY_LIMIT};
 use super::AppState;
+use crate::ops::limits::Bucket;
 use crate::ops::{self, Operation, Via};
 
 /// Default frames per wall second.
@@ -63,45 +73,15 @@ pub const COMMANDS_PER_S: f64 = 20.0;
 /// A connection's command burst.
 pub const COMMAND_BURST: f64 = 40.0;
 
-/// A token bucket: `take` succeeds while tokens are left; they refill at
-/// `rate` per second up to `burst`.
-#[derive(Debug, Clone)]
-pub struct Bucket {
-    tokens: f64,
-    burst: f64,
-    rate: f64,
-    last: Instant,
-}
+/// The longest a frame may wait for the client to take it, and a ping for
+/// its answer: a client that does not read is closed after it.
+pub const SEND_TIMEOUT: Duration = Duration::from_secs(10);
 
-impl Bucket {
-    /// A full bucket.
-    pub fn new(burst: f64, rate: f64, now: Instant) -> Self {
-        Self {
-            tokens: burst,
-            burst,
-            rate,
-            last: now,
-        }
-    }
+/// How often the server pings a client.
+pub const PING_EVERY: Duration = Duration::from_secs(3);
 
-    /// Takes one token, if there is one.
-    pub fn take(&mut self, now: Instant) -> bool {
-        self.take_n(1.0, now)
-    }
-
-    /// Takes `n` tokens, if there are as many; none otherwise.
-    pub fn take_n(&mut self, n: f64, now: Instant) -> bool {
-        let dt = now.saturating_duration_since(self.last).as_secs_f64();
-        self.last = now;
-        self.tokens = (self.tokens + dt * self.rate).min(self.burst);
-        if self.tokens >= n {
-            self.tokens -= n;
-            true
-        } else {
-            false
-        }
-    }
-}
+/// Commands of one connection running at once at most.
+pub const IN_FLIGHT: usize = 64;
 
 /// Query of `GET /api/ws`.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -122,6 +102,7 @@ pub struct WsQuery {
               (status = 401, description = "wrong token", body = super::error::ErrorBody),
               (status = 403, description = "foreign Origin or Host", body = super::error::ErrorBody),
               (status = 422, description = "rate out of range", body = super::error::ErrorBody),
+              (status = 429, description = "too many WebSockets from this address, or requests over its rate (with Retry-After)", body = super::error::ErrorBody),
               (status = 503, description = "too many WebSocket clients", body = super::error::ErrorBody)))]
 pub async fn ws(
     State(app): State<AppState>,
@@ -150,13 +131,22 @@ pub async fn ws(
     }
     let caller = Caller {
         role,
-        remote: remote.map_or_else(|| "unknown".into(), |c| c.0 .0.to_string()),
+        remote: remote
+            .as_ref()
+            .map_or_else(|| "unknown".into(), |c| c.0 .0.to_string()),
     };
     let upgrade = match upgrade {
         Ok(u) => u,
         Err(e) => {
             return ApiError::bad_request("not_websocket", e.body_text()).into_response();
         }
+    };
+    let held = match remote.as_ref().map(|c| c.0 .0.ip()) {
+        Some(ip) => match app.inner.ws_sources.open(ip) {
+            Ok(held) => Some(held),
+            Err(e) => return e.into_response(),
+        },
+        None => None,
     };
     let Ok(permit) = app.inner.ws_clients.clone().try_acquire_owned() else {
         return ApiError::new(
@@ -171,7 +161,7 @@ pub async fn ws(
         .max_frame_size(BODY_LIMIT)
         .on_upgrade(move |socket| async move {
             session(app, socket, rate, caller).await;
-            drop(permit);
+            drop((permit, held));
         })
 }
 
@@ -193,7 +183,24 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
     let mut closing = app.closing.subscribe();
     let mut ticks = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
     ticks.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let mut pings = tokio::time::interval(PING_EVERY);
+    pings.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let mut heard = Instant::now();
+    let in_flight = std::sync::Arc::new(tokio::sync::Semaphore::new(IN_FLIGHT));
     let (reply_tx, mut reply_rx) = mpsc::channel::<String>(64);
+    // A frame the client does not take within SEND_TIMEOUT ends the session.
+    macro_rules! send {
+        ($m:expr) => {
+            match tokio::time::timeout(SEND_TIMEOUT, sink.send($m)).await {
+                Ok(Ok(())) => {}
+                Ok(Err(_)) => break,
+                Err(_) => {
+                    tracing::debug!(remote = %caller.remote, "WebSocket client does not read; closed");
+                    break;
+                }
+            }
+        };
+    }
     loop {
         tokio::select! {
             _ = ticks.tick() => {
@@ -201,66 +208,106 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
                 // refused, the stream would go on with the next.
                 let Ok(text) = app.snapshot_json() else { continue };
                 // A slow client makes this await; the ticks it misses are skipped.
-                if sink.send(Message::Text(text)).await.is_err() {
+                send!(Message::Text(text));
+            }
+            _ = pings.tick() => {
+                if heard.elapsed() > SEND_TIMEOUT {
+                    tracing::debug!(remote = %caller.remote, "WebSocket client answers no ping; closed");
                     break;
                 }
+                send!(Message::Ping(Default::default()));
             }
             Some(reply) = reply_rx.recv() => {
-                if sink.send(Message::Text(reply.into())).await.is_err() {
-                    break;
-                }
+                send!(Message::Text(reply.into()));
             }
             msg = stream.next() => match msg {
                 Some(Ok(Message::Close(_))) | None => break,
                 Some(Err(e)) => {
                     if too_big(&e) {
-                        let _ = sink
+                        let _ = tokio::time::timeout(SEND_TIMEOUT, sink
                             .send(Message::Close(Some(CloseFrame {
                                 code: 1009,
                                 reason: format!("a message is at most {BODY_LIMIT} bytes").into(),
-                            })))
+                            }))))
                             .await;
                     }
                     break;
                 }
-                // Every message counts against the rate, whatever it is.
-                Some(Ok(m)) if !bucket.take(Instant::now()) => {
-                    let Message::Text(t) = m else { continue };
-                    let seq = serde_json::from_str::<Value>(t.as_str())
-                        .ok()
-                        .and_then(|mut v| v.get_mut("seq").map(Value::take))
-                        .unwrap_or(Value::Null);
-                    let _ = reply_tx.try_send(err(seq, too_many()).to_string());
-                }
-                Some(Ok(Message::Text(t))) => {
-                    let read = read_command(t.as_bytes());
-                    // The message took one command; a costlier operation
-                    // takes the rest of its cost, or is not carried out.
-                    let extra = read.2.as_ref().map_or(0, |op| op.cost().saturating_sub(1));
-                    if extra > 0 && !bucket.take_n(f64::from(extra), Instant::now()) {
-                        let _ = reply_tx.try_send(err(read.0, too_many()).to_string());
+                Some(Ok(Message::Pong(_))) => heard = Instant::now(),
+                // Every other message counts against the rates, whatever it
+                // is: the connection's, then its source's.
+                Some(Ok(m)) => {
+                    heard = Instant::now();
+                    let limited = if bucket.take(Instant::now()) {
+                        app.services().limits.admit(&caller, 1).err()
+                    } else {
+                        Some(too_many())
+                    };
+                    if let Some(e) = limited {
+                        let s = app.services();
+                        let via = Via::WebSocket { op: "" };
+                        s.refusals.count(&s.journal, &caller, via, e.status.as_u16(), e.code);
+                        let Message::Text(t) = m else { continue };
+                        let _ = reply_tx.try_send(err(seq_of(t.as_str()), e).to_string());
                         continue;
                     }
-                    let app = app.clone();
-                    let tx = reply_tx.clone();
-                    let caller = caller.clone();
-                    tokio::spawn(async move {
-                        let reply = run_command(&app, &caller, read).await;
-                        let _ = tx.send(reply.to_string()).await;
-                    });
+                    match m {
+                        Message::Text(t) => {
+                            let read = read_command(t.as_bytes());
+                            // The message took one command; a costlier operation
+                            // takes the rest of its cost, or is not carried out.
+                            let extra = read.2.as_ref().map_or(0, |op| op.cost().saturating_sub(1));
+                            if extra > 0 && !bucket.take_n(f64::from(extra), Instant::now()) {
+                                let _ = reply_tx.try_send(err(read.0, too_many()).to_string());
+                                continue;
+                            }
+                            let Ok(slot) = in_flight.clone().try_acquire_owned() else {
+                                let _ = reply_tx.try_send(err(read.0, too_many_in_flight()).to_string());
+                                continue;
+                            };
+                            let app = app.clone();
+                            let tx = reply_tx.clone();
+                            let caller = caller.clone();
+                            tokio::spawn(async move {
+                                let reply = run_command(&app, &caller, read).await;
+                                drop(slot);
+                                let _ = tx.send(reply.to_string()).await;
+                            });
+                        }
+                        Message::Binary(_) => {
+                            let e = ApiError::bad_request("invalid_json", "commands are JSON text frames");
+                            let _ = reply_tx.try_send(reply(Value::Null, e.status, json!(e.body())).to_string());
+                        }
+                        _ => {}
+                    }
                 }
-                Some(Ok(Message::Binary(_))) => {
-                    let e = ApiError::bad_request("invalid_json", "commands are JSON text frames");
-                    let _ = reply_tx.try_send(reply(Value::Null, e.status, json!(e.body())).to_string());
-                }
-                Some(Ok(_)) => {}
             },
             _ = closing.changed() => {
-                let _ = sink.send(Message::Close(None)).await;
+                let _ = tokio::time::timeout(SEND_TIMEOUT, sink.send(Message::Close(None))).await;
                 break;
             }
         }
     }
+}
+
+/// The `seq` of a command frame, if it has one.
+fn seq_of(text: &str) -> Value {
+    serde_json::from_str::<Value>(text)
+        .ok()
+        .and_then(|mut v| v.get_mut("seq").map(Value::take))
+        .unwrap_or(Value::Null)
+}
+
+fn too_many_in_flight() -> ApiError {
+    ApiError::new(
+        StatusCode::TOO_MANY_REQUESTS,
+        "too_many_requests",
+        format!(
+            "{IN_FLIGHT} commands of this connection are running; this one was not carried \
+             out: wait for their replies"
+        ),
+    )
+    .retry_after(1)
 }
 
 fn too_many() -> ApiError {
@@ -334,24 +381,4 @@ pub async fn run_command(
 /// [`run_command`]); returns the reply frame.
 pub async fn command(app: &AppState, text: &[u8], caller: &Caller) -> Value {
     run_command(app, caller, read_command(text)).await
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn bucket_allows_a_burst_then_the_rate() {
-        let t0 = Instant::now();
-        let mut b = Bucket::new(3.0, 10.0, t0);
-        assert!((0..3).all(|_| b.take(t0)));
-        assert!(!b.take(t0));
-        // 0.1 s later one more token, not two.
-        let t1 = t0 + Duration::from_millis(100);
-        assert!(b.take(t1));
-        assert!(!b.take(t1));
-        // A long pause refills to the burst, no further.
-        let t2 = t1 + Duration::from_secs(60);
-        assert_eq!((0..10).filter(|_| b.take(t2)).count(), 3);
-    }
 }

@@ -61,6 +61,12 @@ pub const KEY_WINDOW_MS: i64 = 600_000;
 /// Records the writer takes into one transaction at most.
 pub const MAX_BATCH: usize = 4096;
 
+/// Records waiting for the writer at most (the channel is bounded: an
+/// audit record beyond is dropped and counted, any other record waits up
+/// to [`DURABLE_TIMEOUT`] for room). Every record is bounded in size (the
+/// audit's cut to [`crate::ops::audit::RECORD_CHARS`]), so is the queue.
+pub const QUEUE: usize = 4 * MAX_BATCH;
+
 /// The writer prunes after this many records.
 pub const PRUNE_EVERY: u64 = 2000;
 
@@ -73,8 +79,15 @@ pub const DURABLE_TIMEOUT: Duration = Duration::from_secs(10);
 pub struct Retention {
     /// Goals (with their status changes); an open goal is never dropped.
     pub goals: u64,
-    /// Audit records.
+    /// Audit records of one request each (the operator's).
     pub audit: u64,
+    /// Their bytes.
+    pub audit_bytes: u64,
+    /// Audit records of refusals counted ([`crate::ops::audit`]), in a
+    /// budget of their own: a flood of them never pushes the others out.
+    pub refusals: u64,
+    /// Their bytes.
+    pub refusal_bytes: u64,
     /// Injected faults.
     pub faults: u64,
     /// Gains changes.
@@ -85,6 +98,9 @@ pub struct Retention {
 pub const RETENTION: Retention = Retention {
     goals: 100_000,
     audit: 100_000,
+    audit_bytes: 64 << 20,
+    refusals: 20_000,
+    refusal_bytes: 8 << 20,
     faults: 10_000,
     gains: 10_000,
 };
@@ -93,6 +109,9 @@ pub const RETENTION: Retention = Retention {
 pub const MEMORY_RETENTION: Retention = Retention {
     goals: crate::goals::BOOK_CAPACITY as u64,
     audit: 10_000,
+    audit_bytes: 8 << 20,
+    refusals: 2_000,
+    refusal_bytes: 1 << 20,
     faults: 1_000,
     gains: 1_000,
 };
@@ -115,8 +134,13 @@ pub struct AuditRecord {
     /// The answer's HTTP status.
     pub status: u16,
     /// What it did or why it was refused, e.g. `goal 12 queued`, `gains:
-    /// controller`, `forbidden_role`.
+    /// controller`, `forbidden_role`; for refusals counted, the code and
+    /// how many: `unauthorized: 5312 refused within 10 s`.
     pub summary: String,
+    /// Refusals counted in this one record (their source in `remote`, the
+    /// first one's path and time); absent for a record of one request.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count: Option<u64>,
 }
 
 /// Why the journal is not there for the server.
@@ -207,6 +231,7 @@ struct Shared {
     committed: watch::Sender<Committed>,
     last_fault: AtomicU64,
     last_calibration: AtomicU64,
+    audit_dropped: AtomicU64,
     restored: Vec<(u64, Value)>,
     writer: Mutex<Option<JoinHandle<()>>>,
     /// An exclusive lock on the file while this server uses it.
@@ -414,6 +439,7 @@ impl Journal {
             committed,
             last_fault: AtomicU64::new(0),
             last_calibration: AtomicU64::new(0),
+            audit_dropped: AtomicU64::new(0),
             restored: Vec::new(),
             writer: Mutex::new(None),
             _lock: None,
@@ -427,7 +453,7 @@ impl Journal {
         lock_file: Option<File>,
         keep: Retention,
     ) -> (Self, Restart) {
-        let (tx, rx) = crossbeam_channel::unbounded();
+        let (tx, rx) = crossbeam_channel::bounded(QUEUE);
         let (committed, _) = watch::channel(Committed::default());
         let shared = Arc::new(Shared {
             name,
@@ -439,6 +465,7 @@ impl Journal {
             committed,
             last_fault: AtomicU64::new(r.last_fault),
             last_calibration: AtomicU64::new(r.last_calibration),
+            audit_dropped: AtomicU64::new(0),
             restored: r.goals,
             writer: Mutex::new(None),
             _lock: lock_file,
@@ -477,9 +504,40 @@ impl Journal {
         let Some(tx) = &s.tx else {
             return;
         };
-        if tx.send(m).is_ok() {
+        let sent = match m {
+            // An audit record never waits: the queue full, it is dropped.
+            Msg::Audit(_) => match tx.try_send(m) {
+                Ok(()) => true,
+                Err(crossbeam_channel::TrySendError::Full(_)) => {
+                    let n = self.0.audit_dropped.fetch_add(1, Ordering::Relaxed) + 1;
+                    if n.is_power_of_two() {
+                        tracing::warn!(journal = %self.0.name, "the journal's queue is full: {n} audit records dropped so far");
+                    }
+                    false
+                }
+                Err(crossbeam_channel::TrySendError::Disconnected(_)) => false,
+            },
+            m => match tx.send_timeout(m, DURABLE_TIMEOUT) {
+                Ok(()) => true,
+                Err(crossbeam_channel::SendTimeoutError::Timeout(_)) => {
+                    self.0.committed.send_modify(|c| {
+                        c.failed.get_or_insert_with(|| {
+                            format!("its queue stayed full for {} s", DURABLE_TIMEOUT.as_secs())
+                        });
+                    });
+                    false
+                }
+                Err(crossbeam_channel::SendTimeoutError::Disconnected(_)) => false,
+            },
+        };
+        if sent {
             s.seq += 1;
         }
+    }
+
+    /// Audit records dropped because the writer's queue was full.
+    pub fn audit_dropped(&self) -> u64 {
+        self.0.audit_dropped.load(Ordering::Relaxed)
     }
 
     /// Records a goal's object after a change (the goals thread, after each
@@ -836,6 +894,121 @@ mod tests {
         j.close();
     }
 
+    fn record(k: u64, count: Option<u64>, path: &str) -> AuditRecord {
+        AuditRecord {
+            id: 0,
+            time: now_rfc3339(),
+            role: if count.is_some() {
+                "anonymous"
+            } else {
+                "operator"
+            }
+            .into(),
+            remote: "127.0.0.1".into(),
+            method: "POST".into(),
+            path: path.into(),
+            status: if count.is_some() { 401 } else { 201 },
+            summary: format!("record {k}"),
+            count,
+        }
+    }
+
+    #[test]
+    fn refusals_counted_have_their_own_budget_in_rows_and_bytes() {
+        let mut c = store::in_memory().unwrap();
+        let keep = Retention {
+            goals: 10,
+            audit: 100,
+            audit_bytes: 1 << 20,
+            refusals: 50,
+            refusal_bytes: 20_000,
+            faults: 10,
+            gains: 10,
+        };
+        // The operator's records, then a flood of refusals counted.
+        let mut batch: Vec<Msg> = (0..80)
+            .map(|k| Msg::Audit(record(k, None, "/api/goals")))
+            .collect();
+        store::write(&mut c, &batch, "w").unwrap();
+        batch = (0..3000)
+            .map(|k| Msg::Audit(record(k, Some(7), &"x".repeat(200))))
+            .collect();
+        store::write(&mut c, &batch, "w").unwrap();
+        store::prune(&mut c, &keep, wall_ms(), KEY_WINDOW_MS).unwrap();
+        let [(ops, _), (refused, refused_bytes)] = store::audit_size(&c).unwrap();
+        assert_eq!(ops, 80, "every operator record kept");
+        assert!(refused <= 50 && refused > 0, "{refused}");
+        assert!(refused_bytes <= 20_000, "{refused_bytes}");
+        // The newest refusals are the ones kept.
+        let all = store::audit(&c, 0, 10_000).unwrap();
+        assert_eq!(all.last().unwrap().summary, "record 2999");
+        // The operator's records by bytes too: 80 rows of ~100 bytes in 4 kB.
+        let small = Retention {
+            audit_bytes: 4_000,
+            ..keep
+        };
+        store::prune(&mut c, &small, wall_ms(), KEY_WINDOW_MS).unwrap();
+        let [(ops, bytes), _] = store::audit_size(&c).unwrap();
+        assert!(ops < 80 && ops > 0 && bytes <= 4_000, "{ops} {bytes}");
+        assert_eq!(
+            store::audit(&c, 0, 10_000)
+                .unwrap()
+                .iter()
+                .rfind(|a| a.count.is_none())
+                .unwrap()
+                .summary,
+            "record 79"
+        );
+    }
+
+    #[test]
+    fn a_journal_of_schema_1_is_brought_to_2() {
+        let path = temp("schema1");
+        let c = Connection::open(&path).unwrap();
+        let v1 = store_schema_v1();
+        c.execute_batch(&v1).unwrap();
+        c.execute(
+            "INSERT INTO audit (time, role, remote, method, path, status, summary)
+             VALUES ('t', 'operator', 'r', 'POST', '/api/stop', 200, 'stop')",
+            [],
+        )
+        .unwrap();
+        drop(c);
+        let (j, _) = Journal::open(&path, 10).unwrap();
+        let got = j
+            .read_blocking(|c| store::audit(c, 0, 10))
+            .unwrap()
+            .unwrap();
+        assert_eq!((got.len(), got[0].count), (1, None));
+        j.audit(record(1, Some(3), "/api/x"));
+        j.durable_blocking().unwrap();
+        let got = j
+            .read_blocking(|c| store::audit(c, 0, 10))
+            .unwrap()
+            .unwrap();
+        assert_eq!(got[1].count, Some(3));
+        j.close();
+    }
+
+    /// The schema of version 1 (before the audit's `count`).
+    fn store_schema_v1() -> String {
+        format!(
+            "BEGIN; CREATE TABLE meta (key TEXT PRIMARY KEY, value INTEGER NOT NULL);
+            CREATE TABLE goals (id INTEGER PRIMARY KEY, status TEXT NOT NULL, body TEXT NOT NULL);
+            CREATE TABLE goal_events (seq INTEGER PRIMARY KEY AUTOINCREMENT, goal INTEGER NOT NULL,
+                status TEXT NOT NULL, time REAL, wall TEXT NOT NULL, reason TEXT);
+            CREATE TABLE idempotency (key TEXT PRIMARY KEY, goal INTEGER NOT NULL, wall_ms INTEGER NOT NULL);
+            CREATE TABLE faults (id INTEGER PRIMARY KEY, wall TEXT NOT NULL, body TEXT NOT NULL);
+            CREATE TABLE gains (seq INTEGER PRIMARY KEY AUTOINCREMENT, wall TEXT NOT NULL, body TEXT NOT NULL);
+            CREATE TABLE calibrations (id INTEGER PRIMARY KEY, body TEXT NOT NULL);
+            CREATE TABLE audit (id INTEGER PRIMARY KEY AUTOINCREMENT, time TEXT NOT NULL, role TEXT NOT NULL,
+                remote TEXT NOT NULL, method TEXT NOT NULL, path TEXT NOT NULL, status INTEGER NOT NULL,
+                summary TEXT NOT NULL);
+            PRAGMA application_id = {}; PRAGMA user_version = 1; COMMIT;",
+            store::APPLICATION_ID
+        )
+    }
+
     #[test]
     fn audit_records_are_numbered_and_read_oldest_first() {
         let (j, _) = Journal::in_memory().unwrap();
@@ -849,6 +1022,7 @@ mod tests {
                 path: "/api/stop".into(),
                 status: 200,
                 summary: format!("stop {k}"),
+                count: None,
             });
         }
         j.durable_blocking().unwrap();

@@ -16,8 +16,9 @@ use super::{AuditRecord, Msg, Retention};
 /// `PRAGMA application_id` of a cabletwin journal ("CTJ1").
 pub const APPLICATION_ID: i64 = 0x43544A31;
 
-/// The schema this server writes and reads (`PRAGMA user_version`).
-pub const SCHEMA_VERSION: i64 = 1;
+/// The schema this server writes and reads (`PRAGMA user_version`). A
+/// journal of version 1 is brought to 2 at open (the audit's `count`).
+pub const SCHEMA_VERSION: i64 = 2;
 
 /// Statuses of a goal that is not finished.
 const OPEN: &str = "('queued', 'active', 'canceling')";
@@ -35,8 +36,11 @@ CREATE TABLE gains (seq INTEGER PRIMARY KEY AUTOINCREMENT, wall TEXT NOT NULL, b
 CREATE TABLE calibrations (id INTEGER PRIMARY KEY, body TEXT NOT NULL);
 CREATE TABLE audit (id INTEGER PRIMARY KEY AUTOINCREMENT, time TEXT NOT NULL, role TEXT NOT NULL,
     remote TEXT NOT NULL, method TEXT NOT NULL, path TEXT NOT NULL, status INTEGER NOT NULL,
-    summary TEXT NOT NULL);
+    summary TEXT NOT NULL, count INTEGER);
 ";
+
+/// From schema version 1 to 2: refusals counted in one audit record.
+const MIGRATE_1_TO_2: &str = "ALTER TABLE audit ADD COLUMN count INTEGER;";
 
 /// Why a file is not opened as the journal; the caller adds the file's
 /// name and what to do.
@@ -68,6 +72,7 @@ impl From<rusqlite::Error> for Refusal {
 /// disk (fsync'd) when it returns.
 pub fn open(path: &Path) -> Result<Connection, Refusal> {
     let exists = path.exists();
+    let mut old_version = SCHEMA_VERSION;
     let mut flags = OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_NO_MUTEX;
     if !exists {
         flags |= OpenFlags::SQLITE_OPEN_CREATE;
@@ -84,9 +89,10 @@ pub fn open(path: &Path) -> Result<Connection, Refusal> {
             ));
         }
         let version: i64 = c.query_row("PRAGMA user_version", [], |r| r.get(0))?;
-        if version != SCHEMA_VERSION {
+        if version != SCHEMA_VERSION && version != 1 {
             return Err(Refusal::Version(version));
         }
+        old_version = version;
     }
     let mode: String = c.query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))?;
     if !mode.eq_ignore_ascii_case("wal") {
@@ -99,6 +105,11 @@ pub fn open(path: &Path) -> Result<Connection, Refusal> {
         let check: String = c.query_row("PRAGMA quick_check(1)", [], |r| r.get(0))?;
         if check != "ok" {
             return Err(Refusal::Damaged(check));
+        }
+        if old_version == 1 {
+            c.execute_batch(&format!(
+                "BEGIN; {MIGRATE_1_TO_2} PRAGMA user_version = {SCHEMA_VERSION}; COMMIT;"
+            ))?;
         }
     } else {
         init(&c)?;
@@ -295,9 +306,18 @@ fn write_one(tx: &Transaction<'_>, m: &Msg, wall: &str) -> rusqlite::Result<()> 
         }
         Msg::Audit(a) => {
             tx.execute(
-                "INSERT INTO audit (time, role, remote, method, path, status, summary)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                params![a.time, a.role, a.remote, a.method, a.path, a.status, a.summary],
+                "INSERT INTO audit (time, role, remote, method, path, status, summary, count)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                params![
+                    a.time,
+                    a.role,
+                    a.remote,
+                    a.method,
+                    a.path,
+                    a.status,
+                    a.summary,
+                    a.count.map(|n| n.min(i64::MAX as u64) as i64)
+                ],
             )?;
         }
     }
@@ -325,11 +345,29 @@ pub fn prune(
             [below],
         )?;
     }
-    for (table, key, n) in [
-        ("audit", "id", keep.audit),
-        ("faults", "id", keep.faults),
-        ("gains", "seq", keep.gains),
+    // The audit in two budgets, each by rows and by bytes: the records of
+    // one request each, and the refusals counted.
+    for (class, rows, bytes) in [
+        ("count IS NULL", keep.audit, keep.audit_bytes),
+        ("count IS NOT NULL", keep.refusals, keep.refusal_bytes),
     ] {
+        tx.execute(
+            &format!(
+                "DELETE FROM audit WHERE {class} AND id <= (SELECT id FROM audit WHERE {class}
+                 ORDER BY id DESC LIMIT 1 OFFSET ?1)"
+            ),
+            [rows as i64],
+        )?;
+        tx.execute(
+            &format!(
+                "DELETE FROM audit WHERE {class} AND id <= (SELECT id FROM (SELECT id, sum({AUDIT_BYTES})
+                 OVER (ORDER BY id DESC) AS b FROM audit WHERE {class}) WHERE b > ?1
+                 ORDER BY id DESC LIMIT 1)"
+            ),
+            [bytes.min(i64::MAX as u64) as i64],
+        )?;
+    }
+    for (table, key, n) in [("faults", "id", keep.faults), ("gains", "seq", keep.gains)] {
         tx.execute(
             &format!("DELETE FROM {table} WHERE {key} <= (SELECT max({key}) FROM {table}) - ?1"),
             [n as i64],
@@ -340,6 +378,27 @@ pub fn prune(
         [now_ms - key_window_ms],
     )?;
     tx.commit()
+}
+
+/// What an audit row counts against its budget's bytes: its text and the
+/// numbers and row overhead beside it.
+const AUDIT_BYTES: &str = "length(CAST(time AS BLOB)) + length(CAST(role AS BLOB)) \
+     + length(CAST(remote AS BLOB)) + length(CAST(method AS BLOB)) \
+     + length(CAST(path AS BLOB)) + length(CAST(summary AS BLOB)) + 32";
+
+/// The audit's rows and bytes: of the records of one request each, and of
+/// the refusals counted.
+pub fn audit_size(c: &Connection) -> rusqlite::Result<[(u64, u64); 2]> {
+    let mut out = [(0, 0); 2];
+    for (k, class) in ["count IS NULL", "count IS NOT NULL"].iter().enumerate() {
+        let (n, b): (i64, Option<i64>) = c.query_row(
+            &format!("SELECT count(*), sum({AUDIT_BYTES}) FROM audit WHERE {class}"),
+            [],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )?;
+        out[k] = (n as u64, b.unwrap_or(0) as u64);
+    }
+    Ok(out)
 }
 
 /// One goal's object, if the journal holds it.
@@ -396,7 +455,7 @@ pub fn key(c: &Connection, key: &str, since_ms: i64) -> rusqlite::Result<Option<
 /// Audit records after id `since`, oldest first, at most `limit`.
 pub fn audit(c: &Connection, since: u64, limit: usize) -> rusqlite::Result<Vec<AuditRecord>> {
     let mut s = c.prepare(
-        "SELECT id, time, role, remote, method, path, status, summary FROM audit
+        "SELECT id, time, role, remote, method, path, status, summary, count FROM audit
          WHERE id > ?1 ORDER BY id LIMIT ?2",
     )?;
     let rows = s.query_map(params![since as i64, limit as i64], |r| {
@@ -409,6 +468,7 @@ pub fn audit(c: &Connection, since: u64, limit: usize) -> rusqlite::Result<Vec<A
             path: r.get(5)?,
             status: r.get(6)?,
             summary: r.get(7)?,
+            count: r.get::<_, Option<i64>>(8)?.map(|n| n.max(0) as u64),
         })
     })?;
     rows.collect()

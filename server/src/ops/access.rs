@@ -69,7 +69,7 @@ impl Tokens {
 }
 
 /// Who a request is, by its token.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Role {
     /// May do everything: the operator's token, or any request where the

@@ -27,6 +27,9 @@ pub struct ApiError {
     pub code: &'static str,
     /// Message.
     pub message: String,
+    /// Seconds until the request would pass (a 429): REST sends it as
+    /// `Retry-After`.
+    pub retry_after: Option<u32>,
 }
 
 impl ApiError {
@@ -36,7 +39,13 @@ impl ApiError {
             status,
             code,
             message: message.into(),
+            retry_after: None,
         }
+    }
+    /// The same, with the seconds until the request would pass.
+    pub fn retry_after(mut self, seconds: u32) -> Self {
+        self.retry_after = Some(seconds);
+        self
     }
     /// 400: the body is not JSON or has wrong types.
     pub fn bad_request(code: &'static str, message: impl Into<String>) -> Self {

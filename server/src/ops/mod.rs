@@ -19,7 +19,8 @@
 //! | [`services`] | the handles operations run against: the model, the loop, the goals, the journal |
 //! | [`goals`], [`mode`], [`gains`], [`preview`], [`faults`], [`calibration`] | each operation's work |
 //! | [`injected`] | the sensor faults injected so far |
-//! | [`access`], [`audit`] | tokens, roles and the caller; the audit's record |
+//! | [`access`], [`audit`] | tokens, roles and the caller; the audit's record, refusals counted |
+//! | [`limits`] | requests per source address: a token bucket each, 429 beyond |
 //! | [`error`], [`mod@json`] | the error every transport answers, reading JSON into request types |
 //!
 //! Layers: the transports (`api`, `opcua`) use this module; it uses the
@@ -36,6 +37,7 @@ pub mod gains;
 pub mod goals;
 pub mod injected;
 pub mod json;
+pub mod limits;
 pub mod mode;
 pub mod preview;
 pub mod services;
@@ -402,7 +404,7 @@ pub async fn perform_recorded(
 ) -> Result<Outcome, ApiError> {
     let result = perform(s, caller, op).await;
     let (status, summary) = summary(&result);
-    audit::record(&s.journal, caller, via, status, summary);
+    audit::record(s, caller, via, status, summary);
     result
 }
 

@@ -37,6 +37,10 @@ pub struct Services {
     pub journal: Journal,
     /// Planned paths and previews to the Rerun logger.
     pub rerun: Option<crossbeam_channel::Sender<RerunMsg>>,
+    /// Requests per source address ([`super::limits`]).
+    pub limits: super::limits::Limiter,
+    /// The refusals of the current window, counted ([`super::audit`]).
+    pub refusals: super::audit::Refusals,
 }
 
 /// The model in use (a calibration applied replaces it) and the gains.
