@@ -26,8 +26,13 @@ base="http://127.0.0.1:$port"
 rm -rf "$out" && mkdir -p "$out" # fresh: no crash cache replayed from an earlier run
 # Its journal in the report folder (fresh each run): the fuzzing goes through
 # the journal and the audit as an operator's requests would.
+# The fuzzer sends about 100 requests a second from one address, over the
+# default rate of a client without the operator's token (50 a second):
+# --rate-limit lets them through, so each check meets the answer it tests
+# rather than the limit's 429 (which the spec lists on every operation;
+# server/tests/e2e_abuse.rs floods it).
 "$bin" serve --listen "127.0.0.1:$port" --speed 5 --no-spin --token "$token" --viewer-token "$token-viewer" \
-  --journal "$out/journal.sqlite" >"$out/server.log" 2>&1 &
+  --rate-limit 1000 --journal "$out/journal.sqlite" >"$out/server.log" 2>&1 &
 server=$!
 trap 'kill $server 2>/dev/null || true; wait $server 2>/dev/null || true' EXIT
 for _ in $(seq 1 100); do

@@ -23,7 +23,9 @@ pub struct Proc {
 }
 
 impl Proc {
-    fn spawn(bin: &str, args: &[&str], marker: &str) -> Proc {
+    /// Starts `bin ARGS` and waits until it prints `marker` followed by its
+    /// address (a server with a `--listen` of the test's own).
+    pub fn spawn(bin: &str, args: &[&str], marker: &str) -> Proc {
         let mut child = Command::new(bin)
             .args(args)
             .env(

@@ -437,6 +437,16 @@ async fn openapi_lists_every_path() {
             assert!(entry.get(*m).is_some(), "{m} {p} missing");
         }
     }
+    // Any request may be over its source's rate: a 429 with Retry-After.
+    for (p, item) in paths {
+        for (m, op) in item.as_object().unwrap() {
+            let r = &op["responses"]["429"];
+            assert!(
+                r["headers"]["Retry-After"].is_object(),
+                "{m} {p}: no 429 with Retry-After"
+            );
+        }
+    }
     assert!(doc["components"]["schemas"]["Snapshot"].is_object());
 }
 
@@ -451,6 +461,16 @@ async fn web_ui_is_served_at_root() {
     assert_eq!(r.status().as_u16(), 200);
     let ct = r.headers()["content-type"].to_str().unwrap().to_string();
     assert!(ct.starts_with("text/html"), "{ct}");
+    // Never inside another site's frame; its own scripts only.
+    let csp = r.headers()["content-security-policy"]
+        .to_str()
+        .unwrap()
+        .to_string();
+    assert!(
+        csp.contains("frame-ancestors 'none'") && csp.contains("script-src 'self'"),
+        "{csp}"
+    );
+    assert_eq!(r.headers()["x-frame-options"], "DENY");
     assert!(r.text().await.unwrap().contains("cabletwin"));
     for (path, mime) in [("/app.js", "text/javascript"), ("/style.css", "text/css")] {
         let r = s

@@ -22,6 +22,55 @@ impl Modify for BearerAuth {
     }
 }
 
+/// A 429 on every operation: any request counts against its source's rate
+/// ([`crate::ops::limits`]) and any connection against its caps
+/// ([`super::conns`]).
+struct TooManyRequests;
+
+impl Modify for TooManyRequests {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::header::HeaderBuilder;
+        use utoipa::openapi::{Content, Ref, ResponseBuilder, Type};
+        let answer = ResponseBuilder::new()
+            .description(
+                "`too_many_requests`: over this address's request rate (the operator's token \
+                 has its own, none by default), or `too_many_connections`: over its open \
+                 connections; `Retry-After` says when to try again",
+            )
+            .header(
+                "Retry-After",
+                HeaderBuilder::new()
+                    .schema(utoipa::openapi::schema::Object::with_type(Type::Integer))
+                    .description(Some("seconds until the request would pass"))
+                    .build(),
+            )
+            .content(
+                "application/json",
+                Content::new(Some(Ref::from_schema_name("ErrorBody"))),
+            )
+            .build();
+        for item in openapi.paths.paths.values_mut() {
+            for op in [
+                &mut item.get,
+                &mut item.put,
+                &mut item.post,
+                &mut item.delete,
+                &mut item.patch,
+                &mut item.head,
+                &mut item.options,
+            ]
+            .into_iter()
+            .flatten()
+            {
+                op.responses
+                    .responses
+                    .entry("429".into())
+                    .or_insert_with(|| answer.clone().into());
+            }
+        }
+    }
+}
+
 /// The API description.
 #[derive(OpenApi)]
 #[openapi(
@@ -99,7 +148,7 @@ impl Modify for BearerAuth {
         cabletwin_core::calibration::ParameterResult,
         cabletwin_core::calibration::Residuals,
     )),
-    modifiers(&BearerAuth)
+    modifiers(&BearerAuth, &TooManyRequests)
 )]
 pub struct ApiDoc;
 

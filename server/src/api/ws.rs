@@ -27,7 +27,10 @@
 //! [`SEND_TIMEOUT`], or a ping ([`PING_EVERY`]) that has no answer (nor any
 //! other message from the client) within [`SEND_TIMEOUT`], ends the
 //! connection and frees its place. At most [`IN_FLIGHT`] commands of one
-//! connection run at once (429 beyond). A client
+//! connection run at once (429 beyond). A client that goes on sending past
+//! [`MAX_REFUSED_IN_A_ROW`] refusals in a row is closed with code 1008
+//! (policy violation); opening another counts against its address's
+//! request rate and WebSocket cap. A client
 //! message (a frame or the frames of one message) over
 //! [`super::json::BODY_LIMIT`] (64 KiB, as a REST body) is not read: the
 //! connection is closed with code 1009 (message too big). Every message a
@@ -83,6 +86,11 @@ pub const PING_EVERY: Duration = Duration::from_secs(3);
 /// Commands of one connection running at once at most.
 pub const IN_FLIGHT: usize = 64;
 
+/// Messages refused in a row (over a rate) after which the connection is
+/// closed (1008, policy violation): each costs the server work, and a
+/// client that keeps sending past its 429s is not waiting for them.
+pub const MAX_REFUSED_IN_A_ROW: u32 = 200;
+
 /// Query of `GET /api/ws`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
@@ -102,7 +110,6 @@ pub struct WsQuery {
               (status = 401, description = "wrong token", body = super::error::ErrorBody),
               (status = 403, description = "foreign Origin or Host", body = super::error::ErrorBody),
               (status = 422, description = "rate out of range", body = super::error::ErrorBody),
-              (status = 429, description = "too many WebSockets from this address, or requests over its rate (with Retry-After)", body = super::error::ErrorBody),
               (status = 503, description = "too many WebSocket clients", body = super::error::ErrorBody)))]
 pub async fn ws(
     State(app): State<AppState>,
@@ -186,6 +193,7 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
     let mut pings = tokio::time::interval(PING_EVERY);
     pings.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let mut heard = Instant::now();
+    let mut refused_in_a_row = 0u32;
     let in_flight = std::sync::Arc::new(tokio::sync::Semaphore::new(IN_FLIGHT));
     let (reply_tx, mut reply_rx) = mpsc::channel::<String>(64);
     // A frame the client does not take within SEND_TIMEOUT ends the session.
@@ -247,10 +255,24 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
                         let s = app.services();
                         let via = Via::WebSocket { op: "" };
                         s.refusals.count(&s.journal, &caller, via, e.status.as_u16(), e.code);
+                        refused_in_a_row += 1;
+                        if refused_in_a_row > MAX_REFUSED_IN_A_ROW {
+                            let _ = tokio::time::timeout(SEND_TIMEOUT, sink
+                                .send(Message::Close(Some(CloseFrame {
+                                    code: 1008,
+                                    reason: format!(
+                                        "{MAX_REFUSED_IN_A_ROW} messages in a row over the rate"
+                                    )
+                                    .into(),
+                                }))))
+                                .await;
+                            break;
+                        }
                         let Message::Text(t) = m else { continue };
                         let _ = reply_tx.try_send(err(seq_of(t.as_str()), e).to_string());
                         continue;
                     }
+                    refused_in_a_row = 0;
                     match m {
                         Message::Text(t) => {
                             let read = read_command(t.as_bytes());
