@@ -369,6 +369,82 @@ def timing_section():
     )
 
 
+def flood_answers(name, a):
+    """What the strangers of a flood got, in words."""
+    if name == "anonymous_posts_long_paths":
+        by = ", ".join(f"{n} × {s}" for s, n in sorted(a["answers"].items()))
+        return f"{a['requests']} requests: {by}"
+    if name == "websocket_ops":
+        up = ", ".join(f"{n} × {s}" for s, n in sorted(a["upgrades"].items()))
+        rep = ", ".join(f"{n} × {s}" for s, n in sorted(a["replies"].items()))
+        return f"{a['commands']} commands; upgrades {up}; replies {rep}"
+    if name == "half_open_connections":
+        return (f"{a['opened']} opened, {a['refused_429']} refused 429 at once, at most {a['held_at_most']} held; "
+                f"{a['closed_by_server']} closed by the server's header timeout")
+    c = a["clients"]
+    return (f"{c.get('connected', 0)} connected (16 from each of 4 addresses), a 17th from one address answered "
+            f"{a['over_the_cap_of_one_address']}; the operator's own WebSocket in after "
+            f"{a['operator_ws_in_after_s']:.1f} s; {a['closed_by_server']} closed by the server")
+
+
+def security_section():
+    link, http = load("security_link"), load("security_http")
+    t = http["targets"]
+    kinds = link["frames"]
+    labels = {
+        "third_host_commands_guessed_nonces_well_known_or_wrong_key": "a third host's command frames (guessed nonces, under the well-known key or a wrong one) to the plant",
+        "commands_replayed_from_the_servers_spoofed_address": "the server's captured command frames replayed to the plant from the server's own (spoofed) address",
+        "commands_replayed_from_a_third_host": "the server's captured command frames replayed to the plant from a third host",
+        "sensors_replayed_from_the_plants_spoofed_address": "the plant's captured sensor frames replayed to the server from the plant's own (spoofed) address",
+        "sensors_replayed_from_a_third_host": "the plant's captured sensor frames replayed to the server from a third host",
+        "sensors_under_a_wrong_key_from_the_plants_address": "sensor frames under a wrong key, from the plant's address",
+    }
+    order = list(labels) + sorted(k for k in kinds if k not in labels)
+    link_rows = [[labels.get(k, k.replace("_", " ")), str(kinds[k])] for k in order if k in kinds]
+    flood_rows = []
+    for p in http["probes"]:
+        o, srv = p["operator"], p["server"]
+        flood_rows.append([
+            p["probe"].replace("_", " "), f"{p['seconds']:.0f} s", flood_answers(p["probe"], p["achieved"]),
+            f"{srv['memory_mb']['grown']:.1f} / {srv['journal_mb']['grown']:.2f}",
+            f"{o['p50_ms']:.1f} / {o['p99_ms']:.1f} / {o['max_ms']:.1f} ({o['requests']})", str(o["not_2xx"]),
+        ])
+    reb = [[f"`{a['host']}`", str(a["get"]), str(a["post_with_token"])] for a in http["rebinding"]["answers"]]
+    au = http["audit"]
+    met = (link["commands_accepted_from_others"] == 0 and link["reflector_max_mm_from_held"] <= 1.0
+           and t["memory_grown_mb_max"] <= 100 and t["journal_grown_mb_max"] <= 100
+           and t["operator_p99_ms_max"] <= 100 and au["operator_stops_in_audit"] == au["operator_stops_answered"])
+    return (
+        "## Security (measured on this machine, not compared by the drift test)\n\n"
+        f"From {cmd('security_link')} and {cmd('security_http')}: the security suite of CI "
+        "(`server/tests/e2e_link_auth.rs`, `server/tests/e2e_abuse.rs`; CI's floods last 10 s) with its reports "
+        "written. Every target met: " + ("yes" if met else "**no**") + ".\n\n"
+        "**The plant link** (serve and `cabletwin emulate` under one `--plant-key`, through a relay that records "
+        f"the frames; 12 rounds 0.1 s apart, {link['seconds']:.1f} s in all), the frames of each probe:\n\n"
+        + table(["probe", "frames"], link_rows)
+        + f"\n\nThe emulator rejected {link['emulator']['rejected']} of the {link['frames_to_the_emulator']} frames sent to it "
+        f"(commands accepted from anyone but the server: {link['commands_accepted_from_others']}; it applied "
+        f"{link['commands_applied']} commands, the server sent {link['commands_the_server_sent']}); the server rejected "
+        f"{link['server_rejected']} of the {link['frames_to_the_server']} sent to it, warned (`link.rejecting`: "
+        f"{str(link['server_warned']).lower()}) and stayed `{link['server_mode']}`; the reflector stayed within "
+        f"{link['reflector_max_mm_from_held']:.3f} mm of where the server held it (target ≤ 1 mm).\n\n"
+        f"**Floods** ({http['flood_seconds']:.0f} s each, from other loopback addresses, 127.0.0.2 and up, at one server with "
+        "`--token` and a journal on disk, the dev build, on this machine's 2 cores shared with the strangers' "
+        "clients), while the operator (127.0.0.1, the token) asks `GET /api/state` every 20 ms and `POST /api/stop` "
+        f"every 0.5 s (quiet: p99 {http['operator_quiet_p99_ms']:.1f} ms):\n\n"
+        + table(["flood", "for", "what the strangers got", "memory / journal grown (MB)", "operator p50 / p99 / max, ms (requests)", "operator not 2xx"], flood_rows)
+        + f"\n\nTargets: memory and journal each grown by at most {t['memory_grown_mb_max']:.1f} MB and "
+        f"{t['journal_grown_mb_max']:.2f} MB over any flood (≤ 100 MB); the operator's p99 at most "
+        f"{t['operator_p99_ms_max']:.1f} ms (≤ 100 ms); no stranger's goal queued. The audit afterwards: "
+        f"{au['records']} records; the operator's {au['operator_stops_answered']} stops all there "
+        f"({au['operator_stops_in_audit']}); {au['refusals_counted']} refusals counted in {au['refusal_records']} records; "
+        f"the longest path recorded {au['longest_path_chars']} characters.\n\n"
+        f"**DNS rebinding** at a server listening on `{http['rebinding']['listen']}` with a token, reached at "
+        f"`{http['rebinding']['reached_at']}`:\n\n"
+        + table(["Host", "GET /api/state", "POST /api/stop with the token"], reb) + "\n"
+    )
+
+
 def readme_table():
     """The README's one results table (between its markers): the main
     figures against their targets."""
@@ -391,6 +467,7 @@ def readme_table():
     b_ok = lambda k: sum(1 for r in builtin if r["targets"][k])
     pick = lambda c: p[c]
     tr, pv, ll = load("throughput_release"), load("preview_bench"), load("loop_load")
+    sl, sh = load("security_link"), load("security_http")
     rows = [
         ["headline move (0.4 m in 5 s), the paper's `el_lqr`: tracking / static", "", f"{mm(h['el_lqr']['max_tracking_error_m'])} / {um(h['el_lqr']['static_rmse_m'])}"],
         ["headline move, `flat`: tracking / static / swing", "", f"{mm(h['flat']['max_tracking_error_m'])} / {um(h['flat']['static_rmse_m'])} / {mrad(h['flat']['residual_swing_rad'])}"],
@@ -408,6 +485,8 @@ def readme_table():
         ["speed: a closed-loop tick against a bare plant step (release, one thread)", "≥ 0.5× (stretch 0.6×)", f"{tr['ratio']:.2f}× ({tr['ticks_per_second'] / 1e6:.2f} M ticks/s)"],
         ["speed: preview of a 5 s move while the loop runs (release), median", "≤ 5 ms", f"{pv['compute_ms']['p50']:.1f} ms"],
         ["speed: `GET /api/state` against a bare axum handler, full load / the loop's `tick_us` p99.9", "≥ 0.9× / ≤ 100 µs", f"{ll['ratio']:.2f}× / {ll['tick_us']['p999']} µs"],
+        ["security: link probes: commands accepted from others / reflector off where held", "0 / ≤ 1 mm", f"{sl['commands_accepted_from_others']} / {sl['reflector_max_mm_from_held']:.3f} mm"],
+        [f"security: {sh['flood_seconds']:.0f} s floods: memory / journal grown, the operator's p99 (worst flood)", "≤ 100 MB / ≤ 100 MB / ≤ 100 ms", f"{sh['targets']['memory_grown_mb_max']:.1f} MB / {sh['targets']['journal_grown_mb_max']:.2f} MB / {sh['targets']['operator_p99_ms_max']:.1f} ms"],
     ]
     return table(["", "target", "reached"], rows)
 
@@ -428,7 +507,7 @@ def render():
         "`cargo build -p cabletwin && scripts/results.py --run target/debug/cabletwin`. "
         "[experiments.md](experiments.md) says what each experiment does and what its JSON fields mean.\n"
     )
-    sections = [compare_section(), robustness_section(), pickplace_section(), faults_section(), preview_section(), calibration_section(), timing_section()]
+    sections = [compare_section(), robustness_section(), pickplace_section(), faults_section(), preview_section(), calibration_section(), timing_section(), security_section()]
     return head + "\n" + "\n".join(sections)
 
 

@@ -19,7 +19,8 @@
 //! this test's own report with 60 s floods (`scripts/security.sh`).
 //!
 //! `CABLETWIN_ABUSE_SECONDS` (default 10) is each flood's length;
-//! `CABLETWIN_SECURITY_JSON=FILE` writes the report there.
+//! `CABLETWIN_SECURITY_DIR=DIR` writes the report as
+//! `DIR/security_http.json`.
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -710,7 +711,8 @@ async fn floods_from_strangers_stay_bounded_and_the_operator_is_answered() {
         },
     });
     println!("{report:#}");
-    if let Ok(path) = std::env::var("CABLETWIN_SECURITY_JSON") {
+    if let Ok(dir) = std::env::var("CABLETWIN_SECURITY_DIR") {
+        let path = std::path::Path::new(&dir).join("security_http.json");
         std::fs::write(&path, format!("{report:#}\n")).expect("the report is written");
     }
 

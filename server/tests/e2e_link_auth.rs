@@ -261,6 +261,8 @@ async fn strangers_replays_spoofs_and_wrong_keys_command_nothing() {
         let emu_at = emu.addr;
         move || {
             let (mut to_emu, mut to_server) = (0u64, 0u64);
+            // Frames by probe, for the report.
+            let mut kinds = std::collections::BTreeMap::<&str, u64>::new();
             let third = UdpSocket::bind("127.0.0.1:0").unwrap();
             let wrong = [0x5au8; 32];
             let well_known = [0u8; 32];
@@ -280,31 +282,55 @@ async fn strangers_replays_spoofs_and_wrong_keys_command_nothing() {
                     );
                     frames.push(f.to_vec());
                 }
-                to_emu += send_all(&third, emu_at, &frames);
+                let n = send_all(&third, emu_at, &frames);
+                *kinds
+                    .entry("third_host_commands_guessed_nonces_well_known_or_wrong_key")
+                    .or_default() += n;
+                to_emu += n;
                 // The captured command frames (past the hello), replayed from
                 // the relay's own address (pinned) and from another port.
                 let captured: Vec<Vec<u8>> = {
                     let c = commands.lock().unwrap();
                     c[50..].iter().rev().step_by(7).take(40).cloned().collect()
                 };
-                to_emu += send_all(&relay_back, emu_at, &captured);
-                to_emu += send_all(&third, emu_at, &captured);
+                let n = send_all(&relay_back, emu_at, &captured);
+                *kinds
+                    .entry("commands_replayed_from_the_servers_spoofed_address")
+                    .or_default() += n;
+                to_emu += n;
+                let n = send_all(&third, emu_at, &captured);
+                *kinds
+                    .entry("commands_replayed_from_a_third_host")
+                    .or_default() += n;
+                to_emu += n;
                 // The captured sensor frames, to the server, from the plant's
                 // (pinned) address and from another port; forged ones.
                 let captured: Vec<Vec<u8>> = {
                     let c = sensors.lock().unwrap();
                     c[50..].iter().rev().step_by(7).take(40).cloned().collect()
                 };
-                to_server += send_all(&relay_front, server_at, &captured);
-                to_server += send_all(&third, server_at, &captured);
+                let n = send_all(&relay_front, server_at, &captured);
+                *kinds
+                    .entry("sensors_replayed_from_the_plants_spoofed_address")
+                    .or_default() += n;
+                to_server += n;
+                let n = send_all(&third, server_at, &captured);
+                *kinds
+                    .entry("sensors_replayed_from_a_third_host")
+                    .or_default() += n;
+                to_server += n;
                 let mut forged: Vec<Vec<u8>> = captured.clone();
                 for f in &mut forged {
                     seal(&wrong, 1, 2, f);
                 }
-                to_server += send_all(&relay_front, server_at, &forged);
+                let n = send_all(&relay_front, server_at, &forged);
+                *kinds
+                    .entry("sensors_under_a_wrong_key_from_the_plants_address")
+                    .or_default() += n;
+                to_server += n;
                 std::thread::sleep(Duration::from_millis(100));
             }
-            (to_emu, to_server)
+            (to_emu, to_server, kinds)
         }
     });
     // The burst is flagged while it lasts (the loop hands its link counters
@@ -316,7 +342,7 @@ async fn strangers_replays_spoofs_and_wrong_keys_command_nothing() {
         flagged |= st["link"]["rejecting"] == true;
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    let (to_emu, to_server) = attack.await.unwrap();
+    let (to_emu, to_server, kinds) = attack.await.unwrap();
     let st = s
         .wait_for("/api/state", Duration::from_secs(10), |v| {
             v["link"]["rejected"].as_u64() == Some(to_server)
@@ -359,6 +385,27 @@ async fn strangers_replays_spoofs_and_wrong_keys_command_nothing() {
          reflector within {:.3} mm of where the server held it; emulator {counters:?}",
         worst * 1e3
     );
+    // The report (docs/results.md, `scripts/security.sh`).
+    let report = serde_json::json!({
+        "about": "server/tests/e2e_link_auth.rs: serve --plant udp (through a relay that records the frames) and cabletwin emulate, one --plant-key; a third socket sends 12 rounds of frames 0.1 s apart",
+        "frames": kinds,
+        "frames_to_the_emulator": to_emu,
+        "frames_to_the_server": to_server,
+        "seconds": span,
+        "emulator": counters,
+        "emulator_rejected_every_foreign_frame": counters["rejected"] == to_emu,
+        "commands_applied": counters["commands"],
+        "commands_the_server_sent": commands_sent,
+        "commands_accepted_from_others": to_emu.saturating_sub(counters["rejected"]),
+        "server_rejected": st["link"]["rejected"],
+        "server_warned": flagged,
+        "server_mode": st["mode"],
+        "reflector_max_mm_from_held": worst * 1e3,
+    });
+    if let Ok(dir) = std::env::var("CABLETWIN_SECURITY_DIR") {
+        let path = std::path::Path::new(&dir).join("security_link.json");
+        std::fs::write(&path, format!("{report:#}\n")).expect("the report is written");
+    }
     assert!(span > 1.0, "{span}");
     assert!(worst < 1e-3, "the reflector moved {worst} m");
     assert_eq!(counters["rejected"], to_emu, "{counters:?}");

@@ -80,7 +80,8 @@ impl Pending {
         Some(Self {
             method,
             changes,
-            path: req.uri().path().to_string(),
+            // Cut at once: a 60 kB path is not copied again.
+            path: crate::ops::audit::cut(req.uri().path(), crate::ops::audit::RECORD_CHARS),
             remote: auth::remote_of(req.extensions()),
             role: auth::role(app, token.as_deref()),
         })
