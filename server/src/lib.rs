@@ -147,8 +147,10 @@ fn refuse_connection(
         role: ops::Role::Anonymous,
         remote: remote.to_string(),
     };
+    let s = app.services();
     ops::audit::record(
-        app.services(),
+        &s.journal,
+        &s.refusals,
         &caller,
         ops::Via::Connection,
         e.status.as_u16(),

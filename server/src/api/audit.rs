@@ -117,7 +117,15 @@ impl Pending {
             s.refusals
                 .count(&s.journal, &caller, via, status.as_u16(), &summary);
         } else {
-            record(app.services(), &caller, via, status.as_u16(), summary);
+            let s = app.services();
+            record(
+                &s.journal,
+                &s.refusals,
+                &caller,
+                via,
+                status.as_u16(),
+                summary,
+            );
         }
     }
 }

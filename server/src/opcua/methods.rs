@@ -261,7 +261,7 @@ pub async fn answer(
     if method.changes_something() {
         if let Err(e) = caller.role.may(Role::Operator) {
             let (status, summary) = ops::summary(&Err(e.clone()));
-            ops::audit::record(s, caller, via, status, summary);
+            ops::audit::record(&s.journal, &s.refusals, caller, via, status, summary);
             return Err(Refusal::api(&e));
         }
     }
@@ -280,7 +280,14 @@ pub async fn answer(
             .map_err(|e| Refusal::api(&e)),
         Err(r) => {
             if method.changes_something() {
-                ops::audit::record(s, caller, via, http_of(&r), r.message.clone());
+                ops::audit::record(
+                    &s.journal,
+                    &s.refusals,
+                    caller,
+                    via,
+                    http_of(&r),
+                    r.message.clone(),
+                );
             }
             Err(r)
         }

@@ -21,7 +21,6 @@ use std::time::{Duration, Instant};
 
 use super::access::{Caller, Role};
 use super::limits::source_of;
-use super::services::Services;
 use crate::journal::{now_rfc3339, AuditRecord, Journal};
 use crate::sync::Locked;
 
@@ -96,13 +95,20 @@ pub fn counted(role: Role, status: u16) -> bool {
 /// operation and how it was answered (`status`, the HTTP status the answer
 /// stands for; `summary`, what it did or the refusal's code), or counts it
 /// ([`counted`], [`Refusals`]). Never waits: the journal thread commits it.
-pub fn record(s: &Services, caller: &Caller, via: Via<'_>, status: u16, summary: String) {
+pub fn record(
+    journal: &Journal,
+    refusals: &Refusals,
+    caller: &Caller,
+    via: Via<'_>,
+    status: u16,
+    summary: String,
+) {
     if counted(caller.role, status) {
-        s.refusals.count(&s.journal, caller, via, status, &summary);
+        refusals.count(journal, caller, via, status, &summary);
         return;
     }
     let (method, path) = via.method_and_path();
-    s.journal.audit(AuditRecord {
+    journal.audit(AuditRecord {
         id: 0,
         time: now_rfc3339(),
         role: caller.role.name().into(),

@@ -404,7 +404,7 @@ pub async fn perform_recorded(
 ) -> Result<Outcome, ApiError> {
     let result = perform(s, caller, op).await;
     let (status, summary) = summary(&result);
-    audit::record(s, caller, via, status, summary);
+    audit::record(&s.journal, &s.refusals, caller, via, status, summary);
     result
 }
 
