@@ -460,6 +460,7 @@ impl GoalKeeper {
                     path: "control loop".into(),
                     status: 503,
                     summary: reason.to_string(),
+                    count: None,
                 });
                 self.calibration.fault(time);
                 let aborted: Vec<u64> = self
