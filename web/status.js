@@ -66,6 +66,17 @@ export function initStatus({ link, state }) {
     $('fault-banner').hidden = !fault;
     setText('fault-reason', fault ? s.fault_reason || 'no reason given' : '');
     $('btn-recover').classList.toggle('primary', fault);
+    // A burst of frames that fail the link's MAC, replay or pinning check:
+    // a warning, never a fault (a stranger must not stop the cell at will).
+    const l = s.link;
+    const rejecting = !!(l && l.rejecting);
+    $('link-banner').hidden = !rejecting;
+    setText(
+      'link-banner-detail',
+      rejecting
+        ? `${l.rejected} frames rejected so far (a wrong key, a replay or another sender): someone may be trying to command the cell; none of them is acted on, the link goes on with the frames that pass.`
+        : '',
+    );
 
     // saturation: lit now, or recently (a tick-level flag is easy to miss at 30 frames/s)
     const sat = $('saturation');
