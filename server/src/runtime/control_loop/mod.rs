@@ -351,6 +351,10 @@ pub struct ControlLoop {
     nan_next: bool,
     /// A debug hook's NaN for the next reading.
     nan_reading: bool,
+    /// When the last tick ended (its command sent, or none in fault).
+    last_tick: Option<std::time::Instant>,
+    /// Two ticks further apart than this are a stall.
+    stall_limit: Duration,
 }
 
 impl ControlLoop {
@@ -371,6 +375,7 @@ impl ControlLoop {
             .map(|p| crate::runtime::snapshot::PayloadName::new(&p.name))
             .collect();
         let payload_masses = cell.iter().map(|p| p.mass).collect();
+        let (cfg_stall_periods, cfg_rate_hz) = (cfg.deadline_misses_in_a_row, cfg.control_rate_hz);
         Self {
             cfg,
             plant,
@@ -397,6 +402,8 @@ impl ControlLoop {
             misses_in_a_row: 0,
             nan_next: false,
             nan_reading: false,
+            last_tick: None,
+            stall_limit: Duration::from_secs_f64(f64::from(cfg_stall_periods) / cfg_rate_hz),
         }
     }
 
@@ -690,6 +697,18 @@ impl ControlLoop {
         if self.fault.is_none() && !self.forces.iter().all(|f| f.is_finite()) {
             self.enter_fault(FaultReason::NonFinite { what: "command" });
         }
+        // Held up since the last tick (the process frozen anywhere in the
+        // loop, its wake-up on time or not): the plant has been braking
+        // since its command timeout, and these forces are of a controller
+        // that has not seen the cell meanwhile; the plant gets none of them.
+        if let (None, Some(t0)) = (self.fault, self.last_tick) {
+            let held = t0.elapsed();
+            if held > self.stall_limit {
+                self.enter_fault(FaultReason::Stalled {
+                    ms: held.as_millis().min(u128::from(u32::MAX)) as u32,
+                });
+            }
+        }
         if self.fault.is_some() || !self.forces.iter().all(|f| f.is_finite()) {
             // In fault no command: whatever the server could send is not
             // to be trusted (it cannot see the cell, or is not on time); the
@@ -699,6 +718,7 @@ impl ControlLoop {
         } else {
             self.plant.write(self.forces);
         }
+        self.last_tick = Some(std::time::Instant::now());
         self.ticks += 1;
         self.goal_progress();
         if let Some(m) = fresh.filter(|_| self.fault.is_none()) {
