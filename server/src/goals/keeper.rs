@@ -113,7 +113,7 @@ pub(super) struct Queued {
 }
 
 /// The goal running.
-pub(super) struct Running {
+pub(super) struct ActiveGoal {
     pub(super) id: u64,
     canceling: bool,
 }
@@ -151,7 +151,7 @@ pub struct KeeperParts {
 pub struct GoalKeeper {
     pub(super) parts: KeeperParts,
     pub(super) queue: VecDeque<Queued>,
-    pub(super) running: Option<Running>,
+    pub(super) running: Option<ActiveGoal>,
     pub(super) fault: bool,
     /// The calibrations: their job and their book.
     pub(super) calibration: CalibrationJob,
@@ -587,7 +587,7 @@ impl GoalKeeper {
                 continue;
             }
             self.book(|b| b.activate(q.id, now));
-            self.running = Some(Running {
+            self.running = Some(ActiveGoal {
                 id: q.id,
                 canceling: false,
             });
@@ -797,6 +797,7 @@ mod tests {
                 payload: 0,
                 position: pad,
                 target: pad,
+                swing_rad: 0.0,
             },
         });
         assert_eq!(
@@ -897,6 +898,7 @@ mod tests {
                 payload: 0,
                 position: pad,
                 target: pad,
+                swing_rad: 0.0,
             },
         });
         let here = [0.2, 0.1, 0.65];

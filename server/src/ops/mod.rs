@@ -189,12 +189,8 @@ impl Operation {
         if let Some(k) = &key {
             goals::check_key(k)?;
         }
-        request
-            .legs()
-            .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
-        request
-            .settle()
-            .map_err(|m| ApiError::unprocessable("invalid_goal", m))?;
+        request.legs()?;
+        request.settle()?;
         Ok(Self::Goal { request, key })
     }
 
@@ -281,6 +277,8 @@ impl Operation {
                 (409, "calibrating"),
                 (422, "invalid_goal"),
                 (422, "goal_infeasible"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::Preview(_) => &[
                 (409, "in_fault"),
@@ -288,29 +286,46 @@ impl Operation {
                 (422, "invalid_preview"),
                 (422, "unknown_payload"),
             ],
-            Self::Cancel { .. } => &[(404, "goal_not_found"), (409, "goal_finished")],
-            Self::Stop => &[],
-            Self::Recover => &[(409, "recover_refused"), (409, "plant_silent")],
+            Self::Cancel { .. } => &[
+                (404, "goal_not_found"),
+                (409, "goal_finished"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
+            ],
+            Self::Stop => &[(503, "journal_failed"), (503, "control_loop_unavailable")],
+            Self::Recover => &[
+                (409, "recover_refused"),
+                (409, "plant_silent"),
+                (503, "control_loop_unavailable"),
+            ],
             Self::Gains { .. } => &[
                 (409, "goal_open"),
                 (409, "calibrating"),
                 (409, "gains_refused"),
                 (422, "invalid_gains"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::Fault(_) => &[
                 (409, "not_simulated"),
                 (409, "faults_full"),
                 (422, "invalid_fault"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::Calibrate(_) => &[
                 (409, "goal_open"),
                 (409, "in_fault"),
                 (409, "calibrating"),
                 (422, "invalid_calibration"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::CalibrationCancel { .. } => &[
                 (404, "calibration_not_found"),
                 (409, "calibration_finished"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
             Self::CalibrationApply { .. } => &[
                 (404, "calibration_not_found"),
@@ -321,6 +336,8 @@ impl Operation {
                 (409, "in_fault"),
                 (409, "not_at_rest"),
                 (422, "invalid_model"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
             ],
         }
     }
@@ -475,21 +492,27 @@ fn no_fields(fields: &Value, name: &str) -> Result<(), ApiError> {
     }
 }
 
+/// Fields that make a valid operation of each name (the tests' samples).
+#[cfg(test)]
+pub(crate) fn sample_fields(name: &str) -> Value {
+    match name {
+        "goal" | "preview" => json!({"target": [0.1, 0.0, 0.7]}),
+        "cancel" | "calibration_cancel" | "calibration_apply" => json!({"id": 3}),
+        "gains" => json!({"controller": "flat"}),
+        "fault" => {
+            json!({"sensor": "tracker", "index": 1, "kind": "beam_loss", "duration": 1.0})
+        }
+        _ => json!({}),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn every_name_parses_to_its_operation() {
-        let fields = |name: &str| match name {
-            "goal" | "preview" => json!({"target": [0.1, 0.0, 0.7]}),
-            "cancel" | "calibration_cancel" | "calibration_apply" => json!({"id": 3}),
-            "gains" => json!({"controller": "flat"}),
-            "fault" => {
-                json!({"sensor": "tracker", "index": 1, "kind": "beam_loss", "duration": 1.0})
-            }
-            _ => json!({}),
-        };
+        let fields = sample_fields;
         for name in NAMES {
             let op =
                 Operation::parse(name, fields(name)).unwrap_or_else(|e| panic!("{name}: {e:?}"));
@@ -562,7 +585,7 @@ mod tests {
     }
 
     #[test]
-    fn every_refusal_an_operation_names_is_a_client_error() {
+    fn every_refusal_an_operation_names_is_a_client_error_or_unavailable() {
         let ops = [
             Operation::parse("goal", json!({"target": [0.1, 0.0, 0.7]})).unwrap(),
             Operation::Stop,
@@ -573,7 +596,7 @@ mod tests {
         for op in ops {
             for (status, code) in op.refusals() {
                 assert!(
-                    (400..500).contains(status),
+                    (400..500).contains(status) || *status == 503,
                     "{}: {status} {code}",
                     op.name()
                 );

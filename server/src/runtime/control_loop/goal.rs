@@ -23,8 +23,9 @@ pub enum Ended {
     Run(Outcome),
     /// Refused at once: the loop is in fault.
     Fault,
-    /// Replaced by another goal before it ended (the goals thread sends
-    /// one at a time, so only a bug gets here).
+    /// Replaced by another goal before it ended (the goals thread hands
+    /// the loop one goal, and the next only after this one's end, so only
+    /// a bug gets here).
     Superseded,
 }
 
@@ -268,9 +269,9 @@ impl ControlLoop {
     fn acted(&mut self, goal: u64, a: &Acted) {
         let g = a.gripped;
         self.pilot.carry(g.carried_kg);
-        let position = g
-            .position
-            .unwrap_or_else(|| self.pilot.estimate().reflector.into());
+        let estimate = self.pilot.estimate();
+        let position = g.position.unwrap_or_else(|| estimate.reflector.into());
+        let swing_rad = estimate.theta.hypot(estimate.phi);
         self.held = match a.action {
             crate::model::Action::Grip => Some(g.payload),
             crate::model::Action::Release => None,
@@ -282,6 +283,7 @@ impl ControlLoop {
                 payload: g.payload,
                 position,
                 target: a.target.into(),
+                swing_rad,
             },
         });
     }
