@@ -370,11 +370,11 @@ def failure_section():
         "the reason on `/api/health`, in the state and in the audit. The stop is no failure but a controlled "
         "stop: core's smooth brake (`control::Brake`, a quintic over t = 2v/`limits.a_max`, mean deceleration "
         "a_max/2: about 0.16 m from 0.28 m/s at 0.5 m/s²), not the drives' quick stop, so it misses the failures' "
-        "travel and rest targets; the journal's failure stops nothing. Neither row carries those targets. The full disk is the file-size limit (`prlimit --fsize=1` on "
+        "travel and rest targets; the journal's failure and the absurd gain (refused by the physical bounds, 422) "
+        "stop nothing. Those three rows carry no travel or rest target. The full disk is the file-size limit (`prlimit --fsize=1` on "
         "the running server: every write past a file's first byte fails, EFBIG as ENOSPC), a tmpfs of its own "
         "needing a mount. The NaN reading is put in by the test hook after decoding: over the link a frame "
-        "carrying a NaN is refused whole (the link-cut rows). A gain absurd enough to matter is refused by the "
-        "physical bounds (issue 33, deliverable 4) and has no row here yet.\n\n"
+        "carrying a NaN is refused whole (the link-cut rows).\n\n"
         + table(["failure", "speed at it", "travel after", "at rest after", "cable forces after", "swing at rest",
                  "/api/health", "state", "audit"], rows)
         + "\n"

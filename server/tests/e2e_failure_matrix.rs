@@ -107,6 +107,7 @@ enum Failure {
     NanReading,
     JournalFull,
     StopUnderQueue,
+    AbsurdGain,
 }
 
 impl Failure {
@@ -120,6 +121,7 @@ impl Failure {
             Failure::NanReading => "a NaN reading",
             Failure::JournalFull => "journal on a full disk, a gains change",
             Failure::StopUnderQueue => "stop under a full queue",
+            Failure::AbsurdGain => "an absurd gain (dither 1e6 N at 20 Hz)",
         }
     }
 }
@@ -269,6 +271,27 @@ async fn row(f: Failure) -> (After, Told) {
                 e["message"].as_str().unwrap_or("")
             );
         }
+        Failure::AbsurdGain => {
+            let before = s.get("/api/gains").await.1;
+            let (status, e) = s
+                .patch("/api/gains", &json!({"dither": 1e6, "dither_hz": 20}))
+                .await;
+            assert_eq!(status, 422, "{e}");
+            assert!(
+                e["message"].as_str().unwrap_or("").contains("dither"),
+                "{e}"
+            );
+            assert_eq!(s.get("/api/gains").await.1, before, "unchanged");
+            told_.health = format!("{} ok", s.get("/api/health").await.0);
+            told_.state = format!(
+                "{} (the move went on)",
+                s.state().await["mode"].as_str().unwrap_or("")
+            );
+            told_.audit = format!(
+                "the PATCH answered 422 {}",
+                e["message"].as_str().unwrap_or("")
+            );
+        }
         Failure::StopUnderQueue => {
             let t = std::time::Instant::now();
             let (status, r) = s.post("/api/stop", &json!({})).await;
@@ -334,6 +357,7 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
         Failure::NanReading,
         Failure::StopUnderQueue,
         Failure::JournalFull,
+        Failure::AbsurdGain,
     ] {
         let (a, t) = row(f).await;
         println!(
@@ -357,7 +381,10 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
             "force_min_n": a.forces.0,
             "force_max_n": a.forces.1,
             "swing_rad": a.swing,
-            "stops_the_cell": !matches!(f, Failure::JournalFull | Failure::StopUnderQueue),
+            "stops_the_cell": !matches!(
+                f,
+                Failure::JournalFull | Failure::StopUnderQueue | Failure::AbsurdGain
+            ),
             "health": t.health,
             "state": t.state,
             "audit": t.audit,
@@ -370,7 +397,10 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
         );
         // A controlled stop brakes at the planner's a_max, a failure at the
         // drives' quick stop; the journal's failure stops nothing.
-        if !matches!(f, Failure::JournalFull | Failure::StopUnderQueue) {
+        if !matches!(
+            f,
+            Failure::JournalFull | Failure::StopUnderQueue | Failure::AbsurdGain
+        ) {
             assert!(a.travel <= 0.05, "{f:?}: travelled {} m", a.travel);
             assert!(a.rest <= 1.0, "{f:?}: at rest after {} s", a.rest);
         }
