@@ -17,7 +17,8 @@
 //! | [`session`] | the procedure over a run of the stage engine, fed raw samples by its driver (the server's goals thread, or [`run`] in simulation) |
 //! | [`fit`] | the statics: cables, trackers and cable forces at rest, fitted with Levenberg-Marquardt; conditioning, covariance, unidentifiable combinations |
 //! | [`pivot`] | the rod: the reflector as a pendulum on the connection point's recorded path, no controller in the model |
-//! | [`swing`] | the dynamics: the recorded swing matched by the closed loop simulated on candidate `l`, `m1`, `m2` (the mass split) |
+//! | [`reaction`] | the masses: the cable forces against both bodies' accelerations during the swing (the pivot's reaction), no controller in the model |
+//! | [`swing`] | the dynamics: the recorded swing matched by the closed loop simulated on candidate `l`, `m1`, `m2` (the mass split where the reaction is too small to see it) |
 //! | [`run`] | a whole calibration on the simulated plant in simulated time |
 //!
 //! What the data can tell apart (see [`fit`]): per cable, its pulley (3)
@@ -25,11 +26,13 @@
 //! spread in height or `p_iz` and `offset_i` blur; with `l` unknown the
 //! statics see only `p_iz − l` (a rod longer by δ and every pulley higher
 //! by δ fit the same), which the swing resolves; the forces at rest see
-//! `m1 + m2`, the swing splits them.
+//! `m1 + m2`, the swing's momentum (the cable forces against the
+//! reflector's and the connection point's accelerations) splits them.
 
 pub mod fit;
 pub mod pivot;
 pub mod poses;
+pub mod reaction;
 pub mod run;
 pub mod session;
 pub mod still;

@@ -329,7 +329,7 @@ fn finish(x: &[f64; 5], r: &DVector<f64>, jac: &DMatrix<f64>) -> Result<Prior, C
 
 /// How many residuals one independent one is worth: `1 + 2 Σ ρ_k` of the
 /// residuals' autocorrelation, summed while it is positive (at least 1).
-fn correlation_len(r: &DVector<f64>) -> f64 {
+pub(super) fn correlation_len(r: &DVector<f64>) -> f64 {
     let n = r.len();
     let var = r.norm_squared() / n as f64;
     if var <= 0.0 {

@@ -12,7 +12,9 @@
 //! periods after the step. Then [`Session::solve`] (off any real-time
 //! thread: it simulates the swing dozens of times) fits the statics, each
 //! swing on its own (the rod from the reflector on its recorded pivot,
-//! [`super::pivot`], the mass split from the replay with that rod), and
+//! [`super::pivot`], `m2` from the swing's momentum, [`super::reaction`],
+//! or where that does not see it within [`MOMENTUM_SIGMA_REL`] the mass
+//! split from the replay with that rod), and
 //! the statics again with the swings' mean, whose
 //! covariance holds their scatter; swings that disagree end the
 //! calibration (`swings_prior`: the self-check).
@@ -24,6 +26,7 @@ use nalgebra::Vector3;
 use super::fit::{fit_statics, Prior, StaticFit};
 use super::pivot::fit_l;
 use super::poses::{plan, Plan};
+use super::reaction::fit_masses;
 use super::still::{PoseReading, RawSample, Stillness};
 use super::swing::{fit_swing, Swing};
 use super::{CalibrationError, CalibrationResult, Groups, Param, ParameterResult, Request};
@@ -310,6 +313,11 @@ fn swings_prior(
     swings: &[Swing],
     groups: Groups,
 ) -> Result<Prior, CalibrationError> {
+    if groups.masses {
+        if let Some(p) = momentum_prior(model, first, swings, groups) {
+            return Ok(p);
+        }
+    }
     let mut fits = Vec::new();
     let mut failed = Vec::new();
     for (k, s) in swings.iter().enumerate() {
@@ -325,6 +333,49 @@ fn swings_prior(
         )));
     }
     combine(&fits, first.theta[13] + first.theta[14])
+}
+
+/// How well the swings' momentum must see `m2` (its σ relative to it,
+/// the fits' own and the swings' scatter) to be taken instead of the
+/// closed loop's replay: where the pendulum's reaction is small against
+/// the drums' friction (a light reflector on a heavy connection point)
+/// the replay's split is used.
+pub const MOMENTUM_SIGMA_REL: f64 = 0.02;
+
+/// The rod on each swing's pivot and `m2` from each swing's momentum
+/// ([`super::reaction`]), combined as [`combine`] does; `None` where a
+/// swing does not fit, they disagree, or `m2`'s σ exceeds
+/// [`MOMENTUM_SIGMA_REL`] (then the replay decides the split).
+fn momentum_prior(
+    model: &Config,
+    first: &StaticFit,
+    swings: &[Swing],
+    groups: Groups,
+) -> Option<Prior> {
+    let mut fits = Vec::new();
+    for s in swings {
+        let m2 = fit_masses(model, first, &s.samples).ok()?.m2_prior();
+        let p = if groups.l {
+            let rod = fit_l(model, first, &s.samples).ok()?;
+            let mut cov = nalgebra::DMatrix::zeros(2, 2);
+            cov[(0, 0)] = rod.cov[(0, 0)];
+            cov[(1, 1)] = m2.cov[(0, 0)];
+            Prior {
+                rows: vec![rod.rows[0].clone(), m2.rows[0].clone()],
+                values: vec![rod.values[0], m2.values[0]],
+                cov,
+            }
+        } else {
+            m2
+        };
+        fits.push(p);
+    }
+    if fits.len() < 2 {
+        return None;
+    }
+    let p = combine(&fits, first.theta[13] + first.theta[14]).ok()?;
+    let k = p.values.len() - 1;
+    (p.cov[(k, k)].sqrt() <= MOMENTUM_SIGMA_REL * p.values[k]).then_some(p)
 }
 
 /// One swing's estimate: the rod from the reflector on its recorded pivot
@@ -389,8 +440,11 @@ fn combine(fits: &[Prior], total: f64) -> Result<Prior, CalibrationError> {
                 (a.min(f.values[j]), b.max(f.values[j]))
             });
         let is_l = row.iter().any(|(p, _)| *p == Param::L);
+        let is_m2 = row.len() == 1 && row[0].0 == Param::M2;
         let (limit, what) = if is_l {
             (SWING_L_SPREAD_M, "the rod")
+        } else if is_m2 {
+            (SWING_SPLIT_SPREAD_REL * total, "m2")
         } else {
             (SWING_SPLIT_SPREAD_REL * total, "the mass split m2 - m1")
         };
