@@ -301,16 +301,25 @@ def coverage_line(d):
     )
 
 
+def calibration_runs(d):
+    """Every calibration run of the experiment's JSON (one per row, or with
+    `--seeds N` the runs of each robot and case)."""
+    if "seeds" in d:
+        return [run for row in d["rows"] for run in row["runs"]]
+    return d["rows"]
+
+
 def calibration_section():
     d = load("calibration")
     met = d["met"]
     t = d["targets"]
+    runs_ = calibration_runs(d)
     rows = [[
         f"{name}", f"{met[name]['met']} of {met[name]['judged']}"
-    ] for name in ["pulleys_cable_offsets", "stretch_20um", "l", "masses", "duration", "fast_after"]]
+    ] for name in ["pulleys_cable_offsets", "stretch_5um", "l", "masses", "duration", "fast_after"]]
     label = {
         "pulleys_cable_offsets": f"pulleys and encoder zeros within {t['length_m'] * 1e6:.0f} µm",
-        "stretch_20um": f"the same within {t['stretch_length_m'] * 1e6:.0f} µm (stretch)",
+        "stretch_5um": f"the same within {t['stretch_length_m'] * 1e6:.0f} µm (stretch)",
         "l": f"`l` within {t['l_m'] * 1e6:.0f} µm",
         "masses": f"`m1`, `m2` within {t['mass_rel'] * 100:.0f} %",
         "duration": f"{d['poses']} poses within {t['duration_s']:.0f} s simulated",
@@ -318,28 +327,39 @@ def calibration_section():
     }
     for r in rows:
         r[0] = label[r[0]]
-    ok = [r for r in d["rows"] if r.get("error") is None]
+    ok = [r for r in runs_ if r.get("error") is None]
     worst = lambda key, f: f(max(abs(r[key]) for r in ok)) if ok else "—"
+    seeds = d.get("seeds", 1)
     per = []
-    for r in d["rows"]:
-        if r.get("error") is not None:
-            per.append([r["robot"], r["case"], "failed: " + r["error"][:80], "", "", "", ""])
+    for row in d["rows"]:
+        rs = row["runs"] if "seeds" in d else [row]
+        good = [r for r in rs if r.get("error") is None]
+        bad_ = [r for r in rs if r.get("error") is not None]
+        if not good:
+            per.append([row["robot"], row["case"], f"0 of {len(rs)}: " + bad_[0]["error"][:80], "", "", "", "", ""])
             continue
+        big = lambda k: max(abs(r[k]) for r in good)
         per.append([
-            r["robot"], r["case"], um(r["max_pulley_error_m"], 0), um(r["max_cable_offset_error_m"], 0),
-            um(r["l_error_m"], 0), f"{r['mass_error_rel'] * 100:.1f} %", secs(r["duration_s"], 0),
+            row["robot"], row["case"], f"{len(good)} of {len(rs)}", um(big("max_pulley_error_m"), 0),
+            um(big("max_cable_offset_error_m"), 0), um(big("l_error_m"), 0),
+            f"{big('mass_error_rel') * 100:.2f} %",
+            f"{min(r['duration_s'] for r in good):.0f}-{big('duration_s'):.0f} s",
         ])
+    over = f"over {seeds} noise seeds each, " if seeds > 1 else ""
     return (
         "## Calibration\n\n"
         f"{cmd('calibration')}: a model moved off its simulated plant (pulleys ±3 mm or ±10 mm, encoder zeros, "
-        "the rod 2 % long, the masses ±15 %, all at once) on four robots, calibrated, and the `fast` move run "
+        "the rod 2 % long, the masses ±15 %, all at once) on four robots, "
+        + over
+        + "calibrated, and the `fast` move run "
         "as a goal before and after (docs/calibration.md says what the procedure can and cannot tell apart).\n\n"
-        + table(["target", f"rows meeting it ({len(ok)} of {len(d['rows'])} calibrated)"], rows)
-        + f"\n\nWorst over the calibrated rows: pulleys {worst('max_pulley_error_m', lambda v: um(v, 0))}, "
+        + table(["target", f"runs meeting it ({len(ok)} of {len(runs_)} calibrated)"], rows)
+        + f"\n\nWorst over the calibrated runs: pulleys {worst('max_pulley_error_m', lambda v: um(v, 0))}, "
         f"encoder zeros {worst('max_cable_offset_error_m', lambda v: um(v, 0))}, `l` {worst('l_error_m', lambda v: um(v, 0))}, "
-        f"masses {worst('mass_error_rel', lambda v: f'{v * 100:.1f} %')}.\n\n"
+        f"masses {worst('mass_error_rel', lambda v: f'{v * 100:.2f} %')}.\n\n"
         + coverage_line(d)
-        + table(["robot", "case", "pulleys", "encoder zeros", "l", "masses", "duration"], per)
+        + "Per robot and case, the worst over its runs:\n\n"
+        + table(["robot", "case", "calibrated", "pulleys", "encoder zeros", "l", "masses", "duration"], per)
         + "\n"
     )
 
@@ -386,8 +406,9 @@ def readme_table():
     previews = [load(n) for n in ["preview", "preview_heavy", "preview_long_rod", "preview_short_rod"]]
     cal = load("calibration")
     met = cal["met"]
-    builtin = [r for r in cal["rows"] if r["robot"] == "built-in" and r.get("error") is None]
-    count = lambda k: f"{met[k]['met']} of {met[k]['judged']} calibrated rows"
+    cal_runs = calibration_runs(cal)
+    builtin = [r for r in cal_runs if r["robot"] == "built-in" and r.get("error") is None]
+    count = lambda k: f"{met[k]['met']} of {met[k]['judged']} calibrated runs"
     b_ok = lambda k: sum(1 for r in builtin if r["targets"][k])
     pick = lambda c: p[c]
     tr, pv, ll = load("throughput_release"), load("preview_bench"), load("loop_load")
@@ -401,10 +422,10 @@ def readme_table():
         ["pick and place, `flat`: picks a minute / placement / swing at release", "≥ 5 / ≤ 1 mm / ≤ 0.5 mrad", f"{pick('flat')['picks_per_minute']:.2f} / {pick('flat')['max_place_error_m'] * 1e6:.0f} µm / {mrad(pick('flat')['max_release_swing_rad'])}"],
         ["beams lost: the estimate off the truth / the static error against fault-free", "≤ 0.3 mm / ≤ 1.5×", f"{mm(est)} / {static:.2f}× (worst row)"],
         ["preview against the run that followed, 4 robots", "every move within 20 %", f"{sum(x['agreed'] for x in previews)} of {sum(x['moves'] for x in previews)} moves"],
-        ["calibration: pulleys and encoder zeros within 0.1 mm", "every row (stretch 20 µm)", f"{count('pulleys_cable_offsets')}; built-in robot {b_ok('pulleys_cable_offsets')} of {len(builtin)}; 20 µm: {met['stretch_20um']['met']}"],
-        ["calibration: `l` within 0.3 mm / masses within 5 %", "every row", f"{met['l']['met']} / {met['masses']['met']} of {met['l']['judged']}"],
-        ["calibration: 16 poses within 120 s simulated", "every row", count("duration")],
-        ["calibration: the fast move after it within 1.2× of the true model's", "every row", f"{count('fast_after')} ({len(cal['rows']) - met['l']['judged']} of {len(cal['rows'])} did not calibrate)"],
+        ["calibration, every robot and case over its seeds: pulleys and encoder zeros within 20 µm", "every run (stretch 5 µm)", f"{count('pulleys_cable_offsets')}; built-in robot {b_ok('pulleys_cable_offsets')} of {len(builtin)}; 5 µm: {met['stretch_5um']['met']}"],
+        ["calibration: `l` within 50 µm / masses within 1 %", "every run", f"{met['l']['met']} / {met['masses']['met']} of {met['l']['judged']}"],
+        ["calibration: 16 poses and the swings within 60 s simulated", "every run", count("duration")],
+        ["calibration: the fast move after it within 1.2× of the true model's; not calibrated", "every run; 0", f"{count('fast_after')}; {len(cal_runs) - met['l']['judged']} of {len(cal_runs)}"],
         ["speed: a closed-loop tick against a bare plant step (release, one thread)", "≥ 0.5× (stretch 0.6×)", f"{tr['ratio']:.2f}× ({tr['ticks_per_second'] / 1e6:.2f} M ticks/s)"],
         ["speed: preview of a 5 s move while the loop runs (release), median", "≤ 5 ms", f"{pv['compute_ms']['p50']:.1f} ms"],
         ["speed: `GET /api/state` against a bare axum handler, full load / the loop's `tick_us` p99.9", "≥ 0.9× / ≤ 100 µs", f"{ll['ratio']:.2f}× / {ll['tick_us']['p999']} µs"],

@@ -313,9 +313,11 @@ fn swings_prior(
     swings: &[Swing],
     groups: Groups,
 ) -> Result<Prior, CalibrationError> {
+    let mut momentum = None;
     if groups.masses {
-        if let Some(p) = momentum_prior(model, first, swings, groups) {
-            return Ok(p);
+        match momentum_prior(model, first, swings, groups) {
+            Ok(p) => return Ok(p),
+            Err(why) => momentum = Some(why),
         }
     }
     let mut fits = Vec::new();
@@ -327,8 +329,9 @@ fn swings_prior(
         }
     }
     if fits.len() < 2.min(swings.len()) {
+        let before = momentum.map_or(String::new(), |m| format!("the momentum: {m}; then "));
         return Err(CalibrationError::Fit(format!(
-            "fewer than two swings fitted ({})",
+            "{before}fewer than two swings fitted ({})",
             failed.join("; ")
         )));
     }
@@ -343,7 +346,7 @@ fn swings_prior(
 pub const MOMENTUM_SIGMA_REL: f64 = 0.02;
 
 /// The rod on each swing's pivot and `m2` from each swing's momentum
-/// ([`super::reaction`]), combined as [`combine`] does; `None` where a
+/// ([`super::reaction`]), combined as [`combine`] does; `Err` (why) where a
 /// swing does not fit, they disagree, or `m2`'s σ exceeds
 /// [`MOMENTUM_SIGMA_REL`] (then the replay decides the split).
 fn momentum_prior(
@@ -351,12 +354,15 @@ fn momentum_prior(
     first: &StaticFit,
     swings: &[Swing],
     groups: Groups,
-) -> Option<Prior> {
+) -> Result<Prior, String> {
     let mut fits = Vec::new();
-    for s in swings {
-        let m2 = fit_masses(model, first, &s.samples).ok()?.m2_prior();
+    for (k, s) in swings.iter().enumerate() {
+        let m2 = fit_masses(model, first, &s.samples)
+            .map_err(|e| format!("swing {}: {e}", k + 1))?
+            .m2_prior();
         let p = if groups.l {
-            let rod = fit_l(model, first, &s.samples).ok()?;
+            let rod =
+                fit_l(model, first, &s.samples).map_err(|e| format!("swing {}: {e}", k + 1))?;
             let mut cov = nalgebra::DMatrix::zeros(2, 2);
             cov[(0, 0)] = rod.cov[(0, 0)];
             cov[(1, 1)] = m2.cov[(0, 0)];
@@ -371,11 +377,22 @@ fn momentum_prior(
         fits.push(p);
     }
     if fits.len() < 2 {
-        return None;
+        return Err("fewer than two swings".into());
     }
-    let p = combine(&fits, first.theta[13] + first.theta[14]).ok()?;
+    // The spread is judged against the model's total: the first statics'
+    // masses are free along the split they cannot see.
+    let p = combine(&fits, model.m1 + model.m2).map_err(|e| e.to_string())?;
     let k = p.values.len() - 1;
-    (p.cov[(k, k)].sqrt() <= MOMENTUM_SIGMA_REL * p.values[k]).then_some(p)
+    let sigma = p.cov[(k, k)].sqrt();
+    if sigma <= MOMENTUM_SIGMA_REL * p.values[k] {
+        Ok(p)
+    } else {
+        Err(format!(
+            "m2 {:.6} kg with a sigma of {sigma:.6} kg, above {} %",
+            p.values[k],
+            MOMENTUM_SIGMA_REL * 100.0
+        ))
+    }
 }
 
 /// One swing's estimate: the rod from the reflector on its recorded pivot

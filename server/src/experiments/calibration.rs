@@ -28,15 +28,15 @@ use serde_json::{json, Value};
 use super::{bad, failed, progress, ExperimentError, ExperimentReport};
 
 /// Pulleys and encoder zeros are to be found within this, m.
-pub const TARGET_LENGTH_M: f64 = 1e-4;
+pub const TARGET_LENGTH_M: f64 = 20e-6;
 /// The stretch target of the pulleys and zeros, m.
-pub const STRETCH_LENGTH_M: f64 = 20e-6;
+pub const STRETCH_LENGTH_M: f64 = 5e-6;
 /// The rod is to be found within this, m.
-pub const TARGET_L_M: f64 = 3e-4;
+pub const TARGET_L_M: f64 = 50e-6;
 /// The masses within this fraction of their value.
-pub const TARGET_MASS_REL: f64 = 0.05;
+pub const TARGET_MASS_REL: f64 = 0.01;
 /// 16 poses are to take at most this long, simulated s.
-pub const TARGET_DURATION_S: f64 = 120.0;
+pub const TARGET_DURATION_S: f64 = 60.0;
 /// The fast move on the calibrated model within this factor of the true
 /// model's, on tracking error, residual swing and settling time.
 pub const TARGET_FAST_RATIO: f64 = 1.2;
@@ -328,7 +328,7 @@ fn row_json(row: &Row) -> Value {
             });
             v["targets"] = json!({
                 "pulleys_cable_offsets": m.lengths,
-                "stretch_20um": m.stretch,
+                "stretch_5um": m.stretch,
                 "l": m.l,
                 "masses": m.masses,
                 "duration": m.duration,
@@ -491,7 +491,7 @@ fn summary(rows: &[Row]) -> (String, Value) {
     };
     let items = [
         ("pulleys_cable_offsets", count(&|m| Some(m.lengths))),
-        ("stretch_20um", count(&|m| Some(m.stretch))),
+        ("stretch_5um", count(&|m| Some(m.stretch))),
         ("l", count(&|m| Some(m.l))),
         ("masses", count(&|m| Some(m.masses))),
         ("duration", count(&|m| m.duration)),
