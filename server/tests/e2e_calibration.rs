@@ -66,15 +66,9 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     let (_, list) = s.get("/api/calibration").await;
     assert_eq!(list, json!([]), "nothing started");
 
-    // The geometry (the statics): what a pulley error needs. The swing's
-    // fit of `l` and the masses is core's tests' and the experiment's
-    // (its rare failures are written down in docs/calibration.md).
-    let (status, c) = s
-        .post(
-            "/api/calibration",
-            &json!({"parameters": ["pulleys", "cable_offsets"]}),
-        )
-        .await;
+    // Every parameter: the statics, and the swings for the rod and the
+    // masses (the server's samples, as the goals thread taps them).
+    let (status, c) = s.post("/api/calibration", &json!({})).await;
     assert_eq!(status, 201, "{c}");
     assert_eq!(c["status"], "running", "{c}");
     assert_eq!(c["poses"], 16);
@@ -123,6 +117,22 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     // The 0.1 mm target is measured by `cabletwin experiment calibration`
     // (docs/calibration.md); here the server's path must identify them.
     assert!(err < 3e-4, "pulleys within 0.3 mm: {err} m\n{r}");
+    // The rod and the masses (the model's are the plant's here): within
+    // the targets, 50 µm and 1 %, each with a sigma.
+    let params = r["parameters"].as_array().unwrap();
+    assert_eq!(params.len(), 15, "every parameter: {r}");
+    for (name, truth, tol) in [("l", 0.3, 50e-6), ("m1", 0.5, 5e-3), ("m2", 0.2, 2e-3)] {
+        let p = params
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("{name} in {r}"));
+        let (v, sigma) = (
+            p["identified"].as_f64().unwrap(),
+            p["sigma"].as_f64().unwrap(),
+        );
+        assert!((v - truth).abs() < tol, "{name}: {v} against {truth}\n{r}");
+        assert!(sigma > 0.0 && sigma < tol, "{name}: sigma {sigma}\n{r}");
+    }
     assert!(
         r["residual_rms_after"]["cables_m"].as_f64().unwrap()
             < r["residual_rms_before"]["cables_m"].as_f64().unwrap(),
