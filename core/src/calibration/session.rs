@@ -12,7 +12,9 @@
 //! periods after the step. Then [`Session::solve`] (off any real-time
 //! thread: it simulates the swing dozens of times) fits the statics, each
 //! swing on its own (the rod from the reflector on its recorded pivot,
-//! [`super::pivot`], the mass split from the replay with that rod), and
+//! [`super::pivot`], `m2` from the swing's momentum, [`super::reaction`],
+//! or where that does not see it within [`MOMENTUM_SIGMA_REL`] the mass
+//! split from the replay with that rod), and
 //! the statics again with the swings' mean, whose
 //! covariance holds their scatter; swings that disagree end the
 //! calibration (`swings_prior`: the self-check).
@@ -24,6 +26,7 @@ use nalgebra::Vector3;
 use super::fit::{fit_statics, Prior, StaticFit};
 use super::pivot::fit_l;
 use super::poses::{plan, Plan};
+use super::reaction::fit_masses;
 use super::still::{PoseReading, RawSample, Stillness};
 use super::swing::{fit_swing, Swing};
 use super::{CalibrationError, CalibrationResult, Groups, Param, ParameterResult, Request};
@@ -310,6 +313,13 @@ fn swings_prior(
     swings: &[Swing],
     groups: Groups,
 ) -> Result<Prior, CalibrationError> {
+    let mut momentum = None;
+    if groups.masses {
+        match momentum_prior(model, first, swings, groups) {
+            Ok(p) => return Ok(p),
+            Err(why) => momentum = Some(why),
+        }
+    }
     let mut fits = Vec::new();
     let mut failed = Vec::new();
     for (k, s) in swings.iter().enumerate() {
@@ -319,12 +329,70 @@ fn swings_prior(
         }
     }
     if fits.len() < 2.min(swings.len()) {
+        let before = momentum.map_or(String::new(), |m| format!("the momentum: {m}; then "));
         return Err(CalibrationError::Fit(format!(
-            "fewer than two swings fitted ({})",
+            "{before}fewer than two swings fitted ({})",
             failed.join("; ")
         )));
     }
     combine(&fits, first.theta[13] + first.theta[14])
+}
+
+/// How well the swings' momentum must see `m2` (its σ relative to it,
+/// the fits' own and the swings' scatter) to be taken instead of the
+/// closed loop's replay: where the pendulum's reaction is small against
+/// the drums' friction (a light reflector on a heavy connection point)
+/// the replay's split is used.
+pub const MOMENTUM_SIGMA_REL: f64 = 0.02;
+
+/// The rod on each swing's pivot and `m2` from each swing's momentum
+/// ([`super::reaction`]), combined as [`combine`] does; `Err` (why) where a
+/// swing does not fit, they disagree, or `m2`'s σ exceeds
+/// [`MOMENTUM_SIGMA_REL`] (then the replay decides the split).
+fn momentum_prior(
+    model: &Config,
+    first: &StaticFit,
+    swings: &[Swing],
+    groups: Groups,
+) -> Result<Prior, String> {
+    let mut fits = Vec::new();
+    for (k, s) in swings.iter().enumerate() {
+        let m2 = fit_masses(model, first, &s.samples)
+            .map_err(|e| format!("swing {}: {e}", k + 1))?
+            .m2_prior();
+        let p = if groups.l {
+            let rod =
+                fit_l(model, first, &s.samples).map_err(|e| format!("swing {}: {e}", k + 1))?;
+            let mut cov = nalgebra::DMatrix::zeros(2, 2);
+            cov[(0, 0)] = rod.cov[(0, 0)];
+            cov[(1, 1)] = m2.cov[(0, 0)];
+            Prior {
+                rows: vec![rod.rows[0].clone(), m2.rows[0].clone()],
+                values: vec![rod.values[0], m2.values[0]],
+                cov,
+            }
+        } else {
+            m2
+        };
+        fits.push(p);
+    }
+    if fits.len() < 2 {
+        return Err("fewer than two swings".into());
+    }
+    // The spread is judged against the model's total: the first statics'
+    // masses are free along the split they cannot see.
+    let p = combine(&fits, model.m1 + model.m2).map_err(|e| e.to_string())?;
+    let k = p.values.len() - 1;
+    let sigma = p.cov[(k, k)].sqrt();
+    if sigma <= MOMENTUM_SIGMA_REL * p.values[k] {
+        Ok(p)
+    } else {
+        Err(format!(
+            "m2 {:.6} kg with a sigma of {sigma:.6} kg, above {} %",
+            p.values[k],
+            MOMENTUM_SIGMA_REL * 100.0
+        ))
+    }
 }
 
 /// One swing's estimate: the rod from the reflector on its recorded pivot
@@ -389,8 +457,11 @@ fn combine(fits: &[Prior], total: f64) -> Result<Prior, CalibrationError> {
                 (a.min(f.values[j]), b.max(f.values[j]))
             });
         let is_l = row.iter().any(|(p, _)| *p == Param::L);
+        let is_m2 = row.len() == 1 && row[0].0 == Param::M2;
         let (limit, what) = if is_l {
             (SWING_L_SPREAD_M, "the rod")
+        } else if is_m2 {
+            (SWING_SPLIT_SPREAD_REL * total, "m2")
         } else {
             (SWING_SPLIT_SPREAD_REL * total, "the mass split m2 - m1")
         };
