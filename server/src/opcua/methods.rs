@@ -219,6 +219,7 @@ pub fn status_of(e: &ApiError) -> StatusCode {
         404 => StatusCode::BadNotFound,
         409 if e.code == "queue_full" => StatusCode::BadTooManyOperations,
         409 => StatusCode::BadInvalidState,
+        429 => StatusCode::BadTooManyOperations,
         503 => StatusCode::BadResourceUnavailable,
         _ => StatusCode::BadInternalError,
     }
@@ -256,6 +257,13 @@ pub async fn answer(
     let via = Via::OpcUa {
         method: method.name(),
     };
+    // Every call is charged to its session's bucket first, as a REST
+    // request or a WebSocket message is to its source's (429,
+    // BadTooManyOperations), before anything of it is read.
+    if let Err(e) = s.limits.admit(caller, 1) {
+        ops::audit::record(&s.journal, &s.refusals, caller, via, 429, e.message.clone());
+        return Err(Refusal::api(&e));
+    }
     // As for every operation, a caller who may not run it learns nothing
     // of its arguments' limits.
     if method.changes_something() {

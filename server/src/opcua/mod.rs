@@ -52,6 +52,11 @@ pub fn node_id(ns: u16, name: &str) -> NodeId {
 /// Updates per second.
 pub const RATE_HZ: f64 = 20.0;
 
+/// OPC UA sessions at most, over all clients: each session's method calls
+/// are charged to a request bucket of its own (`ops::limits`), so the
+/// sessions bound what OPC UA clients can ask in all.
+pub const MAX_SESSIONS: usize = 32;
+
 /// The fastest sampling and publishing interval a client is given, ms (one
 /// update period: there is nothing faster to see).
 pub const MIN_INTERVAL_MS: f64 = 1000.0 / RATE_HZ;
@@ -168,6 +173,7 @@ impl Bound {
             builder = builder.add_endpoint(id, endpoint);
         }
         let limits = builder.limits_mut();
+        limits.max_sessions = MAX_SESSIONS;
         limits.subscriptions.min_sampling_interval_ms = MIN_INTERVAL_MS;
         limits.subscriptions.min_publishing_interval_ms = MIN_INTERVAL_MS;
         let (server, handle) = builder.build().map_err(OpcUaError::Build)?;

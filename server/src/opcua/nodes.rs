@@ -220,7 +220,10 @@ impl InMemoryNodeManagerImpl for CellNodes {
                 } else {
                     Role::Anonymous
                 },
-                remote: "opc.tcp session".into(),
+                // async-opcua keeps no peer address: the session is the
+                // source its requests are counted to (the sessions are
+                // capped in all: opcua::MAX_SESSIONS).
+                remote: format!("opc.tcp session {}", context.session_id),
             };
             super::methods::run(&self.services, method, &caller, call).await;
         }
