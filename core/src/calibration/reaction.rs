@@ -77,7 +77,7 @@ const NC: usize = 7;
 pub const STUCK_M_PER_S: f64 = 1e-2;
 
 /// The kernel the cables' speeds are judged on, s.
-const STUCK_KERNEL_S: f64 = 0.005;
+pub const STUCK_KERNEL_S: f64 = 0.005;
 
 /// The fit of one swing: `m1`, `m2` and their covariance.
 #[derive(Debug, Clone, PartialEq)]
