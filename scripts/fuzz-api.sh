@@ -46,11 +46,16 @@ curl -fs --noproxy '*' "$base/api/health" >/dev/null || { echo "server did not s
 # No proxy; run inside $out so schemathesis' .hypothesis/.schemathesis stay
 # there; no example database; hard stop after 10 minutes.
 cd "$out"
+# /api/health is left out: in fault it answers 503 naming the reason (its
+# contract, for a supervisor's probe), which the server-error check counts
+# as a crash whatever the config says under `--checks all`; fuzzed faults
+# put the cell in fault as they would a real one. e2e_supervision and
+# e2e_api hold /api/health to its 200 and 503.
 fuzz() { # ARGS...: one schemathesis run with the fixed seed and bounds
   env -u http_proxy -u https_proxy -u HTTP_PROXY -u HTTPS_PROXY -u all_proxy -u ALL_PROXY NO_PROXY='*' \
     timeout 600 "$venv/bin/schemathesis" --config-file "$config" run "$base/api/openapi.json" --url "$base" \
     --checks all --exclude-checks use_after_free --seed 20240601 --max-examples 30 --workers 1 \
-    --exclude-path /api/ws \
+    --exclude-path /api/ws --exclude-path /api/health \
     --generation-database none --request-timeout 5 --no-color \
     --report junit --report-dir "$out" "$@"
 }

@@ -8,47 +8,10 @@ use std::time::Duration;
 use cabletwin_e2e::{dist, start_emulator, start_server_realtime, temp_dir, vec3};
 use serde_json::json;
 
+mod record_common;
+use record_common::{after, read_record};
+
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
-
-/// One row of the emulator's CSV record.
-#[derive(Debug, Clone, Copy)]
-struct Row {
-    time: f64,
-    cp: [f64; 3],
-    reflector: [f64; 3],
-    forces: [f64; 3],
-}
-
-fn read_record(path: &std::path::Path) -> Vec<Row> {
-    let text = std::fs::read_to_string(path).expect("record");
-    let mut lines = text.lines();
-    assert_eq!(
-        lines.next(),
-        Some(cabletwin::plant::emulate::RECORD_HEADER),
-        "header row"
-    );
-    lines
-        .filter_map(|l| {
-            let v: Vec<f64> = l
-                .split(',')
-                .map(|x| x.parse().ok())
-                .collect::<Option<_>>()?;
-            (v.len() == 13).then(|| Row {
-                time: v[0],
-                cp: [v[1], v[2], v[3]],
-                reflector: [v[4], v[5], v[6]],
-                forces: [v[10], v[11], v[12]],
-            })
-        })
-        .collect()
-}
-
-/// The pendulum's angle from the vertical, rad.
-fn swing(r: &Row) -> f64 {
-    let d = [0, 1, 2].map(|i| r.reflector[i] - r.cp[i]);
-    let h = (d[0] * d[0] + d[1] * d[1]).sqrt();
-    h.atan2(-d[2])
-}
 
 #[tokio::test]
 async fn a_server_killed_at_top_speed_leaves_the_cell_braked_within_50_mm() {
@@ -78,39 +41,14 @@ async fn a_server_killed_at_top_speed_leaves_the_cell_braked_within_50_mm() {
     let killed = read_record(&record).last().copied().expect("rows");
     tokio::time::sleep(Duration::from_millis(2500)).await;
     let rows = read_record(&record);
-    let before: Vec<&Row> = rows.iter().filter(|r| r.time <= killed.time).collect();
-    let after: Vec<&Row> = rows.iter().filter(|r| r.time >= killed.time).collect();
+    let a = after(&rows, killed.time);
     assert!(
-        after.len() > 200,
-        "the physics ran on: {} rows",
-        after.len()
+        rows.iter().filter(|r| r.time >= killed.time).count() > 200,
+        "the physics ran on"
     );
-    // The speed when killed, over the last 20 ms recorded.
-    let b = before[before.len().saturating_sub(3)];
-    let speed = dist(killed.cp, b.cp) / (killed.time - b.time);
-    assert!(speed > 0.2, "killed at {speed} m/s, not at speed");
-    let travel = after
-        .iter()
-        .map(|r| dist(r.cp, killed.cp))
-        .fold(0.0, f64::max);
-    // At rest: after this time the connection point moves less than 0.5 mm.
-    let end = after.last().unwrap().cp;
-    let rest = after
-        .iter()
-        .rev()
-        .find(|r| dist(r.cp, end) > 5e-4)
-        .map_or(killed.time, |r| r.time);
-    let (lo, hi) = after
-        .iter()
-        .flat_map(|r| r.forces)
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), f| {
-            (lo.min(f), hi.max(f))
-        });
-    let swing_after = after
-        .iter()
-        .filter(|r| r.time > rest)
-        .map(|r| swing(r))
-        .fold(0.0, f64::max);
+    assert!(a.speed > 0.2, "killed at {} m/s, not at speed", a.speed);
+    let (speed, travel, (lo, hi), swing_after) = (a.speed, a.travel, a.forces, a.swing);
+    let rest = killed.time + a.rest;
     println!(
         "safe stop: killed at {speed:.3} m/s; travel {:.1} mm; at rest after {:.3} s; \
          cable forces {lo:.2}..{hi:.2} N; pendulum swing after rest {:.2} deg",

@@ -226,6 +226,21 @@ impl Plant for SimPlantAdapter {
             .brakes
             .forces(now, speeds, weight, dt)
             .unwrap_or(weight);
+        // A simulation that flew off before the fault (the loop diverged)
+        // is no physics any more: it stands where it is, finite, until a
+        // recover puts it back at its start; the drives' forces stay
+        // within their range.
+        let sane = |p: &Vector3<f64>| p.iter().all(|x| x.is_finite()) && p.norm() < 100.0;
+        if !(sane(&truth.connection_point) && sane(&truth.reflector)) {
+            return;
+        }
+        let forces = forces.map(|f| {
+            if f.is_finite() {
+                f.clamp(cfg.force_min, cfg.force_max)
+            } else {
+                cfg.force_min
+            }
+        });
         self.sim.apply(&Vector3::from(forces));
         self.sim.step();
         self.lengths = now;
