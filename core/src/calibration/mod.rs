@@ -379,6 +379,35 @@ impl CalibrationResult {
     }
 }
 
+/// The tests' cell off its drawing: the robot of `base` with its plant's
+/// pulleys ±3 mm, zeros, masses 15 % and the rod 1 % off, `disturbance`,
+/// noise `seed` (shared by the pivot's and the reaction's tests).
+#[cfg(test)]
+pub(crate) fn off_its_drawing(
+    base: crate::config::Config,
+    disturbance: crate::config::Disturbance,
+    seed: u64,
+) -> crate::config::Config {
+    let mut p = base.pulleys;
+    for (i, q) in p.iter_mut().enumerate() {
+        for (k, c) in q.iter_mut().enumerate() {
+            *c += if (i * 3 + k) % 2 == 0 { 3e-3 } else { -3e-3 };
+        }
+    }
+    crate::config::Config {
+        disturbance,
+        seed,
+        plant: Some(crate::config::PlantTable {
+            pulleys: Some(p),
+            cable_offsets: Some([4e-3, -2e-3, 3e-3]),
+            m1: Some(base.m1 / 1.15),
+            m2: Some(base.m2 / 0.85),
+            l: Some(base.l * 1.01),
+        }),
+        ..base
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

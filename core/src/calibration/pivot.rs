@@ -349,36 +349,13 @@ pub(super) fn correlation_len(r: &DVector<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::calibration::off_its_drawing;
     use crate::calibration::{fit::fit_statics, run::measure, Groups, Request};
-    use crate::config::{Disturbance, PlantTable};
-
-    /// A cell off its drawing (pulleys ±3 mm, zeros, masses 15 % off),
-    /// `disturbance`, noise `seed`.
-    fn cell(disturbance: Disturbance, seed: u64) -> Config {
-        let base = Config::default();
-        let mut p = base.pulleys;
-        for (i, q) in p.iter_mut().enumerate() {
-            for (k, c) in q.iter_mut().enumerate() {
-                *c += if (i * 3 + k) % 2 == 0 { 3e-3 } else { -3e-3 };
-            }
-        }
-        Config {
-            disturbance,
-            seed,
-            plant: Some(PlantTable {
-                pulleys: Some(p),
-                cable_offsets: Some([4e-3, -2e-3, 3e-3]),
-                m1: Some(base.m1 / 1.15),
-                m2: Some(base.m2 / 0.85),
-                l: Some(base.l * 1.01),
-            }),
-            ..base
-        }
-    }
+    use crate::config::Disturbance;
 
     /// Each swing's rod on its pivot, against the truth, per seed.
     fn rods(disturbance: Disturbance, seed: u64) -> Vec<(f64, f64)> {
-        let cfg = cell(disturbance, seed);
+        let cfg = off_its_drawing(Config::default(), disturbance, seed);
         let truth = cfg.plant().l;
         let s = measure(&cfg, &Request::default()).unwrap();
         let m = s.measured().unwrap();
