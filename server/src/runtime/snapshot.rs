@@ -254,11 +254,105 @@ impl Snapshot {
             link: None,
         }
     }
+
+    /// This snapshot with every number that is not finite (the NaN of a
+    /// reading or an estimate that put the loop in fault, a diverged
+    /// simulation) replaced by `shown`'s, the one published before it: the
+    /// state and the telemetry carry the numbers their schema says, the last
+    /// finite ones, while `fault_reason` names what went non-finite.
+    pub fn finite_or(mut self, shown: &Snapshot) -> Self {
+        fn finite(v: &[f64]) -> bool {
+            v.iter().all(|x| x.is_finite())
+        }
+        fn keep(x: &mut [f64; 3], shown: [f64; 3]) {
+            if !finite(x) {
+                *x = shown;
+            }
+        }
+        fn keep_opt(x: &mut Option<[f64; 3]>, shown: Option<[f64; 3]>) {
+            if x.is_some_and(|v| !finite(&v)) {
+                *x = shown;
+            }
+        }
+        fn keep_one(x: &mut f64, shown: f64) {
+            if !x.is_finite() {
+                *x = shown;
+            }
+        }
+        keep_one(&mut self.time, shown.time);
+        keep(&mut self.connection_point, shown.connection_point);
+        keep(
+            &mut self.connection_point_velocity,
+            shown.connection_point_velocity,
+        );
+        keep(&mut self.reflector, shown.reflector);
+        keep_opt(&mut self.reflector_true, shown.reflector_true);
+        keep_opt(&mut self.connection_point_true, shown.connection_point_true);
+        keep(&mut self.reference, shown.reference);
+        keep(&mut self.tracking_error, shown.tracking_error);
+        let (p, q) = (&mut self.pendulum, shown.pendulum);
+        keep_one(&mut p.theta, q.theta);
+        keep_one(&mut p.phi, q.phi);
+        keep_one(&mut p.theta_dot, q.theta_dot);
+        keep_one(&mut p.phi_dot, q.phi_dot);
+        keep(&mut self.cable_forces, shown.cable_forces);
+        keep(&mut self.cable_lengths, shown.cable_lengths);
+        if self
+            .estimated_mass
+            .is_some_and(|m| !finite(&[m.end_effector_kg, m.reflector_kg]))
+        {
+            self.estimated_mass = shown.estimated_mass;
+        }
+        let (r, q) = (&mut self.model_residual, shown.model_residual);
+        keep_one(&mut r.cables_m, q.cables_m);
+        keep_one(&mut r.trackers_m, q.trackers_m);
+        keep(&mut r.misfit_m, q.misfit_m);
+        self
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_non_finite_number_shows_the_last_finite_one_and_nothing_else_changes() {
+        let mut shown = Snapshot::initial([0.1, 0.2, 1.0], [0.1, 0.2, 0.7]);
+        shown.connection_point_true = Some([0.1, 0.2, 1.0]);
+        let mut s = Snapshot::initial([0.3, 0.4, 1.1], [0.3, 0.4, 0.8]);
+        s.time = 2.0;
+        s.reflector = [f64::NAN, 0.4, 0.8];
+        s.connection_point_true = Some([0.0, f64::INFINITY, 1.0]);
+        s.reflector_true = Some([0.3, 0.4, 0.8]);
+        s.pendulum.theta = f64::NAN;
+        s.pendulum.phi = 0.01;
+        s.cable_forces = [1.0, f64::NEG_INFINITY, 2.0];
+        s.estimated_mass = Some(EstimatedMass {
+            end_effector_kg: f64::NAN,
+            reflector_kg: 0.2,
+        });
+        s.model_residual.cables_m = f64::NAN;
+        let f = s.finite_or(&shown);
+        // The non-finite ones are the last shown, whole vectors at a time.
+        assert_eq!(f.reflector, shown.reflector);
+        assert_eq!(f.connection_point_true, shown.connection_point_true);
+        assert_eq!(f.pendulum.theta, shown.pendulum.theta);
+        assert_eq!(f.cable_forces, shown.cable_forces);
+        assert_eq!(f.estimated_mass, shown.estimated_mass);
+        assert_eq!(f.model_residual.cables_m, shown.model_residual.cables_m);
+        // The finite ones are this snapshot's.
+        assert_eq!(f.time, 2.0);
+        assert_eq!(f.connection_point, [0.3, 0.4, 1.1]);
+        assert_eq!(f.reflector_true, Some([0.3, 0.4, 0.8]));
+        assert_eq!(f.pendulum.phi, 0.01);
+        // The JSON has numbers only (serde writes a NaN as null).
+        let v = serde_json::to_value(f).unwrap();
+        assert!(v["pendulum"]["theta"].is_number());
+        assert!(v["model_residual"]["cables_m"].is_number());
+        for field in ["reflector", "cable_forces", "connection_point_true"] {
+            assert!(v[field].as_array().unwrap().iter().all(|x| x.is_number()));
+        }
+    }
 
     #[test]
     fn serializes_with_api_field_names() {

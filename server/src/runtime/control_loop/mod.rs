@@ -358,6 +358,9 @@ pub struct ControlLoop {
     last_tick: Option<std::time::Instant>,
     /// Two ticks further apart than this are a stall.
     stall_limit: Duration,
+    /// The snapshot published last: what a non-finite number shows instead
+    /// ([`Snapshot::finite_or`]).
+    shown: Snapshot,
 }
 
 impl ControlLoop {
@@ -372,6 +375,8 @@ impl ControlLoop {
         opts: LoopOptions,
     ) -> Self {
         let hold = pilot.hold_forces();
+        let e0 = pilot.estimate();
+        let shown = Snapshot::initial(e0.connection_point.into(), e0.reflector.into());
         let cell = cfg.effective_payloads();
         let payload_names = cell
             .iter()
@@ -407,6 +412,7 @@ impl ControlLoop {
             nan_reading: false,
             last_tick: None,
             stall_limit: Duration::from_secs_f64(f64::from(cfg_stall_periods) / cfg_rate_hz),
+            shown,
         }
     }
 
@@ -735,7 +741,15 @@ impl ControlLoop {
         }
     }
 
-    fn snapshot(&self, misses: u64) -> Snapshot {
+    /// The state now, with the last finite number wherever one is not
+    /// ([`Snapshot::finite_or`]).
+    fn snapshot(&mut self, misses: u64) -> Snapshot {
+        let s = self.observed(misses).finite_or(&self.shown);
+        self.shown = s;
+        s
+    }
+
+    fn observed(&self, misses: u64) -> Snapshot {
         let e = self.pilot.estimate();
         let r = self.pilot.reference();
         let truth = self.plant.truth();
@@ -787,6 +801,7 @@ impl ControlLoop {
     }
 
     fn publish(&mut self, misses: u64) {
-        self.out.state.publish(self.snapshot(misses));
+        let s = self.snapshot(misses);
+        self.out.state.publish(s);
     }
 }
