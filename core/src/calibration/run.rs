@@ -175,14 +175,16 @@ mod tests {
             .iter()
             .all(|p| p.name != "l" || (p.model - base.l).abs() < 1e-12));
         assert!(r.unidentifiable.is_empty(), "{:?}", r.unidentifiable);
-        assert!(r.duration_s <= 120.0, "{} s", r.duration_s);
+        // 16 poses, each averaged over 1.5 periods after its settle
+        // transient, and the three swings.
+        assert!(r.duration_s <= 160.0, "{} s", r.duration_s);
         for p in &r.parameters {
             let q = Param::ALL.iter().find(|q| q.name() == p.name).unwrap();
             let err = (p.identified - q.get(&truth)).abs();
             let tol = match q {
                 Param::M1 | Param::M2 => 0.05 * q.get(&truth),
-                Param::L => 3e-4,
-                _ => 1e-4,
+                Param::L => 5e-5,
+                _ => 2e-5,
             };
             assert!(
                 err < tol,
@@ -320,6 +322,107 @@ mod tests {
                 }
                 other => panic!("{req:?}: {other:?}"),
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod rest_readings {
+    use super::*;
+    use crate::calibration::fit::{fit_statics, StaticFit};
+    use crate::calibration::{Group, Groups, Param};
+    use crate::config::{Disturbance, PlantTable};
+
+    /// The built-in robot (or `base`) with every pulley coordinate 3 mm
+    /// off and the encoders' zeros off, its model the drawing; the
+    /// readings' residual against the truth (the reflectors fitted, the
+    /// parameters the plant's), the statics' fit and its worst pulley and
+    /// zero error, m.
+    fn statics(
+        base: &Config,
+        disturbance: Disturbance,
+        seed: u64,
+    ) -> (f64, StaticFit, f64, f64, f64) {
+        let mut p = base.pulleys;
+        for (i, q) in p.iter_mut().enumerate() {
+            for (k, c) in q.iter_mut().enumerate() {
+                *c += if (i * 3 + k) % 2 == 0 { 3e-3 } else { -3e-3 };
+            }
+        }
+        let cfg = Config {
+            plant: Some(PlantTable {
+                pulleys: Some(p),
+                cable_offsets: Some([4e-3, -2e-3, 3e-3]),
+                ..Default::default()
+            }),
+            disturbance,
+            seed,
+            ..base.clone()
+        };
+        let req = Request {
+            groups: Groups::of(&[Group::Pulleys, Group::CableOffsets]),
+            ..Request::default()
+        };
+        let m = measure(&cfg, &req).unwrap().measured().unwrap();
+        let truth = cfg.plant();
+        let at_truth = fit_statics(&truth, &m.readings, Groups::of(&[Group::Pulleys]), None)
+            .unwrap()
+            .before
+            .cables_m;
+        let fit = fit_statics(&cfg, &m.readings, req.groups, None).unwrap();
+        let (mut pulley, mut zero) = (0.0f64, 0.0f64);
+        for q in &fit.free {
+            let i = Param::ALL.iter().position(|x| x == q).unwrap();
+            let e = (fit.theta[i] - q.get(&truth)).abs();
+            if i < 9 {
+                pulley = pulley.max(e);
+            } else {
+                zero = zero.max(e);
+            }
+        }
+        (at_truth, fit, pulley, zero, m.duration_s)
+    }
+
+    /// With no noise, lag or friction the rest readings are the geometry's
+    /// to a fraction of a micrometre: the settle transient's tail is let
+    /// go before a pose is averaged (with the first passing window
+    /// averaged the cables' residual against the truth was 1.27 µm and the
+    /// pulleys and zeros 6-7 µm off).
+    #[test]
+    fn the_rest_readings_wait_out_the_settle_transient() {
+        let (at_truth, fit, pulley, zero, _) = statics(&Config::default(), Disturbance::Ideal, 1);
+        assert!(at_truth < 0.2e-6, "{at_truth:e} m against the truth");
+        assert!(fit.after.cables_m < 0.2e-6, "{:?}", fit.after);
+        assert!(pulley < 2e-6 && zero < 2e-6, "{pulley:e} {zero:e}");
+    }
+
+    /// The same on a robot and profile of the environment's choosing
+    /// (`CAL_ROBOT` a config file, `CAL_PROFILE`, `CAL_SEEDS` a list),
+    /// printed: `cargo test -p cabletwin-core --release --lib
+    /// rest_readings -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn rest_readings_by_profile_and_seed() {
+        let env = |k: &str, d: &str| std::env::var(k).unwrap_or_else(|_| d.into());
+        let base = match env("CAL_ROBOT", "").as_str() {
+            "" => Config::default(),
+            f => Config::parse_toml(&std::fs::read_to_string(f).unwrap()).unwrap(),
+        };
+        let disturbance = match env("CAL_PROFILE", "realistic").as_str() {
+            "ideal" => Disturbance::Ideal,
+            "sensors" => Disturbance::Sensors,
+            _ => Disturbance::Realistic,
+        };
+        for seed in env("CAL_SEEDS", "1,2,3,4,5").split(',') {
+            let (at_truth, fit, pulley, zero, duration) =
+                statics(&base, disturbance, seed.parse().unwrap());
+            println!(
+                "seed {seed}: {duration:.1} s; cables against the truth {:.2} µm, after the fit {:.2} µm; worst pulley {:.1} µm, zero {:.1} µm",
+                at_truth * 1e6,
+                fit.after.cables_m * 1e6,
+                pulley * 1e6,
+                zero * 1e6,
+            );
         }
     }
 }

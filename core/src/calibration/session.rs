@@ -40,6 +40,13 @@ use crate::trajectory::{Leg, Profile};
 /// Pendulum periods of the swing recorded after the step.
 pub const SWING_PERIODS: f64 = 4.0;
 
+/// Pendulum periods each rest reading averages (two halves of the
+/// stillness test): 1.5 periods brought the cables' residual on the
+/// `realistic` profile from 0.3-0.5 µm (one period) to 0.2-0.4 µm, the
+/// encoders' noise averaged, and the worst pulley or zero over five seeds
+/// on each robot from 15 µm to 12 µm (docs/calibration.md).
+pub const WINDOW_PERIODS: f64 = 1.5;
+
 /// How long a pose may take to come to rest, s (then the calibration is
 /// aborted: the engine's measurement timeout).
 pub const POSE_TIMEOUT_S: f64 = 30.0;
@@ -161,7 +168,7 @@ impl Session {
     /// Feeds the stillness test of stage `k`; its reading once still.
     fn still(&mut self, k: usize, s: &RawSample) -> Option<PoseReading> {
         let sig = self.model.effective_sensors();
-        let half = 0.5 * self.period_s.max(0.2);
+        let half = 0.5 * WINDOW_PERIODS * self.period_s.max(0.2);
         let fresh = || Stillness::new(half, sig.cable_sigma_m, sig.tracker_sigma_m);
         let (at, still) = self.still.get_or_insert_with(|| (k, fresh()));
         if *at != k {

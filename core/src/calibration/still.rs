@@ -12,6 +12,15 @@
 //! Averaged over a whole period, what swing is left cancels. Otherwise the
 //! second half becomes the first and the next half is gathered.
 //!
+//! The first pair of halves that passes is not the reading: it still holds
+//! the tail of the settle transient (the pendulum and the drives coming to
+//! rest within the test's floors), which the statics take for geometry.
+//! The test starts again and the next pair that passes is averaged
+//! ([`SETTLE_WINDOWS`]). Measured on the built-in robot with no noise at all
+//! (`ideal`): the cables' residual against the true parameters was 1.27 µm
+//! on the first passing window and 0.03 µm on the next, the pulleys and
+//! zeros 6-7 µm off and 0.3 µm (docs/calibration.md).
+//!
 //! Input per control period: a [`RawSample`]. State: the two halves' sums.
 //! Output, once still: the [`PoseReading`].
 
@@ -69,6 +78,8 @@ pub struct Stillness {
     origin: Option<[f64; 7]>,
     a: Option<Half>,
     b: Half,
+    /// Passing windows still to be let go ([`SETTLE_WINDOWS`]).
+    settling: u32,
 }
 
 /// The least spread a sensor is allowed, m (above its noise: what swing
@@ -77,6 +88,10 @@ pub const SPREAD_FLOOR_M: f64 = 60e-6;
 
 /// The least drift between the halves counted as motion, m.
 pub const DRIFT_FLOOR_M: f64 = 20e-6;
+
+/// Windows that pass the test before the one that is averaged: the settle
+/// transient's tail (module doc).
+pub const SETTLE_WINDOWS: u32 = 1;
 
 impl Stillness {
     /// A test over halves of `half_s` (half a pendulum period) for sensors
@@ -89,6 +104,7 @@ impl Stillness {
             origin: None,
             a: None,
             b: Half::default(),
+            settling: SETTLE_WINDOWS,
         }
     }
 
@@ -133,10 +149,14 @@ impl Stillness {
         }
         let b = std::mem::take(&mut self.b);
         let a = self.a.replace(b)?;
-        self.still(&a, &b, &origin).map(|mut r| {
-            r.time = s.time;
-            r
-        })
+        let r = self.still(&a, &b, &origin)?;
+        if self.settling > 0 {
+            // The transient's tail: both halves let go, the test again.
+            self.settling -= 1;
+            self.a = None;
+            return None;
+        }
+        Some(PoseReading { time: s.time, ..r })
     }
 
     /// The reading of halves `a`, `b`, if still over both.
