@@ -37,8 +37,13 @@ use crate::planning::planner::{Frame, GoalSpec};
 use crate::planning::stages::{Answer, Arrival, GoalRun, Phase};
 use crate::trajectory::{Leg, Profile};
 
-/// Pendulum periods of the swing recorded after the step.
-pub const SWING_PERIODS: f64 = 4.0;
+/// Pendulum periods of the swing recorded after the step. With the
+/// pendulum damping on, the swing has mostly died out after two: over the
+/// experiment's 220 calibrations (`--seeds 10`) records of 8 and 12
+/// periods found the rod worse (worst 31 and 38 µm, against 28 µm with 4),
+/// 2 periods no worse (worst 23 µm, the masses worst 1.4 % against 1.9 %),
+/// and shorter.
+pub const SWING_PERIODS: f64 = 2.0;
 
 /// Pendulum periods each rest reading averages (two halves of the
 /// stillness test): 1.5 periods brought the cables' residual on the
