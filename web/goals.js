@@ -273,6 +273,12 @@ export function initGoals({ link, log, state, config, views, preview }) {
     refresh();
   });
 
+  $('btn-quick-stop').addEventListener('click', async () => {
+    const r = await run('stop', { quick: true }, 'Quick stop');
+    if (r && r.status < 300) log('Quick stop: every goal canceled, the drives brake and hold the cables; Recover takes over.', 'ok');
+    refresh();
+  });
+
   $('btn-recover').addEventListener('click', async () => {
     const r = await run('recover', {}, 'Recover');
     if (r && r.status < 300) log('Recover accepted.', 'ok');

@@ -56,7 +56,7 @@ function restFor(op, body) {
     case 'cancel':
       return ['DELETE', `/api/goals/${encodeURIComponent(body.id)}`, undefined];
     case 'stop':
-      return ['POST', '/api/stop', undefined];
+      return ['POST', '/api/stop', body && body.quick ? { quick: true } : undefined];
     case 'gains':
       return ['PATCH', '/api/gains', body];
     case 'recover':

@@ -799,3 +799,106 @@ async fn an_orchestrator_retries_a_post_safely_and_long_polls_the_goal() {
         "{q} behind {g}"
     );
 }
+
+/// The quick stop: every goal canceled, the simulated drives' quick stop
+/// (the connection point stops short, the cable lengths held), the server
+/// in fault naming it on the state and /api/health until a recover takes
+/// over where the cell stands; a stop's body other than `quick` changes
+/// nothing.
+#[tokio::test]
+async fn a_quick_stop_brakes_short_and_holds_until_a_recover() {
+    let s = sim().await;
+    for (body, field) in [
+        (json!({"quick": 1}), "quick"),
+        (json!({"fast": true}), "fast"),
+        (json!([true]), "JSON object"),
+    ] {
+        let (status, e) = s
+            .post_raw("/api/stop", serde_json::to_vec(&body).unwrap())
+            .await;
+        assert_eq!(status, 400, "{body}: {e}");
+        assert_eq!(e["error"], "invalid_body", "{e}");
+        assert!(e["message"].as_str().unwrap().contains(field), "{e}");
+    }
+    // A stop without a body is the controlled stop.
+    assert_eq!(s.post_raw("/api/stop", Vec::new()).await.0, 200);
+    assert_eq!(s.state().await["mode"], "holding");
+    let start = vec3(&s.state().await["reflector"]);
+    let (status, g) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [start[0] + 0.3, start[1], start[2]], "duration": 2.0}),
+        )
+        .await;
+    assert_eq!(status, 201, "{g}");
+    let (_, queued) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [start[0], start[1], start[2]], "duration": 2.0}),
+        )
+        .await;
+    let at_speed = s
+        .wait_for("/api/state", Duration::from_secs(30), |v| {
+            vec3(&v["reflector"])[0] > start[0] + 0.1
+        })
+        .await;
+    let (status, m) = s.post("/api/stop", &json!({"quick": true})).await;
+    assert_eq!(status, 200, "{m}");
+    assert_eq!(m["mode"], "fault", "{m}");
+    let cp0 = vec3(&at_speed["connection_point_true"]);
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let a = s.state().await;
+    assert_eq!(a["mode"], "fault", "{a}");
+    assert!(
+        a["fault_reason"].as_str().unwrap().contains("quick stop"),
+        "{a}"
+    );
+    let (status, h) = s.get("/api/health").await;
+    assert_eq!(status, 503, "{h}");
+    assert!(h["reason"].as_str().unwrap().contains("quick stop"), "{h}");
+    for id in [&g["id"], &queued["id"]] {
+        let g = wait_goal(
+            &s,
+            id.as_u64().unwrap(),
+            Duration::from_secs(10),
+            &["canceled", "aborted", "succeeded"],
+        )
+        .await;
+        assert_eq!(
+            (g["status"].as_str(), g["reason"].as_str()),
+            (Some("canceled"), Some("stopped")),
+            "{g}"
+        );
+    }
+    // Braked: the connection point stopped short of the goal and stands.
+    let cp = vec3(&a["connection_point_true"]);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let b = s.state().await;
+    assert!(
+        dist(cp, vec3(&b["connection_point_true"])) < 1e-3,
+        "held: {cp:?} then {}",
+        b["connection_point_true"]
+    );
+    assert!(
+        cp[0] - start[0] < 0.3 - 0.05 && dist(cp, cp0) < 0.1,
+        "stopped short: from {cp0:?} to {cp:?}"
+    );
+    // A goal waits for the recover, which takes over where the cell stands.
+    let (status, e) = s
+        .post("/api/goals", &json!({"target": start, "duration": 2.0}))
+        .await;
+    assert_eq!(status, 409, "{e}");
+    let (status, r) = s.post("/api/recover", &json!({})).await;
+    assert_eq!(status, 200, "{r}");
+    assert_eq!(r["mode"], "holding", "{r}");
+    let held = s
+        .wait_for("/api/state", Duration::from_secs(30), |v| {
+            v["mode"] == "holding" && v["pendulum"]["theta_dot"].as_f64().unwrap().abs() < 0.01
+        })
+        .await;
+    let l = s.get("/api/config").await.1["l"].as_f64().unwrap();
+    assert!(
+        dist(vec3(&held["reflector_true"]), [cp[0], cp[1], cp[2] - l]) < 0.1,
+        "held near where it stopped: {held}"
+    );
+}

@@ -106,7 +106,13 @@ enum Failure {
     CutForGood,
     NanReading,
     JournalFull,
+    /// The operator's quick stop (`{"quick": true}`) while the goals thread
+    /// plans a full queue again.
     StopUnderQueue,
+    /// The controlled stop (no body) there: the reflector brought to rest
+    /// along its path, the pendulum quiet; it travels its braking distance
+    /// at `limits.a_max` and is not held to the failures' 50 mm.
+    ControlledStopUnderQueue,
     AbsurdGain,
 }
 
@@ -120,7 +126,8 @@ impl Failure {
             Failure::CutForGood => "link cut for good",
             Failure::NanReading => "a NaN reading",
             Failure::JournalFull => "journal on a full disk, a gains change",
-            Failure::StopUnderQueue => "stop under a full queue",
+            Failure::StopUnderQueue => "quick stop under a full queue",
+            Failure::ControlledStopUnderQueue => "controlled stop under a full queue",
             Failure::AbsurdGain => "an absurd gain (dither 1e6 N at 20 Hz)",
         }
     }
@@ -189,7 +196,11 @@ async fn row(f: Failure) -> (After, Told) {
         .post("/api/goals", &json!({"target": target, "duration": 2.0}))
         .await;
     assert_eq!(status, 201, "{g}");
-    if f == Failure::StopUnderQueue {
+    let queue = matches!(
+        f,
+        Failure::StopUnderQueue | Failure::ControlledStopUnderQueue
+    );
+    if queue {
         for k in 0..8 {
             let x = if k % 2 == 0 { start[0] } else { target[0] };
             let (status, g) = s
@@ -213,6 +224,8 @@ async fn row(f: Failure) -> (After, Told) {
             .status();
     };
     let mut told_ = Told::default();
+    // The stop's answer: its mode and round trip.
+    let mut answered = String::new();
     match f {
         Failure::Kill => {
             s.proc.kill();
@@ -292,16 +305,20 @@ async fn row(f: Failure) -> (After, Told) {
                 e["message"].as_str().unwrap_or("")
             );
         }
-        Failure::StopUnderQueue => {
+        Failure::StopUnderQueue | Failure::ControlledStopUnderQueue => {
+            let quick = f == Failure::StopUnderQueue;
             let t = std::time::Instant::now();
-            let (status, r) = s.post("/api/stop", &json!({})).await;
+            let (status, r) = s.post("/api/stop", &json!({"quick": quick})).await;
             assert_eq!(status, 200, "{r}");
-            told_.health = format!("{} ok", s.get("/api/health").await.0);
-            told_.state = format!(
+            answered = format!(
                 "{} (answered in {:.1} ms)",
                 r["mode"].as_str().unwrap_or(""),
                 t.elapsed().as_secs_f64() * 1e3
             );
+            if !quick {
+                told_.health = format!("{} ok", s.get("/api/health").await.0);
+            }
+            told_.state = answered.clone();
         }
     }
     tokio::time::sleep(Duration::from_millis(2500)).await;
@@ -311,10 +328,14 @@ async fn row(f: Failure) -> (After, Told) {
         Failure::Panic => Some("panicked"),
         Failure::CutBriefly | Failure::CutForGood => Some("watchdog"),
         Failure::NanReading => Some(""),
+        Failure::StopUnderQueue => Some("quick stop"),
         _ => None,
     };
     if let Some(r) = reason {
         told_ = told(&s, r).await;
+        if !answered.is_empty() {
+            told_.state = format!("{}; the stop answered {answered}", told_.state);
+        }
         assert!(told_.health.starts_with("503"), "{f:?}: {told_:?}");
         assert!(told_.state.starts_with("fault"), "{f:?}: {told_:?}");
         assert!(told_.audit.starts_with("503"), "{f:?}: {told_:?}");
@@ -323,7 +344,7 @@ async fn row(f: Failure) -> (After, Told) {
             "{f:?}: {told_:?}"
         );
     }
-    if f == Failure::StopUnderQueue {
+    if queue {
         let (_, goals) = s.get("/api/goals").await;
         let open = goals
             .as_array()
@@ -332,7 +353,9 @@ async fn row(f: Failure) -> (After, Told) {
             .filter(|g| matches!(g["status"].as_str(), Some("queued" | "active")))
             .count();
         assert_eq!(open, 0, "the queue dropped: {goals}");
-        told_.audit = "POST /api/stop 200".into();
+        if f == Failure::ControlledStopUnderQueue {
+            told_.audit = "POST /api/stop 200".into();
+        }
     }
     drop(s);
     drop(relay);
@@ -356,6 +379,7 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
         Failure::CutForGood,
         Failure::NanReading,
         Failure::StopUnderQueue,
+        Failure::ControlledStopUnderQueue,
         Failure::JournalFull,
         Failure::AbsurdGain,
     ] {
@@ -383,7 +407,7 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
             "swing_rad": a.swing,
             "stops_the_cell": !matches!(
                 f,
-                Failure::JournalFull | Failure::StopUnderQueue | Failure::AbsurdGain
+                Failure::JournalFull | Failure::ControlledStopUnderQueue | Failure::AbsurdGain
             ),
             "health": t.health,
             "state": t.state,
@@ -395,11 +419,12 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
             "{f:?}: forces {:?}",
             a.forces
         );
-        // A controlled stop brakes at the planner's a_max, a failure at the
-        // drives' quick stop; the journal's failure stops nothing.
+        // A controlled stop brakes at the planner's a_max, a failure and
+        // the quick stop at the drives' quick stop; the journal's failure
+        // and the refused gain stop nothing (the move goes on).
         if !matches!(
             f,
-            Failure::JournalFull | Failure::StopUnderQueue | Failure::AbsurdGain
+            Failure::JournalFull | Failure::ControlledStopUnderQueue | Failure::AbsurdGain
         ) {
             assert!(a.travel <= 0.05, "{f:?}: travelled {} m", a.travel);
             assert!(a.rest <= 1.0, "{f:?}: at rest after {} s", a.rest);

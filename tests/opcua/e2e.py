@@ -50,7 +50,7 @@ VARIABLES = {
     "Degraded": (ua.VariantType.Boolean, None),
     "ActiveGoal": (ua.VariantType.UInt64, None),
 }
-METHODS = ["MoveTo", "GoalStatus", "Cancel", "Stop", "Recover"]
+METHODS = ["MoveTo", "GoalStatus", "Cancel", "Stop", "QuickStop", "Recover"]
 # Operation-level AdditionalInfo (OPC UA Part 4, RequestHeader.returnDiagnostics).
 DIAG_ADDITIONAL_INFO = 0x80
 TOKEN = "opcua-e2e-token"

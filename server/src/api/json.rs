@@ -29,28 +29,51 @@ where
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let read = tokio::time::timeout(BODY_TIMEOUT, Bytes::from_request(req, state));
-        let bytes = read.await.map_err(|_| {
-            ApiError::new(
-                StatusCode::REQUEST_TIMEOUT,
-                "timeout",
-                format!(
-                    "the request body did not arrive within {} s",
-                    BODY_TIMEOUT.as_secs()
-                ),
-            )
-        })?;
-        let bytes = bytes.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::new(
-                    StatusCode::PAYLOAD_TOO_LARGE,
-                    "payload_too_large",
-                    format!("the request body is over the limit of {BODY_LIMIT} bytes"),
-                )
-            } else {
-                ApiError::bad_request("invalid_body", e.body_text())
-            }
-        })?;
-        parse(&bytes).map(JsonBody)
+        parse(&body_bytes(req, state).await?).map(JsonBody)
     }
+}
+
+/// A JSON body that may be left out: no body (or only white space) is
+/// `null`; anything else is read as [`JsonBody`] reads it.
+pub struct OptionalJsonBody(pub serde_json::Value);
+
+impl<S> FromRequest<S> for OptionalJsonBody
+where
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let bytes = body_bytes(req, state).await?;
+        if bytes.iter().all(u8::is_ascii_whitespace) {
+            return Ok(Self(serde_json::Value::Null));
+        }
+        parse(&bytes).map(Self)
+    }
+}
+
+/// The whole body, within [`BODY_TIMEOUT`] and [`BODY_LIMIT`].
+async fn body_bytes<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes, ApiError> {
+    let read = tokio::time::timeout(BODY_TIMEOUT, Bytes::from_request(req, state));
+    let bytes = read.await.map_err(|_| {
+        ApiError::new(
+            StatusCode::REQUEST_TIMEOUT,
+            "timeout",
+            format!(
+                "the request body did not arrive within {} s",
+                BODY_TIMEOUT.as_secs()
+            ),
+        )
+    })?;
+    bytes.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "payload_too_large",
+                format!("the request body is over the limit of {BODY_LIMIT} bytes"),
+            )
+        } else {
+            ApiError::bad_request("invalid_body", e.body_text())
+        }
+    })
 }

@@ -136,6 +136,7 @@ impl Modify for TooManyRequests {
         health::Health,
         state::Timing,
         crate::ops::mode::ModeAnswer,
+        crate::api::mode::StopRequest,
         auth::WhoAmI,
         crate::ops::Role,
         crate::journal::AuditRecord,

@@ -470,8 +470,17 @@ impl GoalKeeper {
                     .into_iter()
                     .chain(self.queue.drain(..).map(|q| q.id))
                     .collect();
+                // The operator's quick stop cancels what it stops, as a
+                // stop does; any other fault aborts it.
+                let quick = reason == crate::runtime::snapshot::FaultReason::QuickStop;
                 for id in aborted {
-                    self.abort(id, time, "fault");
+                    if quick {
+                        self.book(|b| {
+                            b.finish(id, GoalStatus::Canceled, time, None, Some("stopped"))
+                        });
+                    } else {
+                        self.abort(id, time, "fault");
+                    }
                 }
             }
             LoopEvent::Recovered { .. } => self.fault = false,

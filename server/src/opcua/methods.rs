@@ -8,6 +8,7 @@
 //! | `GoalStatus` | `GET /api/goals/{id}` | none: the goal book read |
 //! | `Cancel` | `DELETE /api/goals/{id}` | [`Operation::Cancel`] |
 //! | `Stop` | `POST /api/stop` | [`Operation::Stop`] |
+//! | `QuickStop` | `POST /api/stop {"quick": true}` | [`Operation::Stop`] |
 //! | `Recover` | `POST /api/recover` | [`Operation::Recover`] |
 //!
 //! Arguments are read ([`move_request`], [`goal_id`]) before anything is
@@ -41,17 +42,20 @@ pub enum Method {
     Cancel,
     /// `Stop()`.
     Stop,
+    /// `QuickStop()`.
+    QuickStop,
     /// `Recover()`.
     Recover,
 }
 
 impl Method {
     /// Every method.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 6] = [
         Method::MoveTo,
         Method::GoalStatus,
         Method::Cancel,
         Method::Stop,
+        Method::QuickStop,
         Method::Recover,
     ];
 
@@ -62,6 +66,7 @@ impl Method {
             Method::GoalStatus => "GoalStatus",
             Method::Cancel => "Cancel",
             Method::Stop => "Stop",
+            Method::QuickStop => "QuickStop",
             Method::Recover => "Recover",
         }
     }
@@ -79,6 +84,7 @@ impl Method {
             Method::GoalStatus => "a goal's status (queued, active, canceling, succeeded, canceled, aborted), why it was aborted or canceled, and its final error in m (-1 until it has one)",
             Method::Cancel => "cancel a queued goal, or bring an active one to rest",
             Method::Stop => "cancel every goal and hold the reflector where it comes to rest",
+            Method::QuickStop => "cancel every goal and make the drives' quick stop: the winches ramped to rest and the cable lengths held, the server in fault (quick stop) until Recover",
             Method::Recover => "leave fault once the plant answers again",
         }
     }
@@ -114,7 +120,7 @@ impl Method {
                     "the goal's id",
                 )]
             }
-            Method::Stop | Method::Recover => Vec::new(),
+            Method::Stop | Method::QuickStop | Method::Recover => Vec::new(),
         }
     }
 
@@ -336,7 +342,8 @@ pub fn operation(method: Method, args: &[Variant]) -> Result<Operation, Refusal>
         Method::Cancel => Ok(Operation::Cancel {
             id: goal_id(args, 0)?,
         }),
-        Method::Stop => Ok(Operation::Stop),
+        Method::Stop => Ok(Operation::Stop { quick: false }),
+        Method::QuickStop => Ok(Operation::Stop { quick: true }),
         Method::Recover => Ok(Operation::Recover),
         Method::GoalStatus => Err(ApiError::bad_request(
             "invalid_body",

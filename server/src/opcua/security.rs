@@ -376,6 +376,7 @@ mod tests {
             ("MoveTo", true),
             ("Cancel", true),
             ("Stop", true),
+            ("QuickStop", true),
             ("Recover", true),
             ("GoalStatus", false),
         ] {

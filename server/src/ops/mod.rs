@@ -71,8 +71,15 @@ pub enum Operation {
         /// The goal.
         id: u64,
     },
-    /// Cancel every goal and hold (`POST /api/stop`, `stop`, `Stop`).
-    Stop,
+    /// Cancel every goal and hold (`POST /api/stop`, `stop`, `Stop`); with
+    /// `quick` (`{"quick": true}`, `QuickStop`) the drives' quick stop: the
+    /// plant is sent no more forces, its drives bring the winches to rest
+    /// along their ramp and hold the cable lengths, the loop in `fault`
+    /// ("quick stop") until a recover.
+    Stop {
+        /// The drives' quick stop rather than the reference brought to rest.
+        quick: bool,
+    },
     /// Leave fault (`POST /api/recover`, `recover`, `Recover`).
     Recover,
     /// Change any subset of the gains (`PATCH /api/gains`, `gains`).
@@ -154,7 +161,7 @@ impl Operation {
             "cancel" => Ok(Self::Cancel {
                 id: id_only(&fields, name, "goal_not_found", "goal")?,
             }),
-            "stop" => no_fields(&fields, name).map(|()| Self::Stop),
+            "stop" => Self::stop(fields),
             "recover" => no_fields(&fields, name).map(|()| Self::Recover),
             "gains" => Self::gains(fields),
             "fault" => Self::fault(fields),
@@ -201,6 +208,35 @@ impl Operation {
         preview::PreviewRequest::parse(body).map(Self::Preview)
     }
 
+    /// A stop from its body (`{}`, or `{"quick": true}`): 400 naming a
+    /// field other than `quick` or a `quick` that is not a boolean.
+    pub fn stop(body: Value) -> Result<Self, ApiError> {
+        let empty = Map::new();
+        let Some(obj) = body.as_object().or(body.is_null().then_some(&empty)) else {
+            return Err(ApiError::bad_request(
+                "invalid_body",
+                "a stop's body is a JSON object: {} or {\"quick\": true}",
+            ));
+        };
+        if let Some(k) = obj.keys().find(|k| *k != "quick") {
+            return Err(ApiError::bad_request(
+                "invalid_body",
+                format!("unknown field `{k}`: a stop takes only `quick` (true or false)"),
+            ));
+        }
+        let quick = match obj.get("quick") {
+            None | Some(Value::Null) => false,
+            Some(Value::Bool(b)) => *b,
+            Some(v) => {
+                return Err(ApiError::bad_request(
+                    "invalid_body",
+                    format!("`quick` must be true or false, got {v}"),
+                ))
+            }
+        };
+        Ok(Self::Stop { quick })
+    }
+
     /// A gains patch: 400 unless a JSON object, 422 for an unknown
     /// controller.
     pub fn gains(patch: Value) -> Result<Self, ApiError> {
@@ -225,7 +261,7 @@ impl Operation {
             Self::Goal { .. } => "goal",
             Self::Preview(_) => "preview",
             Self::Cancel { .. } => "cancel",
-            Self::Stop => "stop",
+            Self::Stop { .. } => "stop",
             Self::Recover => "recover",
             Self::Gains { .. } => "gains",
             Self::Fault(_) => "fault",
@@ -294,7 +330,7 @@ impl Operation {
                 (503, "journal_failed"),
                 (503, "control_loop_unavailable"),
             ],
-            Self::Stop => &[(503, "control_loop_unavailable")],
+            Self::Stop { .. } => &[(400, "invalid_body"), (503, "control_loop_unavailable")],
             Self::Recover => &[
                 (409, "recover_refused"),
                 (409, "plant_silent"),
@@ -368,9 +404,13 @@ impl Operation {
                 let note = goals::goal_summary(&body);
                 Ok(ok(body, note))
             }
-            Self::Stop => Ok(ok(
-                json!(mode::stop(s).await?),
-                "stop: every goal canceled".into(),
+            Self::Stop { quick } => Ok(ok(
+                json!(mode::stop(s, quick).await?),
+                if quick {
+                    "quick stop: every goal canceled, the drives brake".into()
+                } else {
+                    "stop: every goal canceled".into()
+                },
             )),
             Self::Recover => {
                 let m = mode::recover(s).await?;
@@ -587,10 +627,40 @@ mod tests {
     }
 
     #[test]
+    fn a_stop_is_controlled_unless_quick_and_takes_no_other_field() {
+        for (body, quick) in [
+            (Value::Null, false),
+            (json!({}), false),
+            (json!({"quick": null}), false),
+            (json!({"quick": false}), false),
+            (json!({"quick": true}), true),
+        ] {
+            assert!(
+                matches!(Operation::stop(body.clone()).unwrap(), Operation::Stop { quick: q } if q == quick),
+                "{body}"
+            );
+        }
+        assert!(matches!(
+            Operation::parse("stop", json!({"quick": true})).unwrap(),
+            Operation::Stop { quick: true }
+        ));
+        for (body, names) in [
+            (json!({"quick": "yes"}), "`quick` must be true or false"),
+            (json!({"quick": true, "now": 1}), "unknown field `now`"),
+            (json!(true), "JSON object"),
+        ] {
+            let e = Operation::stop(body.clone()).unwrap_err();
+            assert_eq!((e.status.as_u16(), e.code), (400, "invalid_body"), "{body}");
+            assert!(e.message.contains(names), "{body}: {}", e.message);
+        }
+    }
+
+    #[test]
     fn every_refusal_an_operation_names_is_a_client_error_or_unavailable() {
         let ops = [
             Operation::parse("goal", json!({"target": [0.1, 0.0, 0.7]})).unwrap(),
-            Operation::Stop,
+            Operation::Stop { quick: false },
+            Operation::Stop { quick: true },
             Operation::Recover,
             Operation::Cancel { id: 1 },
             Operation::CalibrationApply { id: 1 },

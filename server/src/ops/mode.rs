@@ -21,8 +21,8 @@ pub struct ModeAnswer {
 /// has acted, waiting on neither the goals thread (which drops its queue
 /// when it next looks, its book and journal records following) nor the
 /// journal (the audit's record is written after the answer).
-pub async fn stop(s: &Services) -> Result<ModeAnswer, ApiError> {
-    s.control.stop().await?;
+pub async fn stop(s: &Services, quick: bool) -> Result<ModeAnswer, ApiError> {
+    s.control.stop(quick).await?;
     Ok(ModeAnswer {
         mode: s.snapshot().mode,
     })

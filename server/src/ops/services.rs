@@ -110,9 +110,16 @@ impl LoopHandle {
     /// most 2 s, looked at every half millisecond), neither the goals thread nor
     /// the journal on the way. The goals thread drops its queue when it
     /// next looks.
-    pub async fn stop(&self) -> Result<(), ApiError> {
+    /// With `quick` the loop's quick stop ([`StopLatch::ask_quick`]).
+    ///
+    /// [`StopLatch::ask_quick`]: crate::runtime::control_loop::StopLatch::ask_quick
+    pub async fn stop(&self, quick: bool) -> Result<(), ApiError> {
         let stops = &self.timing.stops;
-        let asked = stops.ask();
+        let asked = if quick {
+            stops.ask_quick()
+        } else {
+            stops.ask()
+        };
         let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
         while stops.acted() < asked {
             if tokio::time::Instant::now() >= deadline {

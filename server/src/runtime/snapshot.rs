@@ -58,6 +58,9 @@ pub enum FaultReason {
     /// The control thread panicked: no loop runs, the plant is sent
     /// nothing more; only a restart of the server helps.
     Panicked,
+    /// The operator's quick stop (`POST /api/stop {"quick": true}`): the
+    /// plant is sent nothing more, its drives brake; a recover takes over.
+    QuickStop,
 }
 
 impl std::fmt::Display for FaultReason {
@@ -88,6 +91,11 @@ impl std::fmt::Display for FaultReason {
                 f,
                 "control loop panicked: no loop runs and the plant is sent no more commands; \
                  restart the server"
+            ),
+            FaultReason::QuickStop => write!(
+                f,
+                "quick stop (the operator's): the plant is sent no more commands, its drives \
+                 bring the winches to rest and hold the cable lengths; recover to take over"
             ),
         }
     }

@@ -228,11 +228,14 @@ pub struct TimingStats {
 /// one atomic add, never waits on a lock or a channel), the loop acts at
 /// its next period, whatever the goals thread or the journal are doing, and
 /// says so ([`StopLatch::acted`]); the goals thread reads it too and drops
-/// its queue ([`StopLatch::asked`]).
+/// its queue ([`StopLatch::asked`]). A quick stop ([`StopLatch::ask_quick`])
+/// takes the same way and asks more of the loop: the drives' quick stop.
 #[derive(Debug, Default)]
 pub struct StopLatch {
     asked: AtomicU64,
     acted: AtomicU64,
+    /// Quick stops asked (each also counted in `asked`).
+    quick: AtomicU64,
 }
 
 impl StopLatch {
@@ -243,9 +246,25 @@ impl StopLatch {
         self.asked.fetch_add(1, Ordering::AcqRel) + 1
     }
 
+    /// Asks for a quick stop: every goal canceled as by [`StopLatch::ask`],
+    /// and the loop sends the plant no more forces, so its drives bring the
+    /// winches to rest along their ramp and hold the cable lengths (the
+    /// plant's safe reaction); the loop is in `fault` ("quick stop") until a
+    /// recover takes over from where the cell stands. The stop's number, as
+    /// [`StopLatch::ask`]'s.
+    pub fn ask_quick(&self) -> u64 {
+        self.quick.fetch_add(1, Ordering::AcqRel);
+        self.ask()
+    }
+
     /// Stops asked so far.
     pub fn asked(&self) -> u64 {
         self.asked.load(Ordering::Acquire)
+    }
+
+    /// Quick stops asked so far.
+    pub fn quick_asked(&self) -> u64 {
+        self.quick.load(Ordering::Acquire)
     }
 
     /// Stops the loop has acted on (its reference coming to rest, the goal
@@ -344,8 +363,9 @@ pub struct ControlLoop {
     event_dropped: u64,
     /// The payload the gripper holds.
     held: Option<usize>,
-    /// Stops acted on ([`StopLatch`]).
+    /// Stops and quick stops acted on ([`StopLatch`]).
     stops_acted: u64,
+    quick_acted: u64,
     /// Deadline misses counted when the last period began, and how many
     /// periods in a row have missed.
     misses_seen: u64,
@@ -406,6 +426,7 @@ impl ControlLoop {
             event_dropped: 0,
             held: None,
             stops_acted: 0,
+            quick_acted: 0,
             misses_seen: 0,
             misses_in_a_row: 0,
             nan_next: false,
@@ -492,12 +513,21 @@ impl ControlLoop {
         self.drain_commands();
         // A stop asked since the last period, after the commands (a goal
         // sent before the stop is canceled by it).
+        // The quick stop's count is read first: one asked after it is
+        // counted in `stops` too, and acted on in full at the next period.
+        let quick = self.shared.stops.quick_asked();
         let stops = self.shared.stops.asked();
         if stops > self.stops_acted {
             self.send(LoopEvent::Stopped {
                 time: self.pilot.time(),
             });
             self.halt();
+        }
+        if quick > self.quick_acted {
+            self.quick_acted = quick;
+            if self.fault.is_none() {
+                self.enter_fault(FaultReason::QuickStop);
+            }
         }
         for _ in 0..n {
             self.tick();
