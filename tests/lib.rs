@@ -26,6 +26,12 @@ impl Proc {
     /// Starts `bin ARGS` and waits (at most 60 s) until it prints `marker`;
     /// what follows the marker on that line is its address.
     pub fn spawn(bin: &str, args: &[&str], marker: &str) -> Proc {
+        Self::spawn_logging_to(bin, args, marker, Stdio::inherit())
+    }
+
+    /// As [`Proc::spawn`], with the process's log (its stderr) going to
+    /// `stderr`.
+    pub fn spawn_logging_to(bin: &str, args: &[&str], marker: &str, stderr: Stdio) -> Proc {
         let mut child = Command::new(bin)
             .args(args)
             .env(
@@ -33,7 +39,7 @@ impl Proc {
                 std::env::var("CABLETWIN_TEST_LOG").unwrap_or_else(|_| "warn".into()),
             )
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start {bin}: {e}"));
         let stdout = child.stdout.take().expect("stdout piped");
@@ -120,7 +126,12 @@ pub struct Server {
 /// `args` the server keeps its journal in memory (`--journal none`), so
 /// tests run in parallel never share one.
 pub async fn start_server(bin: &str, args: &[&str]) -> Server {
-    start(bin, args, false).await
+    start(bin, args, false, Stdio::inherit()).await
+}
+
+/// As [`start_server`], its log (stderr) going to `stderr`.
+pub async fn start_server_logging_to(bin: &str, args: &[&str], stderr: Stdio) -> Server {
+    start(bin, args, false, stderr).await
 }
 
 /// As [`start_server`], in the server's real-time mode (without
@@ -130,10 +141,10 @@ pub async fn start_server(bin: &str, args: &[&str]) -> Server {
 /// UDP link, where a loop that misses its periods on a busy machine keeps
 /// the robot from coming to rest.
 pub async fn start_server_realtime(bin: &str, args: &[&str]) -> Server {
-    start(bin, args, true).await
+    start(bin, args, true, Stdio::inherit()).await
 }
 
-async fn start(bin: &str, args: &[&str], realtime: bool) -> Server {
+async fn start(bin: &str, args: &[&str], realtime: bool, stderr: Stdio) -> Server {
     let mut all: Vec<String> = ["serve", "--listen", "127.0.0.1:0"]
         .iter()
         .map(|s| s.to_string())
@@ -148,7 +159,7 @@ async fn start(bin: &str, args: &[&str], realtime: bool) -> Server {
     let bin = bin.to_string();
     let proc = tokio::task::spawn_blocking(move || {
         let refs: Vec<&str> = all.iter().map(String::as_str).collect();
-        Proc::spawn(&bin, &refs, "cabletwin listening on http://")
+        Proc::spawn_logging_to(&bin, &refs, "cabletwin listening on http://", stderr)
     })
     .await
     .expect("spawn");

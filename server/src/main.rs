@@ -782,6 +782,10 @@ fn main() -> Result<()> {
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // A log that cannot be written (a full disk, a closed stderr) is
+        // lost, never a panic: tracing's own report of the failure would
+        // go to the same stderr, and a failed `eprintln!` panics.
+        .log_internal_errors(false)
         .init();
     let command = cli.command.unwrap_or(Command::Serve(Box::new(cli.serve)));
     match command {

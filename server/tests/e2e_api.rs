@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use cabletwin_e2e::{dist, start_server, vec3, Server};
+use cabletwin_e2e::{dist, start_server, start_server_logging_to, vec3, Server};
 use serde_json::{json, Value};
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
@@ -901,4 +901,36 @@ async fn a_quick_stop_brakes_short_and_holds_until_a_recover() {
         dist(vec3(&held["reflector_true"]), [cp[0], cp[1], cp[2] - l]) < 0.1,
         "held near where it stopped: {held}"
     );
+}
+
+/// A log that cannot be written (stderr on a full device) costs the log,
+/// not the server: it starts, answers and runs a goal.
+#[tokio::test]
+async fn a_server_whose_log_cannot_be_written_still_answers() {
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .expect("/dev/full");
+    let s = start_server_logging_to(BIN, &["--speed", "20"], full.into()).await;
+    // Errors log at any level the tests run with: the fault a quick stop
+    // enters, the 503 of /api/health in it (tower-http's trace).
+    assert_eq!(s.post("/api/stop", &json!({"quick": true})).await.0, 200);
+    assert_eq!(s.get("/api/health").await.0, 503);
+    assert_eq!(s.post("/api/recover", &json!({})).await.0, 200);
+    let (status, g) = s
+        .post(
+            "/api/goals",
+            &json!({"target": [0.05, 0.0, 0.7], "duration": 1.0}),
+        )
+        .await;
+    assert_eq!(status, 201, "{g}");
+    let g = wait_goal(
+        &s,
+        g["id"].as_u64().unwrap(),
+        Duration::from_secs(30),
+        &["succeeded", "aborted"],
+    )
+    .await;
+    assert_eq!(g["status"], "succeeded", "{g}");
+    assert_eq!(s.get("/api/health").await.0, 200);
 }
