@@ -268,8 +268,9 @@ impl GoalRun {
     }
 
     /// Cancels the goal: the reference is brought to rest (a gripper
-    /// request standing is answered first, a measurement is dropped), then
-    /// it ends [`Outcome::Canceled`].
+    /// request standing is answered first, or given the gripper's time to
+    /// answer, a measurement is dropped), then it ends
+    /// [`Outcome::Canceled`].
     pub fn cancel(&mut self) {
         self.canceling = true;
     }
@@ -344,6 +345,13 @@ impl GoalRun {
                     })
                 }
                 Some(Answer::Gripper(Err(e))) => self.abort(AbortReason::Gripper(e)),
+                // Canceled: the driver withdrew the request; an answer
+                // already under way had the gripper's time to come, and
+                // none came: the gripper did nothing, the goal is canceled
+                // (not a gripper that failed).
+                _ if now - since > GRIPPER_TIMEOUT_S && self.canceling => {
+                    self.end(Outcome::Canceled)
+                }
                 _ if now - since > GRIPPER_TIMEOUT_S => self.abort(AbortReason::GripperTimeout),
                 _ => Step::Wait,
             },
@@ -564,6 +572,17 @@ mod tests {
             Step::Acted(_)
         ));
         assert_eq!(r.tick(&at(1.3, 0.1, false)), Step::Done(Outcome::Canceled));
+        // Canceled while a gripper that never saw the request (withdrawn)
+        // stays silent: canceled at the gripper's time, not a gripper
+        // timeout.
+        let mut r = two();
+        to_grip(&mut r);
+        r.cancel();
+        assert_eq!(r.tick(&at(1.2 + GRIPPER_TIMEOUT_S, 0.1, false)), Step::Wait);
+        assert_eq!(
+            r.tick(&at(1.3 + GRIPPER_TIMEOUT_S, 0.1, false)),
+            Step::Done(Outcome::Canceled)
+        );
     }
 
     #[test]
