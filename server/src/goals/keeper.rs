@@ -586,6 +586,14 @@ impl GoalKeeper {
             let Some(q) = self.queue.pop_front() else {
                 return;
             };
+            // No goal moves the robot before its record is on disk (its
+            // submission waits for the same commit, so this rarely waits):
+            // a journal that cannot take it aborts the goal, unstarted.
+            if let Err(e) = self.parts.journal.durable_blocking() {
+                tracing::error!("goal {} not started: {e}", q.id);
+                self.abort(q.id, now, "journal_failed");
+                continue;
+            }
             let run = Box::new(goal_run(&self.parts.config, q.stages, q.settle));
             let cmd = Command::Run {
                 goal: q.id,

@@ -128,17 +128,34 @@ pub async fn patch(s: &Services, patch: Value) -> Result<Gains, ApiError> {
         gains: new.clone(),
         design: d.clone(),
     });
-    s.control
+    // The record first: a change whose record cannot be committed is
+    // refused before it takes effect (503 journal_failed, the gains in use
+    // stay); a change the loop then refuses gets the old gains recorded
+    // back.
+    s.journal.gains(&new);
+    s.durable().await?;
+    let taken_by_the_loop = s
+        .control
         .ask(|reply| Command::SetGains {
             gains: Box::new(new.clone()),
             design: Box::new(d),
             reply,
         })
-        .await?
-        .map_err(|e| ApiError::conflict("gains_refused", e.to_string()))?;
+        .await
+        .and_then(|r| r.map_err(|e| ApiError::conflict("gains_refused", e.to_string())));
+    if let Err(e) = taken_by_the_loop {
+        s.journal.gains(&old);
+        if let Err(j) = s.durable().await {
+            tracing::error!(
+                "gains refused by the loop ({}), and the gains in use could not be recorded \
+                 back: {}; the journal names gains that were never used",
+                e.message,
+                j.message
+            );
+        }
+        return Err(e);
+    }
     *s.model.gains.locked() = taken;
-    s.journal.gains(&new);
-    s.durable().await?;
     Ok(new)
 }
 
