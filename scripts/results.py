@@ -409,7 +409,7 @@ def timing_section():
     st = load("stop_latency")
     return (
         "## Speed (measured on this machine, not compared by the drift test)\n\n"
-        f"{cmd('throughput')} (the dev build the figures above come from; one thread, best of three): "
+        f"{cmd('throughput')} (the dev build the figures above come from; one thread, the best of five runs of each in turn): "
         f"{d['ticks_per_second'] / 1e6:.2f} M closed-loop ticks per second against "
         f"{d['bare_plant_steps_per_second'] / 1e6:.2f} M bare plant steps in the same run (ratio {d['ratio']:.3f}). "
         f"The release build ({cmd('throughput_release')}): {r['ticks_per_second'] / 1e6:.2f} M against "

@@ -164,7 +164,7 @@ impl ClosedLoop {
             self.plant.apply(&out.forces);
         }
         self.plant.step();
-        let (theta, phi) = angles_of(&(truth.reflector - truth.connection_point));
+        let [theta, phi] = truth.angles;
         if !truth.reflector.iter().all(|x| x.is_finite()) || truth.connection_point.norm() > 1e3 {
             return Err(LoopError::Diverged { time: truth.time });
         }

@@ -168,9 +168,11 @@ impl CableGeometry {
     ///
     /// With the angles of eq. 6, `u_i = [cα_i cβ_i, cα_i sβ_i, sα_i]`, so the
     /// paper's `D(x)` (eq. 31) is `U / m`.
+    #[inline]
     pub fn unit_matrix(&self, p: &Vector3<f64>) -> Matrix3<f64> {
-        let d = self.cable_vectors(p);
-        Matrix3::from_columns(&[d[0].normalize(), d[1].normalize(), d[2].normalize()])
+        // Scaled by the reciprocal length: three divisions, not nine.
+        let d = self.cable_vectors(p).map(|d| d * (1.0 / d.norm()));
+        Matrix3::from_columns(&d)
     }
 
     /// Elevation α_i and azimuth β_i of each cable, eq. 6:
@@ -216,6 +218,27 @@ impl CableGeometry {
             return None;
         }
         u.lu().solve(f)
+    }
+
+    /// The cable forces `F` with `U F = f` for the unit matrix `u` (of
+    /// [`CableGeometry::unit_matrix`]), `None` where `|det U|` is below
+    /// [`MIN_UNIT_DET`]. Cramer's rule on the columns `u_i`:
+    /// `F_i = (u_j × u_k)·f / det U`, `det U = u_0·(u_1 × u_2)` (three cross
+    /// products and four dot products; no pivoting is needed at the
+    /// determinants it accepts, whose columns are unit vectors).
+    #[inline]
+    pub fn solve_unit(u: &Matrix3<f64>, f: &Vector3<f64>) -> Option<Vector3<f64>> {
+        let (a, b, c) = (
+            u.fixed_view::<3, 1>(0, 0).into_owned(),
+            u.fixed_view::<3, 1>(0, 1).into_owned(),
+            u.fixed_view::<3, 1>(0, 2).into_owned(),
+        );
+        let (bc, ca, ab) = (b.cross(&c), c.cross(&a), a.cross(&b));
+        let det = a.dot(&bc);
+        if det.is_nan() || det.abs() < MIN_UNIT_DET {
+            return None;
+        }
+        Some(Vector3::new(bc.dot(f), ca.dot(f), ab.dot(f)) / det)
     }
 
     /// The resultant force at the connection point of cable tensions `t`.
@@ -429,6 +452,29 @@ mod tests {
             .unwrap_err();
         assert!(matches!(err, WorkspaceError::Singular { .. }), "{err}");
         assert!(g.forces_for(&p, &Vector3::z()).is_none());
+    }
+
+    /// Cramer's rule on the unit matrix gives the forces LU gives, and
+    /// refuses the singular poses alike.
+    #[test]
+    fn solve_unit_is_the_lu_solution() {
+        let g = default_geometry();
+        for p in [
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(0.3, -0.2, 0.6),
+            Vector3::new(-0.5, 0.4, 1.7),
+        ] {
+            let u = g.unit_matrix(&p);
+            let f = Vector3::new(0.4, -1.1, 6.9);
+            let lu = u.lu().solve(&f).unwrap();
+            let cramer = CableGeometry::solve_unit(&u, &f).unwrap();
+            assert!((lu - cramer).norm() < 1e-12 * lu.norm(), "{lu} vs {cramer}");
+            assert!((u * cramer - f).norm() < 1e-12);
+        }
+        let flat = g.unit_matrix(&Vector3::new(0.0, 0.0, 2.0));
+        assert_eq!(CableGeometry::solve_unit(&flat, &Vector3::z()), None);
+        let nan = Matrix3::repeat(f64::NAN);
+        assert_eq!(CableGeometry::solve_unit(&nan, &Vector3::z()), None);
     }
 
     #[test]

@@ -79,6 +79,70 @@ pub fn rod_direction(theta: f64, phi: f64) -> (Vector3<f64>, Vector3<f64>, Vecto
     )
 }
 
+/// The sines and cosines of the pendulum angles θ and φ: what eq. 11 and
+/// the equations of motion need of them. [`Trig::near`] turns them into
+/// those of angles a small step away without a trigonometric call, so a
+/// plant step takes one `sin_cos` per angle instead of one per RK4 stage
+/// ([`crate::sim::CableRobot::step`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trig {
+    /// `sin θ`.
+    pub st: f64,
+    /// `cos θ`.
+    pub ct: f64,
+    /// `sin φ`.
+    pub sp: f64,
+    /// `cos φ`.
+    pub cp: f64,
+}
+
+/// Largest step `|δ|` (rad) [`Trig::near`] takes by its series; beyond it
+/// it calls `sin_cos`. At 1e-2 the series' first dropped terms,
+/// `δ⁷/5040` and `δ⁸/40320`, are below 2e-18: under the rounding of the
+/// angle-addition formulas that follow (1e-16).
+pub const TRIG_SERIES_MAX: f64 = 1e-2;
+
+impl Trig {
+    /// The sines and cosines of `theta`, `phi`.
+    #[inline]
+    pub fn of(theta: f64, phi: f64) -> Self {
+        let (st, ct) = theta.sin_cos();
+        let (sp, cp) = phi.sin_cos();
+        Self { st, ct, sp, cp }
+    }
+
+    /// Those of `θ + dθ`, `φ + dφ` from these of `θ`, `φ`: the angle
+    /// addition formulas with `sin δ`, `cos δ` from their Taylor series
+    /// (to `δ⁵` and `δ⁶`) where `|δ| ≤` [`TRIG_SERIES_MAX`], agreeing with
+    /// `sin_cos` of the new angle to a few units of the last place;
+    /// `theta`, `phi` (the new angles) are used where a step is larger.
+    #[inline]
+    pub fn near(&self, d_theta: f64, d_phi: f64, theta: f64, phi: f64) -> Self {
+        #[inline]
+        fn step(s0: f64, c0: f64, d: f64, at: f64) -> (f64, f64) {
+            if d == 0.0 {
+                return (s0, c0);
+            }
+            if d.abs() > TRIG_SERIES_MAX {
+                return at.sin_cos();
+            }
+            let d2 = d * d;
+            let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0));
+            let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0));
+            (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
+        }
+        let (st, ct) = step(self.st, self.ct, d_theta, theta);
+        let (sp, cp) = step(self.sp, self.cp, d_phi, phi);
+        Self { st, ct, sp, cp }
+    }
+
+    /// The rod direction `e` (eq. 11).
+    #[inline]
+    pub fn rod(&self) -> Vector3<f64> {
+        Vector3::new(self.st * self.cp, self.sp, -self.ct * self.cp)
+    }
+}
+
 /// Angles `(θ, φ)` of a rod direction (any length): the inverse of eq. 11,
 /// `φ = asin(e_y)`, `θ = atan2(e_x, −e_z)`.
 #[inline]
@@ -146,10 +210,21 @@ impl PendulumParams {
         f: &Vector3<f64>,
         f2: &Vector3<f64>,
     ) -> (Vector3<f64>, f64, f64) {
-        let (theta, phi) = (s[3], s[4]);
+        self.accelerations_trig(s, &Trig::of(s[3], s[4]), f, f2)
+    }
+
+    /// [`PendulumParams::accelerations_loaded`] with the sines and cosines
+    /// of the state's angles given (`trig`, those of `s[3]`, `s[4]`).
+    #[inline]
+    pub fn accelerations_trig(
+        &self,
+        s: &PendulumState,
+        trig: &Trig,
+        f: &Vector3<f64>,
+        f2: &Vector3<f64>,
+    ) -> (Vector3<f64>, f64, f64) {
         let (td, pd) = (s[8], s[9]);
-        let (st, ct) = theta.sin_cos();
-        let (sp, cp) = phi.sin_cos();
+        let Trig { st, ct, sp, cp } = *trig;
         let e = Vector3::new(st * cp, sp, -ct * cp);
         let e_t = Vector3::new(ct * cp, 0.0, st * cp);
         let e_p = Vector3::new(-st * sp, cp, ct * sp);
@@ -160,10 +235,11 @@ impl PendulumParams {
         let omega2 = cp * cp * td * td + pd * pd;
         let gv = Vector3::new(0.0, 0.0, -self.g);
         let (m1, m2, l) = (self.m1, self.m2, self.l);
-        let g2 = gv + f2 / m2;
+        // Reciprocals: one division each instead of one per component.
+        let g2 = gv + f2 * (1.0 / m2);
         let mu = m2 / (m1 + m2);
         let rhs = f + gv * m1 + e * (m2 * (e.dot(&g2) + l * omega2));
-        let acc1 = (rhs - e * (mu * e.dot(&rhs))) / m1;
+        let acc1 = (rhs - e * (mu * e.dot(&rhs))) * (1.0 / m1);
         let w = g2 - acc1 - a_c * l;
         let thdd = e_t.dot(&w) / (l * cp * cp);
         let phdd = e_p.dot(&w) / l;
@@ -349,6 +425,29 @@ mod tests {
             by_hand = rk4(&by_hand, 1e-3, |x| P.derivatives(x, &f));
         }
         assert_eq!(bare_steps(&P, s, &f, 1e-3, 10), by_hand);
+    }
+
+    /// The sines and cosines a small step away agree with `sin_cos` of the
+    /// new angles to a few units of the last place, on both sides of the
+    /// series' limit (beyond it `near` calls `sin_cos` itself).
+    #[test]
+    fn trig_near_is_sin_cos_of_the_new_angles() {
+        for (theta, phi) in [(0.0, 0.0), (0.3, -0.2), (-2.9, 1.4), (1.0e-7, -3.0e-9)] {
+            let base = Trig::of(theta, phi);
+            for d in [0.0, 1e-12, -3e-6, 4e-4, -0.0099, 0.01, 0.02, -0.7] {
+                let (dt, dp) = (d, -0.5 * d);
+                let near = base.near(dt, dp, theta + dt, phi + dp);
+                let exact = Trig::of(theta + dt, phi + dp);
+                for (a, b) in [
+                    (near.st, exact.st),
+                    (near.ct, exact.ct),
+                    (near.sp, exact.sp),
+                    (near.cp, exact.cp),
+                ] {
+                    assert!((a - b).abs() < 1e-15, "θ {theta} φ {phi} δ {d}: {a} vs {b}");
+                }
+            }
+        }
     }
 
     const P: PendulumParams = PendulumParams {

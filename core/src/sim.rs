@@ -12,7 +12,7 @@ use crate::config::{Config, ValidConfig};
 use crate::faults::{FaultError, FaultSchedule, SensorFault};
 use crate::geometry::CableGeometry;
 use crate::payload::{ActionError, Layout};
-use crate::plant::{rk4, PendulumParams, PendulumState};
+use crate::plant::{rk4, PendulumParams, PendulumState, Trig};
 use crate::sensors::{Measurement, SensorModel};
 use crate::winch::{FrictionParams, Winches};
 
@@ -213,6 +213,10 @@ pub struct Pose {
     pub connection_point: Vector3<f64>,
     /// Reflector centre `r2`, m.
     pub reflector: Vector3<f64>,
+    /// The pendulum angles θ, φ of the rod from `r1` to `r2`, rad, as
+    /// [`crate::plant::angles_of`] gives them (θ in (−π, π], φ in
+    /// [−π/2, π/2]): the state's own where they lie there.
+    pub angles: [f64; 2],
 }
 
 /// The physics of the cable robot with its pendulum and drives.
@@ -234,6 +238,22 @@ pub struct CableRobot {
     /// The pad under a gripped, not yet lifted payload: its centre (where
     /// the payload rested) and the height at which it carries nothing, m.
     support: Option<(Vector3<f64>, f64)>,
+    /// The sines and cosines of the state's angles (`state[3]`,
+    /// `state[4]`), kept with the state: a step's stages take theirs from
+    /// them ([`Trig::near`]) and the pose its rod direction.
+    trig: Trig,
+    /// The cable directions at the state's connection point and that
+    /// point: a step's first stage is where the last one ended.
+    unit: (Vector3<f64>, nalgebra::Matrix3<f64>),
+    /// The drives' lag decay at the RK4 nodes (0, h/2, h/2, h) and the lag
+    /// they are of: the same every step while the lag is.
+    decays: (f64, [Option<f64>; 4]),
+}
+
+/// [`Winches::lag_decay`] of `w` at the RK4 nodes of a step `h`.
+fn node_decays(w: &Winches, h: f64) -> [Option<f64>; 4] {
+    let half = w.lag_decay(0.5 * h);
+    [w.lag_decay(0.0), half, half, w.lag_decay(h)]
 }
 
 type Full = SVector<f64, 13>;
@@ -275,10 +295,12 @@ impl CableRobot {
             .unwrap_or_else(|| Vector3::repeat(cfg.force_min));
         let h = cfg.dt() / f64::from(cfg.plant_substeps);
         let friction = FrictionParams::resolve(&cfg.effective_friction(), h, cfg.m1);
+        let winches = Winches::new(friction, cfg.effective_sensors().force_lag_s, hold);
         Self {
             params,
             geometry,
-            winches: Winches::new(friction, cfg.effective_sensors().force_lag_s, hold),
+            decays: (winches.lag, node_decays(&winches, h)),
+            winches,
             state,
             time: 0.0,
             h,
@@ -286,6 +308,8 @@ impl CableRobot {
             reflector_m2: cfg.m2,
             payloads: layout,
             support: None,
+            trig: Trig::of(state[3], state[4]),
+            unit: (at, geometry.unit_matrix(&at)),
         }
     }
 
@@ -323,12 +347,19 @@ impl CableRobot {
         Ok(i)
     }
 
+    /// The reflector `r2` of state `s` whose angles' sines and cosines are
+    /// `trig` ([`PendulumParams::reflector`]).
+    #[inline]
+    fn reflector_of(&self, s: &PendulumState, trig: &Trig) -> Vector3<f64> {
+        PendulumParams::connection_point(s) + trig.rod() * self.params.l
+    }
+
     /// The upward force of the surface under a gripped payload on the
     /// reflector (zero once lifted, or pulled up off it).
     #[inline]
-    fn support_force(&self, s: &PendulumState) -> Option<Vector3<f64>> {
+    fn support_force(&self, s: &PendulumState, trig: &Trig) -> Option<Vector3<f64>> {
         let (centre, top) = self.support?;
-        let r2 = self.params.reflector(s);
+        let r2 = self.reflector_of(s, trig);
         let vz2 = self.params.reflector_velocity(s).z;
         let n = if r2.z < top {
             (SURFACE_STIFFNESS * (top - r2.z) - SURFACE_DAMPING * vz2).max(0.0)
@@ -350,6 +381,7 @@ impl CableRobot {
     /// Overwrites the 5-DoF state (tests, experiments that start perturbed).
     pub fn set_state(&mut self, s: PendulumState) {
         self.state = s;
+        self.trig = Trig::of(s[3], s[4]);
     }
 
     /// Simulated time, s.
@@ -380,21 +412,36 @@ impl CableRobot {
 
     /// `ẏ` of the robot's 13 states (the 5-DoF state, the winches'
     /// deflections) with the drives' lag decayed by `decay` since the step
-    /// began ([`Winches::lag_decay`]).
+    /// began ([`Winches::lag_decay`]), the angles' sines and cosines
+    /// `trig` and the cable directions `u` at `y`.
     #[inline]
-    fn derivatives(&self, y: &Full, decay: Option<f64>) -> Full {
+    fn derivatives(
+        &self,
+        y: &Full,
+        decay: Option<f64>,
+        trig: &Trig,
+        u: &nalgebra::Matrix3<f64>,
+    ) -> Full {
         let s = pendulum_part(y);
         let z = Vector3::new(y[10], y[11], y[12]);
-        let r1 = Vector3::new(s[0], s[1], s[2]);
         let v1 = Vector3::new(s[5], s[6], s[7]);
-        let (u, ldot) = self.cable_rates(&r1, &v1);
+        let ldot = -(u.transpose() * v1);
         let (ff, zdot) = self.winches.friction(&z, &ldot);
         // A cable can pull but not push: a slack cable carries nothing.
         let t = (self.winches.motor_after(decay) + ff).map(|x| x.max(0.0));
-        let d = match self.support_force(&s) {
-            Some(f2) => self.params.derivatives_loaded(&s, &(u * t), &f2),
-            None => self.params.derivatives(&s, &(u * t)),
-        };
+        let f2 = self.support_force(&s, trig).unwrap_or_else(Vector3::zeros);
+        let (a, thdd, phdd) = self.params.accelerations_trig(&s, trig, &(u * t), &f2);
+        let mut d = PendulumState::zeros();
+        d[0] = s[5];
+        d[1] = s[6];
+        d[2] = s[7];
+        d[3] = s[8];
+        d[4] = s[9];
+        d[5] = a.x;
+        d[6] = a.y;
+        d[7] = a.z;
+        d[8] = thdd;
+        d[9] = phdd;
         let mut out = Full::zeros();
         out.fixed_rows_mut::<10>(0).copy_from(&d);
         out[10] = zdot.x;
@@ -414,24 +461,47 @@ impl CableRobot {
             // The stage's time offset within the step follows the RK4 nodes
             // (0, h/2, h/2, h): the drives' lag decays over it.
             let h = self.h;
-            let half = self.winches.lag_decay(0.5 * h);
-            let whole = self.winches.lag_decay(h);
-            let decays = [self.winches.lag_decay(0.0), half, half, whole];
+            if self.decays.0.to_bits() != self.winches.lag.to_bits() {
+                self.decays = (self.winches.lag, node_decays(&self.winches, h));
+            }
+            let decays = self.decays.1;
+            let whole = decays[3];
+            // The first stage is at the state, whose angles' sines and
+            // cosines and cable directions are kept; the others are a
+            // fraction of a step away (Trig::near).
+            let (theta, phi) = (self.state[3], self.state[4]);
+            let base = self.trig;
+            let r0 = PendulumParams::connection_point(&self.state);
+            if self.unit.0 != r0 {
+                self.unit = (r0, self.geometry.unit_matrix(&r0));
+            }
+            let u0 = self.unit.1;
             let mut node = 0usize;
             let y1 = rk4(&y, h, |x| {
-                let d = self.derivatives(x, decays[node]);
+                let (trig, u) = if node == 0 {
+                    (base, u0)
+                } else {
+                    let trig = base.near(x[3] - theta, x[4] - phi, x[3], x[4]);
+                    (
+                        trig,
+                        self.geometry.unit_matrix(&Vector3::new(x[0], x[1], x[2])),
+                    )
+                };
+                let d = self.derivatives(x, decays[node], &trig, &u);
                 node += 1;
                 d
             });
             self.state = pendulum_part(&y1);
+            self.trig = Trig::of(self.state[3], self.state[4]);
             let r1 = Vector3::new(y1[0], y1[1], y1[2]);
             let v1 = Vector3::new(y1[5], y1[6], y1[7]);
-            let (_, ldot) = self.cable_rates(&r1, &v1);
+            let (u1, ldot) = self.cable_rates(&r1, &v1);
+            self.unit = (r1, u1);
             self.winches
                 .end_step(whole, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
             self.time += h;
             if let Some((centre, top)) = self.support {
-                let r2 = self.params.reflector(&self.state);
+                let r2 = self.reflector_of(&self.state, &self.trig);
                 if r2.z > top + LIFT_OFF_M || (r2.xy() - centre.xy()).norm() > PAD_RADIUS_M {
                     self.support = None;
                 }
@@ -444,10 +514,22 @@ impl CableRobot {
     /// cost of one rod direction instead of the cable rates and friction.
     #[inline]
     pub fn pose(&self) -> Pose {
+        let r1 = PendulumParams::connection_point(&self.state);
+        let r2 = self.reflector_of(&self.state, &self.trig);
+        let (theta, phi) = (self.state[3], self.state[4]);
+        // The rod direction's angles are the state's (to rounding) while
+        // they are in atan2's and asin's ranges; beyond, wrapped.
+        let angles = if theta.abs() < 3.0 && phi.abs() < 1.5 {
+            [theta, phi]
+        } else {
+            let (t, p) = crate::plant::angles_of(&(r2 - r1));
+            [t, p]
+        };
         Pose {
             time: self.time,
-            connection_point: PendulumParams::connection_point(&self.state),
-            reflector: self.params.reflector(&self.state),
+            connection_point: r1,
+            reflector: r2,
+            angles,
         }
     }
 
@@ -515,6 +597,12 @@ mod tests {
             assert_eq!(a.time, t.time);
             assert_eq!(a.connection_point, t.connection_point);
             assert_eq!(a.reflector, t.reflector);
+            let (theta, phi) = crate::plant::angles_of(&(t.reflector - t.connection_point));
+            assert!(
+                (a.angles[0] - theta).abs() < 1e-12 && (a.angles[1] - phi).abs() < 1e-12,
+                "{:?} against {theta}, {phi}",
+                a.angles
+            );
         };
         same(&plant);
         let push = plant.applied() + Vector3::new(0.3, -0.2, 0.1);

@@ -209,7 +209,7 @@ impl MassEstimator {
         }
         // `Q s ṙ1`, the filtered acceleration over this period, and the
         // planned `ψ` through the same `Q` (see the module doc).
-        let phi = (new[0] - old[0]) / dt + Vector3::new(0.0, 0.0, self.g);
+        let phi = (new[0] - old[0]) * (1.0 / dt) + Vector3::new(0.0, 0.0, self.g);
         let y = new[1];
         let psi = new[2];
         let lambda = self.decays[2].of(-dt / self.forget_s);
@@ -226,7 +226,7 @@ impl MassEstimator {
         self.info = decay * self.info + gram * dt;
         self.moment = decay * self.moment + Vector2::new(phi.dot(&y), psi.dot(&y)) * dt;
         let w = Matrix2::new(0.0, 0.0, 0.0, M2_WEIGHT);
-        if let Some(theta) = (self.info + w).lu().solve(&(self.moment + w * self.model)) {
+        if let Some(theta) = solve2(&(self.info + w), &(self.moment + w * self.model)) {
             let (lo, hi) = MASS_RANGE;
             let whole = theta.x.clamp(lo * self.model.x, hi * self.model.x);
             let reflector = theta
@@ -238,6 +238,19 @@ impl MassEstimator {
             }
         }
     }
+}
+
+/// `a x = b` for a 2×2 `a` by Cramer's rule; `None` where `a` is singular.
+#[inline]
+fn solve2(a: &Matrix2<f64>, b: &Vector2<f64>) -> Option<Vector2<f64>> {
+    let det = a[(0, 0)] * a[(1, 1)] - a[(0, 1)] * a[(1, 0)];
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    Some(Vector2::new(
+        (b.x * a[(1, 1)] - a[(0, 1)] * b.y) / det,
+        (a[(0, 0)] * b.y - a[(1, 0)] * b.x) / det,
+    ))
 }
 
 #[cfg(test)]

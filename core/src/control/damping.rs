@@ -168,7 +168,7 @@ impl PendulumDamping {
             e.x, e.y, e.z, th, ph, ed.x, ed.y, ed.z, theta_dot, phi_dot,
         ]);
         let force = -(self.k * x);
-        let acc = force / self.mass;
+        let acc = force * (1.0 / self.mass);
         let vel = if self.velocity_path {
             self.lp.step(&acc, dt)
         } else {

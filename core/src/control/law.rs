@@ -105,20 +105,24 @@ impl Law {
         // Coulomb friction feed-forward on the planned cable speed: paying out
         // (ℓ̇ > 0) the friction adds to the tension, so command less.
         let mut offset = *bump;
+        let unit = self.geometry.unit_matrix(&est.connection_point);
         if self.friction_ff > 0.0 {
-            let u = self.geometry.unit_matrix(&est.connection_point);
-            let ldot = -(u.transpose() * cp.vel);
+            let ldot = -(unit.transpose() * cp.vel);
             offset -= ldot.map(|v| self.friction_ff * (v / 1e-4).tanh());
         }
         let (amp, hz) = self.dither;
         if amp > 0.0 {
+            // Cables at 0°, 120°, 240° of phase: one sin_cos and the angle
+            // addition formulas.
             let phase = 2.0 * std::f64::consts::PI * hz * dt * self.ticks as f64;
-            for i in 0..3 {
-                offset[i] += amp * (phase + i as f64 * 2.0 * std::f64::consts::FRAC_PI_3).sin();
-            }
+            let (s, c) = phase.sin_cos();
+            let (s120, c120) = (0.75f64.sqrt(), -0.5);
+            offset[0] += amp * s;
+            offset[1] += amp * (s * c120 + c * s120);
+            offset[2] += amp * (s * c120 - c * s120);
         }
         self.ticks += 1;
-        let out = self.position.step(
+        let out = self.position.step_at(
             &PositionInput {
                 position: est.connection_point,
                 velocity: est.connection_point_velocity,
@@ -127,6 +131,7 @@ impl Law {
                 force_offset: offset,
                 integrate: mask,
             },
+            unit,
             dt,
         );
         if let Some(m) = self.mass.as_mut() {

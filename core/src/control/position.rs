@@ -17,7 +17,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::geometry::{CableGeometry, MIN_UNIT_DET};
+use crate::geometry::CableGeometry;
 
 /// Reference of the connection point for one period: position, velocity, acceleration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -162,17 +162,29 @@ impl PositionLoop {
         v: &Vector3<f64>,
         extra: &Vector3<f64>,
     ) -> Option<Vector3<f64>> {
-        if u.determinant().abs() < MIN_UNIT_DET {
-            return None;
-        }
-        u.lu()
-            .solve(&((v + Vector3::new(0.0, 0.0, self.g)) * self.mass + extra))
+        CableGeometry::solve_unit(
+            u,
+            &((v + Vector3::new(0.0, 0.0, self.g)) * self.mass + extra),
+        )
     }
 
     /// One control period of length `dt` of [`PositionInput`]. The
     /// integrator of each axis runs where `integrate` is 1 (the caller's
     /// gate; 0 stops it) and no force is at a limit.
     pub fn step(&mut self, input: &PositionInput, dt: f64) -> PositionOutput {
+        let unit = self.geometry.unit_matrix(&input.position);
+        self.step_at(input, unit, dt)
+    }
+
+    /// [`PositionLoop::step`] with `U(x)` at `input.position` already
+    /// evaluated (the law's friction feed-forward needs it too).
+    #[inline]
+    pub fn step_at(
+        &mut self,
+        input: &PositionInput,
+        unit: Matrix3<f64>,
+        dt: f64,
+    ) -> PositionOutput {
         let PositionInput {
             position: y,
             velocity: yd,
@@ -182,7 +194,6 @@ impl PositionLoop {
             integrate,
         } = input;
         let v = self.accel(y, yd, w);
-        let unit = self.geometry.unit_matrix(y);
         let (forces, saturated, singular) = match self.solve(&unit, &v, extra) {
             Some(f) => {
                 let f = f + force_offset;

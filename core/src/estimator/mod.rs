@@ -427,7 +427,7 @@ impl StateEstimator {
         self.reflector_accel = Some(match self.reflector_accel {
             None => (*v2, Vector3::zeros()),
             Some((last, a)) => {
-                let raw = (v2 - last) / dt;
+                let raw = (v2 - last) * (1.0 / dt);
                 (*v2, a + (raw - a) * (dt / ACCEL_TAU_S).min(1.0))
             }
         });

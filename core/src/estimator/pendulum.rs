@@ -48,7 +48,7 @@ pub fn pendulum_state(
             "reflector at the connection point",
         ));
     }
-    let e = d / n;
+    let e = d * (1.0 / n);
     let c2 = e.x * e.x + e.z * e.z;
     if c2.is_nan() || c2 <= 1e-18 {
         return Err(EstimatorError::Degenerate("rod along ±y: theta undefined"));
@@ -81,7 +81,7 @@ pub fn pendulum_reflector_acceleration(
     if n.is_nan() || n <= 1e-9 {
         return *a1;
     }
-    let e = d / n;
+    let e = d * (1.0 / n);
     let dd = v2 - v1;
     let dd_perp = dd - e * e.dot(&dd);
     let g = Vector3::new(0.0, 0.0, -gravity);

@@ -218,7 +218,7 @@ impl<const N: usize> RangeEkf<N> {
             if len.is_nan() || len <= 1e-9 {
                 return Err(EstimatorError::Degenerate("estimate on an anchor"));
             }
-            let n = d / len;
+            let n = d * (1.0 / len);
             let y = range - len;
             for c in 0..3 {
                 for r in 0..=c {

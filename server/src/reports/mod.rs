@@ -688,25 +688,28 @@ fn throughput(cfg: &Config) -> Result<Report, ReportError> {
         hold_after: 60.0 - base.hold_before - base.duration,
         ..base
     };
-    // The best of three runs: the machine's other work only slows a run.
+    // The best of five runs of each, the closed loop's and the bare
+    // plant's in turn: the machine's other work only slows a run, and
+    // alike for both.
     let mut best = f64::INFINITY;
+    let mut bare = 0.0f64;
     let mut ticks = 0u64;
-    for _ in 0..3 {
+    for _ in 0..5 {
         let ctrl = Controller::new(cfg).map_err(|e| failed(name, e))?;
         let mut n = 0u64;
         let start = Instant::now();
         scenario::run_move(cfg, ctrl, &sc, |_| n += 1).map_err(|e| failed(name, e))?;
         best = best.min(start.elapsed().as_secs_f64());
         ticks = n;
+        bare = bare.max(bare_plant_steps_per_second(cfg, ticks));
     }
     let wall = best;
     let tps = ticks as f64 / wall;
     let rtf = 60.0 / wall;
-    let bare = bare_plant_steps_per_second(cfg, ticks);
     let ratio = tps / bare;
     let table = header(name, cfg)
         + &format!(
-            "  simulated 60 s = {ticks} closed-loop ticks in {wall:.3} s wall on one thread (best of 3)\n  ticks_per_second            {tps:>14.0}\n  realtime_factor             {rtf:>14.1}\n  bare_plant_steps_per_second {bare:>14.0}\n  ratio                       {ratio:>14.3}  (closed-loop tick against a bare 5-DoF RK4 step of the same plant)\n"
+            "  simulated 60 s = {ticks} closed-loop ticks in {wall:.3} s wall on one thread (best of 5)\n  ticks_per_second            {tps:>14.0}\n  realtime_factor             {rtf:>14.1}\n  bare_plant_steps_per_second {bare:>14.0}\n  ratio                       {ratio:>14.3}  (closed-loop tick against a bare 5-DoF RK4 step of the same plant)\n"
         );
     let json = json!({
         "ticks": ticks,
