@@ -470,8 +470,17 @@ impl GoalKeeper {
                     .into_iter()
                     .chain(self.queue.drain(..).map(|q| q.id))
                     .collect();
+                // The operator's quick stop cancels what it stops, as a
+                // stop does; any other fault aborts it.
+                let quick = reason == crate::runtime::snapshot::FaultReason::QuickStop;
                 for id in aborted {
-                    self.abort(id, time, "fault");
+                    if quick {
+                        self.book(|b| {
+                            b.finish(id, GoalStatus::Canceled, time, None, Some("stopped"))
+                        });
+                    } else {
+                        self.abort(id, time, "fault");
+                    }
                 }
             }
             LoopEvent::Recovered { .. } => self.fault = false,
@@ -577,6 +586,14 @@ impl GoalKeeper {
             let Some(q) = self.queue.pop_front() else {
                 return;
             };
+            // No goal moves the robot before its record is on disk (its
+            // submission waits for the same commit, so this rarely waits):
+            // a journal that cannot take it aborts the goal, unstarted.
+            if let Err(e) = self.parts.journal.durable_blocking() {
+                tracing::error!("goal {} not started: {e}", q.id);
+                self.abort(q.id, now, "journal_failed");
+                continue;
+            }
             let run = Box::new(goal_run(&self.parts.config, q.stages, q.settle));
             let cmd = Command::Run {
                 goal: q.id,
