@@ -7,6 +7,8 @@ vertical axis through the start at the same height, and the robot returns to
 the start between payloads; then every payload goes back. Each cycle is one
 goal of three legs (grip, release, start), posted with an Idempotency-Key (a
 retry after a lost answer queues nothing twice) and followed by long polls.
+Each leg is planned at the least time the cable forces allow
+(`"profile": "min_time"`; `--profile default` for the config's limits).
 
     cargo run -p cabletwin -- serve &
     python3 examples/pick_and_place.py [--url http://127.0.0.1:8080] [--token T]
@@ -68,11 +70,14 @@ def turned(p, axis, degrees):
     ]
 
 
-def run_goal(server, waypoints):
+def run_goal(server, waypoints, profile):
     """Posts one goal safely and long-polls it until it has finished."""
     key = str(uuid.uuid4())
     goal = server.request(
-        "POST", "/api/goals", {"waypoints": waypoints}, {"Idempotency-Key": key}
+        "POST",
+        "/api/goals",
+        {"waypoints": waypoints, "profile": profile},
+        {"Idempotency-Key": key},
     )
     while goal["status"] not in ("succeeded", "aborted", "canceled"):
         goal = server.get(f"/api/goals/{goal['id']}?wait=30")
@@ -84,6 +89,12 @@ def main():
     ap.add_argument("--url", default="http://127.0.0.1:8080")
     ap.add_argument("--token", default=None)
     ap.add_argument("--max-error", type=float, default=1e-3, help="metres")
+    ap.add_argument(
+        "--profile",
+        choices=["min_time", "default"],
+        default="min_time",
+        help="how the legs are timed (default: min_time)",
+    )
     args = ap.parse_args()
     server = Server(args.url, args.token)
 
@@ -109,6 +120,7 @@ def main():
                 {"target": spot, "action": "release"},
                 {"target": home},
             ],
+            args.profile,
         )
         if goal["status"] != "succeeded":
             print(f"{name:<10} goal {goal['id']} {goal['status']}: {goal['reason']}")

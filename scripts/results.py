@@ -222,6 +222,95 @@ def pickplace_section():
     return "\n".join(parts)
 
 
+MIN_TIME_ROBOTS = [("built-in", ""), ("heavy", "_heavy"), ("long rod", "_long_rod"), ("short rod", "_short_rod")]
+
+
+def min_time_section():
+    parts = ["## Minimum-time legs\n"]
+    parts.append(
+        "With `\"profile\": \"min_time\"` (or `[limits] profile = \"min_time\"`) every leg is rest to rest and as short as "
+        "the cable forces (less the 1 % margin), the workspace, the trackers' view and the drives' lag (each force changing by at "
+        "most margin / `force_lag_s` a second) allow at every control period, the reflector's C⁴ S-curve the flat output "
+        "([api.md](api.md#minimum-time-legs)). The default limits (0.25 m/s, 0.5 m/s², 4 m/s³) no longer bind.\n"
+    )
+    d = load("compare_pickplace_min_time")["controllers"]
+
+    def cell(c, key, f):
+        r = d[c]
+        return "" if "error" in r else f(r[key])
+
+    rows = [
+        ["picks per minute"] + [("never settles" if "error" in d[c] else f"{d[c]['picks_per_minute']:.2f}") for c in CONTROLLERS],
+        ["max placement error"] + [cell(c, "max_place_error_m", lambda v: f"{v * 1e6:.1f} µm") for c in CONTROLLERS],
+        ["max swing at release"] + [cell(c, "max_release_swing_rad", mrad) for c in CONTROLLERS],
+        ["max tracking error"] + [cell(c, "max_tracking_error_m", lambda v: mm(v, 2)) for c in CONTROLLERS],
+        ["max cable force"] + [cell(c, "max_cable_force_n", newton) for c in CONTROLLERS],
+        ["saturated ticks"] + [cell(c, "saturated_ticks", str) for c in CONTROLLERS],
+    ]
+    parts.append(
+        f"The built-in cell's job at minimum time, realistic, default tolerances ({cmd('compare_pickplace_min_time')}; "
+        f"target for `flat`: ≥ 10 picks a minute, stretch 12, placement ≤ 50 µm, swing at release ≤ 0.5 mrad, 0 saturated ticks):\n\n"
+        + table(["pickplace, min_time"] + CONTROLLERS, rows)
+        + "\n"
+    )
+    rows = []
+    # The short rod's job does not settle with `flat` at either profile (its
+    # pendulum swings above 0.2 mrad): not run here.
+    for robot, suffix in MIN_TIME_ROBOTS[1:3]:
+        r = load(f"pickplace_min_time_flat{suffix}")
+        rows.append([robot, f"{r['picks_per_minute']:.2f}", f"{r['max_place_error_m'] * 1e6:.1f} µm", mrad(r["max_release_swing_rad"]), newton(r["max_cable_force_n"]), r["saturated_ticks"]])
+    parts.append(
+        "`flat` on the other robots (`cabletwin experiment pickplace --controller flat --profile min_time --config configs/X.toml`):\n\n"
+        + table(["robot", "picks per minute", "max placement error", "max swing at release", "max cable force", "saturated ticks"], rows)
+        + "\n"
+    )
+    legs = {g["name"]: g for g in load("min_time")["groups"]}
+    ref = {g["name"]: g for g in load("min_time_ratio")["groups"]}
+    ratio = {(g, r["name"]): r for g, grp in ref.items() for r in grp["legs"]}
+    # T/T* is IPOPT's, made offline; the legs' T are the code's (results_drift.rs):
+    # the ratios must be of these very legs.
+    for name, g in legs.items():
+        for l in g["legs"]:
+            r = ratio.get((name, l["name"]))
+            if r is None or abs(r["duration_s"] - l["duration_s"]) > 1e-9 or r["to"] != l["to"] or r["from"] != l["from"]:
+                sys.exit(f"docs/results/min_time_ratio.json is not of min_time.json's legs ({name}, {l['name']}): "
+                         "run scripts/min-time-ref.sh docs/results/min_time.json --out docs/results/min_time_ratio.json")
+    rows = []
+    for name, g in legs.items():
+        for kind, pred in [("pick and place", lambda n: not n.startswith("random")), ("random", lambda n: n.startswith("random"))]:
+            rs = [ratio.get((name, l["name"])) for l in g["legs"] if pred(l["name"])]
+            ts = [l["duration_s"] for l in g["legs"] if pred(l["name"])]
+            if not ts:
+                continue
+            row = [name, kind, len(ts), f"{min(ts):.3f} – {max(ts):.3f} s"]
+            for key in ["ratio_line", "ratio"]:
+                got = sorted(r[key] for r in rs if r and r.get(key) is not None)
+                row += [f"{len(got)}", "—" if not got else f"{got[len(got) // 2]:.3f} / {got[-1]:.3f}"]
+            rows.append(row)
+    nodes = load("min_time_ratio")["nodes"]
+    parts.append(
+        f"How far from the least time: each leg's planned T ({cmd('min_time')}) against T*, the least time of the same "
+        f"model (the connection point pulled by the three cable forces, the reflector on its rod as a spherical pendulum, "
+        f"5 degrees of freedom) and bounds (forces within the limits less the margin, the connection point 5 cm below the "
+        f"pulleys, rest to rest) from a general solver: direct collocation, Hermite–Simpson on {nodes} intervals, CasADi "
+        f"with IPOPT (`scripts/min-time-ref.sh docs/results/min_time.json --out docs/results/min_time_ratio.json`). "
+        f"T*_line keeps the reflector on the leg's straight segment, as the planner does (the same model in its flat "
+        f"coordinates: the snap the control); T* leaves the path free (it throws the robot up, the cables near slack, and "
+        f"some of those solves fail). Neither has the drives' lag, and both let the forces step, so each is a lower bound. "
+        f"Target T/T* ≤ 1.10 on every leg (stretch 1.05): **not met**; the planner's C⁴ family (S-curves and sweeps) "
+        f"stays 12 to 54 % above T*_line:\n\n"
+        + table(["robot", "legs", "count", "T", "T*_line solved", "T/T*_line median / max", "T* solved", "T/T* median / max"], rows)
+        + "\n"
+    )
+    b = load("min_time_bench")
+    parts.append(
+        f"Planning time of a leg ({b['command']}): "
+        + ", ".join(f"{r['name']} {r['median_ms']:.2f} ms" for r in b["legs"])
+        + " (median; target ≤ 20 ms).\n"
+    )
+    return "\n".join(parts)
+
+
 def faults_section():
     d = load("faults")["rows"]
     by = {}
@@ -574,7 +663,7 @@ def render():
         "`cargo build -p cabletwin && scripts/results.py --run target/debug/cabletwin`. "
         "[experiments.md](experiments.md) says what each experiment does and what its JSON fields mean.\n"
     )
-    sections = [compare_section(), robustness_section(), pickplace_section(), faults_section(), preview_section(), calibration_section(), failure_section(), timing_section(), security_section()]
+    sections = [compare_section(), robustness_section(), pickplace_section(), min_time_section(), faults_section(), preview_section(), calibration_section(), failure_section(), timing_section(), security_section()]
     return head + "\n" + "\n".join(sections)
 
 

@@ -87,6 +87,8 @@ function goalFormBody() {
   const body = { target: [readNumber('goal-x', 'x'), readNumber('goal-y', 'y'), readNumber('goal-z', 'z')], frame: $('goal-frame').value };
   const d = $('goal-duration').value.trim();
   if (d !== '') body.duration = readNumber('goal-duration', 'duration');
+  const profile = $('goal-profile').value;
+  if (profile !== '') body.profile = profile;
   return body;
 }
 

@@ -205,6 +205,11 @@ enum ExperimentCmd {
     /// A model off its plant calibrated, on every robot (or --config's):
     /// the errors left, the fast move before, after and on the true model.
     Calibration(CalibrationArgs),
+    /// The pickplace job's legs and 50 random moves planned at minimum
+    /// time, on every robot (or --config's), as the reference solver reads
+    /// them (scripts/min-time-ref.sh).
+    #[command(name = "min_time")]
+    MinTime(RunArgs),
 }
 
 /// `experiment calibration`.
@@ -271,6 +276,10 @@ struct OutputArgs {
     /// Folder for plots and recordings.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// How the experiment's legs without a duration are timed (`default`
+    /// or `min_time`), over the config's `limits.profile`.
+    #[arg(long, value_parser = timing_name())]
+    profile: Option<cabletwin_core::config::Timing>,
 }
 
 /// An experiment of one controller.
@@ -689,6 +698,21 @@ fn controller_name() -> impl clap::builder::TypedValueParser<Value = ControllerK
     )
 }
 
+/// `--profile`: `default` or `min_time`.
+fn timing_name() -> impl clap::builder::TypedValueParser<Value = cabletwin_core::config::Timing> {
+    use cabletwin_core::config::Timing;
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new([Timing::Default.name(), Timing::MinTime.name()]).map(
+        |name| {
+            if name == Timing::MinTime.name() {
+                Timing::MinTime
+            } else {
+                Timing::Default
+            }
+        },
+    )
+}
+
 fn experiment(cmd: ExperimentCmd) -> Result<()> {
     use ExperimentCmd as C;
     let (which, run) = match cmd {
@@ -699,6 +723,7 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
         C::Throughput(r) => (Experiment::Throughput, r),
         C::Preview(r) => (Experiment::Preview, r),
         C::Faults(r) => (Experiment::Faults, r),
+        C::MinTime(r) => (Experiment::MinTime, r),
         C::Calibration(c) => (
             Experiment::Calibration(c.poses, c.seeds),
             RunArgs {
@@ -706,6 +731,7 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
                     config: c.config,
                     json: c.json,
                     out: None,
+                    profile: None,
                 },
                 controller: None,
             },
@@ -718,7 +744,10 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
             },
         ),
     };
-    let config = load_config(run.output.config.as_deref())?.into_inner();
+    let mut config = load_config(run.output.config.as_deref())?.into_inner();
+    if let Some(p) = run.output.profile {
+        config.limits.profile = p;
+    }
     let config_name = run.output.config.as_deref().map(|p| {
         p.file_stem()
             .unwrap_or(p.as_os_str())

@@ -10,7 +10,7 @@
 pub use cabletwin_core::calibration::still::RawSample;
 pub use cabletwin_core::config::gains::{Gains, GainsError};
 pub use cabletwin_core::config::ControllerKind;
-pub use cabletwin_core::config::{Config, ConfigError};
+pub use cabletwin_core::config::{Config, ConfigError, Timing};
 pub use cabletwin_core::control::design::{Design, ModelParams};
 pub use cabletwin_core::control::{ControlError, ControlOutput, Controller};
 pub use cabletwin_core::estimator::{Estimate, ModelFidelity, ModelResidual, Reading};
@@ -46,6 +46,7 @@ pub fn goal_spec(
         actions,
         frame,
         profile: profile_of(gains),
+        timing: None,
         stop_each_leg: false,
     }
 }

@@ -79,7 +79,10 @@ fn every_figure_of_the_results_is_what_the_code_gives() {
     let mut drifted = Vec::new();
     let mut compared = 0;
     for run in runs["runs"].as_array().unwrap() {
-        if run["timing"].as_bool() == Some(true) {
+        // Timings measure the machine; `offline` runs are another solver's
+        // (IPOPT's T*), checked against the compared runs' legs by
+        // `scripts/results.py --check`.
+        if run["timing"].as_bool() == Some(true) || run["offline"].as_bool() == Some(true) {
             continue;
         }
         let name = run["name"].as_str().unwrap();

@@ -62,6 +62,8 @@ impl Plan {
             legs,
             frame: crate::planning::planner::Frame::Reflector,
             profile,
+            // The poses' own pace, whatever the config's default.
+            timing: Some(crate::config::Timing::Default),
             stop_each_leg: true,
         }
     }

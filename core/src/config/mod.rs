@@ -164,6 +164,9 @@ impl Default for Friction {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Limits {
+    /// How a leg without a `duration` is timed when its goal does not say
+    /// ([`Timing`]; a goal's `profile` overrides it).
+    pub profile: Timing,
     /// Largest reference speed, m/s.
     pub v_max: f64,
     /// Largest reference acceleration, m/s².
@@ -173,12 +176,63 @@ pub struct Limits {
     pub j_max: f64,
 }
 
+impl Limits {
+    /// The built-in limits: what shapes a `default` leg (docs/api.md).
+    pub const BUILT_IN: Limits = Limits {
+        profile: Timing::Default,
+        v_max: 0.25,
+        a_max: 0.5,
+        j_max: 4.0,
+    };
+
+    /// The kinematic limits that bind a [`Timing::MinTime`] leg: those the
+    /// config sets away from their built-in values ([`Limits::BUILT_IN`]),
+    /// the others none (`+inf`): left at their defaults, only the cable
+    /// forces, the workspace, the trackers and the drives bind.
+    pub fn given(&self) -> Limits {
+        let b = Limits::BUILT_IN;
+        let pick = |v: f64, built_in: f64| if v == built_in { f64::INFINITY } else { v };
+        Limits {
+            profile: self.profile,
+            v_max: pick(self.v_max, b.v_max),
+            a_max: pick(self.a_max, b.a_max),
+            j_max: pick(self.j_max, b.j_max),
+        }
+    }
+}
+
 impl Default for Limits {
     fn default() -> Self {
-        Self {
-            v_max: 0.25,
-            a_max: 0.5,
-            j_max: 4.0,
+        Self::BUILT_IN
+    }
+}
+
+/// How the planner times a leg left without a `duration` (a goal's
+/// `profile`, `[limits] profile` for the goals that do not say).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "openapi", schema(rename_all = "snake_case"))]
+pub enum Timing {
+    /// Shaped within `limits` (`v_max`, `a_max`, `j_max`) and the cable
+    /// forces: the controller's own profile, cruising at `v_max`.
+    #[default]
+    Default,
+    /// The least time the cable forces allow: each leg rest to rest, the
+    /// reflector's C⁴ S-curve as fast as the forces (less the margin), the
+    /// workspace, the trackers' view and the drives' lag allow at every
+    /// control period, the pendulum at rest on arrival by construction;
+    /// `limits` bind only where set away from their built-in values
+    /// ([`Limits::given`]). See [`crate::planning::min_time`].
+    MinTime,
+}
+
+impl Timing {
+    /// The name in the API and the config.
+    pub fn name(self) -> &'static str {
+        match self {
+            Timing::Default => "default",
+            Timing::MinTime => "min_time",
         }
     }
 }

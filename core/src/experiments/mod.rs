@@ -6,10 +6,12 @@
 //! | --- | --- |
 //! | [`scenario`] | `headline`, `fast`, `robustness`: a move or a reference on the closed loop, measured ([`scenario::MoveMetrics`]) |
 //! | [`pickplace`] | `pickplace`: the built-in cell's job through the stage engine |
+//! | [`min_time`] | `min_time`: the job's legs and random moves planned at minimum time, for the reference solver |
 //! | [`faults`] | `faults`: the `headline` move under each sensor fault |
 //! | [`preview`] | `preview`: a goal previewed, then run, and the two compared |
 
 pub mod faults;
+pub mod min_time;
 pub mod pickplace;
 pub mod preview;
 pub mod scenario;

@@ -26,6 +26,8 @@ use crate::trajectory::Leg;
 pub struct PickPlaceReport {
     /// The controller.
     pub controller: ControllerKind,
+    /// How the legs were timed (the config's `limits.profile`).
+    pub profile: crate::config::Timing,
     /// Cycles run (two per payload: there and back).
     pub cycles: usize,
     /// Mean time of a cycle, start to start, settled, s.
@@ -51,6 +53,7 @@ impl PickPlaceReport {
     pub fn new(controller: ControllerKind) -> Self {
         Self {
             controller,
+            profile: crate::config::Timing::Default,
             cycles: 0,
             cycle_time_s: 0.0,
             picks_per_minute: 0.0,
@@ -114,6 +117,7 @@ pub fn run_pickplace(
     let settle = Settle::default();
     let arrival = Arrival::Settle(settle, dwell_s(cfg.l, cfg.g));
     let mut report = PickPlaceReport::new(name);
+    report.profile = cfg.limits.profile;
     // There: each payload to its spot; back: to where it rested. Each is
     // picked where it rests now (as an orchestrator reads it from
     // `GET /api/payloads`): set down beside another, it is still the one.

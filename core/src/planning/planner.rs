@@ -13,7 +13,8 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
+use super::min_time::{min_time_leg, LegCheck};
+use crate::config::{Config, Timing};
 use crate::geometry::WorkspaceError;
 use crate::payload::{Action, Layout};
 use crate::trajectory::{
@@ -274,6 +275,9 @@ pub struct GoalSpec {
     pub frame: Frame,
     /// The reference profile of the controller.
     pub profile: Profile,
+    /// How its untimed legs are timed (the API's `profile`); `None`: the
+    /// config's `[limits] profile`.
+    pub timing: Option<Timing>,
     /// Every leg a stage of its own, the robot at rest at its end (a
     /// calibration's poses); else only legs with an action end a stage.
     pub stop_each_leg: bool,
@@ -294,8 +298,19 @@ impl GoalSpec {
             actions,
             frame,
             profile,
+            timing: None,
             stop_each_leg: false,
         }
+    }
+
+    /// This goal timed by `timing` (`None`: the config's default).
+    pub fn with_timing(self, timing: Option<Timing>) -> Self {
+        Self { timing, ..self }
+    }
+
+    /// How the goal's untimed legs are timed with the config `cfg`.
+    pub fn timing(&self, cfg: &Config) -> Timing {
+        self.timing.unwrap_or(cfg.limits.profile)
     }
 
     /// The goal's stages from the reflector at rest at `start`, with the
@@ -316,7 +331,7 @@ impl GoalSpec {
             &self.legs,
             &self.actions,
             self.frame,
-            self.profile,
+            (self.profile, self.timing(cfg)),
             layout,
             self.stop_each_leg,
         )
@@ -343,7 +358,16 @@ fn plan_stages(
     profile: Profile,
     layout: &Layout,
 ) -> Result<Vec<Stage>, GoalError> {
-    cut_stages(cfg, start, legs, actions, frame, profile, layout, false)
+    cut_stages(
+        cfg,
+        start,
+        legs,
+        actions,
+        frame,
+        (profile, Timing::Default),
+        layout,
+        false,
+    )
 }
 
 /// `plan_stages`, with every leg a stage of its own where `each`.
@@ -354,11 +378,20 @@ fn cut_stages(
     legs: &[Leg],
     actions: &[Option<Action>],
     frame: Frame,
-    profile: Profile,
+    (profile, timing): (Profile, Timing),
     layout: &Layout,
     each: bool,
 ) -> Result<Vec<Stage>, GoalError> {
     let legs = lifted(cfg, legs, frame)?;
+    if timing == Timing::MinTime && profile != Profile::Nonic {
+        return Err(PlanError::Unsupported {
+            field: "profile",
+            reason: "min_time legs need the flat controller (the nonic reference and the \
+                     flatness feed-forward); the paper's schemes, fed the cubic, do not track legs \
+                     at the cable forces' limits (el_lqr diverged on the pickplace job)",
+        }
+        .into());
+    }
     let mut projection = Projection::new(layout);
     let mut stages = Vec::new();
     let (mut from, mut first) = (start, 0usize);
@@ -368,7 +401,10 @@ fn cut_stages(
             continue;
         }
         let carried = projection.carried;
-        let path = plan_carrying(cfg, from, &legs[first..=i], first, profile, carried)?;
+        let path = match timing {
+            Timing::Default => plan_carrying(cfg, from, &legs[first..=i], first, profile, carried)?,
+            Timing::MinTime => plan_min_time(cfg, from, &legs[first..=i], first, carried)?,
+        };
         from = path.end();
         first = i + 1;
         let payload = projection.act(cfg, action, &from);
@@ -466,43 +502,8 @@ fn plan_carrying(
     carried: (f64, f64),
 ) -> Result<Path, GoalError> {
     let check = SampleCheck::carrying(cfg, carried.0, carried.1);
-    let carrying = if carried.1 > 0.0 {
-        format!(" carrying {} kg", carried.1)
-    } else {
-        String::new()
-    };
-    for (k, l) in legs.iter().enumerate() {
-        let i = k + offset;
-        if !l.target.iter().all(|x| x.is_finite()) {
-            return Err(PlanError::NonFinite {
-                field: format!("waypoints[{i}].target"),
-            }
-            .into());
-        }
-        if let Some(d) = l.duration {
-            if !(d.is_finite() && d > 0.0) {
-                return Err(PlanError::Duration {
-                    field: format!("waypoints[{i}].duration"),
-                    value: d,
-                }
-                .into());
-            }
-            if d < cfg.dt() || d > MAX_LEG_DURATION_S {
-                return Err(PlanError::OutOfRange {
-                    field: format!("waypoints[{i}].duration"),
-                    value: d,
-                    expected: "a leg lasts at least one control period and at most 600 s",
-                }
-                .into());
-            }
-        }
-        check
-            .check(&RefSample::rest(l.target))
-            .map_err(|reason| GoalError::Workspace {
-                what: format!("waypoints[{i}].target{carrying}"),
-                reason,
-            })?;
-    }
+    let carrying = carrying_note(carried);
+    check_legs(cfg, &check, legs, offset, &carrying)?;
     // The limits bind only the legs the planner times (see `plan_path`).
     let limits = cfg.limits;
     let opts = SearchOptions {
@@ -553,6 +554,145 @@ fn plan_carrying(
         }
         Err(e) => Err(e.into()),
     }
+}
+
+/// ` carrying 0.4 kg` where a payload is carried, for the messages.
+fn carrying_note(carried: (f64, f64)) -> String {
+    if carried.1 > 0.0 {
+        format!(" carrying {} kg", carried.1)
+    } else {
+        String::new()
+    }
+}
+
+/// [`plan_carrying`] with [`Timing::MinTime`]: every leg rest to rest; an
+/// untimed one as short as the forces allow ([`min_time_leg`]), a timed
+/// one the nonic over its duration, checked for the workspace and forces.
+fn plan_min_time(
+    cfg: &Config,
+    start: Vector3<f64>,
+    legs: &[Leg],
+    offset: usize,
+    carried: (f64, f64),
+) -> Result<Path, GoalError> {
+    let check = SampleCheck::carrying(cfg, carried.0, carried.1);
+    let carrying = carrying_note(carried);
+    check_legs(cfg, &check, legs, offset, &carrying)?;
+    let leg_check = LegCheck::new(cfg, &check);
+    let mut timed = Vec::with_capacity(legs.len());
+    let mut shapes = Vec::with_capacity(legs.len());
+    let mut from = start;
+    for (k, l) in legs.iter().enumerate() {
+        let i = k + offset;
+        let (duration, shape) = match l.duration {
+            Some(d) => (d, None),
+            None => {
+                let leg = min_time_leg(cfg, &leg_check, from, l.target, MAX_LEG_DURATION_S / 10.0)
+                    .map_err(|_| {
+                        // Name the first failing sample of the leg at a slow pace.
+                        let slow = Path::rest_to_rest(from, l.target, 60.0, Profile::Nonic);
+                        let reason = slow.ok().and_then(|p| {
+                            match check_path(&p, cfg.dt(), |_, s| check.check(s).map(|_| ())) {
+                                Err(CheckError::Failed { time, reason }) => Some((time, reason)),
+                                _ => None,
+                            }
+                        });
+                        match reason {
+                            Some((time, reason)) => GoalError::Workspace {
+                                what: format!(
+                                    "the leg to waypoints[{i}]{carrying}, at t = {time:.3} s of it at its slowest,"
+                                ),
+                                reason,
+                            },
+                            None => GoalError::Plan(PlanError::NoFeasibleDuration {
+                                min: cfg.dt(),
+                                max: MAX_LEG_DURATION_S / 10.0,
+                            }),
+                        }
+                    })?;
+                (leg.duration, Some(leg.pieces))
+            }
+        };
+        timed.push(crate::trajectory::TimedLeg {
+            target: l.target,
+            duration,
+        });
+        shapes.push(shape);
+        from = l.target;
+    }
+    let path = Path::with_pieces(start, &timed, &shapes)?;
+    // The legs given a duration: the workspace and the forces (the planner's
+    // own legs passed that and the drives' rate already).
+    let knots = path.knots();
+    for (k, l) in legs.iter().enumerate() {
+        if l.duration.is_none() {
+            continue;
+        }
+        let (a, b) = (knots[k].time, knots[k + 1].time);
+        let leg = Path::rest_to_rest(knots[k].pos, knots[k + 1].pos, b - a, Profile::Nonic)?;
+        if let Err(e) = check_path(&leg, cfg.dt(), |_, s| check.check(s).map(|_| ())) {
+            return Err(match e {
+                CheckError::Failed { time, reason } => GoalError::Workspace {
+                    what: format!(
+                        "the path{}{carrying}, at t = {:.3} s,",
+                        if offset > 0 {
+                            format!(" from waypoints[{offset}] on")
+                        } else {
+                            String::new()
+                        },
+                        a + time
+                    ),
+                    reason,
+                },
+                CheckError::Step(e) => e.into(),
+            });
+        }
+    }
+    Ok(path)
+}
+
+/// The legs' targets and durations: finite, in range, each target a pose
+/// the robot can hold carrying the stage's mass.
+fn check_legs(
+    cfg: &Config,
+    check: &SampleCheck,
+    legs: &[Leg],
+    offset: usize,
+    carrying: &str,
+) -> Result<(), GoalError> {
+    for (k, l) in legs.iter().enumerate() {
+        let i = k + offset;
+        if !l.target.iter().all(|x| x.is_finite()) {
+            return Err(PlanError::NonFinite {
+                field: format!("waypoints[{i}].target"),
+            }
+            .into());
+        }
+        if let Some(d) = l.duration {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(PlanError::Duration {
+                    field: format!("waypoints[{i}].duration"),
+                    value: d,
+                }
+                .into());
+            }
+            if d < cfg.dt() || d > MAX_LEG_DURATION_S {
+                return Err(PlanError::OutOfRange {
+                    field: format!("waypoints[{i}].duration"),
+                    value: d,
+                    expected: "a leg lasts at least one control period and at most 600 s",
+                }
+                .into());
+            }
+        }
+        check
+            .check(&RefSample::rest(l.target))
+            .map_err(|reason| GoalError::Workspace {
+                what: format!("waypoints[{i}].target{carrying}"),
+                reason,
+            })?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -674,6 +814,7 @@ mod tests {
             actions: vec![Some(Action::Grip), Some(Action::Release)],
             frame: Frame::Reflector,
             profile: Profile::Cubic,
+            timing: None,
             stop_each_leg: false,
         };
         let stages = spec.plan(&cfg, start, &layout).unwrap();
@@ -962,6 +1103,70 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("empty"), "{e}");
+    }
+
+    /// With `min_time` every leg is rest to rest and far shorter than the
+    /// default limits make it; a timed leg keeps its duration; a goal for a
+    /// controller fed the cubic is refused, naming `profile`.
+    #[test]
+    fn a_min_time_goal_stops_at_each_waypoint_and_beats_the_limits() {
+        let cfg = Config::default();
+        let s = cfg.start_reflector();
+        let legs = vec![
+            leg(0.3, 0.0, 0.7, None),
+            leg(0.3, 0.2, 0.7, Some(2.0)),
+            leg(0.0, 0.0, 0.7, None),
+        ];
+        let layout = Layout::new(&cfg.effective_payloads());
+        let spec = GoalSpec::new(
+            legs.clone(),
+            vec![None; 3],
+            Frame::Reflector,
+            Profile::Nonic,
+        )
+        .with_timing(Some(Timing::MinTime));
+        let stages = spec.plan(&cfg, s, &layout).unwrap();
+        let p = &stages[0].path;
+        let knots = p.knots();
+        assert!(knots.iter().all(|k| k.vel == Vector3::zeros()));
+        let d: Vec<f64> = p.legs().iter().map(|l| l.duration).collect();
+        assert_eq!(d[1], 2.0);
+        let slow = GoalSpec::new(
+            legs.clone(),
+            vec![None; 3],
+            Frame::Reflector,
+            Profile::Nonic,
+        )
+        .plan(&cfg, s, &layout)
+        .unwrap();
+        let d_slow: Vec<f64> = slow[0].path.legs().iter().map(|l| l.duration).collect();
+        assert!(d[0] < 0.7 * d_slow[0], "{d:?} {d_slow:?}");
+        // The config's default applies where the goal does not say.
+        let by_config = Config {
+            limits: crate::config::Limits {
+                profile: Timing::MinTime,
+                ..cfg.limits
+            },
+            ..cfg.clone()
+        };
+        let again = GoalSpec::new(
+            legs.clone(),
+            vec![None; 3],
+            Frame::Reflector,
+            Profile::Nonic,
+        )
+        .plan(&by_config, s, &layout)
+        .unwrap();
+        assert_eq!(again[0].path.legs(), p.legs());
+        let e = GoalSpec::new(legs, vec![None; 3], Frame::Reflector, Profile::Cubic)
+            .with_timing(Some(Timing::MinTime))
+            .plan(&cfg, s, &layout)
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("profile: min_time legs need the flat"),
+            "{e}"
+        );
     }
 
     /// A goal mixing a leg timed faster than `limits.v_max` with an untimed

@@ -17,7 +17,7 @@
 //! | --- | --- |
 //! | [`Profile`], [`Peaks`], [`Limits`], [`min_duration`] | the normalized rest-to-rest polynomials, their exact peaks, the shortest duration within kinematic limits |
 //! | [`cruise_duration`] | the shortest rest-to-rest move with a cruise phase: speed up along the profile's ramp, cruise at `v_max`, slow down |
-//! | [`Path`], [`TimedLeg`], [`ViaVelocity`] | legs with their durations decided, velocity continuous through them (Spong's heuristic), legs between rests optionally with a cruise phase |
+//! | [`Path`], [`TimedLeg`], [`ViaVelocity`], [`Piece`] | legs with their durations decided, velocity continuous through them (Spong's heuristic), legs between rests optionally with a cruise phase |
 //! | [`Sinusoid`] | the excitation of the `robustness` experiment (docs/experiments.md, Table 4) with a smoothstep amplitude ramp |
 //! | [`Hold`] | a fixed point |
 //! | [`Shaper`], [`Shaped`] | ZV / ZVD input shaping (Singer & Seering) of any reference |
@@ -35,7 +35,7 @@ mod search;
 mod shaper;
 mod sinusoid;
 
-pub use path::{Knot, Path, TimedLeg, ViaVelocity};
+pub use path::{Knot, Path, Piece, TimedLeg, ViaVelocity};
 pub use profile::{cruise_duration, min_duration, Cruise, LimitViolation, Limits, Peaks, Profile};
 pub use search::{min_duration_feasible, plan_path, search_duration, Leg, SearchOptions};
 pub use shaper::{Shaped, Shaper};
@@ -186,6 +186,14 @@ pub enum PlanError {
     Infeasible {
         /// First failing sample (s since the path's start).
         time: f64,
+    },
+    /// An option this goal cannot have, and why.
+    #[error("{field}: {reason}")]
+    Unsupported {
+        /// The offending input.
+        field: &'static str,
+        /// Why.
+        reason: &'static str,
     },
     /// No duration up to the search's maximum passes the feasibility test.
     #[error("no duration in [{min:.4}, {max:.4}] s passes the feasibility check along the path")]

@@ -60,6 +60,20 @@ pub enum ViaVelocity {
     Rest,
 }
 
+/// A piece of a rest-to-rest leg along its straight segment (see
+/// [`Path::with_pieces`]): for a `fraction` of the leg's duration, the
+/// share of the leg's length covered is the polynomial `s` (ascending
+/// powers, degree at most 9) of the piece's own normalized time `τ ∈ [0, 1]`.
+/// In fractions and normalized time, so a leg's pieces hold whatever its
+/// duration and length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Piece {
+    /// Share of the leg's duration, in `(0, 1]`.
+    pub fraction: f64,
+    /// `s(τ)`, ascending powers of `τ`.
+    pub s: [f64; 10],
+}
+
 /// A waypoint of a built path: when the path passes it, and with which velocity.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Knot {
@@ -273,18 +287,102 @@ impl Path {
     }
 
     /// The same path with every leg duration multiplied by `factor` (> 0):
-    /// sampled at `factor · t` it equals this path at `t`.
+    /// sampled at `factor · t` it equals this path at `t` (each segment's
+    /// polynomial in its normalized time is kept; only times scale).
     pub fn time_scaled(&self, factor: f64) -> Result<Self, PlanError> {
         positive_duration(|| "factor".into(), factor)?;
-        let w: Vec<TimedLeg> = self
-            .waypoints
+        let mut p = self.clone();
+        for w in &mut p.waypoints {
+            w.duration *= factor;
+        }
+        for seg in &mut p.segments {
+            seg.t0 *= factor;
+            seg.inv_t /= factor;
+        }
+        for k in &mut p.knots {
+            k.time *= factor;
+            k.vel /= factor;
+        }
+        p.total *= factor;
+        Ok(p)
+    }
+
+    /// A path from `start` through `waypoints`, every leg rest to rest
+    /// along its straight segment: leg `i` with `pieces[i] = Some(ps)` made
+    /// of those pieces in order (their fractions summing to 1, `s` going
+    /// from 0 at the first's start to 1 at the last's end, continuous
+    /// between: the caller's to ensure), the others (and legs past the end
+    /// of `pieces`) the nonic over their duration. The profile is the
+    /// nonic's (degree 9).
+    ///
+    /// Errors: those of [`Path::new`], and a piece's fraction outside
+    /// `(0, 1]` (`pieces[i]`).
+    pub fn with_pieces(
+        start: Vector3<f64>,
+        waypoints: &[TimedLeg],
+        pieces: &[Option<Vec<Piece>>],
+    ) -> Result<Self, PlanError> {
+        let mut path = Self::new(start, waypoints, Profile::Nonic, ViaVelocity::Rest)?;
+        let mut segments = Vec::with_capacity(path.segments.len());
+        let mut t0 = 0.0;
+        let mut from = start;
+        for (i, w) in waypoints.iter().enumerate() {
+            match pieces.get(i).and_then(|p| p.as_ref()) {
+                Some(ps) => {
+                    let d = w.target - from;
+                    let mut t = t0;
+                    for p in ps {
+                        if !(p.fraction > 0.0 && p.fraction <= 1.0) {
+                            return Err(PlanError::OutOfRange {
+                                field: format!("pieces[{i}]"),
+                                value: p.fraction,
+                                expected: "a fraction of the leg in (0, 1]",
+                            });
+                        }
+                        let dur = p.fraction * w.duration;
+                        let mut c: [Vector3<f64>; 10] = std::array::from_fn(|k| d * p.s[k]);
+                        c[0] += from;
+                        segments.push(Segment {
+                            t0: t,
+                            inv_t: 1.0 / dur,
+                            c,
+                        });
+                        t += dur;
+                    }
+                }
+                None => segments.push(path.segments[i].clone()),
+            }
+            t0 += w.duration;
+            from = w.target;
+        }
+        path.segments = segments;
+        Ok(path)
+    }
+
+    /// Leg `i`'s segments as [`Piece`]s of its straight segment (for a
+    /// leg that runs along it, as every rest-to-rest leg does; empty for a
+    /// leg of zero length or past the end).
+    pub fn leg_pieces(&self, i: usize) -> Vec<Piece> {
+        let (Some(a), Some(b)) = (self.knots.get(i), self.knots.get(i + 1)) else {
+            return Vec::new();
+        };
+        let d = b.pos - a.pos;
+        let (dd, tt) = (d.norm_squared(), b.time - a.time);
+        if dd == 0.0 || tt <= 0.0 {
+            return Vec::new();
+        }
+        let eps = 1e-12 * tt.max(1.0);
+        self.segments
             .iter()
-            .map(|w| TimedLeg {
-                target: w.target,
-                duration: w.duration * factor,
+            .filter(|s| s.t0 >= a.time - eps && s.t0 < b.time - eps)
+            .map(|seg| Piece {
+                fraction: 1.0 / (seg.inv_t * tt),
+                s: std::array::from_fn(|k| {
+                    let c = if k == 0 { seg.c[0] - a.pos } else { seg.c[k] };
+                    c.dot(&d) / dd
+                }),
             })
-            .collect();
-        Self::with_cruise(self.start, &w, self.profile, self.via, &self.cruise)
+            .collect()
     }
 
     /// The start pose.
@@ -612,6 +710,7 @@ mod tests {
             v_max: 0.25,
             a_max: 0.5,
             j_max: f64::INFINITY,
+            ..Limits::BUILT_IN
         };
         let (p0, p1) = (
             Vector3::new(0.35, 0.0, 0.55),
@@ -671,6 +770,7 @@ mod tests {
             v_max: 0.25,
             a_max: 0.5,
             j_max: f64::INFINITY,
+            ..Limits::BUILT_IN
         };
         let jerky = Limits { j_max: 2.0, ..free };
         for (lim, binds) in [(free, "acc"), (jerky, "jerk")] {
@@ -712,6 +812,7 @@ mod tests {
             v_max: 0.25,
             a_max: 0.5,
             j_max: 2.5,
+            ..Limits::BUILT_IN
         };
         let p0 = Vector3::new(0.35, 0.0, 0.55);
         for (d, profile) in [

@@ -639,6 +639,7 @@ mod tests {
             v_max: 0.2,
             a_max: 0.5,
             j_max: f64::INFINITY,
+            ..Limits::BUILT_IN
         };
         let t = min_duration(d, Profile::Cubic, &l).unwrap();
         assert!(close(t, 3.0, 1e-15));
@@ -651,6 +652,7 @@ mod tests {
             v_max: 10.0,
             a_max: 10.0,
             j_max: 0.2,
+            ..Limits::BUILT_IN
         };
         let t3 = min_duration(d, Profile::Quintic, &l3).unwrap();
         assert!(close(t3, 120f64.cbrt(), 1e-15));
@@ -689,6 +691,7 @@ mod tests {
             v_max: f64::INFINITY,
             a_max: f64::INFINITY,
             j_max: f64::INFINITY,
+            ..Limits::BUILT_IN
         };
         assert_eq!(min_duration(1.0, Profile::Cubic, &none).unwrap(), 0.0);
     }
@@ -699,6 +702,7 @@ mod tests {
             v_max: 0.2,
             a_max: 0.5,
             j_max: f64::INFINITY,
+            ..Limits::BUILT_IN
         };
         let e = min_duration(0.1, Profile::Cubic, &Limits { v_max: 0.0, ..l }).unwrap_err();
         assert_eq!(
@@ -731,6 +735,7 @@ mod tests {
             v_max: 0.2,
             a_max: 0.5,
             j_max: 2.0,
+            ..Limits::BUILT_IN
         };
         let mut s = RefSample::rest(Vector3::zeros());
         s.vel = Vector3::new(0.12, 0.16, 0.0); // |v| = 0.2

@@ -319,6 +319,7 @@ mod tests {
         v_max: 1.0,
         a_max: 1.0,
         j_max: f64::INFINITY,
+        ..Limits::BUILT_IN
     };
 
     #[test]
@@ -454,6 +455,7 @@ mod tests {
             v_max: 0.25,
             a_max: 0.5,
             j_max: f64::INFINITY,
+            ..Limits::BUILT_IN
         };
         let leg = [Leg {
             target: x(0.4),
@@ -497,6 +499,7 @@ mod tests {
             v_max: 0.3,
             a_max: 0.5,
             j_max: f64::INFINITY,
+            ..Limits::BUILT_IN
         };
         let legs = [
             Leg {

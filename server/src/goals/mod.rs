@@ -21,7 +21,7 @@ pub use book::{Cell, GoalBook, BOOK_CAPACITY};
 use serde::{Deserialize, Serialize};
 
 use crate::model::Reference as _;
-use crate::model::{Action, Frame, Phase, Settle, Stage};
+use crate::model::{Action, Frame, Phase, Settle, Stage, Timing};
 use utoipa::ToSchema;
 
 /// Lifecycle status of a goal.
@@ -104,6 +104,11 @@ pub struct TargetGoal {
     /// 0.0002, at most 0.5).
     #[schema(exclusive_minimum = 0.0, maximum = 0.5)]
     pub swing_tolerance: Option<f64>,
+    /// `default` (shaped within the config's `limits`) or `min_time` (each
+    /// leg without a `duration` as short as the cable forces, the workspace
+    /// and the drives allow, rest to rest); absent: the config's
+    /// `limits.profile`.
+    pub profile: Option<Timing>,
 }
 
 /// A goal through waypoints.
@@ -123,6 +128,11 @@ pub struct WaypointsGoal {
     /// 0.0002, at most 0.5).
     #[schema(exclusive_minimum = 0.0, maximum = 0.5)]
     pub swing_tolerance: Option<f64>,
+    /// `default` (shaped within the config's `limits`) or `min_time` (each
+    /// leg without a `duration` as short as the cable forces, the workspace
+    /// and the drives allow, rest to rest); absent: the config's
+    /// `limits.profile`.
+    pub profile: Option<Timing>,
 }
 
 /// Body of `POST /api/goals` (and of the WebSocket `goal` command): either
@@ -148,6 +158,11 @@ pub struct GoalRequest {
     /// Pendulum swing amplitude when it counts as reached, rad.
     #[serde(default)]
     pub swing_tolerance: Option<f64>,
+    /// How a leg without a `duration` is timed: `default` (shaped within
+    /// the config's `limits`) or `min_time` (as short as the cable forces
+    /// allow, each leg rest to rest); absent: the config's `limits.profile`.
+    #[serde(default)]
+    pub profile: Option<Timing>,
 }
 
 /// Why a goal's body is not a goal (422 `invalid_goal` on every transport).
@@ -227,6 +242,14 @@ impl GoalRequest {
     }
 }
 
+/// Each leg's planned duration across `stages`, s.
+fn leg_durations(stages: &[Stage]) -> Vec<f64> {
+    stages
+        .iter()
+        .flat_map(|s| s.path.legs().iter().map(|l| l.duration))
+        .collect()
+}
+
 /// A goal as `GET /api/goals/{id}` shows it.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct GoalView {
@@ -242,6 +265,10 @@ pub struct GoalView {
     pub waypoints: Vec<Waypoint>,
     /// Planned duration of the whole path, s.
     pub planned_duration: f64,
+    /// How its legs without a `duration` were timed (`default` or `min_time`).
+    pub profile: Timing,
+    /// Each leg's planned duration, s, in order.
+    pub leg_durations: Vec<f64>,
     /// Reflector to target when it counts as reached, m.
     pub tolerance: f64,
     /// Pendulum swing amplitude when it counts as reached, rad.
@@ -296,6 +323,8 @@ impl GoalView {
             frame,
             waypoints,
             planned_duration: stages.iter().map(|s| s.path.duration()).sum(),
+            profile: Timing::Default,
+            leg_durations: leg_durations(stages),
             tolerance: settle.position_m,
             swing_tolerance: settle.swing_rad,
             created,
@@ -340,6 +369,7 @@ impl GoalView {
     /// have them.
     pub fn replanned(&mut self, stages: &[Stage]) {
         self.planned_duration = stages.iter().map(|s| s.path.duration()).sum();
+        self.leg_durations = leg_durations(stages);
         self.stages = stages.len();
         self.end = stages.last().map_or(self.end, |s| s.path.end().into());
         self.actions = stages
@@ -366,6 +396,7 @@ mod tests {
             frame: None,
             tolerance: t,
             swing_tolerance: s,
+            profile: None,
         };
         assert_eq!(req(None, None).settle(), Ok(Settle::default()));
         let s = req(Some(1e-3), Some(1e-2)).settle().unwrap();

@@ -75,7 +75,7 @@ async fn submit_goal(s: &Services, req: GoalRequest) -> Result<(StatusCode, Goal
             duration: w.duration,
         })
         .collect();
-    let spec = goal_spec(&s.model.gains(), core_legs, actions, frame);
+    let spec = goal_spec(&s.model.gains(), core_legs, actions, frame).with_timing(req.profile);
     // Planning checks every control period of the path: off the async
     // workers, on the blocking pool.
     let planned = {
@@ -95,7 +95,8 @@ async fn submit_goal(s: &Services, req: GoalRequest) -> Result<(StatusCode, Goal
             "`waypoints` is empty",
         ));
     }
-    let view = GoalView::planned(legs, frame, &settle, snap.time, &stages);
+    let mut view = GoalView::planned(legs, frame, &settle, snap.time, &stages);
+    view.profile = spec.timing(&s.config());
     let points: Option<Vec<[f64; 3]>> = s.rerun.as_ref().map(|_| {
         stages
             .iter()

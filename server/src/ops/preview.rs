@@ -119,6 +119,7 @@ struct Asked {
     legs: Vec<Leg>,
     actions: Vec<Option<crate::model::Action>>,
     frame: Frame,
+    timing: Option<crate::model::Timing>,
     settle: Settle,
     gains: crate::model::Gains,
     /// The design of `gains` where they are the gains in use.
@@ -256,6 +257,7 @@ fn read(s: &Services, req: PreviewRequest, names: &[String]) -> Result<Asked, Ap
             .collect(),
         actions,
         frame,
+        timing: goal.profile,
         settle,
         gains,
         design,
@@ -301,7 +303,8 @@ fn run(cfg: &Config, asked: &Asked, start: &PreviewStart) -> Result<Outcome, Api
         asked.legs.clone(),
         asked.actions.clone(),
         asked.frame,
-    );
+    )
+    .with_timing(asked.timing);
     let stages: Vec<Stage> = match spec.plan(cfg, start.reference, &start.layout) {
         Ok(s) => s,
         Err(e @ GoalError::Plan(_)) => {

@@ -17,6 +17,7 @@
 //! | `throughput` | closed-loop ticks per second on one thread |
 //! | `faults` | the headline move under lost beams, an outlier, a stuck encoder, lost frames |
 //! | `preview` | the preview of a move beside the run that follows, per controller |
+//! | `min_time` | the pickplace job's legs and 50 random moves planned at minimum time, for the reference solver |
 //! | `calibration` | a model off its plant calibrated on every robot: the errors left, the `fast` move before, after and on the true model |
 
 pub mod calibration;
@@ -64,6 +65,8 @@ pub enum Experiment {
     /// A calibration on every robot and model error, with this many poses,
     /// over this many noise seeds.
     Calibration(usize, usize),
+    /// The job's legs and random moves planned at minimum time.
+    MinTime,
 }
 
 impl Experiment {
@@ -79,6 +82,7 @@ impl Experiment {
             Self::Preview => "preview",
             Self::Faults => "faults",
             Self::Calibration(..) => "calibration",
+            Self::MinTime => "min_time",
         }
     }
 }
@@ -243,6 +247,7 @@ pub fn run(which: Experiment, opts: &ReportOptions) -> Result<Report, ReportErro
         Experiment::Calibration(poses, seeds) => {
             calibration::calibration(&cfg, opts.config_name.as_deref(), poses, seeds)
         }
+        Experiment::MinTime => min_time(&cfg, opts.config_name.as_deref()),
     }
 }
 
@@ -678,6 +683,49 @@ fn compare_pickplace(cfg: &Config) -> Result<Report, ReportError> {
         "controllers": map,
     });
     Ok(Report { table, json })
+}
+
+/// `min_time`: every robot's (or `--config`'s) job legs and random moves,
+/// planned at minimum time.
+fn min_time(cfg: &Config, config_name: Option<&str>) -> Result<Report, ReportError> {
+    use cabletwin_core::experiments::min_time as mt;
+    let name = "min_time";
+    let robots = match config_name {
+        Some(n) => vec![(n.to_string(), cfg.clone())],
+        None => calibration::robots(),
+    };
+    let mut table = String::new();
+    let mut groups = Vec::new();
+    for (robot, rcfg) in &robots {
+        let legs: Vec<mt::LegSpec> = mt::pickplace_legs(rcfg)
+            .into_iter()
+            .chain(mt::random_legs(rcfg))
+            .collect();
+        let rows: Vec<mt::LegRow> = legs
+            .into_par_iter()
+            .map(|leg| {
+                mt::plan_leg(rcfg, &leg)
+                    .map(|p| mt::row(leg.clone(), &p))
+                    .map_err(|e| bad(name, format!("{robot}: {}: {e}", leg.name)))
+            })
+            .collect::<Result<_, _>>()?;
+        table += &format!("  robot {robot}: {} legs\n", rows.len());
+        for r in &rows {
+            table += &format!(
+                "    {:<16} {:>7.3} m {:>8.4} s  rise {:.3}\n",
+                r.leg.name, r.distance_m, r.duration_s, r.rise
+            );
+        }
+        groups.push(json!({
+            "name": robot,
+            "robot": mt::RobotModel::of(rcfg),
+            "legs": rows,
+        }));
+    }
+    Ok(Report {
+        table: header(name, cfg) + &table,
+        json: json!({ "seed": mt::SEED, "groups": groups }),
+    })
 }
 
 fn throughput(cfg: &Config) -> Result<Report, ReportError> {

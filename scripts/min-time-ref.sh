@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The reference minimum time T* of the planner's min_time legs, by direct
+# collocation (CasADi with IPOPT, from PyPI, in a venv under target/, made
+# once): scripts/min-time-ref.py on the legs `cabletwin experiment min_time
+# --json` prints.
+#   scripts/min-time-ref.sh docs/results/min_time.json --out docs/results/min_time_ratio.json
+#       every leg of every robot (about 10 minutes on one core): the T/T*
+#       table of docs/results.md
+#   scripts/min-time-ref.sh --test [BIN]   (BIN default target/debug/cabletwin)
+#       CI's check on a few legs: the built-in cell's first cycle and the
+#       first random move of each robot, planned by BIN now; fails if a solve
+#       fails, if a planned leg is shorter than T* (the planner broke a bound
+#       the solver keeps), or if T/T* exceeds the target.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+casadi=3.8.2
+numpy=2.4.6
+venv=$PWD/target/casadi-venv
+if [ "$("$venv/bin/python" -c 'import casadi; print(casadi.__version__)' 2>/dev/null)" != "$casadi" ]; then
+  python3 -m venv "$venv" >&2
+  "$venv/bin/pip" install -q "casadi==$casadi" "numpy==$numpy" >&2
+fi
+if [ "${1:-}" = "--test" ]; then
+  bin=$(realpath "${2:-target/debug/cabletwin}")
+  legs=$(mktemp)
+  trap 'rm -f "$legs"' EXIT
+  "$bin" experiment min_time --json >"$legs"
+  exec "$venv/bin/python" scripts/min-time-ref.py "$legs" --pick "carry a,pick a,home a,random 1" --check
+fi
+exec "$venv/bin/python" scripts/min-time-ref.py "$@"
