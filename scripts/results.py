@@ -229,8 +229,9 @@ def min_time_section():
     parts = ["## Minimum-time legs\n"]
     parts.append(
         "With `\"profile\": \"min_time\"` (or `[limits] profile = \"min_time\"`) every leg is rest to rest and as short as "
-        "the cable forces (less the 1 % margin), the workspace, the trackers' view and the drives' lag (each force changing by at "
-        "most margin / `force_lag_s` a second) allow at every control period, the reflector's C⁴ S-curve the flat output "
+        "the cable forces (less the 1 % margin), the workspace, the trackers' view and the drives' lag (what a drive of lag τ must be commanded to give the force "
+        "on time, F + τ dF/dt, within the bounds too; the acceleration's rise at least 10 τ) allow at every control period, "
+        "the reflector's C⁴ S-curve or sweep the flat output; the other controllers are refused (`profile`: they are fed the cubic) "
         "([api.md](api.md#minimum-time-legs)). The default limits (0.25 m/s, 0.5 m/s², 4 m/s³) no longer bind.\n"
     )
     d = load("compare_pickplace_min_time")["controllers"]
@@ -240,7 +241,7 @@ def min_time_section():
         return "" if "error" in r else f(r[key])
 
     rows = [
-        ["picks per minute"] + [("never settles" if "error" in d[c] else f"{d[c]['picks_per_minute']:.2f}") for c in CONTROLLERS],
+        ["picks per minute"] + [("refused" if "error" in d[c] else f"{d[c]['picks_per_minute']:.2f}") for c in CONTROLLERS],
         ["max placement error"] + [cell(c, "max_place_error_m", lambda v: f"{v * 1e6:.1f} µm") for c in CONTROLLERS],
         ["max swing at release"] + [cell(c, "max_release_swing_rad", mrad) for c in CONTROLLERS],
         ["max tracking error"] + [cell(c, "max_tracking_error_m", lambda v: mm(v, 2)) for c in CONTROLLERS],
