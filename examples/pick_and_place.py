@@ -8,9 +8,12 @@ the start between payloads; then every payload goes back. Each cycle is one
 goal of three legs (grip, release, start), posted with an Idempotency-Key (a
 retry after a lost answer queues nothing twice) and followed by long polls.
 Each leg is planned at the least time the cable forces allow
-(`"profile": "min_time"`; `--profile default` for the config's limits).
+(`"profile": "min_time"`) where the server runs the `flat` controller, the
+one that tracks such legs (a config with `controller = "flat"`, e.g.
+configs/flat.toml); on another controller the legs keep the config's
+limits (`--profile default`), and the example says so.
 
-    cargo run -p cabletwin -- serve &
+    cargo run -p cabletwin -- serve --config configs/flat.toml &
     python3 examples/pick_and_place.py [--url http://127.0.0.1:8080] [--token T]
 
 Prints each placement; exits 1 if a goal does not succeed or a payload is set
@@ -91,12 +94,16 @@ def main():
     ap.add_argument("--max-error", type=float, default=1e-3, help="metres")
     ap.add_argument(
         "--profile",
-        choices=["min_time", "default"],
-        default="min_time",
-        help="how the legs are timed (default: min_time)",
+        choices=["auto", "min_time", "default"],
+        default="auto",
+        help="how the legs are timed (auto: min_time on the flat controller, else default)",
     )
     args = ap.parse_args()
     server = Server(args.url, args.token)
+    if args.profile == "auto":
+        controller = server.get("/api/gains")["controller"]
+        args.profile = "min_time" if controller == "flat" else "default"
+        print(f"legs timed {args.profile} (the server runs {controller})")
 
     cfg = server.get("/api/config")
     home = [cfg["start"][0], cfg["start"][1], cfg["start"][2] - cfg["l"]]

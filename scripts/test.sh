@@ -33,9 +33,10 @@ serve() {
   done
   curl -fs "http://127.0.0.1:$port/api/health" >/dev/null || { echo "server did not start:"; cat "$log"; exit 1; }
 }
-# The orchestrator example runs the built-in cell's job (sped up 20x) and
-# fails if a goal does not succeed or a placement misses by over 1 mm.
-serve 20
+# The orchestrator example runs the built-in cell's job (sped up 20x) on the
+# flat controller, its legs at min_time, and fails if a goal does not
+# succeed or a placement misses by over 1 mm.
+serve 20 --config configs/flat.toml
 python3 examples/pick_and_place.py --url "http://127.0.0.1:$port"
 kill $server; wait $server 2>/dev/null || true
 # The same job over OPC UA, on a fresh server alike: the same checks, the
