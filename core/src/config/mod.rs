@@ -212,7 +212,7 @@ impl Default for Limits {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[cfg_attr(feature = "openapi", schema(rename_all = "snake_case"))]
+#[cfg_attr(feature = "openapi", schema(as = LegTiming, rename_all = "snake_case"))]
 pub enum Timing {
     /// Shaped within `limits` (`v_max`, `a_max`, `j_max`) and the cable
     /// forces: the controller's own profile, cruising at `v_max`.

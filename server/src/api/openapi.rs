@@ -179,6 +179,27 @@ mod tests {
         ("calibration_apply", "post", "/api/calibration/{id}/apply"),
     ];
 
+    /// Two types of one schema name would share one component, the last
+    /// registered winning: the planner's leg timing is `LegTiming`, the
+    /// loop's figures `Timing` (schemathesis found `GET /api/timing`
+    /// described by the enum).
+    #[test]
+    fn the_leg_timing_and_the_loops_timing_are_two_schemas() {
+        let spec = serde_json::to_value(ApiDoc::openapi()).unwrap();
+        let schemas = &spec["components"]["schemas"];
+        assert!(
+            schemas["Timing"]["properties"]["deadline_misses"].is_object(),
+            "{}",
+            schemas["Timing"]
+        );
+        assert_eq!(
+            schemas["LegTiming"]["enum"],
+            serde_json::json!(["default", "min_time"]),
+            "{}",
+            schemas["LegTiming"]
+        );
+    }
+
     #[test]
     fn every_refusal_of_an_operation_is_documented_on_its_route() {
         let spec = serde_json::to_value(ApiDoc::openapi()).unwrap();
