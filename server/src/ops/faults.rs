@@ -201,17 +201,13 @@ pub async fn inject(s: &Services, fault: SensorFault) -> Result<FaultView, ApiEr
             "faults are injected into the simulated plant only; this server drives hardware",
         ));
     }
-    s.control
-        .ask(|reply| Command::InjectFault { fault, reply })
-        .await?
-        .map_err(|e| ApiError::conflict("faults_full", e.to_string()))?;
     // The server's time (the state's), which the list compares with; the
-    // plant keeps its own.
+    // plant keeps its own. The loop takes the fault at its next period.
     let start = s.snapshot().time;
     let dt = s.config().dt();
     // Ids from the journal: never one given before, across restarts.
     let id = s.journal.next_fault_id();
-    let view = FaultView {
+    let mut view = FaultView {
         id,
         sensor: fault.sensor,
         index: fault.index,
@@ -222,6 +218,23 @@ pub async fn inject(s: &Services, fault: SensorFault) -> Result<FaultView, ApiEr
         end: start + fault.duration_s.max(dt),
         active: true,
     };
+    // The record first: a fault whose record cannot be committed is
+    // refused before the plant takes it (503 journal_failed); one the
+    // loop then refuses is recorded again as never active.
+    s.journal.fault(id, &view);
+    s.durable().await?;
+    let taken = s
+        .control
+        .ask(|reply| Command::InjectFault { fault, reply })
+        .await
+        .and_then(|r| r.map_err(|e| ApiError::conflict("faults_full", e.to_string())));
+    if let Err(e) = taken {
+        view.active = false;
+        view.end = view.start;
+        s.journal.fault(id, &view);
+        let _ = s.durable().await;
+        return Err(e);
+    }
     {
         let mut list = s.control.faults.locked();
         list.push(view.clone());
@@ -229,8 +242,6 @@ pub async fn inject(s: &Services, fault: SensorFault) -> Result<FaultView, ApiEr
             list.remove(0);
         }
     }
-    s.journal.fault(id, &view);
-    s.durable().await?;
     Ok(view)
 }
 
