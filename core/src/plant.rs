@@ -262,18 +262,7 @@ impl PendulumParams {
         f2: &Vector3<f64>,
     ) -> PendulumState {
         let (a, thdd, phdd) = self.accelerations_loaded(s, f, f2);
-        let mut d = PendulumState::zeros();
-        d[0] = s[5];
-        d[1] = s[6];
-        d[2] = s[7];
-        d[3] = s[8];
-        d[4] = s[9];
-        d[5] = a.x;
-        d[6] = a.y;
-        d[7] = a.z;
-        d[8] = thdd;
-        d[9] = phdd;
-        d
+        state_derivative(s, &a, thdd, phdd)
     }
 
     /// The force the rod exerts on the connection point, along `e`
@@ -409,6 +398,25 @@ pub fn bare_steps(
         s = rk4(&s, h, |x| p.derivatives(x, f));
     }
     s
+}
+
+/// `ẋ` of the 10-state model: the velocities of `s` (its rows 5–9), then
+/// the connection point's acceleration `a` and the angles' `θ̈`, `φ̈`.
+#[inline]
+pub(crate) fn state_derivative(
+    s: &PendulumState,
+    a: &Vector3<f64>,
+    thdd: f64,
+    phdd: f64,
+) -> PendulumState {
+    let mut d = PendulumState::zeros();
+    d.fixed_rows_mut::<5>(0).copy_from(&s.fixed_rows::<5>(5));
+    d[5] = a.x;
+    d[6] = a.y;
+    d[7] = a.z;
+    d[8] = thdd;
+    d[9] = phdd;
+    d
 }
 
 #[cfg(test)]

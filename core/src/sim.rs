@@ -431,17 +431,7 @@ impl CableRobot {
         let t = (self.winches.motor_after(decay) + ff).map(|x| x.max(0.0));
         let f2 = self.support_force(&s, trig).unwrap_or_else(Vector3::zeros);
         let (a, thdd, phdd) = self.params.accelerations_trig(&s, trig, &(u * t), &f2);
-        let mut d = PendulumState::zeros();
-        d[0] = s[5];
-        d[1] = s[6];
-        d[2] = s[7];
-        d[3] = s[8];
-        d[4] = s[9];
-        d[5] = a.x;
-        d[6] = a.y;
-        d[7] = a.z;
-        d[8] = thdd;
-        d[9] = phdd;
+        let d = crate::plant::state_derivative(&s, &a, thdd, phdd);
         let mut out = Full::zeros();
         out.fixed_rows_mut::<10>(0).copy_from(&d);
         out[10] = zdot.x;

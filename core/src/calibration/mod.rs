@@ -379,21 +379,30 @@ impl CalibrationResult {
     }
 }
 
+/// The tests' pulleys off their drawing: every coordinate of `drawn` 3 mm
+/// off, the sign alternating.
+#[cfg(test)]
+pub(crate) fn pulleys_off(drawn: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let mut p = drawn;
+    for (i, q) in p.iter_mut().enumerate() {
+        for (k, c) in q.iter_mut().enumerate() {
+            *c += if (i * 3 + k) % 2 == 0 { 3e-3 } else { -3e-3 };
+        }
+    }
+    p
+}
+
 /// The tests' cell off its drawing: the robot of `base` with its plant's
-/// pulleys ±3 mm, zeros, masses 15 % and the rod 1 % off, `disturbance`,
-/// noise `seed` (shared by the pivot's and the reaction's tests).
+/// pulleys off ([`pulleys_off`]), zeros, masses 15 % and the rod 1 % off,
+/// `disturbance`, noise `seed` (shared by the pivot's and the reaction's
+/// tests).
 #[cfg(test)]
 pub(crate) fn off_its_drawing(
     base: crate::config::Config,
     disturbance: crate::config::Disturbance,
     seed: u64,
 ) -> crate::config::Config {
-    let mut p = base.pulleys;
-    for (i, q) in p.iter_mut().enumerate() {
-        for (k, c) in q.iter_mut().enumerate() {
-            *c += if (i * 3 + k) % 2 == 0 { 3e-3 } else { -3e-3 };
-        }
-    }
+    let p = pulleys_off(base.pulleys);
     crate::config::Config {
         disturbance,
         seed,

@@ -151,12 +151,7 @@ mod tests {
     #[test]
     fn a_cell_off_its_drawing_is_identified() {
         let base = Config::default();
-        let mut p = base.pulleys;
-        for (i, q) in p.iter_mut().enumerate() {
-            for (k, c) in q.iter_mut().enumerate() {
-                *c += if (i * 3 + k) % 2 == 0 { 3e-3 } else { -3e-3 };
-            }
-        }
+        let p = crate::calibration::pulleys_off(base.pulleys);
         let cfg = Config {
             plant: Some(PlantTable {
                 pulleys: Some(p),
@@ -343,12 +338,7 @@ mod rest_readings {
         disturbance: Disturbance,
         seed: u64,
     ) -> (f64, StaticFit, f64, f64, f64) {
-        let mut p = base.pulleys;
-        for (i, q) in p.iter_mut().enumerate() {
-            for (k, c) in q.iter_mut().enumerate() {
-                *c += if (i * 3 + k) % 2 == 0 { 3e-3 } else { -3e-3 };
-            }
-        }
+        let p = crate::calibration::pulleys_off(base.pulleys);
         let cfg = Config {
             plant: Some(PlantTable {
                 pulleys: Some(p),
