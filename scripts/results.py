@@ -399,6 +399,34 @@ def calibration_runs(d):
     return d["rows"]
 
 
+def online_calibration_section():
+    d = load("online_calibration")
+    rows = []
+    for r in d["rows"]:
+        a = r["applied"]
+        f = lambda v: "never" if v is None else f"{v:.1f} s"
+        rows.append([
+            r["name"], f"{r['succeeded']} of {r['goals']}", r["readings"], f"{r['worst_correct_m'] * 1e6:.1f} µm",
+            f(r["flagged_after_s"]), f(r["proposed_after_s"]),
+            "—" if a is None else f"{a['succeeded']} of {a['goals']}" + (", flagged" if a["flagged"] else ", not flagged"),
+            "—" if a is None else f"{a['worst_m'] * 1e6:.1f} µm",
+        ])
+    return (
+        "### On-line calibration\n\n"
+        f"The running estimate of the geometry through ordinary goals ({cmd('online_calibration')}; the built-in cell, "
+        f"{d['controller']}, {d['disturbance']}; the job one goal a leg, as an orchestrator sends it): a correct cell for "
+        "ten minutes of goals, payloads and a sensor fault at each goal, and each pulley moved 0.5 mm at the first goal after "
+        f"{d['move_at_s']:.0f} s (the plant changed as `PATCH /api/sim/plant` changes it). Flag: three rest readings in a row "
+        f"over {d['flag_m'] * 1e6:.0f} µm; proposal: {d['proposal_readings']} readings at {d['proposal_spots']} spots since. "
+        f"The proposal applied to the model is run {d['applied_s']:.0f} s on the moved cell. Targets: flagged within 10 s, "
+        "proposed within 60 s, no false proposal in 10 minutes on a correct cell ([calibration guide](calibration.md#on-line-calibration)).\n\n"
+        + table(["case", "goals succeeded", "rest readings", "largest reading, correct cell", "flagged after the move",
+                 "proposed after the move", "applied: goals", "applied: largest reading"], rows)
+        + "\n\nThe goals after the move abort (`did not settle: the pendulum kept swinging`): a pulley 0.5 mm off makes the "
+        "estimator see a tilt of a milliradian where the rod hangs plumb. Applied, the proposal makes every goal settle.\n"
+    )
+
+
 def calibration_section():
     d = load("calibration")
     met = d["met"]
@@ -671,7 +699,7 @@ def render():
         "`cargo build -p cabletwin && scripts/results.py --run target/debug/cabletwin`. "
         "[experiments.md](experiments.md) says what each experiment does and what its JSON fields mean.\n"
     )
-    sections = [compare_section(), robustness_section(), pickplace_section(), min_time_section(), faults_section(), preview_section(), calibration_section(), failure_section(), timing_section(), security_section()]
+    sections = [compare_section(), robustness_section(), pickplace_section(), min_time_section(), faults_section(), preview_section(), calibration_section(), online_calibration_section(), failure_section(), timing_section(), security_section()]
     return head + "\n" + "\n".join(sections)
 
 

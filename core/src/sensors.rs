@@ -195,6 +195,15 @@ impl SensorModel {
         self
     }
 
+    /// The encoders now count from `pulleys` with zeros off by `offsets`
+    /// (the plant's drift: a pulley's mount settling, a cable stretching);
+    /// the noise stream goes on where it was. Non-finite values are the
+    /// caller's to refuse (a validated config has none).
+    pub fn set_cables(&mut self, pulleys: [Vector3<f64>; 3], offsets: [f64; 3]) {
+        self.pulleys = pulleys;
+        self.cable_offsets = offsets;
+    }
+
     /// [`SensorModel::new`] with the built-in trackers ([`DEFAULT_TRACKERS`]).
     pub fn with_default_trackers(
         pulleys: [Vector3<f64>; 3],

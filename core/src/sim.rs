@@ -147,6 +147,21 @@ impl SimPlant {
         self.pose
     }
 
+    /// The plant becomes `plant`'s from the next period on: its pulleys,
+    /// rod, masses and encoder zeros (a `[plant]` table changed while it
+    /// runs, the drift a real cell has: a pulley's mount settling, a cable
+    /// stretching). Where the robot is, its angles, speeds, drives and the
+    /// payloads stay as they were; a longer rod puts the reflector lower.
+    /// `plant` must be a validated config's [`Config::plant`] with the
+    /// same trackers, noise and control rate (only those fields are read).
+    /// Called on an event, never in a steady tick.
+    pub fn set_body(&mut self, plant: &Config) {
+        self.robot.set_body(plant);
+        self.sensors
+            .set_cables(plant.pulley_vectors(), plant.cable_offsets);
+        self.pose = self.robot.pose();
+    }
+
     /// The gripper closes ([`CableRobot::grip`]); returns the payload's index.
     pub fn grip(&mut self, radius: f64, prefer: Option<usize>) -> Result<usize, ActionError> {
         self.robot.grip(radius, prefer)
@@ -316,6 +331,23 @@ impl CableRobot {
     /// Where the payloads are.
     pub fn payloads(&self) -> &Layout {
         &self.payloads
+    }
+
+    /// The robot's body becomes `cfg`'s: pulleys, rod, masses (the held
+    /// payload's still added); the state, the drives and the payloads stay
+    /// ([`SimPlant::set_body`]).
+    pub fn set_body(&mut self, cfg: &Config) {
+        let carried = self.params.m2 - self.reflector_m2;
+        self.reflector_m2 = cfg.m2;
+        self.params = PendulumParams {
+            m1: cfg.m1,
+            m2: cfg.m2 + carried,
+            l: cfg.l,
+            g: cfg.g,
+        };
+        self.geometry = cfg.geometry();
+        let at = self.unit.0;
+        self.unit = (at, self.geometry.unit_matrix(&at));
     }
 
     /// The gripper closes on the payload resting nearest the reflector

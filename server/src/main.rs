@@ -210,6 +210,12 @@ enum ExperimentCmd {
     /// them (scripts/min-time-ref.sh).
     #[command(name = "min_time")]
     MinTime(RunArgs),
+    /// The on-line calibration through ordinary goals: a correct cell for
+    /// ten minutes of goals, payloads and faults (no flag, no proposal),
+    /// and each pulley moved 0.5 mm during a run (flagged, a correction
+    /// proposed and applied).
+    #[command(name = "online_calibration")]
+    OnlineCalibration(RunArgs),
 }
 
 /// `experiment calibration`.
@@ -724,6 +730,7 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
         C::Preview(r) => (Experiment::Preview, r),
         C::Faults(r) => (Experiment::Faults, r),
         C::MinTime(r) => (Experiment::MinTime, r),
+        C::OnlineCalibration(r) => (Experiment::OnlineCalibration, r),
         C::Calibration(c) => (
             Experiment::Calibration(c.poses, c.seeds),
             RunArgs {

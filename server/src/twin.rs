@@ -204,6 +204,7 @@ impl Twin {
             control: threads.control_handle,
             goals: threads.goals_handle,
             calibrations: threads.calibrations,
+            online: threads.online.clone(),
             journal: journal.clone(),
             rerun: rerun.as_ref().map(|r| r.tx.clone()),
             limits: crate::ops::limits::Limiter::new(opts.access.rate_limits),
@@ -408,6 +409,8 @@ pub struct Threads {
     pub calibrations: Arc<Mutex<crate::calibration::CalibrationBook>>,
     /// The telemetry ring.
     pub ring: Arc<Mutex<Ring>>,
+    /// The on-line calibration the collector feeds.
+    pub online: Arc<crate::calibration::online::OnlineCalibration>,
     /// The loop's timing and stop flag.
     pub shared: Arc<LoopShared>,
     /// What the OS refused of real-time mode on the control thread.
@@ -458,7 +461,16 @@ pub fn spawn_threads(
     let goals_changed = Arc::new(tokio::sync::Notify::new());
     let shared = Arc::new(LoopShared::new());
     let rerun_tx = rerun.as_ref().map(|r| r.tx.clone());
-    let collector = spawn_collector(samples_rx, ring.clone(), rerun_tx.clone())?;
+    let online = Arc::new(crate::calibration::online::OnlineCalibration::new(
+        &checked.config,
+    ));
+    let feed = online.clone();
+    let collector = spawn_collector(
+        samples_rx,
+        ring.clone(),
+        Box::new(move |s| feed.observe(s)),
+        rerun_tx.clone(),
+    )?;
     let calibrations = Arc::new(Mutex::new(restore_calibrations(journal)));
     let goals = crate::goals::keeper::spawn(crate::goals::keeper::KeeperParts {
         config: cfg.clone(),
@@ -538,6 +550,7 @@ pub fn spawn_threads(
         },
         calibrations,
         ring,
+        online,
         shared,
         refused,
     })

@@ -30,6 +30,7 @@
 //! reflector's and the connection point's accelerations) splits them.
 
 pub mod fit;
+pub mod online;
 pub mod pivot;
 pub mod poses;
 pub mod reaction;

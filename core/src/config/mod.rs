@@ -311,6 +311,7 @@ pub struct Config {
 /// model's.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PlantTable {
     /// Pulleys `X_D,i`, m.
     pub pulleys: Option<[[f64; 3]; 3]>,

@@ -9,9 +9,11 @@
 //! | [`min_time`] | `min_time`: the job's legs and random moves planned at minimum time, for the reference solver |
 //! | [`faults`] | `faults`: the `headline` move under each sensor fault |
 //! | [`preview`] | `preview`: a goal previewed, then run, and the two compared |
+//! | [`online`] | `online_calibration`: the on-line calibration through goals, a pulley moved |
 
 pub mod faults;
 pub mod min_time;
+pub mod online;
 pub mod pickplace;
 pub mod preview;
 pub mod scenario;

@@ -118,3 +118,30 @@ pub async fn apply(
 ) -> Response {
     super::perform(&app, caller, Operation::with_id("calibration_apply", &id)).await
 }
+
+/// The on-line calibration: the running estimate of the geometry (the
+/// pulleys and the encoders' zeros) fed by the rests of ordinary goals,
+/// whether the residuals flag the model, and whether the estimate differs
+/// from the model by more than its uncertainty allows (`proposal`).
+#[utoipa::path(get, path = "/api/calibration/online", tag = "calibration",
+    responses((status = 200, description = "the running estimate", body = cabletwin_core::calibration::online::OnlineEstimate)))]
+pub async fn online(
+    State(app): State<AppState>,
+) -> Json<cabletwin_core::calibration::online::OnlineEstimate> {
+    Json(app.services().online.estimate())
+}
+
+/// Apply the on-line calibration's proposal as a calibration's apply does:
+/// the proposed pulleys and zeros replace the model's, the gains are
+/// designed anew and checked with every payload. At rest with no goal open.
+#[utoipa::path(post, path = "/api/calibration/online/apply", tag = "calibration",
+    security(("bearer" = [])),
+    responses((status = 200, description = "the new model, as GET /api/config", body = Object),
+              (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
+              (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
+              (status = 409, description = "`no_proposal` (the estimate proposes nothing), `goal_open`, `calibrating`, `in_fault` or `not_at_rest`", body = ErrorBody),
+              (status = 422, description = "`invalid_model`: the proposed model is not a valid config, or the gains are unstable with it; the model in use stays", body = ErrorBody),
+              (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
+pub async fn online_apply(State(app): State<AppState>, caller: Caller) -> Response {
+    super::perform(&app, caller, Ok(Operation::OnlineApply)).await
+}

@@ -1,6 +1,8 @@
 //! `POST /api/sim/faults`, `GET /api/sim/faults`: sensor faults injected
 //! into the simulated plant ([`crate::ops::faults`]), to see the estimator
-//! and the controller ride through them.
+//! and the controller ride through them; `PATCH /api/sim/plant`: the
+//! simulated plant's true values changed while it runs
+//! ([`crate::ops::sim_plant`]).
 
 use axum::extract::State;
 use axum::response::Response;
@@ -50,4 +52,33 @@ pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<FaultView>>, A
             })
             .collect(),
     ))
+}
+
+/// Changes the simulated plant's true values (any subset of the `[plant]`
+/// fields) from the next control period on: the drift a real cell has (a
+/// pulley's mount settling, a cable stretching). The model the controller
+/// uses stays; `GET /api/config`'s `plant` shows the new values.
+#[utoipa::path(patch, path = "/api/sim/plant", tag = "robot",
+    request_body = cabletwin_core::config::PlantTable,
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "the plant's true values now: {\"pulleys\", \"l\", \"m1\", \"m2\", \"cable_offsets\"}", body = Object),
+        (status = 400, description = "`invalid_body`: not a JSON object, an unknown field or a wrong type", body = ErrorBody),
+        (status = 401, description = "`unauthorized`: missing or wrong token", body = ErrorBody),
+        (status = 403, description = "`forbidden_role`: the viewer's token", body = ErrorBody),
+        (status = 409, description = "`not_simulated`: the plant is hardware", body = ErrorBody),
+        (status = 413, description = "body over the size limit", body = ErrorBody),
+        (status = 422, description = "`invalid_plant`: a value the config's `[plant]` table refuses, named (nothing changed)", body = ErrorBody),
+        (status = 503, description = "`journal_failed`: the journal could not take the change, or `control_loop_unavailable`: the control loop did not answer", body = ErrorBody)))]
+pub async fn patch_plant(
+    State(app): State<AppState>,
+    caller: Caller,
+    JsonBody(body): JsonBody<Value>,
+) -> Response {
+    super::perform(
+        &app,
+        caller,
+        crate::ops::sim_plant::read(body).map(Operation::SimPlant),
+    )
+    .await
 }

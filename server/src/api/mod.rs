@@ -5,13 +5,13 @@
 //! | [`health`] | `GET /api/health` |
 //! | [`config`] | `GET /api/config`, `GET /api/config.toml` |
 //! | [`payloads`] | `GET /api/payloads` |
-//! | [`calibration`] | `POST/GET /api/calibration`, `GET/DELETE /api/calibration/{id}`, `POST /api/calibration/{id}/apply` |
+//! | [`calibration`] | `POST/GET /api/calibration`, `GET/DELETE /api/calibration/{id}`, `POST /api/calibration/{id}/apply`, `GET /api/calibration/online`, `POST /api/calibration/online/apply` |
 //! | [`web`] | `/` and the web UI's files, built into the binary |
 //! | [`state`] | `GET /api/state`, `GET /api/timing` (loop timing figures) |
 //! | [`telemetry`] | `GET /api/telemetry?seconds=N` |
 //! | [`goals`] | `POST/GET /api/goals`, `GET/DELETE /api/goals/{id}` |
 //! | [`preview`] | `POST /api/goals/preview` |
-//! | [`faults`] | `POST/GET /api/sim/faults` |
+//! | [`faults`] | `POST/GET /api/sim/faults`, `PATCH /api/sim/plant` |
 //! | [`gains`] | `GET/PATCH /api/gains`, `GET /api/gains/lqr` |
 //! | [`mode`] | `POST /api/stop`, `POST /api/recover` |
 //! | [`debug`] | `POST /api/debug/loop`, only under the hidden `serve --debug-hooks` (the tests' triggers of the loop's failures) |
@@ -58,7 +58,7 @@ use std::sync::{Arc, Mutex};
 
 use axum::extract::DefaultBodyLimit;
 use axum::response::{IntoResponse, Response};
-use axum::routing::{any, get, post};
+use axum::routing::{any, get, patch, post};
 use axum::Router;
 use tokio::sync::watch;
 use tower_http::limit::RequestBodyLimitLayer;
@@ -259,6 +259,15 @@ pub fn router(app: AppState) -> Router {
             get(faults::list)
                 .post(faults::inject)
                 .route_layer(auth.clone()),
+        )
+        .route(
+            "/api/sim/plant",
+            patch(faults::patch_plant).route_layer(auth.clone()),
+        )
+        .route("/api/calibration/online", get(calibration::online))
+        .route(
+            "/api/calibration/online/apply",
+            post(calibration::online_apply).route_layer(auth.clone()),
         )
         .route(
             "/api/calibration",

@@ -90,6 +90,7 @@ impl Modify for TooManyRequests {
         preview::create,
         faults::inject,
         faults::list,
+        faults::patch_plant,
         gains::get_gains,
         gains::patch_gains,
         gains::lqr,
@@ -100,6 +101,8 @@ impl Modify for TooManyRequests {
         calibration::get_one,
         calibration::cancel,
         calibration::apply,
+        calibration::online,
+        calibration::online_apply,
         ws::ws,
         auth::whoami,
         audit::list,
@@ -148,6 +151,8 @@ impl Modify for TooManyRequests {
         cabletwin_core::calibration::CalibrationResult,
         cabletwin_core::calibration::ParameterResult,
         cabletwin_core::calibration::Residuals,
+        cabletwin_core::calibration::online::OnlineEstimate,
+        cabletwin_core::config::PlantTable,
     )),
     modifiers(&BearerAuth, &TooManyRequests)
 )]
@@ -166,7 +171,7 @@ mod tests {
     use crate::ops::{sample_fields as fields, Operation, NAMES};
 
     /// Each operation's REST route: (operation, method, path).
-    const ROUTES: [(&str, &str, &str); 10] = [
+    const ROUTES: [(&str, &str, &str); 12] = [
         ("goal", "post", "/api/goals"),
         ("preview", "post", "/api/goals/preview"),
         ("cancel", "delete", "/api/goals/{id}"),
@@ -177,6 +182,12 @@ mod tests {
         ("calibrate", "post", "/api/calibration"),
         ("calibration_cancel", "delete", "/api/calibration/{id}"),
         ("calibration_apply", "post", "/api/calibration/{id}/apply"),
+        (
+            "calibration_online_apply",
+            "post",
+            "/api/calibration/online/apply",
+        ),
+        ("sim_plant", "patch", "/api/sim/plant"),
     ];
 
     /// Two types of one schema name would share one component, the last

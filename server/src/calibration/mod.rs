@@ -11,6 +11,7 @@
 
 pub mod cli;
 pub mod job;
+pub mod online;
 
 use std::collections::BTreeMap;
 

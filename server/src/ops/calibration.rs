@@ -18,6 +18,7 @@ use super::services::{off_the_workers, GainsInUse, Services};
 use crate::calibration::job::{Busy, CalibrationCommand, CalibrationRefusal};
 use crate::calibration::{CalibrationRequest, CalibrationView};
 use crate::goals::keeper::GoalCommand;
+use crate::model::Config;
 use crate::pilot::Pilot;
 use crate::runtime::control_loop::{Command, RemodelError};
 use crate::sync::{Locked, RwLocked};
@@ -109,9 +110,65 @@ pub async fn apply(s: &Services, id: u64) -> Result<Value, ApiError> {
         .ask(|reply| GoalCommand::Calibration(CalibrationCommand::Applicable(id, reply)))
         .await?
         .map_err(|e| refused(&id.to_string(), e))?;
-    let (cfg, gains) = (s.config(), s.model.gains());
+    let cfg = s.config();
+    let model = remodel(s, result.applied_to(&cfg)).await?;
+    s.goals
+        .ask(|reply| GoalCommand::Calibration(CalibrationCommand::Applied(id, reply)))
+        .await?;
+    s.durable().await?;
+    Ok(super::config::config_json(&model, s.model.plant))
+}
+
+/// Applies the on-line calibration's proposal (`POST
+/// /api/calibration/online/apply`) as a calibration's apply does: at rest,
+/// no goal open, out of fault. Answers the new model as `GET /api/config`
+/// shows it, and the audit's note.
+pub async fn apply_online(s: &Services) -> Result<(Value, String), ApiError> {
+    let _one_at_a_time = s.goals.planning.lock().await;
+    let _gains_stay = s.model.gains_lock.lock().await;
+    if let Some(g) = s.goals.book.locked().first_open() {
+        return Err(ApiError::conflict(
+            "goal_open",
+            format!(
+                "goal {} is open ({}); the proposal is applied at rest with no goal open",
+                g.id,
+                g.progress_words()
+            ),
+        ));
+    }
+    let cfg = s.config();
+    let estimate = s.online.estimate();
+    let Some(model) = s.online.proposed(&cfg) else {
+        return Err(ApiError::conflict(
+            "no_proposal",
+            format!(
+                "the on-line calibration proposes nothing: {}",
+                estimate.reason.unwrap_or_default()
+            ),
+        ));
+    };
+    let model = remodel(s, model).await?;
+    s.durable().await?;
+    let moved: Vec<String> = estimate
+        .parameters
+        .iter()
+        .filter(|p| (p.identified - p.model).abs() > 1e-7)
+        .map(|p| format!("{} {:+.3} mm", p.name, (p.identified - p.model) * 1e3))
+        .collect();
+    Ok((
+        super::config::config_json(&model, s.model.plant),
+        format!("on-line calibration applied: {}", moved.join(", ")),
+    ))
+}
+
+/// The model in use becomes `model` (a calibration's or the on-line
+/// proposal's): its controller designed off the workers, taken by the
+/// loop at rest, the gains' design and the goals thread told, the on-line
+/// estimate started again about it. The caller holds the planning and
+/// gains locks.
+async fn remodel(s: &Services, model: Config) -> Result<std::sync::Arc<Config>, ApiError> {
+    let gains = s.model.gains();
     let built = off_the_workers("designing the new model's controller", move || {
-        let model = result.applied_to(&cfg);
         model
             .validate()
             .map_err(|e| format!("the identified model is not a valid config: {e}"))?;
@@ -151,11 +208,8 @@ pub async fn apply(s: &Services, id: u64) -> Result<Value, ApiError> {
     s.goals
         .ask(|reply| GoalCommand::Remodeled(Box::new((*model).clone()), reply))
         .await?;
-    s.goals
-        .ask(|reply| GoalCommand::Calibration(CalibrationCommand::Applied(id, reply)))
-        .await?;
-    s.durable().await?;
-    Ok(super::config::config_json(&model, s.model.plant))
+    s.online.rebase(&model, s.snapshot().time);
+    Ok(model)
 }
 
 /// A status as the API spells it.

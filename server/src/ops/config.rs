@@ -1,7 +1,7 @@
 //! The model in use as the API shows it (`GET /api/config`, a calibration's
 //! `apply`).
 
-use serde_json::{json, Value};
+use serde_json::Value;
 
 use crate::plant::PlantKind;
 
@@ -11,17 +11,7 @@ pub fn config_json(cfg: &crate::model::Config, plant: PlantKind) -> Value {
     if let Some(o) = v.as_object_mut() {
         o.remove("plant");
         if plant == PlantKind::Sim {
-            let p = cfg.plant();
-            o.insert(
-                "plant".into(),
-                json!({
-                    "pulleys": p.pulleys,
-                    "l": p.l,
-                    "m1": p.m1,
-                    "m2": p.m2,
-                    "cable_offsets": p.cable_offsets,
-                }),
-            );
+            o.insert("plant".into(), super::sim_plant::plant_json(cfg));
         }
     }
     v

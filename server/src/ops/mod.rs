@@ -41,6 +41,7 @@ pub mod limits;
 pub mod mode;
 pub mod preview;
 pub mod services;
+pub mod sim_plant;
 
 use axum::http::StatusCode;
 use serde_json::{json, Map, Value};
@@ -104,6 +105,12 @@ pub enum Operation {
         /// The calibration.
         id: u64,
     },
+    /// Apply the on-line calibration's proposal (`POST
+    /// /api/calibration/online/apply`, `calibration_online_apply`).
+    OnlineApply,
+    /// Change the simulated plant's true values (`PATCH /api/sim/plant`,
+    /// `sim_plant`).
+    SimPlant(cabletwin_core::config::PlantTable),
 }
 
 /// What an operation did: the status it answers with, its body, and what
@@ -120,7 +127,7 @@ pub struct Outcome {
 
 /// The names a WebSocket command (and this module's [`Operation::parse`])
 /// takes, in the order the docs list them.
-pub const NAMES: [&str; 10] = [
+pub const NAMES: [&str; 12] = [
     "goal",
     "preview",
     "cancel",
@@ -131,6 +138,8 @@ pub const NAMES: [&str; 10] = [
     "calibrate",
     "calibration_cancel",
     "calibration_apply",
+    "calibration_online_apply",
+    "sim_plant",
 ];
 
 /// An operation's possible refusals beside the ones every operation may
@@ -172,6 +181,8 @@ impl Operation {
             "calibration_apply" => Ok(Self::CalibrationApply {
                 id: id_only(&fields, name, "calibration_not_found", "calibration")?,
             }),
+            "calibration_online_apply" => no_fields(&fields, name).map(|()| Self::OnlineApply),
+            "sim_plant" => sim_plant::read(fields).map(Self::SimPlant),
             other => Err(ApiError::bad_request(
                 "unknown_op",
                 format!("unknown op `{other}` ({})", NAMES.join(", ")),
@@ -268,6 +279,8 @@ impl Operation {
             Self::Calibrate(_) => "calibrate",
             Self::CalibrationCancel { .. } => "calibration_cancel",
             Self::CalibrationApply { .. } => "calibration_apply",
+            Self::OnlineApply => "calibration_online_apply",
+            Self::SimPlant(_) => "sim_plant",
         }
     }
 
@@ -292,6 +305,8 @@ impl Operation {
                 | Self::Fault(_)
                 | Self::Calibrate(_)
                 | Self::CalibrationApply { .. }
+                | Self::OnlineApply
+                | Self::SimPlant(_)
         )
     }
 
@@ -377,6 +392,23 @@ impl Operation {
                 (503, "journal_failed"),
                 (503, "control_loop_unavailable"),
             ],
+            Self::OnlineApply => &[
+                (409, "no_proposal"),
+                (409, "goal_open"),
+                (409, "calibrating"),
+                (409, "in_fault"),
+                (409, "not_at_rest"),
+                (422, "invalid_model"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
+            ],
+            Self::SimPlant(_) => &[
+                (400, "invalid_body"),
+                (409, "not_simulated"),
+                (422, "invalid_plant"),
+                (503, "journal_failed"),
+                (503, "control_loop_unavailable"),
+            ],
         }
     }
 
@@ -449,6 +481,14 @@ impl Operation {
                 calibration::apply(s, id).await?,
                 format!("calibration {id} applied"),
             )),
+            Self::OnlineApply => {
+                let (body, note) = calibration::apply_online(s).await?;
+                Ok(ok(body, note))
+            }
+            Self::SimPlant(patch) => {
+                let note = sim_plant::summary(&patch);
+                Ok(ok(sim_plant::patch(s, patch).await?, note))
+            }
         }
     }
 }
@@ -541,6 +581,7 @@ pub(crate) fn sample_fields(name: &str) -> Value {
         "goal" | "preview" => json!({"target": [0.1, 0.0, 0.7]}),
         "cancel" | "calibration_cancel" | "calibration_apply" => json!({"id": 3}),
         "gains" => json!({"controller": "flat"}),
+        "sim_plant" => json!({"l": 0.3}),
         "fault" => {
             json!({"sensor": "tracker", "index": 1, "kind": "beam_loss", "duration": 1.0})
         }

@@ -33,6 +33,8 @@ pub struct Services {
     pub goals: GoalsHandle,
     /// Every calibration: written by the goals thread alone, read here.
     pub calibrations: Arc<Mutex<CalibrationBook>>,
+    /// The on-line calibration, fed by the telemetry of ordinary goals.
+    pub online: Arc<crate::calibration::online::OnlineCalibration>,
     /// The journal: goals, keys, faults, gains, calibrations, the audit.
     pub journal: Journal,
     /// Planned paths and previews to the Rerun logger.

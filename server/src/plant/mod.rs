@@ -146,6 +146,15 @@ pub trait Plant: Send {
             message: "faults are injected into the simulated plant only".into(),
         })
     }
+    /// The simulated plant becomes the one of `model`'s `[plant]` table
+    /// from the next period on (`PATCH /api/sim/plant`: the drift a real
+    /// cell has), the robot where it is; `model` is swapped with the one
+    /// the plant had, which goes back to the caller to be dropped off the
+    /// control thread. Hardware cannot: `model` comes back unchanged as
+    /// the error. Called on an event, never in a steady tick.
+    fn set_plant(&mut self, model: Box<ValidConfig>) -> Result<Box<ValidConfig>, Box<ValidConfig>> {
+        Err(model)
+    }
 }
 
 /// The in-process simulated robot. `write` applies the forces and advances one
@@ -287,6 +296,15 @@ impl Plant for SimPlantAdapter {
     }
     fn gripper_done(&mut self) -> Option<Result<Gripped, ActionError>> {
         self.gripper.take()
+    }
+    fn set_plant(
+        &mut self,
+        mut model: Box<ValidConfig>,
+    ) -> Result<Box<ValidConfig>, Box<ValidConfig>> {
+        self.sim.set_body(&model.plant());
+        // Kept for the safe reaction's weight and a recover's restart.
+        std::mem::swap(&mut self.config, &mut *model);
+        Ok(model)
     }
     fn inject_fault(&mut self, fault: SensorFault) -> Result<f64, FaultError> {
         let start_s = self.sim.truth().time + fault.start_s;

@@ -18,10 +18,12 @@
 //! | `faults` | the headline move under lost beams, an outlier, a stuck encoder, lost frames |
 //! | `preview` | the preview of a move beside the run that follows, per controller |
 //! | `min_time` | the pickplace job's legs and 50 random moves planned at minimum time, for the reference solver |
+//! | `online_calibration` | the on-line calibration through goals: a correct cell for 10 minutes with faults, each pulley moved 0.5 mm |
 //! | `calibration` | a model off its plant calibrated on every robot: the errors left, the `fast` move before, after and on the true model |
 
 pub mod calibration;
 mod faults;
+mod online;
 mod plots;
 mod preview;
 
@@ -67,6 +69,8 @@ pub enum Experiment {
     Calibration(usize, usize),
     /// The job's legs and random moves planned at minimum time.
     MinTime,
+    /// The on-line calibration through goals, a pulley moved.
+    OnlineCalibration,
 }
 
 impl Experiment {
@@ -83,6 +87,7 @@ impl Experiment {
             Self::Faults => "faults",
             Self::Calibration(..) => "calibration",
             Self::MinTime => "min_time",
+            Self::OnlineCalibration => "online_calibration",
         }
     }
 }
@@ -248,6 +253,7 @@ pub fn run(which: Experiment, opts: &ReportOptions) -> Result<Report, ReportErro
             calibration::calibration(&cfg, opts.config_name.as_deref(), poses, seeds)
         }
         Experiment::MinTime => min_time(&cfg, opts.config_name.as_deref()),
+        Experiment::OnlineCalibration => online::online(&cfg),
     }
 }
 

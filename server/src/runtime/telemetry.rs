@@ -3,8 +3,8 @@
 //! The control loop never touches a lock the API may hold: it `try_send`s a
 //! [`Snapshot`] every `telemetry_every` control ticks into a bounded channel.
 //! This thread owns the receiving end: it puts samples into the [`Ring`]
-//! (behind a mutex the API locks briefly) and forwards them to the Rerun
-//! logger.
+//! (behind a mutex the API locks briefly), hands each to `on_sample` (the
+//! on-line calibration's feed) and forwards them to the Rerun logger.
 //!
 //! The ring is preallocated: `capacity = span × rate` rows, overwritten oldest
 //! first.
@@ -207,6 +207,7 @@ pub struct MassColumns {
 pub fn spawn_collector(
     samples: Receiver<Snapshot>,
     ring: Arc<Mutex<Ring>>,
+    on_sample: Box<dyn Fn(&Snapshot) + Send>,
     rerun: Option<Sender<crate::runtime::rerun_log::RerunMsg>>,
 ) -> std::io::Result<JoinHandle<()>> {
     std::thread::Builder::new()
@@ -220,6 +221,7 @@ pub fn spawn_collector(
                 match samples.try_recv() {
                     Ok(s) => {
                         ring.locked().push(s);
+                        on_sample(&s);
                         if let Some(tx) = &rerun {
                             let _ = tx
                                 .try_send(crate::runtime::rerun_log::RerunMsg::Sample(Box::new(s)));

@@ -132,6 +132,20 @@ pub enum Command {
         /// Its start in the plant's simulated time, or why not.
         reply: oneshot::Sender<Result<f64, cabletwin_core::faults::FaultError>>,
     },
+    /// The simulated plant's true values change (`PATCH /api/sim/plant`):
+    /// the model whose `[plant]` table is the new truth (validated).
+    SetPlant {
+        /// The model with the new table.
+        model: Box<cabletwin_core::config::ValidConfig>,
+        /// Ok with the plant's former model (dropped by the caller), or
+        /// the same one back: the plant is hardware.
+        reply: oneshot::Sender<
+            Result<
+                Box<cabletwin_core::config::ValidConfig>,
+                Box<cabletwin_core::config::ValidConfig>,
+            >,
+        >,
+    },
 }
 
 /// A failure the loop makes on purpose, for the tests of its supervision
@@ -645,6 +659,9 @@ impl ControlLoop {
             }
             Command::InjectFault { fault, reply } => {
                 let _ = reply.send(self.plant.inject_fault(fault));
+            }
+            Command::SetPlant { model, reply } => {
+                let _ = reply.send(self.plant.set_plant(model));
             }
         }
     }
