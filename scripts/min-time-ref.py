@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The reference minimum time T* of rest-to-rest legs, by direct collocation.
 
-    scripts/min-time-ref.sh legs.json [--out ratios.json] [--nodes N] [--pick NAMES] [--check]
+    scripts/min-time-ref.sh legs.json [--out ratios.json] [--nodes N] [--lag-nodes N] [--pick NAMES] [--check] [--reuse OLD]
 
 `legs.json` is what `cabletwin experiment min_time --json` prints: the robot
 of each group (`pulleys`, `m1`, `m2`, `l`, `g`, `force_min`, `force_max`,
@@ -24,11 +24,21 @@ IPOPT, the least time T* in which the robot's model goes from rest at
   nodes and the midpoints), T free, minimised; started from the planner's
   leg (T, a straight line, the forces that hold the robot).
 
-Writes, per leg, T, T* and T/T* (and IPOPT's status); exits non-zero when a
-solve fails, and with --check also when a leg is shorter than T* (less 0.5 %,
-the collocation's own error: the planner would have broken a bound the solver
-keeps) or T/T* exceeds TARGET. Only the local venv's casadi is used
-(scripts/min-time-ref.sh).
+Three optima a leg, each a lower bound of the next: T* (solve_leg: the path
+free, the forces allowed to step), T*_line (solve_line: the reflector on the
+leg's straight segment, as the planner keeps it, the forces still allowed to
+step) and T*_lag (solve_line_lag: on the segment with the drives as the
+plant has them, a first-order lag of the robot's `force_lag_s`, the
+commanded and the applied forces both within the bounds, the forces at the
+hanging equilibrium at both ends). T*_lag is the reference of the same leg:
+every bound it keeps the planner keeps too.
+
+Writes, per leg, T, the three optima and T over each (and IPOPT's status);
+exits non-zero when a segment's solve fails (the free path's may: counted as
+unsolved), and with --check also when a leg is shorter than an optimum (less
+0.5 %, the collocation's own error: the planner would have broken a bound
+the solver keeps) or T/T*_lag exceeds TARGET. Only the local venv's casadi
+is used (scripts/min-time-ref.sh).
 """
 import argparse
 import json
@@ -224,16 +234,172 @@ def solve_line(robot, leg, nodes):
         return float(opti.debug.value(T)), opti.stats()["return_status"]
 
 
+def solve_line_lag(robot, leg, nodes, guess=None):
+    """T*_lag: the least time along the straight segment with the drives as
+    the plant has them, a first-order lag of `force_lag_s` (tau): the force
+    F follows the commanded u as tau F' = u - F. In the flat coordinates of
+    solve_line the force F is the one the motion needs, a function of
+    (s, s2, s3, s4), so the snap s4 becomes a state and the crackle s5 the
+    control, and the command is u = F + tau F' (F' through s5). Both F and u
+    within [force_min + margin, force_max - margin] at every node and
+    midpoint; rest to rest with the forces at the hanging equilibrium at
+    both ends (s1 = s2 = s3 = s4 = 0). This is the bound the planner keeps
+    (its check of F and of F + tau dF/dt), so T/T*_lag measures the
+    planner's shapes alone."""
+    carried = leg.get("carried", 0.0)
+    m1 = robot["m1"]
+    m2 = robot["m2"] + carried
+    l, g = robot["l"], robot["g"]
+    tau = robot.get("force_lag_s", 0.0)
+    y0, y1 = np.array(leg["from"]), np.array(leg["to"])
+    dist = float(np.linalg.norm(y1 - y0))
+    u = (y1 - y0) / dist
+    lo = robot["force_min"] + robot["margin"]
+    hi = robot["force_max"] - robot["margin"]
+    x = ca.SX.sym("x", 5)
+    crackle = ca.SX.sym("crackle")
+    w = ca.SX.sym("w", 3)
+    n = w / ca.norm_2(w)
+    wd = x[3] * ca.DM(u)
+    wdd = x[4] * ca.DM(u)
+    nd = ca.jtimes(n, w, wd)
+    ndd = ca.jtimes(nd, w, wd) + ca.jtimes(n, w, wdd)
+    ez = ca.DM([0, 0, 1])
+    acc = x[2] * ca.DM(u)
+    wv = acc + g * ez
+    ndd = ca.substitute(ndd, w, wv)
+    nv = ca.substitute(n, w, wv)
+    y = ca.DM(y0) + x[0] * ca.DM(u)
+    c = y + l * nv
+    cdd = acc + l * ndd
+    total = m1 * (cdd + g * ez) + m2 * (acc + g * ez)
+    U = ca.horzcat(*[(ca.DM(p) - c) / ca.norm_2(ca.DM(p) - c) for p in robot["pulleys"]])
+    forces = ca.solve(U, total)
+    xd = ca.vertcat(x[1], x[2], x[3], x[4], crackle)
+    command = forces + tau * ca.jtimes(forces, x, xd)
+    F = ca.Function("F", [x, crackle], [forces, command, c[2]])
+    f = ca.Function("f", [x, crackle], [xd])
+    opti = ca.Opti()
+    N = nodes
+    X = opti.variable(5, N + 1)
+    Xm = opti.variable(5, N)
+    S = opti.variable(1, N + 1)
+    Sm = opti.variable(1, N)
+    T = opti.variable()
+    h = T / N
+    top = robot["top"] - 0.05
+    for k in range(N):
+        fk, fk1, fm = f(X[:, k], S[k]), f(X[:, k + 1], S[k + 1]), f(Xm[:, k], Sm[k])
+        opti.subject_to(Xm[:, k] == 0.5 * (X[:, k] + X[:, k + 1]) + h / 8 * (fk - fk1))
+        opti.subject_to(X[:, k + 1] == X[:, k] + h / 6 * (fk + 4 * fm + fk1))
+    for V, Sv, n_ in [(X, S, N + 1), (Xm, Sm, N)]:
+        for k in range(n_):
+            fo, cmd, cz = F(V[:, k], Sv[k])
+            opti.subject_to(opti.bounded(lo, fo, hi))
+            opti.subject_to(opti.bounded(lo, cmd, hi))
+            opti.subject_to(cz <= top)
+    opti.subject_to(X[:, 0] == 0)
+    opti.subject_to(X[:, N] == ca.DM([dist, 0, 0, 0, 0]))
+    opti.subject_to(opti.bounded(1e-3, T, 60.0))
+    opti.minimize(T)
+    if guess is not None:
+        # A coarser solve's optimum, resampled onto these nodes.
+        tg, tt, xs, ss = guess[:4]
+        opti.set_initial(T, tg)
+        for V, Sv, tau_ in [(X, S, np.linspace(0, 1, N + 1)), (Xm, Sm, (np.arange(N) + 0.5) / N)]:
+            for i in range(5):
+                opti.set_initial(V[i, :], np.interp(tau_, tt, xs[i]))
+            opti.set_initial(Sv, np.interp(tau_, tt, ss))
+    else:
+        t_guess = leg.get("duration_s", 1.0)
+        opti.set_initial(T, t_guess)
+        for V, tau_ in [(X, np.linspace(0, 1, N + 1)), (Xm, (np.arange(N) + 0.5) / N)]:
+            # The nonic smoothstep (rest to rest with the snap zero at both
+            # ends) and its derivatives over the planner's T.
+            c = [0, 0, 0, 0, 0, 126, -420, 540, -315, 70]
+            for i in range(5):
+                val = np.zeros_like(tau_)
+                for k, ck in enumerate(c):
+                    if k >= i and ck:
+                        coef = ck * math.factorial(k) / math.factorial(k - i)
+                        val = val + coef * tau_ ** (k - i)
+                opti.set_initial(V[i, :], dist * val / t_guess**i)
+    opti.solver(
+        "ipopt",
+        {"print_time": False},
+        {"print_level": 0, "max_iter": 3000, "tol": 1e-9, "acceptable_tol": 1e-7, "sb": "yes"},
+    )
+    try:
+        sol = opti.solve()
+        val, status = sol.value, sol.stats()["return_status"]
+    except RuntimeError:
+        val, status = opti.debug.value, opti.stats()["return_status"]
+    # The optimum on the nodes and midpoints, in time order, to warm-start a
+    # finer solve.
+    tt = np.concatenate([np.linspace(0, 1, N + 1), (np.arange(N) + 0.5) / N])
+    order = np.argsort(tt)
+    xs = np.hstack([np.atleast_2d(val(X)), np.atleast_2d(val(Xm))])[:, order]
+    ss = np.concatenate([np.atleast_1d(val(S)).ravel(), np.atleast_1d(val(Sm)).ravel()])[order]
+    # Where a cable's command rides its lower bound (within 0.02 N): the
+    # share of the leg, and the arcs (cable, from, to in fractions of T).
+    cmds = np.array([np.array(F(xs[:, k], ss[k])[1]).ravel() for k in range(xs.shape[1])])
+    low = cmds.min(axis=1) < lo + 0.02
+    cable = cmds.argmin(axis=1) + 1
+    arcs = []
+    for k in range(len(tt)):
+        if low[k] and arcs and arcs[-1][0] == cable[k] and arcs[-1][2] == tt[order][k - 1]:
+            arcs[-1][2] = tt[order][k]
+        elif low[k]:
+            arcs.append([int(cable[k]), float(tt[order][k]), float(tt[order][k])])
+    bound = {"share": float(low.mean()), "arcs": [a for a in arcs if a[2] - a[1] > 0.02]}
+    return float(val(T)), status, (float(val(T)), tt[order], xs, ss, bound)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("legs", help="JSON of `cabletwin experiment min_time --json`")
     ap.add_argument("--out", help="write the ratios as JSON here")
     ap.add_argument("--nodes", type=int, default=60, help="collocation intervals a leg (default 60)")
     ap.add_argument("--pick", default="", help="comma-separated leg names: only these, in each group")
-    ap.add_argument("--check", action="store_true", help=f"fail if T < T* or T/T* > {TARGET}")
+    ap.add_argument("--lag-nodes", type=int, default=120,
+                    help="collocation intervals of the segment's solve with the drives' lag (default 120)")
+    ap.add_argument("--check", action="store_true", help="fail if T < T* or T/T*_lag > --max-ratio")
+    ap.add_argument("--max-ratio", type=float, default=TARGET, help=f"with --check: the largest T/T*_lag (default {TARGET})")
+    ap.add_argument("--no-free", action="store_true", help="skip the free path's solve (T*), the slowest")
+    ap.add_argument("--convergence", action="store_true",
+                    help="instead: T*_lag of each leg on 30, 60, 120 and 180 intervals (--out: as JSON)")
+    ap.add_argument("--reuse", help="an earlier --out: legs found there (same robot, name, ends, load) keep its T*")
     args = ap.parse_args()
     data = json.loads(open(args.legs).read())
-    out = {"nodes": args.nodes, "groups": []}
+    if args.convergence:
+        picked = [n for n in args.pick.split(",") if n]
+        rows = []
+        for group in data["groups"]:
+            for leg in group["legs"]:
+                if picked and leg["name"] not in picked:
+                    continue
+                for n in (30, 60, 120, 180):
+                    t0 = time.time()
+                    t_lag, status, sol = solve_line_lag(group["robot"], leg, n)
+                    rows.append({"robot": group["name"], "name": leg["name"], "intervals": n, "t_lag_s": t_lag,
+                                 "status": status, "seconds": round(time.time() - t0, 1),
+                                 "at_lower_bound": sol[4]["share"], "arcs": sol[4]["arcs"]})
+                    print(f"{group['name']:>10} {leg['name']:>14}: {n:>3} intervals T*_lag = {t_lag:.5f} s ({status}, "
+                          f"{rows[-1]['seconds']} s)", flush=True)
+        if args.out:
+            with open(args.out, "w") as fh:
+                json.dump({"legs": rows}, fh, indent=1)
+                fh.write("\n")
+        return
+    reuse = {}
+    if args.reuse:
+        prev = json.loads(open(args.reuse).read())
+        if prev.get("nodes") == args.nodes and prev.get("lag_nodes") == args.lag_nodes:
+            for grp in prev["groups"]:
+                for r in grp["legs"]:
+                    if "t_lag_s" in r:
+                        reuse[(grp["name"], r["name"], tuple(r["from"]), tuple(r["to"]), r["carried"])] = r
+    out = {"nodes": args.nodes, "lag_nodes": args.lag_nodes, "groups": []}
     failed = 0
     for group in data["groups"]:
         robot = group["robot"]
@@ -242,19 +408,37 @@ def main():
         legs = [g for g in group["legs"] if not picked or g["name"] in picked]
         for i, leg in enumerate(legs):
             t0 = time.time()
-            t_star, status = solve_leg(robot, leg, args.nodes)
-            t_line, status_line = solve_line(robot, leg, args.nodes)
+            key = (group["name"], leg.get("name"), tuple(leg["from"]), tuple(leg["to"]), leg.get("carried", 0.0))
+            if key in reuse:
+                # The same leg solved before: only the planner's T is new.
+                old = reuse[key]
+                t_star, status = old["t_star_s"], old["status"]
+                t_line, status_line = old["t_line_s"], old["status_line"]
+                t_lag, status_lag = old["t_lag_s"], old["status_lag"]
+            elif args.no_free:
+                t_star, status = float("nan"), "not_solved"
+                t_line, status_line = solve_line(robot, leg, args.nodes)
+                t_lag, status_lag, _ = solve_line_lag(robot, leg, args.lag_nodes)
+            else:
+                t_star, status = solve_leg(robot, leg, args.nodes)
+                t_line, status_line = solve_line(robot, leg, args.nodes)
+                t_lag, status_lag, _ = solve_line_lag(robot, leg, args.lag_nodes)
             good = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-            ok = status in good and status_line in good
+            # The free path's solve may fail (it throws the robot up, the
+            # cables near slack): counted, not fatal; the segment's are.
+            ok = status_line in good and status_lag in good
             failed += not ok
-            ratio = leg["duration_s"] / t_star if ok and t_star > 0 else None
+            ratio = leg["duration_s"] / t_star if status in good and t_star > 0 else None
             ratio_line = leg["duration_s"] / t_line if ok and t_line > 0 else None
-            if args.check and ratio is not None:
-                # Never shorter than either optimum (the planner keeps the
-                # bounds); along its own segment within the target.
-                if ratio < 0.995 or ratio_line < 0.995 or ratio_line > TARGET:
-                    print(f"{group['name']} {leg.get('name')}: T/T* = {ratio:.4f}, T/T*_line = {ratio_line:.4f}: "
-                          f"outside [0.995, ...] or T/T*_line over {TARGET}", file=sys.stderr)
+            ratio_lag = leg["duration_s"] / t_lag if ok and t_lag > 0 else None
+            if args.check and ok:
+                # Never shorter than an optimum whose bounds the planner
+                # keeps (less the collocation's own error); within the
+                # target of the one of the same leg, the drives' lag kept.
+                low = [r for r in (ratio, ratio_line, ratio_lag) if r is not None and r < 0.995]
+                if low or ratio_lag > args.max_ratio:
+                    print(f"{group['name']} {leg.get('name')}: T/T*_lag = {ratio_lag:.4f}, T/T*_line = {ratio_line:.4f}, "
+                          f"T/T* = {ratio}: one under 0.995 or T/T*_lag over {args.max_ratio}", file=sys.stderr)
                     failed += 1
             rows.append({
                 "name": leg.get("name", str(i)),
@@ -268,12 +452,16 @@ def main():
                 "t_line_s": t_line,
                 "ratio_line": ratio_line,
                 "status_line": status_line,
+                "t_lag_s": t_lag,
+                "ratio_lag": ratio_lag,
+                "status_lag": status_lag,
             })
             print(
                 f"{group['name']:>10} {rows[-1]['name']:>14}: T = {leg['duration_s']:.4f} s, "
                 f"T* = {t_star:.4f} s (T/T* {ratio if ratio is None else round(ratio, 3)}), "
-                f"on the segment {t_line:.4f} s (T/T* {ratio_line if ratio_line is None else round(ratio_line, 3)}) "
-                f"({status}, {status_line}, {time.time() - t0:.1f} s)",
+                f"on the segment {t_line:.4f} s (T/T* {ratio_line if ratio_line is None else round(ratio_line, 3)}), "
+                f"with the lag {t_lag:.4f} s (T/T* {ratio_lag if ratio_lag is None else round(ratio_lag, 3)}) "
+                f"({status}, {status_line}, {status_lag}, {time.time() - t0:.1f} s)",
                 flush=True,
             )
         out["groups"].append({"name": group["name"], "legs": rows})

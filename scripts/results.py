@@ -225,6 +225,43 @@ def pickplace_section():
 MIN_TIME_ROBOTS = [("built-in", ""), ("heavy", "_heavy"), ("long rod", "_long_rod"), ("short rod", "_short_rod")]
 
 
+def span(xs):
+    """`a–b`, or `a` where the sorted `xs` hold one value."""
+    return f"{xs[0]}" if xs[0] == xs[-1] else f"{xs[0]}–{xs[-1]}"
+
+
+def convergence():
+    """The collocation's convergence in its intervals, and where the optimum
+    rides the force bound (docs/results/min_time_convergence.json)."""
+    rows = load("min_time_convergence")["legs"]
+    legs = {}
+    for r in rows:
+        legs.setdefault((r["robot"], r["name"]), {})[r["intervals"]] = r
+    ns = sorted({r["intervals"] for r in rows})
+    steps = []
+    for a, b in zip(ns, ns[1:]):
+        moved = max(abs(l[b]["t_lag_s"] / l[a]["t_lag_s"] - 1) for l in legs.values())
+        steps.append(f"{a} to {b} intervals by at most {100 * moved:.2f} %")
+    at = [l[120] for l in legs.values()]
+    share = sorted(r["at_lower_bound"] for r in at)
+    arcs = sorted(len(r["arcs"]) for r in at)
+    cables = sorted({len({a[0] for a in r["arcs"]}) for r in at})
+    return (
+        f"The collocation has converged: on {len(legs)} legs (the first pick and random move of each robot, "
+        f"`--convergence`: docs/results/min_time_convergence.json) T*_lag moves from " + ", from ".join(steps) + ". "
+        f"Its optimum keeps a cable's command at the lower bound (force_min + margin, within 0.02 N) for "
+        f"{100 * share[0]:.0f}–{100 * share[-1]:.0f} % of the leg, in {arcs[0]}–{arcs[-1]} arcs "
+        f"that pass the bound between {span(cables)} cables: a sequence of boundary arcs, where the "
+        f"planner's smooth shapes touch a bound at a few instants."
+    )
+
+
+def settle(r):
+    """A pickplace report's settle after a leg: its mean, when the swing and
+    the reflector last missed the tolerances, the dwell."""
+    return f"{r['settle_s']:.2f} s ({r['last_swinging_s']:.2f} / {r['last_outside_s']:.2f} s; {r['dwell_s']:.2f} s)"
+
+
 def min_time_section():
     parts = ["## Minimum-time legs\n"]
     parts.append(
@@ -247,22 +284,32 @@ def min_time_section():
         ["max tracking error"] + [cell(c, "max_tracking_error_m", lambda v: mm(v, 2)) for c in CONTROLLERS],
         ["max cable force"] + [cell(c, "max_cable_force_n", newton) for c in CONTROLLERS],
         ["saturated ticks"] + [cell(c, "saturated_ticks", str) for c in CONTROLLERS],
+        ["settle after a leg (swinging / outside until; dwell)"] + ["" if "error" in d[c] else settle(d[c]) for c in CONTROLLERS],
     ]
+    f = d["flat"]
+    stages = 3
     parts.append(
         f"The built-in cell's job at minimum time, realistic, default tolerances ({cmd('compare_pickplace_min_time')}; "
         f"target for `flat`: ≥ 10 picks a minute, stretch 12, placement ≤ 50 µm, swing at release ≤ 0.5 mrad, 0 saturated ticks):\n\n"
         + table(["pickplace, min_time"] + CONTROLLERS, rows)
         + "\n"
+        + f"Where `flat`'s {f['cycle_time_s']:.2f} s cycle goes: its three legs take {f['cycle_time_s'] - stages * f['settle_s']:.2f} s, "
+        f"and each stage waits {f['settle_s']:.2f} s after its path ends (the mean over the stages): the estimated pendulum "
+        f"angle is last at or above the swing tolerance (0.2 mrad) {f['last_swinging_s']:.2f} s after the path's end, the "
+        f"estimated reflector last outside the position tolerance (0.1 mm) at {f['last_outside_s']:.2f} s, and the settle "
+        f"comes the dwell ({f['dwell_s']:.2f} s, half a pendulum period) after the later: the swing is what the stage waits "
+        f"for (the `settle_s`, `last_swinging_s`, `last_outside_s` of docs/experiments.md). Picks a minute ≥ 10 asks for a "
+        f"cycle of 6 s or less.\n"
     )
     rows = []
     # The short rod's job does not settle with `flat` at either profile (its
     # pendulum swings above 0.2 mrad): not run here.
     for robot, suffix in MIN_TIME_ROBOTS[1:3]:
         r = load(f"pickplace_min_time_flat{suffix}")
-        rows.append([robot, f"{r['picks_per_minute']:.2f}", f"{r['max_place_error_m'] * 1e6:.1f} µm", mrad(r["max_release_swing_rad"]), newton(r["max_cable_force_n"]), r["saturated_ticks"]])
+        rows.append([robot, f"{r['picks_per_minute']:.2f}", f"{r['max_place_error_m'] * 1e6:.1f} µm", mrad(r["max_release_swing_rad"]), newton(r["max_cable_force_n"]), r["saturated_ticks"], settle(r)])
     parts.append(
         "`flat` on the other robots (`cabletwin experiment pickplace --controller flat --profile min_time --config configs/X.toml`):\n\n"
-        + table(["robot", "picks per minute", "max placement error", "max swing at release", "max cable force", "saturated ticks"], rows)
+        + table(["robot", "picks per minute", "max placement error", "max swing at release", "max cable force", "saturated ticks", "settle after a leg (swinging / outside until; dwell)"], rows)
         + "\n"
     )
     legs = {g["name"]: g for g in load("min_time")["groups"]}
@@ -277,6 +324,7 @@ def min_time_section():
                 sys.exit(f"docs/results/min_time_ratio.json is not of min_time.json's legs ({name}, {l['name']}): "
                          "run scripts/min-time-ref.sh docs/results/min_time.json --out docs/results/min_time_ratio.json")
     rows = []
+    worst_lag = []
     for name, g in legs.items():
         for kind, pred in [("pick and place", lambda n: not n.startswith("random")), ("random", lambda n: n.startswith("random"))]:
             rs = [ratio.get((name, l["name"])) for l in g["legs"] if pred(l["name"])]
@@ -284,23 +332,36 @@ def min_time_section():
             if not ts:
                 continue
             row = [name, kind, len(ts), f"{min(ts):.3f} – {max(ts):.3f} s"]
+            lag = sorted(r["ratio_lag"] for r in rs if r and r.get("ratio_lag") is not None)
+            worst_lag.extend(lag)
+            row += [f"{len(lag)}", "—" if not lag else f"{lag[len(lag) // 2]:.3f} / {lag[-1]:.3f}"]
             for key in ["ratio_line", "ratio"]:
                 got = sorted(r[key] for r in rs if r and r.get(key) is not None)
                 row += [f"{len(got)}", "—" if not got else f"{got[len(got) // 2]:.3f} / {got[-1]:.3f}"]
             rows.append(row)
-    nodes = load("min_time_ratio")["nodes"]
+    rd = load("min_time_ratio")
+    nodes, lag_nodes = rd["nodes"], rd["lag_nodes"]
+    worst_lag.sort()
+    met = "met" if worst_lag and worst_lag[-1] <= 1.10 else "**not met**"
     parts.append(
-        f"How far from the least time: each leg's planned T ({cmd('min_time')}) against T*, the least time of the same "
+        f"How far from the least time: each leg's planned T ({cmd('min_time')}) against the least time of the same "
         f"model (the connection point pulled by the three cable forces, the reflector on its rod as a spherical pendulum, "
         f"5 degrees of freedom) and bounds (forces within the limits less the margin, the connection point 5 cm below the "
-        f"pulleys, rest to rest) from a general solver: direct collocation, Hermite–Simpson on {nodes} intervals, CasADi "
-        f"with IPOPT (`scripts/min-time-ref.sh docs/results/min_time.json --out docs/results/min_time_ratio.json`). "
-        f"T*_line keeps the reflector on the leg's straight segment, as the planner does (the same model in its flat "
-        f"coordinates: the snap the control); T* leaves the path free (it throws the robot up, the cables near slack, and "
-        f"some of those solves fail). Neither has the drives' lag, and both let the forces step, so each is a lower bound. "
-        f"Target T/T* ≤ 1.10 on every leg (stretch 1.05): **not met**; the planner's C⁴ family (S-curves and sweeps) "
-        f"stays 12 to 54 % above T*_line:\n\n"
-        + table(["robot", "legs", "count", "T", "T*_line solved", "T/T*_line median / max", "T* solved", "T/T* median / max"], rows)
+        f"pulleys, rest to rest) from a general solver: direct collocation, Hermite–Simpson, CasADi with IPOPT "
+        f"(`scripts/min-time-ref.sh docs/results/min_time.json --out docs/results/min_time_ratio.json`). Three optima, "
+        f"each a lower bound of the next: T* leaves the path free and lets the forces step ({nodes} intervals; it throws "
+        f"the robot up, the cables near slack, and some of those solves fail); T*_line keeps the reflector on the leg's "
+        f"straight segment, as the planner does (the same model in its flat coordinates, the snap the control; {nodes} "
+        f"intervals), the forces still allowed to step; **T*_lag**, the reference of the same leg, is T*_line with the "
+        f"drives as the plant has them, a first-order lag of `sensors.force_lag_s` (the force a state, the command "
+        f"u = F + τ dF/dt and the force both within the bounds less the margin, the forces at the hanging equilibrium at "
+        f"both ends; the snap a state, the crackle the control; {lag_nodes} intervals): every bound it keeps, the "
+        f"planner keeps too (the planner also makes the acceleration's rise at least 10 τ). {convergence()} "
+        f"Target T/T*_lag ≤ 1.10 on every leg (stretch 1.05): {met}; the planner's C⁴ "
+        f"family (S-curves and sweeps) stays {100 * (worst_lag[0] - 1):.0f} to {100 * (worst_lag[-1] - 1):.0f} % "
+        f"above T*_lag:\n\n"
+        + table(["robot", "legs", "count", "T", "T*_lag solved", "T/T*_lag median / max", "T*_line solved",
+                 "T/T*_line median / max", "T* solved", "T/T* median / max"], rows)
         + "\n"
     )
     b = load("min_time_bench")

@@ -15,6 +15,9 @@ cargo test --locked
 # docs/results.md and the README's table are what docs/results/*.json renders
 # (server/tests/results_drift.rs, above, checks that JSON against the code).
 python3 scripts/results.py --check
+# The planner's min_time legs against the least time a general solver finds
+# for a few of them (CasADi/IPOPT from PyPI, in a venv under target/).
+scripts/min-time-ref.sh --test target/debug/cabletwin
 scripts/fuzz-api.sh target/debug/cabletwin
 # The OPC UA server against a client nobody here wrote (asyncua, from PyPI).
 scripts/opcua-e2e.sh target/debug/cabletwin

@@ -193,3 +193,59 @@ pub fn row(leg: LegSpec, planned: &MinTimeLeg) -> LegRow {
         leg,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::closed_loop::ClosedLoop;
+    use crate::config::{ControllerKind, Disturbance};
+    use crate::control::Controller;
+
+    /// Saturated ticks, the largest pendulum swing (rad) and tracking error
+    /// (m) of `kind` following the job's first min_time leg for 1.5 s.
+    fn follow_first_pick(kind: ControllerKind, disturbance: Disturbance) -> (usize, f64, f64) {
+        let cfg = Config {
+            controller: kind,
+            disturbance,
+            ..Config::default()
+        };
+        let leg = &pickplace_legs(&cfg)[0];
+        let path = plan_leg(&cfg, leg)
+            .unwrap()
+            .path(Vector3::from(leg.from), Vector3::from(leg.to))
+            .unwrap();
+        let mut cl = ClosedLoop::with_controller(&cfg, Controller::new(&cfg).unwrap()).unwrap();
+        let r = cl.controller.shape(path);
+        cl.controller.start_motion(r);
+        let (mut saturated, mut swing, mut tracking) = (0, 0.0f64, 0.0f64);
+        for _ in 0..1500 {
+            let (t, _) = cl.step_with_output().unwrap();
+            saturated += usize::from(t.saturated);
+            swing = swing.max(t.angles[0].hypot(t.angles[1]));
+            let e = Vector3::from(t.reference) - Vector3::from(t.reflector);
+            tracking = tracking.max(e.norm());
+        }
+        (saturated, swing, tracking)
+    }
+
+    /// Why a min_time goal needs `flat` (the planner's 422 naming
+    /// `profile`): fed the job's first min_time leg, `el_lqr` (whose
+    /// feed-forward knows no pendulum dynamics) holds a cable at its lower
+    /// force limit for hundreds of periods and the pendulum swings far past
+    /// the planned swing, even on the ideal plant; `flat` tracks the same leg
+    /// on the realistic one within a few millimetres, no force at a limit.
+    #[test]
+    fn el_lqr_saturates_on_a_min_time_leg_that_flat_tracks() {
+        let (sat, swing, tracking) = follow_first_pick(ControllerKind::ElLqr, Disturbance::Ideal);
+        assert!(
+            sat > 300 && swing > 0.45 && tracking > 0.05,
+            "{sat} {swing} {tracking}"
+        );
+        let (sat, swing, tracking) =
+            follow_first_pick(ControllerKind::Flat, Disturbance::Realistic);
+        assert!(
+            sat == 0 && swing < 0.4 && tracking < 2e-3,
+            "{sat} {swing} {tracking}"
+        );
+    }
+}

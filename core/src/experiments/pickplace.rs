@@ -44,6 +44,19 @@ pub struct PickPlaceReport {
     pub max_cable_force_n: f64,
     /// Control periods with a force at a limit.
     pub saturated_ticks: u64,
+    /// Where a cycle's time goes after its legs: the mean over the stages
+    /// of the time from a stage's path end to its settle, s (the dwell
+    /// included).
+    pub settle_s: f64,
+    /// The mean over the stages of when, after the path end, the estimated
+    /// pendulum angle was last at or above the swing tolerance, s (0:
+    /// never): the settle comes a dwell after the later of this and
+    /// `last_outside_s`.
+    pub last_swinging_s: f64,
+    /// The same for the estimated reflector outside the position tolerance, s.
+    pub last_outside_s: f64,
+    /// The settle dwell, s ([`dwell_s`]).
+    pub dwell_s: f64,
     /// Every release, in order.
     pub placements: Vec<Placement>,
 }
@@ -62,6 +75,10 @@ impl PickPlaceReport {
             max_tracking_error_m: 0.0,
             max_cable_force_n: 0.0,
             saturated_ticks: 0,
+            settle_s: 0.0,
+            last_swinging_s: 0.0,
+            last_outside_s: 0.0,
+            dwell_s: 0.0,
             placements: Vec::new(),
         }
     }
@@ -80,19 +97,46 @@ pub fn place_spot(cfg: &Config, p: [f64; 3]) -> Vector3<f64> {
 struct Job<'a> {
     report: &'a mut PickPlaceReport,
     cell: &'a [crate::payload::PayloadSpec],
+    settle: Settle,
+    /// Since the stage's path ended: when it ended, when the estimate was
+    /// last swinging and last outside the tolerances.
+    after: Option<(f64, f64, f64)>,
+    /// Sums over the settled stages of the settle, the last swinging and
+    /// the last outside times after the path end, and their count.
+    sums: [f64; 3],
+    stages: usize,
 }
 
 impl StageObserver for Job<'_> {
-    fn tick(&mut self, t: &crate::closed_loop::Tick, _out: &ControlOutput, moving: bool) {
+    fn tick(&mut self, t: &crate::closed_loop::Tick, out: &ControlOutput, moving: bool) {
         let report = &mut *self.report;
         if moving {
             let e = (Vector3::from(t.reference) - Vector3::from(t.reflector)).norm();
             report.max_tracking_error_m = report.max_tracking_error_m.max(e);
+            self.after = None;
+        } else {
+            let (_, swinging, outside) = self.after.get_or_insert((t.time, t.time, t.time));
+            let e = &out.estimate;
+            if e.theta.hypot(e.phi) >= self.settle.swing_rad {
+                *swinging = t.time;
+            }
+            if (e.reflector - out.reference.pos).norm() >= self.settle.position_m {
+                *outside = t.time;
+            }
         }
         for f in t.forces {
             report.max_cable_force_n = report.max_cable_force_n.max(f);
         }
         report.saturated_ticks += u64::from(t.saturated);
+    }
+
+    fn settled(&mut self, _stage: usize, time: f64) {
+        if let Some((end, swinging, outside)) = self.after.take() {
+            for (sum, x) in self.sums.iter_mut().zip([time, swinging, outside]) {
+                *sum += x - end;
+            }
+            self.stages += 1;
+        }
     }
 
     fn released(&mut self, r: &Release) {
@@ -118,6 +162,8 @@ pub fn run_pickplace(
     let arrival = Arrival::Settle(settle, dwell_s(cfg.l, cfg.g));
     let mut report = PickPlaceReport::new(name);
     report.profile = cfg.limits.profile;
+    report.dwell_s = dwell_s(cfg.l, cfg.g);
+    let (mut sums, mut stages) = ([0.0; 3], 0);
     // There: each payload to its spot; back: to where it rested. Each is
     // picked where it rests now (as an orchestrator reads it from
     // `GET /api/payloads`): set down beside another, it is still the one.
@@ -139,17 +185,29 @@ pub fn run_pickplace(
         });
         let actions = [Some(Action::Grip), Some(Action::Release), None];
         let from = cl.controller.reference_now().pos;
-        let stages = GoalSpec::new(legs.to_vec(), actions.to_vec(), Frame::Reflector, profile)
-            .plan(cfg, from, cl.plant.payloads())
-            .map_err(|e: GoalError| ScenarioError::Goal {
-                cycle,
-                message: e.to_string(),
-            })?;
+        let stages_of_goal =
+            GoalSpec::new(legs.to_vec(), actions.to_vec(), Frame::Reflector, profile)
+                .plan(cfg, from, cl.plant.payloads())
+                .map_err(|e: GoalError| ScenarioError::Goal {
+                    cycle,
+                    message: e.to_string(),
+                })?;
         let mut job = Job {
             report: &mut report,
             cell: &cell,
+            settle,
+            after: None,
+            sums,
+            stages,
         };
-        match run_goal(&mut cl, cfg, &mut GoalRun::new(stages, arrival), &mut job)? {
+        let outcome = run_goal(
+            &mut cl,
+            cfg,
+            &mut GoalRun::new(stages_of_goal, arrival),
+            &mut job,
+        )?;
+        (sums, stages) = (job.sums, job.stages);
+        match outcome {
             Outcome::Succeeded => {}
             Outcome::Canceled => unreachable!("nothing cancels the job"),
             Outcome::Aborted { reason, .. } => {
@@ -162,6 +220,12 @@ pub fn run_pickplace(
         report.cycles += 1;
     }
     let total = cl.plant.pose().time - t0;
+    let n = stages.max(1) as f64;
+    [
+        report.settle_s,
+        report.last_swinging_s,
+        report.last_outside_s,
+    ] = sums.map(|x| x / n);
     report.cycle_time_s = total / report.cycles.max(1) as f64;
     report.picks_per_minute = if total > 0.0 {
         60.0 / report.cycle_time_s
@@ -211,5 +275,16 @@ mod tests {
             assert!((Vector3::from(p.position) - Vector3::from(home.position)).norm() < 1e-3);
         }
         assert!(r.picks_per_minute > 0.0 && r.cycle_time_s > 1.0);
+        // A stage settles a dwell after its estimate last swung or stood
+        // outside (a period later at most): so do the means.
+        let last = r.last_swinging_s.max(r.last_outside_s);
+        assert!(
+            r.settle_s >= last + r.dwell_s - 2e-3 && r.dwell_s > 0.5,
+            "{r:#?}"
+        );
+        assert!(
+            r.settle_s <= r.last_swinging_s + r.last_outside_s + r.dwell_s + 2e-3,
+            "{r:#?}"
+        );
     }
 }

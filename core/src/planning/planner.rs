@@ -388,7 +388,8 @@ fn cut_stages(
             field: "profile",
             reason: "min_time legs need the flat controller (the nonic reference and the \
                      flatness feed-forward); the paper's schemes, fed the cubic, do not track legs \
-                     at the cable forces' limits (el_lqr diverged on the pickplace job)",
+                     at the cable forces' limits (el_lqr, fed the pickplace job's first leg, holds a \
+                     cable at its lower limit and swings the pendulum past 0.45 rad)",
         }
         .into());
     }
