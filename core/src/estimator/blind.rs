@@ -70,9 +70,13 @@ impl StateEstimator {
     /// that pulls it ([`Plumb`], [`PLUMB_WINDOW_S`]), moving or not.
     /// Returns which are rejoining; `offsets` and `paths` (the readings
     /// less their reference) are updated.
+    /// `predicted`: the tracker filter's predicted path lengths
+    /// ([`RangeEkf::lines`]).
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn rejoin(
         &mut self,
         tracker: &TrackerEkf,
+        predicted: &[f64; 4],
         cable: &CableEkf,
         m: &Measurement,
         dt: f64,
@@ -82,14 +86,14 @@ impl StateEstimator {
         let back: [bool; 4] =
             [0, 1, 2, 3].map(|j| m.valid.trackers[j] && !self.tracker_had_beam[j]);
         for j in (0..4).filter(|&j| back[j]) {
-            offsets[j] = paths[j] - (tracker.position() - self.params.trackers[j]).norm();
+            offsets[j] = paths[j] - predicted[j];
             self.rejoin_left[j] = REJOIN_PERIODS;
         }
         let good = |k: usize, left: &[u32; 4]| m.valid.trackers[k] && left[k] == 0;
         let left = self.rejoin_left;
         let mut rejoining = [false; 4];
         for j in (0..4).filter(|&j| m.valid.trackers[j]) {
-            let predicted = (tracker.position() - self.params.trackers[j]).norm();
+            let predicted = predicted[j];
             if left[j] > 0 {
                 let others = (0..4).filter(|&k| k != j && good(k, &left)).count();
                 if others >= 3 {

@@ -100,12 +100,25 @@ pub fn screen<const N: usize>(
     stuck: &[bool; N],
     absent: SensorState,
 ) -> ([SensorState; N], [bool; N]) {
+    screen_along(f, &f.lines().len, ranges, valid, stuck, absent)
+}
+
+/// [`screen`] with the filter's predicted ranges `predicted` given
+/// ([`RangeEkf::lines`]).
+pub(super) fn screen_along<const N: usize>(
+    f: &RangeEkf<N>,
+    predicted: &[f64; N],
+    ranges: &[f64; N],
+    valid: [bool; N],
+    stuck: &[bool; N],
+    absent: SensorState,
+) -> ([SensorState; N], [bool; N]) {
     let mut state = [SensorState::Ok; N];
     let mut used = valid;
     // The floor first: within it (every period of a sound sensor) the
     // innovation's χ² need not be formed.
     let outlier = |j: usize| {
-        let y = ranges[j] - (f.position() - f.anchors()[j]).norm();
+        let y = ranges[j] - predicted[j];
         y.abs() > OUTLIER_FLOOR_M && f.row_nis(j, ranges[j]) > OUTLIER_NIS
     };
     for j in 0..N {

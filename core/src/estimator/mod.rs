@@ -92,10 +92,27 @@
 //! (see [`RangeEkf`]); the literal Joseph congruence, even block-wise, needs
 //! nine more 3×3 products and doubles the cost of a filter update (+20 % on
 //! the whole step) for no change in the result here: a test checks the
-//! filter against a literal `N`-row, 6×6 Joseph-form EKF. Measured with
-//! callgrind: ~2,900 instructions per [`StateEstimator::update`], of which
-//! ~850 per filter update, ~200 per prediction and ~250 for the observer
-//! (two `atan2`); see `benches/estimator.rs` for the time.
+//! filter against a literal `N`-row, 6×6 Joseph-form EKF.
+//!
+//! At rest, and moving slowly, the covariance does not change from one
+//! period to the next: the gain is the Kalman filter's steady state. Once
+//! a full update with every range finds the covariance where the last one
+//! left it (one prediction apart, to [`STEADY_TOLERANCE`]), its gain is
+//! kept on the ranges' residuals directly ([`RangeEkf::update_steady`]:
+//! `6N` products instead of the reduction, two inverses and five 3×3
+//! products) and the covariance stays that update's posterior, for up to
+//! [`STEADY_PERIODS`] periods while the point stays within
+//! [`STEADY_MOVE_M`] of where it was made; any period with a range
+//! missing or refused, without readings, or after an error runs the full
+//! update, which makes it again once converged. It differs from the full
+//! update's estimate by a thousandth of the filter's σ at most (a test
+//! runs both side by side); in a move the point leaves the 0.1 mm within a
+//! period or two and the full update runs. The predicted ranges are made
+//! once a period for the health screen, a returning tracker's reference
+//! and the update ([`RangeEkf::lines`]). Measured with callgrind on the
+//! throughput experiment's run (60 s, the headline move then a hold):
+//! ~2,550 instructions per [`StateEstimator::update`] against ~3,800
+//! before the steady-state gain; see `benches/estimator.rs` for the time.
 
 use nalgebra::Vector3;
 
@@ -119,13 +136,17 @@ use blind::Plumb;
 pub use blind::{PLUMB_WINDOWS, PLUMB_WINDOW_S, REJOIN_PERIODS};
 pub use error::EstimatorError;
 pub use fidelity::{ModelFidelity, ModelResidual, Reading};
+use health::screen_along;
 pub use health::{
     screen, stuck, SensorHealth, SensorState, OUTLIER_FLOOR_M, OUTLIER_NIS, STUCK_MOTION_M,
     STUCK_PERIODS,
 };
 pub use params::EstimatorParams;
 pub use pendulum::{pendulum_reflector_acceleration, pendulum_state, PendulumState};
-pub use range::{range_direct_kinematics, CableEkf, RangeEkf, TrackerEkf};
+pub use range::{
+    range_direct_kinematics, CableEkf, RangeEkf, RangeLines, Steady, TrackerEkf, STEADY_MOVE_M,
+    STEADY_PERIODS, STEADY_TOLERANCE,
+};
 
 /// Everything the controller needs from the sensors, one control period.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -185,6 +206,11 @@ pub struct StateEstimator {
     repeats_t: [u32; 4],
     /// Consecutive periods with neither a cable nor a tracker fix.
     blind_periods: u32,
+    /// What the filters' updates have told of their steady states: a cache
+    /// of their gains ([`RangeEkf::update_steady`]), started again after
+    /// a period that fails.
+    steady_c: Steady<3>,
+    steady_t: Steady<4>,
     /// Readings refused as stuck, until they change.
     stuck_c: [bool; 3],
     stuck_t: [bool; 4],
@@ -236,6 +262,8 @@ impl StateEstimator {
             stuck_c: [false; 3],
             stuck_t: [false; 4],
             blind_periods: 0,
+            steady_c: Steady::NONE,
+            steady_t: Steady::NONE,
         })
     }
 
@@ -265,6 +293,22 @@ impl StateEstimator {
         acc_hint: &Vector3<f64>,
         dt: f64,
     ) -> Result<Estimate, EstimatorError> {
+        let r = self.update_filters(m, acc_hint, dt);
+        if r.is_err() {
+            // The filters are as they were: what their updates told of
+            // their steady states is forgotten with the period.
+            (self.steady_c, self.steady_t) = (Steady::NONE, Steady::NONE);
+        }
+        r
+    }
+
+    /// [`StateEstimator::update`], but for the steady states' cache.
+    fn update_filters(
+        &mut self,
+        m: &Measurement,
+        acc_hint: &Vector3<f64>,
+        dt: f64,
+    ) -> Result<Estimate, EstimatorError> {
         check_measurement(m)?;
         check_step(acc_hint, dt)?;
         // The encoders count from their zeros: the lengths the geometry has.
@@ -281,16 +325,18 @@ impl StateEstimator {
         let mut health = SensorHealth::ALL_OK;
         let mut offsets = self.tracker_offset;
         let mut blind = 0;
-        let (cable, tracker) = if self.last.is_none() {
+        // Worked on as copies, put back once the period has succeeded.
+        let mut cable = self.cable;
+        let mut tracker = self.tracker;
+        if self.last.is_none() {
             if !m.valid.all() {
                 return Err(EstimatorError::Degenerate(
                     "the first fix needs every sensor's reading",
                 ));
             }
-            self.initial_fix(m)?
+            (cable, tracker) = self.initial_fix(m)?;
+            (self.steady_c, self.steady_t) = (Steady::NONE, Steady::NONE);
         } else {
-            let mut cable = self.cable;
-            let mut tracker = self.tracker;
             let a2 = if self.params.pendulum_prediction {
                 pendulum_reflector_acceleration(
                     &cable.position(),
@@ -306,26 +352,41 @@ impl StateEstimator {
             // Both checked above (a2 is finite for a finite state and hint).
             cable.predict_checked(acc_hint, dt);
             tracker.predict_checked(&a2, dt);
+            self.steady_c.predicted(dt);
+            self.steady_t.predicted(dt);
             let lengths: [f64; 3] = m.cable_lengths.into();
             // An interferometer whose beam returns counts from wherever it
             // re-acquired the reflector: it is re-referenced (`rejoin`).
             let mut paths = m.tracker_paths;
+            // The predicted ranges and directions, made once for the
+            // references, the screen and the update of this period.
+            let (lines_c, lines_t) = (cable.lines(), tracker.lines());
             let mut rejoining = [false; 4];
             if self.params.rereference_trackers {
-                rejoining = self.rejoin(&tracker, &cable, m, dt, &mut offsets, &mut paths);
+                rejoining = self.rejoin(
+                    &tracker,
+                    &lines_t.len,
+                    &cable,
+                    m,
+                    dt,
+                    &mut offsets,
+                    &mut paths,
+                );
             }
             let (repeats_c, repeats_t) = self.count_repeats(m);
             stuck(&cable, &repeats_c, dt, &mut self.stuck_c);
             stuck(&tracker, &repeats_t, dt, &mut self.stuck_t);
-            let (cables, used_c) = screen(
+            let (cables, used_c) = screen_along(
                 &cable,
+                &lines_c.len,
                 &lengths,
                 m.valid.cables,
                 &self.stuck_c,
                 SensorState::Missing,
             );
-            let (mut trackers, mut used_t) = screen(
+            let (mut trackers, mut used_t) = screen_along(
                 &tracker,
+                &lines_t.len,
                 &paths,
                 m.valid.trackers,
                 &self.stuck_t,
@@ -335,7 +396,12 @@ impl StateEstimator {
                 trackers[j] = SensorState::Rejoining;
                 used_t[j] = false;
             }
-            cable.update_rows(&lengths, &used_c)?;
+            let steady_c = &mut self.steady_c;
+            if !(used_c.iter().all(|&u| u)
+                && cable.update_steady(&lengths, &lines_c, steady_c).is_some())
+            {
+                cable.update_rows_along(&lengths, &used_c, &lines_c, Some(steady_c))?;
+            }
             let n_t = used_t.iter().filter(|&&u| u).count();
             let n_c = used_c.iter().filter(|&&u| u).count();
             blind = if n_c < 3 && n_t < 3 {
@@ -351,7 +417,12 @@ impl StateEstimator {
                 });
             }
             if n_t >= 3 {
-                tracker.update_rows(&paths, &used_t)?;
+                let steady_t = &mut self.steady_t;
+                if !(used_t.iter().all(|&u| u)
+                    && tracker.update_steady(&paths, &lines_t, steady_t).is_some())
+                {
+                    tracker.update_rows_along(&paths, &used_t, &lines_t, Some(steady_t))?;
+                }
                 self.track_reflector_acceleration(&tracker.velocity(), dt);
                 if used_c.iter().filter(|&&u| u).count() < 3 {
                     self.connection_point_from_rod(&mut cable, &used_c, &tracker.position())?;
@@ -368,8 +439,7 @@ impl StateEstimator {
                 encoders: cables,
                 degraded: !(used_c.iter().all(|&u| u) && used_t.iter().all(|&u| u)),
             };
-            (cable, tracker)
-        };
+        }
         let (r1, v1, r2, v2) = (
             cable.position(),
             cable.velocity(),

@@ -63,6 +63,130 @@ pub struct RangeEkf<const N: usize> {
     nis: f64,
 }
 
+/// The predicted ranges `|p − a_j|` of a [`RangeEkf`]'s anchors at one
+/// position ([`RangeEkf::lines`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeLines<const N: usize> {
+    /// `|p − a_j|`, m.
+    pub len: [f64; N],
+}
+
+/// Relative change of the covariance's blocks between two updates with
+/// every range below which a filter counts as at its steady state
+/// ([`RangeEkf::update_steady`]): its gain then changes by as little.
+pub const STEADY_TOLERANCE: f64 = 1e-4;
+
+/// Updates a steady-state gain is used for before it is made again, at
+/// most.
+pub const STEADY_PERIODS: u32 = 100;
+
+/// How far (m) the filter's point may move from where its steady-state
+/// gain was made before it is made again (the range directions, and with
+/// them the gain, turn by about this over a metre).
+pub const STEADY_MOVE_M: f64 = 1e-4;
+
+/// The gain of a filter at its steady state, applied to the `N` range
+/// residuals directly, and the posterior covariance it keeps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SteadyGain<const N: usize> {
+    /// What the gains are made of, at its first use (in motion the point
+    /// moves on before one is used): the prior's `P_pp`, `G P_pv`, `M⁻¹`,
+    /// `G`, the predicted ranges.
+    parts: [Matrix3<f64>; 4],
+    len: [f64; N],
+    /// The gains below are made.
+    made: bool,
+    /// Position and velocity gain of each range's residual.
+    kp: [Vector3<f64>; N],
+    kv: [Vector3<f64>; N],
+    /// `S⁻¹` of the `N` ranges, for their normalised innovation squared.
+    w: [[f64; N]; N],
+    /// The posterior blocks `P_pp`, `P_pv`, `P_vv` of the update it was
+    /// made at: the covariance after each update it makes.
+    post: [Matrix3<f64>; 3],
+    /// Where it was made, m.
+    at: Vector3<f64>,
+    /// The prediction's period it was made for, s.
+    dt: f64,
+    /// Updates made with it.
+    age: u32,
+}
+
+impl<const N: usize> SteadyGain<N> {
+    /// The gains on the residuals, from the update's parts: `δp = P_pp G
+    /// M⁻¹ Hᵀ y`, `δv = P_vp G M⁻¹ Hᵀ y`, and the `N` ranges'
+    /// `S⁻¹ = C_iᵀ G C_j + (δ_ij − n_iᵀ C_j)/σ²` with `C = M⁻¹ Hᵀ`.
+    fn make(&mut self, anchors: &[Vector3<f64>; N], r: f64) {
+        let [a, gb, m_inv, gs] = self.parts;
+        let ag = m3::mul(&a, &gs);
+        let n: [Vector3<f64>; N] =
+            std::array::from_fn(|j| (self.at - anchors[j]) * (1.0 / self.len[j]));
+        let c = n.map(|nj| m3::mv(&m_inv, &nj));
+        for i in 0..N {
+            let gc = m3::mv(&gs, &c[i]);
+            for (j, cj) in c.iter().enumerate() {
+                let delta = if i == j { 1.0 } else { 0.0 };
+                self.w[i][j] = gc.dot(cj) + (delta - n[i].dot(cj)) / r;
+            }
+            self.kp[i] = m3::mv(&ag, &c[i]);
+            self.kv[i] = m3::tmv(&gb, &c[i]);
+        }
+        self.made = true;
+    }
+}
+
+/// What a filter's updates have told of its steady state: kept beside
+/// the filter by its caller ([`RangeEkf::update_rows_along`],
+/// [`RangeEkf::update_steady`]), who tells it of each prediction
+/// ([`Steady::predicted`]) and starts it again ([`Steady::NONE`]) after
+/// anything else that changes the filter's covariance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Steady<const N: usize> {
+    /// The last update used every range (fully or with the steady gain).
+    armed: bool,
+    /// Predictions since the last update.
+    predicts: u8,
+    /// The period of the last prediction, s.
+    dt: f64,
+    /// The posterior blocks of the last full update with every range, and
+    /// the period it followed.
+    prev: Option<([Matrix3<f64>; 3], f64)>,
+    /// The steady-state gain, once the covariance has stopped changing.
+    gain: Option<SteadyGain<N>>,
+}
+
+impl<const N: usize> Steady<N> {
+    /// Nothing known: the next updates are full ones.
+    pub const NONE: Self = Self {
+        armed: false,
+        predicts: 0,
+        dt: 0.0,
+        prev: None,
+        gain: None,
+    };
+
+    /// The filter was predicted over `dt`.
+    pub fn predicted(&mut self, dt: f64) {
+        self.predicts = self.predicts.saturating_add(1);
+        self.dt = dt;
+    }
+
+    /// One prediction after an update with every range, nothing else.
+    fn chained(&self) -> bool {
+        self.armed && self.predicts == 1
+    }
+}
+
+/// Largest absolute entry of `a − b` against that of `a`.
+fn rel_change(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    let scale = a.amax();
+    if scale > 0.0 {
+        (a - b).amax() / scale
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// Cable-robot EKF: state `[r1, ṙ1]`, measurement the three cable lengths.
 pub type CableEkf = RangeEkf<3>;
 
@@ -178,6 +302,33 @@ impl<const N: usize> RangeEkf<N> {
         ranges: &[f64; N],
         rows: &[bool; N],
     ) -> Result<f64, EstimatorError> {
+        let lines = self.lines();
+        self.update_rows_along(ranges, rows, &lines, None)
+    }
+
+    /// The predicted range of each anchor and its unit direction, at the
+    /// filter's position now: what the health screen, a returning
+    /// tracker's reference and the update of a period each need, made
+    /// once ([`RangeEkf::update_rows_along`]).
+    #[inline]
+    pub fn lines(&self) -> RangeLines<N> {
+        RangeLines {
+            len: self.anchors.map(|a| (self.pos - a).norm()),
+        }
+    }
+
+    /// [`RangeEkf::update_rows`] with the [`RangeEkf::lines`] of the
+    /// filter as it is (the caller made them, unchanged since), and where
+    /// `steady` is given, what the update tells of the filter's steady
+    /// state kept there for [`RangeEkf::update_steady`] (on error it is
+    /// left as it was).
+    pub fn update_rows_along(
+        &mut self,
+        ranges: &[f64; N],
+        rows: &[bool; N],
+        lines: &RangeLines<N>,
+        steady: Option<&mut Steady<N>>,
+    ) -> Result<f64, EstimatorError> {
         if let Some((index, &value)) = ranges
             .iter()
             .zip(rows)
@@ -199,6 +350,9 @@ impl<const N: usize> RangeEkf<N> {
                 nis += next.update_range_to(&self.anchors[j], range, self.r)?;
             }
             *self = next;
+            if let Some(st) = steady {
+                *st = Steady::NONE;
+            }
             return Ok(nis);
         }
         // Linearised rows n_jᵀ and residuals y_j, reduced to M = Σ n nᵀ and
@@ -206,20 +360,13 @@ impl<const N: usize> RangeEkf<N> {
         let mut m = Matrix3::zeros();
         let mut g = Vector3::zeros();
         let mut yy = 0.0;
-        for ((a, &range), _) in self
-            .anchors
-            .iter()
-            .zip(ranges)
-            .zip(rows)
-            .filter(|(_, &u)| u)
-        {
-            let d = self.pos - a;
-            let len = d.norm();
+        for j in (0..N).filter(|&j| rows[j]) {
+            let len = lines.len[j];
             if len.is_nan() || len <= 1e-9 {
                 return Err(EstimatorError::Degenerate("estimate on an anchor"));
             }
-            let n = d * (1.0 / len);
-            let y = range - len;
+            let n = (self.pos - self.anchors[j]) * (1.0 / len);
+            let y = ranges[j] - len;
             for c in 0..3 {
                 for r in 0..=c {
                     m[(r, c)] += n[r] * n[c];
@@ -252,6 +399,42 @@ impl<const N: usize> RangeEkf<N> {
         // explain, (|y|² - gᵀ M⁻¹ g) / σ².
         let nis = z.dot(&gz) + (yy - g.dot(&z)).max(0.0) / self.r;
 
+        if let Some(st) = steady {
+            let all = rows.iter().all(|&u| u);
+            let post = [ppp, ppv, pvv];
+            // At its steady state (the covariance after this update is
+            // that after the last one, one prediction apart, to
+            // STEADY_TOLERANCE) the gain is kept for the next updates
+            // (`update_steady`).
+            let converged = all
+                && st.chained()
+                && st.prev.is_some_and(|(p, dt)| {
+                    dt.to_bits() == st.dt.to_bits()
+                        && rel_change(&ppp, &p[0]) <= STEADY_TOLERANCE
+                        && rel_change(&ppv, &p[1]) <= STEADY_TOLERANCE
+                        && rel_change(&pvv, &p[2]) <= STEADY_TOLERANCE
+                });
+            let dt = st.dt;
+            *st = Steady {
+                armed: all,
+                predicts: 0,
+                dt,
+                prev: all.then_some((post, dt)),
+                gain: converged.then(|| SteadyGain {
+                    parts: [a, gb, m_inv, gs],
+                    len: lines.len,
+                    made: false,
+                    kp: [Vector3::zeros(); N],
+                    kv: [Vector3::zeros(); N],
+                    w: [[0.0; N]; N],
+                    post,
+                    at: self.pos,
+                    dt,
+                    age: 0,
+                }),
+            };
+        }
+
         self.pos += m3::mv(&a, &gz);
         self.vel += m3::tmv(&b, &gz);
         self.ppp = ppp;
@@ -259,6 +442,62 @@ impl<const N: usize> RangeEkf<N> {
         self.pvv = pvv;
         self.nis = nis;
         Ok(nis)
+    }
+
+    /// The update with every range at the filter's steady state: where the
+    /// last full update ([`RangeEkf::update_rows_along`] with all `N`
+    /// ranges, one prediction ago) found the covariance no longer changing
+    /// ([`STEADY_TOLERANCE`]), its gain is applied to the residuals of the
+    /// predicted ranges `lines`, and the covariance is that update's
+    /// posterior again: the Kalman filter's own steady state, with the
+    /// ranges' directions of up to [`STEADY_MOVE_M`] ago, for up to
+    /// [`STEADY_PERIODS`] updates before a full one makes it again. `None`
+    /// (nothing changed) where it does not apply: the caller makes the
+    /// full update. Returns the normalised innovation squared of the `N`
+    /// ranges.
+    pub fn update_steady(
+        &mut self,
+        ranges: &[f64; N],
+        lines: &RangeLines<N>,
+        steady: &mut Steady<N>,
+    ) -> Option<f64> {
+        let chained = steady.chained();
+        let dt = steady.dt;
+        let g = steady.gain.as_mut()?;
+        if !(chained
+            && g.dt.to_bits() == dt.to_bits()
+            && g.age < STEADY_PERIODS
+            && (self.pos - g.at).norm_squared() < STEADY_MOVE_M * STEADY_MOVE_M)
+        {
+            return None;
+        }
+        let y: [f64; N] = std::array::from_fn(|j| ranges[j] - lines.len[j]);
+        if !y.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        if !g.made {
+            g.make(&self.anchors, self.r);
+        }
+        let mut dp = Vector3::zeros();
+        let mut dv = Vector3::zeros();
+        let mut nis = 0.0;
+        for i in 0..N {
+            dp += g.kp[i] * y[i];
+            dv += g.kv[i] * y[i];
+            let wy: f64 = (0..N).map(|j| g.w[i][j] * y[j]).sum();
+            nis += y[i] * wy;
+        }
+        let [ppp, ppv, pvv] = g.post;
+        self.pos += dp;
+        self.vel += dv;
+        self.ppp = ppp;
+        self.ppv = ppv;
+        self.pvv = pvv;
+        self.nis = nis;
+        g.age += 1;
+        steady.armed = true;
+        steady.predicts = 0;
+        Some(nis)
     }
 
     /// One scalar update with the distance `range` (variance `var`) of the

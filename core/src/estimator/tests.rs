@@ -964,3 +964,136 @@ fn blind_interferometers_are_refined_while_the_pendulum_swings() {
         "the return was off by {at_return:e} m, then {after:e} m RMS"
     );
 }
+
+/// The steady-state update is the full update once the covariance has
+/// stopped changing: from rest under the `sensors` noise each filter,
+/// stepped with the steady state kept, agrees with a copy stepped with
+/// full updates (position to 1e-8 m, velocity to 1e-6 m/s, covariance
+/// and NIS to 1e-3 of themselves); it is used only while its conditions hold (every range, the
+/// point within STEADY_MOVE_M, at most STEADY_PERIODS updates, one
+/// prediction since the last update), and a full update takes over when
+/// one fails.
+#[test]
+fn the_steady_state_gain_is_the_full_updates_at_rest() {
+    fn run<const N: usize>(anchors: [Vector3<f64>; N], p: Vector3<f64>, sigma: f64, q: f64) {
+        let mut rng = SensorModel::new(
+            [Vector3::new(1.0, 0.0, 2.0); 3],
+            [Vector3::new(1.0, 0.0, 2.0); 4],
+            1.0,
+            1.0,
+            5,
+        )
+        .unwrap();
+        let mut noise = move || {
+            rng.measure(&Vector3::zeros(), &Vector3::zeros())
+                .tracker_paths[0]
+                - Vector3::new(1.0, 0.0, 2.0).norm()
+        };
+        let mut f = RangeEkf::new(anchors, sigma, q);
+        f.initialize(&p, &Vector3::zeros(), 0.01).unwrap();
+        let mut st = Steady::NONE;
+        let mut full = f;
+        let (mut steady_used, mut full_after) = (0, 0);
+        let (mut worst_p, mut worst_v) = (0.0f64, 0.0f64);
+        let rows = [true; N];
+        for k in 0..2000 {
+            let ranges: [f64; N] =
+                std::array::from_fn(|j| (p - anchors[j]).norm() + sigma * noise());
+            let zero = Vector3::zeros();
+            f.predict(&zero, DT).unwrap();
+            st.predicted(DT);
+            full.predict(&zero, DT).unwrap();
+            let lines = f.lines();
+            let nis = match f.update_steady(&ranges, &lines, &mut st) {
+                Some(nis) => {
+                    steady_used += 1;
+                    nis
+                }
+                None => {
+                    if steady_used > 0 {
+                        full_after += 1;
+                    }
+                    f.update_rows_along(&ranges, &rows, &lines, Some(&mut st))
+                        .unwrap()
+                }
+            };
+            let nis_full = full.update(&ranges).unwrap();
+            if k > 200 {
+                worst_p = worst_p.max((f.position() - full.position()).norm());
+                worst_v = worst_v.max((f.velocity() - full.velocity()).norm());
+                let (a, b) = (f.covariance(), full.covariance());
+                assert!((a - b).amax() < 1e-3 * b.amax(), "{k}: {a} {b}");
+                assert!(
+                    (nis - nis_full).abs() < 1e-3 * nis_full.max(1.0),
+                    "{k}: {nis} {nis_full}"
+                );
+            }
+        }
+        // A thousandth of the filters' own σ (9.4 µm, 3.4 µm; about
+        // 1 mm/s) at most: the gain of up to STEADY_PERIODS ago differs
+        // from the fresh one by STEADY_TOLERANCE or so.
+        assert!(
+            worst_p < 1e-8 && worst_v < 1e-6,
+            "{worst_p:e} m, {worst_v:e} m/s"
+        );
+        // Used nearly every period once converged, made again every
+        // STEADY_PERIODS.
+        assert!(steady_used > 1500, "{steady_used}");
+        assert!(full_after >= 1500 / STEADY_PERIODS as usize, "{full_after}");
+        // Full updates with every range until the gain is made again, then
+        // one prediction: the steady gain applies.
+        let ranges: [f64; N] = std::array::from_fn(|j| (p - anchors[j]).norm());
+        let zero = Vector3::zeros();
+        let settle = |f: &mut RangeEkf<N>, st: &mut Steady<N>| {
+            for _ in 0..50 {
+                f.predict(&zero, DT).unwrap();
+                st.predicted(DT);
+                f.update_rows_along(&ranges, &[true; N], &f.lines(), Some(st))
+                    .unwrap();
+            }
+            f.predict(&zero, DT).unwrap();
+            st.predicted(DT);
+        };
+        settle(&mut f, &mut st);
+        let (f0, st0) = (f, st);
+        assert!(f.update_steady(&ranges, &f.lines(), &mut st).is_some());
+        // A range missing: a full update, after which the steady gain does
+        // not apply (the chain starts again).
+        let (mut f, mut st) = (f0, st0);
+        let mut rows = [true; N];
+        rows[0] = false;
+        f.update_rows_along(&ranges, &rows, &f.lines(), Some(&mut st))
+            .unwrap();
+        f.predict(&zero, DT).unwrap();
+        st.predicted(DT);
+        assert!(f.update_steady(&ranges, &f.lines(), &mut st).is_none());
+        // Two predictions without an update between (a period without
+        // readings): not the steady state's.
+        let (mut f, mut st) = (f0, st0);
+        f.predict(&zero, DT).unwrap();
+        st.predicted(DT);
+        assert!(f.update_steady(&ranges, &f.lines(), &mut st).is_none());
+        // Moved beyond STEADY_MOVE_M since the gain was made: not used.
+        let (mut f, mut st) = (f0, st0);
+        f.predict(&Vector3::new(1e3, 0.0, 0.0), DT).unwrap();
+        st.predicted(DT);
+        assert!((f.position() - p).norm() > STEADY_MOVE_M);
+        assert!(f.update_steady(&ranges, &f.lines(), &mut st).is_none());
+        // Used STEADY_PERIODS times, then a full update makes it again.
+        let (mut f, mut st) = (f0, st0);
+        for k in 0..=STEADY_PERIODS {
+            let used = f.update_steady(&ranges, &f.lines(), &mut st).is_some();
+            assert_eq!(used, k < STEADY_PERIODS, "{k}");
+            if !used {
+                f.update_rows_along(&ranges, &[true; N], &f.lines(), Some(&mut st))
+                    .unwrap();
+            }
+            f.predict(&zero, DT).unwrap();
+            st.predicted(DT);
+        }
+        assert!(f.update_steady(&ranges, &f.lines(), &mut st).is_some());
+    }
+    let params = EstimatorParams::default();
+    run(params.pulleys, R1, 10e-6, params.accel_psd_connection);
+    run(params.trackers, R2, 5e-6, params.accel_psd_reflector);
+}
