@@ -5,7 +5,9 @@
 // of poses, the step), the before/after table with sigmas once it has
 // succeeded, and why it was aborted otherwise. It polls GET /api/calibration
 // every second while one runs, every 5 s otherwise. Apply replaces the
-// model; the banner says when the model no longer fits the machine.
+// model; the banner says when the model no longer fits the machine. The
+// on-line line (GET /api/calibration/online, polled alike) says whether
+// the rests of ordinary goals flag the geometry, and offers its proposal.
 import { rest, errorMessage } from './link.js';
 
 const $ = (id) => document.getElementById(id);
@@ -23,6 +25,7 @@ export function initCalibration(logLine) {
   });
   $('btn-cal-cancel').addEventListener('click', () => act('DELETE', '', 'canceled'));
   $('btn-cal-apply').addEventListener('click', () => act('POST', '/apply', 'applied: the model in use is the calibrated one'));
+  $('btn-cal-online-apply').addEventListener('click', applyOnline);
   poll();
 }
 
@@ -83,10 +86,36 @@ async function poll() {
   try {
     const r = await rest('GET', '/api/calibration');
     if (r.status === 200 && Array.isArray(r.body) && r.body.length) show(r.body[r.body.length - 1]);
+    const o = await rest('GET', '/api/calibration/online');
+    if (o.status === 200) showOnline(o.body);
   } catch {
     /* disconnected: the banner says so */
   }
   schedule();
+}
+
+/** The on-line estimate's line: flagged or not, the proposal and what moved. */
+function showOnline(o) {
+  const el = $('cal-online');
+  el.dataset.flagged = String(o.flagged);
+  el.dataset.proposal = String(o.proposal);
+  const moved = (o.parameters || [])
+    .filter((p) => Math.abs(p.identified - p.model) > 1e-6)
+    .map((p) => `${p.name} ${((p.identified - p.model) * 1e3).toFixed(3)} mm (σ ${(p.sigma * 1e3).toFixed(3)})`);
+  const head = o.proposal ? 'On-line estimate: a correction is proposed' : o.flagged ? 'On-line estimate: the model no longer fits' : 'On-line estimate: the model fits';
+  el.textContent = `${head}; ${o.readings} rest readings. ${o.reason || ''}${o.proposal && moved.length ? ` Moves: ${moved.join(', ')}.` : ''}`;
+  $('btn-cal-online-apply').hidden = !o.proposal;
+}
+
+async function applyOnline() {
+  const r = await rest('POST', '/api/calibration/online/apply');
+  if (r.status === 200) {
+    log('on-line correction applied: the model in use has the proposed pulleys and zeros', true);
+  } else {
+    log(`on-line correction: ${errorMessage(r)}`, false);
+    setStatus(`On-line correction refused: ${errorMessage(r)}`);
+  }
+  await poll();
 }
 
 function setStatus(text) {

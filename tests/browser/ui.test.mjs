@@ -769,6 +769,10 @@ test('a calibration started from the panel shows its progress and the before/aft
   await page.waitForSelector('#mode[data-mode="holding"]', { timeout: 30000 });
   // the fidelity line reads the state's model_residual
   await page.waitForFunction(() => /consistent|judged/.test(document.getElementById('fidelity').textContent));
+  // the on-line line reads GET /api/calibration/online
+  await page.waitForFunction(() => /On-line estimate: (the model fits|the model no longer fits|a correction is proposed); \d+ rest readings/.test(document.getElementById('cal-online').textContent));
+  const flags = await page.$eval('#cal-online', (el) => [el.dataset.flagged, el.dataset.proposal]);
+  assert.ok(flags.every((f) => f === 'true' || f === 'false'), `flagged and proposal shown: ${flags}`);
   await page.fill('#cal-poses', '6');
   for (const v of ['cable_offsets', 'l', 'masses']) await page.uncheck(`input[name="cal-param"][value="${v}"]`);
   await page.click('#btn-calibrate');
