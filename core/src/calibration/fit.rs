@@ -84,6 +84,28 @@ pub struct StaticFit {
     pub unidentifiable: Vec<String>,
 }
 
+impl StaticFit {
+    /// The model's own values as a fit of nothing (no parameter free, no
+    /// pose): what the swings are seen through before the statics are
+    /// fitted ([`super::session::Session::loop_rod`]).
+    pub fn of_model(cfg: &Config) -> Self {
+        let none = Residuals {
+            cables_m: 0.0,
+            trackers_m: 0.0,
+        };
+        Self {
+            theta: Param::ALL.map(|p| p.get(cfg)),
+            free: Vec::new(),
+            cov: DMatrix::zeros(0, 0),
+            r2: Vec::new(),
+            before: none,
+            after: none,
+            condition_number: 1.0,
+            unidentifiable: Vec::new(),
+        }
+    }
+}
+
 /// The σ's of the residuals, m and N.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Sigmas {

@@ -10,10 +10,12 @@
 //! several heights separate each pulley's height from its encoder's zero),
 //! then visited nearest-first from the start, so each pose is approached
 //! from another direction (which evens out the drives' stick-slip in the
-//! forces). Where the rod or the masses are asked for, the last pose is
-//! followed by three excitations: steps of the reference of
-//! [`EXCITATION_M`] towards the region's middle, across, and back to the
-//! pose, each followed by a swing the calibration records.
+//! forces). Where the rod or the masses are asked for, three excitations
+//! come first, from the start: steps of the reference of [`EXCITATION_M`]
+//! towards the region's middle (along x where the start is the middle),
+//! across, and back to the start, each followed by a swing the
+//! calibration records; their rod can go into the loop's model before
+//! the poses are visited ([`super::session::Session::loop_rod`]).
 
 use nalgebra::Vector3;
 
@@ -38,20 +40,21 @@ pub struct Plan {
     /// The reflector's rest poses, in the order visited, m.
     pub poses: Vec<Vector3<f64>>,
     /// Where the excitations step the reference to, one after the other,
-    /// from the last pose (where the rod or the masses are asked for).
+    /// from the start and back to it, before the poses (where the rod or
+    /// the masses are asked for).
     pub excitation: Vec<Vector3<f64>>,
     /// The region the poses were picked in.
     pub region: Region,
 }
 
 impl Plan {
-    /// The goal that visits them: one leg per pose, then the excitation,
+    /// The goal that visits them: the excitation, then one leg per pose,
     /// each at the planner's shortest duration.
     pub fn spec(&self, profile: Profile) -> GoalSpec {
         let legs: Vec<Leg> = self
-            .poses
+            .excitation
             .iter()
-            .chain(&self.excitation)
+            .chain(&self.poses)
             .map(|&target| Leg {
                 target,
                 duration: None,
@@ -222,9 +225,10 @@ pub fn plan(cfg: &Config, req: &Request) -> Result<Plan, CalibrationError> {
         poses.push(here);
     }
     let excitation = if req.groups.dynamic() {
-        // Towards the region's middle, across, and back: each step swings
+        // From the start, before the poses: towards the region's middle
+        // (or along x from there), across, and back, each step swinging
         // the pendulum about another axis.
-        let last = *poses.last().expect("at least POSES_MIN poses");
+        let last = start;
         let middle = Vector3::from(region.min).lerp(&Vector3::from(region.max), 0.5);
         let toward = Vector3::new(middle.x - last.x, middle.y - last.y, 0.0);
         let d = if toward.norm() > 1e-6 {
@@ -244,7 +248,7 @@ pub fn plan(cfg: &Config, req: &Request) -> Result<Plan, CalibrationError> {
         {
             return Err(CalibrationError::invalid(
                 "region",
-                "the pendulum cannot be excited from the last pose inside the workspace",
+                "the pendulum cannot be excited from the start inside the workspace",
             ));
         }
         steps.to_vec()

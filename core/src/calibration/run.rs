@@ -28,6 +28,16 @@ pub fn calibrate(cfg: &Config, req: &Request) -> Result<CalibrationResult, Calib
 /// The measuring part of [`calibrate`]: the session once every pose and
 /// the swing are measured.
 pub fn measure(cfg: &Config, req: &Request) -> Result<Session, CalibrationError> {
+    measure_with(cfg, req, true)
+}
+
+/// [`measure`], the swings free (the damping off) where `free`, or with the
+/// damping on as a driver that does not switch the gains records them.
+pub(crate) fn measure_with(
+    cfg: &Config,
+    req: &Request,
+    free: bool,
+) -> Result<Session, CalibrationError> {
     let gains = cfg.start_gains();
     let mut session = Session::new(cfg, &gains, req)?;
     let mut cl = ClosedLoop::new(cfg)
@@ -39,6 +49,7 @@ pub fn measure(cfg: &Config, req: &Request) -> Result<Session, CalibrationError>
     let from = cl.controller.reference_now().pos;
     let mut run = session.goal_run(from, cl.plant.payloads())?;
     let mut last: Option<(Input, RawSample)> = None;
+    release(&mut session, &mut cl, free);
     loop {
         let mut answer = None;
         let mut unlabelled = last.map(|(_, raw)| raw);
@@ -63,10 +74,9 @@ pub fn measure(cfg: &Config, req: &Request) -> Result<Session, CalibrationError>
                     // engine has after it.
                     if let Some(raw) = unlabelled.take() {
                         if let Some(a) = session.sample(&raw, run.stage(), run.phase()) {
-                            if session.wants_controller() {
-                                if let Some(c) = cl.controller.at_rest() {
-                                    session.controller_before_swing(c);
-                                }
+                            release(&mut session, &mut cl, free);
+                            if let Some(l) = session.loop_rod() {
+                                remodel(cfg, &session, &mut cl, l)?;
                             }
                             answer = Some(a);
                             continue;
@@ -89,26 +99,24 @@ pub fn measure(cfg: &Config, req: &Request) -> Result<Session, CalibrationError>
                 }
                 Step::Done(Outcome::Aborted { stage, reason }) => {
                     return Err(CalibrationError::Measurement(format!(
-                        "pose {} of {}: {}",
-                        stage + 1,
-                        session.stages(),
+                        "{}: {}",
+                        session.stage_name(stage),
                         aborted_why(reason)
                     )))
                 }
             }
         }
+        if session.wants_damping()
+            && !cl.controller.is_moving()
+            && cl.controller.set_gains(session.gains().clone()).is_ok()
+        {
+            session.damping_restored();
+        }
         let m = cl.plant.measure();
         let (t, out) = cl.step_with_output().map_err(|e| {
             let at = match run.stage() {
-                Some(k) if k < session.poses().len() => {
-                    format!("on the way to pose {} of {}", k + 1, session.poses().len())
-                }
-                Some(k) => format!(
-                    "in excitation {} of {}",
-                    k + 1 - session.poses().len(),
-                    session.stages() - session.poses().len()
-                ),
-                None => "before the first pose".into(),
+                Some(k) => format!("on the way to {}", session.stage_name(k)),
+                None => "before the first stage".into(),
             };
             CalibrationError::Measurement(format!("{at}: the closed loop failed: {e}"))
         })?;
@@ -128,6 +136,46 @@ pub fn measure(cfg: &Config, req: &Request) -> Result<Session, CalibrationError>
             },
         ));
     }
+}
+
+/// Before an excitation (where [`Session::wants_controller`]): the
+/// controller switched to the free swing's gains (the damping off), then
+/// copied for the swing's replay.
+fn release(session: &mut Session, cl: &mut ClosedLoop, free: bool) {
+    if !session.wants_controller() {
+        return;
+    }
+    if free && cl.controller.set_gains(session.swing_gains()).is_ok() {
+        session.swing_released();
+    }
+    if let Some(c) = cl.controller.at_rest() {
+        session.controller_before_swing(c);
+    }
+}
+
+/// The loop's model takes the swings' rod `l` ([`Session::loop_rod`]),
+/// at rest before the first pose: a controller of the model with that rod
+/// takes over where the reference holds (its estimator starts again from
+/// the next reading).
+fn remodel(
+    cfg: &Config,
+    session: &Session,
+    cl: &mut ClosedLoop,
+    l: f64,
+) -> Result<(), CalibrationError> {
+    let on_rod = Config { l, ..cfg.clone() };
+    let mut c = crate::control::Controller::with_model(
+        &on_rod,
+        session.gains().clone(),
+        crate::control::design::ModelParams::nominal(&on_rod),
+    )
+    .map_err(|e| {
+        CalibrationError::Measurement(format!("the controller on the swings' rod: {e}"))
+    })?;
+    let at = cl.controller.reference_now().pos;
+    c.start_at(at + nalgebra::Vector3::new(0.0, 0.0, l), at);
+    cl.controller = c;
+    Ok(())
 }
 
 /// Why a pose was given up, in words.
@@ -170,15 +218,17 @@ mod tests {
             .iter()
             .all(|p| p.name != "l" || (p.model - base.l).abs() < 1e-12));
         assert!(r.unidentifiable.is_empty(), "{:?}", r.unidentifiable);
-        // 16 poses, each averaged over 1.5 periods after its settle
-        // transient, and the three swings.
-        assert!(r.duration_s <= 160.0, "{} s", r.duration_s);
+        // The three free swings (each damped back to rest after its
+        // record), then 16 poses, each averaged over 1.5 periods after
+        // its settle transient.
+        assert!(r.duration_s <= 170.0, "{} s", r.duration_s);
         for p in &r.parameters {
             let q = Param::ALL.iter().find(|q| q.name() == p.name).unwrap();
             let err = (p.identified - q.get(&truth)).abs();
             let tol = match q {
                 Param::M1 | Param::M2 => 0.05 * q.get(&truth),
-                Param::L => 5e-5,
+                // The free swings' rod (it was 50 µm with the damping on).
+                Param::L => 1e-5,
                 _ => 2e-5,
             };
             assert!(
@@ -214,6 +264,29 @@ mod tests {
             (was.pulleys, was.l, was.m1, was.m2, was.cable_offsets),
             (is.pulleys, is.l, is.m1, is.m2, is.cable_offsets)
         );
+    }
+
+    /// The long rod (0.6 m, a 0.1 kg reflector on a 2 kg connection
+    /// point) with its model's rod 2 % long: on the model's rod the loop
+    /// lost the robot on the way to pose 7 (a corner at the region's
+    /// lowest height: the damping tuned to another pendulum). The free
+    /// swings come first and their rod goes into the loop's model before
+    /// the poses, so every pose is reached; the rod is the plant's.
+    #[test]
+    fn the_long_rod_with_its_model_rod_2_percent_long_reaches_every_pose() {
+        let base = Config::parse_toml(include_str!("../../../configs/long-rod.toml")).unwrap();
+        let cfg = Config {
+            l: base.l * 1.02,
+            plant: Some(PlantTable {
+                l: Some(base.l),
+                ..Default::default()
+            }),
+            ..base.clone()
+        };
+        let r = calibrate(&cfg, &Request::default()).unwrap();
+        assert_eq!(r.poses_m.len(), 16 + 3);
+        let l = r.parameters.iter().find(|p| p.name == "l").unwrap();
+        assert!((l.identified - base.l).abs() < 1e-5, "{l:?}");
     }
 
     /// The statics alone see each pulley's height less the rod's length:

@@ -5,11 +5,18 @@
 //! or [`super::run::calibrate`] in simulated time) runs the goal of
 //! [`Session::spec`] on the stage engine with [`Arrival::Measure`] and hands
 //! the session every control period's [`RawSample`] with the stage and the
-//! phase the engine is in after that period. At each rest pose the session
-//! waits until the raw readings are still ([`Stillness`]) and answers
-//! [`Answer::Measured`] with the averaged reading kept; at the excitation it
-//! records the swing from the step's start for [`SWING_PERIODS`] pendulum
-//! periods after the step. Then [`Session::solve`] (off any real-time
+//! phase the engine is in after that period. The excitations come first:
+//! before each, where the driver can, it switches the controller to
+//! [`Session::swing_gains`] (the damping off, the connection point held
+//! stiff: [`Session::swing_released`]), and the session records the free
+//! swing from the step's start for [`FREE_SWING_PERIODS`] pendulum periods
+//! after the step (with the damping on, [`SWING_PERIODS`]), then asks for
+//! the driver's gains back ([`Session::wants_damping`]) and waits for the
+//! rest. Once the swings are measured their rod can go into the loop's
+//! model ([`Session::loop_rod`]). At each rest pose the session waits
+//! until the raw readings are still ([`Stillness`]) and answers
+//! [`Answer::Measured`] with the averaged reading kept. Then
+//! [`Session::solve`] (off any real-time
 //! thread: it simulates the swing dozens of times) fits the statics, each
 //! swing on its own (the rod from the reflector on its recorded pivot,
 //! [`super::pivot`], `m2` from the swing's momentum, [`super::reaction`],
@@ -45,6 +52,12 @@ use crate::trajectory::{Leg, Profile};
 /// and shorter.
 pub const SWING_PERIODS: f64 = 2.0;
 
+/// Pendulum periods of a free swing recorded after its step: the driver
+/// switched the pendulum damping off for it ([`Session::swing_gains`],
+/// [`Session::swing_released`]), so the swing lasts and every period of it
+/// carries the rod's frequency.
+pub const FREE_SWING_PERIODS: f64 = 3.0;
+
 /// Pendulum periods each rest reading averages (two halves of the
 /// stillness test): 1.5 periods brought the cables' residual on the
 /// `realistic` profile from 0.3-0.5 µm (one period) to 0.2-0.4 µm, the
@@ -77,7 +90,26 @@ struct Excited {
     controller: Option<super::swing::AtRest>,
     /// The rest after it.
     after: Option<PoseReading>,
+    /// The driver runs it with the damping off ([`Session::swing_released`]).
+    free: bool,
+    /// Its record is complete (a free swing's samples end there).
+    recorded: bool,
+    /// The driver has switched its own gains back on after a free swing.
+    restored: bool,
 }
+
+/// What a stage of the goal is: the excitations come first, then the poses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    /// Excitation `j`.
+    Swing(usize),
+    /// Pose `i`.
+    Pose(usize),
+}
+
+/// How far the swings' rod may lie from the model's for the loop to take
+/// it ([`Session::loop_rod`]), relative.
+pub const LOOP_ROD_REL: f64 = 0.1;
 
 /// One calibration's procedure (module doc).
 #[derive(Debug, Clone)]
@@ -93,6 +125,8 @@ pub struct Session {
     excited: Vec<Excited>,
     first: Option<f64>,
     last: f64,
+    /// [`Session::loop_rod`] was given.
+    rod_given: bool,
 }
 
 impl Session {
@@ -115,6 +149,7 @@ impl Session {
             excited: vec![Excited::default(); k],
             first: None,
             last: 0.0,
+            rod_given: false,
         })
     }
 
@@ -196,54 +231,169 @@ impl Session {
         self.first.get_or_insert(s.time);
         self.last = s.time;
         let k = stage?;
-        let n = self.plan.poses.len();
-        if k < n {
-            if phase != Some(Phase::Measuring) || self.readings[k].is_some() {
-                return None;
+        let j = match self.role(k)? {
+            Role::Pose(i) => {
+                if phase != Some(Phase::Measuring) || self.readings[i].is_some() {
+                    return None;
+                }
+                self.readings[i] = Some(self.still(k, s)?);
+                return Some(Answer::Measured);
             }
-            self.readings[k] = Some(self.still(k, s)?);
-            return Some(Answer::Measured);
-        }
+            Role::Swing(j) => j,
+        };
         // An excitation: every sample from the step's first period on,
         // until still again after at least SWING_PERIODS periods.
         let period = self.period_s;
-        let e = self.excited.get_mut(k - n)?;
+        let e = self.excited.get_mut(j)?;
         if e.after.is_some() {
             return None;
         }
-        e.samples.push(*s);
+        if !(e.free && e.recorded) {
+            e.samples.push(*s);
+        }
         if phase != Some(Phase::Measuring) {
             return None;
         }
         let since = *e.since.get_or_insert(s.time);
-        if s.time - since < SWING_PERIODS * period {
+        let periods = if e.free {
+            FREE_SWING_PERIODS
+        } else {
+            SWING_PERIODS
+        };
+        if s.time - since < periods * period {
+            return None;
+        }
+        e.recorded = true;
+        if e.free && !e.restored {
+            // The damping back on first ([`Session::wants_damping`]).
             return None;
         }
         let r = self.still(k, s)?;
-        self.excited[k - n].after = Some(r);
+        self.excited[j].after = Some(r);
         Some(Answer::Measured)
+    }
+
+    /// What stage `k` of the goal is.
+    fn role(&self, k: usize) -> Option<Role> {
+        let (m, n) = (self.plan.excitation.len(), self.plan.poses.len());
+        if k < m {
+            Some(Role::Swing(k))
+        } else if k < m + n {
+            Some(Role::Pose(k - m))
+        } else {
+            None
+        }
+    }
+
+    /// The excitation that starts next (after the stages measured so far).
+    fn next_swing(&self) -> Option<usize> {
+        match self.role(self.measured_stages()) {
+            Some(Role::Swing(j)) => Some(j),
+            _ => None,
+        }
+    }
+
+    /// Stage `k` in words: `pose i of n`, `excitation j of m`.
+    pub fn stage_name(&self, k: usize) -> String {
+        match self.role(k) {
+            Some(Role::Pose(i)) => format!("pose {} of {}", i + 1, self.plan.poses.len()),
+            Some(Role::Swing(j)) => {
+                format!("excitation {} of {}", j + 1, self.plan.excitation.len())
+            }
+            None => format!("stage {} of {}", k + 1, self.stages()),
+        }
+    }
+
+    /// Once the swings are measured, before the first pose: the rod they
+    /// show, each on its recorded pivot ([`super::pivot`]) through the
+    /// model's pulleys and zeros (the statics come later), their mean; once
+    /// (`None` after, and where the rod is not asked for or no swing
+    /// fits). The driver gives it to the loop's model before the poses are
+    /// visited: a model whose rod is some per cent off (the damping tuned
+    /// to another pendulum) may not hold the robot at rest at the
+    /// region's edges. The fits do not use it: they start from the model.
+    pub fn loop_rod(&mut self) -> Option<f64> {
+        let ready = self.groups.l
+            && !self.rod_given
+            && !self.excited.is_empty()
+            && self.excited.iter().all(|e| e.after.is_some());
+        if !ready {
+            return None;
+        }
+        self.rod_given = true;
+        let on_model = StaticFit::of_model(&self.model);
+        let rods: Vec<f64> = self
+            .excited
+            .iter()
+            .filter_map(|e| fit_l(&self.model, &on_model, &e.samples).ok())
+            .map(|p| p.values[0])
+            .filter(|l| (l / self.model.l - 1.0).abs() < LOOP_ROD_REL)
+            .collect();
+        (!rods.is_empty()).then(|| rods.iter().sum::<f64>() / rods.len() as f64)
     }
 
     /// Whether the driver should hand over a copy of the controller now
     /// ([`Session::controller_before_swing`]): a stage has just been
     /// measured and an excitation starts next.
     pub fn wants_controller(&self) -> bool {
-        let done = self.measured_stages();
-        let n = self.plan.poses.len();
-        done >= n
-            && self
-                .excited
-                .get(done - n)
-                .is_some_and(|e| e.controller.is_none() && e.samples.is_empty())
+        self.next_swing()
+            .and_then(|j| self.excited.get(j))
+            .is_some_and(|e| e.controller.is_none() && e.samples.is_empty())
+    }
+
+    /// The gains a free swing runs on: the model's position loop alone
+    /// (`el`: exact linearization of the connection point with the
+    /// geometric feed-forward, whose horizontal reflector integrals hold
+    /// their value), whatever the calibration runs otherwise: the pendulum
+    /// damping off, the connection point held stiff, the pendulum free.
+    pub fn swing_gains(&self) -> Gains {
+        Gains {
+            controller: crate::config::ControllerKind::El,
+            ..self.gains.clone()
+        }
+    }
+
+    /// The gains the calibration runs on otherwise (to switch back to).
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
+    /// The driver has switched to [`Session::swing_gains`] for the
+    /// excitation that starts next (where [`Session::wants_controller`],
+    /// before [`Session::controller_before_swing`], so the copy replayed
+    /// is the one that swings): its swing is recorded for
+    /// [`FREE_SWING_PERIODS`] after the step, then
+    /// [`Session::wants_damping`]. A driver that does not switch gets the
+    /// swing with the damping on, recorded for [`SWING_PERIODS`].
+    pub fn swing_released(&mut self) {
+        if let Some(e) = self.next_swing().and_then(|j| self.excited.get_mut(j)) {
+            e.free = true;
+        }
+    }
+
+    /// Whether the driver should switch back to [`Session::gains`] now
+    /// (once the reference is at rest: a controller is switched only
+    /// there): a free swing is recorded and the damping is to bring the
+    /// pendulum to rest for the reading after it. The driver says so with
+    /// [`Session::damping_restored`].
+    pub fn wants_damping(&self) -> bool {
+        self.excited
+            .iter()
+            .any(|e| e.free && e.recorded && !e.restored)
+    }
+
+    /// The driver is back on [`Session::gains`].
+    pub fn damping_restored(&mut self) {
+        for e in self.excited.iter_mut().filter(|e| e.free && e.recorded) {
+            e.restored = true;
+        }
     }
 
     /// The controller at rest just before the next excitation
     /// ([`crate::control::Controller::at_rest`]), which the swing's fit
     /// replays.
     pub fn controller_before_swing(&mut self, c: crate::control::Controller) {
-        let n = self.plan.poses.len();
-        let done = self.measured_stages();
-        if let Some(e) = self.excited.get_mut(done.saturating_sub(n)) {
+        if let Some(e) = self.next_swing().and_then(|j| self.excited.get_mut(j)) {
             e.controller = super::swing::AtRest::new(c);
         }
     }
@@ -259,7 +409,8 @@ impl Session {
             )));
         }
         let mut swings = Vec::new();
-        let mut from = self.plan.poses.last().copied();
+        // The last excitation ends where the first began.
+        let mut from = self.plan.excitation.last().copied();
         for (to, e) in self.plan.excitation.iter().zip(&self.excited) {
             let (Some(start), Some(after)) = (from, e.after) else {
                 break;
@@ -334,7 +485,12 @@ fn swings_prior(
     }
     let mut fits = Vec::new();
     let mut failed = Vec::new();
-    for (k, s) in swings.iter().enumerate() {
+    // The replay starts its plant at rest where the stage before ended:
+    // the first swing starts where the calibration began, a hold the
+    // statics did not measure (its integrators still settling), so it is
+    // replayed only where it is one of two.
+    let skip = usize::from(swings.len() > 2);
+    for (k, s) in swings.iter().enumerate().skip(skip) {
         match one_swing(model, gains, first, s, groups) {
             Ok(p) => fits.push(p),
             Err(e) => failed.push(format!("swing {}: {e}", k + 1)),
@@ -517,7 +673,8 @@ pub fn solve(
     measured: &Measured,
 ) -> Result<CalibrationResult, CalibrationError> {
     let readings = &measured.readings;
-    let n_poses = readings.len() - measured.swings.len();
+    let swings_n = measured.swings.len();
+    let n_poses = readings.len() - swings_n;
     let fit: StaticFit = if groups.dynamic() && !measured.swings.is_empty() {
         // The statics with the rod held, the swings on their geometry,
         // then the statics again with the swings' estimate.
@@ -528,7 +685,8 @@ pub fn solve(
             .iter()
             .enumerate()
             .map(|(k, s)| Swing {
-                rest: first.r2[if k == 0 { n_poses - 1 } else { n_poses + k - 1 }],
+                // (the first where the last ended: the same reference)
+                rest: first.r2[n_poses + if k == 0 { swings_n - 1 } else { k - 1 }],
                 ..s.clone()
             })
             .collect();

@@ -456,7 +456,7 @@ pub fn fit_swing(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::{fit::fit_statics, run::measure, Groups, Request};
+    use crate::calibration::{fit::fit_statics, run::measure_with, Groups, Request};
     use crate::config::{Disturbance, PlantTable};
 
     /// On the true plant the replayed swing reads what the plant read,
@@ -475,7 +475,11 @@ mod tests {
             }),
             ..Config::default()
         };
-        let session = measure(&cfg, &Request::default()).unwrap();
+        // The swings with the damping on (a driver that does not switch
+        // the gains): the free swing's replay does not hold to the
+        // micrometre (1.3 mm off after its three periods on this cell:
+        // undamped, whatever the replay starts with otherwise stays).
+        let session = measure_with(&cfg, &Request::default(), false).unwrap();
         let m = session.measured().unwrap();
         assert_eq!(m.swings.len(), 3);
         let held = Groups {
@@ -484,9 +488,11 @@ mod tests {
         };
         let statics = fit_statics(&cfg, &m.readings, held, None).unwrap();
         let n = m.readings.len() - m.swings.len();
+        // The second swing starts at the rest after the first (the first
+        // starts as the calibration does, not at a measured rest).
         let swing = Swing {
-            rest: statics.r2[n - 1],
-            ..m.swings[0].clone()
+            rest: statics.r2[n],
+            ..m.swings[1].clone()
         };
         let truth = cfg.plant();
         let plant = candidate(&cfg, &statics, truth.l, truth.m1, truth.m2);
