@@ -188,6 +188,22 @@ impl Pilot {
         std::mem::replace(self, next)
     }
 
+    /// Takes over `next`'s model, controller and fidelity test where the
+    /// reference holds (a calibration's model on the swings' rod, at
+    /// rest): its estimator starts again from the reflector at the
+    /// reference and the connection point `l` above it, and it holds
+    /// there, as core's calibration driver does. Returns the pilot it
+    /// replaced, to be dropped off the control thread.
+    pub fn adopt_at_rest(&mut self, mut next: Pilot) -> Pilot {
+        let at = self.controller.reference_now().pos;
+        next.controller
+            .start_at(at + Vector3::new(0.0, 0.0, next.cfg.l), at);
+        next.time = self.time;
+        next.estimate = self.estimate;
+        next.rehold = false;
+        std::mem::replace(self, next)
+    }
+
     /// Static forces that hold the estimated pose, clamped to the limits: the
     /// safe hold. The weight is the online mass estimate's where it runs (a
     /// payload heavier than configured is held, not dropped), else the

@@ -13,15 +13,24 @@ use calibration_common::*;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
 
+/// The plant's encoders' zeros, m.
+const ZEROS: [f64; 3] = [4e-3, -2e-3, 3e-3];
+
 #[tokio::test]
 async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
-    // The plant's pulleys are the drawing's; the model's are 3 mm off.
+    // The plant is the drawing's robot with its encoders' zeros off; the
+    // model's pulleys are 3 mm off, its rod 2 % long, its masses 15 % off
+    // (the calibration experiment's `all` case, configs/off-drawing.toml).
     let cfg = write_config(
         "calibration-sim",
         &format!(
-            "pulleys = {}\n[plant]\npulleys = {}\n",
+            "pulleys = {}\nl = 0.306\nm1 = 0.575\nm2 = 0.17\n[plant]\npulleys = {}\n\
+             cable_offsets = [{}, {}, {}]\nl = 0.3\nm1 = 0.5\nm2 = 0.2\n",
             toml_pulleys(&moved(3e-3)),
-            toml_pulleys(&builtin_pulleys())
+            toml_pulleys(&builtin_pulleys()),
+            ZEROS[0],
+            ZEROS[1],
+            ZEROS[2]
         ),
     );
     let s = start_server(BIN, &["--config", &cfg, "--speed", "10"]).await;
@@ -72,6 +81,7 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     assert_eq!(status, 201, "{c}");
     assert_eq!(c["status"], "running", "{c}");
     assert_eq!(c["poses"], 16);
+    assert_eq!(c["step"], "swing", "the swings come first: {c}");
     let id = c["id"].as_u64().unwrap();
 
     // While it runs: goals, gains and a second calibration are refused.
@@ -113,12 +123,15 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     let c = finished(&s, id, Duration::from_secs(120)).await;
     assert_eq!(c["status"], "succeeded", "{c}");
     let r = &c["result"];
+    // Within the targets `cabletwin experiment calibration` meets
+    // (docs/calibration.md): the pulleys and the zeros within 20 µm, the
+    // rod within 50 µm, the masses within 1 %, each with a sigma.
     let err = worst_pulley_error(r, &builtin_pulleys());
-    // The 0.1 mm target is measured by `cabletwin experiment calibration`
-    // (docs/calibration.md); here the server's path must identify them.
-    assert!(err < 3e-4, "pulleys within 0.3 mm: {err} m\n{r}");
-    // The rod and the masses (the model's are the plant's here): within
-    // the issue's targets, 50 µm and 1 %, each with a sigma.
+    assert!(err < 20e-6, "pulleys within 20 µm: {err} m\n{r}");
+    for (i, t) in ZEROS.iter().enumerate() {
+        let o = identified(r, &format!("cable_offsets[{i}]"));
+        assert!((o - t).abs() < 20e-6, "cable_offsets[{i}] {o} vs {t}\n{r}");
+    }
     let params = r["parameters"].as_array().unwrap();
     assert_eq!(params.len(), 15, "every parameter: {r}");
     for (name, truth, tol) in [("l", 0.3, 50e-6), ("m1", 0.5, 5e-3), ("m2", 0.2, 2e-3)] {
@@ -153,7 +166,7 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     let p = &model["pulleys"];
     for (i, row) in builtin_pulleys().iter().enumerate() {
         for (k, t) in row.iter().enumerate() {
-            assert!((p[i][k].as_f64().unwrap() - t).abs() < 3e-4, "{model}");
+            assert!((p[i][k].as_f64().unwrap() - t).abs() < 20e-6, "{model}");
         }
     }
     let (_, again) = s.get("/api/config").await;

@@ -353,6 +353,11 @@ impl Session {
         }
     }
 
+    /// The model calibrated (the loop's, before [`Session::loop_rod`]).
+    pub fn model(&self) -> &Config {
+        &self.model
+    }
+
     /// The gains the calibration runs on otherwise (to switch back to).
     pub fn gains(&self) -> &Gains {
         &self.gains

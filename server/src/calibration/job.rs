@@ -10,6 +10,16 @@
 //! open and out of fault, and goals are refused while it runs. It knows
 //! nothing else of the goals, nor they of it.
 //!
+//! The controller changes the session asks for are the job's too, each
+//! built here and taken by the loop at rest ([`Command::Retune`]): the
+//! free swing's gains (`el`: the damping off) before each excitation
+//! (before the run for the first, which has no answer before it), the
+//! run's own gains back once its swing is recorded
+//! ([`Session::wants_damping`]), and the model's controller on the swings'
+//! rod before the first pose ([`Session::loop_rod`]). Once the run has
+//! ended, the loop gets back the controller it had before (the model as
+//! configured, until a result is applied).
+//!
 //! The loop only follows the poses; nothing of the session runs there.
 
 use std::sync::{Arc, Mutex};
@@ -23,8 +33,9 @@ use tokio::sync::{oneshot, Notify};
 
 use super::{CalibrationBook, CalibrationStatus, CalibrationStep, CalibrationView};
 use crate::journal::Journal;
-use crate::model::{Controller, Layout, Outcome};
-use crate::runtime::control_loop::{Command, Ended, GoalDone, Tap, Tapped};
+use crate::model::{Controller, Design, Gains, Layout, ModelParams, Outcome};
+use crate::pilot::Pilot;
+use crate::runtime::control_loop::{Command, Ended, GoalDone, Retune, Tap, Tapped};
 use crate::runtime::rerun_log::RerunMsg;
 use crate::sync::Locked;
 
@@ -76,6 +87,55 @@ struct Active {
     canceled: bool,
     /// The fit, once everything is measured.
     fit: Option<Receiver<Result<CalibrationResult, CalibrationError>>>,
+    /// The free swing's gains with their design (`None`: the swings are
+    /// recorded with the damping on, as the design failed).
+    swing: Option<(Gains, Design)>,
+    /// The run's own gains with their design, to switch back to.
+    own: Option<(Gains, Design)>,
+    /// The loop runs on the free swing's gains.
+    free_on: bool,
+    /// The controller the loop had before the swings' rod was taken (back
+    /// to the loop once the run has ended).
+    before_rod: Option<Box<Pilot>>,
+}
+
+impl Active {
+    /// The session's progress as the entry shows it: poses measured, and
+    /// whether an excitation runs (the swings come first).
+    fn progress(&self) -> (usize, CalibrationStep) {
+        let n = self.session.poses().len();
+        let m = self.session.stages() - n;
+        let done = self.session.measured_stages();
+        let step = if done < m {
+            CalibrationStep::Swing
+        } else {
+            CalibrationStep::Poses
+        };
+        (done.saturating_sub(m).min(n), step)
+    }
+}
+
+/// `gains` designed for the model of `session` (off the control thread).
+fn designed(session: &Session, gains: Gains) -> Option<(Gains, Design)> {
+    match Design::new(&gains, &ModelParams::nominal(session.model())) {
+        Ok(d) => Some((gains, d)),
+        Err(e) => {
+            tracing::warn!(
+                "calibration: the gains {:?} could not be designed: {e}",
+                gains.controller
+            );
+            None
+        }
+    }
+}
+
+/// The model's controller on the swings' rod `l`, with the run's gains.
+fn on_rod(session: &Session, l: f64) -> Result<Pilot, String> {
+    let model = cabletwin_core::config::Config {
+        l,
+        ..session.model().clone()
+    };
+    Pilot::new(&model, session.gains()).map_err(|e| e.to_string())
 }
 
 /// A calibration's job on the goals thread: the calibration running (its
@@ -88,6 +148,8 @@ pub struct CalibrationJob {
     to_loop: Sender<Command>,
     rerun: Option<Sender<RerunMsg>>,
     active: Option<Active>,
+    /// The controllers the loop replaced ([`Retune::Model`]), back from it.
+    spent: (Sender<Box<Pilot>>, Receiver<Box<Pilot>>),
 }
 
 /// What the goals thread lends the job for a command: where the robot
@@ -140,6 +202,7 @@ impl CalibrationJob {
             to_loop,
             rerun,
             active: None,
+            spent: bounded(2),
         }
     }
 
@@ -213,14 +276,21 @@ impl CalibrationJob {
     /// Starts a calibration of `session` (checked by the handler): its
     /// entry, `running`, or `aborted` at once when its poses cannot be
     /// reached from here.
-    fn start(&mut self, session: Box<Session>, cell: &Lent<'_>) -> Result<CalibrationView, Busy> {
+    fn start(
+        &mut self,
+        mut session: Box<Session>,
+        cell: &Lent<'_>,
+    ) -> Result<CalibrationView, Busy> {
         if let Some(e) = self.busy(cell) {
             return Err(e);
         }
         let id = self.journal.next_calibration_id();
         let (here, now) = (cell.here, cell.now);
         let groups = session.groups();
-        let view = CalibrationView::running(id, session.poses().len(), &groups, now);
+        let mut view = CalibrationView::running(id, session.poses().len(), &groups, now);
+        if session.stages() > session.poses().len() {
+            view.step = Some(CalibrationStep::Swing);
+        }
         self.book.locked().put(view.clone());
         let run = match session.goal_run(here, cell.layout) {
             Ok(run) => run,
@@ -231,11 +301,29 @@ impl CalibrationJob {
                 return Ok(self.calibration_entry(id).unwrap_or(view));
             }
         };
+        // A controller a run before this one handed back late.
+        while self.spent.1.try_recv().is_ok() {}
+        let swing = designed(&session, session.swing_gains());
+        let own = designed(&session, session.gains().clone());
+        let copy_at_start = session.wants_controller();
+        let mut free_on = false;
+        if let (true, Some((g, d))) = (copy_at_start, &swing) {
+            let to = Retune::Gains(Box::new(g.clone()), Box::new(d.clone()));
+            if self
+                .to_loop
+                .try_send(Command::Retune { goal: id, to })
+                .is_ok()
+            {
+                session.swing_released();
+                free_on = true;
+            }
+        }
         let (samples_tx, samples) = bounded(TAP_CAPACITY);
         let (copies_tx, copies) = bounded(4);
         let tap = Box::new(Tap {
             samples: samples_tx,
             copies: copies_tx,
+            copy_at_start,
         });
         let cmd = Command::Run {
             goal: id,
@@ -261,6 +349,10 @@ impl CalibrationJob {
             on_loop: true,
             canceled: false,
             fit: None,
+            swing,
+            own,
+            free_on,
+            before_rod: None,
         });
         self.calibration_book(id, |_| {});
         self.show_poses(id, Vec::new());
@@ -345,8 +437,13 @@ impl CalibrationJob {
         while let Ok(c) = a.copies.try_recv() {
             a.session.controller_before_swing(*c);
         }
+        while let Ok(p) = self.spent.1.try_recv() {
+            if a.before_rod.is_none() {
+                a.before_rod = Some(p);
+            }
+        }
         let mut lost = None;
-        let mut answers = Vec::new();
+        let mut answered = false;
         while let Ok(t) = a.samples.try_recv() {
             if t.seq != a.next_seq && lost.is_none() {
                 lost = Some(t.seq - a.next_seq);
@@ -355,8 +452,59 @@ impl CalibrationJob {
             if a.canceled {
                 continue;
             }
-            if a.session.sample(&t.raw, t.stage, t.phase).is_some() {
-                answers.push(a.session.wants_controller());
+            if a.session.sample(&t.raw, t.stage, t.phase).is_none() {
+                continue;
+            }
+            // Before the answer, as core's driver does: the free swing's
+            // gains where an excitation follows (the copy after them, so
+            // the replay is of the controller that swings), the swings'
+            // rod into the loop's model once they are all measured.
+            answered = true;
+            let copy = a.session.wants_controller();
+            if let (true, Some((g, d))) = (copy, &a.swing) {
+                let to = Retune::Gains(Box::new(g.clone()), Box::new(d.clone()));
+                if self
+                    .to_loop
+                    .try_send(Command::Retune { goal: a.id, to })
+                    .is_ok()
+                {
+                    a.session.swing_released();
+                    a.free_on = true;
+                }
+            }
+            if let Some(l) = a.session.loop_rod() {
+                match on_rod(&a.session, l) {
+                    Ok(p) => {
+                        tracing::info!(
+                            "calibration {}: the loop's model takes the swings' rod, l = {l:.6} m",
+                            a.id
+                        );
+                        let to = Retune::Model {
+                            next: Box::new(p),
+                            spent: self.spent.0.clone(),
+                        };
+                        let _ = self.to_loop.try_send(Command::Retune { goal: a.id, to });
+                    }
+                    Err(e) => tracing::warn!(
+                        "calibration {}: no controller on the swings' rod {l} m: {e}",
+                        a.id
+                    ),
+                }
+            }
+            let _ = self.to_loop.try_send(Command::Answer { goal: a.id, copy });
+        }
+        // A free swing recorded: the damping back (the loop waits for rest).
+        if a.session.wants_damping() && !a.canceled {
+            if let Some((g, d)) = &a.own {
+                let to = Retune::Gains(Box::new(g.clone()), Box::new(d.clone()));
+                if self
+                    .to_loop
+                    .try_send(Command::Retune { goal: a.id, to })
+                    .is_ok()
+                {
+                    a.session.damping_restored();
+                    a.free_on = false;
+                }
             }
         }
         let (id, canceled) = (a.id, a.canceled);
@@ -376,25 +524,13 @@ impl CalibrationJob {
             });
             return;
         }
-        if !answers.is_empty() {
-            for copy in answers {
-                let _ = self.to_loop.try_send(Command::Answer { goal: id, copy });
+        if answered {
+            if let Some((pose, step)) = self.active.as_ref().map(Active::progress) {
+                self.calibration_book(id, |v| {
+                    v.pose = pose;
+                    v.step = Some(step);
+                });
             }
-            let (pose, swing) = self
-                .active
-                .as_ref()
-                .map(|a| {
-                    let n = a.session.poses().len();
-                    let done = a.session.measured_stages();
-                    (done.min(n), done >= n)
-                })
-                .unwrap_or_default();
-            self.calibration_book(id, |v| {
-                v.pose = pose;
-                if swing {
-                    v.step = Some(CalibrationStep::Swing);
-                }
-            });
         }
         self.poll_fit(now);
     }
@@ -436,6 +572,10 @@ impl CalibrationJob {
         };
         a.on_loop = false;
         let id = a.id;
+        self.restore();
+        let Some(a) = self.active.as_mut() else {
+            return;
+        };
         if a.canceled {
             self.active = None;
             return;
@@ -485,6 +625,31 @@ impl CalibrationJob {
         self.calibration_book(id, |v| {
             v.finish(CalibrationStatus::Aborted, d.time, Some(why))
         });
+    }
+
+    /// The run has ended: the loop gets back the controller it had before
+    /// the swings' rod, or its own gains where a free swing was cut short.
+    fn restore(&mut self) {
+        let Some(a) = self.active.as_mut() else {
+            return;
+        };
+        while let Ok(p) = self.spent.1.try_recv() {
+            if a.before_rod.is_none() {
+                a.before_rod = Some(p);
+            }
+        }
+        let to = match (a.before_rod.take(), &a.own) {
+            (Some(next), _) => Retune::Model {
+                next,
+                spent: self.spent.0.clone(),
+            },
+            (None, Some((g, d))) if a.free_on => {
+                Retune::Gains(Box::new(g.clone()), Box::new(d.clone()))
+            }
+            _ => return,
+        };
+        a.free_on = false;
+        let _ = self.to_loop.try_send(Command::Retune { goal: a.id, to });
     }
 
     /// A fault: the loop dropped the run.

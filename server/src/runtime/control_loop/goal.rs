@@ -67,6 +67,9 @@ pub struct Tap {
     pub samples: crossbeam_channel::Sender<Tapped>,
     /// The controller at rest, when asked.
     pub copies: crossbeam_channel::Sender<Box<Controller>>,
+    /// Copy the controller as the run starts too (its first stage
+    /// replays a swing, with no answer before it).
+    pub copy_at_start: bool,
 }
 
 /// One control period of a measuring run.
@@ -125,8 +128,49 @@ impl ControlLoop {
             self.report(&r, Ended::Fault);
             return;
         }
+        // A retune the run asked for before it, at rest, comes first.
+        self.retune_at_rest();
+        if let Some(tap) = r.tap.as_ref().filter(|t| t.copy_at_start) {
+            if let Some(c) = self.pilot.controller_at_rest() {
+                let _ = tap.copies.try_send(Box::new(c));
+            }
+        }
         self.goal = Some(r);
         self.goal_progress();
+    }
+
+    /// Takes the measuring run's controller change ([`super::Command::Retune`])
+    /// once the reference is at rest; drops it where another goal runs or
+    /// in fault.
+    pub(super) fn retune_at_rest(&mut self) {
+        let Some((id, _)) = &self.retune else {
+            return;
+        };
+        let other = self.goal.as_ref().is_some_and(|r| r.id != *id);
+        if other || self.fault.is_some() {
+            self.retune = None;
+            return;
+        }
+        if !self.pilot.motion_done() {
+            return;
+        }
+        let Some((_, to)) = self.retune.take() else {
+            return;
+        };
+        match to {
+            super::Retune::Gains(gains, design) => {
+                if let Err(e) = self.pilot.set_gains(*gains, *design) {
+                    tracing::warn!("a calibration's gains were refused: {e}");
+                }
+            }
+            super::Retune::Model { next, spent } => {
+                let old = self.pilot.adopt_at_rest(*next);
+                if let Some(kg) = self.held.and_then(|i| self.payload_masses.get(i)) {
+                    self.pilot.carry(*kg);
+                }
+                let _ = spent.try_send(Box::new(old));
+            }
+        }
     }
 
     /// A measurement is done: the controller copied first
@@ -134,8 +178,13 @@ impl ControlLoop {
     /// polled with the answer, so a motion it starts begins with the
     /// period's first tick, as the copy does.
     pub(super) fn answer(&mut self, id: u64, copy: bool) {
-        let Some(r) = self.goal.as_mut().filter(|r| r.id == id) else {
+        if self.goal.as_ref().is_none_or(|r| r.id != id) {
             return; // ended meanwhile (canceled, a fault)
+        }
+        // A retune sent before the answer is taken before the copy.
+        self.retune_at_rest();
+        let Some(r) = self.goal.as_mut() else {
+            return;
         };
         if let (true, Some(tap)) = (copy, &r.tap) {
             if let Some(c) = self.pilot.controller_at_rest() {

@@ -68,6 +68,22 @@ pub enum RemodelError {
     Moving,
 }
 
+/// A controller change a measuring run asks for ([`Command::Retune`]).
+pub enum Retune {
+    /// Gains with their design.
+    Gains(Box<Gains>, Box<Design>),
+    /// Another model's controller: the loop takes it over where the
+    /// reference holds ([`Pilot::adopt_at_rest`]; the loop's config and
+    /// payloads stay) and the pilot it replaced goes back on `spent`, to
+    /// be dropped or restored off the control thread.
+    Model {
+        /// The controller block.
+        next: Box<Pilot>,
+        /// Where the replaced one goes.
+        spent: Sender<Box<Pilot>>,
+    },
+}
+
 /// A request to the control loop, with its reply channel.
 pub enum Command {
     /// Carry out a goal, stage by stage (from the goals thread); its end
@@ -89,6 +105,17 @@ pub enum Command {
         goal: u64,
         /// Copy the controller before the engine goes on.
         copy: bool,
+    },
+    /// A measuring run's controller change (a calibration's: the free
+    /// swing's gains, the run's own back, the swings' rod in the model),
+    /// built off the control thread. Taken at rest: held until the
+    /// reference is at rest, before the next tick; dropped where another
+    /// goal runs or in fault.
+    Retune {
+        /// The measuring run (or the one just ended, to restore).
+        goal: u64,
+        /// The change.
+        to: Retune,
     },
     /// A new model (a calibration applied): the loop takes over `next`
     /// (the new model's controller, built off the control thread) at rest.
@@ -348,6 +375,8 @@ pub struct ControlLoop {
     opts: LoopOptions,
     /// The goal being carried out.
     goal: Option<goal::Running>,
+    /// A measuring run's controller change waiting for rest.
+    retune: Option<(u64, Retune)>,
     /// The cell's payload names (the state's `payload`).
     payload_names: Vec<crate::runtime::snapshot::PayloadName>,
     /// Their masses, kg.
@@ -413,6 +442,7 @@ impl ControlLoop {
             shared,
             opts,
             goal: None,
+            retune: None,
             payload_names,
             payload_masses,
             fault: None,
@@ -530,6 +560,7 @@ impl ControlLoop {
             }
         }
         for _ in 0..n {
+            self.retune_at_rest();
             self.tick();
         }
         self.publish(misses);
@@ -578,6 +609,7 @@ impl ControlLoop {
         match cmd {
             Command::Run { goal, run, tap } => self.run_goal(goal, run, tap),
             Command::Answer { goal, copy } => self.answer(goal, copy),
+            Command::Retune { goal, to } => self.retune = Some((goal, to)),
             Command::Remodel {
                 config,
                 next,
