@@ -450,7 +450,25 @@ def calibration_section():
         + coverage_line(d)
         + "Per robot and case, the worst over its runs:\n\n"
         + table(["robot", "case", "calibrated", "pulleys", "encoder zeros", "l", "masses", "duration"], per)
-        + "\n"
+        + "\n\n"
+        + repeat_line()
+    )
+
+
+def repeat_line():
+    """The calibrations through the API of one mis-specified cell
+    (scripts/calibration-repeat.py against running servers)."""
+    r = load("calibration_repeat")
+    w = r["worst"]
+    pct = lambda v: f"{v * 100:.2f} %"
+    c = r["within_3_sigma"]
+    return (
+        f"Through the server ({cmd('calibration_repeat')}): {r['calibrations']} calibrations of one cell off its "
+        f"drawing as the `all` case has it (`{r['config']}`), each `POST /api/calibration {{}}` on a server of its own "
+        f"(`--speed {r['speed']:g}`, its own noise seed and start time): {r['succeeded']} succeeded, {r['aborted']} aborted. "
+        f"Worst over them: pulleys {um(w['pulleys_m'], 1)}, encoder zeros {um(w['cable_offsets_m'], 1)}, "
+        f"`l` {um(w['l_m'], 1)}, `m1` {pct(w['m1_rel'])}, `m2` {pct(w['m2_rel'])}; {c['within']} of {c['of']} "
+        f"parameters within 3 σ of the truth; {r['duration_s'][0]:.0f}-{r['duration_s'][1]:.0f} s simulated each.\n"
     )
 
 
@@ -645,6 +663,7 @@ def readme_table():
         ["calibration, every robot and case over its seeds: pulleys and encoder zeros within 20 µm", "every run (stretch 5 µm)", f"{count('pulleys_cable_offsets')}; built-in robot {b_ok('pulleys_cable_offsets')} of {len(builtin)}; 5 µm: {met['stretch_5um']['met']}"],
         ["calibration: `l` within 50 µm / masses within 1 %", "every run", f"{met['l']['met']} / {met['masses']['met']} of {met['l']['judged']}"],
         ["calibration: 16 poses and the swings within 60 s simulated", "every run", count("duration")],
+        ["calibration through the API, 20 runs of one cell off its drawing: aborted / worst pulleys, zeros, `l`, masses", "0 / 20 µm, 20 µm, 50 µm, 1 %", repeat_cell()],
         ["calibration: the fast move after it within 1.2× of the true model's; not calibrated", "every run; 0", f"{count('fast_after')}; {len(cal_runs) - met['l']['judged']} of {len(cal_runs)}"],
         ["speed: a closed-loop tick against a bare plant step (release, one thread)", "≥ 0.5× (stretch 0.6×)", f"{tr['ratio']:.2f}× ({tr['ticks_per_second'] / 1e6:.2f} M ticks/s)"],
         ["speed: preview of a 5 s move while the loop runs (release), median", "≤ 5 ms", f"{pv['compute_ms']['p50']:.1f} ms"],
@@ -653,6 +672,13 @@ def readme_table():
         [f"security: {sh['flood_seconds']:.0f} s floods: memory / journal grown, the operator's p99 (worst flood)", "≤ 100 MB / ≤ 100 MB / ≤ 100 ms", f"{sh['targets']['memory_grown_mb_max']:.1f} MB / {sh['targets']['journal_grown_mb_max']:.2f} MB / {sh['targets']['operator_p99_ms_max']:.1f} ms"],
     ]
     return table(["", "target", "reached"], rows)
+
+
+def repeat_cell():
+    r = load("calibration_repeat")
+    w = r["worst"]
+    return (f"{r['aborted']} of {r['calibrations']} / {um(w['pulleys_m'], 1)}, {um(w['cable_offsets_m'], 1)}, "
+            f"{um(w['l_m'], 1)}, {max(w['m1_rel'], w['m2_rel']) * 100:.2f} %")
 
 
 def readme_with_table(text):
