@@ -676,3 +676,60 @@ fn status_word(s: CalibrationStatus) -> &'static str {
         CalibrationStatus::Canceled => "canceled",
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cabletwin_core::calibration::Request;
+    use cabletwin_core::config::{Config, ControllerKind};
+
+    /// A calibration that starts with a swing: the free swing's gains go
+    /// to the loop before its run, and the run's tap asks for the
+    /// controller's copy at its start (the first swing has no answer
+    /// before it).
+    #[test]
+    fn the_first_swing_is_free_and_copied() {
+        let cfg = Config::default();
+        let gains = cfg.start_gains();
+        assert_ne!(gains.controller, ControllerKind::El);
+        let session = Session::new(&cfg, &gains, &Request::default()).unwrap();
+        assert!(session.wants_controller(), "the swings come first");
+        let (to_loop, from_job) = bounded(16);
+        let mut job = CalibrationJob::new(
+            Default::default(),
+            Journal::disabled(),
+            Arc::new(Notify::new()),
+            to_loop,
+            None,
+        );
+        let layout = Layout::new(&[]);
+        let cell = Lent {
+            here: cfg.start_reflector(),
+            now: 1.0,
+            layout: &layout,
+            goal_open: None,
+            in_fault: false,
+        };
+        let view = job.start(Box::new(session), &cell).unwrap();
+        assert_eq!(view.status, CalibrationStatus::Running, "{view:?}");
+        assert_eq!(view.step, Some(CalibrationStep::Swing));
+        match from_job.try_recv() {
+            Ok(Command::Retune {
+                goal,
+                to: Retune::Gains(g, _),
+            }) => {
+                assert_eq!(goal, view.id);
+                assert_eq!(g.controller, ControllerKind::El);
+            }
+            _ => panic!("the free swing's gains first"),
+        }
+        match from_job.try_recv() {
+            Ok(Command::Run { goal, tap, .. }) => {
+                assert_eq!(goal, view.id);
+                assert!(tap.is_some_and(|t| t.copy_at_start));
+            }
+            _ => panic!("then the run"),
+        }
+        assert!(job.active.as_ref().is_some_and(|a| a.free_on));
+    }
+}
