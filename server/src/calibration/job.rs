@@ -130,12 +130,12 @@ fn designed(session: &Session, gains: Gains) -> Option<(Gains, Design)> {
 }
 
 /// The model's controller on the swings' rod `l`, with the run's gains.
-fn on_rod(session: &Session, l: f64) -> Result<Pilot, String> {
+fn on_rod(session: &Session, l: f64) -> Result<Pilot, crate::pilot::PilotError> {
     let model = cabletwin_core::config::Config {
         l,
         ..session.model().clone()
     };
-    Pilot::new(&model, session.gains()).map_err(|e| e.to_string())
+    Pilot::new(&model, session.gains())
 }
 
 /// A calibration's job on the goals thread: the calibration running (its
