@@ -314,6 +314,7 @@ pub struct Config {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PlantTable {
     /// Pulleys `X_D,i`, m.
+    #[cfg_attr(feature = "openapi", schema(schema_with = openapi_pulleys))]
     pub pulleys: Option<[[f64; 3]; 3]>,
     /// Rod length, m.
     pub l: Option<f64>,
@@ -322,7 +323,36 @@ pub struct PlantTable {
     /// Mass of the reflector, kg.
     pub m2: Option<f64>,
     /// The encoders' zero errors, m, added to each measured cable length.
+    #[cfg_attr(feature = "openapi", schema(schema_with = openapi_vec3))]
     pub cable_offsets: Option<[f64; 3]>,
+}
+
+/// The OpenAPI schema of three numbers (or null: the field left out).
+#[cfg(feature = "openapi")]
+fn openapi_vec3() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{ArrayBuilder, ObjectBuilder, SchemaType, Type};
+    ArrayBuilder::new()
+        .schema_type(SchemaType::from_iter([Type::Array, Type::Null]))
+        .items(ObjectBuilder::new().schema_type(Type::Number))
+        .min_items(Some(3))
+        .max_items(Some(3))
+        .build()
+}
+
+/// The OpenAPI schema of three points of three numbers (or null).
+#[cfg(feature = "openapi")]
+fn openapi_pulleys() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{ArrayBuilder, ObjectBuilder, SchemaType, Type};
+    let point = ArrayBuilder::new()
+        .items(ObjectBuilder::new().schema_type(Type::Number))
+        .min_items(Some(3))
+        .max_items(Some(3));
+    ArrayBuilder::new()
+        .schema_type(SchemaType::from_iter([Type::Array, Type::Null]))
+        .items(point)
+        .min_items(Some(3))
+        .max_items(Some(3))
+        .build()
 }
 
 impl Default for Config {
