@@ -87,6 +87,28 @@ pub const MAX_DURATION_S: f64 = 3600.0;
 pub const MAX_MAGNITUDE_M: f64 = 1.0;
 
 impl SensorFault {
+    /// The `k`-th of the four faults a cell meets, in turn, starting at
+    /// `start_s`: a tracker's beam lost for 2 s, another's for 2 s, a 5 mm
+    /// outlier, an encoder stuck for 1 s (the runs of goals through faults
+    /// of the fidelity monitor's tests and the on-line calibration's
+    /// experiment).
+    pub fn in_turn(k: usize, start_s: f64) -> Self {
+        let (sensor, index, kind, duration_s, magnitude_m) = match k % 4 {
+            0 => (FaultSensor::Tracker, 1, FaultKind::BeamLoss, 2.0, 0.0),
+            1 => (FaultSensor::Tracker, 2, FaultKind::BeamLoss, 2.0, 0.0),
+            2 => (FaultSensor::Tracker, 0, FaultKind::Outlier, 0.0, 5e-3),
+            _ => (FaultSensor::Encoder, 1, FaultKind::Stuck, 1.0, 0.0),
+        };
+        Self {
+            sensor,
+            index,
+            kind,
+            start_s,
+            duration_s,
+            magnitude_m,
+        }
+    }
+
     /// Checks the fault; the error names the field.
     pub fn validate(&self) -> Result<(), FaultError> {
         let bad = |field, message: String| Err(FaultError { field, message });

@@ -345,7 +345,7 @@ mod tests {
     use crate::closed_loop::{run_goal, ClosedLoop, StageObserver, Tick};
     use crate::config::{Config, Disturbance, PlantTable};
     use crate::control::ControlOutput;
-    use crate::faults::{FaultKind, FaultSensor, SensorFault};
+    use crate::faults::SensorFault;
     use crate::payload::Action;
     use crate::planning::planner::{Frame, GoalSpec};
     use crate::planning::settle::{dwell_s, Settle};
@@ -420,28 +420,12 @@ mod tests {
             (pad, Some(Action::Release)),
             (home, None),
         ];
-        let fault = |k: usize, at: f64| {
-            let (sensor, index, kind, duration_s, magnitude_m) = match k % 4 {
-                0 => (FaultSensor::Tracker, 1, FaultKind::BeamLoss, 2.0, 0.0),
-                1 => (FaultSensor::Tracker, 2, FaultKind::BeamLoss, 2.0, 0.0),
-                2 => (FaultSensor::Tracker, 0, FaultKind::Outlier, 0.0, 5e-3),
-                _ => (FaultSensor::Encoder, 1, FaultKind::Stuck, 1.0, 0.0),
-            };
-            SensorFault {
-                sensor,
-                index,
-                kind,
-                start_s: at,
-                duration_s,
-                magnitude_m,
-            }
-        };
         let mut k = 0;
         while cl.plant.pose().time < seconds {
             let now = cl.plant.pose().time;
-            cl.plant.inject(fault(k, now + 0.5)).unwrap();
+            cl.plant.inject(SensorFault::in_turn(k, now + 0.5)).unwrap();
             if k % 4 == 1 {
-                cl.plant.inject(fault(0, now + 0.5)).unwrap();
+                cl.plant.inject(SensorFault::in_turn(0, now + 0.5)).unwrap();
             }
             k += 1;
             let from = cl.controller.reference_now().pos;

@@ -16,7 +16,7 @@ use crate::config::{Config, PlantTable};
 use crate::control::ControlOutput;
 use crate::estimator::fidelity::QUIET_S;
 use crate::experiments::scenario::ScenarioError;
-use crate::faults::{FaultKind, FaultSensor, SensorFault};
+use crate::faults::SensorFault;
 use crate::payload::Action;
 use crate::planning::planner::{Frame, GoalSpec};
 use crate::planning::settle::{dwell_s, Settle};
@@ -213,22 +213,6 @@ fn run(
         (Some(pad), Some(Action::Release)),
         (Some(home), None),
     ];
-    let fault = |k: u32, at: f64| {
-        let (sensor, index, kind, duration_s, magnitude_m) = match k % 4 {
-            0 => (FaultSensor::Tracker, 1, FaultKind::BeamLoss, 2.0, 0.0),
-            1 => (FaultSensor::Tracker, 2, FaultKind::BeamLoss, 2.0, 0.0),
-            2 => (FaultSensor::Tracker, 0, FaultKind::Outlier, 0.0, 5e-3),
-            _ => (FaultSensor::Encoder, 1, FaultKind::Stuck, 1.0, 0.0),
-        };
-        SensorFault {
-            sensor,
-            index,
-            kind,
-            start_s: at,
-            duration_s,
-            magnitude_m,
-        }
-    };
     while cl.plant.pose().time < seconds {
         let now = cl.plant.pose().time;
         if moved.as_ref().is_some_and(|(at, _)| now >= *at) {
@@ -240,7 +224,7 @@ fn run(
         }
         if faults {
             cl.plant
-                .inject(fault(r.goals, now + 0.5))
+                .inject(SensorFault::in_turn(r.goals as usize, now + 0.5))
                 .expect("the experiment's faults are valid");
         }
         let (target, action) = job[r.goals as usize % job.len()];
