@@ -268,7 +268,7 @@ def min_time_section():
         "With `\"profile\": \"min_time\"` (or `[limits] profile = \"min_time\"`) every leg is rest to rest and as short as "
         "the cable forces (less the 1 % margin), the workspace, the trackers' view and the drives' lag (what a drive of lag τ must be commanded to give the force "
         "on time, F + τ dF/dt, within the bounds too; the acceleration's rise at least 10 τ) allow at every control period, "
-        "the reflector's C⁴ S-curve or sweep the flat output; the other controllers are refused (`profile`: they are fed the cubic) "
+        "the reflector's C⁴ S-curve, sweep or bound rider the flat output; the other controllers are refused (`profile`: they are fed the cubic) "
         "([api.md](api.md#minimum-time-legs)). The default limits (0.25 m/s, 0.5 m/s², 4 m/s³) no longer bind.\n"
     )
     d = load("compare_pickplace_min_time")["controllers"]
@@ -357,8 +357,15 @@ def min_time_section():
         f"u = F + τ dF/dt and the force both within the bounds less the margin, the forces at the hanging equilibrium at "
         f"both ends; the snap a state, the crackle the control; {lag_nodes} intervals): every bound it keeps, the "
         f"planner keeps too (the planner also makes the acceleration's rise at least 10 τ). {convergence()} "
+        f"The planner's bound rider takes the optimum's structure (the snap at the end of what the forces allow, less an "
+        f"inset, in four arcs; `core/src/planning/ride.rs`), each switch made over 16 τ so that `flat`, which does not "
+        f"lead the drives' lag, tracks it without saturating. Faster switches were measured and not taken: over 2 τ with "
+        f"the inset 0.3 % the pick-and-place legs' T/T*_lag median was 1.04 (built-in, heavy) and 1.03 (long rod), the "
+        f"random moves' 1.05–1.08, but `flat` on the realistic plant saturated 257 periods on the first pick alone; with "
+        f"the inset 2 %, the job saturated 562 ticks (built-in), 4354 (heavy), 4471 (long rod); over 8 τ, 38 and 159 "
+        f"(built-in, heavy). "
         f"Target T/T*_lag ≤ 1.10 on every leg (stretch 1.05): {met}; the planner's C⁴ "
-        f"family (S-curves and sweeps) stays {100 * (worst_lag[0] - 1):.0f} to {100 * (worst_lag[-1] - 1):.0f} % "
+        f"family (S-curves, sweeps and the bound rider) stays {100 * (worst_lag[0] - 1):.0f} to {100 * (worst_lag[-1] - 1):.0f} % "
         f"above T*_lag:\n\n"
         + table(["robot", "legs", "count", "T", "T*_lag solved", "T/T*_lag median / max", "T*_line solved",
                  "T/T*_line median / max", "T* solved", "T/T* median / max"], rows)

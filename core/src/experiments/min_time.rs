@@ -188,6 +188,7 @@ pub fn row(leg: LegSpec, planned: &MinTimeLeg) -> LegRow {
         shape: match planned.shape {
             Shape::SCurve(_) => "s_curve",
             Shape::Sweep { .. } => "sweep",
+            Shape::Ride { .. } => "ride",
         },
         rise: planned.shape.rise(),
         leg,

@@ -26,7 +26,11 @@
 //! second (`τ` = `sensors.force_lag_s`), so the lagging drive stays within
 //! the margin of what is commanded; the user's [`Limits::given`] bind too.
 //! A rise fraction whose best cannot beat the best so far is dropped after
-//! one check. The search samples every [`COARSE_STEP_S`]; the answer is
+//! one check. Then the bound rider ([`Shape::Ride`], `planning/ride.rs`):
+//! the least time's own structure, the snap at the end of what the bounds
+//! (less an inset, [`RIDE_INSETS`]) allow in four arcs, solved by Newton's
+//! method on its switches and duration; it is taken where it passes and is
+//! shorter. The search samples every [`COARSE_STEP_S`]; the answer is
 //! then checked at every control period and lengthened until it passes.
 //!
 //! Plain computation: no clock, no I/O. A leg takes a few milliseconds
@@ -79,6 +83,14 @@ pub enum Shape {
         /// The middle's cubic share `β`.
         bend: f64,
     },
+    /// The bound-riding leg of the leg's own forces (`planning/ride.rs`):
+    /// the snap at one end of what the bounds allow in four arcs, as the
+    /// least time takes it; its pieces are the leg's own
+    /// ([`MinTimeLeg::pieces`]; [`Shape::pieces`] has none).
+    Ride {
+        /// The three switches between the arcs, shares of the leg.
+        switches: [f64; 3],
+    },
 }
 
 impl Shape {
@@ -99,6 +111,7 @@ impl Shape {
                 unit.map(|p| p.leg_pieces(0)).unwrap_or_default()
             }
             Shape::Sweep { rise, bend } => sweep(rise, bend),
+            Shape::Ride { .. } => Vec::new(),
         }
     }
 
@@ -108,6 +121,7 @@ impl Shape {
         match *self {
             Shape::SCurve(c) => c.rise.unwrap_or(c.ramp),
             Shape::Sweep { rise, .. } => rise / 2.0,
+            Shape::Ride { switches } => switches[0],
         }
     }
 
@@ -116,6 +130,7 @@ impl Shape {
         match *self {
             Shape::SCurve(c) => c.rise.unwrap_or(0.0),
             Shape::Sweep { rise, .. } => rise,
+            Shape::Ride { switches } => switches[0],
         }
     }
 }
@@ -269,6 +284,21 @@ impl<'a> LegCheck<'a> {
         RISE_LAGS * self.lag
     }
 
+    /// The drives' force lag `τ`, s.
+    pub(super) fn lag(&self) -> f64 {
+        self.lag
+    }
+
+    /// The forces' bounds less the margin, N.
+    pub(super) fn bounds(&self) -> (f64, f64) {
+        self.bounds
+    }
+
+    /// The planner's workspace and force check.
+    pub(super) fn sample_check(&self) -> &SampleCheck<'a> {
+        self.check
+    }
+
     /// Whether `path` passes at every sample `step` apart (and its end).
     pub fn passes(&self, path: &Path, step: f64) -> bool {
         let mut prev: Option<(f64, Vector3<f64>)> = None;
@@ -291,6 +321,58 @@ impl<'a> LegCheck<'a> {
         })
         .is_ok()
     }
+}
+
+/// The insets of the bounds (less the margin) the bound-riding leg is
+/// tried with, shares of the force range: the first whose leg passes. The
+/// rider keeps a cable at its bound most of the leg, where the smooth
+/// shapes touch it at a few instants: the feedback needs room beyond the
+/// margin there. `flat` on the realistic plant following the built-in
+/// cell's first pick: inset 0.3 % saturates 257 periods, 1 % 37, 2 % none
+/// (`experiments::min_time`'s test).
+pub const RIDE_INSETS: [f64; 3] = [0.02, 0.04, 0.08];
+
+/// The bound-riding leg ([`Shape::Ride`]) from `p0` to `p1` where it is
+/// shorter than `than` s: the first of [`RIDE_INSETS`] whose leg, lengthened
+/// by 0.5 % steps (while shorter than `than`), passes every `step` s and
+/// then every `fine` s.
+fn ride(
+    check: &LegCheck<'_>,
+    p0: Vector3<f64>,
+    p1: Vector3<f64>,
+    (step, fine): (f64, f64),
+    than: f64,
+) -> Option<MinTimeLeg> {
+    let (lo, hi) = check.bounds;
+    // From the starts of [`super::ride::Ride::solve`] until a leg is
+    // solved, then from the last leg solved.
+    let mut warm: Option<([f64; 3], f64)> = None;
+    for share in RIDE_INSETS {
+        let rider = super::ride::Ride::new(check, p0, p1, share * (hi - lo));
+        let solved = match warm {
+            Some((sw, t)) => rider.solve_from(&sw, t),
+            None => rider.solve(0.85 * than),
+        };
+        let Some(r) = solved else {
+            continue;
+        };
+        warm = Some((r.switches, r.duration));
+        let mut t = r.duration.max(check.min_rise_s());
+        while t < than {
+            let path = leg_path(p0, p1, t, &r.pieces).ok()?;
+            if check.passes(&path, step.min(t / 50.0)) && check.passes(&path, fine) {
+                return Some(MinTimeLeg {
+                    duration: t,
+                    shape: Shape::Ride {
+                        switches: r.switches,
+                    },
+                    pieces: r.pieces,
+                });
+            }
+            t *= 1.005;
+        }
+    }
+    None
 }
 
 /// The shortest leg from rest at `p0` to rest at `p1` that `check` passes
@@ -398,6 +480,20 @@ pub fn min_time_leg(
     let mut leg = best.ok_or_else(fail)?;
     if d == 0.0 {
         leg.duration = dt;
+    } else if ![check.limits.v_max, check.limits.a_max, check.limits.j_max]
+        .iter()
+        .any(|x| x.is_finite())
+    {
+        // The bound rider keeps to the forces alone: not where a limit is given.
+        if let Some(r) = ride(
+            check,
+            p0,
+            p1,
+            (coarse, dt.min(leg.duration / 100.0)),
+            leg.duration,
+        ) {
+            leg = r;
+        }
     }
     // Every control period: lengthen until it passes.
     let fine = dt.min(leg.duration / 100.0);
@@ -510,6 +606,77 @@ mod tests {
             .map(|k| path.sample(path.duration() * k as f64 / 1000.0).vel.norm())
             .fold(0.0, f64::max);
         assert!(peak <= 0.3 * (1.0 + 1e-6), "{peak}");
+    }
+}
+
+#[cfg(test)]
+mod ride_tests {
+    use super::*;
+    use crate::trajectory::Reference;
+
+    /// The bound rider of the built-in cell's first pick, as solved: C⁴
+    /// and at rest at both ends, a cable's force within 2 % of the force
+    /// range of a bound (less the inset) for most of the leg; and as
+    /// `ride` takes it (lengthened until it passes), it passes the leg's
+    /// check at every control period.
+    #[test]
+    fn the_bound_rider_rides_a_bound() {
+        let cfg = Config::default();
+        let check = SampleCheck::new(&cfg);
+        let legs = LegCheck::new(&cfg, &check);
+        let p0 = cfg.start_reflector();
+        let p1 = Vector3::new(0.35, 0.0, 0.55);
+        let smooth = min_time_leg(&cfg, &legs, p0, p1, 60.0).unwrap().duration;
+        let taken = ride(&legs, p0, p1, (COARSE_STEP_S, cfg.dt()), 1.2 * smooth).unwrap();
+        assert!(legs.passes(&taken.path(p0, p1).unwrap(), cfg.dt()));
+        let (lo, hi) = legs.bounds();
+        let inset = RIDE_INSETS[0] * (hi - lo);
+        let r = super::super::ride::Ride::new(&legs, p0, p1, inset)
+            .solve(0.85 * smooth)
+            .unwrap();
+        let leg = MinTimeLeg {
+            duration: r.duration,
+            shape: Shape::Ride {
+                switches: r.switches,
+            },
+            pieces: r.pieces,
+        };
+        let path = leg.path(p0, p1).unwrap();
+        for t in [0.0, path.duration()] {
+            let s = path.sample(t);
+            for v in [s.vel, s.acc, s.jerk, s.snap] {
+                assert!(v.norm() < 1e-6, "{t}: {s:?}");
+            }
+        }
+        let (lo, hi) = (lo + inset, hi - inset);
+        let n = (path.duration() / cfg.dt()) as usize;
+        let near = (0..=n)
+            .filter(|&k| {
+                let f = check.forces(&path.sample(k as f64 * cfg.dt())).unwrap()[0];
+                f.iter().any(|&x| {
+                    (x - lo).abs() < 0.02 * (hi - lo) || (hi - x).abs() < 0.02 * (hi - lo)
+                })
+            })
+            .count();
+        assert!(near * 2 > n, "{near} of {n} periods near a bound");
+        // Continuous to the snap at every join of its pieces: 2 ns apart,
+        // each derivative moves by the next one's 2 ns at most.
+        let mut t = 0.0;
+        for piece in &leg.pieces[..leg.pieces.len() - 1] {
+            t += piece.fraction * leg.duration;
+            let (a, b) = (path.sample(t - 1e-9), path.sample(t + 1e-9));
+            let (da, db) = (a.derivatives(), b.derivatives());
+            for k in 0..4 {
+                let next = da[k + 1].norm().max(db[k + 1].norm());
+                let tol = 1e-6 * (1.0 + db[k].norm()) + 4e-9 * next;
+                assert!(
+                    (da[k] - db[k]).norm() < tol,
+                    "{t}, derivative {k}: {a:?} {b:?}"
+                );
+            }
+            // The snap: a jump would be of its own size (10³ here).
+            assert!((da[4] - db[4]).norm() < 1.0, "{t}: {a:?} {b:?}");
+        }
     }
 }
 

@@ -13,5 +13,6 @@
 pub mod feasibility;
 pub mod min_time;
 pub mod planner;
+mod ride;
 pub mod settle;
 pub mod stages;

@@ -138,14 +138,7 @@ impl<'a> SampleCheck<'a> {
     /// The cable forces that carry sample `s`, or why it leaves the workspace.
     pub fn check(&self, s: &RefSample) -> Result<Vector3<f64>, WorkspaceError> {
         let cfg = self.cfg;
-        let cp = connection_point_of(cfg, s);
-        if cp.z >= self.top - 0.05 {
-            return Err(WorkspaceError::Singular {
-                pose: [cp.x, cp.y, cp.z],
-                det: 0.0,
-                min: crate::geometry::MIN_UNIT_DET,
-            });
-        }
+        let cp = self.below_pulleys(s)?;
         // The cables carry m1 at the connection point's acceleration and the
         // rest (reflector and payload) at the reference's: one mass at their
         // mass-weighted mean.
@@ -166,6 +159,77 @@ impl<'a> SampleCheck<'a> {
         if lo != hi {
             at(lo)?;
         }
+        self.in_view(s)?;
+        Ok(forces)
+    }
+
+    /// The cable forces that carry sample `s` at the heaviest and the
+    /// lightest mass it may be, whatever their bounds (what
+    /// [`Self::check`] bounds), or why it leaves the workspace otherwise:
+    /// the connection point too near the pulleys, the cables singular, out
+    /// of the trackers' view.
+    pub fn forces(&self, s: &RefSample) -> Result<[Vector3<f64>; 2], WorkspaceError> {
+        let cp = self.below_pulleys(s)?;
+        let f = self.forces_at(s, &cp)?;
+        self.in_view(s)?;
+        Ok(f)
+    }
+
+    /// The cable forces of [`Self::forces`] with the connection point at
+    /// `cp` (of `s`), only the cables' own singularity checked.
+    fn forces_at(
+        &self,
+        s: &RefSample,
+        cp: &Vector3<f64>,
+    ) -> Result<[Vector3<f64>; 2], WorkspaceError> {
+        let cfg = self.cfg;
+        let u = self.geometry.unit_matrix(cp);
+        let det = u.determinant().abs();
+        let singular = WorkspaceError::Singular {
+            pose: [cp.x, cp.y, cp.z],
+            det,
+            min: crate::geometry::MIN_UNIT_DET,
+        };
+        if det < crate::geometry::MIN_UNIT_DET {
+            return Err(singular);
+        }
+        let lu = u.lu();
+        let cp_acc = connection_point_acc(cfg, s);
+        let g = Vector3::new(0.0, 0.0, cfg.g);
+        let at = |mass: f64| {
+            let want = cp_acc * cfg.m1 + s.acc * (mass - cfg.m1) + g * mass;
+            lu.solve(&want).ok_or_else(|| singular.clone())
+        };
+        let (lo, hi) = self.mass;
+        let heavy = at(hi)?;
+        let light = if lo != hi { at(lo)? } else { heavy };
+        Ok([heavy, light])
+    }
+
+    /// The cable forces of [`Self::forces`] wherever the cables are not
+    /// singular (near the pulleys, out of the trackers' view too): for a
+    /// search that may pass there on its way.
+    pub fn forces_anywhere(&self, s: &RefSample) -> Result<[Vector3<f64>; 2], WorkspaceError> {
+        self.forces_at(s, &connection_point_of(self.cfg, s))
+    }
+
+    /// The connection point of sample `s`, or the error when it comes
+    /// within 5 cm of the lowest pulley's height.
+    fn below_pulleys(&self, s: &RefSample) -> Result<Vector3<f64>, WorkspaceError> {
+        let cp = connection_point_of(self.cfg, s);
+        if cp.z >= self.top - 0.05 {
+            return Err(WorkspaceError::Singular {
+                pose: [cp.x, cp.y, cp.z],
+                det: 0.0,
+                min: crate::geometry::MIN_UNIT_DET,
+            });
+        }
+        Ok(cp)
+    }
+
+    /// Whether the trackers see sample `s` (on the start's side of their
+    /// plane), or why not.
+    fn in_view(&self, s: &RefSample) -> Result<(), WorkspaceError> {
         // Trackers in one plane (the built-in ones stand on the floor) cannot
         // tell a pose from its mirror image: stay on the start's side.
         let across = self
@@ -184,7 +248,7 @@ impl<'a> SampleCheck<'a> {
                 },
             });
         }
-        Ok(forces)
+        Ok(())
     }
 }
 

@@ -1,0 +1,317 @@
+//! The bound-riding leg ([`super::min_time::Shape::Ride`]): the shape of
+//! the least time along a segment, as the reference solver finds it.
+//!
+//! Along the segment `y = p0 + D s u` the cable forces are affine in the
+//! reflector's snap once its position, velocity, acceleration and jerk are
+//! given (the snap enters through the rod's curvature, `c̈ = ÿ + l n̈`,
+//! [`super::planner::connection_point_acc`]): at each state the bounds
+//! less an inset allow the snap an interval `[σ⁻(x), σ⁺(x)]`. As for the
+//! chain of four integrators it is, the least time rest to rest takes the
+//! snap at one end of its interval in four arcs, `σ⁺ σ⁻ σ⁺ σ⁻`: every
+//! arc keeps a cable at a bound (the optimum of the collocation rides a
+//! cable's lower bound most of the leg). Here each switch is made
+//! continuous for the drives: the snap approaches its new end with the
+//! time constant `1.5 τ` (a drive of lag `τ` then gives it on time, the
+//! command `F + τ Ḟ` within the bounds), from rest at the start, and the
+//! last arc's snap is brought to zero over [`END_LAGS`] `τ` at the end.
+//! The three switch times and the duration are found by Newton's method
+//! on the arrival (at `D`, at rest: four conditions), the state integrated
+//! by RK4; the leg is then the degree-9 Hermite interpolant of the state
+//! and the snap at the steps (C⁴), which the caller checks as any leg.
+
+use nalgebra::{Matrix4, Vector3, Vector4};
+
+use super::min_time::LegCheck;
+use crate::trajectory::{Piece, RefSample};
+
+/// The snap's bound in the search, in units of the leg's duration
+/// (`SNAP_CAP / T⁴`, a share of the leg per s⁴): a trial that would ride
+/// a bound up to a free fall stays finite.
+const SNAP_CAP: f64 = 5000.0;
+
+/// Steps of the snap's approach after each switch, of each arc's rest
+/// and of the fade at the end.
+const FINE_STEPS: usize = 18;
+const ARC_STEPS: usize = 24;
+const FADE_STEPS: usize = 8;
+/// Steps a leg, at most.
+const STEPS: usize = 4 * (FINE_STEPS + ARC_STEPS) + FADE_STEPS;
+
+/// Newton iterations on the switch times and the duration.
+const ITERS: usize = 14;
+
+/// The snap approaches each arc's end with this many drive lags' time
+/// constant.
+pub const BLEND_LAGS: f64 = 16.0;
+
+/// Blend time constants after a switch taken in short steps.
+const FINE_BLENDS: f64 = 6.0;
+
+/// The last arc's snap goes to zero over this many drive lags.
+pub const END_LAGS: f64 = 32.0;
+
+/// The state along the segment: `s` (a share of the leg), its velocity,
+/// acceleration and jerk (per second).
+type State = [f64; 4];
+
+/// The leg's construction: its segment and what binds it.
+pub(super) struct Ride<'a, 'b> {
+    check: &'a LegCheck<'b>,
+    p0: Vector3<f64>,
+    /// `D u`: the segment.
+    d: Vector3<f64>,
+    inset: f64,
+    /// The snap's approach time constant, s.
+    blend: f64,
+}
+
+/// A solved leg: its duration, switch times (shares of it), pieces.
+pub(super) struct Rode {
+    pub duration: f64,
+    pub switches: [f64; 3],
+    pub pieces: Vec<Piece>,
+}
+
+impl<'a, 'b> Ride<'a, 'b> {
+    /// The construction for the leg from `p0` to `p1`, the bounds drawn in
+    /// by `inset` N.
+    pub(super) fn new(
+        check: &'a LegCheck<'b>,
+        p0: Vector3<f64>,
+        p1: Vector3<f64>,
+        inset: f64,
+    ) -> Self {
+        Self {
+            check,
+            p0,
+            d: p1 - p0,
+            inset,
+            blend: BLEND_LAGS * check.lag(),
+        }
+    }
+
+    fn sample(&self, x: &State, snap: f64) -> RefSample {
+        RefSample {
+            pos: self.p0 + self.d * x[0],
+            vel: self.d * x[1],
+            acc: self.d * x[2],
+            jerk: self.d * x[3],
+            snap: self.d * snap,
+        }
+    }
+
+    /// The snap's interval at `x` ([`None`] outside the workspace).
+    fn snap_range(&self, x: &State) -> Option<(f64, f64)> {
+        let f0 = self
+            .check
+            .sample_check()
+            .forces(&self.sample(x, 0.0))
+            .ok()?;
+        let f1 = self
+            .check
+            .sample_check()
+            .forces(&self.sample(x, 1.0))
+            .ok()?;
+        let (lo, hi) = self.check.bounds();
+        let (lo, hi) = (lo + self.inset, hi - self.inset);
+        let (mut smin, mut smax) = (f64::NEG_INFINITY, f64::INFINITY);
+        for (a, b) in f0.iter().zip(&f1) {
+            for i in 0..3 {
+                let (fa, slope) = (a[i], b[i] - a[i]);
+                if slope.abs() < 1e-15 {
+                    continue;
+                }
+                let (mut l, mut h) = ((lo - fa) / slope, (hi - fa) / slope);
+                if slope < 0.0 {
+                    std::mem::swap(&mut l, &mut h);
+                }
+                smin = smin.max(l);
+                smax = smax.min(h);
+            }
+        }
+        Some((smin, smax))
+    }
+
+    /// Integrates the leg of duration `t` with switches at shares `sw`:
+    /// the arrival state, and the steps' times, states and snaps into
+    /// `nodes` where given. `None` outside the workspace.
+    fn run(&self, sw: &[f64; 3], t: f64, mut pieces: Option<&mut Vec<Piece>>) -> Option<State> {
+        let times = [0.0, sw[0] * t, sw[1] * t, sw[2] * t, t];
+        let end_blend = (END_LAGS * self.check.lag()).max(t / 50.0);
+        let mut x: State = [0.0; 4];
+        let mut snap_prev = 0.0;
+        if let Some(p) = pieces.as_deref_mut() {
+            p.clear();
+        }
+        for arc in 0..4 {
+            let (ta, tb) = (times[arc], times[arc + 1]);
+            if tb < ta {
+                return None;
+            }
+            let upper = arc % 2 == 0;
+            let law = |x: &State| {
+                self.snap_range(x)
+                    .map(|(lo, hi)| if upper { hi } else { lo })
+            };
+            let offset = snap_prev - law(&x)?;
+            let blend = self.blend.max(t / 400.0);
+            let snap = |tt: f64, x: &State| -> Option<f64> {
+                let cap = SNAP_CAP / (t * t * t * t);
+                let base = (law(x)? + offset * (-(tt - ta) / blend).exp()).clamp(-cap, cap);
+                let to_end = (t - tt) / end_blend;
+                let fade = if to_end >= 1.0 {
+                    1.0
+                } else {
+                    let q = to_end.max(0.0);
+                    q * q * (3.0 - 2.0 * q)
+                };
+                Some(base * fade)
+            };
+            // Short steps while the snap approaches its end and while it
+            // fades at the leg's end.
+            let fine_until = (ta + FINE_BLENDS * blend).min(tb);
+            let fade_from = (t - end_blend).clamp(fine_until, tb);
+            // Fixed counts of steps, so the arrival moves smoothly with
+            // the switches and the duration (Newton's method needs it).
+            let spans = [
+                (ta, fine_until, FINE_STEPS),
+                (fine_until, fade_from, ARC_STEPS),
+                (fade_from, tb, FADE_STEPS),
+            ];
+            let steps = spans.iter().flat_map(|&(a, b, n)| {
+                let n = if b > a { n } else { 0 };
+                let h = (b - a) / n.max(1) as f64;
+                (0..n).map(move |i| (a + i as f64 * h, h))
+            });
+            for (tt, h) in steps {
+                // The snap linear over the step, its end the law's at the
+                // state it reaches (two passes).
+                let mut s1 = snap_prev;
+                for _ in 0..2 {
+                    s1 = snap(tt + h, &advance(&x, snap_prev, s1, h))?;
+                }
+                if let Some(nd) = pieces.as_deref_mut() {
+                    let c = [
+                        x[0],
+                        x[1] * h,
+                        x[2] * h * h / 2.0,
+                        x[3] * h.powi(3) / 6.0,
+                        snap_prev * h.powi(4) / 24.0,
+                        (s1 - snap_prev) * h.powi(4) / 120.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                    ];
+                    nd.push(Piece {
+                        fraction: h / t,
+                        s: c,
+                    });
+                }
+                x = advance(&x, snap_prev, s1, h);
+                snap_prev = s1;
+                if !x.iter().all(|v| v.is_finite()) {
+                    return None;
+                }
+            }
+        }
+        Some(x)
+    }
+
+    /// How far the arrival of duration `t`, switches `sw`, is from rest at
+    /// the leg's end, each derivative in units of the leg's own time.
+    fn miss(&self, sw: &[f64; 3], t: f64) -> Option<Vector4<f64>> {
+        let x = self.run(sw, t, None)?;
+        Some(Vector4::new(
+            x[0] - 1.0,
+            x[1] * t,
+            x[2] * t * t,
+            x[3] * t * t * t,
+        ))
+    }
+
+    /// Newton's method from duration `t0` and, in turn, three sets of
+    /// switches (the chain of four integrators' own, `(1 − cos kπ/4)/2`,
+    /// and two the collocation's optima come near): the first leg it
+    /// converges to, or `None`.
+    pub(super) fn solve(&self, t0: f64) -> Option<Rode> {
+        let c = std::f64::consts::FRAC_1_SQRT_2;
+        let starts = [
+            [0.5 * (1.0 - c), 0.5, 0.5 * (1.0 + c)],
+            [0.33, 0.44, 0.78],
+            [0.22, 0.56, 0.67],
+        ];
+        starts.iter().find_map(|sw| self.solve_from(sw, t0))
+    }
+
+    /// Newton's method from switches `sw0` and duration `t0`.
+    pub(super) fn solve_from(&self, sw0: &[f64; 3], t0: f64) -> Option<Rode> {
+        let mut z = Vector4::new(sw0[0], sw0[1], sw0[2], t0);
+        let unpack = |z: &Vector4<f64>| ([z[0], z[1], z[2]], z[3]);
+        let valid =
+            |z: &Vector4<f64>| 0.0 < z[0] && z[0] < z[1] && z[1] < z[2] && z[2] < 1.0 && z[3] > 0.0;
+        let (sw, t) = unpack(&z);
+        let mut r = self.miss(&sw, t)?;
+        for _ in 0..ITERS {
+            if r.norm() < 1e-10 {
+                break;
+            }
+            let mut jac = Matrix4::zeros();
+            for j in 0..4 {
+                let h = if j == 3 { 1e-6 * z[3] } else { 1e-6 };
+                let mut zj = z;
+                zj[j] += h;
+                let (sw, t) = unpack(&zj);
+                let rj = self.miss(&sw, t)?;
+                jac.set_column(j, &((rj - r) / h));
+            }
+            let step = jac.lu().solve(&-r)?;
+            let mut scale = 1.0;
+            let mut taken = false;
+            for _ in 0..8 {
+                let zn = z + step * scale;
+                if valid(&zn) {
+                    let (sw, t) = unpack(&zn);
+                    if let Some(rn) = self.miss(&sw, t) {
+                        if rn.norm() < r.norm() {
+                            z = zn;
+                            r = rn;
+                            taken = true;
+                            break;
+                        }
+                    }
+                }
+                scale *= 0.5;
+            }
+            if !taken {
+                return None;
+            }
+        }
+        if r.norm() >= 1e-8 {
+            return None;
+        }
+        let (sw, t) = unpack(&z);
+        let mut pieces = Vec::with_capacity(2 * STEPS);
+        self.run(&sw, t, Some(&mut pieces))?;
+        Some(Rode {
+            duration: t,
+            switches: sw,
+            pieces,
+        })
+    }
+}
+
+/// The state `h` s on from `x` with the snap going linearly from `s0` to
+/// `s1`: the exact integral.
+fn advance(x: &State, s0: f64, s1: f64, h: f64) -> State {
+    let c = (s1 - s0) / h;
+    let h2 = h * h;
+    let h3 = h2 * h;
+    let h4 = h3 * h;
+    [
+        x[0] + x[1] * h + x[2] * h2 / 2.0 + x[3] * h3 / 6.0 + s0 * h4 / 24.0 + c * h4 * h / 120.0,
+        x[1] + x[2] * h + x[3] * h2 / 2.0 + s0 * h3 / 6.0 + c * h4 / 24.0,
+        x[2] + x[3] * h + s0 * h2 / 2.0 + c * h3 / 6.0,
+        x[3] + s0 * h + c * h2 / 2.0,
+    ]
+}
