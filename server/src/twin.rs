@@ -337,7 +337,7 @@ pub fn connect_plant(opts: &TwinOptions) -> Result<(Box<dyn Plant>, PlantKind), 
                 .plant_key
                 .clone()
                 .unwrap_or_else(crate::plant::auth::Key::well_known);
-            let p = UdpPlant::connect(addr, cfg.watchdog_periods, masses, key)
+            let p = UdpPlant::connect(addr, cfg.watchdog_periods, cfg.dt(), masses, key)
                 .map_err(|e| StartError::Udp(addr, e))?;
             (Box::new(p), PlantKind::Udp)
         }

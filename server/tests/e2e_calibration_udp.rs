@@ -11,6 +11,9 @@ use calibration_common::*;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
 
+/// The pulleys and the zeros over the real-time link, m.
+const TOL_M: f64 = 20e-6;
+
 // The server runs in its real-time mode, as it would drive hardware, and
 // the emulator keeps its time as hardware does: with `--no-spin` and a
 // plant thread at normal priority, on a busy 2-core machine the loop
@@ -51,22 +54,26 @@ async fn a_cell_is_calibrated_over_udp() {
     .await;
     let (_, c) = s.get("/api/config").await;
     assert!(c["plant"].is_null(), "no simulated truth over UDP: {c}");
-    let (status, c) = s
-        .post(
-            "/api/calibration",
-            &json!({"poses": 6, "parameters": ["pulleys", "cable_offsets"]}),
-        )
-        .await;
+    // Every parameter: the three free swings, then the 16 poses, in real
+    // time (about 160 s).
+    let (status, c) = s.post("/api/calibration", &json!({})).await;
     assert_eq!(status, 201, "{c}");
     let id = c["id"].as_u64().unwrap();
-    let c = finished(&s, id, Duration::from_secs(150)).await;
+    let c = finished(&s, id, Duration::from_secs(400)).await;
     assert_eq!(c["status"], "succeeded", "{c}");
     let r = &c["result"];
     let err = worst_pulley_error(r, &builtin_pulleys());
-    assert!(err < 3e-4, "pulleys within 0.3 mm over UDP: {err} m\n{r}");
+    assert!(err < TOL_M, "pulleys over UDP: {err} m\n{r}");
     for (i, t) in [0.001, -0.0005, 0.0008].iter().enumerate() {
         let o = identified(r, &format!("cable_offsets[{i}]"));
-        assert!((o - t).abs() < 3e-4, "cable_offsets[{i}] {o} vs {t}\n{r}");
+        assert!((o - t).abs() < TOL_M, "cable_offsets[{i}] {o} vs {t}\n{r}");
+    }
+    // The drawing's rod and masses (the model's are right here).
+    let l = identified(r, "l");
+    assert!((l - 0.3).abs() < 50e-6, "l {l}\n{r}");
+    for (name, truth) in [("m1", 0.5), ("m2", 0.2)] {
+        let m = identified(r, name);
+        assert!((m / truth - 1.0).abs() < 0.01, "{name} {m}\n{r}");
     }
     let (status, m) = s
         .post(&format!("/api/calibration/{id}/apply"), &json!({}))

@@ -76,7 +76,10 @@ fn track(statics: &StaticFit, samples: &[RawSample]) -> Option<Track> {
     let mut paths = Vec::with_capacity(samples.len());
     let mut guess: Option<Vector3<f64>> = None;
     for s in samples {
-        if !s.m.valid.cables.iter().all(|v| *v) {
+        // Timed by the plant's clock (the pendulum's period is its
+        // physics'), each sample after the one before.
+        let after = t.last().is_none_or(|&last| s.readings_time > last);
+        if !(after && s.m.valid.cables.iter().all(|v| *v)) {
             continue;
         }
         let lengths = Vector3::new(
@@ -92,7 +95,7 @@ fn track(statics: &StaticFit, samples: &[RawSample]) -> Option<Track> {
         let p = geo.direct_kinematics(&lengths, &g)?;
         guess = Some(p);
         r1.push(p);
-        t.push(s.time);
+        t.push(s.readings_time);
         paths.push(std::array::from_fn(|j| {
             s.m.valid.trackers[j].then_some(s.m.tracker_paths[j])
         }));
@@ -388,6 +391,49 @@ mod tests {
         for (err, sigma) in rods(Disturbance::Ideal, 1) {
             assert!(err.abs() < 10e-6, "off by {err:e} (sigma {sigma:e})");
         }
+    }
+
+    /// A cell behind a link that runs a period more than the loop now
+    /// and then (two frames in one of the loop's periods, the loop keeping
+    /// the newer): timed by the loop's clock the swing's period is short
+    /// and so is the rod (by about twice the clocks' 0.2 % difference);
+    /// timed by the plant's, the rod is the plant's.
+    #[test]
+    fn the_rod_is_timed_by_the_plants_clock() {
+        let cfg = off_its_drawing(Config::default(), Disturbance::Ideal, 1);
+        let truth = cfg.plant().l;
+        let s = measure(&cfg, &Request::default()).unwrap();
+        let m = s.measured().unwrap();
+        let statics = Groups {
+            l: false,
+            ..Groups::ALL
+        };
+        let first = fit_statics(&cfg, &m.readings, statics, None).unwrap();
+        let plant = &m.swings[1].samples;
+        let (t0, dt) = (plant[0].time, cfg.dt());
+        // Loop period j reads the plant's period j + j / 500.
+        let linked: Vec<RawSample> = (0..)
+            .map(|j: usize| (j, j + j / 500))
+            .take_while(|(_, k)| *k < plant.len())
+            .map(|(j, k)| RawSample {
+                time: t0 + j as f64 * dt,
+                ..plant[k]
+            })
+            .collect();
+        let by_plant = fit_l(&cfg, &first, &linked).unwrap().values[0];
+        assert!(
+            (by_plant - truth).abs() < 10e-6,
+            "by the plant's clock: {by_plant}"
+        );
+        let by_loop: Vec<RawSample> = linked
+            .iter()
+            .map(|s| RawSample {
+                readings_time: s.time,
+                ..*s
+            })
+            .collect();
+        let by_loop = fit_l(&cfg, &first, &by_loop).unwrap().values[0];
+        assert!(truth - by_loop > 0.5e-3, "by the loop's clock: {by_loop}");
     }
 
     /// The figures over seeds (release: `cargo test --release -p

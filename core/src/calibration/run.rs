@@ -131,6 +131,7 @@ pub(crate) fn measure_with(
             },
             RawSample {
                 time: t.time,
+                readings_time: t.time,
                 m,
                 forces: out.forces.into(),
             },

@@ -33,8 +33,15 @@ use crate::sensors::Measurement;
 /// cable forces commanded.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RawSample {
-    /// Time, s (the driver's clock).
+    /// Time, s (the driver's clock: one control period a sample).
     pub time: f64,
+    /// When the readings were taken by the plant's own clock, s, where it
+    /// keeps one apart from the driver's (a cell behind a link, which may
+    /// run a period more or less than the loop now and then); `time`
+    /// otherwise. What is fitted to the plant's physics alone (a free
+    /// swing's period, which gives the rod: [`super::pivot`]) is timed by
+    /// it; what replays the loop period by period, by `time`.
+    pub readings_time: f64,
     /// The readings.
     pub m: Measurement,
     /// The commanded cable forces, N.

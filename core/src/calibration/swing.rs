@@ -144,6 +144,7 @@ pub(crate) fn simulate(
             .map_err(|e| CalibrationError::Fit(format!("the simulated swing: {e}")))?;
         out.push(RawSample {
             time: t0 + k as f64 * dt,
+            readings_time: t0 + k as f64 * dt,
             m,
             forces: o.forces.into(),
         });

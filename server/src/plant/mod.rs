@@ -136,6 +136,16 @@ pub trait Plant: Send {
     fn missed_command(&self) -> Option<[f64; 3]> {
         None
     }
+    /// The plant's own clock at the readings the last `read` returned, s,
+    /// where it keeps one apart from the loop's (a link's frames carry
+    /// it): a plant that ran a period more or less than the loop (one
+    /// skipped on either side, two frames in one period) moved by its own
+    /// clock, so what is fitted to its motion (a calibration's swings,
+    /// whose period gives the rod) is timed by it. `None`: the loop's
+    /// clock is the plant's (the simulated plant steps once a tick).
+    fn readings_time(&self) -> Option<f64> {
+        None
+    }
     /// Injects a sensor fault starting `fault.start_s` seconds from now
     /// (simulated plant only); returns its start in the plant's time.
     /// Called on an event (`POST /api/sim/faults`), never in a steady tick.

@@ -78,6 +78,8 @@ pub struct UdpPlant {
     reads: u64,
     refused_mark: u64,
     watchdog_periods: u32,
+    /// The control period, s (the plant's clock between its frames).
+    period_s: f64,
     state: PlantState,
     last: Option<SensorFrame>,
     last_seq: Option<u64>,
@@ -109,12 +111,13 @@ pub const SENT_KEPT: usize = 16;
 
 impl UdpPlant {
     /// Binds an ephemeral local port for the plant at `peer`, whose cell
-    /// has payloads of `masses` (kg, by index); the link's frames are
-    /// sealed under `key` (the well-known key without one: loopback only,
-    /// the caller's check).
+    /// has payloads of `masses` (kg, by index) and runs a period of
+    /// `period_s`; the link's frames are sealed under `key` (the well-known
+    /// key without one: loopback only, the caller's check).
     pub fn connect(
         peer: SocketAddr,
         watchdog_periods: u32,
+        period_s: f64,
         masses: Vec<f64>,
         key: Key,
     ) -> std::io::Result<Self> {
@@ -132,6 +135,7 @@ impl UdpPlant {
             reads: 0,
             refused_mark: 0,
             watchdog_periods: watchdog_periods.max(1),
+            period_s,
             state: PlantState::Inactive,
             last: None,
             last_seq: None,
@@ -377,6 +381,12 @@ impl Plant for UdpPlant {
     fn missed_command(&self) -> Option<[f64; 3]> {
         self.missed
     }
+    /// The newest frame's timestamp, and one period on for each period
+    /// since without a new frame (the readings it would have carried).
+    fn readings_time(&self) -> Option<f64> {
+        self.last
+            .map(|f| f.timestamp + f64::from(self.periods_silent) * self.period_s)
+    }
 
     fn answering(&self) -> bool {
         self.periods_silent < self.watchdog_periods
@@ -500,6 +510,38 @@ mod tests {
         .encode()
     }
 
+    /// The readings are timed by the plant's clock: the newest frame's
+    /// timestamp, a period on for each period without a frame, and the
+    /// newest of two frames read in one period; none before a frame.
+    #[test]
+    fn the_readings_are_timed_by_the_plants_clock() {
+        let (fake, mut p) = pair(10_000);
+        assert_eq!(p.readings_time(), None);
+        let mut buf = [0u8; 128];
+        p.write([1.0; 3]);
+        let (_, from) = fake.recv_from(&mut buf).unwrap();
+        fake.send_to(&sealed(&p, frame(7, 1.0)), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert_eq!(p.readings_time(), Some(7.0 * 1e-3));
+        // Two periods without a frame (the plant skipped them, or they
+        // are late): the readings those would have carried.
+        p.read().unwrap();
+        p.read().unwrap();
+        let t = p.readings_time().unwrap();
+        assert!((t - 9e-3).abs() < 1e-12, "{t}");
+        // Two frames in one period: the newest.
+        fake.send_to(&sealed(&p, frame(8, 1.0)), from).unwrap();
+        fake.send_to(&sealed(&p, frame(9, 1.0)), from).unwrap();
+        for _ in 0..1000 {
+            p.read().unwrap();
+            if p.stats.frames_ok == 3 {
+                break;
+            }
+        }
+        assert_eq!(p.stats.frames_ok, 3);
+        assert_eq!(p.readings_time(), Some(9.0 * 1e-3), "the frame's own");
+    }
+
     /// The drives acknowledge the command they applied: while they move on
     /// one command a period nothing is missed; commands they jump over
     /// after holding the one before never acted, and what they owed
@@ -575,6 +617,7 @@ mod tests {
         let plant = UdpPlant::connect(
             fake.local_addr().unwrap(),
             watchdog,
+            1e-3,
             vec![0.1],
             Key::well_known(),
         )

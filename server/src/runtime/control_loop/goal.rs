@@ -207,6 +207,10 @@ impl ControlLoop {
             seq: r.seq,
             raw: RawSample {
                 time: self.pilot.time(),
+                readings_time: self
+                    .plant
+                    .readings_time()
+                    .unwrap_or_else(|| self.pilot.time()),
                 m,
                 forces: self.forces,
             },
