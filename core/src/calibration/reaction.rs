@@ -22,7 +22,9 @@
 //! from the four trackers, the tensions as the commanded forces through the
 //! drives' first-order lag (`sensors.force_lag_s`), the readings aligned to
 //! the forces by the sensors' delay (`sensors.delay_periods` and the
-//! period the sample is taken after). Every signal is smoothed by the same
+//! period the sample is taken after); a hole of up to [`FILL_MAX`]
+//! periods without readings (a link's late or lost frame) is filled by
+//! linear interpolation between its neighbours. Every signal is smoothed by the same
 //! Gaussian kernel ([`KERNEL_S`]) and the positions differentiated twice
 //! after it: a linear filter applied to both sides keeps the equation true,
 //! and the encoders' and trackers' noise, twice differentiated, is then
@@ -67,6 +69,9 @@ pub const KERNEL_S: f64 = 0.03;
 /// Rows kept: every `DECIMATE`-th period (the smoothed rows are correlated
 /// over the kernel anyway).
 const DECIMATE: usize = 5;
+
+/// The longest run of periods without readings filled in, periods.
+pub const FILL_MAX: usize = 3;
 
 /// Columns of the fit: `m1`, `m2`, the constant force (3), the sliding
 /// drums' Coulomb force and viscous coefficient.
@@ -153,6 +158,31 @@ pub fn fit_masses(
         r2[k] = p2;
         ok[k] = true;
     }
+    // A period or two without readings (a frame late or lost on a link:
+    // a few a second) would break every window it falls in; a short hole
+    // between whole samples is filled by linear interpolation, whose error
+    // (`|r̈| h²/8`, well under a micrometre) the kernel then smooths. A
+    // longer one breaks the record.
+    let mut lens: Vec<Vector3<f64>> = samples.iter().map(|s| s.m.cable_lengths).collect();
+    let mut k = 1;
+    while k < n {
+        if ok[k] || !ok[k - 1] {
+            k += 1;
+            continue;
+        }
+        let end = (k..n).find(|&j| ok[j]).unwrap_or(n);
+        if end < n && end - k <= FILL_MAX {
+            let (a, b) = (k - 1, end);
+            for j in k..end {
+                let u = (j - a) as f64 / (b - a) as f64;
+                r1[j] = r1[a].lerp(&r1[b], u);
+                r2[j] = r2[a].lerp(&r2[b], u);
+                lens[j] = lens[a].lerp(&lens[b], u);
+                ok[j] = true;
+            }
+        }
+        k = end;
+    }
     // A gap in time breaks the record as a missing sample does.
     for k in 1..n {
         if (samples[k].time - samples[k - 1].time - dt).abs() > 0.25 * dt {
@@ -208,7 +238,6 @@ pub fn fit_masses(
     // The model's drums have friction, or none (`ideal`, `sensors`).
     let fr = model.effective_friction();
     let friction = fr.static_n > 0.0 || fr.coulomb_n > 0.0 || fr.viscous_ns_per_m > 0.0;
-    let lens: Vec<Vector3<f64>> = samples.iter().map(|s| s.m.cable_lengths).collect();
     let mut speed = vec![Vector3::zeros(); n];
     let mut units = vec![[Vector3::zeros(); 3]; n];
     let mut stuck = vec![[true; 3]; n];
@@ -390,6 +419,42 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Periods without readings now and then (a link's late or lost
+    /// frames, every 150th period here, a pair every 400th): the holes are
+    /// filled and the masses stay the whole record's; a hole longer than
+    /// [`FILL_MAX`] breaks the record.
+    #[test]
+    fn a_few_periods_without_readings_leave_the_masses() {
+        let cfg = off_its_drawing(Config::default(), Disturbance::Realistic, 1);
+        let s = measure(&cfg, &Request::default()).unwrap();
+        let m = s.measured().unwrap();
+        let statics = Groups {
+            l: false,
+            ..Groups::ALL
+        };
+        let first = fit_statics(&cfg, &m.readings, statics, None).unwrap();
+        let whole = &m.swings[1].samples;
+        let holed = |every: &[(usize, usize)]| -> Vec<RawSample> {
+            let mut v = whole.clone();
+            for &(period, len) in every {
+                for k in (period..v.len()).step_by(period) {
+                    for s in v.iter_mut().skip(k).take(len) {
+                        s.m.valid = crate::sensors::Validity::NONE;
+                    }
+                }
+            }
+            v
+        };
+        let full = fit_masses(&cfg, &first, whole).unwrap();
+        let filled = fit_masses(&cfg, &first, &holed(&[(150, 1), (400, 2)])).unwrap();
+        for i in 0..2 {
+            let rel = filled.values[i] / full.values[i] - 1.0;
+            assert!(rel.abs() < 2e-3, "mass {i}: {rel:+e}");
+        }
+        let broken = fit_masses(&cfg, &first, &holed(&[(150, FILL_MAX + 1)]));
+        assert!(broken.is_err(), "{broken:?}");
     }
 
     /// The figures over robots and seeds (release: `cargo test --release
