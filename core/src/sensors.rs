@@ -225,12 +225,31 @@ impl SensorModel {
     /// normal draws (three cables, then four trackers). Non-finite positions
     /// give a non-finite measurement (see [`Measurement::is_finite`]).
     pub fn measure(&mut self, r1: &Vector3<f64>, r2: &Vector3<f64>) -> Measurement {
-        let mut m = self.exact(r1, r2);
-        for l in m.cable_lengths.iter_mut() {
+        let m = self.exact(r1, r2);
+        self.noisy(m)
+    }
+
+    /// [`SensorModel::measure`] for a connection point whose distances to
+    /// the pulleys, `|X_D,i − r1|`, are `lengths` (the simulated robot has
+    /// them from its cable directions): the same readings, the same draws.
+    pub fn measure_lengths(&mut self, lengths: &[f64; 3], r2: &Vector3<f64>) -> Measurement {
+        let o = &self.cable_offsets;
+        let m = Measurement {
+            cable_lengths: Vector3::new(lengths[0] + o[0], lengths[1] + o[1], lengths[2] + o[2]),
+            tracker_paths: self.trackers.map(|t| (r2 - t).norm()),
+            valid: Validity::ALL,
+        };
+        self.noisy(m)
+    }
+
+    /// `m` with the noise of one period added (seven draws).
+    #[inline]
+    fn noisy(&mut self, mut m: Measurement) -> Measurement {
+        for i in 0..3 {
             let n: f64 = StandardNormal.sample(&mut self.rng);
-            *l += self.sigma_cable * n;
+            m.cable_lengths[i] += self.sigma_cable * n;
         }
-        for p in m.tracker_paths.iter_mut() {
+        for p in &mut m.tracker_paths {
             let n: f64 = StandardNormal.sample(&mut self.rng);
             *p += self.sigma_tracker * n;
         }

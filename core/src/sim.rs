@@ -6,15 +6,19 @@
 //! pendulum, drives, friction; output: the true poses). The measuring side
 //! (sensors with noise and delay) is composed on top of it in [`SimPlant`].
 
-use nalgebra::{SVector, Vector3};
+#[cfg(test)]
+use nalgebra::SVector;
+use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{Config, ValidConfig};
 use crate::faults::{FaultError, FaultSchedule, SensorFault};
 use crate::geometry::CableGeometry;
 use crate::payload::{ActionError, Layout};
-use crate::plant::{rk4, PendulumParams, PendulumState, Trig};
+#[cfg(test)]
+use crate::plant::rk4;
+use crate::plant::{PendulumParams, PendulumState, Trig};
 use crate::sensors::{Measurement, SensorModel};
-use crate::winch::{FrictionParams, Winches};
+use crate::winch::{FrictionLaw, FrictionParams, Winches};
 
 /// Longest measurement delay the simulation holds, in periods.
 pub const MAX_DELAY: usize = 101;
@@ -37,6 +41,9 @@ pub struct SimPlant {
     force_max: f64,
     dt: f64,
     faults: FaultSchedule,
+    /// The encoders count from the robot's own pulleys: they read the
+    /// cable lengths it has ([`CableRobot::cable_lengths`]).
+    robot_lengths: bool,
     /// The robot's pose at the end of the last period (or at the start),
     /// the one the sensors sampled: computed once per period, read by the
     /// loop as often as it likes ([`SimPlant::pose`]).
@@ -71,6 +78,7 @@ impl SimPlant {
         let pose = robot.pose();
         let first = sensors.measure(&pose.connection_point, &pose.reflector);
         Self {
+            robot_lengths: *sensors.pulleys() == robot.geometry.pulleys,
             robot,
             sensors,
             delay: (s.delay_periods as usize).min(MAX_DELAY - 1),
@@ -125,7 +133,12 @@ impl SimPlant {
         self.robot.step();
         let t = self.robot.pose();
         self.head = (self.head + 1) % MAX_DELAY;
-        let mut m = self.sensors.measure(&t.connection_point, &t.reflector);
+        let mut m = if self.robot_lengths {
+            self.sensors
+                .measure_lengths(&self.robot.cable_lengths(), &t.reflector)
+        } else {
+            self.sensors.measure(&t.connection_point, &t.reflector)
+        };
         self.faults.apply(t.time, self.dt, &mut m);
         self.line[self.head] = m;
         self.pose = t;
@@ -159,6 +172,7 @@ impl SimPlant {
         self.robot.set_body(plant);
         self.sensors
             .set_cables(plant.pulley_vectors(), plant.cable_offsets);
+        self.robot_lengths = *self.sensors.pulleys() == self.robot.geometry.pulleys;
         self.pose = self.robot.pose();
     }
 
@@ -257,9 +271,10 @@ pub struct CableRobot {
     /// `state[4]`), kept with the state: a step's stages take theirs from
     /// them ([`Trig::near`]) and the pose its rod direction.
     trig: Trig,
-    /// The cable directions at the state's connection point and that
-    /// point: a step's first stage is where the last one ended.
-    unit: (Vector3<f64>, nalgebra::Matrix3<f64>),
+    /// A connection point (the state's, but where it was set since), the
+    /// cable directions there and the cables' lengths: a step's first
+    /// stage is where the last one ended, and the encoders read there.
+    unit: (Vector3<f64>, Matrix3<f64>, [f64; 3]),
     /// The drives' lag decay at the RK4 nodes (0, h/2, h/2, h) and the lag
     /// they are of: the same every step while the lag is.
     decays: (f64, [Option<f64>; 4]),
@@ -271,12 +286,15 @@ fn node_decays(w: &Winches, h: f64) -> [Option<f64>; 4] {
     [w.lag_decay(0.0), half, half, w.lag_decay(h)]
 }
 
+/// The robot's 13 states (the 5-DoF state, then the winches'
+/// deflections) or their derivatives, as an RK4 step forms them.
+type Stages = [f64; 13];
+
+#[cfg(test)]
 type Full = SVector<f64, 13>;
 
-/// The 5-DoF state, the first 10 of the robot's 13, copied as an array (a
-/// fixed view's `into_owned` goes through nalgebra's generic iterator: 2 %
-/// of a control period in the profile).
-#[inline]
+/// The 5-DoF state, the first 10 of the robot's 13.
+#[cfg(test)]
 fn pendulum_part(y: &Full) -> PendulumState {
     let mut s = [0.0; 10];
     s.copy_from_slice(&y.as_slice()[..10]);
@@ -324,7 +342,11 @@ impl CableRobot {
             payloads: layout,
             support: None,
             trig: Trig::of(state[3], state[4]),
-            unit: (at, geometry.unit_matrix(&at)),
+            unit: (
+                at,
+                geometry.unit_matrix(&at),
+                geometry.cable_lengths(&at).into(),
+            ),
         }
     }
 
@@ -347,7 +369,8 @@ impl CableRobot {
         };
         self.geometry = cfg.geometry();
         let at = self.unit.0;
-        self.unit = (at, self.geometry.unit_matrix(&at));
+        let (u, len) = self.cables_at(&at);
+        self.unit = (at, u, len);
     }
 
     /// The gripper closes on the payload resting nearest the reflector
@@ -442,91 +465,138 @@ impl CableRobot {
         (u, -(u.transpose() * v1))
     }
 
-    /// `ẏ` of the robot's 13 states (the 5-DoF state, the winches'
-    /// deflections) with the drives' lag decayed by `decay` since the step
-    /// began ([`Winches::lag_decay`]), the angles' sines and cosines
-    /// `trig` and the cable directions `u` at `y`.
+    /// `ẏ` of the robot's 13 states `y` (the 5-DoF state, the winches'
+    /// deflections) with the drives' force `motor` at the stage's instant
+    /// ([`Winches::motor_after`]), the winches' friction `law` over the
+    /// step, the angles' sines and cosines `trig` and the cable directions
+    /// `u` at `y`.
     #[inline]
-    fn derivatives(
+    fn stage(
         &self,
-        y: &Full,
-        decay: Option<f64>,
+        y: &Stages,
+        motor: &Vector3<f64>,
+        law: &FrictionLaw,
         trig: &Trig,
-        u: &nalgebra::Matrix3<f64>,
-    ) -> Full {
-        let s = pendulum_part(y);
-        let z = Vector3::new(y[10], y[11], y[12]);
-        let v1 = Vector3::new(s[5], s[6], s[7]);
+        u: &Matrix3<f64>,
+    ) -> Stages {
+        let mut s = [0.0; 10];
+        s.copy_from_slice(&y[..10]);
+        let s = PendulumState::from(s);
+        let v1 = Vector3::new(y[5], y[6], y[7]);
         let ldot = -(u.transpose() * v1);
-        let (ff, zdot) = self.winches.friction(&z, &ldot);
+        let (ff, zdot) = law.at(&[y[10], y[11], y[12]], &ldot.into());
         // A cable can pull but not push: a slack cable carries nothing.
-        let t = (self.winches.motor_after(decay) + ff).map(|x| x.max(0.0));
+        let t = Vector3::new(
+            (motor.x + ff[0]).max(0.0),
+            (motor.y + ff[1]).max(0.0),
+            (motor.z + ff[2]).max(0.0),
+        );
         let f2 = self.support_force(&s, trig).unwrap_or_else(Vector3::zeros);
         let (a, thdd, phdd) = self.params.accelerations_trig(&s, trig, &(u * t), &f2);
-        let d = crate::plant::state_derivative(&s, &a, thdd, phdd);
-        let mut out = Full::zeros();
-        out.fixed_rows_mut::<10>(0).copy_from(&d);
-        out[10] = zdot.x;
-        out[11] = zdot.y;
-        out[12] = zdot.z;
-        out
+        [
+            y[5], y[6], y[7], y[8], y[9], a.x, a.y, a.z, thdd, phdd, zdot[0], zdot[1], zdot[2],
+        ]
+    }
+
+    /// The cable directions (the columns of the unit matrix) and lengths
+    /// at `r1`: [`CableGeometry::unit_matrix`] and
+    /// [`CableGeometry::cable_lengths`] from one difference and one norm
+    /// per cable.
+    #[inline]
+    fn cables_at(&self, r1: &Vector3<f64>) -> (Matrix3<f64>, [f64; 3]) {
+        let d = self.geometry.cable_vectors(r1);
+        let len = d.map(|d| d.norm());
+        let u = Matrix3::from_columns(&[
+            d[0] * (1.0 / len[0]),
+            d[1] * (1.0 / len[1]),
+            d[2] * (1.0 / len[2]),
+        ]);
+        (u, len)
+    }
+
+    /// The cable lengths `|X_D,i − r1|` now, m: those the last step ended
+    /// with (what [`SimPlant`]'s encoders read), computed where the state
+    /// was set since.
+    #[inline]
+    pub fn cable_lengths(&self) -> [f64; 3] {
+        let r1 = PendulumParams::connection_point(&self.state);
+        if self.unit.0 == r1 {
+            self.unit.2
+        } else {
+            self.cables_at(&r1).1
+        }
     }
 
     /// Advances one control period (`plant_substeps` RK4 steps).
     pub fn step(&mut self) {
         for _ in 0..self.substeps {
-            let mut y = Full::zeros();
-            y.fixed_rows_mut::<10>(0).copy_from(&self.state);
-            y[10] = self.winches.deflection.x;
-            y[11] = self.winches.deflection.y;
-            y[12] = self.winches.deflection.z;
-            // The stage's time offset within the step follows the RK4 nodes
-            // (0, h/2, h/2, h): the drives' lag decays over it.
-            let h = self.h;
-            if self.decays.0.to_bits() != self.winches.lag.to_bits() {
-                self.decays = (self.winches.lag, node_decays(&self.winches, h));
-            }
-            let decays = self.decays.1;
-            let whole = decays[3];
-            // The first stage is at the state, whose angles' sines and
-            // cosines and cable directions are kept; the others are a
-            // fraction of a step away (Trig::near).
-            let (theta, phi) = (self.state[3], self.state[4]);
-            let base = self.trig;
-            let r0 = PendulumParams::connection_point(&self.state);
-            if self.unit.0 != r0 {
-                self.unit = (r0, self.geometry.unit_matrix(&r0));
-            }
-            let u0 = self.unit.1;
-            let mut node = 0usize;
-            let y1 = rk4(&y, h, |x| {
-                let (trig, u) = if node == 0 {
-                    (base, u0)
-                } else {
-                    let trig = base.near(x[3] - theta, x[4] - phi, x[3], x[4]);
-                    (
-                        trig,
-                        self.geometry.unit_matrix(&Vector3::new(x[0], x[1], x[2])),
-                    )
-                };
-                let d = self.derivatives(x, decays[node], &trig, &u);
-                node += 1;
-                d
-            });
-            self.state = pendulum_part(&y1);
-            self.trig = Trig::of(self.state[3], self.state[4]);
-            let r1 = Vector3::new(y1[0], y1[1], y1[2]);
-            let v1 = Vector3::new(y1[5], y1[6], y1[7]);
-            let (u1, ldot) = self.cable_rates(&r1, &v1);
-            self.unit = (r1, u1);
-            self.winches
-                .end_step(whole, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
-            self.time += h;
-            if let Some((centre, top)) = self.support {
-                let r2 = self.reflector_of(&self.state, &self.trig);
-                if r2.z > top + LIFT_OFF_M || (r2.xy() - centre.xy()).norm() > PAD_RADIUS_M {
-                    self.support = None;
-                }
+            self.substep();
+        }
+    }
+
+    /// One RK4 step of the 13 states: the 5-DoF state and the winches'
+    /// deflections. The drives' force at the RK4 nodes (0, h/2, h/2, h)
+    /// is the lag's exact solution under the held command, and the
+    /// winches' modes hold over the step (their friction is linear in
+    /// it, [`Winches::friction_law`]): both made once a step. The first
+    /// stage is at the state, whose angles' sines and cosines and cable
+    /// directions are kept; the others are a fraction of a step away
+    /// ([`Trig::near`]). Then the modes switch on the cable speeds at the
+    /// step's end ([`Winches::end_step`]).
+    #[inline]
+    fn substep(&mut self) {
+        let h = self.h;
+        if self.decays.0.to_bits() != self.winches.lag.to_bits() {
+            self.decays = (self.winches.lag, node_decays(&self.winches, h));
+        }
+        let decays = self.decays.1;
+        let w = &self.winches;
+        let (m0, m_half, m1) = (
+            w.motor_after(decays[0]),
+            w.motor_after(decays[1]),
+            w.motor_after(decays[3]),
+        );
+        let law = w.friction_law();
+        let mut y = [0.0; 13];
+        y[..10].copy_from_slice(self.state.as_slice());
+        y[10] = w.deflection.x;
+        y[11] = w.deflection.y;
+        y[12] = w.deflection.z;
+        let (theta, phi) = (y[3], y[4]);
+        let base = self.trig;
+        let r0 = Vector3::new(y[0], y[1], y[2]);
+        if self.unit.0 != r0 {
+            let (u, len) = self.cables_at(&r0);
+            self.unit = (r0, u, len);
+        }
+        let at = |x: &Stages, motor: &Vector3<f64>| {
+            let trig = base.near(x[3] - theta, x[4] - phi, x[3], x[4]);
+            let (u, _) = self.cables_at(&Vector3::new(x[0], x[1], x[2]));
+            self.stage(x, motor, &law, &trig, &u)
+        };
+        // The classic RK4 step, as plant::rk4 forms it.
+        let k1 = self.stage(&y, &m0, &law, &base, &self.unit.1);
+        let k2 = at(&std::array::from_fn(|i| y[i] + k1[i] * (0.5 * h)), &m_half);
+        let k3 = at(&std::array::from_fn(|i| y[i] + k2[i] * (0.5 * h)), &m_half);
+        let k4 = at(&std::array::from_fn(|i| y[i] + k3[i] * h), &m1);
+        let y1: Stages =
+            std::array::from_fn(|i| y[i] + (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * (h / 6.0));
+        let mut s = [0.0; 10];
+        s.copy_from_slice(&y1[..10]);
+        self.state = PendulumState::from(s);
+        self.trig = Trig::of(y1[3], y1[4]);
+        let r1 = Vector3::new(y1[0], y1[1], y1[2]);
+        let v1 = Vector3::new(y1[5], y1[6], y1[7]);
+        let (u1, len) = self.cables_at(&r1);
+        let ldot = -(u1.transpose() * v1);
+        self.unit = (r1, u1, len);
+        self.winches
+            .end_step(decays[3], Vector3::new(y1[10], y1[11], y1[12]), &ldot);
+        self.time += h;
+        if let Some((centre, top)) = self.support {
+            let r2 = self.reflector_of(&self.state, &self.trig);
+            if r2.z > top + LIFT_OFF_M || (r2.xy() - centre.xy()).norm() > PAD_RADIUS_M {
+                self.support = None;
             }
         }
     }
@@ -573,6 +643,89 @@ impl CableRobot {
             cable_lengths: self.geometry.cable_lengths(&r1),
             tensions: (self.winches.motor + ff).map(|x| x.max(0.0)),
             stuck_winches: self.winches.stuck_count(),
+        }
+    }
+}
+
+/// The robot's step as it was before [`CableRobot::substep`]'s rewrite
+/// (nalgebra's 13-vectors through [`rk4`], the friction matched by mode at
+/// each stage), kept to test the rewrite against.
+#[cfg(test)]
+impl CableRobot {
+    fn derivatives_before(
+        &self,
+        y: &Full,
+        decay: Option<f64>,
+        trig: &Trig,
+        u: &Matrix3<f64>,
+    ) -> Full {
+        let s = pendulum_part(y);
+        let z = Vector3::new(y[10], y[11], y[12]);
+        let v1 = Vector3::new(s[5], s[6], s[7]);
+        let ldot = -(u.transpose() * v1);
+        let (ff, zdot) = self.winches.friction(&z, &ldot);
+        let t = (self.winches.motor_after(decay) + ff).map(|x| x.max(0.0));
+        let f2 = self.support_force(&s, trig).unwrap_or_else(Vector3::zeros);
+        let (a, thdd, phdd) = self.params.accelerations_trig(&s, trig, &(u * t), &f2);
+        let d = crate::plant::state_derivative(&s, &a, thdd, phdd);
+        let mut out = Full::zeros();
+        out.fixed_rows_mut::<10>(0).copy_from(&d);
+        out[10] = zdot.x;
+        out[11] = zdot.y;
+        out[12] = zdot.z;
+        out
+    }
+
+    pub(crate) fn step_before(&mut self) {
+        for _ in 0..self.substeps {
+            let mut y = Full::zeros();
+            y.fixed_rows_mut::<10>(0).copy_from(&self.state);
+            y[10] = self.winches.deflection.x;
+            y[11] = self.winches.deflection.y;
+            y[12] = self.winches.deflection.z;
+            let h = self.h;
+            if self.decays.0.to_bits() != self.winches.lag.to_bits() {
+                self.decays = (self.winches.lag, node_decays(&self.winches, h));
+            }
+            let decays = self.decays.1;
+            let whole = decays[3];
+            let (theta, phi) = (self.state[3], self.state[4]);
+            let base = self.trig;
+            let r0 = PendulumParams::connection_point(&self.state);
+            if self.unit.0 != r0 {
+                self.unit = (r0, self.geometry.unit_matrix(&r0), [0.0; 3]);
+            }
+            let u0 = self.unit.1;
+            let mut node = 0usize;
+            let y1 = rk4(&y, h, |x| {
+                let (trig, u) = if node == 0 {
+                    (base, u0)
+                } else {
+                    let trig = base.near(x[3] - theta, x[4] - phi, x[3], x[4]);
+                    (
+                        trig,
+                        self.geometry.unit_matrix(&Vector3::new(x[0], x[1], x[2])),
+                    )
+                };
+                let d = self.derivatives_before(x, decays[node], &trig, &u);
+                node += 1;
+                d
+            });
+            self.state = pendulum_part(&y1);
+            self.trig = Trig::of(self.state[3], self.state[4]);
+            let r1 = Vector3::new(y1[0], y1[1], y1[2]);
+            let v1 = Vector3::new(y1[5], y1[6], y1[7]);
+            let (u1, ldot) = self.cable_rates(&r1, &v1);
+            self.unit = (r1, u1, self.geometry.cable_lengths(&r1).into());
+            self.winches
+                .end_step(whole, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
+            self.time += h;
+            if let Some((centre, top)) = self.support {
+                let r2 = self.reflector_of(&self.state, &self.trig);
+                if r2.z > top + LIFT_OFF_M || (r2.xy() - centre.xy()).norm() > PAD_RADIUS_M {
+                    self.support = None;
+                }
+            }
         }
     }
 }
@@ -636,6 +789,88 @@ mod tests {
         assert!(plant.pose().time > 0.049);
         let _ = plant.grip(10.0, None);
         same(&plant);
+    }
+
+    /// The rewritten step ([`CableRobot::substep`]) is the one before it
+    /// ([`CableRobot::step_before`]) to the bit: every profile, a push
+    /// that makes the winches break away and stick again, a grip that
+    /// rests on its pad and a release, two substeps a period.
+    #[test]
+    fn the_step_is_the_one_before_it_to_the_bit() {
+        for (d, substeps) in [
+            (Disturbance::Ideal, 1),
+            (Disturbance::Sensors, 1),
+            (Disturbance::Realistic, 1),
+            (Disturbance::Realistic, 2),
+        ] {
+            let cfg = Config {
+                disturbance: d,
+                plant_substeps: substeps,
+                payloads: vec![crate::payload::PayloadSpec {
+                    name: "p".into(),
+                    mass: 0.4,
+                    position: [0.0, 0.0, 0.7],
+                }],
+                ..Config::default()
+            };
+            let mut a = CableRobot::new(&cfg);
+            let mut b = a.clone();
+            let hold = a.winches.command;
+            let mut switches = 0;
+            for i in 0..3000 {
+                let push = match i / 500 {
+                    0 => hold,
+                    1 => hold * 1.02 + Vector3::new(0.4, -0.3, 0.0),
+                    2 => hold * 0.99 - Vector3::new(0.2, 0.5, 0.0),
+                    3 => hold * 1.3,
+                    _ => hold,
+                };
+                if i == 200 {
+                    assert_eq!(a.grip(0.005, None), b.grip(0.005, None));
+                }
+                if i == 2600 {
+                    assert_eq!(a.release(), b.release());
+                }
+                a.command(&push);
+                b.command(&push);
+                let modes = a.winches.modes;
+                a.step();
+                b.step_before();
+                switches += usize::from(modes != a.winches.modes);
+                assert_eq!(a.truth(), b.truth(), "{d:?} x{substeps}, period {i}");
+                assert_eq!(a.winches, b.winches, "{d:?} x{substeps}, period {i}");
+                assert_eq!(a.support, b.support);
+                assert_eq!(a.cable_lengths(), b.unit.2);
+            }
+            if d == Disturbance::Realistic {
+                assert!(switches > 2, "{d:?}: the modes switched {switches} times");
+            }
+        }
+    }
+
+    /// The encoders read the robot's own cable lengths where they count
+    /// from its pulleys: the readings of the sensors' own geometry, bit for
+    /// bit, and with the same draws.
+    #[test]
+    fn the_encoders_read_the_robots_lengths() {
+        let cfg = Config {
+            cable_offsets: [1e-4, -2e-4, 3e-5],
+            ..Config::default()
+        }
+        .validated()
+        .unwrap();
+        let mut plant = SimPlant::new(&cfg);
+        let mut other = plant.clone();
+        other.robot_lengths = false;
+        assert!(plant.robot_lengths);
+        let push = plant.applied() + Vector3::new(0.3, -0.2, 0.1);
+        plant.apply(&push);
+        other.apply(&push);
+        for _ in 0..200 {
+            plant.step();
+            other.step();
+            assert_eq!(plant.measure(), other.measure());
+        }
     }
 
     /// Scales all three commands by `1 + eps` from the static forces and

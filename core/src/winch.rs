@@ -80,6 +80,35 @@ impl FrictionParams {
     }
 }
 
+/// The friction of the three winches in the modes they are in:
+/// `F_f,i = σ_i z_i + d_i ℓ̇_i + b_i` and `ż_i = k_i ℓ̇_i` (stuck:
+/// `σ0`, `σ1 + σ_v`, 0 and 1; sliding in direction `s`: 0, `σ_v`, `s F_c`
+/// and 0; no friction: all 0), [`Winches::friction_law`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FrictionLaw {
+    /// `σ_i`, N/m.
+    pub stiffness: [f64; 3],
+    /// `d_i`, N·s/m.
+    pub damping: [f64; 3],
+    /// `b_i`, N.
+    pub bias: [f64; 3],
+    /// `k_i`: 1 while the drum holds (the spring follows the cable), else 0.
+    pub follow: [f64; 3],
+}
+
+impl FrictionLaw {
+    /// The friction forces for the deflections `z` and cable speeds
+    /// `ldot`, and `ż`.
+    #[inline]
+    pub fn at(&self, z: &[f64; 3], ldot: &[f64; 3]) -> ([f64; 3], [f64; 3]) {
+        let f = std::array::from_fn(|i| {
+            self.stiffness[i] * z[i] + self.damping[i] * ldot[i] + self.bias[i]
+        });
+        let zdot = std::array::from_fn(|i| self.follow[i] * ldot[i]);
+        (f, zdot)
+    }
+}
+
 /// The three winches: force lag and friction. Inputs: commanded forces and
 /// cable speeds; state: motor forces, pre-sliding deflections, modes; output:
 /// cable tensions.
@@ -158,6 +187,33 @@ impl Winches {
             }
         }
         (f, zdot)
+    }
+
+    /// The friction of each winch over a step, whose modes hold until its
+    /// end ([`Winches::end_step`]): [`Winches::friction`] as the linear
+    /// law [`FrictionLaw`], made once a step instead of matching the three
+    /// modes at each RK4 stage; the same forces to the bit.
+    #[inline]
+    pub fn friction_law(&self) -> FrictionLaw {
+        let p = &self.friction;
+        let mut law = FrictionLaw::default();
+        if !p.is_active() {
+            return law;
+        }
+        for i in 0..3 {
+            match self.modes[i] {
+                WinchMode::Stuck => {
+                    law.stiffness[i] = p.stiffness;
+                    law.damping[i] = p.damping + p.viscous;
+                    law.follow[i] = 1.0;
+                }
+                WinchMode::Sliding(s) => {
+                    law.damping[i] = p.viscous;
+                    law.bias[i] = f64::from(s) * p.f_coulomb;
+                }
+            }
+        }
+        law
     }
 
     /// Ends an integration step: advances the lag exactly by the step's
