@@ -126,9 +126,11 @@ impl Trig {
             if d.abs() > TRIG_SERIES_MAX {
                 return at.sin_cos();
             }
+            // The series' coefficients as products (a division costs
+            // several multiplications' time).
             let d2 = d * d;
-            let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0));
-            let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0));
+            let sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)));
+            let cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)));
             (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
         }
         let (st, ct) = step(self.st, self.ct, d_theta, theta);

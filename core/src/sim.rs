@@ -20,6 +20,11 @@ use crate::plant::{PendulumParams, PendulumState, Trig};
 use crate::sensors::{Measurement, SensorModel};
 use crate::winch::{FrictionLaw, FrictionParams, Winches};
 
+/// Steps of the simulated robot after which the sines and cosines of its
+/// angles are made by `sin_cos` again rather than carried over from the
+/// step before ([`Trig::near`]).
+pub const TRIG_RESYNC_STEPS: u32 = 100;
+
 /// Longest measurement delay the simulation holds, in periods.
 pub const MAX_DELAY: usize = 101;
 
@@ -271,6 +276,8 @@ pub struct CableRobot {
     /// `state[4]`), kept with the state: a step's stages take theirs from
     /// them ([`Trig::near`]) and the pose its rod direction.
     trig: Trig,
+    /// Steps since `trig` was made by `sin_cos` ([`TRIG_RESYNC_STEPS`]).
+    trig_age: u32,
     /// A connection point (the state's, but where it was set since), the
     /// cable directions there and the cables' lengths: a step's first
     /// stage is where the last one ended, and the encoders read there.
@@ -278,6 +285,70 @@ pub struct CableRobot {
     /// The drives' lag decay at the RK4 nodes (0, h/2, h/2, h) and the lag
     /// they are of: the same every step while the lag is.
     decays: (f64, [Option<f64>; 4]),
+}
+
+/// What the robot's accelerations need of its masses, rod and gravity,
+/// made once a step (its reciprocals: no division but one per stage).
+#[derive(Debug, Clone, Copy)]
+struct Body {
+    m2: f64,
+    l: f64,
+    g: f64,
+    /// `m1 g`.
+    m1g: f64,
+    /// `m2 / (m1 + m2)`.
+    mu: f64,
+    inv_m1: f64,
+    inv_m2: f64,
+    inv_l: f64,
+}
+
+impl Body {
+    fn of(p: &PendulumParams) -> Self {
+        Self {
+            m2: p.m2,
+            l: p.l,
+            g: p.g,
+            m1g: p.m1 * p.g,
+            mu: p.m2 / (p.m1 + p.m2),
+            inv_m1: 1.0 / p.m1,
+            inv_m2: 1.0 / p.m2,
+            inv_l: 1.0 / p.l,
+        }
+    }
+
+    /// [`PendulumParams::accelerations_trig`] (the closed form of
+    /// `crate::plant`'s module doc) at the rates `td` = θ̇, `pd` = φ̇ for
+    /// the resultant cable force `f` and a force `f2` on the reflector, with
+    /// the centripetal term's projections written out: `e_θ·a_c =
+    /// −2 θ̇ φ̇ cφ sφ` and `e_φ·a_c = θ̇² sφ cφ` (`e_θ·e_θθ = e_φ·e_θφ = 0`,
+    /// `e_θ, e_φ ⊥ e`), so `a_c` itself is not formed; the same to
+    /// rounding (a test compares them).
+    #[inline(always)]
+    fn accelerations(
+        &self,
+        td: f64,
+        pd: f64,
+        trig: &Trig,
+        f: &Vector3<f64>,
+        f2: Option<&Vector3<f64>>,
+    ) -> (Vector3<f64>, f64, f64) {
+        let Trig { st, ct, sp, cp } = *trig;
+        let e = Vector3::new(st * cp, sp, -ct * cp);
+        let omega2 = cp * cp * td * td + pd * pd;
+        let g2 = match f2 {
+            None => Vector3::new(0.0, 0.0, -self.g),
+            Some(f2) => Vector3::new(0.0, 0.0, -self.g) + f2 * self.inv_m2,
+        };
+        let rhs =
+            Vector3::new(f.x, f.y, f.z - self.m1g) + e * (self.m2 * (e.dot(&g2) + self.l * omega2));
+        let acc1 = (rhs - e * (self.mu * e.dot(&rhs))) * self.inv_m1;
+        let w = g2 - acc1;
+        let (cs, l) = (cp * sp, self.l);
+        let thdd = (ct * cp * w.x + st * cp * w.z + 2.0 * l * td * pd * cs) / (l * cp * cp);
+        let phdd = (-st * sp * w.x + cp * w.y + ct * sp * w.z - l * td * td * cs) * self.inv_l;
+        (acc1, thdd, phdd)
+    }
 }
 
 /// [`Winches::lag_decay`] of `w` at the RK4 nodes of a step `h`.
@@ -342,6 +413,7 @@ impl CableRobot {
             payloads: layout,
             support: None,
             trig: Trig::of(state[3], state[4]),
+            trig_age: 0,
             unit: (
                 at,
                 geometry.unit_matrix(&at),
@@ -437,6 +509,7 @@ impl CableRobot {
     pub fn set_state(&mut self, s: PendulumState) {
         self.state = s;
         self.trig = Trig::of(s[3], s[4]);
+        self.trig_age = 0;
     }
 
     /// Simulated time, s.
@@ -468,14 +541,15 @@ impl CableRobot {
     /// `ẏ` of the robot's 13 states `y` (the 5-DoF state, the winches'
     /// deflections) with the drives' force `motor` at the stage's instant
     /// ([`Winches::motor_after`]), the winches' friction `law` over the
-    /// step, the angles' sines and cosines `trig` and the cable directions
-    /// `u` at `y`.
-    #[inline]
+    /// step, the pendulum's `body`, the angles' sines and cosines `trig` and
+    /// the cable directions `u` at `y`.
+    #[inline(always)]
     fn stage(
         &self,
         y: &Stages,
         motor: &Vector3<f64>,
         law: &FrictionLaw,
+        body: &Body,
         trig: &Trig,
         u: &Matrix3<f64>,
     ) -> Stages {
@@ -491,8 +565,8 @@ impl CableRobot {
             (motor.y + ff[1]).max(0.0),
             (motor.z + ff[2]).max(0.0),
         );
-        let f2 = self.support_force(&s, trig).unwrap_or_else(Vector3::zeros);
-        let (a, thdd, phdd) = self.params.accelerations_trig(&s, trig, &(u * t), &f2);
+        let f2 = self.support_force(&s, trig);
+        let (a, thdd, phdd) = body.accelerations(y[8], y[9], trig, &(u * t), f2.as_ref());
         [
             y[5], y[6], y[7], y[8], y[9], a.x, a.y, a.z, thdd, phdd, zdot[0], zdot[1], zdot[2],
         ]
@@ -527,6 +601,24 @@ impl CableRobot {
         }
     }
 
+    /// The sines and cosines of the state's angles after a step from
+    /// angles `theta`, `phi` whose are `base`: [`Trig::near`] the step
+    /// before's (a fraction of a step's cost of two `sin_cos`), made by
+    /// `sin_cos` again every [`TRIG_RESYNC_STEPS`] steps so that the
+    /// rounding of the angle-addition formulas cannot add up (it stays
+    /// within 1e-14 of `sin_cos` of the state's angles).
+    #[inline]
+    fn trig_after(&mut self, base: &Trig, theta: f64, phi: f64) -> Trig {
+        let (t, p) = (self.state[3], self.state[4]);
+        self.trig_age += 1;
+        if self.trig_age < TRIG_RESYNC_STEPS {
+            base.near(t - theta, p - phi, t, p)
+        } else {
+            self.trig_age = 0;
+            Trig::of(t, p)
+        }
+    }
+
     /// Advances one control period (`plant_substeps` RK4 steps).
     pub fn step(&mut self) {
         for _ in 0..self.substeps {
@@ -557,6 +649,7 @@ impl CableRobot {
             w.motor_after(decays[3]),
         );
         let law = w.friction_law();
+        let body = Body::of(&self.params);
         let mut y = [0.0; 13];
         y[..10].copy_from_slice(self.state.as_slice());
         y[10] = w.deflection.x;
@@ -572,10 +665,10 @@ impl CableRobot {
         let at = |x: &Stages, motor: &Vector3<f64>| {
             let trig = base.near(x[3] - theta, x[4] - phi, x[3], x[4]);
             let (u, _) = self.cables_at(&Vector3::new(x[0], x[1], x[2]));
-            self.stage(x, motor, &law, &trig, &u)
+            self.stage(x, motor, &law, &body, &trig, &u)
         };
         // The classic RK4 step, as plant::rk4 forms it.
-        let k1 = self.stage(&y, &m0, &law, &base, &self.unit.1);
+        let k1 = self.stage(&y, &m0, &law, &body, &base, &self.unit.1);
         let k2 = at(&std::array::from_fn(|i| y[i] + k1[i] * (0.5 * h)), &m_half);
         let k3 = at(&std::array::from_fn(|i| y[i] + k2[i] * (0.5 * h)), &m_half);
         let k4 = at(&std::array::from_fn(|i| y[i] + k3[i] * h), &m1);
@@ -584,7 +677,7 @@ impl CableRobot {
         let mut s = [0.0; 10];
         s.copy_from_slice(&y1[..10]);
         self.state = PendulumState::from(s);
-        self.trig = Trig::of(y1[3], y1[4]);
+        self.trig = self.trig_after(&base, theta, phi);
         let r1 = Vector3::new(y1[0], y1[1], y1[2]);
         let v1 = Vector3::new(y1[5], y1[6], y1[7]);
         let (u1, len) = self.cables_at(&r1);
@@ -638,7 +731,7 @@ impl CableRobot {
             state: s,
             connection_point: r1,
             connection_point_velocity: v1,
-            reflector: self.params.reflector(&s),
+            reflector: self.reflector_of(&s, &self.trig),
             reflector_velocity: self.params.reflector_velocity(&s),
             cable_lengths: self.geometry.cable_lengths(&r1),
             tensions: (self.winches.motor + ff).map(|x| x.max(0.0)),
@@ -649,7 +742,9 @@ impl CableRobot {
 
 /// The robot's step as it was before [`CableRobot::substep`]'s rewrite
 /// (nalgebra's 13-vectors through [`rk4`], the friction matched by mode at
-/// each stage), kept to test the rewrite against.
+/// each stage), kept to test the rewrite against; with the accelerations
+/// and the sines and cosines of the step as it is now, which their own
+/// tests compare with the model's and `sin_cos`.
 #[cfg(test)]
 impl CableRobot {
     fn derivatives_before(
@@ -665,8 +760,9 @@ impl CableRobot {
         let ldot = -(u.transpose() * v1);
         let (ff, zdot) = self.winches.friction(&z, &ldot);
         let t = (self.winches.motor_after(decay) + ff).map(|x| x.max(0.0));
-        let f2 = self.support_force(&s, trig).unwrap_or_else(Vector3::zeros);
-        let (a, thdd, phdd) = self.params.accelerations_trig(&s, trig, &(u * t), &f2);
+        let f2 = self.support_force(&s, trig);
+        let (a, thdd, phdd) =
+            Body::of(&self.params).accelerations(s[8], s[9], trig, &(u * t), f2.as_ref());
         let d = crate::plant::state_derivative(&s, &a, thdd, phdd);
         let mut out = Full::zeros();
         out.fixed_rows_mut::<10>(0).copy_from(&d);
@@ -712,7 +808,7 @@ impl CableRobot {
                 d
             });
             self.state = pendulum_part(&y1);
-            self.trig = Trig::of(self.state[3], self.state[4]);
+            self.trig = self.trig_after(&base, theta, phi);
             let r1 = Vector3::new(y1[0], y1[1], y1[2]);
             let v1 = Vector3::new(y1[5], y1[6], y1[7]);
             let (u1, ldot) = self.cable_rates(&r1, &v1);
@@ -792,7 +888,8 @@ mod tests {
     }
 
     /// The rewritten step ([`CableRobot::substep`]) is the one before it
-    /// ([`CableRobot::step_before`]) to the bit: every profile, a push
+    /// ([`CableRobot::step_before`], the sines and cosines carried over
+    /// alike) to the bit: every profile, a push
     /// that makes the winches break away and stick again, a grip that
     /// rests on its pad and a release, two substeps a period.
     #[test]
@@ -846,6 +943,75 @@ mod tests {
                 assert!(switches > 2, "{d:?}: the modes switched {switches} times");
             }
         }
+    }
+
+    /// The robot's accelerations ([`Body::accelerations`]) are the
+    /// model's ([`PendulumParams::accelerations_trig`]) to rounding, with
+    /// and without a force on the reflector, swinging and spinning fast.
+    #[test]
+    fn the_robots_accelerations_are_the_models() {
+        let p = PendulumParams {
+            m1: 0.5,
+            m2: 0.27,
+            l: 0.31,
+            g: 9.81,
+        };
+        let body = Body::of(&p);
+        for v in [
+            [0.1, -0.2, 1.0, 0.3, -0.4, 0.2, 0.1, -0.3, 1.5, -0.7],
+            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.4, 0.1, 0.5, 2.0, -1.2, -1.0, 0.5, 0.2, -5.5, 8.1],
+            [0.0, 0.3, 1.2, -0.01, 0.02, 0.3, 0.0, -0.2, 0.05, -0.02],
+        ] {
+            let s = PendulumState::from_column_slice(&v);
+            let trig = Trig::of(s[3], s[4]);
+            let f = Vector3::new(0.3, -1.2, 7.5);
+            let f2 = Vector3::new(-0.4, 0.25, 1.7);
+            for load in [None, Some(&f2)] {
+                let (a, td, pd) = body.accelerations(s[8], s[9], &trig, &f, load);
+                let (a0, td0, pd0) =
+                    p.accelerations_trig(&s, &trig, &f, load.unwrap_or(&Vector3::zeros()));
+                let scale = 1.0 + a0.norm() + td0.abs() + pd0.abs();
+                let err = (a - a0).norm() + (td - td0).abs() + (pd - pd0).abs();
+                assert!(err < 1e-13 * scale, "{v:?} {load:?}: {err:e}");
+            }
+        }
+    }
+
+    /// The sines and cosines a step carries over stay those of the
+    /// state's angles, swinging for 200 s (the resync every
+    /// TRIG_RESYNC_STEPS steps and the steps in between).
+    #[test]
+    fn the_angles_sines_and_cosines_stay_the_states() {
+        let mut r = robot(Disturbance::Realistic);
+        let mut s = *r.state();
+        s[3] = 0.3;
+        s[4] = -0.2;
+        s[9] = 1.0;
+        r.set_state(s);
+        let mut worst = 0.0f64;
+        let mut resyncs = 0;
+        for _ in 0..200_000 {
+            r.step();
+            resyncs += usize::from(r.trig_age == 0);
+            let exact = Trig::of(r.state[3], r.state[4]);
+            for (a, b) in [
+                (r.trig.st, exact.st),
+                (r.trig.ct, exact.ct),
+                (r.trig.sp, exact.sp),
+                (r.trig.cp, exact.cp),
+            ] {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        assert_eq!(resyncs, 2000);
+        assert!(worst < 1e-14, "{worst:e}");
+        assert!(worst > 0.0, "never differed: the series is not used");
+        assert!(
+            r.state[8].abs().max(r.state[9].abs()) > 1e-3,
+            "stopped swinging: {}",
+            r.state
+        );
     }
 
     /// The encoders read the robot's own cable lengths where they count
