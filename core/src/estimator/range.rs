@@ -414,13 +414,16 @@ impl<const N: usize> RangeEkf<N> {
                         && rel_change(&ppv, &p[1]) <= STEADY_TOLERANCE
                         && rel_change(&pvv, &p[2]) <= STEADY_TOLERANCE
                 });
+            // Field by field (the period's `dt` stays): a new `Steady`
+            // written whole is a kilobyte's copy each full update, where
+            // mostly only the flags change and the gain is `None`.
             let dt = st.dt;
-            *st = Steady {
-                armed: all,
-                predicts: 0,
-                dt,
-                prev: all.then_some((post, dt)),
-                gain: converged.then(|| SteadyGain {
+            st.armed = all;
+            st.predicts = 0;
+            st.prev = all.then_some((post, dt));
+            st.gain = None;
+            if converged {
+                st.gain = Some(SteadyGain {
                     parts: [a, gb, m_inv, gs],
                     len: lines.len,
                     made: false,
@@ -431,8 +434,8 @@ impl<const N: usize> RangeEkf<N> {
                     at: self.pos,
                     dt,
                     age: 0,
-                }),
-            };
+                });
+            }
         }
 
         self.pos += m3::mv(&a, &gz);

@@ -1,0 +1,70 @@
+//! The preview of a 5 s move (what `scripts/preview-bench.py` asks the
+//! server for, as `benches/preview.rs` builds it) block by block, for a
+//! profiler: the plan, the fresh controller taking the design, and the
+//! copy's run, each `N` times (default 1), with the periods the run took.
+//! Under callgrind the instructions of each are load-independent:
+//!
+//! ```sh
+//! cargo build --release -p cabletwin-bench --example preview_blocks
+//! valgrind --tool=callgrind target/release/examples/preview_blocks 1
+//! ```
+use cabletwin_core::config::Config;
+use cabletwin_core::control::design::{Design, ModelParams};
+use cabletwin_core::control::Controller;
+use cabletwin_core::payload::Layout;
+use cabletwin_core::planning::planner::{Frame, GoalSpec};
+use cabletwin_core::planning::settle::Settle;
+use cabletwin_core::preview::{preview, PreviewStart};
+use cabletwin_core::trajectory::Leg;
+use nalgebra::Vector3;
+use std::hint::black_box;
+use std::time::Instant;
+
+fn main() {
+    let n: usize = std::env::args()
+        .nth(1)
+        .map(|s| {
+            s.parse()
+                .expect("preview_blocks N: N, the runs of each block, is a whole number")
+        })
+        .unwrap_or(1);
+    let cfg = Config::default();
+    let from = cfg.start_reflector();
+    let layout = Layout::new(&cfg.effective_payloads());
+    let spec = GoalSpec::new(
+        vec![Leg {
+            target: from + Vector3::new(0.4, 0.0, 0.0),
+            duration: Some(5.0),
+        }],
+        vec![None],
+        Frame::Reflector,
+        cfg.controller.profile(),
+    );
+    let gains = cfg.start_gains();
+    let model = ModelParams::nominal(&cfg);
+    let design = Design::new(&gains, &model).unwrap();
+    let start = PreviewStart::at_rest(&cfg, from, layout.clone());
+    let (mut plan, mut ctrl, mut run) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let mut periods = 0;
+    for _ in 0..n {
+        let t = Instant::now();
+        let stages = black_box(spec.plan(&cfg, black_box(from), &layout).unwrap());
+        plan = plan.min(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let c =
+            black_box(Controller::with_design(&cfg, gains.clone(), model, design.clone()).unwrap());
+        ctrl = ctrl.min(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let r = preview(&cfg, c, &start, stages, Settle::default());
+        run = run.min(t.elapsed().as_secs_f64());
+        assert_eq!(r.outcome, "succeeded", "{:?}", r.reason);
+        periods = r.samples.time.len();
+        black_box(r);
+    }
+    println!(
+        "ms (best of {n}): plan {:.3}, controller {:.3}, the copy's run {:.3} ({periods} samples at 50 Hz)",
+        plan * 1e3,
+        ctrl * 1e3,
+        run * 1e3
+    );
+}
