@@ -6,15 +6,24 @@
 //! pendulum, drives, friction; output: the true poses). The measuring side
 //! (sensors with noise and delay) is composed on top of it in [`SimPlant`].
 
-use nalgebra::{SVector, Vector3};
+#[cfg(test)]
+use nalgebra::SVector;
+use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{Config, ValidConfig};
 use crate::faults::{FaultError, FaultSchedule, SensorFault};
 use crate::geometry::CableGeometry;
 use crate::payload::{ActionError, Layout};
-use crate::plant::{rk4, PendulumParams, PendulumState, Trig};
+#[cfg(test)]
+use crate::plant::rk4;
+use crate::plant::{PendulumParams, PendulumState, Trig};
 use crate::sensors::{Measurement, SensorModel};
-use crate::winch::{FrictionParams, Winches};
+use crate::winch::{FrictionLaw, FrictionParams, Winches};
+
+/// Steps of the simulated robot after which the sines and cosines of its
+/// angles are made by `sin_cos` again rather than carried over from the
+/// step before ([`Trig::near`]).
+pub const TRIG_RESYNC_STEPS: u32 = 100;
 
 /// Longest measurement delay the simulation holds, in periods.
 pub const MAX_DELAY: usize = 101;
@@ -37,6 +46,9 @@ pub struct SimPlant {
     force_max: f64,
     dt: f64,
     faults: FaultSchedule,
+    /// The encoders count from the robot's own pulleys: they read the
+    /// cable lengths it has ([`CableRobot::cable_lengths`]).
+    robot_lengths: bool,
     /// The robot's pose at the end of the last period (or at the start),
     /// the one the sensors sampled: computed once per period, read by the
     /// loop as often as it likes ([`SimPlant::pose`]).
@@ -71,6 +83,7 @@ impl SimPlant {
         let pose = robot.pose();
         let first = sensors.measure(&pose.connection_point, &pose.reflector);
         Self {
+            robot_lengths: *sensors.pulleys() == robot.geometry.pulleys,
             robot,
             sensors,
             delay: (s.delay_periods as usize).min(MAX_DELAY - 1),
@@ -125,7 +138,12 @@ impl SimPlant {
         self.robot.step();
         let t = self.robot.pose();
         self.head = (self.head + 1) % MAX_DELAY;
-        let mut m = self.sensors.measure(&t.connection_point, &t.reflector);
+        let mut m = if self.robot_lengths {
+            self.sensors
+                .measure_lengths(&self.robot.cable_lengths(), &t.reflector)
+        } else {
+            self.sensors.measure(&t.connection_point, &t.reflector)
+        };
         self.faults.apply(t.time, self.dt, &mut m);
         self.line[self.head] = m;
         self.pose = t;
@@ -159,6 +177,7 @@ impl SimPlant {
         self.robot.set_body(plant);
         self.sensors
             .set_cables(plant.pulley_vectors(), plant.cable_offsets);
+        self.robot_lengths = *self.sensors.pulleys() == self.robot.geometry.pulleys;
         self.pose = self.robot.pose();
     }
 
@@ -257,12 +276,79 @@ pub struct CableRobot {
     /// `state[4]`), kept with the state: a step's stages take theirs from
     /// them ([`Trig::near`]) and the pose its rod direction.
     trig: Trig,
-    /// The cable directions at the state's connection point and that
-    /// point: a step's first stage is where the last one ended.
-    unit: (Vector3<f64>, nalgebra::Matrix3<f64>),
+    /// Steps since `trig` was made by `sin_cos` ([`TRIG_RESYNC_STEPS`]).
+    trig_age: u32,
+    /// A connection point (the state's, but where it was set since), the
+    /// cable directions there and the cables' lengths: a step's first
+    /// stage is where the last one ended, and the encoders read there.
+    unit: (Vector3<f64>, Matrix3<f64>, [f64; 3]),
     /// The drives' lag decay at the RK4 nodes (0, h/2, h/2, h) and the lag
     /// they are of: the same every step while the lag is.
     decays: (f64, [Option<f64>; 4]),
+}
+
+/// What the robot's accelerations need of its masses, rod and gravity,
+/// made once a step (its reciprocals: no division but one per stage).
+#[derive(Debug, Clone, Copy)]
+struct Body {
+    m2: f64,
+    l: f64,
+    g: f64,
+    /// `m1 g`.
+    m1g: f64,
+    /// `m2 / (m1 + m2)`.
+    mu: f64,
+    inv_m1: f64,
+    inv_m2: f64,
+    inv_l: f64,
+}
+
+impl Body {
+    fn of(p: &PendulumParams) -> Self {
+        Self {
+            m2: p.m2,
+            l: p.l,
+            g: p.g,
+            m1g: p.m1 * p.g,
+            mu: p.m2 / (p.m1 + p.m2),
+            inv_m1: 1.0 / p.m1,
+            inv_m2: 1.0 / p.m2,
+            inv_l: 1.0 / p.l,
+        }
+    }
+
+    /// [`PendulumParams::accelerations_trig`] (the closed form of
+    /// `crate::plant`'s module doc) at the rates `td` = θ̇, `pd` = φ̇ for
+    /// the resultant cable force `f` and a force `f2` on the reflector, with
+    /// the centripetal term's projections written out: `e_θ·a_c =
+    /// −2 θ̇ φ̇ cφ sφ` and `e_φ·a_c = θ̇² sφ cφ` (`e_θ·e_θθ = e_φ·e_θφ = 0`,
+    /// `e_θ, e_φ ⊥ e`), so `a_c` itself is not formed; the same to
+    /// rounding (a test compares them).
+    #[inline(always)]
+    fn accelerations(
+        &self,
+        td: f64,
+        pd: f64,
+        trig: &Trig,
+        f: &Vector3<f64>,
+        f2: Option<&Vector3<f64>>,
+    ) -> (Vector3<f64>, f64, f64) {
+        let Trig { st, ct, sp, cp } = *trig;
+        let e = Vector3::new(st * cp, sp, -ct * cp);
+        let omega2 = cp * cp * td * td + pd * pd;
+        let g2 = match f2 {
+            None => Vector3::new(0.0, 0.0, -self.g),
+            Some(f2) => Vector3::new(0.0, 0.0, -self.g) + f2 * self.inv_m2,
+        };
+        let rhs =
+            Vector3::new(f.x, f.y, f.z - self.m1g) + e * (self.m2 * (e.dot(&g2) + self.l * omega2));
+        let acc1 = (rhs - e * (self.mu * e.dot(&rhs))) * self.inv_m1;
+        let w = g2 - acc1;
+        let (cs, l) = (cp * sp, self.l);
+        let thdd = (ct * cp * w.x + st * cp * w.z + 2.0 * l * td * pd * cs) / (l * cp * cp);
+        let phdd = (-st * sp * w.x + cp * w.y + ct * sp * w.z - l * td * td * cs) * self.inv_l;
+        (acc1, thdd, phdd)
+    }
 }
 
 /// [`Winches::lag_decay`] of `w` at the RK4 nodes of a step `h`.
@@ -271,12 +357,15 @@ fn node_decays(w: &Winches, h: f64) -> [Option<f64>; 4] {
     [w.lag_decay(0.0), half, half, w.lag_decay(h)]
 }
 
+/// The robot's 13 states (the 5-DoF state, then the winches'
+/// deflections) or their derivatives, as an RK4 step forms them.
+type Stages = [f64; 13];
+
+#[cfg(test)]
 type Full = SVector<f64, 13>;
 
-/// The 5-DoF state, the first 10 of the robot's 13, copied as an array (a
-/// fixed view's `into_owned` goes through nalgebra's generic iterator: 2 %
-/// of a control period in the profile).
-#[inline]
+/// The 5-DoF state, the first 10 of the robot's 13.
+#[cfg(test)]
 fn pendulum_part(y: &Full) -> PendulumState {
     let mut s = [0.0; 10];
     s.copy_from_slice(&y.as_slice()[..10]);
@@ -324,7 +413,12 @@ impl CableRobot {
             payloads: layout,
             support: None,
             trig: Trig::of(state[3], state[4]),
-            unit: (at, geometry.unit_matrix(&at)),
+            trig_age: 0,
+            unit: (
+                at,
+                geometry.unit_matrix(&at),
+                geometry.cable_lengths(&at).into(),
+            ),
         }
     }
 
@@ -347,7 +441,8 @@ impl CableRobot {
         };
         self.geometry = cfg.geometry();
         let at = self.unit.0;
-        self.unit = (at, self.geometry.unit_matrix(&at));
+        let (u, len) = self.cables_at(&at);
+        self.unit = (at, u, len);
     }
 
     /// The gripper closes on the payload resting nearest the reflector
@@ -414,6 +509,7 @@ impl CableRobot {
     pub fn set_state(&mut self, s: PendulumState) {
         self.state = s;
         self.trig = Trig::of(s[3], s[4]);
+        self.trig_age = 0;
     }
 
     /// Simulated time, s.
@@ -442,91 +538,158 @@ impl CableRobot {
         (u, -(u.transpose() * v1))
     }
 
-    /// `ẏ` of the robot's 13 states (the 5-DoF state, the winches'
-    /// deflections) with the drives' lag decayed by `decay` since the step
-    /// began ([`Winches::lag_decay`]), the angles' sines and cosines
-    /// `trig` and the cable directions `u` at `y`.
-    #[inline]
-    fn derivatives(
+    /// `ẏ` of the robot's 13 states `y` (the 5-DoF state, the winches'
+    /// deflections) with the drives' force `motor` at the stage's instant
+    /// ([`Winches::motor_after`]), the winches' friction `law` over the
+    /// step, the pendulum's `body`, the angles' sines and cosines `trig` and
+    /// the cable directions `u` at `y`.
+    #[inline(always)]
+    fn stage(
         &self,
-        y: &Full,
-        decay: Option<f64>,
+        y: &Stages,
+        motor: &Vector3<f64>,
+        law: &FrictionLaw,
+        body: &Body,
         trig: &Trig,
-        u: &nalgebra::Matrix3<f64>,
-    ) -> Full {
-        let s = pendulum_part(y);
-        let z = Vector3::new(y[10], y[11], y[12]);
-        let v1 = Vector3::new(s[5], s[6], s[7]);
+        u: &Matrix3<f64>,
+    ) -> Stages {
+        let mut s = [0.0; 10];
+        s.copy_from_slice(&y[..10]);
+        let s = PendulumState::from(s);
+        let v1 = Vector3::new(y[5], y[6], y[7]);
         let ldot = -(u.transpose() * v1);
-        let (ff, zdot) = self.winches.friction(&z, &ldot);
+        let (ff, zdot) = law.at(&[y[10], y[11], y[12]], &ldot.into());
         // A cable can pull but not push: a slack cable carries nothing.
-        let t = (self.winches.motor_after(decay) + ff).map(|x| x.max(0.0));
-        let f2 = self.support_force(&s, trig).unwrap_or_else(Vector3::zeros);
-        let (a, thdd, phdd) = self.params.accelerations_trig(&s, trig, &(u * t), &f2);
-        let d = crate::plant::state_derivative(&s, &a, thdd, phdd);
-        let mut out = Full::zeros();
-        out.fixed_rows_mut::<10>(0).copy_from(&d);
-        out[10] = zdot.x;
-        out[11] = zdot.y;
-        out[12] = zdot.z;
-        out
+        let t = Vector3::new(
+            (motor.x + ff[0]).max(0.0),
+            (motor.y + ff[1]).max(0.0),
+            (motor.z + ff[2]).max(0.0),
+        );
+        let f2 = self.support_force(&s, trig);
+        let (a, thdd, phdd) = body.accelerations(y[8], y[9], trig, &(u * t), f2.as_ref());
+        [
+            y[5], y[6], y[7], y[8], y[9], a.x, a.y, a.z, thdd, phdd, zdot[0], zdot[1], zdot[2],
+        ]
+    }
+
+    /// The cable directions (the columns of the unit matrix) and lengths
+    /// at `r1`: [`CableGeometry::unit_matrix`] and
+    /// [`CableGeometry::cable_lengths`] from one difference and one norm
+    /// per cable.
+    #[inline]
+    fn cables_at(&self, r1: &Vector3<f64>) -> (Matrix3<f64>, [f64; 3]) {
+        let d = self.geometry.cable_vectors(r1);
+        let len = d.map(|d| d.norm());
+        let u = Matrix3::from_columns(&[
+            d[0] * (1.0 / len[0]),
+            d[1] * (1.0 / len[1]),
+            d[2] * (1.0 / len[2]),
+        ]);
+        (u, len)
+    }
+
+    /// The cable lengths `|X_D,i − r1|` now, m: those the last step ended
+    /// with (what [`SimPlant`]'s encoders read), computed where the state
+    /// was set since.
+    #[inline]
+    pub fn cable_lengths(&self) -> [f64; 3] {
+        let r1 = PendulumParams::connection_point(&self.state);
+        if self.unit.0 == r1 {
+            self.unit.2
+        } else {
+            self.cables_at(&r1).1
+        }
+    }
+
+    /// The sines and cosines of the state's angles after a step from
+    /// angles `theta`, `phi` whose are `base`: [`Trig::near`] the step
+    /// before's (a fraction of a step's cost of two `sin_cos`), made by
+    /// `sin_cos` again every [`TRIG_RESYNC_STEPS`] steps so that the
+    /// rounding of the angle-addition formulas cannot add up (it stays
+    /// within 1e-14 of `sin_cos` of the state's angles).
+    #[inline]
+    fn trig_after(&mut self, base: &Trig, theta: f64, phi: f64) -> Trig {
+        let (t, p) = (self.state[3], self.state[4]);
+        self.trig_age += 1;
+        if self.trig_age < TRIG_RESYNC_STEPS {
+            base.near(t - theta, p - phi, t, p)
+        } else {
+            self.trig_age = 0;
+            Trig::of(t, p)
+        }
     }
 
     /// Advances one control period (`plant_substeps` RK4 steps).
     pub fn step(&mut self) {
         for _ in 0..self.substeps {
-            let mut y = Full::zeros();
-            y.fixed_rows_mut::<10>(0).copy_from(&self.state);
-            y[10] = self.winches.deflection.x;
-            y[11] = self.winches.deflection.y;
-            y[12] = self.winches.deflection.z;
-            // The stage's time offset within the step follows the RK4 nodes
-            // (0, h/2, h/2, h): the drives' lag decays over it.
-            let h = self.h;
-            if self.decays.0.to_bits() != self.winches.lag.to_bits() {
-                self.decays = (self.winches.lag, node_decays(&self.winches, h));
-            }
-            let decays = self.decays.1;
-            let whole = decays[3];
-            // The first stage is at the state, whose angles' sines and
-            // cosines and cable directions are kept; the others are a
-            // fraction of a step away (Trig::near).
-            let (theta, phi) = (self.state[3], self.state[4]);
-            let base = self.trig;
-            let r0 = PendulumParams::connection_point(&self.state);
-            if self.unit.0 != r0 {
-                self.unit = (r0, self.geometry.unit_matrix(&r0));
-            }
-            let u0 = self.unit.1;
-            let mut node = 0usize;
-            let y1 = rk4(&y, h, |x| {
-                let (trig, u) = if node == 0 {
-                    (base, u0)
-                } else {
-                    let trig = base.near(x[3] - theta, x[4] - phi, x[3], x[4]);
-                    (
-                        trig,
-                        self.geometry.unit_matrix(&Vector3::new(x[0], x[1], x[2])),
-                    )
-                };
-                let d = self.derivatives(x, decays[node], &trig, &u);
-                node += 1;
-                d
-            });
-            self.state = pendulum_part(&y1);
-            self.trig = Trig::of(self.state[3], self.state[4]);
-            let r1 = Vector3::new(y1[0], y1[1], y1[2]);
-            let v1 = Vector3::new(y1[5], y1[6], y1[7]);
-            let (u1, ldot) = self.cable_rates(&r1, &v1);
-            self.unit = (r1, u1);
-            self.winches
-                .end_step(whole, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
-            self.time += h;
-            if let Some((centre, top)) = self.support {
-                let r2 = self.reflector_of(&self.state, &self.trig);
-                if r2.z > top + LIFT_OFF_M || (r2.xy() - centre.xy()).norm() > PAD_RADIUS_M {
-                    self.support = None;
-                }
+            self.substep();
+        }
+    }
+
+    /// One RK4 step of the 13 states: the 5-DoF state and the winches'
+    /// deflections. The drives' force at the RK4 nodes (0, h/2, h/2, h)
+    /// is the lag's exact solution under the held command, and the
+    /// winches' modes hold over the step (their friction is linear in
+    /// it, [`Winches::friction_law`]): both made once a step. The first
+    /// stage is at the state, whose angles' sines and cosines and cable
+    /// directions are kept; the others are a fraction of a step away
+    /// ([`Trig::near`]). Then the modes switch on the cable speeds at the
+    /// step's end ([`Winches::end_step`]).
+    #[inline]
+    fn substep(&mut self) {
+        let h = self.h;
+        if self.decays.0.to_bits() != self.winches.lag.to_bits() {
+            self.decays = (self.winches.lag, node_decays(&self.winches, h));
+        }
+        let decays = self.decays.1;
+        let w = &self.winches;
+        let (m0, m_half, m1) = (
+            w.motor_after(decays[0]),
+            w.motor_after(decays[1]),
+            w.motor_after(decays[3]),
+        );
+        let law = w.friction_law();
+        let body = Body::of(&self.params);
+        let mut y = [0.0; 13];
+        y[..10].copy_from_slice(self.state.as_slice());
+        y[10] = w.deflection.x;
+        y[11] = w.deflection.y;
+        y[12] = w.deflection.z;
+        let (theta, phi) = (y[3], y[4]);
+        let base = self.trig;
+        let r0 = Vector3::new(y[0], y[1], y[2]);
+        if self.unit.0 != r0 {
+            let (u, len) = self.cables_at(&r0);
+            self.unit = (r0, u, len);
+        }
+        let at = |x: &Stages, motor: &Vector3<f64>| {
+            let trig = base.near(x[3] - theta, x[4] - phi, x[3], x[4]);
+            let (u, _) = self.cables_at(&Vector3::new(x[0], x[1], x[2]));
+            self.stage(x, motor, &law, &body, &trig, &u)
+        };
+        // The classic RK4 step, as plant::rk4 forms it.
+        let k1 = self.stage(&y, &m0, &law, &body, &base, &self.unit.1);
+        let k2 = at(&std::array::from_fn(|i| y[i] + k1[i] * (0.5 * h)), &m_half);
+        let k3 = at(&std::array::from_fn(|i| y[i] + k2[i] * (0.5 * h)), &m_half);
+        let k4 = at(&std::array::from_fn(|i| y[i] + k3[i] * h), &m1);
+        let y1: Stages =
+            std::array::from_fn(|i| y[i] + (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * (h / 6.0));
+        let mut s = [0.0; 10];
+        s.copy_from_slice(&y1[..10]);
+        self.state = PendulumState::from(s);
+        self.trig = self.trig_after(&base, theta, phi);
+        let r1 = Vector3::new(y1[0], y1[1], y1[2]);
+        let v1 = Vector3::new(y1[5], y1[6], y1[7]);
+        let (u1, len) = self.cables_at(&r1);
+        let ldot = -(u1.transpose() * v1);
+        self.unit = (r1, u1, len);
+        self.winches
+            .end_step(decays[3], Vector3::new(y1[10], y1[11], y1[12]), &ldot);
+        self.time += h;
+        if let Some((centre, top)) = self.support {
+            let r2 = self.reflector_of(&self.state, &self.trig);
+            if r2.z > top + LIFT_OFF_M || (r2.xy() - centre.xy()).norm() > PAD_RADIUS_M {
+                self.support = None;
             }
         }
     }
@@ -568,11 +731,97 @@ impl CableRobot {
             state: s,
             connection_point: r1,
             connection_point_velocity: v1,
-            reflector: self.params.reflector(&s),
+            reflector: self.reflector_of(&s, &self.trig),
             reflector_velocity: self.params.reflector_velocity(&s),
             cable_lengths: self.geometry.cable_lengths(&r1),
             tensions: (self.winches.motor + ff).map(|x| x.max(0.0)),
             stuck_winches: self.winches.stuck_count(),
+        }
+    }
+}
+
+/// The robot's step as it was before [`CableRobot::substep`]'s rewrite
+/// (nalgebra's 13-vectors through [`rk4`], the friction matched by mode at
+/// each stage), kept to test the rewrite against; with the accelerations
+/// and the sines and cosines of the step as it is now, which their own
+/// tests compare with the model's and `sin_cos`.
+#[cfg(test)]
+impl CableRobot {
+    fn derivatives_before(
+        &self,
+        y: &Full,
+        decay: Option<f64>,
+        trig: &Trig,
+        u: &Matrix3<f64>,
+    ) -> Full {
+        let s = pendulum_part(y);
+        let z = Vector3::new(y[10], y[11], y[12]);
+        let v1 = Vector3::new(s[5], s[6], s[7]);
+        let ldot = -(u.transpose() * v1);
+        let (ff, zdot) = self.winches.friction(&z, &ldot);
+        let t = (self.winches.motor_after(decay) + ff).map(|x| x.max(0.0));
+        let f2 = self.support_force(&s, trig);
+        let (a, thdd, phdd) =
+            Body::of(&self.params).accelerations(s[8], s[9], trig, &(u * t), f2.as_ref());
+        let d = crate::plant::state_derivative(&s, &a, thdd, phdd);
+        let mut out = Full::zeros();
+        out.fixed_rows_mut::<10>(0).copy_from(&d);
+        out[10] = zdot.x;
+        out[11] = zdot.y;
+        out[12] = zdot.z;
+        out
+    }
+
+    pub(crate) fn step_before(&mut self) {
+        for _ in 0..self.substeps {
+            let mut y = Full::zeros();
+            y.fixed_rows_mut::<10>(0).copy_from(&self.state);
+            y[10] = self.winches.deflection.x;
+            y[11] = self.winches.deflection.y;
+            y[12] = self.winches.deflection.z;
+            let h = self.h;
+            if self.decays.0.to_bits() != self.winches.lag.to_bits() {
+                self.decays = (self.winches.lag, node_decays(&self.winches, h));
+            }
+            let decays = self.decays.1;
+            let whole = decays[3];
+            let (theta, phi) = (self.state[3], self.state[4]);
+            let base = self.trig;
+            let r0 = PendulumParams::connection_point(&self.state);
+            if self.unit.0 != r0 {
+                self.unit = (r0, self.geometry.unit_matrix(&r0), [0.0; 3]);
+            }
+            let u0 = self.unit.1;
+            let mut node = 0usize;
+            let y1 = rk4(&y, h, |x| {
+                let (trig, u) = if node == 0 {
+                    (base, u0)
+                } else {
+                    let trig = base.near(x[3] - theta, x[4] - phi, x[3], x[4]);
+                    (
+                        trig,
+                        self.geometry.unit_matrix(&Vector3::new(x[0], x[1], x[2])),
+                    )
+                };
+                let d = self.derivatives_before(x, decays[node], &trig, &u);
+                node += 1;
+                d
+            });
+            self.state = pendulum_part(&y1);
+            self.trig = self.trig_after(&base, theta, phi);
+            let r1 = Vector3::new(y1[0], y1[1], y1[2]);
+            let v1 = Vector3::new(y1[5], y1[6], y1[7]);
+            let (u1, ldot) = self.cable_rates(&r1, &v1);
+            self.unit = (r1, u1, self.geometry.cable_lengths(&r1).into());
+            self.winches
+                .end_step(whole, Vector3::new(y1[10], y1[11], y1[12]), &ldot);
+            self.time += h;
+            if let Some((centre, top)) = self.support {
+                let r2 = self.reflector_of(&self.state, &self.trig);
+                if r2.z > top + LIFT_OFF_M || (r2.xy() - centre.xy()).norm() > PAD_RADIUS_M {
+                    self.support = None;
+                }
+            }
         }
     }
 }
@@ -636,6 +885,158 @@ mod tests {
         assert!(plant.pose().time > 0.049);
         let _ = plant.grip(10.0, None);
         same(&plant);
+    }
+
+    /// The rewritten step ([`CableRobot::substep`]) is the one before it
+    /// ([`CableRobot::step_before`], the sines and cosines carried over
+    /// alike) to the bit: every profile, a push
+    /// that makes the winches break away and stick again, a grip that
+    /// rests on its pad and a release, two substeps a period.
+    #[test]
+    fn the_step_is_the_one_before_it_to_the_bit() {
+        for (d, substeps) in [
+            (Disturbance::Ideal, 1),
+            (Disturbance::Sensors, 1),
+            (Disturbance::Realistic, 1),
+            (Disturbance::Realistic, 2),
+        ] {
+            let cfg = Config {
+                disturbance: d,
+                plant_substeps: substeps,
+                payloads: vec![crate::payload::PayloadSpec {
+                    name: "p".into(),
+                    mass: 0.4,
+                    position: [0.0, 0.0, 0.7],
+                }],
+                ..Config::default()
+            };
+            let mut a = CableRobot::new(&cfg);
+            let mut b = a.clone();
+            let hold = a.winches.command;
+            let mut switches = 0;
+            for i in 0..3000 {
+                let push = match i / 500 {
+                    0 => hold,
+                    1 => hold * 1.02 + Vector3::new(0.4, -0.3, 0.0),
+                    2 => hold * 0.99 - Vector3::new(0.2, 0.5, 0.0),
+                    3 => hold * 1.3,
+                    _ => hold,
+                };
+                if i == 200 {
+                    assert_eq!(a.grip(0.005, None), b.grip(0.005, None));
+                }
+                if i == 2600 {
+                    assert_eq!(a.release(), b.release());
+                }
+                a.command(&push);
+                b.command(&push);
+                let modes = a.winches.modes;
+                a.step();
+                b.step_before();
+                switches += usize::from(modes != a.winches.modes);
+                assert_eq!(a.truth(), b.truth(), "{d:?} x{substeps}, period {i}");
+                assert_eq!(a.winches, b.winches, "{d:?} x{substeps}, period {i}");
+                assert_eq!(a.support, b.support);
+                assert_eq!(a.cable_lengths(), b.unit.2);
+            }
+            if d == Disturbance::Realistic {
+                assert!(switches > 2, "{d:?}: the modes switched {switches} times");
+            }
+        }
+    }
+
+    /// The robot's accelerations ([`Body::accelerations`]) are the
+    /// model's ([`PendulumParams::accelerations_trig`]) to rounding, with
+    /// and without a force on the reflector, swinging and spinning fast.
+    #[test]
+    fn the_robots_accelerations_are_the_models() {
+        let p = PendulumParams {
+            m1: 0.5,
+            m2: 0.27,
+            l: 0.31,
+            g: 9.81,
+        };
+        let body = Body::of(&p);
+        for v in [
+            [0.1, -0.2, 1.0, 0.3, -0.4, 0.2, 0.1, -0.3, 1.5, -0.7],
+            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.4, 0.1, 0.5, 2.0, -1.2, -1.0, 0.5, 0.2, -5.5, 8.1],
+            [0.0, 0.3, 1.2, -0.01, 0.02, 0.3, 0.0, -0.2, 0.05, -0.02],
+        ] {
+            let s = PendulumState::from_column_slice(&v);
+            let trig = Trig::of(s[3], s[4]);
+            let f = Vector3::new(0.3, -1.2, 7.5);
+            let f2 = Vector3::new(-0.4, 0.25, 1.7);
+            for load in [None, Some(&f2)] {
+                let (a, td, pd) = body.accelerations(s[8], s[9], &trig, &f, load);
+                let (a0, td0, pd0) =
+                    p.accelerations_trig(&s, &trig, &f, load.unwrap_or(&Vector3::zeros()));
+                let scale = 1.0 + a0.norm() + td0.abs() + pd0.abs();
+                let err = (a - a0).norm() + (td - td0).abs() + (pd - pd0).abs();
+                assert!(err < 1e-13 * scale, "{v:?} {load:?}: {err:e}");
+            }
+        }
+    }
+
+    /// The sines and cosines a step carries over stay those of the
+    /// state's angles, swinging for 200 s (the resync every
+    /// TRIG_RESYNC_STEPS steps and the steps in between).
+    #[test]
+    fn the_angles_sines_and_cosines_stay_the_states() {
+        let mut r = robot(Disturbance::Realistic);
+        let mut s = *r.state();
+        s[3] = 0.3;
+        s[4] = -0.2;
+        s[9] = 1.0;
+        r.set_state(s);
+        let mut worst = 0.0f64;
+        let mut resyncs = 0;
+        for _ in 0..200_000 {
+            r.step();
+            resyncs += usize::from(r.trig_age == 0);
+            let exact = Trig::of(r.state[3], r.state[4]);
+            for (a, b) in [
+                (r.trig.st, exact.st),
+                (r.trig.ct, exact.ct),
+                (r.trig.sp, exact.sp),
+                (r.trig.cp, exact.cp),
+            ] {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        assert_eq!(resyncs, 2000);
+        assert!(worst < 1e-14, "{worst:e}");
+        assert!(worst > 0.0, "never differed: the series is not used");
+        assert!(
+            r.state[8].abs().max(r.state[9].abs()) > 1e-3,
+            "stopped swinging: {}",
+            r.state
+        );
+    }
+
+    /// The encoders read the robot's own cable lengths where they count
+    /// from its pulleys: the readings of the sensors' own geometry, bit for
+    /// bit, and with the same draws.
+    #[test]
+    fn the_encoders_read_the_robots_lengths() {
+        let cfg = Config {
+            cable_offsets: [1e-4, -2e-4, 3e-5],
+            ..Config::default()
+        }
+        .validated()
+        .unwrap();
+        let mut plant = SimPlant::new(&cfg);
+        let mut other = plant.clone();
+        other.robot_lengths = false;
+        assert!(plant.robot_lengths);
+        let push = plant.applied() + Vector3::new(0.3, -0.2, 0.1);
+        plant.apply(&push);
+        other.apply(&push);
+        for _ in 0..200 {
+            plant.step();
+            other.step();
+            assert_eq!(plant.measure(), other.measure());
+        }
     }
 
     /// Scales all three commands by `1 + eps` from the static forces and
