@@ -88,6 +88,12 @@ impl Ticker {
         late
     }
 
+    /// Moves the phase: the next deadline, and every one after it, comes
+    /// `by` later (one longer period, not a miss).
+    pub fn shift(&mut self, by: Duration) {
+        self.next += by;
+    }
+
     /// Call when the tick's work is done: counts a miss when it ran past the
     /// next deadline.
     pub fn finish(&mut self) {
@@ -114,6 +120,18 @@ mod tests {
         t.wait();
         assert!(t.misses >= 2, "misses {}", t.misses);
         assert!(t.next > Instant::now(), "re-anchored on a future deadline");
+    }
+
+    #[test]
+    fn a_shift_moves_every_deadline_after_it() {
+        let mut t = Ticker::new(Duration::from_millis(2), false);
+        t.wait();
+        let before = t.next;
+        t.shift(Duration::from_micros(700));
+        assert_eq!(t.next, before + Duration::from_micros(700));
+        t.wait();
+        assert_eq!(t.next, before + Duration::from_micros(2700));
+        assert_eq!(t.misses, 0);
     }
 
     #[test]

@@ -136,6 +136,20 @@ pub trait Plant: Send {
     fn missed_command(&self) -> Option<[f64; 3]> {
         None
     }
+    /// Whether the loop should move its phase against the plant's, and by
+    /// what share of a period: asked about once a second (never in a
+    /// steady tick), `on_time` where the loop kept every deadline since
+    /// the last call. A plant behind a link, whose frames reach the loop at
+    /// the instant it reads them (by turns just before and just after: two
+    /// in one period, none in the next) or whose drives take the commands
+    /// at the instant they arrive (some never act), says so; the loop's
+    /// next deadline then comes that much later, once, and the plant's
+    /// frames fall mid-period. `None`: keep the phase (the simulated plant
+    /// steps with the loop).
+    fn phase_shift(&mut self, on_time: bool) -> Option<f64> {
+        let _ = on_time;
+        None
+    }
     /// The plant's own clock at the readings the last `read` returned, s,
     /// where it keeps one apart from the loop's (a link's frames carry
     /// it): a plant that ran a period more or less than the loop (one

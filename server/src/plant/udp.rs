@@ -56,6 +56,10 @@ pub struct LinkStats {
     pub commands_missed: u64,
     /// Send errors (e.g. nobody listening).
     pub send_errors: u64,
+    /// Times the loop moved its phase by half a period
+    /// ([`Plant::phase_shift`]): the frames reached it by turns two in a
+    /// period and none in the next, or its commands the plant likewise.
+    pub phase_shifts: u64,
     /// Datagrams refused by the link's session: from another address than
     /// the plant's, a MAC that fails, another session's nonces, or a
     /// sequence number the replay window refuses. Never acted on.
@@ -104,7 +108,29 @@ pub struct UdpPlant {
     held_periods: u64,
     /// Link counters.
     pub stats: LinkStats,
+    /// Since the loop last asked [`Plant::phase_shift`]: reads, new frames,
+    /// reads with two or more new frames, and the commands missed before.
+    phase: PhaseWindow,
 }
+
+/// What [`Plant::phase_shift`] judges, since it was last asked.
+#[derive(Debug, Clone, Copy, Default)]
+struct PhaseWindow {
+    reads: u32,
+    frames: u32,
+    doubles: u32,
+    missed_before: u64,
+}
+
+/// A phase is off where more than this share of the periods read two new
+/// frames (and so others none): the frames arrive at the instant the loop
+/// reads them, by turns just before and just after. Frames lost on the
+/// way leave periods without one but no doubles.
+pub const PHASE_DOUBLES: f64 = 0.02;
+
+/// ... or more than this share of the commands never acted: they arrive
+/// at the instant the plant takes them.
+pub const PHASE_MISSED: f64 = 0.01;
 
 /// Commands kept for [`Plant::missed_command`].
 pub const SENT_KEPT: usize = 16;
@@ -150,12 +176,13 @@ impl UdpPlant {
             missed: None,
             held_periods: 0,
             stats: LinkStats::default(),
+            phase: PhaseWindow::default(),
         })
     }
 
-    /// Drains the socket; returns whether a new valid sensor frame arrived.
-    fn drain(&mut self) -> bool {
-        let mut fresh = false;
+    /// Drains the socket; returns how many new valid sensor frames arrived.
+    fn drain(&mut self) -> u32 {
+        let mut fresh = 0u32;
         // After a silence the plant may have restarted its sequence numbers.
         // A plant that restarted has a new nonce: say hello again.
         if self.periods_silent >= self.watchdog_periods {
@@ -196,7 +223,7 @@ impl UdpPlant {
                             self.last_seq = Some(f.sequence);
                             self.last = Some(f);
                             self.stats.frames_ok += 1;
-                            fresh = true;
+                            fresh += 1;
                         } else {
                             self.stats.frames_stale += 1;
                         }
@@ -303,7 +330,11 @@ impl Plant for UdpPlant {
             self.stats.rejecting = burst;
             self.refused_mark = refused;
         }
-        let fresh = self.drain();
+        let frames = self.drain();
+        self.phase.reads = self.phase.reads.saturating_add(1);
+        self.phase.frames = self.phase.frames.saturating_add(frames);
+        self.phase.doubles += u32::from(frames >= 2);
+        let fresh = frames > 0;
         if fresh {
             self.periods_silent = 0;
         } else {
@@ -380,6 +411,37 @@ impl Plant for UdpPlant {
 
     fn missed_command(&self) -> Option<[f64; 3]> {
         self.missed
+    }
+    /// Judged over the periods since the last call (the loop asks about
+    /// once a second): with the plant sending about a frame a period, two
+    /// new frames in more than [`PHASE_DOUBLES`] of them, or more than
+    /// [`PHASE_MISSED`] of the commands never acted. Counted only where
+    /// the loop kept its deadlines meanwhile (`on_time`): a late loop reads
+    /// two frames at once whatever the phase.
+    fn phase_shift(&mut self, on_time: bool) -> Option<f64> {
+        let w = std::mem::replace(
+            &mut self.phase,
+            PhaseWindow {
+                missed_before: self.stats.commands_missed,
+                ..PhaseWindow::default()
+            },
+        );
+        let reads = f64::from(w.reads);
+        let running = w.reads >= 500 && f64::from(w.frames) >= 0.9 * reads;
+        let missed = (self.stats.commands_missed - w.missed_before) as f64;
+        let off = f64::from(w.doubles) > PHASE_DOUBLES * reads || missed > PHASE_MISSED * reads;
+        if !(on_time && running && off) {
+            return None;
+        }
+        self.stats.phase_shifts += 1;
+        tracing::info!(
+            doubles = w.doubles,
+            commands_missed = missed,
+            periods = w.reads,
+            "the plant link's frames or commands arrive at the instant they are taken: \
+             the control loop moves its phase by half a period"
+        );
+        Some(0.5)
     }
     /// The newest frame's timestamp, and one period on for each period
     /// since without a new frame (the readings it would have carried).
@@ -508,6 +570,44 @@ mod tests {
             applied,
         }
         .encode()
+    }
+
+    /// Frames that reach the loop two in one period and none in the next
+    /// (they arrive as it reads) ask for half a period's shift, once per
+    /// window, and only where the loop kept its deadlines; a frame a period
+    /// does not.
+    #[test]
+    fn frames_by_twos_move_the_phase() {
+        let (fake, mut p) = pair(10_000);
+        let mut buf = [0u8; 128];
+        p.write([1.0; 3]);
+        let (_, from) = fake.recv_from(&mut buf).unwrap();
+        let mut seq = 0;
+        let mut send = |p: &UdpPlant| {
+            seq += 1;
+            fake.send_to(&sealed(p, frame(seq, 1.0)), from).unwrap();
+        };
+        for _ in 0..600 {
+            send(&p);
+            read_until_fresh(&mut p).unwrap();
+        }
+        assert_eq!(p.phase_shift(true), None, "a frame a period");
+        for _ in 0..300 {
+            send(&p);
+            send(&p);
+            read_until_fresh(&mut p).unwrap();
+            p.read().unwrap();
+        }
+        assert_eq!(p.phase_shift(false), None, "the loop was late");
+        for _ in 0..300 {
+            send(&p);
+            send(&p);
+            read_until_fresh(&mut p).unwrap();
+            p.read().unwrap();
+        }
+        assert_eq!(p.phase_shift(true), Some(0.5));
+        assert_eq!(p.stats.phase_shifts, 1);
+        assert_eq!(p.phase_shift(true), None, "judged anew");
     }
 
     /// The readings are timed by the plant's clock: the newest frame's

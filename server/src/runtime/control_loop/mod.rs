@@ -492,6 +492,8 @@ impl ControlLoop {
         let mut work = jitter_histogram();
         let mut merged_misses = 0u64;
         let mut logged = (std::time::Instant::now(), 0u64);
+        // The misses when the plant was last asked about the phase.
+        let mut phase_asked = 0u64;
         // A stall: as many periods without one as misses in a row allowed.
         self.shared
             .heartbeat
@@ -515,6 +517,15 @@ impl ControlLoop {
             self.period(n, ticker.misses);
             work.saturating_record((started.elapsed().as_micros() as u64).clamp(1, JITTER_MAX_US));
             ticker.finish();
+            // About once a second: should the phase move against the
+            // plant's (a link whose frames arrive as the loop reads them)?
+            if wall_ticks.is_multiple_of(1000) {
+                let on_time = ticker.misses == phase_asked;
+                if let Some(share) = self.plant.phase_shift(on_time) {
+                    ticker.shift(period.mul_f64(share));
+                }
+                phase_asked = ticker.misses;
+            }
             // Missed cycles, at most one log line a second (ros2_control's habit).
             if ticker.misses > logged.1 && logged.0.elapsed() >= Duration::from_secs(1) {
                 tracing::warn!(
