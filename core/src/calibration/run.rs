@@ -210,7 +210,26 @@ mod tests {
             }),
             ..base.clone()
         };
-        let r = calibrate(&cfg, &Request::default()).unwrap();
+        let session = measure(&cfg, &Request::default()).unwrap();
+        let measured = session.measured().unwrap();
+        // Where the time went: every stage's leg, wait and reading add up
+        // to the calibration's duration (less the hold before the first
+        // stage), each leg recorded for the masses.
+        let times = session.times();
+        assert_eq!(times.len(), 3 + 16);
+        let sum: f64 = times
+            .iter()
+            .map(|t| t.leg_s() + t.wait_s() + t.reading_s())
+            .sum();
+        assert!(
+            (measured.duration_s - sum).abs() < 0.05 + 19.0 * 2e-3,
+            "{} s against {sum} s",
+            measured.duration_s
+        );
+        assert!(times.iter().all(|t| t.leg_s() > 0.0 && t.reading_s() > 0.5));
+        assert_eq!(measured.legs.len(), 16);
+        assert!(measured.legs.iter().all(|l| l.len() > 1000));
+        let r = session.solve(&measured).unwrap();
         let truth = cfg.plant();
         assert_eq!(r.parameters.len(), 15);
         assert!(r
@@ -226,7 +245,9 @@ mod tests {
             let q = Param::ALL.iter().find(|q| q.name() == p.name).unwrap();
             let err = (p.identified - q.get(&truth)).abs();
             let tol = match q {
-                Param::M1 | Param::M2 => 0.05 * q.get(&truth),
+                // The swings' and the legs' momentum (it was 5 % with
+                // the swings' alone, 0.4 % measured).
+                Param::M1 | Param::M2 => 0.01 * q.get(&truth),
                 // The free swings' rod (it was 50 µm with the damping on).
                 Param::L => 1e-5,
                 _ => 2e-5,
@@ -308,6 +329,7 @@ mod tests {
         let session = measure(&cfg, &req).unwrap();
         let m = session.measured().unwrap();
         assert!(m.swings.is_empty(), "no swing without l or the masses");
+        assert!(m.legs.is_empty(), "no leg recorded without the masses");
         let groups = Groups::of(&[Group::Pulleys, Group::CableOffsets, Group::L]);
         let fit = fit_statics(&cfg, &m.readings, groups, None).unwrap();
         assert_eq!(fit.unidentifiable.len(), 1, "{:?}", fit.unidentifiable);
@@ -485,6 +507,124 @@ mod rest_readings {
                 fit.after.cables_m * 1e6,
                 pulley * 1e6,
                 zero * 1e6,
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod downtime {
+    use super::*;
+    use crate::calibration::{Param, Request};
+    use crate::config::PlantTable;
+
+    fn cell(truth: &Config, seed: u64, profile: &str) -> Config {
+        let plant = PlantTable {
+            pulleys: Some(truth.pulleys),
+            cable_offsets: Some([4e-3, -2e-3, 3e-3]),
+            l: Some(truth.l),
+            m1: Some(truth.m1),
+            m2: Some(truth.m2),
+        };
+        Config {
+            pulleys: crate::calibration::pulleys_off(truth.pulleys),
+            l: truth.l * 1.02,
+            m1: truth.m1 * 1.15,
+            m2: truth.m2 * 0.85,
+            seed,
+            disturbance: match profile {
+                "ideal" => crate::config::Disturbance::Ideal,
+                "sensors" => crate::config::Disturbance::Sensors,
+                "realistic" => crate::config::Disturbance::Realistic,
+                _ => truth.disturbance,
+            },
+            plant: Some(plant),
+            ..truth.clone()
+        }
+    }
+
+    /// Where a calibration's time goes, stage by stage, on the robots of
+    /// the environment's choosing (`CAL_ROBOTS` config files, `-` the
+    /// built-in one; `CAL_SEEDS`; `CAL_PROFILE`), the `all` case's model
+    /// errors: `cargo test -p cabletwin-core --release --lib downtime --
+    /// --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn where_the_time_goes() {
+        let env = |k: &str, d: &str| std::env::var(k).unwrap_or_else(|_| d.into());
+        let verbose = std::env::var("CAL_VERBOSE").is_ok();
+        for robot in env("CAL_ROBOTS", "-").split(',') {
+            let truth = match robot {
+                "-" => Config::default(),
+                f => Config::parse_toml(&std::fs::read_to_string(f).unwrap()).unwrap(),
+            };
+            let mut worst = [0.0f64; 5];
+            for seed in env("CAL_SEEDS", "1").split(',') {
+                let cfg = cell(&truth, seed.parse().unwrap(), &env("CAL_PROFILE", ""));
+                let s = match measure(&cfg, &Request::default()) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        println!("{robot} seed {seed}: {e}");
+                        continue;
+                    }
+                };
+                let m = s.measured().unwrap();
+                let mut sums = [[0.0; 3]; 2];
+                for (k, t) in s.times().iter().enumerate() {
+                    if verbose {
+                        println!(
+                            "{:<18} leg {:5.2} s, wait {:5.2} s, reading {:5.2} s",
+                            s.stage_name(k),
+                            t.leg_s(),
+                            t.wait_s(),
+                            t.reading_s()
+                        );
+                    }
+                    let g = usize::from(k >= 3);
+                    sums[g][0] += t.leg_s();
+                    sums[g][1] += t.wait_s();
+                    sums[g][2] += t.reading_s();
+                }
+                let r = match s.solve(&m) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        println!("{robot} seed {seed}: {e}");
+                        continue;
+                    }
+                };
+                let tc = cfg.plant();
+                let mut e = [0.0f64; 5];
+                let mut cov = (0, 0);
+                for p in &r.parameters {
+                    let q = Param::ALL.iter().find(|q| q.name() == p.name).unwrap();
+                    let d = p.identified - q.get(&tc);
+                    cov.1 += 1;
+                    cov.0 += usize::from(d.abs() <= 3.0 * p.sigma);
+                    let g = match q {
+                        Param::Pulley(..) => 0,
+                        Param::Offset(_) => 1,
+                        Param::L => 2,
+                        _ => 3,
+                    };
+                    let v = if g == 3 {
+                        d.abs() / q.get(&tc) * 100.0
+                    } else {
+                        d.abs() * 1e6
+                    };
+                    e[g] = e[g].max(v);
+                }
+                e[4] = m.duration_s;
+                for k in 0..5 {
+                    worst[k] = worst[k].max(e[k]);
+                }
+                println!(
+                    "{robot} seed {seed}: {:.1} s (swings {:.1?}, poses {:.1?}); pulley {:.1} um, zero {:.1} um, l {:.1} um, masses {:.2} %, {}/{} within 3 sigma",
+                    m.duration_s, sums[0], sums[1], e[0], e[1], e[2], e[3], cov.0, cov.1
+                );
+            }
+            println!(
+                "WORST {robot}: pulley {:.1} um, zero {:.1} um, l {:.1} um, masses {:.2} %, {:.1} s",
+                worst[0], worst[1], worst[2], worst[3], worst[4]
             );
         }
     }

@@ -29,6 +29,7 @@
 //! [`Arrival::Measure`]: crate::planning::stages::Arrival::Measure
 
 use nalgebra::Vector3;
+use serde::Serialize;
 
 use super::fit::{fit_statics, Prior, StaticFit};
 use super::pivot::fit_l;
@@ -65,6 +66,11 @@ pub const FREE_SWING_PERIODS: f64 = 3.0;
 /// on each robot from 15 µm to 12 µm (docs/calibration.md).
 pub const WINDOW_PERIODS: f64 = 1.5;
 
+/// Pendulum periods of each pose's leg recorded after the reference came
+/// to rest, for the masses ([`Measured::legs`]): the pendulum's answer to
+/// the leg's end.
+pub const LEG_TAIL_PERIODS: f64 = 1.0;
+
 /// How long a pose may take to come to rest, s (then the calibration is
 /// aborted: the engine's measurement timeout).
 pub const POSE_TIMEOUT_S: f64 = 30.0;
@@ -76,6 +82,10 @@ pub struct Measured {
     pub readings: Vec<PoseReading>,
     /// The swings, where asked for.
     pub swings: Vec<Swing>,
+    /// Each pose's leg, from its start to [`LEG_TAIL_PERIODS`] after the
+    /// reference came to rest, where the masses are asked for: more
+    /// records of the robot's momentum ([`super::reaction`]).
+    pub legs: Vec<Vec<RawSample>>,
     /// From the first sample to the last, s.
     pub duration_s: f64,
 }
@@ -96,6 +106,37 @@ struct Excited {
     recorded: bool,
     /// The driver has switched its own gains back on after a free swing.
     restored: bool,
+}
+
+/// Where one stage's time went (the driver's clock, s): the leg from
+/// `start` to `arrived` (the reference at rest), then the wait for the
+/// reading (for a swing: its record, the damping back, the settle) until
+/// `reading`, the reading averaged until `end`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StageTimes {
+    /// The stage's first period.
+    pub start: f64,
+    /// The reference came to rest (the engine's measuring phase began).
+    pub arrived: f64,
+    /// The averaged reading began.
+    pub reading: f64,
+    /// The stage was measured.
+    pub end: f64,
+}
+
+impl StageTimes {
+    /// The leg, s.
+    pub fn leg_s(&self) -> f64 {
+        self.arrived - self.start
+    }
+    /// From the reference at rest to the reading, s.
+    pub fn wait_s(&self) -> f64 {
+        self.reading - self.arrived
+    }
+    /// The reading, s.
+    pub fn reading_s(&self) -> f64 {
+        self.end - self.reading
+    }
 }
 
 /// What a stage of the goal is: the excitations come first, then the poses.
@@ -127,6 +168,10 @@ pub struct Session {
     last: f64,
     /// [`Session::loop_rod`] was given.
     rod_given: bool,
+    /// Each stage's times (excitations, then poses), where begun.
+    times: Vec<Option<StageTimes>>,
+    /// Each pose's leg as recorded ([`Measured::legs`]).
+    legs: Vec<Vec<RawSample>>,
 }
 
 impl Session {
@@ -150,6 +195,8 @@ impl Session {
             first: None,
             last: 0.0,
             rod_given: false,
+            times: vec![None; n + k],
+            legs: vec![Vec::new(); if req.groups.masses { n } else { 0 }],
         })
     }
 
@@ -231,12 +278,45 @@ impl Session {
         self.first.get_or_insert(s.time);
         self.last = s.time;
         let k = stage?;
+        let dt = self.model.dt();
+        if let Some(t) = self.times.get_mut(k) {
+            let t = t.get_or_insert(StageTimes {
+                start: s.time,
+                arrived: f64::NAN,
+                reading: f64::NAN,
+                end: f64::NAN,
+            });
+            if phase == Some(Phase::Measuring) && t.arrived.is_nan() {
+                t.arrived = s.time;
+            }
+        }
+        let done = |times: &mut Vec<Option<StageTimes>>, r: &PoseReading| {
+            if let Some(Some(t)) = times.get_mut(k) {
+                t.end = r.time;
+                t.reading = r.time - f64::from(r.samples) * dt;
+            }
+        };
         let j = match self.role(k)? {
             Role::Pose(i) => {
+                let arrived = self
+                    .times
+                    .get(k)
+                    .copied()
+                    .flatten()
+                    .map_or(f64::NAN, |t| t.arrived);
+                let tail = LEG_TAIL_PERIODS * self.period_s;
+                if let Some(leg) = self.legs.get_mut(i) {
+                    if self.readings[i].is_none() && (arrived.is_nan() || s.time - arrived <= tail)
+                    {
+                        leg.push(*s);
+                    }
+                }
                 if phase != Some(Phase::Measuring) || self.readings[i].is_some() {
                     return None;
                 }
-                self.readings[i] = Some(self.still(k, s)?);
+                let r = self.still(k, s)?;
+                done(&mut self.times, &r);
+                self.readings[i] = Some(r);
                 return Some(Answer::Measured);
             }
             Role::Swing(j) => j,
@@ -269,8 +349,20 @@ impl Session {
             return None;
         }
         let r = self.still(k, s)?;
+        done(&mut self.times, &r);
         self.excited[j].after = Some(r);
         Some(Answer::Measured)
+    }
+
+    /// Where each stage's time went, in the goal's order (the excitations,
+    /// then the poses), for the stages measured.
+    pub fn times(&self) -> Vec<StageTimes> {
+        self.times
+            .iter()
+            .flatten()
+            .filter(|t| t.end.is_finite())
+            .copied()
+            .collect()
     }
 
     /// What stage `k` of the goal is.
@@ -444,6 +536,7 @@ impl Session {
         Ok(Measured {
             readings,
             swings,
+            legs: self.legs.clone(),
             duration_s: self.last - self.first.unwrap_or(self.last),
         })
     }
@@ -479,11 +572,12 @@ fn swings_prior(
     gains: &Gains,
     first: &StaticFit,
     swings: &[Swing],
+    legs: &[Vec<RawSample>],
     groups: Groups,
 ) -> Result<Prior, CalibrationError> {
     let mut momentum = None;
     if groups.masses {
-        match momentum_prior(model, first, swings, groups) {
+        match momentum_prior(model, first, swings, legs, groups) {
             Ok(p) => return Ok(p),
             Err(why) => momentum = Some(why),
         }
@@ -526,6 +620,7 @@ fn momentum_prior(
     model: &Config,
     first: &StaticFit,
     swings: &[Swing],
+    legs: &[Vec<RawSample>],
     groups: Groups,
 ) -> Result<Prior, String> {
     let mut fits = Vec::new();
@@ -554,8 +649,26 @@ fn momentum_prior(
     }
     // The spread is judged against the model's total: the first statics'
     // masses are free along the split they cannot see.
-    let p = combine(&fits, model.m1 + model.m2).map_err(|e| e.to_string())?;
+    let mut p = combine(&fits, model.m1 + model.m2).map_err(|e| e.to_string())?;
     let k = p.values.len() - 1;
+    // The poses' legs: more of the same equation, each weighted by its σ
+    // with the swings'.
+    let mut each: Vec<(f64, f64)> = fits.iter().map(|f| (f.values[k], f.cov[(k, k)])).collect();
+    let before = each.len();
+    each.extend(
+        legs.iter()
+            .filter_map(|l| fit_masses(model, first, l).ok())
+            .map(|m| (m.values[1], m.cov[1][1])),
+    );
+    if each.len() > before {
+        let (m2, var) = weighted(&each);
+        p.values[k] = m2;
+        for j in 0..p.values.len() {
+            p.cov[(j, k)] = 0.0;
+            p.cov[(k, j)] = 0.0;
+        }
+        p.cov[(k, k)] = var;
+    }
     let sigma = p.cov[(k, k)].sqrt();
     if sigma <= MOMENTUM_SIGMA_REL * p.values[k] {
         Ok(p)
@@ -566,6 +679,30 @@ fn momentum_prior(
             MOMENTUM_SIGMA_REL * 100.0
         ))
     }
+}
+
+/// Estimates `(value, variance)` of one quantity as one: their mean
+/// weighted by the inverse variances, and its variance, the weights' own
+/// plus the weighted scatter of the mean (widened by Student's t as in
+/// [`combine`]), so a σ that is too small for its scatter does not make
+/// the mean look better than the estimates agree.
+fn weighted(each: &[(f64, f64)]) -> (f64, f64) {
+    let w: Vec<f64> = each.iter().map(|(_, v)| 1.0 / v.max(1e-30)).collect();
+    let sw: f64 = w.iter().sum();
+    let mean = each.iter().zip(&w).map(|((x, _), w)| w * x).sum::<f64>() / sw;
+    let n = each.len();
+    if n < 2 {
+        return (mean, 1.0 / sw);
+    }
+    let scatter = each
+        .iter()
+        .zip(&w)
+        .map(|((x, _), w)| w * (x - mean).powi(2))
+        .sum::<f64>()
+        / ((n - 1) as f64 * sw);
+    let t = T95.get(n - 2).copied().unwrap_or(1.96);
+    let widen = (t / 3.0).max(1.0).powi(2);
+    (mean, 1.0 / sw + widen * scatter)
 }
 
 /// One swing's estimate: the rod from the reflector on its recorded pivot
@@ -695,7 +832,7 @@ pub fn solve(
                 ..s.clone()
             })
             .collect();
-        let prior = swings_prior(model, gains, &first, &swings, groups)?;
+        let prior = swings_prior(model, gains, &first, &swings, &measured.legs, groups)?;
         fit_statics(model, readings, groups, Some(&prior))?
     } else {
         fit_statics(model, readings, groups, None)?
@@ -736,6 +873,28 @@ mod tests {
             values: vec![l, split],
             cov: DMatrix::from_diagonal_element(2, 2, sigma * sigma),
         }
+    }
+
+    /// Estimates weighted by their variances: the mean leans to the
+    /// precise ones; where they agree within their σ the variance is about
+    /// the weights' own, and where they scatter beyond it the scatter
+    /// widens it.
+    #[test]
+    fn estimates_are_weighted_by_their_variances_and_their_scatter() {
+        let agree = [(1.0, 1e-4), (1.001, 1e-4), (0.999, 1e-4), (1.0, 4e-4)];
+        let (m, v) = weighted(&agree);
+        assert!((m - 1.0).abs() < 1e-9, "{m}");
+        let own = 1.0 / (3.0e4 + 0.25e4);
+        assert!(v >= own && v < 1.05 * own, "{v:e} against {own:e}");
+        let lean = [(1.0, 1e-6), (2.0, 1e-2)];
+        assert!((weighted(&lean).0 - 1.0).abs() < 2e-4);
+        let scatter = [(0.9, 1e-6), (1.1, 1e-6), (1.0, 1e-6)];
+        let (m, v) = weighted(&scatter);
+        assert!((m - 1.0).abs() < 1e-9);
+        // The scatter's standard error of the mean, 0.058, widened by
+        // t(2) / 3.
+        let se2 = 0.02 / 6.0;
+        assert!(v > se2 && v < 2.1 * se2, "{v:e} against {se2:e}");
     }
 
     /// Swings that agree give their mean, with a σ that holds their

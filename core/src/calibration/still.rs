@@ -9,8 +9,10 @@
 //! noise explains (no creep of the connection point, the drives' stick-slip
 //! having settled) and neither half spreads beyond it (no swing left: a
 //! swing of amplitude `A` spreads a tracker's reading by about `A/√2`).
-//! Averaged over a whole period, what swing is left cancels. Otherwise the
-//! second half becomes the first and the next half is gathered.
+//! Averaged over a whole period, what swing is left cancels. The halves
+//! are gathered in [`STEPS_PER_HALF`] steps each and the test is made at
+//! every step's end on the last two halves, so a pose that comes to rest
+//! is seen within a step of it, not a half.
 //!
 //! The first pair of halves that passes is not the reading: it still holds
 //! the tail of the settle transient (the pendulum and the drives coming to
@@ -76,10 +78,39 @@ pub struct Stillness {
     sigma: [f64; 7],
     /// Each sensor's reading when the pose began (sums are about it).
     origin: Option<[f64; 7]>,
-    a: Option<Half>,
+    /// The last steps' sums, oldest first (at most two halves' worth).
+    steps: [Half; 2 * STEPS_PER_HALF],
+    /// How many of `steps` are filled.
+    filled: usize,
+    /// The step being gathered.
     b: Half,
     /// Passing windows still to be let go ([`SETTLE_WINDOWS`]).
     settling: u32,
+}
+
+/// Steps a half is gathered in: the test is made on the last two halves
+/// at the end of each step, so it slides by a quarter of a half instead of
+/// a whole one. Over the experiment's robots (the `all` case, five seeds)
+/// that saved 3-11 s of 130-225 s with the pulleys and zeros no worse
+/// (docs/calibration.md).
+pub const STEPS_PER_HALF: usize = 4;
+
+impl Half {
+    fn add(&mut self, o: &Half) {
+        for i in 0..7 {
+            self.n[i] += o.n[i];
+            self.sum[i] += o.sum[i];
+            self.sq[i] += o.sq[i];
+        }
+        for k in 0..3 {
+            self.forces[k] += o.forces[k];
+        }
+        self.samples += o.samples;
+        self.start = match (self.start, o.start) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+    }
 }
 
 /// The least spread a sensor is allowed, m (above its noise: what swing
@@ -102,7 +133,8 @@ impl Stillness {
             half_s,
             sigma: [c, c, c, t, t, t, t],
             origin: None,
-            a: None,
+            steps: [Half::default(); 2 * STEPS_PER_HALF],
+            filled: 0,
             b: Half::default(),
             settling: SETTLE_WINDOWS,
         }
@@ -144,16 +176,33 @@ impl Stillness {
             h.forces[k] += s.forces[k];
         }
         h.samples += 1;
-        if s.time - h.start.unwrap_or(s.time) < self.half_s {
+        if s.time - h.start.unwrap_or(s.time) < self.half_s / STEPS_PER_HALF as f64 {
             return None;
         }
-        let b = std::mem::take(&mut self.b);
-        let a = self.a.replace(b)?;
+        let step = std::mem::take(&mut self.b);
+        let n = 2 * STEPS_PER_HALF;
+        if self.filled == n {
+            self.steps.copy_within(1..n, 0);
+            self.filled -= 1;
+        }
+        self.steps[self.filled] = step;
+        self.filled += 1;
+        if self.filled < n {
+            return None;
+        }
+        let (mut a, mut b) = (Half::default(), Half::default());
+        for (k, h) in self.steps[..n].iter().enumerate() {
+            if k < STEPS_PER_HALF {
+                a.add(h);
+            } else {
+                b.add(h);
+            }
+        }
         let r = self.still(&a, &b, &origin)?;
         if self.settling > 0 {
             // The transient's tail: both halves let go, the test again.
             self.settling -= 1;
-            self.a = None;
+            self.filled = 0;
             return None;
         }
         Some(PoseReading { time: s.time, ..r })
@@ -189,5 +238,65 @@ impl Stillness {
             samples: a.samples + b.samples,
             time: 0.0,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensors::Validity;
+    use nalgebra::Vector3;
+
+    fn at(time: f64, x: f64) -> RawSample {
+        RawSample {
+            time,
+            m: Measurement {
+                cable_lengths: Vector3::new(1.0 + x, 1.2 - x, 1.4 + 2.0 * x),
+                tracker_paths: [2.0 + x, 2.1, 2.2 - x, 2.3],
+                valid: Validity::ALL,
+            },
+            forces: [1.0, 2.0, 3.0],
+        }
+    }
+
+    /// Readings that move (0.1 m/s) until 0.93 s, then stand still: the first pair
+    /// of halves after the motion passes and is let go, the next pair is
+    /// the reading, its mean the still value; the test slides by a step,
+    /// so the reading ends within a step of four halves after the motion.
+    #[test]
+    fn a_pose_is_read_four_halves_after_it_stands_still() {
+        let (half, dt, still_at) = (0.2, 1e-3, 0.93);
+        let mut s = Stillness::new(half, 1e-6, 1e-6);
+        let mut t = 0.0;
+        let r = loop {
+            t += dt;
+            let x = if t < still_at {
+                0.1 * (still_at - t)
+            } else {
+                0.0
+            };
+            if let Some(r) = s.push(&at(t, x)) {
+                break r;
+            }
+            assert!(t < 5.0, "never still");
+        };
+        // A step closes on the sample that reaches its length (a sample
+        // or two past it), and the first passing pair begins within a
+        // step of the motion's end.
+        let step = half / STEPS_PER_HALF as f64;
+        assert!(
+            r.time > still_at + 4.0 * half - 2.0 * dt
+                && r.time < still_at + 4.0 * half + 2.0 * step,
+            "read at {} s",
+            r.time
+        );
+        assert!(
+            (r.cable_lengths[0] - 1.0).abs() < 1e-12,
+            "{:?}",
+            r.cable_lengths
+        );
+        assert!((r.tracker_paths[2] - 2.2).abs() < 1e-12);
+        assert_eq!(r.forces, [1.0, 2.0, 3.0]);
+        assert!(f64::from(r.samples) * dt > 2.0 * half - 2.0 * dt);
     }
 }
