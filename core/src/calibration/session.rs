@@ -20,6 +20,7 @@
 //! thread: it simulates the swing dozens of times) fits the statics, each
 //! swing on its own (the rod from the reflector on its recorded pivot,
 //! [`super::pivot`], `m2` from the swing's momentum, [`super::reaction`],
+//! and from each pose's leg's, [`Measured::legs`], weighted by their σ,
 //! or where that does not see it within [`MOMENTUM_SIGMA_REL`] the mass
 //! split from the replay with that rod), and
 //! the statics again with the swings' mean, whose
@@ -613,7 +614,9 @@ fn swings_prior(
 pub const MOMENTUM_SIGMA_REL: f64 = 0.02;
 
 /// The rod on each swing's pivot and `m2` from each swing's momentum
-/// ([`super::reaction`]), combined as [`combine`] does; `Err` (why) where a
+/// ([`super::reaction`]), combined as [`combine`] does, then `m2` again
+/// with each pose's leg's momentum (`legs`; a leg that does not fit is left
+/// out), weighted by their variances ([`weighted`]); `Err` (why) where a
 /// swing does not fit, they disagree, or `m2`'s σ exceeds
 /// [`MOMENTUM_SIGMA_REL`] (then the replay decides the split).
 fn momentum_prior(
