@@ -257,6 +257,7 @@ mod tests {
     fn at(time: f64, x: f64) -> RawSample {
         RawSample {
             time,
+            readings_time: time,
             m: Measurement {
                 cable_lengths: Vector3::new(1.0 + x, 1.2 - x, 1.4 + 2.0 * x),
                 tracker_paths: [2.0 + x, 2.1, 2.2 - x, 2.3],
