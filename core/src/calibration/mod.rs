@@ -418,6 +418,25 @@ pub(crate) fn off_its_drawing(
     }
 }
 
+/// The tests' calibration of `cfg` on its simulated plant (every
+/// parameter, the default request): what it measured, and the statics
+/// fitted with the rod held, the geometry the swings are fitted on
+/// (shared by the pivot's and the reaction's tests).
+#[cfg(test)]
+pub(crate) fn measured_on_statics(
+    cfg: &crate::config::Config,
+) -> (session::Measured, fit::StaticFit) {
+    let m = run::measure(cfg, &Request::default())
+        .and_then(|s| s.measured())
+        .unwrap();
+    let statics = Groups {
+        l: false,
+        ..Groups::ALL
+    };
+    let first = fit::fit_statics(cfg, &m.readings, statics, None).unwrap();
+    (m, first)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -352,26 +352,14 @@ pub(super) fn correlation_len(r: &DVector<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::off_its_drawing;
-    use crate::calibration::{fit::fit_statics, run::measure, Groups, Request};
+    use crate::calibration::{measured_on_statics, off_its_drawing};
     use crate::config::Disturbance;
 
     /// Each swing's rod on its pivot, against the truth, per seed.
     fn rods(disturbance: Disturbance, seed: u64) -> Vec<(f64, f64)> {
         let cfg = off_its_drawing(Config::default(), disturbance, seed);
         let truth = cfg.plant().l;
-        let s = measure(&cfg, &Request::default()).unwrap();
-        let m = s.measured().unwrap();
-        let first = fit_statics(
-            &cfg,
-            &m.readings,
-            Groups {
-                l: false,
-                ..Groups::ALL
-            },
-            None,
-        )
-        .unwrap();
+        let (m, first) = measured_on_statics(&cfg);
         m.swings
             .iter()
             .map(|sw| {
@@ -402,13 +390,7 @@ mod tests {
     fn the_rod_is_timed_by_the_plants_clock() {
         let cfg = off_its_drawing(Config::default(), Disturbance::Ideal, 1);
         let truth = cfg.plant().l;
-        let s = measure(&cfg, &Request::default()).unwrap();
-        let m = s.measured().unwrap();
-        let statics = Groups {
-            l: false,
-            ..Groups::ALL
-        };
-        let first = fit_statics(&cfg, &m.readings, statics, None).unwrap();
+        let (m, first) = measured_on_statics(&cfg);
         let plant = &m.swings[1].samples;
         let (t0, dt) = (plant[0].time, cfg.dt());
         // Loop period j reads the plant's period j + j / 500.

@@ -369,8 +369,7 @@ pub fn fit_masses(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::off_its_drawing;
-    use crate::calibration::{fit::fit_statics, run::measure, Groups, Request};
+    use crate::calibration::{measured_on_statics, off_its_drawing};
     use crate::config::Disturbance;
 
     /// Each swing's masses, relative errors against the truth and their
@@ -378,18 +377,7 @@ mod tests {
     fn masses(base: Config, disturbance: Disturbance, seed: u64) -> Vec<[f64; 4]> {
         let cfg = off_its_drawing(base, disturbance, seed);
         let truth = cfg.plant();
-        let s = measure(&cfg, &Request::default()).unwrap();
-        let m = s.measured().unwrap();
-        let first = fit_statics(
-            &cfg,
-            &m.readings,
-            Groups {
-                l: false,
-                ..Groups::ALL
-            },
-            None,
-        )
-        .unwrap();
+        let (m, first) = measured_on_statics(&cfg);
         m.swings
             .iter()
             .map(|sw| {
@@ -428,13 +416,7 @@ mod tests {
     #[test]
     fn a_few_periods_without_readings_leave_the_masses() {
         let cfg = off_its_drawing(Config::default(), Disturbance::Realistic, 1);
-        let s = measure(&cfg, &Request::default()).unwrap();
-        let m = s.measured().unwrap();
-        let statics = Groups {
-            l: false,
-            ..Groups::ALL
-        };
-        let first = fit_statics(&cfg, &m.readings, statics, None).unwrap();
+        let (m, first) = measured_on_statics(&cfg);
         let whole = &m.swings[1].samples;
         let holed = |every: &[(usize, usize)]| -> Vec<RawSample> {
             let mut v = whole.clone();
