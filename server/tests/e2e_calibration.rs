@@ -135,14 +135,7 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     let params = r["parameters"].as_array().unwrap();
     assert_eq!(params.len(), 15, "every parameter: {r}");
     for (name, truth, tol) in [("l", 0.3, 50e-6), ("m1", 0.5, 5e-3), ("m2", 0.2, 2e-3)] {
-        let p = params
-            .iter()
-            .find(|p| p["name"] == name)
-            .unwrap_or_else(|| panic!("{name} in {r}"));
-        let (v, sigma) = (
-            p["identified"].as_f64().unwrap(),
-            p["sigma"].as_f64().unwrap(),
-        );
+        let (v, sigma) = parameter(r, name);
         assert!((v - truth).abs() < tol, "{name}: {v} against {truth}\n{r}");
         assert!(sigma > 0.0 && sigma < tol, "{name}: sigma {sigma}\n{r}");
     }

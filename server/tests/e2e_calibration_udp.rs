@@ -77,14 +77,7 @@ async fn a_cell_is_calibrated_over_udp() {
     // replay's sigma of 3-8 %, where the simulated plant's are within
     // 0.3 % (docs/calibration.md).
     for (name, truth) in [("m1", 0.5), ("m2", 0.2)] {
-        let m = identified(r, name);
-        let p = r["parameters"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|p| p["name"] == name)
-            .unwrap();
-        let sigma = p["sigma"].as_f64().unwrap();
+        let (m, sigma) = parameter(r, name);
         assert!(
             sigma > 0.0 && sigma < 0.05 * truth,
             "{name} sigma {sigma}\n{r}"

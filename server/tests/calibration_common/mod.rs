@@ -44,16 +44,23 @@ pub fn write_config(name: &str, body: &str) -> String {
     path.to_string_lossy().into_owned()
 }
 
-/// The identified value of `name` in a result.
-pub fn identified(result: &Value, name: &str) -> f64 {
-    result["parameters"]
+/// The identified value of `name` in a result, and its sigma.
+pub fn parameter(result: &Value, name: &str) -> (f64, f64) {
+    let p = result["parameters"]
         .as_array()
         .unwrap()
         .iter()
         .find(|p| p["name"] == name)
-        .unwrap_or_else(|| panic!("no {name} in {result}"))["identified"]
-        .as_f64()
-        .unwrap()
+        .unwrap_or_else(|| panic!("no {name} in {result}"));
+    (
+        p["identified"].as_f64().unwrap(),
+        p["sigma"].as_f64().unwrap(),
+    )
+}
+
+/// The identified value of `name` in a result.
+pub fn identified(result: &Value, name: &str) -> f64 {
+    parameter(result, name).0
 }
 
 pub fn worst_pulley_error(result: &Value, truth: &[[f64; 3]; 3]) -> f64 {
