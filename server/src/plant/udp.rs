@@ -108,18 +108,11 @@ pub struct UdpPlant {
     held_periods: u64,
     /// Link counters.
     pub stats: LinkStats,
-    /// Since the loop last asked [`Plant::phase_shift`]: reads, new frames,
-    /// reads with two or more new frames, and the commands missed before.
-    phase: PhaseWindow,
-}
-
-/// What [`Plant::phase_shift`] judges, since it was last asked.
-#[derive(Debug, Clone, Copy, Default)]
-struct PhaseWindow {
-    reads: u32,
-    frames: u32,
+    /// Reads that took two or more new frames since the loop last asked
+    /// [`Plant::phase_shift`], and the counters then (reads, `frames_ok`,
+    /// `commands_missed`).
     doubles: u32,
-    missed_before: u64,
+    phase_marks: (u64, u64, u64),
 }
 
 /// A phase is off where more than this share of the periods read two new
@@ -176,7 +169,8 @@ impl UdpPlant {
             missed: None,
             held_periods: 0,
             stats: LinkStats::default(),
-            phase: PhaseWindow::default(),
+            doubles: 0,
+            phase_marks: (0, 0, 0),
         })
     }
 
@@ -331,9 +325,7 @@ impl Plant for UdpPlant {
             self.refused_mark = refused;
         }
         let frames = self.drain();
-        self.phase.reads = self.phase.reads.saturating_add(1);
-        self.phase.frames = self.phase.frames.saturating_add(frames);
-        self.phase.doubles += u32::from(frames >= 2);
+        self.doubles = self.doubles.saturating_add(u32::from(frames >= 2));
         let fresh = frames > 0;
         if fresh {
             self.periods_silent = 0;
@@ -419,25 +411,24 @@ impl Plant for UdpPlant {
     /// the loop kept its deadlines meanwhile (`on_time`): a late loop reads
     /// two frames at once whatever the phase.
     fn phase_shift(&mut self, on_time: bool) -> Option<f64> {
-        let w = std::mem::replace(
-            &mut self.phase,
-            PhaseWindow {
-                missed_before: self.stats.commands_missed,
-                ..PhaseWindow::default()
-            },
+        let now = (self.reads, self.stats.frames_ok, self.stats.commands_missed);
+        let (reads, frames, missed) = (
+            (now.0 - self.phase_marks.0) as f64,
+            (now.1 - self.phase_marks.1) as f64,
+            (now.2 - self.phase_marks.2) as f64,
         );
-        let reads = f64::from(w.reads);
-        let running = w.reads >= 500 && f64::from(w.frames) >= 0.9 * reads;
-        let missed = (self.stats.commands_missed - w.missed_before) as f64;
-        let off = f64::from(w.doubles) > PHASE_DOUBLES * reads || missed > PHASE_MISSED * reads;
+        let doubles = std::mem::take(&mut self.doubles);
+        self.phase_marks = now;
+        let running = reads >= 500.0 && frames >= 0.9 * reads;
+        let off = f64::from(doubles) > PHASE_DOUBLES * reads || missed > PHASE_MISSED * reads;
         if !(on_time && running && off) {
             return None;
         }
         self.stats.phase_shifts += 1;
         tracing::info!(
-            doubles = w.doubles,
+            doubles,
             commands_missed = missed,
-            periods = w.reads,
+            periods = reads,
             "the plant link's frames or commands arrive at the instant they are taken: \
              the control loop moves its phase by half a period"
         );
