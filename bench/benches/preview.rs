@@ -8,34 +8,23 @@
 
 use std::hint::black_box;
 
-use cabletwin_core::config::Config;
-use cabletwin_core::control::design::{Design, ModelParams};
+use cabletwin_bench::PreviewMove;
 use cabletwin_core::control::Controller;
-use cabletwin_core::payload::Layout;
-use cabletwin_core::planning::planner::{Frame, GoalSpec};
 use cabletwin_core::planning::settle::Settle;
-use cabletwin_core::preview::{preview, PreviewStart};
-use cabletwin_core::trajectory::Leg;
+use cabletwin_core::preview::preview;
 use criterion::{criterion_group, criterion_main, Criterion};
-use nalgebra::Vector3;
 
 fn bench(c: &mut Criterion) {
-    let cfg = Config::default();
-    let from = cfg.start_reflector();
-    let layout = Layout::new(&cfg.effective_payloads());
-    let spec = GoalSpec::new(
-        vec![Leg {
-            target: from + Vector3::new(0.4, 0.0, 0.0),
-            duration: Some(5.0),
-        }],
-        vec![None],
-        Frame::Reflector,
-        cfg.controller.profile(),
-    );
-    let gains = cfg.start_gains();
-    let model = ModelParams::nominal(&cfg);
-    let design = Design::new(&gains, &model).unwrap();
-    let start = PreviewStart::at_rest(&cfg, from, layout.clone());
+    let PreviewMove {
+        cfg,
+        from,
+        layout,
+        spec,
+        gains,
+        model,
+        design,
+        start,
+    } = PreviewMove::new();
     let stages = spec.plan(&cfg, from, &layout).unwrap();
     let mut group = c.benchmark_group("preview of a 5 s move");
     group.sample_size(10);

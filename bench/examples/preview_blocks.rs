@@ -8,15 +8,10 @@
 //! cargo build --release -p cabletwin-bench --example preview_blocks
 //! valgrind --tool=callgrind target/release/examples/preview_blocks 1
 //! ```
-use cabletwin_core::config::Config;
-use cabletwin_core::control::design::{Design, ModelParams};
+use cabletwin_bench::PreviewMove;
 use cabletwin_core::control::Controller;
-use cabletwin_core::payload::Layout;
-use cabletwin_core::planning::planner::{Frame, GoalSpec};
 use cabletwin_core::planning::settle::Settle;
-use cabletwin_core::preview::{preview, PreviewStart};
-use cabletwin_core::trajectory::Leg;
-use nalgebra::Vector3;
+use cabletwin_core::preview::preview;
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -28,22 +23,16 @@ fn main() {
                 .expect("preview_blocks N: N, the runs of each block, is a whole number")
         })
         .unwrap_or(1);
-    let cfg = Config::default();
-    let from = cfg.start_reflector();
-    let layout = Layout::new(&cfg.effective_payloads());
-    let spec = GoalSpec::new(
-        vec![Leg {
-            target: from + Vector3::new(0.4, 0.0, 0.0),
-            duration: Some(5.0),
-        }],
-        vec![None],
-        Frame::Reflector,
-        cfg.controller.profile(),
-    );
-    let gains = cfg.start_gains();
-    let model = ModelParams::nominal(&cfg);
-    let design = Design::new(&gains, &model).unwrap();
-    let start = PreviewStart::at_rest(&cfg, from, layout.clone());
+    let PreviewMove {
+        cfg,
+        from,
+        layout,
+        spec,
+        gains,
+        model,
+        design,
+        start,
+    } = PreviewMove::new();
     let (mut plan, mut ctrl, mut run) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
     let mut periods = 0;
     for _ in 0..n {

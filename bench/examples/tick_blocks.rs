@@ -15,7 +15,7 @@
 use cabletwin_core::closed_loop::ClosedLoop;
 use cabletwin_core::config::Config;
 use cabletwin_core::control::Controller;
-use cabletwin_core::estimator::{EstimatorParams, StateEstimator};
+use cabletwin_core::estimator::StateEstimator;
 use cabletwin_core::experiments::scenario::{self, MoveScenario};
 use cabletwin_core::sim::SimPlant;
 use cabletwin_core::trajectory::Path;
@@ -85,19 +85,7 @@ fn main() {
         }
         black_box(p.pose());
     });
-    let sensors = cfg.effective_sensors();
-    let est_params = EstimatorParams {
-        rereference_trackers: sensors.tracker_interferometer,
-        cable_offsets: cfg.cable_offsets,
-        ..EstimatorParams::new(
-            cfg.pulley_vectors(),
-            cfg.tracker_vectors(),
-            cfg.l,
-            cfg.g,
-            sensors.cable_sigma_m,
-            sensors.tracker_sigma_m,
-        )
-    };
+    let est_params = Controller::estimator_params(&cfg);
     let est_ns = best(reps, || {
         let mut e = StateEstimator::new(
             est_params,

@@ -168,18 +168,11 @@ impl Controller {
         Self::with_design(cfg, gains, model, design)
     }
 
-    /// [`Controller::with_model`] with the design of `gains` already made
-    /// ([`Design::new`] for `model`, e.g. off the control thread), at rest
-    /// at the start of `cfg`.
-    pub fn with_design(
-        cfg: &Config,
-        gains: Gains,
-        model: ModelParams,
-        design: Design,
-    ) -> Result<Self, ControlError> {
-        let kind = gains.controller;
+    /// The state estimator's parameters for the model `cfg`: its pulleys,
+    /// trackers, rod, gravity, encoders' zeros and sensors' noise.
+    pub fn estimator_params(cfg: &Config) -> EstimatorParams {
         let sensors = cfg.effective_sensors();
-        let est_params = EstimatorParams {
+        EstimatorParams {
             rereference_trackers: sensors.tracker_interferometer,
             cable_offsets: cfg.cable_offsets,
             ..EstimatorParams::new(
@@ -190,9 +183,21 @@ impl Controller {
                 sensors.cable_sigma_m,
                 sensors.tracker_sigma_m,
             )
-        };
+        }
+    }
+
+    /// [`Controller::with_model`] with the design of `gains` already made
+    /// ([`Design::new`] for `model`, e.g. off the control thread), at rest
+    /// at the start of `cfg`.
+    pub fn with_design(
+        cfg: &Config,
+        gains: Gains,
+        model: ModelParams,
+        design: Design,
+    ) -> Result<Self, ControlError> {
+        let kind = gains.controller;
         let estimator = StateEstimator::new(
-            est_params,
+            Self::estimator_params(cfg),
             cfg.start_connection_point(),
             cfg.start_reflector(),
         )?;
