@@ -136,6 +136,30 @@ pub trait Plant: Send {
     fn missed_command(&self) -> Option<[f64; 3]> {
         None
     }
+    /// Whether the loop should move its phase against the plant's, and by
+    /// what share of a period: asked about once a second (never in a
+    /// steady tick), `on_time` where the loop kept every deadline since
+    /// the last call. A plant behind a link, whose frames reach the loop at
+    /// the instant it reads them (by turns just before and just after: two
+    /// in one period, none in the next) or whose drives take the commands
+    /// at the instant they arrive (some never act), says so; the loop's
+    /// next deadline then comes that much later, once, and the plant's
+    /// frames fall mid-period. `None`: keep the phase (the simulated plant
+    /// steps with the loop).
+    fn phase_shift(&mut self, on_time: bool) -> Option<f64> {
+        let _ = on_time;
+        None
+    }
+    /// The plant's own clock at the readings the last `read` returned, s,
+    /// where it keeps one apart from the loop's (a link's frames carry
+    /// it): a plant that ran a period more or less than the loop (one
+    /// skipped on either side, two frames in one period) moved by its own
+    /// clock, so what is fitted to its motion (a calibration's swings,
+    /// whose period gives the rod) is timed by it. `None`: the loop's
+    /// clock is the plant's (the simulated plant steps once a tick).
+    fn readings_time(&self) -> Option<f64> {
+        None
+    }
     /// Injects a sensor fault starting `fault.start_s` seconds from now
     /// (simulated plant only); returns its start in the plant's time.
     /// Called on an event (`POST /api/sim/faults`), never in a steady tick.

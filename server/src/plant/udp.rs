@@ -56,6 +56,10 @@ pub struct LinkStats {
     pub commands_missed: u64,
     /// Send errors (e.g. nobody listening).
     pub send_errors: u64,
+    /// Times the loop moved its phase by half a period
+    /// ([`Plant::phase_shift`]): the frames reached it by turns two in a
+    /// period and none in the next, or its commands the plant likewise.
+    pub phase_shifts: u64,
     /// Datagrams refused by the link's session: from another address than
     /// the plant's, a MAC that fails, another session's nonces, or a
     /// sequence number the replay window refuses. Never acted on.
@@ -78,6 +82,8 @@ pub struct UdpPlant {
     reads: u64,
     refused_mark: u64,
     watchdog_periods: u32,
+    /// The control period, s (the plant's clock between its frames).
+    period_s: f64,
     state: PlantState,
     last: Option<SensorFrame>,
     last_seq: Option<u64>,
@@ -102,19 +108,35 @@ pub struct UdpPlant {
     held_periods: u64,
     /// Link counters.
     pub stats: LinkStats,
+    /// Reads that took two or more new frames since the loop last asked
+    /// [`Plant::phase_shift`], and the counters then (reads, `frames_ok`,
+    /// `commands_missed`).
+    doubles: u32,
+    phase_marks: (u64, u64, u64),
 }
+
+/// A phase is off where more than this share of the periods read two new
+/// frames (and so others none): the frames arrive at the instant the loop
+/// reads them, by turns just before and just after. Frames lost on the
+/// way leave periods without one but no doubles.
+pub const PHASE_DOUBLES: f64 = 0.02;
+
+/// ... or more than this share of the commands never acted: they arrive
+/// at the instant the plant takes them.
+pub const PHASE_MISSED: f64 = 0.01;
 
 /// Commands kept for [`Plant::missed_command`].
 pub const SENT_KEPT: usize = 16;
 
 impl UdpPlant {
     /// Binds an ephemeral local port for the plant at `peer`, whose cell
-    /// has payloads of `masses` (kg, by index); the link's frames are
-    /// sealed under `key` (the well-known key without one: loopback only,
-    /// the caller's check).
+    /// has payloads of `masses` (kg, by index) and runs a period of
+    /// `period_s`; the link's frames are sealed under `key` (the well-known
+    /// key without one: loopback only, the caller's check).
     pub fn connect(
         peer: SocketAddr,
         watchdog_periods: u32,
+        period_s: f64,
         masses: Vec<f64>,
         key: Key,
     ) -> std::io::Result<Self> {
@@ -132,6 +154,7 @@ impl UdpPlant {
             reads: 0,
             refused_mark: 0,
             watchdog_periods: watchdog_periods.max(1),
+            period_s,
             state: PlantState::Inactive,
             last: None,
             last_seq: None,
@@ -146,12 +169,14 @@ impl UdpPlant {
             missed: None,
             held_periods: 0,
             stats: LinkStats::default(),
+            doubles: 0,
+            phase_marks: (0, 0, 0),
         })
     }
 
-    /// Drains the socket; returns whether a new valid sensor frame arrived.
-    fn drain(&mut self) -> bool {
-        let mut fresh = false;
+    /// Drains the socket; returns how many new valid sensor frames arrived.
+    fn drain(&mut self) -> u32 {
+        let mut fresh = 0u32;
         // After a silence the plant may have restarted its sequence numbers.
         // A plant that restarted has a new nonce: say hello again.
         if self.periods_silent >= self.watchdog_periods {
@@ -192,7 +217,7 @@ impl UdpPlant {
                             self.last_seq = Some(f.sequence);
                             self.last = Some(f);
                             self.stats.frames_ok += 1;
-                            fresh = true;
+                            fresh += 1;
                         } else {
                             self.stats.frames_stale += 1;
                         }
@@ -299,7 +324,9 @@ impl Plant for UdpPlant {
             self.stats.rejecting = burst;
             self.refused_mark = refused;
         }
-        let fresh = self.drain();
+        let frames = self.drain();
+        self.doubles = self.doubles.saturating_add(u32::from(frames >= 2));
+        let fresh = frames > 0;
         if fresh {
             self.periods_silent = 0;
         } else {
@@ -376,6 +403,42 @@ impl Plant for UdpPlant {
 
     fn missed_command(&self) -> Option<[f64; 3]> {
         self.missed
+    }
+    /// Judged over the periods since the last call (the loop asks about
+    /// once a second): with the plant sending about a frame a period, two
+    /// new frames in more than [`PHASE_DOUBLES`] of them, or more than
+    /// [`PHASE_MISSED`] of the commands never acted. Counted only where
+    /// the loop kept its deadlines meanwhile (`on_time`): a late loop reads
+    /// two frames at once whatever the phase.
+    fn phase_shift(&mut self, on_time: bool) -> Option<f64> {
+        let now = (self.reads, self.stats.frames_ok, self.stats.commands_missed);
+        let (reads, frames, missed) = (
+            (now.0 - self.phase_marks.0) as f64,
+            (now.1 - self.phase_marks.1) as f64,
+            (now.2 - self.phase_marks.2) as f64,
+        );
+        let doubles = std::mem::take(&mut self.doubles);
+        self.phase_marks = now;
+        let running = reads >= 500.0 && frames >= 0.9 * reads;
+        let off = f64::from(doubles) > PHASE_DOUBLES * reads || missed > PHASE_MISSED * reads;
+        if !(on_time && running && off) {
+            return None;
+        }
+        self.stats.phase_shifts += 1;
+        tracing::info!(
+            doubles,
+            commands_missed = missed,
+            periods = reads,
+            "the plant link's frames or commands arrive at the instant they are taken: \
+             the control loop moves its phase by half a period"
+        );
+        Some(0.5)
+    }
+    /// The newest frame's timestamp, and one period on for each period
+    /// since without a new frame (the readings it would have carried).
+    fn readings_time(&self) -> Option<f64> {
+        self.last
+            .map(|f| f.timestamp + f64::from(self.periods_silent) * self.period_s)
     }
 
     fn answering(&self) -> bool {
@@ -500,6 +563,76 @@ mod tests {
         .encode()
     }
 
+    /// Frames that reach the loop two in one period and none in the next
+    /// (they arrive as it reads) ask for half a period's shift, once per
+    /// window, and only where the loop kept its deadlines; a frame a period
+    /// does not.
+    #[test]
+    fn frames_by_twos_move_the_phase() {
+        let (fake, mut p) = pair(10_000);
+        let mut buf = [0u8; 128];
+        p.write([1.0; 3]);
+        let (_, from) = fake.recv_from(&mut buf).unwrap();
+        let mut seq = 0;
+        let mut send = |p: &UdpPlant| {
+            seq += 1;
+            fake.send_to(&sealed(p, frame(seq, 1.0)), from).unwrap();
+        };
+        for _ in 0..600 {
+            send(&p);
+            read_until_fresh(&mut p).unwrap();
+        }
+        assert_eq!(p.phase_shift(true), None, "a frame a period");
+        for _ in 0..300 {
+            send(&p);
+            send(&p);
+            read_until_fresh(&mut p).unwrap();
+            p.read().unwrap();
+        }
+        assert_eq!(p.phase_shift(false), None, "the loop was late");
+        for _ in 0..300 {
+            send(&p);
+            send(&p);
+            read_until_fresh(&mut p).unwrap();
+            p.read().unwrap();
+        }
+        assert_eq!(p.phase_shift(true), Some(0.5));
+        assert_eq!(p.stats.phase_shifts, 1);
+        assert_eq!(p.phase_shift(true), None, "judged anew");
+    }
+
+    /// The readings are timed by the plant's clock: the newest frame's
+    /// timestamp, a period on for each period without a frame, and the
+    /// newest of two frames read in one period; none before a frame.
+    #[test]
+    fn the_readings_are_timed_by_the_plants_clock() {
+        let (fake, mut p) = pair(10_000);
+        assert_eq!(p.readings_time(), None);
+        let mut buf = [0u8; 128];
+        p.write([1.0; 3]);
+        let (_, from) = fake.recv_from(&mut buf).unwrap();
+        fake.send_to(&sealed(&p, frame(7, 1.0)), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert_eq!(p.readings_time(), Some(7.0 * 1e-3));
+        // Two periods without a frame (the plant skipped them, or they
+        // are late): the readings those would have carried.
+        p.read().unwrap();
+        p.read().unwrap();
+        let t = p.readings_time().unwrap();
+        assert!((t - 9e-3).abs() < 1e-12, "{t}");
+        // Two frames in one period: the newest.
+        fake.send_to(&sealed(&p, frame(8, 1.0)), from).unwrap();
+        fake.send_to(&sealed(&p, frame(9, 1.0)), from).unwrap();
+        for _ in 0..1000 {
+            p.read().unwrap();
+            if p.stats.frames_ok == 3 {
+                break;
+            }
+        }
+        assert_eq!(p.stats.frames_ok, 3);
+        assert_eq!(p.readings_time(), Some(9.0 * 1e-3), "the frame's own");
+    }
+
     /// The drives acknowledge the command they applied: while they move on
     /// one command a period nothing is missed; commands they jump over
     /// after holding the one before never acted, and what they owed
@@ -575,6 +708,7 @@ mod tests {
         let plant = UdpPlant::connect(
             fake.local_addr().unwrap(),
             watchdog,
+            1e-3,
             vec![0.1],
             Key::well_known(),
         )
