@@ -26,6 +26,16 @@
 //! damping happen together: the pendulum swings as planned and arrives at
 //! rest. The map is singular where the rod force vanishes (`|n| → 0`, free
 //! fall): such a reference is refused, never turned into NaN.
+//!
+//! The drives give the commanded force through a first-order lag `τ`
+//! (`sensors.force_lag_s`): a drive commanded `F + τ Ḟ` gives `F` on time.
+//! With the reference's fifth derivative (`n⃛ = −r2⁽⁵⁾`,
+//! [`crate::trajectory::Reference::crackle`]) the map gives the planned
+//! force's rate too, `Ḟ = m1 r1⁽³⁾ − Ṡ e − S ė` with `r1⁽³⁾ = r2⁽³⁾ − l e⃛`,
+//! `e⃛ = (n⃛ − s⃛ e − 3 s̈ ė − 3 ṡ ë)/s`, `s⃛ = ë·ṅ + 2 ė·n̈ + e·n⃛`
+//! ([`FlatReference::cable_force`]), and the law commands the cable forces'
+//! `f + τ ḟ` (the model's `force_lag`; the feedback is not led: the
+//! coupled design already holds the lag).
 
 use nalgebra::Vector3;
 
@@ -50,6 +60,25 @@ pub struct FlatReference {
     pub rod_force: f64,
     /// Planned angles `(θ, φ)` and rates `(θ̇, φ̇)`, rad and rad/s.
     pub angles: (f64, f64, f64, f64),
+    /// The connection point's planned jerk `r1⁽³⁾ = r2⁽³⁾ − l e⁽³⁾` (from the
+    /// reference's crackle), m/s³.
+    pub connection_point_jerk: Vector3<f64>,
+    /// The planned rod force's rate `Ṡ`, N/s.
+    pub rod_force_rate: f64,
+}
+
+impl FlatReference {
+    /// The Cartesian force the cables must put on the connection point of
+    /// mass `m1` (gravity `g`) for the planned motion,
+    /// `F = m1 (r̈1 − g) − S e`, and its rate `Ḟ = m1 r1⁽³⁾ − Ṡ e − S ė`.
+    pub fn cable_force(&self, m1: f64, g: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let cp = &self.connection_point;
+        let f = (cp.acc + Vector3::new(0.0, 0.0, g)) * m1 - self.rod * self.rod_force;
+        let fd = self.connection_point_jerk * m1
+            - self.rod * self.rod_force_rate
+            - self.rod_rate * self.rod_force;
+        (f, fd)
+    }
 }
 
 /// Why a reference sample has no flat inverse.
@@ -76,11 +105,14 @@ pub struct FlatFeedForward {
 }
 
 impl FlatFeedForward {
-    /// Evaluates the map for one sample.
-    pub fn eval(&self, w: &RefSample) -> Result<FlatReference, SlackRod> {
+    /// Evaluates the map for one sample, whose position's fifth derivative
+    /// is `crackle` ([`crate::trajectory::Reference::crackle`]; it gives the
+    /// connection point's jerk and the force's rate alone).
+    pub fn eval(&self, w: &RefSample, crackle: &Vector3<f64>) -> Result<FlatReference, SlackRod> {
         let n = Vector3::new(-w.acc.x, -w.acc.y, -self.g - w.acc.z);
         let nd = -w.jerk;
         let ndd = -w.snap;
+        let nddd = -crackle;
         let s = n.norm();
         let min = MIN_ROD_ACCEL_FRACTION * self.g;
         if s.is_nan() || s < min {
@@ -91,6 +123,9 @@ impl FlatFeedForward {
         let ed = (nd - e * sd) / s;
         let sdd = ed.dot(&nd) + e.dot(&ndd);
         let edd = (ndd - e * sdd - ed * (2.0 * sd)) / s;
+        // s e = n three times differentiated.
+        let sddd = edd.dot(&nd) + 2.0 * ed.dot(&ndd) + e.dot(&nddd);
+        let eddd = (nddd - e * sddd - ed * (3.0 * sdd) - edd * (3.0 * sd)) / s;
         let l = self.l;
         let connection_point = AxisReference {
             pos: w.pos - e * l,
@@ -108,6 +143,8 @@ impl FlatFeedForward {
             rod_rate: ed,
             rod_force: self.m2 * s,
             angles,
+            connection_point_jerk: w.jerk - eddd * l,
+            rod_force_rate: self.m2 * sd,
         })
     }
 }
@@ -126,7 +163,10 @@ mod tests {
             m2: 0.2,
         };
         let r = ff
-            .eval(&RefSample::rest(Vector3::new(0.1, 0.2, 0.7)))
+            .eval(
+                &RefSample::rest(Vector3::new(0.1, 0.2, 0.7)),
+                &Vector3::zeros(),
+            )
             .unwrap();
         assert!((r.connection_point.pos - Vector3::new(0.1, 0.2, 1.0)).norm() < 1e-15);
         assert!((r.rod_force - 0.2 * 9.81).abs() < 1e-12);
@@ -142,9 +182,44 @@ mod tests {
         };
         let mut w = RefSample::rest(Vector3::zeros());
         w.acc.z = -9.0;
-        assert!(ff.eval(&w).is_err());
+        assert!(ff.eval(&w, &Vector3::zeros()).is_err());
         w.acc.z = f64::NAN;
-        assert!(ff.eval(&w).is_err());
+        assert!(ff.eval(&w, &Vector3::zeros()).is_err());
+    }
+
+    /// The planned force's rate (from the crackle) is the time derivative
+    /// of the planned force along a nonic move: central differences agree
+    /// to 1e-6 of its scale.
+    #[test]
+    fn the_force_rate_is_the_forces_derivative() {
+        let ff = FlatFeedForward {
+            l: 0.3,
+            g: 9.81,
+            m2: 0.2,
+        };
+        let start = Vector3::new(0.0, 0.0, 0.7);
+        let path = Path::rest_to_rest(
+            start,
+            start + Vector3::new(0.4, -0.1, 0.05),
+            0.8,
+            Profile::Nonic,
+        )
+        .unwrap();
+        let at = |t: f64| ff.eval(&path.sample(t), &path.crackle(t)).unwrap();
+        let h = 1e-5;
+        let mut largest: f64 = 0.0;
+        for k in 1..100 {
+            let t = 0.8 * k as f64 / 100.0;
+            let (_, fd) = at(t).cable_force(0.5, 9.81);
+            let d = (at(t + h).cable_force(0.5, 9.81).0 - at(t - h).cable_force(0.5, 9.81).0)
+                / (2.0 * h);
+            assert!(
+                (d - fd).norm() < 1e-6 * (1.0 + fd.norm()),
+                "{t}: {d:?} {fd:?}"
+            );
+            largest = largest.max(fd.norm());
+        }
+        assert!(largest > 1.0, "{largest}");
     }
 
     /// Driving the 5-DoF plant with the flat input along a nonic move makes
@@ -175,7 +250,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         let force = |t: f64| {
             let w = path.sample(t);
-            let r = ff.eval(&w).unwrap();
+            let r = ff.eval(&w, &path.crackle(t)).unwrap();
             // F = m1 (r̈1 − g) − S e
             (r.connection_point.acc - Vector3::new(0.0, 0.0, -p.g)) * p.m1 - r.rod * r.rod_force
         };

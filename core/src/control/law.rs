@@ -23,6 +23,10 @@ pub(super) struct Law {
     pub(super) ticks: u64,
     pub(super) rest_time: f64,
     pub(super) geometry: CableGeometry,
+    /// The drives' lag the flat feed-forward leads (the model's
+    /// `force_lag`), s: a drive of lag `τ` commanded `F + τ Ḟ` gives `F` on
+    /// time.
+    pub(super) lead: f64,
 }
 
 impl Law {
@@ -30,6 +34,7 @@ impl Law {
         &mut self,
         est: &Estimate,
         w: &RefSample,
+        crackle: &Vector3<f64>,
         bump: &Vector3<f64>,
         dt: f64,
     ) -> (position::PositionOutput, AxisReference, DampingOutput) {
@@ -69,14 +74,20 @@ impl Law {
         // The flat controller: the connection point's reference and the
         // planned pendulum from the flatness map, the pendulum's reaction
         // compensated; where the map is singular, the geometric one holds.
-        let (cp, planned, reaction) = match self.flat.map(|f| f.eval(w)) {
+        let unit = self.geometry.unit_matrix(&est.connection_point);
+        let (cp, planned, reaction) = match self.flat.map(|f| f.eval(w, crackle)) {
             Some(Ok(r)) => {
                 let (e, _, _) = crate::plant::rod_direction(est.theta, est.phi);
                 let cp = AxisReference {
                     pos: r.connection_point.pos + self.ff.correction(),
                     ..r.connection_point
                 };
-                (cp, r.angles, -e * r.rod_force)
+                let lead = if self.lead > 0.0 {
+                    self.lead_force(&r, &unit, &est.connection_point)
+                } else {
+                    Vector3::zeros()
+                };
+                (cp, r.angles, lead - e * r.rod_force)
             }
             _ => (geometric, (0.0, 0.0, 0.0, 0.0), Vector3::zeros()),
         };
@@ -105,7 +116,6 @@ impl Law {
         // Coulomb friction feed-forward on the planned cable speed: paying out
         // (ℓ̇ > 0) the friction adds to the tension, so command less.
         let mut offset = *bump;
-        let unit = self.geometry.unit_matrix(&est.connection_point);
         if self.friction_ff > 0.0 {
             let ldot = -(unit.transpose() * cp.vel);
             offset -= ldot.map(|v| self.friction_ff * (v / 1e-4).tanh());
@@ -154,6 +164,34 @@ impl Law {
 }
 
 impl Law {
+    /// The Cartesian force at the connection point `y` (cable directions
+    /// `unit`) whose cable forces are `τ ḟ`, the planned cable forces' rate
+    /// over the drives' lag `τ`: with `f = U⁻¹ F`, `ḟ = U⁻¹ (Ḟ − U̇ f)`, the
+    /// planned force `F` and its rate from the flat map
+    /// ([`FlatReference::cable_force`]), `U̇` the directions' turn at the
+    /// planned velocity (`u̇_i = −(I − u_i u_iᵀ) ẏ / ℓ_i`). Added to the
+    /// force the position loop solves for, it makes the command `f + τ ḟ`.
+    fn lead_force(
+        &self,
+        r: &super::flat::FlatReference,
+        unit: &nalgebra::Matrix3<f64>,
+        y: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let (f, fd) = r.cable_force(self.position.mass, self.ff.g);
+        let Some(forces) = CableGeometry::solve_unit(unit, &f) else {
+            return Vector3::zeros();
+        };
+        let v = r.connection_point.vel;
+        let cables = self.geometry.cable_vectors(y);
+        let mut turn = Vector3::zeros();
+        for (i, d) in cables.iter().enumerate() {
+            let u = unit.column(i).into_owned();
+            let ud = -(v - u * u.dot(&v)) / d.norm();
+            turn += ud * forces[i];
+        }
+        (fd - turn) * self.lead
+    }
+
     /// The reflector carries `delta` kg more (see [`Controller::carry`]).
     pub(super) fn carry(&mut self, delta: f64) {
         match self.flat.as_mut() {

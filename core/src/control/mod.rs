@@ -247,6 +247,7 @@ impl Controller {
             ticks: 0,
             rest_time: 0.0,
             geometry,
+            lead: model.force_lag,
         };
         Ok(Self {
             dt: cfg.dt(),
@@ -541,19 +542,27 @@ impl Controller {
         let dt = self.dt;
         let est = self.estimator.update(m, &self.last_accel, dt)?;
         let w = self.reference_now();
+        // The flat law leads the drives' lag with the force's rate, which
+        // needs the reference's fifth derivative.
+        let crackle = match &self.motion {
+            Some(mo) if self.law.flat.is_some() && self.law.lead > 0.0 => {
+                mo.reference.crackle(self.time - mo.start)
+            }
+            _ => Vector3::zeros(),
+        };
         if let Some(old) = self.pending_old.as_mut() {
-            let (o, _, _) = old.step(&est, &w, &self.bump, dt);
+            let (o, _, _) = old.step(&est, &w, &crackle, &self.bump, dt);
             let mut probe = self.law.clone();
-            let (n, _, _) = probe.step(&est, &w, &self.bump, dt);
+            let (n, _, _) = probe.step(&est, &w, &crackle, &self.bump, dt);
             // Difference before clamping is what the new law must carry over.
             self.bump += o.forces - n.forces;
             self.pending_old = None;
         }
         let (out, axis, d) = if self.owed == Vector3::zeros() {
-            self.law.step(&est, &w, &self.bump, dt)
+            self.law.step(&est, &w, &crackle, &self.bump, dt)
         } else {
             let offset = self.bump + std::mem::take(&mut self.owed);
-            self.law.step(&est, &w, &offset, dt)
+            self.law.step(&est, &w, &crackle, &offset, dt)
         };
         self.bump *= self.bump_decay.of(-dt / BUMPLESS_TAU);
         self.last_accel = out.accel;
@@ -650,6 +659,14 @@ impl Reference for Brake {
     fn duration(&self) -> f64 {
         self.t
     }
+
+    fn crackle(&self, t: f64) -> Vector3<f64> {
+        if (0.0..self.t).contains(&t) {
+            self.c[5] * 120.0
+        } else {
+            Vector3::zeros()
+        }
+    }
 }
 
 #[cfg(test)]
@@ -664,6 +681,63 @@ mod tests {
             disturbance: Disturbance::Ideal,
             ..Config::default()
         }
+    }
+
+    /// The RMS (N) of the drives' forces (the simulated winches' tensions,
+    /// lagged 5 ms, no friction) less the planned cable forces, and of the
+    /// planned forces' change over the lag, `τ ḟ`, while `flat` follows the
+    /// built-in cell's first min_time pick on the `sensors` plant without
+    /// its noise (the measurement delay kept), leading the lag or not.
+    fn drive_force_error(lead: bool) -> (f64, f64) {
+        let mut cfg = Config {
+            controller: ControllerKind::Flat,
+            disturbance: Disturbance::Sensors,
+            ..Config::default()
+        };
+        cfg.sensors.tracker_sigma_m = 0.0;
+        cfg.sensors.cable_sigma_m = 0.0;
+        let leg = &crate::experiments::min_time::pickplace_legs(&cfg)[0];
+        let path = crate::experiments::min_time::plan_leg(&cfg, leg)
+            .unwrap()
+            .path(Vector3::from(leg.from), Vector3::from(leg.to))
+            .unwrap();
+        let check = crate::planning::planner::SampleCheck::new(&cfg);
+        let planned = |t: f64| check.check(&path.sample(t)).unwrap();
+        let mut ctrl = Controller::new(&cfg).unwrap();
+        let tau = cfg.sensors.force_lag_s;
+        assert_eq!(ctrl.law.lead, tau);
+        if !lead {
+            ctrl.law.lead = 0.0;
+        }
+        let mut cl = ClosedLoop::with_controller(&cfg, ctrl).unwrap();
+        cl.run_until(0.3, |_| {}).unwrap();
+        cl.controller.start_motion(Box::new(path.clone()));
+        let (dt, h) = (cfg.dt(), 1e-5);
+        let (mut err, mut rate, mut n) = (0.0, 0.0, 0.0);
+        let mut t = 0.0;
+        while t < path.duration() {
+            cl.step().unwrap();
+            t += dt;
+            err += (cl.plant.truth().tensions - planned(t)).norm_squared();
+            rate += ((planned(t + h) - planned(t - h)) * (tau / (2.0 * h))).norm_squared();
+            n += 1.0;
+        }
+        ((err / n).sqrt(), (rate / n).sqrt())
+    }
+
+    /// `flat` commands the planned cable forces `f` and their rate over the
+    /// drives' lag `τ` (5 ms), `f + τ ḟ`: the lagging drives then give the
+    /// planned forces within a third of what they miss by without the lead,
+    /// which is most of `τ ḟ` (what the feedback does not make up). What
+    /// is left is mostly the half period a held command lags.
+    #[test]
+    fn the_flat_law_leads_the_drives_lag() {
+        let (with, rate) = drive_force_error(true);
+        let (without, _) = drive_force_error(false);
+        assert!(
+            without > 0.5 * rate && with < 0.4 * without,
+            "with the lead {with} N, without {without} N, τ ḟ {rate} N"
+        );
     }
 
     #[test]

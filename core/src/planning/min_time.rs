@@ -327,9 +327,8 @@ impl<'a> LegCheck<'a> {
 /// tried with, shares of the force range: the first whose leg passes. The
 /// rider keeps a cable at its bound most of the leg, where the smooth
 /// shapes touch it at a few instants: the feedback needs room beyond the
-/// margin there. `flat` on the realistic plant following the built-in
-/// cell's first pick: inset 0.3 % saturates 257 periods, 1 % 37, 2 % none
-/// (`experiments::min_time`'s test).
+/// margin there (docs/results.md: the saturated ticks of `flat`'s jobs
+/// with faster switches and smaller insets).
 pub const RIDE_INSETS: [f64; 3] = [0.02, 0.04, 0.08];
 
 /// The bound-riding leg ([`Shape::Ride`]) from `p0` to `p1` where it is

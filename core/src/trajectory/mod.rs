@@ -120,7 +120,20 @@ pub trait Reference {
     fn sample(&self, t: f64) -> RefSample;
     /// Length of the reference (s); after it the reference holds its end.
     fn duration(&self) -> f64;
+    /// The position's fifth derivative (the crackle, m/s⁵) at `t`: what
+    /// the flat controller needs to lead the drives' lag (the rate of the
+    /// cable forces follows the snap's rate). The default is the central
+    /// difference of the snap over [`CRACKLE_STEP_S`]; a reference that has
+    /// it exactly (a [`Path`]: polynomial pieces) gives it exactly, zero at
+    /// rest.
+    fn crackle(&self, t: f64) -> Vector3<f64> {
+        let h = CRACKLE_STEP_S;
+        (self.sample(t + h).snap - self.sample(t - h).snap) / (2.0 * h)
+    }
 }
+
+/// The step of [`Reference::crackle`]'s default central difference, s.
+pub const CRACKLE_STEP_S: f64 = 1e-4;
 
 impl<R: Reference + ?Sized> Reference for &R {
     fn sample(&self, t: f64) -> RefSample {
@@ -128,6 +141,9 @@ impl<R: Reference + ?Sized> Reference for &R {
     }
     fn duration(&self) -> f64 {
         (**self).duration()
+    }
+    fn crackle(&self, t: f64) -> Vector3<f64> {
+        (**self).crackle(t)
     }
 }
 
@@ -137,6 +153,9 @@ impl<R: Reference + ?Sized> Reference for Box<R> {
     }
     fn duration(&self) -> f64 {
         (**self).duration()
+    }
+    fn crackle(&self, t: f64) -> Vector3<f64> {
+        (**self).crackle(t)
     }
 }
 

@@ -563,6 +563,23 @@ impl Reference for Path {
     fn duration(&self) -> f64 {
         self.total
     }
+
+    fn crackle(&self, t: f64) -> Vector3<f64> {
+        if t.is_nan() || t < 0.0 || t > self.total {
+            return Vector3::zeros();
+        }
+        let i = self.segments.partition_point(|s| s.t0 <= t).max(1) - 1;
+        let seg = &self.segments[i];
+        let tau = ((t - seg.t0) * seg.inv_t).clamp(0.0, 1.0);
+        // Σ_{k≥5} c_k k!/(k−5)! τ^(k−5), Horner's scheme, times (1/T)⁵.
+        let c = &seg.c[..=self.profile.degree()];
+        let mut d = Vector3::zeros();
+        for k in (5..c.len()).rev() {
+            let falling = (k - 4..=k).map(|j| j as f64).product::<f64>();
+            d = d * tau + c[k] * falling;
+        }
+        d * seg.inv_t.powi(5)
+    }
 }
 
 #[cfg(test)]

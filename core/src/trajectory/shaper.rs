@@ -165,6 +165,18 @@ impl<R: Reference> Reference for Shaped<R> {
     fn duration(&self) -> f64 {
         self.inner.duration() + self.shaper.length()
     }
+
+    fn crackle(&self, t: f64) -> nalgebra::Vector3<f64> {
+        if self.shaper.n == 1 {
+            return self.inner.crackle(t);
+        }
+        self.shaper
+            .amplitudes()
+            .iter()
+            .zip(self.shaper.times())
+            .map(|(a, tk)| self.inner.crackle(t - tk) * *a)
+            .sum()
+    }
 }
 
 #[cfg(test)]
