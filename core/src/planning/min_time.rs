@@ -349,12 +349,19 @@ fn ride(
     for share in RIDE_INSETS {
         let rider = super::ride::Ride::new(check, p0, p1, share * (hi - lo));
         let solved = match warm {
-            Some((sw, t)) => rider.solve_from(&sw, t),
-            None => rider.solve(0.85 * than),
+            Some((sw, t)) => rider.solve_from(&sw, t, than),
+            None => rider.solve(0.85 * than, than),
         };
-        let Some(r) = solved else {
-            continue;
+        let r = match solved {
+            Ok(r) => r,
+            Err(super::ride::Unsolved::Failed) => continue,
+            // A wider inset only makes the leg longer.
+            Err(super::ride::Unsolved::Slower) => return None,
         };
+        if r.duration >= than {
+            // A wider inset only makes the leg longer.
+            return None;
+        }
         warm = Some((r.switches, r.duration));
         let mut t = r.duration.max(check.min_rise_s());
         while t < than {
@@ -631,7 +638,8 @@ mod ride_tests {
         let (lo, hi) = legs.bounds();
         let inset = RIDE_INSETS[0] * (hi - lo);
         let r = super::super::ride::Ride::new(&legs, p0, p1, inset)
-            .solve(0.85 * smooth)
+            .solve(0.85 * smooth, f64::INFINITY)
+            .ok()
             .unwrap();
         let leg = MinTimeLeg {
             duration: r.duration,

@@ -65,6 +65,15 @@ pub(super) struct Ride<'a, 'b> {
     blend: f64,
 }
 
+/// Why [`Ride::solve`] has no leg.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Unsolved {
+    /// Newton's method did not converge (or left the workspace).
+    Failed,
+    /// Near its answer, the leg is longer than the caller's.
+    Slower,
+}
+
 /// A solved leg: its duration, switch times (shares of it), pieces.
 pub(super) struct Rode {
     pub duration: f64,
@@ -234,18 +243,33 @@ impl<'a, 'b> Ride<'a, 'b> {
     /// switches (the chain of four integrators' own, `(1 − cos kπ/4)/2`,
     /// and two the collocation's optima come near): the first leg it
     /// converges to, or `None`.
-    pub(super) fn solve(&self, t0: f64) -> Option<Rode> {
+    pub(super) fn solve(&self, t0: f64, than: f64) -> Result<Rode, Unsolved> {
         let c = std::f64::consts::FRAC_1_SQRT_2;
         let starts = [
             [0.5 * (1.0 - c), 0.5, 0.5 * (1.0 + c)],
             [0.33, 0.44, 0.78],
             [0.22, 0.56, 0.67],
         ];
-        starts.iter().find_map(|sw| self.solve_from(sw, t0))
+        for sw in &starts {
+            match self.solve_from(sw, t0, than) {
+                Err(Unsolved::Failed) => continue,
+                done => return done,
+            }
+        }
+        Err(Unsolved::Failed)
     }
 
-    /// Newton's method from switches `sw0` and duration `t0`.
-    pub(super) fn solve_from(&self, sw0: &[f64; 3], t0: f64) -> Option<Rode> {
+    /// Newton's method from switches `sw0` and duration `t0`; `None` as
+    /// soon as it is near its answer (the arrival within 10⁻³) with a
+    /// duration over `than` s: a leg no shorter than one the caller has.
+    pub(super) fn solve_from(&self, sw0: &[f64; 3], t0: f64, than: f64) -> Result<Rode, Unsolved> {
+        self.newton(sw0, t0, than)
+            .ok_or(Unsolved::Failed)
+            .and_then(|r| r)
+    }
+
+    /// [`Ride::solve_from`]: `None` where it failed.
+    fn newton(&self, sw0: &[f64; 3], t0: f64, than: f64) -> Option<Result<Rode, Unsolved>> {
         let mut z = Vector4::new(sw0[0], sw0[1], sw0[2], t0);
         let unpack = |z: &Vector4<f64>| ([z[0], z[1], z[2]], z[3]);
         let valid =
@@ -255,6 +279,9 @@ impl<'a, 'b> Ride<'a, 'b> {
         for _ in 0..ITERS {
             if r.norm() < 1e-10 {
                 break;
+            }
+            if r.norm() < 1e-3 && z[3] > than {
+                return Some(Err(Unsolved::Slower));
             }
             let mut jac = Matrix4::zeros();
             for j in 0..4 {
@@ -293,11 +320,11 @@ impl<'a, 'b> Ride<'a, 'b> {
         let (sw, t) = unpack(&z);
         let mut pieces = Vec::with_capacity(2 * STEPS);
         self.run(&sw, t, Some(&mut pieces))?;
-        Some(Rode {
+        Some(Ok(Rode {
             duration: t,
             switches: sw,
             pieces,
-        })
+        }))
     }
 }
 
