@@ -17,7 +17,10 @@
 //! sum is seen. The equation is linear in the masses, so the fit is linear
 //! least squares with no start value and no local minima.
 //!
-//! What goes in, per control period: `r1` from the encoders through the
+//! What goes in, per period of the plant's own clock (the readings' time:
+//! a cell behind a link runs a period more or fewer than the loop now and
+//! then, and the record is laid out on its periods first, the loop's
+//! command held over a period the loop did not read): `r1` from the encoders through the
 //! statics' pulleys and zeros (the direct kinematics of the cables), `r2`
 //! from the four trackers, the tensions as the commanded forces through the
 //! drives' first-order lag (`sensors.force_lag_s`), the readings aligned to
@@ -118,8 +121,10 @@ pub fn fit_masses(
     samples: &[RawSample],
 ) -> Result<Masses, CalibrationError> {
     let fail = |why: &str| CalibrationError::Fit(format!("the swing's momentum: {why}"));
-    let n = samples.len();
     let dt = model.dt();
+    let on_plant = on_plants_periods(samples, dt).map_err(|e| fail(&e))?;
+    let samples = &on_plant[..];
+    let n = samples.len();
     let th = &statics.theta;
     let pulleys = [0, 1, 2].map(|i| Vector3::new(th[3 * i], th[3 * i + 1], th[3 * i + 2]));
     let geo = CableGeometry::new(pulleys);
@@ -366,6 +371,70 @@ pub fn fit_masses(
     })
 }
 
+/// The record laid out on the plant's own periods, by its readings' time
+/// ([`RawSample::readings_time`]): where the plant runs a period more than
+/// the loop (a cell behind a link, whose clock is its own), the period the
+/// loop did not read is a hole (filled as a lost frame is) and the loop's
+/// command held over it, as the drives hold it; where it runs a period
+/// fewer, the loop's two samples of one plant period keep the later, its
+/// readings and the command that overtook the one before. Laid out on the
+/// loop's periods instead, each such slip puts the readings a period off
+/// the forces and bends the twice-differentiated positions: at a slip
+/// every 500 periods a swing's masses came out 2.7 % off (the test
+/// below). A record on one clock (the simulated plant) is returned as it
+/// is.
+fn on_plants_periods(samples: &[RawSample], dt: f64) -> Result<Vec<RawSample>, String> {
+    let Some(first) = samples.first() else {
+        return Ok(Vec::new());
+    };
+    let t0 = first.readings_time;
+    let period = |s: &RawSample| -> Option<usize> {
+        let p = (s.readings_time - t0) / dt;
+        let r = p.round();
+        ((p - r).abs() < 0.25 && r >= 0.0).then_some(r as usize)
+    };
+    let one_clock = samples
+        .iter()
+        .enumerate()
+        .all(|(k, s)| period(s) == Some(k));
+    if one_clock {
+        return Ok(samples.to_vec());
+    }
+    let last = samples.iter().filter_map(period).max().unwrap_or(0);
+    if last > 2 * samples.len() {
+        return Err(format!(
+            "the readings' times span {:.3} s over {} control periods: the plant's clock \
+             does not run with the loop's",
+            last as f64 * dt,
+            samples.len()
+        ));
+    }
+    let mut out: Vec<RawSample> = Vec::with_capacity(last + 1);
+    let mut held = *first;
+    let mut k = 0;
+    for p in 0..=last {
+        // The loop's samples up to this plant period: the latest holds.
+        let mut read = None;
+        while k < samples.len() && period(&samples[k]).is_none_or(|q| q <= p) {
+            if period(&samples[k]) == Some(p) {
+                read = Some(samples[k]);
+            }
+            held = samples[k];
+            k += 1;
+        }
+        let time = t0 + p as f64 * dt;
+        let mut s = read.unwrap_or(held);
+        if read.is_none() {
+            s.m.valid = crate::sensors::Validity::NONE;
+        }
+        s.forces = held.forces;
+        s.time = time;
+        s.readings_time = time;
+        out.push(s);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -437,6 +506,84 @@ mod tests {
         }
         let broken = fit_masses(&cfg, &first, &holed(&[(150, FILL_MAX + 1)]));
         assert!(broken.is_err(), "{broken:?}");
+    }
+
+    /// A plant whose clock runs a period ahead of the loop's every 500
+    /// (a cell behind a link: the loop reads its period j + j/500): on the
+    /// plant's periods the masses stay the whole record's; on the loop's
+    /// they came out 2.7 % off.
+    #[test]
+    fn the_momentum_is_timed_by_the_plants_clock() {
+        let cfg = off_its_drawing(Config::default(), Disturbance::Realistic, 1);
+        let (m, first) = measured_on_statics(&cfg);
+        let plant = &m.swings[2].samples;
+        let (t0, dt) = (plant[0].time, cfg.dt());
+        let linked: Vec<RawSample> = (0..)
+            .map(|j: usize| (j, j + j / 500))
+            .take_while(|(_, k)| *k < plant.len())
+            .map(|(j, k)| RawSample {
+                time: t0 + j as f64 * dt,
+                ..plant[k]
+            })
+            .collect();
+        let by_loop: Vec<RawSample> = linked
+            .iter()
+            .map(|s| RawSample {
+                readings_time: s.time,
+                ..*s
+            })
+            .collect();
+        let whole = fit_masses(&cfg, &first, plant).unwrap().values;
+        let on_plant = fit_masses(&cfg, &first, &linked).unwrap().values;
+        let on_loop = fit_masses(&cfg, &first, &by_loop).unwrap().values;
+        for i in 0..2 {
+            let rel = on_plant[i] / whole[i] - 1.0;
+            assert!(rel.abs() < 3e-3, "mass {i} on the plant's clock: {rel:+e}");
+        }
+        let off = (on_loop[0] / whole[0] - 1.0).abs();
+        assert!(off > 1e-2, "m1 on the loop's clock: {off:e}");
+    }
+
+    /// The layout on the plant's periods: a period the loop did not read
+    /// is a hole with the command before it held; two samples of one
+    /// period keep the later; a clock far off the loop's is refused.
+    #[test]
+    fn a_record_is_laid_out_on_the_plants_periods() {
+        let dt = 1e-3;
+        let sample = |k: usize, period: f64| {
+            let m = crate::sensors::Measurement {
+                cable_lengths: Vector3::new(k as f64, 0.0, 0.0),
+                tracker_paths: [0.0; 4],
+                valid: crate::sensors::Validity::ALL,
+            };
+            RawSample {
+                time: k as f64 * dt,
+                readings_time: 5.0 + period * dt,
+                m,
+                forces: [k as f64; 3],
+            }
+        };
+        let same: Vec<RawSample> = (0..4).map(|k| sample(k, k as f64)).collect();
+        assert_eq!(on_plants_periods(&same, dt).unwrap(), same);
+        // Plant periods 0, 1, 2, (3 not read), 4, 5, 5, 6.
+        let linked: Vec<RawSample> = [0.0, 1.0, 2.0, 4.0, 5.0, 5.0, 6.0]
+            .iter()
+            .enumerate()
+            .map(|(k, p)| sample(k, *p))
+            .collect();
+        let out = on_plants_periods(&linked, dt).unwrap();
+        assert_eq!(out.len(), 7);
+        let lengths: Vec<f64> = out.iter().map(|s| s.m.cable_lengths.x).collect();
+        let forces: Vec<f64> = out.iter().map(|s| s.forces[0]).collect();
+        assert_eq!(forces, [0.0, 1.0, 2.0, 2.0, 3.0, 5.0, 6.0]);
+        assert_eq!(lengths[5], 5.0, "the later of the two");
+        assert_eq!(out[3].m.valid, crate::sensors::Validity::NONE);
+        assert!(out.iter().enumerate().all(|(p, s)| {
+            (s.readings_time - (5.0 + p as f64 * dt)).abs() < 1e-12 && s.time == s.readings_time
+        }));
+        let far = [sample(0, 0.0), sample(1, 1e6)];
+        let e = on_plants_periods(&far, dt).unwrap_err();
+        assert!(e.contains("the plant's clock"), "{e}");
     }
 
     /// The figures over robots and seeds (release: `cargo test --release
