@@ -71,16 +71,15 @@ async fn a_cell_is_calibrated_over_udp() {
     // The drawing's rod and masses (the model's are right here).
     let l = identified(r, "l");
     assert!((l - 0.3).abs() < 50e-6, "l {l}\n{r}");
-    // The masses within 3 of their sigma, and that under 5 %: over the
-    // link they have come out up to 1.3 % and 3.2 % off (sigma 0.5 and
-    // 1.2 %), and where the swings' momentum did not fit, with the
-    // replay's sigma of 3-8 %, where the simulated plant's are within
-    // 0.3 % (docs/calibration.md).
+    // The masses within 1 % and within 3 of their sigma: fitted on the
+    // plant's own periods they came out within 0.11 % in three runs by
+    // hand (before, on the loop's, up to 1.3 % and 3.2 %;
+    // docs/calibration.md).
     for (name, truth) in [("m1", 0.5), ("m2", 0.2)] {
         let (m, sigma) = parameter(r, name);
         assert!(
-            sigma > 0.0 && sigma < 0.05 * truth,
-            "{name} sigma {sigma}\n{r}"
+            sigma > 0.0 && (m - truth).abs() < 0.01 * truth,
+            "{name} {m} (sigma {sigma})\n{r}"
         );
         assert!(
             (m - truth).abs() < 3.0 * sigma,
