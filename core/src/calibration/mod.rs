@@ -437,6 +437,36 @@ pub(crate) fn measured_on_statics(
     (m, first)
 }
 
+/// `plant`'s record as a loop reads it where the plant runs a period
+/// ahead every `every` of the loop's (a cell behind a link: loop period
+/// `j` reads the plant's `j + j / every`): each sample timed by the loop
+/// and its readings by the plant, and the same record with the readings
+/// timed by the loop too (the pivot's and the reaction's tests).
+#[cfg(test)]
+pub(crate) fn read_through_a_link(
+    plant: &[still::RawSample],
+    every: usize,
+    dt: f64,
+) -> (Vec<still::RawSample>, Vec<still::RawSample>) {
+    let t0 = plant[0].time;
+    let linked: Vec<still::RawSample> = (0..)
+        .map(|j: usize| (j, j + j / every))
+        .take_while(|(_, k)| *k < plant.len())
+        .map(|(j, k)| still::RawSample {
+            time: t0 + j as f64 * dt,
+            ..plant[k]
+        })
+        .collect();
+    let by_loop = linked
+        .iter()
+        .map(|s| still::RawSample {
+            readings_time: s.time,
+            ..*s
+        })
+        .collect();
+    (linked, by_loop)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -352,7 +352,7 @@ pub(super) fn correlation_len(r: &DVector<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::{measured_on_statics, off_its_drawing};
+    use crate::calibration::{measured_on_statics, off_its_drawing, read_through_a_link};
     use crate::config::Disturbance;
 
     /// Each swing's rod on its pivot, against the truth, per seed.
@@ -391,29 +391,12 @@ mod tests {
         let cfg = off_its_drawing(Config::default(), Disturbance::Ideal, 1);
         let truth = cfg.plant().l;
         let (m, first) = measured_on_statics(&cfg);
-        let plant = &m.swings[1].samples;
-        let (t0, dt) = (plant[0].time, cfg.dt());
-        // Loop period j reads the plant's period j + j / 500.
-        let linked: Vec<RawSample> = (0..)
-            .map(|j: usize| (j, j + j / 500))
-            .take_while(|(_, k)| *k < plant.len())
-            .map(|(j, k)| RawSample {
-                time: t0 + j as f64 * dt,
-                ..plant[k]
-            })
-            .collect();
+        let (linked, by_loop) = read_through_a_link(&m.swings[1].samples, 500, cfg.dt());
         let by_plant = fit_l(&cfg, &first, &linked).unwrap().values[0];
         assert!(
             (by_plant - truth).abs() < 10e-6,
             "by the plant's clock: {by_plant}"
         );
-        let by_loop: Vec<RawSample> = linked
-            .iter()
-            .map(|s| RawSample {
-                readings_time: s.time,
-                ..*s
-            })
-            .collect();
         let by_loop = fit_l(&cfg, &first, &by_loop).unwrap().values[0];
         assert!(truth - by_loop > 0.5e-3, "by the loop's clock: {by_loop}");
     }

@@ -438,7 +438,7 @@ fn on_plants_periods(samples: &[RawSample], dt: f64) -> Result<Vec<RawSample>, S
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::{measured_on_statics, off_its_drawing};
+    use crate::calibration::{measured_on_statics, off_its_drawing, read_through_a_link};
     use crate::config::Disturbance;
 
     /// Each swing's masses, relative errors against the truth and their
@@ -517,22 +517,7 @@ mod tests {
         let cfg = off_its_drawing(Config::default(), Disturbance::Realistic, 1);
         let (m, first) = measured_on_statics(&cfg);
         let plant = &m.swings[2].samples;
-        let (t0, dt) = (plant[0].time, cfg.dt());
-        let linked: Vec<RawSample> = (0..)
-            .map(|j: usize| (j, j + j / 500))
-            .take_while(|(_, k)| *k < plant.len())
-            .map(|(j, k)| RawSample {
-                time: t0 + j as f64 * dt,
-                ..plant[k]
-            })
-            .collect();
-        let by_loop: Vec<RawSample> = linked
-            .iter()
-            .map(|s| RawSample {
-                readings_time: s.time,
-                ..*s
-            })
-            .collect();
+        let (linked, by_loop) = read_through_a_link(plant, 500, cfg.dt());
         let whole = fit_masses(&cfg, &first, plant).unwrap().values;
         let on_plant = fit_masses(&cfg, &first, &linked).unwrap().values;
         let on_loop = fit_masses(&cfg, &first, &by_loop).unwrap().values;
