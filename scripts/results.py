@@ -495,13 +495,17 @@ def calibration_section():
     runs_ = calibration_runs(d)
     rows = [[
         f"{name}", f"{met[name]['met']} of {met[name]['judged']}"
-    ] for name in ["pulleys_cable_offsets", "stretch_5um", "l", "masses", "duration", "fast_after"]]
+    ] for name in ["pulleys_cable_offsets", "stretch_5um", "l", "masses", "duration", "fit_wall", "fast_after"]
+        if name in met]
     label = {
         "pulleys_cable_offsets": f"pulleys and encoder zeros within {t['length_m'] * 1e6:.0f} µm",
         "stretch_5um": f"the same within {t['stretch_length_m'] * 1e6:.0f} µm (stretch)",
         "l": f"`l` within {t['l_m'] * 1e6:.0f} µm",
         "masses": f"`m1`, `m2` within {t['mass_rel'] * 100:.0f} %",
         "duration": f"{d['poses']} poses within {t['duration_s']:.0f} s simulated",
+        "fit_wall": f"the fit within {t.get('fit_wall_s', 10):.0f} s wall (this machine, a run on each of its cores; worst "
+        + (f"{max(r['fit_wall_s'] for r in calibration_runs(d) if r.get('fit_wall_s') is not None):.1f} s)"
+           if any(r.get('fit_wall_s') is not None for r in calibration_runs(d)) else "—)"),
         "fast_after": f"the `fast` move after calibration within {t['fast_ratio']}× of the true model's",
     }
     for r in rows:

@@ -16,7 +16,7 @@
 use std::time::Instant;
 
 use cabletwin_core::calibration::{
-    run::calibrate, CalibrationResult, Groups, Param, Request, POSES_MAX, POSES_MIN,
+    run::measure, CalibrationResult, Groups, Param, Request, POSES_MAX, POSES_MIN,
 };
 use cabletwin_core::config::{Config, PlantTable};
 use cabletwin_core::control::Controller;
@@ -37,6 +37,10 @@ pub const TARGET_L_M: f64 = 50e-6;
 pub const TARGET_MASS_REL: f64 = 0.01;
 /// 16 poses are to take at most this long, simulated s.
 pub const TARGET_DURATION_S: f64 = 60.0;
+/// The fit (the measurements to the result) within this wall time on
+/// the machine the experiment runs on, s: a figure of the machine, left out
+/// of the drift test as every wall time is.
+pub const TARGET_FIT_WALL_S: f64 = 10.0;
 /// The fast move on the calibrated model within this factor of the true
 /// model's, on tracking error, residual swing and settling time.
 pub const TARGET_FAST_RATIO: f64 = 1.2;
@@ -158,6 +162,8 @@ struct Row {
     seed: u64,
     cfg: Config,
     result: Result<CalibrationResult, RunError>,
+    /// The fit's wall time, s (the measurements made).
+    fit_wall_s: Option<f64>,
     before: Result<GoalMove, RunError>,
     after: Option<Result<GoalMove, RunError>>,
     truth: Result<GoalMove, RunError>,
@@ -226,10 +232,17 @@ fn run_row(robot: &str, case: Case, base: &Config, poses: usize, k: usize) -> Ro
         groups: Groups::ALL,
         region: None,
     };
+    let mut fit_wall_s = None;
     let result = cfg
         .validate()
         .map_err(RunError::from)
-        .and_then(|()| Ok(calibrate(&cfg, &req)?));
+        .and_then(|()| Ok(measure(&cfg, &req)?))
+        .and_then(|session| {
+            let began = Instant::now();
+            let fitted = session.measured().and_then(|m| session.solve(&m));
+            fit_wall_s = Some(began.elapsed().as_secs_f64());
+            Ok(fitted?)
+        });
     let after = result.as_ref().ok().map(|r| fast(&r.applied_to(&cfg)));
     Row {
         robot: robot.to_string(),
@@ -240,6 +253,7 @@ fn run_row(robot: &str, case: Case, base: &Config, poses: usize, k: usize) -> Ro
         truth: fast(&cfg.plant()),
         after,
         result,
+        fit_wall_s,
         cfg,
     }
 }
@@ -282,6 +296,7 @@ struct Met {
     l: bool,
     masses: bool,
     duration: Option<bool>,
+    fit_wall: Option<bool>,
     fast: Option<bool>,
 }
 
@@ -297,6 +312,7 @@ fn met(row: &Row, r: &CalibrationResult, e: &Errors) -> Met {
         l: e.l.abs() <= TARGET_L_M,
         masses: e.mass_rel <= TARGET_MASS_REL,
         duration: (row.poses == 16).then_some(r.duration_s <= TARGET_DURATION_S),
+        fit_wall: row.fit_wall_s.map(|w| w <= TARGET_FIT_WALL_S),
         fast,
     }
 }
@@ -317,6 +333,7 @@ fn row_json(row: &Row) -> Value {
             let e = errors(&row.cfg, r);
             let m = met(row, r, &e);
             v["duration_s"] = json!(r.duration_s);
+            v["fit_wall_s"] = json!(row.fit_wall_s);
             v["max_pulley_error_m"] = json!(e.pulley);
             v["max_cable_offset_error_m"] = json!(e.offset);
             v["l_error_m"] = json!(e.l);
@@ -337,6 +354,7 @@ fn row_json(row: &Row) -> Value {
                 "l": m.l,
                 "masses": m.masses,
                 "duration": m.duration,
+                "fit_wall": m.fit_wall,
                 "fast_after": m.fast,
             });
             v["error"] = Value::Null;
@@ -500,6 +518,7 @@ fn summary(rows: &[Row]) -> (String, Value) {
         ("l", count(&|m| Some(m.l))),
         ("masses", count(&|m| Some(m.masses))),
         ("duration", count(&|m| m.duration)),
+        ("fit_wall", count(&|m| m.fit_wall)),
         ("fast_after", count(&|m| m.fast)),
     ];
     let mut line = format!(
@@ -585,6 +604,11 @@ fn worst_json(runs: &[&Row]) -> Value {
         "max_abs_l_error_m": max(&|e, _| e.l.abs()),
         "mass_error_rel": max(&|e, _| e.mass_rel),
         "duration_s": max(&|_, r| r.duration_s),
+        "fit_wall_s": runs
+            .iter()
+            .filter(|row| row.result.is_ok())
+            .filter_map(|row| row.fit_wall_s)
+            .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))),
         "error_sigmas": {
             "pulleys": max(&|e, _| e.sigmas[0]),
             "cable_offsets": max(&|e, _| e.sigmas[1]),
@@ -707,7 +731,7 @@ pub fn calibration(
         Case::ALL.len()
     );
     table += &format!(
-        "targets: pulleys and offsets within {:.0} µm (stretch {:.0} µm), l within {:.0} µm, masses within {:.0} %, 16 poses within {TARGET_DURATION_S:.0} s simulated, fast_after within {TARGET_FAST_RATIO}x of fast_truth (tracking, residual swing, settling; the same outcome)\n",
+        "targets: pulleys and offsets within {:.0} µm (stretch {:.0} µm), l within {:.0} µm, masses within {:.0} %, 16 poses within {TARGET_DURATION_S:.0} s simulated, the fit within {TARGET_FIT_WALL_S:.0} s wall, fast_after within {TARGET_FAST_RATIO}x of fast_truth (tracking, residual swing, settling; the same outcome)\n",
         TARGET_LENGTH_M * 1e6,
         STRETCH_LENGTH_M * 1e6,
         TARGET_L_M * 1e6,
@@ -742,6 +766,7 @@ pub fn calibration(
             "l_m": TARGET_L_M,
             "mass_rel": TARGET_MASS_REL,
             "duration_s": TARGET_DURATION_S,
+            "fit_wall_s": TARGET_FIT_WALL_S,
             "fast_ratio": TARGET_FAST_RATIO,
         },
         "met": met,
