@@ -139,6 +139,14 @@ impl ClosedLoop {
         command_lost: bool,
     ) -> Result<(Tick, ControlOutput), LoopError> {
         let truth = self.plant.pose();
+        if let Some(est) = self.plant.exact_estimate() {
+            // Sensed exactly (the preview's nominal loop): no readings to
+            // estimate from, and no link.
+            let out = self.controller.update_on(est);
+            self.plant.apply(&out.forces);
+            self.plant.step();
+            return self.tick_of(&truth, &out).map(|t| (t, out));
+        }
         let mut m = self.plant.measure();
         if sensor_lost {
             m.valid = crate::sensors::Validity::NONE;
@@ -164,11 +172,18 @@ impl ClosedLoop {
             self.plant.apply(&out.forces);
         }
         self.plant.step();
+        self.tick_of(&truth, &out).map(|t| (t, out))
+    }
+
+    /// The tick of a period that started at `truth` and commanded `out`;
+    /// `Err` if the loop diverged.
+    #[inline]
+    fn tick_of(&self, truth: &crate::sim::Pose, out: &ControlOutput) -> Result<Tick, LoopError> {
         let [theta, phi] = truth.angles;
         if !truth.reflector.iter().all(|x| x.is_finite()) || truth.connection_point.norm() > 1e3 {
             return Err(LoopError::Diverged { time: truth.time });
         }
-        let tick = Tick {
+        Ok(Tick {
             time: truth.time,
             reference: arr(&out.reference.pos),
             reflector: arr(&truth.reflector),
@@ -178,8 +193,7 @@ impl ClosedLoop {
             forces: arr(&out.forces),
             saturated: out.saturated,
             degraded: self.controller.sensor_health().degraded,
-        };
-        Ok((tick, out))
+        })
     }
 
     /// Runs until simulated time `until`, handing each tick to `f`.
@@ -256,8 +270,8 @@ pub fn run_goal(
     loop {
         let mut answer = None;
         loop {
-            let (now, reflector, swing) =
-                last.unwrap_or((cl.plant.pose().time, cl.controller.reference_now().pos, 0.0));
+            let (now, reflector, swing) = last
+                .unwrap_or_else(|| (cl.plant.pose().time, cl.controller.reference_now().pos, 0.0));
             let input = Input {
                 now,
                 reflector,

@@ -2,10 +2,19 @@
 //! from the state the estimator has now, before the robot carries it out.
 //! Beyond the paper.
 //!
-//! The copy is the simulated plant of the config (its model, friction and
-//! sensor noise, with its own seed) started in the estimated state, the
-//! payloads where the server knows them, and a fresh controller of the gains
-//! in use (or candidate gains) taking over there. The goal's stages run as
+//! The copy is the simulated plant of the config (its model and friction)
+//! started in the estimated state, the payloads where the server knows
+//! them, and a fresh controller of the gains in use (or candidate gains)
+//! taking over there. It is first run as the nominal closed loop: the copy
+//! sensed exactly ([`Sensing::Exact`]: the law gets the plant's own state,
+//! delayed as the sensors' readings are, in place of the estimator's
+//! filtering of noisy readings of a model that is the plant), at about
+//! half the cost a period of the loop with the sensors' noise and the
+//! estimator ([`Sensing::Noisy`]), whose figures it predicts within what
+//! the noise and the estimator's lag move them by (a test compares the
+//! two). Where the noise can decide whether the goal settles, it runs
+//! again with them ([`preview`]: the exact run did not succeed, or it ends
+//! nearer its settle tolerances than [`EXACT_MARGIN`] of them). The goal's stages run as
 //! the server runs them (the stage engine [`GoalRun`], driven by [`run_goal`]: settle, grip, release); the
 //! figures come from the copy's ground truth, gathered by [`GoalRecorder`],
 //! which the `preview` experiment also puts on the run that follows to
@@ -36,6 +45,33 @@ pub const TAIL_S: f64 = 1.0;
 /// Added to the config's seed for the copy's sensors: a preview sees other
 /// noise than the plant it predicts (and the same for the same request).
 pub const SEED_OFFSET: u64 = 0x5eed;
+
+/// The share of the goal's settle tolerances ([`Settle`]) the exactly
+/// sensed copy's residual swing and final error must stay within for its
+/// figures to be the preview's. Nearer to them the sensors' noise decides
+/// whether the goal settles: on the short-rod robot the exact copy holds
+/// 0.15-0.34 mrad after its moves where the noisy loop keeps 0.23-0.30
+/// mrad, above the 0.2 mrad tolerance, and is aborted (the noise adds up
+/// to 0.13 mrad there, 0.01-0.03 mrad on the other robots).
+pub const EXACT_MARGIN: f64 = 0.5;
+
+/// How the copy's controller learns the copy's state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Sensing {
+    /// The plant's state, delayed as the sensors' readings are, given to
+    /// the law whole ([`SimPlant::sense_exactly`]): no noise, no estimator.
+    #[default]
+    Exact,
+    /// The config's sensors with their noise (seeded with the config's
+    /// seed + [`SEED_OFFSET`]) and the controller's estimator, as the
+    /// server's loop runs.
+    Noisy,
+    /// The config's sensors without their noise and the controller's
+    /// estimator: what the estimator's own lag does to the closed loop
+    /// (for measuring [`Sensing::Exact`] against; it costs what
+    /// [`Sensing::Noisy`] costs).
+    NoiseFree,
+}
 
 /// Where the copy of the twin starts.
 #[derive(Debug, Clone, PartialEq)]
@@ -131,6 +167,10 @@ pub struct GoalReport {
     /// target and the swing at the release.
     #[serde(skip)]
     pub releases: Vec<Release>,
+    /// How the run was sensed: `"exact"` ([`Sensing::Exact`]) or
+    /// `"noisy"` (the sensors with their noise and the estimator: the
+    /// robot's own runs, [`Sensing::Noisy`] and [`Sensing::NoiseFree`]).
+    pub sensing: &'static str,
     /// The trajectories at [`SAMPLE_HZ`].
     pub samples: PreviewSamples,
 }
@@ -164,6 +204,7 @@ impl GoalRecorder {
                 outcome: "succeeded",
                 reason: None,
                 releases: Vec::new(),
+                sensing: "noisy",
                 samples: PreviewSamples::default(),
             },
             t0,
@@ -256,27 +297,73 @@ impl StageObserver for GoalRecorder {
 /// Runs `stages` (planned from `start.reference`) on a copy of the twin of
 /// `cfg` in `start`, with `controller` (the gains in use or the candidate
 /// ones, at rest at the config's start: it is moved to `start` here), until
-/// the goal has ended under `settle` and [`TAIL_S`] after. The copy's
-/// sensors are seeded with `cfg.seed +` [`SEED_OFFSET`].
+/// the goal has ended under `settle` and [`TAIL_S`] after: sensed exactly
+/// ([`Sensing::Exact`]), and again with the sensors' noise where the exact
+/// run did not succeed or ends with its residual swing or final error
+/// beyond [`EXACT_MARGIN`] of `settle`'s tolerances (the noise may decide
+/// the settle there).
 pub fn preview(
+    cfg: &Config,
+    controller: Controller,
+    start: &PreviewStart,
+    stages: Vec<Stage>,
+    settle: Settle,
+) -> GoalReport {
+    let Some(spare) = controller.at_rest() else {
+        return preview_sensed(cfg, controller, start, stages, settle, Sensing::Noisy);
+    };
+    let exact = preview_sensed(
+        cfg,
+        controller,
+        start,
+        stages.clone(),
+        settle,
+        Sensing::Exact,
+    );
+    let clear = exact.outcome == "succeeded"
+        && exact.residual_swing_rad <= EXACT_MARGIN * settle.swing_rad
+        && exact.final_error_m <= EXACT_MARGIN * settle.position_m;
+    if clear {
+        exact
+    } else {
+        preview_sensed(cfg, spare, start, stages, settle, Sensing::Noisy)
+    }
+}
+
+/// [`preview`] with the copy sensed as `sensing` says; noisy sensors are
+/// seeded with `cfg.seed +` [`SEED_OFFSET`].
+pub fn preview_sensed(
     cfg: &Config,
     mut controller: Controller,
     start: &PreviewStart,
     stages: Vec<Stage>,
     settle: Settle,
+    sensing: Sensing,
 ) -> GoalReport {
     let robot = CableRobot::starting_from(cfg, start.state, start.layout.clone());
-    let seeded = Config {
+    let mut seeded = Config {
         seed: cfg.seed.wrapping_add(SEED_OFFSET),
         ..cfg.clone()
     };
-    let plant = SimPlant::with_robot(&seeded, robot);
+    if sensing == Sensing::NoiseFree {
+        seeded.sensors.cable_sigma_m = 0.0;
+        seeded.sensors.tracker_sigma_m = 0.0;
+    }
+    let mut plant = SimPlant::with_robot(&seeded, robot);
+    if sensing == Sensing::Exact {
+        plant.sense_exactly();
+    }
     let truth = plant.truth();
     controller.start_at(truth.connection_point, start.reference);
     controller.carry(start.layout.carried_mass());
     let mut cl = ClosedLoop::from_parts(plant, controller);
     let planned: f64 = stages.iter().map(|s| s.path.duration()).sum();
-    GoalRecorder::new(truth.time, cfg.dt(), planned).run(&mut cl, cfg, stages, settle)
+    let mut report =
+        GoalRecorder::new(truth.time, cfg.dt(), planned).run(&mut cl, cfg, stages, settle);
+    if sensing == Sensing::Exact {
+        report.sensing = "exact";
+    }
+    report
 }
 
 #[cfg(test)]
@@ -336,6 +423,94 @@ mod tests {
         assert!((n as f64 - total * SAMPLE_HZ).abs() <= 2.0, "{n} samples");
         let last = r.samples.reflector[n - 1];
         assert!((Vector3::from(last) - to).norm() < 2e-4);
+    }
+
+    /// Sensed exactly, the preview predicts the figures of the loop with
+    /// the noisy sensors and the estimator (what the preview ran before)
+    /// to within what the noise and the estimator's lag move them by
+    /// (`bench/examples/preview_sensing.rs` sets them side by side on more
+    /// moves): a 5 s move of 0.4 m with el_lqr and with flat, which are
+    /// not the same run (the noisy one's samples differ).
+    #[test]
+    fn sensed_exactly_the_preview_predicts_the_noisy_loop() {
+        use crate::config::ControllerKind;
+        for kind in [ControllerKind::ElLqr, ControllerKind::Flat] {
+            let cfg = Config {
+                controller: kind,
+                ..Config::default()
+            };
+            let s = cfg.start_reflector();
+            let layout = Layout::new(&cfg.effective_payloads());
+            let run = |sensing| {
+                let stages = plan(&cfg, s, s + Vector3::new(0.4, 0.0, 0.0), Some(5.0));
+                let start = PreviewStart::at_rest(&cfg, s, layout.clone());
+                let c = Controller::new(&cfg).unwrap();
+                preview_sensed(&cfg, c, &start, stages, Settle::default(), sensing)
+            };
+            let (noisy, exact) = (run(Sensing::Noisy), run(Sensing::Exact));
+            assert_eq!(exact.outcome, "succeeded", "{kind:?}: {:?}", exact.reason);
+            assert_eq!(exact.outcome, noisy.outcome);
+            assert_ne!(exact.samples.reflector, noisy.samples.reflector);
+            let near =
+                |a: f64, b: f64, rel: f64, floor: f64| (a - b).abs() <= (rel * b.abs()).max(floor);
+            let (e, n) = (&exact, &noisy);
+            assert!(
+                near(e.max_tracking_error_m, n.max_tracking_error_m, 0.05, 25e-6),
+                "{kind:?}: tracking {} against {}",
+                e.max_tracking_error_m,
+                n.max_tracking_error_m
+            );
+            assert!(
+                near(e.max_swing_rad, n.max_swing_rad, 0.02, 2e-4),
+                "{kind:?}: swing {} against {}",
+                e.max_swing_rad,
+                n.max_swing_rad
+            );
+            for (a, b) in [
+                (e.max_cable_force_n, n.max_cable_force_n),
+                (e.min_cable_force_n, n.min_cable_force_n),
+            ] {
+                assert!(near(a, b, 0.0, 0.1), "{kind:?}: force {a} against {b}");
+            }
+            let (ts, tn) = (e.settling_time_s.unwrap(), n.settling_time_s.unwrap());
+            assert!(
+                near(ts, tn, 0.0, 0.4),
+                "{kind:?}: settling {ts} against {tn}"
+            );
+            assert_eq!(e.saturated_ticks, n.saturated_ticks);
+        }
+    }
+
+    /// Where the exact copy ends well within the settle tolerances its
+    /// figures are the preview's (the built-in robot's 5 s move); where
+    /// the sensors' noise decides the settle (the short rod's pendulum,
+    /// which the noise keeps swinging above 0.2 mrad) the preview runs
+    /// with them and predicts the abort the exact copy would miss.
+    #[test]
+    fn the_noise_is_simulated_where_it_decides_the_settle() {
+        let short = Config::from_toml_str(include_str!("../../configs/short-rod.toml")).unwrap();
+        for (cfg, sensing, outcome) in [
+            (Config::default(), "exact", "succeeded"),
+            (short, "noisy", "aborted"),
+        ] {
+            let s = cfg.start_reflector();
+            let layout = Layout::new(&cfg.effective_payloads());
+            let stages = plan(&cfg, s, s + Vector3::new(0.4, 0.0, 0.0), Some(5.0));
+            let start = PreviewStart::at_rest(&cfg, s, layout);
+            let settle = Settle::default();
+            let c = Controller::new(&cfg).unwrap();
+            let r = preview(&cfg, c, &start, stages.clone(), settle);
+            assert_eq!((r.sensing, r.outcome), (sensing, outcome), "{:?}", r.reason);
+            let c = Controller::new(&cfg).unwrap();
+            let exact = preview_sensed(&cfg, c, &start, stages, settle, Sensing::Exact);
+            assert_eq!(exact.outcome, "succeeded");
+            assert_eq!(
+                exact.residual_swing_rad <= EXACT_MARGIN * settle.swing_rad,
+                sensing == "exact",
+                "{}",
+                exact.residual_swing_rad
+            );
+        }
     }
 
     /// A copy started swinging and off its reference: the preview starts

@@ -11,6 +11,7 @@ use nalgebra::SVector;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{Config, ValidConfig};
+use crate::estimator::Estimate;
 use crate::faults::{FaultError, FaultSchedule, SensorFault};
 use crate::geometry::CableGeometry;
 use crate::payload::{ActionError, Layout};
@@ -53,6 +54,18 @@ pub struct SimPlant {
     /// the one the sensors sampled: computed once per period, read by the
     /// loop as often as it likes ([`SimPlant::pose`]).
     pose: Pose,
+    /// Exact sensing ([`SimPlant::sense_exactly`]): the robot's own state
+    /// of each period's end, delayed as the sensors' readings are; `None`:
+    /// the sensors measure.
+    exact: Option<ExactLine>,
+}
+
+/// The delay line of exact sensing: the estimates of the last
+/// `delay + 1` periods' ends, a ring at `head`.
+#[derive(Debug, Clone)]
+struct ExactLine {
+    line: Vec<Estimate>,
+    head: usize,
 }
 
 impl SimPlant {
@@ -94,7 +107,32 @@ impl SimPlant {
             dt: cfg.dt(),
             faults: FaultSchedule::default(),
             pose,
+            exact: None,
         }
+    }
+
+    /// From now on the plant is sensed exactly: no readings, no noise, no
+    /// faults, but the robot's own state at the end of each period
+    /// ([`CableRobot::estimate`]) delayed by the sensors' `delay_periods`
+    /// ([`SimPlant::exact_estimate`]), what an estimator with perfect
+    /// sensors and model would have. The preview's nominal closed loop
+    /// ([`crate::preview::Sensing::Exact`]): its estimator is skipped
+    /// ([`crate::control::Controller::update_on`]). The line starts full
+    /// of the state now, as the sensors' does.
+    pub fn sense_exactly(&mut self) {
+        self.exact = Some(ExactLine {
+            line: vec![self.robot.estimate(); self.delay + 1],
+            head: 0,
+        });
+    }
+
+    /// Under [`SimPlant::sense_exactly`], the exact estimate this period
+    /// (the state of `delay_periods` periods ago); `None` otherwise.
+    #[inline]
+    pub fn exact_estimate(&self) -> Option<Estimate> {
+        self.exact
+            .as_ref()
+            .map(|e| e.line[(e.head + 1) % e.line.len()])
     }
 
     /// Injects a sensor fault ([`crate::faults`]), acting on the samples
@@ -137,6 +175,12 @@ impl SimPlant {
     pub fn step(&mut self) {
         self.robot.step();
         let t = self.robot.pose();
+        if let Some(e) = &mut self.exact {
+            e.head = (e.head + 1) % e.line.len();
+            e.line[e.head] = self.robot.estimate();
+            self.pose = t;
+            return;
+        }
         self.head = (self.head + 1) % MAX_DELAY;
         let mut m = if self.robot_lengths {
             self.sensors
@@ -718,6 +762,37 @@ impl CableRobot {
         }
     }
 
+    /// What an estimator with perfect sensors and model would give now:
+    /// the connection point, the reflector, their velocities and the
+    /// pendulum's angles and rates of the state (the angles as
+    /// [`CableRobot::pose`] gives them), from the step's sines and cosines.
+    #[inline]
+    pub fn estimate(&self) -> Estimate {
+        let s = &self.state;
+        let Trig { st, ct, sp, cp } = self.trig;
+        let l = self.params.l;
+        let r1 = PendulumParams::connection_point(s);
+        let v1 = Vector3::new(s[5], s[6], s[7]);
+        let e = self.trig.rod();
+        let e_theta = Vector3::new(ct * cp, 0.0, st * cp);
+        let e_phi = Vector3::new(-st * sp, cp, ct * sp);
+        let (theta, phi) = if s[3].abs() < 3.0 && s[4].abs() < 1.5 {
+            (s[3], s[4])
+        } else {
+            crate::plant::angles_of(&e)
+        };
+        Estimate {
+            connection_point: r1,
+            connection_point_velocity: v1,
+            reflector: r1 + e * l,
+            reflector_velocity: v1 + (e_theta * s[8] + e_phi * s[9]) * l,
+            theta,
+            phi,
+            theta_dot: s[8],
+            phi_dot: s[9],
+        }
+    }
+
     /// The ground truth now.
     pub fn truth(&self) -> Truth {
         let s = self.state;
@@ -885,6 +960,44 @@ mod tests {
         assert!(plant.pose().time > 0.049);
         let _ = plant.grip(10.0, None);
         same(&plant);
+    }
+
+    /// Sensed exactly, a plant hands out the robot's own state of
+    /// `delay_periods` periods ago: the truth's connection point,
+    /// reflector, velocities and angles (to rounding), through a push that
+    /// swings the pendulum, and the estimate of the state now before the
+    /// line has filled; it samples no readings meanwhile.
+    #[test]
+    fn sensed_exactly_the_plant_gives_its_state_delayed_as_the_sensors() {
+        for delay in [0u32, 1, 3] {
+            let mut cfg = Config::default();
+            cfg.sensors.delay_periods = delay;
+            let mut plant = SimPlant::new(&cfg.validated().unwrap());
+            assert_eq!(plant.exact_estimate(), None);
+            plant.sense_exactly();
+            let first = plant.measure();
+            let mut truths = vec![plant.truth()];
+            let push = plant.applied() + Vector3::new(0.4, -0.3, 0.2);
+            plant.apply(&push);
+            for k in 0..60usize {
+                let e = plant.exact_estimate().unwrap();
+                let t = truths[k.saturating_sub(delay as usize)];
+                let (theta, phi) = crate::plant::angles_of(&(t.reflector - t.connection_point));
+                assert_eq!(e.connection_point, t.connection_point, "delay {delay}, {k}");
+                assert_eq!(e.connection_point_velocity, t.connection_point_velocity);
+                assert!((e.reflector - t.reflector).norm() < 1e-14, "{k}");
+                assert!(
+                    (e.reflector_velocity - t.reflector_velocity).norm() < 1e-13,
+                    "{k}"
+                );
+                assert!((e.theta - theta).abs() < 1e-12 && (e.phi - phi).abs() < 1e-12);
+                assert_eq!([e.theta_dot, e.phi_dot], [t.state[8], t.state[9]]);
+                plant.step();
+                truths.push(plant.truth());
+            }
+            assert!(truths[60].state[3].abs() > 1e-4, "the push swings the rod");
+            assert_eq!(plant.measure(), first, "no readings are sampled");
+        }
     }
 
     /// The rewritten step ([`CableRobot::substep`]) is the one before it

@@ -538,8 +538,15 @@ impl Controller {
 
     /// One control period.
     pub fn update(&mut self, m: &Measurement) -> Result<ControlOutput, ControlError> {
+        let est = self.estimator.update(m, &self.last_accel, self.dt)?;
+        Ok(self.update_on(est))
+    }
+
+    /// One control period on an estimate given whole, the estimator left
+    /// as it is (the preview's exact sensing: the plant's own state as the
+    /// sensors' delay line has it, [`crate::sim::SimPlant::sense_exactly`]).
+    pub fn update_on(&mut self, est: Estimate) -> ControlOutput {
         let dt = self.dt;
-        let est = self.estimator.update(m, &self.last_accel, dt)?;
         let w = self.reference_now();
         if let Some(old) = self.pending_old.as_mut() {
             let (o, _, _) = old.step(&est, &w, &self.bump, dt);
@@ -565,7 +572,7 @@ impl Controller {
                 self.motion = None;
             }
         }
-        Ok(ControlOutput {
+        ControlOutput {
             forces: out.forces,
             saturated: out.saturated,
             singular: out.singular,
@@ -573,7 +580,7 @@ impl Controller {
             connection_point_reference: axis.pos,
             estimate: est,
             damping: d,
-        })
+        }
     }
 }
 

@@ -214,6 +214,7 @@ fn report(cfg: &Config, rows: &[Row]) -> Report {
                     "min_cable_force_n": g.min_cable_force_n,
                     "max_cable_force_n": g.max_cable_force_n,
                     "saturated_ticks": g.saturated_ticks,
+                    "sensing": g.sensing,
                 })
             };
             json!({
