@@ -112,7 +112,9 @@
 //! and the update ([`RangeEkf::lines`]). Measured with callgrind on the
 //! throughput experiment's run (60 s, the headline move then a hold):
 //! ~2,550 instructions per [`StateEstimator::update`] against ~3,800
-//! before the steady-state gain; see `benches/estimator.rs` for the time.
+//! before the steady-state gain (~2,320 on `tick_blocks` since the
+//! observer's angles are a series, [`pendulum_state`]); see
+//! `benches/estimator.rs` for the time.
 
 use nalgebra::Vector3;
 

@@ -24,7 +24,7 @@ pub struct PendulumState {
 /// With `d = r2 - r1` and `e = d / |d|` (normalised, since under noise
 /// `|d|` is not exactly `l`), eq. 11 reads `e = [sθ cφ, sφ, -cθ cφ]`, so
 /// `φ = atan2(e_y, √(e_x² + e_z²))` (= asin e_y, better conditioned) and
-/// `θ = atan2(e_x, -e_z)`. The rates come from `ė = (I - e eᵀ) ḋ / |d|`:
+/// `θ = atan2(e_x, -e_z)` (both by [`atan2_near_axis`]). The rates come from `ė = (I - e eᵀ) ḋ / |d|`:
 /// `θ̇ = e_θ·ė / cos²φ`, `φ̇ = e_φ·ė` with `e_θ = ∂e/∂θ = [cθcφ, 0, sθcφ]`,
 /// `e_φ = ∂e/∂φ = [-sθsφ, cφ, cθsφ]` (both ⊥ `e`, so the projection drops
 /// out). Written without trigonometric functions:
@@ -56,11 +56,43 @@ pub fn pendulum_state(
     let c = c2.sqrt();
     let dd = v2 - v1;
     Ok(PendulumState {
-        theta: e.x.atan2(-e.z),
-        phi: e.y.atan2(c),
+        theta: atan2_near_axis(e.x, -e.z),
+        phi: atan2_near_axis(e.y, c),
         theta_dot: (e.x * dd.z - e.z * dd.x) / (c2 * n),
         phi_dot: (c2 * dd.y - e.y * (e.x * dd.x + e.z * dd.z)) / (c * n),
     })
+}
+
+/// Largest `|y / x|` for which [`atan2_near_axis`] sums its series.
+pub const ATAN_SERIES_MAX: f64 = 0.1;
+
+/// `atan2(y, x)`: for `x > 0` and `|t| = |y / x| ≤` [`ATAN_SERIES_MAX`]
+/// (the pendulum within 0.1 rad of hanging straight, where it swings) the
+/// series `atan t = t − t³/3 + t⁵/5 − …` to `t¹⁵` (the first term left
+/// out, `t¹⁷/17`, is below 6e-19), within a few units of the last place
+/// of `atan2`'s at a fifth of its cost; `atan2` itself elsewhere.
+#[inline]
+pub fn atan2_near_axis(y: f64, x: f64) -> f64 {
+    if x > 0.0 {
+        let t = y / x;
+        if t.abs() <= ATAN_SERIES_MAX {
+            let t2 = t * t;
+            let mut s = -1.0 / 15.0;
+            for c in [
+                1.0 / 13.0,
+                -1.0 / 11.0,
+                1.0 / 9.0,
+                -1.0 / 7.0,
+                1.0 / 5.0,
+                -1.0 / 3.0,
+                1.0,
+            ] {
+                s = s * t2 + c;
+            }
+            return t * s;
+        }
+    }
+    y.atan2(x)
 }
 
 /// The reflector's acceleration under the paper's pendulum model (two point

@@ -26,6 +26,36 @@ fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
 }
 
+/// The observer's series for `atan2` near the axis is libm's `atan2` to
+/// a few units of the last place wherever it sums (both signs, from 1e-300
+/// to the edge, `x` from 0.5 to 2), and libm's own beyond the edge, on the
+/// axis's other side and at zero.
+#[test]
+fn the_observers_atan2_series_is_atan2() {
+    use super::pendulum::{atan2_near_axis, ATAN_SERIES_MAX};
+    let mut worst: f64 = 0.0;
+    for i in 0..=4000 {
+        let t = ATAN_SERIES_MAX * (i as f64 / 4000.0);
+        for t in [t, -t, t * 1e-3, 1e-300 * (i as f64)] {
+            for x in [0.5, 1.0, 0.999_999_7, 2.0] {
+                let (a, b) = (atan2_near_axis(t * x, x), (t * x).atan2(x));
+                let ulp = f64::EPSILON * b.abs().max(f64::MIN_POSITIVE);
+                worst = worst.max((a - b).abs() / ulp);
+            }
+        }
+    }
+    assert!(worst <= 4.0, "{worst} units of the last place");
+    for (y, x) in [
+        (0.2, 1.0),
+        (0.05, -1.0),
+        (-0.3, 0.5),
+        (0.0, 0.0),
+        (1.0, 0.0),
+    ] {
+        assert_eq!(atan2_near_axis(y, x), f64::atan2(y, x), "{y}, {x}");
+    }
+}
+
 #[test]
 fn observer_matches_a_hand_built_pendulum_pose_and_motion() {
     let (th, ph, thd, phd) = (0.1, -0.05, 0.3, 0.2);
