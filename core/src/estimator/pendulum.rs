@@ -24,7 +24,8 @@ pub struct PendulumState {
 /// With `d = r2 - r1` and `e = d / |d|` (normalised, since under noise
 /// `|d|` is not exactly `l`), eq. 11 reads `e = [sθ cφ, sφ, -cθ cφ]`, so
 /// `φ = atan2(e_y, √(e_x² + e_z²))` (= asin e_y, better conditioned) and
-/// `θ = atan2(e_x, -e_z)` (both by [`atan2_near_axis`]). The rates come from `ė = (I - e eᵀ) ḋ / |d|`:
+/// `θ = atan2(e_x, -e_z)` (both by `atan2_near_axis`, its series near the
+/// axis). The rates come from `ė = (I - e eᵀ) ḋ / |d|`:
 /// `θ̇ = e_θ·ė / cos²φ`, `φ̇ = e_φ·ė` with `e_θ = ∂e/∂θ = [cθcφ, 0, sθcφ]`,
 /// `e_φ = ∂e/∂φ = [-sθsφ, cφ, cθsφ]` (both ⊥ `e`, so the projection drops
 /// out). Written without trigonometric functions:
