@@ -41,10 +41,12 @@ def main():
     ap.add_argument("-n", type=int, default=50)
     ap.add_argument("--token")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    ap.add_argument("--sensing", choices=["noisy", "exact"], default="noisy",
+                    help="the preview's sensing (noisy: the default, as the loop runs; exact: the quick preview)")
     a = ap.parse_args()
     ref = call(a.url, "/api/state")["reference"]
     dx = 0.4 if ref[0] <= 0.0 else -0.4
-    goal = {"target": [ref[0] + dx, ref[1], ref[2]], "duration": 5.0}
+    goal = {"target": [ref[0] + dx, ref[1], ref[2]], "duration": 5.0, "sensing": a.sensing}
     compute, trip = [], []
     for _ in range(a.n):
         t = time.perf_counter()
@@ -58,9 +60,10 @@ def main():
         figures = lambda xs: {"p50": pct(xs, 50), "p95": pct(xs, 95), "max": max(xs)}
         print(json.dumps({"previews": a.n, "move_s": 5.0, "planned_duration_s": p["planned_duration"],
                           "samples": len(p["samples"]["time"]), "goals_queued": len(goals),
+                          "sensing": a.sensing, "sensed": p.get("sensing"),
                           "compute_ms": figures(compute), "round_trip_ms": figures(trip)}, sort_keys=True))
         return
-    print(f"{a.n} previews of a 5 s move ({p['planned_duration']} s planned, "
+    print(f"{a.n} previews of a 5 s move, sensing {a.sensing} ({p['planned_duration']} s planned, "
           f"{len(p['samples']['time'])} samples), {len(goals)} goals queued")
     for name, xs in (("compute_ms", compute), ("round trip ms", trip)):
         print(f"  {name:<14} p50 {pct(xs, 50):6.1f}  p95 {pct(xs, 95):6.1f}  max {max(xs):6.1f}")

@@ -5,16 +5,18 @@
 //! The copy is the simulated plant of the config (its model and friction)
 //! started in the estimated state, the payloads where the server knows
 //! them, and a fresh controller of the gains in use (or candidate gains)
-//! taking over there. It is first run as the nominal closed loop: the copy
-//! sensed exactly ([`Sensing::Exact`]: the law gets the plant's own state,
-//! delayed as the sensors' readings are, in place of the estimator's
-//! filtering of noisy readings of a model that is the plant), at about
-//! half the cost a period of the loop with the sensors' noise and the
-//! estimator ([`Sensing::Noisy`]), whose figures it predicts within what
-//! the noise and the estimator's lag move them by (a test compares the
-//! two). Where the noise can decide whether the goal settles, it runs
-//! again with them ([`preview`]: the exact run did not succeed, or it ends
-//! nearer its settle tolerances than [`EXACT_MARGIN`] of them). The goal's stages run as
+//! taking over there. [`preview`] runs it as the loop runs: the sensors
+//! with their noise models (their own seed) and the controller's
+//! estimator ([`Sensing::Noisy`]). [`preview_exact_first`], the quick
+//! preview a caller may ask for, first runs the nominal closed loop: the
+//! copy sensed exactly ([`Sensing::Exact`]: the law gets the plant's own
+//! state, delayed as the sensors' readings are, in place of the
+//! estimator's filtering of noisy readings of a model that is the plant),
+//! at about half the cost a period, whose figures predict the noisy run's
+//! within what the noise and the estimator's lag move them by (a test
+//! compares the two); where the noise can decide whether the goal
+//! settles, it runs again with them (the exact run did not succeed, or it
+//! ends nearer its settle tolerances than [`EXACT_MARGIN`] of them). The goal's stages run as
 //! the server runs them (the stage engine [`GoalRun`], driven by [`run_goal`]: settle, grip, release); the
 //! figures come from the copy's ground truth, gathered by [`GoalRecorder`],
 //! which the `preview` experiment also puts on the run that follows to
@@ -60,11 +62,11 @@ pub const EXACT_MARGIN: f64 = 0.5;
 pub enum Sensing {
     /// The plant's state, delayed as the sensors' readings are, given to
     /// the law whole ([`SimPlant::sense_exactly`]): no noise, no estimator.
-    #[default]
     Exact,
     /// The config's sensors with their noise (seeded with the config's
     /// seed + [`SEED_OFFSET`]) and the controller's estimator, as the
     /// server's loop runs.
+    #[default]
     Noisy,
     /// The config's sensors without their noise and the controller's
     /// estimator: what the estimator's own lag does to the closed loop
@@ -297,12 +299,24 @@ impl StageObserver for GoalRecorder {
 /// Runs `stages` (planned from `start.reference`) on a copy of the twin of
 /// `cfg` in `start`, with `controller` (the gains in use or the candidate
 /// ones, at rest at the config's start: it is moved to `start` here), until
-/// the goal has ended under `settle` and [`TAIL_S`] after: sensed exactly
-/// ([`Sensing::Exact`]), and again with the sensors' noise where the exact
-/// run did not succeed or ends with its residual swing or final error
-/// beyond [`EXACT_MARGIN`] of `settle`'s tolerances (the noise may decide
-/// the settle there).
+/// the goal has ended under `settle` and [`TAIL_S`] after, the sensors
+/// with their noise and the controller's estimator ([`Sensing::Noisy`]).
 pub fn preview(
+    cfg: &Config,
+    controller: Controller,
+    start: &PreviewStart,
+    stages: Vec<Stage>,
+    settle: Settle,
+) -> GoalReport {
+    preview_sensed(cfg, controller, start, stages, settle, Sensing::Noisy)
+}
+
+/// [`preview`] at about half the cost where the noise does not decide the
+/// settle: sensed exactly ([`Sensing::Exact`]), and again with the
+/// sensors' noise where the exact run did not succeed or ends with its
+/// residual swing or final error beyond [`EXACT_MARGIN`] of `settle`'s
+/// tolerances (the noise may decide the settle there).
+pub fn preview_exact_first(
     cfg: &Config,
     controller: Controller,
     start: &PreviewStart,
@@ -499,7 +513,7 @@ mod tests {
             let start = PreviewStart::at_rest(&cfg, s, layout);
             let settle = Settle::default();
             let c = Controller::new(&cfg).unwrap();
-            let r = preview(&cfg, c, &start, stages.clone(), settle);
+            let r = preview_exact_first(&cfg, c, &start, stages.clone(), settle);
             assert_eq!((r.sensing, r.outcome), (sensing, outcome), "{:?}", r.reason);
             let c = Controller::new(&cfg).unwrap();
             let exact = preview_sensed(&cfg, c, &start, stages, settle, Sensing::Exact);

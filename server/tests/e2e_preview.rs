@@ -36,6 +36,7 @@ async fn the_preview_predicts_the_move_that_follows_and_changes_nothing() {
     assert_eq!(p["feasible"], true, "{p}");
     assert_eq!(p["outcome"], "succeeded", "{p}");
     assert_eq!(p["from"], "now");
+    assert_eq!(p["sensing"], "noisy", "the loop's sensors by default");
     assert!((p["planned_duration"].as_f64().unwrap() - 3.0).abs() < 1e-9);
     assert!(p["compute_ms"].as_f64().unwrap() > 0.0);
     let samples = &p["samples"];
@@ -47,6 +48,17 @@ async fn the_preview_predicts_the_move_that_follows_and_changes_nothing() {
     assert!(
         dist(*ends.last().unwrap(), target) < 2e-4,
         "ends at the target"
+    );
+    // The quick preview: sensed exactly (the move ends well within its
+    // tolerances), its figures checked against the run's below too.
+    let mut quick_goal = goal.clone();
+    quick_goal["sensing"] = json!("exact");
+    let (status, quick) = s.post("/api/goals/preview", &quick_goal).await;
+    assert_eq!(status, 200, "{quick}");
+    assert_eq!(
+        (&quick["outcome"], &quick["sensing"]),
+        (&json!("succeeded"), &json!("exact")),
+        "{quick}"
     );
     // Nothing queued, nothing moved.
     assert_eq!(goal_count(&s).await, 0);
@@ -89,27 +101,29 @@ async fn the_preview_predicts_the_move_that_follows_and_changes_nothing() {
             fmax = fmax.max(f);
         }
     }
-    let pf = |k: &str| p[k].as_f64().unwrap();
-    assert!(
-        agrees(pf("max_tracking_error_m"), track, 50e-6),
-        "tracking: preview {} run {track}",
-        pf("max_tracking_error_m")
-    );
-    assert!(
-        agrees(pf("max_swing_rad"), swing, 0.2e-3),
-        "swing: preview {} run {swing}",
-        pf("max_swing_rad")
-    );
-    assert!(
-        agrees(pf("min_cable_force_n"), fmin, 0.5),
-        "F min: preview {} run {fmin}",
-        pf("min_cable_force_n")
-    );
-    assert!(
-        agrees(pf("max_cable_force_n"), fmax, 0.5),
-        "F max: preview {} run {fmax}",
-        pf("max_cable_force_n")
-    );
+    for p in [&p, &quick] {
+        let pf = |k: &str| p[k].as_f64().unwrap();
+        assert!(
+            agrees(pf("max_tracking_error_m"), track, 50e-6),
+            "tracking: preview {} run {track}",
+            pf("max_tracking_error_m")
+        );
+        assert!(
+            agrees(pf("max_swing_rad"), swing, 0.2e-3),
+            "swing: preview {} run {swing}",
+            pf("max_swing_rad")
+        );
+        assert!(
+            agrees(pf("min_cable_force_n"), fmin, 0.5),
+            "F min: preview {} run {fmin}",
+            pf("min_cable_force_n")
+        );
+        assert!(
+            agrees(pf("max_cable_force_n"), fmax, 0.5),
+            "F max: preview {} run {fmax}",
+            pf("max_cable_force_n")
+        );
+    }
 }
 
 /// Bad bodies as the real calls answer them, refusals as `feasible: false`,
@@ -155,6 +169,12 @@ async fn bad_previews_are_answered_as_the_real_calls_and_change_nothing() {
             "invalid_preview",
         ),
         (json!({"target": near, "gains": 5}), 400, "invalid_body"),
+        (
+            json!({"target": near, "sensing": "fast"}),
+            422,
+            "invalid_preview",
+        ),
+        (json!({"target": near, "sensing": 1}), 400, "invalid_body"),
         (
             json!({"target": near, "gains": {"nope": 1}}),
             400,

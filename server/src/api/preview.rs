@@ -25,7 +25,7 @@ use crate::ops::{Caller, Operation};
         (status = 403, description = "`forbidden_role`: the viewer's token (a preview runs on the server's CPU)", body = ErrorBody),
         (status = 409, description = "`in_fault`: the server is in fault", body = ErrorBody),
         (status = 413, description = "body over the size limit", body = ErrorBody),
-        (status = 422, description = "`invalid_goal`: a malformed goal (as POST /api/goals); `unknown_payload`: an unknown payload; `invalid_preview`: `mass` out of range or with gripper actions, both `payload` and `mass`", body = ErrorBody)))]
+        (status = 422, description = "`invalid_goal`: a malformed goal (as POST /api/goals); `unknown_payload`: an unknown payload; `invalid_preview`: `mass` out of range or with gripper actions, both `payload` and `mass`, an unknown `sensing`", body = ErrorBody)))]
 pub async fn create(
     State(app): State<AppState>,
     caller: Caller,
@@ -67,6 +67,22 @@ impl utoipa::PartialSchema for PreviewBody {
                     .schema_type(or_null(Type::String))
                     .description(Some(
                         "The reflector carries this payload of the cell (not with `mass`)",
+                    ))
+                    .into(),
+            );
+            o.properties.insert(
+                "sensing".into(),
+                ObjectBuilder::new()
+                    .schema_type(or_null(Type::String))
+                    .enum_values(Some([
+                        serde_json::json!("noisy"),
+                        serde_json::json!("exact"),
+                        Value::Null,
+                    ]))
+                    .description(Some(
+                        "`noisy` (default): the sensors' noise models and the estimator, as the \
+                         loop runs; `exact`: the quick preview, the copy sensed exactly (again \
+                         with the noise where it may decide the settle)",
                     ))
                     .into(),
             );

@@ -3,7 +3,10 @@
 //! The body is a goal's (`POST /api/goals`), optionally with candidate
 //! `gains` (a partial gains object merged as `PATCH /api/gains` merges it),
 //! and `payload` (a payload of the cell) or `mass` (kg) for what the
-//! reflector would carry. It is planned as the real call plans it and run
+//! reflector would carry, and `sensing`: `"noisy"` (the default: the
+//! sensors' noise models and the estimator, as the loop runs) or
+//! `"exact"` (the quick preview, core's [`preview_exact_first`]: the copy
+//! sensed exactly, again with the noise where it may decide the settle). It is planned as the real call plans it and run
 //! on a copy of the twin (core's [`preview`]): the config's simulated plant
 //! in the state the estimator has now (or, with goals still open, at rest
 //! where the last one ends, the payloads where they will have left them),
@@ -35,7 +38,8 @@ use crate::model::{
 use crate::runtime::rerun_log::RerunMsg;
 use crate::sync::Locked;
 use cabletwin_core::preview::{
-    preview as run_preview, GoalReport, PreviewSamples, PreviewStart, SEED_OFFSET,
+    preview as run_preview, preview_exact_first, GoalReport, PreviewSamples, PreviewStart,
+    SEED_OFFSET,
 };
 
 /// Largest `mass` a preview accepts, kg.
@@ -70,8 +74,14 @@ pub struct PreviewView {
     pub controller: ControllerKind,
     /// Mass the reflector carries at the start, kg.
     pub carried_kg: f64,
-    /// The copy's sensor seed.
+    /// The copy's sensor seed (of a `noisy` run).
     pub seed: u64,
+    /// How the copy's figures were sensed: `noisy` (the sensors' noise
+    /// models and the estimator) or `exact` (the plant's own state; a
+    /// quick preview whose noise would not decide the settle). Absent
+    /// where nothing ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensing: Option<&'static str>,
     /// `succeeded`, `aborted` (the goal would be aborted: did not settle in
     /// time, nothing to grip, ...) or `fault` (the server would go to
     /// fault); `reason` says why.
@@ -125,6 +135,8 @@ struct Asked {
     /// The design of `gains` where they are the gains in use.
     design: Option<Design>,
     load: Load,
+    /// The quick preview: sensed exactly first.
+    exact_first: bool,
 }
 
 /// What the reflector would carry.
@@ -149,6 +161,8 @@ pub struct PreviewRequest {
     goal: GoalRequest,
     gains: Option<Value>,
     load: LoadAsked,
+    /// The quick preview (`"sensing": "exact"`).
+    exact_first: bool,
 }
 
 /// What the request asks the reflector to carry.
@@ -173,6 +187,23 @@ impl PreviewRequest {
         // `null` is absent, as for the goal's own optional fields.
         let mut take = |k: &str| obj.remove(k).filter(|v| !v.is_null());
         let (gains, payload, mass) = (take("gains"), take("payload"), take("mass"));
+        let exact_first = match take("sensing") {
+            None => false,
+            Some(Value::String(v)) if v == "noisy" => false,
+            Some(Value::String(v)) if v == "exact" => true,
+            Some(Value::String(v)) => {
+                return Err(invalid(
+                    "sensing",
+                    format!("is `noisy` or `exact`, got `{v}`"),
+                ))
+            }
+            Some(_) => {
+                return Err(ApiError::bad_request(
+                    "invalid_body",
+                    "`sensing` is `noisy` or `exact` (a string)",
+                ))
+            }
+        };
         let goal: GoalRequest = from_value(Value::Object(obj))?;
         let legs = goal.legs()?;
         goal.settle()?;
@@ -216,14 +247,24 @@ impl PreviewRequest {
         if let Some(patch) = &gains {
             super::gains::check_patch(patch)?;
         }
-        Ok(Self { goal, gains, load })
+        Ok(Self {
+            goal,
+            gains,
+            load,
+            exact_first,
+        })
     }
 }
 
 /// The request against the cell: its payload named, the candidate gains
 /// merged into the gains in use.
 fn read(s: &Services, req: PreviewRequest, names: &[String]) -> Result<Asked, ApiError> {
-    let PreviewRequest { goal, gains, load } = req;
+    let PreviewRequest {
+        goal,
+        gains,
+        load,
+        exact_first,
+    } = req;
     // Checked when the request was read.
     let legs = goal.legs()?;
     let settle = goal.settle()?;
@@ -262,6 +303,7 @@ fn read(s: &Services, req: PreviewRequest, names: &[String]) -> Result<Asked, Ap
         gains,
         design,
         load,
+        exact_first,
     })
 }
 
@@ -327,7 +369,12 @@ fn run(cfg: &Config, asked: &Asked, start: &PreviewStart) -> Result<Outcome, Api
                 })
             }
         };
-    Ok(Outcome::Ran(Box::new(run_preview(
+    let run = if asked.exact_first {
+        preview_exact_first
+    } else {
+        run_preview
+    };
+    Ok(Outcome::Ran(Box::new(run(
         cfg,
         controller,
         start,
@@ -432,6 +479,7 @@ pub async fn preview(s: &Services, req: PreviewRequest) -> Result<PreviewView, A
         controller,
         carried_kg,
         seed: s.config().seed.wrapping_add(SEED_OFFSET),
+        sensing: None,
         outcome: None,
         planned_duration: None,
         max_tracking_error_m: None,
@@ -459,6 +507,7 @@ pub async fn preview(s: &Services, req: PreviewRequest) -> Result<PreviewView, A
                 });
             }
             view.feasible = true;
+            view.sensing = Some(r.sensing);
             view.reason = r.reason;
             view.outcome = Some(r.outcome);
             view.planned_duration = Some(r.planned_duration);
