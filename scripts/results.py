@@ -613,6 +613,7 @@ def timing_section():
     d = load("throughput")
     r = load("throughput_release")
     pv = load("preview_bench")
+    pe = load("preview_bench_exact")
     ll = load("loop_load")
     st = load("stop_latency")
     return (
@@ -624,7 +625,9 @@ def timing_section():
         f"{r['bare_plant_steps_per_second'] / 1e6:.2f} M (ratio {r['ratio']:.3f}).\n\n"
         f"The preview of a 5 s move while the loop runs ({cmd('preview_bench')}): compute_ms p50 "
         f"{pv['compute_ms']['p50']:.1f}, p95 {pv['compute_ms']['p95']:.1f}, max {pv['compute_ms']['max']:.1f} "
-        f"over {pv['previews']} previews (round trip p50 {pv['round_trip_ms']['p50']:.1f} ms).\n\n"
+        f"over {pv['previews']} previews (round trip p50 {pv['round_trip_ms']['p50']:.1f} ms); "
+        f"the quick preview (`\"sensing\": \"exact\"`, {cmd('preview_bench_exact')}): compute_ms p50 "
+        f"{pe['compute_ms']['p50']:.1f}, p95 {pe['compute_ms']['p95']:.1f}, max {pe['compute_ms']['max']:.1f}.\n\n"
         f"The load benchmark ({cmd('loop_load')}; {ll['seconds']:.0f} s, {ll['connections']} connections on "
         f"`GET /api/state`, {ll['ws_clients']} WebSocket clients at 50 Hz, an orchestrator): "
         f"{ll['state_requests_per_s'] / 1e3:.1f} k req/s against the bare handler's {ll['bare_requests_per_s'] / 1e3:.1f} k "
@@ -759,7 +762,7 @@ def readme_table():
         ["calibration through the API, 20 runs of one cell off its drawing: aborted / worst pulleys, zeros, `l`, masses", "0 / 20 µm, 20 µm, 50 µm, 1 %", repeat_cell()],
         ["calibration: the fast move after it within 1.2× of the true model's; not calibrated", "every run; 0", f"{count('fast_after')}; {len(cal_runs) - met['l']['judged']} of {len(cal_runs)}"],
         ["speed: a closed-loop tick against a bare plant step (release, one thread)", "≥ 0.5× (stretch 0.6×)", f"{tr['ratio']:.2f}× ({tr['ticks_per_second'] / 1e6:.2f} M ticks/s)"],
-        ["speed: preview of a 5 s move while the loop runs (release), median", "≤ 5 ms", f"{pv['compute_ms']['p50']:.1f} ms"],
+        ["speed: preview of a 5 s move while the loop runs (release), median", "≤ 5 ms", f"{pv['compute_ms']['p50']:.1f} ms (the quick preview, `sensing: exact`: {load('preview_bench_exact')['compute_ms']['p50']:.1f} ms)"],
         ["speed: `GET /api/state` against a bare axum handler, full load / the loop's `tick_us` p99.9", "≥ 0.9× / ≤ 100 µs", f"{ll['ratio']:.2f}× / {ll['tick_us']['p999']} µs"],
         ["security: link probes: commands accepted from others / reflector off where held", "0 / ≤ 1 mm", f"{sl['commands_accepted_from_others']} / {sl['reflector_max_mm_from_held']:.3f} mm"],
         [f"security: {sh['flood_seconds']:.0f} s floods: memory / journal grown, the operator's p99 (worst flood)", "≤ 100 MB / ≤ 100 MB / ≤ 100 ms", f"{sh['targets']['memory_grown_mb_max']:.1f} MB / {sh['targets']['journal_grown_mb_max']:.2f} MB / {sh['targets']['operator_p99_ms_max']:.1f} ms"],
