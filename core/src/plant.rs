@@ -421,6 +421,29 @@ pub(crate) fn state_derivative(
     d
 }
 
+/// Everything the controller needs from the sensors, one control period:
+/// the estimator's output ([`crate::estimator`]), or the simulated plant's
+/// own state where it is sensed exactly.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Estimate {
+    /// Connection point `r1 = X_T` (m).
+    pub connection_point: Vector3<f64>,
+    /// `ṙ1` (m/s).
+    pub connection_point_velocity: Vector3<f64>,
+    /// Reflector centre `r2` (m).
+    pub reflector: Vector3<f64>,
+    /// `ṙ2` (m/s).
+    pub reflector_velocity: Vector3<f64>,
+    /// Pendulum angle θ (rad, about y).
+    pub theta: f64,
+    /// Pendulum angle φ (rad, about x).
+    pub phi: f64,
+    /// θ̇ (rad/s).
+    pub theta_dot: f64,
+    /// φ̇ (rad/s).
+    pub phi_dot: f64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -11,13 +11,12 @@ use nalgebra::SVector;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{Config, ValidConfig};
-use crate::estimator::Estimate;
 use crate::faults::{FaultError, FaultSchedule, SensorFault};
 use crate::geometry::CableGeometry;
 use crate::payload::{ActionError, Layout};
 #[cfg(test)]
 use crate::plant::rk4;
-use crate::plant::{PendulumParams, PendulumState, Trig};
+use crate::plant::{Estimate, PendulumParams, PendulumState, Trig};
 use crate::sensors::{Measurement, SensorModel};
 use crate::winch::{FrictionLaw, FrictionParams, Winches};
 

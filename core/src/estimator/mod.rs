@@ -150,26 +150,10 @@ pub use range::{
     STEADY_PERIODS, STEADY_TOLERANCE,
 };
 
-/// Everything the controller needs from the sensors, one control period.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Estimate {
-    /// Connection point `r1 = X_T` (m).
-    pub connection_point: Vector3<f64>,
-    /// `ṙ1` (m/s).
-    pub connection_point_velocity: Vector3<f64>,
-    /// Reflector centre `r2` (m).
-    pub reflector: Vector3<f64>,
-    /// `ṙ2` (m/s).
-    pub reflector_velocity: Vector3<f64>,
-    /// Pendulum angle θ (rad, about y).
-    pub theta: f64,
-    /// Pendulum angle φ (rad, about x).
-    pub phi: f64,
-    /// θ̇ (rad/s).
-    pub theta_dot: f64,
-    /// φ̇ (rad/s).
-    pub phi_dot: f64,
-}
+/// Everything the controller needs from the sensors, one control period
+/// (plain data of the models' layer, where the simulated plant sensed
+/// exactly hands one out: [`crate::sim::SimPlant::exact_estimate`]).
+pub use crate::plant::Estimate;
 
 /// The estimator block: a [`CableEkf`] for `r1`, a [`TrackerEkf`] for `r2`
 /// and the pendulum observer ([`pendulum_state`]).
