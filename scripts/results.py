@@ -287,6 +287,7 @@ def min_time_section():
         ["settle after a leg (swinging / outside until; dwell)"] + ["" if "error" in d[c] else settle(d[c]) for c in CONTROLLERS],
     ]
     f = d["flat"]
+    fc = load("pickplace_min_time_flat_cell")
     stages = 3
     parts.append(
         f"The built-in cell's job at minimum time, realistic, default tolerances ({cmd('compare_pickplace_min_time')}; "
@@ -299,7 +300,13 @@ def min_time_section():
         f"estimated reflector last outside the position tolerance (0.1 mm) at {f['last_outside_s']:.2f} s, and the settle "
         f"comes the dwell ({f['dwell_s']:.2f} s, half a pendulum period) after the later: the swing is what the stage waits "
         f"for (the `settle_s`, `last_swinging_s`, `last_outside_s` of docs/experiments.md). Picks a minute ≥ 10 asks for a "
-        f"cycle of 6 s or less.\n"
+        f"cycle of 6 s or less.\n\n"
+        f"The same job with the winches' Coulomb friction fed forward on the planned cable speeds (`[gains] "
+        f"friction_compensation = 1`, the orchestrator's `configs/flat.toml`; {cmd('pickplace_min_time_flat_cell')}): "
+        f"**{fc['picks_per_minute']:.2f} picks a minute**, placement within {fc['max_place_error_m'] * 1e6:.1f} µm, swing at "
+        f"release {mrad(fc['max_release_swing_rad'])}, {fc['saturated_ticks']} saturated ticks, max cable force "
+        f"{newton(fc['max_cable_force_n'])}; each stage waits {fc['settle_s']:.2f} s after its path (swinging / outside until "
+        f"{settle(fc)}).\n"
     )
     rows = []
     # The short rod's job does not settle with `flat` at either profile (its
@@ -372,7 +379,8 @@ def min_time_section():
         f"realistic plant, 0 saturated ticks, placement within 15.9 µm, swing at release 0.081 mrad (swinging "
         f"until 0.32 s), where the faster rider's legs (4 or 8 τ, inset 0.3 %) leave more swing (9.39 and 9.43); "
         f"the long rod then places within 40.3 µm (8.95 picks a minute), and the headline move with `flat` "
-        f"settles in 0.271 s where it settles in 0.057 s without, so the default is left as it is. "
+        f"settles in 0.271 s where it settles in 0.057 s without, so the built-in default is left at 0 and the "
+        f"orchestrator's `configs/flat.toml` sets it (the job's figures above). "
         f"Target T/T*_lag ≤ 1.10 on every leg (stretch 1.05): {met}; the planner's C⁴ "
         f"family (S-curves, sweeps and the bound rider) stays {100 * (worst_lag[0] - 1):.0f} to {100 * (worst_lag[-1] - 1):.0f} % "
         f"above T*_lag:\n\n"
@@ -770,6 +778,7 @@ def readme_table():
         ["fast move, the paper's schemes: saturated ticks", "0", " / ".join(str(f[c]["saturated_ticks"]) for c in ["el_lqr", "el_lqr_zv", "el_lqr_zvd"])],
         ["sinusoid at the pendulum's frequency, `flat`: RMSE y", "≤ 5 mm", f"{mm(at_f0['flat'], 2)} (`el_lqr` {mm(at_f0['el_lqr'], 1)}, the paper's 65.5 mm)"],
         ["pick and place, `flat`: picks a minute / placement / swing at release", "≥ 5 / ≤ 1 mm / ≤ 0.5 mrad", f"{pick('flat')['picks_per_minute']:.2f} / {pick('flat')['max_place_error_m'] * 1e6:.0f} µm / {mrad(pick('flat')['max_release_swing_rad'])}"],
+        ["pick and place at minimum time, `flat`, the friction fed forward (`configs/flat.toml`): picks a minute / placement / swing at release / saturated ticks", "≥ 10 (stretch 12) / ≤ 50 µm / ≤ 0.5 mrad / 0", (lambda r: f"{r['picks_per_minute']:.2f} / {r['max_place_error_m'] * 1e6:.1f} µm / {mrad(r['max_release_swing_rad'])} / {r['saturated_ticks']} (default gains: {load('compare_pickplace_min_time')['controllers']['flat']['picks_per_minute']:.2f})")(load("pickplace_min_time_flat_cell"))],
         ["beams lost: the estimate off the truth / the static error against fault-free", "≤ 0.3 mm / ≤ 1.5×", f"{mm(est)} / {static:.2f}× (worst row)"],
         ["preview against the run that followed, 4 robots", "every move within 20 %", f"{sum(x['agreed'] for x in previews)} of {sum(x['moves'] for x in previews)} moves"],
         ["calibration, every robot and case over its seeds: pulleys and encoder zeros within 20 µm", "every run (stretch 5 µm)", f"{count('pulleys_cable_offsets')}; built-in robot {b_ok('pulleys_cable_offsets')} of {len(builtin)}; 5 µm: {met['stretch_5um']['met']}"],
