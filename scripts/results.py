@@ -305,8 +305,8 @@ def min_time_section():
         f"friction_compensation = 1`, the orchestrator's `configs/flat.toml`; {cmd('pickplace_min_time_flat_cell')}): "
         f"**{fc['picks_per_minute']:.2f} picks a minute**, placement within {fc['max_place_error_m'] * 1e6:.1f} µm, swing at "
         f"release {mrad(fc['max_release_swing_rad'])}, {fc['saturated_ticks']} saturated ticks, max cable force "
-        f"{newton(fc['max_cable_force_n'])}; each stage waits {fc['settle_s']:.2f} s after its path (swinging / outside until "
-        f"{settle(fc)}).\n"
+        f"{newton(fc['max_cable_force_n'])}; each stage waits {settle(fc)} after its path (swinging / outside until; "
+        f"dwell).\n"
     )
     rows = []
     # The short rod's job does not settle with `flat` at either profile (its
