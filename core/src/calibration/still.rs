@@ -17,7 +17,7 @@
 //! the connection point is `r1 = r2 + l ẑ + (l/g) r̈2` (sideways, to first
 //! order in the rod's tilt). The window's samples are averaged with a
 //! weight `w` that vanishes with its derivative at both ends
-//! ([`weighted`]), and the reflector's mean acceleration comes with them
+//! (`weighted`), and the reflector's mean acceleration comes with them
 //! from the trackers' paths (`∫w ρ̈ = ∫ẅ ρ`: no derivative of the noisy
 //! readings is taken). So a pose need not wait for the pendulum and the
 //! drives to come to rest, nor for the integrators to pull the robot the
