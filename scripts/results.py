@@ -309,13 +309,16 @@ def min_time_section():
         f"dwell).\n"
     )
     rows = []
-    # The short rod's job does not settle with `flat` at either profile (its
-    # pendulum swings above 0.2 mrad): not run here.
-    for robot, suffix in MIN_TIME_ROBOTS[1:3]:
+    # The short rod's job does not settle at the default swing tolerance (its
+    # sensors' noise keeps the estimated swing above 0.2 mrad): run at 0.5 mrad.
+    for robot, suffix in MIN_TIME_ROBOTS[1:]:
         r = load(f"pickplace_min_time_flat{suffix}")
-        rows.append([robot, f"{r['picks_per_minute']:.2f}", f"{r['max_place_error_m'] * 1e6:.1f} µm", mrad(r["max_release_swing_rad"]), newton(r["max_cable_force_n"]), r["saturated_ticks"], settle(r)])
+        tol = f" (`swing_tolerance` {mrad(r['swing_tolerance_rad'])})" if "swing_tolerance_rad" in r else ""
+        rows.append([robot + tol, f"{r['picks_per_minute']:.2f}", f"{r['max_place_error_m'] * 1e6:.1f} µm", mrad(r["max_release_swing_rad"]), newton(r["max_cable_force_n"]), r["saturated_ticks"], settle(r)])
     parts.append(
-        "`flat` on the other robots (`cabletwin experiment pickplace --controller flat --profile min_time --config configs/X.toml`):\n\n"
+        "`flat` on the other robots (`cabletwin experiment pickplace --controller flat --profile min_time --config configs/X.toml`; "
+        "the short rod with `--swing-tolerance 5e-4`: at the default 0.2 mrad every stage is aborted, the sensors' noise keeping "
+        "its estimated swing at 0.23-0.30 mrad):\n\n"
         + table(["robot", "picks per minute", "max placement error", "max swing at release", "max cable force", "saturated ticks", "settle after a leg (swinging / outside until; dwell)"], rows)
         + "\n"
     )

@@ -191,7 +191,7 @@ enum ExperimentCmd {
     /// The paper's tables 1-4: model masses varied, excitation near resonance.
     Robustness(RunArgs),
     /// Every payload of the cell picked, set down 120° round and back.
-    Pickplace(RunArgs),
+    Pickplace(PickplaceArgs),
     /// A scenario for every controller, side by side.
     Compare(CompareArgs),
     /// Closed-loop ticks per second on one thread.
@@ -296,6 +296,32 @@ struct RunArgs {
     /// The controller to run (default: the config's).
     #[arg(long, value_parser = controller_name())]
     controller: Option<ControllerKind>,
+}
+
+/// `pickplace`: one controller's job.
+#[derive(Debug, Args)]
+struct PickplaceArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Each stage settled once the estimated swing stays below this, rad
+    /// (a goal's `swing_tolerance`: above 0, at most 0.5; default: the
+    /// goals' 2e-4).
+    #[arg(long, value_name = "RAD", value_parser = swing_tolerance)]
+    swing_tolerance: Option<f64>,
+}
+
+/// `--swing-tolerance`: a goal's range.
+fn swing_tolerance(s: &str) -> std::result::Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|e| format!("`{s}` is not a number of radians ({e})"))?;
+    if v.is_finite() && v > 0.0 && v <= 0.5 {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{v} rad: a swing tolerance is above 0 and at most 0.5 rad"
+        ))
+    }
 }
 
 /// `compare`: every controller.
@@ -721,11 +747,15 @@ fn timing_name() -> impl clap::builder::TypedValueParser<Value = cabletwin_core:
 
 fn experiment(cmd: ExperimentCmd) -> Result<()> {
     use ExperimentCmd as C;
+    let mut swing_tolerance = None;
     let (which, run) = match cmd {
         C::Headline(r) => (Experiment::Headline, r),
         C::Fast(r) => (Experiment::Fast, r),
         C::Robustness(r) => (Experiment::Robustness, r),
-        C::Pickplace(r) => (Experiment::Pickplace, r),
+        C::Pickplace(p) => {
+            swing_tolerance = p.swing_tolerance;
+            (Experiment::Pickplace, p.run)
+        }
         C::Throughput(r) => (Experiment::Throughput, r),
         C::Preview(r) => (Experiment::Preview, r),
         C::Faults(r) => (Experiment::Faults, r),
@@ -768,6 +798,7 @@ fn experiment(cmd: ExperimentCmd) -> Result<()> {
             controller: run.controller,
             out: run.output.out,
             config_name,
+            swing_tolerance,
         },
     )?;
     if run.output.json {

@@ -589,6 +589,26 @@ fn bad_config_is_refused_naming_the_field() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("unexpected argument '--controller'"), "{err}");
+    for (bad, says) in [
+        ("0", "above 0 and at most 0.5"),
+        ("0.7", "above 0 and at most 0.5"),
+        ("NaN", "above 0 and at most 0.5"),
+        ("wide", "not a number of radians"),
+    ] {
+        let out = std::process::Command::new(BIN)
+            .args(["experiment", "pickplace", "--swing-tolerance", bad])
+            .output()
+            .unwrap();
+        assert!(
+            !out.status.success(),
+            "--swing-tolerance {bad} was accepted"
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("--swing-tolerance") && err.contains(says),
+            "--swing-tolerance {bad}: {err}"
+        );
+    }
 }
 
 /// A goal queued behind one that is canceled on its way was planned from

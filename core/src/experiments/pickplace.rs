@@ -148,17 +148,27 @@ impl StageObserver for Job<'_> {
     }
 }
 
-/// Runs the job with `controller` on the robot and cell of `cfg`.
+/// Runs the job with `controller` on the robot and cell of `cfg`, each
+/// stage settled at the goals' default tolerances.
 pub fn run_pickplace(
     cfg: &Config,
     controller: Controller,
+) -> Result<PickPlaceReport, ScenarioError> {
+    run_pickplace_settled(cfg, controller, Settle::default())
+}
+
+/// [`run_pickplace`] with each stage settled at `settle`'s tolerances (a
+/// goal's `position_tolerance` and `swing_tolerance`).
+pub fn run_pickplace_settled(
+    cfg: &Config,
+    controller: Controller,
+    settle: Settle,
 ) -> Result<PickPlaceReport, ScenarioError> {
     let profile = controller.kind().profile();
     let name = controller.kind();
     let cell = cfg.effective_payloads();
     let mut cl = ClosedLoop::with_controller(cfg, controller)?;
     let start = cfg.start_reflector();
-    let settle = Settle::default();
     let arrival = Arrival::Settle(settle, dwell_s(cfg.l, cfg.g));
     let mut report = PickPlaceReport::new(name);
     report.profile = cfg.limits.profile;

@@ -40,6 +40,7 @@ use cabletwin_core::experiments::scenario::{
     self, AxisRmse, MassVariation, MoveMetrics, MoveScenario, ScenarioError, EXCITATION_FACTORS,
     MASS_FACTORS,
 };
+use cabletwin_core::planning::settle::Settle;
 use indicatif::{ProgressBar, ProgressStyle};
 use plots::PlotError;
 use rayon::prelude::*;
@@ -117,6 +118,9 @@ pub struct ReportOptions {
     /// `None`: the built-in robot. `calibration` runs this robot only
     /// where it is given, every robot otherwise.
     pub config_name: Option<String>,
+    /// The goals' swing tolerance, rad (`pickplace --swing-tolerance`);
+    /// `None`: the goals' default.
+    pub swing_tolerance: Option<f64>,
 }
 
 /// What an experiment produced.
@@ -238,7 +242,7 @@ pub fn run(which: Experiment, opts: &ReportOptions) -> Result<Report, ReportErro
         Experiment::Headline => single_move(name, &cfg, &MoveScenario::headline(), out),
         Experiment::Fast => single_move(name, &cfg, &MoveScenario::fast(), out),
         Experiment::Robustness => robustness(&cfg, out),
-        Experiment::Pickplace => pickplace(&cfg),
+        Experiment::Pickplace => pickplace(&cfg, opts.swing_tolerance),
         Experiment::Compare(CompareScenario::Headline) => {
             compare(&cfg, "headline", &MoveScenario::headline(), out)
         }
@@ -612,9 +616,25 @@ fn run_pickplace(cfg: &Config) -> Result<PickPlaceReport, RunError> {
     )?)
 }
 
-fn pickplace(cfg: &Config) -> Result<Report, ReportError> {
+fn pickplace(cfg: &Config, swing_tolerance: Option<f64>) -> Result<Report, ReportError> {
     let name = "pickplace";
-    let r = run_pickplace(cfg).map_err(|e| failed(name, e))?;
+    let r = match swing_tolerance {
+        None => run_pickplace(cfg),
+        Some(swing_rad) => Controller::new(cfg)
+            .map_err(RunError::from)
+            .and_then(|ctrl| {
+                let settle = Settle {
+                    swing_rad,
+                    ..Settle::default()
+                };
+                Ok(
+                    cabletwin_core::experiments::pickplace::run_pickplace_settled(
+                        cfg, ctrl, settle,
+                    )?,
+                )
+            }),
+    }
+    .map_err(|e| failed(name, e))?;
     let mut table = header(name, cfg);
     for (k, v) in pickplace_rows(&r) {
         table += &format!(
@@ -633,6 +653,9 @@ fn pickplace(cfg: &Config) -> Result<Report, ReportError> {
     }
     let mut json = serde_json::to_value(&r).map_err(|e| failed(name, e))?;
     json["disturbance"] = json!(cfg.disturbance.name());
+    if let Some(t) = swing_tolerance {
+        json["swing_tolerance_rad"] = json!(t);
+    }
     Ok(Report { table, json })
 }
 
