@@ -339,6 +339,7 @@ fn the_graph_sees_what_files_name() {
 const VALUE_PARSERS: &[(&str, &str)] = &[
     ("main.rs", "parse_plant"),
     ("calibration/cli.rs", "parse_parameter"),
+    ("main.rs", "swing_tolerance"),
 ];
 
 /// Every `Result<…, String>` in the server's source (the binary's too,
