@@ -92,7 +92,7 @@ pub struct LegRow {
     pub distance_m: f64,
     /// The planned duration T, s.
     pub duration_s: f64,
-    /// `sweep` or `s_curve` ([`Shape`]).
+    /// `s_curve`, `split`, `sweep` or `ride` ([`Shape`]).
     pub shape: &'static str,
     /// The shape's rise ([`Shape::rise`]).
     pub rise: f64,
@@ -188,6 +188,7 @@ pub fn row(leg: LegSpec, planned: &MinTimeLeg) -> LegRow {
         shape: match planned.shape {
             Shape::SCurve(_) => "s_curve",
             Shape::Sweep { .. } => "sweep",
+            Shape::Split { .. } => "split",
             Shape::Ride { .. } => "ride",
         },
         rise: planned.shape.rise(),

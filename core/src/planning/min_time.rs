@@ -17,7 +17,11 @@
 //! nonic profile ([`crate::trajectory::Cruise`] with a `rise`): the
 //! acceleration rises along the quintic smoothstep for `ρ T`, holds,
 //! falls, and the same mirrored to brake (a cruise between only where a
-//! `v_max` is given), so the reference is C⁴. For each rise fraction the
+//! `v_max` is given), so the reference is C⁴; the sweeps
+//! ([`Shape::Sweep`]) and the split S-curves ([`Shape::Split`]: the
+//! acceleration's and the braking's bumps of different lengths and
+//! heights, where gravity lets the forces give more one way) besides. For
+//! each shape the
 //! duration is bisected to the shortest that passes, at every sample, the
 //! planner's [`SampleCheck`] (cable forces within
 //! `[force_min + margin, force_max − margin]` carrying the stage's mass,
@@ -25,8 +29,8 @@
 //! drives' lag: the commanded forces change by at most `margin / τ` a
 //! second (`τ` = `sensors.force_lag_s`), so the lagging drive stays within
 //! the margin of what is commanded; the user's [`Limits::given`] bind too.
-//! A rise fraction whose best cannot beat the best so far is dropped after
-//! one check. Then the bound rider ([`Shape::Ride`], `planning/ride.rs`):
+//! A shape whose best cannot beat the best so far is dropped after one
+//! check. Then the bound rider ([`Shape::Ride`], `planning/ride.rs`):
 //! the least time's own structure, the snap at the end of what the bounds
 //! (less an inset, [`RIDE_INSETS`]) allow in four arcs, solved by Newton's
 //! method on its switches and duration; it is taken where it passes and is
@@ -59,6 +63,13 @@ const RISES: [f64; 7] = [1.0, 0.8, 0.6, 0.45, 0.3, 0.2, 0.12];
 /// The rises of the sweeps tried, a share of the leg's half.
 const SWEEPS: [f64; 6] = [0.3, 0.45, 0.6, 0.72, 0.84, 0.94];
 
+/// The accelerating phase's shares of the split S-curves tried
+/// ([`Shape::Split`]).
+const SPLITS: [f64; 6] = [0.3, 0.38, 0.44, 0.56, 0.62, 0.7];
+
+/// The rises of the split S-curves tried, shares of each phase.
+const SPLIT_RISES: [f64; 3] = [0.5, 0.3, 0.15];
+
 /// The bends of the sweeps tried ([`Shape::Sweep`]).
 const BENDS: [f64; 4] = [0.0, 3.0, 8.0, 20.0];
 
@@ -82,6 +93,19 @@ pub enum Shape {
         rise: f64,
         /// The middle's cubic share `β`.
         bend: f64,
+    },
+    /// The split S-curve: the acceleration's bump over `split` of the leg,
+    /// the braking's over the rest, `split / (1 − split)` times as high
+    /// (the velocity back to zero), each rising and falling along the
+    /// quintic smoothstep over `rise` of its phase: where gravity makes the
+    /// forces allow more acceleration one way than the other (a leg down
+    /// or up), the symmetric S-curve is held to the lesser. C⁴, at rest at
+    /// both ends.
+    Split {
+        /// The accelerating phase's share of the leg, in `(0, 1)`.
+        split: f64,
+        /// Each rise's share of its phase, in `(0, ½]`.
+        rise: f64,
     },
     /// The bound-riding leg of the leg's own forces (`planning/ride.rs`):
     /// the snap at one end of what the bounds allow in four arcs, as the
@@ -111,6 +135,7 @@ impl Shape {
                 unit.map(|p| p.leg_pieces(0)).unwrap_or_default()
             }
             Shape::Sweep { rise, bend } => sweep(rise, bend),
+            Shape::Split { split, rise } => split_curve(split, rise),
             Shape::Ride { .. } => Vec::new(),
         }
     }
@@ -121,6 +146,7 @@ impl Shape {
         match *self {
             Shape::SCurve(c) => c.rise.unwrap_or(c.ramp),
             Shape::Sweep { rise, .. } => rise / 2.0,
+            Shape::Split { split, rise } => rise * split.min(1.0 - split),
             Shape::Ride { switches } => switches[0],
         }
     }
@@ -130,9 +156,48 @@ impl Shape {
         match *self {
             Shape::SCurve(c) => c.rise.unwrap_or(0.0),
             Shape::Sweep { rise, .. } => rise,
+            Shape::Split { split, .. } => split,
             Shape::Ride { switches } => switches[0],
         }
     }
+}
+
+/// The split S-curve's pieces (T = 1, D = 1; see [`Shape::Split`]).
+fn split_curve(split: f64, rise: f64) -> Vec<Piece> {
+    // The acceleration of each piece in its own u ∈ [0, 1]: a polynomial.
+    let up = [0.0, 0.0, 0.0, 10.0, -15.0, 6.0];
+    let down = [1.0, 0.0, 0.0, -10.0, 15.0, -6.0];
+    let hold = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let brake = split / (1.0 - split);
+    let mut spans: Vec<(f64, f64, [f64; 6])> = Vec::with_capacity(6);
+    for (phase, level) in [(split, 1.0), (1.0 - split, -brake)] {
+        spans.push((rise * phase, level, up));
+        if rise < 0.5 {
+            spans.push(((1.0 - 2.0 * rise) * phase, level, hold));
+        }
+        spans.push((rise * phase, level, down));
+    }
+    let (mut pos, mut vel) = (0.0, 0.0);
+    let mut out: Vec<Piece> = spans
+        .iter()
+        .map(|&(f, level, q)| {
+            let mut c = [0.0; 10];
+            c[0] = pos;
+            c[1] = vel * f;
+            for (k, qk) in q.iter().enumerate() {
+                c[k + 2] = level * qk * f * f / ((k + 1) * (k + 2)) as f64;
+            }
+            pos = c.iter().sum();
+            vel = c.iter().enumerate().map(|(k, x)| k as f64 * x).sum::<f64>() / f;
+            Piece { fraction: f, s: c }
+        })
+        .collect();
+    for p in &mut out {
+        for c in &mut p.s {
+            *c /= pos;
+        }
+    }
+    out
 }
 
 /// The sweep's three pieces (T = 1, D = 1; see [`Shape::Sweep`]).
@@ -324,12 +389,16 @@ impl<'a> LegCheck<'a> {
 }
 
 /// The insets of the bounds (less the margin) the bound-riding leg is
-/// tried with, shares of the force range: the first whose leg passes. The
-/// rider keeps a cable at its bound most of the leg, where the smooth
-/// shapes touch it at a few instants: the feedback needs room beyond the
-/// margin there (docs/results.md: the saturated ticks of `flat`'s jobs
-/// with faster switches and smaller insets).
-pub const RIDE_INSETS: [f64; 3] = [0.02, 0.04, 0.08];
+/// tried with, shares of the force range, the lower bound's and the
+/// upper's: the first whose leg passes. The rider keeps a cable at its
+/// bound most of the leg, where the smooth shapes touch it at a few
+/// instants: the feedback needs room beyond the margin there, most at the
+/// upper bound, where a cable ridden is pushed onto it by the feedback
+/// (docs/results.md: the saturated ticks of `flat`'s jobs with faster
+/// switches and smaller insets). The least time rides the lower bound
+/// (`force_min` plus the margin) most of the leg: its inset is what the
+/// leg's duration pays for.
+pub const RIDE_INSETS: [(f64, f64); 3] = [(0.02, 0.02), (0.04, 0.04), (0.08, 0.08)];
 
 /// The bound-riding leg ([`Shape::Ride`]) from `p0` to `p1` where it is
 /// shorter than `than` s: the first of [`RIDE_INSETS`] whose leg, lengthened
@@ -346,15 +415,15 @@ fn ride(
     // From the starts of [`super::ride::Ride::solve`] until a leg is
     // solved, then from the last leg solved.
     let mut warm: Option<([f64; 3], f64)> = None;
-    for share in RIDE_INSETS {
-        let rider = super::ride::Ride::new(check, p0, p1, share * (hi - lo));
+    for (low, high) in RIDE_INSETS {
+        let rider = super::ride::Ride::new(check, p0, p1, (low * (hi - lo), high * (hi - lo)));
         let solved = match warm {
             Some((sw, t)) => rider.solve_from(&sw, t, than),
             None => rider.solve(0.85 * than, than),
         };
         let r = match solved {
             Ok(r) => r,
-            Err(super::ride::Unsolved::Failed) => continue,
+            Err(super::ride::Unsolved::Failed(_)) => continue,
             // A wider inset only makes the leg longer.
             Err(super::ride::Unsolved::Slower) => return None,
         };
@@ -396,6 +465,50 @@ pub fn min_time_leg(
 ) -> Result<MinTimeLeg, PlanError> {
     let dt = cfg.dt();
     let d = (p1 - p0).norm();
+    let coarse = COARSE_STEP_S.max(dt);
+    let mut leg = smooth_leg(cfg, check, p0, p1, max_duration)?;
+    if d == 0.0 {
+        leg.duration = dt;
+    } else if ![check.limits.v_max, check.limits.a_max, check.limits.j_max]
+        .iter()
+        .any(|x| x.is_finite())
+    {
+        // The bound rider keeps to the forces alone: not where a limit is given.
+        if let Some(r) = ride(
+            check,
+            p0,
+            p1,
+            (coarse, dt.min(leg.duration / 100.0)),
+            leg.duration,
+        ) {
+            leg = r;
+        }
+    }
+    // Every control period: lengthen until it passes.
+    let fine = dt.min(leg.duration / 100.0);
+    for _ in 0..200 {
+        if check.passes(&leg.path(p0, p1)?, fine) {
+            return Ok(leg);
+        }
+        leg.duration *= 1.002;
+    }
+    Err(PlanError::NoFeasibleDuration {
+        min: dt,
+        max: max_duration,
+    })
+}
+
+/// The shortest S-curve or sweep from rest at `p0` to rest at `p1` at
+/// the coarse step ([`min_time_leg`] before the bound rider).
+fn smooth_leg(
+    cfg: &Config,
+    check: &LegCheck<'_>,
+    p0: Vector3<f64>,
+    p1: Vector3<f64>,
+    max_duration: f64,
+) -> Result<MinTimeLeg, PlanError> {
+    let dt = cfg.dt();
+    let d = (p1 - p0).norm();
     if !d.is_finite() {
         return Err(PlanError::NonFinite {
             field: "target".into(),
@@ -414,6 +527,11 @@ pub fn min_time_leg(
         .iter()
         .flat_map(|&rise| BENDS.iter().map(move |&bend| Shape::Sweep { rise, bend }))
         .collect();
+    for &split in &SPLITS {
+        for &rise in &SPLIT_RISES {
+            shapes.push(Shape::Split { split, rise });
+        }
+    }
     for &ramp in ramps {
         for &q in &RISES {
             shapes.push(Shape::SCurve(Cruise {
@@ -483,33 +601,7 @@ pub fn min_time_leg(
             });
         }
     }
-    let mut leg = best.ok_or_else(fail)?;
-    if d == 0.0 {
-        leg.duration = dt;
-    } else if ![check.limits.v_max, check.limits.a_max, check.limits.j_max]
-        .iter()
-        .any(|x| x.is_finite())
-    {
-        // The bound rider keeps to the forces alone: not where a limit is given.
-        if let Some(r) = ride(
-            check,
-            p0,
-            p1,
-            (coarse, dt.min(leg.duration / 100.0)),
-            leg.duration,
-        ) {
-            leg = r;
-        }
-    }
-    // Every control period: lengthen until it passes.
-    let fine = dt.min(leg.duration / 100.0);
-    for _ in 0..200 {
-        if check.passes(&leg.path(p0, p1)?, fine) {
-            return Ok(leg);
-        }
-        leg.duration *= 1.002;
-    }
-    Err(fail())
+    best.ok_or_else(fail)
 }
 
 #[cfg(test)]
@@ -636,7 +728,7 @@ mod ride_tests {
         let taken = ride(&legs, p0, p1, (COARSE_STEP_S, cfg.dt()), 1.2 * smooth).unwrap();
         assert!(legs.passes(&taken.path(p0, p1).unwrap(), cfg.dt()));
         let (lo, hi) = legs.bounds();
-        let inset = RIDE_INSETS[0] * (hi - lo);
+        let inset = (RIDE_INSETS[0].0 * (hi - lo), RIDE_INSETS[0].1 * (hi - lo));
         let r = super::super::ride::Ride::new(&legs, p0, p1, inset)
             .solve(0.85 * smooth, f64::INFINITY)
             .ok()
@@ -655,7 +747,7 @@ mod ride_tests {
                 assert!(v.norm() < 1e-6, "{t}: {s:?}");
             }
         }
-        let (lo, hi) = (lo + inset, hi - inset);
+        let (lo, hi) = (lo + inset.0, hi - inset.1);
         let n = (path.duration() / cfg.dt()) as usize;
         let near = (0..=n)
             .filter(|&k| {
@@ -692,12 +784,18 @@ mod sweep_tests {
     use super::*;
     use crate::trajectory::Reference;
 
-    /// The sweep is C⁴ through its pieces, at rest at both ends, and covers
-    /// the leg: every derivative up to the snap continuous at each join.
+    /// The sweep and the split S-curve are C⁴ through their pieces, at
+    /// rest at both ends, and cover the leg: every derivative up to the
+    /// snap continuous at each join.
     #[test]
     fn the_sweep_is_smooth_and_covers_the_leg() {
-        for (rise, bend) in SWEEPS.iter().flat_map(|&r| BENDS.map(|b| (r, b))) {
-            let pieces = sweep(rise, bend);
+        let sweeps = SWEEPS
+            .iter()
+            .flat_map(|&r| BENDS.map(|b| (r, b, sweep(r, b))));
+        let splits = SPLITS
+            .iter()
+            .flat_map(|&a| SPLIT_RISES.map(|r| (a, r, split_curve(a, r))));
+        for (rise, bend, pieces) in sweeps.chain(splits) {
             let total: f64 = pieces.iter().map(|p| p.fraction).sum();
             assert!((total - 1.0).abs() < 1e-12);
             let p = leg_path(Vector3::zeros(), Vector3::x(), 1.0, &pieces).unwrap();
@@ -727,5 +825,41 @@ mod sweep_tests {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod ride_convergence {
+    use super::super::ride::{Ride, Unsolved};
+    use super::*;
+    use crate::experiments::min_time::random_legs;
+
+    /// How often the bound rider's Newton solve converges on the random
+    /// moves of the short rod (its rod's fast swing makes the arrival
+    /// steep in the switches), with switches over 4 τ, the last arc faded
+    /// over 8 τ, the bounds drawn in by 0.3 % (lower) and 2 % (upper):
+    /// from [`Ride::solve`]'s three starts, and from the nearest starts of
+    /// the screened grid ([`Ride::solve_screened`]), which converges on
+    /// more legs.
+    #[test]
+    fn the_screened_starts_converge_where_the_three_fail() {
+        let cfg = Config::from_toml_str(include_str!("../../../configs/short-rod.toml")).unwrap();
+        let (mut plain, mut screened) = (0, 0);
+        for leg in random_legs(&cfg) {
+            let check = SampleCheck::carrying(&cfg, leg.carried, leg.carried);
+            let lc = LegCheck::new(&cfg, &check);
+            let (p0, p1) = (Vector3::from(leg.from), Vector3::from(leg.to));
+            let smooth = smooth_leg(&cfg, &lc, p0, p1, 60.0).unwrap().duration;
+            let (lo, hi) = lc.bounds();
+            let inset = (0.003 * (hi - lo), 0.02 * (hi - lo));
+            let rider = Ride::with_blend(&lc, p0, p1, inset, (4.0, 8.0));
+            let converged = |r: Result<_, Unsolved>| !matches!(r, Err(Unsolved::Failed(_)));
+            let a = converged(rider.solve(0.85 * smooth, f64::INFINITY));
+            let b = converged(rider.solve_screened(0.85 * smooth, f64::INFINITY));
+            plain += a as usize;
+            screened += b as usize;
+        }
+        eprintln!("converged: {plain} of 50 from three starts, {screened} screened");
+        assert!(screened >= plain + 8, "{plain} -> {screened}");
     }
 }

@@ -11,13 +11,22 @@
 //! arc keeps a cable at a bound (the optimum of the collocation rides a
 //! cable's lower bound most of the leg). Here each switch is made
 //! continuous for the drives: the snap approaches its new end with the
-//! time constant `1.5 τ` (a drive of lag `τ` then gives it on time, the
-//! command `F + τ Ḟ` within the bounds), from rest at the start, and the
-//! last arc's snap is brought to zero over [`END_LAGS`] `τ` at the end.
-//! The three switch times and the duration are found by Newton's method
-//! on the arrival (at `D`, at rest: four conditions), the state integrated
-//! by RK4; the leg is then the degree-9 Hermite interpolant of the state
-//! and the snap at the steps (C⁴), which the caller checks as any leg.
+//! time constant [`BLEND_LAGS`] `τ` (a drive of lag `τ` then gives it on
+//! time, the command `F + τ Ḟ` within the bounds), from rest at the
+//! start, and the last arc's snap is brought to zero over [`END_LAGS`]
+//! `τ` at the end. The three switch times and the duration are found by
+//! Newton's method on the arrival (at `D`, at rest: four conditions), the
+//! state integrated exactly with the snap linear over fixed steps; the leg
+//! is those steps' polynomials (C⁴), which the caller checks as any leg.
+//!
+//! Where Newton's method fails ([`Why`]): no step along its direction
+//! lowers the miss, or a start's leg leaves the workspace, most often on
+//! the robot whose rod is short (its reflector swings fast about a cable
+//! riding its bound, so the arrival oscillates in the switches);
+//! [`Ride::solve_screened`] (tests) tries more starts. The switches and
+//! insets are slow and wide because faster, tighter legs leave more swing
+//! after the leg on a plant with the winches' friction (docs/results.md,
+//! "Minimum-time legs").
 
 use nalgebra::{Matrix4, Vector3, Vector4};
 
@@ -36,6 +45,28 @@ const ARC_STEPS: usize = 24;
 const FADE_STEPS: usize = 8;
 /// Steps a leg, at most.
 const STEPS: usize = 4 * (FINE_STEPS + ARC_STEPS) + FADE_STEPS;
+
+/// The starts of [`Ride::solve`]: the chain of four integrators' own
+/// switches, `(1 − cos kπ/4)/2`, and two the collocation's optima come
+/// near.
+const STARTS: [[f64; 3]; 3] = [
+    [
+        0.5 * (1.0 - std::f64::consts::FRAC_1_SQRT_2),
+        0.5,
+        0.5 * (1.0 + std::f64::consts::FRAC_1_SQRT_2),
+    ],
+    [0.33, 0.44, 0.78],
+    [0.22, 0.56, 0.67],
+];
+
+/// The grid of [`Ride::solve_screened`]'s starts: shares `k / GRID`.
+#[cfg(test)]
+const GRID: usize = 6;
+
+/// [`Ride::solve_screened`] runs Newton's method from this many starts
+/// at most.
+#[cfg(test)]
+const TRIES: usize = 6;
 
 /// Newton iterations on the switch times and the duration.
 const ITERS: usize = 14;
@@ -60,18 +91,36 @@ pub(super) struct Ride<'a, 'b> {
     p0: Vector3<f64>,
     /// `D u`: the segment.
     d: Vector3<f64>,
-    inset: f64,
+    /// The bounds' insets, N: the lower's and the upper's.
+    inset: (f64, f64),
     /// The snap's approach time constant, s.
     blend: f64,
+    /// The last arc's fade, s.
+    end_blend: f64,
 }
 
 /// Why [`Ride::solve`] has no leg.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Unsolved {
     /// Newton's method did not converge (or left the workspace).
-    Failed,
+    Failed(Why),
     /// Near its answer, the leg is longer than the caller's.
     Slower,
+}
+
+/// Why Newton's method failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Why {
+    /// The start's leg leaves the workspace (or an arc runs backwards).
+    Start,
+    /// A trial's leg left the workspace while computing the Jacobian.
+    Workspace,
+    /// The Jacobian is singular.
+    Singular,
+    /// No step along Newton's direction lowers the miss.
+    Stalled,
+    /// The iterations ran out before the arrival converged.
+    Iterations,
 }
 
 /// A solved leg: its duration, switch times (shares of it), pieces.
@@ -83,19 +132,32 @@ pub(super) struct Rode {
 
 impl<'a, 'b> Ride<'a, 'b> {
     /// The construction for the leg from `p0` to `p1`, the bounds drawn in
-    /// by `inset` N.
+    /// by `inset` N (the lower bound's, the upper's).
     pub(super) fn new(
         check: &'a LegCheck<'b>,
         p0: Vector3<f64>,
         p1: Vector3<f64>,
-        inset: f64,
+        inset: (f64, f64),
+    ) -> Self {
+        Self::with_blend(check, p0, p1, inset, (BLEND_LAGS, END_LAGS))
+    }
+
+    /// [`Ride::new`] with the snap's approach time constant and its fade
+    /// at the end in drive lags, `(blend, end)`.
+    pub(super) fn with_blend(
+        check: &'a LegCheck<'b>,
+        p0: Vector3<f64>,
+        p1: Vector3<f64>,
+        inset: (f64, f64),
+        (lags, end_lags): (f64, f64),
     ) -> Self {
         Self {
             check,
             p0,
             d: p1 - p0,
             inset,
-            blend: BLEND_LAGS * check.lag(),
+            blend: lags * check.lag(),
+            end_blend: end_lags * check.lag(),
         }
     }
 
@@ -122,7 +184,7 @@ impl<'a, 'b> Ride<'a, 'b> {
             .forces(&self.sample(x, 1.0))
             .ok()?;
         let (lo, hi) = self.check.bounds();
-        let (lo, hi) = (lo + self.inset, hi - self.inset);
+        let (lo, hi) = (lo + self.inset.0, hi - self.inset.1);
         let (mut smin, mut smax) = (f64::NEG_INFINITY, f64::INFINITY);
         for (a, b) in f0.iter().zip(&f1) {
             for i in 0..3 {
@@ -146,7 +208,7 @@ impl<'a, 'b> Ride<'a, 'b> {
     /// `nodes` where given. `None` outside the workspace.
     fn run(&self, sw: &[f64; 3], t: f64, mut pieces: Option<&mut Vec<Piece>>) -> Option<State> {
         let times = [0.0, sw[0] * t, sw[1] * t, sw[2] * t, t];
-        let end_blend = (END_LAGS * self.check.lag()).max(t / 50.0);
+        let end_blend = self.end_blend.max(t / 50.0);
         let mut x: State = [0.0; 4];
         let mut snap_prev = 0.0;
         if let Some(p) = pieces.as_deref_mut() {
@@ -242,21 +304,57 @@ impl<'a, 'b> Ride<'a, 'b> {
     /// Newton's method from duration `t0` and, in turn, three sets of
     /// switches (the chain of four integrators' own, `(1 − cos kπ/4)/2`,
     /// and two the collocation's optima come near): the first leg it
-    /// converges to, or `None`.
+    /// converges to, or why the last start failed.
     pub(super) fn solve(&self, t0: f64, than: f64) -> Result<Rode, Unsolved> {
-        let c = std::f64::consts::FRAC_1_SQRT_2;
-        let starts = [
-            [0.5 * (1.0 - c), 0.5, 0.5 * (1.0 + c)],
-            [0.33, 0.44, 0.78],
-            [0.22, 0.56, 0.67],
-        ];
-        for sw in &starts {
+        let mut last = Why::Start;
+        for sw in &STARTS {
             match self.solve_from(sw, t0, than) {
-                Err(Unsolved::Failed) => continue,
+                Err(Unsolved::Failed(w)) => last = w,
                 done => return done,
             }
         }
-        Err(Unsolved::Failed)
+        Err(Unsolved::Failed(last))
+    }
+
+    /// [`Ride::solve`], and where its three starts fail, Newton's method
+    /// from the [`TRIES`] starts whose arrival is nearest rest at the end,
+    /// of those three sets of switches and a grid's (shares `k / GRID`),
+    /// each at the durations `t0` and 6 % either side: where the three
+    /// fail (most often on the robot whose rod is short), one of these
+    /// often converges.
+    #[cfg(test)]
+    pub(super) fn solve_screened(&self, t0: f64, than: f64) -> Result<Rode, Unsolved> {
+        match self.solve(t0, than) {
+            Err(Unsolved::Failed(_)) => {}
+            done => return done,
+        }
+        let mut starts = STARTS.to_vec();
+        let n = GRID;
+        for i in 1..n {
+            for j in i + 1..n {
+                for k in j + 1..n {
+                    starts.push([i, j, k].map(|q| q as f64 / n as f64));
+                }
+            }
+        }
+        let mut cands = Vec::with_capacity(3 * starts.len());
+        for sw in &starts {
+            for scale in [0.94, 1.0, 1.06] {
+                let t = t0 * scale;
+                if let Some(r) = self.miss(sw, t) {
+                    cands.push((r.norm(), *sw, t));
+                }
+            }
+        }
+        cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut last = Why::Start;
+        for (_, sw, t) in cands.iter().take(TRIES) {
+            match self.solve_from(sw, *t, than) {
+                Err(Unsolved::Failed(w)) => last = w,
+                done => return done,
+            }
+        }
+        Err(Unsolved::Failed(last))
     }
 
     /// Newton's method from switches `sw0` and duration `t0`; `None` as
@@ -264,24 +362,23 @@ impl<'a, 'b> Ride<'a, 'b> {
     /// duration over `than` s: a leg no shorter than one the caller has.
     pub(super) fn solve_from(&self, sw0: &[f64; 3], t0: f64, than: f64) -> Result<Rode, Unsolved> {
         self.newton(sw0, t0, than)
-            .ok_or(Unsolved::Failed)
-            .and_then(|r| r)
     }
 
-    /// [`Ride::solve_from`]: `None` where it failed.
-    fn newton(&self, sw0: &[f64; 3], t0: f64, than: f64) -> Option<Result<Rode, Unsolved>> {
+    /// [`Ride::solve_from`].
+    fn newton(&self, sw0: &[f64; 3], t0: f64, than: f64) -> Result<Rode, Unsolved> {
+        let fail = |w| Unsolved::Failed(w);
         let mut z = Vector4::new(sw0[0], sw0[1], sw0[2], t0);
         let unpack = |z: &Vector4<f64>| ([z[0], z[1], z[2]], z[3]);
         let valid =
             |z: &Vector4<f64>| 0.0 < z[0] && z[0] < z[1] && z[1] < z[2] && z[2] < 1.0 && z[3] > 0.0;
         let (sw, t) = unpack(&z);
-        let mut r = self.miss(&sw, t)?;
+        let mut r = self.miss(&sw, t).ok_or(fail(Why::Start))?;
         for _ in 0..ITERS {
             if r.norm() < 1e-10 {
                 break;
             }
             if r.norm() < 1e-3 && z[3] > than {
-                return Some(Err(Unsolved::Slower));
+                return Err(Unsolved::Slower);
             }
             let mut jac = Matrix4::zeros();
             for j in 0..4 {
@@ -289,10 +386,10 @@ impl<'a, 'b> Ride<'a, 'b> {
                 let mut zj = z;
                 zj[j] += h;
                 let (sw, t) = unpack(&zj);
-                let rj = self.miss(&sw, t)?;
+                let rj = self.miss(&sw, t).ok_or(fail(Why::Workspace))?;
                 jac.set_column(j, &((rj - r) / h));
             }
-            let step = jac.lu().solve(&-r)?;
+            let step = jac.lu().solve(&-r).ok_or(fail(Why::Singular))?;
             let mut scale = 1.0;
             let mut taken = false;
             for _ in 0..8 {
@@ -311,20 +408,21 @@ impl<'a, 'b> Ride<'a, 'b> {
                 scale *= 0.5;
             }
             if !taken {
-                return None;
+                return Err(fail(Why::Stalled));
             }
         }
         if r.norm() >= 1e-8 {
-            return None;
+            return Err(fail(Why::Iterations));
         }
         let (sw, t) = unpack(&z);
         let mut pieces = Vec::with_capacity(2 * STEPS);
-        self.run(&sw, t, Some(&mut pieces))?;
-        Some(Ok(Rode {
+        self.run(&sw, t, Some(&mut pieces))
+            .ok_or(fail(Why::Workspace))?;
+        Ok(Rode {
             duration: t,
             switches: sw,
             pieces,
-        }))
+        })
     }
 }
 
