@@ -8,17 +8,12 @@
 set -euo pipefail
 bin=$(realpath "${1:-$(dirname "$0")/../target/debug/cabletwin}")
 cd "$(dirname "$0")/.."
-version=4.32.5
-venv=$PWD/target/schemathesis-venv
 out=$PWD/target/schemathesis-report
 token=fuzz-token
 config=$PWD/tests/schemathesis.toml # what the checks take as expected, and why
 
-# The pinned schemathesis in a venv under target/ (git-ignored).
-if [ "$("$venv/bin/schemathesis" --version 2>/dev/null)" != "schemathesis, version $version" ]; then
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install -q "schemathesis==$version"
-fi
+# The pinned schemathesis in a venv under target/ (scripts/venv.sh).
+venv=$(scripts/venv.sh schemathesis)
 
 # The server: simulated plant, sped up, with a token, on a free loopback port.
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The reference minimum time T* of the planner's min_time legs, by direct
-# collocation (CasADi with IPOPT, from PyPI, in a venv under target/, made
-# once): scripts/min-time-ref.py on the legs `cabletwin experiment min_time
-# --json` prints.
+# collocation (CasADi with IPOPT, in a pinned venv under target/:
+# scripts/venv.sh): scripts/min-time-ref.py on the legs `cabletwin experiment
+# min_time --json` prints.
 #   scripts/min-time-ref.sh docs/results/min_time.json --out docs/results/min_time_ratio.json
 #       every leg of every robot (about 10 minutes on one core): the T/T*
 #       table of docs/results.md
@@ -15,13 +15,7 @@
 #       1.17-1.36 on these legs: the 1.10 target is not met, docs/results.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-casadi=3.8.2
-numpy=2.4.6
-venv=$PWD/target/casadi-venv
-if [ "$("$venv/bin/python" -c 'import casadi; print(casadi.__version__)' 2>/dev/null)" != "$casadi" ]; then
-  python3 -m venv "$venv" >&2
-  "$venv/bin/pip" install -q "casadi==$casadi" "numpy==$numpy" >&2
-fi
+venv=$(scripts/venv.sh casadi)
 if [ "${1:-}" = "--test" ]; then
   bin=$(realpath "${2:-target/debug/cabletwin}")
   legs=$(mktemp)

@@ -22,3 +22,6 @@ if [ ! -d tests/browser/node_modules ]; then
   echo "setup: npm ci in tests/browser"
   npm ci --prefix tests/browser --no-audit --no-fund --loglevel=error
 fi
+for v in schemathesis asyncua casadi; do
+  scripts/venv.sh "$v" >/dev/null
+done
