@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The reference minimum time T* of rest-to-rest legs, by direct collocation.
 
-    scripts/min-time-ref.sh legs.json [--out ratios.json] [--nodes N] [--lag-nodes N] [--pick NAMES] [--check] [--reuse OLD]
+    scripts/min-time-ref.sh legs.json [--out ratios.json] [--nodes N] [--lag-nodes N] [--pick NAMES] [--check] [--reuse OLD] [--jobs N]
 
 `legs.json` is what `cabletwin experiment min_time --json` prints: the robot
 of each group (`pulleys`, `m1`, `m2`, `l`, `g`, `force_min`, `force_max`,
@@ -41,7 +41,9 @@ the solver keeps) or T/T*_lag exceeds TARGET. Only the local venv's casadi
 is used (scripts/min-time-ref.sh).
 """
 import argparse
+import concurrent.futures
 import json
+import os
 import math
 import sys
 import time
@@ -355,6 +357,21 @@ def solve_line_lag(robot, leg, nodes, guess=None):
     return float(val(T)), status, (float(val(T)), tt[order], xs, ss, bound)
 
 
+def solve_optima(work):
+    """A leg's three optima (T*, T*_line, T*_lag) with IPOPT's statuses and
+    the seconds they took; `work` is (key, robot, leg, nodes, lag_nodes,
+    no_free), a worker process's task."""
+    _, robot, leg, nodes, lag_nodes, no_free = work
+    t0 = time.time()
+    if no_free:
+        t_star, status = float("nan"), "not_solved"
+    else:
+        t_star, status = solve_leg(robot, leg, nodes)
+    t_line, status_line = solve_line(robot, leg, nodes)
+    t_lag, status_lag, _ = solve_line_lag(robot, leg, lag_nodes)
+    return t_star, status, t_line, status_line, t_lag, status_lag, time.time() - t0
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("legs", help="JSON of `cabletwin experiment min_time --json`")
@@ -368,8 +385,12 @@ def main():
     ap.add_argument("--no-free", action="store_true", help="skip the free path's solve (T*), the slowest")
     ap.add_argument("--convergence", action="store_true",
                     help="instead: T*_lag of each leg on 30, 60, 120 and 180 intervals (--out: as JSON)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                    help="legs solved at once, one worker process each (default: the CPUs)")
     ap.add_argument("--reuse", help="an earlier --out: legs found there (same robot, name, ends, load) keep its T*")
     args = ap.parse_args()
+    if args.jobs < 1:
+        ap.error(f"--jobs: at least 1 worker (got {args.jobs})")
     data = json.loads(open(args.legs).read())
     if args.convergence:
         picked = [n for n in args.pick.split(",") if n]
@@ -401,13 +422,27 @@ def main():
                         reuse[(grp["name"], r["name"], tuple(r["from"]), tuple(r["to"]), r["carried"])] = r
     out = {"nodes": args.nodes, "lag_nodes": args.lag_nodes, "groups": []}
     failed = 0
+    picked = [n for n in args.pick.split(",") if n]
+    # Every leg's solves, on --jobs worker processes (the legs are
+    # independent); the rows below are in the legs' order whatever the
+    # order the solves end in.
+    work = []
     for group in data["groups"]:
-        robot = group["robot"]
+        for leg in group["legs"]:
+            if picked and leg["name"] not in picked:
+                continue
+            key = (group["name"], leg.get("name"), tuple(leg["from"]), tuple(leg["to"]), leg.get("carried", 0.0))
+            if key not in reuse:
+                work.append((key, group["robot"], leg, args.nodes, args.lag_nodes, args.no_free))
+    if args.jobs > 1 and len(work) > 1:
+        with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            solved = dict(zip((w[0] for w in work), pool.map(solve_optima, work)))
+    else:
+        solved = {w[0]: solve_optima(w) for w in work}
+    for group in data["groups"]:
         rows = []
-        picked = [n for n in args.pick.split(",") if n]
         legs = [g for g in group["legs"] if not picked or g["name"] in picked]
         for i, leg in enumerate(legs):
-            t0 = time.time()
             key = (group["name"], leg.get("name"), tuple(leg["from"]), tuple(leg["to"]), leg.get("carried", 0.0))
             if key in reuse:
                 # The same leg solved before: only the planner's T is new.
@@ -415,14 +450,9 @@ def main():
                 t_star, status = old["t_star_s"], old["status"]
                 t_line, status_line = old["t_line_s"], old["status_line"]
                 t_lag, status_lag = old["t_lag_s"], old["status_lag"]
-            elif args.no_free:
-                t_star, status = float("nan"), "not_solved"
-                t_line, status_line = solve_line(robot, leg, args.nodes)
-                t_lag, status_lag, _ = solve_line_lag(robot, leg, args.lag_nodes)
+                seconds = 0.0
             else:
-                t_star, status = solve_leg(robot, leg, args.nodes)
-                t_line, status_line = solve_line(robot, leg, args.nodes)
-                t_lag, status_lag, _ = solve_line_lag(robot, leg, args.lag_nodes)
+                t_star, status, t_line, status_line, t_lag, status_lag, seconds = solved[key]
             good = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
             # The free path's solve may fail (it throws the robot up, the
             # cables near slack): counted, not fatal; the segment's are.
@@ -461,7 +491,7 @@ def main():
                 f"T* = {t_star:.4f} s (T/T* {ratio if ratio is None else round(ratio, 3)}), "
                 f"on the segment {t_line:.4f} s (T/T* {ratio_line if ratio_line is None else round(ratio_line, 3)}), "
                 f"with the lag {t_lag:.4f} s (T/T* {ratio_lag if ratio_lag is None else round(ratio_lag, 3)}) "
-                f"({status}, {status_line}, {status_lag}, {time.time() - t0:.1f} s)",
+                f"({status}, {status_line}, {status_lag}, {seconds:.1f} s)",
                 flush=True,
             )
         out["groups"].append({"name": group["name"], "legs": rows})

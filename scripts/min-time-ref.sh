@@ -4,8 +4,8 @@
 # scripts/venv.sh): scripts/min-time-ref.py on the legs `cabletwin experiment
 # min_time --json` prints.
 #   scripts/min-time-ref.sh docs/results/min_time.json --out docs/results/min_time_ratio.json
-#       every leg of every robot (about 10 minutes on one core): the T/T*
-#       table of docs/results.md
+#       every leg of every robot (about 10 minutes of one core's time, the
+#       legs solved on every core: --jobs N): the T/T* table of docs/results.md
 #   scripts/min-time-ref.sh --test [BIN]   (BIN default target/debug/cabletwin)
 #       CI's check on a few legs (scripts/test.sh): the built-in cell's first
 #       cycle and the first random move of each robot, planned by BIN now,
