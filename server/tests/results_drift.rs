@@ -7,6 +7,8 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 use serde_json::Value;
 
@@ -76,55 +78,82 @@ fn every_figure_of_the_results_is_what_the_code_gives() {
     let dir = root().join("docs/results");
     let runs: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("runs.json")).unwrap()).unwrap();
-    let mut drifted = Vec::new();
-    let mut compared = 0;
-    for run in runs["runs"].as_array().unwrap() {
-        // Timings measure the machine; `offline` runs are another solver's
-        // (IPOPT's T*), checked against the compared runs' legs by
-        // `scripts/results.py --check`.
-        if run["timing"].as_bool() == Some(true) || run["offline"].as_bool() == Some(true) {
-            continue;
+    // Timings measure the machine; `offline` runs are another solver's
+    // (IPOPT's T*), checked against the compared runs' legs by
+    // `scripts/results.py --check`.
+    let compared: Vec<(&str, Vec<&str>)> = runs["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|run| {
+            run["timing"].as_bool() != Some(true) && run["offline"].as_bool() != Some(true)
+        })
+        .map(|run| {
+            let args = run["args"].as_array().unwrap();
+            (
+                run["name"].as_str().unwrap(),
+                args.iter().map(|a| a.as_str().unwrap()).collect(),
+            )
+        })
+        .collect();
+    assert!(
+        compared.len() >= 10,
+        "only {} runs compared",
+        compared.len()
+    );
+    // Each experiment is one single-threaded process: as many at once as
+    // there are cores, each run's verdict kept in the runs' order.
+    let next = AtomicUsize::new(0);
+    let verdicts: Vec<Mutex<Option<Option<String>>>> =
+        compared.iter().map(|_| Mutex::new(None)).collect();
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+    std::thread::scope(|s| {
+        for _ in 0..workers.min(compared.len()) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some((name, args)) = compared.get(i) else {
+                    break;
+                };
+                let verdict = drift(&dir, name, args);
+                *verdicts[i].lock().unwrap() = Some(verdict);
+            });
         }
-        let name = run["name"].as_str().unwrap();
-        let args: Vec<&str> = run["args"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|a| a.as_str().unwrap())
-            .collect();
-        let kept_path = dir.join(format!("{name}.json"));
-        let kept: Value = serde_json::from_str(
-            &std::fs::read_to_string(&kept_path)
-                .unwrap_or_else(|e| panic!("{}: {e}", kept_path.display())),
-        )
-        .unwrap();
-        let out = Command::new(env!("CARGO_BIN_EXE_cabletwin"))
-            .arg("experiment")
-            .args(&args)
-            .arg("--json")
-            .current_dir(root())
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "cabletwin experiment {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let fresh: Value = serde_json::from_slice(&out.stdout).unwrap();
-        if let Some(d) = differ("", &kept, &fresh) {
-            drifted.push(format!(
-                "{name} (cabletwin experiment {}): {d}",
-                args.join(" ")
-            ));
-        }
-        compared += 1;
-    }
-    assert!(compared >= 10, "only {compared} runs compared");
+    });
+    let drifted: Vec<String> = verdicts
+        .into_iter()
+        .filter_map(|v| v.into_inner().unwrap().expect("every run was compared"))
+        .collect();
     assert!(
         drifted.is_empty(),
         "docs/results/ no longer matches the code (if the change means to move the figures, \
          regenerate: scripts/results.py --run target/debug/cabletwin):\n{}",
         drifted.join("\n")
     );
+}
+
+/// Runs `cabletwin experiment ARGS --json` and compares its JSON with the
+/// kept `NAME.json`: where they first differ, or `None`.
+fn drift(dir: &Path, name: &str, args: &[&str]) -> Option<String> {
+    let kept_path = dir.join(format!("{name}.json"));
+    let kept: Value = serde_json::from_str(
+        &std::fs::read_to_string(&kept_path)
+            .unwrap_or_else(|e| panic!("{}: {e}", kept_path.display())),
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_cabletwin"))
+        .arg("experiment")
+        .args(args)
+        .arg("--json")
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "cabletwin experiment {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let fresh: Value = serde_json::from_slice(&out.stdout).unwrap();
+    differ("", &kept, &fresh)
+        .map(|d| format!("{name} (cabletwin experiment {}): {d}", args.join(" ")))
 }
