@@ -201,10 +201,13 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     let st = consistent_soon(&s).await;
     assert_eq!(st["model_residual"]["consistent"], true, "{st}");
     let here = vec3(&st["reflector"]);
+    // The calibration ends at its last pose, which may be at the region's
+    // edge: the goal goes back towards the middle.
+    let dx = if here[0] > 0.0 { -0.17 } else { 0.17 };
     let (status, g) = s
         .post(
             "/api/goals",
-            &json!({"target": [here[0] + 0.17, here[1], here[2]], "duration": 2.0}),
+            &json!({"target": [here[0] + dx, here[1], here[2]], "duration": 2.0}),
         )
         .await;
     assert_eq!(status, 201, "{g}");

@@ -125,6 +125,13 @@ struct Problem<'a> {
     free: Vec<usize>,
     scales: Vec<f64>,
     r2_0: Vec<Vector3<f64>>,
+    /// Each pose's reflector's mean acceleration sideways over its
+    /// reading, over `g` (the pendulum's tilt per metre of rod).
+    tilt: Vec<Vector3<f64>>,
+    /// The rod the tilt is taken for: held through each minimization (so
+    /// the tilt, noise mostly, lends the rod no weight of its own and what
+    /// the statics cannot see stays unseen), set to the fit's between them.
+    tilt_l: f64,
     sig: Sigmas,
     forces: bool,
     /// Prior: its rows as coefficients of the parameter vector, mean, and
@@ -167,7 +174,7 @@ impl Problem<'_> {
         let up = Vector3::new(0.0, 0.0, l);
         for (k, r) in self.readings.iter().enumerate() {
             let r2 = self.r2(x, k);
-            let r1 = r2 + up;
+            let r1 = r2 + up + self.tilt[k] * self.tilt_l;
             for i in 0..3 {
                 out.push(r.cable_lengths[i] - ((p[i] - r1).norm() + t[9 + i]));
             }
@@ -306,6 +313,30 @@ fn rms(p: &Problem<'_>) -> Residuals {
     }
 }
 
+/// How far the pendulum hung off plumb over reading `r` (the reflector
+/// near `r2`), per metre of rod: the connection point is `(l/g) a` off
+/// the reflector's plumb line where the reflector accelerates by `a`
+/// sideways (the rod's pull is the only force on it), and `a` is what the
+/// trackers' paths' second derivatives say, `ρ̈_j = n_j · a` (the
+/// centripetal part, `|v|² / ρ`, is below a nanometre per second² at the
+/// speeds a reading allows).
+fn tilt_of(
+    cfg: &Config,
+    trackers: &[Vector3<f64>; 4],
+    r: &PoseReading,
+    r2: &Vector3<f64>,
+) -> Vector3<f64> {
+    let mut ntn = nalgebra::Matrix3::zeros();
+    let mut ntr = Vector3::zeros();
+    for (t, acc) in trackers.iter().zip(r.tracker_accel) {
+        let n = (r2 - t).normalize();
+        ntn += n * n.transpose();
+        ntr += n * acc;
+    }
+    let a = ntn.try_inverse().map_or(Vector3::zeros(), |m| m * ntr);
+    Vector3::new(a.x, a.y, 0.0) / cfg.g
+}
+
 /// The reflector fixed by the four trackers alone, m.
 fn tracker_fix(cfg: &Config, r: &PoseReading) -> Result<Vector3<f64>, CalibrationError> {
     crate::geometry::range_direct_kinematics(
@@ -339,6 +370,12 @@ pub fn fit_statics(
         .iter()
         .map(|r| tracker_fix(cfg, r))
         .collect::<Result<Vec<_>, _>>()?;
+    let trackers = cfg.tracker_vectors();
+    let tilt = readings
+        .iter()
+        .zip(&r2_0)
+        .map(|(r, r2)| tilt_of(cfg, &trackers, r, r2))
+        .collect();
     let s = cfg.effective_sensors();
     let sig = Sigmas {
         cable: s.cable_sigma_m.max(1e-6),
@@ -367,11 +404,13 @@ pub fn fit_statics(
     let mut p = Problem {
         cfg,
         readings,
-        trackers: cfg.tracker_vectors(),
+        trackers,
         base,
         free,
         scales,
         r2_0,
+        tilt,
+        tilt_l: cfg.l,
         sig,
         forces: groups.masses,
         prior,
@@ -389,6 +428,7 @@ pub fn fit_statics(
     p.x = x;
     p = minimize(p)?;
     p.sig = rescaled(&p);
+    p.tilt_l = p.theta(&p.x)[12];
     p = minimize(p)?;
     // What the data cannot tell apart keeps the model's values.
     let (condition_number, null, cov) = conditioning(&p);

@@ -4,8 +4,9 @@
 //! model-based controllers use (the pulleys `X_D,i`, the encoders' zeros,
 //! the rod `l`, the masses) comes from the config. A calibration moves the
 //! robot through well-spread rest poses ([`poses`]), waits at each until the
-//! raw readings are still (the model being calibrated cannot be trusted to
-//! say when the pendulum is at rest: [`still`]), averages them, excites the
+//! raw readings are still enough (the model being calibrated cannot be
+//! trusted to say when the pendulum is at rest: [`still`]), averages them
+//! with the pendulum's tilt taken out, excites the
 //! pendulum and records its swing where `l` or the masses are asked for,
 //! then fits the parameters by nonlinear least squares ([`fit`], [`swing`])
 //! and says what the data cannot tell apart.

@@ -10,7 +10,7 @@
 //! several heights separate each pulley's height from its encoder's zero),
 //! then visited nearest-first from the start, so each pose is approached
 //! from another direction (which evens out the drives' stick-slip in the
-//! forces). Where the rod or the masses are asked for, three excitations
+//! forces), the tour then shortened by 2-opt. Where the rod or the masses are asked for, three excitations
 //! come first, from the start: steps of the reference of [`EXCITATION_M`]
 //! towards the region's middle (along x where the start is the middle),
 //! across, and back to the start, each followed by a swing the
@@ -212,7 +212,7 @@ pub fn plan(cfg: &Config, req: &Request) -> Result<Plan, CalibrationError> {
             *n = n.min(dist(q, &p));
         }
     }
-    // Visited nearest first.
+    // Visited nearest first, then the tour shortened by 2-opt.
     let mut poses = Vec::with_capacity(picked.len());
     let mut here = start;
     while !picked.is_empty() {
@@ -224,6 +224,7 @@ pub fn plan(cfg: &Config, req: &Request) -> Result<Plan, CalibrationError> {
         here = picked.swap_remove(i);
         poses.push(here);
     }
+    two_opt(start, &mut poses);
     let excitation = if req.groups.dynamic() {
         // From the start, before the poses: towards the region's middle
         // (or along x from there), across, and back, each step swinging
@@ -260,4 +261,73 @@ pub fn plan(cfg: &Config, req: &Request) -> Result<Plan, CalibrationError> {
         excitation,
         region,
     })
+}
+
+/// Shortens the open tour from `start` through `poses` (in that order) by
+/// 2-opt: a stretch of the tour reversed wherever that makes it shorter,
+/// until none does. The legs are most of a calibration's downtime, and
+/// their cruise is most of each (docs/calibration.md).
+fn two_opt(start: Vector3<f64>, poses: &mut [Vector3<f64>]) {
+    let n = poses.len();
+    let at = |p: &[Vector3<f64>], k: usize| if k == 0 { start } else { p[k - 1] };
+    // Passes over every pair until one changes nothing (at most n² pairs a
+    // pass; a few passes for the 16 poses).
+    for _ in 0..100 {
+        let mut better = false;
+        for i in 1..=n {
+            for k in i + 1..=n {
+                // Reversing poses i..=k (1-based: the tour's points after
+                // the start) changes the legs into i and out of k.
+                let before = (at(poses, i - 1) - at(poses, i)).norm()
+                    + if k < n {
+                        (at(poses, k) - at(poses, k + 1)).norm()
+                    } else {
+                        0.0
+                    };
+                let after = (at(poses, i - 1) - at(poses, k)).norm()
+                    + if k < n {
+                        (at(poses, i) - at(poses, k + 1)).norm()
+                    } else {
+                        0.0
+                    };
+                if after < before - 1e-9 {
+                    poses[i - 1..k].reverse();
+                    better = true;
+                }
+            }
+        }
+        if !better {
+            break;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tour that doubles back is untangled, keeps every pose, and is
+    /// never longer than it was.
+    #[test]
+    fn the_tour_is_shortened_by_two_opt() {
+        let start = Vector3::zeros();
+        let length = |p: &[Vector3<f64>]| {
+            let mut here = start;
+            p.iter().fold(0.0, |sum, q| {
+                let d = (q - here).norm();
+                here = *q;
+                sum + d
+            })
+        };
+        // Along a line, visited 1, 3, 2, 4: 1 + 2 + 1 + 2 = 6; in order 4.
+        let mut tour = [1.0, 3.0, 2.0, 4.0].map(|x| Vector3::new(x, 0.0, 0.0));
+        two_opt(start, &mut tour);
+        assert!((length(&tour) - 4.0).abs() < 1e-12, "{tour:?}");
+        let cfg = Config::default();
+        let p = plan(&cfg, &Request::default()).unwrap();
+        let mut again = p.poses.clone();
+        two_opt(cfg.start_reflector(), &mut again);
+        assert_eq!(again, p.poses, "the plan's tour is 2-opt already");
+        assert_eq!(p.poses.len(), 16);
+    }
 }

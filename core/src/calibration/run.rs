@@ -239,9 +239,9 @@ mod tests {
             .all(|p| p.name != "l" || (p.model - base.l).abs() < 1e-12));
         assert!(r.unidentifiable.is_empty(), "{:?}", r.unidentifiable);
         // The three free swings (each damped back to rest after its
-        // record), then 16 poses, each averaged over 1.5 periods after
-        // its settle transient.
-        assert!(r.duration_s <= 170.0, "{} s", r.duration_s);
+        // record), then 16 poses, each read once the robot has arrived
+        // (72.6 s measured; 162.7 s with the pendulum waited for).
+        assert!(r.duration_s <= 90.0, "{} s", r.duration_s);
         for p in &r.parameters {
             let q = Param::ALL.iter().find(|q| q.name() == p.name).unwrap();
             let err = (p.identified - q.get(&truth)).abs();
@@ -470,12 +470,12 @@ mod rest_readings {
     }
 
     /// With no noise, lag or friction the rest readings are the geometry's
-    /// to a fraction of a micrometre: the settle transient's tail is let
-    /// go before a pose is averaged (with the first passing window
-    /// averaged the cables' residual against the truth was 1.27 µm and the
-    /// pulleys and zeros 6-7 µm off).
+    /// to a fraction of a micrometre on the first window that passes: the
+    /// pendulum's tilt over it is taken out (a plain mean of that window,
+    /// the robot taken for plumb, left the cables' residual against the
+    /// truth at 1.27 µm and the pulleys and zeros 6-7 µm off).
     #[test]
-    fn the_rest_readings_wait_out_the_settle_transient() {
+    fn the_first_still_window_is_the_geometrys() {
         let (at_truth, fit, pulley, zero, _) = statics(&Config::default(), Disturbance::Ideal, 1);
         assert!(at_truth < 0.2e-6, "{at_truth:e} m against the truth");
         assert!(fit.after.cables_m < 0.2e-6, "{:?}", fit.after);

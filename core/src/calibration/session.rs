@@ -14,7 +14,8 @@
 //! the driver's gains back ([`Session::wants_damping`]) and waits for the
 //! rest. Once the swings are measured their rod can go into the loop's
 //! model ([`Session::loop_rod`]). At each rest pose the session waits
-//! until the raw readings are still ([`Stillness`]) and answers
+//! until the raw readings are still enough ([`Stillness`]: the reading is
+//! kinematic, the pendulum's tilt taken out) and answers
 //! [`Answer::Measured`] with the averaged reading kept. Then
 //! [`Session::solve`] (off any real-time
 //! thread: it simulates the swing dozens of times) fits the statics, each
@@ -57,20 +58,32 @@ pub const SWING_PERIODS: f64 = 2.0;
 /// Pendulum periods of a free swing recorded after its step: the driver
 /// switched the pendulum damping off for it ([`Session::swing_gains`],
 /// [`Session::swing_released`]), so the swing lasts and every period of it
-/// carries the rod's frequency.
-pub const FREE_SWING_PERIODS: f64 = 3.0;
+/// carries the rod's frequency. Two periods put the rod within 2-3 µm of
+/// the truth (three: 1-4 µm), and take a period less of each swing's
+/// downtime (docs/calibration.md).
+pub const FREE_SWING_PERIODS: f64 = 2.0;
 
-/// Pendulum periods each rest reading averages (two halves of the
-/// stillness test): 1.5 periods brought the cables' residual on the
-/// `realistic` profile from 0.3-0.5 µm (one period) to 0.2-0.4 µm, the
-/// encoders' noise averaged, and the worst pulley or zero over five seeds
-/// on each robot from 15 µm to 12 µm (docs/calibration.md).
-pub const WINDOW_PERIODS: f64 = 1.5;
+/// How long each rest reading averages (two halves of the stillness
+/// test), s. What swing and creep is left in it is taken out by the
+/// reading's tilt ([`super::still`]), so its length is set by the noise
+/// alone, whatever the pendulum's period.
+pub const READING_S: f64 = 1.2;
 
 /// Pendulum periods of each pose's leg recorded after the reference came
 /// to rest, for the masses ([`Measured::legs`]): the pendulum's answer to
 /// the leg's end.
 pub const LEG_TAIL_PERIODS: f64 = 1.0;
+
+/// How much faster than the model's `limits.v_max` the calibration's legs
+/// go: the poses are 0.25-1.3 m apart, most of a leg at the built-in
+/// 0.25 m/s was its cruise. Three times lost the long rod on the way to
+/// pose 7 (its longest leg, to the region's lowest corner).
+pub const LEG_SPEED: f64 = 2.0;
+
+/// How much more than the model's `limits.a_max` the calibration's legs
+/// accelerate (twice, with twice the speed, lost the long rod before:
+/// docs/calibration.md).
+pub const LEG_ACCEL: f64 = 1.5;
 
 /// How long a pose may take to come to rest, s (then the calibration is
 /// aborted: the engine's measurement timeout).
@@ -215,15 +228,32 @@ impl Session {
         from: Vector3<f64>,
         payloads: &crate::payload::Layout,
     ) -> Result<GoalRun, CalibrationError> {
-        let stages = self.spec().plan(&self.model, from, payloads).map_err(|e| {
-            CalibrationError::Measurement(format!("the poses cannot be reached: {e}"))
-        })?;
+        let stages = self
+            .spec()
+            .plan(&self.legs_model(), from, payloads)
+            .map_err(|e| {
+                CalibrationError::Measurement(format!("the poses cannot be reached: {e}"))
+            })?;
         Ok(GoalRun::new(
             stages,
             Arrival::Measure {
                 timeout_s: POSE_TIMEOUT_S,
             },
         ))
+    }
+
+    /// The model the legs (and the excitations' steps) are planned on: the
+    /// model with its reference's speed and acceleration limits
+    /// [`LEG_SPEED`] and [`LEG_ACCEL`] times its own.
+    fn legs_model(&self) -> Config {
+        Config {
+            limits: crate::config::Limits {
+                v_max: self.model.limits.v_max * LEG_SPEED,
+                a_max: self.model.limits.a_max * LEG_ACCEL,
+                ..self.model.limits
+            },
+            ..self.model.clone()
+        }
     }
 
     /// What it identifies.
@@ -256,7 +286,7 @@ impl Session {
     /// Feeds the stillness test of stage `k`; its reading once still.
     fn still(&mut self, k: usize, s: &RawSample) -> Option<PoseReading> {
         let sig = self.model.effective_sensors();
-        let half = 0.5 * WINDOW_PERIODS * self.period_s.max(0.2);
+        let half = 0.5 * READING_S;
         let fresh = || Stillness::new(half, sig.cable_sigma_m, sig.tracker_sigma_m);
         let (at, still) = self.still.get_or_insert_with(|| (k, fresh()));
         if *at != k {
@@ -522,7 +552,7 @@ impl Session {
                 Frame::Reflector,
                 self.profile,
             )
-            .plan(&self.model, start, &Layout::new(&[]))
+            .plan(&self.legs_model(), start, &Layout::new(&[]))
             .map(|mut stages| stages.remove(0).path)
             .map_err(|e| CalibrationError::Fit(format!("the excitation: {e}")))?;
             swings.push(Swing {

@@ -1,30 +1,40 @@
-//! One pose's raw readings: when are they still, and what do they average
-//! to.
+//! One pose's raw readings: when are they still enough, and what do they
+//! average to.
 //!
 //! A model that may be wrong cannot say when the pendulum is at rest (its
 //! estimate shows a tilt that is not there), so stillness is judged on the
 //! raw readings: the three encoders and the four trackers. The readings are
-//! gathered in two halves of half a pendulum period each; the robot is
-//! still when, on every sensor, the halves' means agree within what the
-//! noise explains (no creep of the connection point, the drives' stick-slip
-//! having settled) and neither half spreads beyond it (no swing left: a
-//! swing of amplitude `A` spreads a tracker's reading by about `A/√2`).
-//! Averaged over a whole period, what swing is left cancels. The halves
-//! are gathered in [`STEPS_PER_HALF`] steps each and the test is made at
-//! every step's end on the last two halves, so a pose that comes to rest
-//! is seen within a step of it, not a half.
+//! gathered in two halves; the robot is still enough when, on every
+//! sensor, the halves' means agree within [`DRIFT_FLOOR_M`] and neither
+//! half spreads beyond [`SPREAD_FLOOR_M`] (the robot has arrived, what swing
+//! is left is small). The halves are gathered in [`STEPS_PER_HALF`] steps
+//! each and the test is made at every step's end on the last two halves,
+//! so a pose is seen within a step of it, not a half.
 //!
-//! The first pair of halves that passes is not the reading: it still holds
-//! the tail of the settle transient (the pendulum and the drives coming to
-//! rest within the test's floors), which the statics take for geometry.
-//! The test starts again and the next pair that passes is averaged
-//! ([`SETTLE_WINDOWS`]). Measured on the built-in robot with no noise at all
-//! (`ideal`): the cables' residual against the true parameters was 1.27 µm
-//! on the first passing window and 0.03 µm on the next, the pulleys and
-//! zeros 6-7 µm off and 0.3 µm (docs/calibration.md).
+//! **The reading is kinematic.** Encoders and trackers are read at the
+//! same instant, and the only force on the reflector besides gravity is
+//! the rod's pull, so wherever the robot is and however it still moves,
+//! the connection point is `r1 = r2 + l ẑ + (l/g) r̈2` (sideways, to first
+//! order in the rod's tilt). The window's samples are averaged with a
+//! weight `w` that vanishes with its derivative at both ends
+//! (`weighted`), and the reflector's mean acceleration comes with them
+//! from the trackers' paths (`∫w ρ̈ = ∫ẅ ρ`: no derivative of the noisy
+//! readings is taken). So a pose need not wait for the pendulum and the
+//! drives to come to rest, nor for the integrators to pull the robot the
+//! last few hundred micrometres to where the model puts the reference:
+//! any still-enough window is a pose of the statics ([`super::fit`] takes
+//! the tilt into account). Measured on the built-in robot and heavy with no
+//! noise at all (`ideal`): the cables' residual against the true
+//! parameters is 0.04-0.06 µm on the first window that passes, where a
+//! plain mean with the robot taken for plumb was 1.27 µm on it and
+//! 0.03 µm only on the next one, a second or more later
+//! (docs/calibration.md). What is left is the sensors' noise, which the
+//! reading's length sets ([`super::session::READING_S`]).
 //!
-//! Input per control period: a [`RawSample`]. State: the two halves' sums.
-//! Output, once still: the [`PoseReading`].
+//! Input per control period: a [`RawSample`]. State: the two halves' sums
+//! and their samples. Output, once still enough: the [`PoseReading`].
+
+use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
@@ -59,6 +69,11 @@ pub struct PoseReading {
     pub tracker_paths: [f64; 4],
     /// The mean commanded forces, N.
     pub forces: [f64; 3],
+    /// The trackers' paths' mean second derivative over the window, m/s²
+    /// (where the reflector's mean acceleration puts the pendulum off
+    /// plumb: [`Stillness`]); zero for a reading at rest.
+    #[serde(default)]
+    pub tracker_accel: [f64; 4],
     /// Samples averaged.
     pub samples: u32,
     /// When the window ended, s.
@@ -91,8 +106,9 @@ pub struct Stillness {
     filled: usize,
     /// The step being gathered.
     b: Half,
-    /// Passing windows still to be let go ([`SETTLE_WINDOWS`]).
-    settling: u32,
+    /// The samples of the filled steps and the one being gathered, oldest
+    /// first: the reading is weighted over them.
+    window: VecDeque<RawSample>,
 }
 
 /// Steps a half is gathered in: the test is made on the last two halves
@@ -120,16 +136,18 @@ impl Half {
     }
 }
 
-/// The least spread a sensor is allowed, m (above its noise: what swing
-/// may be left, averaged out over the window).
-pub const SPREAD_FLOOR_M: f64 = 60e-6;
+/// The least spread a sensor is allowed, m (above its noise): what swing
+/// may be left, whose tilt the reading takes out; its second order (the
+/// rod's height, `l θ² / 2`, and the cables' curvature) stays below
+/// 0.1 µm.
+pub const SPREAD_FLOOR_M: f64 = 300e-6;
 
-/// The least drift between the halves counted as motion, m.
-pub const DRIFT_FLOOR_M: f64 = 20e-6;
-
-/// Windows that pass the test before the one that is averaged: the settle
-/// transient's tail (module doc).
-pub const SETTLE_WINDOWS: u32 = 1;
+/// The least drift between the halves counted as motion, m: the robot
+/// still coming to its rest (the integrators pulling it the last few
+/// hundred micrometres, a drum creeping) is a pose like any other, the
+/// reading being kinematic (module doc); a robot that has not arrived yet
+/// is not.
+pub const DRIFT_FLOOR_M: f64 = 1e-3;
 
 impl Stillness {
     /// A test over halves of `half_s` (half a pendulum period) for sensors
@@ -143,7 +161,7 @@ impl Stillness {
             steps: [Half::default(); 2 * STEPS_PER_HALF],
             filled: 0,
             b: Half::default(),
-            settling: SETTLE_WINDOWS,
+            window: VecDeque::new(),
         }
     }
 
@@ -169,6 +187,7 @@ impl Stillness {
     pub fn push(&mut self, s: &RawSample) -> Option<PoseReading> {
         let (vals, ok) = Self::values(&s.m);
         let origin = *self.origin.get_or_insert(vals);
+        self.window.push_back(*s);
         let h = &mut self.b;
         h.start.get_or_insert(s.time);
         for i in 0..7 {
@@ -189,6 +208,8 @@ impl Stillness {
         let step = std::mem::take(&mut self.b);
         let n = 2 * STEPS_PER_HALF;
         if self.filled == n {
+            let gone = self.steps[0].samples as usize;
+            self.window.drain(..gone.min(self.window.len()));
             self.steps.copy_within(1..n, 0);
             self.filled -= 1;
         }
@@ -205,19 +226,15 @@ impl Stillness {
                 b.add(h);
             }
         }
-        let r = self.still(&a, &b, &origin)?;
-        if self.settling > 0 {
-            // The transient's tail: both halves let go, the test again.
-            self.settling -= 1;
-            self.filled = 0;
-            return None;
-        }
-        Some(PoseReading { time: s.time, ..r })
+        self.still(&a, &b)?;
+        Some(PoseReading {
+            time: s.time,
+            ..weighted(&self.window, &origin)
+        })
     }
 
-    /// The reading of halves `a`, `b`, if still over both.
-    fn still(&self, a: &Half, b: &Half, origin: &[f64; 7]) -> Option<PoseReading> {
-        let mut mean = [0.0; 7];
+    /// Whether halves `a`, `b` are still over both.
+    fn still(&self, a: &Half, b: &Half) -> Option<()> {
         for i in 0..7 {
             let (na, nb) = (f64::from(a.n[i]), f64::from(b.n[i]));
             if na < 10.0 || nb < 10.0 {
@@ -234,17 +251,57 @@ impl Stillness {
             {
                 return None;
             }
-            mean[i] = origin[i] + (a.sum[i] + b.sum[i]) / (na + nb);
         }
-        let n = f64::from(a.samples + b.samples);
-        let f = |k: usize| (a.forces[k] + b.forces[k]) / n;
-        Some(PoseReading {
-            cable_lengths: [mean[0], mean[1], mean[2]],
-            tracker_paths: [mean[3], mean[4], mean[5], mean[6]],
-            forces: [f(0), f(1), f(2)],
-            samples: a.samples + b.samples,
-            time: 0.0,
-        })
+        Some(())
+    }
+}
+
+/// The reading of `window` (one sample a control period): each sensor's
+/// mean weighted by `w(t) = sin²(π t / T)` over the window's length `T`,
+/// and the trackers' paths' weighted mean second derivative, `∫ẅ ρ / ∫w`
+/// (`w` and `ẇ` vanish at both ends, so `∫w ρ̈ = ∫ẅ ρ`: no derivative of
+/// the noisy readings is taken). The pendulum hangs off plumb by the
+/// reflector's acceleration, `r1 − r2 = l ẑ + (l/g) r̈2` sideways, so the
+/// same weighted means of the cables and the trackers are one pose of the
+/// statics once that tilt is taken into account ([`super::fit`]), whatever
+/// swing or creep is left in the window.
+fn weighted(window: &VecDeque<RawSample>, origin: &[f64; 7]) -> PoseReading {
+    let n = window.len().max(1);
+    let span = match (window.front(), window.back()) {
+        (Some(a), Some(b)) if n > 1 => (b.time - a.time) * n as f64 / (n - 1) as f64,
+        _ => 1.0,
+    };
+    let k2 = (std::f64::consts::PI / span).powi(2) * 2.0;
+    let (mut sw, mut sum, mut acc) = ([0.0; 7], [0.0; 7], [0.0; 4]);
+    let (mut fw, mut forces) = (0.0, [0.0; 3]);
+    for (k, s) in window.iter().enumerate() {
+        let phase = 2.0 * std::f64::consts::PI * (k as f64 + 0.5) / n as f64;
+        let (w, wdd) = (0.5 * (1.0 - phase.cos()), k2 * phase.cos());
+        let (vals, ok) = Stillness::values(&s.m);
+        for i in 0..7 {
+            if ok[i] && vals[i].is_finite() {
+                let d = vals[i] - origin[i];
+                sw[i] += w;
+                sum[i] += w * d;
+                if i >= 3 {
+                    acc[i - 3] += wdd * d;
+                }
+            }
+        }
+        fw += w;
+        for (f, sf) in forces.iter_mut().zip(s.forces) {
+            *f += w * sf;
+        }
+    }
+    let mean = |i: usize| origin[i] + sum[i] / sw[i].max(1e-300);
+    let accel = |j: usize| acc[j] / sw[j + 3].max(1e-300);
+    PoseReading {
+        cable_lengths: [mean(0), mean(1), mean(2)],
+        tracker_paths: [mean(3), mean(4), mean(5), mean(6)],
+        forces: forces.map(|f| f / fw.max(1e-300)),
+        tracker_accel: [accel(0), accel(1), accel(2), accel(3)],
+        samples: n as u32,
+        time: 0.0,
     }
 }
 
@@ -267,12 +324,12 @@ mod tests {
         }
     }
 
-    /// Readings that move (0.1 m/s) until 0.93 s, then stand still: the first pair
-    /// of halves after the motion passes and is let go, the next pair is
-    /// the reading, its mean the still value; the test slides by a step,
-    /// so the reading ends within a step of four halves after the motion.
+    /// Readings that move (0.1 m/s) until 0.93 s, then stand still: the
+    /// first pair of halves after the motion is the reading (the test
+    /// slides by a step, so it ends within a step of two halves after the
+    /// motion), its mean the still value.
     #[test]
-    fn a_pose_is_read_four_halves_after_it_stands_still() {
+    fn a_pose_is_read_two_halves_after_it_stands_still() {
         let (half, dt, still_at) = (0.2, 1e-3, 0.93);
         let mut s = Stillness::new(half, 1e-6, 1e-6);
         let mut t = 0.0;
@@ -290,21 +347,74 @@ mod tests {
         };
         // A step closes on the sample that reaches its length (a sample
         // or two past it), and the first passing pair begins within a
-        // step of the motion's end.
+        // step of the motion's end (the last step that moved by less than
+        // the drift floor may be in it).
         let step = half / STEPS_PER_HALF as f64;
         assert!(
-            r.time > still_at + 4.0 * half - 2.0 * dt
-                && r.time < still_at + 4.0 * half + 2.0 * step,
+            r.time > still_at + 2.0 * half - step - 2.0 * dt
+                && r.time < still_at + 2.0 * half + 2.0 * step,
             "read at {} s",
             r.time
         );
+        // (the stop's kink, where the weight starts from nought, is all
+        // that is left of the motion)
         assert!(
-            (r.cable_lengths[0] - 1.0).abs() < 1e-12,
+            (r.cable_lengths[0] - 1.0).abs() < 2e-5,
             "{:?}",
             r.cable_lengths
         );
-        assert!((r.tracker_paths[2] - 2.2).abs() < 1e-12);
-        assert_eq!(r.forces, [1.0, 2.0, 3.0]);
+        assert!((r.tracker_paths[2] - 2.2).abs() < 2e-5);
+        assert!((r.forces[0] - 1.0).abs() < 1e-12 && (r.forces[2] - 3.0).abs() < 1e-12);
+        assert!(
+            r.tracker_accel.iter().all(|a| a.abs() < 1e-2),
+            "{:?}",
+            r.tracker_accel
+        );
         assert!(f64::from(r.samples) * dt > 2.0 * half - 2.0 * dt);
+    }
+
+    /// A swing left in the window (40 µm at 1 Hz) over a creep (100 µm/s):
+    /// still enough; the reading's acceleration is the window's weighted
+    /// mean of the swing's, `∫w ẍ / ∫w`, taken from the readings alone,
+    /// and its mean the weighted mean of the readings.
+    #[test]
+    fn a_reading_holds_its_swings_mean_acceleration() {
+        let (half, dt) = (0.4, 1e-3);
+        let (a, w, phase, creep) = (40e-6, 2.0 * std::f64::consts::PI, 0.7, 1e-4);
+        let x = |t: f64| a * (w * t + phase).sin() + creep * t;
+        let mut s = Stillness::new(half, 1e-6, 1e-6);
+        let mut t = 0.0;
+        let mut seen = Vec::new();
+        let r = loop {
+            t += dt;
+            seen.push(t);
+            if let Some(r) = s.push(&at(t, x(t))) {
+                break r;
+            }
+            assert!(t < 5.0, "never still");
+        };
+        let n = f64::from(r.samples);
+        let window = &seen[seen.len() - r.samples as usize..];
+        let (mut sw, mut sx, mut sa) = (0.0, 0.0, 0.0);
+        for (k, &t) in window.iter().enumerate() {
+            let wk = (std::f64::consts::PI * (k as f64 + 0.5) / n).sin().powi(2);
+            sw += wk;
+            sx += wk * x(t);
+            sa += wk * -a * w * w * (w * t + phase).sin();
+        }
+        let (mean, accel) = (sx / sw, sa / sw);
+        assert!(
+            accel.abs() > 1e-5,
+            "the swing's phase leaves an acceleration"
+        );
+        assert!(
+            (r.tracker_accel[0] - accel).abs() < 2e-2 * a * w * w,
+            "{} against {accel}",
+            r.tracker_accel[0]
+        );
+        assert!((r.tracker_accel[2] + accel).abs() < 2e-2 * a * w * w);
+        assert!(r.tracker_accel[1].abs() < 1e-9 && r.tracker_accel[3].abs() < 1e-9);
+        assert!((r.cable_lengths[0] - 1.0 - mean).abs() < 1e-9);
+        assert!((r.tracker_paths[0] - 2.0 - mean).abs() < 1e-9);
     }
 }
