@@ -60,8 +60,37 @@ async fn a_cell_is_calibrated_over_udp() {
     assert_eq!(status, 201, "{c}");
     let id = c["id"].as_u64().unwrap();
     let c = finished(&s, id, Duration::from_secs(400)).await;
-    assert_eq!(c["status"], "succeeded", "{c}");
     let r = &c["result"];
+    // Each parameter against the truth, for the log (`--nocapture`).
+    let truth_of = |name: &str| -> f64 {
+        let offsets = [0.001, -0.0005, 0.0008];
+        let at = |k: usize| name.as_bytes()[k] - b'0';
+        match name {
+            "l" => 0.3,
+            "m1" => 0.5,
+            "m2" => 0.2,
+            _ if name.starts_with("pulleys") => {
+                builtin_pulleys()[usize::from(at(8))][usize::from(at(11))]
+            }
+            _ => offsets[usize::from(at(14))],
+        }
+    };
+    for p in r["parameters"].as_array().into_iter().flatten() {
+        let name = p["name"].as_str().unwrap_or("?");
+        let (id, sigma) = parameter(r, name);
+        let unit = if name.starts_with('m') { 1e3 } else { 1e6 };
+        eprintln!(
+            "{name}: error {:+.2}, sigma {:.2} ({})",
+            (id - truth_of(name)) * unit,
+            sigma * unit,
+            if unit > 1e4 { "µm" } else { "g" }
+        );
+    }
+    eprintln!(
+        "duration {} s simulated, residual after {}",
+        r["duration_s"], r["residual_rms_after"]
+    );
+    assert_eq!(c["status"], "succeeded", "{c}");
     let err = worst_pulley_error(r, &builtin_pulleys());
     assert!(err < TOL_M, "pulleys over UDP: {err} m\n{r}");
     for (i, t) in [0.001, -0.0005, 0.0008].iter().enumerate() {

@@ -277,6 +277,17 @@ mod tests {
             16 + 3,
             "the poses, then the rests after the swings"
         );
+        // One pose's tilt read 100 µm wrong (what a window skewed in time
+        // did over a link: the reflector's acceleration off by 100 µm
+        // times g / l): the readings no longer agree with one geometry,
+        // and the self-check refuses the result.
+        let mut bad = measured.clone();
+        bad.readings[5].tracker_accel[0] += 100e-6 * cfg.g / cfg.l;
+        let why = session.solve(&bad).unwrap_err().to_string();
+        assert!(
+            why.contains("self-check") && why.contains("cables'"),
+            "{why}"
+        );
         // Applied, the model is the plant's, and the simulated plant the
         // same cell as before.
         let applied = r.applied_to(&cfg);

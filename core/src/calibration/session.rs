@@ -286,8 +286,8 @@ impl Session {
     /// Feeds the stillness test of stage `k`; its reading once still.
     fn still(&mut self, k: usize, s: &RawSample) -> Option<PoseReading> {
         let sig = self.model.effective_sensors();
-        let half = 0.5 * READING_S;
-        let fresh = || Stillness::new(half, sig.cable_sigma_m, sig.tracker_sigma_m);
+        let (half, dt) = (0.5 * READING_S, self.model.dt());
+        let fresh = || Stillness::new(half, dt, sig.cable_sigma_m, sig.tracker_sigma_m);
         let (at, still) = self.still.get_or_insert_with(|| (k, fresh()));
         if *at != k {
             *at = k;
@@ -870,6 +870,7 @@ pub fn solve(
     } else {
         fit_statics(model, readings, groups, None)?
     };
+    statics_check(model, readings, &fit)?;
     let parameters = fit
         .free
         .iter()
@@ -890,6 +891,57 @@ pub fn solve(
         duration_s: measured.duration_s,
         poses_m: fit.r2.iter().map(|r| (*r).into()).collect(),
     })
+}
+
+/// How many times what the sensors' noise leaves in a reading the statics'
+/// residual RMS after the fit may be (cables and trackers each, beside
+/// [`STATICS_RESIDUAL_FLOOR_M`]) before the calibration is given up.
+pub const STATICS_RESIDUAL_FACTOR: f64 = 5.0;
+
+/// The least residual RMS after the fit taken as disagreement, m (a noiseless
+/// cell's readings agree to well under it).
+pub const STATICS_RESIDUAL_FLOOR_M: f64 = 0.5e-6;
+
+/// The self-check of the statics: the rest readings must agree with one
+/// geometry within the noise they carry. A reading's mean carries the
+/// sensor's σ times `√(3/(2n))` over its `n` samples (the `sin²` weights);
+/// over the experiment's 240 calibrations the cables' residual RMS after
+/// the fit stays within 0.44 µm (the encoders' 10 µm averaged to 0.35 µm).
+/// Readings that do not fit one geometry leave more: over the UDP link on a
+/// loaded machine, with the readings on the loop's clock, 4.6-12.5 µm, with
+/// the pulleys and zeros 60-320 µm off and σ's of 50-140 µm, reported
+/// `succeeded` (docs/calibration.md). Beyond [`STATICS_RESIDUAL_FACTOR`]
+/// times the noise (and [`STATICS_RESIDUAL_FLOOR_M`]; 2.3 µm for the
+/// encoders' 10 µm) the result does not predict its own readings and is
+/// not reported.
+fn statics_check(
+    model: &Config,
+    readings: &[PoseReading],
+    fit: &StaticFit,
+) -> Result<(), CalibrationError> {
+    let n = readings
+        .iter()
+        .map(|r| f64::from(r.samples))
+        .fold(f64::INFINITY, f64::min)
+        .max(1.0);
+    let s = model.effective_sensors();
+    let left = (1.5 / n).sqrt();
+    for (what, after, sigma) in [
+        ("cables", fit.after.cables_m, s.cable_sigma_m),
+        ("trackers", fit.after.trackers_m, s.tracker_sigma_m),
+    ] {
+        let limit = STATICS_RESIDUAL_FACTOR * sigma * left + STATICS_RESIDUAL_FLOOR_M;
+        if after.is_nan() || after > limit {
+            return Err(CalibrationError::Fit(format!(
+                "the self-check: the rest readings do not agree with one geometry (the {what}' \
+                 residual RMS after the fit {:.2} µm, over the {:.2} µm their noise allows): \
+                 the result does not predict its own readings",
+                after * 1e6,
+                limit * 1e6
+            )));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

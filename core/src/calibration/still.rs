@@ -97,6 +97,8 @@ struct Half {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stillness {
     half_s: f64,
+    /// The plant's period, s.
+    dt: f64,
     sigma: [f64; 7],
     /// Each sensor's reading when the pose began (sums are about it).
     origin: Option<[f64; 7]>,
@@ -150,12 +152,13 @@ pub const SPREAD_FLOOR_M: f64 = 300e-6;
 pub const DRIFT_FLOOR_M: f64 = 1e-3;
 
 impl Stillness {
-    /// A test over halves of `half_s` (half a pendulum period) for sensors
+    /// A test over halves of `half_s` on a plant of period `dt` for sensors
     /// of noise `sigma_cable`, `sigma_tracker` (m).
-    pub fn new(half_s: f64, sigma_cable: f64, sigma_tracker: f64) -> Self {
+    pub fn new(half_s: f64, dt: f64, sigma_cable: f64, sigma_tracker: f64) -> Self {
         let (c, t) = (sigma_cable.max(1e-7), sigma_tracker.max(1e-7));
         Self {
             half_s,
+            dt,
             sigma: [c, c, c, t, t, t, t],
             origin: None,
             steps: [Half::default(); 2 * STEPS_PER_HALF],
@@ -229,7 +232,7 @@ impl Stillness {
         self.still(&a, &b)?;
         Some(PoseReading {
             time: s.time,
-            ..weighted(&self.window, &origin)
+            ..weighted(&self.window, &origin, self.dt)?
         })
     }
 
@@ -256,53 +259,130 @@ impl Stillness {
     }
 }
 
-/// The reading of `window` (one sample a control period): each sensor's
-/// mean weighted by `w(t) = sin²(π t / T)` over the window's length `T`,
-/// and the trackers' paths' weighted mean second derivative, `∫ẅ ρ / ∫w`
-/// (`w` and `ẇ` vanish at both ends, so `∫w ρ̈ = ∫ẅ ρ`: no derivative of
-/// the noisy readings is taken). The pendulum hangs off plumb by the
-/// reflector's acceleration, `r1 − r2 = l ẑ + (l/g) r̈2` sideways, so the
-/// same weighted means of the cables and the trackers are one pose of the
-/// statics once that tilt is taken into account ([`super::fit`]), whatever
-/// swing or creep is left in the window.
-fn weighted(window: &VecDeque<RawSample>, origin: &[f64; 7]) -> PoseReading {
-    let n = window.len().max(1);
-    let span = match (window.front(), window.back()) {
-        (Some(a), Some(b)) if n > 1 => (b.time - a.time) * n as f64 / (n - 1) as f64,
-        _ => 1.0,
+/// The longest a sensor may go unread inside a reading's window, s (a
+/// link's lost or late frames, a loop that missed deadlines): shorter gaps
+/// are filled in on the plant's periods by linear interpolation (over 50 ms
+/// of a swing left within [`SPREAD_FLOOR_M`], well under a micrometre of
+/// the reading); a window with a longer one is not read (the test slides on
+/// to the next).
+pub const MAX_GAP_S: f64 = 0.05;
+
+/// The reading of `window` (one sample a control period of `dt`), laid out
+/// on the plant's own periods by the samples' [`RawSample::readings_time`]:
+/// each sensor's mean weighted by `w(t) = sin²(π t / T)` over the window's
+/// length `T`, and the trackers' paths' weighted mean second derivative,
+/// `∫ẅ ρ / ∫w` (`w` and `ẇ` vanish at both ends, so `∫w ρ̈ = ∫ẅ ρ`: no
+/// derivative of the noisy readings is taken). The pendulum hangs off plumb
+/// by the reflector's acceleration, `r1 − r2 = l ẑ + (l/g) r̈2` sideways, so
+/// the same weighted means of the cables and the trackers are one pose of
+/// the statics once that tilt is taken into account ([`super::fit`]),
+/// whatever swing or creep is left in the window.
+///
+/// The identity holds on the plant's clock only, and `∫ẅ ρ` is a large
+/// cancellation: behind a link whose cell runs a period more or fewer than
+/// the loop now and then, or where the loop skips periods it woke too late
+/// for, every sample after such a slip sits a period or more off its weight,
+/// and a period the loop did not read (a lost frame) drops its `ẅ ρ` from
+/// the sum; either bent the reading's tilt by tens of micrometres over the
+/// link (the tests below). So each sample goes to the plant period its
+/// readings were taken in (of two, the later), a sensor unread in a period
+/// is interpolated between the periods around it, and the window is refused
+/// (`None`) where a gap exceeds [`MAX_GAP_S`] or its readings' times do not
+/// run with the loop's. On one clock with every sensor read (the simulated
+/// plant) this is the plain weighted mean over the samples.
+fn weighted(window: &VecDeque<RawSample>, origin: &[f64; 7], dt: f64) -> Option<PoseReading> {
+    let first = window.front()?;
+    let t0 = first.readings_time;
+    let period = |s: &RawSample| -> Option<usize> {
+        let p = (s.readings_time - t0) / dt;
+        let r = p.round();
+        ((p - r).abs() < 0.25 && r >= 0.0).then_some(r as usize)
     };
-    let k2 = (std::f64::consts::PI / span).powi(2) * 2.0;
-    let (mut sw, mut sum, mut acc) = ([0.0; 7], [0.0; 7], [0.0; 4]);
-    let (mut fw, mut forces) = (0.0, [0.0; 3]);
-    for (k, s) in window.iter().enumerate() {
-        let phase = 2.0 * std::f64::consts::PI * (k as f64 + 0.5) / n as f64;
-        let (w, wdd) = (0.5 * (1.0 - phase.cos()), k2 * phase.cos());
+    let last = window.iter().filter_map(period).max()?;
+    let n = last + 1;
+    if n > 2 * window.len() || n < 2 {
+        return None;
+    }
+    // The window on the plant's periods: each sensor's reading (NaN where
+    // none) and the forces commanded, held over the periods not read.
+    let mut grid = vec![[f64::NAN; 7]; n];
+    let mut held = vec![[f64::NAN; 3]; n];
+    let mut t_last = t0;
+    for s in window {
+        let Some(p) = period(s) else { continue };
         let (vals, ok) = Stillness::values(&s.m);
         for i in 0..7 {
             if ok[i] && vals[i].is_finite() {
-                let d = vals[i] - origin[i];
-                sw[i] += w;
-                sum[i] += w * d;
-                if i >= 3 {
-                    acc[i - 3] += wdd * d;
-                }
+                grid[p][i] = vals[i] - origin[i];
             }
         }
-        fw += w;
-        for (f, sf) in forces.iter_mut().zip(s.forces) {
-            *f += w * sf;
+        held[p] = s.forces;
+        if ok.iter().any(|&o| o) {
+            t_last = t_last.max(s.readings_time);
         }
     }
-    let mean = |i: usize| origin[i] + sum[i] / sw[i].max(1e-300);
-    let accel = |j: usize| acc[j] / sw[j + 3].max(1e-300);
+    let max_gap = (MAX_GAP_S / dt).round() as usize;
+    // (per sensor: a column of the grid)
+    #[allow(clippy::needless_range_loop)]
+    for i in 0..7 {
+        // Linear between the periods read; held at the window's ends.
+        let mut before: Option<usize> = None;
+        for p in 0..=n {
+            if p < n && grid[p][i].is_nan() {
+                continue;
+            }
+            let from = before.map_or(0, |b| b + 1);
+            if p - from > max_gap {
+                return None;
+            }
+            for q in from..p.min(n) {
+                grid[q][i] = match (before, p < n) {
+                    (Some(b), true) => {
+                        let u = (q - b) as f64 / (p - b) as f64;
+                        grid[b][i] + u * (grid[p][i] - grid[b][i])
+                    }
+                    (Some(b), false) => grid[b][i],
+                    (None, true) => grid[p][i],
+                    (None, false) => return None,
+                };
+            }
+            before = Some(p);
+        }
+    }
+    for p in 1..n {
+        if held[p][0].is_nan() {
+            held[p] = held[p - 1];
+        }
+    }
+    let span = (t_last - t0) * n as f64 / (n - 1) as f64;
+    let k2 = (std::f64::consts::PI / span).powi(2) * 2.0;
+    let (mut sw, mut sum, mut acc) = (0.0, [0.0; 7], [0.0; 4]);
+    let mut forces = [0.0; 3];
+    for (k, (d, f)) in grid.iter().zip(&held).enumerate() {
+        let phase = 2.0 * std::f64::consts::PI * (k as f64 + 0.5) / n as f64;
+        let (w, wdd) = (0.5 * (1.0 - phase.cos()), k2 * phase.cos());
+        sw += w;
+        for i in 0..7 {
+            sum[i] += w * d[i];
+            if i >= 3 {
+                acc[i - 3] += wdd * d[i];
+            }
+        }
+        for (a, b) in forces.iter_mut().zip(f) {
+            *a += w * b;
+        }
+    }
+    let sw = sw.max(1e-300);
+    let mean = |i: usize| origin[i] + sum[i] / sw;
     PoseReading {
         cable_lengths: [mean(0), mean(1), mean(2)],
         tracker_paths: [mean(3), mean(4), mean(5), mean(6)],
-        forces: forces.map(|f| f / fw.max(1e-300)),
-        tracker_accel: [accel(0), accel(1), accel(2), accel(3)],
-        samples: n as u32,
+        forces: forces.map(|f| f / sw),
+        tracker_accel: acc.map(|a| a / sw),
+        samples: window.len() as u32,
         time: 0.0,
     }
+    .into()
 }
 
 #[cfg(test)]
@@ -331,7 +411,7 @@ mod tests {
     #[test]
     fn a_pose_is_read_two_halves_after_it_stands_still() {
         let (half, dt, still_at) = (0.2, 1e-3, 0.93);
-        let mut s = Stillness::new(half, 1e-6, 1e-6);
+        let mut s = Stillness::new(half, dt, 1e-6, 1e-6);
         let mut t = 0.0;
         let r = loop {
             t += dt;
@@ -382,7 +462,7 @@ mod tests {
         let (half, dt) = (0.4, 1e-3);
         let (a, w, phase, creep) = (40e-6, 2.0 * std::f64::consts::PI, 0.7, 1e-4);
         let x = |t: f64| a * (w * t + phase).sin() + creep * t;
-        let mut s = Stillness::new(half, 1e-6, 1e-6);
+        let mut s = Stillness::new(half, dt, 1e-6, 1e-6);
         let mut t = 0.0;
         let mut seen = Vec::new();
         let r = loop {
@@ -416,5 +496,191 @@ mod tests {
         assert!(r.tracker_accel[1].abs() < 1e-9 && r.tracker_accel[3].abs() < 1e-9);
         assert!((r.cable_lengths[0] - 1.0 - mean).abs() < 1e-9);
         assert!((r.tracker_paths[0] - 2.0 - mean).abs() < 1e-9);
+    }
+}
+
+#[cfg(test)]
+mod over_a_link {
+    use super::*;
+    use crate::calibration::{measured_on_statics, off_its_drawing};
+    use crate::config::{Config, Disturbance};
+    use crate::sensors::Validity;
+
+    /// `plant`'s record as a loop reads it over a poor link: at each
+    /// `(j, periods)` of `stalls` the loop wakes `periods` late and skips
+    /// them (its next sample reads the plant that much later, its own clock
+    /// a period on, as the ticker does), and in the loop's periods `j` with
+    /// `lost(j)` no frame comes (the readings invalid, timed a period on,
+    /// as the UDP plant times them).
+    fn through_a_poor_link(
+        plant: &[RawSample],
+        stalls: &[(usize, usize)],
+        lost: impl Fn(usize) -> bool,
+        dt: f64,
+    ) -> Vec<RawSample> {
+        let t0 = plant[0].time;
+        let mut out = Vec::new();
+        for j in 0.. {
+            let k = j + stalls
+                .iter()
+                .filter(|(at, _)| *at <= j)
+                .map(|(_, p)| p)
+                .sum::<usize>();
+            let Some(s) = plant.get(k) else { break };
+            let mut s = RawSample {
+                time: t0 + j as f64 * dt,
+                ..*s
+            };
+            if lost(j) {
+                s.m.valid = Validity::NONE;
+            }
+            out.push(s);
+        }
+        out
+    }
+
+    /// The reading as it was read before it went onto the plant's periods:
+    /// the weights on the loop's samples, a sample without readings left
+    /// out of the sums.
+    fn on_the_loops_clock(window: &[RawSample], origin: &[f64; 7]) -> PoseReading {
+        let n = window.len();
+        let span = (window[n - 1].time - window[0].time) * n as f64 / (n - 1) as f64;
+        let k2 = (std::f64::consts::PI / span).powi(2) * 2.0;
+        let (mut sw, mut sum, mut acc) = ([0.0; 7], [0.0; 7], [0.0; 4]);
+        for (k, s) in window.iter().enumerate() {
+            let phase = 2.0 * std::f64::consts::PI * (k as f64 + 0.5) / n as f64;
+            let (w, wdd) = (0.5 * (1.0 - phase.cos()), k2 * phase.cos());
+            let (vals, ok) = Stillness::values(&s.m);
+            for i in (0..7).filter(|&i| ok[i]) {
+                sw[i] += w;
+                sum[i] += w * (vals[i] - origin[i]);
+                if i >= 3 {
+                    acc[i - 3] += wdd * (vals[i] - origin[i]);
+                }
+            }
+        }
+        let mean = |i: usize| origin[i] + sum[i] / sw[i];
+        PoseReading {
+            cable_lengths: [mean(0), mean(1), mean(2)],
+            tracker_paths: [mean(3), mean(4), mean(5), mean(6)],
+            forces: [0.0; 3],
+            tracker_accel: [0, 1, 2, 3].map(|j| acc[j] / sw[j + 3]),
+            samples: n as u32,
+            time: 0.0,
+        }
+    }
+
+    /// How far `r` puts the connection point from `truth`, m: its trackers'
+    /// paths and the pendulum's tilt (`l/g` times the acceleration) apart,
+    /// the larger, over the trackers; and its cables apart.
+    fn off(r: &PoseReading, truth: &PoseReading, l_over_g: f64) -> (f64, f64) {
+        let trackers = (0..4)
+            .map(|j| {
+                (r.tracker_paths[j] - truth.tracker_paths[j])
+                    .abs()
+                    .max(l_over_g * (r.tracker_accel[j] - truth.tracker_accel[j]).abs())
+            })
+            .fold(0.0, f64::max);
+        let cables = (0..3)
+            .map(|i| (r.cable_lengths[i] - truth.cable_lengths[i]).abs())
+            .fold(0.0, f64::max);
+        (trackers, cables)
+    }
+
+    /// A reading's window over the last 1.2 s of a free swing (the robot
+    /// held; no noise; scaled to a pose's swing), read through
+    /// a link that now and then slips a period, once stalls for 30 ms and
+    /// loses one frame in twenty (what a loaded machine did to the loop in
+    /// the end-to-end test over UDP): on the loop's clock with the lost
+    /// frames left out, as the reading was, its tilt is tens of
+    /// micrometres off the same plant periods read whole; on the plant's
+    /// periods, the gaps filled in, within a micrometre.
+    #[test]
+    fn a_reading_is_timed_by_the_plants_clock() {
+        let cfg = off_its_drawing(Config::default(), Disturbance::Ideal, 1);
+        let (m, _) = measured_on_statics(&cfg);
+        let dt = cfg.dt();
+        let l_over_g = cfg.plant().l / cfg.g;
+        let swing = &m.swings[1].samples;
+        let n = (1.2 / dt).round() as usize;
+        // Scaled about its first sample to 1 mm peak to peak on the first
+        // tracker, about what a pose's window lets through
+        // ([`SPREAD_FLOOR_M`]): the timing's errors scale with the motion.
+        let tail = &swing[swing.len() - n - 100..];
+        let (lo, hi) = tail
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| {
+                let x = s.m.tracker_paths[0];
+                (a.min(x), b.max(x))
+            });
+        let (k, m0) = (1e-3 / (hi - lo), tail[0].m);
+        let plant: Vec<RawSample> = tail
+            .iter()
+            .map(|s| {
+                let mut s = *s;
+                s.m.cable_lengths = m0.cable_lengths + (s.m.cable_lengths - m0.cable_lengths) * k;
+                for (p, p0) in s.m.tracker_paths.iter_mut().zip(m0.tracker_paths) {
+                    *p = p0 + (*p - p0) * k;
+                }
+                s
+            })
+            .collect();
+        let plant = &plant[..];
+        let stalls: Vec<(usize, usize)> = [(150, 1), (380, 30), (650, 1), (900, 1)].into();
+        let linked = through_a_poor_link(plant, &stalls, |j| j % 20 == 7, dt);
+        let window: VecDeque<RawSample> = linked[..n - 33].iter().copied().collect();
+        let (vals, _) = Stillness::values(&window[0].m);
+        // The same plant periods, every one read.
+        let whole: VecDeque<RawSample> = plant[..n].iter().copied().collect();
+        let truth = weighted(&whole, &vals, dt).unwrap();
+        let (old_t, old_c) = off(
+            &on_the_loops_clock(&linked[..n - 33], &vals),
+            &truth,
+            l_over_g,
+        );
+        let now = weighted(&window, &vals, dt).unwrap();
+        let (now_t, now_c) = off(&now, &truth, l_over_g);
+        println!(
+            "off the whole record: trackers {:.2} µm, cables {:.2} µm on the loop's clock; \
+             {:.3} µm, {:.3} µm on the plant's periods",
+            old_t * 1e6,
+            old_c * 1e6,
+            now_t * 1e6,
+            now_c * 1e6,
+        );
+        assert!(old_t > 10e-6, "on the loop's clock: {old_t:e}");
+        assert!(now_t < 0.2e-6 && now_c < 0.2e-6, "{now_t:e} {now_c:e}");
+    }
+
+    /// A gap longer than [`MAX_GAP_S`] is not filled in: the window is not
+    /// read.
+    #[test]
+    fn a_window_with_a_long_gap_is_not_read() {
+        let dt = 1e-3;
+        let window: VecDeque<RawSample> = (0..1200)
+            .map(|k| {
+                let t = k as f64 * dt;
+                let mut s = RawSample {
+                    time: t,
+                    readings_time: t,
+                    m: crate::sensors::Measurement {
+                        cable_lengths: nalgebra::Vector3::new(1.0, 1.1, 1.2),
+                        tracker_paths: [2.0, 2.1, 2.2, 2.3],
+                        valid: Validity::ALL,
+                    },
+                    forces: [1.0; 3],
+                };
+                if (500..500 + (MAX_GAP_S / dt) as usize + 1).contains(&k) {
+                    s.m.valid = Validity::NONE;
+                }
+                s
+            })
+            .collect();
+        let (vals, _) = Stillness::values(&window[0].m);
+        assert_eq!(weighted(&window, &vals, dt), None);
+        let mut shorter = window.clone();
+        shorter[500].m.valid = Validity::ALL;
+        let r = weighted(&shorter, &vals, dt).unwrap();
+        assert!((r.tracker_paths[2] - 2.2).abs() < 1e-12 && r.tracker_accel[1].abs() < 1e-9);
     }
 }
