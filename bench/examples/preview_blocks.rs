@@ -1,7 +1,10 @@
 //! The preview of a 5 s move (what `scripts/preview-bench.py` asks the
 //! server for, as `benches/preview.rs` builds it) block by block, for a
 //! profiler: the plan, the fresh controller taking the design, and the
-//! copy's run, each `N` times (default 1), with the periods the run took.
+//! copy's run, each `N` times (default 1), with the periods the run took,
+//! and a digest of the report (an FNV-1a hash of its `Debug` text, whose
+//! numbers round-trip: equal digests, the same figures and samples to the
+//! bit) for checking a change that should move nothing.
 //! Under callgrind the instructions of each are load-independent:
 //!
 //! ```sh
@@ -35,6 +38,7 @@ fn main() {
     } = PreviewMove::new();
     let (mut plan, mut ctrl, mut run) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
     let mut periods = 0;
+    let mut digest = String::new();
     for _ in 0..n {
         let t = Instant::now();
         let stages = black_box(spec.plan(&cfg, black_box(from), &layout).unwrap());
@@ -48,6 +52,20 @@ fn main() {
         run = run.min(t.elapsed().as_secs_f64());
         assert_eq!(r.outcome, "succeeded", "{:?}", r.reason);
         periods = r.samples.time.len();
+        let text = format!("{r:?}");
+        let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+        });
+        digest = format!(
+            "report {hash:016x}: tracking {:e} m, swing {:e} rad, residual {:e} rad, \
+             forces {:e}..{:e} N, settled after {:?} s",
+            r.max_tracking_error_m,
+            r.max_swing_rad,
+            r.residual_swing_rad,
+            r.min_cable_force_n,
+            r.max_cable_force_n,
+            r.settling_time_s
+        );
         black_box(r);
     }
     println!(
@@ -56,4 +74,5 @@ fn main() {
         ctrl * 1e3,
         run * 1e3
     );
+    println!("{digest}");
 }

@@ -183,9 +183,53 @@ pub struct GoalRecorder {
     report: GoalReport,
     t0: f64,
     every: u64,
-    n: u64,
+    /// Ticks until the next sample (0: this one).
+    to_sample: u64,
+    /// The largest swing of the run and of the tail.
+    swing: LargestSwing,
+    residual: LargestSwing,
+    /// The largest `|reference − reflector|²` until the goal ended, m².
+    tracking2: f64,
     last_path_end: Option<f64>,
     in_tail: bool,
+}
+
+/// The largest `√(θ² + φ²)` of a run's ticks, as `f64::hypot` gives it,
+/// with `hypot` called only for a tick that may reach it: one whose
+/// `θ² + φ²` is below `(largest (1 − 1e-9))²` has a swing below the
+/// largest whatever the rounding of either (both are within a few units
+/// of the last place, 1e-9 is millions of them), so the figure is the
+/// maximum of every tick's `hypot` to the bit, at the cost of two
+/// products a tick in a run that does not swing wider.
+#[derive(Debug, Clone, Copy)]
+struct LargestSwing {
+    max: f64,
+    /// `θ² + φ²` below which a tick's swing cannot reach `max`.
+    below: f64,
+}
+
+impl LargestSwing {
+    const NONE: Self = Self {
+        max: 0.0,
+        below: 0.0,
+    };
+
+    #[inline]
+    fn add(&mut self, [theta, phi]: [f64; 2]) {
+        if theta * theta + phi * phi < self.below {
+            return;
+        }
+        let swing = theta.hypot(phi);
+        if swing > self.max {
+            self.max = swing;
+            let b = swing * (1.0 - 1e-9);
+            self.below = b * b;
+        } else {
+            // A NaN swing (a diverging loop) is kept as `f64::max` keeps
+            // it: not at all; nothing else reaches here but a tie.
+            self.max = self.max.max(swing);
+        }
+    }
 }
 
 impl GoalRecorder {
@@ -211,36 +255,45 @@ impl GoalRecorder {
             },
             t0,
             every: ((1.0 / (SAMPLE_HZ * dt)).round() as u64).max(1),
-            n: 0,
+            to_sample: 0,
+            swing: LargestSwing::NONE,
+            residual: LargestSwing::NONE,
+            tracking2: 0.0,
             last_path_end: None,
             in_tail: false,
         }
     }
 
+    /// One tick's figures. The largest tracking error is kept squared
+    /// (`norm` is the square root of `norm_squared`, which rounds
+    /// monotonically: the root of the largest square is the largest
+    /// root, to the bit) and the swings by [`LargestSwing`]; the report
+    /// takes them when the run ends ([`GoalRecorder::run`]).
+    #[inline]
     fn record(&mut self, t: &Tick) {
-        let r = &mut self.report;
-        let swing = t.angles[0].hypot(t.angles[1]);
-        r.max_swing_rad = r.max_swing_rad.max(swing);
+        self.swing.add(t.angles);
         if self.in_tail {
-            r.residual_swing_rad = r.residual_swing_rad.max(swing);
+            self.residual.add(t.angles);
         } else {
-            let e = (Vector3::from(t.reference) - Vector3::from(t.reflector)).norm();
-            r.max_tracking_error_m = r.max_tracking_error_m.max(e);
+            let e2 = (Vector3::from(t.reference) - Vector3::from(t.reflector)).norm_squared();
+            self.tracking2 = self.tracking2.max(e2);
         }
+        let r = &mut self.report;
         for f in t.forces {
             r.min_cable_force_n = r.min_cable_force_n.min(f);
             r.max_cable_force_n = r.max_cable_force_n.max(f);
         }
         r.saturated_ticks += u64::from(t.saturated);
-        if self.n.is_multiple_of(self.every) {
+        if self.to_sample == 0 {
             let s = &mut r.samples;
             s.time.push(t.time - self.t0);
             s.reference.push(t.reference);
             s.reflector.push(t.reflector);
             s.cable_forces.push(t.forces);
             s.pendulum.push(t.angles);
+            self.to_sample = self.every;
         }
-        self.n += 1;
+        self.to_sample -= 1;
     }
 
     /// Runs `stages` on `cl` under `settle`, then [`TAIL_S`] more, and
@@ -273,6 +326,9 @@ impl GoalRecorder {
         let truth = cl.plant.truth();
         let target = target.unwrap_or_else(|| cl.controller.reference_now().pos);
         self.report.final_error_m = (target - truth.reflector).norm();
+        self.report.max_tracking_error_m = self.tracking2.sqrt();
+        self.report.max_swing_rad = self.swing.max;
+        self.report.residual_swing_rad = self.residual.max;
         self.report
     }
 }

@@ -177,11 +177,28 @@ impl<const N: usize> Steady<N> {
     }
 }
 
-/// Largest absolute entry of `a − b` against that of `a`.
-fn rel_change(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
-    let scale = a.amax();
+/// Largest absolute entry of `a − b` against that of `a`: nalgebra's
+/// `(a − b).amax() / a.amax()` (`INFINITY` where `a` is zero), the same
+/// fold over the same entries written out on the arrays (nalgebra's goes
+/// through its generic iterator and a call per `abs`: a third of the
+/// instructions of a full update's steady-state test).
+#[inline]
+pub(super) fn rel_change(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    let (a, b) = (a.as_slice(), b.as_slice());
+    // `amax`'s fold: the first entry's magnitude, then each larger one
+    // (`>=` keeps the one so far, as simba's `simd_max` does).
+    #[inline(always)]
+    fn amax(f: impl Fn(usize) -> f64) -> f64 {
+        let mut m = f(0).abs();
+        for i in 1..9 {
+            let v = f(i).abs();
+            m = if m >= v { m } else { v };
+        }
+        m
+    }
+    let scale = amax(|i| a[i]);
     if scale > 0.0 {
-        (a - b).amax() / scale
+        amax(|i| a[i] - b[i]) / scale
     } else {
         f64::INFINITY
     }
@@ -421,20 +438,40 @@ impl<const N: usize> RangeEkf<N> {
             st.armed = all;
             st.predicts = 0;
             st.prev = all.then_some((post, dt));
-            st.gain = None;
             if converged {
-                st.gain = Some(SteadyGain {
-                    parts: [a, gb, m_inv, gs],
-                    len: lines.len,
-                    made: false,
-                    kp: [Vector3::zeros(); N],
-                    kv: [Vector3::zeros(); N],
-                    w: [[0.0; N]; N],
-                    post,
-                    at: self.pos,
-                    dt,
-                    age: 0,
-                });
+                // Into the gain kept from before where there is one (in a
+                // move a converged update makes one each period, which
+                // the point has left by the next): its gains are made
+                // again from these parts at their first use, so only
+                // the parts are written, not the zeroed gains.
+                let parts = [a, gb, m_inv, gs];
+                match &mut st.gain {
+                    Some(g) => {
+                        g.parts = parts;
+                        g.len = lines.len;
+                        g.made = false;
+                        g.post = post;
+                        g.at = self.pos;
+                        g.dt = dt;
+                        g.age = 0;
+                    }
+                    None => {
+                        st.gain = Some(SteadyGain {
+                            parts,
+                            len: lines.len,
+                            made: false,
+                            kp: [Vector3::zeros(); N],
+                            kv: [Vector3::zeros(); N],
+                            w: [[0.0; N]; N],
+                            post,
+                            at: self.pos,
+                            dt,
+                            age: 0,
+                        })
+                    }
+                }
+            } else {
+                st.gain = None;
             }
         }
 

@@ -1127,3 +1127,58 @@ fn the_steady_state_gain_is_the_full_updates_at_rest() {
     run(params.pulleys, R1, 10e-6, params.accel_psd_connection);
     run(params.trackers, R2, 5e-6, params.accel_psd_reflector);
 }
+
+/// The steady-state test's relative change, written out on the arrays, is
+/// nalgebra's `(a − b).amax() / a.amax()` to the bit: on random matrices
+/// of mixed signs and scales, with entries equal, zero, infinite or NaN,
+/// and for a zero `a` (`INFINITY`).
+#[test]
+fn the_steady_tests_relative_change_is_nalgebras() {
+    let old = |a: &Matrix3<f64>, b: &Matrix3<f64>| {
+        let scale = a.amax();
+        if scale > 0.0 {
+            (a - b).amax() / scale
+        } else {
+            f64::INFINITY
+        }
+    };
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let specials = [
+        0.0,
+        -0.0,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NAN,
+        1e-300,
+    ];
+    for case in 0..20_000 {
+        let mut entry = |_, _| {
+            let r = next();
+            if r % 13 == 0 && case % 3 == 0 {
+                specials[(r >> 8) as usize % specials.len()]
+            } else {
+                let mant = (r >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                mant * 10f64.powi(((r >> 4) % 24) as i32 - 16)
+            }
+        };
+        let a = Matrix3::from_fn(&mut entry);
+        let mut b = Matrix3::from_fn(&mut entry);
+        if case % 5 == 0 {
+            // Some entries unchanged, as between two converged updates.
+            b[(1, 1)] = a[(1, 1)];
+            b[(0, 2)] = a[(0, 2)];
+        }
+        let a = if case % 997 == 0 { Matrix3::zeros() } else { a };
+        let (x, y) = (old(&a, &b), range::rel_change(&a, &b));
+        assert!(
+            x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
+            "{a} {b}: {x} against {y}"
+        );
+    }
+}
