@@ -105,12 +105,9 @@
 //! [`STEADY_MOVE_M`] of where it was made; any period with a range
 //! missing or refused, without readings, or after an error runs the full
 //! update, which makes it again once converged. It differs from the full
-//! update's estimate by a thousandth of the filter's σ at most at rest
-//! and by a few thousandths in a move (tests run both side by side); in
-//! a move at 0.25 m/s the point leaves the 2 mm in 8 periods, and the
-//! gain is made again by a full update once the covariance has followed
-//! (the preview of a 5 s move: 58.0 M instructions against 67.3 M with a
-//! 0.1 mm bound, where the full update ran through most of the move). The predicted ranges are made
+//! update's estimate by a thousandth of the filter's σ at most (a test
+//! runs both side by side); in a move the point leaves the 0.1 mm within a
+//! period or two and the full update runs. The predicted ranges are made
 //! once a period for the health screen, a returning tracker's reference
 //! and the update ([`RangeEkf::lines`]). Measured with callgrind on the
 //! throughput experiment's run (60 s, the headline move then a hold):

@@ -81,13 +81,9 @@ pub const STEADY_TOLERANCE: f64 = 1e-4;
 pub const STEADY_PERIODS: u32 = 100;
 
 /// How far (m) the filter's point may move from where its steady-state
-/// gain was made before it is made again: the range directions, and with
-/// them the gain, turn by about this over a metre, 2e-3 of the gain, whose
-/// estimate then differs from the full update's by about a thousandth of
-/// the filter's σ (a test runs both through a move). In a move at up to
-/// 0.25 m/s it is made again every 8 periods or more (with 0.1 mm, every
-/// period above 0.1 m/s: the full update ran through most of a move).
-pub const STEADY_MOVE_M: f64 = 2e-3;
+/// gain was made before it is made again (the range directions, and with
+/// them the gain, turn by about this over a metre).
+pub const STEADY_MOVE_M: f64 = 1e-4;
 
 /// The gain of a filter at its steady state, applied to the `N` range
 /// residuals directly, and the posterior covariance it keeps.

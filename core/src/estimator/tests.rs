@@ -501,11 +501,8 @@ fn ideal_sensors_keep_the_covariance_symmetric_positive_definite() {
     // 1 - R/P_pp,pred ≈ 1 - 1e-18/1e-14, so an unmodelled acceleration
     // (0.2 m/s² centripetal, unhinted; for r2 also the pendulum model,
     // which a rigidly carried reflector violates) leaves an error of
-    // ~1e-4 · a dt²/2 = 1e-11 m; the steady-state gain, made up to
-    // STEADY_MOVE_M back along the circle (its directions 2e-3 off), adds
-    // about as much again (1.1e-10 m at worst). Bound 2e-10 m after the
-    // first ticks (the first is off by 1.5e-8 m: it starts at rest, the
-    // truth at 0.2 m/s).
+    // ~1e-4 · a dt²/2 = 1e-11 m. Bound 1e-10 m after the first ticks (the
+    // first is off by 1.5e-8 m: it starts at rest, the truth at 0.2 m/s).
     let params = EstimatorParams {
         sigma_cable: 0.0,
         sigma_tracker: 0.0,
@@ -529,7 +526,7 @@ fn ideal_sensors_keep_the_covariance_symmetric_positive_definite() {
                 .max((out.reflector - r2).norm());
         }
     }
-    assert!(worst < 2e-10, "{worst:e}");
+    assert!(worst < 1e-10, "{worst:e}");
     for p in [
         est.cable_filter().covariance(),
         est.tracker_filter().covariance(),
@@ -1108,8 +1105,7 @@ fn the_steady_state_gain_is_the_full_updates_at_rest() {
         assert!(f.update_steady(&ranges, &f.lines(), &mut st).is_none());
         // Moved beyond STEADY_MOVE_M since the gain was made: not used.
         let (mut f, mut st) = (f0, st0);
-        f.predict(&Vector3::new(4.0 * STEADY_MOVE_M / (DT * DT), 0.0, 0.0), DT)
-            .unwrap();
+        f.predict(&Vector3::new(1e3, 0.0, 0.0), DT).unwrap();
         st.predicted(DT);
         assert!((f.position() - p).norm() > STEADY_MOVE_M);
         assert!(f.update_steady(&ranges, &f.lines(), &mut st).is_none());
@@ -1185,90 +1181,4 @@ fn the_steady_tests_relative_change_is_nalgebras() {
             "{a} {b}: {x} against {y}"
         );
     }
-}
-
-/// In a move the steady-state gain is used while the point stays within
-/// STEADY_MOVE_M of where it was made, and its estimate is the full
-/// update's to a few thousandths of the filters' σ: each filter follows a
-/// point moving at up to 0.25 m/s (a smooth rest-to-rest move of 0.4 m
-/// in 3 s, then back, the predictions given its acceleration) under the
-/// `sensors` noise, beside a copy updated fully every period.
-#[test]
-fn in_a_move_the_steady_gain_is_the_full_updates_to_a_few_thousandths_of_sigma() {
-    fn run<const N: usize>(anchors: [Vector3<f64>; N], p0: Vector3<f64>, sigma: f64, q: f64) {
-        let mut rng = SensorModel::new(
-            [Vector3::new(1.0, 0.0, 2.0); 3],
-            [Vector3::new(1.0, 0.0, 2.0); 4],
-            1.0,
-            1.0,
-            7,
-        )
-        .unwrap();
-        let mut noise = move || {
-            rng.measure(&Vector3::zeros(), &Vector3::zeros())
-                .tracker_paths[0]
-                - Vector3::new(1.0, 0.0, 2.0).norm()
-        };
-        // A cosine velocity profile: 0.4 m in T, peak 2 · 0.4 / T.
-        let (d, t_move) = (Vector3::new(0.3, 0.2, -0.1).normalize() * 0.4, 3.0);
-        let w = std::f64::consts::TAU / t_move;
-        let at = |t: f64| -> (Vector3<f64>, Vector3<f64>) {
-            let (t, sign, base) = if t < t_move {
-                (t, 1.0, p0)
-            } else {
-                (t - t_move, -1.0, p0 + d)
-            };
-            let s = (t - (w * t).sin() / w) / t_move;
-            let a = (w * (w * t).sin()) / t_move;
-            (base + d * (sign * s), d * (sign * a))
-        };
-        let mut f = RangeEkf::new(anchors, sigma, q);
-        f.initialize(&p0, &Vector3::zeros(), 0.01).unwrap();
-        let mut st = Steady::NONE;
-        let mut full = f;
-        let (mut steady_used, mut periods) = (0, 0);
-        let (mut worst_p, mut worst_v) = (0.0f64, 0.0f64);
-        // Settled at rest first, then the move out and back.
-        for k in 0..(500 + (2.0 * t_move / DT) as usize) {
-            let t = (k as f64 * DT - 0.5).max(0.0);
-            let (p, acc) = at(t);
-            let acc = if k < 500 { Vector3::zeros() } else { acc };
-            let ranges: [f64; N] =
-                std::array::from_fn(|j| (p - anchors[j]).norm() + sigma * noise());
-            f.predict(&acc, DT).unwrap();
-            st.predicted(DT);
-            full.predict(&acc, DT).unwrap();
-            let lines = f.lines();
-            if f.update_steady(&ranges, &lines, &mut st).is_some() {
-                if k >= 500 {
-                    steady_used += 1;
-                }
-            } else {
-                f.update_rows_along(&ranges, &[true; N], &lines, Some(&mut st))
-                    .unwrap();
-            }
-            full.update(&ranges).unwrap();
-            if k >= 500 {
-                periods += 1;
-                worst_p = worst_p.max((f.position() - full.position()).norm());
-                worst_v = worst_v.max((f.velocity() - full.velocity()).norm());
-            }
-        }
-        // The filters' σ: 9.4 µm and 3.4 µm, velocities about 1 mm/s.
-        assert!(
-            worst_p < 5e-3 * sigma && worst_v < 1e-5,
-            "{worst_p:e} m against σ {sigma:e} m, {worst_v:e} m/s"
-        );
-        // Used in much of the move (in 3594 of its 6000 periods for the
-        // cables, 2938 for the trackers: near the peak speed the
-        // covariance moves by more than STEADY_TOLERANCE a period with the
-        // geometry, and the full update runs until it has settled again).
-        assert!(
-            steady_used * 5 > periods * 2,
-            "the steady gain in {steady_used} of {periods} periods"
-        );
-    }
-    let params = EstimatorParams::default();
-    run(params.pulleys, R1, 10e-6, params.accel_psd_connection);
-    run(params.trackers, R2, 5e-6, params.accel_psd_reflector);
 }
