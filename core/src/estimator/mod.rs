@@ -202,6 +202,23 @@ pub struct StateEstimator {
     stuck_t: [bool; 4],
 }
 
+/// The estimator's bookkeeping that a period changes before it has
+/// succeeded (the returning trackers' references, the blind ones' window,
+/// the readings' repeat counts and the stuck ones, the reflector's
+/// acceleration): kept by [`StateEstimator::update`] and put back where the
+/// period fails, so that a failing period changes nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ledger {
+    reflector_accel: Option<(Vector3<f64>, Vector3<f64>)>,
+    rejoin_left: [u32; 4],
+    blind: [bool; 4],
+    plumb: Plumb,
+    repeats_c: [u32; 3],
+    repeats_t: [u32; 4],
+    stuck_c: [bool; 3],
+    stuck_t: [bool; 4],
+}
+
 /// Periods the estimator rides on its prediction with neither three
 /// encoders nor three trackers (lost frames, or sensors lost on both sides)
 /// before it gives up ([`EstimatorError::TooFewSensors`]; the server then
@@ -279,13 +296,42 @@ impl StateEstimator {
         acc_hint: &Vector3<f64>,
         dt: f64,
     ) -> Result<Estimate, EstimatorError> {
+        let before = self.ledger();
         let r = self.update_filters(m, acc_hint, dt);
         if r.is_err() {
-            // The filters are as they were: what their updates told of
-            // their steady states is forgotten with the period.
+            // The filters are as they were (worked on as copies), and so is
+            // the bookkeeping the period changed on its way; what their
+            // updates told of their steady states is forgotten with it.
+            self.restore(before);
             (self.steady_c, self.steady_t) = (Steady::NONE, Steady::NONE);
         }
         r
+    }
+
+    /// The bookkeeping a period changes before it can still fail.
+    fn ledger(&self) -> Ledger {
+        Ledger {
+            reflector_accel: self.reflector_accel,
+            rejoin_left: self.rejoin_left,
+            blind: self.blind,
+            plumb: self.plumb,
+            repeats_c: self.repeats_c,
+            repeats_t: self.repeats_t,
+            stuck_c: self.stuck_c,
+            stuck_t: self.stuck_t,
+        }
+    }
+
+    /// Puts back the bookkeeping of [`StateEstimator::ledger`].
+    fn restore(&mut self, l: Ledger) {
+        self.reflector_accel = l.reflector_accel;
+        self.rejoin_left = l.rejoin_left;
+        self.blind = l.blind;
+        self.plumb = l.plumb;
+        self.repeats_c = l.repeats_c;
+        self.repeats_t = l.repeats_t;
+        self.stuck_c = l.stuck_c;
+        self.stuck_t = l.stuck_t;
     }
 
     /// [`StateEstimator::update`], but for the steady states' cache.

@@ -595,6 +595,47 @@ fn non_finite_input_is_refused_and_leaves_the_state_untouched() {
     assert!(c.last().is_none());
 }
 
+/// A period that fails late, after its bookkeeping has moved, changes
+/// nothing either: two encoders and two trackers are ridden on the
+/// prediction until the limit, and in the period that gives up an encoder
+/// repeats its last reading bit for bit (counted towards a stuck sensor
+/// before the error).
+#[test]
+fn a_period_that_fails_late_changes_nothing() {
+    let params = EstimatorParams::default();
+    let mut s = sensors(&params, 10e-6, 5e-6, 4);
+    let mut est = StateEstimator::new(params, R1, R2).unwrap();
+    let zero = Vector3::zeros();
+    for _ in 0..50 {
+        est.update(&s.measure(&R1, &R2), &zero, DT).unwrap();
+    }
+    let few = |trackers| Validity {
+        cables: [true, true, false],
+        trackers,
+    };
+    let mut last = None;
+    for _ in 0..BLIND_LIMIT_PERIODS {
+        let m = Measurement {
+            valid: few([true, true, false, false]),
+            ..s.measure(&R1, &R2)
+        };
+        est.update(&m, &zero, DT).unwrap();
+        last = Some(m);
+    }
+    let kept = est.clone();
+    let mut m = Measurement {
+        valid: few([true, true, false, false]),
+        ..s.measure(&R1, &R2)
+    };
+    m.cable_lengths[0] = last.unwrap().cable_lengths[0];
+    let err = est.update(&m, &zero, DT).unwrap_err();
+    assert!(matches!(err, EstimatorError::TooFewSensors { .. }), "{err}");
+    assert_eq!(est.ledger(), kept.ledger());
+    assert_eq!(est.last(), kept.last());
+    assert_eq!(est.tracker_had_beam, kept.tracker_had_beam);
+    assert_eq!(est.blind_periods, kept.blind_periods);
+}
+
 #[test]
 fn reset_starts_again_from_the_next_measurement() {
     let params = EstimatorParams::default();
