@@ -87,10 +87,10 @@ impl StateEstimator {
             [0, 1, 2, 3].map(|j| m.valid.trackers[j] && !self.tracker_had_beam[j]);
         for j in (0..4).filter(|&j| back[j]) {
             offsets[j] = paths[j] - predicted[j];
-            self.rejoin_left[j] = REJOIN_PERIODS;
+            self.ledger.rejoin_left[j] = REJOIN_PERIODS;
         }
         let good = |k: usize, left: &[u32; 4]| m.valid.trackers[k] && left[k] == 0;
-        let left = self.rejoin_left;
+        let left = self.ledger.rejoin_left;
         let mut rejoining = [false; 4];
         for j in (0..4).filter(|&j| m.valid.trackers[j]) {
             let predicted = predicted[j];
@@ -100,10 +100,10 @@ impl StateEstimator {
                     let n = f64::from(REJOIN_PERIODS - left[j] + 1);
                     offsets[j] += (paths[j] - predicted - offsets[j]) / n;
                     rejoining[j] = true;
-                    self.rejoin_left[j] -= 1;
+                    self.ledger.rejoin_left[j] -= 1;
                 } else {
-                    self.rejoin_left[j] = 0;
-                    self.blind[j] = true;
+                    self.ledger.rejoin_left[j] = 0;
+                    self.ledger.blind[j] = true;
                 }
             }
         }
@@ -128,13 +128,13 @@ impl StateEstimator {
         offsets: &mut [f64; 4],
     ) {
         let seen = m.valid.trackers.iter().filter(|&&v| v).count();
-        if !self.blind.iter().any(|&b| b) || seen < 3 {
-            self.plumb = Plumb::default();
+        if !self.ledger.blind.iter().any(|&b| b) || seen < 3 {
+            self.ledger.plumb = Plumb::default();
             return;
         }
         let (r1, r2) = (cable.position(), tracker.position());
         let (l, g) = (self.params.rod_length, self.params.gravity);
-        let p = &mut self.plumb;
+        let p = &mut self.ledger.plumb;
         let returned = back.iter().any(|&b| b);
         if returned || p.valid != m.valid.trackers {
             *p = Plumb {
@@ -197,12 +197,12 @@ impl StateEstimator {
         };
         // Readings less reference match the estimate, off by `e`: each
         // reference takes the range change `e` makes along its beam.
-        let blind = self.blind;
+        let blind = self.ledger.blind;
         for j in (0..4).filter(|&j| blind[j] && m.valid.trackers[j]) {
             let u = (r2 - self.params.trackers[j]).normalize();
             offsets[j] += u.dot(&e) * k;
             if done {
-                self.blind[j] = false;
+                self.ledger.blind[j] = false;
             }
         }
     }

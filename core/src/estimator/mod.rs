@@ -170,26 +170,17 @@ pub struct StateEstimator {
     guess_r2: Vector3<f64>,
     last: Option<Estimate>,
     health: SensorHealth,
-    /// The reflector's velocity of the last period with a tracker fix, and
-    /// its acceleration low-passed over [`ACCEL_TAU_S`].
-    reflector_accel: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// The bookkeeping a period changes on its way ([`Ledger`]).
+    ledger: Ledger,
     /// Each tracker's path-length reference: subtracted from its readings,
     /// set when its beam returns (an interferometer counts from wherever
     /// it re-acquires the reflector).
     tracker_offset: [f64; 4],
     /// Each tracker had its beam last period.
     tracker_had_beam: [bool; 4],
-    /// Periods each returning tracker still averages its reference.
-    rejoin_left: [u32; 4],
-    /// Trackers referenced to the prediction alone (more than one beam was
-    /// lost), refined by the pendulum's physics ([`Plumb`]).
-    blind: [bool; 4],
-    /// The window over which blind references are being refined.
-    plumb: Plumb,
-    /// The last readings, and for how many periods each has not changed.
+    /// The last readings (how many periods each has not changed is in the
+    /// [`Ledger`]).
     last_readings: Option<Measurement>,
-    repeats_c: [u32; 3],
-    repeats_t: [u32; 4],
     /// Consecutive periods with neither a cable nor a tracker fix.
     blind_periods: u32,
     /// What the filters' updates have told of their steady states: a cache
@@ -197,9 +188,6 @@ pub struct StateEstimator {
     /// a period that fails.
     steady_c: Steady<3>,
     steady_t: Steady<4>,
-    /// Readings refused as stuck, until they change.
-    stuck_c: [bool; 3],
-    stuck_t: [bool; 4],
 }
 
 /// The estimator's bookkeeping that a period changes before it has
@@ -209,12 +197,20 @@ pub struct StateEstimator {
 /// period fails, so that a failing period changes nothing.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Ledger {
+    /// The reflector's velocity of the last period with a tracker fix, and
+    /// its acceleration low-passed over [`ACCEL_TAU_S`].
     reflector_accel: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// Periods each returning tracker still averages its reference.
     rejoin_left: [u32; 4],
+    /// Trackers referenced to the prediction alone (more than one beam was
+    /// lost), refined by the pendulum's physics ([`Plumb`]).
     blind: [bool; 4],
+    /// The window over which blind references are being refined.
     plumb: Plumb,
+    /// For how many periods each reading has not changed.
     repeats_c: [u32; 3],
     repeats_t: [u32; 4],
+    /// Readings refused as stuck, until they change.
     stuck_c: [bool; 3],
     stuck_t: [bool; 4],
 }
@@ -253,17 +249,19 @@ impl StateEstimator {
             guess_r2: r2,
             last: None,
             health: SensorHealth::ALL_OK,
-            reflector_accel: None,
+            ledger: Ledger {
+                reflector_accel: None,
+                rejoin_left: [0; 4],
+                blind: [false; 4],
+                plumb: Plumb::default(),
+                repeats_c: [0; 3],
+                repeats_t: [0; 4],
+                stuck_c: [false; 3],
+                stuck_t: [false; 4],
+            },
             tracker_offset: [0.0; 4],
             tracker_had_beam: [true; 4],
-            rejoin_left: [0; 4],
-            blind: [false; 4],
-            plumb: Plumb::default(),
             last_readings: None,
-            repeats_c: [0; 3],
-            repeats_t: [0; 4],
-            stuck_c: [false; 3],
-            stuck_t: [false; 4],
             blind_periods: 0,
             steady_c: Steady::NONE,
             steady_t: Steady::NONE,
@@ -296,42 +294,16 @@ impl StateEstimator {
         acc_hint: &Vector3<f64>,
         dt: f64,
     ) -> Result<Estimate, EstimatorError> {
-        let before = self.ledger();
+        let before = self.ledger;
         let r = self.update_filters(m, acc_hint, dt);
         if r.is_err() {
             // The filters are as they were (worked on as copies), and so is
             // the bookkeeping the period changed on its way; what their
             // updates told of their steady states is forgotten with it.
-            self.restore(before);
+            self.ledger = before;
             (self.steady_c, self.steady_t) = (Steady::NONE, Steady::NONE);
         }
         r
-    }
-
-    /// The bookkeeping a period changes before it can still fail.
-    fn ledger(&self) -> Ledger {
-        Ledger {
-            reflector_accel: self.reflector_accel,
-            rejoin_left: self.rejoin_left,
-            blind: self.blind,
-            plumb: self.plumb,
-            repeats_c: self.repeats_c,
-            repeats_t: self.repeats_t,
-            stuck_c: self.stuck_c,
-            stuck_t: self.stuck_t,
-        }
-    }
-
-    /// Puts back the bookkeeping of [`StateEstimator::ledger`].
-    fn restore(&mut self, l: Ledger) {
-        self.reflector_accel = l.reflector_accel;
-        self.rejoin_left = l.rejoin_left;
-        self.blind = l.blind;
-        self.plumb = l.plumb;
-        self.repeats_c = l.repeats_c;
-        self.repeats_t = l.repeats_t;
-        self.stuck_c = l.stuck_c;
-        self.stuck_t = l.stuck_t;
     }
 
     /// [`StateEstimator::update`], but for the steady states' cache.
@@ -406,14 +378,14 @@ impl StateEstimator {
                 );
             }
             let (repeats_c, repeats_t) = self.count_repeats(m);
-            stuck(&cable, &repeats_c, dt, &mut self.stuck_c);
-            stuck(&tracker, &repeats_t, dt, &mut self.stuck_t);
+            stuck(&cable, &repeats_c, dt, &mut self.ledger.stuck_c);
+            stuck(&tracker, &repeats_t, dt, &mut self.ledger.stuck_t);
             let (cables, used_c) = screen_along(
                 &cable,
                 &lines_c.len,
                 &lengths,
                 m.valid.cables,
-                &self.stuck_c,
+                &self.ledger.stuck_c,
                 SensorState::Missing,
             );
             let (mut trackers, mut used_t) = screen_along(
@@ -421,7 +393,7 @@ impl StateEstimator {
                 &lines_t.len,
                 &paths,
                 m.valid.trackers,
-                &self.stuck_t,
+                &self.ledger.stuck_t,
                 SensorState::NoBeam,
             );
             for j in (0..4).filter(|&j| rejoining[j]) {
@@ -512,21 +484,29 @@ impl StateEstimator {
                 let same = m.valid.cables[j]
                     && prev.valid.cables[j]
                     && m.cable_lengths[j].to_bits() == prev.cable_lengths[j].to_bits();
-                self.repeats_c[j] = if same { self.repeats_c[j] + 1 } else { 0 };
+                self.ledger.repeats_c[j] = if same {
+                    self.ledger.repeats_c[j] + 1
+                } else {
+                    0
+                };
             }
             for j in 0..4 {
                 let same = m.valid.trackers[j]
                     && prev.valid.trackers[j]
                     && m.tracker_paths[j].to_bits() == prev.tracker_paths[j].to_bits();
-                self.repeats_t[j] = if same { self.repeats_t[j] + 1 } else { 0 };
+                self.ledger.repeats_t[j] = if same {
+                    self.ledger.repeats_t[j] + 1
+                } else {
+                    0
+                };
             }
         }
-        (self.repeats_c, self.repeats_t)
+        (self.ledger.repeats_c, self.ledger.repeats_t)
     }
 
     /// Low-passes the reflector's acceleration from its filter's velocity.
     fn track_reflector_acceleration(&mut self, v2: &Vector3<f64>, dt: f64) {
-        self.reflector_accel = Some(match self.reflector_accel {
+        self.ledger.reflector_accel = Some(match self.ledger.reflector_accel {
             None => (*v2, Vector3::zeros()),
             Some((last, a)) => {
                 let raw = (v2 - last) * (1.0 / dt);
@@ -547,7 +527,7 @@ impl StateEstimator {
         used: &[bool; 3],
         r2: &Vector3<f64>,
     ) -> Result<(), EstimatorError> {
-        let Some((_, a2)) = self.reflector_accel else {
+        let Some((_, a2)) = self.ledger.reflector_accel else {
             return Ok(());
         };
         let g = Vector3::new(0.0, 0.0, -self.params.gravity);

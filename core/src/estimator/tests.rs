@@ -630,7 +630,7 @@ fn a_period_that_fails_late_changes_nothing() {
     m.cable_lengths[0] = last.unwrap().cable_lengths[0];
     let err = est.update(&m, &zero, DT).unwrap_err();
     assert!(matches!(err, EstimatorError::TooFewSensors { .. }), "{err}");
-    assert_eq!(est.ledger(), kept.ledger());
+    assert_eq!(est.ledger, kept.ledger);
     assert_eq!(est.last(), kept.last());
     assert_eq!(est.tracker_had_beam, kept.tracker_had_beam);
     assert_eq!(est.blind_periods, kept.blind_periods);
