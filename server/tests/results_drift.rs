@@ -8,7 +8,6 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 use serde_json::Value;
 
@@ -102,27 +101,32 @@ fn every_figure_of_the_results_is_what_the_code_gives() {
         compared.len()
     );
     // Each experiment is one single-threaded process: as many at once as
-    // there are cores, each run's verdict kept in the runs' order.
+    // there are cores, each worker taking the next run not yet taken; the
+    // verdicts then in the runs' order.
     let next = AtomicUsize::new(0);
-    let verdicts: Vec<Mutex<Option<Option<String>>>> =
-        compared.iter().map(|_| Mutex::new(None)).collect();
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    std::thread::scope(|s| {
-        for _ in 0..workers.min(compared.len()) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some((name, args)) = compared.get(i) else {
-                    break;
-                };
-                let verdict = drift(&dir, name, args);
-                *verdicts[i].lock().unwrap() = Some(verdict);
-            });
-        }
+    let mut verdicts: Vec<(usize, Option<String>)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..workers.min(compared.len()))
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some((name, args)) = compared.get(i) else {
+                            return mine;
+                        };
+                        mine.push((i, drift(&dir, name, args)));
+                    }
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
     });
-    let drifted: Vec<String> = verdicts
-        .into_iter()
-        .filter_map(|v| v.into_inner().unwrap().expect("every run was compared"))
-        .collect();
+    verdicts.sort_by_key(|&(i, _)| i);
+    let drifted: Vec<String> = verdicts.into_iter().filter_map(|(_, d)| d).collect();
     assert!(
         drifted.is_empty(),
         "docs/results/ no longer matches the code (if the change means to move the figures, \
