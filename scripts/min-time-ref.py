@@ -357,6 +357,12 @@ def solve_line_lag(robot, leg, nodes, guess=None):
     return float(val(T)), status, (float(val(T)), tt[order], xs, ss, bound)
 
 
+def leg_key(group_name, leg):
+    """A leg's identity across runs (--reuse) and in this one: the robot's
+    group, the leg's name, its ends and what it carries."""
+    return (group_name, leg.get("name"), tuple(leg["from"]), tuple(leg["to"]), leg.get("carried", 0.0))
+
+
 def solve_optima(work):
     """A leg's three optima (T*, T*_line, T*_lag) with IPOPT's statuses and
     the seconds they took; `work` is (key, robot, leg, nodes, lag_nodes,
@@ -392,13 +398,15 @@ def main():
     if args.jobs < 1:
         ap.error(f"--jobs: at least 1 worker (got {args.jobs})")
     data = json.loads(open(args.legs).read())
+    picked = [n for n in args.pick.split(",") if n]
+
+    def chosen(group):
+        return [leg for leg in group["legs"] if not picked or leg["name"] in picked]
+
     if args.convergence:
-        picked = [n for n in args.pick.split(",") if n]
         rows = []
         for group in data["groups"]:
-            for leg in group["legs"]:
-                if picked and leg["name"] not in picked:
-                    continue
+            for leg in chosen(group):
                 for n in (30, 60, 120, 180):
                     t0 = time.time()
                     t_lag, status, sol = solve_line_lag(group["robot"], leg, n)
@@ -412,47 +420,34 @@ def main():
                 json.dump({"legs": rows}, fh, indent=1)
                 fh.write("\n")
         return
-    reuse = {}
+    # Each leg's optima: (T*, status, T*_line, status, T*_lag, status,
+    # seconds), from --reuse where the same leg was solved before (only the
+    # planner's T is new), else solved on --jobs worker processes (the legs
+    # are independent; the rows below keep the legs' order whatever the
+    # order the solves end in).
+    solved = {}
     if args.reuse:
         prev = json.loads(open(args.reuse).read())
         if prev.get("nodes") == args.nodes and prev.get("lag_nodes") == args.lag_nodes:
             for grp in prev["groups"]:
                 for r in grp["legs"]:
                     if "t_lag_s" in r:
-                        reuse[(grp["name"], r["name"], tuple(r["from"]), tuple(r["to"]), r["carried"])] = r
-    out = {"nodes": args.nodes, "lag_nodes": args.lag_nodes, "groups": []}
-    failed = 0
-    picked = [n for n in args.pick.split(",") if n]
-    # Every leg's solves, on --jobs worker processes (the legs are
-    # independent); the rows below are in the legs' order whatever the
-    # order the solves end in.
-    work = []
-    for group in data["groups"]:
-        for leg in group["legs"]:
-            if picked and leg["name"] not in picked:
-                continue
-            key = (group["name"], leg.get("name"), tuple(leg["from"]), tuple(leg["to"]), leg.get("carried", 0.0))
-            if key not in reuse:
-                work.append((key, group["robot"], leg, args.nodes, args.lag_nodes, args.no_free))
+                        solved[leg_key(grp["name"], r)] = (r["t_star_s"], r["status"], r["t_line_s"], r["status_line"],
+                                                           r["t_lag_s"], r["status_lag"], 0.0)
+    work = [(leg_key(group["name"], leg), group["robot"], leg, args.nodes, args.lag_nodes, args.no_free)
+            for group in data["groups"] for leg in chosen(group)]
+    work = [w for w in work if w[0] not in solved]
     if args.jobs > 1 and len(work) > 1:
         with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            solved = dict(zip((w[0] for w in work), pool.map(solve_optima, work)))
+            solved.update(zip((w[0] for w in work), pool.map(solve_optima, work)))
     else:
-        solved = {w[0]: solve_optima(w) for w in work}
+        solved.update((w[0], solve_optima(w)) for w in work)
+    out = {"nodes": args.nodes, "lag_nodes": args.lag_nodes, "groups": []}
+    failed = 0
     for group in data["groups"]:
         rows = []
-        legs = [g for g in group["legs"] if not picked or g["name"] in picked]
-        for i, leg in enumerate(legs):
-            key = (group["name"], leg.get("name"), tuple(leg["from"]), tuple(leg["to"]), leg.get("carried", 0.0))
-            if key in reuse:
-                # The same leg solved before: only the planner's T is new.
-                old = reuse[key]
-                t_star, status = old["t_star_s"], old["status"]
-                t_line, status_line = old["t_line_s"], old["status_line"]
-                t_lag, status_lag = old["t_lag_s"], old["status_lag"]
-                seconds = 0.0
-            else:
-                t_star, status, t_line, status_line, t_lag, status_lag, seconds = solved[key]
+        for i, leg in enumerate(chosen(group)):
+            t_star, status, t_line, status_line, t_lag, status_lag, seconds = solved[leg_key(group["name"], leg)]
             good = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
             # The free path's solve may fail (it throws the robot up, the
             # cables near slack): counted, not fatal; the segment's are.
