@@ -59,7 +59,7 @@ use nalgebra::{DMatrix, DVector, Vector3};
 
 use super::fit::{Prior, StaticFit};
 use super::pivot::correlation_len;
-use super::still::RawSample;
+use super::still::{on_plants_periods, RawSample};
 use super::{CalibrationError, Param};
 use crate::config::Config;
 use crate::geometry::{range_direct_kinematics, CableGeometry};
@@ -369,70 +369,6 @@ pub fn fit_masses(
         cov: [[cov(0, 0), cov(0, 1)], [cov(1, 0), cov(1, 1)]],
         rms_n: (r.norm_squared() / r.len() as f64).sqrt(),
     })
-}
-
-/// The record laid out on the plant's own periods, by its readings' time
-/// ([`RawSample::readings_time`]): where the plant runs a period more than
-/// the loop (a cell behind a link, whose clock is its own), the period the
-/// loop did not read is a hole (filled as a lost frame is) and the loop's
-/// command held over it, as the drives hold it; where it runs a period
-/// fewer, the loop's two samples of one plant period keep the later, its
-/// readings and the command that overtook the one before. Laid out on the
-/// loop's periods instead, each such slip puts the readings a period off
-/// the forces and bends the twice-differentiated positions: at a slip
-/// every 500 periods a swing's masses came out 2.7 % off (the test
-/// below). A record on one clock (the simulated plant) is returned as it
-/// is.
-fn on_plants_periods(samples: &[RawSample], dt: f64) -> Result<Vec<RawSample>, String> {
-    let Some(first) = samples.first() else {
-        return Ok(Vec::new());
-    };
-    let t0 = first.readings_time;
-    let period = |s: &RawSample| -> Option<usize> {
-        let p = (s.readings_time - t0) / dt;
-        let r = p.round();
-        ((p - r).abs() < 0.25 && r >= 0.0).then_some(r as usize)
-    };
-    let one_clock = samples
-        .iter()
-        .enumerate()
-        .all(|(k, s)| period(s) == Some(k));
-    if one_clock {
-        return Ok(samples.to_vec());
-    }
-    let last = samples.iter().filter_map(period).max().unwrap_or(0);
-    if last > 2 * samples.len() {
-        return Err(format!(
-            "the readings' times span {:.3} s over {} control periods: the plant's clock \
-             does not run with the loop's",
-            last as f64 * dt,
-            samples.len()
-        ));
-    }
-    let mut out: Vec<RawSample> = Vec::with_capacity(last + 1);
-    let mut held = *first;
-    let mut k = 0;
-    for p in 0..=last {
-        // The loop's samples up to this plant period: the latest holds.
-        let mut read = None;
-        while k < samples.len() && period(&samples[k]).is_none_or(|q| q <= p) {
-            if period(&samples[k]) == Some(p) {
-                read = Some(samples[k]);
-            }
-            held = samples[k];
-            k += 1;
-        }
-        let time = t0 + p as f64 * dt;
-        let mut s = read.unwrap_or(held);
-        if read.is_none() {
-            s.m.valid = crate::sensors::Validity::NONE;
-        }
-        s.forces = held.forces;
-        s.time = time;
-        s.readings_time = time;
-        out.push(s);
-    }
-    Ok(out)
 }
 
 #[cfg(test)]

@@ -232,7 +232,7 @@ impl Stillness {
         self.still(&a, &b)?;
         Some(PoseReading {
             time: s.time,
-            ..weighted(&self.window, &origin, self.dt)?
+            ..weighted(self.window.make_contiguous(), &origin, self.dt)?
         })
     }
 
@@ -257,6 +257,70 @@ impl Stillness {
         }
         Some(())
     }
+}
+
+/// The record laid out on the plant's own periods, by its readings' time
+/// ([`RawSample::readings_time`]): where the plant runs a period more than
+/// the loop (a cell behind a link, whose clock is its own), the period the
+/// loop did not read is a hole (filled as a lost frame is) and the loop's
+/// command held over it, as the drives hold it; where it runs a period
+/// fewer, the loop's two samples of one plant period keep the later, its
+/// readings and the command that overtook the one before. Laid out on the
+/// loop's periods instead, each such slip puts the readings a period off
+/// the forces and bends the twice-differentiated positions: at a slip
+/// every 500 periods a swing's masses came out 2.7 % off (reaction's
+/// test). A record on one clock (the simulated plant) is returned as it
+/// is.
+pub(super) fn on_plants_periods(samples: &[RawSample], dt: f64) -> Result<Vec<RawSample>, String> {
+    let Some(first) = samples.first() else {
+        return Ok(Vec::new());
+    };
+    let t0 = first.readings_time;
+    let period = |s: &RawSample| -> Option<usize> {
+        let p = (s.readings_time - t0) / dt;
+        let r = p.round();
+        ((p - r).abs() < 0.25 && r >= 0.0).then_some(r as usize)
+    };
+    let one_clock = samples
+        .iter()
+        .enumerate()
+        .all(|(k, s)| period(s) == Some(k));
+    if one_clock {
+        return Ok(samples.to_vec());
+    }
+    let last = samples.iter().filter_map(period).max().unwrap_or(0);
+    if last > 2 * samples.len() {
+        return Err(format!(
+            "the readings' times span {:.3} s over {} control periods: the plant's clock \
+             does not run with the loop's",
+            last as f64 * dt,
+            samples.len()
+        ));
+    }
+    let mut out: Vec<RawSample> = Vec::with_capacity(last + 1);
+    let mut held = *first;
+    let mut k = 0;
+    for p in 0..=last {
+        // The loop's samples up to this plant period: the latest holds.
+        let mut read = None;
+        while k < samples.len() && period(&samples[k]).is_none_or(|q| q <= p) {
+            if period(&samples[k]) == Some(p) {
+                read = Some(samples[k]);
+            }
+            held = samples[k];
+            k += 1;
+        }
+        let time = t0 + p as f64 * dt;
+        let mut s = read.unwrap_or(held);
+        if read.is_none() {
+            s.m.valid = crate::sensors::Validity::NONE;
+        }
+        s.forces = held.forces;
+        s.time = time;
+        s.readings_time = time;
+        out.push(s);
+    }
+    Ok(out)
 }
 
 /// The longest a sensor may go unread inside a reading's window, s (a
@@ -285,38 +349,30 @@ pub const MAX_GAP_S: f64 = 0.05;
 /// and a period the loop did not read (a lost frame) drops its `ẅ ρ` from
 /// the sum; either bent the reading's tilt by tens of micrometres over the
 /// link (the tests below). So each sample goes to the plant period its
-/// readings were taken in (of two, the later), a sensor unread in a period
+/// readings were taken in ([`on_plants_periods`], as the swings' momentum
+/// is fitted), a sensor unread in a period
 /// is interpolated between the periods around it, and the window is refused
 /// (`None`) where a gap exceeds [`MAX_GAP_S`] or its readings' times do not
 /// run with the loop's. On one clock with every sensor read (the simulated
 /// plant) this is the plain weighted mean over the samples.
-fn weighted(window: &VecDeque<RawSample>, origin: &[f64; 7], dt: f64) -> Option<PoseReading> {
-    let first = window.front()?;
-    let t0 = first.readings_time;
-    let period = |s: &RawSample| -> Option<usize> {
-        let p = (s.readings_time - t0) / dt;
-        let r = p.round();
-        ((p - r).abs() < 0.25 && r >= 0.0).then_some(r as usize)
-    };
-    let last = window.iter().filter_map(period).max()?;
-    let n = last + 1;
+fn weighted(window: &[RawSample], origin: &[f64; 7], dt: f64) -> Option<PoseReading> {
+    let laid = on_plants_periods(window, dt).ok()?;
+    let n = laid.len();
     if n > 2 * window.len() || n < 2 {
         return None;
     }
-    // The window on the plant's periods: each sensor's reading (NaN where
-    // none) and the forces commanded, held over the periods not read.
+    let t0 = laid[0].readings_time;
+    // Each sensor's reading on the plant's periods, NaN where it was not
+    // read (the forces held over those periods are the laid-out samples').
     let mut grid = vec![[f64::NAN; 7]; n];
-    let mut held = vec![[f64::NAN; 3]; n];
     let mut t_last = t0;
-    for s in window {
-        let Some(p) = period(s) else { continue };
+    for (row, s) in grid.iter_mut().zip(&laid) {
         let (vals, ok) = Stillness::values(&s.m);
         for i in 0..7 {
             if ok[i] && vals[i].is_finite() {
-                grid[p][i] = vals[i] - origin[i];
+                row[i] = vals[i] - origin[i];
             }
         }
-        held[p] = s.forces;
         if ok.iter().any(|&o| o) {
             t_last = t_last.max(s.readings_time);
         }
@@ -349,16 +405,11 @@ fn weighted(window: &VecDeque<RawSample>, origin: &[f64; 7], dt: f64) -> Option<
             before = Some(p);
         }
     }
-    for p in 1..n {
-        if held[p][0].is_nan() {
-            held[p] = held[p - 1];
-        }
-    }
     let span = (t_last - t0) * n as f64 / (n - 1) as f64;
     let k2 = (std::f64::consts::PI / span).powi(2) * 2.0;
     let (mut sw, mut sum, mut acc) = (0.0, [0.0; 7], [0.0; 4]);
     let mut forces = [0.0; 3];
-    for (k, (d, f)) in grid.iter().zip(&held).enumerate() {
+    for (k, (d, s)) in grid.iter().zip(&laid).enumerate() {
         let phase = 2.0 * std::f64::consts::PI * (k as f64 + 0.5) / n as f64;
         let (w, wdd) = (0.5 * (1.0 - phase.cos()), k2 * phase.cos());
         sw += w;
@@ -368,7 +419,7 @@ fn weighted(window: &VecDeque<RawSample>, origin: &[f64; 7], dt: f64) -> Option<
                 acc[i - 3] += wdd * d[i];
             }
         }
-        for (a, b) in forces.iter_mut().zip(f) {
+        for (a, b) in forces.iter_mut().zip(s.forces) {
             *a += w * b;
         }
     }
@@ -628,17 +679,13 @@ mod over_a_link {
         let plant = &plant[..];
         let stalls: Vec<(usize, usize)> = [(150, 1), (380, 30), (650, 1), (900, 1)].into();
         let linked = through_a_poor_link(plant, &stalls, |j| j % 20 == 7, dt);
-        let window: VecDeque<RawSample> = linked[..n - 33].iter().copied().collect();
+        let window = &linked[..n - 33];
         let (vals, _) = Stillness::values(&window[0].m);
         // The same plant periods, every one read.
-        let whole: VecDeque<RawSample> = plant[..n].iter().copied().collect();
-        let truth = weighted(&whole, &vals, dt).unwrap();
-        let (old_t, old_c) = off(
-            &on_the_loops_clock(&linked[..n - 33], &vals),
-            &truth,
-            l_over_g,
-        );
-        let now = weighted(&window, &vals, dt).unwrap();
+        let whole = &plant[..n];
+        let truth = weighted(whole, &vals, dt).unwrap();
+        let (old_t, old_c) = off(&on_the_loops_clock(window, &vals), &truth, l_over_g);
+        let now = weighted(window, &vals, dt).unwrap();
         let (now_t, now_c) = off(&now, &truth, l_over_g);
         println!(
             "off the whole record: trackers {:.2} µm, cables {:.2} µm on the loop's clock; \
@@ -657,7 +704,7 @@ mod over_a_link {
     #[test]
     fn a_window_with_a_long_gap_is_not_read() {
         let dt = 1e-3;
-        let window: VecDeque<RawSample> = (0..1200)
+        let window: Vec<RawSample> = (0..1200)
             .map(|k| {
                 let t = k as f64 * dt;
                 let mut s = RawSample {
