@@ -438,26 +438,47 @@ pub(crate) fn measured_on_statics(
     (m, first)
 }
 
+/// `plant`'s record as a loop reads it behind a link: in the loop's period
+/// `j` the plant is `ahead(j)` periods on (it ran a period more now and
+/// then, or the loop woke late and skipped periods), and in the loop's
+/// periods with `lost(j)` no frame comes (the readings invalid, timed as
+/// the plant timed them). Each sample is timed by the loop, its readings by
+/// the plant.
+#[cfg(test)]
+pub(crate) fn through_a_link(
+    plant: &[still::RawSample],
+    ahead: impl Fn(usize) -> usize,
+    lost: impl Fn(usize) -> bool,
+    dt: f64,
+) -> Vec<still::RawSample> {
+    let t0 = plant[0].time;
+    (0..)
+        .map(|j: usize| (j, j + ahead(j)))
+        .take_while(|(_, k)| *k < plant.len())
+        .map(|(j, k)| {
+            let mut s = still::RawSample {
+                time: t0 + j as f64 * dt,
+                ..plant[k]
+            };
+            if lost(j) {
+                s.m.valid = crate::sensors::Validity::NONE;
+            }
+            s
+        })
+        .collect()
+}
+
 /// `plant`'s record as a loop reads it where the plant runs a period
-/// ahead every `every` of the loop's (a cell behind a link: loop period
-/// `j` reads the plant's `j + j / every`): each sample timed by the loop
-/// and its readings by the plant, and the same record with the readings
-/// timed by the loop too (the pivot's and the reaction's tests).
+/// ahead every `every` of the loop's ([`through_a_link`]: loop period `j`
+/// reads the plant's `j + j / every`), and the same record with the
+/// readings timed by the loop too (the pivot's and the reaction's tests).
 #[cfg(test)]
 pub(crate) fn read_through_a_link(
     plant: &[still::RawSample],
     every: usize,
     dt: f64,
 ) -> (Vec<still::RawSample>, Vec<still::RawSample>) {
-    let t0 = plant[0].time;
-    let linked: Vec<still::RawSample> = (0..)
-        .map(|j: usize| (j, j + j / every))
-        .take_while(|(_, k)| *k < plant.len())
-        .map(|(j, k)| still::RawSample {
-            time: t0 + j as f64 * dt,
-            ..plant[k]
-        })
-        .collect();
+    let linked = through_a_link(plant, |j| j / every, |_| false, dt);
     let by_loop = linked
         .iter()
         .map(|s| still::RawSample {

@@ -553,42 +553,9 @@ mod tests {
 #[cfg(test)]
 mod over_a_link {
     use super::*;
-    use crate::calibration::{measured_on_statics, off_its_drawing};
+    use crate::calibration::{measured_on_statics, off_its_drawing, through_a_link};
     use crate::config::{Config, Disturbance};
     use crate::sensors::Validity;
-
-    /// `plant`'s record as a loop reads it over a poor link: at each
-    /// `(j, periods)` of `stalls` the loop wakes `periods` late and skips
-    /// them (its next sample reads the plant that much later, its own clock
-    /// a period on, as the ticker does), and in the loop's periods `j` with
-    /// `lost(j)` no frame comes (the readings invalid, timed a period on,
-    /// as the UDP plant times them).
-    fn through_a_poor_link(
-        plant: &[RawSample],
-        stalls: &[(usize, usize)],
-        lost: impl Fn(usize) -> bool,
-        dt: f64,
-    ) -> Vec<RawSample> {
-        let t0 = plant[0].time;
-        let mut out = Vec::new();
-        for j in 0.. {
-            let k = j + stalls
-                .iter()
-                .filter(|(at, _)| *at <= j)
-                .map(|(_, p)| p)
-                .sum::<usize>();
-            let Some(s) = plant.get(k) else { break };
-            let mut s = RawSample {
-                time: t0 + j as f64 * dt,
-                ..*s
-            };
-            if lost(j) {
-                s.m.valid = Validity::NONE;
-            }
-            out.push(s);
-        }
-        out
-    }
 
     /// The reading as it was read before it went onto the plant's periods:
     /// the weights on the loop's samples, a sample without readings left
@@ -678,7 +645,17 @@ mod over_a_link {
             .collect();
         let plant = &plant[..];
         let stalls: Vec<(usize, usize)> = [(150, 1), (380, 30), (650, 1), (900, 1)].into();
-        let linked = through_a_poor_link(plant, &stalls, |j| j % 20 == 7, dt);
+        // At each `(j, periods)` of `stalls` the loop wakes `periods` late
+        // and skips them (its next sample reads the plant that much later,
+        // its own clock a period on, as the ticker does).
+        let ahead = |j: usize| -> usize {
+            stalls
+                .iter()
+                .filter(|(at, _)| *at <= j)
+                .map(|(_, p)| p)
+                .sum()
+        };
+        let linked = through_a_link(plant, ahead, |j| j % 20 == 7, dt);
         let window = &linked[..n - 33];
         let (vals, _) = Stillness::values(&window[0].m);
         // The same plant periods, every one read.
