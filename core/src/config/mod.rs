@@ -71,6 +71,11 @@ pub mod bounds {
     pub const A_MAX: f64 = 50.0;
     /// The largest planner jerk, m/s³.
     pub const J_MAX: f64 = 10_000.0;
+    /// The bound rider's time constants, in drive lags (`[limits.ride]`):
+    /// faster than 2 lags and the drive cannot follow its switch.
+    pub const RIDE_LAGS: (f64, f64) = (2.0, 100.0);
+    /// The bound rider's insets, shares of the force range.
+    pub const RIDE_INSET: (f64, f64) = (0.0, 0.2);
     /// A dither completes a period in at least this many control periods.
     pub const DITHER_SAMPLES: f64 = 4.0;
 }
@@ -174,6 +179,64 @@ pub struct Limits {
     /// Largest reference jerk, m/s³: it sets how fast the acceleration of a
     /// move may build up (the ramps of [`crate::trajectory::cruise_duration`]).
     pub j_max: f64,
+    /// How the bound rider of a [`Timing::MinTime`] leg makes its switches
+    /// and how far it keeps off the force bounds (`[limits.ride]`).
+    pub ride: RideSettings,
+}
+
+/// The bound rider's settings ([`crate::planning::min_time`], `[limits.ride]`):
+/// the time constant of the snap's approach after each switch and of the
+/// last arc's fade, in drive lags (`sensors.force_lag_s`), and the insets
+/// of the force bounds (less the margin) it rides first, shares of the
+/// force range. Faster switches and smaller insets give shorter legs;
+/// the built-in [`RideSettings::SMOOTH`] leaves the controller room on a
+/// plant with the winches' friction, [`RideSettings::FAST`] is the
+/// shorter legs' (docs/results.md, "Minimum-time legs").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RideSettings {
+    /// The snap's approach to each arc's end: its time constant in drive lags.
+    pub switch_lags: f64,
+    /// The last arc's snap goes to zero over this many drive lags.
+    pub end_lags: f64,
+    /// The first inset of the lower bound, a share of the force range.
+    pub inset_lower: f64,
+    /// The first inset of the upper bound, a share of the force range.
+    pub inset_upper: f64,
+    /// Whether the solve goes on where its first leg does not pass and
+    /// where its three starts fail (the rod's continuation:
+    /// `planning/ride.rs`): more legs ridden, planning a little longer.
+    pub continued: bool,
+}
+
+impl RideSettings {
+    /// The built-in settings: switches over 16 drive lags, the end over 32,
+    /// the bounds drawn in by 2 % of the force range, the solve not
+    /// continued.
+    pub const SMOOTH: RideSettings = RideSettings {
+        switch_lags: 16.0,
+        end_lags: 32.0,
+        inset_lower: 0.02,
+        inset_upper: 0.02,
+        continued: false,
+    };
+
+    /// The shorter legs' settings: switches over 4 drive lags, the end over
+    /// 8, the lower bound drawn in by 0.3 %, the upper by 2 %, the solve
+    /// continued.
+    pub const FAST: RideSettings = RideSettings {
+        switch_lags: 4.0,
+        end_lags: 8.0,
+        inset_lower: 0.003,
+        inset_upper: 0.02,
+        continued: true,
+    };
+}
+
+impl Default for RideSettings {
+    fn default() -> Self {
+        Self::SMOOTH
+    }
 }
 
 impl Limits {
@@ -183,6 +246,7 @@ impl Limits {
         v_max: 0.25,
         a_max: 0.5,
         j_max: 4.0,
+        ride: RideSettings::SMOOTH,
     };
 
     /// The kinematic limits that bind a [`Timing::MinTime`] leg: those the
@@ -197,6 +261,7 @@ impl Limits {
             v_max: pick(self.v_max, b.v_max),
             a_max: pick(self.a_max, b.a_max),
             j_max: pick(self.j_max, b.j_max),
+            ride: self.ride,
         }
     }
 }
@@ -729,6 +794,20 @@ impl Config {
                 ));
             }
         }
+        let r = &self.limits.ride;
+        for (field, v, (least, most)) in [
+            ("limits.ride.switch_lags", r.switch_lags, bounds::RIDE_LAGS),
+            ("limits.ride.end_lags", r.end_lags, bounds::RIDE_LAGS),
+            ("limits.ride.inset_lower", r.inset_lower, bounds::RIDE_INSET),
+            ("limits.ride.inset_upper", r.inset_upper, bounds::RIDE_INSET),
+        ] {
+            if !(least..=most).contains(&v) {
+                return Err(ConfigError::invalid(
+                    field,
+                    format!("must be in [{least}, {most}], got {v}"),
+                ));
+            }
+        }
         self.check_gains(&self.gains)
             .map_err(|e| ConfigError::invalid(&format!("gains.{}", e.field), e.message))?;
         Ok(())
@@ -814,6 +893,22 @@ mod tests {
         let c = Config::from_toml_str("l = 0.5").unwrap();
         assert_eq!(c.l, 0.5);
         assert_eq!(c.m1, 0.5);
+    }
+
+    /// `[limits.ride]` selects the bound rider's settings; left out, the
+    /// built-in ones.
+    #[test]
+    fn the_riders_settings_are_read_from_limits_ride() {
+        assert_eq!(Config::default().limits.ride, RideSettings::SMOOTH);
+        let c = Config::from_toml_str(
+            "[limits.ride]\nswitch_lags = 4.0\nend_lags = 8.0\ninset_lower = 0.003\ninset_upper = 0.02\ncontinued = true",
+        )
+        .unwrap();
+        assert_eq!(c.limits.ride, RideSettings::FAST);
+        assert_eq!(c.limits.given().ride, RideSettings::FAST);
+        let half = Config::from_toml_str("[limits.ride]\nswitch_lags = 8.0").unwrap();
+        assert_eq!(half.limits.ride.switch_lags, 8.0);
+        assert_eq!(half.limits.ride.end_lags, RideSettings::SMOOTH.end_lags);
     }
 
     #[test]
@@ -982,6 +1077,19 @@ mod tests {
             ("[limits]\nv_max = 100.0", "limits.v_max"),
             ("[limits]\na_max = 1e3", "limits.a_max"),
             ("[limits]\nj_max = 1e9", "limits.j_max"),
+            (
+                "[limits.ride]\nswitch_lags = 1.0",
+                "limits.ride.switch_lags",
+            ),
+            ("[limits.ride]\nend_lags = 1e3", "limits.ride.end_lags"),
+            (
+                "[limits.ride]\ninset_lower = -0.01",
+                "limits.ride.inset_lower",
+            ),
+            (
+                "[limits.ride]\ninset_upper = 0.5",
+                "limits.ride.inset_upper",
+            ),
             ("[gains]\ndither = 1e6", "gains.dither"),
             ("[gains]\ndither = 17.0", "gains.dither"),
             ("[gains]\ndither_hz = 251.0", "gains.dither_hz"),

@@ -43,7 +43,7 @@
 use nalgebra::Vector3;
 
 use super::planner::SampleCheck;
-use crate::config::{Config, Limits};
+use crate::config::{Config, Limits, RideSettings};
 use crate::trajectory::{
     check_path, Cruise, Path, Piece, PlanError, Profile, RefSample, Reference, TimedLeg,
     ViaVelocity,
@@ -390,64 +390,94 @@ impl<'a> LegCheck<'a> {
 
 /// The insets of the bounds (less the margin) the bound-riding leg is
 /// tried with, shares of the force range, the lower bound's and the
-/// upper's: the first whose leg passes. The rider keeps a cable at its
-/// bound most of the leg, where the smooth shapes touch it at a few
+/// upper's: the config's first ([`RideSettings`], `[limits.ride]`), then
+/// these where wider, the first whose leg passes. The rider keeps a cable
+/// at its bound most of the leg, where the smooth shapes touch it at a few
 /// instants: the feedback needs room beyond the margin there, most at the
 /// upper bound, where a cable ridden is pushed onto it by the feedback
 /// (docs/results.md: the saturated ticks of `flat`'s jobs with faster
 /// switches and smaller insets). The least time rides the lower bound
 /// (`force_min` plus the margin) most of the leg: its inset is what the
 /// leg's duration pays for.
-pub const RIDE_INSETS: [(f64, f64); 3] = [(0.02, 0.02), (0.04, 0.04), (0.08, 0.08)];
+pub const RIDE_INSETS: [(f64, f64); 2] = [(0.04, 0.04), (0.08, 0.08)];
+
+/// The insets [`ride`] tries in turn: `first`, then each of
+/// [`RIDE_INSETS`] (no narrower than `first`).
+fn ride_insets(first: &RideSettings) -> [(f64, f64); 3] {
+    let (l, u) = (first.inset_lower, first.inset_upper);
+    let wider = |(a, b): (f64, f64)| (a.max(l), b.max(u));
+    [(l, u), wider(RIDE_INSETS[0]), wider(RIDE_INSETS[1])]
+}
+
+/// Why [`ride`] gives no leg.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum NoRide {
+    /// Newton's method failed at every inset: why, at the last.
+    Failed(super::ride::Why),
+    /// Its leg is no shorter than the caller's.
+    Slower,
+    /// Its leg, lengthened up to the caller's, does not pass the check.
+    Fails,
+}
 
 /// The bound-riding leg ([`Shape::Ride`]) from `p0` to `p1` where it is
-/// shorter than `than` s: the first of [`RIDE_INSETS`] whose leg, lengthened
-/// by 0.5 % steps (while shorter than `than`), passes every `step` s and
-/// then every `fine` s.
-fn ride(
+/// shorter than `than` s: the first of [`ride_insets`] whose leg,
+/// lengthened by 0.5 % steps (while shorter than `than`), passes every
+/// `step` s and then every `fine` s.
+pub(super) fn ride(
     check: &LegCheck<'_>,
     p0: Vector3<f64>,
     p1: Vector3<f64>,
     (step, fine): (f64, f64),
     than: f64,
-) -> Option<MinTimeLeg> {
+) -> Result<MinTimeLeg, NoRide> {
     let (lo, hi) = check.bounds;
+    let settings = check.limits.ride;
+    let lags = (settings.switch_lags, settings.end_lags);
     // From the starts of [`super::ride::Ride::solve`] until a leg is
-    // solved, then from the last leg solved.
+    // solved, then from the last leg solved first.
     let mut warm: Option<([f64; 3], f64)> = None;
-    for (low, high) in RIDE_INSETS {
-        let rider = super::ride::Ride::new(check, p0, p1, (low * (hi - lo), high * (hi - lo)));
-        let solved = match warm {
-            Some((sw, t)) => rider.solve_from(&sw, t, than),
-            None => rider.solve(0.85 * than, than),
+    let mut why = NoRide::Failed(super::ride::Why::Start);
+    for (low, high) in ride_insets(&settings) {
+        let inset = (low * (hi - lo), high * (hi - lo));
+        let rider = super::ride::Ride::with_blend(check, p0, p1, inset, lags);
+        // The leg solved, lengthened by 0.5 % steps while shorter than
+        // `than`, until it passes.
+        let mut seen = None;
+        let passing = |r: &super::ride::Rode| {
+            seen = Some((r.switches, r.duration));
+            let mut t = r.duration.max(check.min_rise_s());
+            while t < than {
+                let path = leg_path(p0, p1, t, &r.pieces).ok()?;
+                if check.passes(&path, step.min(t / 50.0)) && check.passes(&path, fine) {
+                    return Some(t);
+                }
+                t *= 1.005;
+            }
+            None
         };
-        let r = match solved {
-            Ok(r) => r,
-            Err(super::ride::Unsolved::Failed(_)) => continue,
-            // A wider inset only makes the leg longer.
-            Err(super::ride::Unsolved::Slower) => return None,
-        };
-        if r.duration >= than {
-            // A wider inset only makes the leg longer.
-            return None;
-        }
-        warm = Some((r.switches, r.duration));
-        let mut t = r.duration.max(check.min_rise_s());
-        while t < than {
-            let path = leg_path(p0, p1, t, &r.pieces).ok()?;
-            if check.passes(&path, step.min(t / 50.0)) && check.passes(&path, fine) {
-                return Some(MinTimeLeg {
+        match rider.solve(0.85 * than, than, warm, settings.continued, passing) {
+            Ok((r, t)) => {
+                return Ok(MinTimeLeg {
                     duration: t,
                     shape: Shape::Ride {
                         switches: r.switches,
                     },
                     pieces: r.pieces,
-                });
+                })
             }
-            t *= 1.005;
+            Err(super::ride::Unsolved::Failed(w)) => {
+                if matches!(why, NoRide::Failed(_)) {
+                    why = NoRide::Failed(w);
+                }
+            }
+            // A wider inset only makes the leg longer.
+            Err(super::ride::Unsolved::Slower) => return Err(NoRide::Slower),
+            Err(super::ride::Unsolved::Rejected) => why = NoRide::Fails,
         }
+        warm = seen.or(warm);
     }
-    None
+    Err(why)
 }
 
 /// The shortest leg from rest at `p0` to rest at `p1` that `check` passes
@@ -474,7 +504,7 @@ pub fn min_time_leg(
         .any(|x| x.is_finite())
     {
         // The bound rider keeps to the forces alone: not where a limit is given.
-        if let Some(r) = ride(
+        if let Ok(r) = ride(
             check,
             p0,
             p1,
@@ -728,11 +758,14 @@ mod ride_tests {
         let taken = ride(&legs, p0, p1, (COARSE_STEP_S, cfg.dt()), 1.2 * smooth).unwrap();
         assert!(legs.passes(&taken.path(p0, p1).unwrap(), cfg.dt()));
         let (lo, hi) = legs.bounds();
-        let inset = (RIDE_INSETS[0].0 * (hi - lo), RIDE_INSETS[0].1 * (hi - lo));
-        let r = super::super::ride::Ride::new(&legs, p0, p1, inset)
-            .solve(0.85 * smooth, f64::INFINITY)
+        let first = ride_insets(&cfg.limits.ride)[0];
+        let inset = (first.0 * (hi - lo), first.1 * (hi - lo));
+        let lags = (cfg.limits.ride.switch_lags, cfg.limits.ride.end_lags);
+        let r = super::super::ride::Ride::with_blend(&legs, p0, p1, inset, lags)
+            .solve(0.85 * smooth, f64::INFINITY, None, false, |_| Some(()))
             .ok()
-            .unwrap();
+            .unwrap()
+            .0;
         let leg = MinTimeLeg {
             duration: r.duration,
             shape: Shape::Ride {
@@ -776,6 +809,46 @@ mod ride_tests {
             // The snap: a jump would be of its own size (10³ here).
             assert!((da[4] - db[4]).norm() < 1.0, "{t}: {a:?} {b:?}");
         }
+    }
+}
+
+#[cfg(test)]
+mod fast_ride_tests {
+    use super::*;
+
+    /// `[limits.ride]` at [`RideSettings::FAST`] gives the built-in cell's
+    /// first pick as a bound-riding leg over 8 % shorter than the built-in
+    /// settings' (an S-curve or sweep there), and it passes the leg's check
+    /// at every control period.
+    #[test]
+    fn the_fast_settings_ride_a_shorter_leg_that_passes() {
+        let cfg = Config::default();
+        let fast = Config {
+            limits: Limits {
+                ride: RideSettings::FAST,
+                ..cfg.limits
+            },
+            ..cfg.clone()
+        };
+        let p0 = cfg.start_reflector();
+        let p1 = Vector3::new(0.35, 0.0, 0.55);
+        let check = SampleCheck::new(&cfg);
+        let slow = min_time_leg(&cfg, &LegCheck::new(&cfg, &check), p0, p1, 60.0).unwrap();
+        let fcheck = SampleCheck::new(&fast);
+        let legs = LegCheck::new(&fast, &fcheck);
+        let quick = min_time_leg(&fast, &legs, p0, p1, 60.0).unwrap();
+        assert!(
+            matches!(quick.shape, Shape::Ride { .. }),
+            "{:?}",
+            quick.shape
+        );
+        assert!(
+            quick.duration < 0.92 * slow.duration,
+            "{} {}",
+            quick.duration,
+            slow.duration
+        );
+        assert!(legs.passes(&quick.path(p0, p1).unwrap(), cfg.dt()));
     }
 }
 
@@ -836,30 +909,29 @@ mod ride_convergence {
 
     /// How often the bound rider's Newton solve converges on the random
     /// moves of the short rod (its rod's fast swing makes the arrival
-    /// steep in the switches), with switches over 4 τ, the last arc faded
-    /// over 8 τ, the bounds drawn in by 0.3 % (lower) and 2 % (upper):
-    /// from [`Ride::solve`]'s three starts, and from the nearest starts of
-    /// the screened grid ([`Ride::solve_screened`]), which converges on
-    /// more legs.
+    /// steep in the switches) at [`RideSettings::FAST`]'s switches and
+    /// insets: from [`Ride::solve`]'s three starts alone, and continued
+    /// (the rod's continuation where they fail), which converges on more.
     #[test]
-    fn the_screened_starts_converge_where_the_three_fail() {
+    fn the_rods_continuation_converges_where_the_three_starts_fail() {
         let cfg = Config::from_toml_str(include_str!("../../../configs/short-rod.toml")).unwrap();
-        let (mut plain, mut screened) = (0, 0);
+        let fast = RideSettings::FAST;
+        let (mut plain, mut continued) = (0, 0);
         for leg in random_legs(&cfg) {
             let check = SampleCheck::carrying(&cfg, leg.carried, leg.carried);
             let lc = LegCheck::new(&cfg, &check);
             let (p0, p1) = (Vector3::from(leg.from), Vector3::from(leg.to));
             let smooth = smooth_leg(&cfg, &lc, p0, p1, 60.0).unwrap().duration;
             let (lo, hi) = lc.bounds();
-            let inset = (0.003 * (hi - lo), 0.02 * (hi - lo));
-            let rider = Ride::with_blend(&lc, p0, p1, inset, (4.0, 8.0));
-            let converged = |r: Result<_, Unsolved>| !matches!(r, Err(Unsolved::Failed(_)));
-            let a = converged(rider.solve(0.85 * smooth, f64::INFINITY));
-            let b = converged(rider.solve_screened(0.85 * smooth, f64::INFINITY));
-            plain += a as usize;
-            screened += b as usize;
+            let inset = (fast.inset_lower * (hi - lo), fast.inset_upper * (hi - lo));
+            let rider = Ride::with_blend(&lc, p0, p1, inset, (fast.switch_lags, fast.end_lags));
+            let converged = |r: Result<_, Unsolved>| r.is_ok();
+            let t0 = 0.85 * smooth;
+            let any = |_: &_| Some(());
+            plain += converged(rider.solve(t0, f64::INFINITY, None, false, any)) as usize;
+            continued += converged(rider.solve(t0, f64::INFINITY, None, true, any)) as usize;
         }
-        eprintln!("converged: {plain} of 50 from three starts, {screened} screened");
-        assert!(screened >= plain + 8, "{plain} -> {screened}");
+        eprintln!("converged: {plain} of 50 from three starts, {continued} continued");
+        assert!(continued >= plain + 6, "{plain} -> {continued}");
     }
 }

@@ -135,6 +135,11 @@ impl<'a> SampleCheck<'a> {
         }
     }
 
+    /// The robot's rod length, m.
+    pub fn rod(&self) -> f64 {
+        self.cfg.l
+    }
+
     /// The cable forces that carry sample `s`, or why it leaves the workspace.
     pub fn check(&self, s: &RefSample) -> Result<Vector3<f64>, WorkspaceError> {
         let cfg = self.cfg;
@@ -211,6 +216,54 @@ impl<'a> SampleCheck<'a> {
     /// search that may pass there on its way.
     pub fn forces_anywhere(&self, s: &RefSample) -> Result<[Vector3<f64>; 2], WorkspaceError> {
         self.forces_at(s, &connection_point_of(self.cfg, s))
+    }
+
+    /// The cable forces of [`Self::forces_anywhere`] at `s` with its snap
+    /// taken as zero and the rod `l` m long, and how they change with the
+    /// snap along `dir`: the forces of `s` with the snap `σ dir` are
+    /// `f + σ slope` (the snap enters only through the rod's curvature,
+    /// linearly; [`connection_point_acc`]). One solve, for the bound
+    /// rider's interval of the snap at each of its states (which may take
+    /// the rod longer on its way to the robot's own). With `workspace`,
+    /// the error where [`Self::forces`] gives one (with the robot's rod).
+    pub fn forces_affine(
+        &self,
+        s: &RefSample,
+        dir: &Vector3<f64>,
+        l: f64,
+        workspace: bool,
+    ) -> Result<([Vector3<f64>; 2], Vector3<f64>), WorkspaceError> {
+        let cfg = self.cfg;
+        if workspace {
+            self.below_pulleys(s)?;
+            self.in_view(s)?;
+        }
+        let g = Vector3::new(0.0, 0.0, cfg.g);
+        let w = s.acc + g;
+        let r = w.norm();
+        let n = w / r;
+        let cp = s.pos + n * l;
+        let u = self.geometry.unit_matrix(&cp);
+        let det = u.determinant().abs();
+        let singular = WorkspaceError::Singular {
+            pose: [cp.x, cp.y, cp.z],
+            det,
+            min: crate::geometry::MIN_UNIT_DET,
+        };
+        if det < crate::geometry::MIN_UNIT_DET {
+            return Err(singular);
+        }
+        let lu = u.lu();
+        let wd = s.jerk;
+        let nd = (wd - n * n.dot(&wd)) / r;
+        let cp_acc = s.acc - (n * nd.dot(&wd) + nd * (2.0 * n.dot(&wd))) * (l / r);
+        let d_cp_acc = (dir - n * n.dot(dir)) * (l / r);
+        let solve = |v: Vector3<f64>| lu.solve(&v).ok_or_else(|| singular.clone());
+        let at = |mass: f64| solve(cp_acc * cfg.m1 + s.acc * (mass - cfg.m1) + g * mass);
+        let (lo, hi) = self.mass;
+        let heavy = at(hi)?;
+        let light = if lo != hi { at(lo)? } else { heavy };
+        Ok(([heavy, light], solve(d_cp_acc * cfg.m1)?))
     }
 
     /// The connection point of sample `s`, or the error when it comes

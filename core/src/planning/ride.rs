@@ -11,10 +11,10 @@
 //! arc keeps a cable at a bound (the optimum of the collocation rides a
 //! cable's lower bound most of the leg). Here each switch is made
 //! continuous for the drives: the snap approaches its new end with the
-//! time constant [`BLEND_LAGS`] `τ` (a drive of lag `τ` then gives it on
+//! time constant of `[limits.ride] switch_lags` drive lags (a drive of lag `τ` then gives it on
 //! time, the command `F + τ Ḟ` within the bounds), from rest at the
-//! start, and the last arc's snap is brought to zero over [`END_LAGS`]
-//! `τ` at the end. The three switch times and the duration are found by
+//! start, and the last arc's snap is brought to zero over `end_lags`
+//! at the end ([`crate::config::RideSettings`]). The three switch times and the duration are found by
 //! Newton's method on the arrival (at `D`, at rest: four conditions), the
 //! state integrated exactly with the snap linear over fixed steps; the leg
 //! is those steps' polynomials (C⁴), which the caller checks as any leg.
@@ -59,33 +59,32 @@ const STARTS: [[f64; 3]; 3] = [
     [0.22, 0.56, 0.67],
 ];
 
-/// The grid of [`Ride::solve_screened`]'s starts: shares `k / GRID`.
-#[cfg(test)]
-const GRID: usize = 6;
+/// The rod's lengths, shares of the robot's, [`Ride::solve`] takes the
+/// leg through on its way to the robot's own rod.
+const ROD_STEPS: [f64; 5] = [4.0, 2.8, 2.0, 1.5, 1.2];
 
-/// [`Ride::solve_screened`] runs Newton's method from this many starts
-/// at most.
-#[cfg(test)]
-const TRIES: usize = 6;
-
-/// Newton iterations on the switch times and the duration.
+/// Newton iterations on the switch times and the duration ...
 const ITERS: usize = 14;
 
-/// The snap approaches each arc's end with this many drive lags' time
-/// constant.
-pub const BLEND_LAGS: f64 = 16.0;
+/// ... to an arrival within this (each derivative in units of the leg's
+/// own time).
+const CONVERGED: f64 = 1e-8;
+
+/// The same on the way along the rod's continuation, where a solve is
+/// only the next one's start.
+const ROD_ITERS: usize = 8;
+/// See [`ROD_ITERS`].
+const ROD_CONVERGED: f64 = 1e-5;
 
 /// Blend time constants after a switch taken in short steps.
 const FINE_BLENDS: f64 = 6.0;
-
-/// The last arc's snap goes to zero over this many drive lags.
-pub const END_LAGS: f64 = 32.0;
 
 /// The state along the segment: `s` (a share of the leg), its velocity,
 /// acceleration and jerk (per second).
 type State = [f64; 4];
 
 /// The leg's construction: its segment and what binds it.
+#[derive(Clone, Copy)]
 pub(super) struct Ride<'a, 'b> {
     check: &'a LegCheck<'b>,
     p0: Vector3<f64>,
@@ -97,6 +96,12 @@ pub(super) struct Ride<'a, 'b> {
     blend: f64,
     /// The last arc's fade, s.
     end_blend: f64,
+    /// The rod's length, m: the robot's, or longer on the way to it
+    /// ([`ROD_STEPS`]).
+    rod: f64,
+    /// Whether a trial's leg may leave the workspace on its way (the
+    /// answer is checked as any leg): set for [`Ride::solve`]'s `continued`.
+    anywhere: bool,
 }
 
 /// Why [`Ride::solve`] has no leg.
@@ -106,6 +111,8 @@ pub(super) enum Unsolved {
     Failed(Why),
     /// Near its answer, the leg is longer than the caller's.
     Slower,
+    /// It converged, and the caller did not take the leg.
+    Rejected,
 }
 
 /// Why Newton's method failed.
@@ -132,18 +139,8 @@ pub(super) struct Rode {
 
 impl<'a, 'b> Ride<'a, 'b> {
     /// The construction for the leg from `p0` to `p1`, the bounds drawn in
-    /// by `inset` N (the lower bound's, the upper's).
-    pub(super) fn new(
-        check: &'a LegCheck<'b>,
-        p0: Vector3<f64>,
-        p1: Vector3<f64>,
-        inset: (f64, f64),
-    ) -> Self {
-        Self::with_blend(check, p0, p1, inset, (BLEND_LAGS, END_LAGS))
-    }
-
-    /// [`Ride::new`] with the snap's approach time constant and its fade
-    /// at the end in drive lags, `(blend, end)`.
+    /// by `inset` N (the lower bound's, the upper's), the snap's approach
+    /// time constant and its fade at the end in drive lags, `(blend, end)`.
     pub(super) fn with_blend(
         check: &'a LegCheck<'b>,
         p0: Vector3<f64>,
@@ -158,6 +155,8 @@ impl<'a, 'b> Ride<'a, 'b> {
             inset,
             blend: lags * check.lag(),
             end_blend: end_lags * check.lag(),
+            rod: check.sample_check().rod(),
+            anywhere: false,
         }
     }
 
@@ -173,22 +172,17 @@ impl<'a, 'b> Ride<'a, 'b> {
 
     /// The snap's interval at `x` ([`None`] outside the workspace).
     fn snap_range(&self, x: &State) -> Option<(f64, f64)> {
-        let f0 = self
+        let (f0, slope) = self
             .check
             .sample_check()
-            .forces(&self.sample(x, 0.0))
-            .ok()?;
-        let f1 = self
-            .check
-            .sample_check()
-            .forces(&self.sample(x, 1.0))
+            .forces_affine(&self.sample(x, 0.0), &self.d, self.rod, !self.anywhere)
             .ok()?;
         let (lo, hi) = self.check.bounds();
         let (lo, hi) = (lo + self.inset.0, hi - self.inset.1);
         let (mut smin, mut smax) = (f64::NEG_INFINITY, f64::INFINITY);
-        for (a, b) in f0.iter().zip(&f1) {
+        for a in &f0 {
             for i in 0..3 {
-                let (fa, slope) = (a[i], b[i] - a[i]);
+                let (fa, slope) = (a[i], slope[i]);
                 if slope.abs() < 1e-15 {
                     continue;
                 }
@@ -301,71 +295,104 @@ impl<'a, 'b> Ride<'a, 'b> {
         ))
     }
 
-    /// Newton's method from duration `t0` and, in turn, three sets of
-    /// switches (the chain of four integrators' own, `(1 − cos kπ/4)/2`,
-    /// and two the collocation's optima come near): the first leg it
-    /// converges to, or why the last start failed.
-    pub(super) fn solve(&self, t0: f64, than: f64) -> Result<Rode, Unsolved> {
-        let mut last = Why::Start;
-        for sw in &STARTS {
-            match self.solve_from(sw, t0, than) {
-                Err(Unsolved::Failed(w)) => last = w,
-                done => return done,
-            }
-        }
-        Err(Unsolved::Failed(last))
-    }
-
-    /// [`Ride::solve`], and where its three starts fail, Newton's method
-    /// from the [`TRIES`] starts whose arrival is nearest rest at the end,
-    /// of those three sets of switches and a grid's (shares `k / GRID`),
-    /// each at the durations `t0` and 6 % either side: where the three
-    /// fail (most often on the robot whose rod is short), one of these
-    /// often converges.
-    #[cfg(test)]
-    pub(super) fn solve_screened(&self, t0: f64, than: f64) -> Result<Rode, Unsolved> {
-        match self.solve(t0, than) {
-            Err(Unsolved::Failed(_)) => {}
-            done => return done,
-        }
-        let mut starts = STARTS.to_vec();
-        let n = GRID;
-        for i in 1..n {
-            for j in i + 1..n {
-                for k in j + 1..n {
-                    starts.push([i, j, k].map(|q| q as f64 / n as f64));
+    /// Newton's method from duration `t0` and, in turn, `warm` (a leg's
+    /// switches and duration, where given) and three sets of switches (the
+    /// chain of four integrators' own, `(1 − cos kπ/4)/2`, and two the
+    /// collocation's optima come near): the leg it converges to if
+    /// `accept` takes it (what `accept` gives with the leg), or why not
+    /// ([`Unsolved::Slower`]: one converged to a leg longer than `than`).
+    /// Without `continued`, the first leg converged to is the answer (and
+    /// `warm`, where given, the only start); with
+    /// it, a leg `accept` refuses is passed over for the next start, and
+    /// where every start fails the rod's continuation ([`ROD_STEPS`]) gives
+    /// one more.
+    pub(super) fn solve<A>(
+        &self,
+        t0: f64,
+        than: f64,
+        warm: Option<([f64; 3], f64)>,
+        continued: bool,
+        mut accept: impl FnMut(&Rode) -> Option<A>,
+    ) -> Result<(Rode, A), Unsolved> {
+        let this = Ride {
+            anywhere: continued,
+            ..*self
+        };
+        let me = &this;
+        let mut last = Unsolved::Failed(Why::Start);
+        // Some: the answer (or, without `continued`, the solve's end).
+        let mut attempt =
+            |sw: &[f64; 3], t: f64, last: &mut Unsolved| -> Option<Result<(Rode, A), Unsolved>> {
+                match me.newton(sw, t, than, (ITERS, CONVERGED)) {
+                    Ok(r) => match accept(&r) {
+                        Some(a) => return Some(Ok((r, a))),
+                        None if continued => *last = Unsolved::Rejected,
+                        None => return Some(Err(Unsolved::Rejected)),
+                    },
+                    Err(Unsolved::Failed(w)) => {
+                        if let Unsolved::Failed(_) = last {
+                            *last = Unsolved::Failed(w);
+                        }
+                    }
+                    Err(e) if continued => *last = e,
+                    Err(e) => return Some(Err(e)),
                 }
+                None
+            };
+        // Without `continued`, a warm start alone where given.
+        let cold = if warm.is_none() || continued {
+            &STARTS[..]
+        } else {
+            &[]
+        };
+        for (sw, t) in warm.into_iter().chain(cold.iter().map(|sw| (*sw, t0))) {
+            if let Some(done) = attempt(&sw, t, &mut last) {
+                return done;
             }
         }
-        let mut cands = Vec::with_capacity(3 * starts.len());
-        for sw in &starts {
-            for scale in [0.94, 1.0, 1.06] {
-                let t = t0 * scale;
-                if let Some(r) = self.miss(sw, t) {
-                    cands.push((r.norm(), *sw, t));
-                }
+        if !continued {
+            return Err(last);
+        }
+        // The rod made longer, then brought back to the robot's in steps,
+        // each solve from the last one's answer (loosely: a start).
+        let mut prev: Option<([f64; 3], f64)> = None;
+        for f in ROD_STEPS {
+            let longer = Ride {
+                rod: self.rod * f,
+                ..this
+            };
+            let loose = (ROD_ITERS, ROD_CONVERGED);
+            let solved = match prev {
+                Some((sw, t)) => longer.newton(&sw, t, f64::INFINITY, loose).ok(),
+                None => STARTS
+                    .iter()
+                    .find_map(|sw| longer.newton(sw, t0, f64::INFINITY, loose).ok()),
+            };
+            match solved {
+                Some(r) => prev = Some((r.switches, r.duration)),
+                None if prev.is_none() => continue,
+                None => break,
             }
         }
-        cands.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut last = Why::Start;
-        for (_, sw, t) in cands.iter().take(TRIES) {
-            match self.solve_from(sw, *t, than) {
-                Err(Unsolved::Failed(w)) => last = w,
-                done => return done,
+        if let Some((sw, t)) = prev {
+            if let Some(done) = attempt(&sw, t, &mut last) {
+                return done;
             }
         }
-        Err(Unsolved::Failed(last))
+        Err(last)
     }
 
-    /// Newton's method from switches `sw0` and duration `t0`; `None` as
-    /// soon as it is near its answer (the arrival within 10⁻³) with a
-    /// duration over `than` s: a leg no shorter than one the caller has.
-    pub(super) fn solve_from(&self, sw0: &[f64; 3], t0: f64, than: f64) -> Result<Rode, Unsolved> {
-        self.newton(sw0, t0, than)
-    }
-
-    /// [`Ride::solve_from`].
-    fn newton(&self, sw0: &[f64; 3], t0: f64, than: f64) -> Result<Rode, Unsolved> {
+    /// Newton's method from switches `sw0` and duration `t0`, at most
+    /// `iters` iterations to an arrival within `tol`; gives up as soon as
+    /// it is near its answer (the arrival within 10⁻³) with a duration over
+    /// `than` s: a leg no shorter than one the caller has.
+    fn newton(
+        &self,
+        sw0: &[f64; 3],
+        t0: f64,
+        than: f64,
+        (iters, tol): (usize, f64),
+    ) -> Result<Rode, Unsolved> {
         let fail = |w| Unsolved::Failed(w);
         let mut z = Vector4::new(sw0[0], sw0[1], sw0[2], t0);
         let unpack = |z: &Vector4<f64>| ([z[0], z[1], z[2]], z[3]);
@@ -373,8 +400,8 @@ impl<'a, 'b> Ride<'a, 'b> {
             |z: &Vector4<f64>| 0.0 < z[0] && z[0] < z[1] && z[1] < z[2] && z[2] < 1.0 && z[3] > 0.0;
         let (sw, t) = unpack(&z);
         let mut r = self.miss(&sw, t).ok_or(fail(Why::Start))?;
-        for _ in 0..ITERS {
-            if r.norm() < 1e-10 {
+        for _ in 0..iters {
+            if r.norm() < 1e-2 * tol {
                 break;
             }
             if r.norm() < 1e-3 && z[3] > than {
@@ -411,7 +438,7 @@ impl<'a, 'b> Ride<'a, 'b> {
                 return Err(fail(Why::Stalled));
             }
         }
-        if r.norm() >= 1e-8 {
+        if r.norm() >= tol {
             return Err(fail(Why::Iterations));
         }
         let (sw, t) = unpack(&z);
