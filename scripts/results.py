@@ -390,12 +390,34 @@ def min_time_section():
         ])
         + "\n\n"
         f"A cable ridden at its upper bound (50 N on the heavy and long-rod robots) is pushed onto it by the feedback. "
-        f"Over 4 τ the rider's Newton solve, from its three starts, fails on 9 / 13 / 13 / 53 of the 68 legs of the "
+        f"Over 4 τ the rider's Newton solve, from its three starts, fails on 7 / 3 / 1 / 54 of the 68 legs of the "
         f"built-in / heavy / long-rod / short-rod robot (no step lowers the miss, or a start's leg leaves the workspace), "
-        f"and 11 / 14 / 7 / 9 more converge to a leg that is longer than the best smooth one or does not pass; the short "
-        f"rod's reflector swings at about 11 rad/s about a cable riding its bound, against 4-7 rad/s on the others, so "
-        f"the arrival oscillates in the switches; 6 × 3 screened starts more (a grid of switches, the nearest arrivals "
-        f"first) converge on 20 of its 50 random moves against 9.\n\n"
+        f"and 11 / 5 / 3 / 4 more converge to a leg that is longer than the best smooth one or does not pass (two cables "
+        f"at a bound at once: the snap's interval empty); the short rod's reflector swings at about 11 rad/s about a "
+        f"cable riding its bound, against 4-7 rad/s on the others, so the arrival oscillates in the switches. The roots "
+        f"are there: from the collocation's switches Newton converges on the short rod's first pick (T/T*_lag 1.087). "
+        f"**`[limits.ride]`** selects the rider's settings (docs/api.md; default the 16 τ / 32 τ / 2 % above); "
+        f"`continued = true` passes a leg that does not pass over for the next start, lets the trials leave the workspace "
+        f"on their way, and where every start fails takes the rod's continuation (the leg solved with the rod 4, 2.8, 2, "
+        f"1.5, 1.2 times as long, each from the last, then the robot's own): legs ridden 50 / 60 / 64 / 10 → "
+        f"51 / 62 / 66 / 20. With switch_lags 4, end_lags 8, insets 0.3 % / 2 %, continued (`RideSettings::FAST`; "
+        f"`cabletwin experiment min_time --config` with those, then `scripts/min-time-ref.sh --reuse` of the same legs' "
+        f"optima; the jobs `cabletwin experiment pickplace --controller flat --profile min_time --config` the robot's "
+        f"config with them):\n\n"
+        + table(["robot", "T/T*_lag pick and place median / max", "random median / max", "legs ≤ 1.10 of 68",
+                 "picks a minute (default settings)", "saturated ticks"], [
+            ["built-in, `configs/flat.toml`", "1.055 / 1.187", "1.058 / 1.372", "49", "9.25 (10.60)", "0"],
+            ["built-in", "", "", "", "8.94 (8.92)", "0"],
+            ["heavy", "1.047 / 1.188", "1.099 / 1.371", "39", "9.18 (9.33)", "18"],
+            ["long rod", "1.040 / 1.058", "1.052 / 1.248", "55", "8.73 (8.97)", "4"],
+            ["short rod (`swing_tolerance` 0.5 mrad)", "1.242 / 1.359", "1.217 / 1.484", "17", "10.99 (10.85)", "0"],
+        ])
+        + "\n\n"
+        f"The pick-and-place legs above 1.10 are the six carries of the built-in robot (1.170-1.187) and four of the "
+        f"heavy one's (1.115-1.188): the rider converges to a leg that does not pass or is longer than the sweep; and "
+        f"11 of the short rod's 18 (every home, 1.359, and the carries but carry a, 1.212-1.285): its Newton solve "
+        f"fails; the long rod's 18 are all within 1.058. Continued, a leg none of whose starts converges to a shorter leg costs every start "
+        f"and the continuation: the built-in carry of c plans in 103 ms (below).\n\n"
         f"**Why the faster legs are not taken: the winches' friction.** Those legs cost picks on the realistic plant, "
         f"whatever the switches:\n\n"
         f"- the built-in job with `configs/flat.toml` makes 9.02-9.43 picks a minute with them (4-8 τ, the wait after a "
