@@ -301,8 +301,11 @@ def min_time_section():
         f"comes the dwell ({f['dwell_s']:.2f} s, half a pendulum period) after the later: the swing is what the stage waits "
         f"for (the `settle_s`, `last_swinging_s`, `last_outside_s` of docs/experiments.md). Picks a minute ≥ 10 asks for a "
         f"cycle of 6 s or less.\n\n"
-        f"The same job with the winches' Coulomb friction fed forward on the planned cable speeds (`[gains] "
-        f"friction_compensation = 1`, the orchestrator's `configs/flat.toml`; {cmd('pickplace_min_time_flat_cell')}): "
+        f"The same job with the orchestrator's gains for the winches' friction at a leg's end (`configs/flat.toml`: the "
+        f"Coulomb friction fed forward on the planned cable speeds, `friction_compensation = 1`; the dither vertical, "
+        f"`dither_vertical = true`, at `dither = 8`; the drives' lag led for the held command, `lead_hold = true`; "
+        f"`damping.q_reflector = [3e4, 3e4, 1e4]`; below, \"The controller at a leg's end\"; "
+        f"{cmd('pickplace_min_time_flat_cell')}): "
         f"**{fc['picks_per_minute']:.2f} picks a minute**, placement within {fc['max_place_error_m'] * 1e6:.1f} µm, swing at "
         f"release {mrad(fc['max_release_swing_rad'])}, {fc['saturated_ticks']} saturated ticks, max cable force "
         f"{newton(fc['max_cable_force_n'])}; each stage waits {settle(fc)} after its path (swinging / outside until; "
@@ -396,24 +399,66 @@ def min_time_section():
         f"rod's reflector swings at about 11 rad/s about a cable riding its bound, against 4-7 rad/s on the others, so "
         f"the arrival oscillates in the switches; 6 × 3 screened starts more (a grid of switches, the nearest arrivals "
         f"first) converge on 20 of its 50 random moves against 9.\n\n"
-        f"**Why the faster legs are not taken: the winches' friction.** Those legs cost picks on the realistic plant, "
-        f"whatever the switches:\n\n"
-        f"- the built-in job with `configs/flat.toml` makes 9.02-9.43 picks a minute with them (4-8 τ, the wait after a "
-        f"leg 1.16-1.30 s against 0.88 s); the heavy and long-rod jobs saturate 11-87 and 1-14 ticks (the upper inset "
-        f"2-4 %); riding 15 of the long rod's 18 legs at 16 τ (the screened starts) takes its job from 8.97 to 8.50;\n"
+        f"**Why the faster legs were not taken: the winches' friction.** With the gains the job had (the Coulomb "
+        f"friction fed forward alone) those legs cost picks on the realistic plant, whatever the switches:\n\n"
+        f"- the built-in job with `configs/flat.toml` made 9.02-9.43 picks a minute with them (4-8 τ, the wait after a "
+        f"leg 1.16-1.30 s against 0.88 s) where today's legs made 10.60; the heavy and long-rod jobs saturate 11-87 and "
+        f"1-14 ticks (the upper inset 2-4 %); riding 15 of the long rod's 18 legs at 16 τ (the screened starts) takes its "
+        f"job from 8.97 to 8.50;\n"
         f"- without the friction (the `sensors` disturbance) the 8 τ legs make 11.34 picks a minute against 11.20, on "
         f"the ideal plant 12.76 against 12.63; with the static friction at the Coulomb's (no breakaway) 8.36 against "
         f"10.56; the job's settle under friction is not monotone in it (today's legs without the viscous friction: "
         f"9.58).\n\n"
-        f"So the rider stays at 16 τ, 2 % and three starts. What the built-in cell's stage still waits for is that "
-        f"friction: on the `sensors` plant (the same noise, lag and delay, no friction) its job makes 11.20 picks a "
-        f"minute (swinging until 0.22 s after a leg), on the ideal one 12.63; with the Coulomb friction fed forward "
-        f"(`[gains] friction_compensation = 1`, default 0) 10.60 on the realistic plant, 0 saturated ticks, placement "
-        f"within 15.9 µm, swing at release 0.081 mrad (swinging until 0.32 s), where the faster rider's legs (4 or 8 τ, "
-        f"inset 0.3 %) leave more swing (9.39 and 9.43). As a default it would move the other figures (the long rod "
-        f"then places within 40.3 µm, 8.95 picks a minute; the headline move with `flat` settles in 0.271 s where it "
-        f"settles in 0.057 s without), so the built-in default is left at 0 and the orchestrator's `configs/flat.toml` "
-        f"sets it (the job's figures above).\n\n"
+        f"**The controller at a leg's end.** What a fast leg's end looks like (`cargo run --release -p cabletwin-core "
+        f"--example leg_end -- configs/flat.toml STAGE`, which records each stage's end: cable speeds planned and true, "
+        f"the winches' modes, the friction against the feed-forward, the swing true and estimated; the fast legs from "
+        f"the local hook below, the job's gains as they were): the pendulum "
+        f"arrives swinging 0.1-2 mrad (it swung 400 mrad in the leg) with the friction or without it (`sensors`: "
+        f"0.2-2.0 mrad); the friction does not add to that swing, it slows its decay below about 0.3 mrad: from the "
+        f"peak after the leg to 0.2 mrad both plants take about 0.3 s, but then the realistic one stays near 0.1-0.2 mrad "
+        f"for 0.3-0.6 s more (8 τ legs: the estimate last at or above 0.2 mrad 0.6-0.9 s after the leg against 0.3-0.5 s "
+        f"without the friction). At the leg's end the three cable speeds go through zero and the winches stick; the "
+        f"dither (0.1 N, 20 Hz, above F_s = 0.03 N) breaks them away again at once (stuck 10 % of the time after a "
+        f"leg), so what the damping meets is no stuck phase but a friction that flips ±F_c = ±20 mN at the dither's "
+        f"pace, a drag of about 2 F_c / (π v_d) ≈ 10 N·s/m for the dither's cable speed v_d ≈ 1-2 mm/s, as large as "
+        f"the position loop's own damping (10 N·s/m), with stuck instants between (forces of 60-130 mN in them). And "
+        f"the turning dither (0°, 120°, 240°) is a horizontal force: it shakes the pendulum itself at 20 Hz (0.03 mrad "
+        f"RMS, 0.06 mrad peaks at rest), which the estimate (±0.05 mrad from the truth) carries into the settle test at "
+        f"0.2 mrad. The Coulomb feed-forward's sign at zero speed does not matter here (it follows the plan's speed, "
+        f"zero at rest), and the estimator's delay, compared with the plan of the instant it estimates, is no better "
+        f"on its own (the built-in job, the mean of 6 seeds: 10.48 → 9.53, with the viscous friction fed forward as well "
+        f"11.09: the period's delay "
+        f"had been feeding a lead of about the viscous friction forward).\n\n"
+        f"What the orchestrator's `configs/flat.toml` does about it: the dither vertical (`dither_vertical`: the three "
+        f"cables in phase, each as it holds the weight, so the net force is vertical, where the pendulum has no mode; "
+        f"8 × F_s = 0.24 N, within the 0.495 N margin, which refuses more as before); the drives led for the command "
+        f"held over the period (`lead_hold`: `F + τ_h dF/dt`, τ_h = h / (1 − e^(−h/τ)) ≈ τ + h/2, which the drive "
+        f"reaches at the period's end); the reflector weighted 3 times more in the damping. Measured (the release "
+        f"build; the fast legs with the rider's switches over 8 τ or 4 τ, the end faded over 8 τ, insets 0.3 % lower / "
+        f"2 % upper, from a local hook that reads them, not committed; the other robots with these gains added to "
+        f"their configs):\n\n"
+        + table(["robot", "today's legs, the job's gains", "today's legs, these gains", "8 τ legs, these gains",
+                 "4 τ legs, these gains"], [
+            ["built-in (`configs/flat.toml`)", "10.60 / 15.9 µm / 0 sat", "11.36 / 24.9 µm / 0 sat",
+             "10.91 / 26.3 µm / 0 sat", "10.83 / 23.4 µm / 0 sat"],
+            ["built-in, `sensors`", "11.20", "11.46 / 11.8 µm / 0 sat", "11.55 / 10.5 µm / 0 sat",
+             "11.98 / 10.8 µm / 0 sat"],
+            ["heavy (no friction: `sensors`)", "9.33 / 18.1 µm / 0 sat", "9.67 / 10.7 µm / 0 sat",
+             "9.78 / 13.0 µm / **8 sat**", "9.52 / 31.2 µm / **36 sat**"],
+            ["long rod", "8.97 / 9.5 µm / 0 sat", "9.47 / 20.5 µm / 0 sat", "9.31 / 22.4 µm / **147 sat**",
+             "9.55 / 25.2 µm / **138 sat**"],
+            ["short rod (0.5 mrad)", "10.85 / 40.6 µm / 0 sat", "12.54 / **76.4 µm** / 0 sat",
+             "12.54 / **76.4 µm** (the same legs: the rider fails)", "12.20 / 47.9 µm / 0 sat"],
+        ])
+        + "\n\n"
+        f"(picks a minute / largest placement error / saturated ticks; every swing at release within 0.11 mrad.) On "
+        f"the built-in cell the fast legs now make more picks than today's did (10.91 and 10.83 against 10.60), but "
+        f"fewer than today's legs with the same gains (11.36): they still leave more swing (swinging until 0.36-0.39 s "
+        f"after a leg against 0.19 s). On the heavy and long-rod robots the fast legs saturate at the 50 N bound (the "
+        f"feedback on a cable the rider keeps at its upper bound, 2 % inset: the planner's), and on the short rod these "
+        f"gains place beyond 50 µm; so only `configs/flat.toml` has them (as defaults they would move every other "
+        f"figure: the Coulomb feed-forward alone makes the headline move with `flat` settle in 0.271 s where it settles "
+        f"in 0.057 s without), and the planner keeps today's legs.\n\n"
         f"Target T/T*_lag ≤ 1.10 on every leg (stretch 1.05): {met}; the planner's C⁴ "
         f"family (S-curves, split S-curves, sweeps and the bound rider) stays {100 * (worst_lag[0] - 1):.0f} to {100 * (worst_lag[-1] - 1):.0f} % "
         f"above T*_lag:\n\n"
@@ -811,7 +856,7 @@ def readme_table():
         ["fast move, the paper's schemes: saturated ticks", "0", " / ".join(str(f[c]["saturated_ticks"]) for c in ["el_lqr", "el_lqr_zv", "el_lqr_zvd"])],
         ["sinusoid at the pendulum's frequency, `flat`: RMSE y", "≤ 5 mm", f"{mm(at_f0['flat'], 2)} (`el_lqr` {mm(at_f0['el_lqr'], 1)}, the paper's 65.5 mm)"],
         ["pick and place, `flat`: picks a minute / placement / swing at release", "≥ 5 / ≤ 1 mm / ≤ 0.5 mrad", f"{pick('flat')['picks_per_minute']:.2f} / {pick('flat')['max_place_error_m'] * 1e6:.0f} µm / {mrad(pick('flat')['max_release_swing_rad'])}"],
-        ["pick and place at minimum time, `flat`, the friction fed forward (`configs/flat.toml`): picks a minute / placement / swing at release / saturated ticks", "≥ 10 (stretch 12) / ≤ 50 µm / ≤ 0.5 mrad / 0", (lambda r: f"{r['picks_per_minute']:.2f} / {r['max_place_error_m'] * 1e6:.1f} µm / {mrad(r['max_release_swing_rad'])} / {r['saturated_ticks']} (default gains: {load('compare_pickplace_min_time')['controllers']['flat']['picks_per_minute']:.2f})")(load("pickplace_min_time_flat_cell"))],
+        ["pick and place at minimum time, `flat`, the orchestrator's gains (`configs/flat.toml`): picks a minute / placement / swing at release / saturated ticks", "≥ 10 (stretch 12) / ≤ 50 µm / ≤ 0.5 mrad / 0", (lambda r: f"{r['picks_per_minute']:.2f} / {r['max_place_error_m'] * 1e6:.1f} µm / {mrad(r['max_release_swing_rad'])} / {r['saturated_ticks']} (default gains: {load('compare_pickplace_min_time')['controllers']['flat']['picks_per_minute']:.2f})")(load("pickplace_min_time_flat_cell"))],
         ["beams lost: the estimate off the truth / the static error against fault-free", "≤ 0.3 mm / ≤ 1.5×", f"{mm(est)} / {static:.2f}× (worst row)"],
         ["preview against the run that followed, 4 robots", "every move within 20 %", f"{sum(x['agreed'] for x in previews)} of {sum(x['moves'] for x in previews)} moves"],
         ["calibration, every robot and case over its seeds: pulleys and encoder zeros within 20 µm", "every run (stretch 5 µm)", f"{count('pulleys_cable_offsets')}; built-in robot {b_ok('pulleys_cable_offsets')} of {len(builtin)}; 5 µm: {met['stretch_5um']['met']}"],

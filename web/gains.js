@@ -12,6 +12,8 @@ const META = {
   integral_band: { label: 'Integrator band', unit: 'm' },
   dither: { label: 'Dither amplitude', unit: '× static friction' },
   dither_hz: { label: 'Dither frequency', unit: 'Hz' },
+  dither_vertical: { label: 'Vertical dither (in phase, no pendulum mode)' },
+  lead_hold: { label: 'Lead the drives for a held command (τ + h/2)' },
   friction_compensation: { label: 'Coulomb friction feed-forward', unit: 'fraction', hint: '0 to 1' },
   feedforward_tilt: { label: 'Tilted geometric feed-forward' },
   position: { title: 'Position control' },

@@ -197,6 +197,12 @@ impl SimPlant {
         self.robot.truth()
     }
 
+    /// The simulated robot itself: its drives' forces, the winches' modes
+    /// and deflections (what a recording of the friction reads).
+    pub fn robot(&self) -> &CableRobot {
+        &self.robot
+    }
+
     /// Where the robot is ([`CableRobot::pose`]): the time, the connection
     /// point and the reflector of [`SimPlant::truth`], as the last period
     /// left them. Only [`SimPlant::step`] moves the robot (a grip or a

@@ -121,9 +121,23 @@ pub struct Gains {
     pub dither: f64,
     /// Frequency of the dither, Hz (cables at 0°, 120°, 240° of phase).
     pub dither_hz: f64,
+    /// The dither in phase on the three cables, each in proportion to the
+    /// force it holds the weight with (the largest `dither` × the static
+    /// friction): its net force on the connection point is vertical, the
+    /// one direction the pendulum has no mode in, so it breaks the winches
+    /// away without shaking the pendulum (`false`: the cables at 0°, 120°,
+    /// 240°, a net force that turns in the horizontal). Where a cable's
+    /// share would be below a third of the largest, the turning dither.
+    pub dither_vertical: bool,
     /// Fraction (0 to 1) of the configured Coulomb winch friction the
     /// controller feeds forward on the planned cable speed.
     pub friction_compensation: f64,
+    /// The flat law leads the drives' lag `τ` for a command held over the
+    /// control period `h`: it commands `F + τ_h Ḟ` with
+    /// `τ_h = h / (1 − e^(−h/τ)) ≈ τ + h/2` (the drive then reaches the
+    /// planned force at the period's end) instead of `τ` (which leaves the
+    /// force half a period late).
+    pub lead_hold: bool,
     /// Time constant of the online estimate of the masses in `D(x)` (eq. 31)
     /// from Newton's law of the end effector, s (see [`crate::control::adaptation`]);
     /// 0 keeps the model's masses as configured. At least
@@ -143,7 +157,9 @@ impl Default for Gains {
             feedforward_tilt: true,
             dither: 10.0 / 3.0,
             dither_hz: 20.0,
+            dither_vertical: false,
             friction_compensation: 0.0,
+            lead_hold: false,
             mass_adaptation_s: 0.5,
         }
     }

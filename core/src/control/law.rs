@@ -19,13 +19,16 @@ pub(super) struct Law {
     pub(super) damping_on: bool,
     pub(super) friction_ff: f64,
     pub(super) integral_band: f64,
-    pub(super) dither: (f64, f64),
+    /// The dither's amplitude (N), frequency (Hz) and whether it is
+    /// vertical ([`crate::config::gains::Gains::dither_vertical`]).
+    pub(super) dither: (f64, f64, bool),
     pub(super) ticks: u64,
     pub(super) rest_time: f64,
     pub(super) geometry: CableGeometry,
-    /// The drives' lag the flat feed-forward leads (the model's
-    /// `force_lag`), s: a drive of lag `τ` commanded `F + τ Ḟ` gives `F` on
-    /// time.
+    /// The drives' lag the flat feed-forward leads, s: the model's
+    /// `force_lag` `τ` (a drive of lag `τ` commanded `F + τ Ḟ` gives `F` on
+    /// time), or with `lead_hold` the lag of a command held over the
+    /// period ([`lead_of`]).
     pub(super) lead: f64,
 }
 
@@ -120,16 +123,23 @@ impl Law {
             let ldot = -(unit.transpose() * cp.vel);
             offset -= ldot.map(|v| self.friction_ff * (v / 1e-4).tanh());
         }
-        let (amp, hz) = self.dither;
+        let (amp, hz, vertical) = self.dither;
         if amp > 0.0 {
-            // Cables at 0°, 120°, 240° of phase: one sin_cos and the angle
-            // addition formulas.
             let phase = 2.0 * std::f64::consts::PI * hz * dt * self.ticks as f64;
             let (s, c) = phase.sin_cos();
-            let (s120, c120) = (0.75f64.sqrt(), -0.5);
-            offset[0] += amp * s;
-            offset[1] += amp * (s * c120 + c * s120);
-            offset[2] += amp * (s * c120 - c * s120);
+            match vertical_dither(&unit) {
+                // In phase, each cable as it holds the weight: a vertical
+                // net force.
+                Some(g) if vertical => offset += g * (amp * s),
+                _ => {
+                    // Cables at 0°, 120°, 240° of phase: one sin_cos and the
+                    // angle addition formulas.
+                    let (s120, c120) = (0.75f64.sqrt(), -0.5);
+                    offset[0] += amp * s;
+                    offset[1] += amp * (s * c120 + c * s120);
+                    offset[2] += amp * (s * c120 - c * s120);
+                }
+            }
         }
         self.ticks += 1;
         let out = self.position.step_at(
@@ -206,5 +216,31 @@ impl Law {
         if let Some(m) = self.mass.as_mut() {
             m.shift(delta);
         }
+    }
+}
+
+/// The cable forces of a vertical dither of unit amplitude at cable
+/// directions `unit`: the forces whose net force is vertical
+/// (`U⁻¹ ẑ`), scaled so that the largest is 1 (no cable gets more than
+/// the dither's amplitude, which the force margin bounds,
+/// [`crate::config::Config::check_gains`]). `None` where a cable would
+/// get less than a third of it, would have to push, or `U` is singular:
+/// the turning dither serves there.
+pub(super) fn vertical_dither(unit: &nalgebra::Matrix3<f64>) -> Option<Vector3<f64>> {
+    let g = CableGeometry::solve_unit(unit, &Vector3::z())?;
+    let most = g.max();
+    (most > 0.0 && g.min() > most / 3.0).then(|| g / most)
+}
+
+/// The lead the flat law gives the drives' lag `tau` at the control period
+/// `dt`: `tau` itself, or with `hold` the lag of a command held over the
+/// period, `dt / (1 − e^(−dt/tau))` (≈ `tau + dt/2`): under a held command
+/// `u` the drive goes from `F0` to `u + (F0 − u) e^(−dt/tau)`, which is the
+/// planned `F0 + dt Ḟ` for `u = F0 + Ḟ dt / (1 − e^(−dt/tau))`.
+pub(super) fn lead_of(tau: f64, dt: f64, hold: bool) -> f64 {
+    if hold && tau > 0.0 && dt > 0.0 {
+        dt / -(-dt / tau).exp_m1()
+    } else {
+        tau
     }
 }

@@ -243,11 +243,12 @@ impl Controller {
             dither: (
                 gains.dither * cfg.effective_friction().static_n,
                 gains.dither_hz,
+                gains.dither_vertical,
             ),
             ticks: 0,
             rest_time: 0.0,
             geometry,
-            lead: model.force_lag,
+            lead: law::lead_of(model.force_lag, cfg.dt(), gains.lead_hold),
         };
         Ok(Self {
             dt: cfg.dt(),
@@ -424,7 +425,12 @@ impl Controller {
         }
         self.law.friction_ff = gains.friction_compensation * self.coulomb;
         self.law.integral_band = gains.integral_band;
-        self.law.dither = (gains.dither * self.static_friction, gains.dither_hz);
+        self.law.dither = (
+            gains.dither * self.static_friction,
+            gains.dither_hz,
+            gains.dither_vertical,
+        );
+        self.law.lead = law::lead_of(self.model.force_lag, self.dt, gains.lead_hold);
         self.gains = gains;
         self.design = design;
         Ok(())
@@ -696,6 +702,12 @@ mod tests {
     /// built-in cell's first min_time pick on the `sensors` plant without
     /// its noise (the measurement delay kept), leading the lag or not.
     fn drive_force_error(lead: bool) -> (f64, f64) {
+        drive_force_error_led(lead.then_some(0.005))
+    }
+
+    /// [`drive_force_error`] with the law leading the lag by `lead` s
+    /// (`None`: not at all).
+    fn drive_force_error_led(lead: Option<f64>) -> (f64, f64) {
         let mut cfg = Config {
             controller: ControllerKind::Flat,
             disturbance: Disturbance::Sensors,
@@ -713,9 +725,7 @@ mod tests {
         let mut ctrl = Controller::new(&cfg).unwrap();
         let tau = cfg.sensors.force_lag_s;
         assert_eq!(ctrl.law.lead, tau);
-        if !lead {
-            ctrl.law.lead = 0.0;
-        }
+        ctrl.law.lead = lead.unwrap_or(0.0);
         let mut cl = ClosedLoop::with_controller(&cfg, ctrl).unwrap();
         cl.run_until(0.3, |_| {}).unwrap();
         cl.controller.start_motion(Box::new(path.clone()));
@@ -735,8 +745,9 @@ mod tests {
     /// `flat` commands the planned cable forces `f` and their rate over the
     /// drives' lag `τ` (5 ms), `f + τ ḟ`: the lagging drives then give the
     /// planned forces within a third of what they miss by without the lead,
-    /// which is most of `τ ḟ` (what the feedback does not make up). What
-    /// is left is mostly the half period a held command lags.
+    /// which is most of `τ ḟ` (what the feedback does not make up). The
+    /// half period a held command lags is little of what is left
+    /// (`the_held_lead_takes_the_half_period_off_the_drives_error`).
     #[test]
     fn the_flat_law_leads_the_drives_lag() {
         let (with, rate) = drive_force_error(true);
@@ -744,6 +755,93 @@ mod tests {
         assert!(
             without > 0.5 * rate && with < 0.4 * without,
             "with the lead {with} N, without {without} N, τ ḟ {rate} N"
+        );
+    }
+
+    /// Under a command held over the period `h`, a drive of lag `τ`
+    /// commanded `F0 + τ_h Ḟ` (`lead_hold`) ends the period at the planned
+    /// `F0 + h Ḟ`, to rounding; commanded `F0 + τ Ḟ` it ends short by about
+    /// `h Ḟ · h / 2τ`.
+    #[test]
+    fn the_held_lead_reaches_the_planned_force_at_the_periods_end() {
+        let (tau, h, f0, rate): (f64, f64, f64, f64) = (0.005, 0.001, 3.0, 40.0);
+        let after = |u: f64| u + (f0 - u) * (-h / tau).exp();
+        let held = law::lead_of(tau, h, true);
+        assert!((held - (tau + h / 2.0)).abs() < 0.02 * h, "{held}");
+        assert!((after(f0 + held * rate) - (f0 + h * rate)).abs() < 1e-12);
+        let short = f0 + h * rate - after(f0 + tau * rate);
+        assert!(
+            (short - h * rate * h / (2.0 * tau)).abs() < 0.1 * short,
+            "{short}"
+        );
+        assert_eq!(law::lead_of(tau, h, false), tau);
+        assert_eq!(law::lead_of(0.0, h, true), 0.0);
+    }
+
+    /// `flat` leading the lag for the held command (`lead_hold`) gives the
+    /// planned forces closer than leading it by `τ` (31.8 against
+    /// 33.7 mN RMS): what either leaves is mostly the feedback's.
+    #[test]
+    fn the_held_lead_takes_the_half_period_off_the_drives_error() {
+        let (plain, _) = drive_force_error_led(Some(0.005));
+        let (held, _) = drive_force_error_led(Some(law::lead_of(0.005, 1e-3, true)));
+        assert!(held < 0.97 * plain, "held {held} N, plain {plain} N");
+    }
+
+    /// The vertical dither's cable forces pull the connection point
+    /// straight up and down (no horizontal net force at all, where the
+    /// turning dither's is as large as its vertical one), the largest at
+    /// the amplitude; near a pulley, where a cable would get less than a
+    /// third of the largest, there is none.
+    #[test]
+    fn the_vertical_dither_has_no_horizontal_force() {
+        let cfg = Config::default();
+        let geometry = cfg.geometry();
+        let unit = geometry.unit_matrix(&cfg.start_connection_point());
+        let g = law::vertical_dither(&unit).unwrap();
+        assert!((g.max() - 1.0).abs() < 1e-12 && g.min() > 1.0 / 3.0, "{g}");
+        let f = unit * g;
+        assert!(f.xy().norm() < 1e-12 * f.z.abs() && f.z > 0.5, "{f}");
+        let turning = unit * Vector3::new(1.0, -0.5, -0.5);
+        assert!(turning.xy().norm() > 0.5, "{turning}");
+        // Under pulley 0: its cable holds nearly all the weight.
+        let p = cfg.pulley_vectors()[0];
+        let under = Vector3::new(0.9 * p.x, 0.9 * p.y, cfg.start_connection_point().z);
+        assert_eq!(law::vertical_dither(&geometry.unit_matrix(&under)), None);
+    }
+
+    /// The pendulum's swing (RMS of the true angles) while `flat` holds
+    /// the realistic robot at its start, 0.5 to 2.5 s, with the dither
+    /// (8 × the static friction, 20 Hz) turning or vertical.
+    fn swing_at_rest(vertical: bool) -> f64 {
+        let mut cfg = Config {
+            controller: ControllerKind::Flat,
+            ..Config::default()
+        };
+        cfg.gains = Gains {
+            dither: 8.0,
+            dither_vertical: vertical,
+            ..Gains::default_for(ControllerKind::Flat)
+        };
+        let mut cl = ClosedLoop::new(&cfg).unwrap();
+        cl.run_until(0.5, |_| {}).unwrap();
+        let (mut sum, mut n) = (0.0, 0.0);
+        cl.run_until(2.5, |t| {
+            sum += t.angles[0].powi(2) + t.angles[1].powi(2);
+            n += 1.0;
+        })
+        .unwrap();
+        (sum / n).sqrt()
+    }
+
+    /// The vertical dither breaks the winches away without shaking the
+    /// pendulum: at rest its swing is a fraction of the turning dither's.
+    #[test]
+    fn the_vertical_dither_leaves_the_pendulum_still() {
+        let (turning, vertical) = (swing_at_rest(false), swing_at_rest(true));
+        assert!(
+            vertical < 0.5 * turning && turning > 1e-5,
+            "turning {turning} rad, vertical {vertical} rad"
         );
     }
 
