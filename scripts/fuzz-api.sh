@@ -44,8 +44,8 @@ cd "$out"
 # /api/health is left out: in fault it answers 503 naming the reason (its
 # contract, for a supervisor's probe), which the server-error check counts
 # as a crash whatever the config says under `--checks all`; fuzzed faults
-# put the cell in fault as they would a real one. e2e_supervision and
-# e2e_api hold /api/health to its 200 and 503.
+# put the cell in fault as they would a real one. e2e/supervision.rs and
+# e2e/api.rs hold /api/health to its 200 and 503.
 fuzz() { # ARGS...: one schemathesis run with the fixed seed and bounds
   env -u http_proxy -u https_proxy -u HTTP_PROXY -u HTTPS_PROXY -u all_proxy -u ALL_PROXY NO_PROXY='*' \
     timeout 600 "$venv/bin/schemathesis" --config-file "$config" run "$base/api/openapi.json" --url "$base" \

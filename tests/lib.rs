@@ -2,8 +2,9 @@
 //! server on port 0, an emulator on UDP port 0), find the port it printed,
 //! talk to it over HTTP, stop it.
 //!
-//! The tests themselves live in `server/tests/` (the `e2e_*.rs` files): Cargo
-//! gives the path of a crate's binary (`CARGO_BIN_EXE_cabletwin`) only to that
+//! The tests themselves live in `server/tests/` (the modules of `e2e/` and
+//! the `e2e_*.rs` binaries that need the machine to themselves): Cargo gives
+//! the path of a crate's binary (`CARGO_BIN_EXE_cabletwin`) only to that
 //! crate's own integration tests, so each test passes `env!(...)` to
 //! [`start_server`]; this crate holds what they share. They use nothing but
 //! the binary's command line, HTTP, WebSocket and UDP.

@@ -79,7 +79,7 @@ impl Drop for Relay {
 /// The server, real time, over the relay, with the tests' hooks, started
 /// with SIGXFSZ ignored so a journal past the file-size limit fails its
 /// writes instead of killing it, its log on the piped stdout (see
-/// e2e_journal_full.rs).
+/// e2e/journal_full.rs).
 fn serve(plant: &str, journal: &str) -> Server {
     let cmd = format!(
         "trap '' XFSZ; exec {BIN} serve --listen 127.0.0.1:0 --plant udp://{plant} \

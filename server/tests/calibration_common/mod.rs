@@ -1,4 +1,4 @@
-//! Helpers of the calibration's end-to-end tests (`e2e_calibration*.rs`).
+//! Helpers of the calibration's end-to-end tests (`e2e/calibration.rs`, `e2e_calibration_udp.rs`).
 // Each test binary uses some of them.
 #![allow(dead_code)]
 

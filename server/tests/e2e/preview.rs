@@ -5,7 +5,7 @@
 use cabletwin_e2e::{call, connect, dist, start_server, vec3, Server};
 use serde_json::{json, Value};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 fn col3(v: &Value) -> Vec<[f64; 3]> {
     v.as_array().unwrap().iter().map(vec3).collect()

@@ -6,7 +6,7 @@ use std::time::Duration;
 use cabletwin_e2e::{dist, payload, start_server, vec3, Server};
 use serde_json::{json, Value};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 async fn long_poll(s: &Server, id: u64) -> Value {
     for _ in 0..6 {

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use cabletwin_e2e::{temp_dir, Proc, Server};
 use serde_json::json;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// The messages that arrive within `window`.
 fn heard(sock: &UnixDatagram, window: Duration) -> Vec<String> {

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use cabletwin_e2e::{start_server, vec3, Server};
 use serde_json::{json, Value};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// Runs a goal to `target` and waits for its end (whatever it is).
 async fn go(s: &Server, target: [f64; 3]) -> Value {

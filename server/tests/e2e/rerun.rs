@@ -7,7 +7,7 @@ use std::time::Duration;
 use cabletwin_e2e::{start_server, temp_dir};
 use serde_json::json;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 #[tokio::test]
 async fn rrd_file_is_written_and_readable() {

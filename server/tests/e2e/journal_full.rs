@@ -17,7 +17,7 @@ use std::time::Duration;
 use cabletwin_e2e::{temp_dir, Proc, Server};
 use serde_json::json;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// `serve` with a journal file, SIGXFSZ ignored, its log on the piped
 /// stdout (a log file would hit the limit too).

@@ -7,7 +7,7 @@ use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// Counts state frames (not replies) over `wall` of wall-clock time.
 async fn count_frames(ws: &mut Ws, wall: Duration) -> (usize, Option<Value>) {

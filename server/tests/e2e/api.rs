@@ -5,7 +5,7 @@ use std::time::Duration;
 use cabletwin_e2e::{dist, start_server, start_server_logging_to, vec3, Server};
 use serde_json::{json, Value};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 async fn sim() -> Server {
     start_server(BIN, &["--speed", "20"]).await

@@ -15,7 +15,7 @@ use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::{self, Message};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// One raw HTTP/1.1 request (`Connection: close`) with exactly these
 /// headers; returns the status and the body as JSON.

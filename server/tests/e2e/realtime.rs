@@ -7,7 +7,7 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// Starts `BIN serve` (through `prefix`, e.g. `setpriv ...`) on a free port;
 /// returns the child and its stderr file once it listens, or the exit

@@ -9,7 +9,7 @@ use std::time::Duration;
 use cabletwin_e2e::{start_server, Server};
 use serde_json::{json, Value};
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// The audit's `FAULT` records (the goals thread writes them, never waited on).
 async fn fault_records(s: &Server) -> Vec<Value> {

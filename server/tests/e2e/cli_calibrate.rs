@@ -7,7 +7,7 @@ use std::process::Command;
 
 use cabletwin_core::config::Config;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// A fresh folder of this test's own.
 fn folder(tag: &str) -> PathBuf {

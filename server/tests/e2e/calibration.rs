@@ -8,10 +8,9 @@ use std::time::Duration;
 use cabletwin_e2e::{start_server, vec3};
 use serde_json::{json, Value};
 
-mod calibration_common;
-use calibration_common::*;
+use crate::calibration_common::*;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// The plant's encoders' zeros, m.
 const ZEROS: [f64; 3] = [4e-3, -2e-3, 3e-3];

@@ -20,7 +20,7 @@ use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
+use crate::BIN;
 
 /// Kills in the CI run.
 const KILLS: usize = 100;
