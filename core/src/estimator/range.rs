@@ -113,6 +113,23 @@ struct SteadyGain<const N: usize> {
 }
 
 impl<const N: usize> SteadyGain<N> {
+    /// A gain with nothing in it yet: [`RangeEkf::update_rows_along`]
+    /// writes its parts in, [`SteadyGain::make`] its gains at first use.
+    fn unmade() -> Self {
+        Self {
+            parts: [Matrix3::zeros(); 4],
+            len: [0.0; N],
+            made: false,
+            kp: [Vector3::zeros(); N],
+            kv: [Vector3::zeros(); N],
+            w: [[0.0; N]; N],
+            post: [Matrix3::zeros(); 3],
+            at: Vector3::zeros(),
+            dt: 0.0,
+            age: 0,
+        }
+    }
+
     /// The gains on the residuals, from the update's parts: `δp = P_pp G
     /// M⁻¹ Hᵀ y`, `δv = P_vp G M⁻¹ Hᵀ y`, and the `N` ranges'
     /// `S⁻¹ = C_iᵀ G C_j + (δ_ij − n_iᵀ C_j)/σ²` with `C = M⁻¹ Hᵀ`.
@@ -444,32 +461,14 @@ impl<const N: usize> RangeEkf<N> {
                 // the point has left by the next): its gains are made
                 // again from these parts at their first use, so only
                 // the parts are written, not the zeroed gains.
-                let parts = [a, gb, m_inv, gs];
-                match &mut st.gain {
-                    Some(g) => {
-                        g.parts = parts;
-                        g.len = lines.len;
-                        g.made = false;
-                        g.post = post;
-                        g.at = self.pos;
-                        g.dt = dt;
-                        g.age = 0;
-                    }
-                    None => {
-                        st.gain = Some(SteadyGain {
-                            parts,
-                            len: lines.len,
-                            made: false,
-                            kp: [Vector3::zeros(); N],
-                            kv: [Vector3::zeros(); N],
-                            w: [[0.0; N]; N],
-                            post,
-                            at: self.pos,
-                            dt,
-                            age: 0,
-                        })
-                    }
-                }
+                let g = st.gain.get_or_insert_with(SteadyGain::unmade);
+                g.parts = [a, gb, m_inv, gs];
+                g.len = lines.len;
+                g.made = false;
+                g.post = post;
+                g.at = self.pos;
+                g.dt = dt;
+                g.age = 0;
             } else {
                 st.gain = None;
             }
