@@ -16,6 +16,7 @@ use cabletwin_core::control::Controller;
 use cabletwin_core::planning::settle::Settle;
 use cabletwin_core::preview::preview;
 use std::hint::black_box;
+use std::io::{ErrorKind, Write};
 use std::time::Instant;
 
 fn main() {
@@ -68,11 +69,19 @@ fn main() {
         );
         black_box(r);
     }
-    println!(
+    // A reader that has gone (`| head -1`) ends the output, not the run
+    // with a panic, as println! would.
+    let mut out = std::io::stdout().lock();
+    let written = writeln!(
+        out,
         "ms (best of {n}): plan {:.3}, controller {:.3}, the copy's run {:.3} ({periods} samples at 50 Hz)",
         plan * 1e3,
         ctrl * 1e3,
         run * 1e3
-    );
-    println!("{digest}");
+    )
+    .and_then(|()| writeln!(out, "{digest}"));
+    match written {
+        Err(e) if e.kind() != ErrorKind::BrokenPipe => panic!("preview_blocks: stdout: {e}"),
+        _ => {}
+    }
 }
