@@ -127,10 +127,12 @@ impl Law {
         if amp > 0.0 {
             let phase = 2.0 * std::f64::consts::PI * hz * dt * self.ticks as f64;
             let (s, c) = phase.sin_cos();
-            match vertical_dither(&unit) {
+            // The vertical one's forces are solved for only where it is
+            // asked for.
+            match vertical.then(|| vertical_dither(&unit)).flatten() {
                 // In phase, each cable as it holds the weight: a vertical
                 // net force.
-                Some(g) if vertical => offset += g * (amp * s),
+                Some(g) => offset += g * (amp * s),
                 _ => {
                     // Cables at 0°, 120°, 240° of phase: one sin_cos and the
                     // angle addition formulas.
