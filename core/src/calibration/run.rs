@@ -227,7 +227,12 @@ mod tests {
             "{} s against {sum} s",
             measured.duration_s
         );
-        assert!(times.iter().all(|t| t.leg_s() > 0.0 && t.reading_s() > 0.5));
+        // The first two swings run back to back: no rest reading after
+        // them, the last one's and every pose's read.
+        assert!(times.iter().all(|t| t.leg_s() > 0.0));
+        assert!(times[..2].iter().all(|t| t.reading_s() == 0.0));
+        assert!(times[2..].iter().all(|t| t.reading_s() > 0.5));
+        assert_eq!(measured.swing_rests, vec![Some(16), None, None]);
         assert_eq!(measured.legs.len(), 16);
         assert!(measured.legs.iter().all(|l| l.len() > 1000));
         let r = session.solve(&measured).unwrap();
@@ -238,9 +243,9 @@ mod tests {
             .iter()
             .all(|p| p.name != "l" || (p.model - base.l).abs() < 1e-12));
         assert!(r.unidentifiable.is_empty(), "{:?}", r.unidentifiable);
-        // The three free swings (each damped back to rest after its
-        // record), then 16 poses, each read once the robot has arrived
-        // (72.6 s measured; 162.7 s with the pendulum waited for).
+        // The three free swings back to back (the last damped back to
+        // rest and read), then 16 poses, each read once the robot has
+        // arrived (162.7 s with the pendulum waited for at each).
         assert!(r.duration_s <= 90.0, "{} s", r.duration_s);
         for p in &r.parameters {
             let q = Param::ALL.iter().find(|q| q.name() == p.name).unwrap();
@@ -274,8 +279,8 @@ mod tests {
         assert!(r.condition_number > 1.0 && r.condition_number < 1e4);
         assert_eq!(
             r.poses_m.len(),
-            16 + 3,
-            "the poses, then the rests after the swings"
+            16 + 1,
+            "the poses, then the rest after the swings"
         );
         // One pose's tilt read 100 µm wrong (what a window skewed in time
         // did over a link: the reflector's acceleration off by 100 µm
@@ -317,7 +322,7 @@ mod tests {
             ..base.clone()
         };
         let r = calibrate(&cfg, &Request::default()).unwrap();
-        assert_eq!(r.poses_m.len(), 16 + 3);
+        assert_eq!(r.poses_m.len(), 16 + 1);
         let l = r.parameters.iter().find(|p| p.name == "l").unwrap();
         assert!((l.identified - base.l).abs() < 1e-5, "{l:?}");
     }

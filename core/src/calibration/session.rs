@@ -10,9 +10,11 @@
 //! [`Session::swing_gains`] (the damping off, the connection point held
 //! stiff: [`Session::swing_released`]), and the session records the free
 //! swing from the step's start for [`FREE_SWING_PERIODS`] pendulum periods
-//! after the step (with the damping on, [`SWING_PERIODS`]), then asks for
-//! the driver's gains back ([`Session::wants_damping`]) and waits for the
-//! rest. Once the swings are measured their rod can go into the loop's
+//! after the step (with the damping on, [`SWING_PERIODS`]). Free swings run
+//! back to back: the next excitation steps the swinging pendulum on the
+//! same gains, and only after the last does the session ask for the
+//! driver's gains back ([`Session::wants_damping`]) and wait for the rest
+//! (with the damping on, each swing ends at rest). Once the swings are measured their rod can go into the loop's
 //! model ([`Session::loop_rod`]). At each rest pose the session waits
 //! until the raw readings are still enough ([`Stillness`]: the reading is
 //! kinematic, the pendulum's tilt taken out) and answers
@@ -92,10 +94,17 @@ pub const POSE_TIMEOUT_S: f64 = 30.0;
 /// What the session has measured (the input of [`Session::solve`]).
 #[derive(Debug, Clone)]
 pub struct Measured {
-    /// Each rest pose's reading, then the rest at the end of each swing.
+    /// Each rest pose's reading, then the rest after each swing that ends
+    /// in one (the last of free swings run back to back; each swing with
+    /// the damping on).
     pub readings: Vec<PoseReading>,
     /// The swings, where asked for.
     pub swings: Vec<Swing>,
+    /// For each swing, the reading of the rest it starts from (an index
+    /// into `readings`), where it starts at a measured rest: the first
+    /// starts where the last ended (the same reference); a free swing run
+    /// back to back after another starts in that one's swing.
+    pub swing_rests: Vec<Option<usize>>,
     /// Each pose's leg, from its start to [`LEG_TAIL_PERIODS`] after the
     /// reference came to rest, where the masses are asked for: more
     /// records of the robot's momentum ([`super::reaction`]).
@@ -112,8 +121,11 @@ struct Excited {
     since: Option<f64>,
     /// The controller at rest before the step.
     controller: Option<super::swing::AtRest>,
-    /// The rest after it.
+    /// The rest after it, where it ends in one.
     after: Option<PoseReading>,
+    /// It is measured (its record complete, and the rest after it read
+    /// where it ends in one).
+    done: bool,
     /// The driver runs it with the damping off ([`Session::swing_released`]).
     free: bool,
     /// Its record is complete (a free swing's samples end there).
@@ -274,7 +286,7 @@ impl Session {
     /// Stages measured so far (poses, then swings).
     pub fn measured_stages(&self) -> usize {
         self.readings.iter().filter(|r| r.is_some()).count()
-            + self.excited.iter().filter(|e| e.after.is_some()).count()
+            + self.excited.iter().filter(|e| e.done).count()
     }
 
     /// The measured readings so far (where the reflector rested, by the
@@ -355,8 +367,9 @@ impl Session {
         // An excitation: every sample from the step's first period on,
         // until still again after at least SWING_PERIODS periods.
         let period = self.period_s;
+        let last = j + 1 == self.excited.len();
         let e = self.excited.get_mut(j)?;
-        if e.after.is_some() {
+        if e.done {
             return None;
         }
         if !(e.free && e.recorded) {
@@ -375,6 +388,21 @@ impl Session {
             return None;
         }
         e.recorded = true;
+        if e.free && !last {
+            // Back to back: the next excitation steps the swinging
+            // pendulum on the same gains, its record starting from the
+            // state this one left (the rod's fit on the pivot and the
+            // momentum fit both take the state the record begins in).
+            e.done = true;
+            if let Some(Some(t)) = self.times.get_mut(k) {
+                t.reading = s.time;
+                t.end = s.time;
+            }
+            if let Some(next) = self.excited.get_mut(j + 1) {
+                next.free = true;
+            }
+            return Some(Answer::Measured);
+        }
         if e.free && !e.restored {
             // The damping back on first ([`Session::wants_damping`]).
             return None;
@@ -382,6 +410,7 @@ impl Session {
         let r = self.still(k, s)?;
         done(&mut self.times, &r);
         self.excited[j].after = Some(r);
+        self.excited[j].done = true;
         Some(Answer::Measured)
     }
 
@@ -439,7 +468,7 @@ impl Session {
         let ready = self.groups.l
             && !self.rod_given
             && !self.excited.is_empty()
-            && self.excited.iter().all(|e| e.after.is_some());
+            && self.excited.iter().all(|e| e.done);
         if !ready {
             return None;
         }
@@ -456,10 +485,14 @@ impl Session {
     }
 
     /// Whether the driver should hand over a copy of the controller now
-    /// ([`Session::controller_before_swing`]): a stage has just been
-    /// measured and an excitation starts next.
+    /// ([`Session::controller_before_swing`]) and switch to
+    /// [`Session::swing_gains`]: a stage has just been measured and an
+    /// excitation starts next from rest (the first; a free swing's next
+    /// follows it back to back on the same gains, and has no rest to be
+    /// replayed from).
     pub fn wants_controller(&self) -> bool {
         self.next_swing()
+            .filter(|&j| j == 0 || self.excited[j - 1].after.is_some())
             .and_then(|j| self.excited.get(j))
             .is_some_and(|e| e.controller.is_none() && e.samples.is_empty())
     }
@@ -507,7 +540,7 @@ impl Session {
     pub fn wants_damping(&self) -> bool {
         self.excited
             .iter()
-            .any(|e| e.free && e.recorded && !e.restored)
+            .any(|e| e.free && e.recorded && !e.restored && !e.done)
     }
 
     /// The driver is back on [`Session::gains`].
@@ -537,10 +570,11 @@ impl Session {
             )));
         }
         let mut swings = Vec::new();
+        let mut ends = Vec::new();
         // The last excitation ends where the first began.
         let mut from = self.plan.excitation.last().copied();
         for (to, e) in self.plan.excitation.iter().zip(&self.excited) {
-            let (Some(start), Some(after)) = (from, e.after) else {
+            let (Some(start), true) = (from, e.done) else {
                 break;
             };
             let path = GoalSpec::new(
@@ -561,12 +595,20 @@ impl Session {
                 rest: Vector3::zeros(),
                 controller: e.controller.clone(),
             });
-            readings.push(after);
+            ends.push(e.after.map(|after| {
+                readings.push(after);
+                readings.len() - 1
+            }));
             from = Some(*to);
         }
+        // Each swing starts from the rest the one before it ended in (the
+        // first from the last's: the same reference), where there is one.
+        let n = ends.len();
+        let swing_rests = (0..n).map(|k| ends[(k + n - 1) % n]).collect();
         Ok(Measured {
             readings,
             swings,
+            swing_rests,
             legs: self.legs.clone(),
             duration_s: self.last - self.first.unwrap_or(self.last),
         })
@@ -591,8 +633,9 @@ const T95: [f64; 10] = [
     12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
 ];
 
-/// The swings fitted one by one, each an independent estimate of the rod
-/// and the mass split: their mean, with a covariance that holds the
+/// The swings fitted one by one (with the rest each starts from, where it
+/// starts at one: the replay's start), each an independent estimate of
+/// the rod and the mass split: their mean, with a covariance that holds the
 /// scatter between them (the sample covariance of the mean, widened by
 /// Student's t for so few swings, so that 3 σ spans the 95 % interval of
 /// the mean) beside the fits' own; `Err` (the calibration aborted) when fewer than two fit or
@@ -602,7 +645,7 @@ fn swings_prior(
     model: &Config,
     gains: &Gains,
     first: &StaticFit,
-    swings: &[Swing],
+    (swings, rests): (&[Swing], &[Option<Vector3<f64>>]),
     legs: &[Vec<RawSample>],
     groups: Groups,
 ) -> Result<Prior, CalibrationError> {
@@ -615,18 +658,32 @@ fn swings_prior(
     }
     let mut fits = Vec::new();
     let mut failed = Vec::new();
-    // The replay starts its plant at rest where the stage before ended:
-    // the first swing starts where the calibration began, a hold the
-    // statics did not measure (its integrators still settling), so it is
-    // replayed only where it is one of two.
-    let skip = usize::from(swings.len() > 2);
-    for (k, s) in swings.iter().enumerate().skip(skip) {
+    // The replay starts its plant at rest where the stage before ended, so
+    // only a swing that starts at a measured rest is replayed: the first
+    // swing starts where the calibration began, a hold the statics did not
+    // measure (its integrators still settling), so it is replayed only
+    // where it is one of two.
+    let at_rest: Vec<(usize, Swing)> = swings
+        .iter()
+        .zip(rests)
+        .enumerate()
+        .filter_map(|(k, (s, r))| r.map(|rest| (k, Swing { rest, ..s.clone() })))
+        .collect();
+    let skip = usize::from(at_rest.len() > 2);
+    if at_rest.len() < 2 {
+        failed.push(format!(
+            "{} of {} swings start at a measured rest, where the replay starts",
+            at_rest.len(),
+            swings.len()
+        ));
+    }
+    for (k, s) in at_rest.iter().skip(skip) {
         match one_swing(model, gains, first, s, groups) {
             Ok(p) => fits.push(p),
             Err(e) => failed.push(format!("swing {}: {e}", k + 1)),
         }
     }
-    if fits.len() < 2.min(swings.len()) {
+    if fits.len() < 2.min(swings.len()) || (fits.is_empty() && !swings.is_empty()) {
         let before = momentum.map_or(String::new(), |m| format!("the momentum: {m}; then "));
         return Err(CalibrationError::Fit(format!(
             "{before}fewer than two swings fitted ({})",
@@ -848,24 +905,26 @@ pub fn solve(
     measured: &Measured,
 ) -> Result<CalibrationResult, CalibrationError> {
     let readings = &measured.readings;
-    let swings_n = measured.swings.len();
-    let n_poses = readings.len() - swings_n;
     let fit: StaticFit = if groups.dynamic() && !measured.swings.is_empty() {
         // The statics with the rod held, the swings on their geometry,
         // then the statics again with the swings' estimate.
         let first = fit_statics(model, readings, Groups { l: false, ..groups }, None)?;
-        // Each swing starts at rest where the stage before it ended.
-        let swings: Vec<Swing> = measured
-            .swings
-            .iter()
-            .enumerate()
-            .map(|(k, s)| Swing {
-                // (the first where the last ended: the same reference)
-                rest: first.r2[n_poses + if k == 0 { swings_n - 1 } else { k - 1 }],
-                ..s.clone()
+        // A swing starts at rest where the stage before it ended in one
+        // (`None`: it follows another back to back).
+        let rests: Vec<Option<Vector3<f64>>> = (0..measured.swings.len())
+            .map(|k| {
+                let i = measured.swing_rests.get(k).copied().flatten()?;
+                first.r2.get(i).copied()
             })
             .collect();
-        let prior = swings_prior(model, gains, &first, &swings, &measured.legs, groups)?;
+        let prior = swings_prior(
+            model,
+            gains,
+            &first,
+            (&measured.swings, &rests),
+            &measured.legs,
+            groups,
+        )?;
         fit_statics(model, readings, groups, Some(&prior))?
     } else {
         fit_statics(model, readings, groups, None)?

@@ -619,7 +619,8 @@ mod over_a_link {
         let (m, _) = measured_on_statics(&cfg);
         let dt = cfg.dt();
         let l_over_g = cfg.plant().l / cfg.g;
-        let swing = &m.swings[1].samples;
+        // (the first: from rest, the later ones follow it back to back)
+        let swing = &m.swings[0].samples;
         let n = (1.2 / dt).round() as usize;
         // Scaled about its first sample to 1 mm peak to peak on the first
         // tracker, about what a pose's window lets through

@@ -488,11 +488,11 @@ mod tests {
             ..Groups::ALL
         };
         let statics = fit_statics(&cfg, &m.readings, held, None).unwrap();
-        let n = m.readings.len() - m.swings.len();
         // The second swing starts at the rest after the first (the first
         // starts as the calibration does, not at a measured rest).
+        let rest = m.swing_rests[1].expect("with the damping on each swing ends at rest");
         let swing = Swing {
-            rest: statics.r2[n],
+            rest: statics.r2[rest],
             ..m.swings[1].clone()
         };
         let truth = cfg.plant();

@@ -327,7 +327,7 @@ fn scaled(name: &str, v: f64) -> (f64, &'static str) {
 /// The table `cabletwin calibrate` prints for `result`.
 pub fn table(result: &CalibrationResult, out: &Path) -> String {
     let mut t = format!(
-        "calibrate: {} readings (the poses, then the rests after the swings), {:.1} s simulated\n",
+        "calibrate: {} readings (the poses, then the rest after the swings), {:.1} s simulated\n",
         result.poses_m.len(),
         result.duration_s
     );
