@@ -55,7 +55,7 @@ async fn a_cell_is_calibrated_over_udp() {
     let (_, c) = s.get("/api/config").await;
     assert!(c["plant"].is_null(), "no simulated truth over UDP: {c}");
     // Every parameter: the three free swings, then the 16 poses, in real
-    // time (about 70 s).
+    // time (about 66 s).
     let (status, c) = s.post("/api/calibration", &json!({})).await;
     assert_eq!(status, 201, "{c}");
     let id = c["id"].as_u64().unwrap();
