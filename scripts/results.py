@@ -409,7 +409,7 @@ def min_time_section():
         f"config with them):\n\n"
         + table(["robot", "T/T*_lag pick and place median / max", "random median / max", "legs ≤ 1.10 of 68",
                  "picks a minute (default settings)", "saturated ticks"], [
-            ["built-in, `configs/flat.toml`", "1.055 / 1.187", "1.058 / 1.372", "49", "9.25 (10.60)", "0"],
+            ["built-in, `configs/flat.toml`", "1.055 / 1.187", "1.058 / 1.372", "49", "11.13 (11.36)", "5"],
             ["built-in", "", "", "", "8.94 (8.92)", "0"],
             ["heavy", "1.047 / 1.188", "1.099 / 1.371", "39", "9.18 (9.33)", "18"],
             ["long rod", "1.040 / 1.058", "1.052 / 1.248", "55", "8.73 (8.97)", "4"],
