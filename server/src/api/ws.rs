@@ -80,6 +80,14 @@ pub const COMMAND_BURST: f64 = 40.0;
 /// its answer: a client that does not read is closed after it.
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// How long a connection closed for a message over the size limit stays
+/// open after its close frame (1009) is sent. The rest of that message is
+/// still unread on the socket, and closing a socket with unread data
+/// resets it: a client that has not yet read the close frame then gets
+/// the reset instead, and never learns why. The linger gives it the time
+/// to read it; a client reads it at once, so the linger is short.
+pub const CLOSE_LINGER: Duration = Duration::from_secs(1);
+
 /// How often the server pings a client.
 pub const PING_EVERY: Duration = Duration::from_secs(3);
 
@@ -238,6 +246,7 @@ async fn session(app: AppState, socket: WebSocket, rate: f64, caller: Caller) {
                                 reason: format!("a message is at most {BODY_LIMIT} bytes").into(),
                             }))))
                             .await;
+                        tokio::time::sleep(CLOSE_LINGER).await;
                     }
                     break;
                 }
