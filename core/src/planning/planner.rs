@@ -109,6 +109,19 @@ pub struct SampleCheck<'a> {
     mirror: Option<(Vector3<f64>, f64, f64)>,
 }
 
+/// The cables' directions at a connection point, LU-factored for the
+/// forces' solves, and the error such a solve reports where it fails.
+struct Cables {
+    lu: nalgebra::LU<f64, nalgebra::U3, nalgebra::U3>,
+    singular: WorkspaceError,
+}
+
+impl Cables {
+    fn solve(&self, v: Vector3<f64>) -> Result<Vector3<f64>, WorkspaceError> {
+        self.lu.solve(&v).ok_or_else(|| self.singular.clone())
+    }
+}
+
 impl<'a> SampleCheck<'a> {
     /// The check for the robot of `cfg`, carrying nothing.
     pub fn new(cfg: &'a Config) -> Self {
@@ -187,7 +200,14 @@ impl<'a> SampleCheck<'a> {
         s: &RefSample,
         cp: &Vector3<f64>,
     ) -> Result<[Vector3<f64>; 2], WorkspaceError> {
-        let cfg = self.cfg;
+        let cables = self.cables_at(cp)?;
+        self.carry(s, &cables, &connection_point_acc(self.cfg, s))
+    }
+
+    /// The cables' directions at the connection point `cp`, factored, with
+    /// the error a solve with them reports; the error where they are
+    /// singular.
+    fn cables_at(&self, cp: &Vector3<f64>) -> Result<Cables, WorkspaceError> {
         let u = self.geometry.unit_matrix(cp);
         let det = u.determinant().abs();
         let singular = WorkspaceError::Singular {
@@ -198,13 +218,23 @@ impl<'a> SampleCheck<'a> {
         if det < crate::geometry::MIN_UNIT_DET {
             return Err(singular);
         }
-        let lu = u.lu();
-        let cp_acc = connection_point_acc(cfg, s);
+        Ok(Cables {
+            lu: u.lu(),
+            singular,
+        })
+    }
+
+    /// The cable forces that carry `s` with the heaviest and the lightest
+    /// pendulum, the connection point accelerating at `cp_acc`.
+    fn carry(
+        &self,
+        s: &RefSample,
+        cables: &Cables,
+        cp_acc: &Vector3<f64>,
+    ) -> Result<[Vector3<f64>; 2], WorkspaceError> {
+        let cfg = self.cfg;
         let g = Vector3::new(0.0, 0.0, cfg.g);
-        let at = |mass: f64| {
-            let want = cp_acc * cfg.m1 + s.acc * (mass - cfg.m1) + g * mass;
-            lu.solve(&want).ok_or_else(|| singular.clone())
-        };
+        let at = |mass: f64| cables.solve(cp_acc * cfg.m1 + s.acc * (mass - cfg.m1) + g * mass);
         let (lo, hi) = self.mass;
         let heavy = at(hi)?;
         let light = if lo != hi { at(lo)? } else { heavy };
@@ -238,32 +268,16 @@ impl<'a> SampleCheck<'a> {
             self.below_pulleys(s)?;
             self.in_view(s)?;
         }
-        let g = Vector3::new(0.0, 0.0, cfg.g);
-        let w = s.acc + g;
+        let w = s.acc + Vector3::new(0.0, 0.0, cfg.g);
         let r = w.norm();
         let n = w / r;
-        let cp = s.pos + n * l;
-        let u = self.geometry.unit_matrix(&cp);
-        let det = u.determinant().abs();
-        let singular = WorkspaceError::Singular {
-            pose: [cp.x, cp.y, cp.z],
-            det,
-            min: crate::geometry::MIN_UNIT_DET,
-        };
-        if det < crate::geometry::MIN_UNIT_DET {
-            return Err(singular);
-        }
-        let lu = u.lu();
+        let cables = self.cables_at(&(s.pos + n * l))?;
         let wd = s.jerk;
         let nd = (wd - n * n.dot(&wd)) / r;
         let cp_acc = s.acc - (n * nd.dot(&wd) + nd * (2.0 * n.dot(&wd))) * (l / r);
         let d_cp_acc = (dir - n * n.dot(dir)) * (l / r);
-        let solve = |v: Vector3<f64>| lu.solve(&v).ok_or_else(|| singular.clone());
-        let at = |mass: f64| solve(cp_acc * cfg.m1 + s.acc * (mass - cfg.m1) + g * mass);
-        let (lo, hi) = self.mass;
-        let heavy = at(hi)?;
-        let light = if lo != hi { at(lo)? } else { heavy };
-        Ok(([heavy, light], solve(d_cp_acc * cfg.m1)?))
+        let forces = self.carry(s, &cables, &cp_acc)?;
+        Ok((forces, cables.solve(d_cp_acc * cfg.m1)?))
     }
 
     /// The connection point of sample `s`, or the error when it comes
