@@ -729,8 +729,11 @@ impl ControlLoop {
 
     fn tick(&mut self) {
         let mut read = self.plant.read();
-        if let (true, Ok(m)) = (std::mem::take(&mut self.nan_reading), read.as_mut()) {
+        // The hook waits for a period with a reading: one without (a frame
+        // lost or late on the link) would otherwise use it up unseen.
+        if let (true, Ok(m)) = (self.nan_reading, read.as_mut()) {
             m.cable_lengths[0] = f64::NAN;
+            self.nan_reading = false;
         }
         let fresh = read.as_ref().ok().copied();
         match read {
