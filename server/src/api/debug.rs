@@ -16,7 +16,7 @@ use crate::runtime::control_loop::{Command, DebugHook};
 
 /// The body: `{"hook": "panic"}`, `{"hook": "stall", "seconds": 0.5}`
 /// (at most 10 s), `{"hook": "nan"}` (the next command),
-/// `{"hook": "nan_reading"}` (the next reading).
+/// `{"hook": "nan_reading"}` (the next reading that holds a cable length).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HookRequest {

@@ -729,11 +729,14 @@ impl ControlLoop {
 
     fn tick(&mut self) {
         let mut read = self.plant.read();
-        // The hook waits for a period with a reading: one without (a frame
-        // lost or late on the link) would otherwise use it up unseen.
+        // The hook waits for a period with a cable reading that is there: a
+        // period without one (a frame lost or late on the link comes as a
+        // measurement with nothing valid) would otherwise use it up unseen.
         if let (true, Ok(m)) = (self.nan_reading, read.as_mut()) {
-            m.cable_lengths[0] = f64::NAN;
-            self.nan_reading = false;
+            if let Some(i) = m.valid.cables.iter().position(|&there| there) {
+                m.cable_lengths[i] = f64::NAN;
+                self.nan_reading = false;
+            }
         }
         let fresh = read.as_ref().ok().copied();
         match read {
