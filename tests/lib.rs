@@ -222,6 +222,14 @@ impl Server {
         .await
     }
 
+    /// POSTs a goal to `/api/goals`, which must be accepted (201): the goal
+    /// as the server answered it; panics with the answer otherwise.
+    pub async fn submit(&self, goal: &Value) -> Value {
+        let (status, g) = self.post("/api/goals", goal).await;
+        assert_eq!(status, 201, "the goal {goal} was not accepted: {g}");
+        g
+    }
+
     /// POST raw bytes as `application/json` (with the token, if set).
     pub async fn post_raw(&self, path: &str, body: Vec<u8>) -> (u16, Value) {
         answer(
@@ -305,6 +313,30 @@ pub fn vec3(v: &Value) -> [f64; 3] {
         a[1].as_f64().expect("y"),
         a[2].as_f64().expect("z"),
     ]
+}
+
+/// The standard error of `bin ARGS`, a run that must fail (a flag, a config
+/// or a subcommand refused); panics naming the arguments where it succeeds.
+pub fn refused<S: AsRef<std::ffi::OsStr>>(bin: &str, args: &[S]) -> String {
+    let out = Command::new(bin)
+        .args(args)
+        .output()
+        .expect("run the binary");
+    let shown: Vec<_> = args.iter().map(|a| a.as_ref().to_string_lossy()).collect();
+    assert!(!out.status.success(), "{shown:?} was accepted");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// The standard error of `bin serve --journal none --listen 127.0.0.1:0
+/// ARGS`, a server that must refuse to start (see [`refused`]).
+pub fn serve_refused<S: AsRef<std::ffi::OsStr>>(bin: &str, args: &[S]) -> String {
+    let mut all: Vec<std::ffi::OsString> =
+        ["serve", "--journal", "none", "--listen", "127.0.0.1:0"]
+            .iter()
+            .map(Into::into)
+            .collect();
+    all.extend(args.iter().map(|a| a.as_ref().to_owned()));
+    refused(bin, &all)
 }
 
 /// Euclidean distance.

@@ -192,10 +192,7 @@ async fn row(f: Failure) -> (After, Told) {
     assert_eq!(st["mode"], "holding", "{f:?}: {st}");
     let start = vec3(&st["reflector"]);
     let target = [start[0] + 0.4, start[1], start[2]];
-    let (status, g) = s
-        .post("/api/goals", &json!({"target": target, "duration": 2.0}))
-        .await;
-    assert_eq!(status, 201, "{g}");
+    s.submit(&json!({"target": target, "duration": 2.0})).await;
     let queue = matches!(
         f,
         Failure::StopUnderQueue | Failure::ControlledStopUnderQueue
@@ -203,13 +200,8 @@ async fn row(f: Failure) -> (After, Told) {
     if queue {
         for k in 0..8 {
             let x = if k % 2 == 0 { start[0] } else { target[0] };
-            let (status, g) = s
-                .post(
-                    "/api/goals",
-                    &json!({"target": [x, start[1], start[2]], "duration": 2.0}),
-                )
+            s.submit(&json!({"target": [x, start[1], start[2]], "duration": 2.0}))
                 .await;
-            assert_eq!(status, 201, "{g}");
         }
     }
     s.wait_for("/api/state", Duration::from_secs(20), |v| {

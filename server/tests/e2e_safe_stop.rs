@@ -28,10 +28,7 @@ async fn a_server_killed_at_top_speed_leaves_the_cell_braked_within_50_mm() {
     assert_eq!(st["mode"], "holding", "{st}");
     let start = vec3(&st["reflector"]);
     let target = [start[0] + 0.4, start[1], start[2]];
-    let (status, g) = s
-        .post("/api/goals", &json!({"target": target, "duration": 2.0}))
-        .await;
-    assert_eq!(status, 201, "{g}");
+    s.submit(&json!({"target": target, "duration": 2.0})).await;
     // Kill at mid-move (the profile's top speed).
     s.wait_for("/api/state", Duration::from_secs(20), |v| {
         vec3(&v["reflector"])[0] > start[0] + 0.2

@@ -50,10 +50,7 @@ async fn udp_plant_moves_the_robot_and_the_watchdog_trips() {
     drop(sim);
     let start = vec3(&st["reflector"]);
     let target = [start[0] + 0.05, start[1], start[2]];
-    let (status, g) = s
-        .post("/api/goals", &json!({"target": target, "duration": 1.0}))
-        .await;
-    assert_eq!(status, 201, "{g}");
+    let g = s.submit(&json!({"target": target, "duration": 1.0})).await;
     let id = g["id"].as_u64().unwrap();
     let g = s
         .wait_for(&format!("/api/goals/{id}"), Duration::from_secs(30), |g| {
@@ -110,16 +107,12 @@ async fn a_payload_is_picked_and_placed_over_udp() {
     let (_, cell) = s.get("/api/payloads").await;
     let from = vec3(&payload(&cell, "a")["position"]);
     let to = [from[0] - 0.02, from[1], from[2]];
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"waypoints": [
-                {"target": from, "action": "grip"},
-                {"target": to, "action": "release"},
-            ]}),
-        )
+    let g = s
+        .submit(&json!({"waypoints": [
+            {"target": from, "action": "grip"},
+            {"target": to, "action": "release"},
+        ]}))
         .await;
-    assert_eq!(status, 201, "{g}");
     let id = g["id"].as_u64().unwrap();
     let held = s
         .wait_for("/api/state", Duration::from_secs(30), |st| {
@@ -190,11 +183,9 @@ async fn a_lossy_link_is_ridden_through_and_counted() {
 /// Bad link probabilities are refused with the flag named.
 #[test]
 fn emulate_refuses_a_probability_out_of_range() {
-    let out = std::process::Command::new(BIN)
-        .args(["emulate", "--listen", "127.0.0.1:0", "--loss", "1.5"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = cabletwin_e2e::refused(
+        BIN,
+        &["emulate", "--listen", "127.0.0.1:0", "--loss", "1.5"],
+    );
     assert!(err.contains("--loss 1.5"), "{err}");
 }

@@ -87,10 +87,7 @@ async fn goal_reaches_target_and_succeeds() {
     let s = sim().await;
     let start = vec3(&s.state().await["reflector_true"]);
     let target = [start[0] + 0.1, start[1], start[2]];
-    let (status, g) = s
-        .post("/api/goals", &json!({"target": target, "duration": 1.5}))
-        .await;
-    assert_eq!(status, 201, "{g}");
+    let g = s.submit(&json!({"target": target, "duration": 1.5})).await;
     assert!(g["status"] == "queued" || g["status"] == "active", "{g}");
     let id = g["id"].as_u64().unwrap();
     let g = wait_goal(
@@ -150,13 +147,9 @@ async fn goals_run_in_order() {
 #[tokio::test]
 async fn canceled_goal_comes_to_rest() {
     let s = sim().await;
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"target": [0.3, 0.0, 0.7], "duration": 6.0}),
-        )
+    let g = s
+        .submit(&json!({"target": [0.3, 0.0, 0.7], "duration": 6.0}))
         .await;
-    assert_eq!(status, 201, "{g}");
     let id = g["id"].as_u64().unwrap();
     // Let it get going: 2 simulated seconds into the move.
     let active = wait_goal(&s, id, Duration::from_secs(30), &["active"]).await;
@@ -338,8 +331,7 @@ async fn writes_need_the_token() {
     // Reads need no token.
     assert_eq!(s.get("/api/state").await.0, 200);
     s.token = Some("s3cret".into());
-    let (status, g) = s.post("/api/goals", &goal).await;
-    assert_eq!(status, 201, "{g}");
+    s.submit(&goal).await;
     assert_eq!(s.post("/api/stop", &json!({})).await.0, 200);
 }
 
@@ -524,20 +516,8 @@ async fn web_ui_is_served_at_root() {
     let page = s.http.get(format!("{}/", s.base)).send().await.unwrap();
     assert!(page.text().await.unwrap().contains("a copied UI"));
     // A folder without the UI is refused at start, naming the flag.
-    let out = std::process::Command::new(BIN)
-        .args([
-            "serve",
-            "--journal",
-            "none",
-            "--listen",
-            "127.0.0.1:0",
-            "--web-dir",
-            "/nonexistent/web",
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--web-dir /nonexistent/web"));
+    let err = cabletwin_e2e::serve_refused(BIN, &["--web-dir", "/nonexistent/web"]);
+    assert!(err.contains("--web-dir /nonexistent/web"), "{err}");
 }
 
 #[test]
@@ -550,44 +530,17 @@ fn bad_config_is_refused_naming_the_field() {
     ] {
         let path = dir.join("bad.toml");
         std::fs::write(&path, text).unwrap();
-        let out = std::process::Command::new(BIN)
-            .args([
-                "serve",
-                "--journal",
-                "none",
-                "--listen",
-                "127.0.0.1:0",
-                "--config",
-            ])
-            .arg(&path)
-            .output()
-            .unwrap();
-        assert!(!out.status.success(), "{text} was accepted");
-        let err = String::from_utf8_lossy(&out.stderr);
+        let err = cabletwin_e2e::serve_refused(BIN, &["--config".as_ref(), path.as_os_str()]);
         assert!(
             err.contains(field),
             "message for {text:?} does not name `{field}`: {err}"
         );
     }
-    let out = std::process::Command::new(BIN)
-        .args(["serve", "--journal", "none", "--plant", "tcp://x"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("udp://"));
-    let out = std::process::Command::new(BIN)
-        .args(["experiment", "nonesuch"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = cabletwin_e2e::serve_refused(BIN, &["--plant", "tcp://x"]);
+    assert!(err.contains("udp://"), "{err}");
+    let err = cabletwin_e2e::refused(BIN, &["experiment", "nonesuch"]);
     assert!(err.contains("unrecognized subcommand 'nonesuch'"), "{err}");
-    let out = std::process::Command::new(BIN)
-        .args(["experiment", "compare", "--controller", "flat"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = cabletwin_e2e::refused(BIN, &["experiment", "compare", "--controller", "flat"]);
     assert!(err.contains("unexpected argument '--controller'"), "{err}");
     for (bad, says) in [
         ("0", "above 0 and at most 0.5"),
@@ -595,15 +548,8 @@ fn bad_config_is_refused_naming_the_field() {
         ("NaN", "above 0 and at most 0.5"),
         ("wide", "not a number of radians"),
     ] {
-        let out = std::process::Command::new(BIN)
-            .args(["experiment", "pickplace", "--swing-tolerance", bad])
-            .output()
-            .unwrap();
-        assert!(
-            !out.status.success(),
-            "--swing-tolerance {bad} was accepted"
-        );
-        let err = String::from_utf8_lossy(&out.stderr);
+        let err =
+            cabletwin_e2e::refused(BIN, &["experiment", "pickplace", "--swing-tolerance", bad]);
         assert!(
             err.contains("--swing-tolerance") && err.contains(says),
             "--swing-tolerance {bad}: {err}"
@@ -618,13 +564,9 @@ fn bad_config_is_refused_naming_the_field() {
 #[tokio::test]
 async fn a_goal_behind_a_canceled_one_is_replanned_and_reaches_its_target() {
     let s = sim().await;
-    let (status, a) = s
-        .post(
-            "/api/goals",
-            &json!({"target": [0.3, 0.0, 0.7], "duration": 6.0}),
-        )
+    let a = s
+        .submit(&json!({"target": [0.3, 0.0, 0.7], "duration": 6.0}))
         .await;
-    assert_eq!(status, 201, "{a}");
     let (status, b) = s
         .post(
             "/api/goals",
@@ -683,8 +625,7 @@ async fn a_goal_succeeds_only_when_the_pendulum_has_settled() {
         g
     };
     // el_lqr (default): succeeds, and then the robot is at rest.
-    let (status, g) = s.post("/api/goals", &fast(0.1, json!({}))).await;
-    assert_eq!(status, 201, "{g}");
+    let g = s.submit(&fast(0.1, json!({}))).await;
     assert_eq!(
         (g["tolerance"].as_f64(), g["swing_tolerance"].as_f64()),
         (Some(1e-4), Some(2e-4))
@@ -729,8 +670,7 @@ async fn a_goal_succeeds_only_when_the_pendulum_has_settled() {
     // A goal that allows the swing (el's grows from move to move) and the
     // offset it causes is reached: the goal's own tolerances are the ones used.
     let loose = json!({"tolerance": 0.1, "swing_tolerance": 0.5});
-    let (status, g) = s.post("/api/goals", &fast(0.1, loose)).await;
-    assert_eq!(status, 201, "{g}");
+    let g = s.submit(&fast(0.1, loose)).await;
     let id = g["id"].as_u64().unwrap();
     let done = wait_goal(&s, id, Duration::from_secs(60), &["succeeded", "aborted"]).await;
     assert_eq!(done["status"], "succeeded", "{done}");
@@ -844,13 +784,9 @@ async fn a_quick_stop_brakes_short_and_holds_until_a_recover() {
     assert_eq!(s.post_raw("/api/stop", Vec::new()).await.0, 200);
     assert_eq!(s.state().await["mode"], "holding");
     let start = vec3(&s.state().await["reflector"]);
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"target": [start[0] + 0.3, start[1], start[2]], "duration": 2.0}),
-        )
+    let g = s
+        .submit(&json!({"target": [start[0] + 0.3, start[1], start[2]], "duration": 2.0}))
         .await;
-    assert_eq!(status, 201, "{g}");
     let (_, queued) = s
         .post(
             "/api/goals",
@@ -937,13 +873,9 @@ async fn a_server_whose_log_cannot_be_written_still_answers() {
     assert_eq!(s.post("/api/stop", &json!({"quick": true})).await.0, 200);
     assert_eq!(s.get("/api/health").await.0, 503);
     assert_eq!(s.post("/api/recover", &json!({})).await.0, 200);
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"target": [0.05, 0.0, 0.7], "duration": 1.0}),
-        )
+    let g = s
+        .submit(&json!({"target": [0.05, 0.0, 0.7], "duration": 1.0}))
         .await;
-    assert_eq!(status, 201, "{g}");
     let g = wait_goal(
         &s,
         g["id"].as_u64().unwrap(),

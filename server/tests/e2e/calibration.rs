@@ -203,13 +203,9 @@ async fn a_cell_off_its_drawing_is_calibrated_through_the_api_and_applied() {
     // The calibration ends at its last pose, which may be at the region's
     // edge: the goal goes back towards the middle.
     let dx = if here[0] > 0.0 { -0.17 } else { 0.17 };
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"target": [here[0] + dx, here[1], here[2]], "duration": 2.0}),
-        )
+    let g = s
+        .submit(&json!({"target": [here[0] + dx, here[1], here[2]], "duration": 2.0}))
         .await;
-    assert_eq!(status, 201, "{g}");
     let gid = g["id"].as_u64().unwrap();
     let g = s
         .wait_for(&format!("/api/goals/{gid}"), Duration::from_secs(60), |g| {
@@ -254,8 +250,5 @@ async fn a_calibration_is_canceled_and_the_robot_comes_to_rest() {
         "{e}"
     );
     // Goals run again: back to where it started.
-    let (status, g) = s
-        .post("/api/goals", &json!({"target": start["reflector"]}))
-        .await;
-    assert_eq!(status, 201, "{g}");
+    s.submit(&json!({"target": start["reflector"]})).await;
 }

@@ -335,13 +335,9 @@ async fn a_restart_aborts_the_open_goal_keeps_its_id_and_answers_its_key() {
 }
 
 fn start_fails(args: &[&str]) -> String {
-    let out = std::process::Command::new(BIN)
-        .args(["serve", "--listen", "127.0.0.1:0", "--no-spin"])
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(!out.status.success(), "{args:?} started");
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    let mut all = vec!["serve", "--listen", "127.0.0.1:0", "--no-spin"];
+    all.extend_from_slice(args);
+    cabletwin_e2e::refused(BIN, &all)
 }
 
 #[tokio::test]
@@ -369,13 +365,8 @@ async fn a_journal_that_cannot_be_opened_or_is_damaged_stops_the_start_and_is_le
     let args = ["--speed", "20", "--journal", journal.to_str().unwrap()];
     let mut s = start_server(BIN, &args).await;
     for k in 0..30 {
-        let (status, g) = s
-            .post(
-                "/api/goals",
-                &json!({"target": [0.001 * k as f64, 0.0, 0.7], "duration": 0.2}),
-            )
+        s.submit(&json!({"target": [0.001 * k as f64, 0.0, 0.7], "duration": 0.2}))
             .await;
-        assert_eq!(status, 201, "{g}");
     }
     assert!(s.proc.terminate());
     let mut bytes = std::fs::read(&journal).unwrap();

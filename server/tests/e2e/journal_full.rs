@@ -53,13 +53,8 @@ async fn a_change_whose_record_cannot_be_committed_is_refused_and_changes_nothin
     let dir = temp_dir("journal-full");
     let journal = dir.join("journal.sqlite");
     let s = serve_with_journal(&journal, "");
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"target": [0.05, 0.0, 0.7], "duration": 1.0}),
-        )
+    s.submit(&json!({"target": [0.05, 0.0, 0.7], "duration": 1.0}))
         .await;
-    assert_eq!(status, 201, "{g}");
     let (status, before) = s.get("/api/gains").await;
     assert_eq!(status, 200, "{before}");
     disk_full(s.proc.pid());

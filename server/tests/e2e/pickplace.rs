@@ -30,17 +30,13 @@ async fn a_payload_is_gripped_carried_and_set_down_where_the_goal_put_it() {
     let (from, mass) = (vec3(&a["position"]), a["mass"].as_f64().unwrap());
     assert!(mass > 0.0);
     let to = [0.1, 0.25, 0.55];
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"waypoints": [
-                {"target": from, "action": "grip"},
-                {"target": to, "action": "release"},
-                {"target": [0.0, 0.0, 0.7]},
-            ]}),
-        )
+    let g = s
+        .submit(&json!({"waypoints": [
+            {"target": from, "action": "grip"},
+            {"target": to, "action": "release"},
+            {"target": [0.0, 0.0, 0.7]},
+        ]}))
         .await;
-    assert_eq!(status, 201, "{g}");
     assert_eq!(g["placements"], json!([]));
     let id = g["id"].as_u64().unwrap();
     // While carried: the state names it, and it is where the reflector is.
@@ -95,13 +91,9 @@ async fn a_payload_is_gripped_carried_and_set_down_where_the_goal_put_it() {
 async fn a_grip_with_nothing_in_reach_and_a_release_with_nothing_held_abort_with_the_reason() {
     let s = start_server(BIN, &["--speed", "20"]).await;
     for (action, reason) in [("grip", "nothing_to_grip"), ("release", "nothing_held")] {
-        let (status, g) = s
-            .post(
-                "/api/goals",
-                &json!({"waypoints": [{"target": [0.05, 0.0, 0.65], "action": action}]}),
-            )
+        let g = s
+            .submit(&json!({"waypoints": [{"target": [0.05, 0.0, 0.65], "action": action}]}))
             .await;
-        assert_eq!(status, 201, "{g}");
         let done = long_poll(&s, g["id"].as_u64().unwrap()).await;
         assert_eq!(done["status"], "aborted", "{done}");
         assert_eq!(done["reason"], reason, "{done}");
@@ -137,22 +129,15 @@ async fn a_controller_switch_is_refused_at_every_stage_of_an_open_goal() {
     let (_, cell) = s.get("/api/payloads").await;
     let pad = vec3(&payload(&cell, "a")["position"]);
     let spot = [0.1, 0.25, 0.55];
-    let (status, g1) = s
-        .post(
-            "/api/goals",
-            &json!({"waypoints": [
-                {"target": pad, "action": "grip"},
-                {"target": spot, "action": "release"},
-                {"target": [0.0, 0.0, 0.7]},
-            ]}),
-        )
+    let g1 = s
+        .submit(&json!({"waypoints": [
+            {"target": pad, "action": "grip"},
+            {"target": spot, "action": "release"},
+            {"target": [0.0, 0.0, 0.7]},
+        ]}))
         .await;
-    assert_eq!(status, 201, "{g1}");
     assert_eq!(g1["stages"], 3, "{g1}");
-    let (status, g2) = s
-        .post("/api/goals", &json!({"target": [0.05, 0.05, 0.7]}))
-        .await;
-    assert_eq!(status, 201, "{g2}");
+    let g2 = s.submit(&json!({"target": [0.05, 0.05, 0.7]})).await;
     assert_eq!(g2["status"], "queued");
     let mut seen = std::collections::BTreeSet::new();
     let mut switched_after = false;

@@ -66,8 +66,7 @@ async fn the_preview_predicts_the_move_that_follows_and_changes_nothing() {
     assert_eq!(after["reference"], before["reference"]);
     assert_eq!(after["mode"], "holding");
 
-    let (status, g) = s.post("/api/goals", &goal).await;
-    assert_eq!(status, 201, "{g}");
+    let g = s.submit(&goal).await;
     let id = g["id"].as_u64().unwrap();
     let (_, done) = s.get(&format!("/api/goals/{id}?wait=30")).await;
     assert_eq!(done["status"], "succeeded", "{done}");

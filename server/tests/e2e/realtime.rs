@@ -164,37 +164,14 @@ fn where_the_os_refuses_it_warns_or_with_rt_strict_stops() {
 
 #[test]
 fn rt_strict_needs_real_time_mode_and_a_cpu_that_exists() {
-    let out = Command::new(BIN)
-        .args([
-            "serve",
-            "--journal",
-            "none",
-            "--listen",
-            "127.0.0.1:0",
-            "--rt-strict",
-            "--no-spin",
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--no-spin"));
+    let err = cabletwin_e2e::serve_refused(BIN, &["--rt-strict", "--no-spin"]);
+    assert!(err.contains("--no-spin"), "{err}");
     let dir = std::env::temp_dir().join(format!("cabletwin-rt-cpu-{}", std::process::id()));
     std::fs::write(&dir, "control_cpu = 4096\n").unwrap();
-    let out = Command::new(BIN)
-        .args([
-            "serve",
-            "--journal",
-            "none",
-            "--listen",
-            "127.0.0.1:0",
-            "--no-spin",
-            "--config",
-        ])
-        .arg(&dir)
-        .output()
-        .unwrap();
+    let err = cabletwin_e2e::serve_refused(
+        BIN,
+        &["--no-spin".as_ref(), "--config".as_ref(), dir.as_os_str()],
+    );
     let _ = std::fs::remove_file(&dir);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("control_cpu") && err.contains("4096"), "{err}");
 }

@@ -19,16 +19,11 @@ async fn rrd_file_is_written_and_readable() {
     )
     .await;
     // A pick: the payloads are boxes in the scene, the held one at the reflector.
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"waypoints": [
-                {"target": [0.35, 0.0, 0.55], "action": "grip"},
-                {"target": [0.35, 0.0, 0.6], "duration": 0.5},
-            ]}),
-        )
-        .await;
-    assert_eq!(status, 201, "{g}");
+    s.submit(&json!({"waypoints": [
+        {"target": [0.35, 0.0, 0.55], "action": "grip"},
+        {"target": [0.35, 0.0, 0.6], "duration": 0.5},
+    ]}))
+    .await;
     let held = s
         .wait_for("/api/state", Duration::from_secs(30), |v| {
             v["payload"] == "a"
@@ -152,23 +147,16 @@ async fn rerun_serve_hosts_the_web_viewer() {
 fn busy_rerun_port_is_refused_naming_the_flag() {
     let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let port = busy.local_addr().unwrap().port().to_string();
-    let out = std::process::Command::new(BIN)
-        .args([
-            "serve",
-            "--journal",
-            "none",
-            "--listen",
-            "127.0.0.1:0",
+    let err = cabletwin_e2e::serve_refused(
+        BIN,
+        &[
             "--rerun-serve",
             "--rerun-grpc-port",
             &port,
             "--rerun-web-port",
             "0",
-        ])
-        .output()
-        .expect("run");
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+        ],
+    );
     assert!(
         err.contains("--rerun-grpc-port") && err.contains("busy"),
         "{err}"

@@ -154,10 +154,7 @@ async fn a_foreign_origin_may_read_but_not_drive_the_robot() {
     let same = [("Host", own_host.as_str()), ("Origin", own.as_str())];
     let (status, body) = raw(&s, "POST", "/api/goals", &same, &goal).await;
     assert_eq!(status, 201, "{body}");
-    let (status, body) = s
-        .post("/api/goals", &json!({"target": [0.0, 0.0, 0.7]}))
-        .await;
-    assert_eq!(status, 201, "{body}");
+    s.submit(&json!({"target": [0.0, 0.0, 0.7]})).await;
     assert_eq!(goal_count(&s).await, 2);
 }
 
@@ -178,20 +175,8 @@ async fn allow_origin_trusts_a_named_origin_only() {
     let refs: Vec<(&str, &str)> = h.iter().map(|(k, v)| (*k, v.as_str())).collect();
     assert_eq!(raw(&s, "POST", "/api/goals", &refs, &goal).await.0, 403);
     // A malformed flag is refused at start, naming it.
-    let out = Command::new(BIN)
-        .args([
-            "serve",
-            "--journal",
-            "none",
-            "--listen",
-            "127.0.0.1:0",
-            "--allow-origin",
-            "app.example",
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--allow-origin app.example"));
+    let err = cabletwin_e2e::serve_refused(BIN, &["--allow-origin", "app.example"]);
+    assert!(err.contains("--allow-origin app.example"), "{err}");
 }
 
 #[tokio::test]
@@ -276,12 +261,10 @@ async fn a_rebinding_host_is_refused_on_loopback() {
 
 #[test]
 fn an_open_lan_server_is_refused_without_a_token() {
-    let out = Command::new(BIN)
-        .args(["serve", "--journal", "none", "--listen", "0.0.0.0:0"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = cabletwin_e2e::refused(
+        BIN,
+        &["serve", "--journal", "none", "--listen", "0.0.0.0:0"],
+    );
     assert!(
         err.contains("--token") && err.contains("--no-auth"),
         "{err}"

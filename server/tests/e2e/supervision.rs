@@ -35,13 +35,9 @@ async fn fault_records(s: &Server) -> Vec<Value> {
 /// operator is told: /api/health 503 naming `named`, the state in fault
 /// with the same reason, the goal aborted, the audit's record.
 async fn told(s: &Server, hook: Value, named: &str) -> Value {
-    let (status, g) = s
-        .post(
-            "/api/goals",
-            &json!({"target": [0.1, 0.0, 0.7], "duration": 2.0}),
-        )
+    let g = s
+        .submit(&json!({"target": [0.1, 0.0, 0.7], "duration": 2.0}))
         .await;
-    assert_eq!(status, 201, "{g}");
     s.wait_for("/api/state", Duration::from_secs(10), |v| {
         v["mode"] == "moving"
     })
