@@ -208,7 +208,7 @@ async fn row(f: Failure) -> (After, Told) {
         vec3(&v["reflector"])[0] > start[0] + 0.2
     })
     .await;
-    let at = read_record(&record).last().expect("rows").time;
+    let mut at = read_record(&record).last().expect("rows").time;
     let pid = s.proc.pid().to_string();
     let signal = |sig: &str| {
         let _ = std::process::Command::new("kill")
@@ -314,7 +314,24 @@ async fn row(f: Failure) -> (After, Told) {
         }
     }
     tokio::time::sleep(Duration::from_millis(2500)).await;
-    let a = after(&read_record(&record), at);
+    let rows = read_record(&record);
+    // A hook fires at the loop's next period after its request is answered,
+    // a round trip the test does not time (tens of milliseconds on a loaded
+    // machine, the move going on at its top speed): its failure is where
+    // the server's commands stopped, the last one the emulator recorded
+    // taking. The test's own acts (a signal, the link cut) are the failure.
+    if matches!(f, Failure::Panic | Failure::NanReading) {
+        let stopped = rows
+            .last()
+            .and_then(|r| r.last_command)
+            .expect("the drives took commands");
+        assert!(
+            stopped >= at - 0.01,
+            "{f:?}: the commands stopped at {stopped} s, before the request at {at} s"
+        );
+        at = stopped;
+    }
+    let a = after(&rows, at);
     let reason = match f {
         Failure::Freeze => Some("stalled"),
         Failure::Panic => Some("panicked"),

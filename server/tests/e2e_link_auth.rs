@@ -20,7 +20,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::Duration;
 
-use cabletwin_e2e::start_server;
+mod record_common;
+
+use cabletwin_e2e::{dist, start_server};
+use record_common::read_record;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
 
@@ -191,22 +194,10 @@ impl Emulator {
 
 /// The reflector's true position at each recorded time.
 fn reflector(record: &std::path::Path) -> Vec<(f64, [f64; 3])> {
-    std::fs::read_to_string(record)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .filter_map(|l| {
-            let v: Vec<f64> = l
-                .split(',')
-                .map(|x| x.parse().ok())
-                .collect::<Option<_>>()?;
-            (v.len() == 13).then(|| (v[0], [v[4], v[5], v[6]]))
-        })
+    read_record(record)
+        .into_iter()
+        .map(|r| (r.time, r.reflector))
         .collect()
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 /// Sends `frames` to `to` from `from`, paced (a few at a time, then a

@@ -147,8 +147,12 @@ pub enum RecordFormat {
 
 /// Writes the emulator's true state, one row a call: `time`, the
 /// connection point and the reflector (x, y, z), the cable lengths and the
-/// cable forces (tensions), metres, newtons, seconds. Each row is flushed
-/// as written (a reader sees whole rows while the emulator runs).
+/// cable forces (tensions), metres, newtons, seconds, and the time of the
+/// last command the drives took (`last_command_time`: where the server's
+/// commands stopped, the moment a failure in the server or on the link
+/// took effect; empty in CSV and `null` in JSON before the first). Each
+/// row is flushed as written (a reader sees whole rows while the emulator
+/// runs).
 pub struct Recorder {
     out: std::io::BufWriter<std::fs::File>,
     format: RecordFormat,
@@ -157,7 +161,7 @@ pub struct Recorder {
 /// The CSV header row of a record.
 pub const RECORD_HEADER: &str = "time,connection_point_x,connection_point_y,connection_point_z,\
 reflector_x,reflector_y,reflector_z,cable_length_1,cable_length_2,cable_length_3,\
-cable_force_1,cable_force_2,cable_force_3";
+cable_force_1,cable_force_2,cable_force_3,last_command_time";
 
 impl Recorder {
     /// Creates `path` (JSON lines for `.jsonl` or `.json`, else CSV); the
@@ -189,18 +193,60 @@ impl Recorder {
     }
 
     /// Writes one row.
-    pub fn row(&mut self, t: &Truth) -> std::io::Result<()> {
+    /// Writes one row: the truth `t` and the emulator time of the last
+    /// command taken (`None` before the first).
+    pub fn row(&mut self, t: &Truth, last_command: Option<f64>) -> std::io::Result<()> {
         let (p, r, l, f) = (t.connection_point, t.reflector, t.cable_lengths, t.tensions);
         match self.format {
             RecordFormat::Csv => self.line(format_args!(
-                "{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                t.time, p.x, p.y, p.z, r.x, r.y, r.z, l.x, l.y, l.z, f.x, f.y, f.z
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                t.time,
+                p.x,
+                p.y,
+                p.z,
+                r.x,
+                r.y,
+                r.z,
+                l.x,
+                l.y,
+                l.z,
+                f.x,
+                f.y,
+                f.z,
+                Maybe(last_command, "")
             )),
             RecordFormat::JsonLines => self.line(format_args!(
                 "{{\"time\":{},\"connection_point\":[{},{},{}],\"reflector\":[{},{},{}],\
-                 \"cable_lengths\":[{},{},{}],\"cable_forces\":[{},{},{}]}}",
-                t.time, p.x, p.y, p.z, r.x, r.y, r.z, l.x, l.y, l.z, f.x, f.y, f.z
+                 \"cable_lengths\":[{},{},{}],\"cable_forces\":[{},{},{}],\
+                 \"last_command_time\":{}}}",
+                t.time,
+                p.x,
+                p.y,
+                p.z,
+                r.x,
+                r.y,
+                r.z,
+                l.x,
+                l.y,
+                l.z,
+                f.x,
+                f.y,
+                f.z,
+                Maybe(last_command, "null")
             )),
+        }
+    }
+}
+
+/// A record's number that may be missing, written as its second field
+/// where it is.
+struct Maybe(Option<f64>, &'static str);
+
+impl std::fmt::Display for Maybe {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(x) => write!(f, "{x}"),
+            None => f.write_str(self.1),
         }
     }
 }
@@ -273,6 +319,8 @@ impl Emulator {
         let mut rejected_mark = 0u64;
         let mut last_seq: Option<u64> = None;
         let mut last_cmd_period: Option<u64> = None;
+        // The emulator time of the last command taken (the record's).
+        let mut last_cmd_time: Option<f64> = None;
         let mut forces = [0.0; 3];
         let mut gripper = GripperState::default();
         let mut seq = 0u64;
@@ -355,6 +403,7 @@ impl Emulator {
                                         sim.payloads().held().and_then(|i| u8::try_from(i).ok());
                                 }
                                 last_cmd_period = Some(stats.periods);
+                                last_cmd_time = Some(time);
                                 stats.commands += 1;
                             }
                         }
@@ -394,7 +443,7 @@ impl Emulator {
                 .as_mut()
                 .filter(|_| stats.periods % record_every == 0)
             {
-                if let Err(e) = r.row(&sim.truth()) {
+                if let Err(e) = r.row(&sim.truth(), last_cmd_time) {
                     tracing::warn!("--record: {e}; recording stopped");
                     recorder = None;
                 }

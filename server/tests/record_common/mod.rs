@@ -17,6 +17,9 @@ pub struct Row {
     pub reflector: [f64; 3],
     /// Cable forces, N.
     pub forces: [f64; 3],
+    /// Emulator time of the last command the drives took, s (`None`
+    /// before the first).
+    pub last_command: Option<f64>,
 }
 
 /// Every row of the record so far.
@@ -30,7 +33,8 @@ pub fn read_record(path: &std::path::Path) -> Vec<Row> {
     );
     lines
         .filter_map(|l| {
-            let v: Vec<f64> = l
+            let (numbers, last) = l.rsplit_once(',')?;
+            let v: Vec<f64> = numbers
                 .split(',')
                 .map(|x| x.parse().ok())
                 .collect::<Option<_>>()?;
@@ -39,6 +43,7 @@ pub fn read_record(path: &std::path::Path) -> Vec<Row> {
                 cp: [v[1], v[2], v[3]],
                 reflector: [v[4], v[5], v[6]],
                 forces: [v[10], v[11], v[12]],
+                last_command: last.parse().ok(),
             })
         })
         .collect()
