@@ -48,27 +48,39 @@ pub struct Plan {
 }
 
 impl Plan {
-    /// The goal that visits them: the excitation, then one leg per pose,
-    /// each at the planner's shortest duration.
-    pub fn spec(&self, profile: Profile) -> GoalSpec {
-        let legs: Vec<Leg> = self
-            .excitation
-            .iter()
-            .chain(&self.poses)
-            .map(|&target| Leg {
-                target,
-                duration: None,
-            })
-            .collect();
-        GoalSpec {
-            actions: vec![None; legs.len()],
-            legs,
-            frame: crate::planning::planner::Frame::Reflector,
-            profile,
-            // The poses' own pace, whatever the config's default.
-            timing: Some(crate::config::Timing::Default),
-            stop_each_leg: true,
-        }
+    /// The goals that visit them, one after the other: the excitations
+    /// (their steps timed within the limits on `swings`, the profile of
+    /// the controller they run on), then one leg per pose, `poses` (the
+    /// poses' controller's profile and how their legs are timed: a
+    /// `min_time` leg ends with the pendulum at rest). Each leg at the
+    /// planner's shortest duration.
+    pub fn specs(
+        &self,
+        swings: Profile,
+        (poses, timing): (Profile, crate::config::Timing),
+    ) -> [GoalSpec; 2] {
+        let goal = |targets: &[Vector3<f64>], profile, timing| {
+            let legs: Vec<Leg> = targets
+                .iter()
+                .map(|&target| Leg {
+                    target,
+                    duration: None,
+                })
+                .collect();
+            GoalSpec {
+                actions: vec![None; legs.len()],
+                legs,
+                frame: crate::planning::planner::Frame::Reflector,
+                profile,
+                // The calibration's own pace, whatever the config's default.
+                timing: Some(timing),
+                stop_each_leg: true,
+            }
+        };
+        [
+            goal(&self.excitation, swings, crate::config::Timing::Default),
+            goal(&self.poses, poses, timing),
+        ]
     }
 }
 

@@ -50,6 +50,7 @@ pub(crate) fn measure_with(
     let mut run = session.goal_run(from, cl.plant.payloads())?;
     let mut last: Option<(Input, RawSample)> = None;
     release(&mut session, &mut cl, free);
+    poses_gains(&mut session, &mut cl);
     loop {
         let mut answer = None;
         let mut unlabelled = last.map(|(_, raw)| raw);
@@ -106,12 +107,7 @@ pub(crate) fn measure_with(
                 }
             }
         }
-        if session.wants_damping()
-            && !cl.controller.is_moving()
-            && cl.controller.set_gains(session.gains().clone()).is_ok()
-        {
-            session.damping_restored();
-        }
+        poses_gains(&mut session, &mut cl);
         let m = cl.plant.measure();
         let (t, out) = cl.step_with_output().map_err(|e| {
             let at = match run.stage() {
@@ -154,10 +150,22 @@ fn release(session: &mut Session, cl: &mut ClosedLoop, free: bool) {
     }
 }
 
+/// Where [`Session::wants_poses_gains`] and the reference is at rest (a
+/// controller is switched only there): the controller switched to
+/// [`Session::poses_gains`].
+fn poses_gains(session: &mut Session, cl: &mut ClosedLoop) {
+    if session.wants_poses_gains()
+        && !cl.controller.is_moving()
+        && cl.controller.set_gains(session.poses_gains()).is_ok()
+    {
+        session.poses_gains_taken();
+    }
+}
+
 /// The loop's model takes the swings' rod `l` ([`Session::loop_rod`]),
 /// at rest before the first pose: a controller of the model with that rod
-/// takes over where the reference holds (its estimator starts again from
-/// the next reading).
+/// and the poses' gains ([`Session::poses_gains`]) takes over where the
+/// reference holds (its estimator starts again from the next reading).
 fn remodel(
     cfg: &Config,
     session: &Session,
@@ -167,7 +175,7 @@ fn remodel(
     let on_rod = Config { l, ..cfg.clone() };
     let mut c = crate::control::Controller::with_model(
         &on_rod,
-        session.gains().clone(),
+        session.poses_gains(),
         crate::control::design::ModelParams::nominal(&on_rod),
     )
     .map_err(|e| {
@@ -536,6 +544,17 @@ mod downtime {
     use crate::config::PlantTable;
 
     fn cell(truth: &Config, seed: u64, profile: &str) -> Config {
+        // The model's pulleys off by `CAL_PULLEYS_MM` (3 mm unless told).
+        let mm: f64 = std::env::var("CAL_PULLEYS_MM")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(3.0);
+        let off = crate::calibration::pulleys_off(truth.pulleys);
+        let pulleys = std::array::from_fn(|i| {
+            std::array::from_fn(|k| {
+                truth.pulleys[i][k] + (off[i][k] - truth.pulleys[i][k]) * mm / 3.0
+            })
+        });
         let plant = PlantTable {
             pulleys: Some(truth.pulleys),
             cable_offsets: Some([4e-3, -2e-3, 3e-3]),
@@ -544,7 +563,7 @@ mod downtime {
             m2: Some(truth.m2),
         };
         Config {
-            pulleys: crate::calibration::pulleys_off(truth.pulleys),
+            pulleys,
             l: truth.l * 1.02,
             m1: truth.m1 * 1.15,
             m2: truth.m2 * 0.85,

@@ -3,7 +3,7 @@
 //!
 //! The driver (the server's goals thread over the real or simulated plant,
 //! or [`super::run::calibrate`] in simulated time) runs the goal of
-//! [`Session::spec`] on the stage engine with [`Arrival::Measure`] and hands
+//! [`Session::goal_run`] on the stage engine with [`Arrival::Measure`] and hands
 //! the session every control period's [`RawSample`] with the stage and the
 //! phase the engine is in after that period. The excitations come first:
 //! before each, where the driver can, it switches the controller to
@@ -13,9 +13,12 @@
 //! after the step (with the damping on, [`SWING_PERIODS`]). Free swings run
 //! back to back: the next excitation steps the swinging pendulum on the
 //! same gains, and only after the last does the session ask for the
-//! driver's gains back ([`Session::wants_damping`]) and wait for the rest
-//! (with the damping on, each swing ends at rest). Once the swings are measured their rod can go into the loop's
-//! model ([`Session::loop_rod`]). At each rest pose the session waits
+//! poses' gains ([`Session::wants_poses_gains`]: the flat controller, the
+//! damping back on) and wait for the rest (with the damping on, each swing
+//! ends at rest). Once the swings are measured their rod can go into the
+//! loop's model ([`Session::loop_rod`]), on the poses' gains; the poses'
+//! legs are least-time, the pendulum at rest at each leg's end
+//! ([`Session::poses_gains`]). At each rest pose the session waits
 //! until the raw readings are still enough ([`Stillness`]: the reading is
 //! kinematic, the pendulum's tilt taken out) and answers
 //! [`Answer::Measured`] with the averaged reading kept. Then
@@ -130,8 +133,6 @@ struct Excited {
     free: bool,
     /// Its record is complete (a free swing's samples end there).
     recorded: bool,
-    /// The driver has switched its own gains back on after a free swing.
-    restored: bool,
 }
 
 /// Where one stage's time went (the driver's clock, s): the leg from
@@ -194,6 +195,8 @@ pub struct Session {
     last: f64,
     /// [`Session::loop_rod`] was given.
     rod_given: bool,
+    /// The driver runs [`Session::poses_gains`] ([`Session::poses_gains_taken`]).
+    poses_on: bool,
     /// Each stage's times (excitations, then poses), where begun.
     times: Vec<Option<StageTimes>>,
     /// Each pose's leg as recorded ([`Measured::legs`]).
@@ -221,31 +224,55 @@ impl Session {
             first: None,
             last: 0.0,
             rod_given: false,
+            poses_on: false,
             times: vec![None; n + k],
             legs: vec![Vec::new(); if req.groups.masses { n } else { 0 }],
         })
     }
 
-    /// The goal to run: the poses, then the excitations.
-    pub fn spec(&self) -> GoalSpec {
-        self.plan.spec(self.profile)
+    /// The goals to run, one after the other: the excitations (planned
+    /// with the run's own profile: they run on [`Session::swing_gains`],
+    /// or on the run's gains where the driver does not switch), then the
+    /// poses, planned for [`Session::poses_gains`]: on the flat
+    /// controller each leg least-time (`min_time`), which ends with the
+    /// pendulum at rest by construction, so a pose's reading does not wait
+    /// for the damping.
+    pub fn specs(&self) -> [GoalSpec; 2] {
+        let poses = self.poses_gains().controller.profile();
+        let timing = if poses == Profile::Nonic {
+            crate::config::Timing::MinTime
+        } else {
+            crate::config::Timing::Default
+        };
+        self.plan.specs(self.profile, (poses, timing))
     }
 
-    /// The goal of [`Session::spec`] planned from `from` (the reference at
-    /// rest) for the cell's `payloads`, on the stage engine, each stage
-    /// ending in a measurement ([`POSE_TIMEOUT_S`]). `Err` when a pose
-    /// cannot be reached.
+    /// The goals of [`Session::specs`] planned from `from` (the reference
+    /// at rest; the poses from where the excitations end) for the cell's
+    /// `payloads`, as one run on the stage engine, each stage ending in a
+    /// measurement ([`POSE_TIMEOUT_S`]). `Err` when a pose cannot be
+    /// reached.
     pub fn goal_run(
         &self,
         from: Vector3<f64>,
         payloads: &crate::payload::Layout,
     ) -> Result<GoalRun, CalibrationError> {
-        let stages = self
-            .spec()
-            .plan(&self.legs_model(), from, payloads)
-            .map_err(|e| {
+        let mut stages = Vec::new();
+        // No excitations where neither the rod nor the masses are asked for.
+        for spec in self.specs().into_iter().filter(|s| !s.legs.is_empty()) {
+            let start = stages
+                .last()
+                .map_or(from, |s: &crate::planning::planner::Stage| s.path.end());
+            // A least-time leg is bound by the cable forces and the limits
+            // the config sets (`Limits::given`); the others by the legs'.
+            let model = match spec.timing {
+                Some(crate::config::Timing::MinTime) => self.model.clone(),
+                _ => self.legs_model(),
+            };
+            stages.extend(spec.plan(&model, start, payloads).map_err(|e| {
                 CalibrationError::Measurement(format!("the poses cannot be reached: {e}"))
-            })?;
+            })?);
+        }
         Ok(GoalRun::new(
             stages,
             Arrival::Measure {
@@ -403,8 +430,10 @@ impl Session {
             }
             return Some(Answer::Measured);
         }
-        if e.free && !e.restored {
-            // The damping back on first ([`Session::wants_damping`]).
+        if last && !self.poses_on {
+            // The poses' gains first ([`Session::wants_poses_gains`]: for a
+            // free swing the damping back on), so the rest read is the one
+            // the poses' controller holds.
             return None;
         }
         let r = self.still(k, s)?;
@@ -523,8 +552,8 @@ impl Session {
     /// excitation that starts next (where [`Session::wants_controller`],
     /// before [`Session::controller_before_swing`], so the copy replayed
     /// is the one that swings): its swing is recorded for
-    /// [`FREE_SWING_PERIODS`] after the step, then
-    /// [`Session::wants_damping`]. A driver that does not switch gets the
+    /// [`FREE_SWING_PERIODS`] after the step (the last one's, then
+    /// [`Session::wants_poses_gains`]). A driver that does not switch gets the
     /// swing with the damping on, recorded for [`SWING_PERIODS`].
     pub fn swing_released(&mut self) {
         if let Some(e) = self.next_swing().and_then(|j| self.excited.get_mut(j)) {
@@ -532,21 +561,39 @@ impl Session {
         }
     }
 
-    /// Whether the driver should switch back to [`Session::gains`] now
-    /// (once the reference is at rest: a controller is switched only
-    /// there): a free swing is recorded and the damping is to bring the
-    /// pendulum to rest for the reading after it. The driver says so with
-    /// [`Session::damping_restored`].
-    pub fn wants_damping(&self) -> bool {
-        self.excited
-            .iter()
-            .any(|e| e.free && e.recorded && !e.restored && !e.done)
+    /// The gains the poses run on: the flat controller with the run's
+    /// gains. Its least-time legs (the reflector the flat output, the
+    /// swings' rod in its model after [`Session::loop_rod`]) end with the
+    /// pendulum hanging still, where the paper's schemes' cubic legs left
+    /// it swinging by centimetres at the leg's end and each pose waited
+    /// 0.9-2.9 s for the damping (docs/calibration.md, "Downtime"). The
+    /// driver switches to them where [`Session::wants_poses_gains`] and
+    /// builds the loop's controller on the swings' rod with them; the
+    /// run's own gains ([`Session::gains`]) are the loop's again once the
+    /// calibration has ended.
+    pub fn poses_gains(&self) -> Gains {
+        Gains {
+            controller: crate::config::ControllerKind::Flat,
+            ..self.gains.clone()
+        }
     }
 
-    /// The driver is back on [`Session::gains`].
-    pub fn damping_restored(&mut self) {
-        for e in self.excited.iter_mut().filter(|e| e.free && e.recorded) {
-            e.restored = true;
+    /// Whether the driver should switch to [`Session::poses_gains`] now
+    /// (once the reference is at rest: a controller is switched only
+    /// there), and say so with [`Session::poses_gains_taken`]: once every
+    /// excitation's swing is recorded (after a free swing this puts the
+    /// damping back on; the rest after the last swing is read only then),
+    /// or at the start where there is none. Once: the poses' legs are
+    /// planned for those gains ([`Session::specs`]).
+    pub fn wants_poses_gains(&self) -> bool {
+        !self.poses_on && self.excited.iter().all(|e| e.recorded)
+    }
+
+    /// The driver runs [`Session::poses_gains`] (the last swing's record
+    /// is complete, or there is none: [`Session::wants_poses_gains`]).
+    pub fn poses_gains_taken(&mut self) {
+        if self.excited.iter().all(|e| e.recorded) {
+            self.poses_on = true;
         }
     }
 
@@ -586,6 +633,7 @@ impl Session {
                 Frame::Reflector,
                 self.profile,
             )
+            .with_timing(Some(crate::config::Timing::Default))
             .plan(&self.legs_model(), start, &Layout::new(&[]))
             .map(|mut stages| stages.remove(0).path)
             .map_err(|e| CalibrationError::Fit(format!("the excitation: {e}")))?;

@@ -14,11 +14,12 @@
 //! built here and taken by the loop at rest ([`Command::Retune`]): the
 //! free swing's gains (`el`: the damping off) before each excitation
 //! (before the run for the first, which has no answer before it), the
-//! run's own gains back once its swing is recorded
-//! ([`Session::wants_damping`]), and the model's controller on the swings'
-//! rod before the first pose ([`Session::loop_rod`]). Once the run has
-//! ended, the loop gets back the controller it had before (the model as
-//! configured, until a result is applied).
+//! poses' gains (`flat`, the damping back on) once the last swing is
+//! recorded ([`Session::wants_poses_gains`]; before the run where there is
+//! no swing), and the model's controller on the swings' rod with the poses'
+//! gains before the first pose ([`Session::loop_rod`]). Once the run has
+//! ended, the loop gets back the controller it had before, on its own
+//! gains again (the model as configured, until a result is applied).
 //!
 //! The loop only follows the poses; nothing of the session runs there.
 
@@ -90,13 +91,26 @@ struct Active {
     /// The free swing's gains with their design (`None`: the swings are
     /// recorded with the damping on, as the design failed).
     swing: Option<(Gains, Design)>,
+    /// The poses' gains with their design ([`Session::poses_gains`]).
+    poses: (Gains, Design),
     /// The run's own gains with their design, to switch back to.
     own: Option<(Gains, Design)>,
-    /// The loop runs on the free swing's gains.
-    free_on: bool,
+    /// Which of them the loop runs (as sent: the loop takes each at rest).
+    gains_on: GainsOn,
     /// The controller the loop had before the swings' rod was taken (back
     /// to the loop once the run has ended).
     before_rod: Option<Box<Pilot>>,
+}
+
+/// Which gains the job has put on the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum GainsOn {
+    /// The loop's own, as before the run.
+    Own,
+    /// The free swing's ([`Session::swing_gains`]).
+    Swing,
+    /// The poses' ([`Session::poses_gains`]).
+    Poses,
 }
 
 impl Active {
@@ -129,13 +143,13 @@ fn designed(session: &Session, gains: Gains) -> Option<(Gains, Design)> {
     }
 }
 
-/// The model's controller on the swings' rod `l`, with the run's gains.
+/// The model's controller on the swings' rod `l`, with the poses' gains.
 fn on_rod(session: &Session, l: f64) -> Result<Pilot, crate::pilot::PilotError> {
     let model = cabletwin_core::config::Config {
         l,
         ..session.model().clone()
     };
-    Pilot::new(&model, session.gains())
+    Pilot::new(&model, &session.poses_gains())
 }
 
 /// A calibration's job on the goals thread: the calibration running (its
@@ -305,17 +319,40 @@ impl CalibrationJob {
         while self.spent.1.try_recv().is_ok() {}
         let swing = designed(&session, session.swing_gains());
         let own = designed(&session, session.gains().clone());
+        // The poses' legs are planned for their gains: without them no run.
+        let Some(poses) = designed(&session, session.poses_gains()) else {
+            self.calibration_book(id, |v| {
+                v.finish(
+                    CalibrationStatus::Aborted,
+                    now,
+                    Some("the poses' controller (flat) could not be designed".into()),
+                )
+            });
+            return Ok(self.calibration_entry(id).unwrap_or(view));
+        };
         let copy_at_start = session.wants_controller();
-        let mut free_on = false;
-        if let (true, Some((g, d))) = (copy_at_start, &swing) {
+        let mut gains_on = GainsOn::Own;
+        // Before the run: the first swing's gains, or where no swing comes
+        // first the poses'.
+        let first = if copy_at_start {
+            swing.as_ref().map(|g| (g, GainsOn::Swing))
+        } else if session.wants_poses_gains() {
+            Some((&poses, GainsOn::Poses))
+        } else {
+            None
+        };
+        if let Some(((g, d), on)) = first {
             let to = Retune::Gains(Box::new(g.clone()), Box::new(d.clone()));
             if self
                 .to_loop
                 .try_send(Command::Retune { goal: id, to })
                 .is_ok()
             {
-                session.swing_released();
-                free_on = true;
+                match on {
+                    GainsOn::Swing => session.swing_released(),
+                    _ => session.poses_gains_taken(),
+                }
+                gains_on = on;
             }
         }
         let (samples_tx, samples) = bounded(TAP_CAPACITY);
@@ -350,8 +387,9 @@ impl CalibrationJob {
             canceled: false,
             fit: None,
             swing,
+            poses,
             own,
-            free_on,
+            gains_on,
             before_rod: None,
         });
         self.calibration_book(id, |_| {});
@@ -469,7 +507,7 @@ impl CalibrationJob {
                     .is_ok()
                 {
                     a.session.swing_released();
-                    a.free_on = true;
+                    a.gains_on = GainsOn::Swing;
                 }
             }
             if let Some(l) = a.session.loop_rod() {
@@ -493,18 +531,18 @@ impl CalibrationJob {
             }
             let _ = self.to_loop.try_send(Command::Answer { goal: a.id, copy });
         }
-        // A free swing recorded: the damping back (the loop waits for rest).
-        if a.session.wants_damping() && !a.canceled {
-            if let Some((g, d)) = &a.own {
-                let to = Retune::Gains(Box::new(g.clone()), Box::new(d.clone()));
-                if self
-                    .to_loop
-                    .try_send(Command::Retune { goal: a.id, to })
-                    .is_ok()
-                {
-                    a.session.damping_restored();
-                    a.free_on = false;
-                }
+        // The last swing recorded: the poses' gains, the damping back on
+        // (the loop takes them at rest).
+        if a.session.wants_poses_gains() && !a.canceled {
+            let (g, d) = &a.poses;
+            let to = Retune::Gains(Box::new(g.clone()), Box::new(d.clone()));
+            if self
+                .to_loop
+                .try_send(Command::Retune { goal: a.id, to })
+                .is_ok()
+            {
+                a.session.poses_gains_taken();
+                a.gains_on = GainsOn::Poses;
             }
         }
         let (id, canceled) = (a.id, a.canceled);
@@ -628,7 +666,9 @@ impl CalibrationJob {
     }
 
     /// The run has ended: the loop gets back the controller it had before
-    /// the swings' rod, or its own gains where a free swing was cut short.
+    /// the swings' rod, switched back to its own gains here (it ran the
+    /// poses' when it was replaced; one change, as the loop holds one),
+    /// or its own gains where the run ended before the rod was taken.
     fn restore(&mut self) {
         let Some(a) = self.active.as_mut() else {
             return;
@@ -639,16 +679,23 @@ impl CalibrationJob {
             }
         }
         let to = match (a.before_rod.take(), &a.own) {
-            (Some(next), _) => Retune::Model {
-                next,
-                spent: self.spent.0.clone(),
-            },
-            (None, Some((g, d))) if a.free_on => {
+            (Some(mut next), own) => {
+                if let Some((g, d)) = own {
+                    if let Err(e) = next.set_gains(g.clone(), d.clone()) {
+                        tracing::warn!("calibration {}: the loop's own gains: {e}", a.id);
+                    }
+                }
+                Retune::Model {
+                    next,
+                    spent: self.spent.0.clone(),
+                }
+            }
+            (None, Some((g, d))) if a.gains_on != GainsOn::Own => {
                 Retune::Gains(Box::new(g.clone()), Box::new(d.clone()))
             }
             _ => return,
         };
-        a.free_on = false;
+        a.gains_on = GainsOn::Own;
         let _ = self.to_loop.try_send(Command::Retune { goal: a.id, to });
     }
 
@@ -730,6 +777,9 @@ mod tests {
             }
             _ => panic!("then the run"),
         }
-        assert!(job.active.as_ref().is_some_and(|a| a.free_on));
+        assert!(job
+            .active
+            .as_ref()
+            .is_some_and(|a| a.gains_on == GainsOn::Swing));
     }
 }
