@@ -773,9 +773,13 @@ impl ControlLoop {
                         Err(crate::model::ControlError::Measurement(
                             EstimatorError::TooFewSensors { what, .. },
                         )) => self.enter_fault(FaultReason::Sensors { what }),
-                        Err(_) => self.enter_fault(FaultReason::BadData {
-                            field: "measurement (refused by the estimator)",
-                        }),
+                        Err(e) => {
+                            // Once, as the loop enters the fault: why, for the log.
+                            tracing::error!("the estimator refused the measurement: {e}");
+                            self.enter_fault(FaultReason::BadData {
+                                field: "measurement (refused by the estimator)",
+                            })
+                        }
                     }
                 } else {
                     self.pilot.idle();
