@@ -243,6 +243,17 @@ mod tests {
         assert!(times[..2].iter().all(|t| t.reading_s() == 0.0));
         assert!(times[2..].iter().all(|t| t.reading_s() > 0.5));
         assert_eq!(measured.swing_rests, vec![Some(16), None, None]);
+        // The poses' gains were taken once the last swing's record was
+        // complete (its step's end and two periods: the switch never falls
+        // inside a record) and before the rest after it was read.
+        let period = 2.0 * std::f64::consts::PI * (cfg.l / cfg.g).sqrt();
+        let since = session.poses_gains_since().unwrap();
+        let recorded = times[2].arrived + crate::calibration::session::FREE_SWING_PERIODS * period;
+        assert!(
+            since >= recorded - 2e-3 && since <= times[2].reading,
+            "{since} s against the record's end {recorded} s and the reading {} s",
+            times[2].reading
+        );
         assert_eq!(measured.legs.len(), 16);
         assert!(measured.legs.iter().all(|l| l.len() > 1000));
         let r = session.solve(&measured).unwrap();

@@ -209,8 +209,9 @@ pub struct Session {
     last: f64,
     /// [`Session::loop_rod`] was given.
     rod_given: bool,
-    /// The driver runs [`Session::poses_gains`] ([`Session::poses_gains_taken`]).
-    poses_on: bool,
+    /// Since when (the last sample's time) the driver runs
+    /// [`Session::poses_gains`] ([`Session::poses_gains_taken`]).
+    poses_on: Option<f64>,
     /// Each stage's times (excitations, then poses), where begun.
     times: Vec<Option<StageTimes>>,
     /// Each pose's leg as recorded ([`Measured::legs`]).
@@ -238,7 +239,7 @@ impl Session {
             first: None,
             last: 0.0,
             rod_given: false,
-            poses_on: false,
+            poses_on: None,
             times: vec![None; n + k],
             legs: vec![Vec::new(); if req.groups.masses { n } else { 0 }],
         })
@@ -444,7 +445,7 @@ impl Session {
             }
             return Some(Answer::Measured);
         }
-        if last && !self.poses_on {
+        if last && self.poses_on.is_none() {
             // The poses' gains first ([`Session::wants_poses_gains`]: for a
             // free swing the damping back on), so the rest read is the one
             // the poses' controller holds.
@@ -600,15 +601,21 @@ impl Session {
     /// or at the start where there is none. Once: the poses' legs are
     /// planned for those gains ([`Session::specs`]).
     pub fn wants_poses_gains(&self) -> bool {
-        !self.poses_on && self.excited.iter().all(|e| e.recorded)
+        self.poses_on.is_none() && self.excited.iter().all(|e| e.recorded)
     }
 
     /// The driver runs [`Session::poses_gains`] (the last swing's record
     /// is complete, or there is none: [`Session::wants_poses_gains`]).
     pub fn poses_gains_taken(&mut self) {
         if self.excited.iter().all(|e| e.recorded) {
-            self.poses_on = true;
+            self.poses_on.get_or_insert(self.last);
         }
+    }
+
+    /// When the driver took [`Session::poses_gains`]: the time of the last
+    /// sample before ([`Session::poses_gains_taken`]), where it has.
+    pub fn poses_gains_since(&self) -> Option<f64> {
+        self.poses_on
     }
 
     /// The controller at rest just before the next excitation

@@ -547,6 +547,11 @@ impl CalibrationJob {
             {
                 a.session.poses_gains_taken();
                 a.gains_on = GainsOn::Poses;
+                tracing::debug!(
+                    "calibration {}: the poses' gains sent after the sample of t = {:.3} s",
+                    a.id,
+                    a.session.poses_gains_since().unwrap_or(f64::NAN)
+                );
             }
         }
         let (id, canceled) = (a.id, a.canceled);
