@@ -242,13 +242,6 @@ impl Pilot {
     pub fn set_gains(&mut self, gains: Gains, design: Design) -> Result<(), GainsError> {
         self.controller.apply_design(gains, design)
     }
-
-    /// How long the reference must be at rest before the integrators run
-    /// whatever the error, s ([`Controller::set_integral_delay`]; a
-    /// calibration's controller on the swings' rod).
-    pub fn set_integral_delay(&mut self, s: f64) {
-        self.controller.set_integral_delay(s);
-    }
 }
 
 #[cfg(test)]

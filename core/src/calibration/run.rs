@@ -5,7 +5,7 @@
 //! the stage engine as the server runs it, the session measuring at each
 //! pose, then the fits.
 
-use super::session::{Session, POSE_INTEGRAL_DELAY_S, POSE_TIMEOUT_S};
+use super::session::{Session, POSE_TIMEOUT_S};
 use super::still::RawSample;
 use super::{CalibrationError, CalibrationResult, Request};
 use crate::closed_loop::ClosedLoop;
@@ -164,9 +164,8 @@ fn poses_gains(session: &mut Session, cl: &mut ClosedLoop) {
 
 /// The loop's model takes the swings' rod `l` ([`Session::loop_rod`]),
 /// at rest before the first pose: a controller of the model with that rod
-/// and the poses' gains ([`Session::poses_gains`]), its integrators held
-/// at rest for [`POSE_INTEGRAL_DELAY_S`], takes over where the reference
-/// holds (its estimator starts again from the next reading).
+/// and the poses' gains ([`Session::poses_gains`]) takes over where the
+/// reference holds (its estimator starts again from the next reading).
 fn remodel(
     cfg: &Config,
     session: &Session,
@@ -182,7 +181,6 @@ fn remodel(
     .map_err(|e| {
         CalibrationError::Measurement(format!("the controller on the swings' rod: {e}"))
     })?;
-    c.set_integral_delay(POSE_INTEGRAL_DELAY_S);
     let at = cl.controller.reference_now().pos;
     c.start_at(at + nalgebra::Vector3::new(0.0, 0.0, l), at);
     cl.controller = c;

@@ -90,20 +90,6 @@ pub const LEG_SPEED: f64 = 2.0;
 /// docs/calibration.md).
 pub const LEG_ACCEL: f64 = 1.5;
 
-/// How long the loop's controller on the swings' rod (the one the poses
-/// run on: [`Session::loop_rod`]) holds its horizontal integrators once
-/// the reference is at rest outside their band, s (the loop's own: a
-/// second, [`crate::control::INTEGRAL_DELAY`]): longer than a pose's stay,
-/// its arrival and its reading. A reading is kinematic, so where the
-/// integrators would pull the robot does not matter to it; their pull at a
-/// second's rest did: on a model whose pulleys are 10 mm off the flat
-/// controller arrives some millimetres from where its estimate puts the
-/// reference, and that pull spoiled the first windows at 7 of 16 poses
-/// (1.7-2 s of wait each, 13.8 s in all; with 3 s, 3.9 s in all, the
-/// pulleys and zeros as close: docs/calibration.md). Where the robot stays
-/// longer (it does not come to rest) they open then, as the loop's do.
-pub const POSE_INTEGRAL_DELAY_S: f64 = 3.0;
-
 /// How long a pose may take to come to rest, s (then the calibration is
 /// aborted: the engine's measurement timeout).
 pub const POSE_TIMEOUT_S: f64 = 30.0;

@@ -24,10 +24,6 @@ pub(super) struct Law {
     pub(super) dither: (f64, f64, bool),
     pub(super) ticks: u64,
     pub(super) rest_time: f64,
-    /// How long the reference must be at rest before the integrators run
-    /// whatever the error, s ([`super::INTEGRAL_DELAY`] unless set:
-    /// [`super::Controller::set_integral_delay`]).
-    pub(super) integral_delay: f64,
     pub(super) geometry: CableGeometry,
     /// The drives' lag the flat feed-forward leads, s: the model's
     /// `force_lag` `τ` (a drive of lag `τ` commanded `F + τ Ḟ` gives `F` on
@@ -52,7 +48,7 @@ impl Law {
         self.rest_time = if at_rest { self.rest_time + dt } else { 0.0 };
         let gate = at_rest
             && ((w.pos - est.reflector).norm() < self.integral_band
-                || self.rest_time > self.integral_delay);
+                || self.rest_time > INTEGRAL_DELAY);
         // The vertical axis has no pendulum mode (the rod is rigid along
         // it), so its integrators always run: they carry a wrong model mass.
         let open = if gate { 1.0 } else { 0.0 };

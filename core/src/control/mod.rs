@@ -247,7 +247,6 @@ impl Controller {
             ),
             ticks: 0,
             rest_time: 0.0,
-            integral_delay: INTEGRAL_DELAY,
             geometry,
             lead: law::lead_of(model.force_lag, cfg.dt(), gains.lead_hold),
         };
@@ -366,18 +365,6 @@ impl Controller {
     /// The control period, s.
     pub fn period(&self) -> f64 {
         self.dt
-    }
-
-    /// How long the reference must be at rest before the horizontal
-    /// integrators run whatever the error (outside the gains'
-    /// `integral_band`), s; [`INTEGRAL_DELAY`] unless set. A calibration's
-    /// poses set it longer than a pose's stay
-    /// ([`crate::calibration::session::POSE_INTEGRAL_DELAY_S`]): their
-    /// readings are kinematic, so where the integrators would pull the robot
-    /// matters not, and the pull at a second's rest spoiled the reading's
-    /// window. Kept through gains changes.
-    pub fn set_integral_delay(&mut self, s: f64) {
-        self.law.integral_delay = s;
     }
 
     /// Rod length of the model, m.

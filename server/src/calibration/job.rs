@@ -26,7 +26,7 @@
 use std::sync::{Arc, Mutex};
 
 use cabletwin_core::calibration::run::aborted_why;
-use cabletwin_core::calibration::session::{Session, POSE_INTEGRAL_DELAY_S};
+use cabletwin_core::calibration::session::Session;
 use cabletwin_core::calibration::{CalibrationError, CalibrationResult};
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
 use nalgebra::Vector3;
@@ -143,17 +143,13 @@ fn designed(session: &Session, gains: Gains) -> Option<(Gains, Design)> {
     }
 }
 
-/// The model's controller on the swings' rod `l`, with the poses' gains,
-/// its integrators held at rest for [`POSE_INTEGRAL_DELAY_S`] (as core's
-/// driver builds it).
+/// The model's controller on the swings' rod `l`, with the poses' gains.
 fn on_rod(session: &Session, l: f64) -> Result<Pilot, crate::pilot::PilotError> {
     let model = cabletwin_core::config::Config {
         l,
         ..session.model().clone()
     };
-    let mut p = Pilot::new(&model, &session.poses_gains())?;
-    p.set_integral_delay(POSE_INTEGRAL_DELAY_S);
-    Ok(p)
+    Pilot::new(&model, &session.poses_gains())
 }
 
 /// A calibration's job on the goals thread: the calibration running (its
