@@ -315,19 +315,24 @@ async fn row(f: Failure) -> (After, Told) {
     }
     tokio::time::sleep(Duration::from_millis(2500)).await;
     let rows = read_record(&record);
-    // A hook fires at the loop's next period after its request is answered,
-    // a round trip the test does not time (tens of milliseconds on a loaded
-    // machine, the move going on at its top speed): its failure is where
-    // the server's commands stopped, the last one the emulator recorded
-    // taking. The test's own acts (a signal, the link cut) are the failure.
-    if matches!(f, Failure::Panic | Failure::NanReading) {
+    // Where the server's commands stop (every failure here but the
+    // journal's, the refused gain and the controlled stop), the failure
+    // reaches the cell where the drives took their last command, as the
+    // emulator recorded it: not the record's row read before the act, which
+    // lags the cell by however late the emulator wrote it, nor the act's
+    // request (a hook fires at the loop's next period after its answer).
+    let commands_stop = !matches!(
+        f,
+        Failure::JournalFull | Failure::ControlledStopUnderQueue | Failure::AbsurdGain
+    );
+    if commands_stop {
         let stopped = rows
             .last()
             .and_then(|r| r.last_command)
             .expect("the drives took commands");
         assert!(
             stopped >= at - 0.01,
-            "{f:?}: the commands stopped at {stopped} s, before the request at {at} s"
+            "{f:?}: the commands stopped at {stopped} s, before the act at {at} s"
         );
         at = stopped;
     }
