@@ -117,6 +117,17 @@ enum Failure {
 }
 
 impl Failure {
+    /// Whether the failure stops the cell: the server sends no more
+    /// commands and the drives brake. The journal's failure and the refused
+    /// gain stop nothing, and the controlled stop keeps commanding (its
+    /// smooth brake at the planner's a_max).
+    fn stops_the_cell(self) -> bool {
+        !matches!(
+            self,
+            Failure::JournalFull | Failure::ControlledStopUnderQueue | Failure::AbsurdGain
+        )
+    }
+
     fn name(self) -> &'static str {
         match self {
             Failure::Kill => "server killed (SIGKILL)",
@@ -315,17 +326,12 @@ async fn row(f: Failure) -> (After, Told) {
     }
     tokio::time::sleep(Duration::from_millis(2500)).await;
     let rows = read_record(&record);
-    // Where the server's commands stop (every failure here but the
-    // journal's, the refused gain and the controlled stop), the failure
+    // Where the server's commands stop (`Failure::stops_the_cell`), the failure
     // reaches the cell where the drives took their last command, as the
     // emulator recorded it: not the record's row read before the act, which
     // lags the cell by however late the emulator wrote it, nor the act's
     // request (a hook fires at the loop's next period after its answer).
-    let commands_stop = !matches!(
-        f,
-        Failure::JournalFull | Failure::ControlledStopUnderQueue | Failure::AbsurdGain
-    );
-    if commands_stop {
+    if f.stops_the_cell() {
         let stopped = rows
             .last()
             .and_then(|r| r.last_command)
@@ -419,10 +425,7 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
             "force_min_n": a.forces.0,
             "force_max_n": a.forces.1,
             "swing_rad": a.swing,
-            "stops_the_cell": !matches!(
-                f,
-                Failure::JournalFull | Failure::ControlledStopUnderQueue | Failure::AbsurdGain
-            ),
+            "stops_the_cell": f.stops_the_cell(),
             "health": t.health,
             "state": t.state,
             "audit": t.audit,
@@ -436,10 +439,7 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
         // A controlled stop brakes at the planner's a_max, a failure and
         // the quick stop at the drives' quick stop; the journal's failure
         // and the refused gain stop nothing (the move goes on).
-        if !matches!(
-            f,
-            Failure::JournalFull | Failure::ControlledStopUnderQueue | Failure::AbsurdGain
-        ) {
+        if f.stops_the_cell() {
             assert!(a.travel <= 0.05, "{f:?}: travelled {} m", a.travel);
             assert!(a.rest <= 1.0, "{f:?}: at rest after {} s", a.rest);
         }

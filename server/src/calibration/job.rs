@@ -276,6 +276,19 @@ impl CalibrationJob {
         self.changed.notify_waiters();
     }
 
+    /// A calibration `id` that ends `aborted` with `why` before its run is
+    /// on the loop: its entry as booked (`view` where the book has none).
+    fn aborted_at_start(
+        &self,
+        id: u64,
+        now: f64,
+        view: CalibrationView,
+        why: String,
+    ) -> CalibrationView {
+        self.calibration_book(id, |v| v.finish(CalibrationStatus::Aborted, now, Some(why)));
+        self.calibration_entry(id).unwrap_or(view)
+    }
+
     /// Why no calibration may start (or be applied) now.
     fn busy(&self, cell: &Lent<'_>) -> Option<Busy> {
         if cell.in_fault {
@@ -308,12 +321,7 @@ impl CalibrationJob {
         self.book.locked().put(view.clone());
         let run = match session.goal_run(here, cell.layout) {
             Ok(run) => run,
-            Err(e) => {
-                self.calibration_book(id, |v| {
-                    v.finish(CalibrationStatus::Aborted, now, Some(e.to_string()))
-                });
-                return Ok(self.calibration_entry(id).unwrap_or(view));
-            }
+            Err(e) => return Ok(self.aborted_at_start(id, now, view, e.to_string())),
         };
         // A controller a run before this one handed back late.
         while self.spent.1.try_recv().is_ok() {}
@@ -321,14 +329,8 @@ impl CalibrationJob {
         let own = designed(&session, session.gains().clone());
         // The poses' legs are planned for their gains: without them no run.
         let Some(poses) = designed(&session, session.poses_gains()) else {
-            self.calibration_book(id, |v| {
-                v.finish(
-                    CalibrationStatus::Aborted,
-                    now,
-                    Some("the poses' controller (flat) could not be designed".into()),
-                )
-            });
-            return Ok(self.calibration_entry(id).unwrap_or(view));
+            let why = "the poses' controller (flat) could not be designed";
+            return Ok(self.aborted_at_start(id, now, view, why.into()));
         };
         let copy_at_start = session.wants_controller();
         let mut gains_on = GainsOn::Own;
@@ -368,14 +370,8 @@ impl CalibrationJob {
             tap: Some(tap),
         };
         if self.to_loop.try_send(cmd).is_err() {
-            self.calibration_book(id, |v| {
-                v.finish(
-                    CalibrationStatus::Aborted,
-                    now,
-                    Some("the control loop is busy".into()),
-                )
-            });
-            return Ok(self.calibration_entry(id).unwrap_or(view));
+            let why = "the control loop is busy";
+            return Ok(self.aborted_at_start(id, now, view, why.into()));
         }
         self.active = Some(Active {
             id,

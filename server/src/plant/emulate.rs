@@ -192,49 +192,34 @@ impl Recorder {
         self.out.flush()
     }
 
-    /// Writes one row.
     /// Writes one row: the truth `t` and the emulator time of the last
     /// command taken (`None` before the first).
     pub fn row(&mut self, t: &Truth, last_command: Option<f64>) -> std::io::Result<()> {
-        let (p, r, l, f) = (t.connection_point, t.reflector, t.cable_lengths, t.tensions);
+        let [p, r, l, f] = [t.connection_point, t.reflector, t.cable_lengths, t.tensions].map(Xyz);
         match self.format {
             RecordFormat::Csv => self.line(format_args!(
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                "{},{p},{r},{l},{f},{}",
                 t.time,
-                p.x,
-                p.y,
-                p.z,
-                r.x,
-                r.y,
-                r.z,
-                l.x,
-                l.y,
-                l.z,
-                f.x,
-                f.y,
-                f.z,
                 Maybe(last_command, "")
             )),
             RecordFormat::JsonLines => self.line(format_args!(
-                "{{\"time\":{},\"connection_point\":[{},{},{}],\"reflector\":[{},{},{}],\
-                 \"cable_lengths\":[{},{},{}],\"cable_forces\":[{},{},{}],\
+                "{{\"time\":{},\"connection_point\":[{p}],\"reflector\":[{r}],\
+                 \"cable_lengths\":[{l}],\"cable_forces\":[{f}],\
                  \"last_command_time\":{}}}",
                 t.time,
-                p.x,
-                p.y,
-                p.z,
-                r.x,
-                r.y,
-                r.z,
-                l.x,
-                l.y,
-                l.z,
-                f.x,
-                f.y,
-                f.z,
                 Maybe(last_command, "null")
             )),
         }
+    }
+}
+
+/// A vector of a record, written `x,y,z` (a CSV row's three fields, a JSON
+/// array's body).
+struct Xyz(Vector3<f64>);
+
+impl std::fmt::Display for Xyz {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{},{},{}", self.0.x, self.0.y, self.0.z)
     }
 }
 
