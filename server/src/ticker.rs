@@ -73,7 +73,15 @@ impl Ticker {
                 std::thread::sleep(left);
             }
         }
-        let woke = Instant::now();
+        self.woke(Instant::now())
+    }
+
+    /// The bookkeeping of a wake-up at `woke` for the deadline `self.next`:
+    /// its lateness recorded and returned, the next deadline set, and the
+    /// periods `woke` skipped whole counted as misses. No clock is read here,
+    /// so the tests give the instants.
+    fn woke(&mut self, woke: Instant) -> Duration {
+        let deadline = self.next;
         let late = woke.saturating_duration_since(deadline);
         self.jitter
             .saturating_record((late.as_micros() as u64).clamp(1, JITTER_MAX_US));
@@ -97,7 +105,12 @@ impl Ticker {
     /// Call when the tick's work is done: counts a miss when it ran past the
     /// next deadline.
     pub fn finish(&mut self) {
-        if Instant::now() > self.next {
+        self.finished(Instant::now());
+    }
+
+    /// [`Ticker::finish`] with the work done at `now`.
+    fn finished(&mut self, now: Instant) {
+        if now > self.next {
             self.misses += 1;
         }
     }
@@ -107,31 +120,73 @@ impl Ticker {
 mod tests {
     use super::*;
 
+    const P: Duration = Duration::from_millis(2);
+    const US: Duration = Duration::from_micros(1);
+
+    /// A ticker whose first deadline is `P` after the instant it returns.
+    /// The tests below give every wake-up's instant, so a busy machine that
+    /// wakes them late changes nothing.
+    fn ticker() -> (Ticker, Instant) {
+        let t = Ticker::new(P, false);
+        let start = t.next - P;
+        (t, start)
+    }
+
+    #[test]
+    fn a_wake_on_time_records_its_lateness_and_moves_one_period() {
+        let (mut t, start) = ticker();
+        assert_eq!(t.woke(start + P + 30 * US), 30 * US);
+        assert_eq!(t.next, start + 2 * P);
+        assert_eq!(t.misses, 0);
+        assert_eq!(t.jitter.len(), 1);
+        // Early (the deadline is still ahead): lateness 0, no drift.
+        assert_eq!(t.woke(start + 2 * P - 5 * US), Duration::ZERO);
+        assert_eq!(t.next, start + 3 * P);
+    }
+
     #[test]
     fn overrun_counts_a_miss_and_skips_whole_periods() {
-        let mut t = Ticker::new(Duration::from_millis(2), false);
-        t.wait();
-        assert_eq!(t.misses, 0);
-        // Work that takes 2.5 periods: finish() sees the next deadline passed.
-        std::thread::sleep(Duration::from_millis(5));
-        t.finish();
+        let (mut t, start) = ticker();
+        t.woke(start + P);
+        t.finished(start + P + 1500 * US);
+        assert_eq!(t.misses, 0, "work within its period");
+        // Work that takes 2.5 periods: the next deadline passed.
+        t.finished(start + P + 5 * P / 2);
         assert_eq!(t.misses, 1);
-        // The next wait wakes late by more than a period: skipped periods counted.
-        t.wait();
-        assert!(t.misses >= 2, "misses {}", t.misses);
-        assert!(t.next > Instant::now(), "re-anchored on a future deadline");
+        // The next wake-up is 1.5 periods past its deadline (start + 2P):
+        // the deadline at 3P is lost whole, and the ticker re-anchors on 4P,
+        // the first one still ahead, instead of a burst of late ticks.
+        t.woke(start + 2 * P + 3 * P / 2);
+        assert_eq!(t.misses, 2);
+        assert_eq!(t.next, start + 4 * P);
+        // Exactly on a later deadline: that one is lost too.
+        t.woke(start + 5 * P);
+        assert_eq!(t.misses, 3);
+        assert_eq!(t.next, start + 6 * P);
     }
 
     #[test]
     fn a_shift_moves_every_deadline_after_it() {
-        let mut t = Ticker::new(Duration::from_millis(2), false);
-        t.wait();
-        let before = t.next;
-        t.shift(Duration::from_micros(700));
-        assert_eq!(t.next, before + Duration::from_micros(700));
-        t.wait();
-        assert_eq!(t.next, before + Duration::from_micros(2700));
+        let (mut t, start) = ticker();
+        t.woke(start + P);
+        assert_eq!(t.next, start + 2 * P);
+        t.shift(700 * US);
+        assert_eq!(t.next, start + 2 * P + 700 * US);
+        // Woken at the shifted deadline: on time, one longer period, no miss.
+        assert_eq!(t.woke(start + 2 * P + 700 * US), Duration::ZERO);
+        assert_eq!(t.next, start + 3 * P + 700 * US);
         assert_eq!(t.misses, 0);
+    }
+
+    #[test]
+    fn wait_sleeps_to_the_deadline() {
+        // The one test on the real clock: asserts only what lateness cannot
+        // break (the wait never returns before its deadline).
+        let mut t = Ticker::new(P, false);
+        let deadline = t.next;
+        t.wait();
+        assert!(Instant::now() >= deadline);
+        assert!(t.next > deadline);
     }
 
     #[test]

@@ -132,16 +132,21 @@ mod tests {
 
     #[test]
     fn a_heartbeat_goes_stale_after_its_limit_and_a_panic_is_for_good() {
+        // The limits are far from the test's own pauses either way, so a
+        // busy machine that stops it for a while changes nothing: a fresh
+        // beat is judged against 10 s, a stale one against 1 ms after 5.
         let h = Heartbeat::default();
         assert_eq!(h.verdict(), None, "no period yet: nothing to judge");
-        h.stall_after(Duration::from_millis(20));
+        h.stall_after(Duration::from_secs(10));
         h.beat();
         assert_eq!(h.verdict(), None);
-        std::thread::sleep(Duration::from_millis(30));
+        std::thread::sleep(Duration::from_millis(5));
+        h.stall_after(Duration::from_millis(1));
         match h.verdict() {
-            Some(FaultReason::Stalled { ms }) => assert!(ms >= 20, "{ms}"),
+            Some(FaultReason::Stalled { ms }) => assert!(ms >= 5, "{ms}"),
             v => panic!("{v:?}"),
         }
+        h.stall_after(Duration::from_secs(10));
         h.beat();
         assert_eq!(h.verdict(), None, "on time again");
         h.panicked();
