@@ -187,6 +187,22 @@ pub fn start_emulator(bin: &str, listen: &str, args: &[&str]) -> Proc {
     Proc::spawn(bin, &all, "cabletwin emulate listening on udp://")
 }
 
+/// [`start_emulator`] with the plant's thread in real time
+/// (`--realtime-cpu 0`: pinned to CPU 0 under SCHED_FIFO where the OS
+/// allows it; a [`start_server_realtime`] server's loop takes the last
+/// CPU), as a real cell's drives are: a busy machine then cannot hold the
+/// physics back while the server's commands run on, for a test that
+/// measures what the cell does from the emulator's record. On one CPU it
+/// is [`start_emulator`].
+pub fn start_emulator_realtime(bin: &str, listen: &str, args: &[&str]) -> Proc {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut all = args.to_vec();
+    if cpus >= 2 {
+        all.extend(["--realtime-cpu", "0"]);
+    }
+    start_emulator(bin, listen, &all)
+}
+
 async fn answer(r: reqwest::Result<reqwest::Response>) -> (u16, Value) {
     let r = r.expect("request");
     let status = r.status().as_u16();

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use cabletwin_e2e::{start_emulator, start_server_realtime};
+use cabletwin_e2e::{start_emulator_realtime, start_server_realtime};
 use serde_json::json;
 
 mod calibration_common;
@@ -37,11 +37,7 @@ async fn a_cell_is_calibrated_over_udp() {
     );
     // The emulated cell keeps its time as hardware would (its thread on
     // CPU 0 under SCHED_FIFO), the server's control thread on the last CPU.
-    let mut emu = start_emulator(
-        BIN,
-        "127.0.0.1:0",
-        &["--config", &truth, "--realtime-cpu", "0"],
-    );
+    let mut emu = start_emulator_realtime(BIN, "127.0.0.1:0", &["--config", &truth]);
     let udp = emu.addr.clone();
     let s = start_server_realtime(
         BIN,

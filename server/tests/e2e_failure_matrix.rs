@@ -8,7 +8,9 @@
 //! asserts its targets and prints itself as a table row
 //! (`cargo test -p cabletwin --test e2e_failure_matrix -- --nocapture`);
 //! with `CABLETWIN_MATRIX_JSON=FILE` it writes the rows as JSON
-//! (docs/results/failure_matrix.json, the table of docs/results.md).
+//! (docs/results/failure_matrix.json, the table of docs/results.md), and
+//! with `CABLETWIN_MATRIX_KEEP=DIR` it keeps each attempt's record there
+//! (`DIR/<failure>-<attempt>.csv`).
 //!
 //! The rows run one after the other (each a server and an emulator in real
 //! time: side by side they would share two cores).
@@ -20,8 +22,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use cabletwin_e2e::{start_emulator, temp_dir, vec3, Proc, Server};
-use record_common::{after, read_record, After};
+use cabletwin_e2e::{start_emulator_realtime, temp_dir, vec3, Proc, Server};
+use record_common::{after, longest_without_command, read_record, After};
 use serde_json::{json, Value};
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
@@ -181,12 +183,63 @@ async fn told(s: &Server, reason_has: &str) -> Told {
     }
 }
 
+/// How the move went from its start up to the failure, from the server's
+/// `/api/timing` there and at the act.
+#[derive(Debug, Clone, Copy, Default)]
+struct Approach {
+    /// The control loop's periods on the way.
+    periods: u64,
+    /// Its deadline misses.
+    misses: u64,
+    /// Its periods without a fresh sensor frame (the estimate on its
+    /// prediction).
+    without_frame: u64,
+    /// Periods the drives held an older command than the newest sent.
+    commands_missed: u64,
+    /// The longest the drives went without a command before the failure, s.
+    longest_without_command: f64,
+}
+
+impl Approach {
+    /// Whether the move up to the failure was the one the server planned:
+    /// its loop kept 98 % of its deadlines, three periods in four had a
+    /// fresh frame and the drives took the newest command (between two
+    /// clocks of 1 kHz a tenth of the periods miss one or the other where
+    /// the machine is quiet), and the drives never made their own quick
+    /// stop (50 ms without a command). A busy machine can spoil that: with
+    /// 80-550 misses on the way this machine ran the move at 0.13 or
+    /// 0.35 m/s where it is 0.28 m/s, with forces and a swing off, and what
+    /// the cell does after the failure is then not the failure's alone.
+    fn planned(&self) -> bool {
+        self.misses * 50 <= self.periods
+            && (self.without_frame + self.commands_missed) * 4 <= self.periods
+            && self.longest_without_command < 0.05
+    }
+}
+
+/// Attempts of a row whose move a busy machine spoiled before the failure
+/// ([`Approach::planned`]); the last one is asserted whatever it was.
+const ATTEMPTS: usize = 3;
+
+/// The counters of `/api/timing` that [`Approach`] takes the difference of.
+async fn timing(s: &Server) -> [u64; 4] {
+    let (status, t) = s.get("/api/timing").await;
+    assert_eq!(status, 200, "{t}");
+    let n = |v: &Value| v.as_u64().unwrap_or_else(|| panic!("timing: {t}"));
+    [
+        n(&t["wall_ticks"]),
+        n(&t["deadline_misses"]),
+        n(&t["link"]["periods_without_frame"]),
+        n(&t["link"]["commands_missed"]),
+    ]
+}
+
 /// One row: the fast move, the failure at its top speed, the record read
 /// 2.5 s later, what the operator was told.
-async fn row(f: Failure) -> (After, Told) {
+async fn row(f: Failure, attempt: usize) -> (After, Told, Approach) {
     let dir = temp_dir(&format!("matrix-{f:?}"));
     let record = dir.join("truth.csv");
-    let emu = start_emulator(BIN, "127.0.0.1:0", &["--record", record.to_str().unwrap()]);
+    let emu = start_emulator_realtime(BIN, "127.0.0.1:0", &["--record", record.to_str().unwrap()]);
     let relay = Relay::new(&emu.addr);
     let journal = dir.join("journal.sqlite");
     let journal_arg = if f == Failure::JournalFull {
@@ -203,6 +256,7 @@ async fn row(f: Failure) -> (After, Told) {
     assert_eq!(st["mode"], "holding", "{f:?}: {st}");
     let start = vec3(&st["reflector"]);
     let target = [start[0] + 0.4, start[1], start[2]];
+    let timing_at_start = timing(&s).await;
     s.submit(&json!({"target": target, "duration": 2.0})).await;
     let queue = matches!(
         f,
@@ -219,6 +273,7 @@ async fn row(f: Failure) -> (After, Told) {
         vec3(&v["reflector"])[0] > start[0] + 0.2
     })
     .await;
+    let timing_at_act = timing(&s).await;
     let mut at = read_record(&record).last().expect("rows").time;
     let pid = s.proc.pid().to_string();
     let signal = |sig: &str| {
@@ -343,6 +398,15 @@ async fn row(f: Failure) -> (After, Told) {
         at = stopped;
     }
     let a = after(&rows, at);
+    let [periods, misses, without_frame, commands_missed] =
+        [0, 1, 2, 3].map(|i| timing_at_act[i] - timing_at_start[i]);
+    let approach = Approach {
+        periods,
+        misses,
+        without_frame,
+        commands_missed,
+        longest_without_command: longest_without_command(&rows, at),
+    };
     let reason = match f {
         Failure::Freeze => Some("stalled"),
         Failure::Panic => Some("panicked"),
@@ -380,8 +444,12 @@ async fn row(f: Failure) -> (After, Told) {
     drop(s);
     drop(relay);
     drop(emu);
+    if let Ok(keep) = std::env::var("CABLETWIN_MATRIX_KEEP") {
+        let to = std::path::Path::new(&keep).join(format!("{f:?}-{attempt}.csv"));
+        std::fs::copy(&record, &to).unwrap_or_else(|e| panic!("{}: {e}", to.display()));
+    }
     let _ = std::fs::remove_dir_all(&dir);
-    (a, told_)
+    (a, told_, approach)
 }
 
 #[tokio::test]
@@ -403,7 +471,18 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
         Failure::JournalFull,
         Failure::AbsurdGain,
     ] {
-        let (a, t) = row(f).await;
+        let mut attempt = 1;
+        let (a, t, approach) = loop {
+            let (a, t, approach) = row(f, attempt).await;
+            if approach.planned() || attempt == ATTEMPTS {
+                break (a, t, approach);
+            }
+            eprintln!(
+                "{f:?}: attempt {attempt} of {ATTEMPTS} left out, the machine spoiled the move \
+                 before the failure ({approach:?}; it gave {a:?})"
+            );
+            attempt += 1;
+        };
         println!(
             "| {} | {:.2} m/s | {:.1} mm | {:.2} s | {:.2}-{:.2} N | {:.2} deg | {} | {} | {} |",
             f.name(),
@@ -430,18 +509,30 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
             "state": t.state,
             "audit": t.audit,
         }));
-        assert!(a.speed > 0.2, "{f:?}: at {} m/s, not at speed", a.speed);
+        assert!(
+            a.speed > 0.2,
+            "{f:?}: at {} m/s, not at speed ({approach:?})",
+            a.speed
+        );
         assert!(
             a.forces.0 >= 0.5 - 1e-9 && a.forces.1 <= 50.0 + 1e-9,
-            "{f:?}: forces {:?}",
+            "{f:?}: forces {:?} ({approach:?})",
             a.forces
         );
         // A controlled stop brakes at the planner's a_max, a failure and
         // the quick stop at the drives' quick stop; the journal's failure
         // and the refused gain stop nothing (the move goes on).
         if f.stops_the_cell() {
-            assert!(a.travel <= 0.05, "{f:?}: travelled {} m", a.travel);
-            assert!(a.rest <= 1.0, "{f:?}: at rest after {} s", a.rest);
+            assert!(
+                a.travel <= 0.05,
+                "{f:?}: travelled {} m ({approach:?})",
+                a.travel
+            );
+            assert!(
+                a.rest <= 1.0,
+                "{f:?}: at rest after {} s ({approach:?})",
+                a.rest
+            );
         }
     }
     // The table of docs/results.md (scripts/results.py renders it).

@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-use cabletwin_e2e::{dist, start_emulator, start_server_realtime, temp_dir, vec3};
+use cabletwin_e2e::{dist, start_emulator_realtime, start_server_realtime, temp_dir, vec3};
 use serde_json::json;
 
 mod record_common;
@@ -17,7 +17,7 @@ const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
 async fn a_server_killed_at_top_speed_leaves_the_cell_braked_within_50_mm() {
     let dir = temp_dir("safe-stop");
     let record = dir.join("truth.csv");
-    let emu = start_emulator(BIN, "127.0.0.1:0", &["--record", record.to_str().unwrap()]);
+    let emu = start_emulator_realtime(BIN, "127.0.0.1:0", &["--record", record.to_str().unwrap()]);
     let plant = format!("udp://{}", emu.addr);
     let mut s = start_server_realtime(BIN, &["--plant", &plant]).await;
     let st = s

@@ -49,6 +49,16 @@ pub fn read_record(path: &std::path::Path) -> Vec<Row> {
         .collect()
 }
 
+/// The longest the drives went without a new command between their first
+/// one and `until` (emulator time), s: where it passes the command timeout
+/// (50 ms) the drives made their quick stop before `until`.
+pub fn longest_without_command(rows: &[Row], until: f64) -> f64 {
+    rows.iter()
+        .filter(|r| r.time <= until)
+        .filter_map(|r| r.last_command.map(|c| r.time - c))
+        .fold(0.0, f64::max)
+}
+
 /// The pendulum's angle from the vertical, rad.
 pub fn swing(r: &Row) -> f64 {
     let d = [0, 1, 2].map(|i| r.reflector[i] - r.cp[i]);
