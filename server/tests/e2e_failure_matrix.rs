@@ -23,7 +23,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use cabletwin_e2e::{start_emulator_realtime, temp_dir, vec3, Proc, Server};
-use record_common::{after, longest_without_command, read_record, After};
+use record_common::{after, read_record, After, Approach, Timing};
 use serde_json::{json, Value};
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
@@ -183,56 +183,9 @@ async fn told(s: &Server, reason_has: &str) -> Told {
     }
 }
 
-/// How the move went from its start up to the failure, from the server's
-/// `/api/timing` there and at the act.
-#[derive(Debug, Clone, Copy, Default)]
-struct Approach {
-    /// The control loop's periods on the way.
-    periods: u64,
-    /// Its deadline misses.
-    misses: u64,
-    /// Its periods without a fresh sensor frame (the estimate on its
-    /// prediction).
-    without_frame: u64,
-    /// Periods the drives held an older command than the newest sent.
-    commands_missed: u64,
-    /// The longest the drives went without a command before the failure, s.
-    longest_without_command: f64,
-}
-
-impl Approach {
-    /// Whether the move up to the failure was the one the server planned:
-    /// its loop kept 98 % of its deadlines, three periods in four had a
-    /// fresh frame and the drives took the newest command (between two
-    /// clocks of 1 kHz a tenth of the periods miss one or the other where
-    /// the machine is quiet), and the drives never made their own quick
-    /// stop (50 ms without a command). A busy machine can spoil that: with
-    /// 80-550 misses on the way this machine ran the move at 0.13 or
-    /// 0.35 m/s where it is 0.28 m/s, with forces and a swing off, and what
-    /// the cell does after the failure is then not the failure's alone.
-    fn planned(&self) -> bool {
-        self.misses * 50 <= self.periods
-            && (self.without_frame + self.commands_missed) * 4 <= self.periods
-            && self.longest_without_command < 0.05
-    }
-}
-
 /// Attempts of a row whose move a busy machine spoiled before the failure
 /// ([`Approach::planned`]); the last one is asserted whatever it was.
 const ATTEMPTS: usize = 3;
-
-/// The counters of `/api/timing` that [`Approach`] takes the difference of.
-async fn timing(s: &Server) -> [u64; 4] {
-    let (status, t) = s.get("/api/timing").await;
-    assert_eq!(status, 200, "{t}");
-    let n = |v: &Value| v.as_u64().unwrap_or_else(|| panic!("timing: {t}"));
-    [
-        n(&t["wall_ticks"]),
-        n(&t["deadline_misses"]),
-        n(&t["link"]["periods_without_frame"]),
-        n(&t["link"]["commands_missed"]),
-    ]
-}
 
 /// One row: the fast move, the failure at its top speed, the record read
 /// 2.5 s later, what the operator was told.
@@ -256,7 +209,7 @@ async fn row(f: Failure, attempt: usize) -> (After, Told, Approach) {
     assert_eq!(st["mode"], "holding", "{f:?}: {st}");
     let start = vec3(&st["reflector"]);
     let target = [start[0] + 0.4, start[1], start[2]];
-    let timing_at_start = timing(&s).await;
+    let timing_at_start = Timing::of(&s).await;
     s.submit(&json!({"target": target, "duration": 2.0})).await;
     let queue = matches!(
         f,
@@ -273,7 +226,7 @@ async fn row(f: Failure, attempt: usize) -> (After, Told, Approach) {
         vec3(&v["reflector"])[0] > start[0] + 0.2
     })
     .await;
-    let timing_at_act = timing(&s).await;
+    let timing_at_act = Timing::of(&s).await;
     let mut at = read_record(&record).last().expect("rows").time;
     let pid = s.proc.pid().to_string();
     let signal = |sig: &str| {
@@ -398,15 +351,7 @@ async fn row(f: Failure, attempt: usize) -> (After, Told, Approach) {
         at = stopped;
     }
     let a = after(&rows, at);
-    let [periods, misses, without_frame, commands_missed] =
-        [0, 1, 2, 3].map(|i| timing_at_act[i] - timing_at_start[i]);
-    let approach = Approach {
-        periods,
-        misses,
-        without_frame,
-        commands_missed,
-        longest_without_command: longest_without_command(&rows, at),
-    };
+    let approach = Approach::between(timing_at_start, timing_at_act, &rows, at);
     let reason = match f {
         Failure::Freeze => Some("stalled"),
         Failure::Panic => Some("panicked"),

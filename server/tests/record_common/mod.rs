@@ -1,10 +1,12 @@
 //! The emulator's record (`cabletwin emulate --record FILE.csv`) read back,
 //! and what it shows of the cell after a failure: the connection point's
-//! travel, the time to rest, the cable forces, the pendulum's swing.
+//! travel, the time to rest, the cable forces, the pendulum's swing; and
+//! whether the move up to the failure was the one the server planned
+//! ([`Approach`]).
 
 #![allow(dead_code)]
 
-use cabletwin_e2e::dist;
+use cabletwin_e2e::{dist, Server};
 
 /// One row of the emulator's CSV record.
 #[derive(Debug, Clone, Copy)]
@@ -120,5 +122,76 @@ pub fn after(rows: &[Row], at: f64) -> After {
         rest: rest_at - at,
         forces,
         swing,
+    }
+}
+
+/// The counters of a server's `/api/timing` that [`Approach`] takes the
+/// difference of.
+#[derive(Debug, Clone, Copy)]
+pub struct Timing {
+    wall_ticks: u64,
+    deadline_misses: u64,
+    periods_without_frame: u64,
+    commands_missed: u64,
+}
+
+impl Timing {
+    /// `s`'s counters now (a server on the UDP plant).
+    pub async fn of(s: &Server) -> Timing {
+        let (status, t) = s.get("/api/timing").await;
+        assert_eq!(status, 200, "{t}");
+        let n = |v: &serde_json::Value| v.as_u64().unwrap_or_else(|| panic!("timing: {t}"));
+        Timing {
+            wall_ticks: n(&t["wall_ticks"]),
+            deadline_misses: n(&t["deadline_misses"]),
+            periods_without_frame: n(&t["link"]["periods_without_frame"]),
+            commands_missed: n(&t["link"]["commands_missed"]),
+        }
+    }
+}
+
+/// How the move went from its start up to the failure, from the server's
+/// `/api/timing` there and at the act, and the emulator's record.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Approach {
+    /// The control loop's periods on the way.
+    pub periods: u64,
+    /// Its deadline misses.
+    pub misses: u64,
+    /// Its periods without a fresh sensor frame (the estimate on its
+    /// prediction).
+    pub without_frame: u64,
+    /// Periods the drives held an older command than the newest sent.
+    pub commands_missed: u64,
+    /// The longest the drives went without a command before the failure, s.
+    pub longest_without_command: f64,
+}
+
+impl Approach {
+    /// The move between `start` and `act`, the failure at `at` (emulator
+    /// time) in the record's `rows`.
+    pub fn between(start: Timing, act: Timing, rows: &[Row], at: f64) -> Approach {
+        Approach {
+            periods: act.wall_ticks - start.wall_ticks,
+            misses: act.deadline_misses - start.deadline_misses,
+            without_frame: act.periods_without_frame - start.periods_without_frame,
+            commands_missed: act.commands_missed - start.commands_missed,
+            longest_without_command: longest_without_command(rows, at),
+        }
+    }
+
+    /// Whether the move up to the failure was the one the server planned:
+    /// its loop kept 98 % of its deadlines, three periods in four had a
+    /// fresh frame and the drives took the newest command (between two
+    /// clocks of 1 kHz a tenth of the periods miss one or the other where
+    /// the machine is quiet), and the drives never made their own quick
+    /// stop (50 ms without a command). A busy machine can spoil that: with
+    /// 80-550 misses on the way this machine ran the move at 0.13 or
+    /// 0.35 m/s where it is 0.28 m/s, with forces and a swing off, and what
+    /// the cell does after the failure is then not the failure's alone.
+    pub fn planned(&self) -> bool {
+        self.misses * 50 <= self.periods
+            && (self.without_frame + self.commands_missed) * 4 <= self.periods
+            && self.longest_without_command < 0.05
     }
 }
