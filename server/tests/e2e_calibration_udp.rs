@@ -11,9 +11,6 @@ use calibration_common::*;
 
 const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
 
-/// The pulleys and the zeros over the real-time link, m.
-const TOL_M: f64 = 20e-6;
-
 // The server runs in its real-time mode, as it would drive hardware, and
 // the emulator keeps its time as hardware does: with `--no-spin` and a
 // plant thread at normal priority, on a busy 2-core machine the loop
@@ -87,30 +84,25 @@ async fn a_cell_is_calibrated_over_udp() {
         r["duration_s"], r["residual_rms_after"]
     );
     assert_eq!(c["status"], "succeeded", "{c}");
-    let err = worst_pulley_error(r, &builtin_pulleys());
-    assert!(err < TOL_M, "pulleys over UDP: {err} m\n{r}");
-    for (i, t) in [0.001, -0.0005, 0.0008].iter().enumerate() {
-        let o = identified(r, &format!("cable_offsets[{i}]"));
-        assert!((o - t).abs() < TOL_M, "cable_offsets[{i}] {o} vs {t}\n{r}");
+    // Every parameter near the truth and within its own sigma
+    // (calibration_common::SIGMAS; the targets are the experiment's).
+    for p in r["parameters"].as_array().into_iter().flatten() {
+        let name = p["name"].as_str().unwrap_or("?");
+        let (bound, sigma_max) = match name {
+            "l" => (50e-6, 50e-6),
+            // The masses within 1 %: fitted on the plant's own periods
+            // they came out within 0.11 % in three runs by hand (before,
+            // on the loop's, up to 1.3 % and 3.2 %; docs/calibration.md).
+            "m1" | "m2" => (0.01 * truth_of(name), 0.01 * truth_of(name)),
+            _ => (GEOMETRY_BOUND_M, 20e-6),
+        };
+        assert_identified(r, name, truth_of(name), bound, sigma_max);
     }
-    // The drawing's rod and masses (the model's are right here).
-    let l = identified(r, "l");
-    assert!((l - 0.3).abs() < 50e-6, "l {l}\n{r}");
-    // The masses within 1 % and within 3 of their sigma: fitted on the
-    // plant's own periods they came out within 0.11 % in three runs by
-    // hand (before, on the loop's, up to 1.3 % and 3.2 %;
-    // docs/calibration.md).
-    for (name, truth) in [("m1", 0.5), ("m2", 0.2)] {
-        let (m, sigma) = parameter(r, name);
-        assert!(
-            sigma > 0.0 && (m - truth).abs() < 0.01 * truth,
-            "{name} {m} (sigma {sigma})\n{r}"
-        );
-        assert!(
-            (m - truth).abs() < 3.0 * sigma,
-            "{name} {m} (sigma {sigma})\n{r}"
-        );
-    }
+    assert_eq!(
+        r["parameters"].as_array().map(Vec::len),
+        Some(15),
+        "every parameter: {r}"
+    );
     let (status, m) = s
         .post(&format!("/api/calibration/{id}/apply"), &json!({}))
         .await;

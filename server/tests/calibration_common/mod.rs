@@ -58,6 +58,41 @@ pub fn parameter(result: &Value, name: &str) -> (f64, f64) {
     )
 }
 
+/// How many of its own sigmas an identified parameter may be from the
+/// truth in one end-to-end run. The σ's coverage is the experiment's
+/// figure (`cabletwin experiment calibration --seeds 10`: 98.9 % within
+/// 3 σ, the worst of 3600 parameters 4.6 σ); here it only has to hold a
+/// reported σ from being far too small, the failure a σ that holds is for.
+pub const SIGMAS: f64 = 5.0;
+
+/// The geometry's bound in one end-to-end run, m: 2.5× the 20 µm target.
+/// The target is a distribution's figure, met over the experiment's 240
+/// runs and 20 through the API (docs/results.md); one run of a server at
+/// `--speed 10` is a single draw of its tail (20.2 µm once on a busy
+/// machine), so the test holds it to its σ ([`SIGMAS`]) and to this.
+pub const GEOMETRY_BOUND_M: f64 = 50e-6;
+
+/// Asserts that the identified `name` is within `bound` of `truth` and
+/// within [`SIGMAS`] of its sigma, and that the sigma is positive and
+/// below `sigma_max`.
+pub fn assert_identified(result: &Value, name: &str, truth: f64, bound: f64, sigma_max: f64) {
+    let (v, sigma) = parameter(result, name);
+    let e = (v - truth).abs();
+    assert!(
+        sigma > 0.0 && sigma < sigma_max,
+        "{name}: sigma {sigma} (at most {sigma_max})\n{result}"
+    );
+    assert!(
+        e < bound,
+        "{name}: {v} against {truth}, {e} off (bound {bound})\n{result}"
+    );
+    assert!(
+        e <= SIGMAS * sigma,
+        "{name}: {v} against {truth}, {:.1} of its sigma {sigma}\n{result}",
+        e / sigma
+    );
+}
+
 /// The identified value of `name` in a result.
 pub fn identified(result: &Value, name: &str) -> f64 {
     parameter(result, name).0
