@@ -16,7 +16,9 @@
 //! poses' gains ([`Session::wants_poses_gains`]: the flat controller, the
 //! damping back on) and wait for the rest (with the damping on, each swing
 //! ends at rest). Once the swings are measured their rod can go into the
-//! loop's model ([`Session::loop_rod`]), on the poses' gains; the poses'
+//! loop's model ([`Session::loop_rod`]), and after each reading the
+//! geometry the readings so far show ([`Session::loop_geometry`]), on the
+//! poses' gains; the poses'
 //! legs are least-time, the pendulum at rest at each leg's end
 //! ([`Session::poses_gains`]). At each rest pose the session waits
 //! until the raw readings are still enough ([`Stillness`]: the reading is

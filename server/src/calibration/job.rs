@@ -17,7 +17,9 @@
 //! poses' gains (`flat`, the damping back on) once the last swing is
 //! recorded ([`Session::wants_poses_gains`]; before the run where there is
 //! no swing), and the model's controller on the swings' rod with the poses'
-//! gains before the first pose ([`Session::loop_rod`]). Once the run has
+//! gains before the first pose ([`Session::loop_rod`]), then on the
+//! geometry the readings so far show, after a reading where it has moved
+//! ([`Session::loop_geometry`]). Once the run has
 //! ended, the loop gets back the controller it had before, on its own
 //! gains again (the model as configured, until a result is applied).
 //!
@@ -97,8 +99,8 @@ struct Active {
     own: Option<(Gains, Design)>,
     /// Which of them the loop runs (as sent: the loop takes each at rest).
     gains_on: GainsOn,
-    /// The controller the loop had before the swings' rod was taken (back
-    /// to the loop once the run has ended).
+    /// The controller the loop had before the swings' rod (or the first
+    /// geometry) was taken (back to the loop once the run has ended).
     before_rod: Option<Box<Pilot>>,
 }
 
