@@ -522,7 +522,16 @@ impl Controller {
             self.motion = None;
             return;
         }
-        let brake = Brake::new(&now, a_max);
+        // Where the motion would have come to rest, from here: a brake at
+        // `a_max` from a leg faster than `a_max` stops (a least-time leg
+        // riding the force bounds) would run past the leg's end, out of
+        // the region it was planned in (a calibration canceled on its way
+        // to a pose was left at the pulleys' cone so).
+        let ahead = self
+            .motion
+            .as_ref()
+            .map(|m| m.reference.sample(m.reference.duration()).pos - now.pos);
+        let brake = Brake::within(&now, a_max, ahead);
         self.start_motion(Box::new(brake));
     }
 
@@ -634,9 +643,32 @@ pub struct Brake {
 impl Brake {
     /// Plans the stop from `now`.
     pub fn new(now: &RefSample, a_max: f64) -> Self {
+        Self::within(now, a_max, None)
+    }
+
+    /// Plans the stop from `now`, and where `ahead` (the motion's end
+    /// less `now`'s position) lies in the direction of travel, no farther
+    /// along it than that: the stop is shortened (a harder deceleration
+    /// than `a_max`) where `a_max` would carry it past the motion's end.
+    /// Along the velocity the quintic travels `|v| T/2 + (a₀·v̂) T²/12`;
+    /// `T` is the positive root of that against the distance ahead, never
+    /// below 0.2 s.
+    pub fn within(now: &RefSample, a_max: f64, ahead: Option<Vector3<f64>>) -> Self {
         let v0 = now.vel;
         let a0 = now.acc;
-        let t = (2.0 * v0.norm() / a_max.max(1e-6)).max(0.2);
+        let speed = v0.norm();
+        let mut t = (2.0 * speed / a_max.max(1e-6)).max(0.2);
+        if let Some(d) = ahead.filter(|_| speed > 1e-9) {
+            let dir = v0 / speed;
+            let room = d.dot(&dir);
+            let (b, q) = (speed / 2.0, a0.dot(&dir) / 12.0);
+            if room > 0.0 && b * t + q * t * t > room {
+                let disc = b * b + 4.0 * q * room;
+                if disc >= 0.0 {
+                    t = (2.0 * room / (b + disc.sqrt())).clamp(0.2, t);
+                }
+            }
+        }
         let h = v0 * (t / 2.0) + a0 * (t * t / 12.0);
         let c3 = (h * 20.0 - v0 * (12.0 * t) - a0 * (3.0 * t * t)) / (2.0 * t.powi(3));
         let c4 = (h * -30.0 + v0 * (16.0 * t) + a0 * (3.0 * t * t)) / (2.0 * t.powi(4));
@@ -843,6 +875,34 @@ mod tests {
             vertical < 0.5 * turning && turning > 1e-5,
             "turning {turning} rad, vertical {vertical} rad"
         );
+    }
+
+    #[test]
+    fn a_brake_from_a_fast_leg_ends_within_the_leg() {
+        // 1 m/s along x with 0.3 m of the leg left: at 0.5 m/s² the stop
+        // would take 4 s and 2 m; within the leg it ends by its end.
+        let now = RefSample {
+            pos: Vector3::zeros(),
+            vel: Vector3::new(1.0, 0.0, 0.0),
+            acc: Vector3::new(0.5, 0.0, 0.0),
+            jerk: Vector3::zeros(),
+            snap: Vector3::zeros(),
+        };
+        let free = Brake::new(&now, 0.5);
+        assert!(free.sample(free.duration()).pos.x > 2.0);
+        let b = Brake::within(&now, 0.5, Some(Vector3::new(0.3, 0.01, 0.0)));
+        let end = b.sample(b.duration());
+        assert!((end.pos.x - 0.3).abs() < 1e-9, "{:?}", end.pos);
+        assert_eq!(end.vel, Vector3::zeros());
+        // The end behind (a motion turning back) or far ahead: the stop
+        // at a_max as before.
+        for ahead in [Vector3::new(-0.3, 0.0, 0.0), Vector3::new(5.0, 0.0, 0.0)] {
+            let b = Brake::within(&now, 0.5, Some(ahead));
+            assert_eq!(b.duration(), free.duration());
+        }
+        // Never shorter than 0.2 s.
+        let b = Brake::within(&now, 0.5, Some(Vector3::new(1e-4, 0.0, 0.0)));
+        assert!((b.duration() - 0.2).abs() < 1e-12);
     }
 
     #[test]
