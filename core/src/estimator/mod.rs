@@ -583,21 +583,38 @@ impl StateEstimator {
             .geometry
             .direct_kinematics(&m.cable_lengths, &g1)
             .ok_or_else(|| fail("cable robot", g1, "Gauss-Newton did not converge".into()))?;
-        let r2 = range_direct_kinematics(&self.params.trackers, &m.tracker_paths, &g2)
-            .ok_or_else(|| fail("laser trackers", g2, "Gauss-Newton did not converge".into()))?;
-        let len = (r2 - r1).norm();
-        if (len - self.params.rod_length).abs() > self.params.rod_length_tolerance {
-            return Err(fail(
-                "laser trackers",
-                g2,
-                format!(
-                    "|r2 - r1| = {len:.4} m at r1 = {:?}, r2 = {:?}, rod length is {} m",
-                    [r1.x, r1.y, r1.z],
-                    [r2.x, r2.y, r2.z],
-                    self.params.rod_length
-                ),
-            ));
-        }
+        // The trackers' ranges have mirror solutions. From the guess, and
+        // where that finds none a rod's length from the encoders' fix (a
+        // restart away from the middle, a recover at a calibration's pose,
+        // found the mirror), from the reflector plumb below that fix: the
+        // rod hangs within a few centimetres of it at rest. The guess's
+        // failure is the one told where both fail.
+        let rod = |r2: &Vector3<f64>| {
+            let len = (r2 - r1).norm();
+            ((len - self.params.rod_length).abs() <= self.params.rod_length_tolerance)
+                .then_some(*r2)
+                .ok_or(len)
+        };
+        let from = |g: &Vector3<f64>| {
+            range_direct_kinematics(&self.params.trackers, &m.tracker_paths, g)
+                .ok_or_else(|| fail("laser trackers", *g, "Gauss-Newton did not converge".into()))
+                .and_then(|r2| {
+                    rod(&r2).map_err(|len| {
+                        fail(
+                            "laser trackers",
+                            *g,
+                            format!(
+                                "|r2 - r1| = {len:.4} m at r1 = {:?}, r2 = {:?}, rod length is {} m",
+                                [r1.x, r1.y, r1.z],
+                                [r2.x, r2.y, r2.z],
+                                self.params.rod_length
+                            ),
+                        )
+                    })
+                })
+        };
+        let plumb = r1 - Vector3::new(0.0, 0.0, self.params.rod_length);
+        let r2 = from(&g2).or_else(|e| from(&plumb).map_err(|_| e))?;
         let mut cable = self.cable;
         let mut tracker = self.tracker;
         let sv = self.params.initial_velocity_sigma;

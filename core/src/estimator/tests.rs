@@ -667,14 +667,25 @@ fn reset_starts_again_from_the_next_measurement() {
 
 #[test]
 fn a_fix_on_the_wrong_side_of_the_tracker_plane_is_refused() {
-    // All trackers at z = 0: the reflector's mirror image at z = -0.7 has
-    // the same path lengths. A guess below the plane finds it; the rod
-    // length check (|r2 - r1| = 1.7 m, not 0.3) refuses it.
+    // All trackers at z = 0: the reflector's mirror image below the plane
+    // has the same path lengths. A guess below the plane finds it, the rod
+    // length check refuses it, and the trackers seeded plumb below the
+    // encoders' fix find the reflector.
     let params = EstimatorParams::default();
     let s = sensors(&params, 0.0, 0.0, 0);
-    let mut est = StateEstimator::new(params, R1, Vector3::new(0.0, 0.0, -0.5)).unwrap();
-    let err = est
+    let below = Vector3::new(0.0, 0.0, -0.5);
+    let mut est = StateEstimator::new(params, R1, below).unwrap();
+    let out = est
         .update(&s.exact(&R1, &R2), &Vector3::zeros(), DT)
+        .unwrap();
+    assert!((out.reflector - R2).norm() < 1e-9, "{out:?}");
+    // A reflector 0.6 m below the connection point, not a rod's length:
+    // the guess finds its mirror (|r2 - r1| = 1.4 m), the plumb seed the
+    // reflector 0.6 m off; both are refused, the guess's told.
+    let far = R1 - Vector3::new(0.0, 0.0, 0.6);
+    let mut est = StateEstimator::new(params, R1, below).unwrap();
+    let err = est
+        .update(&s.exact(&R1, &far), &Vector3::zeros(), DT)
         .unwrap_err();
     assert!(
         matches!(
@@ -686,7 +697,7 @@ fn a_fix_on_the_wrong_side_of_the_tracker_plane_is_refused() {
         ),
         "{err}"
     );
-    assert!(err.to_string().contains("1.7000"), "{err}");
+    assert!(err.to_string().contains("1.4000"), "{err}");
     assert!(est.last().is_none());
 }
 
