@@ -98,16 +98,6 @@ pub fn identified(result: &Value, name: &str) -> f64 {
     parameter(result, name).0
 }
 
-pub fn worst_pulley_error(result: &Value, truth: &[[f64; 3]; 3]) -> f64 {
-    let mut worst: f64 = 0.0;
-    for (i, row) in truth.iter().enumerate() {
-        for (k, t) in row.iter().enumerate() {
-            worst = worst.max((identified(result, &format!("pulleys[{i}][{k}]")) - t).abs());
-        }
-    }
-    worst
-}
-
 pub async fn finished(s: &Server, id: u64, within: Duration) -> Value {
     let until = std::time::Instant::now() + within;
     loop {
