@@ -189,15 +189,20 @@ impl Pilot {
     }
 
     /// Takes over `next`'s model, controller and fidelity test where the
-    /// reference holds (a calibration's model on the swings' rod, at
-    /// rest): its estimator starts again from the reflector at the
-    /// reference and the connection point `l` above it, and it holds
-    /// there, as core's calibration driver does. Returns the pilot it
-    /// replaced, to be dropped off the control thread.
+    /// reference holds (a calibration's model so far, at rest): the
+    /// estimator's state is carried over to the new model
+    /// ([`Controller::carry_estimate`]; where that is refused it starts
+    /// again from the reflector at the reference and the connection point
+    /// `l` above it), and it holds there, as core's calibration driver
+    /// does. Returns the pilot it replaced, to be dropped off the control
+    /// thread.
     pub fn adopt_at_rest(&mut self, mut next: Pilot) -> Pilot {
         let at = self.controller.reference_now().pos;
         next.controller
             .start_at(at + Vector3::new(0.0, 0.0, next.cfg.l), at);
+        // Refused (no fix yet): the estimator starts from the next
+        // measurement that has every reading.
+        let _ = next.controller.carry_estimate(&self.controller);
         next.time = self.time;
         next.estimate = self.estimate;
         next.rehold = false;

@@ -76,8 +76,14 @@ pub(crate) fn measure_with(
                     if let Some(raw) = unlabelled.take() {
                         if let Some(a) = session.sample(&raw, run.stage(), run.phase()) {
                             release(&mut session, &mut cl, free);
-                            if let Some(l) = session.loop_rod() {
-                                remodel(cfg, &session, &mut cl, l)?;
+                            // The swings' rod, then the geometry the
+                            // readings so far show (with that rod).
+                            let rod = session.loop_rod();
+                            let next = session
+                                .loop_geometry()
+                                .or_else(|| rod.map(|l| Config { l, ..cfg.clone() }));
+                            if let Some(m) = next {
+                                remodel(&m, &session, &mut cl)?;
                             }
                             answer = Some(a);
                             continue;
@@ -162,27 +168,30 @@ fn poses_gains(session: &mut Session, cl: &mut ClosedLoop) {
     }
 }
 
-/// The loop's model takes the swings' rod `l` ([`Session::loop_rod`]),
-/// at rest before the first pose: a controller of the model with that rod
-/// and the poses' gains ([`Session::poses_gains`]) takes over where the
-/// reference holds (its estimator starts again from the next reading).
-fn remodel(
-    cfg: &Config,
-    session: &Session,
-    cl: &mut ClosedLoop,
-    l: f64,
-) -> Result<(), CalibrationError> {
-    let on_rod = Config { l, ..cfg.clone() };
+/// The loop's model becomes `model` (the swings' rod, [`Session::loop_rod`],
+/// then the geometry the readings so far show, [`Session::loop_geometry`]),
+/// at rest before the next leg: a controller of it with the poses' gains
+/// ([`Session::poses_gains`]) takes over where the reference holds, its
+/// estimator carried over from the one it replaces
+/// ([`crate::control::Controller::carry_estimate`]; started again from the
+/// reflector at the reference and the connection point the model's rod
+/// above it where that is refused), as the server's loop does.
+fn remodel(model: &Config, session: &Session, cl: &mut ClosedLoop) -> Result<(), CalibrationError> {
     let mut c = crate::control::Controller::with_model(
-        &on_rod,
+        model,
         session.poses_gains(),
-        crate::control::design::ModelParams::nominal(&on_rod),
+        crate::control::design::ModelParams::nominal(model),
     )
     .map_err(|e| {
-        CalibrationError::Measurement(format!("the controller on the swings' rod: {e}"))
+        CalibrationError::Measurement(format!(
+            "the controller on the calibration's model so far: {e}"
+        ))
     })?;
     let at = cl.controller.reference_now().pos;
-    c.start_at(at + nalgebra::Vector3::new(0.0, 0.0, l), at);
+    c.start_at(at + nalgebra::Vector3::new(0.0, 0.0, model.l), at);
+    // Refused (no fix yet, no connection point on the new model): the
+    // estimator starts from the next measurement instead.
+    let _ = c.carry_estimate(&cl.controller);
     cl.controller = c;
     Ok(())
 }
@@ -321,6 +330,77 @@ mod tests {
             (was.pulleys, was.l, was.m1, was.m2, was.cable_offsets),
             (is.pulleys, is.l, is.m1, is.m2, is.cable_offsets)
         );
+    }
+
+    /// The model's pulleys 10 mm off (the experiment's `pulleys_10mm`): the
+    /// loop's model takes the geometry the readings so far show, so after
+    /// the first poses the robot arrives where the loop's integrators hold
+    /// it and every pose is read on the first window after it arrives. On
+    /// the model's pulleys half of the poses waited 1.7-2.6 s for the
+    /// integrators' pull (up to 10 mm between a reading's halves), 19.7 s
+    /// in all on heavy (docs/calibration.md).
+    #[test]
+    fn the_loop_takes_the_geometry_the_readings_show() {
+        let base = Config::default();
+        let off = crate::calibration::pulleys_off(base.pulleys);
+        let pulleys = std::array::from_fn(|i| {
+            std::array::from_fn(|k| {
+                base.pulleys[i][k] + (off[i][k] - base.pulleys[i][k]) * 10.0 / 3.0
+            })
+        });
+        let cfg = Config {
+            pulleys,
+            plant: Some(PlantTable {
+                pulleys: Some(base.pulleys),
+                ..Default::default()
+            }),
+            ..base.clone()
+        };
+        let session = measure(&cfg, &Request::default()).unwrap();
+        let times = session.times();
+        assert_eq!(times.len(), 3 + 16);
+        // The first window after the robot arrives passes (a step of the
+        // test is a quarter of a half, 0.15 s) at every pose after the
+        // first two.
+        for (k, t) in times.iter().enumerate().skip(3 + 2) {
+            assert!(
+                t.wait_s() < 0.4,
+                "{}: {} s",
+                session.stage_name(k),
+                t.wait_s()
+            );
+        }
+        // The loop's geometry is the plant's to a quarter of a millimetre
+        // (90 µm measured; the model's: 10 mm), its zeros too; the pulleys' heights as the statics
+        // see them, less the rod (the loop's is the swings' on the model's
+        // geometry, some tenths of a millimetre off). It is given again only
+        // where it moves by over `LOOP_GEOMETRY_MIN_M`.
+        let m = session.loop_model().expect("a geometry given");
+        let mut worst = 0.0f64;
+        for i in 0..3 {
+            for k in 0..3 {
+                let (is, was) = match k {
+                    2 => (m.pulleys[i][k] - m.l, base.pulleys[i][k] - base.l),
+                    _ => (m.pulleys[i][k], base.pulleys[i][k]),
+                };
+                worst = worst.max((is - was).abs());
+            }
+            worst = worst.max(m.cable_offsets[i].abs());
+        }
+        assert!(worst < 0.25e-3, "{worst:e} m");
+        // The fits start from the model as given: the result is against it,
+        // and identifies the plant.
+        let r = session.solve(&session.measured().unwrap()).unwrap();
+        for p in r
+            .parameters
+            .iter()
+            .filter(|p| p.name.starts_with("pulleys"))
+        {
+            let q = Param::ALL.iter().find(|q| q.name() == p.name).unwrap();
+            assert_eq!(p.model, q.get(&cfg));
+            assert!((p.identified - q.get(&cfg.plant())).abs() < 2e-5, "{p:?}");
+        }
+        assert!(r.duration_s < 60.0, "{} s", r.duration_s);
     }
 
     /// The long rod (0.6 m, a 0.1 kg reflector on a 2 kg connection
@@ -555,7 +635,8 @@ mod downtime {
     use crate::config::PlantTable;
 
     fn cell(truth: &Config, seed: u64, profile: &str) -> Config {
-        // The model's pulleys off by `CAL_PULLEYS_MM` (3 mm unless told).
+        // The model's pulleys off by `CAL_PULLEYS_MM` (3 mm unless told);
+        // with `CAL_CASE=pulleys` nothing else.
         let mm: f64 = std::env::var("CAL_PULLEYS_MM")
             .ok()
             .and_then(|v| v.parse().ok())
@@ -573,6 +654,17 @@ mod downtime {
             m1: Some(truth.m1),
             m2: Some(truth.m2),
         };
+        if std::env::var("CAL_CASE").as_deref() == Ok("pulleys") {
+            return Config {
+                pulleys,
+                seed,
+                plant: Some(PlantTable {
+                    pulleys: Some(truth.pulleys),
+                    ..Default::default()
+                }),
+                ..truth.clone()
+            };
+        }
         Config {
             pulleys,
             l: truth.l * 1.02,
@@ -593,7 +685,9 @@ mod downtime {
     /// Where a calibration's time goes, stage by stage, on the robots of
     /// the environment's choosing (`CAL_ROBOTS` config files, `-` the
     /// built-in one; `CAL_SEEDS`; `CAL_PROFILE`), the `all` case's model
-    /// errors: `cargo test -p cabletwin-core --release --lib downtime --
+    /// errors (the pulleys `CAL_PULLEYS_MM` off; with `CAL_CASE=pulleys`
+    /// the pulleys alone, the experiment's `pulleys_3mm` / `pulleys_10mm`):
+    /// `cargo test -p cabletwin-core --release --lib downtime --
     /// --ignored --nocapture`.
     #[test]
     #[ignore]

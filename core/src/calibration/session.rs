@@ -16,7 +16,9 @@
 //! poses' gains ([`Session::wants_poses_gains`]: the flat controller, the
 //! damping back on) and wait for the rest (with the damping on, each swing
 //! ends at rest). Once the swings are measured their rod can go into the
-//! loop's model ([`Session::loop_rod`]), on the poses' gains; the poses'
+//! loop's model ([`Session::loop_rod`]), and after each reading the
+//! geometry the readings so far show ([`Session::loop_geometry`]), on the
+//! poses' gains; the poses'
 //! legs are least-time, the pendulum at rest at each leg's end
 //! ([`Session::poses_gains`]). At each rest pose the session waits
 //! until the raw readings are still enough ([`Stillness`]: the reading is
@@ -179,6 +181,18 @@ enum Role {
 /// it ([`Session::loop_rod`]), relative.
 pub const LOOP_ROD_REL: f64 = 0.1;
 
+/// How far a pulley coordinate or a zero of that geometry may lie from
+/// the model's for the loop to take it, m.
+pub const LOOP_GEOMETRY_MAX_M: f64 = 0.05;
+
+/// How far that geometry must move a pulley coordinate or a zero from the
+/// loop's model for the loop to take it, m: less disagrees with the
+/// trackers by well under what the stillness test lets a reading spread
+/// (`still::SPREAD_FLOOR_M`, 0.3 mm). From the model's pulleys 3 or 10 mm off
+/// the geometry moves by millimetres over the first four or five readings,
+/// then by 1-60 µm a reading (heavy, the `downtime` cell, docs/calibration.md).
+pub const LOOP_GEOMETRY_MIN_M: f64 = 100e-6;
+
 /// One calibration's procedure (module doc).
 #[derive(Debug, Clone)]
 pub struct Session {
@@ -195,6 +209,12 @@ pub struct Session {
     last: f64,
     /// [`Session::loop_rod`] was given.
     rod_given: bool,
+    /// The rod it gave, where it gave one.
+    loop_l: Option<f64>,
+    /// How many readings [`Session::loop_geometry`] last fitted.
+    geometry_at: Option<usize>,
+    /// The model [`Session::loop_geometry`] last gave.
+    loop_model: Option<Config>,
     /// Since when (the last sample's time) the driver runs
     /// [`Session::poses_gains`] ([`Session::poses_gains_taken`]).
     poses_on: Option<f64>,
@@ -225,6 +245,9 @@ impl Session {
             first: None,
             last: 0.0,
             rod_given: false,
+            loop_l: None,
+            geometry_at: None,
+            loop_model: None,
             poses_on: None,
             times: vec![None; n + k],
             legs: vec![Vec::new(); if req.groups.masses { n } else { 0 }],
@@ -511,7 +534,84 @@ impl Session {
             .map(|p| p.values[0])
             .filter(|l| (l / self.model.l - 1.0).abs() < LOOP_ROD_REL)
             .collect();
-        (!rods.is_empty()).then(|| rods.iter().sum::<f64>() / rods.len() as f64)
+        let l = (!rods.is_empty()).then(|| rods.iter().sum::<f64>() / rods.len() as f64);
+        self.loop_l = l;
+        l
+    }
+
+    /// Once the swings are measured, and again after each pose: the
+    /// loop's model with the pulleys and the encoders' zeros the readings
+    /// so far show (the statics of the rest after the swings and the poses
+    /// measured, on the swings' rod where [`Session::loop_rod`] gave one,
+    /// the combinations they do not see yet at the model's values); once a
+    /// reading (`None` until another is measured, where neither the pulleys
+    /// nor the zeros are asked for, or where the fit fails or moves a
+    /// pulley or a zero by more than [`LOOP_GEOMETRY_MAX_M`]). The driver
+    /// gives it to the loop's model at rest before the next leg, as the
+    /// swings' rod.
+    ///
+    /// Why: the loop puts the connection point by the encoders through the
+    /// model's pulleys and zeros and the reflector by the trackers, and the
+    /// horizontal integrators, a second after the robot has arrived
+    /// (`control::INTEGRAL_DELAY`), pull it until the trackers' reflector
+    /// is at the reference. With the model's pulleys 10 mm off, the two
+    /// disagree by millimetres that differ from pose to pose, and that pull
+    /// (up to 10 mm between a reading's halves) was what half of the poses
+    /// waited for, 1.7-2.6 s each (docs/calibration.md, "Downtime"). On
+    /// the geometry the readings so far fit, the two agree near the poses
+    /// read, the robot arrives where the integrators hold it, and the
+    /// first window after it arrives is read. The fits do not use it: they
+    /// start from the model, and the readings are the raw sensors'.
+    pub fn loop_geometry(&mut self) -> Option<Config> {
+        let readings: Vec<PoseReading> = self
+            .excited
+            .iter()
+            .filter_map(|e| e.after)
+            .chain(self.readings.iter().flatten().copied())
+            .collect();
+        let ready = (self.groups.pulleys || self.groups.cable_offsets)
+            && self.excited.iter().all(|e| e.done)
+            && !readings.is_empty()
+            && self.geometry_at.is_none_or(|n| readings.len() > n);
+        if !ready {
+            return None;
+        }
+        self.geometry_at = Some(readings.len());
+        let on_rod = Config {
+            l: self.loop_l.unwrap_or(self.model.l),
+            ..self.model.clone()
+        };
+        let groups = Groups {
+            l: false,
+            masses: false,
+            ..self.groups
+        };
+        let fit = fit_statics(&on_rod, &readings, groups, None).ok()?;
+        // The loop's model now: the last one given, or the model on the rod.
+        let now = self.loop_model.clone().unwrap_or_else(|| on_rod.clone());
+        let mut model = now.clone();
+        let mut moved = 0.0f64;
+        for (i, p) in Param::ALL.iter().enumerate().take(12) {
+            let v = fit.theta[i];
+            if !v.is_finite() || (v - p.get(&on_rod)).abs() > LOOP_GEOMETRY_MAX_M {
+                return None;
+            }
+            moved = moved.max((v - p.get(&now)).abs());
+            p.set(&mut model, v);
+        }
+        // A geometry that hardly moves is not worth the loop's restart (its
+        // integrators and its estimate of the masses start again).
+        if moved < LOOP_GEOMETRY_MIN_M {
+            return None;
+        }
+        self.loop_model = Some(model.clone());
+        Some(model)
+    }
+
+    /// The loop's model as [`Session::loop_geometry`] last gave it, where it
+    /// has.
+    pub fn loop_model(&self) -> Option<&Config> {
+        self.loop_model.as_ref()
     }
 
     /// Whether the driver should hand over a copy of the controller now

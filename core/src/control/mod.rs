@@ -283,6 +283,22 @@ impl Controller {
         self.hold_at(r2);
     }
 
+    /// Carries `from`'s estimate over to this controller, which takes over
+    /// its robot at rest on another model (a calibration's geometry given
+    /// to the loop, after [`Controller::start_at`]): the estimator's state
+    /// ([`StateEstimator::carry_over`]), the acceleration hint of its last
+    /// period and the force the drives are owed. The next period is then an
+    /// ordinary update: a start again would need a first fix of every
+    /// sensor's reading, which a period without a frame on a real link does
+    /// not give. Refused, this controller unchanged, where `from` has no fix
+    /// or this model finds no connection point for its ranges.
+    pub fn carry_estimate(&mut self, from: &Controller) -> Result<(), EstimatorError> {
+        self.estimator.carry_over(&from.estimator)?;
+        self.last_accel = from.last_accel;
+        self.owed = from.owed;
+        Ok(())
+    }
+
     /// The reflector now carries a payload of `kg` (0: nothing), gripped
     /// or released this period: the model's `m2` and whole mass change at
     /// once, in every block that uses them (the position loop's `D(x)` mass

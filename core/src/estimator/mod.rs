@@ -276,6 +276,54 @@ impl StateEstimator {
         self.last = None;
     }
 
+    /// Takes over `from`'s state, an estimator of the same cell on another
+    /// model (a calibration's geometry given to the loop at rest): the
+    /// filters, their steady states' caches forgotten, and the sensors'
+    /// bookkeeping (the trackers' references, the blind and stuck
+    /// readings, the last readings) carry on, so the next period is an
+    /// ordinary update, not a first fix that needs every sensor's reading.
+    /// The reflector is the trackers', which the model's pulleys and zeros
+    /// do not change; the connection point is moved to where this model
+    /// puts the encoders' ranges `from`'s estimate predicts (the raw
+    /// readings, its zeros added back). Where `from` has no fix yet, or
+    /// this model's direct kinematics fails there, it is refused and this
+    /// estimator is unchanged (it then starts from its next measurement).
+    pub fn carry_over(&mut self, from: &StateEstimator) -> Result<(), EstimatorError> {
+        let Some(last) = from.last else {
+            return Err(EstimatorError::Degenerate(
+                "nothing to carry over: no fix yet",
+            ));
+        };
+        let was = from.cable.position();
+        let raw = from.geometry.cable_lengths(&was) + Vector3::from(from.params.cable_offsets);
+        let zeroed = raw - Vector3::from(self.params.cable_offsets);
+        let r1 =
+            self.geometry
+                .direct_kinematics(&zeroed, &was)
+                .ok_or(EstimatorError::Degenerate(
+                    "the encoders' ranges give no connection point on the new model",
+                ))?;
+        let shift = r1 - was;
+        self.cable = from.cable.moved(self.params.pulleys, r1);
+        self.tracker = from
+            .tracker
+            .moved(self.params.trackers, from.tracker.position());
+        self.guess_r1 = r1;
+        self.guess_r2 = from.tracker.position();
+        self.last = Some(Estimate {
+            connection_point: last.connection_point + shift,
+            ..last
+        });
+        self.health = from.health;
+        self.ledger = from.ledger;
+        self.tracker_offset = from.tracker_offset;
+        self.tracker_had_beam = from.tracker_had_beam;
+        self.last_readings = from.last_readings;
+        self.blind_periods = from.blind_periods;
+        (self.steady_c, self.steady_t) = (Steady::NONE, Steady::NONE);
+        Ok(())
+    }
+
     /// One control period: predict both filters over `dt` and update them
     /// with `m`. `acc_hint` is the caller's best prediction of `r̈1` over the
     /// period (e.g. the controller's commanded acceleration), zero if none.

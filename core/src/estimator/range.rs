@@ -653,6 +653,17 @@ impl<const N: usize> RangeEkf<N> {
     pub fn anchors(&self) -> &[Vector3<f64>; N] {
         &self.anchors
     }
+
+    /// This filter on other `anchors` (a model's pulleys given again),
+    /// its position moved to `position` (what the same ranges give with
+    /// them): the velocity, the covariance and the noise are kept.
+    pub fn moved(&self, anchors: [Vector3<f64>; N], position: Vector3<f64>) -> Self {
+        Self {
+            anchors,
+            pos: position,
+            ..*self
+        }
+    }
 }
 
 /// Small fixed-size kernels for the filters' hot path. nalgebra's generic

@@ -1234,3 +1234,77 @@ fn the_steady_tests_relative_change_is_nalgebras() {
         );
     }
 }
+
+/// An estimator on a model whose pulleys and zeros are millimetres off is
+/// carried over to one of the cell's own (a calibration's geometry given
+/// to the loop): the connection point moves to where the new model puts
+/// the same encoders' ranges, the reflector and both velocities stay, and
+/// the next period is an ordinary update, one without a frame included,
+/// which a start again (a first fix of every reading) refuses.
+#[test]
+fn an_estimate_is_carried_over_to_another_model() {
+    let truth = EstimatorParams {
+        cable_offsets: [1e-3, -0.5e-3, 0.8e-3],
+        ..EstimatorParams::default()
+    };
+    let s = sensors(&truth, 0.0, 0.0, 0).with_cable_offsets(truth.cable_offsets);
+    let off = Vector3::new(3e-3, -2e-3, 4e-3);
+    let wrong = EstimatorParams {
+        pulleys: truth.pulleys.map(|p| p + off),
+        cable_offsets: [0.0; 3],
+        ..truth
+    };
+    let mut old = StateEstimator::new(wrong, R1, R2).unwrap();
+    let mut last = None;
+    for k in 0..500 {
+        let (r1, r2, _) = cv_pose(k as f64 * DT);
+        last = Some(
+            old.update(&s.exact(&r1, &r2), &Vector3::zeros(), DT)
+                .unwrap(),
+        );
+    }
+    let was = last.unwrap();
+    let (r1, r2, _) = cv_pose(499.0 * DT);
+    assert!((was.connection_point - r1).norm() > 1e-3, "{was:?}");
+    let mut new = StateEstimator::new(truth, R1, R2).unwrap();
+    new.carry_over(&old).unwrap();
+    let c = new.cable_filter();
+    assert!(
+        (c.position() - r1).norm() < 1e-6,
+        "{:?} {r1:?}",
+        c.position()
+    );
+    assert_eq!(c.velocity(), old.cable_filter().velocity());
+    assert_eq!(c.anchors(), &truth.pulleys);
+    assert_eq!(
+        new.tracker_filter().position(),
+        old.tracker_filter().position()
+    );
+    // (the wrong model's connection point bends the pendulum's prediction
+    // a little: the reflector is the trackers' to within micrometres)
+    let e2 = (new.tracker_filter().position() - r2).norm();
+    assert!(e2 < 1e-5, "{e2:e}");
+    // A period without a frame rides on: a start again is refused there.
+    let none = Measurement {
+        valid: crate::sensors::Validity::NONE,
+        ..s.exact(&r1, &r2)
+    };
+    let mut fresh = StateEstimator::new(truth, R1, R2).unwrap();
+    assert!(fresh.update(&none, &Vector3::zeros(), DT).is_err());
+    let out = new.update(&none, &Vector3::zeros(), DT).unwrap();
+    assert!(out.connection_point_velocity.norm() > 0.09, "{out:?}");
+    for k in 501..700 {
+        let (r1, r2, _) = cv_pose(k as f64 * DT);
+        let out = new
+            .update(&s.exact(&r1, &r2), &Vector3::zeros(), DT)
+            .unwrap();
+        assert!(
+            (out.connection_point - r1).norm() < 1e-5,
+            "tick {k}: {out:?}"
+        );
+    }
+    // Nothing to carry from an estimator with no fix: refused, unchanged.
+    let mut other = StateEstimator::new(truth, R1, R2).unwrap();
+    assert!(other.carry_over(&fresh).is_err());
+    assert!(other.last().is_none());
+}

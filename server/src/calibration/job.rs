@@ -17,7 +17,9 @@
 //! poses' gains (`flat`, the damping back on) once the last swing is
 //! recorded ([`Session::wants_poses_gains`]; before the run where there is
 //! no swing), and the model's controller on the swings' rod with the poses'
-//! gains before the first pose ([`Session::loop_rod`]). Once the run has
+//! gains before the first pose ([`Session::loop_rod`]), then on the
+//! geometry the readings so far show, after a reading where it has moved
+//! ([`Session::loop_geometry`]). Once the run has
 //! ended, the loop gets back the controller it had before, on its own
 //! gains again (the model as configured, until a result is applied).
 //!
@@ -97,8 +99,8 @@ struct Active {
     own: Option<(Gains, Design)>,
     /// Which of them the loop runs (as sent: the loop takes each at rest).
     gains_on: GainsOn,
-    /// The controller the loop had before the swings' rod was taken (back
-    /// to the loop once the run has ended).
+    /// The controller the loop had before the swings' rod (or the first
+    /// geometry) was taken (back to the loop once the run has ended).
     before_rod: Option<Box<Pilot>>,
 }
 
@@ -141,15 +143,6 @@ fn designed(session: &Session, gains: Gains) -> Option<(Gains, Design)> {
             None
         }
     }
-}
-
-/// The model's controller on the swings' rod `l`, with the poses' gains.
-fn on_rod(session: &Session, l: f64) -> Result<Pilot, crate::pilot::PilotError> {
-    let model = cabletwin_core::config::Config {
-        l,
-        ..session.model().clone()
-    };
-    Pilot::new(&model, &session.poses_gains())
 }
 
 /// A calibration's job on the goals thread: the calibration running (its
@@ -506,12 +499,29 @@ impl CalibrationJob {
                     a.gains_on = GainsOn::Swing;
                 }
             }
-            if let Some(l) = a.session.loop_rod() {
-                match on_rod(&a.session, l) {
+            // The swings' rod, then the geometry the readings so far show
+            // (with that rod), into the loop's model at rest before the
+            // next leg.
+            let rod = a.session.loop_rod();
+            if let Some(l) = rod {
+                tracing::info!(
+                    "calibration {}: the loop's model takes the swings' rod, l = {l:.6} m",
+                    a.id
+                );
+            }
+            let next = a.session.loop_geometry().or_else(|| {
+                rod.map(|l| cabletwin_core::config::Config {
+                    l,
+                    ..a.session.model().clone()
+                })
+            });
+            if let Some(model) = next {
+                match Pilot::new(&model, &a.session.poses_gains()) {
                     Ok(p) => {
-                        tracing::info!(
-                            "calibration {}: the loop's model takes the swings' rod, l = {l:.6} m",
-                            a.id
+                        tracing::debug!(
+                            "calibration {}: the loop's model takes the geometry of {} readings",
+                            a.id,
+                            a.session.readings().count()
                         );
                         let to = Retune::Model {
                             next: Box::new(p),
@@ -520,7 +530,7 @@ impl CalibrationJob {
                         let _ = self.to_loop.try_send(Command::Retune { goal: a.id, to });
                     }
                     Err(e) => tracing::warn!(
-                        "calibration {}: no controller on the swings' rod {l} m: {e}",
+                        "calibration {}: no controller on the calibration's model so far: {e}",
                         a.id
                     ),
                 }
