@@ -91,6 +91,13 @@ impl Pilot {
         Ok(Some(out))
     }
 
+    /// The next measurement comes `k` plant periods later than one after
+    /// the last ([`Controller::periods_lost`]): the estimator predicts over
+    /// them too.
+    pub fn periods_lost(&mut self, k: u32) {
+        self.controller.periods_lost(k);
+    }
+
     /// Advances time without running the controller (no measurement this period).
     pub fn idle(&mut self) {
         self.time += self.cfg.dt();

@@ -139,6 +139,9 @@ pub struct Controller {
     delay: usize,
     /// The payload the reflector carries, kg.
     carried: f64,
+    /// Plant periods the next measurement comes after beyond the one it
+    /// is for ([`Controller::periods_lost`]).
+    lost: u32,
 }
 
 impl std::fmt::Debug for Controller {
@@ -270,6 +273,7 @@ impl Controller {
             l: cfg.l,
             delay: cfg.effective_sensors().delay_periods as usize,
             carried: 0.0,
+            lost: 0,
         })
     }
 
@@ -514,6 +518,7 @@ impl Controller {
             l: self.l,
             delay: self.delay,
             carried: self.carried,
+            lost: self.lost,
         })
     }
 
@@ -568,9 +573,25 @@ impl Controller {
         self.owed += missed;
     }
 
+    /// The next measurement comes `k` plant periods later than the one
+    /// after the last (a loop held up on its way, a host that took its CPU,
+    /// while the plant ran on: its readings' clock jumped): the estimator
+    /// predicts over those periods too, so the motion they hold is not taken
+    /// for a period's (a velocity `k + 1` times too high). The law and the
+    /// reference go on by one period.
+    pub fn periods_lost(&mut self, k: u32) {
+        self.lost = k;
+    }
+
     /// One control period.
     pub fn update(&mut self, m: &Measurement) -> Result<ControlOutput, ControlError> {
-        let est = self.estimator.update(m, &self.last_accel, self.dt)?;
+        let dt = if self.lost == 0 {
+            self.dt
+        } else {
+            self.dt * f64::from(self.lost.saturating_add(1))
+        };
+        let est = self.estimator.update(m, &self.last_accel, dt)?;
+        self.lost = 0;
         Ok(self.update_on(est))
     }
 
@@ -1025,6 +1046,49 @@ mod tests {
         cl.controller.set_gains(g).unwrap();
         assert_eq!(cl.controller.mass_estimate(), None);
         assert_eq!(cl.controller.position_mass(), 0.25);
+    }
+
+    /// A measurement 20 periods after the last (the loop held up while the
+    /// plant ran on, the drives holding the last command) told as such is
+    /// predicted over them: the connection point's velocity stays the
+    /// plant's; taken for one period's, it came out several times too
+    /// high. Half a second into the built-in cell's first least-time pick.
+    #[test]
+    fn periods_lost_are_predicted_over() {
+        let cfg = ideal();
+        let leg = &crate::experiments::min_time::pickplace_legs(&cfg)[0];
+        let path = crate::experiments::min_time::plan_leg(&cfg, leg)
+            .unwrap()
+            .path(Vector3::from(leg.from), Vector3::from(leg.to))
+            .unwrap();
+        let run = || {
+            let mut cl = ClosedLoop::new(&cfg).unwrap();
+            cl.run_until(0.3, |_| {}).unwrap();
+            cl.controller.start_motion(Box::new(path.clone()));
+            for _ in 0..500 {
+                cl.step().unwrap();
+            }
+            for _ in 0..19 {
+                cl.plant.step();
+            }
+            cl
+        };
+        let (mut told, mut untold) = (run(), run());
+        let was = told.plant.pose().connection_point;
+        let mut ahead = run();
+        ahead.plant.step();
+        let truth = (ahead.plant.pose().connection_point - was) / cfg.dt();
+        told.controller.periods_lost(19);
+        let m = told.plant.measure();
+        let v = |o: ControlOutput| o.estimate.connection_point_velocity;
+        let (a, b) = (
+            v(told.controller.update(&m).unwrap()),
+            v(untold.controller.update(&m).unwrap()),
+        );
+        assert!(truth.norm() > 0.3, "{truth:?}");
+        let (ea, eb) = ((a - truth).norm(), (b - truth).norm());
+        assert!(ea < 0.05 * truth.norm(), "told: {a:?} against {truth:?}");
+        assert!(eb > 2.0 * truth.norm(), "untold: {b:?} against {truth:?}");
     }
 
     /// A grip moves the model's mass at once in the law and in the online

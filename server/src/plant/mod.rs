@@ -160,6 +160,16 @@ pub trait Plant: Send {
     fn readings_time(&self) -> Option<f64> {
         None
     }
+    /// The readings the last `read` found beside the ones it returned,
+    /// older, oldest first, each with the plant's clock at it: frames that
+    /// queued while the loop was held up (a late wake-up, a host that took
+    /// its CPU), overtaken by the newest. The estimate rests on the newest;
+    /// a recording of every period (a calibration's swings and poses) takes
+    /// these too, so a late loop leaves no hole in it. Empty for a plant
+    /// that steps with the loop.
+    fn overtaken(&self) -> &[(f64, Measurement)] {
+        &[]
+    }
     /// Injects a sensor fault starting `fault.start_s` seconds from now
     /// (simulated plant only); returns its start in the plant's time.
     /// Called on an event (`POST /api/sim/faults`), never in a steady tick.

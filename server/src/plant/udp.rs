@@ -106,6 +106,11 @@ pub struct UdpPlant {
     /// Sensor frames in a row, up to the last, in which the drives held the
     /// same command while a newer one had been sent.
     held_periods: u64,
+    /// The frames the last drain took before its newest, oldest first,
+    /// with their timestamps ([`Plant::overtaken`]): at most
+    /// [`OVERTAKEN_KEPT`], the newest kept.
+    overtaken: [(f64, Measurement); OVERTAKEN_KEPT],
+    n_overtaken: usize,
     /// Link counters.
     pub stats: LinkStats,
     /// Reads that took two or more new frames since the loop last asked
@@ -127,6 +132,18 @@ pub const PHASE_MISSED: f64 = 0.01;
 
 /// Commands kept for [`Plant::missed_command`].
 pub const SENT_KEPT: usize = 16;
+
+/// The overtaken frames' store before any is kept.
+const UNREAD: Measurement = Measurement {
+    cable_lengths: Vector3::new(0.0, 0.0, 0.0),
+    tracker_paths: [0.0; 4],
+    valid: cabletwin_core::sensors::Validity::NONE,
+};
+
+/// Frames one read keeps beside its newest ([`Plant::overtaken`]): a loop
+/// held up for more periods than this in a row is in fault at the default
+/// `deadline_misses_in_a_row` (50) anyway.
+pub const OVERTAKEN_KEPT: usize = 64;
 
 impl UdpPlant {
     /// Binds an ephemeral local port for the plant at `peer`, whose cell
@@ -168,6 +185,8 @@ impl UdpPlant {
             sent: [(0, [0.0; 3]); SENT_KEPT],
             missed: None,
             held_periods: 0,
+            overtaken: [(0.0, UNREAD); OVERTAKEN_KEPT],
+            n_overtaken: 0,
             stats: LinkStats::default(),
             doubles: 0,
             phase_marks: (0, 0, 0),
@@ -183,6 +202,7 @@ impl UdpPlant {
             self.last_seq = None;
             self.session.restart();
         }
+        self.n_overtaken = 0;
         loop {
             match self.socket.recv_from(&mut self.buf) {
                 Ok((_, from)) if from != self.peer => self.stats.rejected += 1,
@@ -214,6 +234,13 @@ impl UdpPlant {
                                 }
                                 None => self.held_periods = 0,
                             }
+                            // A newer frame in the same drain overtakes the
+                            // one before: kept for a recording of every period.
+                            if let Some(before) = self.last.filter(|_| fresh > 0) {
+                                if let Ok(m) = check(&before) {
+                                    self.overtake(before.timestamp, m);
+                                }
+                            }
                             self.last_seq = Some(f.sequence);
                             self.last = Some(f);
                             self.stats.frames_ok += 1;
@@ -235,6 +262,17 @@ impl UdpPlant {
 }
 
 impl UdpPlant {
+    /// Keeps a frame a newer one overtook in this drain, the oldest let go
+    /// where [`OVERTAKEN_KEPT`] are kept already.
+    fn overtake(&mut self, time: f64, m: Measurement) {
+        if self.n_overtaken == OVERTAKEN_KEPT {
+            self.overtaken.copy_within(1.., 0);
+            self.n_overtaken -= 1;
+        }
+        self.overtaken[self.n_overtaken] = (time, m);
+        self.n_overtaken += 1;
+    }
+
     /// The drives applied command `now` over the last period, `before` over
     /// the one before. The same while a newer one was sent: one more period
     /// held. A jump after periods held: the commands jumped over never
@@ -441,6 +479,10 @@ impl Plant for UdpPlant {
             .map(|f| f.timestamp + f64::from(self.periods_silent) * self.period_s)
     }
 
+    fn overtaken(&self) -> &[(f64, Measurement)] {
+        &self.overtaken[..self.n_overtaken]
+    }
+
     fn answering(&self) -> bool {
         self.periods_silent < self.watchdog_periods
             && self.last.as_ref().is_some_and(|f| check(f).is_ok())
@@ -631,6 +673,48 @@ mod tests {
         }
         assert_eq!(p.stats.frames_ok, 3);
         assert_eq!(p.readings_time(), Some(9.0 * 1e-3), "the frame's own");
+    }
+
+    /// Frames that queued while the loop was late are kept beside the
+    /// newest, oldest first, with their own readings and timestamps, for a
+    /// recording of every period; a read that takes one frame keeps none.
+    #[test]
+    fn frames_overtaken_in_one_read_are_kept_in_order() {
+        let (fake, mut p) = pair(10_000);
+        let mut buf = [0u8; 128];
+        p.write([1.0; 3]);
+        let (_, from) = fake.recv_from(&mut buf).unwrap();
+        fake.send_to(&sealed(&p, frame(7, 1.0)), from).unwrap();
+        read_until_fresh(&mut p).unwrap();
+        assert!(p.overtaken().is_empty());
+        for (seq, l0) in [(8, 1.01), (9, 1.02), (10, 1.03)] {
+            fake.send_to(&sealed(&p, frame(seq, l0)), from).unwrap();
+        }
+        // Wait until all three are there, then one read takes them.
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let m = p.read().unwrap();
+        assert_eq!(p.stats.frames_ok, 4);
+        assert_eq!(m.cable_lengths.x, 1.03);
+        let kept: Vec<(f64, f64)> = p
+            .overtaken()
+            .iter()
+            .map(|(t, m)| (*t, m.cable_lengths.x))
+            .collect();
+        assert_eq!(kept, [(8.0 * 1e-3, 1.01), (9.0 * 1e-3, 1.02)]);
+        // The next read, nothing new: none kept.
+        p.read().unwrap();
+        assert!(p.overtaken().is_empty());
+        // More than are kept: the newest of them.
+        for seq in 11..(11 + OVERTAKEN_KEPT as u64 + 5) {
+            fake.send_to(&sealed(&p, frame(seq, 1.0)), from).unwrap();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        p.read().unwrap();
+        let o = p.overtaken();
+        assert_eq!(o.len(), OVERTAKEN_KEPT);
+        let newest = 11 + OVERTAKEN_KEPT as u64 + 4;
+        assert!((o[OVERTAKEN_KEPT - 1].0 - (newest - 1) as f64 * 1e-3).abs() < 1e-12);
+        assert!((o[0].0 - (newest - OVERTAKEN_KEPT as u64) as f64 * 1e-3).abs() < 1e-12);
     }
 
     /// The drives acknowledge the command they applied: while they move on

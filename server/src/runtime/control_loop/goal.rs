@@ -195,8 +195,29 @@ impl ControlLoop {
         self.goal_progress();
     }
 
-    /// Hands a measuring run its period's sample (after the engine's poll).
-    pub(super) fn tap(&mut self, m: Measurement) {
+    /// Hands a measuring run its period's sample (after the engine's poll),
+    /// after the readings the period's newest overtook
+    /// ([`crate::plant::Plant::overtaken`]: the loop was late, they queued),
+    /// each with the plant's clock and `held`, the command the drives held
+    /// over them (the one before this period's).
+    pub(super) fn tap(&mut self, m: Measurement, held: [f64; 3]) {
+        if self.goal.as_ref().is_none_or(|r| r.tap.is_none()) {
+            return;
+        }
+        for k in 0..self.plant.overtaken().len() {
+            let (at, m) = self.plant.overtaken()[k];
+            self.tap_sample(m, at, held);
+        }
+        let at = self
+            .plant
+            .readings_time()
+            .unwrap_or_else(|| self.pilot.time());
+        self.tap_sample(m, at, self.forces);
+    }
+
+    /// One sample to the measuring run: readings `m` of the plant's time
+    /// `at`, the drives on `forces`.
+    fn tap_sample(&mut self, m: Measurement, at: f64, forces: [f64; 3]) {
         let Some(r) = self.goal.as_mut() else {
             return;
         };
@@ -207,12 +228,9 @@ impl ControlLoop {
             seq: r.seq,
             raw: RawSample {
                 time: self.pilot.time(),
-                readings_time: self
-                    .plant
-                    .readings_time()
-                    .unwrap_or_else(|| self.pilot.time()),
+                readings_time: at,
                 m,
-                forces: self.forces,
+                forces,
             },
             stage: r.run.stage(),
             phase: r.run.phase(),

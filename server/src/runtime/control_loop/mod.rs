@@ -417,6 +417,10 @@ pub struct ControlLoop {
     nan_next: bool,
     /// A debug hook's NaN for the next reading.
     nan_reading: bool,
+    /// The plant's clock at the last tick's readings, where it keeps one
+    /// ([`Plant::readings_time`]): a jump of more than a period is told to
+    /// the estimator ([`Pilot::periods_lost`]).
+    readings_at: Option<f64>,
     /// When the last tick ended (its command sent, or none in fault).
     last_tick: Option<std::time::Instant>,
     /// Two ticks further apart than this are a stall.
@@ -465,6 +469,7 @@ impl ControlLoop {
             saturated: false,
             hold,
             last_measurement: None,
+            readings_at: None,
             ticks: 0,
             telemetry_dropped: 0,
             event_dropped: 0,
@@ -727,7 +732,29 @@ impl ControlLoop {
         self.pilot.hold();
     }
 
+    /// Plant periods the readings just read come after the last tick's
+    /// beyond one, by the plant's own clock (0 where it keeps none): the
+    /// loop was held up (a late wake-up, a host that took its CPU) while
+    /// the plant ran on, and the newest frame is several periods on. At
+    /// most the misses in a row allowed, beyond which the loop is in fault.
+    fn readings_lost(&mut self) -> u32 {
+        let Some(t) = self.plant.readings_time() else {
+            return 0;
+        };
+        let Some(was) = self.readings_at.replace(t) else {
+            return 0;
+        };
+        let periods = ((t - was) / self.cfg.dt()).round();
+        if periods >= 2.0 {
+            (periods - 1.0).min(f64::from(self.cfg.deadline_misses_in_a_row)) as u32
+        } else {
+            0
+        }
+    }
+
     fn tick(&mut self) {
+        // The command the drives held up to this period.
+        let held = self.forces;
         let mut read = self.plant.read();
         // The hook waits for a period with a cable reading that is there: a
         // period without one (a frame lost or late on the link comes as a
@@ -746,7 +773,11 @@ impl ControlLoop {
                 if let (None, Some(missed)) = (self.fault, self.plant.missed_command()) {
                     self.pilot.make_up(missed);
                 }
+                let lost = self.readings_lost();
                 if self.fault.is_none() {
+                    if lost > 0 {
+                        self.pilot.periods_lost(lost);
+                    }
                     match self.pilot.tick(&m) {
                         Ok(Some(mut out)) => {
                             if std::mem::take(&mut self.nan_next) {
@@ -774,8 +805,22 @@ impl ControlLoop {
                             EstimatorError::TooFewSensors { what, .. },
                         )) => self.enter_fault(FaultReason::Sensors { what }),
                         Err(e) => {
-                            // Once, as the loop enters the fault: why, for the log.
-                            tracing::error!("the estimator refused the measurement: {e}");
+                            // Once, as the loop enters the fault: why, and where
+                            // the estimate stood, for the log.
+                            let was = self.pilot.estimate();
+                            tracing::error!(
+                                "the estimator refused the measurement: {e} (the estimate \
+                                 before it: connection point {:?}, velocity {:?}, reflector \
+                                 {:?}, velocity {:?}; the readings: cables {:?}, trackers \
+                                 {:?}, valid {:?}; {lost} plant periods lost before it)",
+                                was.connection_point.as_slice(),
+                                was.connection_point_velocity.as_slice(),
+                                was.reflector.as_slice(),
+                                was.reflector_velocity.as_slice(),
+                                m.cable_lengths.as_slice(),
+                                m.tracker_paths,
+                                m.valid,
+                            );
                             self.enter_fault(FaultReason::BadData {
                                 field: "measurement (refused by the estimator)",
                             })
@@ -831,7 +876,7 @@ impl ControlLoop {
         self.ticks += 1;
         self.goal_progress();
         if let Some(m) = fresh.filter(|_| self.fault.is_none()) {
-            self.tap(m);
+            self.tap(m, held);
         }
         if self.opts.telemetry_every > 0 && self.ticks.is_multiple_of(self.opts.telemetry_every) {
             let s = self.snapshot(self.shared.deadline_misses.load(Ordering::Relaxed));
