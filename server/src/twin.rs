@@ -172,6 +172,7 @@ pub struct Twin {
     collector: Option<JoinHandle<()>>,
     goals: Option<JoinHandle<()>>,
     rerun: Option<RerunLogger>,
+    steal_watch: Option<JoinHandle<()>>,
     shared: Arc<LoopShared>,
 }
 
@@ -194,6 +195,10 @@ impl Twin {
             let _ = threads.control.join();
             return Err(e);
         }
+        if opts.spin && !refused.iter().any(|r| r.step.starts_with("pin")) {
+            threads.shared.steal.pinned(checked.cpu);
+        }
+        let steal_watch = crate::runtime::steal::spawn_watcher(threads.shared.clone());
         let services = Arc::new(Services {
             model: ModelHandle {
                 config: std::sync::RwLock::new(Arc::new(checked.config.clone())),
@@ -224,6 +229,7 @@ impl Twin {
             collector: Some(threads.collector),
             goals: Some(threads.goals),
             rerun,
+            steal_watch,
             shared: threads.shared,
         })
     }
@@ -239,6 +245,9 @@ impl Twin {
     pub fn shutdown(mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
         if let Some(h) = self.control.take() {
+            let _ = h.join();
+        }
+        if let Some(h) = self.steal_watch.take() {
             let _ = h.join();
         }
         if let Some(h) = self.collector.take() {

@@ -128,6 +128,7 @@ impl Modify for TooManyRequests {
         crate::runtime::telemetry::PendulumColumns,
         crate::runtime::telemetry::MassColumns,
         crate::plant::udp::LinkStats,
+        crate::runtime::steal::HostSteal,
         cabletwin_core::estimator::SensorHealth,
         cabletwin_core::estimator::SensorState,
         cabletwin_core::estimator::ModelResidual,
@@ -199,7 +200,9 @@ mod tests {
         let spec = serde_json::to_value(ApiDoc::openapi()).unwrap();
         let schemas = &spec["components"]["schemas"];
         assert!(
-            schemas["Timing"]["properties"]["deadline_misses"].is_object(),
+            schemas["Timing"]["properties"]["deadline_misses"].is_object()
+                && schemas["Timing"]["properties"]["host_steal"].is_object()
+                && schemas["HostSteal"]["properties"]["control_cpu_ms"].is_object(),
             "{}",
             schemas["Timing"]
         );

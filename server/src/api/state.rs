@@ -100,6 +100,12 @@ pub struct Timing {
     /// accepted, bad, stale (late, reordered, repeated), missed (sequence
     /// gaps), periods without a new frame, commands sent, send errors.
     pub link: Option<crate::plant::udp::LinkStats>,
+    /// The CPU time the host (a hypervisor) took from this machine since
+    /// the server started, read from `/proc/stat` at this request: on a
+    /// virtual machine, deadline misses while it took the control CPU are
+    /// the host's, not a slow tick's (`tick_us`). 0 on bare metal; null
+    /// where `/proc/stat` is not readable (not Linux).
+    pub host_steal: Option<crate::runtime::steal::HostSteal>,
 }
 
 /// Percentiles of a histogram.
@@ -118,7 +124,8 @@ pub struct Percentiles {
 }
 
 /// Loop timing: deadline misses, the wake-up jitter's and the loop's own
-/// work's percentiles (merged from the loop about once a second).
+/// work's percentiles (merged from the loop about once a second), and the
+/// CPU time the host took (read here, never on the control thread).
 #[utoipa::path(get, path = "/api/timing", tag = "server",
     responses((status = 200, description = "control loop timing", body = Timing)))]
 pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
@@ -143,6 +150,7 @@ pub async fn timing(State(app): State<AppState>) -> Json<Timing> {
         jitter_us: pct(&t.jitter_us),
         tick_us: pct(&t.tick_us),
         link: t.link,
+        host_steal: app.services().control.timing.steal.since_start(),
     })
 }
 

@@ -7,6 +7,7 @@
 //! | [`realtime`] (and [`crate::ticker`]) | the control thread: absolute deadlines, memory locking, CPU pinning, SCHED_FIFO | |
 //! | [`latest`] | | the single-writer cell the loop publishes the snapshot into without waiting |
 //! | [`snapshot`] | | the state of `GET /api/state` |
+//! | [`steal`] | the steal watcher: the CPU time the host (a hypervisor) took, once a second | `/proc/stat` read off the control thread |
 //! | [`supervision`] | the watchdog thread (under systemd) | the loop's heartbeat: alive and on time, or why not |
 //! | [`telemetry`] | the collector: snapshots into the telemetry ring and the goal book | |
 //! | [`rerun_log`] | the Rerun logger: the 3D scene and time series on `sim_time` | |
@@ -16,5 +17,6 @@ pub mod latest;
 pub mod realtime;
 pub mod rerun_log;
 pub mod snapshot;
+pub mod steal;
 pub mod supervision;
 pub mod telemetry;

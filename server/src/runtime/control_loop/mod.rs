@@ -327,6 +327,8 @@ pub struct LoopShared {
     pub deadline_misses: AtomicU64,
     /// The control thread's heartbeat (its supervision).
     pub heartbeat: Heartbeat,
+    /// The CPU time the host took since the start (read off this thread).
+    pub steal: crate::runtime::steal::StealWatch,
 }
 
 impl LoopShared {
@@ -346,6 +348,7 @@ impl LoopShared {
             }),
             deadline_misses: AtomicU64::new(0),
             heartbeat: Heartbeat::default(),
+            steal: Default::default(),
         }
     }
 }
