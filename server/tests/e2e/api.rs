@@ -606,6 +606,16 @@ async fn a_goal_behind_a_canceled_one_is_replanned_and_reaches_its_target() {
         assert!(t[h]["count"].as_u64().unwrap() > 100, "{t}");
         assert!(t[h]["p50"].as_u64().unwrap() <= t[h]["max"].as_u64().unwrap());
     }
+    // The host's steal since the start, from /proc/stat (Linux): every CPU
+    // counted, the loop not pinned (`--no-spin`).
+    if std::path::Path::new("/proc/stat").exists() {
+        let steal = &t["host_steal"];
+        let per_cpu = steal["per_cpu_ms"].as_array().expect("per CPU");
+        assert!(!per_cpu.is_empty(), "{t}");
+        assert!(steal["total_ms"].is_u64(), "{t}");
+        assert!(steal["worst_second_ms"].is_u64(), "{t}");
+        assert!(steal["control_cpu"].is_null(), "not pinned: {t}");
+    }
 }
 
 /// A goal succeeds only once the robot has settled: reflector within the
