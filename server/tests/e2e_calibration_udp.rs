@@ -6,7 +6,8 @@
 //! and then (`/proc/stat`'s steal: 50-213 ticks a second against 0-2), the
 //! loop misses 100-790 periods a second then, and more than
 //! `deadline_misses_in_a_row` of them in a row put it in `fault` (the
-//! calibration `aborted`, reason `fault`). Such an attempt is left out, with
+//! calibration `aborted`, reason `fault`; or, after such a burst, the
+//! estimator refusing a measurement). Such an attempt is left out, with
 //! its figures printed (`/api/timing`'s misses and `host_steal`), and the
 //! calibration taken again on a fresh emulator and server, up to
 //! [`ATTEMPTS`] times; the last is asserted whatever it was. An attempt
@@ -28,6 +29,11 @@ const BIN: &str = env!("CARGO_BIN_EXE_cabletwin");
 /// Attempts of a calibration the machine spoiled ([`Run::spoiled`]); the
 /// last one is asserted whatever it was.
 const ATTEMPTS: usize = 3;
+
+/// The most the host may take in one second (on both CPUs together, ms)
+/// for a fault to be the test's own: this machine's bursts took 500-2100 ms
+/// of a second, its quiet seconds 0-60 ms.
+const STEAL_BURST_MS: u64 = 250;
 
 /// The counters of the server's `/api/timing` a run takes the difference of.
 #[derive(Debug, Clone, Copy)]
@@ -80,15 +86,19 @@ struct Run {
 impl Run {
     /// Whether the machine spoiled the run: the calibration aborted by the
     /// loop's fault for deadline misses in a row, or a stall (the thread
-    /// held up: the host's), or the loop missed more than 2 % of its periods
-    /// during it (as the failure matrix's `Approach::planned`).
+    /// held up: the host's), or by any fault of the loop in a run where the
+    /// host took [`STEAL_BURST_MS`] or more in one second (the estimate run
+    /// off after such a burst, a measurement refused), or the loop missed
+    /// more than 2 % of its periods during it (as the failure matrix's
+    /// `Approach::planned`). A fault on a quiet host is the test's failure.
     fn spoiled(&self) -> bool {
         let reason = self.fault_reason.as_str().unwrap_or("");
-        let faulted = self.calibration["status"] == "aborted"
-            && self.calibration["reason"] == "fault"
-            && (reason.contains("deadline misses in a row")
-                || reason.contains("control loop stalled"));
-        faulted || self.misses * 50 > self.periods
+        let by_fault =
+            self.calibration["status"] == "aborted" && self.calibration["reason"] == "fault";
+        let timing =
+            reason.contains("deadline misses in a row") || reason.contains("control loop stalled");
+        let burst = self.worst_second_ms.is_some_and(|ms| ms >= STEAL_BURST_MS);
+        (by_fault && (timing || burst)) || self.misses * 50 > self.periods
     }
 
     /// The figures, for the log.
