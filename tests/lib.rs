@@ -203,6 +203,55 @@ pub fn start_emulator_realtime(bin: &str, listen: &str, args: &[&str]) -> Proc {
     start_emulator(bin, listen, &all)
 }
 
+/// The host's steal on every CPU together (`/proc/stat`'s first line, its
+/// eighth value), in USER_HZ ticks (100 a second on Linux); `None` where
+/// it cannot be read (not Linux).
+fn host_steal_ticks() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let line = stat.lines().next().filter(|l| l.starts_with("cpu "))?;
+    line.split_whitespace().nth(8)?.parse().ok()
+}
+
+/// Waits, up to `at_most`, for a second in which the host took less than
+/// a tenth of a second from this machine (steal, on a virtual machine)
+/// while every CPU kept a 1 kHz deadline as the control loop does, before
+/// a test takes again an attempt the machine spoiled: an attempt started
+/// in a bad spell is likely spoiled too. The probe sleeps to each deadline
+/// as the loop does: on this VM a CPU that halts and wakes a thousand
+/// times a second lost 15-42 ticks a second to the host where one that
+/// spins throughout lost 4-6 (an idle CPU asks for nothing and loses
+/// nothing). Returns the ticks taken in the last second it measured
+/// (`None`: nothing to read, no wait).
+pub async fn quiet_host(at_most: Duration) -> Option<u64> {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let start = std::time::Instant::now();
+    loop {
+        let took = tokio::task::spawn_blocking(move || {
+            let before = host_steal_ticks()?;
+            let keep_time = || {
+                let t = Instant::now();
+                let mut next = t;
+                while t.elapsed() < Duration::from_secs(1) {
+                    next += Duration::from_millis(1);
+                    std::thread::sleep(next.saturating_duration_since(Instant::now()));
+                }
+            };
+            std::thread::scope(|s| {
+                for _ in 1..cpus {
+                    s.spawn(keep_time);
+                }
+                keep_time();
+            });
+            Some(host_steal_ticks()?.saturating_sub(before))
+        })
+        .await
+        .ok()??;
+        if took < 10 || start.elapsed() >= at_most {
+            return Some(took);
+        }
+    }
+}
+
 async fn answer(r: reqwest::Result<reqwest::Response>) -> (u16, Value) {
     let r = r.expect("request");
     let status = r.status().as_u16();

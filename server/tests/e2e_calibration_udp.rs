@@ -192,10 +192,13 @@ async fn a_cell_is_calibrated_over_udp() {
                     "attempt {attempt} of {ATTEMPTS} left out, the machine spoiled the run ({})",
                     run.figures()
                 );
+                // Not again inside the host's burst, if it is one.
+                drop((emu, s));
+                let took = cabletwin_e2e::quiet_host(Duration::from_secs(20)).await;
+                eprintln!("the host's steal in the last second before the next: {took:?} ticks");
             }
             Err(failed) => std::panic::resume_unwind(failed),
         }
-        drop((emu, s));
     }
 }
 

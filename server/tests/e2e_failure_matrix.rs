@@ -426,6 +426,9 @@ async fn every_failure_leaves_the_cell_at_rest_and_the_operator_told() {
                 "{f:?}: attempt {attempt} of {ATTEMPTS} left out, the machine spoiled the move \
                  before the failure ({approach:?}; it gave {a:?})"
             );
+            // Not again inside the host's burst, if it is one.
+            let took = cabletwin_e2e::quiet_host(Duration::from_secs(20)).await;
+            eprintln!("{f:?}: the host's steal in the last second before the next: {took:?} ticks");
             attempt += 1;
         };
         println!(

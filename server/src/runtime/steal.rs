@@ -20,8 +20,6 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use utoipa::ToSchema;
 
-use super::control_loop::LoopShared;
-
 /// Steal over one second above which, with deadline misses in it, the
 /// watcher logs that the host took the time, ms.
 pub const LOG_ABOVE_MS: u64 = 20;
@@ -187,20 +185,32 @@ fn diff(then: &StealTicks, now: &StealTicks) -> StealTicks {
     }
 }
 
+/// What the steal watcher watches beside the host: the loop's deadline
+/// misses and its stop flag, and where its figures go (the control loop's
+/// shared state, which names this module, not this module it).
+pub trait Watched: Send + Sync + 'static {
+    /// Where the watcher's figures go.
+    fn steal(&self) -> &StealWatch;
+    /// The loop's deadline misses since start.
+    fn deadline_misses(&self) -> u64;
+    /// Whether the server is stopping (the watcher ends).
+    fn stopped(&self) -> bool;
+}
+
 /// The steal watcher: once a second, the host's steal over that second
 /// (the worst kept for `/api/timing`) and, when it passes
 /// [`LOG_ABOVE_MS`] (on the control thread's CPU when it is pinned, on
 /// every CPU otherwise) while the loop missed deadlines, a warning that
 /// says the misses are the host's. Ends once the loop's stop flag is set;
 /// none without `/proc/stat`.
-pub fn spawn_watcher(shared: Arc<LoopShared>) -> Option<std::thread::JoinHandle<()>> {
+pub fn spawn_watcher<W: Watched>(shared: Arc<W>) -> Option<std::thread::JoinHandle<()>> {
     let mut last = read()?;
     std::thread::Builder::new()
         .name("steal-watch".into())
         .spawn(move || {
             let mut at = Instant::now();
-            let mut misses = shared.deadline_misses.load(Ordering::Relaxed);
-            while !shared.stop.load(Ordering::Relaxed) {
+            let mut misses = shared.deadline_misses();
+            while !shared.stopped() {
                 std::thread::sleep(Duration::from_millis(100));
                 if at.elapsed() < Duration::from_secs(1) {
                     continue;
@@ -212,13 +222,13 @@ pub fn spawn_watcher(shared: Arc<LoopShared>) -> Option<std::thread::JoinHandle<
                 last = now;
                 let total = ms(d.total);
                 shared
-                    .steal
+                    .steal()
                     .worst_second_ms
                     .fetch_max((total as f64 / seconds) as u64, Ordering::Relaxed);
-                let m = shared.deadline_misses.load(Ordering::Relaxed);
+                let m = shared.deadline_misses();
                 let missed = m.saturating_sub(misses);
                 misses = m;
-                let cpu = shared.steal.control_cpu();
+                let cpu = shared.steal().control_cpu();
                 let on_cpu = cpu.and_then(|c| d.per_cpu.get(c).copied().flatten().map(ms));
                 if missed > 0 && on_cpu.unwrap_or(total) > LOG_ABOVE_MS {
                     let on = match (cpu, on_cpu) {

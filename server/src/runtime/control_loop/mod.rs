@@ -331,6 +331,18 @@ pub struct LoopShared {
     pub steal: crate::runtime::steal::StealWatch,
 }
 
+impl crate::runtime::steal::Watched for LoopShared {
+    fn steal(&self) -> &crate::runtime::steal::StealWatch {
+        &self.steal
+    }
+    fn deadline_misses(&self) -> u64 {
+        self.deadline_misses.load(Ordering::Relaxed)
+    }
+    fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+}
+
 impl LoopShared {
     /// Fresh counters.
     pub fn new() -> Self {
