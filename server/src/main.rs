@@ -712,8 +712,15 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
         .map_err(|_| anyhow::anyhow!("emulator thread panicked"))?;
     tracing::info!(?stats, "emulator stopped");
     println!(
-        "cabletwin emulate stopped: commands {} rejected {} bad {} hellos {}",
-        stats.commands, stats.rejected, stats.bad, stats.hellos
+        "cabletwin emulate stopped: commands {} rejected {} bad {} hellos {} periods {} \
+         caught_up {} fell_behind {}",
+        stats.commands,
+        stats.rejected,
+        stats.bad,
+        stats.hellos,
+        stats.periods,
+        stats.caught_up,
+        stats.fell_behind
     );
     Ok(())
 }

@@ -189,3 +189,43 @@ fn emulate_refuses_a_probability_out_of_range() {
     );
     assert!(err.contains("--loss 1.5"), "{err}");
 }
+
+/// A cell keeps real time whatever holds its emulator's thread back: the
+/// emulator stopped (SIGSTOP) for 0.8 s comes back and runs the periods it
+/// missed, so the time its record reaches is the wall time it ran, where
+/// before it came back 0.8 s behind (a frozen cell, which hardware never
+/// is: the server's estimate ran on over the stall and met a cell that
+/// had not moved).
+#[test]
+fn a_stalled_emulator_catches_up_real_time() {
+    let dir = cabletwin_e2e::temp_dir("catch-up");
+    let record = dir.join("record.jsonl");
+    let mut emu = start_emulator(BIN, "127.0.0.1:0", &["--record", record.to_str().unwrap()]);
+    let started = std::time::Instant::now();
+    std::thread::sleep(Duration::from_millis(300));
+    let signal = |s: &str| {
+        let ok = std::process::Command::new("kill")
+            .args([s, &emu.pid().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "kill {s}");
+    };
+    signal("-STOP");
+    std::thread::sleep(Duration::from_millis(800));
+    signal("-CONT");
+    std::thread::sleep(Duration::from_millis(300));
+    let ran = started.elapsed().as_secs_f64();
+    assert!(emu.terminate(), "the emulator exits cleanly");
+    let text = std::fs::read_to_string(&record).unwrap();
+    let last: serde_json::Value =
+        serde_json::from_str(text.lines().last().expect("a record")).unwrap();
+    let reached = last["time"].as_f64().unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    // Its thread starts a moment after it prints its address, and runs on
+    // from the signal to the stop flag: within 0.2 s of the wall time.
+    assert!(
+        reached >= ran - 0.2,
+        "the emulated cell reached {reached:.3} s in {ran:.3} s of wall time: it fell behind"
+    );
+}

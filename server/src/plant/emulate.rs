@@ -17,6 +17,17 @@
 //! replayed, is counted (`rejected`) and never applied. Once a second with
 //! any rejected, a warning is logged.
 //!
+//! The physics keeps real time. Where the thread wakes a period or more
+//! late (a busy machine, a hypervisor taking the CPU, a stopped process),
+//! it runs the periods it missed at once, on the forces the drives hold
+//! (and their safe reaction where the command's timeout ran out meanwhile),
+//! each period's frame sent then, as a link that held them back delivers
+//! them; the commands that came meanwhile are taken at the period on time.
+//! So a server's estimate, which runs on through periods without a frame,
+//! meets the cell where it is, not where it froze. Up to
+//! [`CATCH_UP_MAX`] periods a wake-up; beyond, the cell falls behind real
+//! time, counted (`fell_behind`) and logged.
+//!
 //! The physics never stands still. Without commands (before the first one,
 //! or once the last one is older than its timeout) the drives make the
 //! protocol's safe reaction ([`crate::plant::safe`]): a quick stop, then
@@ -116,7 +127,19 @@ pub struct EmulatorStats {
     pub reordered: u64,
     /// Frames sent twice.
     pub duplicated: u64,
+    /// Periods run late, after a wake-up that came a period or more after
+    /// its deadline (included in `periods`): the cell keeps real time.
+    pub caught_up: u64,
+    /// Periods past [`CATCH_UP_MAX`] of a wake-up later still, which the
+    /// cell never ran: its time fell behind real time by as many.
+    pub fell_behind: u64,
 }
+
+/// The most periods one late wake-up catches up (2 s at 1 kHz): the cell
+/// runs through a thread's stall as hardware runs through it, but a stop
+/// of the process (a debugger, `SIGSTOP`) does not come back as a burst
+/// of minutes of physics and frames.
+pub const CATCH_UP_MAX: u64 = 2000;
 
 /// Options of `cabletwin emulate`.
 #[derive(Debug, Clone)]
@@ -319,170 +342,202 @@ impl Emulator {
         let mut late_command: Option<(usize, SocketAddr, [u8; 256])> = None;
         let mut late_sensor: Option<[u8; protocol::SENSOR_LEN]> = None;
         while !stop.load(Ordering::Relaxed) {
+            let skipped_before = ticker.misses;
             ticker.wait();
-            stats.periods += 1;
-            let mut held_over = late_command.take();
-            loop {
-                let got = match held_over.take() {
-                    Some((n, from, b)) => {
-                        buf = b;
-                        Ok((n, from))
-                    }
-                    None => self.socket.recv_from(&mut buf),
-                };
-                if let Ok((n, from)) = got {
-                    if link.loss > 0.0 && rng.random_bool(link.loss) {
-                        stats.lost += 1;
-                        continue;
-                    }
-                    if late_command.is_none() && link.reorder > 0.0 && rng.random_bool(link.reorder)
-                    {
-                        stats.reordered += 1;
-                        late_command = Some((n, from, buf));
-                        continue;
-                    }
-                }
-                let commanding =
-                    last_cmd_period.is_some_and(|p| stats.periods - p < timeout_periods);
-                match got {
-                    Ok((n, from)) => match protocol::decode(&buf[..n]) {
-                        Ok(Decoded::Command(c)) => {
-                            let heard = match session.hear(from, &buf[..n], c.sequence, commanding)
+            // The periods this thread woke too late for (the emulator never
+            // calls `finish`, so its misses are those): a cell's physics and
+            // drives run on through them on what they hold, each period's
+            // frame sent as soon as it can be (a link that held them back),
+            // and the commands that came meanwhile taken at the period on
+            // time. Beyond CATCH_UP_MAX the cell falls behind, and says so.
+            let skipped = ticker.misses - skipped_before;
+            let catch_up = skipped.min(CATCH_UP_MAX);
+            if skipped > catch_up {
+                stats.fell_behind += skipped - catch_up;
+                tracing::warn!(
+                    periods = skipped - catch_up,
+                    "the emulator's thread woke {:.0} ms late: the emulated cell falls behind \
+                     real time by the periods past the {CATCH_UP_MAX} it catches up",
+                    skipped as f64 * dt * 1e3
+                );
+            }
+            stats.caught_up += catch_up;
+            for behind in (0..=catch_up).rev() {
+                stats.periods += 1;
+                // Commands are taken at the period on time only.
+                if behind == 0 {
+                    let mut held_over = late_command.take();
+                    loop {
+                        let got = match held_over.take() {
+                            Some((n, from, b)) => {
+                                buf = b;
+                                Ok((n, from))
+                            }
+                            None => self.socket.recv_from(&mut buf),
+                        };
+                        if let Ok((n, from)) = got {
+                            if link.loss > 0.0 && rng.random_bool(link.loss) {
+                                stats.lost += 1;
+                                continue;
+                            }
+                            if late_command.is_none()
+                                && link.reorder > 0.0
+                                && rng.random_bool(link.reorder)
                             {
-                                Ok(h) => h,
-                                Err(e) => {
-                                    tracing::warn!("the OS's random cause: {e}");
-                                    Heard::Rejected
-                                }
-                            };
-                            match heard {
-                                Heard::Rejected => stats.rejected += 1,
-                                Heard::Hello => {
-                                    stats.hellos += 1;
-                                    // A new session numbers afresh.
-                                    if !commanding {
-                                        last_seq = None;
+                                stats.reordered += 1;
+                                late_command = Some((n, from, buf));
+                                continue;
+                            }
+                        }
+                        let commanding =
+                            last_cmd_period.is_some_and(|p| stats.periods - p < timeout_periods);
+                        match got {
+                            Ok((n, from)) => match protocol::decode(&buf[..n]) {
+                                Ok(Decoded::Command(c)) => {
+                                    let heard =
+                                        match session.hear(from, &buf[..n], c.sequence, commanding)
+                                        {
+                                            Ok(h) => h,
+                                            Err(e) => {
+                                                tracing::warn!("the OS's random cause: {e}");
+                                                Heard::Rejected
+                                            }
+                                        };
+                                    match heard {
+                                        Heard::Rejected => stats.rejected += 1,
+                                        Heard::Hello => {
+                                            stats.hellos += 1;
+                                            // A new session numbers afresh.
+                                            if !commanding {
+                                                last_seq = None;
+                                            }
+                                        }
+                                        Heard::Command => {}
+                                    }
+                                    if heard == Heard::Command
+                                        && protocol::is_newer(last_seq, c.sequence)
+                                    {
+                                        last_seq = Some(c.sequence);
+                                        forces = c.forces;
+                                        timeout_periods =
+                                            ((c.timeout_s() / dt).round() as u64).max(1);
+                                        // Each gripper request id is carried out once.
+                                        if let Some(action) =
+                                            c.gripper.action.filter(|_| c.gripper.id != gripper.ack)
+                                        {
+                                            gripper.ack = c.gripper.id;
+                                            let prefer = c.gripper.prefer.map(usize::from);
+                                            let done = match action {
+                                                Action::Grip => sim.grip(cfg.grip_radius, prefer),
+                                                Action::Release => sim.release(),
+                                            };
+                                            // A simulated gripper answers only with the
+                                            // outcomes the protocol has codes for.
+                                            gripper.outcome = GripOutcome::of(done.map(|_| ()))
+                                                .unwrap_or(GripOutcome::NothingHeld);
+                                            gripper.held = sim
+                                                .payloads()
+                                                .held()
+                                                .and_then(|i| u8::try_from(i).ok());
+                                        }
+                                        last_cmd_period = Some(stats.periods);
+                                        last_cmd_time = Some(time);
+                                        stats.commands += 1;
                                     }
                                 }
-                                Heard::Command => {}
-                            }
-                            if heard == Heard::Command && protocol::is_newer(last_seq, c.sequence) {
-                                last_seq = Some(c.sequence);
-                                forces = c.forces;
-                                timeout_periods = ((c.timeout_s() / dt).round() as u64).max(1);
-                                // Each gripper request id is carried out once.
-                                if let Some(action) =
-                                    c.gripper.action.filter(|_| c.gripper.id != gripper.ack)
-                                {
-                                    gripper.ack = c.gripper.id;
-                                    let prefer = c.gripper.prefer.map(usize::from);
-                                    let done = match action {
-                                        Action::Grip => sim.grip(cfg.grip_radius, prefer),
-                                        Action::Release => sim.release(),
-                                    };
-                                    // A simulated gripper answers only with the
-                                    // outcomes the protocol has codes for.
-                                    gripper.outcome = GripOutcome::of(done.map(|_| ()))
-                                        .unwrap_or(GripOutcome::NothingHeld);
-                                    gripper.held =
-                                        sim.payloads().held().and_then(|i| u8::try_from(i).ok());
-                                }
-                                last_cmd_period = Some(stats.periods);
-                                last_cmd_time = Some(time);
-                                stats.commands += 1;
-                            }
+                                _ => stats.bad += 1,
+                            },
+                            Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                            Err(_) => break,
                         }
-                        _ => stats.bad += 1,
-                    },
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                    Err(_) => break,
+                    }
                 }
-            }
-            let armed = last_cmd_period.is_some_and(|p| stats.periods - p < timeout_periods);
-            let truth = sim.truth();
-            let now: [f64; 3] = truth.cable_lengths.into();
-            let speeds = [0, 1, 2].map(|i| (now[i] - lengths[i]) / dt);
-            lengths = now;
-            if armed {
-                brakes.command();
-            } else {
-                brakes.timeout(now, speeds);
-            }
-            let mass = plant_cfg.total_mass()
-                + sim
-                    .payloads()
-                    .held()
-                    .map_or(0.0, |i| sim.payloads().mass(i));
-            let weight = geometry
-                .forces_for(
-                    &truth.connection_point,
-                    &Vector3::new(0.0, 0.0, mass * plant_cfg.g),
-                )
-                .map_or([plant_cfg.force_min; 3], Into::into);
-            let applied = brakes.forces(now, speeds, weight, dt).unwrap_or(forces);
-            sim.apply(&Vector3::from(applied));
-            sim.step();
-            time += dt;
-            stats.stepped += 1;
-            if let Some(r) = recorder
-                .as_mut()
-                .filter(|_| stats.periods % record_every == 0)
-            {
-                if let Err(e) = r.row(&sim.truth(), last_cmd_time) {
-                    tracing::warn!("--record: {e}; recording stopped");
-                    recorder = None;
+                let armed = last_cmd_period.is_some_and(|p| stats.periods - p < timeout_periods);
+                let truth = sim.truth();
+                let now: [f64; 3] = truth.cable_lengths.into();
+                let speeds = [0, 1, 2].map(|i| (now[i] - lengths[i]) / dt);
+                lengths = now;
+                if armed {
+                    brakes.command();
+                } else {
+                    brakes.timeout(now, speeds);
                 }
-            }
-            if stats.periods.is_multiple_of(1000) && stats.rejected > rejected_mark {
-                tracing::warn!(
-                    rejected = stats.rejected,
-                    "the plant link refused {} command frame(s) in the last second \
+                let mass = plant_cfg.total_mass()
+                    + sim
+                        .payloads()
+                        .held()
+                        .map_or(0.0, |i| sim.payloads().mass(i));
+                let weight = geometry
+                    .forces_for(
+                        &truth.connection_point,
+                        &Vector3::new(0.0, 0.0, mass * plant_cfg.g),
+                    )
+                    .map_or([plant_cfg.force_min; 3], Into::into);
+                let applied = brakes.forces(now, speeds, weight, dt).unwrap_or(forces);
+                sim.apply(&Vector3::from(applied));
+                sim.step();
+                time += dt;
+                stats.stepped += 1;
+                if let Some(r) = recorder
+                    .as_mut()
+                    .filter(|_| stats.periods % record_every == 0)
+                {
+                    if let Err(e) = r.row(&sim.truth(), last_cmd_time) {
+                        tracing::warn!("--record: {e}; recording stopped");
+                        recorder = None;
+                    }
+                }
+                if stats.periods.is_multiple_of(1000) && stats.rejected > rejected_mark {
+                    tracing::warn!(
+                        rejected = stats.rejected,
+                        "the plant link refused {} command frame(s) in the last second \
                      (another address, key, session or a replay); none applied",
-                    stats.rejected - rejected_mark
-                );
-                rejected_mark = stats.rejected;
-            }
-            if let Some(to) = session.peer().map(|p| self.opts.peer.unwrap_or(p)) {
-                let m = sim.measure();
-                seq += 1;
-                let mut frame = SensorFrame {
-                    sequence: seq,
-                    timestamp: time,
-                    cable_lengths: m.cable_lengths.into(),
-                    tracker_paths: m.tracker_paths,
-                    valid: m.valid,
-                    gripper,
-                    applied: if armed { last_seq.unwrap_or(0) } else { 0 },
+                        stats.rejected - rejected_mark
+                    );
+                    rejected_mark = stats.rejected;
                 }
-                .encode();
-                session.seal(&mut frame);
-                let lost = link.loss > 0.0 && rng.random_bool(link.loss);
-                let late = !lost
-                    && late_sensor.is_none()
-                    && link.reorder > 0.0
-                    && rng.random_bool(link.reorder);
-                let twice = link.duplicate > 0.0 && rng.random_bool(link.duplicate);
-                stats.lost += u64::from(lost);
-                if late {
-                    stats.reordered += 1;
-                    late_sensor = Some(frame);
-                } else if !lost {
-                    for _ in 0..(1 + usize::from(twice)) {
-                        if self.socket.send_to(&frame, to).is_ok() {
-                            stats.sent += 1;
+                if let Some(to) = session.peer().map(|p| self.opts.peer.unwrap_or(p)) {
+                    let m = sim.measure();
+                    seq += 1;
+                    let mut frame = SensorFrame {
+                        sequence: seq,
+                        timestamp: time,
+                        cable_lengths: m.cable_lengths.into(),
+                        tracker_paths: m.tracker_paths,
+                        valid: m.valid,
+                        gripper,
+                        applied: if armed { last_seq.unwrap_or(0) } else { 0 },
+                    }
+                    .encode();
+                    session.seal(&mut frame);
+                    let lost = link.loss > 0.0 && rng.random_bool(link.loss);
+                    let late = !lost
+                        && late_sensor.is_none()
+                        && link.reorder > 0.0
+                        && rng.random_bool(link.reorder);
+                    let twice = link.duplicate > 0.0 && rng.random_bool(link.duplicate);
+                    stats.lost += u64::from(lost);
+                    if late {
+                        stats.reordered += 1;
+                        late_sensor = Some(frame);
+                    } else if !lost {
+                        for _ in 0..(1 + usize::from(twice)) {
+                            if self.socket.send_to(&frame, to).is_ok() {
+                                stats.sent += 1;
+                            }
+                        }
+                        stats.duplicated += u64::from(twice);
+                        // The one held back arrives after this one.
+                        if let Some(old) = late_sensor.take() {
+                            if self.socket.send_to(&old, to).is_ok() {
+                                stats.sent += 1;
+                            }
                         }
                     }
-                    stats.duplicated += u64::from(twice);
-                    // The one held back arrives after this one.
-                    if let Some(old) = late_sensor.take() {
-                        if self.socket.send_to(&old, to).is_ok() {
-                            stats.sent += 1;
-                        }
-                    }
                 }
-            }
-            if stats.periods.is_multiple_of(5000) {
-                tracing::debug!(?stats, "emulator");
+                if stats.periods.is_multiple_of(5000) {
+                    tracing::debug!(?stats, "emulator");
+                }
             }
         }
         stats
