@@ -45,6 +45,9 @@ use crate::ticker::{jitter_histogram, Ticker, JITTER_MAX_US};
 use cabletwin_core::estimator::EstimatorError;
 
 mod goal;
+mod readings_clock;
+
+use readings_clock::ReadingsClock;
 
 pub use crate::model::{Settle, MIN_DWELL_S};
 pub use goal::{Ended, GoalDone, Progress, Tap, Tapped};
@@ -432,10 +435,10 @@ pub struct ControlLoop {
     nan_next: bool,
     /// A debug hook's NaN for the next reading.
     nan_reading: bool,
-    /// The plant's clock at the last tick's readings, where it keeps one
-    /// ([`Plant::readings_time`]): a jump of more than a period is told to
-    /// the estimator ([`Pilot::periods_lost`]).
-    readings_at: Option<f64>,
+    /// The plant's clock as the estimator has followed it, where the
+    /// plant keeps one ([`Plant::readings_time`]): a jump of more than a
+    /// period is told to the estimator ([`Pilot::periods_lost`]).
+    readings_clock: ReadingsClock,
     /// When the last tick ended (its command sent, or none in fault).
     last_tick: Option<std::time::Instant>,
     /// Two ticks further apart than this are a stall.
@@ -484,7 +487,7 @@ impl ControlLoop {
             saturated: false,
             hold,
             last_measurement: None,
-            readings_at: None,
+            readings_clock: ReadingsClock::default(),
             ticks: 0,
             telemetry_dropped: 0,
             event_dropped: 0,
@@ -752,19 +755,14 @@ impl ControlLoop {
     /// loop was held up (a late wake-up, a host that took its CPU) while
     /// the plant ran on, and the newest frame is several periods on. At
     /// most the misses in a row allowed, beyond which the loop is in fault.
+    /// Periods it ran without a frame it predicted over already
+    /// ([`ReadingsClock`]).
     fn readings_lost(&mut self) -> u32 {
         let Some(t) = self.plant.readings_time() else {
             return 0;
         };
-        let Some(was) = self.readings_at.replace(t) else {
-            return 0;
-        };
-        let periods = ((t - was) / self.cfg.dt()).round();
-        if periods >= 2.0 {
-            (periods - 1.0).min(f64::from(self.cfg.deadline_misses_in_a_row)) as u32
-        } else {
-            0
-        }
+        self.readings_clock
+            .lost(t, self.cfg.dt(), self.cfg.deadline_misses_in_a_row)
     }
 
     fn tick(&mut self) {
