@@ -713,14 +713,15 @@ async fn emulate(a: EmulateArgs) -> Result<()> {
     tracing::info!(?stats, "emulator stopped");
     println!(
         "cabletwin emulate stopped: commands {} rejected {} bad {} hellos {} periods {} \
-         caught_up {} fell_behind {}",
+         caught_up {} fell_behind {} crashed {}",
         stats.commands,
         stats.rejected,
         stats.bad,
         stats.hellos,
         stats.periods,
         stats.caught_up,
-        stats.fell_behind
+        stats.fell_behind,
+        u8::from(stats.crashed)
     );
     Ok(())
 }
