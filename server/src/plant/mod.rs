@@ -9,6 +9,7 @@
 //! the protocol of [`crate::plant::protocol`]).
 
 pub mod auth;
+pub mod crash;
 pub mod emulate;
 pub mod link;
 pub mod protocol;
@@ -63,6 +64,9 @@ pub enum PlantError {
         /// Which field.
         field: &'static str,
     },
+    /// The simulated cell crashed ([`crash::Crash`]) and stands there.
+    #[error("the simulated cell {0}")]
+    Crashed(crash::Crash),
 }
 
 /// What the gripper did (core's type: the stage engine takes it as the
@@ -199,8 +203,12 @@ pub struct SimPlantAdapter {
     brakes: crate::plant::safe::Brakes,
     /// The cable lengths when the last period began, m.
     lengths: [f64; 3],
-    /// To put a simulation that diverged back at its start on recovery.
+    /// To put a simulation that crashed back at its start on recovery.
     config: ValidConfig,
+    /// The plant's pulleys, where its cell crashes ([`crash::Crash`]).
+    pulleys: [Vector3<f64>; 3],
+    /// Where the cell crashed, once it has: it stands there (told once).
+    crash: Option<crash::Crash>,
     state: PlantState,
     /// The outcome of the last gripper request, until collected.
     gripper: Option<Result<Gripped, ActionError>>,
@@ -215,9 +223,25 @@ impl SimPlantAdapter {
             sim,
             brakes: crate::plant::safe::Brakes::holding(lengths),
             lengths,
+            pulleys: config.plant().pulley_vectors(),
+            crash: None,
             config,
             state: PlantState::Active,
             gripper: None,
+        }
+    }
+}
+
+impl SimPlantAdapter {
+    /// One period of the physics, and whether the cell crashed in it: it
+    /// then stands there, and the loop's next reading shows it.
+    fn step(&mut self) {
+        self.sim.step();
+        if let Some(c) = crash::Crash::of(&self.sim.truth(), &self.pulleys) {
+            tracing::error!(
+                "the simulated cell {c}: it stands there until a recover puts it back at its start"
+            );
+            self.crash = Some(c);
         }
     }
 }
@@ -230,14 +254,17 @@ impl Plant for SimPlantAdapter {
         self.state
     }
     fn read(&mut self) -> Result<Measurement, PlantError> {
-        Ok(self.sim.measure())
+        match self.crash {
+            Some(c) => Err(PlantError::Crashed(c)),
+            None => Ok(self.sim.measure()),
+        }
     }
     fn write(&mut self, forces: [f64; 3]) {
-        if self.state == PlantState::Active {
+        if self.state == PlantState::Active && self.crash.is_none() {
             self.brakes.command();
             self.lengths = self.sim.truth().cable_lengths.into();
             self.sim.apply(&Vector3::from(forces));
-            self.sim.step();
+            self.step();
         }
     }
     fn release(&mut self) {
@@ -269,12 +296,11 @@ impl Plant for SimPlantAdapter {
             .brakes
             .forces(now, speeds, weight, dt)
             .unwrap_or(weight);
-        // A simulation that flew off before the fault (the loop diverged)
-        // is no physics any more: it stands where it is, finite, until a
-        // recover puts it back at its start; the drives' forces stay
-        // within their range.
-        let sane = |p: &Vector3<f64>| p.iter().all(|x| x.is_finite()) && p.norm() < 100.0;
-        if !(sane(&truth.connection_point) && sane(&truth.reflector)) {
+        // A cell that crashed (the loop ran it off before the fault) is no
+        // physics any more: it stands where it crashed until a recover
+        // puts it back at its start; the drives' forces stay within
+        // their range.
+        if self.crash.is_some() {
             return;
         }
         let forces = forces.map(|f| {
@@ -285,21 +311,20 @@ impl Plant for SimPlantAdapter {
             }
         });
         self.sim.apply(&Vector3::from(forces));
-        self.sim.step();
+        self.step();
         self.lengths = now;
     }
     fn truth(&self) -> Option<Truth> {
         Some(self.sim.truth())
     }
     fn reset_fault(&mut self) -> bool {
-        // A simulated robot that flew off (the loop diverged before the
+        // A simulated cell that crashed (the loop ran it off before the
         // fault) is put back at rest at its start, without its faults.
-        let t = self.sim.truth();
-        let sane = |p: &Vector3<f64>| p.iter().all(|x| x.is_finite()) && p.norm() < 100.0;
-        if !(sane(&t.connection_point) && sane(&t.reflector)) {
+        if let Some(c) = self.crash.take() {
             self.sim = SimPlant::new(&self.config);
             self.lengths = self.sim.truth().cable_lengths.into();
-            tracing::warn!("the simulated robot had diverged: put back at rest at its start");
+            self.brakes = crate::plant::safe::Brakes::holding(self.lengths);
+            tracing::warn!("the simulated cell had crashed ({c}): put back at rest at its start");
         }
         self.state = PlantState::Active;
         true
@@ -345,5 +370,41 @@ impl Plant for SimPlantAdapter {
         self.sim
             .inject(SensorFault { start_s, ..fault })
             .map(|_| start_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Run off (50 N on one cable), the in-process cell crashes, says so
+    /// at its next reading, stands there whatever it is commanded, and a
+    /// recover puts it back at rest at its start.
+    #[test]
+    fn a_crashed_simulated_cell_stands_and_a_recover_puts_it_back() {
+        let config = cabletwin_core::config::Config::default()
+            .validated()
+            .unwrap();
+        let start = SimPlant::new(&config).truth().connection_point;
+        let mut plant = SimPlantAdapter::new(config);
+        let crash = (0..3000).find_map(|_| {
+            plant.write([50.0, 1.0, 1.0]);
+            plant.read().err()
+        });
+        let Some(PlantError::Crashed(c)) = crash else {
+            panic!("no crash within 3 s: {crash:?}");
+        };
+        assert_ne!(c, crash::Crash::NotFinite);
+        let there = plant.truth().unwrap();
+        plant.write([1.0, 50.0, 1.0]);
+        plant.release();
+        assert_eq!(
+            plant.truth().unwrap().connection_point,
+            there.connection_point
+        );
+        assert!(matches!(plant.read(), Err(PlantError::Crashed(_))));
+        assert!(plant.reset_fault());
+        assert!(plant.read().is_ok());
+        assert_eq!(plant.truth().unwrap().connection_point, start);
     }
 }

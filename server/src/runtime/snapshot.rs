@@ -61,6 +61,10 @@ pub enum FaultReason {
     /// The operator's quick stop (`POST /api/stop {"quick": true}`): the
     /// plant is sent nothing more, its drives brake; a recover takes over.
     QuickStop,
+    /// The in-process simulated cell crashed (the loop ran it into a
+    /// pulley, or swung its pendulum past what the simulation holds): it
+    /// stands there; a recover puts it back at rest at its start.
+    Crashed(crate::plant::crash::Crash),
 }
 
 impl std::fmt::Display for FaultReason {
@@ -91,6 +95,11 @@ impl std::fmt::Display for FaultReason {
                 f,
                 "control loop panicked: no loop runs and the plant is sent no more commands; \
                  restart the server"
+            ),
+            FaultReason::Crashed(c) => write!(
+                f,
+                "the simulated cell {c}: it stands there; recover to put it back at rest at \
+                 its start"
             ),
             FaultReason::QuickStop => write!(
                 f,

@@ -856,6 +856,10 @@ impl ControlLoop {
                 self.pilot.idle();
                 self.enter_fault(FaultReason::BadData { field });
             }
+            Err(PlantError::Crashed(c)) => {
+                self.pilot.idle();
+                self.enter_fault(FaultReason::Crashed(c));
+            }
         }
         if self.fault.is_some() || self.last_measurement.is_none() {
             self.forces = self.hold;
