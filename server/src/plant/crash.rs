@@ -6,7 +6,8 @@
 
 use nalgebra::Vector3;
 
-use cabletwin_core::sim::Truth;
+use cabletwin_core::plant::PendulumState;
+use cabletwin_core::sim::{Pose, SimPlant};
 
 /// Closer than this to a pulley the connection point has hit it, m.
 pub const PULLEY_CLEARANCE_M: f64 = 0.02;
@@ -40,11 +41,18 @@ pub enum Crash {
 }
 
 impl Crash {
-    /// Whether the cell `t` has crashed, on the plant's pulleys `pulleys`.
-    pub fn of(t: &Truth, pulleys: &[Vector3<f64>; 3]) -> Option<Crash> {
-        let (r1, r2) = (t.connection_point, t.reflector);
+    /// Whether the simulated cell `sim` has crashed, on the plant's pulleys
+    /// `pulleys`: its pose and 5-DoF state as its last period left them
+    /// (read, nothing computed again: it is asked every period).
+    pub fn of(sim: &SimPlant, pulleys: &[Vector3<f64>; 3]) -> Option<Crash> {
+        Self::at(&sim.pose(), sim.robot().state(), pulleys)
+    }
+
+    /// [`Crash::of`] for a cell at `pose` with the 5-DoF state `state`.
+    pub fn at(pose: &Pose, state: &PendulumState, pulleys: &[Vector3<f64>; 3]) -> Option<Crash> {
+        let (r1, r2) = (pose.connection_point, pose.reflector);
         if !(r1.iter().chain(r2.iter()).all(|x| x.is_finite())
-            && t.state.iter().all(|x| x.is_finite()))
+            && state.iter().all(|x| x.is_finite()))
         {
             return Some(Crash::NotFinite);
         }
@@ -82,7 +90,6 @@ impl std::fmt::Display for Crash {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::SimPlant;
     use cabletwin_core::config::Config;
 
     fn cell() -> (SimPlant, [Vector3<f64>; 3]) {
@@ -93,12 +100,13 @@ mod tests {
     #[test]
     fn a_cell_at_rest_has_not_crashed_and_each_crash_is_named() {
         let (sim, pulleys) = cell();
-        let t = sim.truth();
-        assert_eq!(Crash::of(&t, &pulleys), None);
+        assert_eq!(Crash::of(&sim, &pulleys), None);
+        let (t, state) = (sim.pose(), *sim.robot().state());
+        assert_eq!(Crash::at(&t, &state, &pulleys), None);
         let mut at_pulley = t;
         at_pulley.connection_point = pulleys[2] + Vector3::new(0.0, 0.01, 0.0);
         at_pulley.reflector = at_pulley.connection_point - Vector3::new(0.0, 0.0, 0.3);
-        let c = Crash::of(&at_pulley, &pulleys).unwrap();
+        let c = Crash::at(&at_pulley, &state, &pulleys).unwrap();
         assert!(matches!(c, Crash::Pulley { i: 2, .. }), "{c:?}");
         assert_eq!(
             c.to_string(),
@@ -107,7 +115,7 @@ mod tests {
         let mut swung = t;
         let a = 85f64.to_radians();
         swung.reflector = t.connection_point + Vector3::new(a.sin(), 0.0, -a.cos()) * 0.3;
-        let c = Crash::of(&swung, &pulleys).unwrap();
+        let c = Crash::at(&swung, &state, &pulleys).unwrap();
         assert!(
             matches!(c, Crash::Swing { angle } if (angle - a).abs() < 1e-9),
             "{c:?}"
@@ -116,9 +124,9 @@ mod tests {
             c.to_string().contains("85° from plumb, past the 80°"),
             "{c}"
         );
-        let mut lost = t;
-        lost.state[8] = f64::NAN;
-        assert_eq!(Crash::of(&lost, &pulleys), Some(Crash::NotFinite));
+        let mut lost = state;
+        lost[8] = f64::NAN;
+        assert_eq!(Crash::at(&t, &lost, &pulleys), Some(Crash::NotFinite));
     }
 
     /// A cell pulled hard on one cable runs off (carried on, its
@@ -132,8 +140,8 @@ mod tests {
         let mut crash = None;
         for _ in 0..3000 {
             sim.step();
-            let t = sim.truth();
-            if let Some(c) = Crash::of(&t, &pulleys) {
+            let t = sim.pose();
+            if let Some(c) = Crash::of(&sim, &pulleys) {
                 assert!(t.connection_point.norm() < 5.0, "{:?}", t.connection_point);
                 crash = Some(c);
                 break;

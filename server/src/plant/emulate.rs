@@ -491,7 +491,7 @@ impl Emulator {
                     sim.apply(&Vector3::from(applied));
                     sim.step();
                     stats.stepped += 1;
-                    crash = Crash::of(&sim.truth(), &pulleys);
+                    crash = Crash::of(&sim, &pulleys);
                     if let Some(c) = crash {
                         stats.crashed = true;
                         tracing::error!(

@@ -237,7 +237,7 @@ impl SimPlantAdapter {
     /// then stands there, and the loop's next reading shows it.
     fn step(&mut self) {
         self.sim.step();
-        if let Some(c) = crash::Crash::of(&self.sim.truth(), &self.pulleys) {
+        if let Some(c) = crash::Crash::of(&self.sim, &self.pulleys) {
             tracing::error!(
                 "the simulated cell {c}: it stands there until a recover puts it back at its start"
             );
